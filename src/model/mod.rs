@@ -1,0 +1,381 @@
+//! Models: continuous dynamics, their RK4 discretisation, and the derivatives of the discrete step.
+//!
+//! This layer knows nothing of optimal control. A [`ContinuousModel`] supplies `f(x, u)`, its
+//! Jacobians and its Hessian contracted with a vector; [`Rk4`] turns it into a [`DiscreteModel`]
+//! (what the solver consumes) by propagating tangents forward and adjoints backward through the
+//! integrator, which gives the exact first and second derivatives of the discrete step.
+
+mod pendulum;
+mod quadrotor;
+
+pub use pendulum::Pendulum;
+pub use quadrotor::{Quadrotor, QuadrotorRk4};
+
+use nalgebra::{SMatrix, SVector};
+
+/// Largest number of RK4 sub-steps per interval (sizes the stack buffers of the derivatives).
+pub const MAX_SUBSTEPS: usize = 8;
+
+/// Continuous dynamics `ẋ = f(x, u)` with first and (contracted) second derivatives.
+pub trait ContinuousModel<const NX: usize, const NU: usize>: Send + Sync {
+    /// The right-hand side `f(x, u)`.
+    fn f(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
+
+    /// Writes `∂f/∂x` into `fx` and `∂f/∂u` into `fu`.
+    fn jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        fx: &mut SMatrix<f64, NX, NX>,
+        fu: &mut SMatrix<f64, NX, NU>,
+    );
+
+    /// Writes the Hessian of `yᵀ f(x, u)` with respect to `(x, u)`, in blocks:
+    /// `hxx = ∂²/∂x²`, `hxu = ∂²/∂x∂u`, `huu = ∂²/∂u²`.
+    #[allow(clippy::too_many_arguments)]
+    fn contracted_hessian(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        y: &SVector<f64, NX>,
+        hxx: &mut SMatrix<f64, NX, NX>,
+        hxu: &mut SMatrix<f64, NX, NU>,
+        huu: &mut SMatrix<f64, NU, NU>,
+    );
+}
+
+/// First and second derivatives of one discrete step, as the solver needs them.
+#[derive(Clone, Debug)]
+pub struct StepDerivatives<const NX: usize, const NU: usize> {
+    /// `∂F/∂x`.
+    pub a: SMatrix<f64, NX, NX>,
+    /// `∂F/∂u`.
+    pub b: SMatrix<f64, NX, NU>,
+    /// `∂²(λᵀF)/∂x²`.
+    pub hxx: SMatrix<f64, NX, NX>,
+    /// `∂²(λᵀF)/∂x∂u`.
+    pub hxu: SMatrix<f64, NX, NU>,
+    /// `∂²(λᵀF)/∂u²`.
+    pub huu: SMatrix<f64, NU, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Default for StepDerivatives<NX, NU> {
+    fn default() -> Self {
+        Self {
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            hxx: SMatrix::zeros(),
+            hxu: SMatrix::zeros(),
+            huu: SMatrix::zeros(),
+        }
+    }
+}
+
+/// A discrete-time model `x⁺ = F(x, u)`: what the optimal-control layer and the solver consume.
+pub trait DiscreteModel<const NX: usize, const NU: usize>: Send + Sync {
+    /// One step `F(x, u)`.
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
+
+    /// `F(x, u)`, with `A = ∂F/∂x` and `B = ∂F/∂u` written into `d`.
+    fn linearize(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> SVector<f64, NX>;
+
+    /// `F(x, u)`, its Jacobians, and the Hessian of `λᵀF(x, u)`, all written into `d`.
+    fn linearize_second_order(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        lambda: &SVector<f64, NX>,
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> SVector<f64, NX>;
+}
+
+/// Errors in building a model.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ModelError {
+    /// A parameter outside its allowed range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// What is allowed.
+        expected: &'static str,
+    },
+}
+
+/// Explicit RK4 with `substeps` sub-steps of `dt / substeps`, input held over the interval.
+///
+/// Derivatives are exact: tangents (columns of `∂/∂(x,u)`) are propagated forward through every
+/// stage of every sub-step, then adjoints backward; the Hessian of `λᵀF` is the sum over all
+/// evaluations of `f` of the tangent-sandwiched contracted Hessian of `f`, weighted by that
+/// evaluation's adjoint.
+#[derive(Clone, Debug)]
+pub struct Rk4<M> {
+    /// The continuous model.
+    pub model: M,
+    dt: f64,
+    substeps: usize,
+}
+
+impl<M> Rk4<M> {
+    /// Discretise `model` over intervals of `dt` with `substeps` RK4 sub-steps.
+    pub fn new(model: M, dt: f64, substeps: usize) -> Result<Self, ModelError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ModelError::InvalidParameter {
+                name: "dt",
+                value: dt,
+                expected: "a finite number > 0",
+            });
+        }
+        if substeps == 0 || substeps > MAX_SUBSTEPS {
+            return Err(ModelError::InvalidParameter {
+                name: "substeps",
+                value: substeps as f64,
+                expected: "an integer in 1..=8",
+            });
+        }
+        Ok(Self {
+            model,
+            dt,
+            substeps,
+        })
+    }
+
+    /// Interval length.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Number of RK4 sub-steps per interval.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+}
+
+/// One RK4 step of `dt` for any right-hand side (used by simulators and tests).
+pub fn rk4_step<const N: usize>(
+    f: impl Fn(&SVector<f64, N>) -> SVector<f64, N>,
+    x: &SVector<f64, N>,
+    dt: f64,
+    substeps: usize,
+) -> SVector<f64, N> {
+    let h = dt / substeps as f64;
+    let mut s = *x;
+    for _ in 0..substeps {
+        let k1 = f(&s);
+        let k2 = f(&(s + k1 * (0.5 * h)));
+        let k3 = f(&(s + k2 * (0.5 * h)));
+        let k4 = f(&(s + k3 * h));
+        s += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    }
+    s
+}
+
+/// RK4 stage offsets (as fractions of the sub-step) and weights.
+const STAGE_OFFSET: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+const STAGE_WEIGHT: [f64; 4] = [1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0];
+
+/// Tangent of one RK4 stage evaluation, kept for the reverse sweep.
+#[derive(Clone, Copy)]
+struct StageRecord<const NX: usize, const NU: usize> {
+    y: SVector<f64, NX>,
+    dy_x: SMatrix<f64, NX, NX>,
+    dy_u: SMatrix<f64, NX, NU>,
+    fx: SMatrix<f64, NX, NX>,
+}
+
+/// Forward sweep with tangents; fills `records` when given (for the reverse sweep).
+fn rk4_forward<M, const NX: usize, const NU: usize>(
+    rk: &Rk4<M>,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    d: &mut StepDerivatives<NX, NU>,
+    mut records: Option<&mut [StageRecord<NX, NU>]>,
+) -> SVector<f64, NX>
+where
+    M: ContinuousModel<NX, NU>,
+{
+    let h = rk.dt / rk.substeps as f64;
+    let mut s = *x;
+    let mut ds_x = SMatrix::<f64, NX, NX>::identity();
+    let mut ds_u = SMatrix::<f64, NX, NU>::zeros();
+    let mut fx = SMatrix::<f64, NX, NX>::zeros();
+    let mut fu = SMatrix::<f64, NX, NU>::zeros();
+    for sub in 0..rk.substeps {
+        let mut k = SVector::<f64, NX>::zeros();
+        let mut dk_x = SMatrix::<f64, NX, NX>::zeros();
+        let mut dk_u = SMatrix::<f64, NX, NU>::zeros();
+        let mut acc = SVector::<f64, NX>::zeros();
+        let mut acc_x = SMatrix::<f64, NX, NX>::zeros();
+        let mut acc_u = SMatrix::<f64, NX, NU>::zeros();
+        for stage in 0..4 {
+            let c = STAGE_OFFSET[stage] * h;
+            let y = s + k * c;
+            let dy_x = ds_x + dk_x * c;
+            let dy_u = ds_u + dk_u * c;
+            k = rk.model.f(&y, u);
+            rk.model.jacobians(&y, u, &mut fx, &mut fu);
+            dk_x = fx * dy_x;
+            dk_u = fx * dy_u + fu;
+            let w = STAGE_WEIGHT[stage] * h;
+            acc += k * w;
+            acc_x += dk_x * w;
+            acc_u += dk_u * w;
+            if let Some(rec) = records.as_deref_mut() {
+                rec[sub * 4 + stage] = StageRecord { y, dy_x, dy_u, fx };
+            }
+        }
+        s += acc;
+        ds_x += acc_x;
+        ds_u += acc_u;
+    }
+    d.a = ds_x;
+    d.b = ds_u;
+    s
+}
+
+impl<M, const NX: usize, const NU: usize> DiscreteModel<NX, NU> for Rk4<M>
+where
+    M: ContinuousModel<NX, NU>,
+{
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        rk4_step(|s| self.model.f(s, u), x, self.dt, self.substeps)
+    }
+
+    fn linearize(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> SVector<f64, NX> {
+        rk4_forward(self, x, u, d, None)
+    }
+
+    fn linearize_second_order(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        lambda: &SVector<f64, NX>,
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> SVector<f64, NX> {
+        let blank = StageRecord {
+            y: SVector::zeros(),
+            dy_x: SMatrix::zeros(),
+            dy_u: SMatrix::zeros(),
+            fx: SMatrix::zeros(),
+        };
+        let mut records = [blank; 4 * MAX_SUBSTEPS];
+        let out = rk4_forward(self, x, u, d, Some(&mut records));
+        let h = self.dt / self.substeps as f64;
+        d.hxx.fill(0.0);
+        d.hxu.fill(0.0);
+        d.huu.fill(0.0);
+        let mut hxx = SMatrix::<f64, NX, NX>::zeros();
+        let mut hxu = SMatrix::<f64, NX, NU>::zeros();
+        let mut huu = SMatrix::<f64, NU, NU>::zeros();
+        // Adjoint of the sub-step's output state.
+        let mut xbar = *lambda;
+        for sub in (0..self.substeps).rev() {
+            // x⁺ = s + h Σ b_i k_i,  y_i = s + c_i h k_{i−1}: sweep the stages backward.
+            let mut ybar_next = SVector::<f64, NX>::zeros();
+            let mut sbar = xbar;
+            for stage in (0..4).rev() {
+                let rec = &records[sub * 4 + stage];
+                // Adjoint of k_stage: from x⁺ and from the next stage's argument.
+                let c_next = if stage < 3 {
+                    STAGE_OFFSET[stage + 1] * h
+                } else {
+                    0.0
+                };
+                let kbar = xbar * (STAGE_WEIGHT[stage] * h) + ybar_next * c_next;
+                self.model
+                    .contracted_hessian(&rec.y, u, &kbar, &mut hxx, &mut hxu, &mut huu);
+                // Sandwich with the tangent [dy_x dy_u; 0 I].
+                let hxx_dyx = hxx * rec.dy_x;
+                let hxx_dyu = hxx * rec.dy_u;
+                d.hxx += rec.dy_x.transpose() * hxx_dyx;
+                d.hxu += rec.dy_x.transpose() * (hxx_dyu + hxu);
+                let t = rec.dy_u.transpose() * hxu;
+                d.huu += rec.dy_u.transpose() * hxx_dyu + t + t.transpose() + huu;
+                ybar_next = rec.fx.transpose() * kbar;
+                sbar += ybar_next;
+            }
+            xbar = sbar;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Central-difference Jacobians of a discrete model, for derivative tests.
+    pub fn fd_jacobians<const NX: usize, const NU: usize>(
+        m: &impl DiscreteModel<NX, NU>,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        eps: f64,
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+        let mut a = SMatrix::<f64, NX, NX>::zeros();
+        let mut b = SMatrix::<f64, NX, NU>::zeros();
+        for j in 0..NX {
+            let mut xp = *x;
+            let mut xm = *x;
+            xp[j] += eps;
+            xm[j] -= eps;
+            a.set_column(j, &((m.step(&xp, u) - m.step(&xm, u)) / (2.0 * eps)));
+        }
+        for j in 0..NU {
+            let mut up = *u;
+            let mut um = *u;
+            up[j] += eps;
+            um[j] -= eps;
+            b.set_column(j, &((m.step(x, &up) - m.step(x, &um)) / (2.0 * eps)));
+        }
+        (a, b)
+    }
+
+    /// Central differences of the exact Jacobians contracted with `λ`: the Hessian of `λᵀF`.
+    pub fn fd_hessian<const NX: usize, const NU: usize>(
+        m: &impl DiscreteModel<NX, NU>,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        lambda: &SVector<f64, NX>,
+        eps: f64,
+    ) -> StepDerivatives<NX, NU> {
+        let mut out = StepDerivatives::<NX, NU>::default();
+        let grad = |x: &SVector<f64, NX>, u: &SVector<f64, NU>| {
+            let mut d = StepDerivatives::<NX, NU>::default();
+            m.linearize(x, u, &mut d);
+            (d.a.transpose() * lambda, d.b.transpose() * lambda)
+        };
+        for j in 0..NX {
+            let mut xp = *x;
+            let mut xm = *x;
+            xp[j] += eps;
+            xm[j] -= eps;
+            let (gxp, gup) = grad(&xp, u);
+            let (gxm, gum) = grad(&xm, u);
+            out.hxx.set_column(j, &((gxp - gxm) / (2.0 * eps)));
+            // hxu[j, :] = ∂(∂L/∂u)/∂x_j
+            out.hxu.set_row(j, &((gup - gum) / (2.0 * eps)).transpose());
+        }
+        for j in 0..NU {
+            let mut up = *u;
+            let mut um = *u;
+            up[j] += eps;
+            um[j] -= eps;
+            let (_, gup) = grad(x, &up);
+            let (_, gum) = grad(x, &um);
+            out.huu.set_column(j, &((gup - gum) / (2.0 * eps)));
+        }
+        out
+    }
+}

@@ -1,0 +1,141 @@
+//! The damped pendulum that carries the gate (SPEC §2).
+
+use super::{rk4_step, ModelError};
+use nalgebra::{SVector, Vector2, Vector3};
+
+/// A damped pendulum `θ̈ = −(g/L) sin θ − (b/m) θ̇`, pivot `P`, swinging in the y–z plane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pendulum {
+    /// Pivot position [m].
+    pub pivot: [f64; 3],
+    /// Cord length `L` [m].
+    pub length: f64,
+    /// Bob mass `m` [kg].
+    pub mass: f64,
+    /// Damping `b` [kg/s].
+    pub damping: f64,
+    /// Gravity [m/s²].
+    pub gravity: f64,
+}
+
+impl Default for Pendulum {
+    fn default() -> Self {
+        Self {
+            pivot: [2.0, 0.0, 3.0],
+            length: 2.0,
+            mass: 2.0,
+            damping: 0.1,
+            gravity: 9.81,
+        }
+    }
+}
+
+impl Pendulum {
+    /// Checks that the parameters describe a physical pendulum.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let positive = |name, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ModelError::InvalidParameter {
+                    name,
+                    value,
+                    expected: "a finite number > 0",
+                })
+            }
+        };
+        positive("length", self.length)?;
+        positive("mass", self.mass)?;
+        positive("gravity", self.gravity)?;
+        if !(self.damping.is_finite() && self.damping >= 0.0) {
+            return Err(ModelError::InvalidParameter {
+                name: "damping",
+                value: self.damping,
+                expected: "a finite number >= 0",
+            });
+        }
+        Ok(())
+    }
+
+    /// `d/dt (θ, θ̇)`.
+    pub fn f(&self, s: &Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(
+            s[1],
+            -(self.gravity / self.length) * s[0].sin() - (self.damping / self.mass) * s[1],
+        )
+    }
+
+    /// One RK4 step of `dt` with `substeps` sub-steps.
+    pub fn step(&self, s: &Vector2<f64>, dt: f64, substeps: usize) -> Vector2<f64> {
+        rk4_step(|s: &SVector<f64, 2>| self.f(s), s, dt, substeps)
+    }
+
+    /// Position of the bob (the gate centre).
+    pub fn position(&self, s: &Vector2<f64>) -> Vector3<f64> {
+        let (sin, cos) = s[0].sin_cos();
+        Vector3::new(
+            self.pivot[0],
+            self.pivot[1] + self.length * sin,
+            self.pivot[2] - self.length * cos,
+        )
+    }
+
+    /// Velocity of the bob.
+    pub fn velocity(&self, s: &Vector2<f64>) -> Vector3<f64> {
+        let (sin, cos) = s[0].sin_cos();
+        Vector3::new(0.0, self.length * s[1] * cos, self.length * s[1] * sin)
+    }
+
+    /// Attitude quaternion `(cos θ/2, sin θ/2, 0, 0)`: a roll by θ.
+    pub fn quaternion(&self, s: &Vector2<f64>) -> [f64; 4] {
+        let (sin, cos) = (0.5 * s[0]).sin_cos();
+        [cos, sin, 0.0, 0.0]
+    }
+
+    /// Mechanical energy per unit mass, `½ L² θ̇² − g L cos θ` (conserved when `b = 0`).
+    pub fn energy(&self, s: &Vector2<f64>) -> f64 {
+        0.5 * self.length * self.length * s[1] * s[1] - self.gravity * self.length * s[0].cos()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undamped_energy_is_conserved_and_damping_dissipates() {
+        let mut p = Pendulum {
+            damping: 0.0,
+            ..Default::default()
+        };
+        let mut s = Vector2::new(std::f64::consts::FRAC_PI_2, 0.3);
+        let e0 = p.energy(&s);
+        for _ in 0..1000 {
+            s = p.step(&s, 0.02, 4);
+        }
+        assert!((p.energy(&s) - e0).abs() < 1e-8 * e0.abs().max(1.0));
+        p.damping = 0.1;
+        let mut s = Vector2::new(std::f64::consts::FRAC_PI_2, 0.3);
+        let mut last = p.energy(&s);
+        for _ in 0..200 {
+            s = p.step(&s, 0.02, 4);
+            let e = p.energy(&s);
+            assert!(e <= last + 1e-12);
+            last = e;
+        }
+        assert!(last < e0 - 1e-3);
+    }
+
+    #[test]
+    fn velocity_is_the_derivative_of_position() {
+        let p = Pendulum::default();
+        let s = Vector2::new(0.7, -1.1);
+        let h = 1e-6;
+        let sp = Vector2::new(s[0] + h * s[1], s[1]);
+        let sm = Vector2::new(s[0] - h * s[1], s[1]);
+        let fd = (p.position(&sp) - p.position(&sm)) / (2.0 * h);
+        assert!((fd - p.velocity(&s)).amax() < 1e-8);
+        assert!(p.validate().is_ok());
+        assert!(Pendulum { length: 0.0, ..p }.validate().is_err());
+    }
+}

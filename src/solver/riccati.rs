@@ -1,0 +1,243 @@
+//! Riccati recursion for the equality-constrained stage-structured QP
+//!
+//! ```text
+//! minimise   Σ_k ½ dx_kᵀ Q_k dx_k + du_kᵀ S_k dx_k + ½ du_kᵀ R_k du_k + q_kᵀ dx_k + r_kᵀ du_k + ½ dx_Hᵀ Q_H dx_H + q_Hᵀ dx_H
+//! subject to dx_{k+1} = A_k dx_k + B_k du_k + d_k,   dx_0 given
+//! ```
+//!
+//! O(H) work. The recursion succeeds (every `R̄_k = R_k + B_kᵀ P_{k+1} B_k` is positive
+//! definite) exactly when the QP's reduced Hessian is positive definite, i.e. when the KKT matrix
+//! has the inertia of a minimum: the inertia test of the interior-point method. A uniform
+//! regularisation `δ` is added to every `Q_k` (k ≥ 1) and `R_k` without touching the stored data.
+
+use nalgebra::{SMatrix, SVector};
+
+/// One interval's QP data and its factorisation.
+#[derive(Clone, Debug)]
+pub struct QpInterval<const NX: usize, const NU: usize> {
+    /// Dynamics Jacobian `A_k`.
+    pub a: SMatrix<f64, NX, NX>,
+    /// Input Jacobian `B_k`.
+    pub b: SMatrix<f64, NX, NU>,
+    /// Defect `d_k`.
+    pub d: SVector<f64, NX>,
+    /// Input Hessian `R_k`.
+    pub r_mat: SMatrix<f64, NU, NU>,
+    /// Cross Hessian `S_k` (∂²/∂u∂x).
+    pub s_mat: SMatrix<f64, NU, NX>,
+    /// Input gradient `r_k`.
+    pub r_vec: SVector<f64, NU>,
+    /// Feedback gain `K_k` (output).
+    pub gain: SMatrix<f64, NU, NX>,
+    /// Feed-forward `k_k` (output).
+    pub feedforward: SVector<f64, NU>,
+    /// Lower Cholesky factor of `R̄_k` (output).
+    pub chol: SMatrix<f64, NU, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Default for QpInterval<NX, NU> {
+    fn default() -> Self {
+        Self {
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            d: SVector::zeros(),
+            r_mat: SMatrix::zeros(),
+            s_mat: SMatrix::zeros(),
+            r_vec: SVector::zeros(),
+            gain: SMatrix::zeros(),
+            feedforward: SVector::zeros(),
+            chol: SMatrix::zeros(),
+        }
+    }
+}
+
+/// One node's QP data and its cost-to-go.
+#[derive(Clone, Debug)]
+pub struct QpNode<const NX: usize> {
+    /// State Hessian `Q_k`.
+    pub q_mat: SMatrix<f64, NX, NX>,
+    /// State gradient `q_k`.
+    pub q_vec: SVector<f64, NX>,
+    /// Cost-to-go Hessian `P_k` (output).
+    pub p_mat: SMatrix<f64, NX, NX>,
+    /// Cost-to-go gradient `p_k` (output).
+    pub p_vec: SVector<f64, NX>,
+}
+
+impl<const NX: usize> Default for QpNode<NX> {
+    fn default() -> Self {
+        Self {
+            q_mat: SMatrix::zeros(),
+            q_vec: SVector::zeros(),
+            p_mat: SMatrix::zeros(),
+            p_vec: SVector::zeros(),
+        }
+    }
+}
+
+/// The recursion met an `R̄_k` that is not positive definite: the reduced Hessian is not.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NotPositiveDefinite {
+    /// Interval at which the factorisation failed.
+    pub interval: usize,
+}
+
+/// In-place lower Cholesky factor of a small SPD matrix; `None` if a pivot is not positive.
+#[inline]
+fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let mut l = SMatrix::<f64, N, N>::zeros();
+    for j in 0..N {
+        let mut diag = m[(j, j)];
+        for k in 0..j {
+            diag -= l[(j, k)] * l[(j, k)];
+        }
+        // Reject tiny pivots relative to the diagonal: they signal (near) singularity.
+        if !(diag > 1e-14 * m[(j, j)].abs().max(1e-300)) || !diag.is_finite() {
+            return None;
+        }
+        let ljj = diag.sqrt();
+        l[(j, j)] = ljj;
+        for i in (j + 1)..N {
+            let mut s = m[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / ljj;
+        }
+    }
+    Some(l)
+}
+
+/// Solves `L Lᵀ X = B` for the columns of `B`.
+#[inline]
+fn chol_solve<const N: usize, const C: usize>(
+    l: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, C>,
+) -> SMatrix<f64, N, C> {
+    let mut x = *b;
+    for c in 0..C {
+        for i in 0..N {
+            let mut s = x[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * x[(k, c)];
+            }
+            x[(i, c)] = s / l[(i, i)];
+        }
+        for i in (0..N).rev() {
+            let mut s = x[(i, c)];
+            for k in (i + 1)..N {
+                s -= l[(k, i)] * x[(k, c)];
+            }
+            x[(i, c)] = s / l[(i, i)];
+        }
+    }
+    x
+}
+
+/// Backward sweep: factorises and computes gains, feed-forwards and the cost-to-go for nodes
+/// `1..=H` (node 0's cost-to-go is not needed: `dx_0` is given).
+pub fn factorize<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+    delta: f64,
+) -> Result<(), NotPositiveDefinite> {
+    let h = intervals.len();
+    debug_assert_eq!(nodes.len(), h + 1);
+    let eye_x = SMatrix::<f64, NX, NX>::identity() * delta;
+    let eye_u = SMatrix::<f64, NU, NU>::identity() * delta;
+    {
+        let last = &mut nodes[h];
+        last.p_mat = last.q_mat + eye_x;
+        last.p_vec = last.q_vec;
+    }
+    for k in (0..h).rev() {
+        let (head, tail) = nodes.split_at_mut(k + 1);
+        let next = &tail[0];
+        let st = &mut intervals[k];
+        let p = &next.p_mat;
+        let pd = next.p_vec + p * st.d;
+        let pa = p * st.a;
+        let pb = p * st.b;
+        let rbar = st.r_mat + eye_u + st.b.transpose() * pb;
+        let sbar = st.s_mat + st.b.transpose() * pa;
+        let rhs = st.r_vec + st.b.transpose() * pd;
+        let l = cholesky(&rbar).ok_or(NotPositiveDefinite { interval: k })?;
+        st.chol = l;
+        st.gain = -chol_solve(&l, &sbar);
+        st.feedforward = -chol_solve(
+            &l,
+            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+        );
+        if k > 0 {
+            let node = &mut head[k];
+            let mut pk = node.q_mat + eye_x + st.a.transpose() * pa + sbar.transpose() * st.gain;
+            // Symmetrise: round-off would otherwise accumulate over the horizon.
+            pk = (pk + pk.transpose()) * 0.5;
+            node.p_mat = pk;
+            node.p_vec = node.q_vec + st.a.transpose() * pd + sbar.transpose() * st.feedforward;
+        }
+    }
+    Ok(())
+}
+
+/// Re-runs only the vector part of the backward sweep (new `q`, `r` or `d`, same matrices): used
+/// by second-order corrections. Requires a successful [`factorize`] with the same matrices.
+pub fn refactor_vectors<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+) {
+    let h = intervals.len();
+    nodes[h].p_vec = nodes[h].q_vec;
+    for k in (0..h).rev() {
+        let (head, tail) = nodes.split_at_mut(k + 1);
+        let next = &tail[0];
+        let st = &mut intervals[k];
+        let pd = next.p_vec + next.p_mat * st.d;
+        let rhs = st.r_vec + st.b.transpose() * pd;
+        st.feedforward = -chol_solve(
+            &st.chol,
+            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+        );
+        if k > 0 {
+            // Sbar = −R̄ K, so Sbarᵀ k = −Kᵀ R̄ k = Kᵀ (rhs) ... use Sbarᵀ k = −Kᵀ R̄ k.
+            let rbar_k = st.chol * (st.chol.transpose() * st.feedforward);
+            let node = &mut head[k];
+            node.p_vec = node.q_vec + st.a.transpose() * pd - st.gain.transpose() * rbar_k;
+        }
+    }
+}
+
+/// Forward sweep from `dx_0`: writes `dx` (H+1), `du` (H) and the QP multipliers
+/// `λ_k = P_k dx_k + p_k` for nodes `1..=H` into `lam` (index 0 left untouched).
+pub fn solve_forward<const NX: usize, const NU: usize>(
+    intervals: &[QpInterval<NX, NU>],
+    nodes: &[QpNode<NX>],
+    dx0: &SVector<f64, NX>,
+    dx: &mut [SVector<f64, NX>],
+    du: &mut [SVector<f64, NU>],
+    lam: &mut [SVector<f64, NX>],
+) {
+    dx[0] = *dx0;
+    for (k, st) in intervals.iter().enumerate() {
+        du[k] = st.gain * dx[k] + st.feedforward;
+        dx[k + 1] = st.a * dx[k] + st.b * du[k] + st.d;
+        lam[k + 1] = nodes[k + 1].p_mat * dx[k + 1] + nodes[k + 1].p_vec;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_solves_and_rejects_indefinite() {
+        let m = SMatrix::<f64, 3, 3>::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        let l = cholesky(&m).unwrap();
+        assert!((l * l.transpose() - m).amax() < 1e-14);
+        let b = SMatrix::<f64, 3, 2>::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
+        let x = chol_solve(&l, &b);
+        assert!((m * x - b).amax() < 1e-13);
+        let bad = SMatrix::<f64, 2, 2>::new(1.0, 2.0, 2.0, 1.0);
+        assert!(cholesky(&bad).is_none());
+    }
+}

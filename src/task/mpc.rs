@@ -1,0 +1,211 @@
+//! The swinging-gate MPC of SPEC §3: references from the predicted gate motion, and the
+//! time-varying High-MPC weight `w_k = exp(−α (t_k − t_tra)²)`.
+
+use crate::model::{ModelError, Pendulum, Quadrotor, QuadrotorRk4};
+use crate::ocp::{Ocp, OcpError};
+use crate::solver::{SolveError, SolveReport, Solver, SolverSettings, Start};
+use nalgebra::{SVector, Vector2};
+
+/// Quadrotor state `[p q v]`.
+pub type State = SVector<f64, 10>;
+/// Quadrotor input `[c ω]`.
+pub type Input = SVector<f64, 4>;
+/// Gate (pendulum) state `(θ, θ̇)`.
+pub type GateState = Vector2<f64>;
+
+/// Which cost the MPC uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// High-MPC: gate tracking weighted by `w_k = exp(−α (t_k − t_tra)²)`.
+    High,
+    /// Standard MPC: `w_k = 1`.
+    Standard,
+}
+
+/// Which time the weight of node `k` is evaluated at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightTime {
+    /// `t_k = k·dt` (SPEC, **used**).
+    Node,
+    /// `t = (k − 1)·dt`, one step early, as the reference code does.
+    OneStepEarly,
+}
+
+/// Parameters of the gate MPC. Defaults are SPEC §1–3.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MpcConfig {
+    /// Node spacing `dt` [s].
+    pub dt: f64,
+    /// Number of intervals `H`.
+    pub horizon: usize,
+    /// RK4 sub-steps per interval.
+    pub substeps: usize,
+    /// Temporal spread `α` of the High-MPC weight [1/s²].
+    pub alpha: f64,
+    /// When the weight of node `k` is evaluated.
+    pub weight_time: WeightTime,
+    /// Input weight diagonal `Q_u`.
+    pub q_input: [f64; 4],
+    /// Tracking weight diagonal `Q_tr`.
+    pub q_track: [f64; 10],
+    /// Terminal (goal) weight diagonal `Q_g`.
+    pub q_goal: [f64; 10],
+    /// Goal hover state `x_g`.
+    pub goal: [f64; 10],
+    /// Input lower bounds.
+    pub input_lower: [f64; 4],
+    /// Input upper bounds.
+    pub input_upper: [f64; 4],
+    /// The quadrotor.
+    pub quadrotor: Quadrotor,
+    /// The gate's pendulum.
+    pub pendulum: Pendulum,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        Self {
+            dt: 0.04,
+            horizon: 50,
+            substeps: 4,
+            alpha: 10.0,
+            weight_time: WeightTime::Node,
+            q_input: [0.1; 4],
+            q_track: [0.0, 100.0, 100.0, 10.0, 10.0, 10.0, 10.0, 0.0, 10.0, 10.0],
+            q_goal: [
+                100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0,
+            ],
+            goal: [4.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            input_lower: [2.0, -6.0, -6.0, -6.0],
+            input_upper: [20.0, 6.0, 6.0, 6.0],
+            quadrotor: Quadrotor::default(),
+            pendulum: Pendulum::default(),
+        }
+    }
+}
+
+/// Errors in building the gate MPC.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum MpcError {
+    /// A model parameter is invalid.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The problem data is invalid.
+    #[error(transparent)]
+    Ocp(#[from] OcpError),
+    /// The solver rejected its settings or the problem.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+}
+
+/// The gate MPC problem: an [`Ocp`] plus the gate knowledge that fills it.
+#[derive(Clone, Debug)]
+pub struct GateMpc {
+    config: MpcConfig,
+    ocp: Ocp<QuadrotorRk4, 10, 4>,
+    /// Predicted gate states at nodes `0..=H`.
+    gate_prediction: Vec<GateState>,
+}
+
+impl GateMpc {
+    /// Builds the problem (validating the configuration).
+    pub fn new(config: MpcConfig) -> Result<Self, MpcError> {
+        config.pendulum.validate()?;
+        let model = config.quadrotor.discretize(config.dt, config.substeps)?;
+        let mut ocp = Ocp::new(model, config.horizon)?;
+        ocp.set_input_bounds(config.input_lower.into(), config.input_upper.into());
+        let hover = config.quadrotor.hover_input();
+        for k in 0..config.horizon {
+            ocp.input_weights_mut()[k] = config.q_input.into();
+            ocp.input_refs_mut()[k] = hover;
+        }
+        let h = config.horizon;
+        ocp.state_weights_mut()[h] = config.q_goal.into();
+        ocp.state_refs_mut()[h] = config.goal.into();
+        ocp.validate()?;
+        Ok(Self {
+            gate_prediction: vec![GateState::zeros(); h + 1],
+            config,
+            ocp,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MpcConfig {
+        &self.config
+    }
+
+    /// The optimal-control problem as currently parameterised.
+    pub fn ocp(&self) -> &Ocp<QuadrotorRk4, 10, 4> {
+        &self.ocp
+    }
+
+    /// Predicted gate states at nodes `0..=H` (from the last [`GateMpc::set_problem`]).
+    pub fn gate_prediction(&self) -> &[GateState] {
+        &self.gate_prediction
+    }
+
+    /// The weight `w_k` of node `k` for traversal time `t_tra`.
+    pub fn weight(&self, k: usize, t_tra: f64, mode: Mode) -> f64 {
+        match mode {
+            Mode::Standard => 1.0,
+            Mode::High => {
+                let t = match self.config.weight_time {
+                    WeightTime::Node => k as f64 * self.config.dt,
+                    WeightTime::OneStepEarly => (k as f64 - 1.0) * self.config.dt,
+                };
+                (-self.config.alpha * (t - t_tra).powi(2)).exp()
+            }
+        }
+    }
+
+    /// Sets the temporal spread `α` of the High-MPC weight (a second decision variable).
+    pub fn set_alpha(&mut self, alpha: f64) {
+        self.config.alpha = alpha;
+    }
+
+    /// Fills initial state, gate references and weights for one solve. Allocation-free.
+    pub fn set_problem(&mut self, quad: &State, gate: &GateState, t_tra: f64, mode: Mode) {
+        let cfg = &self.config;
+        let h = cfg.horizon;
+        self.ocp.set_initial_state(*quad);
+        let mut g = *gate;
+        self.gate_prediction[0] = g;
+        let q_track = State::from(cfg.q_track);
+        for k in 1..=h {
+            g = cfg.pendulum.step(&g, cfg.dt, cfg.substeps);
+            self.gate_prediction[k] = g;
+        }
+        for k in 1..h {
+            let g = self.gate_prediction[k];
+            let p = cfg.pendulum.position(&g);
+            let v = cfg.pendulum.velocity(&g);
+            let q = cfg.pendulum.quaternion(&g);
+            self.ocp.state_refs_mut()[k] =
+                State::from([p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2]]);
+            let w = self.weight(k, t_tra, mode);
+            self.ocp.state_weights_mut()[k] = q_track * w;
+        }
+    }
+
+    /// Sets the problem and solves it.
+    pub fn solve(
+        &mut self,
+        solver: &mut Solver<10, 4>,
+        quad: &State,
+        gate: &GateState,
+        t_tra: f64,
+        mode: Mode,
+        start: Start,
+    ) -> Result<SolveReport, SolveError> {
+        self.set_problem(quad, gate, t_tra, mode);
+        solver.solve(&self.ocp, start)
+    }
+
+    /// A solver sized for this problem.
+    pub fn solver(&self, settings: SolverSettings) -> Result<Solver<10, 4>, SolveError> {
+        Solver::new(settings, self.config.horizon)
+    }
+}
