@@ -13,7 +13,7 @@ use crate::model::DiscreteModel;
 use nalgebra::SVector;
 
 /// Invalid problem data, found by [`Ocp::validate`].
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
 pub enum OcpError {
     /// A value that must be finite is not.
     #[error("{field}[{index}] is {value}: expected a finite number")]

@@ -240,6 +240,21 @@ impl<const N: usize> Bounds<N> {
     }
 }
 
+/// A snapshot of a primal-dual iterate: what a warm start needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Iterate<const NX: usize, const NU: usize> {
+    /// States `x_0 … x_H`.
+    pub x: Vec<SVector<f64, NX>>,
+    /// Inputs `u_0 … u_{H−1}`.
+    pub u: Vec<SVector<f64, NU>>,
+    /// Dynamics multipliers (index 0 unused).
+    pub lam: Vec<SVector<f64, NX>>,
+    /// Lower and upper input-bound multipliers per interval.
+    pub z_input: Vec<[SVector<f64, NU>; 2]>,
+    /// Lower and upper state-bound multipliers per node.
+    pub z_state: Vec<[SVector<f64, NX>; 2]>,
+}
+
 /// The interior-point solver: settings, workspace and the current primal-dual iterate.
 ///
 /// Create once per horizon and reuse: solves do not allocate (buffers are resized only when the
@@ -340,6 +355,41 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.has_iterate = false;
         self.rti_mu = None;
         self.last_delta = 0.0;
+    }
+
+    /// A copy of the current iterate (`None` if there is none).
+    pub fn iterate(&self) -> Option<Iterate<NX, NU>> {
+        self.has_iterate.then(|| Iterate {
+            x: self.x.clone(),
+            u: self.u.clone(),
+            lam: self.lam.clone(),
+            z_input: self.zu_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
+            z_state: self.zx_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
+        })
+    }
+
+    /// Replaces the iterate (for a [`Start::Warm`] solve). Ignored if its horizon differs.
+    pub fn set_iterate(&mut self, it: &Iterate<NX, NU>) {
+        let h = self.horizon;
+        if it.x.len() != h + 1 || it.u.len() != h || it.lam.len() != h + 1 {
+            return;
+        }
+        if it.z_input.len() != h || it.z_state.len() != h + 1 {
+            return;
+        }
+        self.x.copy_from_slice(&it.x);
+        self.u.copy_from_slice(&it.u);
+        self.lam.copy_from_slice(&it.lam);
+        for (b, z) in self.zu_bounds.iter_mut().zip(&it.z_input) {
+            b.zl = z[0];
+            b.zu = z[1];
+        }
+        for (b, z) in self.zx_bounds.iter_mut().zip(&it.z_state) {
+            b.zl = z[0];
+            b.zu = z[1];
+        }
+        self.has_iterate = true;
+        self.rti_mu = None;
     }
 
     /// Sets the iterate's trajectory (e.g. a guess from elsewhere); multipliers are reset.
@@ -994,6 +1044,50 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.trial_x[0] = *x_init;
         self.accept(ocp, alpha, alpha_z, mu);
         Ok((SolveStatus::Acceptable, self.u[0]))
+    }
+
+    /// Diagnostics: builds and solves the Newton subproblem at the current iterate for barrier
+    /// parameter `mu` (with inertia correction), without taking the step. Returns the QP data,
+    /// the regularisation used, and the step `(dx, du, λ_qp)`. Used by tests that compare the
+    /// Riccati step against a general QP solver.
+    #[allow(clippy::type_complexity)]
+    pub fn newton_subproblem<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        ocp: &Ocp<M, NX, NU>,
+        mu: f64,
+    ) -> Option<(
+        &[QpInterval<NX, NU>],
+        &[QpNode<NX>],
+        f64,
+        &[SVector<f64, NX>],
+        &[SVector<f64, NU>],
+        &[SVector<f64, NX>],
+    )> {
+        self.resize(ocp.horizon());
+        if !self.has_iterate {
+            self.initialize(ocp, Start::Cold);
+        }
+        if !self.evaluate(ocp) {
+            return None;
+        }
+        self.build_qp(ocp, mu);
+        let delta = self.factorize()?;
+        riccati::solve_forward(
+            &self.qp_intervals,
+            &self.qp_nodes,
+            &SVector::zeros(),
+            &mut self.dx,
+            &mut self.du,
+            &mut self.lam_qp,
+        );
+        Some((
+            &self.qp_intervals,
+            &self.qp_nodes,
+            delta,
+            &self.dx,
+            &self.du,
+            &self.lam_qp,
+        ))
     }
 
     /// KKT residuals of the current iterate for `ocp` (evaluates the model derivatives).

@@ -10,7 +10,7 @@
 mod ipm;
 pub mod riccati;
 
-pub use ipm::Solver;
+pub use ipm::{Iterate, Solver};
 
 use std::time::Duration;
 
@@ -255,7 +255,7 @@ impl SolveStatus {
 }
 
 /// Errors that prevent a solve from starting.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
 pub enum SolveError {
     /// Invalid problem data.
     #[error("invalid problem: {0}")]

@@ -3,8 +3,9 @@
 
 use crate::model::{ModelError, Pendulum, Quadrotor, QuadrotorRk4};
 use crate::ocp::{Ocp, OcpError};
-use crate::solver::{SolveError, SolveReport, Solver, SolverSettings, Start};
+use crate::solver::{Iterate, SolveError, SolveReport, Solver, SolverSettings, Start};
 use nalgebra::{SVector, Vector2};
+use rayon::prelude::*;
 
 /// Quadrotor state `[p q v]`.
 pub type State = SVector<f64, 10>;
@@ -207,5 +208,68 @@ impl GateMpc {
     /// A solver sized for this problem.
     pub fn solver(&self, settings: SolverSettings) -> Result<Solver<10, 4>, SolveError> {
         Solver::new(settings, self.config.horizon)
+    }
+}
+
+/// One solve of a batch: its report (or the error) and the iterate it ended at.
+#[derive(Clone, Debug)]
+pub struct BatchSolve {
+    /// The solve's report; `Err` for bad data.
+    pub report: Result<SolveReport, SolveError>,
+    /// The iterate the solve ended at.
+    pub iterate: Option<Iterate<10, 4>>,
+}
+
+impl GateMpc {
+    /// Solves the problem from one start for many traversal times, spread over rayon's threads
+    /// (each thread with its own problem copy and solver workspace). Each solve starts from
+    /// `guesses[i]` when given (warm), else cold: results are identical for any thread count.
+    pub fn solve_batch(
+        &self,
+        settings: &SolverSettings,
+        quad: &State,
+        gate: &GateState,
+        t_tras: &[f64],
+        mode: Mode,
+        guesses: Option<&[Option<Iterate<10, 4>>]>,
+    ) -> Result<Vec<BatchSolve>, SolveError> {
+        settings.validate()?;
+        let results = t_tras
+            .par_iter()
+            .enumerate()
+            .map_init(
+                || {
+                    (
+                        self.clone(),
+                        Solver::new(settings.clone(), self.config.horizon),
+                    )
+                },
+                |(mpc, solver), (i, &t_tra)| {
+                    let solver = match solver {
+                        Ok(s) => s,
+                        Err(e) => {
+                            return BatchSolve {
+                                report: Err(e.clone()),
+                                iterate: None,
+                            }
+                        }
+                    };
+                    let guess = guesses.and_then(|g| g.get(i)).and_then(|g| g.as_ref());
+                    let start = match guess {
+                        Some(it) => {
+                            solver.set_iterate(it);
+                            Start::Warm
+                        }
+                        None => Start::Cold,
+                    };
+                    let report = mpc.solve(solver, quad, gate, t_tra, mode, start);
+                    BatchSolve {
+                        iterate: solver.iterate(),
+                        report,
+                    }
+                },
+            )
+            .collect();
+        Ok(results)
     }
 }

@@ -1,0 +1,172 @@
+//! `highmpc bench`: solver benchmarks (never part of the tests).
+
+use super::{median_p95, CliError, CliResult};
+use highmpc::model::{rk4_step, ContinuousModel};
+use highmpc::solver::{SolverSettings, Start};
+use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Repetitions of the cold solve.
+    #[arg(long, default_value_t = 50)]
+    cold_repeats: usize,
+}
+
+struct Row {
+    name: &'static str,
+    median_ms: f64,
+    p95_ms: f64,
+    note: String,
+}
+
+pub fn run(args: BenchArgs) -> CliResult {
+    let internal = |e: &dyn std::fmt::Display| CliError::internal(e.to_string());
+    let case = Case::fixed_start();
+    let mut mpc = GateMpc::new(MpcConfig::default()).map_err(|e| internal(&e))?;
+    let settings = SolverSettings::default();
+    let mut solver = mpc.solver(settings.clone()).map_err(|e| internal(&e))?;
+    let mut rows = Vec::new();
+
+    // (a) The fixed start, cold.
+    mpc.set_problem(&case.quad, &case.gate, case.t_tra, Mode::High);
+    let mut times = Vec::new();
+    let mut iters = 0;
+    let mut split = [0.0f64; 3];
+    for _ in 0..args.cold_repeats.max(1) {
+        let t = Instant::now();
+        let r = solver
+            .solve(mpc.ocp(), Start::Cold)
+            .map_err(|e| internal(&e))?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        iters = r.iterations;
+        split[0] += r.timing.derivatives.as_secs_f64();
+        split[1] += r.timing.linear_algebra.as_secs_f64();
+        split[2] += r.timing.line_search.as_secs_f64();
+    }
+    let total: f64 = split.iter().sum();
+    let (m, p) = median_p95(&mut times);
+    rows.push(Row {
+        name: "cold solve, fixed start",
+        median_ms: m,
+        p95_ms: p,
+        note: format!(
+            "{iters} iterations; derivatives {:.0}%, linear algebra {:.0}%, line search {:.0}%",
+            100.0 * split[0] / total,
+            100.0 * split[1] / total,
+            100.0 * split[2] / total
+        ),
+    });
+
+    // (b) Closed loop from the fixed start, warm-started, High-MPC counting down to t = 1.25 s.
+    let quad_model = mpc.config().quadrotor;
+    let pendulum = mpc.config().pendulum;
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    let mut times = Vec::new();
+    let mut iter_sum = 0;
+    let mut failures = 0;
+    solver.reset();
+    for i in 0..150 {
+        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
+        mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+        let t = Instant::now();
+        let r = solver
+            .solve(mpc.ocp(), Start::Warm)
+            .map_err(|e| internal(&e))?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        iter_sum += r.iterations;
+        failures += usize::from(!r.status.is_success());
+        let u = solver.inputs()[0];
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    let (m, p) = median_p95(&mut times);
+    rows.push(Row {
+        name: "closed loop, warm (150 steps)",
+        median_ms: m,
+        p95_ms: p,
+        note: format!(
+            "{:.1} iterations per solve, {failures} not converged",
+            iter_sum as f64 / 150.0
+        ),
+    });
+
+    // (c) RTI: preparation + feedback per step, same loop.
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    let mut times = Vec::new();
+    let mut feedback = Vec::new();
+    solver.reset();
+    mpc.set_problem(&quad, &gate, case.t_tra, Mode::High);
+    solver
+        .solve(mpc.ocp(), Start::Cold)
+        .map_err(|e| internal(&e))?;
+    for i in 0..150 {
+        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
+        mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+        let t = Instant::now();
+        solver.rti_prepare(mpc.ocp()).map_err(|e| internal(&e))?;
+        let tf = Instant::now();
+        let (_, u) = solver
+            .rti_feedback(mpc.ocp(), &quad)
+            .map_err(|e| internal(&e))?;
+        feedback.push(tf.elapsed().as_secs_f64() * 1e3);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    let (m, p) = median_p95(&mut times);
+    let (fm, _) = median_p95(&mut feedback);
+    rows.push(Row {
+        name: "RTI step (prepare + feedback)",
+        median_ms: m,
+        p95_ms: p,
+        note: format!("feedback phase alone {fm:.4} ms median"),
+    });
+
+    // (d) A batch of 30 cold solves from one state, all cores.
+    let t_tras: Vec<f64> = (0..30).map(|i| 0.5 + 1.5 * i as f64 / 29.0).collect();
+    let mut times = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        let out = mpc
+            .solve_batch(&settings, &case.quad, &case.gate, &t_tras, Mode::High, None)
+            .map_err(|e| internal(&e))?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(out);
+    }
+    let (m, p) = median_p95(&mut times);
+    rows.push(Row {
+        name: "batch of 30 cold solves",
+        median_ms: m,
+        p95_ms: p,
+        note: format!(
+            "{} threads; wall time per batch",
+            rayon::current_num_threads()
+        ),
+    });
+
+    if args.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|r| serde_json::json!({"name": r.name, "median_ms": r.median_ms, "p95_ms": r.p95_ms, "note": r.note}))
+            .collect();
+        println!("{}", serde_json::json!({ "benchmarks": v }));
+    } else {
+        println!(
+            "{:<34} {:>10} {:>10}  note",
+            "benchmark", "median ms", "p95 ms"
+        );
+        for r in &rows {
+            println!(
+                "{:<34} {:>10.3} {:>10.3}  {}",
+                r.name, r.median_ms, r.p95_ms, r.note
+            );
+        }
+    }
+    Ok(())
+}

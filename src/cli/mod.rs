@@ -1,0 +1,93 @@
+//! Sub-commands of the `highmpc` binary.
+
+mod bench;
+mod solve;
+
+use clap::{Parser, Subcommand};
+use std::path::Path;
+
+/// A command-line failure: the message (one line) and the exit code.
+pub struct CliError {
+    pub code: i32,
+    pub message: String,
+}
+
+impl CliError {
+    /// Bad input (a file, a field, an option): exit code 2.
+    pub fn input(message: impl Into<String>) -> Self {
+        Self {
+            code: 2,
+            message: message.into(),
+        }
+    }
+
+    /// A failure that is not the user's input: exit code 1.
+    pub fn internal(message: impl Into<String>) -> Self {
+        Self {
+            code: 1,
+            message: message.into(),
+        }
+    }
+}
+
+pub type CliResult = Result<(), CliError>;
+
+/// High-MPC: learning high-level policies for model predictive control (Song & Scaramuzza,
+/// IROS 2020) — a fast NMPC for a quadrotor flying through a swinging gate.
+#[derive(Parser)]
+#[command(name = "highmpc", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Solve one MPC problem (cold start) and print the plan.
+    ///
+    /// The case is JSON: {"quad": [px,py,pz,qw,qx,qy,qz,vx,vy,vz], "gate": [theta, theta_dot],
+    /// "t_tra": seconds in [0, 4], "mode": "high" | "standard"}. Unknown fields are rejected;
+    /// the quaternion is normalised.
+    Solve(solve::SolveArgs),
+    /// Run the solver benchmarks (cold solve, closed loop, RTI, batch) and print a table.
+    Bench(bench::BenchArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> CliResult {
+    match cli.command {
+        Command::Solve(a) => solve::run(a),
+        Command::Bench(a) => bench::run(a),
+    }
+}
+
+/// Reads a file, or standard input for `-`; errors name the file.
+pub fn read_input(path: &Path) -> Result<String, CliError> {
+    use std::io::Read;
+    if path == Path::new("-") {
+        let mut s = String::new();
+        std::io::stdin()
+            .read_to_string(&mut s)
+            .map_err(|e| CliError::input(format!("standard input: cannot read: {e}")))?;
+        Ok(s)
+    } else {
+        std::fs::read_to_string(path)
+            .map_err(|e| CliError::input(format!("{}: cannot read: {e}", path.display())))
+    }
+}
+
+/// Median and 95th percentile (nearest rank) of a sample, in the sample's unit.
+pub fn median_p95(values: &mut [f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let n = values.len();
+    let median = if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    };
+    let rank = ((0.95 * n as f64).ceil() as usize).clamp(1, n);
+    (median, values[rank - 1])
+}

@@ -1,0 +1,98 @@
+//! `highmpc solve`: one cold MPC solve of a case.
+
+use super::{median_p95, read_input, CliError, CliResult};
+use highmpc::solver::{SolverSettings, Start};
+use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct SolveArgs {
+    /// Case file (JSON), or `-` for standard input. Default: SPEC §7's fixed start, High-MPC,
+    /// t_tra = 1.25.
+    #[arg(long)]
+    case: Option<PathBuf>,
+    /// Solve N times from the same cold guess and report the median solve time.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    repeat: u32,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: SolveArgs) -> CliResult {
+    let case = match &args.case {
+        Some(path) => {
+            let text = read_input(path)?;
+            Case::parse(&text, true)
+                .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
+        }
+        None => Case::fixed_start(),
+    };
+    let mut mpc =
+        GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mut solver = mpc
+        .solver(SolverSettings::default())
+        .map_err(|e| CliError::internal(e.to_string()))?;
+    mpc.set_problem(&case.quad, &case.gate, case.t_tra, case.mode);
+    let mut times = Vec::with_capacity(args.repeat as usize);
+    let mut report = None;
+    for _ in 0..args.repeat {
+        let t = Instant::now();
+        let r = solver
+            .solve(mpc.ocp(), Start::Cold)
+            .map_err(|e| CliError::input(e.to_string()))?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        report = Some(r);
+    }
+    let report = report.expect("repeat >= 1");
+    let (solve_ms, _) = median_p95(&mut times);
+    let x: Vec<&[f64]> = solver.states().iter().map(|v| v.as_slice()).collect();
+    let u: Vec<&[f64]> = solver.inputs().iter().map(|v| v.as_slice()).collect();
+    if args.json {
+        let t = &report.timing;
+        let out = serde_json::json!({
+            "status": report.status.as_str(),
+            "objective": report.objective,
+            "iterations": report.iterations,
+            "solve_ms": solve_ms,
+            "u0": solver.inputs()[0].as_slice(),
+            "x": x,
+            "u": u,
+            "kkt": report.kkt,
+            "timing_ms": {
+                "derivatives": t.derivatives.as_secs_f64() * 1e3,
+                "linear_algebra": t.linear_algebra.as_secs_f64() * 1e3,
+                "line_search": t.line_search.as_secs_f64() * 1e3,
+                "total": t.total.as_secs_f64() * 1e3,
+            },
+            "case": case.to_json(),
+        });
+        println!("{out}");
+    } else {
+        let mode = match case.mode {
+            Mode::High => "High-MPC",
+            Mode::Standard => "standard MPC",
+        };
+        println!("{mode}, t_tra = {} s", case.t_tra);
+        println!("status      {}", report.status.as_str());
+        println!("objective   {:.8}", report.objective);
+        println!("iterations  {}", report.iterations);
+        println!(
+            "KKT         stationarity {:.1e}, defects {:.1e}, complementarity {:.1e}",
+            report.kkt.stationarity, report.kkt.defects, report.kkt.complementarity
+        );
+        println!("solve time  {solve_ms:.3} ms (median of {})", args.repeat);
+        let u0 = solver.inputs()[0];
+        println!(
+            "u0          c = {:.5} m/s², ω = ({:.5}, {:.5}, {:.5}) rad/s",
+            u0[0], u0[1], u0[2], u0[3]
+        );
+        let xh = solver.states()[solver.states().len() - 1];
+        println!(
+            "x_H         p = ({:.3}, {:.3}, {:.3}) m",
+            xh[0], xh[1], xh[2]
+        );
+    }
+    Ok(())
+}

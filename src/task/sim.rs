@@ -1,0 +1,307 @@
+//! The closed loop of SPEC §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
+//! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
+
+use super::mpc::{GateMpc, GateState, Input, Mode, State};
+use crate::model::{rk4_step, ContinuousModel};
+use crate::solver::{SolveStatus, Solver, Start};
+use rand::Rng;
+use std::time::{Duration, Instant};
+
+/// Closed-loop settings (SPEC §4 defaults).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Simulation (control) step [s].
+    pub step: f64,
+    /// RK4 sub-steps of the plant.
+    pub substeps: usize,
+    /// Steps per episode.
+    pub steps: usize,
+    /// Record each step's planned trajectory (for animations).
+    pub record_plans: bool,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            step: 0.02,
+            substeps: 4,
+            steps: 150,
+            record_plans: false,
+        }
+    }
+}
+
+/// What the high-level policy decides at one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    /// Traversal time handed to the MPC [s].
+    pub t_tra: f64,
+    /// MPC mode.
+    pub mode: Mode,
+}
+
+/// A high-level policy: decides the MPC's decision variable at every step.
+pub trait HighLevelPolicy {
+    /// Decision at time `t` (since the episode start) for the current states.
+    fn decide(&mut self, t: f64, quad: &State, gate: &GateState) -> Decision;
+}
+
+/// Standard MPC (`w_k = 1`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StandardPolicy;
+
+impl HighLevelPolicy for StandardPolicy {
+    fn decide(&mut self, _t: f64, _q: &State, _g: &GateState) -> Decision {
+        Decision {
+            t_tra: 0.0,
+            mode: Mode::Standard,
+        }
+    }
+}
+
+/// High-MPC with `t_tra = max(T − t, 0)`: a fixed traversal instant counted down.
+#[derive(Clone, Copy, Debug)]
+pub struct CountdownPolicy {
+    /// Traversal instant `T` [s after the episode start].
+    pub traversal_instant: f64,
+}
+
+impl HighLevelPolicy for CountdownPolicy {
+    fn decide(&mut self, t: f64, _q: &State, _g: &GateState) -> Decision {
+        Decision {
+            t_tra: (self.traversal_instant - t).max(0.0),
+            mode: Mode::High,
+        }
+    }
+}
+
+/// A crossing of the gate plane.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Crossing {
+    /// Time of the crossing, interpolated between steps [s].
+    pub time: f64,
+    /// Offset from the gate centre across the cord (the 1 m width) [m].
+    pub across: f64,
+    /// Offset along the cord (the 0.5 m height) [m].
+    pub along: f64,
+    /// Distance from the gate centre in the gate plane [m].
+    pub miss: f64,
+    /// Inside the opening.
+    pub passed: bool,
+}
+
+/// One simulated step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Time at the start of the step [s].
+    pub t: f64,
+    /// Quadrotor state at the start of the step.
+    pub quad: State,
+    /// Gate state at the start of the step.
+    pub gate: GateState,
+    /// Input applied over the step.
+    pub input: Input,
+    /// The decision used.
+    pub decision: Decision,
+    /// Solver status.
+    pub status: SolveStatus,
+    /// Newton iterations.
+    pub iterations: usize,
+    /// Time of the policy's decision.
+    pub policy_time: Duration,
+    /// Time of the MPC solve.
+    pub solve_time: Duration,
+    /// Planned states, when [`SimConfig::record_plans`] is set.
+    pub plan: Vec<State>,
+}
+
+/// A closed-loop episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeResult {
+    /// Every step.
+    pub steps: Vec<StepRecord>,
+    /// Final quadrotor state.
+    pub final_quad: State,
+    /// Final gate state.
+    pub final_gate: GateState,
+    /// The first crossing of the gate plane, if any.
+    pub crossing: Option<Crossing>,
+    /// Steps whose solve did not succeed (a fallback input was applied).
+    pub failures: usize,
+}
+
+impl EpisodeResult {
+    /// Whether the quadrotor passed through the gate opening.
+    pub fn passed(&self) -> bool {
+        self.crossing.is_some_and(|c| c.passed)
+    }
+}
+
+/// Gate opening half-width across the cord [m].
+pub const GATE_HALF_WIDTH: f64 = 0.5;
+/// Gate opening half-height along the cord [m].
+pub const GATE_HALF_HEIGHT: f64 = 0.25;
+
+/// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
+pub fn gate_frame_offset(mpc: &GateMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
+    let pend = &mpc.config().pendulum;
+    let c = pend.position(gate);
+    let (s, co) = gate[0].sin_cos();
+    let dy = quad_position[1] - c[1];
+    let dz = quad_position[2] - c[2];
+    (co * dy + s * dz, -s * dy + co * dz)
+}
+
+/// Detects the first crossing of the gate plane between two consecutive steps.
+pub fn detect_crossing(
+    mpc: &GateMpc,
+    t0: f64,
+    step: f64,
+    before: (&State, &GateState),
+    after: (&State, &GateState),
+) -> Option<Crossing> {
+    let plane = mpc.config().pendulum.pivot[0];
+    let (x0, x1) = (before.0[0], after.0[0]);
+    if !(x0 < plane && x1 >= plane) {
+        return None;
+    }
+    let s = (plane - x0) / (x1 - x0);
+    let lerp = |a: f64, b: f64| a + s * (b - a);
+    let p = [
+        plane,
+        lerp(before.0[1], after.0[1]),
+        lerp(before.0[2], after.0[2]),
+    ];
+    let g = GateState::new(lerp(before.1[0], after.1[0]), lerp(before.1[1], after.1[1]));
+    let (across, along) = gate_frame_offset(mpc, &p, &g);
+    Some(Crossing {
+        time: t0 + s * step,
+        across,
+        along,
+        miss: across.hypot(along),
+        passed: across.abs() <= GATE_HALF_WIDTH && along.abs() <= GATE_HALF_HEIGHT,
+    })
+}
+
+/// A random start from SPEC §4's distribution.
+pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
+    use std::f64::consts::PI;
+    let mut x = State::zeros();
+    x[0] = rng.random_range(-3.0..-1.0);
+    x[1] = rng.random_range(-2.0..2.0);
+    x[2] = rng.random_range(0.0..2.5);
+    let mut q = [0.0; 4];
+    for v in q.iter_mut() {
+        *v = rng.random_range(0.0..1.0);
+    }
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
+    for i in 0..4 {
+        x[3 + i] = q[i] / n;
+    }
+    for i in 0..3 {
+        x[7 + i] = rng.random_range(-1.0..1.0);
+    }
+    let gate = GateState::new(
+        rng.random_range(-0.8 * PI..0.8 * PI),
+        rng.random_range(-0.1 * PI..0.1 * PI),
+    );
+    (x, gate)
+}
+
+/// Runs one closed-loop episode.
+///
+/// On a failed solve the previous successful plan, shifted by the elapsed time, supplies the
+/// input (hover if there is none), the failure is counted, and the next solve starts from
+/// that shifted plan; an episode never aborts.
+pub fn run_episode(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    policy: &mut dyn HighLevelPolicy,
+    start: (State, GateState),
+    cfg: &SimConfig,
+) -> EpisodeResult {
+    let (mut quad, mut gate) = start;
+    let quad_model = mpc.config().quadrotor;
+    let pendulum = mpc.config().pendulum;
+    let node_shift = cfg.step / mpc.config().dt;
+    let hover = quad_model.hover_input();
+    let mut steps = Vec::with_capacity(cfg.steps);
+    let mut crossing = None;
+    let mut failures = 0;
+    // The last good plan's inputs and its age in steps, for the fallback.
+    let mut backup_u: Vec<Input> = Vec::new();
+    let mut backup_x: Vec<State> = Vec::new();
+    let mut backup_age = 0usize;
+    solver.reset();
+    for i in 0..cfg.steps {
+        let t = i as f64 * cfg.step;
+        let tp = Instant::now();
+        let decision = policy.decide(t, &quad, &gate);
+        let policy_time = tp.elapsed();
+        mpc.set_problem(&quad, &gate, decision.t_tra, decision.mode);
+        let ts = Instant::now();
+        let report = solver.solve(mpc.ocp(), Start::Warm);
+        let solve_time = ts.elapsed();
+        let (status, iterations) = match &report {
+            Ok(r) => (r.status, r.iterations),
+            Err(_) => (SolveStatus::NonFinite, 0),
+        };
+        let input = if status.is_success() {
+            backup_u.clear();
+            backup_u.extend_from_slice(solver.inputs());
+            backup_x.clear();
+            backup_x.extend_from_slice(solver.states());
+            backup_age = 0;
+            solver.inputs()[0]
+        } else {
+            failures += 1;
+            if backup_u.is_empty() {
+                solver.reset();
+                hover
+            } else {
+                backup_age += 1;
+                // Inputs are held over each interval: the plan's input now is at floor(age·shift).
+                let idx =
+                    ((backup_age as f64 * node_shift).floor() as usize).min(backup_u.len() - 1);
+                // Restart the next solve from the good plan aligned with the next step.
+                solver.set_guess(&backup_x, &backup_u);
+                solver.shift((backup_age + 1) as f64 * node_shift);
+                backup_u[idx]
+            }
+        };
+        let plan = if cfg.record_plans {
+            solver.states().to_vec()
+        } else {
+            Vec::new()
+        };
+        steps.push(StepRecord {
+            t,
+            quad,
+            gate,
+            input,
+            decision,
+            status,
+            iterations,
+            policy_time,
+            solve_time,
+            plan,
+        });
+        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
+        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
+        if crossing.is_none() {
+            crossing = detect_crossing(mpc, t, cfg.step, (&quad, &gate), (&next_quad, &next_gate));
+        }
+        quad = next_quad;
+        gate = next_gate;
+        if status.is_success() {
+            solver.shift(node_shift);
+        }
+    }
+    EpisodeResult {
+        steps,
+        final_quad: quad,
+        final_gate: gate,
+        crossing,
+        failures,
+    }
+}
