@@ -7,9 +7,11 @@
 
 mod pendulum;
 mod quadrotor;
+mod quadrotor_rk4;
 
 pub use pendulum::Pendulum;
-pub use quadrotor::{Quadrotor, QuadrotorRk4};
+pub use quadrotor::Quadrotor;
+pub use quadrotor_rk4::QuadrotorRk4;
 
 use nalgebra::{SMatrix, SVector};
 

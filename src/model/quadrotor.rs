@@ -1,6 +1,6 @@
 //! The quadrotor of SPEC §1: state `[p q v]` (10), input `[c ω]` (4).
 
-use super::{ContinuousModel, ModelError, Rk4};
+use super::{ContinuousModel, ModelError, QuadrotorRk4};
 use nalgebra::{SMatrix, SVector};
 
 /// Quadrotor state dimension.
@@ -21,13 +21,10 @@ impl Default for Quadrotor {
     }
 }
 
-/// The quadrotor discretised with RK4, as the MPC uses it.
-pub type QuadrotorRk4 = Rk4<Quadrotor>;
-
 impl Quadrotor {
     /// The MPC's discrete model: RK4 over `dt` with `substeps` sub-steps.
     pub fn discretize(self, dt: f64, substeps: usize) -> Result<QuadrotorRk4, ModelError> {
-        Rk4::new(self, dt, substeps)
+        QuadrotorRk4::new(self, dt, substeps)
     }
 
     /// The hover input `[g, 0, 0, 0]`.
@@ -246,7 +243,13 @@ mod tests {
 
     #[test]
     fn discrete_derivatives_match_finite_differences() {
-        let m = Quadrotor::default().discretize(0.04, 4).unwrap();
+        let fast = Quadrotor::default().discretize(0.04, 4).unwrap();
+        let generic = crate::model::Rk4::new(Quadrotor::default(), 0.04, 4).unwrap();
+        check_discrete(&fast);
+        check_discrete(&generic);
+    }
+
+    fn check_discrete(m: &impl DiscreteModel<NX, NU>) {
         for seed in 0..5 {
             let (x, u, lambda) = sample_point(seed);
             let mut d = StepDerivatives::default();
@@ -256,10 +259,10 @@ mod tests {
             assert!((f1 - m.step(&x, &u)).amax() < 1e-14);
             assert!((f2 - f1).amax() < 1e-14);
             assert!((d.a - a).amax() < 1e-14 && (d.b - b).amax() < 1e-14);
-            let (fa, fb) = fd_jacobians(&m, &x, &u, 1e-6);
+            let (fa, fb) = fd_jacobians(m, &x, &u, 1e-6);
             assert!((d.a - fa).amax() < 1e-8, "A: {}", (d.a - fa).amax());
             assert!((d.b - fb).amax() < 1e-8, "B: {}", (d.b - fb).amax());
-            let fh = fd_hessian(&m, &x, &u, &lambda, 1e-5);
+            let fh = fd_hessian(m, &x, &u, &lambda, 1e-5);
             let scale = lambda.amax();
             assert!(
                 (d.hxx - fh.hxx).amax() < 1e-7 * scale,
