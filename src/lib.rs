@@ -13,5 +13,6 @@
 
 pub mod model;
 pub mod ocp;
+pub mod policy;
 pub mod solver;
 pub mod task;

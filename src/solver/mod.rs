@@ -40,7 +40,7 @@ pub struct SolverSettings {
     pub time_budget: Option<Duration>,
     /// Initial barrier parameter on a cold start. Default `0.1` (IPOPT's).
     pub mu_init: f64,
-    /// Initial barrier parameter on a warm start. Default `1e-3`.
+    /// Initial barrier parameter on a warm start. Default `1e-4`.
     pub mu_init_warm: f64,
     /// Barrier subproblem tolerance factor `κ_ε`: μ decreases once the barrier error is below
     /// `κ_ε μ`. Default `10`.
@@ -75,7 +75,7 @@ impl Default for SolverSettings {
             max_iterations: 100,
             time_budget: None,
             mu_init: 0.1,
-            mu_init_warm: 1e-3,
+            mu_init_warm: 1e-4,
             kappa_epsilon: 10.0,
             kappa_mu: 0.2,
             theta_mu: 1.5,

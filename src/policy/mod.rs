@@ -1,0 +1,77 @@
+//! Policy search over a decision vector (Algorithm 1 of Song & Scaramuzza 2020).
+//!
+//! This layer knows nothing of MPC or gates. It only knows an [`Episode`]: something that maps a
+//! batch of decision vectors `z ∈ ℝᵈ` (inside box bounds) to scalar rewards. The high-level
+//! policy is a Gaussian `N(μ, Σ)` over `z`; [`search`] improves it by reward-weighted regression:
+//!
+//! 1. draw `N` samples `zᵢ ~ N(μ, Σ)` and clip them into the bounds,
+//! 2. score the batch with one call to [`Episode::rewards`],
+//! 3. weight `dᵢ = exp(β (Rᵢ − max R))`, `β = β₀ / (max R − min R)` ([`reward_weights`]),
+//! 4. refit `μ`, `Σ` to the weighted samples ([`weighted_update`]) and add `floor·I` to `Σ`.
+//!
+//! All randomness is drawn sequentially on the calling thread from a `ChaCha8Rng` seeded with
+//! [`SearchSettings::seed`], before the batch is scored, so results depend only on the seed and
+//! never on the number of threads an episode uses internally.
+
+mod gaussian;
+mod search;
+
+pub use gaussian::{cholesky, draw_gaussian, reward_weights, weighted_update, DEGENERATE_Y};
+pub use search::{search, IterationRecord, SearchError, SearchResult, SearchSettings, StopReason};
+
+use rayon::prelude::*;
+
+/// Scores a batch of decision vectors.
+///
+/// Implementations may evaluate the batch in parallel internally (e.g. with rayon), but the
+/// result must depend only on the samples, and `rewards(samples)[i]` must belong to
+/// `samples[i]`.
+pub trait Episode: Sync {
+    /// Dimension `d` of the decision vector.
+    fn dim(&self) -> usize;
+
+    /// Box bounds `(lower, upper)`, each of length [`Episode::dim`]. Samples are clipped into
+    /// them before they are scored. Infinite bounds are allowed; `lower[j] <= upper[j]`.
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>);
+
+    /// One result per sample, in order: `Some(reward)` (higher is better), or `None` if that
+    /// evaluation failed. Non-finite rewards are treated as failures by [`search`].
+    fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>>;
+}
+
+/// An [`Episode`] built from a per-sample reward function, evaluated in parallel with rayon.
+///
+/// Handy for toy problems and tests; the output order always matches the input order.
+#[derive(Clone, Debug)]
+pub struct FnEpisode<F> {
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    f: F,
+}
+
+impl<F> FnEpisode<F>
+where
+    F: Fn(&[f64]) -> Option<f64> + Sync,
+{
+    /// An episode of dimension `lower.len()` with bounds `[lower, upper]` and reward `f(z)`.
+    pub fn new(lower: Vec<f64>, upper: Vec<f64>, f: F) -> Self {
+        Self { lower, upper, f }
+    }
+}
+
+impl<F> Episode for FnEpisode<F>
+where
+    F: Fn(&[f64]) -> Option<f64> + Sync,
+{
+    fn dim(&self) -> usize {
+        self.lower.len()
+    }
+
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.lower.clone(), self.upper.clone())
+    }
+
+    fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
+        samples.par_iter().map(|z| (self.f)(z)).collect()
+    }
+}
