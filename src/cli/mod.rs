@@ -1,6 +1,8 @@
 //! Sub-commands of the `highmpc` binary.
 
 mod bench;
+mod figures;
+mod search;
 mod solve;
 
 use clap::{Parser, Subcommand};
@@ -51,6 +53,8 @@ enum Command {
     Solve(solve::SolveArgs),
     /// Run the solver benchmarks (cold solve, closed loop, RTI, batch) and print a table.
     Bench(bench::BenchArgs),
+    /// Algorithm 1: learn the traversal time at one start by reward-weighted policy search.
+    Search(search::SearchArgs),
 }
 
 /// Runs a parsed command line.
@@ -58,6 +62,7 @@ pub fn run(cli: Cli) -> CliResult {
     match cli.command {
         Command::Solve(a) => solve::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Search(a) => search::run(a),
     }
 }
 

@@ -1,10 +1,14 @@
 //! The swinging-gate task: the only layer that knows about the gate.
 
 pub mod case;
+pub mod episode;
 pub mod mpc;
 pub mod sim;
 
 pub use case::{Case, CaseError};
+pub use episode::{
+    trajectory_reward, traversal_metrics, DecisionKind, GateEpisode, RewardKind, TraversalMetrics,
+};
 pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime};
 pub use sim::{
     random_start, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, HighLevelPolicy,

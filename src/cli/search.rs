@@ -1,0 +1,267 @@
+//! `highmpc search`: Algorithm 1 at one start (SPEC §5, §7).
+
+use super::{read_input, CliError, CliResult};
+use highmpc::policy::{search, SearchResult, SearchSettings};
+use highmpc::solver::{SolverSettings, Start};
+use highmpc::task::{
+    traversal_metrics, Case, DecisionKind, GateEpisode, GateMpc, Mode, MpcConfig, RewardKind,
+    TraversalMetrics,
+};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct SearchArgs {
+    /// Start case (the JSON of `highmpc solve`; its t_tra and mode are ignored). Default:
+    /// SPEC §7's fixed start.
+    #[arg(long)]
+    case: Option<PathBuf>,
+    /// Seed of the policy's samples.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Samples per iteration N (>= 2).
+    #[arg(long, default_value_t = 30)]
+    samples: usize,
+    /// Weight temperature β0 (> 0).
+    #[arg(long, default_value_t = 3.0)]
+    beta0: f64,
+    /// Iterations K (>= 1).
+    #[arg(long, default_value_t = 15)]
+    iterations: usize,
+    /// Initial mean μ0 of t_tra [s].
+    #[arg(long, default_value_t = 0.5)]
+    mu0: f64,
+    /// Initial variance Σ0 of t_tra [s²] (> 0).
+    #[arg(long, default_value_t = 100.0)]
+    sigma0: f64,
+    /// Reward: `paper` (SPEC §5) or `reference` (the reference code's).
+    #[arg(long, value_enum, default_value_t = RewardArg::Paper)]
+    reward: RewardArg,
+    /// Learn the weight's spread α jointly with t_tra: z = (t_tra, α), α ∈ [1, 50].
+    #[arg(long)]
+    learn_alpha: bool,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Write figures (learning curves over 7 seeds for β0 ∈ {1, 3, 5}, planned trajectories)
+    /// into this folder.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum RewardArg {
+    Paper,
+    Reference,
+}
+
+/// Runs Algorithm 1 with the given settings from `case`; returns the result and solve count.
+pub fn run_search(
+    mpc: &GateMpc,
+    case: &Case,
+    settings: &SearchSettings,
+    reward: RewardKind,
+    decision: DecisionKind,
+) -> Result<(SearchResult, usize), CliError> {
+    let episode = GateEpisode::new(
+        mpc,
+        SolverSettings::default(),
+        case.quad,
+        case.gate,
+        reward,
+        decision,
+    );
+    let result = search(&episode, settings).map_err(|e| CliError::input(e.to_string()))?;
+    Ok((result, episode.solves()))
+}
+
+/// High-MPC at `t_tra` and standard MPC from the start: their plans' traversal metrics.
+pub fn traversal_pair(
+    mpc: &mut GateMpc,
+    case: &Case,
+    t_tra: f64,
+) -> Result<(TraversalMetrics, TraversalMetrics, Vec<Plan>), CliError> {
+    let mut solver = mpc
+        .solver(SolverSettings::default())
+        .map_err(|e| CliError::internal(e.to_string()))?;
+    let mut out = Vec::new();
+    let mut plans = Vec::new();
+    for mode in [Mode::High, Mode::Standard] {
+        mpc.solve(
+            &mut solver,
+            &case.quad,
+            &case.gate,
+            t_tra,
+            mode,
+            Start::Cold,
+        )
+        .map_err(|e| CliError::internal(e.to_string()))?;
+        out.push(traversal_metrics(
+            mpc,
+            solver.states(),
+            solver.inputs(),
+            t_tra,
+        ));
+        plans.push(Plan {
+            states: solver.states().iter().map(|x| (*x).into()).collect(),
+            inputs: solver.inputs().iter().map(|u| (*u).into()).collect(),
+            gate: mpc
+                .gate_prediction()
+                .iter()
+                .map(|g| mpc.config().pendulum.position(g).into())
+                .collect(),
+        });
+    }
+    Ok((out[0], out[1], plans))
+}
+
+/// A planned trajectory with the gate prediction, as plain arrays.
+pub struct Plan {
+    pub states: Vec<[f64; 10]>,
+    pub inputs: Vec<[f64; 4]>,
+    pub gate: Vec<[f64; 3]>,
+}
+
+pub fn run(args: SearchArgs) -> CliResult {
+    let case = match &args.case {
+        Some(path) => {
+            let text = read_input(path)?;
+            Case::parse(&text, false)
+                .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
+        }
+        None => Case::fixed_start(),
+    };
+    if args.samples < 2 {
+        return Err(CliError::input(format!(
+            "--samples {}: expected an integer >= 2",
+            args.samples
+        )));
+    }
+    if !(args.beta0.is_finite() && args.beta0 > 0.0) {
+        return Err(CliError::input(format!(
+            "--beta0 {}: expected a finite number > 0",
+            args.beta0
+        )));
+    }
+    if !(args.sigma0.is_finite() && args.sigma0 > 0.0) {
+        return Err(CliError::input(format!(
+            "--sigma0 {}: expected a finite variance > 0",
+            args.sigma0
+        )));
+    }
+    if args.iterations < 1 {
+        return Err(CliError::input("--iterations 0: expected an integer >= 1"));
+    }
+    if !(args.mu0.is_finite() && (0.0..=4.0).contains(&args.mu0)) {
+        return Err(CliError::input(format!(
+            "--mu0 {}: expected seconds in [0, 4]",
+            args.mu0
+        )));
+    }
+    let mut mpc =
+        GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let reward = match args.reward {
+        RewardArg::Paper => RewardKind::Paper,
+        RewardArg::Reference => RewardKind::Reference,
+    };
+    let (decision, mu0, sigma0) = if args.learn_alpha {
+        let alpha0 = mpc.config().alpha;
+        (
+            DecisionKind::TraversalTimeAndSpread {
+                alpha_bounds: (1.0, 50.0),
+            },
+            vec![args.mu0, alpha0],
+            vec![vec![args.sigma0, 0.0], vec![0.0, 100.0]],
+        )
+    } else {
+        (
+            DecisionKind::TraversalTime,
+            vec![args.mu0],
+            vec![vec![args.sigma0]],
+        )
+    };
+    let settings = SearchSettings {
+        samples: args.samples,
+        beta0: args.beta0,
+        mu0,
+        sigma0,
+        max_iterations: args.iterations,
+        seed: args.seed,
+        ..SearchSettings::default()
+    };
+    let t = Instant::now();
+    let (result, solves) = run_search(&mpc, &case, &settings, reward, decision)?;
+    let wall_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t_tra = result.mu[0];
+    if args.learn_alpha {
+        mpc.set_alpha(result.mu[1]);
+    }
+    let (high, standard, plans) = traversal_pair(&mut mpc, &case, t_tra)?;
+    if let Some(dir) = &args.plot {
+        super::figures::search_figures(
+            dir, &mpc, &case, &settings, reward, decision, &result, &plans, t_tra,
+        )?;
+    }
+    if args.json {
+        let iterations: Vec<_> = result
+            .iterations
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "mean_reward": r.mean_reward,
+                    "mu": r.mu,
+                    "sigma": r.sigma,
+                    "failures": r.failures,
+                })
+            })
+            .collect();
+        let mut out = serde_json::json!({
+            "t_tra": t_tra,
+            "iterations": iterations,
+            "solves": solves,
+            "wall_ms": wall_ms,
+            "traversal": {"high": high, "standard": standard},
+            "final": {"mu": result.mu, "sigma": result.sigma},
+            "stop": result.stop,
+            "seed": args.seed,
+        });
+        if args.learn_alpha {
+            out["alpha"] = serde_json::json!(result.mu[1]);
+        }
+        println!("{out}");
+    } else {
+        println!(
+            "Algorithm 1: N = {}, β0 = {}, {} iterations, {} MPC solves in {:.0} ms",
+            args.samples,
+            args.beta0,
+            result.iterations.len(),
+            solves,
+            wall_ms
+        );
+        println!(
+            "{:>4} {:>12} {:>10} {:>10}",
+            "iter", "mean reward", "μ", "σ"
+        );
+        for (i, r) in result.iterations.iter().enumerate() {
+            println!(
+                "{:>4} {:>12.4} {:>10.4} {:>10.4}",
+                i,
+                r.mean_reward,
+                r.mu[0],
+                r.sigma[0][0].sqrt()
+            );
+        }
+        println!("t_tra* = {t_tra:.4} s");
+        if args.learn_alpha {
+            println!("α* = {:.3}", result.mu[1]);
+        }
+        println!(
+            "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
+            high.yz_error_m,
+            standard.yz_error_m,
+            100.0 * high.at_bounds_fraction,
+            100.0 * standard.at_bounds_fraction
+        );
+    }
+    Ok(())
+}

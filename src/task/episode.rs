@@ -1,0 +1,246 @@
+//! The gate as a policy-search episode: a decision vector (`t_tra`, optionally `α`) maps to the
+//! reward of the trajectory the MPC plans with it (SPEC §5).
+
+use super::mpc::{GateMpc, GateState, Mode, State};
+use crate::policy::Episode;
+use crate::solver::{Iterate, SolverSettings, Start};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Which reward scores a planned trajectory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardKind {
+    /// The paper's (**used**): `−Σ_j (|Δx| + |Δy| + |Δz|)` over nodes `j*−5 … j*+4`.
+    Paper,
+    /// The reference code's: `−‖ΔP‖_F` (Frobenius norm of position differences) over nodes
+    /// `j*−10 … j*+4`.
+    Reference,
+}
+
+/// What the decision vector holds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DecisionKind {
+    /// `z = (t_tra)`, bounded to `[0, 2T]`.
+    TraversalTime,
+    /// `z = (t_tra, α)`: traversal time and the temporal spread of the weight, `α ∈ bounds`.
+    TraversalTimeAndSpread {
+        /// Bounds of `α`.
+        alpha_bounds: (f64, f64),
+    },
+}
+
+/// The reward of a planned trajectory: positions `x[j][0..3]` against the gate centre
+/// predicted at node `j`, for traversal time `t_tra`. Node indices are clipped to `0..=H`.
+pub fn trajectory_reward(mpc: &GateMpc, states: &[State], t_tra: f64, kind: RewardKind) -> f64 {
+    let dt = mpc.config().dt;
+    let h = states.len() as i64 - 1;
+    let j_star = (t_tra / dt).floor() as i64;
+    let (lo, hi) = match kind {
+        RewardKind::Paper => (j_star - 5, j_star + 4),
+        RewardKind::Reference => (j_star - 10, j_star + 4),
+    };
+    let pend = &mpc.config().pendulum;
+    let mut abs_sum = 0.0;
+    let mut sq_sum = 0.0;
+    for j in lo..=hi {
+        let j = j.clamp(0, h) as usize;
+        let gate = pend.position(&mpc.gate_prediction()[j]);
+        for i in 0..3 {
+            let d = states[j][i] - gate[i];
+            abs_sum += d.abs();
+            sq_sum += d * d;
+        }
+    }
+    match kind {
+        RewardKind::Paper => -abs_sum,
+        RewardKind::Reference => -sq_sum.sqrt(),
+    }
+}
+
+/// Algorithm 1's episode at one start: scores each sample by one MPC solve.
+///
+/// Samples of an iteration are solved in parallel, each warm-started from the previous
+/// iteration's solution whose decision vector is nearest (cold in the first iteration); the
+/// choice depends only on earlier results, so rewards do not depend on the thread count.
+pub struct GateEpisode {
+    mpc: GateMpc,
+    settings: SolverSettings,
+    quad: State,
+    gate: GateState,
+    reward: RewardKind,
+    decision: DecisionKind,
+    previous: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
+    solves: AtomicUsize,
+    failures: AtomicUsize,
+}
+
+impl GateEpisode {
+    /// An episode from `(quad, gate)`; the MPC template is cloned per thread.
+    pub fn new(
+        mpc: &GateMpc,
+        settings: SolverSettings,
+        quad: State,
+        gate: GateState,
+        reward: RewardKind,
+        decision: DecisionKind,
+    ) -> Self {
+        Self {
+            mpc: mpc.clone(),
+            settings,
+            quad,
+            gate,
+            reward,
+            decision,
+            previous: Mutex::new(Vec::new()),
+            solves: AtomicUsize::new(0),
+            failures: AtomicUsize::new(0),
+        }
+    }
+
+    /// MPC solves so far.
+    pub fn solves(&self) -> usize {
+        self.solves.load(Ordering::Relaxed)
+    }
+
+    /// Solves that did not converge (scored as failures).
+    pub fn failures(&self) -> usize {
+        self.failures.load(Ordering::Relaxed)
+    }
+
+    /// Seeds the warm starts (e.g. with the plan of the previous control step).
+    pub fn seed_warm_start(&self, z: Vec<f64>, iterate: Iterate<10, 4>) {
+        if let Ok(mut p) = self.previous.lock() {
+            p.clear();
+            p.push((z, iterate));
+        }
+    }
+}
+
+impl Episode for GateEpisode {
+    fn dim(&self) -> usize {
+        match self.decision {
+            DecisionKind::TraversalTime => 1,
+            DecisionKind::TraversalTimeAndSpread { .. } => 2,
+        }
+    }
+
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let t_max = 2.0 * self.mpc.config().horizon as f64 * self.mpc.config().dt;
+        match self.decision {
+            DecisionKind::TraversalTime => (vec![0.0], vec![t_max]),
+            DecisionKind::TraversalTimeAndSpread { alpha_bounds } => {
+                (vec![0.0, alpha_bounds.0], vec![t_max, alpha_bounds.1])
+            }
+        }
+    }
+
+    fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
+        let previous = self.previous.lock().map(|p| p.clone()).unwrap_or_default();
+        let guesses: Vec<Option<&Iterate<10, 4>>> = samples
+            .iter()
+            .map(|z| {
+                previous
+                    .iter()
+                    .min_by(|a, b| distance(&a.0, z).total_cmp(&distance(&b.0, z)))
+                    .map(|p| &p.1)
+            })
+            .collect();
+        let horizon = self.mpc.config().horizon;
+        let results: Vec<(Option<f64>, Option<Iterate<10, 4>>)> = samples
+            .par_iter()
+            .zip(guesses.par_iter())
+            .map_init(
+                || {
+                    (
+                        self.mpc.clone(),
+                        crate::solver::Solver::<10, 4>::new(self.settings.clone(), horizon),
+                    )
+                },
+                |(mpc, solver), (z, guess)| {
+                    let Ok(solver) = solver else {
+                        return (None, None);
+                    };
+                    let t_tra = z[0];
+                    if let DecisionKind::TraversalTimeAndSpread { .. } = self.decision {
+                        mpc.set_alpha(z[1]);
+                    }
+                    let start = match guess {
+                        Some(it) => {
+                            solver.set_iterate(it);
+                            Start::Warm
+                        }
+                        None => Start::Cold,
+                    };
+                    let report =
+                        mpc.solve(solver, &self.quad, &self.gate, t_tra, Mode::High, start);
+                    self.solves.fetch_add(1, Ordering::Relaxed);
+                    match report {
+                        Ok(r) if r.status.is_success() => (
+                            Some(trajectory_reward(mpc, solver.states(), t_tra, self.reward)),
+                            solver.iterate(),
+                        ),
+                        _ => {
+                            self.failures.fetch_add(1, Ordering::Relaxed);
+                            (None, None)
+                        }
+                    }
+                },
+            )
+            .collect();
+        let mut next = Vec::with_capacity(samples.len());
+        let mut rewards = Vec::with_capacity(samples.len());
+        for (z, (r, it)) in samples.iter().zip(results) {
+            rewards.push(r);
+            if let Some(it) = it {
+                next.push((z.clone(), it));
+            }
+        }
+        if let Ok(mut p) = self.previous.lock() {
+            if !next.is_empty() {
+                *p = next;
+            }
+        }
+        rewards
+    }
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// How a planned trajectory meets the gate (the `traversal` block of `highmpc search`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TraversalMetrics {
+    /// y–z distance between the planned position and the gate centre at node `round(t_tra/dt)`.
+    pub yz_error_m: f64,
+    /// Fraction of planned input components within 1e-6 of a bound.
+    pub at_bounds_fraction: f64,
+}
+
+/// Metrics of the plan currently held by `states`/`inputs` for traversal time `t_tra`.
+pub fn traversal_metrics(
+    mpc: &GateMpc,
+    states: &[State],
+    inputs: &[super::mpc::Input],
+    t_tra: f64,
+) -> TraversalMetrics {
+    let h = states.len() - 1;
+    let j = ((t_tra / mpc.config().dt).round() as usize).min(h);
+    let gate = mpc.config().pendulum.position(&mpc.gate_prediction()[j]);
+    let yz_error_m = (states[j][1] - gate[1]).hypot(states[j][2] - gate[2]);
+    let (lo, hi) = (mpc.config().input_lower, mpc.config().input_upper);
+    let mut at = 0usize;
+    for u in inputs {
+        for i in 0..4 {
+            if (u[i] - lo[i]).abs() <= 1e-6 || (u[i] - hi[i]).abs() <= 1e-6 {
+                at += 1;
+            }
+        }
+    }
+    TraversalMetrics {
+        yz_error_m,
+        at_bounds_fraction: at as f64 / (4 * inputs.len()).max(1) as f64,
+    }
+}
