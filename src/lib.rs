@@ -10,6 +10,8 @@
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
 //! 4. [`task`]: the swinging gate (references, weights).
 #![warn(missing_docs)]
+// Index loops read like the formulas in numerical kernels.
+#![allow(clippy::needless_range_loop)]
 
 pub mod model;
 pub mod ocp;

@@ -1,5 +1,7 @@
 //! The `highmpc` command line.
 
+#![allow(clippy::needless_range_loop)]
+
 mod cli;
 
 use clap::Parser;

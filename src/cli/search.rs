@@ -81,8 +81,9 @@ pub fn traversal_pair(
     case: &Case,
     t_tra: f64,
 ) -> Result<(TraversalMetrics, TraversalMetrics, Vec<Plan>), CliError> {
+    // A tight tolerance so that active bounds are met to well within the 1e-6 of the count.
     let mut solver = mpc
-        .solver(SolverSettings::default())
+        .solver(SolverSettings::default().with_tolerance(1e-10))
         .map_err(|e| CliError::internal(e.to_string()))?;
     let mut out = Vec::new();
     let mut plans = Vec::new();
@@ -116,6 +117,7 @@ pub fn traversal_pair(
 }
 
 /// A planned trajectory with the gate prediction, as plain arrays.
+#[allow(dead_code)] // read by the figures
 pub struct Plan {
     pub states: Vec<[f64; 10]>,
     pub inputs: Vec<[f64; 4]>,

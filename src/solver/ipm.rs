@@ -417,7 +417,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// the loop steps half an interval): every trajectory is linearly interpolated at
     /// `k + nodes`, and held at its last value past the horizon. Multipliers included.
     pub fn shift(&mut self, nodes: f64) {
-        if !self.has_iterate || !(nodes.is_finite() && nodes > 0.0) {
+        if !(self.has_iterate && nodes.is_finite() && nodes > 0.0) {
             return;
         }
         shift_in_place(&mut self.x, nodes);

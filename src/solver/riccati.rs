@@ -92,7 +92,9 @@ fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>
             diag -= l[(j, k)] * l[(j, k)];
         }
         // Reject tiny pivots relative to the diagonal: they signal (near) singularity.
-        if !(diag > 1e-14 * m[(j, j)].abs().max(1e-300)) || !diag.is_finite() {
+        // (NaN fails the comparison and is rejected too.)
+        let pivot_ok = diag > 1e-14 * m[(j, j)].abs().max(1e-300);
+        if !pivot_ok || !diag.is_finite() {
             return None;
         }
         let ljj = diag.sqrt();

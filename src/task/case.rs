@@ -83,7 +83,7 @@ impl Case {
         finite("quad", &raw.quad)?;
         let mut quad = State::from_column_slice(&raw.quad);
         let qn = quad.fixed_rows::<4>(3).norm();
-        if !(qn > 1e-9) {
+        if qn.is_nan() || qn <= 1e-9 {
             return Err(field(
                 "quad",
                 "quaternion (elements 3..7) is zero: expected a non-zero quaternion".into(),
