@@ -13,8 +13,11 @@
 // Index loops read like the formulas in numerical kernels.
 #![allow(clippy::needless_range_loop)]
 
+pub mod experiments;
+pub mod learn;
 pub mod model;
 pub mod ocp;
+pub mod plot;
 pub mod policy;
 pub mod solver;
 pub mod task;

@@ -4,6 +4,7 @@ mod bench;
 mod figures;
 mod search;
 mod solve;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::path::Path;
@@ -55,6 +56,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Algorithm 1: learn the traversal time at one start by reward-weighted policy search.
     Search(search::SearchArgs),
+    /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
+    Train(train::TrainArgs),
 }
 
 /// Runs a parsed command line.
@@ -63,6 +66,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Solve(a) => solve::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Search(a) => search::run(a),
+        Command::Train(a) => train::run(a),
     }
 }
 

@@ -133,6 +133,7 @@ impl<const N: usize> Bounds<N> {
     }
 
     /// Multiplier steps for a primal step `dw`.
+    /// `corr` holds Mehrotra's second-order terms `Δz_aff Δs_aff` (zero for a plain step).
     fn step(
         &self,
         w: &SVector<f64, N>,
@@ -140,19 +141,44 @@ impl<const N: usize> Bounds<N> {
         lo: &SVector<f64, N>,
         hi: &SVector<f64, N>,
         mu: f64,
+        corr: &Bounds<N>,
     ) -> Bounds<N> {
         let mut d = Bounds::default();
         for i in 0..N {
             if lo[i].is_finite() {
                 let s = w[i] - lo[i];
-                d.zl[i] = mu / s - self.zl[i] - self.zl[i] / s * dw[i];
+                d.zl[i] = (mu - corr.zl[i]) / s - self.zl[i] - self.zl[i] / s * dw[i];
             }
             if hi[i].is_finite() {
                 let s = hi[i] - w[i];
-                d.zu[i] = mu / s - self.zu[i] + self.zu[i] / s * dw[i];
+                d.zu[i] = (mu - corr.zu[i]) / s - self.zu[i] + self.zu[i] / s * dw[i];
             }
         }
         d
+    }
+
+    /// Corrector terms `Δz Δs` of a predictor step, and the shift they make in the condensed
+    /// gradient (`+c_l/s_l − c_u/s_u`).
+    fn corrector(
+        w: &SVector<f64, N>,
+        dw: &SVector<f64, N>,
+        dz: &Bounds<N>,
+        lo: &SVector<f64, N>,
+        hi: &SVector<f64, N>,
+    ) -> (Bounds<N>, SVector<f64, N>) {
+        let mut c = Bounds::default();
+        let mut g = SVector::<f64, N>::zeros();
+        for i in 0..N {
+            if lo[i].is_finite() {
+                c.zl[i] = dz.zl[i] * dw[i];
+                g[i] += c.zl[i] / (w[i] - lo[i]);
+            }
+            if hi[i].is_finite() {
+                c.zu[i] = -dz.zu[i] * dw[i];
+                g[i] -= c.zu[i] / (hi[i] - w[i]);
+            }
+        }
+        (c, g)
     }
 
     /// Largest primal step in (0, 1] keeping slacks above `(1 − τ)` of their value.
@@ -255,6 +281,44 @@ pub struct Iterate<const NX: usize, const NU: usize> {
     pub z_state: Vec<[SVector<f64, NX>; 2]>,
 }
 
+impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
+    /// Shifts every trajectory forward by `nodes` (fractions allowed), as [`Solver::shift`].
+    pub fn shift(&mut self, nodes: f64) {
+        if !(nodes.is_finite() && nodes > 0.0) {
+            return;
+        }
+        shift_in_place(&mut self.x, nodes);
+        shift_in_place(&mut self.u, nodes);
+        if self.lam.len() > 1 {
+            shift_in_place(&mut self.lam[1..], nodes);
+        }
+        shift_pairs(&mut self.z_input, nodes);
+        if self.z_state.len() > 1 {
+            shift_pairs(&mut self.z_state[1..], nodes);
+        }
+    }
+}
+
+fn shift_pairs<const N: usize>(v: &mut [[SVector<f64, N>; 2]], s: f64) {
+    let n = v.len();
+    if n == 0 {
+        return;
+    }
+    let whole = s.floor() as usize;
+    let frac = s - s.floor();
+    for k in 0..n {
+        let i = k + whole;
+        v[k] = if i + 1 < n {
+            [
+                v[i][0] * (1.0 - frac) + v[i + 1][0] * frac,
+                v[i][1] * (1.0 - frac) + v[i + 1][1] * frac,
+            ]
+        } else {
+            v[n - 1]
+        };
+    }
+}
+
 /// The interior-point solver: settings, workspace and the current primal-dual iterate.
 ///
 /// Create once per horizon and reuse: solves do not allocate (buffers are resized only when the
@@ -283,6 +347,13 @@ pub struct Solver<const NX: usize, const NU: usize> {
     trial_x: Vec<SVector<f64, NX>>,
     trial_u: Vec<SVector<f64, NU>>,
     saved_d: Vec<SVector<f64, NX>>,
+    corr_u: Vec<Bounds<NU>>,
+    corr_x: Vec<Bounds<NX>>,
+    saved_r: Vec<SVector<f64, NU>>,
+    saved_q: Vec<SVector<f64, NX>>,
+    dir_dx: Vec<SVector<f64, NX>>,
+    dir_du: Vec<SVector<f64, NU>>,
+    dir_lam: Vec<SVector<f64, NX>>,
     last_delta: f64,
     rti_mu: Option<f64>,
 }
@@ -312,6 +383,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             trial_x: Vec::new(),
             trial_u: Vec::new(),
             saved_d: Vec::new(),
+            corr_u: Vec::new(),
+            corr_x: Vec::new(),
+            saved_r: Vec::new(),
+            saved_q: Vec::new(),
+            dir_dx: Vec::new(),
+            dir_du: Vec::new(),
+            dir_lam: Vec::new(),
             last_delta: 0.0,
             rti_mu: None,
         };
@@ -451,6 +529,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.trial_x = vec![SVector::zeros(); h + 1];
         self.trial_u = vec![SVector::zeros(); h];
         self.saved_d = vec![SVector::zeros(); h];
+        self.corr_u = vec![Bounds::default(); h];
+        self.corr_x = vec![Bounds::default(); h + 1];
+        self.saved_r = vec![SVector::zeros(); h];
+        self.saved_q = vec![SVector::zeros(); h + 1];
+        self.dir_dx = vec![SVector::zeros(); h + 1];
+        self.dir_du = vec![SVector::zeros(); h];
+        self.dir_lam = vec![SVector::zeros(); h + 1];
     }
 
     /// Places the iterate for a solve; returns the initial barrier parameter.
@@ -515,8 +600,40 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         finite
     }
 
-    /// KKT residuals at the iterate for barrier parameter `mu`.
-    fn kkt<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, mu: f64) -> KktResiduals {
+    /// The scaled KKT error of the barrier problem for `mu`, given the residuals at μ = 0
+    /// (only the complementarity changes with μ: one cheap pass over the bounds).
+    fn barrier_error<M: DiscreteModel<NX, NU>>(
+        &self,
+        ocp: &Ocp<M, NX, NU>,
+        mu: f64,
+        base: &KktResiduals,
+        s_c: f64,
+    ) -> f64 {
+        let (ulo, uhi) = ocp.input_bounds();
+        let (xlo, xhi) = ocp.state_bounds();
+        let mut compl: f64 = 0.0;
+        for k in 0..self.horizon {
+            compl = compl.max(
+                self.zu_bounds[k]
+                    .complementarity(&self.u[k], ulo, uhi, mu)
+                    .0,
+            );
+            compl = compl.max(
+                self.zx_bounds[k + 1]
+                    .complementarity(&self.x[k + 1], xlo, xhi, mu)
+                    .0,
+            );
+        }
+        let e = base.stationarity_scaled.max(base.defects).max(compl / s_c);
+        if e.is_nan() {
+            f64::INFINITY
+        } else {
+            e
+        }
+    }
+
+    /// KKT residuals at the iterate for barrier parameter `mu`, and the complementarity scale.
+    fn kkt<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, mu: f64) -> (KktResiduals, f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let h = self.horizon;
@@ -561,16 +678,20 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             1.0
         };
         let scaled = (stat / s_d).max(defect).max(compl / s_c);
-        KktResiduals {
-            stationarity: stat,
-            defects: defect,
-            complementarity: compl,
-            scaled_error: if scaled.is_nan() {
-                f64::INFINITY
-            } else {
-                scaled
+        (
+            KktResiduals {
+                stationarity: stat,
+                defects: defect,
+                complementarity: compl,
+                stationarity_scaled: stat / s_d,
+                scaled_error: if scaled.is_nan() {
+                    f64::INFINITY
+                } else {
+                    scaled
+                },
             },
-        }
+            s_c,
+        )
     }
 
     /// Fills the QP data (Hessian blocks with barrier diagonal, gradients, linearised dynamics).
@@ -702,13 +823,75 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (xlo, xhi) = ocp.state_bounds();
         let mut a = 1.0;
         for k in 0..self.horizon {
-            self.dzu[k] = self.zu_bounds[k].step(&self.u[k], &self.du[k], ulo, uhi, mu);
+            self.dzu[k] =
+                self.zu_bounds[k].step(&self.u[k], &self.du[k], ulo, uhi, mu, &self.corr_u[k]);
             a = self.zu_bounds[k].max_dual_step(&self.dzu[k], tau, a);
-            self.dzx[k + 1] =
-                self.zx_bounds[k + 1].step(&self.x[k + 1], &self.dx[k + 1], xlo, xhi, mu);
+            self.dzx[k + 1] = self.zx_bounds[k + 1].step(
+                &self.x[k + 1],
+                &self.dx[k + 1],
+                xlo,
+                xhi,
+                mu,
+                &self.corr_x[k + 1],
+            );
             a = self.zx_bounds[k + 1].max_dual_step(&self.dzx[k + 1], tau, a);
         }
         a
+    }
+
+    fn save_direction(&mut self) {
+        self.dir_dx.copy_from_slice(&self.dx);
+        self.dir_du.copy_from_slice(&self.du);
+        self.dir_lam.copy_from_slice(&self.lam_qp);
+    }
+
+    fn load_direction(&mut self) {
+        self.dx.copy_from_slice(&self.dir_dx);
+        self.du.copy_from_slice(&self.dir_du);
+        self.lam_qp.copy_from_slice(&self.dir_lam);
+    }
+
+    fn clear_corrector(&mut self) {
+        for c in self.corr_u.iter_mut() {
+            *c = Bounds::default();
+        }
+        for c in self.corr_x.iter_mut() {
+            *c = Bounds::default();
+        }
+    }
+
+    /// Mehrotra's corrector: from the predictor step in `dx`, `du` (and its multiplier steps in
+    /// `dzu`, `dzx`), re-solve with the complementarity target `μ − Δz Δs` using the same
+    /// factorisation. The QP's gradient vectors are restored afterwards (the merit function
+    /// uses the true barrier gradient).
+    fn apply_corrector<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) {
+        let (ulo, uhi) = ocp.input_bounds();
+        let (xlo, xhi) = ocp.state_bounds();
+        let h = self.horizon;
+        for k in 0..h {
+            let (c, g) = Bounds::corrector(&self.u[k], &self.du[k], &self.dzu[k], ulo, uhi);
+            self.corr_u[k] = c;
+            self.saved_r[k] = self.qp_intervals[k].r_vec;
+            self.qp_intervals[k].r_vec += g;
+            let (c, g) =
+                Bounds::corrector(&self.x[k + 1], &self.dx[k + 1], &self.dzx[k + 1], xlo, xhi);
+            self.corr_x[k + 1] = c;
+            self.saved_q[k + 1] = self.qp_nodes[k + 1].q_vec;
+            self.qp_nodes[k + 1].q_vec += g;
+        }
+        riccati::refactor_vectors(&mut self.qp_intervals, &mut self.qp_nodes);
+        riccati::solve_forward(
+            &self.qp_intervals,
+            &self.qp_nodes,
+            &SVector::zeros(),
+            &mut self.dx,
+            &mut self.du,
+            &mut self.lam_qp,
+        );
+        for k in 0..h {
+            self.qp_intervals[k].r_vec = self.saved_r[k];
+            self.qp_nodes[k + 1].q_vec = self.saved_q[k + 1];
+        }
     }
 
     fn set_trial(&mut self, alpha: f64) {
@@ -793,7 +976,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         };
         let mut iterations = 0;
         while status.is_none() {
-            let err0 = self.kkt(ocp, 0.0);
+            let (err0, s_c) = self.kkt(ocp, 0.0);
             if err0.scaled_error <= s.tolerance {
                 status = Some(SolveStatus::Converged);
                 break;
@@ -814,7 +997,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             // Monotone barrier update: leave a barrier problem once it is solved well enough.
             loop {
-                let err_mu = self.kkt(ocp, mu).scaled_error;
+                let err_mu = self.barrier_error(ocp, mu, &err0, s_c);
                 if mu <= mu_min || err_mu > s.kappa_epsilon * mu {
                     break;
                 }
@@ -829,7 +1012,6 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 status = Some(SolveStatus::RegularizationFailed);
                 break;
             };
-            max_reg = max_reg.max(delta);
             riccati::solve_forward(
                 &self.qp_intervals,
                 &self.qp_nodes,
@@ -838,6 +1020,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 &mut self.du,
                 &mut self.lam_qp,
             );
+            max_reg = max_reg.max(delta);
             timing.linear_algebra += t.elapsed();
             if self.dx.iter().any(|v| !v.iter().all(|e| e.is_finite()))
                 || self.du.iter().any(|v| !v.iter().all(|e| e.is_finite()))
@@ -845,12 +1028,34 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 status = Some(SolveStatus::NonFinite);
                 break;
             }
+            self.clear_corrector();
+            let use_corrector = s.corrector && err0.scaled_error <= s.corrector_threshold;
+            if use_corrector {
+                let t = Instant::now();
+                self.dual_steps(ocp, mu, tau);
+                self.save_direction();
+                self.apply_corrector(ocp);
+                timing.linear_algebra += t.elapsed();
+                let finite = self.dx.iter().all(|v| v.iter().all(|e| e.is_finite()))
+                    && self.du.iter().all(|v| v.iter().all(|e| e.is_finite()));
+                if !finite {
+                    self.load_direction();
+                    self.clear_corrector();
+                }
+            }
             // Line search.
             let t = Instant::now();
+            let (phi0_base, theta0) = self.current_merit(ocp, mu, 0.0);
+            if use_corrector && theta0 == 0.0 && self.step_products().0 >= 0.0 {
+                // On a feasible point the corrected step must still descend; else use the
+                // predictor.
+                self.load_direction();
+                self.clear_corrector();
+            }
+            self.save_direction();
             let alpha_max = self.max_primal(ocp, tau);
             let mut alpha_z = self.dual_steps(ocp, mu, tau);
             let (gd, dhd) = self.step_products();
-            let (_, theta0) = self.current_merit(ocp, mu, 0.0);
             if theta0 > 0.0 {
                 let rho = 0.1;
                 let nu_trial = (gd + 0.5 * dhd.max(0.0)) / ((1.0 - rho) * theta0);
@@ -858,7 +1063,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                     nu = nu_trial + 1.0;
                 }
             }
-            let (phi0, _) = self.current_merit(ocp, mu, nu);
+            let phi0 = phi0_base + nu * theta0;
             let slope = gd - nu * theta0;
             let slack = 10.0 * f64::EPSILON * phi0.abs();
             let mut alpha = alpha_max;
@@ -889,6 +1094,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 status = Some(SolveStatus::LineSearchFailed);
                 break;
             }
+            if s.verbose {
+                eprintln!(
+                    "iter {iterations:3}  err {:.2e} (stat {:.1e} defect {:.1e} compl {:.1e})  mu {mu:.1e}  alpha {alpha:.3e} (max {alpha_max:.3e})  alpha_z {alpha_z:.3e}  delta {delta:.1e}  nu {nu:.1e}",
+                    err0.scaled_error, err0.stationarity, err0.defects, err0.complementarity
+                );
+            }
             self.accept(ocp, alpha, alpha_z, mu);
             iterations += 1;
             let t = Instant::now();
@@ -897,7 +1108,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             timing.derivatives += t.elapsed();
         }
-        let kkt = self.kkt(ocp, 0.0);
+        let (kkt, _) = self.kkt(ocp, 0.0);
         timing.total = t_start.elapsed();
         Ok(SolveReport {
             status: status.unwrap_or(SolveStatus::MaxIterations),
@@ -950,26 +1161,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 + self.settings.armijo * alpha * slope.min(0.0)
                 + 10.0 * f64::EPSILON * phi0.abs()
         {
-            // Multiplier steps must match the corrected primal step.
+            // Multiplier steps must match the corrected primal step (plain complementarity).
+            self.clear_corrector();
             return Some(self.dual_steps(ocp, mu, tau));
         }
         None
     }
 
-    /// Recomputes the plain Newton step after a rejected second-order correction.
+    /// Restores the line-search direction after a rejected second-order correction.
     fn restore_step<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
         for k in 0..self.horizon {
             self.qp_intervals[k].d = self.next[k] - self.x[k + 1];
         }
-        riccati::refactor_vectors(&mut self.qp_intervals, &mut self.qp_nodes);
-        riccati::solve_forward(
-            &self.qp_intervals,
-            &self.qp_nodes,
-            &SVector::zeros(),
-            &mut self.dx,
-            &mut self.du,
-            &mut self.lam_qp,
-        );
+        self.load_direction();
         let tau = self.settings.tau_min.max(1.0 - mu);
         self.dual_steps(ocp, mu, tau);
     }
@@ -1039,6 +1243,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
         let tau = self.settings.tau_min.max(1.0 - mu);
         let alpha = self.settings.rti_step.min(self.max_primal(ocp, tau));
+        self.clear_corrector();
         let alpha_z = self.dual_steps(ocp, mu, tau);
         self.set_trial(alpha);
         self.trial_x[0] = *x_init;
@@ -1096,7 +1301,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
     ) -> KktResiduals {
         self.evaluate(ocp);
-        self.kkt(ocp, 0.0)
+        self.kkt(ocp, 0.0).0
     }
 }
 

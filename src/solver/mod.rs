@@ -40,7 +40,7 @@ pub struct SolverSettings {
     pub time_budget: Option<Duration>,
     /// Initial barrier parameter on a cold start. Default `0.1` (IPOPT's).
     pub mu_init: f64,
-    /// Initial barrier parameter on a warm start. Default `1e-4`.
+    /// Initial barrier parameter on a warm start. Default `1e-5`.
     pub mu_init_warm: f64,
     /// Barrier subproblem tolerance factor `κ_ε`: μ decreases once the barrier error is below
     /// `κ_ε μ`. Default `10`.
@@ -65,6 +65,16 @@ pub struct SolverSettings {
     pub rti_mu: f64,
     /// Step length of a real-time iteration (before the fraction-to-boundary rule). Default `1.0`.
     pub rti_step: f64,
+    /// Mehrotra's second-order corrector on the complementarity (one extra vector sweep with
+    /// the same factorisation per iteration), used once the scaled KKT error is below
+    /// [`SolverSettings::corrector_threshold`]: far from a solution it hurts robustness (on
+    /// SPEC §4's random starts it cut the converged fraction from 98 % to 38 %). Default `true`.
+    pub corrector: bool,
+    /// KKT error below which the corrector is used. Default `1e-2`.
+    pub corrector_threshold: f64,
+    /// Print one line per iteration to standard error (KKT error, μ, step, regularisation).
+    /// Default `false`.
+    pub verbose: bool,
 }
 
 impl Default for SolverSettings {
@@ -75,7 +85,7 @@ impl Default for SolverSettings {
             max_iterations: 100,
             time_budget: None,
             mu_init: 0.1,
-            mu_init_warm: 1e-4,
+            mu_init_warm: 1e-5,
             kappa_epsilon: 10.0,
             kappa_mu: 0.2,
             theta_mu: 1.5,
@@ -87,6 +97,9 @@ impl Default for SolverSettings {
             second_order_correction: true,
             rti_mu: 1e-3,
             rti_step: 1.0,
+            corrector: true,
+            corrector_threshold: 1e-2,
+            verbose: false,
         }
     }
 }
@@ -118,6 +131,10 @@ with! {
     with_rti_mu: rti_mu: f64,
     /// Sets [`SolverSettings::rti_step`].
     with_rti_step: rti_step: f64,
+    /// Sets [`SolverSettings::corrector`].
+    with_corrector: corrector: bool,
+    /// Sets [`SolverSettings::verbose`].
+    with_verbose: verbose: bool,
 }
 
 impl SolverSettings {
@@ -284,6 +301,8 @@ pub struct KktResiduals {
     pub defects: f64,
     /// Complementarity `z · slack` (at μ = 0).
     pub complementarity: f64,
+    /// Stationarity divided by IPOPT's multiplier scale `s_d`.
+    pub stationarity_scaled: f64,
     /// The scaled error compared with the tolerance.
     pub scaled_error: f64,
 }

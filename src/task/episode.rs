@@ -74,6 +74,7 @@ pub struct GateEpisode {
     previous: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
     solves: AtomicUsize,
     failures: AtomicUsize,
+    iterations: AtomicUsize,
 }
 
 impl GateEpisode {
@@ -96,6 +97,7 @@ impl GateEpisode {
             previous: Mutex::new(Vec::new()),
             solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
+            iterations: AtomicUsize::new(0),
         }
     }
 
@@ -104,9 +106,22 @@ impl GateEpisode {
         self.solves.load(Ordering::Relaxed)
     }
 
+    /// Newton iterations of all solves so far.
+    pub fn iterations(&self) -> usize {
+        self.iterations.load(Ordering::Relaxed)
+    }
+
     /// Solves that did not converge (scored as failures).
     pub fn failures(&self) -> usize {
         self.failures.load(Ordering::Relaxed)
+    }
+
+    /// The last batch's solution nearest to `z` (its decision vector and iterate).
+    pub fn nearest_solution(&self, z: &[f64]) -> Option<(Vec<f64>, Iterate<10, 4>)> {
+        let p = self.previous.lock().ok()?;
+        p.iter()
+            .min_by(|a, b| distance(&a.0, z).total_cmp(&distance(&b.0, z)))
+            .cloned()
     }
 
     /// Seeds the warm starts (e.g. with the plan of the previous control step).
@@ -176,6 +191,9 @@ impl Episode for GateEpisode {
                     let report =
                         mpc.solve(solver, &self.quad, &self.gate, t_tra, Mode::High, start);
                     self.solves.fetch_add(1, Ordering::Relaxed);
+                    if let Ok(r) = &report {
+                        self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+                    }
                     match report {
                         Ok(r) if r.status.is_success() => (
                             Some(trajectory_reward(mpc, solver.states(), t_tra, self.reward)),

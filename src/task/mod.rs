@@ -3,14 +3,18 @@
 pub mod case;
 pub mod episode;
 pub mod mpc;
+pub mod observation;
 pub mod sim;
+pub mod teacher;
 
 pub use case::{Case, CaseError};
 pub use episode::{
     trajectory_reward, traversal_metrics, DecisionKind, GateEpisode, RewardKind, TraversalMetrics,
 };
 pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime};
+pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use sim::{
     random_start, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, HighLevelPolicy,
     SimConfig, StandardPolicy, StepRecord,
 };
+pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};

@@ -1,0 +1,239 @@
+//! `highmpc train`: Algorithm 2's network — fit the MLP policy to a folder of datasets.
+
+use super::{CliError, CliResult};
+use highmpc::learn::{sidecar_path, train, Dataset, EpochReport, LearnError, TrainSettings};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Options of `highmpc train`.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Folder of datasets: every `*.npz` in it (as written by data collection) is read, in file
+    /// name order, and concatenated.
+    #[arg(long, value_name = "DIR")]
+    data: PathBuf,
+    /// Weights to write (safetensors, PyTorch layout). The JSON record goes beside it (same stem,
+    /// `.json`), the loss curve to `<stem>_loss.png` / `.svg`. Files are replaced atomically and
+    /// only after training succeeds.
+    #[arg(long, value_name = "FILE.safetensors")]
+    out: PathBuf,
+    /// Passes over the training split (1 ..= 1000000).
+    #[arg(long, default_value_t = 1000)]
+    epochs: usize,
+    /// Seed of initialisation, train/validation split and shuffles.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Adam learning rate (0, 1].
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    /// Mini-batch size (1 ..= 512).
+    #[arg(long, default_value_t = 128)]
+    batch_size: usize,
+    /// Share of samples held out for validation and for choosing the best epoch (0, 0.5].
+    #[arg(long, default_value_t = 0.1)]
+    validation_fraction: f64,
+}
+
+/// The command-line option that sets a field of [`TrainSettings`].
+fn option_of(field: &str) -> &str {
+    match field {
+        "epochs" => "--epochs",
+        "learning_rate" => "--lr",
+        "batch_size" => "--batch-size",
+        "validation_fraction" => "--validation-fraction",
+        "seed" => "--seed",
+        other => other,
+    }
+}
+
+/// Reads the datasets, trains, saves the policy, its JSON record and the loss curve, and prints
+/// a summary. Bad options or data: exit code 2.
+pub fn run(args: TrainArgs) -> CliResult {
+    let settings = TrainSettings {
+        epochs: args.epochs,
+        learning_rate: args.lr,
+        batch_size: args.batch_size,
+        validation_fraction: args.validation_fraction,
+        seed: args.seed,
+    };
+    if let Err(LearnError::Settings { field, message }) = settings.validate() {
+        return Err(CliError::input(format!("{} {message}", option_of(field))));
+    }
+    check_out_path(&args.out)?;
+
+    let data = Dataset::read_dir(&args.data).map_err(|e| CliError::input(e.to_string()))?;
+    eprintln!(
+        "training on {} samples from {} ({} epochs, batch {}, lr {}, seed {})",
+        data.len(),
+        args.data.display(),
+        settings.epochs,
+        settings.batch_size,
+        settings.learning_rate,
+        settings.seed
+    );
+
+    let start = Instant::now();
+    let mut progress = Progress::new(settings.epochs);
+    let result = train(&data, &settings, |r| progress.update(&r));
+    progress.finish();
+    let result = result.map_err(|e| match e {
+        LearnError::Settings { .. } | LearnError::Data(_) | LearnError::Diverged { .. } => {
+            CliError::input(e.to_string())
+        }
+        e => CliError::internal(e.to_string()),
+    })?;
+    let seconds = start.elapsed().as_secs_f64();
+
+    result
+        .policy
+        .save(&args.out)
+        .map_err(|e| CliError::internal(e.to_string()))?;
+    let json = sidecar_path(&args.out);
+    let mut written = vec![args.out.display().to_string(), json.display().to_string()];
+
+    let rec = &result.record;
+    let stem = loss_stem(&args.out);
+    match highmpc::plot::loss_curve(
+        &stem,
+        &rec.train_mse,
+        &rec.validation_mse,
+        Some(rec.best_epoch),
+    ) {
+        Ok(()) => {
+            written.push(format!("{}.png", stem.display()));
+            written.push(format!("{}.svg", stem.display()));
+        }
+        // The policy is saved; a figure that cannot be drawn is worth a warning, not a failure.
+        Err(e) => eprintln!("warning: loss curve not written: {e}"),
+    }
+
+    let epochs = rec.train_mse.len();
+    println!(
+        "samples      {} ({} training, {} validation)",
+        rec.n_train + rec.n_validation,
+        rec.n_train,
+        rec.n_validation
+    );
+    println!(
+        "epochs       {epochs}; best: epoch {} (0-based, as in the JSON and the figure), \
+         train MSE {:.4e} s², validation MSE {:.4e} s²",
+        rec.best_epoch, rec.train_mse[rec.best_epoch], rec.best_validation_mse
+    );
+    println!(
+        "validation   RMSE {} s (std of the labels {} s)",
+        seconds_text(rec.validation_rmse),
+        seconds_text(rec.validation_label_std)
+    );
+    println!(
+        "time         {seconds:.1} s ({:.4} s/epoch)",
+        rec.seconds / epochs as f64
+    );
+    println!("wrote        {}", written.join(", "));
+    Ok(())
+}
+
+/// The output must be a `.safetensors` file in an existing folder: checked before training, so
+/// a typo does not cost the whole run.
+fn check_out_path(out: &Path) -> CliResult {
+    let is_st = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
+    if !is_st {
+        return Err(CliError::input(format!(
+            "--out {}: the weights file must end in .safetensors",
+            out.display()
+        )));
+    }
+    let dir = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(CliError::input(format!(
+            "--out {}: folder {} does not exist",
+            out.display(),
+            dir.display()
+        )));
+    }
+    if out.is_dir() {
+        return Err(CliError::input(format!(
+            "--out {}: is a folder",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
+/// A duration in seconds with four significant digits.
+fn seconds_text(s: f64) -> String {
+    if s != 0.0 && s.abs() < 0.01 {
+        format!("{s:.3e}")
+    } else {
+        format!("{s:.4}")
+    }
+}
+
+/// `dir/policy.safetensors` → `dir/policy_loss` (the plot adds `.png` and `.svg`).
+fn loss_stem(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "policy".into());
+    out.with_file_name(format!("{stem}_loss"))
+}
+
+/// A progress bar on a terminal; otherwise about twenty plain lines on standard error.
+struct Progress {
+    bar: Option<ProgressBar>,
+    every: usize,
+}
+
+impl Progress {
+    fn new(epochs: usize) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(epochs as u64);
+            let style = ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} epochs {msg} (eta {eta})",
+            )
+            .map(|s| s.progress_chars("=> "))
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+            bar.set_style(style);
+            bar
+        });
+        Self {
+            bar,
+            every: (epochs / 20).max(1),
+        }
+    }
+
+    fn update(&mut self, r: &EpochReport) {
+        let msg = format!(
+            "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
+            r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch
+        );
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(r.epoch as u64 + 1);
+                bar.set_message(msg);
+            }
+            None => {
+                let n = r.epoch + 1;
+                if n.is_multiple_of(self.every) || n == r.epochs || n == 1 {
+                    eprintln!(
+                        "epochs done {n}/{}  {msg}  {:.1} s",
+                        r.epochs,
+                        r.elapsed.as_secs_f64()
+                    );
+                }
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}

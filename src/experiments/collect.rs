@@ -1,0 +1,207 @@
+//! Algorithm 2's self-supervised data collection (SPEC §6): random episodes, Algorithm 1 at
+//! every step (the teacher), `(o_t, t_tra*)` recorded, the MPC's first input applied.
+//!
+//! Episodes are numbered globally; episode `e` depends only on `(seed, e)`, belongs to shard
+//! `e mod K`, and a shard's episodes are written in chunks of a fixed size, one `.npz` per chunk,
+//! atomically. So the data depend on the seed and the shard only (never on the thread count),
+//! the shards of K machines are disjoint and their union is the single-machine run, and a run
+//! resumed after an interruption skips the chunks already on disk and redoes the rest.
+
+use crate::learn::dataset::{Dataset, Sample};
+use crate::task::{
+    observation, random_start, run_episode, GateMpc, SimConfig, TeacherPolicy, TeacherSettings,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Settings of a collection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectSettings {
+    /// Samples of the whole (unsharded) run.
+    pub samples: usize,
+    /// Seed of the starts and of the searches.
+    pub seed: u64,
+    /// This run's shard `I` of `K` (`(0, 1)` for a single machine).
+    pub shard: (usize, usize),
+    /// Closed-loop settings (steps per episode).
+    pub sim: SimConfig,
+    /// Episodes per chunk file (fixed: part of what makes runs comparable).
+    pub episodes_per_chunk: usize,
+    /// The teacher (Algorithm 1 at every step).
+    pub teacher: TeacherSettings,
+    /// Every this many searched steps, the warm-started label is compared with a full cold
+    /// restart of Algorithm 1 (0: never).
+    pub check_every: usize,
+}
+
+impl Default for CollectSettings {
+    fn default() -> Self {
+        Self {
+            samples: 40_000,
+            seed: 0,
+            shard: (0, 1),
+            sim: SimConfig::default(),
+            episodes_per_chunk: 8,
+            teacher: TeacherSettings::default(),
+            check_every: 25,
+        }
+    }
+}
+
+impl CollectSettings {
+    /// Number of episodes of the whole run.
+    pub fn episodes(&self) -> usize {
+        self.samples.div_ceil(self.sim.steps.max(1))
+    }
+
+    /// Samples recorded by episode `e` (the last one may be shorter).
+    pub fn episode_len(&self, e: usize) -> usize {
+        let steps = self.sim.steps;
+        steps.min(self.samples.saturating_sub(e * steps))
+    }
+
+    /// The episodes of this shard, in order.
+    pub fn shard_episodes(&self) -> Vec<usize> {
+        let (i, k) = self.shard;
+        (0..self.episodes()).filter(|e| e % k == i).collect()
+    }
+
+    /// The chunks of this shard: (chunk index, its episodes).
+    pub fn chunks(&self) -> Vec<(usize, Vec<usize>)> {
+        self.shard_episodes()
+            .chunks(self.episodes_per_chunk.max(1))
+            .enumerate()
+            .map(|(c, e)| (c, e.to_vec()))
+            .collect()
+    }
+
+    /// File of chunk `c` inside `dir`.
+    pub fn chunk_path(&self, dir: &Path, c: usize) -> PathBuf {
+        let (i, k) = self.shard;
+        dir.join(format!(
+            "seed{}-shard{:03}of{:03}-chunk{:05}.npz",
+            self.seed, i, k, c
+        ))
+    }
+
+    /// Checks ranges; the error names the setting and what is allowed.
+    pub fn validate(&self) -> Result<(), String> {
+        let (i, k) = self.shard;
+        if k == 0 || i >= k {
+            return Err(format!("--shard {i}/{k}: expected I/K with 0 <= I < K"));
+        }
+        if self.samples == 0 {
+            return Err("--samples 0: expected an integer >= 1".into());
+        }
+        if self.sim.steps == 0 {
+            return Err("steps per episode 0: expected >= 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// What one episode produced.
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeData {
+    /// The samples.
+    pub data: Dataset,
+    /// Closed-loop solves that failed (fallback input applied).
+    pub loop_failures: usize,
+    /// MPC solves inside the searches.
+    pub search_solves: usize,
+    /// Failed MPC solves inside the searches.
+    pub search_failures: usize,
+    /// Newton iterations of the searches' solves.
+    pub search_iterations: usize,
+    /// `(warm label, cold-restart label)` pairs of the checked steps.
+    pub label_checks: Vec<(f64, f64)>,
+    /// Whether the episode passed the gate.
+    pub passed: bool,
+}
+
+/// Seed of episode `e`'s random start and searches.
+pub fn episode_seed(seed: u64, e: usize) -> u64 {
+    // SplitMix64 of (seed, e): distinct, well-mixed streams per episode.
+    let mut z = seed ^ (e as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs episode `e` of a collection.
+pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
+    let seed = episode_seed(settings.seed, e);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let start = random_start(&mut rng);
+    let mut mpc = mpc.clone();
+    let mut solver = match mpc.solver(settings.teacher.solver.clone()) {
+        Ok(s) => s,
+        Err(_) => return EpisodeData::default(),
+    };
+    let teacher_settings = TeacherSettings {
+        seed,
+        step: settings.sim.step,
+        ..settings.teacher.clone()
+    };
+    let mut teacher = TeacherPolicy::new(&mpc, teacher_settings);
+    let sim = SimConfig {
+        steps: settings.episode_len(e),
+        ..settings.sim.clone()
+    };
+    let result = run_episode(&mut mpc, &mut solver, &mut teacher, start, &sim);
+    let pend = mpc.config().pendulum;
+    let mut data = Dataset::with_capacity(result.steps.len());
+    let mut label_checks = Vec::new();
+    let mut searched = 0usize;
+    for (i, s) in result.steps.iter().enumerate() {
+        let o = observation(&pend, &s.quad, &s.gate);
+        if settings.check_every > 0 && o[0] < settings.teacher.past_gate {
+            if searched.is_multiple_of(settings.check_every) {
+                if let Some(cold) = teacher.cold_label(&s.quad, &s.gate) {
+                    label_checks.push((s.decision.t_tra, cold));
+                }
+            }
+            searched += 1;
+        }
+        let mut quad = [0.0; 10];
+        quad.copy_from_slice(s.quad.as_slice());
+        data.push(Sample {
+            obs: o.map(|v| v as f32),
+            t_tra: s.decision.t_tra as f32,
+            episode: e as i64,
+            step: i as i64,
+            quad,
+            gate: [s.gate[0], s.gate[1]],
+        });
+    }
+    let stats = teacher.stats();
+    EpisodeData {
+        data,
+        loop_failures: result.failures,
+        search_solves: stats.solves,
+        search_failures: stats.failures,
+        search_iterations: stats.iterations,
+        label_checks,
+        passed: result.passed(),
+    }
+}
+
+/// Runs the episodes of one chunk in parallel (on the current rayon pool); `on_episode` is
+/// called as each finishes. The result is in episode order whatever the thread count.
+pub fn collect_chunk(
+    mpc: &GateMpc,
+    settings: &CollectSettings,
+    episodes: &[usize],
+    on_episode: &(dyn Fn(&EpisodeData) + Sync),
+) -> Vec<EpisodeData> {
+    episodes
+        .par_iter()
+        .map(|&e| {
+            let d = collect_episode(mpc, settings, e);
+            on_episode(&d);
+            d
+        })
+        .collect()
+}

@@ -1,0 +1,1294 @@
+//! The high-level policy network: MLP 9 → 32 → 32 → 1 with ReLU, trained by Adam on the mean
+//! squared error (SPEC §6), and its files.
+//!
+//! # Training ([`train`])
+//! - **Split**: a seeded permutation of the samples; the first `round(f·n)` (at least one) are
+//!   the validation set, the rest the training set. The split is by sample, like the reference
+//!   code: consecutive steps of one episode are similar, so validation error measured this way
+//!   is somewhat optimistic.
+//! - **Normalisation**: inputs by the training split's per-feature mean and standard deviation
+//!   (population, floored at [`STD_FLOOR`]); the label likewise. The network learns
+//!   `(t_tra − output_mean) / output_std` from `(o − input_mean) / input_std`; the four vectors
+//!   are saved with the weights and applied by [`MlpPolicy::predict`].
+//! - **Initialisation**: PyTorch's default for `nn.Linear`: weight and bias uniform in
+//!   `(−1/√fan_in, 1/√fan_in)`, drawn here from a seeded ChaCha8 generator.
+//! - **Optimiser**: `candle_nn::AdamW` with `weight_decay = 0`, which is Adam (β = 0.9, 0.999,
+//!   ε = 1e-8); mini-batches of a fresh seeded permutation every epoch, the last batch possibly
+//!   smaller (PyTorch's `drop_last = False`).
+//! - **Losses**: the training loss of an epoch is the mean of its mini-batch losses (weighted by
+//!   batch size, each measured before its update step), the validation loss is measured after the
+//!   epoch; both are in the label's units, s². The returned policy is the epoch with the lowest
+//!   validation loss.
+//! - **Determinism**: the seed fixes initialisation, split and every shuffle (three separate
+//!   ChaCha8 streams); the arithmetic is single-threaded (below), so the same seed and data give
+//!   bit-identical weights.
+//!
+//! # Threads and speed
+//! Training runs on the calling thread. candle's CPU matrix product picks its parallelism from
+//! `RAYON_NUM_THREADS` on every call, and when that variable is unset (or not a positive
+//! integer) candle 0.11 falls back to `num_cpus::get_physical()`, which re-reads
+//! `/proc/cpuinfo` on every product: measured here, 0.12 s per epoch instead of 0.04 (that, not
+//! thread contention, is the "2 threads" slowdown of DEPENDENCIES.md). candle has no
+//! programmatic setting, so the first call of [`train`] sets `RAYON_NUM_THREADS` — only if it
+//! does not already hold a positive integer — to the value rayon itself would use
+//! (`RAYON_RS_NUM_CPUS` if valid, else `std::thread::available_parallelism()`): rayon's pools
+//! are sized exactly as before, and candle stops probing the CPU. Threads are then avoided by
+//! size: mini-batches are limited to [`MAX_BATCH_SIZE`] = 512 samples, so every product stays
+//! below `gemm`'s threading threshold (48·48·256 multiply-adds; the largest here is
+//! 512·32·32) and every element-wise kernel below candle's (65 536 elements), and both run on
+//! the calling thread whatever the variables say; the per-epoch validation pass uses the
+//! plain-Rust forward of [`MlpPolicy`], not candle. (Forcing `RAYON_NUM_THREADS=1` instead
+//! would also shrink rayon's global pool for data collection in the same process.)
+//!
+//! # Files ([`MlpPolicy::save`], [`MlpPolicy::load`])
+//! `policy.safetensors` holds, as little-endian f32, the tensors of PyTorch's
+//! `nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(), nn.Linear(32, 1))`
+//! — `0.weight` `[32, 9]`, `0.bias` `[32]`, `2.weight` `[32, 32]`, `2.bias` `[32]`,
+//! `4.weight` `[1, 32]`, `4.bias` `[1]` (weights `[out, in]`, `y = x Wᵀ + b`) — plus
+//! `input_mean` `[9]`, `input_std` `[9]`, `output_mean` `[1]`, `output_std` `[1]`; its metadata
+//! names the architecture. In Python: `w = safetensors.torch.load_file(p)`,
+//! `net.load_state_dict({k: v for k, v in w.items() if k[0].isdigit()})`, then
+//! `t_tra = w["output_mean"] + w["output_std"] * net((o - w["input_mean"]) / w["input_std"])`.
+//! Beside it, [`sidecar_path`] (`policy.json`: same stem, extension `json`) records the
+//! architecture, the normalisation, the training settings and the per-epoch losses. Both are
+//! written atomically.
+
+use super::{Dataset, StagedFile};
+use candle_core::{Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Dimension of the observation (the network's input).
+pub const OBS_DIM: usize = 9;
+/// Width of both hidden layers.
+pub const HIDDEN_DIM: usize = 32;
+/// Floor on the standard deviations used for normalisation, so a (nearly) constant feature or
+/// label does not blow up.
+pub const STD_FLOOR: f64 = 1e-3;
+/// Largest mini-batch: keeps every candle kernel single-threaded (see the [module](self) docs).
+pub const MAX_BATCH_SIZE: usize = 512;
+/// The architecture string stored in the safetensors metadata and checked on load.
+pub const ARCHITECTURE: &str = "mlp 9-32-32-1 relu (torch nn.Sequential 0,2,4)";
+
+/// Key of [`ARCHITECTURE`] in the safetensors metadata.
+const ARCH_KEY: &str = "highmpc.architecture";
+
+/// What can go wrong while training, saving or loading a policy. Messages name the setting, the
+/// file or the tensor concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// A training setting is out of range.
+    #[error("training settings: `{field}` {message}")]
+    Settings {
+        /// The field of [`TrainSettings`].
+        field: &'static str,
+        /// The valid range and the value found.
+        message: String,
+    },
+    /// The training data cannot be used (too few samples, inconsistent columns, non-finite).
+    #[error("training data: {0}")]
+    Data(String),
+    /// The loss became NaN or infinite.
+    #[error("training diverged in epoch {epoch} (0-based): the loss is not finite; lower the learning rate")]
+    Diverged {
+        /// The epoch (0-based).
+        epoch: usize,
+    },
+    /// An error inside candle.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// A policy file is not what it should be (not safetensors, wrong architecture, bad path).
+    #[error("{}: {message}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// One tensor of a policy file is missing, unexpected, or has the wrong dtype, shape or
+    /// values.
+    #[error("{}: tensor `{tensor}`: {message}", path.display())]
+    Tensor {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Settings of [`train`]; [`Default`] gives the reference code's values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSettings {
+    /// Passes over the training split. Default 1000; valid 1 ..= 1 000 000.
+    pub epochs: usize,
+    /// Adam's step size. Default 1e-4; valid (0, 1].
+    pub learning_rate: f64,
+    /// Samples per mini-batch. Default 128; valid 1 ..= [`MAX_BATCH_SIZE`].
+    pub batch_size: usize,
+    /// Share of the samples held out for validation (and for choosing the best epoch). Default
+    /// 0.1; valid (0, 0.5].
+    pub validation_fraction: f64,
+    /// Seed of initialisation, split and shuffles. Default 0.
+    pub seed: u64,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        Self {
+            epochs: 1000,
+            learning_rate: 1e-4,
+            batch_size: 128,
+            validation_fraction: 0.1,
+            seed: 0,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// Checks every field against its documented range; the error names the field.
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let err = |field, message: String| Err(LearnError::Settings { field, message });
+        if !(1..=1_000_000).contains(&self.epochs) {
+            return err(
+                "epochs",
+                format!("must be in 1 ..= 1000000, got {}", self.epochs),
+            );
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
+            return err(
+                "learning_rate",
+                format!("must be in (0, 1], got {}", self.learning_rate),
+            );
+        }
+        if !(1..=MAX_BATCH_SIZE).contains(&self.batch_size) {
+            return err(
+                "batch_size",
+                format!("must be in 1 ..= {MAX_BATCH_SIZE}, got {}", self.batch_size),
+            );
+        }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction <= 0.5) {
+            return err(
+                "validation_fraction",
+                format!("must be in (0, 0.5], got {}", self.validation_fraction),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Progress after one epoch, passed to [`train`]'s callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpochReport {
+    /// The epoch just finished (0-based).
+    pub epoch: usize,
+    /// Total number of epochs.
+    pub epochs: usize,
+    /// Training loss of this epoch, mean squared error in s².
+    pub train_mse: f64,
+    /// Validation loss after this epoch, mean squared error in s².
+    pub validation_mse: f64,
+    /// Epoch (0-based) with the lowest validation loss so far.
+    pub best_epoch: usize,
+    /// That lowest validation loss, s².
+    pub best_validation_mse: f64,
+    /// Time since training started.
+    pub elapsed: Duration,
+}
+
+/// What happened during training: saved in the JSON beside the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainRecord {
+    /// Samples in the training split.
+    pub n_train: usize,
+    /// Samples in the validation split.
+    pub n_validation: usize,
+    /// Training loss per epoch (s²; index = 0-based epoch).
+    pub train_mse: Vec<f64>,
+    /// Validation loss per epoch (s²).
+    pub validation_mse: Vec<f64>,
+    /// The epoch (0-based index into the loss vectors) whose weights were kept.
+    pub best_epoch: usize,
+    /// Its validation loss, s².
+    pub best_validation_mse: f64,
+    /// `√best_validation_mse`: the policy's validation error in seconds.
+    pub validation_rmse: f64,
+    /// Standard deviation of the validation labels, s (the RMSE of predicting their mean).
+    pub validation_label_std: f64,
+    /// Wall-clock time of training, s.
+    pub seconds: f64,
+}
+
+/// Settings and record of the training that produced a policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingInfo {
+    /// The settings used.
+    pub settings: TrainSettings,
+    /// What happened.
+    pub record: TrainRecord,
+}
+
+/// The outcome of [`train`].
+#[derive(Debug, Clone)]
+pub struct TrainResult {
+    /// The best epoch's network (its [`MlpPolicy::training`] holds settings and record).
+    pub policy: MlpPolicy,
+    /// Per-epoch losses, best epoch, validation RMSE.
+    pub record: TrainRecord,
+}
+
+/// A trained high-level policy: the MLP weights (f32) with input and output normalisation.
+///
+/// [`MlpPolicy::predict`] is a plain-Rust forward pass (about 0.1 µs here; no candle, no
+/// threads, no allocation), computing in f32 what the candle network computes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpPolicy {
+    /// First layer, transposed: `w1t[j][i]` = PyTorch's `0.weight[i][j]`.
+    w1t: [[f32; HIDDEN_DIM]; OBS_DIM],
+    b1: [f32; HIDDEN_DIM],
+    /// Second layer, transposed: `w2t[j][i]` = `2.weight[i][j]`.
+    w2t: [[f32; HIDDEN_DIM]; HIDDEN_DIM],
+    b2: [f32; HIDDEN_DIM],
+    /// `4.weight[0]`.
+    w3: [f32; HIDDEN_DIM],
+    b3: f32,
+    input_mean: [f32; OBS_DIM],
+    input_std: [f32; OBS_DIM],
+    output_mean: f32,
+    output_std: f32,
+    training: Option<TrainingInfo>,
+}
+
+/// The JSON file beside a policy's weights: `policy.safetensors` → `policy.json` (same stem,
+/// extension replaced). [`MlpPolicy::save`] refuses a weights path ending in `.json`.
+pub fn sidecar_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+impl MlpPolicy {
+    /// The predicted traversal time `t_tra` (s) for observation `obs` (SPEC §4); NaN if `obs`
+    /// has a non-finite entry. The output is not clipped.
+    pub fn predict(&self, obs: &[f64; OBS_DIM]) -> f64 {
+        if obs.iter().any(|v| !v.is_finite()) {
+            return f64::NAN;
+        }
+        self.predict_f32(&obs.map(|v| v as f32)) as f64
+    }
+
+    /// [`MlpPolicy::predict`] on an f32 observation, as stored in a [`Dataset`].
+    pub fn predict_f32(&self, obs: &[f32; OBS_DIM]) -> f32 {
+        let mut x = [0f32; OBS_DIM];
+        for j in 0..OBS_DIM {
+            x[j] = (obs[j] - self.input_mean[j]) / self.input_std[j];
+        }
+        // Each layer: h = b + Σ_j x_j W[:, j], accumulated over j, vectorised over outputs.
+        let mut h1 = self.b1;
+        for j in 0..OBS_DIM {
+            for i in 0..HIDDEN_DIM {
+                h1[i] += self.w1t[j][i] * x[j];
+            }
+        }
+        let h1 = h1.map(|v| v.max(0.0));
+        let mut h2 = self.b2;
+        for j in 0..HIDDEN_DIM {
+            for i in 0..HIDDEN_DIM {
+                h2[i] += self.w2t[j][i] * h1[j];
+            }
+        }
+        let mut y = 0f32;
+        for i in 0..HIDDEN_DIM {
+            y += self.w3[i] * h2[i].max(0.0);
+        }
+        self.output_mean + self.output_std * (y + self.b3)
+    }
+
+    /// Per-feature input mean used for normalisation.
+    pub fn input_mean(&self) -> [f32; OBS_DIM] {
+        self.input_mean
+    }
+
+    /// Per-feature input standard deviation (floored) used for normalisation.
+    pub fn input_std(&self) -> [f32; OBS_DIM] {
+        self.input_std
+    }
+
+    /// Output de-normalisation: `t_tra = output_mean + output_std · net(·)`; returns
+    /// `(output_mean, output_std)`.
+    pub fn output_normalisation(&self) -> (f32, f32) {
+        (self.output_mean, self.output_std)
+    }
+
+    /// Settings and record of the training that produced this policy; `None` for a loaded one.
+    pub fn training(&self) -> Option<&TrainingInfo> {
+        self.training.as_ref()
+    }
+
+    /// The ten tensors of the file format, in file order: (name, shape, values).
+    fn tensors(&self) -> Vec<(&'static str, Vec<usize>, Vec<f32>)> {
+        let mut w1 = Vec::with_capacity(HIDDEN_DIM * OBS_DIM);
+        for i in 0..HIDDEN_DIM {
+            w1.extend((0..OBS_DIM).map(|j| self.w1t[j][i]));
+        }
+        let mut w2 = Vec::with_capacity(HIDDEN_DIM * HIDDEN_DIM);
+        for i in 0..HIDDEN_DIM {
+            w2.extend((0..HIDDEN_DIM).map(|j| self.w2t[j][i]));
+        }
+        vec![
+            ("0.weight", vec![HIDDEN_DIM, OBS_DIM], w1),
+            ("0.bias", vec![HIDDEN_DIM], self.b1.to_vec()),
+            ("2.weight", vec![HIDDEN_DIM, HIDDEN_DIM], w2),
+            ("2.bias", vec![HIDDEN_DIM], self.b2.to_vec()),
+            ("4.weight", vec![1, HIDDEN_DIM], self.w3.to_vec()),
+            ("4.bias", vec![1], vec![self.b3]),
+            ("input_mean", vec![OBS_DIM], self.input_mean.to_vec()),
+            ("input_std", vec![OBS_DIM], self.input_std.to_vec()),
+            ("output_mean", vec![1], vec![self.output_mean]),
+            ("output_std", vec![1], vec![self.output_std]),
+        ]
+    }
+
+    /// Builds a policy from the ten tensors (names as in the file, PyTorch layouts), checking
+    /// each one's length, finiteness and (for the standard deviations) positivity; the error is
+    /// `(tensor, message)`.
+    fn from_tensors(
+        mut get: impl FnMut(&'static str) -> Vec<f32>,
+    ) -> Result<Self, (&'static str, String)> {
+        let mut p = Self::zero();
+        for (name, shape, _) in p.tensors() {
+            let v = get(name);
+            let len: usize = shape.iter().product();
+            if v.len() != len {
+                return Err((name, format!("has {} values, expected {len}", v.len())));
+            }
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err((
+                    name,
+                    format!("value {} at flat index {k} is not finite", v[k]),
+                ));
+            }
+            if name.ends_with("_std") {
+                if let Some(k) = v.iter().position(|&x| x <= 0.0) {
+                    return Err((name, format!("value {} at index {k} is not positive", v[k])));
+                }
+            }
+            match name {
+                "0.weight" => {
+                    for (k, &x) in v.iter().enumerate() {
+                        p.w1t[k % OBS_DIM][k / OBS_DIM] = x;
+                    }
+                }
+                "0.bias" => p.b1.copy_from_slice(&v),
+                "2.weight" => {
+                    for (k, &x) in v.iter().enumerate() {
+                        p.w2t[k % HIDDEN_DIM][k / HIDDEN_DIM] = x;
+                    }
+                }
+                "2.bias" => p.b2.copy_from_slice(&v),
+                "4.weight" => p.w3.copy_from_slice(&v),
+                "4.bias" => p.b3 = v[0],
+                "input_mean" => p.input_mean.copy_from_slice(&v),
+                "input_std" => p.input_std.copy_from_slice(&v),
+                "output_mean" => p.output_mean = v[0],
+                "output_std" => p.output_std = v[0],
+                _ => unreachable!("tensors() lists exactly these names"),
+            }
+        }
+        Ok(p)
+    }
+
+    /// The JSON record written beside the weights.
+    fn sidecar_json(&self, weights: &Path) -> serde_json::Value {
+        let file = weights
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tensors: serde_json::Map<String, serde_json::Value> = self
+            .tensors()
+            .into_iter()
+            .map(|(name, shape, _)| (name.to_string(), serde_json::json!(shape)))
+            .collect();
+        serde_json::json!({
+            "format": "highmpc MLP policy",
+            "weights": file,
+            "architecture": {
+                "name": ARCHITECTURE,
+                "layers": [OBS_DIM, HIDDEN_DIM, HIDDEN_DIM, 1],
+                "activation": "relu",
+                "pytorch": "nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), \
+                            nn.ReLU(), nn.Linear(32, 1))",
+                "tensors": tensors,
+                "dtype": "float32",
+            },
+            "normalisation": {
+                "formula": "t_tra = output_mean + output_std * net((obs - input_mean) / input_std)",
+                "input_mean": self.input_mean,
+                "input_std": self.input_std,
+                "output_mean": self.output_mean,
+                "output_std": self.output_std,
+            },
+            "input": "observation o = s_quad - s_gate: [dpx, dpy, dpz, droll, dpitch, dyaw, \
+                      dvx, dvy, dvz] (SPEC §4)",
+            "output": "traversal time t_tra [s]",
+            "record_units": "losses are mean squared errors in s^2 (training: mean over the \
+                             epoch's mini-batches; validation: after the epoch); epochs are \
+                             0-based indices into the loss lists",
+            "training": self.training,
+        })
+    }
+
+    /// Saves the weights to `path` (safetensors, PyTorch layout; see the [module](self) docs)
+    /// and the JSON record to [`sidecar_path`]`(path)`. Each file is written to a temporary file
+    /// beside it and renamed into place, so neither is ever left partial; the JSON is renamed
+    /// first, the weights last.
+    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
+        let file_err = |message: String| LearnError::File {
+            path: path.to_path_buf(),
+            message,
+        };
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        {
+            return Err(file_err(
+                "the weights file must not end in .json (the JSON record goes beside it)".into(),
+            ));
+        }
+        let tensors = self.tensors();
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+            .into_iter()
+            .map(|(name, shape, values)| {
+                let b = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+                (name.to_string(), shape, b)
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(name, shape, b)| {
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
+                    .map(|v| (name.clone(), v))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| file_err(format!("cannot build tensors: {e}")))?;
+        let metadata = HashMap::from([
+            ("format".to_string(), "pt".to_string()),
+            (ARCH_KEY.to_string(), ARCHITECTURE.to_string()),
+        ]);
+        let st = safetensors::serialize(views, Some(metadata))
+            .map_err(|e| file_err(format!("cannot serialise: {e}")))?;
+        let json_path = sidecar_path(path);
+        let json = serde_json::to_string_pretty(&self.sidecar_json(path))
+            .map_err(|e| file_err(format!("cannot serialise the JSON record: {e}")))?;
+        let io_err = |p: &Path| {
+            let p = p.to_path_buf();
+            move |source| LearnError::Io { path: p, source }
+        };
+        let staged_json = StagedFile::stage(&json_path, format!("{json}\n").as_bytes())
+            .map_err(io_err(&json_path))?;
+        let staged_weights = StagedFile::stage(path, &st).map_err(io_err(path))?;
+        staged_json.commit().map_err(io_err(&json_path))?;
+        staged_weights.commit().map_err(io_err(path))
+    }
+
+    /// Loads a policy saved by [`MlpPolicy::save`] (or exported from PyTorch with the same
+    /// tensor names): checks that exactly the ten expected tensors are present with dtype F32,
+    /// the expected shapes and finite values, positive standard deviations, and — when the
+    /// metadata names an architecture — that it is this one. Reads only the weights file, so
+    /// [`MlpPolicy::training`] is `None`.
+    pub fn load(path: &Path) -> Result<Self, LearnError> {
+        let bytes = fs::read(path).map_err(|source| LearnError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let file_err = |message: String| LearnError::File {
+            path: path.to_path_buf(),
+            message,
+        };
+        let tensor_err = |tensor: &str, message: String| LearnError::Tensor {
+            path: path.to_path_buf(),
+            tensor: tensor.to_string(),
+            message,
+        };
+        let st = safetensors::SafeTensors::deserialize(&bytes)
+            .map_err(|e| file_err(format!("not a valid safetensors file: {e}")))?;
+        let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| file_err(format!("not a valid safetensors file: {e}")))?;
+        if let Some(arch) = metadata.metadata().as_ref().and_then(|m| m.get(ARCH_KEY)) {
+            if arch != ARCHITECTURE {
+                return Err(file_err(format!(
+                    "architecture is '{arch}', expected '{ARCHITECTURE}'"
+                )));
+            }
+        }
+        let template = Self::zero().tensors();
+        let mut names: Vec<&str> = st.names();
+        names.sort_unstable();
+        for name in names {
+            if !template.iter().any(|(n, _, _)| *n == name) {
+                return Err(tensor_err(
+                    name,
+                    "unexpected tensor: the file holds another architecture".into(),
+                ));
+            }
+        }
+        let mut values: HashMap<&'static str, Vec<f32>> = HashMap::new();
+        for (name, shape, _) in &template {
+            let view = st
+                .tensor(name)
+                .map_err(|_| tensor_err(name, "is missing".into()))?;
+            if view.dtype() != safetensors::Dtype::F32 {
+                return Err(tensor_err(
+                    name,
+                    format!("dtype is {:?}, expected F32", view.dtype()),
+                ));
+            }
+            if view.shape() != shape.as_slice() {
+                return Err(tensor_err(
+                    name,
+                    format!("shape is {:?}, expected {:?}", view.shape(), shape),
+                ));
+            }
+            let v = view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            values.insert(name, v);
+        }
+        MlpPolicy::from_tensors(|name| values.remove(name).unwrap_or_default())
+            .map_err(|(name, message)| tensor_err(name, message))
+    }
+
+    /// An all-zero network with identity normalisation (a template).
+    fn zero() -> Self {
+        MlpPolicy {
+            w1t: [[0.0; HIDDEN_DIM]; OBS_DIM],
+            b1: [0.0; HIDDEN_DIM],
+            w2t: [[0.0; HIDDEN_DIM]; HIDDEN_DIM],
+            b2: [0.0; HIDDEN_DIM],
+            w3: [0.0; HIDDEN_DIM],
+            b3: 0.0,
+            input_mean: [0.0; OBS_DIM],
+            input_std: [1.0; OBS_DIM],
+            output_mean: 0.0,
+            output_std: 1.0,
+            training: None,
+        }
+    }
+}
+
+/// Per-feature normalisation of the training split.
+#[derive(Debug, Clone, Copy)]
+struct Normalisation {
+    input_mean: [f32; OBS_DIM],
+    input_std: [f32; OBS_DIM],
+    output_mean: f32,
+    output_std: f32,
+}
+
+impl Normalisation {
+    fn of(data: &Dataset, rows: &[usize]) -> Self {
+        let n = rows.len() as f64;
+        let mean_std = |value: &dyn Fn(usize) -> f64| {
+            let mean = rows.iter().map(|&r| value(r)).sum::<f64>() / n;
+            let var = rows.iter().map(|&r| (value(r) - mean).powi(2)).sum::<f64>() / n;
+            (mean as f32, var.sqrt().max(STD_FLOOR) as f32)
+        };
+        let mut input_mean = [0f32; OBS_DIM];
+        let mut input_std = [1f32; OBS_DIM];
+        for j in 0..OBS_DIM {
+            (input_mean[j], input_std[j]) = mean_std(&|r| data.obs[r][j] as f64);
+        }
+        let (output_mean, output_std) = mean_std(&|r| data.t_tra[r] as f64);
+        Self {
+            input_mean,
+            input_std,
+            output_mean,
+            output_std,
+        }
+    }
+}
+
+/// The network as candle variables (PyTorch layouts), for training.
+struct Net {
+    w1: Var,
+    b1: Var,
+    w2: Var,
+    b2: Var,
+    w3: Var,
+    b3: Var,
+}
+
+impl Net {
+    /// PyTorch's default `nn.Linear` initialisation: weight and bias uniform in
+    /// `(−1/√fan_in, 1/√fan_in)`, drawn in the order w1, b1, w2, b2, w3, b3 (row-major).
+    fn init(rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
+        let mut layer = |fan_out: usize, fan_in: usize| -> candle_core::Result<(Var, Var)> {
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let w: Vec<f32> = (0..fan_out * fan_in)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            let b: Vec<f32> = (0..fan_out)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            Ok((
+                Var::from_vec(w, (fan_out, fan_in), device)?,
+                Var::from_vec(b, fan_out, device)?,
+            ))
+        };
+        let (w1, b1) = layer(HIDDEN_DIM, OBS_DIM)?;
+        let (w2, b2) = layer(HIDDEN_DIM, HIDDEN_DIM)?;
+        let (w3, b3) = layer(1, HIDDEN_DIM)?;
+        Ok(Self {
+            w1,
+            b1,
+            w2,
+            b2,
+            w3,
+            b3,
+        })
+    }
+
+    /// The network of a policy (for tests comparing the two forward passes).
+    #[cfg(test)]
+    fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
+        let t = p.tensors();
+        let var = |k: usize| Var::from_vec(t[k].2.clone(), t[k].1.clone(), device);
+        Ok(Self {
+            w1: var(0)?,
+            b1: var(1)?,
+            w2: var(2)?,
+            b2: var(3)?,
+            w3: var(4)?,
+            b3: var(5)?,
+        })
+    }
+
+    fn vars(&self) -> Vec<Var> {
+        [&self.w1, &self.b1, &self.w2, &self.b2, &self.w3, &self.b3]
+            .into_iter()
+            .cloned()
+            .collect()
+    }
+
+    /// Normalised output `[B, 1]` of normalised inputs `[B, 9]`: `y = x Wᵀ + b` per layer.
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let h = x.matmul(&self.w1.t()?)?.broadcast_add(&self.b1)?.relu()?;
+        let h = h.matmul(&self.w2.t()?)?.broadcast_add(&self.b2)?.relu()?;
+        h.matmul(&self.w3.t()?)?.broadcast_add(&self.b3)
+    }
+
+    /// The current weights with the given normalisation.
+    fn policy(&self, norm: &Normalisation) -> Result<MlpPolicy, LearnError> {
+        let all = [&self.w1, &self.b1, &self.w2, &self.b2, &self.w3, &self.b3]
+            .map(|v| v.as_tensor().flatten_all().and_then(|t| t.to_vec1::<f32>()));
+        let [w1, b1, w2, b2, w3, b3] = all;
+        let mut parts = HashMap::from([
+            ("0.weight", w1?),
+            ("0.bias", b1?),
+            ("2.weight", w2?),
+            ("2.bias", b2?),
+            ("4.weight", w3?),
+            ("4.bias", b3?),
+            ("input_mean", norm.input_mean.to_vec()),
+            ("input_std", norm.input_std.to_vec()),
+            ("output_mean", vec![norm.output_mean]),
+            ("output_std", vec![norm.output_std]),
+        ]);
+        MlpPolicy::from_tensors(|name| parts.remove(name).unwrap_or_default()).map_err(
+            |(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")),
+        )
+    }
+}
+
+/// Trains the policy network on `data` (see the [module](self) docs for the procedure) and
+/// returns the epoch with the lowest validation loss. `on_epoch` is called after every epoch.
+///
+/// Errors: invalid settings, fewer than 2 samples, inconsistent or non-finite data, a
+/// diverging loss.
+pub fn train(
+    data: &Dataset,
+    settings: &TrainSettings,
+    mut on_epoch: impl FnMut(EpochReport),
+) -> Result<TrainResult, LearnError> {
+    settings.validate()?;
+    stop_candle_cpu_probe();
+    let start = Instant::now();
+    let n = data.len();
+    if n < 2 {
+        return Err(LearnError::Data(format!(
+            "{n} samples; need at least 2 (one to train on, one to validate)"
+        )));
+    }
+    check_data(data)?;
+
+    let rng = |stream: u64| {
+        let mut r = ChaCha8Rng::seed_from_u64(settings.seed);
+        r.set_stream(stream);
+        r
+    };
+    let (mut init_rng, mut split_rng, mut shuffle_rng) = (rng(0), rng(1), rng(2));
+
+    // Split.
+    let mut perm: Vec<usize> = (0..n).collect();
+    perm.shuffle(&mut split_rng);
+    let n_val = ((settings.validation_fraction * n as f64).round() as usize).clamp(1, n - 1);
+    let (val_rows, train_rows) = perm.split_at(n_val);
+    let norm = Normalisation::of(data, train_rows);
+
+    // Normalised training inputs and labels, and the raw validation set.
+    let mut x_train = Vec::with_capacity(train_rows.len() * OBS_DIM);
+    let mut y_train = Vec::with_capacity(train_rows.len());
+    for &r in train_rows {
+        for j in 0..OBS_DIM {
+            x_train.push((data.obs[r][j] - norm.input_mean[j]) / norm.input_std[j]);
+        }
+        y_train.push((data.t_tra[r] - norm.output_mean) / norm.output_std);
+    }
+    let val: Vec<([f32; OBS_DIM], f64)> = val_rows
+        .iter()
+        .map(|&r| (data.obs[r], data.t_tra[r] as f64))
+        .collect();
+    let val_mean = val.iter().map(|v| v.1).sum::<f64>() / val.len() as f64;
+    let validation_label_std =
+        (val.iter().map(|v| (v.1 - val_mean).powi(2)).sum::<f64>() / val.len() as f64).sqrt();
+
+    let device = Device::Cpu;
+    let net = Net::init(&mut init_rng, &device)?;
+    let mut opt = AdamW::new(
+        net.vars(),
+        ParamsAdamW {
+            lr: settings.learning_rate,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        },
+    )?;
+
+    let out_var = (norm.output_std as f64).powi(2);
+    let n_train = train_rows.len();
+    let mut order: Vec<usize> = (0..n_train).collect();
+    let mut xb: Vec<f32> = Vec::with_capacity(settings.batch_size * OBS_DIM);
+    let mut yb: Vec<f32> = Vec::with_capacity(settings.batch_size);
+    let mut record = TrainRecord {
+        n_train,
+        n_validation: val.len(),
+        train_mse: Vec::with_capacity(settings.epochs),
+        validation_mse: Vec::with_capacity(settings.epochs),
+        best_epoch: 0,
+        best_validation_mse: f64::INFINITY,
+        validation_rmse: f64::NAN,
+        validation_label_std,
+        seconds: 0.0,
+    };
+    let mut best: Option<MlpPolicy> = None;
+    for epoch in 0..settings.epochs {
+        order.shuffle(&mut shuffle_rng);
+        let mut sum = 0.0f64;
+        for batch in order.chunks(settings.batch_size) {
+            xb.clear();
+            yb.clear();
+            for &k in batch {
+                xb.extend_from_slice(&x_train[k * OBS_DIM..(k + 1) * OBS_DIM]);
+                yb.push(y_train[k]);
+            }
+            let b = batch.len();
+            let x = Tensor::from_slice(&xb, (b, OBS_DIM), &device)?;
+            let y = Tensor::from_slice(&yb, (b, 1), &device)?;
+            let loss = net.forward(&x)?.sub(&y)?.sqr()?.mean_all()?;
+            let value = loss.to_scalar::<f32>()? as f64;
+            if !value.is_finite() {
+                return Err(LearnError::Diverged { epoch });
+            }
+            sum += value * b as f64;
+            opt.backward_step(&loss)?;
+        }
+        let train_mse = sum / n_train as f64 * out_var;
+        let policy = net.policy(&norm).map_err(|e| match e {
+            LearnError::Data(_) => LearnError::Diverged { epoch },
+            e => e,
+        })?;
+        let validation_mse = val
+            .iter()
+            .map(|(o, t)| (policy.predict_f32(o) as f64 - t).powi(2))
+            .sum::<f64>()
+            / val.len() as f64;
+        if !validation_mse.is_finite() {
+            return Err(LearnError::Diverged { epoch });
+        }
+        if validation_mse < record.best_validation_mse {
+            record.best_validation_mse = validation_mse;
+            record.best_epoch = epoch;
+            best = Some(policy);
+        }
+        record.train_mse.push(train_mse);
+        record.validation_mse.push(validation_mse);
+        on_epoch(EpochReport {
+            epoch,
+            epochs: settings.epochs,
+            train_mse,
+            validation_mse,
+            best_epoch: record.best_epoch,
+            best_validation_mse: record.best_validation_mse,
+            elapsed: start.elapsed(),
+        });
+    }
+    record.validation_rmse = record.best_validation_mse.sqrt();
+    record.seconds = start.elapsed().as_secs_f64();
+    let mut policy = best.expect("at least one epoch, and finite losses improve on infinity");
+    policy.training = Some(TrainingInfo {
+        settings: *settings,
+        record: record.clone(),
+    });
+    Ok(TrainResult { policy, record })
+}
+
+/// Sets `RAYON_NUM_THREADS`, once per process and only if it does not hold a positive integer,
+/// to the thread count rayon would choose anyway, so that candle's matrix product stops reading
+/// `/proc/cpuinfo` on every call (see the [module](self) docs).
+fn stop_candle_cpu_probe() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let positive = |name: &str| {
+            std::env::var(name)
+                .ok()
+                .and_then(|s| s.parse::<usize>().ok())
+                .filter(|&n| n > 0)
+        };
+        if positive("RAYON_NUM_THREADS").is_none() {
+            let n = positive("RAYON_RS_NUM_CPUS")
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        }
+    });
+}
+
+/// Consistent column lengths and finite inputs and labels.
+fn check_data(data: &Dataset) -> Result<(), LearnError> {
+    let n = data.len();
+    if data.t_tra.len() != n {
+        return Err(LearnError::Data(format!(
+            "`t_tra` has {} rows but `obs` has {n}",
+            data.t_tra.len()
+        )));
+    }
+    if let Some(r) = data
+        .obs
+        .iter()
+        .position(|o| o.iter().any(|v| !v.is_finite()))
+    {
+        return Err(LearnError::Data(format!("`obs` row {r} is not finite")));
+    }
+    if let Some(r) = data.t_tra.iter().position(|v| !v.is_finite()) {
+        return Err(LearnError::Data(format!("`t_tra` row {r} is not finite")));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learn::{scratch_dir, Sample};
+
+    /// `n` samples of t = 1 + 0.3·o0 − 0.2·o1 with other features as distractors.
+    fn synthetic(n: usize, seed: u64) -> Dataset {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut d = Dataset::with_capacity(n);
+        for i in 0..n {
+            let obs: [f32; 9] = std::array::from_fn(|_| rng.random_range(-2.0f32..2.0));
+            d.push(Sample {
+                obs,
+                t_tra: 1.0 + 0.3 * obs[0] - 0.2 * obs[1],
+                episode: (i / 150) as i64,
+                step: (i % 150) as i64,
+                quad: [0.0; 10],
+                gate: [0.0; 2],
+            });
+        }
+        d
+    }
+
+    fn quick(epochs: usize, seed: u64) -> TrainSettings {
+        TrainSettings {
+            epochs,
+            learning_rate: 3e-3,
+            batch_size: 64,
+            validation_fraction: 0.1,
+            seed,
+        }
+    }
+
+    #[test]
+    fn settings_validation_names_the_field() {
+        assert!(TrainSettings::default().validate().is_ok());
+        let cases = [
+            (
+                TrainSettings {
+                    epochs: 0,
+                    ..Default::default()
+                },
+                "epochs",
+            ),
+            (
+                TrainSettings {
+                    learning_rate: 0.0,
+                    ..Default::default()
+                },
+                "learning_rate",
+            ),
+            (
+                TrainSettings {
+                    learning_rate: f64::NAN,
+                    ..Default::default()
+                },
+                "learning_rate",
+            ),
+            (
+                TrainSettings {
+                    batch_size: 0,
+                    ..Default::default()
+                },
+                "batch_size",
+            ),
+            (
+                TrainSettings {
+                    batch_size: MAX_BATCH_SIZE + 1,
+                    ..Default::default()
+                },
+                "batch_size",
+            ),
+            (
+                TrainSettings {
+                    validation_fraction: 0.0,
+                    ..Default::default()
+                },
+                "validation_fraction",
+            ),
+            (
+                TrainSettings {
+                    validation_fraction: 0.9,
+                    ..Default::default()
+                },
+                "validation_fraction",
+            ),
+        ];
+        for (s, field) in cases {
+            let e = s.validate().unwrap_err().to_string();
+            assert!(e.contains(&format!("`{field}`")), "{e}");
+        }
+    }
+
+    #[test]
+    fn learns_a_linear_function() {
+        let data = synthetic(2000, 1);
+        let mut reports = Vec::new();
+        let r = train(&data, &quick(200, 0), |e| reports.push(e)).unwrap();
+        assert_eq!(reports.len(), 200);
+        assert_eq!(r.record.train_mse.len(), 200);
+        assert_eq!(r.record.n_train + r.record.n_validation, 2000);
+        assert_eq!(r.record.n_validation, 200);
+        let std = r.record.validation_label_std;
+        assert!(std > 0.3, "{std}");
+        assert!(
+            r.record.validation_rmse < 0.05 * std,
+            "validation RMSE {} vs label std {std}",
+            r.record.validation_rmse
+        );
+        let best = r.record.best_epoch;
+        assert_eq!(r.record.best_validation_mse, r.record.validation_mse[best]);
+        assert!(r
+            .record
+            .validation_mse
+            .iter()
+            .all(|&v| v >= r.record.best_validation_mse));
+        assert!(r.record.train_mse[199] < r.record.train_mse[0] / 50.0);
+        // The returned policy is the best epoch's, with its record attached.
+        let info = r.policy.training().unwrap();
+        assert_eq!(info.record, r.record);
+        let o = [0.5, -1.0, 0.3, 0.0, 0.1, -0.2, 1.0, 0.0, 0.4];
+        let t = 1.0 + 0.3 * 0.5 + 0.2;
+        assert!(
+            (r.policy.predict(&o) - t).abs() < 0.1,
+            "{}",
+            r.policy.predict(&o)
+        );
+        assert!(r.policy.predict(&[f64::NAN; 9]).is_nan());
+    }
+
+    #[test]
+    fn same_seed_same_weights() {
+        let data = synthetic(500, 2);
+        let a = train(&data, &quick(5, 7), |_| {}).unwrap();
+        let b = train(&data, &quick(5, 7), |_| {}).unwrap();
+        let c = train(&data, &quick(5, 8), |_| {}).unwrap();
+        let strip = |p: &MlpPolicy| MlpPolicy {
+            training: None,
+            ..p.clone()
+        };
+        assert_eq!(strip(&a.policy), strip(&b.policy));
+        assert_eq!(a.record.train_mse, b.record.train_mse);
+        assert_eq!(a.record.validation_mse, b.record.validation_mse);
+        assert_ne!(strip(&a.policy), strip(&c.policy));
+    }
+
+    #[test]
+    fn rejects_bad_data() {
+        let e = train(&synthetic(1, 0), &quick(1, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("at least 2"), "{e}");
+        let mut d = synthetic(10, 0);
+        d.obs[3][2] = f32::INFINITY;
+        let e = train(&d, &quick(1, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`obs` row 3"), "{e}");
+        let e = train(&synthetic(10, 0), &quick(0, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`epochs`"), "{e}");
+    }
+
+    #[test]
+    fn plain_forward_matches_candle_forward() {
+        let data = synthetic(300, 3);
+        let r = train(&data, &quick(3, 1), |_| {}).unwrap();
+        let p = &r.policy;
+        let device = Device::Cpu;
+        let net = Net::from_policy(p, &device).unwrap();
+        let mut x = Vec::new();
+        for o in &data.obs {
+            for j in 0..OBS_DIM {
+                x.push((o[j] - p.input_mean[j]) / p.input_std[j]);
+            }
+        }
+        let x = Tensor::from_vec(x, (data.len(), OBS_DIM), &device).unwrap();
+        let y: Vec<f32> = net
+            .forward(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let mut worst = 0f64;
+        for (o, y) in data.obs.iter().zip(&y) {
+            let candle = (p.output_mean + p.output_std * y) as f64;
+            let plain = p.predict(&o.map(|v| v as f64));
+            worst = worst.max((candle - plain).abs());
+        }
+        assert!(worst < 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn save_load_round_trip() {
+        let dir = scratch_dir("mlp-save");
+        let data = synthetic(300, 4);
+        let r = train(&data, &quick(3, 2), |_| {}).unwrap();
+        let path = dir.join("policy.safetensors");
+        r.policy.save(&path).unwrap();
+        let loaded = MlpPolicy::load(&path).unwrap();
+        assert!(loaded.training().is_none());
+        assert_eq!(
+            MlpPolicy {
+                training: None,
+                ..r.policy.clone()
+            },
+            loaded
+        );
+        for o in data.obs.iter().take(50) {
+            let o = o.map(|v| v as f64);
+            assert_eq!(r.policy.predict(&o).to_bits(), loaded.predict(&o).to_bits());
+        }
+        // The JSON record beside it.
+        let json: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(dir.join("policy.json")).unwrap()).unwrap();
+        assert_eq!(
+            json["architecture"]["layers"],
+            serde_json::json!([9, 32, 32, 1])
+        );
+        assert_eq!(
+            json["training"]["record"]["best_epoch"],
+            r.record.best_epoch
+        );
+        assert_eq!(json["training"]["settings"]["seed"], 2);
+        assert_eq!(
+            json["normalisation"]["input_std"].as_array().unwrap().len(),
+            9
+        );
+        // Saving again replaces both; no temporaries left; a .json weights path is refused.
+        loaded.save(&path).unwrap();
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 2);
+        assert!(loaded.save(&dir.join("p.json")).is_err());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Writes a safetensors file from (name, shape, values).
+    fn write_st(
+        path: &Path,
+        tensors: &[(String, Vec<usize>, Vec<f32>)],
+        dtype: safetensors::Dtype,
+    ) {
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+            .iter()
+            .map(|(n, s, v)| {
+                let b: Vec<u8> = if dtype == safetensors::Dtype::F64 {
+                    v.iter().flat_map(|x| (*x as f64).to_le_bytes()).collect()
+                } else {
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+                };
+                (n.clone(), s.clone(), b)
+            })
+            .collect();
+        let views: Vec<_> = bytes
+            .iter()
+            .map(|(n, s, b)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(dtype, s.clone(), b).unwrap(),
+                )
+            })
+            .collect();
+        fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn load_rejects_wrong_files() {
+        let dir = scratch_dir("mlp-load");
+        let path = dir.join("bad.safetensors");
+        let good: Vec<(String, Vec<usize>, Vec<f32>)> = MlpPolicy::zero()
+            .tensors()
+            .into_iter()
+            .map(|(n, s, v)| (n.to_string(), s, v))
+            .collect();
+        let expect = |what: &str| {
+            let e = MlpPolicy::load(&path).unwrap_err().to_string();
+            assert!(e.contains("bad.safetensors") && e.contains(what), "{e}");
+        };
+        // Without highmpc metadata but with the right tensors: accepted (a PyTorch export).
+        write_st(&path, &good, safetensors::Dtype::F32);
+        assert_eq!(MlpPolicy::load(&path).unwrap(), MlpPolicy::zero());
+        // Wrong shape.
+        let mut t = good.clone();
+        t[2] = ("2.weight".into(), vec![32, 16], vec![0.0; 512]);
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`2.weight`: shape is [32, 16], expected [32, 32]");
+        // Transposed first layer.
+        let mut t = good.clone();
+        t[0].1 = vec![9, 32];
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`0.weight`: shape is [9, 32]");
+        // Missing tensor.
+        let mut t = good.clone();
+        t.remove(7);
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`input_std`: is missing");
+        // Extra tensor (another architecture).
+        let mut t = good.clone();
+        t.push(("6.weight".into(), vec![1, 1], vec![0.0]));
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`6.weight`: unexpected tensor");
+        // Wrong dtype.
+        write_st(&path, &good, safetensors::Dtype::F64);
+        expect("dtype is F64, expected F32");
+        // Non-finite weight, non-positive std.
+        let mut t = good.clone();
+        t[3].2[5] = f32::NAN;
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`2.bias`: value NaN at flat index 5 is not finite");
+        let mut t = good.clone();
+        t[9].2[0] = 0.0;
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`output_std`: value 0 at index 0 is not positive");
+        // Garbage and truncation.
+        let p = dir.join("ok.safetensors");
+        MlpPolicy::zero().save(&p).unwrap();
+        let bytes = fs::read(&p).unwrap();
+        for len in (0..bytes.len()).step_by(11) {
+            fs::write(&path, &bytes[..len]).unwrap();
+            assert!(MlpPolicy::load(&path).is_err(), "truncated to {len}");
+        }
+        // Another architecture named in the metadata.
+        let other = crate::learn::dataset::tests::replace_bytes(&bytes, "9-32-32-1", "9-64-64-1");
+        fs::write(&path, other).unwrap();
+        expect("architecture is");
+        assert!(MlpPolicy::load(&dir.join("missing.safetensors")).is_err());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Not a test: writes `dataset.npz` and `policy.safetensors` (+ `.json`) into the folder
+    /// named by `HIGHMPC_EXPORT`, for checking them in Python:
+    /// `d = np.load("dataset.npz")`, `safetensors.numpy.load_file("policy.safetensors")`.
+    #[test]
+    #[ignore]
+    fn export_for_python() {
+        let Some(dir) = std::env::var_os("HIGHMPC_EXPORT") else {
+            return;
+        };
+        let dir = PathBuf::from(dir);
+        let mut data = synthetic(20, 9);
+        data.quad[3][4] = -1.0 / 3.0;
+        data.gate[7] = [0.1, -0.2];
+        data.episode[5] = -7;
+        data.step[6] = i64::MAX;
+        data.write_npz(&dir.join("dataset.npz")).unwrap();
+        let r = train(&data, &quick(2, 0), |_| {}).unwrap();
+        r.policy.save(&dir.join("policy.safetensors")).unwrap();
+        let mut lines = Vec::new();
+        for o in &data.obs {
+            lines.push(format!("{:.9}", r.policy.predict(&o.map(|v| v as f64))));
+        }
+        fs::write(dir.join("predictions.txt"), lines.join("\n")).unwrap();
+    }
+
+    /// Not a test: prints training seconds per epoch on 40 000 samples and inference latency.
+    /// `cargo test --release --lib learn::mlp::tests::measure_speed -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn measure_speed() {
+        let data = synthetic(40_000, 5);
+        let batch_size = std::env::var("HIGHMPC_BATCH")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(128);
+        let settings = TrainSettings {
+            epochs: 5,
+            batch_size,
+            ..TrainSettings::default()
+        };
+        let mut last = Duration::ZERO;
+        let mut per_epoch = Vec::new();
+        let r = train(&data, &settings, |e| {
+            per_epoch.push((e.elapsed - last).as_secs_f64());
+            last = e.elapsed;
+        })
+        .unwrap();
+        println!(
+            "s/epoch (40000 samples, batch {batch_size}): {per_epoch:?}; total {:.3} s",
+            r.record.seconds
+        );
+        let o = [0.3, -0.2, 0.1, 0.0, 0.05, -0.1, 0.5, 0.2, -0.3];
+        let reps = 1_000_000;
+        let t = Instant::now();
+        let mut acc = 0.0;
+        for k in 0..reps {
+            let mut x = o;
+            x[0] += k as f64 * 1e-9;
+            acc += r.policy.predict(std::hint::black_box(&x));
+        }
+        println!(
+            "predict: {:.3} µs per call ({acc:.1})",
+            t.elapsed().as_secs_f64() / reps as f64 * 1e6
+        );
+    }
+}

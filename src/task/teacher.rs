@@ -1,0 +1,228 @@
+//! The teacher: Algorithm 1 run online at every control step (SPEC §6), as a high-level policy.
+//! Data collection records its decisions; `eval` flies it as the `high-search` controller.
+
+use super::episode::{DecisionKind, GateEpisode, RewardKind};
+use super::mpc::{GateMpc, GateState, Mode, State};
+use super::observation::observation;
+use super::sim::{Decision, HighLevelPolicy};
+use crate::policy::{search, SearchSettings};
+use crate::solver::{Iterate, SolverSettings};
+
+/// Settings of the teacher. Defaults follow the reference code's data collection (N = 15, at
+/// most 15 iterations, stop when |mean reward| ≤ 0.001), plus the warm start of DESIGN.md.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TeacherSettings {
+    /// Samples per iteration.
+    pub samples: usize,
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Stop when |mean reward| ≤ this.
+    pub reward_tol: f64,
+    /// Weight temperature β0.
+    pub beta0: f64,
+    /// Cold initial mean and variance of t_tra.
+    pub mu0: f64,
+    /// Cold initial variance [s²].
+    pub sigma0: f64,
+    /// Start each step's search from the previous step's result (mean minus the elapsed time,
+    /// variance [`TeacherSettings::warm_sigma0`]) and its plan; stop when μ moves less than
+    /// [`TeacherSettings::warm_mu_tol`].
+    pub warm: bool,
+    /// Variance of a warm-started search [s²].
+    pub warm_sigma0: f64,
+    /// Mean-change stopping tolerance of a warm-started search [s].
+    pub warm_mu_tol: f64,
+    /// Past the gate (`o_x ≥` this) the search is skipped and `t_tra = 2T` is used.
+    pub past_gate: f64,
+    /// Reward.
+    pub reward: RewardKind,
+    /// Settings of the search's MPC solves.
+    pub solver: SolverSettings,
+    /// Seed of the searches (each step's search gets its own stream).
+    pub seed: u64,
+    /// Control step [s] (the warm mean moves back by this much each step).
+    pub step: f64,
+}
+
+impl Default for TeacherSettings {
+    fn default() -> Self {
+        Self {
+            samples: 15,
+            max_iterations: 15,
+            reward_tol: 1e-3,
+            beta0: 3.0,
+            mu0: 0.5,
+            sigma0: 100.0,
+            warm: true,
+            warm_sigma0: 0.04,
+            warm_mu_tol: 0.005,
+            past_gate: 0.2,
+            reward: RewardKind::Paper,
+            solver: SolverSettings::default(),
+            seed: 0,
+            step: 0.02,
+        }
+    }
+}
+
+/// What the last decision cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TeacherStats {
+    /// MPC solves of all searches so far.
+    pub solves: usize,
+    /// Failed MPC solves so far (scored with the worst reward of their batch).
+    pub failures: usize,
+    /// Newton iterations of those solves.
+    pub iterations: usize,
+    /// Searches run (steps before the gate).
+    pub searches: usize,
+    /// Searches that found all rewards equal (label from the planned passing node).
+    pub equal_rewards: usize,
+    /// Searches in which every sample failed (the previous decision was kept).
+    pub failed_searches: usize,
+}
+
+/// Algorithm 1 at every step, as a [`HighLevelPolicy`].
+pub struct TeacherPolicy {
+    mpc: GateMpc,
+    settings: TeacherSettings,
+    previous: Option<(f64, Iterate<10, 4>)>,
+    step_index: u64,
+    stats: TeacherStats,
+}
+
+impl TeacherPolicy {
+    /// A teacher over the MPC `mpc` (cloned).
+    pub fn new(mpc: &GateMpc, settings: TeacherSettings) -> Self {
+        Self {
+            mpc: mpc.clone(),
+            settings,
+            previous: None,
+            step_index: 0,
+            stats: TeacherStats::default(),
+        }
+    }
+
+    /// Costs so far.
+    pub fn stats(&self) -> TeacherStats {
+        self.stats
+    }
+
+    /// The longest traversal time, `2T`.
+    pub fn max_traversal_time(&self) -> f64 {
+        2.0 * self.mpc.config().horizon as f64 * self.mpc.config().dt
+    }
+
+    /// Runs the search from `(quad, gate)` with the given start; returns `t_tra*`.
+    fn search_from(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
+        let s = &self.settings;
+        let episode = GateEpisode::new(
+            &self.mpc,
+            s.solver.clone(),
+            *quad,
+            *gate,
+            s.reward,
+            DecisionKind::TraversalTime,
+        );
+        let (mu0, sigma0, mu_tol) = match (&self.previous, warm) {
+            (Some((mu, it)), true) => {
+                let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
+                let mut it = it.clone();
+                it.shift(s.step / self.mpc.config().dt);
+                episode.seed_warm_start(vec![mu0], it);
+                (mu0, s.warm_sigma0, Some(s.warm_mu_tol))
+            }
+            _ => (s.mu0, s.sigma0, None),
+        };
+        let settings = SearchSettings {
+            samples: s.samples,
+            beta0: s.beta0,
+            mu0: vec![mu0],
+            sigma0: vec![vec![sigma0]],
+            max_iterations: s.max_iterations,
+            reward_tol: Some(s.reward_tol),
+            mu_tol,
+            seed: s
+                .seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(self.step_index),
+            ..SearchSettings::default()
+        };
+        let result = search(&episode, &settings);
+        self.stats.solves += episode.solves();
+        self.stats.failures += episode.failures();
+        self.stats.iterations += episode.iterations();
+        self.stats.searches += 1;
+        let result = match result {
+            Ok(r) => r,
+            Err(_) => {
+                self.stats.failed_searches += 1;
+                return None;
+            }
+        };
+        let mut t_tra = result.mu[0];
+        let nearest = episode.nearest_solution(&result.mu);
+        if let Some(last) = result.iterations.last() {
+            let (lo, hi) = last
+                .rewards
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
+                    (a.min(*r), b.max(*r))
+                });
+            if hi - lo <= 1e-12 {
+                // Every sample planned the same: label with the node where the plan passes the
+                // gate plane (the reference code's rule).
+                self.stats.equal_rewards += 1;
+                if let Some((_, it)) = &nearest {
+                    let plane = self.mpc.config().pendulum.pivot[0];
+                    let j_pass =
+                        it.x.iter()
+                            .position(|x| x[0] >= plane)
+                            .unwrap_or(it.x.len() - 1);
+                    t_tra = (j_pass as f64 + 1.0) * self.mpc.config().dt;
+                }
+            }
+        }
+        if let Some((_, it)) = nearest {
+            self.previous = Some((t_tra, it));
+        }
+        Some(t_tra)
+    }
+
+    /// Algorithm 1 from a full (cold) restart at this state, for checking warm-started labels.
+    pub fn cold_label(&mut self, quad: &State, gate: &GateState) -> Option<f64> {
+        let saved = self.previous.take();
+        let stats = self.stats;
+        let t = self.search_from(quad, gate, false);
+        self.previous = saved;
+        self.stats = stats;
+        t
+    }
+}
+
+impl HighLevelPolicy for TeacherPolicy {
+    fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
+        let o = observation(&self.mpc.config().pendulum, quad, gate);
+        let t_max = self.max_traversal_time();
+        let t_tra = if o[0] >= self.settings.past_gate {
+            self.previous = None;
+            t_max
+        } else {
+            let warm = self.settings.warm;
+            match self.search_from(quad, gate, warm) {
+                Some(t) => t,
+                // Every sample failed: keep the previous decision, counted down.
+                None => self
+                    .previous
+                    .as_ref()
+                    .map(|(mu, _)| (mu - self.settings.step).max(0.0))
+                    .unwrap_or(self.settings.mu0),
+            }
+        };
+        self.step_index += 1;
+        Decision {
+            t_tra,
+            mode: Mode::High,
+        }
+    }
+}
