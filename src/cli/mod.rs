@@ -1,7 +1,11 @@
 //! Sub-commands of the `highmpc` binary.
 
 mod bench;
+mod collect;
+mod eval;
 mod figures;
+mod progress;
+mod reproduce;
 mod search;
 mod solve;
 mod train;
@@ -56,6 +60,16 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Algorithm 1: learn the traversal time at one start by reward-weighted policy search.
     Search(search::SearchArgs),
+    /// Algorithm 2's data collection: Algorithm 1 at every step of random episodes, in
+    /// parallel, sharded (--shard I/K) and resumable, into .npz files numpy loads.
+    Collect(collect::CollectArgs),
+    /// Closed-loop evaluation of controllers from the same random starts.
+    Eval(eval::EvalArgs),
+    /// Fly one episode and write an animated GIF and time panels.
+    Fly(eval::FlyArgs),
+    /// The main job: Algorithm 1 figures, 40 000-sample collection, training, evaluation,
+    /// example flights, and DIR/report.md.
+    Reproduce(reproduce::ReproduceArgs),
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
     Train(train::TrainArgs),
 }
@@ -67,6 +81,10 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Bench(a) => bench::run(a),
         Command::Search(a) => search::run(a),
         Command::Train(a) => train::run(a),
+        Command::Collect(a) => collect::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Fly(a) => eval::run_fly(a),
+        Command::Reproduce(a) => reproduce::run(a),
     }
 }
 

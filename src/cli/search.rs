@@ -117,7 +117,6 @@ pub fn traversal_pair(
 }
 
 /// A planned trajectory with the gate prediction, as plain arrays.
-#[allow(dead_code)] // read by the figures
 pub struct Plan {
     pub states: Vec<[f64; 10]>,
     pub inputs: Vec<[f64; 4]>,

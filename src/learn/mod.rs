@@ -87,7 +87,7 @@ impl Drop for StagedFile {
 }
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
     StagedFile::stage(path, bytes)?.commit()
 }
 
