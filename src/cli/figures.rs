@@ -14,6 +14,9 @@ fn plot_err(e: highmpc::plot::PlotError) -> CliError {
     CliError::internal(e.to_string())
 }
 
+/// One learning curve: β0, mean reward per iteration, its std over seeds.
+pub type CurveData = (f64, Vec<f64>, Vec<f64>);
+
 /// Learning curves of Algorithm 1: mean reward per iteration, mean ± std over `seeds` seeds,
 /// for each β0; returns `(β0, mean, std)` per curve.
 pub fn learning_curve_data(
@@ -24,7 +27,7 @@ pub fn learning_curve_data(
     decision: DecisionKind,
     betas: &[f64],
     seeds: u64,
-) -> Result<Vec<(f64, Vec<f64>, Vec<f64>)>, CliError> {
+) -> Result<Vec<CurveData>, CliError> {
     let mut out = Vec::new();
     for &beta0 in betas {
         let mut runs: Vec<Vec<f64>> = Vec::new();
@@ -76,7 +79,7 @@ pub fn search_figures(
 pub fn write_search_figures(
     dir: &Path,
     mpc: &GateMpc,
-    curves: &[(f64, Vec<f64>, Vec<f64>)],
+    curves: &[CurveData],
     result: &SearchResult,
     plans: &[Plan],
     t_tra: f64,

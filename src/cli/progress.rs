@@ -40,7 +40,7 @@ impl Progress {
             None
         };
         let now = Instant::now();
-        let p = Self {
+        Self {
             bar,
             label: label.to_string(),
             unit,
@@ -52,8 +52,7 @@ impl Progress {
                 last_print: now,
                 message: String::new(),
             }),
-        };
-        p
+        }
     }
 
     /// Adds `n` finished units, with a status message (e.g. episodes, failures).

@@ -8,6 +8,7 @@
 //! resumed after an interruption skips the chunks already on disk and redoes the rest.
 
 use crate::learn::dataset::{Dataset, Sample};
+use crate::solver::SolverSettings;
 use crate::task::{
     observation, random_start, run_episode, GateMpc, SimConfig, TeacherPolicy, TeacherSettings,
 };
@@ -31,6 +32,8 @@ pub struct CollectSettings {
     pub episodes_per_chunk: usize,
     /// The teacher (Algorithm 1 at every step).
     pub teacher: TeacherSettings,
+    /// Settings of the closed loop's own MPC solves.
+    pub loop_solver: SolverSettings,
     /// Every this many searched steps, the warm-started label is compared with a full cold
     /// restart of Algorithm 1 (0: never).
     pub check_every: usize,
@@ -45,6 +48,7 @@ impl Default for CollectSettings {
             sim: SimConfig::default(),
             episodes_per_chunk: 8,
             teacher: TeacherSettings::default(),
+            loop_solver: SolverSettings::default(),
             check_every: 25,
         }
     }
@@ -136,7 +140,7 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let start = random_start(&mut rng);
     let mut mpc = mpc.clone();
-    let mut solver = match mpc.solver(settings.teacher.solver.clone()) {
+    let mut solver = match mpc.solver(settings.loop_solver.clone()) {
         Ok(s) => s,
         Err(_) => return EpisodeData::default(),
     };

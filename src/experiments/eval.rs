@@ -167,7 +167,7 @@ pub fn fly(
 ) -> Result<EpisodeResult, String> {
     let mut local = mpc.clone();
     let mut solver = mpc
-        .solver(teacher.solver.clone())
+        .solver(crate::solver::SolverSettings::default())
         .map_err(|e| e.to_string())?;
     Ok(match spec {
         ControllerSpec::HighMlp => {

@@ -36,7 +36,10 @@ pub struct TeacherSettings {
     pub past_gate: f64,
     /// Reward.
     pub reward: RewardKind,
-    /// Settings of the search's MPC solves.
+    /// Settings of the search's MPC solves. Default: tolerance 1e-4 (the reward depends on
+    /// planned positions, which this fixes to far better than a millimetre) and at most 30
+    /// iterations (a solve that needs more is scored as a failure rather than slowing the
+    /// whole collection).
     pub solver: SolverSettings,
     /// Seed of the searches (each step's search gets its own stream).
     pub seed: u64,
@@ -58,7 +61,10 @@ impl Default for TeacherSettings {
             warm_mu_tol: 0.005,
             past_gate: 0.2,
             reward: RewardKind::Paper,
-            solver: SolverSettings::default(),
+            solver: SolverSettings::default()
+                .with_tolerance(1e-4)
+                .with_acceptable_tolerance(1e-3)
+                .with_max_iterations(30),
             seed: 0,
             step: 0.02,
         }
