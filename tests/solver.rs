@@ -374,3 +374,59 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         SolveStatus::TimeLimit | SolveStatus::Acceptable
     ));
 }
+
+/// Real-time iteration in the closed loop from the fixed start (High-MPC counting down to
+/// t = 1.25 s): one exact-Hessian Newton step per 0.02 s control step, prepared on the shifted
+/// plan before the state is known. With the exact Hessian even the full step passes the gate
+/// (DESIGN.md: full-step Gauss–Newton RTI misses it by 0.7 m); a damped step (0.3) too.
+#[test]
+fn real_time_iteration_flies_through_the_gate() {
+    use highmpc::model::{rk4_step, ContinuousModel};
+    use highmpc::task::sim::detect_crossing;
+    for step in [1.0, 0.3] {
+        let c = Case::fixed_start();
+        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut solver = mpc
+            .solver(SolverSettings::default().with_rti_step(step))
+            .unwrap();
+        let qm = mpc.config().quadrotor;
+        let pend = mpc.config().pendulum;
+        let (mut quad, mut gate) = (c.quad, c.gate);
+        mpc.set_problem(&quad, &gate, 1.25, Mode::High);
+        assert!(solver
+            .solve(mpc.ocp(), Start::Cold)
+            .unwrap()
+            .status
+            .is_success());
+        let mut crossing = None;
+        for i in 0..100 {
+            let t_tra = (1.25 - i as f64 * 0.02).max(0.0);
+            mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+            solver.rti_prepare(mpc.ocp()).unwrap();
+            let (_, u) = solver.rti_feedback(mpc.ocp(), &quad).unwrap();
+            let (lo, hi) = mpc.ocp().input_bounds();
+            for j in 0..4 {
+                assert!(
+                    u[j] >= lo[j] && u[j] <= hi[j],
+                    "RTI input outside its bounds"
+                );
+            }
+            let nq = rk4_step(|x| qm.f(x, &u), &quad, 0.02, 4);
+            let ng = pend.step(&gate, 0.02, 4);
+            if crossing.is_none() {
+                crossing = detect_crossing(&mpc, i as f64 * 0.02, 0.02, (&quad, &gate), (&nq, &ng));
+            }
+            quad = nq;
+            gate = ng;
+            solver.shift(0.5);
+        }
+        let c = crossing.expect("RTI loop never reached the gate plane");
+        assert!(c.passed && c.miss < 0.1, "rti_step {step}: {c:?}");
+    }
+    // Feedback without preparation is an error, not a panic.
+    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut fresh = mpc.solver(SolverSettings::default()).unwrap();
+    assert!(fresh
+        .rti_feedback(mpc.ocp(), &Case::fixed_start().quad)
+        .is_err());
+}

@@ -31,6 +31,15 @@ pub struct ReproduceArgs {
     /// Seed of collection, training and evaluation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Override the number of collected samples (default 40 000, --quick 3 000).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Override the training epochs (default 1000, --quick 200).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override the evaluation episodes per controller (default 500, --quick 50).
+    #[arg(long)]
+    pub episodes: Option<usize>,
 }
 
 struct Scale {
@@ -60,6 +69,18 @@ pub fn run(args: ReproduceArgs) -> CliResult {
             curve_seeds: 7,
         }
     };
+    let mut scale = scale;
+    let overridden = args.samples.is_some() || args.epochs.is_some() || args.episodes.is_some();
+    if let Some(n) = args.samples {
+        scale.samples = n;
+    }
+    if let Some(n) = args.epochs {
+        scale.epochs = n;
+    }
+    if let Some(n) = args.episodes {
+        scale.episodes = n;
+        scale.search_episodes = scale.search_episodes.min(n);
+    }
     let out = &args.out;
     std::fs::create_dir_all(out)
         .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
@@ -73,11 +94,16 @@ pub fn run(args: ReproduceArgs) -> CliResult {
         if args.quick { " --quick" } else { "" },
         args.seed,
         args.jobs.unwrap_or_else(rayon::current_num_threads),
-        if args.quick {
-            " — **QUICK RUN at reduced scale: not the paper's numbers**"
+        if args.quick || overridden {
+            " — **REDUCED SCALE: not the paper's full-size numbers**"
         } else {
             ""
         }
+    );
+    let _ = writeln!(
+        report,
+        "Scale: {} samples, {} epochs, {} evaluation episodes per controller ({} for high-search), {} seeds per learning curve.\n",
+        scale.samples, scale.epochs, scale.episodes, scale.search_episodes, scale.curve_seeds
     );
 
     // 1. Algorithm 1 at the fixed start (Fig. 3, Fig. 4).
