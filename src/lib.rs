@@ -13,6 +13,7 @@
 // Index loops read like the formulas in numerical kernels.
 #![allow(clippy::needless_range_loop)]
 
+pub mod config;
 pub mod experiments;
 pub mod learn;
 pub mod model;

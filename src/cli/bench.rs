@@ -1,9 +1,10 @@
 //! `highmpc bench`: solver benchmarks (never part of the tests).
 
 use super::{median_p95, CliError, CliResult};
+use highmpc::config::Config;
 use highmpc::model::{rk4_step, ContinuousModel};
-use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+use highmpc::solver::Start;
+use highmpc::task::{Case, GateMpc, Mode};
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -23,11 +24,11 @@ struct Row {
     note: String,
 }
 
-pub fn run(args: BenchArgs) -> CliResult {
+pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
     let internal = |e: &dyn std::fmt::Display| CliError::internal(e.to_string());
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(MpcConfig::default()).map_err(|e| internal(&e))?;
-    let settings = SolverSettings::default();
+    let mut mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| internal(&e))?;
+    let settings = cfg.solver_settings();
     let mut solver = mpc.solver(settings.clone()).map_err(|e| internal(&e))?;
     let mut rows = Vec::new();
 

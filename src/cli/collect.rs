@@ -2,9 +2,10 @@
 
 use super::progress::Progress;
 use super::{CliError, CliResult};
+use highmpc::config::Config;
 use highmpc::experiments::collect::{collect_chunk, CollectSettings, EpisodeData};
 use highmpc::learn::{write_atomically, Dataset};
-use highmpc::task::{GateMpc, MpcConfig};
+use highmpc::task::GateMpc;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -12,9 +13,10 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct CollectArgs {
-    /// Samples of the whole run (all shards together); each episode gives up to 150.
-    #[arg(long, default_value_t = 40_000)]
-    pub samples: usize,
+    /// Samples of the whole run (all shards together); each episode gives up to 150
+    /// [default: 40 000, or `collect.samples`].
+    #[arg(long)]
+    pub samples: Option<usize>,
     /// Output folder: one `.npz` per chunk of episodes plus `manifest-*.json`. Re-running the
     /// same command continues an interrupted run.
     #[arg(long, value_name = "DIR")]
@@ -86,6 +88,7 @@ fn chunk_is_complete(path: &Path, settings: &CollectSettings, episodes: &[usize]
 
 /// Runs (or resumes) a collection; returns the shard's samples, written under `dir`.
 pub fn run_collection(
+    cfg: &Config,
     settings: &CollectSettings,
     dir: &Path,
     jobs: Option<usize>,
@@ -94,7 +97,7 @@ pub fn run_collection(
     settings.validate().map_err(CliError::input)?;
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError::input(format!("{}: cannot create: {e}", dir.display())))?;
-    let mpc = GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()
@@ -177,6 +180,7 @@ pub fn run_collection(
         stats.push(cs);
         write_manifest(
             &mpath,
+            cfg,
             settings,
             &stats,
             reused,
@@ -187,6 +191,7 @@ pub fn run_collection(
     progress.finish();
     let manifest = write_manifest(
         &mpath,
+        cfg,
         settings,
         &stats,
         reused,
@@ -196,8 +201,10 @@ pub fn run_collection(
     Ok(manifest)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn write_manifest(
     path: &Path,
+    cfg: &Config,
     settings: &CollectSettings,
     stats: &[ChunkStats],
     reused: usize,
@@ -269,6 +276,7 @@ fn write_manifest(
             "samples_per_s": if collected_seconds > 0.0 { collected_samples as f64 / collected_seconds } else { f64::NAN },
         },
         "chunks": stats,
+        "config": cfg.to_toml(),
     });
     let text =
         serde_json::to_string_pretty(&manifest).map_err(|e| CliError::internal(e.to_string()))?;
@@ -277,17 +285,12 @@ fn write_manifest(
     Ok(manifest)
 }
 
-pub fn run(args: CollectArgs) -> CliResult {
-    let settings = CollectSettings {
-        samples: args.samples,
-        seed: args.seed,
-        shard: args.shard,
-        ..CollectSettings::default()
-    };
+pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
+    let settings = cfg.collect_settings(args.samples, args.seed, args.shard);
     if let Some(0) = args.jobs {
         return Err(CliError::input("--jobs 0: expected an integer >= 1"));
     }
-    let m = run_collection(&settings, &args.out, args.jobs, args.quiet)?;
+    let m = run_collection(cfg, &settings, &args.out, args.jobs, args.quiet)?;
     println!(
         "collected {} samples ({} episodes, {} passed) into {} in {:.1} s; label check: median |warm − cold| = {:.4} s over {} steps",
         m["samples_shard"],

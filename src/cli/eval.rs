@@ -3,11 +3,12 @@
 use super::figures::{flight_of, write_flight};
 use super::progress::Progress;
 use super::{read_input, CliError, CliResult};
+use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    evaluate, evaluation_starts, fly, ControllerReport, ControllerSpec,
+    evaluate, evaluation_starts, fly, ClosedLoop, ControllerReport, ControllerSpec,
 };
 use highmpc::learn::MlpPolicy;
-use highmpc::task::{Case, GateMpc, MpcConfig, SimConfig, TeacherSettings};
+use highmpc::task::{Case, GateMpc};
 use std::path::{Path, PathBuf};
 
 fn parse_controller(s: &str) -> Result<ControllerSpec, String> {
@@ -19,12 +20,13 @@ pub struct EvalArgs {
     /// Trained policy (safetensors from `train`); needed by the `high-mlp` controller.
     #[arg(long)]
     pub policy: Option<PathBuf>,
-    /// Episodes per controller (the same random starts for every controller).
-    #[arg(long, default_value_t = 100)]
-    pub episodes: usize,
-    /// Seed of the random starts.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Episodes per controller (the same random starts for every controller) [default: 500,
+    /// or `eval.episodes`].
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Seed of the random starts [default: `eval.seed`].
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Controller (repeatable): high-mlp, high-search (Algorithm 1 online: slow), standard,
     /// countdown:T. Default: high-mlp (with --policy) and standard.
     #[arg(long = "controller", value_parser = parse_controller)]
@@ -45,8 +47,18 @@ pub fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
     MlpPolicy::load(path).map_err(|e| CliError::input(e.to_string()))
 }
 
+/// The closed loop as configured.
+pub fn closed_loop(cfg: &Config) -> ClosedLoop {
+    ClosedLoop {
+        sim: cfg.sim_config(),
+        solver: cfg.solver_settings(),
+        teacher: cfg.teacher_settings(),
+    }
+}
+
 /// Evaluates controllers over the same starts.
 pub fn run_evaluation(
+    cfg: &Config,
     controllers: &[ControllerSpec],
     policy: Option<&MlpPolicy>,
     episodes: usize,
@@ -62,10 +74,9 @@ pub fn run_evaluation(
             "controller high-mlp needs --policy FILE (a .safetensors from `highmpc train`)",
         ));
     }
-    let mpc = GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
-    let starts = evaluation_starts(seed, episodes);
-    let sim = SimConfig::default();
-    let teacher = TeacherSettings::default();
+    let mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
+    let starts = evaluation_starts(&cfg.start_distribution(), seed, episodes);
+    let setup = closed_loop(cfg);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()
@@ -75,7 +86,7 @@ pub fn run_evaluation(
         let progress = Progress::new(&spec.name(), "episodes", episodes as u64, quiet);
         let (report, _) = pool
             .install(|| {
-                evaluate(&mpc, *spec, policy, &teacher, &starts, &sim, &|| {
+                evaluate(&mpc, *spec, policy, &setup, &starts, &|| {
                     progress.advance(1, "")
                 })
             })
@@ -113,7 +124,9 @@ pub fn table(reports: &[ControllerReport]) -> String {
     s
 }
 
-pub fn run(args: EvalArgs) -> CliResult {
+pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
+    let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
+    let seed = args.seed.unwrap_or(cfg.eval.seed);
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,
@@ -131,17 +144,18 @@ pub fn run(args: EvalArgs) -> CliResult {
         return Err(CliError::input("--jobs 0: expected an integer >= 1"));
     }
     let reports = run_evaluation(
+        cfg,
         &controllers,
         policy.as_ref(),
-        args.episodes,
-        args.seed,
+        episodes,
+        seed,
         args.jobs,
         args.quiet,
     )?;
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"controllers": reports, "seed": args.seed, "episodes": args.episodes})
+            serde_json::json!({"controllers": reports, "seed": seed, "episodes": episodes, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", table(&reports));
@@ -172,6 +186,7 @@ pub struct FlyArgs {
 
 /// Flies one episode and writes its animation, panels and summary; returns the summary.
 pub fn fly_and_draw(
+    cfg: &Config,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
     start: (highmpc::task::State, highmpc::task::GateState),
@@ -179,13 +194,10 @@ pub fn fly_and_draw(
     stem: &str,
     title: &str,
 ) -> Result<serde_json::Value, CliError> {
-    let mpc = GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
-    let sim = SimConfig {
-        record_plans: true,
-        ..SimConfig::default()
-    };
-    let ep = fly(&mpc, spec, policy, &TeacherSettings::default(), start, &sim)
-        .map_err(CliError::input)?;
+    let mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mut setup = closed_loop(cfg);
+    setup.sim.record_plans = true;
+    let ep = fly(&mpc, spec, policy, &setup, start).map_err(CliError::input)?;
     std::fs::create_dir_all(out)
         .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
     let flight = flight_of(&mpc, &ep, title);
@@ -207,7 +219,7 @@ pub fn fly_and_draw(
     Ok(summary)
 }
 
-pub fn run_fly(args: FlyArgs) -> CliResult {
+pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,
@@ -227,7 +239,7 @@ pub fn run_fly(args: FlyArgs) -> CliResult {
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
             (c.quad, c.gate)
         }
-        (None, Some(seed)) => evaluation_starts(seed, 1)[0],
+        (None, Some(seed)) => evaluation_starts(&cfg.start_distribution(), seed, 1)[0],
         (None, None) => {
             let c = Case::fixed_start();
             (c.quad, c.gate)
@@ -235,6 +247,7 @@ pub fn run_fly(args: FlyArgs) -> CliResult {
     };
     let stem = format!("flight-{}", spec.name().replace(':', "_"));
     let summary = fly_and_draw(
+        cfg,
         spec,
         policy.as_ref(),
         start,

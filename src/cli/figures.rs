@@ -7,6 +7,7 @@ use highmpc::plot::{
     LearningCurve, PlanSeries, PolicyTrace,
 };
 use highmpc::policy::{SearchResult, SearchSettings};
+use highmpc::solver::SolverSettings;
 use highmpc::task::{euler_zyx, Case, DecisionKind, EpisodeResult, GateMpc, RewardKind};
 use std::path::Path;
 
@@ -19,8 +20,10 @@ pub type CurveData = (f64, Vec<f64>, Vec<f64>);
 
 /// Learning curves of Algorithm 1: mean reward per iteration, mean ± std over `seeds` seeds,
 /// for each β0; returns `(β0, mean, std)` per curve.
+#[allow(clippy::too_many_arguments)]
 pub fn learning_curve_data(
     mpc: &GateMpc,
+    solver: &SolverSettings,
     case: &Case,
     settings: &SearchSettings,
     reward: RewardKind,
@@ -37,7 +40,7 @@ pub fn learning_curve_data(
                 seed,
                 ..settings.clone()
             };
-            let (r, _) = run_search(mpc, case, &s, reward, decision)?;
+            let (r, _) = run_search(mpc, solver, case, &s, reward, decision)?;
             runs.push(r.iterations.iter().map(|i| i.mean_reward).collect());
         }
         let len = runs.iter().map(|r| r.len()).min().unwrap_or(0);
@@ -61,6 +64,7 @@ pub fn learning_curve_data(
 pub fn search_figures(
     dir: &Path,
     mpc: &GateMpc,
+    solver: &SolverSettings,
     case: &Case,
     settings: &SearchSettings,
     reward: RewardKind,
@@ -71,7 +75,16 @@ pub fn search_figures(
 ) -> Result<(), CliError> {
     std::fs::create_dir_all(dir)
         .map_err(|e| CliError::input(format!("{}: cannot create: {e}", dir.display())))?;
-    let curves = learning_curve_data(mpc, case, settings, reward, decision, &[1.0, 3.0, 5.0], 7)?;
+    let curves = learning_curve_data(
+        mpc,
+        solver,
+        case,
+        settings,
+        reward,
+        decision,
+        &[1.0, 3.0, 5.0],
+        7,
+    )?;
     write_search_figures(dir, mpc, &curves, result, plans, t_tra)
 }
 

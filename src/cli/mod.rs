@@ -2,6 +2,7 @@
 
 mod bench;
 mod collect;
+mod config;
 mod eval;
 mod figures;
 mod progress;
@@ -44,6 +45,11 @@ pub type CliResult = Result<(), CliError>;
 #[derive(Parser)]
 #[command(name = "highmpc", version, about, long_about = None)]
 pub struct Cli {
+    /// Configuration file (TOML) with every scenario, solver, search, collection and training
+    /// parameter; `highmpc config` prints the defaults with a comment per key. Command-line
+    /// options override it.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -70,21 +76,28 @@ enum Command {
     /// The main job: Algorithm 1 figures, 40 000-sample collection, training, evaluation,
     /// example flights, and DIR/report.md.
     Reproduce(reproduce::ReproduceArgs),
+    /// Print the default configuration file (a comment per key), or check one (--check FILE).
+    Config(config::ConfigArgs),
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
     Train(train::TrainArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> CliResult {
+    let cfg = match &cli.config {
+        Some(path) => config::load_config(path)?,
+        None => highmpc::config::Config::default(),
+    };
     match cli.command {
-        Command::Solve(a) => solve::run(a),
-        Command::Bench(a) => bench::run(a),
-        Command::Search(a) => search::run(a),
-        Command::Train(a) => train::run(a),
-        Command::Collect(a) => collect::run(a),
-        Command::Eval(a) => eval::run(a),
-        Command::Fly(a) => eval::run_fly(a),
-        Command::Reproduce(a) => reproduce::run(a),
+        Command::Solve(a) => solve::run(a, &cfg),
+        Command::Bench(a) => bench::run(a, &cfg),
+        Command::Search(a) => search::run(a, &cfg),
+        Command::Train(a) => train::run(a, &cfg),
+        Command::Collect(a) => collect::run(a, &cfg),
+        Command::Eval(a) => eval::run(a, &cfg),
+        Command::Fly(a) => eval::run_fly(a, &cfg),
+        Command::Reproduce(a) => reproduce::run(a, &cfg),
+        Command::Config(a) => config::run(a),
     }
 }
 

@@ -5,12 +5,11 @@ use super::eval::{fly_and_draw, run_evaluation, table};
 use super::figures::{learning_curve_data, write_search_figures};
 use super::search::{run_search, traversal_pair};
 use super::{CliError, CliResult};
-use highmpc::experiments::collect::CollectSettings;
+use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
 use highmpc::learn::{sidecar_path, train, write_atomically, Dataset, TrainSettings};
 use highmpc::plot::loss_curve;
-use highmpc::policy::SearchSettings;
-use highmpc::task::{Case, DecisionKind, GateMpc, GateState, MpcConfig, RewardKind};
+use highmpc::task::{Case, DecisionKind, GateMpc, GateState};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -50,7 +49,7 @@ struct Scale {
     curve_seeds: u64,
 }
 
-pub fn run(args: ReproduceArgs) -> CliResult {
+pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
     let t_all = Instant::now();
     let scale = if args.quick {
         Scale {
@@ -109,25 +108,28 @@ pub fn run(args: ReproduceArgs) -> CliResult {
     // 1. Algorithm 1 at the fixed start (Fig. 3, Fig. 4).
     eprintln!("[1/5] Algorithm 1 at the fixed start");
     let t = Instant::now();
-    let mut mpc =
-        GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mut mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
+    let solver = cfg.solver_settings();
     let case = Case::fixed_start();
-    let settings = SearchSettings::default();
+    let settings = cfg.search_settings();
+    let reward = cfg.search_reward();
     let (result, solves) = run_search(
         &mpc,
+        &solver,
         &case,
         &settings,
-        RewardKind::Paper,
+        reward,
         DecisionKind::TraversalTime,
     )?;
     let search_ms = t.elapsed().as_secs_f64() * 1e3;
     let t_tra = result.mu[0];
-    let (high, standard, plans) = traversal_pair(&mut mpc, &case, t_tra)?;
+    let (high, standard, plans) = traversal_pair(&mut mpc, &solver, &case, t_tra)?;
     let curves = learning_curve_data(
         &mpc,
+        &solver,
         &case,
         &settings,
-        RewardKind::Paper,
+        reward,
         DecisionKind::TraversalTime,
         &[1.0, 3.0, 5.0],
         scale.curve_seeds,
@@ -174,12 +176,8 @@ pub fn run(args: ReproduceArgs) -> CliResult {
     eprintln!("[2/5] data collection: {} samples", scale.samples);
     let t = Instant::now();
     let data_dir = out.join("data");
-    let collect = CollectSettings {
-        samples: scale.samples,
-        seed: args.seed,
-        ..CollectSettings::default()
-    };
-    let manifest = run_collection(&collect, &data_dir, args.jobs, false)?;
+    let collect = cfg.collect_settings(Some(scale.samples), args.seed, (0, 1));
+    let manifest = run_collection(cfg, &collect, &data_dir, args.jobs, false)?;
     let collect_s = t.elapsed().as_secs_f64();
     timings.insert("collect_s".into(), json!(collect_s));
     let _ = writeln!(report, "## 2. Data collection (Algorithm 2)\n");
@@ -204,8 +202,7 @@ pub fn run(args: ReproduceArgs) -> CliResult {
     let data = Dataset::read_dir(&data_dir).map_err(|e| CliError::input(e.to_string()))?;
     let train_settings = TrainSettings {
         epochs: scale.epochs,
-        seed: args.seed,
-        ..TrainSettings::default()
+        ..cfg.train_settings(args.seed)
     };
     let trained =
         train(&data, &train_settings, |_| {}).map_err(|e| CliError::internal(e.to_string()))?;
@@ -247,6 +244,7 @@ pub fn run(args: ReproduceArgs) -> CliResult {
     let t = Instant::now();
     let eval_seed = args.seed + 1_000_003;
     let main = run_evaluation(
+        cfg,
         &[
             ControllerSpec::HighMlp,
             ControllerSpec::Standard,
@@ -259,6 +257,7 @@ pub fn run(args: ReproduceArgs) -> CliResult {
         false,
     )?;
     let teacher = run_evaluation(
+        cfg,
         &[ControllerSpec::HighSearch],
         None,
         scale.search_episodes,
@@ -300,7 +299,7 @@ pub fn run(args: ReproduceArgs) -> CliResult {
             let sign = if theta > 0.0 { "plus" } else { "minus" };
             let stem = format!("flight-{}-theta-{sign}", spec.name());
             let title = format!("{} — gate released from θ = {theta:.2}", spec.name());
-            let s = fly_and_draw(spec, Some(&trained.policy), start, out, &stem, &title)?;
+            let s = fly_and_draw(cfg, spec, Some(&trained.policy), start, out, &stem, &title)?;
             let _ = writeln!(
                 report,
                 "- {} from θ = {theta:.2}: **{}** — ![{stem}]({stem}.gif) [panels]({stem}_panels.png)",
@@ -313,7 +312,7 @@ pub fn run(args: ReproduceArgs) -> CliResult {
     timings.insert("flights_s".into(), json!(t.elapsed().as_secs_f64()));
     let total_s = t_all.elapsed().as_secs_f64();
     timings.insert("total_s".into(), json!(total_s));
-    let _ = writeln!(report, "\n## Timings\n");
+    let _ = writeln!(report, "\nThe effective configuration is in `config.toml` (`highmpc --config config.toml reproduce` repeats this run).\n\n## Timings\n");
     for (k, v) in &timings {
         let _ = writeln!(report, "- {k}: {:.1} s", v.as_f64().unwrap_or(f64::NAN));
     }

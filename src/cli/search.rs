@@ -1,11 +1,11 @@
 //! `highmpc search`: Algorithm 1 at one start (SPEC §5, §7).
 
 use super::{read_input, CliError, CliResult};
+use highmpc::config::Config;
 use highmpc::policy::{search, SearchResult, SearchSettings};
 use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::{
-    traversal_metrics, Case, DecisionKind, GateEpisode, GateMpc, Mode, MpcConfig, RewardKind,
-    TraversalMetrics,
+    traversal_metrics, Case, DecisionKind, GateEpisode, GateMpc, Mode, RewardKind, TraversalMetrics,
 };
 use std::path::PathBuf;
 use std::time::Instant;
@@ -16,27 +16,28 @@ pub struct SearchArgs {
     /// SPEC §7's fixed start.
     #[arg(long)]
     case: Option<PathBuf>,
-    /// Seed of the policy's samples.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Samples per iteration N (>= 2).
-    #[arg(long, default_value_t = 30)]
-    samples: usize,
-    /// Weight temperature β0 (> 0).
-    #[arg(long, default_value_t = 3.0)]
-    beta0: f64,
-    /// Iterations K (>= 1).
-    #[arg(long, default_value_t = 15)]
-    iterations: usize,
-    /// Initial mean μ0 of t_tra [s].
-    #[arg(long, default_value_t = 0.5)]
-    mu0: f64,
-    /// Initial variance Σ0 of t_tra [s²] (> 0).
-    #[arg(long, default_value_t = 100.0)]
-    sigma0: f64,
-    /// Reward: `paper` (SPEC §5) or `reference` (the reference code's).
-    #[arg(long, value_enum, default_value_t = RewardArg::Paper)]
-    reward: RewardArg,
+    /// Seed of the policy's samples [default: 0, or `search.seed`].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Samples per iteration N (>= 2) [default: 30, or `search.samples`].
+    #[arg(long)]
+    samples: Option<usize>,
+    /// Weight temperature β0 (> 0) [default: 3, or `search.beta0`].
+    #[arg(long)]
+    beta0: Option<f64>,
+    /// Iterations K (>= 1) [default: 15, or `search.iterations`].
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Initial mean μ0 of t_tra [s] [default: 0.5, or `search.mu0`].
+    #[arg(long)]
+    mu0: Option<f64>,
+    /// Initial variance Σ0 of t_tra [s²] (> 0) [default: 100, or `search.sigma0`].
+    #[arg(long)]
+    sigma0: Option<f64>,
+    /// Reward: `paper` (SPEC §5) or `reference` (the reference code's) [default: paper, or
+    /// `search.reward`].
+    #[arg(long, value_enum)]
+    reward: Option<RewardArg>,
     /// Learn the weight's spread α jointly with t_tra: z = (t_tra, α), α ∈ [1, 50].
     #[arg(long)]
     learn_alpha: bool,
@@ -58,19 +59,13 @@ pub enum RewardArg {
 /// Runs Algorithm 1 with the given settings from `case`; returns the result and solve count.
 pub fn run_search(
     mpc: &GateMpc,
+    solver: &SolverSettings,
     case: &Case,
     settings: &SearchSettings,
     reward: RewardKind,
     decision: DecisionKind,
 ) -> Result<(SearchResult, usize), CliError> {
-    let episode = GateEpisode::new(
-        mpc,
-        SolverSettings::default(),
-        case.quad,
-        case.gate,
-        reward,
-        decision,
-    );
+    let episode = GateEpisode::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
     let result = search(&episode, settings).map_err(|e| CliError::input(e.to_string()))?;
     Ok((result, episode.solves()))
 }
@@ -78,12 +73,18 @@ pub fn run_search(
 /// High-MPC at `t_tra` and standard MPC from the start: their plans' traversal metrics.
 pub fn traversal_pair(
     mpc: &mut GateMpc,
+    solver: &SolverSettings,
     case: &Case,
     t_tra: f64,
 ) -> Result<(TraversalMetrics, TraversalMetrics, Vec<Plan>), CliError> {
     // A tight tolerance so that active bounds are met to well within the 1e-6 of the count.
     let mut solver = mpc
-        .solver(SolverSettings::default().with_tolerance(1e-10))
+        .solver(
+            solver
+                .clone()
+                .with_tolerance(1e-10)
+                .with_acceptable_tolerance(1e-6),
+        )
         .map_err(|e| CliError::internal(e.to_string()))?;
     let mut out = Vec::new();
     let mut plans = Vec::new();
@@ -123,7 +124,8 @@ pub struct Plan {
     pub gate: Vec<[f64; 3]>,
 }
 
-pub fn run(args: SearchArgs) -> CliResult {
+pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
+    let defaults = cfg.search_settings();
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
@@ -132,38 +134,42 @@ pub fn run(args: SearchArgs) -> CliResult {
         }
         None => Case::fixed_start(),
     };
-    if args.samples < 2 {
+    let samples = args.samples.unwrap_or(defaults.samples);
+    let beta0 = args.beta0.unwrap_or(defaults.beta0);
+    let sigma0_arg = args.sigma0.unwrap_or(defaults.sigma0[0][0]);
+    let iterations = args.iterations.unwrap_or(defaults.max_iterations);
+    let mu0_arg = args.mu0.unwrap_or(defaults.mu0[0]);
+    let seed = args.seed.unwrap_or(defaults.seed);
+    if samples < 2 {
         return Err(CliError::input(format!(
-            "--samples {}: expected an integer >= 2",
-            args.samples
+            "--samples {samples}: expected an integer >= 2"
         )));
     }
-    if !(args.beta0.is_finite() && args.beta0 > 0.0) {
+    if !(beta0.is_finite() && beta0 > 0.0) {
         return Err(CliError::input(format!(
-            "--beta0 {}: expected a finite number > 0",
-            args.beta0
+            "--beta0 {beta0}: expected a finite number > 0"
         )));
     }
-    if !(args.sigma0.is_finite() && args.sigma0 > 0.0) {
+    if !(sigma0_arg.is_finite() && sigma0_arg > 0.0) {
         return Err(CliError::input(format!(
-            "--sigma0 {}: expected a finite variance > 0",
-            args.sigma0
+            "--sigma0 {sigma0_arg}: expected a finite variance > 0"
         )));
     }
-    if args.iterations < 1 {
+    if iterations < 1 {
         return Err(CliError::input("--iterations 0: expected an integer >= 1"));
     }
-    if !(args.mu0.is_finite() && (0.0..=4.0).contains(&args.mu0)) {
+    let t_max = cfg.max_traversal_time();
+    if !(mu0_arg.is_finite() && (0.0..=t_max).contains(&mu0_arg)) {
         return Err(CliError::input(format!(
-            "--mu0 {}: expected seconds in [0, 4]",
-            args.mu0
+            "--mu0 {mu0_arg}: expected seconds in [0, {t_max}]"
         )));
     }
-    let mut mpc =
-        GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mut mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
+    let solver = cfg.solver_settings();
     let reward = match args.reward {
-        RewardArg::Paper => RewardKind::Paper,
-        RewardArg::Reference => RewardKind::Reference,
+        Some(RewardArg::Paper) => RewardKind::Paper,
+        Some(RewardArg::Reference) => RewardKind::Reference,
+        None => cfg.search_reward(),
     };
     let (decision, mu0, sigma0) = if args.learn_alpha {
         let alpha0 = mpc.config().alpha;
@@ -171,36 +177,36 @@ pub fn run(args: SearchArgs) -> CliResult {
             DecisionKind::TraversalTimeAndSpread {
                 alpha_bounds: (1.0, 50.0),
             },
-            vec![args.mu0, alpha0],
-            vec![vec![args.sigma0, 0.0], vec![0.0, 100.0]],
+            vec![mu0_arg, alpha0],
+            vec![vec![sigma0_arg, 0.0], vec![0.0, 100.0]],
         )
     } else {
         (
             DecisionKind::TraversalTime,
-            vec![args.mu0],
-            vec![vec![args.sigma0]],
+            vec![mu0_arg],
+            vec![vec![sigma0_arg]],
         )
     };
     let settings = SearchSettings {
-        samples: args.samples,
-        beta0: args.beta0,
+        samples,
+        beta0,
         mu0,
         sigma0,
-        max_iterations: args.iterations,
-        seed: args.seed,
-        ..SearchSettings::default()
+        max_iterations: iterations,
+        seed,
+        ..defaults
     };
     let t = Instant::now();
-    let (result, solves) = run_search(&mpc, &case, &settings, reward, decision)?;
+    let (result, solves) = run_search(&mpc, &solver, &case, &settings, reward, decision)?;
     let wall_ms = t.elapsed().as_secs_f64() * 1e3;
     let t_tra = result.mu[0];
     if args.learn_alpha {
         mpc.set_alpha(result.mu[1]);
     }
-    let (high, standard, plans) = traversal_pair(&mut mpc, &case, t_tra)?;
+    let (high, standard, plans) = traversal_pair(&mut mpc, &solver, &case, t_tra)?;
     if let Some(dir) = &args.plot {
         super::figures::search_figures(
-            dir, &mpc, &case, &settings, reward, decision, &result, &plans, t_tra,
+            dir, &mpc, &solver, &case, &settings, reward, decision, &result, &plans, t_tra,
         )?;
     }
     if args.json {
@@ -224,7 +230,8 @@ pub fn run(args: SearchArgs) -> CliResult {
             "traversal": {"high": high, "standard": standard},
             "final": {"mu": result.mu, "sigma": result.sigma},
             "stop": result.stop,
-            "seed": args.seed,
+            "seed": seed,
+            "config": cfg.to_toml(),
         });
         if args.learn_alpha {
             out["alpha"] = serde_json::json!(result.mu[1]);
@@ -233,8 +240,8 @@ pub fn run(args: SearchArgs) -> CliResult {
     } else {
         println!(
             "Algorithm 1: N = {}, β0 = {}, {} iterations, {} MPC solves in {:.0} ms",
-            args.samples,
-            args.beta0,
+            samples,
+            beta0,
             result.iterations.len(),
             solves,
             wall_ms

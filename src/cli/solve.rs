@@ -1,8 +1,9 @@
 //! `highmpc solve`: one cold MPC solve of a case.
 
 use super::{median_p95, read_input, CliError, CliResult};
-use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+use highmpc::config::Config;
+use highmpc::solver::Start;
+use highmpc::task::{Case, GateMpc, Mode};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -20,7 +21,7 @@ pub struct SolveArgs {
     json: bool,
 }
 
-pub fn run(args: SolveArgs) -> CliResult {
+pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
@@ -29,10 +30,9 @@ pub fn run(args: SolveArgs) -> CliResult {
         }
         None => Case::fixed_start(),
     };
-    let mut mpc =
-        GateMpc::new(MpcConfig::default()).map_err(|e| CliError::internal(e.to_string()))?;
+    let mut mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
     let mut solver = mpc
-        .solver(SolverSettings::default())
+        .solver(cfg.solver_settings())
         .map_err(|e| CliError::internal(e.to_string()))?;
     mpc.set_problem(&case.quad, &case.gate, case.t_tra, case.mode);
     let mut times = Vec::with_capacity(args.repeat as usize);
@@ -67,6 +67,7 @@ pub fn run(args: SolveArgs) -> CliResult {
                 "total": t.total.as_secs_f64() * 1e3,
             },
             "case": case.to_json(),
+            "config": cfg.to_toml(),
         });
         println!("{out}");
     } else {

@@ -19,21 +19,22 @@ pub struct TrainArgs {
     /// only after training succeeds.
     #[arg(long, value_name = "FILE.safetensors")]
     out: PathBuf,
-    /// Passes over the training split (1 ..= 1000000).
-    #[arg(long, default_value_t = 1000)]
-    epochs: usize,
+    /// Passes over the training split (1 ..= 1000000) [default: 1000, or `train.epochs`].
+    #[arg(long)]
+    epochs: Option<usize>,
     /// Seed of initialisation, train/validation split and shuffles.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Adam learning rate (0, 1].
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
-    /// Mini-batch size (1 ..= 512).
-    #[arg(long, default_value_t = 128)]
-    batch_size: usize,
-    /// Share of samples held out for validation and for choosing the best epoch (0, 0.5].
-    #[arg(long, default_value_t = 0.1)]
-    validation_fraction: f64,
+    /// Adam learning rate (0, 1] [default: 1e-4, or `train.learning_rate`].
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Mini-batch size (1 ..= 512) [default: 128, or `train.batch_size`].
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Share of samples held out for validation and for choosing the best epoch (0, 0.5]
+    /// [default: 0.1, or `train.validation_fraction`].
+    #[arg(long)]
+    validation_fraction: Option<f64>,
 }
 
 /// The command-line option that sets a field of [`TrainSettings`].
@@ -50,12 +51,13 @@ fn option_of(field: &str) -> &str {
 
 /// Reads the datasets, trains, saves the policy, its JSON record and the loss curve, and prints
 /// a summary. Bad options or data: exit code 2.
-pub fn run(args: TrainArgs) -> CliResult {
+pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
+    let d = cfg.train_settings(args.seed);
     let settings = TrainSettings {
-        epochs: args.epochs,
-        learning_rate: args.lr,
-        batch_size: args.batch_size,
-        validation_fraction: args.validation_fraction,
+        epochs: args.epochs.unwrap_or(d.epochs),
+        learning_rate: args.lr.unwrap_or(d.learning_rate),
+        batch_size: args.batch_size.unwrap_or(d.batch_size),
+        validation_fraction: args.validation_fraction.unwrap_or(d.validation_fraction),
         seed: args.seed,
     };
     if let Err(LearnError::Settings { field, message }) = settings.validate() {

@@ -10,7 +10,7 @@
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::SolverSettings;
 use crate::task::{
-    observation, random_start, run_episode, GateMpc, SimConfig, TeacherPolicy, TeacherSettings,
+    observation, run_episode, GateMpc, SimConfig, StartDistribution, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -28,6 +28,8 @@ pub struct CollectSettings {
     pub shard: (usize, usize),
     /// Closed-loop settings (steps per episode).
     pub sim: SimConfig,
+    /// Distribution of the episodes' starts.
+    pub start: StartDistribution,
     /// Episodes per chunk file (fixed: part of what makes runs comparable).
     pub episodes_per_chunk: usize,
     /// The teacher (Algorithm 1 at every step).
@@ -46,6 +48,7 @@ impl Default for CollectSettings {
             seed: 0,
             shard: (0, 1),
             sim: SimConfig::default(),
+            start: StartDistribution::default(),
             episodes_per_chunk: 8,
             teacher: TeacherSettings::default(),
             loop_solver: SolverSettings::default(),
@@ -138,7 +141,7 @@ pub fn episode_seed(seed: u64, e: usize) -> u64 {
 pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
     let seed = episode_seed(settings.seed, e);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let start = random_start(&mut rng);
+    let start = settings.start.sample(&mut rng);
     let mut mpc = mpc.clone();
     let mut solver = match mpc.solver(settings.loop_solver.clone()) {
         Ok(s) => s,

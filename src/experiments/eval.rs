@@ -1,9 +1,10 @@
 //! Closed-loop evaluation of high-level controllers from the same random starts (SPEC §4).
 
 use crate::learn::mlp::MlpPolicy;
+use crate::solver::SolverSettings;
 use crate::task::{
-    observation, random_start, run_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc,
-    GateState, HighLevelPolicy, Mode, SimConfig, StandardPolicy, State, TeacherPolicy,
+    observation, run_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc, GateState,
+    HighLevelPolicy, Mode, SimConfig, StandardPolicy, StartDistribution, State, TeacherPolicy,
     TeacherSettings,
 };
 use rand::SeedableRng;
@@ -151,9 +152,25 @@ pub struct ControllerReport {
 
 /// The starts of an evaluation: `episodes` random starts from `seed` (the same for every
 /// controller).
-pub fn evaluation_starts(seed: u64, episodes: usize) -> Vec<(State, GateState)> {
+pub fn evaluation_starts(
+    dist: &StartDistribution,
+    seed: u64,
+    episodes: usize,
+) -> Vec<(State, GateState)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..episodes).map(|_| random_start(&mut rng)).collect()
+    (0..episodes).map(|_| dist.sample(&mut rng)).collect()
+}
+
+/// How the closed loop runs: the simulation, the loop's MPC solver, and the teacher (for
+/// `high-search`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ClosedLoop {
+    /// Simulation settings.
+    pub sim: SimConfig,
+    /// Settings of the loop's MPC solves.
+    pub solver: SolverSettings,
+    /// The teacher's settings (Algorithm 1 online).
+    pub teacher: TeacherSettings,
 }
 
 /// Flies one controller from one start.
@@ -161,13 +178,13 @@ pub fn fly(
     mpc: &GateMpc,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
-    teacher: &TeacherSettings,
+    setup: &ClosedLoop,
     start: (State, GateState),
-    sim: &SimConfig,
 ) -> Result<EpisodeResult, String> {
+    let (teacher, sim) = (&setup.teacher, &setup.sim);
     let mut local = mpc.clone();
     let mut solver = mpc
-        .solver(crate::solver::SolverSettings::default())
+        .solver(setup.solver.clone())
         .map_err(|e| e.to_string())?;
     Ok(match spec {
         ControllerSpec::HighMlp => {
@@ -196,15 +213,14 @@ pub fn evaluate(
     mpc: &GateMpc,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
-    teacher: &TeacherSettings,
+    setup: &ClosedLoop,
     starts: &[(State, GateState)],
-    sim: &SimConfig,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<(ControllerReport, Vec<EpisodeResult>), String> {
     let episodes: Vec<EpisodeResult> = starts
         .par_iter()
         .map(|s| {
-            let r = fly(mpc, spec, policy, teacher, *s, sim);
+            let r = fly(mpc, spec, policy, setup, *s);
             on_episode();
             r
         })

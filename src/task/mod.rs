@@ -15,6 +15,6 @@ pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, Weigh
 pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use sim::{
     random_start, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, HighLevelPolicy,
-    SimConfig, StandardPolicy, StepRecord,
+    SimConfig, StandardPolicy, StartDistribution, StepRecord,
 };
 pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};

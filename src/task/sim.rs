@@ -183,29 +183,72 @@ pub fn detect_crossing(
     })
 }
 
+/// The distribution of random episode starts (SPEC §4; the reference code's, the default):
+/// uniform ranges for position, velocity components and the gate state, and
+/// `q = normalise(U[0,1]⁴)`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StartDistribution {
+    /// `px` range [m].
+    pub px: [f64; 2],
+    /// `py` range [m].
+    pub py: [f64; 2],
+    /// `pz` range [m].
+    pub pz: [f64; 2],
+    /// Range of each velocity component [m/s].
+    pub velocity: [f64; 2],
+    /// Gate angle `θ` range [rad].
+    pub theta: [f64; 2],
+    /// Gate rate `θ̇` range [rad/s].
+    pub theta_dot: [f64; 2],
+}
+
+impl Default for StartDistribution {
+    fn default() -> Self {
+        use std::f64::consts::PI;
+        Self {
+            px: [-3.0, -1.0],
+            py: [-2.0, 2.0],
+            pz: [0.0, 2.5],
+            velocity: [-1.0, 1.0],
+            theta: [-0.8 * PI, 0.8 * PI],
+            theta_dot: [-0.1 * PI, 0.1 * PI],
+        }
+    }
+}
+
+impl StartDistribution {
+    /// Draws one start.
+    pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
+        let mut draw = |r: [f64; 2]| {
+            if r[1] > r[0] {
+                rng.random_range(r[0]..r[1])
+            } else {
+                r[0]
+            }
+        };
+        let mut x = State::zeros();
+        x[0] = draw(self.px);
+        x[1] = draw(self.py);
+        x[2] = draw(self.pz);
+        let mut q = [0.0; 4];
+        for v in q.iter_mut() {
+            *v = draw([0.0, 1.0]);
+        }
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
+        for i in 0..4 {
+            x[3 + i] = q[i] / n;
+        }
+        for i in 0..3 {
+            x[7 + i] = draw(self.velocity);
+        }
+        let gate = GateState::new(draw(self.theta), draw(self.theta_dot));
+        (x, gate)
+    }
+}
+
 /// A random start from SPEC §4's distribution.
 pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
-    use std::f64::consts::PI;
-    let mut x = State::zeros();
-    x[0] = rng.random_range(-3.0..-1.0);
-    x[1] = rng.random_range(-2.0..2.0);
-    x[2] = rng.random_range(0.0..2.5);
-    let mut q = [0.0; 4];
-    for v in q.iter_mut() {
-        *v = rng.random_range(0.0..1.0);
-    }
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
-    for i in 0..4 {
-        x[3 + i] = q[i] / n;
-    }
-    for i in 0..3 {
-        x[7 + i] = rng.random_range(-1.0..1.0);
-    }
-    let gate = GateState::new(
-        rng.random_range(-0.8 * PI..0.8 * PI),
-        rng.random_range(-0.1 * PI..0.1 * PI),
-    );
-    (x, gate)
+    StartDistribution::default().sample(rng)
 }
 
 /// Runs one closed-loop episode.
