@@ -643,40 +643,25 @@ impl Default for EvalSection {
 // Random starts
 // ---------------------------------------------------------------------------------------------
 
-/// One coordinate on `[lo, hi)`. A degenerate range `lo = hi` gives `lo` but still consumes one
-/// random number, so the other coordinates are drawn as if the range were not degenerate.
-fn draw(rng: &mut impl Rng, [lo, hi]: [f64; 2]) -> f64 {
-    if lo < hi {
-        rng.random_range(lo..hi)
-    } else {
-        let _: f64 = rng.random();
-        lo
-    }
-}
-
 impl StartRanges {
     /// A random start `(quadrotor, gate)`: `px, py, pz`, then the quaternion
     /// `normalise(U[0,1]⁴)`, then the three velocities, then `θ`, `θ̇`, in this order (the order
     /// of [`crate::task::random_start`], which this reproduces draw for draw with the defaults).
     /// Ranges must be valid ([`Config::validate`]); an empty range (`lo > hi`) gives `lo`.
     pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
-        let mut x = State::zeros();
-        x[0] = draw(rng, self.px);
-        x[1] = draw(rng, self.py);
-        x[2] = draw(rng, self.pz);
-        let mut q = [0.0; 4];
-        for v in q.iter_mut() {
-            *v = rng.random_range(0.0..1.0);
+        self.distribution().sample(rng)
+    }
+
+    /// The ranges as the simulator's start distribution.
+    pub fn distribution(&self) -> crate::task::StartDistribution {
+        crate::task::StartDistribution {
+            px: self.px,
+            py: self.py,
+            pz: self.pz,
+            velocity: self.velocity,
+            theta: self.theta,
+            theta_dot: self.theta_dot,
         }
-        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
-        for i in 0..4 {
-            x[3 + i] = q[i] / n;
-        }
-        for i in 0..3 {
-            x[7 + i] = draw(rng, self.velocity);
-        }
-        let gate = GateState::new(draw(rng, self.theta), draw(rng, self.theta_dot));
-        (x, gate)
     }
 }
 
@@ -725,15 +710,7 @@ impl Config {
 
     /// The random-start distribution (sample it with [`StartRanges::sample`]).
     pub fn start_distribution(&self) -> crate::task::StartDistribution {
-        let r = &self.scenario.start;
-        crate::task::StartDistribution {
-            px: r.px,
-            py: r.py,
-            pz: r.pz,
-            velocity: r.velocity,
-            theta: r.theta,
-            theta_dot: r.theta_dot,
-        }
+        self.scenario.start.distribution()
     }
 
     /// The random-start ranges as configured.

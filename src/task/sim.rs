@@ -219,10 +219,13 @@ impl Default for StartDistribution {
 impl StartDistribution {
     /// Draws one start.
     pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
+        // A fixed coordinate (lo >= hi) still consumes its draw, so fixing one coordinate
+        // leaves the others' values unchanged.
         let mut draw = |r: [f64; 2]| {
             if r[1] > r[0] {
                 rng.random_range(r[0]..r[1])
             } else {
+                let _: f64 = rng.random_range(0.0..1.0);
                 r[0]
             }
         };
