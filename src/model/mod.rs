@@ -113,6 +113,19 @@ pub enum ModelError {
 
 /// Explicit RK4 with `substeps` sub-steps of `dt / substeps`, input held over the interval.
 ///
+/// ```
+/// use highmpc::model::{DiscreteModel, Quadrotor, Rk4, StepDerivatives};
+/// use nalgebra::SVector;
+///
+/// let model = Rk4::new(Quadrotor::default(), 0.04, 4).unwrap();
+/// let hover = SVector::<f64, 10>::from([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+/// let u = Quadrotor::default().hover_input();
+/// let mut d = StepDerivatives::default();
+/// let next = model.linearize(&hover, &u, &mut d);
+/// assert!((next - hover).amax() < 1e-12); // hovering stays put
+/// assert!((d.a[(0, 7)] - 0.04).abs() < 1e-12); // ∂p/∂v = dt
+/// ```
+///
 /// Derivatives are exact: tangents (columns of `∂/∂(x,u)`) are propagated forward through every
 /// stage of every sub-step, then adjoints backward; the Hessian of `λᵀF` is the sum over all
 /// evaluations of `f` of the tangent-sandwiched contracted Hessian of `f`, weighted by that

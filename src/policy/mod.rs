@@ -12,6 +12,17 @@
 //! All randomness is drawn sequentially on the calling thread from a `ChaCha8Rng` seeded with
 //! [`SearchSettings::seed`], before the batch is scored, so results depend only on the seed and
 //! never on the number of threads an episode uses internally.
+//!
+//! A decision variable of your own, here the maximiser of a 1-D function:
+//!
+//! ```
+//! use highmpc::policy::{search, FnEpisode, SearchSettings};
+//!
+//! let episode = FnEpisode::new(vec![0.0], vec![4.0], |z: &[f64]| Some(-(z[0] - 1.3).powi(2)));
+//! let result = search(&episode, &SearchSettings::default())?;
+//! assert!((result.mu[0] - 1.3).abs() < 0.05);
+//! # Ok::<(), highmpc::policy::SearchError>(())
+//! ```
 
 mod gaussian;
 mod search;

@@ -58,6 +58,15 @@ impl Case {
 
     /// Parses a case; `t_tra` and `mode` are required when `require_decision` is true, and
     /// default to the fixed start's otherwise.
+    ///
+    /// ```
+    /// use highmpc::task::Case;
+    /// let text = r#"{"quad": [-1,0,2,1,0,0,0,0,0,0], "gate": [1.57, 0], "t_tra": 1.2, "mode": "high"}"#;
+    /// let case = Case::parse(text, true).unwrap();
+    /// assert_eq!(case.t_tra, 1.2);
+    /// let err = Case::parse(r#"{"quad": [0,0,0], "gate": [0,0]}"#, true).unwrap_err();
+    /// assert!(err.to_string().contains("quad"));
+    /// ```
     pub fn parse(text: &str, require_decision: bool) -> Result<Self, CaseError> {
         let raw: RawCase =
             serde_json::from_str(text).map_err(|e| CaseError::Json(e.to_string()))?;
