@@ -1,8 +1,8 @@
 //! One TOML file holding every scenario, solver, search, collection, training and evaluation
 //! parameter (defaults: SPEC's, taken from the settings structs' own [`Default`]s).
 //!
-//! * [`Config`]: the file, one section struct per table (`[scenario]`, `[simulation]`,
-//!   `[solver]`, `[search]`, `[collect]`, `[train]`, `[eval]`). Every key is optional: a missing
+//! * [`Config`]: the file, one section struct per table (`\[scenario\]`, `\[simulation\]`,
+//!   `\[solver\]`, `\[search\]`, `\[collect\]`, `\[train\]`, `\[eval\]`). Every key is optional: a missing
 //!   key keeps its default, an unknown key or a value of the wrong type is an error.
 //! * Getters convert to the settings structs the engines use ([`Config::mpc_config`],
 //!   [`Config::solver_settings`], …); the structs themselves are not changed.
@@ -43,7 +43,7 @@ pub enum ConfigError {
     /// The text is not TOML, or does not fit the schema (unknown key, wrong type, wrong array
     /// length, unknown variant).
     Parse {
-        /// Full path of the key concerned (`scenario.dt`, `solver`, `scenario.q_track[3]`), when
+        /// Full path of the key concerned (`scenario.dt`, `solver`, `scenario.q_track\[3\]`), when
         /// it can be located.
         key: Option<String>,
         /// 1-based line and column of the error, when known.
@@ -53,7 +53,7 @@ pub enum ConfigError {
     },
     /// A value outside its allowed range.
     Invalid {
-        /// Full path of the key (`solver.tolerance`, `scenario.input_lower[0]`).
+        /// Full path of the key (`solver.tolerance`, `scenario.input_lower\[0\]`).
         key: String,
         /// The rejected value, as TOML would write it.
         value: String,
@@ -132,33 +132,33 @@ impl std::error::Error for ConfigError {}
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// `[scenario]`: the gate MPC, the quadrotor, the gate and the random starts.
+    /// `\[scenario\]`: the gate MPC, the quadrotor, the gate and the random starts.
     pub scenario: ScenarioSection,
-    /// `[simulation]`: the closed loop.
+    /// `\[simulation\]`: the closed loop.
     pub simulation: SimulationSection,
-    /// `[solver]`: the interior-point NMPC solver.
+    /// `\[solver\]`: the interior-point NMPC solver.
     pub solver: SolverSection,
-    /// `[search]`: Algorithm 1 at one state (`highmpc search`).
+    /// `\[search\]`: Algorithm 1 at one state (`highmpc search`).
     pub search: SearchSection,
-    /// `[collect]`: Algorithm 2's data collection and its teacher.
+    /// `\[collect\]`: Algorithm 2's data collection and its teacher.
     pub collect: CollectSection,
-    /// `[train]`: fitting the MLP policy.
+    /// `\[train\]`: fitting the MLP policy.
     pub train: TrainSection,
-    /// `[eval]`: closed-loop evaluation.
+    /// `\[eval\]`: closed-loop evaluation.
     pub eval: EvalSection,
 }
 
-/// `[scenario]`: the parameters of [`MpcConfig`] plus the random-start ranges.
+/// `\[scenario\]`: the parameters of [`MpcConfig`] plus the random-start ranges.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScenarioSection {
-    /// MPC node spacing `dt` [s].
+    /// MPC node spacing `dt` \[s\].
     pub dt: f64,
     /// MPC intervals `H` (horizon `T = H·dt`).
     pub horizon: usize,
     /// RK4 sub-steps per MPC interval (also the gate prediction's).
     pub substeps: usize,
-    /// Temporal spread `α` of the High-MPC weight [1/s²].
+    /// Temporal spread `α` of the High-MPC weight \[1/s²\].
     pub alpha: f64,
     /// When node `k`'s weight is evaluated.
     pub weight_time: WeightTime,
@@ -170,69 +170,69 @@ pub struct ScenarioSection {
     pub q_goal: [f64; 10],
     /// Goal hover state `x_g`.
     pub goal: [f64; 10],
-    /// Input lower bounds `[c wx wy wz]`.
+    /// Input lower bounds `\[c wx wy wz\]`.
     pub input_lower: [f64; 4],
-    /// Input upper bounds `[c wx wy wz]`.
+    /// Input upper bounds `\[c wx wy wz\]`.
     pub input_upper: [f64; 4],
-    /// `[scenario.quadrotor]`.
+    /// `\[scenario.quadrotor\]`.
     pub quadrotor: QuadrotorSection,
-    /// `[scenario.gate]`: the gate's pendulum.
+    /// `\[scenario.gate\]`: the gate's pendulum.
     pub gate: GateSection,
-    /// `[scenario.start]`: the random-start distribution.
+    /// `\[scenario.start\]`: the random-start distribution.
     pub start: StartRanges,
 }
 
-/// `[scenario.quadrotor]`: the parameters of [`Quadrotor`].
+/// `\[scenario.quadrotor\]`: the parameters of [`Quadrotor`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QuadrotorSection {
-    /// Gravity [m/s²].
+    /// Gravity \[m/s²\].
     pub gravity: f64,
 }
 
-/// `[scenario.gate]`: the parameters of the gate's [`Pendulum`].
+/// `\[scenario.gate\]`: the parameters of the gate's [`Pendulum`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GateSection {
-    /// Pivot position [m].
+    /// Pivot position \[m\].
     pub pivot: [f64; 3],
-    /// Cord length `L` [m].
+    /// Cord length `L` \[m\].
     pub length: f64,
-    /// Bob mass `m` [kg].
+    /// Bob mass `m` \[kg\].
     pub mass: f64,
-    /// Damping `b` [kg/s].
+    /// Damping `b` \[kg/s\].
     pub damping: f64,
-    /// Gravity acting on the gate [m/s²].
+    /// Gravity acting on the gate \[m/s²\].
     pub gravity: f64,
 }
 
-/// `[scenario.start]`: the random episode start of SPEC §4, each coordinate uniform on
-/// `[lo, hi)`. The quaternion is always `normalise(U[0,1]⁴)`.
+/// `\[scenario.start\]`: the random episode start of SPEC §4, each coordinate uniform on
+/// `[lo, hi)`. The quaternion is always `normalise(U\[0,1\]⁴)`.
 ///
 /// With the defaults, [`StartRanges::sample`] draws exactly what
 /// [`crate::task::random_start`] draws from the same generator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartRanges {
-    /// Quadrotor `px` range [m].
+    /// Quadrotor `px` range \[m\].
     pub px: [f64; 2],
-    /// Quadrotor `py` range [m].
+    /// Quadrotor `py` range \[m\].
     pub py: [f64; 2],
-    /// Quadrotor `pz` range [m].
+    /// Quadrotor `pz` range \[m\].
     pub pz: [f64; 2],
-    /// Range of each quadrotor velocity component [m/s].
+    /// Range of each quadrotor velocity component \[m/s\].
     pub velocity: [f64; 2],
-    /// Gate angle `θ` range [rad].
+    /// Gate angle `θ` range \[rad\].
     pub theta: [f64; 2],
-    /// Gate rate `θ̇` range [rad/s].
+    /// Gate rate `θ̇` range \[rad/s\].
     pub theta_dot: [f64; 2],
 }
 
-/// `[simulation]`: [`SimConfig`] without `record_plans` (a per-command choice).
+/// `\[simulation\]`: [`SimConfig`] without `record_plans` (a per-command choice).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulationSection {
-    /// Control (simulation) step [s]; `scenario.dt / step` must be a positive integer.
+    /// Control (simulation) step \[s\]; `scenario.dt / step` must be a positive integer.
     pub step: f64,
     /// RK4 sub-steps of the plant per step.
     pub substeps: usize,
@@ -254,7 +254,7 @@ macro_rules! solver_section {
             pub acceptable_tolerance: f64,
             /// See [`SolverSettings::max_iterations`].
             pub max_iterations: usize,
-            /// Wall-time budget per solve [ms]; absent: none ([`SolverSettings::time_budget`]).
+            /// Wall-time budget per solve \[ms\]; absent: none ([`SolverSettings::time_budget`]).
             pub time_budget_ms: Option<f64>,
             /// See [`SolverSettings::mu_init`].
             pub mu_init: f64,
@@ -357,20 +357,20 @@ macro_rules! solver_section {
 }
 
 solver_section!(
-    /// `[solver]`: the MPC solves of the closed loop and of `solve`, `search`, `bench`
+    /// `\[solver\]`: the MPC solves of the closed loop and of `solve`, `search`, `bench`
     /// ([`SolverSettings`], defaults [`SolverSettings::default`]).
     SolverSection,
     SolverSettings::default()
 );
 
 solver_section!(
-    /// `[collect.teacher.solver]`: the teacher's search solves (defaults: the teacher's,
+    /// `\[collect.teacher.solver\]`: the teacher's search solves (defaults: the teacher's,
     /// [`TeacherSettings::default`]`.solver`).
     TeacherSolverSection,
     TeacherSettings::default().solver
 );
 
-/// `[search]`: Algorithm 1 at one state over the 1-D decision `t_tra` ([`SearchSettings`]).
+/// `\[search\]`: Algorithm 1 at one state over the 1-D decision `t_tra` ([`SearchSettings`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SearchSection {
@@ -378,9 +378,9 @@ pub struct SearchSection {
     pub samples: usize,
     /// Weight temperature `β₀`.
     pub beta0: f64,
-    /// Initial mean `μ₀` of `t_tra` [s].
+    /// Initial mean `μ₀` of `t_tra` \[s\].
     pub mu0: f64,
-    /// Initial variance `Σ₀` of `t_tra` [s²].
+    /// Initial variance `Σ₀` of `t_tra` \[s²\].
     pub sigma0: f64,
     /// Iterations `K` (the limit).
     pub iterations: usize,
@@ -388,15 +388,15 @@ pub struct SearchSection {
     pub reward: RewardKind,
     /// Stop when `|mean batch reward| <= reward_tol`; absent: never.
     pub reward_tol: Option<f64>,
-    /// Stop when the mean moves less than this [s]; absent: never.
+    /// Stop when the mean moves less than this \[s\]; absent: never.
     pub mu_tol: Option<f64>,
-    /// Added to every updated variance [s²].
+    /// Added to every updated variance \[s²\].
     pub covariance_floor: f64,
     /// Seed of the samples.
     pub seed: u64,
 }
 
-/// `[collect]`: Algorithm 2's data collection ([`CollectSettings`]).
+/// `\[collect\]`: Algorithm 2's data collection ([`CollectSettings`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollectSection {
@@ -406,11 +406,11 @@ pub struct CollectSection {
     pub episodes_per_chunk: usize,
     /// Every this many searched steps, compare the label with a cold restart (0: never).
     pub check_every: usize,
-    /// `[collect.teacher]`: Algorithm 1 at every step.
+    /// `\[collect.teacher\]`: Algorithm 1 at every step.
     pub teacher: TeacherSection,
 }
 
-/// `[collect.teacher]`: [`TeacherSettings`] (its step is `simulation.step`).
+/// `\[collect.teacher\]`: [`TeacherSettings`] (its step is `simulation.step`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TeacherSection {
@@ -422,25 +422,25 @@ pub struct TeacherSection {
     pub reward_tol: f64,
     /// Weight temperature `β₀`.
     pub beta0: f64,
-    /// Cold initial mean of `t_tra` [s].
+    /// Cold initial mean of `t_tra` \[s\].
     pub mu0: f64,
-    /// Cold initial variance of `t_tra` [s²].
+    /// Cold initial variance of `t_tra` \[s²\].
     pub sigma0: f64,
     /// Warm-start each step's search from the previous step's result.
     pub warm: bool,
-    /// Variance of a warm-started search [s²].
+    /// Variance of a warm-started search \[s²\].
     pub warm_sigma0: f64,
-    /// Mean-change stopping tolerance of a warm-started search [s].
+    /// Mean-change stopping tolerance of a warm-started search \[s\].
     pub warm_mu_tol: f64,
-    /// Past the gate (`o_x >=` this, [m]) the search is skipped and `t_tra = 2T` used.
+    /// Past the gate (`o_x >=` this, \[m\]) the search is skipped and `t_tra = 2T` used.
     pub past_gate: f64,
     /// Reward.
     pub reward: RewardKind,
-    /// `[collect.teacher.solver]`: the settings of the searches' MPC solves.
+    /// `\[collect.teacher.solver\]`: the settings of the searches' MPC solves.
     pub solver: TeacherSolverSection,
 }
 
-/// `[train]`: [`TrainSettings`] without the seed (a command-line option).
+/// `\[train\]`: [`TrainSettings`] without the seed (a command-line option).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainSection {
@@ -454,7 +454,7 @@ pub struct TrainSection {
     pub validation_fraction: f64,
 }
 
-/// `[eval]`: closed-loop evaluation.
+/// `\[eval\]`: closed-loop evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvalSection {
@@ -645,7 +645,7 @@ impl Default for EvalSection {
 
 impl StartRanges {
     /// A random start `(quadrotor, gate)`: `px, py, pz`, then the quaternion
-    /// `normalise(U[0,1]⁴)`, then the three velocities, then `θ`, `θ̇`, in this order (the order
+    /// `normalise(U\[0,1\]⁴)`, then the three velocities, then `θ`, `θ̇`, in this order (the order
     /// of [`crate::task::random_start`], which this reproduces draw for draw with the defaults).
     /// Ranges must be valid ([`Config::validate`]); an empty range (`lo > hi`) gives `lo`.
     pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
@@ -718,22 +718,22 @@ impl Config {
         &self.scenario.start
     }
 
-    /// A random start from `[scenario.start]`.
+    /// A random start from `\[scenario.start\]`.
     pub fn random_start(&self, rng: &mut impl Rng) -> (State, GateState) {
         self.scenario.start.sample(rng)
     }
 
-    /// The longest traversal time `2T = 2·horizon·dt` [s] (the bound of `t_tra`).
+    /// The longest traversal time `2T = 2·horizon·dt` \[s\] (the bound of `t_tra`).
     pub fn max_traversal_time(&self) -> f64 {
         2.0 * self.scenario.horizon as f64 * self.scenario.dt
     }
 
-    /// The settings of the closed loop's (and single) MPC solves (`[solver]`).
+    /// The settings of the closed loop's (and single) MPC solves (`\[solver\]`).
     pub fn solver_settings(&self) -> SolverSettings {
         self.solver.settings()
     }
 
-    /// Algorithm 1's settings for the 1-D decision `t_tra` (`[search]`).
+    /// Algorithm 1's settings for the 1-D decision `t_tra` (`\[search\]`).
     pub fn search_settings(&self) -> SearchSettings {
         let s = &self.search;
         SearchSettings {
@@ -754,7 +754,7 @@ impl Config {
         self.search.reward
     }
 
-    /// The teacher (`[collect.teacher]`, its solves `[collect.teacher.solver]`, stepping by
+    /// The teacher (`\[collect.teacher\]`, its solves `\[collect.teacher.solver\]`, stepping by
     /// `simulation.step`; seed 0 — collection seeds it per episode).
     pub fn teacher_settings(&self) -> TeacherSettings {
         let t = &self.collect.teacher;
@@ -1099,10 +1099,10 @@ impl Config {
     ///
     /// The rules (besides the types, checked by parsing): numbers finite; counts within the
     /// ranges below; weights, damping, `alpha` `>= 0`; times, lengths, masses, gravities,
-    /// variances, tolerances `> 0`; `scenario.input_lower[i] < scenario.input_upper[i]`; start
+    /// variances, tolerances `> 0`; `scenario.input_lower\[i\] < scenario.input_upper\[i\]`; start
     /// ranges `lo <= hi`; the goal quaternion of unit norm (±1e-6); `scenario.dt /
     /// simulation.step` a positive integer within 1e-9 (the closed loop shifts the MPC plan by
-    /// `step/dt` nodes); initial means of `t_tra` within `[0, 2T]`; the solver's ranges of
+    /// `step/dt` nodes); initial means of `t_tra` within `\[0, 2T\]`; the solver's ranges of
     /// [`SolverSettings::validate`], the search's of [`SearchSettings::validate`], training's of
     /// [`TrainSettings::validate`]; seeds at most `i64::MAX` (TOML's integers).
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -1401,7 +1401,7 @@ const fn opt(key: &'static str, doc: &'static str, example: &'static str) -> Key
     }
 }
 
-/// The keys of a solver table (`[solver]`, `[collect.teacher.solver]`).
+/// The keys of a solver table (`\[solver\]`, `\[collect.teacher.solver\]`).
 const SOLVER_KEYS: &[KeyDoc] = &[
             k("tolerance", "KKT tolerance (scaled stationarity, defects, complementarity); finite, > 0."),
             k("acceptable_tolerance", "A solve stopped by a limit with a KKT error below this is 'acceptable'; finite, >= tolerance."),

@@ -130,23 +130,23 @@ pub struct ControllerReport {
     pub episodes: usize,
     /// Fraction of episodes that passed through the gate opening.
     pub pass_rate: f64,
-    /// Distance from the gate centre at the crossing [m] (episodes that crossed).
+    /// Distance from the gate centre at the crossing \[m\] (episodes that crossed).
     pub miss_m: Quantiles,
     /// Episodes that never crossed the gate plane.
     pub no_crossing: usize,
-    /// Crossing time [s].
+    /// Crossing time \[s\].
     pub crossing_time_s: Quantiles,
-    /// Final distance to the goal hover position [m].
+    /// Final distance to the goal hover position \[m\].
     pub final_goal_distance_m: Quantiles,
     /// Fraction of applied input components at a bound (within 1e-6).
     pub at_bounds_fraction: f64,
     /// Steps whose MPC solve failed (fallback applied).
     pub failures: usize,
-    /// MPC solve time per step [ms].
+    /// MPC solve time per step \[ms\].
     pub solve_ms: Quantiles,
-    /// Whole-step latency (policy + MPC) [ms].
+    /// Whole-step latency (policy + MPC) \[ms\].
     pub step_ms: Quantiles,
-    /// Policy time per step [ms].
+    /// Policy time per step \[ms\].
     pub policy_ms: Quantiles,
 }
 

@@ -6,12 +6,12 @@
 //!
 //! | entry | dtype | shape | meaning |
 //! |---|---|---|---|
-//! | `obs.npy` | float32 (`<f4`) | `[n, 9]` | observation `o = s_quad − s_gate` (SPEC §4) |
-//! | `t_tra.npy` | float32 | `[n]` | label: traversal time `t_tra*` (s) |
-//! | `episode.npy` | int64 (`<i8`) | `[n]` | episode number |
-//! | `step.npy` | int64 | `[n]` | simulation step inside the episode |
-//! | `quad.npy` | float64 (`<f8`) | `[n, 10]` | quadrotor state `[p, q, v]` the sample came from |
-//! | `gate.npy` | float64 | `[n, 2]` | gate state `[θ, θ̇]` |
+//! | `obs.npy` | float32 (`<f4`) | `\[n, 9\]` | observation `o = s_quad − s_gate` (SPEC §4) |
+//! | `t_tra.npy` | float32 | `\[n\]` | label: traversal time `t_tra*` (s) |
+//! | `episode.npy` | int64 (`<i8`) | `\[n\]` | episode number |
+//! | `step.npy` | int64 | `\[n\]` | simulation step inside the episode |
+//! | `quad.npy` | float64 (`<f8`) | `\[n, 10\]` | quadrotor state `\[p, q, v\]` the sample came from |
+//! | `gate.npy` | float64 | `\[n, 2\]` | gate state `\[θ, θ̇\]` |
 //!
 //! [`Dataset::read_npz`] accepts exactly these dtypes (either byte order, C or Fortran order),
 //! requires one common `n` and finite values, ignores any further entries, and refuses compressed
@@ -91,9 +91,9 @@ pub struct Sample {
     pub episode: i64,
     /// Simulation step inside the episode.
     pub step: i64,
-    /// Quadrotor state `[px py pz qw qx qy qz vx vy vz]`.
+    /// Quadrotor state `\[px py pz qw qx qy qz vx vy vz\]`.
     pub quad: [f64; 10],
-    /// Gate state `[θ, θ̇]`.
+    /// Gate state `\[θ, θ̇\]`.
     pub gate: [f64; 2],
 }
 
@@ -113,7 +113,7 @@ pub struct Dataset {
     pub step: Vec<i64>,
     /// Quadrotor states.
     pub quad: Vec<[f64; 10]>,
-    /// Gate states `[θ, θ̇]`.
+    /// Gate states `\[θ, θ̇\]`.
     pub gate: Vec<[f64; 2]>,
 }
 
@@ -431,7 +431,7 @@ struct NpzReader<'a, R: Read + io::Seek> {
 
 impl<R: Read + io::Seek> NpzReader<'_, R> {
     /// Reads entry `<name>.npy` and checks its dtype (kind and width in bytes) and shape:
-    /// `[n]` when `cols` is `None`, `[n, cols]` otherwise.
+    /// `\[n\]` when `cols` is `None`, `\[n, cols\]` otherwise.
     fn array(
         &mut self,
         name: &'static str,

@@ -43,12 +43,12 @@
 //! # Files ([`MlpPolicy::save`], [`MlpPolicy::load`])
 //! `policy.safetensors` holds, as little-endian f32, the tensors of PyTorch's
 //! `nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(), nn.Linear(32, 1))`
-//! — `0.weight` `[32, 9]`, `0.bias` `[32]`, `2.weight` `[32, 32]`, `2.bias` `[32]`,
-//! `4.weight` `[1, 32]`, `4.bias` `[1]` (weights `[out, in]`, `y = x Wᵀ + b`) — plus
-//! `input_mean` `[9]`, `input_std` `[9]`, `output_mean` `[1]`, `output_std` `[1]`; its metadata
+//! — `0.weight` `\[32, 9\]`, `0.bias` `\[32\]`, `2.weight` `\[32, 32\]`, `2.bias` `\[32\]`,
+//! `4.weight` `\[1, 32\]`, `4.bias` `\[1\]` (weights `\[out, in\]`, `y = x Wᵀ + b`) — plus
+//! `input_mean` `\[9\]`, `input_std` `\[9\]`, `output_mean` `\[1\]`, `output_std` `\[1\]`; its metadata
 //! names the architecture. In Python: `w = safetensors.torch.load_file(p)`,
-//! `net.load_state_dict({k: v for k, v in w.items() if k[0].isdigit()})`, then
-//! `t_tra = w["output_mean"] + w["output_std"] * net((o - w["input_mean"]) / w["input_std"])`.
+//! `net.load_state_dict({k: v for k, v in w.items() if k\[0\].isdigit()})`, then
+//! `t_tra = w\["output_mean"\] + w\["output_std"\] * net((o - w\["input_mean"\]) / w\["input_std"\])`.
 //! Beside it, [`sidecar_path`] (`policy.json`: same stem, extension `json`) records the
 //! architecture, the normalisation, the training settings and the per-epoch losses. Both are
 //! written atomically.
@@ -266,7 +266,7 @@ pub struct MlpPolicy {
     /// Second layer, transposed: `w2t[j][i]` = `2.weight[i][j]`.
     w2t: [[f32; HIDDEN_DIM]; HIDDEN_DIM],
     b2: [f32; HIDDEN_DIM],
-    /// `4.weight[0]`.
+    /// `4.weight\[0\]`.
     w3: [f32; HIDDEN_DIM],
     b3: f32,
     input_mean: [f32; OBS_DIM],
@@ -687,7 +687,7 @@ impl Net {
             .collect()
     }
 
-    /// Normalised output `[B, 1]` of normalised inputs `[B, 9]`: `y = x Wᵀ + b` per layer.
+    /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let h = x.matmul(&self.w1.t()?)?.broadcast_add(&self.b1)?.relu()?;
         let h = h.matmul(&self.w2.t()?)?.broadcast_add(&self.b2)?.relu()?;

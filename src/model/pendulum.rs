@@ -6,15 +6,15 @@ use nalgebra::{SVector, Vector2, Vector3};
 /// A damped pendulum `θ̈ = −(g/L) sin θ − (b/m) θ̇`, pivot `P`, swinging in the y–z plane.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pendulum {
-    /// Pivot position [m].
+    /// Pivot position \[m\].
     pub pivot: [f64; 3],
-    /// Cord length `L` [m].
+    /// Cord length `L` \[m\].
     pub length: f64,
-    /// Bob mass `m` [kg].
+    /// Bob mass `m` \[kg\].
     pub mass: f64,
-    /// Damping `b` [kg/s].
+    /// Damping `b` \[kg/s\].
     pub damping: f64,
-    /// Gravity [m/s²].
+    /// Gravity \[m/s²\].
     pub gravity: f64,
 }
 

@@ -1,4 +1,4 @@
-//! The quadrotor of SPEC §1: state `[p q v]` (10), input `[c ω]` (4).
+//! The quadrotor of SPEC §1: state `\[p q v\]` (10), input `\[c ω\]` (4).
 
 use super::{ContinuousModel, ModelError, QuadrotorRk4};
 use nalgebra::{SMatrix, SVector};
@@ -11,7 +11,7 @@ pub const NU: usize = 4;
 /// Point-mass quadrotor with quaternion attitude, driven by mass-normalised thrust and body rates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Quadrotor {
-    /// Gravity [m/s²].
+    /// Gravity \[m/s²\].
     pub gravity: f64,
 }
 
@@ -27,7 +27,7 @@ impl Quadrotor {
         QuadrotorRk4::new(self, dt, substeps)
     }
 
-    /// The hover input `[g, 0, 0, 0]`.
+    /// The hover input `\[g, 0, 0, 0\]`.
     pub fn hover_input(&self) -> SVector<f64, NU> {
         SVector::<f64, NU>::new(self.gravity, 0.0, 0.0, 0.0)
     }

@@ -26,8 +26,8 @@ const HOLD_MS: u32 = 800;
 
 /// Writes an animated GIF of a flight to `path` (atomically).
 ///
-/// Each frame is a fixed 3-D view (orthographic projection; x ∈ [-3.5, 4.5], y ∈ [-2.5, 2.5],
-/// z ∈ [0, 4] m, z up) of
+/// Each frame is a fixed 3-D view (orthographic projection; x ∈ \[-3.5, 4.5\], y ∈ \[-2.5, 2.5\],
+/// z ∈ \[0, 4\] m, z up) of
 /// * the quadrotor as its body axes (x red, y green, z blue, from the columns of the rotation
 ///   matrix of `quad_quat`),
 /// * the gate as a rectangle centred on `gate_pos`, `gate_width` across and `gate_height` along

@@ -202,7 +202,7 @@ where
     out
 }
 
-/// A piecewise-constant signal as a polyline: `u[k]` is held from `t[k]` to `t[k + 1]`; the
+/// A piecewise-constant signal as a polyline: `u\[k\]` is held from `t\[k\]` to `t\[k + 1\]`; the
 /// last value is held for one more (median) step.
 pub(super) fn step_points(t: &[f64], u: impl Fn(usize) -> Option<f64>) -> Vec<(f64, f64)> {
     let n = t.len();

@@ -63,7 +63,7 @@ pub enum PlotError {
 pub struct LearningCurve {
     /// Legend entry, e.g. `"β0 = 1.0"`.
     pub label: String,
-    /// Mean over seeds of the reward at each iteration (iteration `i` is `mean[i]`).
+    /// Mean over seeds of the reward at each iteration (iteration `i` is `mean\[i\]`).
     pub mean: Vec<f64>,
     /// Standard deviation over seeds at each iteration; the band is `mean ± std`.
     pub std: Vec<f64>,
@@ -76,7 +76,7 @@ pub struct PolicyTrace {
     pub mu: Vec<f64>,
     /// Standard deviation of the policy at each iteration.
     pub sigma: Vec<f64>,
-    /// The samples drawn at each iteration (`samples[i]` belongs to iteration `i`).
+    /// The samples drawn at each iteration (`samples\[i\]` belongs to iteration `i`).
     pub samples: Vec<Vec<f64>>,
 }
 
@@ -91,7 +91,7 @@ pub struct PlanSeries {
     pub pos: Vec<[f64; 3]>,
     /// Times at which each input starts to be applied \[s\].
     pub t_input: Vec<f64>,
-    /// Inputs (collective thrust c \[m/s²\], ωx, ωy, ωz \[rad/s\]), held from `t_input[k]` on.
+    /// Inputs (collective thrust c \[m/s²\], ωx, ωy, ωz \[rad/s\]), held from `t_input\[k\]` on.
     pub input: Vec<[f64; 4]>,
 }
 
@@ -117,7 +117,7 @@ pub struct Flight {
     pub quad_vel: Vec<[f64; 3]>,
     /// Quadrotor attitude as (roll, pitch, yaw) \[rad\].
     pub quad_euler: Vec<[f64; 3]>,
-    /// Applied inputs (c \[m/s²\], ωx, ωy, ωz \[rad/s\]), held from `t[k]` to `t[k + 1]`.
+    /// Applied inputs (c \[m/s²\], ωx, ωy, ωz \[rad/s\]), held from `t\[k\]` to `t\[k + 1\]`.
     pub input: Vec<[f64; 4]>,
     /// Gate centre position \[m\].
     pub gate_pos: Vec<[f64; 3]>,
@@ -125,7 +125,7 @@ pub struct Flight {
     pub gate_vel: Vec<[f64; 3]>,
     /// Swing angle of the gate's cord about the x axis \[rad\] (0 = hanging straight down).
     pub gate_theta: Vec<f64>,
-    /// Planned positions at each step (`plans[k]` is the plan computed at step `k`); may be
+    /// Planned positions at each step (`plans\[k\]` is the plan computed at step `k`); may be
     /// empty.
     pub plans: Vec<Vec<[f64; 3]>>,
     /// Attitude quaternion (qw, qx, qy, qz), body to world.

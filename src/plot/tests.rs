@@ -87,7 +87,7 @@ fn svg_text(path: &Path) -> String {
     s
 }
 
-/// (frames, first frame delay [cs], width, height) of a GIF, by walking its blocks.
+/// (frames, first frame delay \[cs\], width, height) of a GIF, by walking its blocks.
 fn gif_info(bytes: &[u8]) -> (usize, u16, u16, u16) {
     assert_eq!(&bytes[..6], b"GIF89a");
     let le = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]);

@@ -35,14 +35,14 @@ use rayon::prelude::*;
 /// Scores a batch of decision vectors.
 ///
 /// Implementations may evaluate the batch in parallel internally (e.g. with rayon), but the
-/// result must depend only on the samples, and `rewards(samples)[i]` must belong to
-/// `samples[i]`.
+/// result must depend only on the samples, and `rewards(samples)\[i\]` must belong to
+/// `samples\[i\]`.
 pub trait Episode: Sync {
     /// Dimension `d` of the decision vector.
     fn dim(&self) -> usize;
 
     /// Box bounds `(lower, upper)`, each of length [`Episode::dim`]. Samples are clipped into
-    /// them before they are scored. Infinite bounds are allowed; `lower[j] <= upper[j]`.
+    /// them before they are scored. Infinite bounds are allowed; `lower\[j\] <= upper\[j\]`.
     fn bounds(&self) -> (Vec<f64>, Vec<f64>);
 
     /// One result per sample, in order: `Some(reward)` (higher is better), or `None` if that
@@ -64,7 +64,7 @@ impl<F> FnEpisode<F>
 where
     F: Fn(&[f64]) -> Option<f64> + Sync,
 {
-    /// An episode of dimension `lower.len()` with bounds `[lower, upper]` and reward `f(z)`.
+    /// An episode of dimension `lower.len()` with bounds `\[lower, upper\]` and reward `f(z)`.
     pub fn new(lower: Vec<f64>, upper: Vec<f64>, f: F) -> Self {
         Self { lower, upper, f }
     }

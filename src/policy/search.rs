@@ -13,9 +13,9 @@ pub struct SearchSettings {
     /// Weight temperature `β₀` (default 3.0, finite and > 0): the worst sample of a batch gets
     /// weight `exp(−β₀)` relative to the best.
     pub beta0: f64,
-    /// Initial mean `μ₀` (default `[0.5]`), one entry per decision component.
+    /// Initial mean `μ₀` (default `\[0.5\]`), one entry per decision component.
     pub mu0: Vec<f64>,
-    /// Initial full covariance `Σ₀` (default `[[100.0]]`), symmetric positive definite.
+    /// Initial full covariance `Σ₀` (default `[\[100.0\]]`), symmetric positive definite.
     pub sigma0: Vec<Vec<f64>>,
     /// Maximum number of iterations (default 15, at least 1).
     pub max_iterations: usize,

@@ -15,7 +15,7 @@ use crate::ocp::Ocp;
 use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
 
-/// Safeguard of the bound multipliers: `z ∈ [μ/(κ s), κ μ/s]` (IPOPT's `κ_Σ`).
+/// Safeguard of the bound multipliers: `z ∈ \[μ/(κ s), κ μ/s\]` (IPOPT's `κ_Σ`).
 const KAPPA_SIGMA: f64 = 1e10;
 /// Scale of IPOPT's stationarity scaling `s_d`.
 const S_MAX: f64 = 100.0;
@@ -36,7 +36,7 @@ impl<const N: usize> Default for Bounds<N> {
     }
 }
 
-/// Pushes `w` strictly inside `[lo, hi]` (IPOPT's `bound_push`/`bound_frac` = 1e-2).
+/// Pushes `w` strictly inside `\[lo, hi\]` (IPOPT's `bound_push`/`bound_frac` = 1e-2).
 fn push_inside<const N: usize>(
     w: &mut SVector<f64, N>,
     lo: &SVector<f64, N>,
@@ -1313,7 +1313,7 @@ fn limit_status(err: f64, s: &SolverSettings, otherwise: SolveStatus) -> SolveSt
     }
 }
 
-/// `v[k] ← v(k + s)` by linear interpolation, holding the last value; in place (reads only
+/// `v\[k\] ← v(k + s)` by linear interpolation, holding the last value; in place (reads only
 /// indices ≥ k, so ascending order is safe).
 fn shift_in_place<const N: usize>(v: &mut [SVector<f64, N>], s: f64) {
     let n = v.len();

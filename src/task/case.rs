@@ -32,11 +32,11 @@ struct RawCase {
 /// The start of a solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Case {
-    /// Quadrotor state `[p q v]` (quaternion normalised on reading).
+    /// Quadrotor state `\[p q v\]` (quaternion normalised on reading).
     pub quad: State,
     /// Gate state `(θ, θ̇)`.
     pub gate: GateState,
-    /// Traversal time [s], in `[0, 4]`.
+    /// Traversal time \[s\], in `\[0, 4\]`.
     pub t_tra: f64,
     /// High-MPC or standard MPC.
     pub mode: Mode,

@@ -22,7 +22,7 @@ pub enum RewardKind {
 /// What the decision vector holds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DecisionKind {
-    /// `z = (t_tra)`, bounded to `[0, 2T]`.
+    /// `z = (t_tra)`, bounded to `\[0, 2T\]`.
     TraversalTime,
     /// `z = (t_tra, α)`: traversal time and the temporal spread of the weight, `α ∈ bounds`.
     TraversalTimeAndSpread {

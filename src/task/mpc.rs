@@ -7,9 +7,9 @@ use crate::solver::{Iterate, SolveError, SolveReport, Solver, SolverSettings, St
 use nalgebra::{SVector, Vector2};
 use rayon::prelude::*;
 
-/// Quadrotor state `[p q v]`.
+/// Quadrotor state `\[p q v\]`.
 pub type State = SVector<f64, 10>;
-/// Quadrotor input `[c ω]`.
+/// Quadrotor input `\[c ω\]`.
 pub type Input = SVector<f64, 4>;
 /// Gate (pendulum) state `(θ, θ̇)`.
 pub type GateState = Vector2<f64>;
@@ -37,13 +37,13 @@ pub enum WeightTime {
 /// Parameters of the gate MPC. Defaults are SPEC §1–3.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MpcConfig {
-    /// Node spacing `dt` [s].
+    /// Node spacing `dt` \[s\].
     pub dt: f64,
     /// Number of intervals `H`.
     pub horizon: usize,
     /// RK4 sub-steps per interval.
     pub substeps: usize,
-    /// Temporal spread `α` of the High-MPC weight [1/s²].
+    /// Temporal spread `α` of the High-MPC weight \[1/s²\].
     pub alpha: f64,
     /// When the weight of node `k` is evaluated.
     pub weight_time: WeightTime,
@@ -223,7 +223,7 @@ pub struct BatchSolve {
 impl GateMpc {
     /// Solves the problem from one start for many traversal times, spread over rayon's threads
     /// (each thread with its own problem copy and solver workspace). Each solve starts from
-    /// `guesses[i]` when given (warm), else cold: results are identical for any thread count.
+    /// `guesses\[i\]` when given (warm), else cold: results are identical for any thread count.
     pub fn solve_batch(
         &self,
         settings: &SolverSettings,

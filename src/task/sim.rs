@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 /// Closed-loop settings (SPEC §4 defaults).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
-    /// Simulation (control) step [s].
+    /// Simulation (control) step \[s\].
     pub step: f64,
     /// RK4 sub-steps of the plant.
     pub substeps: usize,
@@ -34,7 +34,7 @@ impl Default for SimConfig {
 /// What the high-level policy decides at one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Decision {
-    /// Traversal time handed to the MPC [s].
+    /// Traversal time handed to the MPC \[s\].
     pub t_tra: f64,
     /// MPC mode.
     pub mode: Mode,
@@ -62,7 +62,7 @@ impl HighLevelPolicy for StandardPolicy {
 /// High-MPC with `t_tra = max(T − t, 0)`: a fixed traversal instant counted down.
 #[derive(Clone, Copy, Debug)]
 pub struct CountdownPolicy {
-    /// Traversal instant `T` [s after the episode start].
+    /// Traversal instant `T` \[s after the episode start\].
     pub traversal_instant: f64,
 }
 
@@ -78,13 +78,13 @@ impl HighLevelPolicy for CountdownPolicy {
 /// A crossing of the gate plane.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Crossing {
-    /// Time of the crossing, interpolated between steps [s].
+    /// Time of the crossing, interpolated between steps \[s\].
     pub time: f64,
-    /// Offset from the gate centre across the cord (the 1 m width) [m].
+    /// Offset from the gate centre across the cord (the 1 m width) \[m\].
     pub across: f64,
-    /// Offset along the cord (the 0.5 m height) [m].
+    /// Offset along the cord (the 0.5 m height) \[m\].
     pub along: f64,
-    /// Distance from the gate centre in the gate plane [m].
+    /// Distance from the gate centre in the gate plane \[m\].
     pub miss: f64,
     /// Inside the opening.
     pub passed: bool,
@@ -93,7 +93,7 @@ pub struct Crossing {
 /// One simulated step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepRecord {
-    /// Time at the start of the step [s].
+    /// Time at the start of the step \[s\].
     pub t: f64,
     /// Quadrotor state at the start of the step.
     pub quad: State,
@@ -137,9 +137,9 @@ impl EpisodeResult {
     }
 }
 
-/// Gate opening half-width across the cord [m].
+/// Gate opening half-width across the cord \[m\].
 pub const GATE_HALF_WIDTH: f64 = 0.5;
-/// Gate opening half-height along the cord [m].
+/// Gate opening half-height along the cord \[m\].
 pub const GATE_HALF_HEIGHT: f64 = 0.25;
 
 /// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
@@ -185,20 +185,20 @@ pub fn detect_crossing(
 
 /// The distribution of random episode starts (SPEC §4; the reference code's, the default):
 /// uniform ranges for position, velocity components and the gate state, and
-/// `q = normalise(U[0,1]⁴)`.
+/// `q = normalise(U\[0,1\]⁴)`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StartDistribution {
-    /// `px` range [m].
+    /// `px` range \[m\].
     pub px: [f64; 2],
-    /// `py` range [m].
+    /// `py` range \[m\].
     pub py: [f64; 2],
-    /// `pz` range [m].
+    /// `pz` range \[m\].
     pub pz: [f64; 2],
-    /// Range of each velocity component [m/s].
+    /// Range of each velocity component \[m/s\].
     pub velocity: [f64; 2],
-    /// Gate angle `θ` range [rad].
+    /// Gate angle `θ` range \[rad\].
     pub theta: [f64; 2],
-    /// Gate rate `θ̇` range [rad/s].
+    /// Gate rate `θ̇` range \[rad/s\].
     pub theta_dot: [f64; 2],
 }
 

@@ -22,15 +22,15 @@ pub struct TeacherSettings {
     pub beta0: f64,
     /// Cold initial mean and variance of t_tra.
     pub mu0: f64,
-    /// Cold initial variance [s²].
+    /// Cold initial variance \[s²\].
     pub sigma0: f64,
     /// Start each step's search from the previous step's result (mean minus the elapsed time,
     /// variance [`TeacherSettings::warm_sigma0`]) and its plan; stop when μ moves less than
     /// [`TeacherSettings::warm_mu_tol`].
     pub warm: bool,
-    /// Variance of a warm-started search [s²].
+    /// Variance of a warm-started search \[s²\].
     pub warm_sigma0: f64,
-    /// Mean-change stopping tolerance of a warm-started search [s].
+    /// Mean-change stopping tolerance of a warm-started search \[s\].
     pub warm_mu_tol: f64,
     /// Past the gate (`o_x ≥` this) the search is skipped and `t_tra = 2T` is used.
     pub past_gate: f64,
@@ -43,7 +43,7 @@ pub struct TeacherSettings {
     pub solver: SolverSettings,
     /// Seed of the searches (each step's search gets its own stream).
     pub seed: u64,
-    /// Control step [s] (the warm mean moves back by this much each step).
+    /// Control step \[s\] (the warm mean moves back by this much each step).
     pub step: f64,
 }
 
