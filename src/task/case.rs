@@ -91,14 +91,16 @@ impl Case {
         }
         finite("quad", &raw.quad)?;
         let mut quad = State::from_column_slice(&raw.quad);
-        let qn = quad.fixed_rows::<4>(3).norm();
-        if qn.is_nan() || qn <= 1e-9 {
+        // Scale by the largest component first: the norm of huge components would overflow.
+        let scale = quad.fixed_rows::<4>(3).amax();
+        if scale.is_nan() || scale <= 1e-9 {
             return Err(field(
                 "quad",
                 "quaternion (elements 3..7) is zero: expected a non-zero quaternion".into(),
             ));
         }
-        let q = quad.fixed_rows::<4>(3) / qn;
+        let q = quad.fixed_rows::<4>(3) / scale;
+        let q = q / q.norm();
         quad.fixed_rows_mut::<4>(3).copy_from(&q);
         if raw.gate.len() != 2 {
             return Err(field(

@@ -1,0 +1,9 @@
+//! Fuzz target: `highmpc::learn::Dataset::read_npz` on arbitrary bytes, written to a temporary
+//! file (the reader takes a path). The body is `highmpc_fuzz::dataset` (see `src/lib.rs`).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    highmpc_fuzz::dataset(data);
+});
