@@ -339,6 +339,8 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         serde_json::to_string_pretty(&results).map_err(|e| CliError::internal(e.to_string()))?;
     write_atomically(&out.join("results.json"), text.as_bytes())
         .map_err(|e| CliError::internal(e.to_string()))?;
+    write_atomically(&out.join("config.toml"), cfg.to_toml().as_bytes())
+        .map_err(|e| CliError::internal(e.to_string()))?;
     write_atomically(&out.join("report.md"), report.as_bytes())
         .map_err(|e| CliError::internal(e.to_string()))?;
     println!(

@@ -1,0 +1,105 @@
+//! Data collection through the command line: determinism across --jobs, shards whose union is
+//! the single-machine run, and resumption after an interruption.
+
+use highmpc::learn::Dataset;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const CONFIG: &str = "[simulation]\nsteps = 8\n\n[collect]\nepisodes_per_chunk = 2\ncheck_every = 0\n\n[collect.teacher]\nsamples = 6\nmax_iterations = 3\n";
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "highmpc-collect-test-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn collect(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .arg("--config")
+        .arg(cfg)
+        .args([
+            "collect",
+            "--samples",
+            "40",
+            "--seed",
+            "7",
+            "--quiet",
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+type Row = (i64, i64, [f32; 9], f32);
+
+fn sorted(d: Dataset) -> Vec<Row> {
+    let mut v: Vec<Row> = (0..d.len())
+        .map(|i| (d.episode[i], d.step[i], d.obs[i], d.t_tra[i]))
+        .collect();
+    v.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    v
+}
+
+#[test]
+fn collection_is_deterministic_sharded_and_resumable() {
+    let base = dir("base");
+    let cfg = base.join("cfg.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+
+    // Single machine, two threads: 40 samples = 5 episodes of 8 steps, chunks of 2 episodes.
+    let single = base.join("single");
+    let o = collect(&cfg, &single, &["--jobs", "2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let all = Dataset::read_dir(&single).unwrap();
+    assert_eq!(all.len(), 40);
+    assert!(all.obs.iter().all(|o| o.iter().all(|v| v.is_finite())));
+    assert!(all.t_tra.iter().all(|t| (0.0..=4.0).contains(t)));
+
+    // One thread gives the same data.
+    let one = base.join("one");
+    assert!(collect(&cfg, &one, &["--jobs", "1"]).status.success());
+    assert_eq!(
+        sorted(Dataset::read_dir(&one).unwrap()),
+        sorted(all.clone())
+    );
+
+    // Two shards: disjoint, and their union is the single run.
+    let shards = base.join("shards");
+    assert!(collect(&cfg, &shards, &["--shard", "0/2"]).status.success());
+    assert!(collect(&cfg, &shards, &["--shard", "1/2"]).status.success());
+    let union = Dataset::read_dir(&shards).unwrap();
+    assert_eq!(sorted(union), sorted(all.clone()));
+
+    // Resume: delete one chunk and corrupt another; a re-run restores exactly the same data and
+    // reuses the intact chunk.
+    let mut chunks: Vec<_> = std::fs::read_dir(&single)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "npz"))
+        .collect();
+    chunks.sort();
+    assert_eq!(chunks.len(), 3);
+    std::fs::remove_file(&chunks[0]).unwrap();
+    std::fs::write(&chunks[1], b"truncated").unwrap();
+    let o = collect(&cfg, &single, &[]);
+    assert!(o.status.success());
+    assert_eq!(sorted(Dataset::read_dir(&single).unwrap()), sorted(all));
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(single.join("manifest-seed7-shard000of001.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["chunks_reused"], 1);
+    assert_eq!(manifest["samples_shard"], 40);
+    assert_eq!(manifest["complete"], true);
+
+    // Bad input: exit code 2.
+    let o = collect(&cfg, &base.join("bad"), &["--shard", "2/2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&base);
+}
