@@ -52,7 +52,7 @@ impl Default for CollectSettings {
             episodes_per_chunk: 8,
             teacher: TeacherSettings::default(),
             loop_solver: SolverSettings::default(),
-            check_every: 25,
+            check_every: 100,
         }
     }
 }
