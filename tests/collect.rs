@@ -42,7 +42,7 @@ fn sorted(d: Dataset) -> Vec<Row> {
     let mut v: Vec<Row> = (0..d.len())
         .map(|i| (d.episode[i], d.step[i], d.obs[i], d.t_tra[i]))
         .collect();
-    v.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    v.sort_by_key(|a| (a.0, a.1));
     v
 }
 
