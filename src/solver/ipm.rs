@@ -299,26 +299,6 @@ impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
     }
 }
 
-fn shift_pairs<const N: usize>(v: &mut [[SVector<f64, N>; 2]], s: f64) {
-    let n = v.len();
-    if n == 0 {
-        return;
-    }
-    let whole = s.floor() as usize;
-    let frac = s - s.floor();
-    for k in 0..n {
-        let i = k + whole;
-        v[k] = if i + 1 < n {
-            [
-                v[i][0] * (1.0 - frac) + v[i + 1][0] * frac,
-                v[i][1] * (1.0 - frac) + v[i + 1][1] * frac,
-            ]
-        } else {
-            v[n - 1]
-        };
-    }
-}
-
 /// The interior-point solver: settings, workspace and the current primal-dual iterate.
 ///
 /// Create once per horizon and reuse: solves do not allocate (buffers are resized only when the
@@ -1313,9 +1293,9 @@ fn limit_status(err: f64, s: &SolverSettings, otherwise: SolveStatus) -> SolveSt
     }
 }
 
-/// `v\[k\] ← v(k + s)` by linear interpolation, holding the last value; in place (reads only
-/// indices ≥ k, so ascending order is safe).
-fn shift_in_place<const N: usize>(v: &mut [SVector<f64, N>], s: f64) {
+/// `v\[k\] ← v(k + s)` by linear interpolation (`lerp(a, b, t)`), holding the last value; in
+/// place (reads only indices ≥ k, so ascending order is safe).
+fn shift_interpolated<T: Copy>(v: &mut [T], s: f64, lerp: impl Fn(&T, &T, f64) -> T) {
     let n = v.len();
     if n == 0 {
         return;
@@ -1325,29 +1305,26 @@ fn shift_in_place<const N: usize>(v: &mut [SVector<f64, N>], s: f64) {
     for k in 0..n {
         let i = k + whole;
         v[k] = if i + 1 < n {
-            v[i] * (1.0 - frac) + v[i + 1] * frac
+            lerp(&v[i], &v[i + 1], frac)
         } else {
             v[n - 1]
         };
     }
 }
 
+fn shift_in_place<const N: usize>(v: &mut [SVector<f64, N>], s: f64) {
+    shift_interpolated(v, s, |a, b, t| a * (1.0 - t) + b * t);
+}
+
 fn shift_bounds<const N: usize>(v: &mut [Bounds<N>], s: f64) {
-    let n = v.len();
-    if n == 0 {
-        return;
-    }
-    let whole = s.floor() as usize;
-    let frac = s - s.floor();
-    for k in 0..n {
-        let i = k + whole;
-        v[k] = if i + 1 < n {
-            Bounds {
-                zl: v[i].zl * (1.0 - frac) + v[i + 1].zl * frac,
-                zu: v[i].zu * (1.0 - frac) + v[i + 1].zu * frac,
-            }
-        } else {
-            v[n - 1]
-        };
-    }
+    shift_interpolated(v, s, |a, b, t| Bounds {
+        zl: a.zl * (1.0 - t) + b.zl * t,
+        zu: a.zu * (1.0 - t) + b.zu * t,
+    });
+}
+
+fn shift_pairs<const N: usize>(v: &mut [[SVector<f64, N>; 2]], s: f64) {
+    shift_interpolated(v, s, |a, b, t| {
+        [a[0] * (1.0 - t) + b[0] * t, a[1] * (1.0 - t) + b[1] * t]
+    });
 }
