@@ -206,27 +206,9 @@ pub struct GateSection {
     pub gravity: f64,
 }
 
-/// `\[scenario.start\]`: the random episode start of SPEC §4, each coordinate uniform on
-/// `[lo, hi)`. The quaternion is always `normalise(U\[0,1\]⁴)`.
-///
-/// With the defaults, [`StartRanges::sample`] draws exactly what
-/// [`crate::task::random_start`] draws from the same generator.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StartRanges {
-    /// Quadrotor `px` range \[m\].
-    pub px: [f64; 2],
-    /// Quadrotor `py` range \[m\].
-    pub py: [f64; 2],
-    /// Quadrotor `pz` range \[m\].
-    pub pz: [f64; 2],
-    /// Range of each quadrotor velocity component \[m/s\].
-    pub velocity: [f64; 2],
-    /// Gate angle `θ` range \[rad\].
-    pub theta: [f64; 2],
-    /// Gate rate `θ̇` range \[rad/s\].
-    pub theta_dot: [f64; 2],
-}
+/// `\[scenario.start\]`: the random episode start of SPEC §4 (the simulator's own
+/// distribution type, so the file and the simulator cannot disagree).
+pub type StartRanges = crate::task::StartDistribution;
 
 /// `\[simulation\]`: [`SimConfig`] without `record_plans` (a per-command choice).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -516,21 +498,6 @@ impl Default for GateSection {
     }
 }
 
-impl Default for StartRanges {
-    /// SPEC §4 (the ranges of [`crate::task::random_start`]).
-    fn default() -> Self {
-        use std::f64::consts::PI;
-        Self {
-            px: [-3.0, -1.0],
-            py: [-2.0, 2.0],
-            pz: [0.0, 2.5],
-            velocity: [-1.0, 1.0],
-            theta: [-0.8 * PI, 0.8 * PI],
-            theta_dot: [-0.1 * PI, 0.1 * PI],
-        }
-    }
-}
-
 impl From<&SimConfig> for SimulationSection {
     fn from(c: &SimConfig) -> Self {
         Self {
@@ -640,32 +607,6 @@ impl Default for EvalSection {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Random starts
-// ---------------------------------------------------------------------------------------------
-
-impl StartRanges {
-    /// A random start `(quadrotor, gate)`: `px, py, pz`, then the quaternion
-    /// `normalise(U\[0,1\]⁴)`, then the three velocities, then `θ`, `θ̇`, in this order (the order
-    /// of [`crate::task::random_start`], which this reproduces draw for draw with the defaults).
-    /// Ranges must be valid ([`Config::validate`]); an empty range (`lo > hi`) gives `lo`.
-    pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
-        self.distribution().sample(rng)
-    }
-
-    /// The ranges as the simulator's start distribution.
-    pub fn distribution(&self) -> crate::task::StartDistribution {
-        crate::task::StartDistribution {
-            px: self.px,
-            py: self.py,
-            pz: self.pz,
-            velocity: self.velocity,
-            theta: self.theta,
-            theta_dot: self.theta_dot,
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
 // Getters
 // ---------------------------------------------------------------------------------------------
 
@@ -708,9 +649,9 @@ impl Config {
         }
     }
 
-    /// The random-start distribution (sample it with [`StartRanges::sample`]).
+    /// The random-start distribution.
     pub fn start_distribution(&self) -> crate::task::StartDistribution {
-        self.scenario.start.distribution()
+        self.scenario.start
     }
 
     /// The random-start ranges as configured.

@@ -187,6 +187,7 @@ pub fn detect_crossing(
 /// uniform ranges for position, velocity components and the gate state, and
 /// `q = normalise(U\[0,1\]⁴)`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct StartDistribution {
     /// `px` range \[m\].
     pub px: [f64; 2],
