@@ -2,7 +2,8 @@
 
 use super::{median_p95, CliError, CliResult};
 use highmpc::config::Config;
-use highmpc::model::{rk4_step, ContinuousModel};
+use highmpc::model::{rk4_step, ContinuousModel, DiscreteModel, StepDerivatives};
+use highmpc::solver::riccati::{self, QpInterval, QpNode};
 use highmpc::solver::Start;
 use highmpc::task::{Case, GateMpc, Mode};
 use std::time::Instant;
@@ -151,6 +152,8 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
         ),
     });
 
+    kernel_rows(&mpc, &solver, &mut rows);
+
     if args.json {
         let v: Vec<_> = rows
             .iter()
@@ -170,4 +173,76 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
         }
     }
     Ok(())
+}
+
+/// Per-call cost of the kernels one interior-point iteration is made of, along the solution of
+/// the last solve (so the data are those the solver really sees).
+fn kernel_rows(mpc: &GateMpc, solver: &highmpc::solver::Solver<10, 4>, rows: &mut Vec<Row>) {
+    let model = mpc.ocp().model();
+    let (x, u, lam) = (solver.states(), solver.inputs(), solver.multipliers());
+    let h = u.len();
+    let rounds = 200;
+    let mut time_kernel = |name: &'static str, mut f: Box<dyn FnMut() + '_>| {
+        let mut times = Vec::with_capacity(rounds);
+        for _ in 0..rounds {
+            let t = Instant::now();
+            f();
+            times.push(t.elapsed().as_secs_f64() * 1e6 / h as f64);
+        }
+        let (m, p) = median_p95(&mut times);
+        rows.push(Row {
+            name,
+            median_ms: m * 1e-3,
+            p95_ms: p * 1e-3,
+            note: format!("{m:.3} µs per interval (median of {rounds} sweeps over {h})"),
+        });
+    };
+    let mut der = vec![StepDerivatives::<10, 4>::default(); h];
+    time_kernel(
+        "kernel: RK4 step",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.step(&x[k], &u[k]));
+            }
+        }),
+    );
+    time_kernel(
+        "kernel: step + Jacobians",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.linearize(&x[k], &u[k], &mut der[k]));
+            }
+        }),
+    );
+    time_kernel(
+        "kernel: step + Jacobians + Hessian",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.linearize_second_order(
+                    &x[k],
+                    &u[k],
+                    &lam[k + 1],
+                    &mut der[k],
+                ));
+            }
+        }),
+    );
+    // Riccati factorisation of a positive-definite QP with the solution's Jacobians.
+    let mut intervals = vec![QpInterval::<10, 4>::default(); h];
+    let mut nodes = vec![QpNode::<10>::default(); h + 1];
+    for k in 0..h {
+        model.linearize(&x[k], &u[k], &mut der[k]);
+        intervals[k].a = der[k].a;
+        intervals[k].b = der[k].b;
+        intervals[k].r_mat = nalgebra::SMatrix::identity();
+    }
+    for n in nodes.iter_mut() {
+        n.q_mat = nalgebra::SMatrix::identity();
+    }
+    time_kernel(
+        "kernel: Riccati factorisation",
+        Box::new(|| {
+            std::hint::black_box(riccati::factorize(&mut intervals, &mut nodes, 0.0).is_ok());
+        }),
+    );
 }

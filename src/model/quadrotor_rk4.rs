@@ -1,89 +1,279 @@
-//! The quadrotor's RK4 step with hand-specialised exact derivatives: the solver's hot path.
+//! The quadrotor's RK4 step in closed form, with exact derivatives: the solver's hot path.
 //!
-//! Same mathematics as the generic [`Rk4`](super::Rk4) (tangents forward, adjoints backward,
-//! tangent-sandwiched contracted Hessians of `f`), exploiting the quadrotor's structure:
-//! * the attitude `q` evolves independently of `p`, `v` and `c`, `v̇` does not depend on `p` or
-//!   `v`, and `ṗ = v`; so `∂p/∂p = ∂v/∂v = I`, `∂p/∂v = dt·I`, `∂v/∂p = ∂q/∂(p,v,c) = 0`
-//!   exactly, and every other derivative lives in the 8 directions `(q, c, ω)`;
-//! * second derivatives of `f` involve only `q` (with itself and with `u`), so the Hessian of
-//!   `λᵀF` is zero outside the `(q, c, ω)` block.
+//! The input is constant over an interval, so RK4 applied to `q̇ = M q` with `M = ½Ω(ω)` is a
+//! polynomial in `M`, and `M² = −σ I` with `σ = |ω|²/4` (Ω is skew-symmetric with orthogonal
+//! columns). Every RK4 stage quaternion is therefore `Q_j = (α_j(σ) I + β_j(σ) M) q₀` with scalar
+//! polynomials `α_j`, `β_j` that depend only on the sub-step length. The velocity and position
+//! increments are fixed weighted sums over the stages of `c g(Q_j)`, where `g(Q)_r = Qᵀ G_r Q` is
+//! the thrust direction (a quadratic form). Summing the stages once, at construction, gives the
+//! exact RK4 step as
 //!
-//! Tangents are rows of 8 `f64` over the directions `(qw, qx, qy, qz, c, ωx, ωy, ωz)`, so every
-//! operation is a short vectorisable `axpy`. The generic integrator is the test oracle.
+//! ```text
+//! q₊ = α_E q + β_E m,                         m = M q   (= q̇)
+//! v₊ = v + g_vec Σa + c [A₁ᵛ qᵀG q + 2A₂ᵛ qᵀG m + A₃ᵛ mᵀG m]
+//! p₊ = p + dt v + g_vec Σb + c [A₁ᵖ qᵀG q + 2A₂ᵖ qᵀG m + A₃ᵖ mᵀG m]
+//! ```
+//!
+//! with `A_kˣ(σ) = Σ_j w_jˣ (α_j², α_jβ_j, β_j²)_k` polynomials in σ. Its Jacobian and the Hessian
+//! of `λᵀF` then follow by the chain rule through the intermediates `(q, m, σ, c)`: a few 4×4
+//! products instead of tangent and adjoint sweeps through 16 evaluations of `f` (about ten times
+//! cheaper). It is exactly the RK4 step up to rounding; the generic [`Rk4`](super::Rk4), which
+//! sweeps through the integrator, is the test oracle.
 
-use super::quadrotor::{gravity_direction, Quadrotor, NU, NX};
+use super::quadrotor::{Quadrotor, NU, NX};
 use super::{ContinuousModel, DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
-use nalgebra::SVector;
+use nalgebra::{Matrix3, Matrix4, Matrix4x3, SVector, Vector3, Vector4};
 
-/// Derivatives of one component w.r.t. the directions `(qw, qx, qy, qz, c, ωx, ωy, ωz)`.
-type Row = [f64; 8];
+/// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
+const POLY_LEN: usize = 4 * MAX_SUBSTEPS;
 
-/// Compact tangent: rows for `p` (3), `q` (4), `v` (3) over the 8 directions.
-#[derive(Clone, Copy)]
-struct Tangent {
-    p: [Row; 3],
-    q: [Row; 4],
-    v: [Row; 3],
+/// The eight polynomials in σ the closed form needs, stored coefficient-major so that one Horner
+/// step updates all eight at once.
+const N_POLY: usize = 8;
+const ALPHA_E: usize = 0;
+const BETA_E: usize = 1;
+/// `A₁ᵛ, A₂ᵛ, A₃ᵛ` at 2..5 and `A₁ᵖ, A₂ᵖ, A₃ᵖ` at 5..8.
+const A_V: usize = 2;
+const A_P: usize = 5;
+
+/// A polynomial in σ (coefficient `k` multiplies `σᵏ`), used only at construction.
+type Poly = Vec<f64>;
+
+fn poly_add(a: &Poly, b: &Poly) -> Poly {
+    let mut out = vec![0.0; a.len().max(b.len())];
+    for (i, v) in a.iter().enumerate() {
+        out[i] += v;
+    }
+    for (i, v) in b.iter().enumerate() {
+        out[i] += v;
+    }
+    out
 }
 
-const ZERO_TANGENT: Tangent = Tangent {
-    p: [[0.0; 8]; 3],
-    q: [[0.0; 8]; 4],
-    v: [[0.0; 8]; 3],
-};
+fn poly_mul(a: &Poly, b: &Poly) -> Poly {
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            out[i + j] += x * y;
+        }
+    }
+    out
+}
 
-/// Direction index of the thrust, and of the first body rate.
-const DIR_C: usize = 4;
-const DIR_W: usize = 5;
+fn poly_scale(a: &Poly, s: f64) -> Poly {
+    a.iter().map(|v| v * s).collect()
+}
 
+/// `σ · a`.
+fn poly_shift(a: &Poly) -> Poly {
+    let mut out = vec![0.0];
+    out.extend_from_slice(a);
+    out
+}
+
+/// `a I + b M` with `M² = −σ I`: the algebra RK4 generates from `M`.
+#[derive(Clone)]
+struct Pair {
+    a: Poly,
+    b: Poly,
+}
+
+impl Pair {
+    fn identity() -> Self {
+        Self {
+            a: vec![1.0],
+            b: vec![0.0],
+        }
+    }
+
+    fn mul(&self, o: &Pair) -> Pair {
+        // (a₁ + b₁M)(a₂ + b₂M) = a₁a₂ − σ b₁b₂ + (a₁b₂ + b₁a₂) M
+        Pair {
+            a: poly_add(
+                &poly_mul(&self.a, &o.a),
+                &poly_scale(&poly_shift(&poly_mul(&self.b, &o.b)), -1.0),
+            ),
+            b: poly_add(&poly_mul(&self.a, &o.b), &poly_mul(&self.b, &o.a)),
+        }
+    }
+
+    /// `I + s M · self`.
+    fn identity_plus_m_times(&self, s: f64) -> Pair {
+        // M (a + bM) = −σ b + a M
+        Pair {
+            a: poly_add(&vec![1.0], &poly_scale(&poly_shift(&self.b), -s)),
+            b: poly_scale(&self.a, s),
+        }
+    }
+}
+
+/// RK4 stage offsets (fractions of the sub-step) and weights.
+const STAGE_OFFSET: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+const STAGE_WEIGHT: [f64; 4] = [1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0];
+
+/// `G(ν) = Σ_r ν_r G_r`, the thrust-direction quadratic forms contracted with `ν`
+/// (`g(q)_r = qᵀ G_r q`).
 #[inline(always)]
-fn axpy(y: &mut Row, a: f64, x: &Row) {
-    for i in 0..8 {
-        y[i] += a * x[i];
-    }
+fn g_matrix(nu: &Vector3<f64>) -> Matrix4<f64> {
+    let (a, b, c) = (nu[0], nu[1], nu[2]);
+    Matrix4::new(
+        c, -b, a, 0.0, //
+        -b, -c, 0.0, a, //
+        a, 0.0, -c, b, //
+        0.0, a, b, c,
+    )
 }
 
+/// `(aᵀ G_r b)_r`, the three symmetric bilinear forms of the thrust direction.
 #[inline(always)]
-fn tangent_axpy(y: &mut Tangent, a: f64, x: &Tangent) {
-    for r in 0..3 {
-        axpy(&mut y.p[r], a, &x.p[r]);
-        axpy(&mut y.v[r], a, &x.v[r]);
-    }
-    for r in 0..4 {
-        axpy(&mut y.q[r], a, &x.q[r]);
+fn g_forms(a: &Vector4<f64>, b: &Vector4<f64>) -> Vector3<f64> {
+    Vector3::new(
+        a[0] * b[2] + a[2] * b[0] + a[1] * b[3] + a[3] * b[1],
+        a[2] * b[3] + a[3] * b[2] - a[0] * b[1] - a[1] * b[0],
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] + a[3] * b[3],
+    )
+}
+
+/// `Ω_b v` for the basis matrices of `Ω(ω) = Σ_b ω_b Ω_b`.
+#[inline(always)]
+fn omega_basis(b: usize, v: &Vector4<f64>) -> Vector4<f64> {
+    match b {
+        0 => Vector4::new(-v[1], v[0], v[3], -v[2]),
+        1 => Vector4::new(-v[2], -v[3], v[0], v[1]),
+        _ => Vector4::new(-v[3], v[2], -v[1], v[0]),
     }
 }
 
-/// The quadrotor of SPEC §1 discretised by RK4 with `substeps` sub-steps per interval.
+/// `M = ½ Ω(ω)`.
+#[inline(always)]
+fn half_omega(wx: f64, wy: f64, wz: f64) -> Matrix4<f64> {
+    Matrix4::new(
+        0.0, -wx, -wy, -wz, //
+        wx, 0.0, wz, -wy, //
+        wy, -wz, 0.0, wx, //
+        wz, wy, -wx, 0.0,
+    ) * 0.5
+}
+
+/// The quadrotor of SPEC §1 discretised by RK4 with `substeps` sub-steps per interval, evaluated
+/// in closed form (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QuadrotorRk4 {
     quad: Quadrotor,
     dt: f64,
     substeps: usize,
+    /// `coeffs[k][i]`: coefficient of `σᵏ` in polynomial `i`.
+    coeffs: [[f64; N_POLY]; POLY_LEN],
+    /// Number of coefficients in use (the highest degree + 1).
+    len: usize,
+    /// `Σ_j a_j` and `Σ_j b_j`: the weights of gravity in `v₊` and `p₊` (`dt` and `dt²/2`).
+    sum_a: f64,
+    sum_b: f64,
 }
 
-/// What the reverse sweep needs of one evaluation of `f`.
-#[derive(Clone, Copy)]
-struct EvalRecord {
-    y: SVector<f64, NX>,
-    /// Tangent rows of the quaternion at the evaluation point.
-    tq: [Row; 4],
+/// The closed form's intermediates at one `(x, u)`.
+struct Point {
+    q: Vector4<f64>,
+    /// `m = M q`.
+    m: Vector4<f64>,
+    /// `∂σ/∂ω = ω/2`.
+    s: Vector3<f64>,
+    c: f64,
+    /// `M = ½Ω(ω) = ∂m/∂q`.
+    mm: Matrix4<f64>,
+    /// `N = ∂m/∂ω` (column `b` is `½Ω_b q`).
+    n: Matrix4x3<f64>,
+    /// Value, first and second σ-derivative of every polynomial.
+    poly: [[f64; 3]; N_POLY],
+    gqq: Vector3<f64>,
+    gqm: Vector3<f64>,
+    gmm: Vector3<f64>,
 }
 
-const BLANK_RECORD: EvalRecord = EvalRecord {
-    y: SVector::<f64, NX>::from_array_storage(nalgebra::ArrayStorage([[0.0; NX]; 1])),
-    tq: [[0.0; 8]; 4],
-};
-
-const STAGE_OFFSET: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
-const STAGE_WEIGHT: [f64; 4] = [1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0];
+impl Point {
+    /// `Σ_k A_k^{(d)} · (gqq, 2 gqm, gmm)_k` for the family starting at `base`.
+    #[inline(always)]
+    fn phi(&self, base: usize, d: usize) -> Vector3<f64> {
+        self.gqq * self.poly[base][d]
+            + self.gqm * (2.0 * self.poly[base + 1][d])
+            + self.gmm * self.poly[base + 2][d]
+    }
+}
 
 impl QuadrotorRk4 {
     /// Discretise `quad` over intervals of `dt` with `substeps` RK4 sub-steps.
     pub fn new(quad: Quadrotor, dt: f64, substeps: usize) -> Result<Self, ModelError> {
         // Same validation as the generic integrator.
         super::Rk4::new(quad, dt, substeps)?;
-        Ok(Self { quad, dt, substeps })
+        let h = dt / substeps as f64;
+        // Stage matrices of one sub-step, Y₁ = I, Y_i = I + c_i h M Y_{i−1}, and its propagator
+        // P = I + h M Σ w_i Y_i.
+        let mut stage = vec![Pair::identity()];
+        for i in 1..4 {
+            let next = stage[i - 1].identity_plus_m_times(STAGE_OFFSET[i] * h);
+            stage.push(next);
+        }
+        let mut weighted = Pair {
+            a: vec![0.0],
+            b: vec![0.0],
+        };
+        for (y, w) in stage.iter().zip(STAGE_WEIGHT) {
+            weighted = Pair {
+                a: poly_add(&weighted.a, &poly_scale(&y.a, w)),
+                b: poly_add(&weighted.b, &poly_scale(&y.b, w)),
+            };
+        }
+        let propagator = weighted.identity_plus_m_times(h);
+        let mut polys: Vec<Poly> = vec![vec![0.0]; N_POLY];
+        let (mut sum_a, mut sum_b) = (0.0, 0.0);
+        let mut start = Pair::identity();
+        for n in 0..substeps {
+            for (i, y) in stage.iter().enumerate() {
+                let qj = y.mul(&start);
+                // Weight of stage (n, i) in v₊, and in p₊ (through the later sub-steps' h·v and
+                // through the next stage of this sub-step).
+                let a = h * STAGE_WEIGHT[i];
+                let later = (substeps - 1 - n) as f64;
+                let next_stage = if i < 3 {
+                    STAGE_WEIGHT[i + 1] * STAGE_OFFSET[i + 1]
+                } else {
+                    0.0
+                };
+                let b = h * h * (STAGE_WEIGHT[i] * later + next_stage);
+                sum_a += a;
+                sum_b += b;
+                let forms = [
+                    poly_mul(&qj.a, &qj.a),
+                    poly_mul(&qj.a, &qj.b),
+                    poly_mul(&qj.b, &qj.b),
+                ];
+                for (k, f) in forms.iter().enumerate() {
+                    polys[A_V + k] = poly_add(&polys[A_V + k], &poly_scale(f, a));
+                    polys[A_P + k] = poly_add(&polys[A_P + k], &poly_scale(f, b));
+                }
+            }
+            start = propagator.mul(&start);
+        }
+        polys[ALPHA_E] = start.a;
+        polys[BETA_E] = start.b;
+        let mut coeffs = [[0.0; N_POLY]; POLY_LEN];
+        let mut len = 0;
+        for (i, p) in polys.iter().enumerate() {
+            debug_assert!(p.len() <= POLY_LEN);
+            for (k, v) in p.iter().enumerate().take(POLY_LEN) {
+                coeffs[k][i] = *v;
+            }
+            len = len.max(p.len().min(POLY_LEN));
+        }
+        Ok(Self {
+            quad,
+            dt,
+            substeps,
+            coeffs,
+            len,
+            sum_a,
+            sum_b,
+        })
     }
 
     /// The continuous model.
@@ -101,140 +291,118 @@ impl QuadrotorRk4 {
         self.substeps
     }
 
-    /// Tangent of `f` at `y` given the tangent `ty` of `y`.
+    /// The intermediates, the step `F(x, u)`, and the Jacobians written into `d.a`, `d.b`.
     #[inline(always)]
-    fn f_tangent(y: &SVector<f64, NX>, u: &SVector<f64, NU>, ty: &Tangent, dk: &mut Tangent) {
-        let (qw, qx, qy, qz) = (y[3], y[4], y[5], y[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
-        dk.p = ty.v;
-        let omega = [
-            [0.0, -wx, -wy, -wz],
-            [wx, 0.0, wz, -wy],
-            [wy, -wz, 0.0, wx],
-            [wz, wy, -wx, 0.0],
-        ];
-        let xi = [[-qx, -qy, -qz], [qw, -qz, qy], [qz, qw, -qx], [-qy, qx, qw]];
-        for r in 0..4 {
-            let mut row = [0.0; 8];
-            for j in 0..4 {
-                if r != j {
-                    axpy(&mut row, 0.5 * omega[r][j], &ty.q[j]);
-                }
-            }
-            for j in 0..3 {
-                row[DIR_W + j] += 0.5 * xi[r][j];
-            }
-            dk.q[r] = row;
-        }
-        let grad = [
-            [2.0 * qy, 2.0 * qz, 2.0 * qw, 2.0 * qx],
-            [-2.0 * qx, -2.0 * qw, 2.0 * qz, 2.0 * qy],
-            [2.0 * qw, -2.0 * qx, -2.0 * qy, 2.0 * qz],
-        ];
-        let g = gravity_direction(qw, qx, qy, qz);
-        for r in 0..3 {
-            let mut row = [0.0; 8];
-            for j in 0..4 {
-                axpy(&mut row, c * grad[r][j], &ty.q[j]);
-            }
-            row[DIR_C] += g[r];
-            dk.v[r] = row;
-        }
-    }
-
-    /// `fxᵀ k̄` at `y` (sparse).
-    #[inline(always)]
-    fn f_adjoint(
-        y: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        kbar: &SVector<f64, NX>,
-    ) -> SVector<f64, NX> {
-        let (qw, qx, qy, qz) = (y[3], y[4], y[5], y[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
-        let (a, b, cc, d) = (kbar[3], kbar[4], kbar[5], kbar[6]);
-        let (vx, vy, vz) = (kbar[7], kbar[8], kbar[9]);
-        let mut out = SVector::<f64, NX>::zeros();
-        out[7] = kbar[0];
-        out[8] = kbar[1];
-        out[9] = kbar[2];
-        // (½Ω)ᵀ y_q, Ω skew-symmetric.
-        out[3] = 0.5 * (wx * b + wy * cc + wz * d) + 2.0 * c * (qy * vx - qx * vy + qw * vz);
-        out[4] = 0.5 * (-wx * a - wz * cc + wy * d) + 2.0 * c * (qz * vx - qw * vy - qx * vz);
-        out[5] = 0.5 * (-wy * a + wz * b - wx * d) + 2.0 * c * (qw * vx + qz * vy - qy * vz);
-        out[6] = 0.5 * (-wz * a - wy * b + wx * cc) + 2.0 * c * (qx * vx + qy * vy + qz * vz);
-        out
-    }
-
-    /// Forward sweep with compact tangents; records every evaluation when asked.
     fn forward(
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
-        mut records: Option<&mut [EvalRecord; 4 * MAX_SUBSTEPS]>,
-    ) -> (SVector<f64, NX>, Tangent) {
-        let h = self.dt / self.substeps as f64;
-        let mut s = *x;
-        let mut ts = ZERO_TANGENT;
-        for i in 0..4 {
-            ts.q[i][i] = 1.0;
-        }
-        let mut ty;
-        let mut dk = ZERO_TANGENT;
-        for sub in 0..self.substeps {
-            let mut k = SVector::<f64, NX>::zeros();
-            let mut kacc = SVector::<f64, NX>::zeros();
-            let mut acc = ts;
-            for stage in 0..4 {
-                let c = STAGE_OFFSET[stage] * h;
-                let y = s + k * c;
-                ty = ts;
-                if stage > 0 {
-                    tangent_axpy(&mut ty, c, &dk);
-                }
-                k = self.quad.f(&y, u);
-                Self::f_tangent(&y, u, &ty, &mut dk);
-                let w = STAGE_WEIGHT[stage] * h;
-                kacc += k * w;
-                tangent_axpy(&mut acc, w, &dk);
-                if let Some(rec) = records.as_deref_mut() {
-                    rec[sub * 4 + stage] = EvalRecord { y, tq: ty.q };
-                }
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> (Point, SVector<f64, NX>) {
+        let q = Vector4::new(x[3], x[4], x[5], x[6]);
+        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
+        let mm = half_omega(wx, wy, wz);
+        let m = mm * q;
+        let n = Matrix4x3::from_columns(&[
+            omega_basis(0, &q) * 0.5,
+            omega_basis(1, &q) * 0.5,
+            omega_basis(2, &q) * 0.5,
+        ]);
+        // Horner with first and second derivatives, all polynomials at once.
+        let (mut v, mut d1, mut d2) = ([0.0; N_POLY], [0.0; N_POLY], [0.0; N_POLY]);
+        for row in self.coeffs[..self.len].iter().rev() {
+            for i in 0..N_POLY {
+                d2[i] = d2[i] * sigma + 2.0 * d1[i];
+                d1[i] = d1[i] * sigma + v[i];
+                v[i] = v[i] * sigma + row[i];
             }
-            s += kacc;
-            ts = acc;
         }
-        (s, ts)
-    }
+        let mut poly = [[0.0; 3]; N_POLY];
+        for i in 0..N_POLY {
+            poly[i] = [v[i], d1[i], d2[i]];
+        }
+        let pt = Point {
+            q,
+            m,
+            s: Vector3::new(0.5 * wx, 0.5 * wy, 0.5 * wz),
+            c,
+            mm,
+            n,
+            poly,
+            gqq: g_forms(&q, &q),
+            gqm: g_forms(&q, &m),
+            gmm: g_forms(&m, &m),
+        };
+        let g = self.quad.gravity;
+        let [alpha_e, alpha_e1, _] = pt.poly[ALPHA_E];
+        let [beta_e, beta_e1, _] = pt.poly[BETA_E];
+        let mut next = SVector::<f64, NX>::zeros();
+        let qn = q * alpha_e + m * beta_e;
+        let phi_p = pt.phi(A_P, 0);
+        let phi_v = pt.phi(A_V, 0);
+        for r in 0..3 {
+            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
+            next[7 + r] = x[7 + r] + c * phi_v[r];
+        }
+        next[2] -= g * self.sum_b;
+        next[9] -= g * self.sum_a;
+        for i in 0..4 {
+            next[3 + i] = qn[i];
+        }
 
-    /// Expands the compact tangent into `A` and `B` (adding the exact identity blocks).
-    fn write_jacobians(&self, t: &Tangent, d: &mut StepDerivatives<NX, NU>) {
+        // Jacobians. p, v rows: ∂p₊/∂p = ∂v₊/∂v = I, ∂p₊/∂v = dt I.
         d.a.fill(0.0);
+        d.b.fill(0.0);
         for i in 0..3 {
             d.a[(i, i)] = 1.0;
             d.a[(i, 7 + i)] = self.dt;
             d.a[(7 + i, 7 + i)] = 1.0;
         }
-        let rows: [(usize, &Row); NX] = [
-            (0, &t.p[0]),
-            (1, &t.p[1]),
-            (2, &t.p[2]),
-            (3, &t.q[0]),
-            (4, &t.q[1]),
-            (5, &t.q[2]),
-            (6, &t.q[3]),
-            (7, &t.v[0]),
-            (8, &t.v[1]),
-            (9, &t.v[2]),
-        ];
-        for (r, row) in rows {
+        // q rows: ∂q₊/∂q = α_E I + β_E M, ∂q₊/∂ω = (α_E' q + β_E' m) sᵀ + β_E N.
+        let dq_dsigma = q * alpha_e1 + m * beta_e1;
+        for i in 0..4 {
             for j in 0..4 {
-                d.a[(r, 3 + j)] = row[j];
+                d.a[(3 + i, 3 + j)] = beta_e * mm[(i, j)];
             }
-            for j in 0..NU {
-                d.b[(r, j)] = row[DIR_C + j];
+            d.a[(3 + i, 3 + i)] += alpha_e;
+            for b in 0..3 {
+                d.b[(3 + i, 1 + b)] = dq_dsigma[i] * pt.s[b] + beta_e * n[(i, b)];
             }
         }
+        // p and v rows: X_r = c Φ_r(q, m, σ).
+        let gq = g_columns(&q);
+        let gm = g_columns(&m);
+        for (base, row0, phi) in [(A_P, 0, phi_p), (A_V, 7, phi_v)] {
+            let [a1, a2, a3] = [pt.poly[base][0], pt.poly[base + 1][0], pt.poly[base + 2][0]];
+            let phi1 = pt.phi(base, 1);
+            for r in 0..3 {
+                let t = gq.column(r) * (2.0 * a1) + gm.column(r) * (2.0 * a2);
+                let um = gq.column(r) * (2.0 * a2) + gm.column(r) * (2.0 * a3);
+                let dq = t + mm.tr_mul(&um);
+                let dw = n.tr_mul(&um) + pt.s * phi1[r];
+                for j in 0..4 {
+                    d.a[(row0 + r, 3 + j)] = c * dq[j];
+                }
+                d.b[(row0 + r, 0)] = phi[r];
+                for b in 0..3 {
+                    d.b[(row0 + r, 1 + b)] = c * dw[b];
+                }
+            }
+        }
+        (pt, next)
     }
+}
+
+/// `[G₀ v, G₁ v, G₂ v]` as columns.
+#[inline(always)]
+fn g_columns(v: &Vector4<f64>) -> Matrix4x3<f64> {
+    Matrix4x3::new(
+        v[2], -v[1], v[0], //
+        v[3], -v[0], -v[1], //
+        v[0], v[3], -v[2], //
+        v[1], v[2], v[3],
+    )
 }
 
 impl DiscreteModel<NX, NU> for QuadrotorRk4 {
@@ -248,9 +416,7 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         u: &SVector<f64, NU>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        let (out, t) = self.forward(x, u, None);
-        self.write_jacobians(&t, d);
-        out
+        self.forward(x, u, d).1
     }
 
     fn linearize_second_order(
@@ -260,154 +426,154 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         lambda: &SVector<f64, NX>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        let mut records = [BLANK_RECORD; 4 * MAX_SUBSTEPS];
-        let (out, t) = self.forward(x, u, Some(&mut records));
-        self.write_jacobians(&t, d);
-        let h = self.dt / self.substeps as f64;
-        let c = u[0];
-        // Hessian of λᵀF over the directions (q, c, ω).
-        let mut hess = [[0.0f64; 8]; 8];
-        let mut xbar = *lambda;
-        for sub in (0..self.substeps).rev() {
-            let mut ybar_next = SVector::<f64, NX>::zeros();
-            let mut sbar = xbar;
-            for stage in (0..4).rev() {
-                let rec = &records[sub * 4 + stage];
-                let c_next = if stage < 3 {
-                    STAGE_OFFSET[stage + 1] * h
-                } else {
-                    0.0
-                };
-                let kbar = xbar * (STAGE_WEIGHT[stage] * h) + ybar_next * c_next;
-                let (qw, qx, qy, qz) = (rec.y[3], rec.y[4], rec.y[5], rec.y[6]);
-                let (a, b, cc, dd) = (kbar[3], kbar[4], kbar[5], kbar[6]);
-                let (vx, vy, vz) = (kbar[7], kbar[8], kbar[9]);
-                // Contracted Hessian of f: q–q block (2c·m), q–c column, q–ω block.
-                let s2 = 2.0 * c;
-                let hqq = [
-                    [s2 * vz, -s2 * vy, s2 * vx, 0.0],
-                    [-s2 * vy, -s2 * vz, 0.0, s2 * vx],
-                    [s2 * vx, 0.0, -s2 * vz, s2 * vy],
-                    [0.0, s2 * vx, s2 * vy, s2 * vz],
-                ];
-                let hqu = [
-                    [
-                        2.0 * (qy * vx - qx * vy + qw * vz),
-                        0.5 * b,
-                        0.5 * cc,
-                        0.5 * dd,
-                    ],
-                    [
-                        2.0 * (qz * vx - qw * vy - qx * vz),
-                        -0.5 * a,
-                        0.5 * dd,
-                        -0.5 * cc,
-                    ],
-                    [
-                        2.0 * (qw * vx + qz * vy - qy * vz),
-                        -0.5 * dd,
-                        -0.5 * a,
-                        0.5 * b,
-                    ],
-                    [
-                        2.0 * (qx * vx + qy * vy + qz * vz),
-                        0.5 * cc,
-                        -0.5 * b,
-                        -0.5 * a,
-                    ],
-                ];
-                // M = Hqq T_q and N = Hquᵀ T_q.
-                let mut m = [[0.0f64; 8]; 4];
-                let mut n = [[0.0f64; 8]; 4];
-                for i in 0..4 {
-                    for j in 0..4 {
-                        axpy(&mut m[i], hqq[i][j], &rec.tq[j]);
-                        axpy(&mut n[j], hqu[i][j], &rec.tq[i]);
-                    }
-                }
-                // H += T_qᵀ M + Eᵀ N + Nᵀ E (E selects the input directions 4..8).
-                for (dir, hrow) in hess.iter_mut().enumerate() {
-                    for i in 0..4 {
-                        axpy(hrow, rec.tq[i][dir], &m[i]);
-                    }
-                }
-                for j in 0..NU {
-                    for dir in 0..8 {
-                        hess[DIR_C + j][dir] += n[j][dir];
-                        hess[dir][DIR_C + j] += n[j][dir];
-                    }
-                }
-                ybar_next = Self::f_adjoint(&rec.y, u, &kbar);
-                sbar += ybar_next;
+        let (pt, next) = self.forward(x, u, d);
+        let (q, m, s, c, mm, n) = (&pt.q, &pt.m, &pt.s, pt.c, &pt.mm, &pt.n);
+        let lp = Vector3::new(lambda[0], lambda[1], lambda[2]);
+        let lq = Vector4::new(lambda[3], lambda[4], lambda[5], lambda[6]);
+        let lv = Vector3::new(lambda[7], lambda[8], lambda[9]);
+        // ν_k^{(d)} = A_kᵖ^{(d)} λ_p + A_kᵛ^{(d)} λ_v: λᵀF's quadratic forms, and their σ-derivatives.
+        let nu = |k: usize, dd: usize| lp * pt.poly[A_P + k][dd] + lv * pt.poly[A_V + k][dd];
+        let psi = |dd: usize| {
+            nu(0, dd).dot(&pt.gqq) + 2.0 * nu(1, dd).dot(&pt.gqm) + nu(2, dd).dot(&pt.gmm)
+        };
+        let [_, alpha_e1, alpha_e2] = pt.poly[ALPHA_E];
+        let [beta_e, beta_e1, beta_e2] = pt.poly[BETA_E];
+        let g1 = g_matrix(&nu(0, 0));
+        let g2 = g_matrix(&nu(1, 0));
+        let g3 = g_matrix(&nu(2, 0));
+        let g1s = g_matrix(&nu(0, 1));
+        let g2s = g_matrix(&nu(1, 1));
+        let g3s = g_matrix(&nu(2, 1));
+        let (psi1, psi2) = (psi(1), psi(2));
+        let (lq_q, lq_m) = (lq.dot(q), lq.dot(m));
+        // Derivatives of L = λᵀF over the intermediates (q, m, σ, c).
+        let l_qq = g1 * (2.0 * c);
+        let l_qm = g2 * (2.0 * c);
+        let l_mm = g3 * (2.0 * c);
+        let l_qs = lq * alpha_e1 + (g1s * q + g2s * m) * (2.0 * c);
+        let l_ms = lq * beta_e1 + (g2s * q + g3s * m) * (2.0 * c);
+        let l_ss = alpha_e2 * lq_q + beta_e2 * lq_m + c * psi2;
+        let l_qc = (g1 * q + g2 * m) * 2.0;
+        let l_mc = (g2 * q + g3 * m) * 2.0;
+        let grad_m = lq * beta_e + l_mc * c;
+        let grad_s = alpha_e1 * lq_q + beta_e1 * lq_m + c * psi1;
+        // Chain rule through q = q, m = M(ω) q, σ = |ω|²/4, c = c.
+        let t = l_qm * mm;
+        let l_mm_m = l_mm * mm;
+        let h_qq = l_qq + t + t.transpose() + mm.tr_mul(&l_mm_m);
+        let h_qc = l_qc + mm.tr_mul(&l_mc);
+        let l_mm_n = l_mm * n;
+        let mut h_qw =
+            l_qm * n + l_qs * s.transpose() + mm.tr_mul(&(l_mm_n + l_ms * s.transpose()));
+        for b in 0..3 {
+            // ∂²m/∂q∂ω_b = ½Ω_b, contracted with ∂L/∂m: (½Ω_b)ᵀ ∂L/∂m = −½Ω_b ∂L/∂m.
+            let col = omega_basis(b, &grad_m) * -0.5;
+            for j in 0..4 {
+                h_qw[(j, b)] += col[j];
             }
-            xbar = sbar;
         }
+        let h_cw = n.tr_mul(&l_mc) + s * psi1;
+        let nt_lms = n.tr_mul(&l_ms);
+        let h_ww = n.tr_mul(&l_mm_n)
+            + nt_lms * s.transpose()
+            + s * nt_lms.transpose()
+            + s * s.transpose() * l_ss
+            + Matrix3::identity() * (0.5 * grad_s);
         d.hxx.fill(0.0);
         d.hxu.fill(0.0);
+        d.huu.fill(0.0);
         for i in 0..4 {
             for j in 0..4 {
-                d.hxx[(3 + i, 3 + j)] = hess[i][j];
-                d.hxu[(3 + i, j)] = hess[i][DIR_C + j];
-                d.huu[(i, j)] = hess[DIR_C + i][DIR_C + j];
+                d.hxx[(3 + i, 3 + j)] = h_qq[(i, j)];
+            }
+            d.hxu[(3 + i, 0)] = h_qc[i];
+            for b in 0..3 {
+                d.hxu[(3 + i, 1 + b)] = h_qw[(i, b)];
             }
         }
-        out
+        for b in 0..3 {
+            d.huu[(0, 1 + b)] = h_cw[b];
+            d.huu[(1 + b, 0)] = h_cw[b];
+            for e in 0..3 {
+                d.huu[(1 + b, 1 + e)] = h_ww[(b, e)];
+            }
+        }
+        next
     }
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::Rk4;
 
-    #[test]
-    fn specialised_derivatives_equal_the_generic_integrator() {
-        let fast = QuadrotorRk4::new(Quadrotor::default(), 0.04, 4).unwrap();
-        let generic = Rk4::new(Quadrotor::default(), 0.04, 4).unwrap();
-        let mut seed = 12345u64;
-        let mut next = move || {
+    fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-        };
-        for _ in 0..20 {
-            let mut x = SVector::<f64, NX>::from_fn(|_, _| 2.0 * next());
-            let q = x.fixed_rows::<4>(3).normalize();
-            x.fixed_rows_mut::<4>(3).copy_from(&q);
-            let u = SVector::<f64, NU>::new(
-                11.0 + 9.0 * next(),
-                6.0 * next(),
-                6.0 * next(),
-                6.0 * next(),
-            );
-            let lam = SVector::<f64, NX>::from_fn(|_, _| 100.0 * next());
-            let mut a = StepDerivatives::default();
-            let mut b = StepDerivatives::default();
-            let fa = fast.linearize_second_order(&x, &u, &lam, &mut a);
-            let fb = generic.linearize_second_order(&x, &u, &lam, &mut b);
-            assert!((fa - fb).amax() < 1e-13);
-            assert!((fa - fast.step(&x, &u)).amax() < 1e-13);
-            assert!((a.a - b.a).amax() < 1e-12, "A");
-            assert!((a.b - b.b).amax() < 1e-12, "B");
-            assert!(
-                (a.hxx - b.hxx).amax() < 1e-10,
-                "Hxx {}",
-                (a.hxx - b.hxx).amax()
-            );
-            assert!(
-                (a.hxu - b.hxu).amax() < 1e-10,
-                "Hxu {}",
-                (a.hxu - b.hxu).amax()
-            );
-            assert!(
-                (a.huu - b.huu).amax() < 1e-10,
-                "Huu {}",
-                (a.huu - b.huu).amax()
-            );
-            let mut c = StepDerivatives::default();
-            fast.linearize(&x, &u, &mut c);
-            assert!((c.a - a.a).amax() < 1e-15 && (c.b - a.b).amax() < 1e-15);
+        }
+    }
+
+    /// The closed form against the generic integrator's sweeps, which share no code with it:
+    /// several step sizes and sub-step counts, non-unit quaternions (solver iterates are not
+    /// normalised), fast rotations.
+    #[test]
+    fn closed_form_equals_the_generic_integrator() {
+        let mut next = lcg(12345);
+        for (dt, substeps) in [(0.04, 4), (0.04, 1), (0.1, 2), (0.02, 8), (0.3, 3)] {
+            let fast = QuadrotorRk4::new(Quadrotor::default(), dt, substeps).unwrap();
+            let generic = Rk4::new(Quadrotor::default(), dt, substeps).unwrap();
+            for _ in 0..20 {
+                let mut x = SVector::<f64, NX>::from_fn(|_, _| 2.0 * next());
+                let q = x.fixed_rows::<4>(3).normalize() * (1.0 + 0.5 * next());
+                x.fixed_rows_mut::<4>(3).copy_from(&q);
+                let u = SVector::<f64, NU>::new(
+                    11.0 + 9.0 * next(),
+                    10.0 * next(),
+                    10.0 * next(),
+                    10.0 * next(),
+                );
+                let lam = SVector::<f64, NX>::from_fn(|_, _| 100.0 * next());
+                let mut a = StepDerivatives::default();
+                let mut b = StepDerivatives::default();
+                let fa = fast.linearize_second_order(&x, &u, &lam, &mut a);
+                let fb = generic.linearize_second_order(&x, &u, &lam, &mut b);
+                let ctx = format!("dt {dt} substeps {substeps}");
+                assert!((fa - fb).amax() < 1e-12, "{ctx}: F {}", (fa - fb).amax());
+                assert!((fa - fast.step(&x, &u)).amax() < 1e-12, "{ctx}: step");
+                assert!(
+                    (a.a - b.a).amax() < 1e-11,
+                    "{ctx}: A {}",
+                    (a.a - b.a).amax()
+                );
+                assert!(
+                    (a.b - b.b).amax() < 1e-11,
+                    "{ctx}: B {}",
+                    (a.b - b.b).amax()
+                );
+                for (name, e) in [
+                    ("Hxx", (a.hxx - b.hxx).amax()),
+                    ("Hxu", (a.hxu - b.hxu).amax()),
+                    ("Huu", (a.huu - b.huu).amax()),
+                ] {
+                    assert!(e < 1e-9, "{ctx}: {name} {e}");
+                }
+                let mut c = StepDerivatives::default();
+                let fc = fast.linearize(&x, &u, &mut c);
+                assert!((fc - fa).amax() == 0.0);
+                assert!((c.a - a.a).amax() == 0.0 && (c.b - a.b).amax() == 0.0);
+            }
+        }
+    }
+
+    /// Gravity enters `v₊` with weight `dt` and `p₊` with `dt²/2` (RK4 is exact for polynomials).
+    #[test]
+    fn stage_weights_sum_to_the_exact_integrals() {
+        for (dt, substeps) in [(0.04, 4), (0.1, 1), (0.02, 8)] {
+            let m = QuadrotorRk4::new(Quadrotor::default(), dt, substeps).unwrap();
+            assert!((m.sum_a - dt).abs() < 1e-15);
+            assert!((m.sum_b - 0.5 * dt * dt).abs() < 1e-15);
         }
     }
 }
