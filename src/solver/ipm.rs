@@ -279,6 +279,9 @@ pub struct Iterate<const NX: usize, const NU: usize> {
     pub z_input: Vec<[SVector<f64, NU>; 2]>,
     /// Lower and upper state-bound multipliers per node.
     pub z_state: Vec<[SVector<f64, NX>; 2]>,
+    /// First node a shift held past the horizon (`usize::MAX`: none): a warm start from this
+    /// iterate re-simulates the states from there.
+    pub held_from: usize,
 }
 
 impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
@@ -296,6 +299,7 @@ impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
         if self.z_state.len() > 1 {
             shift_pairs(&mut self.z_state[1..], nodes);
         }
+        self.held_from = self.held_from.min(held_from(self.u.len(), nodes));
     }
 }
 
@@ -336,6 +340,9 @@ pub struct Solver<const NX: usize, const NU: usize> {
     dir_lam: Vec<SVector<f64, NX>>,
     last_delta: f64,
     rti_mu: Option<f64>,
+    /// First node that the last shift had to hold past the horizon (`horizon + 1`: none); the
+    /// next warm start re-simulates the states from there with the model.
+    tail_from: usize,
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -372,6 +379,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             dir_lam: Vec::new(),
             last_delta: 0.0,
             rti_mu: None,
+            tail_from: usize::MAX,
         };
         s.resize(horizon);
         Ok(s)
@@ -423,6 +431,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             lam: self.lam.clone(),
             z_input: self.zu_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
             z_state: self.zx_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
+            held_from: self.tail_from,
         })
     }
 
@@ -448,6 +457,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
         self.has_iterate = true;
         self.rti_mu = None;
+        self.tail_from = it.held_from;
     }
 
     /// Sets the iterate's trajectory (e.g. a guess from elsewhere); multipliers are reset.
@@ -469,6 +479,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             *b = Bounds::default();
         }
         self.has_iterate = true;
+        self.tail_from = usize::MAX;
     }
 
     /// Shifts the iterate forward by `nodes` (a fraction of an interval allowed, e.g. 0.5 when
@@ -484,6 +495,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         shift_bounds(&mut self.zu_bounds, nodes);
         shift_bounds(&mut self.zx_bounds[1..], nodes);
         self.rti_mu = None;
+        self.tail_from = self.tail_from.min(held_from(self.horizon, nodes));
     }
 
     fn resize(&mut self, h: usize) {
@@ -531,6 +543,21 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         };
         if warm {
             self.x[0] = *ocp.initial_state();
+            if self.tail_from <= h {
+                // A held state past the horizon leaves a defect of half an interval's motion
+                // (and a stationarity error from the terminal cost): roll the model forward
+                // over the held nodes instead, and give the terminal node the multiplier its
+                // stationarity asks for.
+                let model = ocp.model();
+                for k in self.tail_from..=h {
+                    self.x[k] = model.step(&self.x[k - 1], &self.u[k - 1]);
+                }
+                let zb = &self.zx_bounds[h];
+                self.lam[h] = 2.0
+                    * ocp.state_weights()[h].component_mul(&(self.x[h] - ocp.state_refs()[h]))
+                    - zb.zl
+                    + zb.zu;
+            }
             for k in 0..h {
                 push_inside(&mut self.u[k], ulo, uhi);
                 self.zu_bounds[k].floor(&self.u[k], ulo, uhi, mu);
@@ -558,6 +585,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
         }
         self.has_iterate = true;
+        self.tail_from = usize::MAX;
         mu
     }
 
@@ -572,10 +600,16 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 &self.lam[k + 1],
                 &mut self.der[k],
             );
-            finite &= self.next[k].iter().all(|v| v.is_finite())
-                && self.der[k].a.iter().all(|v| v.is_finite())
-                && self.der[k].b.iter().all(|v| v.is_finite())
-                && self.der[k].hxx.iter().all(|v| v.is_finite());
+            // One sum per stage: NaN and ±∞ propagate through it (so does an overflow, which is
+            // as unusable), and a sum vectorises where per-entry tests do not.
+            let d = &self.der[k];
+            let sum = self.next[k].sum()
+                + d.a.sum()
+                + d.b.sum()
+                + d.hxx.sum()
+                + d.hxu.sum()
+                + d.huu.sum();
+            finite &= sum.is_finite();
         }
         finite
     }
@@ -1283,6 +1317,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.evaluate(ocp);
         self.kkt(ocp, 0.0).0
     }
+}
+
+/// First node that a shift by `nodes` holds on a horizon of `h` intervals: those with
+/// `k + nodes > h` have nothing to interpolate.
+fn held_from(h: usize, nodes: f64) -> usize {
+    ((h as f64 - nodes).floor() + 1.0).max(1.0) as usize
 }
 
 fn limit_status(err: f64, s: &SolverSettings, otherwise: SolveStatus) -> SolveStatus {
