@@ -21,7 +21,7 @@
 //! sweeps through the integrator, is the test oracle.
 
 use super::quadrotor::{Quadrotor, NU, NX};
-use super::{ContinuousModel, DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
+use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
 use nalgebra::{Matrix3, Matrix4, Matrix4x3, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
@@ -407,7 +407,32 @@ fn g_columns(v: &Vector4<f64>) -> Matrix4x3<f64> {
 
 impl DiscreteModel<NX, NU> for QuadrotorRk4 {
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
-        super::rk4_step(|s| self.quad.f(s, u), x, self.dt, self.substeps)
+        // The closed form, values only (no σ-derivatives, no Jacobians).
+        let q = Vector4::new(x[3], x[4], x[5], x[6]);
+        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
+        let m = half_omega(wx, wy, wz) * q;
+        let mut v = [0.0; N_POLY];
+        for row in self.coeffs[..self.len].iter().rev() {
+            for i in 0..N_POLY {
+                v[i] = v[i] * sigma + row[i];
+            }
+        }
+        let (gqq, gqm, gmm) = (g_forms(&q, &q), g_forms(&q, &m), g_forms(&m, &m));
+        let phi = |base: usize| gqq * v[base] + gqm * (2.0 * v[base + 1]) + gmm * v[base + 2];
+        let (phi_p, phi_v) = (phi(A_P), phi(A_V));
+        let qn = q * v[ALPHA_E] + m * v[BETA_E];
+        let mut next = SVector::<f64, NX>::zeros();
+        for r in 0..3 {
+            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
+            next[7 + r] = x[7 + r] + c * phi_v[r];
+        }
+        next[2] -= self.quad.gravity * self.sum_b;
+        next[9] -= self.quad.gravity * self.sum_a;
+        for i in 0..4 {
+            next[3 + i] = qn[i];
+        }
+        next
     }
 
     fn linearize(
@@ -504,7 +529,7 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Rk4;
+    use crate::model::{ContinuousModel, Rk4};
 
     fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
         move || {
@@ -542,6 +567,8 @@ mod tests {
                 let ctx = format!("dt {dt} substeps {substeps}");
                 assert!((fa - fb).amax() < 1e-12, "{ctx}: F {}", (fa - fb).amax());
                 assert!((fa - fast.step(&x, &u)).amax() < 1e-12, "{ctx}: step");
+                let plant = crate::model::rk4_step(|s| fast.quadrotor().f(s, &u), &x, dt, substeps);
+                assert!((fa - plant).amax() < 1e-12, "{ctx}: rk4_step");
                 assert!(
                     (a.a - b.a).amax() < 1e-11,
                     "{ctx}: A {}",

@@ -603,12 +603,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // One sum per stage: NaN and ±∞ propagate through it (so does an overflow, which is
             // as unusable), and a sum vectorises where per-entry tests do not.
             let d = &self.der[k];
-            let sum = self.next[k].sum()
-                + d.a.sum()
-                + d.b.sum()
-                + d.hxx.sum()
-                + d.hxu.sum()
-                + d.huu.sum();
+            let sum = lane_sum(self.next[k].as_slice())
+                + lane_sum(d.a.as_slice())
+                + lane_sum(d.b.as_slice())
+                + lane_sum(d.hxx.as_slice())
+                + lane_sum(d.hxu.as_slice())
+                + lane_sum(d.huu.as_slice());
             finite &= sum.is_finite();
         }
         finite
@@ -1317,6 +1317,21 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.evaluate(ocp);
         self.kkt(ocp, 0.0).0
     }
+}
+
+/// Sum in eight independent lanes (a serial sum is latency-bound: a quarter of a microsecond
+/// per stage for the derivatives' 300 entries).
+#[inline]
+fn lane_sum(v: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for i in 0..8 {
+            lanes[i] += c[i];
+        }
+    }
+    lanes.iter().sum::<f64>() + rest
 }
 
 /// First node that a shift by `nodes` holds on a horizon of `h` intervals: those with
