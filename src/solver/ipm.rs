@@ -746,14 +746,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Factorises with inertia correction; returns the regularisation used.
     fn factorize(&mut self) -> Option<f64> {
-        if riccati::factorize(&mut self.qp_intervals, &mut self.qp_nodes, 0.0).is_ok() {
+        // While the regularisation decays from a previous correction, the unregularised
+        // factorisation almost always fails again: try the decayed value first and come back to
+        // δ = 0 once it is negligible (saves a wasted sweep per regularised iteration).
+        let decayed = self.last_delta / 3.0;
+        let try_decayed = decayed >= REGULARIZATION_RETRY_ZERO;
+        if try_decayed {
+            if riccati::factorize(&mut self.qp_intervals, &mut self.qp_nodes, decayed).is_ok() {
+                self.last_delta = decayed;
+                return Some(decayed);
+            }
+            // A smaller δ (0 included) cannot succeed where a larger one failed.
+        } else if riccati::factorize(&mut self.qp_intervals, &mut self.qp_nodes, 0.0).is_ok() {
             return Some(0.0);
         }
         let first = self.last_delta == 0.0;
         let mut delta = if first {
             self.settings.regularization_init
+        } else if try_decayed {
+            decayed * 8.0
         } else {
-            (self.last_delta / 3.0).max(1e-20)
+            decayed.max(1e-20)
         };
         loop {
             if riccati::factorize(&mut self.qp_intervals, &mut self.qp_nodes, delta).is_ok() {
@@ -1318,6 +1331,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.kkt(ocp, 0.0).0
     }
 }
+
+/// Below this, a decayed regularisation is dropped and δ = 0 is tried first again.
+const REGULARIZATION_RETRY_ZERO: f64 = 1e-3;
 
 /// Sum in eight independent lanes (a serial sum is latency-bound: a quarter of a microsecond
 /// per stage for the derivatives' 300 entries).
