@@ -142,8 +142,8 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
     );
     let _ = writeln!(
         report,
-        "N = {}, β0 = {}, μ0 = 0.5, Σ0 = 100, {} iterations, {solves} MPC solves in {search_ms:.0} ms.\n",
-        settings.samples, settings.beta0, settings.max_iterations
+        "N = {}, β0 = {}, μ0 = 0.5, Σ0 = 100, {} iterations, {} samples scored by {} distinct MPC solves in {search_ms:.0} ms.\n",
+        settings.samples, settings.beta0, settings.max_iterations, solves.scored, solves.distinct
     );
     let _ = writeln!(
         report,
@@ -321,7 +321,7 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         "quick": args.quick,
         "seed": args.seed,
         "algorithm1": {
-            "t_tra": t_tra, "solves": solves, "wall_ms": search_ms,
+            "t_tra": t_tra, "solves": solves.scored, "distinct_solves": solves.distinct, "wall_ms": search_ms,
             "traversal": {"high": high, "standard": standard},
             "iterations": result.iterations.iter().map(|r| json!({"mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma})).collect::<Vec<_>>(),
             "learning_curves": curves.iter().map(|(b, m, s)| json!({"beta0": b, "mean": m, "std": s})).collect::<Vec<_>>(),

@@ -56,7 +56,15 @@ pub enum RewardArg {
     Reference,
 }
 
-/// Runs Algorithm 1 with the given settings from `case`; returns the result and solve count.
+/// Solve counts of a search: samples scored, and MPC solves actually run (identical clipped
+/// samples of a batch share one solve).
+#[derive(Clone, Copy, Debug)]
+pub struct SolveCounts {
+    pub scored: usize,
+    pub distinct: usize,
+}
+
+/// Runs Algorithm 1 with the given settings from `case`; returns the result and solve counts.
 pub fn run_search(
     mpc: &GateMpc,
     solver: &SolverSettings,
@@ -64,10 +72,14 @@ pub fn run_search(
     settings: &SearchSettings,
     reward: RewardKind,
     decision: DecisionKind,
-) -> Result<(SearchResult, usize), CliError> {
+) -> Result<(SearchResult, SolveCounts), CliError> {
     let episode = GateEpisode::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
     let result = search(&episode, settings).map_err(|e| CliError::input(e.to_string()))?;
-    Ok((result, episode.solves()))
+    let counts = SolveCounts {
+        scored: episode.solves(),
+        distinct: episode.distinct_solves(),
+    };
+    Ok((result, counts))
 }
 
 /// High-MPC at `t_tra` and standard MPC from the start: their plans' traversal metrics.
@@ -225,7 +237,8 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         let mut out = serde_json::json!({
             "t_tra": t_tra,
             "iterations": iterations,
-            "solves": solves,
+            "solves": solves.scored,
+            "distinct_solves": solves.distinct,
             "wall_ms": wall_ms,
             "traversal": {"high": high, "standard": standard},
             "final": {"mu": result.mu, "sigma": result.sigma},
@@ -239,11 +252,12 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         println!("{out}");
     } else {
         println!(
-            "Algorithm 1: N = {}, β0 = {}, {} iterations, {} MPC solves in {:.0} ms",
+            "Algorithm 1: N = {}, β0 = {}, {} iterations, {} samples scored ({} distinct MPC solves) in {:.0} ms",
             samples,
             beta0,
             result.iterations.len(),
-            solves,
+            solves.scored,
+            solves.distinct,
             wall_ms
         );
         println!(

@@ -73,6 +73,7 @@ pub struct GateEpisode {
     decision: DecisionKind,
     previous: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
     solves: AtomicUsize,
+    distinct_solves: AtomicUsize,
     failures: AtomicUsize,
     iterations: AtomicUsize,
 }
@@ -96,14 +97,23 @@ impl GateEpisode {
             decision,
             previous: Mutex::new(Vec::new()),
             solves: AtomicUsize::new(0),
+            distinct_solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
             iterations: AtomicUsize::new(0),
         }
     }
 
-    /// MPC solves so far.
+    /// Samples scored so far, each by an MPC solution (identical samples of one batch share
+    /// one solve: see [`GateEpisode::distinct_solves`]).
     pub fn solves(&self) -> usize {
         self.solves.load(Ordering::Relaxed)
+    }
+
+    /// MPC solves actually run so far. Samples clipped onto a bound are often identical (in the
+    /// first iterations, when the policy is wide, most are): the MPC is deterministic and they
+    /// have the same warm start, so one solve scores them all.
+    pub fn distinct_solves(&self) -> usize {
+        self.distinct_solves.load(Ordering::Relaxed)
     }
 
     /// Newton iterations of all solves so far.
@@ -153,7 +163,23 @@ impl Episode for GateEpisode {
 
     fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
         let previous = self.previous.lock().map(|p| p.clone()).unwrap_or_default();
-        let guesses: Vec<Option<&Iterate<10, 4>>> = samples
+        // Identical samples (bitwise) are solved once: `first[i]` is the index of sample i's
+        // representative among the distinct ones.
+        let mut distinct: Vec<&Vec<f64>> = Vec::new();
+        let mut first = Vec::with_capacity(samples.len());
+        for z in samples {
+            let same = |d: &&Vec<f64>| {
+                d.len() == z.len() && d.iter().zip(z).all(|(a, b)| a.to_bits() == b.to_bits())
+            };
+            match distinct.iter().position(same) {
+                Some(i) => first.push(i),
+                None => {
+                    first.push(distinct.len());
+                    distinct.push(z);
+                }
+            }
+        }
+        let guesses: Vec<Option<&Iterate<10, 4>>> = distinct
             .iter()
             .map(|z| {
                 previous
@@ -163,7 +189,7 @@ impl Episode for GateEpisode {
             })
             .collect();
         let horizon = self.mpc.config().horizon;
-        let results: Vec<(Option<f64>, Option<Iterate<10, 4>>)> = samples
+        let results: Vec<(Option<f64>, Option<Iterate<10, 4>>)> = distinct
             .par_iter()
             .zip(guesses.par_iter())
             .map_init(
@@ -190,7 +216,7 @@ impl Episode for GateEpisode {
                     };
                     let report =
                         mpc.solve(solver, &self.quad, &self.gate, t_tra, Mode::High, start);
-                    self.solves.fetch_add(1, Ordering::Relaxed);
+                    self.distinct_solves.fetch_add(1, Ordering::Relaxed);
                     if let Ok(r) = &report {
                         self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
                     }
@@ -199,28 +225,25 @@ impl Episode for GateEpisode {
                             Some(trajectory_reward(mpc, solver.states(), t_tra, self.reward)),
                             solver.iterate(),
                         ),
-                        _ => {
-                            self.failures.fetch_add(1, Ordering::Relaxed);
-                            (None, None)
-                        }
+                        _ => (None, None),
                     }
                 },
             )
             .collect();
-        let mut next = Vec::with_capacity(samples.len());
-        let mut rewards = Vec::with_capacity(samples.len());
-        for (z, (r, it)) in samples.iter().zip(results) {
-            rewards.push(r);
-            if let Some(it) = it {
-                next.push((z.clone(), it));
-            }
-        }
+        self.solves.fetch_add(samples.len(), Ordering::Relaxed);
+        let failed = first.iter().filter(|&&i| results[i].0.is_none()).count();
+        self.failures.fetch_add(failed, Ordering::Relaxed);
+        let next: Vec<(Vec<f64>, Iterate<10, 4>)> = distinct
+            .iter()
+            .zip(&results)
+            .filter_map(|(z, (_, it))| it.clone().map(|it| ((*z).clone(), it)))
+            .collect();
         if let Ok(mut p) = self.previous.lock() {
             if !next.is_empty() {
                 *p = next;
             }
         }
-        rewards
+        first.iter().map(|&i| results[i].0).collect()
     }
 }
 
@@ -260,5 +283,43 @@ pub fn traversal_metrics(
     TraversalMetrics {
         yz_error_m,
         at_bounds_fraction: at as f64 / (4 * inputs.len()).max(1) as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{Case, MpcConfig};
+
+    /// Identical samples share one solve and get the reward a lone solve of that sample gets.
+    #[test]
+    fn identical_samples_share_one_solve() {
+        let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let case = Case::fixed_start();
+        let make = || {
+            GateEpisode::new(
+                &mpc,
+                SolverSettings::default(),
+                case.quad,
+                case.gate,
+                RewardKind::Paper,
+                DecisionKind::TraversalTime,
+            )
+        };
+        let batch = make();
+        let z = |t: f64| vec![t];
+        let rewards = batch.rewards(&[z(1.2), z(0.0), z(1.2), z(4.0), z(0.0), z(1.2)]);
+        assert_eq!(batch.solves(), 6);
+        assert_eq!(batch.distinct_solves(), 3);
+        assert_eq!(rewards[0], rewards[2]);
+        assert_eq!(rewards[0], rewards[5]);
+        assert_eq!(rewards[1], rewards[4]);
+        assert_ne!(rewards[0], rewards[1]);
+        for (t, i) in [(1.2, 0), (0.0, 1), (4.0, 3)] {
+            let alone = make();
+            assert_eq!(alone.rewards(&[z(t)]), vec![rewards[i]], "t_tra {t}");
+        }
+        // The next batch is warm-started from the distinct solutions only.
+        assert_eq!(batch.previous.lock().unwrap().len(), 3);
     }
 }

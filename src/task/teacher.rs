@@ -76,7 +76,7 @@ impl Default for TeacherSettings {
 pub struct TeacherStats {
     /// MPC solves of all searches so far.
     pub solves: usize,
-    /// Failed MPC solves so far (scored with the worst reward of their batch).
+    /// Samples whose MPC solve failed so far (scored with the worst reward of their batch).
     pub failures: usize,
     /// Newton iterations of those solves.
     pub iterations: usize,
@@ -155,7 +155,7 @@ impl TeacherPolicy {
             ..SearchSettings::default()
         };
         let result = search(&episode, &settings);
-        self.stats.solves += episode.solves();
+        self.stats.solves += episode.distinct_solves();
         self.stats.failures += episode.failures();
         self.stats.iterations += episode.iterations();
         self.stats.searches += 1;
