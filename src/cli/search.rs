@@ -62,6 +62,8 @@ pub enum RewardArg {
 pub struct SolveCounts {
     pub scored: usize,
     pub distinct: usize,
+    /// Newton iterations of all solves.
+    pub newton_iterations: usize,
 }
 
 /// Runs Algorithm 1 with the given settings from `case`; returns the result and solve counts.
@@ -78,6 +80,7 @@ pub fn run_search(
     let counts = SolveCounts {
         scored: episode.solves(),
         distinct: episode.distinct_solves(),
+        newton_iterations: episode.iterations(),
     };
     Ok((result, counts))
 }
@@ -239,6 +242,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             "iterations": iterations,
             "solves": solves.scored,
             "distinct_solves": solves.distinct,
+            "newton_iterations": solves.newton_iterations,
             "wall_ms": wall_ms,
             "traversal": {"high": high, "standard": standard},
             "final": {"mu": result.mu, "sigma": result.sigma},
