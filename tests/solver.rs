@@ -305,6 +305,39 @@ fn warm_start_from_the_solution_converges_immediately() {
     assert_eq!(solver2.iterate().unwrap(), it);
 }
 
+/// A shift records which nodes it had to hold past the horizon (the warm start re-simulates
+/// them), a snapshot carries that, and both paths give the same warm solve.
+#[test]
+fn shift_marks_the_held_tail_and_snapshots_carry_it() {
+    let (mut mpc, mut solver) = setup();
+    let c = Case::fixed_start();
+    mpc.solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .unwrap();
+    let solved = solver.iterate().unwrap();
+    assert_eq!(solved.held_from, usize::MAX);
+    let mut snap = solved.clone();
+    snap.shift(0.5);
+    assert_eq!(snap.held_from, 50);
+    let mut longer = solved.clone();
+    longer.shift(1.5);
+    assert_eq!(longer.held_from, 49);
+    solver.shift(0.5);
+    assert_eq!(solver.iterate().unwrap().held_from, 50);
+    let x1 = solved.x[0] + (solved.x[1] - solved.x[0]) * 0.5;
+    let a = mpc
+        .solve(&mut solver, &x1, &c.gate, 1.23, Mode::High, Start::Warm)
+        .unwrap();
+    assert_eq!(solver.iterate().unwrap().held_from, usize::MAX);
+    let mut other = mpc.solver(SolverSettings::default()).unwrap();
+    other.set_iterate(&snap);
+    let b = mpc
+        .solve(&mut other, &x1, &c.gate, 1.23, Mode::High, Start::Warm)
+        .unwrap();
+    assert!(a.status.is_success());
+    assert_eq!(a.iterations, b.iterations);
+    assert_eq!(a.objective.to_bits(), b.objective.to_bits());
+}
+
 #[test]
 fn batch_results_do_not_depend_on_the_thread_count() {
     let (mpc, _) = setup();
