@@ -120,6 +120,21 @@ impl<const N: usize> Bounds<N> {
         hi: &SVector<f64, N>,
         mu: f64,
     ) -> f64 {
+        // One logarithm of the product of the slacks instead of one per slack (the line search
+        // evaluates this for every trial point); the per-slack sum is the fallback when the
+        // product leaves the comfortable range of f64.
+        let mut product = 1.0;
+        for i in 0..N {
+            if lo[i].is_finite() {
+                product *= w[i] - lo[i];
+            }
+            if hi[i].is_finite() {
+                product *= hi[i] - w[i];
+            }
+        }
+        if product > 1e-280 && product < 1e280 {
+            return -mu * product.ln();
+        }
         let mut v = 0.0;
         for i in 0..N {
             if lo[i].is_finite() {
@@ -660,7 +675,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let e = self.u[k] - ocp.input_refs()[k];
             let zb = &self.zu_bounds[k];
             let g = 2.0 * ocp.input_weights()[k].component_mul(&e)
-                + self.der[k].b.transpose() * self.lam[k + 1]
+                + self.der[k].b.tr_mul(&self.lam[k + 1])
                 - zb.zl
                 + zb.zu;
             stat = stat.max(g.amax());
@@ -675,7 +690,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let mut g =
                 2.0 * ocp.state_weights()[k].component_mul(&e) - self.lam[k] - zb.zl + zb.zu;
             if k < h {
-                g += self.der[k].a.transpose() * self.lam[k + 1];
+                g += self.der[k].a.tr_mul(&self.lam[k + 1]);
             }
             stat = stat.max(g.amax());
             lam_sum += self.lam[k].abs().sum();
