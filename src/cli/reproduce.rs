@@ -20,8 +20,8 @@ pub struct ReproduceArgs {
     /// Output folder: report.md, results.json, figures, data/, policy.safetensors.
     #[arg(long, value_name = "DIR", default_value = "out/reproduce")]
     pub out: PathBuf,
-    /// Reduced scale (a few minutes): 3 000 samples, 200 epochs, 50 evaluation episodes,
-    /// 3 seeds per learning curve. The report says so.
+    /// Reduced scale (two to three minutes on two cores): 10 000 samples, 1000 epochs, 100
+    /// evaluation episodes, 3 seeds per learning curve. The report says so.
     #[arg(long)]
     pub quick: bool,
     /// Worker threads (default: all cores).
@@ -30,13 +30,13 @@ pub struct ReproduceArgs {
     /// Seed of collection, training and evaluation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Override the number of collected samples (default 40 000, --quick 3 000).
+    /// Override the number of collected samples (default 40 000, --quick 10 000).
     #[arg(long)]
     pub samples: Option<usize>,
-    /// Override the training epochs (default 1000, --quick 200).
+    /// Override the training epochs (default 1000, also with --quick).
     #[arg(long)]
     pub epochs: Option<usize>,
-    /// Override the evaluation episodes per controller (default 500, --quick 50).
+    /// Override the evaluation episodes per controller (default 500, --quick 100).
     #[arg(long)]
     pub episodes: Option<usize>,
 }
@@ -53,9 +53,9 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
     let t_all = Instant::now();
     let scale = if args.quick {
         Scale {
-            samples: 3_000,
-            epochs: 200,
-            episodes: 50,
+            samples: 10_000,
+            epochs: 1000,
+            episodes: 100,
             search_episodes: 10,
             curve_seeds: 3,
         }
