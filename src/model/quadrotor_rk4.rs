@@ -291,6 +291,29 @@ impl QuadrotorRk4 {
         self.substeps
     }
 
+    /// `F(x, u)` from the quaternion `q₊` and the thrust forms `Φᵖ`, `Φᵛ` of the closed form.
+    #[inline(always)]
+    fn assemble(
+        &self,
+        x: &SVector<f64, NX>,
+        c: f64,
+        q_next: &Vector4<f64>,
+        phi_p: &Vector3<f64>,
+        phi_v: &Vector3<f64>,
+    ) -> SVector<f64, NX> {
+        let mut next = SVector::<f64, NX>::zeros();
+        for r in 0..3 {
+            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
+            next[7 + r] = x[7 + r] + c * phi_v[r];
+        }
+        next[2] -= self.quad.gravity * self.sum_b;
+        next[9] -= self.quad.gravity * self.sum_a;
+        for i in 0..4 {
+            next[3 + i] = q_next[i];
+        }
+        next
+    }
+
     /// The intermediates, the step `F(x, u)`, and the Jacobians written into `d.a`, `d.b`.
     #[inline(always)]
     fn forward(
@@ -334,22 +357,11 @@ impl QuadrotorRk4 {
             gqm: g_forms(&q, &m),
             gmm: g_forms(&m, &m),
         };
-        let g = self.quad.gravity;
         let [alpha_e, alpha_e1, _] = pt.poly[ALPHA_E];
         let [beta_e, beta_e1, _] = pt.poly[BETA_E];
-        let mut next = SVector::<f64, NX>::zeros();
-        let qn = q * alpha_e + m * beta_e;
         let phi_p = pt.phi(A_P, 0);
         let phi_v = pt.phi(A_V, 0);
-        for r in 0..3 {
-            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
-            next[7 + r] = x[7 + r] + c * phi_v[r];
-        }
-        next[2] -= g * self.sum_b;
-        next[9] -= g * self.sum_a;
-        for i in 0..4 {
-            next[3 + i] = qn[i];
-        }
+        let next = self.assemble(x, c, &(q * alpha_e + m * beta_e), &phi_p, &phi_v);
 
         // Jacobians. p, v rows: ∂p₊/∂p = ∂v₊/∂v = I, ∂p₊/∂v = dt I.
         d.a.fill(0.0);
@@ -420,19 +432,8 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         }
         let (gqq, gqm, gmm) = (g_forms(&q, &q), g_forms(&q, &m), g_forms(&m, &m));
         let phi = |base: usize| gqq * v[base] + gqm * (2.0 * v[base + 1]) + gmm * v[base + 2];
-        let (phi_p, phi_v) = (phi(A_P), phi(A_V));
         let qn = q * v[ALPHA_E] + m * v[BETA_E];
-        let mut next = SVector::<f64, NX>::zeros();
-        for r in 0..3 {
-            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
-            next[7 + r] = x[7 + r] + c * phi_v[r];
-        }
-        next[2] -= self.quad.gravity * self.sum_b;
-        next[9] -= self.quad.gravity * self.sum_a;
-        for i in 0..4 {
-            next[3 + i] = qn[i];
-        }
-        next
+        self.assemble(x, c, &qn, &phi(A_P), &phi(A_V))
     }
 
     fn linearize(
