@@ -72,6 +72,8 @@ pub struct GateEpisode {
     reward: RewardKind,
     decision: DecisionKind,
     previous: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
+    /// MPC and solver workspaces, reused across jobs and batches.
+    workspaces: Mutex<Vec<(GateMpc, crate::solver::Solver<10, 4>)>>,
     solves: AtomicUsize,
     distinct_solves: AtomicUsize,
     failures: AtomicUsize,
@@ -96,6 +98,7 @@ impl GateEpisode {
             reward,
             decision,
             previous: Mutex::new(Vec::new()),
+            workspaces: Mutex::new(Vec::new()),
             solves: AtomicUsize::new(0),
             distinct_solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
@@ -192,43 +195,56 @@ impl Episode for GateEpisode {
         let results: Vec<(Option<f64>, Option<Iterate<10, 4>>)> = distinct
             .par_iter()
             .zip(guesses.par_iter())
-            .map_init(
-                || {
-                    (
-                        self.mpc.clone(),
-                        crate::solver::Solver::<10, 4>::new(self.settings.clone(), horizon),
-                    )
-                },
-                |(mpc, solver), (z, guess)| {
-                    let Ok(solver) = solver else {
-                        return (None, None);
-                    };
-                    let t_tra = z[0];
-                    if let DecisionKind::TraversalTimeAndSpread { .. } = self.decision {
-                        mpc.set_alpha(z[1]);
-                    }
-                    let start = match guess {
-                        Some(it) => {
-                            solver.set_iterate(it);
-                            Start::Warm
+            .map(|(z, guess)| {
+                // A workspace from the pool (rayon splits a batch into many jobs, and a fresh
+                // solver is a third of a megabyte to allocate and zero). A solve's result does not
+                // depend on the workspace's history: warm starts overwrite the iterate, cold
+                // starts re-initialise it.
+                let pooled = self.workspaces.lock().ok().and_then(|mut w| w.pop());
+                let (mut mpc, mut solver) = match pooled {
+                    Some(w) => w,
+                    None => {
+                        match crate::solver::Solver::<10, 4>::new(self.settings.clone(), horizon) {
+                            Ok(solver) => (self.mpc.clone(), solver),
+                            Err(_) => return (None, None),
                         }
-                        None => Start::Cold,
-                    };
-                    let report =
-                        mpc.solve(solver, &self.quad, &self.gate, t_tra, Mode::High, start);
-                    self.distinct_solves.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(r) = &report {
-                        self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
                     }
-                    match report {
-                        Ok(r) if r.status.is_success() => (
-                            Some(trajectory_reward(mpc, solver.states(), t_tra, self.reward)),
-                            solver.iterate(),
-                        ),
-                        _ => (None, None),
+                };
+                let t_tra = z[0];
+                if let DecisionKind::TraversalTimeAndSpread { .. } = self.decision {
+                    mpc.set_alpha(z[1]);
+                }
+                let start = match guess {
+                    Some(it) => {
+                        solver.set_iterate(it);
+                        Start::Warm
                     }
-                },
-            )
+                    None => Start::Cold,
+                };
+                let report = mpc.solve(
+                    &mut solver,
+                    &self.quad,
+                    &self.gate,
+                    t_tra,
+                    Mode::High,
+                    start,
+                );
+                self.distinct_solves.fetch_add(1, Ordering::Relaxed);
+                if let Ok(r) = &report {
+                    self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+                }
+                let out = match report {
+                    Ok(r) if r.status.is_success() => (
+                        Some(trajectory_reward(&mpc, solver.states(), t_tra, self.reward)),
+                        solver.iterate(),
+                    ),
+                    _ => (None, None),
+                };
+                if let Ok(mut w) = self.workspaces.lock() {
+                    w.push((mpc, solver));
+                }
+                out
+            })
             .collect();
         self.solves.fetch_add(samples.len(), Ordering::Relaxed);
         let failed = first.iter().filter(|&&i| results[i].0.is_none()).count();
@@ -321,5 +337,45 @@ mod tests {
         }
         // The next batch is warm-started from the distinct solutions only.
         assert_eq!(batch.previous.lock().unwrap().len(), 3);
+    }
+
+    /// Algorithm 1 on the gate MPC: bitwise the same for 1 and 3 threads (warm starts chosen
+    /// from earlier results only, workspaces pooled across jobs).
+    #[test]
+    fn gate_search_does_not_depend_on_the_thread_count() {
+        let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let case = Case::fixed_start();
+        let settings = crate::policy::SearchSettings {
+            samples: 8,
+            max_iterations: 4,
+            seed: 3,
+            ..Default::default()
+        };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let episode = GateEpisode::new(
+                    &mpc,
+                    SolverSettings::default(),
+                    case.quad,
+                    case.gate,
+                    RewardKind::Paper,
+                    DecisionKind::TraversalTime,
+                );
+                let r = crate::policy::search(&episode, &settings).unwrap();
+                let bits: Vec<u64> = r
+                    .iterations
+                    .iter()
+                    .flat_map(|it| it.rewards.iter().chain(it.samples.iter().flatten()))
+                    .chain(r.mu.iter())
+                    .map(|v| v.to_bits())
+                    .collect();
+                (bits, episode.distinct_solves())
+            })
+        };
+        assert_eq!(run(1), run(3));
     }
 }
