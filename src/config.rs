@@ -1349,7 +1349,7 @@ const SOLVER_KEYS: &[KeyDoc] = &[
             k("max_iterations", "Newton iteration limit per solve; integer in 1..=1000000."),
             opt("time_budget_ms", "Wall-time budget per solve [ms]; finite, in (0, 1e12]. Absent: no budget.", "20.0"),
             k("mu_init", "Initial barrier parameter on a cold start; finite, > 0."),
-            k("mu_init_warm", "Initial barrier parameter on a warm start; finite, > 0."),
+            k("mu_init_warm", "Initial barrier parameter on a warm start (raised to tolerance/10 if below); finite, > 0."),
             k("kappa_epsilon", "Barrier subproblem tolerance factor κ_ε; finite, > 0."),
             k("kappa_mu", "Linear barrier decrease factor κ_μ; in (0, 1)."),
             k("theta_mu", "Superlinear barrier decrease exponent θ_μ; in (1, 2)."),

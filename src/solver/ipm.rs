@@ -552,7 +552,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let h = self.horizon;
         let warm = start == Start::Warm && self.has_iterate;
         let mu = if warm {
-            self.settings.mu_init_warm
+            // Never below the final barrier parameter the tolerance asks for.
+            self.settings
+                .mu_init_warm
+                .max(self.settings.tolerance / 10.0)
         } else {
             self.settings.mu_init
         };
