@@ -314,7 +314,7 @@ impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
         if self.z_state.len() > 1 {
             shift_pairs(&mut self.z_state[1..], nodes);
         }
-        self.held_from = self.held_from.min(held_from(self.u.len(), nodes));
+        self.held_from = self.held_from.min(first_held_node(self.u.len(), nodes));
     }
 }
 
@@ -357,7 +357,7 @@ pub struct Solver<const NX: usize, const NU: usize> {
     rti_mu: Option<f64>,
     /// First node that the last shift had to hold past the horizon (`horizon + 1`: none); the
     /// next warm start re-simulates the states from there with the model.
-    tail_from: usize,
+    held_from: usize,
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -394,7 +394,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             dir_lam: Vec::new(),
             last_delta: 0.0,
             rti_mu: None,
-            tail_from: usize::MAX,
+            held_from: usize::MAX,
         };
         s.resize(horizon);
         Ok(s)
@@ -446,7 +446,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             lam: self.lam.clone(),
             z_input: self.zu_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
             z_state: self.zx_bounds.iter().map(|b| [b.zl, b.zu]).collect(),
-            held_from: self.tail_from,
+            held_from: self.held_from,
         })
     }
 
@@ -472,7 +472,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
         self.has_iterate = true;
         self.rti_mu = None;
-        self.tail_from = it.held_from;
+        self.held_from = it.held_from;
     }
 
     /// Sets the iterate's trajectory (e.g. a guess from elsewhere); multipliers are reset.
@@ -494,7 +494,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             *b = Bounds::default();
         }
         self.has_iterate = true;
-        self.tail_from = usize::MAX;
+        self.held_from = usize::MAX;
     }
 
     /// Shifts the iterate forward by `nodes` (a fraction of an interval allowed, e.g. 0.5 when
@@ -510,7 +510,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         shift_bounds(&mut self.zu_bounds, nodes);
         shift_bounds(&mut self.zx_bounds[1..], nodes);
         self.rti_mu = None;
-        self.tail_from = self.tail_from.min(held_from(self.horizon, nodes));
+        self.held_from = self.held_from.min(first_held_node(self.horizon, nodes));
     }
 
     fn resize(&mut self, h: usize) {
@@ -561,13 +561,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         };
         if warm {
             self.x[0] = *ocp.initial_state();
-            if self.tail_from <= h {
+            if self.held_from <= h {
                 // A held state past the horizon leaves a defect of half an interval's motion
                 // (and a stationarity error from the terminal cost): roll the model forward
                 // over the held nodes instead, and give the terminal node the multiplier its
                 // stationarity asks for.
                 let model = ocp.model();
-                for k in self.tail_from..=h {
+                for k in self.held_from..=h {
                     self.x[k] = model.step(&self.x[k - 1], &self.u[k - 1]);
                 }
                 let zb = &self.zx_bounds[h];
@@ -603,7 +603,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
         }
         self.has_iterate = true;
-        self.tail_from = usize::MAX;
+        self.held_from = usize::MAX;
         mu
     }
 
@@ -1370,7 +1370,7 @@ fn lane_sum(v: &[f64]) -> f64 {
 
 /// First node that a shift by `nodes` holds on a horizon of `h` intervals: those with
 /// `k + nodes > h` have nothing to interpolate.
-fn held_from(h: usize, nodes: f64) -> usize {
+fn first_held_node(h: usize, nodes: f64) -> usize {
     ((h as f64 - nodes).floor() + 1.0).max(1.0) as usize
 }
 

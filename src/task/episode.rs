@@ -307,21 +307,24 @@ mod tests {
     use super::*;
     use crate::task::{Case, MpcConfig};
 
+    /// Algorithm 1's episode at the fixed start, paper reward, `z = t_tra`.
+    fn fixed_start_episode(mpc: &GateMpc) -> GateEpisode {
+        let case = Case::fixed_start();
+        GateEpisode::new(
+            mpc,
+            SolverSettings::default(),
+            case.quad,
+            case.gate,
+            RewardKind::Paper,
+            DecisionKind::TraversalTime,
+        )
+    }
+
     /// Identical samples share one solve and get the reward a lone solve of that sample gets.
     #[test]
     fn identical_samples_share_one_solve() {
         let mpc = GateMpc::new(MpcConfig::default()).unwrap();
-        let case = Case::fixed_start();
-        let make = || {
-            GateEpisode::new(
-                &mpc,
-                SolverSettings::default(),
-                case.quad,
-                case.gate,
-                RewardKind::Paper,
-                DecisionKind::TraversalTime,
-            )
-        };
+        let make = || fixed_start_episode(&mpc);
         let batch = make();
         let z = |t: f64| vec![t];
         let rewards = batch.rewards(&[z(1.2), z(0.0), z(1.2), z(4.0), z(0.0), z(1.2)]);
@@ -344,7 +347,6 @@ mod tests {
     #[test]
     fn gate_search_does_not_depend_on_the_thread_count() {
         let mpc = GateMpc::new(MpcConfig::default()).unwrap();
-        let case = Case::fixed_start();
         let settings = crate::policy::SearchSettings {
             samples: 8,
             max_iterations: 4,
@@ -357,14 +359,7 @@ mod tests {
                 .build()
                 .unwrap();
             pool.install(|| {
-                let episode = GateEpisode::new(
-                    &mpc,
-                    SolverSettings::default(),
-                    case.quad,
-                    case.gate,
-                    RewardKind::Paper,
-                    DecisionKind::TraversalTime,
-                );
+                let episode = fixed_start_episode(&mpc);
                 let r = crate::policy::search(&episode, &settings).unwrap();
                 let bits: Vec<u64> = r
                     .iterations
