@@ -11,7 +11,7 @@
 //!    weights shaped as a Gaussian bump `exp(−α (t_k − t_meet)²)` around a meeting time
 //!    `t_meet` (High-MPC's weight with `t_meet` in place of `t_tra`);
 //! 3. **solver**: [`Solver`] solves it (interior point + Riccati recursion);
-//! 4. **policy search**: a [`policy::Episode`] maps `z = [t_meet]` to the reward
+//! 4. **policy search**: a [`policy::RewardOracle`] maps `z = [t_meet]` to the reward
 //!    `−‖p(t_meet) − target(t_meet)‖` (minus the miss distance at the meeting node), and
 //!    [`policy::search`] (Algorithm 1) learns `t_meet`.
 //!
@@ -25,7 +25,7 @@
 
 use highmpc::model::{ContinuousModel, Rk4};
 use highmpc::ocp::Ocp;
-use highmpc::policy::{self, Episode, SearchSettings};
+use highmpc::policy::{self, RewardOracle, SearchSettings};
 use highmpc::solver::{Solver, SolverSettings, Start};
 use nalgebra::{SMatrix, SVector, Vector2};
 
@@ -138,7 +138,7 @@ fn meeting_node(t_meet: f64) -> usize {
 /// Algorithm 1's episode: `z = [t_meet]` ↦ `−miss distance`.
 struct MeetingEpisode;
 
-impl Episode for MeetingEpisode {
+impl RewardOracle for MeetingEpisode {
     fn dim(&self) -> usize {
         1
     }

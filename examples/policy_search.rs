@@ -6,7 +6,7 @@
 //! passes to the gate's centre (the paper's reward, SPEC §5), and the policy is refitted to the
 //! samples weighted by `exp(β (R − max R))`.
 //!
-//! Here the episode is [`GateEpisode`] at SPEC §7's fixed start and the search is
+//! Here the episode is [`GateRewardOracle`] at SPEC §7's fixed start and the search is
 //! [`policy::search`] with the paper's settings ([`SearchSettings::default`]: N = 30 samples,
 //! β0 = 3, μ0 = 0.5 s, Σ0 = 100 s², 15 iterations). It prints the learning curve (mean reward,
 //! policy mean and standard deviation per iteration) and the learned `t_tra*` (≈ 1.22 s), with
@@ -17,14 +17,14 @@
 use highmpc::policy::{self, SearchSettings};
 use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::{
-    traversal_metrics, Case, DecisionKind, GateEpisode, GateMpc, Mode, MpcConfig, RewardKind,
+    traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, MpcConfig, RewardKind,
 };
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut mpc = GateMpc::new(MpcConfig::default())?;
     let case = Case::fixed_start();
-    let episode = GateEpisode::new(
+    let episode = GateRewardOracle::new(
         &mpc,
         SolverSettings::default(),
         case.quad,
@@ -78,8 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &mut solver,
         &case.quad,
         &case.gate,
-        t_tra,
-        Mode::High,
+        mpc.config().weighting(Mode::High, t_tra),
         Start::Cold,
     )?;
     let m = traversal_metrics(&mpc, solver.states(), solver.inputs(), t_tra);

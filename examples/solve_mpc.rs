@@ -38,8 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &mut solver,
             &case.quad,
             &case.gate,
-            case.t_tra,
-            mode,
+            mpc.config().weighting(mode, case.t_tra),
             Start::Cold,
         )?;
         println!("== {name} ==");

@@ -9,7 +9,7 @@
 //! 2. [`ocp`]: a multiple-shooting optimal-control problem (least-squares costs, box bounds).
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
 //! 4. [`task`]: the swinging gate (references, weights, simulation, rewards, the teacher).
-//! 5. [`policy`]: Algorithm 1 over any [`policy::Episode`]; [`learn`]: datasets and the MLP.
+//! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`]; [`learn`]: datasets and the MLP.
 //! 6. [`experiments`], [`plot`], [`config`]: data collection, evaluation, figures, settings.
 //!
 //! Solve SPEC §7's fixed start with High-MPC at `t_tra = 1.25 s`:
@@ -22,7 +22,7 @@
 //! let mut mpc = GateMpc::new(MpcConfig::default())?;
 //! let mut solver = mpc.solver(SolverSettings::default())?;
 //! let c = Case::fixed_start();
-//! let report = mpc.solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)?;
+//! let report = mpc.solve(&mut solver, &c.quad, &c.gate, mpc.config().weighting(Mode::High, 1.25), Start::Cold)?;
 //! assert_eq!(report.status, SolveStatus::Converged);
 //! assert!((report.objective - 626.5442).abs() < 1e-3);
 //! # Ok::<(), Box<dyn std::error::Error>>(())

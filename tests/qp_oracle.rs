@@ -942,7 +942,7 @@ fn gate_mpc() -> GateMpc {
     let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
     let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let gate = GateState::new(std::f64::consts::FRAC_PI_2, 0.0);
-    mpc.set_problem(&quad, &gate, 1.25, Mode::High);
+    mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, 1.25));
     mpc
 }
 
@@ -957,7 +957,13 @@ fn solver_after(mpc: &mut GateMpc, iterations: usize) -> Solver<10, 4> {
     let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let gate = GateState::new(std::f64::consts::FRAC_PI_2, 0.0);
     let report = mpc
-        .solve(&mut solver, &quad, &gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut solver,
+            &quad,
+            &gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     assert_eq!(report.iterations, iterations, "{report:?}");
     assert_eq!(report.status, SolveStatus::MaxIterations, "{report:?}");

@@ -214,7 +214,7 @@ proptest! {
         let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
         let mut solver = mpc.solver(SolverSettings::default()).unwrap();
         for mode in [Mode::High, Mode::Standard] {
-            let report = mpc.solve(&mut solver, &quad, &gate, t_tra, mode, Start::Cold);
+            let report = mpc.solve(&mut solver, &quad, &gate, mpc.config().weighting(mode, t_tra), Start::Cold);
             let report = match report {
                 Ok(r) => r,
                 Err(e) => return Err(TestCaseError::fail(format!("{mode:?}: solve failed: {e}"))),
@@ -443,7 +443,7 @@ proptest! {
         let starts = [(Case::fixed_start().quad, Case::fixed_start().gate), (quad, GateState::new(0.3, -0.5))];
         for (q, g) in starts {
             for start in [Start::Cold, Start::Warm] {
-                let report = mpc.solve(&mut solver, &q, &g, t_tra, Mode::High, start);
+                let report = mpc.solve(&mut solver, &q, &g, mpc.config().weighting(Mode::High, t_tra), start);
                 let report = match report {
                     Ok(r) => r,
                     Err(e) => return Err(TestCaseError::fail(format!("solve failed: {e}"))),

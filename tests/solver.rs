@@ -82,7 +82,13 @@ fn fixed_start_reaches_the_known_optimum_and_satisfies_kkt() {
     let (mut mpc, mut solver) = setup();
     let c = Case::fixed_start();
     let r = mpc
-        .solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut solver,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     assert_eq!(r.status, SolveStatus::Converged);
     assert!(r.iterations <= 30, "{} iterations", r.iterations);
@@ -114,7 +120,13 @@ fn tight_tolerance_converges_to_ipopt_precision() {
         .unwrap();
     let c = Case::fixed_start();
     let r = mpc
-        .solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut solver,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     assert_eq!(r.status, SolveStatus::Converged);
     assert!((r.objective - J_STAR).abs() < 1e-7, "J = {}", r.objective);
@@ -143,7 +155,11 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
     for o in &optima.solutions {
         let case = Case::parse(&o.case.to_string(), true).unwrap();
         // Our objective on IPOPT's trajectory equals IPOPT's objective: the same problem.
-        mpc.set_problem(&case.quad, &case.gate, case.t_tra, case.mode);
+        mpc.set_problem(
+            &case.quad,
+            &case.gate,
+            mpc.config().weighting(case.mode, case.t_tra),
+        );
         let xs: Vec<State> = o.x.iter().map(|v| State::from_column_slice(v)).collect();
         let us: Vec<_> =
             o.u.iter()
@@ -165,15 +181,9 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
                 o.name
             );
         }
+        let weighting = case.weighting(mpc.config());
         let r = mpc
-            .solve(
-                &mut solver,
-                &case.quad,
-                &case.gate,
-                case.t_tra,
-                case.mode,
-                Start::Cold,
-            )
+            .solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
             .unwrap();
         assert_eq!(r.status, SolveStatus::Converged, "{}", o.name);
         let (stat, defect, _) = independent_kkt(&mpc, &solver);
@@ -219,8 +229,7 @@ fn standard_mpc_from_cold_reaches_a_kkt_point_of_the_multimodal_problem() {
             &mut solver,
             &c.quad,
             &c.gate,
-            1.25,
-            Mode::Standard,
+            mpc.config().weighting(Mode::Standard, 1.25),
             Start::Cold,
         )
         .unwrap();
@@ -250,7 +259,13 @@ fn random_starts_converge_or_return_a_status() {
         };
         let t_tra = rand::Rng::random_range(&mut rng, 0.0..4.0);
         let r = mpc
-            .solve(&mut solver, &quad, &gate, t_tra, mode, Start::Cold)
+            .solve(
+                &mut solver,
+                &quad,
+                &gate,
+                mpc.config().weighting(mode, t_tra),
+                Start::Cold,
+            )
             .unwrap();
         assert!(solver
             .states()
@@ -273,10 +288,22 @@ fn warm_start_from_the_solution_converges_immediately() {
     let (mut mpc, mut solver) = setup();
     let c = Case::fixed_start();
     let cold = mpc
-        .solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut solver,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     let warm = mpc
-        .solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Warm)
+        .solve(
+            &mut solver,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Warm,
+        )
         .unwrap();
     assert!(warm.status.is_success());
     assert!(warm.iterations <= 3, "{} iterations", warm.iterations);
@@ -287,10 +314,22 @@ fn warm_start_from_the_solution_converges_immediately() {
     let x1 = solver.states()[0] + (solver.states()[1] - solver.states()[0]) * 0.5;
     solver.shift(0.5);
     let w = mpc
-        .solve(&mut solver, &x1, &c.gate, 1.23, Mode::High, Start::Warm)
+        .solve(
+            &mut solver,
+            &x1,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.23),
+            Start::Warm,
+        )
         .unwrap();
     let cold2 = mpc
-        .solve(&mut solver2, &x1, &c.gate, 1.23, Mode::High, Start::Cold)
+        .solve(
+            &mut solver2,
+            &x1,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.23),
+            Start::Cold,
+        )
         .unwrap();
     assert!(w.status.is_success() && cold2.status.is_success());
     assert!(
@@ -311,8 +350,14 @@ fn warm_start_from_the_solution_converges_immediately() {
 fn shift_marks_the_held_tail_and_snapshots_carry_it() {
     let (mut mpc, mut solver) = setup();
     let c = Case::fixed_start();
-    mpc.solve(&mut solver, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
-        .unwrap();
+    mpc.solve(
+        &mut solver,
+        &c.quad,
+        &c.gate,
+        mpc.config().weighting(Mode::High, 1.25),
+        Start::Cold,
+    )
+    .unwrap();
     let solved = solver.iterate().unwrap();
     assert_eq!(solved.held_from, usize::MAX);
     let mut snap = solved.clone();
@@ -325,13 +370,25 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
     assert_eq!(solver.iterate().unwrap().held_from, 50);
     let x1 = solved.x[0] + (solved.x[1] - solved.x[0]) * 0.5;
     let a = mpc
-        .solve(&mut solver, &x1, &c.gate, 1.23, Mode::High, Start::Warm)
+        .solve(
+            &mut solver,
+            &x1,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.23),
+            Start::Warm,
+        )
         .unwrap();
     assert_eq!(solver.iterate().unwrap().held_from, usize::MAX);
     let mut other = mpc.solver(SolverSettings::default()).unwrap();
     other.set_iterate(&snap);
     let b = mpc
-        .solve(&mut other, &x1, &c.gate, 1.23, Mode::High, Start::Warm)
+        .solve(
+            &mut other,
+            &x1,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.23),
+            Start::Warm,
+        )
         .unwrap();
     assert!(a.status.is_success());
     assert_eq!(a.iterations, b.iterations);
@@ -342,7 +399,7 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
 fn batch_results_do_not_depend_on_the_thread_count() {
     let (mpc, _) = setup();
     let c = Case::fixed_start();
-    let t_tras: Vec<f64> = (0..8).map(|i| 0.6 + 0.2 * i as f64).collect();
+    let weightings: Vec<_> = (0..8).map(|i| mpc.high(0.6 + 0.2 * i as f64)).collect();
     let run = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -353,8 +410,7 @@ fn batch_results_do_not_depend_on_the_thread_count() {
                     &SolverSettings::default(),
                     &c.quad,
                     &c.gate,
-                    &t_tras,
-                    Mode::High,
+                    &weightings,
                     None,
                 )
                 .unwrap()
@@ -376,19 +432,37 @@ fn bad_problem_data_is_an_error_not_a_panic() {
     let c = Case::fixed_start();
     let mut quad = c.quad;
     quad[0] = f64::NAN;
-    let e = mpc.solve(&mut solver, &quad, &c.gate, 1.25, Mode::High, Start::Cold);
+    let e = mpc.solve(
+        &mut solver,
+        &quad,
+        &c.gate,
+        mpc.config().weighting(Mode::High, 1.25),
+        Start::Cold,
+    );
     assert!(e.is_err());
     // A gate state that makes references non-finite.
     let gate = highmpc::task::GateState::new(f64::INFINITY, 0.0);
     assert!(mpc
-        .solve(&mut solver, &c.quad, &gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut solver,
+            &c.quad,
+            &gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold
+        )
         .is_err());
     // An iteration limit is a status.
     let mut s = mpc
         .solver(SolverSettings::default().with_max_iterations(2))
         .unwrap();
     let r = mpc
-        .solve(&mut s, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut s,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     assert_eq!(r.status, SolveStatus::MaxIterations);
     assert!(SolverSettings::default()
@@ -400,7 +474,13 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         .solver(SolverSettings::default().with_time_budget(Some(std::time::Duration::ZERO)))
         .unwrap();
     let r = mpc
-        .solve(&mut s, &c.quad, &c.gate, 1.25, Mode::High, Start::Cold)
+        .solve(
+            &mut s,
+            &c.quad,
+            &c.gate,
+            mpc.config().weighting(Mode::High, 1.25),
+            Start::Cold,
+        )
         .unwrap();
     assert!(matches!(
         r.status,
@@ -425,7 +505,7 @@ fn real_time_iteration_flies_through_the_gate() {
         let qm = mpc.config().quadrotor;
         let pend = mpc.config().pendulum;
         let (mut quad, mut gate) = (c.quad, c.gate);
-        mpc.set_problem(&quad, &gate, 1.25, Mode::High);
+        mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, 1.25));
         assert!(solver
             .solve(mpc.ocp(), Start::Cold)
             .unwrap()
@@ -434,7 +514,7 @@ fn real_time_iteration_flies_through_the_gate() {
         let mut crossing = None;
         for i in 0..100 {
             let t_tra = (1.25 - i as f64 * 0.02).max(0.0);
-            mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+            mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, t_tra));
             solver.rti_prepare(mpc.ocp()).unwrap();
             let (_, u) = solver.rti_feedback(mpc.ocp(), &quad).unwrap();
             let (lo, hi) = mpc.ocp().input_bounds();

@@ -8,7 +8,6 @@
 
 use highmpc::config::Config;
 use highmpc::learn::{Dataset, MlpPolicy, OBS_DIM};
-use highmpc::task::case::MAX_TRAVERSAL_TIME;
 use highmpc::task::{Case, GateMpc};
 use std::path::PathBuf;
 
@@ -31,7 +30,7 @@ pub fn case(data: &[u8]) {
             "quaternion norm {qn} after reading"
         );
         assert!(
-            (0.0..=MAX_TRAVERSAL_TIME).contains(&c.t_tra),
+            (0.0..=highmpc::task::MpcConfig::default().max_traversal_time()).contains(&c.t_tra),
             "t_tra {}",
             c.t_tra
         );

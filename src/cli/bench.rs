@@ -5,7 +5,7 @@ use highmpc::config::Config;
 use highmpc::model::{rk4_step, ContinuousModel, DiscreteModel, StepDerivatives};
 use highmpc::solver::riccati::{self, QpInterval, QpNode};
 use highmpc::solver::Start;
-use highmpc::task::{Case, GateMpc, Mode};
+use highmpc::task::{Case, GateMpc, Weighting};
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -34,7 +34,7 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
     let mut rows = Vec::new();
 
     // (a) The fixed start, cold.
-    mpc.set_problem(&case.quad, &case.gate, case.t_tra, Mode::High);
+    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
     let mut times = Vec::new();
     let mut iters = 0;
     let mut split = [0.0f64; 3];
@@ -73,7 +73,7 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
     solver.reset();
     for i in 0..150 {
         let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
-        mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
         let t = Instant::now();
         let r = solver
             .solve(mpc.ocp(), Start::Warm)
@@ -102,13 +102,13 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
     let mut times = Vec::new();
     let mut feedback = Vec::new();
     solver.reset();
-    mpc.set_problem(&quad, &gate, case.t_tra, Mode::High);
+    mpc.set_problem(&quad, &gate, mpc.high(case.t_tra));
     solver
         .solve(mpc.ocp(), Start::Cold)
         .map_err(|e| internal(&e))?;
     for i in 0..150 {
         let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
-        mpc.set_problem(&quad, &gate, t_tra, Mode::High);
+        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
         let t = Instant::now();
         solver.rti_prepare(mpc.ocp()).map_err(|e| internal(&e))?;
         let tf = Instant::now();
@@ -131,12 +131,14 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
     });
 
     // (d) A batch of 30 cold solves from one state, all cores.
-    let t_tras: Vec<f64> = (0..30).map(|i| 0.5 + 1.5 * i as f64 / 29.0).collect();
+    let weightings: Vec<Weighting> = (0..30)
+        .map(|i| mpc.high(0.5 + 1.5 * i as f64 / 29.0))
+        .collect();
     let mut times = Vec::new();
     for _ in 0..5 {
         let t = Instant::now();
         let out = mpc
-            .solve_batch(&settings, &case.quad, &case.gate, &t_tras, Mode::High, None)
+            .solve_batch(&settings, &case.quad, &case.gate, &weightings, None)
             .map_err(|e| internal(&e))?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
         std::hint::black_box(out);

@@ -235,7 +235,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     let start = match (&args.case, args.seed) {
         (Some(path), _) => {
             let text = read_input(path)?;
-            let c = Case::parse(&text, false)
+            let c = Case::parse_for(&text, false, &cfg.mpc_config())
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
             (c.quad, c.gate)
         }

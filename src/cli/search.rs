@@ -5,7 +5,8 @@ use highmpc::config::Config;
 use highmpc::policy::{search, SearchResult, SearchSettings};
 use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::{
-    traversal_metrics, Case, DecisionKind, GateEpisode, GateMpc, Mode, RewardKind, TraversalMetrics,
+    traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, RewardKind,
+    TraversalMetrics,
 };
 use std::path::PathBuf;
 use std::time::Instant;
@@ -75,7 +76,8 @@ pub fn run_search(
     reward: RewardKind,
     decision: DecisionKind,
 ) -> Result<(SearchResult, SolveCounts), CliError> {
-    let episode = GateEpisode::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
+    let episode =
+        GateRewardOracle::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
     let result = search(&episode, settings).map_err(|e| CliError::input(e.to_string()))?;
     let counts = SolveCounts {
         scored: episode.solves(),
@@ -108,8 +110,7 @@ pub fn traversal_pair(
             &mut solver,
             &case.quad,
             &case.gate,
-            t_tra,
-            mode,
+            mpc.config().weighting(mode, t_tra),
             Start::Cold,
         )
         .map_err(|e| CliError::internal(e.to_string()))?;
@@ -144,7 +145,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
-            Case::parse(&text, false)
+            Case::parse_for(&text, false, &cfg.mpc_config())
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
         }
         None => Case::fixed_start(),
@@ -216,7 +217,12 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
     let wall_ms = t.elapsed().as_secs_f64() * 1e3;
     let t_tra = result.mu[0];
     if args.learn_alpha {
-        mpc.set_alpha(result.mu[1]);
+        // The traversal comparison and the figures use the learned α.
+        let config = highmpc::task::MpcConfig {
+            alpha: result.mu[1],
+            ..mpc.config().clone()
+        };
+        mpc = GateMpc::new(config).map_err(|e| CliError::internal(e.to_string()))?;
     }
     let (high, standard, plans) = traversal_pair(&mut mpc, &solver, &case, t_tra)?;
     if let Some(dir) = &args.plot {

@@ -25,7 +25,7 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
-            Case::parse(&text, true)
+            Case::parse_for(&text, true, &cfg.mpc_config())
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
         }
         None => Case::fixed_start(),
@@ -34,7 +34,8 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     let mut solver = mpc
         .solver(cfg.solver_settings())
         .map_err(|e| CliError::internal(e.to_string()))?;
-    mpc.set_problem(&case.quad, &case.gate, case.t_tra, case.mode);
+    let weighting = case.weighting(mpc.config());
+    mpc.set_problem(&case.quad, &case.gate, weighting);
     let mut times = Vec::with_capacity(args.repeat as usize);
     let mut report = None;
     for _ in 0..args.repeat {

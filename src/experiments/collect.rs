@@ -10,7 +10,8 @@
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::SolverSettings;
 use crate::task::{
-    observation, run_episode, GateMpc, SimConfig, StartDistribution, TeacherPolicy, TeacherSettings,
+    observation, run_episode, Decision, GateMpc, SimConfig, StartDistribution, TeacherPolicy,
+    TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -137,6 +138,11 @@ pub fn episode_seed(seed: u64, e: usize) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The label of a teacher's decision: its traversal time (the teacher decides High-MPC only).
+fn label(decision: &Decision) -> f64 {
+    decision.traversal_time().unwrap_or(f64::NAN)
+}
+
 /// Runs episode `e` of a collection.
 pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
     let seed = episode_seed(settings.seed, e);
@@ -167,7 +173,7 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
         if settings.check_every > 0 && o[0] < settings.teacher.past_gate {
             if searched.is_multiple_of(settings.check_every) {
                 if let Some(cold) = teacher.cold_label(&s.quad, &s.gate) {
-                    label_checks.push((s.decision.t_tra, cold));
+                    label_checks.push((label(&s.decision), cold));
                 }
             }
             searched += 1;
@@ -176,7 +182,7 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
         quad.copy_from_slice(s.quad.as_slice());
         data.push(Sample {
             obs: o.map(|v| v as f32),
-            t_tra: s.decision.t_tra as f32,
+            t_tra: label(&s.decision) as f32,
             episode: e as i64,
             step: i as i64,
             quad,

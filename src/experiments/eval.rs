@@ -4,7 +4,7 @@ use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::{
     observation, run_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc, GateState,
-    HighLevelPolicy, Mode, SimConfig, StandardPolicy, StartDistribution, State, TeacherPolicy,
+    HighLevelPolicy, SimConfig, StandardPolicy, StartDistribution, State, TeacherPolicy,
     TeacherSettings,
 };
 use rand::SeedableRng;
@@ -75,15 +75,14 @@ impl<'a> MlpHighLevel<'a> {
 impl HighLevelPolicy for MlpHighLevel<'_> {
     fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
         let o = observation(&self.mpc.config().pendulum, quad, gate);
-        let t_max = 2.0 * self.mpc.config().horizon as f64 * self.mpc.config().dt;
+        let t_max = self.mpc.config().max_traversal_time();
         let t = self.policy.predict(&o);
-        Decision {
-            t_tra: if t.is_finite() {
+        Decision::High {
+            traversal_time: if t.is_finite() {
                 t.clamp(0.0, t_max)
             } else {
                 t_max
             },
-            mode: Mode::High,
         }
     }
 }

@@ -1,11 +1,11 @@
 //! Policy search over a decision vector (Algorithm 1 of Song & Scaramuzza 2020).
 //!
-//! This layer knows nothing of MPC or gates. It only knows an [`Episode`]: something that maps a
+//! This layer knows nothing of MPC or gates. It only knows a [`RewardOracle`]: something that maps a
 //! batch of decision vectors `z ∈ ℝᵈ` (inside box bounds) to scalar rewards. The high-level
 //! policy is a Gaussian `N(μ, Σ)` over `z`; [`search`] improves it by reward-weighted regression:
 //!
 //! 1. draw `N` samples `zᵢ ~ N(μ, Σ)` and clip them into the bounds,
-//! 2. score the batch with one call to [`Episode::rewards`],
+//! 2. score the batch with one call to [`RewardOracle::rewards`],
 //! 3. weight `dᵢ = exp(β (Rᵢ − max R))`, `β = β₀ / (max R − min R)` ([`reward_weights`]),
 //! 4. refit `μ`, `Σ` to the weighted samples ([`weighted_update`]) and add `floor·I` to `Σ`.
 //!
@@ -16,9 +16,9 @@
 //! A decision variable of your own, here the maximiser of a 1-D function:
 //!
 //! ```
-//! use highmpc::policy::{search, FnEpisode, SearchSettings};
+//! use highmpc::policy::{search, FnRewardOracle, SearchSettings};
 //!
-//! let episode = FnEpisode::new(vec![0.0], vec![4.0], |z: &[f64]| Some(-(z[0] - 1.3).powi(2)));
+//! let episode = FnRewardOracle::new(vec![0.0], vec![4.0], |z: &[f64]| Some(-(z[0] - 1.3).powi(2)));
 //! let result = search(&episode, &SearchSettings::default())?;
 //! assert!((result.mu[0] - 1.3).abs() < 0.05);
 //! # Ok::<(), highmpc::policy::SearchError>(())
@@ -37,11 +37,11 @@ use rayon::prelude::*;
 /// Implementations may evaluate the batch in parallel internally (e.g. with rayon), but the
 /// result must depend only on the samples, and `rewards(samples)\[i\]` must belong to
 /// `samples\[i\]`.
-pub trait Episode: Sync {
+pub trait RewardOracle: Sync {
     /// Dimension `d` of the decision vector.
     fn dim(&self) -> usize;
 
-    /// Box bounds `(lower, upper)`, each of length [`Episode::dim`]. Samples are clipped into
+    /// Box bounds `(lower, upper)`, each of length [`RewardOracle::dim`]. Samples are clipped into
     /// them before they are scored. Infinite bounds are allowed; `lower\[j\] <= upper\[j\]`.
     fn bounds(&self) -> (Vec<f64>, Vec<f64>);
 
@@ -50,17 +50,17 @@ pub trait Episode: Sync {
     fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>>;
 }
 
-/// An [`Episode`] built from a per-sample reward function, evaluated in parallel with rayon.
+/// A [`RewardOracle`] built from a per-sample reward function, evaluated in parallel with rayon.
 ///
 /// Handy for toy problems and tests; the output order always matches the input order.
 #[derive(Clone, Debug)]
-pub struct FnEpisode<F> {
+pub struct FnRewardOracle<F> {
     lower: Vec<f64>,
     upper: Vec<f64>,
     f: F,
 }
 
-impl<F> FnEpisode<F>
+impl<F> FnRewardOracle<F>
 where
     F: Fn(&[f64]) -> Option<f64> + Sync,
 {
@@ -70,7 +70,7 @@ where
     }
 }
 
-impl<F> Episode for FnEpisode<F>
+impl<F> RewardOracle for FnRewardOracle<F>
 where
     F: Fn(&[f64]) -> Option<f64> + Sync,
 {

@@ -1,7 +1,7 @@
 //! Algorithm 1: reward-weighted policy search over the episode's decision vector.
 
 use super::gaussian::{cholesky, draw_gaussian, reward_weights, weighted_update};
-use super::Episode;
+use super::RewardOracle;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -225,7 +225,7 @@ pub struct SearchResult {
 /// Each iteration draws `N` samples `zᵢ = μ + L εᵢ` (`L` the Cholesky factor of `Σ`, `εᵢ`
 /// standard normals from a `ChaCha8Rng` seeded once with `settings.seed`, all drawn on the
 /// calling thread), clips them into the episode bounds, and scores them with **one** call to
-/// [`Episode::rewards`]. Failed evaluations (`None` or non-finite) get the worst successful
+/// [`RewardOracle::rewards`]. Failed evaluations (`None` or non-finite) get the worst successful
 /// reward of the batch and are counted; if all fail, [`SearchError::AllFailed`] is returned.
 /// Then `dᵢ = exp(β (Rᵢ − max R))`, `β = β₀ / (max R − min R)` ([`reward_weights`]), `(μ, Σ)` is
 /// refitted by [`weighted_update`], and `covariance_floor · I` is added to `Σ` (if the weighted
@@ -235,7 +235,7 @@ pub struct SearchResult {
 /// (checked first), if `max |μ_new − μ_old| < mu_tol`, or after `max_iterations`. The result
 /// depends only on the settings and the episode's rewards, never on thread count.
 pub fn search(
-    episode: &impl Episode,
+    episode: &impl RewardOracle,
     settings: &SearchSettings,
 ) -> Result<SearchResult, SearchError> {
     let dim = episode.dim();
@@ -345,16 +345,16 @@ pub fn search(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::FnEpisode;
+    use crate::policy::FnRewardOracle;
 
-    fn toy_1d() -> FnEpisode<impl Fn(&[f64]) -> Option<f64> + Sync + Clone> {
-        FnEpisode::new(vec![0.0], vec![4.0], |z: &[f64]| {
+    fn toy_1d() -> FnRewardOracle<impl Fn(&[f64]) -> Option<f64> + Sync + Clone> {
+        FnRewardOracle::new(vec![0.0], vec![4.0], |z: &[f64]| {
             Some(-(z[0] - 1.3).powi(2))
         })
     }
 
-    fn toy_2d() -> FnEpisode<impl Fn(&[f64]) -> Option<f64> + Sync + Clone> {
-        FnEpisode::new(vec![0.0, 1.0], vec![4.0, 50.0], |z: &[f64]| {
+    fn toy_2d() -> FnRewardOracle<impl Fn(&[f64]) -> Option<f64> + Sync + Clone> {
+        FnRewardOracle::new(vec![0.0, 1.0], vec![4.0, 50.0], |z: &[f64]| {
             Some(-(z[0] - 1.0).powi(2) - 4.0 * (z[1] - 20.0).powi(2))
         })
     }
@@ -500,7 +500,7 @@ mod tests {
     #[test]
     fn failed_samples_get_the_worst_reward_and_are_counted() {
         // Fails (None) above 2.5 and returns NaN below 0.2: both count as failures.
-        let episode = FnEpisode::new(vec![0.0], vec![4.0], |z: &[f64]| {
+        let episode = FnRewardOracle::new(vec![0.0], vec![4.0], |z: &[f64]| {
             if z[0] > 2.5 {
                 None
             } else if z[0] < 0.2 {
@@ -543,7 +543,7 @@ mod tests {
 
     #[test]
     fn all_failed_is_an_error() {
-        let episode = FnEpisode::new(vec![0.0], vec![4.0], |_: &[f64]| None);
+        let episode = FnRewardOracle::new(vec![0.0], vec![4.0], |_: &[f64]| None);
         assert_eq!(
             search(&episode, &SearchSettings::default()),
             Err(SearchError::AllFailed {
@@ -599,7 +599,7 @@ mod tests {
         // The first sample of every batch scores 0, the others −1; with β₀ = 700 their weights
         // are exp(−700) ≈ 1e−304, Y ≈ 0, so Σ becomes exactly floor·I and μ the first sample.
         struct FirstWins;
-        impl Episode for FirstWins {
+        impl RewardOracle for FirstWins {
             fn dim(&self) -> usize {
                 1
             }
@@ -779,13 +779,13 @@ mod tests {
 
     #[test]
     fn malformed_episodes_are_rejected() {
-        let inverted = FnEpisode::new(vec![4.0], vec![0.0], |_: &[f64]| Some(0.0));
+        let inverted = FnRewardOracle::new(vec![4.0], vec![0.0], |_: &[f64]| Some(0.0));
         assert!(matches!(
             search(&inverted, &SearchSettings::default()),
             Err(SearchError::InvalidEpisode(_))
         ));
         struct Short;
-        impl Episode for Short {
+        impl RewardOracle for Short {
             fn dim(&self) -> usize {
                 1
             }

@@ -1,14 +1,15 @@
 //! A case: the start of one MPC solve (quadrotor state, gate state, traversal time, mode), as
 //! read from the JSON of `highmpc solve --case`.
 
-use super::mpc::{GateState, Mode, State};
+use super::mpc::{GateState, Mode, MpcConfig, State, Weighting};
 use serde::Deserialize;
 
 /// A bad case file: names the field and what was expected.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CaseError {
-    /// The text is not JSON of the expected shape (unknown or missing field, wrong type).
-    #[error("{0}")]
+    /// The text is not JSON of the expected shape (unknown or missing field, wrong type): what
+    /// is wrong and where, followed by what a case looks like.
+    #[error("{0}; a case is a JSON object like {EXAMPLE}")]
     Json(String),
     /// A field has a wrong value.
     #[error("field `{field}`: {message}")]
@@ -42,8 +43,20 @@ pub struct Case {
     pub mode: Mode,
 }
 
-/// Largest traversal time accepted (2T for the default 2 s horizon).
-pub const MAX_TRAVERSAL_TIME: f64 = 4.0;
+/// What a case looks like, for error messages.
+const EXAMPLE: &str = r#"{"quad": [px, py, pz, qw, qx, qy, qz, vx, vy, vz], "gate": [theta, theta_dot], "t_tra": 1.25, "mode": "high"}"#;
+
+/// Says what is wrong with text that serde_json rejected, in words a user can act on.
+fn json_error(e: serde_json::Error) -> CaseError {
+    use serde_json::error::Category;
+    let what = match e.classify() {
+        Category::Syntax | Category::Eof => "not valid JSON",
+        Category::Data => "not a valid case",
+        Category::Io => "unreadable",
+    };
+    // serde_json's message ends in "at line L column C"; keep it, it says where.
+    CaseError::Json(format!("{what}: {e}"))
+}
 
 impl Case {
     /// SPEC §7's fixed start: hovering at (−1, 0, 2), gate released from θ = π/2, t_tra = 1.25.
@@ -68,8 +81,17 @@ impl Case {
     /// assert!(err.to_string().contains("quad"));
     /// ```
     pub fn parse(text: &str, require_decision: bool) -> Result<Self, CaseError> {
-        let raw: RawCase =
-            serde_json::from_str(text).map_err(|e| CaseError::Json(e.to_string()))?;
+        Self::parse_for(text, require_decision, &MpcConfig::default())
+    }
+
+    /// [`Case::parse`] for an MPC configuration: `t_tra` must lie in `\[0, 2T\]` of its horizon.
+    pub fn parse_for(
+        text: &str,
+        require_decision: bool,
+        config: &MpcConfig,
+    ) -> Result<Self, CaseError> {
+        let t_max = config.max_traversal_time();
+        let raw: RawCase = serde_json::from_str(text).map_err(json_error)?;
         let field = |field: &'static str, message: String| CaseError::Field { field, message };
         let finite = |name: &'static str, v: &[f64]| -> Result<(), CaseError> {
             match v.iter().position(|x| !x.is_finite()) {
@@ -114,16 +136,18 @@ impl Case {
         finite("gate", &raw.gate)?;
         let t_tra = match raw.t_tra {
             Some(t) => {
-                if !(t.is_finite() && (0.0..=MAX_TRAVERSAL_TIME).contains(&t)) {
+                if !(t.is_finite() && (0.0..=t_max).contains(&t)) {
                     return Err(field(
                         "t_tra",
-                        format!("is {t}: expected seconds in [0, 4]"),
+                        format!("is {t}: expected seconds in [0, {t_max}] (0 to 2T)"),
                     ));
                 }
                 t
             }
             None if require_decision => {
-                return Err(CaseError::Json("missing field `t_tra`".into()))
+                return Err(CaseError::Json(
+                    "not a valid case: missing field `t_tra`".into(),
+                ))
             }
             None => Self::fixed_start().t_tra,
         };
@@ -136,7 +160,11 @@ impl Case {
                     format!("is \"{other}\": expected \"high\" or \"standard\""),
                 ))
             }
-            None if require_decision => return Err(CaseError::Json("missing field `mode`".into())),
+            None if require_decision => {
+                return Err(CaseError::Json(
+                    "not a valid case: missing field `mode`".into(),
+                ))
+            }
             None => Mode::High,
         };
         Ok(Self {
@@ -145,6 +173,11 @@ impl Case {
             t_tra,
             mode,
         })
+    }
+
+    /// The case's weighting of the MPC nodes under `config` (its `α`).
+    pub fn weighting(&self, config: &MpcConfig) -> Weighting {
+        config.weighting(self.mode, self.t_tra)
     }
 
     /// The case as JSON (the format [`Case::parse`] reads).
@@ -200,12 +233,26 @@ mod tests {
                 r#"{"quad":[0,0,0,1,0,0,0,0,0,0],"gate":[0,0],"t_tra":1e999,"mode":"high"}"#,
                 "line",
             ),
-            ("not json", "expected"),
+            (
+                "not json",
+                "not valid JSON: expected ident at line 1 column 2",
+            ),
+            (r#"{"quad": 3}"#, "not a valid case: invalid type"),
+            ("{}", "a case is a JSON object like {\"quad\""),
         ];
         for (text, needle) in cases {
             let e = Case::parse(text, true).unwrap_err().to_string();
             assert!(e.contains(needle), "{text}: {e}");
         }
+        // The bound of t_tra is the configured horizon's 2T.
+        let long = MpcConfig {
+            horizon: 100,
+            ..MpcConfig::default()
+        };
+        let text = r#"{"quad":[0,0,0,1,0,0,0,0,0,0],"gate":[0,0],"t_tra":5,"mode":"high"}"#;
+        assert!(Case::parse_for(text, true, &long).is_ok());
+        let e = Case::parse(text, true).unwrap_err().to_string();
+        assert!(e.contains("[0, 4]"), "{e}");
         // For the search, t_tra and mode may be absent.
         assert!(Case::parse(r#"{"quad":[0,0,0,1,0,0,0,0,0,0],"gate":[0,0]}"#, false).is_ok());
     }

@@ -1,18 +1,19 @@
 //! The swinging-gate task: the only layer that knows about the gate.
 
 pub mod case;
-pub mod episode;
 pub mod mpc;
 pub mod observation;
+pub mod reward;
 pub mod sim;
 pub mod teacher;
 
 pub use case::{Case, CaseError};
-pub use episode::{
-    trajectory_reward, traversal_metrics, DecisionKind, GateEpisode, RewardKind, TraversalMetrics,
-};
-pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime};
+pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime, Weighting};
 pub use observation::{euler_zyx, observation, OBS_DIM};
+pub use reward::{
+    trajectory_reward, traversal_metrics, DecisionKind, GateRewardOracle, RewardKind,
+    TraversalMetrics,
+};
 pub use sim::{
     random_start, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, HighLevelPolicy,
     SimConfig, StandardPolicy, StartDistribution, StepRecord,

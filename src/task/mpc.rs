@@ -24,6 +24,31 @@ pub enum Mode {
     Standard,
 }
 
+/// How the MPC weighs the gate-tracking cost of its nodes: the one value that turns the
+/// decision variables into the cost.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Weighting {
+    /// Standard MPC: `w_k = 1` at every node.
+    Standard,
+    /// High-MPC: `w_k = exp(−α (t_k − t_tra)²)`.
+    High {
+        /// The traversal time `t_tra` \[s\] (the decision variable `z`).
+        traversal_time: f64,
+        /// The temporal spread `α` \[1/s²\].
+        alpha: f64,
+    },
+}
+
+impl Weighting {
+    /// The mode this weighting belongs to.
+    pub fn mode(&self) -> Mode {
+        match self {
+            Weighting::Standard => Mode::Standard,
+            Weighting::High { .. } => Mode::High,
+        }
+    }
+}
+
 /// Which time the weight of node `k` is evaluated at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -83,6 +108,31 @@ impl Default for MpcConfig {
             input_upper: [20.0, 6.0, 6.0, 6.0],
             quadrotor: Quadrotor::default(),
             pendulum: Pendulum::default(),
+        }
+    }
+}
+
+impl MpcConfig {
+    /// The horizon's duration `T = H·dt` \[s\].
+    pub fn horizon_time(&self) -> f64 {
+        self.horizon as f64 * self.dt
+    }
+
+    /// The longest traversal time `2T = 2·H·dt` \[s\]: the upper bound of `t_tra` (samples and
+    /// labels are clipped to `\[0, 2T\]`; past the gate the label is `2T`).
+    pub fn max_traversal_time(&self) -> f64 {
+        2.0 * self.horizon as f64 * self.dt
+    }
+
+    /// The weighting of `mode` at `traversal_time` with this configuration's `α` (standard MPC
+    /// ignores the traversal time).
+    pub fn weighting(&self, mode: Mode, traversal_time: f64) -> Weighting {
+        match mode {
+            Mode::Standard => Weighting::Standard,
+            Mode::High => Weighting::High {
+                traversal_time,
+                alpha: self.alpha,
+            },
         }
     }
 }
@@ -148,27 +198,30 @@ impl GateMpc {
         &self.gate_prediction
     }
 
-    /// The weight `w_k` of node `k` for traversal time `t_tra`.
-    pub fn weight(&self, k: usize, t_tra: f64, mode: Mode) -> f64 {
-        match mode {
-            Mode::Standard => 1.0,
-            Mode::High => {
+    /// The weight `w_k` of node `k` under `weighting`.
+    pub fn weight(&self, k: usize, weighting: Weighting) -> f64 {
+        match weighting {
+            Weighting::Standard => 1.0,
+            Weighting::High {
+                traversal_time,
+                alpha,
+            } => {
                 let t = match self.config.weight_time {
                     WeightTime::Node => k as f64 * self.config.dt,
                     WeightTime::OneStepEarly => (k as f64 - 1.0) * self.config.dt,
                 };
-                (-self.config.alpha * (t - t_tra).powi(2)).exp()
+                (-alpha * (t - traversal_time).powi(2)).exp()
             }
         }
     }
 
-    /// Sets the temporal spread `α` of the High-MPC weight (a second decision variable).
-    pub fn set_alpha(&mut self, alpha: f64) {
-        self.config.alpha = alpha;
+    /// High-MPC weighting at `traversal_time` with the configured `α`.
+    pub fn high(&self, traversal_time: f64) -> Weighting {
+        self.config.weighting(Mode::High, traversal_time)
     }
 
     /// Fills initial state, gate references and weights for one solve. Allocation-free.
-    pub fn set_problem(&mut self, quad: &State, gate: &GateState, t_tra: f64, mode: Mode) {
+    pub fn set_problem(&mut self, quad: &State, gate: &GateState, weighting: Weighting) {
         let cfg = &self.config;
         let h = cfg.horizon;
         self.ocp.set_initial_state(*quad);
@@ -186,7 +239,7 @@ impl GateMpc {
             let q = cfg.pendulum.quaternion(&g);
             self.ocp.state_refs_mut()[k] =
                 State::from([p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2]]);
-            let w = self.weight(k, t_tra, mode);
+            let w = self.weight(k, weighting);
             self.ocp.state_weights_mut()[k] = q_track * w;
         }
     }
@@ -197,11 +250,10 @@ impl GateMpc {
         solver: &mut Solver<10, 4>,
         quad: &State,
         gate: &GateState,
-        t_tra: f64,
-        mode: Mode,
+        weighting: Weighting,
         start: Start,
     ) -> Result<SolveReport, SolveError> {
-        self.set_problem(quad, gate, t_tra, mode);
+        self.set_problem(quad, gate, weighting);
         solver.solve(&self.ocp, start)
     }
 
@@ -221,20 +273,20 @@ pub struct BatchSolve {
 }
 
 impl GateMpc {
-    /// Solves the problem from one start for many traversal times, spread over rayon's threads
-    /// (each thread with its own problem copy and solver workspace). Each solve starts from
-    /// `guesses\[i\]` when given (warm), else cold: results are identical for any thread count.
+    /// Solves the problem from one start for many weightings (e.g. one per traversal time),
+    /// spread over rayon's threads (each thread with its own problem copy and solver workspace).
+    /// Each solve starts from `guesses\[i\]` when given (warm), else cold: results are identical
+    /// for any thread count.
     pub fn solve_batch(
         &self,
         settings: &SolverSettings,
         quad: &State,
         gate: &GateState,
-        t_tras: &[f64],
-        mode: Mode,
+        weightings: &[Weighting],
         guesses: Option<&[Option<Iterate<10, 4>>]>,
     ) -> Result<Vec<BatchSolve>, SolveError> {
         settings.validate()?;
-        let results = t_tras
+        let results = weightings
             .par_iter()
             .enumerate()
             .map_init(
@@ -244,7 +296,7 @@ impl GateMpc {
                         Solver::new(settings.clone(), self.config.horizon),
                     )
                 },
-                |(mpc, solver), (i, &t_tra)| {
+                |(mpc, solver), (i, &weighting)| {
                     let solver = match solver {
                         Ok(s) => s,
                         Err(e) => {
@@ -262,7 +314,7 @@ impl GateMpc {
                         }
                         None => Start::Cold,
                     };
-                    let report = mpc.solve(solver, quad, gate, t_tra, mode, start);
+                    let report = mpc.solve(solver, quad, gate, weighting, start);
                     BatchSolve {
                         iterate: solver.iterate(),
                         report,

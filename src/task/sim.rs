@@ -1,7 +1,7 @@
 //! The closed loop of SPEC §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
 
-use super::mpc::{GateMpc, GateState, Input, Mode, State};
+use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
 use crate::model::{rk4_step, ContinuousModel};
 use crate::solver::{SolveStatus, Solver, Start};
 use rand::Rng;
@@ -31,13 +31,35 @@ impl Default for SimConfig {
     }
 }
 
-/// What the high-level policy decides at one step.
+/// What the high-level policy decides at one step: how the MPC weighs its nodes (High-MPC's
+/// `α` is the MPC configuration's).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Decision {
-    /// Traversal time handed to the MPC \[s\].
-    pub t_tra: f64,
-    /// MPC mode.
-    pub mode: Mode,
+pub enum Decision {
+    /// Standard MPC (`w_k = 1`).
+    Standard,
+    /// High-MPC at this traversal time \[s\].
+    High {
+        /// The traversal time `t_tra` handed to the MPC \[s\].
+        traversal_time: f64,
+    },
+}
+
+impl Decision {
+    /// The traversal time of a High-MPC decision.
+    pub fn traversal_time(&self) -> Option<f64> {
+        match self {
+            Decision::Standard => None,
+            Decision::High { traversal_time } => Some(*traversal_time),
+        }
+    }
+
+    /// The MPC weighting this decision means under `config`.
+    pub fn weighting(&self, config: &MpcConfig) -> Weighting {
+        match self {
+            Decision::Standard => Weighting::Standard,
+            Decision::High { traversal_time } => config.weighting(Mode::High, *traversal_time),
+        }
+    }
 }
 
 /// A high-level policy: decides the MPC's decision variable at every step.
@@ -52,10 +74,7 @@ pub struct StandardPolicy;
 
 impl HighLevelPolicy for StandardPolicy {
     fn decide(&mut self, _t: f64, _q: &State, _g: &GateState) -> Decision {
-        Decision {
-            t_tra: 0.0,
-            mode: Mode::Standard,
-        }
+        Decision::Standard
     }
 }
 
@@ -68,9 +87,8 @@ pub struct CountdownPolicy {
 
 impl HighLevelPolicy for CountdownPolicy {
     fn decide(&mut self, t: f64, _q: &State, _g: &GateState) -> Decision {
-        Decision {
-            t_tra: (self.traversal_instant - t).max(0.0),
-            mode: Mode::High,
+        Decision::High {
+            traversal_time: (self.traversal_instant - t).max(0.0),
         }
     }
 }
@@ -285,7 +303,8 @@ pub fn run_episode(
         let tp = Instant::now();
         let decision = policy.decide(t, &quad, &gate);
         let policy_time = tp.elapsed();
-        mpc.set_problem(&quad, &gate, decision.t_tra, decision.mode);
+        let weighting = decision.weighting(mpc.config());
+        mpc.set_problem(&quad, &gate, weighting);
         let ts = Instant::now();
         let report = solver.solve(mpc.ocp(), Start::Warm);
         let solve_time = ts.elapsed();

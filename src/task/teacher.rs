@@ -1,9 +1,9 @@
 //! The teacher: Algorithm 1 run online at every control step (SPEC §6), as a high-level policy.
 //! Data collection records its decisions; `eval` flies it as the `high-search` controller.
 
-use super::episode::{DecisionKind, GateEpisode, RewardKind};
-use super::mpc::{GateMpc, GateState, Mode, State};
+use super::mpc::{GateMpc, GateState, State};
 use super::observation::observation;
+use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
 use super::sim::{Decision, HighLevelPolicy};
 use crate::policy::{search, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
@@ -122,7 +122,7 @@ impl TeacherPolicy {
     /// Runs the search from `(quad, gate)` with the given start; returns `t_tra*`.
     fn search_from(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let s = &self.settings;
-        let episode = GateEpisode::new(
+        let episode = GateRewardOracle::new(
             &self.mpc,
             s.solver.clone(),
             *quad,
@@ -226,9 +226,8 @@ impl HighLevelPolicy for TeacherPolicy {
             }
         };
         self.step_index += 1;
-        Decision {
-            t_tra,
-            mode: Mode::High,
+        Decision::High {
+            traversal_time: t_tra,
         }
     }
 }

@@ -1,8 +1,8 @@
 //! The gate as a policy-search episode: a decision vector (`t_tra`, optionally `α`) maps to the
 //! reward of the trajectory the MPC plans with it (SPEC §5).
 
-use super::mpc::{GateMpc, GateState, Mode, State};
-use crate::policy::Episode;
+use super::mpc::{GateMpc, GateState, State, Weighting};
+use crate::policy::RewardOracle;
 use crate::solver::{Iterate, SolverSettings, Start};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -64,7 +64,7 @@ pub fn trajectory_reward(mpc: &GateMpc, states: &[State], t_tra: f64, kind: Rewa
 /// Samples of an iteration are solved in parallel, each warm-started from the previous
 /// iteration's solution whose decision vector is nearest (cold in the first iteration); the
 /// choice depends only on earlier results, so rewards do not depend on the thread count.
-pub struct GateEpisode {
+pub struct GateRewardOracle {
     mpc: GateMpc,
     settings: SolverSettings,
     quad: State,
@@ -80,7 +80,7 @@ pub struct GateEpisode {
     iterations: AtomicUsize,
 }
 
-impl GateEpisode {
+impl GateRewardOracle {
     /// An episode from `(quad, gate)`; the MPC template is cloned per thread.
     pub fn new(
         mpc: &GateMpc,
@@ -107,7 +107,7 @@ impl GateEpisode {
     }
 
     /// Samples scored so far, each by an MPC solution (identical samples of one batch share
-    /// one solve: see [`GateEpisode::distinct_solves`]).
+    /// one solve: see [`GateRewardOracle::distinct_solves`]).
     pub fn solves(&self) -> usize {
         self.solves.load(Ordering::Relaxed)
     }
@@ -146,7 +146,7 @@ impl GateEpisode {
     }
 }
 
-impl Episode for GateEpisode {
+impl RewardOracle for GateRewardOracle {
     fn dim(&self) -> usize {
         match self.decision {
             DecisionKind::TraversalTime => 1,
@@ -211,9 +211,13 @@ impl Episode for GateEpisode {
                     }
                 };
                 let t_tra = z[0];
-                if let DecisionKind::TraversalTimeAndSpread { .. } = self.decision {
-                    mpc.set_alpha(z[1]);
-                }
+                let weighting = match self.decision {
+                    DecisionKind::TraversalTimeAndSpread { .. } => Weighting::High {
+                        traversal_time: t_tra,
+                        alpha: z[1],
+                    },
+                    _ => mpc.high(t_tra),
+                };
                 let start = match guess {
                     Some(it) => {
                         solver.set_iterate(it);
@@ -221,14 +225,7 @@ impl Episode for GateEpisode {
                     }
                     None => Start::Cold,
                 };
-                let report = mpc.solve(
-                    &mut solver,
-                    &self.quad,
-                    &self.gate,
-                    t_tra,
-                    Mode::High,
-                    start,
-                );
+                let report = mpc.solve(&mut solver, &self.quad, &self.gate, weighting, start);
                 self.distinct_solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = &report {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
@@ -308,9 +305,9 @@ mod tests {
     use crate::task::{Case, MpcConfig};
 
     /// Algorithm 1's episode at the fixed start, paper reward, `z = t_tra`.
-    fn fixed_start_episode(mpc: &GateMpc) -> GateEpisode {
+    fn fixed_start_episode(mpc: &GateMpc) -> GateRewardOracle {
         let case = Case::fixed_start();
-        GateEpisode::new(
+        GateRewardOracle::new(
             mpc,
             SolverSettings::default(),
             case.quad,
