@@ -6,7 +6,7 @@
 //!
 //! | entry | dtype | shape | meaning |
 //! |---|---|---|---|
-//! | `obs.npy` | float32 (`<f4`) | `\[n, 9\]` | observation `o = s_quad − s_gate` (SPEC §4) |
+//! | `obs.npy` | float32 (`<f4`) | `\[n, 9\]` | observation `o = s_quad − s_gate` (docs/problem.md §4) |
 //! | `t_tra.npy` | float32 | `\[n\]` | label: traversal time `t_tra*` (s) |
 //! | `episode.npy` | int64 (`<i8`) | `\[n\]` | episode number |
 //! | `step.npy` | int64 | `\[n\]` | simulation step inside the episode |
@@ -15,10 +15,12 @@
 //!
 //! [`Dataset::read_npz`] accepts exactly these dtypes (either byte order, C or Fortran order),
 //! requires one common `n` and finite values, ignores any further entries, and refuses compressed
-//! entries (`np.savez_compressed`): this build has no decompressor. Its `.npy` reader is
-//! written here rather than taken from `npyz`, so that a damaged or hostile file (an absurd shape,
-//! a deeply nested header, a truncated body) returns an error instead of panicking or allocating
-//! without bound: nothing is allocated beyond what the archive on disk actually holds.
+//! entries (`np.savez_compressed`): this build has no decompressor. The archive is read with
+//! `zip`, each member with `npyz`. A damaged or hostile file (an absurd shape, a deeply nested
+//! or huge header, a truncated body) returns an error instead of panicking, hanging or allocating
+//! without bound: a short check runs before npyz sees a header, and nothing is allocated beyond
+//! what the archive on disk actually holds. Errors name the file, the member, what was found and
+//! what was expected.
 
 use npyz::WriterBuilder;
 use std::fs;
@@ -30,8 +32,10 @@ use zip::CompressionMethod;
 /// The arrays of a dataset file, in the order they are written.
 pub const ARRAY_NAMES: [&str; 6] = ["obs", "t_tra", "episode", "step", "quad", "gate"];
 
-/// Longest `.npy` header this reader accepts (numpy writes about 128 bytes).
-const MAX_HEADER_LEN: usize = 64 * 1024;
+/// Longest `.npy` header read: numpy's own limit (`max_header_size`); numpy writes 128 bytes.
+const MAX_HEADER_LEN: usize = 10_000;
+/// Deepest bracket nesting read in a `.npy` header; numpy's `{…, 'shape': (n, 9), }` has 2.
+const MAX_HEADER_NESTING: usize = 4;
 
 /// A failure to read, validate or write a dataset; every message names the file and, where it
 /// applies, the array and what is wrong with it.
@@ -46,7 +50,11 @@ pub enum DatasetError {
         source: io::Error,
     },
     /// The file is not a readable zip archive (truncated, corrupted, or not a `.npz`).
-    #[error("{}: not a readable .npz (zip) archive: {message}", path.display())]
+    #[error(
+        "{}: not an .npz archive (numpy's savez format: a zip of the .npy arrays obs, t_tra, \
+         episode, step, quad, gate), or a damaged one: {message}",
+        path.display()
+    )]
     Archive {
         /// The file.
         path: PathBuf,
@@ -54,7 +62,11 @@ pub enum DatasetError {
         message: String,
     },
     /// A required array is not in the archive.
-    #[error("{}: array `{array}` is missing (expected entry `{array}.npy`)", path.display())]
+    #[error(
+        "{}: member `{array}` ({array}.npy) is missing; a dataset holds obs, t_tra, episode, \
+         step, quad and gate, as written by np.savez(path, obs=..., t_tra=..., ...)",
+        path.display()
+    )]
     MissingArray {
         /// The file.
         path: PathBuf,
@@ -63,7 +75,7 @@ pub enum DatasetError {
     },
     /// An array is present but wrong: damaged, wrong dtype or shape, inconsistent length, or
     /// non-finite values.
-    #[error("{}: array `{array}`: {message}", path.display())]
+    #[error("{}: member `{array}`: {message}", path.display())]
     Array {
         /// The file (for a write: the destination).
         path: PathBuf,
@@ -73,7 +85,10 @@ pub enum DatasetError {
         message: String,
     },
     /// [`Dataset::read_dir`] found no `.npz` file in the folder.
-    #[error("{}: no .npz files in this folder", dir.display())]
+    #[error(
+        "{}: no .npz files in this folder (expected the dataset files written by `highmpc collect`)",
+        dir.display()
+    )]
     EmptyDir {
         /// The folder.
         dir: PathBuf,
@@ -83,7 +98,7 @@ pub enum DatasetError {
 /// One recorded sample: the network's input and label plus the state it came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
-    /// Observation `o = s_quad − s_gate` (SPEC §4), the network's input.
+    /// Observation `o = s_quad − s_gate` (docs/problem.md §4), the network's input.
     pub obs: [f32; 9],
     /// The label: traversal time `t_tra*` (s) found by Algorithm 1.
     pub t_tra: f32,
@@ -257,39 +272,25 @@ impl Dataset {
         };
         let file = fs::File::open(path).map_err(io_err)?;
         let archive_len = file.metadata().map_err(io_err)?.len();
-        let mut zip =
+        let zip =
             zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| DatasetError::Archive {
                 path: path.to_path_buf(),
                 message: e.to_string(),
             })?;
-        let mut reader = NpzReader {
+        let mut npz = Npz {
             path,
-            zip: &mut zip,
+            zip,
             archive_len,
         };
-        let obs = reader.array("obs", Kind::Float, 4, Some(9))?;
-        let n = obs.rows;
-        let t_tra = reader.array("t_tra", Kind::Float, 4, None)?;
-        let episode = reader.array("episode", Kind::Int, 8, None)?;
-        let step = reader.array("step", Kind::Int, 8, None)?;
-        let quad = reader.array("quad", Kind::Float, 8, Some(10))?;
-        let gate = reader.array("gate", Kind::Float, 8, Some(2))?;
-        for a in [&t_tra, &episode, &step, &quad, &gate] {
-            if a.rows != n {
-                return Err(DatasetError::Array {
-                    path: path.to_path_buf(),
-                    array: a.name,
-                    message: format!("has {} rows but `obs` has {n}", a.rows),
-                });
-            }
-        }
+        let obs = npz.array::<f32>("obs", "f4", Some(9), None)?;
+        let rows = Some(obs.len() / 9);
         let data = Dataset {
-            obs: obs.f32_rows(),
-            t_tra: t_tra.f32_rows::<1>().into_iter().map(|[v]| v).collect(),
-            episode: episode.i64_values(),
-            step: step.i64_values(),
-            quad: quad.f64_rows(),
-            gate: gate.f64_rows(),
+            obs: in_rows(&obs),
+            t_tra: npz.array("t_tra", "f4", None, rows)?,
+            episode: npz.array("episode", "i8", None, rows)?,
+            step: npz.array("step", "i8", None, rows)?,
+            quad: in_rows(&npz.array("quad", "f8", Some(10), rows)?),
+            gate: in_rows(&npz.array("gate", "f8", Some(2), rows)?),
         };
         data.check()
             .map_err(|(array, message)| DatasetError::Array {
@@ -366,79 +367,57 @@ where
     writer.finish()
 }
 
-/// Element kind of a dtype.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
-    Float,
-    Int,
+/// `C`-element rows of a flat, row-major vector whose length is a multiple of `C`.
+fn in_rows<T: Copy, const C: usize>(flat: &[T]) -> Vec<[T; C]> {
+    flat.chunks_exact(C)
+        .map(|row| std::array::from_fn(|j| row[j]))
+        .collect()
 }
 
-impl Kind {
-    fn numpy_name(self, width: usize) -> String {
-        match self {
-            Kind::Float => format!("float{}", 8 * width),
-            Kind::Int => format!("int{}", 8 * width),
-        }
-    }
+/// The numpy name of a dtype code (`"f4"` → `float32`).
+fn numpy_name(code: &str) -> String {
+    let kind = if code.starts_with('f') {
+        "float"
+    } else {
+        "int"
+    };
+    let bytes: usize = code[1..].parse().unwrap_or(0);
+    format!("{kind}{}", 8 * bytes)
 }
 
-/// An array read from the archive: raw element bytes in C order, already validated.
-struct RawArray {
-    name: &'static str,
-    rows: usize,
-    cols: usize,
-    big_endian: bool,
-    /// `rows × cols` elements of the requested width, row-major (C order).
-    bytes: Vec<u8>,
-}
-
-impl RawArray {
-    fn element<const W: usize>(&self, k: usize) -> [u8; W] {
-        let mut b = [0u8; W];
-        b.copy_from_slice(&self.bytes[k * W..(k + 1) * W]);
-        if self.big_endian {
-            b.reverse();
-        }
-        b
-    }
-
-    fn f32_rows<const C: usize>(&self) -> Vec<[f32; C]> {
-        debug_assert_eq!(self.cols, C);
-        (0..self.rows)
-            .map(|i| std::array::from_fn(|j| f32::from_le_bytes(self.element(i * C + j))))
-            .collect()
-    }
-
-    fn f64_rows<const C: usize>(&self) -> Vec<[f64; C]> {
-        debug_assert_eq!(self.cols, C);
-        (0..self.rows)
-            .map(|i| std::array::from_fn(|j| f64::from_le_bytes(self.element(i * C + j))))
-            .collect()
-    }
-
-    fn i64_values(&self) -> Vec<i64> {
-        (0..self.rows)
-            .map(|i| i64::from_le_bytes(self.element(i)))
-            .collect()
-    }
-}
-
-struct NpzReader<'a, R: Read + io::Seek> {
+/// An open `.npz` archive being read.
+struct Npz<'a, R: Read + io::Seek> {
     path: &'a Path,
-    zip: &'a mut zip::ZipArchive<R>,
+    zip: zip::ZipArchive<R>,
     archive_len: u64,
 }
 
-impl<R: Read + io::Seek> NpzReader<'_, R> {
-    /// Reads entry `<name>.npy` and checks its dtype (kind and width in bytes) and shape:
-    /// `\[n\]` when `cols` is `None`, `\[n, cols\]` otherwise.
-    fn array(
+impl<R: Read + io::Seek> Npz<'_, R> {
+    /// Member `<name>.npy` as values of dtype `code` (`"f4"`, `"i8"`, `"f8"`; either byte order,
+    /// C or Fortran order) with shape `\[n\]` (`cols` `None`) or `\[n, cols\]`, and `n` equal to
+    /// `rows` when that is given. Returns the values in C order.
+    fn array<T: npyz::Deserialize + Copy>(
         &mut self,
         name: &'static str,
-        kind: Kind,
-        width: usize,
+        code: &str,
         cols: Option<usize>,
-    ) -> Result<RawArray, DatasetError> {
+        rows: Option<usize>,
+    ) -> Result<Vec<T>, DatasetError> {
+        let bad = |message: String| DatasetError::Array {
+            path: self.path.to_path_buf(),
+            array: name,
+            message,
+        };
+        let bytes = self.member(name)?;
+        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
+        match rows {
+            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
+            _ => Ok(values),
+        }
+    }
+
+    /// The bytes of member `<name>.npy`, which must be stored uncompressed.
+    fn member(&mut self, name: &'static str) -> Result<Vec<u8>, DatasetError> {
         let path = self.path;
         let bad = |message: String| DatasetError::Array {
             path: path.to_path_buf(),
@@ -454,20 +433,20 @@ impl<R: Read + io::Seek> NpzReader<'_, R> {
                     array: name,
                 })
             }
-            Err(e) => return Err(bad(format!("cannot open entry `{entry_name}`: {e}"))),
+            Err(e) => return Err(bad(format!("cannot open member `{entry_name}`: {e}"))),
         };
         if entry.compression() != CompressionMethod::Stored {
             return Err(bad(format!(
-                "entry is compressed ({}); only uncompressed .npz files (np.savez, not \
-                 np.savez_compressed) are supported",
+                "compressed ({}); only uncompressed .npz files (np.savez, not \
+                 np.savez_compressed) can be read",
                 entry.compression()
             )));
         }
-        // A stored entry cannot be larger than the archive holding it: check before reading,
+        // A stored member cannot be larger than the archive holding it: checked before reading,
         // so a damaged size field cannot make us allocate.
         if entry.size() > self.archive_len {
             return Err(bad(format!(
-                "entry claims {} bytes, more than the whole archive ({} bytes)",
+                "claims {} bytes, more than the whole archive ({} bytes)",
                 entry.size(),
                 self.archive_len
             )));
@@ -476,249 +455,128 @@ impl<R: Read + io::Seek> NpzReader<'_, R> {
         (&mut entry)
             .take(self.archive_len)
             .read_to_end(&mut bytes)
-            .map_err(|e| bad(format!("cannot read entry (damaged file?): {e}")))?;
-        let npy = parse_npy(&bytes).map_err(|m| bad(format!("not a valid .npy: {m}")))?;
-
-        // dtype
-        let wanted = format!("{}{}", if kind == Kind::Float { 'f' } else { 'i' }, width);
-        let (order_char, code) = npy.descr.split_at(npy.descr.len().min(1));
-        let big_endian = match order_char {
-            "<" => false,
-            ">" => true,
-            "|" | "=" if width == 1 => false,
-            _ => return Err(bad(format!("unsupported dtype '{}'", npy.descr))),
-        };
-        if code != wanted {
-            return Err(bad(format!(
-                "dtype is '{}', expected {} ('<{wanted}')",
-                npy.descr,
-                kind.numpy_name(width)
-            )));
-        }
-
-        // shape
-        let shape_text = |s: &[u64]| {
-            let parts: Vec<String> = s.iter().map(|d| d.to_string()).collect();
-            format!("[{}]", parts.join(", "))
-        };
-        let expected_shape = match cols {
-            None => "[n]".to_string(),
-            Some(c) => format!("[n, {c}]"),
-        };
-        let (rows, ncols) = match (cols, npy.shape.as_slice()) {
-            (None, &[n]) => (n, 1),
-            (Some(c), &[n, m]) if m == c as u64 => (n, m),
-            _ => {
-                return Err(bad(format!(
-                    "shape is {}, expected {expected_shape}",
-                    shape_text(&npy.shape)
-                )))
-            }
-        };
-        let count = rows.checked_mul(ncols);
-        let nbytes = count.and_then(|c| c.checked_mul(width as u64));
-        let data = &bytes[npy.data_offset..];
-        if nbytes != Some(data.len() as u64) {
-            return Err(bad(format!(
-                "shape {} needs {} bytes of data, the entry holds {} (truncated or damaged)",
-                shape_text(&npy.shape),
-                nbytes.map_or("too many".to_string(), |b| b.to_string()),
-                data.len()
-            )));
-        }
-        let (rows, ncols) = (rows as usize, ncols as usize);
-        let bytes = if npy.fortran_order && ncols > 1 {
-            // Column-major on disk: element (i, j) is at j·rows + i.
-            let mut c_order = Vec::with_capacity(data.len());
-            for i in 0..rows {
-                for j in 0..ncols {
-                    let k = (j * rows + i) * width;
-                    c_order.extend_from_slice(&data[k..k + width]);
-                }
-            }
-            c_order
-        } else {
-            data.to_vec()
-        };
-        Ok(RawArray {
-            name,
-            rows,
-            cols: ncols,
-            big_endian,
-            bytes,
-        })
+            .map_err(|e| bad(format!("cannot read the member (damaged file?): {e}")))?;
+        Ok(bytes)
     }
 }
 
-/// The parsed header of a `.npy` file.
-#[derive(Debug, PartialEq)]
-struct NpyHeader {
-    descr: String,
-    fortran_order: bool,
-    shape: Vec<u64>,
-    /// Where the data begins in the file.
-    data_offset: usize,
-}
-
-/// Parses a `.npy` header (format versions 1–3): the magic string, the header length and the
-/// Python dict literal `{'descr': '<f4', 'fortran_order': False, 'shape': (n, 9), }`. Only
-/// plain (string) dtypes are accepted.
-fn parse_npy(bytes: &[u8]) -> Result<NpyHeader, String> {
-    const MAGIC: &[u8] = b"\x93NUMPY";
-    if bytes.len() < 10 || &bytes[..6] != MAGIC {
-        return Err("missing the \\x93NUMPY magic string".into());
-    }
-    let (header_len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => {
-            if bytes.len() < 12 {
-                return Err("truncated header".into());
-            }
-            let len = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-            (len as usize, 12)
-        }
-        v => return Err(format!("unsupported format version {v}")),
+/// Decodes one `.npy` file with npyz: dtype `code` in either byte order, shape `\[n\]` or
+/// `\[n, cols\]`, data exactly as long as the shape says; returns `n` and the values in C order.
+/// [`guard_npy_header`] runs first.
+fn decode_npy<T: npyz::Deserialize + Copy>(
+    bytes: &[u8],
+    code: &str,
+    cols: Option<usize>,
+) -> Result<(usize, Vec<T>), String> {
+    guard_npy_header(bytes)?;
+    let mut data = bytes;
+    let header = npyz::NpyHeader::from_reader(&mut data)
+        .map_err(|e| format!("not a .npy array (numpy's format): {e}"))?;
+    let dtype = header.dtype();
+    let expected_shape = match cols {
+        None => "[n]".to_string(),
+        Some(c) => format!("[n, {c}]"),
     };
-    if header_len > MAX_HEADER_LEN {
-        return Err(format!("header of {header_len} bytes is implausibly long"));
+    let numpy = numpy_name(code);
+    if !matches!(&dtype, npyz::DType::Plain(t) if t.to_string().get(1..) == Some(code)) {
+        return Err(format!(
+            "dtype is {}, expected {numpy} ('<{code}') with shape {expected_shape} \
+             (in numpy: `.astype(np.{numpy})`)",
+            dtype.descr()
+        ));
     }
-    let end = start + header_len;
-    if bytes.len() < end {
-        return Err("truncated header".into());
-    }
-    let text: String = bytes[start..end].iter().map(|&b| b as char).collect();
-    let mut p = DictParser {
-        s: text.as_bytes(),
-        i: 0,
-    };
-    let (mut descr, mut fortran, mut shape) = (None, None, None);
-    p.expect(b'{')?;
-    loop {
-        if p.eat(b'}') {
-            break;
-        }
-        let key = p.string()?;
-        p.expect(b':')?;
-        match key.as_str() {
-            "descr" => {
-                descr = Some(
-                    p.string()
-                        .map_err(|_| "dtype is not a plain type string (structured?)")?,
-                )
-            }
-            "fortran_order" => fortran = Some(p.boolean()?),
-            "shape" => shape = Some(p.tuple()?),
-            other => return Err(format!("unexpected header key '{other}'")),
-        }
-        if !p.eat(b',') {
-            p.expect(b'}')?;
-            break;
-        }
-    }
-    Ok(NpyHeader {
-        descr: descr.ok_or("header has no 'descr'")?,
-        fortran_order: fortran.ok_or("header has no 'fortran_order'")?,
-        shape: shape.ok_or("header has no 'shape'")?,
-        data_offset: end,
-    })
-}
-
-/// A tiny parser for the restricted Python literals of a `.npy` header (strings, booleans,
-/// tuples of integers). Iterative and bounded by the header's length.
-struct DictParser<'a> {
-    s: &'a [u8],
-    i: usize,
-}
-
-impl DictParser<'_> {
-    fn skip_ws(&mut self) {
-        while self.i < self.s.len() && self.s[self.i].is_ascii_whitespace() {
-            self.i += 1;
-        }
-    }
-
-    fn eat(&mut self, c: u8) -> bool {
-        self.skip_ws();
-        if self.s.get(self.i) == Some(&c) {
-            self.i += 1;
-            true
-        } else {
-            false
-        }
-    }
-
-    fn expect(&mut self, c: u8) -> Result<(), String> {
-        if self.eat(c) {
-            Ok(())
-        } else {
-            Err(format!(
-                "malformed header: expected '{}' at byte {}",
-                c as char, self.i
+    let shape = header.shape().to_vec();
+    let (rows, ncols) = match (cols, shape.as_slice()) {
+        (None, &[n]) => (n, 1),
+        (Some(c), &[n, m]) if m == c as u64 => (n, m),
+        _ => {
+            return Err(format!(
+                "shape is {shape:?}, expected {expected_shape} ({numpy})"
             ))
         }
+    };
+    let needed = (rows.checked_mul(ncols)).and_then(|k| k.checked_mul(size_of::<T>() as u64));
+    if needed != Some(data.len() as u64) {
+        return Err(format!(
+            "shape {shape:?} needs {} bytes of data, the member holds {} (truncated or damaged)",
+            needed.map_or("too many".to_string(), |b| b.to_string()),
+            data.len()
+        ));
     }
+    let fortran = header.order() == npyz::Order::Fortran;
+    let values: Vec<T> = npyz::NpyFile::with_header(header, data)
+        .into_vec()
+        .map_err(|e| format!("dtype {}: {e}", dtype.descr()))?;
+    let (rows, ncols) = (rows as usize, ncols as usize);
+    if fortran && ncols > 1 {
+        // Column-major on disk: element (i, j) is at j·rows + i.
+        let c_order = (0..rows * ncols)
+            .map(|k| values[(k % ncols) * rows + k / ncols])
+            .collect();
+        return Ok((rows, c_order));
+    }
+    Ok((rows, values))
+}
 
-    fn string(&mut self) -> Result<String, String> {
-        self.skip_ws();
-        let quote = match self.s.get(self.i) {
-            Some(&q @ (b'\'' | b'"')) => q,
-            _ => {
-                return Err(format!(
-                    "malformed header: expected a string at byte {}",
-                    self.i
-                ))
-            }
+/// Checks a `.npy` file for what npyz's header reader leaves unchecked, before it runs: a
+/// header length within [`MAX_HEADER_LEN`] and the file (npyz allocates whatever length it
+/// reads), bracket nesting within [`MAX_HEADER_NESTING`] (its Python-literal parser takes time
+/// exponential in the depth), and a shape whose element count fits in 64 bits (it multiplies
+/// the dimensions unchecked, which panics where overflow checks are on). Magic string, version
+/// and syntax are left to npyz.
+fn guard_npy_header(bytes: &[u8]) -> Result<(), String> {
+    use py_literal::Value;
+    let (start, len) = match bytes {
+        [0x93, b'N', b'U', b'M', b'P', b'Y', 1, _, a, b, ..] => {
+            (10, u16::from_le_bytes([*a, *b]) as usize)
+        }
+        [0x93, b'N', b'U', b'M', b'P', b'Y', 2 | 3, _, a, b, c, d, ..] => {
+            (12, u32::from_le_bytes([*a, *b, *c, *d]) as usize)
+        }
+        _ => return Ok(()),
+    };
+    if len > MAX_HEADER_LEN || bytes.len() < start + len {
+        return Err(format!(
+            "not a .npy array: header of {len} bytes, more than numpy's limit ({MAX_HEADER_LEN}) \
+             or than the member holds"
+        ));
+    }
+    let text = &bytes[start..start + len];
+    let mut depth = 0usize;
+    for &c in text {
+        match c {
+            b'(' | b'[' | b'{' => depth += 1,
+            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        if depth > MAX_HEADER_NESTING {
+            return Err(format!(
+                "not a .npy array: header nests brackets more than {MAX_HEADER_NESTING} deep"
+            ));
+        }
+    }
+    // The text npyz parses: without one trailing newline.
+    let text = text.strip_suffix(b"\n").unwrap_or(text);
+    let Ok(Value::Dict(items)) = std::str::from_utf8(text).unwrap_or("").parse() else {
+        return Ok(());
+    };
+    for (key, value) in &items {
+        let (Value::String(k), Value::Tuple(dims) | Value::List(dims)) = (key, value) else {
+            continue;
         };
-        let begin = self.i + 1;
-        let len = self.s[begin..]
-            .iter()
-            .position(|&c| c == quote)
-            .ok_or("malformed header: unterminated string")?;
-        self.i = begin + len + 1;
-        Ok(self.s[begin..begin + len]
-            .iter()
-            .map(|&b| b as char)
-            .collect())
-    }
-
-    fn boolean(&mut self) -> Result<bool, String> {
-        self.skip_ws();
-        for (word, value) in [(&b"True"[..], true), (&b"False"[..], false)] {
-            if self.s[self.i..].starts_with(word) {
-                self.i += word.len();
-                return Ok(value);
-            }
-        }
-        Err(format!(
-            "malformed header: expected True or False at byte {}",
-            self.i
-        ))
-    }
-
-    fn tuple(&mut self) -> Result<Vec<u64>, String> {
-        self.expect(b'(')?;
-        let mut dims = Vec::new();
-        loop {
-            if self.eat(b')') {
-                return Ok(dims);
-            }
-            self.skip_ws();
-            let begin = self.i;
-            while self.i < self.s.len() && self.s[self.i].is_ascii_digit() {
-                self.i += 1;
-            }
-            let digits = std::str::from_utf8(&self.s[begin..self.i]).unwrap_or("");
-            let d = digits
-                .parse::<u64>()
-                .map_err(|_| format!("malformed header: bad dimension at byte {begin}"))?;
-            self.eat(b'L'); // Python 2 long suffix
-            dims.push(d);
-            if !self.eat(b',') {
-                self.expect(b')')?;
-                return Ok(dims);
-            }
+        // Every partial product of the non-zero dimensions fits if their product does.
+        let count = dims.iter().try_fold(1u64, |acc, d| match d {
+            Value::Integer(i) => match u64::try_from(i) {
+                Ok(0) | Err(_) => Some(acc), // npyz refuses a negative or a huge dimension
+                Ok(d) => acc.checked_mul(d),
+            },
+            _ => Some(acc),
+        });
+        if k == "shape" && count.is_none() {
+            return Err(format!("shape {value} needs too many bytes"));
         }
     }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -860,7 +718,7 @@ pub(crate) mod tests {
         let e = Dataset::read_npz(&fixture("numpy_f64obs.npz")).unwrap_err();
         let e = e.to_string();
         assert!(
-            e.contains("numpy_f64obs.npz: array `obs`: dtype is '<f8'"),
+            e.contains("numpy_f64obs.npz: member `obs`: dtype is '<f8', expected float32"),
             "{e}"
         );
     }
@@ -985,6 +843,64 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn messages_name_file_member_found_and_expected() {
+        let dir = scratch_dir("ds-messages");
+        let path = dir.join("chunk3.npz");
+        let read_err = |bytes: &[u8]| {
+            fs::write(&path, bytes).unwrap();
+            Dataset::read_npz(&path).unwrap_err().to_string()
+        };
+        let p = path.display();
+        // Not a zip at all (say, a .npy or a text file).
+        let e = read_err(b"\x93NUMPY\x01\x00 not an archive");
+        assert!(
+            e.starts_with(&format!("{p}: not an .npz archive (numpy's savez format: a zip of the .npy arrays obs, t_tra, episode, step, quad, gate)")),
+            "{e}"
+        );
+        let d = sample_data(12, 0);
+        // Wrong shape, with the dtype expected.
+        let mut e = entries(&d);
+        e[0].1 = npy(&[12, 8], vec![0f32; 96]);
+        let e = read_err(&npz_with(&e));
+        assert!(
+            e.starts_with(&format!(
+                "{p}: member `obs`: shape is [12, 8], expected [n, 9] (float32)"
+            )),
+            "{e}"
+        );
+        // Wrong dtype, with the numpy fix.
+        let mut e = entries(&d);
+        e[5].1 = npy(&[12, 2], vec![0f32; 24]);
+        let e = read_err(&npz_with(&e));
+        assert_eq!(
+            e,
+            format!(
+                "{p}: member `gate`: dtype is '<f4', expected float64 ('<f8') with shape [n, 2] \
+                 (in numpy: `.astype(np.float64)`)"
+            )
+        );
+        // A missing member: what a dataset holds.
+        let mut e = entries(&d);
+        e.remove(1);
+        let e = read_err(&npz_with(&e));
+        assert!(
+            e.starts_with(&format!("{p}: member `t_tra` (t_tra.npy) is missing; a dataset holds obs, t_tra, episode, step, quad and gate")),
+            "{e}"
+        );
+        // A member that is not a .npy.
+        let mut e = entries(&d);
+        e[2].1 = b"episode numbers".to_vec();
+        let e = read_err(&npz_with(&e));
+        assert!(
+            e.starts_with(&format!(
+                "{p}: member `episode`: not a .npy array (numpy's format)"
+            )),
+            "{e}"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn write_refuses_inconsistent_or_non_finite_data() {
         let dir = scratch_dir("ds-write");
         let path = dir.join("w.npz");
@@ -1003,25 +919,64 @@ pub(crate) mod tests {
         let _ = fs::remove_dir_all(&dir);
     }
 
+    /// A `.npy` file: version-1 header `text` (unpadded), then `data`.
+    fn raw_npy(text: &str, data: &[u8]) -> Vec<u8> {
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend((text.len() as u16).to_le_bytes());
+        b.extend(text.bytes());
+        b.extend(data);
+        b
+    }
+
     #[test]
-    fn header_parser() {
-        let text = "{'descr': '>i8', 'fortran_order': True, 'shape': (3L, 2), }";
-        let mut h = b"\x93NUMPY\x01\x00".to_vec();
-        h.extend((text.len() as u16).to_le_bytes());
-        h.extend(text.bytes());
-        let p = parse_npy(&h).unwrap();
-        assert_eq!(p.data_offset, h.len());
-        assert_eq!(p.descr, ">i8");
-        assert!(p.fortran_order);
-        assert_eq!(p.shape, vec![3, 2]);
+    fn npy_headers_are_checked_before_npyz_reads_them() {
+        // A plain header, Fortran order, big-endian: read back in C order.
+        let data: Vec<u8> = (0..6i64).flat_map(|v| v.to_be_bytes()).collect();
+        let h = raw_npy(
+            "{'descr': '>i8', 'fortran_order': True, 'shape': (3, 2), }",
+            &data,
+        );
+        assert_eq!(
+            decode_npy::<i64>(&h, "i8", Some(2)).unwrap(),
+            (3, vec![0, 3, 1, 4, 2, 5])
+        );
         for bad in [
             &b"\x93NUMPY\x01\x00\x10\x00{'descr': [('a'"[..],
             b"\x93NUMPY\x09\x00\x00\x00",
             b"NUMPY",
             b"\x93NUMPY\x01\x00\x05\x00((((((",
         ] {
-            assert!(parse_npy(bad).is_err());
+            assert!(decode_npy::<f32>(bad, "f4", None).is_err());
         }
+        let plain = |shape: &str, pad: usize| {
+            let text = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+            raw_npy(&format!("{text}{}", " ".repeat(pad)), &[])
+        };
+        let fails = |npy: Vec<u8>, what: &str| {
+            let e = decode_npy::<f32>(&npy, "f4", None).unwrap_err();
+            assert!(e.contains(what), "{e}");
+        };
+        // Deep nesting (npyz's parser would take ~2^depth steps): refused at once.
+        fails(
+            plain(&format!("{}1{}", "[".repeat(60), "]".repeat(60)), 0),
+            "nests brackets",
+        );
+        // A header longer than numpy's limit, or than the file.
+        fails(plain("(0,)", MAX_HEADER_LEN), "header of");
+        let mut cut = plain("(0,)", 0);
+        cut.truncate(30);
+        fails(cut, "header of");
+        // Shapes whose size overflows (npyz would multiply them unchecked), also behind a zero
+        // dimension or a repeated key; a dimension beyond 64 bits (npyz refuses it).
+        fails(plain("(0, 4294967296, 4294967296)", 0), "too many bytes");
+        let twice = "(1,), 'shape': (4294967296, 4294967296)";
+        fails(plain(twice, 0), "too many bytes");
+        fails(plain("(0x10000000000000000,)", 0), "not a .npy array");
+        // Zero rows are fine.
+        assert_eq!(
+            decode_npy::<f32>(&plain("(0,)", 0), "f4", None).unwrap(),
+            (0, vec![])
+        );
     }
 
     #[test]

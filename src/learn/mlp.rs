@@ -1,5 +1,5 @@
 //! The high-level policy network: MLP 9 → 32 → 32 → 1 with ReLU, trained by Adam on the mean
-//! squared error (SPEC §6), and its files.
+//! squared error (docs/problem.md §6), and its files.
 //!
 //! # Training ([`train`])
 //! - **Split**: a seeded permutation of the samples; the first `round(f·n)` (at least one) are
@@ -54,8 +54,8 @@
 //! written atomically.
 
 use super::{Dataset, StagedFile};
-use candle_core::{Device, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_nn::{AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -283,7 +283,7 @@ pub fn sidecar_path(weights: &Path) -> PathBuf {
 }
 
 impl MlpPolicy {
-    /// The predicted traversal time `t_tra` (s) for observation `obs` (SPEC §4); NaN if `obs`
+    /// The predicted traversal time `t_tra` (s) for observation `obs` (docs/problem.md §4); NaN if `obs`
     /// has a non-finite entry. The output is not clipped.
     pub fn predict(&self, obs: &[f64; OBS_DIM]) -> f64 {
         if obs.iter().any(|v| !v.is_finite()) {
@@ -525,10 +525,17 @@ impl MlpPolicy {
             tensor: tensor.to_string(),
             message,
         };
-        let st = safetensors::SafeTensors::deserialize(&bytes)
-            .map_err(|e| file_err(format!("not a valid safetensors file: {e}")))?;
-        let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes)
-            .map_err(|e| file_err(format!("not a valid safetensors file: {e}")))?;
+        let template = Self::zero().tensors();
+        let names = template.iter().map(|t| t.0).collect::<Vec<_>>().join(", ");
+        let not_safetensors = |e: safetensors::SafeTensorError| {
+            file_err(format!(
+                "not a safetensors file, or a damaged one ({e}); a policy is the safetensors \
+                 file `highmpc train` writes, with the f32 tensors {names}"
+            ))
+        };
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(not_safetensors)?;
+        let (_, metadata) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(not_safetensors)?;
         if let Some(arch) = metadata.metadata().as_ref().and_then(|m| m.get(ARCH_KEY)) {
             if arch != ARCHITECTURE {
                 return Err(file_err(format!(
@@ -536,14 +543,15 @@ impl MlpPolicy {
                 )));
             }
         }
-        let template = Self::zero().tensors();
-        let mut names: Vec<&str> = st.names();
-        names.sort_unstable();
-        for name in names {
+        let mut found: Vec<&str> = st.names();
+        found.sort_unstable();
+        for name in found {
             if !template.iter().any(|(n, _, _)| *n == name) {
                 return Err(tensor_err(
                     name,
-                    "unexpected tensor: the file holds another architecture".into(),
+                    format!(
+                        "unexpected tensor: the file holds another architecture (expected {names})"
+                    ),
                 ));
             }
         }
@@ -551,7 +559,7 @@ impl MlpPolicy {
         for (name, shape, _) in &template {
             let view = st
                 .tensor(name)
-                .map_err(|_| tensor_err(name, "is missing".into()))?;
+                .map_err(|_| tensor_err(name, format!("is missing (a policy holds {names})")))?;
             if view.dtype() != safetensors::Dtype::F32 {
                 return Err(tensor_err(
                     name,
@@ -625,95 +633,94 @@ impl Normalisation {
     }
 }
 
-/// The network as candle variables (PyTorch layouts), for training.
+/// The layers of the file format: (tensor-name prefix, inputs, outputs), in file order.
+const LAYERS: [(&str, usize, usize); 3] = [
+    ("0", OBS_DIM, HIDDEN_DIM),
+    ("2", HIDDEN_DIM, HIDDEN_DIM),
+    ("4", HIDDEN_DIM, 1),
+];
+
+/// The network for training: three `candle_nn::Linear` layers whose weights live in a
+/// `VarMap` under the file's tensor names (`0.weight`, `0.bias`, …; PyTorch layouts).
 struct Net {
-    w1: Var,
-    b1: Var,
-    w2: Var,
-    b2: Var,
-    w3: Var,
-    b3: Var,
+    vars: VarMap,
+    layers: [Linear; 3],
 }
 
 impl Net {
     /// PyTorch's default `nn.Linear` initialisation: weight and bias uniform in
     /// `(−1/√fan_in, 1/√fan_in)`, drawn in the order w1, b1, w2, b2, w3, b3 (row-major).
     fn init(rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
-        let mut layer = |fan_out: usize, fan_in: usize| -> candle_core::Result<(Var, Var)> {
+        let mut values = Vec::new();
+        for (prefix, fan_in, fan_out) in LAYERS {
             let bound = 1.0 / (fan_in as f32).sqrt();
-            let w: Vec<f32> = (0..fan_out * fan_in)
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
-            let b: Vec<f32> = (0..fan_out)
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
-            Ok((
-                Var::from_vec(w, (fan_out, fan_in), device)?,
-                Var::from_vec(b, fan_out, device)?,
-            ))
-        };
-        let (w1, b1) = layer(HIDDEN_DIM, OBS_DIM)?;
-        let (w2, b2) = layer(HIDDEN_DIM, HIDDEN_DIM)?;
-        let (w3, b3) = layer(1, HIDDEN_DIM)?;
-        Ok(Self {
-            w1,
-            b1,
-            w2,
-            b2,
-            w3,
-            b3,
-        })
+            let mut draw = |len: usize| -> Vec<f32> {
+                (0..len).map(|_| rng.random_range(-bound..bound)).collect()
+            };
+            let (w, b) = (draw(fan_out * fan_in), draw(fan_out));
+            values.push((format!("{prefix}.weight"), vec![fan_out, fan_in], w));
+            values.push((format!("{prefix}.bias"), vec![fan_out], b));
+        }
+        Self::with_values(values, device)
     }
 
     /// The network of a policy (for tests comparing the two forward passes).
     #[cfg(test)]
     fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
-        let t = p.tensors();
-        let var = |k: usize| Var::from_vec(t[k].2.clone(), t[k].1.clone(), device);
-        Ok(Self {
-            w1: var(0)?,
-            b1: var(1)?,
-            w2: var(2)?,
-            b2: var(3)?,
-            w3: var(4)?,
-            b3: var(5)?,
-        })
+        let t = p.tensors().into_iter().take(2 * LAYERS.len());
+        Self::with_values(t.map(|(n, s, v)| (n.to_string(), s, v)).collect(), device)
     }
 
+    /// Puts the (name, shape, values) tensors into a `VarMap`, then builds the layers from it
+    /// with `candle_nn::linear`, which takes the variables already there.
+    fn with_values(
+        values: Vec<(String, Vec<usize>, Vec<f32>)>,
+        device: &Device,
+    ) -> candle_core::Result<Self> {
+        let vars = VarMap::new();
+        {
+            let mut map = vars.data().lock().expect("a fresh VarMap is not poisoned");
+            for (name, shape, v) in values {
+                map.insert(name, Var::from_vec(v, shape, device)?);
+            }
+        }
+        let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
+        let layer = |(prefix, fan_in, fan_out)| candle_nn::linear(fan_in, fan_out, vb.pp(prefix));
+        let layers = [layer(LAYERS[0])?, layer(LAYERS[1])?, layer(LAYERS[2])?];
+        Ok(Self { vars, layers })
+    }
+
+    /// The variables, in file order (the optimiser updates each one independently).
     fn vars(&self) -> Vec<Var> {
-        [&self.w1, &self.b1, &self.w2, &self.b2, &self.w3, &self.b3]
-            .into_iter()
-            .cloned()
-            .collect()
+        let map = self.vars.data().lock().expect("VarMap lock");
+        let mut all: Vec<(&String, &Var)> = map.iter().collect();
+        all.sort_by_key(|(name, _)| name.as_str());
+        all.into_iter().map(|(_, v)| v.clone()).collect()
     }
 
-    /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer.
+    /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer
+    /// (`Linear::forward`), ReLU between layers.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let h = x.matmul(&self.w1.t()?)?.broadcast_add(&self.b1)?.relu()?;
-        let h = h.matmul(&self.w2.t()?)?.broadcast_add(&self.b2)?.relu()?;
-        h.matmul(&self.w3.t()?)?.broadcast_add(&self.b3)
+        let [l0, l2, l4] = &self.layers;
+        let h = l0.forward(x)?.relu()?;
+        let h = l2.forward(&h)?.relu()?;
+        l4.forward(&h)
     }
 
     /// The current weights with the given normalisation.
     fn policy(&self, norm: &Normalisation) -> Result<MlpPolicy, LearnError> {
-        let all = [&self.w1, &self.b1, &self.w2, &self.b2, &self.w3, &self.b3]
-            .map(|v| v.as_tensor().flatten_all().and_then(|t| t.to_vec1::<f32>()));
-        let [w1, b1, w2, b2, w3, b3] = all;
-        let mut parts = HashMap::from([
-            ("0.weight", w1?),
-            ("0.bias", b1?),
-            ("2.weight", w2?),
-            ("2.bias", b2?),
-            ("4.weight", w3?),
-            ("4.bias", b3?),
-            ("input_mean", norm.input_mean.to_vec()),
-            ("input_std", norm.input_std.to_vec()),
-            ("output_mean", vec![norm.output_mean]),
-            ("output_std", vec![norm.output_std]),
-        ]);
-        MlpPolicy::from_tensors(|name| parts.remove(name).unwrap_or_default()).map_err(
-            |(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")),
-        )
+        let mut weights = HashMap::new();
+        for (name, var) in self.vars.data().lock().expect("VarMap lock").iter() {
+            weights.insert(name.clone(), var.flatten_all()?.to_vec1::<f32>()?);
+        }
+        MlpPolicy::from_tensors(|name| match name {
+            "input_mean" => norm.input_mean.to_vec(),
+            "input_std" => norm.input_std.to_vec(),
+            "output_mean" => vec![norm.output_mean],
+            "output_std" => vec![norm.output_std],
+            _ => weights.remove(name).unwrap_or_default(),
+        })
+        .map_err(|(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")))
     }
 }
 
@@ -1192,7 +1199,10 @@ mod tests {
         let mut t = good.clone();
         t.remove(7);
         write_st(&path, &t, safetensors::Dtype::F32);
-        expect("`input_std`: is missing");
+        expect(
+            "`input_std`: is missing (a policy holds 0.weight, 0.bias, 2.weight, 2.bias, \
+                4.weight, 4.bias, input_mean, input_std, output_mean, output_std)",
+        );
         // Extra tensor (another architecture).
         let mut t = good.clone();
         t.push(("6.weight".into(), vec![1, 1], vec![0.0]));
@@ -1210,6 +1220,10 @@ mod tests {
         t[9].2[0] = 0.0;
         write_st(&path, &t, safetensors::Dtype::F32);
         expect("`output_std`: value 0 at index 0 is not positive");
+        // Not safetensors at all: says so, and what a policy file holds.
+        fs::write(&path, b"not a policy").unwrap();
+        expect("not a safetensors file");
+        expect("`highmpc train` writes, with the f32 tensors 0.weight, 0.bias, 2.weight");
         // Garbage and truncation.
         let p = dir.join("ok.safetensors");
         MlpPolicy::zero().save(&p).unwrap();
