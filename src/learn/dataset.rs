@@ -381,8 +381,7 @@ fn numpy_name(code: &str) -> String {
     } else {
         "int"
     };
-    let bytes: usize = code[1..].parse().unwrap_or(0);
-    format!("{kind}{}", 8 * bytes)
+    format!("{kind}{}", 8 * code[1..].parse::<usize>().unwrap_or(0))
 }
 
 /// An open `.npz` archive being read.
@@ -393,9 +392,9 @@ struct Npz<'a, R: Read + io::Seek> {
 }
 
 impl<R: Read + io::Seek> Npz<'_, R> {
-    /// Member `<name>.npy` as values of dtype `code` (`"f4"`, `"i8"`, `"f8"`; either byte order,
-    /// C or Fortran order) with shape `\[n\]` (`cols` `None`) or `\[n, cols\]`, and `n` equal to
-    /// `rows` when that is given. Returns the values in C order.
+    /// Member `<name>.npy`, stored uncompressed, as values of dtype `code` (`"f4"`, `"i8"`,
+    /// `"f8"`; either byte order, C or Fortran order) with shape `\[n\]` (`cols` `None`) or
+    /// `\[n, cols\]`, and `n` equal to `rows` when that is given. Returns the values in C order.
     fn array<T: npyz::Deserialize + Copy>(
         &mut self,
         name: &'static str,
@@ -403,29 +402,13 @@ impl<R: Read + io::Seek> Npz<'_, R> {
         cols: Option<usize>,
         rows: Option<usize>,
     ) -> Result<Vec<T>, DatasetError> {
-        let bad = |message: String| DatasetError::Array {
-            path: self.path.to_path_buf(),
-            array: name,
-            message,
-        };
-        let bytes = self.member(name)?;
-        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
-        match rows {
-            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
-            _ => Ok(values),
-        }
-    }
-
-    /// The bytes of member `<name>.npy`, which must be stored uncompressed.
-    fn member(&mut self, name: &'static str) -> Result<Vec<u8>, DatasetError> {
         let path = self.path;
         let bad = |message: String| DatasetError::Array {
             path: path.to_path_buf(),
             array: name,
             message,
         };
-        let entry_name = format!("{name}.npy");
-        let mut entry = match self.zip.by_name(&entry_name) {
+        let mut entry = match self.zip.by_name(&format!("{name}.npy")) {
             Ok(e) => e,
             Err(zip::result::ZipError::FileNotFound) => {
                 return Err(DatasetError::MissingArray {
@@ -433,7 +416,7 @@ impl<R: Read + io::Seek> Npz<'_, R> {
                     array: name,
                 })
             }
-            Err(e) => return Err(bad(format!("cannot open member `{entry_name}`: {e}"))),
+            Err(e) => return Err(bad(format!("cannot open the member: {e}"))),
         };
         if entry.compression() != CompressionMethod::Stored {
             return Err(bad(format!(
@@ -456,7 +439,11 @@ impl<R: Read + io::Seek> Npz<'_, R> {
             .take(self.archive_len)
             .read_to_end(&mut bytes)
             .map_err(|e| bad(format!("cannot read the member (damaged file?): {e}")))?;
-        Ok(bytes)
+        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
+        match rows {
+            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
+            _ => Ok(values),
+        }
     }
 }
 

@@ -10,6 +10,8 @@
 //!   (population, floored at [`STD_FLOOR`]); the label likewise. The network learns
 //!   `(t_tra − output_mean) / output_std` from `(o − input_mean) / input_std`; the four vectors
 //!   are saved with the weights and applied by [`MlpPolicy::predict`].
+//! - **Network**: three `candle_nn::Linear` layers whose variables live in a `candle_nn::VarMap`
+//!   under the file's tensor names (`0.weight`, `0.bias`, …).
 //! - **Initialisation**: PyTorch's default for `nn.Linear`: weight and bias uniform in
 //!   `(−1/√fan_in, 1/√fan_in)`, drawn here from a seeded ChaCha8 generator.
 //! - **Optimiser**: `candle_nn::AdamW` with `weight_decay = 0`, which is Adam (β = 0.9, 0.999,
@@ -283,8 +285,8 @@ pub fn sidecar_path(weights: &Path) -> PathBuf {
 }
 
 impl MlpPolicy {
-    /// The predicted traversal time `t_tra` (s) for observation `obs` (docs/problem.md §4); NaN if `obs`
-    /// has a non-finite entry. The output is not clipped.
+    /// The predicted traversal time `t_tra` (s) for observation `obs` (docs/problem.md §4); NaN
+    /// if `obs` has a non-finite entry. The output is not clipped.
     pub fn predict(&self, obs: &[f64; OBS_DIM]) -> f64 {
         if obs.iter().any(|v| !v.is_finite()) {
             return f64::NAN;
@@ -690,14 +692,6 @@ impl Net {
         Ok(Self { vars, layers })
     }
 
-    /// The variables, in file order (the optimiser updates each one independently).
-    fn vars(&self) -> Vec<Var> {
-        let map = self.vars.data().lock().expect("VarMap lock");
-        let mut all: Vec<(&String, &Var)> = map.iter().collect();
-        all.sort_by_key(|(name, _)| name.as_str());
-        all.into_iter().map(|(_, v)| v.clone()).collect()
-    }
-
     /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer
     /// (`Linear::forward`), ReLU between layers.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
@@ -779,7 +773,7 @@ pub fn train(
     let device = Device::Cpu;
     let net = Net::init(&mut init_rng, &device)?;
     let mut opt = AdamW::new(
-        net.vars(),
+        net.vars.all_vars(), // in the map's order: Adam updates each variable on its own
         ParamsAdamW {
             lr: settings.learning_rate,
             beta1: 0.9,
