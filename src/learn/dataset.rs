@@ -967,6 +967,69 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn random_headers_never_panic_or_hang() {
+        use rand::{Rng, SeedableRng};
+        const TOKENS: [&str; 36] = [
+            "{",
+            "}",
+            "(",
+            ")",
+            "[",
+            "]",
+            ",",
+            ":",
+            " ",
+            "\n",
+            "'",
+            "\"",
+            "\\",
+            "L",
+            "'descr'",
+            "'shape'",
+            "'fortran_order'",
+            "'<f4'",
+            "'>f4'",
+            "'|f4'",
+            "'<i8'",
+            "'|O'",
+            "'<U9'",
+            "[('a', '<f4', (2, 3))]",
+            "True",
+            "False",
+            "None",
+            "0",
+            "1",
+            "9",
+            "-1",
+            "0x10",
+            "1e5",
+            "4294967296",
+            "18446744073709551616",
+            "b'x'",
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let start = std::time::Instant::now();
+        for _ in 0..20_000 {
+            let mut text = String::new();
+            if rng.random_bool(0.7) {
+                text.push_str("{'descr': '<f4', 'fortran_order': False, 'shape': ");
+            }
+            for _ in 0..rng.random_range(0..24) {
+                text.push_str(TOKENS[rng.random_range(0..TOKENS.len())]);
+            }
+            let data: Vec<u8> = (0..rng.random_range(0..80)).map(|_| rng.random()).collect();
+            let npy = raw_npy(&text, &data);
+            let _ = decode_npy::<f32>(&npy, "f4", Some(9));
+            let _ = decode_npy::<i64>(&npy, "i8", None);
+        }
+        assert!(
+            start.elapsed().as_secs_f64() < 30.0,
+            "{:?}",
+            start.elapsed()
+        );
+    }
+
+    #[test]
     fn fortran_order_and_big_endian_are_read_correctly() {
         // Hand-made .npy bodies: quad in Fortran order, t_tra big-endian.
         let d = sample_data(3, 0);
