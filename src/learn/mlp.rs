@@ -494,6 +494,7 @@ impl MlpPolicy {
         ]);
         let st = safetensors::serialize(views, Some(metadata))
             .map_err(|e| file_err(format!("cannot serialise: {e}")))?;
+        let st = sorted_header(&st).map_err(|e| file_err(format!("cannot serialise: {e}")))?;
         let json_path = sidecar_path(path);
         let json = serde_json::to_string_pretty(&self.sidecar_json(path))
             .map_err(|e| file_err(format!("cannot serialise the JSON record: {e}")))?;
@@ -716,6 +717,29 @@ impl Net {
         })
         .map_err(|(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")))
     }
+}
+
+/// The safetensors bytes with the header's keys in sorted order. `safetensors::serialize` writes
+/// the metadata map in a `HashMap`'s iteration order, which differs from process to process, so
+/// the same weights would give different files; sorted, equal policies are equal files.
+fn sorted_header(bytes: &[u8]) -> Result<Vec<u8>, String> {
+    let n = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()) as usize)
+        .ok_or("no header")?;
+    let header = bytes.get(8..8 + n).ok_or("header out of range")?;
+    // serde_json's map is ordered by key (no `preserve_order`): re-encoding sorts.
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let mut text = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
+    // Pad with spaces to the 8-byte alignment safetensors itself keeps.
+    while text.len() % 8 != 0 {
+        text.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
 }
 
 /// Trains the policy network on `data` (see the [module](self) docs for the procedure) and
@@ -1098,6 +1122,18 @@ mod tests {
         let r = train(&data, &quick(3, 2), |_| {}).unwrap();
         let path = dir.join("policy.safetensors");
         r.policy.save(&path).unwrap();
+        // The same weights give the same bytes: the header's keys are sorted (the metadata map
+        // would otherwise come out in a random order), and saving again changes nothing.
+        let bytes = fs::read(&path).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap().trim_end();
+        let value: serde_json::Value = serde_json::from_str(header).unwrap();
+        assert_eq!(serde_json::to_string(&value).unwrap(), header);
+        assert!(header.find("\"__metadata__\"") < header.find("\"input_mean\""));
+        for _ in 0..4 {
+            r.policy.save(&path).unwrap();
+            assert_eq!(fs::read(&path).unwrap(), bytes);
+        }
         let loaded = MlpPolicy::load(&path).unwrap();
         assert!(loaded.training().is_none());
         assert_eq!(
