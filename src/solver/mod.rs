@@ -7,10 +7,14 @@
 //! * [`SolveStatus`]: every way a solve ends. Bad problem data is an error ([`SolveError`]);
 //!   non-convergence is a status inside `Ok`.
 
+mod bounds;
 mod ipm;
+mod iterate;
 pub mod riccati;
+mod workspace;
 
-pub use ipm::{Iterate, Solver};
+pub use ipm::Solver;
+pub use iterate::Iterate;
 
 use std::time::Duration;
 

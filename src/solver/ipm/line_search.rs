@@ -1,0 +1,226 @@
+//! The backtracking line search on the ℓ₁ merit function `φ = J − μ Σ ln s + ν Σ ‖c_k‖₁`, with
+//! the penalty update and the second-order correction.
+
+use super::{Barrier, Solver, StepLengths};
+use crate::model::DiscreteModel;
+use crate::ocp::Ocp;
+use crate::solver::bounds;
+use nalgebra::SVector;
+
+/// The Armijo condition `φ(α) ≤ φ(0) + η α min(φ'(0), 0)`, with a few ulps of slack for a
+/// merit that no longer changes in floating point.
+#[derive(Clone, Copy, Debug)]
+struct Armijo {
+    phi0: f64,
+    slope: f64,
+    eta: f64,
+    slack: f64,
+}
+
+impl Armijo {
+    fn new(phi0: f64, slope: f64, eta: f64) -> Self {
+        Self {
+            phi0,
+            slope,
+            eta,
+            slack: 10.0 * f64::EPSILON * phi0.abs(),
+        }
+    }
+
+    /// Whether a merit `phi` at step length `alpha` decreases enough.
+    #[inline]
+    fn accepts(&self, alpha: f64, phi: f64) -> bool {
+        phi <= self.phi0 + self.eta * alpha * self.slope.min(0.0) + self.slack
+    }
+}
+
+impl<const NX: usize, const NU: usize> Solver<NX, NU> {
+    /// Line search along `step` (the corrected step if `corrected`) from the iterate: raises
+    /// the penalty `nu` so that the step descends, then backtracks from the fraction-to-boundary
+    /// step, trying a second-order correction when the full step is rejected for its
+    /// infeasibility. On success the trial point holds the accepted point and `step` its
+    /// multiplier steps; `None` when no step length passes.
+    pub(super) fn line_search<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        ocp: &Ocp<M, NX, NU>,
+        barrier: Barrier,
+        nu: &mut f64,
+        corrected: bool,
+    ) -> Option<StepLengths> {
+        let Barrier { mu, tau } = barrier;
+        let (phi0_base, theta0) = self.current_merit(ocp, mu, 0.0);
+        if corrected && theta0 == 0.0 && self.step_products().0 >= 0.0 {
+            // On a feasible point the corrected step must still descend; else use the
+            // predictor.
+            self.step.copy_newton_from(&self.saved);
+            self.corrector.clear();
+        }
+        self.saved.copy_newton_from(&self.step);
+        let alpha_max = self.max_primal(ocp, tau);
+        let alpha_z = self.dual_steps(ocp, mu, tau);
+        let (gd, dhd) = self.step_products();
+        if theta0 > 0.0 {
+            // Penalty update: the step must be a descent direction of the merit with a margin
+            // of the curvature term.
+            let rho = 0.1;
+            let nu_trial = (gd + 0.5 * dhd.max(0.0)) / ((1.0 - rho) * theta0);
+            if *nu < nu_trial {
+                *nu = nu_trial + 1.0;
+            }
+        }
+        let armijo = Armijo::new(
+            phi0_base + *nu * theta0,
+            gd - *nu * theta0,
+            self.settings.armijo,
+        );
+        let mut alpha = alpha_max;
+        for trial in 0..self.settings.max_backtracks {
+            self.set_trial(alpha);
+            let (phi, theta) = self.merit_at_trial(ocp, mu, *nu);
+            if armijo.accepts(alpha, phi) {
+                return Some(StepLengths {
+                    alpha,
+                    alpha_z,
+                    alpha_max,
+                });
+            }
+            if trial == 0 && self.settings.second_order_correction && theta >= theta0 && theta > 0.0
+            {
+                if let Some(alpha_z) =
+                    self.second_order_correction(ocp, alpha, barrier, *nu, &armijo)
+                {
+                    return Some(StepLengths {
+                        alpha: 1.0,
+                        alpha_z,
+                        alpha_max,
+                    });
+                }
+                // Restore the plain step's feed-forward terms for the backtracking.
+                self.restore_step(ocp, mu);
+            }
+            alpha *= 0.5;
+        }
+        None
+    }
+
+    /// Second-order correction: re-solve with the defect at the trial point folded into the
+    /// linearised dynamics (same factorisation). Leaves the corrected point in the trial point
+    /// and returns the dual step length for it when it passes the Armijo test (at the step
+    /// length `alpha` of the rejected trial).
+    fn second_order_correction<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        ocp: &Ocp<M, NX, NU>,
+        alpha: f64,
+        barrier: Barrier,
+        nu: f64,
+        armijo: &Armijo,
+    ) -> Option<f64> {
+        let Barrier { mu, tau } = barrier;
+        // c_soc = α c(w) + c(w + α dw): trial_defects holds the trial's defect.
+        for k in 0..self.horizon {
+            let d0 = self.lin.next[k] - self.iterate.x[k + 1];
+            self.qp.intervals[k].d = d0 * alpha + self.trial_defects[k];
+        }
+        self.qp.refactor_vectors();
+        self.qp.solve(&SVector::zeros(), &mut self.step);
+        let a = self.max_primal(ocp, tau);
+        if a < 1.0 {
+            return None;
+        }
+        self.set_trial(1.0);
+        let (phi, _) = self.merit_at_trial(ocp, mu, nu);
+        if armijo.accepts(alpha, phi) {
+            // Multiplier steps must match the corrected primal step (plain complementarity).
+            self.corrector.clear();
+            return Some(self.dual_steps(ocp, mu, tau));
+        }
+        None
+    }
+
+    /// Restores the line-search direction after a rejected second-order correction.
+    fn restore_step<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
+        for k in 0..self.horizon {
+            self.qp.intervals[k].d = self.lin.next[k] - self.iterate.x[k + 1];
+        }
+        self.step.copy_newton_from(&self.saved);
+        let tau = self.settings.tau_min.max(1.0 - mu);
+        self.dual_steps(ocp, mu, tau);
+    }
+
+    /// The trial point `w + α dw` of the primal step in `step`.
+    pub(super) fn set_trial(&mut self, alpha: f64) {
+        let (it, step, trial) = (&self.iterate, &self.step, &mut self.trial);
+        for k in 0..=self.horizon {
+            trial.x[k] = it.x[k] + step.dx[k] * alpha;
+        }
+        for k in 0..self.horizon {
+            trial.u[k] = it.u[k] + step.du[k] * alpha;
+        }
+    }
+
+    /// Merit `J − μ Σ ln s + ν Σ‖c‖₁` at the trial point; also returns `Σ‖c‖₁`.
+    fn merit_at_trial<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        ocp: &Ocp<M, NX, NU>,
+        mu: f64,
+        nu: f64,
+    ) -> (f64, f64) {
+        let (ulo, uhi) = ocp.input_bounds();
+        let (xlo, xhi) = ocp.state_bounds();
+        let model = ocp.model();
+        let trial = &self.trial;
+        let mut theta = 0.0;
+        let mut barrier = 0.0;
+        for k in 0..self.horizon {
+            let f = model.step(&trial.x[k], &trial.u[k]);
+            let c = f - trial.x[k + 1];
+            // Keep the trial's defect: the second-order correction needs it.
+            self.trial_defects[k] = c;
+            theta += c.abs().sum();
+            barrier += bounds::barrier_value(&trial.u[k], ulo, uhi, mu);
+            barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
+        }
+        let j = ocp.objective(&trial.x, &trial.u);
+        let phi = j + barrier + nu * theta;
+        (if phi.is_nan() { f64::INFINITY } else { phi }, theta)
+    }
+
+    /// Merit (as [`Solver::merit_at_trial`]) at the iterate, from the defects of the
+    /// linearisation.
+    fn current_merit<M: DiscreteModel<NX, NU>>(
+        &self,
+        ocp: &Ocp<M, NX, NU>,
+        mu: f64,
+        nu: f64,
+    ) -> (f64, f64) {
+        let (ulo, uhi) = ocp.input_bounds();
+        let (xlo, xhi) = ocp.state_bounds();
+        let it = &self.iterate;
+        let mut theta = 0.0;
+        let mut barrier = 0.0;
+        for k in 0..self.horizon {
+            theta += (self.lin.next[k] - it.x[k + 1]).abs().sum();
+            barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
+            barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
+        }
+        (ocp.objective(&it.x, &it.u) + barrier + nu * theta, theta)
+    }
+
+    /// `Σ gᵀdw` and `dwᵀ H dw` for the step in `step` (gradients and Hessian of the QP).
+    fn step_products(&self) -> (f64, f64) {
+        let (qp, step) = (&self.qp, &self.step);
+        let mut gd = 0.0;
+        let mut dhd = 0.0;
+        for k in 0..self.horizon {
+            let st = &qp.intervals[k];
+            let du = &step.du[k];
+            gd += st.r_vec.dot(du);
+            dhd += du.dot(&(st.r_mat * du)) + 2.0 * du.dot(&(st.s_mat * step.dx[k]));
+            let node = &qp.nodes[k + 1];
+            let dx = &step.dx[k + 1];
+            gd += node.q_vec.dot(dx);
+            dhd += dx.dot(&(node.q_mat * dx));
+        }
+        (gd, dhd)
+    }
+}

@@ -1,0 +1,220 @@
+//! The solver's workspace parts besides the iterate: the model's linearisation at the iterate,
+//! the Riccati workspace of the Newton subproblem, and the primal-dual directions.
+//!
+//! Every part is sized once per horizon ([`Solver::new`](super::Solver::new) and horizon
+//! changes); an iteration only overwrites fixed-size stage blocks.
+
+use super::bounds::{self, Bounds};
+use super::riccati::{self, NotPositiveDefinite, QpInterval, QpNode};
+use crate::model::StepDerivatives;
+use nalgebra::SVector;
+
+/// Below this, a decayed regularisation is dropped and δ = 0 is tried first again.
+const REGULARIZATION_RETRY_ZERO: f64 = 1e-3;
+
+/// The model at the iterate: one step's derivatives per interval and the successor states
+/// `F(x_k, u_k)` (whose difference with `x_{k+1}` is the dynamics defect).
+#[derive(Clone, Debug)]
+pub(super) struct Linearization<const NX: usize, const NU: usize> {
+    /// Jacobians and the Hessian of `λᵀF` per interval.
+    pub der: Vec<StepDerivatives<NX, NU>>,
+    /// `F(x_k, u_k)` per interval.
+    pub next: Vec<SVector<f64, NX>>,
+}
+
+impl<const NX: usize, const NU: usize> Linearization<NX, NU> {
+    pub fn new(h: usize) -> Self {
+        Self {
+            der: vec![StepDerivatives::default(); h],
+            next: vec![SVector::zeros(); h],
+        }
+    }
+}
+
+/// Per-bound vectors of every multiplier: a step of the bound multipliers, or Mehrotra's
+/// corrector terms `Δz Δs` (the same shape).
+#[derive(Clone, Debug)]
+pub(super) struct BoundSteps<const NX: usize, const NU: usize> {
+    /// Per interval, for the input bounds.
+    pub input: Vec<Bounds<NU>>,
+    /// Per node, for the state bounds (index 0 unused).
+    pub state: Vec<Bounds<NX>>,
+}
+
+impl<const NX: usize, const NU: usize> BoundSteps<NX, NU> {
+    pub fn new(h: usize) -> Self {
+        Self {
+            input: vec![bounds::zero(); h],
+            state: vec![bounds::zero(); h + 1],
+        }
+    }
+
+    /// Sets every entry to zero (no corrector: the plain complementarity target).
+    pub fn clear(&mut self) {
+        for c in self.input.iter_mut() {
+            *c = bounds::zero();
+        }
+        for c in self.state.iter_mut() {
+            *c = bounds::zero();
+        }
+    }
+}
+
+/// A primal-dual direction: the Newton step from the Riccati recursion (`dx`, `du` and the
+/// QP's multipliers, which are the new `λ` rather than a step) and the bound-multiplier steps
+/// derived from it.
+#[derive(Clone, Debug)]
+pub(super) struct Direction<const NX: usize, const NU: usize> {
+    /// State steps `dx_0 … dx_H`.
+    pub dx: Vec<SVector<f64, NX>>,
+    /// Input steps `du_0 … du_{H−1}`.
+    pub du: Vec<SVector<f64, NU>>,
+    /// QP multipliers of the dynamics, nodes `1..=H` (index 0 unused).
+    pub lam: Vec<SVector<f64, NX>>,
+    /// Bound-multiplier steps for `dx`, `du`.
+    pub dz: BoundSteps<NX, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Direction<NX, NU> {
+    pub fn new(h: usize) -> Self {
+        Self {
+            dx: vec![SVector::zeros(); h + 1],
+            du: vec![SVector::zeros(); h],
+            lam: vec![SVector::zeros(); h + 1],
+            dz: BoundSteps::new(h),
+        }
+    }
+
+    /// Copies the Newton part (`dx`, `du`, `lam`) of `other`. The multiplier steps are not
+    /// copied: they depend on the corrector terms in force and are recomputed from the Newton
+    /// part whenever a saved direction is brought back.
+    pub fn copy_newton_from(&mut self, other: &Self) {
+        self.dx.copy_from_slice(&other.dx);
+        self.du.copy_from_slice(&other.du);
+        self.lam.copy_from_slice(&other.lam);
+    }
+
+    /// Whether the primal steps are finite.
+    pub fn is_finite(&self) -> bool {
+        self.dx.iter().all(|v| v.iter().all(|e| e.is_finite()))
+            && self.du.iter().all(|v| v.iter().all(|e| e.is_finite()))
+    }
+}
+
+/// The Newton subproblem in Riccati form (stage QP data and their factorisation), the
+/// regularisation memory of the inertia correction, and room to set the QP gradients aside
+/// while the corrector modifies them.
+#[derive(Clone, Debug)]
+pub(super) struct RiccatiWorkspace<const NX: usize, const NU: usize> {
+    /// Interval data `A, B, d, R, S, r` and their factorisation.
+    pub intervals: Vec<QpInterval<NX, NU>>,
+    /// Node data `Q, q` and the cost-to-go.
+    pub nodes: Vec<QpNode<NX>>,
+    /// The input gradients `r_k` set aside by [`RiccatiWorkspace::save_gradients`].
+    saved_r: Vec<SVector<f64, NU>>,
+    /// The state gradients `q_k` set aside by [`RiccatiWorkspace::save_gradients`].
+    saved_q: Vec<SVector<f64, NX>>,
+    /// Regularisation of the last successful factorisation that needed one (0: none yet).
+    last_delta: f64,
+}
+
+impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
+    pub fn new(h: usize) -> Self {
+        Self {
+            intervals: vec![QpInterval::default(); h],
+            nodes: vec![QpNode::default(); h + 1],
+            saved_r: vec![SVector::zeros(); h],
+            saved_q: vec![SVector::zeros(); h + 1],
+            last_delta: 0.0,
+        }
+    }
+
+    /// Resizes the stage blocks for a horizon of `h` intervals; the regularisation memory is
+    /// kept.
+    pub fn resize(&mut self, h: usize) {
+        let last_delta = self.last_delta;
+        *self = Self::new(h);
+        self.last_delta = last_delta;
+    }
+
+    /// Forgets the regularisation history (a new solve starts from δ = 0).
+    pub fn reset_regularization(&mut self) {
+        self.last_delta = 0.0;
+    }
+
+    fn factorize_with(&mut self, delta: f64) -> Result<(), NotPositiveDefinite> {
+        riccati::factorize(&mut self.intervals, &mut self.nodes, delta)
+    }
+
+    /// Factorises with inertia correction: raises a uniform `δ I` until the recursion succeeds
+    /// (IPOPT's rules for raising and lowering `δ`). Returns the regularisation used, `None` when
+    /// even `regularization_max` fails.
+    pub fn factorize(&mut self, regularization_init: f64, regularization_max: f64) -> Option<f64> {
+        // While the regularisation decays from a previous correction, the unregularised
+        // factorisation almost always fails again: try the decayed value first and come back to
+        // δ = 0 once it is negligible (saves a wasted sweep per regularised iteration).
+        let decayed = self.last_delta / 3.0;
+        let try_decayed = decayed >= REGULARIZATION_RETRY_ZERO;
+        if try_decayed {
+            if self.factorize_with(decayed).is_ok() {
+                self.last_delta = decayed;
+                return Some(decayed);
+            }
+            // A smaller δ (0 included) cannot succeed where a larger one failed.
+        } else if self.factorize_with(0.0).is_ok() {
+            return Some(0.0);
+        }
+        let first = self.last_delta == 0.0;
+        let mut delta = if first {
+            regularization_init
+        } else if try_decayed {
+            decayed * 8.0
+        } else {
+            decayed.max(1e-20)
+        };
+        loop {
+            if self.factorize_with(delta).is_ok() {
+                self.last_delta = delta;
+                return Some(delta);
+            }
+            delta *= if first { 100.0 } else { 8.0 };
+            if delta > regularization_max {
+                return None;
+            }
+        }
+    }
+
+    /// Re-runs the vector part of the backward sweep after `q`, `r` or `d` changed (same
+    /// matrices, so the last factorisation still holds).
+    pub fn refactor_vectors(&mut self) {
+        riccati::refactor_vectors(&mut self.intervals, &mut self.nodes);
+    }
+
+    /// Forward sweep from `dx_0` into the Newton part of `step`.
+    pub fn solve(&self, dx0: &SVector<f64, NX>, step: &mut Direction<NX, NU>) {
+        riccati::solve_forward(
+            &self.intervals,
+            &self.nodes,
+            dx0,
+            &mut step.dx,
+            &mut step.du,
+            &mut step.lam,
+        );
+    }
+
+    /// Sets aside the gradients `r_k` and `q_{k+1}` of every interval.
+    pub fn save_gradients(&mut self) {
+        for k in 0..self.intervals.len() {
+            self.saved_r[k] = self.intervals[k].r_vec;
+            self.saved_q[k + 1] = self.nodes[k + 1].q_vec;
+        }
+    }
+
+    /// Restores every gradient set aside by [`RiccatiWorkspace::save_gradients`].
+    pub fn restore_gradients(&mut self) {
+        for k in 0..self.intervals.len() {
+            self.intervals[k].r_vec = self.saved_r[k];
+            self.nodes[k + 1].q_vec = self.saved_q[k + 1];
+        }
+    }
+}
