@@ -604,7 +604,14 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             z.update(&step.dz.input[k], alpha_z, &trial.u[k], ulo, uhi, mu);
             trial.z_input[k] = z;
             let mut z = it.z_state[k + 1];
-            z.update(&step.dz.state[k + 1], alpha_z, &trial.x[k + 1], xlo, xhi, mu);
+            z.update(
+                &step.dz.state[k + 1],
+                alpha_z,
+                &trial.x[k + 1],
+                xlo,
+                xhi,
+                mu,
+            );
             trial.z_state[k + 1] = z;
         }
         trial.z_state[0] = it.z_state[0];
@@ -760,7 +767,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         };
         let dx0 = x_init - self.iterate.x[0];
         self.qp.solve(&dx0, &mut self.step);
-        if self.step.du.iter().any(|v| !v.iter().all(|e| e.is_finite())) {
+        if !self.step.inputs_finite() {
             return Ok((SolveStatus::NonFinite, self.iterate.u[0]));
         }
         let tau = self.settings.tau_min.max(1.0 - mu);

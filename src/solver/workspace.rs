@@ -96,8 +96,12 @@ impl<const NX: usize, const NU: usize> Direction<NX, NU> {
 
     /// Whether the primal steps are finite.
     pub fn is_finite(&self) -> bool {
-        self.dx.iter().all(|v| v.iter().all(|e| e.is_finite()))
-            && self.du.iter().all(|v| v.iter().all(|e| e.is_finite()))
+        self.dx.iter().all(|v| v.iter().all(|e| e.is_finite())) && self.inputs_finite()
+    }
+
+    /// Whether the input steps are finite.
+    pub fn inputs_finite(&self) -> bool {
+        self.du.iter().all(|v| v.iter().all(|e| e.is_finite()))
     }
 }
 
