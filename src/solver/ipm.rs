@@ -160,8 +160,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         if !it.fits(self.horizon) {
             return;
         }
-        // Same lengths: copies into the existing buffers.
-        self.iterate.clone_from(it);
+        self.iterate.copy_from(it);
         self.has_iterate = true;
         self.rti_mu = None;
     }

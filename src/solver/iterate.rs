@@ -44,6 +44,17 @@ impl<const NX: usize, const NU: usize> Iterate<NX, NU> {
             && self.z_state.len() == h + 1
     }
 
+    /// Copies `other` into this iterate's buffers (no allocation; the lengths must match, see
+    /// [`Iterate::fits`]).
+    pub(super) fn copy_from(&mut self, other: &Self) {
+        self.x.copy_from_slice(&other.x);
+        self.u.copy_from_slice(&other.u);
+        self.lam.copy_from_slice(&other.lam);
+        self.z_input.copy_from_slice(&other.z_input);
+        self.z_state.copy_from_slice(&other.z_state);
+        self.held_from = other.held_from;
+    }
+
     /// Shifts every trajectory forward by `nodes` (fractions allowed), as [`Solver::shift`]:
     /// each is linearly interpolated at `k + nodes` and held at its last value past the
     /// horizon, multipliers included.
