@@ -69,7 +69,8 @@ pub struct Solver<const NX: usize, const NU: usize> {
     has_iterate: bool,
     /// The current primal-dual iterate.
     iterate: Iterate<NX, NU>,
-    /// The line search's trial point; the iterate's successor once accepted (the two swap).
+    /// The line search's trial point (its primal part; the multipliers are stepped in place
+    /// when it is accepted).
     trial: Iterate<NX, NU>,
     /// Dynamics defects `F(x_k, u_k) − x_{k+1}` at the trial point (the second-order
     /// correction folds them into the linearised dynamics).
@@ -589,33 +590,20 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     ) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, trial, step) = (&self.iterate, &mut self.trial, &self.step);
+        let (it, trial, step) = (&mut self.iterate, &self.trial, &self.step);
         let h = self.horizon;
-        // The trial holds the new primal point; complete it with the new multipliers (and the
-        // unused entries and held node, unchanged), then make it the iterate.
-        trial.lam[0] = it.lam[0];
+        // Copy the primal point rather than swap the two iterates: the multipliers are updated
+        // in place, so the trial's multiplier buffers stay out of the working set.
+        it.x.copy_from_slice(&trial.x);
+        it.u.copy_from_slice(&trial.u);
         for k in 1..=h {
             let l = it.lam[k];
-            trial.lam[k] = l + (step.lam[k] - l) * alpha;
+            it.lam[k] = l + (step.lam[k] - l) * alpha;
         }
         for k in 0..h {
-            let mut z = it.z_input[k];
-            z.update(&step.dz.input[k], alpha_z, &trial.u[k], ulo, uhi, mu);
-            trial.z_input[k] = z;
-            let mut z = it.z_state[k + 1];
-            z.update(
-                &step.dz.state[k + 1],
-                alpha_z,
-                &trial.x[k + 1],
-                xlo,
-                xhi,
-                mu,
-            );
-            trial.z_state[k + 1] = z;
+            it.z_input[k].update(&step.dz.input[k], alpha_z, &it.u[k], ulo, uhi, mu);
+            it.z_state[k + 1].update(&step.dz.state[k + 1], alpha_z, &it.x[k + 1], xlo, xhi, mu);
         }
-        trial.z_state[0] = it.z_state[0];
-        trial.held_from = it.held_from;
-        std::mem::swap(&mut self.iterate, &mut self.trial);
     }
 
     /// Prints one iteration's line (settings' `verbose`).
