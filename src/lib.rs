@@ -10,9 +10,14 @@
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
 //! 4. [`task`]: the swinging gate (references, weights, simulation, rewards, the teacher).
 //! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`]; [`learn`]: datasets and the MLP.
-//! 6. [`experiments`], [`plot`], [`config`]: data collection, evaluation, figures, settings.
+//! 6. [`plot`], [`config`]: figures, settings.
+//! 7. [`experiments`]: every experiment as a function from settings to a result (searches,
+//!    collection, training, evaluation, the reproduction pipeline, benchmarks), used by the
+//!    `highmpc` command line and the Python package alike.
 //!
-//! Solve SPEC §7's fixed start with High-MPC at `t_tra = 1.25 s`:
+//! [`io`] holds the atomic file writer every layer uses.
+//!
+//! Solve docs/problem.md §7's fixed start with High-MPC at `t_tra = 1.25 s`:
 //!
 //! ```
 //! use highmpc::solver::{SolveStatus, Start};
@@ -33,6 +38,7 @@
 
 pub mod config;
 pub mod experiments;
+pub mod io;
 pub mod learn;
 pub mod model;
 pub mod ocp;

@@ -4,7 +4,6 @@ mod bench;
 mod collect;
 mod config;
 mod eval;
-mod figures;
 mod progress;
 mod reproduce;
 mod search;
@@ -12,6 +11,7 @@ mod solve;
 mod train;
 
 use clap::{Parser, Subcommand};
+use highmpc::experiments::ExperimentError;
 use std::path::Path;
 
 /// A command-line failure: the message (one line) and the exit code.
@@ -116,18 +116,36 @@ pub fn read_input(path: &Path) -> Result<String, CliError> {
     }
 }
 
-/// Median and 95th percentile (nearest rank) of a sample, in the sample's unit.
-pub fn median_p95(values: &mut [f64]) -> (f64, f64) {
-    if values.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    values.sort_by(|a, b| a.total_cmp(b));
-    let n = values.len();
-    let median = if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+/// A library error as a command-line failure: bad input exits with code 2, anything else with
+/// 1. A setting is named by its option (`flag_of` maps the library's field name to it, e.g.
+/// `samples` → `--samples`).
+pub fn experiment_error(e: ExperimentError, flag_of: fn(&str) -> Option<&'static str>) -> CliError {
+    let code = if e.is_input() { 2 } else { 1 };
+    let message = match &e {
+        ExperimentError::Setting {
+            field,
+            value,
+            expected,
+        } => match flag_of(field) {
+            Some(flag) => format!("{flag} {value}: expected {expected}"),
+            None => e.to_string(),
+        },
+        ExperimentError::PolicyRequired { controller } => format!(
+            "controller {controller} needs --policy FILE (a .safetensors from `highmpc train`)"
+        ),
+        _ => e.to_string(),
     };
-    let rank = ((0.95 * n as f64).ceil() as usize).clamp(1, n);
-    (median, values[rank - 1])
+    CliError { code, message }
+}
+
+/// The options of the commands that share a setting's name.
+pub fn common_flag(field: &str) -> Option<&'static str> {
+    Some(match field {
+        "samples" => "--samples",
+        "seed" => "--seed",
+        "jobs" => "--jobs",
+        "episodes" => "--episodes",
+        "shard" => "--shard",
+        _ => return None,
+    })
 }

@@ -90,3 +90,48 @@ impl Progress {
         }
     }
 }
+
+/// The library's progress reports rendered on standard error: one [`Progress`] per phase,
+/// pipeline stages as plain lines.
+pub struct Terminal {
+    quiet: bool,
+    current: Mutex<Option<Progress>>,
+}
+
+impl Terminal {
+    /// A renderer; `quiet` hides the phases (stages are still printed).
+    pub fn new(quiet: bool) -> Self {
+        Self {
+            quiet,
+            current: Mutex::new(None),
+        }
+    }
+}
+
+impl highmpc::experiments::Progress for Terminal {
+    fn begin(&self, label: &str, unit: &'static str, total: u64) {
+        if let Ok(mut c) = self.current.lock() {
+            *c = Some(Progress::new(label, unit, total, self.quiet));
+        }
+    }
+
+    fn advance(&self, n: u64, message: &str) {
+        if let Ok(c) = self.current.lock() {
+            if let Some(p) = c.as_ref() {
+                p.advance(n, message);
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Ok(mut c) = self.current.lock() {
+            if let Some(p) = c.take() {
+                p.finish();
+            }
+        }
+    }
+
+    fn stage(&self, message: &str) {
+        eprintln!("{message}");
+    }
+}

@@ -1,15 +1,14 @@
 //! `highmpc solve`: one cold MPC solve of a case.
 
-use super::{median_p95, read_input, CliError, CliResult};
+use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
-use highmpc::solver::Start;
-use highmpc::task::{Case, GateMpc, Mode};
+use highmpc::experiments::solve::solve_case;
+use highmpc::task::{Case, Mode};
 use std::path::PathBuf;
-use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct SolveArgs {
-    /// Case file (JSON), or `-` for standard input. Default: SPEC §7's fixed start, High-MPC,
+    /// Case file (JSON), or `-` for standard input. Default: docs/problem.md §7's fixed start, High-MPC,
     /// t_tra = 1.25.
     #[arg(long)]
     case: Option<PathBuf>,
@@ -30,26 +29,12 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
         }
         None => Case::fixed_start(),
     };
-    let mut mpc = GateMpc::new(cfg.mpc_config()).map_err(|e| CliError::internal(e.to_string()))?;
-    let mut solver = mpc
-        .solver(cfg.solver_settings())
-        .map_err(|e| CliError::internal(e.to_string()))?;
-    let weighting = case.weighting(mpc.config());
-    mpc.set_problem(&case.quad, &case.gate, weighting);
-    let mut times = Vec::with_capacity(args.repeat as usize);
-    let mut report = None;
-    for _ in 0..args.repeat {
-        let t = Instant::now();
-        let r = solver
-            .solve(mpc.ocp(), Start::Cold)
-            .map_err(|e| CliError::input(e.to_string()))?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-        report = Some(r);
-    }
-    let report = report.expect("repeat >= 1");
-    let (solve_ms, _) = median_p95(&mut times);
-    let x: Vec<&[f64]> = solver.states().iter().map(|v| v.as_slice()).collect();
-    let u: Vec<&[f64]> = solver.inputs().iter().map(|v| v.as_slice()).collect();
+    let solution =
+        solve_case(cfg, &case, args.repeat as usize).map_err(|e| experiment_error(e, |_| None))?;
+    let report = solution.report;
+    let solve_ms = solution.solve_ms;
+    let x: Vec<&[f64]> = solution.states.iter().map(|v| v.as_slice()).collect();
+    let u: Vec<&[f64]> = solution.inputs.iter().map(|v| v.as_slice()).collect();
     if args.json {
         let t = &report.timing;
         let out = serde_json::json!({
@@ -57,7 +42,7 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
             "objective": report.objective,
             "iterations": report.iterations,
             "solve_ms": solve_ms,
-            "u0": solver.inputs()[0].as_slice(),
+            "u0": solution.inputs[0].as_slice(),
             "x": x,
             "u": u,
             "kkt": report.kkt,
@@ -85,12 +70,12 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
             report.kkt.stationarity, report.kkt.defects, report.kkt.complementarity
         );
         println!("solve time  {solve_ms:.3} ms (median of {})", args.repeat);
-        let u0 = solver.inputs()[0];
+        let u0 = solution.inputs[0];
         println!(
             "u0          c = {:.5} m/s², ω = ({:.5}, {:.5}, {:.5}) rad/s",
             u0[0], u0[1], u0[2], u0[3]
         );
-        let xh = solver.states()[solver.states().len() - 1];
+        let xh = solution.states[solution.states.len() - 1];
         println!(
             "x_H         p = ({:.3}, {:.3}, {:.3}) m",
             xh[0], xh[1], xh[2]

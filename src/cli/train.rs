@@ -1,11 +1,12 @@
 //! `highmpc train`: Algorithm 2's network — fit the MLP policy to a folder of datasets.
 
-use super::{CliError, CliResult};
-use highmpc::learn::{sidecar_path, train, Dataset, EpochReport, LearnError, TrainSettings};
+use super::{experiment_error, CliError, CliResult};
+use highmpc::experiments::train::{loss_curve_stem, train_policy, TrainObserver, Training};
+use highmpc::experiments::ExperimentError;
+use highmpc::learn::{sidecar_path, EpochReport, LearnError, TrainSettings};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// Options of `highmpc train`.
 #[derive(clap::Args)]
@@ -37,7 +38,7 @@ pub struct TrainArgs {
     validation_fraction: Option<f64>,
 }
 
-/// The command-line option that sets a field of [`TrainSettings`].
+/// The command-line option that sets a field of [`TrainSettings`] (or of the training).
 fn option_of(field: &str) -> &str {
     match field {
         "epochs" => "--epochs",
@@ -45,6 +46,7 @@ fn option_of(field: &str) -> &str {
         "batch_size" => "--batch-size",
         "validation_fraction" => "--validation-fraction",
         "seed" => "--seed",
+        "policy" => "--out",
         other => other,
     }
 }
@@ -60,57 +62,39 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         validation_fraction: args.validation_fraction.unwrap_or(d.validation_fraction),
         seed: args.seed,
     };
-    if let Err(LearnError::Settings { field, message }) = settings.validate() {
-        return Err(CliError::input(format!("{} {message}", option_of(field))));
-    }
-    check_out_path(&args.out)?;
-
-    let data = Dataset::read_dir(&args.data).map_err(|e| CliError::input(e.to_string()))?;
-    eprintln!(
-        "training on {} samples from {} ({} epochs, batch {}, lr {}, seed {})",
-        data.len(),
-        args.data.display(),
-        settings.epochs,
-        settings.batch_size,
-        settings.learning_rate,
-        settings.seed
-    );
-
-    let start = Instant::now();
-    let mut progress = Progress::new(settings.epochs);
-    let result = train(&data, &settings, |r| progress.update(&r));
-    progress.finish();
-    let result = result.map_err(|e| match e {
-        LearnError::Settings { .. } | LearnError::Data(_) | LearnError::Diverged { .. } => {
-            CliError::input(e.to_string())
+    let training = Training {
+        data: args.data.clone(),
+        policy: args.out.clone(),
+        loss_curve: Some(loss_curve_stem(&args.out)),
+        settings: settings.clone(),
+    };
+    let mut progress = Progress::new(&args.data, &settings);
+    let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
+        ExperimentError::Learn(LearnError::Settings { field, message }) => {
+            CliError::input(format!("{} {message}", option_of(field)))
         }
-        e => CliError::internal(e.to_string()),
+        ExperimentError::Setting {
+            field,
+            value,
+            expected,
+        } => CliError::input(format!("{} {value}: expected {expected}", option_of(field))),
+        e => experiment_error(e, |_| None),
     })?;
-    let seconds = start.elapsed().as_secs_f64();
-
-    result
-        .policy
-        .save(&args.out)
-        .map_err(|e| CliError::internal(e.to_string()))?;
+    let seconds = outcome.seconds;
     let json = sidecar_path(&args.out);
     let mut written = vec![args.out.display().to_string(), json.display().to_string()];
-
-    let rec = &result.record;
-    let stem = loss_stem(&args.out);
-    match highmpc::plot::loss_curve(
-        &stem,
-        &rec.train_mse,
-        &rec.validation_mse,
-        Some(rec.best_epoch),
-    ) {
-        Ok(()) => {
+    let stem = loss_curve_stem(&args.out);
+    match outcome.loss_curve {
+        Some(Ok(())) => {
             written.push(format!("{}.png", stem.display()));
             written.push(format!("{}.svg", stem.display()));
         }
         // The policy is saved; a figure that cannot be drawn is worth a warning, not a failure.
-        Err(e) => eprintln!("warning: loss curve not written: {e}"),
+        Some(Err(e)) => eprintln!("warning: loss curve not written: {e}"),
+        None => {}
     }
 
+    let rec = &outcome.result.record;
     let epochs = rec.train_mse.len();
     println!(
         "samples      {} ({} training, {} validation)",
@@ -136,38 +120,6 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     Ok(())
 }
 
-/// The output must be a `.safetensors` file in an existing folder: checked before training, so
-/// a typo does not cost the whole run.
-fn check_out_path(out: &Path) -> CliResult {
-    let is_st = out
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
-    if !is_st {
-        return Err(CliError::input(format!(
-            "--out {}: the weights file must end in .safetensors",
-            out.display()
-        )));
-    }
-    let dir = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    if !dir.is_dir() {
-        return Err(CliError::input(format!(
-            "--out {}: folder {} does not exist",
-            out.display(),
-            dir.display()
-        )));
-    }
-    if out.is_dir() {
-        return Err(CliError::input(format!(
-            "--out {}: is a folder",
-            out.display()
-        )));
-    }
-    Ok(())
-}
-
 /// A duration in seconds with four significant digits.
 fn seconds_text(s: f64) -> String {
     if s != 0.0 && s.abs() < 0.01 {
@@ -177,23 +129,50 @@ fn seconds_text(s: f64) -> String {
     }
 }
 
-/// `dir/policy.safetensors` → `dir/policy_loss` (the plot adds `.png` and `.svg`).
-fn loss_stem(out: &Path) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "policy".into());
-    out.with_file_name(format!("{stem}_loss"))
-}
-
 /// A progress bar on a terminal; otherwise about twenty plain lines on standard error.
 struct Progress {
     bar: Option<ProgressBar>,
     every: usize,
+    data: PathBuf,
+    settings: TrainSettings,
+}
+
+impl TrainObserver for Progress {
+    fn started(&mut self, samples: usize) {
+        let s = &self.settings;
+        eprintln!(
+            "training on {} samples from {} ({} epochs, batch {}, lr {}, seed {})",
+            samples,
+            self.data.display(),
+            s.epochs,
+            s.batch_size,
+            s.learning_rate,
+            s.seed
+        );
+        self.start();
+    }
+
+    fn epoch(&mut self, r: &EpochReport) {
+        self.update(r);
+    }
+
+    fn finished(&mut self) {
+        self.finish();
+    }
 }
 
 impl Progress {
-    fn new(epochs: usize) -> Self {
+    fn new(data: &Path, settings: &TrainSettings) -> Self {
+        Self {
+            bar: None,
+            every: (settings.epochs / 20).max(1),
+            data: data.to_path_buf(),
+            settings: settings.clone(),
+        }
+    }
+
+    fn start(&mut self) {
+        let epochs = self.settings.epochs;
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = ProgressBar::new(epochs as u64);
             let style = ProgressStyle::with_template(
@@ -204,10 +183,7 @@ impl Progress {
             bar.set_style(style);
             bar
         });
-        Self {
-            bar,
-            every: (epochs / 20).max(1),
-        }
+        self.bar = bar;
     }
 
     fn update(&mut self, r: &EpochReport) {

@@ -1,4 +1,4 @@
-//! Algorithm 2's self-supervised data collection (SPEC §6): random episodes, Algorithm 1 at
+//! Algorithm 2's self-supervised data collection (docs/problem.md §6): random episodes, Algorithm 1 at
 //! every step (the teacher), `(o_t, t_tra*)` recorded, the MPC's first input applied.
 //!
 //! Episodes are numbered globally; episode `e` depends only on `(seed, e)`, belongs to shard
@@ -6,7 +6,11 @@
 //! atomically. So the data depend on the seed and the shard only (never on the thread count),
 //! the shards of K machines are disjoint and their union is the single-machine run, and a run
 //! resumed after an interruption skips the chunks already on disk and redoes the rest.
+//!
+//! This module holds the settings and the episodes; [`super::collection`] runs a whole
+//! (resumable) collection and writes its manifest.
 
+use super::error::ExperimentError;
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::SolverSettings;
 use crate::task::{
@@ -95,16 +99,24 @@ impl CollectSettings {
     }
 
     /// Checks ranges; the error names the setting and what is allowed.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ExperimentError> {
         let (i, k) = self.shard;
         if k == 0 || i >= k {
-            return Err(format!("--shard {i}/{k}: expected I/K with 0 <= I < K"));
+            return Err(ExperimentError::setting(
+                "shard",
+                format!("{i}/{k}"),
+                "I/K with 0 <= I < K",
+            ));
         }
         if self.samples == 0 {
-            return Err("--samples 0: expected an integer >= 1".into());
+            return Err(ExperimentError::setting("samples", 0, "an integer >= 1"));
         }
         if self.sim.steps == 0 {
-            return Err("steps per episode 0: expected >= 1".into());
+            return Err(ExperimentError::setting(
+                "steps",
+                0,
+                "steps per episode >= 1",
+            ));
         }
         Ok(())
     }

@@ -1,5 +1,12 @@
-//! Closed-loop evaluation of high-level controllers from the same random starts (SPEC §4).
+//! Closed-loop evaluation of high-level controllers from the same random starts
+//! (docs/problem.md §4), and single recorded flights with their figures.
 
+use super::error::{create_dir, write_err, ExperimentError};
+use super::figures::{flight_of, write_flight};
+use super::progress::Progress;
+pub use super::stats::Quantiles;
+use crate::config::Config;
+use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::{
@@ -10,6 +17,7 @@ use crate::task::{
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use std::path::Path;
 use std::str::FromStr;
 
 /// A high-level controller of the evaluation.
@@ -26,7 +34,8 @@ pub enum ControllerSpec {
 }
 
 impl ControllerSpec {
-    /// The name as written on the command line.
+    /// The controller's name (`high-mlp`, `high-search`, `standard`, `countdown:T`); parsed
+    /// back by [`FromStr`].
     pub fn name(&self) -> String {
         match self {
             ControllerSpec::HighMlp => "high-mlp".into(),
@@ -37,24 +46,55 @@ impl ControllerSpec {
     }
 }
 
+/// A controller name that does not parse.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("controller `{input}`: {expected}")]
+pub struct ParseControllerError {
+    /// The text given.
+    pub input: String,
+    /// What is accepted.
+    pub expected: &'static str,
+}
+
 impl FromStr for ControllerSpec {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ParseControllerError;
+    fn from_str(s: &str) -> Result<Self, ParseControllerError> {
+        let err = |expected| ParseControllerError {
+            input: s.to_string(),
+            expected,
+        };
         match s {
             "high-mlp" => Ok(Self::HighMlp),
             "high-search" => Ok(Self::HighSearch),
             "standard" => Ok(Self::Standard),
             _ => match s.strip_prefix("countdown:") {
+                // A parse rule only: the bound of T is the configured horizon's, checked by
+                // ControllerSpec::validate.
                 Some(t) => match t.parse::<f64>() {
-                    Ok(v) if v.is_finite() && (0.0..=4.0).contains(&v) => Ok(Self::Countdown(v)),
-                    _ => Err(format!(
-                        "controller `{s}`: countdown:T needs T in seconds within [0, 4]"
-                    )),
+                    Ok(v) if v.is_finite() && v >= 0.0 => Ok(Self::Countdown(v)),
+                    _ => Err(err("countdown:T needs T in seconds >= 0")),
                 },
-                None => Err(format!(
-                    "controller `{s}`: expected high-mlp, high-search, standard or countdown:T"
+                None => Err(err(
+                    "expected high-mlp, high-search, standard or countdown:T",
                 )),
             },
+        }
+    }
+}
+
+impl ControllerSpec {
+    /// Checks the controller against an MPC whose longest traversal time is `t_max` \[s\]:
+    /// `countdown:T` starts at `t_tra = T`, so `T` must lie within `[0, t_max]`.
+    pub fn validate(&self, t_max: f64) -> Result<(), ExperimentError> {
+        match *self {
+            ControllerSpec::Countdown(t) if !(t.is_finite() && (0.0..=t_max).contains(&t)) => {
+                Err(ExperimentError::setting(
+                    "controller",
+                    self.name(),
+                    format!("countdown:T with T in seconds within [0, {t_max}]"),
+                ))
+            }
+            _ => Ok(()),
         }
     }
 }
@@ -83,39 +123,6 @@ impl HighLevelPolicy for MlpHighLevel<'_> {
             } else {
                 t_max
             },
-        }
-    }
-}
-
-/// Median and 95th percentile (nearest rank); NaN for an empty sample.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
-pub struct Quantiles {
-    /// Median.
-    pub median: f64,
-    /// 95th percentile.
-    pub p95: f64,
-}
-
-impl Quantiles {
-    /// Quantiles of a sample (sorted in place).
-    pub fn of(values: &mut [f64]) -> Self {
-        if values.is_empty() {
-            return Self {
-                median: f64::NAN,
-                p95: f64::NAN,
-            };
-        }
-        values.sort_by(|a, b| a.total_cmp(b));
-        let n = values.len();
-        let median = if n % 2 == 1 {
-            values[n / 2]
-        } else {
-            0.5 * (values[n / 2 - 1] + values[n / 2])
-        };
-        let rank = ((0.95 * n as f64).ceil() as usize).clamp(1, n);
-        Self {
-            median,
-            p95: values[rank - 1],
         }
     }
 }
@@ -172,6 +179,17 @@ pub struct ClosedLoop {
     pub teacher: TeacherSettings,
 }
 
+impl ClosedLoop {
+    /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`).
+    pub fn from_config(cfg: &Config) -> Self {
+        Self {
+            sim: cfg.sim_config(),
+            solver: cfg.solver_settings(),
+            teacher: cfg.teacher_settings(),
+        }
+    }
+}
+
 /// Flies one controller from one start.
 pub fn fly(
     mpc: &GateMpc,
@@ -179,15 +197,15 @@ pub fn fly(
     policy: Option<&MlpPolicy>,
     setup: &ClosedLoop,
     start: (State, GateState),
-) -> Result<EpisodeResult, String> {
+) -> Result<EpisodeResult, ExperimentError> {
     let (teacher, sim) = (&setup.teacher, &setup.sim);
     let mut local = mpc.clone();
-    let mut solver = mpc
-        .solver(setup.solver.clone())
-        .map_err(|e| e.to_string())?;
+    let mut solver = mpc.solver(setup.solver.clone())?;
     Ok(match spec {
         ControllerSpec::HighMlp => {
-            let p = policy.ok_or("controller high-mlp needs --policy FILE")?;
+            let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
+                controller: spec.name(),
+            })?;
             let mut hl = MlpHighLevel::new(p, mpc);
             run_episode(&mut local, &mut solver, &mut hl, start, sim)
         }
@@ -215,7 +233,7 @@ pub fn evaluate(
     setup: &ClosedLoop,
     starts: &[(State, GateState)],
     on_episode: &(dyn Fn() + Sync),
-) -> Result<(ControllerReport, Vec<EpisodeResult>), String> {
+) -> Result<(ControllerReport, Vec<EpisodeResult>), ExperimentError> {
     let episodes: Vec<EpisodeResult> = starts
         .par_iter()
         .map(|s| {
@@ -286,4 +304,139 @@ pub fn summarize(
         step_ms: Quantiles::of(&mut step),
         policy_ms: Quantiles::of(&mut policy_ms),
     }
+}
+
+/// An evaluation: controllers flown from the same random starts.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    /// The controllers, in report order.
+    pub controllers: Vec<ControllerSpec>,
+    /// Episodes per controller (>= 1).
+    pub episodes: usize,
+    /// Seed of the random starts.
+    pub seed: u64,
+    /// Worker threads (`None`: all cores); results do not depend on it, timings do.
+    pub jobs: Option<usize>,
+}
+
+/// Evaluates `evaluation`'s controllers with the configured MPC, closed loop and start
+/// distribution; `policy` is needed by `high-mlp`. One progress phase per controller.
+pub fn run_evaluation(
+    cfg: &Config,
+    evaluation: &Evaluation,
+    policy: Option<&MlpPolicy>,
+    progress: &dyn Progress,
+) -> Result<Vec<ControllerReport>, ExperimentError> {
+    let episodes = evaluation.episodes;
+    if evaluation.jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    if episodes == 0 {
+        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
+    }
+    if evaluation.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
+        return Err(ExperimentError::PolicyRequired {
+            controller: ControllerSpec::HighMlp.name(),
+        });
+    }
+    for spec in &evaluation.controllers {
+        spec.validate(cfg.max_traversal_time())?;
+    }
+    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let starts = evaluation_starts(&cfg.start_distribution(), evaluation.seed, episodes);
+    let setup = ClosedLoop::from_config(cfg);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(evaluation.jobs.unwrap_or(0))
+        .build()?;
+    let mut reports = Vec::new();
+    for spec in &evaluation.controllers {
+        progress.begin(&spec.name(), "episodes", episodes as u64);
+        let (report, _) = pool.install(|| {
+            evaluate(&mpc, *spec, policy, &setup, &starts, &|| {
+                progress.advance(1, "")
+            })
+        })?;
+        progress.finish();
+        reports.push(report);
+    }
+    Ok(reports)
+}
+
+/// The evaluation as a Markdown table (one row per controller).
+pub fn markdown_table(reports: &[ControllerReport]) -> String {
+    let mut s = String::from(
+        "| controller | episodes | pass rate | miss median / p95 [m] | no crossing | crossing time [s] | final goal dist. [m] | inputs at bound | solver failures | solve ms median / p95 | step ms median / p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in reports {
+        s += &format!(
+            "| {} | {} | {:.1} % | {:.3} / {:.3} | {} | {:.2} | {:.2} | {:.1} % | {} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
+            r.name,
+            r.episodes,
+            100.0 * r.pass_rate,
+            r.miss_m.median,
+            r.miss_m.p95,
+            r.no_crossing,
+            r.crossing_time_s.median,
+            r.final_goal_distance_m.median,
+            100.0 * r.at_bounds_fraction,
+            r.failures,
+            r.solve_ms.median,
+            r.solve_ms.p95,
+            r.step_ms.median,
+            r.step_ms.p95,
+        );
+    }
+    s
+}
+
+/// A recorded flight: the episode and the summary written beside its figures.
+#[derive(Clone, Debug)]
+pub struct RecordedFlight {
+    /// Whether the flight passed the gate.
+    pub passed: bool,
+    /// The summary as written to `<stem>_summary.json` (controller, start, passed, crossing,
+    /// failures, final position, figure names).
+    pub summary: serde_json::Value,
+    /// The episode, with the plans of every step.
+    pub episode: EpisodeResult,
+}
+
+/// Flies one episode of `spec` from `start` with the configured MPC and closed loop (plans
+/// recorded), and writes into `out` (created) its animation `<stem>.gif`, its panels
+/// `<stem>_panels.png/.svg` (titled `title`) and `<stem>_summary.json`.
+pub fn fly_and_record(
+    cfg: &Config,
+    spec: ControllerSpec,
+    policy: Option<&MlpPolicy>,
+    start: (State, GateState),
+    out: &Path,
+    stem: &str,
+    title: &str,
+) -> Result<RecordedFlight, ExperimentError> {
+    spec.validate(cfg.max_traversal_time())?;
+    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let mut setup = ClosedLoop::from_config(cfg);
+    setup.sim.record_plans = true;
+    let ep = fly(&mpc, spec, policy, &setup, start)?;
+    create_dir(out)?;
+    let flight = flight_of(&mpc, &ep, title);
+    write_flight(out, stem, &flight)?;
+    let summary = serde_json::json!({
+        "controller": spec.name(),
+        "start": {"quad": start.0.as_slice(), "gate": start.1.as_slice()},
+        "passed": ep.passed(),
+        "crossing": ep.crossing,
+        "failures": ep.failures,
+        "final_position": [ep.final_quad[0], ep.final_quad[1], ep.final_quad[2]],
+        "gif": format!("{stem}.gif"),
+        "panels": format!("{stem}_panels.png"),
+    });
+    let text = serde_json::to_string_pretty(&summary)?;
+    let path = out.join(format!("{stem}_summary.json"));
+    write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;
+    Ok(RecordedFlight {
+        passed: ep.passed(),
+        summary,
+        episode: ep,
+    })
 }

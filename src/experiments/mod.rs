@@ -1,4 +1,30 @@
-//! Experiments: data collection (Algorithm 2), closed-loop evaluation of controllers.
+//! Experiments: every experiment of the crate as a function from settings to a result, with
+//! typed errors ([`ExperimentError`]) and optional progress ([`Progress`]); nothing here prints.
+//! The `highmpc` command line parses its options, calls one of these and prints the result;
+//! the Python package calls the same functions.
+//!
+//! - [`solve`]: one MPC problem, cold.
+//! - [`search`]: Algorithm 1 at one start with its traversal comparison and learning curves.
+//! - [`collect`] (settings, episodes) and [`collection`] (the resumable, sharded run and its
+//!   manifest): Algorithm 2's data collection.
+//! - [`train`]: the MLP from a folder of datasets.
+//! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
+//! - [`reproduce`]: the whole pipeline with its report.
+//! - [`bench`]: solver and kernel benchmarks.
+//! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 
+pub mod bench;
 pub mod collect;
+pub mod collection;
+pub mod error;
 pub mod eval;
+pub mod figures;
+pub mod progress;
+pub mod reproduce;
+pub mod search;
+pub mod solve;
+pub mod stats;
+pub mod train;
+
+pub use error::ExperimentError;
+pub use progress::{Progress, Silent};

@@ -63,7 +63,7 @@ pub fn flight_gif(path: &Path, flight: &Flight, frame_stride: usize) -> Result<(
     }
     let hold = (HOLD_MS / delay_ms).min(20) as usize;
 
-    let tmp = TempFile::new(path);
+    let tmp = TempFile::new(path)?;
     {
         let backend =
             BitMapBackend::gif(tmp.path(), SIZE, delay_ms).map_err(|e| render_err(path, e))?;

@@ -1,10 +1,10 @@
 //! Shared machinery: the embedded font, atomic file output, data hygiene and a generic 2-D panel.
 
 use std::ffi::OsString;
-use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::io::StagedFile;
 use std::sync::Once;
 
 use plotters::chart::SeriesAnno;
@@ -68,70 +68,32 @@ pub(super) fn render_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
     }
 }
 
-/// A temporary sibling of a destination file, removed on drop unless persisted.
-///
-/// Its name keeps the destination's extension last, since plotters' PNG writer picks the format
-/// from it.
-pub(super) struct TempFile {
-    path: PathBuf,
-    target: PathBuf,
-    persisted: bool,
-}
+/// A temporary sibling of a destination file ([`crate::io::StagedFile`]), removed on drop
+/// unless persisted; its name keeps the destination's extension last, since plotters' PNG writer
+/// picks the format from it.
+pub(super) struct TempFile(StagedFile);
 
 impl TempFile {
-    pub(super) fn new(target: &Path) -> TempFile {
-        static COUNTER: AtomicU64 = AtomicU64::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = match target.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        let name = target
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "figure".to_string());
-        let ext = target
-            .extension()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "tmp".to_string());
-        let path = dir.join(format!(".{name}.{}-{n}.tmp.{ext}", std::process::id()));
-        TempFile {
-            path,
-            target: target.to_path_buf(),
-            persisted: false,
-        }
+    pub(super) fn new(target: &Path) -> Result<TempFile, PlotError> {
+        StagedFile::new(target)
+            .map(TempFile)
+            .map_err(|e| io_err(target, e))
     }
 
     pub(super) fn path(&self) -> &Path {
-        &self.path
+        self.0.path()
     }
 
     /// Flushes the temporary file to disk and renames it onto the destination.
-    pub(super) fn persist(mut self) -> Result<(), PlotError> {
-        let file = fs::File::open(&self.path).map_err(|e| io_err(&self.target, e))?;
-        file.sync_all().map_err(|e| io_err(&self.target, e))?;
-        drop(file);
-        fs::rename(&self.path, &self.target).map_err(|e| io_err(&self.target, e))?;
-        self.persisted = true;
-        Ok(())
-    }
-}
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        if !self.persisted {
-            let _ = fs::remove_file(&self.path);
-        }
+    pub(super) fn persist(self) -> Result<(), PlotError> {
+        let target = self.0.destination().to_path_buf();
+        self.0.commit().map_err(|e| io_err(&target, e))
     }
 }
 
 /// Writes `bytes` to `target` atomically (temporary sibling, then rename).
 pub(super) fn write_atomic(target: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    let tmp = TempFile::new(target);
-    let mut file = fs::File::create(tmp.path()).map_err(|e| io_err(target, e))?;
-    file.write_all(bytes).map_err(|e| io_err(target, e))?;
-    drop(file);
-    tmp.persist()
+    crate::io::write_atomic(target, bytes).map_err(|e| io_err(target, e))
 }
 
 /// The result of drawing on a backend.
@@ -153,7 +115,7 @@ pub(super) fn save_png_svg<F: Figure>(stem: &Path, fig: &F) -> Result<(), PlotEr
     ensure_font(&png)?;
     let size = fig.size();
 
-    let tmp_png = TempFile::new(&png);
+    let tmp_png = TempFile::new(&png)?;
     {
         let root = BitMapBackend::new(tmp_png.path(), size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| render_err(&png, e))?;

@@ -1,0 +1,270 @@
+//! Solver benchmarks: the cold solve of the fixed start, a warm-started closed loop, real-time
+//! iterations, a parallel batch, and the per-call cost of the kernels one interior-point
+//! iteration is made of. Timings only; never part of the tests.
+
+use super::error::ExperimentError;
+use super::stats::Quantiles;
+use crate::config::Config;
+use crate::model::{rk4_step, ContinuousModel, DiscreteModel, StepDerivatives};
+use crate::solver::riccati::{self, QpInterval, QpNode};
+use crate::solver::{Solver, Start};
+use crate::task::{Case, GateMpc, Weighting};
+use std::time::Instant;
+
+/// Settings of the benchmarks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BenchSettings {
+    /// Repetitions of the cold solve (at least one is run).
+    pub cold_repeats: usize,
+    /// Sweeps over the horizon per kernel.
+    pub kernel_sweeps: usize,
+}
+
+impl Default for BenchSettings {
+    fn default() -> Self {
+        Self {
+            cold_repeats: 50,
+            kernel_sweeps: 200,
+        }
+    }
+}
+
+/// One solve benchmark, in milliseconds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolveBench {
+    /// What is measured.
+    pub name: &'static str,
+    /// Median \[ms\].
+    pub median_ms: f64,
+    /// 95th percentile \[ms\].
+    pub p95_ms: f64,
+    /// Iterations, time split, threads, …
+    pub note: String,
+}
+
+/// One kernel benchmark: the cost per horizon interval, in microseconds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelBench {
+    /// The kernel.
+    pub name: &'static str,
+    /// Median per interval \[µs\].
+    pub median_us: f64,
+    /// 95th percentile per interval \[µs\].
+    pub p95_us: f64,
+    /// Sweeps timed.
+    pub sweeps: usize,
+    /// Intervals per sweep (the horizon).
+    pub intervals: usize,
+}
+
+/// The benchmarks' results.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchReport {
+    /// Solve benchmarks, in milliseconds.
+    pub solves: Vec<SolveBench>,
+    /// Kernel benchmarks, in microseconds per interval.
+    pub kernels: Vec<KernelBench>,
+}
+
+/// Runs every benchmark with the configured MPC and solver.
+pub fn run_benchmarks(
+    cfg: &Config,
+    settings: &BenchSettings,
+) -> Result<BenchReport, ExperimentError> {
+    let case = Case::fixed_start();
+    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let solver_settings = cfg.solver_settings();
+    let mut solver = mpc.solver(solver_settings.clone())?;
+    let mut rows = Vec::new();
+
+    // (a) The fixed start, cold.
+    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    let mut times = Vec::new();
+    let mut iters = 0;
+    let mut split = [0.0f64; 3];
+    for _ in 0..settings.cold_repeats.max(1) {
+        let t = Instant::now();
+        let r = solver.solve(mpc.ocp(), Start::Cold)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        iters = r.iterations;
+        split[0] += r.timing.derivatives.as_secs_f64();
+        split[1] += r.timing.linear_algebra.as_secs_f64();
+        split[2] += r.timing.line_search.as_secs_f64();
+    }
+    let total: f64 = split.iter().sum();
+    let q = Quantiles::of(&mut times);
+    rows.push(SolveBench {
+        name: "cold solve, fixed start",
+        median_ms: q.median,
+        p95_ms: q.p95,
+        note: format!(
+            "{iters} iterations; derivatives {:.0}%, linear algebra {:.0}%, line search {:.0}%",
+            100.0 * split[0] / total,
+            100.0 * split[1] / total,
+            100.0 * split[2] / total
+        ),
+    });
+
+    // (b) Closed loop from the fixed start, warm-started, High-MPC counting down to t = 1.25 s.
+    let quad_model = mpc.config().quadrotor;
+    let pendulum = mpc.config().pendulum;
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    let mut times = Vec::new();
+    let mut iter_sum = 0;
+    let mut failures = 0;
+    solver.reset();
+    for i in 0..150 {
+        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
+        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
+        let t = Instant::now();
+        let r = solver.solve(mpc.ocp(), Start::Warm)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        iter_sum += r.iterations;
+        failures += usize::from(!r.status.is_success());
+        let u = solver.inputs()[0];
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    let q = Quantiles::of(&mut times);
+    rows.push(SolveBench {
+        name: "closed loop, warm (150 steps)",
+        median_ms: q.median,
+        p95_ms: q.p95,
+        note: format!(
+            "{:.1} iterations per solve, {failures} not converged",
+            iter_sum as f64 / 150.0
+        ),
+    });
+
+    // (c) RTI: preparation + feedback per step, same loop.
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    let mut times = Vec::new();
+    let mut feedback = Vec::new();
+    solver.reset();
+    mpc.set_problem(&quad, &gate, mpc.high(case.t_tra));
+    solver.solve(mpc.ocp(), Start::Cold)?;
+    for i in 0..150 {
+        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
+        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
+        let t = Instant::now();
+        solver.rti_prepare(mpc.ocp())?;
+        let tf = Instant::now();
+        let (_, u) = solver.rti_feedback(mpc.ocp(), &quad)?;
+        feedback.push(tf.elapsed().as_secs_f64() * 1e3);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    let q = Quantiles::of(&mut times);
+    let fm = Quantiles::of(&mut feedback).median;
+    rows.push(SolveBench {
+        name: "RTI step (prepare + feedback)",
+        median_ms: q.median,
+        p95_ms: q.p95,
+        note: format!("feedback phase alone {fm:.4} ms median"),
+    });
+
+    // (d) A batch of 30 cold solves from one state, all cores.
+    let weightings: Vec<Weighting> = (0..30)
+        .map(|i| mpc.high(0.5 + 1.5 * i as f64 / 29.0))
+        .collect();
+    let mut times = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        let out = mpc.solve_batch(&solver_settings, &case.quad, &case.gate, &weightings, None)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(out);
+    }
+    let q = Quantiles::of(&mut times);
+    rows.push(SolveBench {
+        name: "batch of 30 cold solves",
+        median_ms: q.median,
+        p95_ms: q.p95,
+        note: format!(
+            "{} threads; wall time per batch",
+            rayon::current_num_threads()
+        ),
+    });
+
+    let kernels = kernel_benches(&mpc, &solver, settings.kernel_sweeps.max(1));
+    Ok(BenchReport {
+        solves: rows,
+        kernels,
+    })
+}
+
+/// Per-call cost of the kernels one interior-point iteration is made of, along the solution of
+/// the last solve (so the data are those the solver really sees).
+fn kernel_benches(mpc: &GateMpc, solver: &Solver<10, 4>, rounds: usize) -> Vec<KernelBench> {
+    let model = mpc.ocp().model();
+    let (x, u, lam) = (solver.states(), solver.inputs(), solver.multipliers());
+    let h = u.len();
+    let mut rows = Vec::new();
+    let mut time_kernel = |name: &'static str, mut f: Box<dyn FnMut() + '_>| {
+        let mut times = Vec::with_capacity(rounds);
+        for _ in 0..rounds {
+            let t = Instant::now();
+            f();
+            times.push(t.elapsed().as_secs_f64() * 1e6 / h as f64);
+        }
+        let q = Quantiles::of(&mut times);
+        rows.push(KernelBench {
+            name,
+            median_us: q.median,
+            p95_us: q.p95,
+            sweeps: rounds,
+            intervals: h,
+        });
+    };
+    let mut der = vec![StepDerivatives::<10, 4>::default(); h];
+    time_kernel(
+        "kernel: RK4 step",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.step(&x[k], &u[k]));
+            }
+        }),
+    );
+    time_kernel(
+        "kernel: step + Jacobians",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.linearize(&x[k], &u[k], &mut der[k]));
+            }
+        }),
+    );
+    time_kernel(
+        "kernel: step + Jacobians + Hessian",
+        Box::new(|| {
+            for k in 0..h {
+                std::hint::black_box(model.linearize_second_order(
+                    &x[k],
+                    &u[k],
+                    &lam[k + 1],
+                    &mut der[k],
+                ));
+            }
+        }),
+    );
+    // Riccati factorisation of a positive-definite QP with the solution's Jacobians.
+    let mut intervals = vec![QpInterval::<10, 4>::default(); h];
+    let mut nodes = vec![QpNode::<10>::default(); h + 1];
+    for k in 0..h {
+        model.linearize(&x[k], &u[k], &mut der[k]);
+        intervals[k].a = der[k].a;
+        intervals[k].b = der[k].b;
+        intervals[k].r_mat = nalgebra::SMatrix::identity();
+    }
+    for n in nodes.iter_mut() {
+        n.q_mat = nalgebra::SMatrix::identity();
+    }
+    time_kernel(
+        "kernel: Riccati factorisation",
+        Box::new(|| {
+            std::hint::black_box(riccati::factorize(&mut intervals, &mut nodes, 0.0).is_ok());
+        }),
+    );
+    rows
+}

@@ -1,0 +1,314 @@
+//! A whole collection run (docs/problem.md §6): the chunks of one shard, in parallel,
+//! resumable, with its manifest (`manifest-seed<S>-shard<I>of<K>.json`) rewritten after every
+//! chunk. The settings and the episodes are in [`super::collect`].
+
+use super::collect::{collect_chunk, CollectSettings, EpisodeData};
+use super::error::{create_dir, write_err, ExperimentError};
+use super::progress::Progress;
+use super::stats::{nearest_rank, sort};
+use crate::config::Config;
+use crate::io::write_atomic;
+use crate::learn::Dataset;
+use crate::task::GateMpc;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// Statistics of one chunk, kept in the manifest (also for chunks reused on resume).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChunkStats {
+    /// Chunk index within the shard.
+    pub chunk: usize,
+    /// File name of the chunk's `.npz`.
+    pub file: String,
+    /// Global indices of its episodes.
+    pub episodes: Vec<usize>,
+    /// Samples in the chunk.
+    pub samples: usize,
+    /// Episodes that passed the gate.
+    pub passes: usize,
+    /// Closed-loop solves that failed.
+    pub loop_failures: usize,
+    /// MPC solves inside the searches.
+    pub search_solves: usize,
+    /// Failed MPC solves inside the searches.
+    pub search_failures: usize,
+    /// `(warm label, cold-restart label)` pairs of the checked steps.
+    pub label_checks: Vec<(f64, f64)>,
+    /// Wall time of the chunk \[s\] (0 for a chunk from an earlier run without statistics).
+    pub seconds: f64,
+}
+
+/// The manifest's path for a shard of a run in `dir`.
+pub fn manifest_path(dir: &Path, s: &CollectSettings) -> PathBuf {
+    dir.join(format!(
+        "manifest-seed{}-shard{:03}of{:03}.json",
+        s.seed, s.shard.0, s.shard.1
+    ))
+}
+
+/// A chunk on disk is reused when it reads cleanly and holds exactly the expected episodes.
+fn chunk_is_complete(path: &Path, settings: &CollectSettings, episodes: &[usize]) -> bool {
+    let Ok(d) = Dataset::read_npz(path) else {
+        return false;
+    };
+    let expected: usize = episodes.iter().map(|&e| settings.episode_len(e)).sum();
+    if d.len() != expected {
+        return false;
+    }
+    let mut seen: Vec<usize> = d.episode.iter().map(|&e| e as usize).collect();
+    seen.dedup();
+    seen == episodes
+}
+
+/// The headline figures of a finished collection (all also in the manifest).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectionSummary {
+    /// Samples of this shard.
+    pub samples: usize,
+    /// Episodes of this shard.
+    pub episodes: usize,
+    /// Episodes that passed the gate under the teacher.
+    pub passes: usize,
+    /// Chunks reused from an earlier run.
+    pub chunks_reused: usize,
+    /// MPC solves inside the searches.
+    pub search_solves: usize,
+    /// Failed MPC solves inside the searches.
+    pub search_failures: usize,
+    /// Label checks (warm label vs a cold restart).
+    pub label_checks: usize,
+    /// Median |warm − cold| of the label checks \[s\] (nearest rank).
+    pub label_median_s: f64,
+    /// 95th percentile of |warm − cold| \[s\].
+    pub label_p95_s: f64,
+    /// Wall time of the run \[s\].
+    pub wall_s: f64,
+    /// Samples per second of the chunks collected by this run.
+    pub samples_per_s: f64,
+}
+
+/// The result of [`run_collection`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectionReport {
+    /// The headline figures.
+    pub summary: CollectionSummary,
+    /// The manifest as written to [`CollectionReport::manifest_path`].
+    pub manifest: serde_json::Value,
+    /// Where the manifest is.
+    pub manifest_path: PathBuf,
+}
+
+/// Runs (or resumes) a collection of `settings`' shard into `dir` (created) with the MPC of
+/// `cfg`, on `jobs` worker threads (`None`: all cores; the data do not depend on it). Chunks
+/// already complete on disk are reused; the manifest is rewritten atomically after every chunk.
+pub fn run_collection(
+    cfg: &Config,
+    settings: &CollectSettings,
+    dir: &Path,
+    jobs: Option<usize>,
+    progress: &dyn Progress,
+) -> Result<CollectionReport, ExperimentError> {
+    if jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    settings.validate()?;
+    create_dir(dir)?;
+    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()?;
+    let chunks = settings.chunks();
+    let total: usize = settings
+        .shard_episodes()
+        .iter()
+        .map(|&e| settings.episode_len(e))
+        .sum();
+    let mpath = manifest_path(dir, settings);
+    // Statistics of chunks finished by an earlier (interrupted) run.
+    let previous: Vec<ChunkStats> = std::fs::read_to_string(&mpath)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| serde_json::from_value(v["chunks"].clone()).ok())
+        .unwrap_or_default();
+    progress.begin("collect", "samples", total as u64);
+    let start = Instant::now();
+    let mut stats: Vec<ChunkStats> = Vec::new();
+    let mut reused = 0;
+    let episodes_done = AtomicUsize::new(0);
+    let failures = AtomicUsize::new(0);
+    for (c, episodes) in &chunks {
+        let path = settings.chunk_path(dir, *c);
+        let file = path
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if chunk_is_complete(&path, settings, episodes) {
+            let n: usize = episodes.iter().map(|&e| settings.episode_len(e)).sum();
+            let s = previous
+                .iter()
+                .find(|s| s.chunk == *c && &s.episodes == episodes)
+                .cloned()
+                .unwrap_or(ChunkStats {
+                    chunk: *c,
+                    file,
+                    episodes: episodes.clone(),
+                    samples: n,
+                    ..ChunkStats::default()
+                });
+            episodes_done.fetch_add(episodes.len(), Ordering::Relaxed);
+            progress.advance(n as u64, "resumed");
+            stats.push(s);
+            reused += 1;
+            continue;
+        }
+        let t = Instant::now();
+        let on_episode = |d: &EpisodeData| {
+            let e = episodes_done.fetch_add(1, Ordering::Relaxed) + 1;
+            let f = failures.fetch_add(d.loop_failures + d.search_failures, Ordering::Relaxed)
+                + d.loop_failures
+                + d.search_failures;
+            progress.advance(
+                d.data.len() as u64,
+                &format!("{e} episodes, {f} solver failures"),
+            );
+        };
+        let results = pool.install(|| collect_chunk(&mpc, settings, episodes, &on_episode));
+        let mut data = Dataset::new();
+        let mut cs = ChunkStats {
+            chunk: *c,
+            file,
+            episodes: episodes.clone(),
+            ..ChunkStats::default()
+        };
+        for r in &results {
+            data.extend(&r.data);
+            cs.passes += usize::from(r.passed);
+            cs.loop_failures += r.loop_failures;
+            cs.search_solves += r.search_solves;
+            cs.search_failures += r.search_failures;
+            cs.label_checks.extend_from_slice(&r.label_checks);
+        }
+        cs.samples = data.len();
+        cs.seconds = t.elapsed().as_secs_f64();
+        data.write_npz(&path).map_err(ExperimentError::WriteData)?;
+        stats.push(cs);
+        write_manifest(
+            &mpath,
+            cfg,
+            settings,
+            &stats,
+            reused,
+            start.elapsed().as_secs_f64(),
+            false,
+        )?;
+    }
+    progress.finish();
+    let (manifest, summary) = write_manifest(
+        &mpath,
+        cfg,
+        settings,
+        &stats,
+        reused,
+        start.elapsed().as_secs_f64(),
+        true,
+    )?;
+    Ok(CollectionReport {
+        summary,
+        manifest,
+        manifest_path: mpath,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_manifest(
+    path: &Path,
+    cfg: &Config,
+    settings: &CollectSettings,
+    stats: &[ChunkStats],
+    reused: usize,
+    wall_s: f64,
+    complete: bool,
+) -> Result<(serde_json::Value, CollectionSummary), ExperimentError> {
+    let samples: usize = stats.iter().map(|s| s.samples).sum();
+    let episodes: usize = stats.iter().map(|s| s.episodes.len()).sum();
+    let mut diffs: Vec<f64> = stats
+        .iter()
+        .flat_map(|s| s.label_checks.iter().map(|(a, b)| (a - b).abs()))
+        .collect();
+    sort(&mut diffs);
+    let within = |tol: f64| diffs.iter().filter(|d| **d <= tol).count();
+    let collected_seconds: f64 = stats.iter().map(|s| s.seconds).sum();
+    let collected_samples: usize = stats
+        .iter()
+        .filter(|s| s.seconds > 0.0)
+        .map(|s| s.samples)
+        .sum();
+    let summary = CollectionSummary {
+        samples,
+        episodes,
+        passes: stats.iter().map(|s| s.passes).sum::<usize>(),
+        chunks_reused: reused,
+        search_solves: stats.iter().map(|s| s.search_solves).sum::<usize>(),
+        search_failures: stats.iter().map(|s| s.search_failures).sum::<usize>(),
+        label_checks: diffs.len(),
+        label_median_s: nearest_rank(&diffs, 0.5),
+        label_p95_s: nearest_rank(&diffs, 0.95),
+        wall_s,
+        samples_per_s: if collected_seconds > 0.0 {
+            collected_samples as f64 / collected_seconds
+        } else {
+            f64::NAN
+        },
+    };
+    let t = &settings.teacher;
+    let manifest = json!({
+        "highmpc_version": env!("CARGO_PKG_VERSION"),
+        "complete": complete,
+        "seed": settings.seed,
+        "shard": [settings.shard.0, settings.shard.1],
+        "samples_run": settings.samples,
+        "samples_shard": summary.samples,
+        "episodes_shard": summary.episodes,
+        "passes": summary.passes,
+        "chunks_reused": reused,
+        "settings": {
+            "steps_per_episode": settings.sim.steps,
+            "sim_step": settings.sim.step,
+            "episodes_per_chunk": settings.episodes_per_chunk,
+            "check_every": settings.check_every,
+            "teacher": {
+                "samples": t.samples, "max_iterations": t.max_iterations, "reward_tol": t.reward_tol,
+                "beta0": t.beta0, "mu0": t.mu0, "sigma0": t.sigma0, "warm": t.warm,
+                "warm_sigma0": t.warm_sigma0, "warm_mu_tol": t.warm_mu_tol,
+                "past_gate": t.past_gate, "reward": t.reward,
+                "solver_tolerance": t.solver.tolerance,
+            },
+        },
+        "solver": {
+            "loop_failures": stats.iter().map(|s| s.loop_failures).sum::<usize>(),
+            "search_solves": summary.search_solves,
+            "search_failures": summary.search_failures,
+        },
+        "label_check": {
+            "what": "warm-started label vs a full cold restart of Algorithm 1 at the same state",
+            "count": summary.label_checks,
+            "median_abs_diff_s": summary.label_median_s,
+            "p95_abs_diff_s": summary.label_p95_s,
+            "max_abs_diff_s": diffs.last().copied().unwrap_or(f64::NAN),
+            "within_0.02_s": within(0.02),
+            "within_0.05_s": within(0.05),
+        },
+        "timing": {
+            "wall_s": wall_s,
+            "collected_s": collected_seconds,
+            "samples_per_s": summary.samples_per_s,
+        },
+        "chunks": stats,
+        "config": cfg.to_toml(),
+    });
+    let text = serde_json::to_string_pretty(&manifest)?;
+    write_atomic(path, text.as_bytes()).map_err(write_err(path))?;
+    Ok((manifest, summary))
+}

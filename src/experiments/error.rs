@@ -1,0 +1,138 @@
+//! The experiments' one error type.
+
+use crate::learn::{DatasetError, LearnError};
+use crate::plot::PlotError;
+use crate::policy::SearchError;
+use crate::solver::SolveError;
+use crate::task::MpcError;
+use std::path::PathBuf;
+
+/// Why an experiment failed. [`ExperimentError::is_input`] tells a caller's bad input (a
+/// setting, a file, a folder) from a failure of the computation itself.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// A setting outside its allowed range, named as the library's field.
+    #[error("{field} = {value}: expected {expected}")]
+    Setting {
+        /// The setting's field name (e.g. `samples`, `shard`).
+        field: &'static str,
+        /// The rejected value, formatted.
+        value: String,
+        /// What is allowed.
+        expected: String,
+    },
+    /// The `high-mlp` controller was asked for without a trained policy.
+    #[error("controller {controller} needs a trained policy (a .safetensors from training)")]
+    PolicyRequired {
+        /// The controller's name.
+        controller: String,
+    },
+    /// An output folder cannot be created.
+    #[error("{}: cannot create: {source}", path.display())]
+    CreateDir {
+        /// The folder.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A result file cannot be written.
+    #[error("{}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A dataset cannot be read (missing, unreadable or malformed input).
+    #[error(transparent)]
+    Data(#[from] DatasetError),
+    /// A dataset cannot be written.
+    #[error(transparent)]
+    WriteData(DatasetError),
+    /// A trained policy cannot be loaded.
+    #[error(transparent)]
+    LoadPolicy(LearnError),
+    /// A trained policy cannot be saved.
+    #[error(transparent)]
+    SavePolicy(LearnError),
+    /// Training failed.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    /// Algorithm 1 rejected its settings or failed.
+    #[error(transparent)]
+    Search(#[from] SearchError),
+    /// The MPC could not be built.
+    #[error(transparent)]
+    Mpc(#[from] MpcError),
+    /// A solver could not be built or a solve failed.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+    /// A figure could not be drawn or written.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    /// A worker pool could not be started.
+    #[error("thread pool: {0}")]
+    ThreadPool(#[from] rayon::ThreadPoolBuildError),
+    /// A result could not be serialised.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+impl ExperimentError {
+    /// A setting error.
+    pub fn setting(
+        field: &'static str,
+        value: impl std::fmt::Display,
+        expected: impl Into<String>,
+    ) -> Self {
+        Self::Setting {
+            field,
+            value: value.to_string(),
+            expected: expected.into(),
+        }
+    }
+
+    /// Whether the caller's input is at fault (settings, input files, output folders,
+    /// datasets read, policies loaded, Algorithm 1's settings, an invalid problem or solver
+    /// setting, bad training data or a diverging training) rather than the computation.
+    pub fn is_input(&self) -> bool {
+        match self {
+            Self::Setting { .. }
+            | Self::PolicyRequired { .. }
+            | Self::CreateDir { .. }
+            | Self::Search(_)
+            | Self::Data(_)
+            | Self::LoadPolicy(_) => true,
+            Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
+            Self::Learn(e) => matches!(
+                e,
+                LearnError::Settings { .. } | LearnError::Data(_) | LearnError::Diverged { .. }
+            ),
+            Self::Write { .. }
+            | Self::WriteData(_)
+            | Self::SavePolicy(_)
+            | Self::Mpc(_)
+            | Self::Plot(_)
+            | Self::ThreadPool(_)
+            | Self::Json(_) => false,
+        }
+    }
+}
+
+/// Attaches a path to an I/O error of writing a result file.
+pub(crate) fn write_err(
+    path: &std::path::Path,
+) -> impl FnOnce(std::io::Error) -> ExperimentError + '_ {
+    move |source| ExperimentError::Write {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Creates an output folder (and its parents).
+pub(crate) fn create_dir(path: &std::path::Path) -> Result<(), ExperimentError> {
+    std::fs::create_dir_all(path).map_err(|source| ExperimentError::CreateDir {
+        path: path.to_path_buf(),
+        source,
+    })
+}

@@ -1,0 +1,105 @@
+//! The experiments' figures: their data turned into the plot module's plain series.
+
+use super::search::{Plan, RewardCurve};
+use crate::plot::{
+    flight_gif, flight_panels, learning_curves, planned_trajectories, Flight, GateSeries,
+    LearningCurve, PlanSeries, PlotError, PolicyTrace,
+};
+use crate::policy::SearchResult;
+use crate::task::{euler_zyx, EpisodeResult, GateMpc};
+use std::path::Path;
+
+/// Writes `learning_curves` (the curves, and the distribution of `result`'s policy) and
+/// `planned_trajectories` (the plans against the gate, `t_tra` marked), PNG and SVG, into `dir`.
+pub fn write_search_figures(
+    dir: &Path,
+    mpc: &GateMpc,
+    curves: &[RewardCurve],
+    result: &SearchResult,
+    plans: &[Plan],
+    t_tra: f64,
+) -> Result<(), PlotError> {
+    let curves: Vec<LearningCurve> = curves
+        .iter()
+        .map(|c| LearningCurve {
+            label: format!("β0 = {}", c.beta0),
+            mean: c.mean.clone(),
+            std: c.std.clone(),
+        })
+        .collect();
+    let trace = PolicyTrace {
+        mu: result.iterations.iter().map(|r| r.mu[0]).collect(),
+        sigma: result
+            .iterations
+            .iter()
+            .map(|r| r.sigma[0][0].max(0.0).sqrt())
+            .collect(),
+        samples: result
+            .iterations
+            .iter()
+            .map(|r| r.samples.iter().map(|z| z[0]).collect())
+            .collect(),
+    };
+    learning_curves(&dir.join("learning_curves"), &curves, Some(&trace))?;
+    let dt = mpc.config().dt;
+    let series: Vec<PlanSeries> = plans
+        .iter()
+        .zip(["High-MPC", "standard MPC"])
+        .map(|(p, label)| PlanSeries {
+            label: label.into(),
+            t: (0..p.states.len()).map(|k| k as f64 * dt).collect(),
+            pos: p.states.iter().map(|x| [x[0], x[1], x[2]]).collect(),
+            t_input: (0..p.inputs.len()).map(|k| k as f64 * dt).collect(),
+            input: p.inputs.clone(),
+        })
+        .collect();
+    let gate = GateSeries {
+        t: (0..plans[0].gate.len()).map(|k| k as f64 * dt).collect(),
+        pos: plans[0].gate.clone(),
+    };
+    let cfg = mpc.config();
+    planned_trajectories(
+        &dir.join("planned_trajectories"),
+        &series,
+        &gate,
+        (cfg.input_lower, cfg.input_upper),
+        Some(t_tra),
+    )
+}
+
+/// A closed-loop episode as the plot module's [`Flight`].
+pub fn flight_of(mpc: &GateMpc, ep: &EpisodeResult, title: &str) -> Flight {
+    let pend = &mpc.config().pendulum;
+    let mut f = Flight {
+        title: title.to_string(),
+        pivot: pend.pivot,
+        gate_width: 2.0 * crate::task::sim::GATE_HALF_WIDTH,
+        gate_height: 2.0 * crate::task::sim::GATE_HALF_HEIGHT,
+        crossing_time: ep.crossing.map(|c| c.time),
+        passed: Some(ep.passed()),
+        ..Flight::default()
+    };
+    for s in &ep.steps {
+        let q = [s.quad[3], s.quad[4], s.quad[5], s.quad[6]];
+        f.t.push(s.t);
+        f.quad_pos.push([s.quad[0], s.quad[1], s.quad[2]]);
+        f.quad_vel.push([s.quad[7], s.quad[8], s.quad[9]]);
+        f.quad_euler.push(euler_zyx(q));
+        f.quad_quat.push(q);
+        f.input
+            .push([s.input[0], s.input[1], s.input[2], s.input[3]]);
+        f.gate_pos.push(pend.position(&s.gate).into());
+        f.gate_vel.push(pend.velocity(&s.gate).into());
+        f.gate_theta.push(s.gate[0]);
+        f.plans
+            .push(s.plan.iter().map(|x| [x[0], x[1], x[2]]).collect());
+    }
+    f
+}
+
+/// Writes an episode's animation (`<stem>.gif`) and panels (`<stem>_panels.png/.svg`) into
+/// `dir`.
+pub fn write_flight(dir: &Path, stem: &str, flight: &Flight) -> Result<(), PlotError> {
+    flight_gif(&dir.join(format!("{stem}.gif")), flight, 2)?;
+    flight_panels(&dir.join(format!("{stem}_panels")), flight)
+}

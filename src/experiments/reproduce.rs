@@ -1,0 +1,434 @@
+//! The main job: every result of the paper end to end — Algorithm 1 at the fixed start with
+//! its figures, data collection, training, evaluation, example flights — with `report.md`,
+//! `results.json` and `config.toml` in one folder.
+
+use super::collection::run_collection;
+use super::error::{create_dir, write_err, ExperimentError};
+use super::eval::{fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation};
+use super::figures::write_search_figures;
+use super::progress::Progress;
+use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
+use super::train::{train_policy, Training};
+use crate::config::Config;
+use crate::io::{commit_all, StagedFile};
+use crate::learn::{sidecar_path, TrainSettings};
+use crate::task::{Case, DecisionKind, GateMpc, GateState};
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The sizes of a reproduction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Scale {
+    /// Samples collected.
+    pub samples: usize,
+    /// Training epochs.
+    pub epochs: usize,
+    /// Evaluation episodes per controller.
+    pub episodes: usize,
+    /// Evaluation episodes of `high-search` (Algorithm 1 online: slow).
+    pub search_episodes: usize,
+    /// Seeds per learning curve.
+    pub curve_seeds: u64,
+}
+
+impl Scale {
+    /// The paper's scale: 40 000 samples, 1000 epochs, 500 episodes (50 for high-search), 7
+    /// seeds per learning curve.
+    pub const FULL: Scale = Scale {
+        samples: 40_000,
+        epochs: 1000,
+        episodes: 500,
+        search_episodes: 50,
+        curve_seeds: 7,
+    };
+
+    /// The reduced scale: 10 000 samples, 1000 epochs, 100 episodes (10 for high-search), 3
+    /// seeds per learning curve.
+    pub const QUICK: Scale = Scale {
+        samples: 10_000,
+        epochs: 1000,
+        episodes: 100,
+        search_episodes: 10,
+        curve_seeds: 3,
+    };
+}
+
+/// A reproduction's settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reproduction {
+    /// Output folder (created).
+    pub out: PathBuf,
+    /// Reduced scale ([`Scale::QUICK`]) instead of [`Scale::FULL`].
+    pub quick: bool,
+    /// Worker threads (`None`: all cores).
+    pub jobs: Option<usize>,
+    /// Seed of collection, training and evaluation.
+    pub seed: u64,
+    /// Override of the samples collected.
+    pub samples: Option<usize>,
+    /// Override of the training epochs.
+    pub epochs: Option<usize>,
+    /// Override of the evaluation episodes per controller (also caps high-search's).
+    pub episodes: Option<usize>,
+    /// How the run was started, quoted in the report's header (e.g. the command line).
+    pub invocation: String,
+    /// How to repeat the run with the saved `config.toml`, quoted in the report.
+    pub rerun: String,
+}
+
+impl Reproduction {
+    /// A reproduction into `out` at full scale with seed 0, all cores.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            quick: false,
+            jobs: None,
+            seed: 0,
+            samples: None,
+            epochs: None,
+            episodes: None,
+            invocation: "highmpc reproduce".into(),
+            rerun: "highmpc reproduce with this config.toml".into(),
+        }
+    }
+
+    /// The scale after the overrides.
+    pub fn scale(&self) -> Scale {
+        let mut scale = if self.quick {
+            Scale::QUICK
+        } else {
+            Scale::FULL
+        };
+        if let Some(n) = self.samples {
+            scale.samples = n;
+        }
+        if let Some(n) = self.epochs {
+            scale.epochs = n;
+        }
+        if let Some(n) = self.episodes {
+            scale.episodes = n;
+            scale.search_episodes = scale.search_episodes.min(n);
+        }
+        scale
+    }
+
+    /// Whether the run is smaller than the paper's.
+    pub fn reduced(&self) -> bool {
+        self.quick || self.samples.is_some() || self.epochs.is_some() || self.episodes.is_some()
+    }
+}
+
+/// The result of [`reproduce`].
+#[derive(Clone, Debug)]
+pub struct ReproductionOutcome {
+    /// Where `report.md`, `results.json`, `config.toml` and the rest are.
+    pub out: PathBuf,
+    /// The report (as written to `report.md`).
+    pub report: String,
+    /// The results (as written to `results.json`).
+    pub results: serde_json::Value,
+    /// Algorithm 1's traversal time at the fixed start \[s\].
+    pub t_tra: f64,
+    /// Pass rate of High-MPC with the MLP.
+    pub high_mlp_pass_rate: f64,
+    /// Pass rate of standard MPC.
+    pub standard_pass_rate: f64,
+    /// Wall time of the whole run \[s\].
+    pub total_s: f64,
+}
+
+/// Runs the whole pipeline into `run.out`; stages and long phases are reported to `progress`.
+pub fn reproduce(
+    cfg: &Config,
+    run: &Reproduction,
+    progress: &dyn Progress,
+) -> Result<ReproductionOutcome, ExperimentError> {
+    let t_all = Instant::now();
+    let scale = run.scale();
+    let out: &Path = &run.out;
+    create_dir(out)?;
+    let mut timings = serde_json::Map::new();
+    let mut report = String::new();
+    let _ = writeln!(report, "# highmpc reproduction report\n");
+    let _ = writeln!(
+        report,
+        "highmpc {} — `{}` — seed {} — {} threads{}\n",
+        env!("CARGO_PKG_VERSION"),
+        run.invocation,
+        run.seed,
+        run.jobs.unwrap_or_else(rayon::current_num_threads),
+        if run.reduced() {
+            " — **REDUCED SCALE: not the paper's full-size numbers**"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        report,
+        "Scale: {} samples, {} epochs, {} evaluation episodes per controller ({} for high-search), {} seeds per learning curve.\n",
+        scale.samples, scale.epochs, scale.episodes, scale.search_episodes, scale.curve_seeds
+    );
+
+    // 1. Algorithm 1 at the fixed start (Fig. 3, Fig. 4).
+    progress.stage("[1/5] Algorithm 1 at the fixed start");
+    let t = Instant::now();
+    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let solver = cfg.solver_settings();
+    let case = Case::fixed_start();
+    let settings = cfg.search_settings();
+    let reward = cfg.search_reward();
+    let (result, solves) = run_search(
+        &mpc,
+        &solver,
+        &case,
+        &settings,
+        reward,
+        DecisionKind::TraversalTime,
+    )?;
+    let search_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t_tra = result.mu[0];
+    let pair = traversal_pair(&mut mpc, &solver, &case, t_tra)?;
+    let (high, standard) = (pair.high, pair.standard);
+    let curves = learning_curves(
+        &mpc,
+        &solver,
+        &case,
+        &settings,
+        reward,
+        DecisionKind::TraversalTime,
+        &FIGURE_BETAS,
+        scale.curve_seeds,
+    )?;
+    write_search_figures(out, &mpc, &curves, &result, &pair.plans, t_tra)?;
+    timings.insert("algorithm1_s".into(), json!(t.elapsed().as_secs_f64()));
+    let _ = writeln!(
+        report,
+        "## 1. Algorithm 1 at the fixed start (paper Fig. 3, Fig. 4)\n"
+    );
+    let _ = writeln!(
+        report,
+        "N = {}, β0 = {}, μ0 = 0.5, Σ0 = 100, {} iterations, {} samples scored by {} distinct MPC solves in {search_ms:.0} ms.\n",
+        settings.samples, settings.beta0, settings.max_iterations, solves.scored, solves.distinct
+    );
+    // The report's wording (and its results) are kept from earlier versions byte for byte.
+    let _ = writeln!(
+        report,
+        "| quantity | highmpc | CasADi + IPOPT (same SPEC) | paper |\n|---|---|---|---|"
+    );
+    let _ = writeln!(report, "| t_tra* [s] | {t_tra:.3} | 1.222 | 1.25 |");
+    let _ = writeln!(
+        report,
+        "| y–z error at traversal, High-MPC [m] | {:.3} | 0.040 | 0.24 |",
+        high.yz_error_m
+    );
+    let _ = writeln!(
+        report,
+        "| y–z error at traversal, standard MPC [m] | {:.3} | 0.100 | 0.30 |",
+        standard.yz_error_m
+    );
+    let _ = writeln!(
+        report,
+        "| inputs at a bound, High-MPC / standard | {:.1} % / {:.1} % | 8.5 % / 25.5 % | less for High-MPC |\n",
+        100.0 * high.at_bounds_fraction,
+        100.0 * standard.at_bounds_fraction
+    );
+    let _ = writeln!(
+        report,
+        "![learning curves](learning_curves.png)\n\nMean reward per iteration, mean ± std over {} seeds per β0, and the policy's distribution (seed 0, β0 = 3).\n\n![planned trajectories](planned_trajectories.png)\n\nPlanned trajectories at t_tra* (High-MPC) and standard MPC against the gate.\n",
+        scale.curve_seeds
+    );
+
+    // 2. Data collection.
+    progress.stage(&format!("[2/5] data collection: {} samples", scale.samples));
+    let t = Instant::now();
+    let data_dir = out.join("data");
+    let collect = cfg.collect_settings(Some(scale.samples), run.seed, (0, 1));
+    let collection = run_collection(cfg, &collect, &data_dir, run.jobs, progress)?;
+    let (m, manifest) = (&collection.summary, collection.manifest);
+    let collect_s = t.elapsed().as_secs_f64();
+    timings.insert("collect_s".into(), json!(collect_s));
+    let _ = writeln!(report, "## 2. Data collection (Algorithm 2)\n");
+    let _ = writeln!(
+        report,
+        "{} samples from {} random episodes ({} passed the gate under the teacher) in {:.0} s ({:.0} samples/s). Searches: {} MPC solves, {} failed (scored with the batch's worst reward). Warm-started labels vs a full cold restart on {} sampled steps: median |Δ| = {:.4} s, p95 = {:.4} s.\n",
+        m.samples,
+        m.episodes,
+        m.passes,
+        collect_s,
+        m.samples_per_s,
+        m.search_solves,
+        m.search_failures,
+        m.label_checks,
+        m.label_median_s,
+        m.label_p95_s,
+    );
+
+    // 3. Training.
+    progress.stage(&format!("[3/5] training: {} epochs", scale.epochs));
+    let t = Instant::now();
+    let train_settings = TrainSettings {
+        epochs: scale.epochs,
+        ..cfg.train_settings(run.seed)
+    };
+    let policy_path = out.join("policy.safetensors");
+    let trained = train_policy(
+        &Training {
+            data: data_dir.clone(),
+            policy: policy_path.clone(),
+            loss_curve: Some(out.join("loss_curve")),
+            settings: train_settings.clone(),
+        },
+        &mut (),
+    )?;
+    if let Some(Err(e)) = trained.loss_curve {
+        return Err(e.into());
+    }
+    let (policy, rec) = (&trained.result.policy, &trained.result.record);
+    let train_s = t.elapsed().as_secs_f64();
+    timings.insert("train_s".into(), json!(train_s));
+    let _ = writeln!(
+        report,
+        "## 3. Training the MLP (9 → 32 → 32 → 1, ReLU, Adam)\n"
+    );
+    let _ = writeln!(
+        report,
+        "{} samples, {} epochs, batch {}, learning rate {}: best epoch {}, validation RMSE {:.4} s (labels' std {:.3} s), {:.0} s. Weights: `policy.safetensors` (PyTorch layout), record: `{}`.\n\n![loss curve](loss_curve.png)\n",
+        trained.samples,
+        train_settings.epochs,
+        train_settings.batch_size,
+        train_settings.learning_rate,
+        rec.best_epoch,
+        rec.validation_rmse,
+        rec.validation_label_std,
+        train_s,
+        sidecar_path(&policy_path).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
+    );
+
+    // 4. Evaluation.
+    progress.stage(&format!("[4/5] evaluation: {} episodes", scale.episodes));
+    let t = Instant::now();
+    let eval_seed = run.seed + 1_000_003;
+    let main = run_evaluation(
+        cfg,
+        &Evaluation {
+            controllers: vec![
+                ControllerSpec::HighMlp,
+                ControllerSpec::Standard,
+                ControllerSpec::Countdown(1.0),
+            ],
+            episodes: scale.episodes,
+            seed: eval_seed,
+            jobs: run.jobs,
+        },
+        Some(policy),
+        progress,
+    )?;
+    let teacher = run_evaluation(
+        cfg,
+        &Evaluation {
+            controllers: vec![ControllerSpec::HighSearch],
+            episodes: scale.search_episodes,
+            seed: eval_seed,
+            jobs: run.jobs,
+        },
+        None,
+        progress,
+    )?;
+    let eval_s = t.elapsed().as_secs_f64();
+    timings.insert("eval_s".into(), json!(eval_s));
+    let _ = writeln!(report, "## 4. Closed loop from random starts (SPEC §4)\n");
+    let _ = writeln!(
+        report,
+        "{} episodes per controller from the same starts (seed {eval_seed}); `high-search` (Algorithm 1 online, the teacher) on the first {} of them.\n",
+        scale.episodes, scale.search_episodes
+    );
+    let mut all = main.clone();
+    all.extend(teacher.iter().cloned());
+    let _ = writeln!(report, "{}", markdown_table(&all));
+    let mlp = &main[0];
+    let std_r = &main[1];
+    let _ = writeln!(
+        report,
+        "High-MPC with the MLP passes in {:.1} % of episodes vs {:.1} % for standard MPC.\n",
+        100.0 * mlp.pass_rate,
+        100.0 * std_r.pass_rate
+    );
+
+    // 5. Example flights (paper Fig. 6).
+    progress.stage("[5/5] example flights");
+    let t = Instant::now();
+    let mut flights = Vec::new();
+    let _ = writeln!(
+        report,
+        "## 5. Example flights: gate released from θ = ±1.57 (paper Fig. 6)\n"
+    );
+    for theta in [std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2] {
+        for spec in [ControllerSpec::HighMlp, ControllerSpec::Standard] {
+            let start = (case.quad, GateState::new(theta, 0.0));
+            let sign = if theta > 0.0 { "plus" } else { "minus" };
+            let stem = format!("flight-{}-theta-{sign}", spec.name());
+            let title = format!("{} — gate released from θ = {theta:.2}", spec.name());
+            let f = fly_and_record(cfg, spec, Some(policy), start, out, &stem, &title)?;
+            let _ = writeln!(
+                report,
+                "- {} from θ = {theta:.2}: **{}** — ![{stem}]({stem}.gif) [panels]({stem}_panels.png)",
+                spec.name(),
+                if f.passed { "PASS" } else { "MISS" }
+            );
+            flights.push(f.summary);
+        }
+    }
+    timings.insert("flights_s".into(), json!(t.elapsed().as_secs_f64()));
+    let total_s = t_all.elapsed().as_secs_f64();
+    timings.insert("total_s".into(), json!(total_s));
+    let _ = writeln!(
+        report,
+        "\nThe effective configuration is in `config.toml` (`{}` repeats this run).\n\n## Timings\n",
+        run.rerun
+    );
+    for (k, v) in &timings {
+        let _ = writeln!(report, "- {k}: {:.1} s", v.as_f64().unwrap_or(f64::NAN));
+    }
+    let results = json!({
+        "highmpc_version": env!("CARGO_PKG_VERSION"),
+        "quick": run.quick,
+        "seed": run.seed,
+        "algorithm1": {
+            "t_tra": t_tra, "solves": solves.scored, "distinct_solves": solves.distinct, "wall_ms": search_ms,
+            "traversal": {"high": high, "standard": standard},
+            "iterations": result.iterations.iter().map(|r| json!({"mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma})).collect::<Vec<_>>(),
+            "learning_curves": curves.iter().map(|c| json!({"beta0": c.beta0, "mean": c.mean, "std": c.std})).collect::<Vec<_>>(),
+        },
+        "collection": manifest,
+        "training": {
+            "samples": trained.samples, "epochs": train_settings.epochs, "best_epoch": rec.best_epoch,
+            "validation_rmse_s": rec.validation_rmse, "seconds": train_s,
+        },
+        "evaluation": {"seed": eval_seed, "controllers": all},
+        "flights": flights,
+        "timings_s": timings,
+    });
+    let text = serde_json::to_string_pretty(&results)?;
+    // The three files are staged first and committed together.
+    let stage = |name: &str, bytes: &[u8]| {
+        let path = out.join(name);
+        StagedFile::stage(&path, bytes).map_err(write_err(&path))
+    };
+    let files = [
+        stage("results.json", text.as_bytes())?,
+        stage("config.toml", cfg.to_toml().as_bytes())?,
+        stage("report.md", report.as_bytes())?,
+    ];
+    commit_all(files).map_err(write_err(out))?;
+    Ok(ReproductionOutcome {
+        out: out.to_path_buf(),
+        report,
+        results,
+        t_tra,
+        high_mlp_pass_rate: mlp.pass_rate,
+        standard_pass_rate: std_r.pass_rate,
+        total_s,
+    })
+}

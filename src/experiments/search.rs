@@ -1,0 +1,374 @@
+//! Algorithm 1 at one start (docs/problem.md §5, §7): the gate search with its solve counts,
+//! the traversal comparison of High-MPC at the learned `t_tra` against standard MPC, the
+//! planned trajectories, and the learning curves of the figures (seeds × β0).
+
+use super::error::{create_dir, ExperimentError};
+use super::figures::write_search_figures;
+use crate::config::Config;
+use crate::policy::{search, SearchResult, SearchSettings};
+use crate::solver::{SolverSettings, Start};
+use crate::task::{
+    traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, MpcConfig, RewardKind,
+    TraversalMetrics,
+};
+use std::path::Path;
+use std::time::Instant;
+
+/// The β0 of the learning-curve figure.
+pub const FIGURE_BETAS: [f64; 3] = [1.0, 3.0, 5.0];
+
+/// Seeds per β0 of the learning-curve figure at full scale.
+pub const FIGURE_SEEDS: u64 = 7;
+
+/// Bounds of the weight's spread α when it is learned with `t_tra`.
+pub const ALPHA_BOUNDS: (f64, f64) = (1.0, 50.0);
+
+/// Initial variance of α when it is learned with `t_tra`.
+pub const ALPHA_SIGMA0: f64 = 100.0;
+
+/// Solve counts of a search: samples scored, and MPC solves actually run (identical clipped
+/// samples of a batch share one solve).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolveCounts {
+    /// Samples scored.
+    pub scored: usize,
+    /// Distinct MPC solves run.
+    pub distinct: usize,
+    /// Newton iterations of all solves.
+    pub newton_iterations: usize,
+}
+
+/// Runs Algorithm 1 with `settings` from `case`; returns the result and the solve counts.
+pub fn run_search(
+    mpc: &GateMpc,
+    solver: &SolverSettings,
+    case: &Case,
+    settings: &SearchSettings,
+    reward: RewardKind,
+    decision: DecisionKind,
+) -> Result<(SearchResult, SolveCounts), ExperimentError> {
+    let episode =
+        GateRewardOracle::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
+    let result = search(&episode, settings)?;
+    let counts = SolveCounts {
+        scored: episode.solves(),
+        distinct: episode.distinct_solves(),
+        newton_iterations: episode.iterations(),
+    };
+    Ok((result, counts))
+}
+
+/// A planned trajectory with the gate prediction, as plain arrays.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Plan {
+    /// States `x_0 … x_H`.
+    pub states: Vec<[f64; 10]>,
+    /// Inputs `u_0 … u_{H−1}`.
+    pub inputs: Vec<[f64; 4]>,
+    /// Predicted gate centre at every node.
+    pub gate: Vec<[f64; 3]>,
+}
+
+/// High-MPC at `t_tra` against standard MPC from the same start.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TraversalPair {
+    /// High-MPC's plan at `t_tra`.
+    pub high: TraversalMetrics,
+    /// Standard MPC's plan.
+    pub standard: TraversalMetrics,
+    /// The two plans, High-MPC first.
+    pub plans: Vec<Plan>,
+}
+
+/// Solves High-MPC at `t_tra` and standard MPC from `case` (cold, tight tolerance) and measures
+/// their plans at the traversal.
+pub fn traversal_pair(
+    mpc: &mut GateMpc,
+    solver: &SolverSettings,
+    case: &Case,
+    t_tra: f64,
+) -> Result<TraversalPair, ExperimentError> {
+    // A tight tolerance so that active bounds are met to well within the 1e-6 of the count.
+    let mut solver = mpc.solver(
+        solver
+            .clone()
+            .with_tolerance(1e-10)
+            .with_acceptable_tolerance(1e-6),
+    )?;
+    let mut out = Vec::new();
+    let mut plans = Vec::new();
+    for mode in [Mode::High, Mode::Standard] {
+        mpc.solve(
+            &mut solver,
+            &case.quad,
+            &case.gate,
+            mpc.config().weighting(mode, t_tra),
+            Start::Cold,
+        )?;
+        out.push(traversal_metrics(
+            mpc,
+            solver.states(),
+            solver.inputs(),
+            t_tra,
+        ));
+        plans.push(Plan {
+            states: solver.states().iter().map(|x| (*x).into()).collect(),
+            inputs: solver.inputs().iter().map(|u| (*u).into()).collect(),
+            gate: mpc
+                .gate_prediction()
+                .iter()
+                .map(|g| mpc.config().pendulum.position(g).into())
+                .collect(),
+        });
+    }
+    Ok(TraversalPair {
+        high: out[0],
+        standard: out[1],
+        plans,
+    })
+}
+
+/// One learning curve: the mean reward per iteration over seeds, and its standard deviation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RewardCurve {
+    /// The weight temperature of the curve.
+    pub beta0: f64,
+    /// Mean over seeds of the mean reward, per iteration.
+    pub mean: Vec<f64>,
+    /// Standard deviation over seeds, per iteration.
+    pub std: Vec<f64>,
+}
+
+/// Learning curves of Algorithm 1: for each β0, searches with seeds `0..seeds` (otherwise
+/// `settings`), their mean reward per iteration averaged over the seeds (up to the shortest
+/// run).
+#[allow(clippy::too_many_arguments)]
+pub fn learning_curves(
+    mpc: &GateMpc,
+    solver: &SolverSettings,
+    case: &Case,
+    settings: &SearchSettings,
+    reward: RewardKind,
+    decision: DecisionKind,
+    betas: &[f64],
+    seeds: u64,
+) -> Result<Vec<RewardCurve>, ExperimentError> {
+    let mut out = Vec::new();
+    for &beta0 in betas {
+        let mut runs: Vec<Vec<f64>> = Vec::new();
+        for seed in 0..seeds {
+            let s = SearchSettings {
+                beta0,
+                seed,
+                ..settings.clone()
+            };
+            let (r, _) = run_search(mpc, solver, case, &s, reward, decision)?;
+            runs.push(r.iterations.iter().map(|i| i.mean_reward).collect());
+        }
+        let len = runs.iter().map(|r| r.len()).min().unwrap_or(0);
+        let mut mean = vec![0.0; len];
+        let mut std = vec![0.0; len];
+        for i in 0..len {
+            let n = runs.len() as f64;
+            let m = runs.iter().map(|r| r[i]).sum::<f64>() / n;
+            let v = runs.iter().map(|r| (r[i] - m).powi(2)).sum::<f64>() / n;
+            mean[i] = m;
+            std[i] = v.sqrt();
+        }
+        out.push(RewardCurve { beta0, mean, std });
+    }
+    Ok(out)
+}
+
+/// The gate search at one start: what to search and how.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GateSearch {
+    /// The start (its `t_tra` and mode are not used).
+    pub case: Case,
+    /// Algorithm 1's settings for the 1-D decision `t_tra` (`mu0 = [μ0]`, `sigma0 = [[Σ0]]`).
+    pub settings: SearchSettings,
+    /// The reward.
+    pub reward: RewardKind,
+    /// Learn the weight's spread α jointly with `t_tra`: `z = (t_tra, α)`, α within
+    /// [`ALPHA_BOUNDS`], starting from the configured α with variance [`ALPHA_SIGMA0`].
+    pub learn_alpha: bool,
+}
+
+impl GateSearch {
+    /// The configured search (`[search]`) at the fixed start, `t_tra` alone.
+    pub fn from_config(cfg: &Config) -> Self {
+        Self {
+            case: Case::fixed_start(),
+            settings: cfg.search_settings(),
+            reward: cfg.search_reward(),
+            learn_alpha: false,
+        }
+    }
+
+    /// Checks the settings a caller typically sets (`samples`, `beta0`, `sigma0`,
+    /// `max_iterations`, `mu0` within `[0, t_max]`); Algorithm 1 checks the rest.
+    pub fn validate(&self, t_max: f64) -> Result<(), ExperimentError> {
+        let s = &self.settings;
+        if s.mu0.len() != 1 || s.sigma0.len() != 1 || s.sigma0[0].len() != 1 {
+            return Err(ExperimentError::setting(
+                "mu0",
+                format!("{:?} / sigma0 = {:?}", s.mu0, s.sigma0),
+                "the 1-D mean and variance of t_tra (α's are added by learn_alpha)",
+            ));
+        }
+        if s.samples < 2 {
+            return Err(ExperimentError::setting(
+                "samples",
+                s.samples,
+                "an integer >= 2",
+            ));
+        }
+        if !(s.beta0.is_finite() && s.beta0 > 0.0) {
+            return Err(ExperimentError::setting(
+                "beta0",
+                s.beta0,
+                "a finite number > 0",
+            ));
+        }
+        let sigma0 = s.sigma0[0][0];
+        if !(sigma0.is_finite() && sigma0 > 0.0) {
+            return Err(ExperimentError::setting(
+                "sigma0",
+                sigma0,
+                "a finite variance > 0",
+            ));
+        }
+        if s.max_iterations < 1 {
+            return Err(ExperimentError::setting(
+                "max_iterations",
+                s.max_iterations,
+                "an integer >= 1",
+            ));
+        }
+        let mu0 = s.mu0[0];
+        if !(mu0.is_finite() && (0.0..=t_max).contains(&mu0)) {
+            return Err(ExperimentError::setting(
+                "mu0",
+                mu0,
+                format!("seconds in [0, {t_max}]"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The result of [`gate_search`].
+#[derive(Clone, Debug)]
+pub struct GateSearchOutcome {
+    /// The learned traversal time `μ[0]` \[s\].
+    pub t_tra: f64,
+    /// The learned spread α (`learn_alpha` only).
+    pub alpha: Option<f64>,
+    /// Algorithm 1's result: per-iteration records, final distribution, stop reason.
+    pub result: SearchResult,
+    /// Solve counts of the search.
+    pub counts: SolveCounts,
+    /// Wall time of the search alone \[ms\].
+    pub wall_ms: f64,
+    /// High-MPC at `t_tra` against standard MPC (with the learned α, if any).
+    pub traversal: TraversalPair,
+    /// The settings the search ran with (2-D with `learn_alpha`).
+    pub settings: SearchSettings,
+    /// The decision searched.
+    pub decision: DecisionKind,
+    /// The MPC of the traversal comparison (the configured one, with the learned α if any).
+    pub mpc: GateMpc,
+}
+
+/// Algorithm 1 at `search.case` with the configured MPC and solver, then the traversal
+/// comparison at the learned `t_tra`. Nothing is printed or written.
+pub fn gate_search(
+    cfg: &Config,
+    search: &GateSearch,
+) -> Result<GateSearchOutcome, ExperimentError> {
+    search.validate(cfg.max_traversal_time())?;
+    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let solver = cfg.solver_settings();
+    let (mu0, sigma0) = (search.settings.mu0[0], search.settings.sigma0[0][0]);
+    let (decision, mu0, sigma0) = if search.learn_alpha {
+        let alpha0 = mpc.config().alpha;
+        (
+            DecisionKind::TraversalTimeAndSpread {
+                alpha_bounds: ALPHA_BOUNDS,
+            },
+            vec![mu0, alpha0],
+            vec![vec![sigma0, 0.0], vec![0.0, ALPHA_SIGMA0]],
+        )
+    } else {
+        (DecisionKind::TraversalTime, vec![mu0], vec![vec![sigma0]])
+    };
+    let settings = SearchSettings {
+        mu0,
+        sigma0,
+        ..search.settings.clone()
+    };
+    let t = Instant::now();
+    let (result, counts) = run_search(
+        &mpc,
+        &solver,
+        &search.case,
+        &settings,
+        search.reward,
+        decision,
+    )?;
+    let wall_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t_tra = result.mu[0];
+    let alpha = search.learn_alpha.then(|| result.mu[1]);
+    if let Some(alpha) = alpha {
+        // The traversal comparison and the figures use the learned α.
+        let config = MpcConfig {
+            alpha,
+            ..mpc.config().clone()
+        };
+        mpc = GateMpc::new(config)?;
+    }
+    let traversal = traversal_pair(&mut mpc, &solver, &search.case, t_tra)?;
+    Ok(GateSearchOutcome {
+        t_tra,
+        alpha,
+        result,
+        counts,
+        wall_ms,
+        traversal,
+        settings,
+        decision,
+        mpc,
+    })
+}
+
+/// Fig. 3 and Fig. 4 of the paper for a finished search, into `dir` (created): learning curves
+/// ([`FIGURE_BETAS`] × `seeds` seeds) with the policy's distribution, and the planned
+/// trajectories of High-MPC and standard MPC. Returns the curves.
+pub fn search_figures(
+    cfg: &Config,
+    search: &GateSearch,
+    outcome: &GateSearchOutcome,
+    seeds: u64,
+    dir: &Path,
+) -> Result<Vec<RewardCurve>, ExperimentError> {
+    create_dir(dir)?;
+    let curves = learning_curves(
+        &outcome.mpc,
+        &cfg.solver_settings(),
+        &search.case,
+        &outcome.settings,
+        search.reward,
+        outcome.decision,
+        &FIGURE_BETAS,
+        seeds,
+    )?;
+    write_search_figures(
+        dir,
+        &outcome.mpc,
+        &curves,
+        &outcome.result,
+        &outcome.traversal.plans,
+        outcome.t_tra,
+    )?;
+    Ok(curves)
+}

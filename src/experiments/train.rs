@@ -1,0 +1,128 @@
+//! Algorithm 2's network as an experiment: read a folder of datasets, train the MLP, save the
+//! policy (safetensors and its JSON record) and draw the loss curve.
+
+use super::error::ExperimentError;
+use crate::learn::{train, Dataset, EpochReport, TrainResult, TrainSettings};
+use crate::plot::{loss_curve, PlotError};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What to train and where the results go.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Training {
+    /// Folder of datasets: every `*.npz` in it, in file name order.
+    pub data: PathBuf,
+    /// Weights to write (`.safetensors`, in an existing folder); the JSON record goes beside it.
+    pub policy: PathBuf,
+    /// Stem of the loss curve (`<stem>.png`, `<stem>.svg`), or none.
+    pub loss_curve: Option<PathBuf>,
+    /// The training settings.
+    pub settings: TrainSettings,
+}
+
+/// Observes a training run.
+pub trait TrainObserver {
+    /// The datasets are read: training on `samples` samples starts.
+    fn started(&mut self, samples: usize) {
+        let _ = samples;
+    }
+    /// An epoch finished.
+    fn epoch(&mut self, report: &EpochReport) {
+        let _ = report;
+    }
+    /// Training finished (successfully or not), before anything is saved.
+    fn finished(&mut self) {}
+}
+
+impl TrainObserver for () {}
+
+/// The result of [`train_policy`].
+#[derive(Debug)]
+pub struct TrainingOutcome {
+    /// The trained policy and its record.
+    pub result: TrainResult,
+    /// Samples read.
+    pub samples: usize,
+    /// Wall time of the training alone \[s\].
+    pub seconds: f64,
+    /// The loss curve's outcome (`None`: not asked for). The policy is saved either way.
+    pub loss_curve: Option<Result<(), PlotError>>,
+}
+
+/// `dir/policy.safetensors` → `dir/policy_loss` (the plot adds `.png` and `.svg`).
+pub fn loss_curve_stem(policy: &Path) -> PathBuf {
+    let stem = policy
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "policy".into());
+    policy.with_file_name(format!("{stem}_loss"))
+}
+
+/// The weights file must be a `.safetensors` file in an existing folder: checked before
+/// training, so a typo does not cost the whole run. Errors name the setting `policy`.
+pub fn check_policy_path(policy: &Path) -> Result<(), ExperimentError> {
+    let bad = |expected: String| {
+        Err(ExperimentError::setting(
+            "policy",
+            policy.display(),
+            expected,
+        ))
+    };
+    let is_st = policy
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
+    if !is_st {
+        return bad("a weights file ending in .safetensors".into());
+    }
+    let dir = match policy.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return bad(format!(
+            "a file in an existing folder (folder {} does not exist)",
+            dir.display()
+        ));
+    }
+    if policy.is_dir() {
+        return bad("a file, not a folder".into());
+    }
+    Ok(())
+}
+
+/// Checks the settings and the weights path, reads the datasets, trains, saves the policy and
+/// its record, and draws the loss curve (a figure that cannot be drawn is reported in the
+/// outcome, not as an error).
+pub fn train_policy(
+    training: &Training,
+    observer: &mut dyn TrainObserver,
+) -> Result<TrainingOutcome, ExperimentError> {
+    training.settings.validate()?;
+    check_policy_path(&training.policy)?;
+    let data = Dataset::read_dir(&training.data)?;
+    observer.started(data.len());
+    let start = Instant::now();
+    let result = train(&data, &training.settings, |r| observer.epoch(&r));
+    observer.finished();
+    let result = result?;
+    let seconds = start.elapsed().as_secs_f64();
+    result
+        .policy
+        .save(&training.policy)
+        .map_err(ExperimentError::SavePolicy)?;
+    let rec = &result.record;
+    let loss_curve = training.loss_curve.as_ref().map(|stem| {
+        loss_curve(
+            stem,
+            &rec.train_mse,
+            &rec.validation_mse,
+            Some(rec.best_epoch),
+        )
+    });
+    Ok(TrainingOutcome {
+        result,
+        samples: data.len(),
+        seconds,
+        loss_curve,
+    })
+}
