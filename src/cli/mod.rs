@@ -117,8 +117,8 @@ pub fn read_input(path: &Path) -> Result<String, CliError> {
 }
 
 /// A library error as a command-line failure: bad input exits with code 2, anything else with
-/// 1. A setting is named by its option (`flag_of` maps the library's field name to it, e.g.
-/// `samples` → `--samples`).
+/// code 1. A setting is named by its option (`flag_of` maps the library's field name to it,
+/// e.g. `samples` → `--samples`).
 pub fn experiment_error(e: ExperimentError, flag_of: fn(&str) -> Option<&'static str>) -> CliError {
     let code = if e.is_input() { 2 } else { 1 };
     let message = match &e {

@@ -66,7 +66,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         data: args.data.clone(),
         policy: args.out.clone(),
         loss_curve: Some(loss_curve_stem(&args.out)),
-        settings: settings.clone(),
+        settings,
     };
     let mut progress = Progress::new(&args.data, &settings);
     let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
@@ -167,7 +167,7 @@ impl Progress {
             bar: None,
             every: (settings.epochs / 20).max(1),
             data: data.to_path_buf(),
-            settings: settings.clone(),
+            settings: *settings,
         }
     }
 

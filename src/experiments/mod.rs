@@ -10,7 +10,7 @@
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
 //! - [`reproduce`]: the whole pipeline with its report.
-//! - [`bench`]: solver and kernel benchmarks.
+//! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 
 pub mod bench;

@@ -278,7 +278,7 @@ pub fn reproduce(
             data: data_dir.clone(),
             policy: policy_path.clone(),
             loss_curve: Some(out.join("loss_curve")),
-            settings: train_settings.clone(),
+            settings: train_settings,
         },
         &mut (),
     )?;
