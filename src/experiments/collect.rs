@@ -230,3 +230,43 @@ pub fn collect_chunk(
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_settings_name_their_field() {
+        let field = |s: CollectSettings| match s.validate() {
+            Err(ExperimentError::Setting { field, .. }) => field,
+            other => panic!("unexpected {other:?}"),
+        };
+        let d = CollectSettings::default();
+        assert!(d.validate().is_ok());
+        assert_eq!(
+            field(CollectSettings {
+                shard: (2, 2),
+                ..d.clone()
+            }),
+            "shard"
+        );
+        assert_eq!(
+            field(CollectSettings {
+                shard: (0, 0),
+                ..d.clone()
+            }),
+            "shard"
+        );
+        assert_eq!(
+            field(CollectSettings {
+                samples: 0,
+                ..d.clone()
+            }),
+            "samples"
+        );
+        let e = CollectSettings { shard: (3, 2), ..d }
+            .validate()
+            .unwrap_err();
+        assert_eq!(e.to_string(), "shard = 3/2: expected I/K with 0 <= I < K");
+    }
+}

@@ -440,3 +440,106 @@ pub fn fly_and_record(
         episode: ep,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments::Silent;
+
+    #[test]
+    fn controller_names_parse_back() {
+        for spec in [
+            ControllerSpec::HighMlp,
+            ControllerSpec::HighSearch,
+            ControllerSpec::Standard,
+            ControllerSpec::Countdown(1.5),
+        ] {
+            assert_eq!(spec.name().parse::<ControllerSpec>(), Ok(spec));
+        }
+        let e = "countdown:-1".parse::<ControllerSpec>().unwrap_err();
+        assert_eq!(e.input, "countdown:-1");
+        assert!("countdown:x".parse::<ControllerSpec>().is_err());
+        assert!("fast".parse::<ControllerSpec>().is_err());
+        // Beyond the horizon is a parse rule no longer: the configured horizon decides.
+        assert_eq!(
+            "countdown:5".parse::<ControllerSpec>(),
+            Ok(ControllerSpec::Countdown(5.0))
+        );
+    }
+
+    #[test]
+    fn countdown_is_bounded_by_the_horizon() {
+        assert!(ControllerSpec::Countdown(4.0).validate(4.0).is_ok());
+        assert!(ControllerSpec::Countdown(0.0).validate(4.0).is_ok());
+        let e = ControllerSpec::Countdown(4.5).validate(4.0).unwrap_err();
+        assert!(matches!(
+            e,
+            ExperimentError::Setting {
+                field: "controller",
+                ..
+            }
+        ));
+        assert!(e.is_input());
+        assert!(ControllerSpec::Countdown(4.5).validate(5.0).is_ok());
+        assert!(ControllerSpec::Standard.validate(0.0).is_ok());
+    }
+
+    #[test]
+    fn evaluation_settings_are_checked_before_flying() {
+        let cfg = Config::default();
+        let ev = |controllers: Vec<ControllerSpec>, episodes, jobs| Evaluation {
+            controllers,
+            episodes,
+            seed: 0,
+            jobs,
+        };
+        let field = |r: Result<Vec<ControllerReport>, ExperimentError>| match r {
+            Err(ExperimentError::Setting { field, .. }) => field,
+            Err(ExperimentError::PolicyRequired { .. }) => "policy",
+            other => panic!("unexpected {other:?}"),
+        };
+        let std = vec![ControllerSpec::Standard];
+        assert_eq!(
+            field(run_evaluation(
+                &cfg,
+                &ev(std.clone(), 1, Some(0)),
+                None,
+                &Silent
+            )),
+            "jobs"
+        );
+        assert_eq!(
+            field(run_evaluation(&cfg, &ev(std, 0, None), None, &Silent)),
+            "episodes"
+        );
+        let mlp = vec![ControllerSpec::HighMlp];
+        assert_eq!(
+            field(run_evaluation(&cfg, &ev(mlp, 1, None), None, &Silent)),
+            "policy"
+        );
+        let far = vec![ControllerSpec::Countdown(9.0)];
+        assert_eq!(
+            field(run_evaluation(&cfg, &ev(far, 1, None), None, &Silent)),
+            "controller"
+        );
+    }
+
+    #[test]
+    fn one_standard_episode_is_reported() {
+        let cfg = Config::default();
+        let ev = Evaluation {
+            controllers: vec![ControllerSpec::Standard],
+            episodes: 1,
+            seed: 3,
+            jobs: Some(1),
+        };
+        let r = run_evaluation(&cfg, &ev, None, &Silent).unwrap();
+        assert_eq!(r.len(), 1);
+        assert_eq!((r[0].name.as_str(), r[0].episodes), ("standard", 1));
+        assert!(markdown_table(&r)
+            .lines()
+            .nth(2)
+            .unwrap()
+            .starts_with("| standard | 1 |"));
+    }
+}

@@ -372,3 +372,62 @@ pub fn search_figures(
     )?;
     Ok(curves)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field(r: Result<(), ExperimentError>) -> &'static str {
+        match r {
+            Err(ExperimentError::Setting { field, .. }) => field,
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn settings_are_named_by_their_fields() {
+        let cfg = Config::default();
+        let ok = GateSearch::from_config(&cfg);
+        assert!(ok.validate(4.0).is_ok());
+        let with = |f: &dyn Fn(&mut SearchSettings)| {
+            let mut s = ok.clone();
+            f(&mut s.settings);
+            s.validate(4.0)
+        };
+        assert_eq!(field(with(&|s| s.samples = 1)), "samples");
+        assert_eq!(field(with(&|s| s.beta0 = 0.0)), "beta0");
+        assert_eq!(field(with(&|s| s.sigma0 = vec![vec![-1.0]])), "sigma0");
+        assert_eq!(field(with(&|s| s.max_iterations = 0)), "max_iterations");
+        assert_eq!(field(with(&|s| s.mu0 = vec![4.5])), "mu0");
+        assert_eq!(field(with(&|s| s.mu0 = vec![0.5, 1.0])), "mu0");
+        let e = with(&|s| s.samples = 1).unwrap_err();
+        assert_eq!(e.to_string(), "samples = 1: expected an integer >= 2");
+        assert!(e.is_input());
+    }
+
+    #[test]
+    fn a_small_search_counts_its_solves_and_compares_the_plans() {
+        let cfg = Config::default();
+        let mut s = GateSearch::from_config(&cfg);
+        s.settings.samples = 4;
+        s.settings.max_iterations = 2;
+        let out = gate_search(&cfg, &s).unwrap();
+        assert_eq!(out.result.iterations.len(), 2);
+        assert_eq!(out.counts.scored, 8);
+        assert!(out.counts.distinct <= out.counts.scored && out.counts.distinct > 0);
+        assert!(out.counts.newton_iterations > 0);
+        assert_eq!(out.t_tra, out.result.mu[0]);
+        assert_eq!(out.alpha, None);
+        assert_eq!(out.traversal.plans.len(), 2);
+        let h = cfg.mpc_config().horizon;
+        assert_eq!(out.traversal.plans[0].states.len(), h + 1);
+        assert_eq!(out.traversal.plans[0].inputs.len(), h);
+        // Learning α adds the second coordinate.
+        s.learn_alpha = true;
+        let out = gate_search(&cfg, &s).unwrap();
+        assert_eq!(out.settings.mu0.len(), 2);
+        let alpha = out.alpha.unwrap();
+        assert!((ALPHA_BOUNDS.0..=ALPHA_BOUNDS.1).contains(&alpha));
+        assert_eq!(out.mpc.config().alpha, alpha);
+    }
+}

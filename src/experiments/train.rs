@@ -126,3 +126,35 @@ pub fn train_policy(
         loss_curve,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_policy_path_is_checked_before_training() {
+        let field = |p: &str| match check_policy_path(Path::new(p)) {
+            Err(ExperimentError::Setting {
+                field, expected, ..
+            }) => (field, expected),
+            other => panic!("unexpected {other:?}"),
+        };
+        assert!(field("policy.pt").1.contains(".safetensors"));
+        assert!(field("/no/such/folder/p.safetensors")
+            .1
+            .contains("does not exist"));
+        assert_eq!(field("policy.pt").0, "policy");
+        let dir = std::env::temp_dir().join(format!(
+            "highmpc-exp-train-{}.safetensors",
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(field(dir.to_str().unwrap()).1.contains("not a folder"));
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(check_policy_path(Path::new("p.safetensors")).is_ok());
+        assert_eq!(
+            loss_curve_stem(Path::new("out/p.safetensors")),
+            PathBuf::from("out/p_loss")
+        );
+    }
+}
