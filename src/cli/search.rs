@@ -2,7 +2,8 @@
 
 use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
-use highmpc::experiments::search::{gate_search, search_figures, GateSearch, FIGURE_SEEDS};
+use highmpc::experiments::figures::search_figures;
+use highmpc::experiments::search::{gate_search, GateSearch, FIGURE_SEEDS};
 use highmpc::task::{Case, RewardKind};
 use std::path::PathBuf;
 

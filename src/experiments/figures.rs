@@ -1,6 +1,8 @@
 //! The experiments' figures: their data turned into the plot module's plain series.
 
-use super::search::{Plan, RewardCurve};
+use super::error::{create_dir, ExperimentError};
+use super::search::{self, GateSearch, GateSearchOutcome, Plan, RewardCurve, FIGURE_BETAS};
+use crate::config::Config;
 use crate::plot::{
     flight_gif, flight_panels, learning_curves, planned_trajectories, Flight, GateSeries,
     LearningCurve, PlanSeries, PlotError, PolicyTrace,
@@ -65,6 +67,38 @@ pub fn write_search_figures(
         (cfg.input_lower, cfg.input_upper),
         Some(t_tra),
     )
+}
+
+/// Fig. 3 and Fig. 4 of the paper for a finished search, into `dir` (created): learning curves
+/// ([`FIGURE_BETAS`] × `seeds` seeds) with the policy's distribution, and the planned
+/// trajectories of High-MPC and standard MPC. Returns the curves.
+pub fn search_figures(
+    cfg: &Config,
+    search: &GateSearch,
+    outcome: &GateSearchOutcome,
+    seeds: u64,
+    dir: &Path,
+) -> Result<Vec<RewardCurve>, ExperimentError> {
+    create_dir(dir)?;
+    let curves = search::learning_curves(
+        &outcome.mpc,
+        &cfg.solver_settings(),
+        &search.case,
+        &outcome.settings,
+        search.reward,
+        outcome.decision,
+        &FIGURE_BETAS,
+        seeds,
+    )?;
+    write_search_figures(
+        dir,
+        &outcome.mpc,
+        &curves,
+        &outcome.result,
+        &outcome.traversal.plans,
+        outcome.t_tra,
+    )?;
+    Ok(curves)
 }
 
 /// A closed-loop episode as the plot module's [`Flight`].

@@ -1,9 +1,9 @@
 //! Algorithm 1 at one start (docs/problem.md §5, §7): the gate search with its solve counts,
 //! the traversal comparison of High-MPC at the learned `t_tra` against standard MPC, the
-//! planned trajectories, and the learning curves of the figures (seeds × β0).
+//! planned trajectories, and the learning curves of the figures (seeds × β0). The figures
+//! themselves are drawn by [`super::figures::search_figures`].
 
-use super::error::{create_dir, ExperimentError};
-use super::figures::write_search_figures;
+use super::error::ExperimentError;
 use crate::config::Config;
 use crate::policy::{search, SearchResult, SearchSettings};
 use crate::solver::{SolverSettings, Start};
@@ -11,7 +11,6 @@ use crate::task::{
     traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, MpcConfig, RewardKind,
     TraversalMetrics,
 };
-use std::path::Path;
 use std::time::Instant;
 
 /// The β0 of the learning-curve figure.
@@ -339,38 +338,6 @@ pub fn gate_search(
         decision,
         mpc,
     })
-}
-
-/// Fig. 3 and Fig. 4 of the paper for a finished search, into `dir` (created): learning curves
-/// ([`FIGURE_BETAS`] × `seeds` seeds) with the policy's distribution, and the planned
-/// trajectories of High-MPC and standard MPC. Returns the curves.
-pub fn search_figures(
-    cfg: &Config,
-    search: &GateSearch,
-    outcome: &GateSearchOutcome,
-    seeds: u64,
-    dir: &Path,
-) -> Result<Vec<RewardCurve>, ExperimentError> {
-    create_dir(dir)?;
-    let curves = learning_curves(
-        &outcome.mpc,
-        &cfg.solver_settings(),
-        &search.case,
-        &outcome.settings,
-        search.reward,
-        outcome.decision,
-        &FIGURE_BETAS,
-        seeds,
-    )?;
-    write_search_figures(
-        dir,
-        &outcome.mpc,
-        &curves,
-        &outcome.result,
-        &outcome.traversal.plans,
-        outcome.t_tra,
-    )?;
-    Ok(curves)
 }
 
 #[cfg(test)]
