@@ -230,7 +230,7 @@ impl Dataset {
             path: path.to_path_buf(),
             source,
         })?;
-        super::write_atomically(path, &bytes).map_err(|source| DatasetError::Io {
+        crate::io::write_atomic(path, &bytes).map_err(|source| DatasetError::Io {
             path: path.to_path_buf(),
             source,
         })

@@ -55,7 +55,8 @@
 //! architecture, the normalisation, the training settings and the per-epoch losses. Both are
 //! written atomically.
 
-use super::{Dataset, StagedFile};
+use super::Dataset;
+use crate::io::StagedFile;
 use candle_core::{DType, Device, Module, Tensor, Var};
 use candle_nn::{AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
