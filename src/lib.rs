@@ -36,6 +36,7 @@ pub mod experiments;
 pub mod learn;
 pub mod model;
 pub mod ocp;
+pub mod param;
 pub mod plot;
 pub mod policy;
 pub mod solver;

@@ -60,8 +60,10 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         validation_fraction: args.validation_fraction.unwrap_or(d.validation_fraction),
         seed: args.seed,
     };
-    if let Err(LearnError::Settings { field, message }) = settings.validate() {
-        return Err(CliError::input(format!("{} {message}", option_of(field))));
+    if let Err(LearnError::Settings(e)) = settings.validate() {
+        let option = option_of(&e.path);
+        let message = format!("must be {}, got {}", e.expected, e.value);
+        return Err(CliError::input(format!("{option} {message}")));
     }
     check_out_path(&args.out)?;
 
@@ -81,7 +83,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     let result = train(&data, &settings, |r| progress.update(&r));
     progress.finish();
     let result = result.map_err(|e| match e {
-        LearnError::Settings { .. } | LearnError::Data(_) | LearnError::Diverged { .. } => {
+        LearnError::Settings(_) | LearnError::Data(_) | LearnError::Diverged { .. } => {
             CliError::input(e.to_string())
         }
         e => CliError::internal(e.to_string()),

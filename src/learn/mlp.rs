@@ -84,14 +84,10 @@ const ARCH_KEY: &str = "highmpc.architecture";
 /// file or the tensor concerned.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnError {
-    /// A training setting is out of range.
-    #[error("training settings: `{field}` {message}")]
-    Settings {
-        /// The field of [`TrainSettings`].
-        field: &'static str,
-        /// The valid range and the value found.
-        message: String,
-    },
+    /// A training setting is out of range (the field of [`TrainSettings`], its value, what is
+    /// allowed).
+    #[error("training settings: {0}")]
+    Settings(#[from] crate::param::ParamError),
     /// The training data cannot be used (too few samples, inconsistent columns, non-finite).
     #[error("training data: {0}")]
     Data(String),
@@ -133,21 +129,24 @@ pub enum LearnError {
     },
 }
 
-/// Settings of [`train`]; [`Default`] gives the reference code's values.
+crate::schema! {
+/// Settings of [`train`]; [`Default`] gives the reference code's values. The configuration
+/// file's `[train]` table (without the seed, a command-line option).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainSettings {
-    /// Passes over the training split. Default 1000; valid 1 ..= 1 000 000.
+    /// Passes over the training split; an integer in 1..=1000000. Default 1000.
     pub epochs: usize,
-    /// Adam's step size. Default 1e-4; valid (0, 1].
+    /// Adam's step size; in (0, 1]. Default 1e-4.
     pub learning_rate: f64,
-    /// Samples per mini-batch. Default 128; valid 1 ..= [`MAX_BATCH_SIZE`].
+    /// Samples per mini-batch; an integer in 1..=512 ([`MAX_BATCH_SIZE`]). Default 128.
     pub batch_size: usize,
-    /// Share of the samples held out for validation (and for choosing the best epoch). Default
-    /// 0.1; valid (0, 0.5].
+    /// Share of the samples held out for validation (and for choosing the best epoch); in
+    /// (0, 0.5]. Default 0.1.
     pub validation_fraction: f64,
     /// Seed of initialisation, split and shuffles. Default 0.
     pub seed: u64,
+}
 }
 
 impl Default for TrainSettings {
@@ -165,31 +164,13 @@ impl Default for TrainSettings {
 impl TrainSettings {
     /// Checks every field against its documented range; the error names the field.
     pub fn validate(&self) -> Result<(), LearnError> {
-        let err = |field, message: String| Err(LearnError::Settings { field, message });
-        if !(1..=1_000_000).contains(&self.epochs) {
-            return err(
-                "epochs",
-                format!("must be in 1 ..= 1000000, got {}", self.epochs),
-            );
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
-            return err(
-                "learning_rate",
-                format!("must be in (0, 1], got {}", self.learning_rate),
-            );
-        }
-        if !(1..=MAX_BATCH_SIZE).contains(&self.batch_size) {
-            return err(
-                "batch_size",
-                format!("must be in 1 ..= {MAX_BATCH_SIZE}, got {}", self.batch_size),
-            );
-        }
-        if !(self.validation_fraction > 0.0 && self.validation_fraction <= 0.5) {
-            return err(
-                "validation_fraction",
-                format!("must be in (0, 0.5], got {}", self.validation_fraction),
-            );
-        }
+        use crate::param::{check, count};
+        count("epochs", self.epochs as u64, 1, 1_000_000)?;
+        let lr = self.learning_rate;
+        check(lr > 0.0 && lr <= 1.0, "learning_rate", lr, "a number in (0, 1]")?;
+        count("batch_size", self.batch_size as u64, 1, MAX_BATCH_SIZE as u64)?;
+        let f = self.validation_fraction;
+        check(f > 0.0 && f <= 0.5, "validation_fraction", f, "a number in (0, 0.5]")?;
         Ok(())
     }
 }

@@ -100,15 +100,8 @@ pub trait DiscreteModel<const NX: usize, const NU: usize>: Send + Sync {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModelError {
     /// A parameter outside its allowed range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
-    InvalidParameter {
-        /// Parameter name.
-        name: &'static str,
-        /// The rejected value.
-        value: f64,
-        /// What is allowed.
-        expected: &'static str,
-    },
+    #[error("{0}")]
+    InvalidParameter(#[from] crate::param::ParamError),
 }
 
 /// Explicit RK4 with `substeps` sub-steps of `dt / substeps`, input held over the interval.
@@ -141,20 +134,8 @@ pub struct Rk4<M> {
 impl<M> Rk4<M> {
     /// Discretise `model` over intervals of `dt` with `substeps` RK4 sub-steps.
     pub fn new(model: M, dt: f64, substeps: usize) -> Result<Self, ModelError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(ModelError::InvalidParameter {
-                name: "dt",
-                value: dt,
-                expected: "a finite number > 0",
-            });
-        }
-        if substeps == 0 || substeps > MAX_SUBSTEPS {
-            return Err(ModelError::InvalidParameter {
-                name: "substeps",
-                value: substeps as f64,
-                expected: "an integer in 1..=8",
-            });
-        }
+        crate::param::positive("dt", dt)?;
+        crate::param::count("substeps", substeps as u64, 1, MAX_SUBSTEPS as u64)?;
         Ok(Self {
             model,
             dt,

@@ -1,21 +1,24 @@
-//! The damped pendulum that carries the gate (SPEC §2).
+//! The damped pendulum that carries the gate (docs/problem.md §2).
 
 use super::{rk4_step, ModelError};
 use nalgebra::{SVector, Vector2, Vector3};
 
+crate::schema! {
 /// A damped pendulum `θ̈ = −(g/L) sin θ − (b/m) θ̇`, pivot `P`, swinging in the y–z plane.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Pendulum {
-    /// Pivot position \[m\].
+    /// Pivot position `P = [x y z]` \[m\]; finite. The gate plane is `x = pivot[0]`.
     pub pivot: [f64; 3],
-    /// Cord length `L` \[m\].
+    /// Cord length `L` \[m\]; finite, > 0.
     pub length: f64,
-    /// Bob mass `m` \[kg\].
+    /// Bob mass `m` \[kg\]; finite, > 0.
     pub mass: f64,
-    /// Damping `b` \[kg/s\].
+    /// Damping `b` \[kg/s\]; finite, >= 0.
     pub damping: f64,
-    /// Gravity \[m/s²\].
+    /// Gravity acting on the gate \[m/s²\]; finite, > 0.
     pub gravity: f64,
+}
 }
 
 impl Default for Pendulum {
@@ -31,29 +34,14 @@ impl Default for Pendulum {
 }
 
 impl Pendulum {
-    /// Checks that the parameters describe a physical pendulum.
+    /// Checks that the parameters describe a physical pendulum (the ranges on the fields).
     pub fn validate(&self) -> Result<(), ModelError> {
-        let positive = |name, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(ModelError::InvalidParameter {
-                    name,
-                    value,
-                    expected: "a finite number > 0",
-                })
-            }
-        };
+        use crate::param::{each, finite, non_negative, positive};
+        each("pivot", &self.pivot, finite)?;
         positive("length", self.length)?;
         positive("mass", self.mass)?;
+        non_negative("damping", self.damping)?;
         positive("gravity", self.gravity)?;
-        if !(self.damping.is_finite() && self.damping >= 0.0) {
-            return Err(ModelError::InvalidParameter {
-                name: "damping",
-                value: self.damping,
-                expected: "a finite number >= 0",
-            });
-        }
         Ok(())
     }
 

@@ -1,4 +1,4 @@
-//! The quadrotor of SPEC §1: state `\[p q v\]` (10), input `\[c ω\]` (4).
+//! The quadrotor of docs/problem.md §1: state `\[p q v\]` (10), input `\[c ω\]` (4).
 
 use super::{ContinuousModel, ModelError, QuadrotorRk4};
 use nalgebra::{SMatrix, SVector};
@@ -8,11 +8,14 @@ pub const NX: usize = 10;
 /// Quadrotor input dimension.
 pub const NU: usize = 4;
 
+crate::schema! {
 /// Point-mass quadrotor with quaternion attitude, driven by mass-normalised thrust and body rates.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Quadrotor {
-    /// Gravity \[m/s²\].
+    /// Gravity `g` acting on the quadrotor (hover thrust) \[m/s²\]; finite, > 0.
     pub gravity: f64,
+}
 }
 
 impl Default for Quadrotor {
@@ -22,6 +25,11 @@ impl Default for Quadrotor {
 }
 
 impl Quadrotor {
+    /// Checks the parameters' ranges (as documented on the fields).
+    pub fn validate(&self) -> Result<(), ModelError> {
+        Ok(crate::param::positive("gravity", self.gravity)?)
+    }
+
     /// The MPC's discrete model: RK4 over `dt` with `substeps` sub-steps.
     pub fn discretize(self, dt: f64, substeps: usize) -> Result<QuadrotorRk4, ModelError> {
         QuadrotorRk4::new(self, dt, substeps)

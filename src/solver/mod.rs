@@ -12,6 +12,7 @@ pub mod riccati;
 
 pub use ipm::{Iterate, Solver};
 
+use crate::param::{check, count, positive, ParamError};
 use std::time::Duration;
 
 /// How the solver starts.
@@ -24,61 +25,99 @@ pub enum Start {
     Warm,
 }
 
+crate::schema! {
 /// Tuning parameters. Build with [`SolverSettings::default`] and the `with_*` methods, then
-/// validate once with [`SolverSettings::validate`] (done by [`Solver::new`]).
-#[derive(Clone, Debug, PartialEq)]
+/// validate once with [`SolverSettings::validate`] (done by [`Solver::new`]). Also the
+/// configuration file's `[solver]` and `[collect.teacher.solver]` tables.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SolverSettings {
     /// KKT tolerance: stationarity (scaled as in IPOPT by the multipliers' size), dynamics
-    /// defects (∞-norm) and complementarity at `μ = 0`. Default `1e-6`.
+    /// defects (∞-norm) and complementarity at `μ = 0`. Default `1e-6`; finite, > 0.
     pub tolerance: f64,
     /// A solve that stops early (iteration or time limit) with a KKT error below this is
-    /// reported [`SolveStatus::Acceptable`]. Default `1e-3`.
+    /// reported [`SolveStatus::Acceptable`]. Default `1e-3`; finite, >= tolerance.
     pub acceptable_tolerance: f64,
-    /// Iteration limit. Default `100`.
+    /// Newton iteration limit per solve. Default `100`; an integer in 1..=1000000.
     pub max_iterations: usize,
-    /// Wall-time budget per solve; `None` for none. Default `None`.
+    /// Wall-time budget per solve, in the file in milliseconds (`time_budget_ms`, nanosecond
+    /// resolution); in (0, 1e12] ms. Default `None`: no budget (the key absent).
+    #[serde(rename = "time_budget_ms", with = "budget_ms")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub time_budget: Option<Duration>,
-    /// Initial barrier parameter on a cold start. Default `0.1` (IPOPT's).
+    /// Initial barrier parameter on a cold start. Default `0.1` (IPOPT's); finite, > 0.
     pub mu_init: f64,
     /// Initial barrier parameter on a warm start, raised to the final `tolerance / 10` if below.
     /// Default `1e-7`: a warm start is close to the solution, and starting at the final barrier
     /// parameter saves about one Newton iteration in ten (closed loop 4.1 → 3.8 iterations per
-    /// solve, Algorithm 1 at the fixed start 2 034 → 1 763) without losing solves.
+    /// solve, Algorithm 1 at the fixed start 2 034 → 1 763) without losing solves; finite, > 0.
     pub mu_init_warm: f64,
     /// Barrier subproblem tolerance factor `κ_ε`: μ decreases once the barrier error is below
-    /// `κ_ε μ`. Default `10`.
+    /// `κ_ε μ`. Default `10`; finite, > 0.
     pub kappa_epsilon: f64,
-    /// Linear barrier decrease factor `κ_μ`. Default `0.2`.
+    /// Linear barrier decrease factor `κ_μ`. Default `0.2`; in (0, 1).
     pub kappa_mu: f64,
-    /// Superlinear barrier decrease exponent `θ_μ`. Default `1.5`.
+    /// Superlinear barrier decrease exponent `θ_μ`. Default `1.5`; in (1, 2).
     pub theta_mu: f64,
-    /// Lower limit of the fraction-to-boundary parameter `τ`. Default `0.99`.
+    /// Lower limit of the fraction-to-boundary parameter `τ`. Default `0.99`; in (0, 1).
     pub tau_min: f64,
-    /// Armijo constant of the merit line search. Default `1e-4`.
+    /// Armijo constant of the merit line search. Default `1e-4`; in (0, 0.5).
     pub armijo: f64,
-    /// Backtracking halvings before the line search fails. Default `40`.
+    /// Backtracking halvings before the line search fails. Default `40`; an integer in
+    /// 1..=1000.
     pub max_backtracks: usize,
-    /// First Hessian regularisation tried when the inertia is wrong. Default `1e-4`.
+    /// First Hessian regularisation tried when the inertia is wrong. Default `1e-4`; finite,
+    /// > 0.
     pub regularization_init: f64,
-    /// Largest Hessian regularisation before giving up. Default `1e12`.
+    /// Largest Hessian regularisation before giving up. Default `1e12`; finite,
+    /// > regularization_init.
     pub regularization_max: f64,
     /// Try second-order corrections when the full step is rejected. Default `true`.
     pub second_order_correction: bool,
-    /// Barrier parameter held during real-time iterations. Default `1e-3`.
+    /// Barrier parameter held during real-time iterations. Default `1e-3`; finite, > 0.
     pub rti_mu: f64,
-    /// Step length of a real-time iteration (before the fraction-to-boundary rule). Default `1.0`.
+    /// Step length of a real-time iteration (before the fraction-to-boundary rule). Default
+    /// `1.0`; in (0, 1].
     pub rti_step: f64,
     /// Mehrotra's second-order corrector on the complementarity (one extra vector sweep with
     /// the same factorisation per iteration), used once the scaled KKT error is below
     /// [`SolverSettings::corrector_threshold`]: far from a solution it hurts robustness (on
-    /// SPEC §4's random starts it cut the converged fraction from 98 % to 38 %). Default `true`.
+    /// docs/problem.md §4's random starts it cut the converged fraction from 98 % to 38 %).
+    /// Default `true`.
     pub corrector: bool,
-    /// KKT error below which the corrector is used. Default `1e-2`.
+    /// Scaled KKT error below which the corrector is used. Default `1e-2`; finite, > 0.
     pub corrector_threshold: f64,
     /// Print one line per iteration to standard error (KKT error, μ, step, regularisation).
     /// Default `false`.
     pub verbose: bool,
 }
+}
+
+/// The time budget as milliseconds in the file: read as `Duration::try_from_secs_f64(ms /
+/// 1e3)`, written as whole nanoseconds / 1e6 (the same value for a budget given to the
+/// nanosecond).
+mod budget_ms {
+    use serde::{de::Error, Deserialize, Deserializer, Serializer};
+    use std::time::Duration;
+
+    pub fn serialize<S: Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+        match d {
+            Some(d) => s.serialize_some(&(d.as_nanos() as f64 / 1e6)),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
+        let ms = f64::deserialize(d)?;
+        let budget = Duration::try_from_secs_f64(ms / 1e3).ok().filter(|_| ms.is_finite());
+        budget.map(Some).ok_or_else(|| {
+            D::Error::custom(format!("{} is not {}", crate::param::fmt_f64(ms), super::BUDGET))
+        })
+    }
+}
+
+/// What `time_budget_ms` allows.
+const BUDGET: &str = "a finite number of milliseconds in (0, 1e12], or no key for no budget";
 
 impl Default for SolverSettings {
     fn default() -> Self {
@@ -141,96 +180,42 @@ with! {
 }
 
 impl SolverSettings {
-    /// Checks every parameter's range; the error names the field and the allowed range.
-    pub fn validate(&self) -> Result<(), SolveError> {
-        let check = |ok: bool, field: &'static str, value: f64, expected: &'static str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(SolveError::InvalidSetting {
-                    field,
-                    value,
-                    expected,
-                })
-            }
+    /// Checks every parameter's range (as documented on the fields); the error names the field,
+    /// the value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let open = |name, v: f64, lo: f64, hi: f64| {
+            check(v > lo && v < hi, name, v, &format!("a number in ({lo}, {hi})"))
         };
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        check(pos(self.tolerance), "tolerance", self.tolerance, "> 0")?;
+        positive("tolerance", self.tolerance)?;
+        let acceptable = self.acceptable_tolerance;
         check(
-            pos(self.acceptable_tolerance) && self.acceptable_tolerance >= self.tolerance,
+            acceptable.is_finite() && acceptable >= self.tolerance,
             "acceptable_tolerance",
-            self.acceptable_tolerance,
-            ">= tolerance",
-        )?;
-        check(
-            self.max_iterations > 0,
-            "max_iterations",
-            self.max_iterations as f64,
-            ">= 1",
-        )?;
-        check(pos(self.mu_init), "mu_init", self.mu_init, "> 0")?;
-        check(
-            pos(self.mu_init_warm),
-            "mu_init_warm",
-            self.mu_init_warm,
-            "> 0",
-        )?;
-        check(
-            pos(self.kappa_epsilon),
-            "kappa_epsilon",
-            self.kappa_epsilon,
-            "> 0",
-        )?;
-        check(
-            self.kappa_mu > 0.0 && self.kappa_mu < 1.0,
-            "kappa_mu",
-            self.kappa_mu,
-            "in (0, 1)",
-        )?;
-        check(
-            self.theta_mu > 1.0 && self.theta_mu < 2.0,
-            "theta_mu",
-            self.theta_mu,
-            "in (1, 2)",
-        )?;
-        check(
-            self.tau_min > 0.0 && self.tau_min < 1.0,
-            "tau_min",
-            self.tau_min,
-            "in (0, 1)",
-        )?;
-        check(
-            self.armijo > 0.0 && self.armijo < 0.5,
-            "armijo",
-            self.armijo,
-            "in (0, 0.5)",
-        )?;
-        check(
-            self.max_backtracks > 0,
-            "max_backtracks",
-            self.max_backtracks as f64,
-            ">= 1",
-        )?;
-        check(
-            pos(self.regularization_init),
-            "regularization_init",
-            self.regularization_init,
-            "> 0",
-        )?;
-        check(
-            pos(self.regularization_max) && self.regularization_max > self.regularization_init,
-            "regularization_max",
-            self.regularization_max,
-            "> regularization_init",
-        )?;
-        check(pos(self.rti_mu), "rti_mu", self.rti_mu, "> 0")?;
-        check(
-            self.rti_step > 0.0 && self.rti_step <= 1.0,
-            "rti_step",
-            self.rti_step,
-            "in (0, 1]",
-        )?;
-        Ok(())
+            acceptable,
+            "a finite number >=",
+        )
+        .map_err(|e| e.bounded_by("tolerance", self.tolerance))?;
+        count("max_iterations", self.max_iterations as u64, 1, 1_000_000)?;
+        if let Some(budget) = self.time_budget {
+            let ms = budget.as_nanos() as f64 / 1e6;
+            check(ms > 0.0 && ms <= 1e12, "time_budget_ms", ms, BUDGET)?;
+        }
+        positive("mu_init", self.mu_init)?;
+        positive("mu_init_warm", self.mu_init_warm)?;
+        positive("kappa_epsilon", self.kappa_epsilon)?;
+        open("kappa_mu", self.kappa_mu, 0.0, 1.0)?;
+        open("theta_mu", self.theta_mu, 1.0, 2.0)?;
+        open("tau_min", self.tau_min, 0.0, 1.0)?;
+        open("armijo", self.armijo, 0.0, 0.5)?;
+        count("max_backtracks", self.max_backtracks as u64, 1, 1_000)?;
+        positive("regularization_init", self.regularization_init)?;
+        let max = self.regularization_max;
+        check(max.is_finite() && max > self.regularization_init, "regularization_max", max, "a finite number >")
+            .map_err(|e| e.bounded_by("regularization_init", self.regularization_init))?;
+        positive("rti_mu", self.rti_mu)?;
+        let step = self.rti_step;
+        check(step > 0.0 && step <= 1.0, "rti_step", step, "a number in (0, 1]")?;
+        positive("corrector_threshold", self.corrector_threshold)
     }
 }
 
@@ -281,15 +266,8 @@ pub enum SolveError {
     #[error("invalid problem: {0}")]
     Problem(#[from] crate::ocp::OcpError),
     /// A setting outside its range.
-    #[error("invalid solver setting {field} = {value}: expected {expected}")]
-    InvalidSetting {
-        /// Field name.
-        field: &'static str,
-        /// The value.
-        value: f64,
-        /// The allowed range.
-        expected: &'static str,
-    },
+    #[error("invalid solver setting {0}")]
+    InvalidSetting(#[from] ParamError),
     /// A real-time feedback was asked for without a preparation.
     #[error("real-time feedback called before a preparation")]
     NotPrepared,

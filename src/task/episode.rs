@@ -19,6 +19,8 @@ pub enum RewardKind {
     Reference,
 }
 
+impl crate::param::Schema for RewardKind {}
+
 /// What the decision vector holds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DecisionKind {

@@ -1,8 +1,9 @@
-//! The swinging-gate MPC of SPEC §3: references from the predicted gate motion, and the
+//! The swinging-gate MPC of docs/problem.md §3: references from the predicted gate motion, and the
 //! time-varying High-MPC weight `w_k = exp(−α (t_k − t_tra)²)`.
 
 use crate::model::{ModelError, Pendulum, Quadrotor, QuadrotorRk4};
 use crate::ocp::{Ocp, OcpError};
+use crate::param::ParamError;
 use crate::solver::{Iterate, SolveError, SolveReport, Solver, SolverSettings, Start};
 use nalgebra::{SVector, Vector2};
 use rayon::prelude::*;
@@ -28,42 +29,54 @@ pub enum Mode {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WeightTime {
-    /// `t_k = k·dt` (SPEC, **used**).
+    /// `t_k = k·dt` (docs/problem.md, **used**).
     Node,
     /// `t = (k − 1)·dt`, one step early, as the reference code does.
     OneStepEarly,
 }
 
-/// Parameters of the gate MPC. Defaults are SPEC §1–3.
-#[derive(Clone, Debug, PartialEq)]
+crate::schema! {
+/// Parameters of the gate MPC (the configuration file's `[scenario]` table). Defaults are
+/// docs/problem.md §1–3.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MpcConfig {
-    /// Node spacing `dt` \[s\].
+    /// MPC node spacing `dt` \[s\]; finite, > 0.
     pub dt: f64,
-    /// Number of intervals `H`.
+    /// MPC intervals `H` (horizon `T = H·dt`); an integer in 1..=10000.
     pub horizon: usize,
-    /// RK4 sub-steps per interval.
+    /// RK4 sub-steps per MPC interval (also for the gate prediction); an integer in 1..=8.
     pub substeps: usize,
-    /// Temporal spread `α` of the High-MPC weight \[1/s²\].
+    /// Temporal spread `α` of the High-MPC weight `w_k = exp(−α (t_k − t_tra)²)` \[1/s²\];
+    /// finite, >= 0.
     pub alpha: f64,
-    /// When the weight of node `k` is evaluated.
+    /// When the weight of node `k` is evaluated: "node" (`t_k = k·dt`, docs/problem.md) or
+    /// "one_step_early" (`(k − 1)·dt`, the reference code).
     pub weight_time: WeightTime,
-    /// Input weight diagonal `Q_u`.
+    /// Input weight diagonal `Q_u` for `[c wx wy wz]`; 4 entries, finite, >= 0.
     pub q_input: [f64; 4],
-    /// Tracking weight diagonal `Q_tr`.
+    /// Tracking weight diagonal `Q_tr` for `[px py pz qw qx qy qz vx vy vz]`; 10 entries,
+    /// finite, >= 0.
     pub q_track: [f64; 10],
-    /// Terminal (goal) weight diagonal `Q_g`.
+    /// Terminal (goal) weight diagonal `Q_g` for `[px py pz qw qx qy qz vx vy vz]`; 10
+    /// entries, finite, >= 0.
     pub q_goal: [f64; 10],
-    /// Goal hover state `x_g`.
+    /// Goal hover state `x_g = [px py pz qw qx qy qz vx vy vz]` \[m, -, m/s\]; finite, entries
+    /// 3..=6 a unit quaternion (±1e-6).
     pub goal: [f64; 10],
-    /// Input lower bounds.
+    /// Input lower bounds `[c wx wy wz]` \[m/s², rad/s\]; finite, each < its upper bound.
     pub input_lower: [f64; 4],
-    /// Input upper bounds.
+    /// Input upper bounds `[c wx wy wz]` \[m/s², rad/s\]; finite.
     pub input_upper: [f64; 4],
-    /// The quadrotor.
+    /// The quadrotor (docs/problem.md §1).
     pub quadrotor: Quadrotor,
-    /// The gate's pendulum.
+    /// The swinging gate, a damped pendulum swinging in the y-z plane (docs/problem.md §2).
+    #[serde(rename = "gate")]
     pub pendulum: Pendulum,
 }
+}
+
+impl crate::param::Schema for WeightTime {}
 
 impl Default for MpcConfig {
     fn default() -> Self {
@@ -84,6 +97,41 @@ impl Default for MpcConfig {
             quadrotor: Quadrotor::default(),
             pendulum: Pendulum::default(),
         }
+    }
+}
+
+impl MpcConfig {
+    /// Checks every parameter's range (as documented on the fields; the pendulum's errors are
+    /// named as the file's `gate.*`). [`GateMpc::new`] checks only what it needs to build.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        use crate::param::{count, each, finite, fmt_f64, non_negative, positive};
+        positive("dt", self.dt)?;
+        count("horizon", self.horizon as u64, 1, 10_000)?;
+        count("substeps", self.substeps as u64, 1, crate::model::MAX_SUBSTEPS as u64)?;
+        non_negative("alpha", self.alpha)?;
+        each("q_input", &self.q_input, non_negative)?;
+        each("q_track", &self.q_track, non_negative)?;
+        each("q_goal", &self.q_goal, non_negative)?;
+        each("goal", &self.goal, finite)?;
+        let norm = self.goal[3..7].iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > 1e-6 {
+            let items: Vec<String> = self.goal.iter().map(|v| fmt_f64(*v)).collect();
+            let expected = format!("a unit quaternion in entries 3..=6 (its norm is {})", fmt_f64(norm));
+            return Err(ParamError::new("goal", format!("[{}]", items.join(", ")), expected));
+        }
+        each("input_lower", &self.input_lower, finite)?;
+        each("input_upper", &self.input_upper, finite)?;
+        for (i, (lo, hi)) in self.input_lower.iter().zip(&self.input_upper).enumerate() {
+            if lo >= hi {
+                return Err(ParamError::new(format!("input_lower[{i}]"), fmt_f64(*lo), "a bound below")
+                    .bounded_by(format!("input_upper[{i}]"), *hi));
+            }
+        }
+        let model = |e: ModelError, table: &str| match e {
+            ModelError::InvalidParameter(e) => e.within(table),
+        };
+        self.quadrotor.validate().map_err(|e| model(e, "quadrotor"))?;
+        self.pendulum.validate().map_err(|e| model(e, "gate"))
     }
 }
 

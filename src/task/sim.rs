@@ -7,17 +7,34 @@ use crate::solver::{SolveStatus, Solver, Start};
 use rand::Rng;
 use std::time::{Duration, Instant};
 
-/// Closed-loop settings (SPEC §4 defaults).
-#[derive(Clone, Debug, PartialEq)]
+crate::schema! {
+/// Closed-loop settings (docs/problem.md §4 defaults; the configuration file's `[simulation]`
+/// table, without `record_plans`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
-    /// Simulation (control) step \[s\].
+    /// Control (simulation) step \[s\]; finite, > 0, and `scenario.dt / step` a positive
+    /// integer (within 1e-9: the closed loop shifts the MPC plan by `dt / step` nodes).
     pub step: f64,
-    /// RK4 sub-steps of the plant.
+    /// RK4 sub-steps of the plant per step; an integer in 1..=8.
     pub substeps: usize,
-    /// Steps per episode.
+    /// Steps per episode (episode length = `steps·step`); an integer in 1..=10000000.
     pub steps: usize,
-    /// Record each step's planned trajectory (for animations).
+    /// Record each step's planned trajectory (for animations; a per-command choice).
+    #[serde(skip)]
     pub record_plans: bool,
+}
+}
+
+impl SimConfig {
+    /// Checks the ranges documented on the fields (the relation to the MPC's `dt` is the
+    /// configuration's check).
+    pub fn validate(&self) -> Result<(), crate::param::ParamError> {
+        use crate::param::{count, positive};
+        positive("step", self.step)?;
+        count("substeps", self.substeps as u64, 1, crate::model::MAX_SUBSTEPS as u64)?;
+        count("steps", self.steps as u64, 1, 10_000_000)
+    }
 }
 
 impl Default for SimConfig {
@@ -183,24 +200,26 @@ pub fn detect_crossing(
     })
 }
 
-/// The distribution of random episode starts (SPEC §4; the reference code's, the default):
-/// uniform ranges for position, velocity components and the gate state, and
-/// `q = normalise(U\[0,1\]⁴)`.
+crate::schema! {
+/// The distribution of random episode starts (docs/problem.md §4; the reference code's, the
+/// default): uniform ranges `[lo, hi)` for position, velocity components and the gate state
+/// (`lo = hi` fixes a coordinate), and `q = normalise(U\[0,1\]⁴)`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartDistribution {
-    /// `px` range \[m\].
+    /// Quadrotor x position range `[lo, hi]` \[m\]; finite, lo <= hi.
     pub px: [f64; 2],
-    /// `py` range \[m\].
+    /// Quadrotor y position range `[lo, hi]` \[m\]; finite, lo <= hi.
     pub py: [f64; 2],
-    /// `pz` range \[m\].
+    /// Quadrotor z position range `[lo, hi]` \[m\]; finite, lo <= hi.
     pub pz: [f64; 2],
-    /// Range of each velocity component \[m/s\].
+    /// Range of each velocity component `[lo, hi]` \[m/s\]; finite, lo <= hi.
     pub velocity: [f64; 2],
-    /// Gate angle `θ` range \[rad\].
+    /// Gate angle `θ` range `[lo, hi]` \[rad\] (default ±0.8π); finite, lo <= hi.
     pub theta: [f64; 2],
-    /// Gate rate `θ̇` range \[rad/s\].
+    /// Gate rate `θ̇` range `[lo, hi]` \[rad/s\] (default ±0.1π); finite, lo <= hi.
     pub theta_dot: [f64; 2],
+}
 }
 
 impl Default for StartDistribution {
@@ -218,6 +237,19 @@ impl Default for StartDistribution {
 }
 
 impl StartDistribution {
+    /// Checks that every range is `[lo, hi]` of finite numbers with `lo <= hi`.
+    pub fn validate(&self) -> Result<(), crate::param::ParamError> {
+        let ranges = [self.px, self.py, self.pz, self.velocity, self.theta, self.theta_dot];
+        for (field, [lo, hi]) in <Self as crate::param::Schema>::FIELDS.iter().zip(ranges) {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                let value = format!("[{}, {}]", crate::param::fmt_f64(lo), crate::param::fmt_f64(hi));
+                let expected = "a range [lo, hi] of finite numbers with lo <= hi";
+                return Err(crate::param::ParamError::new(field.key, value, expected));
+            }
+        }
+        Ok(())
+    }
+
     /// Draws one start.
     pub fn sample(&self, rng: &mut impl Rng) -> (State, GateState) {
         // A fixed coordinate (lo >= hi) still consumes its draw, so fixing one coordinate

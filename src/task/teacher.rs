@@ -8,43 +8,75 @@ use super::sim::{Decision, HighLevelPolicy};
 use crate::policy::{search, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
+crate::schema! {
 /// Settings of the teacher. Defaults follow the reference code's data collection (N = 15, at
 /// most 15 iterations, stop when |mean reward| ≤ 0.001), plus the warm start of DESIGN.md.
-#[derive(Clone, Debug, PartialEq)]
+/// The configuration file's `[collect.teacher]` table (its step is `simulation.step`, its seed
+/// the collection's).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct TeacherSettings {
-    /// Samples per iteration.
+    /// Samples per iteration; an integer in 2..=1000000.
     pub samples: usize,
-    /// Iteration limit.
+    /// Iteration limit; an integer in 1..=1000000.
     pub max_iterations: usize,
-    /// Stop when |mean reward| ≤ this.
+    /// Stop when |mean reward| ≤ this; finite, >= 0.
     pub reward_tol: f64,
-    /// Weight temperature β0.
+    /// Weight temperature β0; finite, > 0.
     pub beta0: f64,
-    /// Cold initial mean and variance of t_tra.
+    /// Cold initial mean of t_tra \[s\]; in [0, 2T] (2T = 2·horizon·dt).
     pub mu0: f64,
-    /// Cold initial variance \[s²\].
+    /// Cold initial variance of t_tra \[s²\]; finite, > 0.
     pub sigma0: f64,
     /// Start each step's search from the previous step's result (mean minus the elapsed time,
     /// variance [`TeacherSettings::warm_sigma0`]) and its plan; stop when μ moves less than
-    /// [`TeacherSettings::warm_mu_tol`].
+    /// [`TeacherSettings::warm_mu_tol`]. True or false.
     pub warm: bool,
-    /// Variance of a warm-started search \[s²\].
+    /// Variance of a warm-started search \[s²\]; finite, > 0.
     pub warm_sigma0: f64,
-    /// Mean-change stopping tolerance of a warm-started search \[s\].
+    /// Mean-change stopping tolerance of a warm-started search \[s\]; finite, > 0.
     pub warm_mu_tol: f64,
-    /// Past the gate (`o_x ≥` this) the search is skipped and `t_tra = 2T` is used.
+    /// Past the gate (observation `o_x ≥` this \[m\]) the search is skipped and `t_tra = 2T`
+    /// is used; finite.
     pub past_gate: f64,
-    /// Reward.
+    /// Reward: "paper" or "reference".
     pub reward: RewardKind,
-    /// Settings of the search's MPC solves. Default: tolerance 1e-4 (the reward depends on
-    /// planned positions, which this fixes to far better than a millimetre) and at most 30
-    /// iterations (a solve that needs more is scored as a failure rather than slowing the
-    /// whole collection).
+    /// Settings of the search's MPC solves (the same keys as `[solver]`, missing keys taking
+    /// these defaults): tolerance 1e-4 (the reward depends on planned positions, which this
+    /// fixes to far better than a millimetre) and at most 30 iterations (a solve that needs
+    /// more is scored as a failure rather than slowing the whole collection).
+    #[serde(deserialize_with = "teacher_solver")]
     pub solver: SolverSettings,
     /// Seed of the searches (each step's search gets its own stream).
+    #[serde(skip)]
     pub seed: u64,
     /// Control step \[s\] (the warm mean moves back by this much each step).
+    #[serde(skip)]
     pub step: f64,
+}
+}
+
+/// A teacher solver table: missing keys take the teacher's defaults.
+fn teacher_solver<'de, D: serde::Deserializer<'de>>(d: D) -> Result<SolverSettings, D::Error> {
+    crate::param::deserialize_onto(d, &TeacherSettings::default().solver, &[])
+}
+
+impl TeacherSettings {
+    /// Checks the ranges documented on the fields (the bounds of `mu0` depend on the MPC's
+    /// horizon: the configuration's check).
+    pub fn validate(&self) -> Result<(), crate::param::ParamError> {
+        use crate::param::{count, finite, non_negative, positive, variance};
+        count("samples", self.samples as u64, 2, 1_000_000)?;
+        count("max_iterations", self.max_iterations as u64, 1, 1_000_000)?;
+        non_negative("reward_tol", self.reward_tol)?;
+        positive("beta0", self.beta0)?;
+        finite("mu0", self.mu0)?;
+        variance("sigma0", self.sigma0)?;
+        variance("warm_sigma0", self.warm_sigma0)?;
+        positive("warm_mu_tol", self.warm_mu_tol)?;
+        finite("past_gate", self.past_gate)?;
+        self.solver.validate().map_err(|e| e.within("solver"))
+    }
 }
 
 impl Default for TeacherSettings {

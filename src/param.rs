@@ -1,0 +1,332 @@
+//! Parameters shared by every settings struct: the one validation error ([`ParamError`]), the
+//! range checks that build it, and the field descriptions the configuration file is written
+//! from ([`Schema`], filled by [`schema!`] from the fields' own doc comments).
+//!
+//! The settings structs are the configuration file's schema: each derives serde with
+//! `#[serde(deny_unknown_fields, default)]`, takes its defaults from [`Default`], checks its
+//! ranges in one `validate()` returning [`ParamError`], and is declared inside [`schema!`], so
+//! adding a knob means adding one documented field (plus its default and its check).
+
+use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, Visitor};
+use std::fmt;
+
+/// A parameter outside its allowed range: the field's path (`tolerance`, prefixed by the
+/// enclosing tables with [`ParamError::within`], e.g. `solver.tolerance`), the value, what is
+/// allowed, and for a bound set by another field that field's path and value.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamError {
+    /// Full path of the field (`solver.tolerance`, `scenario.input_lower[0]`).
+    pub path: String,
+    /// The rejected value, as TOML writes it.
+    pub value: String,
+    /// What is allowed (`a finite number > 0`).
+    pub expected: String,
+    /// The field whose value bounds this one (path, value), when the bound is another field's.
+    pub bound: Option<(String, String)>,
+}
+
+impl ParamError {
+    /// An error at `path`.
+    pub fn new(path: impl Into<String>, value: impl Into<String>, expected: impl Into<String>) -> Self {
+        let (path, value, expected) = (path.into(), value.into(), expected.into());
+        Self { path, value, expected, bound: None }
+    }
+
+    /// With a bound set by the field `path` (a sibling, given relative to the same table).
+    pub fn bounded_by(mut self, path: impl Into<String>, value: f64) -> Self {
+        self.bound = Some((path.into(), fmt_f64(value)));
+        self
+    }
+
+    /// The error seen from the table `prefix` (`solver` makes `tolerance` `solver.tolerance`).
+    pub fn within(mut self, prefix: &str) -> Self {
+        self.path = format!("{prefix}.{}", self.path);
+        if let Some((p, _)) = &mut self.bound {
+            *p = format!("{prefix}.{p}");
+        }
+        self
+    }
+}
+
+impl fmt::Display for ParamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "`{}` = {}: expected {}", self.path, self.value, self.expected)?;
+        match &self.bound {
+            Some((path, value)) => write!(f, " {path} = {value}"),
+            None => Ok(()),
+        }
+    }
+}
+
+impl std::error::Error for ParamError {}
+
+/// A float as TOML writes it (`nan`, `inf`, `-inf`, shortest round-trip digits otherwise).
+pub fn fmt_f64(v: f64) -> String {
+    match v {
+        v if v.is_nan() => "nan".into(),
+        v if v.is_infinite() => if v > 0.0 { "inf" } else { "-inf" }.into(),
+        v => format!("{v:?}"),
+    }
+}
+
+/// `Ok` if `ok`, else the error `name = value: expected …`.
+pub fn check(ok: bool, name: &str, value: f64, expected: &str) -> Result<(), ParamError> {
+    match ok {
+        true => Ok(()),
+        false => Err(ParamError::new(name, fmt_f64(value), expected)),
+    }
+}
+
+/// A finite number.
+pub fn finite(name: &str, v: f64) -> Result<(), ParamError> {
+    check(v.is_finite(), name, v, "a finite number")
+}
+
+/// A finite number `> 0`.
+pub fn positive(name: &str, v: f64) -> Result<(), ParamError> {
+    check(v.is_finite() && v > 0.0, name, v, "a finite number > 0")
+}
+
+/// A finite number `>= 0`.
+pub fn non_negative(name: &str, v: f64) -> Result<(), ParamError> {
+    check(v.is_finite() && v >= 0.0, name, v, "a finite number >= 0")
+}
+
+/// A finite variance `> 0` \[s²\].
+pub fn variance(name: &str, v: f64) -> Result<(), ParamError> {
+    check(v.is_finite() && v > 0.0, name, v, "a finite variance > 0 [s²]")
+}
+
+/// An integer in `lo..=hi`.
+pub fn count(name: &str, v: u64, lo: u64, hi: u64) -> Result<(), ParamError> {
+    match (lo..=hi).contains(&v) {
+        true => Ok(()),
+        false => Err(ParamError::new(name, v.to_string(), format!("an integer in {lo}..={hi}"))),
+    }
+}
+
+/// A seed TOML can hold (`0..=i64::MAX`).
+pub fn seed(name: &str, v: u64) -> Result<(), ParamError> {
+    count(name, v, 0, i64::MAX as u64)
+}
+
+/// `f` on every entry, the path naming the entry (`name[i]`).
+pub fn each(name: &str, v: &[f64], f: fn(&str, f64) -> Result<(), ParamError>) -> Result<(), ParamError> {
+    v.iter().enumerate().try_for_each(|(i, x)| f(&format!("{name}[{i}]"), *x))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Field descriptions
+// ---------------------------------------------------------------------------------------------
+
+/// One field of a settings struct as the configuration file shows it.
+#[derive(Debug)]
+pub struct Field {
+    /// Its key in the file (the serde name).
+    pub key: &'static str,
+    /// Its doc comment, line by line: meaning, unit, allowed range.
+    pub doc: &'static [&'static str],
+    /// The fields of its table, when its value is one (empty for a plain value).
+    pub table: &'static [Field],
+    /// An `Option` without a default value: the file shows it commented out.
+    pub optional: bool,
+    /// Its fields are the enclosing table's (`#[serde(flatten)]`-like).
+    pub flatten: bool,
+}
+
+/// A type whose values the configuration file holds: a table's [`Field`]s, or a plain value.
+pub trait Schema {
+    /// The fields, in file order (empty for a plain value).
+    const FIELDS: &'static [Field] = &[];
+    /// An `Option` (a key that may be absent).
+    const OPTIONAL: bool = false;
+}
+
+macro_rules! plain {
+    ($($t:ty),*) => { $(impl Schema for $t {})* };
+}
+plain!(f64, usize, u64, bool, std::time::Duration);
+impl<const N: usize> Schema for [f64; N] {}
+impl<T: Schema> Schema for Option<T> {
+    const OPTIONAL: bool = true;
+}
+
+/// Declares a settings struct (re-emitted unchanged) and its [`Schema`]: every field's key (its
+/// name, or `#[serde(rename = "…")]` as the first serde attribute), its doc comment, its
+/// table; `#[serde(flatten)]` marks a field whose table is the enclosing one. The file shows
+/// the fields its serialized default holds (plus optional ones), so `#[serde(skip)]` fields do
+/// not appear.
+#[macro_export]
+macro_rules! schema {
+    ($(#[$a:meta])* $v:vis struct $name:ident {
+        $($(#[$($fa:tt)*])* $fv:vis $field:ident : $ty:ty),* $(,)?
+    }) => {
+        $(#[$a])* $v struct $name { $($(#[$($fa)*])* $fv $field: $ty,)* }
+        impl $crate::param::Schema for $name {
+            const FIELDS: &'static [$crate::param::Field] = &[$(
+                $crate::param::Field {
+                    key: $crate::schema!(@key stringify!($field); $(#[$($fa)*])*),
+                    doc: $crate::schema!(@doc []; $(#[$($fa)*])*),
+                    table: <$ty as $crate::param::Schema>::FIELDS,
+                    optional: <$ty as $crate::param::Schema>::OPTIONAL,
+                    flatten: $crate::schema!(@flag flatten; $(#[$($fa)*])*),
+                }
+            ),*];
+        }
+    };
+    (@key $k:expr;) => { $k };
+    (@key $k:expr; #[serde(rename = $r:literal $($x:tt)*)] $($rest:tt)*) => { $r };
+    (@key $k:expr; #[$($x:tt)*] $($rest:tt)*) => { $crate::schema!(@key $k; $($rest)*) };
+    (@doc [$($d:expr),*];) => { &[$($d),*] };
+    (@doc [$($d:expr),*]; #[doc = $l:literal] $($rest:tt)*) => { $crate::schema!(@doc [$($d,)* $l]; $($rest)*) };
+    (@doc [$($d:expr),*]; #[$($x:tt)*] $($rest:tt)*) => { $crate::schema!(@doc [$($d),*]; $($rest)*) };
+    (@flag $f:ident;) => { false };
+    (@flag flatten; #[serde(flatten $($x:tt)*)] $($rest:tt)*) => { true };
+    (@flag $f:ident; #[$($x:tt)*] $($rest:tt)*) => { $crate::schema!(@flag $f; $($rest)*) };
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tables whose missing keys come from another value
+// ---------------------------------------------------------------------------------------------
+
+/// Deserializes a table of `T` whose missing keys take `base`'s values (not `T::default()`'s)
+/// and in which the keys `reject` are unknown (fields that are command-line options: they
+/// keep `base`'s values). Errors
+/// keep the deserializer's key spans.
+pub fn deserialize_onto<'de, T, D>(
+    d: D,
+    base: &T,
+    reject: &'static [&'static str],
+) -> Result<T, D::Error>
+where
+    T: serde::Serialize + serde::Deserialize<'de>,
+    D: serde::Deserializer<'de>,
+{
+    let base = toml::Table::try_from(base).map_err(de::Error::custom)?;
+    let base = base.into_iter().collect();
+    d.deserialize_map(Onto(base, reject, std::marker::PhantomData::<T>))
+}
+
+struct Onto<T>(Vec<(String, toml::Value)>, &'static [&'static str], std::marker::PhantomData<T>);
+
+impl<'de, T: serde::Deserialize<'de>> Visitor<'de> for Onto<T> {
+    type Value = T;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a table")
+    }
+    fn visit_map<M: MapAccess<'de>>(self, map: M) -> Result<T, M::Error> {
+        let keys = Keys::<M, ()>::new(map, self.0, self.1, None);
+        T::deserialize(de::value::MapAccessDeserializer::new(keys))
+    }
+}
+
+/// A table of `T` plus one extra key `extra` holding an `X` (a sub-table of the file that is
+/// not a field of `T`): `(T, X)`, `X::default()` when the key is absent.
+pub fn deserialize_with_extra<'de, T, X, M>(map: M, extra: &'static str) -> Result<(T, X), M::Error>
+where
+    T: serde::Deserialize<'de>,
+    X: serde::Deserialize<'de> + Default,
+    M: MapAccess<'de>,
+{
+    let mut slot = None;
+    let keys = Keys::new(map, Vec::new(), &[], Some((extra, &mut slot)));
+    let t = T::deserialize(de::value::MapAccessDeserializer::new(keys))?;
+    Ok((t, slot.unwrap_or_default()))
+}
+
+/// The map's own entries (minus `extra`'s, deserialized into its slot), then `base`'s entries
+/// for the keys it did not have.
+struct Keys<'a, M, X> {
+    map: M,
+    base: Vec<(String, toml::Value)>,
+    reject: &'static [&'static str],
+    extra: Option<(&'static str, &'a mut Option<X>)>,
+    seen: Vec<String>,
+    injected: Option<toml::Value>,
+}
+
+impl<'a, M, X> Keys<'a, M, X> {
+    fn new(
+        map: M,
+        base: Vec<(String, toml::Value)>,
+        reject: &'static [&'static str],
+        extra: Option<(&'static str, &'a mut Option<X>)>,
+    ) -> Self {
+        let (seen, injected) = (Vec::new(), None);
+        Self { map, base, reject, extra, seen, injected }
+    }
+}
+
+impl<'de, M: MapAccess<'de>, X: serde::Deserialize<'de>> MapAccess<'de> for Keys<'_, M, X> {
+    type Error = M::Error;
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, M::Error> {
+        let mut seed = Some(seed);
+        let extra = self.extra.as_ref().map(|e| e.0);
+        loop {
+            let key = KeySeed { seed: &mut seed, reject: self.reject, extra, seen: &mut self.seen };
+            match self.map.next_key_seed(key)? {
+                Some(Some(k)) => return Ok(Some(k)),
+                Some(None) => {
+                    let value = self.map.next_value()?;
+                    if let Some((_, slot)) = &mut self.extra {
+                        **slot = Some(value);
+                    }
+                }
+                None => break,
+            }
+        }
+        let seen = &self.seen;
+        self.base.retain(|(k, _)| !seen.contains(k));
+        let (Some(seed), Some((k, v))) = (seed, self.base.pop()) else {
+            return Ok(None);
+        };
+        self.injected = Some(v);
+        seed.deserialize(IntoDeserializer::<M::Error>::into_deserializer(k)).map(Some)
+    }
+
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, M::Error> {
+        match self.injected.take() {
+            Some(v) => seed.deserialize(v).map_err(de::Error::custom),
+            None => self.map.next_value_seed(seed),
+        }
+    }
+}
+
+/// Reads a key: `None` for the extra key, else the key through the struct's own seed (so an
+/// unknown key is the struct's error, at the key's position).
+struct KeySeed<'s, K> {
+    seed: &'s mut Option<K>,
+    reject: &'static [&'static str],
+    extra: Option<&'static str>,
+    seen: &'s mut Vec<String>,
+}
+
+impl<'de, K: DeserializeSeed<'de>> DeserializeSeed<'de> for KeySeed<'_, K> {
+    type Value = Option<K::Value>;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_str(self)
+    }
+}
+
+impl<'de, K: DeserializeSeed<'de>> Visitor<'de> for KeySeed<'_, K> {
+    type Value = Option<K::Value>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a key")
+    }
+    fn visit_str<E: de::Error>(self, v: &str) -> Result<Self::Value, E> {
+        if self.extra == Some(v) {
+            return Ok(None);
+        }
+        if self.reject.contains(&v) {
+            return Err(E::custom(format!(
+                "unknown field `{v}`: a command-line option, not a configuration key"
+            )));
+        }
+        self.seen.push(v.to_string());
+        let seed = self.seed.take().expect("one key per call");
+        seed.deserialize(IntoDeserializer::<E>::into_deserializer(v)).map(Some)
+    }
+}
