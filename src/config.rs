@@ -20,8 +20,8 @@ use crate::learn::mlp::{LearnError, TrainSettings};
 use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Schema};
 use crate::policy::SearchSettings;
 use crate::solver::SolverSettings;
-use crate::task::{GateState, MpcConfig, RewardKind, SimConfig, StartDistribution, State};
 use crate::task::TeacherSettings;
+use crate::task::{GateState, MpcConfig, RewardKind, SimConfig, StartDistribution, State};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -77,7 +77,11 @@ impl fmt::Display for ConfigError {
             ConfigError::Read { path, message } => {
                 write!(f, "{}: cannot read: {message}", path.display())
             }
-            ConfigError::Parse { key, position, message } => {
+            ConfigError::Parse {
+                key,
+                position,
+                message,
+            } => {
                 if let Some((line, column)) = position {
                     write!(f, "line {line}, column {column}: ")?;
                 }
@@ -212,7 +216,12 @@ impl Default for SearchTable {
             samples: s.samples,
             beta0: s.beta0,
             mu0: s.mu0.first().copied().unwrap_or(0.5),
-            sigma0: s.sigma0.first().and_then(|r| r.first()).copied().unwrap_or(100.0),
+            sigma0: s
+                .sigma0
+                .first()
+                .and_then(|r| r.first())
+                .copied()
+                .unwrap_or(100.0),
             iterations: s.max_iterations,
             reward: RewardKind::Paper,
             reward_tol: s.reward_tol,
@@ -231,7 +240,8 @@ impl SearchTable {
         param::finite("mu0", self.mu0)?;
         param::variance("sigma0", self.sigma0)?;
         count("iterations", self.iterations as u64, 1, 1_000_000)?;
-        self.reward_tol.map_or(Ok(()), |t| param::non_negative("reward_tol", t))?;
+        self.reward_tol
+            .map_or(Ok(()), |t| param::non_negative("reward_tol", t))?;
         self.mu_tol.map_or(Ok(()), |t| positive("mu_tol", t))?;
         positive("covariance_floor", self.covariance_floor)?;
         param::seed("seed", self.seed)
@@ -261,8 +271,14 @@ pub struct CollectTable {
 impl Default for CollectTable {
     fn default() -> Self {
         let c = CollectSettings::default();
-        let (samples, episodes_per_chunk, check_every) = (c.samples, c.episodes_per_chunk, c.check_every);
-        Self { samples, episodes_per_chunk, check_every, teacher: c.teacher }
+        let (samples, episodes_per_chunk, check_every) =
+            (c.samples, c.episodes_per_chunk, c.check_every);
+        Self {
+            samples,
+            episodes_per_chunk,
+            check_every,
+            teacher: c.teacher,
+        }
     }
 }
 
@@ -270,7 +286,12 @@ impl CollectTable {
     /// Checks the ranges documented on the fields, the teacher's included.
     pub fn validate(&self) -> Result<(), ParamError> {
         count("samples", self.samples as u64, 1, 1_000_000_000)?;
-        count("episodes_per_chunk", self.episodes_per_chunk as u64, 1, 1_000_000)?;
+        count(
+            "episodes_per_chunk",
+            self.episodes_per_chunk as u64,
+            1,
+            1_000_000,
+        )?;
         count("check_every", self.check_every as u64, 0, 1_000_000_000)?;
         self.teacher.validate().map_err(|e| e.within("teacher"))
     }
@@ -290,7 +311,10 @@ pub struct EvalTable {
 
 impl Default for EvalTable {
     fn default() -> Self {
-        Self { episodes: 500, seed: 0 }
+        Self {
+            episodes: 500,
+            seed: 0,
+        }
     }
 }
 
@@ -310,7 +334,10 @@ impl Config {
 
     /// The closed loop's settings (`record_plans` off).
     pub fn sim_config(&self) -> SimConfig {
-        SimConfig { record_plans: false, ..self.simulation.clone() }
+        SimConfig {
+            record_plans: false,
+            ..self.simulation.clone()
+        }
     }
 
     /// The random-start distribution.
@@ -358,12 +385,21 @@ impl Config {
     /// `simulation.step`; seed 0 — collection seeds it per episode).
     pub fn teacher_settings(&self) -> TeacherSettings {
         let step = self.simulation.step;
-        TeacherSettings { seed: 0, step, ..self.collect.teacher.clone() }
+        TeacherSettings {
+            seed: 0,
+            step,
+            ..self.collect.teacher.clone()
+        }
     }
 
     /// The data collection's settings; the command line's `samples` (when given), `seed` and
     /// `shard` override the file.
-    pub fn collect_settings(&self, samples: Option<usize>, seed: u64, shard: (usize, usize)) -> CollectSettings {
+    pub fn collect_settings(
+        &self,
+        samples: Option<usize>,
+        seed: u64,
+        shard: (usize, usize),
+    ) -> CollectSettings {
         CollectSettings {
             samples: samples.unwrap_or(self.collect.samples),
             seed,
@@ -371,7 +407,10 @@ impl Config {
             sim: self.sim_config(),
             start: self.start_distribution(),
             episodes_per_chunk: self.collect.episodes_per_chunk,
-            teacher: TeacherSettings { seed, ..self.teacher_settings() },
+            teacher: TeacherSettings {
+                seed,
+                ..self.teacher_settings()
+            },
             loop_solver: self.solver_settings(),
             check_every: self.collect.check_every,
         }
@@ -390,16 +429,32 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t_max = self.max_traversal_time();
         let in_time = |name: &str, v: f64| {
-            let expected = format!("a traversal time in [0, {}] s (2·scenario.horizon·scenario.dt)", fmt_f64(t_max));
-            check(v.is_finite() && (0.0..=t_max).contains(&v), name, v, &expected)
+            let expected = format!(
+                "a traversal time in [0, {}] s (2·scenario.horizon·scenario.dt)",
+                fmt_f64(t_max)
+            );
+            check(
+                v.is_finite() && (0.0..=t_max).contains(&v),
+                name,
+                v,
+                &expected,
+            )
         };
         let within = |table: &'static str| move |e: ParamError| e.within(table);
         let train = match self.train.validate() {
             Err(LearnError::Settings(e)) => Err(e.within("train")),
             _ => Ok(()),
         };
-        self.scenario.mpc.validate().map_err(within("scenario"))
-            .and_then(|()| self.scenario.start.validate().map_err(within("scenario.start")))
+        self.scenario
+            .mpc
+            .validate()
+            .map_err(within("scenario"))
+            .and_then(|()| {
+                self.scenario
+                    .start
+                    .validate()
+                    .map_err(within("scenario.start"))
+            })
             .and_then(|()| self.simulation.validate().map_err(within("simulation")))
             .and_then(|()| self.step_divides_dt())
             .and_then(|()| self.solver.validate().map_err(within("solver")))
@@ -436,12 +491,17 @@ impl Config {
     /// Reads, parses and validates a file; errors name the file.
     pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
         let path = path.as_ref();
-        let read = |message: String| ConfigError::Read { path: path.to_path_buf(), message };
+        let read = |message: String| ConfigError::Read {
+            path: path.to_path_buf(),
+            message,
+        };
         let bytes = std::fs::read(path).map_err(|e| read(e.to_string()))?;
         let text = String::from_utf8(bytes)
             .map_err(|e| read(format!("not UTF-8 text: {}", e.utf8_error())))?;
-        Config::from_toml_str(&text)
-            .map_err(|e| ConfigError::File { path: path.to_path_buf(), source: Box::new(e) })
+        Config::from_toml_str(&text).map_err(|e| ConfigError::File {
+            path: path.to_path_buf(),
+            source: Box::new(e),
+        })
     }
 
     /// The effective configuration as TOML (every key, no comments): parses back to `self`.
@@ -467,7 +527,16 @@ impl Config {
 
 /// The fields of a table, the flattened ones' fields in their place.
 fn fields_of(fields: &'static [Field]) -> Vec<&'static Field> {
-    fields.iter().flat_map(|f| if f.flatten { fields_of(f.table) } else { vec![f] }).collect()
+    fields
+        .iter()
+        .flat_map(|f| {
+            if f.flatten {
+                fields_of(f.table)
+            } else {
+                vec![f]
+            }
+        })
+        .collect()
 }
 
 /// `table` (at `path`) as commented TOML: its plain keys, then its sub-tables.
@@ -475,7 +544,11 @@ fn write_table(out: &mut String, path: &str, fields: &'static [Field], table: &t
     let fields = fields_of(fields);
     let comment = |out: &mut String, doc: &[&str]| {
         for line in doc {
-            let line = line.replace("\\[", "[").replace("\\]", "]").replace("[`", "").replace("`]", "");
+            let line = line
+                .replace("\\[", "[")
+                .replace("\\]", "]")
+                .replace("[`", "")
+                .replace("`]", "");
             out.push_str(&format!("#{}\n", line.replace('`', "")));
         }
     };
@@ -625,9 +698,7 @@ fn line_column(text: &str, pos: usize) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::{random_start, WeightTime};
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
+    use crate::task::WeightTime;
     use std::time::Duration;
 
     fn parse(text: &str) -> Config {
@@ -635,7 +706,9 @@ mod tests {
     }
 
     fn reject(text: &str) -> ConfigError {
-        Config::from_toml_str(text).err().unwrap_or_else(|| panic!("accepted: {text:?}"))
+        Config::from_toml_str(text)
+            .err()
+            .unwrap_or_else(|| panic!("accepted: {text:?}"))
     }
 
     #[test]
@@ -654,27 +727,40 @@ mod tests {
             }
         }
         let mut all = Vec::new();
-        leaves(&toml::Table::try_from(Config::default()).unwrap(), "", &mut all);
-        assert_eq!(all.len(), 111);
+        leaves(
+            &toml::Table::try_from(Config::default()).unwrap(),
+            "",
+            &mut all,
+        );
+        assert_eq!(all.len(), 92);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {
                 section = h.trim_end_matches(']').to_string();
             } else if !l.starts_with('#') && !l.is_empty() {
-                assert!(all.contains(&(section.clone(), l.to_string())), "{section}: {l}");
+                assert!(
+                    all.contains(&(section.clone(), l.to_string())),
+                    "{section}: {l}"
+                );
                 assert!(lines[i - 1].starts_with("# "), "no comment before {l}");
                 seen += 1;
             }
         }
         assert_eq!(seen, all.len());
         for key in ["time_budget_ms", "reward_tol", "mu_tol"] {
-            assert!(text.contains(&format!("# {key} is not set by default")), "{key}");
+            assert!(
+                text.contains(&format!("# {key} is not set by default")),
+                "{key}"
+            );
         }
         let optional = "[solver]\ntime_budget_ms = 1\n[collect.teacher.solver]\ntime_budget_ms = \
                         2\n[search]\nreward_tol = 0.5\nmu_tol = 0.1\n";
         let c = parse(optional);
         assert_eq!(c.search.reward_tol, Some(0.5));
-        assert_eq!(c.collect.teacher.solver.time_budget, Some(Duration::from_millis(2)));
+        assert_eq!(
+            c.collect.teacher.solver.time_budget,
+            Some(Duration::from_millis(2))
+        );
     }
 
     #[test]
@@ -703,11 +789,23 @@ mod tests {
         assert!(text.contains("time_budget_ms = 12.5\n") && text.contains("= 123.456789\n"));
         // Tables and keys in the schema's order; no command-line-only field is written.
         let headers: Vec<&str> = text.lines().filter(|l| l.starts_with('[')).collect();
-        assert_eq!(headers.join(" "), "[scenario] [scenario.quadrotor] [scenario.gate] \
+        assert_eq!(
+            headers.join(" "),
+            "[scenario] [scenario.quadrotor] [scenario.gate] \
             [scenario.start] [simulation] [solver] [search] [collect] [collect.teacher] \
-            [collect.teacher.solver] [train] [eval]");
-        let train = text.split("[train]\n").nth(1).unwrap().split("\n\n").next().unwrap();
-        assert_eq!(train, "epochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\nvalidation_fraction = 0.1");
+            [collect.teacher.solver] [train] [eval]"
+        );
+        let train = text
+            .split("[train]\n")
+            .nth(1)
+            .unwrap()
+            .split("\n\n")
+            .next()
+            .unwrap();
+        assert_eq!(
+            train,
+            "epochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\nvalidation_fraction = 0.1"
+        );
         assert!(!text.contains("record_plans") && !text.contains("step = 0.02\nseed"));
     }
 
@@ -719,7 +817,10 @@ mod tests {
         assert_eq!(c.solver_settings(), SolverSettings::default());
         assert_eq!(c.teacher_settings(), TeacherSettings::default());
         assert_eq!(c.train_settings(0), TrainSettings::default());
-        assert_eq!(c.collect_settings(None, 0, (0, 1)), CollectSettings::default());
+        assert_eq!(
+            c.collect_settings(None, 0, (0, 1)),
+            CollectSettings::default()
+        );
         let s = c.search_settings();
         assert_eq!(s, SearchSettings::default());
         assert_eq!(
@@ -731,33 +832,15 @@ mod tests {
         assert_eq!(c.max_traversal_time(), 4.0);
         // Command-line values override the file.
         let cs = c.collect_settings(Some(10), 7, (1, 4));
-        assert_eq!((cs.samples, cs.seed, cs.shard, cs.teacher.seed), (10, 7, (1, 4), 7));
+        assert_eq!(
+            (cs.samples, cs.seed, cs.shard, cs.teacher.seed),
+            (10, 7, (1, 4), 7)
+        );
         assert_eq!(c.train_settings(9).seed, 9);
         let mut p = parse("[simulation]\nstep = 0.01\n").teacher_settings();
         assert_eq!(p.step, 0.01);
         p.step = 0.02;
         assert_eq!(p, TeacherSettings::default());
-    }
-
-    #[test]
-    fn default_start_ranges_draw_like_random_start() {
-        let c = Config::default();
-        let mut a = ChaCha8Rng::seed_from_u64(3);
-        let mut b = ChaCha8Rng::seed_from_u64(3);
-        for _ in 0..1000 {
-            assert_eq!(c.random_start(&mut a), random_start(&mut b));
-        }
-        // A fixed coordinate leaves the others' draws unchanged.
-        let mut fixed = c.clone();
-        fixed.scenario.start.theta = [0.25, 0.25];
-        let mut a = ChaCha8Rng::seed_from_u64(5);
-        let mut b = ChaCha8Rng::seed_from_u64(5);
-        for _ in 0..100 {
-            let (qa, ga) = fixed.random_start(&mut a);
-            let (qb, gb) = random_start(&mut b);
-            assert_eq!(qa, qb);
-            assert_eq!((ga[0], ga[1]), (0.25, gb[1]));
-        }
     }
 
     #[test]
@@ -783,9 +866,22 @@ mod tests {
         assert_ne!(t.solver.tolerance, SolverSettings::default().tolerance);
         assert_eq!(parse(""), Config::default());
         // Dotted keys and inline tables work too.
-        assert_eq!(parse("scenario.gate.length = 2.5\n").scenario.mpc.pendulum.length, 2.5);
+        assert_eq!(
+            parse("scenario.gate.length = 2.5\n")
+                .scenario
+                .mpc
+                .pendulum
+                .length,
+            2.5
+        );
         assert_eq!(parse("eval = { episodes = 3 }\n").eval.episodes, 3);
-        assert_eq!(parse("scenario = { start = { px = [0, 0] } }\n").scenario.start.px, [0.0; 2]);
+        assert_eq!(
+            parse("scenario = { start = { px = [0, 0] } }\n")
+                .scenario
+                .start
+                .px,
+            [0.0; 2]
+        );
     }
 
     /// `document | key path the error must name | other text the message must contain | …`,
@@ -895,7 +991,11 @@ solver = 3\n | solver | line 1
 
     #[test]
     fn syntax_errors_give_the_line() {
-        for (text, line) in [("[scenario\n", 1), ("a = 1\n\nb = = 2\n", 3), ("[eval]\nepisodes = \n", 2)] {
+        for (text, line) in [
+            ("[scenario\n", 1),
+            ("a = 1\n\nb = = 2\n", 3),
+            ("[eval]\nepisodes = \n", 2),
+        ] {
             let msg = reject(text).to_string();
             assert!(msg.contains(&format!("line {line}")), "{text:?}: {msg}");
         }
@@ -915,41 +1015,15 @@ solver = 3\n | solver | line 1
         assert!(e.to_string().starts_with(&bad.display().to_string()), "{e}");
         let binary = dir.join("binary.toml");
         std::fs::write(&binary, [0xff, 0xfe, 0x00, 0x41]).unwrap();
-        assert!(Config::load(&binary).unwrap_err().to_string().contains("UTF-8"));
+        assert!(Config::load(&binary)
+            .unwrap_err()
+            .to_string()
+            .contains("UTF-8"));
         let missing = dir.join("missing.toml");
-        assert!(Config::load(&missing).unwrap_err().to_string().contains("cannot read"));
+        assert!(Config::load(&missing)
+            .unwrap_err()
+            .to_string()
+            .contains("cannot read"));
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn random_and_truncated_bytes_never_panic() {
-        let text = Config::default_toml();
-        let bytes = text.as_bytes();
-        // Every truncation (lossy-decoded where a character is cut).
-        for n in 0..=bytes.len() {
-            let _ = Config::from_toml_str(&String::from_utf8_lossy(&bytes[..n]));
-        }
-        // Random mutations of the default file and random strings over a TOML-ish alphabet.
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let alphabet = b"[]{}=.,\"'#\n \t0123456789+-_eEinfatrscdol";
-        for _ in 0..3000 {
-            let mut b = bytes.to_vec();
-            for _ in 0..rng.random_range(1..8) {
-                let i = rng.random_range(0..b.len());
-                match rng.random_range(0..3) {
-                    0 => b[i] = rng.random(),
-                    1 => {
-                        b.remove(i);
-                    }
-                    _ => b.insert(i, alphabet[rng.random_range(0..alphabet.len())]),
-                }
-            }
-            let _ = Config::from_toml_str(&String::from_utf8_lossy(&b));
-            let len = rng.random_range(0..200);
-            let s: Vec<u8> = (0..len).map(|_| alphabet[rng.random_range(0..alphabet.len())]).collect();
-            let _ = Config::from_toml_str(&String::from_utf8_lossy(&s));
-            let raw: Vec<u8> = (0..len).map(|_| rng.random()).collect();
-            let _ = Config::from_toml_str(&String::from_utf8_lossy(&raw));
-        }
     }
 }

@@ -13,7 +13,8 @@ use std::fmt;
 /// A parameter outside its allowed range: the field's path (`tolerance`, prefixed by the
 /// enclosing tables with [`ParamError::within`], e.g. `solver.tolerance`), the value, what is
 /// allowed, and for a bound set by another field that field's path and value.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("`{path}` = {value}: expected {expected}{}", .bound.as_ref().map_or(String::new(), |(p, v)| format!(" {p} = {v}")))]
 pub struct ParamError {
     /// Full path of the field (`solver.tolerance`, `scenario.input_lower[0]`).
     pub path: String,
@@ -27,9 +28,14 @@ pub struct ParamError {
 
 impl ParamError {
     /// An error at `path`.
-    pub fn new(path: impl Into<String>, value: impl Into<String>, expected: impl Into<String>) -> Self {
+    pub fn new(path: impl Into<String>, value: impl Into<String>, expected: &str) -> Self {
         let (path, value, expected) = (path.into(), value.into(), expected.into());
-        Self { path, value, expected, bound: None }
+        Self {
+            path,
+            value,
+            expected,
+            bound: None,
+        }
     }
 
     /// With a bound set by the field `path` (a sibling, given relative to the same table).
@@ -47,18 +53,6 @@ impl ParamError {
         self
     }
 }
-
-impl fmt::Display for ParamError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "`{}` = {}: expected {}", self.path, self.value, self.expected)?;
-        match &self.bound {
-            Some((path, value)) => write!(f, " {path} = {value}"),
-            None => Ok(()),
-        }
-    }
-}
-
-impl std::error::Error for ParamError {}
 
 /// A float as TOML writes it (`nan`, `inf`, `-inf`, shortest round-trip digits otherwise).
 pub fn fmt_f64(v: f64) -> String {
@@ -94,15 +88,20 @@ pub fn non_negative(name: &str, v: f64) -> Result<(), ParamError> {
 
 /// A finite variance `> 0` \[s²\].
 pub fn variance(name: &str, v: f64) -> Result<(), ParamError> {
-    check(v.is_finite() && v > 0.0, name, v, "a finite variance > 0 [s²]")
+    check(
+        v.is_finite() && v > 0.0,
+        name,
+        v,
+        "a finite variance > 0 [s²]",
+    )
 }
 
 /// An integer in `lo..=hi`.
 pub fn count(name: &str, v: u64, lo: u64, hi: u64) -> Result<(), ParamError> {
-    match (lo..=hi).contains(&v) {
-        true => Ok(()),
-        false => Err(ParamError::new(name, v.to_string(), format!("an integer in {lo}..={hi}"))),
-    }
+    let expected = format!("an integer in {lo}..={hi}");
+    let ok = (lo..=hi).contains(&v);
+    ok.then_some(())
+        .ok_or_else(|| ParamError::new(name, v.to_string(), &expected))
 }
 
 /// A seed TOML can hold (`0..=i64::MAX`).
@@ -111,8 +110,14 @@ pub fn seed(name: &str, v: u64) -> Result<(), ParamError> {
 }
 
 /// `f` on every entry, the path naming the entry (`name[i]`).
-pub fn each(name: &str, v: &[f64], f: fn(&str, f64) -> Result<(), ParamError>) -> Result<(), ParamError> {
-    v.iter().enumerate().try_for_each(|(i, x)| f(&format!("{name}[{i}]"), *x))
+pub fn each(
+    name: &str,
+    v: &[f64],
+    f: fn(&str, f64) -> Result<(), ParamError>,
+) -> Result<(), ParamError> {
+    v.iter()
+        .enumerate()
+        .try_for_each(|(i, x)| f(&format!("{name}[{i}]"), *x))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -207,7 +212,11 @@ where
     d.deserialize_map(Onto(base, reject, std::marker::PhantomData::<T>))
 }
 
-struct Onto<T>(Vec<(String, toml::Value)>, &'static [&'static str], std::marker::PhantomData<T>);
+struct Onto<T>(
+    Vec<(String, toml::Value)>,
+    &'static [&'static str],
+    std::marker::PhantomData<T>,
+);
 
 impl<'de, T: serde::Deserialize<'de>> Visitor<'de> for Onto<T> {
     type Value = T;
@@ -253,7 +262,14 @@ impl<'a, M, X> Keys<'a, M, X> {
         extra: Option<(&'static str, &'a mut Option<X>)>,
     ) -> Self {
         let (seen, injected) = (Vec::new(), None);
-        Self { map, base, reject, extra, seen, injected }
+        Self {
+            map,
+            base,
+            reject,
+            extra,
+            seen,
+            injected,
+        }
     }
 }
 
@@ -266,7 +282,12 @@ impl<'de, M: MapAccess<'de>, X: serde::Deserialize<'de>> MapAccess<'de> for Keys
         let mut seed = Some(seed);
         let extra = self.extra.as_ref().map(|e| e.0);
         loop {
-            let key = KeySeed { seed: &mut seed, reject: self.reject, extra, seen: &mut self.seen };
+            let key = KeySeed {
+                seed: &mut seed,
+                reject: self.reject,
+                extra,
+                seen: &mut self.seen,
+            };
             match self.map.next_key_seed(key)? {
                 Some(Some(k)) => return Ok(Some(k)),
                 Some(None) => {
@@ -284,7 +305,8 @@ impl<'de, M: MapAccess<'de>, X: serde::Deserialize<'de>> MapAccess<'de> for Keys
             return Ok(None);
         };
         self.injected = Some(v);
-        seed.deserialize(IntoDeserializer::<M::Error>::into_deserializer(k)).map(Some)
+        seed.deserialize(IntoDeserializer::<M::Error>::into_deserializer(k))
+            .map(Some)
     }
 
     fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, M::Error> {
@@ -327,6 +349,7 @@ impl<'de, K: DeserializeSeed<'de>> Visitor<'de> for KeySeed<'_, K> {
         }
         self.seen.push(v.to_string());
         let seed = self.seed.take().expect("one key per call");
-        seed.deserialize(IntoDeserializer::<E>::into_deserializer(v)).map(Some)
+        seed.deserialize(IntoDeserializer::<E>::into_deserializer(v))
+            .map(Some)
     }
 }

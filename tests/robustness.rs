@@ -320,7 +320,15 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
             "acceptable_tolerance",
             pos(s.acceptable_tolerance) && s.acceptable_tolerance >= s.tolerance,
         ),
-        ("max_iterations", s.max_iterations >= 1),
+        (
+            "max_iterations",
+            (1..=1_000_000).contains(&s.max_iterations),
+        ),
+        (
+            "time_budget_ms",
+            s.time_budget
+                .is_none_or(|d| d > Duration::ZERO && d.as_secs_f64() <= 1e9),
+        ),
         ("mu_init", pos(s.mu_init)),
         ("mu_init_warm", pos(s.mu_init_warm)),
         ("kappa_epsilon", pos(s.kappa_epsilon)),
@@ -328,7 +336,7 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
         ("theta_mu", open(s.theta_mu, 1.0, 2.0)),
         ("tau_min", open(s.tau_min, 0.0, 1.0)),
         ("armijo", open(s.armijo, 0.0, 0.5)),
-        ("max_backtracks", s.max_backtracks >= 1),
+        ("max_backtracks", (1..=1_000).contains(&s.max_backtracks)),
         ("regularization_init", pos(s.regularization_init)),
         (
             "regularization_max",
@@ -336,6 +344,7 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
         ),
         ("rti_mu", pos(s.rti_mu)),
         ("rti_step", s.rti_step > 0.0 && s.rti_step <= 1.0),
+        ("corrector_threshold", pos(s.corrector_threshold)),
     ];
     checks
         .iter()
@@ -357,7 +366,7 @@ fn valid_settings() -> impl Strategy<Value = SolverSettings> {
             log_uniform(-12.0, -2.0),
             log_uniform(0.0, 6.0),
             1..40usize,
-            prop::option::of(0u64..20_000),
+            prop::option::of(1u64..20_000),
             log_uniform(-6.0, 3.0),
             log_uniform(-9.0, 0.0),
             log_uniform(-2.0, 3.0),
@@ -410,10 +419,10 @@ proptest! {
         let validated = s.validate();
         match &validated {
             Ok(()) => prop_assert!(invalid.is_empty(), "accepted with {:?} out of range", invalid),
-            Err(SolveError::InvalidSetting { field, .. }) => prop_assert!(
-                invalid.contains(field),
+            Err(SolveError::InvalidSetting(e)) => prop_assert!(
+                invalid.contains(&e.path.as_str()),
                 "rejected {} but the out-of-range fields are {:?}",
-                field,
+                e.path,
                 invalid
             ),
             Err(e) => return Err(TestCaseError::fail(format!("unexpected error {e}"))),
@@ -422,7 +431,7 @@ proptest! {
         prop_assert_eq!(solver.is_ok(), validated.is_ok());
         if let (Err(e), Err(v)) = (solver, validated) {
             // The same error (compared as text: a NaN value is not equal to itself).
-            prop_assert_eq!(e.to_string(), v.to_string());
+            prop_assert_eq!(e.to_string(), SolveError::from(v).to_string());
         }
     }
 }

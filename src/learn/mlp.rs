@@ -167,10 +167,25 @@ impl TrainSettings {
         use crate::param::{check, count};
         count("epochs", self.epochs as u64, 1, 1_000_000)?;
         let lr = self.learning_rate;
-        check(lr > 0.0 && lr <= 1.0, "learning_rate", lr, "a number in (0, 1]")?;
-        count("batch_size", self.batch_size as u64, 1, MAX_BATCH_SIZE as u64)?;
+        check(
+            lr > 0.0 && lr <= 1.0,
+            "learning_rate",
+            lr,
+            "a number in (0, 1]",
+        )?;
+        count(
+            "batch_size",
+            self.batch_size as u64,
+            1,
+            MAX_BATCH_SIZE as u64,
+        )?;
         let f = self.validation_fraction;
-        check(f > 0.0 && f <= 0.5, "validation_fraction", f, "a number in (0, 0.5]")?;
+        check(
+            f > 0.0 && f <= 0.5,
+            "validation_fraction",
+            f,
+            "a number in (0, 0.5]",
+        )?;
         Ok(())
     }
 }

@@ -49,16 +49,9 @@ impl Default for SearchSettings {
 /// Errors of [`search`] and [`SearchSettings::validate`].
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SearchError {
-    /// A setting outside its allowed range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
-    InvalidSetting {
-        /// Field name.
-        name: &'static str,
-        /// The rejected value, formatted.
-        value: String,
-        /// What is allowed.
-        expected: String,
-    },
+    /// A setting outside its allowed range (the field, its value, what is allowed).
+    #[error("{0}")]
+    InvalidSetting(#[from] crate::param::ParamError),
     /// The episode is malformed (dimension, bounds, or number of rewards returned).
     #[error("invalid episode: {0}")]
     InvalidEpisode(String),
@@ -85,11 +78,11 @@ fn invalid(
     value: impl std::fmt::Debug,
     expected: impl Into<String>,
 ) -> SearchError {
-    SearchError::InvalidSetting {
+    SearchError::InvalidSetting(crate::param::ParamError::new(
         name,
-        value: format!("{value:?}"),
-        expected: expected.into(),
-    }
+        format!("{value:?}"),
+        &expected.into(),
+    ))
 }
 
 impl SearchSettings {
@@ -632,7 +625,7 @@ mod tests {
     #[test]
     fn validation_errors_name_the_field() {
         let name_of = |s: &SearchSettings, dim: usize| match s.validate(dim) {
-            Err(SearchError::InvalidSetting { name, .. }) => name,
+            Err(SearchError::InvalidSetting(e)) => e.path,
             other => panic!("expected InvalidSetting, got {other:?}"),
         };
         let d = SearchSettings::default();
@@ -757,7 +750,7 @@ mod tests {
         .validate(1)
         .unwrap_err()
         .to_string();
-        assert_eq!(msg, "samples = 1 is invalid: expected an integer >= 2");
+        assert_eq!(msg, "`samples` = 1: expected an integer >= 2");
         let msg = SearchSettings {
             beta0: -2.0,
             ..d.clone()
@@ -773,7 +766,7 @@ mod tests {
         // search() validates against the episode dimension.
         assert!(matches!(
             search(&toy_2d(), &d),
-            Err(SearchError::InvalidSetting { name: "mu0", .. })
+            Err(SearchError::InvalidSetting(e)) if e.path == "mu0"
         ));
     }
 

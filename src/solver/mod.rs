@@ -109,9 +109,15 @@ mod budget_ms {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
         let ms = f64::deserialize(d)?;
-        let budget = Duration::try_from_secs_f64(ms / 1e3).ok().filter(|_| ms.is_finite());
+        let budget = Duration::try_from_secs_f64(ms / 1e3)
+            .ok()
+            .filter(|_| ms.is_finite());
         budget.map(Some).ok_or_else(|| {
-            D::Error::custom(format!("{} is not {}", crate::param::fmt_f64(ms), super::BUDGET))
+            D::Error::custom(format!(
+                "{} is not {}",
+                crate::param::fmt_f64(ms),
+                super::BUDGET
+            ))
         })
     }
 }
@@ -184,7 +190,12 @@ impl SolverSettings {
     /// the value and the allowed range.
     pub fn validate(&self) -> Result<(), ParamError> {
         let open = |name, v: f64, lo: f64, hi: f64| {
-            check(v > lo && v < hi, name, v, &format!("a number in ({lo}, {hi})"))
+            check(
+                v > lo && v < hi,
+                name,
+                v,
+                &format!("a number in ({lo}, {hi})"),
+            )
         };
         positive("tolerance", self.tolerance)?;
         let acceptable = self.acceptable_tolerance;
@@ -210,11 +221,21 @@ impl SolverSettings {
         count("max_backtracks", self.max_backtracks as u64, 1, 1_000)?;
         positive("regularization_init", self.regularization_init)?;
         let max = self.regularization_max;
-        check(max.is_finite() && max > self.regularization_init, "regularization_max", max, "a finite number >")
-            .map_err(|e| e.bounded_by("regularization_init", self.regularization_init))?;
+        check(
+            max.is_finite() && max > self.regularization_init,
+            "regularization_max",
+            max,
+            "a finite number >",
+        )
+        .map_err(|e| e.bounded_by("regularization_init", self.regularization_init))?;
         positive("rti_mu", self.rti_mu)?;
         let step = self.rti_step;
-        check(step > 0.0 && step <= 1.0, "rti_step", step, "a number in (0, 1]")?;
+        check(
+            step > 0.0 && step <= 1.0,
+            "rti_step",
+            step,
+            "a number in (0, 1]",
+        )?;
         positive("corrector_threshold", self.corrector_threshold)
     }
 }

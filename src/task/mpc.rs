@@ -107,7 +107,12 @@ impl MpcConfig {
         use crate::param::{count, each, finite, fmt_f64, non_negative, positive};
         positive("dt", self.dt)?;
         count("horizon", self.horizon as u64, 1, 10_000)?;
-        count("substeps", self.substeps as u64, 1, crate::model::MAX_SUBSTEPS as u64)?;
+        count(
+            "substeps",
+            self.substeps as u64,
+            1,
+            crate::model::MAX_SUBSTEPS as u64,
+        )?;
         non_negative("alpha", self.alpha)?;
         each("q_input", &self.q_input, non_negative)?;
         each("q_track", &self.q_track, non_negative)?;
@@ -116,21 +121,34 @@ impl MpcConfig {
         let norm = self.goal[3..7].iter().map(|v| v * v).sum::<f64>().sqrt();
         if (norm - 1.0).abs() > 1e-6 {
             let items: Vec<String> = self.goal.iter().map(|v| fmt_f64(*v)).collect();
-            let expected = format!("a unit quaternion in entries 3..=6 (its norm is {})", fmt_f64(norm));
-            return Err(ParamError::new("goal", format!("[{}]", items.join(", ")), expected));
+            let expected = format!(
+                "a unit quaternion in entries 3..=6 (its norm is {})",
+                fmt_f64(norm)
+            );
+            return Err(ParamError::new(
+                "goal",
+                format!("[{}]", items.join(", ")),
+                &expected,
+            ));
         }
         each("input_lower", &self.input_lower, finite)?;
         each("input_upper", &self.input_upper, finite)?;
         for (i, (lo, hi)) in self.input_lower.iter().zip(&self.input_upper).enumerate() {
             if lo >= hi {
-                return Err(ParamError::new(format!("input_lower[{i}]"), fmt_f64(*lo), "a bound below")
-                    .bounded_by(format!("input_upper[{i}]"), *hi));
+                return Err(ParamError::new(
+                    format!("input_lower[{i}]"),
+                    fmt_f64(*lo),
+                    "a bound below",
+                )
+                .bounded_by(format!("input_upper[{i}]"), *hi));
             }
         }
         let model = |e: ModelError, table: &str| match e {
             ModelError::InvalidParameter(e) => e.within(table),
         };
-        self.quadrotor.validate().map_err(|e| model(e, "quadrotor"))?;
+        self.quadrotor
+            .validate()
+            .map_err(|e| model(e, "quadrotor"))?;
         self.pendulum.validate().map_err(|e| model(e, "gate"))
     }
 }

@@ -32,7 +32,12 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), crate::param::ParamError> {
         use crate::param::{count, positive};
         positive("step", self.step)?;
-        count("substeps", self.substeps as u64, 1, crate::model::MAX_SUBSTEPS as u64)?;
+        count(
+            "substeps",
+            self.substeps as u64,
+            1,
+            crate::model::MAX_SUBSTEPS as u64,
+        )?;
         count("steps", self.steps as u64, 1, 10_000_000)
     }
 }
@@ -239,10 +244,21 @@ impl Default for StartDistribution {
 impl StartDistribution {
     /// Checks that every range is `[lo, hi]` of finite numbers with `lo <= hi`.
     pub fn validate(&self) -> Result<(), crate::param::ParamError> {
-        let ranges = [self.px, self.py, self.pz, self.velocity, self.theta, self.theta_dot];
+        let ranges = [
+            self.px,
+            self.py,
+            self.pz,
+            self.velocity,
+            self.theta,
+            self.theta_dot,
+        ];
         for (field, [lo, hi]) in <Self as crate::param::Schema>::FIELDS.iter().zip(ranges) {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                let value = format!("[{}, {}]", crate::param::fmt_f64(lo), crate::param::fmt_f64(hi));
+                let value = format!(
+                    "[{}, {}]",
+                    crate::param::fmt_f64(lo),
+                    crate::param::fmt_f64(hi)
+                );
                 let expected = "a range [lo, hi] of finite numbers with lo <= hi";
                 return Err(crate::param::ParamError::new(field.key, value, expected));
             }
@@ -382,5 +398,28 @@ pub fn run_episode(
         final_gate: gate,
         crossing,
         failures,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn a_fixed_start_coordinate_leaves_the_other_draws_unchanged() {
+        let fixed = StartDistribution {
+            theta: [0.25, 0.25],
+            ..StartDistribution::default()
+        };
+        let mut a = ChaCha8Rng::seed_from_u64(5);
+        let mut b = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..100 {
+            let (qa, ga) = fixed.sample(&mut a);
+            let (qb, gb) = random_start(&mut b);
+            assert_eq!(qa, qb);
+            assert_eq!((ga[0], ga[1]), (0.25, gb[1]));
+        }
     }
 }
