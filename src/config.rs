@@ -215,13 +215,8 @@ impl Default for SearchTable {
         Self {
             samples: s.samples,
             beta0: s.beta0,
-            mu0: s.mu0.first().copied().unwrap_or(0.5),
-            sigma0: s
-                .sigma0
-                .first()
-                .and_then(|r| r.first())
-                .copied()
-                .unwrap_or(100.0),
+            mu0: s.mu0[0],
+            sigma0: s.sigma0[0][0],
             iterations: s.max_iterations,
             reward: RewardKind::Paper,
             reward_tol: s.reward_tol,
