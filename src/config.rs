@@ -142,18 +142,8 @@ pub struct Scenario {
 
 impl<'de> Deserialize<'de> for Scenario {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> serde::de::Visitor<'de> for V {
-            type Value = Scenario;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("the [scenario] table")
-            }
-            fn visit_map<M: serde::de::MapAccess<'de>>(self, map: M) -> Result<Scenario, M::Error> {
-                let (mpc, start) = param::deserialize_with_extra(map, "start")?;
-                Ok(Scenario { mpc, start })
-            }
-        }
-        d.deserialize_map(V)
+        let (mpc, start) = param::deserialize_table(d, None, &[], Some("start"))?;
+        Ok(Scenario { mpc, start })
     }
 }
 
@@ -172,7 +162,8 @@ mod train_table {
     }
 
     pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TrainSettings, D::Error> {
-        crate::param::deserialize_onto(d, &TrainSettings::default(), &["seed"])
+        let base = TrainSettings::default();
+        Ok(crate::param::deserialize_table::<_, (), _>(d, Some(&base), &["seed"], None)?.0)
     }
 }
 
@@ -457,7 +448,7 @@ impl Config {
             .and_then(|()| self.search.validate().map_err(within("search")))
             .and_then(|()| in_time("collect.teacher.mu0", self.collect.teacher.mu0))
             .and_then(|()| self.collect.validate().map_err(within("collect")))
-            .and_then(|()| train)
+            .and(train)
             .and_then(|()| self.eval.validate().map_err(within("eval")))
             .map_err(ConfigError::Invalid)
     }

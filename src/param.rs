@@ -194,53 +194,64 @@ macro_rules! schema {
 // Tables whose missing keys come from another value
 // ---------------------------------------------------------------------------------------------
 
-/// Deserializes a table of `T` whose missing keys take `base`'s values (not `T::default()`'s)
-/// and in which the keys `reject` are unknown (fields that are command-line options: they
-/// keep `base`'s values). Errors
-/// keep the deserializer's key spans.
-pub fn deserialize_onto<'de, T, D>(
+/// Deserializes a table of `T` (its own derive) with three additions: missing keys take
+/// `base`'s values when given (not `T::default()`'s); the keys `reject` are unknown (fields
+/// that are command-line options, keeping `base`'s values); the key `extra`, when given, holds
+/// an `X` (a sub-table of the file that is not a field of `T`; `X::default()` when absent).
+/// Errors keep the deserializer's key and value positions.
+pub fn deserialize_table<'de, T, X, D>(
     d: D,
-    base: &T,
+    base: Option<&T>,
     reject: &'static [&'static str],
-) -> Result<T, D::Error>
+    extra: Option<&'static str>,
+) -> Result<(T, X), D::Error>
 where
     T: serde::Serialize + serde::Deserialize<'de>,
+    X: serde::Deserialize<'de> + Default,
     D: serde::Deserializer<'de>,
 {
-    let base = toml::Table::try_from(base).map_err(de::Error::custom)?;
-    let base = base.into_iter().collect();
-    d.deserialize_map(Onto(base, reject, std::marker::PhantomData::<T>))
+    let base = base
+        .map(toml::Table::try_from)
+        .transpose()
+        .map_err(de::Error::custom)?;
+    let base = base.into_iter().flatten().collect();
+    d.deserialize_map(Table(
+        base,
+        reject,
+        extra,
+        std::marker::PhantomData::<(T, X)>,
+    ))
 }
 
-struct Onto<T>(
+struct Table<T>(
     Vec<(String, toml::Value)>,
     &'static [&'static str],
+    Option<&'static str>,
     std::marker::PhantomData<T>,
 );
 
-impl<'de, T: serde::Deserialize<'de>> Visitor<'de> for Onto<T> {
-    type Value = T;
+impl<'de, T: serde::Deserialize<'de>, X: serde::Deserialize<'de> + Default> Visitor<'de>
+    for Table<(T, X)>
+{
+    type Value = (T, X);
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
         f.write_str("a table")
     }
-    fn visit_map<M: MapAccess<'de>>(self, map: M) -> Result<T, M::Error> {
-        let keys = Keys::<M, ()>::new(map, self.0, self.1, None);
-        T::deserialize(de::value::MapAccessDeserializer::new(keys))
+    fn visit_map<M: MapAccess<'de>>(self, map: M) -> Result<(T, X), M::Error> {
+        let mut slot = None;
+        let extra = self.2.map(|key| (key, &mut slot));
+        let (seen, injected) = (Vec::new(), None);
+        let keys = Keys {
+            map,
+            base: self.0,
+            reject: self.1,
+            extra,
+            seen,
+            injected,
+        };
+        let t = T::deserialize(de::value::MapAccessDeserializer::new(keys))?;
+        Ok((t, slot.unwrap_or_default()))
     }
-}
-
-/// A table of `T` plus one extra key `extra` holding an `X` (a sub-table of the file that is
-/// not a field of `T`): `(T, X)`, `X::default()` when the key is absent.
-pub fn deserialize_with_extra<'de, T, X, M>(map: M, extra: &'static str) -> Result<(T, X), M::Error>
-where
-    T: serde::Deserialize<'de>,
-    X: serde::Deserialize<'de> + Default,
-    M: MapAccess<'de>,
-{
-    let mut slot = None;
-    let keys = Keys::new(map, Vec::new(), &[], Some((extra, &mut slot)));
-    let t = T::deserialize(de::value::MapAccessDeserializer::new(keys))?;
-    Ok((t, slot.unwrap_or_default()))
 }
 
 /// The map's own entries (minus `extra`'s, deserialized into its slot), then `base`'s entries
@@ -252,25 +263,6 @@ struct Keys<'a, M, X> {
     extra: Option<(&'static str, &'a mut Option<X>)>,
     seen: Vec<String>,
     injected: Option<toml::Value>,
-}
-
-impl<'a, M, X> Keys<'a, M, X> {
-    fn new(
-        map: M,
-        base: Vec<(String, toml::Value)>,
-        reject: &'static [&'static str],
-        extra: Option<(&'static str, &'a mut Option<X>)>,
-    ) -> Self {
-        let (seen, injected) = (Vec::new(), None);
-        Self {
-            map,
-            base,
-            reject,
-            extra,
-            seen,
-            injected,
-        }
-    }
 }
 
 impl<'de, M: MapAccess<'de>, X: serde::Deserialize<'de>> MapAccess<'de> for Keys<'_, M, X> {

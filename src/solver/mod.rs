@@ -33,12 +33,14 @@ crate::schema! {
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSettings {
     /// KKT tolerance: stationarity (scaled as in IPOPT by the multipliers' size), dynamics
-    /// defects (∞-norm) and complementarity at `μ = 0`. Default `1e-6`; finite, > 0.
+    /// defects (∞-norm) and complementarity at `μ = 0`; finite, > 0 (default `1e-6`; the
+    /// teacher's `1e-4`).
     pub tolerance: f64,
     /// A solve that stops early (iteration or time limit) with a KKT error below this is
     /// reported [`SolveStatus::Acceptable`]. Default `1e-3`; finite, >= tolerance.
     pub acceptable_tolerance: f64,
-    /// Newton iteration limit per solve. Default `100`; an integer in 1..=1000000.
+    /// Newton iteration limit per solve; an integer in 1..=1000000 (default `100`; the
+    /// teacher's `30`).
     pub max_iterations: usize,
     /// Wall-time budget per solve, in the file in milliseconds (`time_budget_ms`, nanosecond
     /// resolution); in (0, 1e12] ms. Default `None`: no budget (the key absent).
