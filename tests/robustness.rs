@@ -419,13 +419,12 @@ proptest! {
         let validated = s.validate();
         match &validated {
             Ok(()) => prop_assert!(invalid.is_empty(), "accepted with {:?} out of range", invalid),
-            Err(SolveError::InvalidSetting(e)) => prop_assert!(
+            Err(e) => prop_assert!(
                 invalid.contains(&e.path.as_str()),
                 "rejected {} but the out-of-range fields are {:?}",
                 e.path,
                 invalid
             ),
-            Err(e) => return Err(TestCaseError::fail(format!("unexpected error {e}"))),
         }
         let solver = Solver::<10, 4>::new(s.clone(), 50);
         prop_assert_eq!(solver.is_ok(), validated.is_ok());
