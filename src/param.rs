@@ -1,10 +1,10 @@
 //! Parameters shared by every settings struct: the one validation error ([`ParamError`]), the
 //! range checks that build it, and the field descriptions the configuration file is written
-//! from ([`Schema`], filled by [`schema!`] from the fields' own doc comments).
+//! from ([`Schema`], filled by [`schema!`](crate::schema!) from the fields' own doc comments).
 //!
 //! The settings structs are the configuration file's schema: each derives serde with
 //! `#[serde(deny_unknown_fields, default)]`, takes its defaults from [`Default`], checks its
-//! ranges in one `validate()` returning [`ParamError`], and is declared inside [`schema!`], so
+//! ranges in one `validate()` returning [`ParamError`], and is declared inside [`schema!`](crate::schema!), so
 //! adding a knob means adding one documented field (plus its default and its check).
 
 use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, Visitor};

@@ -324,11 +324,6 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
             "max_iterations",
             (1..=1_000_000).contains(&s.max_iterations),
         ),
-        (
-            "time_budget_ms",
-            s.time_budget
-                .is_none_or(|d| d > Duration::ZERO && d.as_secs_f64() <= 1e9),
-        ),
         ("mu_init", pos(s.mu_init)),
         ("mu_init_warm", pos(s.mu_init_warm)),
         ("kappa_epsilon", pos(s.kappa_epsilon)),
@@ -366,7 +361,7 @@ fn valid_settings() -> impl Strategy<Value = SolverSettings> {
             log_uniform(-12.0, -2.0),
             log_uniform(0.0, 6.0),
             1..40usize,
-            prop::option::of(1u64..20_000),
+            prop::option::of(0u64..20_000),
             log_uniform(-6.0, 3.0),
             log_uniform(-9.0, 0.0),
             log_uniform(-2.0, 3.0),

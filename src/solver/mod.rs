@@ -42,8 +42,9 @@ pub struct SolverSettings {
     /// Newton iteration limit per solve; an integer in 1..=1000000 (default `100`; the
     /// teacher's `30`).
     pub max_iterations: usize,
-    /// Wall-time budget per solve, in the file in milliseconds (`time_budget_ms`, nanosecond
-    /// resolution); in (0, 1e12] ms. Default `None`: no budget (the key absent).
+    /// Wall-time budget per solve (a zero budget stops at the first check), in the file in
+    /// milliseconds (`time_budget_ms`, nanosecond resolution; in (0, 1e12] there). Default
+    /// `None`: no budget (the key absent).
     #[serde(rename = "time_budget_ms", with = "budget_ms")]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub time_budget: Option<Duration>,
@@ -111,9 +112,8 @@ mod budget_ms {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
         let ms = f64::deserialize(d)?;
-        let budget = Duration::try_from_secs_f64(ms / 1e3)
-            .ok()
-            .filter(|_| ms.is_finite());
+        let ok = ms > 0.0 && ms <= 1e12; // false for NaN
+        let budget = Duration::try_from_secs_f64(ms / 1e3).ok().filter(|_| ok);
         budget.map(Some).ok_or_else(|| {
             D::Error::custom(format!(
                 "{} is not {}",
@@ -209,10 +209,6 @@ impl SolverSettings {
         )
         .map_err(|e| e.bounded_by("tolerance", self.tolerance))?;
         count("max_iterations", self.max_iterations as u64, 1, 1_000_000)?;
-        if let Some(budget) = self.time_budget {
-            let ms = budget.as_nanos() as f64 / 1e6;
-            check(ms > 0.0 && ms <= 1e12, "time_budget_ms", ms, BUDGET)?;
-        }
         positive("mu_init", self.mu_init)?;
         positive("mu_init_warm", self.mu_init_warm)?;
         positive("kappa_epsilon", self.kappa_epsilon)?;
