@@ -42,6 +42,7 @@ pub mod io;
 pub mod learn;
 pub mod model;
 pub mod ocp;
+pub mod param;
 pub mod plot;
 pub mod policy;
 pub mod solver;

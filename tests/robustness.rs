@@ -320,7 +320,10 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
             "acceptable_tolerance",
             pos(s.acceptable_tolerance) && s.acceptable_tolerance >= s.tolerance,
         ),
-        ("max_iterations", s.max_iterations >= 1),
+        (
+            "max_iterations",
+            (1..=1_000_000).contains(&s.max_iterations),
+        ),
         ("mu_init", pos(s.mu_init)),
         ("mu_init_warm", pos(s.mu_init_warm)),
         ("kappa_epsilon", pos(s.kappa_epsilon)),
@@ -328,7 +331,7 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
         ("theta_mu", open(s.theta_mu, 1.0, 2.0)),
         ("tau_min", open(s.tau_min, 0.0, 1.0)),
         ("armijo", open(s.armijo, 0.0, 0.5)),
-        ("max_backtracks", s.max_backtracks >= 1),
+        ("max_backtracks", (1..=1_000).contains(&s.max_backtracks)),
         ("regularization_init", pos(s.regularization_init)),
         (
             "regularization_max",
@@ -336,6 +339,7 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
         ),
         ("rti_mu", pos(s.rti_mu)),
         ("rti_step", s.rti_step > 0.0 && s.rti_step <= 1.0),
+        ("corrector_threshold", pos(s.corrector_threshold)),
     ];
     checks
         .iter()
@@ -410,19 +414,18 @@ proptest! {
         let validated = s.validate();
         match &validated {
             Ok(()) => prop_assert!(invalid.is_empty(), "accepted with {:?} out of range", invalid),
-            Err(SolveError::InvalidSetting { field, .. }) => prop_assert!(
-                invalid.contains(field),
+            Err(e) => prop_assert!(
+                invalid.contains(&e.path.as_str()),
                 "rejected {} but the out-of-range fields are {:?}",
-                field,
+                e.path,
                 invalid
             ),
-            Err(e) => return Err(TestCaseError::fail(format!("unexpected error {e}"))),
         }
         let solver = Solver::<10, 4>::new(s.clone(), 50);
         prop_assert_eq!(solver.is_ok(), validated.is_ok());
         if let (Err(e), Err(v)) = (solver, validated) {
             // The same error (compared as text: a NaN value is not equal to itself).
-            prop_assert_eq!(e.to_string(), v.to_string());
+            prop_assert_eq!(e.to_string(), SolveError::from(v).to_string());
         }
     }
 }

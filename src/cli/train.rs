@@ -70,8 +70,9 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     };
     let mut progress = Progress::new(&args.data, &settings);
     let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
-        ExperimentError::Learn(LearnError::Settings { field, message }) => {
-            CliError::input(format!("{} {message}", option_of(field)))
+        ExperimentError::Learn(LearnError::Settings(e)) => {
+            let message = format!("must be {}, got {}", e.expected, e.value);
+            CliError::input(format!("{} {message}", option_of(&e.path)))
         }
         ExperimentError::Setting {
             field,

@@ -106,7 +106,7 @@ impl ExperimentError {
             Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
             Self::Learn(e) => matches!(
                 e,
-                LearnError::Settings { .. } | LearnError::Data(_) | LearnError::Diverged { .. }
+                LearnError::Settings(_) | LearnError::Data(_) | LearnError::Diverged { .. }
             ),
             Self::Write { .. }
             | Self::WriteData(_)
