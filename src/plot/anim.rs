@@ -85,6 +85,26 @@ pub fn flight_gif(path: &Path, flight: &Flight, frame_stride: usize) -> Result<(
     tmp.persist()
 }
 
+/// One frame of [`flight_gif`]'s view (step `k` of `flight`; the final frame's title with
+/// PASS/MISS when `last`) as RGB bytes: `(width, height, pixels)`, `width × height × 3` bytes,
+/// row by row from the top. Errors name the pseudo-path `<frame>`.
+pub fn flight_frame_rgb(
+    flight: &Flight,
+    k: usize,
+    last: bool,
+) -> Result<(u32, u32, Vec<u8>), PlotError> {
+    let path = Path::new("<frame>");
+    ensure_font(path)?;
+    let mut buf = vec![0u8; SIZE.0 as usize * SIZE.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, SIZE).into_drawing_area();
+        let k = (k < flight.t.len()).then_some(k);
+        draw_frame(&root, flight, k, last).map_err(|e| render_err(path, e))?;
+        root.present().map_err(|e| render_err(path, e))?;
+    }
+    Ok((SIZE.0, SIZE.1, buf))
+}
+
 /// World (x, y, z) to plotters' 3-D coordinates (x, up, depth) = (x, z, −y), a rotation, so the
 /// view is not mirrored.
 fn w(p: [f64; 3]) -> (f64, f64, f64) {

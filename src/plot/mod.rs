@@ -27,7 +27,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-pub use anim::flight_gif;
+pub use anim::{flight_frame_rgb, flight_gif};
 pub use figures::{flight_panels, learning_curves, loss_curve, planned_trajectories};
 
 /// An error while rendering or writing a figure; every variant names the file concerned.

@@ -1,0 +1,29 @@
+//! The `highmpc` Python package's native module `highmpc._highmpc`: PyO3 bindings of the
+//! highmpc crate. This layer only translates (numpy arrays ↔ fixed-size vectors, errors →
+//! `ValueError`s naming the argument or key, statuses → strings); every computation is the
+//! core crate's. Long work runs with the GIL released.
+
+mod convert;
+mod mpc;
+mod policy;
+mod search;
+mod sim;
+
+use pyo3::prelude::*;
+
+/// The native module.
+#[pymodule]
+fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<mpc::Mpc>()?;
+    m.add_class::<mpc::Solution>()?;
+    m.add_class::<mpc::BatchSolution>()?;
+    m.add_class::<search::GateSearchResult>()?;
+    m.add_class::<search::PolicySearchResult>()?;
+    m.add_class::<policy::Policy>()?;
+    m.add_class::<sim::ClosedLoop>()?;
+    m.add_function(wrap_pyfunction!(search::search, m)?)?;
+    m.add_function(wrap_pyfunction!(search::policy_search, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::fly, m)?)?;
+    m.add("OBS_DIM", highmpc::task::OBS_DIM)?;
+    Ok(())
+}

@@ -1,0 +1,424 @@
+//! The closed loop: `highmpc.ClosedLoop` steps it one control step at a time (the
+//! Gymnasium environment's engine), `highmpc.fly` runs a whole episode natively.
+
+use crate::convert::{check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error};
+use crate::mpc::start_arrays;
+use crate::policy::Policy;
+use highmpc::config::Config;
+use highmpc::experiments::eval::MlpHighLevel;
+use highmpc::model::{rk4_step, ContinuousModel};
+use highmpc::solver::{SolveStatus, Solver, Start};
+use highmpc::task::sim::detect_crossing;
+use highmpc::task::{
+    observation, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, GateMpc,
+    GateState, HighLevelPolicy, Input, Mode, SimConfig, StandardPolicy, State,
+};
+use numpy::PyArrayDyn;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+/// The closed loop of the paper stepped from Python: at each control step the warm-started MPC
+/// is solved with the given traversal time, its first input is applied to the RK4-simulated
+/// quadrotor for one step (0.02 s), the gate swings on, and the first crossing of the gate
+/// plane is detected. A failed solve falls back to the last good plan (hover if none), exactly
+/// as the native loop (`highmpc.fly`, `highmpc eval`) does.
+#[pyclass(module = "highmpc._highmpc", name = "ClosedLoop")]
+pub struct ClosedLoop {
+    config: Config,
+    sim: SimConfig,
+    mode: Mode,
+    mpc: GateMpc,
+    solver: Solver<10, 4>,
+    quad: State,
+    gate: GateState,
+    step_index: usize,
+    crossing: Option<Crossing>,
+    failures: usize,
+    backup_u: Vec<Input>,
+    backup_x: Vec<State>,
+    backup_age: usize,
+    /// The shift run_episode applies at the end of a successful step, applied here at the
+    /// start of the next one so that `step` can return the plan it applied.
+    pending_shift: Option<f64>,
+    started: bool,
+}
+
+fn crossing_dict<'py>(py: Python<'py>, c: &Crossing) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time", c.time)?;
+    d.set_item("passed", c.passed)?;
+    d.set_item("miss", c.miss)?;
+    d.set_item("across", c.across)?;
+    d.set_item("along", c.along)?;
+    Ok(d)
+}
+
+#[pymethods]
+impl ClosedLoop {
+    /// `ClosedLoop(config=None, mode="high")`: the loop with the configuration's `[scenario]`,
+    /// `[simulation]` and `[solver]` tables. Call `reset` before `step`.
+    #[new]
+    #[pyo3(signature = (config = None, mode = "high"))]
+    fn new(config: Option<&Bound<'_, PyAny>>, mode: &str) -> PyResult<Self> {
+        let cfg = self::config(config)?;
+        let mode = self::mode(mode)?;
+        let (mpc, settings) = crate::mpc::build(&cfg)?;
+        let solver = mpc
+            .solver(settings)
+            .map_err(|e| value_error(format!("config: {e}")))?;
+        let sim = cfg.sim_config();
+        Ok(Self {
+            config: cfg,
+            sim,
+            mode,
+            mpc,
+            solver,
+            quad: State::zeros(),
+            gate: GateState::zeros(),
+            step_index: 0,
+            crossing: None,
+            failures: 0,
+            backup_u: Vec::new(),
+            backup_x: Vec::new(),
+            backup_age: 0,
+            pending_shift: None,
+            started: false,
+        })
+    }
+
+    /// A random start `(quad, gate)` of the configuration's start distribution, drawn from a
+    /// ChaCha8 generator seeded with `seed`.
+    fn random_start<'py>(
+        &self,
+        py: Python<'py>,
+        seed: u64,
+    ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (q, g) = self.config.random_start(&mut rng);
+        start_arrays(py, &q, &g)
+    }
+
+    /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised).
+    fn reset(&mut self, quad: &Bound<'_, PyAny>, gate: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.quad = quad_state(quad)?;
+        self.gate = gate_state(gate)?;
+        self.step_index = 0;
+        self.crossing = None;
+        self.failures = 0;
+        self.backup_u.clear();
+        self.backup_x.clear();
+        self.backup_age = 0;
+        self.pending_shift = None;
+        self.solver.reset();
+        self.started = true;
+        Ok(())
+    }
+
+    /// One control step with traversal time `t_tra` (High-MPC; in [0, 2T], ignored with
+    /// `mode="standard"`). Returns a dict: `t`, `input` (4,), `status`, `success`,
+    /// `iterations`, `solve_ms`, `plan` (H+1, 10), `gate_plan` (H+1, 3), and `crossing` (a dict
+    /// with `time`, `passed`, `miss`, `across`, `along`) at the step that crosses the gate
+    /// plane first, else None.
+    #[pyo3(signature = (t_tra = None))]
+    fn step<'py>(&mut self, py: Python<'py>, t_tra: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
+        if !self.started {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "ClosedLoop.step called before reset",
+            ));
+        }
+        let decision = match self.mode {
+            Mode::Standard => Decision::Standard,
+            Mode::High => {
+                let t = t_tra.ok_or_else(|| value_error("t_tra: required for mode \"high\""))?;
+                check_t_tra(t, self.mpc.config().max_traversal_time(), "t_tra")?;
+                Decision::High { traversal_time: t }
+            }
+        };
+        let (t, input, status, iterations, solve_ms, crossed) = py.detach(|| self.advance(decision));
+        let h = self.mpc.config().horizon;
+        let d = PyDict::new(py);
+        d.set_item("t", t)?;
+        d.set_item("input", to_numpy(py, &[4], input.iter().copied().collect())?)?;
+        d.set_item("status", status.as_str())?;
+        d.set_item("success", status.is_success())?;
+        d.set_item("iterations", iterations)?;
+        d.set_item("solve_ms", solve_ms)?;
+        d.set_item("plan", to_numpy(py, &[h + 1, 10], flatten(self.solver_plan()))?)?;
+        let gate_plan: Vec<f64> = crate::mpc::gate_arrays(&self.mpc).1;
+        d.set_item("gate_plan", to_numpy(py, &[h + 1, 3], gate_plan)?)?;
+        match (crossed, &self.crossing) {
+            (true, Some(c)) => d.set_item("crossing", crossing_dict(py, c)?)?,
+            _ => d.set_item("crossing", py.None())?,
+        }
+        Ok(d)
+    }
+
+    /// The 9-D observation `o = s_quad − s_gate` of the current states.
+    fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let o = observation(&self.mpc.config().pendulum, &self.quad, &self.gate);
+        to_numpy(py, &[o.len()], o.to_vec())
+    }
+
+    /// The quadrotor state (10,).
+    #[getter]
+    fn quad<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, &[10], self.quad.iter().copied().collect())
+    }
+
+    /// The gate state (θ, θ̇), shape (2,).
+    #[getter]
+    fn gate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, &[2], vec![self.gate[0], self.gate[1]])
+    }
+
+    /// The gate centre position (3,).
+    #[getter]
+    fn gate_position<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let p = self.mpc.config().pendulum.position(&self.gate);
+        to_numpy(py, &[3], p.iter().copied().collect())
+    }
+
+    /// Time since the episode start [s].
+    #[getter]
+    fn t(&self) -> f64 {
+        self.step_index as f64 * self.sim.step
+    }
+
+    /// Steps taken in this episode.
+    #[getter]
+    fn steps_taken(&self) -> usize {
+        self.step_index
+    }
+
+    /// Steps per episode (`simulation.steps`).
+    #[getter]
+    fn max_steps(&self) -> usize {
+        self.sim.steps
+    }
+
+    /// The control step [s] (`simulation.step`).
+    #[getter]
+    fn step_size(&self) -> f64 {
+        self.sim.step
+    }
+
+    /// The largest traversal time `2T` [s].
+    #[getter]
+    fn max_traversal_time(&self) -> f64 {
+        self.mpc.config().max_traversal_time()
+    }
+
+    /// The first crossing of the gate plane so far (a dict), or None.
+    #[getter]
+    fn crossing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.crossing.as_ref().map(|c| crossing_dict(py, c)).transpose()
+    }
+
+    /// Steps whose solve failed so far (a fallback input was applied).
+    #[getter]
+    fn failures(&self) -> usize {
+        self.failures
+    }
+
+    /// The MPC's gate pivot, cord length, and opening half-sizes (for drawing):
+    /// `{"pivot": (3,), "length": float, "half_width": float, "half_height": float}`.
+    fn gate_geometry<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let p = &self.mpc.config().pendulum;
+        let d = PyDict::new(py);
+        d.set_item("pivot", p.pivot.to_vec())?;
+        d.set_item("length", p.length)?;
+        d.set_item("half_width", highmpc::task::sim::GATE_HALF_WIDTH)?;
+        d.set_item("half_height", highmpc::task::sim::GATE_HALF_HEIGHT)?;
+        Ok(d)
+    }
+}
+
+impl ClosedLoop {
+    fn solver_plan(&self) -> &[State] {
+        self.solver.states()
+    }
+
+    /// One step of `highmpc::task::run_episode`'s loop, operation for operation. Returns
+    /// `(t, input, status, iterations, solve_ms, crossed_now)`.
+    fn advance(&mut self, decision: Decision) -> (f64, Input, SolveStatus, usize, f64, bool) {
+        let cfg = &self.sim;
+        let quad_model = self.mpc.config().quadrotor;
+        let pendulum = self.mpc.config().pendulum;
+        let node_shift = cfg.step / self.mpc.config().dt;
+        let hover = quad_model.hover_input();
+        if let Some(nodes) = self.pending_shift.take() {
+            self.solver.shift(nodes);
+        }
+        let (quad, gate) = (self.quad, self.gate);
+        let t = self.step_index as f64 * cfg.step;
+        let weighting = decision.weighting(self.mpc.config());
+        self.mpc.set_problem(&quad, &gate, weighting);
+        let ts = Instant::now();
+        let report = self.solver.solve(self.mpc.ocp(), Start::Warm);
+        let solve_ms = ts.elapsed().as_secs_f64() * 1e3;
+        let (status, iterations) = match &report {
+            Ok(r) => (r.status, r.iterations),
+            Err(_) => (SolveStatus::NonFinite, 0),
+        };
+        let solver = &mut self.solver;
+        let input = if status.is_success() {
+            self.backup_u.clear();
+            self.backup_u.extend_from_slice(solver.inputs());
+            self.backup_x.clear();
+            self.backup_x.extend_from_slice(solver.states());
+            self.backup_age = 0;
+            solver.inputs()[0]
+        } else {
+            self.failures += 1;
+            if self.backup_u.is_empty() {
+                solver.reset();
+                hover
+            } else {
+                self.backup_age += 1;
+                let idx = ((self.backup_age as f64 * node_shift).floor() as usize)
+                    .min(self.backup_u.len() - 1);
+                solver.set_guess(&self.backup_x, &self.backup_u);
+                solver.shift((self.backup_age + 1) as f64 * node_shift);
+                self.backup_u[idx]
+            }
+        };
+        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
+        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
+        let mut crossed = false;
+        if self.crossing.is_none() {
+            self.crossing = detect_crossing(
+                &self.mpc,
+                t,
+                cfg.step,
+                (&quad, &gate),
+                (&next_quad, &next_gate),
+            );
+            crossed = self.crossing.is_some();
+        }
+        self.quad = next_quad;
+        self.gate = next_gate;
+        self.step_index += 1;
+        // The plan returned to the caller is the one applied, before the shift for the next
+        // step (run_episode records it at the same point).
+        self.pending_shift = status.is_success().then_some(node_shift);
+        (t, input, status, iterations, solve_ms, crossed)
+    }
+}
+
+/// A high-level policy from Python's side of `fly`.
+enum FlyPolicy<'a> {
+    Mlp(MlpHighLevel<'a>),
+    Countdown(CountdownPolicy),
+    Standard(StandardPolicy),
+}
+
+impl HighLevelPolicy for FlyPolicy<'_> {
+    fn decide(&mut self, t: f64, quad: &State, gate: &GateState) -> Decision {
+        match self {
+            FlyPolicy::Mlp(p) => p.decide(t, quad, gate),
+            FlyPolicy::Countdown(p) => p.decide(t, quad, gate),
+            FlyPolicy::Standard(p) => p.decide(t, quad, gate),
+        }
+    }
+}
+
+/// `highmpc.fly`: one native closed-loop episode (`run_episode`) from `(quad, gate)` with the
+/// MLP `policy`, a countdown `t_tra = max(countdown − t, 0)`, or standard MPC
+/// (`mode="standard"`). Returns a dict of arrays (one row per step).
+#[pyfunction]
+#[pyo3(signature = (quad, gate, policy = None, countdown = None, mode = "high", config = None,
+    record_plans = false))]
+#[allow(clippy::too_many_arguments)]
+pub fn fly<'py>(
+    py: Python<'py>,
+    quad: &Bound<'_, PyAny>,
+    gate: &Bound<'_, PyAny>,
+    policy: Option<PyRef<'_, Policy>>,
+    countdown: Option<f64>,
+    mode: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    record_plans: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let quad = quad_state(quad)?;
+    let gate = gate_state(gate)?;
+    let mode = self::mode(mode)?;
+    let cfg = self::config(config)?;
+    let (mpc, settings) = crate::mpc::build(&cfg)?;
+    let mut sim = cfg.sim_config();
+    sim.record_plans = record_plans;
+    let mut solver = mpc
+        .solver(settings)
+        .map_err(|e| value_error(format!("config: {e}")))?;
+    let mut local = mpc.clone();
+    let mut hl = match (mode, &policy, countdown) {
+        (Mode::Standard, None, None) => FlyPolicy::Standard(StandardPolicy),
+        (Mode::High, Some(p), None) => FlyPolicy::Mlp(MlpHighLevel::new(&p.inner, &mpc)),
+        (Mode::High, None, Some(t)) => {
+            check_t_tra(t, f64::MAX, "countdown")?;
+            FlyPolicy::Countdown(CountdownPolicy {
+                traversal_instant: t,
+            })
+        }
+        _ => {
+            return Err(value_error(
+                "policy, countdown, mode: give exactly one of policy=Policy, countdown=T \
+                 (with mode=\"high\"), or mode=\"standard\" alone",
+            ))
+        }
+    };
+    let ep: EpisodeResult =
+        py.detach(|| run_episode(&mut local, &mut solver, &mut hl, (quad, gate), &sim));
+    let n = ep.steps.len();
+    let h = mpc.config().horizon;
+    let d = PyDict::new(py);
+    let col = |f: &dyn Fn(&highmpc::task::StepRecord) -> f64| ep.steps.iter().map(f).collect::<Vec<f64>>();
+    d.set_item("t", to_numpy(py, &[n], col(&|s| s.t))?)?;
+    d.set_item(
+        "quad",
+        to_numpy(py, &[n, 10], ep.steps.iter().flat_map(|s| s.quad.iter().copied()).collect())?,
+    )?;
+    d.set_item(
+        "gate",
+        to_numpy(py, &[n, 2], ep.steps.iter().flat_map(|s| [s.gate[0], s.gate[1]]).collect())?,
+    )?;
+    d.set_item(
+        "input",
+        to_numpy(py, &[n, 4], ep.steps.iter().flat_map(|s| s.input.iter().copied()).collect())?,
+    )?;
+    d.set_item(
+        "t_tra",
+        to_numpy(py, &[n], col(&|s| s.decision.traversal_time().unwrap_or(f64::NAN)))?,
+    )?;
+    d.set_item(
+        "status",
+        ep.steps.iter().map(|s| s.status.as_str()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("iterations", ep.steps.iter().map(|s| s.iterations).collect::<Vec<_>>())?;
+    d.set_item(
+        "solve_ms",
+        to_numpy(py, &[n], col(&|s| s.solve_time.as_secs_f64() * 1e3))?,
+    )?;
+    d.set_item(
+        "policy_ms",
+        to_numpy(py, &[n], col(&|s| s.policy_time.as_secs_f64() * 1e3))?,
+    )?;
+    if record_plans {
+        d.set_item(
+            "plan",
+            to_numpy(py, &[n, h + 1, 10], ep.steps.iter().flat_map(|s| flatten(&s.plan)).collect())?,
+        )?;
+    }
+    let (fq, fg) = start_arrays(py, &ep.final_quad, &ep.final_gate)?;
+    d.set_item("final_quad", fq)?;
+    d.set_item("final_gate", fg)?;
+    d.set_item("failures", ep.failures)?;
+    d.set_item("passed", ep.passed())?;
+    match &ep.crossing {
+        Some(c) => d.set_item("crossing", crossing_dict(py, c)?)?,
+        None => d.set_item("crossing", py.None())?,
+    }
+    Ok(d)
+}
