@@ -35,21 +35,27 @@ class SwingingGateEnv(gym.Env):
       never ``terminated``.
     * **info**: ``quad`` (10,), ``gate`` (2,) and ``gate_position`` (3,) after the step,
       ``t``, ``t_tra``, ``input`` (4,), ``plan`` (H+1, 10) the planned states, ``gate_plan``
-      (H+1, 3), ``status``, ``success``, ``iterations``, ``solve_ms``, ``failures``, and at
-      the crossing step ``crossing`` = ``{"passed", "miss", "across", "along", "time"}``.
+      (H+1, 3), ``status``, ``success``, ``iterations``, ``failures``, and ``crossing``: at
+      the step that crosses the gate plane ``{"passed", "miss", "across", "along", "time"}``,
+      else None. The solve's wall time is ``env.unwrapped.last_solve_ms``, and also
+      ``info["solve_ms"]`` with ``timing=True`` (off by default: a wall time differs between
+      runs, and Gymnasium's determinism check compares ``info``).
 
     ``config`` is a TOML path or a dict of tables, as for :class:`highmpc.Mpc`.
-    ``render_mode="rgb_array"`` draws the y-z view of the quadrotor, its plan and the gate
-    (needs matplotlib).
+    ``render_mode="rgb_array"``: ``render()`` returns the frame (540, 720, 3) uint8 of the 3-D
+    view that ``highmpc fly`` animates (body axes, path flown, last plan, gate).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, mode="high", config=None, render_mode=None):
+    def __init__(self, mode="high", config=None, render_mode=None, timing=False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: is {render_mode!r}, expected None or 'rgb_array'")
         self.loop = ClosedLoop(config=config, mode=mode)
         self.mode = mode
+        self.timing = bool(timing)
+        #: Wall time of the last step's MPC solve [ms].
+        self.last_solve_ms = float("nan")
         self.render_mode = render_mode
         self.t_max = self.loop.max_traversal_time
         self.action_space = spaces.Box(0.0, np.float32(self.t_max), shape=(1,), dtype=np.float32)
@@ -92,6 +98,10 @@ class SwingingGateEnv(gym.Env):
         crossed_before = self.loop.crossing is not None
         out = self.loop.step(t_tra if self.mode == "high" else None)
         out["t_tra"] = t_tra if self.mode == "high" else float("nan")
+        self.last_solve_ms = out["solve_ms"]
+        if not self.timing:
+            # Wall time differs between runs: Gymnasium's determinism check compares info.
+            del out["solve_ms"]
         reward = 0.0
         if not crossed_before:
             c = out["crossing"]
@@ -107,6 +117,4 @@ class SwingingGateEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from ._render import frame
-
-        return frame(self.loop, self._last)
+        return self.loop.render_rgb()

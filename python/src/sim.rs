@@ -5,6 +5,7 @@ use crate::convert::{check_t_tra, config, flatten, gate_state, mode, quad_state,
 use crate::mpc::start_arrays;
 use crate::policy::Policy;
 use highmpc::config::Config;
+use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::experiments::eval::MlpHighLevel;
 use highmpc::model::{rk4_step, ContinuousModel};
 use highmpc::solver::{SolveStatus, Solver, Start};
@@ -44,6 +45,9 @@ pub struct ClosedLoop {
     /// start of the next one so that `step` can return the plan it applied.
     pending_shift: Option<f64>,
     started: bool,
+    /// Per step: time, quadrotor and gate states at its start, planned positions (for
+    /// `render_rgb`).
+    history: Vec<(f64, State, GateState, Vec<[f64; 3]>)>,
 }
 
 fn crossing_dict<'py>(py: Python<'py>, c: &Crossing) -> PyResult<Bound<'py, PyDict>> {
@@ -86,6 +90,7 @@ impl ClosedLoop {
             backup_age: 0,
             pending_shift: None,
             started: false,
+            history: Vec::new(),
         })
     }
 
@@ -112,6 +117,7 @@ impl ClosedLoop {
         self.backup_x.clear();
         self.backup_age = 0;
         self.pending_shift = None;
+        self.history.clear();
         self.solver.reset();
         self.started = true;
         Ok(())
@@ -223,6 +229,43 @@ impl ClosedLoop {
         self.failures
     }
 
+    /// The current frame of the animated 3-D view `highmpc fly` writes as a GIF: the
+    /// quadrotor's body axes, the path flown and the last plan, the gate; an RGB array
+    /// (height, width, 3) of uint8.
+    fn render_rgb<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let pend = &self.mpc.config().pendulum;
+        let mut f = Flight {
+            title: "highmpc/SwingingGate-v0".into(),
+            pivot: pend.pivot,
+            gate_width: 2.0 * highmpc::task::sim::GATE_HALF_WIDTH,
+            gate_height: 2.0 * highmpc::task::sim::GATE_HALF_HEIGHT,
+            crossing_time: self.crossing.map(|c| c.time),
+            passed: self.crossing.map(|c| c.passed),
+            ..Flight::default()
+        };
+        let now = (
+            self.t(),
+            self.quad,
+            self.gate,
+            self.history.last().map(|h| h.3.clone()).unwrap_or_default(),
+        );
+        for (t, q, g, plan) in self.history.iter().chain(std::iter::once(&now)) {
+            f.t.push(*t);
+            f.quad_pos.push([q[0], q[1], q[2]]);
+            f.quad_quat.push([q[3], q[4], q[5], q[6]]);
+            f.gate_pos.push(pend.position(g).into());
+            f.gate_theta.push(g[0]);
+            f.plans.push(plan.clone());
+        }
+        let k = f.t.len() - 1;
+        let (w, h, pixels) = py
+            .detach(|| flight_frame_rgb(&f, k, self.crossing.is_some()))
+            .map_err(|e| value_error(e.to_string()))?;
+        let arr = numpy::ndarray::Array3::from_shape_vec((h as usize, w as usize, 3), pixels)
+            .map_err(|e| value_error(e.to_string()))?;
+        Ok(numpy::PyArray3::from_owned_array(py, arr))
+    }
+
     /// The MPC's gate pivot, cord length, and opening half-sizes (for drawing):
     /// `{"pivot": (3,), "length": float, "half_width": float, "half_height": float}`.
     fn gate_geometry<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -298,6 +341,8 @@ impl ClosedLoop {
             );
             crossed = self.crossing.is_some();
         }
+        let plan = self.solver.states().iter().map(|x| [x[0], x[1], x[2]]).collect();
+        self.history.push((t, quad, gate, plan));
         self.quad = next_quad;
         self.gate = next_gate;
         self.step_index += 1;
