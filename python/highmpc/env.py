@@ -97,7 +97,7 @@ class SwingingGateEnv(gym.Env):
         t_tra = float(np.clip(a[0], 0.0, self.t_max))
         crossed_before = self.loop.crossing is not None
         out = self.loop.step(t_tra if self.mode == "high" else None)
-        out["t_tra"] = t_tra if self.mode == "high" else float("nan")
+        out["t_tra"] = t_tra if self.mode == "high" else None
         self.last_solve_ms = out["solve_ms"]
         if not self.timing:
             # Wall time differs between runs: Gymnasium's determinism check compares info.

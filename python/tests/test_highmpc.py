@@ -1,0 +1,399 @@
+"""Tests of the highmpc Python package: solver, batches, Algorithm 1, policy, closed loop,
+Gymnasium environment."""
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import highmpc
+
+QUAD, GATE = highmpc.fixed_start()
+
+
+# --- The solver -------------------------------------------------------------------------------
+
+
+def test_fixed_start_objective_is_the_regression_value():
+    mpc = highmpc.Mpc(config={"solver": {"tolerance": 1e-10}})
+    r = mpc.solve(QUAD, GATE, t_tra=1.25, mode="high")
+    assert r.status == "converged" and r.success
+    assert round(r.objective, 8) == 626.54420161
+    default = highmpc.Mpc().solve(QUAD, GATE, t_tra=1.25)
+    assert abs(default.objective - 626.5442029) < 1e-6
+
+
+def test_solution_shapes_and_consistency():
+    r = highmpc.Mpc().solve(QUAD, GATE, t_tra=1.25)
+    assert r.u0.shape == (4,) and r.x.shape == (51, 10) and r.u.shape == (50, 4)
+    assert r.gate.shape == (51, 2) and r.gate_position.shape == (51, 3)
+    assert np.array_equal(r.u0, r.u[0])
+    assert np.array_equal(r.x[0], QUAD)
+    assert r.iterations > 0 and r.solve_ms > 0
+    assert isinstance(r.status, str)
+
+
+def test_inputs_accept_lists_and_standard_mode_needs_no_t_tra():
+    mpc = highmpc.Mpc()
+    a = mpc.solve(list(QUAD), list(GATE), mode="standard")
+    b = mpc.solve(QUAD, GATE, t_tra=1.0, mode="standard")
+    assert a.objective == b.objective
+
+
+def test_quaternion_is_normalised_as_a_case_file():
+    q = QUAD.copy()
+    q[3] = 2.0
+    assert highmpc.Mpc().solve(q, GATE, t_tra=1.25).objective == highmpc.Mpc().solve(QUAD, GATE, t_tra=1.25).objective
+
+
+def test_warm_closed_loop_with_shift():
+    mpc = highmpc.Mpc()
+    cold = mpc.solve(QUAD, GATE, t_tra=1.25)
+    assert mpc.has_iterate
+    # One closed-loop step: the plan moved on by one control step, warm-started.
+    mpc.shift(0.02)
+    # The state the plan predicts after 0.02 s (half an interval), the gate 0.02 s on.
+    x1 = 0.5 * (cold.x[0] + cold.x[1])
+    g1 = 0.5 * (cold.gate[0] + cold.gate[1])
+    warm = mpc.solve(x1, g1, t_tra=1.23, warm=True)
+    assert warm.success
+    fresh = highmpc.Mpc().solve(x1, g1, t_tra=1.23)
+    assert warm.iterations < fresh.iterations
+    mpc.reset()
+    assert not mpc.has_iterate
+
+
+def test_batch_matches_single_solves_and_shapes():
+    mpc = highmpc.Mpc()
+    t = np.linspace(0.5, 2.0, 16)
+    b = mpc.solve_batch(QUAD, GATE, t_tra=t, mode="high")
+    assert len(b) == 16
+    assert b.status.shape == (16,) and b.objective.shape == (16,) and b.u0.shape == (16, 4)
+    assert b.x.shape == (16, 51, 10) and b.u.shape == (16, 50, 4) and b.iterations.shape == (16,)
+    for i in (0, 7, 15):
+        r = highmpc.Mpc().solve(QUAD, GATE, t_tra=t[i])
+        assert r.objective == b.objective[i]
+        assert np.array_equal(r.x, b.x[i])
+
+
+def test_batch_does_not_depend_on_the_thread_count():
+    mpc = highmpc.Mpc()
+    t = np.linspace(0.5, 2.0, 64)
+    one = mpc.solve_batch(QUAD, GATE, t, threads=1)
+    two = mpc.solve_batch(QUAD, GATE, t, threads=2)
+    default = mpc.solve_batch(QUAD, GATE, t)
+    for other in (two, default):
+        assert np.array_equal(one.objective, other.objective)
+        assert np.array_equal(one.x, other.x) and np.array_equal(one.u, other.u)
+        assert np.array_equal(one.iterations, other.iterations)
+        assert list(one.status) == list(other.status)
+
+
+def test_batch_under_rayon_num_threads_in_a_subprocess():
+    code = (
+        "import highmpc, numpy as np;"
+        "q, g = highmpc.fixed_start();"
+        "b = highmpc.Mpc().solve_batch(q, g, np.linspace(0.5, 2.0, 32));"
+        "print(b.objective.tobytes().hex())"
+    )
+    out = {}
+    for n in ("1", "2"):
+        env = dict(os.environ, RAYON_NUM_THREADS=n)
+        out[n] = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True).stdout
+    assert out["1"] == out["2"] and len(out["1"]) > 100
+
+
+def test_a_python_thread_runs_while_solve_batch_works():
+    mpc = highmpc.Mpc()
+    ticks = []
+    done = threading.Event()
+
+    def ticker():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=ticker)
+    th.start()
+    try:
+        t0 = time.perf_counter()
+        mpc.solve_batch(QUAD, GATE, np.linspace(0.5, 2.0, 256))
+        t1 = time.perf_counter()
+    finally:
+        done.set()
+        th.join()
+    during = [t for t in ticks if t0 < t < t1]
+    # A batch of 256 takes well over 50 ms; the ticker must have ticked all along.
+    assert t1 - t0 > 0.05
+    assert len(during) >= 10
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(quad=np.zeros(9)), "quad: has shape"),
+        (dict(quad=np.zeros((10, 1))), "quad: has shape"),
+        (dict(quad=np.r_[QUAD[:3], 0, 0, 0, 0, QUAD[7:]]), "quaternion"),
+        (dict(quad=np.r_[np.nan, QUAD[1:]]), "quad: element 0 is NaN"),
+        (dict(quad="abc"), "quad"),
+        (dict(gate=[1.0]), "gate: has shape"),
+        (dict(gate=[np.inf, 0]), "gate: element 0"),
+        (dict(t_tra=-0.1), r"t_tra: is -0.1, expected seconds in \[0, 4\]"),
+        (dict(t_tra=4.5), "t_tra"),
+        (dict(t_tra=float("nan")), "t_tra"),
+        (dict(t_tra=None), "t_tra: required"),
+        (dict(mode="fast"), "mode"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_the_argument(kwargs, match):
+    args = dict(quad=QUAD, gate=GATE, t_tra=1.25, mode="high")
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        highmpc.Mpc().solve(**args)
+
+
+def test_bad_batch_and_config_raise_value_errors():
+    mpc = highmpc.Mpc()
+    with pytest.raises(ValueError, match=r"t_tra\[2\]"):
+        mpc.solve_batch(QUAD, GATE, [0.5, 1.0, 9.0])
+    with pytest.raises(ValueError, match="1-D"):
+        mpc.solve_batch(QUAD, GATE, np.ones((2, 2)))
+    with pytest.raises(ValueError, match="threads"):
+        mpc.solve_batch(QUAD, GATE, [1.0], threads=0)
+    with pytest.raises(ValueError, match="solver.tolerancee|tolerancee"):
+        highmpc.Mpc(config={"solver": {"tolerancee": 1e-8}})
+    with pytest.raises(ValueError, match="solver.tolerance"):
+        highmpc.Mpc(config={"solver": {"tolerance": -1.0}})
+    with pytest.raises(ValueError, match="scenari"):
+        highmpc.Mpc(config={"scenari": {}})
+    with pytest.raises(ValueError, match="config"):
+        highmpc.Mpc(config={"solver": {"tolerance": object()}})
+    with pytest.raises(OSError):
+        highmpc.Mpc(config="/nonexistent/config.toml")
+    with pytest.raises(ValueError, match="dt"):
+        mpc.shift(-1.0)
+
+
+def test_config_from_a_file_and_a_dict_agree(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[solver]\ntolerance = 1e-10\n[scenario]\nalpha = 12.0\n")
+    a = highmpc.Mpc(config=str(p)).solve(QUAD, GATE, t_tra=1.2)
+    b = highmpc.Mpc(config={"solver": {"tolerance": 1e-10}, "scenario": {"alpha": np.float64(12)}}).solve(QUAD, GATE, t_tra=1.2)
+    assert a.objective == b.objective
+    assert highmpc.Mpc(config=p).horizon == 50
+
+
+# --- Algorithm 1 ------------------------------------------------------------------------------
+
+
+def test_gate_search_at_the_fixed_start():
+    s = highmpc.search(QUAD, GATE, seed=0, samples=30, iterations=15, beta0=3.0)
+    assert abs(s.t_tra - 1.22) < 0.03
+    assert s.mean_reward.shape == (15,) and s.mu.shape == (15,) and s.var.shape == (15,)
+    assert s.samples.shape == (15, 30) and s.solves == 450
+    assert s.traversal["high"]["yz_error_m"] < s.traversal["standard"]["yz_error_m"]
+    assert s.wall_s > 0 and s.stop == "iteration_limit"
+
+
+def test_gate_search_is_the_cli_search():
+    # `highmpc search --json --seed 3` gives t_tra 1.227069749825161 (the CLI's regression output).
+    s = highmpc.search(QUAD, GATE, seed=3)
+    assert s.t_tra == 1.227069749825161
+    one = highmpc.search(QUAD, GATE, seed=3, threads=1)
+    assert one.t_tra == s.t_tra and np.array_equal(one.rewards, s.rewards)
+
+
+def test_search_errors():
+    with pytest.raises(ValueError, match="samples"):
+        highmpc.search(QUAD, GATE, samples=1)
+    with pytest.raises(ValueError, match="reward"):
+        highmpc.search(QUAD, GATE, reward="best")
+    with pytest.raises(ValueError, match="mu0"):
+        highmpc.search(QUAD, GATE, mu0=-1.0)
+
+
+def test_policy_search_finds_the_maximum_of_a_quadratic():
+    target = np.array([1.3, -0.7])
+    calls = []
+
+    def reward(z):
+        calls.append(z.shape)
+        return -((z - target) ** 2).sum(axis=1)
+
+    r = highmpc.policy_search(reward, mean0=[0.0, 0.0], cov0=np.eye(2), lower=[-5, -5], upper=[5, 5], samples=30, iterations=20, seed=1)
+    assert r.mean.shape == (2,) and r.cov.shape == (2, 2)
+    assert np.allclose(r.mean, target, atol=0.05)
+    assert r.mean_reward.shape == (20,) and r.means.shape == (20, 2) and r.covs.shape == (20, 2, 2)
+    assert r.samples.shape == (20, 30, 2) and r.rewards.shape == (20, 30)
+    assert calls == [(30, 2)] * 20 and r.evaluations == 600
+    # Same seed, same result; the mean reward improves.
+    again = highmpc.policy_search(reward, [0.0, 0.0], np.eye(2), [-5, -5], [5, 5], samples=30, iterations=20, seed=1)
+    assert np.array_equal(again.mean, r.mean)
+    assert r.mean_reward[-1] > r.mean_reward[0]
+
+
+def test_policy_search_clips_into_the_bounds_and_reraises_reward_errors():
+    r = highmpc.policy_search(lambda z: z[:, 0], [0.0], [[1.0]], [0.0], [2.0], iterations=5)
+    assert r.samples.min() >= 0.0 and r.samples.max() <= 2.0
+    assert r.mean[0] > 1.5
+
+    class Boom(Exception):
+        pass
+
+    def bad(z):
+        raise Boom("from the reward")
+
+    with pytest.raises(Boom):
+        highmpc.policy_search(bad, [0.0], [[1.0]])
+    with pytest.raises(ValueError, match="reward_fn"):
+        highmpc.policy_search(lambda z: np.zeros(3), [0.0], [[1.0]], samples=5)
+    with pytest.raises(ValueError, match="cov0"):
+        highmpc.policy_search(lambda z: z[:, 0], [0.0, 0.0], [[1.0]])
+    with pytest.raises(ValueError, match="cov0"):
+        highmpc.policy_search(lambda z: z[:, 0], [0.0, 0.0], [[1.0, 2.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="reward_fn"):
+        highmpc.policy_search(42, [0.0], [[1.0]])
+
+
+# --- The policy -------------------------------------------------------------------------------
+
+
+def _random_weights(seed=0):
+    rng = np.random.default_rng(seed)
+    w = {
+        "0.weight": rng.normal(size=(32, 9)) / 3,
+        "0.bias": rng.normal(size=32) / 3,
+        "2.weight": rng.normal(size=(32, 32)) / 6,
+        "2.bias": rng.normal(size=32) / 3,
+        "4.weight": rng.normal(size=(1, 32)) / 6,
+        "4.bias": rng.normal(size=1),
+    }
+    norm = dict(input_mean=rng.normal(size=9), input_std=rng.uniform(0.5, 2, size=9), output_mean=1.1, output_std=0.4)
+    return w, norm
+
+
+def _read_safetensors(path):
+    data = open(path, "rb").read()
+    (n,) = struct.unpack("<Q", data[:8])
+    header = json.loads(data[8 : 8 + n])
+    out = {}
+    for name, h in header.items():
+        if name == "__metadata__":
+            continue
+        a, b = h["data_offsets"]
+        out[name] = np.frombuffer(data[8 + n + a : 8 + n + b], dtype="<f4").reshape(h["shape"])
+    return out
+
+
+def _numpy_forward(t, obs):
+    x = ((obs.astype(np.float32) - t["input_mean"]) / t["input_std"]).astype(np.float32)
+    h = np.maximum(x @ t["0.weight"].T + t["0.bias"], 0)
+    h = np.maximum(h @ t["2.weight"].T + t["2.bias"], 0)
+    y = h @ t["4.weight"].T + t["4.bias"]
+    return (t["output_mean"] + t["output_std"] * y)[..., 0]
+
+
+def test_policy_load_predict_matches_a_numpy_forward_pass(tmp_path):
+    w, norm = _random_weights()
+    path = tmp_path / "policy.safetensors"
+    highmpc.save_policy(path, w, **norm)
+    p = highmpc.Policy.load(path)
+    t = _read_safetensors(path)
+    obs = np.random.default_rng(1).normal(size=(100, 9))
+    got = p.predict(obs)
+    assert got.shape == (100,)
+    np.testing.assert_allclose(got, _numpy_forward(t, obs), rtol=1e-5, atol=1e-5)
+    assert p.predict(obs[3]) == got[3]
+    assert isinstance(p.predict(obs[3]), float)
+    np.testing.assert_array_equal(p.input_mean, t["input_mean"].astype(np.float64))
+    assert np.isnan(p.predict(np.full(9, np.nan)))
+
+
+def test_policy_errors(tmp_path):
+    with pytest.raises(OSError):
+        highmpc.Policy.load(tmp_path / "missing.safetensors")
+    (tmp_path / "bad.safetensors").write_bytes(b"not a file")
+    with pytest.raises(ValueError, match="safetensors"):
+        highmpc.Policy.load(tmp_path / "bad.safetensors")
+    w, norm = _random_weights()
+    highmpc.save_policy(tmp_path / "p.safetensors", w, **norm)
+    p = highmpc.Policy.load(tmp_path / "p.safetensors")
+    with pytest.raises(ValueError, match="obs"):
+        p.predict(np.zeros(8))
+    with pytest.raises(ValueError, match="0.weight"):
+        highmpc.save_policy(tmp_path / "q.safetensors", dict(w, **{"0.weight": np.zeros((9, 32))}), **norm)
+
+
+# --- The closed loop and the environment ------------------------------------------------------
+
+
+def test_closed_loop_steps_are_the_native_loop():
+    # The Python-stepped loop with a countdown t_tra = max(1.2 - t, 0) is the native run_episode.
+    native = highmpc.fly(QUAD, GATE, countdown=1.2, record_plans=True)
+    loop = highmpc.ClosedLoop()
+    loop.reset(QUAD, GATE)
+    for k in range(loop.max_steps):
+        assert np.array_equal(loop.quad, native["quad"][k])
+        out = loop.step(max(1.2 - k * loop.step_size, 0.0))
+        assert np.array_equal(out["input"], native["input"][k])
+        assert np.array_equal(out["plan"], native["plan"][k])
+        assert out["status"] == native["status"][k]
+    assert np.array_equal(loop.quad, native["final_quad"])
+    assert loop.crossing == native["crossing"] and native["passed"]
+
+
+def test_env_with_an_mlp_policy_is_the_native_mlp_loop(tmp_path):
+    w, norm = _random_weights(3)
+    highmpc.save_policy(tmp_path / "p.safetensors", w, **norm)
+    policy = highmpc.Policy.load(tmp_path / "p.safetensors")
+    native = highmpc.fly(QUAD, GATE, policy=policy)
+    env = highmpc.SwingingGateEnv()
+    env.reset(options={"quad": QUAD, "gate": GATE})
+    loop = env.unwrapped.loop
+    for k in range(20):
+        t = float(np.clip(policy.predict(loop.observation()), 0, env.t_max))
+        assert t == native["t_tra"][k]
+        _, _, _, _, info = env.step(np.array([t]))
+        assert np.array_equal(info["input"], native["input"][k])
+
+
+def test_gymnasium_check_env_passes():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("highmpc/SwingingGate-v0")
+    assert isinstance(env.unwrapped, highmpc.SwingingGateEnv)
+    check_env(env.unwrapped, skip_render_check=True)
+    check_env(gym.make("highmpc/SwingingGate-v0", mode="standard", render_mode="rgb_array").unwrapped)
+
+
+def test_env_episode_crossing_reward_and_truncation():
+    env = highmpc.SwingingGateEnv(timing=True, render_mode="rgb_array")
+    obs, info = env.reset(options={"quad": QUAD, "gate": GATE})
+    assert obs.dtype == np.float32 and obs.shape == (9,)
+    total, crossing, steps = 0.0, None, 0
+    truncated = False
+    while not truncated:
+        obs, r, terminated, truncated, info = env.step([max(1.2 - steps * 0.02, 0.0)])
+        assert not terminated and info["solve_ms"] > 0
+        total += r
+        steps += 1
+        if info["crossing"] is not None:
+            crossing = info["crossing"]
+            assert r == pytest.approx(10.0 - 2.0 * crossing["miss"])
+    assert steps == 150
+    assert crossing is not None and crossing["passed"]
+    frame = env.render()
+    assert frame.shape == (540, 720, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    # Seeded random starts repeat.
+    a, _ = env.reset(seed=7)
+    b, _ = env.reset(seed=7)
+    assert np.array_equal(a, b)
+    with pytest.raises(ValueError):
+        env.step([np.nan])
