@@ -150,7 +150,11 @@ fn dict_to_toml(dict: &Bound<'_, PyDict>, prefix: &str) -> PyResult<toml::Table>
             value_error(format!(
                 "config: key {} of {} is not a string",
                 k.repr().map(|r| r.to_string()).unwrap_or_default(),
-                if prefix.is_empty() { "the top level" } else { prefix }
+                if prefix.is_empty() {
+                    "the top level"
+                } else {
+                    prefix
+                }
             ))
         })?;
         let path = if prefix.is_empty() {
@@ -173,7 +177,7 @@ fn to_toml(v: &Bound<'_, PyAny>, path: &str) -> PyResult<toml::Value> {
     if let Ok(d) = v.cast::<PyDict>() {
         return Ok(toml::Value::Table(dict_to_toml(d, path)?));
     }
-    if v.is_instance_of::<PyBool>() || v.get_type().name()?.to_string() == "bool_" {
+    if v.is_instance_of::<PyBool>() || v.get_type().name()? == "bool_" {
         return Ok(toml::Value::Boolean(v.is_truthy()?));
     }
     if v.is_instance_of::<PyInt>() {

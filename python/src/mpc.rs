@@ -2,8 +2,7 @@
 //! batches of solves over traversal times.
 
 use crate::convert::{
-    check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error,
-    with_threads,
+    check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error, with_threads,
 };
 use highmpc::config::Config;
 use highmpc::solver::{SolveReport, Solver, SolverSettings, Start};
@@ -90,11 +89,19 @@ pub(crate) fn gate_arrays(mpc: &GateMpc) -> (Vec<f64>, Vec<f64>) {
     let pend = &mpc.config().pendulum;
     let g = mpc.gate_prediction();
     let states = g.iter().flat_map(|s| [s[0], s[1]]).collect();
-    let pos = g.iter().flat_map(|s| pend.position(s).iter().copied().collect::<Vec<_>>()).collect();
+    let pos = g
+        .iter()
+        .flat_map(|s| pend.position(s).iter().copied().collect::<Vec<_>>())
+        .collect();
     (states, pos)
 }
 
-fn solution(py: Python<'_>, mpc: &GateMpc, solver: &Solver<10, 4>, r: &SolveReport) -> PyResult<Solution> {
+fn solution(
+    py: Python<'_>,
+    mpc: &GateMpc,
+    solver: &Solver<10, 4>,
+    r: &SolveReport,
+) -> PyResult<Solution> {
     let h = mpc.config().horizon;
     let (gate, gate_position) = gate_arrays(mpc);
     Ok(Solution {
@@ -333,8 +340,12 @@ fn batch_solution(
     let np = py.import("numpy")?;
     Ok(BatchSolution {
         size: n,
-        status: np.call_method1("array", (PyList::new(py, status)?,))?.unbind(),
-        success: np.call_method1("array", (PyList::new(py, success)?,))?.unbind(),
+        status: np
+            .call_method1("array", (PyList::new(py, status)?,))?
+            .unbind(),
+        success: np
+            .call_method1("array", (PyList::new(py, success)?,))?
+            .unbind(),
         objective: to_numpy(py, &[n], objective)?.unbind(),
         iterations: PyArray1::from_vec(py, iterations).unbind(),
         solve_ms: to_numpy(py, &[n], solve_ms)?.unbind(),
@@ -344,12 +355,15 @@ fn batch_solution(
     })
 }
 
+/// Two numpy arrays (a quadrotor and a gate state).
+pub(crate) type ArrayPair<'py> = (Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>);
+
 /// A start as numpy arrays.
 pub(crate) fn start_arrays<'py>(
     py: Python<'py>,
     quad: &State,
     gate: &GateState,
-) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+) -> PyResult<ArrayPair<'py>> {
     Ok((
         to_numpy(py, &[10], quad.iter().copied().collect())?,
         to_numpy(py, &[2], vec![gate[0], gate[1]])?,

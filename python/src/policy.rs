@@ -42,7 +42,12 @@ impl Policy {
         match shape.as_slice() {
             [OBS_DIM] => {
                 let o: [f64; OBS_DIM] = v.try_into().expect("shape checked");
-                Ok(self.inner.predict(&o).into_pyobject(py)?.into_any().unbind())
+                Ok(self
+                    .inner
+                    .predict(&o)
+                    .into_pyobject(py)?
+                    .into_any()
+                    .unbind())
             }
             [n, OBS_DIM] => {
                 let out: Vec<f64> = v

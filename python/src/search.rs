@@ -9,8 +9,8 @@ use highmpc::policy::{
 };
 use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::{
-    traversal_metrics, DecisionKind, GateMpc, GateRewardOracle, GateState, Mode, RewardKind,
-    State, TraversalMetrics,
+    traversal_metrics, DecisionKind, GateMpc, GateRewardOracle, GateState, Mode, RewardKind, State,
+    TraversalMetrics,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
@@ -135,11 +135,16 @@ fn stop_name(r: &SearchResult) -> String {
 }
 
 /// Per-iteration history as flat arrays: (mean reward, samples, rewards, weights, failures).
-fn history(r: &SearchResult) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+/// (mean reward, samples, rewards, weights, failures), each flattened.
+type History = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+fn history(r: &SearchResult) -> History {
     let it = &r.iterations;
     (
         it.iter().map(|i| i.mean_reward).collect(),
-        it.iter().flat_map(|i| i.samples.iter().flatten().copied()).collect(),
+        it.iter()
+            .flat_map(|i| i.samples.iter().flatten().copied())
+            .collect(),
         it.iter().flat_map(|i| i.rewards.iter().copied()).collect(),
         it.iter().flat_map(|i| i.weights.iter().copied()).collect(),
         it.iter().map(|i| i.failures as f64).collect(),
@@ -202,9 +207,15 @@ pub fn search(
         seed: seed.unwrap_or(defaults.seed),
         ..defaults
     };
-    settings.validate(1).map_err(|e| value_error(search_error(&e)))?;
+    settings
+        .validate(1)
+        .map_err(|e| value_error(search_error(&e)))?;
     let out = py
-        .detach(|| with_threads(threads, || gate_search(&mpc, &solver, quad, gate, &settings, reward)))
+        .detach(|| {
+            with_threads(threads, || {
+                gate_search(&mpc, &solver, quad, gate, &settings, reward)
+            })
+        })
         .map_err(value_error)?
         .map_err(value_error)?;
     let r = &out.result;
@@ -223,8 +234,12 @@ pub fn search(
         sigma: r.sigma[0][0],
         mean_reward: to_numpy(py, &[k], mean_reward)?.unbind(),
         mu: to_numpy(py, &[k], r.iterations.iter().map(|i| i.mu[0]).collect())?.unbind(),
-        var: to_numpy(py, &[k], r.iterations.iter().map(|i| i.sigma[0][0]).collect())?
-            .unbind(),
+        var: to_numpy(
+            py,
+            &[k],
+            r.iterations.iter().map(|i| i.sigma[0][0]).collect(),
+        )?
+        .unbind(),
         samples: to_numpy(py, &[k, n], samples)?.unbind(),
         rewards: to_numpy(py, &[k, n], rewards)?.unbind(),
         failures: to_numpy(py, &[k], failures)?.unbind(),
@@ -313,7 +328,12 @@ impl RewardOracle for PyOracle {
 }
 
 /// The result of `highmpc.policy_search`.
-#[pyclass(module = "highmpc._highmpc", name = "PolicySearchResult", frozen, get_all)]
+#[pyclass(
+    module = "highmpc._highmpc",
+    name = "PolicySearchResult",
+    frozen,
+    get_all
+)]
 pub struct PolicySearchResult {
     /// The final mean μ, shape (d,).
     mean: Py<PyArrayDyn<f64>>,
@@ -348,7 +368,10 @@ impl PolicySearchResult {
             .repr()
             .map(|r| r.to_string())
             .unwrap_or_default();
-        format!("PolicySearchResult(mean={mean}, evaluations={})", self.evaluations)
+        format!(
+            "PolicySearchResult(mean={mean}, evaluations={})",
+            self.evaluations
+        )
     }
 }
 
@@ -463,8 +486,12 @@ pub fn policy_search(
         mean: to_numpy(py, &[d], r.mu.clone())?.unbind(),
         cov: to_numpy(py, &[d, d], r.sigma.concat())?.unbind(),
         mean_reward: to_numpy(py, &[k], mean_reward)?.unbind(),
-        means: to_numpy(py, &[k, d], r.iterations.iter().flat_map(|i| i.mu.clone()).collect())?
-            .unbind(),
+        means: to_numpy(
+            py,
+            &[k, d],
+            r.iterations.iter().flat_map(|i| i.mu.clone()).collect(),
+        )?
+        .unbind(),
         covs: to_numpy(
             py,
             &[k, d, d],

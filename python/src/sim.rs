@@ -1,13 +1,15 @@
 //! The closed loop: `highmpc.ClosedLoop` steps it one control step at a time (the
 //! Gymnasium environment's engine), `highmpc.fly` runs a whole episode natively.
 
-use crate::convert::{check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error};
+use crate::convert::{
+    check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error,
+};
 use crate::mpc::start_arrays;
 use crate::policy::Policy;
 use highmpc::config::Config;
-use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::experiments::eval::MlpHighLevel;
 use highmpc::model::{rk4_step, ContinuousModel};
+use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::solver::{SolveStatus, Solver, Start};
 use highmpc::task::sim::detect_crossing;
 use highmpc::task::{
@@ -100,7 +102,7 @@ impl ClosedLoop {
         &self,
         py: Python<'py>,
         seed: u64,
-    ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    ) -> PyResult<crate::mpc::ArrayPair<'py>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (q, g) = self.config.random_start(&mut rng);
         start_arrays(py, &q, &g)
@@ -143,16 +145,23 @@ impl ClosedLoop {
                 Decision::High { traversal_time: t }
             }
         };
-        let (t, input, status, iterations, solve_ms, crossed) = py.detach(|| self.advance(decision));
+        let (t, input, status, iterations, solve_ms, crossed) =
+            py.detach(|| self.advance(decision));
         let h = self.mpc.config().horizon;
         let d = PyDict::new(py);
         d.set_item("t", t)?;
-        d.set_item("input", to_numpy(py, &[4], input.iter().copied().collect())?)?;
+        d.set_item(
+            "input",
+            to_numpy(py, &[4], input.iter().copied().collect())?,
+        )?;
         d.set_item("status", status.as_str())?;
         d.set_item("success", status.is_success())?;
         d.set_item("iterations", iterations)?;
         d.set_item("solve_ms", solve_ms)?;
-        d.set_item("plan", to_numpy(py, &[h + 1, 10], flatten(self.solver_plan()))?)?;
+        d.set_item(
+            "plan",
+            to_numpy(py, &[h + 1, 10], flatten(self.solver_plan()))?,
+        )?;
         let gate_plan: Vec<f64> = crate::mpc::gate_arrays(&self.mpc).1;
         d.set_item("gate_plan", to_numpy(py, &[h + 1, 3], gate_plan)?)?;
         match (crossed, &self.crossing) {
@@ -220,7 +229,10 @@ impl ClosedLoop {
     /// The first crossing of the gate plane so far (a dict), or None.
     #[getter]
     fn crossing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.crossing.as_ref().map(|c| crossing_dict(py, c)).transpose()
+        self.crossing
+            .as_ref()
+            .map(|c| crossing_dict(py, c))
+            .transpose()
     }
 
     /// Steps whose solve failed so far (a fallback input was applied).
@@ -341,7 +353,12 @@ impl ClosedLoop {
             );
             crossed = self.crossing.is_some();
         }
-        let plan = self.solver.states().iter().map(|x| [x[0], x[1], x[2]]).collect();
+        let plan = self
+            .solver
+            .states()
+            .iter()
+            .map(|x| [x[0], x[1], x[2]])
+            .collect();
         self.history.push((t, quad, gate, plan));
         self.quad = next_quad;
         self.gate = next_gate;
@@ -419,29 +436,62 @@ pub fn fly<'py>(
     let n = ep.steps.len();
     let h = mpc.config().horizon;
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&highmpc::task::StepRecord) -> f64| ep.steps.iter().map(f).collect::<Vec<f64>>();
+    let col = |f: &dyn Fn(&highmpc::task::StepRecord) -> f64| {
+        ep.steps.iter().map(f).collect::<Vec<f64>>()
+    };
     d.set_item("t", to_numpy(py, &[n], col(&|s| s.t))?)?;
     d.set_item(
         "quad",
-        to_numpy(py, &[n, 10], ep.steps.iter().flat_map(|s| s.quad.iter().copied()).collect())?,
+        to_numpy(
+            py,
+            &[n, 10],
+            ep.steps
+                .iter()
+                .flat_map(|s| s.quad.iter().copied())
+                .collect(),
+        )?,
     )?;
     d.set_item(
         "gate",
-        to_numpy(py, &[n, 2], ep.steps.iter().flat_map(|s| [s.gate[0], s.gate[1]]).collect())?,
+        to_numpy(
+            py,
+            &[n, 2],
+            ep.steps
+                .iter()
+                .flat_map(|s| [s.gate[0], s.gate[1]])
+                .collect(),
+        )?,
     )?;
     d.set_item(
         "input",
-        to_numpy(py, &[n, 4], ep.steps.iter().flat_map(|s| s.input.iter().copied()).collect())?,
+        to_numpy(
+            py,
+            &[n, 4],
+            ep.steps
+                .iter()
+                .flat_map(|s| s.input.iter().copied())
+                .collect(),
+        )?,
     )?;
     d.set_item(
         "t_tra",
-        to_numpy(py, &[n], col(&|s| s.decision.traversal_time().unwrap_or(f64::NAN)))?,
+        to_numpy(
+            py,
+            &[n],
+            col(&|s| s.decision.traversal_time().unwrap_or(f64::NAN)),
+        )?,
     )?;
     d.set_item(
         "status",
-        ep.steps.iter().map(|s| s.status.as_str()).collect::<Vec<_>>(),
+        ep.steps
+            .iter()
+            .map(|s| s.status.as_str())
+            .collect::<Vec<_>>(),
     )?;
-    d.set_item("iterations", ep.steps.iter().map(|s| s.iterations).collect::<Vec<_>>())?;
+    d.set_item(
+        "iterations",
+        ep.steps.iter().map(|s| s.iterations).collect::<Vec<_>>(),
+    )?;
     d.set_item(
         "solve_ms",
         to_numpy(py, &[n], col(&|s| s.solve_time.as_secs_f64() * 1e3))?,
@@ -453,7 +503,11 @@ pub fn fly<'py>(
     if record_plans {
         d.set_item(
             "plan",
-            to_numpy(py, &[n, h + 1, 10], ep.steps.iter().flat_map(|s| flatten(&s.plan)).collect())?,
+            to_numpy(
+                py,
+                &[n, h + 1, 10],
+                ep.steps.iter().flat_map(|s| flatten(&s.plan)).collect(),
+            )?,
         )?;
     }
     let (fq, fg) = start_arrays(py, &ep.final_quad, &ep.final_gate)?;

@@ -1,0 +1,37 @@
+"""highmpc: learning high-level policies for model predictive control (type stubs)."""
+
+import os
+from typing import Any, Mapping, Tuple, Union
+
+import numpy.typing as npt
+
+from ._highmpc import OBS_DIM as OBS_DIM
+from ._highmpc import BatchSolution as BatchSolution
+from ._highmpc import ClosedLoop as ClosedLoop
+from ._highmpc import Mpc as Mpc
+from ._highmpc import Policy as Policy
+from ._highmpc import PolicySearchResult as PolicySearchResult
+from ._highmpc import SearchResult as SearchResult
+from ._highmpc import Solution as Solution
+from ._highmpc import fly as fly
+from ._highmpc import policy_search as policy_search
+from ._highmpc import search as search
+from .env import SwingingGateEnv as SwingingGateEnv
+
+def fixed_start() -> Tuple[npt.NDArray[Any], npt.NDArray[Any]]:
+    """The paper's fixed start (quad, gate): hovering at (-1, 0, 2), the gate released from
+    theta = pi/2 at rest."""
+
+FIXED_START: Tuple[npt.NDArray[Any], npt.NDArray[Any]]
+
+def save_policy(
+    path: Union[str, "os.PathLike[str]"],
+    state_dict: Mapping[str, Any],
+    input_mean: npt.ArrayLike,
+    input_std: npt.ArrayLike,
+    output_mean: float,
+    output_std: float,
+) -> None:
+    """Writes the MLP policy file that Policy.load and ``highmpc eval --policy`` read, from the
+    state dict of ``nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(),
+    nn.Linear(32, 1))`` (torch tensors or numpy arrays) and the normalisation."""

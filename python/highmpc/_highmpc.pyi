@@ -1,0 +1,296 @@
+"""Type stubs of the native module ``highmpc._highmpc`` (PyO3 bindings of the highmpc crate)."""
+
+import os
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+FloatArray = npt.NDArray[np.float64]
+Config = Union[None, str, "os.PathLike[str]", Mapping[str, Any]]
+
+#: Dimension of the observation ``o = s_quad - s_gate``.
+OBS_DIM: int
+
+class Solution:
+    """The result of one solve."""
+
+    #: "converged", "acceptable", "max_iterations", "time_limit", "line_search_failed",
+    #: "regularization_failed" or "non_finite".
+    status: str
+    #: Converged or acceptable: the plan can be used.
+    success: bool
+    #: The objective J at the returned iterate.
+    objective: float
+    #: Newton iterations.
+    iterations: int
+    #: Wall time of the solve [ms].
+    solve_ms: float
+    #: The scaled KKT error at the returned iterate.
+    kkt_error: float
+    #: The first input [c, wx, wy, wz], shape (4,).
+    u0: FloatArray
+    #: The planned states, shape (H+1, 10).
+    x: FloatArray
+    #: The planned inputs, shape (H, 4).
+    u: FloatArray
+    #: The predicted gate states (theta, theta_dot) at the nodes, shape (H+1, 2).
+    gate: FloatArray
+    #: The predicted gate centre positions at the nodes, shape (H+1, 3).
+    gate_position: FloatArray
+
+class BatchSolution:
+    """The results of a batch of solves; every attribute has the batch size N as its leading
+    dimension."""
+
+    #: The batch size N.
+    size: int
+    #: Status of each solve, shape (N,) (numpy str array).
+    status: npt.NDArray[np.str_]
+    #: Converged or acceptable, shape (N,).
+    success: npt.NDArray[np.bool_]
+    #: Objectives, shape (N,).
+    objective: FloatArray
+    #: Newton iterations, shape (N,).
+    iterations: npt.NDArray[np.int64]
+    #: Wall time of each solve [ms], shape (N,).
+    solve_ms: FloatArray
+    #: First inputs, shape (N, 4).
+    u0: FloatArray
+    #: Planned states, shape (N, H+1, 10).
+    x: FloatArray
+    #: Planned inputs, shape (N, H, 4).
+    u: FloatArray
+    def __len__(self) -> int: ...
+
+class Mpc:
+    """The gate MPC: the problem, its interior-point solver (Riccati recursion) and the
+    solver's current iterate, the warm start of the next ``solve(..., warm=True)``.
+
+    ``config``: None (the paper's defaults), the path of a TOML file, or a dict of its tables
+    (``{"solver": {"tolerance": 1e-10}, "scenario": {"alpha": 12.0}}``); ``highmpc config``
+    prints every key. Unknown keys and values out of range raise ValueError naming the key.
+    """
+
+    def __init__(self, config: Config = None) -> None: ...
+    #: Node spacing dt [s].
+    @property
+    def dt(self) -> float: ...
+    #: Number of intervals H.
+    @property
+    def horizon(self) -> int: ...
+    #: The largest traversal time 2T = 2 H dt [s].
+    @property
+    def max_traversal_time(self) -> float: ...
+    #: The effective configuration as TOML text.
+    @property
+    def config_toml(self) -> str: ...
+    #: Whether the solver holds an iterate (a warm start).
+    @property
+    def has_iterate(self) -> bool: ...
+    def solve(
+        self,
+        quad: ArrayLike,
+        gate: ArrayLike,
+        t_tra: Optional[float] = None,
+        mode: str = "high",
+        warm: bool = False,
+    ) -> Solution:
+        """Solves from ``quad`` (10,) ``[px py pz qw qx qy qz vx vy vz]`` and ``gate`` (2,)
+        ``(theta, theta_dot)``: High-MPC at traversal time ``t_tra`` in [0, 2T] s, or
+        ``mode="standard"`` (t_tra not needed). ``warm=True`` starts from the held iterate
+        (after ``shift``), cold when there is none. The quaternion is normalised. Raises
+        ValueError naming the argument on bad input."""
+    def shift(self, dt: float) -> None:
+        """Moves the held solution on by ``dt`` seconds (interpolated between nodes, held past
+        the horizon), as between two control steps of a closed loop."""
+    def reset(self) -> None:
+        """Forgets the held solution: the next warm solve starts cold."""
+    def solve_batch(
+        self,
+        quad: ArrayLike,
+        gate: ArrayLike,
+        t_tra: ArrayLike,
+        mode: str = "high",
+        threads: Optional[int] = None,
+    ) -> BatchSolution:
+        """Solves from one start for every traversal time of ``t_tra`` (N,), each cold, in
+        parallel with the GIL released (``threads``: a pool of that many; default all cores).
+        The results do not depend on the thread count."""
+
+class SearchResult:
+    """The result of :func:`search` (Algorithm 1 at one start)."""
+
+    #: The learned traversal time (the final mean) [s].
+    t_tra: float
+    #: The final variance [s^2].
+    sigma: float
+    #: Per iteration: the mean batch reward, shape (K,).
+    mean_reward: FloatArray
+    #: Per iteration: the mean the samples were drawn from, shape (K,).
+    mu: FloatArray
+    #: Per iteration: the variance the samples were drawn from, shape (K,).
+    var: FloatArray
+    #: Per iteration: the clipped samples, shape (K, N).
+    samples: FloatArray
+    #: Per iteration: the rewards, shape (K, N).
+    rewards: FloatArray
+    #: Per iteration: failed solves, shape (K,).
+    failures: FloatArray
+    #: Samples scored.
+    solves: int
+    #: MPC solves actually run (identical clipped samples share one).
+    distinct_solves: int
+    #: Newton iterations of all solves.
+    newton_iterations: int
+    #: Wall time of the search [s].
+    wall_s: float
+    #: "iteration_limit", "reward_tolerance" or "mean_converged".
+    stop: str
+    #: ``{"high": {...}, "standard": {...}}`` with ``yz_error_m`` and ``at_bounds_fraction``
+    #: of the plans at ``t_tra``.
+    traversal: Dict[str, Dict[str, float]]
+
+class PolicySearchResult:
+    """The result of :func:`policy_search`."""
+
+    #: The final mean, shape (d,).
+    mean: FloatArray
+    #: The final covariance, shape (d, d).
+    cov: FloatArray
+    #: Per iteration: the mean batch reward, shape (K,).
+    mean_reward: FloatArray
+    #: Per iteration: the mean the samples were drawn from, shape (K, d).
+    means: FloatArray
+    #: Per iteration: the covariance the samples were drawn from, shape (K, d, d).
+    covs: FloatArray
+    #: Per iteration: the clipped samples, shape (K, N, d).
+    samples: FloatArray
+    #: Per iteration: the rewards (failed samples carry the batch's worst), shape (K, N).
+    rewards: FloatArray
+    #: Per iteration: the weights of the update, shape (K, N).
+    weights: FloatArray
+    #: Per iteration: samples whose reward was not finite, shape (K,).
+    failures: FloatArray
+    #: Reward evaluations in all.
+    evaluations: int
+    #: "iteration_limit", "reward_tolerance" or "mean_converged".
+    stop: str
+
+def search(
+    quad: ArrayLike,
+    gate: ArrayLike,
+    seed: Optional[int] = None,
+    samples: Optional[int] = None,
+    iterations: Optional[int] = None,
+    beta0: Optional[float] = None,
+    mu0: Optional[float] = None,
+    sigma0: Optional[float] = None,
+    reward: Optional[str] = None,
+    config: Config = None,
+    threads: Optional[int] = None,
+) -> SearchResult:
+    """Algorithm 1 at the start (quad, gate) for the traversal time, as ``highmpc search``
+    runs it (bit for bit). Unset arguments take the configuration's ``[search]`` values
+    (seed 0, 30 samples, 15 iterations, beta0 3, mu0 0.5 s, sigma0 100 s^2, reward "paper";
+    "reference" is the reference code's reward). Runs with the GIL released."""
+
+def policy_search(
+    reward_fn: Any,
+    mean0: ArrayLike,
+    cov0: ArrayLike,
+    lower: Optional[ArrayLike] = None,
+    upper: Optional[ArrayLike] = None,
+    samples: int = 30,
+    iterations: int = 15,
+    beta0: float = 3.0,
+    seed: int = 0,
+    covariance_floor: float = 1e-6,
+    reward_tol: Optional[float] = None,
+    mean_tol: Optional[float] = None,
+) -> PolicySearchResult:
+    """Algorithm 1 for any reward: a Gaussian N(mean, cov) over a decision vector of
+    dimension d improved by reward-weighted regression. ``reward_fn`` takes the (N, d) array
+    of samples (clipped into ``[lower, upper]``; None: unbounded) and returns (N,) rewards
+    (higher is better; non-finite ones count as failures). ``cov0`` is (d, d), or (d,) for a
+    diagonal. An exception raised by ``reward_fn`` is re-raised. Stops after ``iterations``,
+    or when ``|mean reward| <= reward_tol``, or when the mean moves less than ``mean_tol``."""
+
+class Policy:
+    """The MLP high-level policy of Algorithm 2:
+    ``t_tra = output_mean + output_std * net((obs - input_mean) / input_std)``, 9 -> 32 -> 32 -> 1
+    with ReLU, float32."""
+
+    @staticmethod
+    def load(path: Union[str, "os.PathLike[str]"]) -> "Policy":
+        """Loads ``highmpc train``'s safetensors file (or one written by
+        :func:`highmpc.save_policy`). OSError when unreadable, ValueError when invalid."""
+    def predict(self, obs: ArrayLike) -> Any:
+        """The traversal time [s] for an observation (9,) (a float) or a batch (n, 9) (an
+        array (n,)); NaN where an observation is not finite. Not clipped to [0, 2T]."""
+    @property
+    def input_mean(self) -> FloatArray: ...
+    @property
+    def input_std(self) -> FloatArray: ...
+    @property
+    def output_mean(self) -> float: ...
+    @property
+    def output_std(self) -> float: ...
+
+class ClosedLoop:
+    """The paper's closed loop stepped from Python: each ``step(t_tra)`` solves the
+    warm-started MPC, applies its first input to the RK4-simulated quadrotor for one control
+    step (0.02 s), swings the gate on and detects the first crossing of the gate plane. A failed
+    solve falls back to the last good plan (hover if none). Bit for bit the native loop."""
+
+    def __init__(self, config: Config = None, mode: str = "high") -> None: ...
+    def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
+        """A random start (quad, gate) of the configuration's start distribution."""
+    def reset(self, quad: ArrayLike, gate: ArrayLike) -> None:
+        """Starts an episode at (quad, gate)."""
+    def step(self, t_tra: Optional[float] = None) -> Dict[str, Any]:
+        """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
+        ``iterations``, ``solve_ms``, ``plan`` (H+1, 10), ``gate_plan`` (H+1, 3) and
+        ``crossing`` (``{"time", "passed", "miss", "across", "along"}`` at the step that crosses
+        the gate plane first, else None)."""
+    def observation(self) -> FloatArray:
+        """The 9-D observation of the current states."""
+    def render_rgb(self) -> npt.NDArray[np.uint8]:
+        """The current frame of ``highmpc fly``'s 3-D view, (540, 720, 3) uint8."""
+    def gate_geometry(self) -> Dict[str, Any]: ...
+    @property
+    def quad(self) -> FloatArray: ...
+    @property
+    def gate(self) -> FloatArray: ...
+    @property
+    def gate_position(self) -> FloatArray: ...
+    @property
+    def t(self) -> float: ...
+    @property
+    def steps_taken(self) -> int: ...
+    @property
+    def max_steps(self) -> int: ...
+    @property
+    def step_size(self) -> float: ...
+    @property
+    def max_traversal_time(self) -> float: ...
+    @property
+    def crossing(self) -> Optional[Dict[str, Any]]: ...
+    @property
+    def failures(self) -> int: ...
+
+def fly(
+    quad: ArrayLike,
+    gate: ArrayLike,
+    policy: Optional[Policy] = None,
+    countdown: Optional[float] = None,
+    mode: str = "high",
+    config: Config = None,
+    record_plans: bool = False,
+) -> Dict[str, Any]:
+    """One native closed-loop episode with the MLP ``policy``, a countdown
+    ``t_tra = max(countdown - t, 0)``, or ``mode="standard"``: a dict of per-step arrays
+    (``t``, ``quad``, ``gate``, ``input``, ``t_tra``, ``status``, ``iterations``, ``solve_ms``,
+    ``policy_ms``, ``plan`` with ``record_plans``) and ``final_quad``, ``final_gate``,
+    ``failures``, ``passed``, ``crossing``."""
