@@ -35,7 +35,6 @@ __all__ = [
     "OBS_DIM",
     "BatchSolution",
     "ClosedLoop",
-    "FIXED_START",
     "Mpc",
     "Policy",
     "PolicySearchResult",
@@ -60,8 +59,6 @@ def fixed_start():
     gate = np.array([np.pi / 2, 0.0])
     return quad, gate
 
-
-FIXED_START = fixed_start()
 
 
 def _register():

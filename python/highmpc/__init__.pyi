@@ -22,8 +22,6 @@ def fixed_start() -> Tuple[npt.NDArray[Any], npt.NDArray[Any]]:
     """The paper's fixed start (quad, gate): hovering at (-1, 0, 2), the gate released from
     theta = pi/2 at rest."""
 
-FIXED_START: Tuple[npt.NDArray[Any], npt.NDArray[Any]]
-
 def save_policy(
     path: Union[str, "os.PathLike[str]"],
     state_dict: Mapping[str, Any],

@@ -74,7 +74,21 @@ pub fn finite_f64(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
 /// quaternion non-zero and normalised (as a case file's is on reading).
 pub fn quad_state(obj: &Bound<'_, PyAny>) -> PyResult<State> {
     let v = finite_array(obj, "quad", &[10])?;
-    let mut quad = State::from_column_slice(&v);
+    normalised(State::from_column_slice(&v))
+}
+
+/// A plant state for the closed loop: as [`quad_state`], but a quaternion of unit norm (to
+/// 1e-12) is kept as it is, so that a state read back from a loop restarts it bit for bit.
+pub fn plant_state(obj: &Bound<'_, PyAny>) -> PyResult<State> {
+    let v = finite_array(obj, "quad", &[10])?;
+    let quad = State::from_column_slice(&v);
+    if (quad.fixed_rows::<4>(3).norm() - 1.0).abs() <= 1e-12 {
+        return Ok(quad);
+    }
+    normalised(quad)
+}
+
+fn normalised(mut quad: State) -> PyResult<State> {
     // Scale by the largest component first: the norm of huge components would overflow.
     let scale = quad.fixed_rows::<4>(3).amax();
     if scale.is_nan() || scale <= 1e-9 {

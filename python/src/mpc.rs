@@ -369,3 +369,31 @@ pub(crate) fn start_arrays<'py>(
         to_numpy(py, &[2], vec![gate[0], gate[1]])?,
     ))
 }
+
+/// Benchmark helper: the wall time [ms] of `GateMpc::solve_batch` on the Rust side alone (no
+/// argument conversion, no result arrays), for comparison with `Mpc.solve_batch`.
+#[pyfunction]
+#[pyo3(signature = (quad, gate, t_tra, threads = None))]
+pub fn _native_batch_ms(
+    py: Python<'_>,
+    quad: &Bound<'_, PyAny>,
+    gate: &Bound<'_, PyAny>,
+    t_tra: &Bound<'_, PyAny>,
+    threads: Option<usize>,
+) -> PyResult<f64> {
+    let quad = quad_state(quad)?;
+    let gate = gate_state(gate)?;
+    let (_, ts) = crate::convert::array_f64(t_tra, "t_tra")?;
+    let (mpc, settings) = build(&Config::default())?;
+    let weightings: Vec<Weighting> = ts.iter().map(|&t| mpc.high(t)).collect();
+    py.detach(|| {
+        with_threads(threads, || {
+            let t = std::time::Instant::now();
+            let r = mpc.solve_batch(&settings, &quad, &gate, &weightings, None);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            r.map(|_| ms)
+        })
+    })
+    .map_err(value_error)?
+    .map_err(|e| value_error(e.to_string()))
+}

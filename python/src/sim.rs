@@ -2,7 +2,7 @@
 //! Gymnasium environment's engine), `highmpc.fly` runs a whole episode natively.
 
 use crate::convert::{
-    check_t_tra, config, flatten, gate_state, mode, quad_state, to_numpy, value_error,
+    check_t_tra, config, flatten, gate_state, mode, plant_state, to_numpy, value_error,
 };
 use crate::mpc::start_arrays;
 use crate::policy::Policy;
@@ -110,7 +110,7 @@ impl ClosedLoop {
 
     /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised).
     fn reset(&mut self, quad: &Bound<'_, PyAny>, gate: &Bound<'_, PyAny>) -> PyResult<()> {
-        self.quad = quad_state(quad)?;
+        self.quad = plant_state(quad)?;
         self.gate = gate_state(gate)?;
         self.step_index = 0;
         self.crossing = None;
@@ -404,7 +404,7 @@ pub fn fly<'py>(
     config: Option<&Bound<'_, PyAny>>,
     record_plans: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let quad = quad_state(quad)?;
+    let quad = plant_state(quad)?;
     let gate = gate_state(gate)?;
     let mode = self::mode(mode)?;
     let cfg = self::config(config)?;

@@ -361,6 +361,16 @@ def test_env_with_an_mlp_policy_is_the_native_mlp_loop(tmp_path):
         assert t == native["t_tra"][k]
         _, _, _, _, info = env.step(np.array([t]))
         assert np.array_equal(info["input"], native["input"][k])
+    # From a random start, a whole episode.
+    env.reset(seed=11)
+    start = (loop.quad, loop.gate)
+    native = highmpc.fly(*start, policy=policy)
+    inputs = []
+    for k in range(loop.max_steps):
+        t = float(np.clip(policy.predict(loop.observation()), 0, env.t_max))
+        inputs.append(env.step(np.array([t]))[4]["input"])
+    assert np.array_equal(np.array(inputs), native["input"])
+    assert np.array_equal(loop.quad, native["final_quad"])
 
 
 def test_gymnasium_check_env_passes():
