@@ -433,6 +433,20 @@ fn gif_frames_render_as_png() {
     }
 }
 
+#[test]
+fn frame_rgb_is_the_gif_frame_in_memory() {
+    let flight = synthetic_flight(150);
+    let (w, h, rgb) = flight_frame_rgb(&flight, 80, false).unwrap();
+    assert_eq!((w, h, rgb.len()), (720, 540, 720 * 540 * 3));
+    // White background, with drawn (non-white) pixels.
+    assert!(rgb.iter().filter(|&&v| v < 200).count() > 1000);
+    // Past the end: no time in the title, still a frame.
+    assert_eq!(
+        flight_frame_rgb(&flight, 999, true).unwrap().2.len(),
+        rgb.len()
+    );
+}
+
 // ------------------------------------------------------------------------------------------
 // Failures and hostile data
 // ------------------------------------------------------------------------------------------
