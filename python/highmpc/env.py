@@ -34,7 +34,8 @@ class SwingingGateEnv(gym.Env):
       given. ``truncated`` is set after ``simulation.steps`` steps (150: 3 s); the episode is
       never ``terminated``.
     * **info**: ``quad`` (10,), ``gate`` (2,) and ``gate_position`` (3,) after the step,
-      ``t``, ``t_tra``, ``input`` (4,), ``plan`` (H+1, 10) the planned states, ``gate_plan``
+      ``distance`` to the gate centre, ``t``, ``t_tra``, ``input`` (4,), ``plan`` (H+1, 10) the
+      planned states, ``gate_plan``
       (H+1, 3), ``status``, ``success``, ``iterations``, ``failures``, and ``crossing``: at
       the step that crosses the gate plane ``{"passed", "miss", "across", "along", "time"}``,
       else None. The solve's wall time is ``env.unwrapped.last_solve_ms``, and also
@@ -60,7 +61,10 @@ class SwingingGateEnv(gym.Env):
         self.t_max = self.loop.max_traversal_time
         self.action_space = spaces.Box(0.0, np.float32(self.t_max), shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
-        self._last = None
+        self._step_size = self.loop.step_size
+        self._max_steps = self.loop.max_steps
+        self._crossed = False
+        self._steps = 0
 
     def _obs(self):
         return self.loop.observation().astype(np.float32)
@@ -87,15 +91,18 @@ class SwingingGateEnv(gym.Env):
         else:
             quad, gate = self.loop.random_start(int(self.np_random.integers(0, 2**63 - 1)))
         self.loop.reset(quad, gate)
-        self._last = None
+        self._crossed = False
+        self._steps = 0
         return self._obs(), self._info()
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.size != 1:
             raise ValueError(f"action: has {a.size} values, expected 1 (t_tra)")
-        t_tra = float(np.clip(a[0], 0.0, self.t_max))
-        crossed_before = self.loop.crossing is not None
+        t_tra = min(max(float(a[0]), 0.0), self.t_max)
+        if t_tra != t_tra:
+            raise ValueError("action: is NaN, expected t_tra in [0, 2T]")
+        crossed_before = self._crossed
         out = self.loop.step(t_tra if self.mode == "high" else None)
         out["t_tra"] = t_tra if self.mode == "high" else None
         self.last_solve_ms = out["solve_ms"]
@@ -106,13 +113,14 @@ class SwingingGateEnv(gym.Env):
         if not crossed_before:
             c = out["crossing"]
             if c is None:
-                d = float(np.linalg.norm(self.loop.quad[:3] - self.loop.gate_position))
-                reward = -self.loop.step_size * d
+                reward = -self._step_size * out["distance"]
             else:
+                self._crossed = True
                 reward = (PASS_REWARD if c["passed"] else 0.0) - MISS_PENALTY * min(c["miss"], MISS_CAP)
-        truncated = self.loop.steps_taken >= self.loop.max_steps
-        self._last = out
-        return self._obs(), reward, False, truncated, self._info(out)
+        self._steps += 1
+        truncated = self._steps >= self._max_steps
+        obs = out.pop("observation").astype(np.float32)
+        return obs, reward, False, truncated, out
 
     def render(self):
         if self.render_mode != "rgb_array":

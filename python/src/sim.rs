@@ -127,9 +127,11 @@ impl ClosedLoop {
 
     /// One control step with traversal time `t_tra` (High-MPC; in [0, 2T], ignored with
     /// `mode="standard"`). Returns a dict: `t`, `input` (4,), `status`, `success`,
-    /// `iterations`, `solve_ms`, `plan` (H+1, 10), `gate_plan` (H+1, 3), and `crossing` (a dict
+    /// `iterations`, `solve_ms`, `plan` (H+1, 10), `gate_plan` (H+1, 3), `crossing` (a dict
     /// with `time`, `passed`, `miss`, `across`, `along`) at the step that crosses the gate
-    /// plane first, else None.
+    /// plane first, else None; and the states after the step: `quad` (10,), `gate` (2,),
+    /// `gate_position` (3,), `distance` (quadrotor to gate centre [m]), `observation` (9,),
+    /// `failures` (so far).
     #[pyo3(signature = (t_tra = None))]
     fn step<'py>(&mut self, py: Python<'py>, t_tra: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
         if !self.started {
@@ -168,6 +170,24 @@ impl ClosedLoop {
             (true, Some(c)) => d.set_item("crossing", crossing_dict(py, c)?)?,
             _ => d.set_item("crossing", py.None())?,
         }
+        let pend = &self.mpc.config().pendulum;
+        let p = pend.position(&self.gate);
+        let q = &self.quad;
+        let distance =
+            ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt();
+        d.set_item("quad", to_numpy(py, &[10], q.iter().copied().collect())?)?;
+        d.set_item(
+            "gate",
+            to_numpy(py, &[2], vec![self.gate[0], self.gate[1]])?,
+        )?;
+        d.set_item(
+            "gate_position",
+            to_numpy(py, &[3], p.iter().copied().collect())?,
+        )?;
+        d.set_item("distance", distance)?;
+        let o = observation(pend, &self.quad, &self.gate);
+        d.set_item("observation", to_numpy(py, &[o.len()], o.to_vec())?)?;
+        d.set_item("failures", self.failures)?;
         Ok(d)
     }
 
