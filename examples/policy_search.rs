@@ -3,10 +3,10 @@
 //! High-MPC's decision variable, the traversal time `t_tra`, is hard to tune by hand. Algorithm 1
 //! of the paper learns it: a Gaussian policy `N(μ, Σ)` over `t_tra` proposes N samples, each
 //! sample is scored by solving the MPC with it and measuring how close the planned trajectory
-//! passes to the gate's centre (the paper's reward, SPEC §5), and the policy is refitted to the
+//! passes to the gate's centre (the paper's reward, docs/problem.md §5), and the policy is refitted to the
 //! samples weighted by `exp(β (R − max R))`.
 //!
-//! Here the episode is [`GateRewardOracle`] at SPEC §7's fixed start and the search is
+//! Here the episode is [`GateRewardOracle`] at docs/problem.md §7's fixed start and the search is
 //! [`policy::search`] with the paper's settings ([`SearchSettings::default`]: N = 30 samples,
 //! β0 = 3, μ0 = 0.5 s, Σ0 = 100 s², 15 iterations). It prints the learning curve (mean reward,
 //! policy mean and standard deviation per iteration) and the learned `t_tra*` (≈ 1.22 s), with

@@ -1,7 +1,7 @@
 //! # One MPC solve, High-MPC against standard MPC
 //!
-//! Builds the swinging-gate MPC of SPEC §3 ([`GateMpc`]: quadrotor model, RK4, H = 50 intervals of
-//! 0.04 s), then solves SPEC §7's fixed start ([`Case::fixed_start`]: hovering at (−1, 0, 2), the
+//! Builds the swinging-gate MPC of docs/problem.md §3 ([`GateMpc`]: quadrotor model, RK4, H = 50 intervals of
+//! 0.04 s), then solves docs/problem.md §7's fixed start ([`Case::fixed_start`]: hovering at (−1, 0, 2), the
 //! gate released from θ = π/2, traversal time t_tra = 1.25 s) twice from a cold start:
 //!
 //! * **High-MPC**: the gate-tracking cost of node k is weighted by `w_k = exp(−α (t_k − t_tra)²)`,

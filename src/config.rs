@@ -15,7 +15,6 @@
 //!   comments the fields' doc comments; [`Config::to_toml`] the effective configuration, for
 //!   recording with a run's output.
 
-use crate::experiments::collect::CollectSettings;
 use crate::learn::mlp::{LearnError, TrainSettings};
 use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Schema};
 use crate::policy::SearchSettings;
@@ -235,8 +234,8 @@ impl SearchTable {
 }
 
 crate::schema! {
-/// `[collect]`: Algorithm 2's data collection ([`CollectSettings`] without what the command
-/// line sets).
+/// `[collect]`: Algorithm 2's data collection (`experiments::collect::CollectSettings` without
+/// what the command line sets).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollectTable {
@@ -256,14 +255,11 @@ pub struct CollectTable {
 
 impl Default for CollectTable {
     fn default() -> Self {
-        let c = CollectSettings::default();
-        let (samples, episodes_per_chunk, check_every) =
-            (c.samples, c.episodes_per_chunk, c.check_every);
         Self {
-            samples,
-            episodes_per_chunk,
-            check_every,
-            teacher: c.teacher,
+            samples: 40_000,
+            episodes_per_chunk: 8,
+            check_every: 100,
+            teacher: TeacherSettings::default(),
         }
     }
 }
@@ -375,30 +371,6 @@ impl Config {
             seed: 0,
             step,
             ..self.collect.teacher.clone()
-        }
-    }
-
-    /// The data collection's settings; the command line's `samples` (when given), `seed` and
-    /// `shard` override the file.
-    pub fn collect_settings(
-        &self,
-        samples: Option<usize>,
-        seed: u64,
-        shard: (usize, usize),
-    ) -> CollectSettings {
-        CollectSettings {
-            samples: samples.unwrap_or(self.collect.samples),
-            seed,
-            shard,
-            sim: self.sim_config(),
-            start: self.start_distribution(),
-            episodes_per_chunk: self.collect.episodes_per_chunk,
-            teacher: TeacherSettings {
-                seed,
-                ..self.teacher_settings()
-            },
-            loop_solver: self.solver_settings(),
-            check_every: self.collect.check_every,
         }
     }
 
@@ -803,10 +775,6 @@ mod tests {
         assert_eq!(c.solver_settings(), SolverSettings::default());
         assert_eq!(c.teacher_settings(), TeacherSettings::default());
         assert_eq!(c.train_settings(0), TrainSettings::default());
-        assert_eq!(
-            c.collect_settings(None, 0, (0, 1)),
-            CollectSettings::default()
-        );
         let s = c.search_settings();
         assert_eq!(s, SearchSettings::default());
         assert_eq!(

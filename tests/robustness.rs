@@ -464,7 +464,7 @@ proptest! {
 // Case::parse.
 // ---------------------------------------------------------------------------------------------
 
-/// Valid case files: SPEC §7's fixed start and README's example.
+/// Valid case files: docs/problem.md §7's fixed start and README's example.
 fn valid_case_texts() -> Vec<String> {
     vec![
         Case::fixed_start().to_json().to_string(),

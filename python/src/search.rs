@@ -256,12 +256,9 @@ pub fn search(
 fn search_error(e: &highmpc::policy::SearchError) -> String {
     use highmpc::policy::SearchError;
     match e {
-        SearchError::InvalidSetting {
-            name,
-            value,
-            expected,
-        } => {
-            let name = match *name {
+        SearchError::InvalidSetting(e) => {
+            let (value, expected) = (&e.value, &e.expected);
+            let name = match e.path.as_str() {
                 "max_iterations" => "iterations",
                 "mu0" => "mean0",
                 "sigma0" => "cov0",

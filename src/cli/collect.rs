@@ -3,6 +3,7 @@
 use super::progress::Terminal;
 use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
+use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
 use std::path::PathBuf;
 
@@ -46,7 +47,7 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
-    let settings = cfg.collect_settings(args.samples, args.seed, args.shard);
+    let settings = CollectSettings::from_config(cfg, args.samples, args.seed, args.shard);
     let progress = Terminal::new(args.quiet);
     let r = run_collection(cfg, &settings, &args.out, args.jobs, &progress)
         .map_err(|e| experiment_error(e, common_flag))?;

@@ -11,6 +11,7 @@
 //! (resumable) collection and writes its manifest.
 
 use super::error::ExperimentError;
+use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::SolverSettings;
 use crate::task::{
@@ -47,22 +48,48 @@ pub struct CollectSettings {
 }
 
 impl Default for CollectSettings {
+    /// The defaults of the configuration file's `[collect]` table.
     fn default() -> Self {
+        let table = CollectTable::default();
         Self {
-            samples: 40_000,
+            samples: table.samples,
             seed: 0,
             shard: (0, 1),
             sim: SimConfig::default(),
             start: StartDistribution::default(),
-            episodes_per_chunk: 8,
-            teacher: TeacherSettings::default(),
+            episodes_per_chunk: table.episodes_per_chunk,
+            teacher: table.teacher,
             loop_solver: SolverSettings::default(),
-            check_every: 100,
+            check_every: table.check_every,
         }
     }
 }
 
 impl CollectSettings {
+    /// The data collection's settings from a configuration; `samples` (when given), `seed` and
+    /// `shard` override the file.
+    pub fn from_config(
+        cfg: &Config,
+        samples: Option<usize>,
+        seed: u64,
+        shard: (usize, usize),
+    ) -> Self {
+        Self {
+            samples: samples.unwrap_or(cfg.collect.samples),
+            seed,
+            shard,
+            sim: cfg.sim_config(),
+            start: cfg.start_distribution(),
+            episodes_per_chunk: cfg.collect.episodes_per_chunk,
+            teacher: TeacherSettings {
+                seed,
+                ..cfg.teacher_settings()
+            },
+            loop_solver: cfg.solver_settings(),
+            check_every: cfg.collect.check_every,
+        }
+    }
+
     /// Number of episodes of the whole run.
     pub fn episodes(&self) -> usize {
         self.samples.div_ceil(self.sim.steps.max(1))
@@ -234,6 +261,14 @@ pub fn collect_chunk(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn default_settings_are_the_default_configuration() {
+        assert_eq!(
+            CollectSettings::from_config(&Config::default(), None, 0, (0, 1)),
+            CollectSettings::default()
+        );
+    }
 
     #[test]
     fn bad_settings_name_their_field() {

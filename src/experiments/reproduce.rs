@@ -2,6 +2,7 @@
 //! its figures, data collection, training, evaluation, example flights — with `report.md`,
 //! `results.json` and `config.toml` in one folder.
 
+use super::collect::CollectSettings;
 use super::collection::run_collection;
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation};
@@ -215,7 +216,7 @@ pub fn reproduce(
     // The report's wording (and its results) are kept from earlier versions byte for byte.
     let _ = writeln!(
         report,
-        "| quantity | highmpc | CasADi + IPOPT (same SPEC) | paper |\n|---|---|---|---|"
+        "| quantity | highmpc | CasADi + IPOPT (same problem) | paper |\n|---|---|---|---|"
     );
     let _ = writeln!(report, "| t_tra* [s] | {t_tra:.3} | 1.222 | 1.25 |");
     let _ = writeln!(
@@ -244,7 +245,7 @@ pub fn reproduce(
     progress.stage(&format!("[2/5] data collection: {} samples", scale.samples));
     let t = Instant::now();
     let data_dir = out.join("data");
-    let collect = cfg.collect_settings(Some(scale.samples), run.seed, (0, 1));
+    let collect = CollectSettings::from_config(cfg, Some(scale.samples), run.seed, (0, 1));
     let collection = run_collection(cfg, &collect, &data_dir, run.jobs, progress)?;
     let (m, manifest) = (&collection.summary, collection.manifest);
     let collect_s = t.elapsed().as_secs_f64();
@@ -338,7 +339,10 @@ pub fn reproduce(
     )?;
     let eval_s = t.elapsed().as_secs_f64();
     timings.insert("eval_s".into(), json!(eval_s));
-    let _ = writeln!(report, "## 4. Closed loop from random starts (SPEC §4)\n");
+    let _ = writeln!(
+        report,
+        "## 4. Closed loop from random starts (docs/problem.md §4)\n"
+    );
     let _ = writeln!(
         report,
         "{} episodes per controller from the same starts (seed {eval_seed}); `high-search` (Algorithm 1 online, the teacher) on the first {} of them.\n",

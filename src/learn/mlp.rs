@@ -443,7 +443,7 @@ impl MlpPolicy {
                 "output_std": self.output_std,
             },
             "input": "observation o = s_quad - s_gate: [dpx, dpy, dpz, droll, dpitch, dyaw, \
-                      dvx, dvy, dvz] (SPEC §4)",
+                      dvx, dvy, dvz] (docs/problem.md §4)",
             "output": "traversal time t_tra [s]",
             "record_units": "losses are mean squared errors in s^2 (training: mean over the \
                              epoch's mini-batches; validation: after the epoch); epochs are \

@@ -155,7 +155,7 @@ fn half_omega(wx: f64, wy: f64, wz: f64) -> Matrix4<f64> {
     ) * 0.5
 }
 
-/// The quadrotor of SPEC §1 discretised by RK4 with `substeps` sub-steps per interval, evaluated
+/// The quadrotor of docs/problem.md §1 discretised by RK4 with `substeps` sub-steps per interval, evaluated
 /// in closed form (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QuadrotorRk4 {

@@ -59,7 +59,7 @@ fn json_error(e: serde_json::Error) -> CaseError {
 }
 
 impl Case {
-    /// SPEC §7's fixed start: hovering at (−1, 0, 2), gate released from θ = π/2, t_tra = 1.25.
+    /// docs/problem.md §7's fixed start: hovering at (−1, 0, 2), gate released from θ = π/2, t_tra = 1.25.
     pub fn fixed_start() -> Self {
         Self {
             quad: State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),

@@ -1,4 +1,4 @@
-//! The observation of SPEC §4: `o = s_quad − s_gate`, each `s = \[p, (roll, pitch, yaw), v\]`.
+//! The observation of docs/problem.md §4: `o = s_quad − s_gate`, each `s = \[p, (roll, pitch, yaw), v\]`.
 
 use super::mpc::{GateState, State};
 use crate::model::Pendulum;

@@ -1,5 +1,5 @@
 //! The gate as a policy-search episode: a decision vector (`t_tra`, optionally `α`) maps to the
-//! reward of the trajectory the MPC plans with it (SPEC §5).
+//! reward of the trajectory the MPC plans with it (docs/problem.md §5).
 
 use super::mpc::{GateMpc, GateState, State, Weighting};
 use crate::policy::RewardOracle;

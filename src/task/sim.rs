@@ -1,4 +1,4 @@
-//! The closed loop of SPEC §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
+//! The closed loop of docs/problem.md §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
 
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
@@ -316,7 +316,7 @@ impl StartDistribution {
     }
 }
 
-/// A random start from SPEC §4's distribution.
+/// A random start from docs/problem.md §4's distribution.
 pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
     StartDistribution::default().sample(rng)
 }

@@ -1,4 +1,4 @@
-//! The teacher: Algorithm 1 run online at every control step (SPEC §6), as a high-level policy.
+//! The teacher: Algorithm 1 run online at every control step (docs/problem.md §6), as a high-level policy.
 //! Data collection records its decisions; `eval` flies it as the `high-search` controller.
 
 use super::mpc::{GateMpc, GateState, State};
