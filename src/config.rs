@@ -785,11 +785,6 @@ mod tests {
         assert_eq!((c.eval.episodes, c.eval.seed), (500, 0));
         assert_eq!(c.max_traversal_time(), 4.0);
         // Command-line values override the file.
-        let cs = c.collect_settings(Some(10), 7, (1, 4));
-        assert_eq!(
-            (cs.samples, cs.seed, cs.shard, cs.teacher.seed),
-            (10, 7, (1, 4), 7)
-        );
         assert_eq!(c.train_settings(9).seed, 9);
         let mut p = parse("[simulation]\nstep = 0.01\n").teacher_settings();
         assert_eq!(p.step, 0.01);

@@ -4,82 +4,15 @@
 use crate::convert::{
     array_f64, check_finite, config, gate_state, quad_state, to_numpy, value_error, with_threads,
 };
+use highmpc::experiments::search::{gate_search, GateSearch};
 use highmpc::policy::{
     search as policy_search_core, RewardOracle, SearchResult, SearchSettings, StopReason,
 };
-use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{
-    traversal_metrics, DecisionKind, GateMpc, GateRewardOracle, GateState, Mode, RewardKind, State,
-    TraversalMetrics,
-};
+use highmpc::task::{Case, Mode, RewardKind};
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
-use std::time::Instant;
-
-/// What [`gate_search`] returns: the search, its solve counts, its wall time, and the traversal
-/// metrics of the High-MPC and standard-MPC plans at the learned `t_tra`.
-pub struct GateSearch {
-    pub result: SearchResult,
-    pub solves: usize,
-    pub distinct_solves: usize,
-    pub newton_iterations: usize,
-    pub wall_s: f64,
-    pub high: TraversalMetrics,
-    pub standard: TraversalMetrics,
-}
-
-/// Algorithm 1 at one start for the 1-D decision `t_tra`, as `highmpc search` runs it. The one
-/// function to swap for a library function of the core crate when there is one.
-pub fn gate_search(
-    mpc: &GateMpc,
-    solver: &SolverSettings,
-    quad: State,
-    gate: GateState,
-    settings: &SearchSettings,
-    reward: RewardKind,
-) -> Result<GateSearch, String> {
-    let t = Instant::now();
-    let oracle = GateRewardOracle::new(
-        mpc,
-        solver.clone(),
-        quad,
-        gate,
-        reward,
-        DecisionKind::TraversalTime,
-    );
-    let result = policy_search_core(&oracle, settings).map_err(|e| e.to_string())?;
-    let wall_s = t.elapsed().as_secs_f64();
-    let t_tra = result.mu[0];
-    // The traversal metrics of `highmpc search`: a tight tolerance so that active bounds are
-    // met to well within the 1e-6 of the count.
-    let mut mpc = mpc.clone();
-    let mut s = mpc
-        .solver(
-            solver
-                .clone()
-                .with_tolerance(1e-10)
-                .with_acceptable_tolerance(1e-6),
-        )
-        .map_err(|e| e.to_string())?;
-    let mut metrics = Vec::new();
-    for mode in [Mode::High, Mode::Standard] {
-        let w = mpc.config().weighting(mode, t_tra);
-        mpc.solve(&mut s, &quad, &gate, w, Start::Cold)
-            .map_err(|e| e.to_string())?;
-        metrics.push(traversal_metrics(&mpc, s.states(), s.inputs(), t_tra));
-    }
-    Ok(GateSearch {
-        result,
-        solves: oracle.solves(),
-        distinct_solves: oracle.distinct_solves(),
-        newton_iterations: oracle.iterations(),
-        wall_s,
-        high: metrics[0],
-        standard: metrics[1],
-    })
-}
 
 /// The result of `highmpc.search`.
 #[pyclass(module = "highmpc._highmpc", name = "SearchResult", frozen, get_all)]
@@ -173,7 +106,7 @@ pub fn search(
     let quad = quad_state(quad)?;
     let gate = gate_state(gate)?;
     let cfg = self::config(config)?;
-    let (mpc, solver) = crate::mpc::build(&cfg)?;
+    let (mpc, _) = crate::mpc::build(&cfg)?;
     let defaults = cfg.search_settings();
     let reward = match reward {
         None => cfg.search_reward(),
@@ -210,20 +143,32 @@ pub fn search(
     settings
         .validate(1)
         .map_err(|e| value_error(search_error(&e)))?;
+    // The library's gate search, as `highmpc search` runs it (t_tra and mode of the case are
+    // not used).
+    let request = GateSearch {
+        case: Case {
+            quad,
+            gate,
+            t_tra: 0.0,
+            mode: Mode::High,
+        },
+        settings: settings.clone(),
+        reward,
+        learn_alpha: false,
+    };
     let out = py
-        .detach(|| {
-            with_threads(threads, || {
-                gate_search(&mpc, &solver, quad, gate, &settings, reward)
-            })
-        })
+        .detach(|| with_threads(threads, || gate_search(&cfg, &request)))
         .map_err(value_error)?
-        .map_err(value_error)?;
+        .map_err(|e| value_error(e.to_string()))?;
     let r = &out.result;
     let k = r.iterations.len();
     let n = settings.samples;
     let (mean_reward, samples, rewards, _, failures) = history(r);
     let traversal = PyDict::new(py);
-    for (name, m) in [("high", out.high), ("standard", out.standard)] {
+    for (name, m) in [
+        ("high", out.traversal.high),
+        ("standard", out.traversal.standard),
+    ] {
         let d = PyDict::new(py);
         d.set_item("yz_error_m", m.yz_error_m)?;
         d.set_item("at_bounds_fraction", m.at_bounds_fraction)?;
@@ -243,10 +188,10 @@ pub fn search(
         samples: to_numpy(py, &[k, n], samples)?.unbind(),
         rewards: to_numpy(py, &[k, n], rewards)?.unbind(),
         failures: to_numpy(py, &[k], failures)?.unbind(),
-        solves: out.solves,
-        distinct_solves: out.distinct_solves,
-        newton_iterations: out.newton_iterations,
-        wall_s: out.wall_s,
+        solves: out.counts.scored,
+        distinct_solves: out.counts.distinct,
+        newton_iterations: out.counts.newton_iterations,
+        wall_s: out.wall_ms / 1e3,
         stop: stop_name(r),
         traversal: traversal.unbind(),
     })

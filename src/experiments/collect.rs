@@ -268,6 +268,12 @@ mod tests {
             CollectSettings::from_config(&Config::default(), None, 0, (0, 1)),
             CollectSettings::default()
         );
+        // Command-line values override the file.
+        let cs = CollectSettings::from_config(&Config::default(), Some(10), 7, (1, 4));
+        assert_eq!(
+            (cs.samples, cs.seed, cs.shard, cs.teacher.seed),
+            (10, 7, (1, 4), 7)
+        );
     }
 
     #[test]
