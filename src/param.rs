@@ -14,7 +14,7 @@ use std::fmt;
 /// enclosing tables with [`ParamError::within`], e.g. `solver.tolerance`), the value, what is
 /// allowed, and for a bound set by another field that field's path and value.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("`{path}` = {value}: expected {expected}{}", .bound.as_ref().map_or(String::new(), |(p, v)| format!(" {p} = {v}")))]
+#[error("`{path}` = {value}: expected {expected}{}", .bound.as_ref().map_or(String::new(), |b| format!(" {} = {}", b.0, b.1)))]
 pub struct ParamError {
     /// Full path of the field (`solver.tolerance`, `scenario.input_lower[0]`).
     pub path: String,
@@ -23,7 +23,8 @@ pub struct ParamError {
     /// What is allowed (`a finite number > 0`).
     pub expected: String,
     /// The field whose value bounds this one (path, value), when the bound is another field's.
-    pub bound: Option<(String, String)>,
+    /// (Boxed: it is rare, and every `Result` carrying this error pays for its size.)
+    pub bound: Option<Box<(String, String)>>,
 }
 
 impl ParamError {
@@ -40,15 +41,15 @@ impl ParamError {
 
     /// With a bound set by the field `path` (a sibling, given relative to the same table).
     pub fn bounded_by(mut self, path: impl Into<String>, value: f64) -> Self {
-        self.bound = Some((path.into(), fmt_f64(value)));
+        self.bound = Some(Box::new((path.into(), fmt_f64(value))));
         self
     }
 
     /// The error seen from the table `prefix` (`solver` makes `tolerance` `solver.tolerance`).
     pub fn within(mut self, prefix: &str) -> Self {
         self.path = format!("{prefix}.{}", self.path);
-        if let Some((p, _)) = &mut self.bound {
-            *p = format!("{prefix}.{p}");
+        if let Some(bound) = &mut self.bound {
+            bound.0 = format!("{prefix}.{}", bound.0);
         }
         self
     }

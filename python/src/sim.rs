@@ -8,20 +8,18 @@ use crate::mpc::start_arrays;
 use crate::policy::Policy;
 use highmpc::config::Config;
 use highmpc::experiments::eval::MlpHighLevel;
-use highmpc::model::{rk4_step, ContinuousModel};
 use highmpc::plot::{flight_frame_rgb, Flight};
-use highmpc::solver::{SolveStatus, Solver, Start};
-use highmpc::task::sim::detect_crossing;
+use highmpc::solver::{SolveStatus, Solver};
 use highmpc::task::{
-    observation, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, GateMpc,
-    GateState, HighLevelPolicy, Input, Mode, SimConfig, StandardPolicy, State,
+    observation, run_episode, ClosedLoop as LibClosedLoop, CountdownPolicy, Crossing, Decision,
+    EpisodeResult, GateMpc, GateState, HighLevelPolicy, Input, Mode, SimConfig, StandardPolicy,
+    State,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::time::Instant;
 
 /// The closed loop of the paper stepped from Python: at each control step the warm-started MPC
 /// is solved with the given traversal time, its first input is applied to the RK4-simulated
@@ -35,17 +33,8 @@ pub struct ClosedLoop {
     mode: Mode,
     mpc: GateMpc,
     solver: Solver<10, 4>,
-    quad: State,
-    gate: GateState,
-    step_index: usize,
-    crossing: Option<Crossing>,
-    failures: usize,
-    backup_u: Vec<Input>,
-    backup_x: Vec<State>,
-    backup_age: usize,
-    /// The shift run_episode applies at the end of a successful step, applied here at the
-    /// start of the next one so that `step` can return the plan it applied.
-    pending_shift: Option<f64>,
+    /// The library's closed loop (the same steps as `run_episode`'s).
+    closed_loop: LibClosedLoop,
     started: bool,
     /// Per step: time, quadrotor and gate states at its start, planned positions (for
     /// `render_rgb`).
@@ -78,19 +67,11 @@ impl ClosedLoop {
         let sim = cfg.sim_config();
         Ok(Self {
             config: cfg,
-            sim,
+            sim: sim.clone(),
             mode,
             mpc,
             solver,
-            quad: State::zeros(),
-            gate: GateState::zeros(),
-            step_index: 0,
-            crossing: None,
-            failures: 0,
-            backup_u: Vec::new(),
-            backup_x: Vec::new(),
-            backup_age: 0,
-            pending_shift: None,
+            closed_loop: LibClosedLoop::new((State::zeros(), GateState::zeros()), sim.clone()),
             started: false,
             history: Vec::new(),
         })
@@ -110,15 +91,8 @@ impl ClosedLoop {
 
     /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised).
     fn reset(&mut self, quad: &Bound<'_, PyAny>, gate: &Bound<'_, PyAny>) -> PyResult<()> {
-        self.quad = plant_state(quad)?;
-        self.gate = gate_state(gate)?;
-        self.step_index = 0;
-        self.crossing = None;
-        self.failures = 0;
-        self.backup_u.clear();
-        self.backup_x.clear();
-        self.backup_age = 0;
-        self.pending_shift = None;
+        let start = (plant_state(quad)?, gate_state(gate)?);
+        self.closed_loop = LibClosedLoop::new(start, self.sim.clone());
         self.history.clear();
         self.solver.reset();
         self.started = true;
@@ -166,66 +140,80 @@ impl ClosedLoop {
         )?;
         let gate_plan: Vec<f64> = crate::mpc::gate_arrays(&self.mpc).1;
         d.set_item("gate_plan", to_numpy(py, &[h + 1, 3], gate_plan)?)?;
-        match (crossed, &self.crossing) {
-            (true, Some(c)) => d.set_item("crossing", crossing_dict(py, c)?)?,
+        match (crossed, self.closed_loop.crossing()) {
+            (true, Some(c)) => d.set_item("crossing", crossing_dict(py, &c)?)?,
             _ => d.set_item("crossing", py.None())?,
         }
         let pend = &self.mpc.config().pendulum;
-        let p = pend.position(&self.gate);
-        let q = &self.quad;
+        let p = pend.position(&self.closed_loop.gate());
+        let q = &self.closed_loop.quad();
         let distance =
             ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt();
         d.set_item("quad", to_numpy(py, &[10], q.iter().copied().collect())?)?;
         d.set_item(
             "gate",
-            to_numpy(py, &[2], vec![self.gate[0], self.gate[1]])?,
+            to_numpy(py, &[2], {
+                let g = self.closed_loop.gate();
+                vec![g[0], g[1]]
+            })?,
         )?;
         d.set_item(
             "gate_position",
             to_numpy(py, &[3], p.iter().copied().collect())?,
         )?;
         d.set_item("distance", distance)?;
-        let o = observation(pend, &self.quad, &self.gate);
+        let o = observation(pend, &self.closed_loop.quad(), &self.closed_loop.gate());
         d.set_item("observation", to_numpy(py, &[o.len()], o.to_vec())?)?;
-        d.set_item("failures", self.failures)?;
+        d.set_item("failures", self.closed_loop.failures())?;
         Ok(d)
     }
 
     /// The 9-D observation `o = s_quad − s_gate` of the current states.
     fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let o = observation(&self.mpc.config().pendulum, &self.quad, &self.gate);
+        let o = observation(
+            &self.mpc.config().pendulum,
+            &self.closed_loop.quad(),
+            &self.closed_loop.gate(),
+        );
         to_numpy(py, &[o.len()], o.to_vec())
     }
 
     /// The quadrotor state (10,).
     #[getter]
     fn quad<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_numpy(py, &[10], self.quad.iter().copied().collect())
+        to_numpy(py, &[10], self.closed_loop.quad().iter().copied().collect())
     }
 
     /// The gate state (θ, θ̇), shape (2,).
     #[getter]
     fn gate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        to_numpy(py, &[2], vec![self.gate[0], self.gate[1]])
+        to_numpy(py, &[2], {
+            let g = self.closed_loop.gate();
+            vec![g[0], g[1]]
+        })
     }
 
     /// The gate centre position (3,).
     #[getter]
     fn gate_position<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let p = self.mpc.config().pendulum.position(&self.gate);
+        let p = self
+            .mpc
+            .config()
+            .pendulum
+            .position(&self.closed_loop.gate());
         to_numpy(py, &[3], p.iter().copied().collect())
     }
 
     /// Time since the episode start [s].
     #[getter]
     fn t(&self) -> f64 {
-        self.step_index as f64 * self.sim.step
+        self.closed_loop.time()
     }
 
     /// Steps taken in this episode.
     #[getter]
     fn steps_taken(&self) -> usize {
-        self.step_index
+        self.closed_loop.steps_taken()
     }
 
     /// Steps per episode (`simulation.steps`).
@@ -249,7 +237,8 @@ impl ClosedLoop {
     /// The first crossing of the gate plane so far (a dict), or None.
     #[getter]
     fn crossing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.crossing
+        self.closed_loop
+            .crossing()
             .as_ref()
             .map(|c| crossing_dict(py, c))
             .transpose()
@@ -258,7 +247,7 @@ impl ClosedLoop {
     /// Steps whose solve failed so far (a fallback input was applied).
     #[getter]
     fn failures(&self) -> usize {
-        self.failures
+        self.closed_loop.failures()
     }
 
     /// The current frame of the animated 3-D view `highmpc fly` writes as a GIF: the
@@ -271,14 +260,14 @@ impl ClosedLoop {
             pivot: pend.pivot,
             gate_width: 2.0 * highmpc::task::sim::GATE_HALF_WIDTH,
             gate_height: 2.0 * highmpc::task::sim::GATE_HALF_HEIGHT,
-            crossing_time: self.crossing.map(|c| c.time),
-            passed: self.crossing.map(|c| c.passed),
+            crossing_time: self.closed_loop.crossing().map(|c| c.time),
+            passed: self.closed_loop.crossing().map(|c| c.passed),
             ..Flight::default()
         };
         let now = (
             self.t(),
-            self.quad,
-            self.gate,
+            self.closed_loop.quad(),
+            self.closed_loop.gate(),
             self.history.last().map(|h| h.3.clone()).unwrap_or_default(),
         );
         for (t, q, g, plan) in self.history.iter().chain(std::iter::once(&now)) {
@@ -291,7 +280,7 @@ impl ClosedLoop {
         }
         let k = f.t.len() - 1;
         let (w, h, pixels) = py
-            .detach(|| flight_frame_rgb(&f, k, self.crossing.is_some()))
+            .detach(|| flight_frame_rgb(&f, k, self.closed_loop.crossing().is_some()))
             .map_err(|e| value_error(e.to_string()))?;
         let arr = numpy::ndarray::Array3::from_shape_vec((h as usize, w as usize, 3), pixels)
             .map_err(|e| value_error(e.to_string()))?;
@@ -316,77 +305,29 @@ impl ClosedLoop {
         self.solver.states()
     }
 
-    /// One step of `highmpc::task::run_episode`'s loop, operation for operation. Returns
+    /// One step of the library's closed loop (the step `run_episode` takes). Returns
     /// `(t, input, status, iterations, solve_ms, crossed_now)`.
     fn advance(&mut self, decision: Decision) -> (f64, Input, SolveStatus, usize, f64, bool) {
-        let cfg = &self.sim;
-        let quad_model = self.mpc.config().quadrotor;
-        let pendulum = self.mpc.config().pendulum;
-        let node_shift = cfg.step / self.mpc.config().dt;
-        let hover = quad_model.hover_input();
-        if let Some(nodes) = self.pending_shift.take() {
-            self.solver.shift(nodes);
-        }
-        let (quad, gate) = (self.quad, self.gate);
-        let t = self.step_index as f64 * cfg.step;
-        let weighting = decision.weighting(self.mpc.config());
-        self.mpc.set_problem(&quad, &gate, weighting);
-        let ts = Instant::now();
-        let report = self.solver.solve(self.mpc.ocp(), Start::Warm);
-        let solve_ms = ts.elapsed().as_secs_f64() * 1e3;
-        let (status, iterations) = match &report {
-            Ok(r) => (r.status, r.iterations),
-            Err(_) => (SolveStatus::NonFinite, 0),
-        };
-        let solver = &mut self.solver;
-        let input = if status.is_success() {
-            self.backup_u.clear();
-            self.backup_u.extend_from_slice(solver.inputs());
-            self.backup_x.clear();
-            self.backup_x.extend_from_slice(solver.states());
-            self.backup_age = 0;
-            solver.inputs()[0]
-        } else {
-            self.failures += 1;
-            if self.backup_u.is_empty() {
-                solver.reset();
-                hover
-            } else {
-                self.backup_age += 1;
-                let idx = ((self.backup_age as f64 * node_shift).floor() as usize)
-                    .min(self.backup_u.len() - 1);
-                solver.set_guess(&self.backup_x, &self.backup_u);
-                solver.shift((self.backup_age + 1) as f64 * node_shift);
-                self.backup_u[idx]
-            }
-        };
-        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
-        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
-        let mut crossed = false;
-        if self.crossing.is_none() {
-            self.crossing = detect_crossing(
-                &self.mpc,
-                t,
-                cfg.step,
-                (&quad, &gate),
-                (&next_quad, &next_gate),
-            );
-            crossed = self.crossing.is_some();
-        }
+        let (quad, gate) = (self.closed_loop.quad(), self.closed_loop.gate());
+        let step = self
+            .closed_loop
+            .step(&mut self.mpc, &mut self.solver, decision);
         let plan = self
             .solver
             .states()
             .iter()
             .map(|x| [x[0], x[1], x[2]])
             .collect();
-        self.history.push((t, quad, gate, plan));
-        self.quad = next_quad;
-        self.gate = next_gate;
-        self.step_index += 1;
-        // The plan returned to the caller is the one applied, before the shift for the next
-        // step (run_episode records it at the same point).
-        self.pending_shift = status.is_success().then_some(node_shift);
-        (t, input, status, iterations, solve_ms, crossed)
+        self.history.push((step.t, quad, gate, plan));
+        let solve_ms = step.solve_time.as_secs_f64() * 1e3;
+        (
+            step.t,
+            step.input,
+            step.status,
+            step.iterations,
+            solve_ms,
+            step.crossed,
+        )
     }
 }
 

@@ -70,10 +70,13 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     };
     let mut progress = Progress::new(&args.data, &settings);
     let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
-        ExperimentError::Learn(LearnError::Settings(e)) => {
-            let message = format!("must be {}, got {}", e.expected, e.value);
-            CliError::input(format!("{} {message}", option_of(&e.path)))
-        }
+        ExperimentError::Learn(e) if matches!(*e, LearnError::Settings(_)) => match *e {
+            LearnError::Settings(e) => {
+                let message = format!("must be {}, got {}", e.expected, e.value);
+                CliError::input(format!("{} {message}", option_of(&e.path)))
+            }
+            other => CliError::input(other.to_string()),
+        },
         ExperimentError::Setting {
             field,
             value,

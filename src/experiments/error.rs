@@ -51,13 +51,14 @@ pub enum ExperimentError {
     WriteData(DatasetError),
     /// A trained policy cannot be loaded.
     #[error(transparent)]
-    LoadPolicy(LearnError),
+    LoadPolicy(Box<LearnError>),
     /// A trained policy cannot be saved.
     #[error(transparent)]
-    SavePolicy(LearnError),
-    /// Training failed.
+    SavePolicy(Box<LearnError>),
+    /// Training failed. (Learning errors are boxed: they are the largest, and an error's size
+    /// is paid by every `Result` that can carry it.)
     #[error(transparent)]
-    Learn(#[from] LearnError),
+    Learn(Box<LearnError>),
     /// Algorithm 1 rejected its settings or failed.
     #[error(transparent)]
     Search(#[from] SearchError),
@@ -76,6 +77,12 @@ pub enum ExperimentError {
     /// A result could not be serialised.
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
+}
+
+impl From<LearnError> for ExperimentError {
+    fn from(e: LearnError) -> Self {
+        Self::Learn(Box::new(e))
+    }
 }
 
 impl ExperimentError {
@@ -105,7 +112,7 @@ impl ExperimentError {
             | Self::LoadPolicy(_) => true,
             Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
             Self::Learn(e) => matches!(
-                e,
+                **e,
                 LearnError::Settings(_) | LearnError::Data(_) | LearnError::Diverged { .. }
             ),
             Self::Write { .. }

@@ -109,7 +109,7 @@ pub fn train_policy(
     result
         .policy
         .save(&training.policy)
-        .map_err(ExperimentError::SavePolicy)?;
+        .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
     let rec = &result.record;
     let loss_curve = training.loss_curve.as_ref().map(|stem| {
         loss_curve(

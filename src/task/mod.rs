@@ -15,7 +15,7 @@ pub use reward::{
     TraversalMetrics,
 };
 pub use sim::{
-    random_start, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, HighLevelPolicy,
-    SimConfig, StandardPolicy, StartDistribution, StepRecord,
+    random_start, run_episode, ClosedLoop, CountdownPolicy, Crossing, Decision, EpisodeResult,
+    HighLevelPolicy, LoopStep, SimConfig, StandardPolicy, StartDistribution, StepRecord,
 };
 pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};

@@ -321,36 +321,122 @@ pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
     StartDistribution::default().sample(rng)
 }
 
-/// Runs one closed-loop episode.
+/// The closed loop of docs/problem.md §4, one control step at a time: the plant (quadrotor and
+/// gate), the fallback plan, and the first crossing of the gate plane. It owns no MPC: each
+/// [`ClosedLoop::step`] is handed the MPC and the solver, so an episode ([`run_episode`]) and a
+/// caller stepping it by hand (the Python environment) run the same code.
 ///
-/// On a failed solve the previous successful plan, shifted by the elapsed time, supplies the
-/// input (hover if there is none), the failure is counted, and the next solve starts from
-/// that shifted plan; an episode never aborts.
-pub fn run_episode(
-    mpc: &mut GateMpc,
-    solver: &mut Solver<10, 4>,
-    policy: &mut dyn HighLevelPolicy,
-    start: (State, GateState),
-    cfg: &SimConfig,
-) -> EpisodeResult {
-    let (mut quad, mut gate) = start;
-    let quad_model = mpc.config().quadrotor;
-    let pendulum = mpc.config().pendulum;
-    let node_shift = cfg.step / mpc.config().dt;
-    let hover = quad_model.hover_input();
-    let mut steps = Vec::with_capacity(cfg.steps);
-    let mut crossing = None;
-    let mut failures = 0;
-    // The last good plan's inputs and its age in steps, for the fallback.
-    let mut backup_u: Vec<Input> = Vec::new();
-    let mut backup_x: Vec<State> = Vec::new();
-    let mut backup_age = 0usize;
-    solver.reset();
-    for i in 0..cfg.steps {
-        let t = i as f64 * cfg.step;
-        let tp = Instant::now();
-        let decision = policy.decide(t, &quad, &gate);
-        let policy_time = tp.elapsed();
+/// A step: the MPC of the decision is solved warm from the previous plan (shifted by the
+/// elapsed time); its first input is applied for one control step. A failed solve falls back to
+/// the last good plan, shifted by the steps since it was made (hover when there is none), and
+/// the next solve restarts from that plan.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    sim: SimConfig,
+    quad: State,
+    gate: GateState,
+    step_index: usize,
+    crossing: Option<Crossing>,
+    failures: usize,
+    // The last good plan and its age in steps, for the fallback.
+    backup_u: Vec<Input>,
+    backup_x: Vec<State>,
+    backup_age: usize,
+    // The shift of a successful step, applied at the start of the next one so that the plan
+    // just applied stays readable in the solver between steps.
+    pending_shift: Option<f64>,
+}
+
+/// What one [`ClosedLoop::step`] did.
+#[derive(Clone, Copy, Debug)]
+pub struct LoopStep {
+    /// Time of the step since the episode start \[s\].
+    pub t: f64,
+    /// The input applied.
+    pub input: Input,
+    /// How the MPC solve ended (`NonFinite` for a solve rejected as an error).
+    pub status: SolveStatus,
+    /// Newton iterations of the solve.
+    pub iterations: usize,
+    /// Wall time of the solve.
+    pub solve_time: Duration,
+    /// Whether this step crossed the gate plane for the first time.
+    pub crossed: bool,
+}
+
+impl ClosedLoop {
+    /// A loop starting at `start` = (quadrotor, gate) with the closed-loop settings `sim`.
+    pub fn new(start: (State, GateState), sim: SimConfig) -> Self {
+        Self {
+            sim,
+            quad: start.0,
+            gate: start.1,
+            step_index: 0,
+            crossing: None,
+            failures: 0,
+            backup_u: Vec::new(),
+            backup_x: Vec::new(),
+            backup_age: 0,
+            pending_shift: None,
+        }
+    }
+
+    /// The closed-loop settings.
+    pub fn sim(&self) -> &SimConfig {
+        &self.sim
+    }
+
+    /// The quadrotor's current state.
+    pub fn quad(&self) -> State {
+        self.quad
+    }
+
+    /// The gate's current state.
+    pub fn gate(&self) -> GateState {
+        self.gate
+    }
+
+    /// Steps taken so far.
+    pub fn steps_taken(&self) -> usize {
+        self.step_index
+    }
+
+    /// The time of the next step since the episode start \[s\].
+    pub fn time(&self) -> f64 {
+        self.step_index as f64 * self.sim.step
+    }
+
+    /// The first crossing of the gate plane, once it happened.
+    pub fn crossing(&self) -> Option<Crossing> {
+        self.crossing
+    }
+
+    /// Failed solves so far (each fell back).
+    pub fn failures(&self) -> usize {
+        self.failures
+    }
+
+    /// One control step with `decision`. The first step starts `solver` afresh (its iterate
+    /// cleared); after the step, `solver.states()` is the plan that was applied (or the
+    /// fallback's restart).
+    pub fn step(
+        &mut self,
+        mpc: &mut GateMpc,
+        solver: &mut Solver<10, 4>,
+        decision: Decision,
+    ) -> LoopStep {
+        if self.step_index == 0 {
+            solver.reset();
+        }
+        if let Some(nodes) = self.pending_shift.take() {
+            solver.shift(nodes);
+        }
+        let cfg = &self.sim;
+        let quad_model = mpc.config().quadrotor;
+        let pendulum = mpc.config().pendulum;
+        let node_shift = cfg.step / mpc.config().dt;
+        let (quad, gate) = (self.quad, self.gate);
+        let t = self.step_index as f64 * cfg.step;
         let weighting = decision.weighting(mpc.config());
         mpc.set_problem(&quad, &gate, weighting);
         let ts = Instant::now();
@@ -361,28 +447,68 @@ pub fn run_episode(
             Err(_) => (SolveStatus::NonFinite, 0),
         };
         let input = if status.is_success() {
-            backup_u.clear();
-            backup_u.extend_from_slice(solver.inputs());
-            backup_x.clear();
-            backup_x.extend_from_slice(solver.states());
-            backup_age = 0;
+            self.backup_u.clear();
+            self.backup_u.extend_from_slice(solver.inputs());
+            self.backup_x.clear();
+            self.backup_x.extend_from_slice(solver.states());
+            self.backup_age = 0;
             solver.inputs()[0]
         } else {
-            failures += 1;
-            if backup_u.is_empty() {
+            self.failures += 1;
+            if self.backup_u.is_empty() {
                 solver.reset();
-                hover
+                quad_model.hover_input()
             } else {
-                backup_age += 1;
+                self.backup_age += 1;
                 // Inputs are held over each interval: the plan's input now is at floor(age·shift).
-                let idx =
-                    ((backup_age as f64 * node_shift).floor() as usize).min(backup_u.len() - 1);
+                let idx = ((self.backup_age as f64 * node_shift).floor() as usize)
+                    .min(self.backup_u.len() - 1);
                 // Restart the next solve from the good plan aligned with the next step.
-                solver.set_guess(&backup_x, &backup_u);
-                solver.shift((backup_age + 1) as f64 * node_shift);
-                backup_u[idx]
+                solver.set_guess(&self.backup_x, &self.backup_u);
+                solver.shift((self.backup_age + 1) as f64 * node_shift);
+                self.backup_u[idx]
             }
         };
+        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
+        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
+        let mut crossed = false;
+        if self.crossing.is_none() {
+            self.crossing =
+                detect_crossing(mpc, t, cfg.step, (&quad, &gate), (&next_quad, &next_gate));
+            crossed = self.crossing.is_some();
+        }
+        self.quad = next_quad;
+        self.gate = next_gate;
+        self.step_index += 1;
+        self.pending_shift = status.is_success().then_some(node_shift);
+        LoopStep {
+            t,
+            input,
+            status,
+            iterations,
+            solve_time,
+            crossed,
+        }
+    }
+}
+
+/// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
+/// decides, and a [`ClosedLoop`] step solves the MPC warm and applies its first input.
+pub fn run_episode(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    policy: &mut dyn HighLevelPolicy,
+    start: (State, GateState),
+    cfg: &SimConfig,
+) -> EpisodeResult {
+    let mut closed_loop = ClosedLoop::new(start, cfg.clone());
+    let mut steps = Vec::with_capacity(cfg.steps);
+    for _ in 0..cfg.steps {
+        let (t, quad, gate) = (closed_loop.time(), closed_loop.quad(), closed_loop.gate());
+        let tp = Instant::now();
+        let decision = policy.decide(t, &quad, &gate);
+        let policy_time = tp.elapsed();
+        let step = closed_loop.step(mpc, solver, decision);
         let plan = if cfg.record_plans {
             solver.states().to_vec()
         } else {
@@ -392,31 +518,21 @@ pub fn run_episode(
             t,
             quad,
             gate,
-            input,
+            input: step.input,
             decision,
-            status,
-            iterations,
+            status: step.status,
+            iterations: step.iterations,
             policy_time,
-            solve_time,
+            solve_time: step.solve_time,
             plan,
         });
-        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
-        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
-        if crossing.is_none() {
-            crossing = detect_crossing(mpc, t, cfg.step, (&quad, &gate), (&next_quad, &next_gate));
-        }
-        quad = next_quad;
-        gate = next_gate;
-        if status.is_success() {
-            solver.shift(node_shift);
-        }
     }
     EpisodeResult {
         steps,
-        final_quad: quad,
-        final_gate: gate,
-        crossing,
-        failures,
+        final_quad: closed_loop.quad(),
+        final_gate: closed_loop.gate(),
+        crossing: closed_loop.crossing(),
+        failures: closed_loop.failures(),
     }
 }
 
