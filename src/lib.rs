@@ -4,13 +4,18 @@
 //! a fast structure-exploiting NMPC, policy search over the MPC's decision variable, and the
 //! swinging-gate quadrotor task.
 //!
+//! The problem is written down in the repository's `docs/problem.md`.
+//!
 //! Layers, each knowing nothing of the one above:
 //! 1. [`model`]: continuous dynamics, RK4, exact first and second derivatives.
 //! 2. [`ocp`]: a multiple-shooting optimal-control problem (least-squares costs, box bounds).
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
-//! 4. [`task`]: the swinging gate (references, weights, simulation, rewards, the teacher).
-//! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`]; [`learn`]: datasets and the MLP.
-//! 6. [`plot`], [`config`]: figures, settings.
+//! 4. [`task`]: the swinging gate (references, the [`task::Weighting`] of the nodes, the closed
+//!    loop, rewards, the teacher).
+//! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`] (it knows no MPC); [`learn`]:
+//!    datasets and the MLP.
+//! 6. [`plot`], [`config`]: figures; the configuration file, whose tables are the settings
+//!    structs themselves, each validated into one [`param::ParamError`].
 //! 7. [`experiments`]: every experiment as a function from settings to a result (searches,
 //!    collection, training, evaluation, the reproduction pipeline, benchmarks), used by the
 //!    `highmpc` command line and the Python package alike.
