@@ -5,9 +5,15 @@
 //! (what the solver consumes) by propagating tangents forward and adjoints backward through the
 //! integrator, which gives the exact first and second derivatives of the discrete step.
 
+mod check;
 mod pendulum;
 mod quadrotor;
 mod quadrotor_rk4;
+
+pub use check::{
+    central_hessian, central_jacobians, check_continuous_derivatives, check_derivatives,
+    DerivativeCheck,
+};
 
 pub use pendulum::Pendulum;
 pub use quadrotor::Quadrotor;
@@ -319,23 +325,7 @@ pub(crate) mod tests {
         u: &SVector<f64, NU>,
         eps: f64,
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
-        let mut a = SMatrix::<f64, NX, NX>::zeros();
-        let mut b = SMatrix::<f64, NX, NU>::zeros();
-        for j in 0..NX {
-            let mut xp = *x;
-            let mut xm = *x;
-            xp[j] += eps;
-            xm[j] -= eps;
-            a.set_column(j, &((m.step(&xp, u) - m.step(&xm, u)) / (2.0 * eps)));
-        }
-        for j in 0..NU {
-            let mut up = *u;
-            let mut um = *u;
-            up[j] += eps;
-            um[j] -= eps;
-            b.set_column(j, &((m.step(x, &up) - m.step(x, &um)) / (2.0 * eps)));
-        }
-        (a, b)
+        central_jacobians(|x, u| m.step(x, u), x, u, eps)
     }
 
     /// Central differences of the exact Jacobians contracted with `λ`: the Hessian of `λᵀF`.
@@ -346,32 +336,11 @@ pub(crate) mod tests {
         lambda: &SVector<f64, NX>,
         eps: f64,
     ) -> StepDerivatives<NX, NU> {
-        let mut out = StepDerivatives::<NX, NU>::default();
         let grad = |x: &SVector<f64, NX>, u: &SVector<f64, NU>| {
             let mut d = StepDerivatives::<NX, NU>::default();
             m.linearize(x, u, &mut d);
             (d.a.transpose() * lambda, d.b.transpose() * lambda)
         };
-        for j in 0..NX {
-            let mut xp = *x;
-            let mut xm = *x;
-            xp[j] += eps;
-            xm[j] -= eps;
-            let (gxp, gup) = grad(&xp, u);
-            let (gxm, gum) = grad(&xm, u);
-            out.hxx.set_column(j, &((gxp - gxm) / (2.0 * eps)));
-            // hxu[j, :] = ∂(∂L/∂u)/∂x_j
-            out.hxu.set_row(j, &((gup - gum) / (2.0 * eps)).transpose());
-        }
-        for j in 0..NU {
-            let mut up = *u;
-            let mut um = *u;
-            up[j] += eps;
-            um[j] -= eps;
-            let (_, gup) = grad(x, &up);
-            let (_, gum) = grad(x, &um);
-            out.huu.set_column(j, &((gup - gum) / (2.0 * eps)));
-        }
-        out
+        central_hessian(grad, x, u, eps)
     }
 }
