@@ -20,36 +20,37 @@ use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Sch
 use crate::policy::SearchSettings;
 use crate::solver::SolverSettings;
 use crate::task::TeacherSettings;
-use crate::task::{GateState, MpcConfig, RewardKind, SimConfig, StartDistribution, State};
-use rand::Rng;
+use crate::task::{MpcConfig, RewardKind, SimConfig, StartDistribution};
 use serde::{Deserialize, Serialize};
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// Why a configuration was rejected. Every message is one line.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read (or is not UTF-8).
+    #[error("{}: cannot read: {message}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
-        /// The operating system's (or the decoder's) message.
+        /// The system's (or the decoder's) message.
         message: String,
     },
-    /// The text is not TOML, or does not fit the schema (unknown key, wrong type, wrong array
-    /// length, unknown variant).
+    /// The text is not TOML, or does not fit the schema (unknown key, wrong type or length,
+    /// unknown variant).
+    #[error("{}{}{message}", position.map_or(String::new(), |(l, c)| format!("line {l}, column {c}: ")), key.as_ref().map_or(String::new(), |k| format!("`{k}`: ")))]
     Parse {
-        /// Full path of the key concerned (`scenario.dt`, `solver`, `scenario.q_track\[3\]`), when
-        /// it can be located.
+        /// The key's full path (`scenario.q_track\[3\]`); none for a syntax error.
         key: Option<String>,
-        /// 1-based line and column of the error, when known.
+        /// 1-based line and column.
         position: Option<(usize, usize)>,
-        /// The TOML parser's message.
+        /// toml's message.
         message: String,
     },
     /// A value outside its allowed range (the key's full path, the value, what is allowed).
+    #[error(transparent)]
     Invalid(ParamError),
     /// An error in a file: the file and the error.
+    #[error("{}: {source}", path.display())]
     File {
         /// The file.
         path: PathBuf,
@@ -69,33 +70,6 @@ impl ConfigError {
         }
     }
 }
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ConfigError::Read { path, message } => {
-                write!(f, "{}: cannot read: {message}", path.display())
-            }
-            ConfigError::Parse {
-                key,
-                position,
-                message,
-            } => {
-                if let Some((line, column)) = position {
-                    write!(f, "line {line}, column {column}: ")?;
-                }
-                if let Some(key) = key {
-                    write!(f, "`{key}`: ")?;
-                }
-                write!(f, "{message}")
-            }
-            ConfigError::Invalid(e) => write!(f, "{e}"),
-            ConfigError::File { path, source } => write!(f, "{}: {source}", path.display()),
-        }
-    }
-}
-
-impl std::error::Error for ConfigError {}
 
 crate::schema! {
 /// The whole configuration file. Every table and key is optional.
@@ -119,7 +93,7 @@ pub struct Config {
     pub collect: CollectTable,
     /// Fitting the MLP policy 9 -> 32 -> 32 -> 1 (Adam, MSE); the seed is a command-line
     /// option.
-    #[serde(with = "train_table")]
+    #[serde(serialize_with = "without_seed")]
     pub train: TrainSettings,
     /// Closed-loop evaluation of controllers from the same random starts.
     pub eval: EvalTable,
@@ -141,29 +115,20 @@ pub struct Scenario {
 
 impl<'de> Deserialize<'de> for Scenario {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let (mpc, start) = param::deserialize_table(d, None, &[], Some("start"))?;
+        let (mpc, start) = param::deserialize_table(d, &MpcConfig::default(), Some("start"))?;
         Ok(Scenario { mpc, start })
     }
 }
 
-/// `[train]`: [`TrainSettings`] without its seed (rejected in the file, not written).
-mod train_table {
-    use super::{Schema, TrainSettings};
+/// `[train]` without the seed (a command-line option), keys in the schema's order.
+fn without_seed<S: serde::Serializer>(t: &TrainSettings, s: S) -> Result<S::Ok, S::Error> {
     use serde::ser::{Error, SerializeMap};
-
-    pub fn serialize<S: serde::Serializer>(t: &TrainSettings, s: S) -> Result<S::Ok, S::Error> {
-        let table = toml::Table::try_from(t).map_err(S::Error::custom)?;
-        let mut map = s.serialize_map(None)?;
-        for f in TrainSettings::FIELDS.iter().filter(|f| f.key != "seed") {
-            map.serialize_entry(f.key, &table[f.key])?;
-        }
-        map.end()
+    let table = toml::Table::try_from(t).map_err(S::Error::custom)?;
+    let mut map = s.serialize_map(None)?;
+    for f in TrainSettings::FIELDS.iter().filter(|f| f.key != "seed") {
+        map.serialize_entry(f.key, &table[f.key])?;
     }
-
-    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TrainSettings, D::Error> {
-        let base = TrainSettings::default();
-        Ok(crate::param::deserialize_table::<_, (), _>(d, Some(&base), &["seed"], None)?.0)
-    }
+    map.end()
 }
 
 crate::schema! {
@@ -322,21 +287,6 @@ impl Config {
         }
     }
 
-    /// The random-start distribution.
-    pub fn start_distribution(&self) -> StartDistribution {
-        self.scenario.start
-    }
-
-    /// A random start from `\[scenario.start\]`.
-    pub fn random_start(&self, rng: &mut impl Rng) -> (State, GateState) {
-        self.scenario.start.sample(rng)
-    }
-
-    /// The longest traversal time `2T = 2·horizon·dt` \[s\] (the bound of `t_tra`).
-    pub fn max_traversal_time(&self) -> f64 {
-        2.0 * self.scenario.mpc.horizon as f64 * self.scenario.mpc.dt
-    }
-
     /// The settings of the closed loop's (and single) MPC solves (`\[solver\]`).
     pub fn solver_settings(&self) -> SolverSettings {
         self.solver.clone()
@@ -356,11 +306,6 @@ impl Config {
             covariance_floor: s.covariance_floor,
             seed: s.seed,
         }
-    }
-
-    /// The reward of `highmpc search` (`search.reward`).
-    pub fn search_reward(&self) -> RewardKind {
-        self.search.reward
     }
 
     /// The teacher (`\[collect.teacher\]`, its solves `\[collect.teacher.solver\]`, stepping by
@@ -385,7 +330,7 @@ impl Config {
     /// initial means of `t_tra` within `\[0, 2T\]`. Run by [`Config::from_toml_str`] and
     /// [`Config::load`]; call it again after changing a configuration in code.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let t_max = self.max_traversal_time();
+        let t_max = self.scenario.mpc.max_traversal_time();
         let in_time = |name: &str, v: f64| {
             let expected = format!(
                 "a traversal time in [0, {}] s (2·scenario.horizon·scenario.dt)",
@@ -441,7 +386,7 @@ impl Config {
 
     /// Parses a TOML document and validates it. Missing tables and keys keep their defaults.
     pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| parse_error(text, &e))?;
+        let config = parse(text)?;
         config.validate()?;
         Ok(config)
     }
@@ -552,57 +497,19 @@ fn toml_value(v: &toml::Value) -> String {
     }
 }
 
-/// A toml error as a [`ConfigError::Parse`]: its message, position and the key its span falls
-/// in (located in the document parsed with recovery, so syntax errors get a key too).
-fn parse_error(text: &str, e: &toml::de::Error) -> ConfigError {
-    let span = e.span();
-    let key = span.as_ref().and_then(|s| {
-        let (doc, _) = toml::de::DeTable::parse_recoverable(text);
-        key_at(doc.get_ref(), s.start, "").or_else(|| key_in_text(text, s.clone()))
-    });
-    ConfigError::Parse {
+/// Parses `text` without the range checks: a [`ConfigError::Parse`] names the key path (from
+/// `serde_path_to_error`; none for a syntax error) and the line and column (from toml's span).
+fn parse(text: &str) -> Result<Config, ConfigError> {
+    let error = |key: Option<String>, e: &toml::de::Error| ConfigError::Parse {
         key,
-        position: span.map(|s| line_column(text, s.start)),
+        position: e.span().map(|s| line_column(text, s.start)),
         message: e.message().trim().replace('\n', " "),
-    }
-}
-
-/// Fallback for errors at a key the parsed document does not hold (a duplicate key or table):
-/// the bare key at `span` under the last table header before its line (or, on a header line,
-/// the header itself).
-fn key_in_text(text: &str, span: std::ops::Range<usize>) -> Option<String> {
-    let bare = |s: &str| {
-        !s.is_empty()
-            && s.chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
     };
-    let header_of = |line: &str| -> Option<String> {
-        let inner = line.trim().strip_prefix('[')?;
-        let inner = inner.trim_start_matches('[').split(']').next()?.trim();
-        let inner: String = inner.chars().filter(|c| !c.is_whitespace()).collect();
-        bare(&inner).then_some(inner)
-    };
-    let key = text.get(span.clone())?;
-    if !bare(key) {
-        return None;
-    }
-    let before = text.get(..span.start)?;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    let line_end = text[line_start..]
-        .find('\n')
-        .map_or(text.len(), |i| line_start + i);
-    if let Some(h) = header_of(&text[line_start..line_end]) {
-        return Some(h);
-    }
-    let header = text[..line_start].lines().rev().find_map(header_of);
-    Some(match header {
-        Some(h) => join(&h, key),
-        None => key.to_string(),
+    let de = toml::Deserializer::parse(text).map_err(|e| error(None, &e))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        error((key != ".").then_some(key), e.inner())
     })
-}
-
-fn contains(span: &std::ops::Range<usize>, pos: usize) -> bool {
-    span.contains(&pos) || (span.start == span.end && span.start == pos)
 }
 
 fn join(prefix: &str, key: &str) -> String {
@@ -610,33 +517,6 @@ fn join(prefix: &str, key: &str) -> String {
         key.to_string()
     } else {
         format!("{prefix}.{key}")
-    }
-}
-
-/// The deepest key of `table` whose key or value span contains byte `pos`.
-fn key_at(table: &toml::de::DeTable<'_>, pos: usize, prefix: &str) -> Option<String> {
-    for (k, v) in table.iter() {
-        let path = join(prefix, k.get_ref());
-        if let Some(found) = value_key_at(v.get_ref(), pos, &path) {
-            return Some(found);
-        }
-        if contains(&k.span(), pos) || contains(&v.span(), pos) {
-            return Some(path);
-        }
-    }
-    None
-}
-
-/// The deepest key inside `value` (at `path`) whose span contains byte `pos`.
-fn value_key_at(value: &toml::de::DeValue<'_>, pos: usize, path: &str) -> Option<String> {
-    match value {
-        toml::de::DeValue::Table(t) => key_at(t, pos, path),
-        toml::de::DeValue::Array(a) => a.iter().enumerate().find_map(|(i, item)| {
-            let item_path = format!("{path}[{i}]");
-            value_key_at(item.get_ref(), pos, &item_path)
-                .or_else(|| contains(&item.span(), pos).then_some(item_path))
-        }),
-        _ => None,
     }
 }
 
@@ -781,9 +661,7 @@ mod tests {
             (s.samples, s.beta0, s.mu0, s.sigma0, s.max_iterations),
             (30, 3.0, vec![0.5], vec![vec![100.0]], 15)
         );
-        assert_eq!(c.search_reward(), RewardKind::Paper);
         assert_eq!((c.eval.episodes, c.eval.seed), (500, 0));
-        assert_eq!(c.max_traversal_time(), 4.0);
         // Command-line values override the file.
         assert_eq!(c.train_settings(9).seed, 9);
         let mut p = parse("[simulation]\nstep = 0.01\n").teacher_settings();
@@ -833,8 +711,8 @@ mod tests {
         );
     }
 
-    /// `document | key path the error must name | other text the message must contain | …`,
-    /// one case a line (`\n` written `\n`).
+    /// `document | key path the error must name (`-`: none, a syntax error) | other text the
+    /// message must contain | …`, one case a line (`\n` written `\n`).
     const BAD: &str = r#"
 [scenario]\ndt = 0.04\nfoo = 3\n | scenario.foo | line 3 | unknown field
 [bogus]\n | bogus | line 1 | unknown field
@@ -851,12 +729,12 @@ solver = 3\n | solver | line 1
 [solver]\nverbose = "yes"\n | solver.verbose | line 2
 [solver]\ntime_budget_ms = -1\n | solver.time_budget_ms | line 2 | milliseconds
 [solver]\ntime_budget_ms = nan\n | solver.time_budget_ms | line 2 | milliseconds
-[eval]\nepisodes = 1\nepisodes = 2\n | eval.episodes | line 3
-[eval]\nseed = 1\n[solver]\n[eval]\n | eval | line 4
-[scenario.gate]\nmass = 1\n[scenario.gate]\nmass = 2\n | scenario.gate | line 3
-[simulation]\nstep = 0.02.5\n | simulation.step | line 2
+[eval]\nepisodes = 1\nepisodes = 2\n | - | line 3 | duplicate
+[eval]\nseed = 1\n[solver]\n[eval]\n | - | line 4
+[scenario.gate]\nmass = 1\n[scenario.gate]\nmass = 2\n | - | line 3
+[simulation]\nstep = 0.02.5\n | - | line 2
 [simulation]\nrecord_plans = true\n | simulation.record_plans | line 2 | unknown field
-[train]\nseed = 3\n | train.seed | line 2 | command-line option
+[train]\nseed = 3\n | train.seed | line 2 | unknown field
 [collect.teacher]\nseed = 3\n | collect.teacher.seed | line 2 | unknown field
 [collect.teacher]\nstep = 0.02\n | collect.teacher.step | line 2 | unknown field
 [collect.teacher.solver]\ntolrance = 1\n | collect.teacher.solver.tolrance | line 2 | unknown
@@ -927,10 +805,13 @@ solver = 3\n | solver | line 1
             let mut parts = case.split(" | ");
             let text = parts.next().unwrap().replace("\\n", "\n");
             let key = parts.next().unwrap();
-            let e = reject(&text);
+            let (e, key) = (reject(&text), (key != "-").then_some(key));
             let msg = e.to_string();
-            assert_eq!(e.key(), Some(key), "{text:?}: {msg}");
-            assert!(msg.contains(&format!("`{key}`")), "{text:?}: {msg}");
+            assert_eq!(e.key(), key, "{text:?}: {msg}");
+            assert!(
+                key.is_none_or(|k| msg.contains(&format!("`{k}`"))),
+                "{text:?}: {msg}"
+            );
             for n in parts {
                 assert!(msg.contains(n), "{text:?}: {msg:?} lacks {n:?}");
             }

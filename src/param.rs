@@ -195,15 +195,13 @@ macro_rules! schema {
 // Tables whose missing keys come from another value
 // ---------------------------------------------------------------------------------------------
 
-/// Deserializes a table of `T` (its own derive) with three additions: missing keys take
-/// `base`'s values when given (not `T::default()`'s); the keys `reject` are unknown (fields
-/// that are command-line options, keeping `base`'s values); the key `extra`, when given, holds
-/// an `X` (a sub-table of the file that is not a field of `T`; `X::default()` when absent).
-/// Errors keep the deserializer's key and value positions.
+/// Deserializes a table of `T` (through its own derive, so unknown keys, types and error
+/// positions are as usual) whose missing keys take `base`'s values rather than `T::default()`'s.
+/// The key `extra`, when given, holds an `X` instead: a sub-table of the file that is not a
+/// field of `T` (`X::default()` when absent).
 pub fn deserialize_table<'de, T, X, D>(
     d: D,
-    base: Option<&T>,
-    reject: &'static [&'static str],
+    base: &T,
     extra: Option<&'static str>,
 ) -> Result<(T, X), D::Error>
 where
@@ -211,112 +209,92 @@ where
     X: serde::Deserialize<'de> + Default,
     D: serde::Deserializer<'de>,
 {
-    let base = base
-        .map(toml::Table::try_from)
-        .transpose()
-        .map_err(de::Error::custom)?;
-    let base = base.into_iter().flatten().collect();
-    d.deserialize_map(Table(
-        base,
-        reject,
+    let base = toml::Table::try_from(base).map_err(de::Error::custom)?;
+    let visitor = Table::<T, X> {
+        base: base.into_iter().collect(),
         extra,
-        std::marker::PhantomData::<(T, X)>,
-    ))
+        slot: None,
+        pending: None,
+        marker: std::marker::PhantomData,
+    };
+    d.deserialize_map(visitor)
 }
 
-struct Table<T>(
-    Vec<(String, toml::Value)>,
-    &'static [&'static str],
-    Option<&'static str>,
-    std::marker::PhantomData<T>,
-);
+/// The visitor and, once it has the file's map, the map `T` is deserialized from: the file's
+/// entries (minus `extra`'s, kept in `slot`), then `base`'s entries for the keys not seen.
+struct Table<T, X> {
+    base: Vec<(String, toml::Value)>,
+    extra: Option<&'static str>,
+    slot: Option<X>,
+    /// The base value of the key just returned.
+    pending: Option<toml::Value>,
+    marker: std::marker::PhantomData<T>,
+}
 
 impl<'de, T: serde::Deserialize<'de>, X: serde::Deserialize<'de> + Default> Visitor<'de>
-    for Table<(T, X)>
+    for Table<T, X>
 {
     type Value = (T, X);
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
         f.write_str("a table")
     }
-    fn visit_map<M: MapAccess<'de>>(self, map: M) -> Result<(T, X), M::Error> {
-        let mut slot = None;
-        let extra = self.2.map(|key| (key, &mut slot));
-        let (seen, injected) = (Vec::new(), None);
-        let keys = Keys {
+    fn visit_map<M: MapAccess<'de>>(mut self, map: M) -> Result<(T, X), M::Error> {
+        let t = T::deserialize(de::value::MapAccessDeserializer::new(Merged {
             map,
-            base: self.0,
-            reject: self.1,
-            extra,
-            seen,
-            injected,
-        };
-        let t = T::deserialize(de::value::MapAccessDeserializer::new(keys))?;
-        Ok((t, slot.unwrap_or_default()))
+            table: &mut self,
+        }))?;
+        Ok((t, self.slot.take().unwrap_or_default()))
     }
 }
 
-/// The map's own entries (minus `extra`'s, deserialized into its slot), then `base`'s entries
-/// for the keys it did not have.
-struct Keys<'a, M, X> {
+struct Merged<'a, M, T, X> {
     map: M,
-    base: Vec<(String, toml::Value)>,
-    reject: &'static [&'static str],
-    extra: Option<(&'static str, &'a mut Option<X>)>,
-    seen: Vec<String>,
-    injected: Option<toml::Value>,
+    table: &'a mut Table<T, X>,
 }
 
-impl<'de, M: MapAccess<'de>, X: serde::Deserialize<'de>> MapAccess<'de> for Keys<'_, M, X> {
+impl<'de, M: MapAccess<'de>, T, X: serde::Deserialize<'de>> MapAccess<'de> for Merged<'_, M, T, X> {
     type Error = M::Error;
     fn next_key_seed<K: DeserializeSeed<'de>>(
         &mut self,
         seed: K,
     ) -> Result<Option<K::Value>, M::Error> {
+        let t = &mut *self.table;
         let mut seed = Some(seed);
-        let extra = self.extra.as_ref().map(|e| e.0);
         loop {
             let key = KeySeed {
                 seed: &mut seed,
-                reject: self.reject,
-                extra,
-                seen: &mut self.seen,
+                extra: t.extra,
+                base: &mut t.base,
             };
             match self.map.next_key_seed(key)? {
                 Some(Some(k)) => return Ok(Some(k)),
-                Some(None) => {
-                    let value = self.map.next_value()?;
-                    if let Some((_, slot)) = &mut self.extra {
-                        **slot = Some(value);
-                    }
-                }
+                Some(None) => t.slot = Some(self.map.next_value()?),
                 None => break,
             }
         }
-        let seen = &self.seen;
-        self.base.retain(|(k, _)| !seen.contains(k));
-        let (Some(seed), Some((k, v))) = (seed, self.base.pop()) else {
+        let (Some(seed), Some((key, value))) = (seed, t.base.pop()) else {
             return Ok(None);
         };
-        self.injected = Some(v);
-        seed.deserialize(IntoDeserializer::<M::Error>::into_deserializer(k))
+        t.pending = Some(value);
+        seed.deserialize(IntoDeserializer::<M::Error>::into_deserializer(key))
             .map(Some)
     }
 
     fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, M::Error> {
-        match self.injected.take() {
+        match self.table.pending.take() {
             Some(v) => seed.deserialize(v).map_err(de::Error::custom),
             None => self.map.next_value_seed(seed),
         }
     }
 }
 
-/// Reads a key: `None` for the extra key, else the key through the struct's own seed (so an
-/// unknown key is the struct's error, at the key's position).
+/// Reads a file key inside the file's own key deserializer (so an unknown key is the struct's
+/// error at the key's position): `None` for the extra key, else the key through `T`'s seed,
+/// dropping it from the base entries.
 struct KeySeed<'s, K> {
     seed: &'s mut Option<K>,
-    reject: &'static [&'static str],
     extra: Option<&'static str>,
-    seen: &'s mut Vec<String>,
+    base: &'s mut Vec<(String, toml::Value)>,
 }
 
 impl<'de, K: DeserializeSeed<'de>> DeserializeSeed<'de> for KeySeed<'_, K> {
@@ -335,12 +313,7 @@ impl<'de, K: DeserializeSeed<'de>> Visitor<'de> for KeySeed<'_, K> {
         if self.extra == Some(v) {
             return Ok(None);
         }
-        if self.reject.contains(&v) {
-            return Err(E::custom(format!(
-                "unknown field `{v}`: a command-line option, not a configuration key"
-            )));
-        }
-        self.seen.push(v.to_string());
+        self.base.retain(|(k, _)| k != v);
         let seed = self.seed.take().expect("one key per call");
         seed.deserialize(IntoDeserializer::<E>::into_deserializer(v))
             .map(Some)

@@ -109,7 +109,7 @@ pub fn search(
     let (mpc, _) = crate::mpc::build(&cfg)?;
     let defaults = cfg.search_settings();
     let reward = match reward {
-        None => cfg.search_reward(),
+        None => cfg.search.reward,
         Some("paper") => RewardKind::Paper,
         Some("reference") => RewardKind::Reference,
         Some(other) => {

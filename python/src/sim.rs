@@ -85,7 +85,7 @@ impl ClosedLoop {
         seed: u64,
     ) -> PyResult<crate::mpc::ArrayPair<'py>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (q, g) = self.config.random_start(&mut rng);
+        let (q, g) = self.config.scenario.start.sample(&mut rng);
         start_arrays(py, &q, &g)
     }
 

@@ -136,7 +136,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
             (c.quad, c.gate)
         }
-        (None, Some(seed)) => evaluation_starts(&cfg.start_distribution(), seed, 1)[0],
+        (None, Some(seed)) => evaluation_starts(&cfg.scenario.start, seed, 1)[0],
         (None, None) => {
             let c = Case::fixed_start();
             (c.quad, c.gate)

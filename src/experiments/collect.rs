@@ -79,7 +79,7 @@ impl CollectSettings {
             seed,
             shard,
             sim: cfg.sim_config(),
-            start: cfg.start_distribution(),
+            start: cfg.scenario.start,
             episodes_per_chunk: cfg.collect.episodes_per_chunk,
             teacher: TeacherSettings {
                 seed,

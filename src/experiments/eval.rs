@@ -340,10 +340,10 @@ pub fn run_evaluation(
         });
     }
     for spec in &evaluation.controllers {
-        spec.validate(cfg.max_traversal_time())?;
+        spec.validate(cfg.scenario.mpc.max_traversal_time())?;
     }
     let mpc = GateMpc::new(cfg.mpc_config())?;
-    let starts = evaluation_starts(&cfg.start_distribution(), evaluation.seed, episodes);
+    let starts = evaluation_starts(&cfg.scenario.start, evaluation.seed, episodes);
     let setup = ClosedLoop::from_config(cfg);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(evaluation.jobs.unwrap_or(0))
@@ -413,7 +413,7 @@ pub fn fly_and_record(
     stem: &str,
     title: &str,
 ) -> Result<RecordedFlight, ExperimentError> {
-    spec.validate(cfg.max_traversal_time())?;
+    spec.validate(cfg.scenario.mpc.max_traversal_time())?;
     let mpc = GateMpc::new(cfg.mpc_config())?;
     let mut setup = ClosedLoop::from_config(cfg);
     setup.sim.record_plans = true;

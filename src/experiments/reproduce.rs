@@ -179,7 +179,7 @@ pub fn reproduce(
     let solver = cfg.solver_settings();
     let case = Case::fixed_start();
     let settings = cfg.search_settings();
-    let reward = cfg.search_reward();
+    let reward = cfg.search.reward;
     let (result, solves) = run_search(
         &mpc,
         &solver,

@@ -199,7 +199,7 @@ impl GateSearch {
         Self {
             case: Case::fixed_start(),
             settings: cfg.search_settings(),
-            reward: cfg.search_reward(),
+            reward: cfg.search.reward,
             learn_alpha: false,
         }
     }
@@ -285,7 +285,7 @@ pub fn gate_search(
     cfg: &Config,
     search: &GateSearch,
 ) -> Result<GateSearchOutcome, ExperimentError> {
-    search.validate(cfg.max_traversal_time())?;
+    search.validate(cfg.scenario.mpc.max_traversal_time())?;
     let mut mpc = GateMpc::new(cfg.mpc_config())?;
     let solver = cfg.solver_settings();
     let (mu0, sigma0) = (search.settings.mu0[0], search.settings.sigma0[0][0]);

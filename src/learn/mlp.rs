@@ -136,7 +136,7 @@ crate::schema! {
 /// Settings of [`train`]; [`Default`] gives the reference code's values. The configuration
 /// file's `[train]` table (without the seed, a command-line option).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct TrainSettings {
     /// Passes over the training split; an integer in 1..=1000000. Default 1000.
     pub epochs: usize,
@@ -147,7 +147,9 @@ pub struct TrainSettings {
     /// Share of the samples held out for validation (and for choosing the best epoch); in
     /// (0, 0.5]. Default 0.1.
     pub validation_fraction: f64,
-    /// Seed of initialisation, split and shuffles. Default 0.
+    /// Seed of initialisation, split and shuffles. Default 0. (Not read from the
+    /// configuration file: a command-line option.)
+    #[serde(skip_deserializing)]
     pub seed: u64,
 }
 }

@@ -59,7 +59,7 @@ pub struct TeacherSettings {
 /// A teacher solver table: missing keys take the teacher's defaults.
 fn teacher_solver<'de, D: serde::Deserializer<'de>>(d: D) -> Result<SolverSettings, D::Error> {
     let base = TeacherSettings::default().solver;
-    Ok(crate::param::deserialize_table::<_, (), _>(d, Some(&base), &[], None)?.0)
+    Ok(crate::param::deserialize_table::<_, (), _>(d, &base, None)?.0)
 }
 
 impl TeacherSettings {
