@@ -1,7 +1,7 @@
 //! The damped pendulum that carries the gate (docs/problem.md §2).
 
 use super::{rk4_step, ModelError};
-use nalgebra::{SVector, Vector2, Vector3};
+use nalgebra::{Matrix2, SVector, Vector2, Vector3};
 
 crate::schema! {
 /// A damped pendulum `θ̈ = −(g/L) sin θ − (b/m) θ̇`, pivot `P`, swinging in the y–z plane.
@@ -58,6 +58,33 @@ impl Pendulum {
         rk4_step(|s: &SVector<f64, 2>| self.f(s), s, dt, substeps)
     }
 
+    /// The Jacobian `∂ step(s) / ∂s` of [`Pendulum::step`] (the same RK4 sub-steps,
+    /// differentiated stage by stage).
+    pub fn step_jacobian(&self, s: &Vector2<f64>, dt: f64, substeps: usize) -> Matrix2<f64> {
+        let h = dt / substeps as f64;
+        let df = |s: &Vector2<f64>| {
+            let a = -(self.gravity / self.length) * s[0].cos();
+            Matrix2::new(0.0, 1.0, a, -self.damping / self.mass)
+        };
+        let (mut s, mut jac) = (*s, Matrix2::identity());
+        for _ in 0..substeps {
+            let k1 = self.f(&s);
+            let j1 = df(&s);
+            let s2 = s + k1 * (0.5 * h);
+            let j2 = df(&s2) * (Matrix2::identity() + j1 * (0.5 * h));
+            let k2 = self.f(&s2);
+            let s3 = s + k2 * (0.5 * h);
+            let j3 = df(&s3) * (Matrix2::identity() + j2 * (0.5 * h));
+            let k3 = self.f(&s3);
+            let s4 = s + k3 * h;
+            let j4 = df(&s4) * (Matrix2::identity() + j3 * h);
+            let k4 = self.f(&s4);
+            jac = (Matrix2::identity() + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0)) * jac;
+            s += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+        jac
+    }
+
     /// Position of the bob (the gate centre).
     pub fn position(&self, s: &Vector2<f64>) -> Vector3<f64> {
         let (sin, cos) = s[0].sin_cos();
@@ -112,6 +139,19 @@ mod tests {
             last = e;
         }
         assert!(last < e0 - 1e-3);
+    }
+
+    #[test]
+    fn step_jacobian_matches_central_differences() {
+        let p = Pendulum::default();
+        let s = Vector2::new(1.2, -0.7);
+        let jac = p.step_jacobian(&s, 0.04, 4);
+        for j in 0..2 {
+            let mut e = Vector2::zeros();
+            e[j] = 1e-6;
+            let fd = (p.step(&(s + e), 0.04, 4) - p.step(&(s - e), 0.04, 4)) / 2e-6;
+            assert!((fd - jac.column(j)).amax() < 1e-8, "{fd} vs {jac}");
+        }
     }
 
     #[test]

@@ -15,6 +15,11 @@
 //! [`Direction`]) and Mehrotra's corrector terms ([`BoundSteps`]).
 
 mod line_search;
+mod sensitivity;
+
+pub use sensitivity::{
+    Adjoint, ProblemDerivative, SensitivityError, SensitivityInfo, SolutionDerivative,
+};
 
 use super::bounds::{self, BoundMultipliers};
 use super::iterate::Iterate;
@@ -88,6 +93,11 @@ pub struct Solver<const NX: usize, const NU: usize> {
     corrector: BoundSteps<NX, NU>,
     /// Barrier parameter of a successful real-time preparation.
     rti_mu: Option<f64>,
+    /// Final barrier parameter of the last solve when it converged and the iterate (and the
+    /// linearisation at it) is still that solution: sensitivities are available.
+    solution_mu: Option<f64>,
+    /// Whether `qp` holds the unregularised factorisation at that solution.
+    sensitivity_ready: bool,
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -107,6 +117,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             saved: Direction::new(0),
             corrector: BoundSteps::new(0),
             rti_mu: None,
+            solution_mu: None,
+            sensitivity_ready: false,
         };
         s.resize(horizon);
         Ok(s)
@@ -146,6 +158,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Forgets the iterate: the next [`Start::Warm`] solve starts cold.
     pub fn reset(&mut self) {
+        self.forget_solution();
         self.has_iterate = false;
         self.rti_mu = None;
         self.qp.reset_regularization();
@@ -158,6 +171,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Replaces the iterate (for a [`Start::Warm`] solve). Ignored if its horizon differs.
     pub fn set_iterate(&mut self, it: &Iterate<NX, NU>) {
+        self.forget_solution();
         if !it.fits(self.horizon) {
             return;
         }
@@ -168,6 +182,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Sets the iterate's trajectory (e.g. a guess from elsewhere); multipliers are reset.
     pub fn set_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
+        self.forget_solution();
         let h = self.horizon;
         let it = &mut self.iterate;
         for k in 0..=h {
@@ -193,6 +208,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// the loop steps half an interval): every trajectory is linearly interpolated at
     /// `k + nodes`, and held at its last value past the horizon. Multipliers included.
     pub fn shift(&mut self, nodes: f64) {
+        self.forget_solution();
         if !(self.has_iterate && nodes.is_finite() && nodes > 0.0) {
             return;
         }
@@ -200,7 +216,14 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.rti_mu = None;
     }
 
+    /// Sensitivities are no longer those of the iterate.
+    fn forget_solution(&mut self) {
+        self.solution_mu = None;
+        self.sensitivity_ready = false;
+    }
+
     fn resize(&mut self, h: usize) {
+        self.forget_solution();
         if self.horizon == h {
             return;
         }
@@ -634,6 +657,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         start: Start,
     ) -> Result<SolveReport, SolveError> {
         ocp.validate()?;
+        self.forget_solution();
         let t_start = Instant::now();
         self.resize(ocp.horizon());
         let mut timing = Timing::default();
@@ -684,6 +708,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             iterations += 1;
         };
         let (kkt, _) = self.kkt(ocp, 0.0);
+        // The loop stops right after evaluating the model at the iterate, so a converged
+        // solve leaves the linearisation at the solution: what sensitivities need.
+        if status == SolveStatus::Converged {
+            self.solution_mu = Some(barrier.mu);
+        }
         timing.total = t_start.elapsed();
         Ok(SolveReport {
             status,
@@ -704,6 +733,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
     ) -> Result<(), SolveError> {
         ocp.validate()?;
+        self.forget_solution();
         self.resize(ocp.horizon());
         if !self.has_iterate {
             self.initialize(ocp, Start::Cold);
@@ -743,6 +773,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
         x_init: &SVector<f64, NX>,
     ) -> Result<(SolveStatus, SVector<f64, NU>), SolveError> {
+        self.forget_solution();
         let Some(mu) = self.rti_mu.take() else {
             if self.has_iterate {
                 // Preparation failed (non-finite model output or no regularisation worked):
@@ -785,6 +816,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         &[SVector<f64, NX>],
     )> {
         self.resize(ocp.horizon());
+        self.forget_solution();
         if !self.has_iterate {
             self.initialize(ocp, Start::Cold);
         }

@@ -4,6 +4,9 @@
 //! * [`SolverSettings`]: every tuning parameter, with its default documented on the field.
 //! * [`Solver`]: the workspace (sized once per horizon) and the current primal-dual iterate,
 //!   which is the warm start of the next solve.
+//! * Sensitivities of a converged solution ([`Solver::solution_derivative`], [`Solver::adjoint`]):
+//!   the derivative of the optimal trajectory with respect to the problem's data
+//!   ([`ProblemDerivative`]), from the KKT matrix at the solution.
 //! * [`SolveStatus`]: every way a solve ends. Bad problem data is an error ([`SolveError`]);
 //!   non-convergence is a status inside `Ok`.
 
@@ -13,7 +16,9 @@ mod iterate;
 pub mod riccati;
 mod workspace;
 
-pub use ipm::Solver;
+pub use ipm::{
+    Adjoint, ProblemDerivative, SensitivityError, SensitivityInfo, SolutionDerivative, Solver,
+};
 pub use iterate::Iterate;
 
 use crate::param::{check, count, positive, ParamError};

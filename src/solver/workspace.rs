@@ -188,6 +188,12 @@ impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
         }
     }
 
+    /// Factorises without regularisation (the KKT matrix itself, as sensitivities need);
+    /// false when its reduced Hessian is not positive definite.
+    pub fn factorize_exact(&mut self) -> bool {
+        self.factorize_with(0.0).is_ok()
+    }
+
     /// Re-runs the vector part of the backward sweep after `q`, `r` or `d` changed (same
     /// matrices, so the last factorisation still holds).
     pub fn refactor_vectors(&mut self) {

@@ -4,6 +4,7 @@ pub mod case;
 pub mod mpc;
 pub mod observation;
 pub mod reward;
+pub mod sensitivity;
 pub mod sim;
 pub mod teacher;
 
@@ -14,6 +15,7 @@ pub use reward::{
     trajectory_reward, traversal_metrics, DecisionKind, GateRewardOracle, RewardKind,
     TraversalMetrics,
 };
+pub use sensitivity::{GateParameter, GateSensitivityError, SensitivityName};
 pub use sim::{
     random_start, run_episode, ClosedLoop, CountdownPolicy, Crossing, Decision, EpisodeResult,
     HighLevelPolicy, LoopStep, SimConfig, StandardPolicy, StartDistribution, StepRecord,

@@ -1,0 +1,356 @@
+//! Sensitivities of the MPC solution against independent oracles: central differences of
+//! re-solves at a tight tolerance, the adjoint against the forward mode, and `dJ*/dp` against
+//! the envelope theorem.
+
+use highmpc::model::{DiscreteModel, StepDerivatives};
+use highmpc::solver::{
+    Adjoint, ProblemDerivative, SensitivityError, SolutionDerivative, Solver, SolverSettings, Start,
+};
+use highmpc::task::{
+    Case, GateMpc, GateParameter, GateSensitivityError, GateState, Mode, MpcConfig,
+    StartDistribution, State, Weighting,
+};
+use nalgebra::SVector;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const TIGHT: f64 = 1e-10;
+
+fn settings() -> SolverSettings {
+    SolverSettings::default()
+        .with_tolerance(TIGHT)
+        .with_acceptable_tolerance(TIGHT)
+        .with_max_iterations(300)
+}
+
+/// A problem and its converged solver.
+struct Solved {
+    mpc: GateMpc,
+    solver: Solver<10, 4>,
+    quad: State,
+    gate: GateState,
+    weighting: Weighting,
+}
+
+fn solve(quad: State, gate: GateState, weighting: Weighting) -> Option<Solved> {
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut solver = mpc.solver(settings()).unwrap();
+    let report = mpc
+        .solve(&mut solver, &quad, &gate, weighting, Start::Cold)
+        .unwrap();
+    (report.status == highmpc::solver::SolveStatus::Converged).then_some(Solved {
+        mpc,
+        solver,
+        quad,
+        gate,
+        weighting,
+    })
+}
+
+/// The problem with `parameter` moved by `h`.
+fn perturbed(
+    s: &Solved,
+    parameter: GateParameter,
+    h: f64,
+) -> (State, GateState, Weighting, MpcConfig) {
+    let (mut quad, mut gate, mut weighting, mut cfg) =
+        (s.quad, s.gate, s.weighting, s.mpc.config().clone());
+    match parameter {
+        GateParameter::TraversalTime | GateParameter::Alpha => {
+            if let Weighting::High {
+                traversal_time,
+                alpha,
+            } = &mut weighting
+            {
+                match parameter {
+                    GateParameter::TraversalTime => *traversal_time += h,
+                    _ => *alpha += h,
+                }
+            }
+        }
+        GateParameter::InitialState(i) => quad[i] += h,
+        GateParameter::GateAngle => gate[0] += h,
+        GateParameter::GateRate => gate[1] += h,
+        GateParameter::TrackWeight(i) => cfg.q_track[i] += h,
+        GateParameter::GoalWeight(i) => cfg.q_goal[i] += h,
+        GateParameter::InputWeight(i) => cfg.q_input[i] += h,
+    }
+    (quad, gate, weighting, cfg)
+}
+
+/// The re-solve of the perturbed problem, warm from the nominal solution (same local minimum):
+/// (objective, states, inputs).
+fn resolve(
+    s: &Solved,
+    parameter: GateParameter,
+    h: f64,
+) -> (f64, Vec<State>, Vec<SVector<f64, 4>>) {
+    let (quad, gate, weighting, cfg) = perturbed(s, parameter, h);
+    let mut mpc = GateMpc::new(cfg).unwrap();
+    let mut solver = mpc.solver(settings()).unwrap();
+    solver.set_iterate(&s.solver.iterate().unwrap());
+    let r = mpc
+        .solve(&mut solver, &quad, &gate, weighting, Start::Warm)
+        .unwrap();
+    assert_eq!(
+        r.status,
+        highmpc::solver::SolveStatus::Converged,
+        "{parameter:?} {h}"
+    );
+    (
+        r.objective,
+        solver.states().to_vec(),
+        solver.inputs().to_vec(),
+    )
+}
+
+/// Inputs within `1e-6` of a bound.
+fn at_bounds(cfg: &MpcConfig, u: &[SVector<f64, 4>]) -> Vec<bool> {
+    u.iter()
+        .flat_map(|u| (0..4).map(move |i| (u[i], i)))
+        .map(|(v, i)| v - cfg.input_lower[i] < 1e-6 || cfg.input_upper[i] - v < 1e-6)
+        .collect()
+}
+
+fn max_abs<const N: usize>(v: &[SVector<f64, N>]) -> f64 {
+    v.iter().map(|x| x.amax()).fold(0.0, f64::max)
+}
+
+fn max_diff<const N: usize>(a: &[SVector<f64, N>], b: &[SVector<f64, N>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).amax())
+        .fold(0.0, f64::max)
+}
+
+/// Every parameter's forward derivative against central differences (step `h` relative to
+/// the parameter's scale); returns the number compared (skipped: the active set changed).
+fn check_against_differences(s: &mut Solved, parameters: &[GateParameter], tol: f64) -> usize {
+    let (_, derivatives) = s
+        .mpc
+        .sensitivities(&mut s.solver, &s.gate, s.weighting, parameters)
+        .unwrap();
+    let cfg = s.mpc.config().clone();
+    let nominal = at_bounds(&cfg, s.solver.inputs());
+    let mut compared = 0;
+    for (&p, d) in parameters.iter().zip(&derivatives) {
+        // Steps small against the parameter's own size (q_input is 0.1, q_track 100).
+        let h = match p {
+            GateParameter::TrackWeight(_) | GateParameter::GoalWeight(_) => 1e-3,
+            GateParameter::InputWeight(_) => 1e-6,
+            _ => 1e-4,
+        };
+        let (jp, xp, up) = resolve(s, p, h);
+        let (jm, xm, um) = resolve(s, p, -h);
+        if at_bounds(&cfg, &up) != nominal || at_bounds(&cfg, &um) != nominal {
+            continue;
+        }
+        compared += 1;
+        let fd = |a: &[SVector<f64, 4>], b: &[SVector<f64, 4>]| -> Vec<SVector<f64, 4>> {
+            a.iter().zip(b).map(|(a, b)| (a - b) / (2.0 * h)).collect()
+        };
+        let du = fd(&up, &um);
+        let dx: Vec<State> = xp
+            .iter()
+            .zip(&xm)
+            .map(|(a, b)| (a - b) / (2.0 * h))
+            .collect();
+        let dj = (jp - jm) / (2.0 * h);
+        let scale_u = max_abs(&d.inputs).max(1e-6);
+        let scale_x = max_abs(&d.states).max(1e-6);
+        let eu = max_diff(&du, &d.inputs) / scale_u;
+        let ex = max_diff(&dx, &d.states) / scale_x;
+        let ej = (dj - d.objective).abs() / d.objective.abs().max(1e-6);
+        assert!(
+            eu < tol && ex < tol && ej < tol,
+            "{p:?}: relative errors u {eu:.2e} x {ex:.2e} J {ej:.2e} (dJ {} vs {dj})",
+            d.objective
+        );
+    }
+    compared
+}
+
+fn high_parameters() -> Vec<GateParameter> {
+    let mut p = vec![
+        GateParameter::TraversalTime,
+        GateParameter::Alpha,
+        GateParameter::GateAngle,
+        GateParameter::GateRate,
+        GateParameter::TrackWeight(1),
+        GateParameter::GoalWeight(0),
+        GateParameter::InputWeight(0),
+    ];
+    p.extend((0..10).map(GateParameter::InitialState));
+    p
+}
+
+#[test]
+fn fixed_start_sensitivities_match_central_differences() {
+    let case = Case::fixed_start();
+    let weighting = MpcConfig::default().weighting(Mode::High, case.t_tra);
+    let mut s = solve(case.quad, case.gate, weighting).expect("fixed start converges");
+    let params = high_parameters();
+    let compared = check_against_differences(&mut s, &params, 1e-5);
+    assert!(compared >= params.len() - 2, "only {compared} compared");
+}
+
+#[test]
+fn random_start_sensitivities_match_central_differences_in_both_modes() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let starts = StartDistribution::default();
+    let (mut compared, mut solved) = (0, 0);
+    for i in 0..6 {
+        let (quad, gate) = starts.sample(&mut rng);
+        let (weighting, params) = if i % 2 == 0 {
+            (
+                MpcConfig::default().weighting(Mode::High, 0.8 + 0.1 * i as f64),
+                high_parameters(),
+            )
+        } else {
+            let mut p = vec![GateParameter::GateAngle, GateParameter::GateRate];
+            p.extend([0, 1, 2, 7].map(GateParameter::InitialState));
+            (Weighting::Standard, p)
+        };
+        let Some(mut s) = solve(quad, gate, weighting) else {
+            continue;
+        };
+        solved += 1;
+        compared += check_against_differences(&mut s, &params, 1e-5);
+    }
+    assert!(
+        solved >= 4 && compared >= 20,
+        "{solved} solved, {compared} compared"
+    );
+}
+
+/// The directions of every parameter of the fixed start.
+fn directions(s: &Solved, params: &[GateParameter]) -> Vec<ProblemDerivative<10, 4>> {
+    params
+        .iter()
+        .map(|&p| {
+            let mut dp = ProblemDerivative::zeros(50);
+            s.mpc
+                .problem_derivative(p, &s.gate, s.weighting, &mut dp)
+                .unwrap();
+            dp
+        })
+        .collect()
+}
+
+#[test]
+fn adjoint_equals_forward_mode_and_objective_obeys_the_envelope_theorem() {
+    let case = Case::fixed_start();
+    let weighting = MpcConfig::default().weighting(Mode::High, case.t_tra);
+    let mut s = solve(case.quad, case.gate, weighting).unwrap();
+    let params = high_parameters();
+    let dps = directions(&s, &params);
+    // g(x, u) = Σ a_k·x_k + b_k·u_k with fixed pseudo-random weights.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    use rand::Rng;
+    let gx: Vec<State> = (0..=50)
+        .map(|_| State::from_fn(|_, _| rng.random_range(-1.0..1.0)))
+        .collect();
+    let gu: Vec<SVector<f64, 4>> = (0..50)
+        .map(|_| SVector::from_fn(|_, _| rng.random_range(-1.0..1.0)))
+        .collect();
+    let ocp = s.mpc.ocp().clone();
+    let mut adjoint = Adjoint::zeros(50);
+    s.solver.adjoint(&ocp, &gx, &gu, &mut adjoint).unwrap();
+    let mut d = SolutionDerivative::zeros(50);
+    let x_sol = s.solver.states().to_vec();
+    let u_sol = s.solver.inputs().to_vec();
+    let lam = s.solver.multipliers().to_vec();
+    let mut der = StepDerivatives::default();
+    ocp.model().linearize(&x_sol[0], &u_sol[0], &mut der);
+    for (p, dp) in params.iter().zip(&dps) {
+        s.solver.solution_derivative(&ocp, dp, &mut d).unwrap();
+        let forward: f64 = (0..=50).map(|k| gx[k].dot(&d.states[k])).sum::<f64>()
+            + (0..50).map(|k| gu[k].dot(&d.inputs[k])).sum::<f64>();
+        let reverse = s.solver.adjoint_derivative(&ocp, &adjoint, dp).unwrap();
+        assert!(
+            (forward - reverse).abs() <= 1e-10 * forward.abs().max(1.0),
+            "{p:?}: forward {forward} adjoint {reverse}"
+        );
+        // Envelope theorem: dJ*/dp = ∂L/∂p = the objective's direct dependence on the data
+        // plus λ_1ᵀ A_0 dx_init (the dynamics of the first interval).
+        let mut direct = lam[1].dot(&(der.a * dp.initial_state));
+        for k in 0..50 {
+            let e = u_sol[k] - ocp.input_refs()[k];
+            direct += e.component_mul(&e).dot(&dp.input_weights[k])
+                - 2.0
+                    * ocp.input_weights()[k]
+                        .component_mul(&e)
+                        .dot(&dp.input_refs[k]);
+            let e = x_sol[k + 1] - ocp.state_refs()[k + 1];
+            direct += e.component_mul(&e).dot(&dp.state_weights[k + 1])
+                - 2.0
+                    * ocp.state_weights()[k + 1]
+                        .component_mul(&e)
+                        .dot(&dp.state_refs[k + 1]);
+        }
+        assert!(
+            (direct - d.objective).abs() <= 1e-8 * d.objective.abs().max(1.0),
+            "{p:?}: envelope {direct} forward {}",
+            d.objective
+        );
+    }
+}
+
+#[test]
+fn no_number_without_a_converged_solution() {
+    let case = Case::fixed_start();
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let weighting = mpc.high(case.t_tra);
+    let mut solver = mpc
+        .solver(SolverSettings::default().with_max_iterations(3))
+        .unwrap();
+    let r = mpc
+        .solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
+        .unwrap();
+    assert!(!r.status.is_success());
+    let err = mpc
+        .sensitivities(
+            &mut solver,
+            &case.gate,
+            weighting,
+            &[GateParameter::TraversalTime],
+        )
+        .unwrap_err();
+    assert_eq!(
+        err,
+        GateSensitivityError::Solver(SensitivityError::NotConverged)
+    );
+    // Converged, then shifted: the iterate is no longer the solution.
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    mpc.solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
+        .unwrap();
+    assert!(mpc
+        .sensitivities(&mut solver, &case.gate, weighting, &[GateParameter::Alpha])
+        .is_ok());
+    solver.shift(1.0);
+    assert!(mpc
+        .sensitivities(&mut solver, &case.gate, weighting, &[GateParameter::Alpha])
+        .is_err());
+    // t_tra is not a parameter of standard MPC.
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    mpc.solve(
+        &mut solver,
+        &case.quad,
+        &case.gate,
+        Weighting::Standard,
+        Start::Cold,
+    )
+    .unwrap();
+    let err = mpc
+        .sensitivities(
+            &mut solver,
+            &case.gate,
+            Weighting::Standard,
+            &[GateParameter::TraversalTime],
+        )
+        .unwrap_err();
+    assert!(
+        matches!(err, GateSensitivityError::NotAParameter(_)),
+        "{err}"
+    );
+}
