@@ -354,3 +354,104 @@ fn no_number_without_a_converged_solution() {
         "{err}"
     );
 }
+
+fn highmpc_json(args: &[&str]) -> serde_json::Value {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn solve_prints_the_sensitivities_in_the_documented_shapes() {
+    let j = highmpc_json(&[
+        "solve",
+        "--sensitivity",
+        "t_tra",
+        "--sensitivity",
+        "x0",
+        "--sensitivity",
+        "gate",
+        "--json",
+    ]);
+    let s = &j["sensitivity"];
+    assert!(s["t_tra"]["objective"].is_f64());
+    assert_eq!(s["t_tra"]["u0"].as_array().unwrap().len(), 4);
+    assert_eq!(s["t_tra"]["x"].as_array().unwrap().len(), 51);
+    assert_eq!(s["t_tra"]["x"][7].as_array().unwrap().len(), 10);
+    assert_eq!(s["t_tra"]["u"].as_array().unwrap().len(), 50);
+    assert_eq!(s["x0"]["objective"].as_array().unwrap().len(), 10);
+    assert_eq!(s["x0"]["u0"].as_array().unwrap().len(), 4);
+    assert_eq!(s["x0"]["u0"][0].as_array().unwrap().len(), 10);
+    assert_eq!(s["x0"]["x"][3][9].as_array().unwrap().len(), 10);
+    assert_eq!(s["gate"]["u"][0][0].as_array().unwrap().len(), 2);
+    // dx_0/dx0 is the identity.
+    assert_eq!(s["x0"]["x"][0][4][4], 1.0);
+    assert_eq!(s["x0"]["x"][0][4][3], 0.0);
+    // The library's value.
+    let case = Case::fixed_start();
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    let w = mpc.high(case.t_tra);
+    mpc.solve(&mut solver, &case.quad, &case.gate, w, Start::Cold)
+        .unwrap();
+    let (_, d) = mpc
+        .sensitivities(&mut solver, &case.gate, w, &[GateParameter::TraversalTime])
+        .unwrap();
+    assert_eq!(s["t_tra"]["objective"].as_f64().unwrap(), d[0].objective);
+    // Standard MPC has no t_tra: an input error.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .args(["solve", "--case", "-", "--sensitivity", "alpha"])
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .and_then(|mut c| {
+            use std::io::Write;
+            c.stdin.take().unwrap().write_all(
+                br#"{"quad": [-1, 0, 2, 1, 0, 0, 0, 0, 0, 0], "gate": [1.5, 0], "t_tra": 1.0, "mode": "standard"}"#,
+            )?;
+            c.wait_with_output()
+        })
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("High-MPC only"));
+}
+
+#[test]
+fn gradient_search_matches_algorithm_1_with_a_tenth_of_the_solves() {
+    let wml = highmpc_json(&["search", "--json"]);
+    let grad = highmpc_json(&["search", "--method", "gradient", "--json"]);
+    assert_eq!(
+        (wml["method"].as_str(), grad["method"].as_str()),
+        (Some("wml"), Some("gradient"))
+    );
+    let (tw, tg) = (
+        wml["t_tra"].as_f64().unwrap(),
+        grad["t_tra"].as_f64().unwrap(),
+    );
+    assert!((tw - tg).abs() <= 0.01, "wml {tw} gradient {tg}");
+    let solves = grad["distinct_solves"].as_u64().unwrap();
+    assert!(solves <= 20 && solves * 10 <= wml["distinct_solves"].as_u64().unwrap());
+    let err = |j: &serde_json::Value| j["traversal"]["high"]["yz_error_m"].as_f64().unwrap();
+    assert!(
+        err(&grad) <= err(&wml) + 0.002,
+        "{} vs {}",
+        err(&grad),
+        err(&wml)
+    );
+    for key in [
+        "solves",
+        "newton_iterations",
+        "wall_ms",
+        "evaluations",
+        "stop",
+    ] {
+        assert!(!grad[key].is_null(), "{key}");
+    }
+}

@@ -1,7 +1,7 @@
 """Type stubs of the native module ``highmpc._highmpc`` (PyO3 bindings of the highmpc crate)."""
 
 import os
-from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,11 @@ class Solution:
     gate: FloatArray
     #: The predicted gate centre positions at the nodes, shape (H+1, 3).
     gate_position: FloatArray
+    #: With ``solve(..., sensitivities=[...])``: per name ("t_tra", "alpha", "x0", "gate") a
+    #: dict of derivatives ``{"objective", "u0", "x", "u"}`` (dJ*/dp, du0/dp, dx/dp, du/dp;
+    #: a vector parameter adds a last axis, e.g. ``x`` of "x0" has shape (H+1, 10, 10)).
+    #: None without.
+    sensitivity: Optional[Dict[str, Dict[str, Any]]]
 
 class BatchSolution:
     """The results of a batch of solves; every attribute has the batch size N as its leading
@@ -96,12 +101,15 @@ class Mpc:
         t_tra: Optional[float] = None,
         mode: str = "high",
         warm: bool = False,
+        sensitivities: Optional[Sequence[str]] = None,
     ) -> Solution:
         """Solves from ``quad`` (10,) ``[px py pz qw qx qy qz vx vy vz]`` and ``gate`` (2,)
         ``(theta, theta_dot)``: High-MPC at traversal time ``t_tra`` in [0, 2T] s, or
         ``mode="standard"`` (t_tra not needed). ``warm=True`` starts from the held iterate
         (after ``shift``), cold when there is none. The quaternion is normalised. Raises
-        ValueError naming the argument on bad input."""
+        ValueError naming the argument on bad input. ``sensitivities`` adds the exact
+        derivatives of the solution (from its KKT matrix, no re-solve) with respect to those
+        parameters in ``Solution.sensitivity``; RuntimeError if the solve did not converge."""
     def shift(self, dt: float) -> None:
         """Moves the held solution on by ``dt`` seconds (interpolated between nodes, held past
         the horizon), as between two control steps of a closed loop."""

@@ -6,10 +6,10 @@ use crate::convert::{
 };
 use highmpc::config::Config;
 use highmpc::solver::{SolveReport, Solver, SolverSettings, Start};
-use highmpc::task::{GateMpc, GateState, Mode, State, Weighting};
+use highmpc::task::{GateMpc, GateState, Mode, SensitivityName, State, Weighting};
 use numpy::{PyArray1, PyArrayDyn};
 use pyo3::prelude::*;
-use pyo3::types::PyList;
+use pyo3::types::{PyDict, PyList};
 
 /// The gate MPC: the problem, its solver and the solver's current iterate (the warm start of
 /// the next `solve(..., warm=True)`).
@@ -72,6 +72,10 @@ pub struct Solution {
     gate: Py<PyArrayDyn<f64>>,
     /// The predicted gate centre positions at the nodes, shape (H+1, 3).
     gate_position: Py<PyArrayDyn<f64>>,
+    /// The sensitivities asked for (`solve(..., sensitivities=[...])`), else None: a dict
+    /// name -> {"objective", "u0", "x", "u"} (a vector parameter adds a last axis, one entry per
+    /// component).
+    sensitivity: Py<PyAny>,
 }
 
 #[pymethods]
@@ -96,11 +100,64 @@ pub(crate) fn gate_arrays(mpc: &GateMpc) -> (Vec<f64>, Vec<f64>) {
     (states, pos)
 }
 
+/// The derivatives of the solution in `solver` with respect to the groups `names`, as the
+/// dict of [`Solution::sensitivity`].
+fn sensitivity_dict(
+    py: Python<'_>,
+    mpc: &GateMpc,
+    solver: &mut Solver<10, 4>,
+    gate: &GateState,
+    weighting: Weighting,
+    names: &[SensitivityName],
+) -> PyResult<Py<PyAny>> {
+    let h = mpc.config().horizon;
+    let dict = PyDict::new(py);
+    for &name in names {
+        let (_, d) = mpc
+            .sensitivities(solver, gate, weighting, &name.parameters())
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(format!("sensitivity: {e}")))?;
+        let n = d.len();
+        // Component-major values with the parameter as the last axis.
+        let gather = |rows: usize, cols: usize, get: &dyn Fn(usize, usize, usize) -> f64| {
+            let mut v = Vec::with_capacity(rows * cols * n);
+            for r in 0..rows {
+                for c in 0..cols {
+                    v.extend((0..n).map(|j| get(j, r, c)));
+                }
+            }
+            v
+        };
+        let shape = |s: &[usize]| -> Vec<usize> {
+            let mut s = s.to_vec();
+            if name.is_vector() {
+                s.push(n);
+            }
+            s
+        };
+        let group = PyDict::new(py);
+        let objective: Vec<f64> = d.iter().map(|s| s.objective).collect();
+        if name.is_vector() {
+            group.set_item("objective", to_numpy(py, &[n], objective)?)?;
+        } else {
+            group.set_item("objective", objective[0])?;
+        }
+        let u0 = gather(1, 4, &|j, _, c| d[j].inputs[0][c]);
+        group.set_item("u0", to_numpy(py, &shape(&[4]), u0)?)?;
+        let x = gather(h + 1, 10, &|j, k, c| d[j].states[k][c]);
+        group.set_item("x", to_numpy(py, &shape(&[h + 1, 10]), x)?)?;
+        let u = gather(h, 4, &|j, k, c| d[j].inputs[k][c]);
+        group.set_item("u", to_numpy(py, &shape(&[h, 4]), u)?)?;
+        dict.set_item(name.as_str(), group)?;
+    }
+    Ok(dict.into_any().unbind())
+}
+
 fn solution(
     py: Python<'_>,
     mpc: &GateMpc,
     solver: &Solver<10, 4>,
     r: &SolveReport,
+    sensitivity: Py<PyAny>,
 ) -> PyResult<Solution> {
     let h = mpc.config().horizon;
     let (gate, gate_position) = gate_arrays(mpc);
@@ -116,6 +173,7 @@ fn solution(
         u: to_numpy(py, &[h, 4], flatten(solver.inputs()))?.unbind(),
         gate: to_numpy(py, &[h + 1, 2], gate)?.unbind(),
         gate_position: to_numpy(py, &[h + 1, 3], gate_position)?.unbind(),
+        sensitivity,
     })
 }
 
@@ -207,7 +265,10 @@ impl Mpc {
     /// Solves the MPC from `quad` (10,) and `gate` (2,) for `t_tra` (High-MPC) or with
     /// `mode="standard"`. `warm=True` starts from the solver's current iterate (the last
     /// solution, after `shift`), falling back to a cold start when there is none.
-    #[pyo3(signature = (quad, gate, t_tra = None, mode = "high", warm = false))]
+    /// `sensitivities` (names among "t_tra", "alpha", "x0", "gate") adds the derivatives of
+    /// the solution; a solve that did not converge then raises RuntimeError.
+    #[pyo3(signature = (quad, gate, t_tra = None, mode = "high", warm = false, sensitivities = None))]
+    #[allow(clippy::too_many_arguments)]
     fn solve(
         &mut self,
         py: Python<'_>,
@@ -216,7 +277,16 @@ impl Mpc {
         t_tra: Option<&Bound<'_, PyAny>>,
         mode: &str,
         warm: bool,
+        sensitivities: Option<Vec<String>>,
     ) -> PyResult<Solution> {
+        let names = sensitivities
+            .unwrap_or_default()
+            .iter()
+            .map(|n| {
+                n.parse::<SensitivityName>()
+                    .map_err(|e| value_error(format!("sensitivities: {e}")))
+            })
+            .collect::<PyResult<Vec<_>>>()?;
         let quad = quad_state(quad)?;
         let gate = gate_state(gate)?;
         let mode = self::mode(mode)?;
@@ -230,7 +300,12 @@ impl Mpc {
         let report = py
             .detach(|| mpc.solve(solver, &quad, &gate, weighting, start))
             .map_err(|e| value_error(e.to_string()))?;
-        solution(py, &self.mpc, &self.solver, &report)
+        let sensitivity = if names.is_empty() {
+            py.None()
+        } else {
+            sensitivity_dict(py, &self.mpc, &mut self.solver, &gate, weighting, &names)?
+        };
+        solution(py, &self.mpc, &self.solver, &report, sensitivity)
     }
 
     /// Shifts the held solution forward by `dt` seconds (linear interpolation between nodes,

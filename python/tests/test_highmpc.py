@@ -69,6 +69,38 @@ def test_warm_closed_loop_with_shift():
     assert not mpc.has_iterate
 
 
+def test_sensitivities_match_finite_differences_of_resolves():
+    tight = {"solver": {"tolerance": 1e-10, "acceptable_tolerance": 1e-10, "max_iterations": 300}}
+    mpc = highmpc.Mpc(tight)
+    r = mpc.solve(QUAD, GATE, t_tra=1.25, sensitivities=["t_tra", "x0", "gate"])
+    assert r.status == "converged" and set(r.sensitivity) == {"t_tra", "x0", "gate"}
+    s = r.sensitivity
+    assert isinstance(s["t_tra"]["objective"], float) and s["t_tra"]["u"].shape == (50, 4)
+    assert s["x0"]["objective"].shape == (10,) and s["x0"]["x"].shape == (51, 10, 10)
+    assert s["gate"]["u0"].shape == (4, 2)
+    h = 1e-4
+    plus = highmpc.Mpc(tight).solve(QUAD, GATE, t_tra=1.25 + h)
+    minus = highmpc.Mpc(tight).solve(QUAD, GATE, t_tra=1.25 - h)
+    fd = (plus.u - minus.u) / (2 * h)
+    assert np.max(np.abs(fd - s["t_tra"]["u"])) < 1e-4 * np.max(np.abs(fd))
+    assert abs((plus.objective - minus.objective) / (2 * h) - s["t_tra"]["objective"]) < 1e-4 * abs(s["t_tra"]["objective"])
+    # A position component of x0 (the quaternion would be renormalised).
+    q_plus, q_minus = QUAD.copy(), QUAD.copy()
+    q_plus[2] += h
+    q_minus[2] -= h
+    plus = highmpc.Mpc(tight).solve(q_plus, GATE, t_tra=1.25)
+    minus = highmpc.Mpc(tight).solve(q_minus, GATE, t_tra=1.25)
+    fd = (plus.x - minus.x) / (2 * h)
+    assert np.max(np.abs(fd - s["x0"]["x"][:, :, 2])) < 1e-4 * np.max(np.abs(fd))
+    with pytest.raises(ValueError, match="sensitivities"):
+        mpc.solve(QUAD, GATE, t_tra=1.25, sensitivities=["speed"])
+    with pytest.raises(RuntimeError, match="converge"):
+        highmpc.Mpc({"solver": {"max_iterations": 2}}).solve(QUAD, GATE, t_tra=1.25, sensitivities=["t_tra"])
+    with pytest.raises(RuntimeError, match="High-MPC only"):
+        mpc.solve(QUAD, GATE, mode="standard", sensitivities=["alpha"])
+    assert mpc.solve(QUAD, GATE, t_tra=1.25).sensitivity is None
+
+
 def test_batch_matches_single_solves_and_shapes():
     mpc = highmpc.Mpc()
     t = np.linspace(0.5, 2.0, 16)

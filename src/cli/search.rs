@@ -3,7 +3,10 @@
 use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::figures::search_figures;
-use highmpc::experiments::search::{gate_search, GateSearch, FIGURE_SEEDS};
+use highmpc::experiments::search::{
+    gate_search, gradient_gate_search, GateSearch, GradientSearchOutcome, FIGURE_SEEDS,
+};
+use highmpc::policy::GradientSettings;
 use highmpc::task::{Case, RewardKind};
 use std::path::PathBuf;
 
@@ -38,6 +41,12 @@ pub struct SearchArgs {
     /// Learn the weight's spread α jointly with t_tra: z = (t_tra, α), α ∈ [1, 50].
     #[arg(long)]
     learn_alpha: bool,
+    /// How to search: `wml` (Algorithm 1, reward-weighted maximum likelihood over sampled
+    /// solves) or `gradient` (multi-start gradient ascent of a reward smooth in t_tra, its
+    /// gradient from the MPC's sensitivities: a few solves instead of hundreds; the Algorithm 1
+    /// options do not apply).
+    #[arg(long, value_enum, default_value = "wml")]
+    method: MethodArg,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     json: bool,
@@ -45,6 +54,12 @@ pub struct SearchArgs {
     /// into this folder.
     #[arg(long)]
     plot: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    Wml,
+    Gradient,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -91,6 +106,22 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         None => search.reward,
     };
     search.learn_alpha = args.learn_alpha;
+    if args.method == MethodArg::Gradient {
+        if args.plot.is_some() {
+            return Err(CliError::input(
+                "--plot draws Algorithm 1's learning curves: it needs --method wml",
+            ));
+        }
+        let out = gradient_gate_search(
+            cfg,
+            &search.case,
+            search.learn_alpha,
+            &GradientSettings::default(),
+        )
+        .map_err(err)?;
+        print_gradient(&out, cfg, args.json);
+        return Ok(());
+    }
     let out = gate_search(cfg, &search).map_err(err)?;
     if let Some(dir) = &args.plot {
         search_figures(cfg, &search, &out, FIGURE_SEEDS, dir).map_err(err)?;
@@ -111,6 +142,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             })
             .collect();
         let mut json = serde_json::json!({
+            "method": "wml",
             "t_tra": t_tra,
             "iterations": iterations,
             "solves": solves.scored,
@@ -163,4 +195,59 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         );
     }
     Ok(())
+}
+
+fn print_gradient(out: &GradientSearchOutcome, cfg: &Config, json: bool) {
+    let (high, standard) = (&out.traversal.high, &out.traversal.standard);
+    let counts = &out.counts;
+    if json {
+        let mut json = serde_json::json!({
+            "method": "gradient",
+            "t_tra": out.t_tra,
+            "reward": out.result.reward,
+            "evaluations": out.result.records,
+            "stop": out.result.stop,
+            "solves": counts.scored,
+            "distinct_solves": counts.distinct,
+            "newton_iterations": counts.newton_iterations,
+            "wall_ms": out.wall_ms,
+            "traversal": {"high": high, "standard": standard},
+            "config": cfg.to_toml(),
+        });
+        if let Some(alpha) = out.alpha {
+            json["alpha"] = serde_json::json!(alpha);
+        }
+        println!("{json}");
+        return;
+    }
+    println!(
+        "gradient search: {} MPC solves ({} Newton iterations) in {:.1} ms, stop: {:?}",
+        counts.distinct, counts.newton_iterations, out.wall_ms, out.result.stop
+    );
+    println!(
+        "{:>4} {:>10} {:>12} {:>12}",
+        "eval", "t_tra", "reward", "dR/dt_tra"
+    );
+    for (i, r) in out.result.records.iter().enumerate() {
+        let value = r.reward.map_or("failed".into(), |v| format!("{v:.4}"));
+        let grad = r
+            .gradient
+            .first()
+            .map_or(String::new(), |g| format!("{g:.4}"));
+        println!("{i:>4} {:>10.4} {value:>12} {grad:>12}", r.z[0]);
+    }
+    println!(
+        "t_tra* = {:.4} s (smooth reward {:.4})",
+        out.t_tra, out.result.reward
+    );
+    if let Some(alpha) = out.alpha {
+        println!("α* = {alpha:.3}");
+    }
+    println!(
+        "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
+        high.yz_error_m,
+        standard.yz_error_m,
+        100.0 * high.at_bounds_fraction,
+        100.0 * standard.at_bounds_fraction
+    );
 }

@@ -59,6 +59,9 @@ pub enum ExperimentError {
     /// is paid by every `Result` that can carry it.)
     #[error(transparent)]
     Learn(Box<LearnError>),
+    /// The gradient search rejected its settings or every start failed.
+    #[error("gradient search: {0}")]
+    Gradient(#[from] crate::policy::GradientError),
     /// Algorithm 1 rejected its settings or failed.
     #[error(transparent)]
     Search(#[from] SearchError),
@@ -68,6 +71,10 @@ pub enum ExperimentError {
     /// A solver could not be built or a solve failed.
     #[error(transparent)]
     Solve(#[from] SolveError),
+    /// Sensitivities were asked of a parameter the problem does not have, or of a solve that
+    /// did not converge.
+    #[error("sensitivity: {0}")]
+    Sensitivity(#[from] crate::task::GateSensitivityError),
     /// A figure could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] PlotError),
@@ -111,6 +118,10 @@ impl ExperimentError {
             | Self::Data(_)
             | Self::LoadPolicy(_) => true,
             Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
+            Self::Gradient(e) => matches!(e, crate::policy::GradientError::Settings(_)),
+            Self::Sensitivity(e) => {
+                matches!(e, crate::task::GateSensitivityError::NotAParameter(_))
+            }
             Self::Learn(e) => matches!(
                 **e,
                 LearnError::Settings(_) | LearnError::Data(_) | LearnError::Diverged { .. }

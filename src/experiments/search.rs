@@ -5,11 +5,13 @@
 
 use super::error::ExperimentError;
 use crate::config::Config;
-use crate::policy::{search, SearchResult, SearchSettings};
+use crate::policy::{
+    gradient_search, search, GradientResult, GradientSettings, SearchResult, SearchSettings,
+};
 use crate::solver::{SolverSettings, Start};
 use crate::task::{
-    traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, MpcConfig, RewardKind,
-    TraversalMetrics,
+    traversal_metrics, Case, DecisionKind, GateGradientOracle, GateMpc, GateRewardOracle, Mode,
+    MpcConfig, RewardKind, TraversalMetrics,
 };
 use std::time::Instant;
 
@@ -337,6 +339,91 @@ pub fn gate_search(
         settings,
         decision,
         mpc,
+    })
+}
+
+/// How the high-level decision is searched at one start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SearchMethod {
+    /// Algorithm 1: reward-weighted maximum likelihood over MPC solves ([`gate_search`]).
+    #[default]
+    Wml,
+    /// Multi-start gradient ascent of the smooth reward through the MPC's sensitivities
+    /// ([`gradient_gate_search`]).
+    Gradient,
+}
+
+impl SearchMethod {
+    /// The name used on the command line and in JSON (`wml`, `gradient`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SearchMethod::Wml => "wml",
+            SearchMethod::Gradient => "gradient",
+        }
+    }
+}
+
+/// The result of [`gradient_gate_search`].
+#[derive(Clone, Debug)]
+pub struct GradientSearchOutcome {
+    /// The traversal time found \[s\].
+    pub t_tra: f64,
+    /// The spread α found (`learn_alpha` only).
+    pub alpha: Option<f64>,
+    /// The ascent's evaluations and stop reason.
+    pub result: GradientResult,
+    /// Solve counts (every evaluation is one distinct solve).
+    pub counts: SolveCounts,
+    /// Wall time of the search alone \[ms\].
+    pub wall_ms: f64,
+    /// High-MPC at `t_tra` against standard MPC (with the found α, if any).
+    pub traversal: TraversalPair,
+}
+
+/// The gradient-based search at `case` with the configured MPC and solver: maximises the smooth
+/// reward ([`crate::task::smooth_reward`]) over `t_tra` (and α within [`ALPHA_BOUNDS`] when
+/// `learn_alpha`, starting from the configured α), then the traversal comparison.
+pub fn gradient_gate_search(
+    cfg: &Config,
+    case: &Case,
+    learn_alpha: bool,
+    settings: &GradientSettings,
+) -> Result<GradientSearchOutcome, ExperimentError> {
+    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let solver = cfg.solver_settings();
+    let alpha_bounds = learn_alpha.then_some(ALPHA_BOUNDS);
+    let oracle = GateGradientOracle::new(&mpc, solver.clone(), case.quad, case.gate, alpha_bounds);
+    let settings = GradientSettings {
+        initial: if learn_alpha {
+            vec![mpc.config().alpha]
+        } else {
+            Vec::new()
+        },
+        ..settings.clone()
+    };
+    let t = Instant::now();
+    let result = gradient_search(&oracle, &settings)?;
+    let wall_ms = t.elapsed().as_secs_f64() * 1e3;
+    let counts = SolveCounts {
+        scored: oracle.solves(),
+        distinct: oracle.solves(),
+        newton_iterations: oracle.iterations(),
+    };
+    let (t_tra, alpha) = (result.z[0], result.z.get(1).copied());
+    if let Some(alpha) = alpha {
+        mpc = GateMpc::new(MpcConfig {
+            alpha,
+            ..mpc.config().clone()
+        })?;
+    }
+    let traversal = traversal_pair(&mut mpc, &solver, case, t_tra)?;
+    Ok(GradientSearchOutcome {
+        t_tra,
+        alpha,
+        result,
+        counts,
+        wall_ms,
+        traversal,
     })
 }
 

@@ -25,9 +25,14 @@
 //! ```
 
 mod gaussian;
+pub mod gradient;
 mod search;
 
 pub use gaussian::{cholesky, draw_gaussian, reward_weights, weighted_update, DEGENERATE_Y};
+pub use gradient::{
+    gradient_search, GradientError, GradientOracle, GradientRecord, GradientResult,
+    GradientSettings, GradientStop,
+};
 pub use search::{search, IterationRecord, SearchError, SearchResult, SearchSettings, StopReason};
 
 use rayon::prelude::*;

@@ -6,6 +6,7 @@ pub mod observation;
 pub mod reward;
 pub mod sensitivity;
 pub mod sim;
+pub mod smooth_reward;
 pub mod teacher;
 
 pub use case::{Case, CaseError};
@@ -20,4 +21,5 @@ pub use sim::{
     random_start, run_episode, ClosedLoop, CountdownPolicy, Crossing, Decision, EpisodeResult,
     HighLevelPolicy, LoopStep, SimConfig, StandardPolicy, StartDistribution, StepRecord,
 };
+pub use smooth_reward::{smooth_reward, GateGradientOracle};
 pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};

@@ -1,0 +1,326 @@
+//! A reward smooth in the decision, and its gradient through the MPC's sensitivities: what the
+//! gradient-based high-level search ([`crate::policy::gradient_search`]) climbs.
+//!
+//! The paper's reward (docs/problem.md §5) reads the plan at the nodes `j* − 5 … j* + 4`,
+//! `j* = ⌊t_tra/dt⌋`, and sums `|Δx| + |Δy| + |Δz|`: piecewise constant in `t_tra` between
+//! nodes, with kinks. The smooth reward reads the same ten instants at continuous time,
+//! `τ_m = t_tra + m·dt` (`m = −5 … 4`, clamped to `[0, H·dt]`), from the cubic Hermite
+//! interpolation of the planned positions and velocities (and of the predicted gate's), and
+//! replaces `|d|` by `√(d² + ε²) − ε` with `ε` = [`SMOOTHING`]. At a `t_tra` on a node and
+//! for differences well above `ε` it equals the paper's reward.
+
+use super::mpc::{GateMpc, GateState, State, Weighting};
+use super::sensitivity::GateParameter;
+use crate::policy::GradientOracle;
+use crate::solver::{Adjoint, Iterate, ProblemDerivative, Solver, SolverSettings, Start};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// The width `ε` of the smoothed absolute value \[m\].
+pub const SMOOTHING: f64 = 0.01;
+
+/// Nodes read before and after the traversal (the paper's window `j* − 5 … j* + 4`).
+const WINDOW: std::ops::RangeInclusive<i32> = -5..=4;
+
+/// The smooth reward of a plan at `t_tra` and its derivatives: `∂R/∂t_tra` at a fixed plan,
+/// and `∂R/∂x_k` (written into `grad_states`, nodes `0..=H`).
+pub fn smooth_reward(
+    mpc: &GateMpc,
+    states: &[State],
+    t_tra: f64,
+    grad_states: &mut [State],
+) -> (f64, f64) {
+    let cfg = mpc.config();
+    let (dt, h) = (cfg.dt, states.len() - 1);
+    let pend = &cfg.pendulum;
+    let gates = mpc.gate_prediction();
+    grad_states.fill(State::zeros());
+    let (mut reward, mut d_time) = (0.0, 0.0);
+    for m in WINDOW {
+        let tau = t_tra + f64::from(m) * dt;
+        let clamped = !(0.0..=h as f64 * dt).contains(&tau);
+        let u = (tau / dt).clamp(0.0, h as f64);
+        let k = (u.floor() as usize).min(h - 1);
+        let s = u - k as f64;
+        // Cubic Hermite basis and its derivative in s.
+        let basis = [
+            2.0 * s * s * s - 3.0 * s * s + 1.0,
+            s * s * s - 2.0 * s * s + s,
+            -2.0 * s * s * s + 3.0 * s * s,
+            s * s * s - s * s,
+        ];
+        let slope = [
+            6.0 * s * s - 6.0 * s,
+            3.0 * s * s - 4.0 * s + 1.0,
+            -6.0 * s * s + 6.0 * s,
+            3.0 * s * s - 2.0 * s,
+        ];
+        let hermite = |w: &[f64; 4], p0: f64, v0: f64, p1: f64, v1: f64| {
+            w[0] * p0 + w[1] * dt * v0 + w[2] * p1 + w[3] * dt * v1
+        };
+        let (g0, g1) = (gates[k], gates[k + 1]);
+        let (gp0, gp1) = (pend.position(&g0), pend.position(&g1));
+        let (gv0, gv1) = (pend.velocity(&g0), pend.velocity(&g1));
+        for i in 0..3 {
+            let (x0, x1) = (&states[k], &states[k + 1]);
+            let p = hermite(&basis, x0[i], x0[7 + i], x1[i], x1[7 + i]);
+            let g = hermite(&basis, gp0[i], gv0[i], gp1[i], gv1[i]);
+            let d = p - g;
+            let root = (d * d + SMOOTHING * SMOOTHING).sqrt();
+            reward -= root - SMOOTHING;
+            let dpsi = d / root;
+            if !clamped {
+                let pdot = hermite(&slope, x0[i], x0[7 + i], x1[i], x1[7 + i]) / dt;
+                let gdot = hermite(&slope, gp0[i], gv0[i], gp1[i], gv1[i]) / dt;
+                d_time -= dpsi * (pdot - gdot);
+            }
+            grad_states[k][i] -= dpsi * basis[0];
+            grad_states[k][7 + i] -= dpsi * basis[1] * dt;
+            grad_states[k + 1][i] -= dpsi * basis[2];
+            grad_states[k + 1][7 + i] -= dpsi * basis[3] * dt;
+        }
+    }
+    (reward, d_time)
+}
+
+/// The gate's smooth reward as a [`GradientOracle`] at one start: `z = (t_tra)` or
+/// `z = (t_tra, α)`. Each point is one MPC solve, warm-started from the nearest point solved so
+/// far (cold for the first batch), and one adjoint solve for its gradient. Results depend only
+/// on the points and the order of the calls, never on the thread count.
+pub struct GateGradientOracle {
+    mpc: GateMpc,
+    settings: SolverSettings,
+    quad: State,
+    gate: GateState,
+    /// Bounds of α when it is the second coordinate.
+    alpha_bounds: Option<(f64, f64)>,
+    solved: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
+    solves: AtomicUsize,
+    failures: AtomicUsize,
+    iterations: AtomicUsize,
+}
+
+impl GateGradientOracle {
+    /// The oracle from `(quad, gate)`; with `alpha_bounds` the decision is `(t_tra, α)`.
+    pub fn new(
+        mpc: &GateMpc,
+        settings: SolverSettings,
+        quad: State,
+        gate: GateState,
+        alpha_bounds: Option<(f64, f64)>,
+    ) -> Self {
+        Self {
+            mpc: mpc.clone(),
+            settings,
+            quad,
+            gate,
+            alpha_bounds,
+            solved: Mutex::new(Vec::new()),
+            solves: AtomicUsize::new(0),
+            failures: AtomicUsize::new(0),
+            iterations: AtomicUsize::new(0),
+        }
+    }
+
+    /// MPC solves run so far (one per point).
+    pub fn solves(&self) -> usize {
+        self.solves.load(Ordering::Relaxed)
+    }
+
+    /// Solves that did not converge (their points failed).
+    pub fn failures(&self) -> usize {
+        self.failures.load(Ordering::Relaxed)
+    }
+
+    /// Newton iterations of all solves.
+    pub fn iterations(&self) -> usize {
+        self.iterations.load(Ordering::Relaxed)
+    }
+
+    fn weighting(&self, z: &[f64]) -> Weighting {
+        match self.alpha_bounds {
+            Some(_) => Weighting::High {
+                traversal_time: z[0],
+                alpha: z[1],
+            },
+            None => self.mpc.high(z[0]),
+        }
+    }
+
+    /// One point: solve, smooth reward, gradient by the adjoint.
+    fn evaluate_one(
+        &self,
+        z: &[f64],
+        guess: Option<&Iterate<10, 4>>,
+    ) -> Option<((f64, Vec<f64>), Iterate<10, 4>)> {
+        let mut mpc = self.mpc.clone();
+        let mut solver: Solver<10, 4> = mpc.solver(self.settings.clone()).ok()?;
+        let start = match guess {
+            Some(it) => {
+                solver.set_iterate(it);
+                Start::Warm
+            }
+            None => Start::Cold,
+        };
+        let weighting = self.weighting(z);
+        let report = mpc.solve(&mut solver, &self.quad, &self.gate, weighting, start);
+        self.solves.fetch_add(1, Ordering::Relaxed);
+        let report = report.ok()?;
+        self.iterations
+            .fetch_add(report.iterations, Ordering::Relaxed);
+        if report.status != crate::solver::SolveStatus::Converged {
+            self.failures.fetch_add(1, Ordering::Relaxed);
+            return None;
+        }
+        let h = mpc.config().horizon;
+        let mut grad_states = vec![State::zeros(); h + 1];
+        let (reward, d_time) = smooth_reward(&mpc, solver.states(), z[0], &mut grad_states);
+        let grad_inputs = vec![nalgebra::SVector::<f64, 4>::zeros(); h];
+        let mut adjoint = Adjoint::zeros(h);
+        let mut dp = ProblemDerivative::zeros(h);
+        let ocp = mpc.ocp();
+        solver
+            .adjoint(ocp, &grad_states, &grad_inputs, &mut adjoint)
+            .ok()?;
+        let mut gradient = Vec::with_capacity(z.len());
+        let mut through = |p: GateParameter| -> Option<f64> {
+            mpc.problem_derivative(p, &self.gate, weighting, &mut dp)
+                .ok()?;
+            solver.adjoint_derivative(ocp, &adjoint, &dp).ok()
+        };
+        gradient.push(d_time + through(GateParameter::TraversalTime)?);
+        if self.alpha_bounds.is_some() {
+            gradient.push(through(GateParameter::Alpha)?);
+        }
+        Some(((reward, gradient), solver.iterate()?))
+    }
+}
+
+impl GradientOracle for GateGradientOracle {
+    fn dim(&self) -> usize {
+        1 + usize::from(self.alpha_bounds.is_some())
+    }
+
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let t_max = self.mpc.config().max_traversal_time();
+        match self.alpha_bounds {
+            Some((lo, hi)) => (vec![0.0, lo], vec![t_max, hi]),
+            None => (vec![0.0], vec![t_max]),
+        }
+    }
+
+    fn evaluate(&self, points: &[Vec<f64>]) -> Vec<Option<(f64, Vec<f64>)>> {
+        let solved = self.solved.lock().map(|s| s.clone()).unwrap_or_default();
+        let nearest = |z: &[f64]| {
+            solved
+                .iter()
+                .min_by(|a, b| distance(&a.0, z).total_cmp(&distance(&b.0, z)))
+                .map(|s| &s.1)
+        };
+        let results: Vec<_> = points
+            .par_iter()
+            .map(|z| self.evaluate_one(z, nearest(z)))
+            .collect();
+        if let Ok(mut s) = self.solved.lock() {
+            for (z, r) in points.iter().zip(&results) {
+                if let Some((_, it)) = r {
+                    s.push((z.clone(), it.clone()));
+                }
+            }
+        }
+        results.into_iter().map(|r| r.map(|r| r.0)).collect()
+    }
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{trajectory_reward, Case, MpcConfig, RewardKind};
+
+    #[test]
+    fn smooth_reward_matches_the_paper_reward_on_nodes_and_its_derivatives_differences() {
+        let case = Case::fixed_start();
+        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+        mpc.solve(
+            &mut solver,
+            &case.quad,
+            &case.gate,
+            mpc.high(1.2),
+            Start::Cold,
+        )
+        .unwrap();
+        let x = solver.states().to_vec();
+        let mut g = vec![State::zeros(); 51];
+        // On a node, with differences far above ε, the two rewards nearly agree.
+        let (r, _) = smooth_reward(&mpc, &x, 1.2, &mut g);
+        let paper = trajectory_reward(&mpc, &x, 1.2 + 1e-12, RewardKind::Paper);
+        assert!((r - paper).abs() < 30.0 * SMOOTHING, "{r} vs {paper}");
+        // ∂R/∂t and ∂R/∂x against central differences.
+        let (t, eps) = (1.213, 1e-6);
+        let (_, dt) = smooth_reward(&mpc, &x, t, &mut g);
+        let mut scratch = g.clone();
+        let fd = (smooth_reward(&mpc, &x, t + eps, &mut scratch).0
+            - smooth_reward(&mpc, &x, t - eps, &mut scratch).0)
+            / (2.0 * eps);
+        assert!((fd - dt).abs() < 1e-6 * dt.abs().max(1.0), "{fd} vs {dt}");
+        smooth_reward(&mpc, &x, t, &mut g);
+        for (k, i) in [(25, 1), (30, 2), (31, 8), (34, 0), (26, 9)] {
+            let mut xp = x.clone();
+            xp[k][i] += eps;
+            let mut xm = x.clone();
+            xm[k][i] -= eps;
+            let fd = (smooth_reward(&mpc, &xp, t, &mut scratch).0
+                - smooth_reward(&mpc, &xm, t, &mut scratch).0)
+                / (2.0 * eps);
+            assert!(
+                (fd - g[k][i]).abs() < 1e-6,
+                "x[{k}][{i}]: {fd} vs {}",
+                g[k][i]
+            );
+        }
+    }
+
+    #[test]
+    fn the_oracle_gradient_is_the_derivative_of_the_reward_of_resolves() {
+        let case = Case::fixed_start();
+        let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let tight = SolverSettings::default()
+            .with_tolerance(1e-10)
+            .with_acceptable_tolerance(1e-10)
+            .with_max_iterations(300);
+        let oracle =
+            |alpha| GateGradientOracle::new(&mpc, tight.clone(), case.quad, case.gate, alpha);
+        let z = vec![1.21, 11.0];
+        let o = oracle(Some((1.0, 50.0)));
+        let (_, grad) = o
+            .evaluate(std::slice::from_ref(&z))
+            .pop()
+            .flatten()
+            .unwrap();
+        for (i, h) in [(0, 1e-5), (1, 1e-4)] {
+            let value = |dz: f64| {
+                let mut p = z.clone();
+                p[i] += dz;
+                oracle(Some((1.0, 50.0)))
+                    .evaluate(&[p])
+                    .pop()
+                    .flatten()
+                    .unwrap()
+                    .0
+            };
+            let fd = (value(h) - value(-h)) / (2.0 * h);
+            assert!(
+                (fd - grad[i]).abs() < 1e-4 * grad[i].abs().max(1.0),
+                "{i}: {fd} vs {}",
+                grad[i]
+            );
+        }
+        assert_eq!(o.solves(), 1);
+    }
+}
