@@ -103,3 +103,62 @@ fn collection_is_deterministic_sharded_and_resumable() {
     assert_eq!(o.status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&base);
 }
+
+#[test]
+fn gradient_teacher_collects_deterministically_and_is_compared_with_algorithm_1() {
+    let base = dir("gradient");
+    let cfg = base.join("cfg.toml");
+    // One searched step in three checked, on short episodes; Algorithm 1 at its defaults.
+    let text = "[simulation]\nsteps = 6\n\n[collect]\nepisodes_per_chunk = 2\ncheck_every = 3\n";
+    std::fs::write(&cfg, text).unwrap();
+    let (a, b) = (base.join("a"), base.join("b"));
+    for (out, jobs) in [(&a, "1"), (&b, "2")] {
+        let o = collect(
+            &cfg,
+            out,
+            &["--teacher", "gradient", "--jobs", jobs],
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let data = Dataset::read_dir(&a).unwrap();
+    assert_eq!(data.len(), 40);
+    assert!(data.t_tra.iter().all(|t| (0.0..=4.0).contains(t)));
+    assert_eq!(sorted(Dataset::read_dir(&b).unwrap()), sorted(data));
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(a.join("manifest-seed7-shard000of001.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["settings"]["teacher"]["method"], "gradient");
+    let cmp = &manifest["teacher_comparison"];
+    assert_eq!(cmp["count"], manifest["label_check"]["count"]);
+    assert!(cmp["count"].as_u64().unwrap() >= 6, "{cmp}");
+    assert!(cmp["median_abs_diff_s"].as_f64().unwrap() < 0.1, "{cmp}");
+    // A few solves per sample (Algorithm 1 here: 6 samples × up to 3 iterations).
+    let per = manifest["solver"]["search_solves_per_sample"]
+        .as_f64()
+        .unwrap();
+    assert!(per > 0.0 && per < 8.0, "{per}");
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
+fn checked_steps_are_spread_over_the_episode() {
+    use highmpc::experiments::collect::{is_checked, CollectSettings};
+    let s = CollectSettings {
+        check_every: 10,
+        ..CollectSettings::default()
+    };
+    let checked: Vec<(usize, usize)> = (0..200)
+        .flat_map(|e| (0..150).map(move |i| (e, i)))
+        .filter(|&(e, i)| is_checked(&s, e, i))
+        .collect();
+    // About one in ten, and most of them after the first step.
+    assert!((2500..3500).contains(&checked.len()), "{}", checked.len());
+    assert!(checked.iter().filter(|c| c.1 > 0).count() > checked.len() * 9 / 10);
+    // A function of (seed, episode, step) only.
+    let other = CollectSettings {
+        shard: (1, 3),
+        ..s.clone()
+    };
+    assert!(checked.iter().all(|&(e, i)| is_checked(&other, e, i)));
+}

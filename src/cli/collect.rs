@@ -5,6 +5,7 @@ use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
+use highmpc::task::TeacherMethod;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -27,9 +28,30 @@ pub struct CollectArgs {
     /// of a job array; the union of the K shards equals the single-machine run.
     #[arg(long, default_value = "0/1", value_parser = parse_shard)]
     pub shard: (usize, usize),
+    /// The teacher's search at every step: `wml` (Algorithm 1) or `gradient` (gradient ascent
+    /// of the smooth reward through the MPC's sensitivities; the manifest then compares its
+    /// labels with Algorithm 1's on the checked steps) [default: `collect.teacher.method`].
+    #[arg(long, value_enum)]
+    pub teacher: Option<TeacherArg>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// The teacher's method on the command line.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TeacherArg {
+    Wml,
+    Gradient,
+}
+
+impl From<TeacherArg> for TeacherMethod {
+    fn from(t: TeacherArg) -> Self {
+        match t {
+            TeacherArg::Wml => TeacherMethod::Wml,
+            TeacherArg::Gradient => TeacherMethod::Gradient,
+        }
+    }
 }
 
 /// Parses `I/K`.
@@ -47,7 +69,10 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
-    let settings = CollectSettings::from_config(cfg, args.samples, args.seed, args.shard);
+    let mut settings = CollectSettings::from_config(cfg, args.samples, args.seed, args.shard);
+    if let Some(t) = args.teacher {
+        settings.teacher.method = t.into();
+    }
     let progress = Terminal::new(args.quiet);
     let r = run_collection(cfg, &settings, &args.out, args.jobs, &progress)
         .map_err(|e| experiment_error(e, common_flag))?;
@@ -62,5 +87,12 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
         m.label_median_s,
         m.label_checks,
     );
+    if let Some((count, median, p95)) = m.wml_comparison {
+        println!(
+            "gradient teacher vs Algorithm 1 on {count} checked steps: median |Δt_tra| = {median:.4} s, p95 {p95:.4} s; {:.1} search solves per sample, {:.1} samples/s",
+            m.search_solves as f64 / m.samples.max(1) as f64,
+            m.samples_per_s
+        );
+    }
     Ok(())
 }

@@ -30,9 +30,19 @@ pub struct ReproduceArgs {
     /// Override the evaluation episodes per controller (default 500, --quick 100).
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// The teacher of the data collection (and of the `high-search` controller): `wml`
+    /// (Algorithm 1) or `gradient` (gradient ascent through the MPC's sensitivities)
+    /// [default: `collect.teacher.method`]. Recorded in the run's config.toml.
+    #[arg(long, value_enum)]
+    pub teacher: Option<super::collect::TeacherArg>,
 }
 
 pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
+    let mut cfg = cfg.clone();
+    if let Some(t) = args.teacher {
+        cfg.collect.teacher.method = t.into();
+    }
+    let cfg = &cfg;
     let run = Reproduction {
         out: args.out.clone(),
         quick: args.quick,
@@ -42,8 +52,12 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         epochs: args.epochs,
         episodes: args.episodes,
         invocation: format!(
-            "highmpc reproduce{}",
-            if args.quick { " --quick" } else { "" }
+            "highmpc reproduce{}{}",
+            if args.quick { " --quick" } else { "" },
+            match args.teacher {
+                Some(super::collect::TeacherArg::Gradient) => " --teacher gradient",
+                _ => "",
+            }
         ),
         rerun: "highmpc --config config.toml reproduce".into(),
     };

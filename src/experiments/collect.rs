@@ -15,8 +15,8 @@ use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::SolverSettings;
 use crate::task::{
-    observation, run_episode, Decision, GateMpc, SimConfig, StartDistribution, TeacherPolicy,
-    TeacherSettings,
+    observation, run_episode, Decision, GateMpc, SimConfig, StartDistribution, TeacherMethod,
+    TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -164,6 +164,8 @@ pub struct EpisodeData {
     pub search_iterations: usize,
     /// `(warm label, cold-restart label)` pairs of the checked steps.
     pub label_checks: Vec<(f64, f64)>,
+    /// With the gradient teacher: `(label, Algorithm 1's cold label)` on the same checked steps.
+    pub wml_checks: Vec<(f64, f64)>,
     /// Whether the episode passed the gate.
     pub passed: bool,
 }
@@ -205,17 +207,20 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
     let result = run_episode(&mut mpc, &mut solver, &mut teacher, start, &sim);
     let pend = mpc.config().pendulum;
     let mut data = Dataset::with_capacity(result.steps.len());
-    let mut label_checks = Vec::new();
-    let mut searched = 0usize;
+    let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());
+    let gradient = settings.teacher.method == TeacherMethod::Gradient;
     for (i, s) in result.steps.iter().enumerate() {
         let o = observation(&pend, &s.quad, &s.gate);
-        if settings.check_every > 0 && o[0] < settings.teacher.past_gate {
-            if searched.is_multiple_of(settings.check_every) {
-                if let Some(cold) = teacher.cold_label(&s.quad, &s.gate) {
-                    label_checks.push((label(&s.decision), cold));
+        if o[0] < settings.teacher.past_gate && is_checked(settings, e, i) {
+            if let Some(cold) = teacher.cold_label(&s.quad, &s.gate, None) {
+                label_checks.push((label(&s.decision), cold));
+            }
+            if gradient {
+                let wml = teacher.cold_label(&s.quad, &s.gate, Some(TeacherMethod::Wml));
+                if let Some(wml) = wml {
+                    wml_checks.push((label(&s.decision), wml));
                 }
             }
-            searched += 1;
         }
         let mut quad = [0.0; 10];
         quad.copy_from_slice(s.quad.as_slice());
@@ -236,8 +241,17 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
         search_failures: stats.failures,
         search_iterations: stats.iterations,
         label_checks,
+        wml_checks,
         passed: result.passed(),
     }
+}
+
+/// Whether step `i` of episode `e` is a checked step: one searched step in `check_every` on
+/// average, drawn from `(seed, e, i)` alone, so the choice does not depend on the shard layout
+/// and every step of an episode is as likely to be checked as its first.
+pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
+    let every = settings.check_every as u64;
+    every > 0 && episode_seed(episode_seed(settings.seed, e) ^ 0xC0FF_EE00, i) % every == 0
 }
 
 /// Runs the episodes of one chunk in parallel (on the current rayon pool); `on_episode` is

@@ -9,7 +9,7 @@ use super::stats::{nearest_rank, sort};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::Dataset;
-use crate::task::GateMpc;
+use crate::task::{GateMpc, TeacherMethod};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -36,6 +36,12 @@ pub struct ChunkStats {
     pub search_failures: usize,
     /// `(warm label, cold-restart label)` pairs of the checked steps.
     pub label_checks: Vec<(f64, f64)>,
+    /// With the gradient teacher: `(label, Algorithm 1's cold label)` on the same steps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub wml_checks: Vec<(f64, f64)>,
+    /// Newton iterations of the searches' solves (0 in manifests written before it was kept).
+    #[serde(default)]
+    pub search_iterations: usize,
     /// Wall time of the chunk \[s\] (0 for a chunk from an earlier run without statistics).
     pub seconds: f64,
 }
@@ -83,6 +89,9 @@ pub struct CollectionSummary {
     pub label_median_s: f64,
     /// 95th percentile of |warm − cold| \[s\].
     pub label_p95_s: f64,
+    /// With the gradient teacher: its labels against Algorithm 1's cold labels on the checked
+    /// steps: (count, median, p95 of |Δt_tra| \[s\]).
+    pub wml_comparison: Option<(usize, f64, f64)>,
     /// Wall time of the run \[s\].
     pub wall_s: f64,
     /// Samples per second of the chunks collected by this run.
@@ -189,6 +198,8 @@ pub fn run_collection(
             cs.search_solves += r.search_solves;
             cs.search_failures += r.search_failures;
             cs.label_checks.extend_from_slice(&r.label_checks);
+            cs.wml_checks.extend_from_slice(&r.wml_checks);
+            cs.search_iterations += r.search_iterations;
         }
         cs.samples = data.len();
         cs.seconds = t.elapsed().as_secs_f64();
@@ -239,6 +250,11 @@ fn write_manifest(
         .collect();
     sort(&mut diffs);
     let within = |tol: f64| diffs.iter().filter(|d| **d <= tol).count();
+    let mut wml_diffs: Vec<f64> = stats
+        .iter()
+        .flat_map(|s| s.wml_checks.iter().map(|(a, b)| (a - b).abs()))
+        .collect();
+    sort(&mut wml_diffs);
     let collected_seconds: f64 = stats.iter().map(|s| s.seconds).sum();
     let collected_samples: usize = stats
         .iter()
@@ -255,6 +271,13 @@ fn write_manifest(
         label_checks: diffs.len(),
         label_median_s: nearest_rank(&diffs, 0.5),
         label_p95_s: nearest_rank(&diffs, 0.95),
+        wml_comparison: (settings.teacher.method == TeacherMethod::Gradient).then(|| {
+            (
+                wml_diffs.len(),
+                nearest_rank(&wml_diffs, 0.5),
+                nearest_rank(&wml_diffs, 0.95),
+            )
+        }),
         wall_s,
         samples_per_s: if collected_seconds > 0.0 {
             collected_samples as f64 / collected_seconds
@@ -282,7 +305,7 @@ fn write_manifest(
                 "samples": t.samples, "max_iterations": t.max_iterations, "reward_tol": t.reward_tol,
                 "beta0": t.beta0, "mu0": t.mu0, "sigma0": t.sigma0, "warm": t.warm,
                 "warm_sigma0": t.warm_sigma0, "warm_mu_tol": t.warm_mu_tol,
-                "past_gate": t.past_gate, "reward": t.reward,
+                "past_gate": t.past_gate, "reward": t.reward, "method": t.method.as_str(),
                 "solver_tolerance": t.solver.tolerance,
             },
         },
@@ -290,9 +313,11 @@ fn write_manifest(
             "loop_failures": stats.iter().map(|s| s.loop_failures).sum::<usize>(),
             "search_solves": summary.search_solves,
             "search_failures": summary.search_failures,
+            "search_newton_iterations": stats.iter().map(|s| s.search_iterations).sum::<usize>(),
+            "search_solves_per_sample": summary.search_solves as f64 / summary.samples.max(1) as f64,
         },
         "label_check": {
-            "what": "warm-started label vs a full cold restart of Algorithm 1 at the same state",
+            "what": "the label vs a full cold restart of the teacher's own search at the same state, on about one searched step in check_every (drawn from the seed, the episode and the step)",
             "count": summary.label_checks,
             "median_abs_diff_s": summary.label_median_s,
             "p95_abs_diff_s": summary.label_p95_s,
@@ -300,6 +325,13 @@ fn write_manifest(
             "within_0.02_s": within(0.02),
             "within_0.05_s": within(0.05),
         },
+        "teacher_comparison": summary.wml_comparison.map(|(count, median, p95)| json!({
+            "what": "the gradient teacher's label vs a full cold Algorithm 1 search at the same state (the checked steps)",
+            "count": count,
+            "median_abs_diff_s": median,
+            "p95_abs_diff_s": p95,
+            "max_abs_diff_s": wml_diffs.last().copied().unwrap_or(f64::NAN),
+        })),
         "timing": {
             "wall_s": wall_s,
             "collected_s": collected_seconds,

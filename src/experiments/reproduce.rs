@@ -265,6 +265,13 @@ pub fn reproduce(
         m.label_median_s,
         m.label_p95_s,
     );
+    if let Some((count, median, p95)) = m.wml_comparison {
+        let _ = writeln!(
+            report,
+            "Teacher: gradient ascent of the smooth reward through the MPC's sensitivities ({:.1} search solves per sample). Its labels against a full cold Algorithm 1 search on the same {count} checked steps: median |Δt_tra| = {median:.4} s, p95 = {p95:.4} s.\n",
+            m.search_solves as f64 / m.samples.max(1) as f64,
+        );
+    }
 
     // 3. Training.
     progress.stage(&format!("[3/5] training: {} epochs", scale.epochs));

@@ -41,6 +41,12 @@ pub struct GradientSettings {
     /// Start values of the coordinates after the first (clipped into the bounds); empty for a
     /// 1-D decision.
     pub initial: Vec<f64>,
+    /// Start from this one point instead of the grid of `starts` (a warm start near a known
+    /// maximiser, e.g. the previous control step's decision); `None` (the default): the grid.
+    pub from: Option<Vec<f64>>,
+    /// The first step's largest move of the first coordinate; `None` (the default): half the
+    /// spacing of the starts.
+    pub first_step: Option<f64>,
 }
 
 impl Default for GradientSettings {
@@ -50,6 +56,8 @@ impl Default for GradientSettings {
             max_evaluations: 20,
             tolerance: 1e-3,
             initial: Vec::new(),
+            from: None,
+            first_step: None,
         }
     }
 }
@@ -126,11 +134,20 @@ pub fn gradient_search(
             lo[0], hi[0]
         ));
     }
-    if settings.starts == 0 || settings.max_evaluations < settings.starts {
+    // A warm start (`from`) is one point: the grid's size does not matter then.
+    let needed = if settings.from.is_some() {
+        1
+    } else {
+        settings.starts
+    };
+    if settings.starts == 0 || settings.max_evaluations < needed {
         return bad(format!(
             "starts = {}, max_evaluations = {}: expected 1 <= starts <= max_evaluations",
             settings.starts, settings.max_evaluations
         ));
+    }
+    if let Some(step) = settings.first_step.filter(|s| !(s.is_finite() && *s > 0.0)) {
+        return bad(format!("first_step = {step}: expected a finite number > 0"));
     }
     if !(settings.tolerance.is_finite() && settings.tolerance > 0.0) {
         return bad(format!(
@@ -151,15 +168,23 @@ pub fn gradient_search(
         }
     };
     let n = settings.starts;
-    let starts: Vec<Vec<f64>> = (0..n)
-        .map(|j| {
-            let mut z = Vec::with_capacity(d);
-            z.push(lo[0] + (j as f64 + 0.5) / n as f64 * width[0]);
-            z.extend_from_slice(&settings.initial);
+    let starts: Vec<Vec<f64>> = match &settings.from {
+        Some(z) if z.len() == d && z.iter().all(|v| v.is_finite()) => {
+            let mut z = z.clone();
             clip(&mut z);
-            z
-        })
-        .collect();
+            vec![z]
+        }
+        Some(z) => return bad(format!("from = {z:?}: expected {d} finite coordinates")),
+        None => (0..n)
+            .map(|j| {
+                let mut z = Vec::with_capacity(d);
+                z.push(lo[0] + (j as f64 + 0.5) / n as f64 * width[0]);
+                z.extend_from_slice(&settings.initial);
+                clip(&mut z);
+                z
+            })
+            .collect(),
+    };
     let mut records = Vec::with_capacity(settings.max_evaluations);
     let mut best: Option<(Vec<f64>, f64, Vec<f64>)> = None;
     for (z, r) in starts.iter().zip(oracle.evaluate(&starts)) {
@@ -176,7 +201,8 @@ pub fn gradient_search(
     let scaled = |g: &[f64]| -> Vec<f64> { (0..d).map(|i| g[i] * width[i]).collect() };
     let mut gs = scaled(&g);
     let amax = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let mut step = 0.5 / n as f64 / amax(&gs).max(1e-300);
+    let first = settings.first_step.unwrap_or(0.5 * width[0] / n as f64);
+    let mut step = first / width[0] / amax(&gs).max(1e-300);
     let mut stop = GradientStop::Budget;
     while records.len() < settings.max_evaluations {
         // The projected ascent step from z.

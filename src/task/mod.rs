@@ -22,4 +22,4 @@ pub use sim::{
     HighLevelPolicy, LoopStep, SimConfig, StandardPolicy, StartDistribution, StepRecord,
 };
 pub use smooth_reward::{smooth_reward, GateGradientOracle};
-pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};
+pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};

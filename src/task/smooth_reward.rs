@@ -138,6 +138,22 @@ impl GateGradientOracle {
         self.iterations.load(Ordering::Relaxed)
     }
 
+    /// Seeds the warm starts (e.g. with the plan of the previous control step).
+    pub fn seed_warm_start(&self, z: Vec<f64>, iterate: Iterate<10, 4>) {
+        if let Ok(mut s) = self.solved.lock() {
+            s.clear();
+            s.push((z, iterate));
+        }
+    }
+
+    /// The solved point nearest to `z` (its decision vector and iterate).
+    pub fn nearest_solution(&self, z: &[f64]) -> Option<(Vec<f64>, Iterate<10, 4>)> {
+        let s = self.solved.lock().ok()?;
+        s.iter()
+            .min_by(|a, b| distance(&a.0, z).total_cmp(&distance(&b.0, z)))
+            .cloned()
+    }
+
     fn weighting(&self, z: &[f64]) -> Weighting {
         match self.alpha_bounds {
             Some(_) => Weighting::High {

@@ -5,7 +5,8 @@ use super::mpc::{GateMpc, GateState, State};
 use super::observation::observation;
 use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
 use super::sim::{Decision, HighLevelPolicy};
-use crate::policy::{search, SearchSettings};
+use super::smooth_reward::GateGradientOracle;
+use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
 crate::schema! {
@@ -39,8 +40,13 @@ pub struct TeacherSettings {
     /// Past the gate (observation `o_x ≥` this \[m\]) the search is skipped and `t_tra = 2T`
     /// is used; finite.
     pub past_gate: f64,
-    /// Reward: "paper" or "reference".
+    /// Reward: "paper" or "reference" (Algorithm 1; the gradient method climbs the smooth
+    /// reward).
     pub reward: RewardKind,
+    /// How each step's decision is searched: "wml" (Algorithm 1) or "gradient" (gradient
+    /// ascent of the smooth reward through the MPC's sensitivities: a multi-start search at the
+    /// first step, then from the previous decision minus the elapsed time).
+    pub method: TeacherMethod,
     /// Settings of the search's MPC solves (the same keys as `[solver]`, missing keys taking
     /// these defaults): tolerance 1e-4 (the reward depends on planned positions, which this
     /// fixes to far better than a millimetre) and at most 30 iterations (a solve that needs
@@ -55,6 +61,32 @@ pub struct TeacherSettings {
     pub step: f64,
 }
 }
+
+/// How the teacher searches each step's decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TeacherMethod {
+    /// Algorithm 1 (reward-weighted maximum likelihood over sampled solves).
+    #[default]
+    Wml,
+    /// Gradient ascent of the smooth reward ([`crate::task::smooth_reward`]).
+    Gradient,
+}
+
+impl crate::param::Schema for TeacherMethod {}
+
+impl TeacherMethod {
+    /// The name in the configuration and on the command line (`wml`, `gradient`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TeacherMethod::Wml => "wml",
+            TeacherMethod::Gradient => "gradient",
+        }
+    }
+}
+
+/// Evaluations of a warm-started gradient search (one control step from the last decision).
+const WARM_GRADIENT_EVALUATIONS: usize = 6;
 
 /// A teacher solver table: missing keys take the teacher's defaults.
 fn teacher_solver<'de, D: serde::Deserializer<'de>>(d: D) -> Result<SolverSettings, D::Error> {
@@ -94,6 +126,7 @@ impl Default for TeacherSettings {
             warm_mu_tol: 0.005,
             past_gate: 0.2,
             reward: RewardKind::Paper,
+            method: TeacherMethod::Wml,
             solver: SolverSettings::default()
                 .with_tolerance(1e-4)
                 .with_acceptable_tolerance(1e-3)
@@ -152,8 +185,75 @@ impl TeacherPolicy {
         2.0 * self.mpc.config().horizon as f64 * self.mpc.config().dt
     }
 
-    /// Runs the search from `(quad, gate)` with the given start; returns `t_tra*`.
+    /// Runs the search of `method` from `(quad, gate)` with the given start; returns `t_tra*`.
     fn search_from(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
+        match self.settings.method {
+            TeacherMethod::Wml => self.wml_search(quad, gate, warm),
+            TeacherMethod::Gradient => self.gradient_search(quad, gate, warm),
+        }
+    }
+
+    /// The gradient method: multi-start ascent cold, else a few steps from the previous
+    /// decision minus the elapsed time. All-equal start rewards (no start's plan reaches the
+    /// gate) take the passing-node label, as Algorithm 1's all-equal batches do.
+    fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
+        let s = &self.settings;
+        let oracle = GateGradientOracle::new(&self.mpc, s.solver.clone(), *quad, *gate, None);
+        let settings = match (&self.previous, warm) {
+            (Some((mu, it)), true) => {
+                let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
+                let mut it = it.clone();
+                it.shift(s.step / self.mpc.config().dt);
+                oracle.seed_warm_start(vec![mu0], it);
+                GradientSettings {
+                    from: Some(vec![mu0]),
+                    first_step: Some(s.step),
+                    max_evaluations: WARM_GRADIENT_EVALUATIONS,
+                    ..GradientSettings::default()
+                }
+            }
+            _ => GradientSettings::default(),
+        };
+        let result = gradient_search(&oracle, &settings);
+        self.stats.solves += oracle.solves();
+        self.stats.failures += oracle.failures();
+        self.stats.iterations += oracle.iterations();
+        self.stats.searches += 1;
+        let Ok(result) = result else {
+            self.stats.failed_searches += 1;
+            return None;
+        };
+        let mut t_tra = result.z[0];
+        let nearest = oracle.nearest_solution(&result.z);
+        let rewards = result.records.iter().filter_map(|r| r.reward);
+        let (lo, hi) = rewards.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
+            (a.min(r), b.max(r))
+        });
+        if hi - lo <= 1e-12 {
+            self.stats.equal_rewards += 1;
+            if let Some((_, it)) = &nearest {
+                t_tra = self.passing_label(it);
+            }
+        }
+        if let Some((_, it)) = nearest {
+            self.previous = Some((t_tra, it));
+        }
+        Some(t_tra)
+    }
+
+    /// The reference code's label when every plan is the same: the node after the one where
+    /// the plan reaches the gate plane.
+    fn passing_label(&self, it: &Iterate<10, 4>) -> f64 {
+        let plane = self.mpc.config().pendulum.pivot[0];
+        let j_pass =
+            it.x.iter()
+                .position(|x| x[0] >= plane)
+                .unwrap_or(it.x.len() - 1);
+        (j_pass as f64 + 1.0) * self.mpc.config().dt
+    }
+
+    /// Algorithm 1 from `(quad, gate)` with the given start; returns `t_tra*`.
+    fn wml_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let s = &self.settings;
         let episode = GateRewardOracle::new(
             &self.mpc,
@@ -213,12 +313,7 @@ impl TeacherPolicy {
                 // gate plane (the reference code's rule).
                 self.stats.equal_rewards += 1;
                 if let Some((_, it)) = &nearest {
-                    let plane = self.mpc.config().pendulum.pivot[0];
-                    let j_pass =
-                        it.x.iter()
-                            .position(|x| x[0] >= plane)
-                            .unwrap_or(it.x.len() - 1);
-                    t_tra = (j_pass as f64 + 1.0) * self.mpc.config().dt;
+                    t_tra = self.passing_label(it);
                 }
             }
         }
@@ -228,11 +323,20 @@ impl TeacherPolicy {
         Some(t_tra)
     }
 
-    /// Algorithm 1 from a full (cold) restart at this state, for checking warm-started labels.
-    pub fn cold_label(&mut self, quad: &State, gate: &GateState) -> Option<f64> {
+    /// The teacher's search from a full (cold) restart at this state, with `method` (`None`:
+    /// the teacher's own), for checking its labels; the teacher's state and statistics are
+    /// left as they were.
+    pub fn cold_label(
+        &mut self,
+        quad: &State,
+        gate: &GateState,
+        method: Option<TeacherMethod>,
+    ) -> Option<f64> {
         let saved = self.previous.take();
-        let stats = self.stats;
+        let (stats, own) = (self.stats, self.settings.method);
+        self.settings.method = method.unwrap_or(own);
         let t = self.search_from(quad, gate, false);
+        self.settings.method = own;
         self.previous = saved;
         self.stats = stats;
         t
