@@ -113,11 +113,7 @@ fn gradient_teacher_collects_deterministically_and_is_compared_with_algorithm_1(
     std::fs::write(&cfg, text).unwrap();
     let (a, b) = (base.join("a"), base.join("b"));
     for (out, jobs) in [(&a, "1"), (&b, "2")] {
-        let o = collect(
-            &cfg,
-            out,
-            &["--teacher", "gradient", "--jobs", jobs],
-        );
+        let o = collect(&cfg, out, &["--teacher", "gradient", "--jobs", jobs]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let data = Dataset::read_dir(&a).unwrap();

@@ -251,7 +251,7 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
 /// and every step of an episode is as likely to be checked as its first.
 pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
     let every = settings.check_every as u64;
-    every > 0 && episode_seed(episode_seed(settings.seed, e) ^ 0xC0FF_EE00, i) % every == 0
+    every > 0 && episode_seed(episode_seed(settings.seed, e) ^ 0xC0FF_EE00, i).is_multiple_of(every)
 }
 
 /// Runs the episodes of one chunk in parallel (on the current rayon pool); `on_episode` is
