@@ -96,6 +96,8 @@ pub struct GateGradientOracle {
     /// Bounds of α when it is the second coordinate.
     alpha_bounds: Option<(f64, f64)>,
     solved: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
+    /// MPC and solver workspaces, reused across points and calls.
+    workspaces: Mutex<Vec<(GateMpc, Solver<10, 4>)>>,
     solves: AtomicUsize,
     failures: AtomicUsize,
     iterations: AtomicUsize,
@@ -117,6 +119,7 @@ impl GateGradientOracle {
             gate,
             alpha_bounds,
             solved: Mutex::new(Vec::new()),
+            workspaces: Mutex::new(Vec::new()),
             solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
             iterations: AtomicUsize::new(0),
@@ -136,6 +139,15 @@ impl GateGradientOracle {
     /// Newton iterations of all solves.
     pub fn iterations(&self) -> usize {
         self.iterations.load(Ordering::Relaxed)
+    }
+
+    /// Moves the oracle to a new start (keeping its workspaces and its counts): the points
+    /// solved so far are forgotten.
+    pub fn set_start(&mut self, quad: State, gate: GateState) {
+        (self.quad, self.gate) = (quad, gate);
+        if let Ok(s) = self.solved.get_mut() {
+            s.clear();
+        }
     }
 
     /// Seeds the warm starts (e.g. with the plan of the previous control step).
@@ -170,8 +182,30 @@ impl GateGradientOracle {
         z: &[f64],
         guess: Option<&Iterate<10, 4>>,
     ) -> Option<((f64, Vec<f64>), Iterate<10, 4>)> {
-        let mut mpc = self.mpc.clone();
-        let mut solver: Solver<10, 4> = mpc.solver(self.settings.clone()).ok()?;
+        // A workspace from the pool: a solve's result does not depend on its history (a warm
+        // start overwrites the iterate, a cold start re-initialises it).
+        let pooled = self.workspaces.lock().ok().and_then(|mut w| w.pop());
+        let (mut mpc, mut solver) = match pooled {
+            Some(w) => w,
+            None => (
+                self.mpc.clone(),
+                self.mpc.solver(self.settings.clone()).ok()?,
+            ),
+        };
+        let out = self.solve_and_differentiate(&mut mpc, &mut solver, z, guess);
+        if let Ok(mut w) = self.workspaces.lock() {
+            w.push((mpc, solver));
+        }
+        out
+    }
+
+    fn solve_and_differentiate(
+        &self,
+        mpc: &mut GateMpc,
+        solver: &mut Solver<10, 4>,
+        z: &[f64],
+        guess: Option<&Iterate<10, 4>>,
+    ) -> Option<((f64, Vec<f64>), Iterate<10, 4>)> {
         let start = match guess {
             Some(it) => {
                 solver.set_iterate(it);
@@ -180,7 +214,7 @@ impl GateGradientOracle {
             None => Start::Cold,
         };
         let weighting = self.weighting(z);
-        let report = mpc.solve(&mut solver, &self.quad, &self.gate, weighting, start);
+        let report = mpc.solve(solver, &self.quad, &self.gate, weighting, start);
         self.solves.fetch_add(1, Ordering::Relaxed);
         let report = report.ok()?;
         self.iterations
@@ -191,7 +225,7 @@ impl GateGradientOracle {
         }
         let h = mpc.config().horizon;
         let mut grad_states = vec![State::zeros(); h + 1];
-        let (reward, d_time) = smooth_reward(&mpc, solver.states(), z[0], &mut grad_states);
+        let (reward, d_time) = smooth_reward(mpc, solver.states(), z[0], &mut grad_states);
         let grad_inputs = vec![nalgebra::SVector::<f64, 4>::zeros(); h];
         let mut adjoint = Adjoint::zeros(h);
         let mut dp = ProblemDerivative::zeros(h);

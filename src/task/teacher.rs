@@ -161,6 +161,8 @@ pub struct TeacherPolicy {
     previous: Option<(f64, Iterate<10, 4>)>,
     step_index: u64,
     stats: TeacherStats,
+    /// The gradient method's oracle, kept across steps for its workspaces.
+    gradient: Option<GateGradientOracle>,
 }
 
 impl TeacherPolicy {
@@ -172,6 +174,7 @@ impl TeacherPolicy {
             previous: None,
             step_index: 0,
             stats: TeacherStats::default(),
+            gradient: None,
         }
     }
 
@@ -197,8 +200,12 @@ impl TeacherPolicy {
     /// decision minus the elapsed time. All-equal start rewards (no start's plan reaches the
     /// gate) take the passing-node label, as Algorithm 1's all-equal batches do.
     fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
+        let mut oracle = self.gradient.take().unwrap_or_else(|| {
+            GateGradientOracle::new(&self.mpc, self.settings.solver.clone(), *quad, *gate, None)
+        });
+        oracle.set_start(*quad, *gate);
+        let before = (oracle.solves(), oracle.failures(), oracle.iterations());
         let s = &self.settings;
-        let oracle = GateGradientOracle::new(&self.mpc, s.solver.clone(), *quad, *gate, None);
         let settings = match (&self.previous, warm) {
             (Some((mu, it)), true) => {
                 let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
@@ -215,16 +222,20 @@ impl TeacherPolicy {
             _ => GradientSettings::default(),
         };
         let result = gradient_search(&oracle, &settings);
-        self.stats.solves += oracle.solves();
-        self.stats.failures += oracle.failures();
-        self.stats.iterations += oracle.iterations();
+        self.stats.solves += oracle.solves() - before.0;
+        self.stats.failures += oracle.failures() - before.1;
+        self.stats.iterations += oracle.iterations() - before.2;
         self.stats.searches += 1;
+        let nearest = result
+            .as_ref()
+            .ok()
+            .and_then(|r| oracle.nearest_solution(&r.z));
+        self.gradient = Some(oracle);
         let Ok(result) = result else {
             self.stats.failed_searches += 1;
             return None;
         };
         let mut t_tra = result.z[0];
-        let nearest = oracle.nearest_solution(&result.z);
         let rewards = result.records.iter().filter_map(|r| r.reward);
         let (lo, hi) = rewards.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
             (a.min(r), b.max(r))
