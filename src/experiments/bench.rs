@@ -7,8 +7,8 @@ use super::stats::Quantiles;
 use crate::config::Config;
 use crate::model::{rk4_step, ContinuousModel, DiscreteModel, StepDerivatives};
 use crate::solver::riccati::{self, QpInterval, QpNode};
-use crate::solver::{Solver, Start};
-use crate::task::{Case, GateMpc, Weighting};
+use crate::solver::{Adjoint, ProblemDerivative, SolutionDerivative, Solver, Start};
+use crate::task::{Case, GateMpc, GateParameter, SensitivityName, State, Weighting};
 use std::time::Instant;
 
 /// Settings of the benchmarks.
@@ -188,11 +188,169 @@ pub fn run_benchmarks(
         ),
     });
 
+    rows.extend(sensitivity_benches(&mut mpc, &mut solver, &case)?);
+    rows.extend(search_benches(cfg)?);
+
     let kernels = kernel_benches(&mpc, &solver, settings.kernel_sweeps.max(1));
     Ok(BenchReport {
         solves: rows,
         kernels,
     })
+}
+
+/// What is timed after each warm solve of the sensitivity benchmarks.
+#[derive(Clone, Copy, PartialEq)]
+enum AfterSolve {
+    Nothing,
+    /// Factorisation at the solution and one forward direction (`t_tra`).
+    OneForward,
+    /// Factorisation and the 14 parameters `t_tra`, `α`, `x0`, gate state, forward.
+    AllForward,
+    /// Factorisation and one adjoint, then `dg/dp` for the same 14 parameters.
+    Adjoint,
+}
+
+/// The warm closed loop of benchmark (b), timing `after` after every converged solve: (solve
+/// ms, after ms) per step.
+fn closed_loop_with(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    case: &Case,
+    after: AfterSolve,
+) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
+    let (quad_model, pendulum) = (mpc.config().quadrotor, mpc.config().pendulum);
+    let h = mpc.config().horizon;
+    let params: Vec<GateParameter> = [
+        SensitivityName::TraversalTime,
+        SensitivityName::Alpha,
+        SensitivityName::InitialState,
+        SensitivityName::Gate,
+    ]
+    .iter()
+    .flat_map(|n| n.parameters())
+    .collect();
+    let mut dps = vec![ProblemDerivative::zeros(h); params.len()];
+    let mut out = SolutionDerivative::zeros(h);
+    let mut adjoint = Adjoint::zeros(h);
+    let (grad_x, grad_u) = (
+        vec![State::repeat(1.0); h + 1],
+        vec![nalgebra::SVector::<f64, 4>::repeat(1.0); h],
+    );
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    let (mut solves, mut extra) = (Vec::new(), Vec::new());
+    solver.reset();
+    for i in 0..150 {
+        let weighting = mpc.high((case.t_tra - i as f64 * 0.02).max(0.0));
+        mpc.set_problem(&quad, &gate, weighting);
+        let t = Instant::now();
+        let r = solver.solve(mpc.ocp(), Start::Warm)?;
+        solves.push(t.elapsed().as_secs_f64() * 1e3);
+        if r.status == crate::solver::SolveStatus::Converged && after != AfterSolve::Nothing {
+            let t = Instant::now();
+            let n = if after == AfterSolve::OneForward {
+                1
+            } else {
+                params.len()
+            };
+            for (p, dp) in params.iter().zip(dps.iter_mut()).take(n) {
+                mpc.problem_derivative(*p, &gate, weighting, dp)?;
+            }
+            if after == AfterSolve::Adjoint {
+                solver
+                    .adjoint(mpc.ocp(), &grad_x, &grad_u, &mut adjoint)
+                    .map_err(crate::task::GateSensitivityError::from)?;
+                for dp in &dps {
+                    std::hint::black_box(
+                        solver
+                            .adjoint_derivative(mpc.ocp(), &adjoint, dp)
+                            .map_err(crate::task::GateSensitivityError::from)?,
+                    );
+                }
+            } else {
+                for dp in dps.iter().take(n) {
+                    solver
+                        .solution_derivative(mpc.ocp(), dp, &mut out)
+                        .map_err(crate::task::GateSensitivityError::from)?;
+                    std::hint::black_box(&out);
+                }
+            }
+            extra.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let u = solver.inputs()[0];
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    Ok((solves, extra))
+}
+
+/// Sensitivities after the warm closed loop's solves, against those solves (one run).
+fn sensitivity_benches(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    case: &Case,
+) -> Result<Vec<SolveBench>, ExperimentError> {
+    let (mut warm, _) = closed_loop_with(mpc, solver, case, AfterSolve::Nothing)?;
+    let warm_ms = Quantiles::of(&mut warm).median;
+    let mut rows = Vec::new();
+    for (after, name) in [
+        (AfterSolve::OneForward, "sensitivity: t_tra, forward"),
+        (AfterSolve::AllForward, "sensitivity: 14 params, forward"),
+        (AfterSolve::Adjoint, "sensitivity: adjoint, 14 params"),
+    ] {
+        let (_, mut t) = closed_loop_with(mpc, solver, case, after)?;
+        let q = Quantiles::of(&mut t);
+        rows.push(SolveBench {
+            name,
+            median_ms: q.median,
+            p95_ms: q.p95,
+            note: format!(
+                "after each converged warm solve of the closed loop ({:.3} ms median there): {:.0}% of it; the KKT factorisation at the solution included",
+                warm_ms,
+                100.0 * q.median / warm_ms
+            ),
+        });
+    }
+    Ok(rows)
+}
+
+/// The gradient-based search at the fixed start against Algorithm 1 (wall time of each).
+fn search_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
+    use super::search::{gate_search, gradient_gate_search, GateSearch};
+    let mut rows = Vec::new();
+    let search = GateSearch::from_config(cfg);
+    let (mut wml, mut grad) = (Vec::new(), Vec::new());
+    let (mut wml_solves, mut grad_solves) = (0, 0);
+    let mut t_tra = (0.0, 0.0);
+    for _ in 0..5 {
+        let out = gate_search(cfg, &search)?;
+        wml.push(out.wall_ms);
+        (wml_solves, t_tra.0) = (out.counts.distinct, out.t_tra);
+        let out = gradient_gate_search(cfg, &search.case, false, &Default::default())?;
+        grad.push(out.wall_ms);
+        (grad_solves, t_tra.1) = (out.counts.distinct, out.t_tra);
+    }
+    for (name, times, solves, t) in [
+        ("search, fixed start: wml", &mut wml, wml_solves, t_tra.0),
+        (
+            "search, fixed start: gradient",
+            &mut grad,
+            grad_solves,
+            t_tra.1,
+        ),
+    ] {
+        let q = Quantiles::of(times);
+        rows.push(SolveBench {
+            name,
+            median_ms: q.median,
+            p95_ms: q.p95,
+            note: format!(
+                "{solves} distinct MPC solves, t_tra* = {t:.4} s; 5 runs alternated, {} threads",
+                rayon::current_num_threads()
+            ),
+        });
+    }
+    Ok(rows)
 }
 
 /// Per-call cost of the kernels one interior-point iteration is made of, along the solution of
