@@ -455,3 +455,56 @@ fn gradient_search_matches_algorithm_1_with_a_tenth_of_the_solves() {
         assert!(!grad[key].is_null(), "{key}");
     }
 }
+
+#[test]
+fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywhere() {
+    // At μ = 1e-3 the barrier problem's solution is smooth in the data: central differences of
+    // re-solves agree with the sensitivities even where inputs sit near their bounds.
+    let smoothed = settings().with_final_barrier(Some(1e-3));
+    let case = Case::fixed_start();
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut solver = mpc.solver(smoothed.clone()).unwrap();
+    let cfg = MpcConfig::default();
+    let w = |t: f64| cfg.weighting(Mode::High, t);
+    let r = mpc
+        .solve(&mut solver, &case.quad, &case.gate, w(1.25), Start::Cold)
+        .unwrap();
+    assert_eq!(r.status, highmpc::solver::SolveStatus::Converged);
+    assert!(r.kkt.complementarity > 1e-4, "{:?}", r.kkt);
+    let (info, d) = mpc
+        .sensitivities(
+            &mut solver,
+            &case.gate,
+            w(1.25),
+            &[GateParameter::TraversalTime],
+        )
+        .unwrap();
+    assert_eq!(info.barrier, 1e-3);
+    let h = 1e-5;
+    let resolve = |t: f64| {
+        let mut m = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut s = m.solver(smoothed.clone()).unwrap();
+        s.set_iterate(&solver.iterate().unwrap());
+        let w = m.high(t);
+        m.solve(&mut s, &case.quad, &case.gate, w, Start::Warm)
+            .unwrap();
+        s.inputs().to_vec()
+    };
+    let (up, um) = (resolve(1.25 + h), resolve(1.25 - h));
+    let fd: Vec<SVector<f64, 4>> = up
+        .iter()
+        .zip(&um)
+        .map(|(a, b)| (a - b) / (2.0 * h))
+        .collect();
+    let err = max_diff(&fd, &d[0].inputs) / max_abs(&d[0].inputs);
+    assert!(err < 1e-5, "relative error {err:.2e}");
+    // The default (μ → tolerance / 10) is a different, sharper derivative.
+    let (_, sharp) = {
+        let mut s = mpc.solver(settings()).unwrap();
+        mpc.solve(&mut s, &case.quad, &case.gate, w(1.25), Start::Cold)
+            .unwrap();
+        mpc.sensitivities(&mut s, &case.gate, w(1.25), &[GateParameter::TraversalTime])
+            .unwrap()
+    };
+    assert!(max_diff(&sharp[0].inputs, &d[0].inputs) > 1e-3);
+}

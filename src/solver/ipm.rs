@@ -249,9 +249,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // Never below the final barrier parameter the tolerance asks for.
             self.settings
                 .mu_init_warm
-                .max(self.settings.tolerance / 10.0)
+                .max(self.settings.final_barrier_parameter())
         } else {
-            self.settings.mu_init
+            // Never below a final barrier parameter either (it is where the solve ends).
+            self.settings
+                .final_barrier
+                .map_or(self.settings.mu_init, |mu| mu.max(self.settings.mu_init))
         };
         let it = &mut self.iterate;
         if warm {
@@ -432,7 +435,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Monotone barrier update: leaves a barrier problem once it is solved well enough
-    /// (possibly several in one go), down to the final `tolerance / 10`.
+    /// (possibly several in one go), down to the final barrier parameter (`tolerance / 10`,
+    /// or [`SolverSettings::final_barrier`]).
     fn update_barrier<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -441,7 +445,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         s_c: f64,
     ) {
         let s = &self.settings;
-        let mu_min = s.tolerance / 10.0;
+        let mu_min = s.final_barrier_parameter();
         loop {
             let mu = barrier.mu;
             let err_mu = self.barrier_error(ocp, mu, err0, s_c);
@@ -673,7 +677,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 break SolveStatus::NonFinite;
             }
             let (err0, s_c) = self.kkt(ocp, 0.0);
-            if let Some(status) = self.stop_status(err0.scaled_error, iterations, t_start) {
+            // With a final barrier parameter the barrier problem's KKT conditions are the
+            // target (its complementarity is z·s = μ, not 0).
+            let err_stop = match self.settings.final_barrier {
+                Some(mu) => self.barrier_error(ocp, mu, &err0, s_c),
+                None => err0.scaled_error,
+            };
+            if let Some(status) = self.stop_status(err_stop, iterations, t_start) {
                 break status;
             }
             self.update_barrier(ocp, &mut barrier, &err0, s_c);

@@ -57,6 +57,14 @@ pub struct SolverSettings {
     #[serde(rename = "time_budget_ms", with = "budget_ms")]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub time_budget: Option<Duration>,
+    /// Stop at the solution of the barrier problem with this barrier parameter `μ` instead of
+    /// driving `μ` down to `tolerance / 10`: the KKT conditions that `tolerance` measures then
+    /// have `z·s = μ`, and the solution and its sensitivities are smooth in the problem's data
+    /// (the smoothed derivatives that acados and leap-c offer; inputs near a bound move
+    /// continuously instead of switching). Default `None`: absent, the true solution; finite,
+    /// > 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_barrier: Option<f64>,
     /// Initial barrier parameter on a cold start. Default `0.1` (IPOPT's); finite, > 0.
     pub mu_init: f64,
     /// Initial barrier parameter on a warm start, raised to the final `tolerance / 10` if below.
@@ -143,6 +151,7 @@ impl Default for SolverSettings {
             acceptable_tolerance: 1e-3,
             max_iterations: 100,
             time_budget: None,
+            final_barrier: None,
             mu_init: 0.1,
             mu_init_warm: 1e-7,
             kappa_epsilon: 10.0,
@@ -180,6 +189,8 @@ with! {
     with_max_iterations: max_iterations: usize,
     /// Sets [`SolverSettings::time_budget`].
     with_time_budget: time_budget: Option<Duration>,
+    /// Sets [`SolverSettings::final_barrier`].
+    with_final_barrier: final_barrier: Option<f64>,
     /// Sets [`SolverSettings::mu_init`].
     with_mu_init: mu_init: f64,
     /// Sets [`SolverSettings::mu_init_warm`].
@@ -197,6 +208,12 @@ with! {
 }
 
 impl SolverSettings {
+    /// The barrier parameter a solve ends at: [`SolverSettings::final_barrier`], else
+    /// `tolerance / 10`.
+    pub fn final_barrier_parameter(&self) -> f64 {
+        self.final_barrier.unwrap_or(self.tolerance / 10.0)
+    }
+
     /// Checks every parameter's range (as documented on the fields); the error names the field,
     /// the value and the allowed range.
     pub fn validate(&self) -> Result<(), ParamError> {
@@ -218,6 +235,9 @@ impl SolverSettings {
         )
         .map_err(|e| e.bounded_by("tolerance", self.tolerance))?;
         count("max_iterations", self.max_iterations as u64, 1, 1_000_000)?;
+        if let Some(mu) = self.final_barrier {
+            positive("final_barrier", mu)?;
+        }
         positive("mu_init", self.mu_init)?;
         positive("mu_init_warm", self.mu_init_warm)?;
         positive("kappa_epsilon", self.kappa_epsilon)?;

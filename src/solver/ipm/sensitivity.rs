@@ -12,8 +12,10 @@
 //! (`tolerance / 10`). An input at its bound has `Σ ≫ 1` and does not move; a free input has
 //! `Σ ≈ 0`. Where a bound is weakly active (both `s` and `z` small) the true derivative is
 //! one-sided and this is a smoothed value between the two sides ([`SensitivityInfo`] counts
-//! such bounds). A larger final barrier parameter (a looser `tolerance`) gives the smoother
-//! derivatives that acados and leap-c offer.
+//! such bounds). Solving to a positive [`SolverSettings::final_barrier`] instead gives the
+//! smoothed solution and derivatives that acados and leap-c offer.
+//!
+//! [`SolverSettings::final_barrier`]: crate::solver::SolverSettings::final_barrier
 //!
 //! Forward mode ([`Solver::solution_derivative`]) differentiates the whole trajectory and `J*`
 //! along one direction of the data ([`ProblemDerivative`]); adjoint mode ([`Solver::adjoint`],
