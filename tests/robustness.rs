@@ -283,7 +283,12 @@ fn any_settings() -> impl Strategy<Value = SolverSettings> {
             any::<bool>(),
             wild(d.rti_mu),
         ),
-        (wild(d.rti_step), any::<bool>(), wild(d.corrector_threshold)),
+        (
+            wild(d.rti_step),
+            any::<bool>(),
+            wild(d.corrector_threshold),
+            proptest::option::of(wild(1e-3)),
+        ),
     )
         .prop_map(|(a, b, c)| SolverSettings {
             tolerance: a.0,
@@ -305,6 +310,7 @@ fn any_settings() -> impl Strategy<Value = SolverSettings> {
             rti_step: c.0,
             corrector: c.1,
             corrector_threshold: c.2,
+            final_barrier: c.3,
             verbose: false,
         })
 }
@@ -340,6 +346,7 @@ fn invalid_fields(s: &SolverSettings) -> Vec<&'static str> {
         ("rti_mu", pos(s.rti_mu)),
         ("rti_step", s.rti_step > 0.0 && s.rti_step <= 1.0),
         ("corrector_threshold", pos(s.corrector_threshold)),
+        ("final_barrier", s.final_barrier.is_none_or(pos)),
     ];
     checks
         .iter()
@@ -377,7 +384,12 @@ fn valid_settings() -> impl Strategy<Value = SolverSettings> {
             any::<bool>(),
             log_uniform(-8.0, 0.0),
         ),
-        (0.01..=1.0f64, any::<bool>(), log_uniform(-8.0, 2.0)),
+        (
+            0.01..=1.0f64,
+            any::<bool>(),
+            log_uniform(-8.0, 2.0),
+            proptest::option::of(log_uniform(-6.0, -2.0)),
+        ),
     )
         .prop_map(|(a, b, c)| SolverSettings {
             tolerance: a.0,
@@ -399,6 +411,7 @@ fn valid_settings() -> impl Strategy<Value = SolverSettings> {
             rti_step: c.0,
             corrector: c.1,
             corrector_threshold: c.2,
+            final_barrier: c.3,
             verbose: false,
         })
 }

@@ -470,7 +470,8 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
         .solve(&mut solver, &case.quad, &case.gate, w(1.25), Start::Cold)
         .unwrap();
     assert_eq!(r.status, highmpc::solver::SolveStatus::Converged);
-    assert!(r.kkt.complementarity > 1e-4, "{:?}", r.kkt);
+    // Complementarity measured against mu: the barrier problem is solved.
+    assert!(r.kkt.complementarity < 1e-8, "{:?}", r.kkt);
     let (info, d) = mpc
         .sensitivities(
             &mut solver,

@@ -717,7 +717,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu);
             iterations += 1;
         };
-        let (kkt, _) = self.kkt(ocp, 0.0);
+        // The residuals the stop test measured: complementarity at the final barrier parameter
+        // when one is set, else at μ = 0.
+        let (kkt, _) = self.kkt(ocp, self.settings.final_barrier.unwrap_or(0.0));
         // The loop stops right after evaluating the model at the iterate, so a converged
         // solve leaves the linearisation at the solution: what sensitivities need.
         if status == SolveStatus::Converged {

@@ -328,7 +328,8 @@ pub struct KktResiduals {
     pub stationarity: f64,
     /// Dynamics defects `F(x_k, u_k) − x_{k+1}`.
     pub defects: f64,
-    /// Complementarity `z · slack` (at μ = 0).
+    /// Complementarity `z · slack − μ` at μ = 0 (at [`SolverSettings::final_barrier`] when it
+    /// is set).
     pub complementarity: f64,
     /// Stationarity divided by IPOPT's multiplier scale `s_d`.
     pub stationarity_scaled: f64,
