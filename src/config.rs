@@ -20,7 +20,7 @@ use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Sch
 use crate::policy::SearchSettings;
 use crate::solver::SolverSettings;
 use crate::task::TeacherSettings;
-use crate::task::{MpcConfig, RewardKind, SimConfig, StartDistribution};
+use crate::task::{MpcConfig, Perturbation, RewardKind, SimConfig, StartDistribution};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -97,6 +97,10 @@ pub struct Config {
     pub train: TrainSettings,
     /// Closed-loop evaluation of controllers from the same random starts.
     pub eval: EvalTable,
+    /// How the evaluation's simulated world differs from the MPC's model (thrust, drag, wind,
+    /// delay, measurement noise, the real gate); nominal by default. highmpc eval --perturb
+    /// KEY=VALUE overrides an entry.
+    pub perturbation: Perturbation,
 }
 }
 
@@ -367,6 +371,12 @@ impl Config {
             .and_then(|()| self.collect.validate().map_err(within("collect")))
             .and(train)
             .and_then(|()| self.eval.validate().map_err(within("eval")))
+            .and_then(|()| {
+                let step = self.simulation.step;
+                self.perturbation
+                    .validate(step)
+                    .map_err(within("perturbation"))
+            })
             .map_err(ConfigError::Invalid)
     }
 
@@ -570,7 +580,7 @@ mod tests {
             "",
             &mut all,
         );
-        assert_eq!(all.len(), 93);
+        assert_eq!(all.len(), 102);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {
@@ -631,7 +641,7 @@ mod tests {
             headers.join(" "),
             "[scenario] [scenario.quadrotor] [scenario.gate] \
             [scenario.start] [simulation] [solver] [search] [collect] [collect.teacher] \
-            [collect.teacher.solver] [train] [eval]"
+            [collect.teacher.solver] [train] [eval] [perturbation]"
         );
         let train = text
             .split("[train]\n")

@@ -34,12 +34,44 @@ pub struct EvalArgs {
     /// Worker threads (default: all cores); results do not depend on it, timings do.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Perturb the simulated world (repeatable), e.g. `--perturb thrust_scale=0.9 --perturb
+    /// delay=0.04`: thrust_scale, drag [1/s], delay [s, a multiple of the step],
+    /// obs_noise_pos [m], obs_noise_vel [m/s], obs_noise_att [rad], gate_length_scale,
+    /// gate_damping_scale, wind [m/s²]. Overrides the configuration's `[perturbation]`; the
+    /// same draws for every controller.
+    #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = parse_perturb)]
+    pub perturb: Vec<(String, f64)>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Parses `KEY=VALUE` (the key is checked against the perturbation's fields later).
+fn parse_perturb(s: &str) -> Result<(String, f64), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected KEY=VALUE, e.g. thrust_scale=0.9"))?;
+    let v: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: the value `{v}` is not a number"))?;
+    Ok((k.trim().to_string(), v))
+}
+
+/// The configuration with `--perturb` applied and checked (errors name `perturbation.KEY`).
+pub fn perturbed_config(cfg: &Config, perturb: &[(String, f64)]) -> Result<Config, CliError> {
+    let mut cfg = cfg.clone();
+    for (k, v) in perturb {
+        cfg.perturbation
+            .set(k, *v)
+            .map_err(|e| CliError::input(format!("--perturb: {e}")))?;
+    }
+    cfg.validate()
+        .map_err(|e| CliError::input(format!("--perturb: {e}")))?;
+    Ok(cfg)
 }
 
 /// Loads a policy file; errors name the file.
@@ -56,6 +88,7 @@ fn flag_of(field: &str) -> Option<&'static str> {
 }
 
 pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
+    let cfg = &perturbed_config(cfg, &args.perturb)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     let policy = match &args.policy {
@@ -87,7 +120,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"controllers": reports, "seed": seed, "episodes": episodes, "config": cfg.to_toml()})
+            serde_json::json!({"controllers": reports, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", markdown_table(&reports));

@@ -5,14 +5,15 @@ use super::error::{create_dir, write_err, ExperimentError};
 use super::figures::{flight_of, write_flight};
 use super::progress::Progress;
 pub use super::stats::Quantiles;
+use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::{
-    observation, run_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc, GateState,
-    HighLevelPolicy, SimConfig, StandardPolicy, StartDistribution, State, TeacherPolicy,
-    TeacherSettings,
+    observation, run_perturbed_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc,
+    GateState, HighLevelPolicy, Perturbation, SimConfig, StandardPolicy, StartDistribution, State,
+    TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -136,6 +137,13 @@ pub struct ControllerReport {
     pub episodes: usize,
     /// Fraction of episodes that passed through the gate opening.
     pub pass_rate: f64,
+    /// Wilson 95 % interval of the pass rate `[lo, hi]`.
+    pub pass_rate_ci95: [f64; 2],
+    /// The pass rate when the opening is scaled by each factor 0.1, 0.2, …, 1.0 (both sides):
+    /// `(scale, pass rate)`; 1.0 is `pass_rate`.
+    pub pass_rate_by_tolerance: Vec<(f64, f64)>,
+    /// The solves that failed, by status (`max_iterations`, `line_search_failed`, …).
+    pub failures_by_status: std::collections::BTreeMap<String, usize>,
     /// Distance from the gate centre at the crossing \[m\] (episodes that crossed).
     pub miss_m: Quantiles,
     /// Episodes that never crossed the gate plane.
@@ -177,6 +185,8 @@ pub struct ClosedLoop {
     pub solver: SolverSettings,
     /// The teacher's settings (Algorithm 1 online).
     pub teacher: TeacherSettings,
+    /// How the simulated world differs from the MPC's model (nominal by default).
+    pub perturbation: Perturbation,
 }
 
 impl ClosedLoop {
@@ -186,21 +196,37 @@ impl ClosedLoop {
             sim: cfg.sim_config(),
             solver: cfg.solver_settings(),
             teacher: cfg.teacher_settings(),
+            perturbation: cfg.perturbation,
         }
     }
 }
 
-/// Flies one controller from one start.
+/// The seed of episode `i`'s perturbation draws in an evaluation of seed `seed`: a function of
+/// the two alone, so every controller meets the same wind and noise.
+pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
+    crate::experiments::collect::episode_seed(seed ^ 0x5EED_0F_A1F, i)
+}
+
+/// Flies one controller from one start (`seed`: the perturbation's draws, see
+/// [`perturbation_seed`]).
 pub fn fly(
     mpc: &GateMpc,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
     setup: &ClosedLoop,
     start: (State, GateState),
+    seed: u64,
 ) -> Result<EpisodeResult, ExperimentError> {
     let (teacher, sim) = (&setup.teacher, &setup.sim);
     let mut local = mpc.clone();
     let mut solver = mpc.solver(setup.solver.clone())?;
+    let p = &setup.perturbation;
+    let run_episode =
+        |mpc: &mut GateMpc,
+         solver: &mut crate::solver::Solver<10, 4>,
+         hl: &mut dyn crate::task::HighLevelPolicy,
+         start,
+         sim: &SimConfig| { run_perturbed_episode(mpc, solver, hl, start, sim, p, seed) };
     Ok(match spec {
         ControllerSpec::HighMlp => {
             let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
@@ -232,12 +258,14 @@ pub fn evaluate(
     policy: Option<&MlpPolicy>,
     setup: &ClosedLoop,
     starts: &[(State, GateState)],
+    seed: u64,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<(ControllerReport, Vec<EpisodeResult>), ExperimentError> {
     let episodes: Vec<EpisodeResult> = starts
         .par_iter()
-        .map(|s| {
-            let r = fly(mpc, spec, policy, setup, *s);
+        .enumerate()
+        .map(|(i, s)| {
+            let r = fly(mpc, spec, policy, setup, *s, perturbation_seed(seed, i));
             on_episode();
             r
         })
@@ -259,14 +287,25 @@ pub fn summarize(
     let mut step = Vec::new();
     let mut policy_ms = Vec::new();
     let (mut passes, mut no_crossing, mut failures, mut at_bound, mut inputs) = (0, 0, 0, 0, 0);
+    let scales: Vec<f64> = (1..=10).map(|i| i as f64 / 10.0).collect();
+    let mut passes_at = vec![0usize; scales.len()];
+    let mut by_status = std::collections::BTreeMap::new();
     for ep in episodes {
         match ep.crossing {
             Some(c) => {
                 miss.push(c.miss);
                 crossing.push(c.time);
                 passes += usize::from(c.passed);
+                for (n, s) in passes_at.iter_mut().zip(&scales) {
+                    let inside = c.across.abs() <= s * crate::task::sim::GATE_HALF_WIDTH
+                        && c.along.abs() <= s * crate::task::sim::GATE_HALF_HEIGHT;
+                    *n += usize::from(inside);
+                }
             }
             None => no_crossing += 1,
+        }
+        for s in ep.steps.iter().filter(|s| !s.status.is_success()) {
+            *by_status.entry(s.status.as_str().to_string()).or_insert(0) += 1;
         }
         let d = ((ep.final_quad[0] - cfg.goal[0]).powi(2)
             + (ep.final_quad[1] - cfg.goal[1]).powi(2)
@@ -294,6 +333,13 @@ pub fn summarize(
         name: spec.name(),
         episodes: episodes.len(),
         pass_rate: passes as f64 / episodes.len().max(1) as f64,
+        pass_rate_ci95: wilson_interval(passes, episodes.len(), Z95),
+        pass_rate_by_tolerance: scales
+            .iter()
+            .zip(&passes_at)
+            .map(|(s, n)| (*s, *n as f64 / episodes.len().max(1) as f64))
+            .collect(),
+        failures_by_status: by_status,
         miss_m: Quantiles::of(&mut miss),
         no_crossing,
         crossing_time_s: Quantiles::of(&mut crossing),
@@ -352,9 +398,15 @@ pub fn run_evaluation(
     for spec in &evaluation.controllers {
         progress.begin(&spec.name(), "episodes", episodes as u64);
         let (report, _) = pool.install(|| {
-            evaluate(&mpc, *spec, policy, &setup, &starts, &|| {
-                progress.advance(1, "")
-            })
+            evaluate(
+                &mpc,
+                *spec,
+                policy,
+                &setup,
+                &starts,
+                evaluation.seed,
+                &|| progress.advance(1, ""),
+            )
         })?;
         progress.finish();
         reports.push(report);
@@ -365,14 +417,16 @@ pub fn run_evaluation(
 /// The evaluation as a Markdown table (one row per controller).
 pub fn markdown_table(reports: &[ControllerReport]) -> String {
     let mut s = String::from(
-        "| controller | episodes | pass rate | miss median / p95 [m] | no crossing | crossing time [s] | final goal dist. [m] | inputs at bound | solver failures | solve ms median / p95 | step ms median / p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| controller | episodes | pass rate [95 % CI] | miss median / p95 [m] | no crossing | crossing time [s] | final goal dist. [m] | inputs at bound | solver failures | solve ms median / p95 | step ms median / p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         s += &format!(
-            "| {} | {} | {:.1} % | {:.3} / {:.3} | {} | {:.2} | {:.2} | {:.1} % | {} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
+            "| {} | {} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} | {} | {:.2} | {:.2} | {:.1} % | {} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
             r.name,
             r.episodes,
             100.0 * r.pass_rate,
+            100.0 * r.pass_rate_ci95[0],
+            100.0 * r.pass_rate_ci95[1],
             r.miss_m.median,
             r.miss_m.p95,
             r.no_crossing,
@@ -417,7 +471,8 @@ pub fn fly_and_record(
     let mpc = GateMpc::new(cfg.mpc_config())?;
     let mut setup = ClosedLoop::from_config(cfg);
     setup.sim.record_plans = true;
-    let ep = fly(&mpc, spec, policy, &setup, start)?;
+    // A perturbed world (the configuration's [perturbation]) draws from the stream of episode 0.
+    let ep = fly(&mpc, spec, policy, &setup, start, perturbation_seed(0, 0))?;
     create_dir(out)?;
     let flight = flight_of(&mpc, &ep, title);
     write_flight(out, stem, &flight)?;

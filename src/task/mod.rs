@@ -3,6 +3,7 @@
 pub mod case;
 pub mod mpc;
 pub mod observation;
+pub mod perturbation;
 pub mod reward;
 pub mod sensitivity;
 pub mod sim;
@@ -12,14 +13,16 @@ pub mod teacher;
 pub use case::{Case, CaseError};
 pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime, Weighting};
 pub use observation::{euler_zyx, observation, OBS_DIM};
+pub use perturbation::{Perturbation, PerturbedPlant};
 pub use reward::{
     trajectory_reward, traversal_metrics, DecisionKind, GateRewardOracle, RewardKind,
     TraversalMetrics,
 };
 pub use sensitivity::{GateParameter, GateSensitivityError, SensitivityName};
 pub use sim::{
-    random_start, run_episode, ClosedLoop, CountdownPolicy, Crossing, Decision, EpisodeResult,
-    HighLevelPolicy, LoopStep, SimConfig, StandardPolicy, StartDistribution, StepRecord,
+    random_start, run_episode, run_perturbed_episode, ClosedLoop, CountdownPolicy, Crossing,
+    Decision, EpisodeResult, HighLevelPolicy, LoopStep, SimConfig, StandardPolicy,
+    StartDistribution, StepRecord,
 };
 pub use smooth_reward::{smooth_reward, GateGradientOracle};
 pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};

@@ -2,6 +2,8 @@
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
 
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
+use super::perturbation::{Perturbation, PerturbedPlant};
+use crate::model::Pendulum;
 use crate::model::{rk4_step, ContinuousModel};
 use crate::solver::{SolveStatus, Solver, Start};
 use rand::Rng;
@@ -184,7 +186,10 @@ pub const GATE_HALF_HEIGHT: f64 = 0.25;
 
 /// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
 pub fn gate_frame_offset(mpc: &GateMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
-    let pend = &mpc.config().pendulum;
+    offset_from(&mpc.config().pendulum, quad_position, gate)
+}
+
+fn offset_from(pend: &Pendulum, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
     let c = pend.position(gate);
     let (s, co) = gate[0].sin_cos();
     let dy = quad_position[1] - c[1];
@@ -200,7 +205,18 @@ pub fn detect_crossing(
     before: (&State, &GateState),
     after: (&State, &GateState),
 ) -> Option<Crossing> {
-    let plane = mpc.config().pendulum.pivot[0];
+    crossing_of(&mpc.config().pendulum, t0, step, before, after)
+}
+
+/// [`detect_crossing`] for the gate `pend` (the real one, under a perturbation).
+fn crossing_of(
+    pend: &Pendulum,
+    t0: f64,
+    step: f64,
+    before: (&State, &GateState),
+    after: (&State, &GateState),
+) -> Option<Crossing> {
+    let plane = pend.pivot[0];
     let (x0, x1) = (before.0[0], after.0[0]);
     if !(x0 < plane && x1 >= plane) {
         return None;
@@ -213,7 +229,7 @@ pub fn detect_crossing(
         lerp(before.0[2], after.0[2]),
     ];
     let g = GateState::new(lerp(before.1[0], after.1[0]), lerp(before.1[1], after.1[1]));
-    let (across, along) = gate_frame_offset(mpc, &p, &g);
+    let (across, along) = offset_from(pend, &p, &g);
     Some(Crossing {
         time: t0 + s * step,
         across,
@@ -345,6 +361,10 @@ pub struct ClosedLoop {
     // The shift of a successful step, applied at the start of the next one so that the plan
     // just applied stays readable in the solver between steps.
     pending_shift: Option<f64>,
+    // A perturbed world (none: the plant is the MPC's model, the measurement exact) and what
+    // the controller measures of the current state.
+    plant: Option<Box<PerturbedPlant>>,
+    measured: State,
 }
 
 /// What one [`ClosedLoop::step`] did.
@@ -378,7 +398,33 @@ impl ClosedLoop {
             backup_x: Vec::new(),
             backup_age: 0,
             pending_shift: None,
+            plant: None,
+            measured: start.0,
         }
+    }
+
+    /// The same loop in a perturbed world: the plant of `mpc`'s models changed by
+    /// `perturbation`, its random draws seeded by `seed` (a nominal perturbation changes
+    /// nothing).
+    pub fn perturbed(mut self, mpc: &GateMpc, perturbation: &Perturbation, seed: u64) -> Self {
+        if !perturbation.is_nominal() {
+            let cfg = mpc.config();
+            let mut plant = PerturbedPlant::new(
+                *perturbation,
+                cfg.quadrotor,
+                cfg.pendulum,
+                self.sim.step,
+                seed,
+            );
+            self.measured = plant.measure(&self.quad);
+            self.plant = Some(Box::new(plant));
+        }
+        self
+    }
+
+    /// What the controller measures of the quadrotor now (the state itself unless perturbed).
+    pub fn measured_quad(&self) -> State {
+        self.measured
     }
 
     /// The closed-loop settings.
@@ -438,7 +484,7 @@ impl ClosedLoop {
         let (quad, gate) = (self.quad, self.gate);
         let t = self.step_index as f64 * cfg.step;
         let weighting = decision.weighting(mpc.config());
-        mpc.set_problem(&quad, &gate, weighting);
+        mpc.set_problem(&self.measured, &gate, weighting);
         let ts = Instant::now();
         let report = solver.solve(mpc.ocp(), Start::Warm);
         let solve_time = ts.elapsed();
@@ -469,16 +515,31 @@ impl ClosedLoop {
                 self.backup_u[idx]
             }
         };
-        let next_quad = rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps);
-        let next_gate = pendulum.step(&gate, cfg.step, cfg.substeps);
+        let (next_quad, next_gate, pendulum) = match self.plant.as_deref_mut() {
+            None => (
+                rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps),
+                pendulum.step(&gate, cfg.step, cfg.substeps),
+                pendulum,
+            ),
+            Some(plant) => {
+                let applied = plant.actuate(input);
+                let next = rk4_step(|x| plant.f(x, &applied), &quad, cfg.step, cfg.substeps);
+                let real = plant.pendulum;
+                (next, real.step(&gate, cfg.step, cfg.substeps), real)
+            }
+        };
         let mut crossed = false;
         if self.crossing.is_none() {
-            self.crossing =
-                detect_crossing(mpc, t, cfg.step, (&quad, &gate), (&next_quad, &next_gate));
+            let (before, after) = ((&quad, &gate), (&next_quad, &next_gate));
+            self.crossing = crossing_of(&pendulum, t, cfg.step, before, after);
             crossed = self.crossing.is_some();
         }
         self.quad = next_quad;
         self.gate = next_gate;
+        self.measured = match self.plant.as_deref_mut() {
+            None => next_quad,
+            Some(plant) => plant.measure(&next_quad),
+        };
         self.step_index += 1;
         self.pending_shift = status.is_success().then_some(node_shift);
         LoopStep {
@@ -501,12 +562,26 @@ pub fn run_episode(
     start: (State, GateState),
     cfg: &SimConfig,
 ) -> EpisodeResult {
-    let mut closed_loop = ClosedLoop::new(start, cfg.clone());
+    run_perturbed_episode(mpc, solver, policy, start, cfg, &Perturbation::default(), 0)
+}
+
+/// [`run_episode`] in a world perturbed by `perturbation` (its random draws seeded by `seed`):
+/// the policy and the MPC see the measured state; the records hold the true one.
+pub fn run_perturbed_episode(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    policy: &mut dyn HighLevelPolicy,
+    start: (State, GateState),
+    cfg: &SimConfig,
+    perturbation: &Perturbation,
+    seed: u64,
+) -> EpisodeResult {
+    let mut closed_loop = ClosedLoop::new(start, cfg.clone()).perturbed(mpc, perturbation, seed);
     let mut steps = Vec::with_capacity(cfg.steps);
     for _ in 0..cfg.steps {
         let (t, quad, gate) = (closed_loop.time(), closed_loop.quad(), closed_loop.gate());
         let tp = Instant::now();
-        let decision = policy.decide(t, &quad, &gate);
+        let decision = policy.decide(t, &closed_loop.measured_quad(), &gate);
         let policy_time = tp.elapsed();
         let step = closed_loop.step(mpc, solver, decision);
         let plan = if cfg.record_plans {

@@ -1,0 +1,294 @@
+//! How the simulated world differs from the MPC's model: thrust mismatch, drag, wind, actuation
+//! delay, measurement noise and a different gate pendulum. Every entry is nominal by default, and
+//! a nominal perturbation leaves the closed loop exactly as it is without one.
+
+use super::mpc::{Input, State};
+use crate::model::{ContinuousModel, Pendulum, Quadrotor};
+use crate::param::{check, fmt_f64, non_negative, positive, ParamError};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::collections::VecDeque;
+
+crate::schema! {
+/// Differences between the plant and the MPC's model, and noise on what the controller measures
+/// (the configuration's `[perturbation]` table; `highmpc eval --perturb KEY=VALUE`). The MPC
+/// and the high-level policy never know them. Random parts are drawn per episode from the
+/// evaluation's seed and the episode's index: the same draws for every controller.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Perturbation {
+    /// The plant's collective thrust is this times the commanded one; finite, > 0 (1: nominal).
+    pub thrust_scale: f64,
+    /// Linear drag in the plant, `v̇ −= drag·v` \[1/s\]; finite, >= 0 (0: none).
+    pub drag: f64,
+    /// Actuation latency \[s\]: the input applied is the one commanded this long ago (hover
+    /// before); a whole number of simulation steps (within 1e-9), finite, >= 0.
+    pub delay: f64,
+    /// Standard deviation of the Gaussian noise on each measured position component \[m\];
+    /// finite, >= 0.
+    pub obs_noise_pos: f64,
+    /// Standard deviation of the noise on each measured velocity component \[m/s\]; finite,
+    /// >= 0.
+    pub obs_noise_vel: f64,
+    /// Standard deviation of each component of a random rotation applied to the measured
+    /// attitude \[rad\]; finite, >= 0.
+    pub obs_noise_att: f64,
+    /// The real gate's cord length is this times the predicted one; finite, > 0.
+    pub gate_length_scale: f64,
+    /// The real gate's damping is this times the predicted one; finite, >= 0.
+    pub gate_damping_scale: f64,
+    /// A constant horizontal acceleration on the plant (force per unit mass) of this magnitude,
+    /// its direction drawn per episode \[m/s²\]; finite, >= 0.
+    pub wind: f64,
+}
+}
+
+impl Default for Perturbation {
+    fn default() -> Self {
+        Self {
+            thrust_scale: 1.0,
+            drag: 0.0,
+            delay: 0.0,
+            obs_noise_pos: 0.0,
+            obs_noise_vel: 0.0,
+            obs_noise_att: 0.0,
+            gate_length_scale: 1.0,
+            gate_damping_scale: 1.0,
+            wind: 0.0,
+        }
+    }
+}
+
+impl Perturbation {
+    /// Whether every entry is nominal (the closed loop then runs exactly as without one).
+    pub fn is_nominal(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Checks the ranges documented on the fields, the delay against the simulation `step`.
+    pub fn validate(&self, step: f64) -> Result<(), ParamError> {
+        positive("thrust_scale", self.thrust_scale)?;
+        non_negative("drag", self.drag)?;
+        non_negative("delay", self.delay)?;
+        let steps = self.delay / step;
+        let expected = format!(
+            "a whole number of simulation steps of {} s (within 1e-9)",
+            fmt_f64(step)
+        );
+        check(
+            (steps - steps.round()).abs() <= 1e-9,
+            "delay",
+            self.delay,
+            &expected,
+        )?;
+        non_negative("obs_noise_pos", self.obs_noise_pos)?;
+        non_negative("obs_noise_vel", self.obs_noise_vel)?;
+        non_negative("obs_noise_att", self.obs_noise_att)?;
+        positive("gate_length_scale", self.gate_length_scale)?;
+        non_negative("gate_damping_scale", self.gate_damping_scale)?;
+        non_negative("wind", self.wind)
+    }
+
+    /// Sets the entry `key` (a field's name) to `value`, as `--perturb KEY=VALUE` does.
+    pub fn set(&mut self, key: &str, value: f64) -> Result<(), ParamError> {
+        let slot = match key {
+            "thrust_scale" => &mut self.thrust_scale,
+            "drag" => &mut self.drag,
+            "delay" => &mut self.delay,
+            "obs_noise_pos" => &mut self.obs_noise_pos,
+            "obs_noise_vel" => &mut self.obs_noise_vel,
+            "obs_noise_att" => &mut self.obs_noise_att,
+            "gate_length_scale" => &mut self.gate_length_scale,
+            "gate_damping_scale" => &mut self.gate_damping_scale,
+            "wind" => &mut self.wind,
+            _ => {
+                let keys: Vec<&str> = <Self as crate::param::Schema>::FIELDS
+                    .iter()
+                    .map(|f| f.key)
+                    .collect();
+                let expected = format!("one of {}", keys.join(", "));
+                return Err(ParamError::new("perturbation", key, &expected));
+            }
+        };
+        *slot = value;
+        Ok(())
+    }
+}
+
+/// One episode's perturbed world: the plant's quadrotor and gate, the delay line, and the
+/// episode's random draws (wind direction, measurement noise).
+#[derive(Clone, Debug)]
+pub struct PerturbedPlant {
+    perturbation: Perturbation,
+    quadrotor: Quadrotor,
+    /// The real gate.
+    pub pendulum: Pendulum,
+    wind: [f64; 2],
+    delay_line: VecDeque<Input>,
+    rng: ChaCha8Rng,
+}
+
+impl PerturbedPlant {
+    /// The plant of one episode: the MPC's `quadrotor` and `pendulum` as `perturbation` changes
+    /// them, the random draws seeded by `seed`, a delay line of `delay / step` steps.
+    pub fn new(
+        perturbation: Perturbation,
+        quadrotor: Quadrotor,
+        pendulum: Pendulum,
+        step: f64,
+        seed: u64,
+    ) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let angle = rng.random_range(0.0..std::f64::consts::TAU);
+        let delay_steps = (perturbation.delay / step).round() as usize;
+        let pendulum = Pendulum {
+            length: pendulum.length * perturbation.gate_length_scale,
+            damping: pendulum.damping * perturbation.gate_damping_scale,
+            ..pendulum
+        };
+        Self {
+            perturbation,
+            quadrotor,
+            pendulum,
+            wind: [
+                perturbation.wind * angle.cos(),
+                perturbation.wind * angle.sin(),
+            ],
+            delay_line: std::iter::repeat_n(quadrotor.hover_input(), delay_steps).collect(),
+            rng,
+        }
+    }
+
+    /// The input the plant receives when `commanded` is sent now (the delay line's oldest).
+    pub fn actuate(&mut self, commanded: Input) -> Input {
+        self.delay_line.push_back(commanded);
+        self.delay_line.pop_front().unwrap_or(commanded)
+    }
+
+    /// The plant's `ẋ` under input `u`: the model's with the thrust scaled, drag and wind.
+    pub fn f(&self, x: &State, u: &Input) -> State {
+        let p = &self.perturbation;
+        let mut scaled = *u;
+        scaled[0] *= p.thrust_scale;
+        let mut dx = self.quadrotor.f(x, &scaled);
+        for i in 0..3 {
+            dx[7 + i] -= p.drag * x[7 + i];
+        }
+        dx[7] += self.wind[0];
+        dx[8] += self.wind[1];
+        dx
+    }
+
+    /// What the controller measures of the true state `x`: Gaussian noise on position and
+    /// velocity, a random small rotation of the attitude (renormalised).
+    pub fn measure(&mut self, x: &State) -> State {
+        let p = self.perturbation;
+        let mut normal = |sigma: f64| {
+            let n: f64 = self.rng.sample(StandardNormal);
+            sigma * n
+        };
+        let mut m = *x;
+        for i in 0..3 {
+            m[i] += normal(p.obs_noise_pos);
+            m[7 + i] += normal(p.obs_noise_vel);
+        }
+        let d = [
+            normal(p.obs_noise_att),
+            normal(p.obs_noise_att),
+            normal(p.obs_noise_att),
+        ];
+        let angle = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        if angle > 0.0 {
+            let (s, c) = (0.5 * angle).sin_cos();
+            let r = [c, s * d[0] / angle, s * d[1] / angle, s * d[2] / angle];
+            let q = [x[3], x[4], x[5], x[6]];
+            // q ⊗ r (Hamilton product, scalar first).
+            let prod = [
+                q[0] * r[0] - q[1] * r[1] - q[2] * r[2] - q[3] * r[3],
+                q[0] * r[1] + q[1] * r[0] + q[2] * r[3] - q[3] * r[2],
+                q[0] * r[2] - q[1] * r[3] + q[2] * r[0] + q[3] * r[1],
+                q[0] * r[3] + q[1] * r[2] - q[2] * r[1] + q[3] * r[0],
+            ];
+            let n = prod.iter().map(|v| v * v).sum::<f64>().sqrt();
+            for i in 0..4 {
+                m[3 + i] = prod[i] / n;
+            }
+        }
+        m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nominal_is_the_default_and_each_key_can_be_set_and_checked() {
+        let mut p = Perturbation::default();
+        assert!(p.is_nominal());
+        assert!(p.validate(0.02).is_ok());
+        p.set("delay", 0.04).unwrap();
+        assert!(!p.is_nominal() && p.validate(0.02).is_ok());
+        p.set("delay", 0.03).unwrap();
+        assert_eq!(p.validate(0.02).unwrap_err().path, "delay");
+        let e = p.set("gust", 1.0).unwrap_err();
+        assert!(e.to_string().contains("thrust_scale") && e.to_string().contains("gust"));
+        let mut p = Perturbation::default();
+        p.set("thrust_scale", 0.0).unwrap();
+        assert_eq!(p.validate(0.02).unwrap_err().path, "thrust_scale");
+    }
+
+    #[test]
+    fn the_plant_applies_what_it_says() {
+        let q = Quadrotor::default();
+        let g = Pendulum::default();
+        let x = State::from([0.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, -2.0, 0.5]);
+        let u = q.hover_input();
+        // Nominal: the model itself, no delay, exact measurement.
+        let mut plant = PerturbedPlant::new(Perturbation::default(), q, g, 0.02, 3);
+        assert_eq!(plant.f(&x, &u), q.f(&x, &u));
+        assert_eq!(plant.actuate(u * 2.0), u * 2.0);
+        assert_eq!(plant.measure(&x), x);
+        // Thrust, drag and wind change the acceleration by what they say.
+        let p = Perturbation {
+            thrust_scale: 0.9,
+            drag: 0.5,
+            wind: 1.5,
+            delay: 0.04,
+            gate_length_scale: 1.1,
+            ..Default::default()
+        };
+        let mut plant = PerturbedPlant::new(p, q, g, 0.02, 3);
+        let mut scaled = u;
+        scaled[0] *= 0.9;
+        let diff = plant.f(&x, &u) - q.f(&x, &scaled);
+        assert!((diff[9] + 0.5 * 0.5).abs() < 1e-12);
+        let horizontal = [diff[7] + 0.5 * 1.0, diff[8] - 0.5 * 2.0];
+        assert!((horizontal[0].hypot(horizontal[1]) - 1.5).abs() < 1e-12);
+        assert_eq!(plant.pendulum.length, 2.2);
+        // Two steps of delay: hover twice, then the first command.
+        let (a, b, c) = (u * 1.1, u * 1.2, u * 1.3);
+        assert_eq!(
+            [plant.actuate(a), plant.actuate(b), plant.actuate(c)],
+            [u, u, a]
+        );
+        // Noise: unit quaternion, spread as asked.
+        let p = Perturbation {
+            obs_noise_pos: 0.1,
+            obs_noise_att: 0.05,
+            ..Default::default()
+        };
+        let mut plant = PerturbedPlant::new(p, q, g, 0.02, 9);
+        let n = 4000;
+        let mut sq = 0.0;
+        for _ in 0..n {
+            let m = plant.measure(&x);
+            let qn: f64 = (3..7).map(|i| m[i] * m[i]).sum();
+            assert!((qn - 1.0).abs() < 1e-12);
+            sq += (m[0] - x[0]).powi(2);
+            assert_eq!(m[7], x[7]);
+        }
+        assert!(((sq / n as f64).sqrt() - 0.1).abs() < 0.005);
+    }
+}

@@ -1,0 +1,142 @@
+//! Evaluation in a perturbed world: nominal settings change nothing, each perturbation changes
+//! the flight, the draws are the same for every controller and for any thread count.
+
+use highmpc::config::Config;
+use highmpc::experiments::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
+use highmpc::experiments::progress::Silent;
+use highmpc::solver::SolverSettings;
+use highmpc::task::{
+    run_episode, run_perturbed_episode, GateMpc, MpcConfig, Perturbation, SimConfig,
+    StandardPolicy, StartDistribution,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    let start = StartDistribution::default().sample(&mut ChaCha8Rng::seed_from_u64(4));
+    let sim = SimConfig {
+        steps: 60,
+        ..SimConfig::default()
+    };
+    let ep = run_perturbed_episode(
+        &mut mpc,
+        &mut solver,
+        &mut StandardPolicy,
+        start,
+        &sim,
+        p,
+        seed,
+    );
+    ep.steps.iter().map(|s| s.quad.into()).collect()
+}
+
+#[test]
+fn nominal_values_are_nominal_and_each_perturbation_changes_the_flight() {
+    let nominal = flight(&Perturbation::default(), 1);
+    // The unperturbed episode itself.
+    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    let start = StartDistribution::default().sample(&mut ChaCha8Rng::seed_from_u64(4));
+    let sim = SimConfig {
+        steps: 60,
+        ..SimConfig::default()
+    };
+    let plain = run_episode(&mut mpc, &mut solver, &mut StandardPolicy, start, &sim);
+    let plain: Vec<[f64; 10]> = plain.steps.iter().map(|s| s.quad.into()).collect();
+    assert_eq!(plain, nominal);
+    // Nominal values written explicitly are nominal, whatever the seed.
+    let mut p = Perturbation::default();
+    for (k, v) in [
+        ("thrust_scale", 1.0),
+        ("delay", 0.0),
+        ("drag", 0.0),
+        ("wind", 0.0),
+    ] {
+        p.set(k, v).unwrap();
+    }
+    assert!(p.is_nominal());
+    assert_eq!(flight(&p, 99), nominal);
+    for (k, v) in [
+        ("thrust_scale", 0.9),
+        ("drag", 0.3),
+        ("delay", 0.04),
+        ("obs_noise_pos", 0.02),
+        ("obs_noise_vel", 0.05),
+        ("obs_noise_att", 0.02),
+        ("gate_length_scale", 1.1),
+        ("gate_damping_scale", 3.0),
+        ("wind", 1.0),
+    ] {
+        let mut p = Perturbation::default();
+        p.set(k, v).unwrap();
+        let f = flight(&p, 1);
+        if k.starts_with("gate") {
+            // The real gate moves differently; the quadrotor only reacts through the gate it
+            // is shown (the true gate state), so its flight changes too.
+            assert_ne!(f, nominal, "{k}");
+        } else {
+            // The first recorded state is the start; the flight departs from it afterwards.
+            assert_eq!(f[0], nominal[0], "{k}");
+            assert_ne!(f, nominal, "{k}");
+        }
+        // Deterministic given the seed.
+        assert_eq!(flight(&p, 1), f, "{k}");
+    }
+    // Random parts depend on the seed.
+    let noisy = Perturbation {
+        obs_noise_pos: 0.02,
+        ..Default::default()
+    };
+    assert_ne!(flight(&noisy, 1), flight(&noisy, 2));
+}
+
+fn strip(r: &[ControllerReport]) -> Vec<serde_json::Value> {
+    r.iter()
+        .map(|c| {
+            let mut v = serde_json::to_value(c).unwrap();
+            for key in ["solve_ms", "step_ms", "policy_ms"] {
+                v.as_object_mut().unwrap().remove(key);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn perturbed_evaluation_does_not_depend_on_the_thread_count() {
+    let mut cfg = Config::default();
+    cfg.simulation.steps = 80;
+    cfg.perturbation = Perturbation {
+        thrust_scale: 0.9,
+        delay: 0.02,
+        obs_noise_pos: 0.02,
+        obs_noise_att: 0.01,
+        wind: 0.5,
+        ..Default::default()
+    };
+    cfg.validate().unwrap();
+    let run = |jobs| {
+        let e = Evaluation {
+            controllers: vec![ControllerSpec::Standard, ControllerSpec::Countdown(1.0)],
+            episodes: 6,
+            seed: 3,
+            jobs: Some(jobs),
+        };
+        strip(&run_evaluation(&cfg, &e, None, &Silent).unwrap())
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    // The intervals and the tolerance curve are there and consistent.
+    for c in &one {
+        let rate = c["pass_rate"].as_f64().unwrap();
+        let ci = c["pass_rate_ci95"].as_array().unwrap();
+        assert!(ci[0].as_f64().unwrap() <= rate && rate <= ci[1].as_f64().unwrap());
+        let curve = c["pass_rate_by_tolerance"].as_array().unwrap();
+        assert_eq!(curve.len(), 10);
+        assert_eq!(curve[9][1].as_f64().unwrap(), rate);
+        let rates: Vec<f64> = curve.iter().map(|p| p[1].as_f64().unwrap()).collect();
+        assert!(rates.windows(2).all(|w| w[0] <= w[1]), "{rates:?}");
+    }
+}
