@@ -204,7 +204,7 @@ impl ClosedLoop {
 /// The seed of episode `i`'s perturbation draws in an evaluation of seed `seed`: a function of
 /// the two alone, so every controller meets the same wind and noise.
 pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
-    crate::experiments::collect::episode_seed(seed ^ 0x5EED_0F_A1F, i)
+    crate::experiments::collect::episode_seed(seed ^ 0x0005_EED0_FA1F, i)
 }
 
 /// Flies one controller from one start (`seed`: the perturbation's draws, see
