@@ -75,7 +75,7 @@ pub fn perturbed_config(cfg: &Config, perturb: &[(String, f64)]) -> Result<Confi
 }
 
 /// Loads a policy file; errors name the file.
-fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
+pub fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
     MlpPolicy::load(path).map_err(|e| CliError::input(e.to_string()))
 }
 

@@ -6,6 +6,7 @@ mod config;
 mod eval;
 mod progress;
 mod reproduce;
+mod robustness;
 mod search;
 mod solve;
 mod train;
@@ -76,6 +77,9 @@ enum Command {
     /// The main job: Algorithm 1 figures, 40 000-sample collection, training, evaluation,
     /// example flights, and DIR/report.md.
     Reproduce(reproduce::ReproduceArgs),
+    /// Robustness sweep: high-mlp, standard and countdown:1 under each perturbation of the
+    /// simulated world (thrust, drag, delay, noise, the real gate, wind) over five levels.
+    Robustness(robustness::RobustnessArgs),
     /// Print the default configuration file (a comment per key), or check one (--check FILE).
     Config(config::ConfigArgs),
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
@@ -97,6 +101,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Eval(a) => eval::run(a, &cfg),
         Command::Fly(a) => eval::run_fly(a, &cfg),
         Command::Reproduce(a) => reproduce::run(a, &cfg),
+        Command::Robustness(a) => robustness::run(a, &cfg),
         Command::Config(a) => config::run(a),
     }
 }

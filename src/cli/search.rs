@@ -193,6 +193,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             100.0 * high.at_bounds_fraction,
             100.0 * standard.at_bounds_fraction
         );
+        print_crossing(high, standard);
     }
     Ok(())
 }
@@ -249,5 +250,22 @@ fn print_gradient(out: &GradientSearchOutcome, cfg: &Config, json: bool) {
         standard.yz_error_m,
         100.0 * high.at_bounds_fraction,
         100.0 * standard.at_bounds_fraction
+    );
+    print_crossing(high, standard);
+}
+
+/// The y–z errors where each plan crosses the gate plane (standard MPC's fair reading).
+fn print_crossing(
+    high: &highmpc::task::TraversalMetrics,
+    standard: &highmpc::task::TraversalMetrics,
+) {
+    let e = |m: &highmpc::task::TraversalMetrics| {
+        m.yz_error_at_crossing_m
+            .map_or("no crossing".to_string(), |e| format!("{e:.3} m"))
+    };
+    println!(
+        "where each plan crosses the gate plane: y–z error {} (High-MPC) vs {} (standard)",
+        e(high),
+        e(standard)
     );
 }

@@ -9,6 +9,7 @@
 //!   manifest): Algorithm 2's data collection.
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
+//! - [`robustness`]: every controller under each perturbation of the world, over levels.
 //! - [`reproduce`]: the whole pipeline with its report.
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
@@ -21,6 +22,7 @@ pub mod eval;
 pub mod figures;
 pub mod progress;
 pub mod reproduce;
+pub mod robustness;
 pub mod search;
 pub mod solve;
 pub mod stats;

@@ -5,7 +5,9 @@
 use super::collect::CollectSettings;
 use super::collection::run_collection;
 use super::error::{create_dir, write_err, ExperimentError};
-use super::eval::{fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation};
+use super::eval::{
+    fly_and_record, markdown_table, run_evaluation, ControllerReport, ControllerSpec, Evaluation,
+};
 use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
@@ -229,6 +231,16 @@ pub fn reproduce(
         "| y–z error at traversal, standard MPC [m] | {:.3} | 0.100 | 0.30 |",
         standard.yz_error_m
     );
+    let at_crossing = |m: &crate::task::TraversalMetrics| {
+        m.yz_error_at_crossing_m
+            .map_or("no crossing".to_string(), |e| format!("{e:.3}"))
+    };
+    let _ = writeln!(
+        report,
+        "| y–z error where the plan crosses the gate plane, High-MPC / standard [m] | {} / {} | — | — |",
+        at_crossing(&high),
+        at_crossing(&standard)
+    );
     let _ = writeln!(
         report,
         "| inputs at a bound, High-MPC / standard | {:.1} % / {:.1} % | 8.5 % / 25.5 % | less for High-MPC |\n",
@@ -365,6 +377,57 @@ pub fn reproduce(
         "High-MPC with the MLP passes in {:.1} % of episodes vs {:.1} % for standard MPC.\n",
         100.0 * mlp.pass_rate,
         100.0 * std_r.pass_rate
+    );
+
+    // 4b. A short robustness sweep (the full one: `highmpc robustness`).
+    let t = Instant::now();
+    let mut sweep =
+        super::robustness::RobustnessSweep::short((scale.episodes / 20).max(10), eval_seed);
+    sweep.jobs = run.jobs;
+    progress.stage(&format!(
+        "[4/5] robustness: {} perturbations at two levels, {} episodes each",
+        sweep.levels.len(),
+        sweep.episodes
+    ));
+    let rob_dir = out.join("robustness");
+    let sweep_results =
+        super::robustness::run_robustness(cfg, &sweep, Some(policy), &rob_dir, progress)?;
+    timings.insert("robustness_s".into(), json!(t.elapsed().as_secs_f64()));
+    let _ = writeln!(
+        report,
+        "### Under model mismatch, delay and noise (a short sweep)\n\n{} episodes per controller and level, the same starts and draws for every controller; pass rate [Wilson 95 % interval] at the middle and the hardest level of each perturbation (nominal: the first line). Figures and the tables: [robustness/robustness.md](robustness/robustness.md); the full sweep is `highmpc robustness`.\n",
+        sweep.episodes
+    );
+    let names: Vec<String> = sweep.controllers.iter().map(|c| c.name()).collect();
+    let _ = writeln!(report, "| perturbation | level | {} |", names.join(" | "));
+    let _ = writeln!(report, "|---|---|{}", "---|".repeat(names.len()));
+    let cell = |x: &ControllerReport| {
+        format!(
+            "{:.0} % [{:.0}, {:.0}]",
+            100.0 * x.pass_rate,
+            100.0 * x.pass_rate_ci95[0],
+            100.0 * x.pass_rate_ci95[1]
+        )
+    };
+    if let Some(first) = sweep_results.first() {
+        let cells: Vec<String> = first.reports[0].iter().map(cell).collect();
+        let _ = writeln!(report, "| nominal | — | {} |", cells.join(" | "));
+    }
+    let mut worse = 0;
+    for r in &sweep_results {
+        for (l, reps) in r.levels.iter().zip(&r.reports).skip(1) {
+            let cells: Vec<String> = reps.iter().map(cell).collect();
+            let _ = writeln!(report, "| {} | {l} | {} |", r.key, cells.join(" | "));
+            worse += reps
+                .iter()
+                .skip(1)
+                .filter(|o| o.pass_rate > reps[0].pass_rate)
+                .count();
+        }
+    }
+    let _ = writeln!(
+        report,
+        "\nAt {worse} of these (perturbation, level, controller) points another controller passes more often than high-mlp; robustness/robustness.md lists them and whether the intervals overlap.\n"
     );
 
     // 5. Example flights (paper Fig. 6).

@@ -302,6 +302,76 @@ impl Figure for LossFig<'_> {
 }
 
 // ------------------------------------------------------------------------------------------
+// Robustness curves
+// ------------------------------------------------------------------------------------------
+
+/// One controller's pass rate against a perturbation's level, with its interval.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RateCurve {
+    /// The controller.
+    pub name: String,
+    /// `(level, pass rate, interval low, interval high)` per level.
+    pub points: Vec<(f64, f64, f64, f64)>,
+}
+
+/// Writes the pass rate of each controller against the level of one perturbation to
+/// `<stem>.png` and `<stem>.svg`: a line per controller, its 95 % interval shaded.
+pub fn rate_curves(
+    stem: &Path,
+    title: &str,
+    x_desc: &str,
+    curves: &[RateCurve],
+) -> Result<(), PlotError> {
+    save_png_svg(
+        stem,
+        &RateFig {
+            title,
+            x_desc,
+            curves,
+        },
+    )
+}
+
+struct RateFig<'a> {
+    title: &'a str,
+    x_desc: &'a str,
+    curves: &'a [RateCurve],
+}
+
+impl Figure for RateFig<'_> {
+    fn size(&self) -> (u32, u32) {
+        (820, 520)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let mut p = Panel::new(self.title, self.x_desc, "pass rate (95 % interval)");
+        p.legend = true;
+        let colors = [TAB_RED, TAB_BLUE, TAB_GREEN, TAB_ORANGE, TAB_PURPLE];
+        for (c, color) in self.curves.iter().zip(colors.iter().cycle()) {
+            p.bands.push(Band {
+                x: c.points.iter().map(|q| q.0).collect(),
+                lo: c.points.iter().map(|q| q.2).collect(),
+                hi: c.points.iter().map(|q| q.3).collect(),
+                color: *color,
+                label: None,
+            });
+            let pts = c.points.iter().map(|q| (q.0, q.1)).collect();
+            p.lines.push(Line::solid(pts, *color).label(c.name.clone()));
+            for q in &c.points {
+                p.markers.push(((q.0, q.1), *color));
+            }
+        }
+        p.hrules.push(Rule {
+            value: 1.0,
+            color: TAB_GRAY,
+            dashed: true,
+            label: None,
+        });
+        draw_panel(root, &p)
+    }
+}
+
+// ------------------------------------------------------------------------------------------
 // Flight panels
 // ------------------------------------------------------------------------------------------
 

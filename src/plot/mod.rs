@@ -28,7 +28,9 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 pub use anim::{flight_frame_rgb, flight_gif};
-pub use figures::{flight_panels, learning_curves, loss_curve, planned_trajectories};
+pub use figures::{
+    flight_panels, learning_curves, loss_curve, planned_trajectories, rate_curves, RateCurve,
+};
 
 /// An error while rendering or writing a figure; every variant names the file concerned.
 #[derive(Debug, thiserror::Error)]

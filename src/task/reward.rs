@@ -271,6 +271,10 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 pub struct TraversalMetrics {
     /// y–z distance between the planned position and the gate centre at node `round(t_tra/dt)`.
     pub yz_error_m: f64,
+    /// y–z distance between the plan and the gate centre where the plan crosses the gate
+    /// plane (interpolated between the nodes around the crossing); `None` if it does not cross.
+    /// For standard MPC, which has no traversal time of its own, the fair reading.
+    pub yz_error_at_crossing_m: Option<f64>,
     /// Fraction of planned input components within 1e-6 of a bound.
     pub at_bounds_fraction: f64,
 }
@@ -286,6 +290,22 @@ pub fn traversal_metrics(
     let j = ((t_tra / mpc.config().dt).round() as usize).min(h);
     let gate = mpc.config().pendulum.position(&mpc.gate_prediction()[j]);
     let yz_error_m = (states[j][1] - gate[1]).hypot(states[j][2] - gate[2]);
+    let pend = &mpc.config().pendulum;
+    let plane = pend.pivot[0];
+    let yz_error_at_crossing_m = (1..states.len())
+        .find(|&k| states[k - 1][0] < plane && states[k][0] >= plane)
+        .map(|k| {
+            let (a, b) = (&states[k - 1], &states[k]);
+            let s = (plane - a[0]) / (b[0] - a[0]);
+            let (ga, gb) = (
+                pend.position(&mpc.gate_prediction()[k - 1]),
+                pend.position(&mpc.gate_prediction()[k]),
+            );
+            let lerp = |x: f64, y: f64| x + s * (y - x);
+            let dy = lerp(a[1], b[1]) - lerp(ga[1], gb[1]);
+            let dz = lerp(a[2], b[2]) - lerp(ga[2], gb[2]);
+            dy.hypot(dz)
+        });
     let (lo, hi) = (mpc.config().input_lower, mpc.config().input_upper);
     let mut at = 0usize;
     for u in inputs {
@@ -297,6 +317,7 @@ pub fn traversal_metrics(
     }
     TraversalMetrics {
         yz_error_m,
+        yz_error_at_crossing_m,
         at_bounds_fraction: at as f64 / (4 * inputs.len()).max(1) as f64,
     }
 }

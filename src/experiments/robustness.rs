@@ -1,0 +1,270 @@
+//! The robustness sweep: each perturbation of the simulated world over a range of levels, every
+//! controller from the same starts at every level, pass rates with their 95 % intervals.
+//! Writes `robustness.json`, one figure per perturbation and a `robustness.md` summary.
+
+use super::error::{create_dir, write_err, ExperimentError};
+use super::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
+use super::progress::Progress;
+use crate::config::Config;
+use crate::io::write_atomic;
+use crate::learn::mlp::MlpPolicy;
+use crate::plot::{rate_curves, RateCurve};
+use crate::task::Perturbation;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The default levels: nominal first, then four steps to clearly hard.
+pub const DEFAULT_LEVELS: [(&str, [f64; 5], &str); 9] = [
+    (
+        "thrust_scale",
+        [1.0, 0.95, 0.9, 0.85, 0.8],
+        "plant thrust / commanded",
+    ),
+    ("drag", [0.0, 0.1, 0.2, 0.35, 0.5], "linear drag [1/s]"),
+    (
+        "delay",
+        [0.0, 0.02, 0.04, 0.06, 0.08],
+        "actuation delay [s]",
+    ),
+    (
+        "obs_noise_pos",
+        [0.0, 0.01, 0.02, 0.05, 0.1],
+        "position noise σ [m]",
+    ),
+    (
+        "obs_noise_vel",
+        [0.0, 0.02, 0.05, 0.1, 0.2],
+        "velocity noise σ [m/s]",
+    ),
+    (
+        "obs_noise_att",
+        [0.0, 0.01, 0.02, 0.05, 0.1],
+        "attitude noise σ [rad]",
+    ),
+    (
+        "gate_length_scale",
+        [1.0, 1.05, 1.1, 1.2, 1.3],
+        "real / predicted cord length",
+    ),
+    (
+        "gate_damping_scale",
+        [1.0, 2.0, 4.0, 8.0, 16.0],
+        "real / predicted gate damping",
+    ),
+    ("wind", [0.0, 0.5, 1.0, 2.0, 3.0], "wind [m/s²]"),
+];
+
+/// What to sweep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobustnessSweep {
+    /// Perturbations and their levels (`(key, levels, axis label)`); the first level of each
+    /// should be nominal (it is then shared: flown once).
+    pub levels: Vec<(String, Vec<f64>, String)>,
+    /// The controllers, in report order.
+    pub controllers: Vec<ControllerSpec>,
+    /// Episodes per controller and level.
+    pub episodes: usize,
+    /// Seed of the starts and of the perturbations' draws.
+    pub seed: u64,
+    /// Worker threads (`None`: all cores).
+    pub jobs: Option<usize>,
+}
+
+impl RobustnessSweep {
+    /// The short sweep of a reproduction: nominal, the middle and the hardest default level of
+    /// each perturbation.
+    pub fn short(episodes: usize, seed: u64) -> Self {
+        let mut s = Self::new(episodes, seed);
+        for (_, levels, _) in s.levels.iter_mut() {
+            *levels = vec![levels[0], levels[2], levels[4]];
+        }
+        s
+    }
+
+    /// The default sweep ([`DEFAULT_LEVELS`], `high-mlp`, `standard`, `countdown:1`) with
+    /// `episodes` per level.
+    pub fn new(episodes: usize, seed: u64) -> Self {
+        Self {
+            levels: DEFAULT_LEVELS
+                .iter()
+                .map(|(k, l, d)| (k.to_string(), l.to_vec(), d.to_string()))
+                .collect(),
+            controllers: vec![
+                ControllerSpec::HighMlp,
+                ControllerSpec::Standard,
+                ControllerSpec::Countdown(1.0),
+            ],
+            episodes,
+            seed,
+            jobs: None,
+        }
+    }
+}
+
+/// One perturbation's results: the reports of every controller at every level.
+#[derive(Clone, Debug)]
+pub struct SweepResult {
+    /// The perturbation's key.
+    pub key: String,
+    /// The levels.
+    pub levels: Vec<f64>,
+    /// The axis label.
+    pub label: String,
+    /// `reports[level][controller]`.
+    pub reports: Vec<Vec<ControllerReport>>,
+}
+
+/// Runs the sweep with `cfg`'s world (its own `[perturbation]` is replaced by each level) and
+/// writes `robustness.json`, `robustness_<key>.png/.svg` and `robustness.md` into `out`.
+pub fn run_robustness(
+    cfg: &Config,
+    sweep: &RobustnessSweep,
+    policy: Option<&MlpPolicy>,
+    out: &Path,
+    progress: &dyn Progress,
+) -> Result<Vec<SweepResult>, ExperimentError> {
+    create_dir(out)?;
+    let evaluate = |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
+        let mut c = cfg.clone();
+        c.perturbation = p;
+        c.validate()
+            .map_err(|e| ExperimentError::setting("perturbation", e, "a valid level"))?;
+        let e = Evaluation {
+            controllers: sweep.controllers.clone(),
+            episodes: sweep.episodes,
+            seed: sweep.seed,
+            jobs: sweep.jobs,
+        };
+        run_evaluation(&c, &e, policy, progress)
+    };
+    let nominal = evaluate(Perturbation::default())?;
+    let mut results = Vec::new();
+    for (key, levels, label) in &sweep.levels {
+        progress.stage(&format!("robustness: {key} at {levels:?}"));
+        let mut reports = Vec::new();
+        for &level in levels {
+            let mut p = Perturbation::default();
+            p.set(key, level)
+                .map_err(|e| ExperimentError::setting("perturbation", e, "a perturbation key"))?;
+            reports.push(if p.is_nominal() {
+                nominal.clone()
+            } else {
+                evaluate(p)?
+            });
+        }
+        results.push(SweepResult {
+            key: key.clone(),
+            levels: levels.clone(),
+            label: label.clone(),
+            reports,
+        });
+    }
+    for r in &results {
+        let curves: Vec<RateCurve> = (0..sweep.controllers.len())
+            .map(|c| RateCurve {
+                name: sweep.controllers[c].name(),
+                points: r
+                    .levels
+                    .iter()
+                    .zip(&r.reports)
+                    .map(|(l, rep)| {
+                        let x = &rep[c];
+                        (*l, x.pass_rate, x.pass_rate_ci95[0], x.pass_rate_ci95[1])
+                    })
+                    .collect(),
+            })
+            .collect();
+        let title = format!(
+            "Pass rate under {} ({} episodes per level)",
+            r.key, sweep.episodes
+        );
+        rate_curves(
+            &out.join(format!("robustness_{}", r.key)),
+            &title,
+            &r.label,
+            &curves,
+        )?;
+    }
+    let json = json!({
+        "episodes_per_level": sweep.episodes,
+        "seed": sweep.seed,
+        "controllers": sweep.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "perturbations": results.iter().map(|r| json!({
+            "key": r.key,
+            "label": r.label,
+            "levels": r.levels.iter().zip(&r.reports).map(|(l, reps)| json!({
+                "level": l,
+                "controllers": reps,
+            })).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "config": cfg.to_toml(),
+    });
+    let path = out.join("robustness.json");
+    let text = serde_json::to_string_pretty(&json)?;
+    write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;
+    let md = summary_markdown(sweep, &results);
+    let path = out.join("robustness.md");
+    write_atomic(&path, md.as_bytes()).map_err(write_err(&path))?;
+    Ok(results)
+}
+
+/// The sweep as Markdown: one table per perturbation (pass rate with its interval per
+/// controller and level), and where the first controller is not the best.
+pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> String {
+    let names: Vec<String> = sweep.controllers.iter().map(|c| c.name()).collect();
+    let mut md = format!(
+        "# Robustness sweep\n\n{} episodes per controller and level, the same starts and the same perturbation draws for every controller (seed {}). Pass rates with Wilson 95 % intervals.\n\n",
+        sweep.episodes, sweep.seed
+    );
+    let mut not_better = Vec::new();
+    for r in results {
+        let _ = writeln!(md, "## {} ({})\n", r.key, r.label);
+        let _ = writeln!(md, "| level | {} |", names.join(" | "));
+        let _ = writeln!(md, "|---|{}", "---|".repeat(names.len()));
+        for (l, reps) in r.levels.iter().zip(&r.reports) {
+            let cells: Vec<String> = reps
+                .iter()
+                .map(|x| {
+                    format!(
+                        "{:.0} % [{:.0}, {:.0}]",
+                        100.0 * x.pass_rate,
+                        100.0 * x.pass_rate_ci95[0],
+                        100.0 * x.pass_rate_ci95[1]
+                    )
+                })
+                .collect();
+            let _ = writeln!(md, "| {l} | {} |", cells.join(" | "));
+            if let Some((first, rest)) = reps.split_first() {
+                for other in rest {
+                    if other.pass_rate > first.pass_rate {
+                        not_better.push(format!(
+                            "{} = {l}: {} {:.0} % vs {} {:.0} %{}",
+                            r.key,
+                            other.name,
+                            100.0 * other.pass_rate,
+                            first.name,
+                            100.0 * first.pass_rate,
+                            if other.pass_rate_ci95[0] > first.pass_rate_ci95[1] {
+                                " (the intervals do not overlap)"
+                            } else {
+                                " (within the intervals)"
+                            }
+                        ));
+                    }
+                }
+            }
+        }
+        let _ = writeln!(md, "\n![{}](robustness_{}.png)\n", r.key, r.key);
+    }
+    let first = names.first().cloned().unwrap_or_default();
+    let _ = writeln!(md, "## Where {first} is not the best\n");
+    if not_better.is_empty() {
+        let _ = writeln!(md, "Nowhere in this sweep.");
+    } else {
+        for line in not_better {
+            let _ = writeln!(md, "- {line}");
+        }
+    }
+    md
+}
