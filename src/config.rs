@@ -580,7 +580,7 @@ mod tests {
             "",
             &mut all,
         );
-        assert_eq!(all.len(), 102);
+        assert_eq!(all.len(), 104);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {
@@ -652,7 +652,7 @@ mod tests {
             .unwrap();
         assert_eq!(
             train,
-            "epochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\nvalidation_fraction = 0.1"
+            "epochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\nvalidation_fraction = 0.1\ntest_fraction = 0.1\nsplit = \"episode\""
         );
         assert!(!text.contains("record_plans") && !text.contains("step = 0.02\nseed"));
     }

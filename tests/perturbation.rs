@@ -140,3 +140,22 @@ fn perturbed_evaluation_does_not_depend_on_the_thread_count() {
         assert!(rates.windows(2).all(|w| w[0] <= w[1]), "{rates:?}");
     }
 }
+
+#[test]
+fn evaluation_starts_never_coincide_with_collection_starts() {
+    use highmpc::experiments::collect::episode_seed;
+    use highmpc::experiments::eval::evaluation_starts;
+    let dist = StartDistribution::default();
+    for seed in [0u64, 1, 7, 1_000_003] {
+        let eval = evaluation_starts(&dist, seed, 300);
+        for s in [0u64, 1, 7, 1_000_003] {
+            for e in 0..300 {
+                let collect = dist.sample(&mut ChaCha8Rng::seed_from_u64(episode_seed(s, e)));
+                assert!(
+                    !eval.contains(&collect),
+                    "eval seed {seed}, collect seed {s}, episode {e}"
+                );
+            }
+        }
+    }
+}

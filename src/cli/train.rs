@@ -61,6 +61,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         batch_size: args.batch_size.unwrap_or(d.batch_size),
         validation_fraction: args.validation_fraction.unwrap_or(d.validation_fraction),
         seed: args.seed,
+        ..d
     };
     let training = Training {
         data: args.data.clone(),
@@ -101,10 +102,12 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     let rec = &outcome.result.record;
     let epochs = rec.train_mse.len();
     println!(
-        "samples      {} ({} training, {} validation)",
-        rec.n_train + rec.n_validation,
+        "samples      {} ({} training, {} validation, {} test; split by {:?})",
+        rec.n_train + rec.n_validation + rec.n_test,
         rec.n_train,
-        rec.n_validation
+        rec.n_validation,
+        rec.n_test,
+        settings.split
     );
     println!(
         "epochs       {epochs}; best: epoch {} (0-based, as in the JSON and the figure), \
@@ -116,6 +119,14 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         seconds_text(rec.validation_rmse),
         seconds_text(rec.validation_label_std)
     );
+    if rec.n_test > 0 {
+        println!(
+            "test         RMSE {} s; below the largest label (before the gate) {} s (std of those labels {} s)",
+            seconds_text(rec.test_rmse),
+            seconds_text(rec.test_rmse_below_max),
+            seconds_text(rec.test_label_std_below_max)
+        );
+    }
     println!(
         "time         {seconds:.1} s ({:.4} s/epoch)",
         rec.seconds / epochs as f64

@@ -164,14 +164,19 @@ pub struct ControllerReport {
     pub policy_ms: Quantiles,
 }
 
+/// The ChaCha stream of evaluation starts. Data collection draws its starts from stream 0 of
+/// other keys: the two never share a start, whatever their seeds.
+pub const EVALUATION_STREAM: u64 = 1;
+
 /// The starts of an evaluation: `episodes` random starts from `seed` (the same for every
-/// controller).
+/// controller), drawn from [`EVALUATION_STREAM`], disjoint from any collection's.
 pub fn evaluation_starts(
     dist: &StartDistribution,
     seed: u64,
     episodes: usize,
 ) -> Vec<(State, GateState)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(EVALUATION_STREAM);
     (0..episodes).map(|_| dist.sample(&mut rng)).collect()
 }
 

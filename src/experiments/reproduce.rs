@@ -314,14 +314,19 @@ pub fn reproduce(
     );
     let _ = writeln!(
         report,
-        "{} samples, {} epochs, batch {}, learning rate {}: best epoch {}, validation RMSE {:.4} s (labels' std {:.3} s), {:.0} s. Weights: `policy.safetensors` (PyTorch layout), record: `{}`.\n\n![loss curve](loss_curve.png)\n",
+        "{} samples, {} epochs, batch {}, learning rate {}; whole episodes held out for validation ({} samples, choosing the epoch) and test ({} samples): best epoch {}, validation RMSE {:.4} s (labels' std {:.3} s), **test RMSE {:.4} s, before the gate {:.4} s** (the labels there: std {:.3} s; after the gate every label is the constant 2T), {:.0} s. Weights: `policy.safetensors` (PyTorch layout), record: `{}`.\n\n![loss curve](loss_curve.png)\n",
         trained.samples,
         train_settings.epochs,
         train_settings.batch_size,
         train_settings.learning_rate,
+        rec.n_validation,
+        rec.n_test,
         rec.best_epoch,
         rec.validation_rmse,
         rec.validation_label_std,
+        rec.test_rmse,
+        rec.test_rmse_below_max,
+        rec.test_label_std_below_max,
         train_s,
         sidecar_path(&policy_path).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
     );
@@ -478,7 +483,8 @@ pub fn reproduce(
         "collection": manifest,
         "training": {
             "samples": trained.samples, "epochs": train_settings.epochs, "best_epoch": rec.best_epoch,
-            "validation_rmse_s": rec.validation_rmse, "seconds": train_s,
+            "validation_rmse_s": rec.validation_rmse, "test_rmse_s": rec.test_rmse,
+            "test_rmse_before_gate_s": rec.test_rmse_below_max, "seconds": train_s,
         },
         "evaluation": {"seed": eval_seed, "controllers": all},
         "flights": flights,

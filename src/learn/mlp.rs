@@ -147,6 +147,13 @@ pub struct TrainSettings {
     /// Share of the samples held out for validation (and for choosing the best epoch); in
     /// (0, 0.5]. Default 0.1.
     pub validation_fraction: f64,
+    /// Share of the samples held out for the final test (never used to choose anything); in
+    /// [0, 0.5), and validation + test < 1. Default 0.1.
+    pub test_fraction: f64,
+    /// How the held-out samples are chosen: "episode" (whole episodes, **used**: neighbouring
+    /// samples of one episode are 20 ms apart and nearly equal, so a split by sample leaks) or
+    /// "sample" (single samples, the reference code's).
+    pub split: SplitBy,
     /// Seed of initialisation, split and shuffles. Default 0. (Not read from the
     /// configuration file: a command-line option.)
     #[serde(skip_deserializing)]
@@ -161,10 +168,24 @@ impl Default for TrainSettings {
             learning_rate: 1e-4,
             batch_size: 128,
             validation_fraction: 0.1,
+            test_fraction: 0.1,
+            split: SplitBy::Episode,
             seed: 0,
         }
     }
 }
+
+/// How [`train`] holds samples out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitBy {
+    /// Whole episodes (the dataset's `episode` column).
+    Episode,
+    /// Single samples.
+    Sample,
+}
+
+impl crate::param::Schema for SplitBy {}
 
 impl TrainSettings {
     /// Checks every field against its documented range; the error names the field.
@@ -190,6 +211,13 @@ impl TrainSettings {
             "validation_fraction",
             f,
             "a number in (0, 0.5]",
+        )?;
+        let t = self.test_fraction;
+        check(
+            (0.0..0.5).contains(&t),
+            "test_fraction",
+            t,
+            "a number in [0, 0.5)",
         )?;
         Ok(())
     }
@@ -233,8 +261,25 @@ pub struct TrainRecord {
     pub validation_rmse: f64,
     /// Standard deviation of the validation labels, s (the RMSE of predicting their mean).
     pub validation_label_std: f64,
+    /// Samples in the test split (0 without one).
+    #[serde(default)]
+    pub n_test: usize,
+    /// The kept epoch's RMSE on the test split, s (NaN without one).
+    #[serde(default = "nan")]
+    pub test_rmse: f64,
+    /// Its RMSE on the test samples below the largest label (for the gate: before the gate,
+    /// where the label is not the constant 2T), s.
+    #[serde(default = "nan")]
+    pub test_rmse_below_max: f64,
+    /// Standard deviation of those test labels, s.
+    #[serde(default = "nan")]
+    pub test_label_std_below_max: f64,
     /// Wall-clock time of training, s.
     pub seconds: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Settings and record of the training that produced a policy.
@@ -769,11 +814,9 @@ pub fn train(
     };
     let (mut init_rng, mut split_rng, mut shuffle_rng) = (rng(0), rng(1), rng(2));
 
-    // Split.
-    let mut perm: Vec<usize> = (0..n).collect();
-    perm.shuffle(&mut split_rng);
-    let n_val = ((settings.validation_fraction * n as f64).round() as usize).clamp(1, n - 1);
-    let (val_rows, train_rows) = perm.split_at(n_val);
+    // Split: validation, test, training.
+    let (val_rows, test_rows, train_rows) = split(data, settings, &mut split_rng)?;
+    let (val_rows, test_rows, train_rows) = (&val_rows[..], &test_rows[..], &train_rows[..]);
     let norm = Normalisation::of(data, train_rows);
 
     // Normalised training inputs and labels, and the raw validation set.
@@ -820,6 +863,10 @@ pub fn train(
         best_validation_mse: f64::INFINITY,
         validation_rmse: f64::NAN,
         validation_label_std,
+        n_test: 0,
+        test_rmse: f64::NAN,
+        test_rmse_below_max: f64::NAN,
+        test_label_std_below_max: f64::NAN,
         seconds: 0.0,
     };
     let mut best: Option<MlpPolicy> = None;
@@ -875,13 +922,93 @@ pub fn train(
         });
     }
     record.validation_rmse = record.best_validation_mse.sqrt();
-    record.seconds = start.elapsed().as_secs_f64();
     let mut policy = best.expect("at least one epoch, and finite losses improve on infinity");
+    // The test split, with the kept epoch only.
+    let rmse = |rows: &[usize]| {
+        let se: f64 = rows
+            .iter()
+            .map(|&r| (policy.predict_f32(&data.obs[r]) as f64 - data.t_tra[r] as f64).powi(2))
+            .sum();
+        (se / rows.len() as f64).sqrt()
+    };
+    let top = test_rows
+        .iter()
+        .map(|&r| data.t_tra[r])
+        .fold(f32::NEG_INFINITY, f32::max);
+    let below: Vec<usize> = test_rows
+        .iter()
+        .copied()
+        .filter(|&r| data.t_tra[r] < top)
+        .collect();
+    record.n_test = test_rows.len();
+    record.test_rmse = rmse(test_rows);
+    record.test_rmse_below_max = rmse(&below);
+    let mean = below.iter().map(|&r| data.t_tra[r] as f64).sum::<f64>() / below.len() as f64;
+    record.test_label_std_below_max = (below
+        .iter()
+        .map(|&r| (data.t_tra[r] as f64 - mean).powi(2))
+        .sum::<f64>()
+        / below.len() as f64)
+        .sqrt();
+    record.seconds = start.elapsed().as_secs_f64();
     policy.training = Some(TrainingInfo {
         settings: *settings,
         record: record.clone(),
     });
     Ok(TrainResult { policy, record })
+}
+
+/// The rows of the validation, test and training splits. By episode: the episodes are shuffled
+/// and taken whole into validation, then test, until each holds its share of the samples; by
+/// sample: the rows themselves. Every split keeps at least one row when the data allow (test may
+/// be empty with `test_fraction = 0`).
+fn split(
+    data: &Dataset,
+    settings: &TrainSettings,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<usize>, Vec<usize>, Vec<usize>), LearnError> {
+    let n = data.len();
+    let groups: Vec<Vec<usize>> = match settings.split {
+        SplitBy::Sample => (0..n).map(|r| vec![r]).collect(),
+        SplitBy::Episode => {
+            let mut by: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+            for r in 0..n {
+                by.entry(data.episode[r]).or_default().push(r);
+            }
+            by.into_values().collect()
+        }
+    };
+    let need = 2 + usize::from(settings.test_fraction > 0.0);
+    if groups.len() < need {
+        return Err(LearnError::Data(format!(
+            "{} {}: need at least {need} to train, validate{} (split = {:?})",
+            groups.len(),
+            if settings.split == SplitBy::Episode {
+                "episodes"
+            } else {
+                "samples"
+            },
+            if need == 3 { " and test" } else { "" },
+            settings.split
+        )));
+    }
+    let mut order: Vec<usize> = (0..groups.len()).collect();
+    order.shuffle(rng);
+    let mut take = |fraction: f64, keep: usize| {
+        let want = ((fraction * n as f64).round() as usize).max(usize::from(fraction > 0.0));
+        let mut rows = Vec::new();
+        while rows.len() < want && order.len() > keep {
+            rows.extend_from_slice(&groups[order.remove(0)]);
+        }
+        rows
+    };
+    let val = take(settings.validation_fraction, need - 1);
+    let test = take(settings.test_fraction, 1);
+    let train: Vec<usize> = order
+        .iter()
+        .flat_map(|&g| groups[g].iter().copied())
+        .collect();
+    Ok((val, test, train))
 }
 
 /// Sets `RAYON_NUM_THREADS`, once per process and only if it does not hold a positive integer,
@@ -940,8 +1067,8 @@ mod tests {
             d.push(Sample {
                 obs,
                 t_tra: 1.0 + 0.3 * obs[0] - 0.2 * obs[1],
-                episode: (i / 150) as i64,
-                step: (i % 150) as i64,
+                episode: (i / 20) as i64,
+                step: (i % 20) as i64,
                 quad: [0.0; 10],
                 gate: [0.0; 2],
             });
@@ -956,7 +1083,42 @@ mod tests {
             batch_size: 64,
             validation_fraction: 0.1,
             seed,
+            ..TrainSettings::default()
         }
+    }
+
+    #[test]
+    fn held_out_episodes_are_whole_and_disjoint_and_the_sample_split_is_the_old_one() {
+        let data = synthetic(400, 3);
+        let s = TrainSettings::default();
+        let (val, test, train) = split(&data, &s, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let episodes = |rows: &[usize]| {
+            let mut e: Vec<i64> = rows.iter().map(|&r| data.episode[r]).collect();
+            e.sort();
+            e.dedup();
+            e
+        };
+        let (ev, et, er) = (episodes(&val), episodes(&test), episodes(&train));
+        assert!(ev.iter().all(|e| !et.contains(e) && !er.contains(e)));
+        assert!(et.iter().all(|e| !er.contains(e)));
+        assert_eq!(val.len() + test.len() + train.len(), 400);
+        assert_eq!((val.len(), test.len()), (40, 40));
+        // split = "sample" without a test split: the permutation prefix, as before episodes.
+        let old = TrainSettings {
+            split: SplitBy::Sample,
+            test_fraction: 0.0,
+            ..s
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (val, test, train) = split(&data, &old, &mut rng).unwrap();
+        let mut perm: Vec<usize> = (0..400).collect();
+        perm.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!((val.as_slice(), test.len()), (&perm[..40], 0));
+        assert_eq!(train.as_slice(), &perm[40..]);
+        // Too few episodes: an error naming the need.
+        let one = synthetic(20, 3);
+        let e = split(&one, &s, &mut rng).unwrap_err();
+        assert!(e.to_string().contains("need at least 3"), "{e}");
     }
 
     #[test]
@@ -1026,8 +1188,13 @@ mod tests {
         let r = train(&data, &quick(200, 0), |e| reports.push(e)).unwrap();
         assert_eq!(reports.len(), 200);
         assert_eq!(r.record.train_mse.len(), 200);
-        assert_eq!(r.record.n_train + r.record.n_validation, 2000);
-        assert_eq!(r.record.n_validation, 200);
+        assert_eq!(
+            r.record.n_train + r.record.n_validation + r.record.n_test,
+            2000
+        );
+        // Whole episodes of 20 samples: 10 % is exactly 10 episodes for validation and test.
+        assert_eq!((r.record.n_validation, r.record.n_test), (200, 200));
+        assert!(r.record.test_rmse.is_finite() && r.record.test_rmse_below_max.is_finite());
         let std = r.record.validation_label_std;
         assert!(std > 0.3, "{std}");
         assert!(
