@@ -958,6 +958,9 @@ pub fn train(
     Ok(TrainResult { policy, record })
 }
 
+/// Row indices of the validation, test and training splits.
+type Splits = (Vec<usize>, Vec<usize>, Vec<usize>);
+
 /// The rows of the validation, test and training splits. By episode: the episodes are shuffled
 /// and taken whole into validation, then test, until each holds its share of the samples; by
 /// sample: the rows themselves. Every split keeps at least one row when the data allow (test may
@@ -966,7 +969,7 @@ fn split(
     data: &Dataset,
     settings: &TrainSettings,
     rng: &mut ChaCha8Rng,
-) -> Result<(Vec<usize>, Vec<usize>, Vec<usize>), LearnError> {
+) -> Result<Splits, LearnError> {
     let n = data.len();
     let groups: Vec<Vec<usize>> = match settings.split {
         SplitBy::Sample => (0..n).map(|r| vec![r]).collect(),
