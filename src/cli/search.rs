@@ -7,7 +7,7 @@ use highmpc::experiments::search::{
     gate_search, gradient_gate_search, GateSearch, GradientSearchOutcome, FIGURE_SEEDS,
 };
 use highmpc::policy::GradientSettings;
-use highmpc::task::{Case, RewardKind};
+use highmpc::task::{Case, RewardKind, TraversalMetrics};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -186,14 +186,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         if let Some(alpha) = out.alpha {
             println!("α* = {alpha:.3}");
         }
-        println!(
-            "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
-            high.yz_error_m,
-            standard.yz_error_m,
-            100.0 * high.at_bounds_fraction,
-            100.0 * standard.at_bounds_fraction
-        );
-        print_crossing(high, standard);
+        print_traversal(high, standard);
     }
     Ok(())
 }
@@ -244,6 +237,12 @@ fn print_gradient(out: &GradientSearchOutcome, cfg: &Config, json: bool) {
     if let Some(alpha) = out.alpha {
         println!("α* = {alpha:.3}");
     }
+    print_traversal(high, standard);
+}
+
+/// High-MPC's plan at `t_tra*` against standard MPC's: the y–z errors at the `t_tra*` node and
+/// where each plan crosses the gate plane (standard MPC's fair reading), the inputs at a bound.
+fn print_traversal(high: &TraversalMetrics, standard: &TraversalMetrics) {
     println!(
         "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
         high.yz_error_m,
@@ -251,15 +250,7 @@ fn print_gradient(out: &GradientSearchOutcome, cfg: &Config, json: bool) {
         100.0 * high.at_bounds_fraction,
         100.0 * standard.at_bounds_fraction
     );
-    print_crossing(high, standard);
-}
-
-/// The y–z errors where each plan crosses the gate plane (standard MPC's fair reading).
-fn print_crossing(
-    high: &highmpc::task::TraversalMetrics,
-    standard: &highmpc::task::TraversalMetrics,
-) {
-    let e = |m: &highmpc::task::TraversalMetrics| {
+    let e = |m: &TraversalMetrics| {
         m.yz_error_at_crossing_m
             .map_or("no crossing".to_string(), |e| format!("{e:.3} m"))
     };

@@ -288,7 +288,7 @@ pub fn gate_search(
     search: &GateSearch,
 ) -> Result<GateSearchOutcome, ExperimentError> {
     search.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let mpc = GateMpc::new(cfg.mpc_config())?;
     let solver = cfg.solver_settings();
     let (mu0, sigma0) = (search.settings.mu0[0], search.settings.sigma0[0][0]);
     let (decision, mu0, sigma0) = if search.learn_alpha {
@@ -320,15 +320,8 @@ pub fn gate_search(
     let wall_ms = t.elapsed().as_secs_f64() * 1e3;
     let t_tra = result.mu[0];
     let alpha = search.learn_alpha.then(|| result.mu[1]);
-    if let Some(alpha) = alpha {
-        // The traversal comparison and the figures use the learned α.
-        let config = MpcConfig {
-            alpha,
-            ..mpc.config().clone()
-        };
-        mpc = GateMpc::new(config)?;
-    }
-    let traversal = traversal_pair(&mut mpc, &solver, &search.case, t_tra)?;
+    // The traversal comparison and the figures use the learned α.
+    let (mpc, traversal) = compare_at(mpc, &solver, &search.case, t_tra, alpha)?;
     Ok(GateSearchOutcome {
         t_tra,
         alpha,
@@ -340,6 +333,26 @@ pub fn gate_search(
         decision,
         mpc,
     })
+}
+
+/// The traversal comparison at `t_tra`, with the MPC's α replaced by `alpha` when one was
+/// learned; returns the MPC it used.
+fn compare_at(
+    mpc: GateMpc,
+    solver: &SolverSettings,
+    case: &Case,
+    t_tra: f64,
+    alpha: Option<f64>,
+) -> Result<(GateMpc, TraversalPair), ExperimentError> {
+    let mut mpc = match alpha {
+        Some(alpha) => GateMpc::new(MpcConfig {
+            alpha,
+            ..mpc.config().clone()
+        })?,
+        None => mpc,
+    };
+    let traversal = traversal_pair(&mut mpc, solver, case, t_tra)?;
+    Ok((mpc, traversal))
 }
 
 /// How the high-level decision is searched at one start.
@@ -389,7 +402,7 @@ pub fn gradient_gate_search(
     learn_alpha: bool,
     settings: &GradientSettings,
 ) -> Result<GradientSearchOutcome, ExperimentError> {
-    let mut mpc = GateMpc::new(cfg.mpc_config())?;
+    let mpc = GateMpc::new(cfg.mpc_config())?;
     let solver = cfg.solver_settings();
     let alpha_bounds = learn_alpha.then_some(ALPHA_BOUNDS);
     let oracle = GateGradientOracle::new(&mpc, solver.clone(), case.quad, case.gate, alpha_bounds);
@@ -410,13 +423,7 @@ pub fn gradient_gate_search(
         newton_iterations: oracle.iterations(),
     };
     let (t_tra, alpha) = (result.z[0], result.z.get(1).copied());
-    if let Some(alpha) = alpha {
-        mpc = GateMpc::new(MpcConfig {
-            alpha,
-            ..mpc.config().clone()
-        })?;
-    }
-    let traversal = traversal_pair(&mut mpc, &solver, case, t_tra)?;
+    let (_, traversal) = compare_at(mpc, &solver, case, t_tra, alpha)?;
     Ok(GradientSearchOutcome {
         t_tra,
         alpha,

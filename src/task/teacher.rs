@@ -11,7 +11,8 @@ use crate::solver::{Iterate, SolverSettings};
 
 crate::schema! {
 /// Settings of the teacher. Defaults follow the reference code's data collection (N = 15, at
-/// most 15 iterations, stop when |mean reward| ≤ 0.001), plus the warm start of DESIGN.md.
+/// most 15 iterations, stop when |mean reward| ≤ 0.001), plus a warm start from the previous step
+/// ([`TeacherSettings::warm`]).
 /// The configuration file's `[collect.teacher]` table (its step is `simulation.step`, its seed
 /// the collection's).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -235,12 +236,25 @@ impl TeacherPolicy {
             self.stats.failed_searches += 1;
             return None;
         };
-        let mut t_tra = result.z[0];
-        let rewards = result.records.iter().filter_map(|r| r.reward);
-        let (lo, hi) = rewards.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
-            (a.min(r), b.max(r))
-        });
-        if hi - lo <= 1e-12 {
+        let rewards: Vec<f64> = result.records.iter().filter_map(|r| r.reward).collect();
+        Some(self.conclude(result.z[0], &rewards, nearest))
+    }
+
+    /// The label of a finished search at `t_tra` whose last batch scored `rewards`: when they
+    /// are all equal (every plan the same) the reference code's passing-node label instead.
+    /// Keeps the decision and the plan `nearest` to it for the next step's warm start.
+    fn conclude(
+        &mut self,
+        mut t_tra: f64,
+        rewards: &[f64],
+        nearest: Option<(Vec<f64>, Iterate<10, 4>)>,
+    ) -> f64 {
+        let (lo, hi) = rewards
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
+                (a.min(*r), b.max(*r))
+            });
+        if !rewards.is_empty() && hi - lo <= 1e-12 {
             self.stats.equal_rewards += 1;
             if let Some((_, it)) = &nearest {
                 t_tra = self.passing_label(it);
@@ -249,7 +263,7 @@ impl TeacherPolicy {
         if let Some((_, it)) = nearest {
             self.previous = Some((t_tra, it));
         }
-        Some(t_tra)
+        t_tra
     }
 
     /// The reference code's label when every plan is the same: the node after the one where
@@ -310,28 +324,9 @@ impl TeacherPolicy {
                 return None;
             }
         };
-        let mut t_tra = result.mu[0];
         let nearest = episode.nearest_solution(&result.mu);
-        if let Some(last) = result.iterations.last() {
-            let (lo, hi) = last
-                .rewards
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
-                    (a.min(*r), b.max(*r))
-                });
-            if hi - lo <= 1e-12 {
-                // Every sample planned the same: label with the node where the plan passes the
-                // gate plane (the reference code's rule).
-                self.stats.equal_rewards += 1;
-                if let Some((_, it)) = &nearest {
-                    t_tra = self.passing_label(it);
-                }
-            }
-        }
-        if let Some((_, it)) = nearest {
-            self.previous = Some((t_tra, it));
-        }
-        Some(t_tra)
+        let last = result.iterations.last().map(|l| l.rewards.as_slice());
+        Some(self.conclude(result.mu[0], last.unwrap_or(&[]), nearest))
     }
 
     /// The teacher's search from a full (cold) restart at this state, with `method` (`None`:
