@@ -11,7 +11,7 @@ pub struct ReproduceArgs {
     /// Output folder: report.md, results.json, figures, data/, policy.safetensors.
     #[arg(long, value_name = "DIR", default_value = "out/reproduce")]
     pub out: PathBuf,
-    /// Reduced scale (two to three minutes on two cores): 10 000 samples, 1000 epochs, 100
+    /// Reduced scale (three to four minutes on two cores): 10 000 samples, 1000 epochs, 100
     /// evaluation episodes, 3 seeds per learning curve. The report says so.
     #[arg(long)]
     pub quick: bool,
