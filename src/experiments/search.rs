@@ -394,7 +394,7 @@ pub struct GradientSearchOutcome {
 }
 
 /// The gradient-based search at `case` with the configured MPC and solver: maximises the smooth
-/// reward ([`crate::task::smooth_reward`]) over `t_tra` (and α within [`ALPHA_BOUNDS`] when
+/// reward ([`smooth_reward`](mod@crate::task::smooth_reward)) over `t_tra` (and α within [`ALPHA_BOUNDS`] when
 /// `learn_alpha`, starting from the configured α), then the traversal comparison.
 pub fn gradient_gate_search(
     cfg: &Config,

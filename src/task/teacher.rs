@@ -70,7 +70,7 @@ pub enum TeacherMethod {
     /// Algorithm 1 (reward-weighted maximum likelihood over sampled solves).
     #[default]
     Wml,
-    /// Gradient ascent of the smooth reward ([`crate::task::smooth_reward`]).
+    /// Gradient ascent of the smooth reward ([`smooth_reward`](mod@crate::task::smooth_reward)).
     Gradient,
 }
 
