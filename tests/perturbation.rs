@@ -12,7 +12,9 @@ use highmpc::task::{
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
+/// The fixed test flight: standard MPC from one random start for 60 steps, in the world `p`
+/// (`None`: through the unperturbed `run_episode`); the true states.
+fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
     let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
     let start = StartDistribution::default().sample(&mut ChaCha8Rng::seed_from_u64(4));
@@ -20,32 +22,23 @@ fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
         steps: 60,
         ..SimConfig::default()
     };
-    let ep = run_perturbed_episode(
-        &mut mpc,
-        &mut solver,
-        &mut StandardPolicy,
-        start,
-        &sim,
-        p,
-        seed,
-    );
+    let (mpc, solver, policy) = (&mut mpc, &mut solver, &mut StandardPolicy);
+    let ep = match p {
+        Some((p, seed)) => run_perturbed_episode(mpc, solver, policy, start, &sim, p, seed),
+        None => run_episode(mpc, solver, policy, start, &sim),
+    };
     ep.steps.iter().map(|s| s.quad.into()).collect()
+}
+
+fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
+    fly(Some((p, seed)))
 }
 
 #[test]
 fn nominal_values_are_nominal_and_each_perturbation_changes_the_flight() {
     let nominal = flight(&Perturbation::default(), 1);
     // The unperturbed episode itself.
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
-    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
-    let start = StartDistribution::default().sample(&mut ChaCha8Rng::seed_from_u64(4));
-    let sim = SimConfig {
-        steps: 60,
-        ..SimConfig::default()
-    };
-    let plain = run_episode(&mut mpc, &mut solver, &mut StandardPolicy, start, &sim);
-    let plain: Vec<[f64; 10]> = plain.steps.iter().map(|s| s.quad.into()).collect();
-    assert_eq!(plain, nominal);
+    assert_eq!(fly(None), nominal);
     // Nominal values written explicitly are nominal, whatever the seed.
     let mut p = Perturbation::default();
     for (k, v) in [
