@@ -5,10 +5,13 @@
 use super::error::ExperimentError;
 use super::stats::Quantiles;
 use crate::config::Config;
-use crate::model::{rk4_step, ContinuousModel, DiscreteModel, StepDerivatives};
+use crate::model::{rk4_step, AutoDiff, ContinuousModel, DiscreteModel, Rk4, StepDerivatives};
+use crate::ocp::Ocp;
 use crate::solver::riccati::{self, QpInterval, QpNode};
-use crate::solver::{Adjoint, ProblemDerivative, SolutionDerivative, Solver, Start};
-use crate::task::{Case, GateMpc, GateParameter, SensitivityName, State, Weighting};
+use crate::solver::{
+    Adjoint, ProblemDerivative, SolutionDerivative, Solver, SolverSettings, Start,
+};
+use crate::task::{Case, GateMpc, GateParameter, MpcError, SensitivityName, State, Weighting};
 use std::time::Instant;
 
 /// Settings of the benchmarks.
@@ -189,6 +192,12 @@ pub fn run_benchmarks(
     });
 
     rows.extend(sensitivity_benches(&mut mpc, &mut solver, &case)?);
+    rows.extend(model_benches(
+        &mut mpc,
+        &case,
+        &solver_settings,
+        settings.cold_repeats,
+    )?);
     rows.extend(search_benches(cfg)?);
 
     let kernels = kernel_benches(&mpc, &solver, settings.kernel_sweeps.max(1));
@@ -282,6 +291,68 @@ fn closed_loop_with(
         solver.shift(0.5);
     }
     Ok((solves, extra))
+}
+
+/// The fixed start's cold solve with the quadrotor through the generic RK4: closed-form
+/// continuous derivatives, then automatic ones (the gate task's own model is the specialised
+/// [`QuadrotorRk4`](crate::model::QuadrotorRk4), row (a)).
+fn model_benches(
+    mpc: &mut GateMpc,
+    case: &Case,
+    settings: &SolverSettings,
+    repeats: usize,
+) -> Result<Vec<SolveBench>, ExperimentError> {
+    fn cold<M: DiscreteModel<10, 4>>(
+        name: &'static str,
+        ocp: &Ocp<M, 10, 4>,
+        settings: &SolverSettings,
+        repeats: usize,
+    ) -> Result<SolveBench, ExperimentError> {
+        let mut solver = Solver::new(settings.clone(), ocp.horizon())?;
+        let mut times = Vec::new();
+        let mut report = None;
+        for _ in 0..repeats.max(1) {
+            let t = Instant::now();
+            let r = solver.solve(ocp, Start::Cold)?;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            report = Some(r);
+        }
+        let r = report.expect("at least one solve");
+        let q = Quantiles::of(&mut times);
+        Ok(SolveBench {
+            name,
+            median_ms: q.median,
+            p95_ms: q.p95,
+            note: format!(
+                "{} iterations, {}, J = {:.6}",
+                r.iterations,
+                r.status.as_str(),
+                r.objective
+            ),
+        })
+    }
+    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    let c = mpc.config();
+    let closed = mpc
+        .ocp()
+        .with_model(Rk4::new(c.quadrotor, c.dt, c.substeps).map_err(MpcError::from)?);
+    let ad = mpc
+        .ocp()
+        .with_model(Rk4::new(AutoDiff(c.quadrotor), c.dt, c.substeps).map_err(MpcError::from)?);
+    Ok(vec![
+        cold(
+            "cold solve, fixed start, Rk4<Quadrotor> (closed form)",
+            &closed,
+            settings,
+            repeats,
+        )?,
+        cold(
+            "cold solve, fixed start, Rk4<AutoDiff<Quadrotor>>",
+            &ad,
+            settings,
+            repeats,
+        )?,
+    ])
 }
 
 /// Sensitivities after the warm closed loop's solves, against those solves (one run).

@@ -5,6 +5,7 @@
 //! (what the solver consumes) by propagating tangents forward and adjoints backward through the
 //! integrator, which gives the exact first and second derivatives of the discrete step.
 
+mod autodiff;
 mod check;
 mod pendulum;
 mod quadrotor;
@@ -15,6 +16,7 @@ pub use check::{
     DerivativeCheck,
 };
 
+pub use autodiff::{AdScalar, AutoDiff, AutoDiffModel};
 pub use pendulum::Pendulum;
 pub use quadrotor::Quadrotor;
 pub use quadrotor_rk4::QuadrotorRk4;

@@ -273,6 +273,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                     * ocp.state_weights()[h].component_mul(&(it.x[h] - ocp.state_refs()[h]))
                     - zl
                     + zu;
+                if let Some(cost) = ocp.cost() {
+                    let d = &mut self.lin.cost[h];
+                    cost.terminal_derivatives(&it.x[h], d);
+                    it.lam[h] += d.gx;
+                }
             }
             for k in 0..h {
                 bounds::push_inside(&mut it.u[k], ulo, uhi);
@@ -322,6 +327,22 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 + lane_sum(d.huu.as_slice());
             finite &= sum.is_finite();
         }
+        if let Some(cost) = ocp.cost() {
+            let h = self.horizon;
+            let mut sum = 0.0;
+            for k in 0..h {
+                let d = &mut lin.cost[k];
+                sum += cost.stage_derivatives(k, &it.x[k], &it.u[k], d);
+                sum += lane_sum(d.gx.as_slice()) + lane_sum(d.gu.as_slice());
+                sum += lane_sum(d.hxx.as_slice())
+                    + lane_sum(d.hxu.as_slice())
+                    + lane_sum(d.huu.as_slice());
+            }
+            let d = &mut lin.cost[h];
+            sum += cost.terminal_derivatives(&it.x[h], d);
+            sum += lane_sum(d.gx.as_slice()) + lane_sum(d.hxx.as_slice());
+            finite &= sum.is_finite();
+        }
         finite
     }
 
@@ -365,13 +386,18 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut compl: f64 = 0.0;
         let mut lam_sum = 0.0;
         let mut z_sum = 0.0;
+        // The general cost's derivatives at the iterate are those `evaluate` left in `lin`.
+        let general = ocp.cost().is_some();
         for k in 0..h {
             let e = it.u[k] - ocp.input_refs()[k];
             let zb = &it.z_input[k];
-            let g = 2.0 * ocp.input_weights()[k].component_mul(&e)
+            let mut g = 2.0 * ocp.input_weights()[k].component_mul(&e)
                 + lin.der[k].b.tr_mul(&it.lam[k + 1])
                 - zb[0]
                 + zb[1];
+            if general {
+                g += lin.cost[k].gu;
+            }
             stat = stat.max(g.amax());
             defect = defect.max((lin.next[k] - it.x[k + 1]).amax());
             let (c, s) = zb.complementarity(&it.u[k], ulo, uhi, mu);
@@ -384,6 +410,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
             if k < h {
                 g += lin.der[k].a.tr_mul(&it.lam[k + 1]);
+            }
+            if general {
+                g += lin.cost[k].gx;
             }
             stat = stat.max(g.amax());
             lam_sum += it.lam[k].abs().sum();
@@ -465,6 +494,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (xlo, xhi) = ocp.state_bounds();
         let (it, lin, qp) = (&self.iterate, &self.lin, &mut self.qp);
         let h = self.horizon;
+        let general = ocp.cost().is_some();
         for k in 0..h {
             let st = &mut qp.intervals[k];
             let der = &lin.der[k];
@@ -479,6 +509,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             st.s_mat = der.hxu.transpose();
             st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
+            if general {
+                let c = &lin.cost[k];
+                st.r_mat += c.huu;
+                st.r_vec += c.gu;
+                // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
+                st.s_mat += c.hxu.transpose();
+            }
         }
         for k in 1..=h {
             let node = &mut qp.nodes[k];
@@ -493,6 +530,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
             }
             node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
+            if general {
+                let c = &lin.cost[k];
+                node.q_mat += c.hxx;
+                node.q_vec += c.gx;
+            }
         }
     }
 

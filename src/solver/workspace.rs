@@ -7,6 +7,7 @@
 use super::bounds::{self, Bounds};
 use super::riccati::{self, NotPositiveDefinite, QpInterval, QpNode};
 use crate::model::StepDerivatives;
+use crate::ocp::CostDerivatives;
 use nalgebra::SVector;
 
 /// Below this, a decayed regularisation is dropped and δ = 0 is tried first again.
@@ -20,6 +21,9 @@ pub(super) struct Linearization<const NX: usize, const NU: usize> {
     pub der: Vec<StepDerivatives<NX, NU>>,
     /// `F(x_k, u_k)` per interval.
     pub next: Vec<SVector<f64, NX>>,
+    /// The general cost's derivatives per stage `0..H`, then the terminal cost's at `H`
+    /// (untouched when the problem has no general cost).
+    pub cost: Vec<CostDerivatives<NX, NU>>,
 }
 
 impl<const NX: usize, const NU: usize> Linearization<NX, NU> {
@@ -27,6 +31,7 @@ impl<const NX: usize, const NU: usize> Linearization<NX, NU> {
         Self {
             der: vec![StepDerivatives::default(); h],
             next: vec![SVector::zeros(); h],
+            cost: vec![CostDerivatives::default(); h + 1],
         }
     }
 }

@@ -263,6 +263,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             dj += e.component_mul(&e).dot(&dp.state_weights[k + 1])
                 + 2.0 * we.dot(&(out.states[k + 1] - dp.state_refs[k + 1]));
         }
+        if ocp.cost().is_some() {
+            // The general cost has no data that moves: only the trajectory moves it.
+            let lin = &self.lin;
+            // Stage 0 sees x₀ too: a change of the initial state moves it directly.
+            for k in 0..h {
+                dj += lin.cost[k].gu.dot(&out.inputs[k]) + lin.cost[k].gx.dot(&out.states[k]);
+            }
+            dj += lin.cost[h].gx.dot(&out.states[h]);
+        }
         out.objective = dj;
         Ok(())
     }

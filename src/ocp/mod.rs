@@ -2,15 +2,27 @@
 //!
 //! ```text
 //! minimise   Σ_{k=0}^{H−1} (u_k − ū_k)ᵀ diag(Wu_k) (u_k − ū_k) + Σ_{k=1}^{H} (x_k − r_k)ᵀ diag(Wx_k) (x_k − r_k)
+//!            [+ Σ_{k=0}^{H−1} ℓ_k(x_k, u_k) + ℓ_H(x_H)]
 //! subject to x_0 = x_init,  x_{k+1} = F(x_k, u_k),  u_lo ≤ u_k ≤ u_hi,  x_lo ≤ x_k ≤ x_hi (k ≥ 1)
 //! ```
 //!
 //! It knows nothing of gates: a task fills in references and weights (including any per-stage
-//! scale such as High-MPC's `w_k`). Buffers are sized once by [`Ocp::new`]; references, weights,
+//! scale such as High-MPC's `w_k`). The bracketed general cost is optional ([`Ocp::set_cost`],
+//! module [`cost`]: full weight matrices, nonlinear residuals, any scalar cost with automatic
+//! derivatives). Buffers are sized once by [`Ocp::new`]; references, weights,
 //! bounds and the initial state are changed in place between solves.
 
+pub mod cost;
+
+pub use cost::{
+    check_cost_derivatives, AutoDiffCost, Cost, CostCheck, CostDerivatives, QuadraticCost,
+    Residual, ResidualCost,
+};
+
 use crate::model::DiscreteModel;
+use cost::SharedCost;
 use nalgebra::SVector;
+use std::sync::Arc;
 
 /// Invalid problem data, found by [`Ocp::validate`].
 #[derive(Clone, Debug, thiserror::Error, PartialEq)]
@@ -65,6 +77,7 @@ pub struct Ocp<M, const NX: usize, const NU: usize> {
     input_upper: SVector<f64, NU>,
     state_lower: SVector<f64, NX>,
     state_upper: SVector<f64, NX>,
+    cost: Option<SharedCost<NX, NU>>,
 }
 
 impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Ocp<M, NX, NU> {
@@ -84,7 +97,42 @@ impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Ocp<M, NX, NU> 
             input_upper: SVector::repeat(f64::INFINITY),
             state_lower: SVector::repeat(f64::NEG_INFINITY),
             state_upper: SVector::repeat(f64::INFINITY),
+            cost: None,
         })
+    }
+
+    /// The same problem data (initial state, references, weights, bounds) with another model,
+    /// e.g. a model with automatic derivatives in place of a hand-written one.
+    pub fn with_model<M2: DiscreteModel<NX, NU>>(&self, model: M2) -> Ocp<M2, NX, NU> {
+        Ocp {
+            model,
+            x_init: self.x_init,
+            state_weight: self.state_weight.clone(),
+            state_ref: self.state_ref.clone(),
+            input_weight: self.input_weight.clone(),
+            input_ref: self.input_ref.clone(),
+            input_lower: self.input_lower,
+            input_upper: self.input_upper,
+            state_lower: self.state_lower,
+            state_upper: self.state_upper,
+            cost: self.cost.clone(),
+        }
+    }
+
+    /// Adds a general stage and terminal cost to the least-squares terms (replacing any
+    /// earlier one). Clones of the problem share it.
+    pub fn set_cost(&mut self, cost: impl Cost<NX, NU> + 'static) {
+        self.cost = Some(SharedCost(Arc::new(cost)));
+    }
+
+    /// Removes the general cost: the least-squares terms alone.
+    pub fn clear_cost(&mut self) {
+        self.cost = None;
+    }
+
+    /// The general cost, if any.
+    pub fn cost(&self) -> Option<&dyn Cost<NX, NU>> {
+        self.cost.as_ref().map(|c| &*c.0)
     }
 
     /// Number of intervals `H`.
@@ -177,6 +225,13 @@ impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Ocp<M, NX, NU> 
             j += e.component_mul(&e).dot(&self.input_weight[k]);
             let e = x[k + 1] - self.state_ref[k + 1];
             j += e.component_mul(&e).dot(&self.state_weight[k + 1]);
+        }
+        if let Some(cost) = self.cost() {
+            let h = self.horizon();
+            for k in 0..h {
+                j += cost.stage(k, &x[k], &u[k]);
+            }
+            j += cost.terminal(&x[h]);
         }
         j
     }
