@@ -7,9 +7,12 @@
 //! The problem is written down in the repository's `docs/problem.md`.
 //!
 //! Layers, each knowing nothing of the one above:
-//! 1. [`model`]: continuous dynamics, RK4, exact first and second derivatives.
-//! 2. [`ocp`]: a multiple-shooting optimal-control problem (least-squares costs, box bounds).
+//! 1. [`model`]: continuous dynamics, RK4, exact first and second derivatives (by hand or
+//!    automatic), and the derivative check to run first on a new model.
+//! 2. [`ocp`]: a multiple-shooting optimal-control problem (least-squares and general costs, box
+//!    bounds).
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
+//!    [`control`]: the closed-loop controller over any problem (warm solves, shifts, fallbacks).
 //! 4. [`task`]: the swinging gate (references, the [`task::Weighting`] of the nodes, the closed
 //!    loop, rewards, the teacher).
 //! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`] (it knows no MPC); [`learn`]:
@@ -42,6 +45,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod config;
+pub mod control;
 pub mod experiments;
 pub mod io;
 pub mod learn;

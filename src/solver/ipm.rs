@@ -181,15 +181,31 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Sets the iterate's trajectory (e.g. a guess from elsewhere); multipliers are reset.
+    /// Solve from it with [`Start::Guess`] (the cold barrier settings, for a guess that is not
+    /// near the solution) or [`Start::Warm`] (for a guess that is, e.g. a previous solution).
+    /// Shorter slices hold their last entry to the end of the horizon; an empty slice leaves
+    /// that part of the iterate as it was (zeros on a solver that has none), and two empty
+    /// slices change nothing.
     pub fn set_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
+        if x.is_empty() && u.is_empty() {
+            return;
+        }
         self.forget_solution();
         let h = self.horizon;
-        let it = &mut self.iterate;
-        for k in 0..=h {
-            it.x[k] = x[k.min(x.len().saturating_sub(1))];
+        if !self.has_iterate {
+            // Nothing to keep for an empty slice: zeros (x₀ is set by the solve).
+            self.iterate = Iterate::zeros(h);
         }
-        for k in 0..h {
-            it.u[k] = u[k.min(u.len().saturating_sub(1))];
+        let it = &mut self.iterate;
+        if let Some(last) = x.len().checked_sub(1) {
+            for k in 0..=h {
+                it.x[k] = x[k.min(last)];
+            }
+        }
+        if let Some(last) = u.len().checked_sub(1) {
+            for k in 0..h {
+                it.u[k] = u[k.min(last)];
+            }
         }
         for l in it.lam.iter_mut() {
             *l = SVector::zeros();
@@ -288,9 +304,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 it.z_state[k].floor(&it.x[k], xlo, xhi, mu);
             }
         } else {
+            // A guess start keeps the primal trajectory it was given; a cold start places
+            // every state at x_init and the inputs at their references. Both start the barrier
+            // and the multipliers afresh.
+            let guess = start == Start::Guess && self.has_iterate;
             let x0 = *ocp.initial_state();
             for k in 0..=h {
-                it.x[k] = x0;
+                if !guess || k == 0 {
+                    it.x[k] = x0;
+                }
                 it.lam[k] = SVector::zeros();
             }
             for k in 1..=h {
@@ -298,7 +320,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 it.z_state[k].centre(&it.x[k], xlo, xhi, mu);
             }
             for k in 0..h {
-                it.u[k] = ocp.input_refs()[k];
+                if !guess {
+                    it.u[k] = ocp.input_refs()[k];
+                }
                 bounds::push_inside(&mut it.u[k], ulo, uhi);
                 it.z_input[k].centre(&it.u[k], ulo, uhi, mu);
             }

@@ -29,9 +29,20 @@ use std::time::Duration;
 pub enum Start {
     /// From the cold guess: every state at `x_init`, inputs at the input references.
     Cold,
-    /// From the solver's current iterate (e.g. after [`Solver::shift`]), multipliers included.
-    /// Falls back to a cold start when the solver holds no iterate for this horizon.
+    /// From the solver's current iterate (e.g. after [`Solver::shift`]), multipliers included,
+    /// with the small warm barrier parameter `mu_init_warm`: for an iterate near the solution
+    /// (the previous control step's, shifted). Falls back to a cold start when the solver holds
+    /// no iterate for this horizon.
     Warm,
+    /// From the primal trajectory given to [`Solver::set_guess`], with the cold start's barrier
+    /// parameter `mu_init` and fresh multipliers: for a guess that is not near the solution
+    /// (an interpolation, a demonstration, a plan of another model). Falls back to a cold start
+    /// when the solver holds no iterate.
+    ///
+    /// Use it where the cold guess (every state at `x_init`) lands in a poor local minimum:
+    /// problems with several (a swing-up, an obstacle passed on either side) converge to the
+    /// one nearest the start, so a guess on the right side of the others decides the answer.
+    Guess,
 }
 
 crate::schema! {

@@ -3,9 +3,10 @@
 
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
 use super::perturbation::{Perturbation, PerturbedPlant};
+use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::Pendulum;
 use crate::model::{rk4_step, ContinuousModel};
-use crate::solver::{SolveStatus, Solver, Start};
+use crate::solver::{SolveStatus, Solver};
 use rand::Rng;
 use std::time::{Duration, Instant};
 
@@ -345,7 +346,8 @@ pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
 /// A step: the MPC of the decision is solved warm from the previous plan (shifted by the
 /// elapsed time); its first input is applied for one control step. A failed solve falls back to
 /// the last good plan, shifted by the steps since it was made (hover when there is none), and
-/// the next solve restarts from that plan.
+/// the next solve restarts from that plan: [`RecedingHorizon`]'s logic, as in every
+/// [`Controller`](crate::control::Controller).
 #[derive(Clone, Debug)]
 pub struct ClosedLoop {
     sim: SimConfig,
@@ -353,14 +355,8 @@ pub struct ClosedLoop {
     gate: GateState,
     step_index: usize,
     crossing: Option<Crossing>,
-    failures: usize,
-    // The last good plan and its age in steps, for the fallback.
-    backup_u: Vec<Input>,
-    backup_x: Vec<State>,
-    backup_age: usize,
-    // The shift of a successful step, applied at the start of the next one so that the plan
-    // just applied stays readable in the solver between steps.
-    pending_shift: Option<f64>,
+    // The warm solve, the shift and the fallbacks: the one receding-horizon loop of the crate.
+    receding: RecedingHorizon<10, 4>,
     // A perturbed world (none: the plant is the MPC's model, the measurement exact) and what
     // the controller measures of the current state.
     plant: Option<Box<PerturbedPlant>>,
@@ -393,11 +389,7 @@ impl ClosedLoop {
             gate: start.1,
             step_index: 0,
             crossing: None,
-            failures: 0,
-            backup_u: Vec::new(),
-            backup_x: Vec::new(),
-            backup_age: 0,
-            pending_shift: None,
+            receding: RecedingHorizon::new(),
             plant: None,
             measured: start.0,
         }
@@ -459,7 +451,7 @@ impl ClosedLoop {
 
     /// Failed solves so far (each fell back).
     pub fn failures(&self) -> usize {
-        self.failures
+        self.receding.stats().failures
     }
 
     /// One control step with `decision`. The first step starts `solver` afresh (its iterate
@@ -471,12 +463,6 @@ impl ClosedLoop {
         solver: &mut Solver<10, 4>,
         decision: Decision,
     ) -> LoopStep {
-        if self.step_index == 0 {
-            solver.reset();
-        }
-        if let Some(nodes) = self.pending_shift.take() {
-            solver.shift(nodes);
-        }
         let cfg = &self.sim;
         let quad_model = mpc.config().quadrotor;
         let pendulum = mpc.config().pendulum;
@@ -485,36 +471,15 @@ impl ClosedLoop {
         let t = self.step_index as f64 * cfg.step;
         let weighting = decision.weighting(mpc.config());
         mpc.set_problem(&self.measured, &gate, weighting);
-        let ts = Instant::now();
-        let report = solver.solve(mpc.ocp(), Start::Warm);
-        let solve_time = ts.elapsed();
-        let (status, iterations) = match &report {
-            Ok(r) => (r.status, r.iterations),
-            Err(_) => (SolveStatus::NonFinite, 0),
-        };
-        let input = if status.is_success() {
-            self.backup_u.clear();
-            self.backup_u.extend_from_slice(solver.inputs());
-            self.backup_x.clear();
-            self.backup_x.extend_from_slice(solver.states());
-            self.backup_age = 0;
-            solver.inputs()[0]
-        } else {
-            self.failures += 1;
-            if self.backup_u.is_empty() {
-                solver.reset();
-                quad_model.hover_input()
-            } else {
-                self.backup_age += 1;
-                // Inputs are held over each interval: the plan's input now is at floor(age·shift).
-                let idx = ((self.backup_age as f64 * node_shift).floor() as usize)
-                    .min(self.backup_u.len() - 1);
-                // Restart the next solve from the good plan aligned with the next step.
-                solver.set_guess(&self.backup_x, &self.backup_u);
-                solver.shift((self.backup_age + 1) as f64 * node_shift);
-                self.backup_u[idx]
-            }
-        };
+        let ControlStep {
+            input,
+            status,
+            iterations,
+            solve_time,
+            ..
+        } = self
+            .receding
+            .step(solver, mpc.ocp(), node_shift, quad_model.hover_input());
         let (next_quad, next_gate, pendulum) = match self.plant.as_deref_mut() {
             None => (
                 rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps),
@@ -541,7 +506,6 @@ impl ClosedLoop {
             Some(plant) => plant.measure(&next_quad),
         };
         self.step_index += 1;
-        self.pending_shift = status.is_success().then_some(node_shift);
         LoopStep {
             t,
             input,

@@ -1,0 +1,299 @@
+//! The closed-loop controller: what a receding-horizon loop does at every control step, once.
+//!
+//! Per step: set the measured state (and whatever data varies in time), solve warm from the
+//! previous plan shifted by the elapsed time, apply the plan's first input. When a solve fails,
+//! fall back on the last good plan (its input for the time elapsed since, the next solve warm
+//! from that plan), and on a documented safe input when there is no plan yet.
+//!
+//! * [`RecedingHorizon`] is that logic over an [`Ocp`] and a [`Solver`] the caller owns (the
+//!   gate task's [`ClosedLoop`](crate::task::ClosedLoop) uses it with its pooled solvers);
+//! * [`Controller`] owns the problem and the solver as well: the one object a new robot needs.
+//!
+//! ```
+//! use highmpc::control::Controller;
+//! use highmpc::model::{DiscreteModel, Pendulum, Rk4};
+//! use highmpc::ocp::Ocp;
+//! use highmpc::solver::SolverSettings;
+//! use nalgebra::SVector;
+//!
+//! // Any model works; here a free (unactuated) pendulum with a dummy input to regulate.
+//! # use highmpc::model::{AdScalar, AutoDiff, AutoDiffModel};
+//! struct Torque;
+//! impl AutoDiffModel<2, 1> for Torque {
+//!     fn f<T: AdScalar>(&self, x: &SVector<T, 2>, u: &SVector<T, 1>) -> SVector<T, 2> {
+//!         SVector::from([x[1], -x[0].sin() * 9.81 + u[0]])
+//!     }
+//! }
+//! let model = Rk4::new(AutoDiff(Torque), 0.05, 1).unwrap();
+//! let mut ocp = Ocp::new(model.clone(), 20).unwrap();
+//! for w in ocp.state_weights_mut() { *w = SVector::from([10.0, 1.0]); }
+//! for w in ocp.input_weights_mut() { *w = SVector::from([0.01]); }
+//! ocp.set_input_bounds(SVector::from([-5.0]), SVector::from([5.0]));
+//! // Control every 0.05 s = one interval of the horizon; a zero torque if all else fails.
+//! let mut controller = Controller::new(ocp, SolverSettings::default(), 1.0, SVector::zeros())?;
+//! let mut x = SVector::from([0.5, 0.0]);
+//! for _ in 0..40 {
+//!     let step = controller.control(&x);
+//!     x = model.step(&x, &step.input);
+//! }
+//! assert!(x[0].abs() < 0.05);
+//! assert_eq!(controller.stats().failures, 0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use crate::model::DiscreteModel;
+use crate::ocp::Ocp;
+use crate::solver::{SolveError, SolveStatus, Solver, SolverSettings, Start};
+use nalgebra::SVector;
+use std::time::{Duration, Instant};
+
+/// What one control step did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlStep<const NU: usize> {
+    /// The input to apply now.
+    pub input: SVector<f64, NU>,
+    /// How the solve ended ([`SolveStatus::NonFinite`] also for a solve that returned an error).
+    pub status: SolveStatus,
+    /// Newton iterations of the solve.
+    pub iterations: usize,
+    /// Wall time of the solve.
+    pub solve_time: Duration,
+    /// Where the input came from.
+    pub source: InputSource,
+}
+
+/// Where a control step's input came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputSource {
+    /// The first input of this step's solution.
+    Solution,
+    /// The last good plan, at the time elapsed since it was made (this step's solve failed).
+    PreviousPlan,
+    /// The safe input (this step's solve failed and there was no plan).
+    SafeInput,
+}
+
+/// Counts over the steps since the start (or the last [`RecedingHorizon::reset`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlStats {
+    /// Control steps taken.
+    pub steps: usize,
+    /// Steps whose solve failed (each fell back).
+    pub failures: usize,
+    /// Failed steps that used the previous plan.
+    pub previous_plan: usize,
+    /// Failed steps that used the safe input.
+    pub safe_input: usize,
+    /// Newton iterations over all steps.
+    pub iterations: usize,
+    /// Solve wall time over all steps.
+    pub solve_time: Duration,
+    /// The slowest solve.
+    pub max_solve_time: Duration,
+}
+
+/// The state a receding-horizon loop keeps between control steps: the last good plan, its age
+/// and the shift the next solve starts from. It does not own the problem or the solver.
+#[derive(Clone, Debug, Default)]
+pub struct RecedingHorizon<const NX: usize, const NU: usize> {
+    plan_x: Vec<SVector<f64, NX>>,
+    plan_u: Vec<SVector<f64, NU>>,
+    plan_age: usize,
+    pending_shift: Option<f64>,
+    guess_given: bool,
+    stats: ControlStats,
+}
+
+impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
+    /// A loop before its first step (which starts the solver afresh).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Back to before the first step: the plan and the statistics are dropped.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// The statistics so far.
+    pub fn stats(&self) -> &ControlStats {
+        &self.stats
+    }
+
+    /// Makes the first step solve from the guess already given to `solver` with
+    /// [`Solver::set_guess`] ([`Start::Guess`]) instead of starting cold.
+    pub fn use_guess(&mut self) {
+        self.guess_given = true;
+    }
+
+    /// One control step: `ocp` holds this step's data (the measured initial state included).
+    /// Solves warm (the first step: cold, or from the guess), and returns the input to apply.
+    /// `shift` is the time one control step lasts, in intervals of the horizon (the next
+    /// solve starts from this plan shifted by it); `safe_input` is applied when a solve fails
+    /// before any succeeded.
+    pub fn step<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        solver: &mut Solver<NX, NU>,
+        ocp: &Ocp<M, NX, NU>,
+        shift: f64,
+        safe_input: SVector<f64, NU>,
+    ) -> ControlStep<NU> {
+        let start = if self.stats.steps == 0 {
+            if self.guess_given {
+                Start::Guess
+            } else {
+                solver.reset();
+                Start::Warm
+            }
+        } else {
+            Start::Warm
+        };
+        if let Some(nodes) = self.pending_shift.take() {
+            solver.shift(nodes);
+        }
+        let started = Instant::now();
+        let report = solver.solve(ocp, start);
+        let solve_time = started.elapsed();
+        let (status, iterations) = match &report {
+            Ok(r) => (r.status, r.iterations),
+            Err(_) => (SolveStatus::NonFinite, 0),
+        };
+        let (input, source) = if status.is_success() {
+            self.plan_u.clear();
+            self.plan_u.extend_from_slice(solver.inputs());
+            self.plan_x.clear();
+            self.plan_x.extend_from_slice(solver.states());
+            self.plan_age = 0;
+            (solver.inputs()[0], InputSource::Solution)
+        } else {
+            self.stats.failures += 1;
+            if self.plan_u.is_empty() {
+                self.stats.safe_input += 1;
+                solver.reset();
+                (safe_input, InputSource::SafeInput)
+            } else {
+                self.stats.previous_plan += 1;
+                self.plan_age += 1;
+                // Inputs are held over each interval: the plan's input now is at floor(age·shift).
+                let idx =
+                    ((self.plan_age as f64 * shift).floor() as usize).min(self.plan_u.len() - 1);
+                // Restart the next solve from the good plan aligned with the next step.
+                solver.set_guess(&self.plan_x, &self.plan_u);
+                solver.shift((self.plan_age + 1) as f64 * shift);
+                (self.plan_u[idx], InputSource::PreviousPlan)
+            }
+        };
+        self.pending_shift = status.is_success().then_some(shift);
+        let s = &mut self.stats;
+        s.steps += 1;
+        s.iterations += iterations;
+        s.solve_time += solve_time;
+        s.max_solve_time = s.max_solve_time.max(solve_time);
+        ControlStep {
+            input,
+            status,
+            iterations,
+            solve_time,
+            source,
+        }
+    }
+}
+
+/// A closed-loop controller that owns its problem and its solver.
+///
+/// Per control step, [`Controller::control`] sets the measured state, solves warm and returns
+/// the first input, falling back as [`RecedingHorizon`] says. Time-varying data (references,
+/// weights) are changed between steps through [`Controller::ocp_mut`].
+#[derive(Clone, Debug)]
+pub struct Controller<M, const NX: usize, const NU: usize> {
+    ocp: Ocp<M, NX, NU>,
+    solver: Solver<NX, NU>,
+    receding: RecedingHorizon<NX, NU>,
+    shift: f64,
+    safe_input: SVector<f64, NU>,
+}
+
+impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Controller<M, NX, NU> {
+    /// A controller for `ocp` solved with `settings`. `shift` is the control period in
+    /// intervals of the horizon (1.0 when the loop runs at the horizon's node spacing, 0.5 at
+    /// twice its rate); `safe_input` is what it applies when a solve fails before any
+    /// succeeded (a hover thrust, a zero torque: something that does no harm for one step).
+    pub fn new(
+        ocp: Ocp<M, NX, NU>,
+        settings: SolverSettings,
+        shift: f64,
+        safe_input: SVector<f64, NU>,
+    ) -> Result<Self, ControllerError> {
+        if !(shift.is_finite() && shift > 0.0) {
+            return Err(ControllerError::Shift(shift));
+        }
+        if safe_input.iter().any(|v| !v.is_finite()) {
+            return Err(ControllerError::SafeInput);
+        }
+        ocp.validate().map_err(SolveError::from)?;
+        let solver = Solver::new(settings, ocp.horizon())?;
+        Ok(Self {
+            ocp,
+            solver,
+            receding: RecedingHorizon::new(),
+            shift,
+            safe_input,
+        })
+    }
+
+    /// The problem.
+    pub fn ocp(&self) -> &Ocp<M, NX, NU> {
+        &self.ocp
+    }
+
+    /// The problem, to change its time-varying data before the next step.
+    pub fn ocp_mut(&mut self) -> &mut Ocp<M, NX, NU> {
+        &mut self.ocp
+    }
+
+    /// The solver (its current plan: [`Solver::states`], [`Solver::inputs`]).
+    pub fn solver(&self) -> &Solver<NX, NU> {
+        &self.solver
+    }
+
+    /// A guess for the first solve (solved from with [`Start::Guess`]): e.g. an interpolation
+    /// towards the goal, where the cold guess would find a poor local minimum.
+    pub fn set_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
+        self.solver.set_guess(x, u);
+        self.receding.use_guess();
+    }
+
+    /// One control step from the measured state `x`: the input to apply now.
+    pub fn control(&mut self, x: &SVector<f64, NX>) -> ControlStep<NU> {
+        self.ocp.set_initial_state(*x);
+        self.receding
+            .step(&mut self.solver, &self.ocp, self.shift, self.safe_input)
+    }
+
+    /// The statistics since the start or the last [`Controller::reset`].
+    pub fn stats(&self) -> &ControlStats {
+        self.receding.stats()
+    }
+
+    /// Forgets the plan and the statistics: the next step starts cold (a new episode).
+    pub fn reset(&mut self) {
+        self.receding.reset();
+        self.solver.reset();
+    }
+}
+
+/// Invalid controller settings.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ControllerError {
+    /// The shift per step is not a positive number of intervals.
+    #[error(
+        "shift is {0}: expected the control period in intervals of the horizon, finite and > 0"
+    )]
+    Shift(f64),
+    /// The safe input has a non-finite entry.
+    #[error("safe_input has a non-finite entry: expected finite numbers")]
+    SafeInput,
+    /// The problem or the solver settings are invalid.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+}
