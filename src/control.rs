@@ -11,13 +11,15 @@
 //!
 //! ```
 //! use highmpc::control::Controller;
-//! use highmpc::model::{DiscreteModel, Pendulum, Rk4};
+//! use highmpc::model::{DiscreteModel, Rk4};
 //! use highmpc::ocp::Ocp;
 //! use highmpc::solver::SolverSettings;
 //! use nalgebra::SVector;
 //!
-//! // Any model works; here a free (unactuated) pendulum with a dummy input to regulate.
-//! # use highmpc::model::{AdScalar, AutoDiff, AutoDiffModel};
+//! use highmpc::model::{AdScalar, AutoDiff, AutoDiffModel};
+//!
+//! // A pendulum driven by a torque, to hold at the bottom from 0.5 rad.
+//! #[derive(Clone)]
 //! struct Torque;
 //! impl AutoDiffModel<2, 1> for Torque {
 //!     fn f<T: AdScalar>(&self, x: &SVector<T, 2>, u: &SVector<T, 1>) -> SVector<T, 2> {

@@ -44,14 +44,19 @@
 // Index loops read like the formulas in numerical kernels.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(feature = "full")]
 pub mod config;
 pub mod control;
+#[cfg(feature = "full")]
 pub mod experiments;
+#[cfg(feature = "full")]
 pub mod io;
+#[cfg(feature = "full")]
 pub mod learn;
 pub mod model;
 pub mod ocp;
 pub mod param;
+#[cfg(feature = "full")]
 pub mod plot;
 pub mod policy;
 pub mod solver;

@@ -105,12 +105,12 @@ where
     ) {
         let out = self.0.f(&seed_first(x), &constant(u));
         for i in 0..NX {
-            let row = out[i].eps.clone().unwrap_generic(Const::<NX>, U1);
+            let row = out[i].eps.unwrap_generic(Const::<NX>, U1);
             fx.set_row(i, &row.transpose());
         }
         let out = self.0.f(&constant(x), &seed_first(u));
         for i in 0..NX {
-            let row = out[i].eps.clone().unwrap_generic(Const::<NU>, U1);
+            let row = out[i].eps.unwrap_generic(Const::<NU>, U1);
             fu.set_row(i, &row.transpose());
         }
     }
