@@ -340,18 +340,8 @@ fn model_benches(
         .ocp()
         .with_model(Rk4::new(AutoDiff(c.quadrotor), c.dt, c.substeps).map_err(MpcError::from)?);
     Ok(vec![
-        cold(
-            "cold solve, fixed start, Rk4<Quadrotor> (closed form)",
-            &closed,
-            settings,
-            repeats,
-        )?,
-        cold(
-            "cold solve, fixed start, Rk4<AutoDiff<Quadrotor>>",
-            &ad,
-            settings,
-            repeats,
-        )?,
+        cold("cold, generic RK4, closed form", &closed, settings, repeats)?,
+        cold("cold, generic RK4, AD (num-dual)", &ad, settings, repeats)?,
     ])
 }
 

@@ -174,7 +174,8 @@ pub struct IterationRecord {
     pub mean_reward: f64,
     /// Mean of the policy the samples were drawn from.
     pub mu: Vec<f64>,
-    /// Covariance of the policy the samples were drawn from.
+    /// Covariance `Σ` of the policy the samples were drawn from (a covariance, not a standard
+    /// deviation: [`IterationRecord::std_dev`] gives those).
     pub sigma: Vec<Vec<f64>>,
     /// The batch, after clipping into the bounds.
     pub samples: Vec<Vec<f64>>,
@@ -184,6 +185,15 @@ pub struct IterationRecord {
     pub weights: Vec<f64>,
     /// Number of failed evaluations (`None` or non-finite rewards).
     pub failures: usize,
+}
+
+impl IterationRecord {
+    /// The policy's standard deviation per component, `√Σ_jj`.
+    pub fn std_dev(&self) -> Vec<f64> {
+        (0..self.sigma.len())
+            .map(|j| self.sigma[j][j].sqrt())
+            .collect()
+    }
 }
 
 /// Why [`search`] stopped.

@@ -124,6 +124,14 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         Ok(s)
     }
 
+    /// A solver sized for `ocp`'s horizon (the same as `Solver::new(settings, ocp.horizon())`).
+    pub fn for_problem<M: DiscreteModel<NX, NU>>(
+        settings: SolverSettings,
+        ocp: &Ocp<M, NX, NU>,
+    ) -> Result<Self, SolveError> {
+        Self::new(settings, ocp.horizon())
+    }
+
     /// The settings in force.
     pub fn settings(&self) -> &SolverSettings {
         &self.settings
