@@ -1,8 +1,8 @@
 //! The closed-loop controller: what a receding-horizon loop does at every control step, once.
 //!
 //! Per step: set the measured state (and whatever data varies in time), solve warm from the
-//! previous plan shifted by the elapsed time, apply the plan's first input. When a solve fails,
-//! fall back on the last good plan (its input for the time elapsed since, the next solve warm
+//! previous plan shifted by the elapsed time, apply the plan's first input. When a warm solve
+//! fails, retry it cold; when that fails too, fall back on the last good plan (its input for the time elapsed since, the next solve warm
 //! from that plan), and on a documented safe input when there is no plan yet.
 //!
 //! * [`RecedingHorizon`] is that logic over an [`Ocp`] and a [`Solver`] the caller owns (the
@@ -56,9 +56,9 @@ pub struct ControlStep<const NU: usize> {
     pub input: SVector<f64, NU>,
     /// How the solve ended ([`SolveStatus::NonFinite`] also for a solve that returned an error).
     pub status: SolveStatus,
-    /// Newton iterations of the solve.
+    /// Newton iterations of the solve (a cold retry's included).
     pub iterations: usize,
-    /// Wall time of the solve.
+    /// Wall time of the solve (a cold retry's included).
     pub solve_time: Duration,
     /// Where the input came from.
     pub source: InputSource,
@@ -86,6 +86,10 @@ pub struct ControlStats {
     pub previous_plan: usize,
     /// Failed steps that used the safe input.
     pub safe_input: usize,
+    /// Warm (or guess) solves that failed and were retried cold.
+    pub cold_retries: usize,
+    /// Cold retries that succeeded (their steps count as solved, not as failures).
+    pub recovered: usize,
     /// Newton iterations over all steps.
     pub iterations: usize,
     /// Solve wall time over all steps.
@@ -153,13 +157,29 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
         if let Some(nodes) = self.pending_shift.take() {
             solver.shift(nodes);
         }
+        let solver_had_iterate = solver.has_iterate();
         let started = Instant::now();
         let report = solver.solve(ocp, start);
-        let solve_time = started.elapsed();
-        let (status, iterations) = match &report {
+        let (mut status, mut iterations) = match &report {
             Ok(r) => (r.status, r.iterations),
             Err(_) => (SolveStatus::NonFinite, 0),
         };
+        // A failed warm (or guess) start is retried cold: most closed-loop failures are the
+        // warm start's, and a cold start converges from them (issue 10's analysis in
+        // BENCHMARKS.md). A failed cold start is not retried (it would fail the same way), and
+        // a solve that returned an error (bad data) neither.
+        let cold_already = start == Start::Warm && !solver_had_iterate;
+        if !status.is_success() && report.is_ok() && !cold_already {
+            self.stats.cold_retries += 1;
+            if let Ok(r) = solver.solve(ocp, Start::Cold) {
+                iterations += r.iterations;
+                if r.status.is_success() {
+                    self.stats.recovered += 1;
+                    status = r.status;
+                }
+            }
+        }
+        let solve_time = started.elapsed();
         let (input, source) = if status.is_success() {
             self.plan_u.clear();
             self.plan_u.extend_from_slice(solver.inputs());

@@ -129,3 +129,23 @@ fn controller_rejects_bad_settings() {
     );
     assert!(e.unwrap_err().to_string().contains("safe_input"));
 }
+
+/// A failed warm (here: guess) start is retried cold before any fallback: the cart-pole's guess
+/// start needs about 30 iterations, the cold start stops at its stationary point in 4.
+#[test]
+fn controller_retries_a_failed_warm_start_cold() {
+    let ten = SolverSettings::default().with_max_iterations(10);
+    let mut c = Controller::new(problem(hanging(), 1.0, 0.0), ten, 0.4, SVector::zeros()).unwrap();
+    let (gx, gu) = interpolated_guess(&hanging(), 0.5);
+    c.set_guess(&gx, &gu);
+    let step = c.control(&hanging());
+    assert!(step.status.is_success(), "{step:?}");
+    assert_eq!(step.source, InputSource::Solution);
+    let s = *c.stats();
+    assert_eq!((s.cold_retries, s.recovered, s.failures), (1, 1, 0));
+    // The cold start's answer: the same as a cold solve from scratch.
+    let mut cold = Solver::new(SolverSettings::default(), HORIZON).unwrap();
+    cold.solve(&problem(hanging(), 1.0, 0.0), Start::Cold)
+        .unwrap();
+    assert_eq!(step.input, cold.inputs()[0]);
+}

@@ -543,3 +543,35 @@ fn real_time_iteration_flies_through_the_gate() {
         .rti_feedback(mpc.ocp(), &Case::fixed_start().quad)
         .is_err());
 }
+
+/// Algorithm 1's oracle retries a failed solve cold with the default settings: with an
+/// iteration limit too short for the fixed start (8 against its 15), every first solve fails
+/// and every sample is still scored, by the default settings' solution.
+#[test]
+fn reward_oracle_recovers_failed_solves_by_a_cold_default_restart() {
+    use highmpc::policy::RewardOracle;
+    use highmpc::task::{DecisionKind, GateRewardOracle, RewardKind};
+    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let c = Case::fixed_start();
+    let short = SolverSettings::default().with_max_iterations(8);
+    let oracle = |settings| {
+        GateRewardOracle::new(
+            &mpc,
+            settings,
+            c.quad,
+            c.gate,
+            RewardKind::Paper,
+            DecisionKind::TraversalTime,
+        )
+    };
+    let (failing, reference) = (oracle(short), oracle(SolverSettings::default()));
+    let samples = vec![vec![1.1], vec![1.25], vec![1.4]];
+    let got = failing.rewards(&samples);
+    let want = reference.rewards(&samples);
+    assert_eq!(failing.recovered(), 3);
+    assert_eq!(failing.failures(), 0);
+    assert_eq!(failing.statuses().failures(), 0);
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(g.unwrap().to_bits(), w.unwrap().to_bits());
+    }
+}

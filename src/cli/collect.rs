@@ -87,6 +87,23 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
         m.label_median_s,
         m.label_checks,
     );
+    let failures = |by: &std::collections::BTreeMap<String, usize>| {
+        if by.is_empty() {
+            "none".to_string()
+        } else {
+            by.iter()
+                .map(|(k, v)| format!("{v} {k}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    println!(
+        "failed solves: searches {} (of {} solves; {} more recovered by a cold restart with the default settings), closed loop {} (control steps)",
+        failures(&m.search_failures_by_status),
+        m.search_solves,
+        m.search_recovered,
+        failures(&m.loop_failures_by_status),
+    );
     if let Some((count, median, p95)) = m.wml_comparison {
         println!(
             "gradient teacher vs Algorithm 1 on {count} checked steps: median |Δt_tra| = {median:.4} s, p95 {p95:.4} s; {:.1} search solves per sample, {:.1} samples/s",

@@ -13,7 +13,7 @@
 use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
-use crate::solver::SolverSettings;
+use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::{
     observation, run_episode, Decision, GateMpc, SimConfig, StartDistribution, TeacherMethod,
     TeacherPolicy, TeacherSettings,
@@ -160,6 +160,12 @@ pub struct EpisodeData {
     pub search_solves: usize,
     /// Failed MPC solves inside the searches.
     pub search_failures: usize,
+    /// The searches' distinct MPC solves by how they ended.
+    pub search_statuses: StatusCounts,
+    /// Search solves that failed and converged restarted cold with the default settings.
+    pub search_recovered: usize,
+    /// The closed loop's solves by how they ended.
+    pub loop_statuses: StatusCounts,
     /// Newton iterations of the searches' solves.
     pub search_iterations: usize,
     /// `(warm label, cold-restart label)` pairs of the checked steps.
@@ -234,7 +240,14 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
         });
     }
     let stats = teacher.stats();
+    let mut loop_statuses = StatusCounts::default();
+    for s in &result.steps {
+        loop_statuses.add(s.status);
+    }
     EpisodeData {
+        search_statuses: stats.statuses,
+        search_recovered: stats.recovered,
+        loop_statuses,
         data,
         loop_failures: result.failures,
         search_solves: stats.solves,

@@ -9,8 +9,10 @@ use super::stats::{nearest_rank, sort};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::Dataset;
+use crate::solver::StatusCounts;
 use crate::task::{GateMpc, TeacherMethod};
 use serde_json::json;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -39,6 +41,16 @@ pub struct ChunkStats {
     /// With the gradient teacher: `(label, Algorithm 1's cold label)` on the same steps.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub wml_checks: Vec<(f64, f64)>,
+    /// Failed search solves by status (`max_iterations`, ...; empty in manifests written
+    /// before it was kept).
+    #[serde(default)]
+    pub search_failures_by_status: BTreeMap<String, usize>,
+    /// Failed closed-loop solves by status.
+    #[serde(default)]
+    pub loop_failures_by_status: BTreeMap<String, usize>,
+    /// Search solves that failed and converged restarted cold with the default settings.
+    #[serde(default)]
+    pub search_recovered: usize,
     /// Newton iterations of the searches' solves (0 in manifests written before it was kept).
     #[serde(default)]
     pub search_iterations: usize,
@@ -83,6 +95,12 @@ pub struct CollectionSummary {
     pub search_solves: usize,
     /// Failed MPC solves inside the searches.
     pub search_failures: usize,
+    /// Failed search solves by status.
+    pub search_failures_by_status: BTreeMap<String, usize>,
+    /// Failed closed-loop solves by status.
+    pub loop_failures_by_status: BTreeMap<String, usize>,
+    /// Search solves that failed and converged restarted cold with the default settings.
+    pub search_recovered: usize,
     /// Label checks (warm label vs a cold restart).
     pub label_checks: usize,
     /// Median |warm − cold| of the label checks \[s\] (nearest rank).
@@ -191,6 +209,8 @@ pub fn run_collection(
             episodes: episodes.clone(),
             ..ChunkStats::default()
         };
+        let (mut search_statuses, mut loop_statuses) =
+            (StatusCounts::default(), StatusCounts::default());
         for r in &results {
             data.extend(&r.data);
             cs.passes += usize::from(r.passed);
@@ -200,7 +220,12 @@ pub fn run_collection(
             cs.label_checks.extend_from_slice(&r.label_checks);
             cs.wml_checks.extend_from_slice(&r.wml_checks);
             cs.search_iterations += r.search_iterations;
+            search_statuses.merge(&r.search_statuses);
+            cs.search_recovered += r.search_recovered;
+            loop_statuses.merge(&r.loop_statuses);
         }
+        cs.search_failures_by_status = search_statuses.failures_by_status();
+        cs.loop_failures_by_status = loop_statuses.failures_by_status();
         cs.samples = data.len();
         cs.seconds = t.elapsed().as_secs_f64();
         data.write_npz(&path).map_err(ExperimentError::WriteData)?;
@@ -268,6 +293,9 @@ fn write_manifest(
         chunks_reused: reused,
         search_solves: stats.iter().map(|s| s.search_solves).sum::<usize>(),
         search_failures: stats.iter().map(|s| s.search_failures).sum::<usize>(),
+        search_failures_by_status: sum_maps(stats.iter().map(|s| &s.search_failures_by_status)),
+        loop_failures_by_status: sum_maps(stats.iter().map(|s| &s.loop_failures_by_status)),
+        search_recovered: stats.iter().map(|s| s.search_recovered).sum::<usize>(),
         label_checks: diffs.len(),
         label_median_s: nearest_rank(&diffs, 0.5),
         label_p95_s: nearest_rank(&diffs, 0.95),
@@ -313,6 +341,10 @@ fn write_manifest(
             "loop_failures": stats.iter().map(|s| s.loop_failures).sum::<usize>(),
             "search_solves": summary.search_solves,
             "search_failures": summary.search_failures,
+            "search_failures_by_status": summary.search_failures_by_status,
+            "loop_failures_by_status": summary.loop_failures_by_status,
+            "search_recovered_by_cold_restart": summary.search_recovered,
+            "counted": "search_failures counts failed samples (a sample drawn twice counts twice); search_failures_by_status counts distinct solves that failed also when restarted cold with the default solver settings; search_recovered_by_cold_restart counts the solves that restart rescued (each also in search_solves); loop_failures_by_status counts control steps",
             "search_newton_iterations": stats.iter().map(|s| s.search_iterations).sum::<usize>(),
             "search_solves_per_sample": summary.search_solves as f64 / summary.samples.max(1) as f64,
         },
@@ -343,4 +375,17 @@ fn write_manifest(
     let text = serde_json::to_string_pretty(&manifest)?;
     write_atomic(path, text.as_bytes()).map_err(write_err(path))?;
     Ok((manifest, summary))
+}
+
+/// The sum of count maps, key by key.
+fn sum_maps<'a>(
+    maps: impl Iterator<Item = &'a BTreeMap<String, usize>>,
+) -> BTreeMap<String, usize> {
+    let mut out = BTreeMap::new();
+    for m in maps {
+        for (k, v) in m {
+            *out.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    out
 }

@@ -156,6 +156,8 @@ pub struct ControllerReport {
     pub at_bounds_fraction: f64,
     /// Steps whose MPC solve failed (fallback applied).
     pub failures: usize,
+    /// Steps whose warm solve failed and a cold restart recovered (not in `failures`).
+    pub recovered_by_cold_restart: usize,
     /// MPC solve time per step \[ms\].
     pub solve_ms: Quantiles,
     /// Whole-step latency (policy + MPC) \[ms\].
@@ -292,6 +294,7 @@ pub fn summarize(
     let mut step = Vec::new();
     let mut policy_ms = Vec::new();
     let (mut passes, mut no_crossing, mut failures, mut at_bound, mut inputs) = (0, 0, 0, 0, 0);
+    let mut recovered = 0;
     let scales: Vec<f64> = (1..=10).map(|i| i as f64 / 10.0).collect();
     let mut passes_at = vec![0usize; scales.len()];
     let mut by_status = std::collections::BTreeMap::new();
@@ -318,6 +321,7 @@ pub fn summarize(
         .sqrt();
         goal.push(d);
         failures += ep.failures;
+        recovered += ep.recovered;
         for s in &ep.steps {
             let ms = s.solve_time.as_secs_f64() * 1e3;
             let pm = s.policy_time.as_secs_f64() * 1e3;
@@ -351,6 +355,7 @@ pub fn summarize(
         final_goal_distance_m: Quantiles::of(&mut goal),
         at_bounds_fraction: at_bound as f64 / inputs.max(1) as f64,
         failures,
+        recovered_by_cold_restart: recovered,
         solve_ms: Quantiles::of(&mut solve),
         step_ms: Quantiles::of(&mut step),
         policy_ms: Quantiles::of(&mut policy_ms),

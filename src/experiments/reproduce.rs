@@ -215,20 +215,39 @@ pub fn reproduce(
         "N = {}, β0 = {}, μ0 = 0.5, Σ0 = 100, {} iterations, {} samples scored by {} distinct MPC solves in {search_ms:.0} ms.\n",
         settings.samples, settings.beta0, settings.max_iterations, solves.scored, solves.distinct
     );
-    // The report's wording (and its results) are kept from earlier versions byte for byte.
+    // t_tra* over the learning curves' seeds at the report's β0, besides seed 0's search.
+    let seeds_t: Vec<f64> = curves
+        .iter()
+        .find(|c| c.beta0 == settings.beta0)
+        .map(|c| c.final_mu.iter().map(|m| m[0]).collect())
+        .unwrap_or_default();
+    let over_seeds = if seeds_t.is_empty() {
+        String::new()
+    } else {
+        let mean = seeds_t.iter().sum::<f64>() / seeds_t.len() as f64;
+        let (lo, hi) = seeds_t
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &t| {
+                (l.min(t), h.max(t))
+            });
+        format!(
+            " (seeds 0–{}: mean {mean:.3}, range {lo:.3}–{hi:.3})",
+            seeds_t.len() - 1
+        )
+    };
     let _ = writeln!(
         report,
-        "| quantity | highmpc | CasADi + IPOPT (same problem) | paper |\n|---|---|---|---|"
+        "| quantity | highmpc (seed 0) | paper |\n|---|---|---|"
     );
-    let _ = writeln!(report, "| t_tra* [s] | {t_tra:.3} | 1.222 | 1.25 |");
+    let _ = writeln!(report, "| t_tra* [s] | {t_tra:.3}{over_seeds} | 1.25 |");
     let _ = writeln!(
         report,
-        "| y–z error at traversal, High-MPC [m] | {:.3} | 0.040 | 0.24 |",
+        "| y–z error at traversal, High-MPC [m] | {:.3} | 0.24 |",
         high.yz_error_m
     );
     let _ = writeln!(
         report,
-        "| y–z error at traversal, standard MPC [m] | {:.3} | 0.100 | 0.30 |",
+        "| y–z error at traversal, standard MPC (read at High-MPC's t_tra* node) [m] | {:.3} | 0.30 |",
         standard.yz_error_m
     );
     let at_crossing = |m: &crate::task::TraversalMetrics| {
@@ -237,13 +256,13 @@ pub fn reproduce(
     };
     let _ = writeln!(
         report,
-        "| y–z error where the plan crosses the gate plane, High-MPC / standard [m] | {} / {} | — | — |",
+        "| y–z error where the plan crosses the gate plane, High-MPC / standard [m] | {} / {} | — |",
         at_crossing(&high),
         at_crossing(&standard)
     );
     let _ = writeln!(
         report,
-        "| inputs at a bound, High-MPC / standard | {:.1} % / {:.1} % | 8.5 % / 25.5 % | less for High-MPC |\n",
+        "| inputs at a bound, High-MPC / standard | {:.1} % / {:.1} % | less for High-MPC |\n",
         100.0 * high.at_bounds_fraction,
         100.0 * standard.at_bounds_fraction
     );

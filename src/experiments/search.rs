@@ -138,6 +138,8 @@ pub struct RewardCurve {
     pub mean: Vec<f64>,
     /// Standard deviation over seeds, per iteration.
     pub std: Vec<f64>,
+    /// The learned policy mean `μ` of each seed's search, seeds in order.
+    pub final_mu: Vec<Vec<f64>>,
 }
 
 /// Learning curves of Algorithm 1: for each β0, searches with seeds `0..seeds` (otherwise
@@ -157,6 +159,7 @@ pub fn learning_curves(
     let mut out = Vec::new();
     for &beta0 in betas {
         let mut runs: Vec<Vec<f64>> = Vec::new();
+        let mut final_mu = Vec::new();
         for seed in 0..seeds {
             let s = SearchSettings {
                 beta0,
@@ -165,6 +168,7 @@ pub fn learning_curves(
             };
             let (r, _) = run_search(mpc, solver, case, &s, reward, decision)?;
             runs.push(r.iterations.iter().map(|i| i.mean_reward).collect());
+            final_mu.push(r.mu.clone());
         }
         let len = runs.iter().map(|r| r.len()).min().unwrap_or(0);
         let mut mean = vec![0.0; len];
@@ -176,7 +180,12 @@ pub fn learning_curves(
             mean[i] = m;
             std[i] = v.sqrt();
         }
-        out.push(RewardCurve { beta0, mean, std });
+        out.push(RewardCurve {
+            beta0,
+            mean,
+            std,
+            final_mu,
+        });
     }
     Ok(out)
 }

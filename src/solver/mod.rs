@@ -318,6 +318,79 @@ impl SolveStatus {
     }
 }
 
+impl SolveStatus {
+    /// Every status, in the order of the enum.
+    pub const ALL: [SolveStatus; 7] = [
+        SolveStatus::Converged,
+        SolveStatus::Acceptable,
+        SolveStatus::MaxIterations,
+        SolveStatus::TimeLimit,
+        SolveStatus::LineSearchFailed,
+        SolveStatus::RegularizationFailed,
+        SolveStatus::NonFinite,
+    ];
+
+    fn index(self) -> usize {
+        Self::ALL.iter().position(|s| *s == self).unwrap_or(0)
+    }
+}
+
+/// Solves counted by how they ended (a small fixed array: cheap to copy and to merge).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StatusCounts([usize; 7]);
+
+impl StatusCounts {
+    /// Counts one solve that ended with `status`.
+    pub fn add(&mut self, status: SolveStatus) {
+        self.0[status.index()] += 1;
+    }
+
+    /// Solves that ended with `status`.
+    pub fn get(&self, status: SolveStatus) -> usize {
+        self.0[status.index()]
+    }
+
+    /// Adds every count of `other`.
+    pub fn merge(&mut self, other: &StatusCounts) {
+        for (a, b) in self.0.iter_mut().zip(other.0) {
+            *a += b;
+        }
+    }
+
+    /// The counts added since `earlier` (a snapshot of the same counter).
+    pub fn since(&self, earlier: &StatusCounts) -> StatusCounts {
+        let mut out = *self;
+        for (a, b) in out.0.iter_mut().zip(earlier.0) {
+            *a = a.saturating_sub(b);
+        }
+        out
+    }
+
+    /// Solves counted.
+    pub fn total(&self) -> usize {
+        self.0.iter().sum()
+    }
+
+    /// Solves that did not succeed ([`SolveStatus::is_success`] false).
+    pub fn failures(&self) -> usize {
+        SolveStatus::ALL
+            .iter()
+            .filter(|s| !s.is_success())
+            .map(|s| self.get(*s))
+            .sum()
+    }
+
+    /// The non-zero counts of the failed statuses by name (`"max_iterations"`, ...), as JSON
+    /// reports them.
+    pub fn failures_by_status(&self) -> std::collections::BTreeMap<String, usize> {
+        SolveStatus::ALL
+            .iter()
+            .filter(|s| !s.is_success() && self.get(**s) > 0)
+            .map(|s| (s.as_str().to_string(), self.get(*s)))
+            .collect()
+    }
+}
+
 /// Errors that prevent a solve from starting.
 #[derive(Clone, Debug, thiserror::Error, PartialEq)]
 pub enum SolveError {

@@ -3,7 +3,7 @@
 
 use super::mpc::{GateMpc, GateState, State, Weighting};
 use crate::policy::RewardOracle;
-use crate::solver::{Iterate, SolverSettings, Start};
+use crate::solver::{Iterate, SolveStatus, SolverSettings, Start, StatusCounts};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -80,6 +80,8 @@ pub struct GateRewardOracle {
     distinct_solves: AtomicUsize,
     failures: AtomicUsize,
     iterations: AtomicUsize,
+    statuses: std::sync::Mutex<StatusCounts>,
+    recovered: AtomicUsize,
 }
 
 impl GateRewardOracle {
@@ -105,6 +107,8 @@ impl GateRewardOracle {
             distinct_solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
             iterations: AtomicUsize::new(0),
+            statuses: std::sync::Mutex::new(StatusCounts::default()),
+            recovered: AtomicUsize::new(0),
         }
     }
 
@@ -126,7 +130,19 @@ impl GateRewardOracle {
         self.iterations.load(Ordering::Relaxed)
     }
 
-    /// Solves that did not converge (scored as failures).
+    /// The distinct solves by how they ended (an error counts as `non_finite`).
+    pub fn statuses(&self) -> StatusCounts {
+        self.statuses.lock().map(|c| *c).unwrap_or_default()
+    }
+
+    /// Solves that failed with the oracle's settings (warm, or cold with the teacher's short
+    /// iteration limit) and converged when restarted cold with the default settings.
+    pub fn recovered(&self) -> usize {
+        self.recovered.load(Ordering::Relaxed)
+    }
+
+    /// Solves that did not converge, even restarted cold with the default settings (scored as
+    /// failures).
     pub fn failures(&self) -> usize {
         self.failures.load(Ordering::Relaxed)
     }
@@ -232,12 +248,41 @@ impl RewardOracle for GateRewardOracle {
                 if let Ok(r) = &report {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
                 }
-                let out = match report {
-                    Ok(r) if r.status.is_success() => (
-                        Some(trajectory_reward(&mpc, solver.states(), t_tra, self.reward)),
-                        solver.iterate(),
-                    ),
-                    _ => (None, None),
+                let mut status = report.as_ref().map_or(SolveStatus::NonFinite, |r| r.status);
+                // A failure is retried once, cold, with the default settings: most failures
+                // are the teacher's short iteration limit or a misleading warm start, not the
+                // problem (issue 10's analysis, BENCHMARKS.md), and a failed sample takes the
+                // worst reward of its batch. The retry's solver is the rare path's own.
+                let mut retry = None;
+                if !status.is_success() {
+                    if let Ok(mut fresh) = crate::solver::Solver::<10, 4>::new(
+                        crate::solver::SolverSettings::default(),
+                        horizon,
+                    ) {
+                        let again =
+                            mpc.solve(&mut fresh, &self.quad, &self.gate, weighting, Start::Cold);
+                        self.distinct_solves.fetch_add(1, Ordering::Relaxed);
+                        if let Ok(r) = &again {
+                            self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+                            if r.status.is_success() {
+                                self.recovered.fetch_add(1, Ordering::Relaxed);
+                                status = r.status;
+                                retry = Some(fresh);
+                            }
+                        }
+                    }
+                }
+                if let Ok(mut counts) = self.statuses.lock() {
+                    counts.add(status);
+                }
+                let out = if status.is_success() {
+                    let solved = retry.as_ref().unwrap_or(&solver);
+                    (
+                        Some(trajectory_reward(&mpc, solved.states(), t_tra, self.reward)),
+                        solved.iterate(),
+                    )
+                } else {
+                    (None, None)
                 };
                 if let Ok(mut w) = self.workspaces.lock() {
                     w.push((mpc, solver));

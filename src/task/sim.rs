@@ -171,6 +171,8 @@ pub struct EpisodeResult {
     pub crossing: Option<Crossing>,
     /// Steps whose solve did not succeed (a fallback input was applied).
     pub failures: usize,
+    /// Steps whose warm solve failed and a cold restart recovered (not counted in `failures`).
+    pub recovered: usize,
 }
 
 impl EpisodeResult {
@@ -449,6 +451,11 @@ impl ClosedLoop {
         self.crossing
     }
 
+    /// The receding-horizon loop's counts (solves, cold retries, fallbacks).
+    pub fn control_stats(&self) -> &crate::control::ControlStats {
+        self.receding.stats()
+    }
+
     /// Failed solves so far (each fell back).
     pub fn failures(&self) -> usize {
         self.receding.stats().failures
@@ -572,6 +579,7 @@ pub fn run_perturbed_episode(
         final_gate: closed_loop.gate(),
         crossing: closed_loop.crossing(),
         failures: closed_loop.failures(),
+        recovered: closed_loop.control_stats().recovered,
     }
 }
 

@@ -100,6 +100,8 @@ pub struct GateGradientOracle {
     workspaces: Mutex<Vec<(GateMpc, Solver<10, 4>)>>,
     solves: AtomicUsize,
     failures: AtomicUsize,
+    statuses: std::sync::Mutex<crate::solver::StatusCounts>,
+    recovered: AtomicUsize,
     iterations: AtomicUsize,
 }
 
@@ -122,6 +124,8 @@ impl GateGradientOracle {
             workspaces: Mutex::new(Vec::new()),
             solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
+            statuses: std::sync::Mutex::new(crate::solver::StatusCounts::default()),
+            recovered: AtomicUsize::new(0),
             iterations: AtomicUsize::new(0),
         }
     }
@@ -131,7 +135,17 @@ impl GateGradientOracle {
         self.solves.load(Ordering::Relaxed)
     }
 
-    /// Solves that did not converge (their points failed).
+    /// Solves that did not converge and converged restarted cold with the default settings.
+    pub fn recovered(&self) -> usize {
+        self.recovered.load(Ordering::Relaxed)
+    }
+
+    /// The solves by how they ended (an error counts as `non_finite`).
+    pub fn statuses(&self) -> crate::solver::StatusCounts {
+        self.statuses.lock().map(|c| *c).unwrap_or_default()
+    }
+
+    /// Solves that did not converge (a sensitivity needs a converged solve).
     pub fn failures(&self) -> usize {
         self.failures.load(Ordering::Relaxed)
     }
@@ -214,15 +228,41 @@ impl GateGradientOracle {
             None => Start::Cold,
         };
         let weighting = self.weighting(z);
+        let converged = crate::solver::SolveStatus::Converged;
         let report = mpc.solve(solver, &self.quad, &self.gate, weighting, start);
         self.solves.fetch_add(1, Ordering::Relaxed);
-        let report = report.ok()?;
-        self.iterations
-            .fetch_add(report.iterations, Ordering::Relaxed);
-        if report.status != crate::solver::SolveStatus::Converged {
+        let mut status = report
+            .as_ref()
+            .map_or(crate::solver::SolveStatus::NonFinite, |r| r.status);
+        if let Ok(r) = &report {
+            self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+        }
+        // As Algorithm 1's oracle does: a failed solve is retried once, cold, with the default
+        // settings, on a solver of its own (the rare path).
+        let mut fresh = None;
+        if status != converged && report.is_ok() {
+            if let Ok(mut s) = Solver::<10, 4>::new(SolverSettings::default(), mpc.config().horizon)
+            {
+                let again = mpc.solve(&mut s, &self.quad, &self.gate, weighting, Start::Cold);
+                self.solves.fetch_add(1, Ordering::Relaxed);
+                if let Ok(r) = &again {
+                    self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+                    if r.status == converged {
+                        self.recovered.fetch_add(1, Ordering::Relaxed);
+                        status = converged;
+                        fresh = Some(s);
+                    }
+                }
+            }
+        }
+        if let Ok(mut counts) = self.statuses.lock() {
+            counts.add(status);
+        }
+        if status != converged {
             self.failures.fetch_add(1, Ordering::Relaxed);
             return None;
         }
+        let solver = fresh.as_mut().unwrap_or(solver);
         let h = mpc.config().horizon;
         let mut grad_states = vec![State::zeros(); h + 1];
         let (reward, d_time) = smooth_reward(mpc, solver.states(), z[0], &mut grad_states);

@@ -153,6 +153,11 @@ pub struct TeacherStats {
     pub equal_rewards: usize,
     /// Searches in which every sample failed (the previous decision was kept).
     pub failed_searches: usize,
+    /// The searches' distinct MPC solves by how they ended (after the cold restart of a
+    /// failed one).
+    pub statuses: crate::solver::StatusCounts,
+    /// Search solves that failed and converged when restarted cold with the default settings.
+    pub recovered: usize,
 }
 
 /// Algorithm 1 at every step, as a [`HighLevelPolicy`].
@@ -206,6 +211,8 @@ impl TeacherPolicy {
         });
         oracle.set_start(*quad, *gate);
         let before = (oracle.solves(), oracle.failures(), oracle.iterations());
+        let statuses_before = oracle.statuses();
+        let recovered_before = oracle.recovered();
         let s = &self.settings;
         let settings = match (&self.previous, warm) {
             (Some((mu, it)), true) => {
@@ -226,6 +233,10 @@ impl TeacherPolicy {
         self.stats.solves += oracle.solves() - before.0;
         self.stats.failures += oracle.failures() - before.1;
         self.stats.iterations += oracle.iterations() - before.2;
+        self.stats
+            .statuses
+            .merge(&oracle.statuses().since(&statuses_before));
+        self.stats.recovered += oracle.recovered() - recovered_before;
         self.stats.searches += 1;
         let nearest = result
             .as_ref()
@@ -316,6 +327,8 @@ impl TeacherPolicy {
         self.stats.solves += episode.distinct_solves();
         self.stats.failures += episode.failures();
         self.stats.iterations += episode.iterations();
+        self.stats.statuses.merge(&episode.statuses());
+        self.stats.recovered += episode.recovered();
         self.stats.searches += 1;
         let result = match result {
             Ok(r) => r,
