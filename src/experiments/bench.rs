@@ -115,6 +115,7 @@ pub fn run_benchmarks(
     let mut times = Vec::new();
     let mut iter_sum = 0;
     let mut failures = 0;
+    let mut acceptable = 0;
     solver.reset();
     for i in 0..150 {
         let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
@@ -124,6 +125,7 @@ pub fn run_benchmarks(
         times.push(t.elapsed().as_secs_f64() * 1e3);
         iter_sum += r.iterations;
         failures += usize::from(!r.status.is_success());
+        acceptable += usize::from(r.status == crate::solver::SolveStatus::Acceptable);
         let u = solver.inputs()[0];
         quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
         gate = pendulum.step(&gate, 0.02, 4);
@@ -135,8 +137,9 @@ pub fn run_benchmarks(
         median_ms: q.median,
         p95_ms: q.p95,
         note: format!(
-            "{:.1} iterations per solve, {failures} not converged",
-            iter_sum as f64 / 150.0
+            "{:.1} iterations per solve; of 150 solves {} converged, {acceptable} acceptable, {failures} failed",
+            iter_sum as f64 / 150.0,
+            150 - failures - acceptable
         ),
     });
 

@@ -164,6 +164,12 @@ pub struct EpisodeData {
     pub search_statuses: StatusCounts,
     /// Search solves that failed and converged restarted cold with the default settings.
     pub search_recovered: usize,
+    /// Searches run (steps before the gate).
+    pub searches: usize,
+    /// Searches whose rewards were all equal (labelled from the planned passing node).
+    pub equal_reward_searches: usize,
+    /// Searches in which every sample failed (the previous label kept).
+    pub failed_searches: usize,
     /// The closed loop's solves by how they ended.
     pub loop_statuses: StatusCounts,
     /// Newton iterations of the searches' solves.
@@ -247,6 +253,9 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
     EpisodeData {
         search_statuses: stats.statuses,
         search_recovered: stats.recovered,
+        searches: stats.searches,
+        equal_reward_searches: stats.equal_rewards,
+        failed_searches: stats.failed_searches,
         loop_statuses,
         data,
         loop_failures: result.failures,

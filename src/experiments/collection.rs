@@ -51,6 +51,9 @@ pub struct ChunkStats {
     /// Search solves that failed and converged restarted cold with the default settings.
     #[serde(default)]
     pub search_recovered: usize,
+    /// Searches run, searches with all rewards equal, searches with every sample failed.
+    #[serde(default)]
+    pub searches: [usize; 3],
     /// Newton iterations of the searches' solves (0 in manifests written before it was kept).
     #[serde(default)]
     pub search_iterations: usize,
@@ -222,6 +225,9 @@ pub fn run_collection(
             cs.search_iterations += r.search_iterations;
             search_statuses.merge(&r.search_statuses);
             cs.search_recovered += r.search_recovered;
+            cs.searches[0] += r.searches;
+            cs.searches[1] += r.equal_reward_searches;
+            cs.searches[2] += r.failed_searches;
             loop_statuses.merge(&r.loop_statuses);
         }
         cs.search_failures_by_status = search_statuses.failures_by_status();
@@ -344,7 +350,10 @@ fn write_manifest(
             "search_failures_by_status": summary.search_failures_by_status,
             "loop_failures_by_status": summary.loop_failures_by_status,
             "search_recovered_by_cold_restart": summary.search_recovered,
-            "counted": "search_failures counts failed samples (a sample drawn twice counts twice); search_failures_by_status counts distinct solves that failed also when restarted cold with the default solver settings; search_recovered_by_cold_restart counts the solves that restart rescued (each also in search_solves); loop_failures_by_status counts control steps",
+            "searches": stats.iter().map(|s| s.searches[0]).sum::<usize>(),
+            "equal_reward_searches": stats.iter().map(|s| s.searches[1]).sum::<usize>(),
+            "failed_searches": stats.iter().map(|s| s.searches[2]).sum::<usize>(),
+            "counted": "search_failures counts failed samples (a sample drawn twice counts twice); search_failures_by_status counts distinct solves that failed also when restarted cold with the default solver settings; search_recovered_by_cold_restart counts the solves that restart rescued (each also in search_solves); loop_failures_by_status counts control steps; searches counts searched steps (one per sample before the gate), equal_reward_searches those whose batch rewards were all equal (labelled from the planned passing node), failed_searches those with every sample failed (the previous label kept)",
             "search_newton_iterations": stats.iter().map(|s| s.search_iterations).sum::<usize>(),
             "search_solves_per_sample": summary.search_solves as f64 / summary.samples.max(1) as f64,
         },
