@@ -63,7 +63,7 @@ fn seed_first<const N: usize>(v: &SVector<f64, N>) -> SVector<DualVec<f64, Const
 }
 
 /// Seeds `v` as the `N` variables of a second-order dual number.
-fn seed_second<const N: usize>(v: &SVector<f64, N>) -> SVector<Dual2Vec<f64, Const<N>>, N> {
+pub(crate) fn seed_second<const N: usize>(v: &SVector<f64, N>) -> SVector<Dual2Vec<f64, Const<N>>, N> {
     SVector::from_fn(|i, _| {
         Dual2Vec::new(
             v[i],
@@ -71,6 +71,35 @@ fn seed_second<const N: usize>(v: &SVector<f64, N>) -> SVector<Dual2Vec<f64, Con
             Derivative::none(),
         )
     })
+}
+
+/// A hyper-dual number per entry of `x` (its first parts seeded) and of `u` (its second parts):
+/// their cross part is the mixed second derivative `∂²/∂x∂u`.
+#[allow(clippy::type_complexity)]
+pub(crate) fn seed_cross<const NX: usize, const NU: usize>(
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+) -> (
+    SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NX>,
+    SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NU>,
+) {
+    let xs = SVector::from_fn(|i, _| {
+        HyperDualVec::new(
+            x[i],
+            Derivative::derivative_generic(Const::<NX>, U1, i),
+            Derivative::none(),
+            Derivative::none(),
+        )
+    });
+    let us = SVector::from_fn(|j, _| {
+        HyperDualVec::new(
+            u[j],
+            Derivative::none(),
+            Derivative::derivative_generic(U1, Const::<NU>, j),
+            Derivative::none(),
+        )
+    });
+    (xs, us)
 }
 
 fn constant<T: AdScalar, const N: usize>(v: &SVector<f64, N>) -> SVector<T, N> {
@@ -128,22 +157,7 @@ where
         *hxx = g.v2.unwrap_generic(Const::<NX>, Const::<NX>);
         let g = contract(y, &self.0.f(&constant(x), &seed_second(u)));
         *huu = g.v2.unwrap_generic(Const::<NU>, Const::<NU>);
-        let xs: SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NX> = SVector::from_fn(|i, _| {
-            HyperDualVec::new(
-                x[i],
-                Derivative::derivative_generic(Const::<NX>, U1, i),
-                Derivative::none(),
-                Derivative::none(),
-            )
-        });
-        let us: SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NU> = SVector::from_fn(|j, _| {
-            HyperDualVec::new(
-                u[j],
-                Derivative::none(),
-                Derivative::derivative_generic(U1, Const::<NU>, j),
-                Derivative::none(),
-            )
-        });
+        let (xs, us) = seed_cross(x, u);
         let g = contract(y, &self.0.f(&xs, &us));
         *hxu = g.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>);
     }

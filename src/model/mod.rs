@@ -5,7 +5,7 @@
 //! (what the solver consumes) by propagating tangents forward and adjoints backward through the
 //! integrator, which gives the exact first and second derivatives of the discrete step.
 
-mod autodiff;
+pub(crate) mod autodiff;
 mod check;
 mod pendulum;
 mod quadrotor;

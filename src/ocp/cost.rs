@@ -17,9 +17,10 @@
 //! or implement [`Cost`] by hand, and check it against central differences with
 //! [`check_cost_derivatives`].
 
+use crate::model::autodiff::{seed_cross, seed_second};
 use crate::model::{central_hessian, AdScalar, AutoDiff};
 use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::{Derivative, Dual2Vec, HyperDualVec};
+use num_dual::Dual2Vec;
 
 /// Gradient and Hessian of a stage cost `ℓ_k(x, u)`.
 #[derive(Clone, Debug, PartialEq)]
@@ -178,16 +179,6 @@ pub trait AutoDiffCost<const NX: usize, const NU: usize>: Send + Sync {
     }
 }
 
-fn second<const N: usize>(v: &SVector<f64, N>) -> SVector<Dual2Vec<f64, Const<N>>, N> {
-    SVector::from_fn(|i, _| {
-        Dual2Vec::new(
-            v[i],
-            Derivative::derivative_generic(U1, Const::<N>, i),
-            Derivative::none(),
-        )
-    })
-}
-
 impl<C, const NX: usize, const NU: usize> Cost<NX, NU> for AutoDiff<C>
 where
     C: AutoDiffCost<NX, NU>,
@@ -203,28 +194,13 @@ where
         u: &SVector<f64, NU>,
         d: &mut CostDerivatives<NX, NU>,
     ) -> f64 {
-        let l = self.0.stage(k, &second(x), &u.map(Dual2Vec::from));
+        let l = self.0.stage(k, &seed_second(x), &u.map(Dual2Vec::from));
         d.gx = l.v1.unwrap_generic(U1, Const::<NX>).transpose();
         d.hxx = l.v2.unwrap_generic(Const::<NX>, Const::<NX>);
-        let l = self.0.stage(k, &x.map(Dual2Vec::from), &second(u));
+        let l = self.0.stage(k, &x.map(Dual2Vec::from), &seed_second(u));
         d.gu = l.v1.unwrap_generic(U1, Const::<NU>).transpose();
         d.huu = l.v2.unwrap_generic(Const::<NU>, Const::<NU>);
-        let xs: SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NX> = SVector::from_fn(|i, _| {
-            HyperDualVec::new(
-                x[i],
-                Derivative::derivative_generic(Const::<NX>, U1, i),
-                Derivative::none(),
-                Derivative::none(),
-            )
-        });
-        let us: SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NU> = SVector::from_fn(|j, _| {
-            HyperDualVec::new(
-                u[j],
-                Derivative::none(),
-                Derivative::derivative_generic(U1, Const::<NU>, j),
-                Derivative::none(),
-            )
-        });
+        let (xs, us) = seed_cross(x, u);
         let l = self.0.stage(k, &xs, &us);
         d.hxu = l.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>);
         l.re
@@ -235,7 +211,7 @@ where
     }
 
     fn terminal_derivatives(&self, x: &SVector<f64, NX>, d: &mut CostDerivatives<NX, NU>) -> f64 {
-        let l = self.0.terminal(&second(x));
+        let l = self.0.terminal(&seed_second(x));
         d.gx = l.v1.unwrap_generic(U1, Const::<NX>).transpose();
         d.hxx = l.v2.unwrap_generic(Const::<NX>, Const::<NX>);
         l.re
