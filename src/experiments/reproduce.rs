@@ -284,7 +284,7 @@ pub fn reproduce(
     let _ = writeln!(report, "## 2. Data collection (Algorithm 2)\n");
     let _ = writeln!(
         report,
-        "{} samples from {} random episodes ({} passed the gate under the teacher) in {:.0} s ({:.0} samples/s). Searches: {} MPC solves, {} failed (scored with the batch's worst reward). Warm-started labels vs a full cold restart on {} sampled steps: median |Δ| = {:.4} s, p95 = {:.4} s.\n",
+        "{} samples from {} random episodes ({} passed the gate under the teacher) in {:.0} s ({:.0} samples/s). Searches: {} MPC solves; {} samples failed (scored with the batch's worst reward) from {} distinct failed solves ({}), after {} failed solves were rescued by a cold restart with the default settings. Warm-started labels vs a full cold restart on {} sampled steps: median |Δ| = {:.4} s, p95 = {:.4} s.\n",
         m.samples,
         m.episodes,
         m.passes,
@@ -292,6 +292,17 @@ pub fn reproduce(
         m.samples_per_s,
         m.search_solves,
         m.search_failures,
+        m.search_failures_by_status.values().sum::<usize>(),
+        if m.search_failures_by_status.is_empty() {
+            "none".to_string()
+        } else {
+            m.search_failures_by_status
+                .iter()
+                .map(|(k, v)| format!("{v} {k}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+        m.search_recovered,
         m.label_checks,
         m.label_median_s,
         m.label_p95_s,
