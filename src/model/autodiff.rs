@@ -63,7 +63,9 @@ fn seed_first<const N: usize>(v: &SVector<f64, N>) -> SVector<DualVec<f64, Const
 }
 
 /// Seeds `v` as the `N` variables of a second-order dual number.
-pub(crate) fn seed_second<const N: usize>(v: &SVector<f64, N>) -> SVector<Dual2Vec<f64, Const<N>>, N> {
+pub(crate) fn seed_second<const N: usize>(
+    v: &SVector<f64, N>,
+) -> SVector<Dual2Vec<f64, Const<N>>, N> {
     SVector::from_fn(|i, _| {
         Dual2Vec::new(
             v[i],
