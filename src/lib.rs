@@ -25,6 +25,10 @@
 //!
 //! [`io`] holds the atomic file writer every layer uses.
 //!
+//! Layers 1–5 without [`learn`] build without the default feature `full`
+//! (`--no-default-features`); `full` adds [`learn`], [`plot`], [`config`], [`experiments`],
+//! [`io`] and the `highmpc` command line.
+//!
 //! Solve docs/problem.md §7's fixed start with High-MPC at `t_tra = 1.25 s`:
 //!
 //! ```
@@ -41,6 +45,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![warn(missing_docs)]
+// Without `full`, the crate docs still name the modules it adds.
+#![cfg_attr(not(feature = "full"), allow(rustdoc::broken_intra_doc_links))]
 // Index loops read like the formulas in numerical kernels.
 #![allow(clippy::needless_range_loop)]
 
