@@ -168,7 +168,8 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
         // warm start's, and a cold start converges from them (issue 10's analysis in
         // BENCHMARKS.md). A failed cold start is not retried (it would fail the same way), and
         // a solve that returned an error (bad data) neither.
-        let cold_already = start == Start::Warm && !solver_had_iterate;
+        // Warm and Guess starts without an iterate already were cold starts.
+        let cold_already = start == Start::Cold || !solver_had_iterate;
         if !status.is_success() && report.is_ok() && !cold_already {
             self.stats.cold_retries += 1;
             if let Ok(r) = solver.solve(ocp, Start::Cold) {

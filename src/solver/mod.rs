@@ -330,8 +330,9 @@ impl SolveStatus {
         SolveStatus::NonFinite,
     ];
 
+    /// Its position in [`SolveStatus::ALL`] (the declaration order).
     fn index(self) -> usize {
-        Self::ALL.iter().position(|s| *s == self).unwrap_or(0)
+        self as usize
     }
 }
 
@@ -451,4 +452,24 @@ pub struct SolveReport {
     pub max_regularization: f64,
     /// Time breakdown.
     pub timing: Timing,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_counts_index_every_status_apart() {
+        let mut c = StatusCounts::default();
+        for (i, s) in SolveStatus::ALL.iter().enumerate() {
+            for _ in 0..=i {
+                c.add(*s);
+            }
+        }
+        for (i, s) in SolveStatus::ALL.iter().enumerate() {
+            assert_eq!(c.get(*s), i + 1, "{s:?}");
+        }
+        assert_eq!(c.failures(), 3 + 4 + 5 + 6 + 7);
+        assert_eq!(c.failures_by_status()["max_iterations"], 3);
+    }
 }

@@ -255,12 +255,9 @@ impl RewardOracle for GateRewardOracle {
                 // worst reward of its batch. The retry's solver is the rare path's own.
                 let mut retry = None;
                 if !status.is_success() {
-                    if let Ok(mut fresh) = crate::solver::Solver::<10, 4>::new(
-                        crate::solver::SolverSettings::default(),
-                        horizon,
-                    ) {
-                        let again =
-                            mpc.solve(&mut fresh, &self.quad, &self.gate, weighting, Start::Cold);
+                    if let Some((fresh, again)) =
+                        mpc.solve_cold_default(&self.quad, &self.gate, weighting)
+                    {
                         self.distinct_solves.fetch_add(1, Ordering::Relaxed);
                         if let Ok(r) = &again {
                             self.iterations.fetch_add(r.iterations, Ordering::Relaxed);

@@ -241,9 +241,7 @@ impl GateGradientOracle {
         // settings, on a solver of its own (the rare path).
         let mut fresh = None;
         if status != converged && report.is_ok() {
-            if let Ok(mut s) = Solver::<10, 4>::new(SolverSettings::default(), mpc.config().horizon)
-            {
-                let again = mpc.solve(&mut s, &self.quad, &self.gate, weighting, Start::Cold);
+            if let Some((s, again)) = mpc.solve_cold_default(&self.quad, &self.gate, weighting) {
                 self.solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = &again {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
