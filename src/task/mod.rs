@@ -9,6 +9,7 @@ pub mod sensitivity;
 pub mod sim;
 pub mod smooth_reward;
 pub mod teacher;
+pub mod track;
 
 pub use case::{Case, CaseError};
 pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime, Weighting};

@@ -1,0 +1,388 @@
+//! The MPC of a track: one High-MPC weight bump per gate ahead, in the cost the solver knows.
+//!
+//! The cost of the gates ahead, `Σ_i w_i,k (x_k − r_i,k)ᵀ Q (x_k − r_i,k)` with
+//! `w_i,k = exp(−α (t_k − t_i)²)`, equals the one-gate cost with the blended reference
+//! `r̄_k = Σ_i w_i,k r_i,k / W_k` and weight `W_k = Σ_i w_i,k` plus a constant (expand both
+//! squares: the terms in `x_k` agree, the rest does not depend on `x`). So any number of gates
+//! is a diagonal least-squares stage cost, and the solver, its warm starts and its
+//! sensitivities need no change.
+
+use super::{Track, TrackGate, MAX_GATES_AHEAD};
+use crate::model::QuadrotorRk4;
+use crate::ocp::Ocp;
+use crate::solver::{SolveError, SolveReport, Solver, SolverSettings, Start};
+use crate::task::mpc::{GateState, MpcConfig, MpcError, State, WeightTime};
+use crate::task::reward::RewardKind;
+
+/// How the MPC of a track weighs its nodes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TrackWeighting<'a> {
+    /// Standard MPC: the next gate tracked at every node with weight 1.
+    Standard,
+    /// High-MPC: gate `first + i` weighted by `exp(−α (t_k − traversal_times[i])²)`, for as
+    /// many gates ahead as there are times (at most the gates left).
+    High {
+        /// The traversal time of each gate ahead \[s from now\].
+        traversal_times: &'a [f64],
+        /// The temporal spread `α` \[1/s²\].
+        alpha: f64,
+    },
+}
+
+/// The MPC problem of a track: an [`Ocp`] plus the gates' predicted motion.
+#[derive(Clone, Debug)]
+pub struct TrackMpc {
+    config: MpcConfig,
+    track: Track,
+    ocp: Ocp<QuadrotorRk4, 10, 4>,
+    /// Predicted states of gate `first + i` at nodes `0..=H`, for the gates ahead.
+    predictions: Vec<Vec<GateState>>,
+    /// How many gates ahead the last problem weighed (the first `active` predictions hold).
+    active: usize,
+    /// The index of the first gate ahead in the last problem.
+    first: usize,
+}
+
+impl TrackMpc {
+    /// The MPC of `track` with `base`'s weights, bounds and models (its horizon and goal the
+    /// track's).
+    pub fn new(base: &MpcConfig, track: &Track) -> Result<Self, MpcError> {
+        let config = track.mpc_config(base);
+        let model = config.quadrotor.discretize(config.dt, config.substeps)?;
+        let mut ocp = Ocp::new(model, config.horizon)?;
+        ocp.set_input_bounds(config.input_lower.into(), config.input_upper.into());
+        let hover = config.quadrotor.hover_input();
+        for k in 0..config.horizon {
+            ocp.input_weights_mut()[k] = config.q_input.into();
+            ocp.input_refs_mut()[k] = hover;
+        }
+        let h = config.horizon;
+        ocp.state_weights_mut()[h] = config.q_goal.into();
+        ocp.state_refs_mut()[h] = config.goal.into();
+        ocp.validate()?;
+        Ok(Self {
+            predictions: vec![vec![GateState::zeros(); h + 1]; MAX_GATES_AHEAD],
+            active: 0,
+            first: 0,
+            config,
+            track: track.clone(),
+            ocp,
+        })
+    }
+
+    /// The MPC configuration (the track's horizon and goal).
+    pub fn config(&self) -> &MpcConfig {
+        &self.config
+    }
+
+    /// The track.
+    pub fn track(&self) -> &Track {
+        &self.track
+    }
+
+    /// The optimal-control problem as last set.
+    pub fn ocp(&self) -> &Ocp<QuadrotorRk4, 10, 4> {
+        &self.ocp
+    }
+
+    /// The gates the last problem weighed: `(index of the first, how many)`.
+    pub fn gates_weighed(&self) -> (usize, usize) {
+        (self.first, self.active)
+    }
+
+    /// Predicted states at nodes `0..=H` of the `i`-th gate ahead of the last problem.
+    pub fn prediction(&self, i: usize) -> Option<&[GateState]> {
+        (i < self.active).then(|| self.predictions[i].as_slice())
+    }
+
+    /// How many gates a problem starting at gate `first` weighs under `weighting` (at most
+    /// the track's `gates_ahead` and the gates left).
+    pub fn gates_ahead(&self, first: usize, weighting: TrackWeighting) -> usize {
+        let left = self.track.gates.len().saturating_sub(first);
+        let wanted = match weighting {
+            TrackWeighting::Standard => 1,
+            TrackWeighting::High {
+                traversal_times, ..
+            } => traversal_times.len().min(self.track.gates_ahead),
+        };
+        wanted.min(left).min(MAX_GATES_AHEAD)
+    }
+
+    fn node_time(&self, k: usize) -> f64 {
+        match self.config.weight_time {
+            WeightTime::Node => k as f64 * self.config.dt,
+            WeightTime::OneStepEarly => (k as f64 - 1.0) * self.config.dt,
+        }
+    }
+
+    /// Fills the initial state, the gates' predictions and the blended references and weights
+    /// for one solve: `gates` holds every gate's state, `first` is the first gate not yet
+    /// crossed. Allocation-free.
+    pub fn set_problem(
+        &mut self,
+        quad: &State,
+        gates: &[GateState],
+        first: usize,
+        weighting: TrackWeighting,
+    ) {
+        let (h, dt, substeps) = (self.config.horizon, self.config.dt, self.config.substeps);
+        self.ocp.set_initial_state(*quad);
+        let active = self
+            .gates_ahead(first, weighting)
+            .min(gates.len().saturating_sub(first));
+        self.first = first;
+        self.active = active;
+        for i in 0..active {
+            let gate = self.track.gates[first + i];
+            let mut g = gates[first + i];
+            self.predictions[i][0] = g;
+            for k in 1..=h {
+                g = gate.step(&g, dt, substeps);
+                self.predictions[i][k] = g;
+            }
+        }
+        let q_track = State::from(self.config.q_track);
+        for k in 1..h {
+            let (reference, weight) = self.blend(k, weighting);
+            self.ocp.state_refs_mut()[k] = reference;
+            self.ocp.state_weights_mut()[k] = q_track * weight;
+        }
+    }
+
+    /// The reference and the weight of node `k`: the gate's own for one gate (so the one-gate
+    /// track is the single-gate MPC exactly), the blend for several, weight 0 for none.
+    fn blend(&self, k: usize, weighting: TrackWeighting) -> (State, f64) {
+        let gate = |i: usize| &self.track.gates[self.first + i];
+        let reference = |i: usize| gate(i).reference(&self.predictions[i][k]);
+        match (self.active, weighting) {
+            (0, _) => (self.config.goal.into(), 0.0),
+            (_, TrackWeighting::Standard) => (reference(0), 1.0),
+            (
+                active,
+                TrackWeighting::High {
+                    traversal_times,
+                    alpha,
+                },
+            ) => {
+                let t = self.node_time(k);
+                let w = |i: usize| (-alpha * (t - traversal_times[i]).powi(2)).exp();
+                if active == 1 {
+                    return (reference(0), w(0));
+                }
+                let (mut sum, mut total) = (State::zeros(), 0.0);
+                for i in 0..active {
+                    let wi = w(i);
+                    sum += reference(i) * wi;
+                    total += wi;
+                }
+                if total > 0.0 {
+                    (sum / total, total)
+                } else {
+                    (reference(0), 0.0)
+                }
+            }
+        }
+    }
+
+    /// Sets the problem and solves it.
+    pub fn solve(
+        &mut self,
+        solver: &mut Solver<10, 4>,
+        quad: &State,
+        gates: &[GateState],
+        first: usize,
+        weighting: TrackWeighting,
+        start: Start,
+    ) -> Result<SolveReport, SolveError> {
+        self.set_problem(quad, gates, first, weighting);
+        solver.solve(&self.ocp, start)
+    }
+
+    /// A solver sized for this problem.
+    pub fn solver(&self, settings: SolverSettings) -> Result<Solver<10, 4>, SolveError> {
+        Solver::for_problem(settings, &self.ocp)
+    }
+
+    /// The cost `Σ_k Σ_i w_i,k |x_k − r_i,k|²_Q` of the gates weighed by the last problem at
+    /// the planned `states` (the un-blended sum of bumps; with the blend it differs from the
+    /// tracking part of the solver's objective by a constant).
+    pub fn bump_cost(&self, states: &[State], weighting: TrackWeighting) -> f64 {
+        let q = State::from(self.config.q_track);
+        let mut cost = 0.0;
+        for k in 1..self.config.horizon {
+            for i in 0..self.active {
+                let w = match weighting {
+                    TrackWeighting::Standard => f64::from(u8::from(i == 0)),
+                    TrackWeighting::High {
+                        traversal_times,
+                        alpha,
+                    } => (-alpha * (self.node_time(k) - traversal_times[i]).powi(2)).exp(),
+                };
+                let r = self.track.gates[self.first + i].reference(&self.predictions[i][k]);
+                let d = states[k] - r;
+                cost += 0.5 * w * d.component_mul(&d).dot(&q);
+            }
+        }
+        cost
+    }
+}
+
+/// The paper's reward summed over the gates weighed by the last problem: for gate `i` ahead,
+/// positions `x[j][0..3]` against its predicted centre at nodes around `j* = ⌊t_i/dt⌋`.
+pub fn track_reward(
+    mpc: &TrackMpc,
+    states: &[State],
+    traversal_times: &[f64],
+    kind: RewardKind,
+) -> f64 {
+    let (first, active) = mpc.gates_weighed();
+    let dt = mpc.config().dt;
+    let h = states.len() as i64 - 1;
+    let mut total = 0.0;
+    for (i, &t) in traversal_times.iter().enumerate().take(active) {
+        let gate: &TrackGate = &mpc.track().gates[first + i];
+        let prediction = &mpc.predictions[i];
+        total += gate_reward(gate, prediction, states, t, dt, h, kind);
+    }
+    total
+}
+
+fn gate_reward(
+    gate: &TrackGate,
+    prediction: &[GateState],
+    states: &[State],
+    t_tra: f64,
+    dt: f64,
+    h: i64,
+    kind: RewardKind,
+) -> f64 {
+    let j_star = (t_tra / dt).floor() as i64;
+    let (lo, hi) = match kind {
+        RewardKind::Paper => (j_star - 5, j_star + 4),
+        RewardKind::Reference => (j_star - 10, j_star + 4),
+    };
+    let (mut abs_sum, mut sq_sum) = (0.0, 0.0);
+    for j in lo..=hi {
+        let j = j.clamp(0, h) as usize;
+        let c = gate.position(&prediction[j]);
+        for i in 0..3 {
+            let d = states[j][i] - c[i];
+            abs_sum += d.abs();
+            sq_sum += d * d;
+        }
+    }
+    match kind {
+        RewardKind::Paper => -abs_sum,
+        RewardKind::Reference => -sq_sum.sqrt(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::mpc::GateMpc;
+    use crate::task::reward::trajectory_reward;
+    use crate::task::sim::StartDistribution;
+
+    #[test]
+    fn the_one_gate_track_is_the_single_gate_mpc_bit_for_bit() {
+        let config = MpcConfig::default();
+        let track = Track::single_gate(&config, &StartDistribution::default());
+        let mut single = GateMpc::new(config.clone()).unwrap();
+        let mut tracked = TrackMpc::new(&config, &track).unwrap();
+        let quad = State::from([-1.5, 0.3, 1.8, 1.0, 0.0, 0.0, 0.0, 0.2, 0.0, -0.1]);
+        let gate = GateState::new(1.1, -0.2);
+        for (weighting, times) in [
+            (
+                single.high(1.3),
+                TrackWeighting::High {
+                    traversal_times: &[1.3],
+                    alpha: config.alpha,
+                },
+            ),
+            (crate::task::Weighting::Standard, TrackWeighting::Standard),
+        ] {
+            single.set_problem(&quad, &gate, weighting);
+            tracked.set_problem(&quad, &[gate], 0, times);
+            for k in 0..=config.horizon {
+                assert_eq!(single.ocp().state_refs()[k], tracked.ocp().state_refs()[k]);
+                assert_eq!(
+                    single.ocp().state_weights()[k],
+                    tracked.ocp().state_weights()[k]
+                );
+            }
+            let mut solver = single.solver(SolverSettings::default()).unwrap();
+            let r = solver.solve(tracked.ocp(), Start::Cold).unwrap();
+            assert!(r.status.is_success());
+            let a = track_reward(&tracked, solver.states(), &[1.3], RewardKind::Paper);
+            let b = trajectory_reward(&single, solver.states(), 1.3, RewardKind::Paper);
+            assert_eq!(a, b);
+        }
+    }
+
+    #[test]
+    fn the_blended_reference_is_the_sum_of_bumps_up_to_a_constant() {
+        let config = MpcConfig::default();
+        let track = Track::mg2();
+        let mut mpc = TrackMpc::new(&config, &track).unwrap();
+        let quad = State::from([-2.0, 0.5, 1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let gates = [GateState::new(1.2, 0.1), GateState::new(-0.9, 0.3)];
+        let times = [0.9, 1.9];
+        let weighting = TrackWeighting::High {
+            traversal_times: &times,
+            alpha: config.alpha,
+        };
+        mpc.set_problem(&quad, &gates, 0, weighting);
+        assert_eq!(mpc.gates_weighed(), (0, 2));
+        // The blended tracking cost minus the sum of bumps is the same constant for any
+        // trajectory.
+        let blended = |states: &[State]| {
+            let mut c = 0.0;
+            for k in 1..mpc.config().horizon {
+                let d = states[k] - mpc.ocp().state_refs()[k];
+                c += 0.5 * d.component_mul(&d).dot(&mpc.ocp().state_weights()[k]);
+            }
+            c
+        };
+        let h = mpc.config().horizon;
+        let mut differences = Vec::new();
+        for seed in 0..4 {
+            let states: Vec<State> = (0..=h)
+                .map(|k| {
+                    State::from_fn(|i, _| ((seed * 31 + k * 7 + i * 3) as f64 * 0.37).sin() * 3.0)
+                })
+                .collect();
+            differences.push(blended(&states) - mpc.bump_cost(&states, weighting));
+        }
+        for d in &differences[1..] {
+            assert!((d - differences[0]).abs() < 1e-9 * differences[0].abs().max(1.0));
+        }
+        // Both gates pull: the solution meets each near its time.
+        let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+        let report = mpc
+            .solve(&mut solver, &quad, &gates, 0, weighting, Start::Cold)
+            .unwrap();
+        assert!(report.status.is_success(), "{:?}", report.status);
+        let r = track_reward(&mpc, solver.states(), &times, RewardKind::Paper);
+        assert!(r.is_finite() && r < 0.0);
+    }
+
+    #[test]
+    fn crossed_gates_are_dropped_and_none_left_means_the_goal_only() {
+        let config = MpcConfig::default();
+        let mut mpc = TrackMpc::new(&config, &Track::mg2()).unwrap();
+        let quad = State::from([3.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+        let gates = [GateState::new(0.2, 0.0), GateState::new(0.3, 0.0)];
+        let w = TrackWeighting::High {
+            traversal_times: &[0.5, 1.5],
+            alpha: 10.0,
+        };
+        mpc.set_problem(&quad, &gates, 1, w);
+        assert_eq!(mpc.gates_weighed(), (1, 1));
+        mpc.set_problem(&quad, &gates, 2, w);
+        assert_eq!(mpc.gates_weighed(), (2, 0));
+        assert!(mpc.ocp().state_weights()[1..mpc.config().horizon]
+            .iter()
+            .all(|w| w.iter().all(|&v| v == 0.0)));
+    }
+}

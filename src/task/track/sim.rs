@@ -1,0 +1,531 @@
+//! Flying a track in closed loop: the plant (quadrotor and every gate), the receding-horizon
+//! solve, and the crossing of each gate's plane in turn. A gate is dropped from the MPC once
+//! the plant has crossed its plane (passed or not), as the one-gate loop does.
+
+use super::mpc::{TrackMpc, TrackWeighting};
+use super::search::{multi_start_search, TrackRewardOracle};
+use super::{TrackGate, MAX_GATES_AHEAD};
+use crate::control::{ControlStep, RecedingHorizon};
+use crate::model::{rk4_step, ContinuousModel};
+use crate::policy::SearchSettings;
+use crate::solver::{SolveStatus, Solver, SolverSettings};
+use crate::task::mpc::{GateState, Input, State};
+use crate::task::reward::RewardKind;
+use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
+use std::time::Duration;
+
+/// What a track policy decides at one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TrackDecision {
+    /// Standard MPC: the next gate tracked with weight 1 at every node.
+    Standard,
+    /// High-MPC with a traversal time per gate ahead (the first `count` entries).
+    High {
+        /// Traversal times \[s from now\] of the gates ahead, in order.
+        times: [f64; MAX_GATES_AHEAD],
+        /// How many entries of `times` hold.
+        count: usize,
+    },
+}
+
+impl TrackDecision {
+    /// High-MPC at `traversal_times` (at most [`MAX_GATES_AHEAD`] are kept).
+    pub fn high(traversal_times: &[f64]) -> Self {
+        let mut times = [0.0; MAX_GATES_AHEAD];
+        let count = traversal_times.len().min(MAX_GATES_AHEAD);
+        times[..count].copy_from_slice(&traversal_times[..count]);
+        TrackDecision::High { times, count }
+    }
+
+    /// The traversal times (empty for standard MPC).
+    pub fn traversal_times(&self) -> &[f64] {
+        match self {
+            TrackDecision::Standard => &[],
+            TrackDecision::High { times, count } => &times[..*count],
+        }
+    }
+
+    /// The MPC weighting of this decision with spread `alpha`.
+    pub fn weighting(&self, alpha: f64) -> TrackWeighting<'_> {
+        match self {
+            TrackDecision::Standard => TrackWeighting::Standard,
+            TrackDecision::High { .. } => TrackWeighting::High {
+                traversal_times: self.traversal_times(),
+                alpha,
+            },
+        }
+    }
+}
+
+/// A high-level policy for a track: decides the traversal times of the gates ahead.
+pub trait TrackPolicy {
+    /// The decision at time `t` for the quadrotor `quad`, every gate's state `gates`, and the
+    /// first gate not yet crossed `next`.
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision;
+}
+
+/// Standard MPC on a track.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TrackStandardPolicy;
+
+impl TrackPolicy for TrackStandardPolicy {
+    fn decide(
+        &mut self,
+        _: &TrackMpc,
+        _: f64,
+        _: &State,
+        _: &[GateState],
+        _: usize,
+    ) -> TrackDecision {
+        TrackDecision::Standard
+    }
+}
+
+/// The distance/speed heuristic: `t_i` = the path length from the quadrotor through the
+/// centres of the gates ahead up to gate `i`, over an average speed.
+#[derive(Clone, Copy, Debug)]
+pub struct HeuristicPolicy {
+    /// The average speed \[m/s\]; > 0.
+    pub speed: f64,
+}
+
+impl Default for HeuristicPolicy {
+    fn default() -> Self {
+        Self { speed: 3.0 }
+    }
+}
+
+impl HeuristicPolicy {
+    /// The heuristic's traversal times (also the first initial mean of the online search).
+    pub fn times(
+        &self,
+        mpc: &TrackMpc,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> Vec<f64> {
+        let track = mpc.track();
+        let m = track
+            .gates_ahead
+            .min(track.gates.len().saturating_sub(next));
+        let mut at = quad.fixed_rows::<3>(0).into_owned();
+        let mut length = 0.0;
+        let mut times = Vec::with_capacity(m);
+        for i in next..next + m {
+            let c = track.gates[i].position(&gates[i]);
+            length += (c - at).norm();
+            at = c;
+            times.push(length / self.speed.max(1e-9));
+        }
+        times
+    }
+}
+
+impl TrackPolicy for HeuristicPolicy {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        _t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        TrackDecision::high(&self.times(mpc, quad, gates, next))
+    }
+}
+
+/// High-MPC with Algorithm 1 run online: every `every`-th step a multi-start search (from the
+/// heuristic's times and from the previous decision counted down) chooses the traversal times;
+/// in between, the last choice is counted down by the time elapsed.
+pub struct TrackSearchPolicy {
+    /// Solver settings of the search's solves.
+    pub solver: SolverSettings,
+    /// Algorithm 1's settings (its `mu0` is replaced by each start).
+    pub search: SearchSettings,
+    /// Search every this many steps (1: every step).
+    pub every: usize,
+    /// The heuristic that gives the first initial mean.
+    pub heuristic: HeuristicPolicy,
+    /// The reward.
+    pub reward: RewardKind,
+    last: Option<(f64, usize, Vec<f64>)>,
+    steps: usize,
+    /// Searches run so far, and MPC solves over them.
+    pub searches: usize,
+    /// MPC solves of the searches so far.
+    pub solves: usize,
+}
+
+impl TrackSearchPolicy {
+    /// A policy searching every `every` steps.
+    pub fn new(solver: SolverSettings, search: SearchSettings, every: usize) -> Self {
+        Self {
+            solver,
+            search,
+            every: every.max(1),
+            heuristic: HeuristicPolicy::default(),
+            reward: RewardKind::Paper,
+            last: None,
+            steps: 0,
+            searches: 0,
+            solves: 0,
+        }
+    }
+}
+
+/// The initial means of a track search: the heuristic's times, then each of them earlier and
+/// later by `spread` jointly, and `previous` when given (the decision counted down).
+pub fn search_starts(heuristic: &[f64], previous: Option<&[f64]>, spread: f64) -> Vec<Vec<f64>> {
+    let mut starts = vec![heuristic.to_vec()];
+    for sign in [-1.0, 1.0] {
+        starts.push(
+            heuristic
+                .iter()
+                .map(|t| (t + sign * spread).max(0.0))
+                .collect(),
+        );
+    }
+    if let Some(p) = previous.filter(|p| p.len() == heuristic.len()) {
+        starts.push(p.to_vec());
+    }
+    starts
+}
+
+impl TrackPolicy for TrackSearchPolicy {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let step = self.steps;
+        self.steps += 1;
+        let counted_down = self
+            .last
+            .as_ref()
+            .filter(|l| l.1 == next)
+            .map(|(t0, _, times)| {
+                times
+                    .iter()
+                    .map(|v| (v - (t - t0)).max(0.0))
+                    .collect::<Vec<f64>>()
+            });
+        if next >= mpc.track().gates.len() {
+            return TrackDecision::high(&[]);
+        }
+        if let Some(times) = &counted_down {
+            if step % self.every != 0 {
+                return TrackDecision::high(times);
+            }
+        }
+        let oracle =
+            TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);
+        let heuristic = self.heuristic.times(mpc, quad, gates, next);
+        let dim = heuristic.len();
+        let starts = search_starts(&heuristic, counted_down.as_deref(), 0.3);
+        let settings = SearchSettings {
+            mu0: heuristic.clone(),
+            sigma0: track_sigma0(&self.search, dim),
+            seed: self.search.seed.wrapping_add(step as u64 * 7919),
+            ..self.search.clone()
+        };
+        let chosen = match multi_start_search(&oracle, &settings, &starts) {
+            Ok(r) => r.mu,
+            Err(_) => counted_down.unwrap_or(heuristic),
+        };
+        self.searches += 1;
+        self.solves += oracle.distinct_solves();
+        self.last = Some((t, next, chosen.clone()));
+        TrackDecision::high(&chosen)
+    }
+}
+
+/// `search.sigma0` when it has dimension `dim`, else `diag(s²)` with the first entry's `s²`.
+pub fn track_sigma0(search: &SearchSettings, dim: usize) -> Vec<Vec<f64>> {
+    if search.sigma0.len() == dim {
+        return search.sigma0.clone();
+    }
+    let s2 = search
+        .sigma0
+        .first()
+        .and_then(|r| r.first())
+        .copied()
+        .unwrap_or(1.0);
+    (0..dim)
+        .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
+        .collect()
+}
+
+/// The crossing of one gate's plane between two steps, `None` if this step did not cross it.
+pub fn gate_crossing(
+    gate: &TrackGate,
+    t0: f64,
+    step: f64,
+    before: (&State, &GateState),
+    after: (&State, &GateState),
+) -> Option<Crossing> {
+    let plane = gate.plane();
+    let (x0, x1) = (before.0[0], after.0[0]);
+    if !(x0 < plane && x1 >= plane) {
+        return None;
+    }
+    let s = (plane - x0) / (x1 - x0);
+    let lerp = |a: f64, b: f64| a + s * (b - a);
+    let p = [
+        plane,
+        lerp(before.0[1], after.0[1]),
+        lerp(before.0[2], after.0[2]),
+    ];
+    let g = GateState::new(lerp(before.1[0], after.1[0]), lerp(before.1[1], after.1[1]));
+    let (across, along) = gate.offset(&p, &g);
+    Some(Crossing {
+        time: t0 + s * step,
+        across,
+        along,
+        miss: across.hypot(along),
+        passed: across.abs() <= GATE_HALF_WIDTH && along.abs() <= GATE_HALF_HEIGHT,
+    })
+}
+
+/// One crossing of a track gate.
+pub type GateCrossing = Option<Crossing>;
+
+/// A track flown in closed loop, one control step at a time (the nominal plant).
+#[derive(Clone, Debug)]
+pub struct TrackLoop {
+    sim: SimConfig,
+    quad: State,
+    gates: Vec<GateState>,
+    next: usize,
+    crossings: Vec<GateCrossing>,
+    step_index: usize,
+    receding: RecedingHorizon<10, 4>,
+}
+
+impl TrackLoop {
+    /// A loop from `start` = (quadrotor, every gate's state).
+    pub fn new(start: (State, Vec<GateState>), sim: SimConfig) -> Self {
+        let n = start.1.len();
+        Self {
+            sim,
+            quad: start.0,
+            gates: start.1,
+            next: 0,
+            crossings: vec![None; n],
+            step_index: 0,
+            receding: RecedingHorizon::new(),
+        }
+    }
+
+    /// The quadrotor's state.
+    pub fn quad(&self) -> State {
+        self.quad
+    }
+
+    /// Every gate's state.
+    pub fn gates(&self) -> &[GateState] {
+        &self.gates
+    }
+
+    /// The first gate not yet crossed (the number of gates when all are).
+    pub fn next_gate(&self) -> usize {
+        self.next
+    }
+
+    /// Each gate's crossing so far.
+    pub fn crossings(&self) -> &[GateCrossing] {
+        &self.crossings
+    }
+
+    /// The time of the next step \[s\].
+    pub fn time(&self) -> f64 {
+        self.step_index as f64 * self.sim.step
+    }
+
+    /// The receding-horizon loop's counts.
+    pub fn control_stats(&self) -> &crate::control::ControlStats {
+        self.receding.stats()
+    }
+
+    /// One control step with `decision`; returns the input, the solve's status, its
+    /// iterations and time.
+    pub fn step(
+        &mut self,
+        mpc: &mut TrackMpc,
+        solver: &mut Solver<10, 4>,
+        decision: &TrackDecision,
+    ) -> (Input, SolveStatus, usize, Duration) {
+        let cfg = self.sim.clone();
+        let quad_model = mpc.config().quadrotor;
+        let node_shift = cfg.step / mpc.config().dt;
+        let t = self.time();
+        mpc.set_problem(
+            &self.quad,
+            &self.gates,
+            self.next,
+            decision.weighting(mpc.config().alpha),
+        );
+        let ControlStep {
+            input,
+            status,
+            iterations,
+            solve_time,
+            ..
+        } = self
+            .receding
+            .step(solver, mpc.ocp(), node_shift, quad_model.hover_input());
+        let next_quad = rk4_step(
+            |x| quad_model.f(x, &input),
+            &self.quad,
+            cfg.step,
+            cfg.substeps,
+        );
+        let track = mpc.track();
+        let next_gates: Vec<GateState> = self
+            .gates
+            .iter()
+            .zip(&track.gates)
+            .map(|(s, g)| g.step(s, cfg.step, cfg.substeps))
+            .collect();
+        if let Some(gate) = track.gates.get(self.next) {
+            let i = self.next;
+            let before = (&self.quad, &self.gates[i]);
+            let after = (&next_quad, &next_gates[i]);
+            if let Some(c) = gate_crossing(gate, t, cfg.step, before, after) {
+                self.crossings[i] = Some(c);
+                self.next += 1;
+            }
+        }
+        self.quad = next_quad;
+        self.gates = next_gates;
+        self.step_index += 1;
+        (input, status, iterations, solve_time)
+    }
+}
+
+/// A flown track.
+#[derive(Clone, Debug)]
+pub struct TrackEpisode {
+    /// Each gate's crossing (`None`: its plane was never reached).
+    pub crossings: Vec<GateCrossing>,
+    /// The quadrotor's states at the start of each step, then the final one.
+    pub trajectory: Vec<State>,
+    /// Every gate's states along the episode (same times as `trajectory`).
+    pub gate_trajectory: Vec<Vec<GateState>>,
+    /// The traversal times decided at each step (empty for standard MPC).
+    pub decisions: Vec<Vec<f64>>,
+    /// The inputs applied.
+    pub inputs: Vec<Input>,
+    /// Failed solves (each fell back).
+    pub failures: usize,
+    /// Median solve time over the steps.
+    pub median_solve_time: Duration,
+    /// Newton iterations over the steps.
+    pub iterations: usize,
+}
+
+impl TrackEpisode {
+    /// Whether every gate was passed through its opening.
+    pub fn all_passed(&self) -> bool {
+        self.crossings.iter().all(|c| c.is_some_and(|c| c.passed))
+    }
+
+    /// The final distance to `goal` \[m\].
+    pub fn goal_distance(&self, goal: &[f64; 3]) -> f64 {
+        let last = self.trajectory.last().copied().unwrap_or_else(State::zeros);
+        (0..3)
+            .map(|i| (last[i] - goal[i]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+}
+
+/// Flies `steps` control steps of the track from `start` with `policy`.
+pub fn run_track_episode(
+    mpc: &mut TrackMpc,
+    solver: &mut Solver<10, 4>,
+    policy: &mut dyn TrackPolicy,
+    start: (State, Vec<GateState>),
+    sim: &SimConfig,
+) -> TrackEpisode {
+    let mut lp = TrackLoop::new(start, sim.clone());
+    let mut trajectory = Vec::with_capacity(sim.steps + 1);
+    let mut gate_trajectory = Vec::with_capacity(sim.steps + 1);
+    let mut decisions = Vec::with_capacity(sim.steps);
+    let mut inputs = Vec::with_capacity(sim.steps);
+    let mut times = Vec::with_capacity(sim.steps);
+    for _ in 0..sim.steps {
+        trajectory.push(lp.quad());
+        gate_trajectory.push(lp.gates().to_vec());
+        let decision = policy.decide(mpc, lp.time(), &lp.quad(), lp.gates(), lp.next_gate());
+        let (input, _, _, solve_time) = lp.step(mpc, solver, &decision);
+        decisions.push(decision.traversal_times().to_vec());
+        inputs.push(input);
+        times.push(solve_time);
+    }
+    trajectory.push(lp.quad());
+    gate_trajectory.push(lp.gates().to_vec());
+    times.sort();
+    TrackEpisode {
+        crossings: lp.crossings().to_vec(),
+        trajectory,
+        gate_trajectory,
+        decisions,
+        inputs,
+        failures: lp.control_stats().failures,
+        median_solve_time: times.get(times.len() / 2).copied().unwrap_or_default(),
+        iterations: lp.control_stats().iterations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::mpc::MpcConfig;
+    use crate::task::sim::{run_episode, StandardPolicy, StartDistribution};
+    use crate::task::track::Track;
+
+    #[test]
+    fn the_one_gate_track_flies_as_the_single_gate_loop() {
+        let config = MpcConfig::default();
+        let track = Track::single_gate(&config, &StartDistribution::default());
+        let sim = SimConfig {
+            steps: 60,
+            ..SimConfig::default()
+        };
+        let quad = State::from([-1.5, 0.3, 1.8, 1.0, 0.0, 0.0, 0.0, 0.2, 0.0, -0.1]);
+        let gate = GateState::new(1.1, -0.2);
+        let mut single = crate::task::GateMpc::new(config.clone()).unwrap();
+        let mut solver = single.solver(SolverSettings::default()).unwrap();
+        let a = run_episode(
+            &mut single,
+            &mut solver,
+            &mut StandardPolicy,
+            (quad, gate),
+            &sim,
+        );
+        let mut mpc = TrackMpc::new(&config, &track).unwrap();
+        let b = run_track_episode(
+            &mut mpc,
+            &mut solver,
+            &mut TrackStandardPolicy,
+            (quad, vec![gate]),
+            &sim,
+        );
+        for (k, s) in a.steps.iter().enumerate() {
+            assert_eq!(s.quad, b.trajectory[k]);
+            assert_eq!(s.input, b.inputs[k]);
+        }
+        assert_eq!(a.final_quad, *b.trajectory.last().unwrap());
+        assert_eq!(a.crossing, b.crossings[0]);
+    }
+}
