@@ -13,7 +13,10 @@ pub mod search;
 pub mod sim;
 
 pub use mpc::{track_reward, TrackMpc, TrackWeighting};
-pub use search::{multi_start_search, MultiStartResult, TrackRewardOracle};
+pub use search::{
+    multi_start_search, track_search, MultiStartResult, StartRecord, TrackRewardOracle,
+    TrackSearchSettings,
+};
 pub use sim::{
     run_track_episode, GateCrossing, HeuristicPolicy, TrackDecision, TrackEpisode, TrackLoop,
     TrackPolicy, TrackSearchPolicy, TrackStandardPolicy,

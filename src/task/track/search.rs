@@ -214,24 +214,38 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 /// The outcome of [`multi_start_search`].
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct MultiStartResult {
-    /// The best final mean over the starts (the chosen traversal times).
+    /// The chosen traversal times: the best of every start's final mean and best sample.
     pub mu: Vec<f64>,
-    /// Its reward (one solve at the mean).
+    /// Its reward.
     pub reward: f64,
     /// The index of the start it came from.
     pub best_start: usize,
-    /// Per start: its initial mean, its final mean and that mean's reward (`None`: the solve
-    /// at the mean failed, or the search did).
-    pub starts: Vec<(Vec<f64>, Vec<f64>, Option<f64>)>,
+    /// Per start: its initial mean, its final mean, that mean's reward (`None`: the solve at
+    /// the mean failed, or the search did), and the reward of its best sample.
+    pub starts: Vec<StartRecord>,
     /// The search of the best start.
     pub search: SearchResult,
 }
 
+/// One start of a [`multi_start_search`].
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StartRecord {
+    /// The initial mean.
+    pub mu0: Vec<f64>,
+    /// The final mean.
+    pub mu: Vec<f64>,
+    /// The final mean's reward (one solve).
+    pub reward: Option<f64>,
+    /// The best sample the search scored, and its reward.
+    pub best_sample: Option<(Vec<f64>, f64)>,
+}
+
 /// Algorithm 1 from each initial mean of `starts` in turn (each with `settings`, its seed
-/// `settings.seed + i`), every final mean scored by one solve; the best wins. With one start
-/// it is plain Algorithm 1 plus that solve. In more than one dimension the reward can have
-/// several maxima (the mirrored start of track MG2 has two on one ridge), and one search lands
-/// in either: several starts find the better one.
+/// `settings.seed + i`); every final mean is scored by one more solve, and the best of the
+/// final means and of the best samples each search scored wins. With one start it is plain
+/// Algorithm 1 (plus that solve, and the best sample as a fallback). In more than one
+/// dimension the reward can have several maxima (the mirrored start of track MG2 has two on
+/// one curved ridge), and one search lands in either: several starts find the better one.
 pub fn multi_start_search(
     oracle: &impl RewardOracle,
     settings: &SearchSettings,
@@ -242,7 +256,7 @@ pub fn multi_start_search(
             "multi-start search needs at least one initial mean".into(),
         ));
     }
-    let mut best: Option<(usize, f64, SearchResult)> = None;
+    let mut best: Option<(usize, Vec<f64>, f64, SearchResult)> = None;
     let mut records = Vec::with_capacity(starts.len());
     let mut last_error = None;
     for (i, mu0) in starts.iter().enumerate() {
@@ -259,22 +273,45 @@ pub fn multi_start_search(
                     .copied()
                     .flatten()
                     .filter(|r| r.is_finite());
-                records.push((mu0.clone(), result.mu.clone(), reward));
+                // Failed samples carry their batch's worst reward, so they never win here.
+                let best_sample = result
+                    .iterations
+                    .iter()
+                    .flat_map(|it| it.samples.iter().zip(&it.rewards))
+                    .filter(|(_, r)| r.is_finite())
+                    .max_by(|a, b| a.1.total_cmp(b.1))
+                    .map(|(z, r)| (z.clone(), *r));
+                let mut candidates: Vec<(Vec<f64>, f64)> = Vec::new();
                 if let Some(r) = reward {
-                    if best.as_ref().is_none_or(|b| r > b.1) {
-                        best = Some((i, r, result));
+                    candidates.push((result.mu.clone(), r));
+                }
+                candidates.extend(best_sample.clone());
+                for (z, r) in candidates {
+                    if best.as_ref().is_none_or(|b| r > b.2) {
+                        best = Some((i, z, r, result.clone()));
                     }
                 }
+                records.push(StartRecord {
+                    mu0: mu0.clone(),
+                    mu: result.mu.clone(),
+                    reward,
+                    best_sample,
+                });
             }
             Err(e) => {
-                records.push((mu0.clone(), mu0.clone(), None));
+                records.push(StartRecord {
+                    mu0: mu0.clone(),
+                    mu: mu0.clone(),
+                    reward: None,
+                    best_sample: None,
+                });
                 last_error = Some(e);
             }
         }
     }
     match best {
-        Some((best_start, reward, search)) => Ok(MultiStartResult {
-            mu: search.mu.clone(),
+        Some((best_start, mu, reward, search)) => Ok(MultiStartResult {
+            mu,
             reward,
             best_start,
             starts: records,
@@ -284,4 +321,91 @@ pub fn multi_start_search(
             "no start's final mean could be scored".into(),
         ))),
     }
+}
+
+/// Settings of the track search: where its starts are and the Algorithm 1 each runs. The
+/// defaults are measured at the mirrored start of MG2 (BENCHMARKS.md).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackSearchSettings {
+    /// The starts: the heuristic's times scaled by each factor (default 0.7, 0.85, 1.0: the
+    /// heuristic at 3 m/s is slow, and the maxima lie at faster flights); finite, > 0.
+    pub start_scales: Vec<f64>,
+    /// Samples per iteration (default 30).
+    pub samples: usize,
+    /// Iterations per start (default 8).
+    pub iterations: usize,
+    /// Weight temperature `β₀` (default 6: sharper than the 1-D default 3, which drifts in
+    /// 2-D).
+    pub beta0: f64,
+    /// Initial standard deviation of each traversal time \[s\] (default 0.5; `Σ₀ = s²·I`).
+    pub initial_std: f64,
+    /// Seed of the first start (start `i` uses `seed + i`).
+    pub seed: u64,
+}
+
+impl Default for TrackSearchSettings {
+    fn default() -> Self {
+        Self {
+            start_scales: vec![0.7, 0.85, 1.0],
+            samples: 30,
+            iterations: 8,
+            beta0: 6.0,
+            initial_std: 0.5,
+            seed: 0,
+        }
+    }
+}
+
+impl TrackSearchSettings {
+    /// Checks the ranges (Algorithm 1's own settings are checked by the search).
+    pub fn validate(&self) -> Result<(), crate::param::ParamError> {
+        use crate::param::{count, each, positive, ParamError};
+        if self.start_scales.is_empty() {
+            return Err(ParamError::new("start_scales", "[]", "at least one factor"));
+        }
+        each("start_scales", &self.start_scales, positive)?;
+        count("samples", self.samples as u64, 2, 100_000)?;
+        count("iterations", self.iterations as u64, 1, 10_000)?;
+        positive("beta0", self.beta0)?;
+        positive("initial_std", self.initial_std)
+    }
+
+    /// Algorithm 1's settings for a decision of dimension `dim` (the mean is each start's).
+    pub fn search_settings(&self, dim: usize) -> SearchSettings {
+        let s2 = self.initial_std * self.initial_std;
+        SearchSettings {
+            samples: self.samples,
+            beta0: self.beta0,
+            mu0: vec![0.0; dim],
+            sigma0: (0..dim)
+                .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
+                .collect(),
+            max_iterations: self.iterations,
+            seed: self.seed,
+            ..SearchSettings::default()
+        }
+    }
+
+    /// The initial means from the heuristic's times.
+    pub fn starts(&self, heuristic: &[f64]) -> Vec<Vec<f64>> {
+        self.start_scales
+            .iter()
+            .map(|k| heuristic.iter().map(|t| t * k).collect())
+            .collect()
+    }
+}
+
+/// The track search at one start: [`multi_start_search`] from `settings`' starts around the
+/// heuristic's times `heuristic`.
+pub fn track_search(
+    oracle: &TrackRewardOracle,
+    settings: &TrackSearchSettings,
+    heuristic: &[f64],
+) -> Result<MultiStartResult, SearchError> {
+    settings.validate()?;
+    let dim = oracle.dim();
+    let mut h = heuristic.to_vec();
+    h.resize(dim, h.last().copied().unwrap_or(1.0));
+    multi_start_search(oracle, &settings.search_settings(dim), &settings.starts(&h))
 }

@@ -3,11 +3,10 @@
 //! the plant has crossed its plane (passed or not), as the one-gate loop does.
 
 use super::mpc::{TrackMpc, TrackWeighting};
-use super::search::{multi_start_search, TrackRewardOracle};
+use super::search::{track_search, TrackRewardOracle, TrackSearchSettings};
 use super::{TrackGate, MAX_GATES_AHEAD};
 use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::{rk4_step, ContinuousModel};
-use crate::policy::SearchSettings;
 use crate::solver::{SolveStatus, Solver, SolverSettings};
 use crate::task::mpc::{GateState, Input, State};
 use crate::task::reward::RewardKind;
@@ -141,23 +140,23 @@ impl TrackPolicy for HeuristicPolicy {
     }
 }
 
-/// High-MPC with Algorithm 1 run online: every `every`-th step a multi-start search (from the
-/// heuristic's times and from the previous decision counted down) chooses the traversal times;
-/// in between, the last choice is counted down by the time elapsed.
+/// High-MPC with the track search run online: every `every`-th step [`track_search`] (its
+/// starts around the heuristic's times) chooses the traversal times; in between, the last
+/// choice is counted down by the time elapsed.
 pub struct TrackSearchPolicy {
     /// Solver settings of the search's solves.
     pub solver: SolverSettings,
-    /// Algorithm 1's settings (its `mu0` is replaced by each start).
-    pub search: SearchSettings,
+    /// The search's settings (its seed is offset by the step index).
+    pub search: TrackSearchSettings,
     /// Search every this many steps (1: every step).
     pub every: usize,
-    /// The heuristic that gives the first initial mean.
+    /// The heuristic whose times the starts are placed around.
     pub heuristic: HeuristicPolicy,
     /// The reward.
     pub reward: RewardKind,
     last: Option<(f64, usize, Vec<f64>)>,
     steps: usize,
-    /// Searches run so far, and MPC solves over them.
+    /// Searches run so far.
     pub searches: usize,
     /// MPC solves of the searches so far.
     pub solves: usize,
@@ -165,7 +164,7 @@ pub struct TrackSearchPolicy {
 
 impl TrackSearchPolicy {
     /// A policy searching every `every` steps.
-    pub fn new(solver: SolverSettings, search: SearchSettings, every: usize) -> Self {
+    pub fn new(solver: SolverSettings, search: TrackSearchSettings, every: usize) -> Self {
         Self {
             solver,
             search,
@@ -180,24 +179,6 @@ impl TrackSearchPolicy {
     }
 }
 
-/// The initial means of a track search: the heuristic's times, then each of them earlier and
-/// later by `spread` jointly, and `previous` when given (the decision counted down).
-pub fn search_starts(heuristic: &[f64], previous: Option<&[f64]>, spread: f64) -> Vec<Vec<f64>> {
-    let mut starts = vec![heuristic.to_vec()];
-    for sign in [-1.0, 1.0] {
-        starts.push(
-            heuristic
-                .iter()
-                .map(|t| (t + sign * spread).max(0.0))
-                .collect(),
-        );
-    }
-    if let Some(p) = previous.filter(|p| p.len() == heuristic.len()) {
-        starts.push(p.to_vec());
-    }
-    starts
-}
-
 impl TrackPolicy for TrackSearchPolicy {
     fn decide(
         &mut self,
@@ -209,6 +190,9 @@ impl TrackPolicy for TrackSearchPolicy {
     ) -> TrackDecision {
         let step = self.steps;
         self.steps += 1;
+        if next >= mpc.track().gates.len() {
+            return TrackDecision::high(&[]);
+        }
         let counted_down = self
             .last
             .as_ref()
@@ -219,9 +203,6 @@ impl TrackPolicy for TrackSearchPolicy {
                     .map(|v| (v - (t - t0)).max(0.0))
                     .collect::<Vec<f64>>()
             });
-        if next >= mpc.track().gates.len() {
-            return TrackDecision::high(&[]);
-        }
         if let Some(times) = &counted_down {
             if step % self.every != 0 {
                 return TrackDecision::high(times);
@@ -230,15 +211,11 @@ impl TrackPolicy for TrackSearchPolicy {
         let oracle =
             TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);
         let heuristic = self.heuristic.times(mpc, quad, gates, next);
-        let dim = heuristic.len();
-        let starts = search_starts(&heuristic, counted_down.as_deref(), 0.3);
-        let settings = SearchSettings {
-            mu0: heuristic.clone(),
-            sigma0: track_sigma0(&self.search, dim),
+        let settings = TrackSearchSettings {
             seed: self.search.seed.wrapping_add(step as u64 * 7919),
             ..self.search.clone()
         };
-        let chosen = match multi_start_search(&oracle, &settings, &starts) {
+        let chosen = match track_search(&oracle, &settings, &heuristic) {
             Ok(r) => r.mu,
             Err(_) => counted_down.unwrap_or(heuristic),
         };
@@ -247,22 +224,6 @@ impl TrackPolicy for TrackSearchPolicy {
         self.last = Some((t, next, chosen.clone()));
         TrackDecision::high(&chosen)
     }
-}
-
-/// `search.sigma0` when it has dimension `dim`, else `diag(s²)` with the first entry's `s²`.
-pub fn track_sigma0(search: &SearchSettings, dim: usize) -> Vec<Vec<f64>> {
-    if search.sigma0.len() == dim {
-        return search.sigma0.clone();
-    }
-    let s2 = search
-        .sigma0
-        .first()
-        .and_then(|r| r.first())
-        .copied()
-        .unwrap_or(1.0);
-    (0..dim)
-        .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
-        .collect()
 }
 
 /// The crossing of one gate's plane between two steps, `None` if this step did not cross it.
