@@ -28,7 +28,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Controller (repeatable): high-mlp, high-search (Algorithm 1 online: slow), standard,
-    /// countdown:T (T within [0, 2·horizon·dt]). Default: high-mlp (with --policy) and standard.
+    /// countdown:T (T within [0, 2·horizon·dt]), heuristic[:V] (t_tra = distance / V, V in m/s,
+    /// default 3). Default: high-mlp (with --policy) and standard.
     #[arg(long = "controller", value_parser = parse_controller)]
     pub controllers: Vec<ControllerSpec>,
     /// Worker threads (default: all cores); results do not depend on it, timings do.
@@ -41,6 +42,15 @@ pub struct EvalArgs {
     /// same draws for every controller.
     #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = parse_perturb)]
     pub perturb: Vec<(String, f64)>,
+    /// Fly a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc track`)
+    /// instead of the single gate: controllers standard, heuristic[:V] and high-search (default:
+    /// standard and heuristic); the table gives the all-gates pass rate and each gate's.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
+    /// On a track, high-search runs its search every this many steps (the last choice counted
+    /// down in between).
+    #[arg(long, default_value_t = 5)]
+    pub search_every: usize,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -91,6 +101,15 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let cfg = &perturbed_config(cfg, &args.perturb)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
+    if let Some(track) = &args.track {
+        if args.policy.is_some() || !args.perturb.is_empty() {
+            return Err(CliError::input(
+                "--track flies the nominal world without a learned policy: --policy and \
+                 --perturb are for the single gate",
+            ));
+        }
+        return super::track::eval(cfg, track, &args);
+    }
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,

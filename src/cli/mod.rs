@@ -9,6 +9,7 @@ mod reproduce;
 mod robustness;
 mod search;
 mod solve;
+mod track;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -84,6 +85,9 @@ enum Command {
     Config(config::ConfigArgs),
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
     Train(train::TrainArgs),
+    /// Print a built-in track of gates as TOML (`mg2`, `single`), or check a track file
+    /// (--check FILE); `search --track` and `eval --track` fly one.
+    Track(track::TrackArgs),
 }
 
 /// Runs a parsed command line.
@@ -103,6 +107,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Reproduce(a) => reproduce::run(a, &cfg),
         Command::Robustness(a) => robustness::run(a, &cfg),
         Command::Config(a) => config::run(a),
+        Command::Track(a) => track::run(a),
     }
 }
 

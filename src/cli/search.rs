@@ -47,6 +47,12 @@ pub struct SearchArgs {
     /// options do not apply).
     #[arg(long, value_enum, default_value = "wml")]
     method: MethodArg,
+    /// Search on a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc
+    /// track`): multi-start Algorithm 1 over one traversal time per gate ahead, from the
+    /// mirrored start (or --case: {"quad": [10], "gates": [[theta, theta_dot], ...]}); the
+    /// other Algorithm 1 options do not apply.
+    #[arg(long, value_name = "NAME|FILE")]
+    track: Option<String>,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     json: bool,
@@ -83,6 +89,15 @@ fn flag_of(field: &str) -> Option<&'static str> {
 
 pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
     let err = |e| experiment_error(e, flag_of);
+    if let Some(track) = &args.track {
+        if args.method == MethodArg::Gradient || args.plot.is_some() || args.learn_alpha {
+            return Err(CliError::input(
+                "--track searches with multi-start Algorithm 1: --method gradient, --plot and \
+                 --learn-alpha are for the single gate",
+            ));
+        }
+        return super::track::search(cfg, track, args.case.as_deref(), args.seed, args.json);
+    }
     let mut search = GateSearch::from_config(cfg);
     if let Some(path) = &args.case {
         let text = read_input(path)?;

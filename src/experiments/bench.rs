@@ -202,6 +202,7 @@ pub fn run_benchmarks(
         settings.cold_repeats,
     )?);
     rows.extend(search_benches(cfg)?);
+    rows.extend(track_benches(cfg)?);
 
     let kernels = kernel_benches(&mpc, &solver, settings.kernel_sweeps.max(1));
     Ok(BenchReport {
@@ -414,6 +415,109 @@ fn search_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
             ),
         });
     }
+    Ok(rows)
+}
+
+/// Track MG2 (H = 75): plain 2-D Algorithm 1 (N 30, 15 iterations, from the heuristic's times)
+/// and the multi-start track search at the mirrored start, and the warm closed loop of
+/// standard MPC from the same start.
+fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
+    use crate::policy::{search, RewardOracle, SearchSettings};
+    use crate::task::track::{
+        run_track_episode, track_search, HeuristicPolicy, Track, TrackMpc, TrackRewardOracle,
+        TrackSearchSettings, TrackStandardPolicy,
+    };
+    let track = Track::mg2();
+    let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track)?;
+    let start = super::track::mirrored_start(&track);
+    let solver_settings = cfg.solver_settings();
+    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
+    let oracle = |mpc: &TrackMpc| {
+        TrackRewardOracle::new(
+            mpc,
+            solver_settings.clone(),
+            start.0,
+            &start.1,
+            0,
+            crate::task::RewardKind::Paper,
+        )
+    };
+    let mut rows = Vec::new();
+    let (mut plain, mut multi) = (Vec::new(), Vec::new());
+    let (mut plain_rewards, mut multi_rewards) = (String::new(), String::new());
+    let (mut plain_solves, mut multi_solves) = (0, 0);
+    let track_settings = TrackSearchSettings::default();
+    for run in 0..5u64 {
+        let o = oracle(&mpc);
+        let settings = SearchSettings {
+            mu0: heuristic.clone(),
+            seed: run,
+            max_iterations: 15,
+            ..track_settings.search_settings(2)
+        };
+        let t = Instant::now();
+        let r = search(&o, &settings)?;
+        plain.push(t.elapsed().as_secs_f64() * 1e3);
+        let reward = o.rewards(std::slice::from_ref(&r.mu))[0].unwrap_or(f64::NAN);
+        plain_rewards += &format!(" {reward:.2}");
+        plain_solves = o.distinct_solves();
+        let o = oracle(&mpc);
+        let multi_settings = TrackSearchSettings {
+            seed: run,
+            ..track_settings.clone()
+        };
+        let t = Instant::now();
+        let r = track_search(&o, &multi_settings, &heuristic)?;
+        multi.push(t.elapsed().as_secs_f64() * 1e3);
+        multi_rewards += &format!(" {:.2}", r.reward);
+        multi_solves = o.distinct_solves();
+    }
+    for (name, times, solves, rewards, what) in [
+        (
+            "track MG2: 2-D Algorithm 1, mirrored start",
+            &mut plain,
+            plain_solves,
+            &plain_rewards,
+            "N 30, β0 6, 15 it, from the heuristic",
+        ),
+        (
+            "track MG2: multi-start track search",
+            &mut multi,
+            multi_solves,
+            &multi_rewards,
+            "3 starts × 8 it, best of means and samples",
+        ),
+    ] {
+        let q = Quantiles::of(times);
+        rows.push(SolveBench {
+            name,
+            median_ms: q.median,
+            p95_ms: q.p95,
+            note: format!(
+                "{what}; {solves} solves; rewards of 5 seeds:{rewards}; {} threads",
+                rayon::current_num_threads()
+            ),
+        });
+    }
+    let mut solver = mpc.solver(solver_settings.clone())?;
+    let sim = super::track::track_sim(cfg, &track);
+    let episode = run_track_episode(
+        &mut mpc,
+        &mut solver,
+        &mut TrackStandardPolicy,
+        start.clone(),
+        &sim,
+    );
+    rows.push(SolveBench {
+        name: "track MG2: warm closed-loop solve, H = 75",
+        median_ms: episode.median_solve_time.as_secs_f64() * 1e3,
+        p95_ms: f64::NAN,
+        note: format!(
+            "standard MPC, mirrored start, {} steps, {:.1} Newton it/step",
+            sim.steps,
+            episode.iterations as f64 / sim.steps as f64
+        ),
+    });
     Ok(rows)
 }
 

@@ -78,6 +78,9 @@ pub enum ExperimentError {
     /// A figure could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// A track file or name is bad.
+    #[error(transparent)]
+    Track(#[from] crate::task::track::TrackError),
     /// A worker pool could not be started.
     #[error("thread pool: {0}")]
     ThreadPool(#[from] rayon::ThreadPoolBuildError),
@@ -116,6 +119,7 @@ impl ExperimentError {
             | Self::CreateDir { .. }
             | Self::Search(_)
             | Self::Data(_)
+            | Self::Track(_)
             | Self::LoadPolicy(_) => true,
             Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
             Self::Gradient(e) => matches!(e, crate::policy::GradientError::Settings(_)),

@@ -32,7 +32,13 @@ pub enum ControllerSpec {
     Standard,
     /// `countdown:T`: `t_tra = max(T − t, 0)`.
     Countdown(f64),
+    /// `heuristic[:V]`: `t_tra` = the distance to the gate (on a track: the path through the
+    /// gates ahead) over an average speed `V` \[m/s\] (default 3).
+    Heuristic(f64),
 }
+
+/// The heuristic's default average speed \[m/s\].
+pub const HEURISTIC_SPEED: f64 = 3.0;
 
 impl ControllerSpec {
     /// The controller's name (`high-mlp`, `high-search`, `standard`, `countdown:T`); parsed
@@ -43,6 +49,8 @@ impl ControllerSpec {
             ControllerSpec::HighSearch => "high-search".into(),
             ControllerSpec::Standard => "standard".into(),
             ControllerSpec::Countdown(t) => format!("countdown:{t}"),
+            ControllerSpec::Heuristic(v) if *v == HEURISTIC_SPEED => "heuristic".into(),
+            ControllerSpec::Heuristic(v) => format!("heuristic:{v}"),
         }
     }
 }
@@ -68,6 +76,11 @@ impl FromStr for ControllerSpec {
             "high-mlp" => Ok(Self::HighMlp),
             "high-search" => Ok(Self::HighSearch),
             "standard" => Ok(Self::Standard),
+            "heuristic" => Ok(Self::Heuristic(HEURISTIC_SPEED)),
+            _ if s.starts_with("heuristic:") => match s["heuristic:".len()..].parse::<f64>() {
+                Ok(v) if v.is_finite() && v > 0.0 => Ok(Self::Heuristic(v)),
+                _ => Err(err("heuristic:V needs an average speed V in m/s > 0")),
+            },
             _ => match s.strip_prefix("countdown:") {
                 // A parse rule only: the bound of T is the configured horizon's, checked by
                 // ControllerSpec::validate.
@@ -76,7 +89,7 @@ impl FromStr for ControllerSpec {
                     _ => Err(err("countdown:T needs T in seconds >= 0")),
                 },
                 None => Err(err(
-                    "expected high-mlp, high-search, standard or countdown:T",
+                    "expected high-mlp, high-search, standard, countdown:T or heuristic[:V]",
                 )),
             },
         }
@@ -255,7 +268,37 @@ pub fn fly(
             };
             run_episode(&mut local, &mut solver, &mut hl, start, sim)
         }
+        ControllerSpec::Heuristic(speed) => {
+            let mut hl = DistanceHeuristic {
+                speed,
+                pendulum: mpc.config().pendulum,
+                t_max: mpc.config().max_traversal_time(),
+            };
+            run_episode(&mut local, &mut solver, &mut hl, start, sim)
+        }
     })
+}
+
+/// The single gate's distance/speed heuristic: `t_tra = |p − p_gate| / V`, clipped to
+/// `[0, 2T]`.
+#[derive(Clone, Copy, Debug)]
+pub struct DistanceHeuristic {
+    /// The average speed `V` \[m/s\].
+    pub speed: f64,
+    /// The gate.
+    pub pendulum: crate::model::Pendulum,
+    /// The longest traversal time \[s\].
+    pub t_max: f64,
+}
+
+impl HighLevelPolicy for DistanceHeuristic {
+    fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
+        let c = self.pendulum.position(gate);
+        let d = (quad.fixed_rows::<3>(0) - c).norm();
+        Decision::High {
+            traversal_time: (d / self.speed).clamp(0.0, self.t_max),
+        }
+    }
 }
 
 /// Evaluates one controller over `starts`, episodes in parallel on the current rayon pool.

@@ -10,6 +10,8 @@
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
+//! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
+//!   the closed-loop evaluation.
 //! - [`reproduce`]: the whole pipeline with its report.
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
@@ -26,6 +28,7 @@ pub mod robustness;
 pub mod search;
 pub mod solve;
 pub mod stats;
+pub mod track;
 pub mod train;
 
 pub use error::ExperimentError;

@@ -19,7 +19,7 @@ pub use search::{
 };
 pub use sim::{
     run_track_episode, GateCrossing, HeuristicPolicy, TrackDecision, TrackEpisode, TrackLoop,
-    TrackPolicy, TrackSearchPolicy, TrackStandardPolicy,
+    TrackPolicy, TrackSearchPolicy, TrackStandardPolicy, WarmSearch,
 };
 
 use super::mpc::{GateState, MpcConfig, State};
@@ -300,6 +300,10 @@ pub struct Track {
     /// Length of a closed-loop episode \[s\] (default 5); finite, > 0.
     #[serde(default = "default_duration")]
     pub duration: f64,
+    /// Spread `α` of each gate's weight bump \[1/s²\] (default: the configuration's
+    /// `scenario.alpha`); finite, >= 0. Gates close in time want narrower bumps than one gate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f64>,
     /// The gates, in the order they are flown through (their planes at increasing x); at
     /// least one.
     #[serde(rename = "gate")]
@@ -348,6 +352,7 @@ impl Track {
             goal: [config.goal[0], config.goal[1], config.goal[2]],
             gates_ahead: 1,
             duration: 3.0,
+            alpha: None,
             gates: vec![TrackGate::pendulum(
                 &config.pendulum,
                 start.theta,
@@ -358,7 +363,9 @@ impl Track {
 
     /// Track "MG2": gate A the paper's pendulum (pivot (2, 0, 3)), gate B a second one with
     /// pivot (5, 0, 3) and its own initial state, goal (8, 0, 2), horizon 3 s (75 nodes at
-    /// 0.04 s).
+    /// 0.04 s), bumps of spread α = 25 (narrower than the single gate's 10: with 10 the bumps
+    /// of two gates 0.6 s apart overlap, and the online search passed both gates from 4 of 6
+    /// random starts against 5 of 6 with 25 or 50).
     pub fn mg2() -> Self {
         use std::f64::consts::PI;
         let a = Pendulum::default();
@@ -373,6 +380,7 @@ impl Track {
             goal: [8.0, 0.0, 2.0],
             gates_ahead: 2,
             duration: 5.0,
+            alpha: Some(25.0),
             gates: vec![
                 TrackGate::pendulum(&a, theta, theta_dot),
                 TrackGate::pendulum(&b, theta, theta_dot),
@@ -438,6 +446,9 @@ impl Track {
             MAX_GATES_AHEAD as u64,
         )?;
         positive("duration", self.duration)?;
+        if let Some(alpha) = self.alpha {
+            non_negative("alpha", alpha)?;
+        }
         if self.gates.is_empty() {
             return Err(ParamError::new("gate", "[]", "at least one [[gate]] table"));
         }
@@ -459,10 +470,11 @@ impl Track {
         Ok(())
     }
 
-    /// The MPC configuration of this track: `base` with the track's horizon and goal.
+    /// The MPC configuration of this track: `base` with the track's horizon, goal and `α`.
     pub fn mpc_config(&self, base: &MpcConfig) -> MpcConfig {
         let mut config = base.clone();
         config.horizon = self.horizon;
+        config.alpha = self.alpha.unwrap_or(base.alpha);
         config.goal[0..3].copy_from_slice(&self.goal);
         config
     }

@@ -96,6 +96,30 @@ impl TrackRewardOracle {
         }
     }
 
+    /// The rewards of `samples`, each from a cold solve (deterministic: no warm start, so the
+    /// same `z` always scores the same; the search's warm-started scores can differ where the
+    /// MPC has several local solutions). Leaves the warm starts as they were.
+    pub fn cold_rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
+        samples
+            .par_iter()
+            .map(|z| {
+                let pooled = self.workspaces.lock().ok().and_then(|mut w| w.pop());
+                let (mut mpc, mut solver) = match pooled {
+                    Some(w) => w,
+                    None => match self.mpc.solver(self.settings.clone()) {
+                        Ok(solver) => (self.mpc.clone(), solver),
+                        Err(_) => return None,
+                    },
+                };
+                let (reward, _) = self.score(&mut mpc, &mut solver, z, None);
+                if let Ok(mut w) = self.workspaces.lock() {
+                    w.push((mpc, solver));
+                }
+                reward
+            })
+            .collect()
+    }
+
     fn score(
         &self,
         mpc: &mut TrackMpc,
@@ -214,7 +238,8 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 /// The outcome of [`multi_start_search`].
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct MultiStartResult {
-    /// The chosen traversal times: the best of every start's final mean and best sample.
+    /// The chosen traversal times: the best of every start's final mean and best sample,
+    /// rescored.
     pub mu: Vec<f64>,
     /// Its reward.
     pub reward: f64,
@@ -234,30 +259,30 @@ pub struct StartRecord {
     pub mu0: Vec<f64>,
     /// The final mean.
     pub mu: Vec<f64>,
-    /// The final mean's reward (one solve).
+    /// The final mean's reward (rescored).
     pub reward: Option<f64>,
-    /// The best sample the search scored, and its reward.
+    /// The best sample the search scored, and its reward (rescored).
     pub best_sample: Option<(Vec<f64>, f64)>,
 }
 
 /// Algorithm 1 from each initial mean of `starts` in turn (each with `settings`, its seed
-/// `settings.seed + i`); every final mean is scored by one more solve, and the best of the
-/// final means and of the best samples each search scored wins. With one start it is plain
-/// Algorithm 1 (plus that solve, and the best sample as a fallback). In more than one
-/// dimension the reward can have several maxima (the mirrored start of track MG2 has two on
-/// one curved ridge), and one search lands in either: several starts find the better one.
+/// `settings.seed + i`). Every search's final mean and best sample are candidates, scored
+/// again together by `rescore` (for a track: cold solves, so a candidate's reward does not
+/// depend on the warm start it happened to get); the best wins. In more than one dimension
+/// the reward can have several maxima (the mirrored start of track MG2 has two on one curved
+/// ridge), and one search lands on either: several starts find the better one.
 pub fn multi_start_search(
     oracle: &impl RewardOracle,
     settings: &SearchSettings,
     starts: &[Vec<f64>],
+    rescore: impl Fn(&[Vec<f64>]) -> Vec<Option<f64>>,
 ) -> Result<MultiStartResult, SearchError> {
     if starts.is_empty() {
         return Err(SearchError::InvalidEpisode(
             "multi-start search needs at least one initial mean".into(),
         ));
     }
-    let mut best: Option<(usize, Vec<f64>, f64, SearchResult)> = None;
-    let mut records = Vec::with_capacity(starts.len());
+    let mut runs = Vec::with_capacity(starts.len());
     let mut last_error = None;
     for (i, mu0) in starts.iter().enumerate() {
         let run = SearchSettings {
@@ -267,12 +292,6 @@ pub fn multi_start_search(
         };
         match search(oracle, &run) {
             Ok(result) => {
-                let reward = oracle
-                    .rewards(std::slice::from_ref(&result.mu))
-                    .first()
-                    .copied()
-                    .flatten()
-                    .filter(|r| r.is_finite());
                 // Failed samples carry their batch's worst reward, so they never win here.
                 let best_sample = result
                     .iterations
@@ -280,45 +299,74 @@ pub fn multi_start_search(
                     .flat_map(|it| it.samples.iter().zip(&it.rewards))
                     .filter(|(_, r)| r.is_finite())
                     .max_by(|a, b| a.1.total_cmp(b.1))
-                    .map(|(z, r)| (z.clone(), *r));
-                let mut candidates: Vec<(Vec<f64>, f64)> = Vec::new();
-                if let Some(r) = reward {
-                    candidates.push((result.mu.clone(), r));
-                }
-                candidates.extend(best_sample.clone());
-                for (z, r) in candidates {
-                    if best.as_ref().is_none_or(|b| r > b.2) {
-                        best = Some((i, z, r, result.clone()));
-                    }
-                }
-                records.push(StartRecord {
-                    mu0: mu0.clone(),
-                    mu: result.mu.clone(),
-                    reward,
-                    best_sample,
-                });
+                    .map(|(z, _)| z.clone());
+                runs.push((i, Some((result, best_sample))));
             }
             Err(e) => {
-                records.push(StartRecord {
-                    mu0: mu0.clone(),
-                    mu: mu0.clone(),
-                    reward: None,
-                    best_sample: None,
-                });
+                runs.push((i, None));
                 last_error = Some(e);
             }
         }
     }
-    match best {
-        Some((best_start, mu, reward, search)) => Ok(MultiStartResult {
-            mu,
+    // Candidates: (start, z), then one rescoring batch.
+    let mut candidates: Vec<(usize, Vec<f64>)> = Vec::new();
+    for (i, run) in &runs {
+        if let Some((result, best_sample)) = run {
+            candidates.push((*i, result.mu.clone()));
+            candidates.extend(best_sample.iter().map(|z| (*i, z.clone())));
+        }
+    }
+    let zs: Vec<Vec<f64>> = candidates.iter().map(|c| c.1.clone()).collect();
+    let scores = rescore(&zs);
+    let score = |k: usize| scores.get(k).copied().flatten().filter(|r| r.is_finite());
+    let mut records = Vec::with_capacity(starts.len());
+    let mut k = 0;
+    let mut best: Option<(usize, usize, f64)> = None;
+    for (i, run) in &runs {
+        let Some((result, best_sample)) = run else {
+            records.push(StartRecord {
+                mu0: starts[*i].clone(),
+                mu: starts[*i].clone(),
+                reward: None,
+                best_sample: None,
+            });
+            continue;
+        };
+        let reward = score(k);
+        let sample = best_sample.as_ref().map(|z| (z.clone(), score(k + 1)));
+        for (offset, r) in [(0, reward), (1, sample.as_ref().and_then(|s| s.1))] {
+            if let Some(r) = r {
+                if best.as_ref().is_none_or(|b| r > b.2) {
+                    best = Some((*i, k + offset, r));
+                }
+            }
+        }
+        k += 1 + usize::from(best_sample.is_some());
+        records.push(StartRecord {
+            mu0: starts[*i].clone(),
+            mu: result.mu.clone(),
             reward,
-            best_start,
-            starts: records,
-            search,
-        }),
+            best_sample: sample.and_then(|(z, r)| r.map(|r| (z, r))),
+        });
+    }
+    match best {
+        Some((best_start, candidate, reward)) => {
+            let search = runs
+                .iter()
+                .find(|(i, _)| *i == best_start)
+                .and_then(|(_, r)| r.as_ref())
+                .map(|(result, _)| result.clone())
+                .ok_or_else(|| SearchError::InvalidEpisode("the best start has no run".into()))?;
+            Ok(MultiStartResult {
+                mu: candidates[candidate].1.clone(),
+                reward,
+                best_start,
+                starts: records,
+                search,
+            })
+        }
         None => Err(last_error.unwrap_or(SearchError::InvalidEpisode(
-            "no start's final mean could be scored".into(),
+            "no start's final mean or best sample could be scored".into(),
         ))),
     }
 }
@@ -407,5 +455,10 @@ pub fn track_search(
     let dim = oracle.dim();
     let mut h = heuristic.to_vec();
     h.resize(dim, h.last().copied().unwrap_or(1.0));
-    multi_start_search(oracle, &settings.search_settings(dim), &settings.starts(&h))
+    multi_start_search(
+        oracle,
+        &settings.search_settings(dim),
+        &settings.starts(&h),
+        |zs| oracle.cold_rewards(zs),
+    )
 }

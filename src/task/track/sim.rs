@@ -7,7 +7,8 @@ use super::search::{track_search, TrackRewardOracle, TrackSearchSettings};
 use super::{TrackGate, MAX_GATES_AHEAD};
 use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::{rk4_step, ContinuousModel};
-use crate::solver::{SolveStatus, Solver, SolverSettings};
+use crate::policy::{search, RewardOracle, SearchSettings};
+use crate::solver::{Iterate, SolveStatus, Solver, SolverSettings};
 use crate::task::mpc::{GateState, Input, State};
 use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
@@ -140,21 +141,56 @@ impl TrackPolicy for HeuristicPolicy {
     }
 }
 
-/// High-MPC with the track search run online: every `every`-th step [`track_search`] (its
-/// starts around the heuristic's times) chooses the traversal times; in between, the last
-/// choice is counted down by the time elapsed.
+/// The warm search of [`TrackSearchPolicy`]: Algorithm 1 from the last decision counted down
+/// (and its plan shifted), as the one-gate teacher does at every step.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WarmSearch {
+    /// Samples per iteration (default 15).
+    pub samples: usize,
+    /// Standard deviation of each traversal time \[s\] (default 0.2).
+    pub std: f64,
+    /// Weight temperature `β₀` (default 3).
+    pub beta0: f64,
+    /// Iteration limit (default 15).
+    pub max_iterations: usize,
+    /// Stop when the mean moves less than this \[s\] (default 0.005).
+    pub mu_tol: f64,
+}
+
+impl Default for WarmSearch {
+    fn default() -> Self {
+        Self {
+            samples: 15,
+            std: 0.2,
+            beta0: 3.0,
+            max_iterations: 15,
+            mu_tol: 0.005,
+        }
+    }
+}
+
+/// High-MPC with the track search run online (the track's teacher). The first decision (and
+/// any decision without a previous one to continue) is [`track_search`] from its starts around
+/// the heuristic's times; after that, every `every`-th step a warm search ([`WarmSearch`]) from
+/// the last decision counted down, its plan shifted, continues on the maximum already chosen;
+/// in between, the last choice is counted down by the time elapsed. A crossed gate's time is
+/// dropped and the others continue.
 pub struct TrackSearchPolicy {
     /// Solver settings of the search's solves.
     pub solver: SolverSettings,
-    /// The search's settings (its seed is offset by the step index).
+    /// The cold multi-start search (its seed is offset by the step index).
     pub search: TrackSearchSettings,
+    /// The warm search; `None`: every search is the cold multi-start one.
+    pub warm: Option<WarmSearch>,
     /// Search every this many steps (1: every step).
     pub every: usize,
-    /// The heuristic whose times the starts are placed around.
+    /// The heuristic whose times the cold starts are placed around.
     pub heuristic: HeuristicPolicy,
     /// The reward.
     pub reward: RewardKind,
-    last: Option<(f64, usize, Vec<f64>)>,
+    /// The last decision: its time, its first gate, its times and the plan nearest to them.
+    last: Option<(f64, usize, Vec<f64>, Option<Iterate<10, 4>>)>,
     steps: usize,
     /// Searches run so far.
     pub searches: usize,
@@ -163,11 +199,12 @@ pub struct TrackSearchPolicy {
 }
 
 impl TrackSearchPolicy {
-    /// A policy searching every `every` steps.
+    /// A policy searching every `every` steps, warm after the first search.
     pub fn new(solver: SolverSettings, search: TrackSearchSettings, every: usize) -> Self {
         Self {
             solver,
             search,
+            warm: Some(WarmSearch::default()),
             every: every.max(1),
             heuristic: HeuristicPolicy::default(),
             reward: RewardKind::Paper,
@@ -176,6 +213,19 @@ impl TrackSearchPolicy {
             searches: 0,
             solves: 0,
         }
+    }
+
+    /// The last decision counted down to `t` for the gates from `next` on (`None` when there
+    /// is none or it does not cover them).
+    fn counted_down(&self, t: f64, next: usize, dim: usize) -> Option<Vec<f64>> {
+        let (t0, first, times, _) = self.last.as_ref()?;
+        let skip = next.checked_sub(*first)?;
+        let left: Vec<f64> = times
+            .iter()
+            .skip(skip)
+            .map(|v| (v - (t - t0)).max(0.0))
+            .collect();
+        (left.len() == dim).then_some(left)
     }
 }
 
@@ -193,35 +243,55 @@ impl TrackPolicy for TrackSearchPolicy {
         if next >= mpc.track().gates.len() {
             return TrackDecision::high(&[]);
         }
-        let counted_down = self
-            .last
-            .as_ref()
-            .filter(|l| l.1 == next)
-            .map(|(t0, _, times)| {
-                times
-                    .iter()
-                    .map(|v| (v - (t - t0)).max(0.0))
-                    .collect::<Vec<f64>>()
-            });
+        let oracle =
+            TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);
+        let dim = oracle.dim();
+        let counted_down = self.counted_down(t, next, dim);
         if let Some(times) = &counted_down {
-            if step % self.every != 0 {
+            if !step.is_multiple_of(self.every) {
                 return TrackDecision::high(times);
             }
         }
-        let oracle =
-            TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);
-        let heuristic = self.heuristic.times(mpc, quad, gates, next);
-        let settings = TrackSearchSettings {
-            seed: self.search.seed.wrapping_add(step as u64 * 7919),
-            ..self.search.clone()
-        };
-        let chosen = match track_search(&oracle, &settings, &heuristic) {
-            Ok(r) => r.mu,
-            Err(_) => counted_down.unwrap_or(heuristic),
+        let seed = self.search.seed.wrapping_add(step as u64 * 7919);
+        let result = match (&counted_down, &self.warm) {
+            (Some(mu0), Some(warm)) => {
+                if let Some((t0, _, _, Some(plan))) = &self.last {
+                    let mut plan = plan.clone();
+                    plan.shift((t - t0) / mpc.config().dt);
+                    oracle.seed_warm_start(mu0.clone(), plan);
+                }
+                let s2 = warm.std * warm.std;
+                let settings = SearchSettings {
+                    samples: warm.samples,
+                    beta0: warm.beta0,
+                    mu0: mu0.clone(),
+                    sigma0: (0..dim)
+                        .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
+                        .collect(),
+                    max_iterations: warm.max_iterations,
+                    mu_tol: Some(warm.mu_tol),
+                    seed,
+                    ..SearchSettings::default()
+                };
+                search(&oracle, &settings).map(|r| r.mu)
+            }
+            _ => {
+                let heuristic = self.heuristic.times(mpc, quad, gates, next);
+                let settings = TrackSearchSettings {
+                    seed,
+                    ..self.search.clone()
+                };
+                track_search(&oracle, &settings, &heuristic).map(|r| r.mu)
+            }
         };
         self.searches += 1;
         self.solves += oracle.distinct_solves();
-        self.last = Some((t, next, chosen.clone()));
+        let chosen = match result {
+            Ok(mu) => mu,
+            Err(_) => counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next)),
+        };
+        let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
+        self.last = Some((t, next, chosen.clone(), plan));
         TrackDecision::high(&chosen)
     }
 }

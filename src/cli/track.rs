@@ -1,0 +1,187 @@
+//! Tracks of gates on the command line: `search --track`, `eval --track`, and `highmpc track`
+//! (print a built-in track, or check a track file).
+
+use super::progress::Terminal;
+use super::{experiment_error, read_input, CliError, CliResult};
+use highmpc::config::Config;
+use highmpc::experiments::eval::ControllerSpec;
+use highmpc::experiments::track::{
+    mirrored_start, parse_track_start, run_track_evaluation, track_markdown_table, track_search_at,
+    TrackEvaluation,
+};
+use highmpc::task::track::{Track, TrackSearchSettings};
+use std::path::{Path, PathBuf};
+
+/// A built-in track (`single`, `mg2`) or a track file; errors say which were tried.
+pub fn load_track(name_or_path: &str) -> Result<Track, CliError> {
+    Track::resolve(name_or_path).map_err(|e| CliError::input(format!("--track: {e}")))
+}
+
+fn flag_of(field: &str) -> Option<&'static str> {
+    Some(match field {
+        "episodes" => "--episodes",
+        "jobs" => "--jobs",
+        "search_every" => "--search-every",
+        "controller" => "--controller",
+        "gates" => "--case",
+        _ => return None,
+    })
+}
+
+/// `highmpc search --track T [--case FILE] [--seed S] [--json]`.
+pub fn search(
+    cfg: &Config,
+    track: &str,
+    case: Option<&Path>,
+    seed: Option<u64>,
+    json: bool,
+) -> CliResult {
+    let track = load_track(track)?;
+    let start = match case {
+        Some(path) => parse_track_start(&read_input(path)?, &track)
+            .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
+        None => mirrored_start(&track),
+    };
+    let settings = TrackSearchSettings {
+        seed: seed.unwrap_or(0),
+        ..TrackSearchSettings::default()
+    };
+    let out = track_search_at(cfg, &track, &start, &settings)
+        .map_err(|e| experiment_error(e, flag_of))?;
+    if json {
+        let json = serde_json::json!({
+            "method": "wml",
+            "track": track.name,
+            "traversal_times": out.traversal_times,
+            "reward": out.reward,
+            "gates": out.gates,
+            "heuristic_times": out.heuristic_times,
+            "starts": out.search.starts,
+            "best_start": out.search.best_start,
+            "iterations": out.search.search.iterations.iter().map(|r| serde_json::json!({
+                "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
+            })).collect::<Vec<_>>(),
+            "distinct_solves": out.solves,
+            "wall_ms": out.wall_ms,
+            "settings": settings,
+            "start": {"quad": start.0.as_slice(), "gates": start.1.iter().map(|g| [g[0], g[1]]).collect::<Vec<_>>()},
+            "config": cfg.to_toml(),
+        });
+        println!("{json}");
+        return Ok(());
+    }
+    println!(
+        "track {}: multi-start Algorithm 1 over {} traversal times, {} starts, {} MPC solves in {:.0} ms",
+        track.name,
+        out.traversal_times.len(),
+        out.search.starts.len(),
+        out.solves,
+        out.wall_ms
+    );
+    for (i, s) in out.search.starts.iter().enumerate() {
+        let r = s.reward.map_or("failed".into(), |r| format!("{r:.3}"));
+        let best = s.best_sample.as_ref().map_or(String::new(), |(z, r)| {
+            format!(", best sample {} ({r:.3})", fmt_times(z))
+        });
+        println!(
+            "  start {i}: from {} to {} (reward {r}{best})",
+            fmt_times(&s.mu0),
+            fmt_times(&s.mu)
+        );
+    }
+    println!(
+        "traversal times* = {} s (reward {:.3}; heuristic {} s)",
+        fmt_times(&out.traversal_times),
+        out.reward,
+        fmt_times(&out.heuristic_times)
+    );
+    for g in &out.gates {
+        let miss = g
+            .miss_at_crossing_m
+            .map_or("no crossing".into(), |m| format!("{m:.3} m"));
+        println!(
+            "  gate {}: t = {:.3} s, y–z error {:.3} m, plan crosses at {miss} ({})",
+            g.gate,
+            g.t_tra,
+            g.yz_error_m,
+            if g.plan_passes { "inside" } else { "outside" }
+        );
+    }
+    Ok(())
+}
+
+fn fmt_times(z: &[f64]) -> String {
+    let items: Vec<String> = z.iter().map(|t| format!("{t:.3}")).collect();
+    format!("({})", items.join(", "))
+}
+
+/// `highmpc eval --track T`: the options of `eval` that apply to a track.
+pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResult {
+    let track = load_track(track)?;
+    let controllers = if args.controllers.is_empty() {
+        vec![
+            ControllerSpec::Standard,
+            ControllerSpec::Heuristic(highmpc::experiments::eval::HEURISTIC_SPEED),
+        ]
+    } else {
+        args.controllers.clone()
+    };
+    let (episodes, seed) = (
+        args.episodes.unwrap_or(cfg.eval.episodes),
+        args.seed.unwrap_or(cfg.eval.seed),
+    );
+    let evaluation = TrackEvaluation {
+        controllers,
+        episodes,
+        seed,
+        jobs: args.jobs,
+        search_every: args.search_every,
+        search: TrackSearchSettings::default(),
+    };
+    let reports = run_track_evaluation(cfg, &track, &evaluation, &Terminal::new(args.quiet))
+        .map_err(|e| experiment_error(e, flag_of))?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"track": track.name, "controllers": reports, "seed": seed, "episodes": episodes, "search_every": args.search_every, "config": cfg.to_toml()})
+        );
+    } else {
+        print!("{}", track_markdown_table(&reports));
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct TrackArgs {
+    /// A built-in track (`single`, `mg2`) to print as TOML, the start of a file of your own.
+    #[arg(default_value = "mg2")]
+    name: String,
+    /// Check a track file instead (exit 0 and "ok", or the field, the value and what is
+    /// allowed).
+    #[arg(long, value_name = "FILE", conflicts_with = "name")]
+    check: Option<PathBuf>,
+}
+
+/// `highmpc track`.
+pub fn run(args: TrackArgs) -> CliResult {
+    if let Some(path) = &args.check {
+        let text = read_input(path)?;
+        Track::from_toml_str(&text, &path.display().to_string())
+            .map_err(|e| CliError::input(e.to_string()))?;
+        println!("{}: ok", path.display());
+        return Ok(());
+    }
+    let track = Track::builtin(&args.name).ok_or_else(|| {
+        CliError::input(format!(
+            "unknown built-in track `{}`: expected single or mg2",
+            args.name
+        ))
+    })?;
+    print!(
+        "# highmpc track `{}`: `--track FILE` reads a file like this one. Gates are flown in\n\
+         # order of their planes (x = pivot[0] or center[0]); kind = \"pendulum\" or \"linear\".\n{}",
+        track.name,
+        track.to_toml()
+    );
+    Ok(())
+}

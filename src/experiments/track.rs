@@ -1,0 +1,462 @@
+//! Tracks of gates: the search at one start (the traversal times of the gates ahead with each
+//! gate's traversal metrics) and the closed-loop evaluation (all-gates pass rate, per-gate
+//! miss) of `standard`, `heuristic` and `high-search` from the same random starts.
+
+use super::error::ExperimentError;
+use super::eval::{ControllerSpec, Quantiles, EVALUATION_STREAM};
+use super::progress::Progress;
+use super::stats::{wilson_interval, Z95};
+use crate::config::Config;
+use crate::solver::{Solver, SolverSettings, Start};
+use crate::task::mpc::{GateState, State};
+use crate::task::reward::RewardKind;
+use crate::task::sim::SimConfig;
+use crate::task::track::sim::gate_crossing;
+use crate::task::track::{
+    run_track_episode, track_search, HeuristicPolicy, MultiStartResult, Track, TrackEpisode,
+    TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
+    TrackStandardPolicy, TrackWeighting,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The mirrored start of a track: hovering at (−1, 0, 2), the first gate released from
+/// `θ = π/2`, the second from `−π/2` (then alternating), at rest; a sliding gate at its centre.
+pub fn mirrored_start(track: &Track) -> (State, Vec<GateState>) {
+    use std::f64::consts::FRAC_PI_2;
+    let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let gates = track
+        .gates
+        .iter()
+        .enumerate()
+        .map(|(i, g)| match g {
+            crate::task::track::TrackGate::Pendulum { .. } => {
+                let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+                GateState::new(sign * FRAC_PI_2, 0.0)
+            }
+            crate::task::track::TrackGate::Linear { speed, .. } => GateState::new(0.0, *speed),
+        })
+        .collect();
+    (quad, gates)
+}
+
+/// How the plan at the chosen times meets one gate.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct GateTraversal {
+    /// The gate's index on the track.
+    pub gate: usize,
+    /// Its traversal time \[s\].
+    pub t_tra: f64,
+    /// y–z distance between the plan and the gate centre at node `round(t_tra/dt)` \[m\].
+    pub yz_error_m: f64,
+    /// Distance from the gate centre where the plan crosses the gate plane (interpolated
+    /// between nodes) \[m\]; `None` if it does not cross.
+    pub miss_at_crossing_m: Option<f64>,
+    /// Whether the plan crosses inside the opening.
+    pub plan_passes: bool,
+}
+
+/// The result of [`track_search_at`].
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackSearchOutcome {
+    /// The chosen traversal times, one per gate ahead \[s\].
+    pub traversal_times: Vec<f64>,
+    /// Their reward (the paper's, summed over the gates).
+    pub reward: f64,
+    /// The multi-start search.
+    pub search: MultiStartResult,
+    /// Per gate ahead: how the plan at the chosen times meets it.
+    pub gates: Vec<GateTraversal>,
+    /// The heuristic's times (the starts are placed around them).
+    pub heuristic_times: Vec<f64>,
+    /// MPC solves run.
+    pub solves: usize,
+    /// Wall time \[ms\].
+    pub wall_ms: f64,
+}
+
+/// The track search at `start`: multi-start Algorithm 1 over the traversal times of the gates
+/// ahead, then the plan at the chosen times and each gate's traversal metrics.
+pub fn track_search_at(
+    cfg: &Config,
+    track: &Track,
+    start: &(State, Vec<GateState>),
+    settings: &TrackSearchSettings,
+) -> Result<TrackSearchOutcome, ExperimentError> {
+    check_start(track, start)?;
+    let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+    let solver_settings = cfg.solver_settings();
+    let oracle = TrackRewardOracle::new(
+        &mpc,
+        solver_settings.clone(),
+        start.0,
+        &start.1,
+        0,
+        RewardKind::Paper,
+    );
+    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
+    let t0 = Instant::now();
+    let result = track_search(&oracle, settings, &heuristic)?;
+    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut solver = mpc.solver(solver_settings)?;
+    let weighting = TrackWeighting::High {
+        traversal_times: &result.mu,
+        alpha: mpc.config().alpha,
+    };
+    mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
+    let gates = plan_traversals(&mpc, &solver, &result.mu);
+    Ok(TrackSearchOutcome {
+        traversal_times: result.mu.clone(),
+        reward: result.reward,
+        gates,
+        heuristic_times: heuristic,
+        solves: oracle.distinct_solves(),
+        wall_ms,
+        search: result,
+    })
+}
+
+fn check_start(track: &Track, start: &(State, Vec<GateState>)) -> Result<(), ExperimentError> {
+    if start.1.len() != track.gates.len() {
+        return Err(ExperimentError::setting(
+            "gates",
+            format!("{} gate states", start.1.len()),
+            format!("one state per gate of the track ({})", track.gates.len()),
+        ));
+    }
+    Ok(())
+}
+
+/// Each weighed gate's traversal metrics for the plan `solver` holds.
+fn plan_traversals(mpc: &TrackMpc, solver: &Solver<10, 4>, times: &[f64]) -> Vec<GateTraversal> {
+    let (first, active) = mpc.gates_weighed();
+    let (dt, states) = (mpc.config().dt, solver.states());
+    let h = states.len() - 1;
+    (0..active)
+        .filter_map(|i| {
+            let gate = &mpc.track().gates[first + i];
+            let prediction = mpc.prediction(i)?;
+            let t = *times.get(i)?;
+            let j = ((t / dt).round() as usize).min(h);
+            let c = gate.position(&prediction[j]);
+            let yz = (states[j][1] - c[1]).hypot(states[j][2] - c[2]);
+            let crossing = (0..h).find_map(|k| {
+                gate_crossing(
+                    gate,
+                    k as f64 * dt,
+                    dt,
+                    (&states[k], &prediction[k]),
+                    (&states[k + 1], &prediction[k + 1]),
+                )
+            });
+            Some(GateTraversal {
+                gate: first + i,
+                t_tra: t,
+                yz_error_m: yz,
+                miss_at_crossing_m: crossing.map(|c| c.miss),
+                plan_passes: crossing.is_some_and(|c| c.passed),
+            })
+        })
+        .collect()
+}
+
+/// The random starts of a track evaluation (the evaluation stream: disjoint from a
+/// collection's).
+pub fn track_starts(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    episodes: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(EVALUATION_STREAM);
+    (0..episodes)
+        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
+        .collect()
+}
+
+/// The closed-loop settings of a track: the configured ones, the episode the track's length.
+pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
+    let mut sim = cfg.sim_config();
+    sim.steps = ((track.duration / sim.step).round() as usize).max(1);
+    sim
+}
+
+/// One gate's statistics over a controller's episodes.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct GateReport {
+    /// The gate's index.
+    pub gate: usize,
+    /// Episodes that passed it.
+    pub passes: usize,
+    /// Their fraction.
+    pub pass_rate: f64,
+    /// Wilson 95 % interval.
+    pub pass_rate_ci95: [f64; 2],
+    /// Miss distance where its plane was crossed \[m\].
+    pub miss_m: Quantiles,
+    /// Episodes that never reached its plane.
+    pub no_crossing: usize,
+}
+
+/// A controller's statistics on a track.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TrackControllerReport {
+    /// The controller.
+    pub name: String,
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Episodes that passed every gate.
+    pub all_gates_passed: usize,
+    /// Their fraction.
+    pub pass_rate: f64,
+    /// Wilson 95 % interval of the all-gates pass rate.
+    pub pass_rate_ci95: [f64; 2],
+    /// Per gate.
+    pub gates: Vec<GateReport>,
+    /// Final distance to the goal \[m\].
+    pub final_goal_distance_m: Quantiles,
+    /// Failed solves (each fell back).
+    pub failures: usize,
+    /// Median solve time per episode \[ms\] (its quantiles over episodes).
+    pub solve_ms: Quantiles,
+}
+
+/// A track evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackEvaluation {
+    /// `standard`, `heuristic` and `high-search`, in report order.
+    pub controllers: Vec<ControllerSpec>,
+    /// Episodes per controller (>= 1).
+    pub episodes: usize,
+    /// Seed of the random starts.
+    pub seed: u64,
+    /// Worker threads (`None`: all cores).
+    pub jobs: Option<usize>,
+    /// `high-search` searches every this many steps (>= 1).
+    pub search_every: usize,
+    /// The search's settings.
+    pub search: TrackSearchSettings,
+}
+
+/// Flies one controller on a track from one start.
+pub fn fly_track(
+    cfg: &Config,
+    track: &Track,
+    spec: ControllerSpec,
+    evaluation: &TrackEvaluation,
+    start: (State, Vec<GateState>),
+) -> Result<TrackEpisode, ExperimentError> {
+    let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+    let mut solver = mpc.solver(cfg.solver_settings())?;
+    let mut policy = track_policy(spec, cfg.solver_settings(), evaluation)?;
+    let sim = track_sim(cfg, track);
+    Ok(run_track_episode(
+        &mut mpc,
+        &mut solver,
+        policy.as_mut(),
+        start,
+        &sim,
+    ))
+}
+
+fn track_policy(
+    spec: ControllerSpec,
+    solver: SolverSettings,
+    evaluation: &TrackEvaluation,
+) -> Result<Box<dyn TrackPolicy>, ExperimentError> {
+    Ok(match spec {
+        ControllerSpec::Standard => Box::new(TrackStandardPolicy),
+        ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
+        ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
+            solver,
+            evaluation.search.clone(),
+            evaluation.search_every,
+        )),
+        other => {
+            return Err(ExperimentError::setting(
+                "controller",
+                other.name(),
+                "standard, heuristic[:V] or high-search on a track (high-mlp and countdown:T \
+                 fly the single gate)",
+            ))
+        }
+    })
+}
+
+/// Evaluates the controllers on `track` from the same random starts, episodes in parallel.
+pub fn run_track_evaluation(
+    cfg: &Config,
+    track: &Track,
+    evaluation: &TrackEvaluation,
+    progress: &dyn Progress,
+) -> Result<Vec<TrackControllerReport>, ExperimentError> {
+    if evaluation.episodes == 0 {
+        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
+    }
+    if evaluation.jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    if evaluation.search_every == 0 {
+        return Err(ExperimentError::setting(
+            "search_every",
+            0,
+            "an integer >= 1",
+        ));
+    }
+    evaluation.search.validate().map_err(|e| {
+        ExperimentError::setting("search", e.to_string(), "valid track search settings")
+    })?;
+    for spec in &evaluation.controllers {
+        track_policy(*spec, cfg.solver_settings(), evaluation)?;
+    }
+    let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(evaluation.jobs.unwrap_or(0))
+        .build()?;
+    let mut reports = Vec::new();
+    for spec in &evaluation.controllers {
+        progress.begin(&spec.name(), "episodes", starts.len() as u64);
+        let episodes: Vec<TrackEpisode> = pool.install(|| {
+            starts
+                .par_iter()
+                .map(|s| {
+                    let r = fly_track(cfg, track, *spec, evaluation, s.clone());
+                    progress.advance(1, "");
+                    r
+                })
+                .collect::<Result<_, _>>()
+        })?;
+        progress.finish();
+        reports.push(summarize_track(track, spec.name(), &episodes));
+    }
+    Ok(reports)
+}
+
+/// Statistics of a controller's episodes on `track`.
+pub fn summarize_track(
+    track: &Track,
+    name: String,
+    episodes: &[TrackEpisode],
+) -> TrackControllerReport {
+    let n = episodes.len();
+    let all = episodes.iter().filter(|e| e.all_passed()).count();
+    let gates = (0..track.gates.len())
+        .map(|g| {
+            let crossings: Vec<_> = episodes.iter().map(|e| e.crossings[g]).collect();
+            let passes = crossings
+                .iter()
+                .filter(|c| c.is_some_and(|c| c.passed))
+                .count();
+            let mut miss: Vec<f64> = crossings.iter().flatten().map(|c| c.miss).collect();
+            GateReport {
+                gate: g,
+                passes,
+                pass_rate: passes as f64 / n.max(1) as f64,
+                pass_rate_ci95: wilson_interval(passes, n, Z95),
+                miss_m: Quantiles::of(&mut miss),
+                no_crossing: crossings.iter().filter(|c| c.is_none()).count(),
+            }
+        })
+        .collect();
+    let mut goal: Vec<f64> = episodes
+        .iter()
+        .map(|e| e.goal_distance(&track.goal))
+        .collect();
+    let mut solve: Vec<f64> = episodes
+        .iter()
+        .map(|e| e.median_solve_time.as_secs_f64() * 1e3)
+        .collect();
+    TrackControllerReport {
+        name,
+        episodes: n,
+        all_gates_passed: all,
+        pass_rate: all as f64 / n.max(1) as f64,
+        pass_rate_ci95: wilson_interval(all, n, Z95),
+        gates,
+        final_goal_distance_m: Quantiles::of(&mut goal),
+        failures: episodes.iter().map(|e| e.failures).sum(),
+        solve_ms: Quantiles::of(&mut solve),
+    }
+}
+
+/// The track evaluation as a Markdown table.
+pub fn track_markdown_table(reports: &[TrackControllerReport]) -> String {
+    let gates = reports.first().map_or(0, |r| r.gates.len());
+    let mut s = String::from("| controller | episodes | all gates [95 % CI] |");
+    for g in 0..gates {
+        s += &format!(" gate {g} pass | gate {g} miss median [m] |");
+    }
+    s += " final goal dist. median [m] | solver failures | solve ms median |\n|---|---|---|";
+    for _ in 0..gates {
+        s += "---|---|";
+    }
+    s += "---|---|---|\n";
+    for r in reports {
+        s += &format!(
+            "| {} | {} | {:.1} % [{:.1}, {:.1}] |",
+            r.name,
+            r.episodes,
+            100.0 * r.pass_rate,
+            100.0 * r.pass_rate_ci95[0],
+            100.0 * r.pass_rate_ci95[1]
+        );
+        for g in &r.gates {
+            s += &format!(" {:.1} % | {:.3} |", 100.0 * g.pass_rate, g.miss_m.median);
+        }
+        s += &format!(
+            " {:.2} | {} | {:.2} |\n",
+            r.final_goal_distance_m.median, r.failures, r.solve_ms.median
+        );
+    }
+    s
+}
+
+/// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state
+/// per gate; the quaternion is normalised).
+pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateState>), String> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Raw {
+        quad: [f64; 10],
+        gates: Vec<[f64; 2]>,
+    }
+    let raw: Raw = serde_json::from_str(text).map_err(|e| {
+        format!(
+            "{e}; a track start is a JSON object like {{\"quad\": [px, py, pz, qw, qx, qy, qz, vx, \
+             vy, vz], \"gates\": [[theta, theta_dot], ...]}}"
+        )
+    })?;
+    if raw
+        .quad
+        .iter()
+        .chain(raw.gates.iter().flatten())
+        .any(|v| !v.is_finite())
+    {
+        return Err("field `quad` or `gates`: every entry must be a finite number".into());
+    }
+    if raw.gates.len() != track.gates.len() {
+        return Err(format!(
+            "field `gates`: {} gate states, expected one per gate of the track ({})",
+            raw.gates.len(),
+            track.gates.len()
+        ));
+    }
+    let mut quad = State::from(raw.quad);
+    let n = quad.fixed_rows::<4>(3).norm();
+    if n < 1e-9 {
+        return Err("field `quad`: entries 3..=6 (the quaternion) must not all be 0".into());
+    }
+    for i in 3..7 {
+        quad[i] /= n;
+    }
+    Ok((
+        quad,
+        raw.gates
+            .iter()
+            .map(|g| GateState::new(g[0], g[1]))
+            .collect(),
+    ))
+}

@@ -1,0 +1,189 @@
+//! Tracks of gates through the command line and the library: the search's contract, track
+//! files, the evaluation's determinism, and a sliding gate.
+
+use highmpc::config::Config;
+use highmpc::experiments::track::{mirrored_start, track_search_at};
+use highmpc::solver::{SolverSettings, Start};
+use highmpc::task::track::{
+    track_reward, Track, TrackGate, TrackMpc, TrackSearchSettings, TrackWeighting,
+};
+use highmpc::task::{GateState, MpcConfig, RewardKind, State};
+use std::process::{Command, Stdio};
+
+fn highmpc(args: &[&str], stdin: Option<&str>) -> std::process::Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    if let Some(text) = stdin {
+        use std::io::Write;
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(text.as_bytes())
+            .unwrap();
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn json(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn search_on_mg2_finds_the_better_maximum_and_reports_each_gate() {
+    let v = json(&highmpc(&["search", "--track", "mg2", "--json"], None));
+    let times: Vec<f64> = serde_json::from_value(v["traversal_times"].clone()).unwrap();
+    assert_eq!(times.len(), 2);
+    assert!(times.iter().all(|t| (0.0..=6.0).contains(t)), "{times:?}");
+    assert!(
+        times[0] < times[1],
+        "gate A is met before gate B: {times:?}"
+    );
+    assert_eq!(v["gates"].as_array().unwrap().len(), 2);
+    for (i, g) in v["gates"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(g["gate"].as_u64().unwrap(), i as u64);
+        assert_eq!(g["t_tra"].as_f64().unwrap(), times[i]);
+        assert!(g["yz_error_m"].as_f64().unwrap() >= 0.0);
+    }
+    // The mirrored start has two maxima on one ridge, about -20.3 near (0.92, 1.90) s and -18.3
+    // near (1.30, 2.27) s, and single searches land on either; the search must find the better.
+    let reward = v["reward"].as_f64().unwrap();
+    assert!(reward > -19.5, "reward {reward}");
+    // The reward is the plan's at the chosen times: re-solve cold and score it.
+    let track = Track::mg2();
+    let mut mpc = TrackMpc::new(&MpcConfig::default(), &track).unwrap();
+    let (quad, gates) = mirrored_start(&track);
+    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    let w = TrackWeighting::High {
+        traversal_times: &times,
+        alpha: mpc.config().alpha,
+    };
+    let r = mpc
+        .solve(&mut solver, &quad, &gates, 0, w, Start::Cold)
+        .unwrap();
+    assert!(r.status.is_success());
+    let again = track_reward(&mpc, solver.states(), &times, RewardKind::Paper);
+    assert!((again - reward).abs() < 1e-3, "{again} vs {reward}");
+}
+
+#[test]
+fn track_files_are_printed_checked_and_rejected_with_the_field() {
+    let out = highmpc(&["track", "mg2"], None);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        Track::from_toml_str(&text, "printed").unwrap(),
+        Track::mg2()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replacen("length = 2.0", "length = -2.0", 1)).unwrap();
+    let out = highmpc(&["track", "--check", bad.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("gate[0].length") && err.contains("-2"),
+        "{err}"
+    );
+    let out = highmpc(&["search", "--track", bad.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(2));
+    let out = highmpc(&["eval", "--track", "no-such-track"], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown track"));
+    // A start with the wrong number of gates names the field.
+    let case = r#"{"quad": [-1, 0, 2, 1, 0, 0, 0, 0, 0, 0], "gates": [[1.5, 0]]}"#;
+    let out = highmpc(&["search", "--track", "mg2", "--case", "-"], Some(case));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("gates"));
+}
+
+#[test]
+fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
+    let run = |jobs: &str| {
+        let v = json(&highmpc(
+            &[
+                "eval",
+                "--track",
+                "mg2",
+                "--episodes",
+                "3",
+                "--jobs",
+                jobs,
+                "--json",
+                "--quiet",
+            ],
+            None,
+        ));
+        let mut controllers = v["controllers"].clone();
+        for c in controllers.as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("solve_ms");
+        }
+        controllers
+    };
+    let one = run("1");
+    assert_eq!(one, run("2"));
+    let names: Vec<&str> = one
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["standard", "heuristic"]);
+    for c in one.as_array().unwrap() {
+        let gates = c["gates"].as_array().unwrap();
+        assert_eq!(gates.len(), 2);
+        let all = c["all_gates_passed"].as_u64().unwrap();
+        for g in gates {
+            assert!(all <= g["passes"].as_u64().unwrap());
+        }
+        let ci = c["pass_rate_ci95"].as_array().unwrap();
+        let p = c["pass_rate"].as_f64().unwrap();
+        assert!(ci[0].as_f64().unwrap() <= p && p <= ci[1].as_f64().unwrap());
+    }
+}
+
+#[test]
+fn a_sliding_gate_is_tracked_and_searched() {
+    let track = Track {
+        name: "slide".into(),
+        horizon: 50,
+        goal: [5.0, 0.0, 2.0],
+        gates_ahead: 2,
+        duration: 3.0,
+        alpha: None,
+        gates: vec![TrackGate::Linear {
+            center: [2.0, 0.0, 2.0],
+            direction: [0.0, 1.0, 0.0],
+            speed: 0.8,
+            travel: 1.0,
+            offset: [-0.5, 0.5],
+        }],
+    };
+    assert!(track.validate().is_ok());
+    let start = (
+        State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        vec![GateState::new(-0.5, 0.8)],
+    );
+    let out = track_search_at(
+        &Config::default(),
+        &track,
+        &start,
+        &TrackSearchSettings::default(),
+    )
+    .unwrap();
+    assert_eq!(out.traversal_times.len(), 1);
+    let g = out.gates[0];
+    // The plan meets the sliding gate close to its centre.
+    assert!(g.yz_error_m < 0.3, "{g:?}");
+    assert!(g.plan_passes, "{g:?}");
+}
