@@ -36,6 +36,14 @@ pub struct CollectArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
+    /// track's teacher (the online multi-start search, warm after its first decision): whole
+    /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], episode [n]).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
+    /// Episodes of a track collection (>= 3) [default: 48].
+    #[arg(long)]
+    pub episodes: Option<usize>,
 }
 
 /// The teacher's method on the command line.
@@ -69,6 +77,15 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
+    if let Some(track) = &args.track {
+        return super::track::collect(cfg, track, &args);
+    }
+    if args.episodes.is_some() {
+        return Err(super::CliError::input(
+            "--episodes sets a track collection's length: it needs --track (the single gate \
+             collects --samples)",
+        ));
+    }
     let mut settings = CollectSettings::from_config(cfg, args.samples, args.seed, args.shard);
     if let Some(t) = args.teacher {
         settings.teacher.method = t.into();

@@ -43,8 +43,9 @@ pub struct EvalArgs {
     #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = parse_perturb)]
     pub perturb: Vec<(String, f64)>,
     /// Fly a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc track`)
-    /// instead of the single gate: controllers standard, heuristic[:V] and high-search (default:
-    /// standard and heuristic); the table gives the all-gates pass rate and each gate's.
+    /// instead of the single gate: controllers high-mlp (--policy: the JSON of `train --track`),
+    /// standard, heuristic[:V] and high-search (default: high-mlp with --policy, standard and
+    /// heuristic); the table gives the all-gates pass rate and each gate's.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// On a track, high-search runs its search every this many steps (the last choice counted
@@ -102,10 +103,9 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     if let Some(track) = &args.track {
-        if args.policy.is_some() || !args.perturb.is_empty() {
+        if !args.perturb.is_empty() {
             return Err(CliError::input(
-                "--track flies the nominal world without a learned policy: --policy and \
-                 --perturb are for the single gate",
+                "--track flies the nominal world: --perturb is for the single gate",
             ));
         }
         return super::track::eval(cfg, track, &args);

@@ -24,6 +24,8 @@ fn flag_of(field: &str) -> Option<&'static str> {
         "search_every" => "--search-every",
         "controller" => "--controller",
         "gates" => "--case",
+        "policy" => "--policy",
+        "data" => "--data",
         _ => return None,
     })
 }
@@ -118,11 +120,22 @@ fn fmt_times(z: &[f64]) -> String {
 /// `highmpc eval --track T`: the options of `eval` that apply to a track.
 pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResult {
     let track = load_track(track)?;
+    let policy = match &args.policy {
+        Some(path) => Some(
+            highmpc::learn::track::TrackMlp::load(path)
+                .map_err(|e| CliError::input(e.to_string()))?,
+        ),
+        None => None,
+    };
     let controllers = if args.controllers.is_empty() {
-        vec![
+        let mut c = vec![
             ControllerSpec::Standard,
             ControllerSpec::Heuristic(highmpc::experiments::eval::HEURISTIC_SPEED),
-        ]
+        ];
+        if policy.is_some() {
+            c.insert(0, ControllerSpec::HighMlp);
+        }
+        c
     } else {
         args.controllers.clone()
     };
@@ -137,6 +150,7 @@ pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResul
         jobs: args.jobs,
         search_every: args.search_every,
         search: TrackSearchSettings::default(),
+        policy,
     };
     let reports = run_track_evaluation(cfg, &track, &evaluation, &Terminal::new(args.quiet))
         .map_err(|e| experiment_error(e, flag_of))?;
@@ -183,5 +197,82 @@ pub fn run(args: TrackArgs) -> CliResult {
         track.name,
         track.to_toml()
     );
+    Ok(())
+}
+
+/// `highmpc collect --track T --out DIR`: the track's teacher from random starts, one `.npz`.
+pub fn collect(cfg: &Config, track: &str, args: &super::collect::CollectArgs) -> CliResult {
+    if args.samples.is_some() || args.shard != (0, 1) || args.teacher.is_some() {
+        return Err(CliError::input(
+            "--track collects whole episodes (--episodes) with the track's own teacher: \
+             --samples, --shard and --teacher are for the single gate",
+        ));
+    }
+    let track = load_track(track)?;
+    let collection = highmpc::experiments::track::TrackCollection {
+        episodes: args.episodes.unwrap_or(48),
+        seed: args.seed,
+        jobs: args.jobs,
+        search_every: 1,
+        search: TrackSearchSettings::default(),
+    };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::input(format!("{}: cannot create: {e}", args.out.display())))?;
+    let data = highmpc::experiments::track::collect_track(
+        cfg,
+        &track,
+        &collection,
+        &Terminal::new(args.quiet),
+    )
+    .map_err(|e| experiment_error(e, flag_of))?;
+    let path = args
+        .out
+        .join(format!("track-{}-seed{}.npz", track.name, args.seed));
+    data.write_npz(&path)
+        .map_err(|e| CliError::internal(e.to_string()))?;
+    println!(
+        "{} samples from {} episodes of track {} -> {}",
+        data.len(),
+        collection.episodes,
+        track.name,
+        path.display()
+    );
+    Ok(())
+}
+
+/// `highmpc train --track T --data DIR --out FILE.json`.
+pub fn train(
+    track: &str,
+    data: &Path,
+    out: &Path,
+    settings: &highmpc::learn::TrainSettings,
+    quiet: bool,
+) -> CliResult {
+    let track = load_track(track)?;
+    let policy = highmpc::experiments::track::train_track_dir(
+        data,
+        &track,
+        settings,
+        out,
+        &Terminal::new(quiet),
+    )
+    .map_err(|e| experiment_error(e, flag_of))?;
+    if let Some(r) = &policy.record {
+        let rmse: Vec<String> = r.test_rmse.iter().map(|v| format!("{v:.3}")).collect();
+        let std: Vec<String> = r.test_label_std.iter().map(|v| format!("{v:.3}")).collect();
+        println!(
+            "track {}: {} training / {} validation / {} test samples, best epoch {}, test RMSE \
+             per gate [{}] s (label std [{}] s), {:.0} s -> {}",
+            track.name,
+            r.n_train,
+            r.n_validation,
+            r.n_test,
+            r.best_epoch,
+            rmse.join(", "),
+            std.join(", "),
+            r.seconds,
+            out.display()
+        );
+    }
     Ok(())
 }

@@ -11,6 +11,14 @@ use std::path::{Path, PathBuf};
 /// Options of `highmpc train`.
 #[derive(clap::Args)]
 pub struct TrainArgs {
+    /// Train a track policy (`9·m` inputs, one traversal time per gate ahead) on the `.npz`
+    /// files of `collect --track` for this track (a built-in one or a TOML file); --out is then
+    /// a JSON file.
+    #[arg(long, value_name = "NAME|FILE")]
+    track: Option<String>,
+    /// No progress bar (a track training).
+    #[arg(long = "quiet")]
+    quiet_track: bool,
     /// Folder of datasets: every `*.npz` in it (as written by data collection) is read, in file
     /// name order, and concatenated.
     #[arg(long, value_name = "DIR")]
@@ -63,6 +71,9 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         seed: args.seed,
         ..d
     };
+    if let Some(track) = &args.track {
+        return super::track::train(track, &args.data, &args.out, &settings, args.quiet_track);
+    }
     let training = Training {
         data: args.data.clone(),
         policy: args.out.clone(),

@@ -12,11 +12,13 @@ use crate::task::mpc::{GateState, State};
 use crate::task::reward::RewardKind;
 use crate::task::sim::SimConfig;
 use crate::task::track::sim::gate_crossing;
+use crate::task::track::TrackDecision;
 use crate::task::track::{
     run_track_episode, track_search, HeuristicPolicy, MultiStartResult, Track, TrackEpisode,
     TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
     TrackStandardPolicy, TrackWeighting,
 };
+use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -239,6 +241,8 @@ pub struct TrackEvaluation {
     pub search_every: usize,
     /// The search's settings.
     pub search: TrackSearchSettings,
+    /// The trained policy `high-mlp` flies.
+    pub policy: Option<TrackMlp>,
 }
 
 /// Flies one controller on a track from one start.
@@ -251,7 +255,8 @@ pub fn fly_track(
 ) -> Result<TrackEpisode, ExperimentError> {
     let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
     let mut solver = mpc.solver(cfg.solver_settings())?;
-    let mut policy = track_policy(spec, cfg.solver_settings(), evaluation)?;
+    let t_max = mpc.config().max_traversal_time();
+    let mut policy = track_policy(spec, cfg.solver_settings(), evaluation, t_max)?;
     let sim = track_sim(cfg, track);
     Ok(run_track_episode(
         &mut mpc,
@@ -262,12 +267,21 @@ pub fn fly_track(
     ))
 }
 
-fn track_policy(
+fn track_policy<'a>(
     spec: ControllerSpec,
     solver: SolverSettings,
-    evaluation: &TrackEvaluation,
-) -> Result<Box<dyn TrackPolicy>, ExperimentError> {
+    evaluation: &'a TrackEvaluation,
+    t_max: f64,
+) -> Result<Box<dyn TrackPolicy + 'a>, ExperimentError> {
     Ok(match spec {
+        ControllerSpec::HighMlp => {
+            let policy = evaluation.policy.as_ref().ok_or_else(|| {
+                ExperimentError::PolicyRequired {
+                    controller: spec.name(),
+                }
+            })?;
+            Box::new(TrackMlpPolicy { policy, t_max })
+        }
         ControllerSpec::Standard => Box::new(TrackStandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
         ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
@@ -279,8 +293,8 @@ fn track_policy(
             return Err(ExperimentError::setting(
                 "controller",
                 other.name(),
-                "standard, heuristic[:V] or high-search on a track (high-mlp and countdown:T \
-                 fly the single gate)",
+                "high-mlp, standard, heuristic[:V] or high-search on a track (countdown:T flies \
+                 the single gate)",
             ))
         }
     })
@@ -309,8 +323,11 @@ pub fn run_track_evaluation(
     evaluation.search.validate().map_err(|e| {
         ExperimentError::setting("search", e.to_string(), "valid track search settings")
     })?;
+    if let Some(p) = &evaluation.policy {
+        check_policy(p, track)?;
+    }
     for spec in &evaluation.controllers {
-        track_policy(*spec, cfg.solver_settings(), evaluation)?;
+        track_policy(*spec, cfg.solver_settings(), evaluation, 1.0)?;
     }
     let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -459,4 +476,221 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
             .map(|g| GateState::new(g[0], g[1]))
             .collect(),
     ))
+}
+
+/// Checks that a policy was trained for `track`'s number of gates ahead.
+pub fn check_policy(policy: &TrackMlp, track: &Track) -> Result<(), ExperimentError> {
+    if policy.outputs != track.gates_ahead {
+        return Err(ExperimentError::setting(
+            "policy",
+            format!("a policy for {} gates ahead (track `{}`)", policy.outputs, policy.track),
+            format!(
+                "a policy trained on this track ({} gates ahead)",
+                track.gates_ahead
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `high-mlp` on a track: the MLP maps the observation of the gates ahead to their traversal
+/// times (clipped to `[0, 2T]`), for as many gates as are left.
+pub struct TrackMlpPolicy<'a> {
+    /// The network.
+    pub policy: &'a TrackMlp,
+    /// The longest traversal time `2T` \[s\].
+    pub t_max: f64,
+}
+
+impl TrackPolicy for TrackMlpPolicy<'_> {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        _t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let track = mpc.track();
+        let m = self.policy.outputs;
+        let obs = track_observation(&track.gates, gates, next, m, &track.goal, quad);
+        let left = track.gates.len().saturating_sub(next).min(m);
+        let times: Vec<f64> = self
+            .policy
+            .predict(&obs)
+            .iter()
+            .take(left)
+            .map(|t| t.clamp(0.0, self.t_max))
+            .collect();
+        TrackDecision::high(&times)
+    }
+}
+
+/// Records what a teacher decides at every step with a gate ahead: the observation of the
+/// gates ahead and the times (a missing gate: `2T`).
+struct Recorder<'a> {
+    teacher: &'a mut dyn TrackPolicy,
+    m: usize,
+    t_max: f64,
+    episode: i64,
+    data: TrackDataset,
+}
+
+impl TrackPolicy for Recorder<'_> {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let decision = self.teacher.decide(mpc, t, quad, gates, next);
+        let track = mpc.track();
+        if next < track.gates.len() {
+            let obs = track_observation(&track.gates, gates, next, self.m, &track.goal, quad);
+            let mut labels: Vec<f64> = decision
+                .traversal_times()
+                .iter()
+                .map(|v| v.clamp(0.0, self.t_max))
+                .collect();
+            labels.resize(self.m, self.t_max);
+            self.data.push(&obs, &labels, self.episode);
+        }
+        decision
+    }
+}
+
+/// Algorithm 2's data collection on a track.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackCollection {
+    /// Random episodes (>= 3, for the split).
+    pub episodes: usize,
+    /// Seed of their starts (the collection stream, disjoint from the evaluation's).
+    pub seed: u64,
+    /// Worker threads (`None`: all cores).
+    pub jobs: Option<usize>,
+    /// The teacher searches every this many steps (>= 1).
+    pub search_every: usize,
+    /// The teacher's cold search.
+    pub search: TrackSearchSettings,
+}
+
+/// The starts of a track collection (stream 0: never an evaluation start).
+pub fn collection_starts(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    episodes: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(0);
+    (0..episodes)
+        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
+        .collect()
+}
+
+/// Flies the track's teacher (`high-search`) from random starts and records its decisions at
+/// every step with a gate ahead. Episodes run in parallel; the dataset is in episode order and
+/// does not depend on the thread count.
+pub fn collect_track(
+    cfg: &Config,
+    track: &Track,
+    collection: &TrackCollection,
+    progress: &dyn Progress,
+) -> Result<TrackDataset, ExperimentError> {
+    if collection.episodes < 3 {
+        return Err(ExperimentError::setting(
+            "episodes",
+            collection.episodes,
+            "an integer >= 3 (training splits episodes into training, validation and test)",
+        ));
+    }
+    if collection.search_every == 0 {
+        return Err(ExperimentError::setting("search_every", 0, "an integer >= 1"));
+    }
+    if collection.jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    let starts = collection_starts(cfg, track, collection.seed, collection.episodes);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(collection.jobs.unwrap_or(0))
+        .build()?;
+    let m = track.gates_ahead;
+    progress.begin("collect", "episodes", starts.len() as u64);
+    let parts: Vec<TrackDataset> = pool.install(|| {
+        starts
+            .par_iter()
+            .enumerate()
+            .map(|(i, start)| -> Result<TrackDataset, ExperimentError> {
+                let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+                let mut solver = mpc.solver(cfg.solver_settings())?;
+                let search = TrackSearchSettings {
+                    seed: collection.search.seed.wrapping_add(1_000_003 * i as u64),
+                    ..collection.search.clone()
+                };
+                let mut teacher =
+                    TrackSearchPolicy::new(cfg.solver_settings(), search, collection.search_every);
+                let mut recorder = Recorder {
+                    teacher: &mut teacher,
+                    m,
+                    t_max: mpc.config().max_traversal_time(),
+                    episode: i as i64,
+                    data: TrackDataset::new(m),
+                };
+                let sim = track_sim(cfg, track);
+                let ep = run_track_episode(&mut mpc, &mut solver, &mut recorder, start.clone(), &sim);
+                let passed = ep.all_passed();
+                progress.advance(1, if passed { "teacher passed" } else { "teacher missed" });
+                Ok(recorder.data)
+            })
+            .collect::<Result<_, _>>()
+    })?;
+    progress.finish();
+    let mut data = TrackDataset::new(m);
+    for p in &parts {
+        data.extend(p);
+    }
+    Ok(data)
+}
+
+/// Reads every `*.npz` directly inside `dir` (sorted by name) as track samples with `m` gates
+/// ahead, concatenated.
+pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, ExperimentError> {
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})")))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "npz"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(ExperimentError::setting(
+            "data",
+            dir.display(),
+            "a folder with .npz files from `collect --track`",
+        ));
+    }
+    let mut all = TrackDataset::new(m);
+    for f in &files {
+        all.extend(&TrackDataset::read_npz(f, m)?);
+    }
+    Ok(all)
+}
+
+/// Trains the track MLP on the datasets in `dir` and writes it to `out` (JSON).
+pub fn train_track_dir(
+    dir: &std::path::Path,
+    track: &Track,
+    settings: &crate::learn::TrainSettings,
+    out: &std::path::Path,
+    progress: &dyn Progress,
+) -> Result<TrackMlp, ExperimentError> {
+    let data = read_track_dir(dir, track.gates_ahead)?;
+    progress.begin("train", "epochs", settings.epochs as u64);
+    let policy = crate::learn::track::train_track(&data, &track.name, settings, |_, _, v| {
+        progress.advance(1, &format!("validation MSE {v:.4} s²"));
+    })?;
+    progress.finish();
+    policy.save(out).map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
+    Ok(policy)
 }

@@ -353,7 +353,11 @@ fn first_non_finite(
 }
 
 /// Writes one `.npy` (header and little-endian data) to `w`.
-fn write_npy<T, W>(w: &mut W, shape: &[u64], values: impl Iterator<Item = T>) -> io::Result<()>
+pub(crate) fn write_npy<T, W>(
+    w: &mut W,
+    shape: &[u64],
+    values: impl Iterator<Item = T>,
+) -> io::Result<()>
 where
     T: npyz::AutoSerialize,
     W: io::Write,
@@ -385,17 +389,17 @@ fn numpy_name(code: &str) -> String {
 }
 
 /// An open `.npz` archive being read.
-struct Npz<'a, R: Read + io::Seek> {
-    path: &'a Path,
-    zip: zip::ZipArchive<R>,
-    archive_len: u64,
+pub(crate) struct Npz<'a, R: Read + io::Seek> {
+    pub(crate) path: &'a Path,
+    pub(crate) zip: zip::ZipArchive<R>,
+    pub(crate) archive_len: u64,
 }
 
 impl<R: Read + io::Seek> Npz<'_, R> {
     /// Member `<name>.npy`, stored uncompressed, as values of dtype `code` (`"f4"`, `"i8"`,
     /// `"f8"`; either byte order, C or Fortran order) with shape `\[n\]` (`cols` `None`) or
     /// `\[n, cols\]`, and `n` equal to `rows` when that is given. Returns the values in C order.
-    fn array<T: npyz::Deserialize + Copy>(
+    pub(crate) fn array<T: npyz::Deserialize + Copy>(
         &mut self,
         name: &'static str,
         code: &str,

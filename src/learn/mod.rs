@@ -18,6 +18,7 @@
 
 pub mod dataset;
 pub mod mlp;
+pub mod track;
 
 pub use dataset::{Dataset, DatasetError, Sample};
 pub use mlp::{

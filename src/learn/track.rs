@@ -1,0 +1,654 @@
+//! Algorithm 2 for a track of gates: samples `(o, z*)` with one 9-D observation and one
+//! traversal time per gate ahead, and an MLP `9·m → 32 → 32 → m` (ReLU) fitted to them.
+//!
+//! The observation of gate `i` ahead is the quadrotor minus that gate (position, Euler angles
+//! with the gate's roll removed, velocity), as in the one-gate task; when fewer than `m` gates
+//! are left, a missing gate is the goal at rest and its label is the longest traversal time
+//! `2T` (the one-gate task's label past its gate).
+//!
+//! A dataset is an uncompressed `.npz` numpy reads (`obs` float32 `[n, 9·m]`, `t_tra` float32
+//! `[n, m]`, `episode` int64 `[n]`); a policy is one JSON file with its weights, its
+//! normalisation, its dimensions and its training record. Training uses the one-gate
+//! [`TrainSettings`] (epochs, Adam's step, batches, the split by episode, the seed) and is
+//! deterministic given the seed.
+
+use super::dataset::{write_npy, DatasetError, Npz};
+use super::mlp::{LearnError, SplitBy, TrainSettings};
+use crate::task::mpc::{GateState, State};
+use crate::task::observation::{euler_zyx, OBS_DIM};
+use crate::task::track::TrackGate;
+use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::io::{self, Cursor};
+use std::path::Path;
+use zip::write::SimpleFileOptions;
+use zip::CompressionMethod;
+
+/// Hidden width of the track MLP.
+pub const TRACK_HIDDEN: usize = 32;
+
+/// The observation of the quadrotor relative to one gate (see the [module](self) docs).
+pub fn gate_observation(gate: &TrackGate, quad: &State, s: &GateState) -> [f64; OBS_DIM] {
+    let p = gate.position(s);
+    let v = gate.velocity(s);
+    let e = euler_zyx([quad[3], quad[4], quad[5], quad[6]]);
+    [
+        quad[0] - p[0],
+        quad[1] - p[1],
+        quad[2] - p[2],
+        e[0] - gate.roll(s),
+        e[1],
+        e[2],
+        quad[7] - v[0],
+        quad[8] - v[1],
+        quad[9] - v[2],
+    ]
+}
+
+/// The observation of `m` gates from `next` on (a missing gate is the goal at rest).
+pub fn track_observation(
+    gates: &[TrackGate],
+    states: &[GateState],
+    next: usize,
+    m: usize,
+    goal: &[f64; 3],
+    quad: &State,
+) -> Vec<f64> {
+    let mut obs = Vec::with_capacity(OBS_DIM * m);
+    for i in next..next + m {
+        match (gates.get(i), states.get(i)) {
+            (Some(g), Some(s)) => obs.extend(gate_observation(g, quad, s)),
+            _ => {
+                let e = euler_zyx([quad[3], quad[4], quad[5], quad[6]]);
+                obs.extend([
+                    quad[0] - goal[0],
+                    quad[1] - goal[1],
+                    quad[2] - goal[2],
+                    e[0],
+                    e[1],
+                    e[2],
+                    quad[7],
+                    quad[8],
+                    quad[9],
+                ]);
+            }
+        }
+    }
+    obs
+}
+
+/// Samples of a track: `inputs = 9·m` observation values and `outputs = m` labels per row.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrackDataset {
+    /// Gates ahead `m` (labels per row).
+    pub outputs: usize,
+    /// Observations, row-major `[n, 9·m]`.
+    pub obs: Vec<f32>,
+    /// Labels (traversal times \[s\]), row-major `[n, m]`.
+    pub t_tra: Vec<f32>,
+    /// The episode each row came from.
+    pub episode: Vec<i64>,
+}
+
+impl TrackDataset {
+    /// An empty dataset with `m` gates ahead.
+    pub fn new(outputs: usize) -> Self {
+        Self {
+            outputs,
+            ..Self::default()
+        }
+    }
+
+    /// Observation values per row.
+    pub fn inputs(&self) -> usize {
+        OBS_DIM * self.outputs
+    }
+
+    /// Rows.
+    pub fn len(&self) -> usize {
+        self.episode.len()
+    }
+
+    /// No rows.
+    pub fn is_empty(&self) -> bool {
+        self.episode.is_empty()
+    }
+
+    /// Appends a row.
+    pub fn push(&mut self, obs: &[f64], labels: &[f64], episode: i64) {
+        self.obs.extend(obs.iter().map(|&v| v as f32));
+        self.t_tra.extend(labels.iter().map(|&v| v as f32));
+        self.episode.push(episode);
+    }
+
+    /// Appends another dataset's rows (of the same `m`).
+    pub fn extend(&mut self, other: &TrackDataset) {
+        self.obs.extend_from_slice(&other.obs);
+        self.t_tra.extend_from_slice(&other.t_tra);
+        self.episode.extend_from_slice(&other.episode);
+    }
+
+    fn check(&self) -> Result<(), (&'static str, String)> {
+        let n = self.len();
+        if self.outputs == 0 {
+            return Err(("t_tra", "has no columns".into()));
+        }
+        if self.obs.len() != n * self.inputs() {
+            return Err(("obs", format!("has {} values for {n} rows", self.obs.len())));
+        }
+        if self.t_tra.len() != n * self.outputs {
+            return Err((
+                "t_tra",
+                format!("has {} values for {n} rows", self.t_tra.len()),
+            ));
+        }
+        for (name, values) in [("obs", &self.obs), ("t_tra", &self.t_tra)] {
+            if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+                return Err((
+                    name,
+                    format!("value {} at index {k} is not finite", values[k]),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the dataset as an uncompressed `.npz`, atomically.
+    pub fn write_npz(&self, path: &Path) -> Result<(), DatasetError> {
+        self.check()
+            .map_err(|(array, message)| DatasetError::Array {
+                path: path.to_path_buf(),
+                array,
+                message,
+            })?;
+        let io_err = |source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let bytes = self.npz_bytes().map_err(io_err)?;
+        crate::io::write_atomic(path, &bytes).map_err(io_err)
+    }
+
+    fn npz_bytes(&self) -> io::Result<Vec<u8>> {
+        let n = self.len() as u64;
+        let options = SimpleFileOptions::default().compression_method(CompressionMethod::Stored);
+        let mut zip = zip::ZipWriter::new(Cursor::new(Vec::new()));
+        let entry = |zip: &mut zip::ZipWriter<Cursor<Vec<u8>>>, name: &str| {
+            zip.start_file(format!("{name}.npy"), options)
+                .map_err(io::Error::other)
+        };
+        entry(&mut zip, "obs")?;
+        write_npy(
+            &mut zip,
+            &[n, self.inputs() as u64],
+            self.obs.iter().copied(),
+        )?;
+        entry(&mut zip, "t_tra")?;
+        write_npy(
+            &mut zip,
+            &[n, self.outputs as u64],
+            self.t_tra.iter().copied(),
+        )?;
+        entry(&mut zip, "episode")?;
+        write_npy(&mut zip, &[n], self.episode.iter().copied())?;
+        Ok(zip.finish().map_err(io::Error::other)?.into_inner())
+    }
+
+    /// Reads a dataset written by [`TrackDataset::write_npz`] with `m` gates ahead.
+    pub fn read_npz(path: &Path, outputs: usize) -> Result<Self, DatasetError> {
+        let io_err = |source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = std::fs::File::open(path).map_err(io_err)?;
+        let archive_len = file.metadata().map_err(io_err)?.len();
+        let zip =
+            zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| DatasetError::Archive {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        let mut npz = Npz {
+            path,
+            zip,
+            archive_len,
+        };
+        let obs = npz.array::<f32>("obs", "f4", Some(OBS_DIM * outputs), None)?;
+        let rows = Some(obs.len() / (OBS_DIM * outputs).max(1));
+        let data = Self {
+            outputs,
+            obs,
+            t_tra: npz.array("t_tra", "f4", Some(outputs), rows)?,
+            episode: npz.array("episode", "i8", None, rows)?,
+        };
+        data.check()
+            .map_err(|(array, message)| DatasetError::Array {
+                path: path.to_path_buf(),
+                array,
+                message,
+            })?;
+        Ok(data)
+    }
+}
+
+/// A trained track policy: the MLP with its normalisation (see the [module](self) docs).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackMlp {
+    /// The track it was trained for.
+    pub track: String,
+    /// Gates ahead `m` (outputs); the inputs are `9·m`.
+    pub outputs: usize,
+    /// Layers as (weights row-major `[out, in]`, biases), input to output.
+    pub layers: Vec<(Vec<f32>, Vec<f32>)>,
+    /// Per-input mean and standard deviation of the training split.
+    pub input_mean: Vec<f32>,
+    /// Per-input standard deviation (1 where constant).
+    pub input_std: Vec<f32>,
+    /// Per-output mean of the labels.
+    pub output_mean: Vec<f32>,
+    /// Per-output standard deviation of the labels (1 where constant).
+    pub output_std: Vec<f32>,
+    /// How it was trained.
+    pub record: Option<TrackTrainRecord>,
+}
+
+/// The training of a [`TrackMlp`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackTrainRecord {
+    /// Rows trained on, validated on, tested on.
+    pub n_train: usize,
+    /// Validation rows.
+    pub n_validation: usize,
+    /// Test rows.
+    pub n_test: usize,
+    /// Training MSE per epoch (in s², all outputs).
+    pub train_mse: Vec<f64>,
+    /// Validation MSE per epoch.
+    pub validation_mse: Vec<f64>,
+    /// The epoch kept (lowest validation MSE).
+    pub best_epoch: usize,
+    /// Test RMSE per output \[s\].
+    pub test_rmse: Vec<f64>,
+    /// Standard deviation of the test labels per output \[s\] (the RMSE of a constant guess).
+    pub test_label_std: Vec<f64>,
+    /// Wall time \[s\].
+    pub seconds: f64,
+}
+
+impl TrackMlp {
+    /// Observation values it reads.
+    pub fn inputs(&self) -> usize {
+        OBS_DIM * self.outputs
+    }
+
+    /// The traversal times for an observation of length `9·m`.
+    pub fn predict(&self, obs: &[f64]) -> Vec<f64> {
+        let mut x: Vec<f32> = obs
+            .iter()
+            .zip(self.input_mean.iter().zip(&self.input_std))
+            .map(|(&v, (m, s))| (v as f32 - m) / s)
+            .collect();
+        for (k, (w, b)) in self.layers.iter().enumerate() {
+            let n_in = x.len();
+            let mut y: Vec<f32> = b.clone();
+            for (i, yi) in y.iter_mut().enumerate() {
+                let row = &w[i * n_in..(i + 1) * n_in];
+                *yi += row.iter().zip(&x).map(|(a, b)| a * b).sum::<f32>();
+            }
+            if k + 1 < self.layers.len() {
+                for v in &mut y {
+                    *v = v.max(0.0);
+                }
+            }
+            x = y;
+        }
+        x.iter()
+            .zip(self.output_mean.iter().zip(&self.output_std))
+            .map(|(&v, (m, s))| (v * s + m) as f64)
+            .collect()
+    }
+
+    /// Writes the policy as JSON, atomically.
+    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
+        let text = serde_json::to_vec_pretty(self)
+            .map_err(|e| LearnError::Data(format!("cannot encode the policy: {e}")))?;
+        crate::io::write_atomic(path, &text)
+            .map_err(|e| LearnError::Data(format!("{}: cannot write: {e}", path.display())))
+    }
+
+    /// Reads and checks a policy written by [`TrackMlp::save`].
+    pub fn load(path: &Path) -> Result<Self, LearnError> {
+        let bad = |m: String| LearnError::Data(format!("{}: {m}", path.display()));
+        let text = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let p: TrackMlp = serde_json::from_slice(&text).map_err(|e| {
+            bad(format!(
+                "not a track policy (JSON from `train --track`): {e}"
+            ))
+        })?;
+        let mut n_in = p.inputs();
+        let ok_norm = p.input_mean.len() == n_in
+            && p.input_std.len() == n_in
+            && p.output_mean.len() == p.outputs
+            && p.output_std.len() == p.outputs;
+        if !ok_norm || p.layers.is_empty() {
+            return Err(bad("normalisation or layers of the wrong size".into()));
+        }
+        for (k, (w, b)) in p.layers.iter().enumerate() {
+            if b.is_empty() || w.len() != b.len() * n_in {
+                return Err(bad(format!("layer {k} has the wrong shape")));
+            }
+            n_in = b.len();
+        }
+        if n_in != p.outputs {
+            return Err(bad(
+                "the last layer does not give one output per gate".into()
+            ));
+        }
+        let all = p
+            .layers
+            .iter()
+            .flat_map(|(w, b)| w.iter().chain(b))
+            .chain(&p.input_mean)
+            .chain(&p.input_std)
+            .chain(&p.output_mean)
+            .chain(&p.output_std);
+        if all.clone().any(|v| !v.is_finite())
+            || p.input_std.iter().chain(&p.output_std).any(|s| *s <= 0.0)
+        {
+            return Err(bad("non-finite weights or non-positive deviations".into()));
+        }
+        Ok(p)
+    }
+}
+
+/// Trains the track MLP on `data` (split by episode or sample as `settings` says; the epoch
+/// with the lowest validation MSE is kept). `on_epoch(epoch, train_mse, validation_mse)`.
+pub fn train_track(
+    data: &TrackDataset,
+    track: &str,
+    settings: &TrainSettings,
+    mut on_epoch: impl FnMut(usize, f64, f64),
+) -> Result<TrackMlp, LearnError> {
+    settings.validate()?;
+    data.check()
+        .map_err(|(a, m)| LearnError::Data(format!("`{a}` {m}")))?;
+    let start = std::time::Instant::now();
+    let (n_in, m) = (data.inputs(), data.outputs);
+    let rng = |stream: u64| {
+        let mut r = ChaCha8Rng::seed_from_u64(settings.seed);
+        r.set_stream(stream);
+        r
+    };
+    let (mut init_rng, mut split_rng, mut shuffle_rng) = (rng(0), rng(1), rng(2));
+    // The split: whole episodes (or rows) into validation, test, training.
+    let mut groups: Vec<Vec<usize>> = match settings.split {
+        SplitBy::Sample => (0..data.len()).map(|r| vec![r]).collect(),
+        SplitBy::Episode => {
+            let mut by: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+            for (r, e) in data.episode.iter().enumerate() {
+                by.entry(*e).or_default().push(r);
+            }
+            by.into_values().collect()
+        }
+    };
+    if groups.len() < 3 {
+        return Err(LearnError::Data(format!(
+            "{} groups of samples (episodes or rows): need at least 3 to train, validate and test",
+            groups.len()
+        )));
+    }
+    groups.shuffle(&mut split_rng);
+    let n = data.len();
+    let mut take = |fraction: f64| {
+        let want = ((fraction * n as f64).round() as usize).max(1);
+        let mut rows = Vec::new();
+        while rows.len() < want && groups.len() > 1 {
+            rows.extend(groups.remove(0));
+        }
+        rows
+    };
+    let val_rows = take(settings.validation_fraction);
+    let test_rows = take(settings.test_fraction.max(1e-9));
+    let train_rows: Vec<usize> = groups.into_iter().flatten().collect();
+    if train_rows.is_empty() || val_rows.is_empty() {
+        return Err(LearnError::Data("too few samples to split".into()));
+    }
+    let stats = |cols: usize, values: &[f32]| {
+        let mut mean = vec![0f64; cols];
+        let mut sq = vec![0f64; cols];
+        for &r in &train_rows {
+            for j in 0..cols {
+                let v = values[r * cols + j] as f64;
+                mean[j] += v;
+                sq[j] += v * v;
+            }
+        }
+        let k = train_rows.len() as f64;
+        let std: Vec<f32> = (0..cols)
+            .map(|j| {
+                let var = (sq[j] / k - (mean[j] / k).powi(2)).max(0.0);
+                if var.sqrt() > 1e-6 {
+                    var.sqrt() as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        (
+            mean.iter().map(|s| (s / k) as f32).collect::<Vec<f32>>(),
+            std,
+        )
+    };
+    let (input_mean, input_std) = stats(n_in, &data.obs);
+    let (output_mean, output_std) = stats(m, &data.t_tra);
+    let (mut x_train, mut y_train) = (Vec::new(), Vec::new());
+    for &r in &train_rows {
+        for j in 0..n_in {
+            x_train.push((data.obs[r * n_in + j] - input_mean[j]) / input_std[j]);
+        }
+        for j in 0..m {
+            y_train.push((data.t_tra[r * m + j] - output_mean[j]) / output_std[j]);
+        }
+    }
+
+    let device = Device::Cpu;
+    let dims = [
+        (n_in, TRACK_HIDDEN),
+        (TRACK_HIDDEN, TRACK_HIDDEN),
+        (TRACK_HIDDEN, m),
+    ];
+    let vars = VarMap::new();
+    {
+        let mut map = vars.data().lock().expect("a fresh VarMap is not poisoned");
+        for (k, (fan_in, fan_out)) in dims.iter().enumerate() {
+            let bound = 1.0 / (*fan_in as f32).sqrt();
+            let mut draw = |len: usize| -> Vec<f32> {
+                (0..len)
+                    .map(|_| init_rng.random_range(-bound..bound))
+                    .collect()
+            };
+            let (w, b) = (draw(fan_out * fan_in), draw(*fan_out));
+            map.insert(
+                format!("{k}.weight"),
+                Var::from_vec(w, (*fan_out, *fan_in), &device)?,
+            );
+            map.insert(format!("{k}.bias"), Var::from_vec(b, *fan_out, &device)?);
+        }
+    }
+    let vb = VarBuilder::from_varmap(&vars, DType::F32, &device);
+    let layers = dims
+        .iter()
+        .enumerate()
+        .map(|(k, (i, o))| candle_nn::linear(*i, *o, vb.pp(k.to_string())))
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let forward = |x: &Tensor| -> candle_core::Result<Tensor> {
+        let h = layers[0].forward(x)?.relu()?;
+        let h = layers[1].forward(&h)?.relu()?;
+        layers[2].forward(&h)
+    };
+    let mut opt = AdamW::new(
+        vars.all_vars(),
+        ParamsAdamW {
+            lr: settings.learning_rate,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        },
+    )?;
+    let snapshot = || -> Result<Vec<(Vec<f32>, Vec<f32>)>, LearnError> {
+        let data = vars.data().lock().expect("VarMap lock");
+        (0..dims.len())
+            .map(|k| {
+                let get = |name: String| -> Result<Vec<f32>, LearnError> {
+                    let v = data
+                        .get(&name)
+                        .ok_or_else(|| LearnError::Data(format!("no variable {name}")))?;
+                    Ok(v.flatten_all()?.to_vec1::<f32>()?)
+                };
+                Ok((get(format!("{k}.weight"))?, get(format!("{k}.bias"))?))
+            })
+            .collect()
+    };
+    let mut policy = TrackMlp {
+        track: track.to_string(),
+        outputs: m,
+        layers: Vec::new(),
+        input_mean: input_mean.clone(),
+        input_std: input_std.clone(),
+        output_mean: output_mean.clone(),
+        output_std: output_std.clone(),
+        record: None,
+    };
+    let mse = |p: &TrackMlp, rows: &[usize]| -> Vec<f64> {
+        let mut se = vec![0f64; m];
+        for &r in rows {
+            let obs: Vec<f64> = data.obs[r * n_in..(r + 1) * n_in]
+                .iter()
+                .map(|&v| v as f64)
+                .collect();
+            for (j, y) in p.predict(&obs).iter().enumerate() {
+                se[j] += (y - data.t_tra[r * m + j] as f64).powi(2);
+            }
+        }
+        se.iter().map(|s| s / rows.len().max(1) as f64).collect()
+    };
+    let out_var: f64 = output_std.iter().map(|s| (*s as f64).powi(2)).sum::<f64>() / m as f64;
+    let mut order: Vec<usize> = (0..train_rows.len()).collect();
+    let (mut train_curve, mut val_curve) = (Vec::new(), Vec::new());
+    let (mut best, mut best_epoch, mut best_mse) = (None, 0, f64::INFINITY);
+    let (mut xb, mut yb) = (Vec::new(), Vec::new());
+    for epoch in 0..settings.epochs {
+        order.shuffle(&mut shuffle_rng);
+        let mut sum = 0.0;
+        for batch in order.chunks(settings.batch_size) {
+            xb.clear();
+            yb.clear();
+            for &k in batch {
+                xb.extend_from_slice(&x_train[k * n_in..(k + 1) * n_in]);
+                yb.extend_from_slice(&y_train[k * m..(k + 1) * m]);
+            }
+            let x = Tensor::from_slice(&xb, (batch.len(), n_in), &device)?;
+            let y = Tensor::from_slice(&yb, (batch.len(), m), &device)?;
+            let loss = forward(&x)?.sub(&y)?.sqr()?.mean_all()?;
+            let value = loss.to_scalar::<f32>()? as f64;
+            if !value.is_finite() {
+                return Err(LearnError::Diverged { epoch });
+            }
+            sum += value * batch.len() as f64;
+            opt.backward_step(&loss)?;
+        }
+        policy.layers = snapshot()?;
+        let train_mse = sum / train_rows.len() as f64 * out_var;
+        let val_mse = mse(&policy, &val_rows).iter().sum::<f64>() / m as f64;
+        if !val_mse.is_finite() {
+            return Err(LearnError::Diverged { epoch });
+        }
+        if val_mse < best_mse {
+            (best, best_epoch, best_mse) = (Some(policy.layers.clone()), epoch, val_mse);
+        }
+        train_curve.push(train_mse);
+        val_curve.push(val_mse);
+        on_epoch(epoch, train_mse, val_mse);
+    }
+    policy.layers = best.ok_or(LearnError::Diverged { epoch: 0 })?;
+    let test_rmse = mse(&policy, &test_rows).iter().map(|v| v.sqrt()).collect();
+    let test_label_std = (0..m)
+        .map(|j| {
+            let v: Vec<f64> = test_rows
+                .iter()
+                .map(|&r| data.t_tra[r * m + j] as f64)
+                .collect();
+            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+        })
+        .collect();
+    policy.record = Some(TrackTrainRecord {
+        n_train: train_rows.len(),
+        n_validation: val_rows.len(),
+        n_test: test_rows.len(),
+        train_mse: train_curve,
+        validation_mse: val_curve,
+        best_epoch,
+        test_rmse,
+        test_label_std,
+        seconds: start.elapsed().as_secs_f64(),
+    });
+    Ok(policy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A synthetic dataset whose labels are smooth functions of the observation.
+    fn synthetic(n_episodes: usize) -> TrackDataset {
+        let mut d = TrackDataset::new(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for e in 0..n_episodes {
+            for _ in 0..40 {
+                let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
+                let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], 2.0 + 0.4 * obs[9]];
+                d.push(&obs, &labels, e as i64);
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn the_track_mlp_learns_a_smooth_map_and_round_trips() {
+        let data = synthetic(30);
+        let settings = TrainSettings {
+            epochs: 60,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        let p = train_track(&data, "test", &settings, |_, _, _| {}).unwrap();
+        let record = p.record.as_ref().unwrap();
+        for j in 0..2 {
+            // Far better than guessing the mean.
+            assert!(
+                record.test_rmse[j] < 0.25 * record.test_label_std[j],
+                "{record:?}"
+            );
+        }
+        let dir = std::env::temp_dir().join(format!("highmpc-track-mlp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.json");
+        p.save(&path).unwrap();
+        let back = TrackMlp::load(&path).unwrap();
+        assert_eq!(back, p);
+        let npz = dir.join("d.npz");
+        data.write_npz(&npz).unwrap();
+        assert_eq!(TrackDataset::read_npz(&npz, 2).unwrap(), data);
+        assert!(TrackDataset::read_npz(&npz, 3).is_err());
+        std::fs::write(&path, b"{\"track\": 1}").unwrap();
+        assert!(TrackMlp::load(&path).is_err());
+        // Same seed, same network.
+        let again = train_track(&data, "test", &settings, |_, _, _| {}).unwrap();
+        assert_eq!(again.layers, p.layers);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
