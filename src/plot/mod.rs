@@ -20,6 +20,7 @@
 mod anim;
 mod common;
 mod figures;
+mod track;
 #[cfg(test)]
 mod tests;
 
@@ -28,6 +29,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 pub use anim::{flight_frame_rgb, flight_gif};
+pub use track::{reward_heatmap, track_flights, Landscape, TrackFlight, TrackGates};
 pub use figures::{
     flight_panels, learning_curves, loss_curve, planned_trajectories, rate_curves, RateCurve,
 };
