@@ -166,9 +166,18 @@ pub struct FlyArgs {
     /// Output folder for `flight-<controller>.gif`, `..._panels.png/.svg` and `..._summary.json`.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Fly a track of gates (`mg2` or a track file) instead: --policy is the JSON of `train
+    /// --track`, --case a track start (`{"quad": [10], "gates": [[s, ṡ], ...]}`), --seed a
+    /// random track start, the default the mirrored start. Writes
+    /// `track-flight-<controller>.png/.svg` (side and top views) and `..._summary.json`.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
 }
 
 pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
+    if let Some(track) = &args.track {
+        return super::track::fly(cfg, track, &args);
+    }
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,

@@ -35,9 +35,23 @@ pub struct ReproduceArgs {
     /// [default: `collect.teacher.method`]. Recorded in the run's config.toml.
     #[arg(long, value_enum)]
     pub teacher: Option<super::collect::TeacherArg>,
+    /// Reproduce on a track of gates instead (`mg2`, or a track file with two gates ahead):
+    /// the search at the mirrored start (one start against several, the reward landscape),
+    /// collection, training and the evaluation of high-mlp, high-search, standard and
+    /// heuristic, in its own report. Default scale: 64 collection episodes, 1000 epochs, 500
+    /// evaluation episodes (20 for high-search); --quick: 12, 300, 100 (4). --samples and
+    /// --teacher are for the single gate.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
+    /// With --track: override the collection episodes.
+    #[arg(long, requires = "track")]
+    pub collect_episodes: Option<usize>,
 }
 
 pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
+    if let Some(track) = &args.track {
+        return run_track(&args, track, cfg);
+    }
     let mut cfg = cfg.clone();
     if let Some(t) = args.teacher {
         cfg.collect.teacher.method = t.into();
@@ -71,5 +85,54 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         100.0 * r.high_mlp_pass_rate,
         100.0 * r.standard_pass_rate
     );
+    Ok(())
+}
+
+fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
+    use highmpc::experiments::track_reproduce::{reproduce_track, TrackReproduction};
+    if args.samples.is_some() || args.teacher.is_some() {
+        return Err(super::CliError::input(
+            "reproduce --track collects whole episodes with the track's own teacher: use \
+             --collect-episodes N; --samples and --teacher are for the single gate",
+        ));
+    }
+    let track = super::track::load_track(track)?;
+    let out = if args.out == std::path::Path::new("out/reproduce") {
+        PathBuf::from(format!("out/reproduce-{}", track.name))
+    } else {
+        args.out.clone()
+    };
+    let run = TrackReproduction {
+        out: out.clone(),
+        track,
+        quick: args.quick,
+        jobs: args.jobs,
+        seed: args.seed,
+        collect_episodes: args.collect_episodes,
+        epochs: args.epochs,
+        episodes: args.episodes,
+        invocation: format!(
+            "highmpc reproduce --track {}{}",
+            args.track.as_deref().unwrap_or_default(),
+            if args.quick { " --quick" } else { "" }
+        ),
+    };
+    let r = reproduce_track(cfg, &run, &Terminal::new(false))
+        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+    println!(
+        "reproduce --track finished in {:.0} s: {}/report.md",
+        r.total_s,
+        out.display()
+    );
+    for c in &r.evaluation {
+        println!(
+            "  {}: all gates {:.1} % [{:.1}, {:.1}] of {} episodes",
+            c.name,
+            100.0 * c.pass_rate,
+            100.0 * c.pass_rate_ci95[0],
+            100.0 * c.pass_rate_ci95[1],
+            c.episodes
+        );
+    }
     Ok(())
 }

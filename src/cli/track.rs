@@ -17,7 +17,7 @@ pub fn load_track(name_or_path: &str) -> Result<Track, CliError> {
     Track::resolve(name_or_path).map_err(|e| CliError::input(format!("--track: {e}")))
 }
 
-fn flag_of(field: &str) -> Option<&'static str> {
+pub fn flag_of(field: &str) -> Option<&'static str> {
     Some(match field {
         "episodes" => "--episodes",
         "jobs" => "--jobs",
@@ -26,6 +26,8 @@ fn flag_of(field: &str) -> Option<&'static str> {
         "gates" => "--case",
         "policy" => "--policy",
         "data" => "--data",
+        "track" => "--track",
+        "scale" => "--collect-episodes, --epochs or --episodes",
         _ => return None,
     })
 }
@@ -274,5 +276,90 @@ pub fn train(
             out.display()
         );
     }
+    Ok(())
+}
+
+/// `highmpc fly --track T --out DIR`: one flight along a track, as a figure and a summary.
+pub fn fly(cfg: &Config, track: &str, args: &super::eval::FlyArgs) -> CliResult {
+    use highmpc::experiments::track::{fly_track, track_starts};
+    use highmpc::experiments::track_reproduce::{track_flight, track_gates};
+    let track = load_track(track)?;
+    let policy = match &args.policy {
+        Some(path) => Some(
+            highmpc::learn::track::TrackMlp::load(path)
+                .map_err(|e| CliError::input(e.to_string()))?,
+        ),
+        None => None,
+    };
+    let spec = args.controller.unwrap_or(if policy.is_some() {
+        ControllerSpec::HighMlp
+    } else {
+        ControllerSpec::Standard
+    });
+    if spec == ControllerSpec::HighMlp && policy.is_none() {
+        return Err(CliError::input(
+            "controller high-mlp on a track needs --policy FILE.json (from `highmpc train --track`)",
+        ));
+    }
+    let start = match (&args.case, args.seed) {
+        (Some(path), _) => parse_track_start(&read_input(path)?, &track)
+            .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
+        (None, Some(seed)) => track_starts(cfg, &track, seed, 1).remove(0),
+        (None, None) => mirrored_start(&track),
+    };
+    let evaluation = TrackEvaluation {
+        controllers: vec![spec],
+        episodes: 1,
+        seed: args.seed.unwrap_or(0),
+        jobs: Some(1),
+        search_every: 1,
+        search: TrackSearchSettings::default(),
+        policy,
+    };
+    if let Some(p) = &evaluation.policy {
+        highmpc::experiments::track::check_policy(p, &track)
+            .map_err(|e| experiment_error(e, flag_of))?;
+    }
+    let episode = fly_track(cfg, &track, spec, &evaluation, start.clone())
+        .map_err(|e| experiment_error(e, flag_of))?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::input(format!("{}: cannot create: {e}", args.out.display())))?;
+    let stem = format!("track-flight-{}", spec.name().replace(':', "_"));
+    let sim = highmpc::experiments::track::track_sim(cfg, &track);
+    let passed = episode
+        .crossings
+        .iter()
+        .filter(|c| c.is_some_and(|c| c.passed))
+        .count();
+    let label = format!("{} ({passed}/{} gates)", spec.name(), track.gates.len());
+    let flight = track_flight(&track, &episode, label.clone(), sim.step);
+    highmpc::plot::track_flights(
+        &args.out.join(&stem),
+        &format!("track {}: {label}", track.name),
+        std::slice::from_ref(&flight),
+        &track_gates(&track, &episode),
+    )
+    .map_err(|e| CliError::internal(e.to_string()))?;
+    let summary = serde_json::json!({
+        "track": track.name,
+        "controller": spec.name(),
+        "all_gates_passed": episode.all_passed(),
+        "crossings": episode.crossings,
+        "final_goal_distance_m": episode.goal_distance(&track.goal),
+        "failures": episode.failures,
+        "median_solve_ms": episode.median_solve_time.as_secs_f64() * 1e3,
+        "decisions": episode.decisions,
+        "trajectory": episode.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
+        "inputs": episode.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
+        "start": {"quad": start.0.as_slice(), "gates": start.1.iter().map(|g| [g[0], g[1]]).collect::<Vec<_>>()},
+    });
+    let path = args.out.join(format!("{stem}_summary.json"));
+    highmpc::io::write_atomic(&path, summary.to_string().as_bytes())
+        .map_err(|e| CliError::internal(format!("{}: {e}", path.display())))?;
+    println!(
+        "{label}: {} — wrote {}/{stem}.png and {stem}_summary.json",
+        if episode.all_passed() { "PASS" } else { "MISS" },
+        args.out.display()
+    );
     Ok(())
 }

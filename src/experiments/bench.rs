@@ -422,79 +422,44 @@ fn search_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
 /// and the multi-start track search at the mirrored start, and the warm closed loop of
 /// standard MPC from the same start.
 fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
-    use crate::policy::{search, RewardOracle, SearchSettings};
-    use crate::task::track::{
-        run_track_episode, track_search, HeuristicPolicy, Track, TrackMpc, TrackRewardOracle,
-        TrackSearchSettings, TrackStandardPolicy,
-    };
+    use crate::task::track::{run_track_episode, Track, TrackMpc, TrackStandardPolicy};
     let track = Track::mg2();
     let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track)?;
     let start = super::track::mirrored_start(&track);
     let solver_settings = cfg.solver_settings();
-    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
-    let oracle = |mpc: &TrackMpc| {
-        TrackRewardOracle::new(
-            mpc,
-            solver_settings.clone(),
-            start.0,
-            &start.1,
-            0,
-            crate::task::RewardKind::Paper,
-        )
-    };
+    let comparison = super::track_reproduce::compare_track_searches(
+        cfg,
+        &track,
+        &start,
+        &crate::task::track::TrackSearchSettings::default(),
+        5,
+    )?;
     let mut rows = Vec::new();
-    let (mut plain, mut multi) = (Vec::new(), Vec::new());
-    let (mut plain_rewards, mut multi_rewards) = (String::new(), String::new());
-    let (mut plain_solves, mut multi_solves) = (0, 0);
-    let track_settings = TrackSearchSettings::default();
-    for run in 0..5u64 {
-        let o = oracle(&mpc);
-        let settings = SearchSettings {
-            mu0: heuristic.clone(),
-            seed: run,
-            max_iterations: 15,
-            ..track_settings.search_settings(2)
-        };
-        let t = Instant::now();
-        let r = search(&o, &settings)?;
-        plain.push(t.elapsed().as_secs_f64() * 1e3);
-        let reward = o.rewards(std::slice::from_ref(&r.mu))[0].unwrap_or(f64::NAN);
-        plain_rewards += &format!(" {reward:.2}");
-        plain_solves = o.distinct_solves();
-        let o = oracle(&mpc);
-        let multi_settings = TrackSearchSettings {
-            seed: run,
-            ..track_settings.clone()
-        };
-        let t = Instant::now();
-        let r = track_search(&o, &multi_settings, &heuristic)?;
-        multi.push(t.elapsed().as_secs_f64() * 1e3);
-        multi_rewards += &format!(" {:.2}", r.reward);
-        multi_solves = o.distinct_solves();
-    }
-    for (name, times, solves, rewards, what) in [
+    for (name, runs, what) in [
         (
             "track MG2: 2-D Algorithm 1, mirrored start",
-            &mut plain,
-            plain_solves,
-            &plain_rewards,
+            &comparison.plain,
             "N 30, β0 6, 15 it, from the heuristic",
         ),
         (
             "track MG2: multi-start track search",
-            &mut multi,
-            multi_solves,
-            &multi_rewards,
+            &comparison.multi_start,
             "3 starts × 8 it, best of means and samples",
         ),
     ] {
-        let q = Quantiles::of(times);
+        let mut times: Vec<f64> = runs.iter().map(|r| r.wall_ms).collect();
+        let rewards: String = runs
+            .iter()
+            .map(|r| format!(" {:.2}", r.reward.unwrap_or(f64::NAN)))
+            .collect();
+        let solves = runs.last().map_or(0, |r| r.solves);
+        let q = Quantiles::of(&mut times);
         rows.push(SolveBench {
             name,
             median_ms: q.median,
             p95_ms: q.p95,
             note: format!(
-                "{what}; {solves} solves; rewards of 5 seeds:{rewards}; {} threads",
+                "{what}; {solves} solves; rewards of 5 seeds (cold):{rewards}; {} threads",
                 rayon::current_num_threads()
             ),
         });

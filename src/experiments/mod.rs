@@ -12,7 +12,8 @@
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
 //! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
 //!   the closed-loop evaluation.
-//! - [`reproduce`]: the whole pipeline with its report.
+//! - [`reproduce`]: the whole pipeline with its report; [`track_reproduce`]: the same for a
+//!   track.
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 
@@ -29,6 +30,7 @@ pub mod search;
 pub mod solve;
 pub mod stats;
 pub mod track;
+pub mod track_reproduce;
 pub mod train;
 
 pub use error::ExperimentError;

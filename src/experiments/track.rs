@@ -7,6 +7,7 @@ use super::eval::{ControllerSpec, Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
+use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
 use crate::solver::{Solver, SolverSettings, Start};
 use crate::task::mpc::{GateState, State};
 use crate::task::reward::RewardKind;
@@ -18,7 +19,6 @@ use crate::task::track::{
     TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
     TrackStandardPolicy, TrackWeighting,
 };
-use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -275,11 +275,13 @@ fn track_policy<'a>(
 ) -> Result<Box<dyn TrackPolicy + 'a>, ExperimentError> {
     Ok(match spec {
         ControllerSpec::HighMlp => {
-            let policy = evaluation.policy.as_ref().ok_or_else(|| {
-                ExperimentError::PolicyRequired {
-                    controller: spec.name(),
-                }
-            })?;
+            let policy =
+                evaluation
+                    .policy
+                    .as_ref()
+                    .ok_or_else(|| ExperimentError::PolicyRequired {
+                        controller: spec.name(),
+                    })?;
             Box::new(TrackMlpPolicy { policy, t_max })
         }
         ControllerSpec::Standard => Box::new(TrackStandardPolicy),
@@ -483,7 +485,10 @@ pub fn check_policy(policy: &TrackMlp, track: &Track) -> Result<(), ExperimentEr
     if policy.outputs != track.gates_ahead {
         return Err(ExperimentError::setting(
             "policy",
-            format!("a policy for {} gates ahead (track `{}`)", policy.outputs, policy.track),
+            format!(
+                "a policy for {} gates ahead (track `{}`)",
+                policy.outputs, policy.track
+            ),
             format!(
                 "a policy trained on this track ({} gates ahead)",
                 track.gates_ahead
@@ -607,7 +612,11 @@ pub fn collect_track(
         ));
     }
     if collection.search_every == 0 {
-        return Err(ExperimentError::setting("search_every", 0, "an integer >= 1"));
+        return Err(ExperimentError::setting(
+            "search_every",
+            0,
+            "an integer >= 1",
+        ));
     }
     if collection.jobs == Some(0) {
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
@@ -639,9 +648,17 @@ pub fn collect_track(
                     data: TrackDataset::new(m),
                 };
                 let sim = track_sim(cfg, track);
-                let ep = run_track_episode(&mut mpc, &mut solver, &mut recorder, start.clone(), &sim);
+                let ep =
+                    run_track_episode(&mut mpc, &mut solver, &mut recorder, start.clone(), &sim);
                 let passed = ep.all_passed();
-                progress.advance(1, if passed { "teacher passed" } else { "teacher missed" });
+                progress.advance(
+                    1,
+                    if passed {
+                        "teacher passed"
+                    } else {
+                        "teacher missed"
+                    },
+                );
                 Ok(recorder.data)
             })
             .collect::<Result<_, _>>()
@@ -658,7 +675,9 @@ pub fn collect_track(
 /// ahead, concatenated.
 pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, ExperimentError> {
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})")))?
+        .map_err(|e| {
+            ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})"))
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "npz"))
         .collect();
@@ -691,6 +710,8 @@ pub fn train_track_dir(
         progress.advance(1, &format!("validation MSE {v:.4} s²"));
     })?;
     progress.finish();
-    policy.save(out).map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
+    policy
+        .save(out)
+        .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
     Ok(policy)
 }

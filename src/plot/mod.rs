@@ -20,19 +20,19 @@
 mod anim;
 mod common;
 mod figures;
-mod track;
 #[cfg(test)]
 mod tests;
+mod track;
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
 pub use anim::{flight_frame_rgb, flight_gif};
-pub use track::{reward_heatmap, track_flights, Landscape, TrackFlight, TrackGates};
 pub use figures::{
     flight_panels, learning_curves, loss_curve, planned_trajectories, rate_curves, RateCurve,
 };
+pub use track::{reward_heatmap, track_flights, Landscape, TrackFlight, TrackGates};
 
 /// An error while rendering or writing a figure; every variant names the file concerned.
 #[derive(Debug, thiserror::Error)]

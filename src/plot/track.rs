@@ -73,7 +73,13 @@ impl Figure for HeatFig<'_> {
         if nx < 2 || ny < 2 {
             return Ok(());
         }
-        let finite: Vec<f64> = l.values.iter().flatten().copied().filter(|v| ok(*v)).collect();
+        let finite: Vec<f64> = l
+            .values
+            .iter()
+            .flatten()
+            .copied()
+            .filter(|v| ok(*v))
+            .collect();
         let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let span = if hi > lo { hi - lo } else { 1.0 };
@@ -204,8 +210,10 @@ impl Figure for FlightsFig<'_> {
                     p.markers.push(((c[0], c[axis]), color));
                 }
             }
-            p.markers
-                .push(((self.gates.goal[0], self.gates.goal[axis]), RGBColor(0, 0, 0)));
+            p.markers.push((
+                (self.gates.goal[0], self.gates.goal[axis]),
+                RGBColor(0, 0, 0),
+            ));
             for centres in &self.gates.centres {
                 if let Some(c) = centres.first() {
                     p.vrules.push(Rule {

@@ -263,6 +263,8 @@ pub struct StartRecord {
     pub reward: Option<f64>,
     /// The best sample the search scored, and its reward (rescored).
     pub best_sample: Option<(Vec<f64>, f64)>,
+    /// The batch's mean reward at each iteration (its learning curve; empty if it failed).
+    pub mean_rewards: Vec<f64>,
 }
 
 /// Algorithm 1 from each initial mean of `starts` in turn (each with `settings`, its seed
@@ -329,6 +331,7 @@ pub fn multi_start_search(
                 mu: starts[*i].clone(),
                 reward: None,
                 best_sample: None,
+                mean_rewards: Vec::new(),
             });
             continue;
         };
@@ -347,6 +350,7 @@ pub fn multi_start_search(
             mu: result.mu.clone(),
             reward,
             best_sample: sample.and_then(|(z, r)| r.map(|r| (z, r))),
+            mean_rewards: result.iterations.iter().map(|it| it.mean_reward).collect(),
         });
     }
     match best {
