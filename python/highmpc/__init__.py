@@ -13,6 +13,9 @@ The swinging-gate quadrotor of Song & Scaramuzza (IROS 2020) from Python:
   native episode.
 * :class:`SwingingGateEnv` -- the Gymnasium environment, registered as
   ``highmpc/SwingingGate-v0`` on import.
+* :class:`TrackLoop` and :class:`GateTrackEnv` -- a track of gates (``mg2``: two swinging
+  gates, one traversal time per gate ahead), stepped from Python and as the Gymnasium
+  environment ``highmpc/GateTrack-v0``.
 """
 
 from ._highmpc import (
@@ -24,23 +27,26 @@ from ._highmpc import (
     PolicySearchResult,
     SearchResult,
     Solution,
+    TrackLoop,
     fly,
     policy_search,
     search,
 )
 from ._export import save_policy
-from .env import SwingingGateEnv
+from .env import GateTrackEnv, SwingingGateEnv
 
 __all__ = [
     "OBS_DIM",
     "BatchSolution",
     "ClosedLoop",
+    "GateTrackEnv",
     "Mpc",
     "Policy",
     "PolicySearchResult",
     "SearchResult",
     "Solution",
     "SwingingGateEnv",
+    "TrackLoop",
     "fixed_start",
     "fly",
     "policy_search",
@@ -60,12 +66,13 @@ def fixed_start():
     return quad, gate
 
 
-
 def _register():
     from gymnasium.envs.registration import register, registry
 
     if "highmpc/SwingingGate-v0" not in registry:
         register(id="highmpc/SwingingGate-v0", entry_point="highmpc.env:SwingingGateEnv")
+    if "highmpc/GateTrack-v0" not in registry:
+        register(id="highmpc/GateTrack-v0", entry_point="highmpc.env:GateTrackEnv")
 
 
 _register()

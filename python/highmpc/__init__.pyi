@@ -13,9 +13,11 @@ from ._highmpc import Policy as Policy
 from ._highmpc import PolicySearchResult as PolicySearchResult
 from ._highmpc import SearchResult as SearchResult
 from ._highmpc import Solution as Solution
+from ._highmpc import TrackLoop as TrackLoop
 from ._highmpc import fly as fly
 from ._highmpc import policy_search as policy_search
 from ._highmpc import search as search
+from .env import GateTrackEnv as GateTrackEnv
 from .env import SwingingGateEnv as SwingingGateEnv
 
 def fixed_start() -> Tuple[npt.NDArray[Any], npt.NDArray[Any]]:

@@ -288,6 +288,53 @@ class ClosedLoop:
     @property
     def failures(self) -> int: ...
 
+class TrackLoop:
+    """A track of gates in closed loop: each ``step(traversal_times)`` solves the warm-started
+    track MPC (one weight bump per gate ahead), applies its first input for one control step,
+    moves every gate on and detects the crossing of the next gate's plane (that gate is then
+    dropped). ``None`` is standard MPC. A failed solve falls back to the last good plan."""
+
+    def __init__(self, track: str = "mg2", config: Config = None) -> None: ...
+    def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
+        """A random start (quad (10,), gates (K, 2)) of the track."""
+    def reset(self, quad: ArrayLike, gates: ArrayLike) -> None:
+        """Starts an episode at (quad, gates)."""
+    def step(self, traversal_times: Optional[ArrayLike] = None) -> Dict[str, Any]:
+        """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
+        ``iterations``, ``solve_ms``, ``crossing`` (``{"gate", "time", "passed", "miss",
+        "across", "along"}`` or None), ``quad``, ``gates``, ``gate_positions``, ``next_gate``,
+        ``distance``, ``observation`` (9 m,) and ``failures``."""
+    def observation(self) -> FloatArray:
+        """The 9 m observation relative to each gate ahead."""
+    @property
+    def quad(self) -> FloatArray: ...
+    @property
+    def gates(self) -> FloatArray: ...
+    @property
+    def gate_positions(self) -> FloatArray: ...
+    @property
+    def crossings(self) -> List[Optional[Dict[str, Any]]]: ...
+    @property
+    def next_gate(self) -> int: ...
+    @property
+    def n_gates(self) -> int: ...
+    @property
+    def gates_ahead(self) -> int: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def goal(self) -> FloatArray: ...
+    @property
+    def t(self) -> float: ...
+    @property
+    def max_steps(self) -> int: ...
+    @property
+    def step_size(self) -> float: ...
+    @property
+    def max_traversal_time(self) -> float: ...
+    @property
+    def failures(self) -> int: ...
+
 def fly(
     quad: ArrayLike,
     gate: ArrayLike,

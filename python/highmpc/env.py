@@ -1,11 +1,12 @@
-"""The Gymnasium environment ``highmpc/SwingingGate-v0``: the high-level decision of the paper
-(the traversal time) as the action of a reinforcement-learning agent."""
+"""The Gymnasium environments ``highmpc/SwingingGate-v0`` and ``highmpc/GateTrack-v0``: the
+high-level decision of the paper (the traversal time; on a track, one per gate ahead) as the
+action of a reinforcement-learning agent."""
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._highmpc import ClosedLoop
+from ._highmpc import ClosedLoop, TrackLoop
 
 #: Reward for flying through the gate opening at the crossing.
 PASS_REWARD = 10.0
@@ -45,22 +46,45 @@ class SwingingGateEnv(gym.Env):
     ``config`` is a TOML path or a dict of tables, as for :class:`highmpc.Mpc`.
     ``render_mode="rgb_array"``: ``render()`` returns the frame (540, 720, 3) uint8 of the 3-D
     view that ``highmpc fly`` animates (body axes, path flown, last plan, gate).
+
+    ``track=`` (a built-in track name such as ``"mg2"``, or the path of a track file) flies a
+    track of gates instead (see :class:`GateTrackEnv`, registered as ``highmpc/GateTrack-v0``):
+    the action is then one traversal time per gate ahead, ``Box(0, 2T, (m,))``; the observation
+    is ``9 * m`` wide (the 9-D observation relative to each gate ahead; past the last gate, the
+    goal); the reward above is earned gate by gate (``-dt * d`` towards the next gate, the pass
+    reward and miss penalty at each crossing); ``reset(options={"quad": ..., "gates": (K, 2)})``
+    starts where given; ``info`` holds ``gates`` (K, 2), ``gate_positions`` (K, 3),
+    ``next_gate``, ``crossings`` and ``traversal_times``. A track has no rendering.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, mode="high", config=None, render_mode=None, timing=False):
+    def __init__(self, mode="high", config=None, render_mode=None, timing=False, track=None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: is {render_mode!r}, expected None or 'rgb_array'")
-        self.loop = ClosedLoop(config=config, mode=mode)
+        if mode not in ("high", "standard"):
+            raise ValueError(f"mode: is {mode!r}, expected 'high' or 'standard'")
+        self.track = track
+        if track is None:
+            self.loop = ClosedLoop(config=config, mode=mode)
+            self._action_dim = 1
+        else:
+            if render_mode is not None:
+                raise ValueError("render_mode: a track has no rendering, expected None")
+            self.loop = TrackLoop(track=str(track), config=config)
+            self._action_dim = self.loop.gates_ahead
         self.mode = mode
         self.timing = bool(timing)
         #: Wall time of the last step's MPC solve [ms].
         self.last_solve_ms = float("nan")
         self.render_mode = render_mode
         self.t_max = self.loop.max_traversal_time
-        self.action_space = spaces.Box(0.0, np.float32(self.t_max), shape=(1,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
+        self.action_space = spaces.Box(
+            0.0, np.float32(self.t_max), shape=(self._action_dim,), dtype=np.float32
+        )
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(9 * self._action_dim,), dtype=np.float32
+        )
         self._step_size = self.loop.step_size
         self._max_steps = self.loop.max_steps
         self._crossed = False
@@ -70,13 +94,24 @@ class SwingingGateEnv(gym.Env):
         return self.loop.observation().astype(np.float32)
 
     def _info(self, step=None):
-        info = {
-            "quad": self.loop.quad,
-            "gate": self.loop.gate,
-            "gate_position": self.loop.gate_position,
-            "t": self.loop.t,
-            "failures": self.loop.failures,
-        }
+        if self.track is None:
+            info = {
+                "quad": self.loop.quad,
+                "gate": self.loop.gate,
+                "gate_position": self.loop.gate_position,
+                "t": self.loop.t,
+                "failures": self.loop.failures,
+            }
+        else:
+            info = {
+                "quad": self.loop.quad,
+                "gates": self.loop.gates,
+                "gate_positions": self.loop.gate_positions,
+                "next_gate": self.loop.next_gate,
+                "crossings": self.loop.crossings,
+                "t": self.loop.t,
+                "failures": self.loop.failures,
+            }
         if step is not None:
             info.update(step)
         return info
@@ -84,10 +119,11 @@ class SwingingGateEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         options = options or {}
-        if "quad" in options or "gate" in options:
-            if "quad" not in options or "gate" not in options:
-                raise ValueError("options: give both 'quad' and 'gate', or neither")
-            quad, gate = options["quad"], options["gate"]
+        gate_key = "gate" if self.track is None else "gates"
+        if "quad" in options or gate_key in options:
+            if "quad" not in options or gate_key not in options:
+                raise ValueError(f"options: give both 'quad' and '{gate_key}', or neither")
+            quad, gate = options["quad"], options[gate_key]
         else:
             quad, gate = self.loop.random_start(int(self.np_random.integers(0, 2**63 - 1)))
         self.loop.reset(quad, gate)
@@ -96,6 +132,8 @@ class SwingingGateEnv(gym.Env):
         return self._obs(), self._info()
 
     def step(self, action):
+        if self.track is not None:
+            return self._track_step(action)
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.size != 1:
             raise ValueError(f"action: has {a.size} values, expected 1 (t_tra)")
@@ -122,7 +160,49 @@ class SwingingGateEnv(gym.Env):
         obs = out.pop("observation").astype(np.float32)
         return obs, reward, False, truncated, out
 
+    def _track_step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.size != self._action_dim:
+            raise ValueError(
+                f"action: has {a.size} values, expected {self._action_dim} "
+                "(one traversal time per gate ahead)"
+            )
+        if np.isnan(a).any():
+            raise ValueError("action: contains NaN, expected traversal times in [0, 2T]")
+        times = np.clip(a, 0.0, self.t_max)
+        next_before = self.loop.next_gate
+        out = self.loop.step(times if self.mode == "high" else None)
+        out["traversal_times"] = times if self.mode == "high" else None
+        out["crossings"] = self.loop.crossings
+        self.last_solve_ms = out["solve_ms"]
+        if not self.timing:
+            del out["solve_ms"]
+        c = out["crossing"]
+        if c is not None:
+            reward = (PASS_REWARD if c["passed"] else 0.0) - MISS_PENALTY * min(c["miss"], MISS_CAP)
+        elif next_before < self.loop.n_gates:
+            reward = -self._step_size * out["distance"]
+        else:
+            reward = 0.0
+        self._steps += 1
+        truncated = self._steps >= self._max_steps
+        obs = out.pop("observation").astype(np.float32)
+        return obs, float(reward), False, truncated, out
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
         return self.loop.render_rgb()
+
+
+class GateTrackEnv(SwingingGateEnv):
+    """A track of swinging gates, ``highmpc/GateTrack-v0``: :class:`SwingingGateEnv` with
+    ``track="mg2"`` by default (two pendulum gates, then the goal; a 3 s horizon). The action is
+    a traversal time per gate ahead, ``Box(0, 2T, (m,))`` with ``m = 2`` on ``mg2``; the
+    observation is ``9 * m`` wide; the reward is earned gate by gate. Any track file or built-in
+    name goes in ``track=``."""
+
+    def __init__(self, track="mg2", mode="high", config=None, render_mode=None, timing=False):
+        super().__init__(
+            mode=mode, config=config, render_mode=render_mode, timing=timing, track=track
+        )

@@ -8,6 +8,7 @@ mod mpc;
 mod policy;
 mod search;
 mod sim;
+mod track;
 
 use pyo3::prelude::*;
 
@@ -21,6 +22,7 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<search::PolicySearchResult>()?;
     m.add_class::<policy::Policy>()?;
     m.add_class::<sim::ClosedLoop>()?;
+    m.add_class::<track::TrackLoop>()?;
     m.add_function(wrap_pyfunction!(search::search, m)?)?;
     m.add_function(wrap_pyfunction!(search::policy_search, m)?)?;
     m.add_function(wrap_pyfunction!(sim::fly, m)?)?;

@@ -439,3 +439,96 @@ def test_env_episode_crossing_reward_and_truncation():
     assert np.array_equal(a, b)
     with pytest.raises(ValueError):
         env.step([np.nan])
+
+
+# --- Tracks of gates --------------------------------------------------------------------------
+
+
+def test_one_gate_track_loop_is_the_single_gate_loop():
+    # The one-gate track ("single") is the paper's task: the same MPC and loop, bit for bit, up
+    # to the crossing (then the track drops its gate and flies to the goal).
+    native = highmpc.ClosedLoop()
+    native.reset(QUAD, GATE)
+    track = highmpc.TrackLoop(track="single")
+    assert track.n_gates == 1 and track.gates_ahead == 1
+    track.reset(QUAD, GATE.reshape(1, 2))
+    crossed = False
+    for k in range(90):
+        t = max(1.2 - k * native.step_size, 0.0)
+        a, b = native.step(t), track.step(np.array([t]))
+        assert np.array_equal(a["input"], b["input"]) and a["status"] == b["status"]
+        assert np.array_equal(native.quad, track.quad)
+        assert np.array_equal(native.gate, track.gates[0])
+        assert np.array_equal(native.gate_position, track.gate_positions[0])
+        if b["crossing"] is None:
+            assert np.array_equal(native.observation(), track.observation())
+        if a["crossing"] is not None:
+            assert b["crossing"]["gate"] == 0 and b["crossing"]["passed"] == a["crossing"]["passed"]
+            assert b["crossing"]["miss"] == a["crossing"]["miss"]
+            assert track.next_gate == 1
+            crossed = True
+            break
+    assert crossed and track.crossings[0]["passed"]
+
+
+def test_track_loop_errors():
+    with pytest.raises(ValueError, match="track"):
+        highmpc.TrackLoop(track="no-such-track")
+    loop = highmpc.TrackLoop()
+    with pytest.raises(RuntimeError, match="reset"):
+        loop.step()
+    quad, gates = loop.random_start(3)
+    assert quad.shape == (10,) and gates.shape == (2, 2)
+    with pytest.raises(ValueError, match="gates"):
+        loop.reset(quad, gates[0])
+    loop.reset(quad, gates)
+    with pytest.raises(ValueError, match="traversal_times"):
+        loop.step(np.array([1.0]))
+    with pytest.raises(ValueError, match="traversal_times"):
+        loop.step(np.array([1.0, 99.0]))
+
+
+def test_gate_track_env_episode_rewards_gate_by_gate():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("highmpc/GateTrack-v0")
+    assert isinstance(env.unwrapped, highmpc.GateTrackEnv)
+    assert env.action_space.shape == (2,) and env.observation_space.shape == (18,)
+    check_env(env.unwrapped, skip_render_check=True)
+    env = highmpc.GateTrackEnv(mode="standard")
+    obs, info = env.reset(seed=5)
+    assert obs.shape == (18,) and obs.dtype == np.float32
+    assert info["gates"].shape == (2, 2) and info["next_gate"] == 0
+    rewards, crossings, truncated = [], [], False
+    while not truncated:
+        before = info["next_gate"] if "next_gate" in info else 0
+        obs, r, terminated, truncated, info = env.step(np.zeros(2))
+        assert not terminated
+        rewards.append(r)
+        c = info["crossing"]
+        if c is not None:
+            crossings.append(c)
+            assert c["gate"] == before and info["next_gate"] == before + 1
+            assert r == pytest.approx((10.0 if c["passed"] else 0.0) - 2.0 * min(c["miss"], 5.0))
+        elif info["next_gate"] < 2:
+            assert r == pytest.approx(-env.unwrapped.loop.step_size * info["distance"])
+    assert len(rewards) == env.unwrapped.loop.max_steps and len(crossings) >= 1
+    assert [c["gate"] for c in crossings] == list(range(len(crossings)))
+    assert info["crossings"][: len(crossings)] == crossings
+    # A seeded episode repeats; a bad action is a ValueError.
+    env = highmpc.GateTrackEnv()
+    runs = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=9)
+        trace = [obs]
+        for _ in range(10):
+            trace.append(env.step(np.array([0.8, 1.6], dtype=np.float32))[0])
+        runs.append(np.array(trace))
+    assert np.array_equal(runs[0], runs[1])
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([1.0]))
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.nan, 1.0]))
+    with pytest.raises(ValueError, match="track"):
+        highmpc.SwingingGateEnv(track="single", render_mode="rgb_array")
