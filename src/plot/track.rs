@@ -177,6 +177,29 @@ pub fn track_flights(
     )
 }
 
+/// Shortest segment of a drawn flight path \[m\]: the bitmap backend draws a thick polyline's
+/// joins as miters, and a hook of a few millimetres (a start flying backwards for a step)
+/// becomes a long spike; a path thinned to centimetre steps looks the same without it.
+const MIN_PATH_STEP: f64 = 0.03;
+
+/// The points of `pts` at least `min_step` from the last one kept (the first and the last
+/// always kept).
+fn thinned(pts: impl Iterator<Item = (f64, f64)>, min_step: f64) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    let mut last = None;
+    for p in pts {
+        match out.last() {
+            Some(&q) if (p.0 - q.0).hypot(p.1 - q.1) < min_step => last = Some(p),
+            _ => {
+                out.push(p);
+                last = None;
+            }
+        }
+    }
+    out.extend(last);
+    out
+}
+
 struct FlightsFig<'a> {
     title: &'a str,
     flights: &'a [TrackFlight],
@@ -204,7 +227,7 @@ impl Figure for FlightsFig<'_> {
             }
             for (i, f) in self.flights.iter().enumerate() {
                 let color = palette(i);
-                let pts = f.pos.iter().map(|q| (q[0], q[axis])).collect();
+                let pts = thinned(f.pos.iter().map(|q| (q[0], q[axis])), MIN_PATH_STEP);
                 p.lines.push(Line::solid(pts, color).label(f.label.clone()));
                 for c in f.crossings.iter().flatten() {
                     p.markers.push(((c[0], c[axis]), color));
@@ -227,5 +250,28 @@ impl Figure for FlightsFig<'_> {
             draw_panel(&area, &p)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::thinned;
+
+    #[test]
+    fn thinning_keeps_the_ends_and_every_step_longer_than_the_minimum() {
+        let pts = [
+            (0.0, 0.0),
+            (0.01, 0.0),
+            (-0.005, 0.0),
+            (0.5, 0.0),
+            (0.51, 0.0),
+        ];
+        assert_eq!(
+            thinned(pts.into_iter(), 0.03),
+            vec![(0.0, 0.0), (0.5, 0.0), (0.51, 0.0)]
+        );
+        let far = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)];
+        assert_eq!(thinned(far.into_iter(), 0.03), far.to_vec());
+        assert!(thinned(std::iter::empty(), 0.03).is_empty());
     }
 }
