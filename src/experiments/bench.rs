@@ -419,10 +419,12 @@ fn search_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
 }
 
 /// Track MG2 (H = 75): plain 2-D Algorithm 1 (N 30, 15 iterations, from the heuristic's times)
-/// and the multi-start track search at the mirrored start, and the warm closed loop of
-/// standard MPC from the same start.
+/// and the multi-start track search at the mirrored start, and the warm closed loop from the
+/// same start, of standard MPC and of High-MPC at the heuristic's traversal times.
 fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
-    use crate::task::track::{run_track_episode, Track, TrackMpc, TrackStandardPolicy};
+    use crate::task::track::{
+        HeuristicPolicy, Track, TrackLoop, TrackMpc, TrackPolicy, TrackStandardPolicy,
+    };
     let track = Track::mg2();
     let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track)?;
     let start = super::track::mirrored_start(&track);
@@ -464,25 +466,42 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
             ),
         });
     }
-    let mut solver = mpc.solver(solver_settings.clone())?;
     let sim = super::track::track_sim(cfg, &track);
-    let episode = run_track_episode(
-        &mut mpc,
-        &mut solver,
-        &mut TrackStandardPolicy,
-        start.clone(),
-        &sim,
-    );
-    rows.push(SolveBench {
-        name: "track MG2: warm closed-loop solve, H = 75",
-        median_ms: episode.median_solve_time.as_secs_f64() * 1e3,
-        p95_ms: f64::NAN,
-        note: format!(
-            "standard MPC, mirrored start, {} steps, {:.1} Newton it/step",
-            sim.steps,
-            episode.iterations as f64 / sim.steps as f64
+    let policies: [(&'static str, &'static str, &mut dyn TrackPolicy); 2] = [
+        (
+            "track MG2: warm closed-loop solve, H = 75",
+            "standard MPC",
+            &mut TrackStandardPolicy,
         ),
-    });
+        (
+            "track MG2: warm closed-loop solve, High-MPC",
+            "High-MPC at the heuristic's times",
+            &mut HeuristicPolicy::default(),
+        ),
+    ];
+    for (name, what, policy) in policies {
+        let mut solver = mpc.solver(solver_settings.clone())?;
+        let mut lp = TrackLoop::new(start.clone(), sim.clone());
+        let (mut times, mut iterations) = (Vec::with_capacity(sim.steps), 0);
+        for _ in 0..sim.steps {
+            let decision = policy.decide(&mpc, lp.time(), &lp.quad(), lp.gates(), lp.next_gate());
+            let (_, _, it, solve_time) = lp.step(&mut mpc, &mut solver, &decision);
+            times.push(solve_time.as_secs_f64() * 1e3);
+            iterations += it;
+        }
+        let q = Quantiles::of(&mut times);
+        rows.push(SolveBench {
+            name,
+            median_ms: q.median,
+            p95_ms: q.p95,
+            note: format!(
+                "{what}, mirrored start, {} steps, {:.1} Newton it/step, {} failed",
+                sim.steps,
+                iterations as f64 / sim.steps as f64,
+                lp.control_stats().failures
+            ),
+        });
+    }
     Ok(rows)
 }
 
