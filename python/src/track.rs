@@ -147,7 +147,7 @@ impl TrackLoop {
         &self,
         py: Python<'py>,
         seed: u64,
-    ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
+    ) -> PyResult<crate::mpc::ArrayPair<'py>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (q, g) = self
             .track

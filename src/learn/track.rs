@@ -363,6 +363,9 @@ impl TrackMlp {
     }
 }
 
+/// One layer's weights and bias, flattened (row-major, as candle holds them).
+type LayerWeights = (Vec<f32>, Vec<f32>);
+
 /// Trains the track MLP on `data` (split by episode or sample as `settings` says; the epoch
 /// with the lowest validation MSE is kept). `on_epoch(epoch, train_mse, validation_mse)`.
 pub fn train_track(
@@ -498,7 +501,7 @@ pub fn train_track(
             weight_decay: 0.0,
         },
     )?;
-    let snapshot = || -> Result<Vec<(Vec<f32>, Vec<f32>)>, LearnError> {
+    let snapshot = || -> Result<Vec<LayerWeights>, LearnError> {
         let data = vars.data().lock().expect("VarMap lock");
         (0..dims.len())
             .map(|k| {
