@@ -486,12 +486,12 @@ pub fn check_policy(policy: &TrackMlp, track: &Track) -> Result<(), ExperimentEr
         return Err(ExperimentError::setting(
             "policy",
             format!(
-                "a policy for {} gates ahead (track `{}`)",
+                "a policy for {} gate(s) ahead (track `{}`)",
                 policy.outputs, policy.track
             ),
             format!(
-                "a policy trained on this track ({} gates ahead)",
-                track.gates_ahead
+                "a policy trained on this track `{}` ({} gate(s) ahead)",
+                track.name, track.gates_ahead
             ),
         ));
     }
