@@ -38,7 +38,7 @@ pub struct CollectArgs {
     pub quiet: bool,
     /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
     /// track's teacher (the online multi-start search, warm after its first decision): whole
-    /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], episode [n]).
+    /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode [n]).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3) [default: 48].

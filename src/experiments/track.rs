@@ -552,15 +552,20 @@ impl TrackPolicy for Recorder<'_> {
     ) -> TrackDecision {
         let decision = self.teacher.decide(mpc, t, quad, gates, next);
         let track = mpc.track();
-        if next < track.gates.len() {
+        // The labels of the gates ahead that exist; a missing gate's slot is padding (2T).
+        let ahead = decision
+            .traversal_times()
+            .len()
+            .min(track.gates.len().saturating_sub(next))
+            .min(self.m);
+        if ahead > 0 {
             let obs = track_observation(&track.gates, gates, next, self.m, &track.goal, quad);
-            let mut labels: Vec<f64> = decision
-                .traversal_times()
+            let mut labels: Vec<f64> = decision.traversal_times()[..ahead]
                 .iter()
                 .map(|v| v.clamp(0.0, self.t_max))
                 .collect();
             labels.resize(self.m, self.t_max);
-            self.data.push(&obs, &labels, self.episode);
+            self.data.push(&obs, &labels, ahead, self.episode);
         }
         decision
     }

@@ -4,10 +4,12 @@
 //! The observation of gate `i` ahead is the quadrotor minus that gate (position, Euler angles
 //! with the gate's roll removed, velocity), as in the one-gate task; when fewer than `m` gates
 //! are left, a missing gate is the goal at rest and its label is the longest traversal time
-//! `2T` (the one-gate task's label past its gate).
+//! `2T` (the one-gate task's label past its gate). That label is padding: the controller does
+//! not use it, so training leaves it out (the loss, the normalisation and the reported errors
+//! count only the labels of gates that exist, `gates` per row).
 //!
 //! A dataset is an uncompressed `.npz` numpy reads (`obs` float32 `[n, 9·m]`, `t_tra` float32
-//! `[n, m]`, `episode` int64 `[n]`); a policy is one JSON file with its weights, its
+//! `[n, m]`, `gates` int64 `[n]`, `episode` int64 `[n]`); a policy is one JSON file with its weights, its
 //! normalisation, its dimensions and its training record. Training uses the one-gate
 //! [`TrainSettings`] (epochs, Adam's step, batches, the split by episode, the seed) and is
 //! deterministic given the seed.
@@ -89,6 +91,8 @@ pub struct TrackDataset {
     pub obs: Vec<f32>,
     /// Labels (traversal times \[s\]), row-major `[n, m]`.
     pub t_tra: Vec<f32>,
+    /// How many of each row's `m` labels belong to a gate (1..=m); the rest are padding.
+    pub gates: Vec<i64>,
     /// The episode each row came from.
     pub episode: Vec<i64>,
 }
@@ -117,17 +121,24 @@ impl TrackDataset {
         self.episode.is_empty()
     }
 
-    /// Appends a row.
-    pub fn push(&mut self, obs: &[f64], labels: &[f64], episode: i64) {
+    /// Appends a row: its first `gates` labels belong to gates, the rest are padding.
+    pub fn push(&mut self, obs: &[f64], labels: &[f64], gates: usize, episode: i64) {
         self.obs.extend(obs.iter().map(|&v| v as f32));
         self.t_tra.extend(labels.iter().map(|&v| v as f32));
+        self.gates.push(gates as i64);
         self.episode.push(episode);
+    }
+
+    /// Whether label `j` of row `r` belongs to a gate (not padding).
+    pub fn is_gate(&self, r: usize, j: usize) -> bool {
+        (j as i64) < self.gates[r]
     }
 
     /// Appends another dataset's rows (of the same `m`).
     pub fn extend(&mut self, other: &TrackDataset) {
         self.obs.extend_from_slice(&other.obs);
         self.t_tra.extend_from_slice(&other.t_tra);
+        self.gates.extend_from_slice(&other.gates);
         self.episode.extend_from_slice(&other.episode);
     }
 
@@ -143,6 +154,25 @@ impl TrackDataset {
             return Err((
                 "t_tra",
                 format!("has {} values for {n} rows", self.t_tra.len()),
+            ));
+        }
+        if self.gates.len() != n {
+            return Err((
+                "gates",
+                format!("has {} values for {n} rows", self.gates.len()),
+            ));
+        }
+        if let Some(k) = self
+            .gates
+            .iter()
+            .position(|&g| g < 1 || g > self.outputs as i64)
+        {
+            return Err((
+                "gates",
+                format!(
+                    "value {} at index {k}: expected 1..={} (gates among the labels)",
+                    self.gates[k], self.outputs
+                ),
             ));
         }
         for (name, values) in [("obs", &self.obs), ("t_tra", &self.t_tra)] {
@@ -192,6 +222,8 @@ impl TrackDataset {
             &[n, self.outputs as u64],
             self.t_tra.iter().copied(),
         )?;
+        entry(&mut zip, "gates")?;
+        write_npy(&mut zip, &[n], self.gates.iter().copied())?;
         entry(&mut zip, "episode")?;
         write_npy(&mut zip, &[n], self.episode.iter().copied())?;
         Ok(zip.finish().map_err(io::Error::other)?.into_inner())
@@ -221,6 +253,7 @@ impl TrackDataset {
             outputs,
             obs,
             t_tra: npz.array("t_tra", "f4", Some(outputs), rows)?,
+            gates: npz.array("gates", "i8", None, rows)?,
             episode: npz.array("episode", "i8", None, rows)?,
         };
         data.check()
@@ -366,8 +399,18 @@ impl TrackMlp {
 /// One layer's weights and bias, flattened (row-major, as candle holds them).
 type LayerWeights = (Vec<f32>, Vec<f32>);
 
+/// The mean and the (population) standard deviation of `v` (zeros when empty).
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
 /// Trains the track MLP on `data` (split by episode or sample as `settings` says; the epoch
-/// with the lowest validation MSE is kept). `on_epoch(epoch, train_mse, validation_mse)`.
+/// with the lowest validation MSE is kept). The loss, the labels' normalisation and the errors
+/// count only the labels of gates that exist (`data.gates`). `on_epoch(epoch, train_mse,
+/// validation_mse)`.
 pub fn train_track(
     data: &TrackDataset,
     track: &str,
@@ -445,14 +488,31 @@ pub fn train_track(
         )
     };
     let (input_mean, input_std) = stats(n_in, &data.obs);
-    let (output_mean, output_std) = stats(m, &data.t_tra);
-    let (mut x_train, mut y_train) = (Vec::new(), Vec::new());
+    // The labels' normalisation, over the labels of gates only (padding left out).
+    let (output_mean, output_std): (Vec<f32>, Vec<f32>) = (0..m)
+        .map(|j| {
+            let v: Vec<f64> = train_rows
+                .iter()
+                .filter(|&&r| data.is_gate(r, j))
+                .map(|&r| data.t_tra[r * m + j] as f64)
+                .collect();
+            let (mean, std) = mean_std(&v);
+            (mean as f32, if std > 1e-6 { std as f32 } else { 1.0 })
+        })
+        .unzip();
+    let (mut x_train, mut y_train, mut mask_train) = (Vec::new(), Vec::new(), Vec::new());
     for &r in &train_rows {
         for j in 0..n_in {
             x_train.push((data.obs[r * n_in + j] - input_mean[j]) / input_std[j]);
         }
         for j in 0..m {
-            y_train.push((data.t_tra[r * m + j] - output_mean[j]) / output_std[j]);
+            let gate = data.is_gate(r, j);
+            y_train.push(if gate {
+                (data.t_tra[r * m + j] - output_mean[j]) / output_std[j]
+            } else {
+                0.0
+            });
+            mask_train.push(if gate { 1.0f32 } else { 0.0 });
         }
     }
 
@@ -525,46 +585,64 @@ pub fn train_track(
         output_std: output_std.clone(),
         record: None,
     };
+    // Per output, the mean squared error over the rows where it is a gate's label.
     let mse = |p: &TrackMlp, rows: &[usize]| -> Vec<f64> {
-        let mut se = vec![0f64; m];
+        let (mut se, mut count) = (vec![0f64; m], vec![0usize; m]);
         for &r in rows {
             let obs: Vec<f64> = data.obs[r * n_in..(r + 1) * n_in]
                 .iter()
                 .map(|&v| v as f64)
                 .collect();
             for (j, y) in p.predict(&obs).iter().enumerate() {
-                se[j] += (y - data.t_tra[r * m + j] as f64).powi(2);
+                if data.is_gate(r, j) {
+                    se[j] += (y - data.t_tra[r * m + j] as f64).powi(2);
+                    count[j] += 1;
+                }
             }
         }
-        se.iter().map(|s| s / rows.len().max(1) as f64).collect()
+        se.iter()
+            .zip(&count)
+            .map(|(s, &c)| if c > 0 { s / c as f64 } else { 0.0 })
+            .collect()
     };
     let out_var: f64 = output_std.iter().map(|s| (*s as f64).powi(2)).sum::<f64>() / m as f64;
     let mut order: Vec<usize> = (0..train_rows.len()).collect();
     let (mut train_curve, mut val_curve) = (Vec::new(), Vec::new());
     let (mut best, mut best_epoch, mut best_mse) = (None, 0, f64::INFINITY);
-    let (mut xb, mut yb) = (Vec::new(), Vec::new());
+    let (mut xb, mut yb, mut mb) = (Vec::new(), Vec::new(), Vec::new());
+    let labels_trained = mask_train.iter().filter(|&&v| v > 0.0).count();
     for epoch in 0..settings.epochs {
         order.shuffle(&mut shuffle_rng);
         let mut sum = 0.0;
         for batch in order.chunks(settings.batch_size) {
             xb.clear();
             yb.clear();
+            mb.clear();
             for &k in batch {
                 xb.extend_from_slice(&x_train[k * n_in..(k + 1) * n_in]);
                 yb.extend_from_slice(&y_train[k * m..(k + 1) * m]);
+                mb.extend_from_slice(&mask_train[k * m..(k + 1) * m]);
             }
             let x = Tensor::from_slice(&xb, (batch.len(), n_in), &device)?;
             let y = Tensor::from_slice(&yb, (batch.len(), m), &device)?;
-            let loss = forward(&x)?.sub(&y)?.sqr()?.mean_all()?;
+            let mask = Tensor::from_slice(&mb, (batch.len(), m), &device)?;
+            // The mean over the gates' labels of the batch (every row has its first gate).
+            let labels = mb.iter().filter(|&&v| v > 0.0).count();
+            let loss = forward(&x)?
+                .sub(&y)?
+                .sqr()?
+                .mul(&mask)?
+                .sum_all()?
+                .affine(1.0 / labels as f64, 0.0)?;
             let value = loss.to_scalar::<f32>()? as f64;
             if !value.is_finite() {
                 return Err(LearnError::Diverged { epoch });
             }
-            sum += value * batch.len() as f64;
+            sum += value * labels as f64;
             opt.backward_step(&loss)?;
         }
         policy.layers = snapshot()?;
-        let train_mse = sum / train_rows.len() as f64 * out_var;
+        let train_mse = sum / labels_trained.max(1) as f64 * out_var;
         let val_mse = mse(&policy, &val_rows).iter().sum::<f64>() / m as f64;
         if !val_mse.is_finite() {
             return Err(LearnError::Diverged { epoch });
@@ -582,10 +660,10 @@ pub fn train_track(
         .map(|j| {
             let v: Vec<f64> = test_rows
                 .iter()
+                .filter(|&&r| data.is_gate(r, j))
                 .map(|&r| data.t_tra[r * m + j] as f64)
                 .collect();
-            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+            mean_std(&v).1
         })
         .collect();
     policy.record = Some(TrackTrainRecord {
@@ -614,10 +692,48 @@ mod tests {
             for _ in 0..40 {
                 let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
                 let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], 2.0 + 0.4 * obs[9]];
-                d.push(&obs, &labels, e as i64);
+                d.push(&obs, &labels, 2, e as i64);
             }
         }
         d
+    }
+
+    /// Padding labels (a gate that does not exist) are left out of training: rows with one
+    /// gate carry an absurd second label, and the second output still fits the real ones.
+    #[test]
+    fn padding_labels_are_not_trained_on() {
+        let mut d = TrackDataset::new(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for e in 0..30 {
+            for k in 0..40 {
+                let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
+                let one_gate = k % 2 == 0;
+                let second = if one_gate { 1000.0 } else { 2.0 + 0.4 * obs[9] };
+                let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], second];
+                d.push(&obs, &labels, if one_gate { 1 } else { 2 }, e as i64);
+            }
+        }
+        let settings = TrainSettings {
+            epochs: 60,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        let p = train_track(&d, "test", &settings, |_, _, _| {}).unwrap();
+        let record = p.record.as_ref().unwrap();
+        // The second output's statistics are over the real labels only (std ≈ 0.4·2/√3).
+        assert!((p.output_mean[1] - 2.0).abs() < 0.1, "{:?}", p.output_mean);
+        assert!(record.test_label_std[1] < 1.0, "{record:?}");
+        for j in 0..2 {
+            assert!(
+                record.test_rmse[j] < 0.25 * record.test_label_std[j],
+                "{record:?}"
+            );
+        }
+        // Bad gate counts are rejected.
+        let mut bad = d.clone();
+        bad.gates[3] = 3;
+        let path = std::env::temp_dir().join(format!("highmpc-pad-{}.npz", std::process::id()));
+        assert!(bad.write_npz(&path).is_err() && !path.exists());
     }
 
     #[test]
