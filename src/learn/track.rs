@@ -684,41 +684,40 @@ pub fn train_track(
 mod tests {
     use super::*;
 
-    /// A synthetic dataset whose labels are smooth functions of the observation.
-    fn synthetic(n_episodes: usize) -> TrackDataset {
+    /// A synthetic dataset whose labels are smooth functions of the observation; with
+    /// `padded`, every other row has one gate and an absurd padding label (1000) in its second
+    /// slot.
+    fn synthetic(n_episodes: usize, padded: bool) -> TrackDataset {
         let mut d = TrackDataset::new(2);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for e in 0..n_episodes {
-            for _ in 0..40 {
+            for k in 0..40 {
                 let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
-                let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], 2.0 + 0.4 * obs[9]];
-                d.push(&obs, &labels, 2, e as i64);
+                let one_gate = padded && k % 2 == 0;
+                let second = if one_gate { 1000.0 } else { 2.0 + 0.4 * obs[9] };
+                let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], second];
+                d.push(&obs, &labels, if one_gate { 1 } else { 2 }, e as i64);
             }
         }
         d
+    }
+
+    /// The track MLP fitted to `data` in 60 epochs.
+    fn fit(data: &TrackDataset) -> TrackMlp {
+        let settings = TrainSettings {
+            epochs: 60,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        train_track(data, "test", &settings, |_, _, _| {}).unwrap()
     }
 
     /// Padding labels (a gate that does not exist) are left out of training: rows with one
     /// gate carry an absurd second label, and the second output still fits the real ones.
     #[test]
     fn padding_labels_are_not_trained_on() {
-        let mut d = TrackDataset::new(2);
-        let mut rng = ChaCha8Rng::seed_from_u64(2);
-        for e in 0..30 {
-            for k in 0..40 {
-                let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
-                let one_gate = k % 2 == 0;
-                let second = if one_gate { 1000.0 } else { 2.0 + 0.4 * obs[9] };
-                let labels = [1.0 + 0.3 * obs[0] - 0.2 * obs[1], second];
-                d.push(&obs, &labels, if one_gate { 1 } else { 2 }, e as i64);
-            }
-        }
-        let settings = TrainSettings {
-            epochs: 60,
-            learning_rate: 3e-3,
-            ..TrainSettings::default()
-        };
-        let p = train_track(&d, "test", &settings, |_, _, _| {}).unwrap();
+        let d = synthetic(30, true);
+        let p = fit(&d);
         let record = p.record.as_ref().unwrap();
         // The second output's statistics are over the real labels only (std ≈ 0.4·2/√3).
         assert!((p.output_mean[1] - 2.0).abs() < 0.1, "{:?}", p.output_mean);
@@ -738,13 +737,8 @@ mod tests {
 
     #[test]
     fn the_track_mlp_learns_a_smooth_map_and_round_trips() {
-        let data = synthetic(30);
-        let settings = TrainSettings {
-            epochs: 60,
-            learning_rate: 3e-3,
-            ..TrainSettings::default()
-        };
-        let p = train_track(&data, "test", &settings, |_, _, _| {}).unwrap();
+        let data = synthetic(30, false);
+        let p = fit(&data);
         let record = p.record.as_ref().unwrap();
         for j in 0..2 {
             // Far better than guessing the mean.
@@ -766,7 +760,7 @@ mod tests {
         std::fs::write(&path, b"{\"track\": 1}").unwrap();
         assert!(TrackMlp::load(&path).is_err());
         // Same seed, same network.
-        let again = train_track(&data, "test", &settings, |_, _, _| {}).unwrap();
+        let again = fit(&data);
         assert_eq!(again.layers, p.layers);
         std::fs::remove_dir_all(&dir).ok();
     }
