@@ -512,7 +512,7 @@ fn toml_value(v: &toml::Value) -> String {
 fn parse(text: &str) -> Result<Config, ConfigError> {
     let error = |key: Option<String>, e: &toml::de::Error| ConfigError::Parse {
         key,
-        position: e.span().map(|s| line_column(text, s.start)),
+        position: e.span().map(|s| param::line_column(text, s.start)),
         message: e.message().trim().replace('\n', " "),
     };
     let de = toml::Deserializer::parse(text).map_err(|e| error(None, &e))?;
@@ -528,19 +528,6 @@ fn join(prefix: &str, key: &str) -> String {
     } else {
         format!("{prefix}.{key}")
     }
-}
-
-/// 1-based line and column (in characters) of byte `pos`.
-fn line_column(text: &str, pos: usize) -> (usize, usize) {
-    let bytes = &text.as_bytes()[..pos.min(text.len())];
-    let line_start = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    let line = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
-    let column = bytes[line_start..]
-        .iter()
-        .filter(|&&b| b & 0xC0 != 0x80)
-        .count()
-        + 1;
-    (line, column)
 }
 
 #[cfg(test)]

@@ -3,7 +3,8 @@
 //! Per step: set the measured state (and whatever data varies in time), solve warm from the
 //! previous plan shifted by the elapsed time, apply the plan's first input. When a warm solve
 //! fails, retry it cold; when that fails too, fall back on the last good plan (its input for the time elapsed since, the next solve warm
-//! from that plan), and on a documented safe input when there is no plan yet.
+//! from that plan). With no plan yet, a failed cold solve is retried from the recovery guess the
+//! task may give ([`RecedingHorizon::set_recovery_guess`]), and then the safe input is applied.
 //!
 //! * [`RecedingHorizon`] is that logic over an [`Ocp`] and a [`Solver`] the caller owns (the
 //!   gate task's [`ClosedLoop`](crate::task::ClosedLoop) uses it with its pooled solvers);
@@ -90,6 +91,9 @@ pub struct ControlStats {
     pub cold_retries: usize,
     /// Cold retries that succeeded (their steps count as solved, not as failures).
     pub recovered: usize,
+    /// Failed solves without a plan that converged from the recovery guess (their steps count as
+    /// solved, not as failures).
+    pub recovered_by_guess: usize,
     /// Newton iterations over all steps.
     pub iterations: usize,
     /// Solve wall time over all steps.
@@ -97,6 +101,9 @@ pub struct ControlStats {
     /// The slowest solve.
     pub max_solve_time: Duration,
 }
+
+/// A primal trajectory: states and inputs.
+type Trajectory<const NX: usize, const NU: usize> = (Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>);
 
 /// The state a receding-horizon loop keeps between control steps: the last good plan, its age
 /// and the shift the next solve starts from. It does not own the problem or the solver.
@@ -107,6 +114,8 @@ pub struct RecedingHorizon<const NX: usize, const NU: usize> {
     plan_age: usize,
     pending_shift: Option<f64>,
     guess_given: bool,
+    /// The recovery guess for the next step: states, inputs.
+    recovery: Option<Trajectory<NX, NU>>,
     stats: ControlStats,
 }
 
@@ -124,6 +133,21 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
     /// The statistics so far.
     pub fn stats(&self) -> &ControlStats {
         &self.stats
+    }
+
+    /// Whether a good plan exists (a step has succeeded since the start or the last reset).
+    pub fn has_plan(&self) -> bool {
+        !self.plan_u.is_empty()
+    }
+
+    /// A trajectory for the next step to solve from ([`Start::Guess`]) if its solve fails with
+    /// no plan to fall back on (the first steps): without one such a step applies the safe input
+    /// and the next starts cold again, so a start whose cold solve needs more iterations than
+    /// the limit would fail at every step. Used by the next step only (as
+    /// [`Solver::set_guess`]: shorter slices hold their last entry). The gate tasks give the
+    /// quadrotor righted to hover ([`crate::task::upright_hover_guess`]).
+    pub fn set_recovery_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
+        self.recovery = Some((x.to_vec(), u.to_vec()));
     }
 
     /// Makes the first step solve from the guess already given to `solver` with
@@ -176,6 +200,22 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
                 iterations += r.iterations;
                 if r.status.is_success() {
                     self.stats.recovered += 1;
+                    status = r.status;
+                }
+            }
+        }
+        let recovery = self.recovery.take();
+        if let (false, true, true, Some((x, u))) = (
+            status.is_success(),
+            report.is_ok(),
+            self.plan_u.is_empty(),
+            recovery,
+        ) {
+            solver.set_guess(&x, &u);
+            if let Ok(r) = solver.solve(ocp, Start::Guess) {
+                iterations += r.iterations;
+                if r.status.is_success() {
+                    self.stats.recovered_by_guess += 1;
                     status = r.status;
                 }
             }
@@ -284,6 +324,12 @@ impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Controller<M, N
     pub fn set_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
         self.solver.set_guess(x, u);
         self.receding.use_guess();
+    }
+
+    /// A trajectory to retry from when the next step's solve fails before any succeeded (see
+    /// [`RecedingHorizon::set_recovery_guess`]); used by that step only.
+    pub fn set_recovery_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
+        self.receding.set_recovery_guess(x, u);
     }
 
     /// One control step from the measured state `x`: the input to apply now.

@@ -121,6 +121,28 @@ pub fn each(
         .try_for_each(|(i, x)| f(&format!("{name}[{i}]"), *x))
 }
 
+/// 1-based line and column (in characters) of byte `pos` of `text` (for toml's error spans).
+pub fn line_column(text: &str, pos: usize) -> (usize, usize) {
+    let bytes = &text.as_bytes()[..pos.min(text.len())];
+    let line_start = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let line = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+    let column = bytes[line_start..]
+        .iter()
+        .filter(|&&b| b & 0xC0 != 0x80)
+        .count()
+        + 1;
+    (line, column)
+}
+
+/// toml's error as one line: `line L, column C: message` (its own text spans several lines).
+pub fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().trim().replace('\n', " ");
+    match e.span().map(|s| line_column(text, s.start)) {
+        Some((l, c)) => format!("line {l}, column {c}: {message}"),
+        None => message,
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Field descriptions
 // ---------------------------------------------------------------------------------------------

@@ -98,6 +98,30 @@ fn collection_is_deterministic_sharded_and_resumable() {
     assert_eq!(manifest["samples_shard"], 40);
     assert_eq!(manifest["complete"], true);
 
+    // Resuming with settings the chunks were not made with is refused, naming the setting,
+    // and loses nothing: another teacher, another MPC weight.
+    let before: Vec<Vec<u8>> = chunks.iter().map(|c| std::fs::read(c).unwrap()).collect();
+    let o = collect(&cfg, &single, &["--teacher", "gradient"]);
+    assert_eq!(o.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        msg.contains("`data_settings.teacher.method` = \"wml\", not \"gradient\""),
+        "{msg}"
+    );
+    let other = base.join("alpha.toml");
+    std::fs::write(&other, format!("{CONFIG}\n[scenario]\nalpha = 20\n")).unwrap();
+    let o = collect(&other, &single, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        msg.contains("`data_settings.scenario.alpha` = 10.0, not 20.0"),
+        "{msg}"
+    );
+    let after: Vec<Vec<u8>> = chunks.iter().map(|c| std::fs::read(c).unwrap()).collect();
+    assert_eq!(before, after);
+    // The settings that made them resume as before.
+    assert!(collect(&cfg, &single, &[]).status.success());
+
     // Bad input: exit code 2.
     let o = collect(&cfg, &base.join("bad"), &["--shard", "2/2"]);
     assert_eq!(o.status.code(), Some(2));

@@ -187,3 +187,50 @@ fn a_sliding_gate_is_tracked_and_searched() {
     assert!(g.yz_error_m < 0.3, "{g:?}");
     assert!(g.plan_passes, "{g:?}");
 }
+
+/// A start whose cold solve fails at the iteration limit (the quadrotor nearly upside down):
+/// the loop's first step converges from the righted-hover recovery guess instead of hovering
+/// at the safe input (and starting cold again at every later step, as it did).
+#[test]
+fn an_upside_down_start_recovers_from_the_righted_guess() {
+    use highmpc::experiments::track::{track_sim, track_starts};
+    use highmpc::task::track::{TrackDecision, TrackLoop};
+    use highmpc::task::upright_hover_guess;
+    let cfg = Config::default();
+    let track = Track::mg2();
+    // Evaluation start 487 of seed 0: q ≈ (0.07, 0.95, 0.28, 0.06), falling at 1 m/s.
+    let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
+    let decision = TrackDecision::high(&[1.44, 2.2]);
+    let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track).unwrap();
+    let mut solver = mpc.solver(cfg.solver_settings()).unwrap();
+    mpc.set_problem(&quad, &gates, 0, decision.weighting(mpc.config().alpha));
+    let cold = solver.solve(mpc.ocp(), Start::Cold).unwrap();
+    assert!(!cold.status.is_success(), "{:?}", cold.status);
+
+    let guess = upright_hover_guess(&quad, mpc.config());
+    assert_eq!(guess.len(), mpc.config().horizon + 1);
+    assert_eq!(guess[0], quad);
+    for x in &guess {
+        let q = x.fixed_rows::<4>(3);
+        assert!((q.norm() - 1.0).abs() < 1e-12);
+        assert_eq!(x.fixed_rows::<3>(0), quad.fixed_rows::<3>(0));
+    }
+    let last = guess.last().unwrap();
+    assert_eq!(last.fixed_rows::<4>(3).as_slice(), &[1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(last.fixed_rows::<3>(7).norm(), 0.0);
+    // q and −q are one attitude: both right to the identity without passing through zero.
+    let mut flipped = quad;
+    flipped.fixed_rows_mut::<4>(3).neg_mut();
+    assert_eq!(upright_hover_guess(&flipped, mpc.config()), guess);
+
+    let mut lp = TrackLoop::new((quad, gates), track_sim(&cfg, &track));
+    let mut solver = mpc.solver(cfg.solver_settings()).unwrap();
+    let (input, status, _, _) = lp.step(&mut mpc, &mut solver, &decision);
+    assert!(status.is_success(), "{status:?}");
+    let stats = *lp.control_stats();
+    assert_eq!((stats.recovered_by_guess, stats.failures), (1, 0));
+    assert_eq!(input, solver.inputs()[0]);
+    // Its plan is the problem's: the solution the recovery reached is a KKT point.
+    let kkt = solver.kkt_residuals(mpc.ocp());
+    assert!(kkt.scaled_error <= 1e-6, "{kkt:?}");
+}

@@ -83,6 +83,46 @@ fn chunk_is_complete(path: &Path, settings: &CollectSettings, episodes: &[usize]
     seen == episodes
 }
 
+/// What the chunks' data depend on besides the seed, the shard and their episodes: the MPC,
+/// the starts, the closed loop, its solver and the teacher (recorded in the manifest; a resumed
+/// run must match it).
+fn data_settings(cfg: &Config, s: &CollectSettings) -> serde_json::Value {
+    json!({
+        "scenario": cfg.scenario.mpc,
+        "start": s.start,
+        "simulation": s.sim,
+        "loop_solver": s.loop_solver,
+        "teacher": s.teacher,
+        "episodes_per_chunk": s.episodes_per_chunk,
+    })
+}
+
+/// The first place where `now` differs from `was`: its path under `path`, and both values.
+fn first_difference(
+    path: &str,
+    was: &serde_json::Value,
+    now: &serde_json::Value,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    match (was, now) {
+        (Value::Object(a), Value::Object(b)) => b
+            .iter()
+            .find_map(|(k, v)| {
+                let sub = format!("{path}.{k}");
+                match a.get(k) {
+                    Some(w) => first_difference(&sub, w, v),
+                    None => Some((sub, "(absent)".into(), v.to_string())),
+                }
+            })
+            .or_else(|| {
+                let k = a.keys().find(|k| !b.contains_key(*k))?;
+                Some((format!("{path}.{k}"), a[k].to_string(), "(absent)".into()))
+            }),
+        (a, b) if a == b => None,
+        (a, b) => Some((path.to_string(), a.to_string(), b.to_string())),
+    }
+}
+
 /// The headline figures of a finished collection (all also in the manifest).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CollectionSummary {
@@ -156,10 +196,26 @@ pub fn run_collection(
         .map(|&e| settings.episode_len(e))
         .sum();
     let mpath = manifest_path(dir, settings);
-    // Statistics of chunks finished by an earlier (interrupted) run.
-    let previous: Vec<ChunkStats> = std::fs::read_to_string(&mpath)
+    // Statistics of chunks finished by an earlier (interrupted) run, which must have used the
+    // same settings (manifests written before `data_settings` existed are not checked).
+    let earlier: Option<serde_json::Value> = std::fs::read_to_string(&mpath)
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let data = data_settings(cfg, settings);
+    if let Some(was) = earlier.as_ref().map(|v| &v["data_settings"]) {
+        if let Some((key, was, now)) = (!was.is_null())
+            .then(|| first_difference("data_settings", was, &data))
+            .flatten()
+        {
+            return Err(ExperimentError::Resume {
+                manifest: mpath,
+                key,
+                was,
+                now,
+            });
+        }
+    }
+    let previous: Vec<ChunkStats> = earlier
         .and_then(|v| serde_json::from_value(v["chunks"].clone()).ok())
         .unwrap_or_default();
     progress.begin("collect", "samples", total as u64);
@@ -330,6 +386,7 @@ fn write_manifest(
         "episodes_shard": summary.episodes,
         "passes": summary.passes,
         "chunks_reused": reused,
+        "data_settings": data_settings(cfg, settings),
         "settings": {
             "steps_per_episode": settings.sim.steps,
             "sim_step": settings.sim.step,

@@ -78,6 +78,18 @@ pub enum ExperimentError {
     /// A figure could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// A collection would resume from chunks made with other settings.
+    #[error("{}: its chunks were collected with `{key}` = {was}, not {now}: collect into a new folder, or resume with the settings they were made with", manifest.display())]
+    Resume {
+        /// The folder's manifest, which records the chunks' settings.
+        manifest: PathBuf,
+        /// The first setting that differs (a path into the manifest's `data_settings`).
+        key: String,
+        /// Its value there.
+        was: String,
+        /// Its value now.
+        now: String,
+    },
     /// A track file or name is bad.
     #[error(transparent)]
     Track(#[from] crate::task::track::TrackError),
@@ -117,6 +129,7 @@ impl ExperimentError {
             Self::Setting { .. }
             | Self::PolicyRequired { .. }
             | Self::CreateDir { .. }
+            | Self::Resume { .. }
             | Self::Search(_)
             | Self::Data(_)
             | Self::Track(_)

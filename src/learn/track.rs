@@ -345,15 +345,21 @@ impl TrackMlp {
 
     /// Writes the policy as JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<(), LearnError> {
+        let file = |message: String| LearnError::File {
+            path: path.to_path_buf(),
+            message,
+        };
         let text = serde_json::to_vec_pretty(self)
-            .map_err(|e| LearnError::Data(format!("cannot encode the policy: {e}")))?;
-        crate::io::write_atomic(path, &text)
-            .map_err(|e| LearnError::Data(format!("{}: cannot write: {e}", path.display())))
+            .map_err(|e| file(format!("cannot encode the policy: {e}")))?;
+        crate::io::write_atomic(path, &text).map_err(|e| file(format!("cannot write: {e}")))
     }
 
     /// Reads and checks a policy written by [`TrackMlp::save`].
     pub fn load(path: &Path) -> Result<Self, LearnError> {
-        let bad = |m: String| LearnError::Data(format!("{}: {m}", path.display()));
+        let bad = |message: String| LearnError::File {
+            path: path.to_path_buf(),
+            message,
+        };
         let text = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
         let p: TrackMlp = serde_json::from_slice(&text).map_err(|e| {
             bad(format!(

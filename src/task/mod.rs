@@ -12,7 +12,10 @@ pub mod teacher;
 pub mod track;
 
 pub use case::{Case, CaseError};
-pub use mpc::{GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime, Weighting};
+pub use mpc::{
+    upright_hover_guess, GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
+    Weighting,
+};
 pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use perturbation::{Perturbation, PerturbedPlant};
 pub use reward::{

@@ -326,7 +326,7 @@ pub enum TrackError {
     Parse {
         /// The file or built-in name.
         source_name: String,
-        /// toml's message (it says where).
+        /// toml's message, on one line after the line and column.
         message: String,
     },
     /// A value outside its range.
@@ -420,7 +420,7 @@ impl Track {
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, TrackError> {
         let track: Track = toml::from_str(text).map_err(|e| TrackError::Parse {
             source_name: source_name.into(),
-            message: e.to_string(),
+            message: crate::param::toml_error_line(text, &e),
         })?;
         track.validate().map_err(|error| TrackError::Invalid {
             source_name: source_name.into(),

@@ -9,7 +9,7 @@ use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::{rk4_step, ContinuousModel};
 use crate::policy::{search, RewardOracle, SearchSettings};
 use crate::solver::{Iterate, SolveStatus, Solver, SolverSettings};
-use crate::task::mpc::{GateState, Input, State};
+use crate::task::mpc::{upright_hover_guess, GateState, Input, State};
 use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use std::time::Duration;
@@ -405,6 +405,12 @@ impl TrackLoop {
             self.next,
             decision.weighting(mpc.config().alpha),
         );
+        if !self.receding.has_plan() {
+            // Upside-down starts: their cold solve needs more than the iteration limit.
+            let guess = upright_hover_guess(&self.quad, mpc.config());
+            self.receding
+                .set_recovery_guess(&guess, &[quad_model.hover_input()]);
+        }
         let ControlStep {
             input,
             status,
