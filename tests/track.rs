@@ -105,6 +105,39 @@ fn track_files_are_printed_checked_and_rejected_with_the_field() {
     let out = highmpc(&["search", "--track", "mg2", "--case", "-"], Some(case));
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("gates"));
+    // A gate state of three numbers, a short quadrotor state: the field and the count.
+    for (case, says) in [
+        (
+            r#"{"quad": [-1, 0, 2, 1, 0, 0, 0, 0, 0, 0], "gates": [[1.5, 0], [0, 0, 1]]}"#,
+            "field `gates[1]`: has 3 numbers: expected 2",
+        ),
+        (
+            r#"{"quad": [-1, 0, 2, 1], "gates": [[1.5, 0], [0, 0]]}"#,
+            "field `quad`: has 4 numbers: expected 10",
+        ),
+    ] {
+        let out = highmpc(&["search", "--track", "mg2", "--case", "-"], Some(case));
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says) && err.lines().count() == 1, "{err}");
+    }
+    // Errors in a track file are one line with its position; the name must be a file name.
+    std::fs::write(
+        &bad,
+        text.replacen("\nkind = \"pendulum\"", "\nkind = \"spinning\"", 1),
+    )
+    .unwrap();
+    let out = highmpc(&["track", "--check", bad.to_str().unwrap()], None);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains("line ") && err.contains("spinning") && err.lines().count() == 1,
+        "{err}"
+    );
+    std::fs::write(&bad, text.replacen("name = \"mg2\"", "name = \"../x\"", 1)).unwrap();
+    let out = highmpc(&["track", "--check", bad.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`name` = \"../x\""));
 }
 
 #[test]

@@ -124,12 +124,36 @@ pub fn run_robustness(
     out: &Path,
     progress: &dyn Progress,
 ) -> Result<Vec<SweepResult>, ExperimentError> {
-    create_dir(out)?;
-    let evaluate = |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
+    // Every input checked before the output folder is made: a bad sweep leaves nothing behind.
+    if sweep.episodes == 0 {
+        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
+    }
+    if sweep.jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    if sweep.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
+        return Err(ExperimentError::PolicyRequired {
+            controller: ControllerSpec::HighMlp.name(),
+        });
+    }
+    let world = |p: Perturbation| -> Result<Config, ExperimentError> {
         let mut c = cfg.clone();
         c.perturbation = p;
         c.validate()
             .map_err(|e| ExperimentError::setting("perturbation", e, "a valid level"))?;
+        Ok(c)
+    };
+    for (key, levels, _) in &sweep.levels {
+        for &level in levels {
+            let mut p = Perturbation::default();
+            p.set(key, level)
+                .map_err(|e| ExperimentError::setting("perturbation", e, "a perturbation key"))?;
+            world(p)?;
+        }
+    }
+    create_dir(out)?;
+    let evaluate = |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
+        let c = world(p)?;
         let e = Evaluation {
             controllers: sweep.controllers.clone(),
             episodes: sweep.episodes,

@@ -439,8 +439,8 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
     #[derive(serde::Deserialize)]
     #[serde(deny_unknown_fields)]
     struct Raw {
-        quad: [f64; 10],
-        gates: Vec<[f64; 2]>,
+        quad: Vec<f64>,
+        gates: Vec<Vec<f64>>,
     }
     let raw: Raw = serde_json::from_str(text).map_err(|e| {
         format!(
@@ -448,6 +448,19 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
              vy, vz], \"gates\": [[theta, theta_dot], ...]}}"
         )
     })?;
+    if raw.quad.len() != 10 {
+        return Err(format!(
+            "field `quad`: has {} numbers: expected 10 (px, py, pz, qw, qx, qy, qz, vx, vy, vz)",
+            raw.quad.len()
+        ));
+    }
+    if let Some((i, g)) = raw.gates.iter().enumerate().find(|(_, g)| g.len() != 2) {
+        return Err(format!(
+            "field `gates[{i}]`: has {} numbers: expected 2 (the gate's state: theta and its \
+             rate for a pendulum, offset and its rate for a sliding gate)",
+            g.len()
+        ));
+    }
     if raw
         .quad
         .iter()
@@ -463,7 +476,7 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
             track.gates.len()
         ));
     }
-    let mut quad = State::from(raw.quad);
+    let mut quad = State::from_column_slice(&raw.quad);
     let n = quad.fixed_rows::<4>(3).norm();
     if n < 1e-9 {
         return Err("field `quad`: entries 3..=6 (the quaternion) must not all be 0".into());

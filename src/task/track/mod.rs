@@ -285,7 +285,7 @@ fn default_duration() -> f64 {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Track {
-    /// A name for reports.
+    /// A name for reports and output files: letters, digits, `-`, `_` and `.`.
     #[serde(default)]
     pub name: String,
     /// MPC intervals `H` of the track's horizon (the node spacing is the configuration's
@@ -437,6 +437,14 @@ impl Track {
     /// Checks every range (gate errors are named `gate[i].field`).
     pub fn validate(&self) -> Result<(), ParamError> {
         use crate::param::count;
+        let name_ok = |c: char| c.is_ascii_alphanumeric() || "-_.".contains(c);
+        if !self.name.chars().all(name_ok) {
+            return Err(ParamError::new(
+                "name",
+                format!("{:?}", self.name),
+                "letters, digits, `-`, `_` and `.` only (it names output files)",
+            ));
+        }
         count("horizon", self.horizon as u64, 1, 10_000)?;
         each("goal", &self.goal, finite)?;
         count(
