@@ -144,7 +144,7 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
     /// no plan to fall back on (the first steps): without one such a step applies the safe input
     /// and the next starts cold again, so a start whose cold solve needs more iterations than
     /// the limit would fail at every step. Used by the next step only (as
-    /// [`Solver::set_guess`]: shorter slices hold their last entry). The gate tasks give the
+    /// [`Solver::set_guess`]: shorter slices hold their last entry). The track loop gives the
     /// quadrotor righted to hover ([`crate::task::upright_hover_guess`]).
     pub fn set_recovery_guess(&mut self, x: &[SVector<f64, NX>], u: &[SVector<f64, NU>]) {
         self.recovery = Some((x.to_vec(), u.to_vec()));
