@@ -179,6 +179,13 @@ fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
         for g in gates {
             assert!(all <= g["passes"].as_u64().unwrap());
         }
+        let by_status: u64 = c["failures_by_status"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(by_status, c["failures"].as_u64().unwrap());
         let ci = c["pass_rate_ci95"].as_array().unwrap();
         let p = c["pass_rate"].as_f64().unwrap();
         assert!(ci[0].as_f64().unwrap() <= p && p <= ci[1].as_f64().unwrap());
@@ -266,4 +273,30 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
     // Its plan is the problem's: the solution the recovery reached is a KKT point.
     let kkt = solver.kkt_residuals(mpc.ocp());
     assert!(kkt.scaled_error <= 1e-6, "{kkt:?}");
+
+    // With 3 iterations a step every solve fails: each step is counted by how it ended.
+    use highmpc::solver::SolveStatus;
+    use highmpc::task::track::{run_track_episode, TrackStandardPolicy};
+    let mut starved = mpc
+        .solver(SolverSettings::default().with_max_iterations(3))
+        .unwrap();
+    let sim = highmpc::task::SimConfig {
+        steps: 20,
+        ..track_sim(&cfg, &track)
+    };
+    let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
+    let flown = run_track_episode(
+        &mut mpc,
+        &mut starved,
+        &mut TrackStandardPolicy,
+        (quad, gates),
+        &sim,
+    );
+    assert_eq!(flown.statuses.total(), 20);
+    assert_eq!(flown.statuses.failures(), flown.failures);
+    assert_eq!(
+        flown.statuses.get(SolveStatus::MaxIterations),
+        flown.failures
+    );
+    assert!(flown.failures > 0);
 }

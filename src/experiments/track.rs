@@ -8,7 +8,7 @@ use super::progress::Progress;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
-use crate::solver::{Solver, SolverSettings, Start};
+use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
 use crate::task::mpc::{GateState, State};
 use crate::task::reward::RewardKind;
 use crate::task::sim::SimConfig;
@@ -222,6 +222,8 @@ pub struct TrackControllerReport {
     pub final_goal_distance_m: Quantiles,
     /// Failed solves (each fell back).
     pub failures: usize,
+    /// The failed steps by how their solve ended (`max_iterations`, ...).
+    pub failures_by_status: std::collections::BTreeMap<String, usize>,
     /// Median solve time per episode \[ms\] (its quantiles over episodes).
     pub solve_ms: Quantiles,
 }
@@ -397,6 +399,13 @@ pub fn summarize_track(
         gates,
         final_goal_distance_m: Quantiles::of(&mut goal),
         failures: episodes.iter().map(|e| e.failures).sum(),
+        failures_by_status: episodes
+            .iter()
+            .fold(StatusCounts::default(), |mut all, e| {
+                all.merge(&e.statuses);
+                all
+            })
+            .failures_by_status(),
         solve_ms: Quantiles::of(&mut solve),
     }
 }

@@ -8,7 +8,7 @@ use super::{TrackGate, MAX_GATES_AHEAD};
 use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::{rk4_step, ContinuousModel};
 use crate::policy::{search, RewardOracle, SearchSettings};
-use crate::solver::{Iterate, SolveStatus, Solver, SolverSettings};
+use crate::solver::{Iterate, SolveStatus, Solver, SolverSettings, StatusCounts};
 use crate::task::mpc::{upright_hover_guess, GateState, Input, State};
 use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
@@ -464,6 +464,8 @@ pub struct TrackEpisode {
     pub inputs: Vec<Input>,
     /// Failed solves (each fell back).
     pub failures: usize,
+    /// How each step's solve ended (after its retries).
+    pub statuses: StatusCounts,
     /// Median solve time over the steps.
     pub median_solve_time: Duration,
     /// Newton iterations over the steps.
@@ -500,11 +502,13 @@ pub fn run_track_episode(
     let mut decisions = Vec::with_capacity(sim.steps);
     let mut inputs = Vec::with_capacity(sim.steps);
     let mut times = Vec::with_capacity(sim.steps);
+    let mut statuses = StatusCounts::default();
     for _ in 0..sim.steps {
         trajectory.push(lp.quad());
         gate_trajectory.push(lp.gates().to_vec());
         let decision = policy.decide(mpc, lp.time(), &lp.quad(), lp.gates(), lp.next_gate());
-        let (input, _, _, solve_time) = lp.step(mpc, solver, &decision);
+        let (input, status, _, solve_time) = lp.step(mpc, solver, &decision);
+        statuses.add(status);
         decisions.push(decision.traversal_times().to_vec());
         inputs.push(input);
         times.push(solve_time);
@@ -519,6 +523,7 @@ pub fn run_track_episode(
         decisions,
         inputs,
         failures: lp.control_stats().failures,
+        statuses,
         median_solve_time: times.get(times.len() / 2).copied().unwrap_or_default(),
         iterations: lp.control_stats().iterations,
     }
