@@ -405,6 +405,15 @@ impl TrackMlp {
 /// One layer's weights and bias, flattened (row-major, as candle holds them).
 type LayerWeights = (Vec<f32>, Vec<f32>);
 
+/// Label `j` of the `rows` where it belongs to a gate (padding left out).
+fn gate_labels(data: &TrackDataset, rows: &[usize], j: usize) -> Vec<f64> {
+    let m = data.outputs;
+    rows.iter()
+        .filter(|&&r| data.is_gate(r, j))
+        .map(|&r| data.t_tra[r * m + j] as f64)
+        .collect()
+}
+
 /// The mean and the (population) standard deviation of `v` (zeros when empty).
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
@@ -497,12 +506,7 @@ pub fn train_track(
     // The labels' normalisation, over the labels of gates only (padding left out).
     let (output_mean, output_std): (Vec<f32>, Vec<f32>) = (0..m)
         .map(|j| {
-            let v: Vec<f64> = train_rows
-                .iter()
-                .filter(|&&r| data.is_gate(r, j))
-                .map(|&r| data.t_tra[r * m + j] as f64)
-                .collect();
-            let (mean, std) = mean_std(&v);
+            let (mean, std) = mean_std(&gate_labels(data, &train_rows, j));
             (mean as f32, if std > 1e-6 { std as f32 } else { 1.0 })
         })
         .unzip();
@@ -663,14 +667,7 @@ pub fn train_track(
     policy.layers = best.ok_or(LearnError::Diverged { epoch: 0 })?;
     let test_rmse = mse(&policy, &test_rows).iter().map(|v| v.sqrt()).collect();
     let test_label_std = (0..m)
-        .map(|j| {
-            let v: Vec<f64> = test_rows
-                .iter()
-                .filter(|&&r| data.is_gate(r, j))
-                .map(|&r| data.t_tra[r * m + j] as f64)
-                .collect();
-            mean_std(&v).1
-        })
+        .map(|j| mean_std(&gate_labels(data, &test_rows, j)).1)
         .collect();
     policy.record = Some(TrackTrainRecord {
         n_train: train_rows.len(),
