@@ -27,15 +27,16 @@
 //! ```
 //!
 //! Cost: the Jacobians take one pass of `f` in `NX`-wide and one in `NU`-wide dual numbers; the
-//! Hessian of `yᵀf` takes three passes (second-order duals for the `xx` and `uu` blocks, a
-//! hyper-dual for the `xu` block). That is tens of times the work of hand-written derivatives of
+//! Hessian of `yᵀf` one pass in [`HessianDual`]s (second order over `x` and `u` at once, the
+//! symmetric blocks' upper triangles only). That is tens of times the work of hand-written derivatives of
 //! a small model (BENCHMARKS.md has the quadrotor's figures): the AD path is for getting a new
 //! model right in an afternoon and as an oracle for hand-written derivatives, which stay the fast
 //! path.
 
 use super::ContinuousModel;
+use super::HessianDual;
 use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::{Derivative, Dual2Vec, DualNum, DualVec, HyperDualVec};
+use num_dual::{Derivative, DualNum, DualVec};
 
 /// The scalar a model's `f` is written for: `f64` and every dual number of [`num_dual`].
 ///
@@ -62,61 +63,36 @@ fn seed_first<const N: usize>(v: &SVector<f64, N>) -> SVector<DualVec<f64, Const
     SVector::from_fn(|i, _| DualVec::new(v[i], Derivative::derivative_generic(Const::<N>, U1, i)))
 }
 
-/// Seeds `v` as the `N` variables of a second-order dual number.
-pub(crate) fn seed_second<const N: usize>(
-    v: &SVector<f64, N>,
-) -> SVector<Dual2Vec<f64, Const<N>>, N> {
-    SVector::from_fn(|i, _| {
-        Dual2Vec::new(
-            v[i],
-            Derivative::derivative_generic(U1, Const::<N>, i),
-            Derivative::none(),
-        )
-    })
-}
-
-/// A hyper-dual number per entry of `x` (its first parts seeded) and of `u` (its second parts):
-/// their cross part is the mixed second derivative `∂²/∂x∂u`.
+/// Seeds `x` and `u` as the variables of a [`HessianDual`].
 #[allow(clippy::type_complexity)]
-pub(crate) fn seed_cross<const NX: usize, const NU: usize>(
+pub(crate) fn seed_hessian<const NX: usize, const NU: usize>(
     x: &SVector<f64, NX>,
     u: &SVector<f64, NU>,
 ) -> (
-    SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NX>,
-    SVector<HyperDualVec<f64, Const<NX>, Const<NU>>, NU>,
+    SVector<HessianDual<NX, NU>, NX>,
+    SVector<HessianDual<NX, NU>, NU>,
 ) {
-    let xs = SVector::from_fn(|i, _| {
-        HyperDualVec::new(
-            x[i],
-            Derivative::derivative_generic(Const::<NX>, U1, i),
-            Derivative::none(),
-            Derivative::none(),
-        )
-    });
-    let us = SVector::from_fn(|j, _| {
-        HyperDualVec::new(
-            u[j],
-            Derivative::none(),
-            Derivative::derivative_generic(U1, Const::<NU>, j),
-            Derivative::none(),
-        )
-    });
-    (xs, us)
+    (
+        SVector::from_fn(|i, _| HessianDual::state(x[i], i)),
+        SVector::from_fn(|j, _| HessianDual::input(u[j], j)),
+    )
+}
+
+/// `d`'s Hessian blocks as matrices.
+pub(crate) fn hessian_blocks<const NX: usize, const NU: usize>(
+    d: &HessianDual<NX, NU>,
+    hxx: &mut SMatrix<f64, NX, NX>,
+    hxu: &mut SMatrix<f64, NX, NU>,
+    huu: &mut SMatrix<f64, NU, NU>,
+) {
+    let (xx, xu, uu) = d.hessian();
+    *hxx = SMatrix::from_fn(|i, j| xx[i][j]);
+    *hxu = SMatrix::from_fn(|i, j| xu[i][j]);
+    *huu = SMatrix::from_fn(|i, j| uu[i][j]);
 }
 
 fn constant<T: AdScalar, const N: usize>(v: &SVector<f64, N>) -> SVector<T, N> {
     v.map(T::from)
-}
-
-/// `Σ yᵢ fᵢ` (the contraction whose Hessian the solver needs).
-fn contract<T: AdScalar, const NX: usize>(y: &SVector<f64, NX>, f: &SVector<T, NX>) -> T {
-    let mut acc = T::from(0.0);
-    for i in 0..NX {
-        if y[i] != 0.0 {
-            acc += f[i] * y[i];
-        }
-    }
-    acc
 }
 
 impl<M, const NX: usize, const NU: usize> ContinuousModel<NX, NU> for AutoDiff<M>
@@ -155,13 +131,15 @@ where
         hxu: &mut SMatrix<f64, NX, NU>,
         huu: &mut SMatrix<f64, NU, NU>,
     ) {
-        let g = contract(y, &self.0.f(&seed_second(x), &constant(u)));
-        *hxx = g.v2.unwrap_generic(Const::<NX>, Const::<NX>);
-        let g = contract(y, &self.0.f(&constant(x), &seed_second(u)));
-        *huu = g.v2.unwrap_generic(Const::<NU>, Const::<NU>);
-        let (xs, us) = seed_cross(x, u);
-        let g = contract(y, &self.0.f(&xs, &us));
-        *hxu = g.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>);
+        let (xs, us) = seed_hessian(x, u);
+        let f = self.0.f(&xs, &us);
+        let mut g = HessianDual::constant(0.0);
+        for i in 0..NX {
+            if y[i] != 0.0 {
+                g.add_scaled(y[i], &f[i]);
+            }
+        }
+        hessian_blocks(&g, hxx, hxu, huu);
     }
 }
 

@@ -7,6 +7,7 @@
 
 pub(crate) mod autodiff;
 mod check;
+mod hessian_dual;
 mod pendulum;
 mod quadrotor;
 mod quadrotor_rk4;
@@ -17,6 +18,7 @@ pub use check::{
 };
 
 pub use autodiff::{AdScalar, AutoDiff, AutoDiffModel};
+pub use hessian_dual::HessianDual;
 pub use pendulum::Pendulum;
 pub use quadrotor::Quadrotor;
 pub use quadrotor_rk4::QuadrotorRk4;

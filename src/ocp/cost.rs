@@ -17,10 +17,9 @@
 //! or implement [`Cost`] by hand, and check it against central differences with
 //! [`check_cost_derivatives`].
 
-use crate::model::autodiff::{seed_cross, seed_second};
+use crate::model::autodiff::{hessian_blocks, seed_hessian};
 use crate::model::{central_hessian, AdScalar, AutoDiff};
-use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::Dual2Vec;
+use nalgebra::{SMatrix, SVector};
 
 /// Gradient and Hessian of a stage cost `ℓ_k(x, u)`.
 #[derive(Clone, Debug, PartialEq)]
@@ -194,16 +193,12 @@ where
         u: &SVector<f64, NU>,
         d: &mut CostDerivatives<NX, NU>,
     ) -> f64 {
-        let l = self.0.stage(k, &seed_second(x), &u.map(Dual2Vec::from));
-        d.gx = l.v1.unwrap_generic(U1, Const::<NX>).transpose();
-        d.hxx = l.v2.unwrap_generic(Const::<NX>, Const::<NX>);
-        let l = self.0.stage(k, &x.map(Dual2Vec::from), &seed_second(u));
-        d.gu = l.v1.unwrap_generic(U1, Const::<NU>).transpose();
-        d.huu = l.v2.unwrap_generic(Const::<NU>, Const::<NU>);
-        let (xs, us) = seed_cross(x, u);
+        let (xs, us) = seed_hessian(x, u);
         let l = self.0.stage(k, &xs, &us);
-        d.hxu = l.eps1eps2.unwrap_generic(Const::<NX>, Const::<NU>);
-        l.re
+        let (gx, gu) = l.gradient();
+        (d.gx, d.gu) = (SVector::from(gx), SVector::from(gu));
+        hessian_blocks(&l, &mut d.hxx, &mut d.hxu, &mut d.huu);
+        l.value()
     }
 
     fn terminal(&self, x: &SVector<f64, NX>) -> f64 {
@@ -211,10 +206,13 @@ where
     }
 
     fn terminal_derivatives(&self, x: &SVector<f64, NX>, d: &mut CostDerivatives<NX, NU>) -> f64 {
-        let l = self.0.terminal(&seed_second(x));
-        d.gx = l.v1.unwrap_generic(U1, Const::<NX>).transpose();
-        d.hxx = l.v2.unwrap_generic(Const::<NX>, Const::<NX>);
-        l.re
+        let l = self
+            .0
+            .terminal(&seed_hessian::<NX, 0>(x, &SVector::zeros()).0);
+        d.gx = SVector::from(l.gradient().0);
+        let mut none = (SMatrix::zeros(), SMatrix::zeros());
+        hessian_blocks(&l, &mut d.hxx, &mut none.0, &mut none.1);
+        l.value()
     }
 }
 
