@@ -27,11 +27,11 @@
 //! ```
 //!
 //! Cost: the Jacobians take one pass of `f` in `NX`-wide and one in `NU`-wide dual numbers; the
-//! Hessian of `yᵀf` one pass in [`HessianDual`]s (second order over `x` and `u` at once, the
-//! symmetric blocks' upper triangles only). That is tens of times the work of hand-written derivatives of
-//! a small model (BENCHMARKS.md has the quadrotor's figures): the AD path is for getting a new
-//! model right in an afternoon and as an oracle for hand-written derivatives, which stay the fast
-//! path.
+//! Hessian of `yᵀf` one pass in [`HessianDual`]s (second order over `x` and `u` at once, only
+//! the entries the expressions reach). That is still many times the work of hand-written
+//! derivatives of a small model (the AD quadrotor solves in 2.5× the time of the closed form
+//! through the same integrator; BENCHMARKS.md): the AD path is for getting a new model right in
+//! an afternoon and as an oracle for hand-written derivatives, which stay the fast path.
 
 use super::ContinuousModel;
 use super::HessianDual;

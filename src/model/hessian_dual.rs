@@ -2,11 +2,13 @@
 //! `NU` — for the exact Hessians of the AD path in one pass of `f`.
 //!
 //! [`num_dual`]'s `Dual2Vec` needs a single dimension, which stable Rust cannot write as
-//! `NX + NU`; the wrapper therefore made three passes (`xx`, `uu`, and a hyper-dual for `xu`),
-//! and each stores the full square Hessian. This type keeps the value, both gradients, and the
-//! Hessian as its three blocks, computing only the upper triangles of the symmetric `xx` and
-//! `uu` blocks; an order tag skips the parts that are known to be zero (constants, and the
-//! Hessian of anything linear). One pass is about half the work of the three (BENCHMARKS.md).
+//! `NX + NU`; with it the wrapper made three passes (`xx`, `uu`, and a hyper-dual for `xu`),
+//! each carrying a dense square Hessian through every operation. This type keeps the value, both
+//! gradients, and the Hessian as its three blocks, computing only the upper triangles of the
+//! symmetric `xx` and `uu` blocks. Two bit masks record which variables a value can depend on,
+//! and every loop skips the rows and columns outside them (a model's terms are sparse: `ωx·qx`
+//! has one Hessian entry); an order tag skips the Hessian of constants and linear terms. On the
+//! quadrotor one pass takes 0.29 of the three (BENCHMARKS.md).
 //!
 //! It implements [`DualNum`], so a model written for any [`AdScalar`](super::AdScalar) runs on
 //! it unchanged; its functions follow `num_dual`'s second-order chain rule, which the tests
