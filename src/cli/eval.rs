@@ -159,8 +159,8 @@ pub struct FlyArgs {
     /// Random start from this seed (docs/problem.md §4's distribution).
     #[arg(long, conflicts_with = "case")]
     pub seed: Option<u64>,
-    /// Start from a case file (the JSON of `highmpc solve`; t_tra and mode are ignored).
-    /// Default: docs/problem.md §7's fixed start.
+    /// Start from a case file (the JSON of `highmpc solve`; its t_tra and mode are not used, but
+    /// the whole case is checked). Default: docs/problem.md §7's fixed start.
     #[arg(long)]
     pub case: Option<PathBuf>,
     /// Output folder for `flight-<controller>.gif`, `..._panels.png/.svg` and `..._summary.json`.

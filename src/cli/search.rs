@@ -12,8 +12,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct SearchArgs {
-    /// Start case (the JSON of `highmpc solve`; its t_tra and mode are ignored). Default:
-    /// docs/problem.md §7's fixed start.
+    /// Start case (the JSON of `highmpc solve`; its t_tra and mode are not used, but the whole
+    /// case is checked). Default: docs/problem.md §7's fixed start.
     #[arg(long)]
     case: Option<PathBuf>,
     /// Seed of the policy's samples [default: 0, or `search.seed`].

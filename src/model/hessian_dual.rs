@@ -64,7 +64,7 @@ impl<const NX: usize, const NU: usize> HessianDual<NX, NU> {
         }
     }
 
-    /// The state variable `x[i]` at value `re`.
+    /// The state variable `x[i]` at value `re` (`i < NX`, like an index).
     pub fn state(re: f64, i: usize) -> Self {
         let mut d = Self::constant(re);
         d.gx[i] = 1.0;
@@ -73,7 +73,7 @@ impl<const NX: usize, const NU: usize> HessianDual<NX, NU> {
         d
     }
 
-    /// The input variable `u[j]` at value `re`.
+    /// The input variable `u[j]` at value `re` (`j < NU`, like an index).
     pub fn input(re: f64, j: usize) -> Self {
         let mut d = Self::constant(re);
         d.gu[j] = 1.0;
