@@ -595,7 +595,8 @@ impl<const NX: usize, const NU: usize> DualNum for HessianDual<NX, NU> {
             1 => *self,
             2 => *self * *self,
             _ => {
-                let p = self.re.powi(n - 2);
+                // Saturating: `i32::MIN - 2` would overflow (x^MIN is 0 or ∞ anyway).
+                let p = self.re.powi(n.saturating_sub(2));
                 let f = f64::from(n);
                 self.chain_rule(p * self.re * self.re, f * p * self.re, f * (f - 1.0) * p)
             }
@@ -930,6 +931,8 @@ mod tests {
         assert_eq!(lin.order, LINEAR);
         assert_eq!(lin.hessian().0, [[0.0; 2]; 2]);
         assert_eq!((k * k).order, CONSTANT);
+        // An extreme exponent gives a number, not an overflow.
+        assert_eq!(H::state(2.0, 0).powi(i32::MIN).value(), 0.0);
         assert_eq!((x * x).hessian().0, [[2.0, 0.0], [0.0, 0.0]]);
         // The remainder: a − b·trunc(a/b), its value f64's.
         let r = H::state(7.5, 0) % H::input(2.0, 0);
