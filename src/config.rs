@@ -23,6 +23,7 @@ use crate::task::TeacherSettings;
 use crate::task::{MpcConfig, Perturbation, RewardKind, SimConfig, StartDistribution};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use toml::de::{DeTable, DeValue};
 
 /// Why a configuration was rejected. Every message is one line.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -106,7 +107,8 @@ pub struct Config {
 
 crate::schema! {
 /// `[scenario]`: the gate MPC's parameters and, in `[scenario.start]`, the random starts.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(from = "MpcConfig")]
 pub struct Scenario {
     /// The gate MPC.
     #[serde(flatten)]
@@ -117,10 +119,12 @@ pub struct Scenario {
 }
 }
 
-impl<'de> Deserialize<'de> for Scenario {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let (mpc, start) = param::deserialize_table(d, &MpcConfig::default(), Some("start"))?;
-        Ok(Scenario { mpc, start })
+/// The MPC's keys only: `[scenario.start]` is read apart by [`Config`]'s parser (serde cannot
+/// flatten a struct beside a sub-table and still deny unknown keys with their positions).
+impl From<MpcConfig> for Scenario {
+    fn from(mpc: MpcConfig) -> Self {
+        let start = StartDistribution::default();
+        Scenario { mpc, start }
     }
 }
 
@@ -278,22 +282,12 @@ impl EvalTable {
 }
 
 impl Config {
-    /// The gate MPC's parameters.
-    pub fn mpc_config(&self) -> MpcConfig {
-        self.scenario.mpc.clone()
-    }
-
     /// The closed loop's settings (`record_plans` off).
     pub fn sim_config(&self) -> SimConfig {
         SimConfig {
             record_plans: false,
             ..self.simulation.clone()
         }
-    }
-
-    /// The settings of the closed loop's (and single) MPC solves (`\[solver\]`).
-    pub fn solver_settings(&self) -> SolverSettings {
-        self.solver.clone()
     }
 
     /// Algorithm 1's settings for the 1-D decision `t_tra` (`\[search\]`).
@@ -334,6 +328,11 @@ impl Config {
     /// initial means of `t_tra` within `\[0, 2T\]`. Run by [`Config::from_toml_str`] and
     /// [`Config::load`]; call it again after changing a configuration in code.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.check().map_err(ConfigError::Invalid)
+    }
+
+    fn check(&self) -> Result<(), ParamError> {
+        let (dt, step) = (self.scenario.mpc.dt, self.simulation.step);
         let t_max = self.scenario.mpc.max_traversal_time();
         let in_time = |name: &str, v: f64| {
             let expected = format!(
@@ -348,50 +347,30 @@ impl Config {
             )
         };
         let within = |table: &'static str| move |e: ParamError| e.within(table);
-        let train = match self.train.validate() {
-            Err(LearnError::Settings(e)) => Err(e.within("train")),
-            _ => Ok(()),
-        };
-        self.scenario
-            .mpc
-            .validate()
-            .map_err(within("scenario"))
-            .and_then(|()| {
-                self.scenario
-                    .start
-                    .validate()
-                    .map_err(within("scenario.start"))
-            })
-            .and_then(|()| self.simulation.validate().map_err(within("simulation")))
-            .and_then(|()| self.step_divides_dt())
-            .and_then(|()| self.solver.validate().map_err(within("solver")))
-            .and_then(|()| in_time("search.mu0", self.search.mu0))
-            .and_then(|()| self.search.validate().map_err(within("search")))
-            .and_then(|()| in_time("collect.teacher.mu0", self.collect.teacher.mu0))
-            .and_then(|()| self.collect.validate().map_err(within("collect")))
-            .and(train)
-            .and_then(|()| self.eval.validate().map_err(within("eval")))
-            .and_then(|()| {
-                let step = self.simulation.step;
-                self.perturbation
-                    .validate(step)
-                    .map_err(within("perturbation"))
-            })
-            .map_err(ConfigError::Invalid)
-    }
-
-    fn step_divides_dt(&self) -> Result<(), ParamError> {
-        let (dt, step) = (self.scenario.mpc.dt, self.simulation.step);
-        let ratio = dt / step;
-        let whole = ratio.round();
+        self.scenario.mpc.validate().map_err(within("scenario"))?;
+        let start = self.scenario.start.validate();
+        start.map_err(within("scenario.start"))?;
+        self.simulation.validate().map_err(within("simulation"))?;
+        let (ratio, whole) = (dt / step, (dt / step).round());
         let expected = format!(
             "a step that divides scenario.dt = {} into a whole number of steps (scenario.dt / \
              simulation.step = {} must be a positive integer within 1e-9)",
             fmt_f64(dt),
             fmt_f64(ratio)
         );
-        let ok = ratio.is_finite() && whole >= 1.0 && (ratio - whole).abs() <= 1e-9;
-        check(ok, "simulation.step", step, &expected)
+        let divides = ratio.is_finite() && whole >= 1.0 && (ratio - whole).abs() <= 1e-9;
+        check(divides, "simulation.step", step, &expected)?;
+        self.solver.validate().map_err(within("solver"))?;
+        in_time("search.mu0", self.search.mu0)?;
+        self.search.validate().map_err(within("search"))?;
+        in_time("collect.teacher.mu0", self.collect.teacher.mu0)?;
+        self.collect.validate().map_err(within("collect"))?;
+        if let Err(LearnError::Settings(e)) = self.train.validate() {
+            return Err(e.within("train"));
+        }
+        self.eval.validate().map_err(within("eval"))?;
+        let perturbation = self.perturbation.validate(step);
+        perturbation.map_err(within("perturbation"))
     }
 
     /// Parses a TOML document and validates it. Missing tables and keys keep their defaults.
@@ -485,20 +464,13 @@ fn write_table(out: &mut String, path: &str, fields: &'static [Field], table: &t
     }
 }
 
-/// A float in a form that reads well and parses back to the same bits.
-fn toml_float(v: f64) -> String {
-    let a = v.abs();
-    if v.is_finite() && v != 0.0 && !(1e-3..1e6).contains(&a) {
-        format!("{v:e}")
-    } else {
-        fmt_f64(v)
-    }
-}
-
-/// A value as inline TOML (floats through [`toml_float`]).
+/// A value as inline TOML; floats in a form that reads well and parses back to the same bits.
 fn toml_value(v: &toml::Value) -> String {
     match v {
-        toml::Value::Float(f) => toml_float(*f),
+        toml::Value::Float(f) if f.is_finite() && !(1e-3..1e6).contains(&f.abs()) && *f != 0.0 => {
+            format!("{f:e}")
+        }
+        toml::Value::Float(f) => fmt_f64(*f),
         toml::Value::Array(a) => {
             let items: Vec<String> = a.iter().map(toml_value).collect();
             format!("[{}]", items.join(", "))
@@ -509,24 +481,62 @@ fn toml_value(v: &toml::Value) -> String {
 
 /// Parses `text` without the range checks: a [`ConfigError::Parse`] names the key path (from
 /// `serde_path_to_error`; none for a syntax error) and the line and column (from toml's span).
+/// Two tables are prepared first: `[scenario.start]` is taken out and read on its own, and a
+/// `[collect.teacher.solver]` gets the teacher's defaults for the keys it leaves out.
 fn parse(text: &str) -> Result<Config, ConfigError> {
-    let error = |key: Option<String>, e: &toml::de::Error| ConfigError::Parse {
-        key,
-        position: e.span().map(|s| param::line_column(text, s.start)),
-        message: e.message().trim().replace('\n', " "),
-    };
-    let de = toml::Deserializer::parse(text).map_err(|e| error(None, &e))?;
+    let teacher = toml::to_string(&TeacherSettings::default().solver).unwrap_or_default();
+    let teacher = DeTable::parse(&teacher).map_err(|e| parse_error(text, None, &e))?;
+    let mut root = DeTable::parse(text).map_err(|e| parse_error(text, None, &e))?;
+    if let Some(solver) = table_at(root.get_mut(), &["collect", "teacher", "solver"]) {
+        for (key, value) in teacher.into_inner() {
+            if !solver.contains_key(key.get_ref().as_ref()) {
+                solver.insert(key, value);
+            }
+        }
+    }
+    let start = table_at(root.get_mut(), &["scenario"]).and_then(|t| t.remove("start"));
+    let mut config: Config = read(text, toml::de::Deserializer::from(root), "")?;
+    if let Some(start) = start {
+        let start = toml::de::ValueDeserializer::from(start);
+        config.scenario.start = read(text, start, "scenario.start")?;
+    }
+    Ok(config)
+}
+
+/// `T` from `de` (a table of `text` at the path `within`), a type error naming its key.
+fn read<'de, T: Deserialize<'de>>(
+    text: &str,
+    de: impl serde::Deserializer<'de, Error = toml::de::Error>,
+    within: &str,
+) -> Result<T, ConfigError> {
     serde_path_to_error::deserialize(de).map_err(|e| {
-        let key = e.path().to_string();
-        error((key != ".").then_some(key), e.inner())
+        let key = join(within, &e.path().to_string());
+        parse_error(text, (!key.is_empty()).then_some(key), e.inner())
     })
 }
 
+fn parse_error(text: &str, key: Option<String>, e: &toml::de::Error) -> ConfigError {
+    ConfigError::Parse {
+        key,
+        position: e.span().map(|s| param::line_column(text, s.start)),
+        message: e.message().trim().replace('\n', " "),
+    }
+}
+
+/// The table at `path` in `table`, if every step is one.
+fn table_at<'t, 'i>(table: &'t mut DeTable<'i>, path: &[&str]) -> Option<&'t mut DeTable<'i>> {
+    path.iter()
+        .try_fold(table, |t, key| match t.get_mut(*key)?.get_mut() {
+            DeValue::Table(sub) => Some(sub),
+            _ => None,
+        })
+}
+
 fn join(prefix: &str, key: &str) -> String {
-    if prefix.is_empty() {
-        key.to_string()
-    } else {
-        format!("{prefix}.{key}")
+    match (prefix, key) {
+        (p, "." | "") => p.to_string(),
+        ("", k) => k.to_string(),
+        (p, k) => format!("{p}.{k}"),
     }
 }
 
@@ -630,26 +640,16 @@ mod tests {
             [scenario.start] [simulation] [solver] [search] [collect] [collect.teacher] \
             [collect.teacher.solver] [train] [eval] [perturbation]"
         );
-        let train = text
-            .split("[train]\n")
-            .nth(1)
-            .unwrap()
-            .split("\n\n")
-            .next()
-            .unwrap();
-        assert_eq!(
-            train,
-            "epochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\nvalidation_fraction = 0.1\ntest_fraction = 0.1\nsplit = \"episode\""
-        );
+        let train = "[train]\nepochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\n\
+                     validation_fraction = 0.1\ntest_fraction = 0.1\nsplit = \"episode\"\n\n";
+        assert!(text.contains(train), "{text}");
         assert!(!text.contains("record_plans") && !text.contains("step = 0.02\nseed"));
     }
 
     #[test]
     fn getters_equal_the_structs_defaults() {
         let c = Config::default();
-        assert_eq!(c.mpc_config(), MpcConfig::default());
         assert_eq!(c.sim_config(), SimConfig::default());
-        assert_eq!(c.solver_settings(), SolverSettings::default());
         assert_eq!(c.teacher_settings(), TeacherSettings::default());
         assert_eq!(c.train_settings(0), TrainSettings::default());
         let s = c.search_settings();
@@ -681,7 +681,7 @@ mod tests {
         expected.eval.episodes = 20;
         expected.train.epochs = 4;
         assert_eq!(c, expected);
-        assert_eq!(c.mpc_config().pendulum.length, 2.5);
+        assert_eq!(c.scenario.mpc.pendulum.length, 2.5);
         // A partial teacher solver table keeps the teacher's (not [solver]'s) defaults.
         let t = parse("[collect.teacher.solver]\nverbose = true\n").teacher_settings();
         let mut expected = TeacherSettings::default();
@@ -689,22 +689,21 @@ mod tests {
         assert_eq!(t, expected);
         assert_ne!(t.solver.tolerance, SolverSettings::default().tolerance);
         assert_eq!(parse(""), Config::default());
-        // Dotted keys and inline tables work too.
-        assert_eq!(
-            parse("scenario.gate.length = 2.5\n")
-                .scenario
-                .mpc
-                .pendulum
-                .length,
-            2.5
+        // Dotted keys and inline tables work too, `[scenario.start]` and the teacher's solver
+        // table included.
+        let dotted = parse("scenario.gate.length = 2.5\nscenario.start.px = [0, 0]\n");
+        let inline = parse(
+            "eval = { episodes = 3 }\nscenario = { start = { px = [0, 0] } }\n\
+             collect = { teacher = { solver = { verbose = true } } }\n",
         );
-        assert_eq!(parse("eval = { episodes = 3 }\n").eval.episodes, 3);
+        assert_eq!(dotted.scenario.mpc.pendulum.length, 2.5);
         assert_eq!(
-            parse("scenario = { start = { px = [0, 0] } }\n")
-                .scenario
-                .start
-                .px,
-            [0.0; 2]
+            (dotted.scenario.start.px, inline.scenario.start.px),
+            ([0.0; 2], [0.0; 2])
+        );
+        assert_eq!(
+            (inline.eval.episodes, &inline.collect.teacher.solver),
+            (3, &t.solver)
         );
     }
 

@@ -13,7 +13,7 @@ use highmpc::task::{observation, Decision, GateMpc, HighLevelPolicy};
 
 fn setup() -> (Config, GateMpc, ClosedLoop) {
     let cfg = Config::default();
-    let mpc = GateMpc::new(cfg.mpc_config()).unwrap();
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone()).unwrap();
     let mut loop_ = ClosedLoop::from_config(&cfg);
     loop_.sim.steps = 60;
     (cfg, mpc, loop_)

@@ -241,8 +241,8 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
     // Evaluation start 487 of seed 0: q ≈ (0.07, 0.95, 0.28, 0.06), falling at 1 m/s.
     let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
     let decision = TrackDecision::high(&[1.44, 2.2]);
-    let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track).unwrap();
-    let mut solver = mpc.solver(cfg.solver_settings()).unwrap();
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track).unwrap();
+    let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
     mpc.set_problem(&quad, &gates, 0, decision.weighting(mpc.config().alpha));
     let cold = solver.solve(mpc.ocp(), Start::Cold).unwrap();
     assert!(!cold.status.is_success(), "{:?}", cold.status);
@@ -264,7 +264,7 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
     assert_eq!(upright_hover_guess(&flipped, mpc.config()), guess);
 
     let mut lp = TrackLoop::new((quad, gates), track_sim(&cfg, &track));
-    let mut solver = mpc.solver(cfg.solver_settings()).unwrap();
+    let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
     let (input, status, _, _) = lp.step(&mut mpc, &mut solver, &decision);
     assert!(status.is_success(), "{status:?}");
     let stats = *lp.control_stats();

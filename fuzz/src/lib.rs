@@ -103,11 +103,11 @@ pub fn config(data: &[u8]) {
         return;
     };
     assert!(
-        c.solver_settings().validate().is_ok(),
+        c.solver.validate().is_ok(),
         "invalid solver settings accepted"
     );
     assert!(
-        GateMpc::new(c.mpc_config()).is_ok(),
+        GateMpc::new(c.scenario.mpc.clone()).is_ok(),
         "an MPC that does not build accepted"
     );
     let toml = c.to_toml();

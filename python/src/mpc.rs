@@ -23,8 +23,9 @@ pub struct Mpc {
 
 /// Builds the MPC and its solver settings from a configuration.
 pub(crate) fn build(config: &Config) -> PyResult<(GateMpc, SolverSettings)> {
-    let mpc = GateMpc::new(config.mpc_config()).map_err(|e| value_error(format!("config: {e}")))?;
-    let settings = config.solver_settings();
+    let mpc = GateMpc::new(config.scenario.mpc.clone())
+        .map_err(|e| value_error(format!("config: {e}")))?;
+    let settings = config.solver.clone();
     settings
         .validate()
         .map_err(|e| value_error(format!("config: {e}")))?;

@@ -119,10 +119,10 @@ impl TrackLoop {
     fn new(track: &str, config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let track = Track::resolve(track).map_err(|e| value_error(format!("track: {e}")))?;
-        let mpc = TrackMpc::new(&cfg.mpc_config(), &track)
+        let mpc = TrackMpc::new(&cfg.scenario.mpc, &track)
             .map_err(|e| value_error(format!("track: {e}")))?;
         let solver = mpc
-            .solver(cfg.solver_settings())
+            .solver(cfg.solver.clone())
             .map_err(|e| value_error(format!("config: {e}")))?;
         let sim = highmpc::experiments::track::track_sim(&cfg, &track);
         let n = track.gates.len();

@@ -193,7 +193,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     let start = match (&args.case, args.seed) {
         (Some(path), _) => {
             let text = read_input(path)?;
-            let c = Case::parse_for(&text, false, &cfg.mpc_config())
+            let c = Case::parse_for(&text, false, &cfg.scenario.mpc)
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
             (c.quad, c.gate)
         }

@@ -101,7 +101,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
     let mut search = GateSearch::from_config(cfg);
     if let Some(path) = &args.case {
         let text = read_input(path)?;
-        search.case = Case::parse_for(&text, false, &cfg.mpc_config())
+        search.case = Case::parse_for(&text, false, &cfg.scenario.mpc)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
     }
     let s = &mut search.settings;

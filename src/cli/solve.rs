@@ -48,7 +48,7 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
-            Case::parse_for(&text, true, &cfg.mpc_config())
+            Case::parse_for(&text, true, &cfg.scenario.mpc)
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?
         }
         None => Case::fixed_start(),

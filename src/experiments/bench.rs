@@ -75,8 +75,8 @@ pub fn run_benchmarks(
     settings: &BenchSettings,
 ) -> Result<BenchReport, ExperimentError> {
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(cfg.mpc_config())?;
-    let solver_settings = cfg.solver_settings();
+    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let solver_settings = cfg.solver.clone();
     let mut solver = mpc.solver(solver_settings.clone())?;
     let mut rows = Vec::new();
 
@@ -426,9 +426,9 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
         HeuristicPolicy, Track, TrackLoop, TrackMpc, TrackPolicy, TrackStandardPolicy,
     };
     let track = Track::mg2();
-    let mut mpc = TrackMpc::new(&cfg.mpc_config(), &track)?;
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track)?;
     let start = super::track::mirrored_start(&track);
-    let solver_settings = cfg.solver_settings();
+    let solver_settings = cfg.solver.clone();
     let comparison = super::track_reproduce::compare_track_searches(
         cfg,
         &track,

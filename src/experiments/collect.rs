@@ -85,7 +85,7 @@ impl CollectSettings {
                 seed,
                 ..cfg.teacher_settings()
             },
-            loop_solver: cfg.solver_settings(),
+            loop_solver: cfg.solver.clone(),
             check_every: cfg.collect.check_every,
         }
     }

@@ -185,7 +185,7 @@ pub fn run_collection(
     }
     settings.validate()?;
     create_dir(dir)?;
-    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()?;

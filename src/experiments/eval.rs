@@ -214,7 +214,7 @@ impl ClosedLoop {
     pub fn from_config(cfg: &Config) -> Self {
         Self {
             sim: cfg.sim_config(),
-            solver: cfg.solver_settings(),
+            solver: cfg.solver.clone(),
             teacher: cfg.teacher_settings(),
             perturbation: cfg.perturbation,
         }
@@ -441,7 +441,7 @@ pub fn run_evaluation(
     for spec in &evaluation.controllers {
         spec.validate(cfg.scenario.mpc.max_traversal_time())?;
     }
-    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
     let starts = evaluation_starts(&cfg.scenario.start, evaluation.seed, episodes);
     let setup = ClosedLoop::from_config(cfg);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -521,7 +521,7 @@ pub fn fly_and_record(
     title: &str,
 ) -> Result<RecordedFlight, ExperimentError> {
     spec.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mpc = GateMpc::new(cfg.mpc_config())?;
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
     let mut setup = ClosedLoop::from_config(cfg);
     setup.sim.record_plans = true;
     // A perturbed world (the configuration's [perturbation]) draws from the stream of episode 0.

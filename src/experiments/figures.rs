@@ -82,7 +82,7 @@ pub fn search_figures(
     create_dir(dir)?;
     let curves = search::learning_curves(
         &outcome.mpc,
-        &cfg.solver_settings(),
+        &cfg.solver,
         &search.case,
         &outcome.settings,
         search.reward,

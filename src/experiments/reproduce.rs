@@ -177,8 +177,8 @@ pub fn reproduce(
     // 1. Algorithm 1 at the fixed start (Fig. 3, Fig. 4).
     progress.stage("[1/5] Algorithm 1 at the fixed start");
     let t = Instant::now();
-    let mut mpc = GateMpc::new(cfg.mpc_config())?;
-    let solver = cfg.solver_settings();
+    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let solver = cfg.solver.clone();
     let case = Case::fixed_start();
     let settings = cfg.search_settings();
     let reward = cfg.search.reward;

@@ -297,8 +297,8 @@ pub fn gate_search(
     search: &GateSearch,
 ) -> Result<GateSearchOutcome, ExperimentError> {
     search.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mpc = GateMpc::new(cfg.mpc_config())?;
-    let solver = cfg.solver_settings();
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let solver = cfg.solver.clone();
     let (mu0, sigma0) = (search.settings.mu0[0], search.settings.sigma0[0][0]);
     let (decision, mu0, sigma0) = if search.learn_alpha {
         let alpha0 = mpc.config().alpha;
@@ -411,8 +411,8 @@ pub fn gradient_gate_search(
     learn_alpha: bool,
     settings: &GradientSettings,
 ) -> Result<GradientSearchOutcome, ExperimentError> {
-    let mpc = GateMpc::new(cfg.mpc_config())?;
-    let solver = cfg.solver_settings();
+    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let solver = cfg.solver.clone();
     let alpha_bounds = learn_alpha.then_some(ALPHA_BOUNDS);
     let oracle = GateGradientOracle::new(&mpc, solver.clone(), case.quad, case.gate, alpha_bounds);
     let settings = GradientSettings {
@@ -489,7 +489,7 @@ mod tests {
         assert_eq!(out.t_tra, out.result.mu[0]);
         assert_eq!(out.alpha, None);
         assert_eq!(out.traversal.plans.len(), 2);
-        let h = cfg.mpc_config().horizon;
+        let h = cfg.scenario.mpc.horizon;
         assert_eq!(out.traversal.plans[0].states.len(), h + 1);
         assert_eq!(out.traversal.plans[0].inputs.len(), h);
         // Learning α adds the second coordinate.

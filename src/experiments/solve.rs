@@ -58,8 +58,8 @@ pub fn solve_case(
     repeat: usize,
     sensitivities: &[SensitivityName],
 ) -> Result<CaseSolution, ExperimentError> {
-    let mut mpc = GateMpc::new(cfg.mpc_config())?;
-    let mut solver = mpc.solver(cfg.solver_settings())?;
+    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mut solver = mpc.solver(cfg.solver.clone())?;
     let weighting = case.weighting(mpc.config());
     mpc.set_problem(&case.quad, &case.gate, weighting);
     let mut times = Vec::with_capacity(repeat.max(1));

@@ -88,8 +88,8 @@ pub fn track_search_at(
     settings: &TrackSearchSettings,
 ) -> Result<TrackSearchOutcome, ExperimentError> {
     check_start(track, start)?;
-    let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
-    let solver_settings = cfg.solver_settings();
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+    let solver_settings = cfg.solver.clone();
     let oracle = TrackRewardOracle::new(
         &mpc,
         solver_settings.clone(),
@@ -255,10 +255,10 @@ pub fn fly_track(
     evaluation: &TrackEvaluation,
     start: (State, Vec<GateState>),
 ) -> Result<TrackEpisode, ExperimentError> {
-    let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
-    let mut solver = mpc.solver(cfg.solver_settings())?;
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+    let mut solver = mpc.solver(cfg.solver.clone())?;
     let t_max = mpc.config().max_traversal_time();
-    let mut policy = track_policy(spec, cfg.solver_settings(), evaluation, t_max)?;
+    let mut policy = track_policy(spec, cfg.solver.clone(), evaluation, t_max)?;
     let sim = track_sim(cfg, track);
     Ok(run_track_episode(
         &mut mpc,
@@ -331,7 +331,7 @@ pub fn run_track_evaluation(
         check_policy(p, track)?;
     }
     for spec in &evaluation.controllers {
-        track_policy(*spec, cfg.solver_settings(), evaluation, 1.0)?;
+        track_policy(*spec, cfg.solver.clone(), evaluation, 1.0)?;
     }
     let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -659,14 +659,14 @@ pub fn collect_track(
             .par_iter()
             .enumerate()
             .map(|(i, start)| -> Result<TrackDataset, ExperimentError> {
-                let mut mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
-                let mut solver = mpc.solver(cfg.solver_settings())?;
+                let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+                let mut solver = mpc.solver(cfg.solver.clone())?;
                 let search = TrackSearchSettings {
                     seed: collection.search.seed.wrapping_add(1_000_003 * i as u64),
                     ..collection.search.clone()
                 };
                 let mut teacher =
-                    TrackSearchPolicy::new(cfg.solver_settings(), search, collection.search_every);
+                    TrackSearchPolicy::new(cfg.solver.clone(), search, collection.search_every);
                 let mut recorder = Recorder {
                     teacher: &mut teacher,
                     m,

@@ -70,11 +70,11 @@ pub fn compare_track_searches(
     settings: &TrackSearchSettings,
     seeds: u64,
 ) -> Result<TrackSearchComparison, ExperimentError> {
-    let mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+    let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
     let oracle = || {
         TrackRewardOracle::new(
             &mpc,
-            cfg.solver_settings(),
+            cfg.solver.clone(),
             start.0,
             &start.1,
             0,
@@ -134,7 +134,7 @@ pub fn reward_landscape(
     xs: &[f64],
     ys: &[f64],
 ) -> Result<Vec<Vec<f64>>, ExperimentError> {
-    let mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+    let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
     if track.gates_ahead != 2 {
         return Err(ExperimentError::setting(
             "track",
@@ -144,7 +144,7 @@ pub fn reward_landscape(
     }
     let oracle = TrackRewardOracle::new(
         &mpc,
-        cfg.solver_settings(),
+        cfg.solver.clone(),
         start.0,
         &start.1,
         0,
@@ -392,7 +392,7 @@ pub fn reproduce_track(
         track.goal[1],
         track.goal[2],
         track.horizon,
-        track.mpc_config(&cfg.mpc_config()).alpha,
+        track.mpc_config(&cfg.scenario.mpc).alpha,
         scale.collect_episodes,
         scale.epochs,
         scale.episodes,
@@ -494,7 +494,7 @@ pub fn reproduce_track(
     progress.stage("[2/5] the reward landscape at the mirrored start");
     let t = Instant::now();
     let horizon_s = {
-        let mpc = TrackMpc::new(&cfg.mpc_config(), track)?;
+        let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
         mpc.config().horizon as f64 * mpc.config().dt
     };
     let n = scale.grid.max(2);

@@ -14,7 +14,8 @@ crate::schema! {
 /// most 15 iterations, stop when |mean reward| ≤ 0.001), plus a warm start from the previous step
 /// ([`TeacherSettings::warm`]).
 /// The configuration file's `[collect.teacher]` table (its step is `simulation.step`, its seed
-/// the collection's).
+/// the collection's; the file's parser gives a partial `solver` table the teacher's defaults,
+/// serde alone would give it [`SolverSettings::default`]'s).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TeacherSettings {
@@ -52,7 +53,6 @@ pub struct TeacherSettings {
     /// these defaults): tolerance 1e-4 (the reward depends on planned positions, which this
     /// fixes to far better than a millimetre) and at most 30 iterations (a solve that needs
     /// more is scored as a failure rather than slowing the whole collection).
-    #[serde(deserialize_with = "teacher_solver")]
     pub solver: SolverSettings,
     /// Seed of the searches (each step's search gets its own stream).
     #[serde(skip)]
@@ -88,12 +88,6 @@ impl TeacherMethod {
 
 /// Evaluations of a warm-started gradient search (one control step from the last decision).
 const WARM_GRADIENT_EVALUATIONS: usize = 6;
-
-/// A teacher solver table: missing keys take the teacher's defaults.
-fn teacher_solver<'de, D: serde::Deserializer<'de>>(d: D) -> Result<SolverSettings, D::Error> {
-    let base = TeacherSettings::default().solver;
-    Ok(crate::param::deserialize_table::<_, (), _>(d, &base, None)?.0)
-}
 
 impl TeacherSettings {
     /// Checks the ranges documented on the fields (the bounds of `mu0` depend on the MPC's
