@@ -123,8 +123,10 @@ pub struct Scenario {
 /// flatten a struct beside a sub-table and still deny unknown keys with their positions).
 impl From<MpcConfig> for Scenario {
     fn from(mpc: MpcConfig) -> Self {
-        let start = StartDistribution::default();
-        Scenario { mpc, start }
+        Scenario {
+            mpc,
+            ..Default::default()
+        }
     }
 }
 
@@ -241,12 +243,8 @@ impl CollectTable {
     /// Checks the ranges documented on the fields, the teacher's included.
     pub fn validate(&self) -> Result<(), ParamError> {
         count("samples", self.samples as u64, 1, 1_000_000_000)?;
-        count(
-            "episodes_per_chunk",
-            self.episodes_per_chunk as u64,
-            1,
-            1_000_000,
-        )?;
+        let chunk = self.episodes_per_chunk as u64;
+        count("episodes_per_chunk", chunk, 1, 1_000_000)?;
         count("check_every", self.check_every as u64, 0, 1_000_000_000)?;
         self.teacher.validate().map_err(|e| e.within("teacher"))
     }
@@ -282,14 +280,6 @@ impl EvalTable {
 }
 
 impl Config {
-    /// The closed loop's settings (`record_plans` off).
-    pub fn sim_config(&self) -> SimConfig {
-        SimConfig {
-            record_plans: false,
-            ..self.simulation.clone()
-        }
-    }
-
     /// Algorithm 1's settings for the 1-D decision `t_tra` (`\[search\]`).
     pub fn search_settings(&self) -> SearchSettings {
         let s = &self.search;
@@ -649,7 +639,7 @@ mod tests {
     #[test]
     fn getters_equal_the_structs_defaults() {
         let c = Config::default();
-        assert_eq!(c.sim_config(), SimConfig::default());
+        assert_eq!(c.simulation, SimConfig::default());
         assert_eq!(c.teacher_settings(), TeacherSettings::default());
         assert_eq!(c.train_settings(0), TrainSettings::default());
         let s = c.search_settings();
@@ -729,6 +719,9 @@ solver = 3\n | solver | line 1
 [eval]\nseed = 1\n[solver]\n[eval]\n | - | line 4
 [scenario.gate]\nmass = 1\n[scenario.gate]\nmass = 2\n | - | line 3
 [simulation]\nstep = 0.02.5\n | - | line 2
+[scenario\n | - | line 1
+a = 1\n\nb = = 2\n | - | line 3
+[eval]\nepisodes = \n | - | line 2
 [simulation]\nrecord_plans = true\n | simulation.record_plans | line 2 | unknown field
 [train]\nseed = 3\n | train.seed | line 2 | unknown field
 [collect.teacher]\nseed = 3\n | collect.teacher.seed | line 2 | unknown field
@@ -816,18 +809,6 @@ solver = 3\n | solver | line 1
     }
 
     #[test]
-    fn syntax_errors_give_the_line() {
-        for (text, line) in [
-            ("[scenario\n", 1),
-            ("a = 1\n\nb = = 2\n", 3),
-            ("[eval]\nepisodes = \n", 2),
-        ] {
-            let msg = reject(text).to_string();
-            assert!(msg.contains(&format!("line {line}")), "{text:?}: {msg}");
-        }
-    }
-
-    #[test]
     fn load_names_the_file() {
         let dir = std::env::temp_dir().join(format!("highmpc-config-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -839,17 +820,11 @@ solver = 3\n | solver | line 1
         let e = Config::load(&bad).unwrap_err();
         assert_eq!(e.key(), Some("solver.tolerance"));
         assert!(e.to_string().starts_with(&bad.display().to_string()), "{e}");
+        let message = |file: &Path| Config::load(file).unwrap_err().to_string();
         let binary = dir.join("binary.toml");
         std::fs::write(&binary, [0xff, 0xfe, 0x00, 0x41]).unwrap();
-        assert!(Config::load(&binary)
-            .unwrap_err()
-            .to_string()
-            .contains("UTF-8"));
-        let missing = dir.join("missing.toml");
-        assert!(Config::load(&missing)
-            .unwrap_err()
-            .to_string()
-            .contains("cannot read"));
+        assert!(message(&binary).contains("UTF-8"));
+        assert!(message(&dir.join("missing.toml")).contains("cannot read"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

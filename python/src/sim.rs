@@ -64,7 +64,7 @@ impl ClosedLoop {
         let solver = mpc
             .solver(settings)
             .map_err(|e| value_error(format!("config: {e}")))?;
-        let sim = cfg.sim_config();
+        let sim = cfg.simulation.clone();
         Ok(Self {
             config: cfg,
             sim: sim.clone(),
@@ -370,7 +370,7 @@ pub fn fly<'py>(
     let mode = self::mode(mode)?;
     let cfg = self::config(config)?;
     let (mpc, settings) = crate::mpc::build(&cfg)?;
-    let mut sim = cfg.sim_config();
+    let mut sim = cfg.simulation.clone();
     sim.record_plans = record_plans;
     let mut solver = mpc
         .solver(settings)

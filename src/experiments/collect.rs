@@ -78,7 +78,7 @@ impl CollectSettings {
             samples: samples.unwrap_or(cfg.collect.samples),
             seed,
             shard,
-            sim: cfg.sim_config(),
+            sim: cfg.simulation.clone(),
             start: cfg.scenario.start,
             episodes_per_chunk: cfg.collect.episodes_per_chunk,
             teacher: TeacherSettings {

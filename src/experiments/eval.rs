@@ -213,7 +213,7 @@ impl ClosedLoop {
     /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`).
     pub fn from_config(cfg: &Config) -> Self {
         Self {
-            sim: cfg.sim_config(),
+            sim: cfg.simulation.clone(),
             solver: cfg.solver.clone(),
             teacher: cfg.teacher_settings(),
             perturbation: cfg.perturbation,

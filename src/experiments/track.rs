@@ -181,7 +181,7 @@ pub fn track_starts(
 
 /// The closed-loop settings of a track: the configured ones, the episode the track's length.
 pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
-    let mut sim = cfg.sim_config();
+    let mut sim = cfg.simulation.clone();
     sim.steps = ((track.duration / sim.step).round() as usize).max(1);
     sim
 }
