@@ -526,6 +526,7 @@ fn join(prefix: &str, key: &str) -> String {
     match (prefix, key) {
         (p, "." | "") => p.to_string(),
         ("", k) => k.to_string(),
+        (p, k) if k.starts_with('[') => format!("{p}{k}"),
         (p, k) => format!("{p}.{k}"),
     }
 }
@@ -704,6 +705,7 @@ mod tests {
 [bogus]\n | bogus | line 1 | unknown field
 [scenario.gate]\nlenght = 2\n | scenario.gate.lenght | line 2 | length
 [scenario.start]\nvelocty = [0, 1]\n | scenario.start.velocty | line 2 | unknown field
+[[scenario.start]]\npx = [0, 1]\n | scenario.start[0] | line 1
 [scenario]\ndt = "fast"\n | scenario.dt | line 2 | invalid type
 [scenario]\nhorizon = 1.5\n | scenario.horizon | line 2
 [scenario]\nhorizon = -1\n | scenario.horizon | line 2
