@@ -140,10 +140,6 @@ pub fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
     }
 }
 
-// ---------------------------------------------------------------------------------------------
-// Field descriptions
-// ---------------------------------------------------------------------------------------------
-
 /// One field of a settings struct as the configuration file shows it.
 #[derive(Debug)]
 pub struct Field {
