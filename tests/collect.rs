@@ -182,3 +182,46 @@ fn checked_steps_are_spread_over_the_episode() {
     };
     assert!(checked.iter().all(|&(e, i)| is_checked(&other, e, i)));
 }
+
+#[test]
+fn gradient_labels_near_the_gate_stay_on_the_search_not_on_the_passing_node() {
+    // A warm gradient search that starts on the bound t_tra = 0 with its gradient pointing out
+    // stops after one evaluation; its label is that bound. It used to be taken for a flat
+    // reward and replaced by the passing-node label (0.04–0.16 s: a jump at every gate).
+    let base = dir("gradient-near-gate");
+    let cfg = base.join("cfg.toml");
+    std::fs::write(&cfg, "[collect]\ncheck_every = 0\n").unwrap();
+    let out = base.join("data");
+    let o = Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["collect", "--samples", "600", "--seed", "3", "--quiet"])
+        .args(["--teacher", "gradient", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let data = Dataset::read_dir(&out).unwrap();
+    let before: Vec<f64> = data
+        .t_tra
+        .iter()
+        .map(|&t| f64::from(t))
+        .filter(|&t| t < 4.0 - 1e-6)
+        .collect();
+    let at_zero = before.iter().filter(|&&t| t == 0.0).count();
+    let on_node = before
+        .iter()
+        .filter(|&&t| t > 0.0 && ((t / 0.04) - (t / 0.04).round()).abs() < 1e-4)
+        .count();
+    assert!(
+        before.len() > 100 && at_zero > 0,
+        "{} {at_zero}",
+        before.len()
+    );
+    assert!(
+        on_node * 100 <= before.len(),
+        "{on_node} of {}",
+        before.len()
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}

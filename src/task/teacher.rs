@@ -6,7 +6,7 @@ use super::observation::observation;
 use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
 use super::sim::{Decision, HighLevelPolicy};
 use super::smooth_reward::GateGradientOracle;
-use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
+use crate::policy::{gradient_search, search, GradientRecord, GradientSettings, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
 crate::schema! {
@@ -241,7 +241,19 @@ impl TeacherPolicy {
             self.stats.failed_searches += 1;
             return None;
         };
-        let rewards: Vec<f64> = result.records.iter().filter_map(|r| r.reward).collect();
+        // All-equal rewards mean a flat reward only when they score two decisions or more: a
+        // warm search whose first point lies on a bound with the gradient pointing out stops
+        // after that one evaluation, and its label is that bound, not the passing node.
+        let scored: Vec<&GradientRecord> = result
+            .records
+            .iter()
+            .filter(|r| r.reward.is_some())
+            .collect();
+        let flat_test = scored.iter().any(|r| r.z != scored[0].z);
+        let rewards: Vec<f64> = match flat_test {
+            true => scored.iter().filter_map(|r| r.reward).collect(),
+            false => Vec::new(),
+        };
         Some(self.conclude(result.z[0], &rewards, nearest))
     }
 
