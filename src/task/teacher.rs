@@ -197,8 +197,8 @@ impl TeacherPolicy {
     }
 
     /// The gradient method: multi-start ascent cold, else a few steps from the previous
-    /// decision minus the elapsed time. All-equal start rewards (no start's plan reaches the
-    /// gate) take the passing-node label, as Algorithm 1's all-equal batches do.
+    /// decision minus the elapsed time. All-equal rewards at two decisions or more (no plan
+    /// reaches the gate) take the passing-node label, as Algorithm 1's all-equal batches do.
     fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let mut oracle = self.gradient.take().unwrap_or_else(|| {
             GateGradientOracle::new(&self.mpc, self.settings.solver.clone(), *quad, *gate, None)
