@@ -249,8 +249,8 @@ impl TeacherPolicy {
             .iter()
             .filter(|r| r.reward.is_some())
             .collect();
-        let flat_test = scored.iter().any(|r| r.z != scored[0].z);
-        let rewards: Vec<f64> = match flat_test {
+        let two_decisions = scored.iter().any(|r| r.z != scored[0].z);
+        let rewards: Vec<f64> = match two_decisions {
             true => scored.iter().filter_map(|r| r.reward).collect(),
             false => Vec::new(),
         };
