@@ -6,7 +6,7 @@ use super::observation::observation;
 use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
 use super::sim::{Decision, HighLevelPolicy};
 use super::smooth_reward::GateGradientOracle;
-use crate::policy::{gradient_search, search, GradientRecord, GradientSettings, SearchSettings};
+use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
 crate::schema! {
@@ -197,8 +197,8 @@ impl TeacherPolicy {
     }
 
     /// The gradient method: multi-start ascent cold, else a few steps from the previous
-    /// decision minus the elapsed time. All-equal rewards at two decisions or more (no plan
-    /// reaches the gate) take the passing-node label, as Algorithm 1's all-equal batches do.
+    /// decision minus the elapsed time. All-equal rewards (no plan reaches the gate) take the
+    /// passing-node label, as Algorithm 1's all-equal batches do ([`Self::conclude`]).
     fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let mut oracle = self.gradient.take().unwrap_or_else(|| {
             GateGradientOracle::new(&self.mpc, self.settings.solver.clone(), *quad, *gate, None)
@@ -241,37 +241,33 @@ impl TeacherPolicy {
             self.stats.failed_searches += 1;
             return None;
         };
-        // All-equal rewards mean a flat reward only when they score two decisions or more: a
-        // warm search whose first point lies on a bound with the gradient pointing out stops
-        // after that one evaluation, and its label is that bound, not the passing node.
-        let scored: Vec<&GradientRecord> = result
+        let scored: Vec<(f64, f64)> = result
             .records
             .iter()
-            .filter(|r| r.reward.is_some())
+            .filter_map(|r| r.reward.map(|v| (r.z[0], v)))
             .collect();
-        let two_decisions = scored.iter().any(|r| r.z != scored[0].z);
-        let rewards: Vec<f64> = match two_decisions {
-            true => scored.iter().filter_map(|r| r.reward).collect(),
-            false => Vec::new(),
-        };
-        Some(self.conclude(result.z[0], &rewards, nearest))
+        Some(self.conclude(result.z[0], &scored, nearest))
     }
 
-    /// The label of a finished search at `t_tra` whose last batch scored `rewards`: when they
-    /// are all equal (every plan the same) the reference code's passing-node label instead.
-    /// Keeps the decision and the plan `nearest` to it for the next step's warm start.
+    /// The label of a finished search at `t_tra` whose last batch scored `scored` (decision,
+    /// reward): when two decisions or more score all alike (every plan the same) the reference
+    /// code's passing-node label instead. One decision alone says nothing of the reward's
+    /// slope: a warm gradient search that starts on the bound `t_tra = 0` with its gradient
+    /// pointing out stops after that one evaluation, and its label is that bound. Keeps the
+    /// decision and the plan `nearest` to it for the next step's warm start.
     fn conclude(
         &mut self,
         mut t_tra: f64,
-        rewards: &[f64],
+        scored: &[(f64, f64)],
         nearest: Option<(Vec<f64>, Iterate<10, 4>)>,
     ) -> f64 {
-        let (lo, hi) = rewards
+        let (lo, hi) = scored
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, r)| {
                 (a.min(*r), b.max(*r))
             });
-        if !rewards.is_empty() && hi - lo <= 1e-12 {
+        let two_decisions = scored.iter().any(|(z, _)| *z != scored[0].0);
+        if two_decisions && hi - lo <= 1e-12 {
             self.stats.equal_rewards += 1;
             if let Some((_, it)) = &nearest {
                 t_tra = self.passing_label(it);
@@ -344,8 +340,14 @@ impl TeacherPolicy {
             }
         };
         let nearest = episode.nearest_solution(&result.mu);
-        let last = result.iterations.last().map(|l| l.rewards.as_slice());
-        Some(self.conclude(result.mu[0], last.unwrap_or(&[]), nearest))
+        let scored: Vec<(f64, f64)> = result.iterations.last().map_or(Vec::new(), |l| {
+            l.samples
+                .iter()
+                .map(|z| z[0])
+                .zip(l.rewards.iter().copied())
+                .collect()
+        });
+        Some(self.conclude(result.mu[0], &scored, nearest))
     }
 
     /// The teacher's search from a full (cold) restart at this state, with `method` (`None`:
