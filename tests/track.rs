@@ -55,10 +55,7 @@ fn search_on_mg2_finds_the_better_maximum_and_reports_each_gate() {
         assert_eq!(g["t_tra"].as_f64().unwrap(), times[i]);
         assert!(g["yz_error_m"].as_f64().unwrap() >= 0.0);
     }
-    // The mirrored start has two maxima on one ridge, about -20.3 near (0.92, 1.90) s and -18.3
-    // near (1.30, 2.27) s, and single searches land on either; the search must find the better.
     let reward = v["reward"].as_f64().unwrap();
-    assert!(reward > -19.5, "reward {reward}");
     // The reward is the plan's at the chosen times: re-solve cold and score it.
     let track = Track::mg2();
     let mut mpc = TrackMpc::new(&MpcConfig::default(), &track).unwrap();
@@ -74,6 +71,24 @@ fn search_on_mg2_finds_the_better_maximum_and_reports_each_gate() {
     assert!(r.status.is_success());
     let again = track_reward(&mpc, solver.states(), &times, RewardKind::Paper);
     assert!((again - reward).abs() < 1e-3, "{again} vs {reward}");
+
+    // Without the weight on the gate planes (the paper's weights alone) the mirrored start has
+    // two maxima on one ridge, about -20.3 near (0.92, 1.90) s and -18.3 near (1.30, 2.27) s,
+    // and single searches land on either; the multi-start search must find the better.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("mg2-plane0.toml");
+    let text = Track {
+        plane_weight: Some(0.0),
+        ..track
+    }
+    .to_toml();
+    std::fs::write(&file, text).unwrap();
+    let v = json(&highmpc(
+        &["search", "--track", file.to_str().unwrap(), "--json"],
+        None,
+    ));
+    let reward = v["reward"].as_f64().unwrap();
+    assert!(reward > -19.5, "reward {reward}");
 }
 
 #[test]
@@ -138,6 +153,15 @@ fn track_files_are_printed_checked_and_rejected_with_the_field() {
     let out = highmpc(&["track", "--check", bad.to_str().unwrap()], None);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("`name` = \"../x\""));
+    std::fs::write(
+        &bad,
+        text.replacen("plane_weight = 100.0", "plane_weight = -1.0", 1),
+    )
+    .unwrap();
+    let out = highmpc(&["track", "--check", bad.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("plane_weight") && err.contains("-1"), "{err}");
 }
 
 #[test]
@@ -201,6 +225,7 @@ fn a_sliding_gate_is_tracked_and_searched() {
         gates_ahead: 2,
         duration: 3.0,
         alpha: None,
+        plane_weight: None,
         gates: vec![TrackGate::Linear {
             center: [2.0, 0.0, 2.0],
             direction: [0.0, 1.0, 0.0],
@@ -299,4 +324,62 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
         flown.failures
     );
     assert!(flown.failures > 0);
+}
+
+/// mg2's bumps weigh the quadrotor's distance to each gate plane (`plane_weight`): flying fixed
+/// traversal times counted down, the planes are reached within 0.2 s of the decided times.
+/// With the paper's weights alone (no weight on `x`) the goal's pull sets when the planes are
+/// reached, early or late by up to a second (0.41 s on average here).
+#[test]
+fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
+    use highmpc::experiments::track::{track_sim, track_starts};
+    use highmpc::task::track::{run_track_episode, TrackDecision, TrackPolicy};
+    struct Countdown(Vec<f64>);
+    impl TrackPolicy for Countdown {
+        fn decide(
+            &mut self,
+            _: &TrackMpc,
+            t: f64,
+            _: &State,
+            _: &[GateState],
+            next: usize,
+        ) -> TrackDecision {
+            let left: Vec<f64> = self.0.iter().skip(next).map(|v| (v - t).max(0.0)).collect();
+            TrackDecision::high(&left)
+        }
+    }
+    let cfg = Config::default();
+    let with = Track::mg2();
+    let without = Track {
+        plane_weight: None,
+        ..with.clone()
+    };
+    let sim = track_sim(&cfg, &with);
+    let (mut late_with, mut late_without): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    for (quad, gates) in track_starts(&cfg, &with, 0, 4) {
+        for (track, late) in [(&with, &mut late_with), (&without, &mut late_without)] {
+            let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track).unwrap();
+            let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
+            let decided = [1.3, 2.5];
+            let mut policy = Countdown(decided.to_vec());
+            let flown = run_track_episode(
+                &mut mpc,
+                &mut solver,
+                &mut policy,
+                (quad, gates.clone()),
+                &sim,
+            );
+            assert_eq!(flown.failures, 0);
+            for (c, t) in flown.crossings.iter().zip(decided) {
+                late.push(c.map_or(f64::INFINITY, |c| c.time - t));
+            }
+        }
+    }
+    assert!(
+        late_with.iter().all(|d| d.abs() < 0.2),
+        "with the plane weight: {late_with:?}"
+    );
+    let mean_without =
+        late_without.iter().map(|d| d.abs()).sum::<f64>() / late_without.len() as f64;
+    assert!(mean_without > 0.25, "without: {late_without:?}");
 }

@@ -195,7 +195,9 @@ pub fn run(args: TrackArgs) -> CliResult {
     })?;
     print!(
         "# highmpc track `{}`: `--track FILE` reads a file like this one. Gates are flown in\n\
-         # order of their planes (x = pivot[0] or center[0]); kind = \"pendulum\" or \"linear\".\n{}",
+         # order of their planes (x = pivot[0] or center[0]); kind = \"pendulum\" or \"linear\".\n\
+         # plane_weight: the High-MPC bump's weight on x (the gate plane); absent: the x weight\n\
+         # of the configuration's q_track (0 by default, as the paper weighs its one gate).\n{}",
         track.name,
         track.to_toml()
     );

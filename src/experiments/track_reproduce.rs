@@ -452,7 +452,9 @@ pub fn reproduce_track(
     let _ = writeln!(
         report,
         "The mirrored start (hovering at (−1, 0, 2), the gates released from θ = π/2 and −π/2) is \
-         the hard case: the reward has two maxima on one curved ridge. Plain 2-D Algorithm 1 (N \
+         the prototype's hard case: without a weight on the gate planes (`plane_weight = 0`, the \
+         paper's weights) the reward has two maxima on one curved ridge; with it, see the \
+         landscape below. Plain 2-D Algorithm 1 (N \
          {}, β0 {}, {PLAIN_ITERATIONS} iterations, from the heuristic's times {}) against the \
          multi-start search ({} starts at {:?} × the heuristic, {} iterations each, the best of \
          the final means and best samples rescored cold), seeds 0–{}. Rewards scored by a cold \

@@ -304,6 +304,16 @@ pub struct Track {
     /// `scenario.alpha`); finite, >= 0. Gates close in time want narrower bumps than one gate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alpha: Option<f64>,
+    /// Weight on the quadrotor's distance to the gate plane (`x`) in each High-MPC bump
+    /// (default: the `x` weight of the configuration's `scenario.q_track`, 0 unless changed);
+    /// finite, >= 0; `mg2` has 100, as `y` and `z`. With 0 only the crossing's `y`, `z`,
+    /// attitude and velocity are pulled to the gate at `t_i`, and the time the plane is
+    /// reached is left to the goal's pull: in closed loop the quadrotor then reaches it up to
+    /// a second off the decided time (mostly late). Weighting `x` makes the decided crossing
+    /// time the flown one. Standard MPC never uses it (it tracks the next gate at every node
+    /// and would hold station on its plane).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plane_weight: Option<f64>,
     /// The gates, in the order they are flown through (their planes at increasing x); at
     /// least one.
     #[serde(rename = "gate")]
@@ -353,6 +363,7 @@ impl Track {
             gates_ahead: 1,
             duration: 3.0,
             alpha: None,
+            plane_weight: None,
             gates: vec![TrackGate::pendulum(
                 &config.pendulum,
                 start.theta,
@@ -381,6 +392,7 @@ impl Track {
             gates_ahead: 2,
             duration: 5.0,
             alpha: Some(25.0),
+            plane_weight: Some(100.0),
             gates: vec![
                 TrackGate::pendulum(&a, theta, theta_dot),
                 TrackGate::pendulum(&b, theta, theta_dot),
@@ -454,6 +466,9 @@ impl Track {
             MAX_GATES_AHEAD as u64,
         )?;
         positive("duration", self.duration)?;
+        if let Some(weight) = self.plane_weight {
+            non_negative("plane_weight", weight)?;
+        }
         if let Some(alpha) = self.alpha {
             non_negative("alpha", alpha)?;
         }

@@ -141,12 +141,23 @@ impl TrackMpc {
                 self.predictions[i][k] = g;
             }
         }
-        let q_track = State::from(self.config.q_track);
+        let q_bump = self.bump_weights(weighting);
         for k in 1..h {
             let (reference, weight) = self.blend(k, weighting);
             self.ocp.state_refs_mut()[k] = reference;
-            self.ocp.state_weights_mut()[k] = q_track * weight;
+            self.ocp.state_weights_mut()[k] = q_bump * weight;
         }
+    }
+
+    /// The diagonal `Q` of one gate's bump: the configuration's `q_track`, with the track's
+    /// `plane_weight` on `x` under High-MPC (standard MPC tracks the gate at every node, so a
+    /// weight on its plane would hold the quadrotor there).
+    fn bump_weights(&self, weighting: TrackWeighting) -> State {
+        let mut q = State::from(self.config.q_track);
+        if let (TrackWeighting::High { .. }, Some(w)) = (weighting, self.track.plane_weight) {
+            q[0] = w;
+        }
+        q
     }
 
     /// The reference and the weight of node `k`: the gate's own for one gate (so the one-gate
@@ -207,7 +218,7 @@ impl TrackMpc {
     /// the planned `states` (the un-blended sum of bumps; with the blend it differs from the
     /// tracking part of the solver's objective by a constant).
     pub fn bump_cost(&self, states: &[State], weighting: TrackWeighting) -> f64 {
-        let q = State::from(self.config.q_track);
+        let q = self.bump_weights(weighting);
         let mut cost = 0.0;
         for k in 1..self.config.horizon {
             for i in 0..self.active {
@@ -365,6 +376,50 @@ mod tests {
         assert!(report.status.is_success(), "{:?}", report.status);
         let r = track_reward(&mpc, solver.states(), &times, RewardKind::Paper);
         assert!(r.is_finite() && r < 0.0);
+    }
+
+    #[test]
+    fn the_plane_weight_weighs_x_in_high_mpc_bumps_only() {
+        let config = MpcConfig::default();
+        let track = Track::mg2();
+        let plane = track.plane_weight.unwrap();
+        assert!(plane > 0.0 && config.q_track[0] == 0.0);
+        let plain = Track {
+            plane_weight: None,
+            ..track.clone()
+        };
+        let quad = State::from([-2.0, 0.5, 1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let gates = [GateState::new(1.2, 0.1), GateState::new(-0.9, 0.3)];
+        let high = TrackWeighting::High {
+            traversal_times: &[0.9, 1.9],
+            alpha: 25.0,
+        };
+        let mut with = TrackMpc::new(&config, &track).unwrap();
+        let mut without = TrackMpc::new(&config, &plain).unwrap();
+        with.set_problem(&quad, &gates, 0, high);
+        without.set_problem(&quad, &gates, 0, high);
+        for k in 1..config.horizon {
+            let (a, b) = (
+                with.ocp().state_weights()[k],
+                without.ocp().state_weights()[k],
+            );
+            // The bump's total weight W_k, read off a tracked coordinate.
+            let total = b[1] / config.q_track[1];
+            assert!((a[0] - plane * total).abs() <= 1e-12 * plane);
+            assert_eq!(b[0], 0.0);
+            assert_eq!(a.rows(1, 9), b.rows(1, 9));
+            assert_eq!(with.ocp().state_refs()[k], without.ocp().state_refs()[k]);
+        }
+        // Standard MPC tracks the next gate at every node: no weight on its plane.
+        with.set_problem(&quad, &gates, 0, TrackWeighting::Standard);
+        without.set_problem(&quad, &gates, 0, TrackWeighting::Standard);
+        for k in 1..config.horizon {
+            assert_eq!(
+                with.ocp().state_weights()[k],
+                without.ocp().state_weights()[k]
+            );
+            assert_eq!(with.ocp().state_weights()[k][0], 0.0);
+        }
     }
 
     #[test]
