@@ -680,6 +680,9 @@ pub fn reproduce_track(
     );
     report += &track_markdown_table(&evaluation);
     report.push('\n');
+    if let Some(line) = ordering_sentence(&evaluation) {
+        let _ = writeln!(report, "{line}\n");
+    }
 
     // 5. Flights: the first evaluation start and the mirrored start.
     let sim = track_sim(cfg, track);
@@ -780,4 +783,72 @@ fn join(v: &[f64], digits: usize) -> String {
         .map(|t| format!("{t:.digits$}"))
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// How `high-mlp`'s all-gates pass rate compares with every other controller flown from as
+/// many starts: above, below, or level (the Wilson intervals overlap).
+fn ordering_sentence(reports: &[TrackControllerReport]) -> Option<String> {
+    let mlp = reports.iter().find(|r| r.name == "high-mlp")?;
+    let parts: Vec<String> = reports
+        .iter()
+        .filter(|r| r.name != mlp.name && r.episodes == mlp.episodes)
+        .map(|r| {
+            let (a, b) = (mlp.pass_rate_ci95, r.pass_rate_ci95);
+            let verdict = if a[0] > b[1] {
+                "above, the intervals disjoint"
+            } else if a[1] < b[0] {
+                "below, the intervals disjoint"
+            } else {
+                "level (the intervals overlap)"
+            };
+            format!("`{}`: {verdict}", r.name)
+        })
+        .collect();
+    (!parts.is_empty()).then(|| format!("high-mlp against {}.", parts.join("; ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments::stats::Quantiles;
+
+    fn report(name: &str, episodes: usize, ci: [f64; 2]) -> TrackControllerReport {
+        let q = Quantiles {
+            median: 0.0,
+            p95: 0.0,
+        };
+        TrackControllerReport {
+            name: name.into(),
+            episodes,
+            all_gates_passed: 0,
+            pass_rate: 0.5 * (ci[0] + ci[1]),
+            pass_rate_ci95: ci,
+            gates: Vec::new(),
+            final_goal_distance_m: q,
+            failures: 0,
+            failures_by_status: Default::default(),
+            solve_ms: q,
+        }
+    }
+
+    #[test]
+    fn the_ordering_sentence_compares_intervals_from_as_many_starts() {
+        let reports = [
+            report("high-mlp", 500, [0.82, 0.88]),
+            report("standard", 500, [0.49, 0.58]),
+            report("heuristic", 500, [0.97, 0.99]),
+            report("high-search", 20, [0.76, 0.99]),
+        ];
+        assert_eq!(
+            ordering_sentence(&reports).unwrap(),
+            "high-mlp against `standard`: above, the intervals disjoint; `heuristic`: below, \
+             the intervals disjoint."
+        );
+        let level = [
+            report("high-mlp", 500, [0.82, 0.88]),
+            report("heuristic", 500, [0.87, 0.9]),
+        ];
+        assert!(ordering_sentence(&level).unwrap().contains("level"));
+        assert_eq!(ordering_sentence(&reports[1..]), None);
+    }
 }
