@@ -20,26 +20,9 @@ use highmpc::config::Config;
 use highmpc::experiments::track::{track_sim, track_starts};
 use highmpc::solver::Start;
 use highmpc::task::track::{
-    run_track_episode, track_reward, Track, TrackDecision, TrackMpc, TrackPolicy, TrackWeighting,
+    run_track_episode, track_reward, Track, TrackCountdownPolicy, TrackMpc, TrackWeighting,
 };
-use highmpc::task::{GateState, RewardKind, State};
-
-/// Fixed traversal times \[s from the start\], counted down; a crossed gate's is dropped.
-struct Countdown(Vec<f64>);
-
-impl TrackPolicy for Countdown {
-    fn decide(
-        &mut self,
-        _: &TrackMpc,
-        t: f64,
-        _: &State,
-        _: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        let left: Vec<f64> = self.0.iter().skip(next).map(|v| (v - t).max(0.0)).collect();
-        TrackDecision::high(&left)
-    }
-}
+use highmpc::task::RewardKind;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let starts: usize = match std::env::args().nth(1) {
@@ -89,7 +72,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let flown = run_track_episode(
                 &mut mpc,
                 &mut solver,
-                &mut Countdown(best.1.to_vec()),
+                &mut TrackCountdownPolicy {
+                    times: best.1.to_vec(),
+                },
                 (quad, gates.clone()),
                 &sim,
             );

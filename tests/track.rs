@@ -333,21 +333,7 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
 #[test]
 fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
     use highmpc::experiments::track::{track_sim, track_starts};
-    use highmpc::task::track::{run_track_episode, TrackDecision, TrackPolicy};
-    struct Countdown(Vec<f64>);
-    impl TrackPolicy for Countdown {
-        fn decide(
-            &mut self,
-            _: &TrackMpc,
-            t: f64,
-            _: &State,
-            _: &[GateState],
-            next: usize,
-        ) -> TrackDecision {
-            let left: Vec<f64> = self.0.iter().skip(next).map(|v| (v - t).max(0.0)).collect();
-            TrackDecision::high(&left)
-        }
-    }
+    use highmpc::task::track::{run_track_episode, TrackCountdownPolicy};
     let cfg = Config::default();
     let with = Track::mg2();
     let without = Track {
@@ -361,7 +347,9 @@ fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
             let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track).unwrap();
             let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
             let decided = [1.3, 2.5];
-            let mut policy = Countdown(decided.to_vec());
+            let mut policy = TrackCountdownPolicy {
+                times: decided.to_vec(),
+            };
             let flown = run_track_episode(
                 &mut mpc,
                 &mut solver,

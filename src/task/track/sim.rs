@@ -88,6 +88,34 @@ impl TrackPolicy for TrackStandardPolicy {
     }
 }
 
+/// Fixed traversal times \[s from the episode's start\], counted down: gate `i`'s bump at
+/// `times[i] − t`, at least 0; a crossed gate's time is dropped. One decision flown without
+/// re-deciding (the single gate's `countdown:T`, for a track).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackCountdownPolicy {
+    /// The traversal time of each gate of the track \[s from the start\].
+    pub times: Vec<f64>,
+}
+
+impl TrackPolicy for TrackCountdownPolicy {
+    fn decide(
+        &mut self,
+        _mpc: &TrackMpc,
+        t: f64,
+        _quad: &State,
+        _gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let mut left = [0.0; MAX_GATES_AHEAD];
+        let mut count = 0;
+        for (slot, v) in left.iter_mut().zip(self.times.iter().skip(next)) {
+            *slot = (v - t).max(0.0);
+            count += 1;
+        }
+        TrackDecision::high(&left[..count])
+    }
+}
+
 /// The distance/speed heuristic: `t_i` = the path length from the quadrotor through the
 /// centres of the gates ahead up to gate `i`, over an average speed.
 #[derive(Clone, Copy, Debug)]
@@ -535,6 +563,20 @@ mod tests {
     use crate::task::mpc::MpcConfig;
     use crate::task::sim::{run_episode, StandardPolicy, StartDistribution};
     use crate::task::track::Track;
+
+    #[test]
+    fn a_countdown_counts_down_and_drops_crossed_gates() {
+        let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
+        let mut p = TrackCountdownPolicy {
+            times: vec![1.0, 2.0],
+        };
+        let (quad, gates) = (State::zeros(), [GateState::zeros(); 2]);
+        let mut at = |t, next| p.decide(&mpc, t, &quad, &gates, next);
+        assert_eq!(at(0.5, 0).traversal_times(), &[0.5, 1.5]);
+        assert_eq!(at(1.5, 1).traversal_times(), &[0.5]);
+        assert_eq!(at(3.0, 1).traversal_times(), &[0.0]);
+        assert!(at(3.0, 2).traversal_times().is_empty());
+    }
 
     #[test]
     fn the_one_gate_track_flies_as_the_single_gate_loop() {
