@@ -371,3 +371,81 @@ fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
         late_without.iter().map(|d| d.abs()).sum::<f64>() / late_without.len() as f64;
     assert!(mean_without > 0.25, "without: {late_without:?}");
 }
+
+#[test]
+fn the_mirror_image_of_a_flight_is_a_flight_and_its_observations_mirror() {
+    // What training on mirror images relies on: on mg2 the mirrored start, flown with the
+    // same decisions, gives the mirrored flight, and every observation is the original's
+    // times MIRROR_SIGNS.
+    use highmpc::experiments::track::{track_sim, track_starts};
+    use highmpc::learn::track::{track_observation, MIRROR_SIGNS};
+    use highmpc::task::track::{mirror_quad, run_track_episode, TrackCountdownPolicy};
+    let cfg = Config::default();
+    let track = Track::mg2();
+    assert!(track.mirror_symmetric(&cfg.scenario.mpc));
+    let mut sim = track_sim(&cfg, &track);
+    sim.steps = 80;
+    for (quad, gates) in track_starts(&cfg, &track, 3, 2) {
+        let mirrored_gates: Vec<GateState> = gates
+            .iter()
+            .zip(&track.gates)
+            .map(|(s, g)| g.mirror_state(s).unwrap())
+            .collect();
+        let fly = |start: (State, Vec<GateState>)| {
+            let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track).unwrap();
+            let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
+            let mut policy = TrackCountdownPolicy {
+                times: vec![1.2, 2.4],
+            };
+            run_track_episode(&mut mpc, &mut solver, &mut policy, start, &sim)
+        };
+        let original = fly((quad, gates.clone()));
+        let image = fly((mirror_quad(&quad), mirrored_gates));
+        assert_eq!(original.failures + image.failures, 0);
+        for (k, (a, b)) in original
+            .trajectory
+            .iter()
+            .zip(&image.trajectory)
+            .enumerate()
+        {
+            assert!(
+                (mirror_quad(a) - b).amax() < 1e-8,
+                "step {k}: {a:?} mirrored is not {b:?}"
+            );
+            let o = track_observation(
+                &track.gates,
+                &original.gate_trajectory[k],
+                0,
+                2,
+                &track.goal,
+                a,
+            );
+            let m = track_observation(
+                &track.gates,
+                &image.gate_trajectory[k],
+                0,
+                2,
+                &track.goal,
+                b,
+            );
+            for (i, (x, y)) in o.iter().zip(&m).enumerate() {
+                // Roll and yaw differences may wrap by 2π together; compare on the circle.
+                let d = x * MIRROR_SIGNS[i % 9] - y;
+                let d = if i % 9 == 3 || i % 9 == 5 {
+                    (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI
+                } else {
+                    d
+                };
+                assert!(d.abs() < 1e-8, "step {k}, observation {i}: {x} vs {y}");
+            }
+        }
+    }
+    // A track off the plane is not its own mirror image; nor is one with lopsided rate bounds.
+    let mut shifted = track.clone();
+    shifted.goal[1] = 0.5;
+    assert!(!shifted.mirror_symmetric(&cfg.scenario.mpc));
+    let mut lopsided = cfg.scenario.mpc.clone();
+    lopsided.input_lower[3] = -5.0;
+    assert!(!track.mirror_symmetric(&lopsided));
+}

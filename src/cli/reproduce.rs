@@ -39,8 +39,8 @@ pub struct ReproduceArgs {
     /// the search at the mirrored start (one start against several, the reward landscape),
     /// collection, training and the evaluation of high-mlp, high-search, standard and
     /// heuristic, in its own report. Default scale: 64 collection episodes, 1000 epochs, 500
-    /// evaluation episodes (20 for high-search); --quick: 12, 300, 100 (4). --samples and
-    /// --teacher are for the single gate.
+    /// evaluation episodes (20 for high-search, which searches every 5 steps); --quick: 12,
+    /// 300, 100 (4). --samples and --teacher are for the single gate.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.

@@ -245,18 +245,25 @@ pub fn collect(cfg: &Config, track: &str, args: &super::collect::CollectArgs) ->
 }
 
 /// `highmpc train --track T --data DIR --out FILE.json`.
+///
+/// The training rows' mirror images in the plane `y = 0` are trained on too when the track is
+/// its own mirror image (`mg2` is) and `no_mirror` is not set.
 pub fn train(
+    cfg: &Config,
     track: &str,
     data: &Path,
     out: &Path,
     settings: &highmpc::learn::TrainSettings,
+    no_mirror: bool,
     quiet: bool,
 ) -> CliResult {
     let track = load_track(track)?;
+    let mirror = !no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
     let policy = highmpc::experiments::track::train_track_dir(
         data,
         &track,
         settings,
+        mirror,
         out,
         &Terminal::new(quiet),
     )
@@ -265,12 +272,13 @@ pub fn train(
         let rmse: Vec<String> = r.test_rmse.iter().map(|v| format!("{v:.3}")).collect();
         let std: Vec<String> = r.test_label_std.iter().map(|v| format!("{v:.3}")).collect();
         println!(
-            "track {}: {} training / {} validation / {} test samples, best epoch {}, test RMSE \
-             per gate [{}] s (label std [{}] s), {:.0} s -> {}",
+            "track {}: {} training / {} validation / {} test samples ({} of them mirror images), \
+             best epoch {}, test RMSE per gate [{}] s (label std [{}] s), {:.0} s -> {}",
             track.name,
             r.n_train,
             r.n_validation,
             r.n_test,
+            r.mirror_images,
             r.best_epoch,
             rmse.join(", "),
             std.join(", "),

@@ -19,6 +19,12 @@ pub struct TrainArgs {
     /// No progress bar (a track training).
     #[arg(long = "quiet")]
     quiet_track: bool,
+    /// With --track: train on the flown samples only. By default a track that is its own
+    /// mirror image in the plane y = 0 (mg2 is: gates and goal at y = 0, symmetric body-rate
+    /// bounds) adds the mirror image of every sample (Δy, roll, yaw and Δv_y negated, the same
+    /// traversal times) to its episode before the split, which doubles the data for free.
+    #[arg(long, requires = "track")]
+    no_mirror: bool,
     /// Folder of datasets: every `*.npz` in it (as written by data collection) is read, in file
     /// name order, and concatenated.
     #[arg(long, value_name = "DIR")]
@@ -72,7 +78,15 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         ..d
     };
     if let Some(track) = &args.track {
-        return super::track::train(track, &args.data, &args.out, &settings, args.quiet_track);
+        return super::track::train(
+            cfg,
+            track,
+            &args.data,
+            &args.out,
+            &settings,
+            args.no_mirror,
+            args.quiet_track,
+        );
     }
     let training = Training {
         data: args.data.clone(),

@@ -723,19 +723,23 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
     Ok(all)
 }
 
-/// Trains the track MLP on the datasets in `dir` and writes it to `out` (JSON).
+/// Trains the track MLP on the datasets in `dir` and writes it to `out` (JSON); with `mirror`,
+/// on the training rows' mirror images too (see [`train_track`](crate::learn::track::train_track);
+/// the caller checks [`Track::mirror_symmetric`]).
 pub fn train_track_dir(
     dir: &std::path::Path,
     track: &Track,
     settings: &crate::learn::TrainSettings,
+    mirror: bool,
     out: &std::path::Path,
     progress: &dyn Progress,
 ) -> Result<TrackMlp, ExperimentError> {
     let data = read_track_dir(dir, track.gates_ahead)?;
     progress.begin("train", "epochs", settings.epochs as u64);
-    let policy = crate::learn::track::train_track(&data, &track.name, settings, |_, _, v| {
-        progress.advance(1, &format!("validation MSE {v:.4} s²"));
-    })?;
+    let policy =
+        crate::learn::track::train_track(&data, &track.name, settings, mirror, |_, _, v| {
+            progress.advance(1, &format!("validation MSE {v:.4} s²"));
+        })?;
     progress.finish();
     policy
         .save(out)

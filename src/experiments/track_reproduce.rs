@@ -31,6 +31,12 @@ use std::time::Instant;
 /// Iterations of the plain (one-start) 2-D Algorithm 1 the multi-start search is compared with.
 pub const PLAIN_ITERATIONS: usize = 15;
 
+/// `high-search` in the evaluation searches every this many steps and counts its last decision
+/// down in between, as `eval --track` does by default and as the issue's prototype did: a search
+/// at every step costs five times as much (about 330 s for 20 episodes at full scale) for a
+/// controller that is only a reference for the learned one.
+pub const ONLINE_SEARCH_EVERY: usize = 5;
+
 /// One search of a [`TrackSearchComparison`].
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrackSearchRun {
@@ -595,7 +601,8 @@ pub fn reproduce_track(
         ..cfg.train_settings(run.seed)
     };
     progress.begin("train", "epochs", train_settings.epochs as u64);
-    let policy = train_track(&data, &track.name, &train_settings, |_, _, v| {
+    let mirror = track.mirror_symmetric(&cfg.scenario.mpc);
+    let policy = train_track(&data, &track.name, &train_settings, mirror, |_, _, v| {
         progress.advance(1, &format!("validation MSE {v:.4} s²"));
     })?;
     progress.finish();
@@ -628,7 +635,7 @@ pub fn reproduce_track(
             report,
             "MLP 18 → 32 → 32 → 2, {} epochs, {} training / {} validation / {} test samples (split \
              by episode), best epoch {}: test RMSE per gate [{}] s (the labels' std [{}] s), \
-             {:.0} s. `track_policy.json`.\n\n![loss curve](track_loss_curve.png)\n",
+             {:.0} s. {}`track_policy.json`.\n\n![loss curve](track_loss_curve.png)\n",
             scale.epochs,
             r.n_train,
             r.n_validation,
@@ -636,7 +643,18 @@ pub fn reproduce_track(
             r.best_epoch,
             join(&r.test_rmse, 3),
             join(&r.test_label_std, 3),
-            r.seconds
+            r.seconds,
+            if r.mirror_images > 0 {
+                format!(
+                    "The track is its own mirror image in the plane y = 0, so each of the {} \
+                     flown samples' mirror images (Δy, roll, yaw and Δv_y negated, the same \
+                     traversal times) joined the data in its sample's episode (the counts \
+                     include them). ",
+                    r.mirror_images
+                )
+            } else {
+                String::new()
+            }
         );
     }
 
@@ -664,6 +682,7 @@ pub fn reproduce_track(
         let online = TrackEvaluation {
             controllers: vec![ControllerSpec::HighSearch],
             episodes: scale.search_episodes,
+            search_every: ONLINE_SEARCH_EVERY,
             ..base.clone()
         };
         evaluation.extend(run_track_evaluation(cfg, track, &online, progress)?);
@@ -675,7 +694,8 @@ pub fn reproduce_track(
         "From the same random starts (evaluation seed {}; high-search flies the first {}): \
          the all-gates pass rate with its Wilson 95 % interval, per gate the pass rate and the \
          median miss where its plane was crossed. `heuristic`: t_i = path length to gate i / \
-         {HEURISTIC_SPEED} m/s; `high-search`: the teacher online.\n",
+         {HEURISTIC_SPEED} m/s; `high-search`: the teacher online, searching every \
+         {ONLINE_SEARCH_EVERY} steps (its last decision counted down in between).\n",
         run.seed, scale.search_episodes
     );
     report += &track_markdown_table(&evaluation);
@@ -750,6 +770,7 @@ pub fn reproduce_track(
         "collection": {"episodes": scale.collect_episodes, "samples": data.len(), "seconds": collect_s},
         "training": record,
         "evaluation": evaluation,
+        "high_search_every": ONLINE_SEARCH_EVERY,
         "flights": flight_files,
         "timings_s": timings,
     });

@@ -50,6 +50,11 @@ pub fn gate_observation(gate: &TrackGate, quad: &State, s: &GateState) -> [f64; 
     ]
 }
 
+/// The signs that turn one gate's observation into that of the scene's mirror image in the
+/// plane `y = 0`: `Δy`, the roll and yaw differences and `Δv_y` change sign. (A missing gate,
+/// the goal at rest, mirrors the same way when the goal lies in that plane.)
+pub const MIRROR_SIGNS: [f64; OBS_DIM] = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0];
+
 /// The observation of `m` gates from `next` on (a missing gate is the goal at rest).
 pub fn track_observation(
     gates: &[TrackGate],
@@ -132,6 +137,24 @@ impl TrackDataset {
     /// Whether label `j` of row `r` belongs to a gate (not padding).
     pub fn is_gate(&self, r: usize, j: usize) -> bool {
         (j as i64) < self.gates[r]
+    }
+
+    /// The rows followed by their mirror images in the plane `y = 0` ([`MIRROR_SIGNS`] on
+    /// every gate's observation; the same labels, gates and episodes). On a track that is its
+    /// own mirror image ([`Track::mirror_symmetric`](crate::task::track::Track::mirror_symmetric))
+    /// the mirror image of a sample is a sample the teacher could have labelled.
+    pub fn with_mirror_images(&self) -> TrackDataset {
+        let mut out = self.clone();
+        out.obs.extend(
+            self.obs
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| v * MIRROR_SIGNS[i % OBS_DIM] as f32),
+        );
+        out.t_tra.extend_from_slice(&self.t_tra);
+        out.gates.extend_from_slice(&self.gates);
+        out.episode.extend_from_slice(&self.episode);
+        out
     }
 
     /// Appends another dataset's rows (of the same `m`).
@@ -290,8 +313,11 @@ pub struct TrackMlp {
 /// The training of a [`TrackMlp`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrackTrainRecord {
-    /// Rows trained on, validated on, tested on.
+    /// Rows trained on (their mirror images included).
     pub n_train: usize,
+    /// Mirror images added to the data before the split (0: none; older files lack it).
+    #[serde(default)]
+    pub mirror_images: usize,
     /// Validation rows.
     pub n_validation: usize,
     /// Test rows.
@@ -424,18 +450,32 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 
 /// Trains the track MLP on `data` (split by episode or sample as `settings` says; the epoch
 /// with the lowest validation MSE is kept). The loss, the labels' normalisation and the errors
-/// count only the labels of gates that exist (`data.gates`). `on_epoch(epoch, train_mse,
-/// validation_mse)`.
+/// count only the labels of gates that exist (`data.gates`). With `mirror` every sample's
+/// mirror image joins the data in its sample's episode ([`TrackDataset::with_mirror_images`];
+/// only for a track that is its own mirror image), so each split holds both.
+/// `on_epoch(epoch, train_mse, validation_mse)`.
 pub fn train_track(
     data: &TrackDataset,
     track: &str,
     settings: &TrainSettings,
+    mirror: bool,
     mut on_epoch: impl FnMut(usize, f64, f64),
 ) -> Result<TrackMlp, LearnError> {
     settings.validate()?;
     data.check()
         .map_err(|(a, m)| LearnError::Data(format!("`{a}` {m}")))?;
     let start = std::time::Instant::now();
+    // Each mirror image keeps its sample's episode, so it lands in the same split: no image
+    // of a held-out episode is trained on, and validation (which picks the epoch) has twice
+    // the rows.
+    let images = if mirror { data.len() } else { 0 };
+    let with_images;
+    let data = if mirror {
+        with_images = data.with_mirror_images();
+        &with_images
+    } else {
+        data
+    };
     let (n_in, m) = (data.inputs(), data.outputs);
     let rng = |stream: u64| {
         let mut r = ChaCha8Rng::seed_from_u64(settings.seed);
@@ -671,6 +711,7 @@ pub fn train_track(
         .collect();
     policy.record = Some(TrackTrainRecord {
         n_train: train_rows.len(),
+        mirror_images: images,
         n_validation: val_rows.len(),
         n_test: test_rows.len(),
         train_mse: train_curve,
@@ -712,7 +753,7 @@ mod tests {
             learning_rate: 3e-3,
             ..TrainSettings::default()
         };
-        train_track(data, "test", &settings, |_, _, _| {}).unwrap()
+        train_track(data, "test", &settings, false, |_, _, _| {}).unwrap()
     }
 
     /// Padding labels (a gate that does not exist) are left out of training: rows with one
@@ -766,5 +807,54 @@ mod tests {
         let again = fit(&data);
         assert_eq!(again.layers, p.layers);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Training on mirror images teaches the mirrored half of a symmetric map: samples with
+    /// `Δy > 0` only, labels even in `Δy` (as a symmetric track's are); with the images the
+    /// network predicts the unseen `Δy < 0` half, without them it extrapolates wrongly.
+    #[test]
+    fn mirror_images_teach_the_unseen_half_of_a_symmetric_map() {
+        let label = |o: &[f64]| 1.0 + 0.3 * o[0] + 0.5 * o[1].abs();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut d = TrackDataset::new(1);
+        for e in 0..30 {
+            for _ in 0..40 {
+                let mut o: Vec<f64> = (0..9).map(|_| rng.random_range(-2.0..2.0)).collect();
+                o[1] = o[1].abs();
+                d.push(&o, &[label(&o)], 1, e);
+            }
+        }
+        let images = d.with_mirror_images();
+        assert_eq!(images.len(), 2 * d.len());
+        assert_eq!(images.obs[d.obs.len() + 1], -d.obs[1]);
+        assert_eq!(images.obs[d.obs.len()], d.obs[0]);
+        let settings = TrainSettings {
+            epochs: 80,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        let train = |mirror| train_track(&d, "test", &settings, mirror, |_, _, _| {}).unwrap();
+        let (plain, mirrored) = (train(false), train(true));
+        let (a, b) = (
+            plain.record.clone().unwrap(),
+            mirrored.record.clone().unwrap(),
+        );
+        assert_eq!((a.mirror_images, b.mirror_images), (0, d.len()));
+        assert_eq!(
+            (2 * a.n_train, 2 * a.n_validation, 2 * a.n_test),
+            (b.n_train, b.n_validation, b.n_test)
+        );
+        let error = |p: &TrackMlp| {
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let mut se = 0.0;
+            for _ in 0..400 {
+                let mut o: Vec<f64> = (0..9).map(|_| rng.random_range(-1.5..1.5)).collect();
+                o[1] = -o[1].abs();
+                se += (p.predict(&o)[0] - label(&o)).powi(2);
+            }
+            (se / 400.0).sqrt()
+        };
+        let (without, with) = (error(&plain), error(&mirrored));
+        assert!(with < 0.1 && without > 3.0 * with, "{without} vs {with}");
     }
 }

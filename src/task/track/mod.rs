@@ -29,6 +29,16 @@ use crate::param::{each, finite, fmt_f64, non_negative, positive, ParamError};
 use nalgebra::Vector3;
 use rand::Rng;
 
+/// The mirror image of a quadrotor state in the plane `y = 0`: `y`, `v_y` and the
+/// quaternion's `x` and `z` parts change sign (roll and yaw do, pitch does not).
+pub fn mirror_quad(quad: &State) -> State {
+    let mut m = *quad;
+    for i in [1, 4, 6, 8] {
+        m[i] = -m[i];
+    }
+    m
+}
+
 /// Most gates the MPC looks ahead to (the length of the decision vector).
 pub const MAX_GATES_AHEAD: usize = 4;
 
@@ -158,6 +168,30 @@ impl TrackGate {
                 .as_pendulum()
                 .map_or_else(Vector3::zeros, |p| p.velocity(s)),
             TrackGate::Linear { direction, .. } => Self::unit_direction(direction) * s[1],
+        }
+    }
+
+    /// The state of this gate that is the mirror image of `s` in the plane `y = 0` (centre
+    /// `y`, velocity `v_y` and roll change sign), or `None` when the gate's motion is not
+    /// its own mirror image: a pendulum needs its pivot at `y = 0` (then `θ, θ̇ → −θ, −θ̇`); a
+    /// slider its centre at `y = 0` and a direction along `z` (`s` kept) or along `y` (`s, ṡ →
+    /// −s, −ṡ`).
+    pub fn mirror_state(&self, s: &GateState) -> Option<GateState> {
+        match self {
+            TrackGate::Pendulum { pivot, .. } => (pivot[1] == 0.0).then(|| -s),
+            TrackGate::Linear {
+                center, direction, ..
+            } => {
+                if center[1] != 0.0 {
+                    None
+                } else if direction[1] == 0.0 {
+                    Some(*s)
+                } else if direction[0] == 0.0 && direction[2] == 0.0 {
+                    Some(-s)
+                } else {
+                    None
+                }
+            }
         }
     }
 
@@ -502,6 +536,22 @@ impl Track {
         config
     }
 
+    /// Whether this track, flown with `config`, is its own mirror image in the plane `y = 0`:
+    /// the goal state (the track's position, the configuration's attitude and velocity) and
+    /// every gate's motion are ([`TrackGate::mirror_state`]), and the body-rate bounds about
+    /// `x` and `z` are symmetric; the quadrotor model and the diagonal weights always are.
+    /// Then the mirror image of a flight is a flight ([`mirror_quad`]) and a decision's mirror
+    /// image is the same decision, which is what lets training add the mirror image of every
+    /// sample.
+    pub fn mirror_symmetric(&self, config: &MpcConfig) -> bool {
+        let probe = GateState::new(0.3, -0.2);
+        let goal = State::from(self.mpc_config(config).goal);
+        mirror_quad(&goal) == goal
+            && self.gates.iter().all(|g| g.mirror_state(&probe).is_some())
+            && config.input_lower[1] == -config.input_upper[1]
+            && config.input_lower[3] == -config.input_upper[3]
+    }
+
     /// Draws a start: the quadrotor from `start` (the same draws as the one-gate task's, the
     /// first gate's angle and rate in place of `start`'s), then each further gate's state.
     pub fn sample_start(
@@ -535,6 +585,48 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn a_gate_mirror_state_is_its_mirror_image_or_none() {
+        let mirror = |v: Vector3<f64>| Vector3::new(v[0], -v[1], v[2]);
+        let slider = |center: [f64; 3], direction: [f64; 3]| TrackGate::Linear {
+            center,
+            direction,
+            speed: 1.0,
+            travel: 1.0,
+            offset: [-0.5, 0.5],
+        };
+        let symmetric = [
+            Track::mg2().gates[1],
+            slider([4.0, 0.0, 2.0], [0.0, 0.0, 1.0]),
+            slider([4.0, 0.0, 2.0], [0.0, -2.0, 0.0]),
+        ];
+        for gate in &symmetric {
+            for s in [GateState::new(0.4, -0.7), GateState::new(-1.1, 0.3)] {
+                let m = gate.mirror_state(&s).unwrap();
+                assert!((gate.position(&m) - mirror(gate.position(&s))).amax() < 1e-12);
+                assert!((gate.velocity(&m) - mirror(gate.velocity(&s))).amax() < 1e-12);
+                assert_eq!(gate.roll(&m), -gate.roll(&s));
+            }
+        }
+        let mut off = Track::mg2().gates[0];
+        if let TrackGate::Pendulum { pivot, .. } = &mut off {
+            pivot[1] = 0.2;
+        }
+        let s = GateState::new(0.1, 0.0);
+        assert!(off.mirror_state(&s).is_none());
+        assert!(slider([4.0, 0.0, 2.0], [0.0, 1.0, 1.0])
+            .mirror_state(&s)
+            .is_none());
+        assert!(slider([4.0, 0.1, 2.0], [0.0, 0.0, 1.0])
+            .mirror_state(&s)
+            .is_none());
+        // A quadrotor state mirrored twice is itself; roll and yaw flip, pitch stays.
+        let q = State::from([1.0, 2.0, 3.0, 0.9, 0.1, 0.2, 0.3, 4.0, 5.0, 6.0]);
+        assert_eq!(mirror_quad(&mirror_quad(&q)), q);
+        assert_eq!(mirror_quad(&q)[5], 0.2);
+        assert!(Track::mg2().mirror_symmetric(&MpcConfig::default()));
+    }
 
     #[test]
     fn mg2_round_trips_through_toml_and_validates() {
