@@ -246,8 +246,8 @@ pub fn collect(cfg: &Config, track: &str, args: &super::collect::CollectArgs) ->
 
 /// `highmpc train --track T --data DIR --out FILE.json`.
 ///
-/// The training rows' mirror images in the plane `y = 0` are trained on too when the track is
-/// its own mirror image (`mg2` is) and `no_mirror` is not set.
+/// Every sample's mirror image in the plane `y = 0` joins the data when the track is its own
+/// mirror image (`mg2` is) and `no_mirror` is not set.
 pub fn train(
     cfg: &Config,
     track: &str,

@@ -724,7 +724,7 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
 }
 
 /// Trains the track MLP on the datasets in `dir` and writes it to `out` (JSON); with `mirror`,
-/// on the training rows' mirror images too (see [`train_track`](crate::learn::track::train_track);
+/// on every sample's mirror image too (see [`train_track`](crate::learn::track::train_track);
 /// the caller checks [`Track::mirror_symmetric`]).
 pub fn train_track_dir(
     dir: &std::path::Path,
