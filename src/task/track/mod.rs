@@ -177,21 +177,21 @@ impl TrackGate {
     /// slider its centre at `y = 0` and a direction along `z` (`s` kept) or along `y` (`s, ṡ →
     /// −s, −ṡ`).
     pub fn mirror_state(&self, s: &GateState) -> Option<GateState> {
+        self.mirror_sign().map(|sign| s * sign)
+    }
+
+    /// The factor on the state that mirrors this gate in `y = 0` (see [`Self::mirror_state`]).
+    fn mirror_sign(&self) -> Option<f64> {
         match self {
-            TrackGate::Pendulum { pivot, .. } => (pivot[1] == 0.0).then(|| -s),
+            TrackGate::Pendulum { pivot, .. } => (pivot[1] == 0.0).then_some(-1.0),
             TrackGate::Linear {
                 center, direction, ..
-            } => {
-                if center[1] != 0.0 {
-                    None
-                } else if direction[1] == 0.0 {
-                    Some(*s)
-                } else if direction[0] == 0.0 && direction[2] == 0.0 {
-                    Some(-s)
-                } else {
-                    None
-                }
-            }
+            } => match (center[1] == 0.0, direction) {
+                (false, _) => None,
+                (true, [_, dy, _]) if *dy == 0.0 => Some(1.0),
+                (true, [dx, _, dz]) if *dx == 0.0 && *dz == 0.0 => Some(-1.0),
+                _ => None,
+            },
         }
     }
 
@@ -544,10 +544,9 @@ impl Track {
     /// image is the same decision, which is what lets training add the mirror image of every
     /// sample.
     pub fn mirror_symmetric(&self, config: &MpcConfig) -> bool {
-        let probe = GateState::new(0.3, -0.2);
         let goal = State::from(self.mpc_config(config).goal);
         mirror_quad(&goal) == goal
-            && self.gates.iter().all(|g| g.mirror_state(&probe).is_some())
+            && self.gates.iter().all(|g| g.mirror_sign().is_some())
             && config.input_lower[1] == -config.input_upper[1]
             && config.input_lower[3] == -config.input_upper[3]
     }
