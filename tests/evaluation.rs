@@ -3,7 +3,8 @@
 
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    evaluate, evaluation_starts, fly, summarize, ClosedLoop, ControllerSpec, MlpHighLevel,
+    evaluate, evaluation_starts, fly, summarize, ClosedLoop, ControllerSpec, FlightStart,
+    MlpHighLevel,
 };
 use highmpc::experiments::stats::{wilson_interval, Z95};
 use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
@@ -184,4 +185,42 @@ fn summaries_count_what_the_episodes_say() {
     );
     let last = report.pass_rate_by_tolerance.last().unwrap();
     assert!((last.1 - report.pass_rate).abs() < 1e-15);
+    let failed: Vec<usize> = (0..8).filter(|&i| !episodes[i].passed()).collect();
+    assert_eq!(report.failed_episodes, failed);
+    assert_eq!(report.failed_episodes.len() + passes, 8);
+}
+
+#[test]
+fn an_evaluation_episode_flies_again_from_its_index() {
+    let (cfg, mpc, mut setup) = setup();
+    // A perturbed world: the wind's direction and the noise are drawn per episode, so flying
+    // episode i again needs its draws as well as its start.
+    setup.perturbation.wind = 2.0;
+    setup.perturbation.obs_noise_pos = 0.02;
+    setup.sim.steps = 30;
+    let (seed, n) = (5, 4);
+    let starts = evaluation_starts(&cfg.scenario.start, seed, n);
+    let spec = ControllerSpec::Countdown(1.0);
+    let (_, episodes) = evaluate(&mpc, spec, None, &setup, &starts, seed, &|| {}).unwrap();
+    for (i, ep) in episodes.iter().enumerate() {
+        let from = FlightStart::evaluation_episode(&cfg.scenario.start, seed, i);
+        assert_eq!(from.start, starts[i]);
+        let again = fly(&mpc, spec, None, &setup, from.start, from.perturbation_seed).unwrap();
+        assert_eq!(again.final_quad, ep.final_quad, "episode {i}");
+        // Another episode's draws give another flight from the same start.
+        let other = FlightStart::evaluation_episode(&cfg.scenario.start, seed, (i + 1) % n);
+        let moved = fly(
+            &mpc,
+            spec,
+            None,
+            &setup,
+            from.start,
+            other.perturbation_seed,
+        )
+        .unwrap();
+        assert!(
+            (moved.final_quad - ep.final_quad).norm() > 1e-6,
+            "episode {i}"
+        );
+    }
 }

@@ -258,13 +258,15 @@ fn a_sliding_gate_is_tracked_and_searched() {
 /// at the safe input (and starting cold again at every later step, as it did).
 #[test]
 fn an_upside_down_start_recovers_from_the_righted_guess() {
-    use highmpc::experiments::track::{track_sim, track_starts};
+    use highmpc::experiments::track::{track_sim, track_start, track_starts};
     use highmpc::task::track::{TrackDecision, TrackLoop};
     use highmpc::task::upright_hover_guess;
     let cfg = Config::default();
     let track = Track::mg2();
     // Evaluation start 487 of seed 0: q ≈ (0.07, 0.95, 0.28, 0.06), falling at 1 m/s.
     let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
+    // `fly --track mg2 --seed 0 --episode 487` draws the same start.
+    assert_eq!(track_start(&cfg, &track, 0, 487), (quad, gates.clone()));
     let decision = TrackDecision::high(&[1.44, 2.2]);
     let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track).unwrap();
     let mut solver = mpc.solver(cfg.solver.clone()).unwrap();

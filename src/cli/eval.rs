@@ -4,7 +4,7 @@ use super::progress::Terminal;
 use super::{common_flag, experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    evaluation_starts, fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation,
+    fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation, FlightStart,
 };
 use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
@@ -156,9 +156,14 @@ pub struct FlyArgs {
     /// countdown:T.
     #[arg(long, value_parser = parse_controller)]
     pub controller: Option<ControllerSpec>,
-    /// Random start from this seed (docs/problem.md §4's distribution).
+    /// Random start from this seed (docs/problem.md §4's distribution): episode 0 of `eval
+    /// --seed S`, or the one --episode names, with its start and its perturbation's draws.
     #[arg(long, conflicts_with = "case")]
     pub seed: Option<u64>,
+    /// With --seed S: fly episode I of `eval --seed S` (0-based; the indices eval's JSON lists
+    /// in `failed_episodes`) [default: 0].
+    #[arg(long, value_name = "I", requires = "seed")]
+    pub episode: Option<usize>,
     /// Start from a case file (the JSON of `highmpc solve`; its t_tra and mode are not used, but
     /// the whole case is checked). Default: docs/problem.md §7's fixed start.
     #[arg(long)]
@@ -190,17 +195,19 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     if spec == ControllerSpec::HighMlp && policy.is_none() {
         return Err(CliError::input("controller high-mlp needs --policy FILE"));
     }
-    let start = match (&args.case, args.seed) {
+    let from = match (&args.case, args.seed) {
         (Some(path), _) => {
             let text = read_input(path)?;
             let c = Case::parse_for(&text, false, &cfg.scenario.mpc)
                 .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
-            (c.quad, c.gate)
+            FlightStart::new((c.quad, c.gate))
         }
-        (None, Some(seed)) => evaluation_starts(&cfg.scenario.start, seed, 1)[0],
+        (None, Some(seed)) => {
+            FlightStart::evaluation_episode(&cfg.scenario.start, seed, args.episode.unwrap_or(0))
+        }
         (None, None) => {
             let c = Case::fixed_start();
-            (c.quad, c.gate)
+            FlightStart::new((c.quad, c.gate))
         }
     };
     let stem = format!("flight-{}", spec.name().replace(':', "_"));
@@ -208,7 +215,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         cfg,
         spec,
         policy.as_ref(),
-        start,
+        from,
         &args.out,
         &stem,
         &format!("{} flight", spec.name()),

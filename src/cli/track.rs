@@ -291,7 +291,7 @@ pub fn train(
 
 /// `highmpc fly --track T --out DIR`: one flight along a track, as a figure and a summary.
 pub fn fly(cfg: &Config, track: &str, args: &super::eval::FlyArgs) -> CliResult {
-    use highmpc::experiments::track::{fly_track, track_starts};
+    use highmpc::experiments::track::{fly_track, track_start};
     use highmpc::experiments::track_reproduce::{track_flight, track_gates};
     let track = load_track(track)?;
     let policy = match &args.policy {
@@ -314,7 +314,7 @@ pub fn fly(cfg: &Config, track: &str, args: &super::eval::FlyArgs) -> CliResult 
     let start = match (&args.case, args.seed) {
         (Some(path), _) => parse_track_start(&read_input(path)?, &track)
             .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
-        (None, Some(seed)) => track_starts(cfg, &track, seed, 1).remove(0),
+        (None, Some(seed)) => track_start(cfg, &track, seed, args.episode.unwrap_or(0)),
         (None, None) => mirrored_start(&track),
     };
     let evaluation = TrackEvaluation {

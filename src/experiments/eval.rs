@@ -161,6 +161,10 @@ pub struct ControllerReport {
     pub miss_m: Quantiles,
     /// Episodes that never crossed the gate plane.
     pub no_crossing: usize,
+    /// The episodes that did not pass, by their index among the evaluation's starts (0-based,
+    /// ascending): with two controllers on the same starts, which starts each one missed. `fly
+    /// --seed S --episode I` flies episode `I` of `eval --seed S` again.
+    pub failed_episodes: Vec<usize>,
     /// Crossing time \[s\].
     pub crossing_time_s: Quantiles,
     /// Final distance to the goal hover position \[m\].
@@ -190,9 +194,15 @@ pub fn evaluation_starts(
     seed: u64,
     episodes: usize,
 ) -> Vec<(State, GateState)> {
+    let mut rng = evaluation_rng(seed);
+    (0..episodes).map(|_| dist.sample(&mut rng)).collect()
+}
+
+/// The random stream an evaluation of `seed` draws its starts from.
+fn evaluation_rng(seed: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(EVALUATION_STREAM);
-    (0..episodes).map(|_| dist.sample(&mut rng)).collect()
+    rng
 }
 
 /// How the closed loop runs: the simulation, the loop's MPC solver, and the teacher (for
@@ -341,7 +351,11 @@ pub fn summarize(
     let scales: Vec<f64> = (1..=10).map(|i| i as f64 / 10.0).collect();
     let mut passes_at = vec![0usize; scales.len()];
     let mut by_status = std::collections::BTreeMap::new();
-    for ep in episodes {
+    let mut failed_episodes = Vec::new();
+    for (i, ep) in episodes.iter().enumerate() {
+        if !ep.passed() {
+            failed_episodes.push(i);
+        }
         match ep.crossing {
             Some(c) => {
                 miss.push(c.miss);
@@ -394,6 +408,7 @@ pub fn summarize(
         failures_by_status: by_status,
         miss_m: Quantiles::of(&mut miss),
         no_crossing,
+        failed_episodes,
         crossing_time_s: Quantiles::of(&mut crossing),
         final_goal_distance_m: Quantiles::of(&mut goal),
         at_bounds_fraction: at_bound as f64 / inputs.max(1) as f64,
@@ -508,14 +523,48 @@ pub struct RecordedFlight {
     pub episode: EpisodeResult,
 }
 
-/// Flies one episode of `spec` from `start` with the configured MPC and closed loop (plans
+/// Where a recorded flight starts: the start and the perturbed world's draws.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlightStart {
+    /// The quadrotor's and the gate's start.
+    pub start: (State, GateState),
+    /// The seed of the perturbation's draws (wind direction, noise); see [`perturbation_seed`].
+    pub perturbation_seed: u64,
+}
+
+impl FlightStart {
+    /// `start`, with the draws of episode 0 of an evaluation of seed 0 (they matter only in a
+    /// perturbed world).
+    pub fn new(start: (State, GateState)) -> Self {
+        Self {
+            start,
+            perturbation_seed: perturbation_seed(0, 0),
+        }
+    }
+
+    /// Episode `index` of an evaluation of `seed` (as `eval --seed S` flies it): its start and
+    /// its draws. Draws the `index + 1` first starts, without keeping them.
+    pub fn evaluation_episode(dist: &StartDistribution, seed: u64, index: usize) -> Self {
+        let mut rng = evaluation_rng(seed);
+        let mut start = dist.sample(&mut rng);
+        for _ in 0..index {
+            start = dist.sample(&mut rng);
+        }
+        Self {
+            start,
+            perturbation_seed: perturbation_seed(seed, index),
+        }
+    }
+}
+
+/// Flies one episode of `spec` from `from` with the configured MPC and closed loop (plans
 /// recorded), and writes into `out` (created) its animation `<stem>.gif`, its panels
 /// `<stem>_panels.png/.svg` (titled `title`) and `<stem>_summary.json`.
 pub fn fly_and_record(
     cfg: &Config,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
-    start: (State, GateState),
+    from: FlightStart,
     out: &Path,
     stem: &str,
     title: &str,
@@ -524,8 +573,8 @@ pub fn fly_and_record(
     let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
     let mut setup = ClosedLoop::from_config(cfg);
     setup.sim.record_plans = true;
-    // A perturbed world (the configuration's [perturbation]) draws from the stream of episode 0.
-    let ep = fly(&mpc, spec, policy, &setup, start, perturbation_seed(0, 0))?;
+    let start = from.start;
+    let ep = fly(&mpc, spec, policy, &setup, start, from.perturbation_seed)?;
     create_dir(out)?;
     let flight = flight_of(&mpc, &ep, title);
     write_flight(out, stem, &flight)?;

@@ -7,6 +7,7 @@ use super::collection::run_collection;
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{
     fly_and_record, markdown_table, run_evaluation, ControllerReport, ControllerSpec, Evaluation,
+    FlightStart,
 };
 use super::figures::write_search_figures;
 use super::progress::Progress;
@@ -479,7 +480,8 @@ pub fn reproduce(
             let sign = if theta > 0.0 { "plus" } else { "minus" };
             let stem = format!("flight-{}-theta-{sign}", spec.name());
             let title = format!("{} — gate released from θ = {theta:.2}", spec.name());
-            let f = fly_and_record(cfg, spec, Some(policy), start, out, &stem, &title)?;
+            let from = FlightStart::new(start);
+            let f = fly_and_record(cfg, spec, Some(policy), from, out, &stem, &title)?;
             let _ = writeln!(
                 report,
                 "- {} from θ = {theta:.2}: **{}** — ![{stem}]({stem}.gif) [panels]({stem}_panels.png)",

@@ -179,6 +179,23 @@ pub fn track_starts(
         .collect()
 }
 
+/// Start `index` of [`track_starts`] (`track_starts(cfg, track, seed, index + 1)[index]`),
+/// without keeping the ones before it.
+pub fn track_start(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    index: usize,
+) -> (State, Vec<GateState>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(EVALUATION_STREAM);
+    let mut start = track.sample_start(&cfg.scenario.start, &mut rng);
+    for _ in 0..index {
+        start = track.sample_start(&cfg.scenario.start, &mut rng);
+    }
+    start
+}
+
 /// The closed-loop settings of a track: the configured ones, the episode the track's length.
 pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
     let mut sim = cfg.simulation.clone();
@@ -218,6 +235,10 @@ pub struct TrackControllerReport {
     pub pass_rate_ci95: [f64; 2],
     /// Per gate.
     pub gates: Vec<GateReport>,
+    /// The episodes that missed a gate, by their index among the evaluation's starts (0-based,
+    /// ascending). `fly --track T --seed S --episode I` flies episode `I` of `eval --track T
+    /// --seed S` again.
+    pub failed_episodes: Vec<usize>,
     /// Final distance to the goal \[m\].
     pub final_goal_distance_m: Quantiles,
     /// Failed solves (each fell back).
@@ -397,6 +418,7 @@ pub fn summarize_track(
         pass_rate: all as f64 / n.max(1) as f64,
         pass_rate_ci95: wilson_interval(all, n, Z95),
         gates,
+        failed_episodes: (0..n).filter(|&i| !episodes[i].all_passed()).collect(),
         final_goal_distance_m: Quantiles::of(&mut goal),
         failures: episodes.iter().map(|e| e.failures).sum(),
         failures_by_status: episodes

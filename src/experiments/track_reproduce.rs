@@ -845,6 +845,7 @@ mod tests {
             pass_rate: 0.5 * (ci[0] + ci[1]),
             pass_rate_ci95: ci,
             gates: Vec::new(),
+            failed_episodes: Vec::new(),
             final_goal_distance_m: q,
             failures: 0,
             failures_by_status: Default::default(),
