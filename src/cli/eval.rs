@@ -6,6 +6,7 @@ use highmpc::config::Config;
 use highmpc::experiments::eval::{
     fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation, FlightStart,
 };
+use highmpc::experiments::stats::{paired_comparisons, paired_markdown};
 use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
 use std::path::{Path, PathBuf};
@@ -136,13 +137,18 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
         &Terminal::new(args.quiet),
     )
     .map_err(|e| experiment_error(e, flag_of))?;
+    let missed = reports
+        .iter()
+        .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
+    let paired = paired_comparisons(missed, episodes);
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"controllers": reports, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
+            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", markdown_table(&reports));
+        print!("{}", paired_markdown(&paired));
     }
     Ok(())
 }
@@ -172,8 +178,9 @@ pub struct FlyArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Fly a track of gates (`mg2` or a track file) instead: --policy is the JSON of `train
-    /// --track`, --case a track start (`{"quad": [10], "gates": [[s, ṡ], ...]}`), --seed a
-    /// random track start, the default the mirrored start. Writes
+    /// --track`, --case a track start (`{"quad": [10], "gates": [[s, ṡ], ...]}`), --seed S a
+    /// random track start (episode --episode of `eval --track --seed S`), the default the
+    /// mirrored start. Writes
     /// `track-flight-<controller>.png/.svg` (side and top views) and `..._summary.json`.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,

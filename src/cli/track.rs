@@ -5,6 +5,7 @@ use super::progress::Terminal;
 use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
+use highmpc::experiments::stats::{paired_comparisons, paired_markdown};
 use highmpc::experiments::track::{
     mirrored_start, parse_track_start, run_track_evaluation, track_markdown_table, track_search_at,
     TrackEvaluation,
@@ -156,13 +157,18 @@ pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResul
     };
     let reports = run_track_evaluation(cfg, &track, &evaluation, &Terminal::new(args.quiet))
         .map_err(|e| experiment_error(e, flag_of))?;
+    let missed = reports
+        .iter()
+        .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
+    let paired = paired_comparisons(missed, episodes);
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"track": track.name, "controllers": reports, "seed": seed, "episodes": episodes, "search_every": args.search_every, "config": cfg.to_toml()})
+            serde_json::json!({"track": track.name, "controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "search_every": args.search_every, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", track_markdown_table(&reports));
+        print!("{}", paired_markdown(&paired));
     }
     Ok(())
 }
