@@ -106,20 +106,22 @@ pub struct PairedComparison {
     pub p_value: f64,
 }
 
-/// Every pair of `controllers` (name, the episodes it missed, as ascending indices among
-/// `episodes` common starts), in order: the first against each later one, and so on.
+/// Every pair of `controllers` (name, the episodes it missed, as indices among `episodes`
+/// common starts), in order: the first against each later one, and so on.
 pub fn paired_comparisons<'a>(
     controllers: impl IntoIterator<Item = (&'a str, &'a [usize])>,
     episodes: usize,
 ) -> Vec<PairedComparison> {
-    let controllers: Vec<_> = controllers.into_iter().collect();
-    let missed_only =
-        |a: &[usize], b: &[usize]| a.iter().filter(|i| b.binary_search(i).is_err()).count();
+    use std::collections::BTreeSet;
+    let controllers: Vec<(&str, BTreeSet<usize>)> = controllers
+        .into_iter()
+        .map(|(name, failed)| (name, failed.iter().copied().collect()))
+        .collect();
     let mut out = Vec::new();
     for (i, (first, failed_first)) in controllers.iter().enumerate() {
         for (second, failed_second) in &controllers[i + 1..] {
-            let only_first_passed = missed_only(failed_second, failed_first);
-            let only_second_passed = missed_only(failed_first, failed_second);
+            let only_first_passed = failed_second.difference(failed_first).count();
+            let only_second_passed = failed_first.difference(failed_second).count();
             out.push(PairedComparison {
                 first: first.to_string(),
                 second: second.to_string(),
@@ -181,7 +183,7 @@ mod tests {
 
     #[test]
     fn paired_comparisons_count_the_discordant_starts() {
-        let a: &[usize] = &[1, 4, 7];
+        let a: &[usize] = &[7, 1, 4];
         let b: &[usize] = &[4, 9];
         let c: &[usize] = &[];
         let pairs = paired_comparisons([("a", a), ("b", b), ("c", c)], 10);
