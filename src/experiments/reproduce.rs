@@ -12,6 +12,7 @@ use super::eval::{
 use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
+use super::stats::{paired_comparisons, paired_markdown};
 use super::train::{train_policy, Training};
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
@@ -414,6 +415,13 @@ pub fn reproduce(
         100.0 * mlp.pass_rate,
         100.0 * std_r.pass_rate
     );
+    // The controllers of `main` flew the same starts: compare them start by start.
+    let paired = paired_comparisons(
+        main.iter()
+            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice())),
+        scale.episodes,
+    );
+    let _ = writeln!(report, "{}", paired_markdown(&paired));
 
     // 4b. A short robustness sweep (the full one: `highmpc robustness`).
     let t = Instant::now();
@@ -518,7 +526,7 @@ pub fn reproduce(
             "validation_rmse_s": rec.validation_rmse, "test_rmse_s": rec.test_rmse,
             "test_rmse_before_gate_s": rec.test_rmse_below_max, "seconds": train_s,
         },
-        "evaluation": {"seed": eval_seed, "controllers": all},
+        "evaluation": {"seed": eval_seed, "controllers": all, "paired": paired},
         "flights": flights,
         "timings_s": timings,
     });

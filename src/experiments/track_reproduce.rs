@@ -7,6 +7,7 @@
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
 use super::progress::Progress;
+use super::stats::{paired_comparisons, paired_markdown};
 use super::track::{
     collect_track, fly_track, mirrored_start, run_track_evaluation, track_markdown_table,
     track_sim, track_starts, TrackCollection, TrackControllerReport, TrackEvaluation,
@@ -703,6 +704,15 @@ pub fn reproduce_track(
     if let Some(line) = ordering_sentence(&evaluation) {
         let _ = writeln!(report, "{line}\n");
     }
+    // Start by start, among the controllers that flew all the starts (not high-search's few).
+    let paired = paired_comparisons(
+        evaluation
+            .iter()
+            .filter(|r| r.episodes == scale.episodes)
+            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice())),
+        scale.episodes,
+    );
+    let _ = writeln!(report, "{}", paired_markdown(&paired));
 
     // 5. Flights: the first evaluation start and the mirrored start.
     let sim = track_sim(cfg, track);
@@ -770,6 +780,7 @@ pub fn reproduce_track(
         "collection": {"episodes": scale.collect_episodes, "samples": data.len(), "seconds": collect_s},
         "training": record,
         "evaluation": evaluation,
+        "paired": paired,
         "high_search_every": ONLINE_SEARCH_EVERY,
         "flights": flight_files,
         "timings_s": timings,
