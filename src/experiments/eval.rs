@@ -198,8 +198,8 @@ pub fn evaluation_starts(
     (0..episodes).map(|_| dist.sample(&mut rng)).collect()
 }
 
-/// The random stream an evaluation of `seed` draws its starts from.
-fn evaluation_rng(seed: u64) -> ChaCha8Rng {
+/// The random stream an evaluation of `seed` draws its starts from (single gate and tracks).
+pub(crate) fn evaluation_rng(seed: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(EVALUATION_STREAM);
     rng

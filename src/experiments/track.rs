@@ -3,7 +3,7 @@
 //! miss) of `standard`, `heuristic` and `high-search` from the same random starts.
 
 use super::error::ExperimentError;
-use super::eval::{ControllerSpec, Quantiles, EVALUATION_STREAM};
+use super::eval::{evaluation_rng, ControllerSpec, Quantiles};
 use super::progress::Progress;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
@@ -172,8 +172,7 @@ pub fn track_starts(
     seed: u64,
     episodes: usize,
 ) -> Vec<(State, Vec<GateState>)> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(EVALUATION_STREAM);
+    let mut rng = evaluation_rng(seed);
     (0..episodes)
         .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
         .collect()
@@ -187,8 +186,7 @@ pub fn track_start(
     seed: u64,
     index: usize,
 ) -> (State, Vec<GateState>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(EVALUATION_STREAM);
+    let mut rng = evaluation_rng(seed);
     let mut start = track.sample_start(&cfg.scenario.start, &mut rng);
     for _ in 0..index {
         start = track.sample_start(&cfg.scenario.start, &mut rng);
