@@ -23,6 +23,7 @@ use highmpc::task::track::{
     run_track_episode, track_reward, Track, TrackCountdownPolicy, TrackMpc, TrackWeighting,
 };
 use highmpc::task::RewardKind;
+use highmpc::task::{FlightController, Perturbation};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let starts: usize = match std::env::args().nth(1) {
@@ -70,13 +71,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             let flown = run_track_episode(
-                &mut mpc,
-                &mut solver,
+                FlightController::new(mpc.clone(), cfg.solver.clone())?,
                 &mut TrackCountdownPolicy {
                     times: best.1.to_vec(),
                 },
                 (quad, gates.clone()),
                 &sim,
+                &Perturbation::default(),
+                0,
             );
             let reached: Vec<String> = flown
                 .crossings

@@ -111,8 +111,13 @@ type Trajectory<const NX: usize, const NU: usize> = (Vec<SVector<f64, NX>>, Vec<
 pub struct RecedingHorizon<const NX: usize, const NU: usize> {
     plan_x: Vec<SVector<f64, NX>>,
     plan_u: Vec<SVector<f64, NU>>,
-    plan_age: usize,
-    pending_shift: Option<f64>,
+    /// Time since the last good plan was made, in intervals of the horizon.
+    plan_age: f64,
+    /// The last step succeeded: the next one starts from its plan shifted by the time elapsed.
+    pending_shift: bool,
+    /// The last step fell back: the solver already holds the good plan shifted on the
+    /// assumption that the next step comes this many intervals later (corrected if not).
+    assumed_period: Option<f64>,
     guess_given: bool,
     /// The recovery guess for the next step: states, inputs.
     recovery: Option<Trajectory<NX, NU>>,
@@ -156,16 +161,29 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
         self.guess_given = true;
     }
 
-    /// One control step: `ocp` holds this step's data (the measured initial state included).
-    /// Solves warm (the first step: cold, or from the guess), and returns the input to apply.
-    /// `shift` is the time one control step lasts, in intervals of the horizon (the next
-    /// solve starts from this plan shifted by it); `safe_input` is applied when a solve fails
-    /// before any succeeded.
+    /// One control step of a loop with a regular period: `ocp` holds this step's data (the
+    /// measured initial state included). Solves warm (the first step: cold, or from the guess),
+    /// and returns the input to apply. `shift` is the time one control step lasts, in
+    /// intervals of the horizon (the next solve starts from this plan shifted by it);
+    /// `safe_input` is applied when a solve fails before any succeeded.
     pub fn step<M: DiscreteModel<NX, NU>>(
         &mut self,
         solver: &mut Solver<NX, NU>,
         ocp: &Ocp<M, NX, NU>,
         shift: f64,
+        safe_input: SVector<f64, NU>,
+    ) -> ControlStep<NU> {
+        self.step_after(solver, ocp, shift, safe_input)
+    }
+
+    /// One control step `elapsed` intervals of the horizon after the previous one (ignored on
+    /// the first step): for loops whose period varies, the plan is shifted by the time that
+    /// really passed. A regular loop calling it with its period is [`RecedingHorizon::step`].
+    pub fn step_after<M: DiscreteModel<NX, NU>>(
+        &mut self,
+        solver: &mut Solver<NX, NU>,
+        ocp: &Ocp<M, NX, NU>,
+        elapsed: f64,
         safe_input: SVector<f64, NU>,
     ) -> ControlStep<NU> {
         let start = if self.stats.steps == 0 {
@@ -178,8 +196,14 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
         } else {
             Start::Warm
         };
-        if let Some(nodes) = self.pending_shift.take() {
-            solver.shift(nodes);
+        if std::mem::take(&mut self.pending_shift) {
+            solver.shift(elapsed);
+        }
+        if let Some(assumed) = self.assumed_period.take() {
+            let correction = elapsed - assumed;
+            if correction != 0.0 {
+                solver.shift(correction);
+            }
         }
         let solver_had_iterate = solver.has_iterate();
         let started = Instant::now();
@@ -226,7 +250,7 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
             self.plan_u.extend_from_slice(solver.inputs());
             self.plan_x.clear();
             self.plan_x.extend_from_slice(solver.states());
-            self.plan_age = 0;
+            self.plan_age = 0.0;
             (solver.inputs()[0], InputSource::Solution)
         } else {
             self.stats.failures += 1;
@@ -236,17 +260,18 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
                 (safe_input, InputSource::SafeInput)
             } else {
                 self.stats.previous_plan += 1;
-                self.plan_age += 1;
-                // Inputs are held over each interval: the plan's input now is at floor(age·shift).
-                let idx =
-                    ((self.plan_age as f64 * shift).floor() as usize).min(self.plan_u.len() - 1);
-                // Restart the next solve from the good plan aligned with the next step.
+                self.plan_age += elapsed;
+                // Inputs are held over each interval: the plan's input now is at floor(age).
+                let idx = (self.plan_age.floor() as usize).min(self.plan_u.len() - 1);
+                // Restart the next solve from the good plan aligned with the next step, assumed
+                // as far away as this one (the next step corrects the shift if it is not).
                 solver.set_guess(&self.plan_x, &self.plan_u);
-                solver.shift((self.plan_age + 1) as f64 * shift);
+                solver.shift(self.plan_age + elapsed);
+                self.assumed_period = Some(elapsed);
                 (self.plan_u[idx], InputSource::PreviousPlan)
             }
         };
-        self.pending_shift = status.is_success().then_some(shift);
+        self.pending_shift = status.is_success();
         let s = &mut self.stats;
         s.steps += 1;
         s.iterations += iterations;

@@ -7,7 +7,7 @@ use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::track::{
     track_reward, Track, TrackGate, TrackMpc, TrackSearchSettings, TrackWeighting,
 };
-use highmpc::task::{GateState, MpcConfig, RewardKind, State};
+use highmpc::task::{FlightController, GateState, MpcConfig, Perturbation, RewardKind, State};
 use std::process::{Command, Stdio};
 
 fn highmpc(args: &[&str], stdin: Option<&str>) -> std::process::Output {
@@ -290,34 +290,38 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
     flipped.fixed_rows_mut::<4>(3).neg_mut();
     assert_eq!(upright_hover_guess(&flipped, mpc.config()), guess);
 
-    let mut lp = TrackLoop::new((quad, gates), track_sim(&cfg, &track));
-    let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
-    let (input, status, _, _) = lp.step(&mut mpc, &mut solver, &decision);
-    assert!(status.is_success(), "{status:?}");
+    let controller = FlightController::new(mpc.clone(), cfg.solver.clone()).unwrap();
+    let mut lp = TrackLoop::new(controller, (quad, gates), track_sim(&cfg, &track));
+    let command = lp.step(&decision);
+    assert!(command.status.is_success(), "{:?}", command.status);
     let stats = *lp.control_stats();
     assert_eq!((stats.recovered_by_guess, stats.failures), (1, 0));
-    assert_eq!(input, solver.inputs()[0]);
+    let mut solver = lp.controller().solver().clone();
+    assert_eq!(command.input, solver.inputs()[0]);
     // Its plan is the problem's: the solution the recovery reached is a KKT point.
-    let kkt = solver.kkt_residuals(mpc.ocp());
+    let kkt = solver.kkt_residuals(lp.controller().mpc().ocp());
     assert!(kkt.scaled_error <= 1e-6, "{kkt:?}");
 
     // With 3 iterations a step every solve fails: each step is counted by how it ended.
     use highmpc::solver::SolveStatus;
     use highmpc::task::track::{run_track_episode, TrackStandardPolicy};
-    let mut starved = mpc
-        .solver(SolverSettings::default().with_max_iterations(3))
-        .unwrap();
+    let starved = FlightController::new(
+        mpc.clone(),
+        SolverSettings::default().with_max_iterations(3),
+    )
+    .unwrap();
     let sim = highmpc::task::SimConfig {
         steps: 20,
         ..track_sim(&cfg, &track)
     };
     let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
     let flown = run_track_episode(
-        &mut mpc,
-        &mut starved,
+        starved,
         &mut TrackStandardPolicy,
         (quad, gates),
         &sim,
+        &Perturbation::default(),
+        0,
     );
     assert_eq!(flown.statuses.total(), 20);
     assert_eq!(flown.statuses.failures(), flown.failures);
@@ -346,18 +350,19 @@ fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
     let (mut late_with, mut late_without): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
     for (quad, gates) in track_starts(&cfg, &with, 0, 4) {
         for (track, late) in [(&with, &mut late_with), (&without, &mut late_without)] {
-            let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track).unwrap();
-            let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
+            let controller =
+                FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone()).unwrap();
             let decided = [1.3, 2.5];
             let mut policy = TrackCountdownPolicy {
                 times: decided.to_vec(),
             };
             let flown = run_track_episode(
-                &mut mpc,
-                &mut solver,
+                controller,
                 &mut policy,
                 (quad, gates.clone()),
                 &sim,
+                &Perturbation::default(),
+                0,
             );
             assert_eq!(flown.failures, 0);
             for (c, t) in flown.crossings.iter().zip(decided) {
@@ -394,12 +399,13 @@ fn the_mirror_image_of_a_flight_is_a_flight_and_its_observations_mirror() {
             .map(|(s, g)| g.mirror_state(s).unwrap())
             .collect();
         let fly = |start: (State, Vec<GateState>)| {
-            let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track).unwrap();
-            let mut solver = mpc.solver(cfg.solver.clone()).unwrap();
+            let controller =
+                FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone()).unwrap();
             let mut policy = TrackCountdownPolicy {
                 times: vec![1.2, 2.4],
             };
-            run_track_episode(&mut mpc, &mut solver, &mut policy, start, &sim)
+            let nominal = Perturbation::default();
+            run_track_episode(controller, &mut policy, start, &sim, &nominal, 0)
         };
         let original = fly((quad, gates.clone()));
         let image = fly((mirror_quad(&quad), mirrored_gates));

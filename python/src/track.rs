@@ -4,11 +4,8 @@
 use crate::convert::{array_f64, config, plant_state, to_numpy, value_error};
 use highmpc::config::Config;
 use highmpc::learn::track::track_observation;
-use highmpc::solver::Solver;
-use highmpc::task::track::{
-    GateCrossing, Track, TrackDecision, TrackLoop as LibTrackLoop, TrackMpc,
-};
-use highmpc::task::{Crossing, GateState, SimConfig, State};
+use highmpc::task::track::{GateCrossing, Track, TrackDecision, TrackLoop as LibTrackLoop};
+use highmpc::task::{Crossing, FlightController, GateState, SimConfig, State};
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -25,8 +22,8 @@ pub struct TrackLoop {
     config: Config,
     track: Track,
     sim: SimConfig,
-    mpc: TrackMpc,
-    solver: Solver<10, 4>,
+    /// The controller every episode starts from (the loop resets its copy).
+    controller: FlightController,
     closed_loop: LibTrackLoop,
     started: bool,
 }
@@ -119,23 +116,20 @@ impl TrackLoop {
     fn new(track: &str, config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let track = Track::resolve(track).map_err(|e| value_error(format!("track: {e}")))?;
-        let mpc = TrackMpc::new(&cfg.scenario.mpc, &track)
+        let controller = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
             .map_err(|e| value_error(format!("track: {e}")))?;
-        let solver = mpc
-            .solver(cfg.solver.clone())
-            .map_err(|e| value_error(format!("config: {e}")))?;
         let sim = highmpc::experiments::track::track_sim(&cfg, &track);
         let n = track.gates.len();
         Ok(Self {
             closed_loop: LibTrackLoop::new(
+                controller.clone(),
                 (State::zeros(), vec![GateState::zeros(); n]),
                 sim.clone(),
             ),
+            controller,
             config: cfg,
             track,
             sim,
-            mpc,
-            solver,
             started: false,
         })
     }
@@ -168,8 +162,7 @@ impl TrackLoop {
             plant_state(quad)?,
             gate_states(gates, self.track.gates.len())?,
         );
-        self.closed_loop = LibTrackLoop::new(start, self.sim.clone());
-        self.solver.reset();
+        self.closed_loop = LibTrackLoop::new(self.controller.clone(), start, self.sim.clone());
         self.started = true;
         Ok(())
     }
@@ -203,7 +196,7 @@ impl TrackLoop {
                          ahead"
                     )));
                 }
-                let t_max = self.mpc.config().max_traversal_time();
+                let t_max = self.controller.mpc().config().max_traversal_time();
                 if let Some(t) = times.iter().find(|t| !(0.0..=t_max).contains(*t)) {
                     return Err(value_error(format!(
                         "traversal_times: contains {t}, expected every time in [0, {t_max}] s"
@@ -216,8 +209,10 @@ impl TrackLoop {
         };
         let next_before = self.closed_loop.next_gate();
         let t = self.closed_loop.time();
-        let (mpc, solver, lp) = (&mut self.mpc, &mut self.solver, &mut self.closed_loop);
-        let (input, status, iterations, solve_time) = py.detach(|| lp.step(mpc, solver, &decision));
+        let lp = &mut self.closed_loop;
+        let command = py.detach(|| lp.step(&decision));
+        let (input, status) = (command.input, command.status);
+        let (iterations, solve_time) = (command.iterations, command.solve_time);
         let d = PyDict::new(py);
         d.set_item("t", t)?;
         d.set_item(
@@ -339,7 +334,7 @@ impl TrackLoop {
     /// The longest traversal time `2T` \[s\].
     #[getter]
     fn max_traversal_time(&self) -> f64 {
-        self.mpc.config().max_traversal_time()
+        self.controller.mpc().config().max_traversal_time()
     }
 
     /// Failed solves so far (each fell back to the last good plan).

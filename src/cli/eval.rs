@@ -104,11 +104,6 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     if let Some(track) = &args.track {
-        if !args.perturb.is_empty() {
-            return Err(CliError::input(
-                "--track flies the nominal world: --perturb is for the single gate",
-            ));
-        }
         return super::track::eval(cfg, track, &args);
     }
     let policy = match &args.policy {

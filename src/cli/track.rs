@@ -154,6 +154,7 @@ pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResul
         search_every: args.search_every,
         search: TrackSearchSettings::default(),
         policy,
+        perturbation: cfg.perturbation,
     };
     let reports = run_track_evaluation(cfg, &track, &evaluation, &Terminal::new(args.quiet))
         .map_err(|e| experiment_error(e, flag_of))?;
@@ -164,7 +165,7 @@ pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResul
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"track": track.name, "controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "search_every": args.search_every, "config": cfg.to_toml()})
+            serde_json::json!({"track": track.name, "controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "search_every": args.search_every, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", track_markdown_table(&reports));
@@ -331,12 +332,16 @@ pub fn fly(cfg: &Config, track: &str, args: &super::eval::FlyArgs) -> CliResult 
         search_every: 1,
         search: TrackSearchSettings::default(),
         policy,
+        perturbation: cfg.perturbation,
     };
     if let Some(p) = &evaluation.policy {
         highmpc::experiments::track::check_policy(p, &track)
             .map_err(|e| experiment_error(e, flag_of))?;
     }
-    let episode = fly_track(cfg, &track, spec, &evaluation, start.clone())
+    // In a perturbed world, the draws of that evaluation episode (episode 0 without --seed).
+    let draws =
+        highmpc::experiments::eval::perturbation_seed(evaluation.seed, args.episode.unwrap_or(0));
+    let episode = fly_track(cfg, &track, spec, &evaluation, start.clone(), draws)
         .map_err(|e| experiment_error(e, flag_of))?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::input(format!("{}: cannot create: {e}", args.out.display())))?;

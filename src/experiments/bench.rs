@@ -425,8 +425,9 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
     use crate::task::track::{
         HeuristicPolicy, Track, TrackLoop, TrackMpc, TrackPolicy, TrackStandardPolicy,
     };
+    use crate::task::FlightController;
     let track = Track::mg2();
-    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, &track)?;
+    let mpc = TrackMpc::new(&cfg.scenario.mpc, &track)?;
     let start = super::track::mirrored_start(&track);
     let solver_settings = cfg.solver.clone();
     let comparison = super::track_reproduce::compare_track_searches(
@@ -480,14 +481,13 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
         ),
     ];
     for (name, what, policy) in policies {
-        let mut solver = mpc.solver(solver_settings.clone())?;
-        let mut lp = TrackLoop::new(start.clone(), sim.clone());
+        let controller = FlightController::new(mpc.clone(), solver_settings.clone())?;
+        let mut lp = TrackLoop::new(controller, start.clone(), sim.clone());
         let (mut times, mut iterations) = (Vec::with_capacity(sim.steps), 0);
         for _ in 0..sim.steps {
-            let decision = policy.decide(&mpc, lp.time(), &lp.quad(), lp.gates(), lp.next_gate());
-            let (_, _, it, solve_time) = lp.step(&mut mpc, &mut solver, &decision);
-            times.push(solve_time.as_secs_f64() * 1e3);
-            iterations += it;
+            let command = lp.step_with(policy);
+            times.push(command.solve_time.as_secs_f64() * 1e3);
+            iterations += command.iterations;
         }
         let q = Quantiles::of(&mut times);
         rows.push(SolveBench {

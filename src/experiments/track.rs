@@ -9,7 +9,9 @@ use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
 use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
+use crate::task::controller::FlightController;
 use crate::task::mpc::{GateState, State};
+use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::sim::SimConfig;
 use crate::task::track::sim::gate_crossing;
@@ -264,27 +266,31 @@ pub struct TrackEvaluation {
     pub search: TrackSearchSettings,
     /// The trained policy `high-mlp` flies.
     pub policy: Option<TrackMlp>,
+    /// How the simulated world differs from the MPC's model (nominal by default).
+    pub perturbation: Perturbation,
 }
 
-/// Flies one controller on a track from one start.
+/// Flies one controller on a track from one start, in the evaluation's world with the draws of
+/// `perturbation_seed` (see [`super::eval::perturbation_seed`]).
 pub fn fly_track(
     cfg: &Config,
     track: &Track,
     spec: ControllerSpec,
     evaluation: &TrackEvaluation,
     start: (State, Vec<GateState>),
+    perturbation_seed: u64,
 ) -> Result<TrackEpisode, ExperimentError> {
-    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
-    let mut solver = mpc.solver(cfg.solver.clone())?;
-    let t_max = mpc.config().max_traversal_time();
+    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+    let t_max = controller.mpc().config().max_traversal_time();
     let mut policy = track_policy(spec, cfg.solver.clone(), evaluation, t_max)?;
     let sim = track_sim(cfg, track);
     Ok(run_track_episode(
-        &mut mpc,
-        &mut solver,
+        controller,
         policy.as_mut(),
         start,
         &sim,
+        &evaluation.perturbation,
+        perturbation_seed,
     ))
 }
 
@@ -362,8 +368,10 @@ pub fn run_track_evaluation(
         let episodes: Vec<TrackEpisode> = pool.install(|| {
             starts
                 .par_iter()
-                .map(|s| {
-                    let r = fly_track(cfg, track, *spec, evaluation, s.clone());
+                .enumerate()
+                .map(|(i, s)| {
+                    let seed = super::eval::perturbation_seed(evaluation.seed, i);
+                    let r = fly_track(cfg, track, *spec, evaluation, s.clone(), seed);
                     progress.advance(1, "");
                     r
                 })
@@ -679,8 +687,8 @@ pub fn collect_track(
             .par_iter()
             .enumerate()
             .map(|(i, start)| -> Result<TrackDataset, ExperimentError> {
-                let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
-                let mut solver = mpc.solver(cfg.solver.clone())?;
+                let controller =
+                    FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
                 let search = TrackSearchSettings {
                     seed: collection.search.seed.wrapping_add(1_000_003 * i as u64),
                     ..collection.search.clone()
@@ -690,13 +698,14 @@ pub fn collect_track(
                 let mut recorder = Recorder {
                     teacher: &mut teacher,
                     m,
-                    t_max: mpc.config().max_traversal_time(),
+                    t_max: controller.mpc().config().max_traversal_time(),
                     episode: i as i64,
                     data: TrackDataset::new(m),
                 };
                 let sim = track_sim(cfg, track);
+                let nominal = Perturbation::default();
                 let ep =
-                    run_track_episode(&mut mpc, &mut solver, &mut recorder, start.clone(), &sim);
+                    run_track_episode(controller, &mut recorder, start.clone(), &sim, &nominal, 0);
                 let passed = ep.all_passed();
                 progress.advance(
                     1,

@@ -19,6 +19,7 @@ use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, La
 use crate::plot::{LearningCurve, TrackFlight, TrackGates};
 use crate::policy::{search, SearchSettings};
 use crate::task::mpc::{GateState, State};
+use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::{
     track_search, HeuristicPolicy, Track, TrackEpisode, TrackMpc, TrackRewardOracle,
@@ -677,6 +678,7 @@ pub fn reproduce_track(
         search_every: 1,
         search: settings.clone(),
         policy: Some(policy.clone()),
+        perturbation: Perturbation::default(),
     };
     let mut evaluation = run_track_evaluation(cfg, track, &base, progress)?;
     if scale.search_episodes > 0 {
@@ -729,7 +731,7 @@ pub fn reproduce_track(
         let mut flights = Vec::new();
         let mut gates = None;
         for spec in &base.controllers {
-            let ep = fly_track(cfg, track, *spec, &base, s.clone())?;
+            let ep = fly_track(cfg, track, *spec, &base, s.clone(), 0)?;
             let passed = ep
                 .crossings
                 .iter()

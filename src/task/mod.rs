@@ -1,6 +1,7 @@
 //! The swinging-gate task: the only layer that knows about the gate.
 
 pub mod case;
+pub mod controller;
 pub mod mpc;
 pub mod observation;
 pub mod perturbation;
@@ -12,6 +13,7 @@ pub mod teacher;
 pub mod track;
 
 pub use case::{Case, CaseError};
+pub use controller::{Command, ControlError, FlightController};
 pub use mpc::{
     upright_hover_guess, GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
     Weighting,

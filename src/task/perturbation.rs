@@ -2,7 +2,8 @@
 //! delay, measurement noise and a different gate pendulum. Every entry is nominal by default, and
 //! a nominal perturbation leaves the closed loop exactly as it is without one.
 
-use super::mpc::{Input, State};
+use super::mpc::{GateState, Input, State};
+use super::track::TrackGate;
 use crate::model::{ContinuousModel, Pendulum, Quadrotor};
 use crate::param::{check, fmt_f64, non_negative, positive, ParamError};
 use rand::{Rng, SeedableRng};
@@ -34,7 +35,13 @@ pub struct Perturbation {
     /// Standard deviation of each component of a random rotation applied to the measured
     /// attitude \[rad\]; finite, >= 0.
     pub obs_noise_att: f64,
-    /// The real gate's cord length is this times the predicted one; finite, > 0.
+    /// Standard deviation of the noise on each measured gate state component: a pendulum's
+    /// angle \[rad\] and rate \[rad/s\], a sliding gate's offset \[m\] and speed \[m/s\];
+    /// finite, >= 0. Drawn from a stream of its own, so it leaves the quadrotor's draws as
+    /// they are.
+    pub obs_noise_gate: f64,
+    /// The real gate's cord length is this times the predicted one (every pendulum gate of a
+    /// track; a sliding gate is unchanged); finite, > 0.
     pub gate_length_scale: f64,
     /// The real gate's damping is this times the predicted one; finite, >= 0.
     pub gate_damping_scale: f64,
@@ -53,6 +60,7 @@ impl Default for Perturbation {
             obs_noise_pos: 0.0,
             obs_noise_vel: 0.0,
             obs_noise_att: 0.0,
+            obs_noise_gate: 0.0,
             gate_length_scale: 1.0,
             gate_damping_scale: 1.0,
             wind: 0.0,
@@ -85,6 +93,7 @@ impl Perturbation {
         non_negative("obs_noise_pos", self.obs_noise_pos)?;
         non_negative("obs_noise_vel", self.obs_noise_vel)?;
         non_negative("obs_noise_att", self.obs_noise_att)?;
+        non_negative("obs_noise_gate", self.obs_noise_gate)?;
         positive("gate_length_scale", self.gate_length_scale)?;
         non_negative("gate_damping_scale", self.gate_damping_scale)?;
         non_negative("wind", self.wind)
@@ -99,6 +108,7 @@ impl Perturbation {
             "obs_noise_pos" => &mut self.obs_noise_pos,
             "obs_noise_vel" => &mut self.obs_noise_vel,
             "obs_noise_att" => &mut self.obs_noise_att,
+            "obs_noise_gate" => &mut self.obs_noise_gate,
             "gate_length_scale" => &mut self.gate_length_scale,
             "gate_damping_scale" => &mut self.gate_damping_scale,
             "wind" => &mut self.wind,
@@ -114,6 +124,20 @@ impl Perturbation {
         *slot = value;
         Ok(())
     }
+
+    /// The real gate of a predicted one: a pendulum's cord and damping scaled, a sliding gate
+    /// as predicted.
+    pub fn real_gate(&self, gate: &TrackGate) -> TrackGate {
+        let mut real = *gate;
+        if let TrackGate::Pendulum {
+            length, damping, ..
+        } = &mut real
+        {
+            *length *= self.gate_length_scale;
+            *damping *= self.gate_damping_scale;
+        }
+        real
+    }
 }
 
 /// One episode's perturbed world: the plant's quadrotor and gate, the delay line, and the
@@ -127,6 +151,8 @@ pub struct PerturbedPlant {
     wind: [f64; 2],
     delay_line: VecDeque<Input>,
     rng: ChaCha8Rng,
+    /// The gate measurement's noise, a stream apart from the quadrotor's.
+    gate_rng: ChaCha8Rng,
 }
 
 impl PerturbedPlant {
@@ -157,7 +183,29 @@ impl PerturbedPlant {
             ],
             delay_line: std::iter::repeat_n(quadrotor.hover_input(), delay_steps).collect(),
             rng,
+            gate_rng: {
+                let mut r = ChaCha8Rng::seed_from_u64(seed);
+                r.set_stream(1);
+                r
+            },
         }
+    }
+
+    /// The perturbation of this world.
+    pub fn perturbation(&self) -> &Perturbation {
+        &self.perturbation
+    }
+
+    /// What the controller measures of a gate's true state `s`: Gaussian noise of
+    /// `obs_noise_gate` on each component (none drawn when it is 0).
+    pub fn measure_gate(&mut self, s: &GateState) -> GateState {
+        let sigma = self.perturbation.obs_noise_gate;
+        if sigma == 0.0 {
+            return *s;
+        }
+        let a: f64 = self.gate_rng.sample(StandardNormal);
+        let b: f64 = self.gate_rng.sample(StandardNormal);
+        GateState::new(s[0] + sigma * a, s[1] + sigma * b)
     }
 
     /// The input the plant receives when `commanded` is sent now (the delay line's oldest).

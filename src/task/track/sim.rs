@@ -5,11 +5,12 @@
 use super::mpc::{TrackMpc, TrackWeighting};
 use super::search::{track_search, TrackRewardOracle, TrackSearchSettings};
 use super::{TrackGate, MAX_GATES_AHEAD};
-use crate::control::{ControlStep, RecedingHorizon};
 use crate::model::{rk4_step, ContinuousModel};
 use crate::policy::{search, RewardOracle, SearchSettings};
-use crate::solver::{Iterate, SolveStatus, Solver, SolverSettings, StatusCounts};
-use crate::task::mpc::{upright_hover_guess, GateState, Input, State};
+use crate::solver::{Iterate, SolveStatus, SolverSettings, StatusCounts};
+use crate::task::controller::{Command, ControlError, FlightController};
+use crate::task::mpc::{GateState, Input, State};
+use crate::task::perturbation::{Perturbation, PerturbedPlant};
 use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use std::time::Duration;
@@ -358,41 +359,101 @@ pub fn gate_crossing(
 /// One crossing of a track gate.
 pub type GateCrossing = Option<Crossing>;
 
-/// A track flown in closed loop, one control step at a time (the nominal plant).
+/// A track flown in closed loop, one control step at a time: the plant (the quadrotor and
+/// every gate, in the nominal world or one a [`Perturbation`] changes) and a
+/// [`FlightController`] fed with what the plant lets it measure. The crossings it records are
+/// the true ones (the scoring); the controller keeps its own from its measurements.
 #[derive(Clone, Debug)]
 pub struct TrackLoop {
     sim: SimConfig,
+    controller: FlightController,
     quad: State,
     gates: Vec<GateState>,
+    /// The gates as they really move (the track's own unless perturbed).
+    real_gates: Vec<TrackGate>,
     next: usize,
     crossings: Vec<GateCrossing>,
     step_index: usize,
-    receding: RecedingHorizon<10, 4>,
+    plant: Option<Box<PerturbedPlant>>,
+    measured: State,
+    measured_gates: Vec<GateState>,
 }
 
 impl TrackLoop {
-    /// A loop from `start` = (quadrotor, every gate's state).
-    pub fn new(start: (State, Vec<GateState>), sim: SimConfig) -> Self {
+    /// A loop of `controller` from `start` = (quadrotor, every gate's state) in the nominal
+    /// world. The controller is reset and told the loop's period.
+    pub fn new(
+        controller: FlightController,
+        start: (State, Vec<GateState>),
+        sim: SimConfig,
+    ) -> Self {
+        let mut controller = controller.with_period(sim.step);
+        controller.reset();
         let n = start.1.len();
+        let real_gates = controller.mpc().track().gates.clone();
         Self {
-            sim,
+            controller,
             quad: start.0,
+            measured: start.0,
+            measured_gates: start.1.clone(),
             gates: start.1,
+            real_gates,
             next: 0,
             crossings: vec![None; n],
             step_index: 0,
-            receding: RecedingHorizon::new(),
+            plant: None,
+            sim,
         }
     }
 
-    /// The quadrotor's state.
+    /// The same loop in a world perturbed by `perturbation`, its random draws seeded by `seed`
+    /// (a nominal perturbation changes nothing).
+    pub fn perturbed(mut self, perturbation: &Perturbation, seed: u64) -> Self {
+        if !perturbation.is_nominal() {
+            let cfg = self.controller.mpc().config();
+            let mut plant = PerturbedPlant::new(
+                *perturbation,
+                cfg.quadrotor,
+                cfg.pendulum,
+                self.sim.step,
+                seed,
+            );
+            let track = self.controller.mpc().track();
+            self.real_gates = track
+                .gates
+                .iter()
+                .map(|g| perturbation.real_gate(g))
+                .collect();
+            self.measured = plant.measure(&self.quad);
+            self.measured_gates = self.gates.iter().map(|g| plant.measure_gate(g)).collect();
+            self.plant = Some(Box::new(plant));
+        }
+        self
+    }
+
+    /// The controller (its MPC, its solver's plan, its counts).
+    pub fn controller(&self) -> &FlightController {
+        &self.controller
+    }
+
+    /// The quadrotor's true state.
     pub fn quad(&self) -> State {
         self.quad
     }
 
-    /// Every gate's state.
+    /// What the controller measures of the quadrotor now (the state itself unless perturbed).
+    pub fn measured_quad(&self) -> State {
+        self.measured
+    }
+
+    /// Every gate's true state.
     pub fn gates(&self) -> &[GateState] {
         &self.gates
+    }
+
+    /// What the controller measures of the gates now.
+    pub fn measured_gates(&self) -> &[GateState] {
+        &self.measured_gates
     }
 
     /// The first gate not yet crossed (the number of gates when all are).
@@ -405,6 +466,16 @@ impl TrackLoop {
         &self.crossings
     }
 
+    /// The closed-loop settings.
+    pub fn sim(&self) -> &SimConfig {
+        &self.sim
+    }
+
+    /// Steps taken so far.
+    pub fn steps_taken(&self) -> usize {
+        self.step_index
+    }
+
     /// The time of the next step \[s\].
     pub fn time(&self) -> f64 {
         self.step_index as f64 * self.sim.step
@@ -412,56 +483,63 @@ impl TrackLoop {
 
     /// The receding-horizon loop's counts.
     pub fn control_stats(&self) -> &crate::control::ControlStats {
-        self.receding.stats()
+        self.controller.stats()
     }
 
-    /// One control step with `decision`; returns the input, the solve's status, its
-    /// iterations and time.
-    pub fn step(
-        &mut self,
-        mpc: &mut TrackMpc,
-        solver: &mut Solver<10, 4>,
-        decision: &TrackDecision,
-    ) -> (Input, SolveStatus, usize, Duration) {
-        let cfg = self.sim.clone();
-        let quad_model = mpc.config().quadrotor;
-        let node_shift = cfg.step / mpc.config().dt;
+    /// One control step with `decision` (made from [`TrackLoop::measured_quad`] and
+    /// [`TrackLoop::measured_gates`]).
+    pub fn step(&mut self, decision: &TrackDecision) -> Command {
+        let (t, quad) = (self.time(), self.measured);
+        let command = self
+            .controller
+            .act_with(t, &quad, &self.measured_gates, *decision);
+        self.advance(command)
+    }
+
+    /// One control step in which `policy` decides from what the controller measures.
+    pub fn step_with(&mut self, policy: &mut dyn TrackPolicy) -> Command {
+        let (t, quad) = (self.time(), self.measured);
+        let command = self.controller.act(t, &quad, &self.measured_gates, policy);
+        self.advance(command)
+    }
+
+    /// Applies the command over one period: the plant moves, the crossings are scored.
+    fn advance(&mut self, command: Result<Command, ControlError>) -> Command {
+        // The loop's own times and gate count cannot be refused; the hover is the safe side.
+        let hover = self.controller.mpc().config().quadrotor.hover_input();
+        let command = command.unwrap_or(Command {
+            input: hover,
+            decision: TrackDecision::Standard,
+            status: SolveStatus::NonFinite,
+            source: crate::control::InputSource::SafeInput,
+            iterations: 0,
+            solve_time: Duration::ZERO,
+            policy_time: Duration::ZERO,
+            next_gate: self.next,
+        });
+        let cfg = &self.sim;
         let t = self.time();
-        mpc.set_problem(
-            &self.quad,
-            &self.gates,
-            self.next,
-            decision.weighting(mpc.config().alpha),
-        );
-        if !self.receding.has_plan() {
-            // Upside-down starts: their cold solve needs more than the iteration limit.
-            let guess = upright_hover_guess(&self.quad, mpc.config());
-            self.receding
-                .set_recovery_guess(&guess, &[quad_model.hover_input()]);
-        }
-        let ControlStep {
-            input,
-            status,
-            iterations,
-            solve_time,
-            ..
-        } = self
-            .receding
-            .step(solver, mpc.ocp(), node_shift, quad_model.hover_input());
-        let next_quad = rk4_step(
-            |x| quad_model.f(x, &input),
-            &self.quad,
-            cfg.step,
-            cfg.substeps,
-        );
-        let track = mpc.track();
+        let quad_model = self.controller.mpc().config().quadrotor;
+        let input = command.input;
+        let next_quad = match self.plant.as_deref_mut() {
+            None => rk4_step(
+                |x| quad_model.f(x, &input),
+                &self.quad,
+                cfg.step,
+                cfg.substeps,
+            ),
+            Some(plant) => {
+                let applied = plant.actuate(input);
+                rk4_step(|x| plant.f(x, &applied), &self.quad, cfg.step, cfg.substeps)
+            }
+        };
         let next_gates: Vec<GateState> = self
             .gates
             .iter()
-            .zip(&track.gates)
+            .zip(&self.real_gates)
             .map(|(s, g)| g.step(s, cfg.step, cfg.substeps))
             .collect();
-        if let Some(gate) = track.gates.get(self.next) {
+        if let Some(gate) = self.real_gates.get(self.next) {
             let i = self.next;
             let before = (&self.quad, &self.gates[i]);
             let after = (&next_quad, &next_gates[i]);
@@ -472,8 +550,20 @@ impl TrackLoop {
         }
         self.quad = next_quad;
         self.gates = next_gates;
+        match self.plant.as_deref_mut() {
+            None => {
+                self.measured = next_quad;
+                self.measured_gates.clone_from(&self.gates);
+            }
+            Some(plant) => {
+                self.measured = plant.measure(&next_quad);
+                for (m, s) in self.measured_gates.iter_mut().zip(&self.gates) {
+                    *m = plant.measure_gate(s);
+                }
+            }
+        }
         self.step_index += 1;
-        (input, status, iterations, solve_time)
+        command
     }
 }
 
@@ -516,15 +606,17 @@ impl TrackEpisode {
     }
 }
 
-/// Flies `steps` control steps of the track from `start` with `policy`.
+/// Flies `sim.steps` control steps of the track from `start` with `policy` and `controller`
+/// (reset first) in the world `perturbation` changes (its draws seeded by `seed`).
 pub fn run_track_episode(
-    mpc: &mut TrackMpc,
-    solver: &mut Solver<10, 4>,
+    controller: FlightController,
     policy: &mut dyn TrackPolicy,
     start: (State, Vec<GateState>),
     sim: &SimConfig,
+    perturbation: &Perturbation,
+    seed: u64,
 ) -> TrackEpisode {
-    let mut lp = TrackLoop::new(start, sim.clone());
+    let mut lp = TrackLoop::new(controller, start, sim.clone()).perturbed(perturbation, seed);
     let mut trajectory = Vec::with_capacity(sim.steps + 1);
     let mut gate_trajectory = Vec::with_capacity(sim.steps + 1);
     let mut decisions = Vec::with_capacity(sim.steps);
@@ -534,12 +626,11 @@ pub fn run_track_episode(
     for _ in 0..sim.steps {
         trajectory.push(lp.quad());
         gate_trajectory.push(lp.gates().to_vec());
-        let decision = policy.decide(mpc, lp.time(), &lp.quad(), lp.gates(), lp.next_gate());
-        let (input, status, _, solve_time) = lp.step(mpc, solver, &decision);
-        statuses.add(status);
-        decisions.push(decision.traversal_times().to_vec());
-        inputs.push(input);
-        times.push(solve_time);
+        let command = lp.step_with(policy);
+        statuses.add(command.status);
+        decisions.push(command.decision.traversal_times().to_vec());
+        inputs.push(command.input);
+        times.push(command.solve_time);
     }
     trajectory.push(lp.quad());
     gate_trajectory.push(lp.gates().to_vec());
@@ -597,13 +688,18 @@ mod tests {
             (quad, gate),
             &sim,
         );
-        let mut mpc = TrackMpc::new(&config, &track).unwrap();
+        let controller = FlightController::new(
+            TrackMpc::new(&config, &track).unwrap(),
+            SolverSettings::default(),
+        )
+        .unwrap();
         let b = run_track_episode(
-            &mut mpc,
-            &mut solver,
+            controller,
             &mut TrackStandardPolicy,
             (quad, vec![gate]),
             &sim,
+            &Perturbation::default(),
+            0,
         );
         for (k, s) in a.steps.iter().enumerate() {
             assert_eq!(s.quad, b.trajectory[k]);
