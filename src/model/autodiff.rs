@@ -149,7 +149,9 @@ where
 impl AutoDiffModel<10, 4> for super::Quadrotor {
     fn f<T: AdScalar>(&self, x: &SVector<T, 10>, u: &SVector<T, 4>) -> SVector<T, 10> {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let (wx, wy, wz) = (u[1], u[2], u[3]);
+        let c = u[0] * self.thrust_scale;
+        let d = self.acceleration;
         SVector::from([
             x[7],
             x[8],
@@ -158,9 +160,9 @@ impl AutoDiffModel<10, 4> for super::Quadrotor {
             (wx * qw + wz * qy - wy * qz) * 0.5,
             (wy * qw - wz * qx + wx * qz) * 0.5,
             (wz * qw + wy * qx - wx * qy) * 0.5,
-            (qw * qy + qx * qz) * c * 2.0,
-            (qy * qz - qw * qx) * c * 2.0,
-            (qw * qw - qx * qx - qy * qy + qz * qz) * c - self.gravity,
+            (qw * qy + qx * qz) * c * 2.0 + d[0],
+            (qy * qz - qw * qx) * c * 2.0 + d[1],
+            (qw * qw - qx * qx - qy * qy + qz * qz) * c - self.gravity + d[2],
         ])
     }
 }
@@ -189,8 +191,18 @@ mod tests {
     /// The AD quadrotor and the closed-form one agree to rounding: each checks the other.
     #[test]
     fn ad_quadrotor_equals_the_closed_form() {
-        let (closed, ad) = (Quadrotor::default(), AutoDiff(Quadrotor::default()));
+        let perturbed = Quadrotor {
+            thrust_scale: 0.8,
+            acceleration: [1.0, -2.0, 0.5],
+            ..Default::default()
+        };
         for seed in 0..20 {
+            let quad = if seed % 2 == 0 {
+                Quadrotor::default()
+            } else {
+                perturbed
+            };
+            let (closed, ad) = (quad, AutoDiff(quad));
             let (x, u, y) = point(seed);
             assert!((ContinuousModel::f(&closed, &x, &u) - ad.f(&x, &u)).amax() < 1e-14);
             let (mut ax, mut au) = (SMatrix::zeros(), SMatrix::zeros());

@@ -15,19 +15,33 @@ crate::schema! {
 pub struct Quadrotor {
     /// Gravity `g` acting on the quadrotor (hover thrust) \[m/s²\]; finite, > 0.
     pub gravity: f64,
+    /// The collective thrust produced is `thrust_scale` times the commanded one:
+    /// `v̇ = k R(q) (0, 0, c) − g e_z + d` (1: nominal); finite, > 0.
+    pub thrust_scale: f64,
+    /// A constant external acceleration `d` on the quadrotor (force per unit mass, e.g. wind)
+    /// \[m/s²\]; finite.
+    pub acceleration: [f64; 3],
 }
 }
 
 impl Default for Quadrotor {
     fn default() -> Self {
-        Self { gravity: 9.81 }
+        Self {
+            gravity: 9.81,
+            thrust_scale: 1.0,
+            acceleration: [0.0; 3],
+        }
     }
 }
 
 impl Quadrotor {
     /// Checks the parameters' ranges (as documented on the fields).
     pub fn validate(&self) -> Result<(), ModelError> {
-        Ok(crate::param::positive("gravity", self.gravity)?)
+        use crate::param::{each, finite, positive};
+        positive("gravity", self.gravity)?;
+        positive("thrust_scale", self.thrust_scale)?;
+        each("acceleration", &self.acceleration, finite)?;
+        Ok(())
     }
 
     /// The MPC's discrete model: RK4 over `dt` with `substeps` sub-steps.
@@ -35,9 +49,11 @@ impl Quadrotor {
         QuadrotorRk4::new(self, dt, substeps)
     }
 
-    /// The hover input `\[g, 0, 0, 0\]`.
+    /// The hover input `\[(g − d_z)/k, 0, 0, 0\]`: level, the thrust that holds the height
+    /// against gravity and the vertical external acceleration (`\[g, 0, 0, 0\]` by default).
     pub fn hover_input(&self) -> SVector<f64, NU> {
-        SVector::<f64, NU>::new(self.gravity, 0.0, 0.0, 0.0)
+        let c = (self.gravity - self.acceleration[2]) / self.thrust_scale;
+        SVector::<f64, NU>::new(c, 0.0, 0.0, 0.0)
     }
 }
 
@@ -45,7 +61,10 @@ impl ContinuousModel<NX, NU> for Quadrotor {
     #[inline]
     fn f(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let (wx, wy, wz) = (u[1], u[2], u[3]);
+        // k·c is exact for k = 1 (the default results stay bit-identical).
+        let c = self.thrust_scale * u[0];
+        let d = &self.acceleration;
         SVector::<f64, NX>::from([
             x[7],
             x[8],
@@ -54,9 +73,9 @@ impl ContinuousModel<NX, NU> for Quadrotor {
             0.5 * (wx * qw + wz * qy - wy * qz),
             0.5 * (wy * qw - wz * qx + wx * qz),
             0.5 * (wz * qw + wy * qx - wx * qy),
-            2.0 * (qw * qy + qx * qz) * c,
-            2.0 * (qy * qz - qw * qx) * c,
-            (qw * qw - qx * qx - qy * qy + qz * qz) * c - self.gravity,
+            2.0 * (qw * qy + qx * qz) * c + d[0],
+            2.0 * (qy * qz - qw * qx) * c + d[1],
+            (qw * qw - qx * qx - qy * qy + qz * qz) * c - self.gravity + d[2],
         ])
     }
 
@@ -68,7 +87,8 @@ impl ContinuousModel<NX, NU> for Quadrotor {
         fu: &mut SMatrix<f64, NX, NU>,
     ) {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let (wx, wy, wz) = (u[1], u[2], u[3]);
+        let (k, c) = (self.thrust_scale, self.thrust_scale * u[0]);
         fx.fill(0.0);
         fu.fill(0.0);
         for i in 0..3 {
@@ -90,14 +110,14 @@ impl ContinuousModel<NX, NU> for Quadrotor {
                 fu[(3 + r, 1 + j)] = 0.5 * xi[r][j];
             }
         }
-        // v̇ = c g(q) − g e₃
+        // v̇ = k c g(q) − g e₃ + d
         let grad = gravity_direction_gradient(qw, qx, qy, qz);
         let dir = gravity_direction(qw, qx, qy, qz);
         for r in 0..3 {
             for j in 0..4 {
                 fx[(7 + r, 3 + j)] = c * grad[r][j];
             }
-            fu[(7 + r, 0)] = dir[r];
+            fu[(7 + r, 0)] = k * dir[r];
         }
     }
 
@@ -111,7 +131,7 @@ impl ContinuousModel<NX, NU> for Quadrotor {
         huu: &mut SMatrix<f64, NU, NU>,
     ) {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
-        let c = u[0];
+        let (k, c) = (self.thrust_scale, self.thrust_scale * u[0]);
         hxx.fill(0.0);
         hxu.fill(0.0);
         huu.fill(0.0);
@@ -123,11 +143,11 @@ impl ContinuousModel<NX, NU> for Quadrotor {
                 hxu[(3 + r, 1 + j)] = 0.5 * qw_block[r][j];
             }
         }
-        // y_vᵀ v̇ = c · y_vᵀ g(q): ∂²/∂q² and ∂²/∂q∂c.
+        // y_vᵀ v̇ = k c · y_vᵀ g(q): ∂²/∂q² and ∂²/∂q∂c (d is constant: no second derivative).
         let (yx, yy, yz) = (y[7], y[8], y[9]);
         let grad = gravity_direction_gradient(qw, qx, qy, qz);
         for j in 0..4 {
-            hxu[(3 + j, 0)] = yx * grad[0][j] + yy * grad[1][j] + yz * grad[2][j];
+            hxu[(3 + j, 0)] = k * (yx * grad[0][j] + yy * grad[1][j] + yz * grad[2][j]);
         }
         // Constant Hessians of g: gx = 2(qw qy + qx qz), gy = 2(qy qz − qw qx), gz = qw²−qx²−qy²+qz².
         let s = 2.0 * c;
@@ -192,9 +212,23 @@ mod tests {
         (x, u, lambda)
     }
 
+    /// A model away from the defaults: thrust loss and a wind in every direction.
+    fn perturbed() -> Quadrotor {
+        Quadrotor {
+            thrust_scale: 0.85,
+            acceleration: [2.0, -1.5, 0.7],
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn continuous_jacobians_match_finite_differences() {
-        let m = Quadrotor::default();
+        for m in [Quadrotor::default(), perturbed()] {
+            check_continuous(&m);
+        }
+    }
+
+    fn check_continuous(m: &Quadrotor) {
         for seed in 0..5 {
             let (x, u, y) = sample_point(seed);
             let mut fx = SMatrix::zeros();
@@ -251,10 +285,107 @@ mod tests {
 
     #[test]
     fn discrete_derivatives_match_finite_differences() {
-        let fast = Quadrotor::default().discretize(0.04, 4).unwrap();
-        let generic = crate::model::Rk4::new(Quadrotor::default(), 0.04, 4).unwrap();
-        check_discrete(&fast);
-        check_discrete(&generic);
+        for quad in [Quadrotor::default(), perturbed()] {
+            let fast = quad.discretize(0.04, 4).unwrap();
+            let generic = crate::model::Rk4::new(quad, 0.04, 4).unwrap();
+            check_discrete(&fast);
+            check_discrete(&generic);
+        }
+    }
+
+    /// The thrust scale and the external acceleration: the public derivative check passes, the
+    /// dynamics are what the fields say (against the nominal model with the thrust scaled by
+    /// hand and the acceleration added), and a wrong derivative in k would be caught (the check
+    /// sees the Jacobian of the nominal model as wrong for this one).
+    #[test]
+    fn thrust_scale_and_acceleration_enter_as_documented() {
+        let quad = perturbed();
+        let nominal = Quadrotor::default();
+        for seed in 0..5 {
+            let (x, u, lambda) = sample_point(seed);
+            let c = crate::model::check_continuous_derivatives(&quad, &x, &u, &lambda);
+            assert!(c.jacobian_rel < 1e-8 && c.hessian_rel < 1e-6, "{c}");
+            for c in [
+                crate::model::check_derivatives(
+                    &quad.discretize(0.04, 4).unwrap(),
+                    &x,
+                    &u,
+                    &lambda,
+                ),
+                crate::model::check_derivatives(
+                    &crate::model::Rk4::new(quad, 0.04, 4).unwrap(),
+                    &x,
+                    &u,
+                    &lambda,
+                ),
+            ] {
+                assert!(c.jacobian_rel < 1e-7 && c.hessian_rel < 1e-6, "{c}");
+                assert!(c.hessian_asymmetry < 1e-12, "{c}");
+            }
+            let mut scaled = u;
+            scaled[0] *= 0.85;
+            let mut expected = nominal.f(&x, &scaled);
+            for i in 0..3 {
+                expected[7 + i] += quad.acceleration[i];
+            }
+            assert!((quad.f(&x, &u) - expected).amax() < 1e-14);
+            // The nominal model's input Jacobian (k = 1) is wrong for this model by (1 − k)·g(q).
+            let (mut fx, mut fu) = (SMatrix::zeros(), SMatrix::zeros());
+            nominal.jacobians(&x, &u, &mut fx, &mut fu);
+            let (_, fd) = crate::model::central_jacobians(|x, u| quad.f(x, u), &x, &u, 1e-6);
+            assert!((fu - fd).amax() > 0.1 * (1.0 - 0.85));
+        }
+        // Hover: level, with the thrust that holds the height against g − d_z.
+        let hover = SVector::<f64, NX>::from([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let dv = quad.f(&hover, &quad.hover_input());
+        assert!(dv[9].abs() < 1e-14 && (dv[7] - 2.0).abs() < 1e-14);
+        assert_eq!(nominal.hover_input()[0], nominal.gravity);
+    }
+
+    #[test]
+    fn invalid_parameters_are_rejected_naming_the_field() {
+        let path = |q: Quadrotor| match q.validate() {
+            Err(ModelError::InvalidParameter(e)) => e.path,
+            Ok(()) => String::new(),
+        };
+        assert_eq!(path(Quadrotor::default()), "");
+        let bad = [
+            (
+                Quadrotor {
+                    thrust_scale: 0.0,
+                    ..Default::default()
+                },
+                "thrust_scale",
+            ),
+            (
+                Quadrotor {
+                    thrust_scale: f64::NAN,
+                    ..Default::default()
+                },
+                "thrust_scale",
+            ),
+            (
+                Quadrotor {
+                    acceleration: [0.0, f64::INFINITY, 0.0],
+                    ..Default::default()
+                },
+                "acceleration",
+            ),
+        ];
+        for (q, field) in bad {
+            assert!(path(q).starts_with(field), "{} for {field}", path(q));
+            assert!(q.discretize(0.04, 4).is_err());
+        }
+        let mut m = Quadrotor::default().discretize(0.04, 4).unwrap();
+        assert!(m
+            .set_quadrotor(Quadrotor {
+                thrust_scale: -1.0,
+                ..Default::default()
+            })
+            .is_err());
+        assert_eq!(*m.quadrotor(), Quadrotor::default());
+        m.set_quadrotor(perturbed()).unwrap();
+        assert_eq!(m, perturbed().discretize(0.04, 4).unwrap());
     }
 
     fn check_discrete(m: &impl DiscreteModel<NX, NU>) {

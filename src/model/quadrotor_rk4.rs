@@ -19,6 +19,11 @@
 //! products instead of tangent and adjoint sweeps through 16 evaluations of `f` (about ten times
 //! cheaper). It is exactly the RK4 step up to rounding; the generic [`Rk4`](super::Rk4), which
 //! sweeps through the integrator, is the test oracle.
+//!
+//! The model's thrust scale `k` multiplies `c` everywhere (`c` above is the produced thrust
+//! `k·c`; the derivatives in `c` gain the factor `k`), and its constant external acceleration
+//! `d` enters like gravity, with the weights `dt` in `v₊` and `dt²/2` in `p₊` (RK4 is exact for
+//! a constant): neither changes the polynomials, so [`QuadrotorRk4::set_quadrotor`] is cheap.
 
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
@@ -178,6 +183,7 @@ struct Point {
     m: Vector4<f64>,
     /// `∂σ/∂ω = ω/2`.
     s: Vector3<f64>,
+    /// The produced thrust `k·c`.
     c: f64,
     /// `M = ½Ω(ω) = ∂m/∂q`.
     mm: Matrix4<f64>,
@@ -205,6 +211,7 @@ impl QuadrotorRk4 {
     pub fn new(quad: Quadrotor, dt: f64, substeps: usize) -> Result<Self, ModelError> {
         // Same validation as the generic integrator.
         super::Rk4::new(quad, dt, substeps)?;
+        quad.validate()?;
         let h = dt / substeps as f64;
         // Stage matrices of one sub-step, Y₁ = I, Y_i = I + c_i h M Y_{i−1}, and its propagator
         // P = I + h M Σ w_i Y_i.
@@ -281,6 +288,15 @@ impl QuadrotorRk4 {
         &self.quad
     }
 
+    /// Replaces the continuous model's parameters (e.g. with an online estimate of the thrust
+    /// scale and the external acceleration) and keeps `dt` and the sub-steps. Cheap: the
+    /// closed form's polynomials depend on neither. On an invalid `quad` nothing changes.
+    pub fn set_quadrotor(&mut self, quad: Quadrotor) -> Result<(), ModelError> {
+        quad.validate()?;
+        self.quad = quad;
+        Ok(())
+    }
+
     /// Interval length.
     pub fn dt(&self) -> f64 {
         self.dt
@@ -308,6 +324,14 @@ impl QuadrotorRk4 {
         }
         next[2] -= self.quad.gravity * self.sum_b;
         next[9] -= self.quad.gravity * self.sum_a;
+        let d = &self.quad.acceleration;
+        // Skipped when zero: the default model's results stay bit-identical (no `+ 0.0`).
+        if *d != [0.0; 3] {
+            for r in 0..3 {
+                next[r] += d[r] * self.sum_b;
+                next[7 + r] += d[r] * self.sum_a;
+            }
+        }
         for i in 0..4 {
             next[3 + i] = q_next[i];
         }
@@ -323,7 +347,9 @@ impl QuadrotorRk4 {
         d: &mut StepDerivatives<NX, NU>,
     ) -> (Point, SVector<f64, NX>) {
         let q = Vector4::new(x[3], x[4], x[5], x[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let (k, wx, wy, wz) = (self.quad.thrust_scale, u[1], u[2], u[3]);
+        // The produced thrust; k·c is exact for k = 1.
+        let c = k * u[0];
         let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
         let mm = half_omega(wx, wy, wz);
         let m = mm * q;
@@ -396,7 +422,7 @@ impl QuadrotorRk4 {
                 for j in 0..4 {
                     d.a[(row0 + r, 3 + j)] = c * dq[j];
                 }
-                d.b[(row0 + r, 0)] = phi[r];
+                d.b[(row0 + r, 0)] = k * phi[r];
                 for b in 0..3 {
                     d.b[(row0 + r, 1 + b)] = c * dw[b];
                 }
@@ -421,7 +447,8 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
         // The closed form, values only (no σ-derivatives, no Jacobians).
         let q = Vector4::new(x[3], x[4], x[5], x[6]);
-        let (c, wx, wy, wz) = (u[0], u[1], u[2], u[3]);
+        let (wx, wy, wz) = (u[1], u[2], u[3]);
+        let c = self.quad.thrust_scale * u[0];
         let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
         let m = half_omega(wx, wy, wz) * q;
         let mut v = [0.0; N_POLY];
@@ -487,7 +514,9 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         let t = l_qm * mm;
         let l_mm_m = l_mm * mm;
         let h_qq = l_qq + t + t.transpose() + mm.tr_mul(&l_mm_m);
-        let h_qc = l_qc + mm.tr_mul(&l_mc);
+        // L depends on the commanded c through k·c: its c-derivatives gain the factor k.
+        let k = self.quad.thrust_scale;
+        let h_qc = (l_qc + mm.tr_mul(&l_mc)) * k;
         let l_mm_n = l_mm * n;
         let mut h_qw =
             l_qm * n + l_qs * s.transpose() + mm.tr_mul(&(l_mm_n + l_ms * s.transpose()));
@@ -498,7 +527,7 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
                 h_qw[(j, b)] += col[j];
             }
         }
-        let h_cw = n.tr_mul(&l_mc) + s * psi1;
+        let h_cw = (n.tr_mul(&l_mc) + s * psi1) * k;
         let nt_lms = n.tr_mul(&l_ms);
         let h_ww = n.tr_mul(&l_mm_n)
             + nt_lms * s.transpose()
@@ -547,9 +576,18 @@ mod tests {
     #[test]
     fn closed_form_equals_the_generic_integrator() {
         let mut next = lcg(12345);
-        for (dt, substeps) in [(0.04, 4), (0.04, 1), (0.1, 2), (0.02, 8), (0.3, 3)] {
-            let fast = QuadrotorRk4::new(Quadrotor::default(), dt, substeps).unwrap();
-            let generic = Rk4::new(Quadrotor::default(), dt, substeps).unwrap();
+        let perturbed = Quadrotor {
+            thrust_scale: 1.3,
+            acceleration: [-0.4, 2.5, -1.0],
+            ..Default::default()
+        };
+        let cases = [(0.04, 4), (0.04, 1), (0.1, 2), (0.02, 8), (0.3, 3)];
+        for ((dt, substeps), quad) in cases
+            .into_iter()
+            .flat_map(|c| [(c, Quadrotor::default()), (c, perturbed)])
+        {
+            let fast = QuadrotorRk4::new(quad, dt, substeps).unwrap();
+            let generic = Rk4::new(quad, dt, substeps).unwrap();
             for _ in 0..20 {
                 let mut x = SVector::<f64, NX>::from_fn(|_, _| 2.0 * next());
                 let q = x.fixed_rows::<4>(3).normalize() * (1.0 + 0.5 * next());
@@ -565,7 +603,7 @@ mod tests {
                 let mut b = StepDerivatives::default();
                 let fa = fast.linearize_second_order(&x, &u, &lam, &mut a);
                 let fb = generic.linearize_second_order(&x, &u, &lam, &mut b);
-                let ctx = format!("dt {dt} substeps {substeps}");
+                let ctx = format!("dt {dt} substeps {substeps} {quad:?}");
                 assert!((fa - fb).amax() < 1e-12, "{ctx}: F {}", (fa - fb).amax());
                 assert!((fa - fast.step(&x, &u)).amax() < 1e-12, "{ctx}: step");
                 let plant = crate::model::rk4_step(|s| fast.quadrotor().f(s, &u), &x, dt, substeps);

@@ -145,6 +145,13 @@ impl<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize> Ocp<M, NX, NU> 
         &self.model
     }
 
+    /// The discrete model, to change its parameters between solves (e.g.
+    /// [`QuadrotorRk4::set_quadrotor`](crate::model::QuadrotorRk4::set_quadrotor) with an online
+    /// estimate); the horizon and the problem data stay as they are.
+    pub fn model_mut(&mut self) -> &mut M {
+        &mut self.model
+    }
+
     /// The initial state `x_init`.
     pub fn initial_state(&self) -> &SVector<f64, NX> {
         &self.x_init
