@@ -1,6 +1,7 @@
 //! The swinging-gate task: the only layer that knows about the gate.
 
 pub mod case;
+pub mod estimation;
 pub mod mpc;
 pub mod observation;
 pub mod perturbation;
