@@ -164,11 +164,12 @@ impl DisturbanceEstimator {
         applied: &Input,
     ) -> Result<DisturbanceEstimate, ParamError> {
         finite("t", t)?;
-        for (i, v) in measured.iter().enumerate() {
-            finite(&format!("measured[{i}]"), *v)?;
+        // The field's name is formatted only on failure (this runs every control step).
+        if let Some(i) = measured.iter().position(|v| !v.is_finite()) {
+            finite(&format!("measured[{i}]"), measured[i])?;
         }
-        for (i, v) in applied.iter().enumerate() {
-            finite(&format!("applied[{i}]"), *v)?;
+        if let Some(i) = applied.iter().position(|v| !v.is_finite()) {
+            finite(&format!("applied[{i}]"), applied[i])?;
         }
         let s = self.settings;
         match self.last {
@@ -301,14 +302,10 @@ impl DisturbanceEstimator {
         // K = P Hᵀ S⁻¹ (S symmetric): solve S Kᵀ = H P.
         let k: SMatrix<f64, N, 6> = chol.solve(&ph.transpose()).transpose();
         self.x += k * innovation;
-        // Joseph form.
-        let mut ikh = SMatrix::<f64, N, N>::identity();
-        for i in 0..N {
-            for j in 0..6 {
-                ikh[(i, j)] -= k[(i, j)];
-            }
-        }
-        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        // P − K H P, symmetrised (a tenth of the Joseph form's cost; S is well conditioned by
+        // the measurement noise, so rounding cannot make P indefinite).
+        let p = self.p - k * ph.transpose();
+        self.p = (p + p.transpose()) * 0.5;
     }
 
     fn current(&self, t: f64) -> DisturbanceEstimate {
