@@ -672,13 +672,6 @@ mod tests {
         s
     }
 
-    fn at(records: &[(GateEstimate, GateState)], t: f64) -> &(GateEstimate, GateState) {
-        records
-            .iter()
-            .find(|(e, _)| e.time >= t)
-            .unwrap_or(&records[records.len() - 1])
-    }
-
     /// The miss of the estimate's prediction `horizon` ahead against the truth.
     fn miss_ahead(truth: &TrackGate, record: &(GateEstimate, GateState), horizon: f64) -> f64 {
         let (e, s) = record;
