@@ -2,6 +2,7 @@
 
 pub mod case;
 pub mod controller;
+pub mod estimation;
 pub mod mpc;
 pub mod observation;
 pub mod perturbation;
