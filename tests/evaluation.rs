@@ -224,3 +224,33 @@ fn an_evaluation_episode_flies_again_from_its_index() {
         );
     }
 }
+
+/// The single-gate network is a high-level policy of the one-gate track: before the gate it
+/// decides what `high-mlp` decides on the single gate (the same observation, clipped alike),
+/// and once the gate is behind it weighs no gate.
+#[test]
+fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
+    use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
+    use highmpc::task::{MpcConfig, StartDistribution};
+    use rand::SeedableRng;
+    let config = MpcConfig::default();
+    let track = Track::single_gate(&config, &StartDistribution::default());
+    let tracked = TrackMpc::new(&config, &track).unwrap();
+    let single = GateMpc::new(config.clone()).unwrap();
+    let mut policy = some_policy();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..200 {
+        let (quad, gate) = StartDistribution::default().sample(&mut rng);
+        let reference = highmpc::experiments::eval::MlpHighLevel::new(&policy, &single)
+            .decide(0.3, &quad, &gate);
+        let decided = policy.decide(&tracked, 0.3, &quad, &[gate], 0);
+        assert_eq!(
+            decided.traversal_times(),
+            &[reference.traversal_time().unwrap()]
+        );
+        assert!(policy
+            .decide(&tracked, 0.3, &quad, &[gate], 1)
+            .traversal_times()
+            .is_empty());
+    }
+}

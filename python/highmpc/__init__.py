@@ -13,6 +13,9 @@ The swinging-gate quadrotor of Song & Scaramuzza (IROS 2020) from Python:
   native episode.
 * :class:`SwingingGateEnv` -- the Gymnasium environment, registered as
   ``highmpc/SwingingGate-v0`` on import.
+* :class:`Controller` -- the plant-free controller to drop into any simulator:
+  ``act(t, quad, gates)`` with what the simulator measures returns a :class:`Command` (thrust
+  per unit mass, body rates, the decision, the solve's status and time).
 * :class:`TrackLoop` and :class:`GateTrackEnv` -- a track of gates (``mg2``: two swinging
   gates, one traversal time per gate ahead), stepped from Python and as the Gymnasium
   environment ``highmpc/GateTrack-v0``.
@@ -22,6 +25,8 @@ from ._highmpc import (
     OBS_DIM,
     BatchSolution,
     ClosedLoop,
+    Command,
+    Controller,
     Mpc,
     Policy,
     PolicySearchResult,
@@ -39,6 +44,8 @@ __all__ = [
     "OBS_DIM",
     "BatchSolution",
     "ClosedLoop",
+    "Command",
+    "Controller",
     "GateTrackEnv",
     "Mpc",
     "Policy",

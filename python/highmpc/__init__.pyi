@@ -14,6 +14,8 @@ from ._highmpc import PolicySearchResult as PolicySearchResult
 from ._highmpc import SearchResult as SearchResult
 from ._highmpc import Solution as Solution
 from ._highmpc import TrackLoop as TrackLoop
+from ._highmpc import Controller as Controller
+from ._highmpc import Command as Command
 from ._highmpc import fly as fly
 from ._highmpc import policy_search as policy_search
 from ._highmpc import search as search

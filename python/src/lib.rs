@@ -3,6 +3,7 @@
 //! `ValueError`s naming the argument or key, statuses → strings); every computation is the
 //! core crate's. Long work runs with the GIL released.
 
+mod controller;
 mod convert;
 mod mpc;
 mod policy;
@@ -23,6 +24,8 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     m.add_class::<sim::ClosedLoop>()?;
     m.add_class::<track::TrackLoop>()?;
+    m.add_class::<controller::Controller>()?;
+    m.add_class::<controller::Command>()?;
     m.add_function(wrap_pyfunction!(search::search, m)?)?;
     m.add_function(wrap_pyfunction!(search::policy_search, m)?)?;
     m.add_function(wrap_pyfunction!(sim::fly, m)?)?;

@@ -532,3 +532,49 @@ def test_gate_track_env_episode_rewards_gate_by_gate():
         env.step(np.array([np.nan, 1.0]))
     with pytest.raises(ValueError, match="track"):
         highmpc.SwingingGateEnv(track="single", render_mode="rgb_array")
+
+
+# ---------------------------------------------------------------------------------------------
+# Controller: the plant-free controller.
+# ---------------------------------------------------------------------------------------------
+
+
+def test_controller_fed_the_loops_states_commands_what_the_loop_applies():
+    """The loop is a plant plus this controller: fed the plant's states at the loop's times,
+    a Controller commands the very inputs the loop applied, bit for bit."""
+    lp = highmpc.TrackLoop(track="single")
+    quad, gates = lp.random_start(3)
+    lp.reset(quad, gates)
+    ctrl = highmpc.Controller(controller="standard", track="single", period=lp.step_size)
+    q, g = np.array(quad), np.array(gates)
+    for _ in range(40):
+        cmd = ctrl.act(lp.t, q, g)
+        step = lp.step(None)
+        np.testing.assert_array_equal(cmd.input, step["input"])
+        assert cmd.status == step["status"]
+        q, g = step["quad"], step["gates"]
+    assert cmd.collective_thrust(0.027) == pytest.approx(cmd.thrust * 0.027)
+    np.testing.assert_array_equal(cmd.body_rates, cmd.input[1:])
+    assert cmd.decision is None and cmd.source == "solution"
+    assert ctrl.stats()["steps"] == 40
+
+
+def test_controller_flies_a_countdown_and_rejects_bad_input():
+    quad, gate = highmpc.fixed_start()
+    ctrl = highmpc.Controller(controller="countdown:1.25")
+    cmd = ctrl.act(0.0, quad, gate)
+    assert cmd.success and cmd.decision == [1.25]
+    cmd = ctrl.act(0.25, quad, gate)
+    assert cmd.decision == pytest.approx([1.0])
+    with pytest.raises(ValueError, match="gates"):
+        ctrl.act(0.3, quad, np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="before the previous"):
+        ctrl.act(0.1, quad, gate)
+    with pytest.raises(ValueError, match="controller"):
+        highmpc.Controller(controller="sideways")
+    with pytest.raises(ValueError, match="policy"):
+        highmpc.Controller(controller="high-mlp")
+    with pytest.raises(ValueError, match="countdown"):
+        highmpc.Controller(controller="countdown:1", track="mg2")
+    ctrl.reset()
+    assert ctrl.act(0.0, quad, gate).decision == [1.25]

@@ -17,6 +17,7 @@
 //! Every file is written atomically through [`crate::io`], so a reader never sees a partial file.
 
 pub mod dataset;
+pub mod flight;
 pub mod mlp;
 pub mod track;
 

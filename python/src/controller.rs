@@ -1,0 +1,415 @@
+//! `highmpc.Controller`: the plant-free controller of a track (measurements in, command out),
+//! to drop into any simulator, and the `Command` it returns.
+
+use crate::convert::{array_f64, config, finite_array, finite_f64, to_numpy, value_error};
+use highmpc::experiments::eval::ControllerSpec;
+use highmpc::learn::mlp::MlpPolicy;
+use highmpc::learn::track::TrackMlp;
+use highmpc::task::track::{
+    HeuristicPolicy, Track, TrackCountdownPolicy, TrackDecision, TrackPolicy, TrackSearchPolicy,
+    TrackSearchSettings, TrackStandardPolicy,
+};
+use highmpc::task::State;
+use highmpc::task::{Command as LibCommand, FlightController, GateState};
+use numpy::PyArrayDyn;
+use pyo3::prelude::*;
+use std::path::Path;
+
+/// The measured quadrotor `[p q v]` (10,), as measured: a quaternion a little off unit norm
+/// (a plant's integration drifts) is the controller's to use, not to renormalise, so a state
+/// read back from a loop commands what the loop did.
+fn measured_quad(obj: &Bound<'_, PyAny>) -> PyResult<State> {
+    let v = finite_array(obj, "quad", &[10])?;
+    let quad = State::from_column_slice(&v);
+    if quad.fixed_rows::<4>(3).norm() < 0.5 {
+        return Err(value_error(format!(
+            "quad: the quaternion (elements 3..7) has norm {}, expected a unit quaternion",
+            quad.fixed_rows::<4>(3).norm()
+        )));
+    }
+    Ok(quad)
+}
+
+/// The gates' measured states: `(K, 2)`, or `(2,)` for a one-gate track.
+fn gate_states(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<GateState>> {
+    let (shape, values) = array_f64(obj, "gates")?;
+    if shape != [n, 2] && !(n == 1 && shape == [2]) {
+        return Err(value_error(format!(
+            "gates: has shape {shape:?}, expected ({n}, 2): one (θ, θ̇) or (s, ṡ) per gate of \
+             the track"
+        )));
+    }
+    Ok(values
+        .chunks(2)
+        .map(|g| GateState::new(g[0], g[1]))
+        .collect())
+}
+
+/// The high-level policy a controller name and a policy file make.
+fn make_policy(
+    spec: ControllerSpec,
+    policy: Option<&Bound<'_, PyAny>>,
+    track: &Track,
+    cfg: &highmpc::config::Config,
+    search_every: usize,
+) -> PyResult<Box<dyn TrackPolicy + Send + Sync>> {
+    Ok(match spec {
+        ControllerSpec::Standard => Box::new(TrackStandardPolicy),
+        ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
+        ControllerSpec::Countdown(t) => {
+            if track.gates.len() != 1 {
+                return Err(value_error(format!(
+                    "controller: countdown:{t} flies a one-gate track; track {} has {} gates",
+                    track.name,
+                    track.gates.len()
+                )));
+            }
+            Box::new(TrackCountdownPolicy { times: vec![t] })
+        }
+        ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
+            cfg.solver.clone(),
+            TrackSearchSettings::default(),
+            search_every,
+        )),
+        ControllerSpec::HighMlp => {
+            let Some(obj) = policy else {
+                return Err(value_error(
+                    "policy: controller high-mlp needs a policy (a file of `highmpc train`, or \
+                     a highmpc.Policy)",
+                ));
+            };
+            if let Ok(p) = obj.cast::<crate::policy::Policy>() {
+                return single_gate_mlp(p.get().inner.clone(), track);
+            }
+            let py = obj.py();
+            let path: String = py
+                .import("os")?
+                .call_method1("fspath", (obj,))
+                .and_then(|p| p.extract())
+                .map_err(|_| value_error("policy: expected a path or a highmpc.Policy"))?;
+            let path = Path::new(&path);
+            if path.extension().is_some_and(|e| e == "json") {
+                let mlp = TrackMlp::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
+                if mlp.track != track.name || mlp.outputs != track.gates_ahead {
+                    return Err(value_error(format!(
+                        "policy: {} was trained for track {} with {} gates ahead, not {} with {}",
+                        path.display(),
+                        mlp.track,
+                        mlp.outputs,
+                        track.name,
+                        track.gates_ahead
+                    )));
+                }
+                Box::new(mlp)
+            } else {
+                let mlp = MlpPolicy::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
+                single_gate_mlp(mlp, track)?
+            }
+        }
+    })
+}
+
+/// The single-gate network (9 → 1) flies a one-gate track only.
+fn single_gate_mlp(mlp: MlpPolicy, track: &Track) -> PyResult<Box<dyn TrackPolicy + Send + Sync>> {
+    if track.gates.len() != 1 {
+        return Err(value_error(format!(
+            "policy: a single-gate policy flies a one-gate track; track {} has {} gates (use the \
+             JSON of `highmpc train --track`)",
+            track.name,
+            track.gates.len()
+        )));
+    }
+    Ok(Box::new(mlp))
+}
+
+/// What the controller commands for the next control period.
+#[pyclass(module = "highmpc._highmpc", name = "Command", frozen)]
+pub struct Command {
+    inner: LibCommand,
+}
+
+#[pymethods]
+impl Command {
+    /// Mass-normalised collective thrust c [m/s²].
+    #[getter]
+    fn thrust(&self) -> f64 {
+        self.inner.thrust()
+    }
+
+    /// Body rates (3,) [rad/s].
+    #[getter]
+    fn body_rates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, &[3], self.inner.body_rates().to_vec())
+    }
+
+    /// The MPC input (4,) `[c, ωx, ωy, ωz]`.
+    #[getter]
+    fn input<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        to_numpy(py, &[4], self.inner.input.iter().copied().collect())
+    }
+
+    /// The collective thrust in newtons for a vehicle of `mass` kg.
+    fn collective_thrust(&self, mass: f64) -> f64 {
+        self.inner.collective_thrust(mass)
+    }
+
+    /// The traversal times [s from now] of the gates ahead the MPC was solved with, or None
+    /// for standard MPC.
+    #[getter]
+    fn decision(&self) -> Option<Vec<f64>> {
+        match self.inner.decision {
+            TrackDecision::Standard => None,
+            d => Some(d.traversal_times().to_vec()),
+        }
+    }
+
+    /// How the solve ended: `converged`, `acceptable`, `max_iterations`, ...
+    #[getter]
+    fn status(&self) -> &'static str {
+        self.inner.status.as_str()
+    }
+
+    /// Whether the solve succeeded (else the input is the last good plan's or the hover).
+    #[getter]
+    fn success(&self) -> bool {
+        self.inner.status.is_success()
+    }
+
+    /// Where the input came from: `solution`, `previous_plan` or `safe_input`.
+    #[getter]
+    fn source(&self) -> &'static str {
+        match self.inner.source {
+            highmpc::control::InputSource::Solution => "solution",
+            highmpc::control::InputSource::PreviousPlan => "previous_plan",
+            highmpc::control::InputSource::SafeInput => "safe_input",
+        }
+    }
+
+    /// Newton iterations of the solve (retries included).
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.inner.iterations
+    }
+
+    /// Wall time of the solve [ms].
+    #[getter]
+    fn solve_ms(&self) -> f64 {
+        self.inner.solve_time.as_secs_f64() * 1e3
+    }
+
+    /// Wall time of the high-level policy's decision [ms].
+    #[getter]
+    fn policy_ms(&self) -> f64 {
+        self.inner.policy_time.as_secs_f64() * 1e3
+    }
+
+    /// The first gate not yet crossed when the decision was made.
+    #[getter]
+    fn next_gate(&self) -> usize {
+        self.inner.next_gate
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Command(thrust={:.4}, body_rates={:?}, decision={:?}, status={})",
+            self.inner.thrust(),
+            self.inner.body_rates(),
+            self.decision(),
+            self.status()
+        )
+    }
+}
+
+/// The MPC of a track in closed loop, without a plant: call `act(t, quad, gates)` at every
+/// control step of your own simulator with what it measures; apply the command's thrust and
+/// body rates until the next call.
+#[pyclass(module = "highmpc._highmpc", name = "Controller")]
+pub struct Controller {
+    inner: FlightController,
+    policy: Box<dyn TrackPolicy + Send + Sync>,
+    /// The arguments the policy was made from, to make it afresh on `reset`.
+    spec: ControllerSpec,
+    policy_arg: Option<Py<PyAny>>,
+    track: Track,
+    config: highmpc::config::Config,
+    search_every: usize,
+}
+
+#[pymethods]
+impl Controller {
+    /// `Controller(controller=None, policy=None, track="single", config=None, period=None,
+    /// search_every=5)`: `controller` is `high-mlp` (the default with a policy), `standard`
+    /// (the default without), `heuristic[:V]`, `countdown:T` (one-gate tracks) or
+    /// `high-search`; `policy` a file of `highmpc train` (`.safetensors`, single gate) or of
+    /// `train --track` (`.json`), or a `highmpc.Policy`; `track` a built-in track (`single`,
+    /// `mg2`) or a track file; `period` the control period of a regular loop [s] (steps that
+    /// far apart shift the plan by exactly it; any spacing works).
+    #[new]
+    #[pyo3(signature = (controller = None, policy = None, track = "single", config = None, period = None, search_every = 5))]
+    fn new(
+        controller: Option<&str>,
+        policy: Option<&Bound<'_, PyAny>>,
+        track: &str,
+        config: Option<&Bound<'_, PyAny>>,
+        period: Option<f64>,
+        search_every: usize,
+    ) -> PyResult<Self> {
+        let cfg = self::config(config)?;
+        let track = Track::resolve(track).map_err(|e| value_error(format!("track: {e}")))?;
+        let spec: ControllerSpec = match controller {
+            Some(name) => name
+                .parse()
+                .map_err(|e| value_error(format!("controller: {e}")))?,
+            None if policy.is_some() => ControllerSpec::HighMlp,
+            None => ControllerSpec::Standard,
+        };
+        spec.validate(cfg.scenario.mpc.max_traversal_time())
+            .map_err(|e| value_error(format!("controller: {e}")))?;
+        if search_every == 0 {
+            return Err(value_error("search_every: is 0, expected an integer >= 1"));
+        }
+        if let Some(p) = period {
+            if !(p.is_finite() && p > 0.0) {
+                return Err(value_error(format!(
+                    "period: is {p}, expected a control period in seconds, finite and > 0"
+                )));
+            }
+        }
+        let built = make_policy(spec, policy, &track, &cfg, search_every)?;
+        let mut inner = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
+            .map_err(|e| value_error(format!("config: {e}")))?;
+        if let Some(p) = period {
+            inner = inner.with_period(p);
+        }
+        Ok(Self {
+            inner,
+            policy: built,
+            spec,
+            policy_arg: policy.map(|p| p.clone().unbind()),
+            track,
+            config: cfg,
+            search_every,
+        })
+    }
+
+    /// Forgets the plan, the gates behind and the policy's state: the next `act` starts a new
+    /// flight.
+    fn reset(&mut self, py: Python<'_>) -> PyResult<()> {
+        self.inner.reset();
+        let arg = self.policy_arg.as_ref().map(|p| p.bind(py).clone());
+        self.policy = make_policy(
+            self.spec,
+            arg.as_ref(),
+            &self.track,
+            &self.config,
+            self.search_every,
+        )?;
+        Ok(())
+    }
+
+    /// One control step at time `t` [s] from the measured quadrotor `quad` (10,) `[p q v]`
+    /// (world frame, z up; used as measured) and gate states `gates` (K, 2): the
+    /// policy decides, the MPC is solved warm, and the command is returned.
+    fn act(
+        &mut self,
+        py: Python<'_>,
+        t: &Bound<'_, PyAny>,
+        quad: &Bound<'_, PyAny>,
+        gates: &Bound<'_, PyAny>,
+    ) -> PyResult<Command> {
+        let t = finite_f64(t, "t")?;
+        let quad = measured_quad(quad)?;
+        let gates = gate_states(gates, self.track.gates.len())?;
+        let (inner, policy) = (&mut self.inner, &mut self.policy);
+        let command = py
+            .detach(|| inner.act(t, &quad, &gates, policy.as_mut()))
+            .map_err(|e| value_error(e.to_string()))?;
+        Ok(Command { inner: command })
+    }
+
+    /// `act` with the decision given: `traversal_times` (m,) [s from now] of the gates ahead,
+    /// or None for standard MPC.
+    #[pyo3(signature = (t, quad, gates, traversal_times = None))]
+    fn act_with(
+        &mut self,
+        py: Python<'_>,
+        t: &Bound<'_, PyAny>,
+        quad: &Bound<'_, PyAny>,
+        gates: &Bound<'_, PyAny>,
+        traversal_times: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Command> {
+        let t = finite_f64(t, "t")?;
+        let quad = measured_quad(quad)?;
+        let gates = gate_states(gates, self.track.gates.len())?;
+        let decision = match traversal_times.filter(|o| !o.is_none()) {
+            None => TrackDecision::Standard,
+            Some(obj) => {
+                let (_, times) = array_f64(obj, "traversal_times")?;
+                let t_max = self.inner.mpc().config().max_traversal_time();
+                if let Some(v) = times.iter().find(|v| !(0.0..=t_max).contains(*v)) {
+                    return Err(value_error(format!(
+                        "traversal_times: contains {v}, expected every time in [0, {t_max}] s"
+                    )));
+                }
+                TrackDecision::high(&times)
+            }
+        };
+        let inner = &mut self.inner;
+        let command = py
+            .detach(|| inner.act_with(t, &quad, &gates, decision))
+            .map_err(|e| value_error(e.to_string()))?;
+        Ok(Command { inner: command })
+    }
+
+    /// The first gate not yet crossed (the number of gates once all are).
+    #[getter]
+    fn next_gate(&self) -> usize {
+        self.inner.next_gate()
+    }
+
+    /// Gates of the track.
+    #[getter]
+    fn n_gates(&self) -> usize {
+        self.track.gates.len()
+    }
+
+    /// The track's name.
+    #[getter]
+    fn track(&self) -> String {
+        self.track.name.clone()
+    }
+
+    /// The controller's name (`high-mlp`, `standard`, ...).
+    #[getter]
+    fn controller(&self) -> String {
+        self.spec.name()
+    }
+
+    /// The MPC's node spacing [s].
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.mpc().config().dt
+    }
+
+    /// The plan of the last step: states (H+1, 10).
+    #[getter]
+    fn plan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let states = self.inner.solver().states();
+        to_numpy(py, &[states.len(), 10], crate::convert::flatten(states))
+    }
+
+    /// Counts since the last reset: `steps`, `failures`, `cold_retries`, `recovered`,
+    /// `iterations`.
+    fn stats(&self) -> std::collections::BTreeMap<&'static str, usize> {
+        let s = self.inner.stats();
+        [
+            ("steps", s.steps),
+            ("failures", s.failures),
+            ("cold_retries", s.cold_retries),
+            ("recovered", s.recovered),
+            ("iterations", s.iterations),
+        ]
+        .into_iter()
+        .collect()
+    }
+}
