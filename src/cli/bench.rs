@@ -46,7 +46,30 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
                 "intervals": k.intervals,
             })
         }));
-        println!("{}", serde_json::json!({ "benchmarks": v }));
+        let profiles: Vec<_> = report
+            .profiles
+            .iter()
+            .map(|p| {
+                let parts: serde_json::Map<String, serde_json::Value> = p
+                    .parts_us
+                    .iter()
+                    .map(|(n, us)| (n.to_string(), serde_json::json!(us)))
+                    .collect();
+                serde_json::json!({
+                    "name": p.name,
+                    "solves": p.solves,
+                    "runs": p.runs,
+                    "iterations": p.iterations,
+                    "us_per_iteration": parts,
+                    "total_us_per_iteration": p.total_us,
+                    "median_ms": p.median_ms,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "benchmarks": v, "profiles": profiles })
+        );
     } else {
         println!(
             "{:<34} {:>10} {:>10}  note",
@@ -57,6 +80,24 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
                 "{:<34} {:>10.3} {:>10.3}  {}",
                 r.name, r.median_ms, r.p95_ms, r.note
             );
+        }
+        if let Some(first) = report.profiles.first() {
+            println!();
+            print!("{:<40}", "µs per Newton iteration");
+            for (n, _) in &first.parts_us {
+                print!(" {n:>13}");
+            }
+            println!(" {:>9}  note", "total");
+            for p in &report.profiles {
+                print!("{:<40}", p.name);
+                for (_, us) in &p.parts_us {
+                    print!(" {us:>13.1}");
+                }
+                println!(
+                    " {:>9.1}  {} iterations in {} solves, median of {} runs per solve ({:.3} ms median solve, profiling on)",
+                    p.total_us, p.iterations, p.solves, p.runs, p.median_ms
+                );
+            }
         }
         println!();
         println!(

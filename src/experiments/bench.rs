@@ -9,7 +9,7 @@ use crate::model::{rk4_step, AutoDiff, ContinuousModel, DiscreteModel, Rk4, Step
 use crate::ocp::Ocp;
 use crate::solver::riccati::{self, QpInterval, QpNode};
 use crate::solver::{
-    Adjoint, ProblemDerivative, SolutionDerivative, Solver, SolverSettings, Start,
+    Adjoint, ProblemDerivative, Profile, SolutionDerivative, Solver, SolverSettings, Start,
 };
 use crate::task::{Case, GateMpc, GateParameter, MpcError, SensitivityName, State, Weighting};
 use std::time::Instant;
@@ -60,11 +60,69 @@ pub struct KernelBench {
     pub intervals: usize,
 }
 
+/// Where the time of a Newton iteration goes, part by part ([`Profile`]), over a set of
+/// solves with profiling on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProfileBench {
+    /// What is profiled.
+    pub name: &'static str,
+    /// Solves profiled per run.
+    pub solves: usize,
+    /// Runs of those solves: each solve's profile is that of its run of median total time.
+    pub runs: usize,
+    /// Newton iterations of those solves.
+    pub iterations: usize,
+    /// Each part of [`Profile::parts`] in µs per Newton iteration (the final evaluation of
+    /// each solve included).
+    pub parts_us: Vec<(&'static str, f64)>,
+    /// The solves' whole time in µs per Newton iteration: the parts sum to it.
+    pub total_us: f64,
+    /// Median solve time of that run with profiling on \[ms\].
+    pub median_ms: f64,
+}
+
+/// One profiled solve: its profile, its Newton iterations and its wall time \[ms\].
+type ProfiledSolve = (Profile, usize, f64);
+
+impl ProfileBench {
+    /// The profile of several runs of the same deterministic solves (`runs[r][i]`: solve `i`
+    /// of run `r`): per solve the run of median total time (a preempted run does not move
+    /// it), summed over the solves, per Newton iteration.
+    fn of(name: &'static str, runs: &[Vec<ProfiledSolve>]) -> Self {
+        let n = runs.iter().map(Vec::len).min().unwrap_or(0);
+        let (mut profile, mut iterations, mut times) = (Profile::default(), 0, Vec::new());
+        for i in 0..n {
+            let mut at_i: Vec<&ProfiledSolve> = runs.iter().map(|r| &r[i]).collect();
+            at_i.sort_by(|a, b| a.0.total.cmp(&b.0.total));
+            let (p, it, ms) = at_i[at_i.len() / 2];
+            profile.merge(p);
+            iterations += it;
+            times.push(*ms);
+        }
+        let per_it = |d: std::time::Duration| d.as_secs_f64() * 1e6 / iterations.max(1) as f64;
+        Self {
+            name,
+            solves: n,
+            runs: runs.len(),
+            iterations,
+            parts_us: profile
+                .parts()
+                .iter()
+                .map(|(n, d)| (*n, per_it(*d)))
+                .collect(),
+            total_us: per_it(profile.total),
+            median_ms: Quantiles::of(&mut times).median,
+        }
+    }
+}
+
 /// The benchmarks' results.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchReport {
     /// Solve benchmarks, in milliseconds.
     pub solves: Vec<SolveBench>,
+    /// Per-iteration profiles of the cold solve and the warm closed loop.
+    pub profiles: Vec<ProfileBench>,
     /// Kernel benchmarks, in microseconds per interval.
     pub kernels: Vec<KernelBench>,
 }
@@ -109,28 +167,19 @@ pub fn run_benchmarks(
     });
 
     // (b) Closed loop from the fixed start, warm-started, High-MPC counting down to t = 1.25 s.
-    let quad_model = mpc.config().quadrotor;
-    let pendulum = mpc.config().pendulum;
-    let (mut quad, mut gate) = (case.quad, case.gate);
     let mut times = Vec::new();
     let mut iter_sum = 0;
     let mut failures = 0;
     let mut acceptable = 0;
     solver.reset();
-    for i in 0..150 {
-        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
-        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
-        let t = Instant::now();
-        let r = solver.solve(mpc.ocp(), Start::Warm)?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
+    closed_loop(&mut mpc, &mut solver, &case, |r, ms| {
+        times.push(ms);
         iter_sum += r.iterations;
         failures += usize::from(!r.status.is_success());
         acceptable += usize::from(r.status == crate::solver::SolveStatus::Acceptable);
-        let u = solver.inputs()[0];
-        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
-        gate = pendulum.step(&gate, 0.02, 4);
-        solver.shift(0.5);
-    }
+    })?;
+    let quad_model = mpc.config().quadrotor;
+    let pendulum = mpc.config().pendulum;
     let q = Quantiles::of(&mut times);
     rows.push(SolveBench {
         name: "closed loop, warm (150 steps)",
@@ -194,6 +243,7 @@ pub fn run_benchmarks(
         ),
     });
 
+    let profiles = profile_benches(&mut mpc, &solver_settings, &case, settings.cold_repeats)?;
     rows.extend(sensitivity_benches(&mut mpc, &mut solver, &case)?);
     rows.extend(model_benches(
         &mut mpc,
@@ -207,8 +257,67 @@ pub fn run_benchmarks(
     let kernels = kernel_benches(&mpc, &solver, settings.kernel_sweeps.max(1));
     Ok(BenchReport {
         solves: rows,
+        profiles,
         kernels,
     })
+}
+
+/// Per-iteration profiles with a solver of its own (profiling on): the cold solve of the fixed
+/// start (`repeats` runs) and the warm closed loop of benchmark (b) (five runs of its 150
+/// solves); see [`ProfileBench::of`].
+fn profile_benches(
+    mpc: &mut GateMpc,
+    settings: &SolverSettings,
+    case: &Case,
+    repeats: usize,
+) -> Result<Vec<ProfileBench>, ExperimentError> {
+    let mut solver = mpc.solver(settings.clone())?;
+    solver.set_profiling(true);
+    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    let mut cold = Vec::new();
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        let r = solver.solve(mpc.ocp(), Start::Cold)?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        cold.push(vec![(r.profile.unwrap_or_default(), r.iterations, ms)]);
+    }
+    let mut warm = Vec::new();
+    for _ in 0..5 {
+        let mut run = Vec::new();
+        solver.reset();
+        closed_loop(mpc, &mut solver, case, |r, ms| {
+            run.push((r.profile.unwrap_or_default(), r.iterations, ms));
+        })?;
+        warm.push(run);
+    }
+    Ok(vec![
+        ProfileBench::of("profile: cold solve, fixed start", &cold),
+        ProfileBench::of("profile: closed loop, warm (150 steps)", &warm),
+    ])
+}
+
+/// The warm closed loop of benchmark (b): 150 solves from the fixed start, High-MPC counting
+/// down, each report and its wall time \[ms\] given to `each`.
+fn closed_loop(
+    mpc: &mut GateMpc,
+    solver: &mut Solver<10, 4>,
+    case: &Case,
+    mut each: impl FnMut(&crate::solver::SolveReport, f64),
+) -> Result<(), ExperimentError> {
+    let (quad_model, pendulum) = (mpc.config().quadrotor, mpc.config().pendulum);
+    let (mut quad, mut gate) = (case.quad, case.gate);
+    for i in 0..150 {
+        let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
+        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
+        let t = Instant::now();
+        let r = solver.solve(mpc.ocp(), Start::Warm)?;
+        each(&r, t.elapsed().as_secs_f64() * 1e3);
+        let u = solver.inputs()[0];
+        quad = rk4_step(|x| quad_model.f(x, &u), &quad, 0.02, 4);
+        gate = pendulum.step(&gate, 0.02, 4);
+        solver.shift(0.5);
+    }
+    Ok(())
 }
 
 /// What is timed after each warm solve of the sensitivity benchmarks.

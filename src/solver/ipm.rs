@@ -15,7 +15,10 @@
 //! [`Direction`]) and Mehrotra's corrector terms ([`BoundSteps`]).
 
 mod line_search;
+mod profiler;
 mod sensitivity;
+#[cfg(test)]
+mod tests;
 
 pub use sensitivity::{
     Adjoint, ProblemDerivative, SensitivityError, SensitivityInfo, SolutionDerivative,
@@ -29,6 +32,7 @@ use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, 
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
 use nalgebra::{SMatrix, SVector};
+use profiler::{Part, Profiler};
 use std::time::{Duration, Instant};
 
 /// Scale of IPOPT's stationarity scaling `s_d`.
@@ -98,6 +102,8 @@ pub struct Solver<const NX: usize, const NU: usize> {
     solution_mu: Option<f64>,
     /// Whether `qp` holds the unregularised factorisation at that solution.
     sensitivity_ready: bool,
+    /// The per-part clock of [`Solver::set_profiling`].
+    prof: Profiler,
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -119,6 +125,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             rti_mu: None,
             solution_mu: None,
             sensitivity_ready: false,
+            prof: Profiler::default(),
         };
         s.resize(horizon);
         Ok(s)
@@ -135,6 +142,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// The settings in force.
     pub fn settings(&self) -> &SolverSettings {
         &self.settings
+    }
+
+    /// Turns the per-part profile of [`SolveReport::profile`] on or off (default off: no
+    /// clock is read for it). The iterates do not depend on it.
+    pub fn set_profiling(&mut self, on: bool) {
+        self.prof.on = on;
+    }
+
+    /// Whether the per-part profile is on ([`Solver::set_profiling`]).
+    pub fn profiling(&self) -> bool {
+        self.prof.on
     }
 
     /// Planned states `x_0 … x_H` of the current iterate.
@@ -578,12 +596,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
         mu: f64,
     ) -> Option<f64> {
+        let t = self.prof.start();
         self.build_qp(ocp, mu);
+        let t = self.prof.lap(Part::Assembly, t);
         let delta = self.qp.factorize(
             self.settings.regularization_init,
             self.settings.regularization_max,
-        )?;
+        );
+        let t = self.prof.lap(Part::Factorization, t);
+        let delta = delta?;
         self.qp.solve(&SVector::zeros(), &mut self.step);
+        self.prof.add(Part::Solve, t);
         Some(delta)
     }
 
@@ -675,8 +698,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             corr.state[k + 1] = c;
             qp.nodes[k + 1].q_vec += g;
         }
+        let t = self.prof.start();
         qp.refactor_vectors();
         qp.solve(&SVector::zeros(), step);
+        self.prof.add(Part::Solve, t);
         qp.restore_gradients();
     }
 
@@ -737,6 +762,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp.validate()?;
         self.forget_solution();
         let t_start = Instant::now();
+        self.prof.reset();
         self.resize(ocp.horizon());
         let mut timing = Timing::default();
         let mut barrier = Barrier::new(self.initialize(ocp, start), self.settings.tau_min);
@@ -747,7 +773,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut max_reg: f64 = 0.0;
         let mut iterations = 0;
         let status = loop {
-            if !timed(&mut timing.derivatives, || self.evaluate(ocp)) {
+            let t = self.prof.start();
+            let finite = timed(&mut timing.derivatives, || self.evaluate(ocp));
+            let t = self.prof.lap(Part::Derivatives, t);
+            if !finite {
                 break SolveStatus::NonFinite;
             }
             let (err0, s_c) = self.kkt(ocp, 0.0);
@@ -757,10 +786,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 Some(mu) => self.barrier_error(ocp, mu, &err0, s_c),
                 None => err0.scaled_error,
             };
-            if let Some(status) = self.stop_status(err_stop, iterations, t_start) {
+            let stop = self.stop_status(err_stop, iterations, t_start);
+            if let Some(status) = stop {
+                self.prof.add(Part::Residuals, t);
                 break status;
             }
             self.update_barrier(ocp, &mut barrier, &err0, s_c);
+            self.prof.add(Part::Residuals, t);
             // Newton step, with inertia correction.
             let Some(delta) = timed(&mut timing.linear_algebra, || {
                 self.newton_step(ocp, barrier.mu)
@@ -780,9 +812,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                     self.predict_correct(ocp, barrier)
                 });
             }
-            let Some(steps) = timed(&mut timing.line_search, || {
+            let t = self.prof.start_excluding(Part::Solve);
+            let steps = timed(&mut timing.line_search, || {
                 self.line_search(ocp, barrier, &mut nu, corrected)
-            }) else {
+            });
+            self.prof.add_excluding(Part::LineSearch, t);
+            let Some(steps) = steps else {
                 break SolveStatus::LineSearchFailed;
             };
             if self.settings.verbose {
@@ -799,15 +834,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         if status == SolveStatus::Converged {
             self.solution_mu = Some(barrier.mu);
         }
+        let objective = ocp.objective(&self.iterate.x, &self.iterate.u);
         timing.total = t_start.elapsed();
         Ok(SolveReport {
             status,
             iterations,
-            objective: ocp.objective(&self.iterate.x, &self.iterate.u),
+            objective,
             kkt,
             mu: barrier.mu,
             max_regularization: max_reg,
             timing,
+            profile: self.prof.finish(timing.total),
         })
     }
 

@@ -435,6 +435,63 @@ pub struct Timing {
     pub total: Duration,
 }
 
+/// Where a solve's time went, part by part, with the solve's wall time: filled only when
+/// profiling is on ([`Solver::set_profiling`]; off, no clock is read for it). The parts do not
+/// overlap, and `other` is the rest of `total`, so the parts sum to `total`. Divide by the
+/// report's iterations for a per-iteration profile (the final evaluation at the returned
+/// iterate, one more than the iterations, is included).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Profile {
+    /// Model derivatives at the iterate: the step with its Jacobians and the Hessian of
+    /// `λᵀF`, the general cost's derivatives, and their finiteness check.
+    pub derivatives: Duration,
+    /// Filling the Newton subproblem (Hessian blocks with the barrier diagonal, gradients,
+    /// linearised dynamics) from the derivatives.
+    pub assembly: Duration,
+    /// Riccati factorisation (the backward sweep), inertia corrections included.
+    pub factorization: Duration,
+    /// Riccati solves: forward sweeps, and the vector-only backward sweeps of the corrector
+    /// and the second-order corrections.
+    pub solve: Duration,
+    /// The line search without its Riccati solves: trial points (the dynamics at each),
+    /// merit values, the fraction-to-boundary rule, the multiplier steps, the penalty update.
+    pub line_search: Duration,
+    /// KKT residuals at the iterate, the convergence test and the barrier update.
+    pub residuals: Duration,
+    /// Everything else (set-up, the corrector's bookkeeping, accepting the step, the final
+    /// residuals and objective): `total` minus the parts above.
+    pub other: Duration,
+    /// The whole solve, measured on its own clock.
+    pub total: Duration,
+}
+
+impl Profile {
+    /// The parts by name, in the order of the fields (`total` not included).
+    pub fn parts(&self) -> [(&'static str, Duration); 7] {
+        [
+            ("derivatives", self.derivatives),
+            ("assembly", self.assembly),
+            ("factorization", self.factorization),
+            ("solve", self.solve),
+            ("line_search", self.line_search),
+            ("residuals", self.residuals),
+            ("other", self.other),
+        ]
+    }
+
+    /// Adds every part and the total of `other` (profiles of several solves).
+    pub fn merge(&mut self, other: &Profile) {
+        self.derivatives += other.derivatives;
+        self.assembly += other.assembly;
+        self.factorization += other.factorization;
+        self.solve += other.solve;
+        self.line_search += other.line_search;
+        self.residuals += other.residuals;
+        self.other += other.other;
+        self.total += other.total;
+    }
+}
+
 /// Result of a solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolveReport {
@@ -452,6 +509,9 @@ pub struct SolveReport {
     pub max_regularization: f64,
     /// Time breakdown.
     pub timing: Timing,
+    /// The detailed time breakdown when profiling is on ([`Solver::set_profiling`]), else
+    /// `None`.
+    pub profile: Option<Profile>,
 }
 
 #[cfg(test)]

@@ -121,8 +121,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let d0 = self.lin.next[k] - self.iterate.x[k + 1];
             self.qp.intervals[k].d = d0 * alpha + self.trial_defects[k];
         }
+        let t = self.prof.start();
         self.qp.refactor_vectors();
         self.qp.solve(&SVector::zeros(), &mut self.step);
+        self.prof.add(super::Part::Solve, t);
         let a = self.max_primal(ocp, tau);
         if a < 1.0 {
             return None;
