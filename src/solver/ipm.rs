@@ -84,6 +84,11 @@ pub struct Solver<const NX: usize, const NU: usize> {
     /// Dynamics defects `F(x_k, u_k) − x_{k+1}` at the trial point (the second-order
     /// correction folds them into the linearised dynamics).
     trial_defects: Vec<SVector<f64, NX>>,
+    /// The objective `J` at the last trial point whose merit was evaluated.
+    trial_objective: f64,
+    /// The objective at the iterate when a solve's line search already evaluated it (the
+    /// accepted trial point's): the next iteration's merit reuses it. `None` otherwise.
+    iterate_objective: Option<f64>,
     /// The model's derivatives at the iterate.
     lin: Linearization<NX, NU>,
     /// The Newton subproblem and its factorisation.
@@ -117,6 +122,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             iterate: Iterate::zeros(0),
             trial: Iterate::zeros(0),
             trial_defects: Vec::new(),
+            trial_objective: 0.0,
+            iterate_objective: None,
             lin: Linearization::new(0),
             qp: RiccatiWorkspace::new(0),
             step: Direction::new(0),
@@ -662,7 +669,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         barrier: Barrier,
     ) {
         self.dual_steps(ocp, barrier.mu, barrier.tau);
-        self.saved.copy_newton_from(&self.step);
+        // The predictor moves to `saved` (a swap: the corrected solve rewrites every entry of
+        // `step` that is read); its multiplier steps stay in `step` for the corrector terms.
+        self.saved.swap_newton(&mut self.step);
         self.apply_corrector(ocp);
         if !self.step.is_finite() {
             self.step.copy_newton_from(&self.saved);
@@ -670,27 +679,29 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
     }
 
-    /// Mehrotra's corrector: from the predictor step in `step` (with its multiplier steps),
-    /// re-solve with the complementarity target `μ − Δz Δs` using the same factorisation. The
+    /// Mehrotra's corrector: from the predictor step in `saved` (with its multiplier steps in
+    /// `step`), solve into `step` with the complementarity target `μ − Δz Δs` using the same
+    /// factorisation. The
     /// QP's gradient vectors are restored afterwards (the merit function uses the true barrier
     /// gradient).
     fn apply_corrector<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, step, qp, corr) = (
+        let (it, step, pred, qp, corr) = (
             &self.iterate,
             &mut self.step,
+            &self.saved,
             &mut self.qp,
             &mut self.corrector,
         );
         qp.save_gradients();
         for k in 0..self.horizon {
-            let (c, g) = bounds::corrector(&it.u[k], &step.du[k], &step.dz.input[k], ulo, uhi);
+            let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
             corr.input[k] = c;
             qp.intervals[k].r_vec += g;
             let (c, g) = bounds::corrector(
                 &it.x[k + 1],
-                &step.dx[k + 1],
+                &pred.dx[k + 1],
                 &step.dz.state[k + 1],
                 xlo,
                 xhi,
@@ -716,12 +727,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     ) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, trial, step) = (&mut self.iterate, &self.trial, &self.step);
+        let (it, trial, step) = (&mut self.iterate, &mut self.trial, &self.step);
         let h = self.horizon;
-        // Copy the primal point rather than swap the two iterates: the multipliers are updated
-        // in place, so the trial's multiplier buffers stay out of the working set.
-        it.x.copy_from_slice(&trial.x);
-        it.u.copy_from_slice(&trial.u);
+        // Swap the primal trajectories only (every trial point rewrites all of them); the
+        // multipliers are updated in place, so the trial's multiplier buffers stay out of the
+        // working set.
+        std::mem::swap(&mut it.x, &mut trial.x);
+        std::mem::swap(&mut it.u, &mut trial.u);
         for k in 1..=h {
             let l = it.lam[k];
             it.lam[k] = l + (step.lam[k] - l) * alpha;
@@ -763,6 +775,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.forget_solution();
         let t_start = Instant::now();
         self.prof.reset();
+        self.iterate_objective = None;
         self.resize(ocp.horizon());
         let mut timing = Timing::default();
         let mut barrier = Barrier::new(self.initialize(ocp, start), self.settings.tau_min);
@@ -824,6 +837,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.trace(iterations, &err0, barrier.mu, &steps, delta, nu);
             }
             self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu);
+            // The line search's last merit evaluation was at the accepted point.
+            self.iterate_objective = Some(self.trial_objective);
             iterations += 1;
         };
         // The residuals the stop test measured: complementarity at the final barrier parameter
@@ -834,7 +849,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         if status == SolveStatus::Converged {
             self.solution_mu = Some(barrier.mu);
         }
-        let objective = ocp.objective(&self.iterate.x, &self.iterate.u);
+        let objective = self
+            .iterate_objective
+            .take()
+            .unwrap_or_else(|| ocp.objective(&self.iterate.x, &self.iterate.u));
         timing.total = t_start.elapsed();
         Ok(SolveReport {
             status,
@@ -918,6 +936,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.set_trial(alpha);
         self.trial.x[0] = *x_init;
         self.accept(ocp, alpha, alpha_z, mu);
+        self.iterate_objective = None;
         Ok((SolveStatus::Acceptable, self.iterate.u[0]))
     }
 

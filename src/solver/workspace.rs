@@ -99,6 +99,13 @@ impl<const NX: usize, const NU: usize> Direction<NX, NU> {
         self.lam.copy_from_slice(&other.lam);
     }
 
+    /// Swaps the Newton parts (`dx`, `du`, `lam`) of the two directions (no copy).
+    pub fn swap_newton(&mut self, other: &mut Self) {
+        std::mem::swap(&mut self.dx, &mut other.dx);
+        std::mem::swap(&mut self.du, &mut other.du);
+        std::mem::swap(&mut self.lam, &mut other.lam);
+    }
+
     /// Whether the primal steps are finite.
     pub fn is_finite(&self) -> bool {
         self.dx.iter().all(|v| v.iter().all(|e| e.is_finite())) && self.inputs_finite()

@@ -55,7 +55,6 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             self.step.copy_newton_from(&self.saved);
             self.corrector.clear();
         }
-        self.saved.copy_newton_from(&self.step);
         let alpha_max = self.max_primal(ocp, tau);
         let alpha_z = self.dual_steps(ocp, mu, tau);
         let (gd, dhd) = self.step_products();
@@ -86,6 +85,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             if trial == 0 && self.settings.second_order_correction && theta >= theta0 && theta > 0.0
             {
+                // Set the direction aside only here: the correction overwrites it.
+                self.saved.copy_newton_from(&self.step);
                 if let Some(alpha_z) =
                     self.second_order_correction(ocp, alpha, barrier, *nu, &armijo)
                 {
@@ -183,6 +184,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
         }
         let j = ocp.objective(&trial.x, &trial.u);
+        self.trial_objective = j;
         let phi = j + barrier + nu * theta;
         (if phi.is_nan() { f64::INFINITY } else { phi }, theta)
     }
@@ -205,7 +207,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
             barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
         }
-        (ocp.objective(&it.x, &it.u) + barrier + nu * theta, theta)
+        // The accepted trial point's objective when the last iteration evaluated it.
+        let j = self
+            .iterate_objective
+            .unwrap_or_else(|| ocp.objective(&it.x, &it.u));
+        (j + barrier + nu * theta, theta)
     }
 
     /// `Σ gᵀdw` and `dwᵀ H dw` for the step in `step` (gradients and Hessian of the QP).

@@ -1,5 +1,6 @@
 //! The profile of [`Solver::set_profiling`]: it changes no iterate, and its parts account for
-//! the solve's time without overlapping.
+//! the solve's time without overlapping; the objective reused from the line search is the
+//! returned iterate's.
 
 use crate::model::rk4_step;
 use crate::model::ContinuousModel;
@@ -21,7 +22,11 @@ fn run(profiling: bool) -> (Vec<SolveReport>, Vec<f64>) {
     for i in 0..6 {
         mpc.set_problem(&quad, &gate, mpc.high(case.t_tra - 0.02 * i as f64));
         let start = if i == 0 { Start::Cold } else { Start::Warm };
-        reports.push(solver.solve(mpc.ocp(), start).unwrap());
+        let r = solver.solve(mpc.ocp(), start).unwrap();
+        // The objective the line search kept is that of the returned iterate, bit for bit.
+        let j = mpc.ocp().objective(solver.states(), solver.inputs());
+        assert_eq!(r.objective.to_bits(), j.to_bits());
+        reports.push(r);
         let u = solver.inputs()[0];
         quad = rk4_step(|x| model.f(x, &u), &quad, 0.02, 4);
         gate = pendulum.step(&gate, 0.02, 4);
