@@ -93,7 +93,7 @@ impl ProfileBench {
         let (mut profile, mut iterations, mut times) = (Profile::default(), 0, Vec::new());
         for i in 0..n {
             let mut at_i: Vec<&ProfiledSolve> = runs.iter().map(|r| &r[i]).collect();
-            at_i.sort_by(|a, b| a.0.total.cmp(&b.0.total));
+            at_i.sort_by_key(|a| a.0.total);
             let (p, it, ms) = at_i[at_i.len() / 2];
             profile.merge(p);
             iterations += it;
