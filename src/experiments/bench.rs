@@ -1,6 +1,7 @@
 //! Solver benchmarks: the cold solve of the fixed start, a warm-started closed loop, real-time
-//! iterations, a parallel batch, and the per-call cost of the kernels one interior-point
-//! iteration is made of. Timings only; never part of the tests.
+//! iterations, a parallel batch, the per-iteration profile of the cold solve and the warm loop
+//! (where a Newton iteration's time goes, part by part), and the per-call cost of the kernels
+//! one interior-point iteration is made of. Timings only; never part of the tests.
 
 use super::error::ExperimentError;
 use super::stats::Quantiles;
