@@ -15,7 +15,10 @@
 //! [`Direction`]) and Mehrotra's corrector terms ([`BoundSteps`]).
 
 mod line_search;
+mod profiler;
 mod sensitivity;
+#[cfg(test)]
+mod tests;
 
 pub use sensitivity::{
     Adjoint, ProblemDerivative, SensitivityError, SensitivityInfo, SolutionDerivative,
@@ -29,6 +32,7 @@ use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, 
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
 use nalgebra::{SMatrix, SVector};
+use profiler::{Part, Profiler};
 use std::time::{Duration, Instant};
 
 /// Scale of IPOPT's stationarity scaling `s_d`.
@@ -80,6 +84,11 @@ pub struct Solver<const NX: usize, const NU: usize> {
     /// Dynamics defects `F(x_k, u_k) − x_{k+1}` at the trial point (the second-order
     /// correction folds them into the linearised dynamics).
     trial_defects: Vec<SVector<f64, NX>>,
+    /// The objective `J` at the last trial point whose merit was evaluated.
+    trial_objective: f64,
+    /// The objective at the iterate when a solve's line search already evaluated it (the
+    /// accepted trial point's): the next iteration's merit reuses it. `None` otherwise.
+    iterate_objective: Option<f64>,
     /// The model's derivatives at the iterate.
     lin: Linearization<NX, NU>,
     /// The Newton subproblem and its factorisation.
@@ -98,6 +107,8 @@ pub struct Solver<const NX: usize, const NU: usize> {
     solution_mu: Option<f64>,
     /// Whether `qp` holds the unregularised factorisation at that solution.
     sensitivity_ready: bool,
+    /// The per-part clock of [`Solver::set_profiling`].
+    prof: Profiler,
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -111,6 +122,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             iterate: Iterate::zeros(0),
             trial: Iterate::zeros(0),
             trial_defects: Vec::new(),
+            trial_objective: 0.0,
+            iterate_objective: None,
             lin: Linearization::new(0),
             qp: RiccatiWorkspace::new(0),
             step: Direction::new(0),
@@ -119,6 +132,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             rti_mu: None,
             solution_mu: None,
             sensitivity_ready: false,
+            prof: Profiler::default(),
         };
         s.resize(horizon);
         Ok(s)
@@ -135,6 +149,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// The settings in force.
     pub fn settings(&self) -> &SolverSettings {
         &self.settings
+    }
+
+    /// Turns the per-part profile of [`SolveReport::profile`] on or off (default off: no
+    /// clock is read for it). The iterates do not depend on it.
+    pub fn set_profiling(&mut self, on: bool) {
+        self.prof.on = on;
+    }
+
+    /// Whether the per-part profile is on ([`Solver::set_profiling`]).
+    pub fn profiling(&self) -> bool {
+        self.prof.on
     }
 
     /// Planned states `x_0 … x_H` of the current iterate.
@@ -578,12 +603,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
         mu: f64,
     ) -> Option<f64> {
+        let t = self.prof.start();
         self.build_qp(ocp, mu);
+        let t = self.prof.lap(Part::Assembly, t);
         let delta = self.qp.factorize(
             self.settings.regularization_init,
             self.settings.regularization_max,
-        )?;
+        );
+        let t = self.prof.lap(Part::Factorization, t);
+        let delta = delta?;
         self.qp.solve(&SVector::zeros(), &mut self.step);
+        self.prof.add(Part::Solve, t);
         Some(delta)
     }
 
@@ -639,7 +669,9 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         barrier: Barrier,
     ) {
         self.dual_steps(ocp, barrier.mu, barrier.tau);
-        self.saved.copy_newton_from(&self.step);
+        // The predictor moves to `saved` (a swap: the corrected solve rewrites every entry of
+        // `step` that is read); its multiplier steps stay in `step` for the corrector terms.
+        self.saved.swap_newton(&mut self.step);
         self.apply_corrector(ocp);
         if !self.step.is_finite() {
             self.step.copy_newton_from(&self.saved);
@@ -647,27 +679,29 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
     }
 
-    /// Mehrotra's corrector: from the predictor step in `step` (with its multiplier steps),
-    /// re-solve with the complementarity target `μ − Δz Δs` using the same factorisation. The
+    /// Mehrotra's corrector: from the predictor step in `saved` (with its multiplier steps in
+    /// `step`), solve into `step` with the complementarity target `μ − Δz Δs` using the same
+    /// factorisation. The
     /// QP's gradient vectors are restored afterwards (the merit function uses the true barrier
     /// gradient).
     fn apply_corrector<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, step, qp, corr) = (
+        let (it, step, pred, qp, corr) = (
             &self.iterate,
             &mut self.step,
+            &self.saved,
             &mut self.qp,
             &mut self.corrector,
         );
         qp.save_gradients();
         for k in 0..self.horizon {
-            let (c, g) = bounds::corrector(&it.u[k], &step.du[k], &step.dz.input[k], ulo, uhi);
+            let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
             corr.input[k] = c;
             qp.intervals[k].r_vec += g;
             let (c, g) = bounds::corrector(
                 &it.x[k + 1],
-                &step.dx[k + 1],
+                &pred.dx[k + 1],
                 &step.dz.state[k + 1],
                 xlo,
                 xhi,
@@ -675,8 +709,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             corr.state[k + 1] = c;
             qp.nodes[k + 1].q_vec += g;
         }
+        let t = self.prof.start();
         qp.refactor_vectors();
         qp.solve(&SVector::zeros(), step);
+        self.prof.add(Part::Solve, t);
         qp.restore_gradients();
     }
 
@@ -691,12 +727,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     ) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, trial, step) = (&mut self.iterate, &self.trial, &self.step);
+        let (it, trial, step) = (&mut self.iterate, &mut self.trial, &self.step);
         let h = self.horizon;
-        // Copy the primal point rather than swap the two iterates: the multipliers are updated
-        // in place, so the trial's multiplier buffers stay out of the working set.
-        it.x.copy_from_slice(&trial.x);
-        it.u.copy_from_slice(&trial.u);
+        // Swap the primal trajectories only (every trial point rewrites all of them); the
+        // multipliers are updated in place, so the trial's multiplier buffers stay out of the
+        // working set.
+        std::mem::swap(&mut it.x, &mut trial.x);
+        std::mem::swap(&mut it.u, &mut trial.u);
         for k in 1..=h {
             let l = it.lam[k];
             it.lam[k] = l + (step.lam[k] - l) * alpha;
@@ -737,6 +774,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp.validate()?;
         self.forget_solution();
         let t_start = Instant::now();
+        self.prof.reset();
+        self.iterate_objective = None;
         self.resize(ocp.horizon());
         let mut timing = Timing::default();
         let mut barrier = Barrier::new(self.initialize(ocp, start), self.settings.tau_min);
@@ -747,7 +786,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut max_reg: f64 = 0.0;
         let mut iterations = 0;
         let status = loop {
-            if !timed(&mut timing.derivatives, || self.evaluate(ocp)) {
+            let t = self.prof.start();
+            let finite = timed(&mut timing.derivatives, || self.evaluate(ocp));
+            let t = self.prof.lap(Part::Derivatives, t);
+            if !finite {
                 break SolveStatus::NonFinite;
             }
             let (err0, s_c) = self.kkt(ocp, 0.0);
@@ -757,10 +799,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 Some(mu) => self.barrier_error(ocp, mu, &err0, s_c),
                 None => err0.scaled_error,
             };
-            if let Some(status) = self.stop_status(err_stop, iterations, t_start) {
+            let stop = self.stop_status(err_stop, iterations, t_start);
+            if let Some(status) = stop {
+                self.prof.add(Part::Residuals, t);
                 break status;
             }
             self.update_barrier(ocp, &mut barrier, &err0, s_c);
+            self.prof.add(Part::Residuals, t);
             // Newton step, with inertia correction.
             let Some(delta) = timed(&mut timing.linear_algebra, || {
                 self.newton_step(ocp, barrier.mu)
@@ -780,15 +825,20 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                     self.predict_correct(ocp, barrier)
                 });
             }
-            let Some(steps) = timed(&mut timing.line_search, || {
+            let t = self.prof.start_excluding(Part::Solve);
+            let steps = timed(&mut timing.line_search, || {
                 self.line_search(ocp, barrier, &mut nu, corrected)
-            }) else {
+            });
+            self.prof.add_excluding(Part::LineSearch, t);
+            let Some(steps) = steps else {
                 break SolveStatus::LineSearchFailed;
             };
             if self.settings.verbose {
                 self.trace(iterations, &err0, barrier.mu, &steps, delta, nu);
             }
             self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu);
+            // The line search's last merit evaluation was at the accepted point.
+            self.iterate_objective = Some(self.trial_objective);
             iterations += 1;
         };
         // The residuals the stop test measured: complementarity at the final barrier parameter
@@ -799,15 +849,20 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         if status == SolveStatus::Converged {
             self.solution_mu = Some(barrier.mu);
         }
+        let objective = self
+            .iterate_objective
+            .take()
+            .unwrap_or_else(|| ocp.objective(&self.iterate.x, &self.iterate.u));
         timing.total = t_start.elapsed();
         Ok(SolveReport {
             status,
             iterations,
-            objective: ocp.objective(&self.iterate.x, &self.iterate.u),
+            objective,
             kkt,
             mu: barrier.mu,
             max_regularization: max_reg,
             timing,
+            profile: self.prof.finish(timing.total),
         })
     }
 
@@ -881,6 +936,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.set_trial(alpha);
         self.trial.x[0] = *x_init;
         self.accept(ocp, alpha, alpha_z, mu);
+        self.iterate_objective = None;
         Ok((SolveStatus::Acceptable, self.iterate.u[0]))
     }
 
