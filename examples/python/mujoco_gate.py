@@ -1,0 +1,871 @@
+"""highmpc's controllers flying the swinging gate in MuJoCo (issue 28, the MuJoCo part).
+
+The plant is MuJoCo's, not highmpc's: ``mujoco_gate.xml`` (next to this file) holds a
+Crazyflie-2.x-class quadrotor (mass, inertia, arm, rotor thrust and torque coefficients of
+Förster 2015, cited there) with four rotor actuators and a first-order motor lag
+(τ_m = 0.03 s, MuJoCo's ``filterexact`` actuator dynamics), and the gate of docs/problem.md §2
+as a 2 kg body on a damped hinge (d = b L² = 0.4 N m s/rad) at the pivot (2, 0, 3). MuJoCo
+integrates both (RK4, 1 ms). highmpc only sees measurements and returns commands.
+
+The loops
+---------
+* **High level + MPC, 50 Hz** (every 0.02 s): ``act(t, quad[10], gates[K, 2]) -> (c, ω)``,
+  the thrust per unit mass c [m/s²] and the body rates ω [rad/s] of docs/problem.md §1, from
+  ``highmpc.Controller`` when the library has it, else from :class:`StandInController` here
+  (``Mpc.solve`` warm, shifted by the real elapsed time, a cold retry and the last good plan on
+  a failed solve; ``Policy.predict`` on the observation of docs/problem.md §4 for high-mlp).
+  The quadrotor's state is read from the free joint: qpos = position, quaternion (w, x, y, z)
+  body to world; qvel = the *world* linear velocity and the *body* angular velocity (MuJoCo's
+  convention for free joints, checked in python/tests/test_mujoco.py), so ``[p q v]`` needs no
+  conversion but the reordering; the gate's (θ, θ̇) is the hinge's qpos/qvel.
+* **Body-rate loop, 500 Hz** (every 2 physics steps, :class:`RateController`), on the gyro:
+
+      τ_cmd = J (K_p (ω_ref − ω) − K_d ω̇) + ω × J ω
+
+  a P controller on the rate error with a derivative of the *measured* rate (the angular
+  acceleration, a backward difference of the gyro; no kick on a step of ω_ref) and the gyroscopic
+  feed-forward. With the motor lag 1/(τ_m s + 1) and J ω̇ = τ the loop is, per axis,
+
+      ω / ω_ref = K_p / (τ_m s² + (1 + K_d) s + K_p)
+
+  so K_p = ω_n² τ_m and K_d = 2 ζ ω_n τ_m − 1 place it at a natural frequency ω_n and damping
+  ζ. Here ω_n = 50 rad/s (8 Hz), ζ = 0.8: **K_p = 75 s⁻¹, K_d = 1.4** on all three axes. The
+  collective thrust T = c m and τ_cmd are mixed into four rotor forces (the inverse of the X
+  configuration's 4 × 4 allocation matrix), desaturated (the yaw torque is cut first, then
+  roll/pitch, then all four are shifted together into [0, F_max]: the torques keep priority over
+  the collective, as PX4's mixer does) and clipped to [0, F_max] = [0, 0.149] N.
+
+  Measured step response (``python mujoco_gate.py --step-response``; hovering at c = g, a step
+  of the roll-rate reference, the loop as flown, motor lag and 500 Hz sampling included):
+
+      step 1 rad/s (roll):  rise 10→90 % 0.042 s, overshoot 1.3 %, settling (2 %) 0.084 s
+      step 1 rad/s (pitch): rise 0.042 s, overshoot 1.3 %, settling 0.084 s
+      step 1 rad/s (yaw):   rise 0.042 s, overshoot 1.3 %, settling 0.084 s
+      step 6 rad/s (roll):  rise 0.044 s, overshoot 1.2 %, settling 0.086 s (the rotors saturate
+                            briefly at the start; no ringing)
+
+  (the second-order model gives rise 0.041 s and overshoot 1.5 %: the discrete loop agrees.)
+
+Pass test (docs/problem.md §4): the first physics step (1 ms) at which the quadrotor's x passes
+the plane x = 2 from below; the position and the gate's state are interpolated within the step;
+the quadrotor's offset from the gate centre in the gate's frame must lie within the 1 m × 0.5 m
+opening (|across| ≤ 0.5 m, |along| ≤ 0.25 m). An episode lasts 3 s (150 control steps).
+
+Random starts: episode ``i`` of ``--seed S`` starts at ``highmpc.ClosedLoop().random_start(S *
+1_000_000 + i)``, docs/problem.md §4's distribution; the quadrotor's rotors start at hover
+thrust, its body rates at zero (``random_start`` has no rates: the model has none).
+
+Usage::
+
+    python examples/python/mujoco_gate.py --policy policy.safetensors --gif flight.gif
+    python examples/python/mujoco_gate.py --policy policy.safetensors --episodes 200 --seed 0 --json
+    python examples/python/mujoco_gate.py --controller standard --controller heuristic:3 \
+        --episodes 50 --json --native        # also fly highmpc's own simulator from the same starts
+    python examples/python/mujoco_gate.py --step-response
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+# MuJoCo's offscreen renderer (only the GIF uses it) needs an OpenGL platform: EGL works
+# headless where a GPU driver or Mesa's EGL is installed; without one the GIF is drawn from the
+# recorded trajectory instead.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import highmpc  # noqa: E402
+
+SCENE = Path(__file__).resolve().with_name("mujoco_gate.xml")
+
+G = 9.81
+PIVOT = np.array([2.0, 0.0, 3.0])
+CORD = 2.0
+GATE_MASS = 2.0
+GATE_DAMPING = 0.1  # b [kg/s] of docs/problem.md §2
+HALF_WIDTH = 0.5
+HALF_HEIGHT = 0.25
+
+CONTROL_DT = 0.02  # the MPC's control period [s]
+RATE_DT = 0.002  # the body-rate loop's period [s] (500 Hz)
+EPISODE_S = 3.0
+
+# The rate loop's design (see the module docstring).
+RATE_NATURAL_FREQUENCY = 50.0  # ω_n [rad/s]
+RATE_DAMPING = 0.8  # ζ
+
+
+# --------------------------------------------------------------------------------------------
+# The scene
+
+
+class GateScene:
+    """The MJCF scene: load, reset to a (quad, gate) state, read the states, step."""
+
+    def __init__(self, path: os.PathLike = SCENE) -> None:
+        self.model = mujoco.MjModel.from_xml_path(str(path))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        hinge = m.joint("gate_hinge")
+        free = m.joint("quad_free")
+        self.gate_qpos = int(m.jnt_qposadr[hinge.id])
+        self.gate_dof = int(m.jnt_dofadr[hinge.id])
+        self.quad_qpos = int(m.jnt_qposadr[free.id])
+        self.quad_dof = int(m.jnt_dofadr[free.id])
+        body = m.body("quad")
+        self.mass = float(m.body_mass[body.id])
+        self.inertia = np.array(m.body_inertia[body.id], dtype=float)
+        self.f_max = float(m.actuator_ctrlrange[0, 1])
+        self.motor_tau = float(m.actuator_dynprm[0, 0])
+        self.physics_dt = float(m.opt.timestep)
+        self.gyro_adr = int(m.sensor_adr[m.sensor("gyro").id])
+        # rotor positions (body frame) and yaw torque per newton, from the actuators' sites/gears
+        self.rotor_xy = np.array([m.site_pos[m.actuator_trnid[i, 0]][:2] for i in range(m.nu)])
+        self.rotor_yaw = np.array([m.actuator_gear[i, 5] for i in range(m.nu)])
+
+    @property
+    def hover_rotor_force(self) -> float:
+        return self.mass * G / self.model.nu
+
+    def reset(self, quad: Sequence[float], gate: Sequence[float]) -> None:
+        """Sets the quadrotor to ``quad`` [p q v] (world velocity, zero body rates, rotors at
+        hover thrust) and the gate to ``(θ, θ̇)``."""
+        quad = np.asarray(quad, dtype=float)
+        gate = np.asarray(gate, dtype=float)
+        if quad.shape != (10,) or gate.shape != (2,):
+            raise ValueError(f"quad must have shape (10,), gate (2,); got {quad.shape}, {gate.shape}")
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        q = quad[3:7] / np.linalg.norm(quad[3:7])
+        d.qpos[self.quad_qpos : self.quad_qpos + 3] = quad[0:3]
+        d.qpos[self.quad_qpos + 3 : self.quad_qpos + 7] = q
+        d.qvel[self.quad_dof : self.quad_dof + 3] = quad[7:10]
+        d.qvel[self.quad_dof + 3 : self.quad_dof + 6] = 0.0
+        d.qpos[self.gate_qpos] = gate[0]
+        d.qvel[self.gate_dof] = gate[1]
+        d.act[:] = self.hover_rotor_force
+        d.ctrl[:] = self.hover_rotor_force
+        mujoco.mj_forward(self.model, d)
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def quad_state(self) -> np.ndarray:
+        """[px py pz qw qx qy qz vx vy vz]: world position, body-to-world quaternion, world
+        velocity (the free joint's qvel[0:3] is already in the world frame)."""
+        d = self.data
+        p = d.qpos[self.quad_qpos : self.quad_qpos + 7]
+        v = d.qvel[self.quad_dof : self.quad_dof + 3]
+        return np.concatenate([p, v]).astype(float)
+
+    def body_rates(self) -> np.ndarray:
+        """The gyro: the body-frame angular velocity (= the free joint's qvel[3:6])."""
+        return np.array(self.data.sensordata[self.gyro_adr : self.gyro_adr + 3], dtype=float)
+
+    def gate_state(self) -> np.ndarray:
+        d = self.data
+        return np.array([d.qpos[self.gate_qpos], d.qvel[self.gate_dof]], dtype=float)
+
+    def rotor_forces(self) -> np.ndarray:
+        """The rotors' current (lagged) thrusts [N]."""
+        return np.array(self.data.act, dtype=float)
+
+    def step(self, rotor_commands: np.ndarray, n: int = 1) -> None:
+        self.data.ctrl[:] = rotor_commands
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+
+def gate_centre(gate: Sequence[float]) -> np.ndarray:
+    th = gate[0]
+    return PIVOT + CORD * np.array([0.0, math.sin(th), -math.cos(th)])
+
+
+def gate_velocity(gate: Sequence[float]) -> np.ndarray:
+    th, om = gate
+    return CORD * om * np.array([0.0, math.cos(th), math.sin(th)])
+
+
+def gate_offset(p: Sequence[float], gate: Sequence[float]) -> Tuple[float, float]:
+    """The offset (across, along) of the point p from the gate centre in the gate's frame."""
+    c = gate_centre(gate)
+    s, co = math.sin(gate[0]), math.cos(gate[0])
+    dy, dz = p[1] - c[1], p[2] - c[2]
+    return co * dy + s * dz, -s * dy + co * dz
+
+
+def pendulum_rk4(gate0: Sequence[float], duration: float, dt: float = 1e-3) -> np.ndarray:
+    """docs/problem.md §2's pendulum θ̈ = −(g/L) sin θ − (b/m) θ̇ by RK4: (n+1, 2) states."""
+
+    def f(x):
+        return np.array([x[1], -(G / CORD) * math.sin(x[0]) - (GATE_DAMPING / GATE_MASS) * x[1]])
+
+    n = int(round(duration / dt))
+    out = np.empty((n + 1, 2))
+    x = np.asarray(gate0, dtype=float)
+    out[0] = x
+    for k in range(n):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[k + 1] = x
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The body-rate loop
+
+
+class RateController:
+    """PD body-rate loop (P on the rate error, D on the measured angular acceleration,
+    gyroscopic feed-forward) and the X mixer; see the module docstring for the design."""
+
+    def __init__(
+        self,
+        scene: GateScene,
+        natural_frequency: float = RATE_NATURAL_FREQUENCY,
+        damping: float = RATE_DAMPING,
+        dt: float = RATE_DT,
+    ) -> None:
+        if not (natural_frequency > 0 and damping > 0 and dt > 0):
+            raise ValueError("natural_frequency, damping and dt must be > 0")
+        tau = scene.motor_tau
+        self.kp = natural_frequency**2 * tau
+        self.kd = 2.0 * damping * natural_frequency * tau - 1.0
+        if self.kd < 0:
+            raise ValueError(
+                f"ω_n = {natural_frequency} and ζ = {damping} need a negative K_d with τ_m = {tau}; "
+                "raise ω_n or ζ"
+            )
+        self.dt = dt
+        self.J = scene.inertia.copy()
+        self.mass = scene.mass
+        self.f_max = scene.f_max
+        x, y = scene.rotor_xy[:, 0], scene.rotor_xy[:, 1]
+        # [T, τx, τy, τz] = A F: τx = Σ y F, τy = −Σ x F, τz = Σ k_i F
+        self.A = np.vstack([np.ones(4), y, -x, scene.rotor_yaw])
+        self.A_inv = np.linalg.inv(self.A)
+        self.prev_rate: Optional[np.ndarray] = None
+
+    def reset(self) -> None:
+        self.prev_rate = None
+
+    def torques(self, rate_ref: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        acc = np.zeros(3) if self.prev_rate is None else (rate - self.prev_rate) / self.dt
+        self.prev_rate = rate.copy()
+        return self.J * (self.kp * (rate_ref - rate) - self.kd * acc) + np.cross(rate, self.J * rate)
+
+    def mix(self, thrust: float, torque: np.ndarray) -> np.ndarray:
+        """Rotor forces [N] for the collective thrust [N] and the body torques [N m]: torques
+        first (yaw cut before roll/pitch), then the collective shifted into [0, F_max]."""
+        f_t = self.A_inv[:, 0] * thrust
+        f_rp = self.A_inv[:, 1:3] @ torque[:2]
+        f_y = self.A_inv[:, 3] * torque[2]
+        span = lambda f: float(f.max() - f.min())  # noqa: E731
+        if span(f_rp + f_y) > self.f_max:
+            # cut the yaw part first, then roll/pitch, so the spread fits in [0, F_max]
+            if span(f_rp) >= self.f_max:
+                f_y = np.zeros(4)
+                f_rp = f_rp * (self.f_max / span(f_rp))
+            else:
+                lo, hi = 0.0, 1.0
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if span(f_rp + mid * f_y) <= self.f_max else (lo, mid)
+                f_y = lo * f_y
+        f = f_t + f_rp + f_y
+        shift = 0.0
+        if f.min() < 0.0:
+            shift = -f.min()
+        elif f.max() > self.f_max:
+            shift = self.f_max - f.max()
+        return np.clip(f + shift, 0.0, self.f_max)
+
+    def __call__(self, thrust_per_mass: float, rate_ref: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        return self.mix(thrust_per_mass * self.mass, self.torques(np.asarray(rate_ref, float), rate))
+
+
+# --------------------------------------------------------------------------------------------
+# The plant: the scene with its rate loop, stepped one control period at a time
+
+
+@dataclass
+class Crossing:
+    time: float
+    across: float
+    along: float
+    passed: bool
+
+    @property
+    def miss(self) -> float:
+        return math.hypot(self.across, self.along)
+
+
+class MujocoPlant:
+    """The scene plus its 500 Hz rate loop: ``apply(c, ω, duration)`` holds the command for
+    ``duration`` seconds and watches for the first crossing of the gate plane."""
+
+    def __init__(self, scene: Optional[GateScene] = None, rate_loop: Optional[RateController] = None):
+        self.scene = scene or GateScene()
+        self.rate = rate_loop or RateController(self.scene)
+        self.sub = int(round(self.rate.dt / self.scene.physics_dt))
+        if self.sub < 1 or abs(self.sub * self.scene.physics_dt - self.rate.dt) > 1e-12:
+            raise ValueError("the rate loop's period must be a multiple of the physics step")
+        self.crossing: Optional[Crossing] = None
+
+    def reset(self, quad, gate) -> None:
+        self.scene.reset(quad, gate)
+        self.rate.reset()
+        self.crossing = None
+
+    def measure(self) -> Tuple[np.ndarray, np.ndarray]:
+        return self.scene.quad_state(), self.scene.gate_state()
+
+    def apply(self, thrust_per_mass: float, body_rates: Sequence[float], duration: float) -> None:
+        n = int(round(duration / self.rate.dt))
+        w_ref = np.asarray(body_rates, dtype=float)
+        sc = self.scene
+        for _ in range(n):
+            f = self.rate(thrust_per_mass, w_ref, sc.body_rates())
+            for _ in range(self.sub):
+                x0, g0, t0 = sc.data.qpos[sc.quad_qpos], sc.gate_state(), sc.t
+                p0 = sc.data.qpos[sc.quad_qpos : sc.quad_qpos + 3].copy()
+                sc.step(f, 1)
+                if self.crossing is None:
+                    x1 = sc.data.qpos[sc.quad_qpos]
+                    if x0 < PIVOT[0] <= x1:
+                        s = (PIVOT[0] - x0) / (x1 - x0)
+                        p1 = sc.data.qpos[sc.quad_qpos : sc.quad_qpos + 3]
+                        p = p0 + s * (p1 - p0)
+                        g = g0 + s * (sc.gate_state() - g0)
+                        a, b = gate_offset(p, g)
+                        self.crossing = Crossing(
+                            t0 + s * sc.physics_dt, a, b, abs(a) <= HALF_WIDTH and abs(b) <= HALF_HEIGHT
+                        )
+
+
+# --------------------------------------------------------------------------------------------
+# Controllers: act(t, quad, gates) -> (thrust per unit mass, body rates)
+
+
+def euler_zyx(q: Sequence[float]) -> np.ndarray:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def observation(quad: Sequence[float], gate: Sequence[float]) -> np.ndarray:
+    """docs/problem.md §4's 9-D observation (src/task/observation.rs): quadrotor minus gate in
+    position, ZYX Euler angles (the gate's are (θ, 0, 0)) and velocity."""
+    quad = np.asarray(quad, dtype=float)
+    pg, vg = gate_centre(gate), gate_velocity(gate)
+    e = euler_zyx(quad[3:7])
+    return np.concatenate([quad[0:3] - pg, [e[0] - gate[0], e[1], e[2]], quad[7:10] - vg])
+
+
+CONTROLLERS = "high-mlp, standard, heuristic[:V] (t_tra = distance to the gate / V m/s, default 3), countdown:T"
+
+
+def parse_controller(spec: str) -> Tuple[str, Optional[float]]:
+    """'high-mlp' | 'standard' | 'heuristic[:V]' | 'countdown:T' -> (kind, parameter)."""
+    if spec in ("high-mlp", "standard"):
+        return spec, None
+    kind, _, val = spec.partition(":")
+    if kind == "heuristic":
+        v = 3.0 if val == "" else _positive(val, spec)
+        return kind, v
+    if kind == "countdown" and val:
+        return kind, _positive(val, spec, allow_zero=True)
+    raise ValueError(f"unknown controller {spec!r}: one of {CONTROLLERS}")
+
+
+def _positive(val: str, spec: str, allow_zero: bool = False) -> float:
+    try:
+        v = float(val)
+    except ValueError:
+        raise ValueError(f"controller {spec!r}: {val!r} is not a number") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ValueError(f"controller {spec!r}: the value must be finite and > 0")
+    return v
+
+
+class StandInController:
+    """A stand-in for ``highmpc.Controller`` from the current API: the warm-started ``Mpc``
+    shifted by the real elapsed time, the decision of the high-level policy, a cold retry and
+    then the last good plan on a failed solve (hover when there is none)."""
+
+    def __init__(self, controller: str = "standard", policy: Optional["highmpc.Policy"] = None, config=None):
+        self.kind, self.param = parse_controller(controller)
+        if self.kind == "high-mlp" and policy is None:
+            raise ValueError("controller 'high-mlp' needs a policy (--policy FILE)")
+        self.policy = policy
+        self.mpc = highmpc.Mpc(config)
+        self.t_max = self.mpc.max_traversal_time
+        self.reset()
+
+    def reset(self) -> None:
+        self.mpc.reset()
+        self.t_prev: Optional[float] = None
+        self.plan_u: Optional[np.ndarray] = None
+        self.plan_t = 0.0
+        self.decision: Optional[float] = None
+        self.status = ""
+        self.solve_ms = 0.0
+        self.failures = 0
+
+    def decide(self, t: float, quad: np.ndarray, gate: np.ndarray) -> Optional[float]:
+        if self.kind == "standard":
+            return None
+        if self.kind == "high-mlp":
+            tt = float(self.policy.predict(observation(quad, gate)))
+            return min(max(tt, 0.0), self.t_max) if math.isfinite(tt) else self.t_max
+        if self.kind == "heuristic":
+            d = float(np.linalg.norm(quad[0:3] - gate_centre(gate)))
+            return min(max(d / self.param, 0.0), self.t_max)
+        return min(max(self.param - t, 0.0), self.t_max)  # countdown
+
+    def act(self, t: float, quad, gates) -> Tuple[float, np.ndarray]:
+        quad = np.asarray(quad, dtype=float)
+        gate = np.asarray(gates, dtype=float).reshape(-1, 2)[0]
+        if self.t_prev is not None and self.mpc.has_iterate and t > self.t_prev:
+            self.mpc.shift(t - self.t_prev)
+        self.t_prev = t
+        tt = self.decision = self.decide(t, quad, gate)
+        kw = {"mode": "standard"} if tt is None else {"t_tra": tt}
+        sol = self.mpc.solve(quad, gate, warm=True, **kw)
+        self.solve_ms = sol.solve_ms
+        if not sol.success:
+            sol2 = self.mpc.solve(quad, gate, warm=False, **kw)
+            self.solve_ms += sol2.solve_ms
+            sol = sol2
+        self.status = sol.status
+        if sol.success:
+            self.plan_u, self.plan_t = np.array(sol.u), t
+            return float(sol.u0[0]), np.array(sol.u0[1:4])
+        self.failures += 1
+        self.mpc.reset()
+        if self.plan_u is None:
+            return G, np.zeros(3)
+        k = min(int((t - self.plan_t) / self.mpc.dt), len(self.plan_u) - 1)
+        return float(self.plan_u[k, 0]), np.array(self.plan_u[k, 1:4])
+
+
+class LibraryController:
+    """``highmpc.Controller`` (the lead's plant-free API) behind the same ``act``."""
+
+    def __init__(self, controller: str, policy_path: Optional[str], config=None):
+        kw = {"controller": controller, "track": "single"}
+        if policy_path is not None:
+            kw["policy"] = policy_path
+        if config is not None:
+            kw["config"] = config
+        self.inner = highmpc.Controller(**kw)
+        self.decision = None
+        self.status = ""
+        self.solve_ms = 0.0
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def act(self, t, quad, gates):
+        cmd = self.inner.act(t, np.asarray(quad, float), np.asarray(gates, float).reshape(-1, 2))
+        self.decision, self.status, self.solve_ms = cmd.decision, cmd.status, cmd.solve_ms
+        return float(cmd.thrust), np.asarray(cmd.body_rates, dtype=float)
+
+
+def make_controller(controller: str, policy_path: Optional[str] = None, config=None, stand_in: bool = False):
+    """``highmpc.Controller`` when the library has it (and ``stand_in`` is False), else the
+    stand-in built from ``Mpc`` and ``Policy``."""
+    parse_controller(controller)
+    if not stand_in and hasattr(highmpc, "Controller"):
+        return LibraryController(controller, policy_path, config)
+    policy = highmpc.Policy.load(policy_path) if policy_path is not None else None
+    return StandInController(controller, policy, config)
+
+
+def hover_command(quad: np.ndarray, target: np.ndarray, kp: float = 4.0, kd: float = 3.0, k_att: float = 8.0):
+    """A simple position-hold command (c, ω) for the rate loop: a PD on the position gives the
+    wanted acceleration a; c = a · b3 (the body z axis); the rates turn b3 towards a/|a| with
+    gain k_att [1/s] (yaw rate held at zero)."""
+    p, q, v = quad[0:3], quad[3:7], quad[7:10]
+    a = -kp * (p - target) - kd * v + np.array([0.0, 0.0, G])
+    R = quat_to_matrix(q)
+    b3 = R[:, 2]
+    c = float(np.clip(a @ b3, 2.0, 20.0))
+    want = a / np.linalg.norm(a)
+    err_world = np.cross(b3, want)  # rotation axis × sin(angle) from b3 to want
+    w = k_att * (R.T @ err_world)
+    w[2] = 0.0
+    return c, np.clip(w, -6.0, 6.0)
+
+
+def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Episodes
+
+
+def fly_episode(
+    plant: MujocoPlant,
+    controller,
+    quad0,
+    gate0,
+    duration: float = EPISODE_S,
+    control_dt: float = CONTROL_DT,
+    record: bool = False,
+    stop_after_crossing: bool = False,
+) -> Dict:
+    """One episode in MuJoCo: every ``control_dt`` the controller acts on the measured states
+    and the rate loop flies its command until the next control step."""
+    plant.reset(quad0, gate0)
+    controller.reset()
+    steps = int(round(duration / control_dt))
+    rec: Dict[str, list] = {"t": [], "quad": [], "gate": [], "command": [], "decision": [], "rotors": []}
+    solve_ms = []
+    for _ in range(steps):
+        quad, gate = plant.measure()
+        t = plant.scene.t
+        c, w = controller.act(t, quad, gate[None, :])
+        solve_ms.append(getattr(controller, "solve_ms", 0.0))
+        if record:
+            rec["t"].append(t)
+            rec["quad"].append(quad)
+            rec["gate"].append(gate)
+            rec["command"].append([c, *w])
+            rec["decision"].append(getattr(controller, "decision", None))
+            rec["rotors"].append(plant.scene.rotor_forces())
+        plant.apply(c, w, control_dt)
+        if not np.all(np.isfinite(plant.scene.quad_state())):
+            break
+        if stop_after_crossing and plant.crossing is not None:
+            break
+    cr = plant.crossing
+    out = {
+        "passed": bool(cr is not None and cr.passed),
+        "crossing": None
+        if cr is None
+        else {"time": float(cr.time), "across": float(cr.across), "along": float(cr.along), "miss": float(cr.miss), "passed": bool(cr.passed)},
+        "final_quad": plant.scene.quad_state(),
+        "solve_ms_median": float(np.median(solve_ms)) if solve_ms else 0.0,
+        "failures": int(getattr(controller, "failures", 0)),
+    }
+    if record:
+        quad, gate = plant.measure()
+        rec["t"].append(plant.scene.t)
+        rec["quad"].append(quad)
+        rec["gate"].append(gate)
+        out["record"] = {k: (np.array(v) if k != "decision" else v) for k, v in rec.items()}
+    return out
+
+
+def fly_native(spec: str, quad0, gate0, policy=None) -> bool:
+    """The same controller in highmpc's own simulator (the paper's model, RK4) from the same
+    start: ``highmpc.fly`` for high-mlp, standard and countdown, ``ClosedLoop.step`` with the
+    heuristic's decision for heuristic:V."""
+    kind, val = parse_controller(spec)
+    if kind == "standard":
+        return bool(highmpc.fly(quad0, gate0, mode="standard")["passed"])
+    if kind == "high-mlp":
+        return bool(highmpc.fly(quad0, gate0, policy=policy)["passed"])
+    if kind == "countdown":
+        return bool(highmpc.fly(quad0, gate0, countdown=val)["passed"])
+    loop = highmpc.ClosedLoop()
+    loop.reset(quad0, gate0)
+    t_max = loop.max_traversal_time
+    for _ in range(loop.max_steps):
+        d = float(np.linalg.norm(loop.quad[0:3] - loop.gate_position))
+        loop.step(min(max(d / val, 0.0), t_max))
+    c = loop.crossing
+    return bool(c is not None and c["passed"])
+
+
+def episode_start(seed: int, index: int, loop: Optional["highmpc.ClosedLoop"] = None):
+    loop = loop or highmpc.ClosedLoop()
+    return loop.random_start(seed * 1_000_000 + index)
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics (the same as `highmpc eval --json`)
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> List[float]:
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p: the binomial test of min(b, c) of b + c at 1/2."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def report(name: str, passed: List[bool]) -> Dict:
+    n, k = len(passed), int(sum(passed))
+    return {
+        "name": name,
+        "passed": k,
+        "episodes": n,
+        "pass_rate": k / n if n else 0.0,
+        "pass_rate_ci95": wilson(k, n),
+        "failed_episodes": [i for i, p in enumerate(passed) if not p],
+    }
+
+
+def paired(results: Dict[str, List[bool]]) -> List[Dict]:
+    """Start by start: every pair of MuJoCo controllers, and each controller against itself in
+    highmpc's simulator (names ending in " (highmpc sim)")."""
+    sim = " (highmpc sim)"
+    names = [n for n in results if not n.endswith(sim)]
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    pairs += [(a, a + sim) for a in names if a + sim in results]
+    out = []
+    for a, b in pairs:
+        if True:
+            only_a = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if x and not y]
+            only_b = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if y and not x]
+            out.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "only_a_passed": only_a,
+                    "only_b_passed": only_b,
+                    "mcnemar_p": mcnemar_exact(len(only_a), len(only_b)),
+                }
+            )
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The rate loop's step response
+
+
+def step_response(axis: int = 0, amplitude: float = 1.0, duration: float = 0.3, thrust: float = G) -> Dict:
+    """At a collective thrust ``thrust`` per unit mass (default c = g, hover), a step of the body-rate reference on ``axis``: rise time (10→90 %),
+    overshoot, 2 % settling time, measured on the gyro at every physics step."""
+    plant = MujocoPlant()
+    scene = plant.scene
+    scene.model.opt.gravity[:] = 0.0  # no fall while the step runs; the rotors still start at hover
+    plant.reset(np.array([0, 0, 2, 1, 0, 0, 0, 0, 0, 0.0]), np.zeros(2))
+    scene.data.act[:] = thrust * scene.mass / 4  # the rotors settled at that thrust
+    ref = np.zeros(3)
+    ref[axis] = amplitude
+    t, y = [], []
+    n = int(round(duration / plant.rate.dt))
+    saturated = 0
+    for _ in range(n):
+        f = plant.rate(thrust, ref, scene.body_rates())
+        saturated += int(np.any(f <= 0.0) or np.any(f >= scene.f_max))
+        for _ in range(plant.sub):
+            scene.step(f, 1)
+            t.append(scene.t)
+            y.append(scene.body_rates()[axis])
+    t, y = np.array(t), np.array(y) / amplitude
+    rise = float(t[np.argmax(y >= 0.9)] - t[np.argmax(y >= 0.1)])
+    outside = np.nonzero(np.abs(y - 1.0) > 0.02)[0]
+    settle = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else float("nan")
+    return {
+        "axis": "xyz"[axis],
+        "amplitude": amplitude,
+        "thrust": thrust,
+        "rise_s": rise,
+        "overshoot": float(max(0.0, y.max() - 1.0)),
+        "settling_s": settle,
+        "final": float(y[-1]),
+        "saturated_rate_steps": saturated,
+        "kp": plant.rate.kp,
+        "kd": plant.rate.kd,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# GIF
+
+
+def write_gif(path: str, rec: Dict, scene: GateScene, fps: int = 25) -> str:
+    """One episode's GIF: MuJoCo's offscreen renderer when an OpenGL platform is there, else a
+    top/side view drawn from the recorded trajectory with PIL. Returns the method used."""
+    from PIL import Image, ImageDraw
+
+    ts, quads, gates = rec["t"], rec["quad"], rec["gate"]
+    every = max(1, int(round(1.0 / (fps * CONTROL_DT))))
+    frames = []
+    method = "mujoco"
+    try:
+        renderer = mujoco.Renderer(scene.model, 360, 480)
+        cam = mujoco.MjvCamera()
+        cam.lookat[:] = [1.0, 0.0, 1.5]
+        cam.distance, cam.azimuth, cam.elevation = 7.0, -135.0, -15.0
+        data = mujoco.MjData(scene.model)
+        for k in range(0, len(ts), every):
+            data.qpos[scene.quad_qpos : scene.quad_qpos + 7] = quads[k][0:7]
+            data.qpos[scene.gate_qpos] = gates[k][0]
+            mujoco.mj_forward(scene.model, data)
+            renderer.update_scene(data, camera=cam)
+            frames.append(Image.fromarray(renderer.render()))
+    except Exception:  # no OpenGL platform: draw it
+        method = "pil"
+        frames = []
+        W, H = 640, 320
+
+        def to_px(u, v, ox):  # u ∈ [-3.5, 4.5] m, v ∈ [-0.5, 4] m (or y ∈ [-3, 3])
+            return ox + (u + 3.5) / 8.0 * 300, H - 20 - (v + 0.5) / 4.5 * 280
+
+        for k in range(0, len(ts), every):
+            im = Image.new("RGB", (W, H), "white")
+            dr = ImageDraw.Draw(im)
+            dr.text((10, 5), f"side (x-z)   t = {ts[k]:.2f} s", fill="black")
+            dr.text((330, 5), "front (y-z)", fill="black")
+            g = gates[k]
+            c = gate_centre(g)
+            s, co = math.sin(g[0]), math.cos(g[0])
+            corners = [c + a * np.array([0, co, s]) + b * np.array([0, -s, co]) for a, b in ((-0.5, -0.25), (0.5, -0.25), (0.5, 0.25), (-0.5, 0.25))]
+            yz = [((p[1] + 3.0) / 6.0 * 300 + 330, H - 20 - (p[2] + 0.5) / 4.5 * 280) for p in corners]
+            dr.polygon(yz, outline=(200, 80, 20))
+            piv = ((PIVOT[1] + 3) / 6 * 300 + 330, H - 20 - (PIVOT[2] + 0.5) / 4.5 * 280)
+            dr.line([piv, ((c[1] + 3) / 6 * 300 + 330, H - 20 - (c[2] + 0.5) / 4.5 * 280)], fill="gray")
+            zs = [p[2] for p in corners]
+            dr.line([to_px(2.0, min(zs), 10), to_px(2.0, max(zs), 10)], fill=(200, 80, 20), width=3)
+            path_xz = [to_px(q[0], q[2], 10) for q in quads[: k + 1]]
+            path_yz = [((q[1] + 3) / 6 * 300 + 330, H - 20 - (q[2] + 0.5) / 4.5 * 280) for q in quads[: k + 1]]
+            if len(path_xz) > 1:
+                dr.line(path_xz, fill="blue")
+                dr.line(path_yz, fill="blue")
+            for (px, py) in (path_xz[-1], path_yz[-1]):
+                dr.ellipse([px - 4, py - 4, px + 4, py + 4], fill="black")
+            frames.append(im)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    return method
+
+
+# --------------------------------------------------------------------------------------------
+# Command line
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", help="MLP policy file (highmpc train's safetensors) for high-mlp")
+    ap.add_argument(
+        "--controller",
+        action="append",
+        help=f"controller (repeatable): {CONTROLLERS}; default high-mlp (with --policy), heuristic:3, standard",
+    )
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    ap.add_argument("--episodes", type=int, default=1, help="random starts to fly (default 1)")
+    ap.add_argument("--json", action="store_true", help="print JSON")
+    ap.add_argument("--gif", metavar="PATH", help="write a GIF of the first episode of the first controller")
+    ap.add_argument("--fixed-start", action="store_true", help="fly docs/problem.md §7's fixed start instead of random ones")
+    ap.add_argument("--native", action="store_true", help="also fly highmpc's own simulator (highmpc.fly) from the same starts")
+    ap.add_argument("--stand-in", action="store_true", help="use the example's stand-in even if highmpc.Controller exists")
+    ap.add_argument("--step-response", action="store_true", help="measure the rate loop's step response and exit")
+    args = ap.parse_args(argv)
+
+    if args.step_response:
+        rows = [step_response(a, 1.0) for a in range(3)] + [step_response(a, 6.0, thrust=c) for a in (0, 2) for c in (G, 20.0, 2.0)]
+        print(json.dumps(rows, indent=2) if args.json else "\n".join(
+            f"{r['axis']} step {r['amplitude']:g} rad/s at c = {r['thrust']:g}: rise {r['rise_s']:.3f} s, overshoot {100 * r['overshoot']:.1f} %, "
+            f"settling {r['settling_s']:.3f} s, saturated rate steps {r['saturated_rate_steps']} (Kp {r['kp']:.1f}, Kd {r['kd']:.2f})"
+            for r in rows))
+        return 0
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if args.seed < 0:
+        ap.error("--seed must be >= 0")
+    if args.policy is not None and not Path(args.policy).is_file():
+        ap.error(f"--policy {args.policy}: no such file")
+    specs = args.controller or ((["high-mlp"] if args.policy else []) + ["heuristic:3", "standard"])
+    for s in specs:
+        try:
+            parse_controller(s)
+        except ValueError as e:
+            ap.error(str(e))
+        if s == "high-mlp" and args.policy is None:
+            ap.error("controller high-mlp needs --policy FILE")
+    if args.gif:
+        try:
+            import PIL  # noqa: F401
+        except ImportError:
+            ap.error("--gif needs Pillow (pip install pillow)")
+
+    loop = highmpc.ClosedLoop()
+    if args.fixed_start:
+        starts = [(np.array([-1.0, 0, 2, 1, 0, 0, 0, 0, 0, 0]), np.array([math.pi / 2, 0.0]))] * args.episodes
+    else:
+        starts = [episode_start(args.seed, i, loop) for i in range(args.episodes)]
+    plant = MujocoPlant()
+    results: Dict[str, List[bool]] = {}
+    misc: Dict[str, Dict] = {}
+    policy = highmpc.Policy.load(args.policy) if args.policy else None
+    for spec in specs:
+        ctrl = make_controller(spec, args.policy, stand_in=args.stand_in)
+        passed, ms, fails = [], [], 0
+        t0 = time.perf_counter()
+        for i, (q0, g0) in enumerate(starts):
+            rec = bool(args.gif) and i == 0 and spec == specs[0]
+            ep = fly_episode(plant, ctrl, q0, g0, record=rec)
+            passed.append(ep["passed"])
+            ms.append(ep["solve_ms_median"])
+            fails += ep["failures"]
+            if rec:
+                method = write_gif(args.gif, ep["record"], plant.scene)
+                print(f"wrote {args.gif} ({method}); passed={ep['passed']} crossing={ep['crossing']}", file=sys.stderr)
+            if not args.json and args.episodes == 1:
+                print(f"{spec}: passed={ep['passed']} crossing={ep['crossing']}")
+        results[spec] = passed
+        misc[spec] = {"wall_s": time.perf_counter() - t0, "solve_ms_median": float(np.median(ms)), "failed_solves": fails}
+        if args.native:
+            results[f"{spec} (highmpc sim)"] = [fly_native(spec, q0, g0, policy) for q0, g0 in starts]
+    out = {
+        "plant": "mujoco " + mujoco.__version__,
+        "scene": SCENE.name,
+        "seed": args.seed,
+        "episodes": args.episodes,
+        "controller_api": "highmpc.Controller" if hasattr(highmpc, "Controller") and not args.stand_in else "stand-in",
+        "rate_loop": {"natural_frequency": RATE_NATURAL_FREQUENCY, "damping": RATE_DAMPING, "kp": plant.rate.kp, "kd": plant.rate.kd},
+        "controllers": [dict(report(k, v), **misc.get(k, {})) for k, v in results.items()],
+        "paired": paired(results),
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for r in out["controllers"]:
+            lo, hi = r["pass_rate_ci95"]
+            print(f"{r['name']:28s} {r['passed']:4d}/{r['episodes']:<4d} {100 * r['pass_rate']:5.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]")
+        for p in out["paired"]:
+            print(f"{p['a']} vs {p['b']}: only first {len(p['only_a_passed'])}, only second {len(p['only_b_passed'])}, McNemar p {p['mcnemar_p']:.3g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

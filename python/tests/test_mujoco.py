@@ -1,0 +1,166 @@
+"""The MuJoCo scene of examples/python/mujoco_gate.py: it loads, its gate swings as
+docs/problem.md §2's pendulum, its free joint has the conventions the example assumes, the body-
+rate loop does not ring, a hover holds, and a short flight with highmpc's MPC stays near
+highmpc's own closed loop. Skipped when mujoco is not installed (CI installs it)."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "python"
+sys.path.insert(0, str(EXAMPLES))
+import mujoco_gate as mg  # noqa: E402
+
+import highmpc  # noqa: E402
+
+HOVER = np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+FIXED_QUAD = np.array([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+FIXED_GATE = np.array([math.pi / 2, 0.0])
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return mg.GateScene()
+
+
+def test_scene_loads_with_the_documented_parameters(scene):
+    m = scene.model
+    assert (m.nq, m.nv, m.nu, m.na) == (8, 7, 4, 4)
+    assert scene.mass == pytest.approx(0.027)
+    np.testing.assert_allclose(scene.inertia, [1.395e-5, 1.436e-5, 2.173e-5])
+    assert m.body_mass[m.body("gate").id] == pytest.approx(2.0)
+    # the hinge damping of the pendulum model: d = b L^2
+    assert m.dof_damping[scene.gate_dof] == pytest.approx(mg.GATE_DAMPING * mg.CORD**2)
+    np.testing.assert_allclose(m.body_pos[m.body("gate").id], mg.PIVOT)
+    # four rotors at the arm length, thrust-to-weight 2.25, a first-order lag of 0.03 s
+    np.testing.assert_allclose(np.linalg.norm(scene.rotor_xy, axis=1), 0.046, rtol=1e-3)
+    assert 4 * scene.f_max / (scene.mass * mg.G) == pytest.approx(2.25, rel=1e-4)
+    assert scene.motor_tau == pytest.approx(0.03)
+    assert sorted(np.sign(scene.rotor_yaw)) == [-1, -1, 1, 1]
+
+
+@pytest.mark.parametrize("gate0", [(math.pi / 2, 0.0), (-1.0, 0.3), (0.8 * math.pi, -0.1 * math.pi)])
+def test_gate_swings_as_the_pendulum_model_over_3_s(scene, gate0):
+    scene.reset(HOVER, gate0)
+    got = [scene.gate_state()]
+    for _ in range(3000):  # 3 s of 1 ms steps; the quadrotor does not touch the gate
+        scene.step(np.full(4, scene.hover_rotor_force))
+        got.append(scene.gate_state())
+    ref = mg.pendulum_rk4(gate0, 3.0, dt=scene.physics_dt)
+    err = np.abs(np.array(got) - ref).max(axis=0)
+    # measured: ≤ 5e-7 rad and ≤ 1.1e-6 rad/s (the gate's own 1e-6 kg m² inertia)
+    assert err[0] < 1e-5 and err[1] < 1e-5, err
+    # and it does swing (not a vacuous comparison)
+    assert np.ptp(np.array(got)[:, 0]) > 0.5
+
+
+def test_free_joint_angular_velocity_is_in_the_body_frame(scene):
+    scene.reset(HOVER, (0.0, 0.0))
+    scene.model.opt.gravity[:] = 0.0
+    try:
+        yaw = 0.8
+        q0 = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        d = scene.data
+        d.qpos[scene.quad_qpos + 3 : scene.quad_qpos + 7] = q0
+        d.qvel[scene.quad_dof + 3 : scene.quad_dof + 6] = [0.5, 0.0, 0.0]
+        d.ctrl[:] = 0.0
+        d.act[:] = 0.0
+        mujoco.mj_forward(scene.model, d)
+        np.testing.assert_allclose(scene.body_rates(), [0.5, 0.0, 0.0], atol=1e-12)
+        scene.step(np.zeros(4), 100)  # 0.1 s of a roll rate about the *body* x axis
+        q = scene.quad_state()[3:7]
+        e = mg.euler_zyx(q)
+        # a body-frame rate keeps the yaw and rolls by 0.05 rad; a world-frame one would not
+        np.testing.assert_allclose(e, [0.05, 0.0, yaw], atol=1e-6)
+    finally:
+        scene.model.opt.gravity[:] = [0.0, 0.0, -mg.G]
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_rate_loop_step_response_is_fast_and_does_not_ring(axis):
+    r = mg.step_response(axis, 1.0)
+    # measured: rise 0.046 s, overshoot 1.5 %, settling 0.072 s on every axis
+    assert r["rise_s"] < 0.06
+    assert r["overshoot"] < 0.05
+    assert r["settling_s"] < 0.1
+    assert abs(r["final"] - 1.0) < 0.01
+
+
+def test_rate_loop_keeps_its_response_at_the_thrust_bounds():
+    for c in (2.0, 20.0):
+        r = mg.step_response(0, 6.0, thrust=c)
+        assert r["overshoot"] < 0.05 and r["settling_s"] < 0.12, r
+
+
+def test_mixer_reproduces_thrust_and_torques_and_clips():
+    plant = mg.MujocoPlant()
+    rate = plant.rate
+    f = rate.mix(0.25, np.array([1e-4, -2e-4, 5e-5]))
+    np.testing.assert_allclose(rate.A @ f, [0.25, 1e-4, -2e-4, 5e-5], atol=1e-12)
+    f = rate.mix(10.0, np.array([1.0, 1.0, 1.0]))  # far beyond the rotors
+    assert np.all(f >= 0.0) and np.all(f <= plant.scene.f_max)
+
+
+def test_hover_holds_after_a_rate_disturbance():
+    plant = mg.MujocoPlant()
+    plant.reset(HOVER, (0.0, 0.0))
+    sc = plant.scene
+    sc.data.qvel[sc.quad_dof + 3 : sc.quad_dof + 6] = [1.0, -1.0, 0.5]  # a knock
+    for _ in range(100):  # 2 s at 50 Hz
+        q, _ = plant.measure()
+        plant.apply(*mg.hover_command(q, HOVER[:3]), 0.02)
+    q, _ = plant.measure()
+    # measured: drift 4e-5 m, speed 0.002 m/s, tilt 0.001 rad
+    assert np.linalg.norm(q[:3] - HOVER[:3]) < 0.02
+    assert np.linalg.norm(q[7:]) < 0.02
+    tilt = 2 * math.asin(min(1.0, float(np.linalg.norm(q[4:6]))))
+    assert tilt < 0.01
+
+
+def test_short_flight_stays_finite_and_near_highmpcs_closed_loop():
+    # the fixed start of docs/problem.md §7 at t_tra = 1.25 s, counted down, for 0.6 s
+    plant = mg.MujocoPlant()
+    ctrl = mg.make_controller("countdown:1.25")
+    plant.reset(FIXED_QUAD, FIXED_GATE)
+    ctrl.reset()
+    loop = highmpc.ClosedLoop(mode="high")
+    loop.reset(FIXED_QUAD, FIXED_GATE)
+    devs = []
+    for _ in range(30):
+        q, g = plant.measure()
+        c, w = ctrl.act(plant.scene.t, q, g[None, :])
+        assert 2.0 - 1e-9 <= c <= 20.0 + 1e-9 and np.all(np.abs(w) <= 6.0 + 1e-9)
+        plant.apply(c, w, 0.02)
+        loop.step(max(1.25 - loop.t, 0.0))
+        q = plant.scene.quad_state()
+        assert np.all(np.isfinite(q))
+        devs.append(float(np.linalg.norm(q[:3] - loop.quad[:3])))
+    # MuJoCo's gate is highmpc's (to 1e-6 rad), the quadrotor lags (motors, rate loop):
+    # measured 0.053 m after 0.6 s
+    np.testing.assert_allclose(plant.scene.gate_state(), loop.gate, atol=1e-4)
+    assert max(devs) < 0.15, devs
+    assert getattr(ctrl, "failures", 0) == 0
+
+
+def test_statistics_match_eval():
+    assert mg.wilson(0, 0) == [0.0, 1.0]
+    lo, hi = mg.wilson(9, 10)
+    assert lo == pytest.approx(0.5958, abs=1e-4) and hi == pytest.approx(0.9821, abs=1e-4)
+    assert mg.mcnemar_exact(0, 0) == 1.0
+    assert mg.mcnemar_exact(0, 5) == pytest.approx(2 / 32)
+    assert mg.mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 1024)
+
+
+def test_bad_arguments_are_rejected():
+    for bad in ("heuristic:-1", "heuristic:x", "high-search", "countdown"):
+        with pytest.raises(ValueError):
+            mg.parse_controller(bad)
+    with pytest.raises(SystemExit):
+        mg.main(["--episodes", "0"])
+    with pytest.raises(SystemExit):
+        mg.main(["--controller", "high-mlp"])  # needs --policy
