@@ -265,7 +265,11 @@ class RateController:
     def torques(self, rate_ref: np.ndarray, rate: np.ndarray) -> np.ndarray:
         acc = np.zeros(3) if self.prev_rate is None else (rate - self.prev_rate) / self.dt
         self.prev_rate = rate.copy()
-        return self.J * (self.kp * (rate_ref - rate) - self.kd * acc) + np.cross(rate, self.J * rate)
+        h = self.J * rate
+        gyroscopic = np.array(
+            [rate[1] * h[2] - rate[2] * h[1], rate[2] * h[0] - rate[0] * h[2], rate[0] * h[1] - rate[1] * h[0]]
+        )
+        return self.J * (self.kp * (rate_ref - rate) - self.kd * acc) + gyroscopic
 
     def mix(self, thrust: float, torque: np.ndarray) -> np.ndarray:
         """Rotor forces [N] for the collective thrust [N] and the body torques [N m]: torques
@@ -746,7 +750,7 @@ def write_gif(path: str, rec: Dict, scene: GateScene, fps: int = 25) -> str:
             im = Image.new("RGB", (W, H), "white")
             dr = ImageDraw.Draw(im)
             dr.text((10, 5), f"side (x-z)   t = {ts[k]:.2f} s", fill="black")
-            dr.text((330, 5), "front (y-z)", fill="black")
+            dr.text((330, 5), "y-z (y to the right), seen from -x", fill="black")
             g = gates[k]
             c = gate_centre(g)
             s, co = math.sin(g[0]), math.cos(g[0])

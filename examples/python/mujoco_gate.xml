@@ -96,10 +96,9 @@
       <geom name="prop2" type="cylinder" pos="-0.0976 -0.0976 0.01" size="0.07 0.003" rgba=".2 .2 .9 .6"/>
       <geom name="prop3" type="cylinder" pos="-0.0976 0.0976 0.01" size="0.07 0.003" rgba=".2 .2 .9 .6"/>
       <geom name="prop4" type="cylinder" pos="0.0976 0.0976 0.01" size="0.07 0.003" rgba=".9 .1 .1 .6"/>
-      <!-- rotors (the Crazyflie's numbering M1..M4, X configuration, x forward):
-           M1 front right (+a, -a), M2 rear right (-a, -a), M3 rear left (-a, +a),
-           M4 front left (+a, +a); M1 and M3 spin clockwise seen from above (their drag
-           torque on the body is +z), M2 and M4 counter-clockwise (-z). -->
+      <!-- rotors, X configuration, x forward: 1 front right (+a, -a), 2 rear right (-a, -a),
+           3 rear left (-a, +a), 4 front left (+a, +a); diagonal pairs spin alike: the drag
+           torque of 1 and 3 on the body is +z, that of 2 and 4 is -z (the actuators' gears). -->
       <site name="rotor1" pos="0.03253 -0.03253 0" size="0.005"/>
       <site name="rotor2" pos="-0.03253 -0.03253 0" size="0.005"/>
       <site name="rotor3" pos="-0.03253 0.03253 0" size="0.005"/>
