@@ -35,16 +35,25 @@ The loops
   roll/pitch, then all four are shifted together into [0, F_max]: the torques keep priority over
   the collective, as PX4's mixer does) and clipped to [0, F_max] = [0, 0.149] N.
 
-  Measured step response (``python mujoco_gate.py --step-response``; hovering at c = g, a step
-  of the roll-rate reference, the loop as flown, motor lag and 500 Hz sampling included):
+  Measured step response (``python mujoco_gate.py --step-response``; gravity off so that the
+  quadrotor stays put, the rotors settled at the collective thrust c, a step of one body-rate
+  reference, the loop as flown: motor lag, 500 Hz sampling, mixer; read on the gyro at 1 ms):
 
-      step 1 rad/s (roll):  rise 10→90 % 0.042 s, overshoot 1.3 %, settling (2 %) 0.084 s
-      step 1 rad/s (pitch): rise 0.042 s, overshoot 1.3 %, settling 0.084 s
-      step 1 rad/s (yaw):   rise 0.042 s, overshoot 1.3 %, settling 0.084 s
-      step 6 rad/s (roll):  rise 0.044 s, overshoot 1.2 %, settling 0.086 s (the rotors saturate
-                            briefly at the start; no ringing)
+      1 rad/s, c = g, roll / pitch / yaw:  rise (10→90 %) 0.046 s, overshoot 1.5 %,
+                                          settling (±2 %) 0.072 s, no rotor saturates
+      6 rad/s (the model's bound), c = g:  roll the same; yaw the same (rise 0.047 s,
+                                          settling 0.073 s), 6 of 150 rate steps saturate
+      6 rad/s at c = 20 or c = 2:          rates the same (rise 0.046–0.047 s, overshoot
+                                          1.5 %); 10–15 rate steps saturate and the mixer
+                                          keeps the torques by giving up collective: at
+                                          c = 20 the collective dips to 18.7 (roll step) and
+                                          16.7 m/s² (yaw step), at c = 2 it rises to 3.3 and
+                                          5.4 m/s² (no rotor can go below 0 N)
 
-  (the second-order model gives rise 0.041 s and overshoot 1.5 %: the discrete loop agrees.)
+  The continuous second-order model above gives rise 0.049 s, overshoot 1.5 %, settling
+  0.075 s: the discrete loop agrees (slightly faster: the motor filter is exact, the derivative
+  a backward difference). The MPC's plan assumes the rates are reached at once: this loop is an
+  effective delay of about 2ζ/ω_n = 32 ms (1.6 control steps) the paper's model does not have.
 
 Pass test (docs/problem.md §4): the first physics step (1 ms) at which the quadrotor's x passes
 the plane x = 2 from below; the position and the gate's state are interpolated within the step;
