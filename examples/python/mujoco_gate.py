@@ -486,7 +486,13 @@ class LibraryController:
             kw["policy"] = policy_path
         if config is not None:
             kw["config"] = config
-        self.inner = highmpc.Controller(**kw)
+        try:
+            self.inner = highmpc.Controller(**kw)
+        except TypeError:
+            if policy_path is None:
+                raise
+            kw["policy"] = highmpc.Policy.load(policy_path)  # if it takes a Policy, not a path
+            self.inner = highmpc.Controller(**kw)
         self.decision = None
         self.status = ""
         self.solve_ms = 0.0
@@ -665,18 +671,20 @@ def paired(results: Dict[str, List[bool]]) -> List[Dict]:
     pairs += [(a, a + sim) for a in names if a + sim in results]
     out = []
     for a, b in pairs:
-        if True:
-            only_a = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if x and not y]
-            only_b = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if y and not x]
-            out.append(
-                {
-                    "a": a,
-                    "b": b,
-                    "only_a_passed": only_a,
-                    "only_b_passed": only_b,
-                    "mcnemar_p": mcnemar_exact(len(only_a), len(only_b)),
-                }
-            )
+        only_a = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if x and not y]
+        only_b = [k for k, (x, y) in enumerate(zip(results[a], results[b])) if y and not x]
+        out.append(
+            {
+                "first": a,
+                "second": b,
+                "episodes": len(results[a]),
+                "only_first_passed": len(only_a),
+                "only_second_passed": len(only_b),
+                "p_value": mcnemar_exact(len(only_a), len(only_b)),
+                "only_first_passed_episodes": only_a,
+                "only_second_passed_episodes": only_b,
+            }
+        )
     return out
 
 
@@ -876,7 +884,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             lo, hi = r["pass_rate_ci95"]
             print(f"{r['name']:28s} {r['passed']:4d}/{r['episodes']:<4d} {100 * r['pass_rate']:5.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]")
         for p in out["paired"]:
-            print(f"{p['a']} vs {p['b']}: only first {len(p['only_a_passed'])}, only second {len(p['only_b_passed'])}, McNemar p {p['mcnemar_p']:.3g}")
+            print(f"{p['first']} vs {p['second']}: only the first passed {p['only_first_passed']}, only the second {p['only_second_passed']}, exact McNemar p {p['p_value']:.3g}")
     return 0
 
 

@@ -164,3 +164,13 @@ def test_bad_arguments_are_rejected():
         mg.main(["--episodes", "0"])
     with pytest.raises(SystemExit):
         mg.main(["--controller", "high-mlp"])  # needs --policy
+
+
+def test_paired_comparisons_count_the_starts_only_one_passed():
+    res = {"a": [True, True, False, False], "b": [True, False, True, True], "a (highmpc sim)": [True] * 4}
+    p = mg.paired(res)
+    assert [(x["first"], x["second"]) for x in p] == [("a", "b"), ("a", "a (highmpc sim)")]
+    assert p[0]["only_first_passed_episodes"] == [1] and p[0]["only_second_passed_episodes"] == [2, 3]
+    assert p[0]["p_value"] == pytest.approx(mg.mcnemar_exact(1, 2))
+    r = mg.report("a", res["a"])
+    assert (r["passed"], r["episodes"], r["pass_rate"], r["failed_episodes"]) == (2, 4, 0.5, [2, 3])
