@@ -174,3 +174,12 @@ def test_paired_comparisons_count_the_starts_only_one_passed():
     assert p[0]["p_value"] == pytest.approx(mg.mcnemar_exact(1, 2))
     r = mg.report("a", res["a"])
     assert (r["passed"], r["episodes"], r["pass_rate"], r["failed_episodes"]) == (2, 4, 0.5, [2, 3])
+
+
+def test_observation_is_closed_loops():
+    loop = highmpc.ClosedLoop()
+    for seed in range(5):
+        q, g = loop.random_start(seed)
+        loop.reset(q, g)
+        np.testing.assert_allclose(mg.observation(loop.quad, loop.gate), loop.observation(), atol=1e-12)
+        np.testing.assert_allclose(mg.gate_centre(loop.gate), loop.gate_position, atol=1e-12)
