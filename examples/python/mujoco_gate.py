@@ -809,6 +809,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--fixed-start", action="store_true", help="fly docs/problem.md §7's fixed start instead of random ones")
     ap.add_argument("--native", action="store_true", help="also fly highmpc's own simulator (highmpc.fly) from the same starts")
     ap.add_argument("--stand-in", action="store_true", help="use the example's stand-in even if highmpc.Controller exists")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ap.add_argument("--step-response", action="store_true", help="measure the rate loop's step response and exit")
     args = ap.parse_args(argv)
 
@@ -861,6 +862,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if rec:
                 method = write_gif(args.gif, ep["record"], plant.scene)
                 print(f"wrote {args.gif} ({method}); passed={ep['passed']} crossing={ep['crossing']}", file=sys.stderr)
+            if not args.quiet and args.episodes > 1 and (i + 1) % 10 == 0:
+                print(f"{spec}: {i + 1}/{len(starts)} episodes, {sum(passed)} passed", file=sys.stderr)
             if not args.json and args.episodes == 1:
                 print(f"{spec}: passed={ep['passed']} crossing={ep['crossing']}")
         results[spec] = passed
