@@ -183,3 +183,22 @@ def test_observation_is_closed_loops():
         loop.reset(q, g)
         np.testing.assert_allclose(mg.observation(loop.quad, loop.gate), loop.observation(), atol=1e-12)
         np.testing.assert_allclose(mg.gate_centre(loop.gate), loop.gate_position, atol=1e-12)
+
+
+def test_with_an_ideal_low_level_mujoco_flies_as_highmpcs_model():
+    # Motors of 2 ms, a 400 rad/s rate loop at 1 kHz and 3x the thrust: the plant is nearly the
+    # paper's model, so the crossing must be highmpc's own (a check of every convention: the
+    # state read from the free joint, the rates' frame, the mixer's signs, the gate's angle).
+    sc = mg.GateScene()
+    sc.model.actuator_dynprm[:, 0] = 0.002
+    sc.motor_tau = 0.002
+    sc.model.actuator_ctrlrange[:, 1] *= 3
+    sc.f_max *= 3
+    plant = mg.MujocoPlant(sc, mg.RateController(sc, natural_frequency=400.0, damping=0.8, dt=0.001))
+    ctrl = mg.make_controller("countdown:1.25")
+    got = mg.fly_episode(plant, ctrl, FIXED_QUAD, FIXED_GATE, duration=1.6, stop_after_crossing=True)["crossing"]
+    want = highmpc.fly(FIXED_QUAD, FIXED_GATE, countdown=1.25)["crossing"]
+    assert got is not None and got["passed"] and want["passed"]
+    # measured: 1.2578 s against 1.2755 s; across −0.0076 / −0.0039 m, along 0.0000 / −0.0079 m
+    assert abs(got["time"] - want["time"]) < 0.04
+    assert abs(got["across"] - want["across"]) < 0.03 and abs(got["along"] - want["along"]) < 0.03
