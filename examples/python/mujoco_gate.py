@@ -770,15 +770,17 @@ def write_gif(path: str, rec: Dict, scene: GateScene, fps: int = 25) -> str:
     try:
         renderer = mujoco.Renderer(scene.model, 360, 480)
         cam = mujoco.MjvCamera()
-        cam.lookat[:] = [1.0, 0.0, 1.5]
-        cam.distance, cam.azimuth, cam.elevation = 7.0, -135.0, -15.0
+        cam.lookat[:] = [1.0, 0.0, 1.6]
+        cam.distance, cam.azimuth, cam.elevation = 5.5, -150.0, -12.0
         data = mujoco.MjData(scene.model)
         for k in range(0, len(ts), every):
             data.qpos[scene.quad_qpos : scene.quad_qpos + 7] = quads[k][0:7]
             data.qpos[scene.gate_qpos] = gates[k][0]
             mujoco.mj_forward(scene.model, data)
             renderer.update_scene(data, camera=cam)
-            frames.append(Image.fromarray(renderer.render()))
+            im = Image.fromarray(renderer.render())
+            ImageDraw.Draw(im).text((8, 6), f"t = {ts[k]:.2f} s", fill="white")
+            frames.append(im)
     except Exception:  # no OpenGL platform: draw it
         method = "pil"
         frames = []

@@ -65,6 +65,7 @@
     <texture name="grid" type="2d" builtin="checker" rgb1=".85 .85 .85" rgb2=".7 .7 .7"
              width="256" height="256"/>
     <material name="grid" texture="grid" texrepeat="8 8"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1=".6 .75 .9" rgb2=".95 .95 1" width="64" height="64"/>
   </asset>
   <worldbody>
     <light pos="0 0 8" dir="0 0 -1" directional="true"/>
