@@ -133,6 +133,16 @@ CONTROL_DT = 0.02  # the MPC's control period [s]
 RATE_DT = 0.002  # the body-rate loop's period [s] (500 Hz)
 EPISODE_S = 3.0
 
+# Rotor drag (optional, ``MujocoPlant(rotor_drag=True)`` / ``--rotor-drag``): the force
+# F_body = −diag(c_xy, c_xy, c_z) (Σ Ω_i) v_body, Ω_i the rotor speeds [rad/s] and v_body the
+# velocity in the body frame, as gym-pybullet-drones applies it (BaseAviary._drag) with the
+# coefficients of its assets/cf2x.urdf (drag_coeff_xy, drag_coeff_z, from Förster 2015). At hover
+# (Σ Ω ≈ 6 050 rad/s) it decelerates by about 0.21 m/s² per m/s of horizontal speed.
+DRAG_XY = 9.1785e-7  # [N s / m per rad/s]
+DRAG_Z = 10.311e-7
+KF_RPM = 3.16e-10  # N / rpm², the scene's rotor thrust coefficient
+KF_RAD = KF_RPM / (2.0 * math.pi / 60.0) ** 2  # N / (rad/s)²
+
 # The rate loop's design (see the module docstring).
 RATE_NATURAL_FREQUENCY = 50.0  # ω_n [rad/s]
 RATE_DAMPING = 0.8  # ζ
@@ -354,9 +364,16 @@ class MujocoPlant:
     """The scene plus its 500 Hz rate loop: ``apply(c, ω, duration)`` holds the command for
     ``duration`` seconds and watches for the first crossing of the gate plane."""
 
-    def __init__(self, scene: Optional[GateScene] = None, rate_loop: Optional[RateController] = None):
+    def __init__(
+        self,
+        scene: Optional[GateScene] = None,
+        rate_loop: Optional[RateController] = None,
+        rotor_drag: bool = False,
+    ):
         self.scene = scene or GateScene()
         self.rate = rate_loop or RateController(self.scene)
+        self.rotor_drag = rotor_drag
+        self.quad_body = self.scene.model.body("quad").id
         self.sub = int(round(self.rate.dt / self.scene.physics_dt))
         if self.sub < 1 or abs(self.sub * self.scene.physics_dt - self.rate.dt) > 1e-12:
             raise ValueError("the rate loop's period must be a multiple of the physics step")
@@ -367,6 +384,15 @@ class MujocoPlant:
         self.rate.reset()
         self.crossing = None
 
+    def drag_force(self) -> np.ndarray:
+        """The rotor drag in the world frame [N] (held over one rate-loop period)."""
+        sc = self.scene
+        q = sc.quad_state()
+        R = quat_to_matrix(q[3:7])
+        omega_sum = float(np.sqrt(np.maximum(sc.rotor_forces(), 0.0) / KF_RAD).sum())
+        v_body = R.T @ q[7:10]
+        return R @ (-np.array([DRAG_XY, DRAG_XY, DRAG_Z]) * omega_sum * v_body)
+
     def measure(self) -> Tuple[np.ndarray, np.ndarray]:
         return self.scene.quad_state(), self.scene.gate_state()
 
@@ -376,6 +402,8 @@ class MujocoPlant:
         sc = self.scene
         for _ in range(n):
             f = self.rate(thrust_per_mass, w_ref, sc.body_rates())
+            if self.rotor_drag:
+                sc.data.xfrc_applied[self.quad_body, 0:3] = self.drag_force()
             for _ in range(self.sub):
                 x0, g0, t0 = sc.data.qpos[sc.quad_qpos], sc.gate_state(), sc.t
                 p0 = sc.data.qpos[sc.quad_qpos : sc.quad_qpos + 3].copy()
@@ -835,6 +863,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--fixed-start", action="store_true", help="fly docs/problem.md §7's fixed start instead of random ones")
     ap.add_argument("--native", action="store_true", help="also fly highmpc's own simulator (highmpc.fly) from the same starts")
     ap.add_argument("--stand-in", action="store_true", help="use the example's stand-in even if highmpc.Controller exists")
+    ap.add_argument("--rotor-drag", action="store_true", help="add rotor drag (cf2x.urdf's coefficients) to the plant")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ap.add_argument("--step-response", action="store_true", help="measure the rate loop's step response and exit")
     args = ap.parse_args(argv)
@@ -871,7 +900,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         starts = [(np.array([-1.0, 0, 2, 1, 0, 0, 0, 0, 0, 0]), np.array([math.pi / 2, 0.0]))] * args.episodes
     else:
         starts = [episode_start(args.seed, i, loop) for i in range(args.episodes)]
-    plant = MujocoPlant()
+    plant = MujocoPlant(rotor_drag=args.rotor_drag)
     results: Dict[str, List[bool]] = {}
     misc: Dict[str, Dict] = {}
     policy = highmpc.Policy.load(args.policy) if args.policy else None
@@ -899,6 +928,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out = {
         "plant": "mujoco " + mujoco.__version__,
         "scene": SCENE.name,
+        "rotor_drag": args.rotor_drag,
         "seed": args.seed,
         "episodes": args.episodes,
         "controller_api": "highmpc.Controller" if hasattr(highmpc, "Controller") and not args.stand_in else "stand-in",

@@ -202,3 +202,22 @@ def test_with_an_ideal_low_level_mujoco_flies_as_highmpcs_model():
     # measured: 1.2578 s against 1.2755 s; across −0.0076 / −0.0039 m, along 0.0000 / −0.0079 m
     assert abs(got["time"] - want["time"]) < 0.04
     assert abs(got["across"] - want["across"]) < 0.03 and abs(got["along"] - want["along"]) < 0.03
+
+
+def test_rotor_drag_slows_a_horizontal_flight():
+    quad = HOVER.copy()
+    quad[7] = 2.0  # 2 m/s along x, level, rotors at hover
+    speeds = []
+    for drag in (False, True):
+        plant = mg.MujocoPlant(rotor_drag=drag)
+        plant.reset(quad, (0.0, 0.0))
+        if drag:
+            omega_sum = 4 * math.sqrt(plant.scene.hover_rotor_force / mg.KF_RAD)
+            f = plant.drag_force()
+            np.testing.assert_allclose(f, [-mg.DRAG_XY * omega_sum * 2.0, 0.0, 0.0], atol=1e-12)
+            assert f[0] / plant.scene.mass == pytest.approx(-0.41, abs=0.01)  # 0.21 /s at 2 m/s
+        plant.apply(mg.G, np.zeros(3), 0.5)
+        speeds.append(plant.scene.quad_state()[7])
+    assert speeds[0] == pytest.approx(2.0, abs=1e-6)
+    # a ≈ −0.206 v: 2 exp(−0.206 · 0.5) = 1.80 m/s
+    assert speeds[1] == pytest.approx(2.0 * math.exp(-0.206 * 0.5), abs=0.01)
