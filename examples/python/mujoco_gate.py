@@ -94,6 +94,8 @@ Usage::
     python examples/python/mujoco_gate.py --policy policy.safetensors --episodes 200 --seed 0 --json
     python examples/python/mujoco_gate.py --controller standard --controller heuristic:3 \
         --episodes 50 --json --native        # also fly highmpc's own simulator from the same starts
+    python examples/python/mujoco_gate.py --policy policy.safetensors --controller high-mlp \
+        --episodes 200 --rotor-drag --json     # with rotor drag as well
     python examples/python/mujoco_gate.py --step-response
 """
 

@@ -33,7 +33,9 @@
     0.0135 N, which it cannot undercut by more than that (the lower bound 0 N). Near both ends of
     the model's thrust range the real rotors saturate before the model's bounds do (the mixer
     in mujoco_gate.py clips each rotor to [0, F_max], and the body rates lag).
-    Not modelled here: rotor drag (blade flapping, induced drag), battery sag, ground effect.
+    Rotor drag is an option of mujoco_gate.py (--rotor-drag: an external force each rate-loop
+    step, cf2x.urdf's drag_coeff_xy/z); not modelled: battery sag, ground effect, blade flapping
+    moments, sensor noise and latency.
 
   THE GATE (body "gate" on hinge "gate_hinge", axis x, through the pivot (2, 0, 3))
     docs/problem.md's pendulum θ̈ = −(g/L) sin θ − (b/m) θ̇ with L = 2 m, m = 2 kg, b = 0.1 kg/s
