@@ -195,7 +195,7 @@ def test_with_an_ideal_low_level_mujoco_flies_as_highmpcs_model():
     sc.model.actuator_ctrlrange[:, 1] *= 3
     sc.f_max *= 3
     plant = mg.MujocoPlant(sc, mg.RateController(sc, natural_frequency=400.0, damping=0.8, dt=0.001))
-    ctrl = mg.make_controller("countdown:1.25")
+    ctrl = mg.make_controller("countdown:1.25", stand_in=True)
     got = mg.fly_episode(plant, ctrl, FIXED_QUAD, FIXED_GATE, duration=1.6, stop_after_crossing=True)["crossing"]
     want = highmpc.fly(FIXED_QUAD, FIXED_GATE, countdown=1.25)["crossing"]
     assert got is not None and got["passed"] and want["passed"]
