@@ -59,7 +59,7 @@ def test_gate_swings_as_the_pendulum_model_over_3_s(scene, gate0):
     assert np.ptp(np.array(got)[:, 0]) > 0.5
 
 
-def test_free_joint_angular_velocity_is_in_the_body_frame(scene):
+def test_free_joint_velocities_are_world_linear_and_body_angular(scene):
     scene.reset(HOVER, (0.0, 0.0))
     scene.model.opt.gravity[:] = 0.0
     try:
@@ -67,6 +67,7 @@ def test_free_joint_angular_velocity_is_in_the_body_frame(scene):
         q0 = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         d = scene.data
         d.qpos[scene.quad_qpos + 3 : scene.quad_qpos + 7] = q0
+        d.qvel[scene.quad_dof : scene.quad_dof + 3] = [1.0, 0.0, 0.0]
         d.qvel[scene.quad_dof + 3 : scene.quad_dof + 6] = [0.5, 0.0, 0.0]
         d.ctrl[:] = 0.0
         d.act[:] = 0.0
@@ -77,6 +78,9 @@ def test_free_joint_angular_velocity_is_in_the_body_frame(scene):
         e = mg.euler_zyx(q)
         # a body-frame rate keeps the yaw and rolls by 0.05 rad; a world-frame one would not
         np.testing.assert_allclose(e, [0.05, 0.0, yaw], atol=1e-6)
+        # and the linear velocity is the world's: the yawed body moved along world x
+        np.testing.assert_allclose(scene.quad_state()[0:3], HOVER[0:3] + [0.1, 0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose(scene.quad_state()[7:10], [1.0, 0.0, 0.0], atol=1e-12)
     finally:
         scene.model.opt.gravity[:] = [0.0, 0.0, -mg.G]
 
