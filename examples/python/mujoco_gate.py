@@ -107,9 +107,9 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 # MuJoCo's offscreen renderer (only the GIF uses it) needs an OpenGL platform: EGL works
 # headless where a GPU driver or Mesa's EGL is installed; without one the GIF is drawn from the
