@@ -89,7 +89,7 @@ Measured (2026-12-22, mujoco 4.2.0, 2-vCPU shared machine; ``--episodes 200 --se
   heuristic:3 196 (98.0 % [95.0, 99.2]), standard 192 (96.0 % [92.3, 98.0]); against the runs
   without it, the starts only one passed are 0 / 1 (p 1.0), 0 / 4 (p 0.125) and 1 / 7
   (p 0.070): the drag, a damping of about 0.2 s⁻¹ the MPC does not know, does not hurt and
-  if anything helps (it brakes the overshoot past the gate); with it high-mlp against
+  if anything helps (not analysed further); with it high-mlp against
   heuristic:3 is 4 / 3 (p 1.0), against standard 7 / 2 (p 0.180).
   Cost: about 1.6 s of wall time per MuJoCo episode here (the MPC solve, median 0.87 ms, and
   the Python rate loop at 500 Hz).
