@@ -568,7 +568,7 @@ mod tests {
             "",
             &mut all,
         );
-        assert_eq!(all.len(), 106);
+        assert_eq!(all.len(), 107);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {

@@ -491,7 +491,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
 /// Real-time iteration in the closed loop from the fixed start (High-MPC counting down to
 /// t = 1.25 s): one exact-Hessian Newton step per 0.02 s control step, prepared on the shifted
 /// plan before the state is known. With the exact Hessian even the full step passes the gate
-/// (DESIGN.md: full-step Gauss–Newton RTI misses it by 0.7 m); a damped step (0.3) too.
+/// (full-step Gauss–Newton RTI misses it by 0.7 m, as measured with other toolchains); a damped step (0.3) too.
 #[test]
 fn real_time_iteration_flies_through_the_gate() {
     use highmpc::model::{rk4_step, ContinuousModel};

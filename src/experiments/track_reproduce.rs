@@ -34,7 +34,7 @@ use std::time::Instant;
 pub const PLAIN_ITERATIONS: usize = 15;
 
 /// `high-search` in the evaluation searches every this many steps and counts its last decision
-/// down in between, as `eval --track` does by default and as the issue's prototype did: a search
+/// down in between, as `eval --track` does by default: a search
 /// at every step costs five times as much (about 330 s for 20 episodes at full scale) for a
 /// controller that is only a reference for the learned one.
 pub const ONLINE_SEARCH_EVERY: usize = 5;
@@ -460,7 +460,7 @@ pub fn reproduce_track(
     let _ = writeln!(
         report,
         "The mirrored start (hovering at (−1, 0, 2), the gates released from θ = π/2 and −π/2) is \
-         the prototype's hard case: without a weight on the gate planes (`plane_weight = 0`, the \
+         the hard case: without a weight on the gate planes (`plane_weight = 0`, the \
          paper's weights) the reward has two maxima on one curved ridge; with it, see the \
          landscape below. Plain 2-D Algorithm 1 (N \
          {}, β0 {}, {PLAIN_ITERATIONS} iterations, from the heuristic's times {}) against the \

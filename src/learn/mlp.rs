@@ -30,7 +30,7 @@
 //! `RAYON_NUM_THREADS` on every call, and when that variable is unset (or not a positive
 //! integer) candle 0.11 falls back to `num_cpus::get_physical()`, which re-reads
 //! `/proc/cpuinfo` on every product: measured here, 0.12 s per epoch instead of 0.04 (that, not
-//! thread contention, is the "2 threads" slowdown of DEPENDENCIES.md). candle has no
+//! thread contention, is why two threads train slower than one here). candle has no
 //! programmatic setting, so the first call of [`train`] sets `RAYON_NUM_THREADS` — only if it
 //! does not already hold a positive integer — to the value rayon itself would use
 //! (`RAYON_RS_NUM_CPUS` if valid, else `std::thread::available_parallelism()`): rayon's pools
