@@ -538,31 +538,45 @@ class StandInController:
 
 
 class LibraryController:
-    """``highmpc.Controller`` (the lead's plant-free API) behind the same ``act``."""
+    """``highmpc.Controller`` (the plant-free API: ``src/task/controller.rs``,
+    ``python/src/controller.rs``) behind the example's ``act``: it takes the policy file's path
+    itself, shifts the plan by the time that really passed (``period=CONTROL_DT``: MuJoCo's clock
+    sums 1 ms steps, so 0.02 s apart is not exactly 0.02), retries cold and falls back on a
+    failed solve. ``act_ms`` is the wall time of ``Controller.act`` seen from Python (the
+    conversions, the policy, the shift and the solve), next to the native ``solve_ms`` and
+    ``policy_ms`` the command reports."""
 
-    def __init__(self, controller: str, policy_path: Optional[str], config=None):
-        kw = {"controller": controller, "track": "single"}
-        if policy_path is not None:
-            kw["policy"] = policy_path
+    def __init__(self, controller: str, policy_path: Optional[str], config=None, period: Optional[float] = CONTROL_DT):
+        kw = {"controller": controller, "track": "single", "period": period}
+        if policy_path is not None and parse_controller(controller)[0] == "high-mlp":
+            kw["policy"] = str(policy_path)
         if config is not None:
             kw["config"] = config
-        try:
-            self.inner = highmpc.Controller(**kw)
-        except TypeError:
-            if policy_path is None:
-                raise
-            kw["policy"] = highmpc.Policy.load(policy_path)  # if it takes a Policy, not a path
-            self.inner = highmpc.Controller(**kw)
-        self.decision = None
+        self.inner = highmpc.Controller(**kw)
+        self.decision: Optional[float] = None
         self.status = ""
         self.solve_ms = 0.0
+        self.policy_ms = 0.0
+        self.act_ms = 0.0
+        self.source = ""
+
+    @property
+    def failures(self) -> int:
+        """Failed solves since the last reset (the controller's own count)."""
+        return int(self.inner.stats()["failures"])
 
     def reset(self) -> None:
         self.inner.reset()
 
     def act(self, t, quad, gates):
-        cmd = self.inner.act(t, np.asarray(quad, float), np.asarray(gates, float).reshape(-1, 2))
-        self.decision, self.status, self.solve_ms = cmd.decision, cmd.status, cmd.solve_ms
+        quad = np.ascontiguousarray(quad, dtype=float)
+        gates = np.ascontiguousarray(gates, dtype=float).reshape(-1, 2)
+        t0 = time.perf_counter()
+        cmd = self.inner.act(float(t), quad, gates)
+        self.act_ms = (time.perf_counter() - t0) * 1e3
+        d = cmd.decision
+        self.decision = float(d[0]) if d else None  # [] once the gate is behind
+        self.status, self.solve_ms, self.policy_ms, self.source = cmd.status, cmd.solve_ms, cmd.policy_ms, cmd.source
         return float(cmd.thrust), np.asarray(cmd.body_rates, dtype=float)
 
 
@@ -623,12 +637,14 @@ def fly_episode(
     controller.reset()
     steps = int(round(duration / control_dt))
     rec: Dict[str, list] = {"t": [], "quad": [], "gate": [], "command": [], "decision": [], "rotors": []}
-    solve_ms = []
+    solve_ms, act_ms, policy_ms = [], [], []
     for _ in range(steps):
         quad, gate = plant.measure()
         t = plant.scene.t
         c, w = controller.act(t, quad, gate[None, :])
         solve_ms.append(getattr(controller, "solve_ms", 0.0))
+        act_ms.append(getattr(controller, "act_ms", float("nan")))
+        policy_ms.append(getattr(controller, "policy_ms", float("nan")))
         if record:
             rec["t"].append(t)
             rec["quad"].append(quad)
@@ -649,6 +665,9 @@ def fly_episode(
         else {"time": float(cr.time), "across": float(cr.across), "along": float(cr.along), "miss": float(cr.miss), "passed": bool(cr.passed)},
         "final_quad": plant.scene.quad_state(),
         "solve_ms_median": float(np.median(solve_ms)) if solve_ms else 0.0,
+        "solve_ms": solve_ms,
+        "act_ms": act_ms,
+        "policy_ms": policy_ms,
         "failures": int(getattr(controller, "failures", 0)),
     }
     if record:
@@ -658,6 +677,17 @@ def fly_episode(
         rec["gate"].append(gate)
         out["record"] = {k: (np.array(v) if k != "decision" else v) for k, v in rec.items()}
     return out
+
+
+def ideal_low_level_plant(rotor_drag: bool = False) -> MujocoPlant:
+    """The scene with motors of 2 ms, a 400 rad/s (ζ 0.8) rate loop at 1 kHz and 3x the rotor
+    thrust: what is left is MuJoCo's rigid body and gate, nearly the paper's model."""
+    sc = GateScene()
+    sc.model.actuator_dynprm[:, 0] = 0.002
+    sc.motor_tau = 0.002
+    sc.model.actuator_ctrlrange[:, 1] *= 3
+    sc.f_max *= 3
+    return MujocoPlant(sc, RateController(sc, natural_frequency=400.0, damping=0.8, dt=0.001), rotor_drag=rotor_drag)
 
 
 def fly_native(spec: str, quad0, gate0, policy=None) -> bool:
@@ -745,6 +775,46 @@ def paired(results: Dict[str, List[bool]]) -> List[Dict]:
                 "only_second_passed_episodes": only_b,
             }
         )
+    return out
+
+
+def timing_summary(timing: Dict[str, List[float]]) -> Dict:
+    """Medians over the warm control steps: ``Controller.act`` timed from Python against the
+    native solve (and policy) time the command reports; the ratio is the overhead of the call."""
+    act = np.array(timing["act_ms"], float)
+    solve = np.array(timing["solve_ms"], float)
+    pol = np.array(timing["policy_ms"], float)
+    out = {"steps": int(len(solve)), "solve_ms_median": float(np.median(solve)) if len(solve) else float("nan")}
+    if len(act) and np.all(np.isfinite(act)):
+        out.update(
+            act_ms_median=float(np.median(act)),
+            policy_ms_median=float(np.median(pol)),
+            act_over_solve=float(np.median(act) / np.median(solve)),
+            act_over_solve_plus_policy=float(np.median(act) / np.median(solve + pol)),
+        )
+    return out
+
+
+def merge_runs(runs: List[Dict], files: Sequence[str]) -> Dict:
+    """One JSON from runs of the same starts (seed, episodes, plant options) with different
+    controllers: the controllers concatenated, the paired comparisons recomputed from the
+    failed episodes."""
+    first = runs[0]
+    for r in runs[1:]:
+        for k in ("seed", "episodes", "rotor_drag", "ideal_low_level", "mujoco_version", "controller_api"):
+            if r.get(k) != first.get(k):
+                raise SystemExit(f"--merge: the runs differ in {k}: {first.get(k)!r} and {r.get(k)!r}")
+    controllers = [c for r in runs for c in r["controllers"]]
+    names = [c["name"] for c in controllers]
+    if len(set(names)) != len(names):
+        raise SystemExit(f"--merge: a controller appears twice: {names}")
+    results = {c["name"]: [i not in set(c["failed_episodes"]) for i in range(c["episodes"])] for c in controllers}
+    out = {k: v for k, v in first.items() if k not in ("command", "controllers", "paired", "policy")}
+    out["commands"] = [r["command"] for r in runs]
+    out["merged_from"] = [Path(f).name for f in files]
+    out["policy"] = next((r["policy"] for r in runs if r.get("policy")), None)
+    out["controllers"] = controllers
+    out["paired"] = paired(results)
     return out
 
 
@@ -872,10 +942,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--native", action="store_true", help="also fly highmpc's own simulator (highmpc.fly) from the same starts")
     ap.add_argument("--stand-in", action="store_true", help="use the example's stand-in even if highmpc.Controller exists")
     ap.add_argument("--rotor-drag", action="store_true", help="add rotor drag (cf2x.urdf's coefficients) to the plant")
+    ap.add_argument(
+        "--ideal-low-level",
+        action="store_true",
+        help="motors of 2 ms, a 400 rad/s rate loop at 1 kHz and 3x the rotor thrust: the low level nearly the paper's model (isolates what the motor lag and the rate loop cost)",
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    ap.add_argument("--policy-provenance", metavar="TEXT", help="how the --policy file was made (copied into the JSON)")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        help="merge the JSON of runs with the same seed and episodes (other controllers) into one, paired comparisons recomputed, and exit",
+    )
     ap.add_argument("--step-response", action="store_true", help="measure the rate loop's step response and exit")
     args = ap.parse_args(argv)
 
+    if args.merge:
+        print(json.dumps(merge_runs([json.loads(Path(f).read_text()) for f in args.merge], args.merge), indent=2))
+        return 0
     if args.step_response:
         rows = [step_response(a, 1.0) for a in range(3)] + [step_response(a, 6.0, thrust=c) for a in (0, 2) for c in (G, 20.0, 2.0)]
         print(json.dumps(rows, indent=2) if args.json else "\n".join(
@@ -908,19 +993,22 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         starts = [(np.array([-1.0, 0, 2, 1, 0, 0, 0, 0, 0, 0]), np.array([math.pi / 2, 0.0]))] * args.episodes
     else:
         starts = [episode_start(args.seed, i, loop) for i in range(args.episodes)]
-    plant = MujocoPlant(rotor_drag=args.rotor_drag)
+    plant = ideal_low_level_plant(args.rotor_drag) if args.ideal_low_level else MujocoPlant(rotor_drag=args.rotor_drag)
     results: Dict[str, List[bool]] = {}
     misc: Dict[str, Dict] = {}
     policy = highmpc.Policy.load(args.policy) if args.policy else None
     for spec in specs:
         ctrl = make_controller(spec, args.policy, stand_in=args.stand_in)
-        passed, ms, fails = [], [], 0
+        passed, fails = [], 0
+        timing: Dict[str, List[float]] = {"act_ms": [], "solve_ms": [], "policy_ms": []}
         t0 = time.perf_counter()
         for i, (q0, g0) in enumerate(starts):
             rec = bool(args.gif) and i == 0 and spec == specs[0]
-            ep = fly_episode(plant, ctrl, q0, g0, record=rec)
+            # the pass test is the first crossing, so an episode can stop there (not when recorded)
+            ep = fly_episode(plant, ctrl, q0, g0, record=rec, stop_after_crossing=not rec)
             passed.append(ep["passed"])
-            ms.append(ep["solve_ms_median"])
+            for k in timing:  # warm steps only: the first step of an episode is a cold solve
+                timing[k] += ep[k][1:]
             fails += ep["failures"]
             if rec:
                 method = write_gif(args.gif, ep["record"], plant.scene)
@@ -930,13 +1018,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if not args.json and args.episodes == 1:
                 print(f"{spec}: passed={ep['passed']} crossing={ep['crossing']}")
         results[spec] = passed
-        misc[spec] = {"wall_s": time.perf_counter() - t0, "solve_ms_median": float(np.median(ms)), "failed_solves": fails}
+        misc[spec] = {"wall_s": time.perf_counter() - t0, "failed_solves": fails, "timing": timing_summary(timing)}
         if args.native:
             results[f"{spec} (highmpc sim)"] = [fly_native(spec, q0, g0, policy) for q0, g0 in starts]
     out = {
+        "command": "python " + " ".join([Path(sys.argv[0]).as_posix()] + list(sys.argv[1:] if argv is None else argv)),
         "plant": "mujoco " + mujoco.__version__,
+        "mujoco_version": mujoco.__version__,
+        "highmpc_version": getattr(highmpc, "__version__", "unknown"),
+        "policy": None if args.policy is None else {"file": Path(args.policy).name, "provenance": args.policy_provenance},
+        "stop_after_crossing": True,
         "scene": SCENE.name,
         "rotor_drag": args.rotor_drag,
+        "ideal_low_level": args.ideal_low_level,
         "seed": args.seed,
         "episodes": args.episodes,
         "controller_api": "highmpc.Controller" if hasattr(highmpc, "Controller") and not args.stand_in else "stand-in",

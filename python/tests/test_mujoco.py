@@ -193,13 +193,8 @@ def test_with_an_ideal_low_level_mujoco_flies_as_highmpcs_model():
     # Motors of 2 ms, a 400 rad/s rate loop at 1 kHz and 3x the thrust: the plant is nearly the
     # paper's model, so the crossing must be highmpc's own (a check of every convention: the
     # state read from the free joint, the rates' frame, the mixer's signs, the gate's angle).
-    sc = mg.GateScene()
-    sc.model.actuator_dynprm[:, 0] = 0.002
-    sc.motor_tau = 0.002
-    sc.model.actuator_ctrlrange[:, 1] *= 3
-    sc.f_max *= 3
-    plant = mg.MujocoPlant(sc, mg.RateController(sc, natural_frequency=400.0, damping=0.8, dt=0.001))
-    ctrl = mg.make_controller("countdown:1.25", stand_in=True)
+    plant = mg.ideal_low_level_plant()
+    ctrl = mg.make_controller("countdown:1.25")
     got = mg.fly_episode(plant, ctrl, FIXED_QUAD, FIXED_GATE, duration=1.6, stop_after_crossing=True)["crossing"]
     want = highmpc.fly(FIXED_QUAD, FIXED_GATE, countdown=1.25)["crossing"]
     assert got is not None and got["passed"] and want["passed"]
@@ -225,3 +220,23 @@ def test_rotor_drag_slows_a_horizontal_flight():
     assert speeds[0] == pytest.approx(2.0, abs=1e-6)
     # a ≈ −0.206 v: 2 exp(−0.206 · 0.5) = 1.80 m/s
     assert speeds[1] == pytest.approx(2.0 * math.exp(-0.206 * 0.5), abs=0.01)
+
+
+@pytest.mark.skipif(not hasattr(highmpc, "Controller"), reason="highmpc.Controller not built")
+def test_library_controller_flies_as_the_stand_in_and_reports_its_timing():
+    # highmpc.Controller (shift by the elapsed time, the example's period 0.02 s) and the
+    # example's stand-in (Mpc.solve warm + shift) command the same flight in MuJoCo: measured
+    # crossings equal to 1e-14 s / m on the fixed start
+    got = {}
+    for stand_in in (False, True):
+        ctrl = mg.make_controller("heuristic:3", stand_in=stand_in)
+        assert isinstance(ctrl, mg.StandInController if stand_in else mg.LibraryController)
+        ep = mg.fly_episode(mg.MujocoPlant(), ctrl, FIXED_QUAD, FIXED_GATE, stop_after_crossing=True)
+        got[stand_in] = ep["crossing"]
+        assert ep["failures"] == 0
+        if not stand_in:
+            act, solve = np.array(ep["act_ms"][1:]), np.array(ep["solve_ms"][1:])
+            assert np.all(act > 0) and np.all(solve > 0) and np.median(act) >= np.median(solve)
+            assert ctrl.decision is not None and ctrl.decision >= 0.0
+    for k in ("time", "across", "along"):
+        assert got[False][k] == pytest.approx(got[True][k], abs=1e-9)
