@@ -3,6 +3,12 @@
 docs/results/mujoco.json, so that every number in it is the committed JSON's.
 
     python tools/mujoco_table.py [docs/results/mujoco.json]
+    python tools/mujoco_table.py --build MAIN.json [--rotor-drag DRAG.json] [--ideal IDEAL.json] \
+        -o docs/results/mujoco.json
+
+``--build`` writes docs/results/mujoco.json from the example's outputs: MAIN (``--json
+--native``, the plant as documented), DRAG (``--rotor-drag``, the same starts) and IDEAL
+(``--ideal-low-level``, the same starts or their first N).
 
 The JSON is examples/python/mujoco_gate.py's (``--json --native``, merged with ``--merge``):
 ``controllers`` holds, per controller, its MuJoCo run and (name + " (highmpc sim)") the same
@@ -10,7 +16,9 @@ controller in highmpc's own simulator from the same starts; ``rotor_drag`` (opti
 runs with rotor drag on the same starts.
 """
 
+import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -31,10 +39,51 @@ def pair(paired, a, b):
     return None
 
 
+def wilson(k, n, z=1.959963984540054):
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def mcnemar(b, c):
+    """Two-sided exact McNemar p (as mujoco_gate.py's)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n)
+
+
+def first_n(c, n):
+    """The controller's record on its first n starts (from its failed episodes)."""
+    failed = [i for i in c["failed_episodes"] if i < n]
+    k = n - len(failed)
+    return {"name": c["name"], "passed": k, "episodes": n, "pass_rate": k / n, "pass_rate_ci95": wilson(k, n), "failed_episodes": failed}
+
+
+def build(main_file, drag_file, ideal_file, out):
+    d = json.loads(Path(main_file).read_text())
+    for key, f in (("rotor_drag", drag_file), ("ideal_low_level", ideal_file)):
+        if f:
+            r = json.loads(Path(f).read_text())
+            if r["seed"] != d["seed"] or r["mujoco_version"] != d["mujoco_version"]:
+                raise SystemExit(f"{f}: seed or mujoco version differ from {main_file}")
+            d[key + "_run"] = r
+    d["made_by"] = "python tools/mujoco_table.py --build " + " ".join(
+        [Path(main_file).name] + [f"--{k} {Path(f).name}" for k, f in (("rotor-drag", drag_file), ("ideal", ideal_file)) if f]
+    )
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(d, indent=2) + "\n")
+
+
 def main(path="docs/results/mujoco.json"):
     d = json.loads(Path(path).read_text())
     by = {c["name"]: c for c in d["controllers"]}
-    drag = d.get("rotor_drag")
+    drag = d.get("rotor_drag_run")
+    ideal = d.get("ideal_low_level_run")
     dby = {c["name"]: c for c in drag["controllers"]} if drag else {}
     names = [n for n in by if not n.endswith(SIM)]
     head = ["controller", "MuJoCo (Crazyflie, motor lag, rate loop)"]
@@ -79,10 +128,40 @@ def main(path="docs/results/mujoco.json"):
         for n in names:
             if n in dby:
                 fa, fb = set(by[n]["failed_episodes"]), set(dby[n]["failed_episodes"])
-                extra.append(f"`{n}` {len(fa - fb)} / {len(fb - fa)}")
+                b, c = len(fa - fb), len(fb - fa)
+                extra.append(f"`{n}` {b} / {c} (p {mcnemar(b, c):.3f})")
         print()
         print("Rotor drag on against off, the starts only the run with drag / only the run without passed: " + "; ".join(extra) + ".")
 
 
+    if ideal:
+        n = ideal["episodes"]
+        parts = []
+        for c in ideal["controllers"]:
+            nm = c["name"]
+            if nm.endswith(SIM):
+                continue
+            cells = [f"ideal low level {cell(c)}"]
+            if nm in by:
+                cells.append(f"MuJoCo as above {cell(first_n(by[nm], n))}")
+            if nm + SIM in by:
+                cells.append(f"highmpc's simulator {cell(first_n(by[nm + SIM], n))}")
+            parts.append(f"`{nm}`: " + ", ".join(cells))
+        print()
+        print(
+            f"With an ideal low level (motors of 2 ms, a 400 rad/s rate loop at 1 kHz, 3x the rotor thrust; "
+            f"`--ideal-low-level`), on the first {n} of the same starts: " + "; ".join(parts) + "."
+        )
+
+
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    if len(sys.argv) > 1 and sys.argv[1] == "--build":
+        ap = argparse.ArgumentParser()
+        ap.add_argument("--build", required=True, metavar="MAIN")
+        ap.add_argument("--rotor-drag")
+        ap.add_argument("--ideal")
+        ap.add_argument("-o", "--out", default="docs/results/mujoco.json")
+        a = ap.parse_args()
+        build(a.build, a.rotor_drag, a.ideal, a.out)
+    else:
+        main(*sys.argv[1:])
