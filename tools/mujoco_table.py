@@ -84,18 +84,13 @@ def main(path="docs/results/mujoco.json"):
     by = {c["name"]: c for c in d["controllers"]}
     drag = d.get("rotor_drag_run")
     ideal = d.get("ideal_low_level_run")
-    dby = {c["name"]: c for c in drag["controllers"]} if drag else {}
     names = [n for n in by if not n.endswith(SIM)]
     head = ["controller", "MuJoCo (Crazyflie, motor lag, rate loop)"]
-    if drag:
-        head.append("MuJoCo + rotor drag")
     head += ["highmpc's simulator", "only MuJoCo / only highmpc passed (p)", "act / solve [ms]"]
     rows = []
     for n in names:
         c, s = by[n], by.get(n + SIM)
         row = [f"`{n}`", cell(c)]
-        if drag:
-            row.append(cell(dby[n]) if n in dby else "–")
         row.append(cell(s) if s else "–")
         p = pair(d["paired"], n, n + SIM)
         row.append(f"{p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})" if p else "–")
@@ -124,16 +119,21 @@ def main(path="docs/results/mujoco.json"):
         print()
         print("In MuJoCo, start by start (only the first / only the second passed): " + "; ".join(extra) + ".")
     if drag:
-        extra = []
-        for n in names:
-            if n in dby:
-                fa, fb = set(by[n]["failed_episodes"]), set(dby[n]["failed_episodes"])
-                b, c = len(fa - fb), len(fb - fa)
-                extra.append(f"`{n}` {b} / {c} (p {mcnemar(b, c):.3f})")
+        n = drag["episodes"]
+        parts = []
+        for c in drag["controllers"]:
+            nm = c["name"]
+            if nm.endswith(SIM) or nm not in by:
+                continue
+            base = first_n(by[nm], n)
+            fa, fb = set(c["failed_episodes"]), set(base["failed_episodes"])
+            b_, c_ = len(fb - fa), len(fa - fb)
+            parts.append(
+                f"`{nm}` {cell(c)} with drag against {cell(base)} without; only with / only without passed "
+                f"{b_} / {c_} (p {mcnemar(b_, c_):.3f})"
+            )
         print()
-        print("Rotor drag on against off, the starts only the run with drag / only the run without passed: " + "; ".join(extra) + ".")
-
-
+        print(f"Rotor drag on (`--rotor-drag`), on the first {n} of the same starts: " + "; ".join(parts) + ".")
     if ideal:
         n = ideal["episodes"]
         parts = []

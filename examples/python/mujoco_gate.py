@@ -64,35 +64,18 @@ Random starts: episode ``i`` of ``--seed S`` starts at ``highmpc.ClosedLoop().ra
 1_000_000 + i)``, docs/problem.md §4's distribution; the quadrotor's rotors start at hover
 thrust, its body rates at zero (``random_start`` has no rates: the model has none).
 
-Measured (2026-12-22, mujoco 4.2.0, 2-vCPU shared machine; ``--episodes 200 --seed 0
---native``, the stand-in controller; high-mlp is a quick policy, ``highmpc collect --samples
-10000 --seed 0`` and ``highmpc train --epochs 1000 --seed 0``, not the 40 000-sample one):
-
-    controller     MuJoCo (Crazyflie)        highmpc's simulator,       only MuJoCo / only
-                                             the same 200 starts        highmpc passed, p
-    high-mlp       196  98.0 % [95.0, 99.2]  198  99.0 % [96.4, 99.7]   1 / 3, p 0.625
-    heuristic:3    192  96.0 % [92.3, 98.0]  192  96.0 % [92.3, 98.0]   2 / 2, p 1.000
-    standard       186  93.0 % [88.6, 95.8]  190  95.0 % [91.0, 97.3]   3 / 7, p 0.344
-
-  In MuJoCo, start by start: high-mlp against heuristic:3 7 / 3 starts only one passed
-  (exact McNemar p 0.344), against standard 12 / 2 (p 0.013); heuristic:3 against standard
-  10 / 4 (p 0.180). Why MuJoCo differs: on ordinary starts the quadrotor crosses the plane
-  0.06–0.08 s later than in highmpc's model (episodes 0–2: 1.170 / 1.113 s, 1.726 / 1.654 s,
-  1.463 / 1.405 s): the motor lag and the rate loop (together some 60 ms) delay every
-  manoeuvre the plan assumes instantaneous. With motors of 2 ms, a 400 rad/s rate loop and 3x
-  the thrust, MuJoCo crosses where highmpc's model does (0.02 s, 1 cm:
-  python/tests/test_mujoco.py), so the conversions are right and the gap is the low level's.
-  The three starts high-mlp loses in MuJoCo pass in highmpc's model within 2–4 cm of the
-  opening's edge (along −0.215, −0.220, −0.228 m of ±0.25 m): marginal starts, which the lag
-  tips over; standard MPC, whose rates sit at ±6 rad/s for long stretches, loses the most.
-  With rotor drag (``--rotor-drag``, the same 200 starts): high-mlp 197 (98.5 % [95.7, 99.5]),
-  heuristic:3 196 (98.0 % [95.0, 99.2]), standard 192 (96.0 % [92.3, 98.0]); against the runs
-  without it, the starts only one passed are 0 / 1 (p 1.0), 0 / 4 (p 0.125) and 1 / 7
-  (p 0.070): the drag, a damping of about 0.2 s⁻¹ the MPC does not know, does not hurt and
-  if anything helps (not analysed further); with it high-mlp against
-  heuristic:3 is 4 / 3 (p 1.0), against standard 7 / 2 (p 0.180).
-  Cost: about 1.6 s of wall time per MuJoCo episode here (the MPC solve, median 0.87 ms, and
-  the Python rate loop at 500 Hz).
+Measured: ``docs/results/mujoco.json`` (seed 0, 200 starts, mujoco 4.2.0, ``highmpc.Controller``),
+printed as the README's table by ``python tools/mujoco_table.py``; see README, "Fly it in your
+simulator". Why MuJoCo differs from highmpc's model (measured with the stand-in controller,
+which commands the same flight as ``highmpc.Controller`` to 1e-14, python/tests/test_mujoco.py):
+on ordinary starts the quadrotor crosses the plane 0.06–0.08 s later than in highmpc's model
+(episodes 0–2 of seed 0: 1.170 / 1.113 s, 1.726 / 1.654 s, 1.463 / 1.405 s): the motor lag and
+the rate loop (together some 60 ms) delay every manoeuvre the plan assumes instantaneous. With
+``--ideal-low-level`` (motors of 2 ms, a 400 rad/s rate loop, 3x the thrust) MuJoCo crosses
+where highmpc's model does (0.02 s, 1 cm: python/tests/test_mujoco.py), so the conversions are
+right and the gap is the low level's. Episodes stop at the first crossing (the pass test); a
+recorded one (``--gif``) flies the full 3 s. Cost: about 0.5 s of wall time per MuJoCo episode
+on an idle core (the MPC solve, about 1 ms, and the Python rate loop at 500 Hz).
 
 Usage::
 
@@ -102,6 +85,9 @@ Usage::
         --episodes 50 --json --native        # also fly highmpc's own simulator from the same starts
     python examples/python/mujoco_gate.py --policy policy.safetensors --controller high-mlp \
         --episodes 200 --rotor-drag --json     # with rotor drag as well
+    python examples/python/mujoco_gate.py --policy policy.safetensors --controller high-mlp \
+        --episodes 100 --ideal-low-level --json  # motors of 2 ms, a 400 rad/s rate loop, 3x thrust
+    python examples/python/mujoco_gate.py --merge a.json b.json   # runs of other controllers, one JSON
     python examples/python/mujoco_gate.py --step-response
 """
 
