@@ -97,6 +97,7 @@ import argparse
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from dataclasses import dataclass
@@ -1008,7 +1009,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.native:
             results[f"{spec} (highmpc sim)"] = [fly_native(spec, q0, g0, policy) for q0, g0 in starts]
     out = {
-        "command": "python " + " ".join([Path(sys.argv[0]).as_posix()] + list(sys.argv[1:] if argv is None else argv)),
+        "command": shlex.join(["python", Path(sys.argv[0]).as_posix()] + list(sys.argv[1:] if argv is None else argv)),
         "plant": "mujoco " + mujoco.__version__,
         "mujoco_version": mujoco.__version__,
         "highmpc_version": getattr(highmpc, "__version__", "unknown"),
