@@ -149,8 +149,13 @@ def main(path="docs/results/mujoco.json"):
             parts.append(f"`{nm}`: " + ", ".join(cells))
         print()
         print(
-            f"With an ideal low level (motors of 2 ms, a 400 rad/s rate loop at 1 kHz, 3x the rotor thrust; "
-            f"`--ideal-low-level`), on the first {n} of the same starts: " + "; ".join(parts) + "."
+            f"With an ideal low level (`--ideal-low-level`: motors of τ = {ideal['motors']['tau_s']:g} s, rotors of "
+            f"{ideal['motors']['f_max_n']:g} N, a rate loop of ω_n = {ideal['rate_loop']['natural_frequency']:g} rad/s "
+            f"every {ideal['rate_loop']['dt']:g} s; above: τ = {d['motors']['tau_s']:g} s, {d['motors']['f_max_n']:g} N, "
+            f"ω_n = {d['rate_loop']['natural_frequency']:g} rad/s, ζ = {d['rate_loop']['damping']:g}, every "
+            f"{d['rate_loop']['dt']:g} s), on the first {n} of the same starts: "
+            + "; ".join(parts)
+            + "."
         )
 
 

@@ -288,6 +288,7 @@ class RateController:
                 "raise ω_n or ζ"
             )
         self.dt = dt
+        self.natural_frequency, self.damping = natural_frequency, damping
         self.J = scene.inertia.copy()
         self.mass = scene.mass
         self.f_max = scene.f_max
@@ -1021,7 +1022,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "seed": args.seed,
         "episodes": args.episodes,
         "controller_api": "highmpc.Controller" if hasattr(highmpc, "Controller") and not args.stand_in else "stand-in",
-        "rate_loop": {"natural_frequency": RATE_NATURAL_FREQUENCY, "damping": RATE_DAMPING, "kp": plant.rate.kp, "kd": plant.rate.kd},
+        "rate_loop": {"natural_frequency": plant.rate.natural_frequency, "damping": plant.rate.damping, "kp": plant.rate.kp, "kd": plant.rate.kd, "dt": plant.rate.dt},
+        "motors": {"tau_s": plant.scene.motor_tau, "f_max_n": plant.scene.f_max},
         "controllers": [dict(report(k, v), **misc.get(k, {})) for k, v in results.items()],
         "paired": paired(results),
     }
