@@ -86,7 +86,7 @@ def main(path="docs/results/mujoco.json"):
     ideal = d.get("ideal_low_level_run")
     names = [n for n in by if not n.endswith(SIM)]
     head = ["controller", "MuJoCo (Crazyflie, motor lag, rate loop)"]
-    head += ["highmpc's simulator", "only MuJoCo / only highmpc passed (p)", "act / solve [ms]"]
+    head += ["highmpc's simulator", "only MuJoCo / only highmpc passed (p)", "act / solve [ms], median"]
     rows = []
     for n in names:
         c, s = by[n], by.get(n + SIM)
@@ -95,7 +95,7 @@ def main(path="docs/results/mujoco.json"):
         p = pair(d["paired"], n, n + SIM)
         row.append(f"{p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})" if p else "–")
         t = c.get("timing", {})
-        row.append(f"{t['act_ms_median']:.3f} / {t['solve_ms_median']:.3f}" if "act_ms_median" in t else "–")
+        row.append(f"{t['act_ms_median']:.3f} / {t['solve_ms_median']:.3f} = {t['act_over_solve']:.2f}×" if "act_ms_median" in t else "–")
         rows.append(row)
     print("| " + " | ".join(head) + " |")
     print("|" + "|".join("---" for _ in head) + "|")

@@ -240,3 +240,19 @@ def test_library_controller_flies_as_the_stand_in_and_reports_its_timing():
             assert ctrl.decision is not None and ctrl.decision >= 0.0
     for k in ("time", "across", "along"):
         assert got[False][k] == pytest.approx(got[True][k], abs=1e-9)
+
+
+def test_readme_mujoco_table_is_the_committed_jsons():
+    # every number of README's "Fly it in your simulator" results comes from
+    # docs/results/mujoco.json, printed by tools/mujoco_table.py
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "docs/results/mujoco.json").is_file():
+        pytest.skip("no docs/results/mujoco.json")
+    out = subprocess.run(
+        [sys.executable, str(root / "tools/mujoco_table.py"), str(root / "docs/results/mujoco.json")],
+        capture_output=True, text=True, check=True,
+    ).stdout.strip()
+    readme = (root / "README.md").read_text()
+    assert out in readme
