@@ -256,3 +256,14 @@ def test_readme_mujoco_table_is_the_committed_jsons():
     ).stdout.strip()
     readme = (root / "README.md").read_text()
     assert out in readme
+
+
+def test_merge_recomputes_the_paired_comparisons():
+    base = {"seed": 0, "episodes": 4, "rotor_drag": False, "ideal_low_level": False, "mujoco_version": "x", "controller_api": "y"}
+    a = dict(base, command="a", controllers=[mg.report("a", [True, True, False, False])], paired=[])
+    b = dict(base, command="b", controllers=[mg.report("b", [True, False, True, True])], paired=[])
+    m = mg.merge_runs([a, b], ["a.json", "b.json"])
+    assert m["commands"] == ["a", "b"] and [c["name"] for c in m["controllers"]] == ["a", "b"]
+    assert (m["paired"][0]["only_first_passed"], m["paired"][0]["only_second_passed"]) == (1, 2)
+    with pytest.raises(SystemExit):
+        mg.merge_runs([a, dict(b, seed=1)], ["a.json", "b.json"])
