@@ -1,0 +1,172 @@
+#!/usr/bin/env python3
+"""Prints the README's MuJoCo results table (section "Fly it in your simulator") from
+docs/results/mujoco.json, so that every number in it is the committed JSON's.
+
+    python tools/mujoco_table.py [docs/results/mujoco.json]
+    python tools/mujoco_table.py --build MAIN.json [--rotor-drag DRAG.json] [--ideal IDEAL.json] \
+        -o docs/results/mujoco.json
+
+``--build`` writes docs/results/mujoco.json from the example's outputs: MAIN (``--json
+--native``, the plant as documented), DRAG (``--rotor-drag``, the same starts) and IDEAL
+(``--ideal-low-level``, the same starts or their first N).
+
+The JSON is examples/python/mujoco_gate.py's (``--json --native``, merged with ``--merge``):
+``controllers`` holds, per controller, its MuJoCo run and (name + " (highmpc sim)") the same
+controller in highmpc's own simulator from the same starts; ``rotor_drag`` (optional) the MuJoCo
+runs with rotor drag on the same starts.
+"""
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+SIM = " (highmpc sim)"
+
+
+def cell(c):
+    lo, hi = c["pass_rate_ci95"]
+    return f"{c['passed']}/{c['episodes']} = {100 * c['pass_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def pair(paired, a, b):
+    for p in paired:
+        if (p["first"], p["second"]) == (a, b):
+            return p
+        if (p["first"], p["second"]) == (b, a):
+            return dict(p, only_first_passed=p["only_second_passed"], only_second_passed=p["only_first_passed"])
+    return None
+
+
+def wilson(k, n, z=1.959963984540054):
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def mcnemar(b, c):
+    """Two-sided exact McNemar p (as mujoco_gate.py's)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n)
+
+
+def first_n(c, n):
+    """The controller's record on its first n starts (from its failed episodes)."""
+    failed = [i for i in c["failed_episodes"] if i < n]
+    k = n - len(failed)
+    return {"name": c["name"], "passed": k, "episodes": n, "pass_rate": k / n, "pass_rate_ci95": wilson(k, n), "failed_episodes": failed}
+
+
+def build(main_file, drag_file, ideal_file, out):
+    d = json.loads(Path(main_file).read_text())
+    for key, f in (("rotor_drag", drag_file), ("ideal_low_level", ideal_file)):
+        if f:
+            r = json.loads(Path(f).read_text())
+            if r["seed"] != d["seed"] or r["mujoco_version"] != d["mujoco_version"]:
+                raise SystemExit(f"{f}: seed or mujoco version differ from {main_file}")
+            d[key + "_run"] = r
+    d["made_by"] = "python tools/mujoco_table.py --build " + " ".join(
+        [Path(main_file).name] + [f"--{k} {Path(f).name}" for k, f in (("rotor-drag", drag_file), ("ideal", ideal_file)) if f]
+    )
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(d, indent=2) + "\n")
+
+
+def main(path="docs/results/mujoco.json"):
+    d = json.loads(Path(path).read_text())
+    by = {c["name"]: c for c in d["controllers"]}
+    drag = d.get("rotor_drag_run")
+    ideal = d.get("ideal_low_level_run")
+    names = [n for n in by if not n.endswith(SIM)]
+    head = ["controller", "MuJoCo (Crazyflie, motor lag, rate loop)"]
+    head += ["highmpc's simulator", "only MuJoCo / only highmpc passed (p)", "act / solve [ms], median"]
+    rows = []
+    for n in names:
+        c, s = by[n], by.get(n + SIM)
+        row = [f"`{n}`", cell(c)]
+        row.append(cell(s) if s else "–")
+        p = pair(d["paired"], n, n + SIM)
+        row.append(f"{p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})" if p else "–")
+        t = c.get("timing", {})
+        row.append(f"{t['act_ms_median']:.3f} / {t['solve_ms_median']:.3f} = {t['act_over_solve']:.2f}×" if "act_ms_median" in t else "–")
+        rows.append(row)
+    print("| " + " | ".join(head) + " |")
+    print("|" + "|".join("---" for _ in head) + "|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    print()
+    print(
+        f"Seed {d['seed']}, {d['episodes']} random starts (`ClosedLoop().random_start({d['seed']} * 1_000_000 + i)`), "
+        f"mujoco {d['mujoco_version']}, `{d['controller_api']}`; passed/episodes = rate [Wilson 95 % CI]; "
+        "p: exact McNemar on the same starts; act / solve: median `Controller.act` wall time from Python and "
+        "the native warm solve time it reports, warm steps."
+    )
+    mj = [n for n in names]
+    extra = []
+    for i, a in enumerate(mj):
+        for b in mj[i + 1 :]:
+            p = pair(d["paired"], a, b)
+            if p:
+                extra.append(f"`{a}` vs `{b}` {p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})")
+    if extra:
+        print()
+        print("In MuJoCo, start by start (only the first / only the second passed): " + "; ".join(extra) + ".")
+    if drag:
+        n = drag["episodes"]
+        parts = []
+        for c in drag["controllers"]:
+            nm = c["name"]
+            if nm.endswith(SIM) or nm not in by:
+                continue
+            base = first_n(by[nm], n)
+            fa, fb = set(c["failed_episodes"]), set(base["failed_episodes"])
+            b_, c_ = len(fb - fa), len(fa - fb)
+            parts.append(
+                f"`{nm}` {cell(c)} with drag against {cell(base)} without; only with / only without passed "
+                f"{b_} / {c_} (p {mcnemar(b_, c_):.3f})"
+            )
+        print()
+        print(f"Rotor drag on (`--rotor-drag`), on the first {n} of the same starts: " + "; ".join(parts) + ".")
+    if ideal:
+        n = ideal["episodes"]
+        parts = []
+        for c in ideal["controllers"]:
+            nm = c["name"]
+            if nm.endswith(SIM):
+                continue
+            cells = [f"ideal low level {cell(c)}"]
+            if nm in by:
+                cells.append(f"MuJoCo as above {cell(first_n(by[nm], n))}")
+            if nm + SIM in by:
+                cells.append(f"highmpc's simulator {cell(first_n(by[nm + SIM], n))}")
+            parts.append(f"`{nm}`: " + ", ".join(cells))
+        print()
+        print(
+            f"With an ideal low level (`--ideal-low-level`: motors of τ = {ideal['motors']['tau_s']:g} s, rotors of "
+            f"{ideal['motors']['f_max_n']:g} N, a rate loop of ω_n = {ideal['rate_loop']['natural_frequency']:g} rad/s "
+            f"every {ideal['rate_loop']['dt']:g} s; above: τ = {d['motors']['tau_s']:g} s, {d['motors']['f_max_n']:g} N, "
+            f"ω_n = {d['rate_loop']['natural_frequency']:g} rad/s, ζ = {d['rate_loop']['damping']:g}, every "
+            f"{d['rate_loop']['dt']:g} s), on the first {n} of the same starts: "
+            + "; ".join(parts)
+            + "."
+        )
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--build":
+        ap = argparse.ArgumentParser()
+        ap.add_argument("--build", required=True, metavar="MAIN")
+        ap.add_argument("--rotor-drag")
+        ap.add_argument("--ideal")
+        ap.add_argument("-o", "--out", default="docs/results/mujoco.json")
+        a = ap.parse_args()
+        build(a.build, a.rotor_drag, a.ideal, a.out)
+    else:
+        main(*sys.argv[1:])
