@@ -19,6 +19,7 @@ use crate::learn::mlp::{LearnError, TrainSettings};
 use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Schema};
 use crate::policy::SearchSettings;
 use crate::solver::SolverSettings;
+use crate::task::estimation::EstimationSettings;
 use crate::task::TeacherSettings;
 use crate::task::{MpcConfig, Perturbation, RewardKind, SimConfig, StartDistribution};
 use serde::{Deserialize, Serialize};
@@ -102,6 +103,10 @@ pub struct Config {
     /// delay, measurement noise, the real gate); nominal by default. highmpc eval --perturb
     /// KEY=VALUE overrides an entry.
     pub perturbation: Perturbation,
+    /// The closed loop's estimators on a track (issue 27): the gates' dynamics, the quadrotor's
+    /// thrust scale and wind, the actuation delay; all off by default. eval and fly --track
+    /// --estimate gate|disturbance and --compensate-delay switch them on.
+    pub estimation: EstimationSettings,
 }
 }
 
@@ -360,7 +365,8 @@ impl Config {
         }
         self.eval.validate().map_err(within("eval"))?;
         let perturbation = self.perturbation.validate(step);
-        perturbation.map_err(within("perturbation"))
+        perturbation.map_err(within("perturbation"))?;
+        self.estimation.validate(step).map_err(within("estimation"))
     }
 
     /// Parses a TOML document and validates it. Missing tables and keys keep their defaults.
@@ -568,7 +574,7 @@ mod tests {
             "",
             &mut all,
         );
-        assert_eq!(all.len(), 106);
+        assert_eq!(all.len(), 131);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {
@@ -583,7 +589,7 @@ mod tests {
             }
         }
         assert_eq!(seen, all.len());
-        for key in ["time_budget_ms", "reward_tol", "mu_tol"] {
+        for key in ["time_budget_ms", "reward_tol", "mu_tol", "delay"] {
             assert!(
                 text.contains(&format!("# {key} is not set by default")),
                 "{key}"
@@ -629,7 +635,8 @@ mod tests {
             headers.join(" "),
             "[scenario] [scenario.quadrotor] [scenario.gate] \
             [scenario.start] [simulation] [solver] [search] [collect] [collect.teacher] \
-            [collect.teacher.solver] [train] [eval] [perturbation]"
+            [collect.teacher.solver] [train] [eval] [perturbation] [estimation] \
+            [estimation.gate_estimator] [estimation.disturbance_estimator]"
         );
         let train = "[train]\nepochs = 3\nlearning_rate = 0.0001\nbatch_size = 128\n\
                      validation_fraction = 0.1\ntest_fraction = 0.1\nsplit = \"episode\"\n\n";
@@ -788,6 +795,13 @@ a = 1\n\nb = = 2\n | - | line 3
 [train]\nvalidation_fraction = 0.6\n | train.validation_fraction | (0, 0.5]
 [train]\nvalidation_fraction = 0\n | train.validation_fraction | (0, 0.5]
 [eval]\nepisodes = 0\n | eval.episodes | 1..=
+[estimation]\ngate = 1\n | estimation.gate | line 2 | invalid type
+[estimation]\ndelay = 0.03\n | estimation.delay | 0.03 | whole number
+[estimation]\ndelay = -0.02\n | estimation.delay | >= 0
+[estimation.gate_estimator]\nangle_noise = 0\n | estimation.gate_estimator.angle_noise | > 0
+[estimation.gate_estimator]\nreversal_count = 0\n | estimation.gate_estimator.reversal_count | 1..=50
+[estimation.disturbance_estimator]\nthrust_scale_prior = -1\n | estimation.disturbance_estimator.thrust_scale_prior | > 0
+[estimation.disturbance_estimator]\nbogus = 1\n | estimation.disturbance_estimator.bogus | line 2 | unknown field
 "#;
 
     #[test]

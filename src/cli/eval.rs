@@ -53,12 +53,72 @@ pub struct EvalArgs {
     /// down in between).
     #[arg(long, default_value_t = 5)]
     pub search_every: usize,
+    #[command(flatten)]
+    pub estimation: EstimationArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// What `--estimate` switches on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Estimator {
+    /// The gates' state and dynamics (cord length and damping, or speed and travel) from
+    /// their measured angle or offset.
+    Gate,
+    /// The quadrotor's thrust scale and a constant external acceleration (wind).
+    Disturbance,
+}
+
+/// The estimators of a track's closed loop (override the configuration's `[estimation]`).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct EstimationArgs {
+    /// On a track, estimate online (repeatable): `gate` (each gate's state and dynamics from
+    /// its measured angle or offset), `disturbance` (thrust scale and wind from the measured
+    /// state). Switches on `[estimation]` gate / disturbance.
+    #[arg(long = "estimate", value_name = "PART", value_enum)]
+    pub estimate: Vec<Estimator>,
+    /// On a track, plan from the state predicted over the known actuation delay
+    /// (`--compensate-delay=SECONDS`; without a value: `[estimation]` delay if set, else the
+    /// simulated world's `--perturb delay`).
+    #[arg(long, value_name = "SECONDS", num_args = 0..=1, require_equals = true)]
+    pub compensate_delay: Option<Option<f64>>,
+}
+
+/// The configuration with `--estimate` and `--compensate-delay` applied and checked (errors
+/// name `estimation.KEY`).
+pub fn estimation_config(cfg: &Config, args: &EstimationArgs) -> Result<Config, CliError> {
+    let mut cfg = cfg.clone();
+    let e = &mut cfg.estimation;
+    for part in &args.estimate {
+        match part {
+            Estimator::Gate => e.gate = true,
+            Estimator::Disturbance => e.disturbance = true,
+        }
+    }
+    if let Some(delay) = args.compensate_delay {
+        e.compensate_delay = true;
+        if delay.is_some() {
+            e.delay = delay;
+        }
+    }
+    cfg.validate()
+        .map_err(|e| CliError::input(format!("--compensate-delay: {e}")))?;
+    Ok(cfg)
+}
+
+/// Refuses estimation on the single-gate loop (it runs on tracks only).
+pub fn refuse_single_gate_estimation(cfg: &Config) -> Result<(), CliError> {
+    if cfg.estimation.any() {
+        return Err(CliError::input(format!(
+            "estimation ({}) runs on a track: add --track single to fly the single gate with it",
+            cfg.estimation.describe()
+        )));
+    }
+    Ok(())
 }
 
 /// Parses `KEY=VALUE` (the key is checked against the perturbation's fields later).
@@ -101,11 +161,13 @@ fn flag_of(field: &str) -> Option<&'static str> {
 
 pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let cfg = &perturbed_config(cfg, &args.perturb)?;
+    let cfg = &estimation_config(cfg, &args.estimation)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     if let Some(track) = &args.track {
         return super::track::eval(cfg, track, &args);
     }
+    refuse_single_gate_estimation(cfg)?;
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,
@@ -139,7 +201,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
+            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "estimation": cfg.estimation, "config": cfg.to_toml()})
         );
     } else {
         print!("{}", markdown_table(&reports));
@@ -179,12 +241,16 @@ pub struct FlyArgs {
     /// `track-flight-<controller>.png/.svg` (side and top views) and `..._summary.json`.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
+    #[command(flatten)]
+    pub estimation: EstimationArgs,
 }
 
 pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
+    let cfg = &estimation_config(cfg, &args.estimation)?;
     if let Some(track) = &args.track {
         return super::track::fly(cfg, track, &args);
     }
+    refuse_single_gate_estimation(cfg)?;
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,

@@ -7,8 +7,8 @@ use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
 use highmpc::experiments::stats::{paired_comparisons, paired_markdown};
 use highmpc::experiments::track::{
-    mirrored_start, parse_track_start, run_track_evaluation, track_markdown_table, track_search_at,
-    TrackEvaluation,
+    mirrored_start, parse_track_start, run_track_evaluation, track_estimation,
+    track_markdown_table, track_search_at, TrackEvaluation,
 };
 use highmpc::task::track::{Track, TrackSearchSettings};
 use std::path::{Path, PathBuf};
@@ -165,13 +165,36 @@ pub fn eval(cfg: &Config, track: &str, args: &super::eval::EvalArgs) -> CliResul
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"track": track.name, "controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "search_every": args.search_every, "perturbation": cfg.perturbation, "config": cfg.to_toml()})
+            serde_json::json!({"track": track.name, "controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "search_every": args.search_every, "perturbation": cfg.perturbation, "estimation": track_estimation(cfg, &cfg.perturbation), "config": cfg.to_toml()})
         );
     } else {
+        println!(
+            "track {}: {episodes} episodes, seed {seed}, world: {}, estimation: {}",
+            track.name,
+            describe_perturbation(&cfg.perturbation),
+            track_estimation(cfg, &cfg.perturbation).describe()
+        );
         print!("{}", track_markdown_table(&reports));
         print!("{}", paired_markdown(&paired));
     }
     Ok(())
+}
+
+/// The entries of a perturbation that are not nominal (`thrust_scale = 0.85, wind = 3`), or
+/// `nominal`.
+fn describe_perturbation(p: &highmpc::task::Perturbation) -> String {
+    let table = toml::Table::try_from(p).unwrap_or_default();
+    let nominal = toml::Table::try_from(highmpc::task::Perturbation::default()).unwrap_or_default();
+    let changed: Vec<String> = table
+        .iter()
+        .filter(|(k, v)| nominal.get(*k) != Some(*v))
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect();
+    if changed.is_empty() {
+        "nominal".into()
+    } else {
+        changed.join(", ")
+    }
 }
 
 #[derive(clap::Args)]
@@ -373,6 +396,8 @@ pub fn fly(cfg: &Config, track: &str, args: &super::eval::FlyArgs) -> CliResult 
         "trajectory": episode.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
         "inputs": episode.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
         "start": {"quad": start.0.as_slice(), "gates": start.1.iter().map(|g| [g[0], g[1]]).collect::<Vec<_>>()},
+        "perturbation": evaluation.perturbation,
+        "estimation": track_estimation(cfg, &evaluation.perturbation),
     });
     let path = args.out.join(format!("{stem}_summary.json"));
     highmpc::io::write_atomic(&path, summary.to_string().as_bytes())

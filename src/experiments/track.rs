@@ -10,6 +10,7 @@ use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
 use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
 use crate::task::controller::FlightController;
+use crate::task::estimation::EstimationSettings;
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
@@ -270,6 +271,12 @@ pub struct TrackEvaluation {
     pub perturbation: Perturbation,
 }
 
+/// The estimators a track evaluation's controllers run: the configuration's `[estimation]`,
+/// its delay (when not set) the simulated world's.
+pub fn track_estimation(cfg: &Config, perturbation: &Perturbation) -> EstimationSettings {
+    cfg.estimation.with_known_delay(perturbation.delay)
+}
+
 /// Flies one controller on a track from one start, in the evaluation's world with the draws of
 /// `perturbation_seed` (see [`super::eval::perturbation_seed`]).
 pub fn fly_track(
@@ -280,10 +287,20 @@ pub fn fly_track(
     start: (State, Vec<GateState>),
     perturbation_seed: u64,
 ) -> Result<TrackEpisode, ExperimentError> {
-    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+    let sim = track_sim(cfg, track);
+    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?
+        .with_period(sim.step)
+        .with_estimation(&track_estimation(cfg, &evaluation.perturbation))
+        // The configuration's check already ran these; a configuration built in code may not.
+        .map_err(|e| {
+            ExperimentError::setting(
+                "estimation",
+                format!("{} = {}", e.path, e.value),
+                e.expected,
+            )
+        })?;
     let t_max = controller.mpc().config().max_traversal_time();
     let mut policy = track_policy(spec, cfg.solver.clone(), evaluation, t_max)?;
-    let sim = track_sim(cfg, track);
     Ok(run_track_episode(
         controller,
         policy.as_mut(),

@@ -9,9 +9,15 @@
 //! is handed to [`FlightController::act`] (or its decision to [`FlightController::act_with`]),
 //! so the caller keeps whatever state it has.
 
+use super::estimation::{
+    DisturbanceEstimate, DisturbanceEstimator, EstimationSettings, GateEstimate, GateEstimator,
+    InputBuffer,
+};
 use super::mpc::{upright_hover_guess, GateState, Input, MpcError, State};
-use super::track::{Track, TrackDecision, TrackMpc, TrackPolicy};
+use super::track::{Track, TrackDecision, TrackGate, TrackMpc, TrackPolicy};
 use crate::control::{ControlStats, ControlStep, InputSource, RecedingHorizon};
+use crate::model::Quadrotor;
+use crate::param::ParamError;
 use crate::solver::{SolveStatus, Solver, SolverSettings};
 use std::time::{Duration, Instant};
 
@@ -79,6 +85,27 @@ pub enum ControlError {
     },
 }
 
+/// The estimators of a controller and what they need between steps (issue 27).
+#[derive(Clone, Debug)]
+struct Estimation {
+    settings: EstimationSettings,
+    /// One per gate (gate estimation on), else empty.
+    gates: Vec<GateEstimator>,
+    disturbance: Option<DisturbanceEstimator>,
+    /// The inputs sent but not yet applied (delay compensation on).
+    buffer: Option<InputBuffer>,
+    /// The control period the buffer counts the delay in \[s\].
+    step: f64,
+    /// The input the plant applied since the previous step (the last command, or with a
+    /// delay the buffer's oldest).
+    applied: Input,
+    /// The track's own gates and the configuration's quadrotor, restored by a reset.
+    nominal_gates: Vec<TrackGate>,
+    nominal_quad: Quadrotor,
+    /// The gate states the MPC is given (the estimates, then predicted over the delay).
+    gate_states: Vec<GateState>,
+}
+
 /// The MPC of a track in closed loop, without a plant (see the [module](self) docs).
 #[derive(Clone, Debug)]
 pub struct FlightController {
@@ -93,6 +120,8 @@ pub struct FlightController {
     /// (within a nanosecond) shifts the plan by exactly this, not by the rounded difference
     /// of two times.
     period: Option<f64>,
+    /// The estimators (`None`: all off, the controller as without them).
+    estimation: Option<Box<Estimation>>,
 }
 
 impl FlightController {
@@ -106,7 +135,105 @@ impl FlightController {
             next: 0,
             last: None,
             period: None,
+            estimation: None,
         })
+    }
+
+    /// The same controller with the estimators `settings` switches on (all off: unchanged,
+    /// bit for bit). With delay compensation, `settings.delay` must be set (the known delay)
+    /// and the period given first ([`FlightController::with_period`]): the delay is counted in
+    /// control periods. Errors name the field (`delay`, `gate_estimator.angle_noise`, ...).
+    pub fn with_estimation(mut self, settings: &EstimationSettings) -> Result<Self, ParamError> {
+        if !settings.any() {
+            self.reset();
+            self.estimation = None;
+            return Ok(self);
+        }
+        let track = self.mpc.track();
+        // A reset controller has the nominal models in its MPC (a second call starts over).
+        let (nominal_gates, nominal_quad) = match &self.estimation {
+            Some(e) => (e.nominal_gates.clone(), e.nominal_quad),
+            None => (track.gates.clone(), *self.mpc.quadrotor()),
+        };
+        let hover = nominal_quad.hover_input();
+        let step = self.period.unwrap_or(self.mpc.config().dt);
+        settings.validate(step)?;
+        let gates = if settings.gate {
+            nominal_gates
+                .iter()
+                .enumerate()
+                .map(|(i, g)| {
+                    GateEstimator::new(g, &settings.gate_estimator)
+                        .map_err(|e| e.within(&format!("gates[{i}]")))
+                })
+                .collect::<Result<_, _>>()?
+        } else {
+            Vec::new()
+        };
+        let disturbance = if settings.disturbance {
+            Some(DisturbanceEstimator::new(
+                &nominal_quad,
+                &settings.disturbance_estimator,
+            )?)
+        } else {
+            None
+        };
+        let buffer = if settings.compensate_delay {
+            let Some(period) = self.period else {
+                return Err(ParamError::new(
+                    "period",
+                    "none",
+                    "the control period (FlightController::with_period) to count the delay in",
+                ));
+            };
+            let Some(delay) = settings.delay else {
+                return Err(ParamError::new(
+                    "delay",
+                    "none",
+                    "the known actuation delay in s (compensate_delay needs it)",
+                ));
+            };
+            Some(InputBuffer::from_delay(delay, period, hover)?)
+        } else {
+            None
+        };
+        let n = nominal_gates.len();
+        self.estimation = Some(Box::new(Estimation {
+            settings: *settings,
+            gates,
+            disturbance,
+            buffer,
+            step,
+            applied: hover,
+            nominal_gates,
+            nominal_quad,
+            gate_states: vec![GateState::zeros(); n],
+        }));
+        self.reset();
+        Ok(self)
+    }
+
+    /// The estimation settings (all off unless [`FlightController::with_estimation`] switched
+    /// some on).
+    pub fn estimation(&self) -> EstimationSettings {
+        self.estimation
+            .as_ref()
+            .map_or_else(EstimationSettings::default, |e| e.settings)
+    }
+
+    /// Gate `i`'s latest estimate (gate estimation on, after the first step).
+    pub fn gate_estimate(&self, i: usize) -> Option<&GateEstimate> {
+        self.estimation.as_ref()?.gates.get(i)?.estimate()
+    }
+
+    /// The latest disturbance estimate (disturbance estimation on, after the first step).
+    pub fn disturbance_estimate(&self) -> Option<&DisturbanceEstimate> {
+        self.estimation.as_ref()?.disturbance.as_ref()?.estimate()
+    }
+
+    /// The inputs sent but not yet applied (delay compensation on).
+    pub fn input_buffer(&self) -> Option<&InputBuffer> {
+        self.estimation.as_ref()?.buffer.as_ref()
     }
 
     /// The same controller in a loop whose steps are `period` seconds apart (see
@@ -131,12 +258,30 @@ impl FlightController {
         Self::new(TrackMpc::new(base, track)?, settings)
     }
 
-    /// Back to before the first step: no plan, no gate behind.
+    /// Back to before the first step: no plan, no gate behind, the estimators (if any)
+    /// forgetting every measurement and the MPC back on the nominal models.
     pub fn reset(&mut self) {
         self.receding.reset();
         self.solver.reset();
         self.next = 0;
         self.last = None;
+        if let Some(e) = self.estimation.as_deref_mut() {
+            for g in &mut e.gates {
+                g.reset();
+            }
+            if let Some(d) = &mut e.disturbance {
+                d.reset();
+            }
+            if let Some(b) = &mut e.buffer {
+                b.reset();
+            }
+            e.applied = e.nominal_quad.hover_input();
+            for (i, g) in e.nominal_gates.iter().enumerate() {
+                // The nominal gates were the track's: they fit it.
+                let _ = self.mpc.set_gate(i, *g);
+            }
+            let _ = self.mpc.set_quadrotor(e.nominal_quad);
+        }
     }
 
     /// The MPC (its track, its last problem).
@@ -172,10 +317,22 @@ impl FlightController {
     ) -> Result<Command, ControlError> {
         self.check(t, gates)?;
         self.update_gates(quad);
+        let Some(mut e) = self.estimation.take() else {
+            let started = Instant::now();
+            let decision = policy.decide(&self.mpc, t, quad, gates, self.next);
+            let policy_time = started.elapsed();
+            let mut command = self.solve(t, quad, gates, decision);
+            command.policy_time = policy_time;
+            return Ok(command);
+        };
+        // The policy decides from what the MPC plans from: the estimates, at the time the
+        // plan starts (after the delay).
+        let (t_plan, plan_quad) = self.estimate(&mut e, t, quad, gates);
         let started = Instant::now();
-        let decision = policy.decide(&self.mpc, t, quad, gates, self.next);
+        let decision = policy.decide(&self.mpc, t_plan, &plan_quad, &e.gate_states, self.next);
         let policy_time = started.elapsed();
-        let mut command = self.solve(t, quad, gates, decision);
+        let mut command = self.solve_estimated(&mut e, t, quad, &plan_quad, decision);
+        self.estimation = Some(e);
         command.policy_time = policy_time;
         Ok(command)
     }
@@ -191,7 +348,78 @@ impl FlightController {
     ) -> Result<Command, ControlError> {
         self.check(t, gates)?;
         self.update_gates(quad);
-        Ok(self.solve(t, quad, gates, decision))
+        let Some(mut e) = self.estimation.take() else {
+            return Ok(self.solve(t, quad, gates, decision));
+        };
+        let (_, plan_quad) = self.estimate(&mut e, t, quad, gates);
+        let command = self.solve_estimated(&mut e, t, quad, &plan_quad, decision);
+        self.estimation = Some(e);
+        Ok(command)
+    }
+
+    /// Feeds the measurements to the estimators and gives the MPC their models; returns the
+    /// time and the quadrotor state the plan starts from (with delay compensation, both after
+    /// the delay), `e.gate_states` the gates' states then.
+    fn estimate(
+        &mut self,
+        e: &mut Estimation,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+    ) -> (f64, State) {
+        e.gate_states.copy_from_slice(gates);
+        for (i, est) in e.gates.iter_mut().enumerate() {
+            // Only the measured angle or offset: the rate is the filter's. A measurement the
+            // filter refuses (not finite) leaves the measured state to the solver to reject.
+            if let Ok(g) = est.update(t, gates[i][0]) {
+                if self.mpc.set_gate(i, g.gate).is_ok() {
+                    e.gate_states[i] = g.state;
+                }
+            }
+        }
+        if let Some(d) = &mut e.disturbance {
+            if let Ok(estimate) = d.update(t, quad, &e.applied) {
+                // An invalid estimate (it never is: k is floored) keeps the previous model.
+                let _ = self.mpc.set_quadrotor(estimate.model);
+            }
+        }
+        let Some(buffer) = &e.buffer else {
+            return (t, *quad);
+        };
+        let n = buffer.steps();
+        if n == 0 {
+            return (t, *quad);
+        }
+        let substeps = self.mpc.config().substeps;
+        let ahead = buffer.predict(quad, self.mpc.quadrotor(), e.step, substeps);
+        for (s, g) in e.gate_states.iter_mut().zip(&self.mpc.track().gates) {
+            for _ in 0..n {
+                *s = g.step(s, e.step, substeps);
+            }
+        }
+        (t + n as f64 * e.step, ahead)
+    }
+
+    /// [`Self::solve`] from the estimates; records the command in the delay buffer and the
+    /// input the plant applies now for the next disturbance update.
+    fn solve_estimated(
+        &mut self,
+        e: &mut Estimation,
+        t: f64,
+        measured: &State,
+        plan_quad: &State,
+        decision: TrackDecision,
+    ) -> Command {
+        let gates = std::mem::take(&mut e.gate_states);
+        let command = self.solve(t, plan_quad, &gates, decision);
+        e.gate_states = gates;
+        // The gates behind are counted from the measured quadrotor, not the predicted one.
+        self.last = Some((t, *measured));
+        e.applied = match &mut e.buffer {
+            Some(b) => b.push(command.input),
+            None => command.input,
+        };
+        command
     }
 
     fn check(&self, t: f64, gates: &[GateState]) -> Result<(), ControlError> {
@@ -236,7 +464,9 @@ impl FlightController {
         decision: TrackDecision,
     ) -> Command {
         let config = self.mpc.config();
-        let (dt, hover) = (config.dt, config.quadrotor.hover_input());
+        // The hover of the model the MPC predicts with (the configuration's unless the
+        // disturbance estimator replaced it).
+        let (dt, hover) = (config.dt, self.mpc.quadrotor().hover_input());
         // The shift is the time that passed since the previous step, in MPC intervals.
         let elapsed = self.last.map_or(0.0, |(t0, _)| match self.period {
             Some(p) if ((t - t0) - p).abs() <= 1e-9 => p / dt,

@@ -12,7 +12,9 @@
 pub mod disturbance;
 pub mod gate;
 pub mod latency;
+pub mod settings;
 
 pub use disturbance::{DisturbanceEstimate, DisturbanceEstimator, DisturbanceSettings};
 pub use gate::{GateEstimate, GateEstimator, GateEstimatorSettings};
 pub use latency::InputBuffer;
+pub use settings::EstimationSettings;

@@ -85,6 +85,71 @@ impl TrackMpc {
         &self.ocp
     }
 
+    /// Replaces gate `i`'s model in the gate predictions (and in [`TrackMpc::track`], which the
+    /// policies read) with `gate`, e.g. an online estimate; the next problem predicts the gate
+    /// with it. The gate must be of the same kind at the same place (only its dynamics
+    /// change: cord length and damping, or speed and travel). Errors name the field.
+    pub fn set_gate(&mut self, i: usize, gate: TrackGate) -> Result<(), crate::param::ParamError> {
+        use crate::param::ParamError;
+        let n = self.track.gates.len();
+        let Some(old) = self.track.gates.get(i) else {
+            return Err(ParamError::new(
+                "gate",
+                i.to_string(),
+                &format!("the index of a gate of the track (0..{n})"),
+            ));
+        };
+        let same_place = match (old, &gate) {
+            (TrackGate::Pendulum { pivot: a, .. }, TrackGate::Pendulum { pivot: b, .. }) => a == b,
+            (
+                TrackGate::Linear {
+                    center: a,
+                    direction: da,
+                    ..
+                },
+                TrackGate::Linear {
+                    center: b,
+                    direction: db,
+                    ..
+                },
+            ) => a == b && da == db,
+            _ => false,
+        };
+        if !same_place {
+            return Err(ParamError::new(
+                format!("gates[{i}]"),
+                "a gate of another kind or place",
+                "the track's gate with other dynamics (same kind, pivot or centre and direction)",
+            ));
+        }
+        gate.validate()
+            .map_err(|e| e.within(&format!("gates[{i}]")))?;
+        self.track.gates[i] = gate;
+        Ok(())
+    }
+
+    /// The quadrotor model the MPC predicts with (the configuration's until
+    /// [`TrackMpc::set_quadrotor`]).
+    pub fn quadrotor(&self) -> &crate::model::Quadrotor {
+        self.ocp.model().quadrotor()
+    }
+
+    /// Predicts with `quad` (e.g. an online estimate of the thrust scale and the external
+    /// acceleration) from the next problem on; the input reference follows its hover input
+    /// (the input cost pulls towards what holds this model in the air). The configuration
+    /// ([`TrackMpc::config`]) keeps the nominal model. On an invalid `quad` nothing changes.
+    pub fn set_quadrotor(
+        &mut self,
+        quad: crate::model::Quadrotor,
+    ) -> Result<(), crate::model::ModelError> {
+        self.ocp.model_mut().set_quadrotor(quad)?;
+        let hover = quad.hover_input();
+        for r in self.ocp.input_refs_mut().iter_mut() {
+            *r = hover;
+        }
+        Ok(())
+    }
+
     /// The gates the last problem weighed: `(index of the first, how many)`.
     pub fn gates_weighed(&self) -> (usize, usize) {
         (self.first, self.active)
