@@ -322,3 +322,82 @@ fn all_off_is_the_controller_without_estimation_bit_for_bit_and_reset_restores_t
         .unwrap_err();
     assert_eq!(e.path, "period");
 }
+
+/// A quick timing (not an assertion): the estimators' cost per control step against the warm
+/// solve of the same steps. `cargo test --release --test estimation -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn estimator_cost_per_step() {
+    use std::time::Instant;
+    let track = track();
+    let case = Case::fixed_start();
+    let p = Perturbation {
+        gate_length_scale: 1.3,
+        thrust_scale: 0.85,
+        wind: 3.0,
+        delay: 0.08,
+        ..Perturbation::default()
+    };
+    let sim = SimConfig::default();
+    let all = on(true, true, true).with_known_delay(p.delay);
+    for (name, est) in [("off", EstimationSettings::default()), ("all on", all)] {
+        let controller =
+            FlightController::for_track(&MpcConfig::default(), &track, SolverSettings::default())
+                .unwrap()
+                .with_period(sim.step)
+                .with_estimation(&est)
+                .unwrap();
+        let mut lp =
+            TrackLoop::new(controller, (case.quad, vec![case.gate]), sim.clone()).perturbed(&p, 1);
+        let mut policy = HeuristicPolicy { speed: 4.0 };
+        let (mut step_total, mut solve_total) = (0.0, 0.0);
+        let steps = 140;
+        for _ in 0..steps {
+            let t0 = Instant::now();
+            let c = lp.step_with(&mut policy);
+            step_total += t0.elapsed().as_secs_f64();
+            solve_total += c.solve_time.as_secs_f64();
+        }
+        eprintln!(
+            "{name}: per step {:.1} µs, of which solve {:.1} µs, the rest {:.1} µs",
+            1e6 * step_total / steps as f64,
+            1e6 * solve_total / steps as f64,
+            1e6 * (step_total - solve_total) / steps as f64
+        );
+    }
+    // The estimators alone, on the measurements of one flight.
+    let mut g = highmpc::task::estimation::GateEstimator::new(&track.gates[0], &Default::default())
+        .unwrap();
+    let mut d = highmpc::task::estimation::DisturbanceEstimator::new(
+        &MpcConfig::default().quadrotor,
+        &Default::default(),
+    )
+    .unwrap();
+    let n = 10_000;
+    let t0 = Instant::now();
+    for k in 0..n {
+        let t = k as f64 * 0.02;
+        let _ = g.update(t, (1.9 * t).cos());
+    }
+    let gate_us = 1e6 * t0.elapsed().as_secs_f64() / n as f64;
+    let hover = MpcConfig::default().quadrotor.hover_input();
+    let t0 = Instant::now();
+    for k in 0..n {
+        let t = k as f64 * 0.02;
+        let mut x = case.quad;
+        x[0] = 0.1 * t;
+        let _ = d.update(t, &x, &hover);
+    }
+    let dist_us = 1e6 * t0.elapsed().as_secs_f64() / n as f64;
+    let b = highmpc::task::estimation::InputBuffer::from_delay(0.08, 0.02, hover).unwrap();
+    let t0 = Instant::now();
+    let mut acc = 0.0;
+    for _ in 0..n {
+        acc += b.predict(&case.quad, &MpcConfig::default().quadrotor, 0.02, 4)[2];
+    }
+    let predict_us = 1e6 * t0.elapsed().as_secs_f64() / n as f64;
+    eprintln!(
+        "gate EKF update {gate_us:.2} µs, disturbance update {dist_us:.2} µs, delay prediction \
+         (4 steps) {predict_us:.2} µs ({acc:.0})"
+    );
+}

@@ -7,7 +7,7 @@ use crate::param::{check, fmt_f64, non_negative, ParamError};
 crate::schema! {
 /// The estimators of the closed loop (issue 27). Everything is off by default: the controller
 /// then runs exactly as without this table.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimationSettings {
     /// Estimate every gate's state and parameters (a pendulum's cord length and damping, a
@@ -29,19 +29,6 @@ pub struct EstimationSettings {
     /// The disturbance estimator's noise levels and priors.
     pub disturbance_estimator: DisturbanceSettings,
 }
-}
-
-impl Default for EstimationSettings {
-    fn default() -> Self {
-        Self {
-            gate: false,
-            disturbance: false,
-            compensate_delay: false,
-            delay: None,
-            gate_estimator: GateEstimatorSettings::default(),
-            disturbance_estimator: DisturbanceSettings::default(),
-        }
-    }
 }
 
 impl EstimationSettings {
