@@ -6,6 +6,7 @@ use super::figures::{flight_of, write_flight};
 use super::progress::Progress;
 pub use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
+use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
@@ -35,6 +36,10 @@ pub enum ControllerSpec {
     /// `heuristic[:V]`: `t_tra` = the distance to the gate (on a track: the path through the
     /// gates ahead) over an average speed `V` \[m/s\] (default 3).
     Heuristic(f64),
+    /// `heuristic:tuned`: the heuristic with the `V` that passes most often on tuning starts of
+    /// the same world ([`super::tuning`]); the evaluation resolves it to `heuristic:V` before
+    /// flying.
+    HeuristicTuned,
 }
 
 /// The heuristic's default average speed \[m/s\].
@@ -51,6 +56,7 @@ impl ControllerSpec {
             ControllerSpec::Countdown(t) => format!("countdown:{t}"),
             ControllerSpec::Heuristic(v) if *v == HEURISTIC_SPEED => "heuristic".into(),
             ControllerSpec::Heuristic(v) => format!("heuristic:{v}"),
+            ControllerSpec::HeuristicTuned => "heuristic:tuned".into(),
         }
     }
 }
@@ -77,9 +83,12 @@ impl FromStr for ControllerSpec {
             "high-search" => Ok(Self::HighSearch),
             "standard" => Ok(Self::Standard),
             "heuristic" => Ok(Self::Heuristic(HEURISTIC_SPEED)),
+            "heuristic:tuned" => Ok(Self::HeuristicTuned),
             _ if s.starts_with("heuristic:") => match s["heuristic:".len()..].parse::<f64>() {
                 Ok(v) if v.is_finite() && v > 0.0 => Ok(Self::Heuristic(v)),
-                _ => Err(err("heuristic:V needs an average speed V in m/s > 0")),
+                _ => Err(err(
+                    "heuristic:V needs an average speed V in m/s > 0 (or heuristic:tuned)",
+                )),
             },
             _ => match s.strip_prefix("countdown:") {
                 // A parse rule only: the bound of T is the configured horizon's, checked by
@@ -89,7 +98,8 @@ impl FromStr for ControllerSpec {
                     _ => Err(err("countdown:T needs T in seconds >= 0")),
                 },
                 None => Err(err(
-                    "expected high-mlp, high-search, standard, countdown:T or heuristic[:V]",
+                    "expected high-mlp, high-search, standard, countdown:T, heuristic[:V] or \
+                     heuristic:tuned",
                 )),
             },
         }
@@ -181,6 +191,12 @@ pub struct ControllerReport {
     pub step_ms: Quantiles,
     /// Policy time per step \[ms\].
     pub policy_ms: Quantiles,
+    /// `heuristic:tuned` only: the `V` \[m/s\] it was tuned to and flew.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tuned_speed: Option<f64>,
+    /// `heuristic:tuned` only: its tuning (grid, passes per `V`, seed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tuning: Option<TuningResult>,
 }
 
 /// The ChaCha stream of evaluation starts. Data collection draws its starts from stream 0 of
@@ -277,6 +293,14 @@ pub fn fly(
                 traversal_instant: t,
             };
             run_episode(&mut local, &mut solver, &mut hl, start, sim)
+        }
+        ControllerSpec::HeuristicTuned => {
+            return Err(ExperimentError::setting(
+                "controller",
+                spec.name(),
+                "a controller to fly: heuristic:tuned is tuned first (run_evaluation resolves it \
+                 to heuristic:V)",
+            ))
         }
         ControllerSpec::Heuristic(speed) => {
             let mut hl = DistanceHeuristic {
@@ -417,6 +441,8 @@ pub fn summarize(
         solve_ms: Quantiles::of(&mut solve),
         step_ms: Quantiles::of(&mut step),
         policy_ms: Quantiles::of(&mut policy_ms),
+        tuned_speed: None,
+        tuning: None,
     }
 }
 
@@ -433,11 +459,45 @@ pub struct Evaluation {
     pub jobs: Option<usize>,
 }
 
+/// The controllers `eval` flies by default: high-mlp (with a policy), standard, countdown:1
+/// and heuristic:tuned.
+pub fn default_controllers(with_policy: bool) -> Vec<ControllerSpec> {
+    let mut c = vec![
+        ControllerSpec::Standard,
+        ControllerSpec::Countdown(1.0),
+        ControllerSpec::HeuristicTuned,
+    ];
+    if with_policy {
+        c.insert(0, ControllerSpec::HighMlp);
+    }
+    c
+}
+
 /// Evaluates `evaluation`'s controllers with the configured MPC, closed loop and start
-/// distribution; `policy` is needed by `high-mlp`. One progress phase per controller.
+/// distribution; `policy` is needed by `high-mlp`. One progress phase per controller;
+/// `heuristic:tuned` is tuned with [`TuningSettings::default`] (see [`run_evaluation_with`]).
 pub fn run_evaluation(
     cfg: &Config,
     evaluation: &Evaluation,
+    policy: Option<&MlpPolicy>,
+    progress: &dyn Progress,
+) -> Result<Vec<ControllerReport>, ExperimentError> {
+    run_evaluation_with(
+        cfg,
+        evaluation,
+        &TuningSettings::default(),
+        policy,
+        progress,
+    )
+}
+
+/// [`run_evaluation`] with `heuristic:tuned` tuned by `tuning`: in `cfg`'s world (its
+/// `[perturbation]`), on tuning starts of their own stream, once per call; its report is
+/// named `heuristic:tuned` and carries `tuned_speed` and `tuning`.
+pub fn run_evaluation_with(
+    cfg: &Config,
+    evaluation: &Evaluation,
+    tuning: &TuningSettings,
     policy: Option<&MlpPolicy>,
     progress: &dyn Progress,
 ) -> Result<Vec<ControllerReport>, ExperimentError> {
@@ -456,6 +516,12 @@ pub fn run_evaluation(
     for spec in &evaluation.controllers {
         spec.validate(cfg.scenario.mpc.max_traversal_time())?;
     }
+    if evaluation
+        .controllers
+        .contains(&ControllerSpec::HeuristicTuned)
+    {
+        tuning.validate()?;
+    }
     let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
     let starts = evaluation_starts(&cfg.scenario.start, evaluation.seed, episodes);
     let setup = ClosedLoop::from_config(cfg);
@@ -463,12 +529,38 @@ pub fn run_evaluation(
         .num_threads(evaluation.jobs.unwrap_or(0))
         .build()?;
     let mut reports = Vec::new();
+    // Tuned once per world, however often the controller is listed.
+    let mut tuned: Option<TuningResult> = None;
     for spec in &evaluation.controllers {
+        let (flown, tuning_result) = match spec {
+            ControllerSpec::HeuristicTuned => {
+                let result = match &tuned {
+                    Some(r) => r.clone(),
+                    None => {
+                        progress.begin(
+                            "heuristic:tuned (tuning)",
+                            "episodes",
+                            tuning.episodes() as u64,
+                        );
+                        let r = pool.install(|| {
+                            tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, &|| {
+                                progress.advance(1, "")
+                            })
+                        })?;
+                        progress.finish();
+                        tuned = Some(r.clone());
+                        r
+                    }
+                };
+                (ControllerSpec::Heuristic(result.speed), Some(result))
+            }
+            other => (*other, None),
+        };
         progress.begin(&spec.name(), "episodes", episodes as u64);
-        let (report, _) = pool.install(|| {
+        let (mut report, _) = pool.install(|| {
             evaluate(
                 &mpc,
-                *spec,
+                flown,
                 policy,
                 &setup,
                 &starts,
@@ -477,6 +569,11 @@ pub fn run_evaluation(
             )
         })?;
         progress.finish();
+        if let Some(r) = tuning_result {
+            report.name = spec.name();
+            report.tuned_speed = Some(r.speed);
+            report.tuning = Some(r);
+        }
         reports.push(report);
     }
     Ok(reports)
@@ -488,9 +585,13 @@ pub fn markdown_table(reports: &[ControllerReport]) -> String {
         "| controller | episodes | pass rate [95 % CI] | miss median / p95 [m] | no crossing | crossing time [s] | final goal dist. [m] | inputs at bound | solver failures | solve ms median / p95 | step ms median / p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
+        let name = match r.tuned_speed {
+            Some(v) => format!("{} (V = {v})", r.name),
+            None => r.name.clone(),
+        };
         s += &format!(
             "| {} | {} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} | {} | {:.2} | {:.2} | {:.1} % | {} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
-            r.name,
+            name,
             r.episodes,
             100.0 * r.pass_rate,
             100.0 * r.pass_rate_ci95[0],
@@ -507,6 +608,11 @@ pub fn markdown_table(reports: &[ControllerReport]) -> String {
             r.step_ms.median,
             r.step_ms.p95,
         );
+    }
+    // The tuning of each tuned controller below the table: which V it chose, and from what.
+    for t in reports.iter().filter_map(|r| r.tuning.as_ref()) {
+        s += "\n";
+        s += &t.markdown();
     }
     s
 }

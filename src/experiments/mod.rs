@@ -10,6 +10,7 @@
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
+//! - [`tuning`]: `heuristic:tuned`, the distance/speed rule's `V` chosen on tuning starts.
 //! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
 //!   the closed-loop evaluation.
 //! - [`reproduce`]: the whole pipeline with its report; [`track_reproduce`]: the same for a
@@ -32,6 +33,7 @@ pub mod stats;
 pub mod track;
 pub mod track_reproduce;
 pub mod train;
+pub mod tuning;
 
 pub use error::ExperimentError;
 pub use progress::{Progress, Silent};

@@ -6,14 +6,15 @@ use super::collect::CollectSettings;
 use super::collection::run_collection;
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{
-    fly_and_record, markdown_table, run_evaluation, ControllerReport, ControllerSpec, Evaluation,
-    FlightStart,
+    fly_and_record, markdown_table, run_evaluation, run_evaluation_with, ControllerReport,
+    ControllerSpec, Evaluation, FlightStart,
 };
 use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, paired_markdown};
 use super::train::{train_policy, Training};
+use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
 use crate::learn::{sidecar_path, TrainSettings};
@@ -367,18 +368,25 @@ pub fn reproduce(
     progress.stage(&format!("[4/5] evaluation: {} episodes", scale.episodes));
     let t = Instant::now();
     let eval_seed = run.seed + 1_000_003;
-    let main = run_evaluation(
+    let tuning = if run.quick {
+        TuningSettings::sweep()
+    } else {
+        TuningSettings::default()
+    };
+    let main = run_evaluation_with(
         cfg,
         &Evaluation {
             controllers: vec![
                 ControllerSpec::HighMlp,
                 ControllerSpec::Standard,
                 ControllerSpec::Countdown(1.0),
+                ControllerSpec::HeuristicTuned,
             ],
             episodes: scale.episodes,
             seed: eval_seed,
             jobs: run.jobs,
         },
+        &tuning,
         Some(policy),
         progress,
     )?;
@@ -401,8 +409,8 @@ pub fn reproduce(
     );
     let _ = writeln!(
         report,
-        "{} episodes per controller from the same starts (seed {eval_seed}); `high-search` (Algorithm 1 online, the teacher) on the first {} of them.\n",
-        scale.episodes, scale.search_episodes
+        "{} episodes per controller from the same starts (seed {eval_seed}); `high-search` (Algorithm 1 online, the teacher) on the first {} of them. `heuristic:tuned` is the distance/speed rule with its V tuned on starts of its own ({}), never these.\n",
+        scale.episodes, scale.search_episodes, tuning.describe()
     );
     let mut all = main.clone();
     all.extend(teacher.iter().cloned());
@@ -439,18 +447,21 @@ pub fn reproduce(
     timings.insert("robustness_s".into(), json!(t.elapsed().as_secs_f64()));
     let _ = writeln!(
         report,
-        "### Under model mismatch, delay and noise (a short sweep)\n\n{} episodes per controller and level, the same starts and draws for every controller; pass rate [Wilson 95 % interval] at the middle and the hardest level of each perturbation (nominal: the first line). Figures and the tables: [robustness/robustness.md](robustness/robustness.md); the full sweep is `highmpc robustness`.\n",
-        sweep.episodes
+        "### Under model mismatch, delay and noise (a short sweep)\n\n{} episodes per controller and level, the same starts and draws for every controller; pass rate [Wilson 95 % interval] at the middle and the hardest level of each perturbation (nominal: the first line). Figures and the tables: [robustness/robustness.md](robustness/robustness.md); the full sweep is `highmpc robustness`. heuristic:tuned is tuned again in each world: {}.\n",
+        sweep.episodes,
+        sweep.tuning.describe()
     );
     let names: Vec<String> = sweep.controllers.iter().map(|c| c.name()).collect();
     let _ = writeln!(report, "| perturbation | level | {} |", names.join(" | "));
     let _ = writeln!(report, "|---|---|{}", "---|".repeat(names.len()));
     let cell = |x: &ControllerReport| {
         format!(
-            "{:.0} % [{:.0}, {:.0}]",
+            "{:.0} % [{:.0}, {:.0}]{}",
             100.0 * x.pass_rate,
             100.0 * x.pass_rate_ci95[0],
-            100.0 * x.pass_rate_ci95[1]
+            100.0 * x.pass_rate_ci95[1],
+            x.tuned_speed
+                .map_or(String::new(), |v| format!(" (V = {v})"))
         )
     };
     if let Some(first) = sweep_results.first() {

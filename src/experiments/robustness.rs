@@ -3,8 +3,9 @@
 //! Writes `robustness.json`, one figure per perturbation and a `robustness.md` summary.
 
 use super::error::{create_dir, write_err, ExperimentError};
-use super::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
+use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluation};
 use super::progress::Progress;
+use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
@@ -69,6 +70,9 @@ pub struct RobustnessSweep {
     pub seed: u64,
     /// Worker threads (`None`: all cores).
     pub jobs: Option<usize>,
+    /// How `heuristic:tuned` is tuned, again at every perturbation and level (in that world):
+    /// [`TuningSettings::sweep`] by default, coarser than `eval`'s to keep the sweep's cost.
+    pub tuning: TuningSettings,
 }
 
 impl RobustnessSweep {
@@ -82,8 +86,9 @@ impl RobustnessSweep {
         s
     }
 
-    /// The default sweep ([`DEFAULT_LEVELS`], `high-mlp`, `standard`, `countdown:1`) with
-    /// `episodes` per level.
+    /// The default sweep ([`DEFAULT_LEVELS`], `high-mlp`, `standard`, `countdown:1`,
+    /// `heuristic:tuned` tuned per world by [`TuningSettings::sweep`]) with `episodes` per
+    /// level.
     pub fn new(episodes: usize, seed: u64) -> Self {
         Self {
             levels: DEFAULT_LEVELS
@@ -94,10 +99,12 @@ impl RobustnessSweep {
                 ControllerSpec::HighMlp,
                 ControllerSpec::Standard,
                 ControllerSpec::Countdown(1.0),
+                ControllerSpec::HeuristicTuned,
             ],
             episodes,
             seed,
             jobs: None,
+            tuning: TuningSettings::sweep(),
         }
     }
 }
@@ -131,6 +138,9 @@ pub fn run_robustness(
     if sweep.jobs == Some(0) {
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
+    if sweep.controllers.contains(&ControllerSpec::HeuristicTuned) {
+        sweep.tuning.validate()?;
+    }
     if sweep.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
         return Err(ExperimentError::PolicyRequired {
             controller: ControllerSpec::HighMlp.name(),
@@ -160,7 +170,7 @@ pub fn run_robustness(
             seed: sweep.seed,
             jobs: sweep.jobs,
         };
-        run_evaluation(&c, &e, policy, progress)
+        run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)
     };
     let nominal = evaluate(Perturbation::default())?;
     let mut results = Vec::new();
@@ -214,6 +224,7 @@ pub fn run_robustness(
         "episodes_per_level": sweep.episodes,
         "seed": sweep.seed,
         "controllers": sweep.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "tuning": sweep.tuning,
         "perturbations": results.iter().map(|r| json!({
             "key": r.key,
             "label": r.label,
@@ -241,6 +252,13 @@ pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> Str
         "# Robustness sweep\n\n{} episodes per controller and level, the same starts and the same perturbation draws for every controller (seed {}). Pass rates with Wilson 95 % intervals.\n\n",
         sweep.episodes, sweep.seed
     );
+    if sweep.controllers.contains(&ControllerSpec::HeuristicTuned) {
+        let _ = writeln!(
+            md,
+            "heuristic:tuned is tuned again in every world (perturbation and level): {}; the V it chose follows each of its cells.\n",
+            sweep.tuning.describe()
+        );
+    }
     let mut not_better = Vec::new();
     for r in results {
         let _ = writeln!(md, "## {} ({})\n", r.key, r.label);
@@ -251,10 +269,12 @@ pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> Str
                 .iter()
                 .map(|x| {
                     format!(
-                        "{:.0} % [{:.0}, {:.0}]",
+                        "{:.0} % [{:.0}, {:.0}]{}",
                         100.0 * x.pass_rate,
                         100.0 * x.pass_rate_ci95[0],
-                        100.0 * x.pass_rate_ci95[1]
+                        100.0 * x.pass_rate_ci95[1],
+                        x.tuned_speed
+                            .map_or(String::new(), |v| format!(" (V = {v})"))
                     )
                 })
                 .collect();
