@@ -254,3 +254,289 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
             .is_empty());
     }
 }
+
+// ---- heuristic:tuned (issue 26): the rule's V chosen on tuning starts of their own ----
+
+mod tuned {
+    use super::*;
+    use highmpc::experiments::collect::episode_seed;
+    use highmpc::experiments::eval::{run_evaluation_with, ControllerReport, Evaluation};
+    use highmpc::experiments::tuning::{
+        track_tuning_starts, tune_heuristic, tune_track_heuristic, tuning_perturbation_seed,
+        tuning_starts, TuningResult, TuningSettings,
+    };
+    use highmpc::experiments::{ExperimentError, Silent};
+    use highmpc::task::track::Track;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The closed loop of a whole single-gate episode (the default 150 steps: the gate is
+    /// crossed at about 1.4 s).
+    fn full() -> (Config, GateMpc, ClosedLoop) {
+        let cfg = Config::default();
+        let mpc = GateMpc::new(cfg.scenario.mpc.clone()).unwrap();
+        let setup = ClosedLoop::from_config(&cfg);
+        (cfg, mpc, setup)
+    }
+
+    fn on(jobs: usize) -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build()
+            .unwrap()
+    }
+
+    /// Everything of a tuning, NaN-safe (the median miss is NaN without a crossing).
+    fn bits(r: &TuningResult) -> (Vec<f64>, Vec<usize>, Vec<u64>, f64, u64) {
+        let miss = r.median_miss_m.iter().map(|m| m.to_bits()).collect();
+        (r.grid.clone(), r.passes.clone(), miss, r.speed, r.seed)
+    }
+
+    #[test]
+    fn heuristic_tuned_parses_and_round_trips_its_name() {
+        let spec: ControllerSpec = "heuristic:tuned".parse().unwrap();
+        assert_eq!(spec, ControllerSpec::HeuristicTuned);
+        assert_eq!(spec.name(), "heuristic:tuned");
+        assert_eq!(spec.name().parse::<ControllerSpec>(), Ok(spec));
+        // Not a speed, and a fixed speed is still one.
+        assert!("heuristic:tune".parse::<ControllerSpec>().is_err());
+        assert_eq!(
+            "heuristic:3.75".parse::<ControllerSpec>(),
+            Ok(ControllerSpec::Heuristic(3.75))
+        );
+        assert!(spec.validate(0.1).is_ok());
+    }
+
+    #[test]
+    fn heuristic_tuned_is_not_flown_unresolved() {
+        let (cfg, mpc, setup) = super::setup();
+        let start = evaluation_starts(&cfg.scenario.start, 1, 1)[0];
+        match fly(&mpc, ControllerSpec::HeuristicTuned, None, &setup, start, 0) {
+            Err(ExperimentError::Setting { field, value, .. }) => {
+                assert_eq!((field, value.as_str()), ("controller", "heuristic:tuned"))
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn tuning_starts_never_coincide_with_evaluation_or_collection_starts() {
+        let cfg = Config::default();
+        let dist = &cfg.scenario.start;
+        for seed in [0, 1, 11, 1_000_003] {
+            let tuning = tuning_starts(dist, seed, 300);
+            assert_eq!(tuning.len(), 300);
+            // The same seed and the neighbouring seeds of the evaluation.
+            for eval_seed in [seed, seed + 1, seed.saturating_sub(1)] {
+                let eval = evaluation_starts(dist, eval_seed, 300);
+                for t in &tuning {
+                    assert!(
+                        eval.iter().all(|e| e.0 != t.0 && e.1 != t.1),
+                        "tuning seed {seed} shares a start with evaluation seed {eval_seed}"
+                    );
+                }
+            }
+            // Nor a collection's (episode e of collection seed s: stream 0 of its own key).
+            for s in [seed, 0, 1] {
+                for e in 0..300 {
+                    let c = dist.sample(&mut ChaCha8Rng::seed_from_u64(episode_seed(s, e)));
+                    assert!(
+                        !tuning.contains(&c),
+                        "tuning {seed}, collection {s}, episode {e}"
+                    );
+                }
+            }
+            // Reproducible: the same seed, the same starts.
+            assert_eq!(tuning, tuning_starts(dist, seed, 300));
+        }
+        // And the track's tuning starts are not its evaluation's.
+        let track = Track::mg2();
+        let t = track_tuning_starts(&cfg, &track, 11, 50);
+        let e = highmpc::experiments::track::track_starts(&cfg, &track, 11, 50);
+        assert!(t.iter().all(|s| e.iter().all(|x| x.0 != s.0)));
+    }
+
+    #[test]
+    fn tuning_is_reproducible_and_independent_of_the_thread_count() {
+        let (cfg, mpc, mut setup) = super::setup();
+        setup.perturbation.obs_noise_pos = 0.02;
+        setup.perturbation.wind = 0.5;
+        let tuning = TuningSettings {
+            grid: vec![2.0, 4.0],
+            starts: 3,
+            seed: 7,
+        };
+        let run = |jobs| {
+            on(jobs).install(|| {
+                tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
+            })
+        };
+        let one = run(1);
+        assert_eq!(bits(&one), bits(&run(2)));
+        assert_eq!(bits(&one), bits(&run(1)));
+        assert_eq!(one.perturbation, setup.perturbation);
+        // Another seed is another set of starts.
+        let other = TuningSettings { seed: 8, ..tuning };
+        let starts7 = tuning_starts(&cfg.scenario.start, 7, 3);
+        let starts8 = tuning_starts(&cfg.scenario.start, other.seed, 3);
+        assert_ne!(starts7, starts8);
+    }
+
+    #[test]
+    fn the_chosen_speed_passes_most_often_on_the_tuning_starts() {
+        let (cfg, mpc, setup) = full();
+        let tuning = TuningSettings {
+            grid: vec![1.5, 3.0, 5.0],
+            starts: 6,
+            seed: 3,
+        };
+        let r = on(2).install(|| {
+            tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
+        });
+        // Recounted here, one flight at a time, from the documented starts and draws.
+        let starts = tuning_starts(&cfg.scenario.start, 3, 6);
+        let passes: Vec<usize> = tuning
+            .grid
+            .iter()
+            .map(|&v| {
+                (0..6)
+                    .filter(|&i| {
+                        let seed = tuning_perturbation_seed(3, i);
+                        fly(
+                            &mpc,
+                            ControllerSpec::Heuristic(v),
+                            None,
+                            &setup,
+                            starts[i],
+                            seed,
+                        )
+                        .unwrap()
+                        .passed()
+                    })
+                    .count()
+            })
+            .collect();
+        assert_eq!(r.passes, passes);
+        let best = *passes.iter().max().unwrap();
+        let chosen = tuning.grid.iter().position(|&v| v == r.speed).unwrap();
+        assert_eq!(passes[chosen], best, "{r:?}");
+        // Among the ties, the smallest median miss.
+        for (i, &p) in passes.iter().enumerate() {
+            if p == best && i != chosen {
+                assert!(
+                    r.median_miss_m[chosen] <= r.median_miss_m[i] || r.median_miss_m[i].is_nan(),
+                    "{r:?}"
+                );
+            }
+        }
+        assert_eq!(r.pass_rate, best as f64 / 6.0);
+        assert_eq!((r.starts, r.seed, r.stream), (6, 3, 2));
+    }
+
+    #[test]
+    fn an_absurd_speed_loses_to_a_sensible_one() {
+        // At 100 m/s the rule asks to be at the gate now (t_tra ≈ 0.03 s) from metres away;
+        // at 0.2 m/s it always asks for the end of the horizon. 4 m/s is the issue's best.
+        let (cfg, mpc, setup) = full();
+        let tuning = TuningSettings {
+            grid: vec![0.2, 4.0, 100.0],
+            starts: 6,
+            seed: 5,
+        };
+        let r = on(2).install(|| {
+            tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
+        });
+        assert_eq!(r.speed, 4.0, "{r:?}");
+        assert!(
+            r.passes[1] > r.passes[0] && r.passes[1] > r.passes[2],
+            "{r:?}"
+        );
+    }
+
+    fn without_timings(r: &ControllerReport) -> serde_json::Value {
+        let mut v = serde_json::to_value(r).unwrap();
+        let o = v.as_object_mut().unwrap();
+        for key in [
+            "solve_ms",
+            "step_ms",
+            "policy_ms",
+            "name",
+            "tuned_speed",
+            "tuning",
+        ] {
+            o.remove(key);
+        }
+        v
+    }
+
+    #[test]
+    fn the_evaluation_flies_the_tuned_speed_and_reports_it() {
+        let mut cfg = Config::default();
+        cfg.perturbation.delay = 0.04;
+        let tuning = TuningSettings {
+            grid: vec![2.0, 4.0],
+            starts: 3,
+            seed: 1,
+        };
+        let e = Evaluation {
+            controllers: vec![ControllerSpec::HeuristicTuned],
+            episodes: 3,
+            seed: 9,
+            jobs: Some(2),
+        };
+        let reports = run_evaluation_with(&cfg, &e, &tuning, None, &Silent).unwrap();
+        let r = &reports[0];
+        assert_eq!(r.name, "heuristic:tuned");
+        let t = r.tuning.as_ref().unwrap();
+        assert_eq!(r.tuned_speed, Some(t.speed));
+        // Tuned in the evaluated world.
+        assert_eq!(t.perturbation, cfg.perturbation);
+        // Its statistics are those of heuristic:V* on the evaluation's starts.
+        let fixed = Evaluation {
+            controllers: vec![ControllerSpec::Heuristic(t.speed)],
+            ..e.clone()
+        };
+        let plain = run_evaluation_with(&cfg, &fixed, &tuning, None, &Silent).unwrap();
+        assert_eq!(without_timings(r), without_timings(&plain[0]));
+        assert_eq!(plain[0].tuned_speed, None);
+        // The JSON and the table say which V it chose.
+        let json = serde_json::to_value(r).unwrap();
+        assert_eq!(json["tuned_speed"].as_f64(), Some(t.speed));
+        assert_eq!(json["tuning"]["passes"].as_array().unwrap().len(), 2);
+        let md = highmpc::experiments::eval::markdown_table(&reports);
+        assert!(
+            md.contains(&format!("| heuristic:tuned (V = {}) |", t.speed)),
+            "{md}"
+        );
+        assert!(md.contains("Tuning of heuristic:tuned"), "{md}");
+        // A bad grid is refused before anything flies, naming the field.
+        let bad = TuningSettings {
+            grid: vec![],
+            ..tuning
+        };
+        match run_evaluation_with(&cfg, &e, &bad, None, &Silent) {
+            Err(ExperimentError::Setting { field, .. }) => assert_eq!(field, "tuning.grid"),
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_track_tuning_is_reproducible_and_counts_all_gates() {
+        let mut cfg = Config::default();
+        cfg.simulation.steps = 60;
+        let track = Track::mg2();
+        let p = cfg.perturbation;
+        let tuning = TuningSettings {
+            grid: vec![3.0, 50.0],
+            starts: 2,
+            seed: 4,
+        };
+        let run =
+            |jobs| on(jobs).install(|| tune_track_heuristic(&cfg, &track, &p, &tuning).unwrap());
+        let one = run(1);
+        assert_eq!(bits(&one), bits(&run(2)));
+        assert_eq!(one.passes.len(), 2);
+        assert!(one.passes.iter().all(|&n| n <= 2));
+        assert!(tuning.grid.contains(&one.speed));
+    }
+}

@@ -14,7 +14,7 @@ use super::progress::Progress;
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, paired_markdown};
 use super::train::{train_policy, Training};
-use super::tuning::TuningSettings;
+use super::tuning::{speed_grid, TuningSettings};
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
 use crate::learn::{sidecar_path, TrainSettings};
@@ -436,6 +436,13 @@ pub fn reproduce(
     let mut sweep =
         super::robustness::RobustnessSweep::short((scale.episodes / 20).max(10), eval_seed);
     sweep.jobs = run.jobs;
+    // Tuned again in each of the sweep's worlds: as many tuning starts as the sweep's
+    // episodes, a coarser grid at the reduced scale, to keep the short sweep short.
+    sweep.tuning = TuningSettings {
+        grid: speed_grid(1.0, 8.0, if run.quick { 1.0 } else { 0.5 }),
+        starts: sweep.episodes,
+        ..TuningSettings::sweep()
+    };
     progress.stage(&format!(
         "[4/5] robustness: {} perturbations at two levels, {} episodes each",
         sweep.levels.len(),
