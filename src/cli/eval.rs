@@ -173,11 +173,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
         None => None,
     };
     let controllers = if args.controllers.is_empty() {
-        if policy.is_some() {
-            vec![ControllerSpec::HighMlp, ControllerSpec::Standard]
-        } else {
-            vec![ControllerSpec::Standard]
-        }
+        highmpc::experiments::eval::default_controllers(policy.is_some())
     } else {
         args.controllers.clone()
     };

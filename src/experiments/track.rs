@@ -373,15 +373,32 @@ pub fn run_track_evaluation(
         check_policy(p, track)?;
     }
     for spec in &evaluation.controllers {
-        track_policy(*spec, cfg.solver.clone(), evaluation, 1.0)?;
+        if *spec != ControllerSpec::HeuristicTuned {
+            track_policy(*spec, cfg.solver.clone(), evaluation, 1.0)?;
+        }
     }
     let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(evaluation.jobs.unwrap_or(0))
         .build()?;
     let mut reports = Vec::new();
-    for spec in &evaluation.controllers {
-        progress.begin(&spec.name(), "episodes", starts.len() as u64);
+    for named in &evaluation.controllers {
+        // The tuned rule: one V for the track, chosen on its own starts in this world.
+        let tuned = match named {
+            ControllerSpec::HeuristicTuned => Some(pool.install(|| {
+                super::tuning::tune_track_heuristic(
+                    cfg,
+                    track,
+                    &evaluation.perturbation,
+                    &super::tuning::TuningSettings::default(),
+                )
+            })?),
+            _ => None,
+        };
+        let spec = &tuned
+            .as_ref()
+            .map_or(*named, |t| ControllerSpec::Heuristic(t.speed));
+        progress.begin(&named.name(), "episodes", starts.len() as u64);
         let episodes: Vec<TrackEpisode> = pool.install(|| {
             starts
                 .par_iter()
@@ -395,7 +412,11 @@ pub fn run_track_evaluation(
                 .collect::<Result<_, _>>()
         })?;
         progress.finish();
-        reports.push(summarize_track(track, spec.name(), &episodes));
+        let name = match &tuned {
+            Some(t) => format!("{} (V = {})", named.name(), t.speed),
+            None => spec.name(),
+        };
+        reports.push(summarize_track(track, name, &episodes));
     }
     Ok(reports)
 }
