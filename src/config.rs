@@ -103,7 +103,7 @@ pub struct Config {
     /// delay, measurement noise, the real gate); nominal by default. highmpc eval --perturb
     /// KEY=VALUE overrides an entry.
     pub perturbation: Perturbation,
-    /// The closed loop's estimators on a track (issue 27): the gates' dynamics, the quadrotor's
+    /// The closed loop's estimators on a track: the gates' dynamics, the quadrotor's
     /// thrust scale and wind, the actuation delay; all off by default. eval and fly --track
     /// --estimate gate|disturbance and --compensate-delay switch them on.
     pub estimation: EstimationSettings,

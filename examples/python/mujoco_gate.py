@@ -1,4 +1,4 @@
-"""highmpc's controllers flying the swinging gate in MuJoCo (issue 28, the MuJoCo part).
+"""highmpc's controllers flying the swinging gate in MuJoCo.
 
 The plant is MuJoCo's, not highmpc's: ``mujoco_gate.xml`` (next to this file) holds a
 Crazyflie-2.x-class quadrotor (mass, inertia, arm, rotor thrust and torque coefficients of

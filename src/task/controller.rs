@@ -85,7 +85,7 @@ pub enum ControlError {
     },
 }
 
-/// The estimators of a controller and what they need between steps (issue 27).
+/// The estimators of a controller and what they need between steps.
 #[derive(Clone, Debug)]
 struct Estimation {
     settings: EstimationSettings,

@@ -251,7 +251,7 @@ impl RewardOracle for GateRewardOracle {
                 let mut status = report.as_ref().map_or(SolveStatus::NonFinite, |r| r.status);
                 // A failure is retried once, cold, with the default settings: most failures
                 // are the teacher's short iteration limit or a misleading warm start, not the
-                // problem (issue 10's analysis, BENCHMARKS.md), and a failed sample takes the
+                // problem (BENCHMARKS.md), and a failed sample takes the
                 // worst reward of its batch. The retry's solver is the rare path's own.
                 let mut retry = None;
                 if !status.is_success() {

@@ -1,4 +1,4 @@
-//! Estimation for a world the MPC does not know exactly (issue 27): the gate's state and
+//! Estimation for a world the MPC does not know exactly: the gate's state and
 //! parameters from its measured motion ([`GateEstimator`]), the quadrotor's thrust scale and
 //! external acceleration from its measured state ([`DisturbanceEstimator`]), and the state
 //! predicted over a known actuation delay ([`InputBuffer`]).

@@ -5,7 +5,7 @@ use super::{DisturbanceSettings, GateEstimatorSettings};
 use crate::param::{check, fmt_f64, non_negative, ParamError};
 
 crate::schema! {
-/// The estimators of the closed loop (issue 27). Everything is off by default: the controller
+/// The estimators of the closed loop. Everything is off by default: the controller
 /// then runs exactly as without this table.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
