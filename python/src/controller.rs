@@ -56,6 +56,13 @@ fn make_policy(
     Ok(match spec {
         ControllerSpec::Standard => Box::new(TrackStandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
+        ControllerSpec::HeuristicTuned => {
+            return Err(value_error(
+                "controller: heuristic:tuned is tuned by an evaluation (thousands of flights): \
+                 run `highmpc eval --controller heuristic:tuned --json`, read its tuned_speed V \
+                 and pass heuristic:V",
+            ))
+        }
         ControllerSpec::Countdown(t) => {
             if track.gates.len() != 1 {
                 return Err(value_error(format!(

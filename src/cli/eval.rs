@@ -30,7 +30,8 @@ pub struct EvalArgs {
     pub seed: Option<u64>,
     /// Controller (repeatable): high-mlp, high-search (Algorithm 1 online: slow), standard,
     /// countdown:T (T within [0, 2·horizon·dt]), heuristic[:V] (t_tra = distance / V, V in m/s,
-    /// default 3). Default: high-mlp (with --policy) and standard.
+    /// default 3), heuristic:tuned (V chosen on tuning starts of their own, in the same world).
+    /// Default: high-mlp (with --policy), standard, countdown:1 and heuristic:tuned.
     #[arg(long = "controller", value_parser = parse_controller)]
     pub controllers: Vec<ControllerSpec>,
     /// Worker threads (default: all cores); results do not depend on it, timings do.
@@ -212,7 +213,7 @@ pub struct FlyArgs {
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Controller: high-mlp (default with --policy), high-search, standard (default without),
-    /// countdown:T.
+    /// heuristic[:V], countdown:T.
     #[arg(long, value_parser = parse_controller)]
     pub controller: Option<ControllerSpec>,
     /// Random start from this seed (docs/problem.md §4's distribution): episode 0 of `eval

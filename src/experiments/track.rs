@@ -604,18 +604,7 @@ impl TrackPolicy for TrackMlpPolicy<'_> {
         gates: &[GateState],
         next: usize,
     ) -> TrackDecision {
-        let track = mpc.track();
-        let m = self.policy.outputs;
-        let obs = track_observation(&track.gates, gates, next, m, &track.goal, quad);
-        let left = track.gates.len().saturating_sub(next).min(m);
-        let times: Vec<f64> = self
-            .policy
-            .predict(&obs)
-            .iter()
-            .take(left)
-            .map(|t| t.clamp(0.0, self.t_max))
-            .collect();
-        TrackDecision::high(&times)
+        self.policy.decision(mpc, quad, gates, next, self.t_max)
     }
 }
 

@@ -35,8 +35,33 @@ impl TrackPolicy for MlpPolicy {
     }
 }
 
+impl TrackMlp {
+    /// The traversal times of the gates ahead from their observation, as many as are left,
+    /// each clipped to `[0, t_max]`.
+    pub fn decision(
+        &self,
+        mpc: &TrackMpc,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        t_max: f64,
+    ) -> TrackDecision {
+        let track = mpc.track();
+        let m = self.outputs;
+        let obs = track_observation(&track.gates, gates, next, m, &track.goal, quad);
+        let left = track.gates.len().saturating_sub(next).min(m);
+        let times: Vec<f64> = self
+            .predict(&obs)
+            .iter()
+            .take(left)
+            .map(|&t| clip(t, t_max))
+            .collect();
+        TrackDecision::high(&times)
+    }
+}
+
 impl TrackPolicy for TrackMlp {
-    /// The traversal times of the gates ahead from their observation, as many as are left.
+    /// [`TrackMlp::decision`] with the MPC's `2T`.
     fn decide(
         &mut self,
         mpc: &TrackMpc,
@@ -45,17 +70,6 @@ impl TrackPolicy for TrackMlp {
         gates: &[GateState],
         next: usize,
     ) -> TrackDecision {
-        let track = mpc.track();
-        let m = self.outputs;
-        let obs = track_observation(&track.gates, gates, next, m, &track.goal, quad);
-        let left = track.gates.len().saturating_sub(next).min(m);
-        let t_max = mpc.config().max_traversal_time();
-        let times: Vec<f64> = self
-            .predict(&obs)
-            .iter()
-            .take(left)
-            .map(|&t| clip(t, t_max))
-            .collect();
-        TrackDecision::high(&times)
+        self.decision(mpc, quad, gates, next, mpc.config().max_traversal_time())
     }
 }
