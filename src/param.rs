@@ -69,6 +69,18 @@ pub fn check(ok: bool, name: &str, value: f64, expected: &str) -> Result<(), Par
     }
 }
 
+/// A duration `value` \[s\] that is a whole number of `step`s (within 1e-9); `steps` names
+/// them in the message ("simulation", "control"). Returns how many.
+pub fn whole_steps(name: &str, value: f64, step: f64, steps: &str) -> Result<usize, ParamError> {
+    let n = value / step;
+    let expected = format!(
+        "a whole number of {steps} steps of {} s (within 1e-9)",
+        fmt_f64(step)
+    );
+    check((n - n.round()).abs() <= 1e-9, name, value, &expected)?;
+    Ok(n.round() as usize)
+}
+
 /// A finite number.
 pub fn finite(name: &str, v: f64) -> Result<(), ParamError> {
     check(v.is_finite(), name, v, "a finite number")

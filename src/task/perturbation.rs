@@ -5,7 +5,7 @@
 use super::mpc::{GateState, Input, State};
 use super::track::TrackGate;
 use crate::model::{ContinuousModel, Pendulum, Quadrotor};
-use crate::param::{check, fmt_f64, non_negative, positive, ParamError};
+use crate::param::{non_negative, positive, ParamError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -79,17 +79,7 @@ impl Perturbation {
         positive("thrust_scale", self.thrust_scale)?;
         non_negative("drag", self.drag)?;
         non_negative("delay", self.delay)?;
-        let steps = self.delay / step;
-        let expected = format!(
-            "a whole number of simulation steps of {} s (within 1e-9)",
-            fmt_f64(step)
-        );
-        check(
-            (steps - steps.round()).abs() <= 1e-9,
-            "delay",
-            self.delay,
-            &expected,
-        )?;
+        crate::param::whole_steps("delay", self.delay, step, "simulation")?;
         non_negative("obs_noise_pos", self.obs_noise_pos)?;
         non_negative("obs_noise_vel", self.obs_noise_vel)?;
         non_negative("obs_noise_att", self.obs_noise_att)?;

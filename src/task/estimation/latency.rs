@@ -9,7 +9,7 @@
 
 use super::super::mpc::{Input, State};
 use crate::model::{rk4_step, ContinuousModel};
-use crate::param::{check, fmt_f64, non_negative, positive, ParamError};
+use crate::param::{check, non_negative, positive, ParamError};
 use std::collections::VecDeque;
 
 /// The inputs sent but not yet applied by a plant with a delay of `n` control steps.
@@ -50,19 +50,14 @@ impl InputBuffer {
     pub fn from_delay(delay: f64, step: f64, initial: Input) -> Result<Self, ParamError> {
         positive("step", step)?;
         non_negative("delay", delay)?;
-        let steps = delay / step;
-        let expected = format!(
-            "a whole number of control steps of {} s (within 1e-9)",
-            fmt_f64(step)
-        );
+        let steps = crate::param::whole_steps("delay", delay, step, "control")?;
         check(
-            (steps - steps.round()).abs() <= 1e-9,
+            delay / step <= 1e6,
             "delay",
             delay,
-            &expected,
+            "at most 1e6 control steps",
         )?;
-        check(steps <= 1e6, "delay", delay, "at most 1e6 control steps")?;
-        Ok(Self::new(steps.round() as usize, initial))
+        Ok(Self::new(steps, initial))
     }
 
     /// The delay in control steps.

@@ -2,7 +2,7 @@
 //! gate|disturbance` and `--compensate-delay` on `eval` and `fly`).
 
 use super::{DisturbanceSettings, GateEstimatorSettings};
-use crate::param::{check, fmt_f64, non_negative, ParamError};
+use crate::param::{fmt_f64, non_negative, ParamError};
 
 crate::schema! {
 /// The estimators of the closed loop. Everything is off by default: the controller
@@ -42,17 +42,7 @@ impl EstimationSettings {
     pub fn validate(&self, step: f64) -> Result<(), ParamError> {
         if let Some(delay) = self.delay {
             non_negative("delay", delay)?;
-            let steps = delay / step;
-            let expected = format!(
-                "a whole number of simulation steps of {} s (within 1e-9)",
-                fmt_f64(step)
-            );
-            check(
-                (steps - steps.round()).abs() <= 1e-9,
-                "delay",
-                delay,
-                &expected,
-            )?;
+            crate::param::whole_steps("delay", delay, step, "simulation")?;
         }
         self.gate_estimator
             .validate()
