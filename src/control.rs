@@ -7,7 +7,7 @@
 //! task may give ([`RecedingHorizon::set_recovery_guess`]), and then the safe input is applied.
 //!
 //! * [`RecedingHorizon`] is that logic over an [`Ocp`] and a [`Solver`] the caller owns (the
-//!   gate task's [`ClosedLoop`](crate::task::ClosedLoop) uses it with its pooled solvers);
+//!   task's [`FlightController`](crate::task::FlightController) uses it);
 //! * [`Controller`] owns the problem and the solver as well: the one object a new robot needs.
 //!
 //! ```

@@ -6,7 +6,7 @@ use highmpc::experiments::eval::{run_evaluation, ControllerReport, ControllerSpe
 use highmpc::experiments::progress::Silent;
 use highmpc::solver::SolverSettings;
 use highmpc::task::{
-    run_episode, run_perturbed_episode, GateMpc, MpcConfig, Perturbation, SimConfig,
+    run_episode, run_perturbed_episode, FlightController, MpcConfig, Perturbation, SimConfig,
     StandardPolicy, StartDistribution,
 };
 use rand::SeedableRng;
@@ -15,17 +15,17 @@ use rand_chacha::ChaCha8Rng;
 /// The fixed test flight: standard MPC from one random start for 60 steps, in the world `p`
 /// (`None`: through the unperturbed `run_episode`); the true states.
 fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
-    let mut solver = mpc.solver(SolverSettings::default()).unwrap();
+    let controller =
+        FlightController::single_gate(&MpcConfig::default(), SolverSettings::default()).unwrap();
     let start = StartDistribution::default().sample(&mut ChaCha8Rng::seed_from_u64(4));
     let sim = SimConfig {
         steps: 60,
         ..SimConfig::default()
     };
-    let (mpc, solver, policy) = (&mut mpc, &mut solver, &mut StandardPolicy);
+    let policy = &mut StandardPolicy;
     let ep = match p {
-        Some((p, seed)) => run_perturbed_episode(mpc, solver, policy, start, &sim, p, seed),
-        None => run_episode(mpc, solver, policy, start, &sim),
+        Some((p, seed)) => run_perturbed_episode(controller, policy, start, &sim, p, seed),
+        None => run_episode(controller, policy, start, &sim),
     };
     ep.steps.iter().map(|s| s.quad.into()).collect()
 }

@@ -9,11 +9,11 @@ use crate::policy::Policy;
 use highmpc::config::Config;
 use highmpc::experiments::eval::MlpHighLevel;
 use highmpc::plot::{flight_frame_rgb, Flight};
-use highmpc::solver::{SolveStatus, Solver};
+use highmpc::solver::SolveStatus;
+use highmpc::task::track::TrackLoop;
 use highmpc::task::{
-    observation, run_episode, ClosedLoop as LibClosedLoop, CountdownPolicy, Crossing, Decision,
-    EpisodeResult, GateMpc, GateState, HighLevelPolicy, Input, Mode, SimConfig, StandardPolicy,
-    State,
+    observation, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, FlightController,
+    GateState, HighLevelPolicy, Input, Mode, MpcConfig, SimConfig, StandardPolicy, State,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
@@ -31,10 +31,12 @@ pub struct ClosedLoop {
     config: Config,
     sim: SimConfig,
     mode: Mode,
-    mpc: GateMpc,
-    solver: Solver<10, 4>,
-    /// The library's closed loop (the same steps as `run_episode`'s).
-    closed_loop: LibClosedLoop,
+    /// The MPC's configuration (the gate, the longest traversal time).
+    mpc: MpcConfig,
+    /// The paper's controller, reset by every `reset` (the loop's own copy flies).
+    controller: FlightController,
+    /// The library's loop on the one-gate track (the same steps as `run_episode`'s).
+    closed_loop: TrackLoop,
     started: bool,
     /// Per step: time, quadrotor and gate states at its start, planned positions (for
     /// `render_rgb`).
@@ -60,18 +62,16 @@ impl ClosedLoop {
     fn new(config: Option<&Bound<'_, PyAny>>, mode: &str) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let mode = self::mode(mode)?;
-        let (mpc, settings) = crate::mpc::build(&cfg)?;
-        let solver = mpc
-            .solver(settings)
-            .map_err(|e| value_error(format!("config: {e}")))?;
+        let (controller, mpc) = single_gate_controller(&cfg)?;
         let sim = cfg.simulation.clone();
+        let start = (State::zeros(), vec![GateState::zeros()]);
         Ok(Self {
             config: cfg,
             sim: sim.clone(),
             mode,
             mpc,
-            solver,
-            closed_loop: LibClosedLoop::new((State::zeros(), GateState::zeros()), sim.clone()),
+            closed_loop: TrackLoop::new(controller.clone(), start, sim),
+            controller,
             started: false,
             history: Vec::new(),
         })
@@ -91,10 +91,9 @@ impl ClosedLoop {
 
     /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised).
     fn reset(&mut self, quad: &Bound<'_, PyAny>, gate: &Bound<'_, PyAny>) -> PyResult<()> {
-        let start = (plant_state(quad)?, gate_state(gate)?);
-        self.closed_loop = LibClosedLoop::new(start, self.sim.clone());
+        let start = (plant_state(quad)?, vec![gate_state(gate)?]);
+        self.closed_loop = TrackLoop::new(self.controller.clone(), start, self.sim.clone());
         self.history.clear();
-        self.solver.reset();
         self.started = true;
         Ok(())
     }
@@ -117,13 +116,13 @@ impl ClosedLoop {
             Mode::Standard => Decision::Standard,
             Mode::High => {
                 let t = t_tra.ok_or_else(|| value_error("t_tra: required for mode \"high\""))?;
-                check_t_tra(t, self.mpc.config().max_traversal_time(), "t_tra")?;
+                check_t_tra(t, self.mpc.max_traversal_time(), "t_tra")?;
                 Decision::High { traversal_time: t }
             }
         };
         let (t, input, status, iterations, solve_ms, crossed) =
             py.detach(|| self.advance(decision));
-        let h = self.mpc.config().horizon;
+        let h = self.mpc.horizon;
         let d = PyDict::new(py);
         d.set_item("t", t)?;
         d.set_item(
@@ -138,14 +137,22 @@ impl ClosedLoop {
             "plan",
             to_numpy(py, &[h + 1, 10], flatten(self.solver_plan()))?,
         )?;
-        let gate_plan: Vec<f64> = crate::mpc::gate_arrays(&self.mpc).1;
+        let pend = &self.mpc.pendulum;
+        let gate_plan: Vec<f64> = self
+            .closed_loop
+            .controller()
+            .mpc()
+            .prediction(0)
+            .unwrap_or_default()
+            .iter()
+            .flat_map(|s| pend.position(s).iter().copied().collect::<Vec<_>>())
+            .collect();
         d.set_item("gate_plan", to_numpy(py, &[h + 1, 3], gate_plan)?)?;
-        match (crossed, self.closed_loop.crossing()) {
+        match (crossed, self.crossing_now()) {
             (true, Some(c)) => d.set_item("crossing", crossing_dict(py, &c)?)?,
             _ => d.set_item("crossing", py.None())?,
         }
-        let pend = &self.mpc.config().pendulum;
-        let p = pend.position(&self.closed_loop.gate());
+        let p = pend.position(&self.gate_now());
         let q = &self.closed_loop.quad();
         let distance =
             ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt();
@@ -153,7 +160,7 @@ impl ClosedLoop {
         d.set_item(
             "gate",
             to_numpy(py, &[2], {
-                let g = self.closed_loop.gate();
+                let g = self.gate_now();
                 vec![g[0], g[1]]
             })?,
         )?;
@@ -162,18 +169,18 @@ impl ClosedLoop {
             to_numpy(py, &[3], p.iter().copied().collect())?,
         )?;
         d.set_item("distance", distance)?;
-        let o = observation(pend, &self.closed_loop.quad(), &self.closed_loop.gate());
+        let o = observation(pend, &self.closed_loop.quad(), &self.gate_now());
         d.set_item("observation", to_numpy(py, &[o.len()], o.to_vec())?)?;
-        d.set_item("failures", self.closed_loop.failures())?;
+        d.set_item("failures", self.closed_loop.control_stats().failures)?;
         Ok(d)
     }
 
     /// The 9-D observation `o = s_quad − s_gate` of the current states.
     fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let o = observation(
-            &self.mpc.config().pendulum,
+            &self.mpc.pendulum,
             &self.closed_loop.quad(),
-            &self.closed_loop.gate(),
+            &self.gate_now(),
         );
         to_numpy(py, &[o.len()], o.to_vec())
     }
@@ -188,7 +195,7 @@ impl ClosedLoop {
     #[getter]
     fn gate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         to_numpy(py, &[2], {
-            let g = self.closed_loop.gate();
+            let g = self.gate_now();
             vec![g[0], g[1]]
         })
     }
@@ -196,11 +203,7 @@ impl ClosedLoop {
     /// The gate centre position (3,).
     #[getter]
     fn gate_position<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let p = self
-            .mpc
-            .config()
-            .pendulum
-            .position(&self.closed_loop.gate());
+        let p = self.mpc.pendulum.position(&self.gate_now());
         to_numpy(py, &[3], p.iter().copied().collect())
     }
 
@@ -231,14 +234,13 @@ impl ClosedLoop {
     /// The largest traversal time `2T` [s].
     #[getter]
     fn max_traversal_time(&self) -> f64 {
-        self.mpc.config().max_traversal_time()
+        self.mpc.max_traversal_time()
     }
 
     /// The first crossing of the gate plane so far (a dict), or None.
     #[getter]
     fn crossing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        self.closed_loop
-            .crossing()
+        self.crossing_now()
             .as_ref()
             .map(|c| crossing_dict(py, c))
             .transpose()
@@ -247,27 +249,27 @@ impl ClosedLoop {
     /// Steps whose solve failed so far (a fallback input was applied).
     #[getter]
     fn failures(&self) -> usize {
-        self.closed_loop.failures()
+        self.closed_loop.control_stats().failures
     }
 
     /// The current frame of the animated 3-D view `highmpc fly` writes as a GIF: the
     /// quadrotor's body axes, the path flown and the last plan, the gate; an RGB array
     /// (height, width, 3) of uint8.
     fn render_rgb<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
-        let pend = &self.mpc.config().pendulum;
+        let pend = &self.mpc.pendulum;
         let mut f = Flight {
             title: "highmpc/SwingingGate-v0".into(),
             pivot: pend.pivot,
             gate_width: 2.0 * highmpc::task::sim::GATE_HALF_WIDTH,
             gate_height: 2.0 * highmpc::task::sim::GATE_HALF_HEIGHT,
-            crossing_time: self.closed_loop.crossing().map(|c| c.time),
-            passed: self.closed_loop.crossing().map(|c| c.passed),
+            crossing_time: self.crossing_now().map(|c| c.time),
+            passed: self.crossing_now().map(|c| c.passed),
             ..Flight::default()
         };
         let now = (
             self.t(),
             self.closed_loop.quad(),
-            self.closed_loop.gate(),
+            self.gate_now(),
             self.history.last().map(|h| h.3.clone()).unwrap_or_default(),
         );
         for (t, q, g, plan) in self.history.iter().chain(std::iter::once(&now)) {
@@ -280,7 +282,7 @@ impl ClosedLoop {
         }
         let k = f.t.len() - 1;
         let (w, h, pixels) = py
-            .detach(|| flight_frame_rgb(&f, k, self.closed_loop.crossing().is_some()))
+            .detach(|| flight_frame_rgb(&f, k, self.crossing_now().is_some()))
             .map_err(|e| value_error(e.to_string()))?;
         let arr = numpy::ndarray::Array3::from_shape_vec((h as usize, w as usize, 3), pixels)
             .map_err(|e| value_error(e.to_string()))?;
@@ -290,7 +292,7 @@ impl ClosedLoop {
     /// The MPC's gate pivot, cord length, and opening half-sizes (for drawing):
     /// `{"pivot": (3,), "length": float, "half_width": float, "half_height": float}`.
     fn gate_geometry<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let p = &self.mpc.config().pendulum;
+        let p = &self.mpc.pendulum;
         let d = PyDict::new(py);
         d.set_item("pivot", p.pivot.to_vec())?;
         d.set_item("length", p.length)?;
@@ -302,33 +304,53 @@ impl ClosedLoop {
 
 impl ClosedLoop {
     fn solver_plan(&self) -> &[State] {
-        self.solver.states()
+        self.closed_loop.controller().solver().states()
+    }
+
+    fn gate_now(&self) -> GateState {
+        self.closed_loop.gates()[0]
+    }
+
+    fn crossing_now(&self) -> Option<Crossing> {
+        self.closed_loop.crossings()[0]
     }
 
     /// One step of the library's closed loop (the step `run_episode` takes). Returns
     /// `(t, input, status, iterations, solve_ms, crossed_now)`.
     fn advance(&mut self, decision: Decision) -> (f64, Input, SolveStatus, usize, f64, bool) {
-        let (quad, gate) = (self.closed_loop.quad(), self.closed_loop.gate());
-        let step = self
-            .closed_loop
-            .step(&mut self.mpc, &mut self.solver, decision);
+        let (t, quad, gate) = (
+            self.closed_loop.time(),
+            self.closed_loop.quad(),
+            self.gate_now(),
+        );
+        let before = self.closed_loop.next_gate();
+        let command = self.closed_loop.step(&decision.into());
         let plan = self
-            .solver
-            .states()
+            .solver_plan()
             .iter()
             .map(|x| [x[0], x[1], x[2]])
             .collect();
-        self.history.push((step.t, quad, gate, plan));
-        let solve_ms = step.solve_time.as_secs_f64() * 1e3;
+        self.history.push((t, quad, gate, plan));
+        let solve_ms = command.solve_time.as_secs_f64() * 1e3;
+        let crossed = self.closed_loop.next_gate() > before;
         (
-            step.t,
-            step.input,
-            step.status,
-            step.iterations,
+            t,
+            command.input,
+            command.status,
+            command.iterations,
             solve_ms,
-            step.crossed,
+            crossed,
         )
     }
+}
+
+/// The paper's controller of the configuration (`[scenario]`, `[solver]`) and its MPC's
+/// configuration.
+fn single_gate_controller(cfg: &Config) -> PyResult<(FlightController, MpcConfig)> {
+    let (mpc, settings) = crate::mpc::build(cfg)?;
+    let controller = FlightController::single_gate(mpc.config(), settings)
+        .map_err(|e| value_error(format!("config: {e}")))?;
+    Ok((controller, mpc.config().clone()))
 }
 
 /// A high-level policy from Python's side of `fly`.
@@ -369,13 +391,10 @@ pub fn fly<'py>(
     let gate = gate_state(gate)?;
     let mode = self::mode(mode)?;
     let cfg = self::config(config)?;
-    let (mpc, settings) = crate::mpc::build(&cfg)?;
+    let (mpc, _) = crate::mpc::build(&cfg)?;
+    let (controller, _) = single_gate_controller(&cfg)?;
     let mut sim = cfg.simulation.clone();
     sim.record_plans = record_plans;
-    let mut solver = mpc
-        .solver(settings)
-        .map_err(|e| value_error(format!("config: {e}")))?;
-    let mut local = mpc.clone();
     let mut hl = match (mode, &policy, countdown) {
         (Mode::Standard, None, None) => FlyPolicy::Standard(StandardPolicy),
         (Mode::High, Some(p), None) => FlyPolicy::Mlp(MlpHighLevel::new(&p.inner, &mpc)),
@@ -392,8 +411,7 @@ pub fn fly<'py>(
             ))
         }
     };
-    let ep: EpisodeResult =
-        py.detach(|| run_episode(&mut local, &mut solver, &mut hl, (quad, gate), &sim));
+    let ep: EpisodeResult = py.detach(|| run_episode(controller, &mut hl, (quad, gate), &sim));
     let n = ep.steps.len();
     let h = mpc.config().horizon;
     let d = PyDict::new(py);

@@ -15,8 +15,8 @@ use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::{
-    observation, run_episode, Decision, GateMpc, SimConfig, StartDistribution, TeacherMethod,
-    TeacherPolicy, TeacherSettings,
+    observation, run_episode, Decision, FlightController, GateMpc, SimConfig, StartDistribution,
+    TeacherMethod, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -201,9 +201,9 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
     let seed = episode_seed(settings.seed, e);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let start = settings.start.sample(&mut rng);
-    let mut mpc = mpc.clone();
-    let mut solver = match mpc.solver(settings.loop_solver.clone()) {
-        Ok(s) => s,
+    let controller = match FlightController::single_gate(mpc.config(), settings.loop_solver.clone())
+    {
+        Ok(c) => c,
         Err(_) => return EpisodeData::default(),
     };
     let teacher_settings = TeacherSettings {
@@ -211,12 +211,12 @@ pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> E
         step: settings.sim.step,
         ..settings.teacher.clone()
     };
-    let mut teacher = TeacherPolicy::new(&mpc, teacher_settings);
+    let mut teacher = TeacherPolicy::new(mpc, teacher_settings);
     let sim = SimConfig {
         steps: settings.episode_len(e),
         ..settings.sim.clone()
     };
-    let result = run_episode(&mut mpc, &mut solver, &mut teacher, start, &sim);
+    let result = run_episode(controller, &mut teacher, start, &sim);
     let pend = mpc.config().pendulum;
     let mut data = Dataset::with_capacity(result.steps.len());
     let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());

@@ -12,9 +12,9 @@ use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::{
-    observation, run_perturbed_episode, CountdownPolicy, Decision, EpisodeResult, GateMpc,
-    GateState, HighLevelPolicy, Perturbation, SimConfig, StandardPolicy, StartDistribution, State,
-    TeacherPolicy, TeacherSettings,
+    observation, run_perturbed_episode, CountdownPolicy, Decision, EpisodeResult, FlightController,
+    GateMpc, GateState, HighLevelPolicy, Perturbation, SimConfig, StandardPolicy,
+    StartDistribution, State, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -264,36 +264,22 @@ pub fn fly(
     seed: u64,
 ) -> Result<EpisodeResult, ExperimentError> {
     let (teacher, sim) = (&setup.teacher, &setup.sim);
-    let mut local = mpc.clone();
-    let mut solver = mpc.solver(setup.solver.clone())?;
+    let controller = FlightController::single_gate(mpc.config(), setup.solver.clone())?;
     let p = &setup.perturbation;
-    let run_episode =
-        |mpc: &mut GateMpc,
-         solver: &mut crate::solver::Solver<10, 4>,
-         hl: &mut dyn crate::task::HighLevelPolicy,
-         start,
-         sim: &SimConfig| { run_perturbed_episode(mpc, solver, hl, start, sim, p, seed) };
+    let run =
+        |hl: &mut dyn HighLevelPolicy| run_perturbed_episode(controller, hl, start, sim, p, seed);
     Ok(match spec {
         ControllerSpec::HighMlp => {
             let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
                 controller: spec.name(),
             })?;
-            let mut hl = MlpHighLevel::new(p, mpc);
-            run_episode(&mut local, &mut solver, &mut hl, start, sim)
+            run(&mut MlpHighLevel::new(p, mpc))
         }
-        ControllerSpec::HighSearch => {
-            let mut hl = TeacherPolicy::new(mpc, teacher.clone());
-            run_episode(&mut local, &mut solver, &mut hl, start, sim)
-        }
-        ControllerSpec::Standard => {
-            run_episode(&mut local, &mut solver, &mut StandardPolicy, start, sim)
-        }
-        ControllerSpec::Countdown(t) => {
-            let mut hl = CountdownPolicy {
-                traversal_instant: t,
-            };
-            run_episode(&mut local, &mut solver, &mut hl, start, sim)
-        }
+        ControllerSpec::HighSearch => run(&mut TeacherPolicy::new(mpc, teacher.clone())),
+        ControllerSpec::Standard => run(&mut StandardPolicy),
+        ControllerSpec::Countdown(t) => run(&mut CountdownPolicy {
+            traversal_instant: t,
+        }),
         ControllerSpec::HeuristicTuned => {
             return Err(ExperimentError::setting(
                 "controller",
@@ -302,14 +288,11 @@ pub fn fly(
                  to heuristic:V)",
             ))
         }
-        ControllerSpec::Heuristic(speed) => {
-            let mut hl = DistanceHeuristic {
-                speed,
-                pendulum: mpc.config().pendulum,
-                t_max: mpc.config().max_traversal_time(),
-            };
-            run_episode(&mut local, &mut solver, &mut hl, start, sim)
-        }
+        ControllerSpec::Heuristic(speed) => run(&mut DistanceHeuristic {
+            speed,
+            pendulum: mpc.config().pendulum,
+            t_max: mpc.config().max_traversal_time(),
+        }),
     })
 }
 

@@ -13,7 +13,8 @@ use super::estimation::{
     DisturbanceEstimate, DisturbanceEstimator, EstimationSettings, GateEstimate, GateEstimator,
     InputBuffer,
 };
-use super::mpc::{upright_hover_guess, GateState, Input, MpcError, State};
+use super::mpc::{upright_hover_guess, GateState, Input, MpcConfig, MpcError, State};
+use super::sim::StartDistribution;
 use super::track::{Track, TrackDecision, TrackGate, TrackMpc, TrackPolicy};
 use crate::control::{ControlStats, ControlStep, InputSource, RecedingHorizon};
 use crate::model::Quadrotor;
@@ -122,6 +123,10 @@ pub struct FlightController {
     period: Option<f64>,
     /// The estimators (`None`: all off, the controller as without them).
     estimation: Option<Box<Estimation>>,
+    /// Whether a crossed gate leaves the MPC (see [`FlightController::keeping_crossed_gates`]).
+    drop_crossed: bool,
+    /// Whether a failed first solve is retried from [`upright_hover_guess`].
+    recovery_guess: bool,
 }
 
 impl FlightController {
@@ -136,7 +141,37 @@ impl FlightController {
             last: None,
             period: None,
             estimation: None,
+            drop_crossed: true,
+            recovery_guess: true,
         })
+    }
+
+    /// The controller of the paper's task (docs/problem.md §4): the one-gate track of
+    /// `config`'s gate, flown as the paper flies it — the gate stays the MPC's target after the
+    /// quadrotor has crossed its plane (its High-MPC weight then fades with the traversal time)
+    /// and a failed first solve applies the safe input without a recovery guess. The default
+    /// `reproduce`'s figures were made with these rules.
+    pub fn single_gate(config: &MpcConfig, settings: SolverSettings) -> Result<Self, MpcError> {
+        let track = Track::single_gate(config, &StartDistribution::default());
+        Ok(Self::new(TrackMpc::new(config, &track)?, settings)?
+            .keeping_crossed_gates(true)
+            .with_recovery_guess(false))
+    }
+
+    /// With `keep`, a gate stays in the MPC after the quadrotor has crossed its plane (the
+    /// paper's one-gate task); without (the default, every track), the MPC drops it and plans
+    /// for the gates after it, then the goal.
+    pub fn keeping_crossed_gates(mut self, keep: bool) -> Self {
+        self.drop_crossed = !keep;
+        self
+    }
+
+    /// With `on` (the default), a failed solve with no plan to fall back on is retried from
+    /// [`upright_hover_guess`] (starts far from upright need it); without, the safe input is
+    /// applied at once.
+    pub fn with_recovery_guess(mut self, on: bool) -> Self {
+        self.recovery_guess = on;
+        self
     }
 
     /// The same controller with the estimators `settings` switches on (all off: unchanged,
@@ -446,6 +481,9 @@ impl FlightController {
     /// A gate is behind once the measured quadrotor has crossed its plane since the previous
     /// step (passed or not: the MPC then drops it).
     fn update_gates(&mut self, quad: &State) {
+        if !self.drop_crossed {
+            return;
+        }
         if let Some((_, before)) = &self.last {
             if let Some(gate) = self.mpc.track().gates.get(self.next) {
                 let plane = gate.plane();
@@ -475,7 +513,7 @@ impl FlightController {
         let alpha = config.alpha;
         self.mpc
             .set_problem(quad, gates, self.next, decision.weighting(alpha));
-        if !self.receding.has_plan() {
+        if self.recovery_guess && !self.receding.has_plan() {
             // Upside-down starts: their cold solve needs more than the iteration limit.
             let guess = upright_hover_guess(quad, self.mpc.config());
             self.receding.set_recovery_guess(&guess, &[hover]);
@@ -508,7 +546,6 @@ impl FlightController {
 mod tests {
     use super::*;
     use crate::model::{rk4_step, ContinuousModel};
-    use crate::task::mpc::MpcConfig;
     use crate::task::perturbation::Perturbation;
     use crate::task::sim::SimConfig;
     use crate::task::track::{run_track_episode, HeuristicPolicy};

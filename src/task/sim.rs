@@ -1,14 +1,19 @@
 //! The closed loop of docs/problem.md §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
+//!
+//! There is one loop: the track's [`TrackLoop`] (a plant and a [`FlightController`]). The
+//! paper's single gate is its one-gate track under the paper's rules
+//! ([`FlightController::single_gate`]); this module holds the single gate's policies, records
+//! and starts, and [`run_episode`], which flies them through that loop.
 
+use super::controller::FlightController;
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
-use super::perturbation::{Perturbation, PerturbedPlant};
-use crate::control::{ControlStep, RecedingHorizon};
+use super::perturbation::Perturbation;
+use super::track::{TrackDecision, TrackLoop, TrackMpc, TrackPolicy};
 use crate::model::Pendulum;
-use crate::model::{rk4_step, ContinuousModel};
-use crate::solver::{SolveStatus, Solver};
+use crate::solver::SolveStatus;
 use rand::Rng;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 crate::schema! {
 /// Closed-loop settings (docs/problem.md §4 defaults; the configuration file's `[simulation]`
@@ -340,223 +345,73 @@ pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
     StartDistribution::default().sample(rng)
 }
 
-/// The closed loop of docs/problem.md §4, one control step at a time: the plant (quadrotor and
-/// gate), the fallback plan, and the first crossing of the gate plane. It owns no MPC: each
-/// [`ClosedLoop::step`] is handed the MPC and the solver, so an episode ([`run_episode`]) and a
-/// caller stepping it by hand (the Python environment) run the same code.
-///
-/// A step: the MPC of the decision is solved warm from the previous plan (shifted by the
-/// elapsed time); its first input is applied for one control step. A failed solve falls back to
-/// the last good plan, shifted by the steps since it was made (hover when there is none), and
-/// the next solve restarts from that plan: [`RecedingHorizon`]'s logic, as in every
-/// [`Controller`](crate::control::Controller).
-#[derive(Clone, Debug)]
-pub struct ClosedLoop {
-    sim: SimConfig,
-    quad: State,
-    gate: GateState,
-    step_index: usize,
-    crossing: Option<Crossing>,
-    // The warm solve, the shift and the fallbacks: the one receding-horizon loop of the crate.
-    receding: RecedingHorizon<10, 4>,
-    // A perturbed world (none: the plant is the MPC's model, the measurement exact) and what
-    // the controller measures of the current state.
-    plant: Option<Box<PerturbedPlant>>,
-    measured: State,
-}
-
-/// What one [`ClosedLoop::step`] did.
-#[derive(Clone, Copy, Debug)]
-pub struct LoopStep {
-    /// Time of the step since the episode start \[s\].
-    pub t: f64,
-    /// The input applied.
-    pub input: Input,
-    /// How the MPC solve ended (`NonFinite` for a solve rejected as an error).
-    pub status: SolveStatus,
-    /// Newton iterations of the solve.
-    pub iterations: usize,
-    /// Wall time of the solve.
-    pub solve_time: Duration,
-    /// Whether this step crossed the gate plane for the first time.
-    pub crossed: bool,
-}
-
-impl ClosedLoop {
-    /// A loop starting at `start` = (quadrotor, gate) with the closed-loop settings `sim`.
-    pub fn new(start: (State, GateState), sim: SimConfig) -> Self {
-        Self {
-            sim,
-            quad: start.0,
-            gate: start.1,
-            step_index: 0,
-            crossing: None,
-            receding: RecedingHorizon::new(),
-            plant: None,
-            measured: start.0,
+impl From<Decision> for TrackDecision {
+    fn from(d: Decision) -> Self {
+        match d {
+            Decision::Standard => TrackDecision::Standard,
+            Decision::High { traversal_time } => TrackDecision::high(&[traversal_time]),
         }
     }
+}
 
-    /// The same loop in a perturbed world: the plant of `mpc`'s models changed by
-    /// `perturbation`, its random draws seeded by `seed` (a nominal perturbation changes
-    /// nothing).
-    pub fn perturbed(mut self, mpc: &GateMpc, perturbation: &Perturbation, seed: u64) -> Self {
-        if !perturbation.is_nominal() {
-            let cfg = mpc.config();
-            let mut plant = PerturbedPlant::new(
-                *perturbation,
-                cfg.quadrotor,
-                cfg.pendulum,
-                self.sim.step,
-                seed,
-            );
-            self.measured = plant.measure(&self.quad);
-            self.plant = Some(Box::new(plant));
+impl Decision {
+    /// The one-gate decision of a track decision: its first traversal time (standard MPC when
+    /// it has none).
+    pub fn of_track(d: &TrackDecision) -> Self {
+        match d.traversal_times().first() {
+            Some(&traversal_time) => Decision::High { traversal_time },
+            None => Decision::Standard,
         }
-        self
     }
+}
 
-    /// What the controller measures of the quadrotor now (the state itself unless perturbed).
-    pub fn measured_quad(&self) -> State {
-        self.measured
-    }
+/// A single-gate policy deciding for the one-gate track: the gate is the track's first.
+pub struct OneGate<'a>(pub &'a mut dyn HighLevelPolicy);
 
-    /// The closed-loop settings.
-    pub fn sim(&self) -> &SimConfig {
-        &self.sim
-    }
-
-    /// The quadrotor's current state.
-    pub fn quad(&self) -> State {
-        self.quad
-    }
-
-    /// The gate's current state.
-    pub fn gate(&self) -> GateState {
-        self.gate
-    }
-
-    /// Steps taken so far.
-    pub fn steps_taken(&self) -> usize {
-        self.step_index
-    }
-
-    /// The time of the next step since the episode start \[s\].
-    pub fn time(&self) -> f64 {
-        self.step_index as f64 * self.sim.step
-    }
-
-    /// The first crossing of the gate plane, once it happened.
-    pub fn crossing(&self) -> Option<Crossing> {
-        self.crossing
-    }
-
-    /// The receding-horizon loop's counts (solves, cold retries, fallbacks).
-    pub fn control_stats(&self) -> &crate::control::ControlStats {
-        self.receding.stats()
-    }
-
-    /// Failed solves so far (each fell back).
-    pub fn failures(&self) -> usize {
-        self.receding.stats().failures
-    }
-
-    /// One control step with `decision`. The first step starts `solver` afresh (its iterate
-    /// cleared); after the step, `solver.states()` is the plan that was applied (or the
-    /// fallback's restart).
-    pub fn step(
+impl TrackPolicy for OneGate<'_> {
+    fn decide(
         &mut self,
-        mpc: &mut GateMpc,
-        solver: &mut Solver<10, 4>,
-        decision: Decision,
-    ) -> LoopStep {
-        let cfg = &self.sim;
-        let quad_model = mpc.config().quadrotor;
-        let pendulum = mpc.config().pendulum;
-        let node_shift = cfg.step / mpc.config().dt;
-        let (quad, gate) = (self.quad, self.gate);
-        let t = self.step_index as f64 * cfg.step;
-        let weighting = decision.weighting(mpc.config());
-        mpc.set_problem(&self.measured, &gate, weighting);
-        let ControlStep {
-            input,
-            status,
-            iterations,
-            solve_time,
-            ..
-        } = self
-            .receding
-            .step(solver, mpc.ocp(), node_shift, quad_model.hover_input());
-        let (next_quad, next_gate, pendulum) = match self.plant.as_deref_mut() {
-            None => (
-                rk4_step(|x| quad_model.f(x, &input), &quad, cfg.step, cfg.substeps),
-                pendulum.step(&gate, cfg.step, cfg.substeps),
-                pendulum,
-            ),
-            Some(plant) => {
-                let applied = plant.actuate(input);
-                let next = rk4_step(|x| plant.f(x, &applied), &quad, cfg.step, cfg.substeps);
-                let real = plant.pendulum;
-                (next, real.step(&gate, cfg.step, cfg.substeps), real)
-            }
-        };
-        let mut crossed = false;
-        if self.crossing.is_none() {
-            let (before, after) = ((&quad, &gate), (&next_quad, &next_gate));
-            self.crossing = crossing_of(&pendulum, t, cfg.step, before, after);
-            crossed = self.crossing.is_some();
-        }
-        self.quad = next_quad;
-        self.gate = next_gate;
-        self.measured = match self.plant.as_deref_mut() {
-            None => next_quad,
-            Some(plant) => plant.measure(&next_quad),
-        };
-        self.step_index += 1;
-        LoopStep {
-            t,
-            input,
-            status,
-            iterations,
-            solve_time,
-            crossed,
-        }
+        _mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        _next: usize,
+    ) -> TrackDecision {
+        self.0.decide(t, quad, &gates[0]).into()
     }
 }
 
 /// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
-/// decides, and a [`ClosedLoop`] step solves the MPC warm and applies its first input.
+/// decides and `controller` (reset first; [`FlightController::single_gate`] for the paper's
+/// task) solves the MPC warm and commands the input the plant applies for one step.
 pub fn run_episode(
-    mpc: &mut GateMpc,
-    solver: &mut Solver<10, 4>,
+    controller: FlightController,
     policy: &mut dyn HighLevelPolicy,
     start: (State, GateState),
     cfg: &SimConfig,
 ) -> EpisodeResult {
-    run_perturbed_episode(mpc, solver, policy, start, cfg, &Perturbation::default(), 0)
+    run_perturbed_episode(controller, policy, start, cfg, &Perturbation::default(), 0)
 }
 
 /// [`run_episode`] in a world perturbed by `perturbation` (its random draws seeded by `seed`):
-/// the policy and the MPC see the measured state; the records hold the true one.
+/// the policy and the MPC see the measured state; the records hold the true one. The loop is
+/// the track's ([`TrackLoop`]) on the controller's one-gate track.
 pub fn run_perturbed_episode(
-    mpc: &mut GateMpc,
-    solver: &mut Solver<10, 4>,
+    controller: FlightController,
     policy: &mut dyn HighLevelPolicy,
     start: (State, GateState),
     cfg: &SimConfig,
     perturbation: &Perturbation,
     seed: u64,
 ) -> EpisodeResult {
-    let mut closed_loop = ClosedLoop::new(start, cfg.clone()).perturbed(mpc, perturbation, seed);
+    let mut lp = TrackLoop::new(controller, (start.0, vec![start.1]), cfg.clone())
+        .perturbed(perturbation, seed);
     let mut steps = Vec::with_capacity(cfg.steps);
     for _ in 0..cfg.steps {
-        let (t, quad, gate) = (closed_loop.time(), closed_loop.quad(), closed_loop.gate());
-        let tp = Instant::now();
-        let decision = policy.decide(t, &closed_loop.measured_quad(), &gate);
-        let policy_time = tp.elapsed();
-        let step = closed_loop.step(mpc, solver, decision);
+        let (t, quad, gate) = (lp.time(), lp.quad(), lp.gates()[0]);
+        let command = lp.step_with(&mut OneGate(policy));
         let plan = if cfg.record_plans {
-            solver.states().to_vec()
+            lp.controller().solver().states().to_vec()
         } else {
             Vec::new()
         };
@@ -564,22 +419,22 @@ pub fn run_perturbed_episode(
             t,
             quad,
             gate,
-            input: step.input,
-            decision,
-            status: step.status,
-            iterations: step.iterations,
-            policy_time,
-            solve_time: step.solve_time,
+            input: command.input,
+            decision: Decision::of_track(&command.decision),
+            status: command.status,
+            iterations: command.iterations,
+            policy_time: command.policy_time,
+            solve_time: command.solve_time,
             plan,
         });
     }
     EpisodeResult {
         steps,
-        final_quad: closed_loop.quad(),
-        final_gate: closed_loop.gate(),
-        crossing: closed_loop.crossing(),
-        failures: closed_loop.failures(),
-        recovered: closed_loop.control_stats().recovered,
+        final_quad: lp.quad(),
+        final_gate: lp.gates()[0],
+        crossing: lp.crossings()[0],
+        failures: lp.control_stats().failures,
+        recovered: lp.control_stats().recovered,
     }
 }
 

@@ -652,7 +652,7 @@ pub fn run_track_episode(
 mod tests {
     use super::*;
     use crate::task::mpc::MpcConfig;
-    use crate::task::sim::{run_episode, StandardPolicy, StartDistribution};
+    use crate::task::sim::{run_episode, CountdownPolicy, StartDistribution};
     use crate::task::track::Track;
 
     #[test]
@@ -670,21 +670,23 @@ mod tests {
     }
 
     #[test]
-    fn the_one_gate_track_flies_as_the_single_gate_loop() {
+    fn the_paper_rules_change_the_one_gate_track_only_after_its_crossing() {
+        // The paper's loop (the gate kept after its crossing, no recovery guess) and the
+        // track's (the gate dropped) fly the same until the gate's plane is crossed, then
+        // differ: the kept gate still pulls the plan.
         let config = MpcConfig::default();
         let track = Track::single_gate(&config, &StartDistribution::default());
         let sim = SimConfig {
-            steps: 60,
+            steps: 100,
             ..SimConfig::default()
         };
         let quad = State::from([-1.5, 0.3, 1.8, 1.0, 0.0, 0.0, 0.0, 0.2, 0.0, -0.1]);
         let gate = GateState::new(1.1, -0.2);
-        let mut single = crate::task::GateMpc::new(config.clone()).unwrap();
-        let mut solver = single.solver(SolverSettings::default()).unwrap();
         let a = run_episode(
-            &mut single,
-            &mut solver,
-            &mut StandardPolicy,
+            FlightController::single_gate(&config, SolverSettings::default()).unwrap(),
+            &mut CountdownPolicy {
+                traversal_instant: 0.8,
+            },
             (quad, gate),
             &sim,
         );
@@ -695,17 +697,28 @@ mod tests {
         .unwrap();
         let b = run_track_episode(
             controller,
-            &mut TrackStandardPolicy,
+            &mut TrackCountdownPolicy { times: vec![0.8] },
             (quad, vec![gate]),
             &sim,
             &Perturbation::default(),
             0,
         );
-        for (k, s) in a.steps.iter().enumerate() {
-            assert_eq!(s.quad, b.trajectory[k]);
-            assert_eq!(s.input, b.inputs[k]);
+        let crossed = a.crossing.expect("the test start crosses the gate plane");
+        assert_eq!(Some(crossed), b.crossings[0]);
+        // The step that crosses the plane; the next one knows the gate is behind.
+        let k_cross = (crossed.time / sim.step).floor() as usize;
+        for (k, s) in a.steps.iter().enumerate().take(k_cross + 1) {
+            assert_eq!(s.quad, b.trajectory[k], "step {k}");
+            assert_eq!(s.input, b.inputs[k], "step {k}");
         }
-        assert_eq!(a.final_quad, *b.trajectory.last().unwrap());
-        assert_eq!(a.crossing, b.crossings[0]);
+        let after = a.steps[k_cross + 1..]
+            .iter()
+            .zip(&b.inputs[k_cross + 1..])
+            .filter(|(s, u)| s.input != **u)
+            .count();
+        assert!(
+            after > 0,
+            "the kept gate changed no input after the crossing"
+        );
     }
 }
