@@ -4,13 +4,13 @@
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
     evaluate, evaluation_starts, fly, summarize, ClosedLoop, ControllerSpec, FlightStart,
-    MlpHighLevel,
 };
 use highmpc::experiments::stats::{wilson_interval, Z95};
 use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
 use highmpc::solver::SolverSettings;
 use highmpc::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
-use highmpc::task::{observation, Decision, GateMpc, HighLevelPolicy};
+use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
+use highmpc::task::{observation, Decision, GateMpc, StartDistribution};
 
 fn setup() -> (Config, GateMpc, ClosedLoop) {
     let cfg = Config::default();
@@ -151,10 +151,13 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
             }
         );
     }
-    // And the wrapper decides the same on its own.
-    let mut hl = MlpHighLevel::new(&policy, &mpc);
+    // And the policy decides the same on its own.
+    let track = Track::single_gate(mpc.config(), &StartDistribution::default());
+    let tracked = TrackMpc::new(mpc.config(), &track).unwrap();
     let s = &ep.steps[3];
-    assert_eq!(hl.decide(s.t, &s.quad, &s.gate), s.decision);
+    let mut policy = policy;
+    let own = policy.decide(&tracked, s.t, &s.quad, &[s.gate], 0);
+    assert_eq!(Decision::of_track(&own), s.decision);
 }
 
 #[test]
@@ -226,12 +229,11 @@ fn an_evaluation_episode_flies_again_from_its_index() {
 }
 
 /// The single-gate network is a high-level policy of the one-gate track: before the gate it
-/// decides what `high-mlp` decides on the single gate (the same observation, clipped alike),
-/// and once the gate is behind it weighs no gate.
+/// decides the clipped prediction of the single gate's observation, and once the gate is
+/// behind it weighs no gate.
 #[test]
 fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
-    use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
-    use highmpc::task::{MpcConfig, StartDistribution};
+    use highmpc::task::MpcConfig;
     use rand::SeedableRng;
     let config = MpcConfig::default();
     let track = Track::single_gate(&config, &StartDistribution::default());
@@ -241,13 +243,11 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     for _ in 0..200 {
         let (quad, gate) = StartDistribution::default().sample(&mut rng);
-        let reference = highmpc::experiments::eval::MlpHighLevel::new(&policy, &single)
-            .decide(0.3, &quad, &gate);
+        let t_max = single.config().max_traversal_time();
+        let o = observation(&single.config().pendulum, &quad, &gate);
+        let reference = policy.predict(&o).clamp(0.0, t_max);
         let decided = policy.decide(&tracked, 0.3, &quad, &[gate], 0);
-        assert_eq!(
-            decided.traversal_times(),
-            &[reference.traversal_time().unwrap()]
-        );
+        assert_eq!(decided.traversal_times(), &[reference]);
         assert!(policy
             .decide(&tracked, 0.3, &quad, &[gate], 1)
             .traversal_times()

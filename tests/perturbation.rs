@@ -7,7 +7,7 @@ use highmpc::experiments::progress::Silent;
 use highmpc::solver::SolverSettings;
 use highmpc::task::{
     run_episode, run_perturbed_episode, FlightController, MpcConfig, Perturbation, SimConfig,
-    StandardPolicy, StartDistribution,
+    StartDistribution,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -22,7 +22,7 @@ fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
         steps: 60,
         ..SimConfig::default()
     };
-    let policy = &mut StandardPolicy;
+    let policy = &mut highmpc::task::track::TrackStandardPolicy;
     let ep = match p {
         Some((p, seed)) => run_perturbed_episode(controller, policy, start, &sim, p, seed),
         None => run_episode(controller, policy, start, &sim),

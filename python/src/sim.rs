@@ -7,13 +7,12 @@ use crate::convert::{
 use crate::mpc::start_arrays;
 use crate::policy::Policy;
 use highmpc::config::Config;
-use highmpc::experiments::eval::MlpHighLevel;
 use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::solver::SolveStatus;
-use highmpc::task::track::TrackLoop;
+use highmpc::task::track::{TrackCountdownPolicy, TrackLoop, TrackPolicy, TrackStandardPolicy};
 use highmpc::task::{
-    observation, run_episode, CountdownPolicy, Crossing, Decision, EpisodeResult, FlightController,
-    GateState, HighLevelPolicy, Input, Mode, MpcConfig, SimConfig, StandardPolicy, State,
+    observation, run_episode, Crossing, Decision, EpisodeResult, FlightController, GateState,
+    Input, Mode, MpcConfig, SimConfig, State,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
@@ -353,23 +352,6 @@ fn single_gate_controller(cfg: &Config) -> PyResult<(FlightController, MpcConfig
     Ok((controller, mpc.config().clone()))
 }
 
-/// A high-level policy from Python's side of `fly`.
-enum FlyPolicy<'a> {
-    Mlp(MlpHighLevel<'a>),
-    Countdown(CountdownPolicy),
-    Standard(StandardPolicy),
-}
-
-impl HighLevelPolicy for FlyPolicy<'_> {
-    fn decide(&mut self, t: f64, quad: &State, gate: &GateState) -> Decision {
-        match self {
-            FlyPolicy::Mlp(p) => p.decide(t, quad, gate),
-            FlyPolicy::Countdown(p) => p.decide(t, quad, gate),
-            FlyPolicy::Standard(p) => p.decide(t, quad, gate),
-        }
-    }
-}
-
 /// `highmpc.fly`: one native closed-loop episode (`run_episode`) from `(quad, gate)` with the
 /// MLP `policy`, a countdown `t_tra = max(countdown − t, 0)`, or standard MPC
 /// (`mode="standard"`). Returns a dict of arrays (one row per step).
@@ -395,14 +377,12 @@ pub fn fly<'py>(
     let (controller, _) = single_gate_controller(&cfg)?;
     let mut sim = cfg.simulation.clone();
     sim.record_plans = record_plans;
-    let mut hl = match (mode, &policy, countdown) {
-        (Mode::Standard, None, None) => FlyPolicy::Standard(StandardPolicy),
-        (Mode::High, Some(p), None) => FlyPolicy::Mlp(MlpHighLevel::new(&p.inner, &mpc)),
+    let mut hl: Box<dyn TrackPolicy + Send> = match (mode, &policy, countdown) {
+        (Mode::Standard, None, None) => Box::new(TrackStandardPolicy),
+        (Mode::High, Some(p), None) => Box::new(p.inner.clone()),
         (Mode::High, None, Some(t)) => {
             check_t_tra(t, f64::MAX, "countdown")?;
-            FlyPolicy::Countdown(CountdownPolicy {
-                traversal_instant: t,
-            })
+            Box::new(TrackCountdownPolicy { times: vec![t] })
         }
         _ => {
             return Err(value_error(
@@ -411,7 +391,7 @@ pub fn fly<'py>(
             ))
         }
     };
-    let ep: EpisodeResult = py.detach(|| run_episode(controller, &mut hl, (quad, gate), &sim));
+    let ep: EpisodeResult = py.detach(|| run_episode(controller, hl.as_mut(), (quad, gate), &sim));
     let n = ep.steps.len();
     let h = mpc.config().horizon;
     let d = PyDict::new(py);

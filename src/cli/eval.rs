@@ -74,15 +74,15 @@ pub enum Estimator {
     Disturbance,
 }
 
-/// The estimators of a track's closed loop (override the configuration's `[estimation]`).
+/// The estimators of the closed loop (override the configuration's `[estimation]`).
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct EstimationArgs {
-    /// On a track, estimate online (repeatable): `gate` (each gate's state and dynamics from
+    /// Estimate online (repeatable): `gate` (each gate's state and dynamics from
     /// its measured angle or offset), `disturbance` (thrust scale and wind from the measured
     /// state). Switches on `[estimation]` gate / disturbance.
     #[arg(long = "estimate", value_name = "PART", value_enum)]
     pub estimate: Vec<Estimator>,
-    /// On a track, plan from the state predicted over the known actuation delay
+    /// Plan from the state predicted over the known actuation delay
     /// (`--compensate-delay=SECONDS`; without a value: `[estimation]` delay if set, else the
     /// simulated world's `--perturb delay`).
     #[arg(long, value_name = "SECONDS", num_args = 0..=1, require_equals = true)]
@@ -109,17 +109,6 @@ pub fn estimation_config(cfg: &Config, args: &EstimationArgs) -> Result<Config, 
     cfg.validate()
         .map_err(|e| CliError::input(format!("--compensate-delay: {e}")))?;
     Ok(cfg)
-}
-
-/// Refuses estimation on the single-gate loop (it runs on tracks only).
-pub fn refuse_single_gate_estimation(cfg: &Config) -> Result<(), CliError> {
-    if cfg.estimation.any() {
-        return Err(CliError::input(format!(
-            "estimation ({}) runs on a track: add --track single to fly the single gate with it",
-            cfg.estimation.describe()
-        )));
-    }
-    Ok(())
 }
 
 /// Parses `KEY=VALUE` (the key is checked against the perturbation's fields later).
@@ -168,7 +157,6 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     if let Some(track) = &args.track {
         return super::track::eval(cfg, track, &args);
     }
-    refuse_single_gate_estimation(cfg)?;
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,
@@ -198,7 +186,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     if args.json {
         println!(
             "{}",
-            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "estimation": cfg.estimation, "config": cfg.to_toml()})
+            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay), "config": cfg.to_toml()})
         );
     } else {
         print!("{}", markdown_table(&reports));
@@ -247,7 +235,6 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     if let Some(track) = &args.track {
         return super::track::fly(cfg, track, &args);
     }
-    refuse_single_gate_estimation(cfg)?;
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
         None => None,

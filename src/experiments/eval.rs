@@ -11,10 +11,14 @@ use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
+use crate::task::estimation::EstimationSettings;
+use crate::task::track::{
+    HeuristicPolicy, TrackCountdownPolicy, TrackDecision, TrackMpc, TrackPolicy,
+    TrackStandardPolicy,
+};
 use crate::task::{
-    observation, run_perturbed_episode, CountdownPolicy, Decision, EpisodeResult, FlightController,
-    GateMpc, GateState, HighLevelPolicy, Perturbation, SimConfig, StandardPolicy,
-    StartDistribution, State, TeacherPolicy, TeacherSettings,
+    run_perturbed_episode, EpisodeResult, FlightController, GateMpc, GateState, Perturbation,
+    SimConfig, StartDistribution, State, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -123,34 +127,6 @@ impl ControllerSpec {
     }
 }
 
-/// The MLP as a high-level policy: `t_tra = clip(MLP(o), 0, 2T)`.
-pub struct MlpHighLevel<'a> {
-    policy: &'a MlpPolicy,
-    mpc: &'a GateMpc,
-}
-
-impl<'a> MlpHighLevel<'a> {
-    /// Wraps a trained policy for the MPC `mpc`.
-    pub fn new(policy: &'a MlpPolicy, mpc: &'a GateMpc) -> Self {
-        Self { policy, mpc }
-    }
-}
-
-impl HighLevelPolicy for MlpHighLevel<'_> {
-    fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
-        let o = observation(&self.mpc.config().pendulum, quad, gate);
-        let t_max = self.mpc.config().max_traversal_time();
-        let t = self.policy.predict(&o);
-        Decision::High {
-            traversal_time: if t.is_finite() {
-                t.clamp(0.0, t_max)
-            } else {
-                t_max
-            },
-        }
-    }
-}
-
 /// One controller's statistics over the evaluation's episodes.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ControllerReport {
@@ -233,18 +209,43 @@ pub struct ClosedLoop {
     pub teacher: TeacherSettings,
     /// How the simulated world differs from the MPC's model (nominal by default).
     pub perturbation: Perturbation,
+    /// The controller's online estimators (all off by default).
+    pub estimation: EstimationSettings,
 }
 
 impl ClosedLoop {
-    /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`).
+    /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`,
+    /// `[perturbation]`, `[estimation]` with the world's delay as the known one when it sets
+    /// none).
     pub fn from_config(cfg: &Config) -> Self {
         Self {
             sim: cfg.simulation.clone(),
             solver: cfg.solver.clone(),
             teacher: cfg.teacher_settings(),
             perturbation: cfg.perturbation,
+            estimation: cfg.estimation.with_known_delay(cfg.perturbation.delay),
         }
     }
+}
+
+/// `controller` in a loop of period `step` with the estimators `estimation` switches on; an
+/// invalid setting is an error naming its `estimation.*` field.
+pub fn with_estimators(
+    controller: FlightController,
+    step: f64,
+    estimation: &EstimationSettings,
+) -> Result<FlightController, ExperimentError> {
+    controller
+        .with_period(step)
+        .with_estimation(estimation)
+        // The configuration's check already ran these; a configuration built in code may not.
+        .map_err(|e| {
+            ExperimentError::setting(
+                "estimation",
+                format!("{} = {}", e.path, e.value),
+                e.expected,
+            )
+        })
 }
 
 /// The seed of episode `i`'s perturbation draws in an evaluation of seed `seed`: a function of
@@ -265,21 +266,19 @@ pub fn fly(
 ) -> Result<EpisodeResult, ExperimentError> {
     let (teacher, sim) = (&setup.teacher, &setup.sim);
     let controller = FlightController::single_gate(mpc.config(), setup.solver.clone())?;
+    let controller = with_estimators(controller, sim.step, &setup.estimation)?;
     let p = &setup.perturbation;
-    let run =
-        |hl: &mut dyn HighLevelPolicy| run_perturbed_episode(controller, hl, start, sim, p, seed);
+    let run = |hl: &mut dyn TrackPolicy| run_perturbed_episode(controller, hl, start, sim, p, seed);
     Ok(match spec {
         ControllerSpec::HighMlp => {
             let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
                 controller: spec.name(),
             })?;
-            run(&mut MlpHighLevel::new(p, mpc))
+            run(&mut p.clone())
         }
         ControllerSpec::HighSearch => run(&mut TeacherPolicy::new(mpc, teacher.clone())),
-        ControllerSpec::Standard => run(&mut StandardPolicy),
-        ControllerSpec::Countdown(t) => run(&mut CountdownPolicy {
-            traversal_instant: t,
-        }),
+        ControllerSpec::Standard => run(&mut TrackStandardPolicy),
+        ControllerSpec::Countdown(t) => run(&mut TrackCountdownPolicy { times: vec![t] }),
         ControllerSpec::HeuristicTuned => {
             return Err(ExperimentError::setting(
                 "controller",
@@ -290,31 +289,35 @@ pub fn fly(
         }
         ControllerSpec::Heuristic(speed) => run(&mut DistanceHeuristic {
             speed,
-            pendulum: mpc.config().pendulum,
             t_max: mpc.config().max_traversal_time(),
         }),
     })
 }
 
-/// The single gate's distance/speed heuristic: `t_tra = |p − p_gate| / V`, clipped to
-/// `[0, 2T]`.
+/// The single gate's distance/speed heuristic: the track rule's `t_tra = |p − p_gate| / V`
+/// ([`HeuristicPolicy`]), clipped to `[0, t_max]`.
 #[derive(Clone, Copy, Debug)]
 pub struct DistanceHeuristic {
     /// The average speed `V` \[m/s\].
     pub speed: f64,
-    /// The gate.
-    pub pendulum: crate::model::Pendulum,
     /// The longest traversal time \[s\].
     pub t_max: f64,
 }
 
-impl HighLevelPolicy for DistanceHeuristic {
-    fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
-        let c = self.pendulum.position(gate);
-        let d = (quad.fixed_rows::<3>(0) - c).norm();
-        Decision::High {
-            traversal_time: (d / self.speed).clamp(0.0, self.t_max),
+impl TrackPolicy for DistanceHeuristic {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        _t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let mut times = HeuristicPolicy { speed: self.speed }.times(mpc, quad, gates, next);
+        for t in &mut times {
+            *t = t.clamp(0.0, self.t_max);
         }
+        TrackDecision::high(&times)
     }
 }
 

@@ -288,17 +288,9 @@ pub fn fly_track(
     perturbation_seed: u64,
 ) -> Result<TrackEpisode, ExperimentError> {
     let sim = track_sim(cfg, track);
-    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?
-        .with_period(sim.step)
-        .with_estimation(&track_estimation(cfg, &evaluation.perturbation))
-        // The configuration's check already ran these; a configuration built in code may not.
-        .map_err(|e| {
-            ExperimentError::setting(
-                "estimation",
-                format!("{} = {}", e.path, e.value),
-                e.expected,
-            )
-        })?;
+    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+    let estimation = track_estimation(cfg, &evaluation.perturbation);
+    let controller = super::eval::with_estimators(controller, sim.step, &estimation)?;
     let t_max = controller.mpc().config().max_traversal_time();
     let mut policy = track_policy(spec, cfg.solver.clone(), evaluation, t_max)?;
     Ok(run_track_episode(

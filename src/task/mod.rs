@@ -27,9 +27,8 @@ pub use reward::{
 };
 pub use sensitivity::{GateParameter, GateSensitivityError, SensitivityName};
 pub use sim::{
-    random_start, run_episode, run_perturbed_episode, CountdownPolicy, Crossing, Decision,
-    EpisodeResult, HighLevelPolicy, OneGate, SimConfig, StandardPolicy, StartDistribution,
-    StepRecord,
+    random_start, run_episode, run_perturbed_episode, Crossing, Decision, EpisodeResult, SimConfig,
+    StartDistribution, StepRecord,
 };
 pub use smooth_reward::{smooth_reward, GateGradientOracle};
 pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};

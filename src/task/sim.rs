@@ -9,7 +9,7 @@
 use super::controller::FlightController;
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
 use super::perturbation::Perturbation;
-use super::track::{TrackDecision, TrackLoop, TrackMpc, TrackPolicy};
+use super::track::{TrackDecision, TrackLoop, TrackPolicy};
 use crate::model::Pendulum;
 use crate::solver::SolveStatus;
 use rand::Rng;
@@ -88,37 +88,6 @@ impl Decision {
         match self {
             Decision::Standard => Weighting::Standard,
             Decision::High { traversal_time } => config.weighting(Mode::High, *traversal_time),
-        }
-    }
-}
-
-/// A high-level policy: decides the MPC's decision variable at every step.
-pub trait HighLevelPolicy {
-    /// Decision at time `t` (since the episode start) for the current states.
-    fn decide(&mut self, t: f64, quad: &State, gate: &GateState) -> Decision;
-}
-
-/// Standard MPC (`w_k = 1`).
-#[derive(Clone, Copy, Debug, Default)]
-pub struct StandardPolicy;
-
-impl HighLevelPolicy for StandardPolicy {
-    fn decide(&mut self, _t: f64, _q: &State, _g: &GateState) -> Decision {
-        Decision::Standard
-    }
-}
-
-/// High-MPC with `t_tra = max(T − t, 0)`: a fixed traversal instant counted down.
-#[derive(Clone, Copy, Debug)]
-pub struct CountdownPolicy {
-    /// Traversal instant `T` \[s after the episode start\].
-    pub traversal_instant: f64,
-}
-
-impl HighLevelPolicy for CountdownPolicy {
-    fn decide(&mut self, t: f64, _q: &State, _g: &GateState) -> Decision {
-        Decision::High {
-            traversal_time: (self.traversal_instant - t).max(0.0),
         }
     }
 }
@@ -365,28 +334,12 @@ impl Decision {
     }
 }
 
-/// A single-gate policy deciding for the one-gate track: the gate is the track's first.
-pub struct OneGate<'a>(pub &'a mut dyn HighLevelPolicy);
-
-impl TrackPolicy for OneGate<'_> {
-    fn decide(
-        &mut self,
-        _mpc: &TrackMpc,
-        t: f64,
-        quad: &State,
-        gates: &[GateState],
-        _next: usize,
-    ) -> TrackDecision {
-        self.0.decide(t, quad, &gates[0]).into()
-    }
-}
-
 /// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
 /// decides and `controller` (reset first; [`FlightController::single_gate`] for the paper's
 /// task) solves the MPC warm and commands the input the plant applies for one step.
 pub fn run_episode(
     controller: FlightController,
-    policy: &mut dyn HighLevelPolicy,
+    policy: &mut dyn TrackPolicy,
     start: (State, GateState),
     cfg: &SimConfig,
 ) -> EpisodeResult {
@@ -398,7 +351,7 @@ pub fn run_episode(
 /// the track's ([`TrackLoop`]) on the controller's one-gate track.
 pub fn run_perturbed_episode(
     controller: FlightController,
-    policy: &mut dyn HighLevelPolicy,
+    policy: &mut dyn TrackPolicy,
     start: (State, GateState),
     cfg: &SimConfig,
     perturbation: &Perturbation,
@@ -409,7 +362,7 @@ pub fn run_perturbed_episode(
     let mut steps = Vec::with_capacity(cfg.steps);
     for _ in 0..cfg.steps {
         let (t, quad, gate) = (lp.time(), lp.quad(), lp.gates()[0]);
-        let command = lp.step_with(&mut OneGate(policy));
+        let command = lp.step_with(policy);
         let plan = if cfg.record_plans {
             lp.controller().solver().states().to_vec()
         } else {

@@ -4,8 +4,8 @@
 use super::mpc::{GateMpc, GateState, State};
 use super::observation::observation;
 use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
-use super::sim::{Decision, HighLevelPolicy};
 use super::smooth_reward::GateGradientOracle;
+use super::track::{TrackDecision, TrackMpc, TrackPolicy};
 use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
@@ -154,7 +154,7 @@ pub struct TeacherStats {
     pub recovered: usize,
 }
 
-/// Algorithm 1 at every step, as a [`HighLevelPolicy`].
+/// Algorithm 1 at every step, as a high-level policy of the one-gate track ([`TrackPolicy`]).
 pub struct TeacherPolicy {
     mpc: GateMpc,
     settings: TeacherSettings,
@@ -370,8 +370,18 @@ impl TeacherPolicy {
     }
 }
 
-impl HighLevelPolicy for TeacherPolicy {
-    fn decide(&mut self, _t: f64, quad: &State, gate: &GateState) -> Decision {
+impl TrackPolicy for TeacherPolicy {
+    /// The search runs on the teacher's own MPC (its gate the configuration's, not an
+    /// estimate the controller's MPC may hold); `gates[0]` is the gate.
+    fn decide(
+        &mut self,
+        _mpc: &TrackMpc,
+        _t: f64,
+        quad: &State,
+        gates: &[GateState],
+        _next: usize,
+    ) -> TrackDecision {
+        let gate = &gates[0];
         let o = observation(&self.mpc.config().pendulum, quad, gate);
         let t_max = self.max_traversal_time();
         let t_tra = if o[0] >= self.settings.past_gate {
@@ -390,8 +400,6 @@ impl HighLevelPolicy for TeacherPolicy {
             }
         };
         self.step_index += 1;
-        Decision::High {
-            traversal_time: t_tra,
-        }
+        TrackDecision::high(&[t_tra])
     }
 }

@@ -652,7 +652,7 @@ pub fn run_track_episode(
 mod tests {
     use super::*;
     use crate::task::mpc::MpcConfig;
-    use crate::task::sim::{run_episode, CountdownPolicy, StartDistribution};
+    use crate::task::sim::{run_episode, StartDistribution};
     use crate::task::track::Track;
 
     #[test]
@@ -684,9 +684,7 @@ mod tests {
         let gate = GateState::new(1.1, -0.2);
         let a = run_episode(
             FlightController::single_gate(&config, SolverSettings::default()).unwrap(),
-            &mut CountdownPolicy {
-                traversal_instant: 0.8,
-            },
+            &mut TrackCountdownPolicy { times: vec![0.8] },
             (quad, gate),
             &sim,
         );
