@@ -387,7 +387,14 @@ class Controller:
         config: Config = None,
         period: Optional[float] = None,
         search_every: int = 5,
-    ) -> None: ...
+        estimate: Optional[Union[str, Sequence[str]]] = None,
+        compensate_delay: Optional[float] = None,
+    ) -> None:
+        """``estimate``: the online estimators to switch on, ``"gate"`` (each gate's state and
+        parameters from its measured angle or offset) and/or ``"disturbance"`` (the thrust scale
+        and a constant wind from the measured state); ``compensate_delay``: the known actuation
+        delay [s] to plan over (needs ``period``, a whole number of periods). Unset, the
+        ``config``'s ``[estimation]`` table applies (all off by default)."""
     def reset(self) -> None: ...
     def act(self, t: float, quad: ArrayLike, gates: ArrayLike) -> Command: ...
     def act_with(
@@ -406,3 +413,14 @@ class Controller:
     @property
     def plan(self) -> FloatArray: ...
     def stats(self) -> Dict[str, int]: ...
+    @property
+    def estimation(self) -> Dict[str, Any]:
+        """``gate``, ``disturbance``, ``compensate_delay`` (bools) and ``delay`` [s] or None."""
+    def gate_estimate(self, i: int) -> Optional[Dict[str, Any]]:
+        """Gate ``i``'s latest estimate (gate estimation on, after the first step): ``kind``
+        (``pendulum`` / ``slider``), ``time``, ``state``, ``state_std`` and ``length``,
+        ``damping`` (pendulum) or ``speed``, ``travel`` (slider), each with ``*_std``."""
+    def disturbance_estimate(self) -> Optional[Dict[str, Any]]:
+        """The latest disturbance estimate (disturbance estimation on, after the first step):
+        ``time``, ``thrust_scale``, ``wind`` (3 components [m/s²]) and ``std`` (4: the thrust
+        scale's and the wind's)."""

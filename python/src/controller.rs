@@ -5,6 +5,7 @@ use crate::convert::{array_f64, config, finite_array, finite_f64, to_numpy, valu
 use highmpc::experiments::eval::ControllerSpec;
 use highmpc::learn::mlp::MlpPolicy;
 use highmpc::learn::track::TrackMlp;
+use highmpc::task::estimation::EstimationSettings;
 use highmpc::task::track::{
     HeuristicPolicy, Track, TrackCountdownPolicy, TrackDecision, TrackPolicy, TrackSearchPolicy,
     TrackSearchSettings, TrackStandardPolicy,
@@ -13,7 +14,96 @@ use highmpc::task::State;
 use highmpc::task::{Command as LibCommand, FlightController, GateState};
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
 use std::path::Path;
+
+/// The estimators a controller runs: the configuration's `[estimation]` with `estimate` (parts
+/// switched on) and `compensate_delay` (the known delay [s]) applied, as `--estimate` and
+/// `--compensate-delay=S` apply them on the command line; a delay the configuration leaves
+/// unset is its `perturbation.delay` (the world it describes), as in `highmpc eval`.
+fn estimation_settings(
+    cfg: &highmpc::config::Config,
+    estimate: Option<&Bound<'_, PyAny>>,
+    compensate_delay: Option<f64>,
+) -> PyResult<EstimationSettings> {
+    let mut e = cfg.estimation;
+    for part in estimate_parts(estimate)? {
+        match part.as_str() {
+            "gate" => e.gate = true,
+            "disturbance" => e.disturbance = true,
+            other => {
+                return Err(value_error(format!(
+                    "estimate: {other:?} is not an estimator, expected \"gate\" or \"disturbance\""
+                )))
+            }
+        }
+    }
+    if let Some(delay) = compensate_delay {
+        if !(delay.is_finite() && delay >= 0.0) {
+            return Err(value_error(format!(
+                "compensate_delay: is {delay}, expected the known actuation delay in s, finite \
+                 and >= 0"
+            )));
+        }
+        e.compensate_delay = true;
+        e.delay = Some(delay);
+    }
+    Ok(e.with_known_delay(cfg.perturbation.delay))
+}
+
+/// `estimate` as a list of names: None, a string (one name, or names separated by commas) or
+/// an iterable of strings.
+fn estimate_parts(estimate: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
+    let Some(obj) = estimate.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
+    let expected = "expected a list of \"gate\" and/or \"disturbance\"";
+    if obj.is_instance_of::<PyString>() {
+        let s: String = obj.extract()?;
+        return Ok(s.split(',').map(|p| p.trim().to_string()).collect());
+    }
+    let iter = obj.try_iter().map_err(|_| {
+        value_error(format!(
+            "estimate: {} is not a list, {expected}",
+            obj.repr().map(|r| r.to_string()).unwrap_or_default()
+        ))
+    })?;
+    iter.map(|item| {
+        let item = item?;
+        item.extract::<String>().map_err(|_| {
+            value_error(format!(
+                "estimate: {} is not a string, {expected}",
+                item.repr().map(|r| r.to_string()).unwrap_or_default()
+            ))
+        })
+    })
+    .collect()
+}
+
+/// A gate estimate as a dict (see `Controller.gate_estimate`).
+fn gate_estimate_dict<'py>(
+    py: Python<'py>,
+    g: &highmpc::task::estimation::GateEstimate,
+    pendulum: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let [p0, p1] = g.parameters;
+    let [s0, s1] = g.parameter_std();
+    d.set_item("kind", if pendulum { "pendulum" } else { "slider" })?;
+    d.set_item("time", g.time)?;
+    d.set_item("state", vec![g.state[0], g.state[1]])?;
+    d.set_item("state_std", g.state_std().to_vec())?;
+    let (a, b) = if pendulum {
+        ("length", "damping")
+    } else {
+        ("speed", "travel")
+    };
+    d.set_item(a, p0)?;
+    d.set_item(b, p1)?;
+    d.set_item(format!("{a}_std"), s0)?;
+    d.set_item(format!("{b}_std"), s1)?;
+    Ok(d)
+}
 
 /// The measured quadrotor `[p q v]` (10,), as measured: a quaternion a little off unit norm
 /// (a plant's integration drifts) is the controller's to use, not to renormalise, so a state
@@ -250,9 +340,14 @@ impl Controller {
     /// `high-search`; `policy` a file of `highmpc train` (`.safetensors`, single gate) or of
     /// `train --track` (`.json`), or a `highmpc.Policy`; `track` a built-in track (`single`,
     /// `mg2`) or a track file; `period` the control period of a regular loop [s] (steps that
-    /// far apart shift the plan by exactly it; any spacing works).
+    /// far apart shift the plan by exactly it; any spacing works); `estimate` the online
+    /// estimators to switch on (`["gate"]`, `["disturbance"]` or both: each gate's state and
+    /// parameters, the thrust scale and the wind), `compensate_delay` the known actuation delay
+    /// [s] to plan over (needs `period`; a whole number of periods). Unset, the `config`'s
+    /// `[estimation]` table decides (all off by default: the controller as without them).
     #[new]
-    #[pyo3(signature = (controller = None, policy = None, track = "single", config = None, period = None, search_every = 5))]
+    #[pyo3(signature = (controller = None, policy = None, track = "single", config = None, period = None, search_every = 5, estimate = None, compensate_delay = None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         controller: Option<&str>,
         policy: Option<&Bound<'_, PyAny>>,
@@ -260,6 +355,8 @@ impl Controller {
         config: Option<&Bound<'_, PyAny>>,
         period: Option<f64>,
         search_every: usize,
+        estimate: Option<&Bound<'_, PyAny>>,
+        compensate_delay: Option<f64>,
     ) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let track = Track::resolve(track).map_err(|e| value_error(format!("track: {e}")))?;
@@ -282,12 +379,33 @@ impl Controller {
                 )));
             }
         }
+        let estimation = estimation_settings(&cfg, estimate, compensate_delay)?;
         let built = make_policy(spec, policy, &track, &cfg, search_every)?;
         let mut inner = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
             .map_err(|e| value_error(format!("config: {e}")))?;
         if let Some(p) = period {
             inner = inner.with_period(p);
         }
+        let from_argument = compensate_delay.is_some();
+        inner = inner.with_estimation(&estimation).map_err(|e| {
+            // Name the argument the value came from: `period`, `compensate_delay`, or the
+            // configuration's `estimation.KEY`.
+            let name = match e.path.as_str() {
+                "period" => "period".to_string(),
+                "delay" if from_argument => "compensate_delay".to_string(),
+                p => format!("config: estimation.{p}"),
+            };
+            let what = if e.path == "period" {
+                format!(
+                    "is None, expected the control period in s: delay compensation counts the \
+                     delay in periods ({})",
+                    e.expected
+                )
+            } else {
+                format!("{e}")
+            };
+            value_error(format!("{name}: {what}"))
+        })?;
         Ok(Self {
             inner,
             policy: built,
@@ -418,5 +536,61 @@ impl Controller {
         ]
         .into_iter()
         .collect()
+    }
+
+    /// What the estimators switched on: `gate`, `disturbance`, `compensate_delay` (bools) and
+    /// `delay` (the known delay [s] the compensation assumes, or None).
+    #[getter]
+    fn estimation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let e = self.inner.estimation();
+        let d = PyDict::new(py);
+        d.set_item("gate", e.gate)?;
+        d.set_item("disturbance", e.disturbance)?;
+        d.set_item("compensate_delay", e.compensate_delay)?;
+        d.set_item("delay", e.compensate_delay.then_some(e.delay).flatten())?;
+        Ok(d)
+    }
+
+    /// Gate `i`'s latest estimate (gate estimation on, after the first step), else None: a
+    /// dict of `kind` (`pendulum` or `slider`), `time` [s], `state` `[θ, θ̇]` or `[s, ṡ]` and
+    /// `state_std`, and the parameters with their standard deviations: `length` [m] and
+    /// `damping` [kg/s] (`length_std`, `damping_std`) for a pendulum, `speed` [m/s] and
+    /// `travel` [m] (`speed_std`, `travel_std`) for a slider.
+    fn gate_estimate<'py>(
+        &self,
+        py: Python<'py>,
+        i: usize,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let n = self.track.gates.len();
+        if i >= n {
+            return Err(value_error(format!(
+                "i: is {i}, expected a gate index in 0..{n} (track {} has {n} gates)",
+                self.track.name
+            )));
+        }
+        let Some(g) = self.inner.gate_estimate(i) else {
+            return Ok(None);
+        };
+        let pendulum = matches!(
+            self.track.gates[i],
+            highmpc::task::track::TrackGate::Pendulum { .. }
+        );
+        gate_estimate_dict(py, g, pendulum).map(Some)
+    }
+
+    /// The latest disturbance estimate (disturbance estimation on, after the first step),
+    /// else None: a dict of `time` [s], `thrust_scale`, `wind` (3,) (the external
+    /// acceleration [m/s²]) and `std` (4,) (the standard deviations of the thrust scale and
+    /// the three wind components).
+    fn disturbance_estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(e) = self.inner.disturbance_estimate() else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("time", e.time)?;
+        d.set_item("thrust_scale", e.thrust_scale)?;
+        d.set_item("wind", e.acceleration.to_vec())?;
+        d.set_item("std", e.std().to_vec())?;
+        Ok(Some(d))
     }
 }

@@ -578,3 +578,159 @@ def test_controller_flies_a_countdown_and_rejects_bad_input():
         highmpc.Controller(controller="countdown:1", track="mg2")
     ctrl.reset()
     assert ctrl.act(0.0, quad, gate).decision == [1.25]
+
+
+# --- Controller: the online estimators ------------------------------------------------------
+
+
+def test_controller_with_estimation_off_commands_the_default_controllers_inputs():
+    """Estimation switched off explicitly (no part named, the table all false) is the default
+    controller, bit for bit."""
+    lp = highmpc.TrackLoop(track="single")
+    quad, gates = lp.random_start(5)
+    lp.reset(quad, gates)
+    off = {"estimation": {"gate": False, "disturbance": False, "compensate_delay": False}}
+    default = highmpc.Controller(controller="heuristic:3", period=lp.step_size)
+    explicit = [
+        highmpc.Controller(controller="heuristic:3", period=lp.step_size, estimate=[]),
+        highmpc.Controller(controller="heuristic:3", period=lp.step_size, config=off, estimate=()),
+    ]
+    q, g = np.array(quad), np.array(gates)
+    for _ in range(30):
+        t = lp.t
+        ref = default.act(t, q, g)
+        for c in explicit:
+            np.testing.assert_array_equal(c.act(t, q, g).input, ref.input)
+        step = lp.step(ref.decision)
+        q, g = step["quad"], step["gates"]
+    for c in explicit + [default]:
+        assert c.estimation == {"gate": False, "disturbance": False, "compensate_delay": False, "delay": None}
+        assert c.gate_estimate(0) is None and c.disturbance_estimate() is None
+
+
+def _pendulum_rk4(x, dt, length, gravity=9.81, damping=0.1, mass=2.0, substeps=10):
+    """θ̈ = −(g/L) sin θ − (b/m) θ̇ over dt."""
+
+    def f(s):
+        return np.array([s[1], -(gravity / length) * np.sin(s[0]) - (damping / mass) * s[1]])
+
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_gate_estimation_finds_a_cord_longer_than_the_nominal():
+    """The single track's gate hangs from a 2 m cord; the plant's is 2.5 m. Fed the swinging
+    angle (its rate withheld: the filter's own), the estimate's cord converges to the plant's,
+    and the MPC plans with it (the controller's commands change)."""
+    true_length, dt = 2.5, 0.02
+    ctrl = highmpc.Controller(controller="standard", period=dt, estimate=["gate"])
+    nominal = highmpc.Controller(controller="standard", period=dt)
+    assert ctrl.estimation["gate"] and not ctrl.estimation["disturbance"]
+    assert ctrl.gate_estimate(0) is None  # before the first step
+    quad = np.array(QUAD)
+    x = np.array([0.8, 0.0])
+    differs = False
+    for k in range(200):  # 4 s, more than one swing (period 3.2 s)
+        t = k * dt
+        a = ctrl.act(t, quad, np.array([[x[0], x[1]]]))
+        b = nominal.act(t, quad, np.array([[x[0], x[1]]]))
+        differs |= not np.array_equal(a.input, b.input)
+        x = _pendulum_rk4(x, dt, true_length)
+    est = ctrl.gate_estimate(0)
+    assert est["kind"] == "pendulum" and est["time"] == pytest.approx(199 * dt)
+    assert set(est) >= {"state", "state_std", "length", "damping", "length_std", "damping_std"}
+    # 2 % of the cord, and well inside the prior's 0.5 m offset
+    assert abs(est["length"] - true_length) < 0.05, est
+    assert 0 < est["length_std"] < 0.05, est
+    assert est["state"][0] == pytest.approx(x[0], abs=0.05)
+    assert differs
+    with pytest.raises(ValueError, match="i: is 1"):
+        ctrl.gate_estimate(1)
+    ctrl.reset()
+    assert ctrl.gate_estimate(0) is None
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
+
+
+def _quad_rk4(s, u, dt, thrust_scale, substeps=4):
+    """The paper's quadrotor ṗ = v, q̇ = ½ q ⊗ (0, ω), v̇ = R(q) (0, 0, k c) − g e_z."""
+
+    def f(s):
+        q = s[3:7]
+        qdot = 0.5 * _quat_mul(q, np.array([0.0, *u[1:4]]))
+        w, x, y, z = q
+        b3 = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        acc = thrust_scale * u[0] * b3 - np.array([0.0, 0.0, 9.81])
+        return np.concatenate([s[7:10], qdot, acc])
+
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = f(s)
+        k2 = f(s + 0.5 * h * k1)
+        k3 = f(s + 0.5 * h * k2)
+        k4 = f(s + h * k3)
+        s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
+
+
+def test_disturbance_estimation_finds_the_plants_thrust_scale():
+    """A plant whose rotors give 85 % of the commanded thrust: after 1 s of flight the
+    estimated thrust scale is 0.85 within 0.02 (the nominal 1 is 0.15 off), and the estimated
+    wind (none) stays small."""
+    dt = 0.02
+    ctrl = highmpc.Controller(controller="heuristic:3", period=dt, estimate="disturbance")
+    assert ctrl.estimation["disturbance"] and not ctrl.estimation["gate"]
+    s = np.array(QUAD, dtype=float)
+    gate = np.array(GATE, dtype=float)
+    for k in range(50):
+        cmd = ctrl.act(k * dt, s, gate[None, :])
+        s = _quad_rk4(s, np.asarray(cmd.input), dt, 0.85)
+        gate = _pendulum_rk4(gate, dt, 2.0)
+    est = ctrl.disturbance_estimate()
+    assert set(est) == {"time", "thrust_scale", "wind", "std"}
+    assert abs(est["thrust_scale"] - 0.85) < 0.02, est
+    assert np.all(np.abs(est["wind"]) < 0.3), est
+    assert len(est["std"]) == 4 and 0 < est["std"][0] < 0.05
+
+
+def test_controller_estimation_arguments_are_checked():
+    with pytest.raises(ValueError, match=r"estimate: \"wind\" is not an estimator.*\"gate\" or \"disturbance\""):
+        highmpc.Controller(estimate=["gate", "wind"])
+    with pytest.raises(ValueError, match="estimate: 3 is not a string"):
+        highmpc.Controller(estimate=[3])
+    with pytest.raises(ValueError, match="estimate: 1.5 is not a list"):
+        highmpc.Controller(estimate=1.5)
+    with pytest.raises(ValueError, match="compensate_delay: is -0.02"):
+        highmpc.Controller(period=0.02, compensate_delay=-0.02)
+    with pytest.raises(ValueError, match="compensate_delay: `delay` = 0.03: expected a whole number"):
+        highmpc.Controller(period=0.02, compensate_delay=0.03)
+    with pytest.raises(ValueError, match="period: is None"):
+        highmpc.Controller(compensate_delay=0.04)
+    bad = {"estimation": {"gate": True, "gate_estimator": {"angle_noise": 0.0}}}
+    with pytest.raises(ValueError, match="angle_noise"):
+        highmpc.Controller(config=bad)
+    ctrl = highmpc.Controller(period=0.02, estimate="gate, disturbance", compensate_delay=0.04)
+    assert ctrl.estimation == {"gate": True, "disturbance": True, "compensate_delay": True, "delay": 0.04}
+    # the configuration's table applies when the arguments are unset
+    cfg = {"estimation": {"gate": True, "compensate_delay": True, "delay": 0.02}}
+    ctrl = highmpc.Controller(period=0.02, config=cfg)
+    assert ctrl.estimation == {"gate": True, "disturbance": False, "compensate_delay": True, "delay": 0.02}
+    cmd = ctrl.act(0.0, QUAD, GATE)
+    assert cmd.success and ctrl.gate_estimate(0)["length"] == pytest.approx(2.0)
