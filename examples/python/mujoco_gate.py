@@ -77,6 +77,27 @@ right and the gap is the low level's. Episodes stop at the first crossing (the p
 recorded one (``--gif``) flies the full 3 s. Cost: about 0.5 s of wall time per MuJoCo episode
 on an idle core (the MPC solve, about 1 ms, and the Python rate loop at 500 Hz).
 
+The tuned rule and the estimators
+--------------------------------
+* ``--controller heuristic:tuned``: the rule t_tra = distance / V with V chosen in MuJoCo itself
+  (the world it is then evaluated in): every V of ``--tuning-grid MIN:MAX:STEP`` (default
+  2:6:0.5) flies the same ``--tuning-starts N`` (default 40) tuning starts, tuning start j of
+  ``--seed S`` being ``ClosedLoop().random_start(2**63 + S * 1_000_000 + j)`` (seeds no
+  evaluation start uses, so never one of them); the most passes wins, ties go to the smaller
+  median miss over the crossings, then to the smaller V (highmpc's own rule,
+  src/experiments/tuning.rs). The row is ``heuristic:tuned (V = …)``; the JSON's ``tuning``
+  records the grid, each candidate's passes and median miss, the seed and the chosen V.
+* ``--controller NAME+estimation`` (e.g. ``high-mlp+estimation``): the controller with
+  ``highmpc.Controller``'s online estimators on, the parts of ``--estimate`` (default
+  ``gate,disturbance``: the gate's angle, rate, cord length and damping from its measured angle;
+  the thrust scale and a constant external acceleration from the measured state), and with
+  ``--compensate-delay S`` the plan started after a known delay of S seconds. The row is
+  ``NAME + estimation``; its ``final_estimates`` are the estimates at the end of the episodes.
+  highmpc's simulator (``--native``) flies without estimators, so these rows have no native run.
+* ``--jobs N`` flies the controllers (and the tuning candidates) in N processes; every
+  episode is a function of its controller and its start, so the results do not depend on N
+  (the timings do: the processes share the cores).
+
 Usage::
 
     python examples/python/mujoco_gate.py --policy policy.safetensors --gif flight.gif
@@ -87,6 +108,8 @@ Usage::
         --episodes 200 --rotor-drag --json     # with rotor drag as well
     python examples/python/mujoco_gate.py --policy policy.safetensors --controller high-mlp \
         --episodes 100 --ideal-low-level --json  # motors of 2 ms, a 400 rad/s rate loop, 3x thrust
+    python examples/python/mujoco_gate.py --policy policy.safetensors --controller high-mlp \
+        --controller high-mlp+estimation --controller heuristic:tuned --episodes 200 --json --jobs 2
     python examples/python/mujoco_gate.py --merge a.json b.json   # runs of other controllers, one JSON
     python examples/python/mujoco_gate.py --step-response
 """
@@ -438,20 +461,67 @@ def observation(quad: Sequence[float], gate: Sequence[float]) -> np.ndarray:
     return np.concatenate([quad[0:3] - pg, [e[0] - gate[0], e[1], e[2]], quad[7:10] - vg])
 
 
-CONTROLLERS = "high-mlp, standard, heuristic[:V] (t_tra = distance to the gate / V m/s, default 3), countdown:T"
+CONTROLLERS = (
+    "high-mlp, standard, heuristic[:V] (t_tra = distance to the gate / V m/s, default 3), "
+    "heuristic:tuned (V chosen by pass rate on tuning starts of its own, flown in MuJoCo: see "
+    "--tuning-grid), countdown:T; any of them with the suffix +estimation (e.g. high-mlp+estimation) "
+    "flies with highmpc.Controller's online estimators on (see --estimate)"
+)
+ESTIMATION_SUFFIX = "+estimation"
+
+
+def split_estimation(spec: str) -> Tuple[str, bool]:
+    """'high-mlp+estimation' -> ('high-mlp', True); 'high-mlp' -> ('high-mlp', False)."""
+    if spec.endswith(ESTIMATION_SUFFIX):
+        return spec[: -len(ESTIMATION_SUFFIX)], True
+    return spec, False
 
 
 def parse_controller(spec: str) -> Tuple[str, Optional[float]]:
-    """'high-mlp' | 'standard' | 'heuristic[:V]' | 'countdown:T' -> (kind, parameter)."""
+    """'high-mlp' | 'standard' | 'heuristic[:V]' | 'heuristic:tuned' | 'countdown:T', each
+    optionally + '+estimation' -> (kind, parameter); heuristic:tuned is ('heuristic', None)
+    until tuned."""
+    spec = split_estimation(spec)[0]
     if spec in ("high-mlp", "standard"):
         return spec, None
     kind, _, val = spec.partition(":")
     if kind == "heuristic":
+        if val == "tuned":
+            return kind, None
         v = 3.0 if val == "" else _positive(val, spec)
         return kind, v
     if kind == "countdown" and val:
         return kind, _positive(val, spec, allow_zero=True)
     raise ValueError(f"unknown controller {spec!r}: one of {CONTROLLERS}")
+
+
+def row_name(spec: str, tuned_speed: Optional[float] = None) -> str:
+    """The controller's name in the results: 'high-mlp + estimation', 'heuristic:tuned (V = 3.5)'."""
+    base, est = split_estimation(spec)
+    if base == "heuristic:tuned":
+        base = f"heuristic:tuned (V = {tuned_speed:g})"
+    return base + (" + estimation" if est else "")
+
+
+def parse_estimate(text: str) -> List[str]:
+    """'gate,disturbance' -> ['gate', 'disturbance'] (the parts highmpc.Controller accepts)."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    bad = [p for p in parts if p not in ("gate", "disturbance")]
+    if bad or not parts:
+        raise ValueError(f"--estimate {text!r}: expected a comma-separated list of gate, disturbance")
+    return parts
+
+
+def parse_grid(text: str) -> List[float]:
+    """'MIN:MAX:STEP' -> [MIN, MIN + STEP, ..., MAX] (MAX included when on the grid)."""
+    try:
+        lo, hi, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--tuning-grid {text!r}: expected MIN:MAX:STEP, e.g. 2:6:0.5") from None
+    if not (all(math.isfinite(x) for x in (lo, hi, step)) and 0 < lo <= hi and step > 0):
+        raise ValueError(f"--tuning-grid {text!r}: expected 0 < MIN <= MAX and STEP > 0")
+    n = int(math.floor((hi - lo) / step + 1e-9))
+    return [round(lo + k * step, 10) for k in range(n + 1)]
 
 
 def _positive(val: str, spec: str, allow_zero: bool = False) -> float:
@@ -534,12 +604,24 @@ class LibraryController:
     conversions, the policy, the shift and the solve), next to the native ``solve_ms`` and
     ``policy_ms`` the command reports."""
 
-    def __init__(self, controller: str, policy_path: Optional[str], config=None, period: Optional[float] = CONTROL_DT):
+    def __init__(
+        self,
+        controller: str,
+        policy_path: Optional[str],
+        config=None,
+        period: Optional[float] = CONTROL_DT,
+        estimate: Optional[Sequence[str]] = None,
+        compensate_delay: Optional[float] = None,
+    ):
         kw = {"controller": controller, "track": "single", "period": period}
         if policy_path is not None and parse_controller(controller)[0] == "high-mlp":
             kw["policy"] = str(policy_path)
         if config is not None:
             kw["config"] = config
+        if estimate:
+            kw["estimate"] = list(estimate)
+        if compensate_delay is not None:
+            kw["compensate_delay"] = compensate_delay
         self.inner = highmpc.Controller(**kw)
         self.decision: Optional[float] = None
         self.status = ""
@@ -556,6 +638,18 @@ class LibraryController:
     def reset(self) -> None:
         self.inner.reset()
 
+    def estimates(self) -> Dict:
+        """The estimators' latest estimates (empty when they are off): the gate's cord length
+        [m] and damping [kg/s], the thrust scale and the wind [m/s²]."""
+        out: Dict = {}
+        g = self.inner.gate_estimate(0) if self.inner.estimation["gate"] else None
+        if g is not None:
+            out.update(length=g["length"], damping=g["damping"])
+        d = self.inner.disturbance_estimate()
+        if d is not None:
+            out.update(thrust_scale=d["thrust_scale"], wind=list(d["wind"]))
+        return out
+
     def act(self, t, quad, gates):
         quad = np.ascontiguousarray(quad, dtype=float)
         gates = np.ascontiguousarray(gates, dtype=float).reshape(-1, 2)
@@ -568,12 +662,26 @@ class LibraryController:
         return float(cmd.thrust), np.asarray(cmd.body_rates, dtype=float)
 
 
-def make_controller(controller: str, policy_path: Optional[str] = None, config=None, stand_in: bool = False):
+def make_controller(
+    controller: str,
+    policy_path: Optional[str] = None,
+    config=None,
+    stand_in: bool = False,
+    estimate: Optional[Sequence[str]] = None,
+    compensate_delay: Optional[float] = None,
+):
     """``highmpc.Controller`` when the library has it (and ``stand_in`` is False), else the
-    stand-in built from ``Mpc`` and ``Policy``."""
-    parse_controller(controller)
+    stand-in built from ``Mpc`` and ``Policy``. ``estimate`` (the estimators' parts) and
+    ``compensate_delay`` [s] need ``highmpc.Controller``. ``controller`` is a resolved name
+    (``heuristic:V``, not ``heuristic:tuned``; no ``+estimation`` suffix)."""
+    kind, val = parse_controller(controller)
+    if kind == "heuristic" and val is None:
+        raise ValueError("heuristic:tuned must be tuned first (tune_heuristic) and flown as heuristic:V")
+    if estimate or compensate_delay is not None:
+        if stand_in or not hasattr(highmpc, "Controller"):
+            raise ValueError("the estimators need highmpc.Controller (not the stand-in)")
     if not stand_in and hasattr(highmpc, "Controller"):
-        return LibraryController(controller, policy_path, config)
+        return LibraryController(controller, policy_path, config, estimate=estimate, compensate_delay=compensate_delay)
     policy = highmpc.Policy.load(policy_path) if policy_path is not None else None
     return StandInController(controller, policy, config)
 
@@ -657,6 +765,7 @@ def fly_episode(
         "act_ms": act_ms,
         "policy_ms": policy_ms,
         "failures": int(getattr(controller, "failures", 0)),
+        "estimates": controller.estimates() if hasattr(controller, "estimates") else {},
     }
     if record:
         quad, gate = plant.measure()
@@ -702,6 +811,145 @@ def fly_native(spec: str, quad0, gate0, policy=None) -> bool:
 def episode_start(seed: int, index: int, loop: Optional["highmpc.ClosedLoop"] = None):
     loop = loop or highmpc.ClosedLoop()
     return loop.random_start(seed * 1_000_000 + index)
+
+
+# The tuning starts' own seeds: tuning start j of --seed S is random_start(TUNING_OFFSET +
+# S * 1_000_000 + j). Every evaluation start is random_start(S' * 1_000_000 + i) < 2**63 (any
+# S' < 9.2e12, i < 10**6), so the tuning starts never coincide with an evaluation's: a
+# different ChaCha key, whatever the two seeds.
+TUNING_OFFSET = 2**63
+
+
+def tuning_start_seed(seed: int, index: int) -> int:
+    return TUNING_OFFSET + seed * 1_000_000 + index
+
+
+def tuning_start(seed: int, index: int, loop: Optional["highmpc.ClosedLoop"] = None):
+    loop = loop or highmpc.ClosedLoop()
+    return loop.random_start(tuning_start_seed(seed, index))
+
+
+def choose_speed(grid: Sequence[float], passes: Sequence[int], median_miss: Sequence[float]) -> int:
+    """The index of the tuned V: the most passes, then the smaller median miss over the
+    crossings (NaN last), then the smaller V (highmpc's rule, src/experiments/tuning.rs)."""
+
+    def key(k):
+        m = median_miss[k]
+        return (-passes[k], math.inf if not math.isfinite(m) else m, grid[k])
+
+    return min(range(len(grid)), key=key)
+
+
+# --------------------------------------------------------------------------------------------
+# Flying one controller from a list of starts (one worker's job with --jobs)
+
+
+@dataclass
+class FlightJob:
+    """One controller (a resolved name: ``heuristic:V``, no suffix) from ``starts``."""
+
+    label: str
+    controller: str
+    starts: List[Tuple[List[float], List[float]]]
+    policy: Optional[str] = None
+    estimate: Optional[List[str]] = None
+    compensate_delay: Optional[float] = None
+    rotor_drag: bool = False
+    ideal_low_level: bool = False
+    stand_in: bool = False
+    gif: Optional[str] = None
+    quiet: bool = True
+    print_single: bool = False
+
+
+def run_job(job: FlightJob) -> Dict:
+    """Flies ``job``: per start whether it passed and the crossing's miss [m] (None without a
+    crossing), the wall time, the failed solves and the timing summary."""
+    plant = ideal_low_level_plant(job.rotor_drag) if job.ideal_low_level else MujocoPlant(rotor_drag=job.rotor_drag)
+    ctrl = make_controller(
+        job.controller, job.policy, stand_in=job.stand_in, estimate=job.estimate, compensate_delay=job.compensate_delay
+    )
+    passed, misses, fails = [], [], 0
+    estimates: Dict[str, List] = {}
+    timing: Dict[str, List[float]] = {"act_ms": [], "solve_ms": [], "policy_ms": []}
+    t0 = time.perf_counter()
+    for i, (q0, g0) in enumerate(job.starts):
+        rec = bool(job.gif) and i == 0
+        # the pass test is the first crossing, so an episode can stop there (not when recorded)
+        ep = fly_episode(plant, ctrl, np.asarray(q0), np.asarray(g0), record=rec, stop_after_crossing=not rec)
+        passed.append(ep["passed"])
+        misses.append(None if ep["crossing"] is None else ep["crossing"]["miss"])
+        for k in timing:  # warm steps only: the first step of an episode is a cold solve
+            timing[k] += ep[k][1:]
+        fails += ep["failures"]
+        for k, v in ep["estimates"].items():
+            estimates.setdefault(k, []).append(v)
+        if rec:
+            method = write_gif(job.gif, ep["record"], plant.scene)
+            print(f"wrote {job.gif} ({method}); passed={ep['passed']} crossing={ep['crossing']}", file=sys.stderr)
+        if not job.quiet and len(job.starts) > 1 and (i + 1) % 10 == 0:
+            print(f"{job.label}: {i + 1}/{len(job.starts)} episodes, {sum(passed)} passed", file=sys.stderr)
+        if job.print_single:
+            print(f"{job.label}: passed={ep['passed']} crossing={ep['crossing']}")
+    misc = {"wall_s": time.perf_counter() - t0, "failed_solves": fails, "timing": timing_summary(timing)}
+    if estimates:
+        misc["final_estimates"] = estimate_summary(estimates)
+    return {"passed": passed, "misses": misses, "misc": misc}
+
+
+def estimate_summary(estimates: Dict[str, List]) -> Dict:
+    """The estimators' last estimates of the episodes (at the crossing or at 3 s): per
+    quantity the median and the 10th and 90th percentiles over the episodes."""
+    out = {}
+    for k, v in estimates.items():
+        a = np.asarray(v, dtype=float)
+        q = np.percentile(a, [10, 50, 90], axis=0)
+        out[k] = {"p10": q[0].tolist(), "median": q[1].tolist(), "p90": q[2].tolist()}
+    return out
+
+
+def run_jobs(jobs: List[FlightJob], workers: int) -> List[Dict]:
+    """``run_job`` over ``jobs``, in ``workers`` processes when more than 1 (the results do not
+    depend on it: every episode is a function of its controller and its start)."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [run_job(j) for j in jobs]
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        return pool.map(run_job, jobs, chunksize=1)
+
+
+def tune_heuristic(
+    seed: int, grid: Sequence[float], n_starts: int, base: FlightJob, workers: int = 1
+) -> Dict:
+    """heuristic:tuned's V: each candidate heuristic:V flown in MuJoCo (the plant ``base``
+    describes) from the ``n_starts`` tuning starts of ``seed`` (never an evaluation start),
+    chosen by :func:`choose_speed`."""
+    loop = highmpc.ClosedLoop()
+    starts = [tuple(np.asarray(x).tolist() for x in tuning_start(seed, j, loop)) for j in range(n_starts)]
+    jobs = [
+        FlightJob(**dict(base.__dict__, label=f"tuning heuristic:{v:g}", controller=f"heuristic:{v:g}", starts=starts, gif=None, print_single=False))
+        for v in grid
+    ]
+    runs = run_jobs(jobs, workers)
+    passes = [int(sum(r["passed"])) for r in runs]
+    medians = []
+    for r in runs:
+        m = [x for x in r["misses"] if x is not None]
+        medians.append(float(np.median(m)) if m else float("nan"))
+    best = choose_speed(grid, passes, medians)
+    return {
+        "speed": float(grid[best]),
+        "grid": [float(v) for v in grid],
+        "passes": passes,
+        "median_miss_m": [None if not math.isfinite(m) else m for m in medians],
+        "starts": n_starts,
+        "pass_rate": passes[best] / n_starts,
+        "seed": seed,
+        "start_seeds": f"ClosedLoop().random_start(2**63 + {seed} * 1_000_000 + j), j < {n_starts}",
+        "rule": "the most passes, then the smaller median miss over the crossings, then the smaller V",
+        "wall_s": float(sum(r["misc"]["wall_s"] for r in runs)),
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -935,6 +1183,35 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         action="store_true",
         help="motors of 2 ms, a 400 rad/s rate loop at 1 kHz and 3x the rotor thrust: the low level nearly the paper's model (isolates what the motor lag and the rate loop cost)",
     )
+    ap.add_argument(
+        "--estimate",
+        default="gate,disturbance",
+        metavar="PARTS",
+        help="the estimators a controller NAME+estimation runs (highmpc.Controller's estimate=): a comma-separated list of "
+        "gate (the gate's angle, rate, cord length and damping from its measured angle) and disturbance (the thrust scale "
+        "and a constant external acceleration from the measured state); default gate,disturbance",
+    )
+    ap.add_argument(
+        "--compensate-delay",
+        type=float,
+        metavar="SECONDS",
+        help="a NAME+estimation controller also plans over this known actuation delay (a whole number of 0.02 s periods)",
+    )
+    ap.add_argument(
+        "--tuning-grid",
+        default="2:6:0.5",
+        metavar="MIN:MAX:STEP",
+        help="heuristic:tuned's candidate speeds V [m/s] (default 2:6:0.5)",
+    )
+    ap.add_argument(
+        "--tuning-starts",
+        type=int,
+        default=40,
+        metavar="N",
+        help="heuristic:tuned's tuning starts per candidate (default 40): ClosedLoop().random_start(2**63 + SEED * 1_000_000 + j), "
+        "seeds no evaluation start uses; flown in MuJoCo with the plant options given",
+    )
+    ap.add_argument("--jobs", type=int, default=1, metavar="N", help="fly the controllers (and the tuning candidates) in N processes (default 1); the results do not depend on it")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ap.add_argument("--policy-provenance", metavar="TEXT", help="how the --policy file was made (copied into the JSON)")
     ap.add_argument(
@@ -963,13 +1240,29 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.policy is not None and not Path(args.policy).is_file():
         ap.error(f"--policy {args.policy}: no such file")
     specs = args.controller or ((["high-mlp"] if args.policy else []) + ["heuristic:3", "standard"])
+    try:
+        estimate = parse_estimate(args.estimate)
+        grid = parse_grid(args.tuning_grid)
+    except ValueError as e:
+        ap.error(str(e))
+    if args.tuning_starts < 1:
+        ap.error("--tuning-starts must be >= 1")
+    if args.jobs < 1:
+        ap.error("--jobs must be >= 1")
     for s in specs:
         try:
             parse_controller(s)
         except ValueError as e:
             ap.error(str(e))
-        if s == "high-mlp" and args.policy is None:
+        base, est = split_estimation(s)
+        if base == "high-mlp" and args.policy is None:
             ap.error("controller high-mlp needs --policy FILE")
+        if est and args.stand_in:
+            ap.error(f"controller {s}: the estimators need highmpc.Controller, not --stand-in")
+    if len(set(specs)) != len(specs):
+        ap.error(f"a controller is given twice: {specs}")
+    if args.compensate_delay is not None and not any(split_estimation(s)[1] for s in specs):
+        ap.error("--compensate-delay applies to NAME+estimation controllers; give one")
     if args.gif:
         try:
             import PIL  # noqa: F401
@@ -982,33 +1275,53 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     else:
         starts = [episode_start(args.seed, i, loop) for i in range(args.episodes)]
     plant = ideal_low_level_plant(args.rotor_drag) if args.ideal_low_level else MujocoPlant(rotor_drag=args.rotor_drag)
+    policy = highmpc.Policy.load(args.policy) if args.policy else None
+    base_job = FlightJob(
+        label="",
+        controller="",
+        starts=[(np.asarray(q).tolist(), np.asarray(g).tolist()) for q, g in starts],
+        policy=args.policy,
+        rotor_drag=args.rotor_drag,
+        ideal_low_level=args.ideal_low_level,
+        stand_in=args.stand_in,
+        quiet=args.quiet,
+    )
+    tuning = None
+    if any(split_estimation(s)[0] == "heuristic:tuned" for s in specs):
+        tuning = tune_heuristic(args.seed, grid, args.tuning_starts, base_job, args.jobs)
+        if not args.quiet:
+            print(f"heuristic:tuned: V = {tuning['speed']:g} m/s ({tuning['passes']} passes of {args.tuning_starts} on {tuning['grid']})", file=sys.stderr)
+    jobs, names = [], []
+    for k, spec in enumerate(specs):
+        base, est = split_estimation(spec)
+        resolved = f"heuristic:{tuning['speed']:g}" if base == "heuristic:tuned" else base
+        name = row_name(spec, tuning["speed"] if tuning else None)
+        names.append(name)
+        jobs.append(
+            FlightJob(
+                **dict(
+                    base_job.__dict__,
+                    label=name,
+                    controller=resolved,
+                    estimate=estimate if est else None,
+                    compensate_delay=args.compensate_delay if est else None,
+                    gif=args.gif if k == 0 else None,
+                    print_single=not args.json and args.episodes == 1,
+                )
+            )
+        )
+    runs = run_jobs(jobs, 1 if args.gif else args.jobs)
     results: Dict[str, List[bool]] = {}
     misc: Dict[str, Dict] = {}
-    policy = highmpc.Policy.load(args.policy) if args.policy else None
-    for spec in specs:
-        ctrl = make_controller(spec, args.policy, stand_in=args.stand_in)
-        passed, fails = [], 0
-        timing: Dict[str, List[float]] = {"act_ms": [], "solve_ms": [], "policy_ms": []}
-        t0 = time.perf_counter()
-        for i, (q0, g0) in enumerate(starts):
-            rec = bool(args.gif) and i == 0 and spec == specs[0]
-            # the pass test is the first crossing, so an episode can stop there (not when recorded)
-            ep = fly_episode(plant, ctrl, q0, g0, record=rec, stop_after_crossing=not rec)
-            passed.append(ep["passed"])
-            for k in timing:  # warm steps only: the first step of an episode is a cold solve
-                timing[k] += ep[k][1:]
-            fails += ep["failures"]
-            if rec:
-                method = write_gif(args.gif, ep["record"], plant.scene)
-                print(f"wrote {args.gif} ({method}); passed={ep['passed']} crossing={ep['crossing']}", file=sys.stderr)
-            if not args.quiet and args.episodes > 1 and (i + 1) % 10 == 0:
-                print(f"{spec}: {i + 1}/{len(starts)} episodes, {sum(passed)} passed", file=sys.stderr)
-            if not args.json and args.episodes == 1:
-                print(f"{spec}: passed={ep['passed']} crossing={ep['crossing']}")
-        results[spec] = passed
-        misc[spec] = {"wall_s": time.perf_counter() - t0, "failed_solves": fails, "timing": timing_summary(timing)}
-        if args.native:
-            results[f"{spec} (highmpc sim)"] = [fly_native(spec, q0, g0, policy) for q0, g0 in starts]
+    for spec, name, job, r in zip(specs, names, jobs, runs):
+        results[name] = r["passed"]
+        misc[name] = dict(r["misc"], controller=spec, flown_as=job.controller)
+        if job.estimate:
+            misc[name]["estimation"] = {"estimate": job.estimate, "compensate_delay": job.compensate_delay}
+        if split_estimation(spec)[0] == "heuristic:tuned":
+            misc[name]["tuning"] = tuning
+        if args.native and not job.estimate:  # highmpc's simulator flies without the estimators
+            results[f"{name} (highmpc sim)"] = [fly_native(job.controller, q0, g0, policy) for q0, g0 in starts]
     out = {
         "command": shlex.join(["python", Path(sys.argv[0]).as_posix()] + list(sys.argv[1:] if argv is None else argv)),
         "plant": "mujoco " + mujoco.__version__,

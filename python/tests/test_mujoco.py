@@ -170,6 +170,49 @@ def test_bad_arguments_are_rejected():
         mg.main(["--controller", "high-mlp"])  # needs --policy
 
 
+def test_controller_names_tuning_grid_and_estimation_parts():
+    assert mg.parse_controller("heuristic:tuned") == ("heuristic", None)
+    assert mg.parse_controller("high-mlp+estimation") == ("high-mlp", None)
+    assert mg.split_estimation("heuristic:tuned+estimation") == ("heuristic:tuned", True)
+    assert mg.row_name("high-mlp+estimation") == "high-mlp + estimation"
+    assert mg.row_name("heuristic:tuned", 3.5) == "heuristic:tuned (V = 3.5)"
+    assert mg.parse_grid("2:6:0.5") == [2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0]
+    assert mg.parse_grid("1:1.9:0.3") == [1.0, 1.3, 1.6, 1.9]
+    for bad in ("2:6", "0:6:1", "6:2:1", "2:6:0", "a:b:c"):
+        with pytest.raises(ValueError, match="tuning-grid"):
+            mg.parse_grid(bad)
+    assert mg.parse_estimate("gate, disturbance") == ["gate", "disturbance"]
+    with pytest.raises(ValueError, match="estimate"):
+        mg.parse_estimate("wind")
+    with pytest.raises(ValueError, match="tuned first"):
+        mg.make_controller("heuristic:tuned")
+    with pytest.raises(SystemExit):
+        mg.main(["--controller", "standard", "--compensate-delay", "0.04"])  # needs a +estimation controller
+    with pytest.raises(SystemExit):
+        mg.main(["--controller", "standard+estimation", "--stand-in"])
+
+
+def test_tuned_rule_picks_the_most_passes_then_the_smaller_miss_then_the_smaller_v():
+    grid = [2.0, 2.5, 3.0, 3.5]
+    assert mg.choose_speed(grid, [30, 38, 38, 37], [0.2, 0.3, 0.2, 0.1]) == 2
+    assert mg.choose_speed(grid, [30, 38, 38, 37], [0.2, 0.3, 0.3, 0.1]) == 1
+    assert mg.choose_speed(grid, [0, 0, 0, 0], [float("nan")] * 4) == 0
+    # the tuning starts are drawn from seeds no evaluation start uses, and differ from them
+    seeds = {mg.tuning_start_seed(s, j) for s in range(3) for j in range(100)}
+    assert all(x >= 2**63 for x in seeds) and len(seeds) == 300
+    loop = highmpc.ClosedLoop()
+    tq, _ = mg.tuning_start(0, 0, loop)
+    eq, _ = mg.episode_start(0, 0, loop)
+    assert not np.array_equal(tq, eq)
+
+
+def test_a_tiny_tuning_flies_every_candidate_on_the_same_starts():
+    base = mg.FlightJob(label="", controller="", starts=[])
+    t = mg.tune_heuristic(0, [3.0, 4.0], 2, base)
+    assert t["grid"] == [3.0, 4.0] and t["starts"] == 2 and len(t["passes"]) == 2
+    assert t["speed"] == [3.0, 4.0][mg.choose_speed(t["grid"], t["passes"], [m if m is not None else float("nan") for m in t["median_miss_m"]])]
+
+
 def test_paired_comparisons_count_the_starts_only_one_passed():
     res = {"a": [True, True, False, False], "b": [True, False, True, True], "a (highmpc sim)": [True] * 4}
     p = mg.paired(res)
