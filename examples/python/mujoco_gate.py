@@ -90,9 +90,11 @@ The tuned rule and the estimators
 * ``--controller NAME+estimation`` (e.g. ``high-mlp+estimation``): the controller with
   ``highmpc.Controller``'s online estimators on, the parts of ``--estimate`` (default
   ``gate,disturbance``: the gate's angle, rate, cord length and damping from its measured angle;
-  the thrust scale and a constant external acceleration from the measured state), and with
-  ``--compensate-delay S`` the plan started after a known delay of S seconds. The row is
-  ``NAME + estimation``; its ``final_estimates`` are the estimates at the end of the episodes.
+  the thrust scale and a constant external acceleration from the measured state); with a
+  further ``+delay:S`` (e.g. ``high-mlp+estimation+delay:0.06``) the plan starts after a known
+  actuation delay of S seconds (``compensate_delay=S``: the state predicted with the inputs
+  already sent). The rows are ``NAME + estimation`` and ``NAME + estimation + delay S s``; their
+  ``final_estimates`` are the estimates at the end of the episodes.
   highmpc's simulator (``--native``) flies without estimators, so these rows have no native run.
 * ``--jobs N`` flies the controllers (and the tuning candidates) in N processes; every
   episode is a function of its controller and its start, so the results do not depend on N
@@ -465,23 +467,40 @@ CONTROLLERS = (
     "high-mlp, standard, heuristic[:V] (t_tra = distance to the gate / V m/s, default 3), "
     "heuristic:tuned (V chosen by pass rate on tuning starts of its own, flown in MuJoCo: see "
     "--tuning-grid), countdown:T; any of them with the suffix +estimation (e.g. high-mlp+estimation) "
-    "flies with highmpc.Controller's online estimators on (see --estimate)"
+    "flies with highmpc.Controller's online estimators on (see --estimate), with +delay:S (e.g. "
+    "high-mlp+estimation+delay:0.06) it plans over a known actuation delay of S s (compensate_delay=S, "
+    "a whole number of 0.02 s periods)"
 )
 ESTIMATION_SUFFIX = "+estimation"
 
 
+def split_suffixes(spec: str) -> Tuple[str, bool, Optional[float]]:
+    """'high-mlp+estimation+delay:0.06' -> ('high-mlp', True, 0.06): the controller, whether
+    its estimators (--estimate) are on, and the known delay [s] it compensates (or None)."""
+    base, *rest = spec.split("+")
+    est, delay = False, None
+    for part in rest:
+        if part == "estimation" and not est:
+            est = True
+        elif part.startswith("delay:") and delay is None:
+            delay = _positive(part[len("delay:") :], spec, allow_zero=True)
+        else:
+            raise ValueError(f"controller {spec!r}: unknown suffix +{part} (expected +estimation and/or +delay:SECONDS, once each)")
+    return base, est, delay
+
+
 def split_estimation(spec: str) -> Tuple[str, bool]:
-    """'high-mlp+estimation' -> ('high-mlp', True); 'high-mlp' -> ('high-mlp', False)."""
-    if spec.endswith(ESTIMATION_SUFFIX):
-        return spec[: -len(ESTIMATION_SUFFIX)], True
-    return spec, False
+    """'high-mlp+estimation' -> ('high-mlp', True); 'high-mlp' -> ('high-mlp', False); any
+    suffix (+estimation, +delay:S) counts."""
+    base, est, delay = split_suffixes(spec)
+    return base, est or delay is not None
 
 
 def parse_controller(spec: str) -> Tuple[str, Optional[float]]:
     """'high-mlp' | 'standard' | 'heuristic[:V]' | 'heuristic:tuned' | 'countdown:T', each
     optionally + '+estimation' -> (kind, parameter); heuristic:tuned is ('heuristic', None)
     until tuned."""
-    spec = split_estimation(spec)[0]
+    spec = split_suffixes(spec)[0]
     if spec in ("high-mlp", "standard"):
         return spec, None
     kind, _, val = spec.partition(":")
@@ -496,11 +515,12 @@ def parse_controller(spec: str) -> Tuple[str, Optional[float]]:
 
 
 def row_name(spec: str, tuned_speed: Optional[float] = None) -> str:
-    """The controller's name in the results: 'high-mlp + estimation', 'heuristic:tuned (V = 3.5)'."""
-    base, est = split_estimation(spec)
+    """The controller's name in the results: 'high-mlp + estimation', 'high-mlp + estimation +
+    delay 0.06 s', 'heuristic:tuned (V = 3.5)'."""
+    base, est, delay = split_suffixes(spec)
     if base == "heuristic:tuned":
         base = f"heuristic:tuned (V = {tuned_speed:g})"
-    return base + (" + estimation" if est else "")
+    return base + (" + estimation" if est else "") + (f" + delay {delay:g} s" if delay is not None else "")
 
 
 def parse_estimate(text: str) -> List[str]:
@@ -1192,12 +1212,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "and a constant external acceleration from the measured state); default gate,disturbance",
     )
     ap.add_argument(
-        "--compensate-delay",
-        type=float,
-        metavar="SECONDS",
-        help="a NAME+estimation controller also plans over this known actuation delay (a whole number of 0.02 s periods)",
-    )
-    ap.add_argument(
         "--tuning-grid",
         default="2:6:0.5",
         metavar="MIN:MAX:STEP",
@@ -1254,15 +1268,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             parse_controller(s)
         except ValueError as e:
             ap.error(str(e))
-        base, est = split_estimation(s)
+        base, est, delay = split_suffixes(s)
         if base == "high-mlp" and args.policy is None:
             ap.error("controller high-mlp needs --policy FILE")
-        if est and args.stand_in:
+        if (est or delay is not None) and args.stand_in:
             ap.error(f"controller {s}: the estimators need highmpc.Controller, not --stand-in")
+        if delay is not None and abs(delay / CONTROL_DT - round(delay / CONTROL_DT)) > 1e-9:
+            ap.error(f"controller {s}: the delay must be a whole number of {CONTROL_DT} s control periods")
     if len(set(specs)) != len(specs):
         ap.error(f"a controller is given twice: {specs}")
-    if args.compensate_delay is not None and not any(split_estimation(s)[1] for s in specs):
-        ap.error("--compensate-delay applies to NAME+estimation controllers; give one")
     if args.gif:
         try:
             import PIL  # noqa: F401
@@ -1293,7 +1307,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f"heuristic:tuned: V = {tuning['speed']:g} m/s ({tuning['passes']} passes of {args.tuning_starts} on {tuning['grid']})", file=sys.stderr)
     jobs, names = [], []
     for k, spec in enumerate(specs):
-        base, est = split_estimation(spec)
+        base, est, delay = split_suffixes(spec)
         resolved = f"heuristic:{tuning['speed']:g}" if base == "heuristic:tuned" else base
         name = row_name(spec, tuning["speed"] if tuning else None)
         names.append(name)
@@ -1304,7 +1318,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     label=name,
                     controller=resolved,
                     estimate=estimate if est else None,
-                    compensate_delay=args.compensate_delay if est else None,
+                    compensate_delay=delay,
                     gif=args.gif if k == 0 else None,
                     print_single=not args.json and args.episodes == 1,
                 )
@@ -1316,11 +1330,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for spec, name, job, r in zip(specs, names, jobs, runs):
         results[name] = r["passed"]
         misc[name] = dict(r["misc"], controller=spec, flown_as=job.controller)
-        if job.estimate:
-            misc[name]["estimation"] = {"estimate": job.estimate, "compensate_delay": job.compensate_delay}
+        if job.estimate or job.compensate_delay is not None:
+            misc[name]["estimation"] = {"estimate": job.estimate or [], "compensate_delay": job.compensate_delay}
         if split_estimation(spec)[0] == "heuristic:tuned":
             misc[name]["tuning"] = tuning
-        if args.native and not job.estimate:  # highmpc's simulator flies without the estimators
+        if args.native and not job.estimate and job.compensate_delay is None:  # highmpc's simulator flies without the estimators
             results[f"{name} (highmpc sim)"] = [fly_native(job.controller, q0, g0, policy) for q0, g0 in starts]
     out = {
         "command": shlex.join(["python", Path(sys.argv[0]).as_posix()] + list(sys.argv[1:] if argv is None else argv)),

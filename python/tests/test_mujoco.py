@@ -186,8 +186,14 @@ def test_controller_names_tuning_grid_and_estimation_parts():
         mg.parse_estimate("wind")
     with pytest.raises(ValueError, match="tuned first"):
         mg.make_controller("heuristic:tuned")
+    assert mg.split_suffixes("high-mlp+estimation+delay:0.06") == ("high-mlp", True, 0.06)
+    assert mg.split_suffixes("standard+delay:0.04") == ("standard", False, 0.04)
+    assert mg.row_name("high-mlp+estimation+delay:0.06") == "high-mlp + estimation + delay 0.06 s"
+    for bad in ("standard+wind", "standard+estimation+estimation", "standard+delay:x"):
+        with pytest.raises(ValueError, match="controller"):
+            mg.parse_controller(bad)
     with pytest.raises(SystemExit):
-        mg.main(["--controller", "standard", "--compensate-delay", "0.04"])  # needs a +estimation controller
+        mg.main(["--controller", "standard+delay:0.03"])  # not a whole number of periods
     with pytest.raises(SystemExit):
         mg.main(["--controller", "standard+estimation", "--stand-in"])
 
