@@ -4,7 +4,7 @@ docs/results/mujoco.json, so that every number in it is the committed JSON's.
 
     python tools/mujoco_table.py [docs/results/mujoco.json]
     python tools/mujoco_table.py --build MAIN.json [--rotor-drag DRAG.json] [--ideal IDEAL.json] \
-        -o docs/results/mujoco.json
+        [--note TEXT] -o docs/results/mujoco.json
 
 ``--build`` writes docs/results/mujoco.json from the example's outputs: MAIN (``--json
 --native``, the plant as documented), DRAG (``--rotor-drag``, the same starts) and IDEAL
@@ -64,7 +64,7 @@ def first_n(c, n):
     return {"name": c["name"], "passed": k, "episodes": n, "pass_rate": k / n, "pass_rate_ci95": wilson(k, n), "failed_episodes": failed}
 
 
-def build(main_file, drag_file, ideal_file, out):
+def build(main_file, drag_file, ideal_file, out, note=None):
     d = json.loads(Path(main_file).read_text())
     for key, f in (("rotor_drag", drag_file), ("ideal_low_level", ideal_file)):
         if f:
@@ -72,9 +72,18 @@ def build(main_file, drag_file, ideal_file, out):
             if r["seed"] != d["seed"] or r["mujoco_version"] != d["mujoco_version"]:
                 raise SystemExit(f"{f}: seed or mujoco version differ from {main_file}")
             d[key + "_run"] = r
-    d["made_by"] = "python tools/mujoco_table.py --build " + " ".join(
-        [Path(main_file).name] + [f"--{k} {Path(f).name}" for k, f in (("rotor-drag", drag_file), ("ideal", ideal_file)) if f]
+    files = [(k, Path(f).name) for k, f in (("rotor-drag", drag_file), ("ideal", ideal_file)) if f]
+    d["made_by"] = (
+        "python tools/mujoco_table.py --build "
+        + " ".join([Path(main_file).name] + [f"--{k} {n}" for k, n in files])
+        + " -o docs/results/mujoco.json ("
+        + ", ".join([Path(main_file).name] + [n for _, n in files])
+        + ": the stdout of command"
+        + "".join(f", {'rotor_drag_run' if k == 'rotor-drag' else 'ideal_low_level_run'}.command" for k, _ in files)
+        + ")"
     )
+    if note:
+        d["note"] = note
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(json.dumps(d, indent=2) + "\n")
 
@@ -108,7 +117,8 @@ def main(path="docs/results/mujoco.json"):
         "p: exact McNemar on the same starts; act / solve: median `Controller.act` wall time from Python and "
         "the native warm solve time it reports, warm steps."
     )
-    mj = [n for n in names]
+    # the estimators' rows are compared with their controller without them below
+    mj = [n for n in names if not by[n].get("estimation")]
     extra = []
     for i, a in enumerate(mj):
         for b in mj[i + 1 :]:
@@ -118,6 +128,67 @@ def main(path="docs/results/mujoco.json"):
     if extra:
         print()
         print("In MuJoCo, start by start (only the first / only the second passed): " + "; ".join(extra) + ".")
+    for n in names:
+        t = by[n].get("tuning")
+        if t:
+            per = ", ".join(
+                f"{v:g}: {k}" + (f" ({m:.3f} m)" if m is not None else "") for v, k, m in zip(t["grid"], t["passes"], t["median_miss_m"])
+            )
+            step = t["grid"][1] - t["grid"][0] if len(t["grid"]) > 1 else 0.0
+            print()
+            print(
+                f"`{n}`: V = {t['speed']:g} m/s, chosen in MuJoCo from V = {t['grid'][0]:g}–{t['grid'][-1]:g} m/s "
+                f"(step {step:g}) on {t['starts']} tuning starts of their own (`{t['start_seeds']}`, seeds no "
+                f"evaluation start uses); passes (median miss) per V: {per}; {t['rule']} "
+                f"({t['passes'][t['grid'].index(t['speed'])]}/{t['starts']} on the tuning starts)."
+            )
+    for n in names:
+        e = by[n].get("estimation")
+        if not e:
+            continue
+        base = by[n].get("flown_as")
+        base_name = next((m for m in names if m != n and by[m].get("flown_as") == base and not by[m].get("estimation")), None)
+        on = ([f"estimators {' + '.join(e['estimate'])}"] if e.get("estimate") else []) + (
+            [f"delay compensation {e['compensate_delay']:g} s"] if e.get("compensate_delay") is not None else []
+        )
+        parts = [", ".join(on)]
+        if base_name:
+            p = pair(d["paired"], n, base_name)
+            parts.append(
+                f"{cell(by[n])} against {cell(by[base_name])} for `{base_name}` without them; only with / only without "
+                f"passed {p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})"
+            )
+        if e.get("compensate_delay") is not None and e.get("estimate"):
+            same = next(
+                (
+                    m
+                    for m in names
+                    if by[m].get("flown_as") == base
+                    and (by[m].get("estimation") or {}).get("estimate") == e["estimate"]
+                    and by[m]["estimation"].get("compensate_delay") is None
+                ),
+                None,
+            )
+            if same:
+                p = pair(d["paired"], n, same)
+                parts.append(
+                    f"against `{same}` (no delay compensation) only with / only without passed "
+                    f"{p['only_first_passed']} / {p['only_second_passed']} (p {p['p_value']:.3f})"
+                )
+        fe = by[n].get("final_estimates", {})
+        desc = {"length": ("cord length", "m", 3), "damping": ("damping", "kg/s", 4), "thrust_scale": ("thrust scale", "", 3)}
+        est = []
+        for k, (label, unit, dec) in desc.items():
+            if k in fe:
+                q = fe[k]
+                est.append(f"{label} {q['median']:.{dec}f} [{q['p10']:.{dec}f}, {q['p90']:.{dec}f}]{' ' + unit if unit else ''}")
+        if "wind" in fe:
+            q = fe["wind"]
+            est.append("external acceleration (" + ", ".join(f"{m:.2f}" for m in q["median"]) + ") m/s²")
+        if est:
+            parts.append("last estimates of the episodes, median [10th, 90th percentile]: " + ", ".join(est))
+        print()
+        print(f"`{n}`: " + "; ".join(parts) + ".")
     if drag:
         n = drag["episodes"]
         parts = []
@@ -166,7 +237,8 @@ if __name__ == "__main__":
         ap.add_argument("--rotor-drag")
         ap.add_argument("--ideal")
         ap.add_argument("-o", "--out", default="docs/results/mujoco.json")
+        ap.add_argument("--note", help="a note on the runs (the machine, its load), copied into the JSON")
         a = ap.parse_args()
-        build(a.build, a.rotor_drag, a.ideal, a.out)
+        build(a.build, a.rotor_drag, a.ideal, a.out, a.note)
     else:
         main(*sys.argv[1:])
