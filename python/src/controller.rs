@@ -396,11 +396,9 @@ impl Controller {
                 p => format!("config: estimation.{p}"),
             };
             let what = if e.path == "period" {
-                format!(
-                    "is None, expected the control period in s: delay compensation counts the \
-                     delay in periods ({})",
-                    e.expected
-                )
+                "is None, expected the control period in s (delay compensation counts the \
+                 delay in periods)"
+                    .to_string()
             } else {
                 format!("{e}")
             };
