@@ -48,7 +48,12 @@ fn estimation_settings(
         e.compensate_delay = true;
         e.delay = Some(delay);
     }
-    Ok(e.with_known_delay(cfg.perturbation.delay))
+    // The world's delay stands in for an unset one only where it is used.
+    Ok(if e.compensate_delay {
+        e.with_known_delay(cfg.perturbation.delay)
+    } else {
+        e
+    })
 }
 
 /// `estimate` as a list of names: None, a string (one name, or names separated by commas) or

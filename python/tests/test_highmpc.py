@@ -734,3 +734,9 @@ def test_controller_estimation_arguments_are_checked():
     assert ctrl.estimation == {"gate": True, "disturbance": False, "compensate_delay": True, "delay": 0.02}
     cmd = ctrl.act(0.0, QUAD, GATE)
     assert cmd.success and ctrl.gate_estimate(0)["length"] == pytest.approx(2.0)
+    # an unset delay is the configuration's world's (its perturbation.delay), as in eval
+    world = {"perturbation": {"delay": 0.04}, "estimation": {"compensate_delay": True}}
+    assert highmpc.Controller(period=0.02, config=world).estimation["delay"] == pytest.approx(0.04)
+    # with a period it does not divide, the error names the configuration's key
+    with pytest.raises(ValueError, match="config: estimation.delay"):
+        highmpc.Controller(period=0.03, config=world)
