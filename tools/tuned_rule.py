@@ -77,10 +77,15 @@ def run(a):
     out.mkdir(parents=True, exist_ok=True)
     binary = Path(a.binary)
     version = subprocess.run([str(binary), "--version"], capture_output=True, text=True, check=True).stdout.strip()
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    # the last commit that changed what the binary is built from (not the tool's own commits)
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "log", "-1", "--format=%H", "--", "src", "Cargo.toml", "Cargo.lock"],
+        capture_output=True, text=True,
+    ).stdout.strip()
     policy = Path(a.policy)
     runs = []
-    for name, perturb in WORLDS:
+    worlds = [w for w in WORLDS if a.worlds is None or w[0] in a.worlds.split(",")]
+    for name, perturb in worlds:
         episodes = a.episodes if name == "nominal" else a.perturbed_episodes
         cmd = command(binary, policy, perturb, episodes, a.seed, a.jobs)
         shown = shlex.join(["highmpc"] + cmd[1:])
@@ -112,7 +117,8 @@ def run(a):
                 ("perturbed-episodes", a.perturbed_episodes),
                 ("jobs", a.jobs),
             )
-        ),
+        )
+        + (f" --worlds {a.worlds}" if a.worlds else ""),
         "highmpc_version": version,
         "highmpc_commit": commit,
         "seed": a.seed,
@@ -328,6 +334,7 @@ def main(argv):
         ap.add_argument("--episodes", type=int, default=500)
         ap.add_argument("--perturbed-episodes", type=int, default=100)
         ap.add_argument("--jobs", type=int, default=2)
+        ap.add_argument("--worlds", help="comma-separated subset of " + ",".join(w for w, _ in WORLDS))
         ap.add_argument("-o", "--out", default=str(DEFAULT_JSON))
         run(ap.parse_args(argv))
     else:

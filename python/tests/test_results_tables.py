@@ -1,0 +1,81 @@
+"""README's results tables are the committed JSONs: the section "Is the learned decision worth
+it?" is exactly what tools/tuned_rule.py prints from docs/results/tuned_rule.json. Standard
+library and pytest only (no highmpc import), so it runs in any environment."""
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TOOL = ROOT / "tools/tuned_rule.py"
+JSON = ROOT / "docs/results/tuned_rule.json"
+BEGIN = "<!-- tuned_rule.py: begin -->"
+END = "<!-- tuned_rule.py: end -->"
+
+
+def tool(*args):
+    return subprocess.run([sys.executable, str(TOOL), *args], capture_output=True, text=True)
+
+
+def test_readme_tuned_rule_section_is_the_committed_json():
+    out = tool(str(JSON))
+    assert out.returncode == 0, out.stderr
+    readme = (ROOT / "README.md").read_text()
+    assert readme.count(BEGIN) == 1 and readme.count(END) == 1
+    section = readme.split(BEGIN, 1)[1].split(END, 1)[0]
+    assert section.strip() == out.stdout.strip()
+
+
+def test_every_world_flew_every_controller_from_the_same_seed():
+    d = json.loads(JSON.read_text())
+    worlds = [r["world"] for r in d["runs"]]
+    known = ["nominal", "delay", "thrust", "wind", "gate_length"]
+    assert worlds[0] == "nominal" and worlds == [w for w in known if w in worlds]
+    for r in d["runs"]:
+        assert r["eval"]["seed"] == d["seed"] and f"--seed {d['seed']}" in r["command"]
+        for c in d["controllers"]:
+            assert f"--controller {c}" in r["command"]
+        tuned = [c for c in r["eval"]["controllers"] if c["name"] == "heuristic:tuned"]
+        assert len(tuned) == 1 and tuned[0]["tuned_speed"] == tuned[0]["tuning"]["speed"]
+
+
+def broken(tmp_path, edit):
+    d = json.loads(JSON.read_text())
+    d = copy.deepcopy(d)
+    edit(d)
+    p = tmp_path / "tuned_rule.json"
+    p.write_text(json.dumps(d))
+    return tool(str(p))
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.pop("seed"), "missing field(s) seed"),
+        (lambda d: d["policy"].pop("sha256"), "policy: missing field(s) sha256"),
+        (lambda d: d["runs"][1]["eval"]["controllers"][0].pop("pass_rate_ci95"), "runs[1].eval.controllers[0]: missing field(s) pass_rate_ci95"),
+        (lambda d: d["runs"][1]["eval"]["controllers"][-1].pop("tuned_speed"), "runs[1].eval.controllers[5]: missing field(s) tuned_speed"),
+        (lambda d: d["runs"][0]["eval"]["controllers"][0]["miss_m"].pop("p95"), "runs[0].eval.controllers[0].miss_m: missing field(s) p95"),
+        (lambda d: d["runs"][1]["eval"]["controllers"].pop(1), "runs[1].eval: no controller(s) standard"),
+        (lambda d: d["runs"][0]["eval"].__setitem__("seed", -1), "runs[0].eval: seed -1"),
+        (lambda d: d["runs"][0]["eval"]["controllers"][0]["failed_episodes"].append(10**6), "pass_rate"),
+    ],
+)
+def test_the_loader_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
+    out = broken(tmp_path, edit)
+    assert out.returncode != 0 and out.stdout == ""
+    assert message in out.stderr, out.stderr
+
+
+def test_the_paired_comparison_is_recomputed_when_the_pair_is_absent(tmp_path):
+    def drop(d):
+        for r in d["runs"]:
+            r["eval"]["paired"] = []
+
+    out = broken(tmp_path, drop)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == tool(str(JSON)).stdout
