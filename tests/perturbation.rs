@@ -152,3 +152,40 @@ fn evaluation_starts_never_coincide_with_collection_starts() {
         }
     }
 }
+
+#[test]
+fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
+    use highmpc::experiments::robustness::{run_robustness, RobustnessSweep};
+    use highmpc::task::estimation::EstimationSettings;
+    // The longer cord breaks the rule at 4 m/s (0 of the starts passed) unless the gate is
+    // estimated; the estimated column is a second flight of the same starts.
+    let sweep = RobustnessSweep {
+        levels: vec![("gate_length_scale".into(), vec![1.0, 1.3], "cord".into())],
+        controllers: vec![ControllerSpec::Heuristic(4.0)],
+        episodes: 4,
+        seed: 7,
+        jobs: Some(2),
+        estimation: Some(EstimationSettings {
+            gate: true,
+            ..EstimationSettings::default()
+        }),
+        ..RobustnessSweep::new(4, 7)
+    };
+    let out = std::env::temp_dir().join(format!("highmpc-sweep-{}", std::process::id()));
+    let results = run_robustness(&Config::default(), &sweep, None, &out, &Silent).unwrap();
+    let names: Vec<&str> = results[0].reports[1]
+        .iter()
+        .map(|r| r.name.as_str())
+        .collect();
+    assert_eq!(names, ["heuristic:4", "heuristic:4 + estimation"]);
+    let longer = &results[0].reports[1];
+    assert!(
+        longer[1].pass_rate > longer[0].pass_rate,
+        "{} vs {}",
+        longer[1].pass_rate,
+        longer[0].pass_rate
+    );
+    let json = std::fs::read_to_string(out.join("robustness.json")).unwrap();
+    assert!(json.contains("\"heuristic:4 + estimation\""));
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -1,6 +1,6 @@
 //! `highmpc robustness`: every controller under each perturbation of the world, over levels.
 
-use super::eval::load_policy;
+use super::eval::{estimation_config, load_policy, EstimationArgs};
 use super::progress::Terminal;
 use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
@@ -37,6 +37,10 @@ pub struct RobustnessArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// With `--estimate` or `--compensate-delay`, every controller is flown twice, without and
+    /// with these estimators (columns `NAME + estimation`).
+    #[command(flatten)]
+    pub estimation: EstimationArgs,
 }
 
 /// A grid of speeds (a newtype: clap would read a `Vec` field as a repeated option).
@@ -66,6 +70,10 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
         starts: args.tuning_starts,
         ..TuningSettings::sweep()
     };
+    let estimated = estimation_config(cfg, &args.estimation)?.estimation;
+    if estimated != cfg.estimation {
+        sweep.estimation = Some(estimated);
+    }
     let results = run_robustness(
         cfg,
         &sweep,

@@ -10,6 +10,7 @@ use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::plot::{rate_curves, RateCurve};
+use crate::task::estimation::EstimationSettings;
 use crate::task::Perturbation;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -73,6 +74,9 @@ pub struct RobustnessSweep {
     /// How `heuristic:tuned` is tuned, again at every perturbation and level (in that world):
     /// [`TuningSettings::sweep`] by default, coarser than `eval`'s to keep the sweep's cost.
     pub tuning: TuningSettings,
+    /// Also fly every controller with these estimators (its column named
+    /// `NAME + estimation`, beside the one without); `None`: without only.
+    pub estimation: Option<EstimationSettings>,
 }
 
 impl RobustnessSweep {
@@ -105,8 +109,24 @@ impl RobustnessSweep {
             seed,
             jobs: None,
             tuning: TuningSettings::sweep(),
+            estimation: None,
         }
     }
+
+    /// The report columns: each controller, then (with estimation) each with its estimators.
+    pub fn names(&self) -> Vec<String> {
+        let plain = self.controllers.iter().map(|c| c.name());
+        let estimated = self
+            .estimation
+            .iter()
+            .flat_map(|_| self.controllers.iter().map(|c| estimated_name(c)));
+        plain.chain(estimated).collect()
+    }
+}
+
+/// The column of `spec` flown with the sweep's estimators.
+fn estimated_name(spec: &ControllerSpec) -> String {
+    format!("{} + estimation", spec.name())
 }
 
 /// One perturbation's results: the reports of every controller at every level.
@@ -162,16 +182,31 @@ pub fn run_robustness(
         }
     }
     create_dir(out)?;
-    let evaluate = |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
-        let c = world(p)?;
-        let e = Evaluation {
-            controllers: sweep.controllers.clone(),
-            episodes: sweep.episodes,
-            seed: sweep.seed,
-            jobs: sweep.jobs,
+    let evaluate =
+        |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
+            let c = world(p)?;
+            let e = Evaluation {
+                controllers: sweep.controllers.clone(),
+                episodes: sweep.episodes,
+                seed: sweep.seed,
+                jobs: sweep.jobs,
+            };
+            let mut reports = run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)?;
+            if let Some(estimation) = &sweep.estimation {
+                let c = Config {
+                    estimation: *estimation,
+                    ..c
+                };
+                let estimated = run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)?;
+                reports.extend(estimated.into_iter().zip(&sweep.controllers).map(
+                    |(mut r, spec)| {
+                        r.name = estimated_name(spec);
+                        r
+                    },
+                ));
+            }
+            Ok(reports)
         };
-        run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)
-    };
     let nominal = evaluate(Perturbation::default())?;
     let mut results = Vec::new();
     for (key, levels, label) in &sweep.levels {
@@ -195,9 +230,9 @@ pub fn run_robustness(
         });
     }
     for r in &results {
-        let curves: Vec<RateCurve> = (0..sweep.controllers.len())
-            .map(|c| RateCurve {
-                name: sweep.controllers[c].name(),
+        let curves: Vec<RateCurve> = (sweep.names().into_iter().enumerate())
+            .map(|(c, name)| RateCurve {
+                name,
                 points: r
                     .levels
                     .iter()
@@ -223,8 +258,9 @@ pub fn run_robustness(
     let json = json!({
         "episodes_per_level": sweep.episodes,
         "seed": sweep.seed,
-        "controllers": sweep.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "controllers": sweep.names(),
         "tuning": sweep.tuning,
+        "estimation": sweep.estimation,
         "perturbations": results.iter().map(|r| json!({
             "key": r.key,
             "label": r.label,
@@ -247,7 +283,7 @@ pub fn run_robustness(
 /// The sweep as Markdown: one table per perturbation (pass rate with its interval per
 /// controller and level), and where the first controller is not the best.
 pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> String {
-    let names: Vec<String> = sweep.controllers.iter().map(|c| c.name()).collect();
+    let names = sweep.names();
     let mut md = format!(
         "# Robustness sweep\n\n{} episodes per controller and level, the same starts and the same perturbation draws for every controller (seed {}). Pass rates with Wilson 95 % intervals.\n\n",
         sweep.episodes, sweep.seed
@@ -257,6 +293,13 @@ pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> Str
             md,
             "heuristic:tuned is tuned again in every world (perturbation and level): {}; the V it chose follows each of its cells.\n",
             sweep.tuning.describe()
+        );
+    }
+    if let Some(e) = &sweep.estimation {
+        let _ = writeln!(
+            md,
+            "The `+ estimation` columns fly the same controllers from the same starts with the estimators on ({}); with delay compensation, each world's delay is the known one.\n",
+            e.describe()
         );
     }
     let mut not_better = Vec::new();

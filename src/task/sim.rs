@@ -9,8 +9,8 @@
 use super::controller::FlightController;
 use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
 use super::perturbation::Perturbation;
-use super::track::{TrackDecision, TrackLoop, TrackPolicy};
-use crate::model::Pendulum;
+use super::track::sim::gate_crossing;
+use super::track::{TrackDecision, TrackGate, TrackLoop, TrackPolicy};
 use crate::solver::SolveStatus;
 use rand::Rng;
 use std::time::Duration;
@@ -163,18 +163,11 @@ pub const GATE_HALF_HEIGHT: f64 = 0.25;
 
 /// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
 pub fn gate_frame_offset(mpc: &GateMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
-    offset_from(&mpc.config().pendulum, quad_position, gate)
+    TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]).offset(quad_position, gate)
 }
 
-fn offset_from(pend: &Pendulum, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
-    let c = pend.position(gate);
-    let (s, co) = gate[0].sin_cos();
-    let dy = quad_position[1] - c[1];
-    let dz = quad_position[2] - c[2];
-    (co * dy + s * dz, -s * dy + co * dz)
-}
-
-/// Detects the first crossing of the gate plane between two consecutive steps.
+/// Detects the first crossing of the gate plane between two consecutive steps (the track's
+/// test, [`gate_crossing`], on `mpc`'s gate).
 pub fn detect_crossing(
     mpc: &GateMpc,
     t0: f64,
@@ -182,38 +175,8 @@ pub fn detect_crossing(
     before: (&State, &GateState),
     after: (&State, &GateState),
 ) -> Option<Crossing> {
-    crossing_of(&mpc.config().pendulum, t0, step, before, after)
-}
-
-/// [`detect_crossing`] for the gate `pend` (the real one, under a perturbation).
-fn crossing_of(
-    pend: &Pendulum,
-    t0: f64,
-    step: f64,
-    before: (&State, &GateState),
-    after: (&State, &GateState),
-) -> Option<Crossing> {
-    let plane = pend.pivot[0];
-    let (x0, x1) = (before.0[0], after.0[0]);
-    if !(x0 < plane && x1 >= plane) {
-        return None;
-    }
-    let s = (plane - x0) / (x1 - x0);
-    let lerp = |a: f64, b: f64| a + s * (b - a);
-    let p = [
-        plane,
-        lerp(before.0[1], after.0[1]),
-        lerp(before.0[2], after.0[2]),
-    ];
-    let g = GateState::new(lerp(before.1[0], after.1[0]), lerp(before.1[1], after.1[1]));
-    let (across, along) = offset_from(pend, &p, &g);
-    Some(Crossing {
-        time: t0 + s * step,
-        across,
-        along,
-        miss: across.hypot(along),
-        passed: across.abs() <= GATE_HALF_WIDTH && along.abs() <= GATE_HALF_HEIGHT,
-    })
+    let gate = TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]);
+    gate_crossing(&gate, t0, step, before, after)
 }
 
 crate::schema! {
