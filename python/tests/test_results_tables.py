@@ -79,3 +79,24 @@ def test_the_paired_comparison_is_recomputed_when_the_pair_is_absent(tmp_path):
     out = broken(tmp_path, drop)
     assert out.returncode == 0, out.stderr
     assert out.stdout == tool(str(JSON)).stdout
+
+
+def test_readme_estimation_table_is_the_committed_json():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tools/estimation_table.py"), str(ROOT / "docs/results/estimation.json")],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    readme = (ROOT / "README.md").read_text()
+    begin, end = "<!-- estimation_table.py: begin -->", "<!-- estimation_table.py: end -->"
+    assert readme.count(begin) == 1 and readme.count(end) == 1
+    section = readme.split(begin, 1)[1].split(end, 1)[0]
+    assert section.strip() == out.stdout.strip()
+    d = json.loads((ROOT / "docs/results/estimation.json").read_text())
+    for w in d["worlds"]:
+        # The two columns of a world fly the same starts in the same world.
+        off, on = w["off"]["eval"], w["on"]["eval"]
+        assert (off["seed"], off["episodes"], off["perturbation"]) == (on["seed"], on["episodes"], on["perturbation"])
+        assert not any(off["estimation"][k] for k in ("gate", "disturbance", "compensate_delay"))
+        assert any(on["estimation"][k] for k in ("gate", "disturbance", "compensate_delay"))
