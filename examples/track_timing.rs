@@ -20,7 +20,7 @@ use highmpc::config::Config;
 use highmpc::experiments::track::{track_sim, track_starts};
 use highmpc::solver::Start;
 use highmpc::task::track::{
-    run_track_episode, track_reward, Track, TrackCountdownPolicy, TrackMpc, TrackWeighting,
+    run_track_episode, track_reward, CountdownPolicy, Track, TrackMpc, TrackWeighting,
 };
 use highmpc::task::RewardKind;
 use highmpc::task::{FlightController, Perturbation};
@@ -72,7 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let flown = run_track_episode(
                 FlightController::new(mpc.clone(), cfg.solver.clone())?,
-                &mut TrackCountdownPolicy {
+                &mut CountdownPolicy {
                     times: best.1.to_vec(),
                 },
                 (quad, gates.clone()),

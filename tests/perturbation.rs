@@ -22,7 +22,7 @@ fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
         steps: 60,
         ..SimConfig::default()
     };
-    let policy = &mut highmpc::task::track::TrackStandardPolicy;
+    let policy = &mut highmpc::task::track::StandardPolicy;
     let ep = match p {
         Some((p, seed)) => run_perturbed_episode(controller, policy, start, &sim, p, seed),
         None => run_episode(controller, policy, start, &sim),

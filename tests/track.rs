@@ -304,7 +304,7 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
 
     // With 3 iterations a step every solve fails: each step is counted by how it ended.
     use highmpc::solver::SolveStatus;
-    use highmpc::task::track::{run_track_episode, TrackStandardPolicy};
+    use highmpc::task::track::{run_track_episode, StandardPolicy};
     let starved = FlightController::new(
         mpc.clone(),
         SolverSettings::default().with_max_iterations(3),
@@ -317,7 +317,7 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
     let (quad, gates) = track_starts(&cfg, &track, 0, 488).pop().unwrap();
     let flown = run_track_episode(
         starved,
-        &mut TrackStandardPolicy,
+        &mut StandardPolicy,
         (quad, gates),
         &sim,
         &Perturbation::default(),
@@ -339,7 +339,7 @@ fn an_upside_down_start_recovers_from_the_righted_guess() {
 #[test]
 fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
     use highmpc::experiments::track::{track_sim, track_starts};
-    use highmpc::task::track::{run_track_episode, TrackCountdownPolicy};
+    use highmpc::task::track::{run_track_episode, CountdownPolicy};
     let cfg = Config::default();
     let with = Track::mg2();
     let without = Track {
@@ -353,7 +353,7 @@ fn the_plane_weight_makes_the_flown_crossing_times_the_decided_ones() {
             let controller =
                 FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone()).unwrap();
             let decided = [1.3, 2.5];
-            let mut policy = TrackCountdownPolicy {
+            let mut policy = CountdownPolicy {
                 times: decided.to_vec(),
             };
             let flown = run_track_episode(
@@ -386,7 +386,7 @@ fn the_mirror_image_of_a_flight_is_a_flight_and_its_observations_mirror() {
     // times MIRROR_SIGNS.
     use highmpc::experiments::track::{track_sim, track_starts};
     use highmpc::learn::track::{track_observation, MIRROR_SIGNS};
-    use highmpc::task::track::{mirror_quad, run_track_episode, TrackCountdownPolicy};
+    use highmpc::task::track::{mirror_quad, run_track_episode, CountdownPolicy};
     let cfg = Config::default();
     let track = Track::mg2();
     assert!(track.mirror_symmetric(&cfg.scenario.mpc));
@@ -401,7 +401,7 @@ fn the_mirror_image_of_a_flight_is_a_flight_and_its_observations_mirror() {
         let fly = |start: (State, Vec<GateState>)| {
             let controller =
                 FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone()).unwrap();
-            let mut policy = TrackCountdownPolicy {
+            let mut policy = CountdownPolicy {
                 times: vec![1.2, 2.4],
             };
             let nominal = Perturbation::default();

@@ -7,8 +7,8 @@ use highmpc::learn::mlp::MlpPolicy;
 use highmpc::learn::track::TrackMlp;
 use highmpc::task::estimation::EstimationSettings;
 use highmpc::task::track::{
-    HeuristicPolicy, Track, TrackCountdownPolicy, TrackDecision, TrackPolicy, TrackSearchPolicy,
-    TrackSearchSettings, TrackStandardPolicy,
+    CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision, TrackPolicy,
+    TrackSearchPolicy, TrackSearchSettings,
 };
 use highmpc::task::State;
 use highmpc::task::{Command as LibCommand, FlightController, GateState};
@@ -149,7 +149,7 @@ fn make_policy(
     search_every: usize,
 ) -> PyResult<Box<dyn TrackPolicy + Send + Sync>> {
     Ok(match spec {
-        ControllerSpec::Standard => Box::new(TrackStandardPolicy),
+        ControllerSpec::Standard => Box::new(StandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
         ControllerSpec::HeuristicTuned => {
             return Err(value_error(
@@ -166,7 +166,7 @@ fn make_policy(
                     track.gates.len()
                 )));
             }
-            Box::new(TrackCountdownPolicy { times: vec![t] })
+            Box::new(CountdownPolicy { times: vec![t] })
         }
         ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
             cfg.solver.clone(),

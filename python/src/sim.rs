@@ -9,7 +9,7 @@ use crate::policy::Policy;
 use highmpc::config::Config;
 use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::solver::SolveStatus;
-use highmpc::task::track::{TrackCountdownPolicy, TrackLoop, TrackPolicy, TrackStandardPolicy};
+use highmpc::task::track::{CountdownPolicy, StandardPolicy, TrackLoop, TrackPolicy};
 use highmpc::task::{
     observation, run_episode, Crossing, Decision, EpisodeResult, FlightController, GateState,
     Input, Mode, MpcConfig, SimConfig, State,
@@ -378,11 +378,11 @@ pub fn fly<'py>(
     let mut sim = cfg.simulation.clone();
     sim.record_plans = record_plans;
     let mut hl: Box<dyn TrackPolicy + Send> = match (mode, &policy, countdown) {
-        (Mode::Standard, None, None) => Box::new(TrackStandardPolicy),
+        (Mode::Standard, None, None) => Box::new(StandardPolicy),
         (Mode::High, Some(p), None) => Box::new(p.inner.clone()),
         (Mode::High, None, Some(t)) => {
             check_t_tra(t, f64::MAX, "countdown")?;
-            Box::new(TrackCountdownPolicy { times: vec![t] })
+            Box::new(CountdownPolicy { times: vec![t] })
         }
         _ => {
             return Err(value_error(

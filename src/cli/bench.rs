@@ -9,7 +9,7 @@ pub struct BenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
-    /// Repetitions of the cold solve.
+    /// Repetitions of the cold solve (at least 1; its median and spread are reported).
     #[arg(long, default_value_t = 50)]
     cold_repeats: usize,
 }

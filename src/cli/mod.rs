@@ -64,7 +64,12 @@ enum Command {
     /// "t_tra": seconds in [0, 4], "mode": "high" | "standard"}. Unknown fields are rejected;
     /// the quaternion is normalised.
     Solve(solve::SolveArgs),
-    /// Run the solver benchmarks (cold solve, closed loop, RTI, batch) and print a table.
+    /// Run the solver benchmarks and print a table (or --json): the cold solve of the fixed
+    /// case, the warm closed loop (median, p95), the RTI step, a batch of cold solves, the
+    /// sensitivities, the online search, the H = 75 track MPC, the closed-form and AD models,
+    /// the per-iteration profile (derivatives, factorisation, solve, line search, the rest; cold
+    /// and warm) and the stage kernels per interval. Times are of this machine: compare two
+    /// binaries side by side in one run.
     Bench(bench::BenchArgs),
     /// Algorithm 1: learn the traversal time at one start by reward-weighted policy search.
     Search(search::SearchArgs),

@@ -16,9 +16,9 @@ pub struct TrainArgs {
     /// a JSON file.
     #[arg(long, value_name = "NAME|FILE")]
     track: Option<String>,
-    /// No progress bar (a track training).
-    #[arg(long = "quiet")]
-    quiet_track: bool,
+    /// No progress output (neither the bar nor the periodic lines).
+    #[arg(long)]
+    quiet: bool,
     /// With --track: train on the flown samples only. By default a track that is its own
     /// mirror image in the plane y = 0 (mg2 is: gates and goal at y = 0, symmetric body-rate
     /// bounds) adds the mirror image of every sample (Δy, roll, yaw and Δv_y negated, the same
@@ -85,7 +85,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
             &args.out,
             &settings,
             args.no_mirror,
-            args.quiet_track,
+            args.quiet,
         );
     }
     let training = Training {
@@ -94,7 +94,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         loss_curve: Some(loss_curve_stem(&args.out)),
         settings,
     };
-    let mut progress = Progress::new(&args.data, &settings);
+    let mut progress = EpochProgress::new(&args.data, &settings, args.quiet);
     let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
         ExperimentError::Learn(e) if matches!(*e, LearnError::Settings(_)) => match *e {
             LearnError::Settings(e) => {
@@ -169,16 +169,21 @@ fn seconds_text(s: f64) -> String {
     }
 }
 
-/// A progress bar on a terminal; otherwise about twenty plain lines on standard error.
-struct Progress {
+/// A progress bar on a terminal; otherwise about twenty plain lines on standard error; nothing
+/// when quiet.
+struct EpochProgress {
     bar: Option<ProgressBar>,
+    quiet: bool,
     every: usize,
     data: PathBuf,
     settings: TrainSettings,
 }
 
-impl TrainObserver for Progress {
+impl TrainObserver for EpochProgress {
     fn started(&mut self, samples: usize) {
+        if self.quiet {
+            return;
+        }
         let s = &self.settings;
         eprintln!(
             "training on {} samples from {} ({} epochs, batch {}, lr {}, seed {})",
@@ -201,10 +206,11 @@ impl TrainObserver for Progress {
     }
 }
 
-impl Progress {
-    fn new(data: &Path, settings: &TrainSettings) -> Self {
+impl EpochProgress {
+    fn new(data: &Path, settings: &TrainSettings, quiet: bool) -> Self {
         Self {
             bar: None,
+            quiet,
             every: (settings.epochs / 20).max(1),
             data: data.to_path_buf(),
             settings: *settings,
@@ -227,6 +233,9 @@ impl Progress {
     }
 
     fn update(&mut self, r: &EpochReport) {
+        if self.quiet {
+            return;
+        }
         let msg = format!(
             "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
             r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch

@@ -533,7 +533,7 @@ fn search_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
 /// same start, of standard MPC and of High-MPC at the heuristic's traversal times.
 fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
     use crate::task::track::{
-        HeuristicPolicy, Track, TrackLoop, TrackMpc, TrackPolicy, TrackStandardPolicy,
+        HeuristicPolicy, StandardPolicy, Track, TrackLoop, TrackMpc, TrackPolicy,
     };
     use crate::task::FlightController;
     let track = Track::mg2();
@@ -582,7 +582,7 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
         (
             "track MG2: warm closed-loop solve, H = 75",
             "standard MPC",
-            &mut TrackStandardPolicy,
+            &mut StandardPolicy,
         ),
         (
             "track MG2: warm closed-loop solve, High-MPC",

@@ -13,8 +13,7 @@ use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::estimation::EstimationSettings;
 use crate::task::track::{
-    HeuristicPolicy, TrackCountdownPolicy, TrackDecision, TrackMpc, TrackPolicy,
-    TrackStandardPolicy,
+    CountdownPolicy, HeuristicPolicy, StandardPolicy, TrackDecision, TrackMpc, TrackPolicy,
 };
 use crate::task::{
     run_perturbed_episode, EpisodeResult, FlightController, GateMpc, GateState, Perturbation,
@@ -277,8 +276,8 @@ pub fn fly(
             run(&mut p.clone())
         }
         ControllerSpec::HighSearch => run(&mut TeacherPolicy::new(mpc, teacher.clone())),
-        ControllerSpec::Standard => run(&mut TrackStandardPolicy),
-        ControllerSpec::Countdown(t) => run(&mut TrackCountdownPolicy { times: vec![t] }),
+        ControllerSpec::Standard => run(&mut StandardPolicy),
+        ControllerSpec::Countdown(t) => run(&mut CountdownPolicy { times: vec![t] }),
         ControllerSpec::HeuristicTuned => {
             return Err(ExperimentError::setting(
                 "controller",

@@ -119,7 +119,7 @@ impl RobustnessSweep {
         let estimated = self
             .estimation
             .iter()
-            .flat_map(|_| self.controllers.iter().map(|c| estimated_name(c)));
+            .flat_map(|_| self.controllers.iter().map(estimated_name));
         plain.chain(estimated).collect()
     }
 }

@@ -18,9 +18,9 @@ use crate::task::sim::SimConfig;
 use crate::task::track::sim::gate_crossing;
 use crate::task::track::TrackDecision;
 use crate::task::track::{
-    run_track_episode, track_search, HeuristicPolicy, MultiStartResult, Track, TrackEpisode,
-    TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
-    TrackStandardPolicy, TrackWeighting,
+    run_track_episode, track_search, HeuristicPolicy, MultiStartResult, StandardPolicy, Track,
+    TrackEpisode, TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
+    TrackWeighting,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -320,7 +320,7 @@ fn track_policy<'a>(
                     })?;
             Box::new(TrackMlpPolicy { policy, t_max })
         }
-        ControllerSpec::Standard => Box::new(TrackStandardPolicy),
+        ControllerSpec::Standard => Box::new(StandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
         ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
             solver,

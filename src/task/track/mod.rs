@@ -18,8 +18,8 @@ pub use search::{
     TrackSearchSettings,
 };
 pub use sim::{
-    run_track_episode, GateCrossing, HeuristicPolicy, TrackCountdownPolicy, TrackDecision,
-    TrackEpisode, TrackLoop, TrackPolicy, TrackSearchPolicy, TrackStandardPolicy, WarmSearch,
+    run_track_episode, CountdownPolicy, GateCrossing, HeuristicPolicy, StandardPolicy,
+    TrackDecision, TrackEpisode, TrackLoop, TrackPolicy, TrackSearchPolicy, WarmSearch,
 };
 
 use super::mpc::{GateState, MpcConfig, State};

@@ -74,9 +74,9 @@ pub trait TrackPolicy {
 
 /// Standard MPC on a track.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct TrackStandardPolicy;
+pub struct StandardPolicy;
 
-impl TrackPolicy for TrackStandardPolicy {
+impl TrackPolicy for StandardPolicy {
     fn decide(
         &mut self,
         _: &TrackMpc,
@@ -93,12 +93,12 @@ impl TrackPolicy for TrackStandardPolicy {
 /// `times[i] − t`, at least 0; a crossed gate's time is dropped. One decision flown without
 /// re-deciding (the single gate's `countdown:T`, for a track).
 #[derive(Clone, Debug, PartialEq)]
-pub struct TrackCountdownPolicy {
+pub struct CountdownPolicy {
     /// The traversal time of each gate of the track \[s from the start\].
     pub times: Vec<f64>,
 }
 
-impl TrackPolicy for TrackCountdownPolicy {
+impl TrackPolicy for CountdownPolicy {
     fn decide(
         &mut self,
         _mpc: &TrackMpc,
@@ -658,7 +658,7 @@ mod tests {
     #[test]
     fn a_countdown_counts_down_and_drops_crossed_gates() {
         let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
-        let mut p = TrackCountdownPolicy {
+        let mut p = CountdownPolicy {
             times: vec![1.0, 2.0],
         };
         let (quad, gates) = (State::zeros(), [GateState::zeros(); 2]);
@@ -684,7 +684,7 @@ mod tests {
         let gate = GateState::new(1.1, -0.2);
         let a = run_episode(
             FlightController::single_gate(&config, SolverSettings::default()).unwrap(),
-            &mut TrackCountdownPolicy { times: vec![0.8] },
+            &mut CountdownPolicy { times: vec![0.8] },
             (quad, gate),
             &sim,
         );
@@ -695,7 +695,7 @@ mod tests {
         .unwrap();
         let b = run_track_episode(
             controller,
-            &mut TrackCountdownPolicy { times: vec![0.8] },
+            &mut CountdownPolicy { times: vec![0.8] },
             (quad, vec![gate]),
             &sim,
             &Perturbation::default(),
