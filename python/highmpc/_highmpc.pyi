@@ -252,10 +252,20 @@ class ClosedLoop:
     step (0.02 s), swings the gate on and detects the first crossing of the gate plane. A failed
     solve falls back to the last good plan (hover if none). Bit for bit the native loop."""
 
-    def __init__(self, config: Config = None, mode: str = "high") -> None: ...
+    def __init__(
+        self,
+        config: Config = None,
+        mode: str = "high",
+        estimate: Optional[Union[str, Sequence[str]]] = None,
+        compensate_delay: Optional[float] = None,
+    ) -> None: ...
+    @property
+    def estimation(self) -> Dict[str, Any]: ...
+    def gate_estimate(self) -> Optional[Dict[str, Any]]: ...
+    def disturbance_estimate(self) -> Optional[Dict[str, Any]]: ...
     def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
         """A random start (quad, gate) of the configuration's start distribution."""
-    def reset(self, quad: ArrayLike, gate: ArrayLike) -> None:
+    def reset(self, quad: ArrayLike, gate: ArrayLike, perturbation_seed: int = 0) -> None:
         """Starts an episode at (quad, gate)."""
     def step(self, t_tra: Optional[float] = None) -> Dict[str, Any]:
         """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
@@ -294,10 +304,16 @@ class TrackLoop:
     moves every gate on and detects the crossing of the next gate's plane (that gate is then
     dropped). ``None`` is standard MPC. A failed solve falls back to the last good plan."""
 
-    def __init__(self, track: str = "mg2", config: Config = None) -> None: ...
+    def __init__(
+        self,
+        track: str = "mg2",
+        config: Config = None,
+        estimate: Optional[Union[str, Sequence[str]]] = None,
+        compensate_delay: Optional[float] = None,
+    ) -> None: ...
     def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
         """A random start (quad (10,), gates (K, 2)) of the track."""
-    def reset(self, quad: ArrayLike, gates: ArrayLike) -> None:
+    def reset(self, quad: ArrayLike, gates: ArrayLike, perturbation_seed: int = 0) -> None:
         """Starts an episode at (quad, gates)."""
     def step(self, traversal_times: Optional[ArrayLike] = None) -> Dict[str, Any]:
         """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
@@ -424,3 +440,24 @@ class Controller:
         """The latest disturbance estimate (disturbance estimation on, after the first step):
         ``time``, ``thrust_scale``, ``wind`` (3 components [m/s²]) and ``std`` (4: the thrust
         scale's and the wind's)."""
+
+
+class GateEstimator:
+    """A gate's state and dynamics estimated online from its measured angle (pendulum) or
+    offset (slider), with covariance: the estimator the controllers run."""
+
+    def __init__(self, track: str = "single", gate: int = 0, config: Config = None) -> None: ...
+    def update(self, t: float, measurement: float) -> Dict[str, Any]: ...
+    @property
+    def estimate(self) -> Optional[Dict[str, Any]]: ...
+    def reset(self) -> None: ...
+
+class DisturbanceEstimator:
+    """The quadrotor's thrust scale and a constant external acceleration (wind), estimated
+    online from the measured state and the inputs applied, with covariance."""
+
+    def __init__(self, config: Config = None) -> None: ...
+    def update(self, t: float, quad: ArrayLike, applied: ArrayLike) -> Dict[str, Any]: ...
+    @property
+    def estimate(self) -> Optional[Dict[str, Any]]: ...
+    def reset(self) -> None: ...

@@ -43,7 +43,11 @@ class SwingingGateEnv(gym.Env):
       ``info["solve_ms"]`` with ``timing=True`` (off by default: a wall time differs between
       runs, and Gymnasium's determinism check compares ``info``).
 
-    ``config`` is a TOML path or a dict of tables, as for :class:`highmpc.Mpc`.
+    ``config`` is a TOML path or a dict of tables, as for :class:`highmpc.Mpc`; its
+    ``[perturbation]`` table makes the simulated world differ from the MPC's model (the draws
+    follow the episode's seed), and ``estimate=["gate", "disturbance"]`` /
+    ``compensate_delay=SECONDS`` switch the controller's online estimators on (as in
+    :class:`highmpc.Controller`).
     ``render_mode="rgb_array"``: ``render()`` returns the frame (540, 720, 3) uint8 of the 3-D
     view that ``highmpc fly`` animates (body axes, path flown, last plan, gate).
 
@@ -59,19 +63,35 @@ class SwingingGateEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, mode="high", config=None, render_mode=None, timing=False, track=None):
+    def __init__(
+        self,
+        mode="high",
+        config=None,
+        render_mode=None,
+        timing=False,
+        track=None,
+        estimate=None,
+        compensate_delay=None,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: is {render_mode!r}, expected None or 'rgb_array'")
         if mode not in ("high", "standard"):
             raise ValueError(f"mode: is {mode!r}, expected 'high' or 'standard'")
         self.track = track
         if track is None:
-            self.loop = ClosedLoop(config=config, mode=mode)
+            self.loop = ClosedLoop(
+                config=config, mode=mode, estimate=estimate, compensate_delay=compensate_delay
+            )
             self._action_dim = 1
         else:
             if render_mode is not None:
                 raise ValueError("render_mode: a track has no rendering, expected None")
-            self.loop = TrackLoop(track=str(track), config=config)
+            self.loop = TrackLoop(
+                track=str(track),
+                config=config,
+                estimate=estimate,
+                compensate_delay=compensate_delay,
+            )
             self._action_dim = self.loop.gates_ahead
         self.mode = mode
         self.timing = bool(timing)
@@ -126,7 +146,8 @@ class SwingingGateEnv(gym.Env):
             quad, gate = options["quad"], options[gate_key]
         else:
             quad, gate = self.loop.random_start(int(self.np_random.integers(0, 2**63 - 1)))
-        self.loop.reset(quad, gate)
+        # The draws of a perturbed world (wind direction, noise) follow the episode's seed.
+        self.loop.reset(quad, gate, int(self.np_random.integers(0, 2**63 - 1)))
         self._crossed = False
         self._steps = 0
         return self._obs(), self._info()
@@ -202,7 +223,22 @@ class GateTrackEnv(SwingingGateEnv):
     observation is ``9 * m`` wide; the reward is earned gate by gate. Any track file or built-in
     name goes in ``track=``."""
 
-    def __init__(self, track="mg2", mode="high", config=None, render_mode=None, timing=False):
+    def __init__(
+        self,
+        track="mg2",
+        mode="high",
+        config=None,
+        render_mode=None,
+        timing=False,
+        estimate=None,
+        compensate_delay=None,
+    ):
         super().__init__(
-            mode=mode, config=config, render_mode=render_mode, timing=timing, track=track
+            mode=mode,
+            config=config,
+            render_mode=render_mode,
+            timing=timing,
+            track=track,
+            estimate=estimate,
+            compensate_delay=compensate_delay,
         )

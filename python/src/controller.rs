@@ -56,6 +56,40 @@ fn estimation_settings(
     })
 }
 
+/// `controller` with the estimators of `cfg`'s `[estimation]`, `estimate` and
+/// `compensate_delay` switched on (see [`estimation_settings`]), in a loop of `period` \[s\]
+/// when given; errors name the argument the value came from: `period`, `compensate_delay`, or
+/// the configuration's `estimation.KEY`.
+pub(crate) fn with_estimators(
+    controller: FlightController,
+    cfg: &highmpc::config::Config,
+    period: Option<f64>,
+    estimate: Option<&Bound<'_, PyAny>>,
+    compensate_delay: Option<f64>,
+) -> PyResult<FlightController> {
+    let estimation = estimation_settings(cfg, estimate, compensate_delay)?;
+    let controller = match period {
+        Some(p) => controller.with_period(p),
+        None => controller,
+    };
+    let from_argument = compensate_delay.is_some();
+    controller.with_estimation(&estimation).map_err(|e| {
+        let name = match e.path.as_str() {
+            "period" => "period".to_string(),
+            "delay" if from_argument => "compensate_delay".to_string(),
+            p => format!("config: estimation.{p}"),
+        };
+        let what = if e.path == "period" {
+            "is None, expected the control period in s (delay compensation counts the \
+                 delay in periods)"
+                .to_string()
+        } else {
+            format!("{e}")
+        };
+        value_error(format!("{name}: {what}"))
+    })
+}
+
 /// `estimate` as a list of names: None, a string (one name, or names separated by commas) or
 /// an iterable of strings.
 fn estimate_parts(estimate: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
@@ -86,7 +120,7 @@ fn estimate_parts(estimate: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> 
 }
 
 /// A gate estimate as a dict (see `Controller.gate_estimate`).
-fn gate_estimate_dict<'py>(
+pub(crate) fn gate_estimate_dict<'py>(
     py: Python<'py>,
     g: &highmpc::task::estimation::GateEstimate,
     pendulum: bool,
@@ -107,7 +141,42 @@ fn gate_estimate_dict<'py>(
     d.set_item(b, p1)?;
     d.set_item(format!("{a}_std"), s0)?;
     d.set_item(format!("{b}_std"), s1)?;
+    d.set_item("covariance", rows(&g.covariance))?;
     Ok(d)
+}
+
+/// A disturbance estimate as a dict (see `Controller.disturbance_estimate`).
+pub(crate) fn disturbance_estimate_dict<'py>(
+    py: Python<'py>,
+    e: &highmpc::task::estimation::DisturbanceEstimate,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time", e.time)?;
+    d.set_item("thrust_scale", e.thrust_scale)?;
+    d.set_item("wind", e.acceleration.to_vec())?;
+    d.set_item("std", e.std().to_vec())?;
+    d.set_item("covariance", rows(&e.covariance))?;
+    Ok(d)
+}
+
+/// What the estimators switched on: `gate`, `disturbance`, `compensate_delay` and `delay`.
+pub(crate) fn estimation_dict<'py>(
+    py: Python<'py>,
+    e: &EstimationSettings,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("gate", e.gate)?;
+    d.set_item("disturbance", e.disturbance)?;
+    d.set_item("compensate_delay", e.compensate_delay)?;
+    d.set_item("delay", e.compensate_delay.then_some(e.delay).flatten())?;
+    Ok(d)
+}
+
+/// A 4×4 covariance as a list of rows.
+fn rows(m: &nalgebra::Matrix4<f64>) -> Vec<Vec<f64>> {
+    (0..4)
+        .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+        .collect()
 }
 
 /// The measured quadrotor `[p q v]` (10,), as measured: a quaternion a little off unit norm
@@ -384,31 +453,10 @@ impl Controller {
                 )));
             }
         }
-        let estimation = estimation_settings(&cfg, estimate, compensate_delay)?;
         let built = make_policy(spec, policy, &track, &cfg, search_every)?;
-        let mut inner = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
+        let inner = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
             .map_err(|e| value_error(format!("config: {e}")))?;
-        if let Some(p) = period {
-            inner = inner.with_period(p);
-        }
-        let from_argument = compensate_delay.is_some();
-        inner = inner.with_estimation(&estimation).map_err(|e| {
-            // Name the argument the value came from: `period`, `compensate_delay`, or the
-            // configuration's `estimation.KEY`.
-            let name = match e.path.as_str() {
-                "period" => "period".to_string(),
-                "delay" if from_argument => "compensate_delay".to_string(),
-                p => format!("config: estimation.{p}"),
-            };
-            let what = if e.path == "period" {
-                "is None, expected the control period in s (delay compensation counts the \
-                 delay in periods)"
-                    .to_string()
-            } else {
-                format!("{e}")
-            };
-            value_error(format!("{name}: {what}"))
-        })?;
+        let inner = with_estimators(inner, &cfg, period, estimate, compensate_delay)?;
         Ok(Self {
             inner,
             policy: built,
@@ -545,13 +593,7 @@ impl Controller {
     /// `delay` (the known delay [s] the compensation assumes, or None).
     #[getter]
     fn estimation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let e = self.inner.estimation();
-        let d = PyDict::new(py);
-        d.set_item("gate", e.gate)?;
-        d.set_item("disturbance", e.disturbance)?;
-        d.set_item("compensate_delay", e.compensate_delay)?;
-        d.set_item("delay", e.compensate_delay.then_some(e.delay).flatten())?;
-        Ok(d)
+        estimation_dict(py, &self.inner.estimation())
     }
 
     /// Gate `i`'s latest estimate (gate estimation on, after the first step), else None: a
@@ -586,14 +628,9 @@ impl Controller {
     /// acceleration [m/s²]) and `std` (4,) (the standard deviations of the thrust scale and
     /// the three wind components).
     fn disturbance_estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some(e) = self.inner.disturbance_estimate() else {
-            return Ok(None);
-        };
-        let d = PyDict::new(py);
-        d.set_item("time", e.time)?;
-        d.set_item("thrust_scale", e.thrust_scale)?;
-        d.set_item("wind", e.acceleration.to_vec())?;
-        d.set_item("std", e.std().to_vec())?;
-        Ok(Some(d))
+        self.inner
+            .disturbance_estimate()
+            .map(|e| disturbance_estimate_dict(py, e))
+            .transpose()
     }
 }

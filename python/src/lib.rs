@@ -5,6 +5,7 @@
 
 mod controller;
 mod convert;
+mod estimation;
 mod mpc;
 mod policy;
 mod search;
@@ -26,6 +27,8 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<track::TrackLoop>()?;
     m.add_class::<controller::Controller>()?;
     m.add_class::<controller::Command>()?;
+    m.add_class::<estimation::GateEstimator>()?;
+    m.add_class::<estimation::DisturbanceEstimator>()?;
     m.add_function(wrap_pyfunction!(search::search, m)?)?;
     m.add_function(wrap_pyfunction!(search::policy_search, m)?)?;
     m.add_function(wrap_pyfunction!(sim::fly, m)?)?;

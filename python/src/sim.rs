@@ -1,6 +1,9 @@
 //! The closed loop: `highmpc.ClosedLoop` steps it one control step at a time (the
 //! Gymnasium environment's engine), `highmpc.fly` runs a whole episode natively.
 
+use crate::controller::{
+    disturbance_estimate_dict, estimation_dict, gate_estimate_dict, with_estimators,
+};
 use crate::convert::{
     check_t_tra, config, flatten, gate_state, mode, plant_state, to_numpy, value_error,
 };
@@ -54,15 +57,25 @@ fn crossing_dict<'py>(py: Python<'py>, c: &Crossing) -> PyResult<Bound<'py, PyDi
 
 #[pymethods]
 impl ClosedLoop {
-    /// `ClosedLoop(config=None, mode="high")`: the loop with the configuration's `[scenario]`,
-    /// `[simulation]` and `[solver]` tables. Call `reset` before `step`.
+    /// `ClosedLoop(config=None, mode="high", estimate=None, compensate_delay=None)`: the loop
+    /// with the configuration's `[scenario]`, `[simulation]`, `[solver]`, `[perturbation]`
+    /// and `[estimation]` tables; `estimate` (`["gate"]`, `["disturbance"]` or both) and
+    /// `compensate_delay` (the known delay [s]) switch estimators on as in `Controller`. Call
+    /// `reset` before `step`.
     #[new]
-    #[pyo3(signature = (config = None, mode = "high"))]
-    fn new(config: Option<&Bound<'_, PyAny>>, mode: &str) -> PyResult<Self> {
+    #[pyo3(signature = (config = None, mode = "high", estimate = None, compensate_delay = None))]
+    fn new(
+        config: Option<&Bound<'_, PyAny>>,
+        mode: &str,
+        estimate: Option<&Bound<'_, PyAny>>,
+        compensate_delay: Option<f64>,
+    ) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let mode = self::mode(mode)?;
         let (controller, mpc) = single_gate_controller(&cfg)?;
         let sim = cfg.simulation.clone();
+        let controller =
+            with_estimators(controller, &cfg, Some(sim.step), estimate, compensate_delay)?;
         let start = (State::zeros(), vec![GateState::zeros()]);
         Ok(Self {
             config: cfg,
@@ -88,10 +101,20 @@ impl ClosedLoop {
         start_arrays(py, &q, &g)
     }
 
-    /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised).
-    fn reset(&mut self, quad: &Bound<'_, PyAny>, gate: &Bound<'_, PyAny>) -> PyResult<()> {
+    /// Starts an episode at `quad` (10,) and `gate` (2,) (the quaternion is normalised), in the
+    /// configuration's `[perturbation]` world with the random draws (wind direction, noise) of
+    /// `perturbation_seed` (nominal by default: nothing is drawn). The states this loop reports
+    /// are the true ones; the controller sees the measured ones.
+    #[pyo3(signature = (quad, gate, perturbation_seed = 0))]
+    fn reset(
+        &mut self,
+        quad: &Bound<'_, PyAny>,
+        gate: &Bound<'_, PyAny>,
+        perturbation_seed: u64,
+    ) -> PyResult<()> {
         let start = (plant_state(quad)?, vec![gate_state(gate)?]);
-        self.closed_loop = TrackLoop::new(self.controller.clone(), start, self.sim.clone());
+        self.closed_loop = TrackLoop::new(self.controller.clone(), start, self.sim.clone())
+            .perturbed(&self.config.perturbation, perturbation_seed);
         self.history.clear();
         self.started = true;
         Ok(())
@@ -234,6 +257,31 @@ impl ClosedLoop {
     #[getter]
     fn max_traversal_time(&self) -> f64 {
         self.mpc.max_traversal_time()
+    }
+
+    /// What the estimators switched on (as `Controller.estimation`).
+    #[getter]
+    fn estimation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        estimation_dict(py, &self.closed_loop.controller().estimation())
+    }
+
+    /// The gate's latest estimate (gate estimation on, after the first step), else None (as
+    /// `Controller.gate_estimate(0)`).
+    fn gate_estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.closed_loop
+            .controller()
+            .gate_estimate(0)
+            .map(|g| gate_estimate_dict(py, g, true))
+            .transpose()
+    }
+
+    /// The latest disturbance estimate, else None (as `Controller.disturbance_estimate()`).
+    fn disturbance_estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.closed_loop
+            .controller()
+            .disturbance_estimate()
+            .map(|e| disturbance_estimate_dict(py, e))
+            .transpose()
     }
 
     /// The first crossing of the gate plane so far (a dict), or None.

@@ -108,17 +108,31 @@ impl TrackLoop {
 
 #[pymethods]
 impl TrackLoop {
-    /// `TrackLoop(track="mg2", config=None)`: a built-in track (`mg2`, `single`) or the path of
-    /// a track file (`highmpc track` prints one), with the configuration's `[simulation]` and
-    /// `[solver]` tables. The episode lasts the track's `duration`. Call `reset` before `step`.
+    /// `TrackLoop(track="mg2", config=None, estimate=None, compensate_delay=None)`: a built-in
+    /// track (`mg2`, `single`) or the path of a track file (`highmpc track` prints one), with
+    /// the configuration's `[simulation]`, `[solver]`, `[perturbation]` and `[estimation]`
+    /// tables; `estimate` and `compensate_delay` switch estimators on as in `Controller`. The
+    /// episode lasts the track's `duration`. Call `reset` before `step`.
     #[new]
-    #[pyo3(signature = (track = "mg2", config = None))]
-    fn new(track: &str, config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    #[pyo3(signature = (track = "mg2", config = None, estimate = None, compensate_delay = None))]
+    fn new(
+        track: &str,
+        config: Option<&Bound<'_, PyAny>>,
+        estimate: Option<&Bound<'_, PyAny>>,
+        compensate_delay: Option<f64>,
+    ) -> PyResult<Self> {
         let cfg = self::config(config)?;
         let track = Track::resolve(track).map_err(|e| value_error(format!("track: {e}")))?;
         let controller = FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
             .map_err(|e| value_error(format!("track: {e}")))?;
         let sim = highmpc::experiments::track::track_sim(&cfg, &track);
+        let controller = crate::controller::with_estimators(
+            controller,
+            &cfg,
+            Some(sim.step),
+            estimate,
+            compensate_delay,
+        )?;
         let n = track.gates.len();
         Ok(Self {
             closed_loop: LibTrackLoop::new(
@@ -156,13 +170,22 @@ impl TrackLoop {
         ))
     }
 
-    /// Starts an episode at `quad` (10,) (the quaternion is normalised) and `gates` (K, 2).
-    fn reset(&mut self, quad: &Bound<'_, PyAny>, gates: &Bound<'_, PyAny>) -> PyResult<()> {
+    /// Starts an episode at `quad` (10,) (the quaternion is normalised) and `gates` (K, 2), in
+    /// the configuration's `[perturbation]` world with the draws of `perturbation_seed` (as
+    /// `ClosedLoop.reset`).
+    #[pyo3(signature = (quad, gates, perturbation_seed = 0))]
+    fn reset(
+        &mut self,
+        quad: &Bound<'_, PyAny>,
+        gates: &Bound<'_, PyAny>,
+        perturbation_seed: u64,
+    ) -> PyResult<()> {
         let start = (
             plant_state(quad)?,
             gate_states(gates, self.track.gates.len())?,
         );
-        self.closed_loop = LibTrackLoop::new(self.controller.clone(), start, self.sim.clone());
+        self.closed_loop = LibTrackLoop::new(self.controller.clone(), start, self.sim.clone())
+            .perturbed(&self.config.perturbation, perturbation_seed);
         self.started = true;
         Ok(())
     }

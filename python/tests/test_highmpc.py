@@ -704,7 +704,7 @@ def test_disturbance_estimation_finds_the_plants_thrust_scale():
         s = _quad_rk4(s, np.asarray(cmd.input), dt, 0.85)
         gate = _pendulum_rk4(gate, dt, 2.0)
     est = ctrl.disturbance_estimate()
-    assert set(est) == {"time", "thrust_scale", "wind", "std"}
+    assert set(est) == {"time", "thrust_scale", "wind", "std", "covariance"}
     assert abs(est["thrust_scale"] - 0.85) < 0.02, est
     assert np.all(np.abs(est["wind"]) < 0.3), est
     assert len(est["std"]) == 4 and 0 < est["std"][0] < 0.05
@@ -740,3 +740,64 @@ def test_controller_estimation_arguments_are_checked():
     # with a period it does not divide, the error names the configuration's key
     with pytest.raises(ValueError, match="config: estimation.delay"):
         highmpc.Controller(period=0.03, config=world)
+
+
+def test_the_standalone_estimators_are_the_controllers():
+    """GateEstimator and DisturbanceEstimator, fed what the controller was fed, give its
+    estimates to the last digit; the gate's converges to a 2.5 m cord, with a symmetric
+    positive covariance whose diagonal is the reported variances."""
+    dt = 0.02
+    ctrl = highmpc.Controller(controller="heuristic:3", period=dt, estimate=["gate", "disturbance"])
+    gate_est, dist_est = highmpc.GateEstimator(), highmpc.DisturbanceEstimator()
+    assert gate_est.estimate is None and dist_est.estimate is None
+    s = np.array(QUAD, dtype=float)
+    x = np.array([0.8, 0.0])
+    applied = None
+    for k in range(200):
+        t = k * dt
+        cmd = ctrl.act(t, s, np.array([[x[0], x[1]]]))
+        g = gate_est.update(t, float(x[0]))
+        d = dist_est.update(t, s, applied if applied is not None else np.asarray(cmd.input))
+        applied = np.asarray(cmd.input)
+        s = _quad_rk4(s, applied, dt, 0.9)
+        x = _pendulum_rk4(x, dt, 2.5)
+    mine, theirs = ctrl.gate_estimate(0), gate_est.estimate
+    assert mine["length"] == theirs["length"] and mine["state"] == theirs["state"]
+    assert abs(theirs["length"] - 2.5) < 0.05
+    assert ctrl.disturbance_estimate()["thrust_scale"] == dist_est.estimate["thrust_scale"]
+    assert abs(d["thrust_scale"] - 0.9) < 0.02
+    for est, std in ((g, g["state_std"] + [g["length_std"], g["damping_std"]]), (d, d["std"])):
+        c = np.array(est["covariance"])
+        assert c.shape == (4, 4) and np.allclose(c, c.T)
+        assert np.all(np.linalg.eigvalsh(c) > 0)
+        assert np.allclose(np.sqrt(np.diag(c)), std)
+    with pytest.raises(ValueError, match="t"):
+        gate_est.update(0.0, 0.1)  # time going backwards
+    with pytest.raises(ValueError, match="quad: has 3 entries, expected 10"):
+        dist_est.update(10.0, [0.0, 0.0, 0.0], [9.81, 0, 0, 0])
+    with pytest.raises(ValueError, match="gate: is 3"):
+        highmpc.GateEstimator(track="mg2", gate=3)
+    gate_est.reset()
+    assert gate_est.estimate is None
+
+
+def test_the_closed_loop_flies_a_perturbed_world_with_the_estimators():
+    """ClosedLoop in the configuration's [perturbation] world (the cord 1.3 × predicted): with
+    gate estimation the loop's controller estimates the real cord; without, it has no estimate
+    and the inputs differ."""
+    cfg = {"perturbation": {"gate_length_scale": 1.3}}
+    on = highmpc.ClosedLoop(config=cfg, estimate=["gate"])
+    off = highmpc.ClosedLoop(config=cfg)
+    assert on.estimation["gate"] and not off.estimation["gate"]
+    quad, gate = highmpc.fixed_start()
+    for lp in (on, off):
+        lp.reset(quad, gate)
+    differs = False
+    for k in range(150):
+        t_tra = max(1.3 - 0.02 * k, 0.0)
+        a, b = on.step(t_tra), off.step(t_tra)
+        differs |= not np.array_equal(a["input"], b["input"])
+    assert differs
+    assert off.gate_estimate() is None
+    est = on.gate_estimate()
+    assert abs(est["length"] - 2.6) < 0.1, est
