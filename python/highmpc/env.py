@@ -44,8 +44,8 @@ class SwingingGateEnv(gym.Env):
       runs, and Gymnasium's determinism check compares ``info``).
 
     ``config`` is a TOML path or a dict of tables, as for :class:`highmpc.Mpc`; its
-    ``[perturbation]`` table makes the simulated world differ from the MPC's model (the draws
-    follow the episode's seed), and ``estimate=["gate", "disturbance"]`` /
+    ``[perturbation]`` table makes the simulated world differ from the MPC's model (its random
+    draws follow the episode's seed, or ``options["perturbation_seed"]``), and ``estimate=["gate", "disturbance"]`` /
     ``compensate_delay=SECONDS`` switch the controller's online estimators on (as in
     :class:`highmpc.Controller`).
     ``render_mode="rgb_array"``: ``render()`` returns the frame (540, 720, 3) uint8 of the 3-D
@@ -144,10 +144,13 @@ class SwingingGateEnv(gym.Env):
             if "quad" not in options or gate_key not in options:
                 raise ValueError(f"options: give both 'quad' and '{gate_key}', or neither")
             quad, gate = options["quad"], options[gate_key]
+            draws = int(options.get("perturbation_seed", 0))
         else:
-            quad, gate = self.loop.random_start(int(self.np_random.integers(0, 2**63 - 1)))
-        # The draws of a perturbed world (wind direction, noise) follow the episode's seed.
-        self.loop.reset(quad, gate, int(self.np_random.integers(0, 2**63 - 1)))
+            # One draw per episode, as before: it seeds the start and a perturbed world's
+            # random draws (wind direction, noise).
+            draws = int(self.np_random.integers(0, 2**63 - 1))
+            quad, gate = self.loop.random_start(draws)
+        self.loop.reset(quad, gate, draws)
         self._crossed = False
         self._steps = 0
         return self._obs(), self._info()
