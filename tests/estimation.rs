@@ -326,36 +326,6 @@ fn all_off_is_the_controller_without_estimation_bit_for_bit_and_reset_restores_t
 /// A quick timing (not an assertion): the estimators' cost per control step against the warm
 /// solve of the same steps. `cargo test --release --test estimation -- --ignored --nocapture`.
 #[test]
-fn the_paper_loop_of_eval_runs_the_estimators_it_is_given() {
-    // `highmpc eval` without --track flies the paper's loop (the gate kept after its
-    // crossing); its `[estimation]` reaches the controller: in the longer cord's world of the
-    // test above, the same start misses without gate estimation and passes with it.
-    use highmpc::experiments::eval::{fly, ClosedLoop, ControllerSpec};
-    use highmpc::task::GateMpc;
-    let p = Perturbation {
-        gate_length_scale: 1.3,
-        obs_noise_gate: 0.01,
-        ..Perturbation::default()
-    };
-    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
-    let case = Case::fixed_start();
-    let flight = |estimation: EstimationSettings| {
-        let setup = ClosedLoop {
-            perturbation: p,
-            estimation,
-            ..ClosedLoop::default()
-        };
-        let spec = ControllerSpec::Heuristic(4.0);
-        fly(&mpc, spec, None, &setup, (case.quad, case.gate), 3).unwrap()
-    };
-    let without = flight(EstimationSettings::default());
-    let with = flight(on(true, false, false));
-    let (c0, c1) = (without.crossing.unwrap(), with.crossing.unwrap());
-    assert!(!c0.passed, "without estimation it misses: {c0:?}");
-    assert!(c1.passed, "with gate estimation it passes: {c1:?}");
-}
-
-#[test]
 #[ignore]
 fn estimator_cost_per_step() {
     use std::time::Instant;

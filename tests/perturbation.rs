@@ -189,3 +189,37 @@ fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
     assert!(json.contains("\"heuristic:4 + estimation\""));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_paper_loop_of_eval_runs_the_estimators_it_is_given() {
+    // `highmpc eval` without --track flies the paper's loop (the gate kept after its
+    // crossing); its `[estimation]` reaches the controller: in a longer cord's world (that of
+    // tests/estimation.rs), the same start misses without gate estimation and passes with it.
+    use highmpc::experiments::eval::{fly, ClosedLoop};
+    use highmpc::task::estimation::EstimationSettings;
+    use highmpc::task::{Case, GateMpc};
+    let p = Perturbation {
+        gate_length_scale: 1.3,
+        obs_noise_gate: 0.01,
+        ..Perturbation::default()
+    };
+    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let case = Case::fixed_start();
+    let flight = |estimation: EstimationSettings| {
+        let setup = ClosedLoop {
+            perturbation: p,
+            estimation,
+            ..ClosedLoop::default()
+        };
+        let spec = ControllerSpec::Heuristic(4.0);
+        fly(&mpc, spec, None, &setup, (case.quad, case.gate), 3).unwrap()
+    };
+    let without = flight(EstimationSettings::default());
+    let with = flight(EstimationSettings {
+        gate: true,
+        ..EstimationSettings::default()
+    });
+    let (c0, c1) = (without.crossing.unwrap(), with.crossing.unwrap());
+    assert!(!c0.passed, "without estimation it misses: {c0:?}");
+    assert!(c1.passed, "with gate estimation it passes: {c1:?}");
+}

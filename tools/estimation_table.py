@@ -5,10 +5,10 @@ noise") from docs/results/estimation.json, so that every number in it is the com
     python3 tools/estimation_table.py [docs/results/estimation.json]
     python3 tools/estimation_table.py --build DIR -o docs/results/estimation.json
 
-``--build`` collects DIR's ``off-KEY.json`` and ``on-KEY.json`` (``highmpc eval --json`` of the
-same starts and controllers in the world ``--perturb KEY=...``, without and with the matching
-estimator; each file's first line may be preceded by nothing else) with the commands in
-DIR/commands.json (``{"off-KEY": "highmpc eval ...", ...}``).
+``--build`` collects DIR's ``off-NAME.json`` and ``on-NAME.json`` (``highmpc eval --json`` of the
+same starts and controllers in one world, without and with the estimators) with the commands in
+DIR/commands.json (``{"off-NAME": "highmpc eval ...", ...}``). Worlds are listed nominal first,
+then by name.
 """
 
 import argparse
@@ -27,7 +27,7 @@ def build(folder, out):
     folder = Path(folder)
     commands = json.loads((folder / "commands.json").read_text())
     worlds = []
-    for off in sorted(folder.glob("off-*.json")):
+    for off in sorted(folder.glob("off-*.json"), key=lambda p: (p.stem != "off-nominal", p.stem)):
         key = off.stem[4:]
         on = folder / f"on-{key}.json"
         worlds.append(
@@ -38,6 +38,16 @@ def build(folder, out):
             }
         )
     Path(out).write_text(json.dumps({"worlds": worlds}, indent=1) + "\n")
+
+
+# The perturbation's nominal values (every other key is nominal at 0).
+NOMINAL = {"thrust_scale": 1.0, "gate_length_scale": 1.0, "gate_damping_scale": 1.0}
+
+
+def label(perturbation):
+    """The world of a run: its non-nominal perturbation keys, or "nominal"."""
+    moved = [f"{k} = {v}" for k, v in perturbation.items() if v != NOMINAL.get(k, 0.0)]
+    return ", ".join(moved) or "nominal"
 
 
 def rate(c):
@@ -67,7 +77,7 @@ def table(d):
         on = {c["name"]: c for c in w["on"]["eval"]["controllers"]}
         est = w["on"]["eval"]["estimation"]
         parts = [k for k in ("gate", "disturbance", "compensate_delay") if est.get(k)]
-        world = f"{w['key']} = {w['off']['eval']['perturbation'][w['key']]}"
+        world = label(w["off"]["eval"]["perturbation"])
         cells = []
         for n in names:
             a, b = off[n], on[n]
