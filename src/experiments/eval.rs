@@ -678,6 +678,8 @@ pub fn fly_and_record(
         "final_position": [ep.final_quad[0], ep.final_quad[1], ep.final_quad[2]],
         "gif": format!("{stem}.gif"),
         "panels": format!("{stem}_panels.png"),
+        "perturbation": setup.perturbation,
+        "estimation": setup.estimation,
     });
     let text = serde_json::to_string_pretty(&summary)?;
     let path = out.join(format!("{stem}_summary.json"));
