@@ -89,6 +89,25 @@ pub struct EstimationArgs {
     pub compensate_delay: Option<Option<f64>>,
 }
 
+impl EstimationArgs {
+    /// The options as typed (` --estimate gate --compensate-delay=0.04`; empty when none).
+    pub fn flags(&self) -> String {
+        let mut s = String::new();
+        for part in &self.estimate {
+            s += match part {
+                Estimator::Gate => " --estimate gate",
+                Estimator::Disturbance => " --estimate disturbance",
+            };
+        }
+        match self.compensate_delay {
+            Some(Some(d)) => s += &format!(" --compensate-delay={d}"),
+            Some(None) => s += " --compensate-delay",
+            None => {}
+        }
+        s
+    }
+}
+
 /// The configuration with `--estimate` and `--compensate-delay` applied and checked (errors
 /// name `estimation.KEY`).
 pub fn estimation_config(cfg: &Config, args: &EstimationArgs) -> Result<Config, CliError> {

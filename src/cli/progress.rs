@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Progress of a long job counted in units (samples, episodes, ...).
-pub struct Progress {
+pub struct UnitProgress {
     bar: Option<ProgressBar>,
     label: String,
     unit: &'static str,
@@ -22,7 +22,7 @@ struct PlainState {
     message: String,
 }
 
-impl Progress {
+impl UnitProgress {
     /// A progress report for `total` units; `quiet` hides it.
     pub fn new(label: &str, unit: &'static str, total: u64, quiet: bool) -> Self {
         let bar = if !quiet && std::io::stderr().is_terminal() {
@@ -95,7 +95,7 @@ impl Progress {
 /// pipeline stages as plain lines.
 pub struct Terminal {
     quiet: bool,
-    current: Mutex<Option<Progress>>,
+    current: Mutex<Option<UnitProgress>>,
 }
 
 impl Terminal {
@@ -111,7 +111,7 @@ impl Terminal {
 impl highmpc::experiments::Progress for Terminal {
     fn begin(&self, label: &str, unit: &'static str, total: u64) {
         if let Ok(mut c) = self.current.lock() {
-            *c = Some(Progress::new(label, unit, total, self.quiet));
+            *c = Some(UnitProgress::new(label, unit, total, self.quiet));
         }
     }
 

@@ -46,6 +46,11 @@ pub struct ReproduceArgs {
     /// With --track: override the collection episodes.
     #[arg(long, requires = "track")]
     pub collect_episodes: Option<usize>,
+    /// With `--estimate` or `--compensate-delay`, the short robustness sweep flies every
+    /// controller without and with these estimators (columns `NAME + estimation`); the
+    /// collection, training and evaluation stay without them. Single gate only.
+    #[command(flatten)]
+    pub estimation: super::eval::EstimationArgs,
 }
 
 pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
@@ -57,6 +62,8 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         cfg.collect.teacher.method = t.into();
     }
     let cfg = &cfg;
+    let estimated = super::eval::estimation_config(cfg, &args.estimation)?.estimation;
+    let estimation = (estimated != cfg.estimation).then_some(estimated);
     let run = Reproduction {
         out: args.out.clone(),
         quick: args.quick,
@@ -71,9 +78,10 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
             match args.teacher {
                 Some(super::collect::TeacherArg::Gradient) => " --teacher gradient",
                 _ => "",
-            }
-        ),
+            },
+        ) + &args.estimation.flags(),
         rerun: "highmpc --config config.toml reproduce".into(),
+        estimation,
     };
     let r = reproduce(cfg, &run, &Terminal::new(false))
         .map_err(|e| experiment_error(e, common_flag))?;
@@ -90,6 +98,12 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
 
 fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
     use highmpc::experiments::track_reproduce::{reproduce_track, TrackReproduction};
+    if !args.estimation.estimate.is_empty() || args.estimation.compensate_delay.is_some() {
+        return Err(super::CliError::input(
+            "reproduce --track has no robustness sweep: --estimate and --compensate-delay are \
+             for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
+        ));
+    }
     if args.samples.is_some() || args.teacher.is_some() {
         return Err(super::CliError::input(
             "reproduce --track collects whole episodes with the track's own teacher: use \

@@ -82,6 +82,9 @@ pub struct Reproduction {
     pub invocation: String,
     /// How to repeat the run with the saved `config.toml`, quoted in the report.
     pub rerun: String,
+    /// The short robustness sweep also flies every controller with these estimators (its
+    /// `+ estimation` columns); the rest of the run is without them.
+    pub estimation: Option<crate::task::estimation::EstimationSettings>,
 }
 
 impl Reproduction {
@@ -97,6 +100,7 @@ impl Reproduction {
             episodes: None,
             invocation: "highmpc reproduce".into(),
             rerun: "highmpc reproduce with this config.toml".into(),
+            estimation: None,
         }
     }
 
@@ -436,6 +440,7 @@ pub fn reproduce(
     let mut sweep =
         super::robustness::RobustnessSweep::short((scale.episodes / 20).max(10), eval_seed);
     sweep.jobs = run.jobs;
+    sweep.estimation = run.estimation;
     // Tuned again in each of the sweep's worlds: as many tuning starts as the sweep's
     // episodes, a coarser grid at the reduced scale, to keep the short sweep short.
     sweep.tuning = TuningSettings {
@@ -458,7 +463,7 @@ pub fn reproduce(
         sweep.episodes,
         sweep.tuning.describe()
     );
-    let names: Vec<String> = sweep.controllers.iter().map(|c| c.name()).collect();
+    let names = sweep.names();
     let _ = writeln!(report, "| perturbation | level | {} |", names.join(" | "));
     let _ = writeln!(report, "|---|---|{}", "---|".repeat(names.len()));
     let cell = |x: &ControllerReport| {
