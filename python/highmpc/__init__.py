@@ -38,6 +38,7 @@ from ._highmpc import (
     fly,
     policy_search,
     search,
+    tune_heuristic,
 )
 from ._export import save_policy
 from .env import GateTrackEnv, SwingingGateEnv
@@ -63,6 +64,7 @@ __all__ = [
     "policy_search",
     "save_policy",
     "search",
+    "tune_heuristic",
 ]
 
 

@@ -461,3 +461,14 @@ class DisturbanceEstimator:
     @property
     def estimate(self) -> Optional[Dict[str, Any]]: ...
     def reset(self) -> None: ...
+
+def tune_heuristic(
+    config: Config = None,
+    grid: Optional[Sequence[float]] = None,
+    starts: int = 100,
+    seed: int = 0,
+    jobs: Optional[int] = None,
+) -> Dict[str, Any]:
+    """The single gate's tuned rule: the speed V of t_tra = distance / V passing most often on
+    tuning starts of their own seed stream, in the configuration's world."""
+    ...

@@ -222,9 +222,9 @@ fn make_policy(
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
         ControllerSpec::HeuristicTuned => {
             return Err(value_error(
-                "controller: heuristic:tuned is tuned by an evaluation (thousands of flights): \
-                 run `highmpc eval --controller heuristic:tuned --json`, read its tuned_speed V \
-                 and pass heuristic:V",
+                "controller: heuristic:tuned is tuned by thousands of flights: \
+                 V = highmpc.tune_heuristic(config)[\"speed\"] (or `highmpc eval --controller \
+                 heuristic:tuned --json`'s tuned_speed), then pass heuristic:V",
             ))
         }
         ControllerSpec::Countdown(t) => {
@@ -633,4 +633,45 @@ impl Controller {
             .map(|e| disturbance_estimate_dict(py, e))
             .transpose()
     }
+}
+
+/// `highmpc.tune_heuristic(config=None, grid=None, starts=100, seed=0, jobs=None)`: the tuned
+/// rule of the single gate (`heuristic:tuned`): the speed `V` of `t_tra = distance / V` that
+/// passes most often on `starts` tuning starts of their own seed stream (never an
+/// evaluation's), flown in the configuration's world (its `[perturbation]` and
+/// `[estimation]`); ties go to the smaller median miss, then the smaller `V`. `grid` is the
+/// candidate speeds [m/s] (default 1–8 in steps of 0.25). Returns a dict: `speed`,
+/// `pass_rate`, `grid`, `passes`, `median_miss_m`, `starts`, `seed`, `stream`; pass
+/// `controller=f"heuristic:{speed}"` to a `Controller`. Runs with the GIL released.
+#[pyfunction]
+#[pyo3(signature = (config = None, grid = None, starts = 100, seed = 0, jobs = None))]
+pub fn tune_heuristic<'py>(
+    py: Python<'py>,
+    config: Option<&Bound<'_, PyAny>>,
+    grid: Option<Vec<f64>>,
+    starts: usize,
+    seed: u64,
+    jobs: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use highmpc::experiments::tuning::{tune_single_gate, TuningSettings};
+    let cfg = self::config(config)?;
+    let defaults = TuningSettings::default();
+    let tuning = TuningSettings {
+        grid: grid.unwrap_or(defaults.grid),
+        starts,
+        seed,
+    };
+    let r = py
+        .detach(|| tune_single_gate(&cfg, &tuning, jobs))
+        .map_err(|e| value_error(e.to_string()))?;
+    let d = PyDict::new(py);
+    d.set_item("speed", r.speed)?;
+    d.set_item("pass_rate", r.pass_rate)?;
+    d.set_item("grid", r.grid)?;
+    d.set_item("passes", r.passes)?;
+    d.set_item("median_miss_m", r.median_miss_m)?;
+    d.set_item("starts", r.starts)?;
+    d.set_item("seed", r.seed)?;
+    d.set_item("stream", r.stream)?;
+    Ok(d)
 }

@@ -801,3 +801,23 @@ def test_the_closed_loop_flies_a_perturbed_world_with_the_estimators():
     assert off.gate_estimate() is None
     est = on.gate_estimate()
     assert abs(est["length"] - 2.6) < 0.1, est
+
+
+def test_the_tuned_rule_from_python():
+    """tune_heuristic picks the candidate with the most tuning passes (ties: the smaller median
+    miss, then the smaller V), the same for any thread count; a bad grid is refused by name;
+    the Controller points to it."""
+    a = highmpc.tune_heuristic(grid=[1.5, 4.0], starts=6, seed=3, jobs=1)
+    b = highmpc.tune_heuristic(grid=[1.5, 4.0], starts=6, seed=3, jobs=2)
+    assert a == b
+    assert a["grid"] == [1.5, 4.0] and a["starts"] == 6 and a["seed"] == 3
+    best = max(a["passes"])
+    assert all(0 <= p <= 6 for p in a["passes"])
+    i = a["grid"].index(a["speed"])
+    assert a["passes"][i] == best and a["pass_rate"] == pytest.approx(best / 6)
+    # 1.5 m/s reaches the gate late (60 % at 2 m/s on 500 starts): 4 m/s passes more.
+    assert a["passes"][1] > a["passes"][0] and a["speed"] == 4.0
+    with pytest.raises(ValueError, match="grid"):
+        highmpc.tune_heuristic(grid=[-1.0], starts=2)
+    with pytest.raises(ValueError, match="tune_heuristic"):
+        highmpc.Controller(controller="heuristic:tuned")
