@@ -608,12 +608,8 @@ def test_controller_with_estimation_off_commands_the_default_controllers_inputs(
         assert c.gate_estimate(0) is None and c.disturbance_estimate() is None
 
 
-def _pendulum_rk4(x, dt, length, gravity=9.81, damping=0.1, mass=2.0, substeps=10):
-    """θ̈ = −(g/L) sin θ − (b/m) θ̇ over dt."""
-
-    def f(s):
-        return np.array([s[1], -(gravity / length) * np.sin(s[0]) - (damping / mass) * s[1]])
-
+def _rk4(f, x, dt, substeps):
+    """Classic RK4 of ẋ = f(x) over dt in `substeps` steps."""
     h = dt / substeps
     for _ in range(substeps):
         k1 = f(x)
@@ -622,6 +618,15 @@ def _pendulum_rk4(x, dt, length, gravity=9.81, damping=0.1, mass=2.0, substeps=1
         k4 = f(x + h * k3)
         x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
+
+
+def _pendulum_rk4(x, dt, length, gravity=9.81, damping=0.1, mass=2.0, substeps=10):
+    """θ̈ = −(g/L) sin θ − (b/m) θ̇ over dt."""
+
+    def f(s):
+        return np.array([s[1], -(gravity / length) * np.sin(s[0]) - (damping / mass) * s[1]])
+
+    return _rk4(f, x, dt, substeps)
 
 
 def test_gate_estimation_finds_a_cord_longer_than_the_nominal():
@@ -680,14 +685,7 @@ def _quad_rk4(s, u, dt, thrust_scale, substeps=4):
         acc = thrust_scale * u[0] * b3 - np.array([0.0, 0.0, 9.81])
         return np.concatenate([s[7:10], qdot, acc])
 
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = f(s)
-        k2 = f(s + 0.5 * h * k1)
-        k3 = f(s + 0.5 * h * k2)
-        k4 = f(s + h * k3)
-        s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return s
+    return _rk4(f, s, dt, substeps)
 
 
 def test_disturbance_estimation_finds_the_plants_thrust_scale():
