@@ -240,33 +240,45 @@ pub fn tune_heuristic(
 ) -> Result<TuningResult, ExperimentError> {
     tuning.validate()?;
     let starts = tuning_starts(dist, tuning.seed, tuning.starts);
+    fly_grid(tuning, setup.perturbation, |v, i| {
+        let seed = tuning_perturbation_seed(tuning.seed, i);
+        let ep = fly(
+            mpc,
+            ControllerSpec::Heuristic(v),
+            None,
+            setup,
+            starts[i],
+            seed,
+        );
+        on_episode();
+        ep.map(|ep| {
+            (
+                ep.passed(),
+                ep.crossing.map(|c| c.miss).into_iter().collect(),
+            )
+        })
+    })
+}
+
+/// Flies every candidate of `tuning`'s grid from each of its starts (`fly(V, start index)`:
+/// passed, and the misses of its crossings), in parallel on the current rayon pool, and
+/// chooses. Each outcome is a function of its candidate and start and they are counted in
+/// order, so the result does not depend on the number of threads.
+fn fly_grid(
+    tuning: &TuningSettings,
+    perturbation: Perturbation,
+    fly: impl Fn(f64, usize) -> Result<(bool, Vec<f64>), ExperimentError> + Sync,
+) -> Result<TuningResult, ExperimentError> {
     let jobs: Vec<(f64, usize)> = tuning
         .grid
         .iter()
-        .flat_map(|&v| (0..starts.len()).map(move |i| (v, i)))
+        .flat_map(|&v| (0..tuning.starts).map(move |i| (v, i)))
         .collect();
     let outcomes: Vec<(bool, Vec<f64>)> = jobs
         .par_iter()
-        .map(|&(v, i)| {
-            let seed = tuning_perturbation_seed(tuning.seed, i);
-            let ep = fly(
-                mpc,
-                ControllerSpec::Heuristic(v),
-                None,
-                setup,
-                starts[i],
-                seed,
-            );
-            on_episode();
-            ep.map(|ep| {
-                (
-                    ep.passed(),
-                    ep.crossing.map(|c| c.miss).into_iter().collect(),
-                )
-            })
-        })
+        .map(|&(v, i)| fly(v, i))
         .collect::<Result<_, _>>()?;
-    result_of(tuning, setup.perturbation, &outcomes)
+    result_of(tuning, perturbation, &outcomes)
 }
 
 /// [`tune_heuristic`] with `cfg`'s MPC, closed loop (its `[perturbation]`) and start
@@ -315,30 +327,20 @@ pub fn tune_track_heuristic(
     tuning.validate()?;
     let starts = track_tuning_starts(cfg, track, tuning.seed, tuning.starts);
     let sim = super::track::track_sim(cfg, track);
-    let jobs: Vec<(f64, usize)> = tuning
-        .grid
-        .iter()
-        .flat_map(|&v| (0..starts.len()).map(move |i| (v, i)))
-        .collect();
-    let outcomes: Vec<(bool, Vec<f64>)> = jobs
-        .par_iter()
-        .map(|&(v, i)| {
-            let controller =
-                FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
-            let mut policy = HeuristicPolicy { speed: v };
-            let ep = run_track_episode(
-                controller,
-                &mut policy,
-                starts[i].clone(),
-                &sim,
-                perturbation,
-                tuning_perturbation_seed(tuning.seed, i),
-            );
-            let misses = ep.crossings.iter().flatten().map(|c| c.miss).collect();
-            Ok((ep.all_passed(), misses))
-        })
-        .collect::<Result<_, ExperimentError>>()?;
-    result_of(tuning, *perturbation, &outcomes)
+    fly_grid(tuning, *perturbation, |v, i| {
+        let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+        let mut policy = HeuristicPolicy { speed: v };
+        let ep = run_track_episode(
+            controller,
+            &mut policy,
+            starts[i].clone(),
+            &sim,
+            perturbation,
+            tuning_perturbation_seed(tuning.seed, i),
+        );
+        let misses = ep.crossings.iter().flatten().map(|c| c.miss).collect();
+        Ok((ep.all_passed(), misses))
+    })
 }
 
 #[cfg(test)]
