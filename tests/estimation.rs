@@ -239,16 +239,22 @@ fn delay_compensation_plans_from_the_state_the_plant_will_be_in() {
     }
 }
 
-#[test]
-fn every_estimator_together_in_the_world_of_all_four_perturbations() {
-    let reference = nominal();
-    let p = Perturbation {
+/// The world of the four perturbations at once: cord 1.3×, thrust 0.85×, wind 3 m/s², a
+/// 0.08 s delay.
+fn all_four() -> Perturbation {
+    Perturbation {
         gate_length_scale: 1.3,
         thrust_scale: 0.85,
         wind: 3.0,
         delay: 0.08,
         ..Perturbation::default()
-    };
+    }
+}
+
+#[test]
+fn every_estimator_together_in_the_world_of_all_four_perturbations() {
+    let reference = nominal();
+    let p = all_four();
     let without = fly(&p, &EstimationSettings::default(), 11);
     let with = fly(&p, &on(true, true, true), 11);
     let c1 = with.crossing.expect("reaches the gate plane");
@@ -331,13 +337,7 @@ fn estimator_cost_per_step() {
     use std::time::Instant;
     let track = track();
     let case = Case::fixed_start();
-    let p = Perturbation {
-        gate_length_scale: 1.3,
-        thrust_scale: 0.85,
-        wind: 3.0,
-        delay: 0.08,
-        ..Perturbation::default()
-    };
+    let p = all_four();
     let sim = SimConfig::default();
     let all = on(true, true, true).with_known_delay(p.delay);
     for (name, est) in [("off", EstimationSettings::default()), ("all on", all)] {

@@ -17,6 +17,22 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use std::path::Path;
 
+impl Controller {
+    /// The measured time, quadrotor and gates of `act`, checked (errors name the argument).
+    fn measurements(
+        &self,
+        t: &Bound<'_, PyAny>,
+        quad: &Bound<'_, PyAny>,
+        gates: &Bound<'_, PyAny>,
+    ) -> PyResult<(f64, State, Vec<GateState>)> {
+        Ok((
+            finite_f64(t, "t")?,
+            measured_quad(quad)?,
+            gate_states(gates, self.track.gates.len())?,
+        ))
+    }
+}
+
 /// The estimators a controller runs: the configuration's `[estimation]` with `estimate` (parts
 /// switched on) and `compensate_delay` (the known delay [s]) applied, as `--estimate` and
 /// `--compensate-delay=S` apply them on the command line; a delay the configuration leaves
@@ -493,9 +509,7 @@ impl Controller {
         quad: &Bound<'_, PyAny>,
         gates: &Bound<'_, PyAny>,
     ) -> PyResult<Command> {
-        let t = finite_f64(t, "t")?;
-        let quad = measured_quad(quad)?;
-        let gates = gate_states(gates, self.track.gates.len())?;
+        let (t, quad, gates) = self.measurements(t, quad, gates)?;
         let (inner, policy) = (&mut self.inner, &mut self.policy);
         let command = py
             .detach(|| inner.act(t, &quad, &gates, policy.as_mut()))
@@ -514,9 +528,7 @@ impl Controller {
         gates: &Bound<'_, PyAny>,
         traversal_times: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Command> {
-        let t = finite_f64(t, "t")?;
-        let quad = measured_quad(quad)?;
-        let gates = gate_states(gates, self.track.gates.len())?;
+        let (t, quad, gates) = self.measurements(t, quad, gates)?;
         let decision = match traversal_times.filter(|o| !o.is_none()) {
             None => TrackDecision::Standard,
             Some(obj) => {
