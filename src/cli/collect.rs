@@ -78,7 +78,35 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(track) = &args.track {
-        return super::track::collect(cfg, track, &args);
+        if args.samples.is_some() || args.shard != (0, 1) || args.teacher.is_some() {
+            return Err(super::CliError::input(
+                "--track collects whole episodes (--episodes) with the track's own teacher: \
+                 --samples, --shard and --teacher are for the single gate",
+            ));
+        }
+        let track = super::track::load_track(track)?;
+        let collection = highmpc::experiments::track::TrackCollection {
+            episodes: args.episodes.unwrap_or(48),
+            seed: args.seed,
+            jobs: args.jobs,
+            search_every: 1,
+            search: highmpc::task::track::TrackSearchSettings::default(),
+        };
+        let progress = Terminal::new(args.quiet);
+        let (path, samples) = highmpc::experiments::track::collect_track_to_dir(
+            cfg,
+            &track,
+            &collection,
+            &args.out,
+            &progress,
+        )
+        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        let (episodes, name) = (collection.episodes, &track.name);
+        println!(
+            "{samples} samples from {episodes} episodes of track {name} -> {}",
+            path.display()
+        );
+        return Ok(());
     }
     if args.episodes.is_some() {
         return Err(super::CliError::input(

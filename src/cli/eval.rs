@@ -174,7 +174,34 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     if let Some(track) = &args.track {
-        return super::track::eval(cfg, track, &args);
+        let track = super::track::load_track(track)?;
+        let policy = super::track::load_policy(args.policy.as_deref())?;
+        let evaluation = highmpc::experiments::track::TrackEvaluation {
+            controllers: match args.controllers.is_empty() {
+                true => highmpc::experiments::track::default_track_controllers(policy.is_some()),
+                false => args.controllers.clone(),
+            },
+            episodes,
+            seed,
+            jobs: args.jobs,
+            search_every: args.search_every,
+            search: highmpc::task::track::TrackSearchSettings::default(),
+            policy,
+            perturbation: cfg.perturbation,
+        };
+        let progress = Terminal::new(args.quiet);
+        let result = highmpc::experiments::track::TrackEvaluationResult::run(
+            cfg,
+            &track,
+            &evaluation,
+            &progress,
+        )
+        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        match args.json {
+            true => println!("{}", result.json(cfg)),
+            false => print!("{}", result.text(cfg)),
+        }
+        return Ok(());
     }
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),
@@ -252,7 +279,32 @@ pub struct FlyArgs {
 pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     let cfg = &estimation_config(cfg, &args.estimation)?;
     if let Some(track) = &args.track {
-        return super::track::fly(cfg, track, &args);
+        let track = super::track::load_track(track)?;
+        let policy = super::track::load_policy(args.policy.as_deref())?;
+        let spec = args.controller.unwrap_or(match policy.is_some() {
+            true => ControllerSpec::HighMlp,
+            false => ControllerSpec::Standard,
+        });
+        let episode = args.episode.unwrap_or(0);
+        let start = match args.seed {
+            Some(seed) if args.case.is_none() => {
+                highmpc::experiments::track::track_start(cfg, &track, seed, episode)
+            }
+            _ => super::track::start_of(&track, args.case.as_deref())?,
+        };
+        let seed = args.seed.unwrap_or(0);
+        let out = &args.out;
+        let flown = highmpc::experiments::track::fly_track_to_dir(
+            cfg, &track, spec, policy, start, seed, episode, out,
+        )
+        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        let (stem, verdict) = (&flown.stem, if flown.all_passed { "PASS" } else { "MISS" });
+        println!(
+            "{}: {verdict} — wrote {}/{stem}.png and {stem}_summary.json",
+            flown.label,
+            out.display()
+        );
+        return Ok(());
     }
     let policy = match &args.policy {
         Some(p) => Some(load_policy(p)?),

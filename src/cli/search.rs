@@ -6,7 +6,9 @@ use highmpc::experiments::figures::search_figures;
 use highmpc::experiments::search::{
     gate_search, gradient_gate_search, GateSearch, GradientSearchOutcome, FIGURE_SEEDS,
 };
+use highmpc::experiments::track::{track_search_at, track_search_json, track_search_text};
 use highmpc::policy::GradientSettings;
+use highmpc::task::track::TrackSearchSettings;
 use highmpc::task::{Case, RewardKind, TraversalMetrics};
 use std::path::PathBuf;
 
@@ -96,7 +98,22 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
                  --learn-alpha are for the single gate",
             ));
         }
-        return super::track::search(cfg, track, args.case.as_deref(), args.seed, args.json);
+        let track = super::track::load_track(track)?;
+        let start = super::track::start_of(&track, args.case.as_deref())?;
+        let settings = TrackSearchSettings {
+            seed: args.seed.unwrap_or(0),
+            ..TrackSearchSettings::default()
+        };
+        let out = track_search_at(cfg, &track, &start, &settings)
+            .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        match args.json {
+            true => println!(
+                "{}",
+                track_search_json(cfg, &track, &start, &settings, &out)
+            ),
+            false => print!("{}", track_search_text(&track, &out)),
+        }
+        return Ok(());
     }
     let mut search = GateSearch::from_config(cfg);
     if let Some(path) = &args.case {

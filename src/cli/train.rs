@@ -78,15 +78,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         ..d
     };
     if let Some(track) = &args.track {
-        return super::track::train(
-            cfg,
-            track,
-            &args.data,
-            &args.out,
-            &settings,
-            args.no_mirror,
-            args.quiet,
-        );
+        return train_track(cfg, track, &args, &settings);
     }
     let training = Training {
         data: args.data.clone(),
@@ -157,6 +149,42 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         rec.seconds / epochs as f64
     );
     println!("wrote        {}", written.join(", "));
+    Ok(())
+}
+
+/// `highmpc train --track T`: every sample's mirror image in the plane `y = 0` joins the data
+/// when the track is its own mirror image (`mg2` is) and `--no-mirror` is not set.
+fn train_track(
+    cfg: &highmpc::config::Config,
+    track: &str,
+    args: &TrainArgs,
+    settings: &TrainSettings,
+) -> CliResult {
+    let track = super::track::load_track(track)?;
+    let mirror = !args.no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
+    let progress = super::progress::Terminal::new(args.quiet);
+    let policy = highmpc::experiments::track::train_track_dir(
+        &args.data, &track, settings, mirror, &args.out, &progress,
+    )
+    .map_err(|e| experiment_error(e, super::track::flag_of))?;
+    if let Some(r) = &policy.record {
+        let rmse: Vec<String> = r.test_rmse.iter().map(|v| format!("{v:.3}")).collect();
+        let std: Vec<String> = r.test_label_std.iter().map(|v| format!("{v:.3}")).collect();
+        println!(
+            "track {}: {} training / {} validation / {} test samples ({} of them mirror images), \
+             best epoch {}, test RMSE per gate [{}] s (label std [{}] s), {:.0} s -> {}",
+            track.name,
+            r.n_train,
+            r.n_validation,
+            r.n_test,
+            r.mirror_images,
+            r.best_epoch,
+            rmse.join(", "),
+            std.join(", "),
+            r.seconds,
+            args.out.display()
+        );
+    }
     Ok(())
 }
 

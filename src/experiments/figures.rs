@@ -7,7 +7,9 @@ use crate::plot::{
     flight_gif, flight_panels, learning_curves, planned_trajectories, Flight, GateSeries,
     LearningCurve, PlanSeries, PlotError, PolicyTrace,
 };
+use crate::plot::{TrackFlight, TrackGates};
 use crate::policy::SearchResult;
+use crate::task::track::{Track, TrackEpisode};
 use crate::task::{euler_zyx, EpisodeResult, GateMpc};
 use std::path::Path;
 
@@ -136,4 +138,59 @@ pub fn flight_of(mpc: &GateMpc, ep: &EpisodeResult, title: &str) -> Flight {
 pub fn write_flight(dir: &Path, stem: &str, flight: &Flight) -> Result<(), PlotError> {
     flight_gif(&dir.join(format!("{stem}.gif")), flight, 2)?;
     flight_panels(&dir.join(format!("{stem}_panels")), flight)
+}
+
+/// A flight's path and where it crossed each gate's plane, for [`track_flights`](crate::plot::track_flights).
+pub fn track_flight(
+    track: &Track,
+    episode: &TrackEpisode,
+    label: String,
+    step: f64,
+) -> TrackFlight {
+    let pos: Vec<[f64; 3]> = episode
+        .trajectory
+        .iter()
+        .map(|q| [q[0], q[1], q[2]])
+        .collect();
+    let at = |time: f64| -> Option<[f64; 3]> {
+        let s = time / step;
+        let k = (s.floor() as usize).min(pos.len().checked_sub(1)?);
+        let (a, b) = (pos[k], pos[(k + 1).min(pos.len() - 1)]);
+        let f = (s - k as f64).clamp(0.0, 1.0);
+        Some([0, 1, 2].map(|i| a[i] + f * (b[i] - a[i])))
+    };
+    let crossings = track
+        .gates
+        .iter()
+        .zip(&episode.crossings)
+        .map(|(_, c)| c.and_then(|c| at(c.time)))
+        .collect();
+    TrackFlight {
+        label,
+        pos,
+        crossings,
+    }
+}
+
+/// Every gate's centre along `episode`, and the goal, for [`track_flights`](crate::plot::track_flights).
+pub fn track_gates(track: &Track, episode: &TrackEpisode) -> TrackGates {
+    TrackGates {
+        centres: track
+            .gates
+            .iter()
+            .enumerate()
+            .map(|(i, g)| {
+                episode
+                    .gate_trajectory
+                    .iter()
+                    .filter_map(|states| states.get(i))
+                    .map(|s| {
+                        let c = g.position(s);
+                        [c[0], c[1], c[2]]
+                    })
+                    .collect()
+            })
+            .collect(),
+        goal: track.goal,
+    }
 }

@@ -123,6 +123,95 @@ pub fn track_search_at(
     })
 }
 
+/// The JSON of `search --track`: the outcome with its settings, start and configuration.
+pub fn track_search_json(
+    cfg: &Config,
+    track: &Track,
+    start: &(State, Vec<GateState>),
+    settings: &TrackSearchSettings,
+    out: &TrackSearchOutcome,
+) -> serde_json::Value {
+    let iterations: Vec<serde_json::Value> = out
+        .search
+        .search
+        .iterations
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "method": "wml",
+        "track": track.name,
+        "traversal_times": out.traversal_times,
+        "reward": out.reward,
+        "gates": out.gates,
+        "heuristic_times": out.heuristic_times,
+        "starts": out.search.starts,
+        "best_start": out.search.best_start,
+        "iterations": iterations,
+        "distinct_solves": out.solves,
+        "wall_ms": out.wall_ms,
+        "settings": settings,
+        "start": start_json(start),
+        "config": cfg.to_toml(),
+    })
+}
+
+/// The plain-text summary of `search --track`.
+pub fn track_search_text(track: &Track, out: &TrackSearchOutcome) -> String {
+    use std::fmt::Write as _;
+    let times = |z: &[f64]| {
+        let items: Vec<String> = z.iter().map(|t| format!("{t:.3}")).collect();
+        format!("({})", items.join(", "))
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "track {}: multi-start Algorithm 1 over {} traversal times, {} starts, {} MPC solves in {:.0} ms",
+        track.name,
+        out.traversal_times.len(),
+        out.search.starts.len(),
+        out.solves,
+        out.wall_ms
+    );
+    for (i, st) in out.search.starts.iter().enumerate() {
+        let r = st.reward.map_or("failed".into(), |r| format!("{r:.3}"));
+        let best = st.best_sample.as_ref().map_or(String::new(), |(z, r)| {
+            format!(", best sample {} ({r:.3})", times(z))
+        });
+        let _ = writeln!(
+            s,
+            "  start {i}: from {} to {} (reward {r}{best})",
+            times(&st.mu0),
+            times(&st.mu)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "traversal times* = {} s (reward {:.3}; heuristic {} s)",
+        times(&out.traversal_times),
+        out.reward,
+        times(&out.heuristic_times)
+    );
+    for g in &out.gates {
+        let miss = g
+            .miss_at_crossing_m
+            .map_or("no crossing".into(), |m| format!("{m:.3} m"));
+        let _ = writeln!(
+            s,
+            "  gate {}: t = {:.3} s, y–z error {:.3} m, plan crosses at {miss} ({})",
+            g.gate,
+            g.t_tra,
+            g.yz_error_m,
+            if g.plan_passes { "inside" } else { "outside" }
+        );
+    }
+    s
+}
+
 fn check_start(track: &Track, start: &(State, Vec<GateState>)) -> Result<(), ExperimentError> {
     if start.1.len() != track.gates.len() {
         return Err(ExperimentError::setting(
@@ -303,6 +392,107 @@ pub fn fly_track(
     ))
 }
 
+/// The controllers `eval --track` flies when none is named: `high-mlp` (with a policy),
+/// `standard` and the distance/speed rule at its default speed.
+pub fn default_track_controllers(with_policy: bool) -> Vec<ControllerSpec> {
+    let mut c = vec![
+        ControllerSpec::Standard,
+        ControllerSpec::Heuristic(super::eval::HEURISTIC_SPEED),
+    ];
+    if with_policy {
+        c.insert(0, ControllerSpec::HighMlp);
+    }
+    c
+}
+
+/// One recorded flight along a track: what [`fly_track_to_dir`] wrote.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackFlightRecord {
+    /// `controller (passed/gates gates)`.
+    pub label: String,
+    /// Whether every gate was passed.
+    pub all_passed: bool,
+    /// The files' stem in the output folder (`track-flight-<controller>`).
+    pub stem: String,
+}
+
+/// Flies `spec` once along `track` from `start` and writes `<stem>.png/.svg` (side and top
+/// views) and `<stem>_summary.json` into `out`. In a perturbed world the draws are those of
+/// episode `episode` of `eval --track --seed seed`.
+#[allow(clippy::too_many_arguments)]
+pub fn fly_track_to_dir(
+    cfg: &Config,
+    track: &Track,
+    spec: ControllerSpec,
+    policy: Option<TrackMlp>,
+    start: (State, Vec<GateState>),
+    seed: u64,
+    episode: usize,
+    out: &std::path::Path,
+) -> Result<TrackFlightRecord, ExperimentError> {
+    let evaluation = TrackEvaluation {
+        controllers: vec![spec],
+        episodes: 1,
+        seed,
+        jobs: Some(1),
+        search_every: 1,
+        search: TrackSearchSettings::default(),
+        policy,
+        perturbation: cfg.perturbation,
+    };
+    if let Some(p) = &evaluation.policy {
+        check_policy(p, track)?;
+    }
+    let draws = super::eval::perturbation_seed(seed, episode);
+    let flown = fly_track(cfg, track, spec, &evaluation, start.clone(), draws)?;
+    super::error::create_dir(out)?;
+    let stem = format!("track-flight-{}", spec.name().replace(':', "_"));
+    let passed = flown
+        .crossings
+        .iter()
+        .filter(|c| c.is_some_and(|c| c.passed))
+        .count();
+    let label = format!("{} ({passed}/{} gates)", spec.name(), track.gates.len());
+    let flight =
+        super::figures::track_flight(track, &flown, label.clone(), track_sim(cfg, track).step);
+    crate::plot::track_flights(
+        &out.join(&stem),
+        &format!("track {}: {label}", track.name),
+        std::slice::from_ref(&flight),
+        &super::figures::track_gates(track, &flown),
+    )?;
+    let summary = serde_json::json!({
+        "track": track.name,
+        "controller": spec.name(),
+        "all_gates_passed": flown.all_passed(),
+        "crossings": flown.crossings,
+        "final_goal_distance_m": flown.goal_distance(&track.goal),
+        "failures": flown.failures,
+        "median_solve_ms": flown.median_solve_time.as_secs_f64() * 1e3,
+        "decisions": flown.decisions,
+        "trajectory": flown.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
+        "inputs": flown.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
+        "start": start_json(&start),
+        "perturbation": evaluation.perturbation,
+        "estimation": track_estimation(cfg, &evaluation.perturbation),
+    });
+    let path = out.join(format!("{stem}_summary.json"));
+    crate::io::write_atomic(&path, summary.to_string().as_bytes())
+        .map_err(super::error::write_err(&path))?;
+    Ok(TrackFlightRecord {
+        label,
+        all_passed: flown.all_passed(),
+        stem,
+    })
+}
+
+/// A track start as JSON: `{"quad": [10], "gates": [[s, ṡ], ...]}` (what
+/// [`parse_track_start`] reads).
+pub fn start_json(start: &(State, Vec<GateState>)) -> serde_json::Value {
+    let gates: Vec<[f64; 2]> = start.1.iter().map(|g| [g[0], g[1]]).collect();
+    serde_json::json!({"quad": start.0.as_slice(), "gates": gates})
+}
+
 fn track_policy<'a>(
     spec: ControllerSpec,
     solver: SolverSettings,
@@ -465,6 +655,67 @@ pub fn summarize_track(
             })
             .failures_by_status(),
         solve_ms: Quantiles::of(&mut solve),
+    }
+}
+
+/// A finished track evaluation: the reports of [`run_track_evaluation`] with their paired
+/// comparisons; [`TrackEvaluationResult::json`] is `eval --track --json`.
+pub struct TrackEvaluationResult<'a> {
+    /// The track flown.
+    pub track: &'a Track,
+    /// What was evaluated.
+    pub evaluation: &'a TrackEvaluation,
+    /// One report per controller, in order.
+    pub reports: Vec<TrackControllerReport>,
+    /// Every pair of controllers, start by start.
+    pub paired: Vec<super::stats::PairedComparison>,
+}
+
+impl<'a> TrackEvaluationResult<'a> {
+    /// Evaluates (see [`run_track_evaluation`]) and pairs the controllers start by start.
+    pub fn run(
+        cfg: &Config,
+        track: &'a Track,
+        evaluation: &'a TrackEvaluation,
+        progress: &dyn Progress,
+    ) -> Result<Self, ExperimentError> {
+        let reports = run_track_evaluation(cfg, track, evaluation, progress)?;
+        let missed = reports
+            .iter()
+            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
+        let paired = super::stats::paired_comparisons(missed, evaluation.episodes);
+        Ok(Self {
+            track,
+            evaluation,
+            reports,
+            paired,
+        })
+    }
+
+    /// The JSON of `eval --track --json`.
+    pub fn json(&self, cfg: &Config) -> serde_json::Value {
+        let e = self.evaluation;
+        serde_json::json!({
+            "track": self.track.name, "controllers": self.reports, "paired": self.paired,
+            "seed": e.seed, "episodes": e.episodes, "search_every": e.search_every,
+            "perturbation": e.perturbation, "estimation": track_estimation(cfg, &e.perturbation),
+            "config": cfg.to_toml(),
+        })
+    }
+
+    /// The text of `eval --track`: the world, the table and the paired comparisons.
+    pub fn text(&self, cfg: &Config) -> String {
+        let e = self.evaluation;
+        format!(
+            "track {}: {} episodes, seed {}, world: {}, estimation: {}\n{}{}",
+            self.track.name,
+            e.episodes,
+            e.seed,
+            e.perturbation.describe(),
+            track_estimation(cfg, &e.perturbation).describe(),
+            track_markdown_table(&self.reports),
+            super::stats::paired_markdown(&self.paired)
+        )
     }
 }
 
@@ -744,6 +995,22 @@ pub fn collect_track(
         data.extend(p);
     }
     Ok(data)
+}
+
+/// Collects (see [`collect_track`]) and writes the samples to `out/track-<name>-seed<S>.npz`
+/// (atomically); returns the file and the number of samples.
+pub fn collect_track_to_dir(
+    cfg: &Config,
+    track: &Track,
+    collection: &TrackCollection,
+    out: &std::path::Path,
+    progress: &dyn Progress,
+) -> Result<(std::path::PathBuf, usize), ExperimentError> {
+    super::error::create_dir(out)?;
+    let data = collect_track(cfg, track, collection, progress)?;
+    let path = out.join(format!("track-{}-seed{}.npz", track.name, collection.seed));
+    data.write_npz(&path).map_err(ExperimentError::WriteData)?;
+    Ok((path, data.len()))
 }
 
 /// Reads every `*.npz` directly inside `dir` (sorted by name) as track samples with `m` gates

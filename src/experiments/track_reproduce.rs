@@ -6,6 +6,7 @@
 
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
+use super::figures::{track_flight, track_gates};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, paired_markdown};
 use super::track::{
@@ -15,15 +16,14 @@ use super::track::{
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
 use crate::learn::track::train_track;
+use crate::plot::LearningCurve;
 use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, Landscape};
-use crate::plot::{LearningCurve, TrackFlight, TrackGates};
 use crate::policy::{search, SearchSettings};
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::{
-    track_search, HeuristicPolicy, Track, TrackEpisode, TrackMpc, TrackRewardOracle,
-    TrackSearchSettings,
+    track_search, HeuristicPolicy, Track, TrackMpc, TrackRewardOracle, TrackSearchSettings,
 };
 use serde_json::json;
 use std::fmt::Write as _;
@@ -167,61 +167,6 @@ pub fn reward_landscape(
         .chunks(xs.len().max(1))
         .map(|row| row.iter().map(|r| r.unwrap_or(f64::NAN)).collect())
         .collect())
-}
-
-/// A flight's path and where it crossed each gate's plane, for [`track_flights`].
-pub fn track_flight(
-    track: &Track,
-    episode: &TrackEpisode,
-    label: String,
-    step: f64,
-) -> TrackFlight {
-    let pos: Vec<[f64; 3]> = episode
-        .trajectory
-        .iter()
-        .map(|q| [q[0], q[1], q[2]])
-        .collect();
-    let at = |time: f64| -> Option<[f64; 3]> {
-        let s = time / step;
-        let k = (s.floor() as usize).min(pos.len().checked_sub(1)?);
-        let (a, b) = (pos[k], pos[(k + 1).min(pos.len() - 1)]);
-        let f = (s - k as f64).clamp(0.0, 1.0);
-        Some([0, 1, 2].map(|i| a[i] + f * (b[i] - a[i])))
-    };
-    let crossings = track
-        .gates
-        .iter()
-        .zip(&episode.crossings)
-        .map(|(_, c)| c.and_then(|c| at(c.time)))
-        .collect();
-    TrackFlight {
-        label,
-        pos,
-        crossings,
-    }
-}
-
-/// Every gate's centre along `episode`, and the goal, for [`track_flights`].
-pub fn track_gates(track: &Track, episode: &TrackEpisode) -> TrackGates {
-    TrackGates {
-        centres: track
-            .gates
-            .iter()
-            .enumerate()
-            .map(|(i, g)| {
-                episode
-                    .gate_trajectory
-                    .iter()
-                    .filter_map(|states| states.get(i))
-                    .map(|s| {
-                        let c = g.position(s);
-                        [c[0], c[1], c[2]]
-                    })
-                    .collect()
-            })
-            .collect(),
-        goal: track.goal,
-    }
 }
 
 /// The sizes of a track reproduction.

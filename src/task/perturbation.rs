@@ -69,6 +69,23 @@ impl Default for Perturbation {
 }
 
 impl Perturbation {
+    /// The entries that differ from the nominal world (`thrust_scale = 0.85, wind = 3`), or
+    /// `nominal`.
+    pub fn describe(&self) -> String {
+        let table = toml::Table::try_from(self).unwrap_or_default();
+        let nominal = toml::Table::try_from(Perturbation::default()).unwrap_or_default();
+        let changed: Vec<String> = table
+            .iter()
+            .filter(|(k, v)| nominal.get(*k) != Some(*v))
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect();
+        if changed.is_empty() {
+            "nominal".into()
+        } else {
+            changed.join(", ")
+        }
+    }
+
     /// Whether every entry is nominal (the closed loop then runs exactly as without one).
     pub fn is_nominal(&self) -> bool {
         *self == Self::default()
