@@ -121,50 +121,6 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     let progress = Terminal::new(args.quiet);
     let r = run_collection(cfg, &settings, &args.out, args.jobs, &progress)
         .map_err(|e| experiment_error(e, common_flag))?;
-    let m = &r.summary;
-    let check = match m.label_checks {
-        0 => "label check: no step checked (collect.check_every = 0, or no searched step drawn)"
-            .to_string(),
-        n => format!(
-            "label check: median |warm − cold| = {:.4} s over {n} steps",
-            m.label_median_s
-        ),
-    };
-    println!(
-        "collected {} samples ({} episodes, {} passed) into {} in {:.1} s; {check}",
-        m.samples,
-        m.episodes,
-        m.passes,
-        args.out.display(),
-        m.wall_s,
-    );
-    let failures = |by: &std::collections::BTreeMap<String, usize>| {
-        if by.is_empty() {
-            "none".to_string()
-        } else {
-            by.iter()
-                .map(|(k, v)| format!("{v} {k}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        }
-    };
-    println!(
-        "failed solves: searches {} (of {} solves; {} more recovered by a cold restart with the default settings), closed loop {} (control steps)",
-        failures(&m.search_failures_by_status),
-        m.search_solves,
-        m.search_recovered,
-        failures(&m.loop_failures_by_status),
-    );
-    if let Some((count, median, p95)) = m.wml_comparison {
-        let against = match count {
-            0 => ": no checked step to compare with Algorithm 1".to_string(),
-            _ => format!(" vs Algorithm 1 on {count} checked steps: median |Δt_tra| = {median:.4} s, p95 {p95:.4} s"),
-        };
-        println!(
-            "gradient teacher{against}; {:.1} search solves per sample, {:.1} samples/s",
-            m.search_solves as f64 / m.samples.max(1) as f64,
-            m.samples_per_s
-        );
-    }
+    print!("{}", r.summary.text(&args.out));
     Ok(())
 }

@@ -3,13 +3,11 @@
 use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::figures::search_figures;
-use highmpc::experiments::search::{
-    gate_search, gradient_gate_search, GateSearch, GradientSearchOutcome, FIGURE_SEEDS,
-};
+use highmpc::experiments::search::{gate_search, gradient_gate_search, GateSearch, FIGURE_SEEDS};
 use highmpc::experiments::track::{track_search_at, track_search_json, track_search_text};
 use highmpc::policy::GradientSettings;
 use highmpc::task::track::TrackSearchSettings;
-use highmpc::task::{Case, RewardKind, TraversalMetrics};
+use highmpc::task::{Case, RewardKind};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -151,144 +149,19 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             &GradientSettings::default(),
         )
         .map_err(err)?;
-        print_gradient(&out, cfg, args.json);
+        match args.json {
+            true => println!("{}", out.json(cfg)),
+            false => print!("{}", out.text()),
+        }
         return Ok(());
     }
     let out = gate_search(cfg, &search).map_err(err)?;
     if let Some(dir) = &args.plot {
         search_figures(cfg, &search, &out, FIGURE_SEEDS, dir).map_err(err)?;
     }
-    let (t_tra, result, solves) = (out.t_tra, &out.result, &out.counts);
-    let (high, standard) = (&out.traversal.high, &out.traversal.standard);
-    if args.json {
-        let iterations: Vec<_> = result
-            .iterations
-            .iter()
-            .map(|r| {
-                serde_json::json!({
-                    "mean_reward": r.mean_reward,
-                    "mu": r.mu,
-                    "sigma": r.sigma,
-                    "failures": r.failures,
-                })
-            })
-            .collect();
-        let mut json = serde_json::json!({
-            "method": "wml",
-            "t_tra": t_tra,
-            "iterations": iterations,
-            "solves": solves.scored,
-            "distinct_solves": solves.distinct,
-            "newton_iterations": solves.newton_iterations,
-            "wall_ms": out.wall_ms,
-            "traversal": {"high": high, "standard": standard},
-            "final": {"mu": result.mu, "sigma": result.sigma},
-            "stop": result.stop,
-            "seed": out.settings.seed,
-            "config": cfg.to_toml(),
-        });
-        if let Some(alpha) = out.alpha {
-            json["alpha"] = serde_json::json!(alpha);
-        }
-        println!("{json}");
-    } else {
-        println!(
-            "Algorithm 1: N = {}, β0 = {}, {} iterations, {} samples scored ({} distinct MPC solves) in {:.0} ms",
-            out.settings.samples,
-            out.settings.beta0,
-            result.iterations.len(),
-            solves.scored,
-            solves.distinct,
-            out.wall_ms
-        );
-        println!(
-            "{:>4} {:>12} {:>10} {:>10}",
-            "iter", "mean reward", "μ", "σ"
-        );
-        for (i, r) in result.iterations.iter().enumerate() {
-            println!(
-                "{:>4} {:>12.4} {:>10.4} {:>10.4}",
-                i,
-                r.mean_reward,
-                r.mu[0],
-                r.sigma[0][0].sqrt()
-            );
-        }
-        println!("t_tra* = {t_tra:.4} s");
-        if let Some(alpha) = out.alpha {
-            println!("α* = {alpha:.3}");
-        }
-        print_traversal(high, standard);
+    match args.json {
+        true => println!("{}", out.json(cfg)),
+        false => print!("{}", out.text()),
     }
     Ok(())
-}
-
-fn print_gradient(out: &GradientSearchOutcome, cfg: &Config, json: bool) {
-    let (high, standard) = (&out.traversal.high, &out.traversal.standard);
-    let counts = &out.counts;
-    if json {
-        let mut json = serde_json::json!({
-            "method": "gradient",
-            "t_tra": out.t_tra,
-            "reward": out.result.reward,
-            "evaluations": out.result.records,
-            "stop": out.result.stop,
-            "solves": counts.scored,
-            "distinct_solves": counts.distinct,
-            "newton_iterations": counts.newton_iterations,
-            "wall_ms": out.wall_ms,
-            "traversal": {"high": high, "standard": standard},
-            "config": cfg.to_toml(),
-        });
-        if let Some(alpha) = out.alpha {
-            json["alpha"] = serde_json::json!(alpha);
-        }
-        println!("{json}");
-        return;
-    }
-    println!(
-        "gradient search: {} MPC solves ({} Newton iterations) in {:.1} ms, stop: {:?}",
-        counts.distinct, counts.newton_iterations, out.wall_ms, out.result.stop
-    );
-    println!(
-        "{:>4} {:>10} {:>12} {:>12}",
-        "eval", "t_tra", "reward", "dR/dt_tra"
-    );
-    for (i, r) in out.result.records.iter().enumerate() {
-        let value = r.reward.map_or("failed".into(), |v| format!("{v:.4}"));
-        let grad = r
-            .gradient
-            .first()
-            .map_or(String::new(), |g| format!("{g:.4}"));
-        println!("{i:>4} {:>10.4} {value:>12} {grad:>12}", r.z[0]);
-    }
-    println!(
-        "t_tra* = {:.4} s (smooth reward {:.4})",
-        out.t_tra, out.result.reward
-    );
-    if let Some(alpha) = out.alpha {
-        println!("α* = {alpha:.3}");
-    }
-    print_traversal(high, standard);
-}
-
-/// High-MPC's plan at `t_tra*` against standard MPC's: the y–z errors at the `t_tra*` node and
-/// where each plan crosses the gate plane (standard MPC's fair reading), the inputs at a bound.
-fn print_traversal(high: &TraversalMetrics, standard: &TraversalMetrics) {
-    println!(
-        "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
-        high.yz_error_m,
-        standard.yz_error_m,
-        100.0 * high.at_bounds_fraction,
-        100.0 * standard.at_bounds_fraction
-    );
-    let e = |m: &TraversalMetrics| {
-        m.yz_error_at_crossing_m
-            .map_or("no crossing".to_string(), |e| format!("{e:.3} m"))
-    };
-    println!(
-        "where each plan crosses the gate plane: y–z error {} (High-MPC) vs {} (standard)",
-        e(high),
-        e(standard)
-    );
 }

@@ -1,12 +1,10 @@
 //! `highmpc train`: Algorithm 2's network — fit the MLP policy to a folder of datasets.
 
 use super::{experiment_error, CliError, CliResult};
-use highmpc::experiments::train::{loss_curve_stem, train_policy, TrainObserver, Training};
+use highmpc::experiments::train::{loss_curve_stem, train_policy, Training};
 use highmpc::experiments::ExperimentError;
-use highmpc::learn::{sidecar_path, EpochReport, LearnError, TrainSettings};
-use indicatif::{ProgressBar, ProgressStyle};
-use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use highmpc::learn::{sidecar_path, LearnError, TrainSettings};
+use std::path::PathBuf;
 
 /// Options of `highmpc train`.
 #[derive(clap::Args)]
@@ -86,8 +84,8 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         loss_curve: Some(loss_curve_stem(&args.out)),
         settings,
     };
-    let mut progress = EpochProgress::new(&args.data, &settings, args.quiet);
-    let outcome = train_policy(&training, &mut progress).map_err(|e| match e {
+    let progress = super::progress::Terminal::new(args.quiet);
+    let outcome = train_policy(&training, &progress).map_err(|e| match e {
         ExperimentError::Learn(e) if matches!(*e, LearnError::Settings(_)) => match *e {
             LearnError::Settings(e) => {
                 let message = format!("must be {}, got {}", e.expected, e.value);
@@ -102,11 +100,10 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         } => CliError::input(format!("{} {value}: expected {expected}", option_of(field))),
         e => experiment_error(e, |_| None),
     })?;
-    let seconds = outcome.seconds;
     let json = sidecar_path(&args.out);
     let mut written = vec![args.out.display().to_string(), json.display().to_string()];
     let stem = loss_curve_stem(&args.out);
-    match outcome.loss_curve {
+    match &outcome.loss_curve {
         Some(Ok(())) => {
             written.push(format!("{}.png", stem.display()));
             written.push(format!("{}.svg", stem.display()));
@@ -116,39 +113,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         None => {}
     }
 
-    let rec = &outcome.result.record;
-    let epochs = rec.train_mse.len();
-    println!(
-        "samples      {} ({} training, {} validation, {} test; split by {:?})",
-        rec.n_train + rec.n_validation + rec.n_test,
-        rec.n_train,
-        rec.n_validation,
-        rec.n_test,
-        settings.split
-    );
-    println!(
-        "epochs       {epochs}; best: epoch {} (0-based, as in the JSON and the figure), \
-         train MSE {:.4e} s², validation MSE {:.4e} s²",
-        rec.best_epoch, rec.train_mse[rec.best_epoch], rec.best_validation_mse
-    );
-    println!(
-        "validation   RMSE {} s (std of the labels {} s)",
-        seconds_text(rec.validation_rmse),
-        seconds_text(rec.validation_label_std)
-    );
-    if rec.n_test > 0 {
-        println!(
-            "test         RMSE {} s; below the largest label (before the gate) {} s (std of those labels {} s)",
-            seconds_text(rec.test_rmse),
-            seconds_text(rec.test_rmse_below_max),
-            seconds_text(rec.test_label_std_below_max)
-        );
-    }
-    println!(
-        "time         {seconds:.1} s ({:.4} s/epoch)",
-        rec.seconds / epochs as f64
-    );
-    println!("wrote        {}", written.join(", "));
+    print!("{}", outcome.text(&settings, &written));
     Ok(())
 }
 
@@ -186,109 +151,4 @@ fn train_track(
         );
     }
     Ok(())
-}
-
-/// A duration in seconds with four significant digits.
-fn seconds_text(s: f64) -> String {
-    if s != 0.0 && s.abs() < 0.01 {
-        format!("{s:.3e}")
-    } else {
-        format!("{s:.4}")
-    }
-}
-
-/// A progress bar on a terminal; otherwise about twenty plain lines on standard error; nothing
-/// when quiet.
-struct EpochProgress {
-    bar: Option<ProgressBar>,
-    quiet: bool,
-    every: usize,
-    data: PathBuf,
-    settings: TrainSettings,
-}
-
-impl TrainObserver for EpochProgress {
-    fn started(&mut self, samples: usize) {
-        if self.quiet {
-            return;
-        }
-        let s = &self.settings;
-        eprintln!(
-            "training on {} samples from {} ({} epochs, batch {}, lr {}, seed {})",
-            samples,
-            self.data.display(),
-            s.epochs,
-            s.batch_size,
-            s.learning_rate,
-            s.seed
-        );
-        self.start();
-    }
-
-    fn epoch(&mut self, r: &EpochReport) {
-        self.update(r);
-    }
-
-    fn finished(&mut self) {
-        self.finish();
-    }
-}
-
-impl EpochProgress {
-    fn new(data: &Path, settings: &TrainSettings, quiet: bool) -> Self {
-        Self {
-            bar: None,
-            quiet,
-            every: (settings.epochs / 20).max(1),
-            data: data.to_path_buf(),
-            settings: *settings,
-        }
-    }
-
-    fn start(&mut self) {
-        let epochs = self.settings.epochs;
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let bar = ProgressBar::new(epochs as u64);
-            let style = ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} epochs {msg} (eta {eta})",
-            )
-            .map(|s| s.progress_chars("=> "))
-            .unwrap_or_else(|_| ProgressStyle::default_bar());
-            bar.set_style(style);
-            bar
-        });
-        self.bar = bar;
-    }
-
-    fn update(&mut self, r: &EpochReport) {
-        if self.quiet {
-            return;
-        }
-        let msg = format!(
-            "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
-            r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch
-        );
-        match &self.bar {
-            Some(bar) => {
-                bar.set_position(r.epoch as u64 + 1);
-                bar.set_message(msg);
-            }
-            None => {
-                let n = r.epoch + 1;
-                if n.is_multiple_of(self.every) || n == r.epochs || n == 1 {
-                    eprintln!(
-                        "epochs done {n}/{}  {msg}  {:.1} s",
-                        r.epochs,
-                        r.elapsed.as_secs_f64()
-                    );
-                }
-            }
-        }
-    }
-
-    fn finish(&mut self) {
-        if let Some(bar) = self.bar.take() {
-            bar.finish_and_clear();
-        }
-    }
 }

@@ -337,7 +337,7 @@ pub fn reproduce(
             loss_curve: Some(out.join("loss_curve")),
             settings: train_settings,
         },
-        &mut (),
+        progress,
     )?;
     if let Some(Err(e)) = trained.loss_curve {
         return Err(e.into());

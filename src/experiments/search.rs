@@ -13,6 +13,7 @@ use crate::task::{
     traversal_metrics, Case, DecisionKind, GateGradientOracle, GateMpc, GateRewardOracle, Mode,
     MpcConfig, RewardKind, TraversalMetrics,
 };
+use std::fmt::Write as _;
 use std::time::Instant;
 
 /// The β0 of the learning-curve figure.
@@ -441,6 +442,174 @@ pub fn gradient_gate_search(
         wall_ms,
         traversal,
     })
+}
+
+/// `s` with the line `args` appended (for the text renderings below).
+macro_rules! push_line {
+    ($s:expr, $($arg:tt)*) => {{
+        let _ = writeln!($s, $($arg)*);
+    }};
+}
+
+impl GateSearchOutcome {
+    /// The JSON of `highmpc search --json`.
+    pub fn json(&self, cfg: &Config) -> serde_json::Value {
+        let (result, solves) = (&self.result, &self.counts);
+        let iterations: Vec<_> = result
+            .iterations
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
+                })
+            })
+            .collect();
+        let mut json = serde_json::json!({
+            "method": "wml",
+            "t_tra": self.t_tra,
+            "iterations": iterations,
+            "solves": solves.scored,
+            "distinct_solves": solves.distinct,
+            "newton_iterations": solves.newton_iterations,
+            "wall_ms": self.wall_ms,
+            "traversal": {"high": self.traversal.high, "standard": self.traversal.standard},
+            "final": {"mu": result.mu, "sigma": result.sigma},
+            "stop": result.stop,
+            "seed": self.settings.seed,
+            "config": cfg.to_toml(),
+        });
+        if let Some(alpha) = self.alpha {
+            json["alpha"] = serde_json::json!(alpha);
+        }
+        json
+    }
+
+    /// The plain-text summary of `highmpc search`.
+    pub fn text(&self) -> String {
+        let (result, solves, mut s) = (&self.result, &self.counts, String::new());
+        push_line!(
+            s,
+            "Algorithm 1: N = {}, β0 = {}, {} iterations, {} samples scored ({} distinct MPC solves) in {:.0} ms",
+            self.settings.samples,
+            self.settings.beta0,
+            result.iterations.len(),
+            solves.scored,
+            solves.distinct,
+            self.wall_ms
+        );
+        push_line!(
+            s,
+            "{:>4} {:>12} {:>10} {:>10}",
+            "iter",
+            "mean reward",
+            "μ",
+            "σ"
+        );
+        for (i, r) in result.iterations.iter().enumerate() {
+            let sd = r.sigma[0][0].sqrt();
+            push_line!(
+                s,
+                "{i:>4} {:>12.4} {:>10.4} {sd:>10.4}",
+                r.mean_reward,
+                r.mu[0]
+            );
+        }
+        push_line!(s, "t_tra* = {:.4} s", self.t_tra);
+        if let Some(alpha) = self.alpha {
+            push_line!(s, "α* = {alpha:.3}");
+        }
+        s + &self.traversal.text()
+    }
+}
+
+impl GradientSearchOutcome {
+    /// The JSON of `highmpc search --method gradient --json`.
+    pub fn json(&self, cfg: &Config) -> serde_json::Value {
+        let counts = &self.counts;
+        let mut json = serde_json::json!({
+            "method": "gradient",
+            "t_tra": self.t_tra,
+            "reward": self.result.reward,
+            "evaluations": self.result.records,
+            "stop": self.result.stop,
+            "solves": counts.scored,
+            "distinct_solves": counts.distinct,
+            "newton_iterations": counts.newton_iterations,
+            "wall_ms": self.wall_ms,
+            "traversal": {"high": self.traversal.high, "standard": self.traversal.standard},
+            "config": cfg.to_toml(),
+        });
+        if let Some(alpha) = self.alpha {
+            json["alpha"] = serde_json::json!(alpha);
+        }
+        json
+    }
+
+    /// The plain-text summary of `highmpc search --method gradient`.
+    pub fn text(&self) -> String {
+        let (counts, mut s) = (&self.counts, String::new());
+        push_line!(
+            s,
+            "gradient search: {} MPC solves ({} Newton iterations) in {:.1} ms, stop: {:?}",
+            counts.distinct,
+            counts.newton_iterations,
+            self.wall_ms,
+            self.result.stop
+        );
+        push_line!(
+            s,
+            "{:>4} {:>10} {:>12} {:>12}",
+            "eval",
+            "t_tra",
+            "reward",
+            "dR/dt_tra"
+        );
+        for (i, r) in self.result.records.iter().enumerate() {
+            let value = r.reward.map_or("failed".into(), |v| format!("{v:.4}"));
+            let grad = r
+                .gradient
+                .first()
+                .map_or(String::new(), |g| format!("{g:.4}"));
+            push_line!(s, "{i:>4} {:>10.4} {value:>12} {grad:>12}", r.z[0]);
+        }
+        push_line!(
+            s,
+            "t_tra* = {:.4} s (smooth reward {:.4})",
+            self.t_tra,
+            self.result.reward
+        );
+        if let Some(alpha) = self.alpha {
+            push_line!(s, "α* = {alpha:.3}");
+        }
+        s + &self.traversal.text()
+    }
+}
+
+impl TraversalPair {
+    /// High-MPC's plan against standard MPC's: the y–z errors at the `t_tra*` node and where
+    /// each plan crosses the gate plane (standard MPC's fair reading), the inputs at a bound.
+    pub fn text(&self) -> String {
+        let (high, standard, mut s) = (&self.high, &self.standard, String::new());
+        push_line!(
+            s,
+            "at t_tra*: y–z error {:.3} m (High-MPC) vs {:.3} m (standard); inputs at a bound {:.1}% vs {:.1}%",
+            high.yz_error_m,
+            standard.yz_error_m,
+            100.0 * high.at_bounds_fraction,
+            100.0 * standard.at_bounds_fraction
+        );
+        let e = |m: &crate::task::TraversalMetrics| {
+            m.yz_error_at_crossing_m
+                .map_or("no crossing".to_string(), |e| format!("{e:.3} m"))
+        };
+        push_line!(
+            s,
+            "where each plan crosses the gate plane: y–z error {} (High-MPC) vs {} (standard)",
+            e(high),
+            e(standard)
+        );
+        s
+    }
 }
 
 #[cfg(test)]

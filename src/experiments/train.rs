@@ -2,7 +2,8 @@
 //! policy (safetensors and its JSON record) and draw the loss curve.
 
 use super::error::ExperimentError;
-use crate::learn::{train, Dataset, EpochReport, TrainResult, TrainSettings};
+use super::progress::Progress;
+use crate::learn::{train, Dataset, TrainResult, TrainSettings};
 use crate::plot::{loss_curve, PlotError};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,22 +21,6 @@ pub struct Training {
     pub settings: TrainSettings,
 }
 
-/// Observes a training run.
-pub trait TrainObserver {
-    /// The datasets are read: training on `samples` samples starts.
-    fn started(&mut self, samples: usize) {
-        let _ = samples;
-    }
-    /// An epoch finished.
-    fn epoch(&mut self, report: &EpochReport) {
-        let _ = report;
-    }
-    /// Training finished (successfully or not), before anything is saved.
-    fn finished(&mut self) {}
-}
-
-impl TrainObserver for () {}
-
 /// The result of [`train_policy`].
 #[derive(Debug)]
 pub struct TrainingOutcome {
@@ -47,6 +32,54 @@ pub struct TrainingOutcome {
     pub seconds: f64,
     /// The loss curve's outcome (`None`: not asked for). The policy is saved either way.
     pub loss_curve: Option<Result<(), PlotError>>,
+}
+
+impl TrainingOutcome {
+    /// The plain-text summary of `highmpc train`: the split, the best epoch, the errors, the
+    /// time and the files written (`written`).
+    pub fn text(&self, settings: &TrainSettings, written: &[String]) -> String {
+        let rec = &self.result.record;
+        let epochs = rec.train_mse.len().max(1);
+        let seconds = |s: f64| match s != 0.0 && s.abs() < 0.01 {
+            true => format!("{s:.3e}"),
+            false => format!("{s:.4}"),
+        };
+        let mut out = format!(
+            "samples      {} ({} training, {} validation, {} test; split by {:?})\n\
+             epochs       {epochs}; best: epoch {} (0-based, as in the JSON and the figure), \
+             train MSE {:.4e} s², validation MSE {:.4e} s²\n\
+             validation   RMSE {} s (std of the labels {} s)\n",
+            rec.n_train + rec.n_validation + rec.n_test,
+            rec.n_train,
+            rec.n_validation,
+            rec.n_test,
+            settings.split,
+            rec.best_epoch,
+            rec.train_mse
+                .get(rec.best_epoch)
+                .copied()
+                .unwrap_or(f64::NAN),
+            rec.best_validation_mse,
+            seconds(rec.validation_rmse),
+            seconds(rec.validation_label_std)
+        );
+        if rec.n_test > 0 {
+            out += &format!(
+                "test         RMSE {} s; below the largest label (before the gate) {} s (std of \
+                 those labels {} s)\n",
+                seconds(rec.test_rmse),
+                seconds(rec.test_rmse_below_max),
+                seconds(rec.test_label_std_below_max)
+            );
+        }
+        out += &format!(
+            "time         {:.1} s ({:.4} s/epoch)\nwrote        {}\n",
+            self.seconds,
+            rec.seconds / epochs as f64,
+            written.join(", ")
+        );
+        out
+    }
 }
 
 /// `dir/policy.safetensors` → `dir/policy_loss` (the plot adds `.png` and `.svg`).
@@ -95,15 +128,29 @@ pub fn check_policy_path(policy: &Path) -> Result<(), ExperimentError> {
 /// outcome, not as an error).
 pub fn train_policy(
     training: &Training,
-    observer: &mut dyn TrainObserver,
+    progress: &dyn Progress,
 ) -> Result<TrainingOutcome, ExperimentError> {
     training.settings.validate()?;
     check_policy_path(&training.policy)?;
     let data = Dataset::read_dir(&training.data)?;
-    observer.started(data.len());
+    let s = &training.settings;
+    let label = format!(
+        "train on {} samples (batch {}, lr {}, seed {})",
+        data.len(),
+        s.batch_size,
+        s.learning_rate,
+        s.seed
+    );
+    progress.begin(&label, "epochs", s.epochs as u64);
     let start = Instant::now();
-    let result = train(&data, &training.settings, |r| observer.epoch(&r));
-    observer.finished();
+    let result = train(&data, s, |r| {
+        let message = format!(
+            "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
+            r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch
+        );
+        progress.advance(1, &message);
+    });
+    progress.finish();
     let result = result?;
     let seconds = start.elapsed().as_secs_f64();
     result
