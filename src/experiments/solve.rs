@@ -6,7 +6,7 @@ use super::stats::Quantiles;
 use crate::config::Config;
 use crate::solver::SensitivityInfo;
 use crate::solver::{SolveReport, Start};
-use crate::task::{Case, GateMpc, SensitivityName};
+use crate::task::{Case, GateMpc, Mode, SensitivityName};
 use std::time::Instant;
 
 /// The result of [`solve_case`].
@@ -117,5 +117,140 @@ fn case_sensitivities(
         info: info.expect("at least one group"),
         groups,
         ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// `s` with the line `args` appended.
+macro_rules! push_line {
+    ($s:expr, $($arg:tt)*) => {{
+        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
+        $s.push('\n');
+    }};
+}
+
+impl CaseSolution {
+    /// The JSON of `highmpc solve --json`.
+    pub fn json(&self, cfg: &Config, case: &Case) -> serde_json::Value {
+        let (report, solution, solve_ms) = (&self.report, self, self.solve_ms);
+        let x: Vec<&[f64]> = self.states.iter().map(|v| v.as_slice()).collect();
+        let u: Vec<&[f64]> = self.inputs.iter().map(|v| v.as_slice()).collect();
+        let t = &report.timing;
+        let out = serde_json::json!({
+            "status": report.status.as_str(),
+            "objective": report.objective,
+            "iterations": report.iterations,
+            "solve_ms": solve_ms,
+            "u0": solution.inputs[0].as_slice(),
+            "x": x,
+            "u": u,
+            "kkt": report.kkt,
+            "timing_ms": {
+                "derivatives": t.derivatives.as_secs_f64() * 1e3,
+                "linear_algebra": t.linear_algebra.as_secs_f64() * 1e3,
+                "line_search": t.line_search.as_secs_f64() * 1e3,
+                "total": t.total.as_secs_f64() * 1e3,
+            },
+            "case": case.to_json(),
+            "config": cfg.to_toml(),
+        });
+        let mut out = out;
+        if let Some(sens) = &solution.sensitivity {
+            let groups: serde_json::Map<String, serde_json::Value> = sens
+                .groups
+                .iter()
+                .map(|g| (g.name.as_str().to_string(), group_json(g)))
+                .collect();
+            out["sensitivity"] = groups.into();
+            out["sensitivity_info"] = serde_json::json!({
+                "barrier": sens.info.barrier,
+                "active_bounds": sens.info.active_bounds,
+                "weakly_active_bounds": sens.info.weakly_active_bounds,
+                "ms": sens.ms,
+            });
+        }
+        out
+    }
+
+    /// The plain-text summary of `highmpc solve` (`repeat`: the solves the time is the median of).
+    pub fn text(&self, case: &Case, repeat: u32) -> String {
+        let (report, solution, solve_ms, mut s) =
+            (&self.report, self, self.solve_ms, String::new());
+        let mode = match case.mode {
+            Mode::High => "High-MPC",
+            Mode::Standard => "standard MPC",
+        };
+        push_line!(s, "{mode}, t_tra = {} s", case.t_tra);
+        push_line!(s, "status      {}", report.status.as_str());
+        push_line!(s, "objective   {:.8}", report.objective);
+        push_line!(s, "iterations  {}", report.iterations);
+        push_line!(
+            s,
+            "KKT         stationarity {:.1e}, defects {:.1e}, complementarity {:.1e}",
+            report.kkt.stationarity,
+            report.kkt.defects,
+            report.kkt.complementarity
+        );
+        push_line!(s, "solve time  {solve_ms:.3} ms (median of {})", repeat);
+        let u0 = solution.inputs[0];
+        push_line!(
+            s,
+            "u0          c = {:.5} m/s², ω = ({:.5}, {:.5}, {:.5}) rad/s",
+            u0[0],
+            u0[1],
+            u0[2],
+            u0[3]
+        );
+        let xh = solution.states[solution.states.len() - 1];
+        push_line!(
+            s,
+            "x_H         p = ({:.3}, {:.3}, {:.3}) m",
+            xh[0],
+            xh[1],
+            xh[2]
+        );
+        if let Some(sens) = &solution.sensitivity {
+            push_line!(
+                s,
+            "sensitivities ({:.3} ms; at barrier μ = {:.0e}, {} inputs held at a bound, {} weakly active)",
+            sens.ms, sens.info.barrier, sens.info.active_bounds, sens.info.weakly_active_bounds
+        );
+            for g in &sens.groups {
+                let labels: Vec<String> = match g.name {
+                    SensitivityName::InitialState => (0..10).map(|i| format!("x0[{i}]")).collect(),
+                    SensitivityName::Gate => vec!["theta".into(), "theta_dot".into()],
+                    n => vec![n.as_str().into()],
+                };
+                for (j, label) in labels.iter().enumerate() {
+                    let du0: Vec<String> = g.inputs[0]
+                        .iter()
+                        .map(|c| format!("{:+.4e}", c[j]))
+                        .collect();
+                    push_line!(
+                        s,
+                        "  d/d{label:<10} dJ* {:+.6e}   du0 [{}]",
+                        g.objective[j],
+                        du0.join(", ")
+                    );
+                }
+            }
+        }
+        s
+    }
+}
+
+/// A group's derivatives as JSON: a scalar parameter's outputs as the outputs' own shape, a
+/// vector parameter's with one column per component.
+fn group_json(g: &GroupSensitivity) -> serde_json::Value {
+    let vector = g.name.is_vector();
+    let cell = |v: &Vec<f64>| match vector {
+        true => serde_json::json!(v),
+        false => serde_json::json!(v[0]),
+    };
+    let rows = |r: &[Vec<f64>]| r.iter().map(cell).collect::<Vec<_>>();
+    serde_json::json!({
+        "objective": cell(&g.objective),
+        "u0": rows(&g.inputs[0]),
+        "x": g.states.iter().map(|x| rows(x)).collect::<Vec<_>>(),
+        "u": g.inputs.iter().map(|u| rows(u)).collect::<Vec<_>>(),
     })
 }
