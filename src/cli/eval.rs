@@ -4,9 +4,8 @@ use super::progress::Terminal;
 use super::{common_flag, experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    fly_and_record, markdown_table, run_evaluation, ControllerSpec, Evaluation, FlightStart,
+    fly_and_record, ControllerSpec, Evaluation, EvaluationResult, FlightStart,
 };
-use highmpc::experiments::stats::{paired_comparisons, paired_markdown};
 use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
 use std::path::{Path, PathBuf};
@@ -218,25 +217,12 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
         seed,
         jobs: args.jobs,
     };
-    let reports = run_evaluation(
-        cfg,
-        &evaluation,
-        policy.as_ref(),
-        &Terminal::new(args.quiet),
-    )
-    .map_err(|e| experiment_error(e, flag_of))?;
-    let missed = reports
-        .iter()
-        .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
-    let paired = paired_comparisons(missed, episodes);
-    if args.json {
-        println!(
-            "{}",
-            serde_json::json!({"controllers": reports, "paired": paired, "seed": seed, "episodes": episodes, "perturbation": cfg.perturbation, "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay), "config": cfg.to_toml()})
-        );
-    } else {
-        print!("{}", markdown_table(&reports));
-        print!("{}", paired_markdown(&paired));
+    let progress = Terminal::new(args.quiet);
+    let result = EvaluationResult::run(cfg, &evaluation, policy.as_ref(), &progress)
+        .map_err(|e| experiment_error(e, flag_of))?;
+    match args.json {
+        true => println!("{}", result.json(cfg)),
+        false => print!("{}", result.text()),
     }
     Ok(())
 }
@@ -318,21 +304,15 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     if spec == ControllerSpec::HighMlp && policy.is_none() {
         return Err(CliError::input("controller high-mlp needs --policy FILE"));
     }
-    let from = match (&args.case, args.seed) {
-        (Some(path), _) => {
-            let text = read_input(path)?;
-            let c = Case::parse_for(&text, false, &cfg.scenario.mpc)
-                .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?;
-            FlightStart::new((c.quad, c.gate))
-        }
-        (None, Some(seed)) => {
-            FlightStart::evaluation_episode(&cfg.scenario.start, seed, args.episode.unwrap_or(0))
-        }
-        (None, None) => {
-            let c = Case::fixed_start();
-            FlightStart::new((c.quad, c.gate))
-        }
+    let case = match &args.case {
+        Some(path) => Some(
+            Case::parse_for(&read_input(path)?, false, &cfg.scenario.mpc)
+                .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
+        ),
+        None => None,
     };
+    let dist = &cfg.scenario.start;
+    let from = FlightStart::choose(dist, case.as_ref(), args.seed, args.episode.unwrap_or(0));
     let stem = format!("flight-{}", spec.name().replace(':', "_"));
     let flight = fly_and_record(
         cfg,

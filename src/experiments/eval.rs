@@ -476,6 +476,56 @@ pub fn run_evaluation(
     )
 }
 
+/// A finished single-gate evaluation: the reports with their paired comparisons;
+/// [`EvaluationResult::json`] is `eval --json`.
+pub struct EvaluationResult {
+    /// One report per controller, in order.
+    pub reports: Vec<ControllerReport>,
+    /// Every pair of controllers, start by start.
+    pub paired: Vec<super::stats::PairedComparison>,
+    /// Episodes per controller.
+    pub episodes: usize,
+    /// Seed of the starts.
+    pub seed: u64,
+}
+
+impl EvaluationResult {
+    /// Evaluates (see [`run_evaluation`]) and pairs the controllers start by start.
+    pub fn run(
+        cfg: &Config,
+        evaluation: &Evaluation,
+        policy: Option<&MlpPolicy>,
+        progress: &dyn Progress,
+    ) -> Result<Self, ExperimentError> {
+        let reports = run_evaluation(cfg, evaluation, policy, progress)?;
+        let missed = reports
+            .iter()
+            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
+        let paired = super::stats::paired_comparisons(missed, evaluation.episodes);
+        Ok(Self {
+            reports,
+            paired,
+            episodes: evaluation.episodes,
+            seed: evaluation.seed,
+        })
+    }
+
+    /// The JSON of `eval --json`.
+    pub fn json(&self, cfg: &Config) -> serde_json::Value {
+        serde_json::json!({
+            "controllers": self.reports, "paired": self.paired, "seed": self.seed,
+            "episodes": self.episodes, "perturbation": cfg.perturbation,
+            "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
+            "config": cfg.to_toml(),
+        })
+    }
+
+    /// The text of `eval`: the table and the paired comparisons.
+    pub fn text(&self) -> String {
+        markdown_table(&self.reports) + &super::stats::paired_markdown(&self.paired)
+    }
+}
+
 /// [`run_evaluation`] with `heuristic:tuned` tuned by `tuning`: in `cfg`'s world (its
 /// `[perturbation]`), on tuning starts of their own stream, once per call; its report is
 /// named `heuristic:tuned` and carries `tuned_speed` and `tuning`.
@@ -630,6 +680,24 @@ impl FlightStart {
         Self {
             start,
             perturbation_seed: perturbation_seed(0, 0),
+        }
+    }
+
+    /// `fly`'s start: `case`'s start if given, else episode `index` of the evaluation of `seed`
+    /// if given, else docs/problem.md §7's fixed start.
+    pub fn choose(
+        dist: &StartDistribution,
+        case: Option<&crate::task::Case>,
+        seed: Option<u64>,
+        index: usize,
+    ) -> Self {
+        match (case, seed) {
+            (Some(c), _) => Self::new((c.quad, c.gate)),
+            (None, Some(seed)) => Self::evaluation_episode(dist, seed, index),
+            (None, None) => {
+                let c = crate::task::Case::fixed_start();
+                Self::new((c.quad, c.gate))
+            }
         }
     }
 
