@@ -1,7 +1,7 @@
 """highmpc: learning high-level policies for model predictive control (type stubs)."""
 
 import os
-from typing import Any, Mapping, Tuple, Union
+from typing import Optional, Any, Mapping, Tuple, Union
 
 import numpy.typing as npt
 
@@ -31,9 +31,11 @@ def save_policy(
     state_dict: Mapping[str, Any],
     input_mean: npt.ArrayLike,
     input_std: npt.ArrayLike,
-    output_mean: float,
-    output_std: float,
+    output_mean: npt.ArrayLike,
+    output_std: npt.ArrayLike,
+    track: Optional[str] = None,
 ) -> None:
-    """Writes the MLP policy file that Policy.load and ``highmpc eval --policy`` read, from the
-    state dict of ``nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(),
-    nn.Linear(32, 1))`` (torch tensors or numpy arrays) and the normalisation."""
+    """Writes the MLP policy file that Policy.load, ``highmpc eval --policy`` and (for a
+    track) ``eval --track`` read, from the state dict of ``nn.Sequential(nn.Linear(9 * m, 32),
+    nn.ReLU(), nn.Linear(32, 32), nn.ReLU(), nn.Linear(32, m))`` (torch tensors or numpy
+    arrays; m = 1 for the single gate) and the normalisation."""

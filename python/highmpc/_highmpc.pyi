@@ -351,6 +351,11 @@ class TrackLoop:
     @property
     def failures(self) -> int: ...
 
+def _save_policy(
+    path: Union[str, "os.PathLike[str]"], tensors: Mapping[str, Any], track: Optional[str] = None
+) -> None:
+    """Writes a policy file from its ten float32 tensors by name (see ``highmpc.save_policy``)."""
+
 def fly(
     quad: ArrayLike,
     gate: ArrayLike,

@@ -275,23 +275,27 @@ fn make_policy(
                 .and_then(|p| p.extract())
                 .map_err(|_| value_error("policy: expected a path or a highmpc.Policy"))?;
             let path = Path::new(&path);
-            if path.extension().is_some_and(|e| e == "json") {
-                let mlp = TrackMlp::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
-                if mlp.track != track.name || mlp.outputs != track.gates_ahead {
-                    return Err(value_error(format!(
-                        "policy: {} was trained for track {} with {} gates ahead, not {} with {}",
-                        path.display(),
-                        mlp.track,
-                        mlp.outputs,
-                        track.name,
-                        track.gates_ahead
-                    )));
-                }
-                Box::new(mlp)
-            } else {
+            // One file format: a single-gate policy (m = 1, no track named) flies with the
+            // single gate's network, any other with the track's.
+            let mlp = TrackMlp::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
+            if mlp.track == "single"
+                && mlp.outputs == 1
+                && path.extension().is_none_or(|e| e != "json")
+            {
                 let mlp = MlpPolicy::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
-                single_gate_mlp(mlp, track)?
+                return single_gate_mlp(mlp, track);
             }
+            if mlp.track != track.name || mlp.outputs != track.gates_ahead {
+                return Err(value_error(format!(
+                    "policy: {} was trained for track {} with {} gates ahead, not {} with {}",
+                    path.display(),
+                    mlp.track,
+                    mlp.outputs,
+                    track.name,
+                    track.gates_ahead
+                )));
+            }
+            Box::new(mlp)
         }
     })
 }

@@ -92,3 +92,55 @@ impl Policy {
         "Policy(9 -> 32 -> 32 -> 1)".into()
     }
 }
+
+/// Writes the policy file `highmpc train` writes (see `highmpc::learn::policy_file`) from the
+/// ten tensors by name, of any number `m` of gates ahead (`9·m` inputs, `m` outputs); the
+/// file is written atomically. A tensor of the wrong shape, a non-finite value or a
+/// non-positive deviation is a `ValueError` naming the tensor.
+#[pyfunction]
+#[pyo3(signature = (path, tensors, track = None))]
+pub fn _save_policy(
+    path: std::path::PathBuf,
+    tensors: &Bound<'_, pyo3::types::PyDict>,
+    track: Option<String>,
+) -> PyResult<()> {
+    use highmpc::learn::policy_file::{architecture, PolicyTensors, ARCH_KEY};
+    let mut arrays = std::collections::HashMap::new();
+    for name in highmpc::learn::policy_file::TENSOR_NAMES {
+        let value = tensors
+            .get_item(name)?
+            .ok_or_else(|| value_error(format!("{name}: missing")))?;
+        let (shape, v) = array_f64(&value, name)?;
+        arrays.insert(
+            name,
+            (shape, v.iter().map(|&x| x as f32).collect::<Vec<f32>>()),
+        );
+    }
+    let to_py = |e: highmpc::learn::policy_file::FileError| {
+        value_error(match e.tensor {
+            Some(t) => format!("{t}: {}", e.message),
+            None => e.message,
+        })
+    };
+    let mut p = PolicyTensors::from_named(
+        |name| Ok(arrays.remove(name).unwrap_or_default()),
+        Default::default(),
+    )
+    .map_err(to_py)?;
+    if p.inputs() != OBS_DIM * p.outputs() {
+        return Err(value_error(format!(
+            "input_mean: {} inputs for {} outputs, expected {OBS_DIM} per gate ahead",
+            p.inputs(),
+            p.outputs()
+        )));
+    }
+    let hidden = [p.layers[0].1.len(), p.layers[1].1.len()];
+    let arch = architecture(p.inputs(), hidden, p.outputs());
+    p.metadata.insert(ARCH_KEY.into(), arch);
+    if let Some(track) = track {
+        p.metadata.insert("highmpc.track".into(), track);
+    }
+    let bytes = p.encode().map_err(to_py)?;
+    highmpc::io::write_atomic(&path, &bytes)
+        .map_err(|e| PyOSError::new_err(format!("{}: cannot write: {e}", path.display())))
+}

@@ -819,3 +819,31 @@ def test_the_tuned_rule_from_python():
         highmpc.tune_heuristic(grid=[-1.0], starts=2)
     with pytest.raises(ValueError, match="tune_heuristic"):
         highmpc.Controller(controller="heuristic:tuned")
+
+
+def test_one_policy_file_for_any_number_of_gates_ahead(tmp_path):
+    # A track policy (m = 2 gates ahead: 18 inputs, 2 outputs) is the same file format as the
+    # single gate's, written by the same native writer; the controller checks the track.
+    rng = np.random.default_rng(4)
+    w = {
+        "0.weight": rng.normal(size=(32, 18)) / 4,
+        "0.bias": rng.normal(size=32) / 3,
+        "2.weight": rng.normal(size=(32, 32)) / 6,
+        "2.bias": rng.normal(size=32) / 3,
+        "4.weight": rng.normal(size=(2, 32)) / 6,
+        "4.bias": rng.normal(size=2),
+    }
+    norm = dict(input_mean=np.zeros(18), input_std=np.ones(18), output_mean=[1.0, 2.0], output_std=[0.3, 0.3])
+    path = tmp_path / "mg2.safetensors"
+    highmpc.save_policy(path, w, track="mg2", **norm)
+    ctrl = highmpc.Controller(controller="high-mlp", track="mg2", policy=path)
+    assert ctrl is not None
+    with pytest.raises(ValueError, match="trained for track mg2"):
+        highmpc.Controller(controller="high-mlp", track="single", policy=path)
+    with pytest.raises(ValueError, match="9 per gate ahead"):
+        w27 = dict(w, **{"0.weight": np.zeros((32, 27))})
+        highmpc.save_policy(tmp_path / "bad.safetensors", w27, **dict(norm, input_mean=np.zeros(27), input_std=np.ones(27)))
+    # The single gate's file still flies the single gate.
+    w1, norm1 = _random_weights(2)
+    highmpc.save_policy(tmp_path / "one.safetensors", w1, **norm1)
+    highmpc.Controller(controller="high-mlp", policy=tmp_path / "one.safetensors")

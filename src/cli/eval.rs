@@ -44,7 +44,7 @@ pub struct EvalArgs {
     #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = parse_perturb)]
     pub perturb: Vec<(String, f64)>,
     /// Fly a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc track`)
-    /// instead of the single gate: controllers high-mlp (--policy: the JSON of `train --track`),
+    /// instead of the single gate: controllers high-mlp (--policy: the policy file of `train --track`),
     /// standard, heuristic[:V] and high-search (default: high-mlp with --policy, standard and
     /// heuristic); the table gives the all-gates pass rate and each gate's.
     #[arg(long, value_name = "NAME|FILE")]

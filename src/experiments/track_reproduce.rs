@@ -553,7 +553,7 @@ pub fn reproduce_track(
         progress.advance(1, &format!("validation MSE {v:.4} s²"));
     })?;
     progress.finish();
-    let policy_path = out.join("track_policy.json");
+    let policy_path = out.join("track_policy.safetensors");
     policy
         .save(&policy_path)
         .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
@@ -582,7 +582,7 @@ pub fn reproduce_track(
             report,
             "MLP 18 → 32 → 32 → 2, {} epochs, {} training / {} validation / {} test samples (split \
              by episode), best epoch {}: test RMSE per gate [{}] s (the labels' std [{}] s), \
-             {:.0} s. {}`track_policy.json`.\n\n![loss curve](track_loss_curve.png)\n",
+             {:.0} s. {}`track_policy.safetensors`.\n\n![loss curve](track_loss_curve.png)\n",
             scale.epochs,
             r.n_train,
             r.n_validation,

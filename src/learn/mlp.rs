@@ -55,6 +55,7 @@
 //! architecture, the normalisation, the training settings and the per-epoch losses. Both are
 //! written atomically.
 
+use super::policy_file::{PolicyTensors, ARCH_KEY, TENSOR_NAMES};
 use super::Dataset;
 use crate::io::StagedFile;
 use candle_core::{DType, Device, Module, Tensor, Var};
@@ -79,9 +80,6 @@ pub const STD_FLOOR: f64 = 1e-3;
 pub const MAX_BATCH_SIZE: usize = 512;
 /// The architecture string stored in the safetensors metadata and checked on load.
 pub const ARCHITECTURE: &str = "mlp 9-32-32-1 relu (torch nn.Sequential 0,2,4)";
-
-/// Key of [`ARCHITECTURE`] in the safetensors metadata.
-const ARCH_KEY: &str = "highmpc.architecture";
 
 /// What can go wrong while training, saving or loading a policy. Messages name the setting, the
 /// file or the tensor concerned.
@@ -516,29 +514,10 @@ impl MlpPolicy {
                 "the weights file must not end in .json (the JSON record goes beside it)".into(),
             ));
         }
-        let tensors = self.tensors();
-        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-            .into_iter()
-            .map(|(name, shape, values)| {
-                let b = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-                (name.to_string(), shape, b)
-            })
-            .collect();
-        let views = bytes
-            .iter()
-            .map(|(name, shape, b)| {
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
-                    .map(|v| (name.clone(), v))
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| file_err(format!("cannot build tensors: {e}")))?;
-        let metadata = HashMap::from([
-            ("format".to_string(), "pt".to_string()),
-            (ARCH_KEY.to_string(), ARCHITECTURE.to_string()),
-        ]);
-        let st = safetensors::serialize(views, Some(metadata))
-            .map_err(|e| file_err(format!("cannot serialise: {e}")))?;
-        let st = sorted_header(&st).map_err(|e| file_err(format!("cannot serialise: {e}")))?;
+        let st = self
+            .file_tensors()
+            .encode()
+            .map_err(|e| file_err(format!("cannot serialise: {}", e.message)))?;
         let json_path = sidecar_path(path);
         let json = serde_json::to_string_pretty(&self.sidecar_json(path))
             .map_err(|e| file_err(format!("cannot serialise the JSON record: {e}")))?;
@@ -572,62 +551,60 @@ impl MlpPolicy {
             tensor: tensor.to_string(),
             message,
         };
-        let template = Self::zero().tensors();
-        let names = template.iter().map(|t| t.0).collect::<Vec<_>>().join(", ");
-        let not_safetensors = |e: safetensors::SafeTensorError| {
-            file_err(format!(
-                "not a safetensors file, or a damaged one ({e}); a policy is the safetensors \
-                 file `highmpc train` writes, with the f32 tensors {names}"
-            ))
-        };
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(not_safetensors)?;
-        let (_, metadata) =
-            safetensors::SafeTensors::read_metadata(&bytes).map_err(not_safetensors)?;
-        if let Some(arch) = metadata.metadata().as_ref().and_then(|m| m.get(ARCH_KEY)) {
+        let p = PolicyTensors::decode(&bytes).map_err(|e| match e.tensor {
+            Some(t) => tensor_err(&t, e.message),
+            None => file_err(e.message),
+        })?;
+        if let Some(arch) = p.metadata.get(ARCH_KEY) {
             if arch != ARCHITECTURE {
                 return Err(file_err(format!(
                     "architecture is '{arch}', expected '{ARCHITECTURE}'"
                 )));
             }
         }
-        let mut found: Vec<&str> = st.names();
-        found.sort_unstable();
-        for name in found {
-            if !template.iter().any(|(n, _, _)| *n == name) {
-                return Err(tensor_err(
-                    name,
-                    format!(
-                        "unexpected tensor: the file holds another architecture (expected {names})"
-                    ),
-                ));
-            }
-        }
         let mut values: HashMap<&'static str, Vec<f32>> = HashMap::new();
-        for (name, shape, _) in &template {
-            let view = st
-                .tensor(name)
-                .map_err(|_| tensor_err(name, format!("is missing (a policy holds {names})")))?;
-            if view.dtype() != safetensors::Dtype::F32 {
+        let mut layers = p.layers.into_iter();
+        for k in 0..3 {
+            let (w, b) = layers.next().unwrap_or_default();
+            values.insert(TENSOR_NAMES[2 * k], w);
+            values.insert(TENSOR_NAMES[2 * k + 1], b);
+        }
+        values.insert("input_mean", p.input_mean);
+        values.insert("input_std", p.input_std);
+        values.insert("output_mean", p.output_mean);
+        values.insert("output_std", p.output_std);
+        // A file of another size (a track policy's 9·m inputs): the first tensor whose size
+        // is not this architecture's is named.
+        for (name, shape, _) in Self::zero().tensors() {
+            let len: usize = shape.iter().product();
+            let got = values.get(name).map_or(0, Vec::len);
+            if got != len {
                 return Err(tensor_err(
                     name,
-                    format!("dtype is {:?}, expected F32", view.dtype()),
+                    format!("has {got} values, expected {len} ({ARCHITECTURE})"),
                 ));
             }
-            if view.shape() != shape.as_slice() {
-                return Err(tensor_err(
-                    name,
-                    format!("shape is {:?}, expected {:?}", view.shape(), shape),
-                ));
-            }
-            let v = view
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            values.insert(name, v);
         }
         MlpPolicy::from_tensors(|name| values.remove(name).unwrap_or_default())
             .map_err(|(name, message)| tensor_err(name, message))
+    }
+
+    /// The tensors in the [policy file](super::policy_file)'s form.
+    fn file_tensors(&self) -> PolicyTensors {
+        let mut t = self.tensors().into_iter().map(|(_, _, v)| v);
+        let mut next = || t.next().unwrap_or_default();
+        let layers = (0..3).map(|_| (next(), next())).collect();
+        PolicyTensors {
+            layers,
+            input_mean: next(),
+            input_std: next(),
+            output_mean: next(),
+            output_std: next(),
+            metadata: std::collections::BTreeMap::from([(
+                ARCH_KEY.to_string(),
+                ARCHITECTURE.to_string(),
+            )]),
+        }
     }
 
     /// An all-zero network with identity normalisation (a template).
@@ -761,29 +738,6 @@ impl Net {
         })
         .map_err(|(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")))
     }
-}
-
-/// The safetensors bytes with the header's keys in sorted order. `safetensors::serialize` writes
-/// the metadata map in a `HashMap`'s iteration order, which differs from process to process, so
-/// the same weights would give different files; sorted, equal policies are equal files.
-fn sorted_header(bytes: &[u8]) -> Result<Vec<u8>, String> {
-    let n = bytes
-        .get(..8)
-        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()) as usize)
-        .ok_or("no header")?;
-    let header = bytes.get(8..8 + n).ok_or("header out of range")?;
-    // serde_json's map is ordered by key (no `preserve_order`): re-encoding sorts.
-    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
-    let mut text = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
-    // Pad with spaces to the 8-byte alignment safetensors itself keeps.
-    while text.len() % 8 != 0 {
-        text.push(b' ');
-    }
-    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[8 + n..]);
-    Ok(out)
 }
 
 /// Trains the policy network on `data` (see the [module](self) docs for the procedure) and

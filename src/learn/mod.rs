@@ -19,6 +19,7 @@
 pub mod dataset;
 pub mod flight;
 pub mod mlp;
+pub mod policy_file;
 pub mod track;
 
 pub use dataset::{Dataset, DatasetError, Sample};

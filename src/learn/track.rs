@@ -9,13 +9,15 @@
 //! count only the labels of gates that exist, `gates` per row).
 //!
 //! A dataset is an uncompressed `.npz` numpy reads (`obs` float32 `[n, 9·m]`, `t_tra` float32
-//! `[n, m]`, `gates` int64 `[n]`, `episode` int64 `[n]`); a policy is one JSON file with its weights, its
-//! normalisation, its dimensions and its training record. Training uses the one-gate
+//! `[n, m]`, `gates` int64 `[n]`, `episode` int64 `[n]`); a policy is the one
+//! [policy file](super::policy_file) of any `m`, with the track and the training record in its
+//! metadata. Training uses the one-gate
 //! [`TrainSettings`] (epochs, Adam's step, batches, the split by episode, the seed) and is
 //! deterministic given the seed.
 
 use super::dataset::{write_npy, DatasetError, Npz};
 use super::mlp::{LearnError, SplitBy, TrainSettings};
+use super::policy_file::{architecture, PolicyTensors, ARCH_KEY};
 use crate::task::mpc::{GateState, State};
 use crate::task::observation::{euler_zyx, OBS_DIM};
 use crate::task::track::TrackGate;
@@ -369,62 +371,117 @@ impl TrackMlp {
             .collect()
     }
 
-    /// Writes the policy as JSON, atomically.
+    /// Writes the policy file (see [`policy_file`](super::policy_file): safetensors in
+    /// PyTorch's layout, the track and the training record in its metadata), atomically. A
+    /// path ending in `.json` is refused (that was the format of earlier versions, which
+    /// [`TrackMlp::load`] still reads).
     pub fn save(&self, path: &Path) -> Result<(), LearnError> {
         let file = |message: String| LearnError::File {
             path: path.to_path_buf(),
             message,
         };
-        let text = serde_json::to_vec_pretty(self)
-            .map_err(|e| file(format!("cannot encode the policy: {e}")))?;
-        crate::io::write_atomic(path, &text).map_err(|e| file(format!("cannot write: {e}")))
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        {
+            return Err(file(
+                "a policy is a .safetensors file (JSON policies of earlier versions still load)"
+                    .into(),
+            ));
+        }
+        let record = serde_json::to_string(&self.record)
+            .map_err(|e| file(format!("cannot encode the record: {e}")))?;
+        let n_in = self.inputs();
+        let hidden = [0, 1].map(|k| self.layers.get(k).map_or(0, |l| l.1.len()));
+        let tensors = PolicyTensors {
+            layers: self.layers.clone(),
+            input_mean: self.input_mean.clone(),
+            input_std: self.input_std.clone(),
+            output_mean: self.output_mean.clone(),
+            output_std: self.output_std.clone(),
+            metadata: std::collections::BTreeMap::from([
+                (
+                    ARCH_KEY.to_string(),
+                    architecture(n_in, hidden, self.outputs),
+                ),
+                (TRACK_KEY.to_string(), self.track.clone()),
+                (RECORD_KEY.to_string(), record),
+            ]),
+        };
+        let bytes = tensors.encode().map_err(|e| file(describe(e)))?;
+        crate::io::write_atomic(path, &bytes).map_err(|e| file(format!("cannot write: {e}")))
     }
 
-    /// Reads and checks a policy written by [`TrackMlp::save`].
+    /// Reads and checks a policy file: the safetensors of [`TrackMlp::save`] or of `highmpc
+    /// train` (a single-gate policy is the `single` track's, `m = 1`), or the JSON of earlier
+    /// versions.
     pub fn load(path: &Path) -> Result<Self, LearnError> {
         let bad = |message: String| LearnError::File {
             path: path.to_path_buf(),
             message,
         };
-        let text = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-        let p: TrackMlp = serde_json::from_slice(&text).map_err(|e| {
-            bad(format!(
-                "not a track policy (JSON from `train --track`): {e}"
-            ))
+        let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
+            path: path.to_path_buf(),
+            source,
         })?;
-        let mut n_in = p.inputs();
-        let ok_norm = p.input_mean.len() == n_in
-            && p.input_std.len() == n_in
-            && p.output_mean.len() == p.outputs
-            && p.output_std.len() == p.outputs;
-        if !ok_norm || p.layers.is_empty() {
-            return Err(bad("normalisation or layers of the wrong size".into()));
-        }
-        for (k, (w, b)) in p.layers.iter().enumerate() {
-            if b.is_empty() || w.len() != b.len() * n_in {
-                return Err(bad(format!("layer {k} has the wrong shape")));
+        let p = if bytes.trim_ascii_start().first() == Some(&b'{') {
+            serde_json::from_slice::<TrackMlp>(&bytes).map_err(|e| {
+                bad(format!(
+                    "not a policy (safetensors, or the JSON of earlier versions): {e}"
+                ))
+            })?
+        } else {
+            let t = PolicyTensors::decode(&bytes).map_err(|e| bad(describe(e)))?;
+            let record = match t.metadata.get(RECORD_KEY) {
+                Some(r) => serde_json::from_str(r)
+                    .map_err(|e| bad(format!("metadata `{RECORD_KEY}`: {e}")))?,
+                None => None,
+            };
+            TrackMlp {
+                track: t
+                    .metadata
+                    .get(TRACK_KEY)
+                    .cloned()
+                    .unwrap_or_else(|| "single".into()),
+                outputs: t.outputs(),
+                layers: t.layers,
+                input_mean: t.input_mean,
+                input_std: t.input_std,
+                output_mean: t.output_mean,
+                output_std: t.output_std,
+                record,
             }
-            n_in = b.len();
+        };
+        if p.input_mean.len() != OBS_DIM * p.outputs {
+            return Err(bad(format!(
+                "{} inputs for {} outputs: expected {OBS_DIM} per gate ahead",
+                p.input_mean.len(),
+                p.outputs
+            )));
         }
-        if n_in != p.outputs {
-            return Err(bad(
-                "the last layer does not give one output per gate".into()
-            ));
+        PolicyTensors {
+            layers: p.layers.clone(),
+            input_mean: p.input_mean.clone(),
+            input_std: p.input_std.clone(),
+            output_mean: p.output_mean.clone(),
+            output_std: p.output_std.clone(),
+            metadata: Default::default(),
         }
-        let all = p
-            .layers
-            .iter()
-            .flat_map(|(w, b)| w.iter().chain(b))
-            .chain(&p.input_mean)
-            .chain(&p.input_std)
-            .chain(&p.output_mean)
-            .chain(&p.output_std);
-        if all.clone().any(|v| !v.is_finite())
-            || p.input_std.iter().chain(&p.output_std).any(|s| *s <= 0.0)
-        {
-            return Err(bad("non-finite weights or non-positive deviations".into()));
-        }
+        .check()
+        .map_err(|e| bad(describe(e)))?;
         Ok(p)
+    }
+}
+
+/// The metadata keys of a track policy's file.
+const TRACK_KEY: &str = "highmpc.track";
+const RECORD_KEY: &str = "highmpc.record";
+
+/// A policy file's error as one sentence (naming the tensor, if one).
+fn describe(e: super::policy_file::FileError) -> String {
+    match e.tensor {
+        Some(t) => format!("`{t}`: {}", e.message),
+        None => e.message,
     }
 }
 
@@ -793,10 +850,46 @@ mod tests {
         }
         let dir = std::env::temp_dir().join(format!("highmpc-track-mlp-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("p.json");
+        let path = dir.join("p.safetensors");
         p.save(&path).unwrap();
         let back = TrackMlp::load(&path).unwrap();
         assert_eq!(back, p);
+        assert!(p.save(&dir.join("p.json")).is_err());
+        // The JSON policies of earlier versions still load.
+        let legacy = dir.join("legacy.json");
+        std::fs::write(&legacy, serde_json::to_vec(&p).unwrap()).unwrap();
+        assert_eq!(TrackMlp::load(&legacy).unwrap(), p);
+        // A single-gate file is the one-gate track's policy, and back: one format.
+        let one = TrackMlp {
+            track: "single".into(),
+            outputs: 1,
+            layers: vec![
+                (p.layers[0].0[..32 * 9].to_vec(), p.layers[0].1.clone()),
+                p.layers[1].clone(),
+                (p.layers[2].0[..32].to_vec(), p.layers[2].1[..1].to_vec()),
+            ],
+            input_mean: p.input_mean[..9].to_vec(),
+            input_std: p.input_std[..9].to_vec(),
+            output_mean: p.output_mean[..1].to_vec(),
+            output_std: p.output_std[..1].to_vec(),
+            record: None,
+        };
+        let single = dir.join("single.safetensors");
+        one.save(&single).unwrap();
+        let gate = crate::learn::MlpPolicy::load(&single).unwrap();
+        let obs = [0.3, -0.2, 0.1, 0.05, -0.1, 0.2, 1.0, -0.5, 0.25];
+        let (a, b) = (gate.predict(&obs), one.predict(&obs)[0]);
+        assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
+        gate.save(&single).unwrap();
+        let mut from_gate = TrackMlp::load(&single).unwrap();
+        assert_eq!(from_gate.record.take(), None);
+        assert_eq!(
+            from_gate,
+            TrackMlp {
+                record: None,
+                ..one
+            }
+        );
         let npz = dir.join("d.npz");
         data.write_npz(&npz).unwrap();
         assert_eq!(TrackDataset::read_npz(&npz, 2).unwrap(), data);
