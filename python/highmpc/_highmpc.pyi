@@ -12,6 +12,8 @@ Config = Union[None, str, "os.PathLike[str]", Mapping[str, Any]]
 
 #: Dimension of the observation ``o = s_quad - s_gate``.
 OBS_DIM: int
+#: The environments' step reward: ``pass``, ``miss_penalty``, ``miss_cap`` (see ``ClosedLoop.step``).
+STEP_REWARD: Dict[str, float]
 
 class Solution:
     """The result of one solve."""

@@ -6,14 +6,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._highmpc import ClosedLoop, TrackLoop
+from ._highmpc import STEP_REWARD, ClosedLoop, TrackLoop
 
+# The step reward is the native loop's (``reward`` of ``ClosedLoop.step`` / ``TrackLoop.step``);
+# its constants, for reference:
 #: Reward for flying through the gate opening at the crossing.
-PASS_REWARD = 10.0
+PASS_REWARD = STEP_REWARD["pass"]
 #: Reward per metre of miss distance at the crossing (negative).
-MISS_PENALTY = 2.0
+MISS_PENALTY = STEP_REWARD["miss_penalty"]
 #: The miss distance counted at most [m].
-MISS_CAP = 5.0
+MISS_CAP = STEP_REWARD["miss_cap"]
 
 
 class SwingingGateEnv(gym.Env):
@@ -171,14 +173,9 @@ class SwingingGateEnv(gym.Env):
         if not self.timing:
             # Wall time differs between runs: Gymnasium's determinism check compares info.
             del out["solve_ms"]
-        reward = 0.0
-        if not crossed_before:
-            c = out["crossing"]
-            if c is None:
-                reward = -self._step_size * out["distance"]
-            else:
-                self._crossed = True
-                reward = (PASS_REWARD if c["passed"] else 0.0) - MISS_PENALTY * min(c["miss"], MISS_CAP)
+        reward = out.pop("reward")
+        if not crossed_before and out["crossing"] is not None:
+            self._crossed = True
         self._steps += 1
         truncated = self._steps >= self._max_steps
         obs = out.pop("observation").astype(np.float32)
@@ -194,20 +191,13 @@ class SwingingGateEnv(gym.Env):
         if np.isnan(a).any():
             raise ValueError("action: contains NaN, expected traversal times in [0, 2T]")
         times = np.clip(a, 0.0, self.t_max)
-        next_before = self.loop.next_gate
         out = self.loop.step(times if self.mode == "high" else None)
         out["traversal_times"] = times if self.mode == "high" else None
         out["crossings"] = self.loop.crossings
         self.last_solve_ms = out["solve_ms"]
         if not self.timing:
             del out["solve_ms"]
-        c = out["crossing"]
-        if c is not None:
-            reward = (PASS_REWARD if c["passed"] else 0.0) - MISS_PENALTY * min(c["miss"], MISS_CAP)
-        elif next_before < self.loop.n_gates:
-            reward = -self._step_size * out["distance"]
-        else:
-            reward = 0.0
+        reward = out.pop("reward")
         self._steps += 1
         truncated = self._steps >= self._max_steps
         obs = out.pop("observation").astype(np.float32)

@@ -36,5 +36,11 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(controller::tune_heuristic, m)?)?;
     m.add_function(wrap_pyfunction!(mpc::_native_batch_ms, m)?)?;
     m.add("OBS_DIM", highmpc::task::OBS_DIM)?;
+    let reward = highmpc::task::StepReward::default();
+    let step_reward = pyo3::types::PyDict::new(m.py());
+    step_reward.set_item("pass", reward.pass)?;
+    step_reward.set_item("miss_penalty", reward.miss_penalty)?;
+    step_reward.set_item("miss_cap", reward.miss_cap)?;
+    m.add("STEP_REWARD", step_reward)?;
     Ok(())
 }

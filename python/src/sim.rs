@@ -15,7 +15,7 @@ use highmpc::solver::SolveStatus;
 use highmpc::task::track::{CountdownPolicy, StandardPolicy, TrackLoop, TrackPolicy};
 use highmpc::task::{
     observation, run_episode, Crossing, Decision, EpisodeResult, FlightController, GateState,
-    Input, Mode, MpcConfig, SimConfig, State,
+    Input, Mode, MpcConfig, SimConfig, State, StepReward,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
@@ -125,7 +125,8 @@ impl ClosedLoop {
     /// `iterations`, `solve_ms`, `plan` (H+1, 10), `gate_plan` (H+1, 3), `crossing` (a dict
     /// with `time`, `passed`, `miss`, `across`, `along`) at the step that crosses the gate
     /// plane first, else None; and the states after the step: `quad` (10,), `gate` (2,),
-    /// `gate_position` (3,), `distance` (quadrotor to gate centre [m]), `observation` (9,),
+    /// `gate_position` (3,), `distance` (quadrotor to gate centre [m]), `observation` (9,), `reward`
+    /// (the environment's step reward, `highmpc::task::StepReward`),
     /// `failures` (so far).
     #[pyo3(signature = (t_tra = None))]
     fn step<'py>(&mut self, py: Python<'py>, t_tra: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
@@ -142,6 +143,7 @@ impl ClosedLoop {
                 Decision::High { traversal_time: t }
             }
         };
+        let gate_ahead = self.crossing_now().is_none();
         let (t, input, status, iterations, solve_ms, crossed) =
             py.detach(|| self.advance(decision));
         let h = self.mpc.horizon;
@@ -191,6 +193,10 @@ impl ClosedLoop {
             to_numpy(py, &[3], p.iter().copied().collect())?,
         )?;
         d.set_item("distance", distance)?;
+        let crossing = self.crossing_now().filter(|_| crossed);
+        let reward =
+            StepReward::default().of_step(crossing.as_ref(), distance, self.sim.step, gate_ahead);
+        d.set_item("reward", reward)?;
         let o = observation(pend, &self.closed_loop.quad(), &self.gate_now());
         d.set_item("observation", to_numpy(py, &[o.len()], o.to_vec())?)?;
         d.set_item("failures", self.closed_loop.control_stats().failures)?;

@@ -5,7 +5,7 @@ use crate::convert::{array_f64, config, plant_state, to_numpy, value_error};
 use highmpc::config::Config;
 use highmpc::learn::track::track_observation;
 use highmpc::task::track::{GateCrossing, Track, TrackDecision, TrackLoop as LibTrackLoop};
-use highmpc::task::{Crossing, FlightController, GateState, SimConfig, State};
+use highmpc::task::{Crossing, FlightController, GateState, SimConfig, State, StepReward};
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -196,7 +196,8 @@ impl TrackLoop {
     /// `iterations`, `solve_ms`, `crossing` (`{"gate", "time", "passed", "miss", "across",
     /// "along"}` at the step that crosses the next gate's plane, else None), and after the step
     /// `quad` (10,), `gates` (K, 2), `gate_positions` (K, 3), `next_gate`, `distance` (to the
-    /// next gate's centre, or the goal), `observation` (9·m,), `failures` (so far).
+    /// next gate's centre, or the goal), `observation` (9·m,), `reward` (the environment's step reward), `failures`
+    /// (so far).
     #[pyo3(signature = (traversal_times = None))]
     fn step<'py>(
         &mut self,
@@ -259,6 +260,11 @@ impl TrackLoop {
         d.set_item("gate_positions", to_numpy(py, &[k, 3], self.positions())?)?;
         d.set_item("next_gate", self.closed_loop.next_gate())?;
         d.set_item("distance", self.distance())?;
+        let crossing = crossed.and_then(|c| c.as_ref());
+        let gate_ahead = next_before < k;
+        let step = self.sim.step;
+        let reward = StepReward::default().of_step(crossing, self.distance(), step, gate_ahead);
+        d.set_item("reward", reward)?;
         let o = self.observation_vec();
         d.set_item("observation", to_numpy(py, &[o.len()], o)?)?;
         d.set_item("failures", self.closed_loop.control_stats().failures)?;

@@ -28,7 +28,7 @@ pub use reward::{
 pub use sensitivity::{GateParameter, GateSensitivityError, SensitivityName};
 pub use sim::{
     random_start, run_episode, run_perturbed_episode, Crossing, Decision, EpisodeResult, SimConfig,
-    StartDistribution, StepRecord,
+    StartDistribution, StepRecord, StepReward,
 };
 pub use smooth_reward::{smooth_reward, GateGradientOracle};
 pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};

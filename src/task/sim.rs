@@ -107,6 +107,53 @@ pub struct Crossing {
     pub passed: bool,
 }
 
+/// The reward of one control step for a learner of the decision (the Gymnasium environments'):
+/// while a gate is ahead, `−step · distance` to its centre (dense shaping: approach the gate);
+/// at the step that crosses its plane, `pass` if through the opening, minus `miss_penalty ·
+/// min(miss, miss_cap)`; with no gate ahead, 0. The best return passes every gate through its
+/// centre.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct StepReward {
+    /// Reward for flying through the opening at the crossing.
+    pub pass: f64,
+    /// Reward per metre of miss distance at the crossing (subtracted).
+    pub miss_penalty: f64,
+    /// The miss distance counted at most \[m\].
+    pub miss_cap: f64,
+}
+
+impl Default for StepReward {
+    fn default() -> Self {
+        Self {
+            pass: 10.0,
+            miss_penalty: 2.0,
+            miss_cap: 5.0,
+        }
+    }
+}
+
+impl StepReward {
+    /// The reward of a step of `step` seconds: `crossing` is the gate crossed at this step (if
+    /// any), `distance` the distance to the next gate's centre after it, `gate_ahead` whether a
+    /// gate was ahead before it.
+    pub fn of_step(
+        &self,
+        crossing: Option<&Crossing>,
+        distance: f64,
+        step: f64,
+        gate_ahead: bool,
+    ) -> f64 {
+        match crossing {
+            Some(c) => {
+                let bonus = if c.passed { self.pass } else { 0.0 };
+                bonus - self.miss_penalty * c.miss.min(self.miss_cap)
+            }
+            None if gate_ahead => -step * distance,
+            None => 0.0,
+        }
+    }
+}
+
 /// One simulated step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepRecord {
