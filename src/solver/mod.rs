@@ -13,7 +13,9 @@
 mod bounds;
 mod ipm;
 mod iterate;
+mod kernels;
 pub mod riccati;
+mod simd;
 mod workspace;
 
 pub use ipm::{

@@ -10,7 +10,8 @@
 //! has the inertia of a minimum: the inertia test of the interior-point method. A uniform
 //! regularisation `δ` is added to every `Q_k` (k ≥ 1) and `R_k` without touching the stored data.
 
-use nalgebra::{SMatrix, SVector};
+use super::kernels;
+use nalgebra::{ArrayStorage, SMatrix, SVector};
 
 /// One interval's QP data and its factorisation.
 #[derive(Clone, Debug)]
@@ -83,7 +84,7 @@ pub struct NotPositiveDefinite {
 }
 
 /// In-place lower Cholesky factor of a small SPD matrix; `None` if a pivot is not positive.
-#[inline]
+#[inline(always)]
 fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
     let mut l = SMatrix::<f64, N, N>::zeros();
     for j in 0..N {
@@ -111,7 +112,7 @@ fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>
 }
 
 /// Solves `L Lᵀ X = B` for the columns of `B`.
-#[inline]
+#[inline(always)]
 fn chol_solve<const N: usize, const C: usize>(
     l: &SMatrix<f64, N, N>,
     b: &SMatrix<f64, N, C>,
@@ -138,45 +139,90 @@ fn chol_solve<const N: usize, const C: usize>(
 
 /// Backward sweep: factorises and computes gains, feed-forwards and the cost-to-go for nodes
 /// `1..=H` (node 0's cost-to-go is not needed: `dx_0` is given).
+///
+/// Per interval, with `P = P_{k+1}`, `p = p_{k+1}`: `R̄ = R + δI + BᵀPB`, `S̄ = S + BᵀPA`,
+/// `K = −R̄⁻¹S̄`, `k = −R̄⁻¹(r + Bᵀ(p + Pd))`, `P_k = Q + δI + AᵀPA + S̄ᵀK` (symmetrised) and
+/// `p_k = q + Aᵀ(p + Pd) + S̄ᵀk`; the products are [`kernels`]' (nalgebra's order), compiled
+/// for AVX2 when the processor has it ([`super::simd`]; the same bits either way).
 pub fn factorize<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+    delta: f64,
+) -> Result<(), NotPositiveDefinite> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn wide<const NX: usize, const NU: usize>(
+            intervals: &mut [QpInterval<NX, NU>],
+            nodes: &mut [QpNode<NX>],
+            delta: f64,
+        ) -> Result<(), NotPositiveDefinite> {
+            factorize_impl(intervals, nodes, delta)
+        }
+        if super::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { wide(intervals, nodes, delta) };
+        }
+    }
+    factorize_impl(intervals, nodes, delta)
+}
+
+#[inline(always)]
+fn factorize_impl<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],
     delta: f64,
 ) -> Result<(), NotPositiveDefinite> {
     let h = intervals.len();
     debug_assert_eq!(nodes.len(), h + 1);
-    let eye_x = SMatrix::<f64, NX, NX>::identity() * delta;
-    let eye_u = SMatrix::<f64, NU, NU>::identity() * delta;
     {
         let last = &mut nodes[h];
-        last.p_mat = last.q_mat + eye_x;
+        last.p_mat.data.0 = kernels::add_diag(&last.q_mat.data.0, delta);
         last.p_vec = last.q_vec;
     }
     for k in (0..h).rev() {
         let (head, tail) = nodes.split_at_mut(k + 1);
         let next = &tail[0];
         let st = &mut intervals[k];
-        let p = &next.p_mat;
-        let pd = next.p_vec + p * st.d;
-        let pa = p * st.a;
-        let pb = p * st.b;
-        let rbar = st.r_mat + eye_u + st.b.transpose() * pb;
-        let sbar = st.s_mat + st.b.transpose() * pa;
-        let rhs = st.r_vec + st.b.transpose() * pd;
-        let l = cholesky(&rbar).ok_or(NotPositiveDefinite { interval: k })?;
-        st.chol = l;
-        st.gain = -chol_solve(&l, &sbar);
-        st.feedforward = -chol_solve(
-            &l,
-            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+        let p = &next.p_mat.data.0;
+        let (a, b) = (&st.a.data.0, &st.b.data.0);
+        let pd = kernels::add_vec(&next.p_vec.data.0[0], &kernels::mul_vec(p, &st.d.data.0[0]));
+        let pa = kernels::mul(p, a);
+        let pb = kernels::mul(p, b);
+        let bt = kernels::transpose(b);
+        let rbar = kernels::add(
+            &kernels::add_diag(&st.r_mat.data.0, delta),
+            &kernels::mul(&bt, &pb),
         );
+        let sbar = kernels::add(&st.s_mat.data.0, &kernels::mul(&bt, &pa));
+        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
+        let l = cholesky(&SMatrix::from_data(ArrayStorage(rbar)))
+            .ok_or(NotPositiveDefinite { interval: k })?;
+        st.chol = l;
+        st.gain = -chol_solve(&l, &SMatrix::from_data(ArrayStorage(sbar)));
+        st.feedforward = -chol_solve(&l, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])));
         if k > 0 {
             let node = &mut head[k];
-            let mut pk = node.q_mat + eye_x + st.a.transpose() * pa + sbar.transpose() * st.gain;
+            let at = kernels::transpose(a);
+            let sbar_t = kernels::transpose(&sbar);
+            let pk = kernels::add(
+                &kernels::add(
+                    &kernels::add_diag(&node.q_mat.data.0, delta),
+                    &kernels::mul(&at, &pa),
+                ),
+                &kernels::mul(&sbar_t, &st.gain.data.0),
+            );
             // Symmetrise: round-off would otherwise accumulate over the horizon.
-            pk = (pk + pk.transpose()) * 0.5;
-            node.p_mat = pk;
-            node.p_vec = node.q_vec + st.a.transpose() * pd + sbar.transpose() * st.feedforward;
+            let pm = &mut node.p_mat.data.0;
+            for j in 0..NX {
+                for i in 0..NX {
+                    pm[j][i] = (pk[j][i] + pk[i][j]) * 0.5;
+                }
+            }
+            node.p_vec.data.0[0] = kernels::add_vec(
+                &kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd)),
+                &kernels::mul_vec(&sbar_t, &st.feedforward.data.0[0]),
+            );
         }
     }
     Ok(())
