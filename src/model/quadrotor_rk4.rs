@@ -479,6 +479,38 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         lambda: &SVector<f64, NX>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide(
+                m: &QuadrotorRk4,
+                x: &SVector<f64, NX>,
+                u: &SVector<f64, NU>,
+                lambda: &SVector<f64, NX>,
+                d: &mut StepDerivatives<NX, NU>,
+            ) -> SVector<f64, NX> {
+                m.second_order(x, u, lambda, d)
+            }
+            if crate::solver::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide(self, x, u, lambda, d) };
+            }
+        }
+        self.second_order(x, u, lambda, d)
+    }
+}
+
+impl QuadrotorRk4 {
+    /// [`DiscreteModel::linearize_second_order`]'s body, inlined into the baseline and the AVX2
+    /// builds (the same bits: see `solver::simd`).
+    #[inline(always)]
+    fn second_order(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        lambda: &SVector<f64, NX>,
+        d: &mut StepDerivatives<NX, NU>,
+    ) -> SVector<f64, NX> {
         let (pt, next) = self.forward(x, u, d);
         let (q, m, s, c, mm, n) = (&pt.q, &pt.m, &pt.s, pt.c, &pt.mm, &pt.n);
         let lp = Vector3::new(lambda[0], lambda[1], lambda[2]);

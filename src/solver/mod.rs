@@ -16,6 +16,7 @@ mod iterate;
 mod kernels;
 pub mod riccati;
 mod simd;
+pub(crate) use simd::avx2_fma;
 mod workspace;
 
 pub use ipm::{

@@ -1,6 +1,7 @@
 //! Runtime choice of the instruction set for the hot kernels.
 //!
-//! The portable build targets x86-64's baseline (SSE2: two `f64` lanes). The Riccati sweep is
+//! The portable build targets x86-64's baseline (SSE2: two `f64` lanes). The Riccati sweep and
+//! the quadrotor's closed-form derivatives (`QuadrotorRk4::linearize_second_order`) are
 //! compiled a second time with AVX2 and FMA enabled (four lanes) and chosen at run time when
 //! the processor has them. The arithmetic is the same operation for operation: the compiler
 //! neither reassociates floating-point sums nor contracts a product and a sum into a fused
