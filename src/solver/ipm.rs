@@ -375,14 +375,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 model.linearize_second_order(&it.x[k], &it.u[k], &it.lam[k + 1], &mut lin.der[k]);
             // One sum per stage: NaN and ±∞ propagate through it (so does an overflow, which is
             // as unusable), and a sum vectorises where per-entry tests do not.
-            let d = &lin.der[k];
-            let sum = lane_sum(lin.next[k].as_slice())
-                + lane_sum(d.a.as_slice())
-                + lane_sum(d.b.as_slice())
-                + lane_sum(d.hxx.as_slice())
-                + lane_sum(d.hxu.as_slice())
-                + lane_sum(d.huu.as_slice());
-            finite &= sum.is_finite();
+            finite &= stage_sum(&lin.next[k], &lin.der[k]).is_finite();
         }
         if let Some(cost) = ocp.cost() {
             let h = self.horizon;
@@ -995,9 +988,44 @@ fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
     r
 }
 
+/// The sum of a stage's successor state and derivatives (finite exactly when every entry is,
+/// barring an overflow, which is as unusable), in the AVX2 build when the processor has it.
+fn stage_sum<const NX: usize, const NU: usize>(
+    next: &SVector<f64, NX>,
+    d: &crate::model::StepDerivatives<NX, NU>,
+) -> f64 {
+    #[inline(always)]
+    fn sum<const NX: usize, const NU: usize>(
+        next: &SVector<f64, NX>,
+        d: &crate::model::StepDerivatives<NX, NU>,
+    ) -> f64 {
+        lane_sum(next.as_slice())
+            + lane_sum(d.a.as_slice())
+            + lane_sum(d.b.as_slice())
+            + lane_sum(d.hxx.as_slice())
+            + lane_sum(d.hxu.as_slice())
+            + lane_sum(d.huu.as_slice())
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn wide<const NX: usize, const NU: usize>(
+            next: &SVector<f64, NX>,
+            d: &crate::model::StepDerivatives<NX, NU>,
+        ) -> f64 {
+            sum(next, d)
+        }
+        if super::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { wide(next, d) };
+        }
+    }
+    sum(next, d)
+}
+
 /// Sum in eight independent lanes (a serial sum is latency-bound: a quarter of a microsecond
 /// per stage for the derivatives' 300 entries).
-#[inline]
+#[inline(always)]
 fn lane_sum(v: &[f64]) -> f64 {
     let mut lanes = [0.0f64; 8];
     let chunks = v.chunks_exact(8);

@@ -228,9 +228,39 @@ fn factorize_impl<const NX: usize, const NU: usize>(
     Ok(())
 }
 
+/// Runs `$imp(args)` compiled for AVX2 + FMA when the processor has them ([`super::simd`]),
+/// else the baseline build of the same (`#[inline(always)]`) body.
+macro_rules! wide_or_baseline {
+    ($imp:ident::<$($c:ident),*>($($arg:ident : $ty:ty),*) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide<const NX: usize, const NU: usize>($($arg: $ty),*) -> $ret {
+                $imp::<$($c),*>($($arg),*)
+            }
+            if super::simd::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide::<$($c),*>($($arg),*) };
+            }
+        }
+        $imp::<$($c),*>($($arg),*)
+    }};
+}
+
 /// Re-runs only the vector part of the backward sweep (new `q`, `r` or `d`, same matrices): used
 /// by second-order corrections. Requires a successful [`factorize`] with the same matrices.
 pub fn refactor_vectors<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+) {
+    wide_or_baseline!(refactor_vectors_impl::<NX, NU>(
+        intervals: &mut [QpInterval<NX, NU>],
+        nodes: &mut [QpNode<NX>]
+    ) -> ())
+}
+
+#[inline(always)]
+fn refactor_vectors_impl<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],
 ) {
@@ -240,17 +270,30 @@ pub fn refactor_vectors<const NX: usize, const NU: usize>(
         let (head, tail) = nodes.split_at_mut(k + 1);
         let next = &tail[0];
         let st = &mut intervals[k];
-        let pd = next.p_vec + next.p_mat * st.d;
-        let rhs = st.r_vec + st.b.transpose() * pd;
+        let pd = kernels::add_vec(
+            &next.p_vec.data.0[0],
+            &kernels::mul_vec(&next.p_mat.data.0, &st.d.data.0[0]),
+        );
+        let bt = kernels::transpose(&st.b.data.0);
+        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
         st.feedforward = -chol_solve(
             &st.chol,
-            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+            &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])),
         );
         if k > 0 {
-            // Sbar = −R̄ K, so Sbarᵀ k = −Kᵀ R̄ k = Kᵀ (rhs) ... use Sbarᵀ k = −Kᵀ R̄ k.
-            let rbar_k = st.chol * (st.chol.transpose() * st.feedforward);
+            // S̄ = −R̄ K, so S̄ᵀ k = −Kᵀ R̄ k.
+            let l = &st.chol.data.0;
+            let lt_k = kernels::mul_vec(&kernels::transpose(l), &st.feedforward.data.0[0]);
+            let rbar_k = kernels::mul_vec(l, &lt_k);
             let node = &mut head[k];
-            node.p_vec = node.q_vec + st.a.transpose() * pd - st.gain.transpose() * rbar_k;
+            let at = kernels::transpose(&st.a.data.0);
+            let kt = kernels::transpose(&st.gain.data.0);
+            let q_at_pd = kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd));
+            let kt_r = kernels::mul_vec(&kt, &rbar_k);
+            let pv = &mut node.p_vec.data.0[0];
+            for i in 0..NX {
+                pv[i] = q_at_pd[i] - kt_r[i];
+            }
         }
     }
 }
@@ -265,11 +308,46 @@ pub fn solve_forward<const NX: usize, const NU: usize>(
     du: &mut [SVector<f64, NU>],
     lam: &mut [SVector<f64, NX>],
 ) {
+    wide_or_baseline!(solve_forward_impl::<NX, NU>(
+        intervals: &[QpInterval<NX, NU>],
+        nodes: &[QpNode<NX>],
+        dx0: &SVector<f64, NX>,
+        dx: &mut [SVector<f64, NX>],
+        du: &mut [SVector<f64, NU>],
+        lam: &mut [SVector<f64, NX>]
+    ) -> ())
+}
+
+#[inline(always)]
+fn solve_forward_impl<const NX: usize, const NU: usize>(
+    intervals: &[QpInterval<NX, NU>],
+    nodes: &[QpNode<NX>],
+    dx0: &SVector<f64, NX>,
+    dx: &mut [SVector<f64, NX>],
+    du: &mut [SVector<f64, NU>],
+    lam: &mut [SVector<f64, NX>],
+) {
+    let h = intervals.len();
+    let (dx, du, lam) = (&mut dx[..=h], &mut du[..h], &mut lam[..=h]);
     dx[0] = *dx0;
     for (k, st) in intervals.iter().enumerate() {
-        du[k] = st.gain * dx[k] + st.feedforward;
-        dx[k + 1] = st.a * dx[k] + st.b * du[k] + st.d;
-        lam[k + 1] = nodes[k + 1].p_mat * dx[k + 1] + nodes[k + 1].p_vec;
+        let x = dx[k].data.0[0];
+        let u = kernels::add_vec(
+            &kernels::mul_vec(&st.gain.data.0, &x),
+            &st.feedforward.data.0[0],
+        );
+        du[k].data.0[0] = u;
+        let ax_bu = kernels::add_vec(
+            &kernels::mul_vec(&st.a.data.0, &x),
+            &kernels::mul_vec(&st.b.data.0, &u),
+        );
+        let xn = kernels::add_vec(&ax_bu, &st.d.data.0[0]);
+        dx[k + 1].data.0[0] = xn;
+        let node = &nodes[k + 1];
+        lam[k + 1].data.0[0] = kernels::add_vec(
+            &kernels::mul_vec(&node.p_mat.data.0, &xn),
+            &node.p_vec.data.0[0],
+        );
     }
 }
 
