@@ -137,6 +137,43 @@ fn chol_solve<const N: usize, const C: usize>(
     x
 }
 
+/// [`chol_solve`] for `N` right-hand sides given as the rows of `B` (`bt = Bᵀ`, column-major),
+/// returning `Xᵀ`: the same operations on each column of `B`, done for all of them at once.
+#[inline(always)]
+fn chol_solve_rows<const N: usize, const C: usize>(
+    l: &kernels::Mat<N, N>,
+    bt: &kernels::Mat<C, N>,
+) -> kernels::Mat<C, N> {
+    let mut x = *bt;
+    for i in 0..N {
+        let mut s = x[i];
+        for k in 0..i {
+            let lik = l[k][i];
+            for c in 0..C {
+                s[c] -= lik * x[k][c];
+            }
+        }
+        let d = l[i][i];
+        for c in 0..C {
+            x[i][c] = s[c] / d;
+        }
+    }
+    for i in (0..N).rev() {
+        let mut s = x[i];
+        for k in (i + 1)..N {
+            let lki = l[i][k];
+            for c in 0..C {
+                s[c] -= lki * x[k][c];
+            }
+        }
+        let d = l[i][i];
+        for c in 0..C {
+            x[i][c] = s[c] / d;
+        }
+    }
+    x
+}
+
 /// Backward sweep: factorises and computes gains, feed-forwards and the cost-to-go for nodes
 /// `1..=H` (node 0's cost-to-go is not needed: `dx_0` is given).
 ///
@@ -199,12 +236,19 @@ fn factorize_impl<const NX: usize, const NU: usize>(
         let l = cholesky(&SMatrix::from_data(ArrayStorage(rbar)))
             .ok_or(NotPositiveDefinite { interval: k })?;
         st.chol = l;
-        st.gain = -chol_solve(&l, &SMatrix::from_data(ArrayStorage(sbar)));
+        // K = −R̄⁻¹S̄, solved on the rows of S̄ (all NX columns at once, lane by lane).
+        let sbar_t = kernels::transpose(&sbar);
+        let mut k_t = chol_solve_rows(&l.data.0, &sbar_t);
+        for row in k_t.iter_mut() {
+            for v in row.iter_mut() {
+                *v = -*v;
+            }
+        }
+        st.gain.data.0 = kernels::transpose(&k_t);
         st.feedforward = -chol_solve(&l, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])));
         if k > 0 {
             let node = &mut head[k];
             let at = kernels::transpose(a);
-            let sbar_t = kernels::transpose(&sbar);
             let pk = kernels::add(
                 &kernels::add(
                     &kernels::add_diag(&node.q_mat.data.0, delta),
@@ -363,6 +407,12 @@ mod tests {
         let b = SMatrix::<f64, 3, 2>::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         let x = chol_solve(&l, &b);
         assert!((m * x - b).amax() < 1e-13);
+        let xt = chol_solve_rows(&l.data.0, &b.transpose().data.0);
+        assert_eq!(
+            xt,
+            x.transpose().data.0,
+            "bit for bit the column-wise solve"
+        );
         let bad = SMatrix::<f64, 2, 2>::new(1.0, 2.0, 2.0, 1.0);
         assert!(cholesky(&bad).is_none());
     }
