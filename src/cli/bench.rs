@@ -68,9 +68,19 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
             .collect();
         println!(
             "{}",
-            serde_json::json!({ "benchmarks": v, "profiles": profiles })
+            serde_json::json!({ "benchmarks": v, "profiles": profiles, "machine": report.machine })
         );
     } else {
+        let m = &report.machine;
+        println!(
+            "machine: {}, {} cores, {} GiB, {}, kernels {}",
+            m.cpu_model,
+            m.cores,
+            m.memory_gib.map_or("?".into(), |g| g.to_string()),
+            m.os,
+            m.kernels
+        );
+        println!();
         println!(
             "{:<34} {:>10} {:>10}  note",
             "benchmark", "median ms", "p95 ms"

@@ -117,6 +117,45 @@ impl ProfileBench {
     }
 }
 
+/// The machine the benchmarks ran on: what a reader needs to compare figures across hosts.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Machine {
+    /// The processor's model name (Linux's `/proc/cpuinfo`; `"unknown"` elsewhere).
+    pub cpu_model: String,
+    /// Logical processors this process may run on (`std::thread::available_parallelism`).
+    pub cores: usize,
+    /// Memory in GiB (Linux's `/proc/meminfo`; `None` elsewhere).
+    pub memory_gib: Option<f64>,
+    /// The instruction set of the solver's kernels ([`crate::solver::kernel_instruction_set`]).
+    pub kernels: &'static str,
+    /// The operating system and architecture (`std::env::consts`).
+    pub os: String,
+}
+
+impl Machine {
+    /// This machine.
+    pub fn this() -> Self {
+        let read = |path| std::fs::read_to_string(path).unwrap_or_default();
+        let field = |text: &str, key: &str| {
+            text.lines()
+                .find(|l| l.starts_with(key))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        };
+        let cpuinfo = read("/proc/cpuinfo");
+        let meminfo = read("/proc/meminfo");
+        Self {
+            cpu_model: field(&cpuinfo, "model name").unwrap_or_else(|| "unknown".into()),
+            cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            memory_gib: field(&meminfo, "MemTotal")
+                .and_then(|v| v.trim_end_matches("kB").trim().parse::<f64>().ok())
+                .map(|kib| (kib / (1024.0 * 1024.0) * 10.0).round() / 10.0),
+            kernels: crate::solver::kernel_instruction_set(),
+            os: format!("{} {}", std::env::consts::OS, std::env::consts::ARCH),
+        }
+    }
+}
+
 /// The benchmarks' results.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchReport {
@@ -126,6 +165,8 @@ pub struct BenchReport {
     pub profiles: Vec<ProfileBench>,
     /// Kernel benchmarks, in microseconds per interval.
     pub kernels: Vec<KernelBench>,
+    /// The machine they ran on.
+    pub machine: Machine,
 }
 
 /// Runs every benchmark with the configured MPC and solver.
@@ -260,6 +301,7 @@ pub fn run_benchmarks(
         solves: rows,
         profiles,
         kernels,
+        machine: Machine::this(),
     })
 }
 

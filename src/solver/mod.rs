@@ -17,6 +17,7 @@ mod kernels;
 pub mod riccati;
 mod simd;
 pub(crate) use simd::avx2_fma;
+pub use simd::kernel_instruction_set;
 mod workspace;
 
 pub use ipm::{

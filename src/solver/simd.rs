@@ -20,3 +20,13 @@ pub(crate) fn avx2_fma() -> bool {
         false
     }
 }
+
+/// The instruction set the hot kernels run with on this processor: `"avx2+fma"` or
+/// `"baseline"` (x86-64's SSE2, or another architecture's default).
+pub fn kernel_instruction_set() -> &'static str {
+    if avx2_fma() {
+        "avx2+fma"
+    } else {
+        "baseline"
+    }
+}
