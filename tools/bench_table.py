@@ -6,7 +6,7 @@ run alternately, pair by pair).
 
     python3 tools/bench_table.py [docs/results/bench.json]            # the solver table
     python3 tools/bench_table.py --ratios [docs/results/bench_vs_previous.json]
-    python3 tools/bench_table.py --compare NEW_BIN BASE_BIN [--runs 5] [-o docs/results/bench_vs_previous.json]
+    python3 tools/bench_table.py --compare NEW_BIN BASE_BIN [--runs 5] [--names NEW BASE] [-o docs/results/bench_vs_previous.json]
 
 ``--compare`` runs ``BIN bench --json`` for the two binaries in turn (new, base, new, base, ...),
 keeps every run's figures and writes, per benchmark, both medians and the median of the pair
@@ -126,7 +126,7 @@ def ratio_table(r):
     return "\n".join(out)
 
 
-def compare(new, base, runs, out):
+def compare(new, base, runs, out, names=None):
     per = {"new": [], "base": []}
     machine = None
     for i in range(runs):
@@ -152,7 +152,8 @@ def compare(new, base, runs, out):
                 "base_runs": b,
             }
         )
-    doc = {"new": Path(new).name, "base": Path(base).name, "runs": runs, "machine": machine, "rows": rows}
+    new_name, base_name = names or (Path(new).name, Path(base).name)
+    doc = {"new": new_name, "base": base_name, "runs": runs, "machine": machine, "rows": rows}
     Path(out).write_text(json.dumps(doc, indent=1) + "\n")
 
 
@@ -162,10 +163,11 @@ def main(argv):
     ap.add_argument("--ratios", action="store_true", help="print the ratio table of a --compare file")
     ap.add_argument("--compare", nargs=2, metavar=("NEW_BIN", "BASE_BIN"))
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--names", nargs=2, metavar=("NEW", "BASE"), help="what the two binaries are (default: their file names)")
     ap.add_argument("-o", "--out", default=str(DEFAULT_RATIOS))
     a = ap.parse_args(argv)
     if a.compare:
-        compare(a.compare[0], a.compare[1], a.runs, a.out)
+        compare(a.compare[0], a.compare[1], a.runs, a.out, a.names)
     elif a.ratios:
         print(ratio_table(load(a.json or DEFAULT_RATIOS)))
     else:
