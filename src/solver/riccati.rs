@@ -10,7 +10,8 @@
 //! has the inertia of a minimum: the inertia test of the interior-point method. A uniform
 //! regularisation `δ` is added to every `Q_k` (k ≥ 1) and `R_k` without touching the stored data.
 
-use nalgebra::{SMatrix, SVector};
+use super::kernels;
+use nalgebra::{ArrayStorage, SMatrix, SVector};
 
 /// One interval's QP data and its factorisation.
 #[derive(Clone, Debug)]
@@ -83,7 +84,7 @@ pub struct NotPositiveDefinite {
 }
 
 /// In-place lower Cholesky factor of a small SPD matrix; `None` if a pivot is not positive.
-#[inline]
+#[inline(always)]
 fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
     let mut l = SMatrix::<f64, N, N>::zeros();
     for j in 0..N {
@@ -111,7 +112,7 @@ fn cholesky<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>
 }
 
 /// Solves `L Lᵀ X = B` for the columns of `B`.
-#[inline]
+#[inline(always)]
 fn chol_solve<const N: usize, const C: usize>(
     l: &SMatrix<f64, N, N>,
     b: &SMatrix<f64, N, C>,
@@ -136,55 +137,174 @@ fn chol_solve<const N: usize, const C: usize>(
     x
 }
 
+/// [`chol_solve`] for `N` right-hand sides given as the rows of `B` (`bt = Bᵀ`, column-major),
+/// returning `Xᵀ`: the same operations on each column of `B`, done for all of them at once.
+#[inline(always)]
+fn chol_solve_rows<const N: usize, const C: usize>(
+    l: &kernels::Mat<N, N>,
+    bt: &kernels::Mat<C, N>,
+) -> kernels::Mat<C, N> {
+    let mut x = *bt;
+    for i in 0..N {
+        let mut s = x[i];
+        for k in 0..i {
+            let lik = l[k][i];
+            for c in 0..C {
+                s[c] -= lik * x[k][c];
+            }
+        }
+        let d = l[i][i];
+        for c in 0..C {
+            x[i][c] = s[c] / d;
+        }
+    }
+    for i in (0..N).rev() {
+        let mut s = x[i];
+        for k in (i + 1)..N {
+            let lki = l[i][k];
+            for c in 0..C {
+                s[c] -= lki * x[k][c];
+            }
+        }
+        let d = l[i][i];
+        for c in 0..C {
+            x[i][c] = s[c] / d;
+        }
+    }
+    x
+}
+
 /// Backward sweep: factorises and computes gains, feed-forwards and the cost-to-go for nodes
 /// `1..=H` (node 0's cost-to-go is not needed: `dx_0` is given).
+///
+/// Per interval, with `P = P_{k+1}`, `p = p_{k+1}`: `R̄ = R + δI + BᵀPB`, `S̄ = S + BᵀPA`,
+/// `K = −R̄⁻¹S̄`, `k = −R̄⁻¹(r + Bᵀ(p + Pd))`, `P_k = Q + δI + AᵀPA + S̄ᵀK` (symmetrised) and
+/// `p_k = q + Aᵀ(p + Pd) + S̄ᵀk`; the products are [`kernels`]' (nalgebra's order), compiled
+/// for AVX2 when the processor has it ([`super::simd`]; the same bits either way).
 pub fn factorize<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+    delta: f64,
+) -> Result<(), NotPositiveDefinite> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn wide<const NX: usize, const NU: usize>(
+            intervals: &mut [QpInterval<NX, NU>],
+            nodes: &mut [QpNode<NX>],
+            delta: f64,
+        ) -> Result<(), NotPositiveDefinite> {
+            factorize_impl(intervals, nodes, delta)
+        }
+        if super::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { wide(intervals, nodes, delta) };
+        }
+    }
+    factorize_impl(intervals, nodes, delta)
+}
+
+#[inline(always)]
+fn factorize_impl<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],
     delta: f64,
 ) -> Result<(), NotPositiveDefinite> {
     let h = intervals.len();
     debug_assert_eq!(nodes.len(), h + 1);
-    let eye_x = SMatrix::<f64, NX, NX>::identity() * delta;
-    let eye_u = SMatrix::<f64, NU, NU>::identity() * delta;
     {
         let last = &mut nodes[h];
-        last.p_mat = last.q_mat + eye_x;
+        last.p_mat.data.0 = kernels::add_diag(&last.q_mat.data.0, delta);
         last.p_vec = last.q_vec;
     }
     for k in (0..h).rev() {
         let (head, tail) = nodes.split_at_mut(k + 1);
         let next = &tail[0];
         let st = &mut intervals[k];
-        let p = &next.p_mat;
-        let pd = next.p_vec + p * st.d;
-        let pa = p * st.a;
-        let pb = p * st.b;
-        let rbar = st.r_mat + eye_u + st.b.transpose() * pb;
-        let sbar = st.s_mat + st.b.transpose() * pa;
-        let rhs = st.r_vec + st.b.transpose() * pd;
-        let l = cholesky(&rbar).ok_or(NotPositiveDefinite { interval: k })?;
-        st.chol = l;
-        st.gain = -chol_solve(&l, &sbar);
-        st.feedforward = -chol_solve(
-            &l,
-            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+        let p = &next.p_mat.data.0;
+        let (a, b) = (&st.a.data.0, &st.b.data.0);
+        let pd = kernels::add_vec(&next.p_vec.data.0[0], &kernels::mul_vec(p, &st.d.data.0[0]));
+        let pa = kernels::mul(p, a);
+        let pb = kernels::mul(p, b);
+        let bt = kernels::transpose(b);
+        let rbar = kernels::add(
+            &kernels::add_diag(&st.r_mat.data.0, delta),
+            &kernels::mul(&bt, &pb),
         );
+        let sbar = kernels::add(&st.s_mat.data.0, &kernels::mul(&bt, &pa));
+        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
+        let l = cholesky(&SMatrix::from_data(ArrayStorage(rbar)))
+            .ok_or(NotPositiveDefinite { interval: k })?;
+        st.chol = l;
+        // K = −R̄⁻¹S̄, solved on the rows of S̄ (all NX columns at once, lane by lane).
+        let sbar_t = kernels::transpose(&sbar);
+        let mut k_t = chol_solve_rows(&l.data.0, &sbar_t);
+        for row in k_t.iter_mut() {
+            for v in row.iter_mut() {
+                *v = -*v;
+            }
+        }
+        st.gain.data.0 = kernels::transpose(&k_t);
+        st.feedforward = -chol_solve(&l, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])));
         if k > 0 {
             let node = &mut head[k];
-            let mut pk = node.q_mat + eye_x + st.a.transpose() * pa + sbar.transpose() * st.gain;
+            let at = kernels::transpose(a);
+            let pk = kernels::add(
+                &kernels::add(
+                    &kernels::add_diag(&node.q_mat.data.0, delta),
+                    &kernels::mul(&at, &pa),
+                ),
+                &kernels::mul(&sbar_t, &st.gain.data.0),
+            );
             // Symmetrise: round-off would otherwise accumulate over the horizon.
-            pk = (pk + pk.transpose()) * 0.5;
-            node.p_mat = pk;
-            node.p_vec = node.q_vec + st.a.transpose() * pd + sbar.transpose() * st.feedforward;
+            let pm = &mut node.p_mat.data.0;
+            for j in 0..NX {
+                for i in 0..NX {
+                    pm[j][i] = (pk[j][i] + pk[i][j]) * 0.5;
+                }
+            }
+            node.p_vec.data.0[0] = kernels::add_vec(
+                &kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd)),
+                &kernels::mul_vec(&sbar_t, &st.feedforward.data.0[0]),
+            );
         }
     }
     Ok(())
 }
 
+/// Runs `$imp(args)` compiled for AVX2 + FMA when the processor has them ([`super::simd`]),
+/// else the baseline build of the same (`#[inline(always)]`) body.
+macro_rules! wide_or_baseline {
+    ($imp:ident::<$($c:ident),*>($($arg:ident : $ty:ty),*) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide<const NX: usize, const NU: usize>($($arg: $ty),*) -> $ret {
+                $imp::<$($c),*>($($arg),*)
+            }
+            if super::simd::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide::<$($c),*>($($arg),*) };
+            }
+        }
+        $imp::<$($c),*>($($arg),*)
+    }};
+}
+
 /// Re-runs only the vector part of the backward sweep (new `q`, `r` or `d`, same matrices): used
 /// by second-order corrections. Requires a successful [`factorize`] with the same matrices.
 pub fn refactor_vectors<const NX: usize, const NU: usize>(
+    intervals: &mut [QpInterval<NX, NU>],
+    nodes: &mut [QpNode<NX>],
+) {
+    wide_or_baseline!(refactor_vectors_impl::<NX, NU>(
+        intervals: &mut [QpInterval<NX, NU>],
+        nodes: &mut [QpNode<NX>]
+    ) -> ())
+}
+
+#[inline(always)]
+fn refactor_vectors_impl<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],
 ) {
@@ -194,17 +314,30 @@ pub fn refactor_vectors<const NX: usize, const NU: usize>(
         let (head, tail) = nodes.split_at_mut(k + 1);
         let next = &tail[0];
         let st = &mut intervals[k];
-        let pd = next.p_vec + next.p_mat * st.d;
-        let rhs = st.r_vec + st.b.transpose() * pd;
+        let pd = kernels::add_vec(
+            &next.p_vec.data.0[0],
+            &kernels::mul_vec(&next.p_mat.data.0, &st.d.data.0[0]),
+        );
+        let bt = kernels::transpose(&st.b.data.0);
+        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
         st.feedforward = -chol_solve(
             &st.chol,
-            &SMatrix::<f64, NU, 1>::from_column_slice(rhs.as_slice()),
+            &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])),
         );
         if k > 0 {
-            // Sbar = −R̄ K, so Sbarᵀ k = −Kᵀ R̄ k = Kᵀ (rhs) ... use Sbarᵀ k = −Kᵀ R̄ k.
-            let rbar_k = st.chol * (st.chol.transpose() * st.feedforward);
+            // S̄ = −R̄ K, so S̄ᵀ k = −Kᵀ R̄ k.
+            let l = &st.chol.data.0;
+            let lt_k = kernels::mul_vec(&kernels::transpose(l), &st.feedforward.data.0[0]);
+            let rbar_k = kernels::mul_vec(l, &lt_k);
             let node = &mut head[k];
-            node.p_vec = node.q_vec + st.a.transpose() * pd - st.gain.transpose() * rbar_k;
+            let at = kernels::transpose(&st.a.data.0);
+            let kt = kernels::transpose(&st.gain.data.0);
+            let q_at_pd = kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd));
+            let kt_r = kernels::mul_vec(&kt, &rbar_k);
+            let pv = &mut node.p_vec.data.0[0];
+            for i in 0..NX {
+                pv[i] = q_at_pd[i] - kt_r[i];
+            }
         }
     }
 }
@@ -219,11 +352,46 @@ pub fn solve_forward<const NX: usize, const NU: usize>(
     du: &mut [SVector<f64, NU>],
     lam: &mut [SVector<f64, NX>],
 ) {
+    wide_or_baseline!(solve_forward_impl::<NX, NU>(
+        intervals: &[QpInterval<NX, NU>],
+        nodes: &[QpNode<NX>],
+        dx0: &SVector<f64, NX>,
+        dx: &mut [SVector<f64, NX>],
+        du: &mut [SVector<f64, NU>],
+        lam: &mut [SVector<f64, NX>]
+    ) -> ())
+}
+
+#[inline(always)]
+fn solve_forward_impl<const NX: usize, const NU: usize>(
+    intervals: &[QpInterval<NX, NU>],
+    nodes: &[QpNode<NX>],
+    dx0: &SVector<f64, NX>,
+    dx: &mut [SVector<f64, NX>],
+    du: &mut [SVector<f64, NU>],
+    lam: &mut [SVector<f64, NX>],
+) {
+    let h = intervals.len();
+    let (dx, du, lam) = (&mut dx[..=h], &mut du[..h], &mut lam[..=h]);
     dx[0] = *dx0;
     for (k, st) in intervals.iter().enumerate() {
-        du[k] = st.gain * dx[k] + st.feedforward;
-        dx[k + 1] = st.a * dx[k] + st.b * du[k] + st.d;
-        lam[k + 1] = nodes[k + 1].p_mat * dx[k + 1] + nodes[k + 1].p_vec;
+        let x = dx[k].data.0[0];
+        let u = kernels::add_vec(
+            &kernels::mul_vec(&st.gain.data.0, &x),
+            &st.feedforward.data.0[0],
+        );
+        du[k].data.0[0] = u;
+        let ax_bu = kernels::add_vec(
+            &kernels::mul_vec(&st.a.data.0, &x),
+            &kernels::mul_vec(&st.b.data.0, &u),
+        );
+        let xn = kernels::add_vec(&ax_bu, &st.d.data.0[0]);
+        dx[k + 1].data.0[0] = xn;
+        let node = &nodes[k + 1];
+        lam[k + 1].data.0[0] = kernels::add_vec(
+            &kernels::mul_vec(&node.p_mat.data.0, &xn),
+            &node.p_vec.data.0[0],
+        );
     }
 }
 
@@ -239,6 +407,12 @@ mod tests {
         let b = SMatrix::<f64, 3, 2>::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         let x = chol_solve(&l, &b);
         assert!((m * x - b).amax() < 1e-13);
+        let xt = chol_solve_rows(&l.data.0, &b.transpose().data.0);
+        assert_eq!(
+            xt,
+            x.transpose().data.0,
+            "bit for bit the column-wise solve"
+        );
         let bad = SMatrix::<f64, 2, 2>::new(1.0, 2.0, 2.0, 1.0);
         assert!(cholesky(&bad).is_none());
     }
