@@ -3,6 +3,7 @@
 mod bench;
 mod collect;
 mod config;
+mod difficulty;
 mod eval;
 mod progress;
 mod reproduce;
@@ -86,6 +87,9 @@ enum Command {
     /// Robustness sweep: high-mlp, standard and countdown:1 under each perturbation of the
     /// simulated world (thrust, drag, delay, noise, the real gate, wind) over five levels.
     Robustness(robustness::RobustnessArgs),
+    /// Difficulty map: high-search, standard, heuristic:tuned (re-tuned per cell) and high-mlp
+    /// (--policy) over a grid of task parameters (configuration keys), one axis at a time.
+    Difficulty(difficulty::DifficultyArgs),
     /// Print the default configuration file (a comment per key), or check one (--check FILE).
     Config(config::ConfigArgs),
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
@@ -111,6 +115,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Fly(a) => eval::run_fly(a, &cfg),
         Command::Reproduce(a) => reproduce::run(a, &cfg),
         Command::Robustness(a) => robustness::run(a, &cfg),
+        Command::Difficulty(a) => difficulty::run(a, &cfg),
         Command::Config(a) => config::run(a),
         Command::Track(a) => track::run(a),
     }

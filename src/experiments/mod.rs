@@ -10,6 +10,7 @@
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
+//! - [`difficulty`]: the map of task parameters where the traversal time's choice matters.
 //! - [`tuning`]: `heuristic:tuned`, the distance/speed rule's `V` chosen on tuning starts.
 //! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
 //!   the closed-loop evaluation.
@@ -21,6 +22,7 @@
 pub mod bench;
 pub mod collect;
 pub mod collection;
+pub mod difficulty;
 pub mod error;
 pub mod eval;
 pub mod figures;

@@ -19,6 +19,7 @@
 
 mod anim;
 mod common;
+mod difficulty;
 mod figures;
 #[cfg(test)]
 mod tests;
@@ -29,6 +30,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 pub use anim::{flight_frame_rgb, flight_gif};
+pub use difficulty::{margin_curves, MarginCurve, MarginPanel};
 pub use figures::{
     flight_panels, learning_curves, loss_curve, planned_trajectories, rate_curves, RateCurve,
 };

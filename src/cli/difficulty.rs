@@ -1,0 +1,113 @@
+//! `highmpc difficulty`: the map of task parameters where the traversal time's choice matters.
+
+use super::eval::load_policy;
+use super::progress::Terminal;
+use super::{common_flag, experiment_error, CliError, CliResult};
+use highmpc::config::Config;
+use highmpc::experiments::difficulty as d;
+use highmpc::experiments::eval::ControllerSpec;
+use highmpc::experiments::tuning::TuningSettings;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct DifficultyArgs {
+    /// An axis KEY=V1,V2,… (repeatable): a configuration key of `highmpc config` under
+    /// scenario. (the task: the MPC's model and the world) or perturbation. (the world only),
+    /// KEY[I] for one entry of an array, ±V for a [lo, hi] range set to [−V, V]. Each axis is
+    /// swept alone around the configuration (its own value added). Default:
+    /// scenario.gate.length=1,1.5,3, scenario.start.theta=±0.75,±1.5,±3,
+    /// scenario.input_upper[0]=12,14,16, scenario.gate.pivot[0]=0.5,1,3.
+    #[arg(long = "axis", value_name = "KEY=V1,V2,…")]
+    pub axes: Vec<String>,
+    /// Evaluation starts per cell (the same for every controller in a cell). high-search costs
+    /// about 3 s of one core per start.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Seed of the evaluation starts [default: `eval.seed`].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Controller (repeatable) [default: high-search, standard, heuristic:tuned, and high-mlp
+    /// with --policy].
+    #[arg(long = "controller", value_name = "NAME")]
+    pub controllers: Vec<String>,
+    /// Trained policy for high-mlp (trained on the nominal task; not retrained per cell).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// heuristic:tuned's tuning starts per candidate V, in every cell (their own seed stream).
+    #[arg(long, default_value_t = 20)]
+    pub tuning_starts: usize,
+    /// heuristic:tuned's candidate speeds as MIN:MAX:STEP in m/s.
+    #[arg(long, value_name = "MIN:MAX:STEP", default_value = "1:8:0.5")]
+    pub tuning_grid: String,
+    /// Worker threads (default: all cores); results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output folder: difficulty.json, difficulty.md, difficulty.png/.svg.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print the result as JSON instead of a one-line summary.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn flag_of(field: &str) -> Option<&'static str> {
+    match field {
+        "axis" => Some("--axis"),
+        "controller" => Some("--controller"),
+        "tuning.grid" => Some("--tuning-grid"),
+        "tuning.starts" => Some("--tuning-starts"),
+        f => common_flag(f),
+    }
+}
+
+pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
+    let err = |e| experiment_error(e, flag_of);
+    let mut sweep = d::DifficultySweep::new(args.episodes, args.seed.unwrap_or(cfg.eval.seed));
+    if !args.axes.is_empty() {
+        sweep.axes = args
+            .axes
+            .iter()
+            .map(|a| a.parse())
+            .collect::<Result<_, _>>()
+            .map_err(err)?;
+    }
+    if !args.controllers.is_empty() {
+        let parse = |c: &String| {
+            c.parse::<ControllerSpec>()
+                .map_err(|e| CliError::input(e.to_string()))
+        };
+        sweep.controllers = args
+            .controllers
+            .iter()
+            .map(parse)
+            .collect::<Result<_, _>>()?;
+    } else {
+        sweep.controllers = d::default_controllers(args.policy.is_some());
+    }
+    let grid = d::parse_speed_grid(&args.tuning_grid).map_err(err)?;
+    sweep.tuning = TuningSettings {
+        grid,
+        starts: args.tuning_starts,
+        ..TuningSettings::sweep()
+    };
+    sweep.jobs = args.jobs;
+    sweep.policy_label = args.policy.as_ref().map(|p| p.display().to_string());
+    let policy = args.policy.as_deref().map(load_policy).transpose()?;
+    let progress = Terminal::new(args.quiet);
+    let r = d::run_difficulty(cfg, &sweep, policy.as_ref(), &args.out, &progress).map_err(err)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| CliError::internal(e.to_string()))?
+        );
+    } else {
+        println!(
+            "difficulty: {} axes, {} starts per cell, {} cell(s) where high-search beats the tuned rule by >= {} points: {}/difficulty.md",
+            r.axes.len(), r.episodes, r.decisive_cells.len(), r.decisive_points, args.out.display()
+        );
+    }
+    Ok(())
+}
