@@ -5,8 +5,6 @@ use super::progress::Terminal;
 use super::{common_flag, experiment_error, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::difficulty as d;
-use highmpc::experiments::eval::ControllerSpec;
-use highmpc::experiments::tuning::TuningSettings;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -65,49 +63,31 @@ fn flag_of(field: &str) -> Option<&'static str> {
 
 pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
     let err = |e| experiment_error(e, flag_of);
-    let mut sweep = d::DifficultySweep::new(args.episodes, args.seed.unwrap_or(cfg.eval.seed));
-    if !args.axes.is_empty() {
-        sweep.axes = args
-            .axes
-            .iter()
-            .map(|a| a.parse())
-            .collect::<Result<_, _>>()
-            .map_err(err)?;
-    }
-    if !args.controllers.is_empty() {
-        let parse = |c: &String| {
-            c.parse::<ControllerSpec>()
-                .map_err(|e| CliError::input(e.to_string()))
-        };
-        sweep.controllers = args
-            .controllers
-            .iter()
-            .map(parse)
-            .collect::<Result<_, _>>()?;
-    } else {
-        sweep.controllers = d::default_controllers(args.policy.is_some());
-    }
-    let grid = d::parse_speed_grid(&args.tuning_grid).map_err(err)?;
-    sweep.tuning = TuningSettings {
-        grid,
-        starts: args.tuning_starts,
-        ..TuningSettings::sweep()
+    let text = d::SweepText {
+        axes: &args.axes,
+        controllers: &args.controllers,
+        with_policy: args.policy.is_some(),
+        grid: &args.tuning_grid,
+        tuning_starts: args.tuning_starts,
     };
+    let mut sweep = text
+        .sweep(args.episodes, args.seed.unwrap_or(cfg.eval.seed))
+        .map_err(err)?;
     sweep.jobs = args.jobs;
     sweep.policy_label = args.policy.as_ref().map(|p| p.display().to_string());
     let policy = args.policy.as_deref().map(load_policy).transpose()?;
     let progress = Terminal::new(args.quiet);
     let r = d::run_difficulty(cfg, &sweep, policy.as_ref(), &args.out, &progress).map_err(err)?;
-    if args.json {
-        println!(
+    match args.json {
+        true => println!(
             "{}",
             serde_json::to_string_pretty(&r).map_err(|e| CliError::internal(e.to_string()))?
-        );
-    } else {
-        println!(
-            "difficulty: {} axes, {} starts per cell, {} cell(s) where high-search beats the tuned rule by >= {} points: {}/difficulty.md",
-            r.axes.len(), r.episodes, r.decisive_cells.len(), r.decisive_points, args.out.display()
-        );
+        ),
+        false => println!(
+            "difficulty: {}: {}/difficulty.md",
+            r.summary(),
+            args.out.display()
+        ),
     }
     Ok(())
 }

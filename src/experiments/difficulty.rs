@@ -355,6 +355,55 @@ impl DifficultySweep {
     }
 }
 
+/// The sweep's options as text (the command line's), the rest as [`DifficultySweep::new`]:
+/// `axes` as `KEY=V1,V2,…` (none: [`DEFAULT_AXES`]), `controllers` by name (none:
+/// [`default_controllers`]`(with_policy)`), the tuned rule's `grid` as `MIN:MAX:STEP` and its
+/// tuning starts per candidate. Errors name the setting (`axis`, `controller`, `tuning.grid`).
+pub struct SweepText<'a> {
+    /// The axes.
+    pub axes: &'a [String],
+    /// The controllers.
+    pub controllers: &'a [String],
+    /// Whether a policy is given (then `high-mlp` is a default controller).
+    pub with_policy: bool,
+    /// The tuned rule's candidate speeds, `MIN:MAX:STEP` in m/s.
+    pub grid: &'a str,
+    /// The tuned rule's tuning starts per candidate.
+    pub tuning_starts: usize,
+}
+
+impl SweepText<'_> {
+    /// The sweep, with `episodes` starts per cell of `seed`.
+    pub fn sweep(&self, episodes: usize, seed: u64) -> Result<DifficultySweep, ExperimentError> {
+        let mut sweep = DifficultySweep::new(episodes, seed);
+        if !self.axes.is_empty() {
+            sweep.axes = self
+                .axes
+                .iter()
+                .map(|a| a.parse())
+                .collect::<Result<_, _>>()?;
+        }
+        sweep.controllers = if self.controllers.is_empty() {
+            default_controllers(self.with_policy)
+        } else {
+            let parse = |c: &String| {
+                c.parse::<ControllerSpec>()
+                    .map_err(|e| ExperimentError::setting("controller", e.input, e.expected))
+            };
+            self.controllers
+                .iter()
+                .map(parse)
+                .collect::<Result<_, _>>()?
+        };
+        sweep.tuning = TuningSettings {
+            grid: parse_speed_grid(self.grid)?,
+            starts: self.tuning_starts,
+            ..TuningSettings::sweep()
+        };
+        Ok(sweep)
+    }
+}
+
 /// The map's controllers: `high-search`, `standard`, `heuristic:tuned` and, with a policy,
 /// `high-mlp`.
 pub fn default_controllers(with_policy: bool) -> Vec<ControllerSpec> {
@@ -518,6 +567,21 @@ pub struct DifficultyResult {
     pub wall_time_s: f64,
     /// The effective configuration (TOML) the axes moved from.
     pub config: String,
+}
+
+impl DifficultyResult {
+    /// One line: the axes, the starts per cell and how many cells show `high-search` beating
+    /// the tuned rule decisively.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} axes, {} starts per cell, {} cell(s) where high-search beats the tuned rule by \
+             >= {} points with disjoint intervals",
+            self.axes.len(),
+            self.episodes,
+            self.decisive_cells.len(),
+            self.decisive_points
+        )
+    }
 }
 
 /// Checks the sweep, flies every cell (nominal first, then each axis's values), and writes

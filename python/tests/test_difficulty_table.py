@@ -1,0 +1,74 @@
+"""README's difficulty map (section "Where does the decision matter?") is the committed JSON:
+the part between the markers is exactly what tools/difficulty_table.py prints from
+docs/results/difficulty.json, and the tool refuses a JSON whose numbers disagree with each
+other. Standard library and pytest only (no highmpc import), so it runs in any environment."""
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TOOL = ROOT / "tools/difficulty_table.py"
+JSON = ROOT / "docs/results/difficulty.json"
+BEGIN = "<!-- difficulty_table.py: begin -->"
+END = "<!-- difficulty_table.py: end -->"
+
+
+def tool(*args):
+    return subprocess.run([sys.executable, str(TOOL), *args], capture_output=True, text=True)
+
+
+def test_readme_difficulty_section_is_the_committed_json():
+    out = tool(str(JSON))
+    assert out.returncode == 0, out.stderr
+    readme = (ROOT / "README.md").read_text()
+    assert readme.count(BEGIN) == 1 and readme.count(END) == 1
+    section = readme.split(BEGIN, 1)[1].split(END, 1)[0]
+    assert section.strip() == out.stdout.strip()
+
+
+def test_every_cell_flew_every_controller_from_the_same_number_of_starts():
+    d = json.loads(JSON.read_text())
+    cells = [d["nominal"]] + [p["cell"] for a in d["axes"] for p in a["points"]]
+    for cell in cells:
+        names = [c["name"] for c in cell["controllers"]]
+        assert names == d["controllers"]
+        assert {c["episodes"] for c in cell["controllers"]} == {d["episodes"]}
+        tuned = [c for c in cell["controllers"] if c["name"] == "heuristic:tuned"]
+        assert len(tuned) == 1 and tuned[0]["tuned_speed"] == tuned[0]["tuning"]["speed"]
+        assert tuned[0]["tuning"]["stream"] == d["tuning_stream"] != d["evaluation_stream"]
+    # Each axis holds the nominal cell once, by increasing x.
+    for a in d["axes"]:
+        xs = [p["x"] for p in a["points"]]
+        assert xs == sorted(xs) and sum(p["nominal"] for p in a["points"]) == 1
+
+
+def broken(tmp_path, edit):
+    d = copy.deepcopy(json.loads(JSON.read_text()))
+    edit(d)
+    p = tmp_path / "difficulty.json"
+    p.write_text(json.dumps(d))
+    return tool(str(p))
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.pop("seed"), "missing field(s) seed"),
+        (lambda d: d["nominal"]["controllers"][0].pop("pass_rate_ci95"), "nominal.controllers[0]: missing field(s) pass_rate_ci95"),
+        (lambda d: d["axes"][0]["points"][0]["cell"]["controllers"][0]["miss_m"].pop("median"), "axes[0].points[0].cell.controllers[0].miss_m: missing field(s) median"),
+        (lambda d: d["nominal"]["controllers"].pop(1), "nominal: no controller(s)"),
+        (lambda d: d["nominal"]["controllers"][0]["failed_episodes"].append(10**6), "disagree"),
+        (lambda d: d["nominal"]["margins"][0]["paired"].__setitem__("only_first_passed", 99), "nominal.margins[0].paired: disagrees"),
+        (lambda d: d["nominal"]["margins"][0].__setitem__("points", 55.0), "nominal.margins[0]: points"),
+        (lambda d: d["decisive_cells"].append("made up"), "decisive_cells"),
+    ],
+)
+def test_the_tool_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
+    out = broken(tmp_path, edit)
+    assert out.returncode != 0 and out.stdout == ""
+    assert message in out.stderr, out.stderr
