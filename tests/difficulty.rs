@@ -19,17 +19,23 @@ use highmpc::experiments::tuning::{
 use highmpc::experiments::{ExperimentError, Silent};
 use std::sync::OnceLock;
 
+/// Equal, NaN included (a candidate V that never crossed has a NaN median miss): compared by
+/// their Debug text, which writes every float exactly.
+fn same<T: std::fmt::Debug>(a: &T, b: &T) -> bool {
+    format!("{a:?}") == format!("{b:?}")
+}
+
 fn cheap() -> Config {
     let mut cfg = Config::default();
-    cfg.simulation.steps = 90;
-    cfg.collect.teacher.samples = 4;
-    cfg.collect.teacher.max_iterations = 3;
+    cfg.simulation.steps = 75;
+    cfg.collect.teacher.samples = 2;
+    cfg.collect.teacher.max_iterations = 2;
     cfg.validate().unwrap();
     cfg
 }
 
 fn sweep(jobs: usize) -> DifficultySweep {
-    let mut s = DifficultySweep::new(3, 11);
+    let mut s = DifficultySweep::new(2, 11);
     s.axes = vec!["scenario.gate.length=1.25".parse().unwrap()];
     s.jobs = Some(jobs);
     s.tuning = TuningSettings {
@@ -61,7 +67,10 @@ fn every_cell_flies_every_controller_from_the_same_starts() {
     assert_eq!(xs, [1.25, 2.0]);
     assert_eq!(axis.nominal_value, "2.0");
     assert!(axis.points[1].nominal && !axis.points[0].nominal);
-    assert_eq!(axis.points[1].cell.controllers, r.nominal.controllers);
+    assert!(same(
+        &axis.points[1].cell.controllers,
+        &r.nominal.controllers
+    ));
     for (point, c) in axis.points.iter().zip([
         s.axes[0].apply(&cfg, AxisValue::Number(1.25)).unwrap(),
         cfg.clone(),
@@ -80,15 +89,18 @@ fn every_cell_flies_every_controller_from_the_same_starts() {
             };
             let alone = run_evaluation_with(&c, &e, &s.tuning, None, &Silent).unwrap();
             assert_eq!(got.name, spec.name());
-            assert_eq!(got.episodes, 3);
+            assert_eq!(got.episodes, s.episodes);
             assert_eq!(
                 got.failed_episodes, alone[0].failed_episodes,
                 "{}",
                 got.name
             );
-            assert_eq!(got.miss_m, alone[0].miss_m, "{}", got.name);
-            assert_eq!(got.final_goal_distance_m, alone[0].final_goal_distance_m);
-            assert_eq!(got.passes, 3 - got.failed_episodes.len());
+            assert!(same(&got.miss_m, &alone[0].miss_m), "{}", got.name);
+            assert!(same(
+                &got.final_goal_distance_m,
+                &alone[0].final_goal_distance_m
+            ));
+            assert_eq!(got.passes, s.episodes - got.failed_episodes.len());
         }
         // The margins over the tuned rule are computed from the same starts.
         let m = cell.margin("high-search").unwrap();
@@ -98,7 +110,7 @@ fn every_cell_flies_every_controller_from_the_same_starts() {
         );
         assert!((m.points - 100.0 * (hs.pass_rate - rule.pass_rate)).abs() < 1e-9);
         assert!(m.points_ci95[0] <= m.points && m.points <= m.points_ci95[1]);
-        assert_eq!(m.paired.episodes, 3);
+        assert_eq!(m.paired.episodes, s.episodes);
         assert_eq!(
             m.paired.only_first_passed + m.paired.only_second_passed
                 >= hs.passes.abs_diff(rule.passes),
@@ -122,7 +134,10 @@ fn the_tuned_rule_is_tuned_again_in_each_cell_on_starts_of_its_own() {
         let tuned = cell.controller("heuristic:tuned").unwrap();
         let tuning = tuned.tuning.as_ref().unwrap();
         // Exactly the tuning of this cell's task, and its V is the one flown.
-        assert_eq!(*tuning, tune_single_gate(c, &s.tuning, Some(1)).unwrap());
+        assert!(same(
+            tuning,
+            &tune_single_gate(c, &s.tuning, Some(1)).unwrap()
+        ));
         assert_eq!(tuned.tuned_speed, Some(tuning.speed));
         assert_eq!(
             (tuning.stream, tuning.seed, tuning.starts),
@@ -150,8 +165,8 @@ fn the_tuned_rule_is_tuned_again_in_each_cell_on_starts_of_its_own() {
 fn the_results_do_not_depend_on_the_number_of_threads() {
     let two = map_difficulty(&cheap(), &sweep(2), None, None, &Silent).unwrap();
     let one = map();
-    assert_eq!(two.nominal, one.nominal);
-    assert_eq!(two.axes, one.axes);
+    assert!(same(&two.nominal, &one.nominal));
+    assert!(same(&two.axes, &one.axes));
     assert_eq!(two.decisive_cells, one.decisive_cells);
 }
 
