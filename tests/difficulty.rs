@@ -111,10 +111,9 @@ fn every_cell_flies_every_controller_from_the_same_starts() {
         assert!((m.points - 100.0 * (hs.pass_rate - rule.pass_rate)).abs() < 1e-9);
         assert!(m.points_ci95[0] <= m.points && m.points <= m.points_ci95[1]);
         assert_eq!(m.paired.episodes, s.episodes);
-        assert_eq!(
+        assert!(
             m.paired.only_first_passed + m.paired.only_second_passed
-                >= hs.passes.abs_diff(rule.passes),
-            true
+                >= hs.passes.abs_diff(rule.passes)
         );
         assert_eq!(m.decisive, m.disjoint && m.points >= 10.0);
     }
