@@ -387,8 +387,10 @@ impl SweepText<'_> {
             default_controllers(self.with_policy)
         } else {
             let parse = |c: &String| {
-                c.parse::<ControllerSpec>()
-                    .map_err(|e| ExperimentError::setting("controller", e.input, e.expected))
+                c.parse::<ControllerSpec>().map_err(|e| {
+                    let expected = e.expected.strip_prefix("expected ").unwrap_or(e.expected);
+                    ExperimentError::setting("controller", e.input, expected)
+                })
             };
             self.controllers
                 .iter()
