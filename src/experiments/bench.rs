@@ -730,3 +730,137 @@ fn kernel_benches(mpc: &GateMpc, solver: &Solver<10, 4>, rounds: usize) -> Vec<K
     );
     rows
 }
+
+/// `s` with `args` appended (`push_line!` adds a newline).
+macro_rules! push {
+    ($s:expr, $($arg:tt)*) => {{
+        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
+    }};
+}
+macro_rules! push_line {
+    ($s:expr, $($arg:tt)*) => {{
+        push!($s, $($arg)*);
+        $s.push('\n');
+    }};
+}
+
+/// The note of a kernel's row: what its time is the median of.
+fn kernel_note(sweeps: usize, intervals: usize) -> String {
+    format!("per interval (median of {sweeps} sweeps over {intervals})")
+}
+
+impl BenchReport {
+    /// The JSON of `highmpc bench --json`.
+    pub fn json(&self) -> serde_json::Value {
+        let mut v: Vec<_> = self
+        .solves
+        .iter()
+        .map(|r| serde_json::json!({"name": r.name, "median_ms": r.median_ms, "p95_ms": r.p95_ms, "note": r.note}))
+        .collect();
+        v.extend(self.kernels.iter().map(|k| {
+            // The milliseconds and the note of earlier versions, plus the microseconds.
+            serde_json::json!({
+                "name": k.name,
+                "median_ms": k.median_us * 1e-3,
+                "p95_ms": k.p95_us * 1e-3,
+                "note": format!("{:.3} µs {}", k.median_us, kernel_note(k.sweeps, k.intervals)),
+                "median_us": k.median_us,
+                "p95_us": k.p95_us,
+                "sweeps": k.sweeps,
+                "intervals": k.intervals,
+            })
+        }));
+        let profiles: Vec<_> = self
+            .profiles
+            .iter()
+            .map(|p| {
+                let parts: serde_json::Map<String, serde_json::Value> = p
+                    .parts_us
+                    .iter()
+                    .map(|(n, us)| (n.to_string(), serde_json::json!(us)))
+                    .collect();
+                serde_json::json!({
+                    "name": p.name,
+                    "solves": p.solves,
+                    "runs": p.runs,
+                    "iterations": p.iterations,
+                    "us_per_iteration": parts,
+                    "total_us_per_iteration": p.total_us,
+                    "median_ms": p.median_ms,
+                })
+            })
+            .collect();
+        serde_json::json!({ "benchmarks": v, "profiles": profiles, "machine": self.machine })
+    }
+
+    /// The tables of `highmpc bench`.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let m = &self.machine;
+        push_line!(
+            s,
+            "machine: {}, {} cores, {} GiB, {}, kernels {}",
+            m.cpu_model,
+            m.cores,
+            m.memory_gib.map_or("?".into(), |g| g.to_string()),
+            m.os,
+            m.kernels
+        );
+        s.push('\n');
+        push_line!(
+            s,
+            "{:<34} {:>10} {:>10}  note",
+            "benchmark",
+            "median ms",
+            "p95 ms"
+        );
+        for r in &self.solves {
+            push_line!(
+                s,
+                "{:<34} {:>10.3} {:>10.3}  {}",
+                r.name,
+                r.median_ms,
+                r.p95_ms,
+                r.note
+            );
+        }
+        if let Some(first) = self.profiles.first() {
+            s.push('\n');
+            push!(s, "{:<40}", "µs per Newton iteration");
+            for (n, _) in &first.parts_us {
+                push!(s, " {n:>13}");
+            }
+            push_line!(s, " {:>9}  note", "total");
+            for p in &self.profiles {
+                push!(s, "{:<40}", p.name);
+                for (_, us) in &p.parts_us {
+                    push!(s, " {us:>13.1}");
+                }
+                push_line!(
+                s,
+                " {:>9.1}  {} iterations in {} solves, median of {} runs per solve ({:.3} ms median solve, profiling on)",
+                p.total_us, p.iterations, p.solves, p.runs, p.median_ms
+            );
+            }
+        }
+        s.push('\n');
+        push_line!(
+            s,
+            "{:<34} {:>10} {:>10}  note",
+            "kernel",
+            "median µs",
+            "p95 µs"
+        );
+        for k in &self.kernels {
+            push_line!(
+                s,
+                "{:<34} {:>10.3} {:>10.3}  {}",
+                k.name,
+                k.median_us,
+                k.p95_us,
+                kernel_note(k.sweeps, k.intervals)
+            );
+        }
+        s
+    }
+}
