@@ -495,7 +495,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
 #[test]
 fn real_time_iteration_flies_through_the_gate() {
     use highmpc::model::{rk4_step, ContinuousModel};
-    use highmpc::task::sim::detect_crossing;
+    use highmpc::task::detect_crossing;
     for step in [1.0, 0.3] {
         let c = Case::fixed_start();
         let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();

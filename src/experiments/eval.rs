@@ -3,6 +3,11 @@
 
 use super::error::{create_dir, write_err, ExperimentError};
 use super::figures::{flight_of, write_flight};
+pub(crate) use super::flight::evaluation_rng;
+pub use super::flight::{
+    evaluation_starts, fly, perturbation_seed, with_estimators, ClosedLoop, ControllerSpec,
+    DistanceHeuristic, ParseControllerError, EVALUATION_STREAM, HEURISTIC_SPEED,
+};
 use super::progress::Progress;
 pub use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
@@ -10,121 +15,9 @@ use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
-use crate::solver::SolverSettings;
-use crate::task::estimation::EstimationSettings;
-use crate::task::track::{
-    CountdownPolicy, HeuristicPolicy, StandardPolicy, TrackDecision, TrackMpc, TrackPolicy,
-};
-use crate::task::{
-    run_perturbed_episode, EpisodeResult, FlightController, GateMpc, GateState, Perturbation,
-    SimConfig, StartDistribution, State, TeacherPolicy, TeacherSettings,
-};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use crate::task::{EpisodeResult, GateMpc, GateState, StartDistribution, State};
 use rayon::prelude::*;
 use std::path::Path;
-use std::str::FromStr;
-
-/// A high-level controller of the evaluation.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum ControllerSpec {
-    /// `high-mlp`: the MLP predicts `t_tra` every step.
-    HighMlp,
-    /// `high-search`: Algorithm 1 online at every step (the teacher).
-    HighSearch,
-    /// `standard`: `w_k = 1`.
-    Standard,
-    /// `countdown:T`: `t_tra = max(T − t, 0)`.
-    Countdown(f64),
-    /// `heuristic[:V]`: `t_tra` = the distance to the gate (on a track: the path through the
-    /// gates ahead) over an average speed `V` \[m/s\] (default 3).
-    Heuristic(f64),
-    /// `heuristic:tuned`: the heuristic with the `V` that passes most often on tuning starts of
-    /// the same world ([`super::tuning`]); the evaluation resolves it to `heuristic:V` before
-    /// flying.
-    HeuristicTuned,
-}
-
-/// The heuristic's default average speed \[m/s\].
-pub const HEURISTIC_SPEED: f64 = 3.0;
-
-impl ControllerSpec {
-    /// The controller's name (`high-mlp`, `high-search`, `standard`, `countdown:T`); parsed
-    /// back by [`FromStr`].
-    pub fn name(&self) -> String {
-        match self {
-            ControllerSpec::HighMlp => "high-mlp".into(),
-            ControllerSpec::HighSearch => "high-search".into(),
-            ControllerSpec::Standard => "standard".into(),
-            ControllerSpec::Countdown(t) => format!("countdown:{t}"),
-            ControllerSpec::Heuristic(v) if *v == HEURISTIC_SPEED => "heuristic".into(),
-            ControllerSpec::Heuristic(v) => format!("heuristic:{v}"),
-            ControllerSpec::HeuristicTuned => "heuristic:tuned".into(),
-        }
-    }
-}
-
-/// A controller name that does not parse.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("controller `{input}`: {expected}")]
-pub struct ParseControllerError {
-    /// The text given.
-    pub input: String,
-    /// What is accepted.
-    pub expected: &'static str,
-}
-
-impl FromStr for ControllerSpec {
-    type Err = ParseControllerError;
-    fn from_str(s: &str) -> Result<Self, ParseControllerError> {
-        let err = |expected| ParseControllerError {
-            input: s.to_string(),
-            expected,
-        };
-        match s {
-            "high-mlp" => Ok(Self::HighMlp),
-            "high-search" => Ok(Self::HighSearch),
-            "standard" => Ok(Self::Standard),
-            "heuristic" => Ok(Self::Heuristic(HEURISTIC_SPEED)),
-            "heuristic:tuned" => Ok(Self::HeuristicTuned),
-            _ if s.starts_with("heuristic:") => match s["heuristic:".len()..].parse::<f64>() {
-                Ok(v) if v.is_finite() && v > 0.0 => Ok(Self::Heuristic(v)),
-                _ => Err(err(
-                    "heuristic:V needs an average speed V in m/s > 0 (or heuristic:tuned)",
-                )),
-            },
-            _ => match s.strip_prefix("countdown:") {
-                // A parse rule only: the bound of T is the configured horizon's, checked by
-                // ControllerSpec::validate.
-                Some(t) => match t.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v >= 0.0 => Ok(Self::Countdown(v)),
-                    _ => Err(err("countdown:T needs T in seconds >= 0")),
-                },
-                None => Err(err(
-                    "expected high-mlp, high-search, standard, countdown:T, heuristic[:V] or \
-                     heuristic:tuned",
-                )),
-            },
-        }
-    }
-}
-
-impl ControllerSpec {
-    /// Checks the controller against an MPC whose longest traversal time is `t_max` \[s\]:
-    /// `countdown:T` starts at `t_tra = T`, so `T` must lie within `[0, t_max]`.
-    pub fn validate(&self, t_max: f64) -> Result<(), ExperimentError> {
-        match *self {
-            ControllerSpec::Countdown(t) if !(t.is_finite() && (0.0..=t_max).contains(&t)) => {
-                Err(ExperimentError::setting(
-                    "controller",
-                    self.name(),
-                    format!("countdown:T with T in seconds within [0, {t_max}]"),
-                ))
-            }
-            _ => Ok(()),
-        }
-    }
-}
 
 /// One controller's statistics over the evaluation's episodes.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -172,152 +65,6 @@ pub struct ControllerReport {
     /// `heuristic:tuned` only: its tuning (grid, passes per `V`, seed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tuning: Option<TuningResult>,
-}
-
-/// The ChaCha stream of evaluation starts. Data collection draws its starts from stream 0 of
-/// other keys: the two never share a start, whatever their seeds.
-pub const EVALUATION_STREAM: u64 = 1;
-
-/// The starts of an evaluation: `episodes` random starts from `seed` (the same for every
-/// controller), drawn from [`EVALUATION_STREAM`], disjoint from any collection's.
-pub fn evaluation_starts(
-    dist: &StartDistribution,
-    seed: u64,
-    episodes: usize,
-) -> Vec<(State, GateState)> {
-    let mut rng = evaluation_rng(seed);
-    (0..episodes).map(|_| dist.sample(&mut rng)).collect()
-}
-
-/// The random stream an evaluation of `seed` draws its starts from (single gate and tracks).
-pub(crate) fn evaluation_rng(seed: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(EVALUATION_STREAM);
-    rng
-}
-
-/// How the closed loop runs: the simulation, the loop's MPC solver, and the teacher (for
-/// `high-search`).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ClosedLoop {
-    /// Simulation settings.
-    pub sim: SimConfig,
-    /// Settings of the loop's MPC solves.
-    pub solver: SolverSettings,
-    /// The teacher's settings (Algorithm 1 online).
-    pub teacher: TeacherSettings,
-    /// How the simulated world differs from the MPC's model (nominal by default).
-    pub perturbation: Perturbation,
-    /// The controller's online estimators (all off by default).
-    pub estimation: EstimationSettings,
-}
-
-impl ClosedLoop {
-    /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`,
-    /// `[perturbation]`, `[estimation]` with the world's delay as the known one when it sets
-    /// none).
-    pub fn from_config(cfg: &Config) -> Self {
-        Self {
-            sim: cfg.simulation.clone(),
-            solver: cfg.solver.clone(),
-            teacher: cfg.teacher_settings(),
-            perturbation: cfg.perturbation,
-            estimation: cfg.estimation.with_known_delay(cfg.perturbation.delay),
-        }
-    }
-}
-
-/// `controller` in a loop of period `step` with the estimators `estimation` switches on; an
-/// invalid setting is an error naming its `estimation.*` field.
-pub fn with_estimators(
-    controller: FlightController,
-    step: f64,
-    estimation: &EstimationSettings,
-) -> Result<FlightController, ExperimentError> {
-    controller
-        .with_period(step)
-        .with_estimation(estimation)
-        // The configuration's check already ran these; a configuration built in code may not.
-        .map_err(|e| {
-            ExperimentError::setting(
-                "estimation",
-                format!("{} = {}", e.path, e.value),
-                e.expected,
-            )
-        })
-}
-
-/// The seed of episode `i`'s perturbation draws in an evaluation of seed `seed`: a function of
-/// the two alone, so every controller meets the same wind and noise.
-pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
-    crate::experiments::collect::episode_seed(seed ^ 0x0005_EED0_FA1F, i)
-}
-
-/// Flies one controller from one start (`seed`: the perturbation's draws, see
-/// [`perturbation_seed`]).
-pub fn fly(
-    mpc: &GateMpc,
-    spec: ControllerSpec,
-    policy: Option<&MlpPolicy>,
-    setup: &ClosedLoop,
-    start: (State, GateState),
-    seed: u64,
-) -> Result<EpisodeResult, ExperimentError> {
-    let (teacher, sim) = (&setup.teacher, &setup.sim);
-    let controller = FlightController::single_gate(mpc.config(), setup.solver.clone())?;
-    let controller = with_estimators(controller, sim.step, &setup.estimation)?;
-    let p = &setup.perturbation;
-    let run = |hl: &mut dyn TrackPolicy| run_perturbed_episode(controller, hl, start, sim, p, seed);
-    Ok(match spec {
-        ControllerSpec::HighMlp => {
-            let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
-                controller: spec.name(),
-            })?;
-            run(&mut p.clone())
-        }
-        ControllerSpec::HighSearch => run(&mut TeacherPolicy::new(mpc, teacher.clone())),
-        ControllerSpec::Standard => run(&mut StandardPolicy),
-        ControllerSpec::Countdown(t) => run(&mut CountdownPolicy { times: vec![t] }),
-        ControllerSpec::HeuristicTuned => {
-            return Err(ExperimentError::setting(
-                "controller",
-                spec.name(),
-                "a controller to fly: heuristic:tuned is tuned first (run_evaluation resolves it \
-                 to heuristic:V)",
-            ))
-        }
-        ControllerSpec::Heuristic(speed) => run(&mut DistanceHeuristic {
-            speed,
-            t_max: mpc.config().max_traversal_time(),
-        }),
-    })
-}
-
-/// The single gate's distance/speed heuristic: the track rule's `t_tra = |p − p_gate| / V`
-/// ([`HeuristicPolicy`]), clipped to `[0, t_max]`.
-#[derive(Clone, Copy, Debug)]
-pub struct DistanceHeuristic {
-    /// The average speed `V` \[m/s\].
-    pub speed: f64,
-    /// The longest traversal time \[s\].
-    pub t_max: f64,
-}
-
-impl TrackPolicy for DistanceHeuristic {
-    fn decide(
-        &mut self,
-        mpc: &TrackMpc,
-        _t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        let mut times = HeuristicPolicy { speed: self.speed }.times(mpc, quad, gates, next);
-        for t in &mut times {
-            *t = t.clamp(0.0, self.t_max);
-        }
-        TrackDecision::high(&times)
-    }
 }
 
 /// Evaluates one controller over `starts`, episodes in parallel on the current rayon pool.

@@ -8,6 +8,7 @@
 //! - [`collect`] (settings, episodes) and [`collection`] (the resumable, sharded run and its
 //!   manifest): Algorithm 2's data collection.
 //! - [`train`]: the MLP from a folder of datasets.
+//! - [`flight`]: one flight of one controller (the controllers' names, the loop's settings).
 //! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
 //! - [`difficulty`]: the map of task parameters where the traversal time's choice matters.
@@ -26,6 +27,7 @@ pub mod difficulty;
 pub mod error;
 pub mod eval;
 pub mod figures;
+pub mod flight;
 pub mod progress;
 pub mod reproduce;
 pub mod robustness;

@@ -3,8 +3,10 @@
 //! miss) of `standard`, `heuristic` and `high-search` from the same random starts.
 
 use super::error::ExperimentError;
-use super::eval::{evaluation_rng, ControllerSpec, Quantiles};
+pub use super::flight::track_sim;
+use super::flight::{evaluation_rng, ControllerSpec};
 use super::progress::Progress;
+use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
@@ -14,7 +16,6 @@ use crate::task::estimation::EstimationSettings;
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
-use crate::task::sim::SimConfig;
 use crate::task::track::sim::gate_crossing;
 use crate::task::track::TrackDecision;
 use crate::task::track::{
@@ -284,13 +285,6 @@ pub fn track_start(
         start = track.sample_start(&cfg.scenario.start, &mut rng);
     }
     start
-}
-
-/// The closed-loop settings of a track: the configured ones, the episode the track's length.
-pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
-    let mut sim = cfg.simulation.clone();
-    sim.steps = ((track.duration / sim.step).round() as usize).max(1);
-    sim
 }
 
 /// One gate's statistics over a controller's episodes.

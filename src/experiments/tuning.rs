@@ -9,7 +9,7 @@
 
 use super::collect::episode_seed;
 use super::error::ExperimentError;
-use super::eval::{fly, ClosedLoop, ControllerSpec};
+use super::flight::{fly, track_sim, ClosedLoop, ControllerSpec};
 use super::stats::{median, sort};
 use crate::config::Config;
 use crate::task::controller::FlightController;
@@ -326,7 +326,7 @@ pub fn tune_track_heuristic(
 ) -> Result<TuningResult, ExperimentError> {
     tuning.validate()?;
     let starts = track_tuning_starts(cfg, track, tuning.seed, tuning.starts);
-    let sim = super::track::track_sim(cfg, track);
+    let sim = track_sim(cfg, track);
     fly_grid(tuning, *perturbation, |v, i| {
         let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
         let mut policy = HeuristicPolicy { speed: v };

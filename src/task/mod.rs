@@ -2,6 +2,7 @@
 
 pub mod case;
 pub mod controller;
+pub mod episode;
 pub mod estimation;
 pub mod mpc;
 pub mod observation;
@@ -15,6 +16,7 @@ pub mod track;
 
 pub use case::{Case, CaseError};
 pub use controller::{Command, ControlError, FlightController};
+pub use episode::{detect_crossing, gate_frame_offset, run_episode, run_perturbed_episode};
 pub use mpc::{
     upright_hover_guess, GateMpc, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
     Weighting,
@@ -27,8 +29,8 @@ pub use reward::{
 };
 pub use sensitivity::{GateParameter, GateSensitivityError, SensitivityName};
 pub use sim::{
-    random_start, run_episode, run_perturbed_episode, Crossing, Decision, EpisodeResult, SimConfig,
-    StartDistribution, StepRecord, StepReward,
+    random_start, Crossing, Decision, EpisodeResult, SimConfig, StartDistribution, StepRecord,
+    StepReward,
 };
 pub use smooth_reward::{smooth_reward, GateGradientOracle};
 pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};

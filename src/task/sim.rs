@@ -6,11 +6,7 @@
 //! ([`FlightController::single_gate`]); this module holds the single gate's policies, records
 //! and starts, and [`run_episode`], which flies them through that loop.
 
-use super::controller::FlightController;
-use super::mpc::{GateMpc, GateState, Input, Mode, MpcConfig, State, Weighting};
-use super::perturbation::Perturbation;
-use super::track::sim::gate_crossing;
-use super::track::{TrackDecision, TrackGate, TrackLoop, TrackPolicy};
+use super::mpc::{GateState, Input, Mode, MpcConfig, State, Weighting};
 use crate::solver::SolveStatus;
 use rand::Rng;
 use std::time::Duration;
@@ -208,24 +204,6 @@ pub const GATE_HALF_WIDTH: f64 = 0.5;
 /// Gate opening half-height along the cord \[m\].
 pub const GATE_HALF_HEIGHT: f64 = 0.25;
 
-/// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
-pub fn gate_frame_offset(mpc: &GateMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
-    TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]).offset(quad_position, gate)
-}
-
-/// Detects the first crossing of the gate plane between two consecutive steps (the track's
-/// test, [`gate_crossing`], on `mpc`'s gate).
-pub fn detect_crossing(
-    mpc: &GateMpc,
-    t0: f64,
-    step: f64,
-    before: (&State, &GateState),
-    after: (&State, &GateState),
-) -> Option<Crossing> {
-    let gate = TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]);
-    gate_crossing(&gate, t0, step, before, after)
-}
-
 crate::schema! {
 /// The distribution of random episode starts (docs/problem.md §4; the reference code's, the
 /// default): uniform ranges `[lo, hi)` for position, velocity components and the gate state
@@ -322,83 +300,6 @@ impl StartDistribution {
 /// A random start from docs/problem.md §4's distribution.
 pub fn random_start(rng: &mut impl Rng) -> (State, GateState) {
     StartDistribution::default().sample(rng)
-}
-
-impl From<Decision> for TrackDecision {
-    fn from(d: Decision) -> Self {
-        match d {
-            Decision::Standard => TrackDecision::Standard,
-            Decision::High { traversal_time } => TrackDecision::high(&[traversal_time]),
-        }
-    }
-}
-
-impl Decision {
-    /// The one-gate decision of a track decision: its first traversal time (standard MPC when
-    /// it has none).
-    pub fn of_track(d: &TrackDecision) -> Self {
-        match d.traversal_times().first() {
-            Some(&traversal_time) => Decision::High { traversal_time },
-            None => Decision::Standard,
-        }
-    }
-}
-
-/// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
-/// decides and `controller` (reset first; [`FlightController::single_gate`] for the paper's
-/// task) solves the MPC warm and commands the input the plant applies for one step.
-pub fn run_episode(
-    controller: FlightController,
-    policy: &mut dyn TrackPolicy,
-    start: (State, GateState),
-    cfg: &SimConfig,
-) -> EpisodeResult {
-    run_perturbed_episode(controller, policy, start, cfg, &Perturbation::default(), 0)
-}
-
-/// [`run_episode`] in a world perturbed by `perturbation` (its random draws seeded by `seed`):
-/// the policy and the MPC see the measured state; the records hold the true one. The loop is
-/// the track's ([`TrackLoop`]) on the controller's one-gate track.
-pub fn run_perturbed_episode(
-    controller: FlightController,
-    policy: &mut dyn TrackPolicy,
-    start: (State, GateState),
-    cfg: &SimConfig,
-    perturbation: &Perturbation,
-    seed: u64,
-) -> EpisodeResult {
-    let mut lp = TrackLoop::new(controller, (start.0, vec![start.1]), cfg.clone())
-        .perturbed(perturbation, seed);
-    let mut steps = Vec::with_capacity(cfg.steps);
-    for _ in 0..cfg.steps {
-        let (t, quad, gate) = (lp.time(), lp.quad(), lp.gates()[0]);
-        let command = lp.step_with(policy);
-        let plan = if cfg.record_plans {
-            lp.controller().solver().states().to_vec()
-        } else {
-            Vec::new()
-        };
-        steps.push(StepRecord {
-            t,
-            quad,
-            gate,
-            input: command.input,
-            decision: Decision::of_track(&command.decision),
-            status: command.status,
-            iterations: command.iterations,
-            policy_time: command.policy_time,
-            solve_time: command.solve_time,
-            plan,
-        });
-    }
-    EpisodeResult {
-        steps,
-        final_quad: lp.quad(),
-        final_gate: lp.gates()[0],
-        crossing: lp.crossings()[0],
-        failures: lp.control_stats().failures,
-        recovered: lp.control_stats().recovered,
-    }
 }
 
 #[cfg(test)]

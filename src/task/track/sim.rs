@@ -651,8 +651,9 @@ pub fn run_track_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::task::episode::run_episode;
     use crate::task::mpc::MpcConfig;
-    use crate::task::sim::{run_episode, StartDistribution};
+    use crate::task::sim::StartDistribution;
     use crate::task::track::Track;
 
     #[test]
