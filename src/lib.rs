@@ -65,5 +65,6 @@ pub mod param;
 #[cfg(feature = "full")]
 pub mod plot;
 pub mod policy;
+pub mod simd;
 pub mod solver;
 pub mod task;

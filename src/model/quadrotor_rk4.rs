@@ -491,7 +491,7 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
             ) -> SVector<f64, NX> {
                 m.second_order(x, u, lambda, d)
             }
-            if crate::solver::avx2_fma() {
+            if crate::simd::avx2_fma() {
                 // SAFETY: the processor has AVX2 and FMA (checked just above).
                 return unsafe { wide(self, x, u, lambda, d) };
             }

@@ -1015,7 +1015,7 @@ fn stage_sum<const NX: usize, const NU: usize>(
         ) -> f64 {
             sum(next, d)
         }
-        if super::simd::avx2_fma() {
+        if crate::simd::avx2_fma() {
             // SAFETY: the processor has AVX2 and FMA (checked just above).
             return unsafe { wide(next, d) };
         }

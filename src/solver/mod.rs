@@ -15,9 +15,7 @@ mod ipm;
 mod iterate;
 mod kernels;
 pub mod riccati;
-mod simd;
-pub(crate) use simd::avx2_fma;
-pub use simd::kernel_instruction_set;
+pub use crate::simd::kernel_instruction_set;
 mod workspace;
 
 pub use ipm::{

@@ -196,7 +196,7 @@ pub fn factorize<const NX: usize, const NU: usize>(
         ) -> Result<(), NotPositiveDefinite> {
             factorize_impl(intervals, nodes, delta)
         }
-        if super::simd::avx2_fma() {
+        if crate::simd::avx2_fma() {
             // SAFETY: the processor has AVX2 and FMA (checked just above).
             return unsafe { wide(intervals, nodes, delta) };
         }
@@ -282,7 +282,7 @@ macro_rules! wide_or_baseline {
             fn wide<const NX: usize, const NU: usize>($($arg: $ty),*) -> $ret {
                 $imp::<$($c),*>($($arg),*)
             }
-            if super::simd::avx2_fma() {
+            if crate::simd::avx2_fma() {
                 // SAFETY: the processor has AVX2 and FMA (checked just above).
                 return unsafe { wide::<$($c),*>($($arg),*) };
             }

@@ -1,4 +1,5 @@
-//! Runtime choice of the instruction set for the hot kernels.
+//! Runtime choice of the instruction set for the hot kernels (the model's derivatives and the
+//! solver's Riccati sweep, both beneath this module's users).
 //!
 //! The portable build targets x86-64's baseline (SSE2: two `f64` lanes). The Riccati sweep and
 //! the quadrotor's closed-form derivatives (`QuadrotorRk4::linearize_second_order`) are
