@@ -22,20 +22,13 @@
 //! what the archive on disk actually holds. Errors name the file, the member, what was found and
 //! what was expected.
 
-use npyz::WriterBuilder;
+use crate::io::npz::{NpzError, NpzReader, NpzWriter};
 use std::fs;
-use std::io::{self, Cursor, Read};
+use std::io;
 use std::path::{Path, PathBuf};
-use zip::write::SimpleFileOptions;
-use zip::CompressionMethod;
 
 /// The arrays of a dataset file, in the order they are written.
 pub const ARRAY_NAMES: [&str; 6] = ["obs", "t_tra", "episode", "step", "quad", "gate"];
-
-/// Longest `.npy` header read: numpy's own limit (`max_header_size`); numpy writes 128 bytes.
-const MAX_HEADER_LEN: usize = 10_000;
-/// Deepest bracket nesting read in a `.npy` header; numpy's `{…, 'shape': (n, 9), }` has 2.
-const MAX_HEADER_NESTING: usize = 4;
 
 /// A failure to read, validate or write a dataset; every message names the file and, where it
 /// applies, the array and what is wrong with it.
@@ -93,6 +86,23 @@ pub enum DatasetError {
         /// The folder.
         dir: PathBuf,
     },
+}
+
+impl DatasetError {
+    /// An `.npz` codec error of the file `path`.
+    pub(crate) fn of_npz(path: &Path, e: NpzError) -> Self {
+        let path = path.to_path_buf();
+        match e {
+            NpzError::Io(source) => DatasetError::Io { path, source },
+            NpzError::Archive(message) => DatasetError::Archive { path, message },
+            NpzError::Missing(array) => DatasetError::MissingArray { path, array },
+            NpzError::Array(array, message) => DatasetError::Array {
+                path,
+                array,
+                message,
+            },
+        }
+    }
 }
 
 /// One recorded sample: the network's input and label plus the state it came from.
@@ -240,57 +250,31 @@ impl Dataset {
     /// timestamp, so equal datasets give identical files.
     fn npz_bytes(&self) -> io::Result<Vec<u8>> {
         let n = self.len() as u64;
-        let options = SimpleFileOptions::default().compression_method(CompressionMethod::Stored);
-        let mut zip = zip::ZipWriter::new(Cursor::new(Vec::new()));
-        let entry = |zip: &mut zip::ZipWriter<Cursor<Vec<u8>>>, name: &str| {
-            zip.start_file(format!("{name}.npy"), options)
-                .map_err(io::Error::other)
-        };
-        entry(&mut zip, "obs")?;
-        write_npy(&mut zip, &[n, 9], self.obs.iter().flatten().copied())?;
-        entry(&mut zip, "t_tra")?;
-        write_npy(&mut zip, &[n], self.t_tra.iter().copied())?;
-        entry(&mut zip, "episode")?;
-        write_npy(&mut zip, &[n], self.episode.iter().copied())?;
-        entry(&mut zip, "step")?;
-        write_npy(&mut zip, &[n], self.step.iter().copied())?;
-        entry(&mut zip, "quad")?;
-        write_npy(&mut zip, &[n, 10], self.quad.iter().flatten().copied())?;
-        entry(&mut zip, "gate")?;
-        write_npy(&mut zip, &[n, 2], self.gate.iter().flatten().copied())?;
-        let cursor = zip.finish().map_err(io::Error::other)?;
-        Ok(cursor.into_inner())
+        let mut npz = NpzWriter::new();
+        npz.array("obs", &[n, 9], self.obs.iter().flatten().copied())?;
+        npz.array("t_tra", &[n], self.t_tra.iter().copied())?;
+        npz.array("episode", &[n], self.episode.iter().copied())?;
+        npz.array("step", &[n], self.step.iter().copied())?;
+        npz.array("quad", &[n, 10], self.quad.iter().flatten().copied())?;
+        npz.array("gate", &[n, 2], self.gate.iter().flatten().copied())?;
+        npz.finish()
     }
 
     /// Reads and validates a `.npz` written by [`Dataset::write_npz`] or by
     /// `np.savez(path, obs=..., t_tra=..., episode=..., step=..., quad=..., gate=...)` with the
     /// dtypes of the [module](self) docs. Never panics on a damaged file.
     pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
-        let io_err = |source| DatasetError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = fs::File::open(path).map_err(io_err)?;
-        let archive_len = file.metadata().map_err(io_err)?.len();
-        let zip =
-            zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| DatasetError::Archive {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
-        let mut npz = Npz {
-            path,
-            zip,
-            archive_len,
-        };
-        let obs = npz.array::<f32>("obs", "f4", Some(9), None)?;
+        let at = |e| DatasetError::of_npz(path, e);
+        let mut npz = NpzReader::open(path).map_err(at)?;
+        let obs = npz.array::<f32>("obs", "f4", Some(9), None).map_err(at)?;
         let rows = Some(obs.len() / 9);
         let data = Dataset {
             obs: in_rows(&obs),
-            t_tra: npz.array("t_tra", "f4", None, rows)?,
-            episode: npz.array("episode", "i8", None, rows)?,
-            step: npz.array("step", "i8", None, rows)?,
-            quad: in_rows(&npz.array("quad", "f8", Some(10), rows)?),
-            gate: in_rows(&npz.array("gate", "f8", Some(2), rows)?),
+            t_tra: npz.array("t_tra", "f4", None, rows).map_err(at)?,
+            episode: npz.array("episode", "i8", None, rows).map_err(at)?,
+            step: npz.array("step", "i8", None, rows).map_err(at)?,
+            quad: in_rows(&npz.array("quad", "f8", Some(10), rows).map_err(at)?),
+            gate: in_rows(&npz.array("gate", "f8", Some(2), rows).map_err(at)?),
         };
         data.check()
             .map_err(|(array, message)| DatasetError::Array {
@@ -352,25 +336,6 @@ fn first_non_finite(
     Ok(())
 }
 
-/// Writes one `.npy` (header and little-endian data) to `w`.
-pub(crate) fn write_npy<T, W>(
-    w: &mut W,
-    shape: &[u64],
-    values: impl Iterator<Item = T>,
-) -> io::Result<()>
-where
-    T: npyz::AutoSerialize,
-    W: io::Write,
-{
-    let mut writer = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(w)
-        .begin_nd()?;
-    writer.extend(values)?;
-    writer.finish()
-}
-
 /// `C`-element rows of a flat, row-major vector whose length is a multiple of `C`.
 fn in_rows<T: Copy, const C: usize>(flat: &[T]) -> Vec<[T; C]> {
     flat.chunks_exact(C)
@@ -378,202 +343,14 @@ fn in_rows<T: Copy, const C: usize>(flat: &[T]) -> Vec<[T; C]> {
         .collect()
 }
 
-/// The numpy name of a dtype code (`"f4"` → `float32`).
-fn numpy_name(code: &str) -> String {
-    let kind = if code.starts_with('f') {
-        "float"
-    } else {
-        "int"
-    };
-    format!("{kind}{}", 8 * code[1..].parse::<usize>().unwrap_or(0))
-}
-
-/// An open `.npz` archive being read.
-pub(crate) struct Npz<'a, R: Read + io::Seek> {
-    pub(crate) path: &'a Path,
-    pub(crate) zip: zip::ZipArchive<R>,
-    pub(crate) archive_len: u64,
-}
-
-impl<R: Read + io::Seek> Npz<'_, R> {
-    /// Member `<name>.npy`, stored uncompressed, as values of dtype `code` (`"f4"`, `"i8"`,
-    /// `"f8"`; either byte order, C or Fortran order) with shape `\[n\]` (`cols` `None`) or
-    /// `\[n, cols\]`, and `n` equal to `rows` when that is given. Returns the values in C order.
-    pub(crate) fn array<T: npyz::Deserialize + Copy>(
-        &mut self,
-        name: &'static str,
-        code: &str,
-        cols: Option<usize>,
-        rows: Option<usize>,
-    ) -> Result<Vec<T>, DatasetError> {
-        let path = self.path;
-        let bad = |message: String| DatasetError::Array {
-            path: path.to_path_buf(),
-            array: name,
-            message,
-        };
-        let mut entry = match self.zip.by_name(&format!("{name}.npy")) {
-            Ok(e) => e,
-            Err(zip::result::ZipError::FileNotFound) => {
-                return Err(DatasetError::MissingArray {
-                    path: path.to_path_buf(),
-                    array: name,
-                })
-            }
-            Err(e) => return Err(bad(format!("cannot open the member: {e}"))),
-        };
-        if entry.compression() != CompressionMethod::Stored {
-            return Err(bad(format!(
-                "compressed ({}); only uncompressed .npz files (np.savez, not \
-                 np.savez_compressed) can be read",
-                entry.compression()
-            )));
-        }
-        // A stored member cannot be larger than the archive holding it: checked before reading,
-        // so a damaged size field cannot make us allocate.
-        if entry.size() > self.archive_len {
-            return Err(bad(format!(
-                "claims {} bytes, more than the whole archive ({} bytes)",
-                entry.size(),
-                self.archive_len
-            )));
-        }
-        let mut bytes = Vec::with_capacity(entry.size() as usize);
-        (&mut entry)
-            .take(self.archive_len)
-            .read_to_end(&mut bytes)
-            .map_err(|e| bad(format!("cannot read the member (damaged file?): {e}")))?;
-        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
-        match rows {
-            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
-            _ => Ok(values),
-        }
-    }
-}
-
-/// Decodes one `.npy` file with npyz: dtype `code` in either byte order, shape `\[n\]` or
-/// `\[n, cols\]`, data exactly as long as the shape says; returns `n` and the values in C order.
-/// [`guard_npy_header`] runs first.
-fn decode_npy<T: npyz::Deserialize + Copy>(
-    bytes: &[u8],
-    code: &str,
-    cols: Option<usize>,
-) -> Result<(usize, Vec<T>), String> {
-    guard_npy_header(bytes)?;
-    let mut data = bytes;
-    let header = npyz::NpyHeader::from_reader(&mut data)
-        .map_err(|e| format!("not a .npy array (numpy's format): {e}"))?;
-    let dtype = header.dtype();
-    let expected_shape = match cols {
-        None => "[n]".to_string(),
-        Some(c) => format!("[n, {c}]"),
-    };
-    let numpy = numpy_name(code);
-    if !matches!(&dtype, npyz::DType::Plain(t) if t.to_string().get(1..) == Some(code)) {
-        return Err(format!(
-            "dtype is {}, expected {numpy} ('<{code}') with shape {expected_shape} \
-             (in numpy: `.astype(np.{numpy})`)",
-            dtype.descr()
-        ));
-    }
-    let shape = header.shape().to_vec();
-    let (rows, ncols) = match (cols, shape.as_slice()) {
-        (None, &[n]) => (n, 1),
-        (Some(c), &[n, m]) if m == c as u64 => (n, m),
-        _ => {
-            return Err(format!(
-                "shape is {shape:?}, expected {expected_shape} ({numpy})"
-            ))
-        }
-    };
-    let needed = (rows.checked_mul(ncols)).and_then(|k| k.checked_mul(size_of::<T>() as u64));
-    if needed != Some(data.len() as u64) {
-        return Err(format!(
-            "shape {shape:?} needs {} bytes of data, the member holds {} (truncated or damaged)",
-            needed.map_or("too many".to_string(), |b| b.to_string()),
-            data.len()
-        ));
-    }
-    let fortran = header.order() == npyz::Order::Fortran;
-    let values: Vec<T> = npyz::NpyFile::with_header(header, data)
-        .into_vec()
-        .map_err(|e| format!("dtype {}: {e}", dtype.descr()))?;
-    let (rows, ncols) = (rows as usize, ncols as usize);
-    if fortran && ncols > 1 {
-        // Column-major on disk: element (i, j) is at j·rows + i.
-        let c_order = (0..rows * ncols)
-            .map(|k| values[(k % ncols) * rows + k / ncols])
-            .collect();
-        return Ok((rows, c_order));
-    }
-    Ok((rows, values))
-}
-
-/// Checks a `.npy` file for what npyz's header reader leaves unchecked, before it runs: a
-/// header length within [`MAX_HEADER_LEN`] and the file (npyz allocates whatever length it
-/// reads), bracket nesting within [`MAX_HEADER_NESTING`] (its Python-literal parser takes time
-/// exponential in the depth), and a shape whose element count fits in 64 bits (it multiplies
-/// the dimensions unchecked, which panics where overflow checks are on). Magic string, version
-/// and syntax are left to npyz.
-fn guard_npy_header(bytes: &[u8]) -> Result<(), String> {
-    use py_literal::Value;
-    let (start, len) = match bytes {
-        [0x93, b'N', b'U', b'M', b'P', b'Y', 1, _, a, b, ..] => {
-            (10, u16::from_le_bytes([*a, *b]) as usize)
-        }
-        [0x93, b'N', b'U', b'M', b'P', b'Y', 2 | 3, _, a, b, c, d, ..] => {
-            (12, u32::from_le_bytes([*a, *b, *c, *d]) as usize)
-        }
-        _ => return Ok(()),
-    };
-    if len > MAX_HEADER_LEN || bytes.len() < start + len {
-        return Err(format!(
-            "not a .npy array: header of {len} bytes, more than numpy's limit ({MAX_HEADER_LEN}) \
-             or than the member holds"
-        ));
-    }
-    let text = &bytes[start..start + len];
-    let mut depth = 0usize;
-    for &c in text {
-        match c {
-            b'(' | b'[' | b'{' => depth += 1,
-            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
-            _ => {}
-        }
-        if depth > MAX_HEADER_NESTING {
-            return Err(format!(
-                "not a .npy array: header nests brackets more than {MAX_HEADER_NESTING} deep"
-            ));
-        }
-    }
-    // The text npyz parses: without one trailing newline.
-    let text = text.strip_suffix(b"\n").unwrap_or(text);
-    let Ok(Value::Dict(items)) = std::str::from_utf8(text).unwrap_or("").parse() else {
-        return Ok(());
-    };
-    for (key, value) in &items {
-        let (Value::String(k), Value::Tuple(dims) | Value::List(dims)) = (key, value) else {
-            continue;
-        };
-        // Every partial product of the non-zero dimensions fits if their product does.
-        let count = dims.iter().try_fold(1u64, |acc, d| match d {
-            Value::Integer(i) => match u64::try_from(i) {
-                Ok(0) | Err(_) => Some(acc), // npyz refuses a negative or a huge dimension
-                Ok(d) => acc.checked_mul(d),
-            },
-            _ => Some(acc),
-        });
-        if k == "shape" && count.is_none() {
-            return Err(format!("shape {value} needs too many bytes"));
-        }
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::io::npz::{decode_npy, write_npy, MAX_HEADER_LEN};
     use crate::learn::scratch_dir;
+    use std::io::Cursor;
+    use zip::write::SimpleFileOptions;
+    use zip::CompressionMethod;
 
     fn sample_data(n: usize, episode0: i64) -> Dataset {
         let mut d = Dataset::new();

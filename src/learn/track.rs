@@ -15,9 +15,10 @@
 //! [`TrainSettings`] (epochs, Adam's step, batches, the split by episode, the seed) and is
 //! deterministic given the seed.
 
-use super::dataset::{write_npy, DatasetError, Npz};
+use super::dataset::DatasetError;
 use super::mlp::{LearnError, SplitBy, TrainSettings};
 use super::policy_file::{architecture, PolicyTensors, ARCH_KEY};
+use crate::io::npz::{NpzReader, NpzWriter};
 use crate::task::mpc::{GateState, State};
 use crate::task::observation::{euler_zyx, OBS_DIM};
 use crate::task::track::TrackGate;
@@ -26,10 +27,8 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::io::{self, Cursor};
+use std::io;
 use std::path::Path;
-use zip::write::SimpleFileOptions;
-use zip::CompressionMethod;
 
 /// Hidden width of the track MLP.
 pub const TRACK_HIDDEN: usize = 32;
@@ -229,57 +228,32 @@ impl TrackDataset {
 
     fn npz_bytes(&self) -> io::Result<Vec<u8>> {
         let n = self.len() as u64;
-        let options = SimpleFileOptions::default().compression_method(CompressionMethod::Stored);
-        let mut zip = zip::ZipWriter::new(Cursor::new(Vec::new()));
-        let entry = |zip: &mut zip::ZipWriter<Cursor<Vec<u8>>>, name: &str| {
-            zip.start_file(format!("{name}.npy"), options)
-                .map_err(io::Error::other)
-        };
-        entry(&mut zip, "obs")?;
-        write_npy(
-            &mut zip,
-            &[n, self.inputs() as u64],
-            self.obs.iter().copied(),
-        )?;
-        entry(&mut zip, "t_tra")?;
-        write_npy(
-            &mut zip,
+        let mut npz = NpzWriter::new();
+        npz.array("obs", &[n, self.inputs() as u64], self.obs.iter().copied())?;
+        npz.array(
+            "t_tra",
             &[n, self.outputs as u64],
             self.t_tra.iter().copied(),
         )?;
-        entry(&mut zip, "gates")?;
-        write_npy(&mut zip, &[n], self.gates.iter().copied())?;
-        entry(&mut zip, "episode")?;
-        write_npy(&mut zip, &[n], self.episode.iter().copied())?;
-        Ok(zip.finish().map_err(io::Error::other)?.into_inner())
+        npz.array("gates", &[n], self.gates.iter().copied())?;
+        npz.array("episode", &[n], self.episode.iter().copied())?;
+        npz.finish()
     }
 
     /// Reads a dataset written by [`TrackDataset::write_npz`] with `m` gates ahead.
     pub fn read_npz(path: &Path, outputs: usize) -> Result<Self, DatasetError> {
-        let io_err = |source| DatasetError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = std::fs::File::open(path).map_err(io_err)?;
-        let archive_len = file.metadata().map_err(io_err)?.len();
-        let zip =
-            zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| DatasetError::Archive {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
-        let mut npz = Npz {
-            path,
-            zip,
-            archive_len,
-        };
-        let obs = npz.array::<f32>("obs", "f4", Some(OBS_DIM * outputs), None)?;
+        let at = |e| DatasetError::of_npz(path, e);
+        let mut npz = NpzReader::open(path).map_err(at)?;
+        let obs = npz
+            .array::<f32>("obs", "f4", Some(OBS_DIM * outputs), None)
+            .map_err(at)?;
         let rows = Some(obs.len() / (OBS_DIM * outputs).max(1));
         let data = Self {
             outputs,
             obs,
-            t_tra: npz.array("t_tra", "f4", Some(outputs), rows)?,
-            gates: npz.array("gates", "i8", None, rows)?,
-            episode: npz.array("episode", "i8", None, rows)?,
+            t_tra: npz.array("t_tra", "f4", Some(outputs), rows).map_err(at)?,
+            gates: npz.array("gates", "i8", None, rows).map_err(at)?,
+            episode: npz.array("episode", "i8", None, rows).map_err(at)?,
         };
         data.check()
             .map_err(|(array, message)| DatasetError::Array {

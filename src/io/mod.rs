@@ -7,6 +7,8 @@
 //! staged first, then renamed one after the other) or written by a library that wants a path
 //! (an image encoder).
 
+pub(crate) mod npz;
+
 use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
