@@ -6,11 +6,9 @@ use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::common::{
-    ensure_font, ok, render_err, simplify, DrawResult, TempFile, FONT, TAB_BLUE, TAB_GRAY,
-    TAB_GREEN, TAB_ORANGE, TAB_RED,
-};
 use super::figures::flight_title;
+use super::output::{ensure_font, render_err, DrawResult, TempFile, FONT};
+use super::panel::{ok, simplify, TAB_BLUE, TAB_GRAY, TAB_GREEN, TAB_ORANGE, TAB_RED};
 use super::{Flight, PlotError};
 
 /// Frame size in pixels.
@@ -78,7 +76,7 @@ pub fn flight_gif(path: &Path, flight: &Flight, frame_stride: usize) -> Result<(
         }
     }
     // The encoder writes the GIF trailer when dropped and cannot report a failure then; check it.
-    let bytes = std::fs::read(tmp.path()).map_err(|e| super::common::io_err(path, e))?;
+    let bytes = std::fs::read(tmp.path()).map_err(|e| super::output::io_err(path, e))?;
     if bytes.last() != Some(&0x3B) {
         return Err(render_err(path, "the GIF encoder did not finish the file"));
     }
@@ -247,7 +245,7 @@ pub(super) fn draw_frame<DB: DrawingBackend>(
         return Ok(());
     };
 
-    // Polylines are simplified in pixel space (see `common::simplify`).
+    // Polylines are simplified in pixel space (see `panel::simplify`).
     let spec = chart.as_coord_spec().clone();
     let lines = |pts: &[[f64; 3]]| -> Vec<Vec<(f64, f64, f64)>> {
         runs3(pts)

@@ -6,9 +6,10 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::common::{
-    draw_panel, draw_title, save_png_svg, Band, DrawResult, Figure, Line, Panel, Rule, TAB_BLUE,
-    TAB_GRAY, TAB_GREEN, TAB_ORANGE, TAB_PURPLE, TAB_RED,
+use super::output::{save_png_svg, DrawResult, Figure};
+use super::panel::{
+    draw_panel, draw_title, Band, Line, Panel, Rule, TAB_BLUE, TAB_GRAY, TAB_GREEN, TAB_ORANGE,
+    TAB_PURPLE, TAB_RED,
 };
 use super::PlotError;
 

@@ -5,9 +5,10 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::common::{
-    draw_panel, draw_title, ok, palette, save_png_svg, step_points, Band, DrawResult, Figure, Line,
-    Panel, Rule, Scatter, TAB_BLUE, TAB_GRAY, TAB_GREEN, TAB_ORANGE, TAB_PURPLE, TAB_RED,
+use super::output::{save_png_svg, DrawResult, Figure};
+use super::panel::{
+    draw_panel, draw_title, ok, palette, step_points, Band, Line, Panel, Rule, Scatter, TAB_BLUE,
+    TAB_GRAY, TAB_GREEN, TAB_ORANGE, TAB_PURPLE, TAB_RED,
 };
 use super::{Flight, GateSeries, LearningCurve, PlanSeries, PlotError, PolicyTrace};
 

@@ -18,9 +18,10 @@
 //!   to the shorter one and empty inputs give an empty (but valid) figure. No input panics.
 
 mod anim;
-mod common;
 mod difficulty;
 mod figures;
+mod output;
+mod panel;
 #[cfg(test)]
 mod tests;
 mod track;

@@ -420,7 +420,7 @@ fn gif_frames_render_as_png() {
     // Single frames of the animation through the PNG backend, for inspection.
     let dir = TestDir::new("gif_frames");
     let flight = synthetic_flight(150);
-    super::common::ensure_font(&dir.path).unwrap();
+    super::output::ensure_font(&dir.path).unwrap();
     for (k, last) in [(0, false), (80, false), (149, true)] {
         let path = dir.join(&format!("frame{k:03}.png"));
         {

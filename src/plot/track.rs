@@ -1,10 +1,8 @@
 //! Figures of a track of gates: the reward landscape over two traversal times as a heat map,
 //! and flights through every gate seen from the side and from above.
 
-use super::common::{
-    draw_panel, draw_title, ok, palette, save_png_svg, DrawResult, Figure, Line, Panel, Rule,
-    TAB_GRAY,
-};
+use super::output::{save_png_svg, DrawResult, Figure};
+use super::panel::{draw_panel, draw_title, ok, palette, Line, Panel, Rule, TAB_GRAY};
 use super::PlotError;
 use plotters::coord::Shift;
 use plotters::prelude::*;
