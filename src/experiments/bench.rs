@@ -731,19 +731,6 @@ fn kernel_benches(mpc: &GateMpc, solver: &Solver<10, 4>, rounds: usize) -> Vec<K
     rows
 }
 
-/// `s` with `args` appended (`push_line!` adds a newline).
-macro_rules! push {
-    ($s:expr, $($arg:tt)*) => {{
-        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
-    }};
-}
-macro_rules! push_line {
-    ($s:expr, $($arg:tt)*) => {{
-        push!($s, $($arg)*);
-        $s.push('\n');
-    }};
-}
-
 /// The note of a kernel's row: what its time is the median of.
 fn kernel_note(sweeps: usize, intervals: usize) -> String {
     format!("per interval (median of {sweeps} sweeps over {intervals})")

@@ -456,14 +456,6 @@ fn sum_maps<'a>(
     out
 }
 
-/// `s` with the line `args` appended.
-macro_rules! push_line {
-    ($s:expr, $($arg:tt)*) => {{
-        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
-        $s.push('\n');
-    }};
-}
-
 impl CollectionSummary {
     /// The plain-text summary of `highmpc collect` (into folder `out`).
     pub fn text(&self, out: &std::path::Path) -> String {

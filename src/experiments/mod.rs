@@ -20,6 +20,20 @@
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 
+/// Appends formatted text to a `String` (the results' text renderings); `push_line!` adds a
+/// newline. Writing to a `String` cannot fail.
+macro_rules! push {
+    ($s:expr, $($arg:tt)*) => {{
+        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
+    }};
+}
+macro_rules! push_line {
+    ($s:expr, $($arg:tt)*) => {{
+        push!($s, $($arg)*);
+        $s.push('\n');
+    }};
+}
+
 pub mod bench;
 pub mod collect;
 pub mod collection;

@@ -13,7 +13,6 @@ use crate::task::{
     traversal_metrics, Case, DecisionKind, GateGradientOracle, GateMpc, GateRewardOracle, Mode,
     MpcConfig, RewardKind, TraversalMetrics,
 };
-use std::fmt::Write as _;
 use std::time::Instant;
 
 /// The β0 of the learning-curve figure.
@@ -442,13 +441,6 @@ pub fn gradient_gate_search(
         wall_ms,
         traversal,
     })
-}
-
-/// `s` with the line `args` appended (for the text renderings below).
-macro_rules! push_line {
-    ($s:expr, $($arg:tt)*) => {{
-        let _ = writeln!($s, $($arg)*);
-    }};
 }
 
 impl GateSearchOutcome {

@@ -120,14 +120,6 @@ fn case_sensitivities(
     })
 }
 
-/// `s` with the line `args` appended.
-macro_rules! push_line {
-    ($s:expr, $($arg:tt)*) => {{
-        let _ = std::fmt::Write::write_fmt(&mut $s, format_args!($($arg)*));
-        $s.push('\n');
-    }};
-}
-
 impl CaseSolution {
     /// The JSON of `highmpc solve --json`.
     pub fn json(&self, cfg: &Config, case: &Case) -> serde_json::Value {
