@@ -443,19 +443,22 @@ pub fn gradient_gate_search(
     })
 }
 
+/// Algorithm 1's iterations as `search --json` lists them: mean reward, mean, covariance,
+/// failures.
+pub fn iterations_json(iterations: &[crate::policy::IterationRecord]) -> Vec<serde_json::Value> {
+    let json = |r: &crate::policy::IterationRecord| {
+        serde_json::json!({
+            "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
+        })
+    };
+    iterations.iter().map(json).collect()
+}
+
 impl GateSearchOutcome {
     /// The JSON of `highmpc search --json`.
     pub fn json(&self, cfg: &Config) -> serde_json::Value {
         let (result, solves) = (&self.result, &self.counts);
-        let iterations: Vec<_> = result
-            .iterations
-            .iter()
-            .map(|r| {
-                serde_json::json!({
-                    "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
-                })
-            })
-            .collect();
+        let iterations = iterations_json(&result.iterations);
         let mut json = serde_json::json!({
             "method": "wml",
             "t_tra": self.t_tra,

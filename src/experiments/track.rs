@@ -132,17 +132,7 @@ pub fn track_search_json(
     settings: &TrackSearchSettings,
     out: &TrackSearchOutcome,
 ) -> serde_json::Value {
-    let iterations: Vec<serde_json::Value> = out
-        .search
-        .search
-        .iterations
-        .iter()
-        .map(|r| {
-            serde_json::json!({
-                "mean_reward": r.mean_reward, "mu": r.mu, "sigma": r.sigma, "failures": r.failures,
-            })
-        })
-        .collect();
+    let iterations = super::search::iterations_json(&out.search.search.iterations);
     serde_json::json!({
         "method": "wml",
         "track": track.name,
