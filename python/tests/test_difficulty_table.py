@@ -5,30 +5,25 @@ other. Standard library and pytest only (no highmpc import), so it runs in any e
 
 import copy
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from _tables import run_tool, section
 
 ROOT = Path(__file__).resolve().parents[2]
-TOOL = ROOT / "tools/difficulty_table.py"
 JSON = ROOT / "docs/results/difficulty.json"
 BEGIN = "<!-- difficulty_table.py: begin -->"
 END = "<!-- difficulty_table.py: end -->"
 
 
 def tool(*args):
-    return subprocess.run([sys.executable, str(TOOL), *args], capture_output=True, text=True)
+    return run_tool("difficulty_table.py", *args)
 
 
 def test_readme_difficulty_section_is_the_committed_json():
     out = tool(str(JSON))
     assert out.returncode == 0, out.stderr
-    readme = (ROOT / "README.md").read_text()
-    assert readme.count(BEGIN) == 1 and readme.count(END) == 1
-    section = readme.split(BEGIN, 1)[1].split(END, 1)[0]
-    assert section.strip() == out.stdout.strip()
+    assert section("README.md", BEGIN, END).strip() == out.stdout.strip()
 
 
 def test_every_cell_flew_every_controller_from_the_same_number_of_starts():

@@ -4,30 +4,25 @@ library and pytest only (no highmpc import), so it runs in any environment."""
 
 import copy
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from _tables import run_tool, section
 
 ROOT = Path(__file__).resolve().parents[2]
-TOOL = ROOT / "tools/tuned_rule.py"
 JSON = ROOT / "docs/results/tuned_rule.json"
 BEGIN = "<!-- tuned_rule.py: begin -->"
 END = "<!-- tuned_rule.py: end -->"
 
 
 def tool(*args):
-    return subprocess.run([sys.executable, str(TOOL), *args], capture_output=True, text=True)
+    return run_tool("tuned_rule.py", *args)
 
 
 def test_readme_tuned_rule_section_is_the_committed_json():
     out = tool(str(JSON))
     assert out.returncode == 0, out.stderr
-    readme = (ROOT / "README.md").read_text()
-    assert readme.count(BEGIN) == 1 and readme.count(END) == 1
-    section = readme.split(BEGIN, 1)[1].split(END, 1)[0]
-    assert section.strip() == out.stdout.strip()
+    assert section("README.md", BEGIN, END).strip() == out.stdout.strip()
 
 
 def test_every_world_flew_every_controller_from_the_same_seed():
@@ -82,17 +77,10 @@ def test_the_paired_comparison_is_recomputed_when_the_pair_is_absent(tmp_path):
 
 
 def test_readme_estimation_table_is_the_committed_json():
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "tools/estimation_table.py"), str(ROOT / "docs/results/estimation.json")],
-        capture_output=True,
-        text=True,
-    )
+    out = run_tool("estimation_table.py", str(ROOT / "docs/results/estimation.json"))
     assert out.returncode == 0, out.stderr
-    readme = (ROOT / "README.md").read_text()
     begin, end = "<!-- estimation_table.py: begin -->", "<!-- estimation_table.py: end -->"
-    assert readme.count(begin) == 1 and readme.count(end) == 1
-    section = readme.split(begin, 1)[1].split(end, 1)[0]
-    assert section.strip() == out.stdout.strip()
+    assert section("README.md", begin, end).strip() == out.stdout.strip()
     d = json.loads((ROOT / "docs/results/estimation.json").read_text())
     for w in d["worlds"]:
         # The two columns of a world fly the same starts in the same world.

@@ -1,0 +1,20 @@
+"""What the results-table tests share: running a tools/ script, and the part of a document
+between a script's markers."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_tool(script, *args):
+    """Runs ``tools/<script>`` with ``args``; returns the completed process (text output)."""
+    return subprocess.run([sys.executable, str(ROOT / "tools" / script), *args], capture_output=True, text=True)
+
+
+def section(document, begin, end):
+    """The text between the one ``begin`` and the one ``end`` marker of ``ROOT/document``."""
+    text = (ROOT / document).read_text()
+    assert text.count(begin) == 1 and text.count(end) == 1, f"{document}: markers {begin!r}"
+    return text.split(begin, 1)[1].split(end, 1)[0]
