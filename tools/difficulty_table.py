@@ -12,9 +12,11 @@ with the starts missed, and each margin and paired comparison with the two contr
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import tuned_rule  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_JSON = ROOT / "docs/results/difficulty.json"
@@ -39,20 +41,10 @@ SEARCH = "high-search"
 
 
 def need(obj, kind, where):
-    if not isinstance(obj, dict):
-        raise SystemExit(f"{where}: expected an object, found {type(obj).__name__}")
-    missing = [k for k in REQUIRED[kind] if k not in obj]
-    if missing:
-        raise SystemExit(f"{where}: missing field(s) {', '.join(missing)}")
-    return obj
+    return tuned_rule.need(obj, kind, where, REQUIRED)
 
 
-def mcnemar(b, c):
-    """Exact two-sided McNemar p: 2·P(X <= min(b, c)), X ~ Binomial(b + c, 1/2), at most 1."""
-    n = b + c
-    if 2 * min(b, c) >= n:
-        return 1.0
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n)
+mcnemar = tuned_rule.mcnemar
 
 
 def check_cell(cell, names, where):

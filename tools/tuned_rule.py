@@ -158,10 +158,12 @@ REQUIRED = {
 }
 
 
-def need(obj, kind, where):
+def need(obj, kind, where, required=None):
+    """``obj`` if it is an object with every field ``required[kind]`` names (this script's own
+    table by default); otherwise exits naming the first problem at ``where``."""
     if not isinstance(obj, dict):
         raise SystemExit(f"{where}: expected an object, found {type(obj).__name__}")
-    missing = [k for k in REQUIRED[kind] if k not in obj]
+    missing = [k for k in (required or REQUIRED)[kind] if k not in obj]
     if missing:
         raise SystemExit(f"{where}: missing field(s) {', '.join(missing)}")
     return obj
