@@ -21,12 +21,14 @@ pub mod flight;
 pub mod mlp;
 pub mod policy_file;
 pub mod track;
+pub mod training;
 
 pub use dataset::{Dataset, DatasetError, Sample};
 pub use mlp::{
-    sidecar_path, train, EpochReport, LearnError, MlpPolicy, TrainRecord, TrainResult,
-    TrainSettings, TrainingInfo, HIDDEN_DIM, OBS_DIM,
+    sidecar_path, EpochReport, LearnError, MlpPolicy, TrainRecord, TrainResult, TrainSettings,
+    TrainingInfo, HIDDEN_DIM, OBS_DIM,
 };
+pub use training::train;
 
 #[cfg(test)]
 use std::fs;

@@ -1,0 +1,854 @@
+//! Training the policy network (see the [`mlp`](super::mlp) module's docs for the procedure):
+//! the split, the normalisation, the candle network and Adam, epoch by epoch.
+
+use super::mlp::{
+    EpochReport, LearnError, MlpPolicy, SplitBy, TrainRecord, TrainResult, TrainSettings,
+    TrainingInfo, HIDDEN_DIM, OBS_DIM, STD_FLOOR,
+};
+use super::Dataset;
+use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_nn::{AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// Per-feature normalisation of the training split.
+#[derive(Debug, Clone, Copy)]
+struct Normalisation {
+    input_mean: [f32; OBS_DIM],
+    input_std: [f32; OBS_DIM],
+    output_mean: f32,
+    output_std: f32,
+}
+
+impl Normalisation {
+    fn of(data: &Dataset, rows: &[usize]) -> Self {
+        let n = rows.len() as f64;
+        let mean_std = |value: &dyn Fn(usize) -> f64| {
+            let mean = rows.iter().map(|&r| value(r)).sum::<f64>() / n;
+            let var = rows.iter().map(|&r| (value(r) - mean).powi(2)).sum::<f64>() / n;
+            (mean as f32, var.sqrt().max(STD_FLOOR) as f32)
+        };
+        let mut input_mean = [0f32; OBS_DIM];
+        let mut input_std = [1f32; OBS_DIM];
+        for j in 0..OBS_DIM {
+            (input_mean[j], input_std[j]) = mean_std(&|r| data.obs[r][j] as f64);
+        }
+        let (output_mean, output_std) = mean_std(&|r| data.t_tra[r] as f64);
+        Self {
+            input_mean,
+            input_std,
+            output_mean,
+            output_std,
+        }
+    }
+}
+
+/// The layers of the file format: (tensor-name prefix, inputs, outputs), in file order.
+const LAYERS: [(&str, usize, usize); 3] = [
+    ("0", OBS_DIM, HIDDEN_DIM),
+    ("2", HIDDEN_DIM, HIDDEN_DIM),
+    ("4", HIDDEN_DIM, 1),
+];
+
+/// The network for training: three `candle_nn::Linear` layers whose weights live in a
+/// `VarMap` under the file's tensor names (`0.weight`, `0.bias`, …; PyTorch layouts).
+struct Net {
+    vars: VarMap,
+    layers: [Linear; 3],
+}
+
+impl Net {
+    /// PyTorch's default `nn.Linear` initialisation: weight and bias uniform in
+    /// `(−1/√fan_in, 1/√fan_in)`, drawn in the order w1, b1, w2, b2, w3, b3 (row-major).
+    fn init(rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
+        let mut values = Vec::new();
+        for (prefix, fan_in, fan_out) in LAYERS {
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let mut draw = |len: usize| -> Vec<f32> {
+                (0..len).map(|_| rng.random_range(-bound..bound)).collect()
+            };
+            let (w, b) = (draw(fan_out * fan_in), draw(fan_out));
+            values.push((format!("{prefix}.weight"), vec![fan_out, fan_in], w));
+            values.push((format!("{prefix}.bias"), vec![fan_out], b));
+        }
+        Self::with_values(values, device)
+    }
+
+    /// The network of a policy (for tests comparing the two forward passes).
+    #[cfg(test)]
+    fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
+        let t = p.tensors().into_iter().take(2 * LAYERS.len());
+        Self::with_values(t.map(|(n, s, v)| (n.to_string(), s, v)).collect(), device)
+    }
+
+    /// Puts the (name, shape, values) tensors into a `VarMap`, then builds the layers from it
+    /// with `candle_nn::linear`, which takes the variables already there.
+    fn with_values(
+        values: Vec<(String, Vec<usize>, Vec<f32>)>,
+        device: &Device,
+    ) -> candle_core::Result<Self> {
+        let vars = VarMap::new();
+        {
+            let mut map = vars.data().lock().expect("a fresh VarMap is not poisoned");
+            for (name, shape, v) in values {
+                map.insert(name, Var::from_vec(v, shape, device)?);
+            }
+        }
+        let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
+        let layer = |(prefix, fan_in, fan_out)| candle_nn::linear(fan_in, fan_out, vb.pp(prefix));
+        let layers = [layer(LAYERS[0])?, layer(LAYERS[1])?, layer(LAYERS[2])?];
+        Ok(Self { vars, layers })
+    }
+
+    /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer
+    /// (`Linear::forward`), ReLU between layers.
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let [l0, l2, l4] = &self.layers;
+        let h = l0.forward(x)?.relu()?;
+        let h = l2.forward(&h)?.relu()?;
+        l4.forward(&h)
+    }
+
+    /// The current weights with the given normalisation.
+    fn policy(&self, norm: &Normalisation) -> Result<MlpPolicy, LearnError> {
+        let mut weights = HashMap::new();
+        for (name, var) in self.vars.data().lock().expect("VarMap lock").iter() {
+            weights.insert(name.clone(), var.flatten_all()?.to_vec1::<f32>()?);
+        }
+        MlpPolicy::from_tensors(|name| match name {
+            "input_mean" => norm.input_mean.to_vec(),
+            "input_std" => norm.input_std.to_vec(),
+            "output_mean" => vec![norm.output_mean],
+            "output_std" => vec![norm.output_std],
+            _ => weights.remove(name).unwrap_or_default(),
+        })
+        .map_err(|(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")))
+    }
+}
+
+/// Trains the policy network on `data` (see the [module](self) docs for the procedure) and
+/// returns the epoch with the lowest validation loss. `on_epoch` is called after every epoch.
+///
+/// Errors: invalid settings, fewer than 2 samples, inconsistent or non-finite data, a
+/// diverging loss.
+pub fn train(
+    data: &Dataset,
+    settings: &TrainSettings,
+    mut on_epoch: impl FnMut(EpochReport),
+) -> Result<TrainResult, LearnError> {
+    settings.validate()?;
+    stop_candle_cpu_probe();
+    let start = Instant::now();
+    let n = data.len();
+    if n < 2 {
+        return Err(LearnError::Data(format!(
+            "{n} samples; need at least 2 (one to train on, one to validate)"
+        )));
+    }
+    check_data(data)?;
+
+    let rng = |stream: u64| {
+        let mut r = ChaCha8Rng::seed_from_u64(settings.seed);
+        r.set_stream(stream);
+        r
+    };
+    let (mut init_rng, mut split_rng, mut shuffle_rng) = (rng(0), rng(1), rng(2));
+
+    // Split: validation, test, training.
+    let (val_rows, test_rows, train_rows) = split(data, settings, &mut split_rng)?;
+    let (val_rows, test_rows, train_rows) = (&val_rows[..], &test_rows[..], &train_rows[..]);
+    let norm = Normalisation::of(data, train_rows);
+
+    // Normalised training inputs and labels, and the raw validation set.
+    let mut x_train = Vec::with_capacity(train_rows.len() * OBS_DIM);
+    let mut y_train = Vec::with_capacity(train_rows.len());
+    for &r in train_rows {
+        for j in 0..OBS_DIM {
+            x_train.push((data.obs[r][j] - norm.input_mean[j]) / norm.input_std[j]);
+        }
+        y_train.push((data.t_tra[r] - norm.output_mean) / norm.output_std);
+    }
+    let val: Vec<([f32; OBS_DIM], f64)> = val_rows
+        .iter()
+        .map(|&r| (data.obs[r], data.t_tra[r] as f64))
+        .collect();
+    let val_mean = val.iter().map(|v| v.1).sum::<f64>() / val.len() as f64;
+    let validation_label_std =
+        (val.iter().map(|v| (v.1 - val_mean).powi(2)).sum::<f64>() / val.len() as f64).sqrt();
+
+    let device = Device::Cpu;
+    let net = Net::init(&mut init_rng, &device)?;
+    let mut opt = AdamW::new(
+        net.vars.all_vars(), // in the map's order: Adam updates each variable on its own
+        ParamsAdamW {
+            lr: settings.learning_rate,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        },
+    )?;
+
+    let out_var = (norm.output_std as f64).powi(2);
+    let n_train = train_rows.len();
+    let mut order: Vec<usize> = (0..n_train).collect();
+    let mut xb: Vec<f32> = Vec::with_capacity(settings.batch_size * OBS_DIM);
+    let mut yb: Vec<f32> = Vec::with_capacity(settings.batch_size);
+    let mut record = TrainRecord {
+        n_train,
+        n_validation: val.len(),
+        train_mse: Vec::with_capacity(settings.epochs),
+        validation_mse: Vec::with_capacity(settings.epochs),
+        best_epoch: 0,
+        best_validation_mse: f64::INFINITY,
+        validation_rmse: f64::NAN,
+        validation_label_std,
+        n_test: 0,
+        test_rmse: f64::NAN,
+        test_rmse_below_max: f64::NAN,
+        test_label_std_below_max: f64::NAN,
+        seconds: 0.0,
+    };
+    let mut best: Option<MlpPolicy> = None;
+    for epoch in 0..settings.epochs {
+        order.shuffle(&mut shuffle_rng);
+        let mut sum = 0.0f64;
+        for batch in order.chunks(settings.batch_size) {
+            xb.clear();
+            yb.clear();
+            for &k in batch {
+                xb.extend_from_slice(&x_train[k * OBS_DIM..(k + 1) * OBS_DIM]);
+                yb.push(y_train[k]);
+            }
+            let b = batch.len();
+            let x = Tensor::from_slice(&xb, (b, OBS_DIM), &device)?;
+            let y = Tensor::from_slice(&yb, (b, 1), &device)?;
+            let loss = net.forward(&x)?.sub(&y)?.sqr()?.mean_all()?;
+            let value = loss.to_scalar::<f32>()? as f64;
+            if !value.is_finite() {
+                return Err(LearnError::Diverged { epoch });
+            }
+            sum += value * b as f64;
+            opt.backward_step(&loss)?;
+        }
+        let train_mse = sum / n_train as f64 * out_var;
+        let policy = net.policy(&norm).map_err(|e| match e {
+            LearnError::Data(_) => LearnError::Diverged { epoch },
+            e => e,
+        })?;
+        let validation_mse = val
+            .iter()
+            .map(|(o, t)| (policy.predict_f32(o) as f64 - t).powi(2))
+            .sum::<f64>()
+            / val.len() as f64;
+        if !validation_mse.is_finite() {
+            return Err(LearnError::Diverged { epoch });
+        }
+        if validation_mse < record.best_validation_mse {
+            record.best_validation_mse = validation_mse;
+            record.best_epoch = epoch;
+            best = Some(policy);
+        }
+        record.train_mse.push(train_mse);
+        record.validation_mse.push(validation_mse);
+        on_epoch(EpochReport {
+            epoch,
+            epochs: settings.epochs,
+            train_mse,
+            validation_mse,
+            best_epoch: record.best_epoch,
+            best_validation_mse: record.best_validation_mse,
+            elapsed: start.elapsed(),
+        });
+    }
+    record.validation_rmse = record.best_validation_mse.sqrt();
+    let mut policy = best.expect("at least one epoch, and finite losses improve on infinity");
+    // The test split, with the kept epoch only.
+    let rmse = |rows: &[usize]| {
+        let se: f64 = rows
+            .iter()
+            .map(|&r| (policy.predict_f32(&data.obs[r]) as f64 - data.t_tra[r] as f64).powi(2))
+            .sum();
+        (se / rows.len() as f64).sqrt()
+    };
+    let top = test_rows
+        .iter()
+        .map(|&r| data.t_tra[r])
+        .fold(f32::NEG_INFINITY, f32::max);
+    let below: Vec<usize> = test_rows
+        .iter()
+        .copied()
+        .filter(|&r| data.t_tra[r] < top)
+        .collect();
+    record.n_test = test_rows.len();
+    record.test_rmse = rmse(test_rows);
+    record.test_rmse_below_max = rmse(&below);
+    let mean = below.iter().map(|&r| data.t_tra[r] as f64).sum::<f64>() / below.len() as f64;
+    record.test_label_std_below_max = (below
+        .iter()
+        .map(|&r| (data.t_tra[r] as f64 - mean).powi(2))
+        .sum::<f64>()
+        / below.len() as f64)
+        .sqrt();
+    record.seconds = start.elapsed().as_secs_f64();
+    policy.training = Some(TrainingInfo {
+        settings: *settings,
+        record: record.clone(),
+    });
+    Ok(TrainResult { policy, record })
+}
+
+/// Row indices of the validation, test and training splits.
+type Splits = (Vec<usize>, Vec<usize>, Vec<usize>);
+
+/// The rows of the validation, test and training splits. By episode: the episodes are shuffled
+/// and taken whole into validation, then test, until each holds its share of the samples; by
+/// sample: the rows themselves. Every split keeps at least one row when the data allow (test may
+/// be empty with `test_fraction = 0`).
+fn split(
+    data: &Dataset,
+    settings: &TrainSettings,
+    rng: &mut ChaCha8Rng,
+) -> Result<Splits, LearnError> {
+    let n = data.len();
+    let groups: Vec<Vec<usize>> = match settings.split {
+        SplitBy::Sample => (0..n).map(|r| vec![r]).collect(),
+        SplitBy::Episode => {
+            let mut by: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+            for r in 0..n {
+                by.entry(data.episode[r]).or_default().push(r);
+            }
+            by.into_values().collect()
+        }
+    };
+    let need = 2 + usize::from(settings.test_fraction > 0.0);
+    if groups.len() < need {
+        return Err(LearnError::Data(format!(
+            "{} {}: need at least {need} to train, validate{} (split = {:?})",
+            groups.len(),
+            if settings.split == SplitBy::Episode {
+                "episodes"
+            } else {
+                "samples"
+            },
+            if need == 3 { " and test" } else { "" },
+            settings.split
+        )));
+    }
+    let mut order: Vec<usize> = (0..groups.len()).collect();
+    order.shuffle(rng);
+    let mut take = |fraction: f64, keep: usize| {
+        let want = ((fraction * n as f64).round() as usize).max(usize::from(fraction > 0.0));
+        let mut rows = Vec::new();
+        while rows.len() < want && order.len() > keep {
+            rows.extend_from_slice(&groups[order.remove(0)]);
+        }
+        rows
+    };
+    let val = take(settings.validation_fraction, need - 1);
+    let test = take(settings.test_fraction, 1);
+    let train: Vec<usize> = order
+        .iter()
+        .flat_map(|&g| groups[g].iter().copied())
+        .collect();
+    Ok((val, test, train))
+}
+
+/// Sets `RAYON_NUM_THREADS`, once per process and only if it does not hold a positive integer,
+/// to the thread count rayon would choose anyway, so that candle's matrix product stops reading
+/// `/proc/cpuinfo` on every call (see the [module](self) docs).
+fn stop_candle_cpu_probe() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let positive = |name: &str| {
+            std::env::var(name)
+                .ok()
+                .and_then(|s| s.parse::<usize>().ok())
+                .filter(|&n| n > 0)
+        };
+        if positive("RAYON_NUM_THREADS").is_none() {
+            let n = positive("RAYON_RS_NUM_CPUS")
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        }
+    });
+}
+
+/// Consistent column lengths and finite inputs and labels.
+fn check_data(data: &Dataset) -> Result<(), LearnError> {
+    let n = data.len();
+    if data.t_tra.len() != n {
+        return Err(LearnError::Data(format!(
+            "`t_tra` has {} rows but `obs` has {n}",
+            data.t_tra.len()
+        )));
+    }
+    if let Some(r) = data
+        .obs
+        .iter()
+        .position(|o| o.iter().any(|v| !v.is_finite()))
+    {
+        return Err(LearnError::Data(format!("`obs` row {r} is not finite")));
+    }
+    if let Some(r) = data.t_tra.iter().position(|v| !v.is_finite()) {
+        return Err(LearnError::Data(format!("`t_tra` row {r} is not finite")));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learn::mlp::*;
+    use crate::learn::{scratch_dir, Sample};
+    use std::fs;
+    use std::path::{Path, PathBuf};
+    use std::time::Duration;
+
+    /// `n` samples of t = 1 + 0.3·o0 − 0.2·o1 with other features as distractors.
+    fn synthetic(n: usize, seed: u64) -> Dataset {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut d = Dataset::with_capacity(n);
+        for i in 0..n {
+            let obs: [f32; 9] = std::array::from_fn(|_| rng.random_range(-2.0f32..2.0));
+            d.push(Sample {
+                obs,
+                t_tra: 1.0 + 0.3 * obs[0] - 0.2 * obs[1],
+                episode: (i / 20) as i64,
+                step: (i % 20) as i64,
+                quad: [0.0; 10],
+                gate: [0.0; 2],
+            });
+        }
+        d
+    }
+
+    fn quick(epochs: usize, seed: u64) -> TrainSettings {
+        TrainSettings {
+            epochs,
+            learning_rate: 3e-3,
+            batch_size: 64,
+            validation_fraction: 0.1,
+            seed,
+            ..TrainSettings::default()
+        }
+    }
+
+    #[test]
+    fn held_out_episodes_are_whole_and_disjoint_and_the_sample_split_is_the_old_one() {
+        let data = synthetic(400, 3);
+        let s = TrainSettings::default();
+        let (val, test, train) = split(&data, &s, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let episodes = |rows: &[usize]| {
+            let mut e: Vec<i64> = rows.iter().map(|&r| data.episode[r]).collect();
+            e.sort();
+            e.dedup();
+            e
+        };
+        let (ev, et, er) = (episodes(&val), episodes(&test), episodes(&train));
+        assert!(ev.iter().all(|e| !et.contains(e) && !er.contains(e)));
+        assert!(et.iter().all(|e| !er.contains(e)));
+        assert_eq!(val.len() + test.len() + train.len(), 400);
+        assert_eq!((val.len(), test.len()), (40, 40));
+        // split = "sample" without a test split: the permutation prefix, as before episodes.
+        let old = TrainSettings {
+            split: SplitBy::Sample,
+            test_fraction: 0.0,
+            ..s
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (val, test, train) = split(&data, &old, &mut rng).unwrap();
+        let mut perm: Vec<usize> = (0..400).collect();
+        perm.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!((val.as_slice(), test.len()), (&perm[..40], 0));
+        assert_eq!(train.as_slice(), &perm[40..]);
+        // Too few episodes: an error naming the need.
+        let one = synthetic(20, 3);
+        let e = split(&one, &s, &mut rng).unwrap_err();
+        assert!(e.to_string().contains("need at least 3"), "{e}");
+    }
+
+    #[test]
+    fn settings_validation_names_the_field() {
+        assert!(TrainSettings::default().validate().is_ok());
+        let cases = [
+            (
+                TrainSettings {
+                    epochs: 0,
+                    ..Default::default()
+                },
+                "epochs",
+            ),
+            (
+                TrainSettings {
+                    learning_rate: 0.0,
+                    ..Default::default()
+                },
+                "learning_rate",
+            ),
+            (
+                TrainSettings {
+                    learning_rate: f64::NAN,
+                    ..Default::default()
+                },
+                "learning_rate",
+            ),
+            (
+                TrainSettings {
+                    batch_size: 0,
+                    ..Default::default()
+                },
+                "batch_size",
+            ),
+            (
+                TrainSettings {
+                    batch_size: MAX_BATCH_SIZE + 1,
+                    ..Default::default()
+                },
+                "batch_size",
+            ),
+            (
+                TrainSettings {
+                    validation_fraction: 0.0,
+                    ..Default::default()
+                },
+                "validation_fraction",
+            ),
+            (
+                TrainSettings {
+                    validation_fraction: 0.9,
+                    ..Default::default()
+                },
+                "validation_fraction",
+            ),
+        ];
+        for (s, field) in cases {
+            let e = s.validate().unwrap_err().to_string();
+            assert!(e.contains(&format!("`{field}`")), "{e}");
+        }
+    }
+
+    #[test]
+    fn learns_a_linear_function() {
+        let data = synthetic(2000, 1);
+        let mut reports = Vec::new();
+        let r = train(&data, &quick(200, 0), |e| reports.push(e)).unwrap();
+        assert_eq!(reports.len(), 200);
+        assert_eq!(r.record.train_mse.len(), 200);
+        assert_eq!(
+            r.record.n_train + r.record.n_validation + r.record.n_test,
+            2000
+        );
+        // Whole episodes of 20 samples: 10 % is exactly 10 episodes for validation and test.
+        assert_eq!((r.record.n_validation, r.record.n_test), (200, 200));
+        assert!(r.record.test_rmse.is_finite() && r.record.test_rmse_below_max.is_finite());
+        let std = r.record.validation_label_std;
+        assert!(std > 0.3, "{std}");
+        assert!(
+            r.record.validation_rmse < 0.05 * std,
+            "validation RMSE {} vs label std {std}",
+            r.record.validation_rmse
+        );
+        let best = r.record.best_epoch;
+        assert_eq!(r.record.best_validation_mse, r.record.validation_mse[best]);
+        assert!(r
+            .record
+            .validation_mse
+            .iter()
+            .all(|&v| v >= r.record.best_validation_mse));
+        assert!(r.record.train_mse[199] < r.record.train_mse[0] / 50.0);
+        // The returned policy is the best epoch's, with its record attached.
+        let info = r.policy.training().unwrap();
+        assert_eq!(info.record, r.record);
+        let o = [0.5, -1.0, 0.3, 0.0, 0.1, -0.2, 1.0, 0.0, 0.4];
+        let t = 1.0 + 0.3 * 0.5 + 0.2;
+        assert!(
+            (r.policy.predict(&o) - t).abs() < 0.1,
+            "{}",
+            r.policy.predict(&o)
+        );
+        assert!(r.policy.predict(&[f64::NAN; 9]).is_nan());
+    }
+
+    #[test]
+    fn same_seed_same_weights() {
+        let data = synthetic(500, 2);
+        let a = train(&data, &quick(5, 7), |_| {}).unwrap();
+        let b = train(&data, &quick(5, 7), |_| {}).unwrap();
+        let c = train(&data, &quick(5, 8), |_| {}).unwrap();
+        let strip = |p: &MlpPolicy| MlpPolicy {
+            training: None,
+            ..p.clone()
+        };
+        assert_eq!(strip(&a.policy), strip(&b.policy));
+        assert_eq!(a.record.train_mse, b.record.train_mse);
+        assert_eq!(a.record.validation_mse, b.record.validation_mse);
+        assert_ne!(strip(&a.policy), strip(&c.policy));
+    }
+
+    #[test]
+    fn rejects_bad_data() {
+        let e = train(&synthetic(1, 0), &quick(1, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("at least 2"), "{e}");
+        let mut d = synthetic(10, 0);
+        d.obs[3][2] = f32::INFINITY;
+        let e = train(&d, &quick(1, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`obs` row 3"), "{e}");
+        let e = train(&synthetic(10, 0), &quick(0, 0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`epochs`"), "{e}");
+    }
+
+    #[test]
+    fn plain_forward_matches_candle_forward() {
+        let data = synthetic(300, 3);
+        let r = train(&data, &quick(3, 1), |_| {}).unwrap();
+        let p = &r.policy;
+        let device = Device::Cpu;
+        let net = Net::from_policy(p, &device).unwrap();
+        let mut x = Vec::new();
+        for o in &data.obs {
+            for j in 0..OBS_DIM {
+                x.push((o[j] - p.input_mean[j]) / p.input_std[j]);
+            }
+        }
+        let x = Tensor::from_vec(x, (data.len(), OBS_DIM), &device).unwrap();
+        let y: Vec<f32> = net
+            .forward(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let mut worst = 0f64;
+        for (o, y) in data.obs.iter().zip(&y) {
+            let candle = (p.output_mean + p.output_std * y) as f64;
+            let plain = p.predict(&o.map(|v| v as f64));
+            worst = worst.max((candle - plain).abs());
+        }
+        assert!(worst < 1e-5, "{worst}");
+    }
+
+    #[test]
+    fn save_load_round_trip() {
+        let dir = scratch_dir("mlp-save");
+        let data = synthetic(300, 4);
+        let r = train(&data, &quick(3, 2), |_| {}).unwrap();
+        let path = dir.join("policy.safetensors");
+        r.policy.save(&path).unwrap();
+        // The same weights give the same bytes: the header's keys are sorted (the metadata map
+        // would otherwise come out in a random order), and saving again changes nothing.
+        let bytes = fs::read(&path).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap().trim_end();
+        let value: serde_json::Value = serde_json::from_str(header).unwrap();
+        assert_eq!(serde_json::to_string(&value).unwrap(), header);
+        assert!(header.find("\"__metadata__\"") < header.find("\"input_mean\""));
+        for _ in 0..4 {
+            r.policy.save(&path).unwrap();
+            assert_eq!(fs::read(&path).unwrap(), bytes);
+        }
+        let loaded = MlpPolicy::load(&path).unwrap();
+        assert!(loaded.training().is_none());
+        assert_eq!(
+            MlpPolicy {
+                training: None,
+                ..r.policy.clone()
+            },
+            loaded
+        );
+        for o in data.obs.iter().take(50) {
+            let o = o.map(|v| v as f64);
+            assert_eq!(r.policy.predict(&o).to_bits(), loaded.predict(&o).to_bits());
+        }
+        // The JSON record beside it.
+        let json: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(dir.join("policy.json")).unwrap()).unwrap();
+        assert_eq!(
+            json["architecture"]["layers"],
+            serde_json::json!([9, 32, 32, 1])
+        );
+        assert_eq!(
+            json["training"]["record"]["best_epoch"],
+            r.record.best_epoch
+        );
+        assert_eq!(json["training"]["settings"]["seed"], 2);
+        assert_eq!(
+            json["normalisation"]["input_std"].as_array().unwrap().len(),
+            9
+        );
+        // Saving again replaces both; no temporaries left; a .json weights path is refused.
+        loaded.save(&path).unwrap();
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 2);
+        assert!(loaded.save(&dir.join("p.json")).is_err());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Writes a safetensors file from (name, shape, values).
+    fn write_st(
+        path: &Path,
+        tensors: &[(String, Vec<usize>, Vec<f32>)],
+        dtype: safetensors::Dtype,
+    ) {
+        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+            .iter()
+            .map(|(n, s, v)| {
+                let b: Vec<u8> = if dtype == safetensors::Dtype::F64 {
+                    v.iter().flat_map(|x| (*x as f64).to_le_bytes()).collect()
+                } else {
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+                };
+                (n.clone(), s.clone(), b)
+            })
+            .collect();
+        let views: Vec<_> = bytes
+            .iter()
+            .map(|(n, s, b)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(dtype, s.clone(), b).unwrap(),
+                )
+            })
+            .collect();
+        fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn load_rejects_wrong_files() {
+        let dir = scratch_dir("mlp-load");
+        let path = dir.join("bad.safetensors");
+        let good: Vec<(String, Vec<usize>, Vec<f32>)> = MlpPolicy::zero()
+            .tensors()
+            .into_iter()
+            .map(|(n, s, v)| (n.to_string(), s, v))
+            .collect();
+        let expect = |what: &str| {
+            let e = MlpPolicy::load(&path).unwrap_err().to_string();
+            assert!(e.contains("bad.safetensors") && e.contains(what), "{e}");
+        };
+        // Without highmpc metadata but with the right tensors: accepted (a PyTorch export).
+        write_st(&path, &good, safetensors::Dtype::F32);
+        assert_eq!(MlpPolicy::load(&path).unwrap(), MlpPolicy::zero());
+        // Wrong shape.
+        let mut t = good.clone();
+        t[2] = ("2.weight".into(), vec![32, 16], vec![0.0; 512]);
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`2.weight`: shape is [32, 16], expected [32, 32]");
+        // Transposed first layer.
+        let mut t = good.clone();
+        t[0].1 = vec![9, 32];
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`0.weight`: shape is [9, 32]");
+        // Missing tensor.
+        let mut t = good.clone();
+        t.remove(7);
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect(
+            "`input_std`: is missing (a policy holds 0.weight, 0.bias, 2.weight, 2.bias, \
+                4.weight, 4.bias, input_mean, input_std, output_mean, output_std)",
+        );
+        // Extra tensor (another architecture).
+        let mut t = good.clone();
+        t.push(("6.weight".into(), vec![1, 1], vec![0.0]));
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`6.weight`: unexpected tensor");
+        // Wrong dtype.
+        write_st(&path, &good, safetensors::Dtype::F64);
+        expect("dtype is F64, expected F32");
+        // Non-finite weight, non-positive std.
+        let mut t = good.clone();
+        t[3].2[5] = f32::NAN;
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`2.bias`: value NaN at flat index 5 is not finite");
+        let mut t = good.clone();
+        t[9].2[0] = 0.0;
+        write_st(&path, &t, safetensors::Dtype::F32);
+        expect("`output_std`: value 0 at index 0 is not positive");
+        // Not safetensors at all: says so, and what a policy file holds.
+        fs::write(&path, b"not a policy").unwrap();
+        expect("not a safetensors file");
+        expect("`highmpc train` writes, with the f32 tensors 0.weight, 0.bias, 2.weight");
+        // Garbage and truncation.
+        let p = dir.join("ok.safetensors");
+        MlpPolicy::zero().save(&p).unwrap();
+        let bytes = fs::read(&p).unwrap();
+        for len in (0..bytes.len()).step_by(11) {
+            fs::write(&path, &bytes[..len]).unwrap();
+            assert!(MlpPolicy::load(&path).is_err(), "truncated to {len}");
+        }
+        // Another architecture named in the metadata.
+        let other = crate::learn::dataset::tests::replace_bytes(&bytes, "9-32-32-1", "9-64-64-1");
+        fs::write(&path, other).unwrap();
+        expect("architecture is");
+        assert!(MlpPolicy::load(&dir.join("missing.safetensors")).is_err());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Not a test: writes `dataset.npz` and `policy.safetensors` (+ `.json`) into the folder
+    /// named by `HIGHMPC_EXPORT`, for checking them in Python:
+    /// `d = np.load("dataset.npz")`, `safetensors.numpy.load_file("policy.safetensors")`.
+    #[test]
+    #[ignore]
+    fn export_for_python() {
+        let Some(dir) = std::env::var_os("HIGHMPC_EXPORT") else {
+            return;
+        };
+        let dir = PathBuf::from(dir);
+        let mut data = synthetic(20, 9);
+        data.quad[3][4] = -1.0 / 3.0;
+        data.gate[7] = [0.1, -0.2];
+        data.episode[5] = -7;
+        data.step[6] = i64::MAX;
+        data.write_npz(&dir.join("dataset.npz")).unwrap();
+        let r = train(&data, &quick(2, 0), |_| {}).unwrap();
+        r.policy.save(&dir.join("policy.safetensors")).unwrap();
+        let mut lines = Vec::new();
+        for o in &data.obs {
+            lines.push(format!("{:.9}", r.policy.predict(&o.map(|v| v as f64))));
+        }
+        fs::write(dir.join("predictions.txt"), lines.join("\n")).unwrap();
+    }
+
+    /// Not a test: prints training seconds per epoch on 40 000 samples and inference latency.
+    /// `cargo test --release --lib learn::mlp::tests::measure_speed -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn measure_speed() {
+        let data = synthetic(40_000, 5);
+        let batch_size = std::env::var("HIGHMPC_BATCH")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(128);
+        let settings = TrainSettings {
+            epochs: 5,
+            batch_size,
+            ..TrainSettings::default()
+        };
+        let mut last = Duration::ZERO;
+        let mut per_epoch = Vec::new();
+        let r = train(&data, &settings, |e| {
+            per_epoch.push((e.elapsed - last).as_secs_f64());
+            last = e.elapsed;
+        })
+        .unwrap();
+        println!(
+            "s/epoch (40000 samples, batch {batch_size}): {per_epoch:?}; total {:.3} s",
+            r.record.seconds
+        );
+        let o = [0.3, -0.2, 0.1, 0.0, 0.05, -0.1, 0.5, 0.2, -0.3];
+        let reps = 1_000_000;
+        let t = Instant::now();
+        let mut acc = 0.0;
+        for k in 0..reps {
+            let mut x = o;
+            x[0] += k as f64 * 1e-9;
+            acc += r.policy.predict(std::hint::black_box(&x));
+        }
+        println!(
+            "predict: {:.3} µs per call ({acc:.1})",
+            t.elapsed().as_secs_f64() / reps as f64 * 1e6
+        );
+    }
+}
