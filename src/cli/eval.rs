@@ -251,8 +251,8 @@ pub struct FlyArgs {
     /// Output folder for `flight-<controller>.gif`, `..._panels.png/.svg` and `..._summary.json`.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Fly a track of gates (`mg2` or a track file) instead: --policy is the JSON of `train
-    /// --track`, --case a track start (`{"quad": [10], "gates": [[s, ṡ], ...]}`), --seed S a
+    /// Fly a track of gates (`mg2` or a track file) instead: --policy is the policy file of
+    /// `train --track`, --case a track start (`{"quad": [10], "gates": [[s, ṡ], ...]}`), --seed S a
     /// random track start (episode --episode of `eval --track --seed S`), the default the
     /// mirrored start. Writes
     /// `track-flight-<controller>.png/.svg` (side and top views) and `..._summary.json`.

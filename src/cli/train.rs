@@ -10,8 +10,8 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct TrainArgs {
     /// Train a track policy (`9·m` inputs, one traversal time per gate ahead) on the `.npz`
-    /// files of `collect --track` for this track (a built-in one or a TOML file); --out is then
-    /// a JSON file.
+    /// files of `collect --track` for this track (a built-in one or a TOML file); --out is the
+    /// same policy file format (safetensors, `9·m` inputs).
     #[arg(long, value_name = "NAME|FILE")]
     track: Option<String>,
     /// No progress output (neither the bar nor the periodic lines).
