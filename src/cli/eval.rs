@@ -45,8 +45,9 @@ pub struct EvalArgs {
     pub perturb: Vec<(String, f64)>,
     /// Fly a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc track`)
     /// instead of the single gate: controllers high-mlp (--policy: the policy file of `train --track`),
-    /// standard, heuristic[:V] and high-search (default: high-mlp with --policy, standard and
-    /// heuristic); the table gives the all-gates pass rate and each gate's.
+    /// standard, heuristic[:V], heuristic:tuned and high-search (default: high-mlp with
+    /// --policy, standard, heuristic and heuristic:tuned); the table gives the all-gates pass
+    /// rate and each gate's.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// On a track, high-search runs its search every this many steps (the last choice counted

@@ -37,10 +37,10 @@ pub struct ReproduceArgs {
     pub teacher: Option<super::collect::TeacherArg>,
     /// Reproduce on a track of gates instead (`mg2`, or a track file with two gates ahead):
     /// the search at the mirrored start (one start against several, the reward landscape),
-    /// collection, training and the evaluation of high-mlp, high-search, standard and
-    /// heuristic, in its own report. Default scale: 64 collection episodes, 1000 epochs, 500
-    /// evaluation episodes (20 for high-search, which searches every 5 steps); --quick: 12,
-    /// 300, 100 (4). --samples and --teacher are for the single gate.
+    /// collection, training and the evaluation of high-mlp, high-search, standard, heuristic
+    /// and heuristic:tuned, in its own report. Default scale: 64 collection episodes, 1000
+    /// epochs, 500 evaluation episodes (20 for high-search, which searches every 5 steps);
+    /// --quick: 12, 300, 100 (4). --samples and --teacher are for the single gate.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.

@@ -321,6 +321,9 @@ pub struct TrackControllerReport {
     pub failures_by_status: std::collections::BTreeMap<String, usize>,
     /// Median solve time per episode \[ms\] (its quantiles over episodes).
     pub solve_ms: Quantiles,
+    /// `heuristic:tuned` only: the `V` \[m/s\] it was tuned to (on its own starts) and flew.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tuned_speed: Option<f64>,
 }
 
 /// A track evaluation.
@@ -377,11 +380,12 @@ pub fn fly_track(
 }
 
 /// The controllers `eval --track` flies when none is named: `high-mlp` (with a policy),
-/// `standard` and the distance/speed rule at its default speed.
+/// `standard`, the distance/speed rule at its default speed and tuned on its own starts.
 pub fn default_track_controllers(with_policy: bool) -> Vec<ControllerSpec> {
     let mut c = vec![
         ControllerSpec::Standard,
         ControllerSpec::Heuristic(super::eval::HEURISTIC_SPEED),
+        ControllerSpec::HeuristicTuned,
     ];
     if with_policy {
         c.insert(0, ControllerSpec::HighMlp);
@@ -582,7 +586,9 @@ pub fn run_track_evaluation(
             Some(t) => format!("{} (V = {})", named.name(), t.speed),
             None => spec.name(),
         };
-        reports.push(summarize_track(track, name, &episodes));
+        let mut report = summarize_track(track, name, &episodes);
+        report.tuned_speed = tuned.as_ref().map(|t| t.speed);
+        reports.push(report);
     }
     Ok(reports)
 }
@@ -639,6 +645,7 @@ pub fn summarize_track(
             })
             .failures_by_status(),
         solve_ms: Quantiles::of(&mut solve),
+        tuned_speed: None,
     }
 }
 

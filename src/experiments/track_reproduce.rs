@@ -1,8 +1,8 @@
 //! `reproduce --track`: the track's whole pipeline with its own report — the search at the
 //! mirrored start (one start against several, over seeds, with learning curves and the reward
 //! landscape as a heat map), Algorithm 2's collection and training, the closed-loop evaluation
-//! of `high-mlp`, `high-search`, `standard` and `heuristic` from the same random starts, and
-//! flights through every gate.
+//! of `high-mlp`, `high-search`, `standard`, `heuristic` and `heuristic:tuned` from the same
+//! random starts, and flights through every gate.
 
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
@@ -616,6 +616,7 @@ pub fn reproduce_track(
             ControllerSpec::HighMlp,
             ControllerSpec::Standard,
             ControllerSpec::Heuristic(HEURISTIC_SPEED),
+            ControllerSpec::HeuristicTuned,
         ],
         episodes: scale.episodes,
         seed: run.seed,
@@ -642,7 +643,9 @@ pub fn reproduce_track(
         "From the same random starts (evaluation seed {}; high-search flies the first {}): \
          the all-gates pass rate with its Wilson 95 % interval, per gate the pass rate and the \
          median miss where its plane was crossed. `heuristic`: t_i = path length to gate i / \
-         {HEURISTIC_SPEED} m/s; `high-search`: the teacher online, searching every \
+         {HEURISTIC_SPEED} m/s; `heuristic:tuned`: the same rule with the V that passes most \
+         often on 100 tuning starts of its own (1–8 m/s in steps of 0.25); `high-search`: the \
+         teacher online, searching every \
          {ONLINE_SEARCH_EVERY} steps (its last decision counted down in between).\n",
         run.seed, scale.search_episodes
     );
@@ -676,6 +679,12 @@ pub fn reproduce_track(
         let mut flights = Vec::new();
         let mut gates = None;
         for spec in &base.controllers {
+            // The tuned rule flies with the V its evaluation was tuned to.
+            let tuned = evaluation.iter().find_map(|r| r.tuned_speed);
+            let spec = &match (spec, tuned) {
+                (ControllerSpec::HeuristicTuned, Some(v)) => ControllerSpec::Heuristic(v),
+                _ => *spec,
+            };
             let ep = fly_track(cfg, track, *spec, &base, s.clone(), 0)?;
             let passed = ep
                 .crossings
@@ -808,6 +817,7 @@ mod tests {
             failures: 0,
             failures_by_status: Default::default(),
             solve_ms: q,
+            tuned_speed: None,
         }
     }
 
