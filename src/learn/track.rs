@@ -23,7 +23,7 @@ use crate::task::mpc::{GateState, State};
 use crate::task::observation::{euler_zyx, OBS_DIM};
 use crate::task::track::TrackGate;
 use candle_core::{DType, Device, Module, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -632,16 +632,7 @@ pub fn train_track(
         let h = layers[1].forward(&h)?.relu()?;
         layers[2].forward(&h)
     };
-    let mut opt = AdamW::new(
-        vars.all_vars(),
-        ParamsAdamW {
-            lr: settings.learning_rate,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        },
-    )?;
+    let mut opt = super::training::adam(vars.all_vars(), settings.learning_rate)?;
     let snapshot = || -> Result<Vec<LayerWeights>, LearnError> {
         let data = vars.data().lock().expect("VarMap lock");
         (0..dims.len())

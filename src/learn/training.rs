@@ -14,6 +14,18 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
 use std::time::Instant;
 
+/// Adam (β = 0.9, 0.999, ε = 1e-8) as PyTorch's defaults: candle's AdamW without weight decay.
+pub(super) fn adam(vars: Vec<Var>, learning_rate: f64) -> candle_core::Result<AdamW> {
+    let params = ParamsAdamW {
+        lr: learning_rate,
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-8,
+        weight_decay: 0.0,
+    };
+    AdamW::new(vars, params)
+}
+
 /// Per-feature normalisation of the training split.
 #[derive(Debug, Clone, Copy)]
 struct Normalisation {
@@ -181,16 +193,8 @@ pub fn train(
 
     let device = Device::Cpu;
     let net = Net::init(&mut init_rng, &device)?;
-    let mut opt = AdamW::new(
-        net.vars.all_vars(), // in the map's order: Adam updates each variable on its own
-        ParamsAdamW {
-            lr: settings.learning_rate,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        },
-    )?;
+    // In the map's order: Adam updates each variable on its own.
+    let mut opt = adam(net.vars.all_vars(), settings.learning_rate)?;
 
     let out_var = (norm.output_std as f64).powi(2);
     let n_train = train_rows.len();
