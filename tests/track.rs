@@ -174,6 +174,10 @@ fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
                 "mg2",
                 "--episodes",
                 "3",
+                "--controller",
+                "standard",
+                "--controller",
+                "heuristic",
                 "--jobs",
                 jobs,
                 "--json",
@@ -196,6 +200,10 @@ fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
         .map(|c| c["name"].as_str().unwrap())
         .collect();
     assert_eq!(names, ["standard", "heuristic"]);
+    // Without --controller, the tuned rule flies beside them (tuned on starts of its own).
+    let defaults = highmpc::experiments::track::default_track_controllers(false);
+    let names: Vec<String> = defaults.iter().map(|c| c.name()).collect();
+    assert_eq!(names, ["standard", "heuristic", "heuristic:tuned"]);
     for c in one.as_array().unwrap() {
         let gates = c["gates"].as_array().unwrap();
         assert_eq!(gates.len(), 2);
