@@ -367,21 +367,14 @@ impl TrackMlp {
             .map_err(|e| file(format!("cannot encode the record: {e}")))?;
         let n_in = self.inputs();
         let hidden = [0, 1].map(|k| self.layers.get(k).map_or(0, |l| l.1.len()));
-        let tensors = PolicyTensors {
-            layers: self.layers.clone(),
-            input_mean: self.input_mean.clone(),
-            input_std: self.input_std.clone(),
-            output_mean: self.output_mean.clone(),
-            output_std: self.output_std.clone(),
-            metadata: std::collections::BTreeMap::from([
-                (
-                    ARCH_KEY.to_string(),
-                    architecture(n_in, hidden, self.outputs),
-                ),
-                (TRACK_KEY.to_string(), self.track.clone()),
-                (RECORD_KEY.to_string(), record),
-            ]),
-        };
+        let tensors = self.file_tensors(std::collections::BTreeMap::from([
+            (
+                ARCH_KEY.to_string(),
+                architecture(n_in, hidden, self.outputs),
+            ),
+            (TRACK_KEY.to_string(), self.track.clone()),
+            (RECORD_KEY.to_string(), record),
+        ]));
         let bytes = tensors.encode().map_err(|e| file(describe(e)))?;
         crate::io::write_atomic(path, &bytes).map_err(|e| file(format!("cannot write: {e}")))
     }
@@ -433,17 +426,22 @@ impl TrackMlp {
                 p.outputs
             )));
         }
-        PolicyTensors {
-            layers: p.layers.clone(),
-            input_mean: p.input_mean.clone(),
-            input_std: p.input_std.clone(),
-            output_mean: p.output_mean.clone(),
-            output_std: p.output_std.clone(),
-            metadata: Default::default(),
-        }
-        .check()
-        .map_err(|e| bad(describe(e)))?;
+        p.file_tensors(Default::default())
+            .check()
+            .map_err(|e| bad(describe(e)))?;
         Ok(p)
+    }
+
+    /// The policy in the [policy file](super::policy_file)'s form, with `metadata`.
+    fn file_tensors(&self, metadata: std::collections::BTreeMap<String, String>) -> PolicyTensors {
+        PolicyTensors {
+            layers: self.layers.clone(),
+            input_mean: self.input_mean.clone(),
+            input_std: self.input_std.clone(),
+            output_mean: self.output_mean.clone(),
+            output_std: self.output_std.clone(),
+            metadata,
+        }
     }
 }
 

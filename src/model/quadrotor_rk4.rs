@@ -593,14 +593,7 @@ mod tests {
     use super::*;
     use crate::model::{ContinuousModel, Rk4};
 
-    fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
-        move || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    use crate::model::tests::test_values as lcg;
 
     /// The closed form against the generic integrator's sweeps, which share no code with it:
     /// several step sizes and sub-step counts, non-unit quaternions (solver iterates are not

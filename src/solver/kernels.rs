@@ -124,14 +124,7 @@ mod tests {
     use super::*;
     use nalgebra::SMatrix;
 
-    fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
-        move || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    use crate::model::tests::test_values as lcg;
 
     /// Bit for bit the products nalgebra computes (the sweep's iterates depend on it).
     #[test]
