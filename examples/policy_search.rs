@@ -6,7 +6,7 @@
 //! passes to the gate's centre (the paper's reward, docs/problem.md §5), and the policy is refitted to the
 //! samples weighted by `exp(β (R − max R))`.
 //!
-//! Here the episode is [`GateRewardOracle`] at docs/problem.md §7's fixed start and the search is
+//! Here the episode is [`TrackRewardOracle`] on the one-gate track at docs/problem.md §7's fixed start and the search is
 //! [`policy::search`] with the paper's settings ([`SearchSettings::default`]: N = 30 samples,
 //! β0 = 3, μ0 = 0.5 s, Σ0 = 100 s², 15 iterations). It prints the learning curve (mean reward,
 //! policy mean and standard deviation per iteration) and the learned `t_tra*` (≈ 1.22 s), with
@@ -16,21 +16,21 @@
 
 use highmpc::policy::{self, SearchSettings};
 use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{
-    traversal_metrics, Case, DecisionKind, GateMpc, GateRewardOracle, Mode, MpcConfig, RewardKind,
-};
+use highmpc::task::track::TrackRewardOracle;
+use highmpc::task::{traversal_metrics, Case, Mode, MpcConfig, RewardKind, TrackMpc};
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut mpc = GateMpc::new(MpcConfig::default())?;
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default())?;
     let case = Case::fixed_start();
-    let episode = GateRewardOracle::new(
+    let gates = [case.gate];
+    let episode = TrackRewardOracle::new(
         &mpc,
         SolverSettings::default(),
         case.quad,
-        case.gate,
+        &gates,
+        0,
         RewardKind::Paper,
-        DecisionKind::TraversalTime,
     );
     let settings = SearchSettings::default();
     println!(
@@ -77,8 +77,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let report = mpc.solve(
         &mut solver,
         &case.quad,
-        &case.gate,
-        mpc.config().weighting(Mode::High, t_tra),
+        &[case.gate],
+        0,
+        mpc.config().weighting(Mode::High, t_tra).as_track(),
         Start::Cold,
     )?;
     let m = traversal_metrics(&mpc, solver.states(), solver.inputs(), t_tra);

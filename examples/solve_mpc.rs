@@ -1,6 +1,6 @@
 //! # One MPC solve, High-MPC against standard MPC
 //!
-//! Builds the swinging-gate MPC of docs/problem.md §3 ([`GateMpc`]: quadrotor model, RK4, H = 50 intervals of
+//! Builds the swinging-gate MPC of docs/problem.md §3 ([`TrackMpc`]: quadrotor model, RK4, H = 50 intervals of
 //! 0.04 s), then solves docs/problem.md §7's fixed start ([`Case::fixed_start`]: hovering at (−1, 0, 2), the
 //! gate released from θ = π/2, traversal time t_tra = 1.25 s) twice from a cold start:
 //!
@@ -15,10 +15,10 @@
 //! Run with `cargo run --release --example solve_mpc`.
 
 use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+use highmpc::task::{Case, Mode, MpcConfig, TrackMpc};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut mpc = GateMpc::new(MpcConfig::default())?;
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default())?;
     let mut solver = mpc.solver(SolverSettings::default())?;
     let case = Case::fixed_start();
     let dt = mpc.config().dt;
@@ -37,8 +37,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let report = mpc.solve(
             &mut solver,
             &case.quad,
-            &case.gate,
-            mpc.config().weighting(mode, case.t_tra),
+            &[case.gate],
+            0,
+            mpc.config().weighting(mode, case.t_tra).as_track(),
             Start::Cold,
         )?;
         println!("== {name} ==");
@@ -57,10 +58,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "{:>6}  {:>24}  {:>11}  {:>24}",
             "t [s]", "planned position [m]", "thrust [N/kg]", "gate centre [m]"
         );
-        let pendulum = &mpc.config().pendulum;
+        let (gate_model, prediction) = (&mpc.track().gates[0], mpc.prediction(0).unwrap_or(&[]));
         for k in (0..=horizon).step_by(10) {
             let x = solver.states()[k];
-            let gate = pendulum.position(&mpc.gate_prediction()[k]);
+            let gate = gate_model.position(&prediction[k]);
             // There are H inputs for H + 1 nodes: the last node has none.
             let thrust = match solver.inputs().get(k) {
                 Some(u) => format!("{:11.3}", u[0]),

@@ -10,11 +10,11 @@ use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
 use highmpc::solver::SolverSettings;
 use highmpc::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
-use highmpc::task::{observation, Decision, GateMpc, StartDistribution};
+use highmpc::task::{observation, Decision, StartDistribution};
 
-fn setup() -> (Config, GateMpc, ClosedLoop) {
+fn setup() -> (Config, TrackMpc, ClosedLoop) {
     let cfg = Config::default();
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone()).unwrap();
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc).unwrap();
     let mut loop_ = ClosedLoop::from_config(&cfg);
     loop_.sim.steps = 60;
     (cfg, mpc, loop_)
@@ -238,7 +238,7 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
     let config = MpcConfig::default();
     let track = Track::single_gate(&config, &StartDistribution::default());
     let tracked = TrackMpc::new(&config, &track).unwrap();
-    let single = GateMpc::new(config.clone()).unwrap();
+    let single = TrackMpc::single_gate(&config).unwrap();
     let mut policy = some_policy();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     for _ in 0..200 {
@@ -272,9 +272,9 @@ mod tuned {
 
     /// The closed loop of a whole single-gate episode (the default 150 steps: the gate is
     /// crossed at about 1.4 s).
-    fn full() -> (Config, GateMpc, ClosedLoop) {
+    fn full() -> (Config, TrackMpc, ClosedLoop) {
         let cfg = Config::default();
-        let mpc = GateMpc::new(cfg.scenario.mpc.clone()).unwrap();
+        let mpc = TrackMpc::single_gate(&cfg.scenario.mpc).unwrap();
         let setup = ClosedLoop::from_config(&cfg);
         (cfg, mpc, setup)
     }

@@ -197,13 +197,13 @@ fn the_paper_loop_of_eval_runs_the_estimators_it_is_given() {
     // tests/estimation.rs), the same start misses without gate estimation and passes with it.
     use highmpc::experiments::eval::{fly, ClosedLoop};
     use highmpc::task::estimation::EstimationSettings;
-    use highmpc::task::{Case, GateMpc};
+    use highmpc::task::{Case, TrackMpc};
     let p = Perturbation {
         gate_length_scale: 1.3,
         obs_noise_gate: 0.01,
         ..Perturbation::default()
     };
-    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let case = Case::fixed_start();
     let flight = |estimation: EstimationSettings| {
         let setup = ClosedLoop {

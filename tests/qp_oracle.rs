@@ -39,7 +39,7 @@ use highmpc::solver::riccati::{
     factorize, refactor_vectors, solve_forward, NotPositiveDefinite, QpInterval, QpNode,
 };
 use highmpc::solver::{SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{GateMpc, GateState, Mode, MpcConfig, State};
+use highmpc::task::{GateState, Mode, MpcConfig, State, TrackMpc};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -938,16 +938,21 @@ fn indefinite_reduced_hessian_is_rejected() {
 
 const MU: f64 = 1e-2;
 
-fn gate_mpc() -> GateMpc {
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+fn gate_mpc() -> TrackMpc {
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let gate = GateState::new(std::f64::consts::FRAC_PI_2, 0.0);
-    mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, 1.25));
+    mpc.set_problem(
+        &quad,
+        &[gate],
+        0,
+        mpc.config().weighting(Mode::High, 1.25).as_track(),
+    );
     mpc
 }
 
 /// The solver's iterate after `iterations` Newton iterations of a cold solve.
-fn solver_after(mpc: &mut GateMpc, iterations: usize) -> Solver<10, 4> {
+fn solver_after(mpc: &mut TrackMpc, iterations: usize) -> Solver<10, 4> {
     if iterations == 0 {
         // `newton_subproblem` starts cold on a solver without an iterate.
         return mpc.solver(SolverSettings::default()).unwrap();
@@ -960,8 +965,9 @@ fn solver_after(mpc: &mut GateMpc, iterations: usize) -> Solver<10, 4> {
         .solve(
             &mut solver,
             &quad,
-            &gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -974,7 +980,7 @@ fn solver_after(mpc: &mut GateMpc, iterations: usize) -> Solver<10, 4> {
 /// `J + Σ λ_{k+1}ᵀ(F − x_{k+1}) − z_lᵀ(u − lo) − z_uᵀ(hi − u)` plus the primal-dual barrier
 /// diagonal, the gradients of the barrier problem, and the linearised dynamics. Returns the
 /// largest relative mismatch.
-fn check_subproblem_data(mpc: &GateMpc, solver: &Solver<10, 4>, qp: &StageQp<10, 4>) -> f64 {
+fn check_subproblem_data(mpc: &TrackMpc, solver: &Solver<10, 4>, qp: &StageQp<10, 4>) -> f64 {
     let ocp = mpc.ocp();
     let h = ocp.horizon();
     let (x, u, lam) = (solver.states(), solver.inputs(), solver.multipliers());

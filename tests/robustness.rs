@@ -16,7 +16,7 @@
 
 use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
 use highmpc::solver::{SolveError, SolveReport, SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{Case, GateMpc, GateState, Mode, MpcConfig, State};
+use highmpc::task::{Case, GateState, Mode, MpcConfig, State, TrackMpc};
 use proptest::prelude::*;
 use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 use std::f64::consts::PI;
@@ -89,7 +89,7 @@ fn all_finite<const N: usize>(v: &[nalgebra::SVector<f64, N>]) -> bool {
 
 /// What every report and iterate must satisfy, whatever the status.
 fn check_any_status(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &Solver<10, 4>,
     quad: &State,
     report: &SolveReport,
@@ -139,7 +139,7 @@ fn check_any_status(
 /// the 1e-6 asserted here (a 300× margin that still fails a solver that stops at a large
 /// gradient).
 fn check_converged(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &mut Solver<10, 4>,
     report: &SolveReport,
 ) -> Result<(), TestCaseError> {
@@ -211,10 +211,10 @@ proptest! {
         t_tra in 0.0..=4.0f64,
     ) {
         let gate = GateState::new(theta, theta_dot);
-        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut solver = mpc.solver(SolverSettings::default()).unwrap();
         for mode in [Mode::High, Mode::Standard] {
-            let report = mpc.solve(&mut solver, &quad, &gate, mpc.config().weighting(mode, t_tra), Start::Cold);
+            let report = mpc.solve(&mut solver, &quad, &[gate], 0, mpc.config().weighting(mode, t_tra).as_track(), Start::Cold);
             let report = match report {
                 Ok(r) => r,
                 Err(e) => return Err(TestCaseError::fail(format!("{mode:?}: solve failed: {e}"))),
@@ -454,12 +454,12 @@ proptest! {
     ) {
         prop_assert_eq!(s.validate(), Ok(()));
         prop_assert!(invalid_fields(&s).is_empty());
-        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut solver = mpc.solver(s).unwrap();
         let starts = [(Case::fixed_start().quad, Case::fixed_start().gate), (quad, GateState::new(0.3, -0.5))];
         for (q, g) in starts {
             for start in [Start::Cold, Start::Warm] {
-                let report = mpc.solve(&mut solver, &q, &g, mpc.config().weighting(Mode::High, t_tra), start);
+                let report = mpc.solve(&mut solver, &q, &[g], 0, mpc.config().weighting(Mode::High, t_tra).as_track(), start);
                 let report = match report {
                     Ok(r) => r,
                     Err(e) => return Err(TestCaseError::fail(format!("solve failed: {e}"))),

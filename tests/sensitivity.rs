@@ -7,8 +7,8 @@ use highmpc::solver::{
     Adjoint, ProblemDerivative, SensitivityError, SolutionDerivative, Solver, SolverSettings, Start,
 };
 use highmpc::task::{
-    Case, GateMpc, GateParameter, GateSensitivityError, GateState, Mode, MpcConfig,
-    StartDistribution, State, Weighting,
+    Case, GateState, Mode, MpcConfig, MpcParameter, MpcSensitivityError, StartDistribution, State,
+    TrackMpc, Weighting,
 };
 use nalgebra::SVector;
 use rand::SeedableRng;
@@ -25,7 +25,7 @@ fn settings() -> SolverSettings {
 
 /// A problem and its converged solver.
 struct Solved {
-    mpc: GateMpc,
+    mpc: TrackMpc,
     solver: Solver<10, 4>,
     quad: State,
     gate: GateState,
@@ -33,10 +33,17 @@ struct Solved {
 }
 
 fn solve(quad: State, gate: GateState, weighting: Weighting) -> Option<Solved> {
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(settings()).unwrap();
     let report = mpc
-        .solve(&mut solver, &quad, &gate, weighting, Start::Cold)
+        .solve(
+            &mut solver,
+            &quad,
+            &[gate],
+            0,
+            weighting.as_track(),
+            Start::Cold,
+        )
         .unwrap();
     (report.status == highmpc::solver::SolveStatus::Converged).then_some(Solved {
         mpc,
@@ -50,47 +57,51 @@ fn solve(quad: State, gate: GateState, weighting: Weighting) -> Option<Solved> {
 /// The problem with `parameter` moved by `h`.
 fn perturbed(
     s: &Solved,
-    parameter: GateParameter,
+    parameter: MpcParameter,
     h: f64,
 ) -> (State, GateState, Weighting, MpcConfig) {
     let (mut quad, mut gate, mut weighting, mut cfg) =
         (s.quad, s.gate, s.weighting, s.mpc.config().clone());
     match parameter {
-        GateParameter::TraversalTime | GateParameter::Alpha => {
+        MpcParameter::TraversalTime(0) | MpcParameter::Alpha => {
             if let Weighting::High {
                 traversal_time,
                 alpha,
             } = &mut weighting
             {
                 match parameter {
-                    GateParameter::TraversalTime => *traversal_time += h,
+                    MpcParameter::TraversalTime(0) => *traversal_time += h,
                     _ => *alpha += h,
                 }
             }
         }
-        GateParameter::InitialState(i) => quad[i] += h,
-        GateParameter::GateAngle => gate[0] += h,
-        GateParameter::GateRate => gate[1] += h,
-        GateParameter::TrackWeight(i) => cfg.q_track[i] += h,
-        GateParameter::GoalWeight(i) => cfg.q_goal[i] += h,
-        GateParameter::InputWeight(i) => cfg.q_input[i] += h,
+        MpcParameter::InitialState(i) => quad[i] += h,
+        MpcParameter::GateAngle(0) => gate[0] += h,
+        MpcParameter::GateRate(0) => gate[1] += h,
+        MpcParameter::TrackWeight(i) => cfg.q_track[i] += h,
+        MpcParameter::GoalWeight(i) => cfg.q_goal[i] += h,
+        MpcParameter::InputWeight(i) => cfg.q_input[i] += h,
+        other => panic!("{other:?} is not a parameter of the one-gate track"),
     }
     (quad, gate, weighting, cfg)
 }
 
 /// The re-solve of the perturbed problem, warm from the nominal solution (same local minimum):
 /// (objective, states, inputs).
-fn resolve(
-    s: &Solved,
-    parameter: GateParameter,
-    h: f64,
-) -> (f64, Vec<State>, Vec<SVector<f64, 4>>) {
+fn resolve(s: &Solved, parameter: MpcParameter, h: f64) -> (f64, Vec<State>, Vec<SVector<f64, 4>>) {
     let (quad, gate, weighting, cfg) = perturbed(s, parameter, h);
-    let mut mpc = GateMpc::new(cfg).unwrap();
+    let mut mpc = TrackMpc::single_gate(&cfg).unwrap();
     let mut solver = mpc.solver(settings()).unwrap();
     solver.set_iterate(&s.solver.iterate().unwrap());
     let r = mpc
-        .solve(&mut solver, &quad, &gate, weighting, Start::Warm)
+        .solve(
+            &mut solver,
+            &quad,
+            &[gate],
+            0,
+            weighting.as_track(),
+            Start::Warm,
+        )
         .unwrap();
     assert_eq!(
         r.status,
@@ -125,10 +136,10 @@ fn max_diff<const N: usize>(a: &[SVector<f64, N>], b: &[SVector<f64, N>]) -> f64
 
 /// Every parameter's forward derivative against central differences (step `h` relative to
 /// the parameter's scale); returns the number compared (skipped: the active set changed).
-fn check_against_differences(s: &mut Solved, parameters: &[GateParameter], tol: f64) -> usize {
+fn check_against_differences(s: &mut Solved, parameters: &[MpcParameter], tol: f64) -> usize {
     let (_, derivatives) = s
         .mpc
-        .sensitivities(&mut s.solver, &s.gate, s.weighting, parameters)
+        .sensitivities(&mut s.solver, s.weighting.as_track(), parameters)
         .unwrap();
     let cfg = s.mpc.config().clone();
     let nominal = at_bounds(&cfg, s.solver.inputs());
@@ -136,8 +147,8 @@ fn check_against_differences(s: &mut Solved, parameters: &[GateParameter], tol: 
     for (&p, d) in parameters.iter().zip(&derivatives) {
         // Steps small against the parameter's own size (q_input is 0.1, q_track 100).
         let h = match p {
-            GateParameter::TrackWeight(_) | GateParameter::GoalWeight(_) => 1e-3,
-            GateParameter::InputWeight(_) => 1e-6,
+            MpcParameter::TrackWeight(_) | MpcParameter::GoalWeight(_) => 1e-3,
+            MpcParameter::InputWeight(_) => 1e-6,
             _ => 1e-4,
         };
         let (jp, xp, up) = resolve(s, p, h);
@@ -170,17 +181,17 @@ fn check_against_differences(s: &mut Solved, parameters: &[GateParameter], tol: 
     compared
 }
 
-fn high_parameters() -> Vec<GateParameter> {
+fn high_parameters() -> Vec<MpcParameter> {
     let mut p = vec![
-        GateParameter::TraversalTime,
-        GateParameter::Alpha,
-        GateParameter::GateAngle,
-        GateParameter::GateRate,
-        GateParameter::TrackWeight(1),
-        GateParameter::GoalWeight(0),
-        GateParameter::InputWeight(0),
+        MpcParameter::TraversalTime(0),
+        MpcParameter::Alpha,
+        MpcParameter::GateAngle(0),
+        MpcParameter::GateRate(0),
+        MpcParameter::TrackWeight(1),
+        MpcParameter::GoalWeight(0),
+        MpcParameter::InputWeight(0),
     ];
-    p.extend((0..10).map(GateParameter::InitialState));
+    p.extend((0..10).map(MpcParameter::InitialState));
     p
 }
 
@@ -207,8 +218,8 @@ fn random_start_sensitivities_match_central_differences_in_both_modes() {
                 high_parameters(),
             )
         } else {
-            let mut p = vec![GateParameter::GateAngle, GateParameter::GateRate];
-            p.extend([0, 1, 2, 7].map(GateParameter::InitialState));
+            let mut p = vec![MpcParameter::GateAngle(0), MpcParameter::GateRate(0)];
+            p.extend([0, 1, 2, 7].map(MpcParameter::InitialState));
             (Weighting::Standard, p)
         };
         let Some(mut s) = solve(quad, gate, weighting) else {
@@ -224,13 +235,13 @@ fn random_start_sensitivities_match_central_differences_in_both_modes() {
 }
 
 /// The directions of every parameter of the fixed start.
-fn directions(s: &Solved, params: &[GateParameter]) -> Vec<ProblemDerivative<10, 4>> {
+fn directions(s: &Solved, params: &[MpcParameter]) -> Vec<ProblemDerivative<10, 4>> {
     params
         .iter()
         .map(|&p| {
             let mut dp = ProblemDerivative::zeros(50);
             s.mpc
-                .problem_derivative(p, &s.gate, s.weighting, &mut dp)
+                .problem_derivative(p, s.weighting.as_track(), &mut dp)
                 .unwrap();
             dp
         })
@@ -299,58 +310,73 @@ fn adjoint_equals_forward_mode_and_objective_obeys_the_envelope_theorem() {
 #[test]
 fn no_number_without_a_converged_solution() {
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
-    let weighting = mpc.high(case.t_tra);
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
+    let weighting = mpc
+        .config()
+        .weighting(highmpc::task::Mode::High, case.t_tra);
     let mut solver = mpc
         .solver(SolverSettings::default().with_max_iterations(3))
         .unwrap();
     let r = mpc
-        .solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
+        .solve(
+            &mut solver,
+            &case.quad,
+            &[case.gate],
+            0,
+            weighting.as_track(),
+            Start::Cold,
+        )
         .unwrap();
     assert!(!r.status.is_success());
     let err = mpc
         .sensitivities(
             &mut solver,
-            &case.gate,
-            weighting,
-            &[GateParameter::TraversalTime],
+            weighting.as_track(),
+            &[MpcParameter::TraversalTime(0)],
         )
         .unwrap_err();
     assert_eq!(
         err,
-        GateSensitivityError::Solver(SensitivityError::NotConverged)
+        MpcSensitivityError::Solver(SensitivityError::NotConverged)
     );
     // Converged, then shifted: the iterate is no longer the solution.
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
-    mpc.solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
-        .unwrap();
+    mpc.solve(
+        &mut solver,
+        &case.quad,
+        &[case.gate],
+        0,
+        weighting.as_track(),
+        Start::Cold,
+    )
+    .unwrap();
     assert!(mpc
-        .sensitivities(&mut solver, &case.gate, weighting, &[GateParameter::Alpha])
+        .sensitivities(&mut solver, weighting.as_track(), &[MpcParameter::Alpha])
         .is_ok());
     solver.shift(1.0);
     assert!(mpc
-        .sensitivities(&mut solver, &case.gate, weighting, &[GateParameter::Alpha])
+        .sensitivities(&mut solver, weighting.as_track(), &[MpcParameter::Alpha])
         .is_err());
     // t_tra is not a parameter of standard MPC.
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
     mpc.solve(
         &mut solver,
         &case.quad,
-        &case.gate,
-        Weighting::Standard,
+        &[case.gate],
+        0,
+        (Weighting::Standard).as_track(),
         Start::Cold,
     )
     .unwrap();
     let err = mpc
         .sensitivities(
             &mut solver,
-            &case.gate,
-            Weighting::Standard,
-            &[GateParameter::TraversalTime],
+            (Weighting::Standard).as_track(),
+            &[MpcParameter::TraversalTime(0)],
         )
         .unwrap_err();
     assert!(
-        matches!(err, GateSensitivityError::NotAParameter(_)),
+        matches!(err, MpcSensitivityError::NotAParameter(_)),
         "{err}"
     );
 }
@@ -396,13 +422,22 @@ fn solve_prints_the_sensitivities_in_the_documented_shapes() {
     assert_eq!(s["x0"]["x"][0][4][3], 0.0);
     // The library's value.
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
-    let w = mpc.high(case.t_tra);
-    mpc.solve(&mut solver, &case.quad, &case.gate, w, Start::Cold)
-        .unwrap();
+    let w = mpc
+        .config()
+        .weighting(highmpc::task::Mode::High, case.t_tra);
+    mpc.solve(
+        &mut solver,
+        &case.quad,
+        &[case.gate],
+        0,
+        w.as_track(),
+        Start::Cold,
+    )
+    .unwrap();
     let (_, d) = mpc
-        .sensitivities(&mut solver, &case.gate, w, &[GateParameter::TraversalTime])
+        .sensitivities(&mut solver, w.as_track(), &[MpcParameter::TraversalTime(0)])
         .unwrap();
     assert_eq!(s["t_tra"]["objective"].as_f64().unwrap(), d[0].objective);
     // Standard MPC has no t_tra: an input error.
@@ -462,12 +497,19 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     // re-solves agree with the sensitivities even where inputs sit near their bounds.
     let smoothed = settings().with_final_barrier(Some(1e-3));
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(smoothed.clone()).unwrap();
     let cfg = MpcConfig::default();
     let w = |t: f64| cfg.weighting(Mode::High, t);
     let r = mpc
-        .solve(&mut solver, &case.quad, &case.gate, w(1.25), Start::Cold)
+        .solve(
+            &mut solver,
+            &case.quad,
+            &[case.gate],
+            0,
+            w(1.25).as_track(),
+            Start::Cold,
+        )
         .unwrap();
     assert_eq!(r.status, highmpc::solver::SolveStatus::Converged);
     // Complementarity measured against mu: the barrier problem is solved.
@@ -475,20 +517,26 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     let (info, d) = mpc
         .sensitivities(
             &mut solver,
-            &case.gate,
-            w(1.25),
-            &[GateParameter::TraversalTime],
+            w(1.25).as_track(),
+            &[MpcParameter::TraversalTime(0)],
         )
         .unwrap();
     assert_eq!(info.barrier, 1e-3);
     let h = 1e-5;
     let resolve = |t: f64| {
-        let mut m = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut m = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut s = m.solver(smoothed.clone()).unwrap();
         s.set_iterate(&solver.iterate().unwrap());
-        let w = m.high(t);
-        m.solve(&mut s, &case.quad, &case.gate, w, Start::Warm)
-            .unwrap();
+        let w = m.config().weighting(highmpc::task::Mode::High, t);
+        m.solve(
+            &mut s,
+            &case.quad,
+            &[case.gate],
+            0,
+            w.as_track(),
+            Start::Warm,
+        )
+        .unwrap();
         s.inputs().to_vec()
     };
     let (up, um) = (resolve(1.25 + h), resolve(1.25 - h));
@@ -502,10 +550,21 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     // The default (μ → tolerance / 10) is a different, sharper derivative.
     let (_, sharp) = {
         let mut s = mpc.solver(settings()).unwrap();
-        mpc.solve(&mut s, &case.quad, &case.gate, w(1.25), Start::Cold)
-            .unwrap();
-        mpc.sensitivities(&mut s, &case.gate, w(1.25), &[GateParameter::TraversalTime])
-            .unwrap()
+        mpc.solve(
+            &mut s,
+            &case.quad,
+            &[case.gate],
+            0,
+            w(1.25).as_track(),
+            Start::Cold,
+        )
+        .unwrap();
+        mpc.sensitivities(
+            &mut s,
+            w(1.25).as_track(),
+            &[MpcParameter::TraversalTime(0)],
+        )
+        .unwrap()
     };
     assert!(max_diff(&sharp[0].inputs, &d[0].inputs) > 1e-3);
 }

@@ -3,20 +3,20 @@
 
 use highmpc::model::{DiscreteModel, StepDerivatives};
 use highmpc::solver::{SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{random_start, Case, GateMpc, Mode, MpcConfig, State};
+use highmpc::task::{random_start, Case, Mode, MpcConfig, State, TrackMpc};
 use rand::SeedableRng;
 
 const J_STAR: f64 = 626.54420161;
 
-fn setup() -> (GateMpc, Solver<10, 4>) {
-    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+fn setup() -> (TrackMpc, Solver<10, 4>) {
+    let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let solver = mpc.solver(SolverSettings::default()).unwrap();
     (mpc, solver)
 }
 
 /// KKT residuals recomputed from the model's Jacobians and the solver's multipliers, with the
 /// objective gradient by central differences — independent of the solver's own bookkeeping.
-fn independent_kkt(mpc: &GateMpc, solver: &Solver<10, 4>) -> (f64, f64, f64) {
+fn independent_kkt(mpc: &TrackMpc, solver: &Solver<10, 4>) -> (f64, f64, f64) {
     let ocp = mpc.ocp();
     let x = solver.states().to_vec();
     let u = solver.inputs().to_vec();
@@ -85,8 +85,9 @@ fn fixed_start_reaches_the_known_optimum_and_satisfies_kkt() {
         .solve(
             &mut solver,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -113,7 +114,7 @@ fn fixed_start_reaches_the_known_optimum_and_satisfies_kkt() {
 
 #[test]
 fn tight_tolerance_converges_to_ipopt_precision() {
-    let mpc0 = GateMpc::new(MpcConfig::default()).unwrap();
+    let mpc0 = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut mpc = mpc0.clone();
     let mut solver = mpc0
         .solver(SolverSettings::default().with_tolerance(1e-10))
@@ -123,8 +124,9 @@ fn tight_tolerance_converges_to_ipopt_precision() {
         .solve(
             &mut solver,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -157,8 +159,9 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
         // Our objective on IPOPT's trajectory equals IPOPT's objective: the same problem.
         mpc.set_problem(
             &case.quad,
-            &case.gate,
-            mpc.config().weighting(case.mode, case.t_tra),
+            &[case.gate],
+            0,
+            mpc.config().weighting(case.mode, case.t_tra).as_track(),
         );
         let xs: Vec<State> = o.x.iter().map(|v| State::from_column_slice(v)).collect();
         let us: Vec<_> =
@@ -183,7 +186,14 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
         }
         let weighting = case.weighting(mpc.config());
         let r = mpc
-            .solve(&mut solver, &case.quad, &case.gate, weighting, Start::Cold)
+            .solve(
+                &mut solver,
+                &case.quad,
+                &[case.gate],
+                0,
+                weighting.as_track(),
+                Start::Cold,
+            )
             .unwrap();
         assert_eq!(r.status, SolveStatus::Converged, "{}", o.name);
         let (stat, defect, _) = independent_kkt(&mpc, &solver);
@@ -228,8 +238,9 @@ fn standard_mpc_from_cold_reaches_a_kkt_point_of_the_multimodal_problem() {
         .solve(
             &mut solver,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::Standard, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::Standard, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -262,8 +273,9 @@ fn random_starts_converge_or_return_a_status() {
             .solve(
                 &mut solver,
                 &quad,
-                &gate,
-                mpc.config().weighting(mode, t_tra),
+                &[gate],
+                0,
+                mpc.config().weighting(mode, t_tra).as_track(),
                 Start::Cold,
             )
             .unwrap();
@@ -291,8 +303,9 @@ fn warm_start_from_the_solution_converges_immediately() {
         .solve(
             &mut solver,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -300,8 +313,9 @@ fn warm_start_from_the_solution_converges_immediately() {
         .solve(
             &mut solver,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Warm,
         )
         .unwrap();
@@ -317,8 +331,9 @@ fn warm_start_from_the_solution_converges_immediately() {
         .solve(
             &mut solver,
             &x1,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.23),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.23).as_track(),
             Start::Warm,
         )
         .unwrap();
@@ -326,8 +341,9 @@ fn warm_start_from_the_solution_converges_immediately() {
         .solve(
             &mut solver2,
             &x1,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.23),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.23).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -353,8 +369,9 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
     mpc.solve(
         &mut solver,
         &c.quad,
-        &c.gate,
-        mpc.config().weighting(Mode::High, 1.25),
+        &[c.gate],
+        0,
+        mpc.config().weighting(Mode::High, 1.25).as_track(),
         Start::Cold,
     )
     .unwrap();
@@ -373,8 +390,9 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
         .solve(
             &mut solver,
             &x1,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.23),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.23).as_track(),
             Start::Warm,
         )
         .unwrap();
@@ -385,8 +403,9 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
         .solve(
             &mut other,
             &x1,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.23),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.23).as_track(),
             Start::Warm,
         )
         .unwrap();
@@ -399,7 +418,9 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
 fn batch_results_do_not_depend_on_the_thread_count() {
     let (mpc, _) = setup();
     let c = Case::fixed_start();
-    let weightings: Vec<_> = (0..8).map(|i| mpc.high(0.6 + 0.2 * i as f64)).collect();
+    let decisions: Vec<_> = (0..8)
+        .map(|i| highmpc::task::TrackDecision::high(&[0.6 + 0.2 * i as f64]))
+        .collect();
     let run = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -409,8 +430,9 @@ fn batch_results_do_not_depend_on_the_thread_count() {
                 mpc.solve_batch(
                     &SolverSettings::default(),
                     &c.quad,
-                    &c.gate,
-                    &weightings,
+                    &[c.gate],
+                    0,
+                    &decisions,
                     None,
                 )
                 .unwrap()
@@ -435,8 +457,9 @@ fn bad_problem_data_is_an_error_not_a_panic() {
     let e = mpc.solve(
         &mut solver,
         &quad,
-        &c.gate,
-        mpc.config().weighting(Mode::High, 1.25),
+        &[c.gate],
+        0,
+        mpc.config().weighting(Mode::High, 1.25).as_track(),
         Start::Cold,
     );
     assert!(e.is_err());
@@ -446,8 +469,9 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         .solve(
             &mut solver,
             &c.quad,
-            &gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold
         )
         .is_err());
@@ -459,8 +483,9 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         .solve(
             &mut s,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -477,8 +502,9 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         .solve(
             &mut s,
             &c.quad,
-            &c.gate,
-            mpc.config().weighting(Mode::High, 1.25),
+            &[c.gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
             Start::Cold,
         )
         .unwrap();
@@ -498,14 +524,19 @@ fn real_time_iteration_flies_through_the_gate() {
     use highmpc::task::detect_crossing;
     for step in [1.0, 0.3] {
         let c = Case::fixed_start();
-        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut solver = mpc
             .solver(SolverSettings::default().with_rti_step(step))
             .unwrap();
         let qm = mpc.config().quadrotor;
         let pend = mpc.config().pendulum;
         let (mut quad, mut gate) = (c.quad, c.gate);
-        mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, 1.25));
+        mpc.set_problem(
+            &quad,
+            &[gate],
+            0,
+            mpc.config().weighting(Mode::High, 1.25).as_track(),
+        );
         assert!(solver
             .solve(mpc.ocp(), Start::Cold)
             .unwrap()
@@ -514,7 +545,12 @@ fn real_time_iteration_flies_through_the_gate() {
         let mut crossing = None;
         for i in 0..100 {
             let t_tra = (1.25 - i as f64 * 0.02).max(0.0);
-            mpc.set_problem(&quad, &gate, mpc.config().weighting(Mode::High, t_tra));
+            mpc.set_problem(
+                &quad,
+                &[gate],
+                0,
+                mpc.config().weighting(Mode::High, t_tra).as_track(),
+            );
             solver.rti_prepare(mpc.ocp()).unwrap();
             let (_, u) = solver.rti_feedback(mpc.ocp(), &quad).unwrap();
             let (lo, hi) = mpc.ocp().input_bounds();
@@ -537,7 +573,7 @@ fn real_time_iteration_flies_through_the_gate() {
         assert!(c.passed && c.miss < 0.1, "rti_step {step}: {c:?}");
     }
     // Feedback without preparation is an error, not a panic.
-    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut fresh = mpc.solver(SolverSettings::default()).unwrap();
     assert!(fresh
         .rti_feedback(mpc.ocp(), &Case::fixed_start().quad)
@@ -550,20 +586,13 @@ fn real_time_iteration_flies_through_the_gate() {
 #[test]
 fn reward_oracle_recovers_failed_solves_by_a_cold_default_restart() {
     use highmpc::policy::RewardOracle;
-    use highmpc::task::{DecisionKind, GateRewardOracle, RewardKind};
-    let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    use highmpc::task::track::TrackRewardOracle;
+    use highmpc::task::RewardKind;
+    let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let c = Case::fixed_start();
     let short = SolverSettings::default().with_max_iterations(8);
-    let oracle = |settings| {
-        GateRewardOracle::new(
-            &mpc,
-            settings,
-            c.quad,
-            c.gate,
-            RewardKind::Paper,
-            DecisionKind::TraversalTime,
-        )
-    };
+    let oracle =
+        |settings| TrackRewardOracle::new(&mpc, settings, c.quad, &[c.gate], 0, RewardKind::Paper);
     let (failing, reference) = (oracle(short), oracle(SolverSettings::default()));
     let samples = vec![vec![1.1], vec![1.25], vec![1.4]];
     let got = failing.rewards(&samples);

@@ -8,7 +8,7 @@
 
 use highmpc::config::Config;
 use highmpc::learn::{Dataset, MlpPolicy, OBS_DIM};
-use highmpc::task::{Case, GateMpc};
+use highmpc::task::{Case, TrackMpc};
 use std::path::PathBuf;
 
 /// `Case::parse` on the bytes (when they are UTF-8), with and without the decision required.
@@ -107,7 +107,7 @@ pub fn config(data: &[u8]) {
         "invalid solver settings accepted"
     );
     assert!(
-        GateMpc::new(c.scenario.mpc.clone()).is_ok(),
+        TrackMpc::single_gate(&c.scenario.mpc).is_ok(),
         "an MPC that does not build accepted"
     );
     let toml = c.to_toml();

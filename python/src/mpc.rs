@@ -6,7 +6,7 @@ use crate::convert::{
 };
 use highmpc::config::Config;
 use highmpc::solver::{SolveReport, Solver, SolverSettings, Start};
-use highmpc::task::{GateMpc, GateState, Mode, SensitivityName, State, Weighting};
+use highmpc::task::{GateState, Mode, SensitivityName, State, TrackDecision, TrackMpc, Weighting};
 use numpy::{PyArray1, PyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -16,14 +16,14 @@ use pyo3::types::{PyDict, PyList};
 #[pyclass(module = "highmpc._highmpc", name = "Mpc")]
 pub struct Mpc {
     pub(crate) config: Config,
-    pub(crate) mpc: GateMpc,
+    pub(crate) mpc: TrackMpc,
     pub(crate) settings: SolverSettings,
     solver: Solver<10, 4>,
 }
 
 /// Builds the MPC and its solver settings from a configuration.
-pub(crate) fn build(config: &Config) -> PyResult<(GateMpc, SolverSettings)> {
-    let mpc = GateMpc::new(config.scenario.mpc.clone())
+pub(crate) fn build(config: &Config) -> PyResult<(TrackMpc, SolverSettings)> {
+    let mpc = TrackMpc::single_gate(&config.scenario.mpc.clone())
         .map_err(|e| value_error(format!("config: {e}")))?;
     let settings = config.solver.clone();
     settings
@@ -33,7 +33,7 @@ pub(crate) fn build(config: &Config) -> PyResult<(GateMpc, SolverSettings)> {
 }
 
 /// The weighting of `mode` at `t_tra` (validated against `[0, 2T]`; not needed for standard).
-pub(crate) fn weighting(mpc: &GateMpc, mode: Mode, t_tra: Option<f64>) -> PyResult<Weighting> {
+pub(crate) fn weighting(mpc: &TrackMpc, mode: Mode, t_tra: Option<f64>) -> PyResult<Weighting> {
     let t_max = mpc.config().max_traversal_time();
     match (mode, t_tra) {
         (Mode::High, None) => Err(value_error(
@@ -89,14 +89,23 @@ impl Solution {
     }
 }
 
-/// Gate states and centre positions predicted at the nodes, flattened.
-pub(crate) fn gate_arrays(mpc: &GateMpc) -> (Vec<f64>, Vec<f64>) {
-    let pend = &mpc.config().pendulum;
-    let g = mpc.gate_prediction();
+/// The one-gate decision of `mode` at `t_tra` (standard MPC ignores the time).
+fn decision(mode: Mode, t_tra: f64) -> TrackDecision {
+    match mode {
+        Mode::High => TrackDecision::high(&[t_tra]),
+        Mode::Standard => TrackDecision::Standard,
+    }
+}
+
+/// The first gate's states and centre positions predicted at the nodes by the last problem,
+/// flattened.
+pub(crate) fn gate_arrays(mpc: &TrackMpc) -> (Vec<f64>, Vec<f64>) {
+    let gate = &mpc.track().gates[0];
+    let g = mpc.prediction(0).unwrap_or(&[]);
     let states = g.iter().flat_map(|s| [s[0], s[1]]).collect();
     let pos = g
         .iter()
-        .flat_map(|s| pend.position(s).iter().copied().collect::<Vec<_>>())
+        .flat_map(|s| gate.position(s).iter().copied().collect::<Vec<_>>())
         .collect();
     (states, pos)
 }
@@ -105,9 +114,8 @@ pub(crate) fn gate_arrays(mpc: &GateMpc) -> (Vec<f64>, Vec<f64>) {
 /// dict of [`Solution::sensitivity`].
 fn sensitivity_dict(
     py: Python<'_>,
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &mut Solver<10, 4>,
-    gate: &GateState,
     weighting: Weighting,
     names: &[SensitivityName],
 ) -> PyResult<Py<PyAny>> {
@@ -115,7 +123,7 @@ fn sensitivity_dict(
     let dict = PyDict::new(py);
     for &name in names {
         let (_, d) = mpc
-            .sensitivities(solver, gate, weighting, &name.parameters())
+            .sensitivities(solver, weighting.as_track(), &name.parameters(1))
             .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(format!("sensitivity: {e}")))?;
         let n = d.len();
         // Component-major values with the parameter as the last axis.
@@ -130,14 +138,14 @@ fn sensitivity_dict(
         };
         let shape = |s: &[usize]| -> Vec<usize> {
             let mut s = s.to_vec();
-            if name.is_vector() {
+            if name.is_vector(1) {
                 s.push(n);
             }
             s
         };
         let group = PyDict::new(py);
         let objective: Vec<f64> = d.iter().map(|s| s.objective).collect();
-        if name.is_vector() {
+        if name.is_vector(1) {
             group.set_item("objective", to_numpy(py, &[n], objective)?)?;
         } else {
             group.set_item("objective", objective[0])?;
@@ -155,7 +163,7 @@ fn sensitivity_dict(
 
 fn solution(
     py: Python<'_>,
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &Solver<10, 4>,
     r: &SolveReport,
     sensitivity: Py<PyAny>,
@@ -299,12 +307,12 @@ impl Mpc {
         let start = if warm { Start::Warm } else { Start::Cold };
         let (mpc, solver) = (&mut self.mpc, &mut self.solver);
         let report = py
-            .detach(|| mpc.solve(solver, &quad, &gate, weighting, start))
+            .detach(|| mpc.solve(solver, &quad, &[gate], 0, weighting.as_track(), start))
             .map_err(|e| value_error(e.to_string()))?;
         let sensitivity = if names.is_empty() {
             py.None()
         } else {
-            sensitivity_dict(py, &self.mpc, &mut self.solver, &gate, weighting, &names)?
+            sensitivity_dict(py, &self.mpc, &mut self.solver, weighting, &names)?
         };
         solution(py, &self.mpc, &self.solver, &report, sensitivity)
     }
@@ -354,15 +362,15 @@ impl Mpc {
             (me.mpc.clone(), me.settings.clone())
         };
         let t_max = mpc.config().max_traversal_time();
-        let mut weightings = Vec::with_capacity(ts.len());
+        let mut decisions = Vec::with_capacity(ts.len());
         for (i, &t) in ts.iter().enumerate() {
             check_t_tra(t, t_max, &format!("t_tra[{i}]"))?;
-            weightings.push(mpc.config().weighting(mode, t));
+            decisions.push(decision(mode, t));
         }
         let results = py
             .detach(|| {
                 with_threads(threads, || {
-                    mpc.solve_batch(&settings, &quad, &gate, &weightings, None)
+                    mpc.solve_batch(&settings, &quad, &[gate], 0, &decisions, None)
                 })
             })
             .map_err(value_error)?
@@ -382,8 +390,8 @@ impl Mpc {
 
 fn batch_solution(
     py: Python<'_>,
-    mpc: &GateMpc,
-    results: &[highmpc::task::mpc::BatchSolve],
+    mpc: &TrackMpc,
+    results: &[highmpc::task::track::BatchSolve],
 ) -> PyResult<BatchSolution> {
     let n = results.len();
     let h = mpc.config().horizon;
@@ -446,7 +454,7 @@ pub(crate) fn start_arrays<'py>(
     ))
 }
 
-/// Benchmark helper: the wall time [ms] of `GateMpc::solve_batch` on the Rust side alone (no
+/// Benchmark helper: the wall time [ms] of `TrackMpc::solve_batch` on the Rust side alone (no
 /// argument conversion, no result arrays), for comparison with `Mpc.solve_batch`.
 #[pyfunction]
 #[pyo3(signature = (quad, gate, t_tra, threads = None))]
@@ -461,11 +469,11 @@ pub fn _native_batch_ms(
     let gate = gate_state(gate)?;
     let (_, ts) = crate::convert::array_f64(t_tra, "t_tra")?;
     let (mpc, settings) = build(&Config::default())?;
-    let weightings: Vec<Weighting> = ts.iter().map(|&t| mpc.high(t)).collect();
+    let decisions: Vec<TrackDecision> = ts.iter().map(|&t| decision(Mode::High, t)).collect();
     py.detach(|| {
         with_threads(threads, || {
             let t = std::time::Instant::now();
-            let r = mpc.solve_batch(&settings, &quad, &gate, &weightings, None);
+            let r = mpc.solve_batch(&settings, &quad, &[gate], 0, &decisions, None);
             let ms = t.elapsed().as_secs_f64() * 1e3;
             r.map(|_| ms)
         })

@@ -12,7 +12,8 @@ use crate::solver::riccati::{self, QpInterval, QpNode};
 use crate::solver::{
     Adjoint, ProblemDerivative, Profile, SolutionDerivative, Solver, SolverSettings, Start,
 };
-use crate::task::{Case, GateMpc, GateParameter, MpcError, SensitivityName, State, Weighting};
+use crate::task::track::{TrackDecision, TrackMpc};
+use crate::task::{Case, MpcError, MpcParameter, SensitivityName, State};
 use std::time::Instant;
 
 /// Settings of the benchmarks.
@@ -175,13 +176,18 @@ pub fn run_benchmarks(
     settings: &BenchSettings,
 ) -> Result<BenchReport, ExperimentError> {
     let case = Case::fixed_start();
-    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mut mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let solver_settings = cfg.solver.clone();
     let mut solver = mpc.solver(solver_settings.clone())?;
     let mut rows = Vec::new();
 
     // (a) The fixed start, cold.
-    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    mpc.set_problem(
+        &case.quad,
+        &[case.gate],
+        0,
+        high(case.t_tra).weighting(mpc.config().alpha),
+    );
     let mut times = Vec::new();
     let mut iters = 0;
     let mut split = [0.0f64; 3];
@@ -239,11 +245,16 @@ pub fn run_benchmarks(
     let mut times = Vec::new();
     let mut feedback = Vec::new();
     solver.reset();
-    mpc.set_problem(&quad, &gate, mpc.high(case.t_tra));
+    mpc.set_problem(
+        &quad,
+        &[gate],
+        0,
+        high(case.t_tra).weighting(mpc.config().alpha),
+    );
     solver.solve(mpc.ocp(), Start::Cold)?;
     for i in 0..150 {
         let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
-        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
+        mpc.set_problem(&quad, &[gate], 0, high(t_tra).weighting(mpc.config().alpha));
         let t = Instant::now();
         solver.rti_prepare(mpc.ocp())?;
         let tf = Instant::now();
@@ -264,13 +275,19 @@ pub fn run_benchmarks(
     });
 
     // (d) A batch of 30 cold solves from one state, all cores.
-    let weightings: Vec<Weighting> = (0..30)
-        .map(|i| mpc.high(0.5 + 1.5 * i as f64 / 29.0))
-        .collect();
+    let decisions: Vec<TrackDecision> =
+        (0..30).map(|i| high(0.5 + 1.5 * i as f64 / 29.0)).collect();
     let mut times = Vec::new();
     for _ in 0..5 {
         let t = Instant::now();
-        let out = mpc.solve_batch(&solver_settings, &case.quad, &case.gate, &weightings, None)?;
+        let out = mpc.solve_batch(
+            &solver_settings,
+            &case.quad,
+            &[case.gate],
+            0,
+            &decisions,
+            None,
+        )?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
         std::hint::black_box(out);
     }
@@ -305,18 +322,28 @@ pub fn run_benchmarks(
     })
 }
 
+/// High-MPC at `t_tra` on the one-gate track.
+fn high(t_tra: f64) -> TrackDecision {
+    TrackDecision::high(&[t_tra])
+}
+
 /// Per-iteration profiles with a solver of its own (profiling on): the cold solve of the fixed
 /// start (`repeats` runs) and the warm closed loop of benchmark (b) (five runs of its 150
 /// solves); see [`ProfileBench::of`].
 fn profile_benches(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     settings: &SolverSettings,
     case: &Case,
     repeats: usize,
 ) -> Result<Vec<ProfileBench>, ExperimentError> {
     let mut solver = mpc.solver(settings.clone())?;
     solver.set_profiling(true);
-    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    mpc.set_problem(
+        &case.quad,
+        &[case.gate],
+        0,
+        high(case.t_tra).weighting(mpc.config().alpha),
+    );
     let mut cold = Vec::new();
     for _ in 0..repeats.max(1) {
         let t = Instant::now();
@@ -342,7 +369,7 @@ fn profile_benches(
 /// The warm closed loop of benchmark (b): 150 solves from the fixed start, High-MPC counting
 /// down, each report and its wall time \[ms\] given to `each`.
 fn closed_loop(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     solver: &mut Solver<10, 4>,
     case: &Case,
     mut each: impl FnMut(&crate::solver::SolveReport, f64),
@@ -351,7 +378,7 @@ fn closed_loop(
     let (mut quad, mut gate) = (case.quad, case.gate);
     for i in 0..150 {
         let t_tra = (case.t_tra - i as f64 * 0.02).max(0.0);
-        mpc.set_problem(&quad, &gate, mpc.high(t_tra));
+        mpc.set_problem(&quad, &[gate], 0, high(t_tra).weighting(mpc.config().alpha));
         let t = Instant::now();
         let r = solver.solve(mpc.ocp(), Start::Warm)?;
         each(&r, t.elapsed().as_secs_f64() * 1e3);
@@ -378,21 +405,21 @@ enum AfterSolve {
 /// The warm closed loop of benchmark (b), timing `after` after every converged solve: (solve
 /// ms, after ms) per step.
 fn closed_loop_with(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     solver: &mut Solver<10, 4>,
     case: &Case,
     after: AfterSolve,
 ) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
     let (quad_model, pendulum) = (mpc.config().quadrotor, mpc.config().pendulum);
     let h = mpc.config().horizon;
-    let params: Vec<GateParameter> = [
+    let params: Vec<MpcParameter> = [
         SensitivityName::TraversalTime,
         SensitivityName::Alpha,
         SensitivityName::InitialState,
         SensitivityName::Gate,
     ]
     .iter()
-    .flat_map(|n| n.parameters())
+    .flat_map(|n| n.parameters(1))
     .collect();
     let mut dps = vec![ProblemDerivative::zeros(h); params.len()];
     let mut out = SolutionDerivative::zeros(h);
@@ -405,8 +432,9 @@ fn closed_loop_with(
     let (mut solves, mut extra) = (Vec::new(), Vec::new());
     solver.reset();
     for i in 0..150 {
-        let weighting = mpc.high((case.t_tra - i as f64 * 0.02).max(0.0));
-        mpc.set_problem(&quad, &gate, weighting);
+        let decision = high((case.t_tra - i as f64 * 0.02).max(0.0));
+        let weighting = decision.weighting(mpc.config().alpha);
+        mpc.set_problem(&quad, &[gate], 0, weighting);
         let t = Instant::now();
         let r = solver.solve(mpc.ocp(), Start::Warm)?;
         solves.push(t.elapsed().as_secs_f64() * 1e3);
@@ -418,24 +446,24 @@ fn closed_loop_with(
                 params.len()
             };
             for (p, dp) in params.iter().zip(dps.iter_mut()).take(n) {
-                mpc.problem_derivative(*p, &gate, weighting, dp)?;
+                mpc.problem_derivative(*p, weighting, dp)?;
             }
             if after == AfterSolve::Adjoint {
                 solver
                     .adjoint(mpc.ocp(), &grad_x, &grad_u, &mut adjoint)
-                    .map_err(crate::task::GateSensitivityError::from)?;
+                    .map_err(crate::task::MpcSensitivityError::from)?;
                 for dp in &dps {
                     std::hint::black_box(
                         solver
                             .adjoint_derivative(mpc.ocp(), &adjoint, dp)
-                            .map_err(crate::task::GateSensitivityError::from)?,
+                            .map_err(crate::task::MpcSensitivityError::from)?,
                     );
                 }
             } else {
                 for dp in dps.iter().take(n) {
                     solver
                         .solution_derivative(mpc.ocp(), dp, &mut out)
-                        .map_err(crate::task::GateSensitivityError::from)?;
+                        .map_err(crate::task::MpcSensitivityError::from)?;
                     std::hint::black_box(&out);
                 }
             }
@@ -453,7 +481,7 @@ fn closed_loop_with(
 /// continuous derivatives, then automatic ones (the gate task's own model is the specialised
 /// [`QuadrotorRk4`](crate::model::QuadrotorRk4), row (a)).
 fn model_benches(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     case: &Case,
     settings: &SolverSettings,
     repeats: usize,
@@ -487,7 +515,12 @@ fn model_benches(
             ),
         })
     }
-    mpc.set_problem(&case.quad, &case.gate, mpc.high(case.t_tra));
+    mpc.set_problem(
+        &case.quad,
+        &[case.gate],
+        0,
+        high(case.t_tra).weighting(mpc.config().alpha),
+    );
     let c = mpc.config();
     let closed = mpc
         .ocp()
@@ -503,7 +536,7 @@ fn model_benches(
 
 /// Sensitivities after the warm closed loop's solves, against those solves (one run).
 fn sensitivity_benches(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     solver: &mut Solver<10, 4>,
     case: &Case,
 ) -> Result<Vec<SolveBench>, ExperimentError> {
@@ -659,7 +692,7 @@ fn track_benches(cfg: &Config) -> Result<Vec<SolveBench>, ExperimentError> {
 
 /// Per-call cost of the kernels one interior-point iteration is made of, along the solution of
 /// the last solve (so the data are those the solver really sees).
-fn kernel_benches(mpc: &GateMpc, solver: &Solver<10, 4>, rounds: usize) -> Vec<KernelBench> {
+fn kernel_benches(mpc: &TrackMpc, solver: &Solver<10, 4>, rounds: usize) -> Vec<KernelBench> {
     let model = mpc.ocp().model();
     let (x, u, lam) = (solver.states(), solver.inputs(), solver.multipliers());
     let h = u.len();

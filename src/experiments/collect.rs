@@ -14,8 +14,9 @@ use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
 use crate::solver::{SolverSettings, StatusCounts};
+use crate::task::track::TrackMpc;
 use crate::task::{
-    observation, run_episode, Decision, FlightController, GateMpc, SimConfig, StartDistribution,
+    observation, run_episode, Decision, FlightController, SimConfig, StartDistribution,
     TeacherMethod, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
@@ -197,7 +198,7 @@ fn label(decision: &Decision) -> f64 {
 }
 
 /// Runs episode `e` of a collection.
-pub fn collect_episode(mpc: &GateMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
+pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
     let seed = episode_seed(settings.seed, e);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let start = settings.start.sample(&mut rng);
@@ -279,7 +280,7 @@ pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
 /// Runs the episodes of one chunk in parallel (on the current rayon pool); `on_episode` is
 /// called as each finishes. The result is in episode order whatever the thread count.
 pub fn collect_chunk(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     settings: &CollectSettings,
     episodes: &[usize],
     on_episode: &(dyn Fn(&EpisodeData) + Sync),

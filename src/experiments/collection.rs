@@ -10,7 +10,8 @@ use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::Dataset;
 use crate::solver::StatusCounts;
-use crate::task::{GateMpc, TeacherMethod};
+use crate::task::track::TrackMpc;
+use crate::task::TeacherMethod;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -185,7 +186,7 @@ pub fn run_collection(
     }
     settings.validate()?;
     create_dir(dir)?;
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()?;

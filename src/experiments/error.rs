@@ -74,7 +74,7 @@ pub enum ExperimentError {
     /// Sensitivities were asked of a parameter the problem does not have, or of a solve that
     /// did not converge.
     #[error("sensitivity: {0}")]
-    Sensitivity(#[from] crate::task::GateSensitivityError),
+    Sensitivity(#[from] crate::task::MpcSensitivityError),
     /// A figure could not be drawn or written.
     #[error(transparent)]
     Plot(#[from] PlotError),
@@ -137,7 +137,7 @@ impl ExperimentError {
             Self::Solve(e) => !matches!(e, SolveError::NotPrepared),
             Self::Gradient(e) => matches!(e, crate::policy::GradientError::Settings(_)),
             Self::Sensitivity(e) => {
-                matches!(e, crate::task::GateSensitivityError::NotAParameter(_))
+                matches!(e, crate::task::MpcSensitivityError::NotAParameter(_))
             }
             Self::Learn(e) => matches!(
                 **e,

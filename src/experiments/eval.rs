@@ -15,7 +15,8 @@ use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
-use crate::task::{EpisodeResult, GateMpc, GateState, StartDistribution, State};
+use crate::task::track::TrackMpc;
+use crate::task::{EpisodeResult, GateState, StartDistribution, State};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -69,7 +70,7 @@ pub struct ControllerReport {
 
 /// Evaluates one controller over `starts`, episodes in parallel on the current rayon pool.
 pub fn evaluate(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
     setup: &ClosedLoop,
@@ -91,7 +92,7 @@ pub fn evaluate(
 
 /// Statistics of a controller's episodes.
 pub fn summarize(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     spec: ControllerSpec,
     episodes: &[EpisodeResult],
 ) -> ControllerReport {
@@ -304,7 +305,7 @@ pub fn run_evaluation_with(
     {
         tuning.validate()?;
     }
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let starts = evaluation_starts(&cfg.scenario.start, evaluation.seed, episodes);
     let setup = ClosedLoop::from_config(cfg);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -476,7 +477,7 @@ pub fn fly_and_record(
     title: &str,
 ) -> Result<RecordedFlight, ExperimentError> {
     spec.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let mut setup = ClosedLoop::from_config(cfg);
     setup.sim.record_plans = true;
     let start = from.start;

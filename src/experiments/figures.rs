@@ -9,15 +9,16 @@ use crate::plot::{
 };
 use crate::plot::{TrackFlight, TrackGates};
 use crate::policy::SearchResult;
+use crate::task::track::TrackMpc;
 use crate::task::track::{Track, TrackEpisode};
-use crate::task::{euler_zyx, EpisodeResult, GateMpc};
+use crate::task::{euler_zyx, EpisodeResult};
 use std::path::Path;
 
 /// Writes `learning_curves` (the curves, and the distribution of `result`'s policy) and
 /// `planned_trajectories` (the plans against the gate, `t_tra` marked), PNG and SVG, into `dir`.
 pub fn write_search_figures(
     dir: &Path,
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     curves: &[RewardCurve],
     result: &SearchResult,
     plans: &[Plan],
@@ -104,7 +105,7 @@ pub fn search_figures(
 }
 
 /// A closed-loop episode as the plot module's [`Flight`].
-pub fn flight_of(mpc: &GateMpc, ep: &EpisodeResult, title: &str) -> Flight {
+pub fn flight_of(mpc: &TrackMpc, ep: &EpisodeResult, title: &str) -> Flight {
     let pend = &mpc.config().pendulum;
     let mut f = Flight {
         title: title.to_string(),

@@ -12,8 +12,8 @@ use crate::task::track::{
     CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision, TrackMpc, TrackPolicy,
 };
 use crate::task::{
-    run_perturbed_episode, EpisodeResult, FlightController, GateMpc, GateState, Perturbation,
-    SimConfig, StartDistribution, State, TeacherPolicy, TeacherSettings,
+    run_perturbed_episode, EpisodeResult, FlightController, GateState, Perturbation, SimConfig,
+    StartDistribution, State, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -202,7 +202,7 @@ pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
 /// Flies one controller from one start (`seed`: the perturbation's draws, see
 /// [`perturbation_seed`]).
 pub fn fly(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
     setup: &ClosedLoop,

@@ -18,7 +18,8 @@ use super::tuning::{speed_grid, TuningSettings};
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
 use crate::learn::{sidecar_path, TrainSettings};
-use crate::task::{Case, DecisionKind, GateMpc, GateState};
+use crate::task::track::TrackMpc;
+use crate::task::{Case, DecisionKind, GateState};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -184,7 +185,7 @@ pub fn reproduce(
     // 1. Algorithm 1 at the fixed start (Fig. 3, Fig. 4).
     progress.stage("[1/5] Algorithm 1 at the fixed start");
     let t = Instant::now();
-    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mut mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let solver = cfg.solver.clone();
     let case = Case::fixed_start();
     let settings = cfg.search_settings();

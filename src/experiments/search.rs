@@ -9,9 +9,10 @@ use crate::policy::{
     gradient_search, search, GradientResult, GradientSettings, SearchResult, SearchSettings,
 };
 use crate::solver::{SolverSettings, Start};
+use crate::task::track::{TrackMpc, TrackRewardOracle};
 use crate::task::{
-    traversal_metrics, Case, DecisionKind, GateGradientOracle, GateMpc, GateRewardOracle, Mode,
-    MpcConfig, RewardKind, TraversalMetrics,
+    traversal_metrics, Case, DecisionKind, Mode, MpcConfig, MpcGradientOracle, RewardKind,
+    TraversalMetrics,
 };
 use std::time::Instant;
 
@@ -41,15 +42,18 @@ pub struct SolveCounts {
 
 /// Runs Algorithm 1 with `settings` from `case`; returns the result and the solve counts.
 pub fn run_search(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &SolverSettings,
     case: &Case,
     settings: &SearchSettings,
     reward: RewardKind,
     decision: DecisionKind,
 ) -> Result<(SearchResult, SolveCounts), ExperimentError> {
-    let episode =
-        GateRewardOracle::new(mpc, solver.clone(), case.quad, case.gate, reward, decision);
+    let mut episode =
+        TrackRewardOracle::new(mpc, solver.clone(), case.quad, &[case.gate], 0, reward);
+    if let Some(bounds) = decision.alpha_bounds() {
+        episode = episode.with_alpha(bounds);
+    }
     let result = search(&episode, settings)?;
     let counts = SolveCounts {
         scored: episode.solves(),
@@ -84,7 +88,7 @@ pub struct TraversalPair {
 /// Solves High-MPC at `t_tra` and standard MPC from `case` (cold, tight tolerance) and measures
 /// their plans at the traversal.
 pub fn traversal_pair(
-    mpc: &mut GateMpc,
+    mpc: &mut TrackMpc,
     solver: &SolverSettings,
     case: &Case,
     t_tra: f64,
@@ -99,11 +103,14 @@ pub fn traversal_pair(
     let mut out = Vec::new();
     let mut plans = Vec::new();
     for mode in [Mode::High, Mode::Standard] {
+        let weighting = mpc.config().weighting(mode, t_tra);
+        let gates = [case.gate];
         mpc.solve(
             &mut solver,
             &case.quad,
-            &case.gate,
-            mpc.config().weighting(mode, t_tra),
+            &gates,
+            0,
+            weighting.as_track(),
             Start::Cold,
         )?;
         out.push(traversal_metrics(
@@ -116,9 +123,10 @@ pub fn traversal_pair(
             states: solver.states().iter().map(|x| (*x).into()).collect(),
             inputs: solver.inputs().iter().map(|u| (*u).into()).collect(),
             gate: mpc
-                .gate_prediction()
+                .prediction(0)
+                .unwrap_or(&[])
                 .iter()
-                .map(|g| mpc.config().pendulum.position(g).into())
+                .map(|g| mpc.track().gates[0].position(g).into())
                 .collect(),
         });
     }
@@ -147,7 +155,7 @@ pub struct RewardCurve {
 /// run).
 #[allow(clippy::too_many_arguments)]
 pub fn learning_curves(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &SolverSettings,
     case: &Case,
     settings: &SearchSettings,
@@ -287,7 +295,7 @@ pub struct GateSearchOutcome {
     /// The decision searched.
     pub decision: DecisionKind,
     /// The MPC of the traversal comparison (the configured one, with the learned α if any).
-    pub mpc: GateMpc,
+    pub mpc: TrackMpc,
 }
 
 /// Algorithm 1 at `search.case` with the configured MPC and solver, then the traversal
@@ -297,7 +305,7 @@ pub fn gate_search(
     search: &GateSearch,
 ) -> Result<GateSearchOutcome, ExperimentError> {
     search.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let solver = cfg.solver.clone();
     let (mu0, sigma0) = (search.settings.mu0[0], search.settings.sigma0[0][0]);
     let (decision, mu0, sigma0) = if search.learn_alpha {
@@ -347,14 +355,14 @@ pub fn gate_search(
 /// The traversal comparison at `t_tra`, with the MPC's α replaced by `alpha` when one was
 /// learned; returns the MPC it used.
 fn compare_at(
-    mpc: GateMpc,
+    mpc: TrackMpc,
     solver: &SolverSettings,
     case: &Case,
     t_tra: f64,
     alpha: Option<f64>,
-) -> Result<(GateMpc, TraversalPair), ExperimentError> {
+) -> Result<(TrackMpc, TraversalPair), ExperimentError> {
     let mut mpc = match alpha {
-        Some(alpha) => GateMpc::new(MpcConfig {
+        Some(alpha) => TrackMpc::single_gate(&MpcConfig {
             alpha,
             ..mpc.config().clone()
         })?,
@@ -411,10 +419,11 @@ pub fn gradient_gate_search(
     learn_alpha: bool,
     settings: &GradientSettings,
 ) -> Result<GradientSearchOutcome, ExperimentError> {
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let solver = cfg.solver.clone();
     let alpha_bounds = learn_alpha.then_some(ALPHA_BOUNDS);
-    let oracle = GateGradientOracle::new(&mpc, solver.clone(), case.quad, case.gate, alpha_bounds);
+    let gates = [case.gate];
+    let oracle = MpcGradientOracle::new(&mpc, solver.clone(), case.quad, &gates, 0, alpha_bounds);
     let settings = GradientSettings {
         initial: if learn_alpha {
             vec![mpc.config().alpha]

@@ -6,7 +6,8 @@ use super::stats::Quantiles;
 use crate::config::Config;
 use crate::solver::SensitivityInfo;
 use crate::solver::{SolveReport, Start};
-use crate::task::{Case, GateMpc, Mode, SensitivityName};
+use crate::task::track::TrackMpc;
+use crate::task::{Case, Mode, SensitivityName};
 use std::time::Instant;
 
 /// The result of [`solve_case`].
@@ -41,6 +42,8 @@ pub struct CaseSensitivities {
 pub struct GroupSensitivity {
     /// The group.
     pub name: SensitivityName,
+    /// The gates ahead the problem weighed (a gate group's columns: per gate).
+    pub gates: usize,
     /// `dJ*/dp_j`.
     pub objective: Vec<f64>,
     /// `dx_k/dp_j`: `[k][component][j]`.
@@ -58,10 +61,10 @@ pub fn solve_case(
     repeat: usize,
     sensitivities: &[SensitivityName],
 ) -> Result<CaseSolution, ExperimentError> {
-    let mut mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mut mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let mut solver = mpc.solver(cfg.solver.clone())?;
     let weighting = case.weighting(mpc.config());
-    mpc.set_problem(&case.quad, &case.gate, weighting);
+    mpc.set_problem(&case.quad, &[case.gate], 0, weighting.as_track());
     let mut times = Vec::with_capacity(repeat.max(1));
     let mut report = None;
     for _ in 0..repeat.max(1) {
@@ -86,7 +89,7 @@ pub fn solve_case(
 }
 
 fn case_sensitivities(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     solver: &mut crate::solver::Solver<10, 4>,
     case: &Case,
     names: &[SensitivityName],
@@ -96,7 +99,9 @@ fn case_sensitivities(
     let mut groups = Vec::with_capacity(names.len());
     let mut info = None;
     for &name in names {
-        let (i, d) = mpc.sensitivities(solver, &case.gate, weighting, &name.parameters())?;
+        let gates = mpc.gates_weighed().1;
+        let parameters = name.parameters(gates);
+        let (i, d) = mpc.sensitivities(solver, weighting.as_track(), &parameters)?;
         info = Some(i);
         let column = |f: &dyn Fn(&crate::solver::SolutionDerivative<10, 4>) -> f64| {
             d.iter().map(f).collect::<Vec<f64>>()
@@ -104,6 +109,7 @@ fn case_sensitivities(
         let h = mpc.config().horizon;
         groups.push(GroupSensitivity {
             name,
+            gates,
             objective: column(&|s| s.objective),
             states: (0..=h)
                 .map(|k| std::array::from_fn(|c| column(&|s| s.states[k][c])))
@@ -207,11 +213,7 @@ impl CaseSolution {
             sens.ms, sens.info.barrier, sens.info.active_bounds, sens.info.weakly_active_bounds
         );
             for g in &sens.groups {
-                let labels: Vec<String> = match g.name {
-                    SensitivityName::InitialState => (0..10).map(|i| format!("x0[{i}]")).collect(),
-                    SensitivityName::Gate => vec!["theta".into(), "theta_dot".into()],
-                    n => vec![n.as_str().into()],
-                };
+                let labels = g.name.labels(g.gates);
                 for (j, label) in labels.iter().enumerate() {
                     let du0: Vec<String> = g.inputs[0]
                         .iter()
@@ -233,7 +235,7 @@ impl CaseSolution {
 /// A group's derivatives as JSON: a scalar parameter's outputs as the outputs' own shape, a
 /// vector parameter's with one column per component.
 fn group_json(g: &GroupSensitivity) -> serde_json::Value {
-    let vector = g.name.is_vector();
+    let vector = g.name.is_vector(g.gates);
     let cell = |v: &Vec<f64>| match vector {
         true => serde_json::json!(v),
         false => serde_json::json!(v[0]),

@@ -14,8 +14,9 @@ use super::stats::{median, sort};
 use crate::config::Config;
 use crate::task::controller::FlightController;
 use crate::task::perturbation::Perturbation;
+use crate::task::track::TrackMpc;
 use crate::task::track::{run_track_episode, HeuristicPolicy, Track};
-use crate::task::{GateMpc, GateState, StartDistribution, State};
+use crate::task::{GateState, StartDistribution, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -232,7 +233,7 @@ fn result_of(
 /// does not depend on the number of threads (every episode is a function of its candidate and
 /// its start, and they are counted in order). `on_episode` is called after each episode.
 pub fn tune_heuristic(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     setup: &ClosedLoop,
     dist: &StartDistribution,
     tuning: &TuningSettings,
@@ -291,7 +292,7 @@ pub fn tune_single_gate(
     if jobs == Some(0) {
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
-    let mpc = GateMpc::new(cfg.scenario.mpc.clone())?;
+    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let setup = ClosedLoop::from_config(cfg);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))

@@ -3,28 +3,28 @@
 //! track), the gate's crossing test and frame, and the one-gate decision of a track decision.
 
 use super::controller::FlightController;
-use super::mpc::{GateMpc, GateState, State};
+use super::mpc::{GateState, State};
 use super::perturbation::Perturbation;
 use super::sim::{Crossing, Decision, EpisodeResult, SimConfig, StepRecord};
 use super::track::sim::gate_crossing;
-use super::track::{TrackDecision, TrackGate, TrackLoop, TrackPolicy};
+use super::track::{TrackDecision, TrackLoop, TrackMpc, TrackPolicy};
 
-/// The quadrotor's offset from the gate centre in the gate frame: `(across, along)`.
-pub fn gate_frame_offset(mpc: &GateMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
-    TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]).offset(quad_position, gate)
+/// The quadrotor's offset from the first gate of `mpc`'s track in the gate frame: `(across,
+/// along)`.
+pub fn gate_frame_offset(mpc: &TrackMpc, quad_position: &[f64; 3], gate: &GateState) -> (f64, f64) {
+    mpc.track().gates[0].offset(quad_position, gate)
 }
 
 /// Detects the first crossing of the gate plane between two consecutive steps (the track's
-/// test, [`gate_crossing`], on `mpc`'s gate).
+/// test, [`gate_crossing`], on the first gate of `mpc`'s track).
 pub fn detect_crossing(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
     t0: f64,
     step: f64,
     before: (&State, &GateState),
     after: (&State, &GateState),
 ) -> Option<Crossing> {
-    let gate = TrackGate::pendulum(&mpc.config().pendulum, [0.0; 2], [0.0; 2]);
-    gate_crossing(&gate, t0, step, before, after)
+    gate_crossing(&mpc.track().gates[0], t0, step, before, after)
 }
 
 impl From<Decision> for TrackDecision {
@@ -32,6 +32,22 @@ impl From<Decision> for TrackDecision {
         match d {
             Decision::Standard => TrackDecision::Standard,
             Decision::High { traversal_time } => TrackDecision::high(&[traversal_time]),
+        }
+    }
+}
+
+impl super::mpc::Weighting {
+    /// The same weighting as the one-gate track's.
+    pub fn as_track(&self) -> super::track::TrackWeighting<'_> {
+        match self {
+            super::mpc::Weighting::Standard => super::track::TrackWeighting::Standard,
+            super::mpc::Weighting::High {
+                traversal_time,
+                alpha,
+            } => super::track::TrackWeighting::High {
+                traversal_times: std::slice::from_ref(traversal_time),
+                alpha: *alpha,
+            },
         }
     }
 }

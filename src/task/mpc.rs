@@ -1,12 +1,11 @@
 //! The swinging-gate MPC of docs/problem.md §3: references from the predicted gate motion, and the
 //! time-varying High-MPC weight `w_k = exp(−α (t_k − t_tra)²)`.
 
-use crate::model::{ModelError, Pendulum, Quadrotor, QuadrotorRk4};
-use crate::ocp::{Ocp, OcpError};
+use crate::model::{ModelError, Pendulum, Quadrotor};
+use crate::ocp::OcpError;
 use crate::param::ParamError;
-use crate::solver::{Iterate, SolveError, SolveReport, Solver, SolverSettings, Start};
+use crate::solver::SolveError;
 use nalgebra::{SVector, Vector2};
-use rayon::prelude::*;
 
 /// Quadrotor state `\[p q v\]`.
 pub type State = SVector<f64, 10>;
@@ -233,7 +232,7 @@ impl MpcConfig {
     }
 }
 
-/// Errors in building the gate MPC.
+/// Errors in building the MPC.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MpcError {
     /// A model parameter is invalid.
@@ -245,193 +244,4 @@ pub enum MpcError {
     /// The solver rejected its settings or the problem.
     #[error(transparent)]
     Solve(#[from] SolveError),
-}
-
-/// The gate MPC problem: an [`Ocp`] plus the gate knowledge that fills it.
-#[derive(Clone, Debug)]
-pub struct GateMpc {
-    config: MpcConfig,
-    ocp: Ocp<QuadrotorRk4, 10, 4>,
-    /// Predicted gate states at nodes `0..=H`.
-    gate_prediction: Vec<GateState>,
-}
-
-impl GateMpc {
-    /// Builds the problem (validating the configuration).
-    pub fn new(config: MpcConfig) -> Result<Self, MpcError> {
-        config.pendulum.validate()?;
-        let model = config.quadrotor.discretize(config.dt, config.substeps)?;
-        let mut ocp = Ocp::new(model, config.horizon)?;
-        ocp.set_input_bounds(config.input_lower.into(), config.input_upper.into());
-        let hover = config.quadrotor.hover_input();
-        for k in 0..config.horizon {
-            ocp.input_weights_mut()[k] = config.q_input.into();
-            ocp.input_refs_mut()[k] = hover;
-        }
-        let h = config.horizon;
-        ocp.state_weights_mut()[h] = config.q_goal.into();
-        ocp.state_refs_mut()[h] = config.goal.into();
-        ocp.validate()?;
-        Ok(Self {
-            gate_prediction: vec![GateState::zeros(); h + 1],
-            config,
-            ocp,
-        })
-    }
-
-    /// The configuration.
-    pub fn config(&self) -> &MpcConfig {
-        &self.config
-    }
-
-    /// The optimal-control problem as currently parameterised.
-    pub fn ocp(&self) -> &Ocp<QuadrotorRk4, 10, 4> {
-        &self.ocp
-    }
-
-    /// Predicted gate states at nodes `0..=H` (from the last [`GateMpc::set_problem`]).
-    pub fn gate_prediction(&self) -> &[GateState] {
-        &self.gate_prediction
-    }
-
-    /// The weight `w_k` of node `k` under `weighting`.
-    pub fn weight(&self, k: usize, weighting: Weighting) -> f64 {
-        match weighting {
-            Weighting::Standard => 1.0,
-            Weighting::High {
-                traversal_time,
-                alpha,
-            } => {
-                let t = match self.config.weight_time {
-                    WeightTime::Node => k as f64 * self.config.dt,
-                    WeightTime::OneStepEarly => (k as f64 - 1.0) * self.config.dt,
-                };
-                (-alpha * (t - traversal_time).powi(2)).exp()
-            }
-        }
-    }
-
-    /// High-MPC weighting at `traversal_time` with the configured `α`.
-    pub fn high(&self, traversal_time: f64) -> Weighting {
-        self.config.weighting(Mode::High, traversal_time)
-    }
-
-    /// Fills initial state, gate references and weights for one solve. Allocation-free.
-    pub fn set_problem(&mut self, quad: &State, gate: &GateState, weighting: Weighting) {
-        let cfg = &self.config;
-        let h = cfg.horizon;
-        self.ocp.set_initial_state(*quad);
-        let mut g = *gate;
-        self.gate_prediction[0] = g;
-        let q_track = State::from(cfg.q_track);
-        for k in 1..=h {
-            g = cfg.pendulum.step(&g, cfg.dt, cfg.substeps);
-            self.gate_prediction[k] = g;
-        }
-        for k in 1..h {
-            let g = self.gate_prediction[k];
-            let p = cfg.pendulum.position(&g);
-            let v = cfg.pendulum.velocity(&g);
-            let q = cfg.pendulum.quaternion(&g);
-            self.ocp.state_refs_mut()[k] =
-                State::from([p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2]]);
-            let w = self.weight(k, weighting);
-            self.ocp.state_weights_mut()[k] = q_track * w;
-        }
-    }
-
-    /// Sets the problem and solves it.
-    pub fn solve(
-        &mut self,
-        solver: &mut Solver<10, 4>,
-        quad: &State,
-        gate: &GateState,
-        weighting: Weighting,
-        start: Start,
-    ) -> Result<SolveReport, SolveError> {
-        self.set_problem(quad, gate, weighting);
-        solver.solve(&self.ocp, start)
-    }
-
-    /// The rescue of a failed solve: the same problem solved cold with the default settings, on
-    /// a solver of its own (the rare path, so its allocation does not matter). `None` when no
-    /// solver could be built.
-    pub fn solve_cold_default(
-        &mut self,
-        quad: &State,
-        gate: &GateState,
-        weighting: Weighting,
-    ) -> Option<(Solver<10, 4>, Result<SolveReport, SolveError>)> {
-        let mut fresh = self.solver(SolverSettings::default()).ok()?;
-        let report = self.solve(&mut fresh, quad, gate, weighting, Start::Cold);
-        Some((fresh, report))
-    }
-
-    /// A solver sized for this problem.
-    pub fn solver(&self, settings: SolverSettings) -> Result<Solver<10, 4>, SolveError> {
-        Solver::new(settings, self.config.horizon)
-    }
-}
-
-/// One solve of a batch: its report (or the error) and the iterate it ended at.
-#[derive(Clone, Debug)]
-pub struct BatchSolve {
-    /// The solve's report; `Err` for bad data.
-    pub report: Result<SolveReport, SolveError>,
-    /// The iterate the solve ended at.
-    pub iterate: Option<Iterate<10, 4>>,
-}
-
-impl GateMpc {
-    /// Solves the problem from one start for many weightings (e.g. one per traversal time),
-    /// spread over rayon's threads (each thread with its own problem copy and solver workspace).
-    /// Each solve starts from `guesses\[i\]` when given (warm), else cold: results are identical
-    /// for any thread count.
-    pub fn solve_batch(
-        &self,
-        settings: &SolverSettings,
-        quad: &State,
-        gate: &GateState,
-        weightings: &[Weighting],
-        guesses: Option<&[Option<Iterate<10, 4>>]>,
-    ) -> Result<Vec<BatchSolve>, SolveError> {
-        settings.validate()?;
-        let results = weightings
-            .par_iter()
-            .enumerate()
-            .map_init(
-                || {
-                    (
-                        self.clone(),
-                        Solver::new(settings.clone(), self.config.horizon),
-                    )
-                },
-                |(mpc, solver), (i, &weighting)| {
-                    let solver = match solver {
-                        Ok(s) => s,
-                        Err(e) => {
-                            return BatchSolve {
-                                report: Err(e.clone()),
-                                iterate: None,
-                            }
-                        }
-                    };
-                    let guess = guesses.and_then(|g| g.get(i)).and_then(|g| g.as_ref());
-                    let start = match guess {
-                        Some(it) => {
-                            solver.set_iterate(it);
-                            Start::Warm
-                        }
-                        None => Start::Cold,
-                    };
-                    let report = mpc.solve(solver, quad, gate, weighting, start);
-                    BatchSolve {
-                        iterate: solver.iterate(),
-                        report,
-                    }
-                },
-            )
-            .collect();
-        Ok(results)
-    }
 }

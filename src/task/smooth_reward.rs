@@ -9,8 +9,9 @@
 //! replaces `|d|` by `√(d² + ε²) − ε` with `ε` = [`SMOOTHING`]. At a `t_tra` on a node and
 //! for differences well above `ε` it equals the paper's reward.
 
-use super::mpc::{GateMpc, GateState, State, Weighting};
-use super::sensitivity::GateParameter;
+use super::mpc::{GateState, State};
+use super::sensitivity::MpcParameter;
+use super::track::{TrackGate, TrackMpc, TrackWeighting};
 use crate::policy::GradientOracle;
 use crate::solver::{Adjoint, Iterate, ProblemDerivative, Solver, SolverSettings, Start};
 use rayon::prelude::*;
@@ -23,20 +24,52 @@ pub const SMOOTHING: f64 = 0.01;
 /// Nodes read before and after the traversal (the paper's window `j* − 5 … j* + 4`).
 const WINDOW: std::ops::RangeInclusive<i32> = -5..=4;
 
-/// The smooth reward of a plan at `t_tra` and its derivatives: `∂R/∂t_tra` at a fixed plan,
-/// and `∂R/∂x_k` (written into `grad_states`, nodes `0..=H`).
+/// The smooth reward of a plan, summed over the gates the last problem of `mpc` weighed (gate
+/// `i` ahead at `traversal_times[i]`), and its derivatives: `∂R/∂t_i` at a fixed plan (one per
+/// gate weighed), and `∂R/∂x_k` (written into `grad_states`, nodes `0..=H`).
 pub fn smooth_reward(
-    mpc: &GateMpc,
+    mpc: &TrackMpc,
+    states: &[State],
+    traversal_times: &[f64],
+    grad_states: &mut [State],
+) -> (f64, Vec<f64>) {
+    let (first, active) = mpc.gates_weighed();
+    grad_states.fill(State::zeros());
+    let mut reward = 0.0;
+    let d_times = traversal_times
+        .iter()
+        .take(active)
+        .enumerate()
+        .map(|(i, &t)| {
+            let gate = &mpc.track().gates[first + i];
+            let prediction = mpc.prediction(i).unwrap_or(&[]);
+            gate_smooth_reward(
+                gate,
+                prediction,
+                mpc.config().dt,
+                states,
+                t,
+                &mut reward,
+                grad_states,
+            )
+        })
+        .collect();
+    (reward, d_times)
+}
+
+/// One gate's term: adds its reward to `reward` and its `∂R/∂x_k` to `grad_states`, returns
+/// its `∂R/∂t_tra`.
+fn gate_smooth_reward(
+    gate: &TrackGate,
+    gates: &[GateState],
+    dt: f64,
     states: &[State],
     t_tra: f64,
+    reward: &mut f64,
     grad_states: &mut [State],
-) -> (f64, f64) {
-    let cfg = mpc.config();
-    let (dt, h) = (cfg.dt, states.len() - 1);
-    let pend = &cfg.pendulum;
-    let gates = mpc.gate_prediction();
-    grad_states.fill(State::zeros());
-    let (mut reward, mut d_time) = (0.0, 0.0);
+) -> f64 {
+    let h = states.len() - 1;
+    let mut d_time = 0.0;
     for m in WINDOW {
         let tau = t_tra + f64::from(m) * dt;
         let clamped = !(0.0..=h as f64 * dt).contains(&tau);
@@ -60,15 +93,15 @@ pub fn smooth_reward(
             w[0] * p0 + w[1] * dt * v0 + w[2] * p1 + w[3] * dt * v1
         };
         let (g0, g1) = (gates[k], gates[k + 1]);
-        let (gp0, gp1) = (pend.position(&g0), pend.position(&g1));
-        let (gv0, gv1) = (pend.velocity(&g0), pend.velocity(&g1));
+        let (gp0, gp1) = (gate.position(&g0), gate.position(&g1));
+        let (gv0, gv1) = (gate.velocity(&g0), gate.velocity(&g1));
         for i in 0..3 {
             let (x0, x1) = (&states[k], &states[k + 1]);
             let p = hermite(&basis, x0[i], x0[7 + i], x1[i], x1[7 + i]);
             let g = hermite(&basis, gp0[i], gv0[i], gp1[i], gv1[i]);
             let d = p - g;
             let root = (d * d + SMOOTHING * SMOOTHING).sqrt();
-            reward -= root - SMOOTHING;
+            *reward -= root - SMOOTHING;
             let dpsi = d / root;
             if !clamped {
                 let pdot = hermite(&slope, x0[i], x0[7 + i], x1[i], x1[7 + i]) / dt;
@@ -81,23 +114,27 @@ pub fn smooth_reward(
             grad_states[k + 1][7 + i] -= dpsi * basis[3] * dt;
         }
     }
-    (reward, d_time)
+    d_time
 }
 
-/// The gate's smooth reward as a [`GradientOracle`] at one start: `z = (t_tra)` or
-/// `z = (t_tra, α)`. Each point is one MPC solve, warm-started from the nearest point solved so
-/// far (cold for the first batch), and one adjoint solve for its gradient. Results depend only
-/// on the points and the order of the calls, never on the thread count.
-pub struct GateGradientOracle {
-    mpc: GateMpc,
+/// The smooth reward as a [`GradientOracle`] at one start: `z = (t_1, …, t_m)`, one traversal
+/// time per gate ahead, or `z = (t_1, …, t_m, α)`. Each point is one MPC solve, warm-started
+/// from the nearest point solved so far (cold for the first batch), and one adjoint solve for
+/// its gradient. Results depend only on the points and the order of the calls, never on the
+/// thread count.
+pub struct MpcGradientOracle {
+    mpc: TrackMpc,
     settings: SolverSettings,
     quad: State,
-    gate: GateState,
-    /// Bounds of α when it is the second coordinate.
+    gates: Vec<GateState>,
+    first: usize,
+    /// The traversal times in `z` (the gates the MPC weighs).
+    times: usize,
+    /// Bounds of α when it is the last coordinate.
     alpha_bounds: Option<(f64, f64)>,
     solved: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
     /// MPC and solver workspaces, reused across points and calls.
-    workspaces: Mutex<Vec<(GateMpc, Solver<10, 4>)>>,
+    workspaces: Mutex<Vec<(TrackMpc, Solver<10, 4>)>>,
     solves: AtomicUsize,
     failures: AtomicUsize,
     statuses: std::sync::Mutex<crate::solver::StatusCounts>,
@@ -105,20 +142,24 @@ pub struct GateGradientOracle {
     iterations: AtomicUsize,
 }
 
-impl GateGradientOracle {
-    /// The oracle from `(quad, gate)`; with `alpha_bounds` the decision is `(t_tra, α)`.
+impl MpcGradientOracle {
+    /// The oracle from `(quad, gates)` with gates `first..` ahead; with `alpha_bounds` the
+    /// decision ends with α.
     pub fn new(
-        mpc: &GateMpc,
+        mpc: &TrackMpc,
         settings: SolverSettings,
         quad: State,
-        gate: GateState,
+        gates: &[GateState],
+        first: usize,
         alpha_bounds: Option<(f64, f64)>,
     ) -> Self {
         Self {
+            times: mpc.decision_dim(first),
             mpc: mpc.clone(),
             settings,
             quad,
-            gate,
+            gates: gates.to_vec(),
+            first,
             alpha_bounds,
             solved: Mutex::new(Vec::new()),
             workspaces: Mutex::new(Vec::new()),
@@ -157,8 +198,11 @@ impl GateGradientOracle {
 
     /// Moves the oracle to a new start (keeping its workspaces and its counts): the points
     /// solved so far are forgotten.
-    pub fn set_start(&mut self, quad: State, gate: GateState) {
-        (self.quad, self.gate) = (quad, gate);
+    pub fn set_start(&mut self, quad: State, gates: &[GateState], first: usize) {
+        (self.quad, self.first) = (quad, first);
+        self.gates.clear();
+        self.gates.extend_from_slice(gates);
+        self.times = self.mpc.decision_dim(first);
         if let Ok(s) = self.solved.get_mut() {
             s.clear();
         }
@@ -180,13 +224,13 @@ impl GateGradientOracle {
             .cloned()
     }
 
-    fn weighting(&self, z: &[f64]) -> Weighting {
-        match self.alpha_bounds {
-            Some(_) => Weighting::High {
-                traversal_time: z[0],
-                alpha: z[1],
+    fn weighting<'z>(&self, z: &'z [f64]) -> TrackWeighting<'z> {
+        TrackWeighting::High {
+            traversal_times: &z[..self.times],
+            alpha: match self.alpha_bounds {
+                Some(_) => z[self.times],
+                None => self.mpc.config().alpha,
             },
-            None => self.mpc.high(z[0]),
         }
     }
 
@@ -215,7 +259,7 @@ impl GateGradientOracle {
 
     fn solve_and_differentiate(
         &self,
-        mpc: &mut GateMpc,
+        mpc: &mut TrackMpc,
         solver: &mut Solver<10, 4>,
         z: &[f64],
         guess: Option<&Iterate<10, 4>>,
@@ -229,7 +273,8 @@ impl GateGradientOracle {
         };
         let weighting = self.weighting(z);
         let converged = crate::solver::SolveStatus::Converged;
-        let report = mpc.solve(solver, &self.quad, &self.gate, weighting, start);
+        let (quad, gates, first) = (&self.quad, &self.gates, self.first);
+        let report = mpc.solve(solver, quad, gates, first, weighting, start);
         self.solves.fetch_add(1, Ordering::Relaxed);
         let mut status = report
             .as_ref()
@@ -241,7 +286,8 @@ impl GateGradientOracle {
         // settings, on a solver of its own (the rare path).
         let mut fresh = None;
         if status != converged && report.is_ok() {
-            if let Some((s, again)) = mpc.solve_cold_default(&self.quad, &self.gate, weighting) {
+            if let Ok(mut s) = mpc.solver(SolverSettings::default()) {
+                let again = mpc.solve(&mut s, quad, gates, first, weighting, Start::Cold);
                 self.solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = &again {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
@@ -263,7 +309,8 @@ impl GateGradientOracle {
         let solver = fresh.as_mut().unwrap_or(solver);
         let h = mpc.config().horizon;
         let mut grad_states = vec![State::zeros(); h + 1];
-        let (reward, d_time) = smooth_reward(mpc, solver.states(), z[0], &mut grad_states);
+        let times = &z[..self.times];
+        let (reward, d_times) = smooth_reward(mpc, solver.states(), times, &mut grad_states);
         let grad_inputs = vec![nalgebra::SVector::<f64, 4>::zeros(); h];
         let mut adjoint = Adjoint::zeros(h);
         let mut dp = ProblemDerivative::zeros(h);
@@ -272,30 +319,35 @@ impl GateGradientOracle {
             .adjoint(ocp, &grad_states, &grad_inputs, &mut adjoint)
             .ok()?;
         let mut gradient = Vec::with_capacity(z.len());
-        let mut through = |p: GateParameter| -> Option<f64> {
-            mpc.problem_derivative(p, &self.gate, weighting, &mut dp)
-                .ok()?;
+        let mut through = |p: MpcParameter| -> Option<f64> {
+            mpc.problem_derivative(p, weighting, &mut dp).ok()?;
             solver.adjoint_derivative(ocp, &adjoint, &dp).ok()
         };
-        gradient.push(d_time + through(GateParameter::TraversalTime)?);
+        for (i, d_time) in d_times.iter().enumerate() {
+            gradient.push(d_time + through(MpcParameter::TraversalTime(i))?);
+        }
+        // A time past the gates weighed moves nothing.
+        gradient.resize(self.times, 0.0);
         if self.alpha_bounds.is_some() {
-            gradient.push(through(GateParameter::Alpha)?);
+            gradient.push(through(MpcParameter::Alpha)?);
         }
         Some(((reward, gradient), solver.iterate()?))
     }
 }
 
-impl GradientOracle for GateGradientOracle {
+impl GradientOracle for MpcGradientOracle {
     fn dim(&self) -> usize {
-        1 + usize::from(self.alpha_bounds.is_some())
+        self.times + usize::from(self.alpha_bounds.is_some())
     }
 
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
         let t_max = self.mpc.config().max_traversal_time();
-        match self.alpha_bounds {
-            Some((lo, hi)) => (vec![0.0, lo], vec![t_max, hi]),
-            None => (vec![0.0], vec![t_max]),
+        let (mut lo, mut hi) = (vec![0.0; self.times], vec![t_max; self.times]);
+        if let Some((a, b)) = self.alpha_bounds {
+            lo.push(a);
+            hi.push(b);
         }
+        (lo, hi)
     }
 
     fn evaluate(&self, points: &[Vec<f64>]) -> Vec<Option<(f64, Vec<f64>)>> {
@@ -328,43 +380,42 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::{trajectory_reward, Case, MpcConfig, RewardKind};
+    use crate::task::track::track_reward;
+    use crate::task::{Case, MpcConfig, RewardKind};
 
     #[test]
     fn smooth_reward_matches_the_paper_reward_on_nodes_and_its_derivatives_differences() {
         let case = Case::fixed_start();
-        let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut solver = mpc.solver(SolverSettings::default()).unwrap();
-        mpc.solve(
-            &mut solver,
-            &case.quad,
-            &case.gate,
-            mpc.high(1.2),
-            Start::Cold,
-        )
-        .unwrap();
+        let high = TrackWeighting::High {
+            traversal_times: &[1.2],
+            alpha: mpc.config().alpha,
+        };
+        mpc.solve(&mut solver, &case.quad, &[case.gate], 0, high, Start::Cold)
+            .unwrap();
         let x = solver.states().to_vec();
         let mut g = vec![State::zeros(); 51];
         // On a node, with differences far above ε, the two rewards nearly agree.
-        let (r, _) = smooth_reward(&mpc, &x, 1.2, &mut g);
-        let paper = trajectory_reward(&mpc, &x, 1.2 + 1e-12, RewardKind::Paper);
+        let (r, _) = smooth_reward(&mpc, &x, &[1.2], &mut g);
+        let paper = track_reward(&mpc, &x, &[1.2 + 1e-12], RewardKind::Paper);
         assert!((r - paper).abs() < 30.0 * SMOOTHING, "{r} vs {paper}");
         // ∂R/∂t and ∂R/∂x against central differences.
         let (t, eps) = (1.213, 1e-6);
-        let (_, dt) = smooth_reward(&mpc, &x, t, &mut g);
+        let dt = smooth_reward(&mpc, &x, &[t], &mut g).1[0];
         let mut scratch = g.clone();
-        let fd = (smooth_reward(&mpc, &x, t + eps, &mut scratch).0
-            - smooth_reward(&mpc, &x, t - eps, &mut scratch).0)
+        let fd = (smooth_reward(&mpc, &x, &[t + eps], &mut scratch).0
+            - smooth_reward(&mpc, &x, &[t - eps], &mut scratch).0)
             / (2.0 * eps);
         assert!((fd - dt).abs() < 1e-6 * dt.abs().max(1.0), "{fd} vs {dt}");
-        smooth_reward(&mpc, &x, t, &mut g);
+        smooth_reward(&mpc, &x, &[t], &mut g);
         for (k, i) in [(25, 1), (30, 2), (31, 8), (34, 0), (26, 9)] {
             let mut xp = x.clone();
             xp[k][i] += eps;
             let mut xm = x.clone();
             xm[k][i] -= eps;
-            let fd = (smooth_reward(&mpc, &xp, t, &mut scratch).0
-                - smooth_reward(&mpc, &xm, t, &mut scratch).0)
+            let fd = (smooth_reward(&mpc, &xp, &[t], &mut scratch).0
+                - smooth_reward(&mpc, &xm, &[t], &mut scratch).0)
                 / (2.0 * eps);
             assert!(
                 (fd - g[k][i]).abs() < 1e-6,
@@ -377,13 +428,13 @@ mod tests {
     #[test]
     fn the_oracle_gradient_is_the_derivative_of_the_reward_of_resolves() {
         let case = Case::fixed_start();
-        let mpc = GateMpc::new(MpcConfig::default()).unwrap();
+        let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let tight = SolverSettings::default()
             .with_tolerance(1e-10)
             .with_acceptable_tolerance(1e-10)
             .with_max_iterations(300);
         let oracle =
-            |alpha| GateGradientOracle::new(&mpc, tight.clone(), case.quad, case.gate, alpha);
+            |alpha| MpcGradientOracle::new(&mpc, tight.clone(), case.quad, &[case.gate], 0, alpha);
         let z = vec![1.21, 11.0];
         let o = oracle(Some((1.0, 50.0)));
         let (_, grad) = o

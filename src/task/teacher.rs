@@ -1,11 +1,11 @@
 //! The teacher: Algorithm 1 run online at every control step (docs/problem.md §6), as a high-level policy.
 //! Data collection records its decisions; `eval` flies it as the `high-search` controller.
 
-use super::mpc::{GateMpc, GateState, State};
+use super::mpc::{GateState, State};
 use super::observation::observation;
-use super::reward::{DecisionKind, GateRewardOracle, RewardKind};
-use super::smooth_reward::GateGradientOracle;
-use super::track::{TrackDecision, TrackMpc, TrackPolicy};
+use super::reward::RewardKind;
+use super::smooth_reward::MpcGradientOracle;
+use super::track::{TrackDecision, TrackMpc, TrackPolicy, TrackRewardOracle};
 use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
@@ -156,18 +156,18 @@ pub struct TeacherStats {
 
 /// Algorithm 1 at every step, as a high-level policy of the one-gate track ([`TrackPolicy`]).
 pub struct TeacherPolicy {
-    mpc: GateMpc,
+    mpc: TrackMpc,
     settings: TeacherSettings,
     previous: Option<(f64, Iterate<10, 4>)>,
     step_index: u64,
     stats: TeacherStats,
     /// The gradient method's oracle, kept across steps for its workspaces.
-    gradient: Option<GateGradientOracle>,
+    gradient: Option<MpcGradientOracle>,
 }
 
 impl TeacherPolicy {
-    /// A teacher over the MPC `mpc` (cloned).
-    pub fn new(mpc: &GateMpc, settings: TeacherSettings) -> Self {
+    /// A teacher over the one-gate MPC `mpc` (cloned).
+    pub fn new(mpc: &TrackMpc, settings: TeacherSettings) -> Self {
         Self {
             mpc: mpc.clone(),
             settings,
@@ -185,7 +185,7 @@ impl TeacherPolicy {
 
     /// The longest traversal time, `2T`.
     pub fn max_traversal_time(&self) -> f64 {
-        2.0 * self.mpc.config().horizon as f64 * self.mpc.config().dt
+        self.mpc.config().max_traversal_time()
     }
 
     /// Runs the search of `method` from `(quad, gate)` with the given start; returns `t_tra*`.
@@ -201,9 +201,10 @@ impl TeacherPolicy {
     /// passing-node label, as Algorithm 1's all-equal batches do ([`Self::conclude`]).
     fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let mut oracle = self.gradient.take().unwrap_or_else(|| {
-            GateGradientOracle::new(&self.mpc, self.settings.solver.clone(), *quad, *gate, None)
+            let solver = self.settings.solver.clone();
+            MpcGradientOracle::new(&self.mpc, solver, *quad, &[*gate], 0, None)
         });
-        oracle.set_start(*quad, *gate);
+        oracle.set_start(*quad, &[*gate], 0);
         let before = (oracle.solves(), oracle.failures(), oracle.iterations());
         let statuses_before = oracle.statuses();
         let recovered_before = oracle.recovered();
@@ -282,7 +283,7 @@ impl TeacherPolicy {
     /// The reference code's label when every plan is the same: the node after the one where
     /// the plan reaches the gate plane.
     fn passing_label(&self, it: &Iterate<10, 4>) -> f64 {
-        let plane = self.mpc.config().pendulum.pivot[0];
+        let plane = self.mpc.track().gates[0].plane();
         let j_pass =
             it.x.iter()
                 .position(|x| x[0] >= plane)
@@ -293,14 +294,8 @@ impl TeacherPolicy {
     /// Algorithm 1 from `(quad, gate)` with the given start; returns `t_tra*`.
     fn wml_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let s = &self.settings;
-        let episode = GateRewardOracle::new(
-            &self.mpc,
-            s.solver.clone(),
-            *quad,
-            *gate,
-            s.reward,
-            DecisionKind::TraversalTime,
-        );
+        let episode =
+            TrackRewardOracle::new(&self.mpc, s.solver.clone(), *quad, &[*gate], 0, s.reward);
         let (mu0, sigma0, mu_tol) = match (&self.previous, warm) {
             (Some((mu, it)), true) => {
                 let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());

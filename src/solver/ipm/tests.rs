@@ -5,13 +5,14 @@
 use crate::model::rk4_step;
 use crate::model::ContinuousModel;
 use crate::solver::{Profile, SolveReport, Solver, SolverSettings, Start};
-use crate::task::{Case, GateMpc, MpcConfig};
+use crate::task::track::{TrackDecision, TrackMpc};
+use crate::task::{Case, MpcConfig};
 use std::time::Duration;
 
 /// The fixed start's cold solve, then a few warm closed-loop solves: every report and the
 /// final iterate's trajectories and multipliers.
 fn run(profiling: bool) -> (Vec<SolveReport>, Vec<f64>) {
-    let mut mpc = GateMpc::new(MpcConfig::default()).unwrap();
+    let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver: Solver<10, 4> = mpc.solver(SolverSettings::default()).unwrap();
     solver.set_profiling(profiling);
     assert_eq!(solver.profiling(), profiling);
@@ -20,7 +21,8 @@ fn run(profiling: bool) -> (Vec<SolveReport>, Vec<f64>) {
     let (mut quad, mut gate) = (case.quad, case.gate);
     let mut reports = Vec::new();
     for i in 0..6 {
-        mpc.set_problem(&quad, &gate, mpc.high(case.t_tra - 0.02 * i as f64));
+        let high = TrackDecision::high(&[case.t_tra - 0.02 * i as f64]);
+        mpc.set_problem(&quad, &[gate], 0, high.weighting(mpc.config().alpha));
         let start = if i == 0 { Start::Cold } else { Start::Warm };
         let r = solver.solve(mpc.ocp(), start).unwrap();
         // The objective the line search kept is that of the returned iterate, bit for bit.

@@ -12,7 +12,7 @@ pub mod mpc;
 pub mod search;
 pub mod sim;
 
-pub use mpc::{track_reward, TrackMpc, TrackWeighting};
+pub use mpc::{track_reward, BatchSolve, TrackMpc, TrackWeighting};
 pub use search::{
     multi_start_search, track_search, MultiStartResult, StartRecord, TrackRewardOracle,
     TrackSearchSettings,
@@ -26,7 +26,7 @@ use super::mpc::{GateState, MpcConfig, State};
 use super::sim::StartDistribution;
 use crate::model::Pendulum;
 use crate::param::{each, finite, fmt_f64, non_negative, positive, ParamError};
-use nalgebra::Vector3;
+use nalgebra::{Matrix2, SMatrix, Vector3};
 use rand::Rng;
 
 /// The mirror image of a quadrotor state in the plane `y = 0`: `y`, `v_y` and the
@@ -147,6 +147,55 @@ impl TrackGate {
                 GateState::new(pos, rate)
             }
         }
+    }
+
+    /// The Jacobian `∂ step(s) / ∂s` of [`TrackGate::step`] (a slider's reflection at the
+    /// end of its travel flips the signs, as the step does).
+    pub fn step_jacobian(&self, s: &GateState, dt: f64, substeps: usize) -> Matrix2<f64> {
+        match self {
+            TrackGate::Pendulum { .. } => self
+                .as_pendulum()
+                .map_or_else(Matrix2::identity, |p| p.step_jacobian(s, dt, substeps)),
+            TrackGate::Linear { travel, .. } => {
+                let pos = s[0] + s[1] * dt;
+                let reflected = pos > *travel || pos < -*travel;
+                if reflected {
+                    let rate_sign = if s[1] >= 0.0 { 1.0 } else { -1.0 };
+                    let sign = if pos > *travel { -1.0 } else { 1.0 };
+                    Matrix2::new(-1.0, -dt, 0.0, sign * rate_sign)
+                } else {
+                    Matrix2::new(1.0, dt, 0.0, 1.0)
+                }
+            }
+        }
+    }
+
+    /// `∂r/∂s` of the tracking reference `r = [p q v]` ([`TrackGate::reference`]).
+    pub fn reference_jacobian(&self, s: &GateState) -> SMatrix<f64, 10, 2> {
+        let mut jac = SMatrix::<f64, 10, 2>::zeros();
+        match self {
+            TrackGate::Pendulum { length, .. } => {
+                let (sin, cos) = s[0].sin_cos();
+                let (sin_half, cos_half) = (0.5 * s[0]).sin_cos();
+                let (l, rate) = (*length, s[1]);
+                jac[(1, 0)] = l * cos;
+                jac[(2, 0)] = l * sin;
+                jac[(3, 0)] = -0.5 * sin_half;
+                jac[(4, 0)] = 0.5 * cos_half;
+                jac[(8, 0)] = -l * rate * sin;
+                jac[(9, 0)] = l * rate * cos;
+                jac[(8, 1)] = l * cos;
+                jac[(9, 1)] = l * sin;
+            }
+            TrackGate::Linear { direction, .. } => {
+                let u = Self::unit_direction(direction);
+                for i in 0..3 {
+                    jac[(i, 0)] = u[i];
+                    jac[(7 + i, 1)] = u[i];
+                }
+            }
+        }
+        jac
     }
 
     /// Position of the gate centre.

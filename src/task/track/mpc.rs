@@ -7,10 +7,11 @@
 //! is a diagonal least-squares stage cost, and the solver, its warm starts and its
 //! sensitivities need no change.
 
+use super::TrackDecision;
 use super::{Track, TrackGate, MAX_GATES_AHEAD};
 use crate::model::QuadrotorRk4;
 use crate::ocp::Ocp;
-use crate::solver::{SolveError, SolveReport, Solver, SolverSettings, Start};
+use crate::solver::{Iterate, SolveError, SolveReport, Solver, SolverSettings, Start};
 use crate::task::mpc::{GateState, MpcConfig, MpcError, State, WeightTime};
 use crate::task::reward::RewardKind;
 
@@ -27,6 +28,15 @@ pub enum TrackWeighting<'a> {
         /// The temporal spread `α` \[1/s²\].
         alpha: f64,
     },
+}
+
+/// One solve of a batch: its report (or the error) and the iterate it ended at.
+#[derive(Clone, Debug)]
+pub struct BatchSolve {
+    /// The solve's report; `Err` for bad data.
+    pub report: Result<SolveReport, SolveError>,
+    /// The iterate the solve ended at.
+    pub iterate: Option<Iterate<10, 4>>,
 }
 
 /// The MPC problem of a track: an [`Ocp`] plus the gates' predicted motion.
@@ -68,6 +78,13 @@ impl TrackMpc {
             track: track.clone(),
             ocp,
         })
+    }
+
+    /// The MPC of the paper's task: `config`'s one-gate track ([`Track::single_gate`]).
+    pub fn single_gate(config: &MpcConfig) -> Result<Self, MpcError> {
+        config.pendulum.validate()?;
+        let start = crate::task::sim::StartDistribution::default();
+        Self::new(config, &Track::single_gate(config, &start))
     }
 
     /// The MPC configuration (the track's horizon and goal).
@@ -173,7 +190,18 @@ impl TrackMpc {
         wanted.min(left).min(MAX_GATES_AHEAD)
     }
 
-    fn node_time(&self, k: usize) -> f64 {
+    /// The length of the decision from gate `first` on: one traversal time per gate the MPC
+    /// weighs under High-MPC (the track's `gates_ahead`, at most the gates left), at least 1.
+    pub fn decision_dim(&self, first: usize) -> usize {
+        let all = [0.0; MAX_GATES_AHEAD];
+        let high = TrackWeighting::High {
+            traversal_times: &all,
+            alpha: self.config.alpha,
+        };
+        self.gates_ahead(first, high).max(1)
+    }
+
+    pub(crate) fn node_time(&self, k: usize) -> f64 {
         match self.config.weight_time {
             WeightTime::Node => k as f64 * self.config.dt,
             WeightTime::OneStepEarly => (k as f64 - 1.0) * self.config.dt,
@@ -217,7 +245,7 @@ impl TrackMpc {
     /// The diagonal `Q` of one gate's bump: the configuration's `q_track`, with the track's
     /// `plane_weight` on `x` under High-MPC (standard MPC tracks the gate at every node, so a
     /// weight on its plane would hold the quadrotor there).
-    fn bump_weights(&self, weighting: TrackWeighting) -> State {
+    pub(crate) fn bump_weights(&self, weighting: TrackWeighting) -> State {
         let mut q = State::from(self.config.q_track);
         if let (TrackWeighting::High { .. }, Some(w)) = (weighting, self.track.plane_weight) {
             q[0] = w;
@@ -272,6 +300,58 @@ impl TrackMpc {
     ) -> Result<SolveReport, SolveError> {
         self.set_problem(quad, gates, first, weighting);
         solver.solve(&self.ocp, start)
+    }
+
+    /// Solves the problem from one start (`quad`, every gate's state `gates`, gates `first..`
+    /// ahead) for many decisions (e.g. one per traversal time), spread over rayon's threads
+    /// (each thread with its own problem copy and solver workspace). Each solve starts from
+    /// `guesses[i]` when given (warm), else cold: results are identical for any thread count.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve_batch(
+        &self,
+        settings: &SolverSettings,
+        quad: &State,
+        gates: &[GateState],
+        first: usize,
+        decisions: &[TrackDecision],
+        guesses: Option<&[Option<Iterate<10, 4>>]>,
+    ) -> Result<Vec<BatchSolve>, SolveError> {
+        use rayon::prelude::*;
+        settings.validate()?;
+        let alpha = self.config.alpha;
+        let results = decisions
+            .par_iter()
+            .enumerate()
+            .map_init(
+                || (self.clone(), self.solver(settings.clone())),
+                |(mpc, solver), (i, decision)| {
+                    let solver = match solver {
+                        Ok(s) => s,
+                        Err(e) => {
+                            return BatchSolve {
+                                report: Err(e.clone()),
+                                iterate: None,
+                            }
+                        }
+                    };
+                    let guess = guesses.and_then(|g| g.get(i)).and_then(|g| g.as_ref());
+                    let start = match guess {
+                        Some(it) => {
+                            solver.set_iterate(it);
+                            Start::Warm
+                        }
+                        None => Start::Cold,
+                    };
+                    let weighting = decision.weighting(alpha);
+                    let report = mpc.solve(solver, quad, gates, first, weighting, start);
+                    BatchSolve {
+                        iterate: solver.iterate(),
+                        report,
+                    }
+                },
+            )
+            .collect();
+        Ok(results)
     }
 
     /// A solver sized for this problem.
@@ -356,43 +436,49 @@ fn gate_reward(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::mpc::GateMpc;
-    use crate::task::reward::trajectory_reward;
-    use crate::task::sim::StartDistribution;
 
+    /// The one-gate track's problem is the paper's (docs/problem.md §3): the pendulum's
+    /// centre, roll and velocity as the reference, `q_track · exp(−α (k·dt − t_tra)²)` as the
+    /// weight (1 for standard MPC), the goal at the last node.
     #[test]
-    fn the_one_gate_track_is_the_single_gate_mpc_bit_for_bit() {
+    fn the_one_gate_track_is_the_papers_problem() {
         let config = MpcConfig::default();
-        let track = Track::single_gate(&config, &StartDistribution::default());
-        let mut single = GateMpc::new(config.clone()).unwrap();
-        let mut tracked = TrackMpc::new(&config, &track).unwrap();
+        let mut mpc = TrackMpc::single_gate(&config).unwrap();
         let quad = State::from([-1.5, 0.3, 1.8, 1.0, 0.0, 0.0, 0.0, 0.2, 0.0, -0.1]);
         let gate = GateState::new(1.1, -0.2);
-        for (weighting, times) in [
-            (
-                single.high(1.3),
-                TrackWeighting::High {
+        let pendulum = &config.pendulum;
+        for high in [true, false] {
+            let weighting = match high {
+                true => TrackWeighting::High {
                     traversal_times: &[1.3],
                     alpha: config.alpha,
                 },
-            ),
-            (crate::task::Weighting::Standard, TrackWeighting::Standard),
-        ] {
-            single.set_problem(&quad, &gate, weighting);
-            tracked.set_problem(&quad, &[gate], 0, times);
-            for k in 0..=config.horizon {
-                assert_eq!(single.ocp().state_refs()[k], tracked.ocp().state_refs()[k]);
-                assert_eq!(
-                    single.ocp().state_weights()[k],
-                    tracked.ocp().state_weights()[k]
+                false => TrackWeighting::Standard,
+            };
+            mpc.set_problem(&quad, &[gate], 0, weighting);
+            assert_eq!(mpc.ocp().initial_state(), &quad);
+            let mut g = gate;
+            for k in 1..config.horizon {
+                g = pendulum.step(&g, config.dt, config.substeps);
+                let (p, v, q) = (
+                    pendulum.position(&g),
+                    pendulum.velocity(&g),
+                    pendulum.quaternion(&g),
                 );
+                let r = State::from([p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2]]);
+                assert!((mpc.ocp().state_refs()[k] - r).norm() < 1e-12, "node {k}");
+                let t = k as f64 * config.dt - 1.3;
+                let w = if high {
+                    (-config.alpha * t * t).exp()
+                } else {
+                    1.0
+                };
+                let q_track = State::from(config.q_track) * w;
+                assert!((mpc.ocp().state_weights()[k] - q_track).norm() < 1e-12 * (1.0 + w));
             }
-            let mut solver = single.solver(SolverSettings::default()).unwrap();
-            let r = solver.solve(tracked.ocp(), Start::Cold).unwrap();
-            assert!(r.status.is_success());
-            let a = track_reward(&tracked, solver.states(), &[1.3], RewardKind::Paper);
-            let b = trajectory_reward(&single, solver.states(), 1.3, RewardKind::Paper);
-            assert_eq!(a, b);
+            let h = config.horizon;
+            assert_eq!(mpc.ocp().state_refs()[h], State::from(config.goal));
+            assert_eq!(mpc.ocp().state_weights()[h], State::from(config.q_goal));
         }
     }
 

@@ -10,22 +10,32 @@ use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-/// The reward of `z = (t_1, …, t_m)` at one start of a track: one MPC solve per distinct
-/// sample, each warm-started from the previous batch's solution nearest in `z` (cold in the
-/// first batch), failures retried once cold with the default settings. The choice of warm
-/// start depends only on earlier results, so rewards do not depend on the thread count.
+/// Algorithm 1's episode at one start: the reward of `z = (t_1, …, t_m)`, one traversal time
+/// per gate ahead (or `z = (t_1, …, t_m, α)`), by one MPC solve per distinct sample, each
+/// warm-started from the previous batch's solution nearest in `z` (cold in the first batch),
+/// failures retried once cold with the default settings. The choice of warm start depends only
+/// on earlier results, so rewards do not depend on the thread count.
 pub struct TrackRewardOracle {
     mpc: TrackMpc,
     settings: SolverSettings,
     quad: State,
     gates: Vec<GateState>,
     first: usize,
+    /// The traversal times in `z`.
     dim: usize,
+    /// Bounds of α when it is the last coordinate.
+    alpha_bounds: Option<(f64, f64)>,
     reward: RewardKind,
     previous: Mutex<Vec<(Vec<f64>, Iterate<10, 4>)>>,
+    /// MPC and solver workspaces, reused across jobs and batches (a fresh solver is a third of
+    /// a megabyte to allocate and zero; a solve's result does not depend on the workspace's
+    /// history: warm starts overwrite the iterate, cold starts re-initialise it).
     workspaces: Mutex<Vec<(TrackMpc, Solver<10, 4>)>>,
+    solves: AtomicUsize,
     distinct_solves: AtomicUsize,
     failures: AtomicUsize,
+    iterations: AtomicUsize,
+    recovered: AtomicUsize,
     statuses: Mutex<StatusCounts>,
 }
 
@@ -41,14 +51,7 @@ impl TrackRewardOracle {
         first: usize,
         reward: RewardKind,
     ) -> Self {
-        let all = vec![0.0; mpc.track().gates_ahead];
-        let dim = mpc.gates_ahead(
-            first,
-            TrackWeighting::High {
-                traversal_times: &all,
-                alpha: mpc.config().alpha,
-            },
-        );
+        let dim = mpc.decision_dim(first);
         Self {
             mpc: mpc.clone(),
             settings,
@@ -56,21 +59,51 @@ impl TrackRewardOracle {
             gates: gates.to_vec(),
             first,
             dim,
+            alpha_bounds: None,
             reward,
             previous: Mutex::new(Vec::new()),
             workspaces: Mutex::new(Vec::new()),
+            solves: AtomicUsize::new(0),
             distinct_solves: AtomicUsize::new(0),
             failures: AtomicUsize::new(0),
+            iterations: AtomicUsize::new(0),
+            recovered: AtomicUsize::new(0),
             statuses: Mutex::new(StatusCounts::default()),
         }
     }
 
-    /// MPC solves run so far (identical samples of a batch share one).
+    /// The same episode with α, bounded to `bounds`, as the decision's last coordinate.
+    pub fn with_alpha(mut self, bounds: (f64, f64)) -> Self {
+        self.alpha_bounds = Some(bounds);
+        self
+    }
+
+    /// Samples scored so far (identical samples of one batch share one solve: see
+    /// [`TrackRewardOracle::distinct_solves`]).
+    pub fn solves(&self) -> usize {
+        self.solves.load(Ordering::Relaxed)
+    }
+
+    /// MPC solves actually run so far. Samples clipped onto a bound are often identical (in the
+    /// first iterations, when the policy is wide, most are): the MPC is deterministic and they
+    /// have the same warm start, so one solve scores them all.
     pub fn distinct_solves(&self) -> usize {
         self.distinct_solves.load(Ordering::Relaxed)
     }
 
-    /// Samples whose solve failed even restarted cold.
+    /// Newton iterations of all solves so far.
+    pub fn iterations(&self) -> usize {
+        self.iterations.load(Ordering::Relaxed)
+    }
+
+    /// Solves that failed with the oracle's settings (warm, or cold with the teacher's short
+    /// iteration limit) and converged when restarted cold with the default settings.
+    pub fn recovered(&self) -> usize {
+        self.recovered.load(Ordering::Relaxed)
+    }
+
+    /// Samples whose solve failed, even restarted cold with the default settings (scored as
+    /// failures).
     pub fn failures(&self) -> usize {
         self.failures.load(Ordering::Relaxed)
     }
@@ -128,8 +161,11 @@ impl TrackRewardOracle {
         guess: Option<&Iterate<10, 4>>,
     ) -> (Option<f64>, Option<Iterate<10, 4>>) {
         let weighting = TrackWeighting::High {
-            traversal_times: z,
-            alpha: mpc.config().alpha,
+            traversal_times: &z[..self.dim],
+            alpha: match self.alpha_bounds {
+                Some(_) => z[self.dim],
+                None => mpc.config().alpha,
+            },
         };
         let start = match guess {
             Some(it) => {
@@ -141,16 +177,23 @@ impl TrackRewardOracle {
         let (quad, gates, first) = (&self.quad, &self.gates, self.first);
         let report = mpc.solve(solver, quad, gates, first, weighting, start);
         self.distinct_solves.fetch_add(1, Ordering::Relaxed);
+        if let Ok(r) = &report {
+            self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
+        }
         let mut status = report.as_ref().map_or(SolveStatus::NonFinite, |r| r.status);
         let mut rescue = None;
         if !status.is_success() {
-            // As in the one-gate oracle: a failure is mostly the warm start or the short
-            // iteration limit, so retry once cold with the default settings.
+            // A failure is retried once, cold, with the default settings: most failures are
+            // the teacher's short iteration limit or a misleading warm start, not the problem
+            // (BENCHMARKS.md), and a failed sample takes the worst reward of its batch. The
+            // retry's solver is the rare path's own.
             if let Ok(mut fresh) = mpc.solver(SolverSettings::default()) {
                 let again = mpc.solve(&mut fresh, quad, gates, first, weighting, Start::Cold);
                 self.distinct_solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = again {
+                    self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
                     if r.status.is_success() {
+                        self.recovered.fetch_add(1, Ordering::Relaxed);
                         status = r.status;
                         rescue = Some(fresh);
                     }
@@ -164,19 +207,24 @@ impl TrackRewardOracle {
             return (None, None);
         }
         let solved = rescue.as_ref().unwrap_or(solver);
-        let reward = track_reward(mpc, solved.states(), z, self.reward);
+        let reward = track_reward(mpc, solved.states(), &z[..self.dim], self.reward);
         (Some(reward), solved.iterate())
     }
 }
 
 impl RewardOracle for TrackRewardOracle {
     fn dim(&self) -> usize {
-        self.dim.max(1)
+        self.dim + usize::from(self.alpha_bounds.is_some())
     }
 
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
         let t_max = self.mpc.config().max_traversal_time();
-        (vec![0.0; self.dim()], vec![t_max; self.dim()])
+        let (mut lo, mut hi) = (vec![0.0; self.dim], vec![t_max; self.dim]);
+        if let Some((a, b)) = self.alpha_bounds {
+            lo.push(a);
+            hi.push(b);
+        }
+        (lo, hi)
     }
 
     fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
@@ -184,7 +232,9 @@ impl RewardOracle for TrackRewardOracle {
         let mut distinct: Vec<&Vec<f64>> = Vec::new();
         let mut first = Vec::with_capacity(samples.len());
         for z in samples {
-            let same = |d: &&Vec<f64>| d.iter().zip(z).all(|(a, b)| a.to_bits() == b.to_bits());
+            let same = |d: &&Vec<f64>| {
+                d.len() == z.len() && d.iter().zip(z).all(|(a, b)| a.to_bits() == b.to_bits())
+            };
             match distinct.iter().position(same) {
                 Some(i) => first.push(i),
                 None => {
@@ -215,6 +265,7 @@ impl RewardOracle for TrackRewardOracle {
                 out
             })
             .collect();
+        self.solves.fetch_add(samples.len(), Ordering::Relaxed);
         let failed = first.iter().filter(|&&i| results[i].0.is_none()).count();
         self.failures.fetch_add(failed, Ordering::Relaxed);
         let next: Vec<(Vec<f64>, Iterate<10, 4>)> = distinct
