@@ -5,7 +5,7 @@ use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
-use highmpc::task::TeacherMethod;
+use highmpc::policy::SearchMethod;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -53,11 +53,11 @@ pub enum TeacherArg {
     Gradient,
 }
 
-impl From<TeacherArg> for TeacherMethod {
+impl From<TeacherArg> for SearchMethod {
     fn from(t: TeacherArg) -> Self {
         match t {
-            TeacherArg::Wml => TeacherMethod::Wml,
-            TeacherArg::Gradient => TeacherMethod::Gradient,
+            TeacherArg::Wml => SearchMethod::Wml,
+            TeacherArg::Gradient => SearchMethod::Gradient,
         }
     }
 }

@@ -13,11 +13,12 @@
 use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample};
+use crate::policy::SearchMethod;
 use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::track::TrackMpc;
 use crate::task::{
     observation, run_episode, Decision, FlightController, SimConfig, StartDistribution,
-    TeacherMethod, TeacherPolicy, TeacherSettings,
+    TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -221,7 +222,7 @@ pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> 
     let pend = mpc.config().pendulum;
     let mut data = Dataset::with_capacity(result.steps.len());
     let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());
-    let gradient = settings.teacher.method == TeacherMethod::Gradient;
+    let gradient = settings.teacher.method == SearchMethod::Gradient;
     for (i, s) in result.steps.iter().enumerate() {
         let o = observation(&pend, &s.quad, &s.gate);
         if o[0] < settings.teacher.past_gate && is_checked(settings, e, i) {
@@ -229,7 +230,7 @@ pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> 
                 label_checks.push((label(&s.decision), cold));
             }
             if gradient {
-                let wml = teacher.cold_label(&s.quad, &s.gate, Some(TeacherMethod::Wml));
+                let wml = teacher.cold_label(&s.quad, &s.gate, Some(SearchMethod::Wml));
                 if let Some(wml) = wml {
                     wml_checks.push((label(&s.decision), wml));
                 }

@@ -9,9 +9,9 @@ use super::stats::{nearest_rank, sort};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::Dataset;
+use crate::policy::SearchMethod;
 use crate::solver::StatusCounts;
 use crate::task::track::TrackMpc;
-use crate::task::TeacherMethod;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -362,7 +362,7 @@ fn write_manifest(
         label_checks: diffs.len(),
         label_median_s: nearest_rank(&diffs, 0.5),
         label_p95_s: nearest_rank(&diffs, 0.95),
-        wml_comparison: (settings.teacher.method == TeacherMethod::Gradient).then(|| {
+        wml_comparison: (settings.teacher.method == SearchMethod::Gradient).then(|| {
             (
                 wml_diffs.len(),
                 nearest_rank(&wml_diffs, 0.5),

@@ -372,27 +372,6 @@ fn compare_at(
     Ok((mpc, traversal))
 }
 
-/// How the high-level decision is searched at one start.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum SearchMethod {
-    /// Algorithm 1: reward-weighted maximum likelihood over MPC solves ([`gate_search`]).
-    #[default]
-    Wml,
-    /// Multi-start gradient ascent of the smooth reward through the MPC's sensitivities
-    /// ([`gradient_gate_search`]).
-    Gradient,
-}
-
-impl SearchMethod {
-    /// The name used on the command line and in JSON (`wml`, `gradient`).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            SearchMethod::Wml => "wml",
-            SearchMethod::Gradient => "gradient",
-        }
-    }
-}
-
 /// The result of [`gradient_gate_search`].
 #[derive(Clone, Debug)]
 pub struct GradientSearchOutcome {

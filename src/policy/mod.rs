@@ -35,6 +35,30 @@ pub use gradient::{
 };
 pub use search::{search, IterationRecord, SearchError, SearchResult, SearchSettings, StopReason};
 
+/// How a high-level decision is searched at one state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SearchMethod {
+    /// Algorithm 1: reward-weighted maximum likelihood over sampled solves ([`search`]).
+    #[default]
+    Wml,
+    /// Multi-start gradient ascent of a reward smooth in the decision, its gradient from the
+    /// MPC's sensitivities ([`gradient_search`]).
+    Gradient,
+}
+
+impl crate::param::Schema for SearchMethod {}
+
+impl SearchMethod {
+    /// The name in the configuration, on the command line and in JSON (`wml`, `gradient`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SearchMethod::Wml => "wml",
+            SearchMethod::Gradient => "gradient",
+        }
+    }
+}
+
 use rayon::prelude::*;
 
 /// Scores a batch of decision vectors.

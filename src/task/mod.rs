@@ -8,11 +8,11 @@ pub mod mpc;
 pub mod observation;
 pub mod perturbation;
 pub mod reward;
-pub mod sensitivity;
 pub mod sim;
-pub mod smooth_reward;
 pub mod teacher;
 pub mod track;
+
+pub use track::{sensitivity, smooth_reward};
 
 pub use case::{Case, CaseError};
 pub use controller::{Command, ControlError, FlightController};
@@ -22,12 +22,13 @@ pub use mpc::{
 };
 pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use perturbation::{Perturbation, PerturbedPlant};
-pub use reward::{traversal_metrics, DecisionKind, RewardKind, TraversalMetrics};
+pub use reward::{DecisionKind, RewardKind};
 pub use sensitivity::{MpcParameter, MpcSensitivityError, SensitivityName};
 pub use sim::{
     random_start, Crossing, Decision, EpisodeResult, SimConfig, StartDistribution, StepRecord,
     StepReward,
 };
 pub use smooth_reward::{smooth_reward, MpcGradientOracle};
-pub use teacher::{TeacherMethod, TeacherPolicy, TeacherSettings, TeacherStats};
+pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};
+pub use track::mpc::{traversal_metrics, TraversalMetrics};
 pub use track::{TrackDecision, TrackMpc, TrackWeighting};

@@ -6,7 +6,7 @@ use super::observation::observation;
 use super::reward::RewardKind;
 use super::smooth_reward::MpcGradientOracle;
 use super::track::{TrackDecision, TrackMpc, TrackPolicy, TrackRewardOracle};
-use crate::policy::{gradient_search, search, GradientSettings, SearchSettings};
+use crate::policy::{gradient_search, search, GradientSettings, SearchMethod, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
 crate::schema! {
@@ -48,7 +48,7 @@ pub struct TeacherSettings {
     /// How each step's decision is searched: "wml" (Algorithm 1) or "gradient" (gradient
     /// ascent of the smooth reward through the MPC's sensitivities: a multi-start search at the
     /// first step, then from the previous decision minus the elapsed time).
-    pub method: TeacherMethod,
+    pub method: SearchMethod,
     /// Settings of the search's MPC solves (the same keys as `[solver]`, missing keys taking
     /// these defaults): tolerance 1e-4 (the reward depends on planned positions, which this
     /// fixes to far better than a millimetre) and at most 30 iterations (a solve that needs
@@ -63,31 +63,8 @@ pub struct TeacherSettings {
 }
 }
 
-/// How the teacher searches each step's decision.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TeacherMethod {
-    /// Algorithm 1 (reward-weighted maximum likelihood over sampled solves).
-    #[default]
-    Wml,
-    /// Gradient ascent of the smooth reward ([`smooth_reward`](mod@crate::task::smooth_reward)).
-    Gradient,
-}
-
-impl crate::param::Schema for TeacherMethod {}
-
-impl TeacherMethod {
-    /// The name in the configuration and on the command line (`wml`, `gradient`).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TeacherMethod::Wml => "wml",
-            TeacherMethod::Gradient => "gradient",
-        }
-    }
-}
-
 /// Evaluations of a warm-started gradient search (one control step from the last decision).
-const WARM_GRADIENT_EVALUATIONS: usize = 6;
+pub const WARM_GRADIENT_EVALUATIONS: usize = 6;
 
 impl TeacherSettings {
     /// Checks the ranges documented on the fields (the bounds of `mu0` depend on the MPC's
@@ -121,7 +98,7 @@ impl Default for TeacherSettings {
             warm_mu_tol: 0.005,
             past_gate: 0.2,
             reward: RewardKind::Paper,
-            method: TeacherMethod::Wml,
+            method: SearchMethod::Wml,
             solver: SolverSettings::default()
                 .with_tolerance(1e-4)
                 .with_acceptable_tolerance(1e-3)
@@ -191,8 +168,8 @@ impl TeacherPolicy {
     /// Runs the search of `method` from `(quad, gate)` with the given start; returns `t_tra*`.
     fn search_from(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         match self.settings.method {
-            TeacherMethod::Wml => self.wml_search(quad, gate, warm),
-            TeacherMethod::Gradient => self.gradient_search(quad, gate, warm),
+            SearchMethod::Wml => self.wml_search(quad, gate, warm),
+            SearchMethod::Gradient => self.gradient_search(quad, gate, warm),
         }
     }
 
@@ -352,7 +329,7 @@ impl TeacherPolicy {
         &mut self,
         quad: &State,
         gate: &GateState,
-        method: Option<TeacherMethod>,
+        method: Option<SearchMethod>,
     ) -> Option<f64> {
         let saved = self.previous.take();
         let (stats, own) = (self.stats, self.settings.method);

@@ -10,7 +10,9 @@
 
 pub mod mpc;
 pub mod search;
+pub mod sensitivity;
 pub mod sim;
+pub mod smooth_reward;
 
 pub use mpc::{track_reward, BatchSolve, TrackMpc, TrackWeighting};
 pub use search::{

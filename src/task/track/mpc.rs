@@ -433,6 +433,66 @@ fn gate_reward(
     }
 }
 
+/// How a planned trajectory meets the gate (the `traversal` block of `highmpc search`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TraversalMetrics {
+    /// y–z distance between the planned position and the gate centre at node `round(t_tra/dt)`.
+    pub yz_error_m: f64,
+    /// y–z distance between the plan and the gate centre where the plan crosses the gate
+    /// plane (interpolated between the nodes around the crossing); `None` if it does not cross.
+    /// For standard MPC, which has no traversal time of its own, the fair reading.
+    pub yz_error_at_crossing_m: Option<f64>,
+    /// Fraction of planned input components within 1e-6 of a bound.
+    pub at_bounds_fraction: f64,
+}
+
+/// Metrics of the plan currently held by `states`/`inputs` for traversal time `t_tra` of the
+/// first gate the last problem of `mpc` weighed (NaN errors when it weighed none).
+pub fn traversal_metrics(
+    mpc: &TrackMpc,
+    states: &[State],
+    inputs: &[crate::task::mpc::Input],
+    t_tra: f64,
+) -> TraversalMetrics {
+    let h = states.len() - 1;
+    let (first, _) = mpc.gates_weighed();
+    let (mut yz_error_m, mut yz_error_at_crossing_m) = (f64::NAN, None);
+    if let (Some(gate), Some(prediction)) = (mpc.track().gates.get(first), mpc.prediction(0)) {
+        let j = ((t_tra / mpc.config().dt).round() as usize).min(h);
+        let centre = gate.position(&prediction[j]);
+        yz_error_m = (states[j][1] - centre[1]).hypot(states[j][2] - centre[2]);
+        let plane = gate.plane();
+        yz_error_at_crossing_m = (1..states.len())
+            .find(|&k| states[k - 1][0] < plane && states[k][0] >= plane)
+            .map(|k| {
+                let (a, b) = (&states[k - 1], &states[k]);
+                let s = (plane - a[0]) / (b[0] - a[0]);
+                let (ga, gb) = (
+                    gate.position(&prediction[k - 1]),
+                    gate.position(&prediction[k]),
+                );
+                let lerp = |x: f64, y: f64| x + s * (y - x);
+                let dy = lerp(a[1], b[1]) - lerp(ga[1], gb[1]);
+                let dz = lerp(a[2], b[2]) - lerp(ga[2], gb[2]);
+                dy.hypot(dz)
+            });
+    }
+    let (lo, hi) = (mpc.config().input_lower, mpc.config().input_upper);
+    let mut at = 0usize;
+    for u in inputs {
+        for i in 0..4 {
+            if (u[i] - lo[i]).abs() <= 1e-6 || (u[i] - hi[i]).abs() <= 1e-6 {
+                at += 1;
+            }
+        }
+    }
+    TraversalMetrics {
+        yz_error_m,
+        yz_error_at_crossing_m,
+        at_bounds_fraction: at as f64 / (4 * inputs.len()).max(1) as f64,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

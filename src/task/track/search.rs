@@ -517,3 +517,79 @@ pub fn track_search(
         |zs| oracle.cold_rewards(zs),
     )
 }
+
+#[cfg(test)]
+mod reward_tests {
+    use super::*;
+    use crate::policy::RewardOracle;
+    use crate::solver::SolverSettings;
+    use crate::task::{Case, MpcConfig};
+
+    /// Algorithm 1's episode at the fixed start, paper reward, `z = t_tra`.
+    fn fixed_start_episode(mpc: &TrackMpc) -> TrackRewardOracle {
+        let case = Case::fixed_start();
+        TrackRewardOracle::new(
+            mpc,
+            SolverSettings::default(),
+            case.quad,
+            &[case.gate],
+            0,
+            RewardKind::Paper,
+        )
+    }
+
+    /// Identical samples share one solve and get the reward a lone solve of that sample gets.
+    #[test]
+    fn identical_samples_share_one_solve() {
+        let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
+        let make = || fixed_start_episode(&mpc);
+        let batch = make();
+        let z = |t: f64| vec![t];
+        let rewards = batch.rewards(&[z(1.2), z(0.0), z(1.2), z(4.0), z(0.0), z(1.2)]);
+        assert_eq!(batch.solves(), 6);
+        assert_eq!(batch.distinct_solves(), 3);
+        assert_eq!(rewards[0], rewards[2]);
+        assert_eq!(rewards[0], rewards[5]);
+        assert_eq!(rewards[1], rewards[4]);
+        assert_ne!(rewards[0], rewards[1]);
+        for (t, i) in [(1.2, 0), (0.0, 1), (4.0, 3)] {
+            let alone = make();
+            assert_eq!(alone.rewards(&[z(t)]), vec![rewards[i]], "t_tra {t}");
+        }
+        // The next batch is warm-started from the distinct solutions only: a sample at a
+        // solved point gets the warm start of that point.
+        assert!(batch.nearest_solution(&[1.2]).is_some());
+    }
+
+    /// Algorithm 1 on the gate MPC: bitwise the same for 1 and 3 threads (warm starts chosen
+    /// from earlier results only, workspaces pooled across jobs).
+    #[test]
+    fn gate_search_does_not_depend_on_the_thread_count() {
+        let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
+        let settings = crate::policy::SearchSettings {
+            samples: 8,
+            max_iterations: 4,
+            seed: 3,
+            ..Default::default()
+        };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let episode = fixed_start_episode(&mpc);
+                let r = crate::policy::search(&episode, &settings).unwrap();
+                let bits: Vec<u64> = r
+                    .iterations
+                    .iter()
+                    .flat_map(|it| it.rewards.iter().chain(it.samples.iter().flatten()))
+                    .chain(r.mu.iter())
+                    .map(|v| v.to_bits())
+                    .collect();
+                (bits, episode.distinct_solves())
+            })
+        };
+        assert_eq!(run(1), run(3));
+    }
+}

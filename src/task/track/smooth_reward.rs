@@ -9,11 +9,11 @@
 //! replaces `|d|` by `√(d² + ε²) − ε` with `ε` = [`SMOOTHING`]. At a `t_tra` on a node and
 //! for differences well above `ε` it equals the paper's reward.
 
-use super::mpc::{GateState, State};
 use super::sensitivity::MpcParameter;
-use super::track::{TrackGate, TrackMpc, TrackWeighting};
+use super::{TrackGate, TrackMpc, TrackWeighting};
 use crate::policy::GradientOracle;
 use crate::solver::{Adjoint, Iterate, ProblemDerivative, Solver, SolverSettings, Start};
+use crate::task::mpc::{GateState, State};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;

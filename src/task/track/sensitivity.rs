@@ -9,11 +9,11 @@
 //! `∂W_k = ∂w_i,k` and `∂r̄_k = (∂w_i,k (r_i,k − r̄_k) + w_i,k ∂r_i,k) / W_k`. With one gate
 //! `r̄_k = r_k`, and the formulas are the single gate's.
 
-use super::mpc::State;
-use super::track::{TrackMpc, TrackWeighting};
+use super::{TrackMpc, TrackWeighting};
 use crate::solver::{
     ProblemDerivative, SensitivityError, SensitivityInfo, SolutionDerivative, Solver,
 };
+use crate::task::mpc::State;
 use nalgebra::Matrix2;
 
 /// One scalar parameter of the MPC.
@@ -164,8 +164,8 @@ impl TrackMpc {
         };
         // Each gate's weight at node k and the node's weight `W_k` (as `set_problem` set them:
         // 0 with no gate left, the gate's own with one, the sum with several).
-        let weights = |k: usize| -> ([f64; super::track::MAX_GATES_AHEAD], f64) {
-            let mut w = [0.0; super::track::MAX_GATES_AHEAD];
+        let weights = |k: usize| -> ([f64; super::MAX_GATES_AHEAD], f64) {
+            let mut w = [0.0; super::MAX_GATES_AHEAD];
             match weighting {
                 TrackWeighting::Standard => w[0] = 1.0,
                 TrackWeighting::High {
