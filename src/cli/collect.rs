@@ -37,7 +37,8 @@ pub struct CollectArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
-    /// track's teacher (the online multi-start search, warm after its first decision): whole
+    /// track's teacher (the online multi-start search, warm after its first decision; its
+    /// method --teacher, `gradient` searching all gates ahead through the sensitivities): whole
     /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode [n]).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
@@ -78,10 +79,10 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(track) = &args.track {
-        if args.samples.is_some() || args.shard != (0, 1) || args.teacher.is_some() {
+        if args.samples.is_some() || args.shard != (0, 1) {
             return Err(super::CliError::input(
                 "--track collects whole episodes (--episodes) with the track's own teacher: \
-                 --samples, --shard and --teacher are for the single gate",
+                 --samples and --shard are for the single gate",
             ));
         }
         let track = super::track::load_track(track)?;
@@ -91,6 +92,7 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             jobs: args.jobs,
             search_every: 1,
             search: highmpc::task::track::TrackSearchSettings::default(),
+            method: args.teacher.map_or(SearchMethod::Wml, Into::into),
         };
         let progress = Terminal::new(args.quiet);
         let (path, samples) = highmpc::experiments::track::collect_track_to_dir(

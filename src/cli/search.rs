@@ -4,7 +4,9 @@ use super::{experiment_error, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::figures::search_figures;
 use highmpc::experiments::search::{gate_search, gradient_gate_search, GateSearch, FIGURE_SEEDS};
-use highmpc::experiments::track::{track_search_at, track_search_json, track_search_text};
+use highmpc::experiments::track::{
+    track_gradient_search_at, track_search_at, track_search_json, track_search_text,
+};
 use highmpc::policy::GradientSettings;
 use highmpc::task::track::TrackSearchSettings;
 use highmpc::task::{Case, RewardKind};
@@ -48,7 +50,8 @@ pub struct SearchArgs {
     #[arg(long, value_enum, default_value = "wml")]
     method: MethodArg,
     /// Search on a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc
-    /// track`): multi-start Algorithm 1 over one traversal time per gate ahead, from the
+    /// track`): multi-start Algorithm 1 (or, with --method gradient, gradient ascent through the
+    /// sensitivities) over one traversal time per gate ahead, from the
     /// mirrored start (or --case: {"quad": [10], "gates": [[theta, theta_dot], ...]}); the
     /// other Algorithm 1 options do not apply.
     #[arg(long, value_name = "NAME|FILE")]
@@ -90,9 +93,9 @@ fn flag_of(field: &str) -> Option<&'static str> {
 pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
     let err = |e| experiment_error(e, flag_of);
     if let Some(track) = &args.track {
-        if args.method == MethodArg::Gradient || args.plot.is_some() || args.learn_alpha {
+        if args.plot.is_some() || args.learn_alpha {
             return Err(CliError::input(
-                "--track searches with multi-start Algorithm 1: --method gradient, --plot and \
+                "--track searches the traversal times of the gates ahead: --plot and \
                  --learn-alpha are for the single gate",
             ));
         }
@@ -102,6 +105,15 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             seed: args.seed.unwrap_or(0),
             ..TrackSearchSettings::default()
         };
+        if args.method == MethodArg::Gradient {
+            let out = track_gradient_search_at(cfg, &track, &start, &settings)
+                .map_err(|e| experiment_error(e, super::track::flag_of))?;
+            match args.json {
+                true => println!("{}", out.json(cfg, &track, &start, &settings)),
+                false => print!("{}", out.text(&track)),
+            }
+            return Ok(());
+        }
         let out = track_search_at(cfg, &track, &start, &settings)
             .map_err(|e| experiment_error(e, super::track::flag_of))?;
         match args.json {

@@ -10,6 +10,7 @@ use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
+use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
 use crate::task::controller::FlightController;
 use crate::task::estimation::EstimationSettings;
@@ -17,6 +18,9 @@ use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::sim::gate_crossing;
+use crate::task::track::smooth_reward::{
+    track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS,
+};
 use crate::task::track::TrackDecision;
 use crate::task::track::{
     run_track_episode, track_search, HeuristicPolicy, MultiStartResult, StandardPolicy, Track,
@@ -124,6 +128,134 @@ pub fn track_search_at(
     })
 }
 
+/// The result of [`track_gradient_search_at`].
+#[derive(Clone, Debug)]
+pub struct TrackGradientOutcome {
+    /// The chosen traversal times, one per gate ahead \[s\].
+    pub traversal_times: Vec<f64>,
+    /// Their smooth reward (summed over the gates).
+    pub reward: f64,
+    /// Every evaluation of every start, and why the best start's ascent stopped.
+    pub search: GradientResult,
+    /// Per gate ahead: how the plan at the chosen times meets it.
+    pub gates: Vec<GateTraversal>,
+    /// The heuristic's times (the starts are placed around them).
+    pub heuristic_times: Vec<f64>,
+    /// MPC solves run (one per evaluation, plus cold restarts of failed ones).
+    pub solves: usize,
+    /// Wall time \[ms\].
+    pub wall_ms: f64,
+}
+
+/// The gradient track search at `start` ([`track_gradient_search`]: ascent of the smooth
+/// reward through the MPC's sensitivities in all traversal times at once, from `settings`'
+/// starts), then the plan at the chosen times and each gate's traversal metrics.
+pub fn track_gradient_search_at(
+    cfg: &Config,
+    track: &Track,
+    start: &(State, Vec<GateState>),
+    settings: &TrackSearchSettings,
+) -> Result<TrackGradientOutcome, ExperimentError> {
+    check_start(track, start)?;
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+    let solver_settings = cfg.solver.clone();
+    let oracle = MpcGradientOracle::new(&mpc, solver_settings.clone(), start.0, &start.1, 0, None);
+    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
+    let t0 = Instant::now();
+    let result = track_gradient_search(&oracle, settings, &heuristic, COLD_GRADIENT_EVALUATIONS)?;
+    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut solver = mpc.solver(solver_settings)?;
+    let weighting = TrackWeighting::High {
+        traversal_times: &result.z,
+        alpha: mpc.config().alpha,
+    };
+    mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
+    let gates = plan_traversals(&mpc, &solver, &result.z);
+    Ok(TrackGradientOutcome {
+        traversal_times: result.z.clone(),
+        reward: result.reward,
+        gates,
+        heuristic_times: heuristic,
+        solves: oracle.solves(),
+        wall_ms,
+        search: result,
+    })
+}
+
+impl TrackGradientOutcome {
+    /// The JSON of `search --track --method gradient`.
+    pub fn json(
+        &self,
+        cfg: &Config,
+        track: &Track,
+        start: &(State, Vec<GateState>),
+        settings: &TrackSearchSettings,
+    ) -> serde_json::Value {
+        serde_json::json!({
+            "method": "gradient",
+            "track": track.name,
+            "traversal_times": self.traversal_times,
+            "reward": self.reward,
+            "gates": self.gates,
+            "heuristic_times": self.heuristic_times,
+            "evaluations": self.search.records,
+            "stop": format!("{:?}", self.search.stop),
+            "distinct_solves": self.solves,
+            "wall_ms": self.wall_ms,
+            "settings": settings,
+            "start": start_json(start),
+            "config": cfg.to_toml(),
+        })
+    }
+
+    /// The plain-text summary of `search --track --method gradient`.
+    pub fn text(&self, track: &Track) -> String {
+        let mut s = String::new();
+        push_line!(
+            s,
+            "track {}: gradient ascent of the smooth reward over {} traversal times, {} evaluations, {} MPC solves in {:.0} ms",
+            track.name,
+            self.traversal_times.len(),
+            self.search.records.len(),
+            self.solves,
+            self.wall_ms
+        );
+        push_line!(
+            s,
+            "traversal times* = {} s (smooth reward {:.3}; heuristic {} s)",
+            format_times(&self.traversal_times),
+            self.reward,
+            format_times(&self.heuristic_times)
+        );
+        s.push_str(&gate_lines(&self.gates));
+        s
+    }
+}
+
+fn format_times(z: &[f64]) -> String {
+    let items: Vec<String> = z.iter().map(|t| format!("{t:.3}")).collect();
+    format!("({})", items.join(", "))
+}
+
+/// One line per gate ahead: how the plan meets it.
+fn gate_lines(gates: &[GateTraversal]) -> String {
+    let mut s = String::new();
+    for g in gates {
+        let miss = g
+            .miss_at_crossing_m
+            .map_or("no crossing".into(), |m| format!("{m:.3} m"));
+        push_line!(
+            s,
+            "  gate {}: t = {:.3} s, y–z error {:.3} m, plan crosses at {miss} ({})",
+            g.gate,
+            g.t_tra,
+            g.yz_error_m,
+            if g.plan_passes { "inside" } else { "outside" }
+        );
+    }
+    s
+}
+
 /// The JSON of `search --track`: the outcome with its settings, start and configuration.
 pub fn track_search_json(
     cfg: &Config,
@@ -154,10 +286,7 @@ pub fn track_search_json(
 /// The plain-text summary of `search --track`.
 pub fn track_search_text(track: &Track, out: &TrackSearchOutcome) -> String {
     use std::fmt::Write as _;
-    let times = |z: &[f64]| {
-        let items: Vec<String> = z.iter().map(|t| format!("{t:.3}")).collect();
-        format!("({})", items.join(", "))
-    };
+    let times = format_times;
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -187,19 +316,7 @@ pub fn track_search_text(track: &Track, out: &TrackSearchOutcome) -> String {
         out.reward,
         times(&out.heuristic_times)
     );
-    for g in &out.gates {
-        let miss = g
-            .miss_at_crossing_m
-            .map_or("no crossing".into(), |m| format!("{m:.3} m"));
-        let _ = writeln!(
-            s,
-            "  gate {}: t = {:.3} s, y–z error {:.3} m, plan crosses at {miss} ({})",
-            g.gate,
-            g.t_tra,
-            g.yz_error_m,
-            if g.plan_passes { "inside" } else { "outside" }
-        );
-    }
+    s.push_str(&gate_lines(&out.gates));
     s
 }
 
@@ -895,6 +1012,8 @@ pub struct TrackCollection {
     pub search_every: usize,
     /// The teacher's cold search.
     pub search: TrackSearchSettings,
+    /// How the teacher searches (Algorithm 1, or the gradient of the smooth reward).
+    pub method: SearchMethod,
 }
 
 /// The starts of a track collection (stream 0: never an evaluation start).
@@ -956,6 +1075,7 @@ pub fn collect_track(
                 };
                 let mut teacher =
                     TrackSearchPolicy::new(cfg.solver.clone(), search, collection.search_every);
+                teacher.method = collection.method;
                 let mut recorder = Recorder {
                     teacher: &mut teacher,
                     m,

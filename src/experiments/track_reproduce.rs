@@ -534,6 +534,7 @@ pub fn reproduce_track(
         jobs: run.jobs,
         search_every: 1,
         search: settings.clone(),
+        method: crate::policy::SearchMethod::Wml,
     };
     let data = collect_track(cfg, track, &collection, progress)?;
     let data_path = out.join(format!("data/track-{}-seed{}.npz", track.name, run.seed));

@@ -63,8 +63,7 @@ pub struct TeacherSettings {
 }
 }
 
-/// Evaluations of a warm-started gradient search (one control step from the last decision).
-pub const WARM_GRADIENT_EVALUATIONS: usize = 6;
+use super::track::smooth_reward::WARM_GRADIENT_EVALUATIONS;
 
 impl TeacherSettings {
     /// Checks the ranges documented on the fields (the bounds of `mu0` depend on the MPC's

@@ -4,8 +4,12 @@
 
 use super::mpc::{TrackMpc, TrackWeighting};
 use super::search::{track_search, TrackRewardOracle, TrackSearchSettings};
+use super::smooth_reward::{
+    track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS, WARM_GRADIENT_EVALUATIONS,
+};
 use super::{TrackGate, MAX_GATES_AHEAD};
 use crate::model::{rk4_step, ContinuousModel};
+use crate::policy::{gradient_search, GradientOracle, GradientSettings, SearchMethod};
 use crate::policy::{search, RewardOracle, SearchSettings};
 use crate::solver::{Iterate, SolveStatus, SolverSettings, StatusCounts};
 use crate::task::controller::{Command, ControlError, FlightController};
@@ -218,6 +222,10 @@ pub struct TrackSearchPolicy {
     pub heuristic: HeuristicPolicy,
     /// The reward.
     pub reward: RewardKind,
+    /// How each search runs: Algorithm 1 (the multi-start [`track_search`], warm [`WarmSearch`])
+    /// or gradient ascent of the smooth reward through the MPC's sensitivities (the multi-start
+    /// [`track_gradient_search`], warm a few steps from the last decision counted down).
+    pub method: SearchMethod,
     /// The last decision: its time, its first gate, its times and the plan nearest to them.
     last: Option<(f64, usize, Vec<f64>, Option<Iterate<10, 4>>)>,
     steps: usize,
@@ -237,6 +245,7 @@ impl TrackSearchPolicy {
             every: every.max(1),
             heuristic: HeuristicPolicy::default(),
             reward: RewardKind::Paper,
+            method: SearchMethod::Wml,
             last: None,
             steps: 0,
             searches: 0,
@@ -258,6 +267,60 @@ impl TrackSearchPolicy {
     }
 }
 
+impl TrackSearchPolicy {
+    /// [`TrackPolicy::decide`] with the gradient method (the oracle is built from the
+    /// controller's MPC of this step, so a gate or model estimate it holds is searched with).
+    fn gradient_decision(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        step: usize,
+    ) -> TrackDecision {
+        let oracle = MpcGradientOracle::new(mpc, self.solver.clone(), *quad, gates, next, None);
+        let dim = oracle.dim();
+        let counted_down = self.counted_down(t, next, dim);
+        if let Some(times) = &counted_down {
+            if !step.is_multiple_of(self.every) {
+                return TrackDecision::high(times);
+            }
+        }
+        let result = match (&counted_down, &self.warm, &self.last) {
+            (Some(mu0), Some(_), Some((t0, _, _, plan))) => {
+                if let Some(plan) = plan {
+                    let mut plan = plan.clone();
+                    plan.shift((t - t0) / mpc.config().dt);
+                    oracle.seed_warm_start(mu0.clone(), plan);
+                }
+                let settings = GradientSettings {
+                    from: Some(mu0.clone()),
+                    first_step: Some((t - t0).max(0.01)),
+                    max_evaluations: WARM_GRADIENT_EVALUATIONS,
+                    initial: vec![0.0; dim - 1],
+                    ..GradientSettings::default()
+                };
+                gradient_search(&oracle, &settings).map(|r| r.z)
+            }
+            _ => {
+                let heuristic = self.heuristic.times(mpc, quad, gates, next);
+                track_gradient_search(&oracle, &self.search, &heuristic, COLD_GRADIENT_EVALUATIONS)
+                    .map(|r| r.z)
+            }
+        };
+        self.searches += 1;
+        self.solves += oracle.solves();
+        let chosen = match result {
+            Ok(z) => z,
+            Err(_) => counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next)),
+        };
+        let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
+        self.last = Some((t, next, chosen.clone(), plan));
+        TrackDecision::high(&chosen)
+    }
+}
+
 impl TrackPolicy for TrackSearchPolicy {
     fn decide(
         &mut self,
@@ -271,6 +334,9 @@ impl TrackPolicy for TrackSearchPolicy {
         self.steps += 1;
         if next >= mpc.track().gates.len() {
             return TrackDecision::high(&[]);
+        }
+        if self.method == SearchMethod::Gradient {
+            return self.gradient_decision(mpc, t, quad, gates, next, step);
         }
         let oracle =
             TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);

@@ -11,7 +11,9 @@
 
 use super::sensitivity::MpcParameter;
 use super::{TrackGate, TrackMpc, TrackWeighting};
-use crate::policy::GradientOracle;
+use crate::policy::{
+    gradient_search, GradientError, GradientOracle, GradientResult, GradientSettings,
+};
 use crate::solver::{Adjoint, Iterate, ProblemDerivative, Solver, SolverSettings, Start};
 use crate::task::mpc::{GateState, State};
 use rayon::prelude::*;
@@ -370,6 +372,57 @@ impl GradientOracle for MpcGradientOracle {
             }
         }
         results.into_iter().map(|r| r.map(|r| r.0)).collect()
+    }
+}
+
+/// Evaluations of a warm-started gradient search (one control step from the last decision).
+pub const WARM_GRADIENT_EVALUATIONS: usize = 6;
+
+/// Evaluations per start of a cold gradient track search.
+pub const COLD_GRADIENT_EVALUATIONS: usize = 8;
+
+/// The gradient track search at one start: projected gradient ascent of the smooth reward from
+/// each of `settings`' starts around the heuristic's times `heuristic` (at most `evaluations`
+/// each, the first step at most `settings.initial_std`); the best point of all wins, and the
+/// records are every start's in turn. Past the several maxima of the reward in more than one
+/// dimension as [`super::search::track_search`] is.
+pub fn track_gradient_search(
+    oracle: &MpcGradientOracle,
+    settings: &super::TrackSearchSettings,
+    heuristic: &[f64],
+    evaluations: usize,
+) -> Result<GradientResult, GradientError> {
+    settings
+        .validate()
+        .map_err(|e| GradientError::Settings(e.to_string()))?;
+    let dim = oracle.dim();
+    let mut h = heuristic.to_vec();
+    h.resize(dim, h.last().copied().unwrap_or(1.0));
+    let mut best: Option<GradientResult> = None;
+    let mut records = Vec::new();
+    let mut last_error = None;
+    for from in settings.starts(&h) {
+        let run = GradientSettings {
+            starts: 1,
+            max_evaluations: evaluations.max(1),
+            from: Some(from),
+            first_step: Some(settings.initial_std),
+            initial: vec![0.0; dim - 1],
+            ..GradientSettings::default()
+        };
+        match gradient_search(oracle, &run) {
+            Ok(r) => {
+                records.extend(r.records.iter().cloned());
+                if best.as_ref().is_none_or(|b| r.reward > b.reward) {
+                    best = Some(r);
+                }
+            }
+            Err(e) => last_error = Some(e),
+        }
+    }
+    match best {
+        Some(b) => Ok(GradientResult { records, ..b }),
+        None => Err(last_error.unwrap_or(GradientError::AllFailed)),
     }
 }
 
