@@ -33,13 +33,15 @@
 //!
 //! ```
 //! use highmpc::solver::{SolveStatus, Start};
-//! use highmpc::task::{Case, GateMpc, Mode, MpcConfig};
+//! use highmpc::task::{Case, MpcConfig, TrackMpc, TrackWeighting};
 //! use highmpc::solver::SolverSettings;
 //!
-//! let mut mpc = GateMpc::new(MpcConfig::default())?;
+//! // The paper's task is the one-gate track.
+//! let mut mpc = TrackMpc::single_gate(&MpcConfig::default())?;
 //! let mut solver = mpc.solver(SolverSettings::default())?;
 //! let c = Case::fixed_start();
-//! let report = mpc.solve(&mut solver, &c.quad, &c.gate, mpc.config().weighting(Mode::High, 1.25), Start::Cold)?;
+//! let high = TrackWeighting::High { traversal_times: &[1.25], alpha: mpc.config().alpha };
+//! let report = mpc.solve(&mut solver, &c.quad, &[c.gate], 0, high, Start::Cold)?;
 //! assert_eq!(report.status, SolveStatus::Converged);
 //! assert!((report.objective - 626.5442).abs() < 1e-3);
 //! # Ok::<(), Box<dyn std::error::Error>>(())

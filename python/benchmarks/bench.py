@@ -6,7 +6,7 @@
 1. mpc.solve, cold, fixed start, 200 calls: median wall per call, against the median of
    `highmpc solve --repeat 200` (the solver alone) and against the same 200 solves timed in Rust.
 2. solve_batch of 256 traversal times: wall time, against the same batch through the Rust API
-   (GateMpc::solve_batch timed in Rust, no conversion), on 1 and 2 threads.
+   (TrackMpc::solve_batch timed in Rust, no conversion), on 1 and 2 threads.
 3. An environment step with the MLP (policy.predict + env.step) against the native closed-loop
    step (highmpc.fly with the same policy: wall per step).
 """

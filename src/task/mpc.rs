@@ -181,7 +181,7 @@ impl MpcConfig {
     }
 
     /// Checks every parameter's range (as documented on the fields; the pendulum's errors are
-    /// named as the file's `gate.*`). [`GateMpc::new`] checks only what it needs to build.
+    /// named as the file's `gate.*`). [`crate::task::TrackMpc::new`] checks only what it needs to build.
     pub fn validate(&self) -> Result<(), ParamError> {
         use crate::param::{count, each, finite, fmt_f64, non_negative, positive};
         positive("dt", self.dt)?;
