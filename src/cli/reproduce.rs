@@ -40,7 +40,8 @@ pub struct ReproduceArgs {
     /// collection, training and the evaluation of high-mlp, high-search, standard, heuristic
     /// and heuristic:tuned, in its own report. Default scale: 64 collection episodes, 1000
     /// epochs, 500 evaluation episodes (20 for high-search, which searches every 5 steps);
-    /// --quick: 12, 300, 100 (4). --samples and --teacher are for the single gate.
+    /// --quick: 12, 300, 100 (4); --teacher sets the collection's teacher (default wml).
+    /// --samples is for the single gate.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.
@@ -104,10 +105,10 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
              for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
         ));
     }
-    if args.samples.is_some() || args.teacher.is_some() {
+    if args.samples.is_some() {
         return Err(super::CliError::input(
             "reproduce --track collects whole episodes with the track's own teacher: use \
-             --collect-episodes N; --samples and --teacher are for the single gate",
+             --collect-episodes N; --samples is for the single gate",
         ));
     }
     let track = super::track::load_track(track)?;
@@ -125,10 +126,17 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
         collect_episodes: args.collect_episodes,
         epochs: args.epochs,
         episodes: args.episodes,
+        teacher: args
+            .teacher
+            .map_or(highmpc::policy::SearchMethod::Wml, Into::into),
         invocation: format!(
-            "highmpc reproduce --track {}{}",
+            "highmpc reproduce --track {}{}{}",
             args.track.as_deref().unwrap_or_default(),
-            if args.quick { " --quick" } else { "" }
+            if args.quick { " --quick" } else { "" },
+            match args.teacher {
+                Some(super::collect::TeacherArg::Gradient) => " --teacher gradient",
+                _ => "",
+            }
         ),
     };
     let r = reproduce_track(cfg, &run, &Terminal::new(false))

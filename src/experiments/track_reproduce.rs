@@ -229,6 +229,9 @@ pub struct TrackReproduction {
     pub epochs: Option<usize>,
     /// Override of the evaluation episodes (also caps high-search's).
     pub episodes: Option<usize>,
+    /// How the collection's teacher searches (Algorithm 1, or the gradient of the smooth
+    /// reward through the sensitivities).
+    pub teacher: crate::policy::SearchMethod,
     /// How the run was started, quoted in the report.
     pub invocation: String,
 }
@@ -534,7 +537,7 @@ pub fn reproduce_track(
         jobs: run.jobs,
         search_every: 1,
         search: settings.clone(),
-        method: crate::policy::SearchMethod::Wml,
+        method: run.teacher,
     };
     let data = collect_track(cfg, track, &collection, progress)?;
     let data_path = out.join(format!("data/track-{}-seed{}.npz", track.name, run.seed));
@@ -569,11 +572,18 @@ pub fn reproduce_track(
     }
     timings.insert("train_s".into(), json!(t.elapsed().as_secs_f64()));
     let _ = writeln!(report, "## 3. Algorithm 2 on the track\n");
-    let _ = writeln!(
+    let _ =
+        writeln!(
         report,
-        "The teacher (the multi-start search at the first step, then a warm 2-D search from its \
-         last decision at every step) flew {} random episodes: {} samples (observation relative \
-         to each of the 2 gates ahead, 18 inputs; labels t_1, t_2) in {collect_s:.0} s. `data/{}`.\n",
+        "The teacher ({}: the multi-start search at the first step, then a warm 2-D search from \
+         its last decision at every step) flew {} random episodes: {} samples (observation \
+         relative to each of the 2 gates ahead, 18 inputs; labels t_1, t_2) in {collect_s:.0} s. \
+         `data/{}`.\n",
+        match run.teacher {
+            crate::policy::SearchMethod::Wml => "Algorithm 1",
+            crate::policy::SearchMethod::Gradient =>
+                "gradient ascent of the smooth reward through the sensitivities",
+        },
         scale.collect_episodes,
         data.len(),
         data_path.file_name().map_or(String::new(), |f| f.to_string_lossy().into_owned())
@@ -730,6 +740,7 @@ pub fn reproduce_track(
     let results = json!({
         "track": track.name,
         "seed": run.seed,
+        "teacher": run.teacher.as_str(),
         "threads": threads,
         "quick": run.quick,
         "search": comparison,
