@@ -24,9 +24,22 @@ pub struct SolveArgs {
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     json: bool,
+    /// Solve on a track of gates (a built-in one, `mg2`, or a TOML track file) from its
+    /// mirrored start (or --case: {"quad": [10], "gates": [[theta, theta_dot], ...]}), High-MPC
+    /// at --t-tra; the sensitivities then have one column per gate ahead (`t_tra[i]`,
+    /// `theta[i]`, `theta_dot[i]`).
+    #[arg(long, value_name = "NAME|FILE")]
+    track: Option<String>,
+    /// With --track: the traversal time of each gate ahead [s], comma-separated (default: the
+    /// distance/speed heuristic's at 3 m/s).
+    #[arg(long = "t-tra", value_delimiter = ',', requires = "track")]
+    t_tra: Vec<f64>,
 }
 
 pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
+    if let Some(track) = &args.track {
+        return run_track(&args, track, cfg);
+    }
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;
@@ -40,6 +53,53 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     match args.json {
         true => println!("{}", solution.json(cfg, &case)),
         false => print!("{}", solution.text(&case, args.repeat)),
+    }
+    Ok(())
+}
+
+fn run_track(args: &SolveArgs, track: &str, cfg: &Config) -> CliResult {
+    use highmpc::experiments::solve::{solve_track_case, TrackCase};
+    let track = super::track::load_track(track)?;
+    let (quad, gates) = super::track::start_of(&track, args.case.as_deref())?;
+    let mpc = highmpc::task::TrackMpc::new(&cfg.scenario.mpc, &track)
+        .map_err(|e| CliError::input(e.to_string()))?;
+    let ahead = mpc.decision_dim(0);
+    let traversal_times = match args.t_tra.is_empty() {
+        true => highmpc::task::track::HeuristicPolicy::default().times(&mpc, &quad, &gates, 0),
+        false => args.t_tra.clone(),
+    };
+    let t_max = mpc.config().max_traversal_time();
+    if traversal_times.len() != ahead {
+        return Err(CliError::input(format!(
+            "--t-tra: {} traversal times, expected one per gate ahead ({ahead} on track {})",
+            traversal_times.len(),
+            track.name
+        )));
+    }
+    if let Some(t) = traversal_times
+        .iter()
+        .find(|t| !(t.is_finite() && (0.0..=t_max).contains(*t)))
+    {
+        return Err(CliError::input(format!(
+            "--t-tra: {t}: expected a time in [0, {t_max}] s (twice the horizon)"
+        )));
+    }
+    let case = TrackCase {
+        quad,
+        gates,
+        traversal_times,
+    };
+    let solution = solve_track_case(
+        cfg,
+        &track,
+        &case,
+        args.repeat as usize,
+        &args.sensitivities,
+    )
+    .map_err(|e| experiment_error(e, super::track::flag_of))?;
+    match args.json {
+        true => println!("{}", solution.track_json(cfg, &track, &case)),
+        false => print!("{}", solution.track_text(&track, &case, args.repeat)),
     }
     Ok(())
 }

@@ -7,7 +7,7 @@ use crate::config::Config;
 use crate::solver::SensitivityInfo;
 use crate::solver::{SolveReport, Start};
 use crate::task::track::TrackMpc;
-use crate::task::{Case, Mode, SensitivityName};
+use crate::task::{Case, GateState, Mode, SensitivityName, State, TrackWeighting};
 use std::time::Instant;
 
 /// The result of [`solve_case`].
@@ -62,9 +62,51 @@ pub fn solve_case(
     sensitivities: &[SensitivityName],
 ) -> Result<CaseSolution, ExperimentError> {
     let mut mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
-    let mut solver = mpc.solver(cfg.solver.clone())?;
     let weighting = case.weighting(mpc.config());
-    mpc.set_problem(&case.quad, &[case.gate], 0, weighting.as_track());
+    let gates = [case.gate];
+    let problem = (&case.quad, &gates[..], weighting.as_track());
+    solve_problem(cfg, &mut mpc, problem, repeat, sensitivities)
+}
+
+/// A start of a track and the decision to solve it with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackCase {
+    /// The quadrotor's state.
+    pub quad: State,
+    /// Every gate's state.
+    pub gates: Vec<GateState>,
+    /// One traversal time per gate ahead \[s\] (High-MPC).
+    pub traversal_times: Vec<f64>,
+}
+
+/// [`solve_case`] on `track` from `case` (its first gate ahead the track's first), High-MPC at
+/// the case's traversal times; its sensitivities have one column per gate ahead.
+pub fn solve_track_case(
+    cfg: &Config,
+    track: &crate::task::track::Track,
+    case: &TrackCase,
+    repeat: usize,
+    sensitivities: &[SensitivityName],
+) -> Result<CaseSolution, ExperimentError> {
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+    let weighting = TrackWeighting::High {
+        traversal_times: &case.traversal_times,
+        alpha: mpc.config().alpha,
+    };
+    let problem = (&case.quad, &case.gates[..], weighting);
+    solve_problem(cfg, &mut mpc, problem, repeat, sensitivities)
+}
+
+/// Solves `(quad, gates, weighting)` `repeat` times cold, then differentiates the solution.
+fn solve_problem(
+    cfg: &Config,
+    mpc: &mut TrackMpc,
+    (quad, gates, weighting): (&State, &[GateState], TrackWeighting),
+    repeat: usize,
+    sensitivities: &[SensitivityName],
+) -> Result<CaseSolution, ExperimentError> {
+    let mut solver = mpc.solver(cfg.solver.clone())?;
+    mpc.set_problem(quad, gates, 0, weighting);
     let mut times = Vec::with_capacity(repeat.max(1));
     let mut report = None;
     for _ in 0..repeat.max(1) {
@@ -77,7 +119,12 @@ pub fn solve_case(
     let sensitivity = if sensitivities.is_empty() {
         None
     } else {
-        Some(case_sensitivities(&mpc, &mut solver, case, sensitivities)?)
+        Some(case_sensitivities(
+            mpc,
+            &mut solver,
+            weighting,
+            sensitivities,
+        )?)
     };
     Ok(CaseSolution {
         sensitivity,
@@ -91,17 +138,16 @@ pub fn solve_case(
 fn case_sensitivities(
     mpc: &TrackMpc,
     solver: &mut crate::solver::Solver<10, 4>,
-    case: &Case,
+    weighting: TrackWeighting,
     names: &[SensitivityName],
 ) -> Result<CaseSensitivities, ExperimentError> {
     let t = Instant::now();
-    let weighting = case.weighting(mpc.config());
     let mut groups = Vec::with_capacity(names.len());
     let mut info = None;
     for &name in names {
         let gates = mpc.gates_weighed().1;
         let parameters = name.parameters(gates);
-        let (i, d) = mpc.sensitivities(solver, weighting.as_track(), &parameters)?;
+        let (i, d) = mpc.sensitivities(solver, weighting, &parameters)?;
         info = Some(i);
         let column = |f: &dyn Fn(&crate::solver::SolutionDerivative<10, 4>) -> f64| {
             d.iter().map(f).collect::<Vec<f64>>()
@@ -129,6 +175,33 @@ fn case_sensitivities(
 impl CaseSolution {
     /// The JSON of `highmpc solve --json`.
     pub fn json(&self, cfg: &Config, case: &Case) -> serde_json::Value {
+        self.json_of(cfg, [("case", case.to_json())])
+    }
+
+    /// The JSON of `highmpc solve --track NAME --json`: [`CaseSolution::json`]'s fields with
+    /// the track, its start and the traversal times in place of the case.
+    pub fn track_json(
+        &self,
+        cfg: &Config,
+        track: &crate::task::track::Track,
+        case: &TrackCase,
+    ) -> serde_json::Value {
+        let start = (case.quad, case.gates.clone());
+        self.json_of(
+            cfg,
+            [
+                ("track", track.name.clone().into()),
+                ("start", super::track::start_json(&start)),
+                ("traversal_times", serde_json::json!(case.traversal_times)),
+            ],
+        )
+    }
+
+    fn json_of<const N: usize>(
+        &self,
+        cfg: &Config,
+        problem: [(&str, serde_json::Value); N],
+    ) -> serde_json::Value {
         let (report, solution, solve_ms) = (&self.report, self, self.solve_ms);
         let x: Vec<&[f64]> = self.states.iter().map(|v| v.as_slice()).collect();
         let u: Vec<&[f64]> = self.inputs.iter().map(|v| v.as_slice()).collect();
@@ -148,10 +221,12 @@ impl CaseSolution {
                 "line_search": t.line_search.as_secs_f64() * 1e3,
                 "total": t.total.as_secs_f64() * 1e3,
             },
-            "case": case.to_json(),
             "config": cfg.to_toml(),
         });
         let mut out = out;
+        for (key, value) in problem {
+            out[key] = value;
+        }
         if let Some(sens) = &solution.sensitivity {
             let groups: serde_json::Map<String, serde_json::Value> = sens
                 .groups
@@ -171,13 +246,37 @@ impl CaseSolution {
 
     /// The plain-text summary of `highmpc solve` (`repeat`: the solves the time is the median of).
     pub fn text(&self, case: &Case, repeat: u32) -> String {
-        let (report, solution, solve_ms, mut s) =
-            (&self.report, self, self.solve_ms, String::new());
         let mode = match case.mode {
             Mode::High => "High-MPC",
             Mode::Standard => "standard MPC",
         };
-        push_line!(s, "{mode}, t_tra = {} s", case.t_tra);
+        self.text_of(&format!("{mode}, t_tra = {} s", case.t_tra), repeat)
+    }
+
+    /// The plain-text summary of `highmpc solve --track NAME`.
+    pub fn track_text(
+        &self,
+        track: &crate::task::track::Track,
+        case: &TrackCase,
+        repeat: u32,
+    ) -> String {
+        let times: Vec<String> = case
+            .traversal_times
+            .iter()
+            .map(|t| format!("{t}"))
+            .collect();
+        let header = format!(
+            "track {}, High-MPC, traversal times ({}) s",
+            track.name,
+            times.join(", ")
+        );
+        self.text_of(&header, repeat)
+    }
+
+    fn text_of(&self, header: &str, repeat: u32) -> String {
+        let (report, solution, solve_ms, mut s) =
+            (&self.report, self, self.solve_ms, String::new());
+        push_line!(s, "{header}");
         push_line!(s, "status      {}", report.status.as_str());
         push_line!(s, "objective   {:.8}", report.objective);
         push_line!(s, "iterations  {}", report.iterations);
