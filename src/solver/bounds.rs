@@ -310,6 +310,13 @@ pub(super) fn max_primal_step<const N: usize>(
     alpha
 }
 
+/// Whether the box `[lo, hi]` has a finite bound. A variable without one carries zero
+/// multipliers, zero multiplier steps and no barrier term, so the solver skips every bound
+/// operation on it (the gate MPC has no state bounds: half of its per-stage bound work).
+pub(super) fn any_finite<const N: usize>(lo: &SVector<f64, N>, hi: &SVector<f64, N>) -> bool {
+    lo.iter().chain(hi.iter()).any(|v| v.is_finite())
+}
+
 /// Number of finite bounds.
 pub(super) fn count<const N: usize>(lo: &SVector<f64, N>, hi: &SVector<f64, N>) -> usize {
     lo.iter().filter(|v| v.is_finite()).count() + hi.iter().filter(|v| v.is_finite()).count()

@@ -408,14 +408,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let it = &self.iterate;
+        let (bu, bx) = bounded(ocp);
         let mut compl: f64 = 0.0;
         for k in 0..self.horizon {
-            compl = compl.max(it.z_input[k].complementarity(&it.u[k], ulo, uhi, mu).0);
-            compl = compl.max(
-                it.z_state[k + 1]
-                    .complementarity(&it.x[k + 1], xlo, xhi, mu)
-                    .0,
-            );
+            if bu {
+                compl = compl.max(it.z_input[k].complementarity(&it.u[k], ulo, uhi, mu).0);
+            }
+            if bx {
+                compl = compl.max(
+                    it.z_state[k + 1]
+                        .complementarity(&it.x[k + 1], xlo, xhi, mu)
+                        .0,
+                );
+            }
         }
         let e = base.stationarity_scaled.max(base.defects).max(compl / s_c);
         if e.is_nan() {
@@ -438,6 +443,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut z_sum = 0.0;
         // The general cost's derivatives at the iterate are those `evaluate` left in `lin`.
         let general = ocp.cost().is_some();
+        // An unbounded group adds (0, 0) to the complementarity's maximum and sum: skipped.
+        let (bu, bx) = bounded(ocp);
         for k in 0..h {
             let e = it.u[k] - ocp.input_refs()[k];
             let zb = &it.z_input[k];
@@ -450,9 +457,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             stat = stat.max(g.amax());
             defect = defect.max((lin.next[k] - it.x[k + 1]).amax());
-            let (c, s) = zb.complementarity(&it.u[k], ulo, uhi, mu);
-            compl = compl.max(c);
-            z_sum += s;
+            if bu {
+                let (c, s) = zb.complementarity(&it.u[k], ulo, uhi, mu);
+                compl = compl.max(c);
+                z_sum += s;
+            }
         }
         for k in 1..=h {
             let e = it.x[k] - ocp.state_refs()[k];
@@ -466,9 +475,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             stat = stat.max(g.amax());
             lam_sum += it.lam[k].abs().sum();
-            let (c, s) = zb.complementarity(&it.x[k], xlo, xhi, mu);
-            compl = compl.max(c);
-            z_sum += s;
+            if bx {
+                let (c, s) = zb.complementarity(&it.x[k], xlo, xhi, mu);
+                compl = compl.max(c);
+                z_sum += s;
+            }
         }
         let n_bounds = h * bounds::count(ulo, uhi) + h * bounds::count(xlo, xhi);
         let m = h * NX;
@@ -545,11 +556,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (it, lin, qp) = (&self.iterate, &self.lin, &mut self.qp);
         let h = self.horizon;
         let general = ocp.cost().is_some();
+        // An unbounded group's barrier terms are exact zeros (still added: the same bits).
+        let (bu, bx) = bounded(ocp);
         for k in 0..h {
             let st = &mut qp.intervals[k];
             let der = &lin.der[k];
             let wu = &ocp.input_weights()[k];
-            let (sigma, bgrad) = it.z_input[k].barrier(&it.u[k], ulo, uhi, mu);
+            let (sigma, bgrad) = if bu {
+                it.z_input[k].barrier(&it.u[k], ulo, uhi, mu)
+            } else {
+                (SVector::zeros(), SVector::zeros())
+            };
             st.a = der.a;
             st.b = der.b;
             st.d = lin.next[k] - it.x[k + 1];
@@ -570,7 +587,11 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         for k in 1..=h {
             let node = &mut qp.nodes[k];
             let wx = &ocp.state_weights()[k];
-            let (sigma, bgrad) = it.z_state[k].barrier(&it.x[k], xlo, xhi, mu);
+            let (sigma, bgrad) = if bx {
+                it.z_state[k].barrier(&it.x[k], xlo, xhi, mu)
+            } else {
+                (SVector::zeros(), SVector::zeros())
+            };
             node.q_mat = if k < h {
                 lin.der[k].hxx
             } else {
@@ -615,10 +636,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, step) = (&self.iterate, &self.step);
+        let (bu, bx) = bounded(ocp);
         let mut a = 1.0;
         for k in 0..self.horizon {
-            a = bounds::max_primal_step(&it.u[k], &step.du[k], ulo, uhi, tau, a);
-            a = bounds::max_primal_step(&it.x[k + 1], &step.dx[k + 1], xlo, xhi, tau, a);
+            if bu {
+                a = bounds::max_primal_step(&it.u[k], &step.du[k], ulo, uhi, tau, a);
+            }
+            if bx {
+                a = bounds::max_primal_step(&it.x[k + 1], &step.dx[k + 1], xlo, xhi, tau, a);
+            }
         }
         a
     }
@@ -634,21 +660,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, step, corr) = (&self.iterate, &mut self.step, &self.corrector);
+        // An unbounded group's steps are not written: every reader skips the group too.
+        let (bu, bx) = bounded(ocp);
         let mut a = 1.0;
         for k in 0..self.horizon {
-            let z = &it.z_input[k];
-            step.dz.input[k] = z.step(&it.u[k], &step.du[k], ulo, uhi, mu, &corr.input[k]);
-            a = z.max_dual_step(&step.dz.input[k], tau, a);
-            let z = &it.z_state[k + 1];
-            step.dz.state[k + 1] = z.step(
-                &it.x[k + 1],
-                &step.dx[k + 1],
-                xlo,
-                xhi,
-                mu,
-                &corr.state[k + 1],
-            );
-            a = z.max_dual_step(&step.dz.state[k + 1], tau, a);
+            if bu {
+                let z = &it.z_input[k];
+                step.dz.input[k] = z.step(&it.u[k], &step.du[k], ulo, uhi, mu, &corr.input[k]);
+                a = z.max_dual_step(&step.dz.input[k], tau, a);
+            }
+            if bx {
+                let z = &it.z_state[k + 1];
+                step.dz.state[k + 1] = z.step(
+                    &it.x[k + 1],
+                    &step.dx[k + 1],
+                    xlo,
+                    xhi,
+                    mu,
+                    &corr.state[k + 1],
+                );
+                a = z.max_dual_step(&step.dz.state[k + 1], tau, a);
+            }
         }
         a
     }
@@ -688,19 +720,26 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             &mut self.corrector,
         );
         qp.save_gradients();
+        // An unbounded group's terms are zeros (left cleared), and adding +0 to a gradient
+        // changes nothing: `build_qp`'s sums never leave a −0 in it.
+        let (bu, bx) = bounded(ocp);
         for k in 0..self.horizon {
-            let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
-            corr.input[k] = c;
-            qp.intervals[k].r_vec += g;
-            let (c, g) = bounds::corrector(
-                &it.x[k + 1],
-                &pred.dx[k + 1],
-                &step.dz.state[k + 1],
-                xlo,
-                xhi,
-            );
-            corr.state[k + 1] = c;
-            qp.nodes[k + 1].q_vec += g;
+            if bu {
+                let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
+                corr.input[k] = c;
+                qp.intervals[k].r_vec += g;
+            }
+            if bx {
+                let (c, g) = bounds::corrector(
+                    &it.x[k + 1],
+                    &pred.dx[k + 1],
+                    &step.dz.state[k + 1],
+                    xlo,
+                    xhi,
+                );
+                corr.state[k + 1] = c;
+                qp.nodes[k + 1].q_vec += g;
+            }
         }
         let t = self.prof.start();
         qp.refactor_vectors();
@@ -731,9 +770,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let l = it.lam[k];
             it.lam[k] = l + (step.lam[k] - l) * alpha;
         }
+        let (bu, bx) = bounded(ocp);
         for k in 0..h {
-            it.z_input[k].update(&step.dz.input[k], alpha_z, &it.u[k], ulo, uhi, mu);
-            it.z_state[k + 1].update(&step.dz.state[k + 1], alpha_z, &it.x[k + 1], xlo, xhi, mu);
+            if bu {
+                it.z_input[k].update(&step.dz.input[k], alpha_z, &it.u[k], ulo, uhi, mu);
+            }
+            if bx {
+                let (dz, x) = (&step.dz.state[k + 1], &it.x[k + 1]);
+                it.z_state[k + 1].update(dz, alpha_z, x, xlo, xhi, mu);
+            }
         }
     }
 
@@ -977,6 +1022,16 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.evaluate(ocp);
         self.kkt(ocp, 0.0).0
     }
+}
+
+/// Whether the problem's inputs and states have any finite bound ([`bounds::any_finite`]):
+/// bound work on a group without one is skipped.
+#[inline]
+fn bounded<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize>(
+    ocp: &Ocp<M, NX, NU>,
+) -> (bool, bool) {
+    let ((ulo, uhi), (xlo, xhi)) = (ocp.input_bounds(), ocp.state_bounds());
+    (bounds::any_finite(ulo, uhi), bounds::any_finite(xlo, xhi))
 }
 
 /// Runs `f`, adding its wall time to `acc`.

@@ -172,6 +172,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (xlo, xhi) = ocp.state_bounds();
         let model = ocp.model();
         let trial = &self.trial;
+        let (bu, bx) = super::bounded(ocp);
         let mut theta = 0.0;
         let mut barrier = 0.0;
         for k in 0..self.horizon {
@@ -180,8 +181,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // Keep the trial's defect: the second-order correction needs it.
             self.trial_defects[k] = c;
             theta += c.abs().sum();
-            barrier += bounds::barrier_value(&trial.u[k], ulo, uhi, mu);
-            barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
+            // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is.
+            if bu {
+                barrier += bounds::barrier_value(&trial.u[k], ulo, uhi, mu);
+            }
+            if bx {
+                barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
+            }
         }
         let j = ocp.objective(&trial.x, &trial.u);
         self.trial_objective = j;
@@ -200,12 +206,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let it = &self.iterate;
+        let (bu, bx) = super::bounded(ocp);
         let mut theta = 0.0;
         let mut barrier = 0.0;
         for k in 0..self.horizon {
             theta += (self.lin.next[k] - it.x[k + 1]).abs().sum();
-            barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
-            barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
+            if bu {
+                barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
+            }
+            if bx {
+                barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
+            }
         }
         // The accepted trial point's objective when the last iteration evaluated it.
         let j = self
