@@ -127,6 +127,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         }
     }
 
+    #[inline(always)]
     fn barrier(
         &self,
         w: &SVector<f64, N>,
@@ -151,6 +152,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         (sigma, grad)
     }
 
+    #[inline(always)]
     fn step(
         &self,
         w: &SVector<f64, N>,
@@ -174,6 +176,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         d
     }
 
+    #[inline(always)]
     fn max_dual_step(&self, dz: &Bounds<N>, tau: f64, mut alpha: f64) -> f64 {
         for i in 0..N {
             if dz[LO][i] < 0.0 {
@@ -186,6 +189,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         alpha
     }
 
+    #[inline(always)]
     fn update(
         &mut self,
         dz: &Bounds<N>,
@@ -209,6 +213,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         }
     }
 
+    #[inline(always)]
     fn complementarity(
         &self,
         w: &SVector<f64, N>,
@@ -233,6 +238,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
 }
 
 /// `−μ Σ ln s` over the finite bounds of `w`.
+#[inline(always)]
 pub(super) fn barrier_value<const N: usize>(
     w: &SVector<f64, N>,
     lo: &SVector<f64, N>,
@@ -268,6 +274,7 @@ pub(super) fn barrier_value<const N: usize>(
 
 /// Corrector terms `Δz Δs` of a predictor step, and the shift they make in the condensed
 /// gradient (`+c_l/s_l − c_u/s_u`).
+#[inline(always)]
 pub(super) fn corrector<const N: usize>(
     w: &SVector<f64, N>,
     dw: &SVector<f64, N>,
@@ -291,6 +298,7 @@ pub(super) fn corrector<const N: usize>(
 }
 
 /// Largest primal step in (0, `alpha`] keeping slacks above `(1 − τ)` of their value.
+#[inline(always)]
 pub(super) fn max_primal_step<const N: usize>(
     w: &SVector<f64, N>,
     dw: &SVector<f64, N>,

@@ -398,6 +398,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// The scaled KKT error of the barrier problem for `mu`, given the residuals at μ = 0
     /// (only the complementarity changes with μ: one cheap pass over the bounds).
+    #[inline(always)]
     fn barrier_error<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -431,6 +432,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// KKT residuals at the iterate for barrier parameter `mu`, and the complementarity scale.
+    #[inline(always)]
     fn kkt<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, mu: f64) -> (KktResiduals, f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -527,6 +529,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// Monotone barrier update: leaves a barrier problem once it is solved well enough
     /// (possibly several in one go), down to the final barrier parameter (`tolerance / 10`,
     /// or [`SolverSettings::final_barrier`]).
+    #[inline(always)]
     fn update_barrier<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -550,6 +553,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Fills the QP data (Hessian blocks with barrier diagonal, gradients, linearised dynamics).
+    #[inline(always)]
     fn build_qp<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -618,7 +622,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         mu: f64,
     ) -> Option<f64> {
         let t = self.prof.start();
-        self.build_qp(ocp, mu);
+        wide(|| self.build_qp(ocp, mu));
         let t = self.prof.lap(Part::Assembly, t);
         let delta = self.qp.factorize(
             self.settings.regularization_init,
@@ -632,6 +636,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Largest primal step by the fraction-to-boundary rule, for the step in `step`.
+    #[inline(always)]
     fn max_primal<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, tau: f64) -> f64 {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -651,6 +656,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Multiplier steps for the primal step in `step` (with the corrector terms in force);
     /// returns the largest dual step.
+    #[inline(always)]
     fn dual_steps<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -688,6 +694,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// Mehrotra's predictor-corrector: from the predictor in `step`, computes its multiplier
     /// steps, keeps it in `saved` and replaces `step` by the corrected step (back to the
     /// predictor, corrector cleared, if the corrected step is not finite).
+    #[inline(always)]
     fn predict_correct<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -709,6 +716,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// factorisation. The
     /// QP's gradient vectors are restored afterwards (the merit function uses the true barrier
     /// gradient).
+    #[inline(always)]
     fn apply_corrector<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -750,6 +758,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Accepts the trial point (set from `step` with primal step `alpha`) as the iterate: the
     /// dynamics multipliers step by `alpha` too, the bound multipliers by `alpha_z`.
+    #[inline(always)]
     fn accept<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -830,7 +839,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if !finite {
                 break SolveStatus::NonFinite;
             }
-            let (err0, s_c) = self.kkt(ocp, 0.0);
+            let (err0, s_c) = wide(|| self.kkt(ocp, 0.0));
             // With a final barrier parameter the barrier problem's KKT conditions are the
             // target (its complementarity is z·s = μ, not 0).
             let err_stop = match self.settings.final_barrier {
@@ -842,7 +851,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.prof.add(Part::Residuals, t);
                 break status;
             }
-            self.update_barrier(ocp, &mut barrier, &err0, s_c);
+            wide(|| self.update_barrier(ocp, &mut barrier, &err0, s_c));
             self.prof.add(Part::Residuals, t);
             // Newton step, with inertia correction.
             let Some(delta) = timed(&mut timing.linear_algebra, || {
@@ -860,12 +869,12 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.settings.corrector && err0.scaled_error <= self.settings.corrector_threshold;
             if corrected {
                 timed(&mut timing.linear_algebra, || {
-                    self.predict_correct(ocp, barrier)
+                    wide(|| self.predict_correct(ocp, barrier))
                 });
             }
             let t = self.prof.start_excluding(Part::Solve);
             let steps = timed(&mut timing.line_search, || {
-                self.line_search(ocp, barrier, &mut nu, corrected)
+                wide(|| self.line_search(ocp, barrier, &mut nu, corrected))
             });
             self.prof.add_excluding(Part::LineSearch, t);
             let Some(steps) = steps else {
@@ -874,7 +883,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if self.settings.verbose {
                 self.trace(iterations, &err0, barrier.mu, &steps, delta, nu);
             }
-            self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu);
+            wide(|| self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu));
             // The line search's last merit evaluation was at the accepted point.
             self.iterate_objective = Some(self.trial_objective);
             iterations += 1;
@@ -1032,6 +1041,25 @@ fn bounded<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize>(
 ) -> (bool, bool) {
     let ((ulo, uhi), (xlo, xhi)) = (ocp.input_bounds(), ocp.state_bounds());
     (bounds::any_finite(ulo, uhi), bounds::any_finite(xlo, xhi))
+}
+
+/// Runs `f` compiled for AVX2 and FMA when the processor has them (see [`crate::simd`]; the
+/// same bits as the baseline build): the solver's own stage loops get four lanes as the kernels
+/// do. What `f` calls must be `#[inline(always)]` to be compiled into it.
+#[inline(always)]
+fn wide<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn run<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if crate::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { run(f) };
+        }
+    }
+    f()
 }
 
 /// Runs `f`, adding its wall time to `acc`.

@@ -40,6 +40,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// step, trying a second-order correction when the full step is rejected for its
     /// infeasibility. On success the trial point holds the accepted point and `step` its
     /// multiplier steps; `None` when no step length passes.
+    #[inline(always)]
     pub(super) fn line_search<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -108,6 +109,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// linearised dynamics (same factorisation). Leaves the corrected point in the trial point
     /// and returns the dual step length for it when it passes the Armijo test (at the step
     /// length `alpha` of the rejected trial).
+    #[inline(always)]
     fn second_order_correction<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -141,6 +143,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Restores the line-search direction after a rejected second-order correction.
+    #[inline(always)]
     fn restore_step<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
         for k in 0..self.horizon {
             self.qp.intervals[k].d = self.lin.next[k] - self.iterate.x[k + 1];
@@ -151,6 +154,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// The trial point `w + α dw` of the primal step in `step`.
+    #[inline(always)]
     pub(super) fn set_trial(&mut self, alpha: f64) {
         let (it, step, trial) = (&self.iterate, &self.step, &mut self.trial);
         for k in 0..=self.horizon {
@@ -162,6 +166,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Merit `J − μ Σ ln s + ν Σ‖c‖₁` at the trial point; also returns `Σ‖c‖₁`.
+    #[inline(always)]
     fn merit_at_trial<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -197,6 +202,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Merit (as [`Solver::merit_at_trial`]) at the iterate, from the defects of the
     /// linearisation.
+    #[inline(always)]
     fn current_merit<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -226,6 +232,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// `Σ gᵀdw` and `dwᵀ H dw` for the step in `step` (gradients and Hessian of the QP).
+    #[inline(always)]
     fn step_products(&self) -> (f64, f64) {
         let (qp, step) = (&self.qp, &self.step);
         let mut gd = 0.0;
