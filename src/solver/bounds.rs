@@ -237,17 +237,16 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
     }
 }
 
-/// `−μ Σ ln s` over the finite bounds of `w`.
+/// `ln Π s` over the finite bounds of `w`, or NaN when the product leaves the comfortable range
+/// of f64 (then [`barrier_from_log`] sums per slack). One logarithm of the product instead of
+/// one per slack: the line search evaluates this for every trial point, and keeps it for the
+/// accepted one.
 #[inline(always)]
-pub(super) fn barrier_value<const N: usize>(
+pub(super) fn log_slacks<const N: usize>(
     w: &SVector<f64, N>,
     lo: &SVector<f64, N>,
     hi: &SVector<f64, N>,
-    mu: f64,
 ) -> f64 {
-    // One logarithm of the product of the slacks instead of one per slack (the line search
-    // evaluates this for every trial point); the per-slack sum is the fallback when the
-    // product leaves the comfortable range of f64.
     let mut product = 1.0;
     for i in 0..N {
         if lo[i].is_finite() {
@@ -258,7 +257,23 @@ pub(super) fn barrier_value<const N: usize>(
         }
     }
     if product > 1e-280 && product < 1e280 {
-        return -mu * product.ln();
+        product.ln()
+    } else {
+        f64::NAN
+    }
+}
+
+/// `−μ Σ ln s` over the finite bounds of `w`, from `log = log_slacks(w, lo, hi)`.
+#[inline(always)]
+pub(super) fn barrier_from_log<const N: usize>(
+    log: f64,
+    w: &SVector<f64, N>,
+    lo: &SVector<f64, N>,
+    hi: &SVector<f64, N>,
+    mu: f64,
+) -> f64 {
+    if !log.is_nan() {
+        return -mu * log;
     }
     let mut v = 0.0;
     for i in 0..N {

@@ -86,8 +86,12 @@ pub struct Solver<const NX: usize, const NU: usize> {
     trial_defects: Vec<SVector<f64, NX>>,
     /// The objective `J` at the last trial point whose merit was evaluated.
     trial_objective: f64,
+    /// `ln Π s` of the input and the state bounds per interval at that trial point (see
+    /// [`bounds::log_slacks`]; only for groups with a finite bound).
+    trial_logs: Vec<[f64; 2]>,
     /// The objective at the iterate when a solve's line search already evaluated it (the
-    /// accepted trial point's): the next iteration's merit reuses it. `None` otherwise.
+    /// accepted trial point's): the next iteration's merit reuses it, and `trial_logs`.
+    /// `None` otherwise.
     iterate_objective: Option<f64>,
     /// The model's derivatives at the iterate.
     lin: Linearization<NX, NU>,
@@ -123,6 +127,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             trial: Iterate::zeros(0),
             trial_defects: Vec::new(),
             trial_objective: 0.0,
+            trial_logs: Vec::new(),
             iterate_objective: None,
             lin: Linearization::new(0),
             qp: RiccatiWorkspace::new(0),
@@ -281,6 +286,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.iterate = Iterate::zeros(h);
         self.trial = Iterate::zeros(h);
         self.trial_defects = vec![SVector::zeros(); h];
+        self.trial_logs = vec![[0.0; 2]; h];
         self.lin = Linearization::new(h);
         self.qp.resize(h);
         self.step = Direction::new(h);

@@ -186,12 +186,18 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // Keep the trial's defect: the second-order correction needs it.
             self.trial_defects[k] = c;
             theta += c.abs().sum();
-            // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is.
+            // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is. The
+            // logarithms are kept: the next iteration's merit at this point, if accepted,
+            // reuses them.
+            let logs = &mut self.trial_logs[k];
             if bu {
-                barrier += bounds::barrier_value(&trial.u[k], ulo, uhi, mu);
+                logs[0] = bounds::log_slacks(&trial.u[k], ulo, uhi);
+                barrier += bounds::barrier_from_log(logs[0], &trial.u[k], ulo, uhi, mu);
             }
             if bx {
-                barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
+                let x = &trial.x[k + 1];
+                logs[1] = bounds::log_slacks(x, xlo, xhi);
+                barrier += bounds::barrier_from_log(logs[1], x, xlo, xhi, mu);
             }
         }
         let j = ocp.objective(&trial.x, &trial.u);
@@ -213,15 +219,31 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (xlo, xhi) = ocp.state_bounds();
         let it = &self.iterate;
         let (bu, bx) = super::bounded(ocp);
+        // The iterate is the last trial point whose merit was evaluated when its objective was
+        // kept: so are its slacks' logarithms.
+        let kept = self.iterate_objective.is_some();
         let mut theta = 0.0;
         let mut barrier = 0.0;
         for k in 0..self.horizon {
             theta += (self.lin.next[k] - it.x[k + 1]).abs().sum();
+            let logs = &self.trial_logs[k];
             if bu {
-                barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
+                let u = &it.u[k];
+                let log = if kept {
+                    logs[0]
+                } else {
+                    bounds::log_slacks(u, ulo, uhi)
+                };
+                barrier += bounds::barrier_from_log(log, u, ulo, uhi, mu);
             }
             if bx {
-                barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
+                let x = &it.x[k + 1];
+                let log = if kept {
+                    logs[1]
+                } else {
+                    bounds::log_slacks(x, xlo, xhi)
+                };
+                barrier += bounds::barrier_from_log(log, x, xlo, xhi, mu);
             }
         }
         // The accepted trial point's objective when the last iteration evaluated it.
