@@ -713,7 +713,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.apply_corrector(ocp);
         if !self.step.is_finite() {
             self.step.copy_newton_from(&self.saved);
-            self.corrector.clear();
+            self.corrector.clear(bounded(ocp));
         }
     }
 
@@ -838,6 +838,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut nu: f64 = 0.0;
         let mut max_reg: f64 = 0.0;
         let mut iterations = 0;
+        // The residuals at μ = 0 of the iterate as it is, when the loop computed them.
+        let mut kkt_here = None;
         let status = loop {
             let t = self.prof.start();
             let finite = timed(&mut timing.derivatives, || self.evaluate(ocp));
@@ -846,6 +848,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 break SolveStatus::NonFinite;
             }
             let (err0, s_c) = wide(|| self.kkt(ocp, 0.0));
+            kkt_here = Some(err0);
             // With a final barrier parameter the barrier problem's KKT conditions are the
             // target (its complementarity is z·s = μ, not 0).
             let err_stop = match self.settings.final_barrier {
@@ -870,7 +873,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 break SolveStatus::NonFinite;
             }
             // Mehrotra's corrector, near a solution only.
-            self.corrector.clear();
+            self.corrector.clear(bounded(ocp));
             let corrected =
                 self.settings.corrector && err0.scaled_error <= self.settings.corrector_threshold;
             if corrected {
@@ -892,11 +895,16 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             wide(|| self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu));
             // The line search's last merit evaluation was at the accepted point.
             self.iterate_objective = Some(self.trial_objective);
+            kkt_here = None;
             iterations += 1;
         };
         // The residuals the stop test measured: complementarity at the final barrier parameter
         // when one is set, else at μ = 0.
-        let (kkt, _) = self.kkt(ocp, self.settings.final_barrier.unwrap_or(0.0));
+        // At μ = 0 those of the last iteration when the iterate has not moved since.
+        let kkt = match (self.settings.final_barrier, kkt_here) {
+            (None, Some(kkt)) => kkt,
+            (mu, _) => wide(|| self.kkt(ocp, mu.unwrap_or(0.0))).0,
+        };
         // The loop stops right after evaluating the model at the iterate, so a converged
         // solve leaves the linearisation at the solution: what sensitivities need.
         if status == SolveStatus::Converged {
@@ -984,7 +992,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
         let tau = self.settings.tau_min.max(1.0 - mu);
         let alpha = self.settings.rti_step.min(self.max_primal(ocp, tau));
-        self.corrector.clear();
+        self.corrector.clear(bounded(ocp));
         let alpha_z = self.dual_steps(ocp, mu, tau);
         self.set_trial(alpha);
         self.trial.x[0] = *x_init;

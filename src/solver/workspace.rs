@@ -54,13 +54,18 @@ impl<const NX: usize, const NU: usize> BoundSteps<NX, NU> {
         }
     }
 
-    /// Sets every entry to zero (no corrector: the plain complementarity target).
-    pub fn clear(&mut self) {
-        for c in self.input.iter_mut() {
-            *c = bounds::zero();
+    /// Sets the entries of the groups with a finite bound, `(input, state)`, to zero (no
+    /// corrector: the plain complementarity target). The others are never read.
+    pub fn clear(&mut self, (input, state): (bool, bool)) {
+        if input {
+            for c in self.input.iter_mut() {
+                *c = bounds::zero();
+            }
         }
-        for c in self.state.iter_mut() {
-            *c = bounds::zero();
+        if state {
+            for c in self.state.iter_mut() {
+                *c = bounds::zero();
+            }
         }
     }
 }

@@ -54,7 +54,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // On a feasible point the corrected step must still descend; else use the
             // predictor.
             self.step.copy_newton_from(&self.saved);
-            self.corrector.clear();
+            self.corrector.clear(super::bounded(ocp));
         }
         let alpha_max = self.max_primal(ocp, tau);
         let alpha_z = self.dual_steps(ocp, mu, tau);
@@ -136,7 +136,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (phi, _) = self.merit_at_trial(ocp, mu, nu);
         if armijo.accepts(alpha, phi) {
             // Multiplier steps must match the corrected primal step (plain complementarity).
-            self.corrector.clear();
+            self.corrector.clear(super::bounded(ocp));
             return Some(self.dual_steps(ocp, mu, tau));
         }
         None
