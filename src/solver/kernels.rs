@@ -140,6 +140,10 @@ mod tests {
             assert_eq!(mul(&s.data.0, &a.data.0), (s * a).data.0);
             assert_eq!(mul(&b.data.0, &s.data.0), (b * s).data.0);
             assert_eq!(mul_vec(&a.data.0, &v.data.0[0]), (a * v).data.0[0]);
+            let r = SMatrix::<f64, 4, 4>::from_fn(|_, _| next());
+            let w = SMatrix::<f64, 4, 1>::from_fn(|_, _| next());
+            assert_eq!(mul_vec(&r.data.0, &w.data.0[0]), (r * w).data.0[0]);
+            assert_eq!(mul_vec(&s.data.0, &v.data.0[0]), (s * v).data.0[0]);
             let bt = transpose(&b.data.0);
             assert_eq!(bt, b.transpose().data.0);
             assert_eq!(mul(&bt, &b.data.0), (b.transpose() * b).data.0);

@@ -4,7 +4,7 @@
 use super::{Barrier, Solver, StepLengths};
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
-use crate::solver::bounds;
+use crate::solver::{bounds, kernels};
 use nalgebra::SVector;
 
 /// The Armijo condition `φ(α) ≤ φ(0) + η α min(φ'(0), 0)`, with a few ulps of slack for a
@@ -263,11 +263,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let st = &qp.intervals[k];
             let du = &step.du[k];
             gd += st.r_vec.dot(du);
-            dhd += du.dot(&(st.r_mat * du)) + 2.0 * du.dot(&(st.s_mat * step.dx[k]));
+            // The kernels' products are nalgebra's `*` bit for bit, unrolled.
+            let r_du = SVector::from(kernels::mul_vec(&st.r_mat.data.0, &du.data.0[0]));
+            let s_dx = SVector::from(kernels::mul_vec(&st.s_mat.data.0, &step.dx[k].data.0[0]));
+            dhd += du.dot(&r_du) + 2.0 * du.dot(&s_dx);
             let node = &qp.nodes[k + 1];
             let dx = &step.dx[k + 1];
             gd += node.q_vec.dot(dx);
-            dhd += dx.dot(&(node.q_mat * dx));
+            let q_dx = SVector::from(kernels::mul_vec(&node.q_mat.data.0, &dx.data.0[0]));
+            dhd += dx.dot(&q_dx);
         }
         (gd, dhd)
     }
