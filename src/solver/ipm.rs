@@ -1096,12 +1096,10 @@ fn stage_sum<const NX: usize, const NU: usize>(
         next: &SVector<f64, NX>,
         d: &crate::model::StepDerivatives<NX, NU>,
     ) -> f64 {
-        lane_sum(next.as_slice())
-            + lane_sum(d.a.as_slice())
-            + lane_sum(d.b.as_slice())
-            + lane_sum(d.hxx.as_slice())
-            + lane_sum(d.hxu.as_slice())
-            + lane_sum(d.huu.as_slice())
+        // The same-sized blocks in pairs: two independent chains per loop instead of one.
+        let (a, hxx) = lane_sum_pair(d.a.as_slice(), d.hxx.as_slice());
+        let (b, hxu) = lane_sum_pair(d.b.as_slice(), d.hxu.as_slice());
+        lane_sum(next.as_slice()) + a + b + hxx + hxu + lane_sum(d.huu.as_slice())
     }
     #[cfg(target_arch = "x86_64")]
     {
@@ -1133,6 +1131,27 @@ fn lane_sum(v: &[f64]) -> f64 {
         }
     }
     lanes.iter().sum::<f64>() + rest
+}
+
+/// [`lane_sum`] of two slices of the same length, in one loop (the same two sums: each keeps
+/// its own lanes and order, but the two latency chains overlap).
+#[inline(always)]
+fn lane_sum_pair(v: &[f64], w: &[f64]) -> (f64, f64) {
+    debug_assert_eq!(v.len(), w.len());
+    let (mut lv, mut lw) = ([0.0f64; 8], [0.0f64; 8]);
+    let (cv, cw) = (v.chunks_exact(8), w.chunks_exact(8));
+    let rest_v: f64 = cv.remainder().iter().sum();
+    let rest_w: f64 = cw.remainder().iter().sum();
+    for (a, b) in cv.zip(cw) {
+        for i in 0..8 {
+            lv[i] += a[i];
+            lw[i] += b[i];
+        }
+    }
+    (
+        lv.iter().sum::<f64>() + rest_v,
+        lw.iter().sum::<f64>() + rest_w,
+    )
 }
 
 fn limit_status(err: f64, s: &SolverSettings, otherwise: SolveStatus) -> SolveStatus {
