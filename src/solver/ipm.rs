@@ -26,6 +26,7 @@ pub use sensitivity::{
 
 use super::bounds::{self, BoundMultipliers};
 use super::iterate::Iterate;
+use super::kernels;
 use super::riccati::{QpInterval, QpNode};
 use super::workspace::{BoundSteps, Direction, Linearization, RiccatiWorkspace};
 use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, Start, Timing};
@@ -456,8 +457,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         for k in 0..h {
             let e = it.u[k] - ocp.input_refs()[k];
             let zb = &it.z_input[k];
+            // Bᵀλ and Aᵀλ by the unrolled kernel: nalgebra's `tr_mul`, bit for bit.
+            let lam_next = &it.lam[k + 1].data.0[0];
             let mut g = 2.0 * ocp.input_weights()[k].component_mul(&e)
-                + lin.der[k].b.tr_mul(&it.lam[k + 1])
+                + SVector::from(kernels::tr_mul_vec(&lin.der[k].b.data.0, lam_next))
                 - zb[0]
                 + zb[1];
             if general {
@@ -476,7 +479,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let zb = &it.z_state[k];
             let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
             if k < h {
-                g += lin.der[k].a.tr_mul(&it.lam[k + 1]);
+                let lam_next = &it.lam[k + 1].data.0[0];
+                g += SVector::from(kernels::tr_mul_vec(&lin.der[k].a.data.0, lam_next));
             }
             if general {
                 g += lin.cost[k].gx;

@@ -73,6 +73,52 @@ pub(crate) fn mul_vec<const R: usize, const K: usize>(a: &Mat<R, K>, v: &[f64; K
     c
 }
 
+/// nalgebra's `a.dot(b)` in its order: the sizes 2, 3 and 4 in closed form, else eight partial
+/// sums over the blocks of eight entries, paired, then the rest one by one.
+#[inline(always)]
+pub(crate) fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    let (a, b) = (&a[..], &b[..]);
+    match N {
+        2 => return a[0] * b[0] + a[1] * b[1],
+        3 => return a[0] * b[0] + a[1] * b[1] + a[2] * b[2],
+        4 => {
+            let (mut x, mut y) = (a[0] * b[0], a[1] * b[1]);
+            x += a[2] * b[2];
+            y += a[3] * b[3];
+            return x + y;
+        }
+        _ => {}
+    }
+    let mut acc = [0.0; 8];
+    let mut i = 0;
+    while N - i >= 8 {
+        for l in 0..8 {
+            acc[l] += a[i + l] * b[i + l];
+        }
+        i += 8;
+    }
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    while i < N {
+        res += a[i] * b[i];
+        i += 1;
+    }
+    res
+}
+
+/// `Aᵀ v` as nalgebra's `a.tr_mul(v)`: each entry the [`dot`] of a column with `v`.
+#[inline(always)]
+pub(crate) fn tr_mul_vec<const R: usize, const C: usize>(a: &Mat<R, C>, v: &[f64; R]) -> [f64; C] {
+    let mut c = [0.0; C];
+    for j in 0..C {
+        c[j] = dot(&a[j], v);
+    }
+    c
+}
+
 /// `Aᵀ`.
 #[inline(always)]
 pub(crate) fn transpose<const R: usize, const C: usize>(a: &Mat<R, C>) -> Mat<C, R> {
@@ -144,6 +190,25 @@ mod tests {
             let w = SMatrix::<f64, 4, 1>::from_fn(|_, _| next());
             assert_eq!(mul_vec(&r.data.0, &w.data.0[0]), (r * w).data.0[0]);
             assert_eq!(mul_vec(&s.data.0, &v.data.0[0]), (s * v).data.0[0]);
+            assert_eq!(tr_mul_vec(&a.data.0, &v.data.0[0]), a.tr_mul(&v).data.0[0]);
+            assert_eq!(tr_mul_vec(&b.data.0, &v.data.0[0]), b.tr_mul(&v).data.0[0]);
+            assert_eq!(tr_mul_vec(&s.data.0, &w.data.0[0]), s.tr_mul(&w).data.0[0]);
+            fn same<const N: usize>(next: &mut impl FnMut() -> f64) {
+                let x = SMatrix::<f64, N, 1>::from_fn(|_, _| next() - 0.5);
+                let y = SMatrix::<f64, N, 1>::from_fn(|_, _| next() - 0.5);
+                assert_eq!(
+                    dot(&x.data.0[0], &y.data.0[0]).to_bits(),
+                    x.dot(&y).to_bits()
+                );
+            }
+            same::<1>(&mut next);
+            same::<2>(&mut next);
+            same::<3>(&mut next);
+            same::<4>(&mut next);
+            same::<5>(&mut next);
+            same::<8>(&mut next);
+            same::<10>(&mut next);
+            same::<17>(&mut next);
             let bt = transpose(&b.data.0);
             assert_eq!(bt, b.transpose().data.0);
             assert_eq!(mul(&bt, &b.data.0), (b.transpose() * b).data.0);
