@@ -454,6 +454,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let general = ocp.cost().is_some();
         // An unbounded group adds (0, 0) to the complementarity's maximum and sum: skipped.
         let (bu, bx) = bounded(ocp);
+        // One pass over the stages (interval k and node k read the same derivatives); the
+        // maxima do not depend on the order, and `Σ|λ|` is summed in node order as before.
         for k in 0..h {
             let e = it.u[k] - ocp.input_refs()[k];
             let zb = &it.z_input[k];
@@ -473,22 +475,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 compl = compl.max(c);
                 z_sum += s;
             }
+            if k > 0 {
+                let (g, l) = self.node_stationarity(ocp, k);
+                stat = stat.max(g);
+                lam_sum += l;
+            }
         }
-        for k in 1..=h {
-            let e = it.x[k] - ocp.state_refs()[k];
-            let zb = &it.z_state[k];
-            let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
-            if k < h {
-                let lam_next = &it.lam[k + 1].data.0[0];
-                g += SVector::from(kernels::tr_mul_vec(&lin.der[k].a.data.0, lam_next));
-            }
-            if general {
-                g += lin.cost[k].gx;
-            }
-            stat = stat.max(g.amax());
-            lam_sum += it.lam[k].abs().sum();
-            if bx {
-                let (c, s) = zb.complementarity(&it.x[k], xlo, xhi, mu);
+        let (g, l) = self.node_stationarity(ocp, h);
+        stat = stat.max(g);
+        lam_sum += l;
+        // The states' multipliers after the inputs' in `Σ z`, as before.
+        if bx {
+            for k in 1..=h {
+                let (c, s) = it.z_state[k].complementarity(&it.x[k], xlo, xhi, mu);
                 compl = compl.max(c);
                 z_sum += s;
             }
@@ -516,6 +515,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             },
             s_c,
         )
+    }
+
+    /// Node `k`'s stationarity residual (∞-norm) and `Σ|λ_k|`, for [`Solver::kkt`].
+    #[inline(always)]
+    fn node_stationarity<M: DiscreteModel<NX, NU>>(
+        &self,
+        ocp: &Ocp<M, NX, NU>,
+        k: usize,
+    ) -> (f64, f64) {
+        let (it, lin) = (&self.iterate, &self.lin);
+        let e = it.x[k] - ocp.state_refs()[k];
+        let zb = &it.z_state[k];
+        let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
+        if k < self.horizon {
+            let lam_next = &it.lam[k + 1].data.0[0];
+            g += SVector::from(kernels::tr_mul_vec(&lin.der[k].a.data.0, lam_next));
+        }
+        if ocp.cost().is_some() {
+            g += lin.cost[k].gx;
+        }
+        (g.amax(), it.lam[k].abs().sum())
     }
 
     /// Convergence and the limits: the status to stop with, if any, for the scaled KKT error
@@ -572,53 +592,56 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let general = ocp.cost().is_some();
         // An unbounded group's barrier terms are exact zeros (still added: the same bits).
         let (bu, bx) = bounded(ocp);
-        for k in 0..h {
-            let st = &mut qp.intervals[k];
-            let der = &lin.der[k];
-            let wu = &ocp.input_weights()[k];
-            let (sigma, bgrad) = if bu {
-                it.z_input[k].barrier(&it.u[k], ulo, uhi, mu)
-            } else {
-                (SVector::zeros(), SVector::zeros())
-            };
-            st.a = der.a;
-            st.b = der.b;
-            st.d = lin.next[k] - it.x[k + 1];
-            st.r_mat = der.huu;
-            for i in 0..NU {
-                st.r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
+        // One pass: node k reads interval k's derivatives (its `hxx`) while they are in cache.
+        for k in 0..=h {
+            if k < h {
+                let st = &mut qp.intervals[k];
+                let der = &lin.der[k];
+                let wu = &ocp.input_weights()[k];
+                let (sigma, bgrad) = if bu {
+                    it.z_input[k].barrier(&it.u[k], ulo, uhi, mu)
+                } else {
+                    (SVector::zeros(), SVector::zeros())
+                };
+                st.a = der.a;
+                st.b = der.b;
+                st.d = lin.next[k] - it.x[k + 1];
+                st.r_mat = der.huu;
+                for i in 0..NU {
+                    st.r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
+                }
+                st.s_mat = der.hxu.transpose();
+                st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
+                if general {
+                    let c = &lin.cost[k];
+                    st.r_mat += c.huu;
+                    st.r_vec += c.gu;
+                    // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
+                    st.s_mat += c.hxu.transpose();
+                }
             }
-            st.s_mat = der.hxu.transpose();
-            st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
-            if general {
-                let c = &lin.cost[k];
-                st.r_mat += c.huu;
-                st.r_vec += c.gu;
-                // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
-                st.s_mat += c.hxu.transpose();
-            }
-        }
-        for k in 1..=h {
-            let node = &mut qp.nodes[k];
-            let wx = &ocp.state_weights()[k];
-            let (sigma, bgrad) = if bx {
-                it.z_state[k].barrier(&it.x[k], xlo, xhi, mu)
-            } else {
-                (SVector::zeros(), SVector::zeros())
-            };
-            node.q_mat = if k < h {
-                lin.der[k].hxx
-            } else {
-                SMatrix::zeros()
-            };
-            for i in 0..NX {
-                node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
-            }
-            node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
-            if general {
-                let c = &lin.cost[k];
-                node.q_mat += c.hxx;
-                node.q_vec += c.gx;
+            if k > 0 {
+                let node = &mut qp.nodes[k];
+                let wx = &ocp.state_weights()[k];
+                let (sigma, bgrad) = if bx {
+                    it.z_state[k].barrier(&it.x[k], xlo, xhi, mu)
+                } else {
+                    (SVector::zeros(), SVector::zeros())
+                };
+                node.q_mat = if k < h {
+                    lin.der[k].hxx
+                } else {
+                    SMatrix::zeros()
+                };
+                for i in 0..NX {
+                    node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
+                }
+                node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
+                if general {
+                    let c = &lin.cost[k];
+                    node.q_mat += c.hxx;
+                    node.q_vec += c.gx;
+                }
             }
         }
     }
