@@ -127,6 +127,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         }
     }
 
+    #[inline(always)]
     fn barrier(
         &self,
         w: &SVector<f64, N>,
@@ -151,6 +152,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         (sigma, grad)
     }
 
+    #[inline(always)]
     fn step(
         &self,
         w: &SVector<f64, N>,
@@ -174,6 +176,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         d
     }
 
+    #[inline(always)]
     fn max_dual_step(&self, dz: &Bounds<N>, tau: f64, mut alpha: f64) -> f64 {
         for i in 0..N {
             if dz[LO][i] < 0.0 {
@@ -186,6 +189,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         alpha
     }
 
+    #[inline(always)]
     fn update(
         &mut self,
         dz: &Bounds<N>,
@@ -209,6 +213,7 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
         }
     }
 
+    #[inline(always)]
     fn complementarity(
         &self,
         w: &SVector<f64, N>,
@@ -232,16 +237,16 @@ impl<const N: usize> BoundMultipliers<N> for Bounds<N> {
     }
 }
 
-/// `−μ Σ ln s` over the finite bounds of `w`.
-pub(super) fn barrier_value<const N: usize>(
+/// `ln Π s` over the finite bounds of `w`, or NaN when the product leaves the comfortable range
+/// of f64 (then [`barrier_from_log`] sums per slack). One logarithm of the product instead of
+/// one per slack: the line search evaluates this for every trial point, and keeps it for the
+/// accepted one.
+#[inline(always)]
+pub(super) fn log_slacks<const N: usize>(
     w: &SVector<f64, N>,
     lo: &SVector<f64, N>,
     hi: &SVector<f64, N>,
-    mu: f64,
 ) -> f64 {
-    // One logarithm of the product of the slacks instead of one per slack (the line search
-    // evaluates this for every trial point); the per-slack sum is the fallback when the
-    // product leaves the comfortable range of f64.
     let mut product = 1.0;
     for i in 0..N {
         if lo[i].is_finite() {
@@ -252,7 +257,23 @@ pub(super) fn barrier_value<const N: usize>(
         }
     }
     if product > 1e-280 && product < 1e280 {
-        return -mu * product.ln();
+        product.ln()
+    } else {
+        f64::NAN
+    }
+}
+
+/// `−μ Σ ln s` over the finite bounds of `w`, from `log = log_slacks(w, lo, hi)`.
+#[inline(always)]
+pub(super) fn barrier_from_log<const N: usize>(
+    log: f64,
+    w: &SVector<f64, N>,
+    lo: &SVector<f64, N>,
+    hi: &SVector<f64, N>,
+    mu: f64,
+) -> f64 {
+    if !log.is_nan() {
+        return -mu * log;
     }
     let mut v = 0.0;
     for i in 0..N {
@@ -268,6 +289,7 @@ pub(super) fn barrier_value<const N: usize>(
 
 /// Corrector terms `Δz Δs` of a predictor step, and the shift they make in the condensed
 /// gradient (`+c_l/s_l − c_u/s_u`).
+#[inline(always)]
 pub(super) fn corrector<const N: usize>(
     w: &SVector<f64, N>,
     dw: &SVector<f64, N>,
@@ -291,6 +313,7 @@ pub(super) fn corrector<const N: usize>(
 }
 
 /// Largest primal step in (0, `alpha`] keeping slacks above `(1 − τ)` of their value.
+#[inline(always)]
 pub(super) fn max_primal_step<const N: usize>(
     w: &SVector<f64, N>,
     dw: &SVector<f64, N>,
@@ -308,6 +331,13 @@ pub(super) fn max_primal_step<const N: usize>(
         }
     }
     alpha
+}
+
+/// Whether the box `[lo, hi]` has a finite bound. A variable without one carries zero
+/// multipliers, zero multiplier steps and no barrier term, so the solver skips every bound
+/// operation on it (the gate MPC has no state bounds: half of its per-stage bound work).
+pub(super) fn any_finite<const N: usize>(lo: &SVector<f64, N>, hi: &SVector<f64, N>) -> bool {
+    lo.iter().chain(hi.iter()).any(|v| v.is_finite())
 }
 
 /// Number of finite bounds.

@@ -26,6 +26,7 @@ pub use sensitivity::{
 
 use super::bounds::{self, BoundMultipliers};
 use super::iterate::Iterate;
+use super::kernels;
 use super::riccati::{QpInterval, QpNode};
 use super::workspace::{BoundSteps, Direction, Linearization, RiccatiWorkspace};
 use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, Start, Timing};
@@ -86,8 +87,12 @@ pub struct Solver<const NX: usize, const NU: usize> {
     trial_defects: Vec<SVector<f64, NX>>,
     /// The objective `J` at the last trial point whose merit was evaluated.
     trial_objective: f64,
+    /// `ln Π s` of the input and the state bounds per interval at that trial point (see
+    /// [`bounds::log_slacks`]; only for groups with a finite bound).
+    trial_logs: Vec<[f64; 2]>,
     /// The objective at the iterate when a solve's line search already evaluated it (the
-    /// accepted trial point's): the next iteration's merit reuses it. `None` otherwise.
+    /// accepted trial point's): the next iteration's merit reuses it, and `trial_logs`.
+    /// `None` otherwise.
     iterate_objective: Option<f64>,
     /// The model's derivatives at the iterate.
     lin: Linearization<NX, NU>,
@@ -123,6 +128,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             trial: Iterate::zeros(0),
             trial_defects: Vec::new(),
             trial_objective: 0.0,
+            trial_logs: Vec::new(),
             iterate_objective: None,
             lin: Linearization::new(0),
             qp: RiccatiWorkspace::new(0),
@@ -281,6 +287,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.iterate = Iterate::zeros(h);
         self.trial = Iterate::zeros(h);
         self.trial_defects = vec![SVector::zeros(); h];
+        self.trial_logs = vec![[0.0; 2]; h];
         self.lin = Linearization::new(h);
         self.qp.resize(h);
         self.step = Direction::new(h);
@@ -398,6 +405,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// The scaled KKT error of the barrier problem for `mu`, given the residuals at μ = 0
     /// (only the complementarity changes with μ: one cheap pass over the bounds).
+    #[inline(always)]
     fn barrier_error<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -408,14 +416,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let it = &self.iterate;
+        let (bu, bx) = bounded(ocp);
         let mut compl: f64 = 0.0;
         for k in 0..self.horizon {
-            compl = compl.max(it.z_input[k].complementarity(&it.u[k], ulo, uhi, mu).0);
-            compl = compl.max(
-                it.z_state[k + 1]
-                    .complementarity(&it.x[k + 1], xlo, xhi, mu)
-                    .0,
-            );
+            if bu {
+                compl = compl.max(it.z_input[k].complementarity(&it.u[k], ulo, uhi, mu).0);
+            }
+            if bx {
+                compl = compl.max(
+                    it.z_state[k + 1]
+                        .complementarity(&it.x[k + 1], xlo, xhi, mu)
+                        .0,
+                );
+            }
         }
         let e = base.stationarity_scaled.max(base.defects).max(compl / s_c);
         if e.is_nan() {
@@ -426,6 +439,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// KKT residuals at the iterate for barrier parameter `mu`, and the complementarity scale.
+    #[inline(always)]
     fn kkt<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, mu: f64) -> (KktResiduals, f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -438,11 +452,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut z_sum = 0.0;
         // The general cost's derivatives at the iterate are those `evaluate` left in `lin`.
         let general = ocp.cost().is_some();
+        // An unbounded group adds (0, 0) to the complementarity's maximum and sum: skipped.
+        let (bu, bx) = bounded(ocp);
+        // One pass over the stages (interval k and node k read the same derivatives); the
+        // maxima do not depend on the order, and `Σ|λ|` is summed in node order as before.
         for k in 0..h {
             let e = it.u[k] - ocp.input_refs()[k];
             let zb = &it.z_input[k];
+            // Bᵀλ and Aᵀλ by the unrolled kernel: nalgebra's `tr_mul`, bit for bit.
+            let lam_next = &it.lam[k + 1].data.0[0];
             let mut g = 2.0 * ocp.input_weights()[k].component_mul(&e)
-                + lin.der[k].b.tr_mul(&it.lam[k + 1])
+                + SVector::from(kernels::tr_mul_vec(&lin.der[k].b.data.0, lam_next))
                 - zb[0]
                 + zb[1];
             if general {
@@ -450,25 +470,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             }
             stat = stat.max(g.amax());
             defect = defect.max((lin.next[k] - it.x[k + 1]).amax());
-            let (c, s) = zb.complementarity(&it.u[k], ulo, uhi, mu);
-            compl = compl.max(c);
-            z_sum += s;
+            if bu {
+                let (c, s) = zb.complementarity(&it.u[k], ulo, uhi, mu);
+                compl = compl.max(c);
+                z_sum += s;
+            }
+            if k > 0 {
+                let (g, l) = self.node_stationarity(ocp, k);
+                stat = stat.max(g);
+                lam_sum += l;
+            }
         }
-        for k in 1..=h {
-            let e = it.x[k] - ocp.state_refs()[k];
-            let zb = &it.z_state[k];
-            let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
-            if k < h {
-                g += lin.der[k].a.tr_mul(&it.lam[k + 1]);
+        let (g, l) = self.node_stationarity(ocp, h);
+        stat = stat.max(g);
+        lam_sum += l;
+        // The states' multipliers after the inputs' in `Σ z`, as before.
+        if bx {
+            for k in 1..=h {
+                let (c, s) = it.z_state[k].complementarity(&it.x[k], xlo, xhi, mu);
+                compl = compl.max(c);
+                z_sum += s;
             }
-            if general {
-                g += lin.cost[k].gx;
-            }
-            stat = stat.max(g.amax());
-            lam_sum += it.lam[k].abs().sum();
-            let (c, s) = zb.complementarity(&it.x[k], xlo, xhi, mu);
-            compl = compl.max(c);
-            z_sum += s;
         }
         let n_bounds = h * bounds::count(ulo, uhi) + h * bounds::count(xlo, xhi);
         let m = h * NX;
@@ -495,6 +517,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         )
     }
 
+    /// Node `k`'s stationarity residual (∞-norm) and `Σ|λ_k|`, for [`Solver::kkt`].
+    #[inline(always)]
+    fn node_stationarity<M: DiscreteModel<NX, NU>>(
+        &self,
+        ocp: &Ocp<M, NX, NU>,
+        k: usize,
+    ) -> (f64, f64) {
+        let (it, lin) = (&self.iterate, &self.lin);
+        let e = it.x[k] - ocp.state_refs()[k];
+        let zb = &it.z_state[k];
+        let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
+        if k < self.horizon {
+            let lam_next = &it.lam[k + 1].data.0[0];
+            g += SVector::from(kernels::tr_mul_vec(&lin.der[k].a.data.0, lam_next));
+        }
+        if ocp.cost().is_some() {
+            g += lin.cost[k].gx;
+        }
+        (g.amax(), it.lam[k].abs().sum())
+    }
+
     /// Convergence and the limits: the status to stop with, if any, for the scaled KKT error
     /// `err` after `iterations` iterations.
     fn stop_status(&self, err: f64, iterations: usize, t_start: Instant) -> Option<SolveStatus> {
@@ -516,6 +559,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// Monotone barrier update: leaves a barrier problem once it is solved well enough
     /// (possibly several in one go), down to the final barrier parameter (`tolerance / 10`,
     /// or [`SolverSettings::final_barrier`]).
+    #[inline(always)]
     fn update_barrier<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -539,51 +583,65 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Fills the QP data (Hessian blocks with barrier diagonal, gradients, linearised dynamics).
+    #[inline(always)]
     fn build_qp<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, lin, qp) = (&self.iterate, &self.lin, &mut self.qp);
         let h = self.horizon;
         let general = ocp.cost().is_some();
-        for k in 0..h {
-            let st = &mut qp.intervals[k];
-            let der = &lin.der[k];
-            let wu = &ocp.input_weights()[k];
-            let (sigma, bgrad) = it.z_input[k].barrier(&it.u[k], ulo, uhi, mu);
-            st.a = der.a;
-            st.b = der.b;
-            st.d = lin.next[k] - it.x[k + 1];
-            st.r_mat = der.huu;
-            for i in 0..NU {
-                st.r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
+        // An unbounded group's barrier terms are exact zeros (still added: the same bits).
+        let (bu, bx) = bounded(ocp);
+        // One pass: node k reads interval k's derivatives (its `hxx`) while they are in cache.
+        for k in 0..=h {
+            if k < h {
+                let st = &mut qp.intervals[k];
+                let der = &lin.der[k];
+                let wu = &ocp.input_weights()[k];
+                let (sigma, bgrad) = if bu {
+                    it.z_input[k].barrier(&it.u[k], ulo, uhi, mu)
+                } else {
+                    (SVector::zeros(), SVector::zeros())
+                };
+                st.a = der.a;
+                st.b = der.b;
+                st.d = lin.next[k] - it.x[k + 1];
+                st.r_mat = der.huu;
+                for i in 0..NU {
+                    st.r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
+                }
+                st.s_mat = der.hxu.transpose();
+                st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
+                if general {
+                    let c = &lin.cost[k];
+                    st.r_mat += c.huu;
+                    st.r_vec += c.gu;
+                    // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
+                    st.s_mat += c.hxu.transpose();
+                }
             }
-            st.s_mat = der.hxu.transpose();
-            st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
-            if general {
-                let c = &lin.cost[k];
-                st.r_mat += c.huu;
-                st.r_vec += c.gu;
-                // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
-                st.s_mat += c.hxu.transpose();
-            }
-        }
-        for k in 1..=h {
-            let node = &mut qp.nodes[k];
-            let wx = &ocp.state_weights()[k];
-            let (sigma, bgrad) = it.z_state[k].barrier(&it.x[k], xlo, xhi, mu);
-            node.q_mat = if k < h {
-                lin.der[k].hxx
-            } else {
-                SMatrix::zeros()
-            };
-            for i in 0..NX {
-                node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
-            }
-            node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
-            if general {
-                let c = &lin.cost[k];
-                node.q_mat += c.hxx;
-                node.q_vec += c.gx;
+            if k > 0 {
+                let node = &mut qp.nodes[k];
+                let wx = &ocp.state_weights()[k];
+                let (sigma, bgrad) = if bx {
+                    it.z_state[k].barrier(&it.x[k], xlo, xhi, mu)
+                } else {
+                    (SVector::zeros(), SVector::zeros())
+                };
+                node.q_mat = if k < h {
+                    lin.der[k].hxx
+                } else {
+                    SMatrix::zeros()
+                };
+                for i in 0..NX {
+                    node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
+                }
+                node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
+                if general {
+                    let c = &lin.cost[k];
+                    node.q_mat += c.hxx;
+                    node.q_vec += c.gx;
+                }
             }
         }
     }
@@ -597,7 +655,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         mu: f64,
     ) -> Option<f64> {
         let t = self.prof.start();
-        self.build_qp(ocp, mu);
+        wide(|| self.build_qp(ocp, mu));
         let t = self.prof.lap(Part::Assembly, t);
         let delta = self.qp.factorize(
             self.settings.regularization_init,
@@ -611,20 +669,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Largest primal step by the fraction-to-boundary rule, for the step in `step`.
+    #[inline(always)]
     fn max_primal<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, tau: f64) -> f64 {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, step) = (&self.iterate, &self.step);
+        let (bu, bx) = bounded(ocp);
         let mut a = 1.0;
         for k in 0..self.horizon {
-            a = bounds::max_primal_step(&it.u[k], &step.du[k], ulo, uhi, tau, a);
-            a = bounds::max_primal_step(&it.x[k + 1], &step.dx[k + 1], xlo, xhi, tau, a);
+            if bu {
+                a = bounds::max_primal_step(&it.u[k], &step.du[k], ulo, uhi, tau, a);
+            }
+            if bx {
+                a = bounds::max_primal_step(&it.x[k + 1], &step.dx[k + 1], xlo, xhi, tau, a);
+            }
         }
         a
     }
 
     /// Multiplier steps for the primal step in `step` (with the corrector terms in force);
     /// returns the largest dual step.
+    #[inline(always)]
     fn dual_steps<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -634,21 +699,27 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, step, corr) = (&self.iterate, &mut self.step, &self.corrector);
+        // An unbounded group's steps are not written: every reader skips the group too.
+        let (bu, bx) = bounded(ocp);
         let mut a = 1.0;
         for k in 0..self.horizon {
-            let z = &it.z_input[k];
-            step.dz.input[k] = z.step(&it.u[k], &step.du[k], ulo, uhi, mu, &corr.input[k]);
-            a = z.max_dual_step(&step.dz.input[k], tau, a);
-            let z = &it.z_state[k + 1];
-            step.dz.state[k + 1] = z.step(
-                &it.x[k + 1],
-                &step.dx[k + 1],
-                xlo,
-                xhi,
-                mu,
-                &corr.state[k + 1],
-            );
-            a = z.max_dual_step(&step.dz.state[k + 1], tau, a);
+            if bu {
+                let z = &it.z_input[k];
+                step.dz.input[k] = z.step(&it.u[k], &step.du[k], ulo, uhi, mu, &corr.input[k]);
+                a = z.max_dual_step(&step.dz.input[k], tau, a);
+            }
+            if bx {
+                let z = &it.z_state[k + 1];
+                step.dz.state[k + 1] = z.step(
+                    &it.x[k + 1],
+                    &step.dx[k + 1],
+                    xlo,
+                    xhi,
+                    mu,
+                    &corr.state[k + 1],
+                );
+                a = z.max_dual_step(&step.dz.state[k + 1], tau, a);
+            }
         }
         a
     }
@@ -656,6 +727,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// Mehrotra's predictor-corrector: from the predictor in `step`, computes its multiplier
     /// steps, keeps it in `saved` and replaces `step` by the corrected step (back to the
     /// predictor, corrector cleared, if the corrected step is not finite).
+    #[inline(always)]
     fn predict_correct<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -668,7 +740,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         self.apply_corrector(ocp);
         if !self.step.is_finite() {
             self.step.copy_newton_from(&self.saved);
-            self.corrector.clear();
+            self.corrector.clear(bounded(ocp));
         }
     }
 
@@ -677,6 +749,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// factorisation. The
     /// QP's gradient vectors are restored afterwards (the merit function uses the true barrier
     /// gradient).
+    #[inline(always)]
     fn apply_corrector<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
@@ -688,19 +761,26 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             &mut self.corrector,
         );
         qp.save_gradients();
+        // An unbounded group's terms are zeros (left cleared), and adding +0 to a gradient
+        // changes nothing: `build_qp`'s sums never leave a −0 in it.
+        let (bu, bx) = bounded(ocp);
         for k in 0..self.horizon {
-            let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
-            corr.input[k] = c;
-            qp.intervals[k].r_vec += g;
-            let (c, g) = bounds::corrector(
-                &it.x[k + 1],
-                &pred.dx[k + 1],
-                &step.dz.state[k + 1],
-                xlo,
-                xhi,
-            );
-            corr.state[k + 1] = c;
-            qp.nodes[k + 1].q_vec += g;
+            if bu {
+                let (c, g) = bounds::corrector(&it.u[k], &pred.du[k], &step.dz.input[k], ulo, uhi);
+                corr.input[k] = c;
+                qp.intervals[k].r_vec += g;
+            }
+            if bx {
+                let (c, g) = bounds::corrector(
+                    &it.x[k + 1],
+                    &pred.dx[k + 1],
+                    &step.dz.state[k + 1],
+                    xlo,
+                    xhi,
+                );
+                corr.state[k + 1] = c;
+                qp.nodes[k + 1].q_vec += g;
+            }
         }
         let t = self.prof.start();
         qp.refactor_vectors();
@@ -711,6 +791,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Accepts the trial point (set from `step` with primal step `alpha`) as the iterate: the
     /// dynamics multipliers step by `alpha` too, the bound multipliers by `alpha_z`.
+    #[inline(always)]
     fn accept<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -731,9 +812,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let l = it.lam[k];
             it.lam[k] = l + (step.lam[k] - l) * alpha;
         }
+        let (bu, bx) = bounded(ocp);
         for k in 0..h {
-            it.z_input[k].update(&step.dz.input[k], alpha_z, &it.u[k], ulo, uhi, mu);
-            it.z_state[k + 1].update(&step.dz.state[k + 1], alpha_z, &it.x[k + 1], xlo, xhi, mu);
+            if bu {
+                it.z_input[k].update(&step.dz.input[k], alpha_z, &it.u[k], ulo, uhi, mu);
+            }
+            if bx {
+                let (dz, x) = (&step.dz.state[k + 1], &it.x[k + 1]);
+                it.z_state[k + 1].update(dz, alpha_z, x, xlo, xhi, mu);
+            }
         }
     }
 
@@ -778,6 +865,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut nu: f64 = 0.0;
         let mut max_reg: f64 = 0.0;
         let mut iterations = 0;
+        // The residuals at μ = 0 of the iterate as it is, when the loop computed them.
+        let mut kkt_here = None;
         let status = loop {
             let t = self.prof.start();
             let finite = timed(&mut timing.derivatives, || self.evaluate(ocp));
@@ -785,7 +874,8 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if !finite {
                 break SolveStatus::NonFinite;
             }
-            let (err0, s_c) = self.kkt(ocp, 0.0);
+            let (err0, s_c) = wide(|| self.kkt(ocp, 0.0));
+            kkt_here = Some(err0);
             // With a final barrier parameter the barrier problem's KKT conditions are the
             // target (its complementarity is z·s = μ, not 0).
             let err_stop = match self.settings.final_barrier {
@@ -797,7 +887,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.prof.add(Part::Residuals, t);
                 break status;
             }
-            self.update_barrier(ocp, &mut barrier, &err0, s_c);
+            wide(|| self.update_barrier(ocp, &mut barrier, &err0, s_c));
             self.prof.add(Part::Residuals, t);
             // Newton step, with inertia correction.
             let Some(delta) = timed(&mut timing.linear_algebra, || {
@@ -810,17 +900,17 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 break SolveStatus::NonFinite;
             }
             // Mehrotra's corrector, near a solution only.
-            self.corrector.clear();
+            self.corrector.clear(bounded(ocp));
             let corrected =
                 self.settings.corrector && err0.scaled_error <= self.settings.corrector_threshold;
             if corrected {
                 timed(&mut timing.linear_algebra, || {
-                    self.predict_correct(ocp, barrier)
+                    wide(|| self.predict_correct(ocp, barrier))
                 });
             }
             let t = self.prof.start_excluding(Part::Solve);
             let steps = timed(&mut timing.line_search, || {
-                self.line_search(ocp, barrier, &mut nu, corrected)
+                wide(|| self.line_search(ocp, barrier, &mut nu, corrected))
             });
             self.prof.add_excluding(Part::LineSearch, t);
             let Some(steps) = steps else {
@@ -829,14 +919,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if self.settings.verbose {
                 self.trace(iterations, &err0, barrier.mu, &steps, delta, nu);
             }
-            self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu);
+            wide(|| self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu));
             // The line search's last merit evaluation was at the accepted point.
             self.iterate_objective = Some(self.trial_objective);
+            kkt_here = None;
             iterations += 1;
         };
         // The residuals the stop test measured: complementarity at the final barrier parameter
         // when one is set, else at μ = 0.
-        let (kkt, _) = self.kkt(ocp, self.settings.final_barrier.unwrap_or(0.0));
+        // At μ = 0 those of the last iteration when the iterate has not moved since.
+        let kkt = match (self.settings.final_barrier, kkt_here) {
+            (None, Some(kkt)) => kkt,
+            (mu, _) => wide(|| self.kkt(ocp, mu.unwrap_or(0.0))).0,
+        };
         // The loop stops right after evaluating the model at the iterate, so a converged
         // solve leaves the linearisation at the solution: what sensitivities need.
         if status == SolveStatus::Converged {
@@ -924,7 +1019,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
         let tau = self.settings.tau_min.max(1.0 - mu);
         let alpha = self.settings.rti_step.min(self.max_primal(ocp, tau));
-        self.corrector.clear();
+        self.corrector.clear(bounded(ocp));
         let alpha_z = self.dual_steps(ocp, mu, tau);
         self.set_trial(alpha);
         self.trial.x[0] = *x_init;
@@ -979,6 +1074,35 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 }
 
+/// Whether the problem's inputs and states have any finite bound ([`bounds::any_finite`]):
+/// bound work on a group without one is skipped.
+#[inline]
+fn bounded<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize>(
+    ocp: &Ocp<M, NX, NU>,
+) -> (bool, bool) {
+    let ((ulo, uhi), (xlo, xhi)) = (ocp.input_bounds(), ocp.state_bounds());
+    (bounds::any_finite(ulo, uhi), bounds::any_finite(xlo, xhi))
+}
+
+/// Runs `f` compiled for AVX2 and FMA when the processor has them (see [`crate::simd`]; the
+/// same bits as the baseline build): the solver's own stage loops get four lanes as the kernels
+/// do. What `f` calls must be `#[inline(always)]` to be compiled into it.
+#[inline(always)]
+fn wide<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn run<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if crate::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { run(f) };
+        }
+    }
+    f()
+}
+
 /// Runs `f`, adding its wall time to `acc`.
 #[inline]
 fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
@@ -999,12 +1123,10 @@ fn stage_sum<const NX: usize, const NU: usize>(
         next: &SVector<f64, NX>,
         d: &crate::model::StepDerivatives<NX, NU>,
     ) -> f64 {
-        lane_sum(next.as_slice())
-            + lane_sum(d.a.as_slice())
-            + lane_sum(d.b.as_slice())
-            + lane_sum(d.hxx.as_slice())
-            + lane_sum(d.hxu.as_slice())
-            + lane_sum(d.huu.as_slice())
+        // The same-sized blocks in pairs: two independent chains per loop instead of one.
+        let (a, hxx) = lane_sum_pair(d.a.as_slice(), d.hxx.as_slice());
+        let (b, hxu) = lane_sum_pair(d.b.as_slice(), d.hxu.as_slice());
+        lane_sum(next.as_slice()) + a + b + hxx + hxu + lane_sum(d.huu.as_slice())
     }
     #[cfg(target_arch = "x86_64")]
     {
@@ -1036,6 +1158,27 @@ fn lane_sum(v: &[f64]) -> f64 {
         }
     }
     lanes.iter().sum::<f64>() + rest
+}
+
+/// [`lane_sum`] of two slices of the same length, in one loop (the same two sums: each keeps
+/// its own lanes and order, but the two latency chains overlap).
+#[inline(always)]
+fn lane_sum_pair(v: &[f64], w: &[f64]) -> (f64, f64) {
+    debug_assert_eq!(v.len(), w.len());
+    let (mut lv, mut lw) = ([0.0f64; 8], [0.0f64; 8]);
+    let (cv, cw) = (v.chunks_exact(8), w.chunks_exact(8));
+    let rest_v: f64 = cv.remainder().iter().sum();
+    let rest_w: f64 = cw.remainder().iter().sum();
+    for (a, b) in cv.zip(cw) {
+        for i in 0..8 {
+            lv[i] += a[i];
+            lw[i] += b[i];
+        }
+    }
+    (
+        lv.iter().sum::<f64>() + rest_v,
+        lw.iter().sum::<f64>() + rest_w,
+    )
 }
 
 fn limit_status(err: f64, s: &SolverSettings, otherwise: SolveStatus) -> SolveStatus {

@@ -4,7 +4,7 @@
 use super::{Barrier, Solver, StepLengths};
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
-use crate::solver::bounds;
+use crate::solver::{bounds, kernels};
 use nalgebra::SVector;
 
 /// The Armijo condition `φ(α) ≤ φ(0) + η α min(φ'(0), 0)`, with a few ulps of slack for a
@@ -40,6 +40,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// step, trying a second-order correction when the full step is rejected for its
     /// infeasibility. On success the trial point holds the accepted point and `step` its
     /// multiplier steps; `None` when no step length passes.
+    #[inline(always)]
     pub(super) fn line_search<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -53,7 +54,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // On a feasible point the corrected step must still descend; else use the
             // predictor.
             self.step.copy_newton_from(&self.saved);
-            self.corrector.clear();
+            self.corrector.clear(super::bounded(ocp));
         }
         let alpha_max = self.max_primal(ocp, tau);
         let alpha_z = self.dual_steps(ocp, mu, tau);
@@ -108,6 +109,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// linearised dynamics (same factorisation). Leaves the corrected point in the trial point
     /// and returns the dual step length for it when it passes the Armijo test (at the step
     /// length `alpha` of the rejected trial).
+    #[inline(always)]
     fn second_order_correction<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -134,13 +136,14 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (phi, _) = self.merit_at_trial(ocp, mu, nu);
         if armijo.accepts(alpha, phi) {
             // Multiplier steps must match the corrected primal step (plain complementarity).
-            self.corrector.clear();
+            self.corrector.clear(super::bounded(ocp));
             return Some(self.dual_steps(ocp, mu, tau));
         }
         None
     }
 
     /// Restores the line-search direction after a rejected second-order correction.
+    #[inline(always)]
     fn restore_step<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
         for k in 0..self.horizon {
             self.qp.intervals[k].d = self.lin.next[k] - self.iterate.x[k + 1];
@@ -151,6 +154,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// The trial point `w + α dw` of the primal step in `step`.
+    #[inline(always)]
     pub(super) fn set_trial(&mut self, alpha: f64) {
         let (it, step, trial) = (&self.iterate, &self.step, &mut self.trial);
         for k in 0..=self.horizon {
@@ -162,6 +166,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// Merit `J − μ Σ ln s + ν Σ‖c‖₁` at the trial point; also returns `Σ‖c‖₁`.
+    #[inline(always)]
     fn merit_at_trial<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
@@ -172,6 +177,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (xlo, xhi) = ocp.state_bounds();
         let model = ocp.model();
         let trial = &self.trial;
+        let (bu, bx) = super::bounded(ocp);
         let mut theta = 0.0;
         let mut barrier = 0.0;
         for k in 0..self.horizon {
@@ -180,8 +186,19 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // Keep the trial's defect: the second-order correction needs it.
             self.trial_defects[k] = c;
             theta += c.abs().sum();
-            barrier += bounds::barrier_value(&trial.u[k], ulo, uhi, mu);
-            barrier += bounds::barrier_value(&trial.x[k + 1], xlo, xhi, mu);
+            // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is. The
+            // logarithms are kept: the next iteration's merit at this point, if accepted,
+            // reuses them.
+            let logs = &mut self.trial_logs[k];
+            if bu {
+                logs[0] = bounds::log_slacks(&trial.u[k], ulo, uhi);
+                barrier += bounds::barrier_from_log(logs[0], &trial.u[k], ulo, uhi, mu);
+            }
+            if bx {
+                let x = &trial.x[k + 1];
+                logs[1] = bounds::log_slacks(x, xlo, xhi);
+                barrier += bounds::barrier_from_log(logs[1], x, xlo, xhi, mu);
+            }
         }
         let j = ocp.objective(&trial.x, &trial.u);
         self.trial_objective = j;
@@ -191,6 +208,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
 
     /// Merit (as [`Solver::merit_at_trial`]) at the iterate, from the defects of the
     /// linearisation.
+    #[inline(always)]
     fn current_merit<M: DiscreteModel<NX, NU>>(
         &self,
         ocp: &Ocp<M, NX, NU>,
@@ -200,12 +218,33 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let it = &self.iterate;
+        let (bu, bx) = super::bounded(ocp);
+        // The iterate is the last trial point whose merit was evaluated when its objective was
+        // kept: so are its slacks' logarithms.
+        let kept = self.iterate_objective.is_some();
         let mut theta = 0.0;
         let mut barrier = 0.0;
         for k in 0..self.horizon {
             theta += (self.lin.next[k] - it.x[k + 1]).abs().sum();
-            barrier += bounds::barrier_value(&it.u[k], ulo, uhi, mu);
-            barrier += bounds::barrier_value(&it.x[k + 1], xlo, xhi, mu);
+            let logs = &self.trial_logs[k];
+            if bu {
+                let u = &it.u[k];
+                let log = if kept {
+                    logs[0]
+                } else {
+                    bounds::log_slacks(u, ulo, uhi)
+                };
+                barrier += bounds::barrier_from_log(log, u, ulo, uhi, mu);
+            }
+            if bx {
+                let x = &it.x[k + 1];
+                let log = if kept {
+                    logs[1]
+                } else {
+                    bounds::log_slacks(x, xlo, xhi)
+                };
+                barrier += bounds::barrier_from_log(log, x, xlo, xhi, mu);
+            }
         }
         // The accepted trial point's objective when the last iteration evaluated it.
         let j = self
@@ -215,6 +254,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     }
 
     /// `Σ gᵀdw` and `dwᵀ H dw` for the step in `step` (gradients and Hessian of the QP).
+    #[inline(always)]
     fn step_products(&self) -> (f64, f64) {
         let (qp, step) = (&self.qp, &self.step);
         let mut gd = 0.0;
@@ -223,11 +263,15 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let st = &qp.intervals[k];
             let du = &step.du[k];
             gd += st.r_vec.dot(du);
-            dhd += du.dot(&(st.r_mat * du)) + 2.0 * du.dot(&(st.s_mat * step.dx[k]));
+            // The kernels' products are nalgebra's `*` bit for bit, unrolled.
+            let r_du = SVector::from(kernels::mul_vec(&st.r_mat.data.0, &du.data.0[0]));
+            let s_dx = SVector::from(kernels::mul_vec(&st.s_mat.data.0, &step.dx[k].data.0[0]));
+            dhd += du.dot(&r_du) + 2.0 * du.dot(&s_dx);
             let node = &qp.nodes[k + 1];
             let dx = &step.dx[k + 1];
             gd += node.q_vec.dot(dx);
-            dhd += dx.dot(&(node.q_mat * dx));
+            let q_dx = SVector::from(kernels::mul_vec(&node.q_mat.data.0, &dx.data.0[0]));
+            dhd += dx.dot(&q_dx);
         }
         (gd, dhd)
     }
