@@ -218,13 +218,7 @@ impl RewardOracle for TrackRewardOracle {
     }
 
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
-        let t_max = self.mpc.config().max_traversal_time();
-        let (mut lo, mut hi) = (vec![0.0; self.dim], vec![t_max; self.dim]);
-        if let Some((a, b)) = self.alpha_bounds {
-            lo.push(a);
-            hi.push(b);
-        }
-        (lo, hi)
+        decision_bounds(&self.mpc, self.dim, self.alpha_bounds)
     }
 
     fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
@@ -280,6 +274,22 @@ impl RewardOracle for TrackRewardOracle {
         }
         first.iter().map(|&i| results[i].0).collect()
     }
+}
+
+/// The bounds of a decision of `times` traversal times (each in `[0, 2T]`), then α in
+/// `alpha_bounds` when given.
+pub(crate) fn decision_bounds(
+    mpc: &TrackMpc,
+    times: usize,
+    alpha_bounds: Option<(f64, f64)>,
+) -> (Vec<f64>, Vec<f64>) {
+    let t_max = mpc.config().max_traversal_time();
+    let (mut lo, mut hi) = (vec![0.0; times], vec![t_max; times]);
+    if let Some((a, b)) = alpha_bounds {
+        lo.push(a);
+        hi.push(b);
+    }
+    (lo, hi)
 }
 
 fn distance(a: &[f64], b: &[f64]) -> f64 {

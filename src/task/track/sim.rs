@@ -309,15 +309,28 @@ impl TrackSearchPolicy {
                     .map(|r| r.z)
             }
         };
-        self.searches += 1;
-        self.solves += oracle.solves();
-        let chosen = match result {
-            Ok(z) => z,
-            Err(_) => counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next)),
-        };
+        let fallback =
+            || counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next));
+        let chosen = result.unwrap_or_else(|_| fallback());
         let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
-        self.last = Some((t, next, chosen.clone(), plan));
-        TrackDecision::high(&chosen)
+        self.settle(t, next, chosen, plan, oracle.solves())
+    }
+
+    /// Records a search's choice `chosen` at `t` for the gates from `next` on (with the plan
+    /// nearest to it, for the next warm start) and its solves; the decision.
+    fn settle(
+        &mut self,
+        t: f64,
+        next: usize,
+        chosen: Vec<f64>,
+        plan: Option<Iterate<10, 4>>,
+        solves: usize,
+    ) -> TrackDecision {
+        self.searches += 1;
+        self.solves += solves;
+        let decision = TrackDecision::high(&chosen);
+        self.last = Some((t, next, chosen, plan));
+        decision
     }
 }
 
@@ -379,15 +392,11 @@ impl TrackPolicy for TrackSearchPolicy {
                 track_search(&oracle, &settings, &heuristic).map(|r| r.mu)
             }
         };
-        self.searches += 1;
-        self.solves += oracle.distinct_solves();
-        let chosen = match result {
-            Ok(mu) => mu,
-            Err(_) => counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next)),
-        };
+        let fallback =
+            || counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next));
+        let chosen = result.unwrap_or_else(|_| fallback());
         let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
-        self.last = Some((t, next, chosen.clone(), plan));
-        TrackDecision::high(&chosen)
+        self.settle(t, next, chosen, plan, oracle.distinct_solves())
     }
 }
 

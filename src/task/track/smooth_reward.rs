@@ -343,13 +343,7 @@ impl GradientOracle for MpcGradientOracle {
     }
 
     fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
-        let t_max = self.mpc.config().max_traversal_time();
-        let (mut lo, mut hi) = (vec![0.0; self.times], vec![t_max; self.times]);
-        if let Some((a, b)) = self.alpha_bounds {
-            lo.push(a);
-            hi.push(b);
-        }
-        (lo, hi)
+        super::search::decision_bounds(&self.mpc, self.times, self.alpha_bounds)
     }
 
     fn evaluate(&self, points: &[Vec<f64>]) -> Vec<Option<(f64, Vec<f64>)>> {
