@@ -186,6 +186,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
             jobs: args.jobs,
             search_every: args.search_every,
             search: highmpc::task::track::TrackSearchSettings::default(),
+            method: cfg.collect.teacher.method,
             policy,
             perturbation: cfg.perturbation,
         };

@@ -60,35 +60,13 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
 fn run_track(args: &SolveArgs, track: &str, cfg: &Config) -> CliResult {
     use highmpc::experiments::solve::{solve_track_case, TrackCase};
     let track = super::track::load_track(track)?;
-    let (quad, gates) = super::track::start_of(&track, args.case.as_deref())?;
-    let mpc = highmpc::task::TrackMpc::new(&cfg.scenario.mpc, &track)
-        .map_err(|e| CliError::input(e.to_string()))?;
-    let ahead = mpc.decision_dim(0);
-    let traversal_times = match args.t_tra.is_empty() {
-        true => highmpc::task::track::HeuristicPolicy::default().times(&mpc, &quad, &gates, 0),
-        false => args.t_tra.clone(),
+    let start = super::track::start_of(&track, args.case.as_deref())?;
+    let times = (!args.t_tra.is_empty()).then(|| args.t_tra.clone());
+    let flag = |field: &str| match field {
+        "t_tra" => Some("--t-tra"),
+        f => super::track::flag_of(f),
     };
-    let t_max = mpc.config().max_traversal_time();
-    if traversal_times.len() != ahead {
-        return Err(CliError::input(format!(
-            "--t-tra: {} traversal times, expected one per gate ahead ({ahead} on track {})",
-            traversal_times.len(),
-            track.name
-        )));
-    }
-    if let Some(t) = traversal_times
-        .iter()
-        .find(|t| !(t.is_finite() && (0.0..=t_max).contains(*t)))
-    {
-        return Err(CliError::input(format!(
-            "--t-tra: {t}: expected a time in [0, {t_max}] s (twice the horizon)"
-        )));
-    }
-    let case = TrackCase {
-        quad,
-        gates,
-        traversal_times,
-    };
+    let case = TrackCase::new(cfg, &track, start, times).map_err(|e| experiment_error(e, flag))?;
     let solution = solve_track_case(
         cfg,
         &track,

@@ -79,6 +79,45 @@ pub struct TrackCase {
     pub traversal_times: Vec<f64>,
 }
 
+impl TrackCase {
+    /// The case at `start` on `track` with `traversal_times` (`None`: the distance/speed
+    /// heuristic's at 3 m/s), checked: one time per gate ahead, each in `[0, 2T]`.
+    pub fn new(
+        cfg: &Config,
+        track: &crate::task::track::Track,
+        (quad, gates): (State, Vec<GateState>),
+        traversal_times: Option<Vec<f64>>,
+    ) -> Result<Self, ExperimentError> {
+        let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+        let heuristic = crate::task::track::HeuristicPolicy::default();
+        let times = traversal_times.unwrap_or_else(|| heuristic.times(&mpc, &quad, &gates, 0));
+        let (ahead, t_max) = (mpc.decision_dim(0), mpc.config().max_traversal_time());
+        let list = |v: &[f64]| {
+            let items: Vec<String> = v.iter().map(|t| t.to_string()).collect();
+            items.join(",")
+        };
+        if times.len() != ahead {
+            let expected = format!(
+                "one traversal time per gate ahead ({ahead} on {})",
+                track.name
+            );
+            return Err(ExperimentError::setting("t_tra", list(&times), &expected));
+        }
+        if let Some(t) = times
+            .iter()
+            .find(|t| !(t.is_finite() && (0.0..=t_max).contains(*t)))
+        {
+            let expected = format!("times in [0, {t_max}] s (twice the horizon)");
+            return Err(ExperimentError::setting("t_tra", t, &expected));
+        }
+        Ok(Self {
+            quad,
+            gates,
+            traversal_times: times,
+        })
+    }
+}
+
 /// [`solve_case`] on `track` from `case` (its first gate ahead the track's first), High-MPC at
 /// the case's traversal times; its sensitivities have one column per gate ahead.
 pub fn solve_track_case(

@@ -458,6 +458,9 @@ pub struct TrackEvaluation {
     pub search_every: usize,
     /// The search's settings.
     pub search: TrackSearchSettings,
+    /// How `high-search` searches (the configuration's `collect.teacher.method` on the
+    /// command line).
+    pub method: SearchMethod,
     /// The trained policy `high-mlp` flies.
     pub policy: Option<TrackMlp>,
     /// How the simulated world differs from the MPC's model (nominal by default).
@@ -542,6 +545,7 @@ pub fn fly_track_to_dir(
         jobs: Some(1),
         search_every: 1,
         search: TrackSearchSettings::default(),
+        method: cfg.collect.teacher.method,
         policy,
         perturbation: cfg.perturbation,
     };
@@ -617,11 +621,12 @@ fn track_policy<'a>(
         }
         ControllerSpec::Standard => Box::new(StandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
-        ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
-            solver,
-            evaluation.search.clone(),
-            evaluation.search_every,
-        )),
+        ControllerSpec::HighSearch => {
+            let mut search =
+                TrackSearchPolicy::new(solver, evaluation.search.clone(), evaluation.search_every);
+            search.method = evaluation.method;
+            Box::new(search)
+        }
         other => {
             return Err(ExperimentError::setting(
                 "controller",

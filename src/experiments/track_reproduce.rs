@@ -634,6 +634,7 @@ pub fn reproduce_track(
         jobs: run.jobs,
         search_every: 1,
         search: settings.clone(),
+        method: run.teacher,
         policy: Some(policy.clone()),
         perturbation: Perturbation::default(),
     };
