@@ -568,3 +568,57 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     };
     assert!(max_diff(&sharp[0].inputs, &d[0].inputs) > 1e-3);
 }
+
+/// `solve --track mg2 --sensitivity t_tra --sensitivity gate`: one column per gate ahead (two
+/// per gate for its state), and `dJ*/dt_i` is the slope of the objective of re-solves at
+/// shifted traversal times.
+#[test]
+fn solve_on_a_track_prints_one_column_per_gate_ahead() {
+    let solve = |times: &str, extra: &[&str]| {
+        let mut args = vec!["solve", "--track", "mg2", "--json", "--t-tra", times];
+        args.extend_from_slice(extra);
+        highmpc_json(&args)
+    };
+    let j = solve(
+        "1.25,2.9",
+        &["--sensitivity", "t_tra", "--sensitivity", "gate"],
+    );
+    assert_eq!(j["track"], "mg2");
+    assert_eq!(j["traversal_times"], serde_json::json!([1.25, 2.9]));
+    let dt = j["sensitivity"]["t_tra"]["objective"].as_array().unwrap();
+    assert_eq!(dt.len(), 2);
+    assert_eq!(
+        j["sensitivity"]["gate"]["objective"]
+            .as_array()
+            .unwrap()
+            .len(),
+        4
+    );
+    assert_eq!(
+        j["sensitivity"]["gate"]["u0"][0].as_array().unwrap().len(),
+        4
+    );
+    let h = 1e-4;
+    for (i, times) in [
+        (format!("{},2.9", 1.25 + h), format!("{},2.9", 1.25 - h)),
+        (format!("1.25,{}", 2.9 + h), format!("1.25,{}", 2.9 - h)),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let objective = |t: &str| solve(t, &[])["objective"].as_f64().unwrap();
+        let fd = (objective(&times.0) - objective(&times.1)) / (2.0 * h);
+        let d = dt[i].as_f64().unwrap();
+        assert!(
+            (fd - d).abs() < 1e-3 * d.abs().max(1.0),
+            "dJ*/dt_{i}: {d} against the differences' {fd}"
+        );
+    }
+    // A wrong number of times is refused, naming the option.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .args(["solve", "--track", "mg2", "--t-tra", "1.0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--t-tra"));
+}
