@@ -354,6 +354,21 @@ impl TrackMpc {
         Ok(results)
     }
 
+    /// The rescue of a failed solve: the same problem solved cold with the default settings, on
+    /// a solver of its own (the rare path, so its allocation does not matter). `None` when no
+    /// solver could be built.
+    pub fn solve_cold_default(
+        &mut self,
+        quad: &State,
+        gates: &[GateState],
+        first: usize,
+        weighting: TrackWeighting,
+    ) -> Option<(Solver<10, 4>, Result<SolveReport, SolveError>)> {
+        let mut fresh = self.solver(SolverSettings::default()).ok()?;
+        let report = self.solve(&mut fresh, quad, gates, first, weighting, Start::Cold);
+        Some((fresh, report))
+    }
+
     /// A solver sized for this problem.
     pub fn solver(&self, settings: SolverSettings) -> Result<Solver<10, 4>, SolveError> {
         Solver::for_problem(settings, &self.ocp)

@@ -160,13 +160,7 @@ impl TrackRewardOracle {
         z: &[f64],
         guess: Option<&Iterate<10, 4>>,
     ) -> (Option<f64>, Option<Iterate<10, 4>>) {
-        let weighting = TrackWeighting::High {
-            traversal_times: &z[..self.dim],
-            alpha: match self.alpha_bounds {
-                Some(_) => z[self.dim],
-                None => mpc.config().alpha,
-            },
-        };
+        let weighting = decision_weighting(mpc, z, self.dim, self.alpha_bounds);
         let start = match guess {
             Some(it) => {
                 solver.set_iterate(it);
@@ -187,8 +181,7 @@ impl TrackRewardOracle {
             // the teacher's short iteration limit or a misleading warm start, not the problem
             // (BENCHMARKS.md), and a failed sample takes the worst reward of its batch. The
             // retry's solver is the rare path's own.
-            if let Ok(mut fresh) = mpc.solver(SolverSettings::default()) {
-                let again = mpc.solve(&mut fresh, quad, gates, first, weighting, Start::Cold);
+            if let Some((fresh, again)) = mpc.solve_cold_default(quad, gates, first, weighting) {
                 self.distinct_solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = again {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
@@ -273,6 +266,23 @@ impl RewardOracle for TrackRewardOracle {
             }
         }
         first.iter().map(|&i| results[i].0).collect()
+    }
+}
+
+/// The weighting of decision `z`: its first `times` entries the traversal times, then α when
+/// the decision holds it (`alpha_bounds`), else the configured α.
+pub(crate) fn decision_weighting<'z>(
+    mpc: &TrackMpc,
+    z: &'z [f64],
+    times: usize,
+    alpha_bounds: Option<(f64, f64)>,
+) -> TrackWeighting<'z> {
+    TrackWeighting::High {
+        traversal_times: &z[..times],
+        alpha: match alpha_bounds {
+            Some(_) => z[times],
+            None => mpc.config().alpha,
+        },
     }
 }
 

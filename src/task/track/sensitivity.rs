@@ -202,15 +202,18 @@ impl TrackMpc {
                             .into(),
                     ));
                 };
-                let gates: Vec<usize> = match parameter {
-                    MpcParameter::TraversalTime(i) => vec![gate_index(i, "t_tra")?],
-                    _ => (0..active).collect(),
+                let gates = match parameter {
+                    MpcParameter::TraversalTime(i) => {
+                        let i = gate_index(i, "t_tra")?;
+                        i..i + 1
+                    }
+                    _ => 0..active,
                 };
                 for k in 1..h {
                     let (w, total) = weights(k);
                     let t_k = self.node_time(k);
                     let blended = self.ocp().state_refs()[k];
-                    for &i in &gates {
+                    for i in gates.clone() {
                         let t = t_k - traversal_times[i];
                         let dw = match parameter {
                             MpcParameter::TraversalTime(_) => 2.0 * alpha * t * w[i],

@@ -10,7 +10,7 @@
 //! for differences well above `ε` it equals the paper's reward.
 
 use super::sensitivity::MpcParameter;
-use super::{TrackGate, TrackMpc, TrackWeighting};
+use super::{TrackGate, TrackMpc};
 use crate::policy::{
     gradient_search, GradientError, GradientOracle, GradientResult, GradientSettings,
 };
@@ -226,16 +226,6 @@ impl MpcGradientOracle {
             .cloned()
     }
 
-    fn weighting<'z>(&self, z: &'z [f64]) -> TrackWeighting<'z> {
-        TrackWeighting::High {
-            traversal_times: &z[..self.times],
-            alpha: match self.alpha_bounds {
-                Some(_) => z[self.times],
-                None => self.mpc.config().alpha,
-            },
-        }
-    }
-
     /// One point: solve, smooth reward, gradient by the adjoint.
     fn evaluate_one(
         &self,
@@ -273,7 +263,7 @@ impl MpcGradientOracle {
             }
             None => Start::Cold,
         };
-        let weighting = self.weighting(z);
+        let weighting = super::search::decision_weighting(mpc, z, self.times, self.alpha_bounds);
         let converged = crate::solver::SolveStatus::Converged;
         let (quad, gates, first) = (&self.quad, &self.gates, self.first);
         let report = mpc.solve(solver, quad, gates, first, weighting, start);
@@ -288,8 +278,7 @@ impl MpcGradientOracle {
         // settings, on a solver of its own (the rare path).
         let mut fresh = None;
         if status != converged && report.is_ok() {
-            if let Ok(mut s) = mpc.solver(SolverSettings::default()) {
-                let again = mpc.solve(&mut s, quad, gates, first, weighting, Start::Cold);
+            if let Some((s, again)) = mpc.solve_cold_default(quad, gates, first, weighting) {
                 self.solves.fetch_add(1, Ordering::Relaxed);
                 if let Ok(r) = &again {
                     self.iterations.fetch_add(r.iterations, Ordering::Relaxed);
@@ -427,7 +416,7 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::track::track_reward;
+    use crate::task::track::{track_reward, TrackWeighting};
     use crate::task::{Case, MpcConfig, RewardKind};
 
     #[test]
