@@ -155,7 +155,7 @@ fn evaluation_starts_never_coincide_with_collection_starts() {
 
 #[test]
 fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
-    use highmpc::experiments::robustness::{run_robustness, RobustnessSweep};
+    use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepTask};
     use highmpc::task::estimation::EstimationSettings;
     // The longer cord breaks the rule at 4 m/s (0 of the starts passed) unless the gate is
     // estimated; the estimated column is a second flight of the same starts.
@@ -172,18 +172,22 @@ fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
         ..RobustnessSweep::new(4, 7)
     };
     let out = std::env::temp_dir().join(format!("highmpc-sweep-{}", std::process::id()));
-    let results = run_robustness(&Config::default(), &sweep, None, &out, &Silent).unwrap();
-    let names: Vec<&str> = results[0].reports[1]
-        .iter()
-        .map(|r| r.name.as_str())
-        .collect();
+    let results = run_robustness(
+        &Config::default(),
+        &sweep,
+        SweepTask::Gate { policy: None },
+        &out,
+        &Silent,
+    )
+    .unwrap();
+    let names: Vec<&str> = results[0].reports[1].iter().map(|r| r.name()).collect();
     assert_eq!(names, ["heuristic:4", "heuristic:4 + estimation"]);
     let longer = &results[0].reports[1];
     assert!(
-        longer[1].pass_rate > longer[0].pass_rate,
+        longer[1].pass_rate() > longer[0].pass_rate(),
         "{} vs {}",
-        longer[1].pass_rate,
-        longer[0].pass_rate
+        longer[1].pass_rate(),
+        longer[0].pass_rate()
     );
     let json = std::fs::read_to_string(out.join("robustness.json")).unwrap();
     assert!(json.contains("\"heuristic:4 + estimation\""));

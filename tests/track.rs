@@ -465,3 +465,89 @@ fn the_mirror_image_of_a_flight_is_a_flight_and_its_observations_mirror() {
     lopsided.input_lower[3] = -5.0;
     assert!(!track.mirror_symmetric(&lopsided));
 }
+
+#[test]
+fn the_track_sweep_flies_evals_starts_and_the_gate_estimator_recovers_a_longer_cord() {
+    // `robustness --track` flies the starts and draws of `eval --track` with the same seed (its
+    // nominal column is that evaluation), and in a world whose cords are 30 % longer than the
+    // MPC predicts the rule misses every start unless the gates are estimated.
+    let out = std::env::temp_dir().join(format!("highmpc-track-sweep-{}", std::process::id()));
+    let common = [
+        "--track",
+        "mg2",
+        "--controller",
+        "heuristic",
+        "--episodes",
+        "4",
+    ];
+    let mut args = vec!["robustness", "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend(common);
+    args.extend(["--sweep", "gate_length_scale=1,1.3", "--estimate", "gate"]);
+    let run = highmpc(&args, None);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let sweep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("robustness.json")).unwrap())
+            .unwrap();
+    assert_eq!(sweep["track"], "mg2");
+    assert_eq!(
+        sweep["controllers"],
+        serde_json::json!(["heuristic", "heuristic + estimation"])
+    );
+    let levels = sweep["perturbations"][0]["levels"].as_array().unwrap();
+    let rate = |level: usize, c: usize| {
+        levels[level]["controllers"][c]["pass_rate"]
+            .as_f64()
+            .unwrap()
+    };
+    let mut eval_args = vec!["eval", "--json", "--quiet"];
+    eval_args.extend(common);
+    let eval = json(&highmpc(&eval_args, None));
+    let without_times = |v: &serde_json::Value| {
+        let mut v = v.clone();
+        v.as_object_mut().unwrap().remove("solve_ms");
+        v
+    };
+    assert_eq!(
+        without_times(&levels[0]["controllers"][0]),
+        without_times(&eval["controllers"][0])
+    );
+    assert_eq!(
+        levels[0]["controllers"][0]["gates"]
+            .as_array()
+            .unwrap()
+            .len(),
+        2
+    );
+    assert_eq!(rate(1, 0), 0.0, "the longer cords without estimation");
+    assert!(
+        rate(1, 1) >= 0.75,
+        "with the gate estimator: {}",
+        rate(1, 1)
+    );
+    assert!(out.join("robustness_gate_length_scale.png").exists());
+    // A controller of the single gate only is refused before anything is flown.
+    let bad = highmpc(
+        &[
+            "robustness",
+            "--out",
+            out.join("bad").to_str().unwrap(),
+            "--track",
+            "mg2",
+            "--controller",
+            "countdown:1",
+        ],
+        None,
+    );
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--controller") && err.contains("countdown:1"),
+        "{err}"
+    );
+    assert!(!out.join("bad").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

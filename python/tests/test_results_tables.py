@@ -88,3 +88,41 @@ def test_readme_estimation_table_is_the_committed_json():
         assert (off["seed"], off["episodes"], off["perturbation"]) == (on["seed"], on["episodes"], on["perturbation"])
         assert not any(off["estimation"][k] for k in ("gate", "disturbance", "compensate_delay"))
         assert any(on["estimation"][k] for k in ("gate", "disturbance", "compensate_delay"))
+
+
+TRACK_JSON = ROOT / "docs/results/reproduce_mg2_gradient.json"
+
+
+def test_readme_track_table_is_the_committed_results_json():
+    out = run_tool("track_table.py", str(TRACK_JSON))
+    assert out.returncode == 0, out.stderr
+    begin, end = "<!-- track_table.py: begin -->", "<!-- track_table.py: end -->"
+    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    d = json.loads(TRACK_JSON.read_text())
+    # Every controller flew the same starts: the paired counts agree with the pass counts.
+    by_name = {c["name"]: c for c in d["evaluation"]}
+    for p in d["paired"]:
+        a, b = by_name[p["first"]], by_name[p["second"]]
+        assert a["episodes"] == b["episodes"] == p["episodes"]
+        both_failed = len(set(a["failed_episodes"]) & set(b["failed_episodes"]))
+        assert a["all_gates_passed"] - b["all_gates_passed"] == p["only_first_passed"] - p["only_second_passed"]
+        assert len(a["failed_episodes"]) - both_failed == p["only_second_passed"]
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.pop("teacher"), "missing field(s) teacher"),
+        (lambda d: d["evaluation"][1].pop("pass_rate_ci95"), "evaluation[1]: missing field(s) pass_rate_ci95"),
+        (lambda d: d["evaluation"][0].__setitem__("all_gates_passed", 3), "evaluation[0]: pass_rate"),
+        (lambda d: d["evaluation"][0]["gates"][1].__setitem__("pass_rate", 0.1), "gate 1 passed less often"),
+    ],
+)
+def test_the_track_table_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
+    d = json.loads(TRACK_JSON.read_text())
+    edit(d)
+    p = tmp_path / "results.json"
+    p.write_text(json.dumps(d))
+    out = run_tool("track_table.py", str(p))
+    assert out.returncode != 0 and out.stdout == ""
+    assert message in out.stderr, out.stderr

@@ -10,7 +10,7 @@ use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
 use std::path::{Path, PathBuf};
 
-fn parse_controller(s: &str) -> Result<ControllerSpec, String> {
+pub fn parse_controller(s: &str) -> Result<ControllerSpec, String> {
     s.parse()
         .map_err(|e: highmpc::experiments::eval::ParseControllerError| e.to_string())
 }
@@ -189,6 +189,7 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
             method: cfg.collect.teacher.method,
             policy,
             perturbation: cfg.perturbation,
+            tuning: highmpc::experiments::tuning::TuningSettings::default(),
         };
         let progress = Terminal::new(args.quiet);
         let result = highmpc::experiments::track::TrackEvaluationResult::run(

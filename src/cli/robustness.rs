@@ -1,18 +1,43 @@
-//! `highmpc robustness`: every controller under each perturbation of the world, over levels.
+//! `highmpc robustness`: every controller under each perturbation of the world, over levels, on
+//! the single gate or a track.
 
 use super::eval::{estimation_config, load_policy, EstimationArgs};
 use super::progress::Terminal;
 use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
-use highmpc::experiments::robustness::{run_robustness, RobustnessSweep};
+use highmpc::experiments::eval::ControllerSpec;
+use highmpc::experiments::robustness::{
+    run_robustness, RobustnessSweep, SweepTask, DEFAULT_LEVELS,
+};
 use highmpc::experiments::tuning::{speed_grid, TuningSettings};
 use std::path::PathBuf;
 
+/// The option that sets a field of the sweep.
+fn flag_of(field: &str) -> Option<&'static str> {
+    match field {
+        "controller" => Some("--controller"),
+        "policy" => Some("--policy"),
+        f => common_flag(f),
+    }
+}
+
 #[derive(clap::Args)]
 pub struct RobustnessArgs {
-    /// Trained policy (safetensors from `train`) for the high-mlp controller.
+    /// Trained policy (safetensors from `train`, or from `train --track` with `--track`) for
+    /// the high-mlp controller; without it, the default controllers leave high-mlp out.
     #[arg(long)]
-    pub policy: PathBuf,
+    pub policy: Option<PathBuf>,
+    /// Controller (repeatable; as `eval --controller`). Default: high-mlp (with --policy),
+    /// standard, countdown:1 (single gate only) and heuristic:tuned, tuned again in every
+    /// world.
+    #[arg(long = "controller", value_parser = super::eval::parse_controller)]
+    pub controllers: Vec<ControllerSpec>,
+    /// Sweep a track of gates instead of the single gate: a built-in (`single`, `mg2`) or a
+    /// track file. An episode passes when every gate is; the controllers are high-mlp,
+    /// standard and heuristic:tuned (tuned again in every world), and high-search flies with
+    /// `collect.teacher.method` when named.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
     /// Output folder: robustness.json, robustness.md, one robustness_<key>.png/.svg per
     /// perturbation.
     #[arg(long, value_name = "DIR")]
@@ -28,6 +53,11 @@ pub struct RobustnessArgs {
     /// heuristic:tuned's candidate speeds as MIN:MAX:STEP in m/s.
     #[arg(long, value_name = "MIN:MAX:STEP", default_value = "1:8:0.5", value_parser = parse_grid)]
     pub tuning_grid: Grid,
+    /// Sweep only this perturbation (repeatable), at its default levels or at
+    /// `KEY=L1,L2,…` (nominal first, so that it is flown once), e.g. `--sweep delay`
+    /// `--sweep wind=0,1.5,3`. Default: all nine at five levels each.
+    #[arg(long, value_name = "KEY[=L1,L2,...]", value_parser = parse_sweep)]
+    pub sweep: Vec<SweepAxis>,
     /// Seed of the starts and of the perturbations' draws [default: `eval.seed`].
     #[arg(long)]
     pub seed: Option<u64>,
@@ -41,6 +71,43 @@ pub struct RobustnessArgs {
     /// with these estimators (columns `NAME + estimation`).
     #[command(flatten)]
     pub estimation: EstimationArgs,
+}
+
+/// One perturbation to sweep, at its default levels (`None`) or at these.
+#[derive(Clone, Debug)]
+pub struct SweepAxis {
+    key: String,
+    levels: Option<Vec<f64>>,
+}
+
+/// Parses `KEY` or `KEY=L1,L2,...`; the key must be one of the sweep's perturbations.
+fn parse_sweep(s: &str) -> Result<SweepAxis, String> {
+    let (key, levels) = match s.split_once('=') {
+        Some((k, l)) => (k.trim(), Some(l)),
+        None => (s.trim(), None),
+    };
+    let keys: Vec<&str> = DEFAULT_LEVELS.iter().map(|(k, _, _)| *k).collect();
+    if !keys.contains(&key) {
+        return Err(format!(
+            "`{key}`: not a perturbation of the sweep; expected one of {}",
+            keys.join(", ")
+        ));
+    }
+    let levels = levels
+        .map(|l| {
+            let v: Result<Vec<f64>, _> = l.split(',').map(|x| x.trim().parse::<f64>()).collect();
+            match v {
+                Ok(v) if !v.is_empty() && v.iter().all(|x| x.is_finite()) => Ok(v),
+                _ => Err(format!(
+                    "`{s}`: expected KEY=L1,L2,... with finite numbers, e.g. wind=0,1.5,3"
+                )),
+            }
+        })
+        .transpose()?;
+    Ok(SweepAxis {
+        key: key.to_string(),
+        levels,
+    })
 }
 
 /// A grid of speeds (a newtype: clap would read a `Vec` field as a repeated option).
@@ -62,9 +129,17 @@ fn parse_grid(s: &str) -> Result<Grid, String> {
 }
 
 pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
-    let policy = load_policy(&args.policy)?;
     let mut sweep = RobustnessSweep::new(args.episodes, args.seed.unwrap_or(cfg.eval.seed));
     sweep.jobs = args.jobs;
+    if !args.sweep.is_empty() {
+        sweep.levels = (args.sweep.iter())
+            .filter_map(|a| {
+                let (key, levels, label) = DEFAULT_LEVELS.iter().find(|(k, _, _)| *k == a.key)?;
+                let levels = a.levels.clone().unwrap_or_else(|| levels.to_vec());
+                Some((key.to_string(), levels, label.to_string()))
+            })
+            .collect();
+    }
     sweep.tuning = TuningSettings {
         grid: args.tuning_grid.0.clone(),
         starts: args.tuning_starts,
@@ -74,18 +149,43 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
     if estimated != cfg.estimation {
         sweep.estimation = Some(estimated);
     }
-    let results = run_robustness(
-        cfg,
-        &sweep,
-        Some(&policy),
-        &args.out,
-        &Terminal::new(args.quiet),
-    )
-    .map_err(|e| experiment_error(e, common_flag))?;
+    let named = !args.controllers.is_empty();
+    if named {
+        sweep.controllers = args.controllers.clone();
+    } else if args.policy.is_none() {
+        sweep.controllers.retain(|c| *c != ControllerSpec::HighMlp);
+    }
+    let progress = Terminal::new(args.quiet);
+    let results = match &args.track {
+        None => {
+            let policy = args.policy.as_deref().map(load_policy).transpose()?;
+            let task = SweepTask::Gate {
+                policy: policy.as_ref(),
+            };
+            run_robustness(cfg, &sweep, task, &args.out, &progress)
+        }
+        Some(name) => {
+            let track = super::track::load_track(name)?;
+            let policy = super::track::load_policy(args.policy.as_deref())?;
+            if !named {
+                // countdown:T flies the single gate only.
+                sweep
+                    .controllers
+                    .retain(|c| !matches!(c, ControllerSpec::Countdown(_)));
+            }
+            let task = SweepTask::Track {
+                track: &track,
+                policy: policy.as_ref(),
+                method: cfg.collect.teacher.method,
+            };
+            run_robustness(cfg, &sweep, task, &args.out, &progress)
+        }
+    }
+    .map_err(|e| experiment_error(e, flag_of))?;
     println!(
-        "robustness: {} perturbations × {} levels, {} episodes per controller and level: {}/robustness.md",
+        "robustness: {} perturbations, {} levels in all, {} episodes per controller and level: {}/robustness.md",
         results.len(),
-        results.first().map_or(0, |r| r.levels.len()),
+        results.iter().map(|r| r.levels.len()).sum::<usize>(),
         args.episodes,
         args.out.display()
     );

@@ -6,8 +6,8 @@ use super::collect::CollectSettings;
 use super::collection::run_collection;
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{
-    fly_and_record, markdown_table, run_evaluation, run_evaluation_with, ControllerReport,
-    ControllerSpec, Evaluation, FlightStart,
+    fly_and_record, markdown_table, run_evaluation, run_evaluation_with, ControllerSpec,
+    Evaluation, FlightStart,
 };
 use super::figures::write_search_figures;
 use super::progress::Progress;
@@ -455,8 +455,15 @@ pub fn reproduce(
         sweep.episodes
     ));
     let rob_dir = out.join("robustness");
-    let sweep_results =
-        super::robustness::run_robustness(cfg, &sweep, Some(policy), &rob_dir, progress)?;
+    let sweep_results = super::robustness::run_robustness(
+        cfg,
+        &sweep,
+        super::robustness::SweepTask::Gate {
+            policy: Some(policy),
+        },
+        &rob_dir,
+        progress,
+    )?;
     timings.insert("robustness_s".into(), json!(t.elapsed().as_secs_f64()));
     let _ = writeln!(
         report,
@@ -467,16 +474,7 @@ pub fn reproduce(
     let names = sweep.names();
     let _ = writeln!(report, "| perturbation | level | {} |", names.join(" | "));
     let _ = writeln!(report, "|---|---|{}", "---|".repeat(names.len()));
-    let cell = |x: &ControllerReport| {
-        format!(
-            "{:.0} % [{:.0}, {:.0}]{}",
-            100.0 * x.pass_rate,
-            100.0 * x.pass_rate_ci95[0],
-            100.0 * x.pass_rate_ci95[1],
-            x.tuned_speed
-                .map_or(String::new(), |v| format!(" (V = {v})"))
-        )
-    };
+    let cell = super::robustness::SweepReport::cell;
     if let Some(first) = sweep_results.first() {
         let cells: Vec<String> = first.reports[0].iter().map(cell).collect();
         let _ = writeln!(report, "| nominal | — | {} |", cells.join(" | "));
@@ -489,7 +487,7 @@ pub fn reproduce(
             worse += reps
                 .iter()
                 .skip(1)
-                .filter(|o| o.pass_rate > reps[0].pass_rate)
+                .filter(|o| o.pass_rate() > reps[0].pass_rate())
                 .count();
         }
     }

@@ -1,16 +1,21 @@
 //! The robustness sweep: each perturbation of the simulated world over a range of levels, every
-//! controller from the same starts at every level, pass rates with their 95 % intervals.
-//! Writes `robustness.json`, one figure per perturbation and a `robustness.md` summary.
+//! controller from the same starts at every level, pass rates with their 95 % intervals, on the
+//! single gate or on a track (its all-gates pass rate). Writes `robustness.json`, one figure per
+//! perturbation and a `robustness.md` summary.
 
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluation};
 use super::progress::Progress;
+use super::track::{run_track_evaluation, TrackControllerReport, TrackEvaluation};
 use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
+use crate::learn::track::TrackMlp;
 use crate::plot::{rate_curves, RateCurve};
+use crate::policy::SearchMethod;
 use crate::task::estimation::EstimationSettings;
+use crate::task::track::{Track, TrackSearchSettings};
 use crate::task::Perturbation;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -129,6 +134,98 @@ fn estimated_name(spec: &ControllerSpec) -> String {
     format!("{} + estimation", spec.name())
 }
 
+/// What a sweep flies: the paper's single gate with its policy, or a track with its own.
+#[derive(Clone, Copy, Debug)]
+pub enum SweepTask<'a> {
+    /// The single gate (the paper's closed loop); `high-mlp` flies this policy.
+    Gate {
+        /// The policy of `high-mlp` (required when the sweep flies it).
+        policy: Option<&'a MlpPolicy>,
+    },
+    /// A track of gates; a controller passes an episode when it passes every gate.
+    Track {
+        /// The track.
+        track: &'a Track,
+        /// The policy of `high-mlp` (required when the sweep flies it).
+        policy: Option<&'a TrackMlp>,
+        /// How `high-search` searches (Algorithm 1 or the gradient method).
+        method: SearchMethod,
+    },
+}
+
+impl SweepTask<'_> {
+    fn has_policy(&self) -> bool {
+        match self {
+            Self::Gate { policy } => policy.is_some(),
+            Self::Track { policy, .. } => policy.is_some(),
+        }
+    }
+}
+
+/// One controller's report at one level: the single gate's or the track's.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum SweepReport {
+    /// On the single gate (boxed: the larger report).
+    Gate(Box<ControllerReport>),
+    /// On a track (the pass rate is that of all gates).
+    Track(TrackControllerReport),
+}
+
+impl SweepReport {
+    /// The controller's column name.
+    pub fn name(&self) -> &str {
+        match self {
+            Self::Gate(r) => &r.name,
+            Self::Track(r) => &r.name,
+        }
+    }
+
+    /// Its pass rate (on a track: of every gate).
+    pub fn pass_rate(&self) -> f64 {
+        match self {
+            Self::Gate(r) => r.pass_rate,
+            Self::Track(r) => r.pass_rate,
+        }
+    }
+
+    /// The pass rate's Wilson 95 % interval.
+    pub fn pass_rate_ci95(&self) -> [f64; 2] {
+        match self {
+            Self::Gate(r) => r.pass_rate_ci95,
+            Self::Track(r) => r.pass_rate_ci95,
+        }
+    }
+
+    /// `heuristic:tuned` only: the `V` it was tuned to in this world.
+    pub fn tuned_speed(&self) -> Option<f64> {
+        match self {
+            Self::Gate(r) => r.tuned_speed,
+            Self::Track(r) => r.tuned_speed,
+        }
+    }
+
+    fn rename(&mut self, name: String) {
+        match self {
+            Self::Gate(r) => r.name = name,
+            Self::Track(r) => r.name = name,
+        }
+    }
+
+    /// The table cell: `pass % [lo, hi]`, with the tuned `V` when there is one.
+    pub fn cell(&self) -> String {
+        let [lo, hi] = self.pass_rate_ci95();
+        format!(
+            "{:.0} % [{:.0}, {:.0}]{}",
+            100.0 * self.pass_rate(),
+            100.0 * lo,
+            100.0 * hi,
+            self.tuned_speed()
+                .map_or(String::new(), |v| format!(" (V = {v})"))
+        )
+    }
+}
+
 /// One perturbation's results: the reports of every controller at every level.
 #[derive(Clone, Debug)]
 pub struct SweepResult {
@@ -139,15 +236,16 @@ pub struct SweepResult {
     /// The axis label.
     pub label: String,
     /// `reports[level][controller]`.
-    pub reports: Vec<Vec<ControllerReport>>,
+    pub reports: Vec<Vec<SweepReport>>,
 }
 
-/// Runs the sweep with `cfg`'s world (its own `[perturbation]` is replaced by each level) and
-/// writes `robustness.json`, `robustness_<key>.png/.svg` and `robustness.md` into `out`.
+/// Runs the sweep on `task` with `cfg`'s world (its own `[perturbation]` is replaced by each
+/// level) and writes `robustness.json`, `robustness_<key>.png/.svg` and `robustness.md` into
+/// `out`.
 pub fn run_robustness(
     cfg: &Config,
     sweep: &RobustnessSweep,
-    policy: Option<&MlpPolicy>,
+    task: SweepTask,
     out: &Path,
     progress: &dyn Progress,
 ) -> Result<Vec<SweepResult>, ExperimentError> {
@@ -161,10 +259,30 @@ pub fn run_robustness(
     if sweep.controllers.contains(&ControllerSpec::HeuristicTuned) {
         sweep.tuning.validate()?;
     }
-    if sweep.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
+    if sweep.controllers.contains(&ControllerSpec::HighMlp) && !task.has_policy() {
         return Err(ExperimentError::PolicyRequired {
             controller: ControllerSpec::HighMlp.name(),
         });
+    }
+    if let SweepTask::Track {
+        track,
+        policy: Some(p),
+        ..
+    } = task
+    {
+        super::track::check_policy(p, track)?;
+    }
+    if let SweepTask::Track { .. } = task {
+        if let Some(c) =
+            (sweep.controllers.iter()).find(|c| matches!(c, ControllerSpec::Countdown(_)))
+        {
+            return Err(ExperimentError::setting(
+                "controller",
+                c.name(),
+                "high-mlp, standard, heuristic[:V|:tuned] or high-search on a track (countdown:T \
+                 flies the single gate)",
+            ));
+        }
     }
     let world = |p: Perturbation| -> Result<Config, ExperimentError> {
         let mut c = cfg.clone();
@@ -182,32 +300,65 @@ pub fn run_robustness(
         }
     }
     create_dir(out)?;
+    // Every controller in one world, as the task evaluates it.
+    let fly = |c: &Config| -> Result<Vec<SweepReport>, ExperimentError> {
+        Ok(match task {
+            SweepTask::Gate { policy } => {
+                let e = Evaluation {
+                    controllers: sweep.controllers.clone(),
+                    episodes: sweep.episodes,
+                    seed: sweep.seed,
+                    jobs: sweep.jobs,
+                };
+                let reports = run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?;
+                reports
+                    .into_iter()
+                    .map(|r| SweepReport::Gate(Box::new(r)))
+                    .collect()
+            }
+            SweepTask::Track {
+                track,
+                policy,
+                method,
+            } => {
+                let e = TrackEvaluation {
+                    controllers: sweep.controllers.clone(),
+                    episodes: sweep.episodes,
+                    seed: sweep.seed,
+                    jobs: sweep.jobs,
+                    search_every: super::track_reproduce::ONLINE_SEARCH_EVERY,
+                    search: TrackSearchSettings::default(),
+                    method,
+                    policy: policy.cloned(),
+                    perturbation: c.perturbation,
+                    tuning: sweep.tuning.clone(),
+                };
+                let reports = run_track_evaluation(c, track, &e, progress)?;
+                reports.into_iter().map(SweepReport::Track).collect()
+            }
+        })
+    };
     let evaluate =
-        |p: Perturbation| -> Result<Vec<ControllerReport>, ExperimentError> {
+        |p: Perturbation| -> Result<Vec<SweepReport>, ExperimentError> {
             let c = world(p)?;
-            let e = Evaluation {
-                controllers: sweep.controllers.clone(),
-                episodes: sweep.episodes,
-                seed: sweep.seed,
-                jobs: sweep.jobs,
-            };
-            let mut reports = run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)?;
+            let mut reports = fly(&c)?;
             if let Some(estimation) = &sweep.estimation {
                 let c = Config {
                     estimation: *estimation,
                     ..c
                 };
-                let estimated = run_evaluation_with(&c, &e, &sweep.tuning, policy, progress)?;
+                let estimated = fly(&c)?;
                 reports.extend(estimated.into_iter().zip(&sweep.controllers).map(
                     |(mut r, spec)| {
-                        r.name = estimated_name(spec);
+                        r.rename(estimated_name(spec));
                         r
                     },
                 ));
             }
             Ok(reports)
         };
-    let nominal = evaluate(Perturbation::default())?;
+    // The nominal world is flown once, for every perturbation whose levels include it.
+    let mut nominal: Option<Vec<SweepReport>> = None;
     let mut results = Vec::new();
     for (key, levels, label) in &sweep.levels {
         progress.stage(&format!("robustness: {key} at {levels:?}"));
@@ -216,10 +367,10 @@ pub fn run_robustness(
             let mut p = Perturbation::default();
             p.set(key, level)
                 .map_err(|e| ExperimentError::setting("perturbation", e, "a perturbation key"))?;
-            reports.push(if p.is_nominal() {
-                nominal.clone()
-            } else {
-                evaluate(p)?
+            reports.push(match (p.is_nominal(), &nominal) {
+                (true, Some(n)) => n.clone(),
+                (true, None) => nominal.insert(evaluate(p)?).clone(),
+                (false, _) => evaluate(p)?,
             });
         }
         results.push(SweepResult {
@@ -239,15 +390,22 @@ pub fn run_robustness(
                     .zip(&r.reports)
                     .map(|(l, rep)| {
                         let x = &rep[c];
-                        (*l, x.pass_rate, x.pass_rate_ci95[0], x.pass_rate_ci95[1])
+                        let [lo, hi] = x.pass_rate_ci95();
+                        (*l, x.pass_rate(), lo, hi)
                     })
                     .collect(),
             })
             .collect();
-        let title = format!(
-            "Pass rate under {} ({} episodes per level)",
-            r.key, sweep.episodes
-        );
+        let title = match task {
+            SweepTask::Gate { .. } => format!(
+                "Pass rate under {} ({} episodes per level)",
+                r.key, sweep.episodes
+            ),
+            SweepTask::Track { track, .. } => format!(
+                "Track {}: all gates passed under {} ({} episodes per level)",
+                track.name, r.key, sweep.episodes
+            ),
+        };
         rate_curves(
             &out.join(format!("robustness_{}", r.key)),
             &title,
@@ -255,7 +413,11 @@ pub fn run_robustness(
             &curves,
         )?;
     }
-    let json = json!({
+    let track = match task {
+        SweepTask::Gate { .. } => None,
+        SweepTask::Track { track, .. } => Some(track),
+    };
+    let mut json = json!({
         "episodes_per_level": sweep.episodes,
         "seed": sweep.seed,
         "controllers": sweep.names(),
@@ -271,23 +433,38 @@ pub fn run_robustness(
         })).collect::<Vec<_>>(),
         "config": cfg.to_toml(),
     });
+    if let Some(track) = track {
+        json["track"] = json!(track.name);
+    }
     let path = out.join("robustness.json");
     let text = serde_json::to_string_pretty(&json)?;
     write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;
-    let md = summary_markdown(sweep, &results);
+    let md = summary_markdown(sweep, track, &results);
     let path = out.join("robustness.md");
     write_atomic(&path, md.as_bytes()).map_err(write_err(&path))?;
     Ok(results)
 }
 
 /// The sweep as Markdown: one table per perturbation (pass rate with its interval per
-/// controller and level), and where the first controller is not the best.
-pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> String {
+/// controller and level), and where the first controller is not the best. `track`: the track
+/// flown (`None`: the single gate).
+pub fn summary_markdown(
+    sweep: &RobustnessSweep,
+    track: Option<&Track>,
+    results: &[SweepResult],
+) -> String {
     let names = sweep.names();
     let mut md = format!(
         "# Robustness sweep\n\n{} episodes per controller and level, the same starts and the same perturbation draws for every controller (seed {}). Pass rates with Wilson 95 % intervals.\n\n",
         sweep.episodes, sweep.seed
     );
+    if let Some(track) = track {
+        let _ = writeln!(
+            md,
+            "Track {}: an episode passes when every gate is passed; every pendulum gate of the track gets the scaled cord and damping, a sliding gate is unchanged.\n",
+            track.name
+        );
+    }
     if sweep.controllers.contains(&ControllerSpec::HeuristicTuned) {
         let _ = writeln!(
             md,
@@ -308,31 +485,19 @@ pub fn summary_markdown(sweep: &RobustnessSweep, results: &[SweepResult]) -> Str
         let _ = writeln!(md, "| level | {} |", names.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(names.len()));
         for (l, reps) in r.levels.iter().zip(&r.reports) {
-            let cells: Vec<String> = reps
-                .iter()
-                .map(|x| {
-                    format!(
-                        "{:.0} % [{:.0}, {:.0}]{}",
-                        100.0 * x.pass_rate,
-                        100.0 * x.pass_rate_ci95[0],
-                        100.0 * x.pass_rate_ci95[1],
-                        x.tuned_speed
-                            .map_or(String::new(), |v| format!(" (V = {v})"))
-                    )
-                })
-                .collect();
+            let cells: Vec<String> = reps.iter().map(SweepReport::cell).collect();
             let _ = writeln!(md, "| {l} | {} |", cells.join(" | "));
             if let Some((first, rest)) = reps.split_first() {
                 for other in rest {
-                    if other.pass_rate > first.pass_rate {
+                    if other.pass_rate() > first.pass_rate() {
                         not_better.push(format!(
                             "{} = {l}: {} {:.0} % vs {} {:.0} %{}",
                             r.key,
-                            other.name,
-                            100.0 * other.pass_rate,
-                            first.name,
-                            100.0 * first.pass_rate,
-                            if other.pass_rate_ci95[0] > first.pass_rate_ci95[1] {
+                            other.name(),
+                            100.0 * other.pass_rate(),
+                            first.name(),
+                            100.0 * first.pass_rate(),
+                            if other.pass_rate_ci95()[0] > first.pass_rate_ci95()[1] {
                                 " (the intervals do not overlap)"
                             } else {
                                 " (within the intervals)"

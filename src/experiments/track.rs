@@ -465,6 +465,8 @@ pub struct TrackEvaluation {
     pub policy: Option<TrackMlp>,
     /// How the simulated world differs from the MPC's model (nominal by default).
     pub perturbation: Perturbation,
+    /// How `heuristic:tuned` picks its `V`, on its own starts in this world.
+    pub tuning: super::tuning::TuningSettings,
 }
 
 /// The estimators a track evaluation's controllers run: the configuration's `[estimation]`,
@@ -548,6 +550,7 @@ pub fn fly_track_to_dir(
         method: cfg.collect.teacher.method,
         policy,
         perturbation: cfg.perturbation,
+        tuning: super::tuning::TuningSettings::default(),
     };
     if let Some(p) = &evaluation.policy {
         check_policy(p, track)?;
@@ -664,6 +667,12 @@ pub fn run_track_evaluation(
     if let Some(p) = &evaluation.policy {
         check_policy(p, track)?;
     }
+    if evaluation
+        .controllers
+        .contains(&ControllerSpec::HeuristicTuned)
+    {
+        evaluation.tuning.validate()?;
+    }
     for spec in &evaluation.controllers {
         if *spec != ControllerSpec::HeuristicTuned {
             track_policy(*spec, cfg.solver.clone(), evaluation, 1.0)?;
@@ -682,7 +691,7 @@ pub fn run_track_evaluation(
                     cfg,
                     track,
                     &evaluation.perturbation,
-                    &super::tuning::TuningSettings::default(),
+                    &evaluation.tuning,
                 )
             })?),
             _ => None,

@@ -13,6 +13,7 @@ use super::track::{
     collect_track, fly_track, mirrored_start, run_track_evaluation, track_markdown_table,
     track_sim, track_starts, TrackCollection, TrackControllerReport, TrackEvaluation,
 };
+use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::{commit_all, StagedFile};
 use crate::learn::track::train_track;
@@ -637,6 +638,7 @@ pub fn reproduce_track(
         method: run.teacher,
         policy: Some(policy.clone()),
         perturbation: Perturbation::default(),
+        tuning: TuningSettings::default(),
     };
     let mut evaluation = run_track_evaluation(cfg, track, &base, progress)?;
     if scale.search_episodes > 0 {

@@ -1,0 +1,118 @@
+#!/usr/bin/env python3
+"""Prints the README's track results (section "Tracks of gates") from the results.json of a
+`highmpc reproduce --track` run committed in docs/results, so that every number in it is the
+committed JSON's:
+
+    python3 tools/track_table.py [docs/results/reproduce_mg2_gradient.json]
+
+The JSON is the run's `results.json`, copied as it was written (`reproduce --track mg2
+--teacher gradient`, full scale). Standard library only.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT = ROOT / "docs/results/reproduce_mg2_gradient.json"
+
+
+class Invalid(Exception):
+    pass
+
+
+def need(d, where, *keys):
+    missing = [k for k in keys if k not in d]
+    if missing:
+        raise Invalid(f"{where}: missing field(s) {', '.join(missing)}")
+
+
+def check(d):
+    need(d, "results", "track", "seed", "teacher", "threads", "quick", "timings_s", "collection", "evaluation", "paired", "high_search_every")
+    need(d["timings_s"], "timings_s", "total_s", "collect_s", "evaluation_s")
+    need(d["collection"], "collection", "episodes", "samples")
+    if not d["evaluation"]:
+        raise Invalid("evaluation: no controllers")
+    for i, c in enumerate(d["evaluation"]):
+        where = f"evaluation[{i}]"
+        need(c, where, "name", "episodes", "all_gates_passed", "pass_rate", "pass_rate_ci95", "gates", "failures")
+        if c["episodes"] < 1 or abs(c["pass_rate"] - c["all_gates_passed"] / c["episodes"]) > 1e-12:
+            raise Invalid(f"{where}: pass_rate {c['pass_rate']} is not all_gates_passed / episodes")
+        for g in c["gates"]:
+            need(g, f"{where}.gates[{g.get('gate', '?')}]", "gate", "pass_rate")
+            if g["pass_rate"] + 1e-12 < c["pass_rate"]:
+                raise Invalid(f"{where}: gate {g['gate']} passed less often than all gates")
+
+
+def pct(x):
+    return f"{100 * x:.1f} %"
+
+
+def label(c, d):
+    name = c["name"]
+    if name == "high-search":
+        return f"high-search (the teacher online every {d['high_search_every']} steps, the first {c['episodes']} starts)"
+    if name == "heuristic":
+        return "heuristic (t_i = path length to gate i / 3 m/s)"
+    if name.startswith("heuristic:tuned"):
+        return f"{name} (tuned on starts of its own)"
+    return name
+
+
+def pvalue(p):
+    return f"{p:.2g}"
+
+
+def render(d, name):
+    t = d["timings_s"]
+    first = d["evaluation"][0]
+    scale = "quick" if d["quick"] else "full scale"
+    lines = [
+        f"`highmpc reproduce --track {d['track']} --teacher {d['teacher']}` ({scale}, seed {d['seed']}, "
+        f"{d['threads']} threads; `docs/results/{name}`): {t['total_s']:.0f} s end to end, of which "
+        f"the collection {t['collect_s']:.0f} s ({d['collection']['episodes']} episodes, "
+        f"{d['collection']['samples']} samples) and the evaluation {t['evaluation_s']:.0f} s. From "
+        f"{first['episodes']} random starts (evaluation seed {d['seed']}), the same for every controller, "
+        "all gates passed:",
+        "",
+    ]
+    gates = len(first["gates"])
+    head = "| controller | all gates [Wilson 95 %] | " + " | ".join(f"gate {g}" for g in range(gates)) + " | failed steps |"
+    lines += [head, "|---|---|" + "---|" * gates + "---|"]
+    for c in d["evaluation"]:
+        lo, hi = c["pass_rate_ci95"]
+        cells = [label(c, d), f"{pct(c['pass_rate'])} [{100 * lo:.1f}, {100 * hi:.1f}]"]
+        cells += [pct(g["pass_rate"]) for g in c["gates"]]
+        cells.append(str(c["failures"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    pairs = [p for p in d["paired"] if p["first"] == first["name"]]
+    if pairs:
+        parts = [
+            f"{p['second']} {p['only_first_passed']} / {p['only_second_passed']} (p {pvalue(p['p_value'])})"
+            for p in pairs
+        ]
+        lines += [
+            "",
+            f"Start by start against {first['name']} (starts only it passed / only the other passed, "
+            "exact McNemar p): " + "; ".join(parts) + ".",
+        ]
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("json", nargs="?", default=str(DEFAULT))
+    a = ap.parse_args()
+    path = Path(a.json)
+    try:
+        d = json.loads(path.read_text())
+        check(d)
+    except (OSError, json.JSONDecodeError, Invalid) as e:
+        print(f"track_table.py: {path}: {e}", file=sys.stderr)
+        sys.exit(1)
+    print(render(d, path.name))
+
+
+if __name__ == "__main__":
+    main()
