@@ -551,3 +551,55 @@ fn the_track_sweep_flies_evals_starts_and_the_gate_estimator_recovers_a_longer_c
     assert!(!out.join("bad").exists());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_shards_of_a_track_collection_are_the_whole_run() {
+    // `collect --track --shard I/K`: the K files, read as `train --track --data` reads a
+    // folder, are the single-machine run's rows in its order (so they train to the same
+    // policy); each episode is in exactly one shard.
+    use highmpc::experiments::track::read_track_dir;
+    let root = std::env::temp_dir().join(format!("highmpc-track-shards-{}", std::process::id()));
+    let collect = |dir: &str, shard: &str| {
+        let out = root.join(dir);
+        let run = highmpc(
+            &[
+                "collect",
+                "--track",
+                "mg2",
+                "--episodes",
+                "3",
+                "--teacher",
+                "gradient",
+                "--seed",
+                "4",
+                "--quiet",
+                "--jobs",
+                "2",
+                "--shard",
+                shard,
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        out
+    };
+    let whole = read_track_dir(&collect("whole", "0/1"), 2).unwrap();
+    collect("shards", "1/2");
+    let shards = collect("shards", "0/2");
+    let merged = read_track_dir(&shards, 2).unwrap();
+    assert!(!whole.is_empty());
+    assert_eq!(merged, whole);
+    let first = highmpc::learn::track::TrackDataset::read_npz(
+        &shards.join("track-mg2-seed4-shard000of002.npz"),
+        2,
+    )
+    .unwrap();
+    assert!(first.episode.iter().all(|e| e % 2 == 0) && !first.is_empty());
+    let _ = std::fs::remove_dir_all(&root);
+}

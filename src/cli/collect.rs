@@ -5,13 +5,15 @@ use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
+use highmpc::experiments::track::TrackCollection;
 use highmpc::policy::SearchMethod;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct CollectArgs {
     /// Samples of the whole run (all shards together); each episode gives up to 150
-    /// [default: 40 000, or `collect.samples`].
+    /// [default: 40 000, or `collect.samples`]. With --track: as many episodes as that many
+    /// control steps fill (at least 3); an episode records its steps with a gate ahead.
     #[arg(long)]
     pub samples: Option<usize>,
     /// Output folder: one `.npz` per chunk of episodes plus `manifest-*.json`. Re-running the
@@ -25,7 +27,8 @@ pub struct CollectArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Produce only shard I of K (episodes e with e mod K = I), e.g. `--shard 3/8` for one task
-    /// of a job array; the union of the K shards equals the single-machine run.
+    /// of a job array; the union of the K shards equals the single-machine run (with --track:
+    /// DIR/track-NAME-seedS-shardIIIofKKK.npz; `train --track --data DIR` reads them all).
     #[arg(long, default_value = "0/1", value_parser = parse_shard)]
     pub shard: (usize, usize),
     /// The teacher's search at every step: `wml` (Algorithm 1) or `gradient` (gradient ascent
@@ -42,7 +45,7 @@ pub struct CollectArgs {
     /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode [n]).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
-    /// Episodes of a track collection (>= 3) [default: 48].
+    /// Episodes of a track collection (>= 3; all shards together) [default: 48].
     #[arg(long)]
     pub episodes: Option<usize>,
 }
@@ -79,20 +82,24 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(track) = &args.track {
-        if args.samples.is_some() || args.shard != (0, 1) {
+        if args.samples.is_some() && args.episodes.is_some() {
             return Err(super::CliError::input(
-                "--track collects whole episodes (--episodes) with the track's own teacher: \
-                 --samples and --shard are for the single gate",
+                "--samples and --episodes both set a track collection's length: give one",
             ));
         }
         let track = super::track::load_track(track)?;
-        let collection = highmpc::experiments::track::TrackCollection {
-            episodes: args.episodes.unwrap_or(48),
+        let episodes = match args.samples {
+            Some(n) => TrackCollection::episodes_for_samples(cfg, &track, n),
+            None => args.episodes.unwrap_or(48),
+        };
+        let collection = TrackCollection {
+            episodes,
             seed: args.seed,
             jobs: args.jobs,
             search_every: 1,
             search: highmpc::task::track::TrackSearchSettings::default(),
-            method: args.teacher.map_or(SearchMethod::Wml, Into::into),
+            method: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
+            shard: args.shard,
         };
         let progress = Terminal::new(args.quiet);
         let (path, samples) = highmpc::experiments::track::collect_track_to_dir(
@@ -103,9 +110,14 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             &progress,
         )
         .map_err(|e| experiment_error(e, super::track::flag_of))?;
-        let (episodes, name) = (collection.episodes, &track.name);
+        let (flown, name) = (collection.shard_episodes().len(), &track.name);
+        let (i, k) = collection.shard;
+        let of = match k {
+            1 => String::new(),
+            _ => format!(" (shard {i}/{k} of a run of {episodes})"),
+        };
         println!(
-            "{samples} samples from {episodes} episodes of track {name} -> {}",
+            "{samples} samples from {flown} episode(s) of track {name}{of} -> {}",
             path.display()
         );
         return Ok(());

@@ -43,6 +43,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "policy" => "--policy",
         "data" => "--data",
         "track" => "--track",
+        "shard" => "--shard",
         "scale" => "--collect-episodes, --epochs or --episodes",
         _ => return None,
     })

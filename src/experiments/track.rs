@@ -1028,6 +1028,37 @@ pub struct TrackCollection {
     pub search: TrackSearchSettings,
     /// How the teacher searches (Algorithm 1, or the gradient of the smooth reward).
     pub method: SearchMethod,
+    /// Only shard `I` of `K` (`(I, K)`): the episodes `e` with `e mod K = I`, each flown as in
+    /// the whole run, so the union of the `K` shards is the single-machine run. `(0, 1)`: all.
+    pub shard: (usize, usize),
+}
+
+impl TrackCollection {
+    /// The episodes a run of about `samples` samples flies on `track`: one per episode's worth
+    /// of control steps, rounded up (at least 3, for the split). A track episode records the
+    /// steps with a gate ahead, so the run records at most about `samples`.
+    pub fn episodes_for_samples(cfg: &Config, track: &Track, samples: usize) -> usize {
+        samples.div_ceil(track_sim(cfg, track).steps).max(3)
+    }
+
+    /// The episodes of this shard, in order (indices into the run's starts).
+    pub fn shard_episodes(&self) -> Vec<usize> {
+        let (i, k) = self.shard;
+        (0..self.episodes).filter(|e| e % k.max(1) == i).collect()
+    }
+
+    /// The file this shard's samples go to inside `dir`: `track-<name>-seed<S>.npz` for the
+    /// whole run, `track-<name>-seed<S>-shard<III>of<KKK>.npz` for one shard.
+    pub fn file_in(&self, dir: &std::path::Path, track: &Track) -> std::path::PathBuf {
+        let (i, k) = self.shard;
+        dir.join(match k {
+            1 => format!("track-{}-seed{}.npz", track.name, self.seed),
+            _ => format!(
+                "track-{}-seed{}-shard{i:03}of{k:03}.npz",
+                track.name, self.seed
+            ),
+        })
+    }
 }
 
 /// The starts of a track collection (stream 0: never an evaluation start).
@@ -1070,17 +1101,26 @@ pub fn collect_track(
     if collection.jobs == Some(0) {
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
+    let (shard, shards) = collection.shard;
+    if shards == 0 || shard >= shards {
+        return Err(ExperimentError::setting(
+            "shard",
+            format!("{shard}/{shards}"),
+            "I/K with K >= 1 and 0 <= I < K",
+        ));
+    }
     let starts = collection_starts(cfg, track, collection.seed, collection.episodes);
+    let episodes = collection.shard_episodes();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(collection.jobs.unwrap_or(0))
         .build()?;
     let m = track.gates_ahead;
-    progress.begin("collect", "episodes", starts.len() as u64);
+    progress.begin("collect", "episodes", episodes.len() as u64);
     let parts: Vec<TrackDataset> = pool.install(|| {
-        starts
+        episodes
             .par_iter()
-            .enumerate()
-            .map(|(i, start)| -> Result<TrackDataset, ExperimentError> {
+            .map(|&i| -> Result<TrackDataset, ExperimentError> {
+                let start = &starts[i];
                 let controller =
                     FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
                 let search = TrackSearchSettings {
@@ -1122,8 +1162,8 @@ pub fn collect_track(
     Ok(data)
 }
 
-/// Collects (see [`collect_track`]) and writes the samples to `out/track-<name>-seed<S>.npz`
-/// (atomically); returns the file and the number of samples.
+/// Collects (see [`collect_track`]) and writes the samples to [`TrackCollection::file_in`]
+/// `out` (atomically); returns the file and the number of samples.
 pub fn collect_track_to_dir(
     cfg: &Config,
     track: &Track,
@@ -1133,13 +1173,14 @@ pub fn collect_track_to_dir(
 ) -> Result<(std::path::PathBuf, usize), ExperimentError> {
     super::error::create_dir(out)?;
     let data = collect_track(cfg, track, collection, progress)?;
-    let path = out.join(format!("track-{}-seed{}.npz", track.name, collection.seed));
+    let path = collection.file_in(out, track);
     data.write_npz(&path).map_err(ExperimentError::WriteData)?;
     Ok((path, data.len()))
 }
 
 /// Reads every `*.npz` directly inside `dir` (sorted by name) as track samples with `m` gates
-/// ahead, concatenated.
+/// ahead, concatenated; the shards of one run (`…-shard<I>of<K>.npz` of one stem) are merged in
+/// episode order, so that they train exactly as the single-machine run's file.
 pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, ExperimentError> {
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| {
@@ -1156,9 +1197,26 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
             "a folder with .npz files from `collect --track`",
         ));
     }
+    let run_of = |p: &std::path::Path| {
+        let name = p
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        name.rfind("-shard").map(|at| name[..at].to_string())
+    };
     let mut all = TrackDataset::new(m);
-    for f in &files {
-        all.extend(&TrackDataset::read_npz(f, m)?);
+    let mut shards = TrackDataset::new(m);
+    for (k, f) in files.iter().enumerate() {
+        let run = run_of(f);
+        let data = TrackDataset::read_npz(f, m)?;
+        match &run {
+            None => all.extend(&data),
+            Some(_) => shards.extend(&data),
+        }
+        // The last shard of its run: its shards' rows in episode order.
+        if run.is_some() && files.get(k + 1).map(|g| run_of(g)) != Some(run) {
+            all.extend(&shards.in_episode_order());
+            shards = TrackDataset::new(m);
+        }
     }
     Ok(all)
 }

@@ -539,9 +539,10 @@ pub fn reproduce_track(
         search_every: 1,
         search: settings.clone(),
         method: run.teacher,
+        shard: (0, 1),
     };
     let data = collect_track(cfg, track, &collection, progress)?;
-    let data_path = out.join(format!("data/track-{}-seed{}.npz", track.name, run.seed));
+    let data_path = collection.file_in(&out.join("data"), track);
     create_dir(&out.join("data"))?;
     data.write_npz(&data_path)?;
     let collect_s = t.elapsed().as_secs_f64();

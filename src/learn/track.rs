@@ -158,6 +158,22 @@ impl TrackDataset {
         out
     }
 
+    /// The rows in episode order, each episode's in the order recorded (a stable sort): the
+    /// shards of a run, read one after another, become the whole run's rows.
+    pub fn in_episode_order(&self) -> TrackDataset {
+        let mut rows: Vec<usize> = (0..self.len()).collect();
+        rows.sort_by_key(|&r| self.episode[r]);
+        let (i, o) = (self.inputs(), self.outputs);
+        let mut out = TrackDataset::new(o);
+        for r in rows {
+            out.obs.extend_from_slice(&self.obs[r * i..(r + 1) * i]);
+            out.t_tra.extend_from_slice(&self.t_tra[r * o..(r + 1) * o]);
+            out.gates.push(self.gates[r]);
+            out.episode.push(self.episode[r]);
+        }
+        out
+    }
+
     /// Appends another dataset's rows (of the same `m`).
     pub fn extend(&mut self, other: &TrackDataset) {
         self.obs.extend_from_slice(&other.obs);
