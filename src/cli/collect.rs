@@ -1,12 +1,11 @@
 //! `highmpc collect`: Algorithm 2's data collection, parallel, sharded and resumable.
 
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, CliResult};
+use super::{common_flag, experiment_error, CliResult, MethodArg};
 use highmpc::config::Config;
 use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
 use highmpc::experiments::track::TrackCollection;
-use highmpc::policy::SearchMethod;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -35,7 +34,7 @@ pub struct CollectArgs {
     /// of the smooth reward through the MPC's sensitivities; the manifest then compares its
     /// labels with Algorithm 1's on the checked steps) [default: `collect.teacher.method`].
     #[arg(long, value_enum)]
-    pub teacher: Option<TeacherArg>,
+    pub teacher: Option<MethodArg>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -48,22 +47,6 @@ pub struct CollectArgs {
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].
     #[arg(long)]
     pub episodes: Option<usize>,
-}
-
-/// The teacher's method on the command line.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TeacherArg {
-    Wml,
-    Gradient,
-}
-
-impl From<TeacherArg> for SearchMethod {
-    fn from(t: TeacherArg) -> Self {
-        match t {
-            TeacherArg::Wml => SearchMethod::Wml,
-            TeacherArg::Gradient => SearchMethod::Gradient,
-        }
-    }
 }
 
 /// Parses `I/K`.

@@ -10,11 +10,6 @@ use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
 use std::path::{Path, PathBuf};
 
-pub fn parse_controller(s: &str) -> Result<ControllerSpec, String> {
-    s.parse()
-        .map_err(|e: highmpc::experiments::eval::ParseControllerError| e.to_string())
-}
-
 #[derive(clap::Args)]
 pub struct EvalArgs {
     /// Trained policy (safetensors from `train`); needed by the `high-mlp` controller.
@@ -31,7 +26,7 @@ pub struct EvalArgs {
     /// countdown:T (T within [0, 2·horizon·dt]), heuristic[:V] (t_tra = distance / V, V in m/s,
     /// default 3), heuristic:tuned (V chosen on tuning starts of their own, in the same world).
     /// Default: high-mlp (with --policy), standard, countdown:1 and heuristic:tuned.
-    #[arg(long = "controller", value_parser = parse_controller)]
+    #[arg(long = "controller")]
     pub controllers: Vec<ControllerSpec>,
     /// Worker threads (default: all cores); results do not depend on it, timings do.
     #[arg(long)]
@@ -41,7 +36,7 @@ pub struct EvalArgs {
     /// obs_noise_pos [m], obs_noise_vel [m/s], obs_noise_att [rad], gate_length_scale,
     /// gate_damping_scale, wind [m/s²]. Overrides the configuration's `[perturbation]`; the
     /// same draws for every controller.
-    #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = parse_perturb)]
+    #[arg(long = "perturb", value_name = "KEY=VALUE", value_parser = highmpc::task::perturbation::parse_assignment)]
     pub perturb: Vec<(String, f64)>,
     /// Fly a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc track`)
     /// instead of the single gate: controllers high-mlp (--policy: the policy file of `train --track`),
@@ -128,18 +123,6 @@ pub fn estimation_config(cfg: &Config, args: &EstimationArgs) -> Result<Config, 
     cfg.validate()
         .map_err(|e| CliError::input(format!("--compensate-delay: {e}")))?;
     Ok(cfg)
-}
-
-/// Parses `KEY=VALUE` (the key is checked against the perturbation's fields later).
-fn parse_perturb(s: &str) -> Result<(String, f64), String> {
-    let (k, v) = s
-        .split_once('=')
-        .ok_or_else(|| format!("`{s}`: expected KEY=VALUE, e.g. thrust_scale=0.9"))?;
-    let v: f64 = v
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: the value `{v}` is not a number"))?;
-    Ok((k.trim().to_string(), v))
 }
 
 /// The configuration with `--perturb` applied and checked (errors name `perturbation.KEY`).
@@ -237,7 +220,7 @@ pub struct FlyArgs {
     pub policy: Option<PathBuf>,
     /// Controller: high-mlp (default with --policy), high-search, standard (default without),
     /// heuristic[:V], countdown:T.
-    #[arg(long, value_parser = parse_controller)]
+    #[arg(long)]
     pub controller: Option<ControllerSpec>,
     /// Random start from this seed (docs/problem.md §4's distribution): episode 0 of `eval
     /// --seed S`, or the one --episode names, with its start and its perturbation's draws.

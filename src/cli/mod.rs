@@ -43,6 +43,24 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// A search method on the command line (`search --method`, `collect`/`reproduce --teacher`).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    /// Algorithm 1 (reward-weighted maximum likelihood).
+    Wml,
+    /// Gradient ascent of the smooth reward through the MPC's sensitivities.
+    Gradient,
+}
+
+impl From<MethodArg> for highmpc::policy::SearchMethod {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Wml => Self::Wml,
+            MethodArg::Gradient => Self::Gradient,
+        }
+    }
+}
+
 /// High-MPC: learning high-level policies for model predictive control (Song & Scaramuzza,
 /// IROS 2020) — a fast NMPC for a quadrotor flying through a swinging gate.
 #[derive(Parser)]
@@ -75,7 +93,8 @@ enum Command {
     /// Algorithm 1: learn the traversal time at one start by reward-weighted policy search.
     Search(search::SearchArgs),
     /// Algorithm 2's data collection: Algorithm 1 at every step of random episodes, in
-    /// parallel, sharded (--shard I/K) and resumable, into .npz files numpy loads.
+    /// parallel, sharded (--shard I/K) and resumable, into .npz files numpy loads; on a
+    /// track with --track.
     Collect(collect::CollectArgs),
     /// Closed-loop evaluation of controllers from the same random starts.
     Eval(eval::EvalArgs),
@@ -84,8 +103,9 @@ enum Command {
     /// The main job: Algorithm 1 figures, 40 000-sample collection, training, evaluation,
     /// example flights, and DIR/report.md.
     Reproduce(reproduce::ReproduceArgs),
-    /// Robustness sweep: high-mlp, standard and countdown:1 under each perturbation of the
-    /// simulated world (thrust, drag, delay, noise, the real gate, wind) over five levels.
+    /// Robustness sweep: high-mlp, standard, countdown:1 and heuristic:tuned under each
+    /// perturbation of the simulated world (thrust, drag, delay, noise, the real gate, wind)
+    /// over five levels, on the single gate or a track (--track).
     Robustness(robustness::RobustnessArgs),
     /// Difficulty map: high-search, standard, heuristic:tuned (re-tuned per cell) and high-mlp
     /// (--policy) over a grid of task parameters (configuration keys), one axis at a time.

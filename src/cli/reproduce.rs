@@ -21,7 +21,8 @@ pub struct ReproduceArgs {
     /// Seed of collection, training and evaluation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Override the number of collected samples (default 40 000, --quick 10 000).
+    /// Override the number of collected samples (default 40 000, --quick 10 000; with
+    /// --track, the episodes that many control steps fill).
     #[arg(long)]
     pub samples: Option<usize>,
     /// Override the training epochs (default 1000, also with --quick).
@@ -34,14 +35,14 @@ pub struct ReproduceArgs {
     /// (Algorithm 1) or `gradient` (gradient ascent through the MPC's sensitivities)
     /// [default: `collect.teacher.method`]. Recorded in the run's config.toml.
     #[arg(long, value_enum)]
-    pub teacher: Option<super::collect::TeacherArg>,
+    pub teacher: Option<super::MethodArg>,
     /// Reproduce on a track of gates instead (`mg2`, or a track file with two gates ahead):
     /// the search at the mirrored start (one start against several, the reward landscape),
     /// collection, training and the evaluation of high-mlp, high-search, standard, heuristic
     /// and heuristic:tuned, in its own report. Default scale: 64 collection episodes, 1000
     /// epochs, 500 evaluation episodes (20 for high-search, which searches every 5 steps);
-    /// --quick: 12, 300, 100 (4); --teacher sets the collection's teacher (default wml).
-    /// --samples is for the single gate.
+    /// --quick: 12, 300, 100 (4); --teacher sets the collection's teacher and high-search's
+    /// method; --samples N collects as many episodes as N control steps fill.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.
@@ -77,7 +78,7 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
             "highmpc reproduce{}{}",
             if args.quick { " --quick" } else { "" },
             match args.teacher {
-                Some(super::collect::TeacherArg::Gradient) => " --teacher gradient",
+                Some(super::MethodArg::Gradient) => " --teacher gradient",
                 _ => "",
             },
         ) + &args.estimation.flags(),
@@ -105,13 +106,15 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
              for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
         ));
     }
-    if args.samples.is_some() {
+    if args.samples.is_some() && args.collect_episodes.is_some() {
         return Err(super::CliError::input(
-            "reproduce --track collects whole episodes with the track's own teacher: use \
-             --collect-episodes N; --samples is for the single gate",
+            "--samples and --collect-episodes both set the track collection's length: give one",
         ));
     }
     let track = super::track::load_track(track)?;
+    let collect_episodes = (args.samples)
+        .map(|n| highmpc::experiments::track::TrackCollection::episodes_for_samples(cfg, &track, n))
+        .or(args.collect_episodes);
     let out = if args.out == std::path::Path::new("out/reproduce") {
         PathBuf::from(format!("out/reproduce-{}", track.name))
     } else {
@@ -123,18 +126,16 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
         quick: args.quick,
         jobs: args.jobs,
         seed: args.seed,
-        collect_episodes: args.collect_episodes,
+        collect_episodes,
         epochs: args.epochs,
         episodes: args.episodes,
-        teacher: args
-            .teacher
-            .map_or(highmpc::policy::SearchMethod::Wml, Into::into),
+        teacher: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
         invocation: format!(
             "highmpc reproduce --track {}{}{}",
             args.track.as_deref().unwrap_or_default(),
             if args.quick { " --quick" } else { "" },
             match args.teacher {
-                Some(super::collect::TeacherArg::Gradient) => " --teacher gradient",
+                Some(super::MethodArg::Gradient) => " --teacher gradient",
                 _ => "",
             }
         ),

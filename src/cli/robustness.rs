@@ -6,10 +6,8 @@ use super::progress::Terminal;
 use super::{common_flag, experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
-use highmpc::experiments::robustness::{
-    run_robustness, RobustnessSweep, SweepTask, DEFAULT_LEVELS,
-};
-use highmpc::experiments::tuning::{speed_grid, TuningSettings};
+use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepAxis, SweepTask};
+use highmpc::experiments::tuning::{SpeedGrid, TuningSettings};
 use std::path::PathBuf;
 
 /// The option that sets a field of the sweep.
@@ -30,7 +28,7 @@ pub struct RobustnessArgs {
     /// Controller (repeatable; as `eval --controller`). Default: high-mlp (with --policy),
     /// standard, countdown:1 (single gate only) and heuristic:tuned, tuned again in every
     /// world.
-    #[arg(long = "controller", value_parser = super::eval::parse_controller)]
+    #[arg(long = "controller")]
     pub controllers: Vec<ControllerSpec>,
     /// Sweep a track of gates instead of the single gate: a built-in (`single`, `mg2`) or a
     /// track file. An episode passes when every gate is; the controllers are high-mlp,
@@ -51,12 +49,12 @@ pub struct RobustnessArgs {
     #[arg(long, default_value_t = 20)]
     pub tuning_starts: usize,
     /// heuristic:tuned's candidate speeds as MIN:MAX:STEP in m/s.
-    #[arg(long, value_name = "MIN:MAX:STEP", default_value = "1:8:0.5", value_parser = parse_grid)]
-    pub tuning_grid: Grid,
+    #[arg(long, value_name = "MIN:MAX:STEP", default_value = "1:8:0.5")]
+    pub tuning_grid: SpeedGrid,
     /// Sweep only this perturbation (repeatable), at its default levels or at
     /// `KEY=L1,L2,…` (nominal first, so that it is flown once), e.g. `--sweep delay`
     /// `--sweep wind=0,1.5,3`. Default: all nine at five levels each.
-    #[arg(long, value_name = "KEY[=L1,L2,...]", value_parser = parse_sweep)]
+    #[arg(long, value_name = "KEY[=L1,L2,...]")]
     pub sweep: Vec<SweepAxis>,
     /// Seed of the starts and of the perturbations' draws [default: `eval.seed`].
     #[arg(long)]
@@ -73,72 +71,11 @@ pub struct RobustnessArgs {
     pub estimation: EstimationArgs,
 }
 
-/// One perturbation to sweep, at its default levels (`None`) or at these.
-#[derive(Clone, Debug)]
-pub struct SweepAxis {
-    key: String,
-    levels: Option<Vec<f64>>,
-}
-
-/// Parses `KEY` or `KEY=L1,L2,...`; the key must be one of the sweep's perturbations.
-fn parse_sweep(s: &str) -> Result<SweepAxis, String> {
-    let (key, levels) = match s.split_once('=') {
-        Some((k, l)) => (k.trim(), Some(l)),
-        None => (s.trim(), None),
-    };
-    let keys: Vec<&str> = DEFAULT_LEVELS.iter().map(|(k, _, _)| *k).collect();
-    if !keys.contains(&key) {
-        return Err(format!(
-            "`{key}`: not a perturbation of the sweep; expected one of {}",
-            keys.join(", ")
-        ));
-    }
-    let levels = levels
-        .map(|l| {
-            let v: Result<Vec<f64>, _> = l.split(',').map(|x| x.trim().parse::<f64>()).collect();
-            match v {
-                Ok(v) if !v.is_empty() && v.iter().all(|x| x.is_finite()) => Ok(v),
-                _ => Err(format!(
-                    "`{s}`: expected KEY=L1,L2,... with finite numbers, e.g. wind=0,1.5,3"
-                )),
-            }
-        })
-        .transpose()?;
-    Ok(SweepAxis {
-        key: key.to_string(),
-        levels,
-    })
-}
-
-/// A grid of speeds (a newtype: clap would read a `Vec` field as a repeated option).
-#[derive(Clone, Debug)]
-pub struct Grid(pub Vec<f64>);
-
-/// Parses `MIN:MAX:STEP` into the grid `MIN, MIN + STEP, …, MAX`.
-fn parse_grid(s: &str) -> Result<Grid, String> {
-    let parts: Vec<&str> = s.split(':').collect();
-    let nums: Result<Vec<f64>, _> = parts.iter().map(|p| p.trim().parse::<f64>()).collect();
-    match nums.as_deref() {
-        Ok(&[min, max, step]) if min > 0.0 && max >= min && step > 0.0 && max.is_finite() => {
-            Ok(Grid(speed_grid(min, max, step)))
-        }
-        _ => Err(format!(
-            "`{s}`: expected MIN:MAX:STEP in m/s with 0 < MIN <= MAX and STEP > 0, e.g. 1:8:0.5"
-        )),
-    }
-}
-
 pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
     let mut sweep = RobustnessSweep::new(args.episodes, args.seed.unwrap_or(cfg.eval.seed));
     sweep.jobs = args.jobs;
     if !args.sweep.is_empty() {
-        sweep.levels = (args.sweep.iter())
-            .filter_map(|a| {
-                let (key, levels, label) = DEFAULT_LEVELS.iter().find(|(k, _, _)| *k == a.key)?;
-                let levels = a.levels.clone().unwrap_or_else(|| levels.to_vec());
-                Some((key.to_string(), levels, label.to_string()))
-            })
-            .collect();
+        sweep.levels = args.sweep.iter().map(SweepAxis::levels).collect();
     }
     sweep.tuning = TuningSettings {
         grid: args.tuning_grid.0.clone(),

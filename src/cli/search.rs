@@ -48,7 +48,7 @@ pub struct SearchArgs {
     /// gradient from the MPC's sensitivities: a few solves instead of hundreds; the Algorithm 1
     /// options do not apply).
     #[arg(long, value_enum, default_value = "wml")]
-    method: MethodArg,
+    method: super::MethodArg,
     /// Search on a track of gates (a built-in one, `mg2`, or a TOML track file; see `highmpc
     /// track`): multi-start Algorithm 1 (or, with --method gradient, gradient ascent through the
     /// sensitivities) over one traversal time per gate ahead, from the
@@ -63,12 +63,6 @@ pub struct SearchArgs {
     /// into this folder.
     #[arg(long)]
     plot: Option<PathBuf>,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum MethodArg {
-    Wml,
-    Gradient,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -105,7 +99,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             seed: args.seed.unwrap_or(0),
             ..TrackSearchSettings::default()
         };
-        if args.method == MethodArg::Gradient {
+        if args.method == super::MethodArg::Gradient {
             let out = track_gradient_search_at(cfg, &track, &start, &settings)
                 .map_err(|e| experiment_error(e, super::track::flag_of))?;
             match args.json {
@@ -148,7 +142,7 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         None => search.reward,
     };
     search.learn_alpha = args.learn_alpha;
-    if args.method == MethodArg::Gradient {
+    if args.method == super::MethodArg::Gradient {
         if args.plot.is_some() {
             return Err(CliError::input(
                 "--plot draws Algorithm 1's learning curves: it needs --method wml",

@@ -133,20 +133,10 @@ fn train_track(
     )
     .map_err(|e| experiment_error(e, super::track::flag_of))?;
     if let Some(r) = &policy.record {
-        let rmse: Vec<String> = r.test_rmse.iter().map(|v| format!("{v:.3}")).collect();
-        let std: Vec<String> = r.test_label_std.iter().map(|v| format!("{v:.3}")).collect();
         println!(
-            "track {}: {} training / {} validation / {} test samples ({} of them mirror images), \
-             best epoch {}, test RMSE per gate [{}] s (label std [{}] s), {:.0} s -> {}",
+            "track {}: {} -> {}",
             track.name,
-            r.n_train,
-            r.n_validation,
-            r.n_test,
-            r.mirror_images,
-            r.best_epoch,
-            rmse.join(", "),
-            std.join(", "),
-            r.seconds,
+            r.summary(),
             args.out.display()
         );
     }

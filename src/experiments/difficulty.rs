@@ -19,7 +19,7 @@ use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluat
 use super::eval::{Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, PairedComparison};
-use super::tuning::{speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
+use super::tuning::{parse_speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
 use crate::config::{Config, ConfigError};
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
@@ -298,22 +298,6 @@ fn set(slot: &mut toml::Value, value: AxisValue) -> Result<(), String> {
         }
     }
     Ok(())
-}
-
-/// Parses `MIN:MAX:STEP` into the speed grid `MIN, MIN + STEP, …, MAX` of the tuned rule
-/// (setting `tuning.grid` in errors).
-pub fn parse_speed_grid(s: &str) -> Result<Vec<f64>, ExperimentError> {
-    let nums: Result<Vec<f64>, _> = s.split(':').map(|p| p.trim().parse::<f64>()).collect();
-    match nums.as_deref() {
-        Ok(&[min, max, step]) if min > 0.0 && max >= min && step > 0.0 && max.is_finite() => {
-            Ok(speed_grid(min, max, step))
-        }
-        _ => Err(ExperimentError::setting(
-            "tuning.grid",
-            s,
-            "MIN:MAX:STEP in m/s with 0 < MIN <= MAX and STEP > 0, e.g. 1:8:0.5",
-        )),
-    }
 }
 
 /// What to map.

@@ -62,6 +62,62 @@ pub const DEFAULT_LEVELS: [(&str, [f64; 5], &str); 9] = [
     ("wind", [0.0, 0.5, 1.0, 2.0, 3.0], "wind [m/s²]"),
 ];
 
+/// One perturbation to sweep, at its default levels ([`DEFAULT_LEVELS`]) or at given ones:
+/// `"delay".parse()`, `"wind=0,1.5,3".parse()`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepAxis {
+    /// The perturbation's key (one of [`DEFAULT_LEVELS`]).
+    pub key: String,
+    /// Its levels (`None`: the default ones).
+    pub levels: Option<Vec<f64>>,
+}
+
+impl SweepAxis {
+    /// `(key, levels, axis label)` as [`RobustnessSweep::levels`] holds them.
+    pub fn levels(&self) -> (String, Vec<f64>, String) {
+        let (key, levels, label) = DEFAULT_LEVELS
+            .iter()
+            .find(|(k, _, _)| *k == self.key)
+            .map_or((self.key.as_str(), &[][..], ""), |(k, l, d)| (k, &l[..], d));
+        let levels = self.levels.clone().unwrap_or_else(|| levels.to_vec());
+        (key.to_string(), levels, label.to_string())
+    }
+}
+
+impl std::str::FromStr for SweepAxis {
+    type Err = String;
+    /// `KEY` or `KEY=L1,L2,...`; the key must be one of [`DEFAULT_LEVELS`].
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (key, levels) = match s.split_once('=') {
+            Some((k, l)) => (k.trim(), Some(l)),
+            None => (s.trim(), None),
+        };
+        let keys: Vec<&str> = DEFAULT_LEVELS.iter().map(|(k, _, _)| *k).collect();
+        if !keys.contains(&key) {
+            return Err(format!(
+                "`{key}`: not a perturbation of the sweep; expected one of {}",
+                keys.join(", ")
+            ));
+        }
+        let levels = levels
+            .map(|l| {
+                let v: Result<Vec<f64>, _> =
+                    l.split(',').map(|x| x.trim().parse::<f64>()).collect();
+                match v {
+                    Ok(v) if !v.is_empty() && v.iter().all(|x| x.is_finite()) => Ok(v),
+                    _ => Err(format!(
+                        "`{s}`: expected KEY=L1,L2,... with finite numbers, e.g. wind=0,1.5,3"
+                    )),
+                }
+            })
+            .transpose()?;
+        Ok(SweepAxis {
+            key: key.to_string(),
+            levels,
+        })
+    }
+}
+
 /// What to sweep.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobustnessSweep {

@@ -119,6 +119,35 @@ pub fn speed_grid(min: f64, max: f64, step: f64) -> Vec<f64> {
     (0..=n).map(|i| min + i as f64 * step).collect()
 }
 
+/// Parses `MIN:MAX:STEP` into the speed grid `MIN, MIN + STEP, …, MAX` of the tuned rule
+/// (setting `tuning.grid` in errors).
+pub fn parse_speed_grid(s: &str) -> Result<Vec<f64>, ExperimentError> {
+    let nums: Result<Vec<f64>, _> = s.split(':').map(|p| p.trim().parse::<f64>()).collect();
+    match nums.as_deref() {
+        Ok(&[min, max, step]) if min > 0.0 && max >= min && step > 0.0 && max.is_finite() => {
+            Ok(speed_grid(min, max, step))
+        }
+        _ => Err(ExperimentError::setting(
+            "tuning.grid",
+            s,
+            "MIN:MAX:STEP in m/s with 0 < MIN <= MAX and STEP > 0, e.g. 1:8:0.5",
+        )),
+    }
+}
+
+/// A speed grid from `MIN:MAX:STEP` (an option's text: `"1:8:0.5".parse()`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpeedGrid(pub Vec<f64>);
+
+impl std::str::FromStr for SpeedGrid {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        parse_speed_grid(s)
+            .map(SpeedGrid)
+            .map_err(|e| e.to_string())
+    }
+}
+
 /// The tuning of one world.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TuningResult {

@@ -328,6 +328,31 @@ pub struct TrackTrainRecord {
     pub seconds: f64,
 }
 
+impl TrackTrainRecord {
+    /// One line: the split, the epoch kept, the test RMSE per gate against the labels' spread,
+    /// the wall time.
+    pub fn summary(&self) -> String {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        format!(
+            "{} training / {} validation / {} test samples ({} of them mirror images), best \
+             epoch {}, test RMSE per gate [{}] s (label std [{}] s), {:.0} s",
+            self.n_train,
+            self.n_validation,
+            self.n_test,
+            self.mirror_images,
+            self.best_epoch,
+            list(&self.test_rmse),
+            list(&self.test_label_std),
+            self.seconds
+        )
+    }
+}
+
 impl TrackMlp {
     /// Observation values it reads.
     pub fn inputs(&self) -> usize {

@@ -147,6 +147,19 @@ impl Perturbation {
     }
 }
 
+/// Parses `KEY=VALUE` (e.g. `thrust_scale=0.9`, an option's text); the key is checked by
+/// [`Perturbation::set`].
+pub fn parse_assignment(s: &str) -> Result<(String, f64), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected KEY=VALUE, e.g. thrust_scale=0.9"))?;
+    let v: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: the value `{v}` is not a number"))?;
+    Ok((k.trim().to_string(), v))
+}
+
 /// One episode's perturbed world: the plant's quadrotor and gate, the delay line, and the
 /// episode's random draws (wind direction, measurement noise).
 #[derive(Clone, Debug)]
