@@ -9,23 +9,12 @@ The JSON is the run's `results.json`, copied as it was written (`reproduce --tra
 --teacher gradient`, full scale). Standard library only.
 """
 
-import argparse
-import json
-import sys
 from pathlib import Path
+
+from _results import Invalid, need, main
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT / "docs/results/reproduce_mg2_gradient.json"
-
-
-class Invalid(Exception):
-    pass
-
-
-def need(d, where, *keys):
-    missing = [k for k in keys if k not in d]
-    if missing:
-        raise Invalid(f"{where}: missing field(s) {', '.join(missing)}")
 
 
 def check(d):
@@ -100,19 +89,5 @@ def render(d, name):
     return "\n".join(lines)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("json", nargs="?", default=str(DEFAULT))
-    a = ap.parse_args()
-    path = Path(a.json)
-    try:
-        d = json.loads(path.read_text())
-        check(d)
-    except (OSError, json.JSONDecodeError, Invalid) as e:
-        print(f"track_table.py: {path}: {e}", file=sys.stderr)
-        sys.exit(1)
-    print(render(d, path.name))
-
-
 if __name__ == "__main__":
-    main()
+    main(__doc__, DEFAULT, check, render)

@@ -475,7 +475,9 @@ def tune_heuristic(
     starts: int = 100,
     seed: int = 0,
     jobs: Optional[int] = None,
+    track: Optional[str] = None,
 ) -> Dict[str, Any]:
-    """The single gate's tuned rule: the speed V of t_tra = distance / V passing most often on
-    tuning starts of their own seed stream, in the configuration's world."""
+    """The tuned rule: the speed V of t_tra = distance / V passing most often on tuning starts
+    of their own seed stream, in the configuration's world; with ``track``, one V for the
+    track by its all-gates pass rate."""
     ...

@@ -651,16 +651,18 @@ impl Controller {
     }
 }
 
-/// `highmpc.tune_heuristic(config=None, grid=None, starts=100, seed=0, jobs=None)`: the tuned
-/// rule of the single gate (`heuristic:tuned`): the speed `V` of `t_tra = distance / V` that
-/// passes most often on `starts` tuning starts of their own seed stream (never an
+/// `highmpc.tune_heuristic(config=None, grid=None, starts=100, seed=0, jobs=None,
+/// track=None)`: the tuned rule (`heuristic:tuned`): the speed `V` of `t_tra = distance / V`
+/// that passes most often on `starts` tuning starts of their own seed stream (never an
 /// evaluation's), flown in the configuration's world (its `[perturbation]` and
 /// `[estimation]`); ties go to the smaller median miss, then the smaller `V`. `grid` is the
-/// candidate speeds [m/s] (default 1–8 in steps of 0.25). Returns a dict: `speed`,
-/// `pass_rate`, `grid`, `passes`, `median_miss_m`, `starts`, `seed`, `stream`; pass
-/// `controller=f"heuristic:{speed}"` to a `Controller`. Runs with the GIL released.
+/// candidate speeds [m/s] (default 1–8 in steps of 0.25). With `track` (a built-in name or a
+/// track file), one `V` for the track by its all-gates pass rate (`t_i` = the path length to
+/// gate `i` over `V`), as `eval --track --controller heuristic:tuned` tunes it. Returns a
+/// dict: `speed`, `pass_rate`, `grid`, `passes`, `median_miss_m`, `starts`, `seed`, `stream`;
+/// pass `controller=f"heuristic:{speed}"` to a `Controller`. Runs with the GIL released.
 #[pyfunction]
-#[pyo3(signature = (config = None, grid = None, starts = 100, seed = 0, jobs = None))]
+#[pyo3(signature = (config = None, grid = None, starts = 100, seed = 0, jobs = None, track = None))]
 pub fn tune_heuristic<'py>(
     py: Python<'py>,
     config: Option<&Bound<'_, PyAny>>,
@@ -668,8 +670,9 @@ pub fn tune_heuristic<'py>(
     starts: usize,
     seed: u64,
     jobs: Option<usize>,
+    track: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use highmpc::experiments::tuning::{tune_single_gate, TuningSettings};
+    use highmpc::experiments::tuning::{tune_single_gate, tune_track, TuningSettings};
     let cfg = self::config(config)?;
     let defaults = TuningSettings::default();
     let tuning = TuningSettings {
@@ -677,8 +680,14 @@ pub fn tune_heuristic<'py>(
         starts,
         seed,
     };
+    let track = track
+        .map(|t| Track::resolve(t).map_err(|e| value_error(format!("track: {e}"))))
+        .transpose()?;
     let r = py
-        .detach(|| tune_single_gate(&cfg, &tuning, jobs))
+        .detach(|| match &track {
+            None => tune_single_gate(&cfg, &tuning, jobs),
+            Some(track) => tune_track(&cfg, track, &tuning, jobs),
+        })
         .map_err(|e| value_error(e.to_string()))?;
     let d = PyDict::new(py);
     d.set_item("speed", r.speed)?;

@@ -821,6 +821,16 @@ def test_the_tuned_rule_from_python():
         highmpc.Controller(controller="heuristic:tuned")
 
 
+def test_the_tuned_rule_on_a_track():
+    # One V for the whole track, the same for any thread count; 1 m/s is far too slow for
+    # mg2's gates.
+    a = highmpc.tune_heuristic(grid=[1.0, 3.0], starts=3, seed=2, jobs=2, track="mg2")
+    assert a == highmpc.tune_heuristic(grid=[1.0, 3.0], starts=3, seed=2, jobs=1, track="mg2")
+    assert a["speed"] == 3.0 and a["passes"][1] > a["passes"][0]
+    with pytest.raises(ValueError, match="track"):
+        highmpc.tune_heuristic(starts=1, track="no-such-track")
+
+
 def test_one_policy_file_for_any_number_of_gates_ahead(tmp_path):
     # A track policy (m = 2 gates ahead: 18 inputs, 2 outputs) is the same file format as the
     # single gate's, written by the same native writer; the controller checks the track.

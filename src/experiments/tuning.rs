@@ -329,6 +329,23 @@ pub fn tune_single_gate(
     pool.install(|| tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, &|| {}))
 }
 
+/// [`tune_track_heuristic`] in `cfg`'s world (its `[perturbation]`) on a pool of `jobs`
+/// threads (`None`: all cores); the result does not depend on it.
+pub fn tune_track(
+    cfg: &Config,
+    track: &Track,
+    tuning: &TuningSettings,
+    jobs: Option<usize>,
+) -> Result<TuningResult, ExperimentError> {
+    if jobs == Some(0) {
+        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()?;
+    pool.install(|| tune_track_heuristic(cfg, track, &cfg.perturbation, tuning))
+}
+
 /// The `n` tuning starts of a track (the track's own sampling of `cfg`'s start distribution,
 /// [`TUNING_STREAM`] of `seed`).
 pub fn track_tuning_starts(
