@@ -164,6 +164,22 @@ pub(crate) fn write_err(
     }
 }
 
+/// Writes a run's files into `out` together: each staged beside its destination first, then
+/// all renamed into place, so that a failure leaves the previous run's files as they were.
+pub(crate) fn write_together(
+    out: &std::path::Path,
+    files: &[(&str, &[u8])],
+) -> Result<(), ExperimentError> {
+    let staged = files
+        .iter()
+        .map(|(name, bytes)| {
+            let path = out.join(name);
+            crate::io::StagedFile::stage(&path, bytes).map_err(write_err(&path))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    crate::io::commit_all(staged).map_err(write_err(out))
+}
+
 /// Creates an output folder (and its parents).
 pub(crate) fn create_dir(path: &std::path::Path) -> Result<(), ExperimentError> {
     std::fs::create_dir_all(path).map_err(|source| ExperimentError::CreateDir {

@@ -4,7 +4,7 @@
 
 use super::collect::CollectSettings;
 use super::collection::run_collection;
-use super::error::{create_dir, write_err, ExperimentError};
+use super::error::{create_dir, ExperimentError};
 use super::eval::{
     fly_and_record, markdown_table, run_evaluation, run_evaluation_with, ControllerSpec,
     Evaluation, FlightStart,
@@ -16,7 +16,6 @@ use super::stats::{paired_comparisons, paired_markdown};
 use super::train::{train_policy, Training};
 use super::tuning::{speed_grid, TuningSettings};
 use crate::config::Config;
-use crate::io::{commit_all, StagedFile};
 use crate::learn::{sidecar_path, TrainSettings};
 use crate::task::track::TrackMpc;
 use crate::task::{Case, DecisionKind, GateState};
@@ -554,17 +553,15 @@ pub fn reproduce(
         "timings_s": timings,
     });
     let text = serde_json::to_string_pretty(&results)?;
-    // The three files are staged first and committed together.
-    let stage = |name: &str, bytes: &[u8]| {
-        let path = out.join(name);
-        StagedFile::stage(&path, bytes).map_err(write_err(&path))
-    };
-    let files = [
-        stage("results.json", text.as_bytes())?,
-        stage("config.toml", cfg.to_toml().as_bytes())?,
-        stage("report.md", report.as_bytes())?,
-    ];
-    commit_all(files).map_err(write_err(out))?;
+    let toml = cfg.to_toml();
+    super::error::write_together(
+        out,
+        &[
+            ("results.json", text.as_bytes()),
+            ("config.toml", toml.as_bytes()),
+            ("report.md", report.as_bytes()),
+        ],
+    )?;
     Ok(ReproductionOutcome {
         out: out.to_path_buf(),
         report,

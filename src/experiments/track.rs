@@ -68,15 +68,17 @@ pub struct GateTraversal {
     pub plan_passes: bool,
 }
 
-/// The result of [`track_search_at`].
+/// The result of a track search at one start: [`track_search_at`] (Algorithm 1, `S` its
+/// [`MultiStartResult`]) or [`track_gradient_search_at`] (`S` its [`GradientResult`]).
 #[derive(Clone, Debug, serde::Serialize)]
-pub struct TrackSearchOutcome {
+pub struct TrackSearchOutcome<S = MultiStartResult> {
     /// The chosen traversal times, one per gate ahead \[s\].
     pub traversal_times: Vec<f64>,
-    /// Their reward (the paper's, summed over the gates).
+    /// Their reward (Algorithm 1: the paper's; the gradient method: the smooth one; summed
+    /// over the gates).
     pub reward: f64,
-    /// The multi-start search.
-    pub search: MultiStartResult,
+    /// The search itself (Algorithm 1's starts, or every evaluation of the gradient ascent).
+    pub search: S,
     /// Per gate ahead: how the plan at the chosen times meets it.
     pub gates: Vec<GateTraversal>,
     /// The heuristic's times (the starts are placed around them).
@@ -85,6 +87,40 @@ pub struct TrackSearchOutcome {
     pub solves: usize,
     /// Wall time \[ms\].
     pub wall_ms: f64,
+}
+
+/// The result of [`track_gradient_search_at`].
+pub type TrackGradientOutcome = TrackSearchOutcome<GradientResult>;
+
+/// What a track search at one start ends with: the cold plan at the chosen `times` and each
+/// gate's traversal metrics.
+#[allow(clippy::too_many_arguments)]
+fn planned_outcome<S>(
+    mpc: &mut TrackMpc,
+    solver: SolverSettings,
+    start: &(State, Vec<GateState>),
+    times: Vec<f64>,
+    reward: f64,
+    search: S,
+    heuristic_times: Vec<f64>,
+    (solves, wall_ms): (usize, f64),
+) -> Result<TrackSearchOutcome<S>, ExperimentError> {
+    let mut solver = mpc.solver(solver)?;
+    let weighting = TrackWeighting::High {
+        traversal_times: &times,
+        alpha: mpc.config().alpha,
+    };
+    mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
+    let gates = plan_traversals(mpc, &solver, &times);
+    Ok(TrackSearchOutcome {
+        traversal_times: times,
+        reward,
+        search,
+        gates,
+        heuristic_times,
+        solves,
+        wall_ms,
+    })
 }
 
 /// The track search at `start`: multi-start Algorithm 1 over the traversal times of the gates
@@ -109,42 +145,18 @@ pub fn track_search_at(
     let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
     let t0 = Instant::now();
     let result = track_search(&oracle, settings, &heuristic)?;
-    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut solver = mpc.solver(solver_settings)?;
-    let weighting = TrackWeighting::High {
-        traversal_times: &result.mu,
-        alpha: mpc.config().alpha,
-    };
-    mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
-    let gates = plan_traversals(&mpc, &solver, &result.mu);
-    Ok(TrackSearchOutcome {
-        traversal_times: result.mu.clone(),
-        reward: result.reward,
-        gates,
-        heuristic_times: heuristic,
-        solves: oracle.distinct_solves(),
-        wall_ms,
-        search: result,
-    })
-}
-
-/// The result of [`track_gradient_search_at`].
-#[derive(Clone, Debug)]
-pub struct TrackGradientOutcome {
-    /// The chosen traversal times, one per gate ahead \[s\].
-    pub traversal_times: Vec<f64>,
-    /// Their smooth reward (summed over the gates).
-    pub reward: f64,
-    /// Every evaluation of every start, and why the best start's ascent stopped.
-    pub search: GradientResult,
-    /// Per gate ahead: how the plan at the chosen times meets it.
-    pub gates: Vec<GateTraversal>,
-    /// The heuristic's times (the starts are placed around them).
-    pub heuristic_times: Vec<f64>,
-    /// MPC solves run (one per evaluation, plus cold restarts of failed ones).
-    pub solves: usize,
-    /// Wall time \[ms\].
-    pub wall_ms: f64,
+    let cost = (oracle.distinct_solves(), t0.elapsed().as_secs_f64() * 1e3);
+    let (times, reward) = (result.mu.clone(), result.reward);
+    planned_outcome(
+        &mut mpc,
+        solver_settings,
+        start,
+        times,
+        reward,
+        result,
+        heuristic,
+        cost,
+    )
 }
 
 /// The gradient track search at `start` ([`track_gradient_search`]: ascent of the smooth
@@ -163,23 +175,18 @@ pub fn track_gradient_search_at(
     let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
     let t0 = Instant::now();
     let result = track_gradient_search(&oracle, settings, &heuristic, COLD_GRADIENT_EVALUATIONS)?;
-    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut solver = mpc.solver(solver_settings)?;
-    let weighting = TrackWeighting::High {
-        traversal_times: &result.z,
-        alpha: mpc.config().alpha,
-    };
-    mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
-    let gates = plan_traversals(&mpc, &solver, &result.z);
-    Ok(TrackGradientOutcome {
-        traversal_times: result.z.clone(),
-        reward: result.reward,
-        gates,
-        heuristic_times: heuristic,
-        solves: oracle.solves(),
-        wall_ms,
-        search: result,
-    })
+    let cost = (oracle.solves(), t0.elapsed().as_secs_f64() * 1e3);
+    let (times, reward) = (result.z.clone(), result.reward);
+    planned_outcome(
+        &mut mpc,
+        solver_settings,
+        start,
+        times,
+        reward,
+        result,
+        heuristic,
+        cost,
+    )
 }
 
 impl TrackGradientOutcome {

@@ -4,7 +4,7 @@
 //! of `high-mlp`, `high-search`, `standard`, `heuristic` and `heuristic:tuned` from the same
 //! random starts, and flights through every gate.
 
-use super::error::{create_dir, write_err, ExperimentError};
+use super::error::{create_dir, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
 use super::figures::{track_flight, track_gates};
 use super::progress::Progress;
@@ -15,7 +15,6 @@ use super::track::{
 };
 use super::tuning::TuningSettings;
 use crate::config::Config;
-use crate::io::{commit_all, StagedFile};
 use crate::learn::track::train_track;
 use crate::plot::LearningCurve;
 use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, Landscape};
@@ -758,17 +757,16 @@ pub fn reproduce_track(
         "timings_s": timings,
     });
     let text = serde_json::to_string_pretty(&results)?;
-    let stage = |name: &str, bytes: &[u8]| {
-        let path = out.join(name);
-        StagedFile::stage(&path, bytes).map_err(write_err(&path))
-    };
-    let files = [
-        stage("results.json", text.as_bytes())?,
-        stage("config.toml", cfg.to_toml().as_bytes())?,
-        stage("track.toml", track.to_toml().as_bytes())?,
-        stage("report.md", report.as_bytes())?,
-    ];
-    commit_all(files).map_err(write_err(out))?;
+    let (cfg_toml, track_toml) = (cfg.to_toml(), track.to_toml());
+    super::error::write_together(
+        out,
+        &[
+            ("results.json", text.as_bytes()),
+            ("config.toml", cfg_toml.as_bytes()),
+            ("track.toml", track_toml.as_bytes()),
+            ("report.md", report.as_bytes()),
+        ],
+    )?;
     Ok(TrackReproductionOutcome {
         out: out.to_path_buf(),
         report,
