@@ -126,3 +126,42 @@ def test_the_track_table_names_what_is_missing_or_inconsistent(tmp_path, edit, m
     out = run_tool("track_table.py", str(p))
     assert out.returncode != 0 and out.stdout == ""
     assert message in out.stderr, out.stderr
+
+
+REPRODUCE_JSON = ROOT / "docs/results/reproduce.json"
+
+
+@pytest.mark.parametrize("part", ["algorithm1", "algorithm2"])
+def test_readme_reproduction_tables_are_the_committed_results_json(part):
+    out = run_tool("reproduce_table.py", str(REPRODUCE_JSON), "--part", part)
+    assert out.returncode == 0, out.stderr
+    begin, end = f"<!-- reproduce_table.py {part}: begin -->", f"<!-- reproduce_table.py {part}: end -->"
+    assert section("README.md", begin, end).strip() == out.stdout.strip()
+
+
+def test_the_reproduction_is_full_scale_and_its_controllers_flew_the_same_starts():
+    d = json.loads(REPRODUCE_JSON.read_text())
+    assert not d["quick"]
+    main = [c for c in d["evaluation"]["controllers"] if c["name"] != "high-search"]
+    assert len({c["episodes"] for c in main}) == 1
+    names = {c["name"] for c in main}
+    for p in d["evaluation"]["paired"]:
+        assert p["first"] in names and p["second"] in names and p["episodes"] == main[0]["episodes"]
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d["algorithm1"].pop("t_tra"), "algorithm1: missing field(s) t_tra"),
+        (lambda d: d["evaluation"]["controllers"][0]["failed_episodes"].append(10**6), "pass_rate"),
+        (lambda d: d["training"].pop("test_rmse_s"), "training: missing field(s) test_rmse_s"),
+    ],
+)
+def test_the_reproduction_table_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
+    d = json.loads(REPRODUCE_JSON.read_text())
+    edit(d)
+    p = tmp_path / "results.json"
+    p.write_text(json.dumps(d))
+    out = run_tool("reproduce_table.py", str(p))
+    assert out.returncode != 0 and out.stdout == ""
+    assert message in out.stderr, out.stderr
