@@ -15,6 +15,7 @@ fn flag_of(field: &str) -> Option<&'static str> {
     match field {
         "controller" => Some("--controller"),
         "policy" => Some("--policy"),
+        "sweep" => Some("--sweep"),
         f => common_flag(f),
     }
 }

@@ -347,7 +347,17 @@ pub fn run_robustness(
             .map_err(|e| ExperimentError::setting("perturbation", e, "a valid level"))?;
         Ok(c)
     };
-    for (key, levels, _) in &sweep.levels {
+    for (i, (key, levels, _)) in sweep.levels.iter().enumerate() {
+        if sweep.levels[..i].iter().any(|(k, _, _)| k == key) {
+            return Err(ExperimentError::setting(
+                "sweep",
+                key,
+                "each perturbation once (give all its levels in one KEY=L1,L2,...)",
+            ));
+        }
+        if levels.is_empty() {
+            return Err(ExperimentError::setting("sweep", key, "at least one level"));
+        }
         for &level in levels {
             let mut p = Perturbation::default();
             p.set(key, level)
