@@ -549,6 +549,28 @@ fn the_track_sweep_flies_evals_starts_and_the_gate_estimator_recovers_a_longer_c
         "{err}"
     );
     assert!(!out.join("bad").exists());
+    // So is a perturbation named twice.
+    let bad_out = out.join("bad");
+    let twice = highmpc(
+        &[
+            "robustness",
+            "--out",
+            bad_out.to_str().unwrap(),
+            "--controller",
+            "standard",
+            "--sweep",
+            "delay",
+            "--sweep",
+            "delay=0,0.02",
+        ],
+        None,
+    );
+    let err = String::from_utf8_lossy(&twice.stderr);
+    assert!(
+        !twice.status.success() && err.contains("--sweep delay"),
+        "{err}"
+    );
+    assert!(!bad_out.exists());
     let _ = std::fs::remove_dir_all(&out);
 }
 
