@@ -114,6 +114,8 @@ pub struct Solver<const NX: usize, const NU: usize> {
     sensitivity_ready: bool,
     /// The per-part clock of [`Solver::set_profiling`].
     prof: Profiler,
+    /// The subproblem of [`Solver::newton_subproblem`] in its public form (empty until then).
+    exported: (Vec<QpInterval<NX, NU>>, Vec<QpNode<NX>>),
 }
 
 impl<const NX: usize, const NU: usize> Solver<NX, NU> {
@@ -139,6 +141,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             solution_mu: None,
             sensitivity_ready: false,
             prof: Profiler::default(),
+            exported: (Vec::new(), Vec::new()),
         };
         s.resize(horizon);
         Ok(s)
@@ -375,14 +378,16 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     /// Model derivatives at the iterate; returns false on a non-finite value.
     fn evaluate<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>) -> bool {
         let model = ocp.model();
-        let (it, lin) = (&self.iterate, &mut self.lin);
+        let (it, lin, qp) = (&self.iterate, &mut self.lin, &mut self.qp);
         let mut finite = true;
+        // Straight into the QP's stages: the sweeps read `A`, `B` where the model wrote them.
+        qp.assembled = false;
         for k in 0..self.horizon {
-            lin.next[k] =
-                model.linearize_second_order(&it.x[k], &it.u[k], &it.lam[k + 1], &mut lin.der[k]);
+            let der = &mut qp.intervals[k].der;
+            lin.next[k] = model.linearize_second_order(&it.x[k], &it.u[k], &it.lam[k + 1], der);
             // One sum per stage: NaN and ±∞ propagate through it (so does an overflow, which is
             // as unusable), and a sum vectorises where per-entry tests do not.
-            finite &= stage_sum(&lin.next[k], &lin.der[k]).is_finite();
+            finite &= stage_sum(&lin.next[k], der).is_finite();
         }
         if let Some(cost) = ocp.cost() {
             let h = self.horizon;
@@ -443,7 +448,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
     fn kkt<M: DiscreteModel<NX, NU>>(&self, ocp: &Ocp<M, NX, NU>, mu: f64) -> (KktResiduals, f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
-        let (it, lin) = (&self.iterate, &self.lin);
+        let (it, lin, qp) = (&self.iterate, &self.lin, &self.qp);
         let h = self.horizon;
         let mut stat: f64 = 0.0;
         let mut defect: f64 = 0.0;
@@ -462,7 +467,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             // Bᵀλ and Aᵀλ by the unrolled kernel: nalgebra's `tr_mul`, bit for bit.
             let lam_next = &it.lam[k + 1].data.0[0];
             let mut g = 2.0 * ocp.input_weights()[k].component_mul(&e)
-                + SVector::from(kernels::tr_mul_vec(&lin.der[k].b.data.0, lam_next))
+                + SVector::from(kernels::tr_mul_vec(&qp.intervals[k].der.b.data.0, lam_next))
                 - zb[0]
                 + zb[1];
             if general {
@@ -524,13 +529,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         ocp: &Ocp<M, NX, NU>,
         k: usize,
     ) -> (f64, f64) {
-        let (it, lin) = (&self.iterate, &self.lin);
+        let (it, lin, qp) = (&self.iterate, &self.lin, &self.qp);
         let e = it.x[k] - ocp.state_refs()[k];
         let zb = &it.z_state[k];
         let mut g = 2.0 * ocp.state_weights()[k].component_mul(&e) - it.lam[k] - zb[0] + zb[1];
         if k < self.horizon {
             let lam_next = &it.lam[k + 1].data.0[0];
-            g += SVector::from(kernels::tr_mul_vec(&lin.der[k].a.data.0, lam_next));
+            g += SVector::from(kernels::tr_mul_vec(&qp.intervals[k].der.a.data.0, lam_next));
         }
         if ocp.cost().is_some() {
             g += lin.cost[k].gx;
@@ -582,12 +587,20 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
     }
 
-    /// Fills the QP data (Hessian blocks with barrier diagonal, gradients, linearised dynamics).
+    /// Fills the QP data (Hessian blocks with barrier diagonal, gradients, linearised dynamics)
+    /// from the derivatives in the stages, in place: `R_k` in `der.huu`, `Q_k` in `der.hxx`
+    /// ([`QpStage`](super::workspace::QpStage)), the same sums in the same order as a copy
+    /// would take. Once per evaluation of the model (a second call re-evaluates it first).
     #[inline(always)]
     fn build_qp<M: DiscreteModel<NX, NU>>(&mut self, ocp: &Ocp<M, NX, NU>, mu: f64) {
+        if self.qp.assembled {
+            debug_assert!(false, "the QP is assembled once per evaluation");
+            self.evaluate(ocp);
+        }
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let (it, lin, qp) = (&self.iterate, &self.lin, &mut self.qp);
+        qp.assembled = true;
         let h = self.horizon;
         let general = ocp.cost().is_some();
         // An unbounded group's barrier terms are exact zeros (still added: the same bits).
@@ -596,51 +609,52 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         for k in 0..=h {
             if k < h {
                 let st = &mut qp.intervals[k];
-                let der = &lin.der[k];
                 let wu = &ocp.input_weights()[k];
                 let (sigma, bgrad) = if bu {
                     it.z_input[k].barrier(&it.u[k], ulo, uhi, mu)
                 } else {
                     (SVector::zeros(), SVector::zeros())
                 };
-                st.a = der.a;
-                st.b = der.b;
                 st.d = lin.next[k] - it.x[k + 1];
-                st.r_mat = der.huu;
+                let r_mat = &mut st.der.huu;
                 for i in 0..NU {
-                    st.r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
+                    r_mat[(i, i)] += 2.0 * wu[i] + sigma[i];
                 }
-                st.s_mat = der.hxu.transpose();
+                st.s_mat = st.der.hxu.transpose();
                 st.r_vec = 2.0 * wu.component_mul(&(it.u[k] - ocp.input_refs()[k])) + bgrad;
                 if general {
                     let c = &lin.cost[k];
-                    st.r_mat += c.huu;
+                    st.der.huu += c.huu;
                     st.r_vec += c.gu;
                     // At k = 0 too: the sensitivity to x₀ moves dx₀ through this cross term.
                     st.s_mat += c.hxu.transpose();
                 }
             }
             if k > 0 {
-                let node = &mut qp.nodes[k];
                 let wx = &ocp.state_weights()[k];
                 let (sigma, bgrad) = if bx {
                     it.z_state[k].barrier(&it.x[k], xlo, xhi, mu)
                 } else {
                     (SVector::zeros(), SVector::zeros())
                 };
-                node.q_mat = if k < h {
-                    lin.der[k].hxx
+                // Q_k in interval k's `hxx`; the terminal node's in the node.
+                let q_mat = if k < h {
+                    &mut qp.intervals[k].der.hxx
                 } else {
-                    SMatrix::zeros()
+                    let q = &mut qp.nodes[h].q_mat;
+                    *q = SMatrix::zeros();
+                    q
                 };
                 for i in 0..NX {
-                    node.q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
+                    q_mat[(i, i)] += 2.0 * wx[i] + sigma[i];
                 }
+                if general {
+                    *q_mat += lin.cost[k].hxx;
+                }
+                let node = &mut qp.nodes[k];
                 node.q_vec = 2.0 * wx.component_mul(&(it.x[k] - ocp.state_refs()[k])) + bgrad;
                 if general {
-                    let c = &lin.cost[k];
-                    node.q_mat += c.hxx;
-                    node.q_vec += c.gx;
+                    node.q_vec += lin.cost[k].gx;
                 }
             }
         }
@@ -1054,9 +1068,18 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             return None;
         }
         let delta = self.newton_step(ocp, mu)?;
+        // The public form of the subproblem: `Q_k` from the stages.
+        let qp = &self.qp;
+        let (intervals, nodes) = &mut self.exported;
+        intervals.clear();
+        intervals.extend(qp.intervals.iter().map(|st| st.to_interval()));
+        nodes.clone_from(&qp.nodes);
+        for k in 1..self.horizon {
+            nodes[k].q_mat = qp.intervals[k].der.hxx;
+        }
         Some((
-            &self.qp.intervals,
-            &self.qp.nodes,
+            &self.exported.0,
+            &self.exported.1,
             delta,
             &self.step.dx,
             &self.step.du,

@@ -76,6 +76,93 @@ impl<const NX: usize> Default for QpNode<NX> {
     }
 }
 
+/// One interval's data as the sweeps read it, and the room for its factorisation: the public
+/// [`QpInterval`] (whose node Hessians are in the [`QpNode`]s), and the solver's own stage, which
+/// keeps the model's derivative blocks where the model wrote them (no copy into the QP).
+pub(crate) trait Stage<const NX: usize, const NU: usize> {
+    /// `A_k`.
+    fn a(&self) -> &SMatrix<f64, NX, NX>;
+    /// `B_k`.
+    fn b(&self) -> &SMatrix<f64, NX, NU>;
+    /// `d_k`.
+    fn d(&self) -> &SVector<f64, NX>;
+    /// `R_k`.
+    fn r_mat(&self) -> &SMatrix<f64, NU, NU>;
+    /// `S_k`.
+    fn s_mat(&self) -> &SMatrix<f64, NU, NX>;
+    /// `r_k`.
+    fn r_vec(&self) -> &SVector<f64, NU>;
+    /// `Q_k` of node `k` (the node of this interval's start, `0 < k < H`).
+    fn q_mat<'a>(&'a self, node: &'a QpNode<NX>) -> &'a SMatrix<f64, NX, NX>;
+    /// The factorisation: `(K_k, k_k, L_k)`.
+    fn factor(
+        &self,
+    ) -> (
+        &SMatrix<f64, NU, NX>,
+        &SVector<f64, NU>,
+        &SMatrix<f64, NU, NU>,
+    );
+    /// The factorisation, to write.
+    fn factor_mut(
+        &mut self,
+    ) -> (
+        &mut SMatrix<f64, NU, NX>,
+        &mut SVector<f64, NU>,
+        &mut SMatrix<f64, NU, NU>,
+    );
+}
+
+impl<const NX: usize, const NU: usize> Stage<NX, NU> for QpInterval<NX, NU> {
+    #[inline(always)]
+    fn a(&self) -> &SMatrix<f64, NX, NX> {
+        &self.a
+    }
+    #[inline(always)]
+    fn b(&self) -> &SMatrix<f64, NX, NU> {
+        &self.b
+    }
+    #[inline(always)]
+    fn d(&self) -> &SVector<f64, NX> {
+        &self.d
+    }
+    #[inline(always)]
+    fn r_mat(&self) -> &SMatrix<f64, NU, NU> {
+        &self.r_mat
+    }
+    #[inline(always)]
+    fn s_mat(&self) -> &SMatrix<f64, NU, NX> {
+        &self.s_mat
+    }
+    #[inline(always)]
+    fn r_vec(&self) -> &SVector<f64, NU> {
+        &self.r_vec
+    }
+    #[inline(always)]
+    fn q_mat<'a>(&'a self, node: &'a QpNode<NX>) -> &'a SMatrix<f64, NX, NX> {
+        &node.q_mat
+    }
+    #[inline(always)]
+    fn factor(
+        &self,
+    ) -> (
+        &SMatrix<f64, NU, NX>,
+        &SVector<f64, NU>,
+        &SMatrix<f64, NU, NU>,
+    ) {
+        (&self.gain, &self.feedforward, &self.chol)
+    }
+    #[inline(always)]
+    fn factor_mut(
+        &mut self,
+    ) -> (
+        &mut SMatrix<f64, NU, NX>,
+        &mut SVector<f64, NU>,
+        &mut SMatrix<f64, NU, NU>,
+    ) {
+        (&mut self.gain, &mut self.feedforward, &mut self.chol)
+    }
+}
+
 /// The recursion met an `R̄_k` that is not positive definite: the reduced Hessian is not.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct NotPositiveDefinite {
@@ -186,11 +273,20 @@ pub fn factorize<const NX: usize, const NU: usize>(
     nodes: &mut [QpNode<NX>],
     delta: f64,
 ) -> Result<(), NotPositiveDefinite> {
+    factorize_stages(intervals, nodes, delta)
+}
+
+/// [`factorize`] on any [`Stage`] (the solver's own stages).
+pub(crate) fn factorize_stages<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &mut [I],
+    nodes: &mut [QpNode<NX>],
+    delta: f64,
+) -> Result<(), NotPositiveDefinite> {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        fn wide<const NX: usize, const NU: usize>(
-            intervals: &mut [QpInterval<NX, NU>],
+        fn wide<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+            intervals: &mut [I],
             nodes: &mut [QpNode<NX>],
             delta: f64,
         ) -> Result<(), NotPositiveDefinite> {
@@ -205,8 +301,8 @@ pub fn factorize<const NX: usize, const NU: usize>(
 }
 
 #[inline(always)]
-fn factorize_impl<const NX: usize, const NU: usize>(
-    intervals: &mut [QpInterval<NX, NU>],
+fn factorize_impl<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &mut [I],
     nodes: &mut [QpNode<NX>],
     delta: f64,
 ) -> Result<(), NotPositiveDefinite> {
@@ -222,20 +318,22 @@ fn factorize_impl<const NX: usize, const NU: usize>(
         let next = &tail[0];
         let st = &mut intervals[k];
         let p = &next.p_mat.data.0;
-        let (a, b) = (&st.a.data.0, &st.b.data.0);
-        let pd = kernels::add_vec(&next.p_vec.data.0[0], &kernels::mul_vec(p, &st.d.data.0[0]));
+        let (a, b) = (&st.a().data.0, &st.b().data.0);
+        let pd = kernels::add_vec(
+            &next.p_vec.data.0[0],
+            &kernels::mul_vec(p, &st.d().data.0[0]),
+        );
         let pa = kernels::mul(p, a);
         let pb = kernels::mul(p, b);
         let bt = kernels::transpose(b);
         let rbar = kernels::add(
-            &kernels::add_diag(&st.r_mat.data.0, delta),
+            &kernels::add_diag(&st.r_mat().data.0, delta),
             &kernels::mul(&bt, &pb),
         );
-        let sbar = kernels::add(&st.s_mat.data.0, &kernels::mul(&bt, &pa));
-        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
+        let sbar = kernels::add(&st.s_mat().data.0, &kernels::mul(&bt, &pa));
+        let rhs = kernels::add_vec(&st.r_vec().data.0[0], &kernels::mul_vec(&bt, &pd));
         let l = cholesky(&SMatrix::from_data(ArrayStorage(rbar)))
             .ok_or(NotPositiveDefinite { interval: k })?;
-        st.chol = l;
         // K = −R̄⁻¹S̄, solved on the rows of S̄ (all NX columns at once, lane by lane).
         let sbar_t = kernels::transpose(&sbar);
         let mut k_t = chol_solve_rows(&l.data.0, &sbar_t);
@@ -244,17 +342,17 @@ fn factorize_impl<const NX: usize, const NU: usize>(
                 *v = -*v;
             }
         }
-        st.gain.data.0 = kernels::transpose(&k_t);
-        st.feedforward = -chol_solve(&l, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])));
+        let gain = kernels::transpose(&k_t);
+        let ff = -chol_solve(&l, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])));
         if k > 0 {
             let node = &mut head[k];
             let at = kernels::transpose(a);
             let pk = kernels::add(
                 &kernels::add(
-                    &kernels::add_diag(&node.q_mat.data.0, delta),
+                    &kernels::add_diag(&st.q_mat(node).data.0, delta),
                     &kernels::mul(&at, &pa),
                 ),
-                &kernels::mul(&sbar_t, &st.gain.data.0),
+                &kernels::mul(&sbar_t, &gain),
             );
             // Symmetrise: round-off would otherwise accumulate over the horizon.
             let pm = &mut node.p_mat.data.0;
@@ -265,9 +363,13 @@ fn factorize_impl<const NX: usize, const NU: usize>(
             }
             node.p_vec.data.0[0] = kernels::add_vec(
                 &kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd)),
-                &kernels::mul_vec(&sbar_t, &st.feedforward.data.0[0]),
+                &kernels::mul_vec(&sbar_t, &ff.data.0[0]),
             );
         }
+        let (g, f, c) = st.factor_mut();
+        *c = l;
+        g.data.0 = gain;
+        *f = ff;
     }
     Ok(())
 }
@@ -279,7 +381,7 @@ macro_rules! wide_or_baseline {
         #[cfg(target_arch = "x86_64")]
         {
             #[target_feature(enable = "avx2,fma")]
-            fn wide<const NX: usize, const NU: usize>($($arg: $ty),*) -> $ret {
+            fn wide<I: Stage<NX, NU>, const NX: usize, const NU: usize>($($arg: $ty),*) -> $ret {
                 $imp::<$($c),*>($($arg),*)
             }
             if crate::simd::avx2_fma() {
@@ -297,15 +399,23 @@ pub fn refactor_vectors<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],
 ) {
-    wide_or_baseline!(refactor_vectors_impl::<NX, NU>(
-        intervals: &mut [QpInterval<NX, NU>],
+    refactor_vectors_stages(intervals, nodes)
+}
+
+/// [`refactor_vectors`] on any [`Stage`].
+pub(crate) fn refactor_vectors_stages<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &mut [I],
+    nodes: &mut [QpNode<NX>],
+) {
+    wide_or_baseline!(refactor_vectors_impl::<I, NX, NU>(
+        intervals: &mut [I],
         nodes: &mut [QpNode<NX>]
     ) -> ())
 }
 
 #[inline(always)]
-fn refactor_vectors_impl<const NX: usize, const NU: usize>(
-    intervals: &mut [QpInterval<NX, NU>],
+fn refactor_vectors_impl<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &mut [I],
     nodes: &mut [QpNode<NX>],
 ) {
     let h = intervals.len();
@@ -316,22 +426,24 @@ fn refactor_vectors_impl<const NX: usize, const NU: usize>(
         let st = &mut intervals[k];
         let pd = kernels::add_vec(
             &next.p_vec.data.0[0],
-            &kernels::mul_vec(&next.p_mat.data.0, &st.d.data.0[0]),
+            &kernels::mul_vec(&next.p_mat.data.0, &st.d().data.0[0]),
         );
-        let bt = kernels::transpose(&st.b.data.0);
-        let rhs = kernels::add_vec(&st.r_vec.data.0[0], &kernels::mul_vec(&bt, &pd));
-        st.feedforward = -chol_solve(
-            &st.chol,
-            &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])),
-        );
+        let bt = kernels::transpose(&st.b().data.0);
+        let rhs = kernels::add_vec(&st.r_vec().data.0[0], &kernels::mul_vec(&bt, &pd));
+        let ff = {
+            let (_, _, chol) = st.factor();
+            -chol_solve(chol, &SMatrix::<f64, NU, 1>::from_data(ArrayStorage([rhs])))
+        };
+        *st.factor_mut().1 = ff;
         if k > 0 {
             // S̄ = −R̄ K, so S̄ᵀ k = −Kᵀ R̄ k.
-            let l = &st.chol.data.0;
-            let lt_k = kernels::mul_vec(&kernels::transpose(l), &st.feedforward.data.0[0]);
+            let (gain, _, chol) = st.factor();
+            let l = &chol.data.0;
+            let lt_k = kernels::mul_vec(&kernels::transpose(l), &ff.data.0[0]);
             let rbar_k = kernels::mul_vec(l, &lt_k);
             let node = &mut head[k];
-            let at = kernels::transpose(&st.a.data.0);
-            let kt = kernels::transpose(&st.gain.data.0);
+            let at = kernels::transpose(&st.a().data.0);
+            let kt = kernels::transpose(&gain.data.0);
             let q_at_pd = kernels::add_vec(&node.q_vec.data.0[0], &kernels::mul_vec(&at, &pd));
             let kt_r = kernels::mul_vec(&kt, &rbar_k);
             let pv = &mut node.p_vec.data.0[0];
@@ -352,8 +464,20 @@ pub fn solve_forward<const NX: usize, const NU: usize>(
     du: &mut [SVector<f64, NU>],
     lam: &mut [SVector<f64, NX>],
 ) {
-    wide_or_baseline!(solve_forward_impl::<NX, NU>(
-        intervals: &[QpInterval<NX, NU>],
+    solve_forward_stages(intervals, nodes, dx0, dx, du, lam)
+}
+
+/// [`solve_forward`] on any [`Stage`].
+pub(crate) fn solve_forward_stages<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &[I],
+    nodes: &[QpNode<NX>],
+    dx0: &SVector<f64, NX>,
+    dx: &mut [SVector<f64, NX>],
+    du: &mut [SVector<f64, NU>],
+    lam: &mut [SVector<f64, NX>],
+) {
+    wide_or_baseline!(solve_forward_impl::<I, NX, NU>(
+        intervals: &[I],
         nodes: &[QpNode<NX>],
         dx0: &SVector<f64, NX>,
         dx: &mut [SVector<f64, NX>],
@@ -363,8 +487,8 @@ pub fn solve_forward<const NX: usize, const NU: usize>(
 }
 
 #[inline(always)]
-fn solve_forward_impl<const NX: usize, const NU: usize>(
-    intervals: &[QpInterval<NX, NU>],
+fn solve_forward_impl<I: Stage<NX, NU>, const NX: usize, const NU: usize>(
+    intervals: &[I],
     nodes: &[QpNode<NX>],
     dx0: &SVector<f64, NX>,
     dx: &mut [SVector<f64, NX>],
@@ -376,16 +500,14 @@ fn solve_forward_impl<const NX: usize, const NU: usize>(
     dx[0] = *dx0;
     for (k, st) in intervals.iter().enumerate() {
         let x = dx[k].data.0[0];
-        let u = kernels::add_vec(
-            &kernels::mul_vec(&st.gain.data.0, &x),
-            &st.feedforward.data.0[0],
-        );
+        let (gain, ff, _) = st.factor();
+        let u = kernels::add_vec(&kernels::mul_vec(&gain.data.0, &x), &ff.data.0[0]);
         du[k].data.0[0] = u;
         let ax_bu = kernels::add_vec(
-            &kernels::mul_vec(&st.a.data.0, &x),
-            &kernels::mul_vec(&st.b.data.0, &u),
+            &kernels::mul_vec(&st.a().data.0, &x),
+            &kernels::mul_vec(&st.b().data.0, &u),
         );
-        let xn = kernels::add_vec(&ax_bu, &st.d.data.0[0]);
+        let xn = kernels::add_vec(&ax_bu, &st.d().data.0[0]);
         dx[k + 1].data.0[0] = xn;
         let node = &nodes[k + 1];
         lam[k + 1].data.0[0] = kernels::add_vec(

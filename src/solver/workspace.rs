@@ -5,20 +5,20 @@
 //! changes); an iteration only overwrites fixed-size stage blocks.
 
 use super::bounds::{self, Bounds};
-use super::riccati::{self, NotPositiveDefinite, QpInterval, QpNode};
+use super::riccati::{self, NotPositiveDefinite, QpInterval, QpNode, Stage};
 use crate::model::StepDerivatives;
 use crate::ocp::CostDerivatives;
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 /// Below this, a decayed regularisation is dropped and δ = 0 is tried first again.
 const REGULARIZATION_RETRY_ZERO: f64 = 1e-3;
 
-/// The model at the iterate: one step's derivatives per interval and the successor states
-/// `F(x_k, u_k)` (whose difference with `x_{k+1}` is the dynamics defect).
+/// The model at the iterate besides its derivative blocks (which are in the
+/// [`RiccatiWorkspace`]'s stages, where the sweeps read them): the successor states
+/// `F(x_k, u_k)` (whose difference with `x_{k+1}` is the dynamics defect) and the general
+/// cost's derivatives.
 #[derive(Clone, Debug)]
 pub(super) struct Linearization<const NX: usize, const NU: usize> {
-    /// Jacobians and the Hessian of `λᵀF` per interval.
-    pub der: Vec<StepDerivatives<NX, NU>>,
     /// `F(x_k, u_k)` per interval.
     pub next: Vec<SVector<f64, NX>>,
     /// The general cost's derivatives per stage `0..H`, then the terminal cost's at `H`
@@ -29,7 +29,6 @@ pub(super) struct Linearization<const NX: usize, const NU: usize> {
 impl<const NX: usize, const NU: usize> Linearization<NX, NU> {
     pub fn new(h: usize) -> Self {
         Self {
-            der: vec![StepDerivatives::default(); h],
             next: vec![SVector::zeros(); h],
             cost: vec![CostDerivatives::default(); h + 1],
         }
@@ -122,15 +121,124 @@ impl<const NX: usize, const NU: usize> Direction<NX, NU> {
     }
 }
 
+/// One interval of the Newton subproblem as the solver keeps it: the model writes its
+/// derivatives at the iterate into `der`, and the assembly turns them into the QP's blocks in
+/// place: `A_k = der.a`, `B_k = der.b` as the model left them, `R_k` in `der.huu` and (for
+/// `k ≥ 1`) `Q_k` in `der.hxx` once the weights, the barrier diagonal and the general cost are
+/// added (the same sums as before, in the same order). `der.hxu` is left as the model wrote it
+/// (the adjoint reads it); `S_k` is its transpose plus the cost's.
+#[derive(Clone, Debug)]
+pub(super) struct QpStage<const NX: usize, const NU: usize> {
+    /// The model's derivatives, then (after the assembly) `R_k` and `Q_k` in `huu`, `hxx`.
+    pub der: StepDerivatives<NX, NU>,
+    /// Defect `d_k`.
+    pub d: SVector<f64, NX>,
+    /// Cross Hessian `S_k` (∂²/∂u∂x).
+    pub s_mat: SMatrix<f64, NU, NX>,
+    /// Input gradient `r_k`.
+    pub r_vec: SVector<f64, NU>,
+    /// Feedback gain `K_k` (output).
+    pub gain: SMatrix<f64, NU, NX>,
+    /// Feed-forward `k_k` (output).
+    pub feedforward: SVector<f64, NU>,
+    /// Lower Cholesky factor of `R̄_k` (output).
+    pub chol: SMatrix<f64, NU, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Default for QpStage<NX, NU> {
+    fn default() -> Self {
+        Self {
+            der: StepDerivatives::default(),
+            d: SVector::zeros(),
+            s_mat: SMatrix::zeros(),
+            r_vec: SVector::zeros(),
+            gain: SMatrix::zeros(),
+            feedforward: SVector::zeros(),
+            chol: SMatrix::zeros(),
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> QpStage<NX, NU> {
+    /// The public form of this interval (its node's `Q_k` is `der.hxx`, see [`QpStage`]).
+    pub fn to_interval(&self) -> QpInterval<NX, NU> {
+        QpInterval {
+            a: self.der.a,
+            b: self.der.b,
+            d: self.d,
+            r_mat: self.der.huu,
+            s_mat: self.s_mat,
+            r_vec: self.r_vec,
+            gain: self.gain,
+            feedforward: self.feedforward,
+            chol: self.chol,
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> Stage<NX, NU> for QpStage<NX, NU> {
+    #[inline(always)]
+    fn a(&self) -> &SMatrix<f64, NX, NX> {
+        &self.der.a
+    }
+    #[inline(always)]
+    fn b(&self) -> &SMatrix<f64, NX, NU> {
+        &self.der.b
+    }
+    #[inline(always)]
+    fn d(&self) -> &SVector<f64, NX> {
+        &self.d
+    }
+    #[inline(always)]
+    fn r_mat(&self) -> &SMatrix<f64, NU, NU> {
+        &self.der.huu
+    }
+    #[inline(always)]
+    fn s_mat(&self) -> &SMatrix<f64, NU, NX> {
+        &self.s_mat
+    }
+    #[inline(always)]
+    fn r_vec(&self) -> &SVector<f64, NU> {
+        &self.r_vec
+    }
+    #[inline(always)]
+    fn q_mat<'a>(&'a self, _node: &'a QpNode<NX>) -> &'a SMatrix<f64, NX, NX> {
+        &self.der.hxx
+    }
+    #[inline(always)]
+    fn factor(
+        &self,
+    ) -> (
+        &SMatrix<f64, NU, NX>,
+        &SVector<f64, NU>,
+        &SMatrix<f64, NU, NU>,
+    ) {
+        (&self.gain, &self.feedforward, &self.chol)
+    }
+    #[inline(always)]
+    fn factor_mut(
+        &mut self,
+    ) -> (
+        &mut SMatrix<f64, NU, NX>,
+        &mut SVector<f64, NU>,
+        &mut SMatrix<f64, NU, NU>,
+    ) {
+        (&mut self.gain, &mut self.feedforward, &mut self.chol)
+    }
+}
+
 /// The Newton subproblem in Riccati form (stage QP data and their factorisation), the
 /// regularisation memory of the inertia correction, and room to set the QP gradients aside
 /// while the corrector modifies them.
 #[derive(Clone, Debug)]
 pub(super) struct RiccatiWorkspace<const NX: usize, const NU: usize> {
-    /// Interval data `A, B, d, R, S, r` and their factorisation.
-    pub intervals: Vec<QpInterval<NX, NU>>,
-    /// Node data `Q, q` and the cost-to-go.
+    /// Interval data (the model's derivatives among them) and their factorisation.
+    pub intervals: Vec<QpStage<NX, NU>>,
+    /// Node data `q` (and `Q_H`; the other `Q_k` are in the stages) and the cost-to-go.
     pub nodes: Vec<QpNode<NX>>,
+    /// Whether the stages' `huu`, `hxx` hold the QP's `R`, `Q` (assembled) rather than the
+    /// model's derivatives: cleared by each evaluation of the model.
+    pub assembled: bool,
     /// The input gradients `r_k` set aside by [`RiccatiWorkspace::save_gradients`].
     saved_r: Vec<SVector<f64, NU>>,
     /// The state gradients `q_k` set aside by [`RiccatiWorkspace::save_gradients`].
@@ -142,11 +250,12 @@ pub(super) struct RiccatiWorkspace<const NX: usize, const NU: usize> {
 impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
     pub fn new(h: usize) -> Self {
         Self {
-            intervals: vec![QpInterval::default(); h],
+            intervals: vec![QpStage::default(); h],
             nodes: vec![QpNode::default(); h + 1],
             saved_r: vec![SVector::zeros(); h],
             saved_q: vec![SVector::zeros(); h + 1],
             last_delta: 0.0,
+            assembled: false,
         }
     }
 
@@ -164,7 +273,7 @@ impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
     }
 
     fn factorize_with(&mut self, delta: f64) -> Result<(), NotPositiveDefinite> {
-        riccati::factorize(&mut self.intervals, &mut self.nodes, delta)
+        riccati::factorize_stages(&mut self.intervals, &mut self.nodes, delta)
     }
 
     /// Factorises with inertia correction: raises a uniform `δ I` until the recursion succeeds
@@ -214,12 +323,12 @@ impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
     /// Re-runs the vector part of the backward sweep after `q`, `r` or `d` changed (same
     /// matrices, so the last factorisation still holds).
     pub fn refactor_vectors(&mut self) {
-        riccati::refactor_vectors(&mut self.intervals, &mut self.nodes);
+        riccati::refactor_vectors_stages(&mut self.intervals, &mut self.nodes);
     }
 
     /// Forward sweep from `dx_0` into the Newton part of `step`.
     pub fn solve(&self, dx0: &SVector<f64, NX>, step: &mut Direction<NX, NU>) {
-        riccati::solve_forward(
+        riccati::solve_forward_stages(
             &self.intervals,
             &self.nodes,
             dx0,

@@ -264,13 +264,18 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             let du = &step.du[k];
             gd += st.r_vec.dot(du);
             // The kernels' products are nalgebra's `*` bit for bit, unrolled.
-            let r_du = SVector::from(kernels::mul_vec(&st.r_mat.data.0, &du.data.0[0]));
+            let r_du = SVector::from(kernels::mul_vec(&st.der.huu.data.0, &du.data.0[0]));
             let s_dx = SVector::from(kernels::mul_vec(&st.s_mat.data.0, &step.dx[k].data.0[0]));
             dhd += du.dot(&r_du) + 2.0 * du.dot(&s_dx);
             let node = &qp.nodes[k + 1];
             let dx = &step.dx[k + 1];
             gd += node.q_vec.dot(dx);
-            let q_dx = SVector::from(kernels::mul_vec(&node.q_mat.data.0, &dx.data.0[0]));
+            // Q_{k+1} is in the next stage's `hxx`, the terminal node's in the node.
+            let q_mat = match qp.intervals.get(k + 1) {
+                Some(next) => &next.der.hxx,
+                None => &node.q_mat,
+            };
+            let q_dx = SVector::from(kernels::mul_vec(&q_mat.data.0, &dx.data.0[0]));
             dhd += dx.dot(&q_dx);
         }
         (gd, dhd)

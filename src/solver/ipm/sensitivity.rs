@@ -244,7 +244,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             qp.nodes[k + 1].q_vec = state_gradient_derivative(ocp, &it.x[k + 1], dp, k + 1);
         }
         qp.refactor_vectors();
-        riccati::solve_forward(
+        riccati::solve_forward_stages(
             &qp.intervals,
             &qp.nodes,
             &dp.initial_state,
@@ -307,7 +307,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             qp.nodes[k + 1].q_vec = grad_states[k + 1];
         }
         qp.refactor_vectors();
-        riccati::solve_forward(
+        riccati::solve_forward_stages(
             &qp.intervals,
             &qp.nodes,
             &SVector::zeros(),
@@ -317,7 +317,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         );
         // The initial condition's multiplier, from the stationarity of node 0 (whose step is
         // zero): dg/dx_init = ∂g/∂x_0 + ∂²L/∂x_0∂u_0 · Δu_0 + A_0ᵀ Δλ_1.
-        let d0 = &self.lin.der[0];
+        let d0 = &self.qp.intervals[0].der;
         out.initial_state =
             grad_states[0] + d0.hxu * out.inputs[0] + d0.a.tr_mul(&out.multipliers[1]);
         Ok(())
