@@ -669,7 +669,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         mu: f64,
     ) -> Option<f64> {
         let t = self.prof.start();
-        wide(|| self.build_qp(ocp, mu));
+        wide(
+            #[inline(always)]
+            || self.build_qp(ocp, mu),
+        );
         let t = self.prof.lap(Part::Assembly, t);
         let delta = self.qp.factorize(
             self.settings.regularization_init,
@@ -888,7 +891,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if !finite {
                 break SolveStatus::NonFinite;
             }
-            let (err0, s_c) = wide(|| self.kkt(ocp, 0.0));
+            let (err0, s_c) = wide(
+                #[inline(always)]
+                || self.kkt(ocp, 0.0),
+            );
             kkt_here = Some(err0);
             // With a final barrier parameter the barrier problem's KKT conditions are the
             // target (its complementarity is z·s = μ, not 0).
@@ -901,7 +907,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.prof.add(Part::Residuals, t);
                 break status;
             }
-            wide(|| self.update_barrier(ocp, &mut barrier, &err0, s_c));
+            wide(
+                #[inline(always)]
+                || self.update_barrier(ocp, &mut barrier, &err0, s_c),
+            );
             self.prof.add(Part::Residuals, t);
             // Newton step, with inertia correction.
             let Some(delta) = timed(&mut timing.linear_algebra, || {
@@ -919,12 +928,18 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
                 self.settings.corrector && err0.scaled_error <= self.settings.corrector_threshold;
             if corrected {
                 timed(&mut timing.linear_algebra, || {
-                    wide(|| self.predict_correct(ocp, barrier))
+                    wide(
+                        #[inline(always)]
+                        || self.predict_correct(ocp, barrier),
+                    )
                 });
             }
             let t = self.prof.start_excluding(Part::Solve);
             let steps = timed(&mut timing.line_search, || {
-                wide(|| self.line_search(ocp, barrier, &mut nu, corrected))
+                wide(
+                    #[inline(always)]
+                    || self.line_search(ocp, barrier, &mut nu, corrected),
+                )
             });
             self.prof.add_excluding(Part::LineSearch, t);
             let Some(steps) = steps else {
@@ -933,7 +948,10 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             if self.settings.verbose {
                 self.trace(iterations, &err0, barrier.mu, &steps, delta, nu);
             }
-            wide(|| self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu));
+            wide(
+                #[inline(always)]
+                || self.accept(ocp, steps.alpha, steps.alpha_z, barrier.mu),
+            );
             // The line search's last merit evaluation was at the accepted point.
             self.iterate_objective = Some(self.trial_objective);
             kkt_here = None;
@@ -944,7 +962,13 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         // At μ = 0 those of the last iteration when the iterate has not moved since.
         let kkt = match (self.settings.final_barrier, kkt_here) {
             (None, Some(kkt)) => kkt,
-            (mu, _) => wide(|| self.kkt(ocp, mu.unwrap_or(0.0))).0,
+            (mu, _) => {
+                wide(
+                    #[inline(always)]
+                    || self.kkt(ocp, mu.unwrap_or(0.0)),
+                )
+                .0
+            }
         };
         // The loop stops right after evaluating the model at the iterate, so a converged
         // solve leaves the linearisation at the solution: what sensitivities need.
@@ -1109,7 +1133,9 @@ fn bounded<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize>(
 
 /// Runs `f` compiled for AVX2 and FMA when the processor has them (see [`crate::simd`]; the
 /// same bits as the baseline build): the solver's own stage loops get four lanes as the kernels
-/// do. What `f` calls must be `#[inline(always)]` to be compiled into it.
+/// do. What `f` calls must be `#[inline(always)]` to be compiled into it, and so must the
+/// closure itself (`wide(#[inline(always)] || …)`): left to the inliner, the closures were
+/// compiled on their own, for the baseline, and `run` only called them.
 #[inline(always)]
 fn wide<T>(f: impl FnOnce() -> T) -> T {
     #[cfg(target_arch = "x86_64")]
