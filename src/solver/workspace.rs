@@ -112,12 +112,12 @@ impl<const NX: usize, const NU: usize> Direction<NX, NU> {
 
     /// Whether the primal steps are finite.
     pub fn is_finite(&self) -> bool {
-        self.dx.iter().all(|v| v.iter().all(|e| e.is_finite())) && self.inputs_finite()
+        all_finite(&self.dx) & self.inputs_finite()
     }
 
     /// Whether the input steps are finite.
     pub fn inputs_finite(&self) -> bool {
-        self.du.iter().all(|v| v.iter().all(|e| e.is_finite()))
+        all_finite(&self.du)
     }
 }
 
@@ -353,4 +353,18 @@ impl<const NX: usize, const NU: usize> RiccatiWorkspace<NX, NU> {
             self.nodes[k + 1].q_vec = self.saved_q[k + 1];
         }
     }
+}
+
+/// Whether every entry is finite: `v · 0` is `±0` for a finite `v` and NaN for ±∞ and NaN,
+/// so a sum of them per lane stays zero exactly when all are (the same answer as testing each
+/// entry, without a branch per entry: the lanes vectorise).
+#[inline]
+fn all_finite<const N: usize>(vs: &[SVector<f64, N>]) -> bool {
+    let mut acc = [0.0f64; N];
+    for v in vs {
+        for i in 0..N {
+            acc[i] += v[i] * 0.0;
+        }
+    }
+    acc.iter().all(|a| *a == 0.0)
 }

@@ -75,8 +75,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         );
         let mut alpha = alpha_max;
         for trial in 0..self.settings.max_backtracks {
-            self.set_trial(alpha);
-            let (phi, theta) = self.merit_at_trial(ocp, mu, *nu);
+            let (phi, theta) = self.merit_at_step(ocp, alpha, mu, *nu);
             if armijo.accepts(alpha, phi) {
                 return Some(StepLengths {
                     alpha,
@@ -132,8 +131,7 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         if a < 1.0 {
             return None;
         }
-        self.set_trial(1.0);
-        let (phi, _) = self.merit_at_trial(ocp, mu, nu);
+        let (phi, _) = self.merit_at_step(ocp, 1.0, mu, nu);
         if armijo.accepts(alpha, phi) {
             // Multiplier steps must match the corrected primal step (plain complementarity).
             self.corrector.clear(super::bounded(ocp));
@@ -165,48 +163,70 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         }
     }
 
-    /// Merit `J − μ Σ ln s + ν Σ‖c‖₁` at the trial point; also returns `Σ‖c‖₁`.
+    /// Sets the trial point `w + α dw` of the primal step in `step` (as [`Solver::set_trial`])
+    /// and returns the merit `J − μ Σ ln s + ν Σ‖c‖₁` there, and `Σ‖c‖₁`: one pass over the
+    /// stages for the point, its dynamics, its slacks and its objective (the sums of
+    /// [`Ocp::objective`], in its order).
     #[inline(always)]
-    fn merit_at_trial<M: DiscreteModel<NX, NU>>(
+    fn merit_at_step<M: DiscreteModel<NX, NU>>(
         &mut self,
         ocp: &Ocp<M, NX, NU>,
+        alpha: f64,
         mu: f64,
         nu: f64,
     ) -> (f64, f64) {
         let (ulo, uhi) = ocp.input_bounds();
         let (xlo, xhi) = ocp.state_bounds();
         let model = ocp.model();
-        let trial = &self.trial;
+        let (it, step, trial) = (&self.iterate, &self.step, &mut self.trial);
+        let (defects, all_logs) = (&mut self.trial_defects, &mut self.trial_logs);
         let (bu, bx) = super::bounded(ocp);
+        let (u_ref, u_weight) = (ocp.input_refs(), ocp.input_weights());
+        let (x_ref, x_weight) = (ocp.state_refs(), ocp.state_weights());
         let mut theta = 0.0;
         let mut barrier = 0.0;
+        let mut j = 0.0;
+        trial.x[0] = it.x[0] + step.dx[0] * alpha;
         for k in 0..self.horizon {
-            let f = model.step(&trial.x[k], &trial.u[k]);
-            let c = f - trial.x[k + 1];
+            let u = it.u[k] + step.du[k] * alpha;
+            let x = it.x[k + 1] + step.dx[k + 1] * alpha;
+            trial.u[k] = u;
+            trial.x[k + 1] = x;
+            let f = model.step(&trial.x[k], &u);
+            let c = f - x;
             // Keep the trial's defect: the second-order correction needs it.
-            self.trial_defects[k] = c;
+            defects[k] = c;
             theta += c.abs().sum();
             // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is. The
             // logarithms are kept: the next iteration's merit at this point, if accepted,
             // reuses them.
-            let logs = &mut self.trial_logs[k];
+            let logs = &mut all_logs[k];
             if bu {
-                logs[0] = bounds::log_slacks(&trial.u[k], ulo, uhi);
-                barrier += bounds::barrier_from_log(logs[0], &trial.u[k], ulo, uhi, mu);
+                logs[0] = bounds::log_slacks(&u, ulo, uhi);
+                barrier += bounds::barrier_from_log(logs[0], &u, ulo, uhi, mu);
             }
             if bx {
-                let x = &trial.x[k + 1];
-                logs[1] = bounds::log_slacks(x, xlo, xhi);
-                barrier += bounds::barrier_from_log(logs[1], x, xlo, xhi, mu);
+                logs[1] = bounds::log_slacks(&x, xlo, xhi);
+                barrier += bounds::barrier_from_log(logs[1], &x, xlo, xhi, mu);
             }
+            let e = u - u_ref[k];
+            j += e.component_mul(&e).dot(&u_weight[k]);
+            let e = x - x_ref[k + 1];
+            j += e.component_mul(&e).dot(&x_weight[k + 1]);
         }
-        let j = ocp.objective(&trial.x, &trial.u);
+        if let Some(cost) = ocp.cost() {
+            let h = self.horizon;
+            for k in 0..h {
+                j += cost.stage(k, &trial.x[k], &trial.u[k]);
+            }
+            j += cost.terminal(&trial.x[h]);
+        }
         self.trial_objective = j;
         let phi = j + barrier + nu * theta;
         (if phi.is_nan() { f64::INFINITY } else { phi }, theta)
     }
 
-    /// Merit (as [`Solver::merit_at_trial`]) at the iterate, from the defects of the
+    /// Merit (as [`Solver::merit_at_step`]) at the iterate, from the defects of the
     /// linearisation.
     #[inline(always)]
     fn current_merit<M: DiscreteModel<NX, NU>>(
