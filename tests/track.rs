@@ -623,5 +623,18 @@ fn the_shards_of_a_track_collection_are_the_whole_run() {
     )
     .unwrap();
     assert!(first.episode.iter().all(|e| e % 2 == 0) && !first.is_empty());
+    // A writer's hidden temporary is not data; a run with a shard missing is refused by name.
+    std::fs::write(
+        shards.join(".track-mg2-seed4-shard001of002.npz.x.tmp.npz"),
+        b"partial",
+    )
+    .unwrap();
+    assert_eq!(read_track_dir(&shards, 2).unwrap(), whole);
+    std::fs::remove_file(shards.join("track-mg2-seed4-shard001of002.npz")).unwrap();
+    let err = read_track_dir(&shards, 2).unwrap_err().to_string();
+    assert!(
+        err.contains("track-mg2-seed4-shard001of002.npz") && err.contains("--shard 1/2"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

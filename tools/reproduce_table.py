@@ -36,6 +36,10 @@ def check(d):
     need(d["collection"], "collection", "episodes_shard", "samples_shard", "solver")
     need(d["evaluation"], "evaluation", "seed", "controllers", "paired")
     need(d["timings_s"], "timings_s", "total_s")
+    need(d["collection"]["solver"], "collection.solver", "search_solves", "search_failures",
+         "search_recovered_by_cold_restart")
+    for i, p in enumerate(d["evaluation"]["paired"]):
+        need(p, f"evaluation.paired[{i}]", "first", "second", "only_first_passed", "only_second_passed", "p_value")
     for i, c in enumerate(d["evaluation"]["controllers"]):
         where = f"evaluation.controllers[{i}]"
         need(c, where, "name", "episodes", "pass_rate", "pass_rate_ci95", "miss_m", "final_goal_distance_m",
@@ -75,7 +79,7 @@ def algorithm1(d, name):
         (f"wall time of the search ({a['solves']} samples, {a['distinct_solves']} distinct solves)",
          f"{a['wall_ms'] / 1e3:.2f} s", "—"),
     ]
-    lines = [f"Seed {d['seed']} (`docs/results/{name}`):", "",
+    lines = [f"From `docs/results/{name}`:", "",
              "| quantity | highmpc (seed 0) | paper |", "|---|---|---|"]
     lines += [f"| {q} | {v} | {p} |" for q, v, p in rows]
     return "\n".join(lines)

@@ -21,6 +21,8 @@ def check(d):
     need(d, "results", "track", "seed", "teacher", "threads", "quick", "timings_s", "collection", "evaluation", "paired", "high_search_every")
     need(d["timings_s"], "timings_s", "total_s", "collect_s", "evaluation_s")
     need(d["collection"], "collection", "episodes", "samples")
+    for i, p in enumerate(d["paired"]):
+        need(p, f"paired[{i}]", "first", "second", "only_first_passed", "only_second_passed", "p_value")
     if not d["evaluation"]:
         raise Invalid("evaluation: no controllers")
     for i, c in enumerate(d["evaluation"]):
@@ -44,8 +46,8 @@ def label(c, d):
         return f"high-search (the teacher online every {d['high_search_every']} steps, the first {c['episodes']} starts)"
     if name == "heuristic":
         return "heuristic (t_i = path length to gate i / 3 m/s)"
-    if name.startswith("heuristic:tuned"):
-        return f"{name} (tuned on starts of its own)"
+    if name.startswith("heuristic:tuned") and c.get("tuned_speed") is not None:
+        return f"heuristic:tuned (V = {c['tuned_speed']:g}, tuned on starts of its own)"
     return name
 
 

@@ -70,6 +70,11 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
                 "--samples and --episodes both set a track collection's length: give one",
             ));
         }
+        if args.samples == Some(0) {
+            return Err(super::CliError::input(
+                "--samples 0: expected an integer >= 1",
+            ));
+        }
         let track = super::track::load_track(track)?;
         let episodes = match args.samples {
             Some(n) => TrackCollection::episodes_for_samples(cfg, &track, n),

@@ -111,6 +111,11 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
             "--samples and --collect-episodes both set the track collection's length: give one",
         ));
     }
+    if args.samples == Some(0) {
+        return Err(super::CliError::input(
+            "--samples 0: expected an integer >= 1",
+        ));
+    }
     let track = super::track::load_track(track)?;
     let collect_episodes = (args.samples)
         .map(|n| highmpc::experiments::track::TrackCollection::episodes_for_samples(cfg, &track, n))

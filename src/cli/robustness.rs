@@ -53,7 +53,7 @@ pub struct RobustnessArgs {
     #[arg(long, value_name = "MIN:MAX:STEP", default_value = "1:8:0.5")]
     pub tuning_grid: SpeedGrid,
     /// Sweep only this perturbation (repeatable), at its default levels or at
-    /// `KEY=L1,L2,…` (nominal first, so that it is flown once), e.g. `--sweep delay`
+    /// `KEY=L1,L2,…` (a nominal level is flown once for all), e.g. `--sweep delay`
     /// `--sweep wind=0,1.5,3`. Default: all nine at five levels each.
     #[arg(long, value_name = "KEY[=L1,L2,...]")]
     pub sweep: Vec<SweepAxis>,

@@ -165,7 +165,8 @@ pub(crate) fn write_err(
 }
 
 /// Writes a run's files into `out` together: each staged beside its destination first, then
-/// all renamed into place, so that a failure leaves the previous run's files as they were.
+/// all renamed into place, so that a failure to write any of them leaves the previous run's
+/// files as they were.
 pub(crate) fn write_together(
     out: &std::path::Path,
     files: &[(&str, &[u8])],

@@ -121,8 +121,8 @@ impl std::str::FromStr for SweepAxis {
 /// What to sweep.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobustnessSweep {
-    /// Perturbations and their levels (`(key, levels, axis label)`); the first level of each
-    /// should be nominal (it is then shared: flown once).
+    /// Perturbations and their levels (`(key, levels, axis label)`), each key once; a nominal
+    /// level is flown once for all of them.
     pub levels: Vec<(String, Vec<f64>, String)>,
     /// The controllers, in report order.
     pub controllers: Vec<ControllerSpec>,
@@ -359,10 +359,13 @@ pub fn run_robustness(
             return Err(ExperimentError::setting("sweep", key, "at least one level"));
         }
         for &level in levels {
+            // A bad level is named as the sweep's (`--sweep KEY=LEVEL`), with the range's rule.
+            let bad = |e: String| ExperimentError::setting("sweep", format!("{key}={level}"), e);
             let mut p = Perturbation::default();
-            p.set(key, level)
-                .map_err(|e| ExperimentError::setting("perturbation", e, "a perturbation key"))?;
-            world(p)?;
+            p.set(key, level).map_err(|e| bad(e.to_string()))?;
+            let mut c = cfg.clone();
+            c.perturbation = p;
+            c.validate().map_err(|e| bad(e.to_string()))?;
         }
     }
     create_dir(out)?;

@@ -1185,16 +1185,22 @@ pub fn collect_track_to_dir(
     Ok((path, data.len()))
 }
 
-/// Reads every `*.npz` directly inside `dir` (sorted by name) as track samples with `m` gates
-/// ahead, concatenated; the shards of one run (`…-shard<I>of<K>.npz` of one stem) are merged in
-/// episode order, so that they train exactly as the single-machine run's file.
+/// Reads every `*.npz` directly inside `dir` (sorted by name; hidden files skipped) as track
+/// samples with `m` gates ahead, concatenated. The shards of one run (`<stem>-shard<I>of<K>.npz`
+/// of one stem and `K`) must all be there; they are merged in episode order, so that they train
+/// exactly as the single-machine run's file (where the first of them sorts).
 pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, ExperimentError> {
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| {
             ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})"))
         })?
         .filter_map(|e| e.ok().map(|e| e.path()))
+        // Hidden files are a writer's temporaries (see `io::write_atomic`), never data.
         .filter(|p| p.extension().is_some_and(|x| x == "npz"))
+        .filter(|p| {
+            !p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
         .collect();
     files.sort();
     if files.is_empty() {
@@ -1204,26 +1210,46 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
             "a folder with .npz files from `collect --track`",
         ));
     }
-    let run_of = |p: &std::path::Path| {
-        let name = p
-            .file_name()
-            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
-        name.rfind("-shard").map(|at| name[..at].to_string())
+    // A shard's file name: `<stem>-shard<I>of<K>.npz` (as `TrackCollection::file_in` writes).
+    let shard_of = |p: &std::path::Path| -> Option<(String, usize, usize)> {
+        let name = p.file_name()?.to_str()?.strip_suffix(".npz")?;
+        let (stem, ik) = name.rsplit_once("-shard")?;
+        let (i, k) = ik.split_once("of")?;
+        let number = |x: &str| match x.bytes().all(|b| b.is_ascii_digit()) {
+            true => x.parse::<usize>().ok(),
+            false => None,
+        };
+        let (i, k) = (number(i)?, number(k)?);
+        (k >= 1 && i < k).then(|| (stem.to_string(), i, k))
     };
     let mut all = TrackDataset::new(m);
-    let mut shards = TrackDataset::new(m);
-    for (k, f) in files.iter().enumerate() {
-        let run = run_of(f);
-        let data = TrackDataset::read_npz(f, m)?;
-        match &run {
-            None => all.extend(&data),
-            Some(_) => shards.extend(&data),
+    let mut merged: Vec<(String, usize)> = Vec::new();
+    for f in &files {
+        let Some((stem, _, k)) = shard_of(f) else {
+            all.extend(&TrackDataset::read_npz(f, m)?);
+            continue;
+        };
+        if merged.contains(&(stem.clone(), k)) {
+            continue;
         }
-        // The last shard of its run: its shards' rows in episode order.
-        if run.is_some() && files.get(k + 1).map(|g| run_of(g)) != Some(run) {
-            all.extend(&shards.in_episode_order());
-            shards = TrackDataset::new(m);
+        // Every shard of this run (the same stem and K), each once, merged in episode order.
+        let mut shards = TrackDataset::new(m);
+        for i in 0..k {
+            let part = dir.join(format!("{stem}-shard{i:03}of{k:03}.npz"));
+            if !part.is_file() {
+                return Err(ExperimentError::setting(
+                    "data",
+                    dir.display(),
+                    format!(
+                        "every shard of a run: {} is missing (collect --track ... --shard {i}/{k})",
+                        part.display()
+                    ),
+                ));
+            }
+            shards.extend(&TrackDataset::read_npz(&part, m)?);
         }
+        all.extend(&shards.in_episode_order());
+        merged.push((stem, k));
     }
     Ok(all)
 }

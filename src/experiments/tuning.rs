@@ -109,28 +109,42 @@ impl TuningSettings {
     }
 }
 
+/// The most candidates a speed grid may hold (each is flown on every tuning start).
+pub const MAX_GRID_SPEEDS: usize = 1000;
+
 /// `min, min + step, …` up to `max` (inclusive within 1e-9 of a step): built by index, so the
-/// values are exact multiples and do not drift.
+/// values are exact multiples and do not drift. Empty for a bad range or more than
+/// [`MAX_GRID_SPEEDS`] candidates.
 pub fn speed_grid(min: f64, max: f64, step: f64) -> Vec<f64> {
     if !(min.is_finite() && max.is_finite() && step.is_finite() && step > 0.0 && max >= min) {
         return Vec::new();
     }
-    let n = ((max - min) / step + 1e-9).floor() as usize;
-    (0..=n).map(|i| min + i as f64 * step).collect()
+    let n = ((max - min) / step + 1e-9).floor();
+    if !(n < MAX_GRID_SPEEDS as f64) {
+        return Vec::new();
+    }
+    (0..=n as usize).map(|i| min + i as f64 * step).collect()
 }
 
 /// Parses `MIN:MAX:STEP` into the speed grid `MIN, MIN + STEP, …, MAX` of the tuned rule
 /// (setting `tuning.grid` in errors).
 pub fn parse_speed_grid(s: &str) -> Result<Vec<f64>, ExperimentError> {
     let nums: Result<Vec<f64>, _> = s.split(':').map(|p| p.trim().parse::<f64>()).collect();
-    match nums.as_deref() {
+    let grid = match nums.as_deref() {
         Ok(&[min, max, step]) if min > 0.0 && max >= min && step > 0.0 && max.is_finite() => {
-            Ok(speed_grid(min, max, step))
+            speed_grid(min, max, step)
         }
-        _ => Err(ExperimentError::setting(
+        _ => Vec::new(),
+    };
+    match grid.is_empty() {
+        false => Ok(grid),
+        true => Err(ExperimentError::setting(
             "tuning.grid",
             s,
-            "MIN:MAX:STEP in m/s with 0 < MIN <= MAX and STEP > 0, e.g. 1:8:0.5",
+            format!(
+                "MIN:MAX:STEP in m/s with 0 < MIN <= MAX, STEP > 0 and at most \
+                 {MAX_GRID_SPEEDS} speeds, e.g. 1:8:0.5"
+            ),
         )),
     }
 }
@@ -362,7 +376,7 @@ pub fn track_tuning_starts(
 
 /// Tunes the track's [`HeuristicPolicy`] (one `V` for the whole track: `t_tra` of each gate
 /// ahead = the path length through the gates up to it over `V`) by the all-gates pass rate on
-/// the track's tuning starts in the world `perturbation`; ties by the smaller median miss over
+/// the track's tuning starts in the world `perturbation`, with `cfg`'s estimators; ties by the smaller median miss over
 /// every gate's crossings, then the smaller `V`. Episodes in parallel on the current rayon
 /// pool; the result does not depend on the number of threads.
 pub fn tune_track_heuristic(
@@ -374,8 +388,14 @@ pub fn tune_track_heuristic(
     tuning.validate()?;
     let starts = track_tuning_starts(cfg, track, tuning.seed, tuning.starts);
     let sim = track_sim(cfg, track);
+    // The rule is tuned as it then flies: with the configuration's estimators, if any.
+    let estimation = cfg.estimation.with_known_delay(perturbation.delay);
     fly_grid(tuning, *perturbation, |v, i| {
-        let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+        let mut controller =
+            FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
+        if estimation.any() {
+            controller = super::flight::with_estimators(controller, sim.step, &estimation)?;
+        }
         let mut policy = HeuristicPolicy { speed: v };
         let ep = run_track_episode(
             controller,
@@ -403,6 +423,10 @@ mod tests {
         assert!(speed_grid(2.0, 1.0, 0.5).is_empty());
         assert!(speed_grid(1.0, 2.0, 0.0).is_empty());
         assert_eq!(TuningSettings::sweep().grid.len(), 15);
+        // A step so fine that the grid would not fit is refused, not allocated.
+        assert!(speed_grid(1.0, 8.0, 1e-300).is_empty());
+        assert_eq!(speed_grid(1.0, 1000.0, 1.0).len(), MAX_GRID_SPEEDS);
+        assert!(parse_speed_grid("1:8:1e-9").is_err());
     }
 
     #[test]
