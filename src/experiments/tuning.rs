@@ -120,7 +120,7 @@ pub fn speed_grid(min: f64, max: f64, step: f64) -> Vec<f64> {
         return Vec::new();
     }
     let n = ((max - min) / step + 1e-9).floor();
-    if !(n < MAX_GRID_SPEEDS as f64) {
+    if n >= MAX_GRID_SPEEDS as f64 {
         return Vec::new();
     }
     (0..=n as usize).map(|i| min + i as f64 * step).collect()
