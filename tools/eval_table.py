@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Prints one `highmpc eval --json` run as a README table (pass rate with its Wilson interval,
-miss, final distance to the goal, inputs at a bound; then each controller against the first,
-start by start), so that every number in it is the committed JSON's:
+miss, final distance to the goal, inputs at a bound; then every pair of controllers, start
+by start), so that every number in it is the committed JSON's:
 
     python3 tools/eval_table.py docs/results/close_gate_eval.json
 
@@ -44,15 +44,10 @@ def render(d, name):
         lines.append(f"| `{name_v}` | {passed}/{c['episodes']} | {100 * c['pass_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] | "
                      f"{c['miss_m']['median']:.3f} | {c['final_goal_distance_m']['median']:.2f} | "
                      f"{100 * c['at_bounds_fraction']:.1f} % |")
-    first = e["controllers"][0]["name"]
-    pairs = [p for p in e["paired"] if first in (p["first"], p["second"])]
-    if pairs:
-        def side(p):
-            a, b = p["only_first_passed"], p["only_second_passed"]
-            other = p["second"] if p["first"] == first else p["first"]
-            return other, (a, b) if p["first"] == first else (b, a)
-        parts = [f"{o} {a} / {b} (p {p['p_value']:.2g})" for p in pairs for o, (a, b) in [side(p)]]
-        lines += ["", f"Start by start against {first} (starts only it passed / only the other passed, exact "
+    if e["paired"]:
+        parts = [f"{p['first']} / {p['second']}: {p['only_first_passed']} / {p['only_second_passed']} "
+                 f"(p {p['p_value']:.2g})" for p in e["paired"]]
+        lines += ["", "Start by start, every pair (starts only the first passed / only the second passed, exact "
                   "McNemar p): " + "; ".join(parts) + "."]
     return "\n".join(lines)
 

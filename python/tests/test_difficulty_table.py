@@ -74,3 +74,15 @@ def test_the_tool_names_what_is_missing_or_inconsistent(tmp_path, edit, message)
     out = broken(tmp_path, edit)
     assert out.returncode != 0 and out.stdout == ""
     assert message in out.stderr, out.stderr
+
+
+def test_readme_close_gate_evaluation_is_its_committed_json():
+    out = run_tool("eval_table.py", str(ROOT / "docs/results/close_gate_eval.json"))
+    assert out.returncode == 0, out.stderr
+    begin, end = "<!-- eval_table.py close_gate: begin -->", "<!-- eval_table.py close_gate: end -->"
+    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    d = json.loads((ROOT / "docs/results/close_gate_eval.json").read_text())
+    # A seed the selection run (difficulty_close_gate.json) did not use, 500 starts each.
+    selection = json.loads((ROOT / "docs/results/difficulty_close_gate.json").read_text())
+    assert d["eval"]["seed"] != selection["seed"]
+    assert {c["episodes"] for c in d["eval"]["controllers"]} == {500}
