@@ -119,11 +119,16 @@ def test_readme_track_table_is_the_committed_results_json():
     ],
 )
 def test_the_track_table_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
-    d = json.loads(TRACK_JSON.read_text())
+    refused_by_name(tmp_path, "track_table.py", TRACK_JSON, edit, message)
+
+
+def refused_by_name(tmp_path, script, committed, edit, message):
+    """``script`` refuses the committed JSON after ``edit``: no output, ``message`` on stderr."""
+    d = json.loads(committed.read_text())
     edit(d)
     p = tmp_path / "results.json"
     p.write_text(json.dumps(d))
-    out = run_tool("track_table.py", str(p))
+    out = run_tool(script, str(p))
     assert out.returncode != 0 and out.stdout == ""
     assert message in out.stderr, out.stderr
 
@@ -158,10 +163,4 @@ def test_the_reproduction_is_full_scale_and_its_controllers_flew_the_same_starts
     ],
 )
 def test_the_reproduction_table_names_what_is_missing_or_inconsistent(tmp_path, edit, message):
-    d = json.loads(REPRODUCE_JSON.read_text())
-    edit(d)
-    p = tmp_path / "results.json"
-    p.write_text(json.dumps(d))
-    out = run_tool("reproduce_table.py", str(p))
-    assert out.returncode != 0 and out.stdout == ""
-    assert message in out.stderr, out.stderr
+    refused_by_name(tmp_path, "reproduce_table.py", REPRODUCE_JSON, edit, message)
