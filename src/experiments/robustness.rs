@@ -340,13 +340,8 @@ pub fn run_robustness(
             ));
         }
     }
-    let world = |p: Perturbation| -> Result<Config, ExperimentError> {
-        let mut c = cfg.clone();
-        c.perturbation = p;
-        c.validate()
-            .map_err(|e| ExperimentError::setting("perturbation", e, "a valid level"))?;
-        Ok(c)
-    };
+    // Every level's world, built and checked once before anything is flown.
+    let mut worlds: Vec<Vec<Config>> = Vec::new();
     for (i, (key, levels, _)) in sweep.levels.iter().enumerate() {
         if sweep.levels[..i].iter().any(|(k, _, _)| k == key) {
             return Err(ExperimentError::setting(
@@ -358,15 +353,19 @@ pub fn run_robustness(
         if levels.is_empty() {
             return Err(ExperimentError::setting("sweep", key, "at least one level"));
         }
+        let mut row = Vec::new();
         for &level in levels {
             // A bad level is named as the sweep's (`--sweep KEY=LEVEL`), with the range's rule.
             let bad = |e: String| ExperimentError::setting("sweep", format!("{key}={level}"), e);
-            let mut p = Perturbation::default();
-            p.set(key, level).map_err(|e| bad(e.to_string()))?;
             let mut c = cfg.clone();
-            c.perturbation = p;
+            c.perturbation = Perturbation::default();
+            c.perturbation
+                .set(key, level)
+                .map_err(|e| bad(e.to_string()))?;
             c.validate().map_err(|e| bad(e.to_string()))?;
+            row.push(c);
         }
+        worlds.push(row);
     }
     create_dir(out)?;
     // Every controller in one world, as the task evaluates it.
@@ -408,13 +407,12 @@ pub fn run_robustness(
         })
     };
     let evaluate =
-        |p: Perturbation| -> Result<Vec<SweepReport>, ExperimentError> {
-            let c = world(p)?;
-            let mut reports = fly(&c)?;
+        |c: &Config| -> Result<Vec<SweepReport>, ExperimentError> {
+            let mut reports = fly(c)?;
             if let Some(estimation) = &sweep.estimation {
                 let c = Config {
                     estimation: *estimation,
-                    ..c
+                    ..c.clone()
                 };
                 let estimated = fly(&c)?;
                 reports.extend(estimated.into_iter().zip(&sweep.controllers).map(
@@ -429,17 +427,14 @@ pub fn run_robustness(
     // The nominal world is flown once, for every perturbation whose levels include it.
     let mut nominal: Option<Vec<SweepReport>> = None;
     let mut results = Vec::new();
-    for (key, levels, label) in &sweep.levels {
+    for ((key, levels, label), row) in sweep.levels.iter().zip(&worlds) {
         progress.stage(&format!("robustness: {key} at {levels:?}"));
         let mut reports = Vec::new();
-        for &level in levels {
-            let mut p = Perturbation::default();
-            p.set(key, level)
-                .map_err(|e| ExperimentError::setting("perturbation", e, "a perturbation key"))?;
-            reports.push(match (p.is_nominal(), &nominal) {
+        for c in row {
+            reports.push(match (c.perturbation.is_nominal(), &nominal) {
                 (true, Some(n)) => n.clone(),
-                (true, None) => nominal.insert(evaluate(p)?).clone(),
-                (false, _) => evaluate(p)?,
+                (true, None) => nominal.insert(evaluate(c)?).clone(),
+                (false, _) => evaluate(c)?,
             });
         }
         results.push(SweepResult {
