@@ -20,6 +20,7 @@ use crate::param::{self, check, count, fmt_f64, positive, Field, ParamError, Sch
 use crate::policy::SearchSettings;
 use crate::solver::SolverSettings;
 use crate::task::estimation::EstimationSettings;
+use crate::task::track::{Track, TrackError};
 use crate::task::TeacherSettings;
 use crate::task::{MpcConfig, Perturbation, RewardKind, SimConfig, StartDistribution};
 use serde::{Deserialize, Serialize};
@@ -107,6 +108,13 @@ pub struct Config {
     /// thrust scale and wind, the actuation delay; all off by default. eval and fly --track
     /// --estimate gate|disturbance and --compensate-delay switch them on.
     pub estimation: EstimationSettings,
+    /// The track of gates that every command with a --track option flies when the option is
+    /// not given (--track overrides it). Either a built-in track or a track file by name,
+    /// `[track]` with the one key use = "mg2", or a whole track in the track file's format
+    /// (highmpc track mg2 prints one): its keys under `[track]`, its gates as
+    /// `[[track.gate]]`. Not set: the paper's single gate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<Track>,
 }
 }
 
@@ -366,7 +374,13 @@ impl Config {
         self.eval.validate().map_err(within("eval"))?;
         let perturbation = self.perturbation.validate(step);
         perturbation.map_err(within("perturbation"))?;
-        self.estimation.validate(step).map_err(within("estimation"))
+        self.estimation
+            .validate(step)
+            .map_err(within("estimation"))?;
+        match &self.track {
+            Some(track) => track.validate().map_err(within("track")),
+            None => Ok(()),
+        }
     }
 
     /// Parses a TOML document and validates it. Missing tables and keys keep their defaults.
@@ -491,12 +505,39 @@ fn parse(text: &str) -> Result<Config, ConfigError> {
         }
     }
     let start = table_at(root.get_mut(), &["scenario"]).and_then(|t| t.remove("start"));
+    let track = root.get_mut().remove("track");
     let mut config: Config = read(text, toml::de::Deserializer::from(root), "")?;
     if let Some(start) = start {
         let start = toml::de::ValueDeserializer::from(start);
         config.scenario.start = read(text, start, "scenario.start")?;
     }
+    if let Some(track) = track {
+        config.track = Some(track_table(text, track)?);
+    }
     Ok(config)
+}
+
+/// The `[track]` table: `use = "NAME|FILE"` alone names a built-in track or a track file;
+/// anything else is a whole track (errors name `track.KEY`).
+fn track_table(text: &str, table: toml::Spanned<DeValue<'_>>) -> Result<Track, ConfigError> {
+    if let DeValue::Table(t) = table.get_ref() {
+        if let (1, Some(name)) = (t.len(), t.get("use")) {
+            let name = match name.get_ref() {
+                DeValue::String(s) => s.to_string(),
+                other => format!("{other:?}"),
+            };
+            return Track::resolve(&name).map_err(|e| {
+                let expected = match e {
+                    TrackError::Unknown(_) => {
+                        "a built-in track (single, mg2) or a track file".into()
+                    }
+                    e => format!("a readable, valid track file ({e})"),
+                };
+                ConfigError::Invalid(ParamError::new("track.use", &name, &expected))
+            });
+        }
+    }
+    read(text, toml::de::ValueDeserializer::from(table), "track")
 }
 
 /// `T` from `de` (a table of `text` at the path `within`), a type error naming its key.
@@ -842,5 +883,39 @@ a = 1\n\nb = = 2\n | - | line 3
         assert!(message(&binary).contains("UTF-8"));
         assert!(message(&dir.join("missing.toml")).contains("cannot read"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_track_table_names_a_track_or_holds_one() {
+        let mg2 = Track::builtin("mg2").unwrap();
+        assert_eq!(parse("[track]\nuse = \"mg2\"\n").track, Some(mg2.clone()));
+        // A whole track under [track] (as `highmpc track` prints it), changed in one key:
+        // the effective configuration holds it, and parses back to the same.
+        let mut inline = String::from("[track]\n");
+        for line in mg2.to_toml().lines() {
+            inline += &format!("{}\n", line.replace("[[gate]]", "[[track.gate]]"));
+        }
+        let inline = inline.replace("horizon = 75", "horizon = 60");
+        let cfg = parse(&inline);
+        let track = cfg.track.clone().unwrap();
+        assert_eq!((track.horizon, track.gates.len()), (60, 2));
+        assert_eq!(track.gates, mg2.gates);
+        assert_eq!(parse(&cfg.to_toml()), cfg);
+        assert_eq!(Config::default().track, None);
+        for (text, key) in [
+            ("[track]\nuse = \"no-such-track\"\n", "track.use"),
+            ("[track]\nhorizn = 3\n", "track.horizn"),
+            (
+                &inline.replace("horizon = 60", "horizon = 0"),
+                "track.horizon",
+            ),
+            (
+                &inline.replace("length = 2.0", "length = -1.0"),
+                "track.gate[0].length",
+            ),
+        ] {
+            let e = reject(text);
+            assert_eq!(e.key(), Some(key), "{text}: {e}");
+        }
     }
 }

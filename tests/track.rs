@@ -165,6 +165,68 @@ fn track_files_are_printed_checked_and_rejected_with_the_field() {
 }
 
 #[test]
+fn the_configurations_track_table_is_what_track_chooses() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("config.toml");
+    // The same solve from --track and from the configuration's [track] (by name, and a
+    // track file's contents inline); --track overrides the table.
+    let solve = |args: &[&str]| {
+        let out = highmpc(args, None);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // What was solved, without the timings and the recorded configuration.
+        let j = json(&out);
+        [
+            "track",
+            "start",
+            "traversal_times",
+            "objective",
+            "iterations",
+            "x",
+            "u",
+        ]
+        .map(|k| j[k].to_string())
+    };
+    let by_option = solve(&["solve", "--track", "mg2", "--json"]);
+    let mut flagged = vec!["--config", cfg.to_str().unwrap(), "solve", "--json"];
+    std::fs::write(&cfg, "[track]\nuse = \"mg2\"\n").unwrap();
+    assert!(solve(&flagged) == by_option, "not the --track solve");
+    let text = String::from_utf8(highmpc(&["track", "mg2"], None).stdout).unwrap();
+    let inline = format!("[track]\n{}", text.replace("[[gate]]", "[[track.gate]]"));
+    std::fs::write(&cfg, &inline).unwrap();
+    assert!(solve(&flagged) == by_option, "not the --track solve");
+    std::fs::write(&cfg, inline.replace("horizon = 75", "horizon = 60")).unwrap();
+    assert!(
+        solve(&flagged) != by_option,
+        "the table's horizon is not used"
+    );
+    flagged.extend(["--track", "mg2"]);
+    assert!(solve(&flagged) == by_option, "not the --track solve");
+    // A bad table is refused by its key before anything runs; the single-gate map refuses it.
+    std::fs::write(&cfg, "[track]\nuse = \"no-such-track\"\n").unwrap();
+    let out = highmpc(&["--config", cfg.to_str().unwrap(), "solve"], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`track.use`"));
+    std::fs::write(&cfg, "[track]\nuse = \"mg2\"\n").unwrap();
+    let map = dir.path().join("map");
+    let out = highmpc(
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "difficulty",
+            "--out",
+            map.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!map.exists());
+}
+
+#[test]
 fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
     let run = |jobs: &str| {
         let v = json(&highmpc(

@@ -1,6 +1,6 @@
 //! `highmpc bench`: solver benchmarks (never part of the tests).
 
-use super::{experiment_error, CliResult};
+use super::{experiment_error, print_result, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::bench::{run_benchmarks, BenchSettings};
 
@@ -20,13 +20,9 @@ pub fn run(args: BenchArgs, cfg: &Config) -> CliResult {
         ..BenchSettings::default()
     };
     let report = run_benchmarks(cfg, &settings).map_err(|e| {
-        let mut e = experiment_error(e, |_| None);
+        let mut e = experiment_error(e);
         e.code = 1;
         e
     })?;
-    match args.json {
-        true => println!("{}", report.json()),
-        false => print!("{}", report.text()),
-    }
-    Ok(())
+    print_result(args.json, || report.json(), || report.text())
 }

@@ -1,7 +1,7 @@
 //! `highmpc collect`: Algorithm 2's data collection, parallel, sharded and resumable.
 
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, CliResult, MethodArg};
+use super::{experiment_error, CliResult, MethodArg};
 use highmpc::config::Config;
 use highmpc::experiments::collect::CollectSettings;
 use highmpc::experiments::collection::run_collection;
@@ -45,7 +45,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].
-    #[arg(long)]
+    #[arg(long, conflicts_with = "samples")]
     pub episodes: Option<usize>,
 }
 
@@ -64,18 +64,12 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
-    if let Some(track) = &args.track {
-        if args.samples.is_some() && args.episodes.is_some() {
-            return Err(super::CliError::input(
-                "--samples and --episodes both set a track collection's length: give one",
-            ));
-        }
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         if args.samples == Some(0) {
             return Err(super::CliError::input(
                 "--samples 0: expected an integer >= 1",
             ));
         }
-        let track = super::track::load_track(track)?;
         let episodes = match args.samples {
             Some(n) => TrackCollection::episodes_for_samples(cfg, &track, n),
             None => args.episodes.unwrap_or(48),
@@ -97,7 +91,7 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             &args.out,
             &progress,
         )
-        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        .map_err(experiment_error)?;
         let (flown, name) = (collection.shard_episodes().len(), &track.name);
         let (i, k) = collection.shard;
         let of = match k {
@@ -122,7 +116,7 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     }
     let progress = Terminal::new(args.quiet);
     let r = run_collection(cfg, &settings, &args.out, args.jobs, &progress)
-        .map_err(|e| experiment_error(e, common_flag))?;
+        .map_err(experiment_error)?;
     print!("{}", r.summary.text(&args.out));
     Ok(())
 }

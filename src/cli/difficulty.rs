@@ -2,7 +2,7 @@
 
 use super::eval::load_policy;
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, CliError, CliResult};
+use super::{experiment_error, print_result, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::difficulty as d;
 use std::path::PathBuf;
@@ -51,18 +51,13 @@ pub struct DifficultyArgs {
     pub quiet: bool,
 }
 
-fn flag_of(field: &str) -> Option<&'static str> {
-    match field {
-        "axis" => Some("--axis"),
-        "controller" => Some("--controller"),
-        "tuning.grid" => Some("--tuning-grid"),
-        "tuning.starts" => Some("--tuning-starts"),
-        f => common_flag(f),
-    }
-}
-
 pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
-    let err = |e| experiment_error(e, flag_of);
+    if cfg.track.is_some() {
+        return Err(CliError::input(
+            "difficulty maps the single gate's task: the configuration's [track] is for the \
+             commands with a --track option (use a configuration without it)",
+        ));
+    }
     let text = d::SweepText {
         axes: &args.axes,
         controllers: &args.controllers,
@@ -72,22 +67,18 @@ pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
     };
     let mut sweep = text
         .sweep(args.episodes, args.seed.unwrap_or(cfg.eval.seed))
-        .map_err(err)?;
+        .map_err(experiment_error)?;
     sweep.jobs = args.jobs;
     sweep.policy_label = args.policy.as_ref().map(|p| p.display().to_string());
     let policy = args.policy.as_deref().map(load_policy).transpose()?;
     let progress = Terminal::new(args.quiet);
-    let r = d::run_difficulty(cfg, &sweep, policy.as_ref(), &args.out, &progress).map_err(err)?;
-    match args.json {
-        true => println!(
-            "{}",
-            serde_json::to_string_pretty(&r).map_err(|e| CliError::internal(e.to_string()))?
-        ),
-        false => println!(
-            "difficulty: {}: {}/difficulty.md",
-            r.summary(),
-            args.out.display()
-        ),
-    }
-    Ok(())
+    let r = d::run_difficulty(cfg, &sweep, policy.as_ref(), &args.out, &progress)
+        .map_err(experiment_error)?;
+    let json = serde_json::to_string_pretty(&r).map_err(|e| CliError::internal(e.to_string()))?;
+    let out = args.out.display();
+    print_result(
+        args.json,
+        || json,
+        || format!("difficulty: {}: {out}/difficulty.md\n", r.summary()),
+    )
 }

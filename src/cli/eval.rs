@@ -1,7 +1,7 @@
 //! `highmpc eval` and `highmpc fly`: closed-loop evaluation and single flights.
 
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, read_input, CliError, CliResult};
+use super::{experiment_error, print_result, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
     fly_and_record, ControllerSpec, Evaluation, EvaluationResult, FlightStart,
@@ -89,10 +89,8 @@ impl EstimationArgs {
     pub fn flags(&self) -> String {
         let mut s = String::new();
         for part in &self.estimate {
-            s += match part {
-                Estimator::Gate => " --estimate gate",
-                Estimator::Disturbance => " --estimate disturbance",
-            };
+            let value = clap::ValueEnum::to_possible_value(part).expect("no variant is skipped");
+            s += &format!(" --estimate {}", value.get_name());
         }
         match self.compensate_delay {
             Some(Some(d)) => s += &format!(" --compensate-delay={d}"),
@@ -143,21 +141,12 @@ pub fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
     MlpPolicy::load(path).map_err(|e| CliError::input(e.to_string()))
 }
 
-/// The option that names a controller.
-fn flag_of(field: &str) -> Option<&'static str> {
-    match field {
-        "controller" => Some("--controller"),
-        f => common_flag(f),
-    }
-}
-
 pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let cfg = &perturbed_config(cfg, &args.perturb)?;
     let cfg = &estimation_config(cfg, &args.estimation)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
-    if let Some(track) = &args.track {
-        let track = super::track::load_track(track)?;
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         let policy = super::track::load_policy(args.policy.as_deref())?;
         let evaluation = highmpc::experiments::track::TrackEvaluation {
             controllers: match args.controllers.is_empty() {
@@ -181,17 +170,10 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
             &evaluation,
             &progress,
         )
-        .map_err(|e| experiment_error(e, super::track::flag_of))?;
-        match args.json {
-            true => println!("{}", result.json(cfg)),
-            false => print!("{}", result.text(cfg)),
-        }
-        return Ok(());
+        .map_err(experiment_error)?;
+        return print_result(args.json, || result.json(cfg), || result.text(cfg));
     }
-    let policy = match &args.policy {
-        Some(p) => Some(load_policy(p)?),
-        None => None,
-    };
+    let policy = args.policy.as_deref().map(load_policy).transpose()?;
     let controllers = if args.controllers.is_empty() {
         highmpc::experiments::eval::default_controllers(policy.is_some())
     } else {
@@ -205,12 +187,8 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     };
     let progress = Terminal::new(args.quiet);
     let result = EvaluationResult::run(cfg, &evaluation, policy.as_ref(), &progress)
-        .map_err(|e| experiment_error(e, flag_of))?;
-    match args.json {
-        true => println!("{}", result.json(cfg)),
-        false => print!("{}", result.text()),
-    }
-    Ok(())
+        .map_err(experiment_error)?;
+    print_result(args.json, || result.json(cfg), || result.text())
 }
 
 #[derive(clap::Args)]
@@ -250,13 +228,12 @@ pub struct FlyArgs {
 
 pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     let cfg = &estimation_config(cfg, &args.estimation)?;
-    if let Some(track) = &args.track {
-        let track = super::track::load_track(track)?;
+    let spec = args.controller.unwrap_or(match args.policy.is_some() {
+        true => ControllerSpec::HighMlp,
+        false => ControllerSpec::Standard,
+    });
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         let policy = super::track::load_policy(args.policy.as_deref())?;
-        let spec = args.controller.unwrap_or(match policy.is_some() {
-            true => ControllerSpec::HighMlp,
-            false => ControllerSpec::Standard,
-        });
         let episode = args.episode.unwrap_or(0);
         let start = match args.seed {
             Some(seed) if args.case.is_none() => {
@@ -269,7 +246,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         let flown = highmpc::experiments::track::fly_track_to_dir(
             cfg, &track, spec, policy, start, seed, episode, out,
         )
-        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+        .map_err(experiment_error)?;
         let (stem, verdict) = (&flown.stem, if flown.all_passed { "PASS" } else { "MISS" });
         println!(
             "{}: {verdict} — wrote {}/{stem}.png and {stem}_summary.json",
@@ -278,15 +255,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         );
         return Ok(());
     }
-    let policy = match &args.policy {
-        Some(p) => Some(load_policy(p)?),
-        None => None,
-    };
-    let spec = args.controller.unwrap_or(if policy.is_some() {
-        ControllerSpec::HighMlp
-    } else {
-        ControllerSpec::Standard
-    });
+    let policy = args.policy.as_deref().map(load_policy).transpose()?;
     if spec == ControllerSpec::HighMlp && policy.is_none() {
         return Err(CliError::input("controller high-mlp needs --policy FILE"));
     }
@@ -309,7 +278,7 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         &stem,
         &format!("{} flight", spec.name()),
     )
-    .map_err(|e| experiment_error(e, flag_of))?;
+    .map_err(experiment_error)?;
     println!(
         "{}: {} — wrote {}/{stem}.gif and {stem}_panels.png",
         spec.name(),

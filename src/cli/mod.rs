@@ -68,7 +68,7 @@ impl From<MethodArg> for highmpc::policy::SearchMethod {
 pub struct Cli {
     /// Configuration file (TOML) with every scenario, solver, search, collection and training
     /// parameter; `highmpc config` prints the defaults with a comment per key. Command-line
-    /// options override it.
+    /// options override it (its `[track]` table is the track of every command with --track).
     #[arg(long, global = true, value_name = "FILE")]
     config: Option<std::path::PathBuf>,
     #[command(subcommand)]
@@ -156,10 +156,22 @@ pub fn read_input(path: &Path) -> Result<String, CliError> {
     }
 }
 
+/// Prints a result: its JSON with `--json`, else its text.
+pub fn print_result<J: std::fmt::Display, T: std::fmt::Display>(
+    json: bool,
+    as_json: impl FnOnce() -> J,
+    as_text: impl FnOnce() -> T,
+) -> CliResult {
+    match json {
+        true => println!("{}", as_json()),
+        false => print!("{}", as_text()),
+    }
+    Ok(())
+}
+
 /// A library error as a command-line failure: bad input exits with code 2, anything else with
-/// code 1. A setting is named by its option (`flag_of` maps the library's field name to it,
-/// e.g. `samples` → `--samples`).
-pub fn experiment_error(e: ExperimentError, flag_of: fn(&str) -> Option<&'static str>) -> CliError {
+/// code 1. A setting is named by its option ([`flag_of`]).
+pub fn experiment_error(e: ExperimentError) -> CliError {
     let code = if e.is_input() { 2 } else { 1 };
     let message = match &e {
         ExperimentError::Setting {
@@ -178,14 +190,31 @@ pub fn experiment_error(e: ExperimentError, flag_of: fn(&str) -> Option<&'static
     CliError { code, message }
 }
 
-/// The options of the commands that share a setting's name.
-pub fn common_flag(field: &str) -> Option<&'static str> {
+/// The option that sets a library setting (its field name in [`ExperimentError::Setting`]): one
+/// table for every command, since a setting has the same option wherever it is offered.
+pub fn flag_of(field: &str) -> Option<&'static str> {
     Some(match field {
         "samples" => "--samples",
         "seed" => "--seed",
         "jobs" => "--jobs",
         "episodes" => "--episodes",
         "shard" => "--shard",
+        "axis" => "--axis",
+        "controller" => "--controller",
+        "tuning.grid" => "--tuning-grid",
+        "tuning.starts" => "--tuning-starts",
+        "policy" => "--policy",
+        "sweep" => "--sweep",
+        "beta0" => "--beta0",
+        "sigma0" => "--sigma0",
+        "max_iterations" => "--iterations",
+        "mu0" => "--mu0",
+        "search_every" => "--search-every",
+        "gates" => "--case",
+        "data" => "--data",
+        "track" => "--track",
+        "t_tra" => "--t-tra",
+        "scale" => "--collect-episodes, --epochs or --episodes",
         _ => return None,
     })
 }

@@ -1,9 +1,10 @@
 //! `highmpc reproduce`: the main job — every result of the paper, end to end, with a report.
 
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, CliResult};
+use super::{experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::reproduce::{reproduce, Reproduction};
+use highmpc::task::track::Track;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -46,7 +47,7 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.
-    #[arg(long, requires = "track")]
+    #[arg(long, requires = "track", conflicts_with = "samples")]
     pub collect_episodes: Option<usize>,
     /// With `--estimate` or `--compensate-delay`, the short robustness sweep flies every
     /// controller without and with these estimators (columns `NAME + estimation`); the
@@ -55,8 +56,19 @@ pub struct ReproduceArgs {
     pub estimation: super::eval::EstimationArgs,
 }
 
+impl ReproduceArgs {
+    /// `--quick` and `--teacher gradient` as typed, for the report's command line.
+    fn flags(&self) -> String {
+        let quick = if self.quick { " --quick" } else { "" };
+        match self.teacher {
+            Some(super::MethodArg::Gradient) => format!("{quick} --teacher gradient"),
+            _ => quick.to_string(),
+        }
+    }
+}
+
 pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
-    if let Some(track) = &args.track {
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return run_track(&args, track, cfg);
     }
     let mut cfg = cfg.clone();
@@ -74,19 +86,11 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
         samples: args.samples,
         epochs: args.epochs,
         episodes: args.episodes,
-        invocation: format!(
-            "highmpc reproduce{}{}",
-            if args.quick { " --quick" } else { "" },
-            match args.teacher {
-                Some(super::MethodArg::Gradient) => " --teacher gradient",
-                _ => "",
-            },
-        ) + &args.estimation.flags(),
+        invocation: format!("highmpc reproduce{}", args.flags()) + &args.estimation.flags(),
         rerun: "highmpc --config config.toml reproduce".into(),
         estimation,
     };
-    let r = reproduce(cfg, &run, &Terminal::new(false))
-        .map_err(|e| experiment_error(e, common_flag))?;
+    let r = reproduce(cfg, &run, &Terminal::new(false)).map_err(experiment_error)?;
     println!(
         "reproduce finished in {:.0} s: {}/report.md — t_tra* = {:.3} s; high-mlp passes {:.1} %, standard {:.1} %",
         r.total_s,
@@ -98,7 +102,7 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
     Ok(())
 }
 
-fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
+fn run_track(args: &ReproduceArgs, track: Track, cfg: &Config) -> CliResult {
     use highmpc::experiments::track_reproduce::{reproduce_track, TrackReproduction};
     if !args.estimation.estimate.is_empty() || args.estimation.compensate_delay.is_some() {
         return Err(super::CliError::input(
@@ -106,17 +110,11 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
              for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
         ));
     }
-    if args.samples.is_some() && args.collect_episodes.is_some() {
-        return Err(super::CliError::input(
-            "--samples and --collect-episodes both set the track collection's length: give one",
-        ));
-    }
     if args.samples == Some(0) {
         return Err(super::CliError::input(
             "--samples 0: expected an integer >= 1",
         ));
     }
-    let track = super::track::load_track(track)?;
     let collect_episodes = (args.samples)
         .map(|n| highmpc::experiments::track::TrackCollection::episodes_for_samples(cfg, &track, n))
         .or(args.collect_episodes);
@@ -126,6 +124,7 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
         args.out.clone()
     };
     let run = TrackReproduction {
+        invocation: format!("highmpc reproduce --track {}{}", track.name, args.flags()),
         out: out.clone(),
         track,
         quick: args.quick,
@@ -135,18 +134,8 @@ fn run_track(args: &ReproduceArgs, track: &str, cfg: &Config) -> CliResult {
         epochs: args.epochs,
         episodes: args.episodes,
         teacher: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
-        invocation: format!(
-            "highmpc reproduce --track {}{}{}",
-            args.track.as_deref().unwrap_or_default(),
-            if args.quick { " --quick" } else { "" },
-            match args.teacher {
-                Some(super::MethodArg::Gradient) => " --teacher gradient",
-                _ => "",
-            }
-        ),
     };
-    let r = reproduce_track(cfg, &run, &Terminal::new(false))
-        .map_err(|e| experiment_error(e, super::track::flag_of))?;
+    let r = reproduce_track(cfg, &run, &Terminal::new(false)).map_err(experiment_error)?;
     println!(
         "reproduce --track finished in {:.0} s: {}/report.md",
         r.total_s,

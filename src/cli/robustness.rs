@@ -3,22 +3,12 @@
 
 use super::eval::{estimation_config, load_policy, EstimationArgs};
 use super::progress::Terminal;
-use super::{common_flag, experiment_error, CliResult};
+use super::{experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
 use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepAxis, SweepTask};
 use highmpc::experiments::tuning::{SpeedGrid, TuningSettings};
 use std::path::PathBuf;
-
-/// The option that sets a field of the sweep.
-fn flag_of(field: &str) -> Option<&'static str> {
-    match field {
-        "controller" => Some("--controller"),
-        "policy" => Some("--policy"),
-        "sweep" => Some("--sweep"),
-        f => common_flag(f),
-    }
-}
 
 #[derive(clap::Args)]
 pub struct RobustnessArgs {
@@ -87,14 +77,13 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
     if estimated != cfg.estimation {
         sweep.estimation = Some(estimated);
     }
-    let named = !args.controllers.is_empty();
-    if named {
-        sweep.controllers = args.controllers.clone();
-    } else if args.policy.is_none() {
-        sweep.controllers.retain(|c| *c != ControllerSpec::HighMlp);
+    let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
+    match args.controllers.is_empty() {
+        true => sweep.default_controllers_for(args.policy.is_some(), track.is_some()),
+        false => sweep.controllers = args.controllers.clone(),
     }
     let progress = Terminal::new(args.quiet);
-    let results = match &args.track {
+    let results = match &track {
         None => {
             let policy = args.policy.as_deref().map(load_policy).transpose()?;
             let task = SweepTask::Gate {
@@ -102,24 +91,17 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
             };
             run_robustness(cfg, &sweep, task, &args.out, &progress)
         }
-        Some(name) => {
-            let track = super::track::load_track(name)?;
+        Some(track) => {
             let policy = super::track::load_policy(args.policy.as_deref())?;
-            if !named {
-                // countdown:T flies the single gate only.
-                sweep
-                    .controllers
-                    .retain(|c| !matches!(c, ControllerSpec::Countdown(_)));
-            }
             let task = SweepTask::Track {
-                track: &track,
+                track,
                 policy: policy.as_ref(),
                 method: cfg.collect.teacher.method,
             };
             run_robustness(cfg, &sweep, task, &args.out, &progress)
         }
     }
-    .map_err(|e| experiment_error(e, flag_of))?;
+    .map_err(experiment_error)?;
     println!(
         "robustness: {} perturbations, {} levels in all, {} episodes per controller and level: {}/robustness.md",
         results.len(),

@@ -1,6 +1,6 @@
 //! `highmpc search`: Algorithm 1 at one start (docs/problem.md §5, §7).
 
-use super::{experiment_error, read_input, CliError, CliResult};
+use super::{experiment_error, print_result, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::figures::search_figures;
 use highmpc::experiments::search::{gate_search, gradient_gate_search, GateSearch, FIGURE_SEEDS};
@@ -71,29 +71,14 @@ pub enum RewardArg {
     Reference,
 }
 
-/// The option that sets a field of the search.
-fn flag_of(field: &str) -> Option<&'static str> {
-    Some(match field {
-        "samples" => "--samples",
-        "beta0" => "--beta0",
-        "sigma0" => "--sigma0",
-        "max_iterations" => "--iterations",
-        "mu0" => "--mu0",
-        "seed" => "--seed",
-        _ => return None,
-    })
-}
-
 pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
-    let err = |e| experiment_error(e, flag_of);
-    if let Some(track) = &args.track {
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         if args.plot.is_some() || args.learn_alpha {
             return Err(CliError::input(
                 "--track searches the traversal times of the gates ahead: --plot and \
                  --learn-alpha are for the single gate",
             ));
         }
-        let track = super::track::load_track(track)?;
         let start = super::track::start_of(&track, args.case.as_deref())?;
         let settings = TrackSearchSettings {
             seed: args.seed.unwrap_or(0),
@@ -101,23 +86,19 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
         };
         if args.method == super::MethodArg::Gradient {
             let out = track_gradient_search_at(cfg, &track, &start, &settings)
-                .map_err(|e| experiment_error(e, super::track::flag_of))?;
-            match args.json {
-                true => println!("{}", out.json(cfg, &track, &start, &settings)),
-                false => print!("{}", out.text(&track)),
-            }
-            return Ok(());
+                .map_err(experiment_error)?;
+            return print_result(
+                args.json,
+                || out.json(cfg, &track, &start, &settings),
+                || out.text(&track),
+            );
         }
-        let out = track_search_at(cfg, &track, &start, &settings)
-            .map_err(|e| experiment_error(e, super::track::flag_of))?;
-        match args.json {
-            true => println!(
-                "{}",
-                track_search_json(cfg, &track, &start, &settings, &out)
-            ),
-            false => print!("{}", track_search_text(&track, &out)),
-        }
-        return Ok(());
+        let out = track_search_at(cfg, &track, &start, &settings).map_err(experiment_error)?;
+        return print_result(
+            args.json,
+            || track_search_json(cfg, &track, &start, &settings, &out),
+            || track_search_text(&track, &out),
+        );
     }
     let mut search = GateSearch::from_config(cfg);
     if let Some(path) = &args.case {
@@ -154,20 +135,12 @@ pub fn run(args: SearchArgs, cfg: &Config) -> CliResult {
             search.learn_alpha,
             &GradientSettings::default(),
         )
-        .map_err(err)?;
-        match args.json {
-            true => println!("{}", out.json(cfg)),
-            false => print!("{}", out.text()),
-        }
-        return Ok(());
+        .map_err(experiment_error)?;
+        return print_result(args.json, || out.json(cfg), || out.text());
     }
-    let out = gate_search(cfg, &search).map_err(err)?;
+    let out = gate_search(cfg, &search).map_err(experiment_error)?;
     if let Some(dir) = &args.plot {
-        search_figures(cfg, &search, &out, FIGURE_SEEDS, dir).map_err(err)?;
+        search_figures(cfg, &search, &out, FIGURE_SEEDS, dir).map_err(experiment_error)?;
     }
-    match args.json {
-        true => println!("{}", out.json(cfg)),
-        false => print!("{}", out.text()),
-    }
-    Ok(())
+    print_result(args.json, || out.json(cfg), || out.text())
 }

@@ -1,6 +1,6 @@
 //! `highmpc solve`: one cold MPC solve of a case.
 
-use super::{experiment_error, read_input, CliError, CliResult};
+use super::{experiment_error, print_result, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::solve::solve_case;
 use highmpc::task::{Case, SensitivityName};
@@ -37,7 +37,7 @@ pub struct SolveArgs {
 }
 
 pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
-    if let Some(track) = &args.track {
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return run_track(&args, track, cfg);
     }
     let case = match &args.case {
@@ -49,24 +49,19 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
         None => Case::fixed_start(),
     };
     let solution = solve_case(cfg, &case, args.repeat as usize, &args.sensitivities)
-        .map_err(|e| experiment_error(e, |_| None))?;
-    match args.json {
-        true => println!("{}", solution.json(cfg, &case)),
-        false => print!("{}", solution.text(&case, args.repeat)),
-    }
-    Ok(())
+        .map_err(experiment_error)?;
+    print_result(
+        args.json,
+        || solution.json(cfg, &case),
+        || solution.text(&case, args.repeat),
+    )
 }
 
-fn run_track(args: &SolveArgs, track: &str, cfg: &Config) -> CliResult {
+fn run_track(args: &SolveArgs, track: highmpc::task::track::Track, cfg: &Config) -> CliResult {
     use highmpc::experiments::solve::{solve_track_case, TrackCase};
-    let track = super::track::load_track(track)?;
     let start = super::track::start_of(&track, args.case.as_deref())?;
     let times = (!args.t_tra.is_empty()).then(|| args.t_tra.clone());
-    let flag = |field: &str| match field {
-        "t_tra" => Some("--t-tra"),
-        f => super::track::flag_of(f),
-    };
-    let case = TrackCase::new(cfg, &track, start, times).map_err(|e| experiment_error(e, flag))?;
+    let case = TrackCase::new(cfg, &track, start, times).map_err(experiment_error)?;
     let solution = solve_track_case(
         cfg,
         &track,
@@ -74,10 +69,10 @@ fn run_track(args: &SolveArgs, track: &str, cfg: &Config) -> CliResult {
         args.repeat as usize,
         &args.sensitivities,
     )
-    .map_err(|e| experiment_error(e, super::track::flag_of))?;
-    match args.json {
-        true => println!("{}", solution.track_json(cfg, &track, &case)),
-        false => print!("{}", solution.track_text(&track, &case, args.repeat)),
-    }
-    Ok(())
+    .map_err(experiment_error)?;
+    print_result(
+        args.json,
+        || solution.track_json(cfg, &track, &case),
+        || solution.track_text(&track, &case, args.repeat),
+    )
 }

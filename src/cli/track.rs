@@ -2,14 +2,21 @@
 //! `--track` options share: loading a track, reading a start, the options' names.
 
 use super::{read_input, CliError, CliResult};
+use highmpc::config::Config;
 use highmpc::experiments::track::{mirrored_start, parse_track_start};
 use highmpc::task::mpc::{GateState, State};
 use highmpc::task::track::Track;
 use std::path::{Path, PathBuf};
 
-/// A built-in track (`single`, `mg2`) or a track file; errors say which were tried.
-pub fn load_track(name_or_path: &str) -> Result<Track, CliError> {
-    Track::resolve(name_or_path).map_err(|e| CliError::input(format!("--track: {e}")))
+/// The track a command flies: `--track` (a built-in track or a track file) if given, else the
+/// configuration's `[track]`, else none (the single gate).
+pub fn chosen_track(arg: Option<&str>, cfg: &Config) -> Result<Option<Track>, CliError> {
+    match arg {
+        Some(name) => Track::resolve(name)
+            .map(Some)
+            .map_err(|e| CliError::input(format!("--track: {e}"))),
+        None => Ok(cfg.track.clone()),
+    }
 }
 
 /// A track start from `--case FILE` (`{"quad": [10], "gates": [[s, ṡ], ...]}`), or the mirrored
@@ -30,23 +37,6 @@ pub fn load_policy(
         highmpc::learn::track::TrackMlp::load(p).map_err(|e| CliError::input(e.to_string()))
     })
     .transpose()
-}
-
-/// The option that sets a field of a track experiment.
-pub fn flag_of(field: &str) -> Option<&'static str> {
-    Some(match field {
-        "episodes" => "--episodes",
-        "jobs" => "--jobs",
-        "search_every" => "--search-every",
-        "controller" => "--controller",
-        "gates" => "--case",
-        "policy" => "--policy",
-        "data" => "--data",
-        "track" => "--track",
-        "shard" => "--shard",
-        "scale" => "--collect-episodes, --epochs or --episodes",
-        _ => return None,
-    })
 }
 
 #[derive(clap::Args)]

@@ -75,7 +75,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         seed: args.seed,
         ..d
     };
-    if let Some(track) = &args.track {
+    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return train_track(cfg, track, &args, &settings);
     }
     let training = Training {
@@ -98,7 +98,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
             value,
             expected,
         } => CliError::input(format!("{} {value}: expected {expected}", option_of(field))),
-        e => experiment_error(e, |_| None),
+        e => experiment_error(e),
     })?;
     let json = sidecar_path(&args.out);
     let mut written = vec![args.out.display().to_string(), json.display().to_string()];
@@ -121,17 +121,16 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
 /// when the track is its own mirror image (`mg2` is) and `--no-mirror` is not set.
 fn train_track(
     cfg: &highmpc::config::Config,
-    track: &str,
+    track: highmpc::task::track::Track,
     args: &TrainArgs,
     settings: &TrainSettings,
 ) -> CliResult {
-    let track = super::track::load_track(track)?;
     let mirror = !args.no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
     let progress = super::progress::Terminal::new(args.quiet);
     let policy = highmpc::experiments::track::train_track_dir(
         &args.data, &track, settings, mirror, &args.out, &progress,
     )
-    .map_err(|e| experiment_error(e, super::track::flag_of))?;
+    .map_err(experiment_error)?;
     if let Some(r) = &policy.record {
         println!(
             "track {}: {} -> {}",

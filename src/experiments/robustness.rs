@@ -174,6 +174,16 @@ impl RobustnessSweep {
         }
     }
 
+    /// Keeps the default controllers that can fly: `high-mlp` only `with_policy`, `countdown:T`
+    /// only on the single gate (`on_track` false).
+    pub fn default_controllers_for(&mut self, with_policy: bool, on_track: bool) {
+        self.controllers.retain(|c| match c {
+            ControllerSpec::HighMlp => with_policy,
+            ControllerSpec::Countdown(_) => !on_track,
+            _ => true,
+        });
+    }
+
     /// The report columns: each controller, then (with estimation) each with its estimators.
     pub fn names(&self) -> Vec<String> {
         let plain = self.controllers.iter().map(|c| c.name());

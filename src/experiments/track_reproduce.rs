@@ -335,7 +335,7 @@ pub fn reproduce_track(
     let _ = writeln!(
         report,
         "{} gates (planes at x = {}), goal ({:.1}, {:.1}, {:.1}), horizon H = {} nodes, α = {}; the track is \
-         in `track.toml`. Scale: {} collection episodes, {} epochs, {} evaluation episodes ({} for \
+         in `track.toml` (and in `config.toml`'s `[track]`). Scale: {} collection episodes, {} epochs, {} evaluation episodes ({} for \
          high-search), {} search seeds, a {g} × {g} landscape.\n",
         track.gates.len(),
         track
@@ -757,7 +757,13 @@ pub fn reproduce_track(
         "timings_s": timings,
     });
     let text = serde_json::to_string_pretty(&results)?;
-    let (cfg_toml, track_toml) = (cfg.to_toml(), track.to_toml());
+    // The run's configuration holds its track, so `highmpc --config config.toml reproduce`
+    // reruns it without another file.
+    let recorded = Config {
+        track: Some(track.clone()),
+        ..cfg.clone()
+    };
+    let (cfg_toml, track_toml) = (recorded.to_toml(), track.to_toml());
     super::error::write_together(
         out,
         &[

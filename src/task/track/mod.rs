@@ -405,6 +405,10 @@ pub struct Track {
     pub gates: Vec<TrackGate>,
 }
 
+/// In the configuration file a track is one `[track]` table (its fields are the track file's,
+/// documented by `highmpc track`), shown as not set by default.
+impl crate::param::Schema for Track {}
+
 /// A bad track: the file, the field, the value, what was expected.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum TrackError {
