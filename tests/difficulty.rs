@@ -294,3 +294,120 @@ fn a_map_writes_its_json_table_and_figure() {
         md.contains("No cell shows high-search")
     );
 }
+
+/// The default configuration with the `mg2` track as its `[track]`, cheapened.
+fn on_mg2() -> Config {
+    let mut cfg = cheap();
+    cfg.track = highmpc::task::track::Track::builtin("mg2");
+    cfg.validate().unwrap();
+    cfg
+}
+
+#[test]
+fn on_a_track_the_axes_move_its_gates() {
+    let cfg = on_mg2();
+    let track = |c: &Config| c.track.clone().unwrap();
+    let length = |g: &highmpc::task::track::TrackGate| g.as_pendulum().unwrap().length;
+    let a: Axis = "track.gate[*].length=1.5".parse().unwrap();
+    let c = a.apply(&cfg, a.values[0]).unwrap();
+    assert!(track(&c).gates.iter().all(|g| length(g) == 1.5));
+    assert_eq!(a.nominal(&cfg).unwrap().1, Some(2.0));
+    let a: Axis = "track.gate[1].pivot[0]=4".parse().unwrap();
+    let c = a.apply(&cfg, a.values[0]).unwrap();
+    let (before, after) = (track(&cfg), track(&c));
+    assert_eq!(after.gates[0], before.gates[0]);
+    assert_eq!(after.gates[1].plane(), 4.0);
+    assert_eq!(
+        Config {
+            track: cfg.track.clone(),
+            ..c.clone()
+        },
+        cfg
+    );
+    // The gates are the track's: the single gate's keys are refused on a track, the track's
+    // without one, and an entry out of range is named.
+    let (v, e) = axis_error(&cfg, "scenario.gate.length=1");
+    assert!(
+        v == "scenario.gate.length" && e.contains("track.gate[I]"),
+        "{e}"
+    );
+    let (v, e) = axis_error(&cheap(), "track.gate[0].length=1");
+    assert!(
+        v == "track.gate[0].length" && e.contains("scenario."),
+        "{e}"
+    );
+    let (v, e) = axis_error(&cfg, "track.gate[5].length=1");
+    assert!(v == "track.gate[5]" && e.contains("0..2"), "{v}: {e}");
+    let (v, e) = axis_error(&cfg, "track.gate[*].length=-1");
+    assert!(
+        v == "track.gate[*].length=-1" && e.contains("> 0"),
+        "{v}: {e}"
+    );
+    // The default axes of a track apply to it.
+    let axes = highmpc::experiments::difficulty::default_axes(&cfg);
+    let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
+    assert_eq!(
+        keys,
+        [
+            "track.gate[*].length",
+            "track.gate[1].pivot[0]",
+            "scenario.input_upper[0]"
+        ]
+    );
+    for a in &axes {
+        for v in &a.values {
+            a.apply(&cfg, *v).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_track_map_flies_the_track_evaluation_in_every_cell() {
+    use highmpc::experiments::track::{run_track_evaluation, TrackEvaluation};
+    let cfg = on_mg2();
+    let mut s = DifficultySweep::new(3, 4);
+    s.axes = vec!["track.gate[*].length=1.5".parse().unwrap()];
+    s.controllers = vec![ControllerSpec::Standard, ControllerSpec::HeuristicTuned];
+    s.tuning = TuningSettings {
+        grid: vec![2.0, 4.0],
+        starts: 2,
+        seed: 5,
+    };
+    let r = map_difficulty(&cfg, &s, None, None, &Silent).unwrap();
+    assert_eq!(r.track.as_deref(), Some("mg2"));
+    // The nominal cell is `eval --track`'s report from the same starts and settings.
+    let e = TrackEvaluation {
+        controllers: s.controllers.clone(),
+        episodes: 3,
+        seed: 4,
+        jobs: None,
+        search_every: s.search_every,
+        search: Default::default(),
+        method: cfg.collect.teacher.method,
+        policy: None,
+        perturbation: cfg.perturbation,
+        tuning: s.tuning.clone(),
+    };
+    let track = cfg.track.clone().unwrap();
+    let reports = run_track_evaluation(&cfg, &track, &e, &Silent).unwrap();
+    for (cell, report) in r.nominal.controllers.iter().zip(&reports) {
+        assert_eq!(cell.passes, report.all_gates_passed);
+        assert_eq!(cell.failed_episodes, report.failed_episodes);
+        assert_eq!(cell.tuned_speed, report.tuned_speed);
+        assert!(same(&cell.miss_m, &report.miss_m));
+    }
+    assert_eq!(r.nominal.margins.len(), 1);
+    assert_eq!(r.axes[0].points.len(), 2, "1.5 and the nominal 2");
+    // countdown:T flies the single gate only: refused before anything is flown.
+    s.controllers.push(ControllerSpec::Countdown(1.0));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("map");
+    assert!(matches!(
+        run_difficulty(&cfg, &s, None, &out, &Silent),
+        Err(ExperimentError::Setting {
+            field: "controller",
+            ..
+        })
+    ));
+    assert!(!out.exists());
+}

@@ -14,7 +14,9 @@ pub struct DifficultyArgs {
     /// KEY[I] for one entry of an array, ±V for a [lo, hi] range set to [−V, V]. Each axis is
     /// swept alone around the configuration (its own value added). Default:
     /// scenario.gate.length=1,1.5,3, scenario.start.theta=±0.75,±1.5,±3,
-    /// scenario.input_upper[0]=12,14,16, scenario.gate.pivot[0]=0.5,1,3.
+    /// scenario.input_upper[0]=12,14,16, scenario.gate.pivot[0]=0.5,1,3. On a track, also keys
+    /// under track. (track.gate[I].KEY, track.gate[*].KEY for every gate); default: every gate's
+    /// cord length (or sliding speed), the last gate's distance from the one before, the thrust.
     #[arg(long = "axis", value_name = "KEY=V1,V2,…")]
     pub axes: Vec<String>,
     /// Evaluation starts per cell (the same for every controller in a cell). high-search costs
@@ -49,15 +51,21 @@ pub struct DifficultyArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Map a track of gates (`mg2` or a track file; default: the configuration's `[track]`,
+    /// else the single gate): a start passes when it passes every gate; high-search searches
+    /// every --search-every steps.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub track: Option<String>,
+    /// On a track, high-search searches every this many steps.
+    #[arg(long, default_value_t = 5)]
+    pub search_every: usize,
 }
 
 pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
-    if cfg.track.is_some() {
-        return Err(CliError::input(
-            "difficulty maps the single gate's task: the configuration's [track] is for the \
-             commands with a --track option (use a configuration without it)",
-        ));
-    }
+    let cfg = &Config {
+        track: super::track::chosen_track(args.track.as_deref(), cfg)?,
+        ..cfg.clone()
+    };
     let text = d::SweepText {
         axes: &args.axes,
         controllers: &args.controllers,
@@ -66,9 +74,10 @@ pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
         tuning_starts: args.tuning_starts,
     };
     let mut sweep = text
-        .sweep(args.episodes, args.seed.unwrap_or(cfg.eval.seed))
+        .sweep(cfg, args.episodes, args.seed.unwrap_or(cfg.eval.seed))
         .map_err(experiment_error)?;
     sweep.jobs = args.jobs;
+    sweep.search_every = args.search_every;
     sweep.policy_label = args.policy.as_ref().map(|p| p.display().to_string());
     let policy = args.policy.as_deref().map(load_policy).transpose()?;
     let progress = Terminal::new(args.quiet);

@@ -19,11 +19,15 @@ use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluat
 use super::eval::{Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, PairedComparison};
+use super::track::{run_track_evaluation, TrackControllerReport, TrackEvaluation};
+use super::track_reproduce::ONLINE_SEARCH_EVERY;
 use super::tuning::{parse_speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
 use crate::config::{Config, ConfigError};
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
+use crate::param::fmt_f64;
 use crate::plot::{margin_curves, MarginCurve, MarginPanel};
+use crate::task::track::{TrackGate, TrackSearchSettings};
 use crate::task::TeacherSettings;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -45,6 +49,54 @@ pub const DEFAULT_AXES: [&str; 4] = [
     "scenario.input_upper[0]=12,14,16",
     "scenario.gate.pivot[0]=0.5,1,3",
 ];
+
+/// The default axes of the configuration's task: on the single gate [`DEFAULT_AXES`]; on a
+/// track (`[track]`) the gates' speed — every pendulum's cord length, or every sliding gate's
+/// speed at 0.5, 1.5 and 2 times its own when they share one — the distance between the last
+/// two gates (the last plane moved to 0.5, 0.75 and 1.25 times its gap from the one before)
+/// and the largest collective thrust.
+pub fn default_axes(cfg: &Config) -> Vec<Axis> {
+    let Some(track) = &cfg.track else {
+        return (DEFAULT_AXES.iter())
+            .map(|a| a.parse().expect("the default axes parse"))
+            .collect();
+    };
+    let list = |v: &[f64]| v.iter().map(|x| fmt_f64(*x)).collect::<Vec<_>>().join(",");
+    let mut axes = Vec::new();
+    let gates = &track.gates;
+    let speeds: Vec<f64> = (gates.iter())
+        .filter_map(|g| match g {
+            TrackGate::Linear { speed, .. } => Some(*speed),
+            _ => None,
+        })
+        .collect();
+    if gates.iter().all(|g| g.as_pendulum().is_some()) {
+        axes.push("track.gate[*].length=1,1.5,3".to_string());
+    } else if speeds.len() == gates.len() && speeds.iter().all(|s| *s == speeds[0] && *s > 0.0) {
+        let s = speeds[0];
+        axes.push(format!(
+            "track.gate[*].speed={}",
+            list(&[0.5 * s, 1.5 * s, 2.0 * s])
+        ));
+    }
+    if let [.., before, last] = gates.as_slice() {
+        let (x0, gap) = (before.plane(), last.plane() - before.plane());
+        let key = match last {
+            TrackGate::Pendulum { .. } => "pivot",
+            TrackGate::Linear { .. } => "center",
+        };
+        let at = [0.5, 0.75, 1.25].map(|f| x0 + f * gap);
+        axes.push(format!(
+            "track.gate[{}].{key}[0]={}",
+            gates.len() - 1,
+            list(&at)
+        ));
+    }
+    axes.push(DEFAULT_AXES[2].to_string());
+    axes.iter()
+        .map(|a| a.parse().expect("the default track axes parse"))
+        .collect()
+}
 
 /// One value along an axis.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -130,22 +182,92 @@ fn parse_value(v: &str) -> Option<AxisValue> {
     }
 }
 
-/// The key's path and entry index: `a.b[2]` → (`a.b`, `Some(2)`).
-fn split_index(key: &str) -> Result<(&str, Option<usize>), ExperimentError> {
-    let Some(open) = key.find('[') else {
-        return Ok((key, None));
-    };
-    let index = key[open + 1..]
-        .strip_suffix(']')
-        .and_then(|i| i.trim().parse::<usize>().ok());
-    match index {
-        Some(i) => Ok((&key[..open], Some(i))),
-        None => Err(ExperimentError::setting(
+/// One step of a key: a name, and an entry of the array it names (`[I]`) or every entry
+/// (`[*]`).
+#[derive(Clone, Copy)]
+enum Entry {
+    Whole,
+    One(usize),
+    Every,
+}
+
+/// The key's steps: `track.gate[*].pivot[0]` → (`track`, whole), (`gate`, every), (`pivot`, 0).
+fn steps(key: &str) -> Result<Vec<(&str, Entry)>, ExperimentError> {
+    let bad = || {
+        ExperimentError::setting(
             "axis",
             key,
-            "KEY or KEY[I] with I an entry index (0-based)",
-        )),
+            "dotted names, each optionally NAME[I] (entry I, 0-based) or NAME[*] (every entry)",
+        )
+    };
+    key.split('.')
+        .map(|part| match part.split_once('[') {
+            None if !part.is_empty() => Ok((part, Entry::Whole)),
+            None => Err(bad()),
+            Some((name, rest)) => match rest.strip_suffix(']').map(str::trim) {
+                Some("*") => Ok((name, Entry::Every)),
+                Some(i) => i.parse().map(|i| (name, Entry::One(i))).map_err(|_| bad()),
+                None => Err(bad()),
+            },
+        })
+        .collect()
+}
+
+/// The values a key names in `at` (several with `[*]`), or why it names none: the keys of
+/// the table where the path stopped, an entry out of range, a step into a value.
+fn slots<'a>(
+    at: &'a mut toml::Value,
+    steps: &[(&str, Entry)],
+    walked: &str,
+) -> Result<Vec<&'a mut toml::Value>, ExperimentError> {
+    let Some(((name, entry), rest)) = steps.split_first() else {
+        return Ok(vec![at]);
+    };
+    let here = if walked.is_empty() {
+        "the file".to_string()
+    } else {
+        format!("[{walked}]")
+    };
+    let toml::Value::Table(table) = at else {
+        let e = format!("`{walked}` is a value, not a table");
+        return Err(unknown_key(walked, e));
+    };
+    let keys: Vec<String> = table.keys().cloned().collect();
+    let path = if walked.is_empty() {
+        name.to_string()
+    } else {
+        format!("{walked}.{name}")
+    };
+    let Some(value) = table.get_mut(*name) else {
+        let known = format!("no `{name}` in {here}, which has {}", keys.join(", "));
+        return Err(unknown_key(&path, known));
+    };
+    let chosen: Vec<&'a mut toml::Value> = match (entry, value) {
+        (Entry::Whole, v) => vec![v],
+        (Entry::One(i), toml::Value::Array(a)) => {
+            let n = a.len();
+            vec![a.get_mut(*i).ok_or_else(|| {
+                ExperimentError::setting(
+                    "axis",
+                    format!("{path}[{i}]"),
+                    format!("an entry index in 0..{n} (`{path}` has {n} entries)"),
+                )
+            })?]
+        }
+        (Entry::Every, toml::Value::Array(a)) => a.iter_mut().collect(),
+        (_, _) => {
+            return Err(ExperimentError::setting(
+                "axis",
+                &path,
+                format!("`{path}` is not an array: the key without [I]"),
+            ))
+        }
+    };
+    let mut out = Vec::new();
+    for v in chosen {
+        out.extend(slots(v, rest, &path)?);
     }
+    Ok(out)
 }
 
 impl Axis {
@@ -154,44 +276,52 @@ impl Axis {
     /// table where it was looked for), a key that is not a number, an index out of range, or a
     /// value the configuration rejects (with what it allows).
     pub fn apply(&self, cfg: &Config, value: AxisValue) -> Result<Config, ExperimentError> {
-        let (path, index) = split_index(&self.key)?;
+        let steps = steps(&self.key)?;
         let bad = |expected: String| {
             ExperimentError::setting("axis", format!("{}={}", self.key, value.label()), expected)
         };
-        if !(path.starts_with("scenario.") || path.starts_with("perturbation.")) {
+        let (path, on_track) = (&self.key, cfg.track.is_some());
+        let allowed = path.starts_with("scenario.")
+            || path.starts_with("perturbation.")
+            || (on_track && path.starts_with("track."));
+        if !allowed {
             return Err(ExperimentError::setting(
                 "axis",
                 &self.key,
-                "a task key under scenario. (the MPC's model and the world) or a world key \
-                 under perturbation. (see `highmpc config`)",
+                if on_track {
+                    "a task key under scenario. (the MPC's model and the world) or track. (the \
+                     track's gates: track.gate[I].KEY, or track.gate[*].KEY for every gate), or a \
+                     world key under perturbation. (see `highmpc config` and `highmpc track`)"
+                } else {
+                    "a task key under scenario. (the MPC's model and the world) or a world key \
+                     under perturbation. (see `highmpc config`)"
+                },
             ));
         }
-        let mut table = toml::Table::try_from(cfg).map_err(|e| bad(e.to_string()))?;
-        let slot = lookup(&mut table, path).map_err(|known| unknown_key(&self.key, known))?;
-        let slot = match (index, slot) {
-            (None, s) => s,
-            (Some(i), toml::Value::Array(a)) => {
-                let n = a.len();
-                a.get_mut(i).ok_or_else(|| {
-                    ExperimentError::setting(
-                        "axis",
-                        &self.key,
-                        format!("an entry index in 0..{n} (`{path}` has {n} entries)"),
-                    )
-                })?
-            }
-            (Some(_), _) => {
-                return Err(ExperimentError::setting(
-                    "axis",
-                    &self.key,
-                    format!("`{path}` is not an array: the key without [I]"),
-                ))
-            }
+        if on_track
+            && (path.starts_with("scenario.gate.") || path.starts_with("scenario.start.theta"))
+        {
+            return Err(ExperimentError::setting(
+                "axis",
+                &self.key,
+                "on a track the gates are the track's: track.gate[I].KEY (or track.gate[*].KEY)",
+            ));
+        }
+        let mut root =
+            toml::Value::Table(toml::Table::try_from(cfg).map_err(|e| bad(e.to_string()))?);
+        for slot in slots(&mut root, &steps, "")? {
+            set(slot, value).map_err(|e| bad(format!("{e} (`{}`)", self.key)))?;
+        }
+        // The key's own error (its entries aside) is said as the range; another key's in full.
+        let bare = |k: &str| {
+            k.split('.')
+                .map(|s| s.split('[').next().unwrap_or(s))
+                .collect::<Vec<_>>()
+                .join(".")
         };
-        set(slot, value).map_err(|e| bad(format!("{e} (`{}`)", self.key)))?;
-        let text = toml::to_string(&table).map_err(|e| bad(e.to_string()))?;
+        let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
         Config::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Invalid(p) if p.path.starts_with(path) => bad(format!(
+            ConfigError::Invalid(p) if bare(&p.path).starts_with(&bare(&self.key)) => bad(format!(
                 "{}{}",
                 p.expected,
                 p.bound
@@ -204,13 +334,14 @@ impl Axis {
     /// The configuration's own value of the key (TOML text) and its x on the figure (the
     /// number; `hi` of a `[−hi, hi]` range), if it has one.
     pub fn nominal(&self, cfg: &Config) -> Result<(String, Option<f64>), ExperimentError> {
-        let (path, index) = split_index(&self.key)?;
-        let mut table = toml::Table::try_from(cfg)
+        let steps = steps(&self.key)?;
+        let table = toml::Table::try_from(cfg)
             .map_err(|e| ExperimentError::setting("axis", &self.key, e.to_string()))?;
-        let slot = lookup(&mut table, path).map_err(|known| unknown_key(&self.key, known))?;
-        let slot = match (index, slot) {
-            (Some(i), toml::Value::Array(a)) => a.get(i).cloned(),
-            (None, s) => Some(s.clone()),
+        let mut root = toml::Value::Table(table);
+        let found = slots(&mut root, &steps, "")?;
+        // With [*], the nominal value is the entries' common one (none when they differ).
+        let slot = match found.split_first() {
+            Some((first, others)) if others.iter().all(|o| *o == *first) => Some((*first).clone()),
             _ => None,
         };
         let number = |v: &toml::Value| v.as_float().or(v.as_integer().map(|i| i as f64));
@@ -235,37 +366,6 @@ fn unknown_key(key: &str, known: String) -> ExperimentError {
         key,
         format!("a configuration key of `highmpc config` ({known})"),
     )
-}
-
-/// The value at a dotted path, or a description of the keys where the path stopped.
-fn lookup<'a>(table: &'a mut toml::Table, path: &str) -> Result<&'a mut toml::Value, String> {
-    let mut parts = path.split('.').peekable();
-    let mut at = table;
-    let mut walked = Vec::new();
-    while let Some(part) = parts.next() {
-        let here = if walked.is_empty() {
-            "the file".to_string()
-        } else {
-            format!("[{}]", walked.join("."))
-        };
-        let known = |t: &toml::Table| {
-            let keys: Vec<&str> = t.keys().map(String::as_str).collect();
-            format!("no `{part}` in {here}, which has {}", keys.join(", "))
-        };
-        if !at.contains_key(part) {
-            return Err(known(at));
-        }
-        let value = at.get_mut(part).expect("checked");
-        walked.push(part);
-        if parts.peek().is_none() {
-            return Ok(value);
-        }
-        match value {
-            toml::Value::Table(t) => at = t,
-            _ => return Err(format!("`{}` is a value, not a table", walked.join("."))),
-        }
-    }
-    Err("an empty key".into())
 }
 
 /// Sets a numeric slot (or a `[lo, hi]` pair for `±V`); the error says what the slot takes.
@@ -318,6 +418,9 @@ pub struct DifficultySweep {
     pub tuning: TuningSettings,
     /// Where the `high-mlp` policy came from (reported; e.g. its file).
     pub policy_label: Option<String>,
+    /// On a track (the configuration's `[track]`), `high-search` searches every this many
+    /// steps, its last choice counted down in between (as `eval --track` flies it).
+    pub search_every: usize,
 }
 
 impl DifficultySweep {
@@ -335,6 +438,7 @@ impl DifficultySweep {
             jobs: None,
             tuning: TuningSettings::sweep(),
             policy_label: None,
+            search_every: ONLINE_SEARCH_EVERY,
         }
     }
 }
@@ -357,9 +461,16 @@ pub struct SweepText<'a> {
 }
 
 impl SweepText<'_> {
-    /// The sweep, with `episodes` starts per cell of `seed`.
-    pub fn sweep(&self, episodes: usize, seed: u64) -> Result<DifficultySweep, ExperimentError> {
+    /// The sweep of `cfg`'s task ([`default_axes`] when none are given), with `episodes`
+    /// starts per cell of `seed`.
+    pub fn sweep(
+        &self,
+        cfg: &Config,
+        episodes: usize,
+        seed: u64,
+    ) -> Result<DifficultySweep, ExperimentError> {
         let mut sweep = DifficultySweep::new(episodes, seed);
+        sweep.axes = default_axes(cfg);
         if !self.axes.is_empty() {
             sweep.axes = self
                 .axes
@@ -452,6 +563,25 @@ impl ControllerCell {
             tuning: r.tuning,
         }
     }
+
+    /// A track controller's cell (`spec` names it; its pass is every gate's, its miss all the
+    /// gates' crossings pooled).
+    fn of_track(spec: &ControllerSpec, r: TrackControllerReport) -> Self {
+        Self {
+            name: spec.name(),
+            episodes: r.episodes,
+            passes: r.all_gates_passed,
+            pass_rate: r.pass_rate,
+            pass_rate_ci95: r.pass_rate_ci95,
+            final_goal_distance_m: r.final_goal_distance_m,
+            at_bounds_fraction: r.at_bounds_fraction,
+            miss_m: r.miss_m,
+            no_crossing: r.no_crossing,
+            failed_episodes: r.failed_episodes,
+            tuned_speed: r.tuned_speed,
+            tuning: None,
+        }
+    }
 }
 
 /// A controller's margin over the tuned rule in one cell.
@@ -541,6 +671,13 @@ pub struct DifficultyResult {
     pub high_search: TeacherSettings,
     /// `high-mlp`'s policy, if flown: trained on the nominal task, the same in every cell.
     pub high_mlp: Option<String>,
+    /// The track mapped (the configuration's `[track]`; none: the single gate). A start passes
+    /// when it passes every gate.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
+    /// On a track, `high-search` searches every this many steps.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub search_every: Option<usize>,
     /// The margin that counts ([`DECISIVE_POINTS`]).
     pub decisive_points: f64,
     /// The cells where `high-search` beats the tuned rule decisively (labels).
@@ -616,6 +753,25 @@ pub fn map_difficulty(
     }
     cfg.validate()
         .map_err(|e| ExperimentError::setting("config", e, "a valid configuration"))?;
+    if cfg.track.is_some() {
+        if let Some(c) =
+            (sweep.controllers.iter()).find(|c| matches!(c, ControllerSpec::Countdown(_)))
+        {
+            return Err(ExperimentError::setting(
+                "controller",
+                c.name(),
+                "a track controller: high-search, high-mlp, standard, heuristic[:V] or \
+                 heuristic:tuned (countdown:T flies the single gate only)",
+            ));
+        }
+        if sweep.search_every == 0 {
+            return Err(ExperimentError::setting(
+                "search_every",
+                0,
+                "an integer >= 1",
+            ));
+        }
+    }
     // Every cell's configuration, before anything is flown.
     let mut plan = Vec::new();
     for axis in &sweep.axes {
@@ -657,8 +813,31 @@ pub fn map_difficulty(
             seed: sweep.seed,
             jobs: sweep.jobs,
         };
-        let reports = run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?;
-        Ok(cell_of(label, reports))
+        let cells = match &c.track {
+            None => run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?
+                .into_iter()
+                .map(ControllerCell::of)
+                .collect(),
+            Some(track) => {
+                let e = TrackEvaluation {
+                    controllers: e.controllers,
+                    episodes: e.episodes,
+                    seed: e.seed,
+                    jobs: e.jobs,
+                    search_every: sweep.search_every,
+                    search: TrackSearchSettings::default(),
+                    method: c.collect.teacher.method,
+                    policy: None,
+                    perturbation: c.perturbation,
+                    tuning: sweep.tuning.clone(),
+                };
+                let reports = run_track_evaluation(c, track, &e, progress)?;
+                (sweep.controllers.iter().zip(reports))
+                    .map(|(spec, r)| ControllerCell::of_track(spec, r))
+                    .collect()
+            }
+        };
+        Ok(cell_of(label, cells))
     };
     let nominal = evaluate("nominal", cfg)?;
     let mut axes = Vec::new();
@@ -710,6 +889,8 @@ pub fn map_difficulty(
                     sweep.policy_label.as_deref().unwrap_or("the given policy")
                 )
             }),
+        track: cfg.track.as_ref().map(|t| t.name.clone()),
+        search_every: cfg.track.as_ref().map(|_| sweep.search_every),
         decisive_points: DECISIVE_POINTS,
         decisive_cells,
         nominal,
@@ -724,8 +905,7 @@ pub fn map_difficulty(
 }
 
 /// A cell from its evaluation's reports (in the sweep's order).
-fn cell_of(label: &str, reports: Vec<ControllerReport>) -> Cell {
-    let controllers: Vec<ControllerCell> = reports.into_iter().map(ControllerCell::of).collect();
+fn cell_of(label: &str, controllers: Vec<ControllerCell>) -> Cell {
     let rule_name = ControllerSpec::HeuristicTuned.name();
     let margins = match controllers.iter().find(|c| c.name == rule_name) {
         Some(rule) => controllers
@@ -823,13 +1003,24 @@ fn rate(c: &ControllerCell) -> String {
 /// does).
 pub fn markdown(r: &DifficultyResult) -> String {
     let mut md = format!(
-        "# Difficulty map\n\n{} evaluation starts per cell (seed {}, ChaCha stream {}), the same for every controller in a cell; pass rates with Wilson 95 % intervals. heuristic:tuned is tuned again in every cell's task: {}. high-search: Algorithm 1 online at every step ({} samples, at most {} iterations, warm-started: the configuration's `[collect.teacher]`).{}\n\n",
+        "# Difficulty map{}\n\n{} evaluation starts per cell (seed {}, ChaCha stream {}), the same for every controller in a cell; pass rates with Wilson 95 % intervals{}. heuristic:tuned is tuned again in every cell's task: {}. high-search: {}.{}\n\n",
+        r.track.as_ref().map_or(String::new(), |t| format!(" of track `{t}`")),
         r.episodes,
         r.seed,
         r.evaluation_stream,
+        if r.track.is_some() { " (a start passes when it passes every gate)" } else { "" },
         r.tuning.describe(),
-        r.high_search.samples,
-        r.high_search.max_iterations,
+        match r.search_every {
+            Some(n) => format!(
+                "the track's online multi-start search every {n} steps, its last choice counted \
+                 down in between (as `eval --track` flies it; method `collect.teacher.method`)"
+            ),
+            None => format!(
+                "Algorithm 1 online at every step ({} samples, at most {} iterations, \
+                 warm-started: the configuration's `[collect.teacher]`)",
+                r.high_search.samples, r.high_search.max_iterations
+            ),
+        },
         r.high_mlp
             .as_ref()
             .map_or(String::new(), |p| format!(" high-mlp: {p}."))

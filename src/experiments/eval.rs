@@ -142,14 +142,8 @@ pub fn summarize(
             solve.push(ms);
             policy_ms.push(pm);
             step.push(ms + pm);
-            for i in 0..4 {
-                inputs += 1;
-                if (s.input[i] - cfg.input_lower[i]).abs() <= 1e-6
-                    || (s.input[i] - cfg.input_upper[i]).abs() <= 1e-6
-                {
-                    at_bound += 1;
-                }
-            }
+            inputs += 4;
+            at_bound += crate::task::mpc::components_at_bounds(&s.input, cfg);
         }
     }
     ControllerReport {

@@ -439,6 +439,12 @@ pub struct TrackControllerReport {
     pub failed_episodes: Vec<usize>,
     /// Final distance to the goal \[m\].
     pub final_goal_distance_m: Quantiles,
+    /// Share of the applied input components at a bound.
+    pub at_bounds_fraction: f64,
+    /// Miss distance at every gate plane crossed, all gates pooled \[m\].
+    pub miss_m: Quantiles,
+    /// Episodes that never reached some gate's plane.
+    pub no_crossing: usize,
     /// Failed solves (each fell back).
     pub failures: usize,
     /// The failed steps by how their solve ended (`max_iterations`, ...).
@@ -724,7 +730,7 @@ pub fn run_track_evaluation(
             Some(t) => format!("{} (V = {})", named.name(), t.speed),
             None => spec.name(),
         };
-        let mut report = summarize_track(track, name, &episodes);
+        let mut report = summarize_track(track, &cfg.scenario.mpc, name, &episodes);
         report.tuned_speed = tuned.as_ref().map(|t| t.speed);
         reports.push(report);
     }
@@ -734,6 +740,7 @@ pub fn run_track_evaluation(
 /// Statistics of a controller's episodes on `track`.
 pub fn summarize_track(
     track: &Track,
+    mpc: &crate::task::MpcConfig,
     name: String,
     episodes: &[TrackEpisode],
 ) -> TrackControllerReport {
@@ -765,6 +772,13 @@ pub fn summarize_track(
         .iter()
         .map(|e| e.median_solve_time.as_secs_f64() * 1e3)
         .collect();
+    let mut miss: Vec<f64> = (episodes.iter())
+        .flat_map(|e| e.crossings.iter().flatten().map(|c| c.miss))
+        .collect();
+    let inputs = episodes.iter().flat_map(|e| &e.inputs);
+    let (inputs, at_bounds) = inputs.fold((0, 0), |(n, at), u| {
+        (n + 1, at + crate::task::mpc::components_at_bounds(u, mpc))
+    });
     TrackControllerReport {
         name,
         episodes: n,
@@ -774,6 +788,11 @@ pub fn summarize_track(
         gates,
         failed_episodes: (0..n).filter(|&i| !episodes[i].all_passed()).collect(),
         final_goal_distance_m: Quantiles::of(&mut goal),
+        at_bounds_fraction: at_bounds as f64 / (4 * inputs).max(1) as f64,
+        miss_m: Quantiles::of(&mut miss),
+        no_crossing: (episodes.iter())
+            .filter(|e| e.crossings.iter().any(Option::is_none))
+            .count(),
         failures: episodes.iter().map(|e| e.failures).sum(),
         failures_by_status: episodes
             .iter()

@@ -17,6 +17,16 @@ pub type GateState = Vector2<f64>;
 /// How long the recovery guess takes to right the quadrotor \[s\].
 const RIGHTING_TIME: f64 = 0.5;
 
+/// How many components of `u` are at a bound of `config` (within 1e-6): a saturated input.
+pub fn components_at_bounds(u: &Input, config: &MpcConfig) -> usize {
+    (0..4)
+        .filter(|&i| {
+            (u[i] - config.input_lower[i]).abs() <= 1e-6
+                || (u[i] - config.input_upper[i]).abs() <= 1e-6
+        })
+        .count()
+}
+
 /// A guess for a solve from `quad` when the cold one fails: the quadrotor held at its position,
 /// its attitude and velocity blended linearly to upright hover over the first 0.5 s of the
 /// horizon (`config.horizon + 1` states at spacing `config.dt`). A start far from upright (a

@@ -492,15 +492,9 @@ pub fn traversal_metrics(
                 dy.hypot(dz)
             });
     }
-    let (lo, hi) = (mpc.config().input_lower, mpc.config().input_upper);
-    let mut at = 0usize;
-    for u in inputs {
-        for i in 0..4 {
-            if (u[i] - lo[i]).abs() <= 1e-6 || (u[i] - hi[i]).abs() <= 1e-6 {
-                at += 1;
-            }
-        }
-    }
+    let at: usize = (inputs.iter())
+        .map(|u| crate::task::mpc::components_at_bounds(u, mpc.config()))
+        .sum();
     TraversalMetrics {
         yz_error_m,
         yz_error_at_crossing_m,
