@@ -232,10 +232,10 @@ impl SweepTask<'_> {
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 #[serde(untagged)]
 pub enum SweepReport {
-    /// On the single gate (boxed: the larger report).
+    /// On the single gate.
     Gate(Box<ControllerReport>),
     /// On a track (the pass rate is that of all gates).
-    Track(TrackControllerReport),
+    Track(Box<TrackControllerReport>),
 }
 
 impl SweepReport {
@@ -412,7 +412,10 @@ pub fn run_robustness(
                     tuning: sweep.tuning.clone(),
                 };
                 let reports = run_track_evaluation(c, track, &e, progress)?;
-                reports.into_iter().map(SweepReport::Track).collect()
+                reports
+                    .into_iter()
+                    .map(|r| SweepReport::Track(Box::new(r)))
+                    .collect()
             }
         })
     };
