@@ -142,7 +142,7 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
     let pend = mpc.config().pendulum;
     for s in &ep.steps {
         let want = policy
-            .predict(&observation(&pend, &s.quad, &s.gate))
+            .predict(&observation(&pend, &s.quad, &s.gate))[0]
             .clamp(0.0, t_max);
         assert_eq!(
             s.decision,
@@ -245,7 +245,7 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
         let (quad, gate) = StartDistribution::default().sample(&mut rng);
         let t_max = single.config().max_traversal_time();
         let o = observation(&single.config().pendulum, &quad, &gate);
-        let reference = policy.predict(&o).clamp(0.0, t_max);
+        let reference = policy.predict(&o)[0].clamp(0.0, t_max);
         let decided = policy.decide(&tracked, 0.3, &quad, &[gate], 0);
         assert_eq!(decided.traversal_times(), &[reference]);
         assert!(policy

@@ -85,10 +85,12 @@ pub fn policy(data: &[u8]) {
     if let Ok(p) = result {
         assert!(p.input_std().iter().all(|s| s.is_finite() && *s > 0.0));
         assert!(p.input_mean().iter().all(|m| m.is_finite()));
-        let (mean, std) = p.output_normalisation();
-        assert!(mean.is_finite() && std.is_finite() && std > 0.0);
+        assert_eq!(p.inputs(), OBS_DIM * p.outputs());
+        let (mean, std) = (p.output_mean(), p.output_std());
+        assert!(mean.iter().all(|m| m.is_finite()));
+        assert!(std.iter().all(|s| s.is_finite() && *s > 0.0));
         // The forward pass must not panic (its value may overflow for absurd weights).
-        let _ = p.predict(&[0.0; OBS_DIM]);
+        let _ = p.predict(&vec![0.0; p.inputs()]);
     }
 }
 

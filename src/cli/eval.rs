@@ -138,9 +138,9 @@ pub fn perturbed_config(cfg: &Config, perturb: &[(String, f64)]) -> Result<Confi
     Ok(cfg)
 }
 
-/// Loads a policy file; errors name the file.
+/// Loads a single-gate policy file (a track's is refused, saying so); errors name the file.
 pub fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
-    MlpPolicy::load(path).map_err(|e| CliError::input(e.to_string()))
+    MlpPolicy::load_single_gate(path).map_err(|e| CliError::input(e.to_string()))
 }
 
 /// The option that names a controller.

@@ -22,14 +22,10 @@ pub fn start_of(track: &Track, case: Option<&Path>) -> Result<(State, Vec<GateSt
     }
 }
 
-/// Loads a track policy; errors name the file.
-pub fn load_policy(
-    path: Option<&Path>,
-) -> Result<Option<highmpc::learn::track::TrackMlp>, CliError> {
-    path.map(|p| {
-        highmpc::learn::track::TrackMlp::load(p).map_err(|e| CliError::input(e.to_string()))
-    })
-    .transpose()
+/// Loads a track policy (any number of gates ahead; the track checks it); errors name the file.
+pub fn load_policy(path: Option<&Path>) -> Result<Option<highmpc::learn::MlpPolicy>, CliError> {
+    path.map(|p| highmpc::learn::MlpPolicy::load(p).map_err(|e| CliError::input(e.to_string())))
+        .transpose()
 }
 
 /// The option that sets a field of a track experiment.

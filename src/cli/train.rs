@@ -132,7 +132,7 @@ fn train_track(
         &args.data, &track, settings, mirror, &args.out, &progress,
     )
     .map_err(|e| experiment_error(e, super::track::flag_of))?;
-    if let Some(r) = &policy.record {
+    if let Some(r) = policy.track_record() {
         println!(
             "track {}: {} -> {}",
             track.name,

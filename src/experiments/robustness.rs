@@ -11,7 +11,6 @@ use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
-use crate::learn::track::TrackMlp;
 use crate::plot::{rate_curves, RateCurve};
 use crate::policy::SearchMethod;
 use crate::task::estimation::EstimationSettings;
@@ -203,7 +202,7 @@ pub enum SweepTask<'a> {
         /// The track.
         track: &'a Track,
         /// The policy of `high-mlp` (required when the sweep flies it).
-        policy: Option<&'a TrackMlp>,
+        policy: Option<&'a MlpPolicy>,
         /// How `high-search` searches (Algorithm 1 or the gradient method).
         method: SearchMethod,
     },

@@ -9,7 +9,8 @@ use super::progress::Progress;
 use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
-use crate::learn::track::{track_observation, TrackDataset, TrackMlp};
+use crate::learn::track::{track_observation, TrackDataset};
+use crate::learn::MlpPolicy;
 use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
 use crate::task::controller::FlightController;
@@ -469,7 +470,7 @@ pub struct TrackEvaluation {
     /// command line).
     pub method: SearchMethod,
     /// The trained policy `high-mlp` flies.
-    pub policy: Option<TrackMlp>,
+    pub policy: Option<MlpPolicy>,
     /// How the simulated world differs from the MPC's model (nominal by default).
     pub perturbation: Perturbation,
     /// How `heuristic:tuned` picks its `V`, on its own starts in this world.
@@ -496,8 +497,7 @@ pub fn fly_track(
     let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
     let estimation = track_estimation(cfg, &evaluation.perturbation);
     let controller = super::eval::with_estimators(controller, sim.step, &estimation)?;
-    let t_max = controller.mpc().config().max_traversal_time();
-    let mut policy = track_policy(spec, cfg.solver.clone(), evaluation, t_max)?;
+    let mut policy = track_policy(spec, cfg.solver.clone(), evaluation)?;
     Ok(run_track_episode(
         controller,
         policy.as_mut(),
@@ -541,7 +541,7 @@ pub fn fly_track_to_dir(
     cfg: &Config,
     track: &Track,
     spec: ControllerSpec,
-    policy: Option<TrackMlp>,
+    policy: Option<MlpPolicy>,
     start: (State, Vec<GateState>),
     seed: u64,
     episode: usize,
@@ -616,7 +616,6 @@ fn track_policy<'a>(
     spec: ControllerSpec,
     solver: SolverSettings,
     evaluation: &'a TrackEvaluation,
-    t_max: f64,
 ) -> Result<Box<dyn TrackPolicy + 'a>, ExperimentError> {
     Ok(match spec {
         ControllerSpec::HighMlp => {
@@ -627,7 +626,7 @@ fn track_policy<'a>(
                     .ok_or_else(|| ExperimentError::PolicyRequired {
                         controller: spec.name(),
                     })?;
-            Box::new(TrackMlpPolicy { policy, t_max })
+            Box::new(policy.clone())
         }
         ControllerSpec::Standard => Box::new(StandardPolicy),
         ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
@@ -682,7 +681,7 @@ pub fn run_track_evaluation(
     }
     for spec in &evaluation.controllers {
         if *spec != ControllerSpec::HeuristicTuned {
-            track_policy(*spec, cfg.solver.clone(), evaluation, 1.0)?;
+            track_policy(*spec, cfg.solver.clone(), evaluation)?;
         }
     }
     let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
@@ -941,13 +940,14 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
 }
 
 /// Checks that a policy was trained for `track`'s number of gates ahead.
-pub fn check_policy(policy: &TrackMlp, track: &Track) -> Result<(), ExperimentError> {
-    if policy.outputs != track.gates_ahead {
+pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentError> {
+    if policy.outputs() != track.gates_ahead {
         return Err(ExperimentError::setting(
             "policy",
             format!(
                 "a policy for {} gate(s) ahead (track `{}`)",
-                policy.outputs, policy.track
+                policy.outputs(),
+                policy.track()
             ),
             format!(
                 "a policy trained on this track `{}` ({} gate(s) ahead)",
@@ -956,28 +956,6 @@ pub fn check_policy(policy: &TrackMlp, track: &Track) -> Result<(), ExperimentEr
         ));
     }
     Ok(())
-}
-
-/// `high-mlp` on a track: the MLP maps the observation of the gates ahead to their traversal
-/// times (clipped to `[0, 2T]`), for as many gates as are left.
-pub struct TrackMlpPolicy<'a> {
-    /// The network.
-    pub policy: &'a TrackMlp,
-    /// The longest traversal time `2T` \[s\].
-    pub t_max: f64,
-}
-
-impl TrackPolicy for TrackMlpPolicy<'_> {
-    fn decide(
-        &mut self,
-        mpc: &TrackMpc,
-        _t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        self.policy.decision(mpc, quad, gates, next, self.t_max)
-    }
 }
 
 /// Records what a teacher decides at every step with a gate ahead: the observation of the
@@ -1264,7 +1242,7 @@ pub fn train_track_dir(
     mirror: bool,
     out: &std::path::Path,
     progress: &dyn Progress,
-) -> Result<TrackMlp, ExperimentError> {
+) -> Result<MlpPolicy, ExperimentError> {
     let data = read_track_dir(dir, track.gates_ahead)?;
     progress.begin("train", "epochs", settings.epochs as u64);
     let policy =

@@ -562,7 +562,7 @@ pub fn reproduce_track(
     policy
         .save(&policy_path)
         .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
-    let record = policy.record.clone();
+    let record = policy.track_record().cloned();
     if let Some(r) = &record {
         loss_curve(
             &out.join("track_loss_curve"),

@@ -1,24 +1,17 @@
-//! The trained networks as high-level policies of a track ([`TrackPolicy`]), owned, so a
-//! controller can keep one: the single-gate network ([`MlpPolicy`], 9 → 1) flies the one-gate
-//! track, the track network ([`TrackMlp`], 9·m → m) any track it was trained for.
+//! The trained network as the high-level policy of a track ([`TrackPolicy`]), owned, so a
+//! controller can keep one: [`MlpPolicy`] with `m` outputs flies a track with `m` gates ahead
+//! (`m = 1`: the single gate's network on the one-gate track).
 
 use super::mlp::MlpPolicy;
-use super::track::{gate_observation, track_observation, TrackMlp};
+use super::track::track_observation_into;
 use crate::task::mpc::{GateState, State};
-use crate::task::track::{TrackDecision, TrackMpc, TrackPolicy};
-
-/// A predicted traversal time made a decision: clipped to `[0, 2T]`, `2T` when not finite (as
-/// the single gate's `high-mlp` has always done).
-fn clip(t: f64, t_max: f64) -> f64 {
-    if t.is_finite() {
-        t.clamp(0.0, t_max)
-    } else {
-        t_max
-    }
-}
+use crate::task::observation::OBS_DIM;
+use crate::task::track::{TrackDecision, TrackMpc, TrackPolicy, MAX_GATES_AHEAD};
 
 impl TrackPolicy for MlpPolicy {
-    /// The next gate's traversal time from its observation (none once every gate is behind).
+    /// The traversal times of the gates ahead from their observation (a missing gate: the goal
+    /// at rest), as many as are left (none once every gate is behind), each clipped to
+    /// `[0, 2T]` and `2T` when not finite (as the single gate's `high-mlp` has always done).
     fn decide(
         &mut self,
         mpc: &TrackMpc,
@@ -26,50 +19,32 @@ impl TrackPolicy for MlpPolicy {
         quad: &State,
         gates: &[GateState],
         next: usize,
-    ) -> TrackDecision {
-        let (Some(gate), Some(s)) = (mpc.track().gates.get(next), gates.get(next)) else {
-            return TrackDecision::high(&[]);
-        };
-        let t = self.predict(&gate_observation(gate, quad, s));
-        TrackDecision::high(&[clip(t, mpc.config().max_traversal_time())])
-    }
-}
-
-impl TrackMlp {
-    /// The traversal times of the gates ahead from their observation, as many as are left,
-    /// each clipped to `[0, t_max]`.
-    pub fn decision(
-        &self,
-        mpc: &TrackMpc,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-        t_max: f64,
     ) -> TrackDecision {
         let track = mpc.track();
-        let m = self.outputs;
-        let obs = track_observation(&track.gates, gates, next, m, &track.goal, quad);
+        let m = self.outputs();
         let left = track.gates.len().saturating_sub(next).min(m);
-        let times: Vec<f64> = self
-            .predict(&obs)
-            .iter()
-            .take(left)
-            .map(|&t| clip(t, t_max))
-            .collect();
-        TrackDecision::high(&times)
-    }
-}
-
-impl TrackPolicy for TrackMlp {
-    /// [`TrackMlp::decision`] with the MPC's `2T`.
-    fn decide(
-        &mut self,
-        mpc: &TrackMpc,
-        _t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        self.decision(mpc, quad, gates, next, mpc.config().max_traversal_time())
+        if left == 0 {
+            return TrackDecision::high(&[]);
+        }
+        // On the stack for any track's number of gates ahead: no allocation per step.
+        let mut stack = ([0.0; OBS_DIM * MAX_GATES_AHEAD], [0.0; MAX_GATES_AHEAD]);
+        let mut heap;
+        let (obs, times) = if m <= MAX_GATES_AHEAD {
+            (&mut stack.0[..OBS_DIM * m], &mut stack.1[..m])
+        } else {
+            heap = (vec![0.0; OBS_DIM * m], vec![0.0; m]);
+            (&mut heap.0[..], &mut heap.1[..])
+        };
+        track_observation_into(&track.gates, gates, next, &track.goal, quad, obs);
+        self.predict_into(obs, times);
+        let t_max = mpc.config().max_traversal_time();
+        for t in times.iter_mut() {
+            *t = if t.is_finite() {
+                t.clamp(0.0, t_max)
+            } else {
+                t_max
+            };
+        }
+        TrackDecision::high(&times[..left])
     }
 }

@@ -26,7 +26,7 @@ pub mod training;
 pub use dataset::{Dataset, DatasetError, Sample};
 pub use mlp::{
     sidecar_path, EpochReport, LearnError, MlpPolicy, TrainRecord, TrainResult, TrainSettings,
-    TrainingInfo, HIDDEN_DIM, OBS_DIM,
+    Training, TrainingInfo, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK,
 };
 pub use training::train;
 

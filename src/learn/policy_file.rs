@@ -26,6 +26,10 @@ pub const TENSOR_NAMES: [&str; 10] = [
 
 /// The metadata key of the architecture's description.
 pub const ARCH_KEY: &str = "highmpc.architecture";
+/// The metadata key of the track a policy was trained for (absent: the single gate).
+pub const TRACK_KEY: &str = "highmpc.track";
+/// The metadata key of a track policy's training record (JSON).
+pub const RECORD_KEY: &str = "highmpc.record";
 
 /// The architecture's description for `n_in` inputs, hidden widths `h` and `m` outputs, as
 /// the metadata records it (`mlp 9-32-32-1 relu (torch nn.Sequential 0,2,4)` for one gate).
@@ -64,14 +68,14 @@ pub struct FileError {
 }
 
 impl FileError {
-    fn file(message: String) -> Self {
+    pub(crate) fn file(message: String) -> Self {
         Self {
             tensor: None,
             message,
         }
     }
 
-    fn tensor(name: &str, message: String) -> Self {
+    pub(crate) fn tensor(name: &str, message: String) -> Self {
         Self {
             tensor: Some(name.to_string()),
             message,
@@ -91,7 +95,7 @@ impl PolicyTensors {
     }
 
     /// The shape of each tensor of [`TENSOR_NAMES`], from the layers' sizes.
-    fn shapes(&self) -> Vec<Vec<usize>> {
+    pub fn shapes(&self) -> Vec<Vec<usize>> {
         let mut shapes = Vec::new();
         let mut n_in = self.inputs();
         for (_, b) in &self.layers {

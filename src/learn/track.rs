@@ -16,8 +16,8 @@
 //! deterministic given the seed.
 
 use super::dataset::DatasetError;
-use super::mlp::{LearnError, SplitBy, TrainSettings};
-use super::policy_file::{architecture, PolicyTensors, ARCH_KEY};
+use super::mlp::{LearnError, MlpPolicy, SplitBy, TrainSettings, Training, HIDDEN_DIM};
+use super::policy_file::PolicyTensors;
 use crate::io::npz::{NpzReader, NpzWriter};
 use crate::task::mpc::{GateState, State};
 use crate::task::observation::{euler_zyx, OBS_DIM};
@@ -29,9 +29,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io;
 use std::path::Path;
-
-/// Hidden width of the track MLP.
-pub const TRACK_HIDDEN: usize = 32;
 
 /// The observation of the quadrotor relative to one gate (see the [module](self) docs).
 pub fn gate_observation(gate: &TrackGate, quad: &State, s: &GateState) -> [f64; OBS_DIM] {
@@ -65,13 +62,27 @@ pub fn track_observation(
     goal: &[f64; 3],
     quad: &State,
 ) -> Vec<f64> {
-    let mut obs = Vec::with_capacity(OBS_DIM * m);
-    for i in next..next + m {
-        match (gates.get(i), states.get(i)) {
-            (Some(g), Some(s)) => obs.extend(gate_observation(g, quad, s)),
+    let mut obs = vec![0.0; OBS_DIM * m];
+    track_observation_into(gates, states, next, goal, quad, &mut obs);
+    obs
+}
+
+/// [`track_observation`] into `obs`, of `obs.len() / 9` gates (no allocation: the closed loop
+/// calls it every step).
+pub fn track_observation_into(
+    gates: &[TrackGate],
+    states: &[GateState],
+    next: usize,
+    goal: &[f64; 3],
+    quad: &State,
+    obs: &mut [f64],
+) {
+    for (i, o) in (next..).zip(obs.chunks_exact_mut(OBS_DIM)) {
+        o.copy_from_slice(&match (gates.get(i), states.get(i)) {
+            (Some(g), Some(s)) => gate_observation(g, quad, s),
             _ => {
                 let e = euler_zyx([quad[3], quad[4], quad[5], quad[6]]);
-                obs.extend([
+                [
                     quad[0] - goal[0],
                     quad[1] - goal[1],
                     quad[2] - goal[2],
@@ -81,11 +92,10 @@ pub fn track_observation(
                     quad[7],
                     quad[8],
                     quad[9],
-                ]);
+                ]
             }
-        }
+        });
     }
-    obs
 }
 
 /// Samples of a track: `inputs = 9·m` observation values and `outputs = m` labels per row.
@@ -281,28 +291,7 @@ impl TrackDataset {
     }
 }
 
-/// A trained track policy: the MLP with its normalisation (see the [module](self) docs).
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TrackMlp {
-    /// The track it was trained for.
-    pub track: String,
-    /// Gates ahead `m` (outputs); the inputs are `9·m`.
-    pub outputs: usize,
-    /// Layers as (weights row-major `[out, in]`, biases), input to output.
-    pub layers: Vec<(Vec<f32>, Vec<f32>)>,
-    /// Per-input mean and standard deviation of the training split.
-    pub input_mean: Vec<f32>,
-    /// Per-input standard deviation (1 where constant).
-    pub input_std: Vec<f32>,
-    /// Per-output mean of the labels.
-    pub output_mean: Vec<f32>,
-    /// Per-output standard deviation of the labels (1 where constant).
-    pub output_std: Vec<f32>,
-    /// How it was trained.
-    pub record: Option<TrackTrainRecord>,
-}
-
-/// The training of a [`TrackMlp`].
+/// The training of a track policy by [`train_track`] (kept in the policy file's metadata).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrackTrainRecord {
     /// Rows trained on (their mirror images included).
@@ -353,151 +342,6 @@ impl TrackTrainRecord {
     }
 }
 
-impl TrackMlp {
-    /// Observation values it reads.
-    pub fn inputs(&self) -> usize {
-        OBS_DIM * self.outputs
-    }
-
-    /// The traversal times for an observation of length `9·m`.
-    pub fn predict(&self, obs: &[f64]) -> Vec<f64> {
-        let mut x: Vec<f32> = obs
-            .iter()
-            .zip(self.input_mean.iter().zip(&self.input_std))
-            .map(|(&v, (m, s))| (v as f32 - m) / s)
-            .collect();
-        for (k, (w, b)) in self.layers.iter().enumerate() {
-            let n_in = x.len();
-            let mut y: Vec<f32> = b.clone();
-            for (i, yi) in y.iter_mut().enumerate() {
-                let row = &w[i * n_in..(i + 1) * n_in];
-                *yi += row.iter().zip(&x).map(|(a, b)| a * b).sum::<f32>();
-            }
-            if k + 1 < self.layers.len() {
-                for v in &mut y {
-                    *v = v.max(0.0);
-                }
-            }
-            x = y;
-        }
-        x.iter()
-            .zip(self.output_mean.iter().zip(&self.output_std))
-            .map(|(&v, (m, s))| (v * s + m) as f64)
-            .collect()
-    }
-
-    /// Writes the policy file (see [`policy_file`](super::policy_file): safetensors in
-    /// PyTorch's layout, the track and the training record in its metadata), atomically. A
-    /// path ending in `.json` is refused (that was the format of earlier versions, which
-    /// [`TrackMlp::load`] still reads).
-    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
-        let file = |message: String| LearnError::File {
-            path: path.to_path_buf(),
-            message,
-        };
-        if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("json"))
-        {
-            return Err(file(
-                "a policy is a .safetensors file (JSON policies of earlier versions still load)"
-                    .into(),
-            ));
-        }
-        let record = serde_json::to_string(&self.record)
-            .map_err(|e| file(format!("cannot encode the record: {e}")))?;
-        let n_in = self.inputs();
-        let hidden = [0, 1].map(|k| self.layers.get(k).map_or(0, |l| l.1.len()));
-        let tensors = self.file_tensors(std::collections::BTreeMap::from([
-            (
-                ARCH_KEY.to_string(),
-                architecture(n_in, hidden, self.outputs),
-            ),
-            (TRACK_KEY.to_string(), self.track.clone()),
-            (RECORD_KEY.to_string(), record),
-        ]));
-        let bytes = tensors.encode().map_err(|e| file(describe(e)))?;
-        crate::io::write_atomic(path, &bytes).map_err(|e| file(format!("cannot write: {e}")))
-    }
-
-    /// Reads and checks a policy file: the safetensors of [`TrackMlp::save`] or of `highmpc
-    /// train` (a single-gate policy is the `single` track's, `m = 1`), or the JSON of earlier
-    /// versions.
-    pub fn load(path: &Path) -> Result<Self, LearnError> {
-        let bad = |message: String| LearnError::File {
-            path: path.to_path_buf(),
-            message,
-        };
-        let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let p = if bytes.trim_ascii_start().first() == Some(&b'{') {
-            serde_json::from_slice::<TrackMlp>(&bytes).map_err(|e| {
-                bad(format!(
-                    "not a policy (safetensors, or the JSON of earlier versions): {e}"
-                ))
-            })?
-        } else {
-            let t = PolicyTensors::decode(&bytes).map_err(|e| bad(describe(e)))?;
-            let record = match t.metadata.get(RECORD_KEY) {
-                Some(r) => serde_json::from_str(r)
-                    .map_err(|e| bad(format!("metadata `{RECORD_KEY}`: {e}")))?,
-                None => None,
-            };
-            TrackMlp {
-                track: t
-                    .metadata
-                    .get(TRACK_KEY)
-                    .cloned()
-                    .unwrap_or_else(|| "single".into()),
-                outputs: t.outputs(),
-                layers: t.layers,
-                input_mean: t.input_mean,
-                input_std: t.input_std,
-                output_mean: t.output_mean,
-                output_std: t.output_std,
-                record,
-            }
-        };
-        if p.input_mean.len() != OBS_DIM * p.outputs {
-            return Err(bad(format!(
-                "{} inputs for {} outputs: expected {OBS_DIM} per gate ahead",
-                p.input_mean.len(),
-                p.outputs
-            )));
-        }
-        p.file_tensors(Default::default())
-            .check()
-            .map_err(|e| bad(describe(e)))?;
-        Ok(p)
-    }
-
-    /// The policy in the [policy file](super::policy_file)'s form, with `metadata`.
-    fn file_tensors(&self, metadata: std::collections::BTreeMap<String, String>) -> PolicyTensors {
-        PolicyTensors {
-            layers: self.layers.clone(),
-            input_mean: self.input_mean.clone(),
-            input_std: self.input_std.clone(),
-            output_mean: self.output_mean.clone(),
-            output_std: self.output_std.clone(),
-            metadata,
-        }
-    }
-}
-
-/// The metadata keys of a track policy's file.
-const TRACK_KEY: &str = "highmpc.track";
-const RECORD_KEY: &str = "highmpc.record";
-
-/// A policy file's error as one sentence (naming the tensor, if one).
-fn describe(e: super::policy_file::FileError) -> String {
-    match e.tensor {
-        Some(t) => format!("`{t}`: {}", e.message),
-        None => e.message,
-    }
-}
-
 /// One layer's weights and bias, flattened (row-major, as candle holds them).
 type LayerWeights = (Vec<f32>, Vec<f32>);
 
@@ -530,7 +374,7 @@ pub fn train_track(
     settings: &TrainSettings,
     mirror: bool,
     mut on_epoch: impl FnMut(usize, f64, f64),
-) -> Result<TrackMlp, LearnError> {
+) -> Result<MlpPolicy, LearnError> {
     settings.validate()?;
     data.check()
         .map_err(|(a, m)| LearnError::Data(format!("`{a}` {m}")))?;
@@ -638,9 +482,9 @@ pub fn train_track(
 
     let device = Device::Cpu;
     let dims = [
-        (n_in, TRACK_HIDDEN),
-        (TRACK_HIDDEN, TRACK_HIDDEN),
-        (TRACK_HIDDEN, m),
+        (n_in, HIDDEN_DIM),
+        (HIDDEN_DIM, HIDDEN_DIM),
+        (HIDDEN_DIM, m),
     ];
     let vars = VarMap::new();
     {
@@ -686,18 +530,20 @@ pub fn train_track(
             })
             .collect()
     };
-    let mut policy = TrackMlp {
-        track: track.to_string(),
-        outputs: m,
-        layers: Vec::new(),
-        input_mean: input_mean.clone(),
-        input_std: input_std.clone(),
-        output_mean: output_mean.clone(),
-        output_std: output_std.clone(),
-        record: None,
+    // The network of the current weights (non-finite weights are a diverged training).
+    let policy_of = |layers: Vec<LayerWeights>, epoch: usize| {
+        let t = PolicyTensors {
+            layers,
+            input_mean: input_mean.clone(),
+            input_std: input_std.clone(),
+            output_mean: output_mean.clone(),
+            output_std: output_std.clone(),
+            metadata: Default::default(),
+        };
+        MlpPolicy::from_tensors(t, track).map_err(|_| LearnError::Diverged { epoch })
     };
     // Per output, the mean squared error over the rows where it is a gate's label.
-    let mse = |p: &TrackMlp, rows: &[usize]| -> Vec<f64> {
+    let mse = |p: &MlpPolicy, rows: &[usize]| -> Vec<f64> {
         let (mut se, mut count) = (vec![0f64; m], vec![0usize; m]);
         for &r in rows {
             let obs: Vec<f64> = data.obs[r * n_in..(r + 1) * n_in]
@@ -752,25 +598,25 @@ pub fn train_track(
             sum += value * labels as f64;
             opt.backward_step(&loss)?;
         }
-        policy.layers = snapshot()?;
+        let policy = policy_of(snapshot()?, epoch)?;
         let train_mse = sum / labels_trained.max(1) as f64 * out_var;
         let val_mse = mse(&policy, &val_rows).iter().sum::<f64>() / m as f64;
         if !val_mse.is_finite() {
             return Err(LearnError::Diverged { epoch });
         }
         if val_mse < best_mse {
-            (best, best_epoch, best_mse) = (Some(policy.layers.clone()), epoch, val_mse);
+            (best, best_epoch, best_mse) = (Some(policy), epoch, val_mse);
         }
         train_curve.push(train_mse);
         val_curve.push(val_mse);
         on_epoch(epoch, train_mse, val_mse);
     }
-    policy.layers = best.ok_or(LearnError::Diverged { epoch: 0 })?;
+    let mut policy = best.ok_or(LearnError::Diverged { epoch: 0 })?;
     let test_rmse = mse(&policy, &test_rows).iter().map(|v| v.sqrt()).collect();
     let test_label_std = (0..m)
         .map(|j| mean_std(&gate_labels(data, &test_rows, j)).1)
         .collect();
-    policy.record = Some(TrackTrainRecord {
+    policy.training = Some(Training::Track(TrackTrainRecord {
         n_train: train_rows.len(),
         mirror_images: images,
         n_validation: val_rows.len(),
@@ -781,7 +627,7 @@ pub fn train_track(
         test_rmse,
         test_label_std,
         seconds: start.elapsed().as_secs_f64(),
-    });
+    }));
     Ok(policy)
 }
 
@@ -808,7 +654,7 @@ mod tests {
     }
 
     /// The track MLP fitted to `data` in 60 epochs.
-    fn fit(data: &TrackDataset) -> TrackMlp {
+    fn fit(data: &TrackDataset) -> MlpPolicy {
         let settings = TrainSettings {
             epochs: 60,
             learning_rate: 3e-3,
@@ -823,7 +669,7 @@ mod tests {
     fn padding_labels_are_not_trained_on() {
         let d = synthetic(30, true);
         let p = fit(&d);
-        let record = p.record.as_ref().unwrap();
+        let record = p.track_record().unwrap();
         // The second output's statistics are over the real labels only (std ≈ 0.4·2/√3).
         assert!((p.output_mean[1] - 2.0).abs() < 0.1, "{:?}", p.output_mean);
         assert!(record.test_label_std[1] < 1.0, "{record:?}");
@@ -844,7 +690,7 @@ mod tests {
     fn the_track_mlp_learns_a_smooth_map_and_round_trips() {
         let data = synthetic(30, false);
         let p = fit(&data);
-        let record = p.record.as_ref().unwrap();
+        let record = p.track_record().unwrap();
         for j in 0..2 {
             // Far better than guessing the mean.
             assert!(
@@ -852,57 +698,48 @@ mod tests {
                 "{record:?}"
             );
         }
-        let dir = std::env::temp_dir().join(format!("highmpc-track-mlp-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::learn::scratch_dir("track-mlp");
         let path = dir.join("p.safetensors");
         p.save(&path).unwrap();
-        let back = TrackMlp::load(&path).unwrap();
-        assert_eq!(back, p);
+        // The track and the record in the metadata: it reads back whole.
+        assert_eq!(MlpPolicy::load(&path).unwrap(), p);
         assert!(p.save(&dir.join("p.json")).is_err());
-        // The JSON policies of earlier versions still load.
-        let legacy = dir.join("legacy.json");
-        std::fs::write(&legacy, serde_json::to_vec(&p).unwrap()).unwrap();
-        assert_eq!(TrackMlp::load(&legacy).unwrap(), p);
-        // A single-gate file is the one-gate track's policy, and back: one format.
-        let one = TrackMlp {
-            track: "single".into(),
-            outputs: 1,
-            layers: vec![
-                (p.layers[0].0[..32 * 9].to_vec(), p.layers[0].1.clone()),
-                p.layers[1].clone(),
-                (p.layers[2].0[..32].to_vec(), p.layers[2].1[..1].to_vec()),
-            ],
-            input_mean: p.input_mean[..9].to_vec(),
-            input_std: p.input_std[..9].to_vec(),
-            output_mean: p.output_mean[..1].to_vec(),
-            output_std: p.output_std[..1].to_vec(),
-            record: None,
-        };
-        let single = dir.join("single.safetensors");
-        one.save(&single).unwrap();
-        let gate = crate::learn::MlpPolicy::load(&single).unwrap();
-        let obs = [0.3, -0.2, 0.1, 0.05, -0.1, 0.2, 1.0, -0.5, 0.25];
-        let (a, b) = (gate.predict(&obs), one.predict(&obs)[0]);
-        assert!((a - b).abs() < 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
-        gate.save(&single).unwrap();
-        let mut from_gate = TrackMlp::load(&single).unwrap();
-        assert_eq!(from_gate.record.take(), None);
-        assert_eq!(
-            from_gate,
-            TrackMlp {
-                record: None,
-                ..one
-            }
-        );
         let npz = dir.join("d.npz");
         data.write_npz(&npz).unwrap();
         assert_eq!(TrackDataset::read_npz(&npz, 2).unwrap(), data);
         assert!(TrackDataset::read_npz(&npz, 3).is_err());
         std::fs::write(&path, b"{\"track\": 1}").unwrap();
-        assert!(TrackMlp::load(&path).is_err());
+        assert!(MlpPolicy::load(&path).is_err());
         // Same seed, same network.
         let again = fit(&data);
         assert_eq!(again.layers, p.layers);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// `train_track` on the one-gate track (m = 1) gives the single gate's network: its file
+    /// names the track and holds the record, and the single gate's commands read it.
+    #[test]
+    fn a_one_gate_track_policy_is_a_single_gate_policy() {
+        let mut d = TrackDataset::new(1);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for e in 0..10 {
+            for _ in 0..20 {
+                let o: Vec<f64> = (0..9).map(|_| rng.random_range(-2.0..2.0)).collect();
+                d.push(&o, &[1.0 + 0.3 * o[0]], 1, e);
+            }
+        }
+        let settings = TrainSettings {
+            epochs: 3,
+            ..TrainSettings::default()
+        };
+        let p = train_track(&d, "single", &settings, false, |_, _, _| {}).unwrap();
+        let dir = crate::learn::scratch_dir("track-one");
+        let path = dir.join("one.safetensors");
+        p.save(&path).unwrap();
+        assert!(!crate::learn::sidecar_path(&path).exists());
+        let back = MlpPolicy::load_single_gate(&path).unwrap();
+        assert_eq!(back, p);
+        assert!(back.track_record().is_some() && back.training().is_none());
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -933,15 +770,15 @@ mod tests {
         let train = |mirror| train_track(&d, "test", &settings, mirror, |_, _, _| {}).unwrap();
         let (plain, mirrored) = (train(false), train(true));
         let (a, b) = (
-            plain.record.clone().unwrap(),
-            mirrored.record.clone().unwrap(),
+            plain.track_record().cloned().unwrap(),
+            mirrored.track_record().cloned().unwrap(),
         );
         assert_eq!((a.mirror_images, b.mirror_images), (0, d.len()));
         assert_eq!(
             (2 * a.n_train, 2 * a.n_validation, 2 * a.n_test),
             (b.n_train, b.n_validation, b.n_test)
         );
-        let error = |p: &TrackMlp| {
+        let error = |p: &MlpPolicy| {
             let mut rng = ChaCha8Rng::seed_from_u64(3);
             let mut se = 0.0;
             for _ in 0..400 {

@@ -3,8 +3,9 @@
 
 use super::mlp::{
     EpochReport, LearnError, MlpPolicy, SplitBy, TrainRecord, TrainResult, TrainSettings,
-    TrainingInfo, HIDDEN_DIM, OBS_DIM, STD_FLOOR,
+    Training, TrainingInfo, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK, STD_FLOOR,
 };
+use super::policy_file::PolicyTensors;
 use super::Dataset;
 use candle_core::{DType, Device, Module, Tensor, Var};
 use candle_nn::{AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -92,8 +93,12 @@ impl Net {
     /// The network of a policy (for tests comparing the two forward passes).
     #[cfg(test)]
     fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
-        let t = p.tensors().into_iter().take(2 * LAYERS.len());
-        Self::with_values(t.map(|(n, s, v)| (n.to_string(), s, v)).collect(), device)
+        let mut values = Vec::new();
+        for ((prefix, fan_in, fan_out), (w, b)) in LAYERS.iter().zip(p.layers()) {
+            values.push((format!("{prefix}.weight"), vec![*fan_out, *fan_in], w.clone()));
+            values.push((format!("{prefix}.bias"), vec![*fan_out], b.clone()));
+        }
+        Self::with_values(values, device)
     }
 
     /// Puts the (name, shape, values) tensors into a `VarMap`, then builds the layers from it
@@ -130,15 +135,30 @@ impl Net {
         for (name, var) in self.vars.data().lock().expect("VarMap lock").iter() {
             weights.insert(name.clone(), var.flatten_all()?.to_vec1::<f32>()?);
         }
-        MlpPolicy::from_tensors(|name| match name {
-            "input_mean" => norm.input_mean.to_vec(),
-            "input_std" => norm.input_std.to_vec(),
-            "output_mean" => vec![norm.output_mean],
-            "output_std" => vec![norm.output_std],
-            _ => weights.remove(name).unwrap_or_default(),
+        let mut layer = |prefix: &str| {
+            let mut take = |name: String| weights.remove(&name).unwrap_or_default();
+            (take(format!("{prefix}.weight")), take(format!("{prefix}.bias")))
+        };
+        let t = PolicyTensors {
+            layers: LAYERS.iter().map(|(prefix, _, _)| layer(prefix)).collect(),
+            input_mean: norm.input_mean.to_vec(),
+            input_std: norm.input_std.to_vec(),
+            output_mean: vec![norm.output_mean],
+            output_std: vec![norm.output_std],
+            metadata: Default::default(),
+        };
+        MlpPolicy::from_tensors(t, SINGLE_TRACK).map_err(|e| {
+            let name = e.tensor.unwrap_or_default();
+            LearnError::Data(format!("network tensor `{name}`: {}", e.message))
         })
-        .map_err(|(name, message)| LearnError::Data(format!("network tensor `{name}`: {message}")))
     }
+}
+
+/// The single gate's prediction for a dataset's observation (f32, as in training).
+fn predict(policy: &MlpPolicy, obs: &[f32; OBS_DIM]) -> f32 {
+    let mut y = [0f32];
+    policy.predict_f32(obs, &mut y);
+    y[0]
 }
 
 /// Trains the policy network on `data` (see the [module](self) docs for the procedure) and
@@ -245,7 +265,7 @@ pub fn train(
         })?;
         let validation_mse = val
             .iter()
-            .map(|(o, t)| (policy.predict_f32(o) as f64 - t).powi(2))
+            .map(|(o, t)| (predict(&policy, o) as f64 - t).powi(2))
             .sum::<f64>()
             / val.len() as f64;
         if !validation_mse.is_finite() {
@@ -274,7 +294,7 @@ pub fn train(
     let rmse = |rows: &[usize]| {
         let se: f64 = rows
             .iter()
-            .map(|&r| (policy.predict_f32(&data.obs[r]) as f64 - data.t_tra[r] as f64).powi(2))
+            .map(|&r| (predict(&policy, &data.obs[r]) as f64 - data.t_tra[r] as f64).powi(2))
             .sum();
         (se / rows.len() as f64).sqrt()
     };
@@ -298,10 +318,10 @@ pub fn train(
         / below.len() as f64)
         .sqrt();
     record.seconds = start.elapsed().as_secs_f64();
-    policy.training = Some(TrainingInfo {
+    policy.training = Some(Training::Gate(TrainingInfo {
         settings: *settings,
         record: record.clone(),
-    });
+    }));
     Ok(TrainResult { policy, record })
 }
 
@@ -569,12 +589,9 @@ mod tests {
         assert_eq!(info.record, r.record);
         let o = [0.5, -1.0, 0.3, 0.0, 0.1, -0.2, 1.0, 0.0, 0.4];
         let t = 1.0 + 0.3 * 0.5 + 0.2;
-        assert!(
-            (r.policy.predict(&o) - t).abs() < 0.1,
-            "{}",
-            r.policy.predict(&o)
-        );
-        assert!(r.policy.predict(&[f64::NAN; 9]).is_nan());
+        let y = r.policy.predict(&o)[0];
+        assert!((y - t).abs() < 0.1, "{y}");
+        assert!(r.policy.predict(&[f64::NAN; 9])[0].is_nan());
     }
 
     #[test]
@@ -628,8 +645,8 @@ mod tests {
             .unwrap();
         let mut worst = 0f64;
         for (o, y) in data.obs.iter().zip(&y) {
-            let candle = (p.output_mean + p.output_std * y) as f64;
-            let plain = p.predict(&o.map(|v| v as f64));
+            let candle = (p.output_mean[0] + p.output_std[0] * y) as f64;
+            let plain = p.predict(&o.map(|v| v as f64))[0];
             worst = worst.max((candle - plain).abs());
         }
         assert!(worst < 1e-5, "{worst}");
@@ -665,7 +682,7 @@ mod tests {
         );
         for o in data.obs.iter().take(50) {
             let o = o.map(|v| v as f64);
-            assert_eq!(r.policy.predict(&o).to_bits(), loaded.predict(&o).to_bits());
+            assert_eq!(r.policy.predict(&o)[0].to_bits(), loaded.predict(&o)[0].to_bits());
         }
         // The JSON record beside it.
         let json: serde_json::Value =
@@ -723,18 +740,14 @@ mod tests {
     fn load_rejects_wrong_files() {
         let dir = scratch_dir("mlp-load");
         let path = dir.join("bad.safetensors");
-        let good: Vec<(String, Vec<usize>, Vec<f32>)> = MlpPolicy::zero()
-            .tensors()
-            .into_iter()
-            .map(|(n, s, v)| (n.to_string(), s, v))
-            .collect();
+        let good = MlpPolicy::zero(1).named_tensors();
         let expect = |what: &str| {
             let e = MlpPolicy::load(&path).unwrap_err().to_string();
             assert!(e.contains("bad.safetensors") && e.contains(what), "{e}");
         };
         // Without highmpc metadata but with the right tensors: accepted (a PyTorch export).
         write_st(&path, &good, safetensors::Dtype::F32);
-        assert_eq!(MlpPolicy::load(&path).unwrap(), MlpPolicy::zero());
+        assert_eq!(MlpPolicy::load(&path).unwrap(), MlpPolicy::zero(1));
         // Wrong shape.
         let mut t = good.clone();
         t[2] = ("2.weight".into(), vec![32, 16], vec![0.0; 512]);
@@ -776,7 +789,7 @@ mod tests {
         expect("`highmpc train` writes, with the f32 tensors 0.weight, 0.bias, 2.weight");
         // Garbage and truncation.
         let p = dir.join("ok.safetensors");
-        MlpPolicy::zero().save(&p).unwrap();
+        MlpPolicy::zero(1).save(&p).unwrap();
         let bytes = fs::read(&p).unwrap();
         for len in (0..bytes.len()).step_by(11) {
             fs::write(&path, &bytes[..len]).unwrap();
@@ -810,13 +823,13 @@ mod tests {
         r.policy.save(&dir.join("policy.safetensors")).unwrap();
         let mut lines = Vec::new();
         for o in &data.obs {
-            lines.push(format!("{:.9}", r.policy.predict(&o.map(|v| v as f64))));
+            lines.push(format!("{:.9}", r.policy.predict(&o.map(|v| v as f64))[0]));
         }
         fs::write(dir.join("predictions.txt"), lines.join("\n")).unwrap();
     }
 
     /// Not a test: prints training seconds per epoch on 40 000 samples and inference latency.
-    /// `cargo test --release --lib learn::mlp::tests::measure_speed -- --ignored --nocapture`
+    /// `cargo test --release --lib learn::training::tests::measure_speed -- --ignored --nocapture`
     #[test]
     #[ignore]
     fn measure_speed() {
@@ -848,7 +861,9 @@ mod tests {
         for k in 0..reps {
             let mut x = o;
             x[0] += k as f64 * 1e-9;
-            acc += r.policy.predict(std::hint::black_box(&x));
+            let mut y = [0.0];
+            r.policy.predict_into(std::hint::black_box(&x), &mut y);
+            acc += y[0];
         }
         println!(
             "predict: {:.3} µs per call ({acc:.1})",
