@@ -141,9 +141,7 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
     let t_max = mpc.config().max_traversal_time();
     let pend = mpc.config().pendulum;
     for s in &ep.steps {
-        let want = policy
-            .predict(&observation(&pend, &s.quad, &s.gate))[0]
-            .clamp(0.0, t_max);
+        let want = policy.predict(&observation(&pend, &s.quad, &s.gate))[0].clamp(0.0, t_max);
         assert_eq!(
             s.decision,
             Decision::High {

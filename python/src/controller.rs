@@ -3,8 +3,7 @@
 
 use crate::convert::{array_f64, config, finite_array, finite_f64, to_numpy, value_error};
 use highmpc::experiments::eval::ControllerSpec;
-use highmpc::learn::mlp::MlpPolicy;
-use highmpc::learn::track::TrackMlp;
+use highmpc::learn::mlp::{MlpPolicy, SINGLE_TRACK};
 use highmpc::task::estimation::EstimationSettings;
 use highmpc::task::track::{
     CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision, TrackPolicy,
@@ -275,22 +274,18 @@ fn make_policy(
                 .and_then(|p| p.extract())
                 .map_err(|_| value_error("policy: expected a path or a highmpc.Policy"))?;
             let path = Path::new(&path);
-            // One file format: a single-gate policy (m = 1, no track named) flies with the
-            // single gate's network, any other with the track's.
-            let mlp = TrackMlp::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
-            if mlp.track == "single"
-                && mlp.outputs == 1
-                && path.extension().is_none_or(|e| e != "json")
-            {
-                let mlp = MlpPolicy::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
+            // One file format: a single-gate policy (m = 1, no track named) flies a one-gate
+            // track, any other the track it was trained for.
+            let mlp = MlpPolicy::load(path).map_err(|e| value_error(format!("policy: {e}")))?;
+            if mlp.track() == SINGLE_TRACK && mlp.outputs() == 1 {
                 return single_gate_mlp(mlp, track);
             }
-            if mlp.track != track.name || mlp.outputs != track.gates_ahead {
+            if mlp.track() != track.name || mlp.outputs() != track.gates_ahead {
                 return Err(value_error(format!(
                     "policy: {} was trained for track {} with {} gates ahead, not {} with {}",
                     path.display(),
-                    mlp.track,
-                    mlp.outputs,
+                    mlp.track(),
+                    mlp.outputs(),
                     track.name,
                     track.gates_ahead
                 )));

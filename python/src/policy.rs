@@ -27,7 +27,7 @@ impl Policy {
             .and_then(|p| p.extract())
             .map_err(|_| value_error("path: expected a str or os.PathLike"))?;
         let inner = py
-            .detach(|| MlpPolicy::load(std::path::Path::new(&path)))
+            .detach(|| MlpPolicy::load_single_gate(std::path::Path::new(&path)))
             .map_err(|e| match e {
                 LearnError::Io { .. } => PyOSError::new_err(e.to_string()),
                 _ => value_error(e.to_string()),
@@ -39,21 +39,17 @@ impl Policy {
     /// (n,)); NaN for an observation with a non-finite entry. Not clipped to [0, 2T].
     fn predict(&self, py: Python<'_>, obs: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
         let (shape, v) = array_f64(obs, "obs")?;
+        // A single gate's policy (checked on load): one output per observation.
         match shape.as_slice() {
-            [OBS_DIM] => {
-                let o: [f64; OBS_DIM] = v.try_into().expect("shape checked");
-                Ok(self
-                    .inner
-                    .predict(&o)
-                    .into_pyobject(py)?
-                    .into_any()
-                    .unbind())
-            }
+            [OBS_DIM] => Ok(self.inner.predict(&v)[0]
+                .into_pyobject(py)?
+                .into_any()
+                .unbind()),
             [n, OBS_DIM] => {
-                let out: Vec<f64> = v
-                    .chunks_exact(OBS_DIM)
-                    .map(|c| self.inner.predict(c.try_into().expect("chunk of 9")))
-                    .collect();
+                let mut out = vec![0.0; *n];
+                for (o, y) in v.chunks_exact(OBS_DIM).zip(out.chunks_exact_mut(1)) {
+                    self.inner.predict_into(o, y);
+                }
                 Ok(to_numpy(py, &[*n], out)?.into_any().unbind())
             }
             _ => Err(value_error(format!(
@@ -65,27 +61,37 @@ impl Policy {
     /// Per-feature input mean, shape (9,).
     #[getter]
     fn input_mean(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        let v = self.inner.input_mean().map(f64::from).to_vec();
+        let v = self
+            .inner
+            .input_mean()
+            .iter()
+            .map(|&x| f64::from(x))
+            .collect();
         Ok(to_numpy(py, &[OBS_DIM], v)?.into_any().unbind())
     }
 
     /// Per-feature input standard deviation, shape (9,).
     #[getter]
     fn input_std(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        let v = self.inner.input_std().map(f64::from).to_vec();
+        let v = self
+            .inner
+            .input_std()
+            .iter()
+            .map(|&x| f64::from(x))
+            .collect();
         Ok(to_numpy(py, &[OBS_DIM], v)?.into_any().unbind())
     }
 
     /// Output mean (s).
     #[getter]
     fn output_mean(&self) -> f64 {
-        self.inner.output_normalisation().0 as f64
+        self.inner.output_mean()[0] as f64
     }
 
     /// Output standard deviation (s).
     #[getter]
     fn output_std(&self) -> f64 {
-        self.inner.output_normalisation().1 as f64
+        self.inner.output_std()[0] as f64
     }
 
     fn __repr__(&self) -> String {
@@ -104,7 +110,7 @@ pub fn _save_policy(
     tensors: &Bound<'_, pyo3::types::PyDict>,
     track: Option<String>,
 ) -> PyResult<()> {
-    use highmpc::learn::policy_file::{architecture, PolicyTensors, ARCH_KEY};
+    use highmpc::learn::policy_file::{architecture, PolicyTensors, ARCH_KEY, TRACK_KEY};
     let mut arrays = std::collections::HashMap::new();
     for name in highmpc::learn::policy_file::TENSOR_NAMES {
         let value = tensors
@@ -138,7 +144,7 @@ pub fn _save_policy(
     let arch = architecture(p.inputs(), hidden, p.outputs());
     p.metadata.insert(ARCH_KEY.into(), arch);
     if let Some(track) = track {
-        p.metadata.insert("highmpc.track".into(), track);
+        p.metadata.insert(TRACK_KEY.into(), track);
     }
     let bytes = p.encode().map_err(to_py)?;
     highmpc::io::write_atomic(&path, &bytes)

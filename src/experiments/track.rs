@@ -1232,7 +1232,7 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
     Ok(all)
 }
 
-/// Trains the track MLP on the datasets in `dir` and writes it to `out` (JSON); with `mirror`,
+/// Trains the track MLP on the datasets in `dir` and writes it to `out` (the policy file); with `mirror`,
 /// on every sample's mirror image too (see [`train_track`](crate::learn::track::train_track);
 /// the caller checks [`Track::mirror_symmetric`]).
 pub fn train_track_dir(

@@ -1,8 +1,10 @@
-//! The high-level policy network: MLP 9 → 32 → 32 → 1 with ReLU, its forward pass and its files
-//! here; trained by Adam on the mean squared error (docs/problem.md §6) in
-//! [`training`](super::training).
+//! The high-level policy network, one type for the single gate and for a track: [`MlpPolicy`],
+//! the MLP `9·m → 32 → 32 → m` with ReLU for `m` gates ahead (`m = 1`: the single gate's
+//! `9 → 32 → 32 → 1`), its forward pass and its files here; trained by Adam on the mean squared
+//! error (docs/problem.md §6) in [`training`](super::training) (the single gate's
+//! [`Dataset`](super::Dataset)) or [`track`](super::track) (a track's, with `m` labels per row).
 //!
-//! # Training ([`train`](super::training::train), in [`training`](super::training))
+//! # Training the single gate's network ([`train`](super::training::train), in [`training`](super::training))
 //! - **Split**: a seeded permutation of the samples; the first `round(f·n)` (at least one) are
 //!   the validation set, the rest the training set. The split is by sample, like the reference
 //!   code: consecutive steps of one episode are similar, so validation error measured this way
@@ -43,18 +45,33 @@
 //! plain-Rust forward of [`MlpPolicy`], not candle. (Forcing `RAYON_NUM_THREADS=1` instead
 //! would also shrink rayon's global pool for data collection in the same process.)
 //!
+//! # Forward pass
+//! [`MlpPolicy::predict_into`] sums in one fixed order for every `m`, the single gate's since its
+//! first version (so its predictions, and every closed loop flown with them, stay bit-identical):
+//! a hidden unit starts from its bias and adds `w[i][j]·x[j]` for `j` in order; an output sums
+//! `w[k][i]·relu(h[i])` from 0, then adds its bias, then `output_mean + output_std · (…)`.
+//!
 //! # Files ([`MlpPolicy::save`], [`MlpPolicy::load`])
-//! `policy.safetensors` holds, as little-endian f32, the tensors of PyTorch's
-//! `nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(), nn.Linear(32, 1))`
-//! — `0.weight` `\[32, 9\]`, `0.bias` `\[32\]`, `2.weight` `\[32, 32\]`, `2.bias` `\[32\]`,
-//! `4.weight` `\[1, 32\]`, `4.bias` `\[1\]` (weights `\[out, in\]`, `y = x Wᵀ + b`) — plus
-//! `input_mean` `\[9\]`, `input_std` `\[9\]`, `output_mean` `\[1\]`, `output_std` `\[1\]`; its metadata
-//! names the architecture. In Python: `w = safetensors.torch.load_file(p)`,
+//! One [policy file](super::policy_file) for any `m`: safetensors holding, as little-endian f32,
+//! the tensors of PyTorch's `nn.Sequential(nn.Linear(9·m, 32), nn.ReLU(), nn.Linear(32, 32),
+//! nn.ReLU(), nn.Linear(32, m))` — `0.weight` `\[32, 9·m\]`, `0.bias` `\[32\]`, `2.weight`
+//! `\[32, 32\]`, `2.bias` `\[32\]`, `4.weight` `\[m, 32\]`, `4.bias` `\[m\]` (weights
+//! `\[out, in\]`, `y = x Wᵀ + b`) — plus `input_mean`, `input_std` `\[9·m\]`, `output_mean`,
+//! `output_std` `\[m\]`; its metadata names the architecture. In Python:
+//! `w = safetensors.torch.load_file(p)`,
 //! `net.load_state_dict({k: v for k, v in w.items() if k\[0\].isdigit()})`, then
 //! `t_tra = w\["output_mean"\] + w\["output_std"\] * net((o - w\["input_mean"\]) / w\["input_std"\])`.
-//! Beside it, [`sidecar_path`] (`policy.json`: same stem, extension `json`) records the
-//! architecture, the normalisation, the training settings and the per-epoch losses. Both are
-//! written atomically.
+//!
+//! The file's form follows what produced it, so both trainers write what they always have:
+//! - the single gate's network (`highmpc train`): no track named, and beside it
+//!   [`sidecar_path`] (`policy.json`: same stem, extension `json`) recording the architecture,
+//!   the normalisation, the training settings and the per-epoch losses;
+//! - a track's (`highmpc train --track`): the track and its [`TrackTrainRecord`] in the
+//!   metadata, nothing beside it.
+//!
+//! Both are written atomically. [`MlpPolicy::load`] reads either (and the JSON track policies
+//! of earlier versions); [`MlpPolicy::load_single_gate`], what the single gate's commands use,
+//! refuses a policy of more than one gate ahead, saying what it holds and what was expected.
 
 use super::policy_file::{
     architecture, FileError, PolicyTensors, ARCH_KEY, RECORD_KEY, TENSOR_NAMES, TRACK_KEY,
@@ -536,7 +553,8 @@ impl MlpPolicy {
                 self.outputs(),
                 self.track,
                 self.architecture(),
-                ARCHITECTURE, self.track
+                ARCHITECTURE,
+                self.track
             ),
         })
     }
@@ -783,8 +801,14 @@ mod tests {
         };
         let t = PolicyTensors {
             layers: vec![
-                (draw(HIDDEN_DIM * n_in, -0.5, 0.5), draw(HIDDEN_DIM, -0.5, 0.5)),
-                (draw(HIDDEN_DIM * HIDDEN_DIM, -0.3, 0.3), draw(HIDDEN_DIM, -0.5, 0.5)),
+                (
+                    draw(HIDDEN_DIM * n_in, -0.5, 0.5),
+                    draw(HIDDEN_DIM, -0.5, 0.5),
+                ),
+                (
+                    draw(HIDDEN_DIM * HIDDEN_DIM, -0.3, 0.3),
+                    draw(HIDDEN_DIM, -0.5, 0.5),
+                ),
                 (draw(m * HIDDEN_DIM, -0.3, 0.3), draw(m, -0.5, 0.5)),
             ],
             input_mean: draw(n_in, -1.0, 1.0),
@@ -868,7 +892,8 @@ mod tests {
     /// same network, with its record; its predictions moved by the summation order only.
     #[test]
     fn earlier_versions_json_track_policies_load() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/learn/testdata/track_policy_v1.json");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("src/learn/testdata/track_policy_v1.json");
         let p = MlpPolicy::load(&path).unwrap();
         assert_eq!((p.track(), p.inputs(), p.outputs()), ("mg2", 18, 2));
         let v = |n: usize, salt: usize| -> Vec<f32> {
@@ -881,13 +906,19 @@ mod tests {
         assert_eq!(p.input_mean(), v(18, 7).as_slice());
         assert_eq!(p.output_std(), &[0.375, 0.5]);
         let record = p.track_record().unwrap();
-        assert_eq!((record.n_train, record.mirror_images, record.best_epoch), (100, 50, 1));
+        assert_eq!(
+            (record.n_train, record.mirror_images, record.best_epoch),
+            (100, 50, 1)
+        );
         assert!(p.training().is_none());
         // What the earlier forward pass (sums from 0, bias added after) gave, bit for bit.
         let obs: Vec<f64> = (0..18).map(|k| (k as f64 - 8.0) / 4.0).collect();
         let before = [f32::from_bits(0x3f8e8004), f32::from_bits(0x4016cebc)];
         for (y, b) in p.predict(&obs).iter().zip(before) {
-            assert!((*y as f32 - b).abs() <= 4.0 * f32::EPSILON * b.abs(), "{y} vs {b}");
+            assert!(
+                (*y as f32 - b).abs() <= 4.0 * f32::EPSILON * b.abs(),
+                "{y} vs {b}"
+            );
         }
         // Saved again, it is the safetensors form, and reads back equal.
         let dir = scratch_dir("legacy-json");
@@ -956,7 +987,11 @@ mod tests {
         let mut t = base.clone();
         t.layers[0].0 = vec![0.0; 32 * 27];
         (t.input_mean, t.input_std) = (vec![0.0; 27], vec![1.0; 27]);
-        check(t, "input_mean", "27 inputs for 2 outputs: expected 9 per gate ahead");
+        check(
+            t,
+            "input_mean",
+            "27 inputs for 2 outputs: expected 9 per gate ahead",
+        );
         // Non-finite and non-positive values (the file's checks).
         let mut t = base.clone();
         t.layers[2].0[3] = f32::NAN;

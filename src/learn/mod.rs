@@ -8,11 +8,14 @@
 //!   [`Dataset::read_dir`]);
 //! - [`train`]: the MLP 9 → 32 → 32 → 1 (ReLU) fitted by Adam on the mean squared error, with
 //!   candle, deterministic given [`TrainSettings::seed`];
-//! - [`MlpPolicy`]: the trained network with its input/output normalisation, saved as
-//!   safetensors in the layout of PyTorch's
-//!   `nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(), nn.Linear(32, 1))`
-//!   plus a JSON record, and a plain-Rust forward pass for fast inference
-//!   ([`MlpPolicy::predict`]).
+//! - [`track`]: Algorithm 2 on a track, `m` gates ahead ([`track::train_track`]: 9·m → 32 → 32
+//!   → m on a [`track::TrackDataset`]);
+//! - [`MlpPolicy`], what both trainers return: the network of any `m` with its input/output
+//!   normalisation, the track it was trained for and its training record, saved as safetensors
+//!   in the layout of PyTorch's `nn.Sequential(nn.Linear(9·m, 32), nn.ReLU(), nn.Linear(32, 32),
+//!   nn.ReLU(), nn.Linear(32, m))` ([`policy_file`]; the single gate's with a JSON record
+//!   beside it), with a plain-Rust forward pass for fast inference ([`MlpPolicy::predict`]),
+//!   and the high-level policy of a track ([`flight`]).
 //!
 //! Every file is written atomically through [`crate::io`], so a reader never sees a partial file.
 

@@ -9,8 +9,9 @@
 //! count only the labels of gates that exist, `gates` per row).
 //!
 //! A dataset is an uncompressed `.npz` numpy reads (`obs` float32 `[n, 9·m]`, `t_tra` float32
-//! `[n, m]`, `gates` int64 `[n]`, `episode` int64 `[n]`); a policy is the one
-//! [policy file](super::policy_file) of any `m`, with the track and the training record in its
+//! `[n, m]`, `gates` int64 `[n]`, `episode` int64 `[n]`); the policy [`train_track`] returns is
+//! the single gate's type, [`MlpPolicy`] with `m` outputs, saved as the one
+//! [policy file](super::policy_file) of any `m` with the track and the training record in its
 //! metadata. Training uses the one-gate
 //! [`TrainSettings`] (epochs, Adam's step, batches, the split by episode, the seed) and is
 //! deterministic given the seed.

@@ -2,8 +2,8 @@
 //! the split, the normalisation, the candle network and Adam, epoch by epoch.
 
 use super::mlp::{
-    EpochReport, LearnError, MlpPolicy, SplitBy, TrainRecord, TrainResult, TrainSettings,
-    Training, TrainingInfo, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK, STD_FLOOR,
+    EpochReport, LearnError, MlpPolicy, SplitBy, TrainRecord, TrainResult, TrainSettings, Training,
+    TrainingInfo, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK, STD_FLOOR,
 };
 use super::policy_file::PolicyTensors;
 use super::Dataset;
@@ -95,7 +95,11 @@ impl Net {
     fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
         let mut values = Vec::new();
         for ((prefix, fan_in, fan_out), (w, b)) in LAYERS.iter().zip(p.layers()) {
-            values.push((format!("{prefix}.weight"), vec![*fan_out, *fan_in], w.clone()));
+            values.push((
+                format!("{prefix}.weight"),
+                vec![*fan_out, *fan_in],
+                w.clone(),
+            ));
             values.push((format!("{prefix}.bias"), vec![*fan_out], b.clone()));
         }
         Self::with_values(values, device)
@@ -137,7 +141,10 @@ impl Net {
         }
         let mut layer = |prefix: &str| {
             let mut take = |name: String| weights.remove(&name).unwrap_or_default();
-            (take(format!("{prefix}.weight")), take(format!("{prefix}.bias")))
+            (
+                take(format!("{prefix}.weight")),
+                take(format!("{prefix}.bias")),
+            )
         };
         let t = PolicyTensors {
             layers: LAYERS.iter().map(|(prefix, _, _)| layer(prefix)).collect(),
@@ -682,7 +689,10 @@ mod tests {
         );
         for o in data.obs.iter().take(50) {
             let o = o.map(|v| v as f64);
-            assert_eq!(r.policy.predict(&o)[0].to_bits(), loaded.predict(&o)[0].to_bits());
+            assert_eq!(
+                r.policy.predict(&o)[0].to_bits(),
+                loaded.predict(&o)[0].to_bits()
+            );
         }
         // The JSON record beside it.
         let json: serde_json::Value =
