@@ -110,7 +110,7 @@ pub fn _save_policy(
     tensors: &Bound<'_, pyo3::types::PyDict>,
     track: Option<String>,
 ) -> PyResult<()> {
-    use highmpc::learn::policy_file::{architecture, PolicyTensors, ARCH_KEY, TRACK_KEY};
+    use highmpc::learn::policy_file::{PolicyTensors, TRACK_KEY};
     let mut arrays = std::collections::HashMap::new();
     for name in highmpc::learn::policy_file::TENSOR_NAMES {
         let value = tensors
@@ -128,21 +128,14 @@ pub fn _save_policy(
             None => e.message,
         })
     };
-    let mut p = PolicyTensors::from_named(
+    let p = PolicyTensors::from_named(
         |name| Ok(arrays.remove(name).unwrap_or_default()),
         Default::default(),
     )
     .map_err(to_py)?;
-    if p.inputs() != OBS_DIM * p.outputs() {
-        return Err(value_error(format!(
-            "input_mean: {} inputs for {} outputs, expected {OBS_DIM} per gate ahead",
-            p.inputs(),
-            p.outputs()
-        )));
-    }
-    let hidden = [p.layers[0].1.len(), p.layers[1].1.len()];
-    let arch = architecture(p.inputs(), hidden, p.outputs());
-    p.metadata.insert(ARCH_KEY.into(), arch);
+    // What the readers accept (32 hidden units, 9 inputs per gate ahead), so a file written
+    // here always loads; its tensors and architecture are the policy's.
+    let mut p = MlpPolicy::from_tensors(p, "").map_err(to_py)?.to_tensors();
     if let Some(track) = track {
         p.metadata.insert(TRACK_KEY.into(), track);
     }

@@ -360,6 +360,11 @@ def test_policy_errors(tmp_path):
         p.predict(np.zeros(8))
     with pytest.raises(ValueError, match="0.weight"):
         highmpc.save_policy(tmp_path / "q.safetensors", dict(w, **{"0.weight": np.zeros((9, 32))}), **norm)
+    # The network is 32 wide, as every reader expects: another width is refused when written.
+    w64 = dict(w, **{"0.weight": np.zeros((64, 9)), "0.bias": np.zeros(64), "2.weight": np.zeros((32, 64))})
+    with pytest.raises(ValueError, match="0.weight: has 64 rows"):
+        highmpc.save_policy(tmp_path / "w64.safetensors", w64, **norm)
+    assert not (tmp_path / "w64.safetensors").exists()
 
 
 # --- The closed loop and the environment ------------------------------------------------------
