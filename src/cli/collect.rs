@@ -13,7 +13,7 @@ pub struct CollectArgs {
     /// Samples of the whole run (all shards together); each episode gives up to 150
     /// [default: 40 000, or `collect.samples`]. With --track: as many episodes as that many
     /// control steps fill (at least 3); an episode records its steps with a gate ahead.
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub samples: Option<usize>,
     /// Output folder: one `.npz` per chunk of episodes plus `manifest-*.json`. Re-running the
     /// same command continues an interrupted run.
@@ -65,11 +65,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
-        if args.samples == Some(0) {
-            return Err(super::CliError::input(
-                "--samples 0: expected an integer >= 1",
-            ));
-        }
         let episodes = match args.samples {
             Some(n) => TrackCollection::episodes_for_samples(cfg, &track, n),
             None => args.episodes.unwrap_or(48),

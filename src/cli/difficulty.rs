@@ -79,7 +79,7 @@ pub fn run(args: DifficultyArgs, cfg: &Config) -> CliResult {
     sweep.jobs = args.jobs;
     sweep.search_every = args.search_every;
     sweep.policy_label = args.policy.as_ref().map(|p| p.display().to_string());
-    let policy = args.policy.as_deref().map(load_policy).transpose()?;
+    let policy = load_policy(args.policy.as_deref(), cfg.track.is_some())?;
     let progress = Terminal::new(args.quiet);
     let r = d::run_difficulty(cfg, &sweep, policy.as_ref(), &args.out, &progress)
         .map_err(experiment_error)?;

@@ -136,9 +136,16 @@ pub fn perturbed_config(cfg: &Config, perturb: &[(String, f64)]) -> Result<Confi
     Ok(cfg)
 }
 
-/// Loads a policy file; errors name the file.
-pub fn load_policy(path: &Path) -> Result<MlpPolicy, CliError> {
-    MlpPolicy::load(path).map_err(|e| CliError::input(e.to_string()))
+/// Loads `--policy`: on a track any track's policy (the track checks it), else a single-gate
+/// one (a track's is refused, saying so); errors name the file.
+pub fn load_policy(path: Option<&Path>, on_track: bool) -> Result<Option<MlpPolicy>, CliError> {
+    let load = if on_track {
+        MlpPolicy::load
+    } else {
+        MlpPolicy::load_single_gate
+    };
+    path.map(|p| load(p).map_err(|e| CliError::input(e.to_string())))
+        .transpose()
 }
 
 pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
@@ -146,8 +153,9 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let cfg = &estimation_config(cfg, &args.estimation)?;
     let episodes = args.episodes.unwrap_or(cfg.eval.episodes);
     let seed = args.seed.unwrap_or(cfg.eval.seed);
-    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
-        let policy = super::track::load_policy(args.policy.as_deref())?;
+    let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
+    let policy = load_policy(args.policy.as_deref(), track.is_some())?;
+    if let Some(track) = track {
         let evaluation = highmpc::experiments::track::TrackEvaluation {
             controllers: match args.controllers.is_empty() {
                 true => highmpc::experiments::track::default_track_controllers(policy.is_some()),
@@ -173,7 +181,6 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
         .map_err(experiment_error)?;
         return print_result(args.json, || result.json(cfg), || result.text(cfg));
     }
-    let policy = args.policy.as_deref().map(load_policy).transpose()?;
     let controllers = if args.controllers.is_empty() {
         highmpc::experiments::eval::default_controllers(policy.is_some())
     } else {
@@ -232,8 +239,9 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         true => ControllerSpec::HighMlp,
         false => ControllerSpec::Standard,
     });
-    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
-        let policy = super::track::load_policy(args.policy.as_deref())?;
+    let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
+    let policy = load_policy(args.policy.as_deref(), track.is_some())?;
+    if let Some(track) = track {
         let episode = args.episode.unwrap_or(0);
         let start = match args.seed {
             Some(seed) if args.case.is_none() => {
@@ -255,7 +263,6 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
         );
         return Ok(());
     }
-    let policy = args.policy.as_deref().map(load_policy).transpose()?;
     if spec == ControllerSpec::HighMlp && policy.is_none() {
         return Err(CliError::input("controller high-mlp needs --policy FILE"));
     }

@@ -141,6 +141,14 @@ pub fn run(cli: Cli) -> CliResult {
     }
 }
 
+/// Parses a count that must be at least 1.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!("`{s}`: expected an integer >= 1")),
+    }
+}
+
 /// Reads a file, or standard input for `-`; errors name the file.
 pub fn read_input(path: &Path) -> Result<String, CliError> {
     use std::io::Read;

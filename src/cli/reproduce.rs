@@ -24,7 +24,7 @@ pub struct ReproduceArgs {
     pub seed: u64,
     /// Override the number of collected samples (default 40 000, --quick 10 000; with
     /// --track, the episodes that many control steps fill).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub samples: Option<usize>,
     /// Override the training epochs (default 1000, also with --quick).
     #[arg(long)]
@@ -108,11 +108,6 @@ fn run_track(args: &ReproduceArgs, track: Track, cfg: &Config) -> CliResult {
         return Err(super::CliError::input(
             "reproduce --track has no robustness sweep: --estimate and --compensate-delay are \
              for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
-        ));
-    }
-    if args.samples == Some(0) {
-        return Err(super::CliError::input(
-            "--samples 0: expected an integer >= 1",
         ));
     }
     let collect_episodes = (args.samples)

@@ -85,14 +85,14 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
     let progress = Terminal::new(args.quiet);
     let results = match &track {
         None => {
-            let policy = args.policy.as_deref().map(load_policy).transpose()?;
+            let policy = load_policy(args.policy.as_deref(), false)?;
             let task = SweepTask::Gate {
                 policy: policy.as_ref(),
             };
             run_robustness(cfg, &sweep, task, &args.out, &progress)
         }
         Some(track) => {
-            let policy = super::track::load_policy(args.policy.as_deref())?;
+            let policy = load_policy(args.policy.as_deref(), true)?;
             let task = SweepTask::Track {
                 track,
                 policy: policy.as_ref(),

@@ -29,16 +29,6 @@ pub fn start_of(track: &Track, case: Option<&Path>) -> Result<(State, Vec<GateSt
     }
 }
 
-/// Loads a track policy; errors name the file.
-pub fn load_policy(
-    path: Option<&Path>,
-) -> Result<Option<highmpc::learn::track::TrackMlp>, CliError> {
-    path.map(|p| {
-        highmpc::learn::track::TrackMlp::load(p).map_err(|e| CliError::input(e.to_string()))
-    })
-    .transpose()
-}
-
 #[derive(clap::Args)]
 pub struct TrackArgs {
     /// A built-in track (`single`, `mg2`) to print as TOML, the start of a file of your own.

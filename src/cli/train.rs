@@ -131,7 +131,7 @@ fn train_track(
         &args.data, &track, settings, mirror, &args.out, &progress,
     )
     .map_err(experiment_error)?;
-    if let Some(r) = &policy.record {
+    if let Some(r) = policy.track_record() {
         println!(
             "track {}: {} -> {}",
             track.name,

@@ -753,6 +753,21 @@ pub fn map_difficulty(
     }
     cfg.validate()
         .map_err(|e| ExperimentError::setting("config", e, "a valid configuration"))?;
+    match (policy, &cfg.track) {
+        (Some(p), Some(track)) => super::track::check_policy(p, track)?,
+        (Some(p), None) if p.outputs() != 1 => {
+            return Err(ExperimentError::setting(
+                "policy",
+                format!(
+                    "a policy for {} gates ahead (track `{}`)",
+                    p.outputs(),
+                    p.track()
+                ),
+                "a single-gate policy (one gate ahead; a track's policy maps its track, --track)",
+            ))
+        }
+        _ => {}
+    }
     if cfg.track.is_some() {
         if let Some(c) =
             (sweep.controllers.iter()).find(|c| matches!(c, ControllerSpec::Countdown(_)))
@@ -827,7 +842,7 @@ pub fn map_difficulty(
                     search_every: sweep.search_every,
                     search: TrackSearchSettings::default(),
                     method: c.collect.teacher.method,
-                    policy: None,
+                    policy: policy.cloned(),
                     perturbation: c.perturbation,
                     tuning: sweep.tuning.clone(),
                 };
