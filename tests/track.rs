@@ -205,11 +205,12 @@ fn the_configurations_track_table_is_what_track_chooses() {
     );
     flagged.extend(["--track", "mg2"]);
     assert!(solve(&flagged) == by_option, "not the --track solve");
-    // A bad table is refused by its key before anything runs; the single-gate map refuses it.
+    // A bad table is refused by its key before anything runs.
     std::fs::write(&cfg, "[track]\nuse = \"no-such-track\"\n").unwrap();
     let out = highmpc(&["--config", cfg.to_str().unwrap(), "solve"], None);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("`track.use`"));
+    // The map of the table's track, its axes the track's.
     std::fs::write(&cfg, "[track]\nuse = \"mg2\"\n").unwrap();
     let map = dir.path().join("map");
     let out = highmpc(
@@ -217,13 +218,27 @@ fn the_configurations_track_table_is_what_track_chooses() {
             "--config",
             cfg.to_str().unwrap(),
             "difficulty",
+            "--episodes",
+            "1",
+            "--controller",
+            "standard",
+            "--axis",
+            "track.gate[*].length=1.5",
+            "--json",
+            "--quiet",
             "--out",
             map.to_str().unwrap(),
         ],
         None,
     );
-    assert_eq!(out.status.code(), Some(2));
-    assert!(!map.exists());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json(&out);
+    assert_eq!(j["track"], "mg2");
+    assert_eq!(j["axes"][0]["key"], "track.gate[*].length");
 }
 
 #[test]
