@@ -39,6 +39,7 @@ from ._highmpc import (
     policy_search,
     search,
     tune_heuristic,
+    difficulty,
 )
 from ._export import save_policy
 from .env import GateTrackEnv, SwingingGateEnv
@@ -65,6 +66,7 @@ __all__ = [
     "save_policy",
     "search",
     "tune_heuristic",
+    "difficulty",
 ]
 
 

@@ -481,3 +481,22 @@ def tune_heuristic(
     of their own seed stream, in the configuration's world; with ``track``, one V for the
     track by its all-gates pass rate."""
     ...
+
+def difficulty(
+    axes: Optional[Sequence[str]] = None,
+    config: Config = None,
+    track: Optional[str] = None,
+    controllers: Optional[Sequence[str]] = None,
+    episodes: int = 50,
+    seed: int = 0,
+    policy: Optional[Union[str, "os.PathLike[str]"]] = None,
+    tuning_grid: str = "1:8:0.5",
+    tuning_starts: int = 20,
+    search_every: int = 5,
+    jobs: Optional[int] = None,
+) -> Dict[str, Any]:
+    """The map of ``highmpc difficulty``: each axis ``KEY=V1,V2,...`` swept alone around the
+    configuration (on a track also ``track.gate[I].KEY`` / ``track.gate[*].KEY``), every
+    controller on the same starts per cell, the tuned rule tuned again per cell; returns what
+    difficulty.json holds."""
+    ...

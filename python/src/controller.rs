@@ -695,3 +695,65 @@ pub fn tune_heuristic<'py>(
     d.set_item("stream", r.stream)?;
     Ok(d)
 }
+
+/// `highmpc.difficulty(axes=None, config=None, track=None, controllers=None, episodes=50,
+/// seed=0, policy=None, tuning_grid="1:8:0.5", tuning_starts=20, search_every=5, jobs=None)`:
+/// the map of `highmpc difficulty` — each axis `KEY=V1,V2,…` (a configuration key under
+/// `scenario.` or `perturbation.`, on a track also `track.gate[I].KEY` or `track.gate[*].KEY`;
+/// none: the task's default axes) swept alone around the configuration, every controller (by
+/// name; none: high-search, standard, heuristic:tuned and, with `policy`, high-mlp) flying the
+/// same `episodes` starts of `seed` in every cell, the tuned rule tuned again per cell. `track`
+/// (a built-in name or a track file; default: the configuration's `[track]`) maps a track.
+/// Returns what `difficulty.json` holds, as a dict; writes nothing. Runs with the GIL released.
+#[pyfunction]
+#[pyo3(signature = (axes = None, config = None, track = None, controllers = None, episodes = 50,
+    seed = 0, policy = None, tuning_grid = "1:8:0.5", tuning_starts = 20, search_every = 5,
+    jobs = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn difficulty<'py>(
+    py: Python<'py>,
+    axes: Option<Vec<String>>,
+    config: Option<&Bound<'_, PyAny>>,
+    track: Option<&str>,
+    controllers: Option<Vec<String>>,
+    episodes: usize,
+    seed: u64,
+    policy: Option<std::path::PathBuf>,
+    tuning_grid: &str,
+    tuning_starts: usize,
+    search_every: usize,
+    jobs: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    use highmpc::experiments::difficulty::{map_difficulty, SweepText};
+    let mut cfg = self::config(config)?;
+    if let Some(t) = track {
+        cfg.track = Some(Track::resolve(t).map_err(|e| value_error(format!("track: {e}")))?);
+    }
+    let policy = policy
+        .as_deref()
+        .map(|p| match cfg.track {
+            Some(_) => MlpPolicy::load(p),
+            None => MlpPolicy::load_single_gate(p),
+        })
+        .transpose()
+        .map_err(|e| value_error(format!("policy: {e}")))?;
+    let (axes, controllers) = (axes.unwrap_or_default(), controllers.unwrap_or_default());
+    let text = SweepText {
+        axes: &axes,
+        controllers: &controllers,
+        with_policy: policy.is_some(),
+        grid: tuning_grid,
+        tuning_starts,
+    };
+    let mut sweep = text
+        .sweep(&cfg, episodes, seed)
+        .map_err(|e| value_error(e.to_string()))?;
+    sweep.jobs = jobs;
+    sweep.search_every = search_every;
+    let silent = highmpc::experiments::Silent;
+    let result = py
+        .detach(|| map_difficulty(&cfg, &sweep, policy.as_ref(), None, &silent))
+        .map_err(|e| value_error(e.to_string()))?;
+    let text = serde_json::to_string(&result).map_err(|e| value_error(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}

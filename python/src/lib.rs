@@ -34,6 +34,7 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::fly, m)?)?;
     m.add_function(wrap_pyfunction!(policy::_save_policy, m)?)?;
     m.add_function(wrap_pyfunction!(controller::tune_heuristic, m)?)?;
+    m.add_function(wrap_pyfunction!(controller::difficulty, m)?)?;
     m.add_function(wrap_pyfunction!(mpc::_native_batch_ms, m)?)?;
     m.add("OBS_DIM", highmpc::task::OBS_DIM)?;
     let reward = highmpc::task::StepReward::default();

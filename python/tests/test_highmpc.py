@@ -836,6 +836,29 @@ def test_the_tuned_rule_on_a_track():
         highmpc.tune_heuristic(starts=1, track="no-such-track")
 
 
+def test_the_difficulty_map_on_the_single_gate_and_on_a_track():
+    # The map's cells from Python: the axis's value and the nominal one, every controller on
+    # the same starts; the tuned rule's margin in each cell.
+    cfg = {"simulation": {"steps": 60}}
+    kw = dict(controllers=["standard", "heuristic:tuned"], episodes=2, seed=3, tuning_grid="2:4:2",
+              tuning_starts=2, config=cfg)
+    r = highmpc.difficulty(axes=["scenario.gate.length=1.5"], **kw)
+    assert "track" not in r and r["controllers"] == ["standard", "heuristic:tuned"]
+    (axis,) = r["axes"]
+    assert axis["key"] == "scenario.gate.length" and [p["x"] for p in axis["points"]] == [1.5, 2.0]
+    cell = axis["points"][0]["cell"]
+    assert [c["episodes"] for c in cell["controllers"]] == [2, 2]
+    assert cell["margins"][0]["controller"] == "standard"
+    assert r == highmpc.difficulty(axes=["scenario.gate.length=1.5"], jobs=1, **kw) | {
+        "wall_time_s": r["wall_time_s"]}
+    # On a track the axes may move its gates; a track key is refused on the single gate.
+    t = highmpc.difficulty(axes=["track.gate[*].length=1.5"], track="mg2", **kw)
+    assert t["track"] == "mg2" and t["search_every"] == 5
+    assert t["axes"][0]["points"][0]["cell"]["controllers"][0]["name"] == "standard"
+    with pytest.raises(ValueError, match="track.gate"):
+        highmpc.difficulty(axes=["track.gate[*].length=1.5"], **kw)
+
+
 def test_one_policy_file_for_any_number_of_gates_ahead(tmp_path):
     # A track policy (m = 2 gates ahead: 18 inputs, 2 outputs) is the same file format as the
     # single gate's, written by the same native writer; the controller checks the track.

@@ -280,6 +280,35 @@ impl Axis {
         let bad = |expected: String| {
             ExperimentError::setting("axis", format!("{}={}", self.key, value.label()), expected)
         };
+        self.check_key(cfg)?;
+        let mut root =
+            toml::Value::Table(toml::Table::try_from(cfg).map_err(|e| bad(e.to_string()))?);
+        for slot in slots(&mut root, &steps, "")? {
+            set(slot, value).map_err(|e| bad(format!("{e} (`{}`)", self.key)))?;
+        }
+        // The key's own error (its entries aside) is said as the range; another key's in full.
+        let bare = |k: &str| {
+            k.split('.')
+                .map(|s| s.split('[').next().unwrap_or(s))
+                .collect::<Vec<_>>()
+                .join(".")
+        };
+        let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
+        Config::from_toml_str(&text).map_err(|e| match e {
+            ConfigError::Invalid(p) if bare(&p.path).starts_with(&bare(&self.key)) => bad(format!(
+                "{}{}",
+                p.expected,
+                p.bound
+                    .map_or(String::new(), |b| format!(" {} = {}", b.0, b.1))
+            )),
+            other => bad(format!("a value the configuration accepts ({other})")),
+        })
+    }
+
+    /// Refuses a key the map does not move: only the task (`scenario.`, on a track also
+    /// `track.`, but not the single gate's `scenario.gate.` and start angles) and the world
+    /// (`perturbation.`).
+    fn check_key(&self, cfg: &Config) -> Result<(), ExperimentError> {
         let (path, on_track) = (&self.key, cfg.track.is_some());
         let allowed = path.starts_with("scenario.")
             || path.starts_with("perturbation.")
@@ -307,33 +336,13 @@ impl Axis {
                 "on a track the gates are the track's: track.gate[I].KEY (or track.gate[*].KEY)",
             ));
         }
-        let mut root =
-            toml::Value::Table(toml::Table::try_from(cfg).map_err(|e| bad(e.to_string()))?);
-        for slot in slots(&mut root, &steps, "")? {
-            set(slot, value).map_err(|e| bad(format!("{e} (`{}`)", self.key)))?;
-        }
-        // The key's own error (its entries aside) is said as the range; another key's in full.
-        let bare = |k: &str| {
-            k.split('.')
-                .map(|s| s.split('[').next().unwrap_or(s))
-                .collect::<Vec<_>>()
-                .join(".")
-        };
-        let text = toml::to_string(&root).map_err(|e| bad(e.to_string()))?;
-        Config::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Invalid(p) if bare(&p.path).starts_with(&bare(&self.key)) => bad(format!(
-                "{}{}",
-                p.expected,
-                p.bound
-                    .map_or(String::new(), |b| format!(" {} = {}", b.0, b.1))
-            )),
-            other => bad(format!("a value the configuration accepts ({other})")),
-        })
+        Ok(())
     }
 
     /// The configuration's own value of the key (TOML text) and its x on the figure (the
     /// number; `hi` of a `[−hi, hi]` range), if it has one.
     pub fn nominal(&self, cfg: &Config) -> Result<(String, Option<f64>), ExperimentError> {
+        self.check_key(cfg)?;
         let steps = steps(&self.key)?;
         let table = toml::Table::try_from(cfg)
             .map_err(|e| ExperimentError::setting("axis", &self.key, e.to_string()))?;
