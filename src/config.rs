@@ -517,23 +517,39 @@ fn parse(text: &str) -> Result<Config, ConfigError> {
     Ok(config)
 }
 
-/// The `[track]` table: `use = "NAME|FILE"` alone names a built-in track or a track file;
-/// anything else is a whole track (errors name `track.KEY`).
+/// The `[track]` table: `use = "NAME|FILE"` alone names a built-in track or a track file (a
+/// path from the working directory, as `--track FILE`); anything else is a whole track (errors
+/// name `track.KEY`).
 fn track_table(text: &str, table: toml::Spanned<DeValue<'_>>) -> Result<Track, ConfigError> {
     if let DeValue::Table(t) = table.get_ref() {
-        if let (1, Some(name)) = (t.len(), t.get("use")) {
-            let name = match name.get_ref() {
-                DeValue::String(s) => s.to_string(),
-                other => format!("{other:?}"),
+        if let Some(name) = t.get("use") {
+            let at = param::line_column(text, name.span().start);
+            let refuse = |message: String| ConfigError::Parse {
+                key: Some("track.use".into()),
+                position: Some(at),
+                message,
             };
-            return Track::resolve(&name).map_err(|e| {
+            if t.len() > 1 {
+                return Err(refuse(
+                    "`use` names a track alone; for a track of your own, give its keys and \
+                     [[track.gate]] without `use`"
+                        .into(),
+                ));
+            }
+            let DeValue::String(name) = name.get_ref() else {
+                return Err(refuse(format!(
+                    "is {}, expected a string: a built-in track (single, mg2) or a track file",
+                    name.get_ref().type_str()
+                )));
+            };
+            return Track::resolve(name).map_err(|e| {
                 let expected = match e {
                     TrackError::Unknown(_) => {
                         "a built-in track (single, mg2) or a track file".into()
                     }
                     e => format!("a readable, valid track file ({e})"),
                 };
-                ConfigError::Invalid(ParamError::new("track.use", &name, &expected))
+                ConfigError::Invalid(ParamError::new("track.use", name.as_ref(), &expected))
             });
         }
     }
@@ -904,6 +920,8 @@ a = 1\n\nb = = 2\n | - | line 3
         assert_eq!(Config::default().track, None);
         for (text, key) in [
             ("[track]\nuse = \"no-such-track\"\n", "track.use"),
+            ("[track]\nuse = \"mg2\"\nhorizon = 60\n", "track.use"),
+            ("[track]\nuse = 3\n", "track.use"),
             ("[track]\nhorizn = 3\n", "track.horizn"),
             (
                 &inline.replace("horizon = 60", "horizon = 0"),

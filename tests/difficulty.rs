@@ -338,6 +338,8 @@ fn on_a_track_the_axes_move_its_gates() {
     );
     let (v, e) = axis_error(&cfg, "track.gate[5].length=1");
     assert!(v == "track.gate[5]" && e.contains("0..2"), "{v}: {e}");
+    let (v, _) = axis_error(&cfg, "track.gate[1].lenght=1");
+    assert_eq!(v, "track.gate[1].lenght", "the entry is named");
     let (v, e) = axis_error(&cfg, "track.gate[*].length=-1");
     assert!(
         v == "track.gate[*].length=-1" && e.contains("> 0"),
@@ -398,6 +400,21 @@ fn a_track_map_flies_the_track_evaluation_in_every_cell() {
     }
     assert_eq!(r.nominal.margins.len(), 1);
     assert_eq!(r.axes[0].points.len(), 2, "1.5 and the nominal 2");
+    // And an axis's cell is the evaluation of the track it moved to.
+    let moved = s.axes[0].apply(&cfg, s.axes[0].values[0]).unwrap();
+    let reports = run_track_evaluation(&moved, moved.track.as_ref().unwrap(), &e, &Silent).unwrap();
+    let cell = &r.axes[0].points[0].cell;
+    for (c, report) in cell.controllers.iter().zip(&reports) {
+        assert_eq!(c.failed_episodes, report.failed_episodes);
+        assert_eq!(c.tuned_speed, report.tuned_speed);
+    }
+    // A scenario key the track replaces (its own horizon) would map nothing: refused.
+    let mut bad = s.clone();
+    bad.axes = vec!["scenario.horizon=30".parse().unwrap()];
+    assert!(matches!(
+        map_difficulty(&cfg, &bad, None, None, &Silent),
+        Err(ExperimentError::Setting { field: "axis", .. })
+    ));
     // countdown:T flies the single gate only: refused before anything is flown.
     s.controllers.push(ControllerSpec::Countdown(1.0));
     let dir = tempfile::tempdir().unwrap();

@@ -24,6 +24,7 @@ DEFAULT_JSON = ROOT / "docs/results/difficulty.json"
 REQUIRED = {
     "map": ["episodes", "seed", "controllers", "tuning", "tuning_stream", "high_search",
             "decisive_points", "decisive_cells", "nominal", "axes", "wall_time_s"],
+    "track_map": ["track", "search_every"],
     "tuning": ["grid", "starts", "seed"],
     "high_search": ["samples", "max_iterations", "warm"],
     "axis": ["key", "nominal_value", "points"],
@@ -125,12 +126,20 @@ def table(d):
     grid = t["grid"]
     step = f" in steps of {grid[1] - grid[0]:g}" if len(grid) > 2 else ""
     shown = [n for n in names if n.startswith("high-")]
+    if "track" in d:
+        every = need(d, "track_map", "difficulty.json")["search_every"]
+        task = f"Track `{d['track']}`, seed {d['seed']}"
+        search = (f"the track's online multi-start search every {every} steps, its last choice "
+                  "counted down in between; a start passes when it passes every gate")
+    else:
+        task = f"Seed {d['seed']}"
+        search = (f"Algorithm 1 online at every step ({hs['samples']} samples, ≤ {hs['max_iterations']} "
+                  f"iterations{', warm-started' if hs['warm'] else ''})")
     out = [
-        f"Seed {d['seed']}: {d['episodes']} evaluation starts per cell, the same for every controller "
+        f"{task}: {d['episodes']} evaluation starts per cell, the same for every controller "
         f"in a cell; `heuristic:tuned` tuned again in every cell's task (V from {grid[0]:g}–{grid[-1]:g} "
         f"m/s{step}, {t['starts']} tuning starts of seed {t['seed']}, stream {d['tuning_stream']}, never "
-        f"the evaluation's); `high-search`: Algorithm 1 online at every step ({hs['samples']} samples, "
-        f"≤ {hs['max_iterations']} iterations{', warm-started' if hs['warm'] else ''}). Pass rate: "
+        f"the evaluation's); `high-search`: {search}. Pass rate: "
         "passed/starts = % [Wilson 95 %]; margin over `heuristic:tuned` in points [Newcombe 95 %]; "
         "only A / only rule: starts one of the two passed alone, exact McNemar p.",
         "",

@@ -652,8 +652,9 @@ impl Controller {
 /// evaluation's), flown in the configuration's world (its `[perturbation]` and
 /// `[estimation]`); ties go to the smaller median miss, then the smaller `V`. `grid` is the
 /// candidate speeds [m/s] (default 1–8 in steps of 0.25). With `track` (a built-in name or a
-/// track file), one `V` for the track by its all-gates pass rate (`t_i` = the path length to
-/// gate `i` over `V`), as `eval --track --controller heuristic:tuned` tunes it. Returns a
+/// track file; default: the configuration's `[track]`), one `V` for the track by its
+/// all-gates pass rate (`t_i` = the path length to gate `i` over `V`), as `eval --track
+/// --controller heuristic:tuned` tunes it. Returns a
 /// dict: `speed`, `pass_rate`, `grid`, `passes`, `median_miss_m`, `starts`, `seed`, `stream`;
 /// pass `controller=f"heuristic:{speed}"` to a `Controller`. Runs with the GIL released.
 #[pyfunction]
@@ -675,9 +676,10 @@ pub fn tune_heuristic<'py>(
         starts,
         seed,
     };
-    let track = track
-        .map(|t| Track::resolve(t).map_err(|e| value_error(format!("track: {e}"))))
-        .transpose()?;
+    let track = match track {
+        Some(t) => Some(Track::resolve(t).map_err(|e| value_error(format!("track: {e}")))?),
+        None => cfg.track.clone(),
+    };
     let r = py
         .detach(|| match &track {
             None => tune_single_gate(&cfg, &tuning, jobs),
@@ -729,6 +731,7 @@ pub fn difficulty<'py>(
     if let Some(t) = track {
         cfg.track = Some(Track::resolve(t).map_err(|e| value_error(format!("track: {e}")))?);
     }
+    let policy_path = policy.clone();
     let policy = policy
         .as_deref()
         .map(|p| match cfg.track {
@@ -736,7 +739,12 @@ pub fn difficulty<'py>(
             None => MlpPolicy::load_single_gate(p),
         })
         .transpose()
-        .map_err(|e| value_error(format!("policy: {e}")))?;
+        .map_err(|e| match e {
+            highmpc::learn::LearnError::Io { .. } => {
+                pyo3::exceptions::PyOSError::new_err(format!("policy: {e}"))
+            }
+            e => value_error(format!("policy: {e}")),
+        })?;
     let (axes, controllers) = (axes.unwrap_or_default(), controllers.unwrap_or_default());
     let text = SweepText {
         axes: &axes,
@@ -750,6 +758,7 @@ pub fn difficulty<'py>(
         .map_err(|e| value_error(e.to_string()))?;
     sweep.jobs = jobs;
     sweep.search_every = search_every;
+    sweep.policy_label = policy_path.map(|p| p.display().to_string());
     let silent = highmpc::experiments::Silent;
     let result = py
         .detach(|| map_difficulty(&cfg, &sweep, policy.as_ref(), None, &silent))

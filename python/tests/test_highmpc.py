@@ -855,8 +855,10 @@ def test_the_difficulty_map_on_the_single_gate_and_on_a_track():
     t = highmpc.difficulty(axes=["track.gate[*].length=1.5"], track="mg2", **kw)
     assert t["track"] == "mg2" and t["search_every"] == 5
     assert t["axes"][0]["points"][0]["cell"]["controllers"][0]["name"] == "standard"
-    with pytest.raises(ValueError, match="track.gate"):
+    with pytest.raises(ValueError, match=r"track\.gate\[\*\]\.length.*under scenario\. .*perturbation\."):
         highmpc.difficulty(axes=["track.gate[*].length=1.5"], **kw)
+    with pytest.raises(OSError):
+        highmpc.difficulty(axes=["scenario.gate.length=1.5"], policy="/nonexistent/p.safetensors", **kw)
 
 
 def test_one_policy_file_for_any_number_of_gates_ahead(tmp_path):

@@ -30,7 +30,7 @@ pub struct DifficultyArgs {
     /// with --policy].
     #[arg(long = "controller", value_name = "NAME")]
     pub controllers: Vec<String>,
-    /// Trained policy for high-mlp (trained on the nominal task; not retrained per cell).
+    /// Policy for high-mlp (trained on the nominal task, on a track that track's; not retrained).
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// heuristic:tuned's tuning starts per candidate V, in every cell (their own seed stream).

@@ -59,24 +59,14 @@ pub struct EvalArgs {
     pub quiet: bool,
 }
 
-/// What `--estimate` switches on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Estimator {
-    /// The gates' state and dynamics (cord length and damping, or speed and travel) from
-    /// their measured angle or offset.
-    Gate,
-    /// The quadrotor's thrust scale and a constant external acceleration (wind).
-    Disturbance,
-}
-
 /// The estimators of the closed loop (override the configuration's `[estimation]`).
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct EstimationArgs {
     /// Estimate online (repeatable): `gate` (each gate's state and dynamics from
     /// its measured angle or offset), `disturbance` (thrust scale and wind from the measured
     /// state). Switches on `[estimation]` gate / disturbance.
-    #[arg(long = "estimate", value_name = "PART", value_enum)]
-    pub estimate: Vec<Estimator>,
+    #[arg(long = "estimate", value_name = "PART", value_parser = ["gate", "disturbance"])]
+    pub estimate: Vec<String>,
     /// Plan from the state predicted over the known actuation delay
     /// (`--compensate-delay=SECONDS`; without a value: `[estimation]` delay if set, else the
     /// simulated world's `--perturb delay`).
@@ -89,8 +79,7 @@ impl EstimationArgs {
     pub fn flags(&self) -> String {
         let mut s = String::new();
         for part in &self.estimate {
-            let value = clap::ValueEnum::to_possible_value(part).expect("no variant is skipped");
-            s += &format!(" --estimate {}", value.get_name());
+            s += &format!(" --estimate {part}");
         }
         match self.compensate_delay {
             Some(Some(d)) => s += &format!(" --compensate-delay={d}"),
@@ -106,12 +95,8 @@ impl EstimationArgs {
 pub fn estimation_config(cfg: &Config, args: &EstimationArgs) -> Result<Config, CliError> {
     let mut cfg = cfg.clone();
     let e = &mut cfg.estimation;
-    for part in &args.estimate {
-        match part {
-            Estimator::Gate => e.gate = true,
-            Estimator::Disturbance => e.disturbance = true,
-        }
-    }
+    e.gate |= args.estimate.iter().any(|p| p == "gate");
+    e.disturbance |= args.estimate.iter().any(|p| p == "disturbance");
     if let Some(delay) = args.compensate_delay {
         e.compensate_delay = true;
         if delay.is_some() {
@@ -156,20 +141,16 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
     let policy = load_policy(args.policy.as_deref(), track.is_some())?;
     if let Some(track) = track {
-        let evaluation = highmpc::experiments::track::TrackEvaluation {
-            controllers: match args.controllers.is_empty() {
-                true => highmpc::experiments::track::default_track_controllers(policy.is_some()),
-                false => args.controllers.clone(),
-            },
-            episodes,
-            seed,
+        use highmpc::experiments::track::{default_track_controllers, TrackEvaluation};
+        let controllers = match args.controllers.is_empty() {
+            true => default_track_controllers(policy.is_some()),
+            false => args.controllers.clone(),
+        };
+        let evaluation = TrackEvaluation {
             jobs: args.jobs,
             search_every: args.search_every,
-            search: highmpc::task::track::TrackSearchSettings::default(),
-            method: cfg.collect.teacher.method,
             policy,
-            perturbation: cfg.perturbation,
-            tuning: highmpc::experiments::tuning::TuningSettings::default(),
+            ..TrackEvaluation::new(cfg, controllers, episodes, seed)
         };
         let progress = Terminal::new(args.quiet);
         let result = highmpc::experiments::track::TrackEvaluationResult::run(

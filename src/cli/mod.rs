@@ -115,7 +115,7 @@ enum Command {
     /// Train the MLP policy (Algorithm 2) on a folder of .npz datasets from `collect`.
     Train(train::TrainArgs),
     /// Print a built-in track of gates as TOML (`mg2`, `single`), or check a track file
-    /// (--check FILE); `search --track` and `eval --track` fly one.
+    /// (--check FILE); every command's --track, or the configuration's [track], flies one.
     Track(track::TrackArgs),
 }
 
@@ -220,7 +220,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "search_every" => "--search-every",
         "gates" => "--case",
         "data" => "--data",
-        "track" => "--track",
+        "track" => "the track (--track or the configuration's [track])",
         "t_tra" => "--t-tra",
         "scale" => "--collect-episodes, --epochs or --episodes",
         _ => return None,

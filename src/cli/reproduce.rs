@@ -47,7 +47,7 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// With --track: override the collection episodes.
-    #[arg(long, requires = "track", conflicts_with = "samples")]
+    #[arg(long, conflicts_with = "samples")]
     pub collect_episodes: Option<usize>,
     /// With `--estimate` or `--compensate-delay`, the short robustness sweep flies every
     /// controller without and with these estimators (columns `NAME + estimation`); the
@@ -71,6 +71,7 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
     if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return run_track(&args, track, cfg);
     }
+    super::track::track_only("--collect-episodes", args.collect_episodes.is_some())?;
     let mut cfg = cfg.clone();
     if let Some(t) = args.teacher {
         cfg.collect.teacher.method = t.into();
@@ -119,7 +120,13 @@ fn run_track(args: &ReproduceArgs, track: Track, cfg: &Config) -> CliResult {
         args.out.clone()
     };
     let run = TrackReproduction {
-        invocation: format!("highmpc reproduce --track {}{}", track.name, args.flags()),
+        invocation: match &args.track {
+            Some(typed) => format!("highmpc reproduce --track {typed}{}", args.flags()),
+            None => format!(
+                "highmpc reproduce{} (the configuration's [track])",
+                args.flags()
+            ),
+        },
         out: out.clone(),
         track,
         quick: args.quick,

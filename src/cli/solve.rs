@@ -32,7 +32,7 @@ pub struct SolveArgs {
     track: Option<String>,
     /// With --track: the traversal time of each gate ahead [s], comma-separated (default: the
     /// distance/speed heuristic's at 3 m/s).
-    #[arg(long = "t-tra", value_delimiter = ',', requires = "track")]
+    #[arg(long = "t-tra", value_delimiter = ',')]
     t_tra: Vec<f64>,
 }
 
@@ -40,6 +40,7 @@ pub fn run(args: SolveArgs, cfg: &Config) -> CliResult {
     if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return run_track(&args, track, cfg);
     }
+    super::track::track_only("--t-tra", !args.t_tra.is_empty())?;
     let case = match &args.case {
         Some(path) => {
             let text = read_input(path)?;

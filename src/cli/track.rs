@@ -19,6 +19,16 @@ pub fn chosen_track(arg: Option<&str>, cfg: &Config) -> Result<Option<Track>, Cl
     }
 }
 
+/// Refuses `flag` (when `given`) on the single gate: it is an option of a track's.
+pub fn track_only(flag: &str, given: bool) -> CliResult {
+    match given {
+        true => Err(CliError::input(format!(
+            "{flag} is for a track: give --track NAME|FILE or a configuration with [track]"
+        ))),
+        false => Ok(()),
+    }
+}
+
 /// A track start from `--case FILE` (`{"quad": [10], "gates": [[s, ṡ], ...]}`), or the mirrored
 /// start.
 pub fn start_of(track: &Track, case: Option<&Path>) -> Result<(State, Vec<GateState>), CliError> {

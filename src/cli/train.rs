@@ -21,7 +21,7 @@ pub struct TrainArgs {
     /// mirror image in the plane y = 0 (mg2 is: gates and goal at y = 0, symmetric body-rate
     /// bounds) adds the mirror image of every sample (Δy, roll, yaw and Δv_y negated, the same
     /// traversal times) to its episode before the split, which doubles the data for free.
-    #[arg(long, requires = "track")]
+    #[arg(long)]
     no_mirror: bool,
     /// Folder of datasets: every `*.npz` in it (as written by data collection) is read, in file
     /// name order, and concatenated.
@@ -78,6 +78,7 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
     if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         return train_track(cfg, track, &args, &settings);
     }
+    super::track::track_only("--no-mirror", args.no_mirror)?;
     let training = Training {
         data: args.data.clone(),
         policy: args.out.clone(),

@@ -57,9 +57,7 @@ pub const DEFAULT_AXES: [&str; 4] = [
 /// and the largest collective thrust.
 pub fn default_axes(cfg: &Config) -> Vec<Axis> {
     let Some(track) = &cfg.track else {
-        return (DEFAULT_AXES.iter())
-            .map(|a| a.parse().expect("the default axes parse"))
-            .collect();
+        return DEFAULT_AXES.iter().filter_map(|a| a.parse().ok()).collect();
     };
     let list = |v: &[f64]| v.iter().map(|x| fmt_f64(*x)).collect::<Vec<_>>().join(",");
     let mut axes = Vec::new();
@@ -93,9 +91,8 @@ pub fn default_axes(cfg: &Config) -> Vec<Axis> {
         ));
     }
     axes.push(DEFAULT_AXES[2].to_string());
-    axes.iter()
-        .map(|a| a.parse().expect("the default track axes parse"))
-        .collect()
+    // An axis whose values overflow (a track of huge but finite numbers) is left out.
+    axes.iter().filter_map(|a| a.parse().ok()).collect()
 }
 
 /// One value along an axis.
@@ -135,8 +132,9 @@ pub struct Axis {
 }
 
 const AXIS_SYNTAX: &str = "KEY=V1,V2,… with KEY a configuration key of `highmpc config` under \
-                           scenario. or perturbation. (KEY[I] for one entry of an array) and each V \
-                           a number, or ±V for the range [−V, V] of a [lo, hi] key";
+                           scenario. or perturbation. (on a track also track., the keys of \
+                           `highmpc track`; KEY[I] for one entry of an array, KEY[*] for every \
+                           entry) and each V a number, or ±V for the range [−V, V] of a [lo, hi] key";
 
 impl FromStr for Axis {
     type Err = ExperimentError;
@@ -238,6 +236,11 @@ fn slots<'a>(
     } else {
         format!("{walked}.{name}")
     };
+    // Each entry's own path (`track.gate[1]`), so that an error deeper down names it.
+    let entry_path = |i: usize| match entry {
+        Entry::Whole => path.clone(),
+        _ => format!("{path}[{i}]"),
+    };
     let Some(value) = table.get_mut(*name) else {
         let known = format!("no `{name}` in {here}, which has {}", keys.join(", "));
         return Err(unknown_key(&path, known));
@@ -254,6 +257,13 @@ fn slots<'a>(
                 )
             })?]
         }
+        (Entry::Every, toml::Value::Array(a)) if a.is_empty() => {
+            return Err(ExperimentError::setting(
+                "axis",
+                format!("{path}[*]"),
+                format!("an array with entries (`{path}` is empty)"),
+            ))
+        }
         (Entry::Every, toml::Value::Array(a)) => a.iter_mut().collect(),
         (_, _) => {
             return Err(ExperimentError::setting(
@@ -263,9 +273,13 @@ fn slots<'a>(
             ))
         }
     };
+    let first = match entry {
+        Entry::One(i) => *i,
+        _ => 0,
+    };
     let mut out = Vec::new();
-    for v in chosen {
-        out.extend(slots(v, rest, &path)?);
+    for (k, v) in chosen.into_iter().enumerate() {
+        out.extend(slots(v, rest, &entry_path(first + k))?);
     }
     Ok(out)
 }
@@ -348,10 +362,15 @@ impl Axis {
             .map_err(|e| ExperimentError::setting("axis", &self.key, e.to_string()))?;
         let mut root = toml::Value::Table(table);
         let found = slots(&mut root, &steps, "")?;
-        // With [*], the nominal value is the entries' common one (none when they differ).
+        // With [*], the nominal value is the entries' common one; when they differ, all of
+        // them (and no x on the figure).
         let slot = match found.split_first() {
             Some((first, others)) if others.iter().all(|o| *o == *first) => Some((*first).clone()),
-            _ => None,
+            Some(_) => {
+                let all: Vec<String> = found.iter().map(|v| v.to_string()).collect();
+                return Ok((all.join(" / "), None));
+            }
+            None => None,
         };
         let number = |v: &toml::Value| v.as_float().or(v.as_integer().map(|i| i as f64));
         Ok(match slot {
@@ -437,10 +456,7 @@ impl DifficultySweep {
     /// [`TuningSettings::sweep`]), `episodes` starts per cell from `seed`, all cores.
     pub fn new(episodes: usize, seed: u64) -> Self {
         Self {
-            axes: DEFAULT_AXES
-                .iter()
-                .map(|a| a.parse().expect("the default axes parse"))
-                .collect(),
+            axes: default_axes(&Config::default()),
             controllers: default_controllers(false),
             episodes,
             seed,
@@ -479,8 +495,9 @@ impl SweepText<'_> {
         seed: u64,
     ) -> Result<DifficultySweep, ExperimentError> {
         let mut sweep = DifficultySweep::new(episodes, seed);
-        sweep.axes = default_axes(cfg);
-        if !self.axes.is_empty() {
+        if self.axes.is_empty() {
+            sweep.axes = default_axes(cfg);
+        } else {
             sweep.axes = self
                 .axes
                 .iter()
@@ -687,6 +704,10 @@ pub struct DifficultyResult {
     /// On a track, `high-search` searches every this many steps.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub search_every: Option<usize>,
+    /// On a track, `high-search`'s search (the track's; `high_search` is then the single
+    /// gate's teacher, not flown).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track_search: Option<TrackSearchSettings>,
     /// The margin that counts ([`DECISIVE_POINTS`]).
     pub decisive_points: f64,
     /// The cells where `high-search` beats the tuned rule decisively (labels).
@@ -803,9 +824,7 @@ pub fn map_difficulty(
         let mut points = Vec::new();
         for &v in &axis.values {
             let c = axis.apply(cfg, v)?;
-            for spec in &sweep.controllers {
-                spec.validate(c.scenario.mpc.max_traversal_time())?;
-            }
+            check_cell(cfg, &c, axis, v, sweep, policy)?;
             points.push((v.label(), v.x(), c));
         }
         if let Some(x) = nominal_x {
@@ -817,7 +836,7 @@ pub fn map_difficulty(
         plan.push((axis.key.clone(), nominal_value, points));
     }
     for spec in &sweep.controllers {
-        spec.validate(cfg.scenario.mpc.max_traversal_time())?;
+        spec.validate(task_mpc(cfg).max_traversal_time())?;
     }
     if let Some(out) = out {
         create_dir(out)?;
@@ -844,16 +863,11 @@ pub fn map_difficulty(
                 .collect(),
             Some(track) => {
                 let e = TrackEvaluation {
-                    controllers: e.controllers,
-                    episodes: e.episodes,
-                    seed: e.seed,
                     jobs: e.jobs,
                     search_every: sweep.search_every,
-                    search: TrackSearchSettings::default(),
-                    method: c.collect.teacher.method,
                     policy: policy.cloned(),
-                    perturbation: c.perturbation,
                     tuning: sweep.tuning.clone(),
+                    ..TrackEvaluation::new(c, e.controllers, e.episodes, e.seed)
                 };
                 let reports = run_track_evaluation(c, track, &e, progress)?;
                 (sweep.controllers.iter().zip(reports))
@@ -915,6 +929,7 @@ pub fn map_difficulty(
             }),
         track: cfg.track.as_ref().map(|t| t.name.clone()),
         search_every: cfg.track.as_ref().map(|_| sweep.search_every),
+        track_search: cfg.track.as_ref().map(|_| TrackSearchSettings::default()),
         decisive_points: DECISIVE_POINTS,
         decisive_cells,
         nominal,
@@ -926,6 +941,54 @@ pub fn map_difficulty(
         write_outputs(&result, out)?;
     }
     Ok(result)
+}
+
+/// The MPC settings the task flies: the configuration's, on a track with what the track sets
+/// (horizon, goal, `α`, and the bump's weight on the gate plane).
+fn task_mpc(cfg: &Config) -> crate::task::MpcConfig {
+    match &cfg.track {
+        None => cfg.scenario.mpc.clone(),
+        Some(track) => {
+            let mut m = track.mpc_config(&cfg.scenario.mpc);
+            if let Some(w) = track.plane_weight {
+                m.q_track[0] = w;
+            }
+            m
+        }
+    }
+}
+
+/// Checks a cell before anything is flown: the controllers' settings in its task and, on a
+/// track, the policy against its track and that a `scenario.` key changes what the track flies
+/// (the track sets the horizon, the goal, `α` and the plane weight itself).
+fn check_cell(
+    cfg: &Config,
+    c: &Config,
+    axis: &Axis,
+    v: AxisValue,
+    sweep: &DifficultySweep,
+    policy: Option<&MlpPolicy>,
+) -> Result<(), ExperimentError> {
+    let mpc = task_mpc(c);
+    for spec in &sweep.controllers {
+        spec.validate(mpc.max_traversal_time())?;
+    }
+    let Some(track) = &c.track else {
+        return Ok(());
+    };
+    if let Some(p) = policy {
+        super::track::check_policy(p, track)?;
+    }
+    let moves_mpc = axis.key.starts_with("scenario.") && !axis.key.starts_with("scenario.start.");
+    if moves_mpc && mpc == task_mpc(cfg) {
+        return Err(ExperimentError::setting(
+            "axis",
+            format!("{}={}", axis.key, v.label()),
+            "a key the track flies: on a track its own horizon, goal, alpha and plane_weight \
+             replace the configuration's (track.horizon, track.goal, …)",
+        ));
+    }
+    Ok(())
 }
 
 /// A cell from its evaluation's reports (in the sweep's order).

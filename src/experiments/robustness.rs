@@ -14,7 +14,7 @@ use crate::learn::mlp::MlpPolicy;
 use crate::plot::{rate_curves, RateCurve};
 use crate::policy::SearchMethod;
 use crate::task::estimation::EstimationSettings;
-use crate::task::track::{Track, TrackSearchSettings};
+use crate::task::track::Track;
 use crate::task::Perturbation;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -399,16 +399,11 @@ pub fn run_robustness(
                 method,
             } => {
                 let e = TrackEvaluation {
-                    controllers: sweep.controllers.clone(),
-                    episodes: sweep.episodes,
-                    seed: sweep.seed,
                     jobs: sweep.jobs,
-                    search_every: super::track_reproduce::ONLINE_SEARCH_EVERY,
-                    search: TrackSearchSettings::default(),
                     method,
                     policy: policy.cloned(),
-                    perturbation: c.perturbation,
                     tuning: sweep.tuning.clone(),
+                    ..TrackEvaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
                 };
                 let reports = run_track_evaluation(c, track, &e, progress)?;
                 reports

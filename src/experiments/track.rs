@@ -483,6 +483,29 @@ pub struct TrackEvaluation {
     pub tuning: super::tuning::TuningSettings,
 }
 
+impl TrackEvaluation {
+    /// `controllers` on `episodes` starts of `seed` in `cfg`'s world, as `eval --track` flies
+    /// them: all cores, `high-search` the track's default search (its method
+    /// `collect.teacher.method`) every [`ONLINE_SEARCH_EVERY`] steps, `heuristic:tuned` tuned
+    /// by default, no policy.
+    ///
+    /// [`ONLINE_SEARCH_EVERY`]: super::track_reproduce::ONLINE_SEARCH_EVERY
+    pub fn new(cfg: &Config, controllers: Vec<ControllerSpec>, episodes: usize, seed: u64) -> Self {
+        Self {
+            controllers,
+            episodes,
+            seed,
+            jobs: None,
+            search_every: super::track_reproduce::ONLINE_SEARCH_EVERY,
+            search: TrackSearchSettings::default(),
+            method: cfg.collect.teacher.method,
+            policy: None,
+            perturbation: cfg.perturbation,
+            tuning: super::tuning::TuningSettings::default(),
+        }
+    }
+}
+
 /// The estimators a track evaluation's controllers run: the configuration's `[estimation]`,
 /// its delay (when not set) the simulated world's.
 pub fn track_estimation(cfg: &Config, perturbation: &Perturbation) -> EstimationSettings {
