@@ -33,6 +33,14 @@ def test_readme_close_gate_section_is_its_committed_json():
     assert section("README.md", begin, end).strip() == out.stdout.strip()
 
 
+def test_readme_mg2_section_is_its_committed_json():
+    out = tool(str(ROOT / "docs/results/difficulty_mg2.json"))
+    assert out.returncode == 0, out.stderr
+    begin, end = "<!-- difficulty_table.py mg2: begin -->", "<!-- difficulty_table.py mg2: end -->"
+    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    assert "Track `mg2`" in out.stdout
+
+
 def test_every_cell_flew_every_controller_from_the_same_number_of_starts():
     d = json.loads(JSON.read_text())
     cells = [d["nominal"]] + [p["cell"] for a in d["axes"] for p in a["points"]]
