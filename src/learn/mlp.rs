@@ -1,8 +1,10 @@
 //! The high-level policy network, one type for the single gate and for a track: [`MlpPolicy`],
 //! the MLP `9·m → 32 → 32 → m` with ReLU for `m` gates ahead (`m = 1`: the single gate's
-//! `9 → 32 → 32 → 1`), its forward pass and its files here; trained by Adam on the mean squared
-//! error (docs/problem.md §6) in [`training`](super::training) (the single gate's
-//! [`Dataset`](super::Dataset)) or [`track`](super::track) (a track's, with `m` labels per row).
+//! `9 → 32 → 32 → 1`), and its forward pass are here; its files (save, load) are in
+//! [`policy_file`](super::policy_file); it is trained by Adam on the mean squared error
+//! (docs/problem.md §6) in [`training`](super::training) (the single gate's
+//! [`Dataset`](super::Dataset), with the settings and records re-exported here) or
+//! [`track`](super::track) (a track's, with `m` labels per row).
 //!
 //! # Training the single gate's network ([`train`](super::training::train), in [`training`](super::training))
 //! - **Split**: a seeded permutation of the samples; the first `round(f·n)` (at least one) are
@@ -51,7 +53,7 @@
 //! a hidden unit starts from its bias and adds `w[i][j]·x[j]` for `j` in order; an output sums
 //! `w[k][i]·relu(h[i])` from 0, then adds its bias, then `output_mean + output_std · (…)`.
 //!
-//! # Files ([`MlpPolicy::save`], [`MlpPolicy::load`])
+//! # Files ([`MlpPolicy::save`], [`MlpPolicy::load`], in [`policy_file`](super::policy_file))
 //! One [policy file](super::policy_file) for any `m`: safetensors holding, as little-endian f32,
 //! the tensors of PyTorch's `nn.Sequential(nn.Linear(9·m, 32), nn.ReLU(), nn.Linear(32, 32),
 //! nn.ReLU(), nn.Linear(32, m))` — `0.weight` `\[32, 9·m\]`, `0.bias` `\[32\]`, `2.weight`
@@ -73,16 +75,10 @@
 //! of earlier versions); [`MlpPolicy::load_single_gate`], what the single gate's commands use,
 //! refuses a policy of more than one gate ahead, saying what it holds and what was expected.
 
-use super::policy_file::{
-    architecture, FileError, PolicyTensors, ARCH_KEY, RECORD_KEY, TENSOR_NAMES, TRACK_KEY,
-};
+use super::policy_file::{architecture, FileError, PolicyTensors, ARCH_KEY};
 use super::track::TrackTrainRecord;
-use crate::io::StagedFile;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fs;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// Dimension of the observation (the network's input).
 pub const OBS_DIM: usize = 9;
@@ -145,183 +141,9 @@ pub enum LearnError {
     },
 }
 
-crate::schema! {
-/// Settings of [`train`](super::training::train); [`Default`] gives the reference code's values. The configuration
-/// file's `[train]` table (without the seed, a command-line option).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainSettings {
-    /// Passes over the training split; an integer in 1..=1000000. Default 1000.
-    pub epochs: usize,
-    /// Adam's step size; in (0, 1]. Default 1e-4.
-    pub learning_rate: f64,
-    /// Samples per mini-batch; an integer in 1..=512 ([`MAX_BATCH_SIZE`]). Default 128.
-    pub batch_size: usize,
-    /// Share of the samples held out for validation (and for choosing the best epoch); in
-    /// (0, 0.5]. Default 0.1.
-    pub validation_fraction: f64,
-    /// Share of the samples held out for the final test (never used to choose anything); in
-    /// [0, 0.5), and validation + test < 1. Default 0.1.
-    pub test_fraction: f64,
-    /// How the held-out samples are chosen: "episode" (whole episodes, **used**: neighbouring
-    /// samples of one episode are 20 ms apart and nearly equal, so a split by sample leaks) or
-    /// "sample" (single samples, the reference code's).
-    pub split: SplitBy,
-    /// Seed of initialisation, split and shuffles. Default 0. (Not read from the
-    /// configuration file: a command-line option.)
-    #[serde(skip_deserializing)]
-    pub seed: u64,
-}
-}
-
-impl Default for TrainSettings {
-    fn default() -> Self {
-        Self {
-            epochs: 1000,
-            learning_rate: 1e-4,
-            batch_size: 128,
-            validation_fraction: 0.1,
-            test_fraction: 0.1,
-            split: SplitBy::Episode,
-            seed: 0,
-        }
-    }
-}
-
-/// How [`train`](super::training::train) holds samples out.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SplitBy {
-    /// Whole episodes (the dataset's `episode` column).
-    Episode,
-    /// Single samples.
-    Sample,
-}
-
-impl crate::param::Schema for SplitBy {}
-
-impl TrainSettings {
-    /// Checks every field against its documented range; the error names the field.
-    pub fn validate(&self) -> Result<(), LearnError> {
-        use crate::param::{check, count};
-        count("epochs", self.epochs as u64, 1, 1_000_000)?;
-        let lr = self.learning_rate;
-        check(
-            lr > 0.0 && lr <= 1.0,
-            "learning_rate",
-            lr,
-            "a number in (0, 1]",
-        )?;
-        count(
-            "batch_size",
-            self.batch_size as u64,
-            1,
-            MAX_BATCH_SIZE as u64,
-        )?;
-        let f = self.validation_fraction;
-        check(
-            f > 0.0 && f <= 0.5,
-            "validation_fraction",
-            f,
-            "a number in (0, 0.5]",
-        )?;
-        let t = self.test_fraction;
-        check(
-            (0.0..0.5).contains(&t),
-            "test_fraction",
-            t,
-            "a number in [0, 0.5)",
-        )?;
-        Ok(())
-    }
-}
-
-/// Progress after one epoch, passed to [`train`](super::training::train)'s callback.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpochReport {
-    /// The epoch just finished (0-based).
-    pub epoch: usize,
-    /// Total number of epochs.
-    pub epochs: usize,
-    /// Training loss of this epoch, mean squared error in s².
-    pub train_mse: f64,
-    /// Validation loss after this epoch, mean squared error in s².
-    pub validation_mse: f64,
-    /// Epoch (0-based) with the lowest validation loss so far.
-    pub best_epoch: usize,
-    /// That lowest validation loss, s².
-    pub best_validation_mse: f64,
-    /// Time since training started.
-    pub elapsed: Duration,
-}
-
-/// What happened during training: saved in the JSON beside the weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainRecord {
-    /// Samples in the training split.
-    pub n_train: usize,
-    /// Samples in the validation split.
-    pub n_validation: usize,
-    /// Training loss per epoch (s²; index = 0-based epoch).
-    pub train_mse: Vec<f64>,
-    /// Validation loss per epoch (s²).
-    pub validation_mse: Vec<f64>,
-    /// The epoch (0-based index into the loss vectors) whose weights were kept.
-    pub best_epoch: usize,
-    /// Its validation loss, s².
-    pub best_validation_mse: f64,
-    /// `√best_validation_mse`: the policy's validation error in seconds.
-    pub validation_rmse: f64,
-    /// Standard deviation of the validation labels, s (the RMSE of predicting their mean).
-    pub validation_label_std: f64,
-    /// Samples in the test split (0 without one).
-    #[serde(default)]
-    pub n_test: usize,
-    /// The kept epoch's RMSE on the test split, s (NaN without one).
-    #[serde(default = "nan")]
-    pub test_rmse: f64,
-    /// Its RMSE on the test samples below the largest label (for the gate: before the gate,
-    /// where the label is not the constant 2T), s.
-    #[serde(default = "nan")]
-    pub test_rmse_below_max: f64,
-    /// Standard deviation of those test labels, s.
-    #[serde(default = "nan")]
-    pub test_label_std_below_max: f64,
-    /// Wall-clock time of training, s.
-    pub seconds: f64,
-}
-
-fn nan() -> f64 {
-    f64::NAN
-}
-
-/// Settings and record of the training that produced a policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainingInfo {
-    /// The settings used.
-    pub settings: TrainSettings,
-    /// What happened.
-    pub record: TrainRecord,
-}
-
-/// The outcome of [`train`](super::training::train).
-#[derive(Debug, Clone)]
-pub struct TrainResult {
-    /// The best epoch's network (its [`MlpPolicy::training`] holds settings and record).
-    pub policy: MlpPolicy,
-    /// Per-epoch losses, best epoch, validation RMSE.
-    pub record: TrainRecord,
-}
-
-/// How a policy was trained, as its files record it.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Training {
-    /// By [`train`](super::training::train) on the single gate's [`Dataset`](super::Dataset):
-    /// settings and record, saved in the JSON beside the weights.
-    Gate(TrainingInfo),
-    /// By [`train_track`](super::track::train_track): the record, saved in the file's metadata.
-    Track(TrackTrainRecord),
-}
+pub use super::training::{
+    EpochReport, SplitBy, TrainRecord, TrainResult, TrainSettings, Training, TrainingInfo,
+};
 
 /// The track a single-gate policy flies (a file without a track named is this one's).
 pub const SINGLE_TRACK: &str = "single";
@@ -538,214 +360,6 @@ impl MlpPolicy {
             emit(k, self.output_mean[k] + self.output_std[k] * (y + b3[k]));
         }
     }
-
-    /// This policy if it is a single gate's (`m = 1`); otherwise an error naming the file, what
-    /// it holds and what was expected.
-    pub fn single_gate(self, path: &Path) -> Result<Self, LearnError> {
-        if self.outputs() == 1 {
-            return Ok(self);
-        }
-        Err(LearnError::File {
-            path: path.to_path_buf(),
-            message: format!(
-                "a policy for {} gates ahead of track `{}` ({}), expected a single-gate policy \
-                 ({}; a track's policy flies its track, `--track {}`)",
-                self.outputs(),
-                self.track,
-                self.architecture(),
-                ARCHITECTURE,
-                self.track
-            ),
-        })
-    }
-
-    /// [`MlpPolicy::load`], then [`MlpPolicy::single_gate`]: what the single gate's commands
-    /// read.
-    pub fn load_single_gate(path: &Path) -> Result<Self, LearnError> {
-        Self::load(path)?.single_gate(path)
-    }
-
-    /// Whether [`MlpPolicy::save`] writes the single gate's form (weights + JSON beside them):
-    /// the single gate's network, unless [`train_track`](super::track::train_track) trained it.
-    fn is_single_gate_file(&self) -> bool {
-        self.track == SINGLE_TRACK
-            && self.outputs() == 1
-            && !matches!(self.training, Some(Training::Track(_)))
-    }
-
-    /// The JSON record written beside a single gate's weights.
-    fn sidecar_json(&self, weights: &Path) -> serde_json::Value {
-        let file = weights
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let t = self.to_tensors();
-        let tensors: serde_json::Map<String, serde_json::Value> = TENSOR_NAMES
-            .iter()
-            .zip(t.shapes())
-            .map(|(name, shape)| (name.to_string(), serde_json::json!(shape)))
-            .collect();
-        serde_json::json!({
-            "format": "highmpc MLP policy",
-            "weights": file,
-            "architecture": {
-                "name": self.architecture(),
-                "layers": [OBS_DIM, HIDDEN_DIM, HIDDEN_DIM, 1],
-                "activation": "relu",
-                "pytorch": "nn.Sequential(nn.Linear(9, 32), nn.ReLU(), nn.Linear(32, 32), \
-                            nn.ReLU(), nn.Linear(32, 1))",
-                "tensors": tensors,
-                "dtype": "float32",
-            },
-            "normalisation": {
-                "formula": "t_tra = output_mean + output_std * net((obs - input_mean) / input_std)",
-                "input_mean": self.input_mean,
-                "input_std": self.input_std,
-                "output_mean": self.output_mean[0],
-                "output_std": self.output_std[0],
-            },
-            "input": "observation o = s_quad - s_gate: [dpx, dpy, dpz, droll, dpitch, dyaw, \
-                      dvx, dvy, dvz] (docs/problem.md §4)",
-            "output": "traversal time t_tra [s]",
-            "record_units": "losses are mean squared errors in s^2 (training: mean over the \
-                             epoch's mini-batches; validation: after the epoch); epochs are \
-                             0-based indices into the loss lists",
-            "training": self.training(),
-        })
-    }
-
-    /// Saves the policy to `path` (safetensors, PyTorch layout; see the [module](self) docs),
-    /// atomically. The single gate's network (unless
-    /// [`train_track`](super::track::train_track) trained it) gets its JSON record beside it,
-    /// at [`sidecar_path`]`(path)` (the JSON renamed into place first, the weights last); any
-    /// other names its track and holds its record in the file's metadata. A path ending in
-    /// `.json` is refused.
-    pub fn save(&self, path: &Path) -> Result<(), LearnError> {
-        let file_err = |message: String| LearnError::File {
-            path: path.to_path_buf(),
-            message,
-        };
-        if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("json"))
-        {
-            return Err(file_err(
-                "a policy is a .safetensors file (the single gate's JSON record goes beside it; \
-                 JSON policies of earlier versions still load)"
-                    .into(),
-            ));
-        }
-        let io_err = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| LearnError::Io { path: p, source }
-        };
-        let mut t = self.to_tensors();
-        if !self.is_single_gate_file() {
-            let record = serde_json::to_string(&self.track_record())
-                .map_err(|e| file_err(format!("cannot encode the record: {e}")))?;
-            t.metadata.insert(TRACK_KEY.into(), self.track.clone());
-            t.metadata.insert(RECORD_KEY.into(), record);
-            let st = t
-                .encode()
-                .map_err(|e| file_err(format!("cannot serialise: {}", e.message)))?;
-            return crate::io::write_atomic(path, &st).map_err(io_err(path));
-        }
-        let st = t
-            .encode()
-            .map_err(|e| file_err(format!("cannot serialise: {}", e.message)))?;
-        let json_path = sidecar_path(path);
-        let json = serde_json::to_string_pretty(&self.sidecar_json(path))
-            .map_err(|e| file_err(format!("cannot serialise the JSON record: {e}")))?;
-        let staged_json = StagedFile::stage(&json_path, format!("{json}\n").as_bytes())
-            .map_err(io_err(&json_path))?;
-        let staged_weights = StagedFile::stage(path, &st).map_err(io_err(path))?;
-        staged_json.commit().map_err(io_err(&json_path))?;
-        staged_weights.commit().map_err(io_err(path))
-    }
-
-    /// Loads a policy of any number of gates ahead: the safetensors of [`MlpPolicy::save`] (or
-    /// exported from PyTorch with the same tensor names), or the JSON of earlier versions'
-    /// track policies. Checks that exactly the ten tensors are there, F32, of the shapes of
-    /// `9·m → 32 → 32 → m`, finite, with positive standard deviations, and — when the metadata
-    /// names an architecture — that it is the tensors'. A file without a track named is the
-    /// single gate's ([`SINGLE_TRACK`]). Reads only the weights file, so
-    /// [`MlpPolicy::training`] is `None` ([`MlpPolicy::track_record`] is the metadata's).
-    pub fn load(path: &Path) -> Result<Self, LearnError> {
-        let bytes = fs::read(path).map_err(|source| LearnError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let file_err = |message: String| LearnError::File {
-            path: path.to_path_buf(),
-            message,
-        };
-        let of_file = |e: FileError| match e.tensor {
-            Some(tensor) => LearnError::Tensor {
-                path: path.to_path_buf(),
-                tensor,
-                message: e.message,
-            },
-            None => file_err(e.message),
-        };
-        if bytes.trim_ascii_start().first() == Some(&b'{') {
-            let old: LegacyJson = serde_json::from_slice(&bytes).map_err(|e| {
-                file_err(format!(
-                    "not a policy (safetensors, or the JSON of earlier versions): {e}"
-                ))
-            })?;
-            if old.outputs != old.output_mean.len() {
-                return Err(file_err(format!(
-                    "`outputs` is {}, but `output_mean` has {} values",
-                    old.outputs,
-                    old.output_mean.len()
-                )));
-            }
-            let t = PolicyTensors {
-                layers: old.layers,
-                input_mean: old.input_mean,
-                input_std: old.input_std,
-                output_mean: old.output_mean,
-                output_std: old.output_std,
-                metadata: BTreeMap::new(),
-            };
-            let mut p = Self::from_tensors(t, &old.track).map_err(of_file)?;
-            p.training = old.record.map(Training::Track);
-            return Ok(p);
-        }
-        let t = PolicyTensors::decode(&bytes).map_err(of_file)?;
-        let track = t.metadata.get(TRACK_KEY).cloned();
-        let record: Option<TrackTrainRecord> = match t.metadata.get(RECORD_KEY) {
-            Some(r) => serde_json::from_str(r)
-                .map_err(|e| file_err(format!("metadata `{RECORD_KEY}`: {e}")))?,
-            None => None,
-        };
-        let arch = t.metadata.get(ARCH_KEY).cloned();
-        let track = track.as_deref().unwrap_or(SINGLE_TRACK);
-        let mut p = Self::from_tensors(t, track).map_err(of_file)?;
-        if let Some(arch) = arch {
-            if arch != p.architecture() {
-                return Err(file_err(format!(
-                    "architecture is '{arch}', but the tensors are '{}'",
-                    p.architecture()
-                )));
-            }
-        }
-        p.training = record.map(Training::Track);
-        Ok(p)
-    }
-}
-
-/// A track policy as earlier versions wrote it (JSON).
-#[derive(Deserialize)]
-struct LegacyJson {
-    track: String,
-    outputs: usize,
-    layers: Vec<(Vec<f32>, Vec<f32>)>,
-    input_mean: Vec<f32>,
-    input_std: Vec<f32>,
-    output_mean: Vec<f32>,
-    output_std: Vec<f32>,
-    record: Option<TrackTrainRecord>,
 }
 
 #[cfg(test)]
@@ -777,7 +391,7 @@ impl MlpPolicy {
         }
         values.extend([t.input_mean, t.input_std, t.output_mean, t.output_std]);
         let shapes = self.to_tensors().shapes();
-        TENSOR_NAMES
+        super::policy_file::TENSOR_NAMES
             .iter()
             .zip(shapes)
             .zip(values)
@@ -789,9 +403,11 @@ impl MlpPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learn::policy_file::{RECORD_KEY, TRACK_KEY};
     use crate::learn::scratch_dir;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+    use std::fs;
 
     /// A policy of `m` outputs with random weights and normalisation.
     fn random_policy(m: usize, rng: &mut ChaCha8Rng) -> MlpPolicy {

@@ -266,8 +266,8 @@ fn chol_solve_rows<const N: usize, const C: usize>(
 ///
 /// Per interval, with `P = P_{k+1}`, `p = p_{k+1}`: `R̄ = R + δI + BᵀPB`, `S̄ = S + BᵀPA`,
 /// `K = −R̄⁻¹S̄`, `k = −R̄⁻¹(r + Bᵀ(p + Pd))`, `P_k = Q + δI + AᵀPA + S̄ᵀK` (symmetrised) and
-/// `p_k = q + Aᵀ(p + Pd) + S̄ᵀk`; the products are [`kernels`]' (nalgebra's order), compiled
-/// for AVX2 when the processor has it ([`super::simd`]; the same bits either way).
+/// `p_k = q + Aᵀ(p + Pd) + S̄ᵀk`; the products are the kernels' (nalgebra's order), compiled
+/// for AVX2 when the processor has it (the same bits either way).
 pub fn factorize<const NX: usize, const NU: usize>(
     intervals: &mut [QpInterval<NX, NU>],
     nodes: &mut [QpNode<NX>],

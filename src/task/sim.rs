@@ -1,10 +1,11 @@
 //! The closed loop of docs/problem.md §4: RK4 plant at 0.02 s, the MPC re-solved every step (warm-started
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
 //!
-//! There is one loop: the track's [`TrackLoop`] (a plant and a [`FlightController`]). The
-//! paper's single gate is its one-gate track under the paper's rules
-//! ([`FlightController::single_gate`]); this module holds the single gate's policies, records
-//! and starts, and [`run_episode`], which flies them through that loop.
+//! There is one loop: the track's [`TrackLoop`](super::track::sim::TrackLoop) (a plant and a
+//! [`FlightController`](super::FlightController)). The paper's single gate is its one-gate
+//! track under the paper's rules
+//! ([`FlightController::single_gate`](super::FlightController::single_gate)); this module holds the single gate's policies, records
+//! and starts, and [`run_episode`](super::run_episode), which flies them through that loop.
 
 use super::mpc::{GateState, Input, Mode, MpcConfig, State, Weighting};
 use crate::solver::SolveStatus;
