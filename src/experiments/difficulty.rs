@@ -19,8 +19,9 @@ use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluat
 use super::eval::{Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{run_track_evaluation, TrackControllerReport, TrackEvaluation};
-use super::track_reproduce::ONLINE_SEARCH_EVERY;
+use super::track::{
+    run_track_evaluation, TrackControllerReport, TrackEvaluation, ONLINE_SEARCH_EVERY,
+};
 use super::tuning::{parse_speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
 use crate::config::{Config, ConfigError};
 use crate::io::write_atomic;

@@ -483,20 +483,24 @@ pub struct TrackEvaluation {
     pub tuning: super::tuning::TuningSettings,
 }
 
+/// `high-search` in the evaluation searches every this many steps and counts its last decision
+/// down in between, as `eval --track` does by default: a search
+/// at every step costs five times as much (about 330 s for 20 episodes at full scale) for a
+/// controller that is only a reference for the learned one.
+pub const ONLINE_SEARCH_EVERY: usize = 5;
+
 impl TrackEvaluation {
     /// `controllers` on `episodes` starts of `seed` in `cfg`'s world, as `eval --track` flies
     /// them: all cores, `high-search` the track's default search (its method
     /// `collect.teacher.method`) every [`ONLINE_SEARCH_EVERY`] steps, `heuristic:tuned` tuned
     /// by default, no policy.
-    ///
-    /// [`ONLINE_SEARCH_EVERY`]: super::track_reproduce::ONLINE_SEARCH_EVERY
     pub fn new(cfg: &Config, controllers: Vec<ControllerSpec>, episodes: usize, seed: u64) -> Self {
         Self {
             controllers,
             episodes,
             seed,
             jobs: None,
-            search_every: super::track_reproduce::ONLINE_SEARCH_EVERY,
+            search_every: ONLINE_SEARCH_EVERY,
             search: TrackSearchSettings::default(),
             method: cfg.collect.teacher.method,
             policy: None,

@@ -33,11 +33,7 @@ use std::time::Instant;
 /// Iterations of the plain (one-start) 2-D Algorithm 1 the multi-start search is compared with.
 pub const PLAIN_ITERATIONS: usize = 15;
 
-/// `high-search` in the evaluation searches every this many steps and counts its last decision
-/// down in between, as `eval --track` does by default: a search
-/// at every step costs five times as much (about 330 s for 20 episodes at full scale) for a
-/// controller that is only a reference for the learned one.
-pub const ONLINE_SEARCH_EVERY: usize = 5;
+pub use super::track::ONLINE_SEARCH_EVERY;
 
 /// One search of a [`TrackSearchComparison`].
 #[derive(Clone, Debug, serde::Serialize)]

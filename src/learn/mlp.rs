@@ -76,7 +76,7 @@
 //! refuses a policy of more than one gate ahead, saying what it holds and what was expected.
 
 use super::policy_file::{architecture, FileError, PolicyTensors, ARCH_KEY};
-use super::track::TrackTrainRecord;
+use super::record::TrackTrainRecord;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -87,62 +87,12 @@ pub const HIDDEN_DIM: usize = 32;
 /// Floor on the standard deviations used for normalisation, so a (nearly) constant feature or
 /// label does not blow up.
 pub const STD_FLOOR: f64 = 1e-3;
-/// Largest mini-batch: keeps every candle kernel single-threaded (see the [module](self) docs).
-pub const MAX_BATCH_SIZE: usize = 512;
 /// The architecture string stored in the safetensors metadata and checked on load.
 pub const ARCHITECTURE: &str = "mlp 9-32-32-1 relu (torch nn.Sequential 0,2,4)";
 
-/// What can go wrong while training, saving or loading a policy. Messages name the setting, the
-/// file or the tensor concerned.
-#[derive(Debug, thiserror::Error)]
-pub enum LearnError {
-    /// A training setting is out of range (the field of [`TrainSettings`], its value, what is
-    /// allowed).
-    #[error("training settings: {0}")]
-    Settings(#[from] crate::param::ParamError),
-    /// The training data cannot be used (too few samples, inconsistent columns, non-finite).
-    #[error("training data: {0}")]
-    Data(String),
-    /// The loss became NaN or infinite.
-    #[error("training diverged in epoch {epoch} (0-based): the loss is not finite; lower the learning rate")]
-    Diverged {
-        /// The epoch (0-based).
-        epoch: usize,
-    },
-    /// An error inside candle.
-    #[error("candle: {0}")]
-    Candle(#[from] candle_core::Error),
-    /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The operating system's error.
-        source: std::io::Error,
-    },
-    /// A policy file is not what it should be (not safetensors, wrong architecture, bad path).
-    #[error("{}: {message}", path.display())]
-    File {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// One tensor of a policy file is missing, unexpected, or has the wrong dtype, shape or
-    /// values.
-    #[error("{}: tensor `{tensor}`: {message}", path.display())]
-    Tensor {
-        /// The file.
-        path: PathBuf,
-        /// The tensor's name.
-        tensor: String,
-        /// What is wrong.
-        message: String,
-    },
-}
-
-pub use super::training::{
-    EpochReport, SplitBy, TrainRecord, TrainResult, TrainSettings, Training, TrainingInfo,
+pub use super::record::{
+    EpochReport, LearnError, SplitBy, TrainRecord, TrainSettings, Training, TrainingInfo,
+    MAX_BATCH_SIZE,
 };
 
 /// The track a single-gate policy flies (a file without a track named is this one's).

@@ -23,15 +23,15 @@ pub mod dataset;
 pub mod flight;
 pub mod mlp;
 pub mod policy_file;
+pub mod record;
+pub mod save;
 pub mod track;
 pub mod training;
 
 pub use dataset::{Dataset, DatasetError, Sample};
-pub use mlp::{
-    sidecar_path, EpochReport, LearnError, MlpPolicy, TrainRecord, TrainResult, TrainSettings,
-    Training, TrainingInfo, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK,
-};
-pub use training::train;
+pub use mlp::{sidecar_path, MlpPolicy, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK};
+pub use record::{EpochReport, LearnError, TrainRecord, TrainSettings, Training, TrainingInfo};
+pub use training::{train, TrainResult};
 
 #[cfg(test)]
 use std::fs;

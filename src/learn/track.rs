@@ -17,8 +17,10 @@
 //! deterministic given the seed.
 
 use super::dataset::DatasetError;
-use super::mlp::{LearnError, MlpPolicy, SplitBy, TrainSettings, Training, HIDDEN_DIM};
+use super::mlp::{MlpPolicy, HIDDEN_DIM};
 use super::policy_file::PolicyTensors;
+pub use super::record::TrackTrainRecord;
+use super::record::{LearnError, SplitBy, TrainSettings, Training};
 use crate::io::npz::{NpzReader, NpzWriter};
 use crate::task::mpc::{GateState, State};
 use crate::task::observation::{euler_zyx, OBS_DIM};
@@ -289,57 +291,6 @@ impl TrackDataset {
                 message,
             })?;
         Ok(data)
-    }
-}
-
-/// The training of a track policy by [`train_track`] (kept in the policy file's metadata).
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TrackTrainRecord {
-    /// Rows trained on (their mirror images included).
-    pub n_train: usize,
-    /// Mirror images added to the data before the split (0: none; older files lack it).
-    #[serde(default)]
-    pub mirror_images: usize,
-    /// Validation rows.
-    pub n_validation: usize,
-    /// Test rows.
-    pub n_test: usize,
-    /// Training MSE per epoch (in s², all outputs).
-    pub train_mse: Vec<f64>,
-    /// Validation MSE per epoch.
-    pub validation_mse: Vec<f64>,
-    /// The epoch kept (lowest validation MSE).
-    pub best_epoch: usize,
-    /// Test RMSE per output \[s\].
-    pub test_rmse: Vec<f64>,
-    /// Standard deviation of the test labels per output \[s\] (the RMSE of a constant guess).
-    pub test_label_std: Vec<f64>,
-    /// Wall time \[s\].
-    pub seconds: f64,
-}
-
-impl TrackTrainRecord {
-    /// One line: the split, the epoch kept, the test RMSE per gate against the labels' spread,
-    /// the wall time.
-    pub fn summary(&self) -> String {
-        let list = |v: &[f64]| {
-            v.iter()
-                .map(|x| format!("{x:.3}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        format!(
-            "{} training / {} validation / {} test samples ({} of them mirror images), best \
-             epoch {}, test RMSE per gate [{}] s (label std [{}] s), {:.0} s",
-            self.n_train,
-            self.n_validation,
-            self.n_test,
-            self.mirror_images,
-            self.best_epoch,
-            list(&self.test_rmse),
-            list(&self.test_label_std),
-            self.seconds
-        )
     }
 }
 

@@ -2,20 +2,18 @@
 //! procedure): its settings and records ([`TrainSettings`], [`TrainRecord`], [`Training`]), the
 //! split, the normalisation, the candle network and Adam, epoch by epoch.
 
-use super::mlp::{
-    LearnError, MlpPolicy, HIDDEN_DIM, MAX_BATCH_SIZE, OBS_DIM, SINGLE_TRACK, STD_FLOOR,
-};
+use super::mlp::{MlpPolicy, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK, STD_FLOOR};
 use super::policy_file::PolicyTensors;
-use super::track::TrackTrainRecord;
+use super::record::{
+    EpochReport, LearnError, SplitBy, TrainRecord, TrainSettings, Training, TrainingInfo,
+};
 use super::Dataset;
 use candle_core::{DType, Device, Module, Tensor, Var};
 use candle_nn::{AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
-use std::time::Duration;
 use std::time::Instant;
 
 /// Adam (β = 0.9, 0.999, ε = 1e-8) as PyTorch's defaults: candle's AdamW without weight decay.
@@ -433,165 +431,6 @@ fn check_data(data: &Dataset) -> Result<(), LearnError> {
     Ok(())
 }
 
-crate::schema! {
-/// Settings of [`train`]; [`Default`] gives the reference code's values. The configuration
-/// file's `[train]` table (without the seed, a command-line option).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainSettings {
-    /// Passes over the training split; an integer in 1..=1000000. Default 1000.
-    pub epochs: usize,
-    /// Adam's step size; in (0, 1]. Default 1e-4.
-    pub learning_rate: f64,
-    /// Samples per mini-batch; an integer in 1..=512 ([`MAX_BATCH_SIZE`]). Default 128.
-    pub batch_size: usize,
-    /// Share of the samples held out for validation (and for choosing the best epoch); in
-    /// (0, 0.5]. Default 0.1.
-    pub validation_fraction: f64,
-    /// Share of the samples held out for the final test (never used to choose anything); in
-    /// [0, 0.5), and validation + test < 1. Default 0.1.
-    pub test_fraction: f64,
-    /// How the held-out samples are chosen: "episode" (whole episodes, **used**: neighbouring
-    /// samples of one episode are 20 ms apart and nearly equal, so a split by sample leaks) or
-    /// "sample" (single samples, the reference code's).
-    pub split: SplitBy,
-    /// Seed of initialisation, split and shuffles. Default 0. (Not read from the
-    /// configuration file: a command-line option.)
-    #[serde(skip_deserializing)]
-    pub seed: u64,
-}
-}
-
-impl Default for TrainSettings {
-    fn default() -> Self {
-        Self {
-            epochs: 1000,
-            learning_rate: 1e-4,
-            batch_size: 128,
-            validation_fraction: 0.1,
-            test_fraction: 0.1,
-            split: SplitBy::Episode,
-            seed: 0,
-        }
-    }
-}
-
-/// How [`train`] holds samples out.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SplitBy {
-    /// Whole episodes (the dataset's `episode` column).
-    Episode,
-    /// Single samples.
-    Sample,
-}
-
-impl crate::param::Schema for SplitBy {}
-
-impl TrainSettings {
-    /// Checks every field against its documented range; the error names the field.
-    pub fn validate(&self) -> Result<(), LearnError> {
-        use crate::param::{check, count};
-        count("epochs", self.epochs as u64, 1, 1_000_000)?;
-        let lr = self.learning_rate;
-        check(
-            lr > 0.0 && lr <= 1.0,
-            "learning_rate",
-            lr,
-            "a number in (0, 1]",
-        )?;
-        count(
-            "batch_size",
-            self.batch_size as u64,
-            1,
-            MAX_BATCH_SIZE as u64,
-        )?;
-        let f = self.validation_fraction;
-        check(
-            f > 0.0 && f <= 0.5,
-            "validation_fraction",
-            f,
-            "a number in (0, 0.5]",
-        )?;
-        let t = self.test_fraction;
-        check(
-            (0.0..0.5).contains(&t),
-            "test_fraction",
-            t,
-            "a number in [0, 0.5)",
-        )?;
-        Ok(())
-    }
-}
-
-/// Progress after one epoch, passed to [`train`]'s callback.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpochReport {
-    /// The epoch just finished (0-based).
-    pub epoch: usize,
-    /// Total number of epochs.
-    pub epochs: usize,
-    /// Training loss of this epoch, mean squared error in s².
-    pub train_mse: f64,
-    /// Validation loss after this epoch, mean squared error in s².
-    pub validation_mse: f64,
-    /// Epoch (0-based) with the lowest validation loss so far.
-    pub best_epoch: usize,
-    /// That lowest validation loss, s².
-    pub best_validation_mse: f64,
-    /// Time since training started.
-    pub elapsed: Duration,
-}
-
-/// What happened during training: saved in the JSON beside the weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainRecord {
-    /// Samples in the training split.
-    pub n_train: usize,
-    /// Samples in the validation split.
-    pub n_validation: usize,
-    /// Training loss per epoch (s²; index = 0-based epoch).
-    pub train_mse: Vec<f64>,
-    /// Validation loss per epoch (s²).
-    pub validation_mse: Vec<f64>,
-    /// The epoch (0-based index into the loss vectors) whose weights were kept.
-    pub best_epoch: usize,
-    /// Its validation loss, s².
-    pub best_validation_mse: f64,
-    /// `√best_validation_mse`: the policy's validation error in seconds.
-    pub validation_rmse: f64,
-    /// Standard deviation of the validation labels, s (the RMSE of predicting their mean).
-    pub validation_label_std: f64,
-    /// Samples in the test split (0 without one).
-    #[serde(default)]
-    pub n_test: usize,
-    /// The kept epoch's RMSE on the test split, s (NaN without one).
-    #[serde(default = "nan")]
-    pub test_rmse: f64,
-    /// Its RMSE on the test samples below the largest label (for the gate: before the gate,
-    /// where the label is not the constant 2T), s.
-    #[serde(default = "nan")]
-    pub test_rmse_below_max: f64,
-    /// Standard deviation of those test labels, s.
-    #[serde(default = "nan")]
-    pub test_label_std_below_max: f64,
-    /// Wall-clock time of training, s.
-    pub seconds: f64,
-}
-
-fn nan() -> f64 {
-    f64::NAN
-}
-
-/// Settings and record of the training that produced a policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainingInfo {
-    /// The settings used.
-    pub settings: TrainSettings,
-    /// What happened.
-    pub record: TrainRecord,
-}
-
 /// The outcome of [`train`].
 #[derive(Debug, Clone)]
 pub struct TrainResult {
@@ -599,16 +438,6 @@ pub struct TrainResult {
     pub policy: MlpPolicy,
     /// Per-epoch losses, best epoch, validation RMSE.
     pub record: TrainRecord,
-}
-
-/// How a policy was trained, as its files record it.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Training {
-    /// By [`train`] on the single gate's [`Dataset`]:
-    /// settings and record, saved in the JSON beside the weights.
-    Gate(TrainingInfo),
-    /// By [`train_track`](super::track::train_track): the record, saved in the file's metadata.
-    Track(TrackTrainRecord),
 }
 
 #[cfg(test)]
