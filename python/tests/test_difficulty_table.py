@@ -8,12 +8,10 @@ import json
 from pathlib import Path
 
 import pytest
-from _tables import run_tool, section
+from _tables import readme_is_printed, run_tool
 
 ROOT = Path(__file__).resolve().parents[2]
 JSON = ROOT / "docs/results/difficulty.json"
-BEGIN = "<!-- difficulty_table.py: begin -->"
-END = "<!-- difficulty_table.py: end -->"
 
 
 def tool(*args):
@@ -21,23 +19,15 @@ def tool(*args):
 
 
 def test_readme_difficulty_section_is_the_committed_json():
-    out = tool(str(JSON))
-    assert out.returncode == 0, out.stderr
-    assert section("README.md", BEGIN, END).strip() == out.stdout.strip()
+    readme_is_printed("difficulty_table.py", str(JSON))
 
 
 def test_readme_close_gate_section_is_its_committed_json():
-    out = tool(str(ROOT / "docs/results/difficulty_close_gate.json"))
-    assert out.returncode == 0, out.stderr
-    begin, end = "<!-- difficulty_table.py close_gate: begin -->", "<!-- difficulty_table.py close_gate: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    readme_is_printed("difficulty_table.py", str(ROOT / "docs/results/difficulty_close_gate.json"), marker="close_gate")
 
 
 def test_readme_mg2_section_is_its_committed_json():
-    out = tool(str(ROOT / "docs/results/difficulty_mg2.json"))
-    assert out.returncode == 0, out.stderr
-    begin, end = "<!-- difficulty_table.py mg2: begin -->", "<!-- difficulty_table.py mg2: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    out = readme_is_printed("difficulty_table.py", str(ROOT / "docs/results/difficulty_mg2.json"), marker="mg2")
     assert "Track `mg2`" in out.stdout
 
 
@@ -85,10 +75,7 @@ def test_the_tool_names_what_is_missing_or_inconsistent(tmp_path, edit, message)
 
 
 def test_readme_close_gate_evaluation_is_its_committed_json():
-    out = run_tool("eval_table.py", str(ROOT / "docs/results/close_gate_eval.json"))
-    assert out.returncode == 0, out.stderr
-    begin, end = "<!-- eval_table.py close_gate: begin -->", "<!-- eval_table.py close_gate: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    readme_is_printed("eval_table.py", str(ROOT / "docs/results/close_gate_eval.json"), marker="close_gate")
     d = json.loads((ROOT / "docs/results/close_gate_eval.json").read_text())
     # A seed the selection run (difficulty_close_gate.json) did not use, 500 starts each.
     selection = json.loads((ROOT / "docs/results/difficulty_close_gate.json").read_text())

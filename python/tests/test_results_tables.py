@@ -7,12 +7,10 @@ import json
 from pathlib import Path
 
 import pytest
-from _tables import run_tool, section
+from _tables import readme_is_printed, run_tool
 
 ROOT = Path(__file__).resolve().parents[2]
 JSON = ROOT / "docs/results/tuned_rule.json"
-BEGIN = "<!-- tuned_rule.py: begin -->"
-END = "<!-- tuned_rule.py: end -->"
 
 
 def tool(*args):
@@ -20,9 +18,7 @@ def tool(*args):
 
 
 def test_readme_tuned_rule_section_is_the_committed_json():
-    out = tool(str(JSON))
-    assert out.returncode == 0, out.stderr
-    assert section("README.md", BEGIN, END).strip() == out.stdout.strip()
+    readme_is_printed("tuned_rule.py", str(JSON))
 
 
 def test_every_world_flew_every_controller_from_the_same_seed():
@@ -77,10 +73,7 @@ def test_the_paired_comparison_is_recomputed_when_the_pair_is_absent(tmp_path):
 
 
 def test_readme_estimation_table_is_the_committed_json():
-    out = run_tool("estimation_table.py", str(ROOT / "docs/results/estimation.json"))
-    assert out.returncode == 0, out.stderr
-    begin, end = "<!-- estimation_table.py: begin -->", "<!-- estimation_table.py: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    readme_is_printed("estimation_table.py", str(ROOT / "docs/results/estimation.json"))
     d = json.loads((ROOT / "docs/results/estimation.json").read_text())
     for w in d["worlds"]:
         # The two columns of a world fly the same starts in the same world.
@@ -94,10 +87,7 @@ TRACK_JSON = ROOT / "docs/results/reproduce_mg2_gradient.json"
 
 
 def test_readme_track_table_is_the_committed_results_json():
-    out = run_tool("track_table.py", str(TRACK_JSON))
-    assert out.returncode == 0, out.stderr
-    begin, end = "<!-- track_table.py: begin -->", "<!-- track_table.py: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    readme_is_printed("track_table.py", str(TRACK_JSON))
     d = json.loads(TRACK_JSON.read_text())
     # Every controller flew the same starts: the paired counts agree with the pass counts.
     by_name = {c["name"]: c for c in d["evaluation"]}
@@ -138,10 +128,7 @@ REPRODUCE_JSON = ROOT / "docs/results/reproduce.json"
 
 @pytest.mark.parametrize("part", ["algorithm1", "algorithm2"])
 def test_readme_reproduction_tables_are_the_committed_results_json(part):
-    out = run_tool("reproduce_table.py", str(REPRODUCE_JSON), "--part", part)
-    assert out.returncode == 0, out.stderr
-    begin, end = f"<!-- reproduce_table.py {part}: begin -->", f"<!-- reproduce_table.py {part}: end -->"
-    assert section("README.md", begin, end).strip() == out.stdout.strip()
+    readme_is_printed("reproduce_table.py", str(REPRODUCE_JSON), "--part", part, marker=part)
 
 
 def test_the_reproduction_is_full_scale_and_its_controllers_flew_the_same_starts():
