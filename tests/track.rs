@@ -171,14 +171,9 @@ fn the_configurations_track_table_is_what_track_chooses() {
     // The same solve from --track and from the configuration's [track] (by name, and a
     // track file's contents inline); --track overrides the table.
     let solve = |args: &[&str]| {
-        let out = highmpc(args, None);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        // What was solved, without the timings and the recorded configuration.
-        let j = json(&out);
+        // What was solved (`json` checks the exit), without the timings and the recorded
+        // configuration.
+        let j = json(&highmpc(args, None));
         [
             "track",
             "start",
@@ -230,11 +225,6 @@ fn the_configurations_track_table_is_what_track_chooses() {
             map.to_str().unwrap(),
         ],
         None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
     );
     let j = json(&out);
     assert_eq!(j["track"], "mg2");
