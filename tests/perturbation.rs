@@ -180,14 +180,17 @@ fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
         &Silent,
     )
     .unwrap();
-    let names: Vec<&str> = results[0].reports[1].iter().map(|r| r.name()).collect();
+    let names: Vec<&str> = results[0].reports[1]
+        .iter()
+        .map(|r| r.name.as_str())
+        .collect();
     assert_eq!(names, ["heuristic:4", "heuristic:4 + estimation"]);
     let longer = &results[0].reports[1];
     assert!(
-        longer[1].pass_rate() > longer[0].pass_rate(),
+        longer[1].pass_rate > longer[0].pass_rate,
         "{} vs {}",
-        longer[1].pass_rate(),
-        longer[0].pass_rate()
+        longer[1].pass_rate,
+        longer[0].pass_rate
     );
     let json = std::fs::read_to_string(out.join("robustness.json")).unwrap();
     assert!(json.contains("\"heuristic:4 + estimation\""));

@@ -19,9 +19,7 @@ use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluat
 use super::eval::{Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{
-    run_track_evaluation, TrackControllerReport, TrackEvaluation, ONLINE_SEARCH_EVERY,
-};
+use super::track::{run_track_evaluation, TrackEvaluation, ONLINE_SEARCH_EVERY};
 use super::tuning::{parse_speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
 use crate::config::{Config, ConfigError};
 use crate::io::write_atomic;
@@ -590,25 +588,6 @@ impl ControllerCell {
             tuning: r.tuning,
         }
     }
-
-    /// A track controller's cell (`spec` names it; its pass is every gate's, its miss all the
-    /// gates' crossings pooled).
-    fn of_track(spec: &ControllerSpec, r: TrackControllerReport) -> Self {
-        Self {
-            name: spec.name(),
-            episodes: r.episodes,
-            passes: r.all_gates_passed,
-            pass_rate: r.pass_rate,
-            pass_rate_ci95: r.pass_rate_ci95,
-            final_goal_distance_m: r.final_goal_distance_m,
-            at_bounds_fraction: r.at_bounds_fraction,
-            miss_m: r.miss_m,
-            no_crossing: r.no_crossing,
-            failed_episodes: r.failed_episodes,
-            tuned_speed: r.tuned_speed,
-            tuning: None,
-        }
-    }
 }
 
 /// A controller's margin over the tuned rule in one cell.
@@ -871,9 +850,7 @@ pub fn map_difficulty(
                     ..TrackEvaluation::new(c, e.controllers, e.episodes, e.seed)
                 };
                 let reports = run_track_evaluation(c, track, &e, progress)?;
-                (sweep.controllers.iter().zip(reports))
-                    .map(|(spec, r)| ControllerCell::of_track(spec, r))
-                    .collect()
+                reports.into_iter().map(ControllerCell::of).collect()
             }
         };
         Ok(cell_of(label, cells))

@@ -9,8 +9,8 @@ pub use super::flight::{
     DistanceHeuristic, ParseControllerError, EVALUATION_STREAM, HEURISTIC_SPEED,
 };
 use super::progress::Progress;
+pub use super::report::{markdown_table, summarize, ControllerReport, FlownEpisode, GateReport};
 pub use super::stats::Quantiles;
-use super::stats::{wilson_interval, Z95};
 use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
 use crate::io::write_atomic;
@@ -19,54 +19,6 @@ use crate::task::track::TrackMpc;
 use crate::task::{EpisodeResult, GateState, StartDistribution, State};
 use rayon::prelude::*;
 use std::path::Path;
-
-/// One controller's statistics over the evaluation's episodes.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ControllerReport {
-    /// Controller name.
-    pub name: String,
-    /// Episodes flown.
-    pub episodes: usize,
-    /// Fraction of episodes that passed through the gate opening.
-    pub pass_rate: f64,
-    /// Wilson 95 % interval of the pass rate `[lo, hi]`.
-    pub pass_rate_ci95: [f64; 2],
-    /// The pass rate when the opening is scaled by each factor 0.1, 0.2, …, 1.0 (both sides):
-    /// `(scale, pass rate)`; 1.0 is `pass_rate`.
-    pub pass_rate_by_tolerance: Vec<(f64, f64)>,
-    /// The solves that failed, by status (`max_iterations`, `line_search_failed`, …).
-    pub failures_by_status: std::collections::BTreeMap<String, usize>,
-    /// Distance from the gate centre at the crossing \[m\] (episodes that crossed).
-    pub miss_m: Quantiles,
-    /// Episodes that never crossed the gate plane.
-    pub no_crossing: usize,
-    /// The episodes that did not pass, by their index among the evaluation's starts (0-based,
-    /// ascending): with two controllers on the same starts, which starts each one missed. `fly
-    /// --seed S --episode I` flies episode `I` of `eval --seed S` again.
-    pub failed_episodes: Vec<usize>,
-    /// Crossing time \[s\].
-    pub crossing_time_s: Quantiles,
-    /// Final distance to the goal hover position \[m\].
-    pub final_goal_distance_m: Quantiles,
-    /// Fraction of applied input components at a bound (within 1e-6).
-    pub at_bounds_fraction: f64,
-    /// Steps whose MPC solve failed (fallback applied).
-    pub failures: usize,
-    /// Steps whose warm solve failed and a cold restart recovered (not in `failures`).
-    pub recovered_by_cold_restart: usize,
-    /// MPC solve time per step \[ms\].
-    pub solve_ms: Quantiles,
-    /// Whole-step latency (policy + MPC) \[ms\].
-    pub step_ms: Quantiles,
-    /// Policy time per step \[ms\].
-    pub policy_ms: Quantiles,
-    /// `heuristic:tuned` only: the `V` \[m/s\] it was tuned to and flew.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tuned_speed: Option<f64>,
-    /// `heuristic:tuned` only: its tuning (grid, passes per `V`, seed).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tuning: Option<TuningResult>,
-}
 
 /// Evaluates one controller over `starts`, episodes in parallel on the current rayon pool.
 pub fn evaluate(
@@ -87,90 +39,9 @@ pub fn evaluate(
             r
         })
         .collect::<Result<_, _>>()?;
-    Ok((summarize(mpc, spec, &episodes), episodes))
-}
-
-/// Statistics of a controller's episodes.
-pub fn summarize(
-    mpc: &TrackMpc,
-    spec: ControllerSpec,
-    episodes: &[EpisodeResult],
-) -> ControllerReport {
     let cfg = mpc.config();
-    let mut miss = Vec::new();
-    let mut crossing = Vec::new();
-    let mut goal = Vec::new();
-    let mut solve = Vec::new();
-    let mut step = Vec::new();
-    let mut policy_ms = Vec::new();
-    let (mut passes, mut no_crossing, mut failures, mut at_bound, mut inputs) = (0, 0, 0, 0, 0);
-    let mut recovered = 0;
-    let scales: Vec<f64> = (1..=10).map(|i| i as f64 / 10.0).collect();
-    let mut passes_at = vec![0usize; scales.len()];
-    let mut by_status = std::collections::BTreeMap::new();
-    let mut failed_episodes = Vec::new();
-    for (i, ep) in episodes.iter().enumerate() {
-        if !ep.passed() {
-            failed_episodes.push(i);
-        }
-        match ep.crossing {
-            Some(c) => {
-                miss.push(c.miss);
-                crossing.push(c.time);
-                passes += usize::from(c.passed);
-                for (n, s) in passes_at.iter_mut().zip(&scales) {
-                    let inside = c.across.abs() <= s * crate::task::sim::GATE_HALF_WIDTH
-                        && c.along.abs() <= s * crate::task::sim::GATE_HALF_HEIGHT;
-                    *n += usize::from(inside);
-                }
-            }
-            None => no_crossing += 1,
-        }
-        for s in ep.steps.iter().filter(|s| !s.status.is_success()) {
-            *by_status.entry(s.status.as_str().to_string()).or_insert(0) += 1;
-        }
-        let d = ((ep.final_quad[0] - cfg.goal[0]).powi(2)
-            + (ep.final_quad[1] - cfg.goal[1]).powi(2)
-            + (ep.final_quad[2] - cfg.goal[2]).powi(2))
-        .sqrt();
-        goal.push(d);
-        failures += ep.failures;
-        recovered += ep.recovered;
-        for s in &ep.steps {
-            let ms = s.solve_time.as_secs_f64() * 1e3;
-            let pm = s.policy_time.as_secs_f64() * 1e3;
-            solve.push(ms);
-            policy_ms.push(pm);
-            step.push(ms + pm);
-            inputs += 4;
-            at_bound += crate::task::mpc::components_at_bounds(&s.input, cfg);
-        }
-    }
-    ControllerReport {
-        name: spec.name(),
-        episodes: episodes.len(),
-        pass_rate: passes as f64 / episodes.len().max(1) as f64,
-        pass_rate_ci95: wilson_interval(passes, episodes.len(), Z95),
-        pass_rate_by_tolerance: scales
-            .iter()
-            .zip(&passes_at)
-            .map(|(s, n)| (*s, *n as f64 / episodes.len().max(1) as f64))
-            .collect(),
-        failures_by_status: by_status,
-        miss_m: Quantiles::of(&mut miss),
-        no_crossing,
-        failed_episodes,
-        crossing_time_s: Quantiles::of(&mut crossing),
-        final_goal_distance_m: Quantiles::of(&mut goal),
-        at_bounds_fraction: at_bound as f64 / inputs.max(1) as f64,
-        failures,
-        recovered_by_cold_restart: recovered,
-        solve_ms: Quantiles::of(&mut solve),
-        step_ms: Quantiles::of(&mut step),
-        policy_ms: Quantiles::of(&mut policy_ms),
-        tuned_speed: None,
-        tuning: None,
-    }
+    let goal = [cfg.goal[0], cfg.goal[1], cfg.goal[2]];
+    Ok((summarize(spec.name(), cfg, &goal, &episodes), episodes))
 }
 
 /// An evaluation: controllers flown from the same random starts.
@@ -354,44 +225,6 @@ pub fn run_evaluation_with(
         reports.push(report);
     }
     Ok(reports)
-}
-
-/// The evaluation as a Markdown table (one row per controller).
-pub fn markdown_table(reports: &[ControllerReport]) -> String {
-    let mut s = String::from(
-        "| controller | episodes | pass rate [95 % CI] | miss median / p95 [m] | no crossing | crossing time [s] | final goal dist. [m] | inputs at bound | solver failures | solve ms median / p95 | step ms median / p95 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in reports {
-        let name = match r.tuned_speed {
-            Some(v) => format!("{} (V = {v})", r.name),
-            None => r.name.clone(),
-        };
-        s += &format!(
-            "| {} | {} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} | {} | {:.2} | {:.2} | {:.1} % | {} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
-            name,
-            r.episodes,
-            100.0 * r.pass_rate,
-            100.0 * r.pass_rate_ci95[0],
-            100.0 * r.pass_rate_ci95[1],
-            r.miss_m.median,
-            r.miss_m.p95,
-            r.no_crossing,
-            r.crossing_time_s.median,
-            r.final_goal_distance_m.median,
-            100.0 * r.at_bounds_fraction,
-            r.failures,
-            r.solve_ms.median,
-            r.solve_ms.p95,
-            r.step_ms.median,
-            r.step_ms.p95,
-        );
-    }
-    // The tuning of each tuned controller below the table: which V it chose, and from what.
-    for t in reports.iter().filter_map(|r| r.tuning.as_ref()) {
-        s += "\n";
-        s += &t.markdown();
-    }
-    s
 }
 
 /// A recorded flight: the episode and the summary written beside its figures.

@@ -9,7 +9,8 @@
 //!   manifest): Algorithm 2's data collection.
 //! - [`train`]: the MLP from a folder of datasets.
 //! - [`flight`]: one flight of one controller (the controllers' names, the loop's settings).
-//! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights.
+//! - [`eval`]: closed-loop evaluation of controllers, and recorded single flights;
+//!   [`report`]: one controller's statistics over its episodes and their table, on any track.
 //! - [`robustness`]: every controller under each perturbation of the world, over levels.
 //! - [`difficulty`]: the map of task parameters where the traversal time's choice matters.
 //! - [`tuning`]: `heuristic:tuned`, the distance/speed rule's `V` chosen on tuning starts.
@@ -43,6 +44,7 @@ pub mod eval;
 pub mod figures;
 pub mod flight;
 pub mod progress;
+pub mod report;
 pub mod reproduce;
 pub mod robustness;
 pub mod search;

@@ -473,7 +473,7 @@ pub fn reproduce(
     let names = sweep.names();
     let _ = writeln!(report, "| perturbation | level | {} |", names.join(" | "));
     let _ = writeln!(report, "|---|---|{}", "---|".repeat(names.len()));
-    let cell = super::robustness::SweepReport::cell;
+    let cell = super::robustness::pass_cell;
     if let Some(first) = sweep_results.first() {
         let cells: Vec<String> = first.reports[0].iter().map(cell).collect();
         let _ = writeln!(report, "| nominal | — | {} |", cells.join(" | "));
@@ -486,7 +486,7 @@ pub fn reproduce(
             worse += reps
                 .iter()
                 .skip(1)
-                .filter(|o| o.pass_rate() > reps[0].pass_rate())
+                .filter(|o| o.pass_rate > reps[0].pass_rate)
                 .count();
         }
     }

@@ -6,7 +6,7 @@
 use super::error::{create_dir, write_err, ExperimentError};
 use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluation};
 use super::progress::Progress;
-use super::track::{run_track_evaluation, TrackControllerReport, TrackEvaluation};
+use super::track::{run_track_evaluation, TrackEvaluation};
 use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::write_atomic;
@@ -227,68 +227,18 @@ impl SweepTask<'_> {
     }
 }
 
-/// One controller's report at one level: the single gate's or the track's.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-#[serde(untagged)]
-pub enum SweepReport {
-    /// On the single gate.
-    Gate(Box<ControllerReport>),
-    /// On a track (the pass rate is that of all gates).
-    Track(Box<TrackControllerReport>),
-}
-
-impl SweepReport {
-    /// The controller's column name.
-    pub fn name(&self) -> &str {
-        match self {
-            Self::Gate(r) => &r.name,
-            Self::Track(r) => &r.name,
-        }
-    }
-
-    /// Its pass rate (on a track: of every gate).
-    pub fn pass_rate(&self) -> f64 {
-        match self {
-            Self::Gate(r) => r.pass_rate,
-            Self::Track(r) => r.pass_rate,
-        }
-    }
-
-    /// The pass rate's Wilson 95 % interval.
-    pub fn pass_rate_ci95(&self) -> [f64; 2] {
-        match self {
-            Self::Gate(r) => r.pass_rate_ci95,
-            Self::Track(r) => r.pass_rate_ci95,
-        }
-    }
-
-    /// `heuristic:tuned` only: the `V` it was tuned to in this world.
-    pub fn tuned_speed(&self) -> Option<f64> {
-        match self {
-            Self::Gate(r) => r.tuned_speed,
-            Self::Track(r) => r.tuned_speed,
-        }
-    }
-
-    fn rename(&mut self, name: String) {
-        match self {
-            Self::Gate(r) => r.name = name,
-            Self::Track(r) => r.name = name,
-        }
-    }
-
-    /// The table cell: `pass % [lo, hi]`, with the tuned `V` when there is one.
-    pub fn cell(&self) -> String {
-        let [lo, hi] = self.pass_rate_ci95();
-        format!(
-            "{:.0} % [{:.0}, {:.0}]{}",
-            100.0 * self.pass_rate(),
-            100.0 * lo,
-            100.0 * hi,
-            self.tuned_speed()
-                .map_or(String::new(), |v| format!(" (V = {v})"))
-        )
-    }
+/// The table cell of a controller's report: `pass % [lo, hi]`, with the tuned `V` when there
+/// is one.
+pub fn pass_cell(r: &ControllerReport) -> String {
+    let [lo, hi] = r.pass_rate_ci95;
+    format!(
+        "{:.0} % [{:.0}, {:.0}]{}",
+        100.0 * r.pass_rate,
+        100.0 * lo,
+        100.0 * hi,
+        r.tuned_speed
+            .map_or(String::new(), |v| format!(" (V = {v})"))
+    )
 }
 
 /// One perturbation's results: the reports of every controller at every level.
@@ -301,7 +251,7 @@ pub struct SweepResult {
     /// The axis label.
     pub label: String,
     /// `reports[level][controller]`.
-    pub reports: Vec<Vec<SweepReport>>,
+    pub reports: Vec<Vec<ControllerReport>>,
 }
 
 /// Runs the sweep on `task` with `cfg`'s world (its own `[perturbation]` is replaced by each
@@ -378,7 +328,7 @@ pub fn run_robustness(
     }
     create_dir(out)?;
     // Every controller in one world, as the task evaluates it.
-    let fly = |c: &Config| -> Result<Vec<SweepReport>, ExperimentError> {
+    let fly = |c: &Config| -> Result<Vec<ControllerReport>, ExperimentError> {
         Ok(match task {
             SweepTask::Gate { policy } => {
                 let e = Evaluation {
@@ -388,10 +338,7 @@ pub fn run_robustness(
                     jobs: sweep.jobs,
                 };
                 let reports = run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?;
-                reports
-                    .into_iter()
-                    .map(|r| SweepReport::Gate(Box::new(r)))
-                    .collect()
+                reports.into_iter().collect()
             }
             SweepTask::Track {
                 track,
@@ -406,15 +353,12 @@ pub fn run_robustness(
                     ..TrackEvaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
                 };
                 let reports = run_track_evaluation(c, track, &e, progress)?;
-                reports
-                    .into_iter()
-                    .map(|r| SweepReport::Track(Box::new(r)))
-                    .collect()
+                reports.into_iter().collect()
             }
         })
     };
     let evaluate =
-        |c: &Config| -> Result<Vec<SweepReport>, ExperimentError> {
+        |c: &Config| -> Result<Vec<ControllerReport>, ExperimentError> {
             let mut reports = fly(c)?;
             if let Some(estimation) = &sweep.estimation {
                 let c = Config {
@@ -424,7 +368,7 @@ pub fn run_robustness(
                 let estimated = fly(&c)?;
                 reports.extend(estimated.into_iter().zip(&sweep.controllers).map(
                     |(mut r, spec)| {
-                        r.rename(estimated_name(spec));
+                        r.name = estimated_name(spec);
                         r
                     },
                 ));
@@ -432,7 +376,7 @@ pub fn run_robustness(
             Ok(reports)
         };
     // The nominal world is flown once, for every perturbation whose levels include it.
-    let mut nominal: Option<Vec<SweepReport>> = None;
+    let mut nominal: Option<Vec<ControllerReport>> = None;
     let mut results = Vec::new();
     for ((key, levels, label), row) in sweep.levels.iter().zip(&worlds) {
         progress.stage(&format!("robustness: {key} at {levels:?}"));
@@ -461,8 +405,8 @@ pub fn run_robustness(
                     .zip(&r.reports)
                     .map(|(l, rep)| {
                         let x = &rep[c];
-                        let [lo, hi] = x.pass_rate_ci95();
-                        (*l, x.pass_rate(), lo, hi)
+                        let [lo, hi] = x.pass_rate_ci95;
+                        (*l, x.pass_rate, lo, hi)
                     })
                     .collect(),
             })
@@ -556,19 +500,19 @@ pub fn summary_markdown(
         let _ = writeln!(md, "| level | {} |", names.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(names.len()));
         for (l, reps) in r.levels.iter().zip(&r.reports) {
-            let cells: Vec<String> = reps.iter().map(SweepReport::cell).collect();
+            let cells: Vec<String> = reps.iter().map(pass_cell).collect();
             let _ = writeln!(md, "| {l} | {} |", cells.join(" | "));
             if let Some((first, rest)) = reps.split_first() {
                 for other in rest {
-                    if other.pass_rate() > first.pass_rate() {
+                    if other.pass_rate > first.pass_rate {
                         not_better.push(format!(
                             "{} = {l}: {} {:.0} % vs {} {:.0} %{}",
                             r.key,
-                            other.name(),
-                            100.0 * other.pass_rate(),
-                            first.name(),
-                            100.0 * first.pass_rate(),
-                            if other.pass_rate_ci95()[0] > first.pass_rate_ci95()[1] {
+                            other.name,
+                            100.0 * other.pass_rate,
+                            first.name,
+                            100.0 * first.pass_rate,
+                            if other.pass_rate_ci95[0] > first.pass_rate_ci95[1] {
                                 " (the intervals do not overlap)"
                             } else {
                                 " (within the intervals)"

@@ -6,13 +6,13 @@ use super::error::ExperimentError;
 pub use super::flight::track_sim;
 use super::flight::{evaluation_rng, ControllerSpec};
 use super::progress::Progress;
-use super::stats::Quantiles;
-use super::stats::{wilson_interval, Z95};
+pub use super::report::GateReport;
+use super::report::{markdown_table, summarize, ControllerReport};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset};
 use crate::learn::MlpPolicy;
 use crate::policy::{GradientResult, SearchMethod};
-use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
+use crate::solver::{Solver, SolverSettings, Start};
 use crate::task::controller::FlightController;
 use crate::task::estimation::EstimationSettings;
 use crate::task::mpc::{GateState, State};
@@ -402,61 +402,6 @@ pub fn track_start(
     start
 }
 
-/// One gate's statistics over a controller's episodes.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct GateReport {
-    /// The gate's index.
-    pub gate: usize,
-    /// Episodes that passed it.
-    pub passes: usize,
-    /// Their fraction.
-    pub pass_rate: f64,
-    /// Wilson 95 % interval.
-    pub pass_rate_ci95: [f64; 2],
-    /// Miss distance where its plane was crossed \[m\].
-    pub miss_m: Quantiles,
-    /// Episodes that never reached its plane.
-    pub no_crossing: usize,
-}
-
-/// A controller's statistics on a track.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct TrackControllerReport {
-    /// The controller.
-    pub name: String,
-    /// Episodes flown.
-    pub episodes: usize,
-    /// Episodes that passed every gate.
-    pub all_gates_passed: usize,
-    /// Their fraction.
-    pub pass_rate: f64,
-    /// Wilson 95 % interval of the all-gates pass rate.
-    pub pass_rate_ci95: [f64; 2],
-    /// Per gate.
-    pub gates: Vec<GateReport>,
-    /// The episodes that missed a gate, by their index among the evaluation's starts (0-based,
-    /// ascending). `fly --track T --seed S --episode I` flies episode `I` of `eval --track T
-    /// --seed S` again.
-    pub failed_episodes: Vec<usize>,
-    /// Final distance to the goal \[m\].
-    pub final_goal_distance_m: Quantiles,
-    /// Share of the applied input components at a bound.
-    pub at_bounds_fraction: f64,
-    /// Miss distance at every gate plane crossed, all gates pooled \[m\].
-    pub miss_m: Quantiles,
-    /// Episodes that never reached some gate's plane.
-    pub no_crossing: usize,
-    /// Failed solves (each fell back).
-    pub failures: usize,
-    /// The failed steps by how their solve ended (`max_iterations`, ...).
-    pub failures_by_status: std::collections::BTreeMap<String, usize>,
-    /// Median solve time per episode \[ms\] (its quantiles over episodes).
-    pub solve_ms: Quantiles,
-    /// `heuristic:tuned` only: the `V` \[m/s\] it was tuned to (on its own starts) and flew.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tuned_speed: Option<f64>,
-}
-
 /// A track evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackEvaluation {
@@ -686,7 +631,7 @@ pub fn run_track_evaluation(
     track: &Track,
     evaluation: &TrackEvaluation,
     progress: &dyn Progress,
-) -> Result<Vec<TrackControllerReport>, ExperimentError> {
+) -> Result<Vec<ControllerReport>, ExperimentError> {
     if evaluation.episodes == 0 {
         return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
     }
@@ -752,84 +697,12 @@ pub fn run_track_evaluation(
                 .collect::<Result<_, _>>()
         })?;
         progress.finish();
-        let name = match &tuned {
-            Some(t) => format!("{} (V = {})", named.name(), t.speed),
-            None => spec.name(),
-        };
-        let mut report = summarize_track(track, &cfg.scenario.mpc, name, &episodes);
+        let mut report = summarize(named.name(), &cfg.scenario.mpc, &track.goal, &episodes);
         report.tuned_speed = tuned.as_ref().map(|t| t.speed);
+        report.tuning = tuned;
         reports.push(report);
     }
     Ok(reports)
-}
-
-/// Statistics of a controller's episodes on `track`.
-pub fn summarize_track(
-    track: &Track,
-    mpc: &crate::task::MpcConfig,
-    name: String,
-    episodes: &[TrackEpisode],
-) -> TrackControllerReport {
-    let n = episodes.len();
-    let all = episodes.iter().filter(|e| e.all_passed()).count();
-    let gates = (0..track.gates.len())
-        .map(|g| {
-            let crossings: Vec<_> = episodes.iter().map(|e| e.crossings[g]).collect();
-            let passes = crossings
-                .iter()
-                .filter(|c| c.is_some_and(|c| c.passed))
-                .count();
-            let mut miss: Vec<f64> = crossings.iter().flatten().map(|c| c.miss).collect();
-            GateReport {
-                gate: g,
-                passes,
-                pass_rate: passes as f64 / n.max(1) as f64,
-                pass_rate_ci95: wilson_interval(passes, n, Z95),
-                miss_m: Quantiles::of(&mut miss),
-                no_crossing: crossings.iter().filter(|c| c.is_none()).count(),
-            }
-        })
-        .collect();
-    let mut goal: Vec<f64> = episodes
-        .iter()
-        .map(|e| e.goal_distance(&track.goal))
-        .collect();
-    let mut solve: Vec<f64> = episodes
-        .iter()
-        .map(|e| e.median_solve_time.as_secs_f64() * 1e3)
-        .collect();
-    let mut miss: Vec<f64> = (episodes.iter())
-        .flat_map(|e| e.crossings.iter().flatten().map(|c| c.miss))
-        .collect();
-    let inputs = episodes.iter().flat_map(|e| &e.inputs);
-    let (inputs, at_bounds) = inputs.fold((0, 0), |(n, at), u| {
-        (n + 1, at + crate::task::mpc::components_at_bounds(u, mpc))
-    });
-    TrackControllerReport {
-        name,
-        episodes: n,
-        all_gates_passed: all,
-        pass_rate: all as f64 / n.max(1) as f64,
-        pass_rate_ci95: wilson_interval(all, n, Z95),
-        gates,
-        failed_episodes: (0..n).filter(|&i| !episodes[i].all_passed()).collect(),
-        final_goal_distance_m: Quantiles::of(&mut goal),
-        at_bounds_fraction: at_bounds as f64 / (4 * inputs).max(1) as f64,
-        miss_m: Quantiles::of(&mut miss),
-        no_crossing: (episodes.iter())
-            .filter(|e| e.crossings.iter().any(Option::is_none))
-            .count(),
-        failures: episodes.iter().map(|e| e.failures).sum(),
-        failures_by_status: episodes
-            .iter()
-            .fold(StatusCounts::default(), |mut all, e| {
-                all.merge(&e.statuses);
-                all
-            })
-            .failures_by_status(),
-        solve_ms: Quantiles::of(&mut solve),
-        tuned_speed: None,
-    }
 }
 
 /// A finished track evaluation: the reports of [`run_track_evaluation`] with their paired
@@ -840,7 +713,7 @@ pub struct TrackEvaluationResult<'a> {
     /// What was evaluated.
     pub evaluation: &'a TrackEvaluation,
     /// One report per controller, in order.
-    pub reports: Vec<TrackControllerReport>,
+    pub reports: Vec<ControllerReport>,
     /// Every pair of controllers, start by start.
     pub paired: Vec<super::stats::PairedComparison>,
 }
@@ -887,42 +760,10 @@ impl<'a> TrackEvaluationResult<'a> {
             e.seed,
             e.perturbation.describe(),
             track_estimation(cfg, &e.perturbation).describe(),
-            track_markdown_table(&self.reports),
+            markdown_table(&self.reports),
             super::stats::paired_markdown(&self.paired)
         )
     }
-}
-
-/// The track evaluation as a Markdown table.
-pub fn track_markdown_table(reports: &[TrackControllerReport]) -> String {
-    let gates = reports.first().map_or(0, |r| r.gates.len());
-    let mut s = String::from("| controller | episodes | all gates [95 % CI] |");
-    for g in 0..gates {
-        s += &format!(" gate {g} pass | gate {g} miss median [m] |");
-    }
-    s += " final goal dist. median [m] | solver failures | solve ms median |\n|---|---|---|";
-    for _ in 0..gates {
-        s += "---|---|";
-    }
-    s += "---|---|---|\n";
-    for r in reports {
-        s += &format!(
-            "| {} | {} | {:.1} % [{:.1}, {:.1}] |",
-            r.name,
-            r.episodes,
-            100.0 * r.pass_rate,
-            100.0 * r.pass_rate_ci95[0],
-            100.0 * r.pass_rate_ci95[1]
-        );
-        for g in &r.gates {
-            s += &format!(" {:.1} % | {:.3} |", 100.0 * g.pass_rate, g.miss_m.median);
-        }
-        s += &format!(
-            " {:.2} | {} | {:.2} |\n",
-            r.final_goal_distance_m.median, r.failures, r.solve_ms.median
-        );
-    }
-    s
 }
 
 /// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state

@@ -8,10 +8,11 @@ use super::error::{create_dir, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
 use super::figures::{track_flight, track_gates};
 use super::progress::Progress;
+use super::report::ControllerReport;
 use super::stats::{paired_comparisons, paired_markdown};
 use super::track::{
-    collect_track, fly_track, mirrored_start, run_track_evaluation, track_markdown_table,
-    track_sim, track_starts, TrackCollection, TrackControllerReport, TrackEvaluation,
+    collect_track, fly_track, mirrored_start, run_track_evaluation, track_sim, track_starts,
+    TrackCollection, TrackEvaluation,
 };
 use super::tuning::TuningSettings;
 use crate::config::Config;
@@ -264,7 +265,7 @@ pub struct TrackReproductionOutcome {
     /// The results (as written to `results.json`).
     pub results: serde_json::Value,
     /// The evaluation, one report per controller.
-    pub evaluation: Vec<TrackControllerReport>,
+    pub evaluation: Vec<ControllerReport>,
     /// Wall time of the whole run \[s\].
     pub total_s: f64,
 }
@@ -659,7 +660,7 @@ pub fn reproduce_track(
          {ONLINE_SEARCH_EVERY} steps (its last decision counted down in between).\n",
         run.seed, scale.search_episodes
     );
-    report += &track_markdown_table(&evaluation);
+    report += &super::report::markdown_table(&evaluation);
     report.push('\n');
     if let Some(line) = ordering_sentence(&evaluation) {
         let _ = writeln!(report, "{line}\n");
@@ -791,7 +792,7 @@ fn join(v: &[f64], digits: usize) -> String {
 
 /// How `high-mlp`'s all-gates pass rate compares with every other controller flown from as
 /// many starts: above, below, or level (the Wilson intervals overlap).
-fn ordering_sentence(reports: &[TrackControllerReport]) -> Option<String> {
+fn ordering_sentence(reports: &[ControllerReport]) -> Option<String> {
     let mlp = reports.iter().find(|r| r.name == "high-mlp")?;
     let parts: Vec<String> = reports
         .iter()
@@ -814,30 +815,19 @@ fn ordering_sentence(reports: &[TrackControllerReport]) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiments::stats::Quantiles;
 
-    fn report(name: &str, episodes: usize, ci: [f64; 2]) -> TrackControllerReport {
-        let q = Quantiles {
-            median: 0.0,
-            p95: 0.0,
-        };
-        TrackControllerReport {
-            name: name.into(),
-            episodes,
-            all_gates_passed: 0,
-            pass_rate: 0.5 * (ci[0] + ci[1]),
-            pass_rate_ci95: ci,
-            gates: Vec::new(),
-            failed_episodes: Vec::new(),
-            final_goal_distance_m: q,
-            at_bounds_fraction: 0.0,
-            miss_m: q,
-            no_crossing: 0,
-            failures: 0,
-            failures_by_status: Default::default(),
-            solve_ms: q,
-            tuned_speed: None,
-        }
+    fn report(name: &str, episodes: usize, ci: [f64; 2]) -> ControllerReport {
+        let none: &[crate::task::track::sim::TrackEpisode] = &[];
+        let mut r = super::super::report::summarize(
+            name.into(),
+            &crate::task::MpcConfig::default(),
+            &[0.0; 3],
+            none,
+        );
+        r.episodes = episodes;
+        r.pass_rate = 0.5 * (ci[0] + ci[1]);
+        r.pass_rate_ci95 = ci;
+        r
     }
 
     #[test]

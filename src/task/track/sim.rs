@@ -661,6 +661,12 @@ pub struct TrackEpisode {
     pub statuses: StatusCounts,
     /// Median solve time over the steps.
     pub median_solve_time: Duration,
+    /// Each step's solve time, in step order.
+    pub solve_times: Vec<Duration>,
+    /// Each step's decision time (the high-level policy's), in step order.
+    pub policy_times: Vec<Duration>,
+    /// Steps whose warm solve failed and a cold restart recovered (not in `failures`).
+    pub recovered: usize,
     /// Newton iterations over the steps.
     pub iterations: usize,
 }
@@ -697,6 +703,7 @@ pub fn run_track_episode(
     let mut decisions = Vec::with_capacity(sim.steps);
     let mut inputs = Vec::with_capacity(sim.steps);
     let mut times = Vec::with_capacity(sim.steps);
+    let mut policy_times = Vec::with_capacity(sim.steps);
     let mut statuses = StatusCounts::default();
     for _ in 0..sim.steps {
         trajectory.push(lp.quad());
@@ -706,10 +713,12 @@ pub fn run_track_episode(
         decisions.push(command.decision.traversal_times().to_vec());
         inputs.push(command.input);
         times.push(command.solve_time);
+        policy_times.push(command.policy_time);
     }
     trajectory.push(lp.quad());
     gate_trajectory.push(lp.gates().to_vec());
-    times.sort();
+    let mut sorted = times.clone();
+    sorted.sort();
     TrackEpisode {
         crossings: lp.crossings().to_vec(),
         trajectory,
@@ -718,7 +727,10 @@ pub fn run_track_episode(
         inputs,
         failures: lp.control_stats().failures,
         statuses,
-        median_solve_time: times.get(times.len() / 2).copied().unwrap_or_default(),
+        median_solve_time: sorted.get(sorted.len() / 2).copied().unwrap_or_default(),
+        solve_times: times,
+        policy_times,
+        recovered: lp.control_stats().recovered,
         iterations: lp.control_stats().iterations,
     }
 }
