@@ -534,8 +534,9 @@ mod tuned {
             starts: 2,
             seed: 4,
         };
-        let run =
-            |jobs| on(jobs).install(|| tune_track_heuristic(&cfg, &track, &p, &tuning).unwrap());
+        let run = |jobs| {
+            on(jobs).install(|| tune_track_heuristic(&cfg, &track, &p, &tuning, &|| {}).unwrap())
+        };
         let one = run(1);
         assert_eq!(bits(&one), bits(&run(2)));
         assert_eq!(one.passes.len(), 2);

@@ -254,7 +254,9 @@ fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
         ));
         let mut controllers = v["controllers"].clone();
         for c in controllers.as_array_mut().unwrap() {
-            c.as_object_mut().unwrap().remove("solve_ms");
+            for timing in ["solve_ms", "step_ms", "policy_ms"] {
+                c.as_object_mut().unwrap().remove(timing);
+            }
         }
         controllers
     };
@@ -575,7 +577,9 @@ fn the_track_sweep_flies_evals_starts_and_the_gate_estimator_recovers_a_longer_c
     let eval = json(&highmpc(&eval_args, None));
     let without_times = |v: &serde_json::Value| {
         let mut v = v.clone();
-        v.as_object_mut().unwrap().remove("solve_ms");
+        for timing in ["solve_ms", "step_ms", "policy_ms"] {
+            v.as_object_mut().unwrap().remove(timing);
+        }
         v
     };
     assert_eq!(

@@ -176,49 +176,85 @@ pub fn run_evaluation_with(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(evaluation.jobs.unwrap_or(0))
         .build()?;
+    let tune = |on_episode: &(dyn Fn() + Sync)| {
+        tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, on_episode)
+    };
+    let fly_start = |spec, i: usize| {
+        let seed = perturbation_seed(evaluation.seed, i);
+        fly(&mpc, spec, policy, &setup, starts[i], seed)
+    };
+    let goal = [
+        cfg.scenario.mpc.goal[0],
+        cfg.scenario.mpc.goal[1],
+        cfg.scenario.mpc.goal[2],
+    ];
+    fly_controllers(
+        &evaluation.controllers,
+        starts.len(),
+        &pool,
+        progress,
+        (tuning, &tune),
+        &fly_start,
+        &|name, episodes| summarize(name, &cfg.scenario.mpc, &goal, episodes),
+    )
+}
+
+/// How `heuristic:tuned` is tuned: its settings, and the tuning itself (given a callback for
+/// every tuning episode flown).
+pub(crate) type Tune<'a> = (
+    &'a TuningSettings,
+    &'a (dyn Fn(&(dyn Fn() + Sync)) -> Result<TuningResult, ExperimentError> + Sync),
+);
+
+/// Flies each of `controllers` from `starts` starts (`fly(spec, i)` from start `i`), the
+/// episodes in parallel on `pool`, one progress phase per controller, and summarizes each.
+/// `heuristic:tuned` is tuned first (its own progress phase), once per call however often it is
+/// listed, and flies as `heuristic:V`; its report keeps the name `heuristic:tuned` and carries
+/// `tuned_speed` and `tuning`.
+pub(crate) fn fly_controllers<E: Send>(
+    controllers: &[ControllerSpec],
+    starts: usize,
+    pool: &rayon::ThreadPool,
+    progress: &dyn Progress,
+    (tuning, tune): Tune<'_>,
+    fly: &(dyn Fn(ControllerSpec, usize) -> Result<E, ExperimentError> + Sync),
+    summarize: &dyn Fn(String, &[E]) -> ControllerReport,
+) -> Result<Vec<ControllerReport>, ExperimentError> {
     let mut reports = Vec::new();
-    // Tuned once per world, however often the controller is listed.
     let mut tuned: Option<TuningResult> = None;
-    for spec in &evaluation.controllers {
-        let (flown, tuning_result) = match spec {
-            ControllerSpec::HeuristicTuned => {
-                let result = match &tuned {
-                    Some(r) => r.clone(),
-                    None => {
-                        progress.begin(
-                            "heuristic:tuned (tuning)",
-                            "episodes",
-                            tuning.episodes() as u64,
-                        );
-                        let r = pool.install(|| {
-                            tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, &|| {
-                                progress.advance(1, "")
-                            })
-                        })?;
-                        progress.finish();
-                        tuned = Some(r.clone());
-                        r
-                    }
-                };
-                (ControllerSpec::Heuristic(result.speed), Some(result))
+    for spec in controllers {
+        let tuning_result = match (spec, &tuned) {
+            (ControllerSpec::HeuristicTuned, None) => {
+                progress.begin(
+                    "heuristic:tuned (tuning)",
+                    "episodes",
+                    tuning.episodes() as u64,
+                );
+                let r = pool.install(|| tune(&|| progress.advance(1, "")))?;
+                progress.finish();
+                tuned = Some(r.clone());
+                Some(r)
             }
-            other => (*other, None),
+            (ControllerSpec::HeuristicTuned, Some(r)) => Some(r.clone()),
+            _ => None,
         };
-        progress.begin(&spec.name(), "episodes", episodes as u64);
-        let (mut report, _) = pool.install(|| {
-            evaluate(
-                &mpc,
-                flown,
-                policy,
-                &setup,
-                &starts,
-                evaluation.seed,
-                &|| progress.advance(1, ""),
-            )
+        let flown = tuning_result
+            .as_ref()
+            .map_or(*spec, |r| ControllerSpec::Heuristic(r.speed));
+        progress.begin(&spec.name(), "episodes", starts as u64);
+        let episodes: Vec<E> = pool.install(|| {
+            (0..starts)
+                .into_par_iter()
+                .map(|i| {
+                    let r = fly(flown, i);
+                    progress.advance(1, "");
+                    r
+                })
+                .collect::<Result<_, _>>()
         })?;
         progress.finish();
+        let mut report = summarize(spec.name(), &episodes);
         if let Some(r) = tuning_result {
-            report.name = spec.name();
             report.tuned_speed = Some(r.speed);
             report.tuning = Some(r);
         }

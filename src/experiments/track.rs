@@ -666,43 +666,28 @@ pub fn run_track_evaluation(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(evaluation.jobs.unwrap_or(0))
         .build()?;
-    let mut reports = Vec::new();
-    for named in &evaluation.controllers {
-        // The tuned rule: one V for the track, chosen on its own starts in this world.
-        let tuned = match named {
-            ControllerSpec::HeuristicTuned => Some(pool.install(|| {
-                super::tuning::tune_track_heuristic(
-                    cfg,
-                    track,
-                    &evaluation.perturbation,
-                    &evaluation.tuning,
-                )
-            })?),
-            _ => None,
-        };
-        let spec = &tuned
-            .as_ref()
-            .map_or(*named, |t| ControllerSpec::Heuristic(t.speed));
-        progress.begin(&named.name(), "episodes", starts.len() as u64);
-        let episodes: Vec<TrackEpisode> = pool.install(|| {
-            starts
-                .par_iter()
-                .enumerate()
-                .map(|(i, s)| {
-                    let seed = super::eval::perturbation_seed(evaluation.seed, i);
-                    let r = fly_track(cfg, track, *spec, evaluation, s.clone(), seed);
-                    progress.advance(1, "");
-                    r
-                })
-                .collect::<Result<_, _>>()
-        })?;
-        progress.finish();
-        let mut report = summarize(named.name(), &cfg.scenario.mpc, &track.goal, &episodes);
-        report.tuned_speed = tuned.as_ref().map(|t| t.speed);
-        report.tuning = tuned;
-        reports.push(report);
-    }
-    Ok(reports)
+    let tune = |on_episode: &(dyn Fn() + Sync)| {
+        super::tuning::tune_track_heuristic(
+            cfg,
+            track,
+            &evaluation.perturbation,
+            &evaluation.tuning,
+            on_episode,
+        )
+    };
+    let fly_start = |spec, i: usize| {
+        let seed = super::eval::perturbation_seed(evaluation.seed, i);
+        fly_track(cfg, track, spec, evaluation, starts[i].clone(), seed)
+    };
+    super::eval::fly_controllers(
+        &evaluation.controllers,
+        starts.len(),
+        &pool,
+        progress,
+        (&evaluation.tuning, &tune),
+        &fly_start,
+        &|name, episodes| summarize(name, &cfg.scenario.mpc, &track.goal, episodes),
+    )
 }
 
 /// A finished track evaluation: the reports of [`run_track_evaluation`] with their paired

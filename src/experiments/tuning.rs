@@ -357,7 +357,7 @@ pub fn tune_track(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()?;
-    pool.install(|| tune_track_heuristic(cfg, track, &cfg.perturbation, tuning))
+    pool.install(|| tune_track_heuristic(cfg, track, &cfg.perturbation, tuning, &|| {}))
 }
 
 /// The `n` tuning starts of a track (the track's own sampling of `cfg`'s start distribution,
@@ -376,7 +376,8 @@ pub fn track_tuning_starts(
 
 /// Tunes the track's [`HeuristicPolicy`] (one `V` for the whole track: `t_tra` of each gate
 /// ahead = the path length through the gates up to it over `V`) by the all-gates pass rate on
-/// the track's tuning starts in the world `perturbation`, with `cfg`'s estimators; ties by the smaller median miss over
+/// the track's tuning starts in the world `perturbation`, with `cfg`'s estimators (`on_episode`
+/// after every episode flown); ties by the smaller median miss over
 /// every gate's crossings, then the smaller `V`. Episodes in parallel on the current rayon
 /// pool; the result does not depend on the number of threads.
 pub fn tune_track_heuristic(
@@ -384,6 +385,7 @@ pub fn tune_track_heuristic(
     track: &Track,
     perturbation: &Perturbation,
     tuning: &TuningSettings,
+    on_episode: &(dyn Fn() + Sync),
 ) -> Result<TuningResult, ExperimentError> {
     tuning.validate()?;
     let starts = track_tuning_starts(cfg, track, tuning.seed, tuning.starts);
@@ -405,6 +407,7 @@ pub fn tune_track_heuristic(
             perturbation,
             tuning_perturbation_seed(tuning.seed, i),
         );
+        on_episode();
         let misses = ep.crossings.iter().flatten().map(|c| c.miss).collect();
         Ok((ep.all_passed(), misses))
     })
