@@ -153,14 +153,9 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
             ..TrackEvaluation::new(cfg, controllers, episodes, seed)
         };
         let progress = Terminal::new(args.quiet);
-        let result = highmpc::experiments::track::TrackEvaluationResult::run(
-            cfg,
-            &track,
-            &evaluation,
-            &progress,
-        )
-        .map_err(experiment_error)?;
-        return print_result(args.json, || result.json(cfg), || result.text(cfg));
+        let result = EvaluationResult::run_track(cfg, &track, &evaluation, &progress)
+            .map_err(experiment_error)?;
+        return print_result(args.json, || result.json(cfg), || result.text());
     }
     let controllers = if args.controllers.is_empty() {
         highmpc::experiments::eval::default_controllers(policy.is_some())

@@ -89,9 +89,12 @@ pub fn run_evaluation(
     )
 }
 
-/// A finished single-gate evaluation: the reports with their paired comparisons;
-/// [`EvaluationResult::json`] is `eval --json`.
+/// A finished evaluation, on the single gate or a track: the reports with their paired
+/// comparisons; [`EvaluationResult::json`] is `eval --json` (with `--track`, `eval --track
+/// --json`).
 pub struct EvaluationResult {
+    /// The track flown (`None`: the single gate).
+    pub track: Option<String>,
     /// One report per controller, in order.
     pub reports: Vec<ControllerReport>,
     /// Every pair of controllers, start by start.
@@ -100,10 +103,17 @@ pub struct EvaluationResult {
     pub episodes: usize,
     /// Seed of the starts.
     pub seed: u64,
+    /// On a track: `high-search` searched every this many steps.
+    pub search_every: Option<usize>,
+    /// The simulated world.
+    pub perturbation: crate::task::perturbation::Perturbation,
+    /// The controllers' estimators.
+    pub estimation: crate::task::estimation::EstimationSettings,
 }
 
 impl EvaluationResult {
-    /// Evaluates (see [`run_evaluation`]) and pairs the controllers start by start.
+    /// Evaluates on the single gate (see [`run_evaluation`]) and pairs the controllers start by
+    /// start.
     pub fn run(
         cfg: &Config,
         evaluation: &Evaluation,
@@ -111,31 +121,78 @@ impl EvaluationResult {
         progress: &dyn Progress,
     ) -> Result<Self, ExperimentError> {
         let reports = run_evaluation(cfg, evaluation, policy, progress)?;
+        Ok(Self::paired(
+            reports,
+            evaluation.episodes,
+            evaluation.seed,
+            cfg,
+        ))
+    }
+
+    /// Evaluates on `track` (see [`run_track_evaluation`](super::track::run_track_evaluation))
+    /// and pairs the controllers start by start.
+    pub fn run_track(
+        cfg: &Config,
+        track: &crate::task::track::Track,
+        evaluation: &super::track::TrackEvaluation,
+        progress: &dyn Progress,
+    ) -> Result<Self, ExperimentError> {
+        let reports = super::track::run_track_evaluation(cfg, track, evaluation, progress)?;
+        let track_cfg = Config {
+            perturbation: evaluation.perturbation,
+            ..cfg.clone()
+        };
+        Ok(Self {
+            track: Some(track.name.clone()),
+            search_every: Some(evaluation.search_every),
+            ..Self::paired(reports, evaluation.episodes, evaluation.seed, &track_cfg)
+        })
+    }
+
+    fn paired(reports: Vec<ControllerReport>, episodes: usize, seed: u64, cfg: &Config) -> Self {
         let missed = reports
             .iter()
             .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
-        let paired = super::stats::paired_comparisons(missed, evaluation.episodes);
-        Ok(Self {
+        let paired = super::stats::paired_comparisons(missed, episodes);
+        Self {
+            track: None,
             reports,
             paired,
-            episodes: evaluation.episodes,
-            seed: evaluation.seed,
-        })
+            episodes,
+            seed,
+            search_every: None,
+            perturbation: cfg.perturbation,
+            estimation: cfg.estimation.with_known_delay(cfg.perturbation.delay),
+        }
     }
 
-    /// The JSON of `eval --json`.
+    /// The JSON of `eval --json` (on a track with `track` and `search_every`).
     pub fn json(&self, cfg: &Config) -> serde_json::Value {
-        serde_json::json!({
+        let mut v = serde_json::json!({
             "controllers": self.reports, "paired": self.paired, "seed": self.seed,
-            "episodes": self.episodes, "perturbation": cfg.perturbation,
-            "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
-            "config": cfg.to_toml(),
-        })
+            "episodes": self.episodes, "perturbation": self.perturbation,
+            "estimation": self.estimation, "config": cfg.to_toml(),
+        });
+        if let (Some(track), Some(every)) = (&self.track, self.search_every) {
+            v["track"] = track.as_str().into();
+            v["search_every"] = every.into();
+        }
+        v
     }
 
-    /// The text of `eval`: the table and the paired comparisons.
+    /// The text of `eval`: on a track the world first; the table and the paired comparisons.
     pub fn text(&self) -> String {
-        markdown_table(&self.reports) + &super::stats::paired_markdown(&self.paired)
+        let head = match &self.track {
+            Some(track) => format!(
+                "track {track}: {} episodes, seed {}, world: {}, estimation: {}\n",
+                self.episodes,
+                self.seed,
+                self.perturbation.describe(),
+                self.estimation.describe(),
+            ),
+            None => String::new(),
+        };
+        head + &markdown_table(&self.reports) + &super::stats::paired_markdown(&self.paired)
     }
 }
 

@@ -7,7 +7,7 @@ pub use super::flight::track_sim;
 use super::flight::{evaluation_rng, ControllerSpec};
 use super::progress::Progress;
 pub use super::report::GateReport;
-use super::report::{markdown_table, summarize, ControllerReport};
+use super::report::{summarize, ControllerReport};
 use crate::config::Config;
 use crate::learn::track::{track_observation, TrackDataset};
 use crate::learn::MlpPolicy;
@@ -688,67 +688,6 @@ pub fn run_track_evaluation(
         &fly_start,
         &|name, episodes| summarize(name, &cfg.scenario.mpc, &track.goal, episodes),
     )
-}
-
-/// A finished track evaluation: the reports of [`run_track_evaluation`] with their paired
-/// comparisons; [`TrackEvaluationResult::json`] is `eval --track --json`.
-pub struct TrackEvaluationResult<'a> {
-    /// The track flown.
-    pub track: &'a Track,
-    /// What was evaluated.
-    pub evaluation: &'a TrackEvaluation,
-    /// One report per controller, in order.
-    pub reports: Vec<ControllerReport>,
-    /// Every pair of controllers, start by start.
-    pub paired: Vec<super::stats::PairedComparison>,
-}
-
-impl<'a> TrackEvaluationResult<'a> {
-    /// Evaluates (see [`run_track_evaluation`]) and pairs the controllers start by start.
-    pub fn run(
-        cfg: &Config,
-        track: &'a Track,
-        evaluation: &'a TrackEvaluation,
-        progress: &dyn Progress,
-    ) -> Result<Self, ExperimentError> {
-        let reports = run_track_evaluation(cfg, track, evaluation, progress)?;
-        let missed = reports
-            .iter()
-            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
-        let paired = super::stats::paired_comparisons(missed, evaluation.episodes);
-        Ok(Self {
-            track,
-            evaluation,
-            reports,
-            paired,
-        })
-    }
-
-    /// The JSON of `eval --track --json`.
-    pub fn json(&self, cfg: &Config) -> serde_json::Value {
-        let e = self.evaluation;
-        serde_json::json!({
-            "track": self.track.name, "controllers": self.reports, "paired": self.paired,
-            "seed": e.seed, "episodes": e.episodes, "search_every": e.search_every,
-            "perturbation": e.perturbation, "estimation": track_estimation(cfg, &e.perturbation),
-            "config": cfg.to_toml(),
-        })
-    }
-
-    /// The text of `eval --track`: the world, the table and the paired comparisons.
-    pub fn text(&self, cfg: &Config) -> String {
-        let e = self.evaluation;
-        format!(
-            "track {}: {} episodes, seed {}, world: {}, estimation: {}\n{}{}",
-            self.track.name,
-            e.episodes,
-            e.seed,
-            e.perturbation.describe(),
-            track_estimation(cfg, &e.perturbation).describe(),
-            markdown_table(&self.reports),
-            super::stats::paired_markdown(&self.paired)
-        )
-    }
 }
 
 /// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state
