@@ -337,8 +337,7 @@ pub fn run_robustness(
                     seed: sweep.seed,
                     jobs: sweep.jobs,
                 };
-                let reports = run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?;
-                reports.into_iter().collect()
+                run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?
             }
             SweepTask::Track {
                 track,
@@ -352,8 +351,7 @@ pub fn run_robustness(
                     tuning: sweep.tuning.clone(),
                     ..TrackEvaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
                 };
-                let reports = run_track_evaluation(c, track, &e, progress)?;
-                reports.into_iter().collect()
+                run_track_evaluation(c, track, &e, progress)?
             }
         })
     };
