@@ -12,7 +12,7 @@
 
 use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
-use crate::learn::dataset::{Dataset, Sample};
+use crate::learn::dataset::{Dataset, Sample, SampleOrigin};
 use crate::policy::SearchMethod;
 use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::track::TrackMpc;
@@ -220,7 +220,7 @@ pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> 
     };
     let result = run_episode(controller, &mut teacher, start, &sim);
     let pend = mpc.config().pendulum;
-    let mut data = Dataset::with_capacity(result.steps.len());
+    let mut data = Dataset::new(1);
     let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());
     let gradient = settings.teacher.method == SearchMethod::Gradient;
     for (i, s) in result.steps.iter().enumerate() {
@@ -236,15 +236,16 @@ pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> 
                 }
             }
         }
-        let mut quad = [0.0; 10];
-        quad.copy_from_slice(s.quad.as_slice());
         data.push(Sample {
-            obs: o.map(|v| v as f32),
-            t_tra: label(&s.decision) as f32,
+            obs: &o,
+            t_tra: &[label(&s.decision)],
+            gates: 1,
             episode: e as i64,
-            step: i as i64,
-            quad,
-            gate: [s.gate[0], s.gate[1]],
+            origin: Some(SampleOrigin {
+                step: i as i64,
+                quad: s.quad.as_slice(),
+                gate: &[s.gate[0], s.gate[1]],
+            }),
         });
     }
     let stats = teacher.stats();

@@ -262,7 +262,7 @@ pub fn run_collection(
             );
         };
         let results = pool.install(|| collect_chunk(&mpc, settings, episodes, &on_episode));
-        let mut data = Dataset::new();
+        let mut data = Dataset::new(1);
         let mut cs = ChunkStats {
             chunk: *c,
             file,

@@ -9,7 +9,8 @@ use super::progress::Progress;
 use super::stats::Quantiles;
 use super::stats::{wilson_interval, Z95};
 use crate::config::Config;
-use crate::learn::track::{track_observation, TrackDataset};
+use crate::learn::dataset::{Dataset, Sample, SampleOrigin, GATE_DIM};
+use crate::learn::track::track_observation;
 use crate::learn::MlpPolicy;
 use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start, StatusCounts};
@@ -1005,13 +1006,16 @@ pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentE
 }
 
 /// Records what a teacher decides at every step with a gate ahead: the observation of the
-/// gates ahead and the times (a missing gate: `2T`).
+/// gates ahead and the times (a missing gate: `2T`), with the step and the states they came
+/// from.
 struct Recorder<'a> {
     teacher: &'a mut dyn TrackPolicy,
     m: usize,
     t_max: f64,
+    /// The simulation's step (s): a decision's time over it is its step number.
+    period: f64,
     episode: i64,
-    data: TrackDataset,
+    data: Dataset,
 }
 
 impl TrackPolicy for Recorder<'_> {
@@ -1038,7 +1042,22 @@ impl TrackPolicy for Recorder<'_> {
                 .map(|v| v.clamp(0.0, self.t_max))
                 .collect();
             labels.resize(self.m, self.t_max);
-            self.data.push(&obs, &labels, ahead, self.episode);
+            // The states of the gates ahead (a missing gate: zeros, as its label is padding).
+            let mut gate_states = vec![0.0; GATE_DIM * self.m];
+            for (slot, s) in gate_states.chunks_exact_mut(GATE_DIM).zip(&gates[next..]) {
+                slot.copy_from_slice(s.as_slice());
+            }
+            self.data.push(Sample {
+                obs: &obs,
+                t_tra: &labels,
+                gates: ahead,
+                episode: self.episode,
+                origin: Some(SampleOrigin {
+                    step: (t / self.period).round() as i64,
+                    quad: quad.as_slice(),
+                    gate: &gate_states,
+                }),
+            });
         }
         decision
     }
@@ -1114,7 +1133,7 @@ pub fn collect_track(
     track: &Track,
     collection: &TrackCollection,
     progress: &dyn Progress,
-) -> Result<TrackDataset, ExperimentError> {
+) -> Result<Dataset, ExperimentError> {
     if collection.episodes < 3 {
         return Err(ExperimentError::setting(
             "episodes",
@@ -1147,10 +1166,11 @@ pub fn collect_track(
         .build()?;
     let m = track.gates_ahead;
     progress.begin("collect", "episodes", episodes.len() as u64);
-    let parts: Vec<TrackDataset> = pool.install(|| {
+    let sim = track_sim(cfg, track);
+    let parts: Vec<Dataset> = pool.install(|| {
         episodes
             .par_iter()
-            .map(|&i| -> Result<TrackDataset, ExperimentError> {
+            .map(|&i| -> Result<Dataset, ExperimentError> {
                 let start = &starts[i];
                 let controller =
                     FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
@@ -1165,10 +1185,10 @@ pub fn collect_track(
                     teacher: &mut teacher,
                     m,
                     t_max: controller.mpc().config().max_traversal_time(),
+                    period: sim.step,
                     episode: i as i64,
-                    data: TrackDataset::new(m),
+                    data: Dataset::new(m),
                 };
-                let sim = track_sim(cfg, track);
                 let nominal = Perturbation::default();
                 let ep =
                     run_track_episode(controller, &mut recorder, start.clone(), &sim, &nominal, 0);
@@ -1186,7 +1206,7 @@ pub fn collect_track(
             .collect::<Result<_, _>>()
     })?;
     progress.finish();
-    let mut data = TrackDataset::new(m);
+    let mut data = Dataset::new(m);
     for p in &parts {
         data.extend(p);
     }
@@ -1213,7 +1233,7 @@ pub fn collect_track_to_dir(
 /// samples with `m` gates ahead, concatenated. The shards of one run (`<stem>-shard<I>of<K>.npz`
 /// of one stem and `K`) must all be there; they are merged in episode order, so that they train
 /// exactly as the single-machine run's file (where the first of them sorts).
-pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, ExperimentError> {
+pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<Dataset, ExperimentError> {
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| {
             ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})"))
@@ -1246,18 +1266,24 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
         let (i, k) = (number(i)?, number(k)?);
         (k >= 1 && i < k).then(|| (stem.to_string(), i, k))
     };
-    let mut all = TrackDataset::new(m);
+    // A file of the track's `m` gates ahead (the error names the file).
+    let read = |f: &std::path::Path| -> Result<Dataset, ExperimentError> {
+        let d = Dataset::read_npz(f)?;
+        Dataset::new(m).outputs_match(&d, f, "(the track's gates_ahead)")?;
+        Ok(d)
+    };
+    let mut all = Dataset::new(m);
     let mut merged: Vec<(String, usize)> = Vec::new();
     for f in &files {
         let Some((stem, _, k)) = shard_of(f) else {
-            all.extend(&TrackDataset::read_npz(f, m)?);
+            all.extend(&read(f)?);
             continue;
         };
         if merged.contains(&(stem.clone(), k)) {
             continue;
         }
         // Every shard of this run (the same stem and K), each once, merged in episode order.
-        let mut shards = TrackDataset::new(m);
+        let mut shards = Dataset::new(m);
         for i in 0..k {
             let part = dir.join(format!("{stem}-shard{i:03}of{k:03}.npz"));
             if !part.is_file() {
@@ -1270,7 +1296,7 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
                     ),
                 ));
             }
-            shards.extend(&TrackDataset::read_npz(&part, m)?);
+            shards.extend(&read(&part)?);
         }
         all.extend(&shards.in_episode_order());
         merged.push((stem, k));
@@ -1279,8 +1305,8 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<TrackDataset, E
 }
 
 /// Trains the track MLP on the datasets in `dir` and writes it to `out` (the policy file); with `mirror`,
-/// on every sample's mirror image too (see [`train_track`](crate::learn::track::train_track);
-/// the caller checks [`Track::mirror_symmetric`]).
+/// on every sample's mirror image too (see [`train`](crate::learn::train); the caller checks
+/// [`Track::mirror_symmetric`]).
 pub fn train_track_dir(
     dir: &std::path::Path,
     track: &Track,
@@ -1291,10 +1317,10 @@ pub fn train_track_dir(
 ) -> Result<MlpPolicy, ExperimentError> {
     let data = read_track_dir(dir, track.gates_ahead)?;
     progress.begin("train", "epochs", settings.epochs as u64);
-    let policy =
-        crate::learn::track::train_track(&data, &track.name, settings, mirror, |_, _, v| {
-            progress.advance(1, &format!("validation MSE {v:.4} s²"));
-        })?;
+    let policy = crate::learn::train(&data, &track.name, settings, mirror, |e| {
+        progress.advance(1, &format!("validation MSE {:.4} s²", e.validation_mse));
+    })?
+    .policy;
     progress.finish();
     policy
         .save(out)

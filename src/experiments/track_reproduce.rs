@@ -15,7 +15,6 @@ use super::track::{
 };
 use super::tuning::TuningSettings;
 use crate::config::Config;
-use crate::learn::track::train_track;
 use crate::plot::LearningCurve;
 use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, Landscape};
 use crate::policy::{search, SearchSettings};
@@ -550,9 +549,10 @@ pub fn reproduce_track(
     };
     progress.begin("train", "epochs", train_settings.epochs as u64);
     let mirror = track.mirror_symmetric(&cfg.scenario.mpc);
-    let policy = train_track(&data, &track.name, &train_settings, mirror, |_, _, v| {
-        progress.advance(1, &format!("validation MSE {v:.4} s²"));
-    })?;
+    let policy = crate::learn::train(&data, &track.name, &train_settings, mirror, |e| {
+        progress.advance(1, &format!("validation MSE {:.4} s²", e.validation_mse));
+    })?
+    .policy;
     progress.finish();
     let policy_path = out.join("track_policy.safetensors");
     policy

@@ -3,7 +3,7 @@
 
 use super::error::ExperimentError;
 use super::progress::Progress;
-use crate::learn::{train, Dataset, TrainResult, TrainSettings};
+use crate::learn::{train, Dataset, TrainResult, TrainSettings, SINGLE_TRACK};
 use crate::plot::{loss_curve, PlotError};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -133,6 +133,17 @@ pub fn train_policy(
     training.settings.validate()?;
     check_policy_path(&training.policy)?;
     let data = Dataset::read_dir(&training.data)?;
+    if data.outputs != 1 {
+        return Err(ExperimentError::setting(
+            "data",
+            training.data.display(),
+            format!(
+                "the single gate's datasets (one gate ahead; these have {}: train them with \
+                 --track)",
+                data.outputs
+            ),
+        ));
+    }
     let s = &training.settings;
     let label = format!(
         "train on {} samples (batch {}, lr {}, seed {})",
@@ -143,7 +154,7 @@ pub fn train_policy(
     );
     progress.begin(&label, "epochs", s.epochs as u64);
     let start = Instant::now();
-    let result = train(&data, s, |r| {
+    let result = train(&data, SINGLE_TRACK, s, false, |r| {
         let message = format!(
             "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
             r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch

@@ -75,6 +75,22 @@ impl NpzReader {
         Ok(Self { zip, archive_len })
     }
 
+    /// Whether the archive holds member `<name>.npy`.
+    pub(crate) fn has(&self, name: &str) -> bool {
+        self.zip.index_for_name(&format!("{name}.npy")).is_some()
+    }
+
+    /// The shape member `<name>.npy` declares (only its header is read), for a reader that
+    /// takes the number of columns from the file.
+    pub(crate) fn shape(&mut self, name: &'static str) -> Result<Vec<u64>, NpzError> {
+        let bytes = self.member(name)?;
+        let bad = |message: String| NpzError::Array(name, message);
+        guard_npy_header(&bytes).map_err(bad)?;
+        let header = npyz::NpyHeader::from_reader(&mut &bytes[..])
+            .map_err(|e| bad(format!("not a .npy array (numpy's format): {e}")))?;
+        Ok(header.shape().to_vec())
+    }
+
     /// Member `<name>.npy`, stored uncompressed, as values of dtype `code` (`"f4"`, `"i8"`,
     /// `"f8"`; either byte order, C or Fortran order) with shape `\[n\]` (`cols` `None`) or
     /// `\[n, cols\]`, and `n` equal to `rows` when that is given. Returns the values in C order.
@@ -85,6 +101,17 @@ impl NpzReader {
         cols: Option<usize>,
         rows: Option<usize>,
     ) -> Result<Vec<T>, NpzError> {
+        let bytes = self.member(name)?;
+        let bad = |message: String| NpzError::Array(name, message);
+        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
+        match rows {
+            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
+            _ => Ok(values),
+        }
+    }
+
+    /// The bytes of member `<name>.npy`, which must be stored uncompressed.
+    fn member(&mut self, name: &'static str) -> Result<Vec<u8>, NpzError> {
         let bad = |message: String| NpzError::Array(name, message);
         let mut entry = match self.zip.by_name(&format!("{name}.npy")) {
             Ok(e) => e,
@@ -112,11 +139,7 @@ impl NpzReader {
             .take(self.archive_len)
             .read_to_end(&mut bytes)
             .map_err(|e| bad(format!("cannot read the member (damaged file?): {e}")))?;
-        let (n, values) = decode_npy(&bytes, code, cols).map_err(bad)?;
-        match rows {
-            Some(rows) if rows != n => Err(bad(format!("has {n} rows but `obs` has {rows}"))),
-            _ => Ok(values),
-        }
+        Ok(bytes)
     }
 }
 

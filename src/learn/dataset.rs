@@ -1,4 +1,11 @@
-//! The `(observation, t_tra*)` samples of Algorithm 2, stored as numpy `.npz` files.
+//! The `(observation, t_tra*)` samples of Algorithm 2, `m` gates ahead (the single gate: m = 1),
+//! stored as numpy `.npz` files.
+//!
+//! A row holds the observation of each of the `m` gates ahead and one traversal time per gate
+//! ahead. When fewer than `m` gates are left, a missing gate's observation is the goal at rest
+//! and its label is padding (the longest traversal time `2T`, which the controller does not
+//! use): `gates` says how many of a row's labels belong to gates, and training leaves the rest
+//! out (see [`train`](super::train)).
 //!
 //! # File format
 //! A `.npz` is a zip archive of `.npy` files; [`Dataset::write_npz`] writes these entries,
@@ -6,29 +13,44 @@
 //!
 //! | entry | dtype | shape | meaning |
 //! |---|---|---|---|
-//! | `obs.npy` | float32 (`<f4`) | `\[n, 9\]` | observation `o = s_quad − s_gate` (docs/problem.md §4) |
-//! | `t_tra.npy` | float32 | `\[n\]` | label: traversal time `t_tra*` (s) |
-//! | `episode.npy` | int64 (`<i8`) | `\[n\]` | episode number |
+//! | `obs.npy` | float32 (`<f4`) | `\[n, 9·m\]` | observation of each gate ahead, `o = s_quad − s_gate` (docs/problem.md §4), gate after gate |
+//! | `t_tra.npy` | float32 | `\[n, m\]` | labels: traversal time `t_tra*` (s) of each gate ahead |
+//! | `gates.npy` | int64 (`<i8`) | `\[n\]` | how many of the row's labels belong to gates (1..=m; the rest are padding) |
+//! | `episode.npy` | int64 | `\[n\]` | episode number |
 //! | `step.npy` | int64 | `\[n\]` | simulation step inside the episode |
 //! | `quad.npy` | float64 (`<f8`) | `\[n, 10\]` | quadrotor state `\[p, q, v\]` the sample came from |
-//! | `gate.npy` | float64 | `\[n, 2\]` | gate state `\[θ, θ̇\]` |
+//! | `gate.npy` | float64 | `\[n, 2·m\]` | state `\[θ, θ̇\]` of each gate ahead (a missing gate: 0, 0) |
+//!
+//! `step`, `quad` and `gate` (where a row came from, [`Origin`]) are written together or not at
+//! all: every collection records them, track files of earlier versions have none. `gates` may
+//! be left out of a file with one gate ahead (every label is then a gate's), and a `t_tra` of
+//! shape `\[n\]` is the single gate's file of earlier versions (m = 1): both still read.
 //!
 //! [`Dataset::read_npz`] accepts exactly these dtypes (either byte order, C or Fortran order),
-//! requires one common `n` and finite values, ignores any further entries, and refuses compressed
-//! entries (`np.savez_compressed`): this build has no decompressor. The archive is read with
-//! `zip`, each member with `npyz`. A damaged or hostile file (an absurd shape, a deeply nested
-//! or huge header, a truncated body) returns an error instead of panicking, hanging or allocating
-//! without bound: a short check runs before npyz sees a header, and nothing is allocated beyond
-//! what the archive on disk actually holds. Errors name the file, the member, what was found and
-//! what was expected.
+//! takes `m` from `t_tra`, requires one common `n`, `gates` in 1..=m and finite values, ignores
+//! any further entries, and refuses compressed entries (`np.savez_compressed`): this build has
+//! no decompressor. The archive is read with `zip`, each member with `npyz`. A damaged or hostile
+//! file (an absurd shape, a deeply nested or huge header, a truncated body) returns an error
+//! instead of panicking, hanging or allocating without bound: a short check runs before npyz
+//! sees a header, and nothing is allocated beyond what the archive on disk actually holds.
+//! Errors name the file, the member, what was found and what was expected.
 
+use super::track::MIRROR_SIGNS;
 use crate::io::npz::{NpzError, NpzReader, NpzWriter};
+use crate::task::observation::OBS_DIM;
+use crate::task::track::MAX_GATES_AHEAD;
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
 /// The arrays of a dataset file, in the order they are written.
-pub const ARRAY_NAMES: [&str; 6] = ["obs", "t_tra", "episode", "step", "quad", "gate"];
+pub const ARRAY_NAMES: [&str; 7] = ["obs", "t_tra", "gates", "episode", "step", "quad", "gate"];
+
+/// Values of a quadrotor state `\[px py pz qw qx qy qz vx vy vz\]`.
+pub const QUAD_DIM: usize = 10;
+
+/// Values of a gate state `\[θ, θ̇\]`.
+pub const GATE_DIM: usize = 2;
 
 /// A failure to read, validate or write a dataset; every message names the file and, where it
 /// applies, the array and what is wrong with it.
@@ -45,7 +67,7 @@ pub enum DatasetError {
     /// The file is not a readable zip archive (truncated, corrupted, or not a `.npz`).
     #[error(
         "{}: not an .npz archive (numpy's savez format: a zip of the .npy arrays obs, t_tra, \
-         episode, step, quad, gate), or a damaged one: {message}",
+         gates, episode, step, quad, gate), or a damaged one: {message}",
         path.display()
     )]
     Archive {
@@ -56,8 +78,9 @@ pub enum DatasetError {
     },
     /// A required array is not in the archive.
     #[error(
-        "{}: member `{array}` ({array}.npy) is missing; a dataset holds obs, t_tra, episode, \
-         step, quad and gate, as written by np.savez(path, obs=..., t_tra=..., ...)",
+        "{}: member `{array}` ({array}.npy) is missing; a dataset holds obs, t_tra, gates (may \
+         be left out with one gate ahead) and episode, and step, quad and gate together or not \
+         at all, as written by np.savez(path, obs=..., t_tra=..., ...)",
         path.display()
     )]
     MissingArray {
@@ -103,191 +126,349 @@ impl DatasetError {
             },
         }
     }
-}
 
-/// One recorded sample: the network's input and label plus the state it came from.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    /// Observation `o = s_quad − s_gate` (docs/problem.md §4), the network's input.
-    pub obs: [f32; 9],
-    /// The label: traversal time `t_tra*` (s) found by Algorithm 1.
-    pub t_tra: f32,
-    /// Episode number.
-    pub episode: i64,
-    /// Simulation step inside the episode.
-    pub step: i64,
-    /// Quadrotor state `\[px py pz qw qx qy qz vx vy vz\]`.
-    pub quad: [f64; 10],
-    /// Gate state `\[θ, θ̇\]`.
-    pub gate: [f64; 2],
-}
-
-/// Samples in columns, one vector per array of the file format (see the [module](self) docs).
-///
-/// The fields are public for direct access; keep them the same length ([`Dataset::push`] and
-/// [`Dataset::extend`] do). [`Dataset::write_npz`] checks lengths and finiteness before writing.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Dataset {
-    /// Observations (network inputs).
-    pub obs: Vec<[f32; 9]>,
-    /// Labels `t_tra*` (s).
-    pub t_tra: Vec<f32>,
-    /// Episode numbers.
-    pub episode: Vec<i64>,
-    /// Step numbers inside the episode.
-    pub step: Vec<i64>,
-    /// Quadrotor states.
-    pub quad: Vec<[f64; 10]>,
-    /// Gate states `\[θ, θ̇\]`.
-    pub gate: Vec<[f64; 2]>,
-}
-
-impl Dataset {
-    /// An empty dataset.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// An empty dataset with room for `n` samples.
-    pub fn with_capacity(n: usize) -> Self {
-        Self {
-            obs: Vec::with_capacity(n),
-            t_tra: Vec::with_capacity(n),
-            episode: Vec::with_capacity(n),
-            step: Vec::with_capacity(n),
-            quad: Vec::with_capacity(n),
-            gate: Vec::with_capacity(n),
+    /// A validation failure `(array, message)` of the file `path`.
+    fn of_check(path: &Path, (array, message): (&'static str, String)) -> Self {
+        DatasetError::Array {
+            path: path.to_path_buf(),
+            array,
+            message,
         }
     }
+}
 
-    /// Number of samples (the length of `obs`).
-    pub fn len(&self) -> usize {
-        self.obs.len()
-    }
+/// One recorded row, as computed (stored in f32 where the file format says so).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample<'a> {
+    /// Observation of each of the `m` gates ahead (`9·m` values), the network's input.
+    pub obs: &'a [f64],
+    /// The labels: traversal time `t_tra*` (s) of each gate ahead (`m` values).
+    pub t_tra: &'a [f64],
+    /// How many of the labels belong to gates (1..=m); the rest are padding.
+    pub gates: usize,
+    /// Episode number.
+    pub episode: i64,
+    /// Where the row came from, when recorded.
+    pub origin: Option<SampleOrigin<'a>>,
+}
 
-    /// Whether there are no samples.
-    pub fn is_empty(&self) -> bool {
-        self.obs.is_empty()
-    }
+/// Where one row came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleOrigin<'a> {
+    /// Simulation step inside the episode.
+    pub step: i64,
+    /// Quadrotor state `\[px py pz qw qx qy qz vx vy vz\]` ([`QUAD_DIM`] values).
+    pub quad: &'a [f64],
+    /// State `\[θ, θ̇\]` of each gate ahead (`2·m` values; a missing gate: 0, 0).
+    pub gate: &'a [f64],
+}
 
-    /// Appends one sample.
-    pub fn push(&mut self, s: Sample) {
-        self.obs.push(s.obs);
-        self.t_tra.push(s.t_tra);
-        self.episode.push(s.episode);
-        self.step.push(s.step);
-        self.quad.push(s.quad);
-        self.gate.push(s.gate);
-    }
+/// Where the rows came from, one entry per row (see the [module](self) docs).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Origin {
+    /// Step numbers inside the episode.
+    pub step: Vec<i64>,
+    /// Quadrotor states, row-major `\[n, 10\]`.
+    pub quad: Vec<f64>,
+    /// States of the gates ahead, row-major `\[n, 2·m\]`.
+    pub gate: Vec<f64>,
+}
 
-    /// Appends all samples of `other`.
-    pub fn extend(&mut self, other: &Dataset) {
-        self.obs.extend_from_slice(&other.obs);
-        self.t_tra.extend_from_slice(&other.t_tra);
-        self.episode.extend_from_slice(&other.episode);
+impl Origin {
+    fn extend(&mut self, other: &Origin) {
         self.step.extend_from_slice(&other.step);
         self.quad.extend_from_slice(&other.quad);
         self.gate.extend_from_slice(&other.gate);
     }
+}
 
-    /// Sample `i`, if every column has it.
-    pub fn get(&self, i: usize) -> Option<Sample> {
-        Some(Sample {
-            obs: *self.obs.get(i)?,
-            t_tra: *self.t_tra.get(i)?,
-            episode: *self.episode.get(i)?,
-            step: *self.step.get(i)?,
-            quad: *self.quad.get(i)?,
-            gate: *self.gate.get(i)?,
-        })
+/// Samples in columns, one vector per array of the file format (see the [module](self) docs),
+/// row-major.
+///
+/// The fields are public for direct access; keep them consistent ([`Dataset::push`] and
+/// [`Dataset::extend`] do). [`Dataset::write_npz`] and [`train`](super::train) check lengths,
+/// gate counts and finiteness.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Gates ahead `m`: labels per row.
+    pub outputs: usize,
+    /// Observations (network inputs), `\[n, 9·m\]`.
+    pub obs: Vec<f32>,
+    /// Labels `t_tra*` (s), `\[n, m\]`.
+    pub t_tra: Vec<f32>,
+    /// How many of each row's labels belong to gates (1..=m), `\[n\]`.
+    pub gates: Vec<i64>,
+    /// Episode numbers, `\[n\]`.
+    pub episode: Vec<i64>,
+    /// Where the rows came from; kept while every row has it (`None`: not recorded, as in the
+    /// track files of earlier versions).
+    pub origin: Option<Origin>,
+}
+
+/// An empty dataset of the single gate (one gate ahead).
+impl Default for Dataset {
+    fn default() -> Self {
+        Dataset::new(1)
+    }
+}
+
+impl Dataset {
+    /// An empty dataset with `m` gates ahead.
+    pub fn new(outputs: usize) -> Self {
+        Self {
+            outputs,
+            obs: Vec::new(),
+            t_tra: Vec::new(),
+            gates: Vec::new(),
+            episode: Vec::new(),
+            origin: Some(Origin::default()),
+        }
     }
 
-    /// Checks that every column has `len()` rows and that all floating-point values are
-    /// finite; the error is `(array, message)`.
-    fn check(&self) -> Result<(), (&'static str, String)> {
-        let n = self.obs.len();
-        let lens = [
-            ("t_tra", self.t_tra.len()),
-            ("episode", self.episode.len()),
-            ("step", self.step.len()),
-            ("quad", self.quad.len()),
-            ("gate", self.gate.len()),
-        ];
-        for (name, len) in lens {
-            if len != n {
-                return Err((name, format!("has {len} rows but `obs` has {n}")));
+    /// Observation values per row (`9·m`).
+    pub fn inputs(&self) -> usize {
+        OBS_DIM * self.outputs
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.episode.len()
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.episode.is_empty()
+    }
+
+    /// The observation of row `r` (`9·m` values).
+    pub fn obs_row(&self, r: usize) -> &[f32] {
+        let i = self.inputs();
+        &self.obs[r * i..(r + 1) * i]
+    }
+
+    /// The labels of row `r` (`m` values).
+    pub fn t_tra_row(&self, r: usize) -> &[f32] {
+        let m = self.outputs;
+        &self.t_tra[r * m..(r + 1) * m]
+    }
+
+    /// Whether label `j` of row `r` belongs to a gate (not padding).
+    pub fn is_gate(&self, r: usize, j: usize) -> bool {
+        (j as i64) < self.gates[r]
+    }
+
+    /// Appends a row. A row without its origin drops the origin of the whole dataset (it is
+    /// kept only while every row has one).
+    pub fn push(&mut self, s: Sample<'_>) {
+        self.obs.extend(s.obs.iter().map(|&v| v as f32));
+        self.t_tra.extend(s.t_tra.iter().map(|&v| v as f32));
+        self.gates.push(s.gates as i64);
+        self.episode.push(s.episode);
+        match (&mut self.origin, s.origin) {
+            (Some(o), Some(s)) => {
+                o.step.push(s.step);
+                o.quad.extend_from_slice(s.quad);
+                o.gate.extend_from_slice(s.gate);
+            }
+            (o, _) => *o = None,
+        }
+    }
+
+    /// Appends all rows of `other` (of the same `m`); the origin stays when both have it.
+    pub fn extend(&mut self, other: &Dataset) {
+        self.obs.extend_from_slice(&other.obs);
+        self.t_tra.extend_from_slice(&other.t_tra);
+        self.gates.extend_from_slice(&other.gates);
+        self.episode.extend_from_slice(&other.episode);
+        match (&mut self.origin, &other.origin) {
+            (Some(o), Some(other)) => o.extend(other),
+            (o, _) => *o = None,
+        }
+    }
+
+    /// The rows followed by their mirror images in the plane `y = 0` ([`MIRROR_SIGNS`] on
+    /// every gate's observation; the same labels, gates and episodes; no origin). On a track
+    /// that is its own mirror image
+    /// ([`Track::mirror_symmetric`](crate::task::track::Track::mirror_symmetric)) the mirror
+    /// image of a sample is a sample the teacher could have labelled.
+    pub fn with_mirror_images(&self) -> Dataset {
+        let mut out = self.clone();
+        out.obs.extend(
+            self.obs
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| v * MIRROR_SIGNS[i % OBS_DIM] as f32),
+        );
+        out.t_tra.extend_from_slice(&self.t_tra);
+        out.gates.extend_from_slice(&self.gates);
+        out.episode.extend_from_slice(&self.episode);
+        out.origin = None;
+        out
+    }
+
+    /// The rows in episode order, each episode's in the order recorded (a stable sort): the
+    /// shards of a run, read one after another, become the whole run's rows.
+    pub fn in_episode_order(&self) -> Dataset {
+        let mut rows: Vec<usize> = (0..self.len()).collect();
+        rows.sort_by_key(|&r| self.episode[r]);
+        let mut out = Dataset::new(self.outputs);
+        out.origin = self.origin.as_ref().map(|_| Origin::default());
+        let g = GATE_DIM * self.outputs;
+        for r in rows {
+            out.obs.extend_from_slice(self.obs_row(r));
+            out.t_tra.extend_from_slice(self.t_tra_row(r));
+            out.gates.push(self.gates[r]);
+            out.episode.push(self.episode[r]);
+            if let (Some(o), Some(from)) = (&mut out.origin, &self.origin) {
+                o.step.push(from.step[r]);
+                o.quad
+                    .extend_from_slice(&from.quad[r * QUAD_DIM..(r + 1) * QUAD_DIM]);
+                o.gate.extend_from_slice(&from.gate[r * g..(r + 1) * g]);
             }
         }
-        first_non_finite("obs", self.obs.iter().flatten().map(|&v| v as f64), 9)?;
-        first_non_finite("t_tra", self.t_tra.iter().map(|&v| v as f64), 1)?;
-        first_non_finite("quad", self.quad.iter().flatten().copied(), 10)?;
-        first_non_finite("gate", self.gate.iter().flatten().copied(), 2)?;
+        out
+    }
+
+    /// Checks that every column has `len()` rows of its width, that the gate counts are in
+    /// 1..=m and that all floating-point values are finite; the error is `(array, message)`.
+    pub(crate) fn check(&self) -> Result<(), (&'static str, String)> {
+        let (n, m) = (self.len(), self.outputs);
+        if m == 0 {
+            return Err((
+                "t_tra",
+                "has no columns: a dataset has at least one gate ahead".into(),
+            ));
+        }
+        let mut widths = vec![
+            ("obs", self.obs.len(), self.inputs()),
+            ("t_tra", self.t_tra.len(), m),
+            ("gates", self.gates.len(), 1),
+        ];
+        if let Some(o) = &self.origin {
+            widths.push(("step", o.step.len(), 1));
+            widths.push(("quad", o.quad.len(), QUAD_DIM));
+            widths.push(("gate", o.gate.len(), GATE_DIM * m));
+        }
+        for (name, len, width) in widths {
+            if len != n * width {
+                return Err((
+                    name,
+                    format!(
+                        "has {len} values, expected {n} rows of {width} (the rows of `episode`)"
+                    ),
+                ));
+            }
+        }
+        if let Some(r) = self.gates.iter().position(|&g| g < 1 || g > m as i64) {
+            return Err((
+                "gates",
+                format!(
+                    "value {} at row {r}: expected 1..={m} (the labels of gates among the row's {m})",
+                    self.gates[r]
+                ),
+            ));
+        }
+        first_non_finite("obs", self.obs.iter().map(|&v| v as f64), self.inputs())?;
+        first_non_finite("t_tra", self.t_tra.iter().map(|&v| v as f64), m)?;
+        if let Some(o) = &self.origin {
+            first_non_finite("quad", o.quad.iter().copied(), QUAD_DIM)?;
+            first_non_finite("gate", o.gate.iter().copied(), GATE_DIM * m)?;
+        }
         Ok(())
     }
 
     /// Writes the dataset to `path` as an uncompressed `.npz` that `np.load` reads as-is (see the
     /// [module](self) docs), atomically: a temporary file in the same folder, then a rename, so
-    /// `path` is never a partial file. Fails without writing if the columns' lengths differ or a
-    /// value is not finite.
+    /// `path` is never a partial file. Fails without writing if the columns' lengths differ, a
+    /// gate count is out of range or a value is not finite.
     pub fn write_npz(&self, path: &Path) -> Result<(), DatasetError> {
-        self.check()
-            .map_err(|(array, message)| DatasetError::Array {
-                path: path.to_path_buf(),
-                array,
-                message,
-            })?;
-        let bytes = self.npz_bytes().map_err(|source| DatasetError::Io {
+        self.check().map_err(|e| DatasetError::of_check(path, e))?;
+        let io_err = |source| DatasetError::Io {
             path: path.to_path_buf(),
             source,
-        })?;
-        crate::io::write_atomic(path, &bytes).map_err(|source| DatasetError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        };
+        let bytes = self.npz_bytes().map_err(io_err)?;
+        crate::io::write_atomic(path, &bytes).map_err(io_err)
     }
 
     /// The bytes of the `.npz` file. Deterministic: entries carry the zip format's default
     /// timestamp, so equal datasets give identical files.
     fn npz_bytes(&self) -> io::Result<Vec<u8>> {
-        let n = self.len() as u64;
+        let (n, m) = (self.len() as u64, self.outputs as u64);
         let mut npz = NpzWriter::new();
-        npz.array("obs", &[n, 9], self.obs.iter().flatten().copied())?;
-        npz.array("t_tra", &[n], self.t_tra.iter().copied())?;
+        npz.array("obs", &[n, self.inputs() as u64], self.obs.iter().copied())?;
+        npz.array("t_tra", &[n, m], self.t_tra.iter().copied())?;
+        npz.array("gates", &[n], self.gates.iter().copied())?;
         npz.array("episode", &[n], self.episode.iter().copied())?;
-        npz.array("step", &[n], self.step.iter().copied())?;
-        npz.array("quad", &[n, 10], self.quad.iter().flatten().copied())?;
-        npz.array("gate", &[n, 2], self.gate.iter().flatten().copied())?;
+        if let Some(o) = &self.origin {
+            npz.array("step", &[n], o.step.iter().copied())?;
+            npz.array("quad", &[n, QUAD_DIM as u64], o.quad.iter().copied())?;
+            npz.array("gate", &[n, GATE_DIM as u64 * m], o.gate.iter().copied())?;
+        }
         npz.finish()
     }
 
     /// Reads and validates a `.npz` written by [`Dataset::write_npz`] or by
-    /// `np.savez(path, obs=..., t_tra=..., episode=..., step=..., quad=..., gate=...)` with the
-    /// dtypes of the [module](self) docs. Never panics on a damaged file.
+    /// `np.savez(path, obs=..., t_tra=..., gates=..., episode=..., step=..., quad=..., gate=...)`
+    /// with the dtypes of the [module](self) docs, or a file of an earlier version (see there).
+    /// `m` is `t_tra`'s number of columns. Never panics on a damaged file.
     pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
         let at = |e| DatasetError::of_npz(path, e);
         let mut npz = NpzReader::open(path).map_err(at)?;
-        let obs = npz.array::<f32>("obs", "f4", Some(9), None).map_err(at)?;
-        let rows = Some(obs.len() / 9);
-        let data = Dataset {
-            obs: in_rows(&obs),
-            t_tra: npz.array("t_tra", "f4", None, rows).map_err(at)?,
-            episode: npz.array("episode", "i8", None, rows).map_err(at)?,
-            step: npz.array("step", "i8", None, rows).map_err(at)?,
-            quad: in_rows(&npz.array("quad", "f8", Some(10), rows).map_err(at)?),
-            gate: in_rows(&npz.array("gate", "f8", Some(2), rows).map_err(at)?),
+        // `m` from the labels' shape: `[n, m]`, or `[n]` (the single gate's earlier files).
+        let labels = |message: String| DatasetError::Array {
+            path: path.to_path_buf(),
+            array: "t_tra",
+            message,
         };
-        data.check()
-            .map_err(|(array, message)| DatasetError::Array {
-                path: path.to_path_buf(),
-                array,
-                message,
-            })?;
+        let (m, flat_labels) = match npz.shape("t_tra").map_err(at)?[..] {
+            [_] => (1, true),
+            [_, m] if (1..=MAX_GATES_AHEAD as u64).contains(&m) => (m as usize, false),
+            ref shape => {
+                return Err(labels(format!(
+                    "shape is {shape:?}, expected [n, m] with 1 <= m <= {MAX_GATES_AHEAD} gates \
+                     ahead (float32; [n] for one gate)"
+                )))
+            }
+        };
+        let obs = npz
+            .array::<f32>("obs", "f4", Some(OBS_DIM * m), None)
+            .map_err(at)?;
+        let n = obs.len() / (OBS_DIM * m);
+        let rows = Some(n);
+        let t_tra_cols = (!flat_labels).then_some(m);
+        let t_tra = npz.array("t_tra", "f4", t_tra_cols, rows).map_err(at)?;
+        // With one gate ahead every label is a gate's: `gates` may be left out.
+        let gates = match m == 1 && !npz.has("gates") {
+            true => vec![1; n],
+            false => npz.array("gates", "i8", None, rows).map_err(at)?,
+        };
+        let episode = npz.array("episode", "i8", None, rows).map_err(at)?;
+        let origin = match ["step", "quad", "gate"].iter().any(|a| npz.has(a)) {
+            false => None,
+            true => Some(Origin {
+                step: npz.array("step", "i8", None, rows).map_err(at)?,
+                quad: npz.array("quad", "f8", Some(QUAD_DIM), rows).map_err(at)?,
+                gate: npz
+                    .array("gate", "f8", Some(GATE_DIM * m), rows)
+                    .map_err(at)?,
+            }),
+        };
+        let data = Dataset {
+            outputs: m,
+            obs,
+            t_tra,
+            gates,
+            episode,
+            origin,
+        };
+        data.check().map_err(|e| DatasetError::of_check(path, e))?;
         Ok(data)
     }
 
     /// Reads every `*.npz` file directly inside `dir` (sorted by file name, so the result does
-    /// not depend on the folder's listing order) and concatenates them. Errors name the bad file;
-    /// a folder without `.npz` files is an error.
+    /// not depend on the folder's listing order) and concatenates them; they must have one `m`.
+    /// Errors name the bad file; a folder without `.npz` files is an error.
     pub fn read_dir(dir: &Path) -> Result<Self, DatasetError> {
         let io_err = |source| DatasetError::Io {
             path: dir.to_path_buf(),
@@ -303,17 +484,41 @@ impl Dataset {
                 files.push(path);
             }
         }
-        if files.is_empty() {
+        files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+        let Some(first) = files.first() else {
             return Err(DatasetError::EmptyDir {
                 dir: dir.to_path_buf(),
             });
-        }
-        files.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
-        let mut all = Dataset::new();
-        for file in &files {
-            all.extend(&Dataset::read_npz(file)?);
+        };
+        let mut all = Dataset::read_npz(first)?;
+        let as_first = format!("as in {}", first.display());
+        for file in &files[1..] {
+            let d = Dataset::read_npz(file)?;
+            all.outputs_match(&d, file, &as_first)?;
+            all.extend(&d);
         }
         Ok(all)
+    }
+
+    /// Whether `other`, read from `file`, has this dataset's `m`; the error names the file and
+    /// where the expected `m` comes `from` ("as in FILE").
+    pub(crate) fn outputs_match(
+        &self,
+        other: &Dataset,
+        file: &Path,
+        from: &str,
+    ) -> Result<(), DatasetError> {
+        if other.outputs == self.outputs {
+            return Ok(());
+        }
+        Err(DatasetError::Array {
+            path: file.to_path_buf(),
+            array: "t_tra",
+            message: format!(
+                "has {} columns (gates ahead), expected {} {from}",
+                other.outputs, self.outputs
+            ),
+        })
     }
 }
 
@@ -336,13 +541,6 @@ fn first_non_finite(
     Ok(())
 }
 
-/// `C`-element rows of a flat, row-major vector whose length is a multiple of `C`.
-fn in_rows<T: Copy, const C: usize>(flat: &[T]) -> Vec<[T; C]> {
-    flat.chunks_exact(C)
-        .map(|row| std::array::from_fn(|j| row[j]))
-        .collect()
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -352,17 +550,49 @@ pub(crate) mod tests {
     use zip::write::SimpleFileOptions;
     use zip::CompressionMethod;
 
+    /// `n` rows of one gate ahead, 7 per episode from `episode0` on, with their origin.
     fn sample_data(n: usize, episode0: i64) -> Dataset {
-        let mut d = Dataset::new();
+        let mut d = Dataset::new(1);
         for i in 0..n {
             let x = i as f64;
+            let obs: [f64; 9] = std::array::from_fn(|j| (0.1 * x + j as f64).sin() as f32 as f64);
+            let quad: [f64; 10] = std::array::from_fn(|j| x * 1e-3 - j as f64 + 1.0 / 3.0);
             d.push(Sample {
-                obs: std::array::from_fn(|j| (0.1 * x + j as f64).sin() as f32),
-                t_tra: (1.0 + 0.01 * x) as f32,
+                obs: &obs,
+                t_tra: &[(1.0 + 0.01 * x) as f32 as f64],
+                gates: 1,
                 episode: episode0 + (i / 7) as i64,
-                step: (i % 7) as i64,
-                quad: std::array::from_fn(|j| x * 1e-3 - j as f64 + 1.0 / 3.0),
-                gate: [(0.3 * x).cos(), -0.5 * x],
+                origin: Some(SampleOrigin {
+                    step: (i % 7) as i64,
+                    quad: &quad,
+                    gate: &[(0.3 * x).cos(), -0.5 * x],
+                }),
+            });
+        }
+        d
+    }
+
+    /// `n` rows of two gates ahead (every third row with one gate and a padding label), 5 per
+    /// episode, with or without their origin.
+    fn two_ahead(n: usize, origin: bool) -> Dataset {
+        let mut d = Dataset::new(2);
+        for i in 0..n {
+            let x = i as f64;
+            let obs: Vec<f64> = (0..18)
+                .map(|j| (0.2 * x - j as f64).cos() as f32 as f64)
+                .collect();
+            let quad = [x; 10];
+            let gate = [0.1 * x, -0.1, if i % 3 == 0 { 0.0 } else { x }, 0.0];
+            d.push(Sample {
+                obs: &obs,
+                t_tra: &[0.5 + 0.01 * x, 4.0],
+                gates: if i % 3 == 0 { 1 } else { 2 },
+                episode: (i / 5) as i64,
+                origin: origin.then_some(SampleOrigin {
+                    step: (i % 5) as i64,
+                    quad: &quad,
+                    gate: &gate,
+                }),
             });
         }
         d
@@ -385,25 +615,18 @@ pub(crate) mod tests {
         out
     }
 
-    /// The six valid entries of `d`, as (name, npy bytes).
+    /// The seven valid entries of `d` (one gate ahead, with its origin), as (name, npy bytes).
     fn entries(d: &Dataset) -> Vec<(&'static str, Vec<u8>)> {
         let n = d.len() as u64;
+        let o = d.origin.as_ref().unwrap();
         vec![
-            (
-                "obs",
-                npy(&[n, 9], d.obs.iter().flatten().copied().collect()),
-            ),
-            ("t_tra", npy(&[n], d.t_tra.clone())),
+            ("obs", npy(&[n, 9], d.obs.clone())),
+            ("t_tra", npy(&[n, 1], d.t_tra.clone())),
+            ("gates", npy(&[n], d.gates.clone())),
             ("episode", npy(&[n], d.episode.clone())),
-            ("step", npy(&[n], d.step.clone())),
-            (
-                "quad",
-                npy(&[n, 10], d.quad.iter().flatten().copied().collect()),
-            ),
-            (
-                "gate",
-                npy(&[n, 2], d.gate.iter().flatten().copied().collect()),
-            ),
+            ("step", npy(&[n], o.step.clone())),
+            ("quad", npy(&[n, 10], o.quad.clone())),
+            ("gate", npy(&[n, 2], o.gate.clone())),
         ]
     }
 
@@ -445,13 +668,20 @@ pub(crate) mod tests {
         let first = fs::read(&path).unwrap();
         d.write_npz(&path).unwrap();
         assert_eq!(fs::read(&path).unwrap(), first);
-        // An empty dataset is a valid file too.
-        Dataset::new().write_npz(&dir.join("empty.npz")).unwrap();
+        // An empty dataset is a valid file too, and so are two gates ahead, with or without
+        // the rows' origin.
+        Dataset::new(1).write_npz(&dir.join("empty.npz")).unwrap();
         assert!(Dataset::read_npz(&dir.join("empty.npz"))
             .unwrap()
             .is_empty());
+        for origin in [true, false] {
+            let d = two_ahead(12, origin);
+            assert_eq!(d.origin.is_some(), origin);
+            d.write_npz(&dir.join("two.npz")).unwrap();
+            assert_eq!(Dataset::read_npz(&dir.join("two.npz")).unwrap(), d);
+        }
         // Only the written files: no temporaries left behind.
-        assert_eq!(fs::read_dir(&dir).unwrap().count(), 2);
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 3);
         let _ = fs::remove_dir_all(&dir);
     }
 
@@ -466,19 +696,23 @@ pub(crate) mod tests {
     fn reads_files_written_by_numpy() {
         // np.savez(obs=float32 (3, 9), t_tra=[0.5, 1.25, 4], episode=[0, 0, 1], step=[0, 1, 0],
         //          quad=arange(30).reshape(3, 10) / 7, gate=..., extra=array(["ignored"]))
+        // The single gate's format of earlier versions: t_tra of shape [n], no `gates`; it
+        // reads as one gate ahead with every label a gate's.
         let d = Dataset::read_npz(&fixture("numpy_small.npz")).unwrap();
-        assert_eq!(d.len(), 3);
+        assert_eq!((d.len(), d.outputs), (3, 1));
         assert_eq!(d.t_tra, vec![0.5, 1.25, 4.0]);
+        assert_eq!(d.gates, vec![1, 1, 1]);
         assert_eq!(d.episode, vec![0, 0, 1]);
-        assert_eq!(d.step, vec![0, 1, 0]);
-        assert_eq!(d.obs[0][0], 0.1257302165031433f64 as f32);
-        assert_eq!(d.obs[2][8], -0.7434992790222168f64 as f32);
+        let o = d.origin.as_ref().unwrap();
+        assert_eq!(o.step, vec![0, 1, 0]);
+        assert_eq!(d.obs[0], 0.1257302165031433f64 as f32);
+        assert_eq!(d.obs_row(2)[8], -0.7434992790222168f64 as f32);
         for i in 0..3 {
             for j in 0..10 {
-                assert_eq!(d.quad[i][j], (i * 10 + j) as f64 / 7.0);
+                assert_eq!(o.quad[i * 10 + j], (i * 10 + j) as f64 / 7.0);
             }
         }
-        assert_eq!(d.gate, vec![[0.1, -0.2], [1.5, 0.0], [-2.5, 0.3]]);
+        assert_eq!(o.gate, vec![0.1, -0.2, 1.5, 0.0, -2.5, 0.3]);
         // np.savez_compressed: a clear refusal.
         let e = Dataset::read_npz(&fixture("numpy_compressed.npz")).unwrap_err();
         assert!(e.to_string().contains("np.savez_compressed"), "{e}");
@@ -491,16 +725,75 @@ pub(crate) mod tests {
         );
     }
 
+    /// The track format of earlier versions: `t_tra` [n, m], `gates`, `episode`, no origin.
     #[test]
-    fn push_extend_get() {
+    fn reads_the_track_files_of_earlier_versions() {
+        let dir = scratch_dir("ds-track-old");
+        let path = dir.join("track-mg2-seed0.npz");
+        let d = two_ahead(10, false);
+        let entries = [
+            ("obs", npy(&[10, 18], d.obs.clone())),
+            ("t_tra", npy(&[10, 2], d.t_tra.clone())),
+            ("gates", npy(&[10], d.gates.clone())),
+            ("episode", npy(&[10], d.episode.clone())),
+        ];
+        fs::write(&path, npz_with(&entries)).unwrap();
+        assert_eq!(Dataset::read_npz(&path).unwrap(), d);
+        // With two gates ahead, `gates` is needed: padding cannot be told from labels.
+        fs::write(&path, npz_with(&[&entries[..2], &entries[3..]].concat())).unwrap();
+        let e = Dataset::read_npz(&path).unwrap_err().to_string();
+        assert!(e.contains("member `gates` (gates.npy) is missing"), "{e}");
+        // A gate count beyond the labels.
+        let mut bad = entries.clone();
+        bad[2].1 = npy(&[10], vec![1i64, 2, 3, 1, 1, 1, 1, 1, 1, 1]);
+        fs::write(&path, npz_with(&bad)).unwrap();
+        let e = Dataset::read_npz(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("track-mg2-seed0.npz: member `gates`: value 3 at row 2: expected 1..=2"),
+            "{e}"
+        );
+        // Only part of the origin.
+        let mut part = entries.to_vec();
+        part.push(("step", npy(&[10], vec![0i64; 10])));
+        fs::write(&path, npz_with(&part)).unwrap();
+        let e = Dataset::read_npz(&path).unwrap_err().to_string();
+        assert!(e.contains("member `quad` (quad.npy) is missing"), "{e}");
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn push_and_extend_keep_the_origin_while_every_row_has_it() {
         let a = sample_data(5, 0);
         let b = sample_data(3, 10);
         let mut c = a.clone();
         c.extend(&b);
         assert_eq!(c.len(), 8);
-        assert_eq!(c.get(5), b.get(0));
-        assert_eq!(c.get(8), None);
-        assert!(!c.is_empty() && Dataset::with_capacity(4).is_empty());
+        assert_eq!(c.obs_row(5), b.obs_row(0));
+        assert_eq!(c.t_tra_row(7), b.t_tra_row(2));
+        assert_eq!(
+            c.origin.as_ref().unwrap().step[5..],
+            b.origin.unwrap().step[..]
+        );
+        assert!(!c.is_empty() && Dataset::new(1).is_empty());
+        c.push(Sample {
+            obs: &[0.0; 9],
+            t_tra: &[1.0],
+            gates: 1,
+            episode: 9,
+            origin: None,
+        });
+        assert!(c.origin.is_none() && c.check().is_ok());
+        let mut d = two_ahead(4, true);
+        d.extend(&two_ahead(3, false));
+        assert!(d.origin.is_none() && d.check().is_ok());
+        // Episode order keeps each episode's rows and their origin in order.
+        let mut shards = two_ahead(10, true).in_episode_order();
+        assert_eq!(shards, two_ahead(10, true));
+        shards.episode.reverse();
+        let sorted = shards.in_episode_order();
+        assert_eq!(sorted.episode, vec![0, 0, 0, 0, 0, 1, 1, 1, 1, 1]);
+        assert_eq!(sorted.obs_row(0), shards.obs_row(5));
+        assert_eq!(sorted.origin.unwrap().step[0], 0);
     }
 
     #[test]
@@ -518,6 +811,17 @@ pub(crate) mod tests {
         let mut expected = a.clone();
         expected.extend(&b);
         assert_eq!(all, expected);
+        // Files of another number of gates ahead: named, with the first file's.
+        two_ahead(5, true)
+            .write_npz(&dir.join("run_c.npz"))
+            .unwrap();
+        let err = Dataset::read_dir(&dir).unwrap_err().to_string();
+        assert!(
+            err.contains(
+                "run_c.npz: member `t_tra`: has 2 columns (gates ahead), expected 1 as in"
+            ) && err.contains("run_a.NPZ"),
+            "{err}"
+        );
         // A bad file is named.
         fs::write(dir.join("run_c.npz"), b"garbage").unwrap();
         let err = Dataset::read_dir(&dir).unwrap_err().to_string();
@@ -553,6 +857,26 @@ pub(crate) mod tests {
         let _ = fs::remove_dir_all(&dir);
     }
 
+    /// `entries` with member `name` replaced by `bytes`.
+    fn with(
+        mut entries: Vec<(&'static str, Vec<u8>)>,
+        name: &str,
+        bytes: Vec<u8>,
+    ) -> Vec<(&'static str, Vec<u8>)> {
+        let k = entries.iter().position(|(n, _)| *n == name).unwrap();
+        entries[k].1 = bytes;
+        entries
+    }
+
+    /// `entries` without member `name`.
+    fn without(
+        mut entries: Vec<(&'static str, Vec<u8>)>,
+        name: &str,
+    ) -> Vec<(&'static str, Vec<u8>)> {
+        entries.retain(|(n, _)| *n != name);
+        entries
+    }
+
     #[test]
     fn wrong_dtype_shape_or_length_names_the_array() {
         let dir = scratch_dir("ds-dtype");
@@ -565,48 +889,74 @@ pub(crate) mod tests {
             assert!(err.contains(&format!("`{array}`")), "{err}");
             assert!(err.contains(what), "{err}");
         };
+        let e = || entries(&d);
         // obs as float64.
-        let mut e = entries(&d);
-        e[0].1 = npy(
-            &[10, 9],
-            d.obs.iter().flatten().map(|&v| v as f64).collect(),
-        );
-        check(e, "obs", "'<f8', expected float32");
+        let obs64 = npy(&[10, 9], d.obs.iter().map(|&v| v as f64).collect());
+        check(with(e(), "obs", obs64), "obs", "'<f8', expected float32");
         // episode as int32.
-        let mut e = entries(&d);
-        e[2].1 = npy(&[10], d.episode.iter().map(|&v| v as i32).collect());
-        check(e, "episode", "expected int64");
+        let ep32 = npy(&[10], d.episode.iter().map(|&v| v as i32).collect());
+        check(with(e(), "episode", ep32), "episode", "expected int64");
+        // gates as float.
+        let gates = npy(&[10], vec![1.0f32; 10]);
+        check(with(e(), "gates", gates), "gates", "expected int64");
         // quad with 9 columns.
-        let mut e = entries(&d);
-        e[4].1 = npy(&[10, 9], vec![0.0f64; 90]);
-        check(e, "quad", "shape is [10, 9], expected [n, 10]");
-        // t_tra as a column vector.
-        let mut e = entries(&d);
-        e[1].1 = npy(&[10, 1], d.t_tra.clone());
-        check(e, "t_tra", "expected [n]");
-        // gate with fewer rows.
-        let mut e = entries(&d);
-        e[5].1 = npy(&[9, 2], vec![0.0f64; 18]);
-        check(e, "gate", "has 9 rows but `obs` has 10");
+        let quad = npy(&[10, 9], vec![0.0f64; 90]);
+        check(
+            with(e(), "quad", quad),
+            "quad",
+            "shape is [10, 9], expected [n, 10]",
+        );
+        // Three gates ahead in the labels, one in the observations.
+        let t3 = npy(&[10, 3], vec![1.0f32; 30]);
+        check(
+            with(e(), "t_tra", t3),
+            "obs",
+            "shape is [10, 9], expected [n, 27]",
+        );
+        // Labels in three dimensions, or of more gates ahead than a track can have.
+        let t3d = npy(&[10, 1, 1], d.t_tra.clone());
+        check(
+            with(e(), "t_tra", t3d),
+            "t_tra",
+            "shape is [10, 1, 1], expected [n, m]",
+        );
+        let t9 = npy(&[10, 9], vec![1.0f32; 90]);
+        check(
+            with(e(), "t_tra", t9),
+            "t_tra",
+            "expected [n, m] with 1 <= m <= 4",
+        );
+        // gate of another number of gates ahead, and with fewer rows.
+        let gate4 = npy(&[10, 4], vec![0.0f64; 40]);
+        check(
+            with(e(), "gate", gate4),
+            "gate",
+            "shape is [10, 4], expected [n, 2]",
+        );
+        let gate9 = npy(&[9, 2], vec![0.0f64; 18]);
+        check(
+            with(e(), "gate", gate9),
+            "gate",
+            "has 9 rows but `obs` has 10",
+        );
         // A missing array.
-        let mut e = entries(&d);
-        e.remove(3);
-        check(e, "step", "missing");
+        check(without(e(), "step"), "step", "missing");
+        check(without(e(), "episode"), "episode", "missing");
         // A non-finite label.
-        let mut e = entries(&d);
         let mut t = d.t_tra.clone();
         t[4] = f32::NAN;
-        e[1].1 = npy(&[10], t);
-        check(e, "t_tra", "row 4 is not finite");
+        check(
+            with(e(), "t_tra", npy(&[10, 1], t)),
+            "t_tra",
+            "row 4 is not finite",
+        );
         // A header claiming more data than there is.
-        let mut e = entries(&d);
-        e[3].1 = replace_bytes(&e[3].1, "(10, )", "(99, )");
-        check(e, "step", "truncated");
+        let step = replace_bytes(&e()[4].1, "(10, )", "(99, )");
+        check(with(e(), "step", step), "step", "truncated");
         // An absurd shape: no overflow, no allocation.
-        let mut e = entries(&d);
-        e[0].1 = npy_header("<f4", false, "(9999999999999999999, 9)");
-        e[0].1.extend([0u8; 360]);
-        check(e, "obs", "needs too many bytes");
+        let mut obs = npy_header("<f4", false, "(9999999999999999999, 9)");
+        obs.extend([0u8; 360]);
+        check(with(e(), "obs", obs), "obs", "needs too many bytes");
         let _ = fs::remove_dir_all(&dir);
     }
 
@@ -622,14 +972,16 @@ pub(crate) mod tests {
         // Not a zip at all (say, a .npy or a text file).
         let e = read_err(b"\x93NUMPY\x01\x00 not an archive");
         assert!(
-            e.starts_with(&format!("{p}: not an .npz archive (numpy's savez format: a zip of the .npy arrays obs, t_tra, episode, step, quad, gate)")),
+            e.starts_with(&format!("{p}: not an .npz archive (numpy's savez format: a zip of the .npy arrays obs, t_tra, gates, episode, step, quad, gate)")),
             "{e}"
         );
         let d = sample_data(12, 0);
         // Wrong shape, with the dtype expected.
-        let mut e = entries(&d);
-        e[0].1 = npy(&[12, 8], vec![0f32; 96]);
-        let e = read_err(&npz_with(&e));
+        let e = read_err(&npz_with(&with(
+            entries(&d),
+            "obs",
+            npy(&[12, 8], vec![0f32; 96]),
+        )));
         assert!(
             e.starts_with(&format!(
                 "{p}: member `obs`: shape is [12, 8], expected [n, 9] (float32)"
@@ -637,9 +989,11 @@ pub(crate) mod tests {
             "{e}"
         );
         // Wrong dtype, with the numpy fix.
-        let mut e = entries(&d);
-        e[5].1 = npy(&[12, 2], vec![0f32; 24]);
-        let e = read_err(&npz_with(&e));
+        let e = read_err(&npz_with(&with(
+            entries(&d),
+            "gate",
+            npy(&[12, 2], vec![0f32; 24]),
+        )));
         assert_eq!(
             e,
             format!(
@@ -648,20 +1002,27 @@ pub(crate) mod tests {
             )
         );
         // A missing member: what a dataset holds.
-        let mut e = entries(&d);
-        e.remove(1);
-        let e = read_err(&npz_with(&e));
+        let e = read_err(&npz_with(&without(entries(&d), "t_tra")));
         assert!(
-            e.starts_with(&format!("{p}: member `t_tra` (t_tra.npy) is missing; a dataset holds obs, t_tra, episode, step, quad and gate")),
+            e.starts_with(&format!("{p}: member `t_tra` (t_tra.npy) is missing; a dataset holds obs, t_tra, gates (may be left out with one gate ahead) and episode, and step, quad and gate together or not at all")),
             "{e}"
         );
         // A member that is not a .npy.
-        let mut e = entries(&d);
-        e[2].1 = b"episode numbers".to_vec();
-        let e = read_err(&npz_with(&e));
+        let e = read_err(&npz_with(&with(
+            entries(&d),
+            "episode",
+            b"episode numbers".to_vec(),
+        )));
         assert!(
             e.starts_with(&format!(
                 "{p}: member `episode`: not a .npy array (numpy's format)"
+            )),
+            "{e}"
+        );
+        let e = read_err(&npz_with(&with(entries(&d), "t_tra", b"labels".to_vec())));
+        assert!(
+            e.starts_with(&format!(
+                "{p}: member `t_tra`: not a .npy array (numpy's format)"
             )),
             "{e}"
         );
@@ -673,14 +1034,31 @@ pub(crate) mod tests {
         let dir = scratch_dir("ds-write");
         let path = dir.join("w.npz");
         let mut d = sample_data(5, 0);
-        d.step.pop();
+        d.origin.as_mut().unwrap().step.pop();
         let err = d.write_npz(&path).unwrap_err().to_string();
-        assert!(err.contains("`step`") && err.contains("4 rows"), "{err}");
+        assert!(
+            err.contains("`step`") && err.contains("has 4 values, expected 5 rows of 1"),
+            "{err}"
+        );
         let mut d = sample_data(5, 0);
-        d.quad[2][7] = f64::INFINITY;
+        d.origin.as_mut().unwrap().quad[2 * 10 + 7] = f64::INFINITY;
         let err = d.write_npz(&path).unwrap_err().to_string();
         assert!(
             err.contains("`quad`") && err.contains("row 2, column 7"),
+            "{err}"
+        );
+        let mut d = two_ahead(6, false);
+        d.gates[3] = 0;
+        let err = d.write_npz(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("`gates`: value 0 at row 3: expected 1..=2"),
+            "{err}"
+        );
+        let mut d = two_ahead(6, false);
+        d.obs.pop();
+        let err = d.write_npz(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("`obs`: has 107 values, expected 6 rows of 18"),
             "{err}"
         );
         assert!(!path.exists());
@@ -812,21 +1190,21 @@ pub(crate) mod tests {
 
     #[test]
     fn fortran_order_and_big_endian_are_read_correctly() {
-        // Hand-made .npy bodies: quad in Fortran order, t_tra big-endian.
+        // Hand-made .npy bodies: quad in Fortran order, t_tra big-endian (and of shape [n], the
+        // single gate's earlier files).
         let d = sample_data(3, 0);
-        let mut e = entries(&d);
         let mut quad = npy_header("<f8", true, "(3, 10)");
+        let q = &d.origin.as_ref().unwrap().quad;
         for j in 0..10 {
             for i in 0..3 {
-                quad.extend(d.quad[i][j].to_le_bytes());
+                quad.extend(q[i * 10 + j].to_le_bytes());
             }
         }
-        e[4].1 = quad;
         let mut t = npy_header(">f4", false, "(3,)");
         for v in &d.t_tra {
             t.extend(v.to_be_bytes());
         }
-        e[1].1 = t;
+        let e = with(with(entries(&d), "quad", quad), "t_tra", t);
         let dir = scratch_dir("ds-fortran");
         let path = dir.join("f.npz");
         fs::write(&path, npz_with(&e)).unwrap();

@@ -2,17 +2,17 @@
 //! the MLP `9·m → 32 → 32 → m` with ReLU for `m` gates ahead (`m = 1`: the single gate's
 //! `9 → 32 → 32 → 1`), and its forward pass are here; its files (save, load) are in
 //! [`policy_file`](super::policy_file); it is trained by Adam on the mean squared error
-//! (docs/problem.md §6) in [`training`](super::training) (the single gate's
-//! [`Dataset`](super::Dataset), with the settings and records re-exported here) or
-//! [`track`](super::track) (a track's, with `m` labels per row).
+//! (docs/problem.md §6) in [`training`](super::training), on a [`Dataset`](super::Dataset) of
+//! `m` labels per row (the settings and records re-exported here).
 //!
-//! # Training the single gate's network ([`train`](super::training::train), in [`training`](super::training))
+//! # Training the network ([`train`](super::training::train), in [`training`](super::training))
 //! - **Split**: a seeded permutation of the samples; the first `round(f·n)` (at least one) are
 //!   the validation set, the rest the training set. The split is by sample, like the reference
 //!   code: consecutive steps of one episode are similar, so validation error measured this way
 //!   is somewhat optimistic.
 //! - **Normalisation**: inputs by the training split's per-feature mean and standard deviation
-//!   (population, floored at [`STD_FLOOR`]); the label likewise. The network learns
+//!   (population, floored at [`STD_FLOOR`]); each label likewise, over the rows where it is
+//!   a gate's (padding labels are left out of the normalisation, the loss and the errors). The network learns
 //!   `(t_tra − output_mean) / output_std` from `(o − input_mean) / input_std`; the four vectors
 //!   are saved with the weights and applied by [`MlpPolicy::predict`].
 //! - **Network**: three `candle_nn::Linear` layers whose variables live in a `candle_nn::VarMap`
@@ -238,7 +238,7 @@ impl MlpPolicy {
         }
     }
 
-    /// The record of [`train_track`](super::track::train_track) when it produced this policy,
+    /// The per-gate record of [`train`](super::training::train) when it produced this policy,
     /// or when the file holds one.
     pub fn track_record(&self) -> Option<&TrackTrainRecord> {
         match &self.training {

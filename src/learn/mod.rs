@@ -1,16 +1,17 @@
 //! Algorithm 2 of Song & Scaramuzza 2020: the deep high-level policy.
 //!
-//! A small multilayer perceptron maps the 9-D observation `o = s_quad − s_gate` (docs/problem.md §4) to the
-//! MPC's traversal time `t_tra` (docs/problem.md §6). This module holds
+//! A small multilayer perceptron maps the observation of the `m` gates ahead (9 values each,
+//! `o = s_quad − s_gate`, docs/problem.md §4) to the MPC's traversal time of each (docs/problem.md
+//! §6); the single gate is the track of one gate, `m = 1`. This module holds
 //!
-//! - [`Dataset`]: the `(o, t_tra*)` samples that data collection records, with the state they came
-//!   from, stored as a numpy-readable `.npz` ([`Dataset::write_npz`], [`Dataset::read_npz`],
-//!   [`Dataset::read_dir`]);
-//! - [`train`]: the MLP 9 → 32 → 32 → 1 (ReLU) fitted by Adam on the mean squared error, with
-//!   candle, deterministic given [`TrainSettings::seed`];
-//! - [`track`]: Algorithm 2 on a track, `m` gates ahead ([`track::train_track`]: 9·m → 32 → 32
-//!   → m on a [`track::TrackDataset`]);
-//! - [`MlpPolicy`], what both trainers return: the network of any `m` with its input/output
+//! - [`Dataset`]: the `(o, t_tra*)` samples that data collection records, `m` gates ahead, with
+//!   the state they came from, stored as a numpy-readable `.npz` ([`Dataset::write_npz`],
+//!   [`Dataset::read_npz`], [`Dataset::read_dir`]);
+//! - [`train`]: the MLP `9·m → 32 → 32 → m` (ReLU) fitted by Adam on the mean squared error
+//!   over the labels of gates (padding left out), with candle, deterministic given
+//!   [`TrainSettings::seed`];
+//! - [`track`]: the observation of a track's gates ahead;
+//! - [`MlpPolicy`], what training returns: the network of any `m` with its input/output
 //!   normalisation, the track it was trained for and its training record, saved as safetensors
 //!   in the layout of PyTorch's `nn.Sequential(nn.Linear(9·m, 32), nn.ReLU(), nn.Linear(32, 32),
 //!   nn.ReLU(), nn.Linear(32, m))` ([`policy_file`]; the single gate's with a JSON record
@@ -28,7 +29,7 @@ pub mod save;
 pub mod track;
 pub mod training;
 
-pub use dataset::{Dataset, DatasetError, Sample};
+pub use dataset::{Dataset, DatasetError, Origin, Sample, SampleOrigin};
 pub use mlp::{sidecar_path, MlpPolicy, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK};
 pub use record::{EpochReport, LearnError, TrainRecord, TrainSettings, Training, TrainingInfo};
 pub use training::{train, TrainResult};

@@ -222,14 +222,16 @@ pub struct TrainingInfo {
 /// How a policy was trained, as its files record it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Training {
-    /// By [`train`](super::train) on the single gate's [`Dataset`](super::Dataset):
+    /// By [`train`](super::train) of the single gate's network (track `single`, one gate
+    /// ahead, no mirror images):
     /// settings and record, saved in the JSON beside the weights.
     Gate(TrainingInfo),
-    /// By [`train_track`](super::track::train_track): the record, saved in the file's metadata.
+    /// By [`train`](super::train) on any other network (another track, more gates ahead, or
+    /// mirror images): the per-gate record, saved in the file's metadata.
     Track(TrackTrainRecord),
 }
 
-/// The training of a track policy by [`train_track`](super::track::train_track) (kept in the policy file's metadata).
+/// The training of a track policy by [`train`](super::train) (kept in the policy file's metadata).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrackTrainRecord {
     /// Rows trained on (their mirror images included).

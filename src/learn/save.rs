@@ -41,7 +41,7 @@ impl MlpPolicy {
     }
 
     /// Whether [`MlpPolicy::save`] writes the single gate's form (weights + JSON beside them):
-    /// the single gate's network, unless [`train_track`](super::track::train_track) trained it.
+    /// the single gate's network, unless it holds a track's training record.
     fn is_single_gate_file(&self) -> bool {
         self.track == SINGLE_TRACK
             && self.outputs() == 1
@@ -91,7 +91,7 @@ impl MlpPolicy {
 
     /// Saves the policy to `path` (safetensors, PyTorch layout; see the [module](self) docs),
     /// atomically. The single gate's network (unless
-    /// [`train_track`](super::track::train_track) trained it) gets its JSON record beside it,
+    /// it holds a track's training record) gets its JSON record beside it,
     /// at [`sidecar_path`]`(path)` (the JSON renamed into place first, the weights last); any
     /// other names its track and holds its record in the file's metadata. A path ending in
     /// `.json` is refused.

@@ -1,11 +1,13 @@
-//! Training the single gate's policy network (see the [`mlp`](super::mlp) module's docs for the
-//! procedure): its settings and records ([`TrainSettings`], [`TrainRecord`], [`Training`]), the
-//! split, the normalisation, the candle network and Adam, epoch by epoch.
+//! Training the policy network of `m` gates ahead (the single gate: m = 1; see the
+//! [`mlp`](super::mlp) module's docs for the procedure): the split, the normalisation, the
+//! candle network and Adam, epoch by epoch. A row's padding labels (a gate that does not exist,
+//! `Dataset::gates`) are left out of the loss, the normalisation and every reported error.
 
-use super::mlp::{MlpPolicy, HIDDEN_DIM, OBS_DIM, SINGLE_TRACK, STD_FLOOR};
+use super::mlp::{MlpPolicy, HIDDEN_DIM, SINGLE_TRACK, STD_FLOOR};
 use super::policy_file::PolicyTensors;
 use super::record::{
-    EpochReport, LearnError, SplitBy, TrainRecord, TrainSettings, Training, TrainingInfo,
+    EpochReport, LearnError, SplitBy, TrackTrainRecord, TrainRecord, TrainSettings, Training,
+    TrainingInfo,
 };
 use super::Dataset;
 use candle_core::{DType, Device, Module, Tensor, Var};
@@ -17,7 +19,7 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 /// Adam (β = 0.9, 0.999, ε = 1e-8) as PyTorch's defaults: candle's AdamW without weight decay.
-pub(super) fn adam(vars: Vec<Var>, learning_rate: f64) -> candle_core::Result<AdamW> {
+fn adam(vars: Vec<Var>, learning_rate: f64) -> candle_core::Result<AdamW> {
     let params = ParamsAdamW {
         lr: learning_rate,
         beta1: 0.9,
@@ -28,29 +30,52 @@ pub(super) fn adam(vars: Vec<Var>, learning_rate: f64) -> candle_core::Result<Ad
     AdamW::new(vars, params)
 }
 
+/// The mean and the (population) standard deviation of `values` (`None` when empty).
+fn mean_std(values: impl Iterator<Item = f64> + Clone) -> Option<(f64, f64)> {
+    let n = values.clone().count();
+    if n == 0 {
+        return None;
+    }
+    let mean = values.clone().sum::<f64>() / n as f64;
+    let var = values.map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
+    Some((mean, var.sqrt()))
+}
+
+/// The labels of output `j` in `rows` that belong to gates (padding left out).
+fn gate_labels<'a>(
+    data: &'a Dataset,
+    rows: &'a [usize],
+    j: usize,
+) -> impl Iterator<Item = f64> + Clone + 'a {
+    rows.iter()
+        .filter(move |&&r| data.is_gate(r, j))
+        .map(move |&r| data.t_tra_row(r)[j] as f64)
+}
+
 /// Per-feature normalisation of the training split.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Normalisation {
-    input_mean: [f32; OBS_DIM],
-    input_std: [f32; OBS_DIM],
-    output_mean: f32,
-    output_std: f32,
+    input_mean: Vec<f32>,
+    input_std: Vec<f32>,
+    output_mean: Vec<f32>,
+    output_std: Vec<f32>,
 }
 
 impl Normalisation {
+    /// Means and standard deviations (floored at [`STD_FLOOR`]) over `rows`; a label's over
+    /// the rows where it is a gate's (an output without any: 0 and 1).
     fn of(data: &Dataset, rows: &[usize]) -> Self {
-        let n = rows.len() as f64;
-        let mean_std = |value: &dyn Fn(usize) -> f64| {
-            let mean = rows.iter().map(|&r| value(r)).sum::<f64>() / n;
-            let var = rows.iter().map(|&r| (value(r) - mean).powi(2)).sum::<f64>() / n;
-            (mean as f32, var.sqrt().max(STD_FLOOR) as f32)
-        };
-        let mut input_mean = [0f32; OBS_DIM];
-        let mut input_std = [1f32; OBS_DIM];
-        for j in 0..OBS_DIM {
-            (input_mean[j], input_std[j]) = mean_std(&|r| data.obs[r][j] as f64);
-        }
-        let (output_mean, output_std) = mean_std(&|r| data.t_tra[r] as f64);
+        let n_in = data.inputs();
+        let floor = |(mean, std): (f64, f64)| (mean as f32, std.max(STD_FLOOR) as f32);
+        let (input_mean, input_std) = (0..n_in)
+            .map(|j| {
+                let column = rows.iter().map(move |&r| data.obs[r * n_in + j] as f64);
+                mean_std(column).map_or((0.0, 1.0), floor)
+            })
+            .unzip();
+        let (output_mean, output_std) = (0..data.outputs)
+            .map(|j| mean_std(gate_labels(data, rows, j)).map_or((0.0, 1.0), floor))
+            .unzip();
         Self {
             input_mean,
             input_std,
@@ -60,26 +85,35 @@ impl Normalisation {
     }
 }
 
-/// The layers of the file format: (tensor-name prefix, inputs, outputs), in file order.
-const LAYERS: [(&str, usize, usize); 3] = [
-    ("0", OBS_DIM, HIDDEN_DIM),
-    ("2", HIDDEN_DIM, HIDDEN_DIM),
-    ("4", HIDDEN_DIM, 1),
-];
+/// The layers of the file format for `n_in` inputs and `m` outputs: (tensor-name prefix,
+/// inputs, outputs), in file order.
+fn layers(n_in: usize, m: usize) -> [(&'static str, usize, usize); 3] {
+    [
+        ("0", n_in, HIDDEN_DIM),
+        ("2", HIDDEN_DIM, HIDDEN_DIM),
+        ("4", HIDDEN_DIM, m),
+    ]
+}
 
 /// The network for training: three `candle_nn::Linear` layers whose weights live in a
 /// `VarMap` under the file's tensor names (`0.weight`, `0.bias`, …; PyTorch layouts).
 struct Net {
     vars: VarMap,
+    shape: [(&'static str, usize, usize); 3],
     layers: [Linear; 3],
 }
 
 impl Net {
     /// PyTorch's default `nn.Linear` initialisation: weight and bias uniform in
     /// `(−1/√fan_in, 1/√fan_in)`, drawn in the order w1, b1, w2, b2, w3, b3 (row-major).
-    fn init(rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
+    fn init(
+        rng: &mut ChaCha8Rng,
+        n_in: usize,
+        m: usize,
+        device: &Device,
+    ) -> candle_core::Result<Self> {
         let mut values = Vec::new();
-        for (prefix, fan_in, fan_out) in LAYERS {
+        for (prefix, fan_in, fan_out) in layers(n_in, m) {
             let bound = 1.0 / (fan_in as f32).sqrt();
             let mut draw = |len: usize| -> Vec<f32> {
                 (0..len).map(|_| rng.random_range(-bound..bound)).collect()
@@ -88,14 +122,15 @@ impl Net {
             values.push((format!("{prefix}.weight"), vec![fan_out, fan_in], w));
             values.push((format!("{prefix}.bias"), vec![fan_out], b));
         }
-        Self::with_values(values, device)
+        Self::with_values(values, layers(n_in, m), device)
     }
 
     /// The network of a policy (for tests comparing the two forward passes).
     #[cfg(test)]
     fn from_policy(p: &MlpPolicy, device: &Device) -> candle_core::Result<Self> {
+        let shape = layers(p.inputs(), p.outputs());
         let mut values = Vec::new();
-        for ((prefix, fan_in, fan_out), (w, b)) in LAYERS.iter().zip(p.layers()) {
+        for ((prefix, fan_in, fan_out), (w, b)) in shape.iter().zip(p.layers()) {
             values.push((
                 format!("{prefix}.weight"),
                 vec![*fan_out, *fan_in],
@@ -103,13 +138,14 @@ impl Net {
             ));
             values.push((format!("{prefix}.bias"), vec![*fan_out], b.clone()));
         }
-        Self::with_values(values, device)
+        Self::with_values(values, shape, device)
     }
 
     /// Puts the (name, shape, values) tensors into a `VarMap`, then builds the layers from it
     /// with `candle_nn::linear`, which takes the variables already there.
     fn with_values(
         values: Vec<(String, Vec<usize>, Vec<f32>)>,
+        shape: [(&'static str, usize, usize); 3],
         device: &Device,
     ) -> candle_core::Result<Self> {
         let vars = VarMap::new();
@@ -121,12 +157,16 @@ impl Net {
         }
         let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
         let layer = |(prefix, fan_in, fan_out)| candle_nn::linear(fan_in, fan_out, vb.pp(prefix));
-        let layers = [layer(LAYERS[0])?, layer(LAYERS[1])?, layer(LAYERS[2])?];
-        Ok(Self { vars, layers })
+        let layers = [layer(shape[0])?, layer(shape[1])?, layer(shape[2])?];
+        Ok(Self {
+            vars,
+            shape,
+            layers,
+        })
     }
 
-    /// Normalised output `\[B, 1\]` of normalised inputs `\[B, 9\]`: `y = x Wᵀ + b` per layer
-    /// (`Linear::forward`), ReLU between layers.
+    /// Normalised outputs `\[B, m\]` of normalised inputs `\[B, 9·m\]`: `y = x Wᵀ + b` per
+    /// layer (`Linear::forward`), ReLU between layers.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let [l0, l2, l4] = &self.layers;
         let h = l0.forward(x)?.relu()?;
@@ -134,8 +174,8 @@ impl Net {
         l4.forward(&h)
     }
 
-    /// The current weights with the given normalisation.
-    fn policy(&self, norm: &Normalisation) -> Result<MlpPolicy, LearnError> {
+    /// The current weights with the given normalisation, for `track`.
+    fn policy(&self, norm: &Normalisation, track: &str) -> Result<MlpPolicy, LearnError> {
         let mut weights = HashMap::new();
         for (name, var) in self.vars.data().lock().expect("VarMap lock").iter() {
             weights.insert(name.clone(), var.flatten_all()?.to_vec1::<f32>()?);
@@ -148,35 +188,99 @@ impl Net {
             )
         };
         let t = PolicyTensors {
-            layers: LAYERS.iter().map(|(prefix, _, _)| layer(prefix)).collect(),
-            input_mean: norm.input_mean.to_vec(),
-            input_std: norm.input_std.to_vec(),
-            output_mean: vec![norm.output_mean],
-            output_std: vec![norm.output_std],
+            layers: self
+                .shape
+                .iter()
+                .map(|(prefix, _, _)| layer(prefix))
+                .collect(),
+            input_mean: norm.input_mean.clone(),
+            input_std: norm.input_std.clone(),
+            output_mean: norm.output_mean.clone(),
+            output_std: norm.output_std.clone(),
             metadata: Default::default(),
         };
-        MlpPolicy::from_tensors(t, SINGLE_TRACK).map_err(|e| {
+        MlpPolicy::from_tensors(t, track).map_err(|e| {
             let name = e.tensor.unwrap_or_default();
             LearnError::Data(format!("network tensor `{name}`: {}", e.message))
         })
     }
 }
 
-/// The single gate's prediction for a dataset's observation (f32, as in training).
-fn predict(policy: &MlpPolicy, obs: &[f32; OBS_DIM]) -> f32 {
-    let mut y = [0f32];
-    policy.predict_f32(obs, &mut y);
-    y[0]
+/// The squared errors of `policy` on `rows`, per output, over the labels of gates: the sums
+/// and the counts. Predictions in f32 from the f32 observations, as in training.
+fn squared_errors(policy: &MlpPolicy, data: &Dataset, rows: &[usize]) -> (Vec<f64>, Vec<usize>) {
+    let m = data.outputs;
+    let (mut se, mut count) = (vec![0f64; m], vec![0usize; m]);
+    let mut y = vec![0f32; m];
+    for &r in rows {
+        policy.predict_f32(data.obs_row(r), &mut y);
+        for (j, t) in data.t_tra_row(r).iter().enumerate() {
+            if data.is_gate(r, j) {
+                se[j] += (y[j] as f64 - *t as f64).powi(2);
+                count[j] += 1;
+            }
+        }
+    }
+    (se, count)
 }
 
-/// Trains the policy network on `data` (see the [module](self) docs for the procedure) and
-/// returns the epoch with the lowest validation loss. `on_epoch` is called after every epoch.
+/// The mean squared error per output (0 for an output without a gate's label in `rows`).
+fn mse_per_output(policy: &MlpPolicy, data: &Dataset, rows: &[usize]) -> Vec<f64> {
+    let (se, count) = squared_errors(policy, data, rows);
+    se.iter()
+        .zip(&count)
+        .map(|(s, &c)| if c > 0 { s / c as f64 } else { 0.0 })
+        .collect()
+}
+
+/// The root mean squared error over every gate's label of `rows` with a label below `below`.
+fn pooled_rmse(policy: &MlpPolicy, data: &Dataset, rows: &[usize], below: f32) -> f64 {
+    let (mut se, mut count) = (0f64, 0usize);
+    let mut y = vec![0f32; data.outputs];
+    for &r in rows {
+        policy.predict_f32(data.obs_row(r), &mut y);
+        for (j, &t) in data.t_tra_row(r).iter().enumerate() {
+            if data.is_gate(r, j) && t < below {
+                se += (y[j] as f64 - t as f64).powi(2);
+                count += 1;
+            }
+        }
+    }
+    (se / count as f64).sqrt()
+}
+
+/// Every gate's label of `rows` (row by row), below `below`.
+fn pooled_labels<'a>(
+    data: &'a Dataset,
+    rows: &'a [usize],
+    below: f32,
+) -> impl Iterator<Item = f64> + Clone + 'a {
+    rows.iter().flat_map(move |&r| {
+        data.t_tra_row(r)
+            .iter()
+            .enumerate()
+            .filter(move |&(j, &t)| data.is_gate(r, j) && t < below)
+            .map(|(_, &t)| t as f64)
+    })
+}
+
+/// Trains the policy network for `track` on `data` (see the [module](self) docs for the
+/// procedure) and returns the epoch with the lowest validation loss. With `mirror` every
+/// sample's mirror image joins the data in its sample's episode before the split
+/// ([`Dataset::with_mirror_images`]; only for a track that is its own mirror image), so each
+/// split holds both. `on_epoch` is called after every epoch.
 ///
-/// Errors: invalid settings, fewer than 2 samples, inconsistent or non-finite data, a
-/// diverging loss.
+/// The policy holds its record: the single gate's network (track [`SINGLE_TRACK`], one gate
+/// ahead, no mirror images) the settings and [`TrainRecord`] its JSON file keeps
+/// ([`Training::Gate`]), any other the per-gate [`TrackTrainRecord`] ([`Training::Track`]).
+///
+/// Errors: invalid settings, fewer than 2 samples, inconsistent or non-finite data, too few
+/// episodes to split, a diverging loss.
 pub fn train(
     data: &Dataset,
+    track: &str,
     settings: &TrainSettings,
+    mirror: bool,
     mut on_epoch: impl FnMut(EpochReport),
 ) -> Result<TrainResult, LearnError> {
     settings.validate()?;
@@ -188,7 +292,20 @@ pub fn train(
             "{n} samples; need at least 2 (one to train on, one to validate)"
         )));
     }
-    check_data(data)?;
+    data.check()
+        .map_err(|(array, message)| LearnError::Data(format!("`{array}` {message}")))?;
+    // Each mirror image keeps its sample's episode, so it lands in the same split: no image
+    // of a held-out episode is trained on, and validation (which picks the epoch) has twice
+    // the rows.
+    let images = if mirror { n } else { 0 };
+    let with_images;
+    let data = if mirror {
+        with_images = data.with_mirror_images();
+        &with_images
+    } else {
+        data
+    };
+    let (n_in, m) = (data.inputs(), data.outputs);
 
     let rng = |stream: u64| {
         let mut r = ChaCha8Rng::seed_from_u64(settings.seed);
@@ -202,36 +319,45 @@ pub fn train(
     let (val_rows, test_rows, train_rows) = (&val_rows[..], &test_rows[..], &train_rows[..]);
     let norm = Normalisation::of(data, train_rows);
 
-    // Normalised training inputs and labels, and the raw validation set.
-    let mut x_train = Vec::with_capacity(train_rows.len() * OBS_DIM);
-    let mut y_train = Vec::with_capacity(train_rows.len());
+    // Normalised training inputs and labels, and which labels are gates' (the loss's mask).
+    let mut x_train = Vec::with_capacity(train_rows.len() * n_in);
+    let mut y_train = Vec::with_capacity(train_rows.len() * m);
+    let mut mask_train = Vec::with_capacity(train_rows.len() * m);
     for &r in train_rows {
-        for j in 0..OBS_DIM {
-            x_train.push((data.obs[r][j] - norm.input_mean[j]) / norm.input_std[j]);
+        for (j, &o) in data.obs_row(r).iter().enumerate() {
+            x_train.push((o - norm.input_mean[j]) / norm.input_std[j]);
         }
-        y_train.push((data.t_tra[r] - norm.output_mean) / norm.output_std);
+        for (j, &t) in data.t_tra_row(r).iter().enumerate() {
+            let gate = data.is_gate(r, j);
+            let y = (t - norm.output_mean[j]) / norm.output_std[j];
+            y_train.push(if gate { y } else { 0.0 });
+            mask_train.push(if gate { 1.0f32 } else { 0.0 });
+        }
     }
-    let val: Vec<([f32; OBS_DIM], f64)> = val_rows
-        .iter()
-        .map(|&r| (data.obs[r], data.t_tra[r] as f64))
-        .collect();
-    let val_mean = val.iter().map(|v| v.1).sum::<f64>() / val.len() as f64;
+    let labels_trained = mask_train.iter().filter(|&&v| v > 0.0).count();
     let validation_label_std =
-        (val.iter().map(|v| (v.1 - val_mean).powi(2)).sum::<f64>() / val.len() as f64).sqrt();
+        mean_std(pooled_labels(data, val_rows, f32::INFINITY)).map_or(f64::NAN, |(_, std)| std);
 
     let device = Device::Cpu;
-    let net = Net::init(&mut init_rng, &device)?;
+    let net = Net::init(&mut init_rng, n_in, m, &device)?;
     // In the map's order: Adam updates each variable on its own.
     let mut opt = adam(net.vars.all_vars(), settings.learning_rate)?;
 
-    let out_var = (norm.output_std as f64).powi(2);
+    // The training loss is in normalised units: back to s² with the labels' mean variance.
+    let out_var = norm
+        .output_std
+        .iter()
+        .map(|&s| (s as f64).powi(2))
+        .sum::<f64>()
+        / m as f64;
     let n_train = train_rows.len();
     let mut order: Vec<usize> = (0..n_train).collect();
-    let mut xb: Vec<f32> = Vec::with_capacity(settings.batch_size * OBS_DIM);
-    let mut yb: Vec<f32> = Vec::with_capacity(settings.batch_size);
+    let mut xb: Vec<f32> = Vec::with_capacity(settings.batch_size * n_in);
+    let mut yb: Vec<f32> = Vec::with_capacity(settings.batch_size * m);
+    let mut mb: Vec<f32> = Vec::with_capacity(settings.batch_size * m);
     let mut record = TrainRecord {
         n_train,
-        n_validation: val.len(),
+        n_validation: val_rows.len(),
         train_mse: Vec::with_capacity(settings.epochs),
         validation_mse: Vec::with_capacity(settings.epochs),
         best_epoch: 0,
@@ -251,31 +377,36 @@ pub fn train(
         for batch in order.chunks(settings.batch_size) {
             xb.clear();
             yb.clear();
+            mb.clear();
             for &k in batch {
-                xb.extend_from_slice(&x_train[k * OBS_DIM..(k + 1) * OBS_DIM]);
-                yb.push(y_train[k]);
+                xb.extend_from_slice(&x_train[k * n_in..(k + 1) * n_in]);
+                yb.extend_from_slice(&y_train[k * m..(k + 1) * m]);
+                mb.extend_from_slice(&mask_train[k * m..(k + 1) * m]);
             }
             let b = batch.len();
-            let x = Tensor::from_slice(&xb, (b, OBS_DIM), &device)?;
-            let y = Tensor::from_slice(&yb, (b, 1), &device)?;
-            let loss = net.forward(&x)?.sub(&y)?.sqr()?.mean_all()?;
+            let x = Tensor::from_slice(&xb, (b, n_in), &device)?;
+            let y = Tensor::from_slice(&yb, (b, m), &device)?;
+            // The mean over the batch's labels of gates (every row has its first gate); the
+            // mask only where the batch holds padding (elsewhere it would multiply by ones).
+            let labels = mb.iter().filter(|&&v| v > 0.0).count();
+            let mut squared = net.forward(&x)?.sub(&y)?.sqr()?;
+            if labels < b * m {
+                squared = squared.mul(&Tensor::from_slice(&mb, (b, m), &device)?)?;
+            }
+            let loss = squared.sum_all()?.affine(1.0 / labels as f64, 0.0)?;
             let value = loss.to_scalar::<f32>()? as f64;
             if !value.is_finite() {
                 return Err(LearnError::Diverged { epoch });
             }
-            sum += value * b as f64;
+            sum += value * labels as f64;
             opt.backward_step(&loss)?;
         }
-        let train_mse = sum / n_train as f64 * out_var;
-        let policy = net.policy(&norm).map_err(|e| match e {
+        let train_mse = sum / labels_trained as f64 * out_var;
+        let policy = net.policy(&norm, track).map_err(|e| match e {
             LearnError::Data(_) => LearnError::Diverged { epoch },
             e => e,
         })?;
-        let validation_mse = val
-            .iter()
-            .map(|(o, t)| (predict(&policy, o) as f64 - t).powi(2))
-            .sum::<f64>()
-            / val.len() as f64;
+        let validation_mse = mse_per_output(&policy, data, val_rows).iter().sum::<f64>() / m as f64;
         if !validation_mse.is_finite() {
             return Err(LearnError::Diverged { epoch });
         }
@@ -297,39 +428,40 @@ pub fn train(
         });
     }
     record.validation_rmse = record.best_validation_mse.sqrt();
-    let mut policy = best.expect("at least one epoch, and finite losses improve on infinity");
-    // The test split, with the kept epoch only.
-    let rmse = |rows: &[usize]| {
-        let se: f64 = rows
-            .iter()
-            .map(|&r| (predict(&policy, &data.obs[r]) as f64 - data.t_tra[r] as f64).powi(2))
-            .sum();
-        (se / rows.len() as f64).sqrt()
-    };
-    let top = test_rows
-        .iter()
-        .map(|&r| data.t_tra[r])
-        .fold(f32::NEG_INFINITY, f32::max);
-    let below: Vec<usize> = test_rows
-        .iter()
-        .copied()
-        .filter(|&r| data.t_tra[r] < top)
-        .collect();
+    let mut policy = best.ok_or(LearnError::Diverged { epoch: 0 })?;
+    // The test split, with the kept epoch only; "below the largest label": for the single
+    // gate, before the gate, where the label is not the constant 2T.
+    let top = pooled_labels(data, test_rows, f32::INFINITY).fold(f64::NEG_INFINITY, f64::max);
     record.n_test = test_rows.len();
-    record.test_rmse = rmse(test_rows);
-    record.test_rmse_below_max = rmse(&below);
-    let mean = below.iter().map(|&r| data.t_tra[r] as f64).sum::<f64>() / below.len() as f64;
-    record.test_label_std_below_max = (below
-        .iter()
-        .map(|&r| (data.t_tra[r] as f64 - mean).powi(2))
-        .sum::<f64>()
-        / below.len() as f64)
-        .sqrt();
+    record.test_rmse = pooled_rmse(&policy, data, test_rows, f32::INFINITY);
+    record.test_rmse_below_max = pooled_rmse(&policy, data, test_rows, top as f32);
+    record.test_label_std_below_max =
+        mean_std(pooled_labels(data, test_rows, top as f32)).map_or(f64::NAN, |(_, std)| std);
     record.seconds = start.elapsed().as_secs_f64();
-    policy.training = Some(Training::Gate(TrainingInfo {
-        settings: *settings,
-        record: record.clone(),
-    }));
+    policy.training = Some(if track == SINGLE_TRACK && m == 1 && images == 0 {
+        Training::Gate(TrainingInfo {
+            settings: *settings,
+            record: record.clone(),
+        })
+    } else {
+        Training::Track(TrackTrainRecord {
+            n_train,
+            mirror_images: images,
+            n_validation: val_rows.len(),
+            n_test: test_rows.len(),
+            train_mse: record.train_mse.clone(),
+            validation_mse: record.validation_mse.clone(),
+            best_epoch: record.best_epoch,
+            test_rmse: mse_per_output(&policy, data, test_rows)
+                .iter()
+                .map(|v| v.sqrt())
+                .collect(),
+            test_label_std: (0..m)
+                .map(|j| mean_std(gate_labels(data, test_rows, j)).map_or(0.0, |(_, std)| std))
+                .collect(),
+            seconds: record.seconds,
+        })
+    });
     Ok(TrainResult { policy, record })
 }
 
@@ -409,28 +541,6 @@ fn stop_candle_cpu_probe() {
     });
 }
 
-/// Consistent column lengths and finite inputs and labels.
-fn check_data(data: &Dataset) -> Result<(), LearnError> {
-    let n = data.len();
-    if data.t_tra.len() != n {
-        return Err(LearnError::Data(format!(
-            "`t_tra` has {} rows but `obs` has {n}",
-            data.t_tra.len()
-        )));
-    }
-    if let Some(r) = data
-        .obs
-        .iter()
-        .position(|o| o.iter().any(|v| !v.is_finite()))
-    {
-        return Err(LearnError::Data(format!("`obs` row {r} is not finite")));
-    }
-    if let Some(r) = data.t_tra.iter().position(|v| !v.is_finite()) {
-        return Err(LearnError::Data(format!("`t_tra` row {r} is not finite")));
-    }
-    Ok(())
-}
-
 /// The outcome of [`train`].
 #[derive(Debug, Clone)]
 pub struct TrainResult {
@@ -443,6 +553,7 @@ pub struct TrainResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learn::dataset::SampleOrigin;
     use crate::learn::mlp::*;
     use crate::learn::{scratch_dir, Sample};
     use std::fs;
@@ -452,19 +563,31 @@ mod tests {
     /// `n` samples of t = 1 + 0.3·o0 − 0.2·o1 with other features as distractors.
     fn synthetic(n: usize, seed: u64) -> Dataset {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut d = Dataset::with_capacity(n);
+        let mut d = Dataset::new(1);
         for i in 0..n {
             let obs: [f32; 9] = std::array::from_fn(|_| rng.random_range(-2.0f32..2.0));
             d.push(Sample {
-                obs,
-                t_tra: 1.0 + 0.3 * obs[0] - 0.2 * obs[1],
+                obs: &obs.map(|v| v as f64),
+                t_tra: &[(1.0 + 0.3 * obs[0] - 0.2 * obs[1]) as f64],
+                gates: 1,
                 episode: (i / 20) as i64,
-                step: (i % 20) as i64,
-                quad: [0.0; 10],
-                gate: [0.0; 2],
+                origin: Some(SampleOrigin {
+                    step: (i % 20) as i64,
+                    quad: &[0.0; 10],
+                    gate: &[0.0; 2],
+                }),
             });
         }
         d
+    }
+
+    /// The single gate's training (track `single`, no mirror images).
+    fn train_gate(
+        data: &Dataset,
+        settings: &TrainSettings,
+        on_epoch: impl FnMut(EpochReport),
+    ) -> Result<TrainResult, LearnError> {
+        train(data, SINGLE_TRACK, settings, false, on_epoch)
     }
 
     fn quick(epochs: usize, seed: u64) -> TrainSettings {
@@ -576,7 +699,7 @@ mod tests {
     fn learns_a_linear_function() {
         let data = synthetic(2000, 1);
         let mut reports = Vec::new();
-        let r = train(&data, &quick(200, 0), |e| reports.push(e)).unwrap();
+        let r = train_gate(&data, &quick(200, 0), |e| reports.push(e)).unwrap();
         assert_eq!(reports.len(), 200);
         assert_eq!(r.record.train_mse.len(), 200);
         assert_eq!(
@@ -614,9 +737,9 @@ mod tests {
     #[test]
     fn same_seed_same_weights() {
         let data = synthetic(500, 2);
-        let a = train(&data, &quick(5, 7), |_| {}).unwrap();
-        let b = train(&data, &quick(5, 7), |_| {}).unwrap();
-        let c = train(&data, &quick(5, 8), |_| {}).unwrap();
+        let a = train_gate(&data, &quick(5, 7), |_| {}).unwrap();
+        let b = train_gate(&data, &quick(5, 7), |_| {}).unwrap();
+        let c = train_gate(&data, &quick(5, 8), |_| {}).unwrap();
         let strip = |p: &MlpPolicy| MlpPolicy {
             training: None,
             ..p.clone()
@@ -629,25 +752,29 @@ mod tests {
 
     #[test]
     fn rejects_bad_data() {
-        let e = train(&synthetic(1, 0), &quick(1, 0), |_| {}).unwrap_err();
+        let e = train_gate(&synthetic(1, 0), &quick(1, 0), |_| {}).unwrap_err();
         assert!(e.to_string().contains("at least 2"), "{e}");
         let mut d = synthetic(10, 0);
-        d.obs[3][2] = f32::INFINITY;
-        let e = train(&d, &quick(1, 0), |_| {}).unwrap_err();
-        assert!(e.to_string().contains("`obs` row 3"), "{e}");
-        let e = train(&synthetic(10, 0), &quick(0, 0), |_| {}).unwrap_err();
+        d.obs[3 * 9 + 2] = f32::INFINITY;
+        let e = train_gate(&d, &quick(1, 0), |_| {}).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`obs` value inf at row 3, column 2 is not finite"),
+            "{e}"
+        );
+        let e = train_gate(&synthetic(10, 0), &quick(0, 0), |_| {}).unwrap_err();
         assert!(e.to_string().contains("`epochs`"), "{e}");
     }
 
     #[test]
     fn plain_forward_matches_candle_forward() {
         let data = synthetic(300, 3);
-        let r = train(&data, &quick(3, 1), |_| {}).unwrap();
+        let r = train_gate(&data, &quick(3, 1), |_| {}).unwrap();
         let p = &r.policy;
         let device = Device::Cpu;
         let net = Net::from_policy(p, &device).unwrap();
         let mut x = Vec::new();
-        for o in &data.obs {
+        for o in data.obs.chunks_exact(OBS_DIM) {
             for j in 0..OBS_DIM {
                 x.push((o[j] - p.input_mean[j]) / p.input_std[j]);
             }
@@ -661,9 +788,9 @@ mod tests {
             .to_vec1()
             .unwrap();
         let mut worst = 0f64;
-        for (o, y) in data.obs.iter().zip(&y) {
+        for (o, y) in data.obs.chunks_exact(OBS_DIM).zip(&y) {
             let candle = (p.output_mean[0] + p.output_std[0] * y) as f64;
-            let plain = p.predict(&o.map(|v| v as f64))[0];
+            let plain = p.predict(&o.iter().map(|&v| v as f64).collect::<Vec<_>>())[0];
             worst = worst.max((candle - plain).abs());
         }
         assert!(worst < 1e-5, "{worst}");
@@ -673,7 +800,7 @@ mod tests {
     fn save_load_round_trip() {
         let dir = scratch_dir("mlp-save");
         let data = synthetic(300, 4);
-        let r = train(&data, &quick(3, 2), |_| {}).unwrap();
+        let r = train_gate(&data, &quick(3, 2), |_| {}).unwrap();
         let path = dir.join("policy.safetensors");
         r.policy.save(&path).unwrap();
         // The same weights give the same bytes: the header's keys are sorted (the metadata map
@@ -697,8 +824,8 @@ mod tests {
             },
             loaded
         );
-        for o in data.obs.iter().take(50) {
-            let o = o.map(|v| v as f64);
+        for o in data.obs.chunks_exact(OBS_DIM).take(50) {
+            let o: Vec<f64> = o.iter().map(|&v| v as f64).collect();
             assert_eq!(
                 r.policy.predict(&o)[0].to_bits(),
                 loaded.predict(&o)[0].to_bits()
@@ -834,16 +961,18 @@ mod tests {
         };
         let dir = PathBuf::from(dir);
         let mut data = synthetic(20, 9);
-        data.quad[3][4] = -1.0 / 3.0;
-        data.gate[7] = [0.1, -0.2];
         data.episode[5] = -7;
-        data.step[6] = i64::MAX;
+        let origin = data.origin.as_mut().unwrap();
+        origin.quad[3 * 10 + 4] = -1.0 / 3.0;
+        origin.gate[7 * 2..8 * 2].copy_from_slice(&[0.1, -0.2]);
+        origin.step[6] = i64::MAX;
         data.write_npz(&dir.join("dataset.npz")).unwrap();
-        let r = train(&data, &quick(2, 0), |_| {}).unwrap();
+        let r = train_gate(&data, &quick(2, 0), |_| {}).unwrap();
         r.policy.save(&dir.join("policy.safetensors")).unwrap();
         let mut lines = Vec::new();
-        for o in &data.obs {
-            lines.push(format!("{:.9}", r.policy.predict(&o.map(|v| v as f64))[0]));
+        for o in data.obs.chunks_exact(OBS_DIM) {
+            let o: Vec<f64> = o.iter().map(|&v| v as f64).collect();
+            lines.push(format!("{:.9}", r.policy.predict(&o)[0]));
         }
         fs::write(dir.join("predictions.txt"), lines.join("\n")).unwrap();
     }
@@ -865,7 +994,7 @@ mod tests {
         };
         let mut last = Duration::ZERO;
         let mut per_epoch = Vec::new();
-        let r = train(&data, &settings, |e| {
+        let r = train_gate(&data, &settings, |e| {
             per_epoch.push((e.elapsed - last).as_secs_f64());
             last = e.elapsed;
         })
@@ -889,5 +1018,175 @@ mod tests {
             "predict: {:.3} µs per call ({acc:.1})",
             t.elapsed().as_secs_f64() / reps as f64 * 1e6
         );
+    }
+
+    /// A synthetic dataset of two gates ahead whose labels are smooth functions of the
+    /// observation; with `padded`, every other row has one gate and an absurd padding label
+    /// (1000) in its second slot.
+    fn two_ahead(n_episodes: usize, padded: bool) -> Dataset {
+        let mut d = Dataset::new(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for e in 0..n_episodes {
+            for k in 0..40 {
+                let obs: Vec<f64> = (0..18).map(|_| rng.random_range(-2.0..2.0)).collect();
+                let one_gate = padded && k % 2 == 0;
+                let second = if one_gate { 1000.0 } else { 2.0 + 0.4 * obs[9] };
+                d.push(Sample {
+                    obs: &obs,
+                    t_tra: &[1.0 + 0.3 * obs[0] - 0.2 * obs[1], second],
+                    gates: if one_gate { 1 } else { 2 },
+                    episode: e as i64,
+                    origin: None,
+                });
+            }
+        }
+        d
+    }
+
+    /// The network of `data` in 60 epochs, for a track `test`.
+    fn fit(data: &Dataset) -> MlpPolicy {
+        let settings = TrainSettings {
+            epochs: 60,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        train(data, "test", &settings, false, |_| {})
+            .unwrap()
+            .policy
+    }
+
+    /// Padding labels (a gate that does not exist) are left out of training: rows with one
+    /// gate carry an absurd second label, and the second output still fits the real ones.
+    #[test]
+    fn padding_labels_are_not_trained_on() {
+        let d = two_ahead(30, true);
+        let p = fit(&d);
+        let record = p.track_record().unwrap();
+        // The second output's statistics are over the real labels only (std ≈ 0.4·2/√3).
+        assert!((p.output_mean[1] - 2.0).abs() < 0.1, "{:?}", p.output_mean);
+        assert!(record.test_label_std[1] < 1.0, "{record:?}");
+        for j in 0..2 {
+            assert!(
+                record.test_rmse[j] < 0.25 * record.test_label_std[j],
+                "{record:?}"
+            );
+        }
+        // Bad gate counts are rejected, by training and by writing.
+        let mut bad = d.clone();
+        bad.gates[3] = 3;
+        let e = train(&bad, "test", &quick(1, 0), false, |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`gates` value 3 at row 3"), "{e}");
+        let path = std::env::temp_dir().join(format!("highmpc-pad-{}.npz", std::process::id()));
+        assert!(bad.write_npz(&path).is_err() && !path.exists());
+    }
+
+    #[test]
+    fn the_track_network_learns_a_smooth_map_and_round_trips() {
+        let data = two_ahead(30, false);
+        let p = fit(&data);
+        let record = p.track_record().unwrap();
+        for j in 0..2 {
+            // Far better than guessing the mean.
+            assert!(
+                record.test_rmse[j] < 0.25 * record.test_label_std[j],
+                "{record:?}"
+            );
+        }
+        let dir = scratch_dir("track-mlp");
+        let path = dir.join("p.safetensors");
+        p.save(&path).unwrap();
+        // The track and the record in the metadata: it reads back whole.
+        assert_eq!(MlpPolicy::load(&path).unwrap(), p);
+        assert!(p.save(&dir.join("p.json")).is_err());
+        let npz = dir.join("d.npz");
+        data.write_npz(&npz).unwrap();
+        assert_eq!(Dataset::read_npz(&npz).unwrap(), data);
+        fs::write(&path, b"{\"track\": 1}").unwrap();
+        assert!(MlpPolicy::load(&path).is_err());
+        // Same seed, same network.
+        let again = fit(&data);
+        assert_eq!(again.layers, p.layers);
+        fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A one-gate track other than `single` keeps its name and its record in the file; the
+    /// single gate's commands read it.
+    #[test]
+    fn a_one_gate_track_policy_is_a_single_gate_policy() {
+        let data = synthetic(200, 5);
+        let p = train(&data, "one", &quick(3, 0), false, |_| {})
+            .unwrap()
+            .policy;
+        let dir = scratch_dir("track-one");
+        let path = dir.join("one.safetensors");
+        p.save(&path).unwrap();
+        assert!(!crate::learn::sidecar_path(&path).exists());
+        let back = MlpPolicy::load_single_gate(&path).unwrap();
+        assert_eq!(back, p);
+        assert!(back.track_record().is_some() && back.training().is_none());
+        assert_eq!(back.track(), "one");
+        fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Training on mirror images teaches the mirrored half of a symmetric map: samples with
+    /// `Δy > 0` only, labels even in `Δy` (as a symmetric track's are); with the images the
+    /// network predicts the unseen `Δy < 0` half, without them it extrapolates wrongly.
+    #[test]
+    fn mirror_images_teach_the_unseen_half_of_a_symmetric_map() {
+        let label = |o: &[f64]| 1.0 + 0.3 * o[0] + 0.5 * o[1].abs();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut d = Dataset::new(1);
+        for e in 0..30 {
+            for _ in 0..40 {
+                let mut o: Vec<f64> = (0..9).map(|_| rng.random_range(-2.0..2.0)).collect();
+                o[1] = o[1].abs();
+                d.push(Sample {
+                    obs: &o,
+                    t_tra: &[label(&o)],
+                    gates: 1,
+                    episode: e,
+                    origin: None,
+                });
+            }
+        }
+        let images = d.with_mirror_images();
+        assert_eq!(images.len(), 2 * d.len());
+        assert_eq!(images.obs[d.obs.len() + 1], -d.obs[1]);
+        assert_eq!(images.obs[d.obs.len()], d.obs[0]);
+        let settings = TrainSettings {
+            epochs: 80,
+            learning_rate: 3e-3,
+            ..TrainSettings::default()
+        };
+        let train = |mirror| {
+            train(&d, SINGLE_TRACK, &settings, mirror, |_| {})
+                .unwrap()
+                .policy
+        };
+        let (plain, mirrored) = (train(false), train(true));
+        // The single gate's network with mirror images keeps the track's record (it counts
+        // them); without, the single gate's.
+        assert!(plain.training().is_some() && plain.track_record().is_none());
+        let (a, b) = (
+            plain.training().unwrap().record.clone(),
+            mirrored.track_record().cloned().unwrap(),
+        );
+        assert_eq!(b.mirror_images, d.len());
+        assert_eq!(
+            (2 * a.n_train, 2 * a.n_validation, 2 * a.n_test),
+            (b.n_train, b.n_validation, b.n_test)
+        );
+        let error = |p: &MlpPolicy| {
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let mut se = 0.0;
+            for _ in 0..400 {
+                let mut o: Vec<f64> = (0..9).map(|_| rng.random_range(-1.5..1.5)).collect();
+                o[1] = -o[1].abs();
+                se += (p.predict(&o)[0] - label(&o)).powi(2);
+            }
+            (se / 400.0).sqrt()
+        };
+        let (without, with) = (error(&plain), error(&mirrored));
+        assert!(with < 0.1 && without > 3.0 * with, "{without} vs {with}");
     }
 }
