@@ -36,11 +36,19 @@ fn collect(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-type Row = (i64, i64, [f32; 9], f32);
+type Row = (i64, i64, Vec<f32>, Vec<f32>);
 
+/// The rows of a single gate's dataset (one gate ahead, every row a gate's, with its origin),
+/// by episode and step.
 fn sorted(d: Dataset) -> Vec<Row> {
+    assert_eq!(d.outputs, 1);
+    assert!(d.gates.iter().all(|&g| g == 1));
+    let step = &d.origin.as_ref().expect("a collection records its rows' origin").step;
     let mut v: Vec<Row> = (0..d.len())
-        .map(|i| (d.episode[i], d.step[i], d.obs[i], d.t_tra[i]))
+        .map(|i| {
+            let (obs, t_tra) = (d.obs_row(i).to_vec(), d.t_tra_row(i).to_vec());
+            (d.episode[i], step[i], obs, t_tra)
+        })
         .collect();
     v.sort_by_key(|a| (a.0, a.1));
     v
@@ -58,7 +66,7 @@ fn collection_is_deterministic_sharded_and_resumable() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let all = Dataset::read_dir(&single).unwrap();
     assert_eq!(all.len(), 40);
-    assert!(all.obs.iter().all(|o| o.iter().all(|v| v.is_finite())));
+    assert!(all.obs.iter().all(|v| v.is_finite()));
     assert!(all.t_tra.iter().all(|t| (0.0..=4.0).contains(t)));
 
     // One thread gives the same data.

@@ -6,7 +6,7 @@ use highmpc::experiments::eval::{
     evaluate, evaluation_starts, fly, summarize, ClosedLoop, ControllerSpec, FlightStart,
 };
 use highmpc::experiments::stats::{wilson_interval, Z95};
-use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
+use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM, SINGLE_TRACK};
 use highmpc::solver::SolverSettings;
 use highmpc::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
@@ -22,20 +22,19 @@ fn setup() -> (Config, TrackMpc, ClosedLoop) {
 
 /// A policy trained briefly on synthetic labels: not a good one, but a real `MlpPolicy`.
 fn some_policy() -> MlpPolicy {
-    let mut d = Dataset::new();
+    let mut d = Dataset::new(1);
     for i in 0..24 {
         let x = i as f64;
-        let mut obs = [0f32; OBS_DIM];
+        let mut obs = [0f64; OBS_DIM];
         for (j, o) in obs.iter_mut().enumerate() {
-            *o = ((x + 1.0) * (j as f64 + 1.0) * 0.37).sin() as f32;
+            *o = ((x + 1.0) * (j as f64 + 1.0) * 0.37).sin();
         }
         d.push(Sample {
-            obs,
-            t_tra: 0.8 + 0.05 * x as f32,
+            obs: &obs,
+            t_tra: &[0.8 + 0.05 * x],
+            gates: 1,
             episode: (i / 4) as i64,
-            step: (i % 4) as i64,
-            quad: [0.0; 10],
-            gate: [0.0, 0.0],
+            origin: None,
         });
     }
     let settings = TrainSettings {
@@ -43,7 +42,9 @@ fn some_policy() -> MlpPolicy {
         batch_size: 8,
         ..TrainSettings::default()
     };
-    train(&d, &settings, |_| {}).unwrap().policy
+    train(&d, SINGLE_TRACK, &settings, false, |_| {})
+        .unwrap()
+        .policy
 }
 
 #[test]

@@ -14,7 +14,9 @@
 //! The proptest seed is fixed (so CI is deterministic) unless `PROPTEST_RNG_SEED` is set, and
 //! case counts are kept small (`PROPTEST_CASES` overrides them); no assertion is about time.
 
-use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM};
+use highmpc::learn::{
+    train, Dataset, MlpPolicy, Sample, SampleOrigin, TrainSettings, OBS_DIM, SINGLE_TRACK,
+};
 use highmpc::solver::{SolveError, SolveReport, SolveStatus, Solver, SolverSettings, Start};
 use highmpc::task::{Case, GateState, Mode, MpcConfig, State, TrackMpc};
 use proptest::prelude::*;
@@ -657,24 +659,27 @@ fn case_parse_huge_quaternion() {
 
 /// A small synthetic dataset (finite values of every column).
 fn tiny_dataset(n: usize) -> Dataset {
-    let mut d = Dataset::new();
+    let mut d = Dataset::new(1);
     for i in 0..n {
         let x = i as f64;
-        let mut obs = [0f32; OBS_DIM];
+        let mut obs = [0f64; OBS_DIM];
         for (j, o) in obs.iter_mut().enumerate() {
-            *o = ((x + 1.0) * (j as f64 + 1.0) * 0.37).sin() as f32;
+            *o = ((x + 1.0) * (j as f64 + 1.0) * 0.37).sin();
         }
         let mut quad = [0.0; 10];
         for (j, q) in quad.iter_mut().enumerate() {
             *q = (x * 0.11 + j as f64 * 0.7).cos();
         }
         d.push(Sample {
-            obs,
-            t_tra: 0.5 + 0.1 * x as f32,
+            obs: &obs,
+            t_tra: &[0.5 + 0.1 * x],
+            gates: 1,
             episode: (i / 3) as i64,
-            step: (i % 3) as i64,
-            quad,
-            gate: [0.1 * x, -0.2 * x],
+            origin: Some(SampleOrigin {
+                step: (i % 3) as i64,
+                quad: &quad,
+                gate: &[0.1 * x, -0.2 * x],
+            }),
         });
     }
     d
@@ -757,7 +762,9 @@ fn valid_policy() -> &'static (Vec<u8>, MlpPolicy) {
             batch_size: 8,
             ..TrainSettings::default()
         };
-        let policy = train(&tiny_dataset(16), &settings, |_| {}).unwrap().policy;
+        let policy = train(&tiny_dataset(16), SINGLE_TRACK, &settings, false, |_| {})
+            .unwrap()
+            .policy;
         let path = scratch_path("valid-policy", "safetensors");
         policy.save(&path).unwrap();
         let bytes = std::fs::read(&path).unwrap();

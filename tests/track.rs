@@ -684,12 +684,19 @@ fn the_shards_of_a_track_collection_are_the_whole_run() {
     let merged = read_track_dir(&shards, 2).unwrap();
     assert!(!whole.is_empty());
     assert_eq!(merged, whole);
-    let first = highmpc::learn::track::TrackDataset::read_npz(
-        &shards.join("track-mg2-seed4-shard000of002.npz"),
-        2,
-    )
-    .unwrap();
+    let first =
+        highmpc::learn::Dataset::read_npz(&shards.join("track-mg2-seed4-shard000of002.npz"))
+            .unwrap();
     assert!(first.episode.iter().all(|e| e % 2 == 0) && !first.is_empty());
+    // Each row's origin: its step, the quadrotor and the two gates ahead (zeros for none).
+    let origin = whole.origin.as_ref().expect("a collection records the origin");
+    assert_eq!((origin.quad.len(), origin.gate.len()), (10 * whole.len(), 4 * whole.len()));
+    assert!(origin.step.windows(2).any(|w| w[1] == w[0] + 1));
+    for r in 0..whole.len() {
+        if whole.gates[r] == 1 {
+            assert_eq!(origin.gate[4 * r + 2..4 * r + 4], [0.0, 0.0]);
+        }
+    }
     // A writer's hidden temporary is not data; a run with a shard missing is refused by name.
     std::fs::write(
         shards.join(".track-mg2-seed4-shard001of002.npz.x.tmp.npz"),

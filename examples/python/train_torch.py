@@ -26,7 +26,8 @@ files = sorted(glob.glob(os.path.join(data_dir, "*.npz")))
 if not files:
     sys.exit(f"no .npz files in {data_dir}: run `highmpc collect --out {data_dir}` first")
 obs = np.concatenate([np.load(f)["obs"] for f in files]).astype(np.float32)
-t_tra = np.concatenate([np.load(f)["t_tra"] for f in files]).astype(np.float32)
+# The single gate's labels: one column, [n, 1] (files of earlier versions: [n]).
+t_tra = np.concatenate([np.load(f)["t_tra"].reshape(-1) for f in files]).astype(np.float32)
 print(f"{len(obs)} samples from {len(files)} files")
 
 rng = np.random.default_rng(0)

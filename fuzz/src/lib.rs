@@ -55,23 +55,26 @@ pub fn dataset(data: &[u8]) {
     let result = Dataset::read_npz(&path);
     let _ = std::fs::remove_file(&path);
     if let Ok(d) = result {
-        let n = d.len();
+        let (n, m) = (d.len(), d.outputs);
+        assert!((1..=4).contains(&m), "{m} gates ahead");
+        let mut lengths = vec![
+            (d.obs.len(), 9 * m * n),
+            (d.t_tra.len(), m * n),
+            (d.gates.len(), n),
+        ];
+        if let Some(o) = &d.origin {
+            lengths.extend([(o.step.len(), n), (o.quad.len(), 10 * n), (o.gate.len(), 2 * m * n)]);
+        }
         assert!(
-            [
-                d.t_tra.len(),
-                d.episode.len(),
-                d.step.len(),
-                d.quad.len(),
-                d.gate.len()
-            ]
-            .iter()
-            .all(|&l| l == n),
+            lengths.iter().all(|(len, want)| len == want),
             "columns of different lengths"
         );
-        assert!(d.obs.iter().flatten().all(|v| v.is_finite()));
+        assert!(d.gates.iter().all(|&g| (1..=m as i64).contains(&g)));
+        assert!(d.obs.iter().all(|v| v.is_finite()));
         assert!(d.t_tra.iter().all(|v| v.is_finite()));
-        assert!(d.quad.iter().flatten().all(|v| v.is_finite()));
-        assert!(d.gate.iter().flatten().all(|v| v.is_finite()));
+        if let Some(o) = &d.origin {
+            assert!(o.quad.iter().chain(&o.gate).all(|v| v.is_finite()));
+        }
     }
 }
 

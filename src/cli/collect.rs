@@ -41,7 +41,9 @@ pub struct CollectArgs {
     /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
     /// track's teacher (the online multi-start search, warm after its first decision; its
     /// method --teacher, `gradient` searching all gates ahead through the sensitivities): whole
-    /// episodes into one DIR/track-NAME-seedS.npz (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode [n]).
+    /// episodes into one DIR/track-NAME-seedS.npz, the single gate's format with m gates ahead
+    /// (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode, step,
+    /// quad [n, 10], gate [n, 2·m]: each gate ahead's [θ, θ̇]).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].

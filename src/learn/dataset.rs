@@ -415,6 +415,9 @@ impl Dataset {
     pub fn read_npz(path: &Path) -> Result<Self, DatasetError> {
         let at = |e| DatasetError::of_npz(path, e);
         let mut npz = NpzReader::open(path).map_err(at)?;
+        // A missing, compressed or damaged `obs` is reported first (as it always was), before
+        // `m` is known.
+        npz.shape("obs").map_err(at)?;
         // `m` from the labels' shape: `[n, m]`, or `[n]` (the single gate's earlier files).
         let labels = |message: String| DatasetError::Array {
             path: path.to_path_buf(),
