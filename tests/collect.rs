@@ -43,7 +43,11 @@ type Row = (i64, i64, Vec<f32>, Vec<f32>);
 fn sorted(d: Dataset) -> Vec<Row> {
     assert_eq!(d.outputs, 1);
     assert!(d.gates.iter().all(|&g| g == 1));
-    let step = &d.origin.as_ref().expect("a collection records its rows' origin").step;
+    let step = &d
+        .origin
+        .as_ref()
+        .expect("a collection records its rows' origin")
+        .step;
     let mut v: Vec<Row> = (0..d.len())
         .map(|i| {
             let (obs, t_tra) = (d.obs_row(i).to_vec(), d.t_tra_row(i).to_vec());

@@ -689,8 +689,14 @@ fn the_shards_of_a_track_collection_are_the_whole_run() {
             .unwrap();
     assert!(first.episode.iter().all(|e| e % 2 == 0) && !first.is_empty());
     // Each row's origin: its step, the quadrotor and the two gates ahead (zeros for none).
-    let origin = whole.origin.as_ref().expect("a collection records the origin");
-    assert_eq!((origin.quad.len(), origin.gate.len()), (10 * whole.len(), 4 * whole.len()));
+    let origin = whole
+        .origin
+        .as_ref()
+        .expect("a collection records the origin");
+    assert_eq!(
+        (origin.quad.len(), origin.gate.len()),
+        (10 * whole.len(), 4 * whole.len())
+    );
     assert!(origin.step.windows(2).any(|w| w[1] == w[0] + 1));
     for r in 0..whole.len() {
         if whole.gates[r] == 1 {

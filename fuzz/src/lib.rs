@@ -63,7 +63,11 @@ pub fn dataset(data: &[u8]) {
             (d.gates.len(), n),
         ];
         if let Some(o) = &d.origin {
-            lengths.extend([(o.step.len(), n), (o.quad.len(), 10 * n), (o.gate.len(), 2 * m * n)]);
+            lengths.extend([
+                (o.step.len(), n),
+                (o.quad.len(), 10 * n),
+                (o.gate.len(), 2 * m * n),
+            ]);
         }
         assert!(
             lengths.iter().all(|(len, want)| len == want),

@@ -132,12 +132,24 @@ fn train_track(
         &args.data, &track, settings, mirror, &args.out, &progress,
     )
     .map_err(experiment_error)?;
+    let out = args.out.display();
     if let Some(r) = policy.track_record() {
+        println!("track {}: {} -> {out}", track.name, r.summary());
+    } else if let Some(info) = policy.training() {
+        // The single gate's network (`--track single` without mirror images) keeps the single
+        // gate's record, and its JSON beside the weights.
+        let r = &info.record;
         println!(
-            "track {}: {} -> {}",
+            "track {}: {} training / {} validation / {} test samples, best epoch {}, test RMSE \
+             {:.3} s, {:.0} s -> {out} (record: {})",
             track.name,
-            r.summary(),
-            args.out.display()
+            r.n_train,
+            r.n_validation,
+            r.n_test,
+            r.best_epoch,
+            r.test_rmse,
+            r.seconds,
+            sidecar_path(&args.out).display()
         );
     }
     Ok(())

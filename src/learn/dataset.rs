@@ -893,55 +893,71 @@ pub(crate) mod tests {
             assert!(err.contains(what), "{err}");
         };
         let e = || entries(&d);
-        // obs as float64.
-        let obs64 = npy(&[10, 9], d.obs.iter().map(|&v| v as f64).collect());
-        check(with(e(), "obs", obs64), "obs", "'<f8', expected float32");
-        // episode as int32.
-        let ep32 = npy(&[10], d.episode.iter().map(|&v| v as i32).collect());
-        check(with(e(), "episode", ep32), "episode", "expected int64");
-        // gates as float.
-        let gates = npy(&[10], vec![1.0f32; 10]);
-        check(with(e(), "gates", gates), "gates", "expected int64");
-        // quad with 9 columns.
-        let quad = npy(&[10, 9], vec![0.0f64; 90]);
-        check(
-            with(e(), "quad", quad),
-            "quad",
-            "shape is [10, 9], expected [n, 10]",
-        );
-        // Three gates ahead in the labels, one in the observations.
-        let t3 = npy(&[10, 3], vec![1.0f32; 30]);
-        check(
-            with(e(), "t_tra", t3),
-            "obs",
-            "shape is [10, 9], expected [n, 27]",
-        );
-        // Labels in three dimensions, or of more gates ahead than a track can have.
-        let t3d = npy(&[10, 1, 1], d.t_tra.clone());
-        check(
-            with(e(), "t_tra", t3d),
-            "t_tra",
-            "shape is [10, 1, 1], expected [n, m]",
-        );
-        let t9 = npy(&[10, 9], vec![1.0f32; 90]);
-        check(
-            with(e(), "t_tra", t9),
-            "t_tra",
-            "expected [n, m] with 1 <= m <= 4",
-        );
-        // gate of another number of gates ahead, and with fewer rows.
-        let gate4 = npy(&[10, 4], vec![0.0f64; 40]);
-        check(
-            with(e(), "gate", gate4),
-            "gate",
-            "shape is [10, 4], expected [n, 2]",
-        );
-        let gate9 = npy(&[9, 2], vec![0.0f64; 18]);
-        check(
-            with(e(), "gate", gate9),
-            "gate",
-            "has 9 rows but `obs` has 10",
-        );
+        // (member replaced, its new bytes, the array named, what the message says)
+        let cases = [
+            // obs as float64; episode as int32; gates as float.
+            (
+                "obs",
+                npy(&[10, 9], d.obs.iter().map(|&v| v as f64).collect()),
+                "obs",
+                "'<f8', expected float32",
+            ),
+            (
+                "episode",
+                npy(&[10], d.episode.iter().map(|&v| v as i32).collect()),
+                "episode",
+                "expected int64",
+            ),
+            (
+                "gates",
+                npy(&[10], vec![1.0f32; 10]),
+                "gates",
+                "expected int64",
+            ),
+            // quad with 9 columns.
+            (
+                "quad",
+                npy(&[10, 9], vec![0.0f64; 90]),
+                "quad",
+                "shape is [10, 9], expected [n, 10]",
+            ),
+            // Three gates ahead in the labels, one in the observations.
+            (
+                "t_tra",
+                npy(&[10, 3], vec![1.0f32; 30]),
+                "obs",
+                "shape is [10, 9], expected [n, 27]",
+            ),
+            // Labels in three dimensions, or of more gates ahead than a track can have.
+            (
+                "t_tra",
+                npy(&[10, 1, 1], d.t_tra.clone()),
+                "t_tra",
+                "shape is [10, 1, 1], expected [n, m]",
+            ),
+            (
+                "t_tra",
+                npy(&[10, 9], vec![1.0f32; 90]),
+                "t_tra",
+                "expected [n, m] with 1 <= m <= 4",
+            ),
+            // gate of another number of gates ahead, and with fewer rows.
+            (
+                "gate",
+                npy(&[10, 4], vec![0.0f64; 40]),
+                "gate",
+                "shape is [10, 4], expected [n, 2]",
+            ),
+            (
+                "gate",
+                npy(&[9, 2], vec![0.0f64; 18]),
+                "gate",
+                "has 9 rows but `obs` has 10",
+            ),
+        ];
+        for (member, bytes, array, what) in cases {
+            check(with(e(), member, bytes), array, what);
+        }
         // A missing array.
         check(without(e(), "step"), "step", "missing");
         check(without(e(), "episode"), "episode", "missing");
