@@ -1229,79 +1229,12 @@ pub fn collect_track_to_dir(
     Ok((path, data.len()))
 }
 
-/// Reads every `*.npz` directly inside `dir` (sorted by name; hidden files skipped) as track
-/// samples with `m` gates ahead, concatenated. The shards of one run (`<stem>-shard<I>of<K>.npz`
-/// of one stem and `K`) must all be there; they are merged in episode order, so that they train
-/// exactly as the single-machine run's file (where the first of them sorts).
+/// Reads the datasets in `dir` ([`Dataset::read_dir`]: the shards of a run merged in episode
+/// order) and checks they have the track's `m` gates ahead.
 pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<Dataset, ExperimentError> {
-    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| {
-            ExperimentError::setting("data", dir.display(), format!("a readable folder ({e})"))
-        })?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        // Hidden files are a writer's temporaries (see `io::write_atomic`), never data.
-        .filter(|p| p.extension().is_some_and(|x| x == "npz"))
-        .filter(|p| {
-            !p.file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-        })
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(ExperimentError::setting(
-            "data",
-            dir.display(),
-            "a folder with .npz files from `collect --track`",
-        ));
-    }
-    // A shard's file name: `<stem>-shard<I>of<K>.npz` (as `TrackCollection::file_in` writes).
-    let shard_of = |p: &std::path::Path| -> Option<(String, usize, usize)> {
-        let name = p.file_name()?.to_str()?.strip_suffix(".npz")?;
-        let (stem, ik) = name.rsplit_once("-shard")?;
-        let (i, k) = ik.split_once("of")?;
-        let number = |x: &str| match x.bytes().all(|b| b.is_ascii_digit()) {
-            true => x.parse::<usize>().ok(),
-            false => None,
-        };
-        let (i, k) = (number(i)?, number(k)?);
-        (k >= 1 && i < k).then(|| (stem.to_string(), i, k))
-    };
-    // A file of the track's `m` gates ahead (the error names the file).
-    let read = |f: &std::path::Path| -> Result<Dataset, ExperimentError> {
-        let d = Dataset::read_npz(f)?;
-        Dataset::new(m).outputs_match(&d, f, "(the track's gates_ahead)")?;
-        Ok(d)
-    };
-    let mut all = Dataset::new(m);
-    let mut merged: Vec<(String, usize)> = Vec::new();
-    for f in &files {
-        let Some((stem, _, k)) = shard_of(f) else {
-            all.extend(&read(f)?);
-            continue;
-        };
-        if merged.contains(&(stem.clone(), k)) {
-            continue;
-        }
-        // Every shard of this run (the same stem and K), each once, merged in episode order.
-        let mut shards = Dataset::new(m);
-        for i in 0..k {
-            let part = dir.join(format!("{stem}-shard{i:03}of{k:03}.npz"));
-            if !part.is_file() {
-                return Err(ExperimentError::setting(
-                    "data",
-                    dir.display(),
-                    format!(
-                        "every shard of a run: {} is missing (collect --track ... --shard {i}/{k})",
-                        part.display()
-                    ),
-                ));
-            }
-            shards.extend(&read(&part)?);
-        }
-        all.extend(&shards.in_episode_order());
-        merged.push((stem, k));
-    }
-    Ok(all)
+    let data = Dataset::read_dir(dir)?;
+    Dataset::new(m).outputs_match(&data, dir, "(the track's gates_ahead)")?;
+    Ok(data)
 }
 
 /// Trains the track MLP on the datasets in `dir` and writes it to `out` (the policy file); with `mirror`,

@@ -109,6 +109,22 @@ pub enum DatasetError {
         /// The folder.
         dir: PathBuf,
     },
+    /// [`Dataset::read_dir`] found some shards of a run but not this one.
+    #[error(
+        "{}: every shard of a run: {} is missing (collect ... --shard {shard}/{shards})",
+        dir.display(),
+        missing.display()
+    )]
+    MissingShard {
+        /// The folder.
+        dir: PathBuf,
+        /// The missing shard's file.
+        missing: PathBuf,
+        /// Its shard number `I`.
+        shard: usize,
+        /// The run's shard count `K`.
+        shards: usize,
+    },
 }
 
 impl DatasetError {
@@ -470,8 +486,12 @@ impl Dataset {
     }
 
     /// Reads every `*.npz` file directly inside `dir` (sorted by file name, so the result does
-    /// not depend on the folder's listing order) and concatenates them; they must have one `m`.
-    /// Errors name the bad file; a folder without `.npz` files is an error.
+    /// not depend on the folder's listing order; hidden files, a writer's temporaries, skipped)
+    /// and concatenates them; they must have one `m`. The shards of one run
+    /// (`<stem>-shard<I>of<K>.npz` of one stem and `K`, as `collect --track --shard` writes)
+    /// must all be there; they are merged in episode order, so that they train exactly as the
+    /// single-machine run's file (where the first of them sorts). Errors name the bad file; a
+    /// folder without `.npz` files is an error.
     pub fn read_dir(dir: &Path) -> Result<Self, DatasetError> {
         let io_err = |source| DatasetError::Io {
             path: dir.to_path_buf(),
@@ -483,7 +503,10 @@ impl Dataset {
             let is_npz = path
                 .extension()
                 .is_some_and(|e| e.eq_ignore_ascii_case("npz"));
-            if is_npz && path.is_file() {
+            let hidden = path
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with('.'));
+            if is_npz && !hidden && path.is_file() {
                 files.push(path);
             }
         }
@@ -493,14 +516,54 @@ impl Dataset {
                 dir: dir.to_path_buf(),
             });
         };
-        let mut all = Dataset::read_npz(first)?;
         let as_first = format!("as in {}", first.display());
-        for file in &files[1..] {
-            let d = Dataset::read_npz(file)?;
-            all.outputs_match(&d, file, &as_first)?;
-            all.extend(&d);
+        let mut all: Option<Dataset> = None;
+        let mut add = |d: Dataset, file: &Path| -> Result<(), DatasetError> {
+            match &mut all {
+                None => all = Some(d),
+                Some(all) => {
+                    all.outputs_match(&d, file, &as_first)?;
+                    all.extend(&d);
+                }
+            }
+            Ok(())
+        };
+        let mut merged: Vec<(String, usize)> = Vec::new();
+        for file in &files {
+            let Some((stem, k)) = shard_of(file) else {
+                add(Dataset::read_npz(file)?, file)?;
+                continue;
+            };
+            if merged.contains(&(stem.clone(), k)) {
+                continue;
+            }
+            // Every shard of this run (the same stem and K), each once, merged in episode order.
+            let mut shards: Option<Dataset> = None;
+            for i in 0..k {
+                let part = dir.join(format!("{stem}-shard{i:03}of{k:03}.npz"));
+                if !part.is_file() {
+                    return Err(DatasetError::MissingShard {
+                        dir: dir.to_path_buf(),
+                        missing: part,
+                        shard: i,
+                        shards: k,
+                    });
+                }
+                let d = Dataset::read_npz(&part)?;
+                match &mut shards {
+                    None => shards = Some(d),
+                    Some(s) => {
+                        s.outputs_match(&d, &part, "as the run's other shards")?;
+                        s.extend(&d);
+                    }
+                }
+            }
+            if let Some(run) = shards {
+                add(run.in_episode_order(), file)?;
+            }
+            merged.push((stem, k));
         }
-        Ok(all)
+        Ok(all.unwrap_or_default())
     }
 
     /// Whether `other`, read from `file`, has this dataset's `m`; the error names the file and
@@ -523,6 +586,20 @@ impl Dataset {
             ),
         })
     }
+}
+
+/// The run and shard count of a shard's file name, `<stem>-shard<I>of<K>.npz` (as
+/// `collect --track --shard` writes them; a single gate's chunk names do not match).
+fn shard_of(path: &Path) -> Option<(String, usize)> {
+    let name = path.file_name()?.to_str()?.strip_suffix(".npz")?;
+    let (stem, ik) = name.rsplit_once("-shard")?;
+    let (i, k) = ik.split_once("of")?;
+    let number = |x: &str| match x.bytes().all(|b| b.is_ascii_digit()) {
+        true => x.parse::<usize>().ok(),
+        false => None,
+    };
+    let (i, k) = (number(i)?, number(k)?);
+    (k >= 1 && i < k).then(|| (stem.to_string(), k))
 }
 
 /// Returns `(array, message)` for the first non-finite value of a row-major column.
