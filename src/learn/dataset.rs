@@ -518,20 +518,10 @@ impl Dataset {
         };
         let as_first = format!("as in {}", first.display());
         let mut all: Option<Dataset> = None;
-        let mut add = |d: Dataset, file: &Path| -> Result<(), DatasetError> {
-            match &mut all {
-                None => all = Some(d),
-                Some(all) => {
-                    all.outputs_match(&d, file, &as_first)?;
-                    all.extend(&d);
-                }
-            }
-            Ok(())
-        };
         let mut merged: Vec<(String, usize)> = Vec::new();
         for file in &files {
             let Some((stem, k)) = shard_of(file) else {
-                add(Dataset::read_npz(file)?, file)?;
+                append(&mut all, Dataset::read_npz(file)?, file, &as_first)?;
                 continue;
             };
             if merged.contains(&(stem.clone(), k)) {
@@ -550,16 +540,10 @@ impl Dataset {
                     });
                 }
                 let d = Dataset::read_npz(&part)?;
-                match &mut shards {
-                    None => shards = Some(d),
-                    Some(s) => {
-                        s.outputs_match(&d, &part, "as the run's other shards")?;
-                        s.extend(&d);
-                    }
-                }
+                append(&mut shards, d, &part, "as the run's other shards")?;
             }
             if let Some(run) = shards {
-                add(run.in_episode_order(), file)?;
+                append(&mut all, run.in_episode_order(), file, &as_first)?;
             }
             merged.push((stem, k));
         }
@@ -586,6 +570,24 @@ impl Dataset {
             ),
         })
     }
+}
+
+/// Appends `d`, read from `file`, to `to` (the first one read: it becomes `to`); `d` must
+/// have the same `m` (the error says where that comes `from`).
+fn append(
+    to: &mut Option<Dataset>,
+    d: Dataset,
+    file: &Path,
+    from: &str,
+) -> Result<(), DatasetError> {
+    match to {
+        None => *to = Some(d),
+        Some(all) => {
+            all.outputs_match(&d, file, from)?;
+            all.extend(&d);
+        }
+    }
+    Ok(())
 }
 
 /// The run and shard count of a shard's file name, `<stem>-shard<I>of<K>.npz` (as
@@ -907,6 +909,49 @@ pub(crate) mod tests {
         let err = Dataset::read_dir(&dir).unwrap_err().to_string();
         assert!(err.contains("run_c.npz"), "{err}");
         assert!(Dataset::read_dir(&dir.join("missing")).is_err());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// The shards of a run are merged in episode order (the single-machine run's rows), hidden
+    /// files are skipped, and a missing shard is named.
+    #[test]
+    fn read_dir_merges_a_runs_shards_in_episode_order() {
+        let dir = scratch_dir("ds-shards");
+        let whole = two_ahead(20, true);
+        let rows_of = |shard: i64| {
+            let mut d = Dataset::new(2);
+            for r in (0..whole.len()).filter(|&r| whole.episode[r] % 2 == shard) {
+                let o = whole.origin.as_ref().unwrap();
+                let obs: Vec<f64> = whole.obs_row(r).iter().map(|&v| v as f64).collect();
+                let t: Vec<f64> = whole.t_tra_row(r).iter().map(|&v| v as f64).collect();
+                d.push(Sample {
+                    obs: &obs,
+                    t_tra: &t,
+                    gates: whole.gates[r] as usize,
+                    episode: whole.episode[r],
+                    origin: Some(SampleOrigin {
+                        step: o.step[r],
+                        quad: &o.quad[r * 10..(r + 1) * 10],
+                        gate: &o.gate[r * 4..(r + 1) * 4],
+                    }),
+                });
+            }
+            d
+        };
+        rows_of(1)
+            .write_npz(&dir.join("run-shard001of002.npz"))
+            .unwrap();
+        rows_of(0)
+            .write_npz(&dir.join("run-shard000of002.npz"))
+            .unwrap();
+        fs::write(dir.join(".run-shard001of002.npz.x.tmp.npz"), b"partial").unwrap();
+        assert_eq!(Dataset::read_dir(&dir).unwrap(), whole);
+        fs::remove_file(dir.join("run-shard000of002.npz")).unwrap();
+        let err = Dataset::read_dir(&dir).unwrap_err().to_string();
+        assert!(
+            err.contains("run-shard000of002.npz is missing") && err.contains("--shard 0/2"),
+            "{err}"
+        );
         let _ = fs::remove_dir_all(&dir);
     }
 
