@@ -1044,7 +1044,8 @@ impl TrackPolicy for Recorder<'_> {
             labels.resize(self.m, self.t_max);
             // The states of the gates ahead (a missing gate: zeros, as its label is padding).
             let mut gate_states = vec![0.0; GATE_DIM * self.m];
-            for (slot, s) in gate_states.chunks_exact_mut(GATE_DIM).zip(&gates[next..]) {
+            let ahead_states = gates.iter().skip(next);
+            for (slot, s) in gate_states.chunks_exact_mut(GATE_DIM).zip(ahead_states) {
                 slot.copy_from_slice(s.as_slice());
             }
             self.data.push(Sample {
