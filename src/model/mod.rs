@@ -279,9 +279,9 @@ where
         let mut records = [blank; 4 * MAX_SUBSTEPS];
         let out = rk4_forward(self, x, u, d, Some(&mut records));
         let h = self.dt / self.substeps as f64;
-        d.hxx.fill(0.0);
-        d.hxu.fill(0.0);
-        d.huu.fill(0.0);
+        d.hxx = SMatrix::zeros();
+        d.hxu = SMatrix::zeros();
+        d.huu = SMatrix::zeros();
         let mut hxx = SMatrix::<f64, NX, NX>::zeros();
         let mut hxu = SMatrix::<f64, NX, NU>::zeros();
         let mut huu = SMatrix::<f64, NU, NU>::zeros();

@@ -89,8 +89,8 @@ impl ContinuousModel<NX, NU> for Quadrotor {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
         let (wx, wy, wz) = (u[1], u[2], u[3]);
         let (k, c) = (self.thrust_scale, self.thrust_scale * u[0]);
-        fx.fill(0.0);
-        fu.fill(0.0);
+        *fx = SMatrix::zeros();
+        *fu = SMatrix::zeros();
         for i in 0..3 {
             fx[(i, 7 + i)] = 1.0;
         }
@@ -132,9 +132,9 @@ impl ContinuousModel<NX, NU> for Quadrotor {
     ) {
         let (qw, qx, qy, qz) = (x[3], x[4], x[5], x[6]);
         let (k, c) = (self.thrust_scale, self.thrust_scale * u[0]);
-        hxx.fill(0.0);
-        hxu.fill(0.0);
-        huu.fill(0.0);
+        *hxx = SMatrix::zeros();
+        *hxu = SMatrix::zeros();
+        *huu = SMatrix::zeros();
         let (a, b, cc, d) = (y[3], y[4], y[5], y[6]);
         // ∂²(y_qᵀ q̇)/∂q∂ω: columns ωx, ωy, ωz.
         let qw_block = [[b, cc, d], [-a, d, -cc], [-d, -a, b], [cc, -b, -a]];

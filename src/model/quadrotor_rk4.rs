@@ -27,7 +27,7 @@
 
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
-use nalgebra::{Matrix3, Matrix4, Matrix4x3, SVector, Vector3, Vector4};
+use nalgebra::{Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
 const POLY_LEN: usize = 4 * MAX_SUBSTEPS;
@@ -390,8 +390,10 @@ impl QuadrotorRk4 {
         let next = self.assemble(x, c, &(q * alpha_e + m * beta_e), &phi_p, &phi_v);
 
         // Jacobians. p, v rows: ∂p₊/∂p = ∂v₊/∂v = I, ∂p₊/∂v = dt I.
-        d.a.fill(0.0);
-        d.b.fill(0.0);
+        // Whole-array stores (vectorised) rather than nalgebra's `fill`, whose per-entry strided
+        // iterator took a quarter of the derivatives' time; the same zeros.
+        d.a = SMatrix::zeros();
+        d.b = SMatrix::zeros();
         for i in 0..3 {
             d.a[(i, i)] = 1.0;
             d.a[(i, 7 + i)] = self.dt;
@@ -566,9 +568,9 @@ impl QuadrotorRk4 {
             + s * nt_lms.transpose()
             + s * s.transpose() * l_ss
             + Matrix3::identity() * (0.5 * grad_s);
-        d.hxx.fill(0.0);
-        d.hxu.fill(0.0);
-        d.huu.fill(0.0);
+        d.hxx = SMatrix::zeros();
+        d.hxu = SMatrix::zeros();
+        d.huu = SMatrix::zeros();
         for i in 0..4 {
             for j in 0..4 {
                 d.hxx[(3 + i, 3 + j)] = h_qq[(i, j)];
