@@ -597,6 +597,9 @@ mod tests {
 
     use crate::model::tests::test_values as lcg;
 
+    /// [`closed_form_bits_are_pinned`]'s hash (of commit 99651e9's kernel).
+    const PINNED: u64 = 0xfb0d_2e83_1d58_1e5d;
+
     /// The closed form against the generic integrator's sweeps, which share no code with it:
     /// several step sizes and sub-step counts, non-unit quaternions (solver iterates are not
     /// normalised), fast rotations.
@@ -658,6 +661,53 @@ mod tests {
                 assert!((c.a - a.a).amax() == 0.0 && (c.b - a.b).amax() == 0.0);
             }
         }
+    }
+
+    /// The closed form's bits, pinned: a hash of `F`, the Jacobians and the Hessian blocks (and
+    /// of `step` and `linearize`) over deterministic test values, as the kernel computed them at
+    /// commit 99651e9, before its rewrites for speed. The tolerance tests above would not notice
+    /// a rewrite that moves a bit; the solver's iterates would.
+    #[test]
+    fn closed_form_bits_are_pinned() {
+        let mut next = lcg(2026);
+        let perturbed = Quadrotor {
+            thrust_scale: 1.3,
+            acceleration: [-0.4, 2.5, -1.0],
+            ..Default::default()
+        };
+        let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut mix = |v: &[f64]| {
+            for e in v {
+                hash = (hash ^ e.to_bits()).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for (quad, dt, substeps) in [(Quadrotor::default(), 0.04, 4), (perturbed, 0.1, 2)] {
+            let model = QuadrotorRk4::new(quad, dt, substeps).unwrap();
+            for _ in 0..40 {
+                let x = SVector::<f64, NX>::from_fn(|_, _| next());
+                let u = SVector::<f64, NU>::new(
+                    10.0 + 5.0 * next(),
+                    4.0 * next(),
+                    4.0 * next(),
+                    4.0 * next(),
+                );
+                let lam = SVector::<f64, NX>::from_fn(|_, _| 10.0 * next());
+                let mut d = StepDerivatives::default();
+                mix(model
+                    .linearize_second_order(&x, &u, &lam, &mut d)
+                    .as_slice());
+                for m in [d.a.as_slice(), d.b.as_slice(), d.hxx.as_slice()] {
+                    mix(m);
+                }
+                mix(d.hxu.as_slice());
+                mix(d.huu.as_slice());
+                mix(model.step(&x, &u).as_slice());
+                mix(model.linearize(&x, &u, &mut d).as_slice());
+                mix(d.a.as_slice());
+                mix(d.b.as_slice());
+            }
+        }
+        assert_eq!(hash, PINNED, "{hash:#018x}");
     }
 
     /// Gravity enters `v₊` with weight `dt` and `p₊` with `dt²/2` (RK4 is exact for polynomials).

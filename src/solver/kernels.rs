@@ -4,11 +4,15 @@
 //! Every product sums in nalgebra's order (column `j` of `A B` is `A[:,0] B[0,j] + A[:,1]
 //! B[1,j] + …`, the first term a plain product, then one addition per term in ascending `k`),
 //! so the sweep gives the bits that nalgebra's `*` gave. What changes is the code: the loops
-//! are fully unrolled over the fixed sizes, two result columns share each load of a column of
-//! `A`, transposes are formed once per interval instead of once per product, and nothing is
-//! returned through memory. With the AVX2 build of the sweep ([`super::simd`]) the interval's
-//! factorisation went from 1.21 to 0.85 µs (`highmpc bench`'s kernel, three runs each, same
-//! host); the same AVX2 build of nalgebra's generic products was slower than SSE2.
+//! are fully unrolled over the fixed sizes, result columns are computed in blocks that share
+//! each load of a column of `A` (four for columns of at most four rows, else two: blocks of
+//! three or four 10-row columns spilled and were slower), transposes are formed once per
+//! interval instead of once per product, and nothing is returned through memory. With the AVX2
+//! build of the sweep ([`crate::simd`]) the interval's factorisation went from 1.21 to 0.85 µs
+//! (`highmpc bench`'s kernel, three runs each, same host), and with the column blocks in one
+//! accumulator array another 3–6 % (a micro-benchmark of the sweep, same data, alternated); the
+//! same AVX2 build of nalgebra's generic products was slower than SSE2. Fusing the sweep's
+//! products column by column (`PA`'s column, then `Aᵀ` and `Bᵀ` times it) was 30 % slower.
 
 /// A column-major `R × C` matrix.
 pub(crate) type Mat<const R: usize, const C: usize> = [[f64; R]; C];
@@ -21,41 +25,50 @@ pub(crate) fn mul<const R: usize, const K: usize, const C: usize>(
 ) -> Mat<R, C> {
     let mut c = [[0.0; R]; C];
     let mut j = 0;
-    // Two columns at a time: each column of `a` is loaded once for both.
-    while j + 1 < C {
-        let (b0, b1) = (&b[j], &b[j + 1]);
-        let mut c0 = [0.0; R];
-        let mut c1 = [0.0; R];
-        for i in 0..R {
-            c0[i] = a[0][i] * b0[0];
-            c1[i] = a[0][i] * b1[0];
+    // Columns in blocks that share each load of a column of `a`: four at a time for short
+    // columns (one AVX register each), two for longer ones (more spill; measured slower).
+    if R <= 4 {
+        while j + 4 <= C {
+            mul_columns::<R, K, C, 4>(a, b, &mut c, j);
+            j += 4;
         }
-        for k in 1..K {
-            let ak = &a[k];
-            for i in 0..R {
-                c0[i] += ak[i] * b0[k];
-                c1[i] += ak[i] * b1[k];
-            }
-        }
-        c[j] = c0;
-        c[j + 1] = c1;
+    }
+    while j + 2 <= C {
+        mul_columns::<R, K, C, 2>(a, b, &mut c, j);
         j += 2;
     }
     if j < C {
-        let b0 = &b[j];
-        let mut c0 = [0.0; R];
-        for i in 0..R {
-            c0[i] = a[0][i] * b0[0];
-        }
-        for k in 1..K {
-            let ak = &a[k];
-            for i in 0..R {
-                c0[i] += ak[i] * b0[k];
-            }
-        }
-        c[j] = c0;
+        mul_columns::<R, K, C, 1>(a, b, &mut c, j);
     }
     c
+}
+
+/// Columns `j..j + W` of `A B` into `c`, each in nalgebra's order: the first term a plain
+/// product, then one addition per term in ascending `k`.
+#[inline(always)]
+fn mul_columns<const R: usize, const K: usize, const C: usize, const W: usize>(
+    a: &Mat<R, K>,
+    b: &Mat<K, C>,
+    c: &mut Mat<R, C>,
+    j: usize,
+) {
+    let mut acc = [[0.0; R]; W];
+    for (w, col) in acc.iter_mut().enumerate() {
+        let bw = b[j + w][0];
+        for i in 0..R {
+            col[i] = a[0][i] * bw;
+        }
+    }
+    for k in 1..K {
+        let ak = &a[k];
+        for (w, col) in acc.iter_mut().enumerate() {
+            let bw = b[j + w][k];
+            for i in 0..R {
+                col[i] += ak[i] * bw;
+            }
+        }
+    }
+    c[j..j + W].copy_from_slice(&acc);
 }
 
 /// `A v` in nalgebra's summation order.
@@ -185,6 +198,15 @@ mod tests {
             assert_eq!(mul(&a.data.0, &b.data.0), (a * b).data.0);
             assert_eq!(mul(&s.data.0, &a.data.0), (s * a).data.0);
             assert_eq!(mul(&b.data.0, &s.data.0), (b * s).data.0);
+            // Short columns in blocks of four, with a remainder of two and of one.
+            let r = SMatrix::<f64, 4, 4>::from_fn(|_, _| next() - 0.5);
+            let s7 = SMatrix::<f64, 4, 7>::from_fn(|_, _| next() - 0.5);
+            let s9 = SMatrix::<f64, 4, 9>::from_fn(|_, _| next() - 0.5);
+            assert_eq!(mul(&r.data.0, &s.data.0), (r * s).data.0);
+            assert_eq!(mul(&r.data.0, &s7.data.0), (r * s7).data.0);
+            assert_eq!(mul(&r.data.0, &s9.data.0), (r * s9).data.0);
+            let a3 = SMatrix::<f64, 3, 10>::from_fn(|_, _| next() - 0.5);
+            assert_eq!(mul(&a3.data.0, &b.data.0), (a3 * b).data.0);
             assert_eq!(mul_vec(&a.data.0, &v.data.0[0]), (a * v).data.0[0]);
             let r = SMatrix::<f64, 4, 4>::from_fn(|_, _| next());
             let w = SMatrix::<f64, 4, 1>::from_fn(|_, _| next());
