@@ -31,3 +31,92 @@ pub fn kernel_instruction_set() -> &'static str {
         "baseline"
     }
 }
+
+/// A number type a kernel can be written over: `f64` (one interval) or [`F64x4`] (four
+/// intervals, one per lane; the quadrotor's closed-form step in the line search). Every operation is lane by lane and the IEEE one
+/// of `f64` (no fused multiply-add, no reassociation), so lane `l` of a result has the bits the
+/// `f64` code gives for interval `l`.
+pub(crate) trait Lane:
+    nalgebra::Scalar
+    + Copy
+    + num_traits::Zero
+    + num_traits::One
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + std::ops::MulAssign
+{
+    /// `v` in every lane.
+    fn splat(v: f64) -> Self;
+}
+
+impl Lane for f64 {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v
+    }
+}
+
+/// Four `f64` lanes (32-byte aligned: one AVX register).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub(crate) struct F64x4(pub [f64; 4]);
+
+macro_rules! lanewise {
+    ($tr:ident, $f:ident, $op:tt, $tra:ident, $fa:ident) => {
+        impl std::ops::$tr for F64x4 {
+            type Output = F64x4;
+            #[inline(always)]
+            fn $f(self, o: F64x4) -> F64x4 {
+                let (a, b) = (self.0, o.0);
+                F64x4([a[0] $op b[0], a[1] $op b[1], a[2] $op b[2], a[3] $op b[3]])
+            }
+        }
+        impl std::ops::$tra for F64x4 {
+            #[inline(always)]
+            fn $fa(&mut self, o: F64x4) {
+                *self = std::ops::$tr::$f(*self, o);
+            }
+        }
+    };
+}
+lanewise!(Add, add, +, AddAssign, add_assign);
+lanewise!(Sub, sub, -, SubAssign, sub_assign);
+lanewise!(Mul, mul, *, MulAssign, mul_assign);
+
+impl std::ops::Neg for F64x4 {
+    type Output = F64x4;
+    #[inline(always)]
+    fn neg(self) -> F64x4 {
+        let a = self.0;
+        F64x4([-a[0], -a[1], -a[2], -a[3]])
+    }
+}
+
+impl num_traits::Zero for F64x4 {
+    #[inline(always)]
+    fn zero() -> Self {
+        F64x4([0.0; 4])
+    }
+    #[inline(always)]
+    fn is_zero(&self) -> bool {
+        self.0.iter().all(|v| *v == 0.0)
+    }
+}
+
+impl num_traits::One for F64x4 {
+    #[inline(always)]
+    fn one() -> Self {
+        F64x4([1.0; 4])
+    }
+}
+
+impl Lane for F64x4 {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F64x4([v; 4])
+    }
+}

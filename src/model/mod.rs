@@ -88,6 +88,17 @@ pub trait DiscreteModel<const NX: usize, const NU: usize>: Send + Sync {
     /// One step `F(x, u)`.
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
 
+    /// [`DiscreteModel::step`] at four points at once (a model may evaluate them in the lanes
+    /// of one SIMD register: the closed-form quadrotor does): the same bits as four calls, which
+    /// is what the default makes.
+    fn step_x4(
+        &self,
+        x: [&SVector<f64, NX>; 4],
+        u: [&SVector<f64, NU>; 4],
+    ) -> [SVector<f64, NX>; 4] {
+        std::array::from_fn(|l| self.step(x[l], u[l]))
+    }
+
     /// `F(x, u)`, with `A = ∂F/∂x` and `B = ∂F/∂u` written into `d`.
     fn linearize(
         &self,

@@ -27,7 +27,8 @@
 
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
-use nalgebra::{Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
+use crate::simd::{F64x4, Lane};
+use nalgebra::{ArrayStorage, Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
 const POLY_LEN: usize = 4 * MAX_SUBSTEPS;
@@ -131,7 +132,7 @@ fn g_matrix(nu: &Vector3<f64>) -> Matrix4<f64> {
 
 /// `(aᵀ G_r b)_r`, the three symmetric bilinear forms of the thrust direction.
 #[inline(always)]
-fn g_forms(a: &Vector4<f64>, b: &Vector4<f64>) -> Vector3<f64> {
+fn g_forms<T: Lane>(a: &Vector4<T>, b: &Vector4<T>) -> Vector3<T> {
     Vector3::new(
         a[0] * b[2] + a[2] * b[0] + a[1] * b[3] + a[3] * b[1],
         a[2] * b[3] + a[3] * b[2] - a[0] * b[1] - a[1] * b[0],
@@ -151,13 +152,14 @@ fn omega_basis(b: usize, v: &Vector4<f64>) -> Vector4<f64> {
 
 /// `M = ½ Ω(ω)`.
 #[inline(always)]
-fn half_omega(wx: f64, wy: f64, wz: f64) -> Matrix4<f64> {
+fn half_omega<T: Lane>(wx: T, wy: T, wz: T) -> Matrix4<T> {
+    let z = T::zero();
     Matrix4::new(
-        0.0, -wx, -wy, -wz, //
-        wx, 0.0, wz, -wy, //
-        wy, -wz, 0.0, wx, //
-        wz, wy, -wx, 0.0,
-    ) * 0.5
+        z, -wx, -wy, -wz, //
+        wx, z, wz, -wy, //
+        wy, -wz, z, wx, //
+        wz, wy, -wx, z,
+    ) * T::splat(0.5)
 }
 
 /// The quadrotor of docs/problem.md §1 discretised by RK4 with `substeps` sub-steps per interval, evaluated
@@ -307,35 +309,77 @@ impl QuadrotorRk4 {
         self.substeps
     }
 
-    /// `F(x, u)` from the quaternion `q₊` and the thrust forms `Φᵖ`, `Φᵛ` of the closed form.
+    /// `F(x, u)` from the quaternion `q₊` and the thrust forms `Φᵖ`, `Φᵛ` of the closed form
+    /// (over a [`Lane`] type: one point, or four in lanes).
     #[inline(always)]
-    fn assemble(
+    fn assemble<T: Lane>(
         &self,
-        x: &SVector<f64, NX>,
-        c: f64,
-        q_next: &Vector4<f64>,
-        phi_p: &Vector3<f64>,
-        phi_v: &Vector3<f64>,
-    ) -> SVector<f64, NX> {
-        let mut next = SVector::<f64, NX>::zeros();
+        x: &SVector<T, NX>,
+        c: T,
+        q_next: &Vector4<T>,
+        phi_p: &Vector3<T>,
+        phi_v: &Vector3<T>,
+    ) -> SVector<T, NX> {
+        let mut next = SVector::<T, NX>::from_data(ArrayStorage([[T::zero(); NX]]));
+        let dt = T::splat(self.dt);
         for r in 0..3 {
-            next[r] = x[r] + self.dt * x[7 + r] + c * phi_p[r];
+            next[r] = x[r] + dt * x[7 + r] + c * phi_p[r];
             next[7 + r] = x[7 + r] + c * phi_v[r];
         }
-        next[2] -= self.quad.gravity * self.sum_b;
-        next[9] -= self.quad.gravity * self.sum_a;
+        next[2] -= T::splat(self.quad.gravity * self.sum_b);
+        next[9] -= T::splat(self.quad.gravity * self.sum_a);
         let d = &self.quad.acceleration;
         // Skipped when zero: the default model's results stay bit-identical (no `+ 0.0`).
         if *d != [0.0; 3] {
             for r in 0..3 {
-                next[r] += d[r] * self.sum_b;
-                next[7 + r] += d[r] * self.sum_a;
+                next[r] += T::splat(d[r] * self.sum_b);
+                next[7 + r] += T::splat(d[r] * self.sum_a);
             }
         }
         for i in 0..4 {
             next[3 + i] = q_next[i];
         }
         next
+    }
+
+    /// The closed form's step, values only (no σ-derivatives, no Jacobians), over a [`Lane`]
+    /// type.
+    #[inline(always)]
+    fn step_lanes<T: Lane>(&self, x: &SVector<T, NX>, u: &SVector<T, NU>) -> SVector<T, NX> {
+        let q = Vector4::new(x[3], x[4], x[5], x[6]);
+        let (wx, wy, wz) = (u[1], u[2], u[3]);
+        let c = T::splat(self.quad.thrust_scale) * u[0];
+        let sigma = T::splat(0.25) * (wx * wx + wy * wy + wz * wz);
+        let m = half_omega(wx, wy, wz) * q;
+        let mut v = [T::zero(); N_POLY];
+        for row in self.coeffs[..self.len].iter().rev() {
+            for i in 0..N_POLY {
+                v[i] = v[i] * sigma + T::splat(row[i]);
+            }
+        }
+        let (gqq, gqm, gmm) = (g_forms(&q, &q), g_forms(&q, &m), g_forms(&m, &m));
+        let two = T::splat(2.0);
+        let phi = |base: usize| gqq * v[base] + gqm * (two * v[base + 1]) + gmm * v[base + 2];
+        let qn = q * v[ALPHA_E] + m * v[BETA_E];
+        self.assemble(x, c, &qn, &phi(A_P), &phi(A_V))
+    }
+
+    /// [`DiscreteModel::step_x4`]'s body: [`Self::step_lanes`] on four lanes.
+    #[inline(always)]
+    fn step_x4_impl(
+        &self,
+        x: [&SVector<f64, NX>; 4],
+        u: [&SVector<f64, NU>; 4],
+    ) -> [SVector<f64, NX>; 4] {
+        fn gather<const N: usize>(v: [&SVector<f64, N>; 4]) -> SVector<F64x4, N> {
+            SVector::from_data(ArrayStorage([std::array::from_fn(|i| {
+                F64x4([v[0][i], v[1][i], v[2][i], v[3][i]])
+            })]))
+        }
+        let next = self.step_lanes(&gather(x), &gather(u));
+        std::array::from_fn(|l| {
+            SVector::from_data(ArrayStorage([std::array::from_fn(|i| next[i].0[l])]))
+        })
     }
 
     /// The intermediates, the step `F(x, u)`, and the Jacobians written into `d.a`, `d.b`.
@@ -447,22 +491,30 @@ fn g_columns(v: &Vector4<f64>) -> Matrix4x3<f64> {
 
 impl DiscreteModel<NX, NU> for QuadrotorRk4 {
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
-        // The closed form, values only (no σ-derivatives, no Jacobians).
-        let q = Vector4::new(x[3], x[4], x[5], x[6]);
-        let (wx, wy, wz) = (u[1], u[2], u[3]);
-        let c = self.quad.thrust_scale * u[0];
-        let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
-        let m = half_omega(wx, wy, wz) * q;
-        let mut v = [0.0; N_POLY];
-        for row in self.coeffs[..self.len].iter().rev() {
-            for i in 0..N_POLY {
-                v[i] = v[i] * sigma + row[i];
+        self.step_lanes(x, u)
+    }
+
+    fn step_x4(
+        &self,
+        x: [&SVector<f64, NX>; 4],
+        u: [&SVector<f64, NU>; 4],
+    ) -> [SVector<f64, NX>; 4] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide(
+                m: &QuadrotorRk4,
+                x: [&SVector<f64, NX>; 4],
+                u: [&SVector<f64, NU>; 4],
+            ) -> [SVector<f64, NX>; 4] {
+                m.step_x4_impl(x, u)
+            }
+            if crate::simd::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide(self, x, u) };
             }
         }
-        let (gqq, gqm, gmm) = (g_forms(&q, &q), g_forms(&q, &m), g_forms(&m, &m));
-        let phi = |base: usize| gqq * v[base] + gqm * (2.0 * v[base + 1]) + gmm * v[base + 2];
-        let qn = q * v[ALPHA_E] + m * v[BETA_E];
-        self.assemble(x, c, &qn, &phi(A_P), &phi(A_V))
+        self.step_x4_impl(x, u)
     }
 
     fn linearize(
@@ -708,6 +760,44 @@ mod tests {
             }
         }
         assert_eq!(hash, PINNED, "{hash:#018x}");
+    }
+
+    /// The four-lane step is four steps, bit for bit (the line search's trial points use it),
+    /// for the default and a perturbed model, in the AVX2 and in the baseline build.
+    #[test]
+    fn step_x4_is_four_steps_bit_for_bit() {
+        let mut next = lcg(99);
+        let perturbed = Quadrotor {
+            thrust_scale: 0.8,
+            acceleration: [0.3, -1.5, 2.0],
+            ..Default::default()
+        };
+        for (quad, dt, substeps) in [(Quadrotor::default(), 0.04, 4), (perturbed, 0.05, 3)] {
+            let model = QuadrotorRk4::new(quad, dt, substeps).unwrap();
+            for _ in 0..50 {
+                let x: [SVector<f64, NX>; 4] =
+                    std::array::from_fn(|_| SVector::from_fn(|_, _| 3.0 * next()));
+                let u: [SVector<f64, NU>; 4] = std::array::from_fn(|_| {
+                    SVector::<f64, NU>::new(
+                        10.0 + 8.0 * next(),
+                        6.0 * next(),
+                        6.0 * next(),
+                        6.0 * next(),
+                    )
+                });
+                let xs = [&x[0], &x[1], &x[2], &x[3]];
+                let us = [&u[0], &u[1], &u[2], &u[3]];
+                let wide = model.step_x4(xs, us);
+                let baseline = model.step_x4_impl(xs, us);
+                for l in 0..4 {
+                    let one = model.step(&x[l], &u[l]);
+                    for i in 0..NX {
+                        assert_eq!(wide[l][i].to_bits(), one[i].to_bits(), "lane {l} entry {i}");
+                        assert_eq!(baseline[l][i].to_bits(), one[i].to_bits());
+                    }
+                }
+            }
+        }
     }
 
     /// Gravity enters `v₊` with weight `dt` and `p₊` with `dt²/2` (RK4 is exact for polynomials).

@@ -186,16 +186,32 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
         let mut theta = 0.0;
         let mut barrier = 0.0;
         let mut j = 0.0;
+        let h = self.horizon;
         trial.x[0] = it.x[0] + step.dx[0] * alpha;
-        for k in 0..self.horizon {
-            let u = it.u[k] + step.du[k] * alpha;
-            let x = it.x[k + 1] + step.dx[k + 1] * alpha;
-            trial.u[k] = u;
-            trial.x[k + 1] = x;
-            let f = model.step(&trial.x[k], &u);
-            let c = f - x;
-            // Keep the trial's defect: the second-order correction needs it.
-            defects[k] = c;
+        for k in 0..h {
+            trial.u[k] = it.u[k] + step.du[k] * alpha;
+            trial.x[k + 1] = it.x[k + 1] + step.dx[k + 1] * alpha;
+        }
+        // The trial's defects (kept: the second-order correction needs them), the dynamics
+        // four intervals at a time (`step_x4`: the bits of four `step`s).
+        let (xs, us) = (&trial.x, &trial.u);
+        let mut k = 0;
+        while k + 4 <= h {
+            let f = model.step_x4(
+                [&xs[k], &xs[k + 1], &xs[k + 2], &xs[k + 3]],
+                [&us[k], &us[k + 1], &us[k + 2], &us[k + 3]],
+            );
+            for (l, f) in f.iter().enumerate() {
+                defects[k + l] = f - xs[k + l + 1];
+            }
+            k += 4;
+        }
+        for k in k..h {
+            defects[k] = model.step(&xs[k], &us[k]) - xs[k + 1];
+        }
+        for k in 0..h {
+            let (u, x) = (trial.u[k], trial.x[k + 1]);
+            let c = &defects[k];
             theta += c.abs().sum();
             // An unbounded group's term is −μ ln 1 = −0, which leaves the sum as it is. The
             // logarithms are kept: the next iteration's merit at this point, if accepted,
@@ -215,7 +231,6 @@ impl<const NX: usize, const NU: usize> Solver<NX, NU> {
             j += e.component_mul(&e).dot(&x_weight[k + 1]);
         }
         if let Some(cost) = ocp.cost() {
-            let h = self.horizon;
             for k in 0..h {
                 j += cost.stage(k, &trial.x[k], &trial.u[k]);
             }
