@@ -88,6 +88,17 @@ pub trait DiscreteModel<const NX: usize, const NU: usize>: Send + Sync {
     /// One step `F(x, u)`.
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
 
+    /// [`DiscreteModel::step`] at four points at once (a model may evaluate them in the lanes
+    /// of one SIMD register: the closed-form quadrotor does): the same bits as four calls, which
+    /// is what the default makes.
+    fn step_x4(
+        &self,
+        x: [&SVector<f64, NX>; 4],
+        u: [&SVector<f64, NU>; 4],
+    ) -> [SVector<f64, NX>; 4] {
+        std::array::from_fn(|l| self.step(x[l], u[l]))
+    }
+
     /// `F(x, u)`, with `A = ∂F/∂x` and `B = ∂F/∂u` written into `d`.
     fn linearize(
         &self,
@@ -279,9 +290,9 @@ where
         let mut records = [blank; 4 * MAX_SUBSTEPS];
         let out = rk4_forward(self, x, u, d, Some(&mut records));
         let h = self.dt / self.substeps as f64;
-        d.hxx.fill(0.0);
-        d.hxu.fill(0.0);
-        d.huu.fill(0.0);
+        d.hxx = SMatrix::zeros();
+        d.hxu = SMatrix::zeros();
+        d.huu = SMatrix::zeros();
         let mut hxx = SMatrix::<f64, NX, NX>::zeros();
         let mut hxu = SMatrix::<f64, NX, NU>::zeros();
         let mut huu = SMatrix::<f64, NU, NU>::zeros();
