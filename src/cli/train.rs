@@ -75,15 +75,18 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         seed: args.seed,
         ..d
     };
-    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
-        return train_track(cfg, track, &args, &settings);
-    }
-    super::track::track_only("--no-mirror", args.no_mirror)?;
-    let training = Training {
-        data: args.data.clone(),
-        policy: args.out.clone(),
-        loss_curve: Some(loss_curve_stem(&args.out)),
-        settings,
+    let training = match super::track::chosen_track(args.track.as_deref(), cfg)? {
+        // Every sample's mirror image in the plane `y = 0` joins the data when the track is its
+        // own mirror image (`mg2` is) and `--no-mirror` is not set.
+        Some(track) => {
+            let mirror = !args.no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
+            let (data, out) = (args.data.clone(), args.out.clone());
+            Training::for_track(data, out, settings, &track, mirror)
+        }
+        None => {
+            super::track::track_only("--no-mirror", args.no_mirror)?;
+            Training::single_gate(args.data.clone(), args.out.clone(), settings)
+        }
     };
     let progress = super::progress::Terminal::new(args.quiet);
     let outcome = train_policy(&training, &progress).map_err(|e| match e {
@@ -101,8 +104,13 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         } => CliError::input(format!("{} {value}: expected {expected}", option_of(field))),
         e => experiment_error(e),
     })?;
-    let json = sidecar_path(&args.out);
-    let mut written = vec![args.out.display().to_string(), json.display().to_string()];
+    let policy = &outcome.result.policy;
+    let mut written = vec![args.out.display().to_string()];
+    // The single gate's network keeps its record in a JSON file beside the weights; any other
+    // in the file's metadata.
+    if policy.training().is_some() {
+        written.push(sidecar_path(&args.out).display().to_string());
+    }
     let stem = loss_curve_stem(&args.out);
     match &outcome.loss_curve {
         Some(Ok(())) => {
@@ -113,44 +121,9 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         Some(Err(e)) => eprintln!("warning: loss curve not written: {e}"),
         None => {}
     }
-
     print!("{}", outcome.text(&settings, &written));
-    Ok(())
-}
-
-/// `highmpc train --track T`: every sample's mirror image in the plane `y = 0` joins the data
-/// when the track is its own mirror image (`mg2` is) and `--no-mirror` is not set.
-fn train_track(
-    cfg: &highmpc::config::Config,
-    track: highmpc::task::track::Track,
-    args: &TrainArgs,
-    settings: &TrainSettings,
-) -> CliResult {
-    let mirror = !args.no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
-    let progress = super::progress::Terminal::new(args.quiet);
-    let policy = highmpc::experiments::track::train_track_dir(
-        &args.data, &track, settings, mirror, &args.out, &progress,
-    )
-    .map_err(experiment_error)?;
-    let out = args.out.display();
     if let Some(r) = policy.track_record() {
-        println!("track {}: {} -> {out}", track.name, r.summary());
-    } else if let Some(info) = policy.training() {
-        // The single gate's network (`--track single` without mirror images) keeps the single
-        // gate's record, and its JSON beside the weights.
-        let r = &info.record;
-        println!(
-            "track {}: {} training / {} validation / {} test samples, best epoch {}, test RMSE \
-             {:.3} s, {:.0} s -> {out} (record: {})",
-            track.name,
-            r.n_train,
-            r.n_validation,
-            r.n_test,
-            r.best_epoch,
-            r.test_rmse,
-            r.seconds,
-            sidecar_path(&args.out).display()
-        );
+        println!("track {}: {}", training.track, r.summary());
     }
     Ok(())
 }

@@ -332,10 +332,8 @@ pub fn reproduce(
     let policy_path = out.join("policy.safetensors");
     let trained = train_policy(
         &Training {
-            data: data_dir.clone(),
-            policy: policy_path.clone(),
             loss_curve: Some(out.join("loss_curve")),
-            settings: train_settings,
+            ..Training::single_gate(data_dir.clone(), policy_path.clone(), train_settings)
         },
         progress,
     )?;

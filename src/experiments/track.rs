@@ -1002,27 +1002,3 @@ pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<Dataset, Experi
     Dataset::new(m).outputs_match(&data, dir, "(the track's gates_ahead)")?;
     Ok(data)
 }
-
-/// Trains the track MLP on the datasets in `dir` and writes it to `out` (the policy file); with `mirror`,
-/// on every sample's mirror image too (see [`train`](crate::learn::train); the caller checks
-/// [`Track::mirror_symmetric`]).
-pub fn train_track_dir(
-    dir: &std::path::Path,
-    track: &Track,
-    settings: &crate::learn::TrainSettings,
-    mirror: bool,
-    out: &std::path::Path,
-    progress: &dyn Progress,
-) -> Result<MlpPolicy, ExperimentError> {
-    let data = read_track_dir(dir, track.gates_ahead)?;
-    progress.begin("train", "epochs", settings.epochs as u64);
-    let policy = crate::learn::train(&data, &track.name, settings, mirror, |e| {
-        progress.advance(1, &format!("validation MSE {:.4} s²", e.validation_mse));
-    })?
-    .policy;
-    progress.finish();
-    policy
-        .save(out)
-        .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
-    Ok(policy)
-}

@@ -19,6 +19,45 @@ pub struct Training {
     pub loss_curve: Option<PathBuf>,
     /// The training settings.
     pub settings: TrainSettings,
+    /// The track the policy flies ([`SINGLE_TRACK`]: the single gate), recorded in its file.
+    pub track: String,
+    /// Gates ahead `m` the datasets must have (the track's; 1 on the single gate).
+    pub gates_ahead: usize,
+    /// Train on every sample's mirror image in the plane `y = 0` too (for a track that is its
+    /// own mirror image; see [`train`]).
+    pub mirror: bool,
+}
+
+impl Training {
+    /// The single gate's training: the datasets in `data`, the weights to `policy`, the loss
+    /// curve beside them ([`loss_curve_stem`]).
+    pub fn single_gate(data: PathBuf, policy: PathBuf, settings: TrainSettings) -> Self {
+        Self {
+            loss_curve: Some(loss_curve_stem(&policy)),
+            data,
+            policy,
+            settings,
+            track: SINGLE_TRACK.into(),
+            gates_ahead: 1,
+            mirror: false,
+        }
+    }
+
+    /// The same for `track` (its `m` gates ahead), on the mirror images too if `mirror`.
+    pub fn for_track(
+        data: PathBuf,
+        policy: PathBuf,
+        settings: TrainSettings,
+        track: &crate::task::track::Track,
+        mirror: bool,
+    ) -> Self {
+        Self {
+            track: track.name.clone(),
+            gates_ahead: track.gates_ahead,
+            mirror,
+            ..Self::single_gate(data, policy, settings)
+        }
+    }
 }
 
 /// The result of [`train_policy`].
@@ -123,8 +162,8 @@ pub fn check_policy_path(policy: &Path) -> Result<(), ExperimentError> {
     Ok(())
 }
 
-/// Checks the settings and the weights path, reads the datasets, trains, saves the policy and
-/// its record, and draws the loss curve (a figure that cannot be drawn is reported in the
+/// Checks the settings and the weights path, reads the datasets (and that they have the
+/// track's gates ahead), trains, saves the policy and its record, and draws the loss curve (a figure that cannot be drawn is reported in the
 /// outcome, not as an error).
 pub fn train_policy(
     training: &Training,
@@ -133,7 +172,10 @@ pub fn train_policy(
     training.settings.validate()?;
     check_policy_path(&training.policy)?;
     let data = Dataset::read_dir(&training.data)?;
-    if data.outputs != 1 {
+    if training.gates_ahead != 1 {
+        let why = "(the track's gates_ahead)";
+        Dataset::new(training.gates_ahead).outputs_match(&data, &training.data, why)?;
+    } else if data.outputs != 1 {
         return Err(ExperimentError::setting(
             "data",
             training.data.display(),
@@ -154,7 +196,7 @@ pub fn train_policy(
     );
     progress.begin(&label, "epochs", s.epochs as u64);
     let start = Instant::now();
-    let result = train(&data, SINGLE_TRACK, s, false, |r| {
+    let result = train(&data, &training.track, s, training.mirror, |r| {
         let message = format!(
             "train {:.3e} validation {:.3e} best {:.3e} (epoch {})",
             r.train_mse, r.validation_mse, r.best_validation_mse, r.best_epoch
