@@ -406,7 +406,7 @@ pub fn track_start(
 /// A track evaluation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackEvaluation {
-    /// `standard`, `heuristic` and `high-search`, in report order.
+    /// The controllers, in report order.
     pub controllers: Vec<ControllerSpec>,
     /// Episodes per controller (>= 1).
     pub episodes: usize,
@@ -527,16 +527,10 @@ pub fn fly_track_to_dir(
     out: &std::path::Path,
 ) -> Result<TrackFlightRecord, ExperimentError> {
     let evaluation = TrackEvaluation {
-        controllers: vec![spec],
-        episodes: 1,
-        seed,
         jobs: Some(1),
         search_every: 1,
-        search: TrackSearchSettings::default(),
-        method: cfg.collect.teacher.method,
         policy,
-        perturbation: cfg.perturbation,
-        tuning: super::tuning::TuningSettings::default(),
+        ..TrackEvaluation::new(cfg, vec![spec], 1, seed)
     };
     if let Some(p) = &evaluation.policy {
         check_policy(p, track)?;
