@@ -1,7 +1,7 @@
 //! `highmpc train`: Algorithm 2's network — fit the MLP policy to a folder of datasets.
 
 use super::{experiment_error, CliError, CliResult};
-use highmpc::experiments::train::{loss_curve_stem, train_policy, Training};
+use highmpc::experiments::train::{loss_curve_stem, train_policy, TrainingRun};
 use highmpc::experiments::ExperimentError;
 use highmpc::learn::{sidecar_path, LearnError, TrainSettings};
 use std::path::PathBuf;
@@ -81,11 +81,11 @@ pub fn run(args: TrainArgs, cfg: &highmpc::config::Config) -> CliResult {
         Some(track) => {
             let mirror = !args.no_mirror && track.mirror_symmetric(&cfg.scenario.mpc);
             let (data, out) = (args.data.clone(), args.out.clone());
-            Training::for_track(data, out, settings, &track, mirror)
+            TrainingRun::for_track(data, out, settings, &track, mirror)
         }
         None => {
             super::track::track_only("--no-mirror", args.no_mirror)?;
-            Training::single_gate(args.data.clone(), args.out.clone(), settings)
+            TrainingRun::single_gate(args.data.clone(), args.out.clone(), settings)
         }
     };
     let progress = super::progress::Terminal::new(args.quiet);

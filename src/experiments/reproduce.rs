@@ -13,7 +13,7 @@ use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, paired_markdown};
-use super::train::{train_policy, Training};
+use super::train::{train_policy, TrainingRun};
 use super::tuning::{speed_grid, TuningSettings};
 use crate::config::Config;
 use crate::learn::{sidecar_path, TrainSettings};
@@ -331,9 +331,9 @@ pub fn reproduce(
     };
     let policy_path = out.join("policy.safetensors");
     let trained = train_policy(
-        &Training {
+        &TrainingRun {
             loss_curve: Some(out.join("loss_curve")),
-            ..Training::single_gate(data_dir.clone(), policy_path.clone(), train_settings)
+            ..TrainingRun::single_gate(data_dir.clone(), policy_path.clone(), train_settings)
         },
         progress,
     )?;

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 /// What to train and where the results go.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Training {
+pub struct TrainingRun {
     /// Folder of datasets: every `*.npz` in it, in file name order.
     pub data: PathBuf,
     /// Weights to write (`.safetensors`, in an existing folder); the JSON record goes beside it.
@@ -28,7 +28,7 @@ pub struct Training {
     pub mirror: bool,
 }
 
-impl Training {
+impl TrainingRun {
     /// The single gate's training: the datasets in `data`, the weights to `policy`, the loss
     /// curve beside them ([`loss_curve_stem`]).
     pub fn single_gate(data: PathBuf, policy: PathBuf, settings: TrainSettings) -> Self {
@@ -166,7 +166,7 @@ pub fn check_policy_path(policy: &Path) -> Result<(), ExperimentError> {
 /// track's gates ahead), trains, saves the policy and its record, and draws the loss curve (a figure that cannot be drawn is reported in the
 /// outcome, not as an error).
 pub fn train_policy(
-    training: &Training,
+    training: &TrainingRun,
     progress: &dyn Progress,
 ) -> Result<TrainingOutcome, ExperimentError> {
     training.settings.validate()?;
