@@ -77,3 +77,16 @@ def test_a_bench_json_without_the_machine_is_refused(tmp_path):
     edited.write_text(json.dumps(d))
     out = tool(str(edited))
     assert out.returncode != 0 and "machine" in out.stderr
+
+
+def test_readme_search_figures_are_the_committed_bench():
+    # README's comparison of the two searches at the fixed start quotes the benchmark's notes:
+    # the solves and the traversal time each one found.
+    rows = {b["name"]: b["note"] for b in json.loads(BENCH.read_text())["benchmarks"]}
+    readme = (ROOT / "README.md").read_text()
+    for method, words in (("gradient", "`t_tra* = {t}` from **{n} MPC solves**"),
+                          ("wml", "Algorithm 1's {t} from {n} solves")):
+        note = rows[f"search, fixed start: {method}"]
+        n = note.split(" distinct MPC solves")[0]
+        t = note.split("t_tra* = ")[1].split(";")[0]
+        assert " ".join(words.format(n=n, t=t).split()) in " ".join(readme.split()), (method, n, t)
