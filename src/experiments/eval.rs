@@ -129,27 +129,13 @@ impl EvaluationResult {
         ))
     }
 
-    /// Evaluates on `track` (see [`run_track_evaluation`](super::track::run_track_evaluation))
-    /// and pairs the controllers start by start.
-    pub fn run_track(
+    /// The reports with their paired comparisons, in `cfg`'s world and estimation.
+    pub(crate) fn paired(
+        reports: Vec<ControllerReport>,
+        episodes: usize,
+        seed: u64,
         cfg: &Config,
-        track: &crate::task::track::Track,
-        evaluation: &super::track::TrackEvaluation,
-        progress: &dyn Progress,
-    ) -> Result<Self, ExperimentError> {
-        let reports = super::track::run_track_evaluation(cfg, track, evaluation, progress)?;
-        let track_cfg = Config {
-            perturbation: evaluation.perturbation,
-            ..cfg.clone()
-        };
-        Ok(Self {
-            track: Some(track.name.clone()),
-            search_every: Some(evaluation.search_every),
-            ..Self::paired(reports, evaluation.episodes, evaluation.seed, &track_cfg)
-        })
-    }
-
-    fn paired(reports: Vec<ControllerReport>, episodes: usize, seed: u64, cfg: &Config) -> Self {
+    ) -> Self {
         let missed = reports
             .iter()
             .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));

@@ -685,6 +685,28 @@ pub fn run_track_evaluation(
     )
 }
 
+impl super::eval::EvaluationResult {
+    /// Evaluates on `track` (see [`run_track_evaluation`])
+    /// and pairs the controllers start by start.
+    pub fn run_track(
+        cfg: &Config,
+        track: &Track,
+        evaluation: &TrackEvaluation,
+        progress: &dyn Progress,
+    ) -> Result<Self, ExperimentError> {
+        let reports = run_track_evaluation(cfg, track, evaluation, progress)?;
+        let track_cfg = Config {
+            perturbation: evaluation.perturbation,
+            ..cfg.clone()
+        };
+        Ok(Self {
+            track: Some(track.name.clone()),
+            search_every: Some(evaluation.search_every),
+            ..Self::paired(reports, evaluation.episodes, evaluation.seed, &track_cfg)
+        })
+    }
+}
+
 /// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state
 /// per gate; the quaternion is normalised).
 pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateState>), String> {
