@@ -120,11 +120,7 @@ fn failed_solves_fall_back_on_hover_and_are_counted() {
         assert!(!s.status.is_success());
         assert_eq!(s.input, hover);
     }
-    let goal = [
-        cfg.scenario.mpc.goal[0],
-        cfg.scenario.mpc.goal[1],
-        cfg.scenario.mpc.goal[2],
-    ];
+    let goal = cfg.scenario.mpc.goal_position();
     let report = summarize("standard".into(), mpc.config(), &goal, &[ep]);
     assert_eq!(report.failures, 5);
     assert_eq!(report.failures_by_status.values().sum::<usize>(), 5);

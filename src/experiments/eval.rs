@@ -40,8 +40,10 @@ pub fn evaluate(
         })
         .collect::<Result<_, _>>()?;
     let cfg = mpc.config();
-    let goal = [cfg.goal[0], cfg.goal[1], cfg.goal[2]];
-    Ok((summarize(spec.name(), cfg, &goal, &episodes), episodes))
+    Ok((
+        summarize(spec.name(), cfg, &cfg.goal_position(), &episodes),
+        episodes,
+    ))
 }
 
 /// An evaluation: controllers flown from the same random starts.
@@ -226,11 +228,7 @@ pub fn run_evaluation_with(
         let seed = perturbation_seed(evaluation.seed, i);
         fly(&mpc, spec, policy, &setup, starts[i], seed)
     };
-    let goal = [
-        cfg.scenario.mpc.goal[0],
-        cfg.scenario.mpc.goal[1],
-        cfg.scenario.mpc.goal[2],
-    ];
+    let goal = cfg.scenario.mpc.goal_position();
     fly_controllers(
         &evaluation.controllers,
         starts.len(),

@@ -172,6 +172,11 @@ impl MpcConfig {
         self.horizon as f64 * self.dt
     }
 
+    /// The goal's position (the first three entries of `goal`) \[m\].
+    pub fn goal_position(&self) -> [f64; 3] {
+        [self.goal[0], self.goal[1], self.goal[2]]
+    }
+
     /// The longest traversal time `2T = 2·H·dt` \[s\]: the upper bound of `t_tra` (samples and
     /// labels are clipped to `\[0, 2T\]`; past the gate the label is `2T`).
     pub fn max_traversal_time(&self) -> f64 {

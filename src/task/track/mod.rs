@@ -448,7 +448,7 @@ impl Track {
         Self {
             name: "single".into(),
             horizon: config.horizon,
-            goal: [config.goal[0], config.goal[1], config.goal[2]],
+            goal: config.goal_position(),
             gates_ahead: 1,
             duration: 3.0,
             alpha: None,
