@@ -338,7 +338,6 @@ mod tests {
             inputs: vec![Input::zeros(), Input::zeros()],
             failures: 1,
             statuses,
-            median_solve_time: Duration::from_millis(2),
             solve_times: vec![Duration::from_millis(1), Duration::from_millis(3)],
             policy_times: vec![Duration::ZERO, Duration::from_millis(1)],
             recovered: 0,

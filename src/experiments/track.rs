@@ -560,7 +560,7 @@ pub fn fly_track_to_dir(
         "crossings": flown.crossings,
         "final_goal_distance_m": flown.goal_distance(&track.goal),
         "failures": flown.failures,
-        "median_solve_ms": flown.median_solve_time.as_secs_f64() * 1e3,
+        "median_solve_ms": flown.median_solve_time().as_secs_f64() * 1e3,
         "decisions": flown.decisions,
         "trajectory": flown.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
         "inputs": flown.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),

@@ -659,8 +659,6 @@ pub struct TrackEpisode {
     pub failures: usize,
     /// How each step's solve ended (after its retries).
     pub statuses: StatusCounts,
-    /// Median solve time over the steps.
-    pub median_solve_time: Duration,
     /// Each step's solve time, in step order.
     pub solve_times: Vec<Duration>,
     /// Each step's decision time (the high-level policy's), in step order.
@@ -672,6 +670,13 @@ pub struct TrackEpisode {
 }
 
 impl TrackEpisode {
+    /// The median solve time over the steps (the upper one of an even count).
+    pub fn median_solve_time(&self) -> Duration {
+        let mut sorted = self.solve_times.clone();
+        sorted.sort();
+        sorted.get(sorted.len() / 2).copied().unwrap_or_default()
+    }
+
     /// Whether every gate was passed through its opening.
     pub fn all_passed(&self) -> bool {
         self.crossings.iter().all(|c| c.is_some_and(|c| c.passed))
@@ -717,8 +722,6 @@ pub fn run_track_episode(
     }
     trajectory.push(lp.quad());
     gate_trajectory.push(lp.gates().to_vec());
-    let mut sorted = times.clone();
-    sorted.sort();
     TrackEpisode {
         crossings: lp.crossings().to_vec(),
         trajectory,
@@ -727,7 +730,6 @@ pub fn run_track_episode(
         inputs,
         failures: lp.control_stats().failures,
         statuses,
-        median_solve_time: sorted.get(sorted.len() / 2).copied().unwrap_or_default(),
         solve_times: times,
         policy_times,
         recovered: lp.control_stats().recovered,
