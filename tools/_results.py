@@ -20,7 +20,8 @@ def need(d, where, *keys):
 
 def main(doc, default, check, render, parts=None):
     """Reads the JSON named on the command line (or `default`), checks it with `check` and
-    prints `render(d, file name[, part])`; a bad file is one line on stderr and exit 1."""
+    prints `render(d, file name[, part])`; a bad file (also one `render` finds `Invalid`) is one
+    line on stderr and exit 1."""
     ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("json", nargs="?", default=str(default))
     if parts:
@@ -31,7 +32,8 @@ def main(doc, default, check, render, parts=None):
     try:
         d = json.loads(path.read_text())
         check(d)
+        text = render(d, path.name, a.part) if parts else render(d, path.name)
     except (OSError, json.JSONDecodeError, Invalid) as e:
         print(f"{tool}: {path}: {e}", file=sys.stderr)
         sys.exit(1)
-    print(render(d, path.name, a.part) if parts else render(d, path.name))
+    print(text)

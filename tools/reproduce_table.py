@@ -4,10 +4,14 @@ reproduce`)") from the `results.json` of a full `highmpc reproduce` committed in
 so that every number of ours in it is the committed JSON's (the paper's column is the paper's):
 
     python3 tools/reproduce_table.py [docs/results/reproduce.json] [--part algorithm1|algorithm2]
+    python3 tools/reproduce_table.py docs/results/reproduce_gradient.json --part gradient-teacher
 
-The JSON is the run's `results.json`, copied as it was written. Standard library only.
+The JSON is the run's `results.json`, copied as it was written. The part `gradient-teacher`
+reads a `reproduce --teacher gradient` run and compares it with the default run beside it
+(docs/results/reproduce.json). Standard library only.
 """
 
+import json
 from pathlib import Path
 
 from _results import Invalid, need, main
@@ -140,9 +144,66 @@ def algorithm2(d):
     return "\n".join(lines)
 
 
+def teacher_method(d):
+    return d["collection"].get("settings", {}).get("teacher", {}).get("method", "wml")
+
+
+def rate(c):
+    lo, hi = c["pass_rate_ci95"]
+    return f"{100 * c['pass_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def gradient_teacher(d, name):
+    """The gradient teacher's run against the default (Algorithm 1's) run beside it."""
+    if teacher_method(d) != "gradient":
+        raise Invalid(f"collection.settings.teacher.method is {teacher_method(d)!r}, expected 'gradient'")
+    w = json.loads(DEFAULT.read_text())
+    check(w)
+    if teacher_method(w) != "wml":
+        raise Invalid(f"{DEFAULT.name}: collection.settings.teacher.method is not 'wml'")
+    need(d["collection"], "collection", "teacher_comparison", "timing")
+    tc = d["collection"]["teacher_comparison"]
+    need(tc, "collection.teacher_comparison", "count", "median_abs_diff_s", "p95_abs_diff_s")
+
+    def by_name(r, n):
+        found = [c for c in r["evaluation"]["controllers"] if c["name"] == n]
+        if not found:
+            raise Invalid(f"evaluation: no controller {n}")
+        return found[0]
+
+    def per_sample(r):
+        c = r["collection"]
+        return c["solver"]["search_solves"] / max(c["samples_shard"], 1)
+
+    g_mlp, w_mlp = by_name(d, "high-mlp"), by_name(w, "high-mlp")
+    (g_lo, g_hi), (w_lo, w_hi) = g_mlp["pass_rate_ci95"], w_mlp["pass_rate_ci95"]
+    if g_lo > w_hi or g_hi < w_lo:
+        verdict = "better than Algorithm 1's" if g_lo > w_hi else "worse than Algorithm 1's"
+        verdict += ", the intervals disjoint"
+    else:
+        verdict = "level with Algorithm 1's within the noise (the intervals overlap)"
+    return (
+        f"In `highmpc reproduce --teacher gradient` (full scale, seed {d['seed']}; `docs/results/{name}`, "
+        f"{d['timings_s']['total_s']:.0f} s end to end on two shared cores) the teacher took "
+        f"**{per_sample(d):.1f} search solves per sample** against Algorithm 1's {per_sample(w):.1f} in the "
+        f"default run (`docs/results/{DEFAULT.name}`); its collection of {thousands(d['collection']['samples_shard'])} "
+        f"samples took {d['timings_s']['collect_s']:.0f} s ({d['collection']['timing']['samples_per_s']:.0f} "
+        f"samples/s), Algorithm 1's {w['timings_s']['collect_s']:.0f} s "
+        f"({w['collection']['timing']['samples_per_s']:.0f} samples/s; two runs, not side by side). Its labels "
+        f"differ from a cold Algorithm 1 search at the same state by a median of {tc['median_abs_diff_s']:.3f} s "
+        f"(p95 {tc['p95_abs_diff_s']:.3f} s over {tc['count']} checked steps; the manifest's "
+        f"`teacher_comparison`), and the MLP trained on them is {verdict}: it passes {rate(g_mlp)} of the {g_mlp['episodes']} evaluation starts (seed "
+        f"{d['evaluation']['seed']}), against {rate(w_mlp)} for Algorithm 1's (standard MPC "
+        f"{100 * by_name(d, 'standard')['pass_rate']:.1f} % on the same starts), with a test RMSE of "
+        f"{d['training']['test_rmse_s']:.3f} s against {w['training']['test_rmse_s']:.3f} s."
+    )
+
+
 def render(d, name, part):
+    if part == "gradient-teacher":
+        return gradient_teacher(d, name)
     return algorithm1(d, name) if part == "algorithm1" else algorithm2(d)
 
 
 if __name__ == "__main__":
-    main(__doc__, DEFAULT, check, render, parts=["algorithm1", "algorithm2"])
+    main(__doc__, DEFAULT, check, render, parts=["algorithm1", "algorithm2", "gradient-teacher"])

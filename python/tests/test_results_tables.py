@@ -112,23 +112,38 @@ def test_the_track_table_names_what_is_missing_or_inconsistent(tmp_path, edit, m
     refused_by_name(tmp_path, "track_table.py", TRACK_JSON, edit, message)
 
 
-def refused_by_name(tmp_path, script, committed, edit, message):
-    """``script`` refuses the committed JSON after ``edit``: no output, ``message`` on stderr."""
+def refused_by_name(tmp_path, script, committed, edit, message, *args):
+    """``script`` (with ``args``) refuses the committed JSON after ``edit``: no output,
+    ``message`` on stderr."""
     d = json.loads(committed.read_text())
     edit(d)
     p = tmp_path / "results.json"
     p.write_text(json.dumps(d))
-    out = run_tool(script, str(p))
+    out = run_tool(script, str(p), *args)
     assert out.returncode != 0 and out.stdout == ""
     assert message in out.stderr, out.stderr
 
 
 REPRODUCE_JSON = ROOT / "docs/results/reproduce.json"
+GRADIENT_JSON = ROOT / "docs/results/reproduce_gradient.json"
 
 
 @pytest.mark.parametrize("part", ["algorithm1", "algorithm2"])
 def test_readme_reproduction_tables_are_the_committed_results_json(part):
     readme_is_printed("reproduce_table.py", str(REPRODUCE_JSON), "--part", part, marker=part)
+
+
+def test_readme_gradient_teacher_paragraph_is_the_committed_results_json():
+    out = readme_is_printed("reproduce_table.py", str(GRADIENT_JSON), "--part", "gradient-teacher",
+                            marker="gradient-teacher")
+    d = json.loads(GRADIENT_JSON.read_text())
+    assert not d["quick"] and d["collection"]["settings"]["teacher"]["method"] == "gradient"
+    assert f"{d['collection']['solver']['search_solves'] / d['collection']['samples_shard']:.1f} search solves" in out.stdout
+
+
+def test_the_gradient_teacher_paragraph_refuses_an_algorithm1_run(tmp_path):
+    refused_by_name(tmp_path, "reproduce_table.py", REPRODUCE_JSON, lambda d: None,
+                    "expected 'gradient'", "--part", "gradient-teacher")
 
 
 def test_the_reproduction_is_full_scale_and_its_controllers_flew_the_same_starts():
