@@ -9,16 +9,17 @@ The swinging-gate quadrotor of Song & Scaramuzza (IROS 2020) from Python:
   Algorithm 1 for any reward function over any decision vector.
 * :class:`Policy` -- the trained MLP high-level policy (``highmpc train``'s safetensors file);
   :func:`save_policy` writes one from numpy/PyTorch weights.
-* :class:`ClosedLoop` and :func:`fly` -- the closed loop stepped from Python, and a whole
-  native episode.
+* :class:`ClosedLoop` and :func:`fly` -- the closed loop stepped from Python on any track (the
+  swinging gate is the one-gate track ``"single"``, the default), and a whole native
+  single-gate episode.
 * :class:`SwingingGateEnv` -- the Gymnasium environment, registered as
   ``highmpc/SwingingGate-v0`` on import.
 * :class:`Controller` -- the plant-free controller to drop into any simulator:
   ``act(t, quad, gates)`` with what the simulator measures returns a :class:`Command` (thrust
   per unit mass, body rates, the decision, the solve's status and time).
-* :class:`TrackLoop` and :class:`GateTrackEnv` -- a track of gates (``mg2``: two swinging
-  gates, one traversal time per gate ahead), stepped from Python and as the Gymnasium
-  environment ``highmpc/GateTrack-v0``.
+* :class:`GateTrackEnv` -- a track of gates (``mg2``: two swinging gates, one traversal time
+  per gate ahead) as the Gymnasium environment ``highmpc/GateTrack-v0``; ``ClosedLoop(track=
+  "mg2")`` steps it from Python (:class:`TrackLoop`, its former name, is kept as an alias).
 """
 
 from ._highmpc import (

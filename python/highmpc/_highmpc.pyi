@@ -249,35 +249,56 @@ class Policy:
     def output_std(self) -> float: ...
 
 class ClosedLoop:
-    """The paper's closed loop stepped from Python: each ``step(t_tra)`` solves the
-    warm-started MPC, applies its first input to the RK4-simulated quadrotor for one control
-    step (0.02 s), swings the gate on and detects the first crossing of the gate plane. A failed
-    solve falls back to the last good plan (hover if none). Bit for bit the native loop."""
+    """The closed loop stepped from Python, on any track of gates (the paper's swinging gate is
+    the built-in one-gate track ``"single"``, the default): each ``step`` solves the
+    warm-started MPC with the traversal times given (``t_tra`` for one gate ahead,
+    ``traversal_times`` for one per gate ahead), applies its first input to the RK4-simulated
+    quadrotor for one control step, moves every gate on and detects the crossing of the next
+    gate's plane. On a track of several gates the crossed gate leaves the MPC; on ``single``
+    the gate stays its target, as the paper flies it. A failed solve falls back to the last
+    good plan (hover if none). Bit for bit the native loop. Both Gymnasium environments step
+    it; :class:`TrackLoop` is its former name on a track."""
 
     def __init__(
         self,
+        track: str = "single",
         config: Config = None,
-        mode: str = "high",
+        mode: Optional[str] = "high",
         estimate: Optional[Union[str, Sequence[str]]] = None,
         compensate_delay: Optional[float] = None,
-    ) -> None: ...
+    ) -> None:
+        """``mode``: ``"high"`` (each step needs its times), ``"standard"`` (times ignored) or
+        None (High-MPC when times are given, standard MPC when not)."""
     @property
     def estimation(self) -> Dict[str, Any]: ...
-    def gate_estimate(self) -> Optional[Dict[str, Any]]: ...
+    def gate_estimate(self, i: int = 0) -> Optional[Dict[str, Any]]: ...
     def disturbance_estimate(self) -> Optional[Dict[str, Any]]: ...
     def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
-        """A random start (quad, gate) of the configuration's start distribution."""
-    def reset(self, quad: ArrayLike, gate: ArrayLike, perturbation_seed: int = 0) -> None:
-        """Starts an episode at (quad, gate)."""
-    def step(self, t_tra: Optional[float] = None) -> Dict[str, Any]:
+        """A random start (quad (10,), gate): the gate (2,) on a one-gate track, else (K, 2)."""
+    def reset(
+        self,
+        quad: ArrayLike,
+        gate: Optional[ArrayLike] = None,
+        perturbation_seed: int = 0,
+        *,
+        gates: Optional[ArrayLike] = None,
+    ) -> None:
+        """Starts an episode at quad and the gates' states: ``gate`` (2,) on a one-gate track or
+        (K, 2), or ``gates`` (K, 2); one of the two."""
+    def step(
+        self, t_tra: Optional[Union[float, ArrayLike]] = None, traversal_times: Optional[ArrayLike] = None
+    ) -> Dict[str, Any]:
         """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
-        ``iterations``, ``solve_ms``, ``plan`` (H+1, 10), ``gate_plan`` (H+1, 3) and
-        ``crossing`` (``{"time", "passed", "miss", "across", "along"}`` at the step that crosses
-        the gate plane first, else None)."""
+        ``iterations``, ``solve_ms``, ``plan`` (H+1, 10), ``gate_plan`` (H+1, 3), ``crossing``
+        (``{"gate", "time", "passed", "miss", "across", "along"}`` at the step that crosses
+        the next gate's plane, else None), ``quad``, ``gate`` (2,), ``gate_position`` (3,) (the
+        first gate ahead's), ``gates`` (K, 2), ``gate_positions`` (K, 3), ``next_gate``,
+        ``distance``, ``observation`` (9 m,), ``reward`` and ``failures``."""
     def observation(self) -> FloatArray:
-        """The 9-D observation of the current states."""
+        """The 9 m observation relative to each gate ahead (on ``single``, the paper's 9-D)."""
     def render_rgb(self) -> npt.NDArray[np.uint8]:
-        """The current frame of ``highmpc fly``'s 3-D view, (540, 720, 3) uint8."""
+        """The current frame of ``highmpc fly``'s 3-D view, (540, 720, 3) uint8 (a track of one
+        pendulum gate)."""
     def gate_geometry(self) -> Dict[str, Any]: ...
     @property
     def quad(self) -> FloatArray: ...
@@ -286,50 +307,11 @@ class ClosedLoop:
     @property
     def gate_position(self) -> FloatArray: ...
     @property
-    def t(self) -> float: ...
-    @property
-    def steps_taken(self) -> int: ...
-    @property
-    def max_steps(self) -> int: ...
-    @property
-    def step_size(self) -> float: ...
-    @property
-    def max_traversal_time(self) -> float: ...
-    @property
-    def crossing(self) -> Optional[Dict[str, Any]]: ...
-    @property
-    def failures(self) -> int: ...
-
-class TrackLoop:
-    """A track of gates in closed loop: each ``step(traversal_times)`` solves the warm-started
-    track MPC (one weight bump per gate ahead), applies its first input for one control step,
-    moves every gate on and detects the crossing of the next gate's plane (that gate is then
-    dropped). ``None`` is standard MPC. A failed solve falls back to the last good plan."""
-
-    def __init__(
-        self,
-        track: str = "mg2",
-        config: Config = None,
-        estimate: Optional[Union[str, Sequence[str]]] = None,
-        compensate_delay: Optional[float] = None,
-    ) -> None: ...
-    def random_start(self, seed: int) -> Tuple[FloatArray, FloatArray]:
-        """A random start (quad (10,), gates (K, 2)) of the track."""
-    def reset(self, quad: ArrayLike, gates: ArrayLike, perturbation_seed: int = 0) -> None:
-        """Starts an episode at (quad, gates)."""
-    def step(self, traversal_times: Optional[ArrayLike] = None) -> Dict[str, Any]:
-        """One control step; returns ``t``, ``input`` (4,), ``status``, ``success``,
-        ``iterations``, ``solve_ms``, ``crossing`` (``{"gate", "time", "passed", "miss",
-        "across", "along"}`` or None), ``quad``, ``gates``, ``gate_positions``, ``next_gate``,
-        ``distance``, ``observation`` (9 m,) and ``failures``."""
-    def observation(self) -> FloatArray:
-        """The 9 m observation relative to each gate ahead."""
-    @property
-    def quad(self) -> FloatArray: ...
-    @property
     def gates(self) -> FloatArray: ...
     @property
     def gate_positions(self) -> FloatArray: ...
+    @property
+    def crossing(self) -> Optional[Dict[str, Any]]: ...
     @property
     def crossings(self) -> List[Optional[Dict[str, Any]]]: ...
     @property
@@ -343,7 +325,11 @@ class TrackLoop:
     @property
     def goal(self) -> FloatArray: ...
     @property
+    def mode(self) -> Optional[str]: ...
+    @property
     def t(self) -> float: ...
+    @property
+    def steps_taken(self) -> int: ...
     @property
     def max_steps(self) -> int: ...
     @property
@@ -352,6 +338,19 @@ class TrackLoop:
     def max_traversal_time(self) -> float: ...
     @property
     def failures(self) -> int: ...
+
+class TrackLoop(ClosedLoop):
+    """The former name of :class:`ClosedLoop` on a track, kept for compatibility: the same
+    class with the defaults ``track="mg2"`` and ``mode=None`` (a step without times is
+    standard MPC)."""
+
+    def __init__(
+        self,
+        track: str = "mg2",
+        config: Config = None,
+        estimate: Optional[Union[str, Sequence[str]]] = None,
+        compensate_delay: Optional[float] = None,
+    ) -> None: ...
 
 def _save_policy(
     path: Union[str, "os.PathLike[str]"], tensors: Mapping[str, Any], track: Optional[str] = None

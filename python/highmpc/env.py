@@ -6,9 +6,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ._highmpc import STEP_REWARD, ClosedLoop, TrackLoop
+from ._highmpc import STEP_REWARD, ClosedLoop
 
-# The step reward is the native loop's (``reward`` of ``ClosedLoop.step`` / ``TrackLoop.step``);
+# The step reward is the native loop's (``reward`` of ``ClosedLoop.step``);
 # its constants, for reference:
 #: Reward for flying through the gate opening at the crossing.
 PASS_REWARD = STEP_REWARD["pass"]
@@ -54,13 +54,17 @@ class SwingingGateEnv(gym.Env):
     view that ``highmpc fly`` animates (body axes, path flown, last plan, gate).
 
     ``track=`` (a built-in track name such as ``"mg2"``, or the path of a track file) flies a
-    track of gates instead (see :class:`GateTrackEnv`, registered as ``highmpc/GateTrack-v0``):
-    the action is then one traversal time per gate ahead, ``Box(0, 2T, (m,))``; the observation
-    is ``9 * m`` wide (the 9-D observation relative to each gate ahead; past the last gate, the
-    goal); the reward above is earned gate by gate (``-dt * d`` towards the next gate, the pass
-    reward and miss penalty at each crossing); ``reset(options={"quad": ..., "gates": (K, 2)})``
-    starts where given; ``info`` holds ``gates`` (K, 2), ``gate_positions`` (K, 3),
-    ``next_gate``, ``crossings`` and ``traversal_times``. A track has no rendering.
+    track of gates instead (see :class:`GateTrackEnv`, registered as ``highmpc/GateTrack-v0``);
+    the swinging gate is the one-gate track ``"single"`` (the default), and both environments
+    step the one :class:`highmpc.ClosedLoop`. On a track the action is one traversal time per
+    gate ahead, ``Box(0, 2T, (m,))``; the observation is ``9 * m`` wide (the 9-D observation
+    relative to each gate ahead; past the last gate, the goal); the reward above is earned gate
+    by gate (``-dt * d`` towards the next gate, the pass reward and miss penalty at each
+    crossing); ``reset(options={"quad": ..., "gates": (K, 2)})`` starts where given (``"gate"``
+    and ``"gates"`` are accepted on every track); ``info`` always holds ``gates`` (K, 2),
+    ``gate_positions`` (K, 3), ``next_gate``, ``crossings``, ``traversal_times`` (m,) and
+    ``t_tra`` (the first of them), and ``gate``/``gate_position`` are the first gate ahead's.
+    Only a track of one pendulum gate is rendered.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -80,21 +84,20 @@ class SwingingGateEnv(gym.Env):
         if mode not in ("high", "standard"):
             raise ValueError(f"mode: is {mode!r}, expected 'high' or 'standard'")
         self.track = track
-        if track is None:
-            self.loop = ClosedLoop(
-                config=config, mode=mode, estimate=estimate, compensate_delay=compensate_delay
-            )
-            self._action_dim = 1
-        else:
-            if render_mode is not None:
-                raise ValueError("render_mode: a track has no rendering, expected None")
-            self.loop = TrackLoop(
-                track=str(track),
-                config=config,
-                estimate=estimate,
-                compensate_delay=compensate_delay,
-            )
-            self._action_dim = self.loop.gates_ahead
+        # One loop for every track: the swinging gate is the one-gate track "single".
+        self.loop = ClosedLoop(
+            track="single" if track is None else str(track),
+            config=config,
+            mode=mode,
+            estimate=estimate,
+            compensate_delay=compensate_delay,
+        )
+        if render_mode is not None:
+            try:
+                self.loop.gate_geometry()
+            except ValueError as e:
+                raise ValueError(f"render_mode: {e}; expected None") from None
+        self._action_dim = self.loop.gates_ahead
         self.mode = mode
         self.timing = bool(timing)
         #: Wall time of the last step's MPC solve [ms].
@@ -109,31 +112,23 @@ class SwingingGateEnv(gym.Env):
         )
         self._step_size = self.loop.step_size
         self._max_steps = self.loop.max_steps
-        self._crossed = False
         self._steps = 0
 
     def _obs(self):
         return self.loop.observation().astype(np.float32)
 
     def _info(self, step=None):
-        if self.track is None:
-            info = {
-                "quad": self.loop.quad,
-                "gate": self.loop.gate,
-                "gate_position": self.loop.gate_position,
-                "t": self.loop.t,
-                "failures": self.loop.failures,
-            }
-        else:
-            info = {
-                "quad": self.loop.quad,
-                "gates": self.loop.gates,
-                "gate_positions": self.loop.gate_positions,
-                "next_gate": self.loop.next_gate,
-                "crossings": self.loop.crossings,
-                "t": self.loop.t,
-                "failures": self.loop.failures,
-            }
+        info = {
+            "quad": self.loop.quad,
+            "gate": self.loop.gate,
+            "gate_position": self.loop.gate_position,
+            "gates": self.loop.gates,
+            "gate_positions": self.loop.gate_positions,
+            "next_gate": self.loop.next_gate,
+            "crossings": self.loop.crossings,
+            "t": self.loop.t,
+            "failures": self.loop.failures,
+        }
         if step is not None:
             info.update(step)
         return info
@@ -141,47 +136,26 @@ class SwingingGateEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         options = options or {}
-        gate_key = "gate" if self.track is None else "gates"
-        if "quad" in options or gate_key in options:
-            if "quad" not in options or gate_key not in options:
-                raise ValueError(f"options: give both 'quad' and '{gate_key}', or neither")
-            quad, gate = options["quad"], options[gate_key]
+        gate_keys = [k for k in ("gate", "gates") if k in options]
+        if "quad" in options or gate_keys:
+            if "quad" not in options or len(gate_keys) != 1:
+                raise ValueError(
+                    f"options: has {sorted(k for k in options if k in ('quad', 'gate', 'gates'))}, "
+                    "expected 'quad' and one of 'gate' (one gate) or 'gates' (K, 2), or neither"
+                )
+            quad, gates = options["quad"], {gate_keys[0]: options[gate_keys[0]]}
             draws = int(options.get("perturbation_seed", 0))
         else:
             # One draw per episode, as before: it seeds the start and a perturbed world's
             # random draws (wind direction, noise).
             draws = int(self.np_random.integers(0, 2**63 - 1))
             quad, gate = self.loop.random_start(draws)
-        self.loop.reset(quad, gate, draws)
-        self._crossed = False
+            gates = {"gate": gate}
+        self.loop.reset(quad, perturbation_seed=draws, **gates)
         self._steps = 0
         return self._obs(), self._info()
 
     def step(self, action):
-        if self.track is not None:
-            return self._track_step(action)
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"action: has {a.size} values, expected 1 (t_tra)")
-        t_tra = min(max(float(a[0]), 0.0), self.t_max)
-        if t_tra != t_tra:
-            raise ValueError("action: is NaN, expected t_tra in [0, 2T]")
-        crossed_before = self._crossed
-        out = self.loop.step(t_tra if self.mode == "high" else None)
-        out["t_tra"] = t_tra if self.mode == "high" else None
-        self.last_solve_ms = out["solve_ms"]
-        if not self.timing:
-            # Wall time differs between runs: Gymnasium's determinism check compares info.
-            del out["solve_ms"]
-        reward = out.pop("reward")
-        if not crossed_before and out["crossing"] is not None:
-            self._crossed = True
-        self._steps += 1
-        truncated = self._steps >= self._max_steps
-        obs = out.pop("observation").astype(np.float32)
-        return obs, reward, False, truncated, out
-
-    def _track_step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.size != self._action_dim:
             raise ValueError(
@@ -191,11 +165,14 @@ class SwingingGateEnv(gym.Env):
         if np.isnan(a).any():
             raise ValueError("action: contains NaN, expected traversal times in [0, 2T]")
         times = np.clip(a, 0.0, self.t_max)
-        out = self.loop.step(times if self.mode == "high" else None)
-        out["traversal_times"] = times if self.mode == "high" else None
+        high = self.mode == "high"
+        out = self.loop.step(traversal_times=times)
+        out["t_tra"] = float(times[0]) if high else None
+        out["traversal_times"] = times if high else None
         out["crossings"] = self.loop.crossings
         self.last_solve_ms = out["solve_ms"]
         if not self.timing:
+            # Wall time differs between runs: Gymnasium's determinism check compares info.
             del out["solve_ms"]
         reward = out.pop("reward")
         self._steps += 1

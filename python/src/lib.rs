@@ -10,7 +10,6 @@ mod mpc;
 mod policy;
 mod search;
 mod sim;
-mod track;
 
 use pyo3::prelude::*;
 
@@ -24,7 +23,7 @@ fn _highmpc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<search::PolicySearchResult>()?;
     m.add_class::<policy::Policy>()?;
     m.add_class::<sim::ClosedLoop>()?;
-    m.add_class::<track::TrackLoop>()?;
+    m.add_class::<sim::TrackLoop>()?;
     m.add_class::<controller::Controller>()?;
     m.add_class::<controller::Command>()?;
     m.add_class::<estimation::GateEstimator>()?;

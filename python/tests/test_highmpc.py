@@ -449,48 +449,143 @@ def test_env_episode_crossing_reward_and_truncation():
 # --- Tracks of gates --------------------------------------------------------------------------
 
 
-def test_one_gate_track_loop_is_the_single_gate_loop():
-    # The one-gate track ("single") is the paper's task: the same MPC and loop, bit for bit, up
-    # to the crossing (then the track drops its gate and flies to the goal).
-    native = highmpc.ClosedLoop()
-    native.reset(QUAD, GATE)
-    track = highmpc.TrackLoop(track="single")
-    assert track.n_gates == 1 and track.gates_ahead == 1
-    track.reset(QUAD, GATE.reshape(1, 2))
-    crossed = False
-    for k in range(90):
-        t = max(1.2 - k * native.step_size, 0.0)
-        a, b = native.step(t), track.step(np.array([t]))
-        assert np.array_equal(a["input"], b["input"]) and a["status"] == b["status"]
-        assert np.array_equal(native.quad, track.quad)
-        assert np.array_equal(native.gate, track.gates[0])
-        assert np.array_equal(native.gate_position, track.gate_positions[0])
-        if b["crossing"] is None:
-            assert np.array_equal(native.observation(), track.observation())
-        if a["crossing"] is not None:
-            assert b["crossing"]["gate"] == 0 and b["crossing"]["passed"] == a["crossing"]["passed"]
-            assert b["crossing"]["miss"] == a["crossing"]["miss"]
-            assert track.next_gate == 1
-            crossed = True
-            break
-    assert crossed and track.crossings[0]["passed"]
+def _fixture():
+    import _closed_loop_fixture as fx
+
+    return fx, json.loads(fx.PATH.read_text())
 
 
-def test_track_loop_errors():
+def test_closed_loop_on_single_flies_as_the_former_single_gate_class():
+    """One class for every track: on `single` it flies exactly as the former single-gate
+    ClosedLoop did (state, gate, reward, crossing, observation, plan, every step of episodes
+    recorded from the two-class build), whichever way the gate and the times are given."""
+    fx, data = _fixture()
+    assert len(data["single"]) == 5
+    for ep in data["single"]:
+        kw, seed, times, pseed = ep["kwargs"], ep["seed"], ep["countdown"], ep["perturbation_seed"]
+        times = None if times is None else [times]
+        recorded = {"sha256": ep["sha256"], "rows": ep["rows"]}
+        # The former call, unchanged.
+        assert fx.fly_single(highmpc.ClosedLoop(**kw), seed, times, pseed) == recorded, ep["name"]
+        # Named as the one-gate track, the time as a sequence of one per gate ahead.
+        lp = highmpc.ClosedLoop(track="single", **kw)
+        assert lp.name == "single" and lp.n_gates == 1 and lp.gates_ahead == 1
+        by_times = fx.fly_single(
+            lp, seed, times, pseed,
+            step=lambda lp, t: lp.step(traversal_times=None if t is None else [t]),
+        )
+        assert by_times == recorded, ep["name"]
+        if kw.get("mode") != "standard":
+            # TrackLoop on "single" is the same loop (its None would be standard MPC).
+            old = dict(kw)
+            alias = highmpc.TrackLoop("single", config=old.get("config"), estimate=old.get("estimate"))
+            assert fx.fly_single(alias, seed, times, pseed, step=lambda lp, t: lp.step(np.array([t]))) == recorded
+    # The recorded figures themselves: four passes, each rewarded 10 - 2 miss.
+    crossings = [r for ep in data["single"] for r in ep["rows"] if r["crossing"]]
+    assert [c["crossing"]["passed"] for c in crossings] == [True] * 4
+    for c in crossings:
+        assert c["reward"] == pytest.approx(10.0 - 2.0 * c["crossing"]["miss"])
+
+
+def test_closed_loop_reset_takes_gate_or_gates():
+    # On the one-gate track, gate (2,), gate (1, 2) and gates (1, 2) start the same episode.
+    runs = []
+    for how in ({"gate": GATE}, {"gate": GATE.reshape(1, 2)}, {"gates": GATE.reshape(1, 2)}):
+        lp = highmpc.ClosedLoop()
+        lp.reset(QUAD, **how)
+        runs.append([lp.step(1.2 - 0.02 * k) for k in range(5)])
+    for other in runs[1:]:
+        for a, b in zip(runs[0], other):
+            assert np.array_equal(a["quad"], b["quad"]) and a["reward"] == b["reward"]
+    out = runs[0][-1]
+    # Every key of both former classes' step dicts.
+    for key in ("t", "input", "status", "success", "iterations", "solve_ms", "plan", "gate_plan",
+                "crossing", "quad", "gate", "gate_position", "gates", "gate_positions",
+                "next_gate", "distance", "observation", "reward", "failures"):
+        assert key in out, key
+    assert np.array_equal(out["gates"][0], out["gate"]) and out["observation"].shape == (9,)
+
+
+def test_track_loop_is_closed_loop_on_mg2_step_for_step():
+    """TrackLoop is the former name of the one class: on mg2 it and ClosedLoop(track="mg2")
+    agree step for step, and both fly the episodes recorded from the former TrackLoop."""
+    fx, data = _fixture()
+    assert issubclass(highmpc.TrackLoop, highmpc.ClosedLoop)
+    for ep in data["mg2"]:
+        recorded = {"sha256": ep["sha256"], "rows": ep["rows"]}
+        seed, times = ep["seed"], ep["countdowns"]
+        assert fx.fly_track(highmpc.TrackLoop("mg2"), seed, times) == recorded, ep["name"]
+        mode = "high" if times is not None else "standard"
+        one = highmpc.ClosedLoop(track="mg2", mode=mode)
+        step = lambda lp, t: lp.step(traversal_times=t)
+        assert fx.fly_track(one, seed, times, step=step) == recorded, ep["name"]
+    # Side by side, every value of every step.
+    a, b = highmpc.TrackLoop(), highmpc.ClosedLoop(track="mg2")
+    quad, gates = a.random_start(12)
+    a.reset(quad, gates)
+    b.reset(quad, gates=gates)
+    for k in range(60):
+        times = [max(1.0 - 0.02 * k, 0.0), max(1.7 - 0.02 * k, 0.0)]
+        x, y = a.step(np.array(times)), b.step(traversal_times=times)
+        assert x.keys() == y.keys()
+        for key in x:
+            if key != "solve_ms":
+                assert np.array_equal(x[key], y[key]) if isinstance(x[key], np.ndarray) else x[key] == y[key], key
+    assert a.crossings == b.crossings and a.next_gate == b.next_gate
+
+
+def test_closed_loop_argument_errors():
+    single, mg2 = highmpc.ClosedLoop(), highmpc.ClosedLoop(track="mg2")
+    with pytest.raises(RuntimeError, match="step: called before reset"):
+        mg2.step(traversal_times=[1.0, 2.0])
     with pytest.raises(ValueError, match="track"):
-        highmpc.TrackLoop(track="no-such-track")
-    loop = highmpc.TrackLoop()
-    with pytest.raises(RuntimeError, match="reset"):
-        loop.step()
-    quad, gates = loop.random_start(3)
-    assert quad.shape == (10,) and gates.shape == (2, 2)
-    with pytest.raises(ValueError, match="gates"):
-        loop.reset(quad, gates[0])
-    loop.reset(quad, gates)
-    with pytest.raises(ValueError, match="traversal_times"):
-        loop.step(np.array([1.0]))
-    with pytest.raises(ValueError, match="traversal_times"):
-        loop.step(np.array([1.0, 99.0]))
+        highmpc.ClosedLoop(track="no-such-track")
+    quad, gates = mg2.random_start(3)
+    assert gates.shape == (2, 2) and single.random_start(3)[1].shape == (2,)
+    with pytest.raises(ValueError, match=r"gate, gates: both given, expected one"):
+        mg2.reset(quad, gates, gates=gates)
+    with pytest.raises(ValueError, match=r"gate, gates: neither given"):
+        mg2.reset(quad)
+    with pytest.raises(ValueError, match=r"gates: has shape \[2\], expected \(2, 2\)"):
+        mg2.reset(quad, gates=gates[0])
+    with pytest.raises(ValueError, match=r"gate: has shape \[3\], expected \(2,\)"):
+        single.reset(QUAD, np.zeros(3))
+    with pytest.raises(ValueError, match=r"gate: element 1 is NaN, expected a finite number"):
+        single.reset(QUAD, [0.1, np.nan])
+    mg2.reset(quad, gates=gates)
+    single.reset(QUAD, GATE)
+    with pytest.raises(ValueError, match=r"t_tra: is 1, one traversal time; track mg2 has 2 gates ahead, expected traversal_times=\(2,\)"):
+        mg2.step(1.0)
+    with pytest.raises(ValueError, match=r"t_tra, traversal_times: both given"):
+        single.step(1.0, traversal_times=[1.0])
+    with pytest.raises(ValueError, match=r"t_tra, traversal_times: neither given, expected t_tra"):
+        single.step()
+    with pytest.raises(ValueError, match=r"neither given, expected traversal_times \(2 seconds"):
+        mg2.step()
+    with pytest.raises(ValueError, match=r"traversal_times: has shape \[1\], expected \(2,\)"):
+        mg2.step(traversal_times=[1.0])
+    with pytest.raises(ValueError, match=r"traversal_times: contains 99"):
+        mg2.step(np.array([1.0, 99.0]))
+    with pytest.raises(ValueError, match=r"t_tra: is 9, expected seconds in \[0, "):
+        single.step(9.0)
+    with pytest.raises(ValueError, match=r"t_tra: is NaN"):
+        single.step(float("nan"))
+    with pytest.raises(ValueError, match='mode: is "fast", expected "high" or "standard"'):
+        highmpc.ClosedLoop(mode="fast")
+    with pytest.raises(ValueError, match=r"render_rgb: track mg2 has 2 gates, expected a track of one pendulum gate"):
+        mg2.render_rgb()
+    with pytest.raises(ValueError, match=r"render_mode: gate_geometry: track mg2 has 2 gates"):
+        highmpc.GateTrackEnv(render_mode="rgb_array")
+    # Nothing was stepped by the refused calls.
+    assert single.steps_taken == 0 and mg2.steps_taken == 0
+    # A mode="standard" loop ignores the times; TrackLoop's None is standard MPC.
+    std = highmpc.ClosedLoop(mode="standard")
+    std.reset(QUAD, GATE)
+    assert std.mode == "standard" and std.step(99.0)["status"] and std.steps_taken == 1
+    alias = highmpc.TrackLoop()
+    assert alias.mode is None and alias.name == "mg2"
+    alias.reset(quad, gates)
+    assert alias.step()["next_gate"] == 0
 
 
 def test_gate_track_env_episode_rewards_gate_by_gate():
@@ -535,8 +630,13 @@ def test_gate_track_env_episode_rewards_gate_by_gate():
         env.step(np.array([1.0]))
     with pytest.raises(ValueError, match="action"):
         env.step(np.array([np.nan, 1.0]))
-    with pytest.raises(ValueError, match="track"):
-        highmpc.SwingingGateEnv(track="single", render_mode="rgb_array")
+    with pytest.raises(ValueError, match="render_mode"):
+        highmpc.SwingingGateEnv(track="mg2", render_mode="rgb_array")
+    # The swinging gate named as the one-gate track renders as the default does.
+    env = highmpc.SwingingGateEnv(track="single", render_mode="rgb_array")
+    env.reset(seed=1)
+    env.step([1.0])
+    assert env.render().shape == (540, 720, 3)
 
 
 # ---------------------------------------------------------------------------------------------
