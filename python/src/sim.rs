@@ -89,7 +89,17 @@ impl ClosedLoop {
             let track = Track::single_gate(mpc.config(), &cfg.scenario.start);
             (track, controller, cfg.simulation.clone())
         } else {
-            let track = Track::resolve(name).map_err(|e| value_error(format!("track: {e}")))?;
+            let track = Track::resolve(name).map_err(|e| {
+                // `ClosedLoop(config)` positionally was the configuration before `track` came
+                // first.
+                let hint = match e {
+                    highmpc::task::track::TrackError::Parse { .. } => {
+                        " (is it a configuration file? pass it as config=)"
+                    }
+                    _ => "",
+                };
+                value_error(format!("track: {e}{hint}"))
+            })?;
             let controller =
                 FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
                     .map_err(|e| value_error(format!("track: {e}")))?;

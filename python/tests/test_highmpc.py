@@ -534,12 +534,18 @@ def test_track_loop_is_closed_loop_on_mg2_step_for_step():
     assert a.crossings == b.crossings and a.next_gate == b.next_gate
 
 
-def test_closed_loop_argument_errors():
+def test_closed_loop_argument_errors(tmp_path):
     single, mg2 = highmpc.ClosedLoop(), highmpc.ClosedLoop(track="mg2")
     with pytest.raises(RuntimeError, match="step: called before reset"):
         mg2.step(traversal_times=[1.0, 2.0])
-    with pytest.raises(ValueError, match="track"):
+    with pytest.raises(ValueError, match=r"track: unknown track `no-such-track`: expected a built-in track \(single, mg2\)"):
         highmpc.ClosedLoop(track="no-such-track")
+    # A configuration file where the track goes (the former first positional argument).
+    cfg = tmp_path / "config.toml"
+    cfg.write_text("[solver]\ntolerance = 1e-8\n")
+    with pytest.raises(ValueError, match=r"track: track .*config.toml.*pass it as config="):
+        highmpc.ClosedLoop(str(cfg))
+    assert highmpc.ClosedLoop(config=str(cfg)).name == "single"
     quad, gates = mg2.random_start(3)
     assert gates.shape == (2, 2) and single.random_start(3)[1].shape == (2,)
     with pytest.raises(ValueError, match=r"gate, gates: both given, expected one"):
