@@ -261,13 +261,14 @@ class ClosedLoop:
 
     def __init__(
         self,
-        track: str = "single",
         config: Config = None,
         mode: Optional[str] = "high",
         estimate: Optional[Union[str, Sequence[str]]] = None,
         compensate_delay: Optional[float] = None,
+        *,
+        track: str = "single",
     ) -> None:
-        """``mode``: ``"high"`` (each step needs its times), ``"standard"`` (times ignored) or
+        """``track`` by name only (the positional arguments are the single gate's). ``mode``: ``"high"`` (each step needs its times), ``"standard"`` (times ignored) or
         None (High-MPC when times are given, standard MPC when not)."""
     @property
     def estimation(self) -> Dict[str, Any]: ...

@@ -89,17 +89,7 @@ impl ClosedLoop {
             let track = Track::single_gate(mpc.config(), &cfg.scenario.start);
             (track, controller, cfg.simulation.clone())
         } else {
-            let track = Track::resolve(name).map_err(|e| {
-                // `ClosedLoop(config)` positionally was the configuration before `track` came
-                // first.
-                let hint = match e {
-                    highmpc::task::track::TrackError::Parse { .. } => {
-                        " (is it a configuration file? pass it as config=)"
-                    }
-                    _ => "",
-                };
-                value_error(format!("track: {e}{hint}"))
-            })?;
+            let track = Track::resolve(name).map_err(|e| value_error(format!("track: {e}")))?;
             let controller =
                 FlightController::for_track(&cfg.scenario.mpc, &track, cfg.solver.clone())
                     .map_err(|e| value_error(format!("track: {e}")))?;
@@ -258,8 +248,9 @@ impl ClosedLoop {
 
 #[pymethods]
 impl ClosedLoop {
-    /// `ClosedLoop(track="single", config=None, mode="high", estimate=None,
-    /// compensate_delay=None)`: the loop on `track` — `single` (the paper's swinging gate: the
+    /// `ClosedLoop(config=None, mode="high", estimate=None, compensate_delay=None, *,
+    /// track="single")`: the loop on `track` (by name: the positional arguments are the
+    /// single-gate loop's, as before tracks) — `single` (the paper's swinging gate: the
     /// configuration's `[scenario]` gate, `[simulation].steps` steps) or `mg2` or the path of a
     /// track file (`highmpc track` prints one; the episode lasts its `duration`) — with the
     /// configuration's `[solver]`, `[perturbation]` and `[estimation]` tables. `mode`:
@@ -269,14 +260,14 @@ impl ClosedLoop {
     /// `compensate_delay` (the known delay [s]) switch estimators on as in `Controller`. Call
     /// `reset` before `step`.
     #[new]
-    #[pyo3(signature = (track = SINGLE_TRACK, config = None, mode = Some("high"), estimate = None,
-        compensate_delay = None))]
+    #[pyo3(signature = (config = None, mode = Some("high"), estimate = None,
+        compensate_delay = None, *, track = SINGLE_TRACK))]
     fn new(
-        track: &str,
         config: Option<&Bound<'_, PyAny>>,
         mode: Option<&str>,
         estimate: Option<&Bound<'_, PyAny>>,
         compensate_delay: Option<f64>,
+        track: &str,
     ) -> PyResult<Self> {
         Self::build(track, config, mode, estimate, compensate_delay)
     }

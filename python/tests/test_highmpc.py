@@ -540,12 +540,14 @@ def test_closed_loop_argument_errors(tmp_path):
         mg2.step(traversal_times=[1.0, 2.0])
     with pytest.raises(ValueError, match=r"track: unknown track `no-such-track`: expected a built-in track \(single, mg2\)"):
         highmpc.ClosedLoop(track="no-such-track")
-    # A configuration file where the track goes (the former first positional argument).
+    # The configuration stays the first positional argument (as before tracks); the track is
+    # by name only.
     cfg = tmp_path / "config.toml"
     cfg.write_text("[solver]\ntolerance = 1e-8\n")
-    with pytest.raises(ValueError, match=r"track: track .*config.toml.*pass it as config="):
-        highmpc.ClosedLoop(str(cfg))
+    assert highmpc.ClosedLoop(str(cfg)).name == "single"
     assert highmpc.ClosedLoop(config=str(cfg)).name == "single"
+    with pytest.raises(TypeError):
+        highmpc.ClosedLoop(str(cfg), "high", None, None, "mg2")
     quad, gates = mg2.random_start(3)
     assert gates.shape == (2, 2) and single.random_start(3)[1].shape == (2,)
     with pytest.raises(ValueError, match=r"gate, gates: both given, expected one"):
