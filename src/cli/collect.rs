@@ -15,8 +15,11 @@ pub struct CollectArgs {
     /// control steps fill (at least 3); an episode records its steps with a gate ahead.
     #[arg(long, value_parser = super::at_least_one)]
     pub samples: Option<usize>,
-    /// Output folder: one `.npz` per chunk of episodes plus `manifest-*.json`. Re-running the
-    /// same command continues an interrupted run.
+    /// Output folder: one `.npz` per chunk of episodes (`collect.episodes_per_chunk`; with
+    /// --track named `track-NAME-seedS-shardIIIofKKK-chunkCCCCC.npz`) plus
+    /// `manifest-seedS-shardIIIofKKK.json` (settings, chunks, solver statistics). Re-running the
+    /// same command continues an interrupted run; a folder holding a run of other settings
+    /// (another teacher, track, MPC, ...) is refused, naming the setting.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Seed of the random starts and of the searches.
@@ -26,8 +29,8 @@ pub struct CollectArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Produce only shard I of K (episodes e with e mod K = I), e.g. `--shard 3/8` for one task
-    /// of a job array; the union of the K shards equals the single-machine run (with --track:
-    /// DIR/track-NAME-seedS-shardIIIofKKK.npz; `train --track --data DIR` reads them all).
+    /// of a job array; the union of the K shards equals the single-machine run (`train --data
+    /// DIR`, with or without --track, reads them all, in episode order).
     #[arg(long, default_value = "0/1", value_parser = parse_shard)]
     pub shard: (usize, usize),
     /// The teacher's search at every step: `wml` (Algorithm 1) or `gradient` (gradient ascent
@@ -40,10 +43,12 @@ pub struct CollectArgs {
     pub quiet: bool,
     /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
     /// track's teacher (the online multi-start search, warm after its first decision; its
-    /// method --teacher, `gradient` searching all gates ahead through the sensitivities): whole
-    /// episodes into one DIR/track-NAME-seedS.npz, the single gate's format with m gates ahead
-    /// (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of gates that exist, episode, step,
-    /// quad [n, 10], gate [n, 2·m]: each gate ahead's [θ, θ̇]).
+    /// method --teacher, `gradient` searching all gates ahead through the sensitivities). The
+    /// same resumable, sharded, chunked collection as the single gate's, with the single
+    /// gate's format with m gates ahead (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of
+    /// gates that exist, episode, step, quad [n, 10], gate [n, 2·m]: each gate ahead's [θ, θ̇]);
+    /// the manifest counts the teacher's solves and searches, the closed loop's failures and
+    /// the episodes that passed every gate (no label check on a track).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].
@@ -80,26 +85,8 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             method: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
             shard: args.shard,
         };
-        let progress = Terminal::new(args.quiet);
-        let (path, samples) = highmpc::experiments::track::collect_track_to_dir(
-            cfg,
-            &track,
-            &collection,
-            &args.out,
-            &progress,
-        )
-        .map_err(experiment_error)?;
-        let (flown, name) = (collection.shard_episodes().len(), &track.name);
-        let (i, k) = collection.shard;
-        let of = match k {
-            1 => String::new(),
-            _ => format!(" (shard {i}/{k} of a run of {episodes})"),
-        };
-        println!(
-            "{samples} samples from {flown} episode(s) of track {name}{of} -> {}",
-            path.display()
-        );
-        return Ok(());
+        let settings = collection.settings(cfg, &track);
+        return collect(cfg, &settings, &args);
     }
     if args.episodes.is_some() {
         return Err(super::CliError::input(
@@ -111,9 +98,14 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(t) = args.teacher {
         settings.teacher.method = t.into();
     }
+    collect(cfg, &settings, &args)
+}
+
+/// Runs (or resumes) the collection into `--out` and prints its summary.
+fn collect(cfg: &Config, settings: &CollectSettings, args: &CollectArgs) -> CliResult {
     let progress = Terminal::new(args.quiet);
-    let r = run_collection(cfg, &settings, &args.out, args.jobs, &progress)
-        .map_err(experiment_error)?;
+    let r =
+        run_collection(cfg, settings, &args.out, args.jobs, &progress).map_err(experiment_error)?;
     print!("{}", r.summary.text(&args.out));
     Ok(())
 }

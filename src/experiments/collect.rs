@@ -7,15 +7,26 @@
 //! the shards of K machines are disjoint and their union is the single-machine run, and a run
 //! resumed after an interruption skips the chunks already on disk and redoes the rest.
 //!
+//! The task is the single gate ([`CollectTask::SingleGate`]: [`TeacherPolicy`] with
+//! `[collect.teacher]` at every step) or a track of gates ([`CollectTask::Track`]: the track's
+//! [`TrackSearchPolicy`], multi-start then warm); both are flown through one interface,
+//! [`Episodes`], so one pipeline collects either.
+//!
 //! This module holds the settings and the episodes; [`super::collection`] runs a whole
 //! (resumable) collection and writes its manifest.
 
 use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
-use crate::learn::dataset::{Dataset, Sample, SampleOrigin};
+use crate::learn::dataset::{Dataset, Sample, SampleOrigin, GATE_DIM};
+use crate::learn::track::track_observation;
 use crate::policy::SearchMethod;
 use crate::solver::{SolverSettings, StatusCounts};
-use crate::task::track::TrackMpc;
+use crate::task::mpc::{GateState, State};
+use crate::task::perturbation::Perturbation;
+use crate::task::track::{
+    run_track_episode, Track, TrackDecision, TrackMpc, TrackPolicy, TrackSearchPolicy,
+    TrackSearchSettings,
+};
 use crate::task::{
     observation, run_episode, Decision, FlightController, SimConfig, StartDistribution,
     TeacherPolicy, TeacherSettings,
@@ -45,8 +56,37 @@ pub struct CollectSettings {
     /// Settings of the closed loop's own MPC solves.
     pub loop_solver: SolverSettings,
     /// Every this many searched steps, the warm-started label is compared with a full cold
-    /// restart of Algorithm 1 (0: never).
+    /// restart of Algorithm 1 (0: never; the single gate only).
     pub check_every: usize,
+    /// What is flown, and by which teacher.
+    pub task: CollectTask,
+}
+
+/// The task of a collection and its teacher.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum CollectTask {
+    /// The paper's swinging gate: `samples` samples, [`TeacherPolicy`] with
+    /// [`CollectSettings::teacher`] at every step.
+    #[default]
+    SingleGate,
+    /// A track of gates with its teacher ([`TrackSearchPolicy`]): a number of episodes, each
+    /// recording its steps with a gate ahead.
+    Track(TrackTeacher),
+}
+
+/// A track collection's task: the track, its length and the track's teacher.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackTeacher {
+    /// The track.
+    pub track: Track,
+    /// Episodes of the whole (unsharded) run (>= 3, for the split).
+    pub episodes: usize,
+    /// The teacher searches every this many steps (>= 1).
+    pub search_every: usize,
+    /// The teacher's cold search (episode `e`'s seed offset by `1 000 003·e`).
+    pub search: TrackSearchSettings,
+    /// How the teacher searches (Algorithm 1, or the gradient of the smooth reward).
+    pub method: SearchMethod,
 }
 
 impl Default for CollectSettings {
@@ -63,6 +103,7 @@ impl Default for CollectSettings {
             teacher: table.teacher,
             loop_solver: SolverSettings::default(),
             check_every: table.check_every,
+            task: CollectTask::SingleGate,
         }
     }
 }
@@ -89,15 +130,37 @@ impl CollectSettings {
             },
             loop_solver: cfg.solver.clone(),
             check_every: cfg.collect.check_every,
+            task: CollectTask::SingleGate,
+        }
+    }
+
+    /// A track collection's settings: the configuration's (its `[collect]` chunking, solver and
+    /// starts), the track's closed loop (`track.duration` of steps) and `teacher`.
+    pub fn on_track(cfg: &Config, teacher: TrackTeacher, seed: u64, shard: (usize, usize)) -> Self {
+        Self {
+            sim: super::flight::track_sim(cfg, &teacher.track),
+            task: CollectTask::Track(teacher),
+            ..Self::from_config(cfg, None, seed, shard)
+        }
+    }
+
+    /// The track's teacher of a track collection (`None`: the single gate).
+    pub fn track(&self) -> Option<&TrackTeacher> {
+        match &self.task {
+            CollectTask::SingleGate => None,
+            CollectTask::Track(t) => Some(t),
         }
     }
 
     /// Number of episodes of the whole run.
     pub fn episodes(&self) -> usize {
-        self.samples.div_ceil(self.sim.steps.max(1))
+        match &self.task {
+            CollectTask::SingleGate => self.samples.div_ceil(self.sim.steps.max(1)),
+            CollectTask::Track(t) => t.episodes,
+        }
     }
 
-    /// Samples recorded by episode `e` (the last one may be shorter).
+    /// Samples recorded by episode `e` of the single gate (the last one may be shorter).
     pub fn episode_len(&self, e: usize) -> usize {
         let steps = self.sim.steps;
         steps.min(self.samples.saturating_sub(e * steps))
@@ -118,11 +181,14 @@ impl CollectSettings {
             .collect()
     }
 
-    /// File of chunk `c` inside `dir`.
+    /// File of chunk `c` inside `dir` (on a track, prefixed `track-<name>-`).
     pub fn chunk_path(&self, dir: &Path, c: usize) -> PathBuf {
         let (i, k) = self.shard;
+        let task = self
+            .track()
+            .map_or(String::new(), |t| format!("track-{}-", t.track.name));
         dir.join(format!(
-            "seed{}-shard{:03}of{:03}-chunk{:05}.npz",
+            "{task}seed{}-shard{:03}of{:03}-chunk{:05}.npz",
             self.seed, i, k, c
         ))
     }
@@ -137,7 +203,22 @@ impl CollectSettings {
                 "I/K with 0 <= I < K",
             ));
         }
-        if self.samples == 0 {
+        if let Some(t) = self.track() {
+            if t.episodes < 3 {
+                return Err(ExperimentError::setting(
+                    "episodes",
+                    t.episodes,
+                    "an integer >= 3 (training splits episodes into training, validation and test)",
+                ));
+            }
+            if t.search_every == 0 {
+                return Err(ExperimentError::setting(
+                    "search_every",
+                    0,
+                    "an integer >= 1",
+                ));
+            }
+        } else if self.samples == 0 {
             return Err(ExperimentError::setting("samples", 0, "an integer >= 1"));
         }
         if self.sim.steps == 0 {
@@ -166,7 +247,7 @@ pub struct EpisodeData {
     pub search_statuses: StatusCounts,
     /// Search solves that failed and converged restarted cold with the default settings.
     pub search_recovered: usize,
-    /// Searches run (steps before the gate).
+    /// Searches run (steps before the gate; on a track: the teacher's searches).
     pub searches: usize,
     /// Searches whose rewards were all equal (labelled from the planned passing node).
     pub equal_reward_searches: usize,
@@ -180,7 +261,7 @@ pub struct EpisodeData {
     pub label_checks: Vec<(f64, f64)>,
     /// With the gradient teacher: `(label, Algorithm 1's cold label)` on the same checked steps.
     pub wml_checks: Vec<(f64, f64)>,
-    /// Whether the episode passed the gate.
+    /// Whether the episode passed the gate (on a track: every gate).
     pub passed: bool,
 }
 
@@ -279,20 +360,199 @@ pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
     every > 0 && episode_seed(episode_seed(settings.seed, e) ^ 0xC0FF_EE00, i).is_multiple_of(every)
 }
 
-/// Runs the episodes of one chunk in parallel (on the current rayon pool); `on_episode` is
-/// called as each finishes. The result is in episode order whatever the thread count.
+/// One task's episodes, each flown from its start by the task's teacher and recorded: what a
+/// collection runs, chunk by chunk ([`super::collection::run_collection`]) or all at once
+/// ([`super::track::collect_track`]).
+pub trait Episodes: Sync {
+    /// Gates ahead `m` of the samples.
+    fn outputs(&self) -> usize;
+    /// The samples episode `e` records, when known before it is flown.
+    fn expected_samples(&self, e: usize) -> Option<usize>;
+    /// Flies and records episode `e`.
+    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError>;
+}
+
+/// The episodes of `settings`' task with the MPC of `cfg`.
+pub fn episodes<'a>(
+    cfg: &'a Config,
+    settings: &'a CollectSettings,
+) -> Result<Box<dyn Episodes + 'a>, ExperimentError> {
+    Ok(match &settings.task {
+        CollectTask::SingleGate => Box::new(GateEpisodes {
+            mpc: TrackMpc::single_gate(&cfg.scenario.mpc)?,
+            settings,
+        }),
+        CollectTask::Track(teacher) => {
+            TrackMpc::new(&cfg.scenario.mpc, &teacher.track)?;
+            Box::new(TrackEpisodes {
+                starts: collection_starts(cfg, &teacher.track, settings.seed, teacher.episodes),
+                cfg,
+                settings,
+                teacher,
+            })
+        }
+    })
+}
+
+/// The single gate's episodes ([`collect_episode`]).
+struct GateEpisodes<'a> {
+    mpc: TrackMpc,
+    settings: &'a CollectSettings,
+}
+
+impl Episodes for GateEpisodes<'_> {
+    fn outputs(&self) -> usize {
+        1
+    }
+
+    fn expected_samples(&self, e: usize) -> Option<usize> {
+        Some(self.settings.episode_len(e))
+    }
+
+    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError> {
+        Ok(collect_episode(&self.mpc, self.settings, e))
+    }
+}
+
+/// A track's episodes: its teacher from [`collection_starts`], recording every step with a
+/// gate ahead.
+struct TrackEpisodes<'a> {
+    cfg: &'a Config,
+    settings: &'a CollectSettings,
+    teacher: &'a TrackTeacher,
+    starts: Vec<(State, Vec<GateState>)>,
+}
+
+impl Episodes for TrackEpisodes<'_> {
+    fn outputs(&self) -> usize {
+        self.teacher.track.gates_ahead
+    }
+
+    fn expected_samples(&self, _: usize) -> Option<usize> {
+        None
+    }
+
+    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError> {
+        let (s, t) = (self.settings, self.teacher);
+        let controller =
+            FlightController::for_track(&self.cfg.scenario.mpc, &t.track, s.loop_solver.clone())?;
+        let search = TrackSearchSettings {
+            seed: t.search.seed.wrapping_add(1_000_003 * e as u64),
+            ..t.search.clone()
+        };
+        let mut teacher = TrackSearchPolicy::new(s.loop_solver.clone(), search, t.search_every);
+        teacher.method = t.method;
+        let m = self.outputs();
+        let mut recorder = Recorder {
+            teacher: &mut teacher,
+            m,
+            t_max: controller.mpc().config().max_traversal_time(),
+            period: s.sim.step,
+            episode: e as i64,
+            data: Dataset::new(m),
+        };
+        let start = self.starts[e].clone();
+        let nominal = Perturbation::default();
+        let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &nominal, 0);
+        let data = std::mem::take(&mut recorder.data);
+        Ok(EpisodeData {
+            data,
+            loop_failures: ep.failures,
+            loop_statuses: ep.statuses,
+            search_solves: teacher.solves,
+            searches: teacher.searches,
+            passed: ep.all_passed(),
+            ..EpisodeData::default()
+        })
+    }
+}
+
+/// The starts of a track collection (stream 0: never an evaluation start).
+pub fn collection_starts(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    episodes: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(0);
+    (0..episodes)
+        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
+        .collect()
+}
+
+/// Records what a teacher decides at every step with a gate ahead: the observation of the
+/// gates ahead and the times (a missing gate: `2T`), with the step and the states they came
+/// from.
+struct Recorder<'a> {
+    teacher: &'a mut dyn TrackPolicy,
+    m: usize,
+    t_max: f64,
+    /// The simulation's step (s): a decision's time over it is its step number.
+    period: f64,
+    episode: i64,
+    data: Dataset,
+}
+
+impl TrackPolicy for Recorder<'_> {
+    fn decide(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+    ) -> TrackDecision {
+        let decision = self.teacher.decide(mpc, t, quad, gates, next);
+        let track = mpc.track();
+        // The labels of the gates ahead that exist; a missing gate's slot is padding (2T).
+        let ahead = decision
+            .traversal_times()
+            .len()
+            .min(track.gates.len().saturating_sub(next))
+            .min(self.m);
+        if ahead > 0 {
+            let obs = track_observation(&track.gates, gates, next, self.m, &track.goal, quad);
+            let mut labels: Vec<f64> = decision.traversal_times()[..ahead]
+                .iter()
+                .map(|v| v.clamp(0.0, self.t_max))
+                .collect();
+            labels.resize(self.m, self.t_max);
+            // The states of the gates ahead (a missing gate: zeros, as its label is padding).
+            let mut gate_states = vec![0.0; GATE_DIM * self.m];
+            let ahead_states = gates.iter().skip(next);
+            for (slot, s) in gate_states.chunks_exact_mut(GATE_DIM).zip(ahead_states) {
+                slot.copy_from_slice(s.as_slice());
+            }
+            self.data.push(Sample {
+                obs: &obs,
+                t_tra: &labels,
+                gates: ahead,
+                episode: self.episode,
+                origin: Some(SampleOrigin {
+                    step: (t / self.period).round() as i64,
+                    quad: quad.as_slice(),
+                    gate: &gate_states,
+                }),
+            });
+        }
+        decision
+    }
+}
+
+/// Runs `episodes` in parallel (on the current rayon pool); `on_episode` is called as each
+/// finishes. The result is in episode order whatever the thread count.
 pub fn collect_chunk(
-    mpc: &TrackMpc,
-    settings: &CollectSettings,
+    source: &dyn Episodes,
     episodes: &[usize],
     on_episode: &(dyn Fn(&EpisodeData) + Sync),
-) -> Vec<EpisodeData> {
+) -> Result<Vec<EpisodeData>, ExperimentError> {
     episodes
         .par_iter()
         .map(|&e| {
-            let d = collect_episode(mpc, settings, e);
+            let d = source.episode(e)?;
             on_episode(&d);
-            d
+            Ok(d)
         })
         .collect()
 }

@@ -1,8 +1,11 @@
 //! A whole collection run (docs/problem.md §6): the chunks of one shard, in parallel,
 //! resumable, with its manifest (`manifest-seed<S>-shard<I>of<K>.json`) rewritten after every
-//! chunk. The settings and the episodes are in [`super::collect`].
+//! chunk. The settings and the episodes are in [`super::collect`]; the same path collects the
+//! single gate and a track.
 
-use super::collect::{collect_chunk, CollectSettings, EpisodeData};
+use super::collect::{
+    collect_chunk, episodes as task_episodes, CollectSettings, EpisodeData, Episodes,
+};
 use super::error::{create_dir, write_err, ExperimentError};
 use super::progress::Progress;
 use super::stats::{nearest_rank, sort};
@@ -11,7 +14,6 @@ use crate::io::write_atomic;
 use crate::learn::Dataset;
 use crate::policy::SearchMethod;
 use crate::solver::StatusCounts;
-use crate::task::track::TrackMpc;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -70,13 +72,21 @@ pub fn manifest_path(dir: &Path, s: &CollectSettings) -> PathBuf {
     ))
 }
 
-/// A chunk on disk is reused when it reads cleanly and holds exactly the expected episodes.
-fn chunk_is_complete(path: &Path, settings: &CollectSettings, episodes: &[usize]) -> bool {
+/// A chunk on disk is reused when it reads cleanly and holds exactly the expected episodes, as
+/// many samples as they record (known beforehand on the single gate; on a track, as the
+/// manifest's record of the chunk, `recorded`, says) with the task's gates ahead.
+fn chunk_is_complete(
+    path: &Path,
+    source: &dyn Episodes,
+    episodes: &[usize],
+    recorded: Option<&ChunkStats>,
+) -> bool {
     let Ok(d) = Dataset::read_npz(path) else {
         return false;
     };
-    let expected: usize = episodes.iter().map(|&e| settings.episode_len(e)).sum();
-    if d.len() != expected {
+    let expected: Option<usize> = episodes.iter().map(|&e| source.expected_samples(e)).sum();
+    let expected = expected.or(recorded.map(|r| r.samples));
+    if d.outputs != source.outputs() || Some(d.len()) != expected {
         return false;
     }
     let mut seen: Vec<usize> = d.episode.iter().map(|&e| e as usize).collect();
@@ -88,14 +98,25 @@ fn chunk_is_complete(path: &Path, settings: &CollectSettings, episodes: &[usize]
 /// the starts, the closed loop, its solver and the teacher (recorded in the manifest; a resumed
 /// run must match it).
 fn data_settings(cfg: &Config, s: &CollectSettings) -> serde_json::Value {
-    json!({
+    let mut data = json!({
         "scenario": cfg.scenario.mpc,
         "start": s.start,
         "simulation": s.sim,
         "loop_solver": s.loop_solver,
         "teacher": s.teacher,
         "episodes_per_chunk": s.episodes_per_chunk,
-    })
+    });
+    if let Some(t) = s.track() {
+        // The track's teacher instead of the single gate's.
+        data["teacher"] = track_teacher_json(t);
+        data["track"] = json!(t.track);
+    }
+    data
+}
+
+/// A track teacher's settings in the manifest.
+fn track_teacher_json(t: &super::collect::TrackTeacher) -> serde_json::Value {
+    json!({"method": t.method.as_str(), "search_every": t.search_every, "search": t.search})
 }
 
 /// The first place where `now` differs from `was`: its path under `path`, and both values.
@@ -158,6 +179,8 @@ pub struct CollectionSummary {
     pub wall_s: f64,
     /// Samples per second of the chunks collected by this run.
     pub samples_per_s: f64,
+    /// The track of a track collection (`None`: the single gate).
+    pub track: Option<String>,
 }
 
 /// The result of [`run_collection`].
@@ -185,16 +208,17 @@ pub fn run_collection(
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
     settings.validate()?;
+    let source = task_episodes(cfg, settings)?;
     create_dir(dir)?;
-    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()?;
     let chunks = settings.chunks();
-    let total: usize = settings
-        .shard_episodes()
+    // Progress in samples when they are known beforehand (the single gate), else in episodes.
+    let shard_episodes = settings.shard_episodes();
+    let samples: Option<usize> = shard_episodes
         .iter()
-        .map(|&e| settings.episode_len(e))
+        .map(|&e| source.expected_samples(e))
         .sum();
     let mpath = manifest_path(dir, settings);
     // Statistics of chunks finished by an earlier (interrupted) run, which must have used the
@@ -219,7 +243,11 @@ pub fn run_collection(
     let previous: Vec<ChunkStats> = earlier
         .and_then(|v| serde_json::from_value(v["chunks"].clone()).ok())
         .unwrap_or_default();
-    progress.begin("collect", "samples", total as u64);
+    match samples {
+        Some(n) => progress.begin("collect", "samples", n as u64),
+        None => progress.begin("collect", "episodes", shard_episodes.len() as u64),
+    }
+
     let start = Instant::now();
     let mut stats: Vec<ChunkStats> = Vec::new();
     let mut reused = 0;
@@ -231,20 +259,20 @@ pub fn run_collection(
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_default();
-        if chunk_is_complete(&path, settings, episodes) {
-            let n: usize = episodes.iter().map(|&e| settings.episode_len(e)).sum();
-            let s = previous
-                .iter()
-                .find(|s| s.chunk == *c && &s.episodes == episodes)
-                .cloned()
-                .unwrap_or(ChunkStats {
-                    chunk: *c,
-                    file,
-                    episodes: episodes.clone(),
-                    samples: n,
-                    ..ChunkStats::default()
-                });
+        let recorded = previous
+            .iter()
+            .find(|s| s.chunk == *c && &s.episodes == episodes);
+        if chunk_is_complete(&path, source.as_ref(), episodes, recorded) {
+            let n: Option<usize> = episodes.iter().map(|&e| source.expected_samples(e)).sum();
+            let s = recorded.cloned().unwrap_or(ChunkStats {
+                chunk: *c,
+                file,
+                episodes: episodes.clone(),
+                samples: n.unwrap_or_default(),
+                ..ChunkStats::default()
+            });
             episodes_done.fetch_add(episodes.len(), Ordering::Relaxed);
+            let n = samples.map_or(episodes.len(), |_| s.samples);
             progress.advance(n as u64, "resumed");
             stats.push(s);
             reused += 1;
@@ -257,12 +285,12 @@ pub fn run_collection(
                 + d.loop_failures
                 + d.search_failures;
             progress.advance(
-                d.data.len() as u64,
+                samples.map_or(1, |_| d.data.len()) as u64,
                 &format!("{e} episodes, {f} solver failures"),
             );
         };
-        let results = pool.install(|| collect_chunk(&mpc, settings, episodes, &on_episode));
-        let mut data = Dataset::new(1);
+        let results = pool.install(|| collect_chunk(source.as_ref(), episodes, &on_episode))?;
+        let mut data = Dataset::new(source.outputs());
         let mut cs = ChunkStats {
             chunk: *c,
             file,
@@ -362,22 +390,25 @@ fn write_manifest(
         label_checks: diffs.len(),
         label_median_s: nearest_rank(&diffs, 0.5),
         label_p95_s: nearest_rank(&diffs, 0.95),
-        wml_comparison: (settings.teacher.method == SearchMethod::Gradient).then(|| {
-            (
-                wml_diffs.len(),
-                nearest_rank(&wml_diffs, 0.5),
-                nearest_rank(&wml_diffs, 0.95),
-            )
-        }),
+        wml_comparison: (settings.track().is_none()
+            && settings.teacher.method == SearchMethod::Gradient)
+            .then(|| {
+                (
+                    wml_diffs.len(),
+                    nearest_rank(&wml_diffs, 0.5),
+                    nearest_rank(&wml_diffs, 0.95),
+                )
+            }),
         wall_s,
         samples_per_s: if collected_seconds > 0.0 {
             collected_samples as f64 / collected_seconds
         } else {
             f64::NAN
         },
+        track: settings.track().map(|t| t.track.name.clone()),
     };
     let t = &settings.teacher;
-    let manifest = json!({
+    let mut manifest = json!({
         "highmpc_version": env!("CARGO_PKG_VERSION"),
         "complete": complete,
         "seed": settings.seed,
@@ -439,9 +470,44 @@ fn write_manifest(
         "chunks": stats,
         "config": cfg.to_toml(),
     });
+    if let Some(track) = settings.track() {
+        on_track(&mut manifest, track);
+    }
     let text = serde_json::to_string_pretty(&manifest)?;
     write_atomic(path, text.as_bytes()).map_err(write_err(path))?;
     Ok((manifest, summary))
+}
+
+/// A track collection's manifest: the track and its teacher; what its teacher does not count
+/// (failed search solves, equal-reward searches, label checks) left out.
+fn on_track(manifest: &mut serde_json::Value, t: &super::collect::TrackTeacher) {
+    let m = manifest.as_object_mut().expect("an object");
+    m.remove("samples_run");
+    m.remove("label_check");
+    m.remove("teacher_comparison");
+    m.insert("track".into(), json!(t.track.name));
+    m.insert("gates_ahead".into(), json!(t.track.gates_ahead));
+    m.insert("episodes_run".into(), json!(t.episodes));
+    m["settings"]["teacher"] = track_teacher_json(t);
+    m["settings"]
+        .as_object_mut()
+        .expect("an object")
+        .remove("check_every");
+    let solver = m["solver"].as_object_mut().expect("an object");
+    for k in [
+        "search_failures",
+        "search_failures_by_status",
+        "search_recovered_by_cold_restart",
+        "equal_reward_searches",
+        "failed_searches",
+        "search_newton_iterations",
+    ] {
+        solver.remove(k);
+    }
+    solver.insert(
+        "counted".into(),
+        json!("search_solves counts the teacher's MPC solves; searches its searches (cold multi-start at its first decision, warm after); loop_failures and loop_failures_by_status count control steps; passes counts episodes that passed every gate"),
+    );
 }
 
 /// The sum of count maps, key by key.
@@ -457,10 +523,36 @@ fn sum_maps<'a>(
     out
 }
 
+/// Failed solves by status, as text.
+fn failures(by: &BTreeMap<String, usize>) -> String {
+    if by.is_empty() {
+        "none".to_string()
+    } else {
+        by.iter()
+            .map(|(k, v)| format!("{v} {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
 impl CollectionSummary {
     /// The plain-text summary of `highmpc collect` (into folder `out`).
     pub fn text(&self, out: &std::path::Path) -> String {
         let (m, mut s) = (self, String::new());
+        if let Some(track) = &m.track {
+            push_line!(
+                s,
+                "collected {} samples ({} episodes of track {track}, {} passed every gate) into {} in {:.1} s; {} search solves, failed closed-loop solves: {}",
+                m.samples,
+                m.episodes,
+                m.passes,
+                out.display(),
+                m.wall_s,
+                m.search_solves,
+                failures(&m.loop_failures_by_status),
+            );
+            return s;
+        }
         let check = match m.label_checks {
             0 => {
                 "label check: no step checked (collect.check_every = 0, or no searched step drawn)"
@@ -480,16 +572,6 @@ impl CollectionSummary {
             out.display(),
             m.wall_s,
         );
-        let failures = |by: &std::collections::BTreeMap<String, usize>| {
-            if by.is_empty() {
-                "none".to_string()
-            } else {
-                by.iter()
-                    .map(|(k, v)| format!("{v} {k}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            }
-        };
         push_line!(
             s,
             "failed solves: searches {} (of {} solves; {} more recovered by a cold restart with the default settings), closed loop {} (control steps)",

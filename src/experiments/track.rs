@@ -2,6 +2,8 @@
 //! gate's traversal metrics) and the closed-loop evaluation (all-gates pass rate, per-gate
 //! miss) of `standard`, `heuristic` and `high-search` from the same random starts.
 
+pub use super::collect::collection_starts;
+use super::collect::{collect_chunk, CollectSettings, TrackTeacher};
 use super::error::ExperimentError;
 pub use super::flight::track_sim;
 use super::flight::{evaluation_rng, ControllerSpec};
@@ -9,8 +11,7 @@ use super::progress::Progress;
 pub use super::report::GateReport;
 use super::report::{summarize, ControllerReport};
 use crate::config::Config;
-use crate::learn::dataset::{Dataset, Sample, SampleOrigin, GATE_DIM};
-use crate::learn::track::track_observation;
+use crate::learn::dataset::Dataset;
 use crate::learn::MlpPolicy;
 use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start};
@@ -23,15 +24,11 @@ use crate::task::track::sim::gate_crossing;
 use crate::task::track::smooth_reward::{
     track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS,
 };
-use crate::task::track::TrackDecision;
 use crate::task::track::{
     run_track_episode, track_search, HeuristicPolicy, MultiStartResult, StandardPolicy, Track,
     TrackEpisode, TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
     TrackWeighting,
 };
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use std::time::Instant;
 
 /// The mirrored start of a track: hovering at (−1, 0, 2), the first gate released from
@@ -786,65 +783,6 @@ pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentE
     Ok(())
 }
 
-/// Records what a teacher decides at every step with a gate ahead: the observation of the
-/// gates ahead and the times (a missing gate: `2T`), with the step and the states they came
-/// from.
-struct Recorder<'a> {
-    teacher: &'a mut dyn TrackPolicy,
-    m: usize,
-    t_max: f64,
-    /// The simulation's step (s): a decision's time over it is its step number.
-    period: f64,
-    episode: i64,
-    data: Dataset,
-}
-
-impl TrackPolicy for Recorder<'_> {
-    fn decide(
-        &mut self,
-        mpc: &TrackMpc,
-        t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        let decision = self.teacher.decide(mpc, t, quad, gates, next);
-        let track = mpc.track();
-        // The labels of the gates ahead that exist; a missing gate's slot is padding (2T).
-        let ahead = decision
-            .traversal_times()
-            .len()
-            .min(track.gates.len().saturating_sub(next))
-            .min(self.m);
-        if ahead > 0 {
-            let obs = track_observation(&track.gates, gates, next, self.m, &track.goal, quad);
-            let mut labels: Vec<f64> = decision.traversal_times()[..ahead]
-                .iter()
-                .map(|v| v.clamp(0.0, self.t_max))
-                .collect();
-            labels.resize(self.m, self.t_max);
-            // The states of the gates ahead (a missing gate: zeros, as its label is padding).
-            let mut gate_states = vec![0.0; GATE_DIM * self.m];
-            let ahead_states = gates.iter().skip(next);
-            for (slot, s) in gate_states.chunks_exact_mut(GATE_DIM).zip(ahead_states) {
-                slot.copy_from_slice(s.as_slice());
-            }
-            self.data.push(Sample {
-                obs: &obs,
-                t_tra: &labels,
-                gates: ahead,
-                episode: self.episode,
-                origin: Some(SampleOrigin {
-                    step: (t / self.period).round() as i64,
-                    quad: quad.as_slice(),
-                    gate: &gate_states,
-                }),
-            });
-        }
-        decision
-    }
-}
-
 /// Algorithm 2's data collection on a track.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrackCollection {
@@ -879,7 +817,20 @@ impl TrackCollection {
         (0..self.episodes).filter(|e| e % k.max(1) == i).collect()
     }
 
-    /// The file this shard's samples go to inside `dir`: `track-<name>-seed<S>.npz` for the
+    /// The settings of this collection ([`run_collection`](super::collection::run_collection)
+    /// runs them in resumable chunks; the configuration gives the chunking and the solver).
+    pub fn settings(&self, cfg: &Config, track: &Track) -> CollectSettings {
+        let teacher = TrackTeacher {
+            track: track.clone(),
+            episodes: self.episodes,
+            search_every: self.search_every,
+            search: self.search.clone(),
+            method: self.method,
+        };
+        CollectSettings::on_track(cfg, teacher, self.seed, self.shard)
+    }
+
+    /// The file [`collect_track`]'s samples of this shard go to inside `dir`: `track-<name>-seed<S>.npz` for the
     /// whole run, `track-<name>-seed<S>-shard<III>of<KKK>.npz` for one shard.
     pub fn file_in(&self, dir: &std::path::Path, track: &Track) -> std::path::PathBuf {
         let (i, k) = self.shard;
@@ -893,122 +844,39 @@ impl TrackCollection {
     }
 }
 
-/// The starts of a track collection (stream 0: never an evaluation start).
-pub fn collection_starts(
-    cfg: &Config,
-    track: &Track,
-    seed: u64,
-    episodes: usize,
-) -> Vec<(State, Vec<GateState>)> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(0);
-    (0..episodes)
-        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
-        .collect()
-}
-
 /// Flies the track's teacher (`high-search`) from random starts and records its decisions at
-/// every step with a gate ahead. Episodes run in parallel; the dataset is in episode order and
-/// does not depend on the thread count.
+/// every step with a gate ahead, in memory (the episodes of `collect --track`, which writes
+/// them in resumable chunks: [`super::collection::run_collection`] of
+/// [`TrackCollection::settings`]). Episodes run in parallel; the dataset is in episode order
+/// and does not depend on the thread count.
 pub fn collect_track(
     cfg: &Config,
     track: &Track,
     collection: &TrackCollection,
     progress: &dyn Progress,
 ) -> Result<Dataset, ExperimentError> {
-    if collection.episodes < 3 {
-        return Err(ExperimentError::setting(
-            "episodes",
-            collection.episodes,
-            "an integer >= 3 (training splits episodes into training, validation and test)",
-        ));
-    }
-    if collection.search_every == 0 {
-        return Err(ExperimentError::setting(
-            "search_every",
-            0,
-            "an integer >= 1",
-        ));
-    }
     if collection.jobs == Some(0) {
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
-    let (shard, shards) = collection.shard;
-    if shards == 0 || shard >= shards {
-        return Err(ExperimentError::setting(
-            "shard",
-            format!("{shard}/{shards}"),
-            "I/K with K >= 1 and 0 <= I < K",
-        ));
-    }
-    let starts = collection_starts(cfg, track, collection.seed, collection.episodes);
-    let episodes = collection.shard_episodes();
+    let settings = collection.settings(cfg, track);
+    settings.validate()?;
+    let source = super::collect::episodes(cfg, &settings)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(collection.jobs.unwrap_or(0))
         .build()?;
-    let m = track.gates_ahead;
+    let episodes = settings.shard_episodes();
     progress.begin("collect", "episodes", episodes.len() as u64);
-    let sim = track_sim(cfg, track);
-    let parts: Vec<Dataset> = pool.install(|| {
-        episodes
-            .par_iter()
-            .map(|&i| -> Result<Dataset, ExperimentError> {
-                let start = &starts[i];
-                let controller =
-                    FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
-                let search = TrackSearchSettings {
-                    seed: collection.search.seed.wrapping_add(1_000_003 * i as u64),
-                    ..collection.search.clone()
-                };
-                let mut teacher =
-                    TrackSearchPolicy::new(cfg.solver.clone(), search, collection.search_every);
-                teacher.method = collection.method;
-                let mut recorder = Recorder {
-                    teacher: &mut teacher,
-                    m,
-                    t_max: controller.mpc().config().max_traversal_time(),
-                    period: sim.step,
-                    episode: i as i64,
-                    data: Dataset::new(m),
-                };
-                let nominal = Perturbation::default();
-                let ep =
-                    run_track_episode(controller, &mut recorder, start.clone(), &sim, &nominal, 0);
-                let passed = ep.all_passed();
-                progress.advance(
-                    1,
-                    if passed {
-                        "teacher passed"
-                    } else {
-                        "teacher missed"
-                    },
-                );
-                Ok(recorder.data)
-            })
-            .collect::<Result<_, _>>()
-    })?;
+    let on_episode = |d: &super::collect::EpisodeData| {
+        let passed = if d.passed { "passed" } else { "missed" };
+        progress.advance(1, &format!("teacher {passed}"));
+    };
+    let parts = pool.install(|| collect_chunk(source.as_ref(), &episodes, &on_episode))?;
     progress.finish();
-    let mut data = Dataset::new(m);
+    let mut data = Dataset::new(track.gates_ahead);
     for p in &parts {
-        data.extend(p);
+        data.extend(&p.data);
     }
     Ok(data)
-}
-
-/// Collects (see [`collect_track`]) and writes the samples to [`TrackCollection::file_in`]
-/// `out` (atomically); returns the file and the number of samples.
-pub fn collect_track_to_dir(
-    cfg: &Config,
-    track: &Track,
-    collection: &TrackCollection,
-    out: &std::path::Path,
-    progress: &dyn Progress,
-) -> Result<(std::path::PathBuf, usize), ExperimentError> {
-    super::error::create_dir(out)?;
-    let data = collect_track(cfg, track, collection, progress)?;
-    let path = collection.file_in(out, track);
-    data.write_npz(&path).map_err(ExperimentError::WriteData)?;
-    Ok((path, data.len()))
 }
 
 /// Reads the datasets in `dir` ([`Dataset::read_dir`]: the shards of a run merged in episode

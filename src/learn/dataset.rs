@@ -488,9 +488,9 @@ impl Dataset {
     /// Reads every `*.npz` file directly inside `dir` (sorted by file name, so the result does
     /// not depend on the folder's listing order; hidden files, a writer's temporaries, skipped)
     /// and concatenates them; they must have one `m`. The shards of one run
-    /// (`<stem>-shard<I>of<K>.npz` of one stem and `K`, as `collect --track --shard` writes)
-    /// must all be there; they are merged in episode order, so that they train exactly as the
-    /// single-machine run's file (where the first of them sorts). Errors name the bad file; a
+    /// (`<stem>-shard<I>of<K>[-chunk<C>].npz` of one stem and `K`, as `collect --shard`
+    /// writes them) must all be there; they are merged in episode order, so that they train
+    /// exactly as the single-machine run's files (where the first of them sorts). Errors name the bad file; a
     /// folder without `.npz` files is an error.
     pub fn read_dir(dir: &Path) -> Result<Self, DatasetError> {
         let io_err = |source| DatasetError::Io {
@@ -520,27 +520,36 @@ impl Dataset {
         let mut all: Option<Dataset> = None;
         let mut merged: Vec<(String, usize)> = Vec::new();
         for file in &files {
-            let Some((stem, k)) = shard_of(file) else {
+            let Some((stem, _, k, _)) = shard_of(file) else {
                 append(&mut all, Dataset::read_npz(file)?, file, &as_first)?;
                 continue;
             };
             if merged.contains(&(stem.clone(), k)) {
                 continue;
             }
-            // Every shard of this run (the same stem and K), each once, merged in episode order.
+            // Every shard of this run (the same stem and K; whole or in chunks), each once,
+            // merged in episode order.
+            let parts: Vec<(&PathBuf, usize, bool)> = files
+                .iter()
+                .filter_map(|f| match shard_of(f)? {
+                    (s, i, n, chunk) if s == stem && n == k => Some((f, i, chunk)),
+                    _ => None,
+                })
+                .collect();
+            let chunked = parts.iter().any(|p| p.2);
+            if let Some(i) = (0..k).find(|i| !parts.iter().any(|p| p.1 == *i)) {
+                let chunk = if chunked { "-chunk00000" } else { "" };
+                return Err(DatasetError::MissingShard {
+                    dir: dir.to_path_buf(),
+                    missing: dir.join(format!("{stem}-shard{i:03}of{k:03}{chunk}.npz")),
+                    shard: i,
+                    shards: k,
+                });
+            }
             let mut shards: Option<Dataset> = None;
-            for i in 0..k {
-                let part = dir.join(format!("{stem}-shard{i:03}of{k:03}.npz"));
-                if !part.is_file() {
-                    return Err(DatasetError::MissingShard {
-                        dir: dir.to_path_buf(),
-                        missing: part,
-                        shard: i,
-                        shards: k,
-                    });
-                }
-                let d = Dataset::read_npz(&part)?;
-                append(&mut shards, d, &part, "as the run's other shards")?;
+            for (part, _, _) in parts {
+                let d = Dataset::read_npz(part)?;
+                append(&mut shards, d, part, "as the run's other shards")?;
             }
             if let Some(run) = shards {
                 append(&mut all, run.in_episode_order(), file, &as_first)?;
@@ -590,18 +599,23 @@ fn append(
     Ok(())
 }
 
-/// The run and shard count of a shard's file name, `<stem>-shard<I>of<K>.npz` (as
-/// `collect --track --shard` writes them; a single gate's chunk names do not match).
-fn shard_of(path: &Path) -> Option<(String, usize)> {
+/// The run, shard, shard count and whether it is a chunk, of a shard's file name:
+/// `<stem>-shard<I>of<K>.npz` (a whole shard) or `<stem>-shard<I>of<K>-chunk<C>.npz` (one chunk
+/// of it, as `collect` writes them).
+fn shard_of(path: &Path) -> Option<(String, usize, usize, bool)> {
     let name = path.file_name()?.to_str()?.strip_suffix(".npz")?;
-    let (stem, ik) = name.rsplit_once("-shard")?;
-    let (i, k) = ik.split_once("of")?;
     let number = |x: &str| match x.bytes().all(|b| b.is_ascii_digit()) {
         true => x.parse::<usize>().ok(),
         false => None,
     };
+    let (name, chunk) = match name.rsplit_once("-chunk") {
+        Some((n, c)) if number(c).is_some() => (n, true),
+        _ => (name, false),
+    };
+    let (stem, ik) = name.rsplit_once("-shard")?;
+    let (i, k) = ik.split_once("of")?;
     let (i, k) = (number(i)?, number(k)?);
-    (k >= 1 && i < k).then(|| (stem.to_string(), k))
+    (k >= 1 && i < k).then(|| (stem.to_string(), i, k, chunk))
 }
 
 /// Returns `(array, message)` for the first non-finite value of a row-major column.
