@@ -86,7 +86,9 @@ fn collection_is_deterministic_sharded_and_resumable() {
     assert!(collect(&cfg, &shards, &["--shard", "0/2"]).status.success());
     assert!(collect(&cfg, &shards, &["--shard", "1/2"]).status.success());
     let union = Dataset::read_dir(&shards).unwrap();
-    assert_eq!(sorted(union), sorted(all.clone()));
+    assert_eq!(sorted(union.clone()), sorted(all.clone()));
+    // Read as `train --data` reads a folder, the shards' chunks are the run's rows in its order.
+    assert_eq!(union, all);
 
     // Resume: delete one chunk and corrupt another; a re-run restores exactly the same data and
     // reuses the intact chunk.

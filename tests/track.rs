@@ -8,6 +8,7 @@ use highmpc::task::track::{
     track_reward, Track, TrackGate, TrackMpc, TrackSearchSettings, TrackWeighting,
 };
 use highmpc::task::{FlightController, GateState, MpcConfig, Perturbation, RewardKind, State};
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 fn highmpc(args: &[&str], stdin: Option<&str>) -> std::process::Output {
@@ -646,35 +647,47 @@ fn the_track_sweep_flies_evals_starts_and_the_gate_estimator_recovers_a_longer_c
 }
 
 #[test]
-fn the_shards_of_a_track_collection_are_the_whole_run() {
-    // `collect --track --shard I/K`: the K files, read as `train --track --data` reads a
-    // folder, are the single-machine run's rows in its order (so they train to the same
-    // policy); each episode is in exactly one shard.
-    use highmpc::experiments::track::read_track_dir;
+fn a_track_collection_is_sharded_chunked_and_resumable() {
+    // `collect --track` is the single gate's pipeline: chunks of episodes (one here) with a
+    // manifest. The K shards, read as `train --track --data` reads a folder, are the
+    // single-machine run's rows in its order (so they train to the same policy); a run
+    // interrupted after its first chunk and resumed is the uninterrupted run; a folder of
+    // another run is refused and left as it was.
+    use highmpc::learn::Dataset;
     let root = std::env::temp_dir().join(format!("highmpc-track-shards-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let cfg = root.join("chunks.toml");
+    std::fs::write(&cfg, "[collect]\nepisodes_per_chunk = 1\n").unwrap();
+    let args = |out: &Path, shard: &str, teacher: &str| -> Vec<String> {
+        let cfg = cfg.to_str().unwrap();
+        let out = out.to_str().unwrap();
+        [
+            "--config",
+            cfg,
+            "collect",
+            "--track",
+            "mg2",
+            "--episodes",
+            "3",
+            "--teacher",
+            teacher,
+            "--seed",
+            "4",
+            "--quiet",
+            "--jobs",
+            "1",
+            "--shard",
+            shard,
+            "--out",
+            out,
+        ]
+        .map(String::from)
+        .to_vec()
+    };
     let collect = |dir: &str, shard: &str| {
         let out = root.join(dir);
-        let run = highmpc(
-            &[
-                "collect",
-                "--track",
-                "mg2",
-                "--episodes",
-                "3",
-                "--teacher",
-                "gradient",
-                "--seed",
-                "4",
-                "--quiet",
-                "--jobs",
-                "2",
-                "--shard",
-                shard,
-                "--out",
-                out.to_str().unwrap(),
-            ],
-            None,
-        );
+        let a = args(&out, shard, "gradient");
+        let run = highmpc(&a.iter().map(String::as_str).collect::<Vec<_>>(), None);
         assert!(
             run.status.success(),
             "{}",
@@ -682,16 +695,36 @@ fn the_shards_of_a_track_collection_are_the_whole_run() {
         );
         out
     };
-    let whole = read_track_dir(&collect("whole", "0/1"), 2).unwrap();
+    let read = |dir: &Path| {
+        let d = Dataset::read_dir(dir).unwrap();
+        assert_eq!(d.outputs, 2);
+        d
+    };
+    let whole_dir = collect("whole", "0/1");
+    let whole = read(&whole_dir);
+    let manifest = |dir: &Path, shard: &str| -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.join(format!("manifest-seed4-{shard}.json")));
+        serde_json::from_str(&text.unwrap()).unwrap()
+    };
+    let m = manifest(&whole_dir, "shard000of001");
+    assert_eq!(
+        (&m["track"], &m["episodes_shard"], &m["complete"]),
+        (
+            &serde_json::json!("mg2"),
+            &serde_json::json!(3),
+            &serde_json::json!(true)
+        )
+    );
+    assert_eq!(m["samples_shard"], whole.len());
+    assert_eq!(m["chunks"].as_array().unwrap().len(), 3);
+    assert_eq!(m["data_settings"]["teacher"]["method"], "gradient");
     collect("shards", "1/2");
     let shards = collect("shards", "0/2");
-    let merged = read_track_dir(&shards, 2).unwrap();
     assert!(!whole.is_empty());
-    assert_eq!(merged, whole);
+    assert_eq!(read(&shards), whole);
     let first =
-        highmpc::learn::Dataset::read_npz(&shards.join("track-mg2-seed4-shard000of002.npz"))
-            .unwrap();
-    assert!(first.episode.iter().all(|e| e % 2 == 0) && !first.is_empty());
+        Dataset::read_npz(&shards.join("track-mg2-seed4-shard000of002-chunk00000.npz")).unwrap();
+    assert!(first.episode.iter().all(|e| *e == 0) && !first.is_empty());
     // Each row's origin: its step, the quadrotor and the two gates ahead (zeros for none).
     let origin = whole
         .origin
@@ -709,16 +742,112 @@ fn the_shards_of_a_track_collection_are_the_whole_run() {
     }
     // A writer's hidden temporary is not data; a run with a shard missing is refused by name.
     std::fs::write(
-        shards.join(".track-mg2-seed4-shard001of002.npz.x.tmp.npz"),
+        shards.join(".track-mg2-seed4-shard001of002-chunk00000.npz.x.tmp.npz"),
         b"partial",
     )
     .unwrap();
-    assert_eq!(read_track_dir(&shards, 2).unwrap(), whole);
-    std::fs::remove_file(shards.join("track-mg2-seed4-shard001of002.npz")).unwrap();
-    let err = read_track_dir(&shards, 2).unwrap_err().to_string();
+    assert_eq!(read(&shards), whole);
+    std::fs::remove_file(shards.join("track-mg2-seed4-shard001of002-chunk00000.npz")).unwrap();
+    let err = Dataset::read_dir(&shards).unwrap_err().to_string();
     assert!(
-        err.contains("track-mg2-seed4-shard001of002.npz") && err.contains("--shard 1/2"),
+        err.contains("track-mg2-seed4-shard001of002-chunk00000.npz") && err.contains("--shard 1/2"),
         "{err}"
     );
+
+    // Interrupted once its first chunk (and the manifest naming it) is on disk, then resumed.
+    let cut = root.join("cut");
+    let a = args(&cut, "0/1", "gradient");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_highmpc"))
+        .args(&a)
+        .spawn()
+        .unwrap();
+    let chunks_done = || {
+        std::fs::read_to_string(cut.join("manifest-seed4-shard000of001.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .map_or(0, |m| m["chunks"].as_array().map_or(0, Vec::len))
+    };
+    while chunks_done() == 0 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let m = manifest(&cut, "shard000of001");
+    assert_eq!(
+        (
+            m["complete"].as_bool(),
+            m["chunks"].as_array().unwrap().len()
+        ),
+        (Some(false), 1)
+    );
+    collect("cut", "0/1");
+    assert_eq!(read(&cut), whole);
+    let m = manifest(&cut, "shard000of001");
+    assert_eq!(
+        (&m["chunks_reused"], &m["complete"]),
+        (&serde_json::json!(1), &serde_json::json!(true))
+    );
+    let timeless = |m: &serde_json::Value| {
+        let mut chunks = m["chunks"].clone();
+        for c in chunks.as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("seconds");
+        }
+        chunks
+    };
+    assert_eq!(
+        timeless(&m),
+        timeless(&manifest(&whole_dir, "shard000of001"))
+    );
+
+    // Another teacher's run into this folder is refused, naming the setting; nothing changes.
+    let before = std::fs::read(cut.join("manifest-seed4-shard000of001.json")).unwrap();
+    let a = args(&cut, "0/1", "wml");
+    let run = highmpc(&a.iter().map(String::as_str).collect::<Vec<_>>(), None);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && err.contains("data_settings.teacher.method"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(cut.join("manifest-seed4-shard000of001.json")).unwrap(),
+        before
+    );
+    // So is the single gate's (another closed loop), and a bad number of episodes.
+    let run = highmpc(
+        &[
+            "collect",
+            "--samples",
+            "10",
+            "--seed",
+            "4",
+            "--quiet",
+            "--out",
+            cut.to_str().unwrap(),
+        ],
+        None,
+    );
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && err.contains("data_settings."),
+        "{err}"
+    );
+    let run = highmpc(
+        &[
+            "collect",
+            "--track",
+            "mg2",
+            "--episodes",
+            "2",
+            "--out",
+            cut.to_str().unwrap(),
+        ],
+        None,
+    );
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && err.contains("episodes = 2: expected an integer >= 3"),
+        "{err}"
+    );
+    assert_eq!(read(&cut), whole);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -160,6 +160,24 @@ impl CollectSettings {
         }
     }
 
+    /// The task's MPC with `cfg`'s weights (the single gate, or the track).
+    pub fn mpc(&self, cfg: &Config) -> Result<TrackMpc, ExperimentError> {
+        Ok(match self.track() {
+            None => TrackMpc::single_gate(&cfg.scenario.mpc)?,
+            Some(t) => TrackMpc::new(&cfg.scenario.mpc, &t.track)?,
+        })
+    }
+
+    /// Gates ahead `m` of the samples.
+    pub fn outputs(&self) -> usize {
+        self.track().map_or(1, |t| t.track.gates_ahead)
+    }
+
+    /// The samples episode `e` records, when known before it is flown (the single gate's).
+    pub fn expected_samples(&self, e: usize) -> Option<usize> {
+        self.track().is_none().then(|| self.episode_len(e))
+    }
+
     /// Samples recorded by episode `e` of the single gate (the last one may be shorter).
     pub fn episode_len(&self, e: usize) -> usize {
         let steps = self.sim.steps;
@@ -279,8 +297,8 @@ fn label(decision: &Decision) -> f64 {
     decision.traversal_time().unwrap_or(f64::NAN)
 }
 
-/// Runs episode `e` of a collection.
-pub fn collect_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
+/// Episode `e` of the single gate.
+fn gate_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
     let seed = episode_seed(settings.seed, e);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let start = settings.start.sample(&mut rng);
@@ -360,111 +378,58 @@ pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
     every > 0 && episode_seed(episode_seed(settings.seed, e) ^ 0xC0FF_EE00, i).is_multiple_of(every)
 }
 
-/// One task's episodes, each flown from its start by the task's teacher and recorded: what a
-/// collection runs, chunk by chunk ([`super::collection::run_collection`]) or all at once
-/// ([`super::track::collect_track`]).
-pub trait Episodes: Sync {
-    /// Gates ahead `m` of the samples.
-    fn outputs(&self) -> usize;
-    /// The samples episode `e` records, when known before it is flown.
-    fn expected_samples(&self, e: usize) -> Option<usize>;
-    /// Flies and records episode `e`.
-    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError>;
+/// Flies and records episode `e` of `settings`' task with its teacher: the one interface
+/// through which a collection runs its episodes, chunk by chunk
+/// ([`super::collection::run_collection`]) or all at once ([`super::track::collect_track`]).
+pub fn collect_episode(
+    cfg: &Config,
+    settings: &CollectSettings,
+    e: usize,
+) -> Result<EpisodeData, ExperimentError> {
+    match &settings.task {
+        CollectTask::SingleGate => Ok(gate_episode(&settings.mpc(cfg)?, settings, e)),
+        CollectTask::Track(t) => track_episode(cfg, settings, t, e),
+    }
 }
 
-/// The episodes of `settings`' task with the MPC of `cfg`.
-pub fn episodes<'a>(
-    cfg: &'a Config,
-    settings: &'a CollectSettings,
-) -> Result<Box<dyn Episodes + 'a>, ExperimentError> {
-    Ok(match &settings.task {
-        CollectTask::SingleGate => Box::new(GateEpisodes {
-            mpc: TrackMpc::single_gate(&cfg.scenario.mpc)?,
-            settings,
-        }),
-        CollectTask::Track(teacher) => {
-            TrackMpc::new(&cfg.scenario.mpc, &teacher.track)?;
-            Box::new(TrackEpisodes {
-                starts: collection_starts(cfg, &teacher.track, settings.seed, teacher.episodes),
-                cfg,
-                settings,
-                teacher,
-            })
-        }
+/// Episode `e` of a track: its teacher from start `e` of [`collection_starts`], recording
+/// every step with a gate ahead.
+fn track_episode(
+    cfg: &Config,
+    s: &CollectSettings,
+    t: &TrackTeacher,
+    e: usize,
+) -> Result<EpisodeData, ExperimentError> {
+    let controller =
+        FlightController::for_track(&cfg.scenario.mpc, &t.track, s.loop_solver.clone())?;
+    let search = TrackSearchSettings {
+        seed: t.search.seed.wrapping_add(1_000_003 * e as u64),
+        ..t.search.clone()
+    };
+    let mut teacher = TrackSearchPolicy::new(s.loop_solver.clone(), search, t.search_every);
+    teacher.method = t.method;
+    let m = t.track.gates_ahead;
+    let mut recorder = Recorder {
+        teacher: &mut teacher,
+        m,
+        t_max: controller.mpc().config().max_traversal_time(),
+        period: s.sim.step,
+        episode: e as i64,
+        data: Dataset::new(m),
+    };
+    let start = collection_starts(cfg, &t.track, s.seed, e + 1).swap_remove(e);
+    let nominal = Perturbation::default();
+    let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &nominal, 0);
+    let data = std::mem::take(&mut recorder.data);
+    Ok(EpisodeData {
+        data,
+        loop_failures: ep.failures,
+        loop_statuses: ep.statuses,
+        search_solves: teacher.solves,
+        searches: teacher.searches,
+        passed: ep.all_passed(),
+        ..EpisodeData::default()
     })
-}
-
-/// The single gate's episodes ([`collect_episode`]).
-struct GateEpisodes<'a> {
-    mpc: TrackMpc,
-    settings: &'a CollectSettings,
-}
-
-impl Episodes for GateEpisodes<'_> {
-    fn outputs(&self) -> usize {
-        1
-    }
-
-    fn expected_samples(&self, e: usize) -> Option<usize> {
-        Some(self.settings.episode_len(e))
-    }
-
-    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError> {
-        Ok(collect_episode(&self.mpc, self.settings, e))
-    }
-}
-
-/// A track's episodes: its teacher from [`collection_starts`], recording every step with a
-/// gate ahead.
-struct TrackEpisodes<'a> {
-    cfg: &'a Config,
-    settings: &'a CollectSettings,
-    teacher: &'a TrackTeacher,
-    starts: Vec<(State, Vec<GateState>)>,
-}
-
-impl Episodes for TrackEpisodes<'_> {
-    fn outputs(&self) -> usize {
-        self.teacher.track.gates_ahead
-    }
-
-    fn expected_samples(&self, _: usize) -> Option<usize> {
-        None
-    }
-
-    fn episode(&self, e: usize) -> Result<EpisodeData, ExperimentError> {
-        let (s, t) = (self.settings, self.teacher);
-        let controller =
-            FlightController::for_track(&self.cfg.scenario.mpc, &t.track, s.loop_solver.clone())?;
-        let search = TrackSearchSettings {
-            seed: t.search.seed.wrapping_add(1_000_003 * e as u64),
-            ..t.search.clone()
-        };
-        let mut teacher = TrackSearchPolicy::new(s.loop_solver.clone(), search, t.search_every);
-        teacher.method = t.method;
-        let m = self.outputs();
-        let mut recorder = Recorder {
-            teacher: &mut teacher,
-            m,
-            t_max: controller.mpc().config().max_traversal_time(),
-            period: s.sim.step,
-            episode: e as i64,
-            data: Dataset::new(m),
-        };
-        let start = self.starts[e].clone();
-        let nominal = Perturbation::default();
-        let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &nominal, 0);
-        let data = std::mem::take(&mut recorder.data);
-        Ok(EpisodeData {
-            data,
-            loop_failures: ep.failures,
-            loop_statuses: ep.statuses,
-            search_solves: teacher.solves,
-            searches: teacher.searches,
-            passed: ep.all_passed(),
-            ..EpisodeData::default()
-        })
-    }
 }
 
 /// The starts of a track collection (stream 0: never an evaluation start).
@@ -543,14 +508,15 @@ impl TrackPolicy for Recorder<'_> {
 /// Runs `episodes` in parallel (on the current rayon pool); `on_episode` is called as each
 /// finishes. The result is in episode order whatever the thread count.
 pub fn collect_chunk(
-    source: &dyn Episodes,
+    cfg: &Config,
+    settings: &CollectSettings,
     episodes: &[usize],
     on_episode: &(dyn Fn(&EpisodeData) + Sync),
 ) -> Result<Vec<EpisodeData>, ExperimentError> {
     episodes
         .par_iter()
         .map(|&e| {
-            let d = source.episode(e)?;
+            let d = collect_episode(cfg, settings, e)?;
             on_episode(&d);
             Ok(d)
         })

@@ -3,9 +3,7 @@
 //! chunk. The settings and the episodes are in [`super::collect`]; the same path collects the
 //! single gate and a track.
 
-use super::collect::{
-    collect_chunk, episodes as task_episodes, CollectSettings, EpisodeData, Episodes,
-};
+use super::collect::{collect_chunk, CollectSettings, EpisodeData};
 use super::error::{create_dir, write_err, ExperimentError};
 use super::progress::Progress;
 use super::stats::{nearest_rank, sort};
@@ -77,16 +75,16 @@ pub fn manifest_path(dir: &Path, s: &CollectSettings) -> PathBuf {
 /// manifest's record of the chunk, `recorded`, says) with the task's gates ahead.
 fn chunk_is_complete(
     path: &Path,
-    source: &dyn Episodes,
+    settings: &CollectSettings,
     episodes: &[usize],
     recorded: Option<&ChunkStats>,
 ) -> bool {
     let Ok(d) = Dataset::read_npz(path) else {
         return false;
     };
-    let expected: Option<usize> = episodes.iter().map(|&e| source.expected_samples(e)).sum();
+    let expected: Option<usize> = episodes.iter().map(|&e| settings.expected_samples(e)).sum();
     let expected = expected.or(recorded.map(|r| r.samples));
-    if d.outputs != source.outputs() || Some(d.len()) != expected {
+    if d.outputs != settings.outputs() || Some(d.len()) != expected {
         return false;
     }
     let mut seen: Vec<usize> = d.episode.iter().map(|&e| e as usize).collect();
@@ -208,7 +206,7 @@ pub fn run_collection(
         return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
     }
     settings.validate()?;
-    let source = task_episodes(cfg, settings)?;
+    settings.mpc(cfg)?;
     create_dir(dir)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
@@ -218,7 +216,7 @@ pub fn run_collection(
     let shard_episodes = settings.shard_episodes();
     let samples: Option<usize> = shard_episodes
         .iter()
-        .map(|&e| source.expected_samples(e))
+        .map(|&e| settings.expected_samples(e))
         .sum();
     let mpath = manifest_path(dir, settings);
     // Statistics of chunks finished by an earlier (interrupted) run, which must have used the
@@ -262,8 +260,8 @@ pub fn run_collection(
         let recorded = previous
             .iter()
             .find(|s| s.chunk == *c && &s.episodes == episodes);
-        if chunk_is_complete(&path, source.as_ref(), episodes, recorded) {
-            let n: Option<usize> = episodes.iter().map(|&e| source.expected_samples(e)).sum();
+        if chunk_is_complete(&path, settings, episodes, recorded) {
+            let n: Option<usize> = episodes.iter().map(|&e| settings.expected_samples(e)).sum();
             let s = recorded.cloned().unwrap_or(ChunkStats {
                 chunk: *c,
                 file,
@@ -289,8 +287,8 @@ pub fn run_collection(
                 &format!("{e} episodes, {f} solver failures"),
             );
         };
-        let results = pool.install(|| collect_chunk(source.as_ref(), episodes, &on_episode))?;
-        let mut data = Dataset::new(source.outputs());
+        let results = pool.install(|| collect_chunk(cfg, settings, episodes, &on_episode))?;
+        let mut data = Dataset::new(settings.outputs());
         let mut cs = ChunkStats {
             chunk: *c,
             file,

@@ -811,12 +811,6 @@ impl TrackCollection {
         samples.div_ceil(track_sim(cfg, track).steps).max(3)
     }
 
-    /// The episodes of this shard, in order (indices into the run's starts).
-    pub fn shard_episodes(&self) -> Vec<usize> {
-        let (i, k) = self.shard;
-        (0..self.episodes).filter(|e| e % k.max(1) == i).collect()
-    }
-
     /// The settings of this collection ([`run_collection`](super::collection::run_collection)
     /// runs them in resumable chunks; the configuration gives the chunking and the solver).
     pub fn settings(&self, cfg: &Config, track: &Track) -> CollectSettings {
@@ -860,7 +854,7 @@ pub fn collect_track(
     }
     let settings = collection.settings(cfg, track);
     settings.validate()?;
-    let source = super::collect::episodes(cfg, &settings)?;
+    settings.mpc(cfg)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(collection.jobs.unwrap_or(0))
         .build()?;
@@ -870,19 +864,11 @@ pub fn collect_track(
         let passed = if d.passed { "passed" } else { "missed" };
         progress.advance(1, &format!("teacher {passed}"));
     };
-    let parts = pool.install(|| collect_chunk(source.as_ref(), &episodes, &on_episode))?;
+    let parts = pool.install(|| collect_chunk(cfg, &settings, &episodes, &on_episode))?;
     progress.finish();
     let mut data = Dataset::new(track.gates_ahead);
     for p in &parts {
         data.extend(&p.data);
     }
-    Ok(data)
-}
-
-/// Reads the datasets in `dir` ([`Dataset::read_dir`]: the shards of a run merged in episode
-/// order) and checks they have the track's `m` gates ahead.
-pub fn read_track_dir(dir: &std::path::Path, m: usize) -> Result<Dataset, ExperimentError> {
-    let data = Dataset::read_dir(dir)?;
-    Dataset::new(m).outputs_match(&data, dir, "(the track's gates_ahead)")?;
     Ok(data)
 }
