@@ -71,7 +71,7 @@ pub enum CollectTask {
     SingleGate,
     /// A track of gates with its teacher ([`TrackSearchPolicy`]): a number of episodes, each
     /// recording its steps with a gate ahead.
-    Track(TrackTeacher),
+    Track(Box<TrackTeacher>),
 }
 
 /// A track collection's task: the track, its length and the track's teacher.
@@ -139,7 +139,7 @@ impl CollectSettings {
     pub fn on_track(cfg: &Config, teacher: TrackTeacher, seed: u64, shard: (usize, usize)) -> Self {
         Self {
             sim: super::flight::track_sim(cfg, &teacher.track),
-            task: CollectTask::Track(teacher),
+            task: CollectTask::Track(Box::new(teacher)),
             ..Self::from_config(cfg, None, seed, shard)
         }
     }
@@ -148,7 +148,7 @@ impl CollectSettings {
     pub fn track(&self) -> Option<&TrackTeacher> {
         match &self.task {
             CollectTask::SingleGate => None,
-            CollectTask::Track(t) => Some(t),
+            CollectTask::Track(t) => Some(t.as_ref()),
         }
     }
 
