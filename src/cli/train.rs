@@ -24,7 +24,8 @@ pub struct TrainArgs {
     #[arg(long)]
     no_mirror: bool,
     /// Folder of datasets: every `*.npz` in it (as written by data collection) is read, in file
-    /// name order, and concatenated.
+    /// name order, and concatenated; the shards of one `collect --shard I/K` run must all be
+    /// there and are merged in episode order (as the single-machine run).
     #[arg(long, value_name = "DIR")]
     data: PathBuf,
     /// Weights to write (safetensors, PyTorch layout). The JSON record goes beside it (same stem,
