@@ -718,6 +718,24 @@ fn a_track_collection_is_sharded_chunked_and_resumable() {
     assert_eq!(m["samples_shard"], whole.len());
     assert_eq!(m["chunks"].as_array().unwrap().len(), 3);
     assert_eq!(m["data_settings"]["teacher"]["method"], "gradient");
+    // `collect_track` (in memory, as `reproduce --track` collects) flies the same episodes.
+    use highmpc::experiments::track::{collect_track, TrackCollection};
+    let collection = TrackCollection {
+        episodes: 3,
+        seed: 4,
+        jobs: Some(1),
+        search_every: 1,
+        search: Default::default(),
+        method: highmpc::policy::SearchMethod::Gradient,
+        shard: (0, 1),
+    };
+    let memory = collect_track(
+        &Config::default(),
+        &Track::mg2(),
+        &collection,
+        &highmpc::experiments::Silent,
+    );
+    assert_eq!(memory.unwrap(), whole);
     collect("shards", "1/2");
     let shards = collect("shards", "0/2");
     assert!(!whole.is_empty());
@@ -845,7 +863,7 @@ fn a_track_collection_is_sharded_chunked_and_resumable() {
     );
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
-        !run.status.success() && err.contains("episodes = 2: expected an integer >= 3"),
+        !run.status.success() && err.contains("--episodes 2: expected an integer >= 3"),
         "{err}"
     );
     assert_eq!(read(&cut), whole);
