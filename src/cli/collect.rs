@@ -22,7 +22,8 @@ pub struct CollectArgs {
     /// (another teacher, track, MPC, ...) is refused, naming the setting.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Seed of the random starts and of the searches.
+    /// Seed of the random starts and of the searches (with --track: of the starts; the track
+    /// teacher's searches are seeded by the episode's index).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (default: all cores). The data do not depend on it.
@@ -35,7 +36,8 @@ pub struct CollectArgs {
     pub shard: (usize, usize),
     /// The teacher's search at every step: `wml` (Algorithm 1) or `gradient` (gradient ascent
     /// of the smooth reward through the MPC's sensitivities; the manifest then compares its
-    /// labels with Algorithm 1's on the checked steps) [default: `collect.teacher.method`].
+    /// labels with Algorithm 1's on the single gate's checked steps) [default:
+    /// `collect.teacher.method`].
     #[arg(long, value_enum)]
     pub teacher: Option<MethodArg>,
     /// No progress output.
