@@ -143,7 +143,7 @@ fn run_track(args: &ReproduceArgs, track: Track, cfg: &Config) -> CliResult {
         r.total_s,
         out.display()
     );
-    for c in &r.evaluation {
+    for c in &r.results.evaluation {
         println!(
             "  {}: all gates {:.1} % [{:.1}, {:.1}] of {} episodes",
             c.name,

@@ -16,8 +16,8 @@
 //! - [`tuning`]: `heuristic:tuned`, the distance/speed rule's `V` chosen on tuning starts.
 //! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
 //!   the closed-loop evaluation.
-//! - [`reproduce`]: the whole pipeline with its report; [`track_reproduce`]: the same for a
-//!   track.
+//! - [`reproduce`]: the whole pipeline, stage by stage to typed results; [`track_reproduce`]:
+//!   the same for a track; [`reproduce_report`]: their reports, rendered from those results.
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 
@@ -46,6 +46,7 @@ pub mod flight;
 pub mod progress;
 pub mod report;
 pub mod reproduce;
+pub mod reproduce_report;
 pub mod robustness;
 pub mod search;
 pub mod solve;

@@ -242,7 +242,7 @@ pub fn pass_cell(r: &ControllerReport) -> String {
 }
 
 /// One perturbation's results: the reports of every controller at every level.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct SweepResult {
     /// The perturbation's key.
     pub key: String,

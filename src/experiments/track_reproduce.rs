@@ -4,29 +4,31 @@
 //! of `high-mlp`, `high-search`, `standard`, `heuristic` and `heuristic:tuned` from the same
 //! random starts, and flights through every gate.
 
+use super::collection::run_collection;
 use super::error::{create_dir, ExperimentError};
 use super::eval::{ControllerSpec, HEURISTIC_SPEED};
 use super::figures::{track_flight, track_gates};
 use super::progress::Progress;
 use super::report::ControllerReport;
-use super::stats::{paired_comparisons, paired_markdown};
+use super::stats::{paired_comparisons, PairedComparison};
 use super::track::{
-    collect_track, fly_track, mirrored_start, run_track_evaluation, track_sim, track_starts,
-    TrackCollection, TrackEvaluation,
+    fly_track, mirrored_start, run_track_evaluation, track_sim, track_starts, TrackCollection,
+    TrackEvaluation,
 };
 use super::tuning::TuningSettings;
 use crate::config::Config;
+use crate::learn::record::TrackTrainRecord;
+use crate::learn::{Dataset, MlpPolicy};
 use crate::plot::LearningCurve;
 use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, Landscape};
-use crate::policy::{search, SearchSettings};
+use crate::policy::{search, SearchMethod, SearchSettings};
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::{
     track_search, HeuristicPolicy, Track, TrackMpc, TrackRewardOracle, TrackSearchSettings,
 };
-use serde_json::json;
-use std::fmt::Write as _;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -166,7 +168,7 @@ pub fn reward_landscape(
 }
 
 /// The sizes of a track reproduction.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct TrackScale {
     /// Episodes of the data collection (the teacher searches at every step).
     pub collect_episodes: usize,
@@ -259,17 +261,122 @@ impl TrackReproduction {
 pub struct TrackReproductionOutcome {
     /// Where `report.md`, `results.json`, `config.toml`, `track.toml` and the figures are.
     pub out: PathBuf,
-    /// The report (as written to `report.md`).
+    /// The report (as written to `report.md`, rendered from `results`).
     pub report: String,
-    /// The results (as written to `results.json`).
-    pub results: serde_json::Value,
-    /// The evaluation, one report per controller.
-    pub evaluation: Vec<ControllerReport>,
+    /// The results, stage by stage (as written to `results.json`).
+    pub results: TrackReproductionResults,
     /// Wall time of the whole run \[s\].
     pub total_s: f64,
 }
 
-/// Runs the track's pipeline into `run.out`.
+/// What [`reproduce_track`] found, stage by stage: written as `results.json`, and the only
+/// input of `report.md` ([`TrackReproductionResults::report`]).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackReproductionResults {
+    /// The track's name.
+    pub track: String,
+    /// Seed of collection, training and evaluation.
+    pub seed: u64,
+    /// The collection's teacher (and `high-search`'s method).
+    pub teacher: SearchMethod,
+    /// Worker threads.
+    pub threads: usize,
+    /// Whether the run was at [`TrackScale::QUICK`].
+    pub quick: bool,
+    /// How the run was started, the scale and the track's outline.
+    pub run: TrackRunRecord,
+    /// Stage 1: the search at the mirrored start, one start against several.
+    pub search: TrackSearchStage,
+    /// Stage 2: the reward over `(t_1, t_2)` at the mirrored start.
+    pub landscape: LandscapeStage,
+    /// Stage 3: Algorithm 2's collection.
+    pub collection: TrackCollectionStage,
+    /// Stage 3: the MLP's training record.
+    pub training: Option<TrackTrainRecord>,
+    /// Stage 4: one report per controller (`high-search` last, from fewer starts).
+    pub evaluation: Vec<ControllerReport>,
+    /// Stage 4, start by start among the controllers that flew every start.
+    pub paired: Vec<PairedComparison>,
+    /// `high-search` searches every this many steps.
+    pub high_search_every: usize,
+    /// `heuristic`'s speed \[m/s\].
+    pub heuristic_speed: f64,
+    /// Stage 5: the flights' figures.
+    pub flights: Vec<TrackFlightsRecord>,
+    /// Wall time per stage and of the whole run \[s\].
+    pub timings_s: BTreeMap<String, f64>,
+}
+
+/// How a track run was started and what it flew.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackRunRecord {
+    /// The crate's version.
+    pub highmpc_version: &'static str,
+    /// The command line (or what stands for it).
+    pub invocation: String,
+    /// The sizes after the overrides.
+    pub scale: TrackScale,
+    /// The gates' planes along the track \[m\].
+    pub gate_planes: Vec<f64>,
+    /// The goal \[m\].
+    pub goal: [f64; 3],
+    /// The MPC's horizon \[nodes\].
+    pub horizon: usize,
+    /// The cost's temporal spread α.
+    pub alpha: f64,
+}
+
+/// Stage 1: [`compare_track_searches`] at the mirrored start.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackSearchStage {
+    /// The comparison, field for field.
+    #[serde(flatten)]
+    pub comparison: TrackSearchComparison,
+    /// The multi-start search's settings.
+    pub settings: TrackSearchSettings,
+    /// The best traversal times any search found (cold-scored) \[s\].
+    pub best: Vec<f64>,
+}
+
+/// Stage 2: the reward over a grid of `(t_1, t_2)` (cold solves).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct LandscapeStage {
+    /// The grid's `t_1` \[s\].
+    pub t_1: Vec<f64>,
+    /// The grid's `t_2` \[s\].
+    pub t_2: Vec<f64>,
+    /// `reward[j][i]` at `(t_1[i], t_2[j])`, NaN (JSON null) where the solve failed.
+    pub reward: Vec<Vec<f64>>,
+}
+
+/// Stage 3: the collection's size.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackCollectionStage {
+    /// Episodes flown by the teacher.
+    pub episodes: usize,
+    /// Samples.
+    pub samples: usize,
+    /// Wall time \[s\].
+    pub seconds: f64,
+    /// The manifest's file name in `data/` (beside the chunks).
+    pub manifest_file: String,
+    /// The manifest: settings, chunks, the teacher's solves, the closed loop's failures.
+    pub manifest: serde_json::Value,
+}
+
+/// Stage 5: one figure of every controller's flight from one start.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrackFlightsRecord {
+    /// The figure's file name.
+    pub figure: String,
+    /// Which start.
+    pub start: String,
+    /// The flights' labels (controller and gates passed).
+    pub flights: Vec<String>,
+}
+
+/// Runs the track's pipeline into `run.out`: each stage returns its typed result, and the
+/// report is rendered from them at the end.
 pub fn reproduce_track(
     cfg: &Config,
     run: &TrackReproduction,
@@ -278,6 +385,126 @@ pub fn reproduce_track(
     let t_all = Instant::now();
     let scale = run.scale();
     let track = &run.track;
+    check_track_run(track, &scale)?;
+    let out: &Path = &run.out;
+    create_dir(out)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(run.jobs.unwrap_or(0))
+        .build()?;
+    let mut timings = BTreeMap::new();
+    let mut timed = |key: &str, t: Instant| {
+        timings.insert(key.to_string(), t.elapsed().as_secs_f64());
+    };
+    let settings = TrackSearchSettings::default();
+    let start = mirrored_start(track);
+
+    progress.stage("[1/5] the search at the mirrored start");
+    let t = Instant::now();
+    let search = pool.install(|| search_stage(cfg, track, &start, &settings, &scale, out))?;
+    timed("search_s", t);
+
+    progress.stage("[2/5] the reward landscape at the mirrored start");
+    let t = Instant::now();
+    let landscape = pool.install(|| landscape_stage(cfg, track, &start, &search, &scale, out))?;
+    timed("landscape_s", t);
+
+    progress.stage(&format!(
+        "[3/5] data collection: {} episodes, the teacher searching at every step",
+        scale.collect_episodes
+    ));
+    let t = Instant::now();
+    let (collection, data) = collection_stage(cfg, run, &scale, &settings, progress)?;
+    timed("collect_s", t);
+
+    progress.stage(&format!("[4/5] training: {} epochs", scale.epochs));
+    let t = Instant::now();
+    let (training, policy) = training_stage(cfg, run, &scale, &data, progress)?;
+    timed("train_s", t);
+
+    progress.stage(&format!(
+        "[5/5] evaluation: {} episodes per controller, {} for high-search",
+        scale.episodes, scale.search_episodes
+    ));
+    let t = Instant::now();
+    let base = TrackEvaluation {
+        controllers: vec![
+            ControllerSpec::HighMlp,
+            ControllerSpec::Standard,
+            ControllerSpec::Heuristic(HEURISTIC_SPEED),
+            ControllerSpec::HeuristicTuned,
+        ],
+        episodes: scale.episodes,
+        seed: run.seed,
+        jobs: run.jobs,
+        search_every: 1,
+        search: settings.clone(),
+        method: run.teacher,
+        policy: Some(policy),
+        perturbation: Perturbation::default(),
+        tuning: TuningSettings::default(),
+    };
+    let (evaluation, paired) = evaluation_stage(cfg, track, &base, &scale, progress)?;
+    timed("evaluation_s", t);
+
+    let flights = flights_stage(cfg, track, &base, &evaluation, &start, out)?;
+    let total_s = t_all.elapsed().as_secs_f64();
+    timings.insert("total_s".into(), total_s);
+    let mpc_config = track.mpc_config(&cfg.scenario.mpc);
+    let results = TrackReproductionResults {
+        track: track.name.clone(),
+        seed: run.seed,
+        teacher: run.teacher,
+        threads: pool.current_num_threads(),
+        quick: run.quick,
+        run: TrackRunRecord {
+            highmpc_version: env!("CARGO_PKG_VERSION"),
+            invocation: run.invocation.clone(),
+            scale,
+            gate_planes: track.gates.iter().map(|g| g.plane()).collect(),
+            goal: track.goal,
+            horizon: track.horizon,
+            alpha: mpc_config.alpha,
+        },
+        search,
+        landscape,
+        collection,
+        training,
+        evaluation,
+        paired,
+        high_search_every: ONLINE_SEARCH_EVERY,
+        heuristic_speed: HEURISTIC_SPEED,
+        flights,
+        timings_s: timings,
+    };
+    let report = results.report();
+    let text = serde_json::to_string_pretty(&results)?;
+    // The run's configuration holds its track, so `highmpc --config config.toml reproduce`
+    // reruns it without another file.
+    let recorded = Config {
+        track: Some(track.clone()),
+        ..cfg.clone()
+    };
+    let (cfg_toml, track_toml) = (recorded.to_toml(), track.to_toml());
+    super::error::write_together(
+        out,
+        &[
+            ("results.json", text.as_bytes()),
+            ("config.toml", cfg_toml.as_bytes()),
+            ("track.toml", track_toml.as_bytes()),
+            ("report.md", report.as_bytes()),
+        ],
+    )?;
+    Ok(TrackReproductionOutcome {
+        out: out.to_path_buf(),
+        report,
+        results,
+        total_s,
+    })
+}
+
+/// A valid track with two gates ahead (the landscape is over `(t_1, t_2)`) and a scale that
+/// leaves something to train and evaluate; checked before anything is written.
+fn check_track_run(track: &Track, scale: &TrackScale) -> Result<(), ExperimentError> {
     track
         .validate()
         .map_err(|error| crate::task::track::TrackError::Invalid {
@@ -307,63 +534,21 @@ pub fn reproduce_track(
             "at least 3 collection episodes, 1 epoch and 1 evaluation episode",
         ));
     }
-    let out: &Path = &run.out;
-    create_dir(out)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(run.jobs.unwrap_or(0))
-        .build()?;
-    let threads = pool.current_num_threads();
-    let mut timings = serde_json::Map::new();
-    let mut report = String::new();
-    let _ = writeln!(report, "# highmpc track reproduction: `{}`\n", track.name);
-    let _ = writeln!(
-        report,
-        "highmpc {} — `{}` — seed {} — {threads} threads{}\n",
-        env!("CARGO_PKG_VERSION"),
-        run.invocation,
-        run.seed,
-        if run.quick {
-            " — **REDUCED SCALE**"
-        } else {
-            ""
-        }
-    );
-    let _ = writeln!(
-        report,
-        "{} gates (planes at x = {}), goal ({:.1}, {:.1}, {:.1}), horizon H = {} nodes, α = {}; the track is \
-         in `track.toml` (and in `config.toml`'s `[track]`). Scale: {} collection episodes, {} epochs, {} evaluation episodes ({} for \
-         high-search), {} search seeds, a {g} × {g} landscape.\n",
-        track.gates.len(),
-        track
-            .gates
-            .iter()
-            .map(|g| format!("{:.1}", g.plane()))
-            .collect::<Vec<_>>()
-            .join(", "),
-        track.goal[0],
-        track.goal[1],
-        track.goal[2],
-        track.horizon,
-        track.mpc_config(&cfg.scenario.mpc).alpha,
-        scale.collect_episodes,
-        scale.epochs,
-        scale.episodes,
-        scale.search_episodes,
-        scale.search_seeds,
-        g = scale.grid,
-    );
-    let settings = TrackSearchSettings::default();
-    let start = mirrored_start(track);
+    Ok(())
+}
 
-    // 1. The search at the mirrored start: one start against several.
-    progress.stage("[1/5] the search at the mirrored start");
-    let t = Instant::now();
-    let comparison =
-        pool.install(|| compare_track_searches(cfg, track, &start, &settings, scale.search_seeds))?;
-    timings.insert("search_s".into(), json!(t.elapsed().as_secs_f64()));
-    let best = comparison
-        .multi_start
-        .iter()
+/// The plain and the multi-start search at `start` over the scale's seeds, and their learning
+/// curves as `track_learning_curves.png`.
+fn search_stage(
+    cfg: &Config,
+    track: &Track,
+    start: &(State, Vec<GateState>),
+    settings: &TrackSearchSettings,
+    scale: &TrackScale,
+    out: &Path,
+) -> Result<TrackSearchStage, ExperimentError> {
+    let comparison = compare_track_searches(cfg, track, start, settings, scale.search_seeds)?;
+    let best = (comparison.multi_start.iter())
         .chain(&comparison.plain)
         .filter_map(|r| r.reward.map(|v| (v, r)))
         .max_by(|a, b| a.0.total_cmp(&b.0))
@@ -380,73 +565,32 @@ pub fn reproduce_track(
         }
         LearningCurve { label, mean, std }
     };
-    let mut curves = vec![curve(
-        format!("one start ({} it)", PLAIN_ITERATIONS),
-        &comparison
-            .plain
-            .iter()
-            .flat_map(|r| &r.curves)
-            .collect::<Vec<_>>(),
-    )];
+    let plain: Vec<&Vec<f64>> = comparison.plain.iter().flat_map(|r| &r.curves).collect();
+    let mut curves = vec![curve(format!("one start ({PLAIN_ITERATIONS} it)"), &plain)];
     for (k, scale_k) in settings.start_scales.iter().enumerate() {
-        let runs: Vec<&Vec<f64>> = comparison
-            .multi_start
-            .iter()
+        let runs: Vec<&Vec<f64>> = (comparison.multi_start.iter())
             .filter_map(|r| r.curves.get(k))
             .collect();
         curves.push(curve(format!("multi-start: {scale_k} × heuristic"), &runs));
     }
     learning_curves(&out.join("track_learning_curves"), &curves, None)?;
-    let _ = writeln!(
-        report,
-        "## 1. Algorithm 1 over (t_1, t_2) at the mirrored start\n"
-    );
-    let _ = writeln!(
-        report,
-        "The mirrored start (hovering at (−1, 0, 2), the gates released from θ = π/2 and −π/2) is \
-         the hard case: without a weight on the gate planes (`plane_weight = 0`, the \
-         paper's weights) the reward has two maxima on one curved ridge; with it, see the \
-         landscape below. Plain 2-D Algorithm 1 (N \
-         {}, β0 {}, {PLAIN_ITERATIONS} iterations, from the heuristic's times {}) against the \
-         multi-start search ({} starts at {:?} × the heuristic, {} iterations each, the best of \
-         the final means and best samples rescored cold), seeds 0–{}. Rewards scored by a cold \
-         solve.\n",
-        settings.samples,
-        settings.beta0,
-        fmt_times(&comparison.heuristic_times),
-        settings.start_scales.len(),
-        settings.start_scales,
-        settings.iterations,
-        scale.search_seeds.saturating_sub(1),
-    );
-    let _ = writeln!(
-        report,
-        "| search | seed | traversal times [s] | reward | MPC solves | wall [ms] |\n|---|---|---|---|---|---|"
-    );
-    for (name, runs) in [
-        ("one start", &comparison.plain),
-        ("multi-start", &comparison.multi_start),
-    ] {
-        for r in runs {
-            let _ = writeln!(
-                report,
-                "| {name} | {} | {} | {} | {} | {:.0} |",
-                r.seed,
-                fmt_times(&r.traversal_times),
-                r.reward.map_or("failed".into(), |v| format!("{v:.3}")),
-                r.solves,
-                r.wall_ms
-            );
-        }
-    }
-    let _ = writeln!(
-        report,
-        "\n![learning curves](track_learning_curves.png)\n\nThe batch mean reward per iteration (mean ± std over seeds), per start.\n"
-    );
+    Ok(TrackSearchStage {
+        comparison,
+        settings: settings.clone(),
+        best,
+    })
+}
 
-    // 2. The landscape.
-    progress.stage("[2/5] the reward landscape at the mirrored start");
-    let t = Instant::now();
+/// The reward over a grid around the ridge at `start`, as `track_landscape.png` with the
+/// heuristic's, the best and a diverging one-start search's times marked.
+fn landscape_stage(
+    cfg: &Config,
+    track: &Track,
+    start: &(State, Vec<GateState>),
+    search: &TrackSearchStage,
+    scale: &TrackScale,
+    out: &Path,
+) -> Result<LandscapeStage, ExperimentError> {
     let horizon_s = {
         let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
         mpc.config().horizon as f64 * mpc.config().dt
@@ -462,17 +606,14 @@ pub fn reproduce_track(
         axis(0.15 * horizon_s, 0.65 * horizon_s),
         axis(0.35 * horizon_s, 1.0 * horizon_s),
     );
-    let values = pool.install(|| reward_landscape(cfg, track, &start, &xs, &ys))?;
-    let mut marks = vec![(
-        "heuristic".to_string(),
-        comparison.heuristic_times[0],
-        comparison.heuristic_times[1],
-    )];
-    marks.push(("best".to_string(), best[0], best[1]));
+    let values = reward_landscape(cfg, track, start, &xs, &ys)?;
+    let (heuristic, best) = (&search.comparison.heuristic_times, &search.best);
+    let mut marks = vec![
+        ("heuristic".to_string(), heuristic[0], heuristic[1]),
+        ("best".to_string(), best[0], best[1]),
+    ];
     // A one-start search that ended elsewhere: the other maximum.
-    if let Some(r) = comparison
-        .plain
-        .iter()
+    if let Some(r) = (search.comparison.plain.iter())
         .find(|r| (r.traversal_times[0] - best[0]).hypot(r.traversal_times[1] - best[1]) > 0.15)
     {
         marks.push((
@@ -491,41 +632,23 @@ pub fn reproduce_track(
         marks,
     };
     reward_heatmap(&out.join("track_landscape"), &landscape)?;
-    let grid_best = values
-        .iter()
-        .enumerate()
-        .flat_map(|(j, row)| row.iter().enumerate().map(move |(i, v)| (i, j, *v)))
-        .filter(|c| c.2.is_finite())
-        .max_by(|a, b| a.2.total_cmp(&b.2));
-    timings.insert("landscape_s".into(), json!(t.elapsed().as_secs_f64()));
-    let _ = writeln!(report, "## 2. The reward landscape\n");
-    if let Some((i, j, v)) = grid_best {
-        let _ = writeln!(
-            report,
-            "{n} × {n} cold solves over t_1 ∈ [{:.2}, {:.2}] s, t_2 ∈ [{:.2}, {:.2}] s: the grid's \
-             best cell is ({:.3}, {:.3}) with reward {v:.3}; the best search found {} ({:.3}).\n",
-            xs[0],
-            xs[n - 1],
-            ys[0],
-            ys[n - 1],
-            xs[i],
-            ys[j],
-            fmt_times(&best),
-            comparison
-                .multi_start
-                .iter()
-                .chain(&comparison.plain)
-                .filter_map(|r| r.reward)
-                .fold(f64::NEG_INFINITY, f64::max)
-        );
-    }
-    let _ = writeln!(report, "![reward landscape](track_landscape.png)\n");
+    Ok(LandscapeStage {
+        t_1: xs,
+        t_2: ys,
+        reward: values,
+    })
+}
 
-    // 3. Collection and training.
-    progress.stage(&format!(
-        "[3/5] data collection: {} episodes, the teacher searching at every step",
-        scale.collect_episodes
-    ));
+/// Algorithm 2's collection on the track, the teacher searching at every step, into `data/` in
+/// the resumable chunks of [`run_collection`] (a rerun of the same settings reuses them); the
+/// samples are read back in episode order.
+fn collection_stage(
+    cfg: &Config,
+    run: &TrackReproduction,
+    scale: &TrackScale,
+    settings: &TrackSearchSettings,
+    progress: &dyn Progress,
+) -> Result<(TrackCollectionStage, Dataset), ExperimentError> {
     let t = Instant::now();
     let collection = TrackCollection {
         episodes: scale.collect_episodes,
@@ -536,28 +659,49 @@ pub fn reproduce_track(
         method: run.teacher,
         shard: (0, 1),
     };
-    let data = collect_track(cfg, track, &collection, progress)?;
-    let data_path = collection.file_in(&out.join("data"), track);
-    create_dir(&out.join("data"))?;
-    data.write_npz(&data_path)?;
-    let collect_s = t.elapsed().as_secs_f64();
-    timings.insert("collect_s".into(), json!(collect_s));
-    progress.stage(&format!("[4/5] training: {} epochs", scale.epochs));
-    let t = Instant::now();
-    let train_settings = crate::learn::TrainSettings {
+    let dir = run.out.join("data");
+    let collected = run_collection(
+        cfg,
+        &collection.settings(cfg, &run.track),
+        &dir,
+        run.jobs,
+        progress,
+    )?;
+    let data = Dataset::read_dir(&dir)?;
+    let stage = TrackCollectionStage {
+        episodes: scale.collect_episodes,
+        samples: data.len(),
+        seconds: t.elapsed().as_secs_f64(),
+        manifest_file: (collected.manifest_path.file_name())
+            .map_or(String::new(), |f| f.to_string_lossy().into_owned()),
+        manifest: collected.manifest,
+    };
+    Ok((stage, data))
+}
+
+/// The MLP trained on `data` (with the mirror images when the track is its own), saved as
+/// `track_policy.safetensors` with its loss curve.
+fn training_stage(
+    cfg: &Config,
+    run: &TrackReproduction,
+    scale: &TrackScale,
+    data: &Dataset,
+    progress: &dyn Progress,
+) -> Result<(Option<TrackTrainRecord>, MlpPolicy), ExperimentError> {
+    let (out, track) = (&run.out, &run.track);
+    let settings = crate::learn::TrainSettings {
         epochs: scale.epochs,
         ..cfg.train_settings(run.seed)
     };
-    progress.begin("train", "epochs", train_settings.epochs as u64);
+    progress.begin("train", "epochs", settings.epochs as u64);
     let mirror = track.mirror_symmetric(&cfg.scenario.mpc);
-    let policy = crate::learn::train(&data, &track.name, &train_settings, mirror, |e| {
+    let policy = crate::learn::train(data, &track.name, &settings, mirror, |e| {
         progress.advance(1, &format!("validation MSE {:.4} s²", e.validation_mse));
     })?
     .policy;
     progress.finish();
-    let policy_path = out.join("track_policy.safetensors");
     policy
-        .save(&policy_path)
+        .save(&out.join("track_policy.safetensors"))
         .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
     let record = policy.track_record().cloned();
     if let Some(r) = &record {
@@ -568,76 +712,19 @@ pub fn reproduce_track(
             Some(r.best_epoch),
         )?;
     }
-    timings.insert("train_s".into(), json!(t.elapsed().as_secs_f64()));
-    let _ = writeln!(report, "## 3. Algorithm 2 on the track\n");
-    let _ =
-        writeln!(
-        report,
-        "The teacher ({}: the multi-start search at the first step, then a warm 2-D search from \
-         its last decision at every step) flew {} random episodes: {} samples (observation \
-         relative to each of the 2 gates ahead, 18 inputs; labels t_1, t_2) in {collect_s:.0} s. \
-         `data/{}`.\n",
-        match run.teacher {
-            crate::policy::SearchMethod::Wml => "Algorithm 1",
-            crate::policy::SearchMethod::Gradient =>
-                "gradient ascent of the smooth reward through the sensitivities",
-        },
-        scale.collect_episodes,
-        data.len(),
-        data_path.file_name().map_or(String::new(), |f| f.to_string_lossy().into_owned())
-    );
-    if let Some(r) = &record {
-        let _ = writeln!(
-            report,
-            "MLP 18 → 32 → 32 → 2, {} epochs, {} training / {} validation / {} test samples (split \
-             by episode), best epoch {}: test RMSE per gate [{}] s (the labels' std [{}] s), \
-             {:.0} s. {}`track_policy.safetensors`.\n\n![loss curve](track_loss_curve.png)\n",
-            scale.epochs,
-            r.n_train,
-            r.n_validation,
-            r.n_test,
-            r.best_epoch,
-            join(&r.test_rmse, 3),
-            join(&r.test_label_std, 3),
-            r.seconds,
-            if r.mirror_images > 0 {
-                format!(
-                    "The track is its own mirror image in the plane y = 0, so each of the {} \
-                     flown samples' mirror images (Δy, roll, yaw and Δv_y negated, the same \
-                     traversal times) joined the data in its sample's episode (the counts \
-                     include them). ",
-                    r.mirror_images
-                )
-            } else {
-                String::new()
-            }
-        );
-    }
+    Ok((record, policy))
+}
 
-    // 4. Evaluation.
-    progress.stage(&format!(
-        "[5/5] evaluation: {} episodes per controller, {} for high-search",
-        scale.episodes, scale.search_episodes
-    ));
-    let t = Instant::now();
-    let base = TrackEvaluation {
-        controllers: vec![
-            ControllerSpec::HighMlp,
-            ControllerSpec::Standard,
-            ControllerSpec::Heuristic(HEURISTIC_SPEED),
-            ControllerSpec::HeuristicTuned,
-        ],
-        episodes: scale.episodes,
-        seed: run.seed,
-        jobs: run.jobs,
-        search_every: 1,
-        search: settings.clone(),
-        method: run.teacher,
-        policy: Some(policy.clone()),
-        perturbation: Perturbation::default(),
-        tuning: TuningSettings::default(),
-    };
-    let mut evaluation = run_track_evaluation(cfg, track, &base, progress)?;
+/// `base`'s controllers from the same random starts, then `high-search` (the teacher online,
+/// every [`ONLINE_SEARCH_EVERY`] steps) from the first of them; compared start by start.
+fn evaluation_stage(
+    cfg: &Config,
+    track: &Track,
+    base: &TrackEvaluation,
+    scale: &TrackScale,
+    progress: &dyn Progress,
+) -> Result<(Vec<ControllerReport>, Vec<PairedComparison>), ExperimentError> {
+    let mut evaluation = run_track_evaluation(cfg, track, base, progress)?;
     if scale.search_episodes > 0 {
         let online = TrackEvaluation {
             controllers: vec![ControllerSpec::HighSearch],
@@ -647,59 +734,48 @@ pub fn reproduce_track(
         };
         evaluation.extend(run_track_evaluation(cfg, track, &online, progress)?);
     }
-    timings.insert("evaluation_s".into(), json!(t.elapsed().as_secs_f64()));
-    let _ = writeln!(report, "## 4. Closed-loop evaluation\n");
-    let _ = writeln!(
-        report,
-        "From the same random starts (evaluation seed {}; high-search flies the first {}): \
-         the all-gates pass rate with its Wilson 95 % interval, per gate the pass rate and the \
-         median miss where its plane was crossed. `heuristic`: t_i = path length to gate i / \
-         {HEURISTIC_SPEED} m/s; `heuristic:tuned`: the same rule with the V that passes most \
-         often on 100 tuning starts of its own (1–8 m/s in steps of 0.25); `high-search`: the \
-         teacher online, searching every \
-         {ONLINE_SEARCH_EVERY} steps (its last decision counted down in between).\n",
-        run.seed, scale.search_episodes
-    );
-    report += &super::report::markdown_table(&evaluation);
-    report.push('\n');
-    if let Some(line) = ordering_sentence(&evaluation) {
-        let _ = writeln!(report, "{line}\n");
-    }
     // Start by start, among the controllers that flew all the starts (not high-search's few).
     let paired = paired_comparisons(
-        evaluation
-            .iter()
+        (evaluation.iter())
             .filter(|r| r.episodes == scale.episodes)
             .map(|r| (r.name.as_str(), r.failed_episodes.as_slice())),
         scale.episodes,
     );
-    let _ = writeln!(report, "{}", paired_markdown(&paired));
+    Ok((evaluation, paired))
+}
 
-    // 5. Flights: the first evaluation start and the mirrored start.
+/// `base`'s controllers from the first evaluation start and the mirrored start, one figure per
+/// start (`track_flights.png`, `track_flights_mirrored.png`).
+fn flights_stage(
+    cfg: &Config,
+    track: &Track,
+    base: &TrackEvaluation,
+    evaluation: &[ControllerReport],
+    mirrored: &(State, Vec<GateState>),
+    out: &Path,
+) -> Result<Vec<TrackFlightsRecord>, ExperimentError> {
     let sim = track_sim(cfg, track);
-    let first = track_starts(cfg, track, run.seed, 1).remove(0);
-    let mut flight_files = Vec::new();
+    let first = track_starts(cfg, track, base.seed, 1).remove(0);
+    // The tuned rule flies with the V its evaluation was tuned to.
+    let tuned = evaluation.iter().find_map(|r| r.tuned_speed);
+    let mut records = Vec::new();
     for (stem, title, s) in [
         ("track_flights", "the first evaluation start", first),
         (
             "track_flights_mirrored",
             "the mirrored start",
-            start.clone(),
+            mirrored.clone(),
         ),
     ] {
         let mut flights = Vec::new();
         let mut gates = None;
         for spec in &base.controllers {
-            // The tuned rule flies with the V its evaluation was tuned to.
-            let tuned = evaluation.iter().find_map(|r| r.tuned_speed);
-            let spec = &match (spec, tuned) {
+            let spec = match (spec, tuned) {
                 (ControllerSpec::HeuristicTuned, Some(v)) => ControllerSpec::Heuristic(v),
                 _ => *spec,
             };
-            let ep = fly_track(cfg, track, *spec, &base, s.clone(), 0)?;
-            let passed = ep
-                .crossings
-                .iter()
+            let ep = fly_track(cfg, track, spec, base, s.clone(), 0)?;
+            let passed = (ep.crossings.iter())
                 .filter(|c| c.is_some_and(|c| c.passed))
                 .count();
             flights.push(track_flight(
@@ -716,138 +792,11 @@ pub fn reproduce_track(
             &flights,
             &gates.unwrap_or_default(),
         )?;
-        flight_files.push(json!({"figure": format!("{stem}.png"), "start": title,
-            "flights": flights.iter().map(|f| &f.label).collect::<Vec<_>>()}));
+        records.push(TrackFlightsRecord {
+            figure: format!("{stem}.png"),
+            start: title.to_string(),
+            flights: flights.into_iter().map(|f| f.label).collect(),
+        });
     }
-    let _ = writeln!(
-        report,
-        "\n## 5. Flights\n\n![flights](track_flights.png)\n\n![flights from the mirrored start](track_flights_mirrored.png)\n\nSide and top views; the gates' centres over the flight dashed, each crossing a dot.\n"
-    );
-    let total_s = t_all.elapsed().as_secs_f64();
-    timings.insert("total_s".into(), json!(total_s));
-    let _ = writeln!(report, "## Timings [s]\n");
-    for k in [
-        "search_s",
-        "landscape_s",
-        "collect_s",
-        "train_s",
-        "evaluation_s",
-        "total_s",
-    ] {
-        let v = timings.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-        let _ = writeln!(report, "- {}: {v:.1}", k.trim_end_matches("_s"));
-    }
-    let results = json!({
-        "track": track.name,
-        "seed": run.seed,
-        "teacher": run.teacher.as_str(),
-        "threads": threads,
-        "quick": run.quick,
-        "search": comparison,
-        "landscape": {"t_1": xs, "t_2": ys, "reward": values},
-        "collection": {"episodes": scale.collect_episodes, "samples": data.len(), "seconds": collect_s},
-        "training": record,
-        "evaluation": evaluation,
-        "paired": paired,
-        "high_search_every": ONLINE_SEARCH_EVERY,
-        "flights": flight_files,
-        "timings_s": timings,
-    });
-    let text = serde_json::to_string_pretty(&results)?;
-    // The run's configuration holds its track, so `highmpc --config config.toml reproduce`
-    // reruns it without another file.
-    let recorded = Config {
-        track: Some(track.clone()),
-        ..cfg.clone()
-    };
-    let (cfg_toml, track_toml) = (recorded.to_toml(), track.to_toml());
-    super::error::write_together(
-        out,
-        &[
-            ("results.json", text.as_bytes()),
-            ("config.toml", cfg_toml.as_bytes()),
-            ("track.toml", track_toml.as_bytes()),
-            ("report.md", report.as_bytes()),
-        ],
-    )?;
-    Ok(TrackReproductionOutcome {
-        out: out.to_path_buf(),
-        report,
-        results,
-        evaluation,
-        total_s,
-    })
-}
-
-fn fmt_times(z: &[f64]) -> String {
-    format!("({})", join(z, 3))
-}
-
-fn join(v: &[f64], digits: usize) -> String {
-    v.iter()
-        .map(|t| format!("{t:.digits$}"))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// How `high-mlp`'s all-gates pass rate compares with every other controller flown from as
-/// many starts: above, below, or level (the Wilson intervals overlap).
-fn ordering_sentence(reports: &[ControllerReport]) -> Option<String> {
-    let mlp = reports.iter().find(|r| r.name == "high-mlp")?;
-    let parts: Vec<String> = reports
-        .iter()
-        .filter(|r| r.name != mlp.name && r.episodes == mlp.episodes)
-        .map(|r| {
-            let (a, b) = (mlp.pass_rate_ci95, r.pass_rate_ci95);
-            let verdict = if a[0] > b[1] {
-                "above, the intervals disjoint"
-            } else if a[1] < b[0] {
-                "below, the intervals disjoint"
-            } else {
-                "level (the intervals overlap)"
-            };
-            format!("`{}`: {verdict}", r.name)
-        })
-        .collect();
-    (!parts.is_empty()).then(|| format!("high-mlp against {}.", parts.join("; ")))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn report(name: &str, episodes: usize, ci: [f64; 2]) -> ControllerReport {
-        let none: &[crate::task::track::sim::TrackEpisode] = &[];
-        let mut r = super::super::report::summarize(
-            name.into(),
-            &crate::task::MpcConfig::default(),
-            &[0.0; 3],
-            none,
-        );
-        r.episodes = episodes;
-        r.pass_rate = 0.5 * (ci[0] + ci[1]);
-        r.pass_rate_ci95 = ci;
-        r
-    }
-
-    #[test]
-    fn the_ordering_sentence_compares_intervals_from_as_many_starts() {
-        let reports = [
-            report("high-mlp", 500, [0.82, 0.88]),
-            report("standard", 500, [0.49, 0.58]),
-            report("heuristic", 500, [0.97, 0.99]),
-            report("high-search", 20, [0.76, 0.99]),
-        ];
-        assert_eq!(
-            ordering_sentence(&reports).unwrap(),
-            "high-mlp against `standard`: above, the intervals disjoint; `heuristic`: below, \
-             the intervals disjoint."
-        );
-        let level = [
-            report("high-mlp", 500, [0.82, 0.88]),
-            report("heuristic", 500, [0.87, 0.9]),
-        ];
-        assert!(ordering_sentence(&level).unwrap().contains("level"));
-        assert_eq!(ordering_sentence(&reports[1..]), None);
-    }
+    Ok(records)
 }
