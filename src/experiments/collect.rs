@@ -15,6 +15,7 @@
 //! This module holds the settings and the episodes; [`super::collection`] runs a whole
 //! (resumable) collection and writes its manifest.
 
+pub use super::flight::episode_seed;
 use super::error::ExperimentError;
 use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample, SampleOrigin, GATE_DIM};
@@ -281,15 +282,6 @@ pub struct EpisodeData {
     pub wml_checks: Vec<(f64, f64)>,
     /// Whether the episode passed the gate (on a track: every gate).
     pub passed: bool,
-}
-
-/// Seed of episode `e`'s random start and searches.
-pub fn episode_seed(seed: u64, e: usize) -> u64 {
-    // SplitMix64 of (seed, e): distinct, well-mixed streams per episode.
-    let mut z = seed ^ (e as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// The label of a teacher's decision: its traversal time (the teacher decides High-MPC only).

@@ -196,7 +196,7 @@ pub fn with_estimators(
 /// The seed of episode `i`'s perturbation draws in an evaluation of seed `seed`: a function of
 /// the two alone, so every controller meets the same wind and noise.
 pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
-    crate::experiments::collect::episode_seed(seed ^ 0x0005_EED0_FA1F, i)
+    episode_seed(seed ^ 0x0005_EED0_FA1F, i)
 }
 
 /// Flies one controller from one start (`seed`: the perturbation's draws, see
@@ -271,4 +271,13 @@ pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
     let mut sim = cfg.simulation.clone();
     sim.steps = ((track.duration / sim.step).round() as usize).max(1);
     sim
+}
+
+/// Seed of episode `e`'s random start and searches.
+pub fn episode_seed(seed: u64, e: usize) -> u64 {
+    // SplitMix64 of (seed, e): distinct, well-mixed streams per episode.
+    let mut z = seed ^ (e as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
