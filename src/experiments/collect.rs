@@ -15,8 +15,8 @@
 //! This module holds the settings and the episodes; [`super::collection`] runs a whole
 //! (resumable) collection and writes its manifest.
 
-pub use super::flight::episode_seed;
 use super::error::ExperimentError;
+pub use super::flight::episode_seed;
 use crate::config::{CollectTable, Config};
 use crate::learn::dataset::{Dataset, Sample, SampleOrigin, GATE_DIM};
 use crate::learn::track::track_observation;
