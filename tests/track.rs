@@ -201,6 +201,23 @@ fn the_configurations_track_table_is_what_track_chooses() {
     );
     flagged.extend(["--track", "mg2"]);
     assert!(solve(&flagged) == by_option, "not the --track solve");
+    // `--track single` is the single gate itself (the configuration's gate by the paper's
+    // rules), as without --track, also over a [track] table.
+    let single = solve(&["solve", "--json"]);
+    assert!(single != by_option);
+    assert!(solve(&["solve", "--track", "single", "--json"]) == single);
+    let over_table = [
+        "--config",
+        cfg.to_str().unwrap(),
+        "solve",
+        "--track",
+        "single",
+        "--json",
+    ];
+    assert!(
+        solve(&over_table) == single,
+        "--track single did not override [track]"
+    );
     // A bad table is refused by its key before anything runs.
     std::fs::write(&cfg, "[track]\nuse = \"no-such-track\"\n").unwrap();
     let out = highmpc(&["--config", cfg.to_str().unwrap(), "solve"], None);

@@ -4,14 +4,18 @@
 use super::{read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::track::{mirrored_start, parse_track_start};
+use highmpc::learn::SINGLE_TRACK;
 use highmpc::task::mpc::{GateState, State};
 use highmpc::task::track::Track;
 use std::path::{Path, PathBuf};
 
 /// The track a command flies: `--track` (a built-in track or a track file) if given, else the
-/// configuration's `[track]`, else none (the single gate).
+/// configuration's `[track]`, else none (the single gate). `--track single` is the single gate
+/// itself — the configuration's gate, flown by the paper's rules, exactly as without `--track`
+/// (it also overrides a `[track]` table) — so that the name means one thing everywhere.
 pub fn chosen_track(arg: Option<&str>, cfg: &Config) -> Result<Option<Track>, CliError> {
     match arg {
+        Some(SINGLE_TRACK) => Ok(None),
         Some(name) => Track::resolve(name)
             .map(Some)
             .map_err(|e| CliError::input(format!("--track: {e}"))),
