@@ -27,7 +27,8 @@ pub fn chosen_track(arg: Option<&str>, cfg: &Config) -> Result<Option<Track>, Cl
 pub fn track_only(flag: &str, given: bool) -> CliResult {
     match given {
         true => Err(CliError::input(format!(
-            "{flag} is for a track: give --track NAME|FILE or a configuration with [track]"
+            "{flag} is for a track: give --track NAME|FILE or a configuration with [track] \
+             (`--track single` is the single gate, which has no such option)"
         ))),
         false => Ok(()),
     }
