@@ -17,7 +17,9 @@
 use highmpc::policy::{self, SearchSettings};
 use highmpc::solver::{SolverSettings, Start};
 use highmpc::task::track::TrackRewardOracle;
-use highmpc::task::{traversal_metrics, Case, Mode, MpcConfig, RewardKind, TrackMpc};
+use highmpc::task::{
+    traversal_metrics, Case, Mode, MpcConfig, RewardKind, TrackDecision, TrackMpc,
+};
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -79,7 +81,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &case.quad,
         &[case.gate],
         0,
-        mpc.config().weighting(Mode::High, t_tra).as_track(),
+        TrackDecision::of_mode(Mode::High, t_tra).weighting(mpc.config().alpha),
         Start::Cold,
     )?;
     let m = traversal_metrics(&mpc, solver.states(), solver.inputs(), t_tra);

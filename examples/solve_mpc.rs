@@ -15,7 +15,7 @@
 //! Run with `cargo run --release --example solve_mpc`.
 
 use highmpc::solver::{SolverSettings, Start};
-use highmpc::task::{Case, Mode, MpcConfig, TrackMpc};
+use highmpc::task::{Case, Mode, MpcConfig, TrackDecision, TrackMpc};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut mpc = TrackMpc::single_gate(&MpcConfig::default())?;
@@ -39,7 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &case.quad,
             &[case.gate],
             0,
-            mpc.config().weighting(mode, case.t_tra).as_track(),
+            TrackDecision::of_mode(mode, case.t_tra).weighting(mpc.config().alpha),
             Start::Cold,
         )?;
         println!("== {name} ==");

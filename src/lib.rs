@@ -13,7 +13,7 @@
 //!    bounds).
 //! 3. [`solver`]: the interior-point Newton method with Riccati recursion.
 //!    [`control`]: the closed-loop controller over any problem (warm solves, shifts, fallbacks).
-//! 4. [`task`]: the swinging gate (references, the [`task::Weighting`] of the nodes, the closed
+//! 4. [`task`]: the swinging gate (references, the [`task::TrackWeighting`] of the nodes, the closed
 //!    loop, rewards, the teacher).
 //! 5. [`policy`]: Algorithm 1 over any [`policy::RewardOracle`] (it knows no MPC); [`learn`]:
 //!    datasets and the MLP.

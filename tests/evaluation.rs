@@ -10,7 +10,7 @@ use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM, 
 use highmpc::solver::SolverSettings;
 use highmpc::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
-use highmpc::task::{observation, Decision, StartDistribution};
+use highmpc::task::{observation, StartDistribution, TrackDecision};
 
 fn setup() -> (Config, TrackMpc, ClosedLoop) {
     let cfg = Config::default();
@@ -144,12 +144,7 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
     let pend = mpc.config().pendulum;
     for s in &ep.steps {
         let want = policy.predict(&observation(&pend, &s.quad, &s.gate))[0].clamp(0.0, t_max);
-        assert_eq!(
-            s.decision,
-            Decision::High {
-                traversal_time: want
-            }
-        );
+        assert_eq!(s.decision, TrackDecision::high(&[want]));
     }
     // And the policy decides the same on its own.
     let track = Track::single_gate(mpc.config(), &StartDistribution::default());
@@ -157,7 +152,7 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
     let s = &ep.steps[3];
     let mut policy = policy;
     let own = policy.decide(&tracked, s.t, &s.quad, &[s.gate], 0);
-    assert_eq!(Decision::of_track(&own), s.decision);
+    assert_eq!(own, s.decision);
 }
 
 #[test]

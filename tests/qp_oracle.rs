@@ -39,7 +39,7 @@ use highmpc::solver::riccati::{
     factorize, refactor_vectors, solve_forward, NotPositiveDefinite, QpInterval, QpNode,
 };
 use highmpc::solver::{SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{GateState, Mode, MpcConfig, State, TrackMpc};
+use highmpc::task::{GateState, Mode, MpcConfig, State, TrackDecision, TrackMpc};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -946,7 +946,7 @@ fn gate_mpc() -> TrackMpc {
         &quad,
         &[gate],
         0,
-        mpc.config().weighting(Mode::High, 1.25).as_track(),
+        TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
     );
     mpc
 }
@@ -967,7 +967,7 @@ fn solver_after(mpc: &mut TrackMpc, iterations: usize) -> Solver<10, 4> {
             &quad,
             &[gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();

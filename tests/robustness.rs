@@ -18,7 +18,7 @@ use highmpc::learn::{
     train, Dataset, MlpPolicy, Sample, SampleOrigin, TrainSettings, OBS_DIM, SINGLE_TRACK,
 };
 use highmpc::solver::{SolveError, SolveReport, SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{Case, GateState, Mode, MpcConfig, State, TrackMpc};
+use highmpc::task::{Case, GateState, Mode, MpcConfig, State, TrackDecision, TrackMpc};
 use proptest::prelude::*;
 use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 use std::f64::consts::PI;
@@ -216,7 +216,7 @@ proptest! {
         let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut solver = mpc.solver(SolverSettings::default()).unwrap();
         for mode in [Mode::High, Mode::Standard] {
-            let report = mpc.solve(&mut solver, &quad, &[gate], 0, mpc.config().weighting(mode, t_tra).as_track(), Start::Cold);
+            let report = mpc.solve(&mut solver, &quad, &[gate], 0, TrackDecision::of_mode(mode, t_tra).weighting(mpc.config().alpha), Start::Cold);
             let report = match report {
                 Ok(r) => r,
                 Err(e) => return Err(TestCaseError::fail(format!("{mode:?}: solve failed: {e}"))),
@@ -461,7 +461,7 @@ proptest! {
         let starts = [(Case::fixed_start().quad, Case::fixed_start().gate), (quad, GateState::new(0.3, -0.5))];
         for (q, g) in starts {
             for start in [Start::Cold, Start::Warm] {
-                let report = mpc.solve(&mut solver, &q, &[g], 0, mpc.config().weighting(Mode::High, t_tra).as_track(), start);
+                let report = mpc.solve(&mut solver, &q, &[g], 0, TrackDecision::of_mode(Mode::High, t_tra).weighting(mpc.config().alpha), start);
                 let report = match report {
                     Ok(r) => r,
                     Err(e) => return Err(TestCaseError::fail(format!("solve failed: {e}"))),

@@ -8,7 +8,7 @@ use highmpc::solver::{
 };
 use highmpc::task::{
     Case, GateState, Mode, MpcConfig, MpcParameter, MpcSensitivityError, StartDistribution, State,
-    TrackMpc, Weighting,
+    TrackDecision, TrackMpc,
 };
 use nalgebra::SVector;
 use rand::SeedableRng;
@@ -29,10 +29,11 @@ struct Solved {
     solver: Solver<10, 4>,
     quad: State,
     gate: GateState,
-    weighting: Weighting,
+    decision: TrackDecision,
+    alpha: f64,
 }
 
-fn solve(quad: State, gate: GateState, weighting: Weighting) -> Option<Solved> {
+fn solve(quad: State, gate: GateState, decision: TrackDecision) -> Option<Solved> {
     let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(settings()).unwrap();
     let report = mpc
@@ -41,16 +42,18 @@ fn solve(quad: State, gate: GateState, weighting: Weighting) -> Option<Solved> {
             &quad,
             &[gate],
             0,
-            weighting.as_track(),
+            decision.weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
+    let alpha = mpc.config().alpha;
     (report.status == highmpc::solver::SolveStatus::Converged).then_some(Solved {
         mpc,
         solver,
         quad,
         gate,
-        weighting,
+        decision,
+        alpha,
     })
 }
 
@@ -59,20 +62,18 @@ fn perturbed(
     s: &Solved,
     parameter: MpcParameter,
     h: f64,
-) -> (State, GateState, Weighting, MpcConfig) {
-    let (mut quad, mut gate, mut weighting, mut cfg) =
-        (s.quad, s.gate, s.weighting, s.mpc.config().clone());
+) -> (State, GateState, TrackDecision, f64, MpcConfig) {
+    let (mut quad, mut gate, mut decision, mut alpha, mut cfg) =
+        (s.quad, s.gate, s.decision, s.alpha, s.mpc.config().clone());
     match parameter {
-        MpcParameter::TraversalTime(0) | MpcParameter::Alpha => {
-            if let Weighting::High {
-                traversal_time,
-                alpha,
-            } = &mut weighting
-            {
-                match parameter {
-                    MpcParameter::TraversalTime(0) => *traversal_time += h,
-                    _ => *alpha += h,
-                }
+        MpcParameter::TraversalTime(0) => {
+            if let Some(t) = decision.traversal_time() {
+                decision = TrackDecision::high(&[t + h]);
+            }
+        }
+        MpcParameter::Alpha => {
+            if decision.traversal_time().is_some() {
+                alpha += h;
             }
         }
         MpcParameter::InitialState(i) => quad[i] += h,
@@ -83,13 +84,13 @@ fn perturbed(
         MpcParameter::InputWeight(i) => cfg.q_input[i] += h,
         other => panic!("{other:?} is not a parameter of the one-gate track"),
     }
-    (quad, gate, weighting, cfg)
+    (quad, gate, decision, alpha, cfg)
 }
 
 /// The re-solve of the perturbed problem, warm from the nominal solution (same local minimum):
 /// (objective, states, inputs).
 fn resolve(s: &Solved, parameter: MpcParameter, h: f64) -> (f64, Vec<State>, Vec<SVector<f64, 4>>) {
-    let (quad, gate, weighting, cfg) = perturbed(s, parameter, h);
+    let (quad, gate, decision, alpha, cfg) = perturbed(s, parameter, h);
     let mut mpc = TrackMpc::single_gate(&cfg).unwrap();
     let mut solver = mpc.solver(settings()).unwrap();
     solver.set_iterate(&s.solver.iterate().unwrap());
@@ -99,7 +100,7 @@ fn resolve(s: &Solved, parameter: MpcParameter, h: f64) -> (f64, Vec<State>, Vec
             &quad,
             &[gate],
             0,
-            weighting.as_track(),
+            decision.weighting(alpha),
             Start::Warm,
         )
         .unwrap();
@@ -139,7 +140,7 @@ fn max_diff<const N: usize>(a: &[SVector<f64, N>], b: &[SVector<f64, N>]) -> f64
 fn check_against_differences(s: &mut Solved, parameters: &[MpcParameter], tol: f64) -> usize {
     let (_, derivatives) = s
         .mpc
-        .sensitivities(&mut s.solver, s.weighting.as_track(), parameters)
+        .sensitivities(&mut s.solver, s.decision.weighting(s.alpha), parameters)
         .unwrap();
     let cfg = s.mpc.config().clone();
     let nominal = at_bounds(&cfg, s.solver.inputs());
@@ -198,7 +199,7 @@ fn high_parameters() -> Vec<MpcParameter> {
 #[test]
 fn fixed_start_sensitivities_match_central_differences() {
     let case = Case::fixed_start();
-    let weighting = MpcConfig::default().weighting(Mode::High, case.t_tra);
+    let weighting = TrackDecision::of_mode(Mode::High, case.t_tra);
     let mut s = solve(case.quad, case.gate, weighting).expect("fixed start converges");
     let params = high_parameters();
     let compared = check_against_differences(&mut s, &params, 1e-5);
@@ -214,13 +215,13 @@ fn random_start_sensitivities_match_central_differences_in_both_modes() {
         let (quad, gate) = starts.sample(&mut rng);
         let (weighting, params) = if i % 2 == 0 {
             (
-                MpcConfig::default().weighting(Mode::High, 0.8 + 0.1 * i as f64),
+                TrackDecision::of_mode(Mode::High, 0.8 + 0.1 * i as f64),
                 high_parameters(),
             )
         } else {
             let mut p = vec![MpcParameter::GateAngle(0), MpcParameter::GateRate(0)];
             p.extend([0, 1, 2, 7].map(MpcParameter::InitialState));
-            (Weighting::Standard, p)
+            (TrackDecision::Standard, p)
         };
         let Some(mut s) = solve(quad, gate, weighting) else {
             continue;
@@ -241,7 +242,7 @@ fn directions(s: &Solved, params: &[MpcParameter]) -> Vec<ProblemDerivative<10, 
         .map(|&p| {
             let mut dp = ProblemDerivative::zeros(50);
             s.mpc
-                .problem_derivative(p, s.weighting.as_track(), &mut dp)
+                .problem_derivative(p, s.decision.weighting(s.alpha), &mut dp)
                 .unwrap();
             dp
         })
@@ -251,7 +252,7 @@ fn directions(s: &Solved, params: &[MpcParameter]) -> Vec<ProblemDerivative<10, 
 #[test]
 fn adjoint_equals_forward_mode_and_objective_obeys_the_envelope_theorem() {
     let case = Case::fixed_start();
-    let weighting = MpcConfig::default().weighting(Mode::High, case.t_tra);
+    let weighting = TrackDecision::of_mode(Mode::High, case.t_tra);
     let mut s = solve(case.quad, case.gate, weighting).unwrap();
     let params = high_parameters();
     let dps = directions(&s, &params);
@@ -311,9 +312,8 @@ fn adjoint_equals_forward_mode_and_objective_obeys_the_envelope_theorem() {
 fn no_number_without_a_converged_solution() {
     let case = Case::fixed_start();
     let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
-    let weighting = mpc
-        .config()
-        .weighting(highmpc::task::Mode::High, case.t_tra);
+    let decision = TrackDecision::of_mode(Mode::High, case.t_tra);
+    let alpha = mpc.config().alpha;
     let mut solver = mpc
         .solver(SolverSettings::default().with_max_iterations(3))
         .unwrap();
@@ -323,7 +323,7 @@ fn no_number_without_a_converged_solution() {
             &case.quad,
             &[case.gate],
             0,
-            weighting.as_track(),
+            decision.weighting(alpha),
             Start::Cold,
         )
         .unwrap();
@@ -331,7 +331,7 @@ fn no_number_without_a_converged_solution() {
     let err = mpc
         .sensitivities(
             &mut solver,
-            weighting.as_track(),
+            decision.weighting(alpha),
             &[MpcParameter::TraversalTime(0)],
         )
         .unwrap_err();
@@ -346,16 +346,24 @@ fn no_number_without_a_converged_solution() {
         &case.quad,
         &[case.gate],
         0,
-        weighting.as_track(),
+        decision.weighting(alpha),
         Start::Cold,
     )
     .unwrap();
     assert!(mpc
-        .sensitivities(&mut solver, weighting.as_track(), &[MpcParameter::Alpha])
+        .sensitivities(
+            &mut solver,
+            decision.weighting(alpha),
+            &[MpcParameter::Alpha]
+        )
         .is_ok());
     solver.shift(1.0);
     assert!(mpc
-        .sensitivities(&mut solver, weighting.as_track(), &[MpcParameter::Alpha])
+        .sensitivities(
+            &mut solver,
+            decision.weighting(alpha),
+            &[MpcParameter::Alpha]
+        )
         .is_err());
     // t_tra is not a parameter of standard MPC.
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
@@ -364,14 +372,14 @@ fn no_number_without_a_converged_solution() {
         &case.quad,
         &[case.gate],
         0,
-        (Weighting::Standard).as_track(),
+        TrackDecision::Standard.weighting(alpha),
         Start::Cold,
     )
     .unwrap();
     let err = mpc
         .sensitivities(
             &mut solver,
-            (Weighting::Standard).as_track(),
+            TrackDecision::Standard.weighting(alpha),
             &[MpcParameter::TraversalTime(0)],
         )
         .unwrap_err();
@@ -424,20 +432,23 @@ fn solve_prints_the_sensitivities_in_the_documented_shapes() {
     let case = Case::fixed_start();
     let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(SolverSettings::default()).unwrap();
-    let w = mpc
-        .config()
-        .weighting(highmpc::task::Mode::High, case.t_tra);
+    let w = TrackDecision::of_mode(Mode::High, case.t_tra);
+    let alpha = mpc.config().alpha;
     mpc.solve(
         &mut solver,
         &case.quad,
         &[case.gate],
         0,
-        w.as_track(),
+        w.weighting(alpha),
         Start::Cold,
     )
     .unwrap();
     let (_, d) = mpc
-        .sensitivities(&mut solver, w.as_track(), &[MpcParameter::TraversalTime(0)])
+        .sensitivities(
+            &mut solver,
+            w.weighting(alpha),
+            &[MpcParameter::TraversalTime(0)],
+        )
         .unwrap();
     assert_eq!(s["t_tra"]["objective"].as_f64().unwrap(), d[0].objective);
     // Standard MPC has no t_tra: an input error.
@@ -500,14 +511,14 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     let mut mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let mut solver = mpc.solver(smoothed.clone()).unwrap();
     let cfg = MpcConfig::default();
-    let w = |t: f64| cfg.weighting(Mode::High, t);
+    let w = |t: f64| TrackDecision::of_mode(Mode::High, t);
     let r = mpc
         .solve(
             &mut solver,
             &case.quad,
             &[case.gate],
             0,
-            w(1.25).as_track(),
+            w(1.25).weighting(cfg.alpha),
             Start::Cold,
         )
         .unwrap();
@@ -517,7 +528,7 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
     let (info, d) = mpc
         .sensitivities(
             &mut solver,
-            w(1.25).as_track(),
+            w(1.25).weighting(cfg.alpha),
             &[MpcParameter::TraversalTime(0)],
         )
         .unwrap();
@@ -527,13 +538,14 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
         let mut m = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let mut s = m.solver(smoothed.clone()).unwrap();
         s.set_iterate(&solver.iterate().unwrap());
-        let w = m.config().weighting(highmpc::task::Mode::High, t);
+        let w = TrackDecision::of_mode(Mode::High, t);
+        let alpha = m.config().alpha;
         m.solve(
             &mut s,
             &case.quad,
             &[case.gate],
             0,
-            w.as_track(),
+            w.weighting(alpha),
             Start::Warm,
         )
         .unwrap();
@@ -555,13 +567,13 @@ fn smoothed_sensitivities_at_a_final_barrier_parameter_match_differences_everywh
             &case.quad,
             &[case.gate],
             0,
-            w(1.25).as_track(),
+            w(1.25).weighting(cfg.alpha),
             Start::Cold,
         )
         .unwrap();
         mpc.sensitivities(
             &mut s,
-            w(1.25).as_track(),
+            w(1.25).weighting(cfg.alpha),
             &[MpcParameter::TraversalTime(0)],
         )
         .unwrap()

@@ -3,7 +3,7 @@
 
 use highmpc::model::{DiscreteModel, StepDerivatives};
 use highmpc::solver::{SolveStatus, Solver, SolverSettings, Start};
-use highmpc::task::{random_start, Case, Mode, MpcConfig, State, TrackMpc};
+use highmpc::task::{random_start, Case, Mode, MpcConfig, State, TrackDecision, TrackMpc};
 use rand::SeedableRng;
 
 const J_STAR: f64 = 626.54420161;
@@ -87,7 +87,7 @@ fn fixed_start_reaches_the_known_optimum_and_satisfies_kkt() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -126,7 +126,7 @@ fn tight_tolerance_converges_to_ipopt_precision() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -161,7 +161,7 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
             &case.quad,
             &[case.gate],
             0,
-            mpc.config().weighting(case.mode, case.t_tra).as_track(),
+            TrackDecision::of_mode(case.mode, case.t_tra).weighting(mpc.config().alpha),
         );
         let xs: Vec<State> = o.x.iter().map(|v| State::from_column_slice(v)).collect();
         let us: Vec<_> =
@@ -184,14 +184,14 @@ fn agrees_with_ipopt_optima_or_reaches_another_kkt_point() {
                 o.name
             );
         }
-        let weighting = case.weighting(mpc.config());
+        let decision = case.decision();
         let r = mpc
             .solve(
                 &mut solver,
                 &case.quad,
                 &[case.gate],
                 0,
-                weighting.as_track(),
+                decision.weighting(mpc.config().alpha),
                 Start::Cold,
             )
             .unwrap();
@@ -240,7 +240,7 @@ fn standard_mpc_from_cold_reaches_a_kkt_point_of_the_multimodal_problem() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::Standard, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::Standard, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -275,7 +275,7 @@ fn random_starts_converge_or_return_a_status() {
                 &quad,
                 &[gate],
                 0,
-                mpc.config().weighting(mode, t_tra).as_track(),
+                TrackDecision::of_mode(mode, t_tra).weighting(mpc.config().alpha),
                 Start::Cold,
             )
             .unwrap();
@@ -305,7 +305,7 @@ fn warm_start_from_the_solution_converges_immediately() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -315,7 +315,7 @@ fn warm_start_from_the_solution_converges_immediately() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Warm,
         )
         .unwrap();
@@ -333,7 +333,7 @@ fn warm_start_from_the_solution_converges_immediately() {
             &x1,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.23).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.23).weighting(mpc.config().alpha),
             Start::Warm,
         )
         .unwrap();
@@ -343,7 +343,7 @@ fn warm_start_from_the_solution_converges_immediately() {
             &x1,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.23).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.23).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -371,7 +371,7 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
         &c.quad,
         &[c.gate],
         0,
-        mpc.config().weighting(Mode::High, 1.25).as_track(),
+        TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
         Start::Cold,
     )
     .unwrap();
@@ -392,7 +392,7 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
             &x1,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.23).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.23).weighting(mpc.config().alpha),
             Start::Warm,
         )
         .unwrap();
@@ -405,7 +405,7 @@ fn shift_marks_the_held_tail_and_snapshots_carry_it() {
             &x1,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.23).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.23).weighting(mpc.config().alpha),
             Start::Warm,
         )
         .unwrap();
@@ -459,7 +459,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
         &quad,
         &[c.gate],
         0,
-        mpc.config().weighting(Mode::High, 1.25).as_track(),
+        TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
         Start::Cold,
     );
     assert!(e.is_err());
@@ -471,7 +471,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
             &c.quad,
             &[gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold
         )
         .is_err());
@@ -485,7 +485,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -504,7 +504,7 @@ fn bad_problem_data_is_an_error_not_a_panic() {
             &c.quad,
             &[c.gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
             Start::Cold,
         )
         .unwrap();
@@ -535,7 +535,7 @@ fn real_time_iteration_flies_through_the_gate() {
             &quad,
             &[gate],
             0,
-            mpc.config().weighting(Mode::High, 1.25).as_track(),
+            TrackDecision::of_mode(Mode::High, 1.25).weighting(mpc.config().alpha),
         );
         assert!(solver
             .solve(mpc.ocp(), Start::Cold)
@@ -549,7 +549,7 @@ fn real_time_iteration_flies_through_the_gate() {
                 &quad,
                 &[gate],
                 0,
-                mpc.config().weighting(Mode::High, t_tra).as_track(),
+                TrackDecision::of_mode(Mode::High, t_tra).weighting(mpc.config().alpha),
             );
             solver.rti_prepare(mpc.ocp()).unwrap();
             let (_, u) = solver.rti_feedback(mpc.ocp(), &quad).unwrap();

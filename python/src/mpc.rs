@@ -6,7 +6,7 @@ use crate::convert::{
 };
 use highmpc::config::Config;
 use highmpc::solver::{SolveReport, Solver, SolverSettings, Start};
-use highmpc::task::{GateState, Mode, SensitivityName, State, TrackDecision, TrackMpc, Weighting};
+use highmpc::task::{GateState, Mode, SensitivityName, State, TrackDecision, TrackMpc};
 use numpy::{PyArray1, PyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -32,8 +32,12 @@ pub(crate) fn build(config: &Config) -> PyResult<(TrackMpc, SolverSettings)> {
     Ok((mpc, settings))
 }
 
-/// The weighting of `mode` at `t_tra` (validated against `[0, 2T]`; not needed for standard).
-pub(crate) fn weighting(mpc: &TrackMpc, mode: Mode, t_tra: Option<f64>) -> PyResult<Weighting> {
+/// The decision of `mode` at `t_tra` (validated against `[0, 2T]`; not needed for standard).
+pub(crate) fn checked_decision(
+    mpc: &TrackMpc,
+    mode: Mode,
+    t_tra: Option<f64>,
+) -> PyResult<TrackDecision> {
     let t_max = mpc.config().max_traversal_time();
     match (mode, t_tra) {
         (Mode::High, None) => Err(value_error(
@@ -41,9 +45,9 @@ pub(crate) fn weighting(mpc: &TrackMpc, mode: Mode, t_tra: Option<f64>) -> PyRes
         )),
         (_, Some(t)) => {
             check_t_tra(t, t_max, "t_tra")?;
-            Ok(mpc.config().weighting(mode, t))
+            Ok(TrackDecision::of_mode(mode, t))
         }
-        (Mode::Standard, None) => Ok(Weighting::Standard),
+        (Mode::Standard, None) => Ok(TrackDecision::Standard),
     }
 }
 
@@ -89,14 +93,6 @@ impl Solution {
     }
 }
 
-/// The one-gate decision of `mode` at `t_tra` (standard MPC ignores the time).
-fn decision(mode: Mode, t_tra: f64) -> TrackDecision {
-    match mode {
-        Mode::High => TrackDecision::high(&[t_tra]),
-        Mode::Standard => TrackDecision::Standard,
-    }
-}
-
 /// The first gate's states and centre positions predicted at the nodes by the last problem,
 /// flattened.
 pub(crate) fn gate_arrays(mpc: &TrackMpc) -> (Vec<f64>, Vec<f64>) {
@@ -116,14 +112,18 @@ fn sensitivity_dict(
     py: Python<'_>,
     mpc: &TrackMpc,
     solver: &mut Solver<10, 4>,
-    weighting: Weighting,
+    decision: TrackDecision,
     names: &[SensitivityName],
 ) -> PyResult<Py<PyAny>> {
     let h = mpc.config().horizon;
     let dict = PyDict::new(py);
     for &name in names {
         let (_, d) = mpc
-            .sensitivities(solver, weighting.as_track(), &name.parameters(1))
+            .sensitivities(
+                solver,
+                decision.weighting(mpc.config().alpha),
+                &name.parameters(1),
+            )
             .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(format!("sensitivity: {e}")))?;
         let n = d.len();
         // Component-major values with the parameter as the last axis.
@@ -303,16 +303,25 @@ impl Mpc {
             Some(t) => Some(crate::convert::finite_f64(t, "t_tra")?),
             None => None,
         };
-        let weighting = weighting(&self.mpc, mode, t_tra)?;
+        let decision = checked_decision(&self.mpc, mode, t_tra)?;
         let start = if warm { Start::Warm } else { Start::Cold };
         let (mpc, solver) = (&mut self.mpc, &mut self.solver);
         let report = py
-            .detach(|| mpc.solve(solver, &quad, &[gate], 0, weighting.as_track(), start))
+            .detach(|| {
+                mpc.solve(
+                    solver,
+                    &quad,
+                    &[gate],
+                    0,
+                    decision.weighting(mpc.config().alpha),
+                    start,
+                )
+            })
             .map_err(|e| value_error(e.to_string()))?;
         let sensitivity = if names.is_empty() {
             py.None()
         } else {
-            sensitivity_dict(py, &self.mpc, &mut self.solver, weighting, &names)?
+            sensitivity_dict(py, &self.mpc, &mut self.solver, decision, &names)?
         };
         solution(py, &self.mpc, &self.solver, &report, sensitivity)
     }
@@ -365,7 +374,7 @@ impl Mpc {
         let mut decisions = Vec::with_capacity(ts.len());
         for (i, &t) in ts.iter().enumerate() {
             check_t_tra(t, t_max, &format!("t_tra[{i}]"))?;
-            decisions.push(decision(mode, t));
+            decisions.push(TrackDecision::of_mode(mode, t));
         }
         let results = py
             .detach(|| {
@@ -469,7 +478,10 @@ pub fn _native_batch_ms(
     let gate = gate_state(gate)?;
     let (_, ts) = crate::convert::array_f64(t_tra, "t_tra")?;
     let (mpc, settings) = build(&Config::default())?;
-    let decisions: Vec<TrackDecision> = ts.iter().map(|&t| decision(Mode::High, t)).collect();
+    let decisions: Vec<TrackDecision> = ts
+        .iter()
+        .map(|&t| TrackDecision::of_mode(Mode::High, t))
+        .collect();
     py.detach(|| {
         with_threads(threads, || {
             let t = std::time::Instant::now();

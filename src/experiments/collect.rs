@@ -29,8 +29,8 @@ use crate::task::track::{
     TrackSearchSettings,
 };
 use crate::task::{
-    observation, run_episode, Decision, FlightController, SimConfig, StartDistribution,
-    TeacherPolicy, TeacherSettings,
+    observation, run_episode, FlightController, SimConfig, StartDistribution, TeacherPolicy,
+    TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -285,7 +285,7 @@ pub struct EpisodeData {
 }
 
 /// The label of a teacher's decision: its traversal time (the teacher decides High-MPC only).
-fn label(decision: &Decision) -> f64 {
+fn label(decision: &TrackDecision) -> f64 {
     decision.traversal_time().unwrap_or(f64::NAN)
 }
 

@@ -9,7 +9,7 @@ use crate::policy::{
     gradient_search, search, GradientResult, GradientSettings, SearchResult, SearchSettings,
 };
 use crate::solver::{SolverSettings, Start};
-use crate::task::track::{TrackMpc, TrackRewardOracle};
+use crate::task::track::{TrackDecision, TrackMpc, TrackRewardOracle};
 use crate::task::{
     traversal_metrics, Case, DecisionKind, Mode, MpcConfig, MpcGradientOracle, RewardKind,
     TraversalMetrics,
@@ -103,14 +103,14 @@ pub fn traversal_pair(
     let mut out = Vec::new();
     let mut plans = Vec::new();
     for mode in [Mode::High, Mode::Standard] {
-        let weighting = mpc.config().weighting(mode, t_tra);
+        let decision = TrackDecision::of_mode(mode, t_tra);
         let gates = [case.gate];
         mpc.solve(
             &mut solver,
             &case.quad,
             &gates,
             0,
-            weighting.as_track(),
+            decision.weighting(mpc.config().alpha),
             Start::Cold,
         )?;
         out.push(traversal_metrics(

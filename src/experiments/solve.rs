@@ -62,9 +62,13 @@ pub fn solve_case(
     sensitivities: &[SensitivityName],
 ) -> Result<CaseSolution, ExperimentError> {
     let mut mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
-    let weighting = case.weighting(mpc.config());
+    let decision = case.decision();
     let gates = [case.gate];
-    let problem = (&case.quad, &gates[..], weighting.as_track());
+    let problem = (
+        &case.quad,
+        &gates[..],
+        decision.weighting(mpc.config().alpha),
+    );
     solve_problem(cfg, &mut mpc, problem, repeat, sensitivities)
 }
 

@@ -1,7 +1,8 @@
 //! A case: the start of one MPC solve (quadrotor state, gate state, traversal time, mode), as
 //! read from the JSON of `highmpc solve --case`.
 
-use super::mpc::{GateState, Mode, MpcConfig, State, Weighting};
+use super::mpc::{GateState, Mode, MpcConfig, State};
+use super::track::TrackDecision;
 use serde::Deserialize;
 
 /// A bad case file: names the field and what was expected.
@@ -175,9 +176,9 @@ impl Case {
         })
     }
 
-    /// The case's weighting of the MPC nodes under `config` (its `α`).
-    pub fn weighting(&self, config: &MpcConfig) -> Weighting {
-        config.weighting(self.mode, self.t_tra)
+    /// The case's decision: High-MPC at its traversal time, or standard MPC.
+    pub fn decision(&self) -> TrackDecision {
+        TrackDecision::of_mode(self.mode, self.t_tra)
     }
 
     /// The case as JSON (the format [`Case::parse`] reads).

@@ -5,9 +5,9 @@
 use super::controller::FlightController;
 use super::mpc::{GateState, State};
 use super::perturbation::Perturbation;
-use super::sim::{Crossing, Decision, EpisodeResult, SimConfig, StepRecord};
+use super::sim::{Crossing, EpisodeResult, SimConfig, StepRecord};
 use super::track::sim::gate_crossing;
-use super::track::{TrackDecision, TrackLoop, TrackMpc, TrackPolicy};
+use super::track::{TrackLoop, TrackMpc, TrackPolicy};
 
 /// The quadrotor's offset from the first gate of `mpc`'s track in the gate frame: `(across,
 /// along)`.
@@ -25,42 +25,6 @@ pub fn detect_crossing(
     after: (&State, &GateState),
 ) -> Option<Crossing> {
     gate_crossing(&mpc.track().gates[0], t0, step, before, after)
-}
-
-impl From<Decision> for TrackDecision {
-    fn from(d: Decision) -> Self {
-        match d {
-            Decision::Standard => TrackDecision::Standard,
-            Decision::High { traversal_time } => TrackDecision::high(&[traversal_time]),
-        }
-    }
-}
-
-impl super::mpc::Weighting {
-    /// The same weighting as the one-gate track's.
-    pub fn as_track(&self) -> super::track::TrackWeighting<'_> {
-        match self {
-            super::mpc::Weighting::Standard => super::track::TrackWeighting::Standard,
-            super::mpc::Weighting::High {
-                traversal_time,
-                alpha,
-            } => super::track::TrackWeighting::High {
-                traversal_times: std::slice::from_ref(traversal_time),
-                alpha: *alpha,
-            },
-        }
-    }
-}
-
-impl Decision {
-    /// The one-gate decision of a track decision: its first traversal time (standard MPC when
-    /// it has none).
-    pub fn of_track(d: &TrackDecision) -> Self {
-        match d.traversal_times().first() {
-            Some(&traversal_time) => Decision::High { traversal_time },
-            None => Decision::Standard,
-        }
-    }
 }
 
 /// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
@@ -102,7 +66,7 @@ pub fn run_perturbed_episode(
             quad,
             gate,
             input: command.input,
-            decision: Decision::of_track(&command.decision),
+            decision: command.decision,
             status: command.status,
             iterations: command.iterations,
             policy_time: command.policy_time,

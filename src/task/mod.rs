@@ -18,15 +18,14 @@ pub use case::{Case, CaseError};
 pub use controller::{Command, ControlError, FlightController};
 pub use episode::{detect_crossing, gate_frame_offset, run_episode, run_perturbed_episode};
 pub use mpc::{
-    upright_hover_guess, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime, Weighting,
+    upright_hover_guess, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
 };
 pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use perturbation::{Perturbation, PerturbedPlant};
 pub use reward::{DecisionKind, RewardKind};
 pub use sensitivity::{MpcParameter, MpcSensitivityError, SensitivityName};
 pub use sim::{
-    random_start, Crossing, Decision, EpisodeResult, SimConfig, StartDistribution, StepRecord,
-    StepReward,
+    random_start, Crossing, EpisodeResult, SimConfig, StartDistribution, StepRecord, StepReward,
 };
 pub use smooth_reward::{smooth_reward, MpcGradientOracle};
 pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};

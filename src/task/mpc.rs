@@ -66,31 +66,6 @@ pub enum Mode {
     Standard,
 }
 
-/// How the MPC weighs the gate-tracking cost of its nodes: the one value that turns the
-/// decision variables into the cost.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Weighting {
-    /// Standard MPC: `w_k = 1` at every node.
-    Standard,
-    /// High-MPC: `w_k = exp(−α (t_k − t_tra)²)`.
-    High {
-        /// The traversal time `t_tra` \[s\] (the decision variable `z`).
-        traversal_time: f64,
-        /// The temporal spread `α` \[1/s²\].
-        alpha: f64,
-    },
-}
-
-impl Weighting {
-    /// The mode this weighting belongs to.
-    pub fn mode(&self) -> Mode {
-        match self {
-            Weighting::Standard => Mode::Standard,
-            Weighting::High { .. } => Mode::High,
-        }
-    }
-}
-
 /// Which time the weight of node `k` is evaluated at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -181,18 +156,6 @@ impl MpcConfig {
     /// labels are clipped to `\[0, 2T\]`; past the gate the label is `2T`).
     pub fn max_traversal_time(&self) -> f64 {
         2.0 * self.horizon as f64 * self.dt
-    }
-
-    /// The weighting of `mode` at `traversal_time` with this configuration's `α` (standard MPC
-    /// ignores the traversal time).
-    pub fn weighting(&self, mode: Mode, traversal_time: f64) -> Weighting {
-        match mode {
-            Mode::Standard => Weighting::Standard,
-            Mode::High => Weighting::High {
-                traversal_time,
-                alpha: self.alpha,
-            },
-        }
     }
 
     /// Checks every parameter's range (as documented on the fields; the pendulum's errors are

@@ -7,7 +7,8 @@
 //! ([`FlightController::single_gate`](super::FlightController::single_gate)); this module holds the single gate's policies, records
 //! and starts, and [`run_episode`](super::run_episode), which flies them through that loop.
 
-use super::mpc::{GateState, Input, Mode, MpcConfig, State, Weighting};
+use super::mpc::{GateState, Input, State};
+use super::track::TrackDecision;
 use crate::solver::SolveStatus;
 use rand::Rng;
 use std::time::Duration;
@@ -54,37 +55,6 @@ impl Default for SimConfig {
             substeps: 4,
             steps: 150,
             record_plans: false,
-        }
-    }
-}
-
-/// What the high-level policy decides at one step: how the MPC weighs its nodes (High-MPC's
-/// `α` is the MPC configuration's).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Decision {
-    /// Standard MPC (`w_k = 1`).
-    Standard,
-    /// High-MPC at this traversal time \[s\].
-    High {
-        /// The traversal time `t_tra` handed to the MPC \[s\].
-        traversal_time: f64,
-    },
-}
-
-impl Decision {
-    /// The traversal time of a High-MPC decision.
-    pub fn traversal_time(&self) -> Option<f64> {
-        match self {
-            Decision::Standard => None,
-            Decision::High { traversal_time } => Some(*traversal_time),
-        }
-    }
-
-    /// The MPC weighting this decision means under `config`.
-    pub fn weighting(&self, config: &MpcConfig) -> Weighting {
-        match self {
-            Decision::Standard => Weighting::Standard,
-            Decision::High { traversal_time } => config.weighting(Mode::High, *traversal_time),
         }
     }
 }
@@ -163,7 +133,7 @@ pub struct StepRecord {
     /// Input applied over the step.
     pub input: Input,
     /// The decision used.
-    pub decision: Decision,
+    pub decision: TrackDecision,
     /// Solver status.
     pub status: SolveStatus,
     /// Newton iterations.

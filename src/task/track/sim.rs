@@ -13,7 +13,7 @@ use crate::policy::{gradient_search, GradientOracle, GradientSettings, SearchMet
 use crate::policy::{search, RewardOracle, SearchSettings};
 use crate::solver::{Iterate, SolveStatus, SolverSettings, StatusCounts};
 use crate::task::controller::{Command, ControlError, FlightController};
-use crate::task::mpc::{GateState, Input, State};
+use crate::task::mpc::{GateState, Input, Mode, State};
 use crate::task::perturbation::{Perturbation, PerturbedPlant};
 use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
@@ -42,12 +42,25 @@ impl TrackDecision {
         TrackDecision::High { times, count }
     }
 
+    /// The one-gate decision of `mode` at `traversal_time` (standard MPC ignores the time).
+    pub fn of_mode(mode: Mode, traversal_time: f64) -> Self {
+        match mode {
+            Mode::High => TrackDecision::high(&[traversal_time]),
+            Mode::Standard => TrackDecision::Standard,
+        }
+    }
+
     /// The traversal times (empty for standard MPC).
     pub fn traversal_times(&self) -> &[f64] {
         match self {
             TrackDecision::Standard => &[],
             TrackDecision::High { times, count } => &times[..*count],
         }
+    }
+
+    /// The first traversal time (the next gate's); `None` for standard MPC or no gate ahead.
+    pub fn traversal_time(&self) -> Option<f64> {
+        self.traversal_times().first().copied()
     }
 
     /// The MPC weighting of this decision with spread `alpha`.
