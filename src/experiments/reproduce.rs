@@ -124,6 +124,11 @@ impl Reproduction {
         scale
     }
 
+    /// The evaluation's seed (its starts and worlds), apart from the collection's.
+    pub fn evaluation_seed(&self) -> u64 {
+        self.seed + 1_000_003
+    }
+
     /// Whether the run is smaller than the paper's.
     pub fn reduced(&self) -> bool {
         self.quick || self.samples.is_some() || self.epochs.is_some() || self.episodes.is_some()
@@ -559,7 +564,7 @@ fn training_stage(
 }
 
 /// High-MPC with the MLP, standard MPC, the countdown and the tuned rule from the same random
-/// starts (seed `run.seed + 1 000 003`, apart from the collection's), then `high-search` on the
+/// starts ([`Reproduction::evaluation_seed`]), then `high-search` on the
 /// first of them; compared start by start.
 fn evaluation_stage(
     cfg: &Config,
@@ -568,7 +573,7 @@ fn evaluation_stage(
     policy: &MlpPolicy,
     progress: &dyn Progress,
 ) -> Result<EvaluationStage, ExperimentError> {
-    let seed = run.seed + 1_000_003;
+    let seed = run.evaluation_seed();
     let tuning = if run.quick {
         TuningSettings::sweep()
     } else {
@@ -626,7 +631,7 @@ fn robustness_stage(
     policy: &MlpPolicy,
     progress: &dyn Progress,
 ) -> Result<RobustnessStage, ExperimentError> {
-    let mut sweep = RobustnessSweep::short((scale.episodes / 20).max(10), run.seed + 1_000_003);
+    let mut sweep = RobustnessSweep::short((scale.episodes / 20).max(10), run.evaluation_seed());
     sweep.jobs = run.jobs;
     sweep.estimation = run.estimation;
     // As many tuning starts as the sweep's episodes, a coarser grid at the reduced scale, to

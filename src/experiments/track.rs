@@ -823,19 +823,6 @@ impl TrackCollection {
         };
         CollectSettings::on_track(cfg, teacher, self.seed, self.shard)
     }
-
-    /// The file [`collect_track`]'s samples of this shard go to inside `dir`: `track-<name>-seed<S>.npz` for the
-    /// whole run, `track-<name>-seed<S>-shard<III>of<KKK>.npz` for one shard.
-    pub fn file_in(&self, dir: &std::path::Path, track: &Track) -> std::path::PathBuf {
-        let (i, k) = self.shard;
-        dir.join(match k {
-            1 => format!("track-{}-seed{}.npz", track.name, self.seed),
-            _ => format!(
-                "track-{}-seed{}-shard{i:03}of{k:03}.npz",
-                track.name, self.seed
-            ),
-        })
-    }
 }
 
 /// Flies the track's teacher (`high-search`) from random starts and records its decisions at

@@ -15,12 +15,13 @@ use super::track::{
     fly_track, mirrored_start, run_track_evaluation, track_sim, track_starts, TrackCollection,
     TrackEvaluation,
 };
+use super::train::{train_policy, TrainingRun};
 use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::learn::record::TrackTrainRecord;
-use crate::learn::{Dataset, MlpPolicy};
+use crate::learn::MlpPolicy;
 use crate::plot::LearningCurve;
-use crate::plot::{learning_curves, loss_curve, reward_heatmap, track_flights, Landscape};
+use crate::plot::{learning_curves, reward_heatmap, track_flights, Landscape};
 use crate::policy::{search, SearchMethod, SearchSettings};
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::Perturbation;
@@ -413,12 +414,12 @@ pub fn reproduce_track(
         scale.collect_episodes
     ));
     let t = Instant::now();
-    let (collection, data) = collection_stage(cfg, run, &scale, &settings, progress)?;
+    let collection = collection_stage(cfg, run, &scale, &settings, progress)?;
     timed("collect_s", t);
 
     progress.stage(&format!("[4/5] training: {} epochs", scale.epochs));
     let t = Instant::now();
-    let (training, policy) = training_stage(cfg, run, &scale, &data, progress)?;
+    let (training, policy) = training_stage(cfg, run, &scale, progress)?;
     timed("train_s", t);
 
     progress.stage(&format!(
@@ -640,15 +641,14 @@ fn landscape_stage(
 }
 
 /// Algorithm 2's collection on the track, the teacher searching at every step, into `data/` in
-/// the resumable chunks of [`run_collection`] (a rerun of the same settings reuses them); the
-/// samples are read back in episode order.
+/// the resumable chunks of [`run_collection`] (a rerun of the same settings reuses them).
 fn collection_stage(
     cfg: &Config,
     run: &TrackReproduction,
     scale: &TrackScale,
     settings: &TrackSearchSettings,
     progress: &dyn Progress,
-) -> Result<(TrackCollectionStage, Dataset), ExperimentError> {
+) -> Result<TrackCollectionStage, ExperimentError> {
     let t = Instant::now();
     let collection = TrackCollection {
         episodes: scale.collect_episodes,
@@ -667,25 +667,22 @@ fn collection_stage(
         run.jobs,
         progress,
     )?;
-    let data = Dataset::read_dir(&dir)?;
-    let stage = TrackCollectionStage {
+    Ok(TrackCollectionStage {
         episodes: scale.collect_episodes,
-        samples: data.len(),
+        samples: collected.summary.samples,
         seconds: t.elapsed().as_secs_f64(),
         manifest_file: (collected.manifest_path.file_name())
             .map_or(String::new(), |f| f.to_string_lossy().into_owned()),
         manifest: collected.manifest,
-    };
-    Ok((stage, data))
+    })
 }
 
-/// The MLP trained on `data` (with the mirror images when the track is its own), saved as
-/// `track_policy.safetensors` with its loss curve.
+/// The MLP trained on the collection in `data/` by [`train_policy`] (with the mirror images
+/// when the track is its own), saved as `track_policy.safetensors` with its loss curve.
 fn training_stage(
     cfg: &Config,
     run: &TrackReproduction,
     scale: &TrackScale,
-    data: &Dataset,
     progress: &dyn Progress,
 ) -> Result<(Option<TrackTrainRecord>, MlpPolicy), ExperimentError> {
     let (out, track) = (&run.out, &run.track);
@@ -693,26 +690,20 @@ fn training_stage(
         epochs: scale.epochs,
         ..cfg.train_settings(run.seed)
     };
-    progress.begin("train", "epochs", settings.epochs as u64);
     let mirror = track.mirror_symmetric(&cfg.scenario.mpc);
-    let policy = crate::learn::train(data, &track.name, &settings, mirror, |e| {
-        progress.advance(1, &format!("validation MSE {:.4} s²", e.validation_mse));
-    })?
-    .policy;
-    progress.finish();
-    policy
-        .save(&out.join("track_policy.safetensors"))
-        .map_err(|e| ExperimentError::SavePolicy(Box::new(e)))?;
-    let record = policy.track_record().cloned();
-    if let Some(r) = &record {
-        loss_curve(
-            &out.join("track_loss_curve"),
-            &r.train_mse,
-            &r.validation_mse,
-            Some(r.best_epoch),
-        )?;
+    let (data, policy) = (out.join("data"), out.join("track_policy.safetensors"));
+    let trained = train_policy(
+        &TrainingRun {
+            loss_curve: Some(out.join("track_loss_curve")),
+            ..TrainingRun::for_track(data, policy, settings, track, mirror)
+        },
+        progress,
+    )?;
+    if let Some(Err(e)) = trained.loss_curve {
+        return Err(e.into());
     }
-    Ok((record, policy))
+    let policy = trained.result.policy;
+    Ok((policy.track_record().cloned(), policy))
 }
 
 /// `base`'s controllers from the same random starts, then `high-search` (the teacher online,
