@@ -11,11 +11,9 @@ use highmpc::experiments::difficulty::{
     map_difficulty, run_difficulty, Axis, AxisValue, DifficultyResult, DifficultySweep,
 };
 use highmpc::experiments::eval::{
-    evaluation_starts, run_evaluation_with, ControllerSpec, Evaluation, EVALUATION_STREAM,
+    evaluation_starts, run_evaluation, ControllerSpec, Evaluation, EVALUATION_STREAM,
 };
-use highmpc::experiments::tuning::{
-    tune_single_gate, tuning_starts, TuningSettings, TUNING_STREAM,
-};
+use highmpc::experiments::tuning::{tune, tuning_starts, TuningSettings, TUNING_STREAM};
 use highmpc::experiments::{ExperimentError, Silent};
 use std::sync::OnceLock;
 
@@ -82,12 +80,11 @@ fn every_cell_flies_every_controller_from_the_same_starts() {
         // the cell's figures start by start: the cell flew them all from the same starts.
         for (spec, got) in s.controllers.iter().zip(&cell.controllers) {
             let e = Evaluation {
-                controllers: vec![*spec],
-                episodes: s.episodes,
-                seed: s.seed,
                 jobs: Some(1),
+                tuning: s.tuning.clone(),
+                ..Evaluation::new(&c, vec![*spec], s.episodes, s.seed)
             };
-            let alone = run_evaluation_with(&c, &e, &s.tuning, None, &Silent).unwrap();
+            let alone = run_evaluation(&c, None, &e, None, &Silent).unwrap();
             assert_eq!(got.name, spec.name());
             assert_eq!(got.episodes, s.episodes);
             assert_eq!(
@@ -133,10 +130,7 @@ fn the_tuned_rule_is_tuned_again_in_each_cell_on_starts_of_its_own() {
         let tuned = cell.controller("heuristic:tuned").unwrap();
         let tuning = tuned.tuning.as_ref().unwrap();
         // Exactly the tuning of this cell's task, and its V is the one flown.
-        assert!(same(
-            tuning,
-            &tune_single_gate(c, &s.tuning, Some(1)).unwrap()
-        ));
+        assert!(same(tuning, &tune(c, None, &s.tuning, Some(1)).unwrap()));
         assert_eq!(tuned.tuned_speed, Some(tuning.speed));
         assert_eq!(
             (tuning.stream, tuning.seed, tuning.starts),
@@ -365,7 +359,6 @@ fn on_a_track_the_axes_move_its_gates() {
 
 #[test]
 fn a_track_map_flies_the_track_evaluation_in_every_cell() {
-    use highmpc::experiments::track::{run_track_evaluation, TrackEvaluation};
     let cfg = on_mg2();
     let mut s = DifficultySweep::new(3, 4);
     s.axes = vec!["track.gate[*].length=1.5".parse().unwrap()];
@@ -378,20 +371,12 @@ fn a_track_map_flies_the_track_evaluation_in_every_cell() {
     let r = map_difficulty(&cfg, &s, None, None, &Silent).unwrap();
     assert_eq!(r.track.as_deref(), Some("mg2"));
     // The nominal cell is `eval --track`'s report from the same starts and settings.
-    let e = TrackEvaluation {
-        controllers: s.controllers.clone(),
-        episodes: 3,
-        seed: 4,
-        jobs: None,
+    let e = Evaluation {
         search_every: s.search_every,
-        search: Default::default(),
-        method: cfg.collect.teacher.method,
-        policy: None,
-        perturbation: cfg.perturbation,
         tuning: s.tuning.clone(),
+        ..Evaluation::new(&cfg, s.controllers.clone(), 3, 4)
     };
-    let track = cfg.track.clone().unwrap();
-    let reports = run_track_evaluation(&cfg, &track, &e, &Silent).unwrap();
+    let reports = run_evaluation(&cfg, cfg.track.as_ref(), &e, None, &Silent).unwrap();
     for (cell, report) in r.nominal.controllers.iter().zip(&reports) {
         assert_eq!(cell.passes, report.all_gates_passed);
         assert_eq!(cell.failed_episodes, report.failed_episodes);
@@ -402,7 +387,7 @@ fn a_track_map_flies_the_track_evaluation_in_every_cell() {
     assert_eq!(r.axes[0].points.len(), 2, "1.5 and the nominal 2");
     // And an axis's cell is the evaluation of the track it moved to.
     let moved = s.axes[0].apply(&cfg, s.axes[0].values[0]).unwrap();
-    let reports = run_track_evaluation(&moved, moved.track.as_ref().unwrap(), &e, &Silent).unwrap();
+    let reports = run_evaluation(&moved, moved.track.as_ref(), &e, None, &Silent).unwrap();
     let cell = &r.axes[0].points[0].cell;
     for (c, report) in cell.controllers.iter().zip(&reports) {
         assert_eq!(c.failed_episodes, report.failed_episodes);

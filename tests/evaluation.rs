@@ -255,10 +255,10 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
 mod tuned {
     use super::*;
     use highmpc::experiments::collect::episode_seed;
-    use highmpc::experiments::eval::{run_evaluation_with, ControllerReport, Evaluation};
+    use highmpc::experiments::eval::{run_evaluation, ControllerReport, Evaluation};
     use highmpc::experiments::tuning::{
-        track_tuning_starts, tune_heuristic, tune_track_heuristic, tuning_perturbation_seed,
-        tuning_starts, TuningResult, TuningSettings,
+        track_tuning_starts, tune_heuristic, tuning_perturbation_seed, tuning_starts, TuningResult,
+        TuningSettings,
     };
     use highmpc::experiments::{ExperimentError, Silent};
     use highmpc::task::track::Track;
@@ -353,23 +353,20 @@ mod tuned {
 
     #[test]
     fn tuning_is_reproducible_and_independent_of_the_thread_count() {
-        let (cfg, mpc, mut setup) = super::setup();
-        setup.perturbation.obs_noise_pos = 0.02;
-        setup.perturbation.wind = 0.5;
+        let (mut cfg, _, _) = super::setup();
+        cfg.simulation.steps = 60;
+        cfg.perturbation.obs_noise_pos = 0.02;
+        cfg.perturbation.wind = 0.5;
         let tuning = TuningSettings {
             grid: vec![2.0, 4.0],
             starts: 3,
             seed: 7,
         };
-        let run = |jobs| {
-            on(jobs).install(|| {
-                tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
-            })
-        };
+        let run = |jobs| on(jobs).install(|| tune_heuristic(&cfg, None, &tuning, &|| {}).unwrap());
         let one = run(1);
         assert_eq!(bits(&one), bits(&run(2)));
         assert_eq!(bits(&one), bits(&run(1)));
-        assert_eq!(one.perturbation, setup.perturbation);
+        assert_eq!(one.perturbation, cfg.perturbation);
         // Another seed is another set of starts.
         let other = TuningSettings { seed: 8, ..tuning };
         let starts7 = tuning_starts(&cfg.scenario.start, 7, 3);
@@ -385,10 +382,9 @@ mod tuned {
             starts: 6,
             seed: 3,
         };
-        let r = on(2).install(|| {
-            tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
-        });
-        // Recounted here, one flight at a time, from the documented starts and draws.
+        let r = on(2).install(|| tune_heuristic(&cfg, None, &tuning, &|| {}).unwrap());
+        // Recounted here, one flight at a time, from the documented starts and draws, through
+        // the single gate's recorded flight (`fly`, the paper's closed loop).
         let starts = tuning_starts(&cfg.scenario.start, 3, 6);
         let passes: Vec<usize> = tuning
             .grid
@@ -432,15 +428,13 @@ mod tuned {
     fn an_absurd_speed_loses_to_a_sensible_one() {
         // At 100 m/s the rule asks to be at the gate now (t_tra ≈ 0.03 s) from metres away;
         // at 0.2 m/s it always asks for the end of the horizon. 4 m/s is the best.
-        let (cfg, mpc, setup) = full();
+        let (cfg, _, _) = full();
         let tuning = TuningSettings {
             grid: vec![0.2, 4.0, 100.0],
             starts: 6,
             seed: 5,
         };
-        let r = on(2).install(|| {
-            tune_heuristic(&mpc, &setup, &cfg.scenario.start, &tuning, &|| {}).unwrap()
-        });
+        let r = on(2).install(|| tune_heuristic(&cfg, None, &tuning, &|| {}).unwrap());
         assert_eq!(r.speed, 4.0, "{r:?}");
         assert!(
             r.passes[1] > r.passes[0] && r.passes[1] > r.passes[2],
@@ -474,12 +468,11 @@ mod tuned {
             seed: 1,
         };
         let e = Evaluation {
-            controllers: vec![ControllerSpec::HeuristicTuned],
-            episodes: 3,
-            seed: 9,
             jobs: Some(2),
+            tuning: tuning.clone(),
+            ..Evaluation::new(&cfg, vec![ControllerSpec::HeuristicTuned], 3, 9)
         };
-        let reports = run_evaluation_with(&cfg, &e, &tuning, None, &Silent).unwrap();
+        let reports = run_evaluation(&cfg, None, &e, None, &Silent).unwrap();
         let r = &reports[0];
         assert_eq!(r.name, "heuristic:tuned");
         let t = r.tuning.as_ref().unwrap();
@@ -491,7 +484,7 @@ mod tuned {
             controllers: vec![ControllerSpec::Heuristic(t.speed)],
             ..e.clone()
         };
-        let plain = run_evaluation_with(&cfg, &fixed, &tuning, None, &Silent).unwrap();
+        let plain = run_evaluation(&cfg, None, &fixed, None, &Silent).unwrap();
         assert_eq!(without_timings(r), without_timings(&plain[0]));
         assert_eq!(plain[0].tuned_speed, None);
         // The JSON and the table say which V it chose.
@@ -509,7 +502,8 @@ mod tuned {
             grid: vec![],
             ..tuning
         };
-        match run_evaluation_with(&cfg, &e, &bad, None, &Silent) {
+        let e = Evaluation { tuning: bad, ..e };
+        match run_evaluation(&cfg, None, &e, None, &Silent) {
             Err(ExperimentError::Setting { field, .. }) => assert_eq!(field, "tuning.grid"),
             other => panic!("unexpected {other:?}"),
         }
@@ -520,14 +514,13 @@ mod tuned {
         let mut cfg = Config::default();
         cfg.simulation.steps = 60;
         let track = Track::mg2();
-        let p = cfg.perturbation;
         let tuning = TuningSettings {
             grid: vec![3.0, 50.0],
             starts: 2,
             seed: 4,
         };
         let run = |jobs| {
-            on(jobs).install(|| tune_track_heuristic(&cfg, &track, &p, &tuning, &|| {}).unwrap())
+            on(jobs).install(|| tune_heuristic(&cfg, Some(&track), &tuning, &|| {}).unwrap())
         };
         let one = run(1);
         assert_eq!(bits(&one), bits(&run(2)));

@@ -111,13 +111,12 @@ fn perturbed_evaluation_does_not_depend_on_the_thread_count() {
     };
     cfg.validate().unwrap();
     let run = |jobs| {
+        let controllers = vec![ControllerSpec::Standard, ControllerSpec::Countdown(1.0)];
         let e = Evaluation {
-            controllers: vec![ControllerSpec::Standard, ControllerSpec::Countdown(1.0)],
-            episodes: 6,
-            seed: 3,
             jobs: Some(jobs),
+            ..Evaluation::new(&cfg, controllers, 6, 3)
         };
-        strip(&run_evaluation(&cfg, &e, None, &Silent).unwrap())
+        strip(&run_evaluation(&cfg, None, &e, None, &Silent).unwrap())
     };
     let one = run(1);
     assert_eq!(one, run(2));
@@ -155,7 +154,7 @@ fn evaluation_starts_never_coincide_with_collection_starts() {
 
 #[test]
 fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
-    use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepTask};
+    use highmpc::experiments::robustness::{run_robustness, RobustnessSweep};
     use highmpc::task::estimation::EstimationSettings;
     // The longer cord breaks the rule at 4 m/s (0 of the starts passed) unless the gate is
     // estimated; the estimated column is a second flight of the same starts.
@@ -172,14 +171,7 @@ fn the_sweep_flies_each_controller_with_and_without_the_estimators() {
         ..RobustnessSweep::new(4, 7)
     };
     let out = std::env::temp_dir().join(format!("highmpc-sweep-{}", std::process::id()));
-    let results = run_robustness(
-        &Config::default(),
-        &sweep,
-        SweepTask::Gate { policy: None },
-        &out,
-        &Silent,
-    )
-    .unwrap();
+    let results = run_robustness(&Config::default(), &sweep, None, None, &out, &Silent).unwrap();
     let names: Vec<&str> = results[0].reports[1]
         .iter()
         .map(|r| r.name.as_str())

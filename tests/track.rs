@@ -288,7 +288,7 @@ fn the_track_evaluation_reports_every_gate_and_does_not_depend_on_threads() {
         .collect();
     assert_eq!(names, ["standard", "heuristic"]);
     // Without --controller, the tuned rule flies beside them (tuned on starts of its own).
-    let defaults = highmpc::experiments::track::default_track_controllers(false);
+    let defaults = highmpc::experiments::eval::default_controllers(false, true);
     let names: Vec<String> = defaults.iter().map(|c| c.name()).collect();
     assert_eq!(names, ["standard", "heuristic", "heuristic:tuned"]);
     for c in one.as_array().unwrap() {

@@ -652,7 +652,8 @@ impl Controller {
 /// evaluation's), flown in the configuration's world (its `[perturbation]` and
 /// `[estimation]`); ties go to the smaller median miss, then the smaller `V`. `grid` is the
 /// candidate speeds [m/s] (default 1–8 in steps of 0.25). With `track` (a built-in name or a
-/// track file; default: the configuration's `[track]`), one `V` for the track by its
+/// track file; default: the configuration's `[track]`; `"single"` is the single gate), one `V`
+/// for the track by its
 /// all-gates pass rate (`t_i` = the path length to gate `i` over `V`), as `eval --track
 /// --controller heuristic:tuned` tunes it. Returns a
 /// dict: `speed`, `pass_rate`, `grid`, `passes`, `median_miss_m`, `starts`, `seed`, `stream`;
@@ -668,7 +669,7 @@ pub fn tune_heuristic<'py>(
     jobs: Option<usize>,
     track: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use highmpc::experiments::tuning::{tune_single_gate, tune_track, TuningSettings};
+    use highmpc::experiments::tuning::{tune, TuningSettings};
     let cfg = self::config(config)?;
     let defaults = TuningSettings::default();
     let tuning = TuningSettings {
@@ -676,15 +677,14 @@ pub fn tune_heuristic<'py>(
         starts,
         seed,
     };
+    // "single" is the single gate itself, as `--track single` is on the command line.
     let track = match track {
+        Some(highmpc::learn::SINGLE_TRACK) => None,
         Some(t) => Some(Track::resolve(t).map_err(|e| value_error(format!("track: {e}")))?),
         None => cfg.track.clone(),
     };
     let r = py
-        .detach(|| match &track {
-            None => tune_single_gate(&cfg, &tuning, jobs),
-            Some(track) => tune_track(&cfg, track, &tuning, jobs),
-        })
+        .detach(|| tune(&cfg, track.as_ref(), &tuning, jobs))
         .map_err(|e| value_error(e.to_string()))?;
     let d = PyDict::new(py);
     d.set_item("speed", r.speed)?;

@@ -942,6 +942,9 @@ def test_the_tuned_rule_on_a_track():
     assert a["speed"] == 3.0 and a["passes"][1] > a["passes"][0]
     with pytest.raises(ValueError, match="track"):
         highmpc.tune_heuristic(starts=1, track="no-such-track")
+    # "single" is the single gate itself, flown by its own rules, as `--track single` is.
+    single = highmpc.tune_heuristic(grid=[1.5, 4.0], starts=4, seed=5, jobs=2, track="single")
+    assert single == highmpc.tune_heuristic(grid=[1.5, 4.0], starts=4, seed=5, jobs=2)
 
 
 def test_the_difficulty_map_on_the_single_gate_and_on_a_track():

@@ -4,7 +4,7 @@ use super::progress::Terminal;
 use super::{experiment_error, print_result, read_input, CliError, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    fly_and_record, ControllerSpec, Evaluation, EvaluationResult, FlightStart,
+    default_controllers, fly_and_record, ControllerSpec, Evaluation, EvaluationResult, FlightStart,
 };
 use highmpc::learn::MlpPolicy;
 use highmpc::task::Case;
@@ -140,37 +140,19 @@ pub fn run(args: EvalArgs, cfg: &Config) -> CliResult {
     let seed = args.seed.unwrap_or(cfg.eval.seed);
     let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
     let policy = load_policy(args.policy.as_deref(), track.is_some())?;
-    if let Some(track) = track {
-        use highmpc::experiments::track::{default_track_controllers, TrackEvaluation};
-        let controllers = match args.controllers.is_empty() {
-            true => default_track_controllers(policy.is_some()),
-            false => args.controllers.clone(),
-        };
-        let evaluation = TrackEvaluation {
-            jobs: args.jobs,
-            search_every: args.search_every,
-            policy,
-            ..TrackEvaluation::new(cfg, controllers, episodes, seed)
-        };
-        let progress = Terminal::new(args.quiet);
-        let result = EvaluationResult::run_track(cfg, &track, &evaluation, &progress)
-            .map_err(experiment_error)?;
-        return print_result(args.json, || result.json(cfg), || result.text());
-    }
-    let controllers = if args.controllers.is_empty() {
-        highmpc::experiments::eval::default_controllers(policy.is_some())
-    } else {
-        args.controllers.clone()
+    let controllers = match args.controllers.is_empty() {
+        true => default_controllers(policy.is_some(), track.is_some()),
+        false => args.controllers.clone(),
     };
     let evaluation = Evaluation {
-        controllers,
-        episodes,
-        seed,
         jobs: args.jobs,
+        search_every: args.search_every,
+        ..Evaluation::new(cfg, controllers, episodes, seed)
     };
     let progress = Terminal::new(args.quiet);
-    let result = EvaluationResult::run(cfg, &evaluation, policy.as_ref(), &progress)
-        .map_err(experiment_error)?;
+    let result =
+        EvaluationResult::run(cfg, track.as_ref(), &evaluation, policy.as_ref(), &progress)
+            .map_err(experiment_error)?;
     print_result(args.json, || result.json(cfg), || result.text())
 }
 

@@ -6,7 +6,7 @@ use super::progress::Terminal;
 use super::{experiment_error, CliResult};
 use highmpc::config::Config;
 use highmpc::experiments::eval::ControllerSpec;
-use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepAxis, SweepTask};
+use highmpc::experiments::robustness::{run_robustness, RobustnessSweep, SweepAxis};
 use highmpc::experiments::tuning::{SpeedGrid, TuningSettings};
 use std::path::PathBuf;
 
@@ -83,25 +83,10 @@ pub fn run(args: RobustnessArgs, cfg: &Config) -> CliResult {
         false => sweep.controllers = args.controllers.clone(),
     }
     let progress = Terminal::new(args.quiet);
-    let results = match &track {
-        None => {
-            let policy = load_policy(args.policy.as_deref(), false)?;
-            let task = SweepTask::Gate {
-                policy: policy.as_ref(),
-            };
-            run_robustness(cfg, &sweep, task, &args.out, &progress)
-        }
-        Some(track) => {
-            let policy = load_policy(args.policy.as_deref(), true)?;
-            let task = SweepTask::Track {
-                track,
-                policy: policy.as_ref(),
-                method: cfg.collect.teacher.method,
-            };
-            run_robustness(cfg, &sweep, task, &args.out, &progress)
-        }
-    }
-    .map_err(experiment_error)?;
+    let policy = load_policy(args.policy.as_deref(), track.is_some())?;
+    let (track, policy) = (track.as_ref(), policy.as_ref());
+    let results = run_robustness(cfg, &sweep, track, policy, &args.out, &progress)
+        .map_err(experiment_error)?;
     println!(
         "robustness: {} perturbations, {} levels in all, {} episodes per controller and level: {}/robustness.md",
         results.len(),

@@ -15,11 +15,11 @@
 //! tuned rule along each axis).
 
 use super::error::{create_dir, write_err, ExperimentError};
-use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluation};
+use super::eval::ONLINE_SEARCH_EVERY;
+use super::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
 use super::eval::{Quantiles, EVALUATION_STREAM};
 use super::progress::Progress;
 use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{run_track_evaluation, TrackEvaluation, ONLINE_SEARCH_EVERY};
 use super::tuning::{parse_speed_grid, TuningResult, TuningSettings, TUNING_STREAM};
 use crate::config::{Config, ConfigError};
 use crate::io::write_atomic;
@@ -33,7 +33,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::str::FromStr;
 
-/// The margin, in points of pass rate, that counts as "the decision matters" (issue 26): a
+/// The margin, in points of pass rate, that counts as "the decision matters": a
 /// controller beats the tuned rule in a cell when it passes at least this many points more
 /// *and* the two Wilson intervals are disjoint.
 pub const DECISIVE_POINTS: f64 = 10.0;
@@ -831,28 +831,13 @@ pub fn map_difficulty(
         done += 1;
         progress.stage(&format!("[{done}/{flown}] difficulty: {label}"));
         let e = Evaluation {
-            controllers: sweep.controllers.clone(),
-            episodes: sweep.episodes,
-            seed: sweep.seed,
             jobs: sweep.jobs,
+            tuning: sweep.tuning.clone(),
+            search_every: sweep.search_every,
+            ..Evaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
         };
-        let cells = match &c.track {
-            None => run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?
-                .into_iter()
-                .map(ControllerCell::of)
-                .collect(),
-            Some(track) => {
-                let e = TrackEvaluation {
-                    jobs: e.jobs,
-                    search_every: sweep.search_every,
-                    policy: policy.cloned(),
-                    tuning: sweep.tuning.clone(),
-                    ..TrackEvaluation::new(c, e.controllers, e.episodes, e.seed)
-                };
-                let reports = run_track_evaluation(c, track, &e, progress)?;
-                reports.into_iter().map(ControllerCell::of).collect()
-            }
-        };
+        let reports = run_evaluation(c, c.track.as_ref(), &e, policy, progress)?;
+        let cells = reports.into_iter().map(ControllerCell::of).collect();
         Ok(cell_of(label, cells))
     };
     let nominal = evaluate("nominal", cfg)?;

@@ -5,9 +5,11 @@ use super::error::{create_dir, write_err, ExperimentError};
 use super::figures::{flight_of, write_flight};
 pub(crate) use super::flight::evaluation_rng;
 pub use super::flight::{
-    evaluation_starts, fly, perturbation_seed, with_estimators, ClosedLoop, ControllerSpec,
-    DistanceHeuristic, ParseControllerError, EVALUATION_STREAM, HEURISTIC_SPEED,
+    check_policy, evaluation_starts, fly, perturbation_seed, track_sim, track_start, track_starts,
+    with_estimators, ClosedLoop, ControllerSpec, DistanceHeuristic, ParseControllerError,
+    EVALUATION_STREAM, HEURISTIC_SPEED,
 };
+use super::flight::{distance_rule, fly_policy, task_starts};
 use super::progress::Progress;
 pub use super::report::{markdown_table, summarize, ControllerReport, FlownEpisode, GateReport};
 pub use super::stats::Quantiles;
@@ -15,8 +17,12 @@ use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
-use crate::task::track::TrackMpc;
-use crate::task::{EpisodeResult, GateState, StartDistribution, State};
+use crate::policy::SearchMethod;
+use crate::task::track::{
+    CountdownPolicy, StandardPolicy, Track, TrackEpisode, TrackMpc, TrackPolicy, TrackSearchPolicy,
+    TrackSearchSettings,
+};
+use crate::task::{EpisodeResult, GateState, StartDistribution, State, TeacherPolicy};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -46,7 +52,8 @@ pub fn evaluate(
     ))
 }
 
-/// An evaluation: controllers flown from the same random starts.
+/// An evaluation: controllers flown from the same random starts, on the single gate or on a
+/// track ([`run_evaluation`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Evaluation {
     /// The controllers, in report order.
@@ -57,14 +64,101 @@ pub struct Evaluation {
     pub seed: u64,
     /// Worker threads (`None`: all cores); results do not depend on it, timings do.
     pub jobs: Option<usize>,
+    /// How `heuristic:tuned` picks its `V`: on starts of its own, in the evaluation's world.
+    pub tuning: TuningSettings,
+    /// On a track, `high-search` searches every this many steps (>= 1) and counts its last
+    /// decision down in between (the single gate's searches at every step).
+    pub search_every: usize,
+    /// On a track, the search of `high-search` (the single gate's is `[collect.teacher]`).
+    pub search: TrackSearchSettings,
+    /// On a track, how `high-search` searches.
+    pub method: SearchMethod,
 }
 
-/// The controllers `eval` flies by default: high-mlp (with a policy), standard, countdown:1
-/// and heuristic:tuned.
-pub fn default_controllers(with_policy: bool) -> Vec<ControllerSpec> {
+/// `high-search` on a track searches every this many steps and counts its last decision down
+/// in between, as `eval --track` does by default: a search at every step costs five times as
+/// much (about 330 s for 20 episodes at full scale) for a controller that is only a reference
+/// for the learned one.
+pub const ONLINE_SEARCH_EVERY: usize = 5;
+
+impl Evaluation {
+    /// `controllers` on `episodes` starts of `seed`, as `eval` flies them: all cores,
+    /// `heuristic:tuned` tuned by [`TuningSettings::default`], and on a track `high-search` the
+    /// default track search by `collect.teacher.method` every [`ONLINE_SEARCH_EVERY`] steps.
+    pub fn new(cfg: &Config, controllers: Vec<ControllerSpec>, episodes: usize, seed: u64) -> Self {
+        Self {
+            controllers,
+            episodes,
+            seed,
+            jobs: None,
+            tuning: TuningSettings::default(),
+            search_every: ONLINE_SEARCH_EVERY,
+            search: TrackSearchSettings::default(),
+            method: cfg.collect.teacher.method,
+        }
+    }
+
+    /// Checks every setting against the task (the single gate, or `track`) and `policy` before
+    /// anything flies: the error names the field.
+    pub fn validate(
+        &self,
+        cfg: &Config,
+        track: Option<&Track>,
+        policy: Option<&MlpPolicy>,
+    ) -> Result<(), ExperimentError> {
+        if self.jobs == Some(0) {
+            return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
+        }
+        if self.episodes == 0 {
+            return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
+        }
+        if self.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
+            return Err(ExperimentError::PolicyRequired {
+                controller: ControllerSpec::HighMlp.name(),
+            });
+        }
+        if self.controllers.contains(&ControllerSpec::HeuristicTuned) {
+            self.tuning.validate()?;
+        }
+        let Some(track) = track else {
+            for spec in &self.controllers {
+                spec.validate(cfg.scenario.mpc.max_traversal_time())?;
+            }
+            return Ok(());
+        };
+        if self.search_every == 0 {
+            return Err(ExperimentError::setting(
+                "search_every",
+                0,
+                "an integer >= 1",
+            ));
+        }
+        self.search.validate().map_err(|e| {
+            ExperimentError::setting("search", e.to_string(), "valid track search settings")
+        })?;
+        if let Some(p) = policy {
+            check_policy(p, track)?;
+        }
+        for spec in &self.controllers {
+            if *spec != ControllerSpec::HeuristicTuned {
+                task_policy(cfg, Some(track), *spec, self, policy)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The controllers `eval` flies when none is named: `high-mlp` (with a policy), `standard`,
+/// then on the single gate `countdown:1` and on a track the distance/speed rule at its default
+/// speed, and the rule tuned on its own starts (`heuristic:tuned`).
+pub fn default_controllers(with_policy: bool, on_track: bool) -> Vec<ControllerSpec> {
+    let rule = match on_track {
+        false => ControllerSpec::Countdown(1.0),
+        true => ControllerSpec::Heuristic(HEURISTIC_SPEED),
+    };
     let mut c = vec![
         ControllerSpec::Standard,
-        ControllerSpec::Countdown(1.0),
+        rule,
         ControllerSpec::HeuristicTuned,
     ];
     if with_policy {
@@ -73,22 +167,113 @@ pub fn default_controllers(with_policy: bool) -> Vec<ControllerSpec> {
     c
 }
 
-/// Evaluates `evaluation`'s controllers with the configured MPC, closed loop and start
-/// distribution; `policy` is needed by `high-mlp`. One progress phase per controller;
-/// `heuristic:tuned` is tuned with [`TuningSettings::default`] (see [`run_evaluation_with`]).
+/// Evaluates `evaluation`'s controllers on the single gate (`track` `None`: the configured
+/// MPC, closed loop and start distribution) or on `track`, from the same random starts, in
+/// `cfg`'s world (its `[perturbation]` and `[estimation]`); `policy` is needed by `high-mlp`.
+/// One progress phase per controller; `heuristic:tuned` is tuned first, by
+/// `evaluation.tuning`, in the same world, on tuning starts of their own stream; its report is
+/// named `heuristic:tuned` and carries `tuned_speed` and `tuning`.
 pub fn run_evaluation(
     cfg: &Config,
+    track: Option<&Track>,
     evaluation: &Evaluation,
     policy: Option<&MlpPolicy>,
     progress: &dyn Progress,
 ) -> Result<Vec<ControllerReport>, ExperimentError> {
-    run_evaluation_with(
-        cfg,
-        evaluation,
-        &TuningSettings::default(),
-        policy,
+    evaluation.validate(cfg, track, policy)?;
+    let (n, tuning) = (evaluation.episodes, &evaluation.tuning);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(evaluation.jobs.unwrap_or(0))
+        .build()?;
+    let starts = task_starts(cfg, track, evaluation.seed, n);
+    let tune = |on_episode: &(dyn Fn() + Sync)| tune_heuristic(cfg, track, tuning, on_episode);
+    let fly_start = |spec, i: usize| {
+        let seed = perturbation_seed(evaluation.seed, i);
+        fly_episode(
+            cfg,
+            track,
+            spec,
+            evaluation,
+            policy,
+            starts[i].clone(),
+            seed,
+        )
+    };
+    let goal = track.map_or_else(|| cfg.scenario.mpc.goal_position(), |t| t.goal);
+    fly_controllers(
+        &evaluation.controllers,
+        n,
+        &pool,
         progress,
+        (tuning, &tune),
+        &fly_start,
+        &|name, episodes| summarize(name, &cfg.scenario.mpc, &goal, episodes),
     )
+}
+
+/// Flies one controller once from `start` on the single gate (`track` `None`) or on `track`,
+/// in `cfg`'s world with the draws of `perturbation_seed` (see [`perturbation_seed`]);
+/// `high-search` searches as `evaluation` says on a track, as `[collect.teacher]` says on the
+/// single gate.
+pub fn fly_episode(
+    cfg: &Config,
+    track: Option<&Track>,
+    spec: ControllerSpec,
+    evaluation: &Evaluation,
+    policy: Option<&MlpPolicy>,
+    start: (State, Vec<GateState>),
+    perturbation_seed: u64,
+) -> Result<TrackEpisode, ExperimentError> {
+    let mut policy = task_policy(cfg, track, spec, evaluation, policy)?;
+    fly_policy(cfg, track, policy.as_mut(), start, perturbation_seed)
+}
+
+/// The high-level policy of `spec` on the single gate (`track` `None`) or on `track`.
+fn task_policy<'a>(
+    cfg: &Config,
+    track: Option<&Track>,
+    spec: ControllerSpec,
+    evaluation: &Evaluation,
+    policy: Option<&'a MlpPolicy>,
+) -> Result<Box<dyn TrackPolicy + 'a>, ExperimentError> {
+    Ok(match (spec, track) {
+        (ControllerSpec::HighMlp, _) => Box::new(
+            policy
+                .ok_or_else(|| ExperimentError::PolicyRequired {
+                    controller: spec.name(),
+                })?
+                .clone(),
+        ),
+        (ControllerSpec::Standard, _) => Box::new(StandardPolicy),
+        (ControllerSpec::Heuristic(speed), _) => distance_rule(cfg, track, speed),
+        (ControllerSpec::HighSearch, None) => Box::new(TeacherPolicy::new(
+            &TrackMpc::single_gate(&cfg.scenario.mpc)?,
+            cfg.teacher_settings(),
+        )),
+        (ControllerSpec::HighSearch, Some(_)) => {
+            let (settings, every) = (evaluation.search.clone(), evaluation.search_every);
+            let mut search = TrackSearchPolicy::new(cfg.solver.clone(), settings, every);
+            search.method = evaluation.method;
+            Box::new(search)
+        }
+        (ControllerSpec::Countdown(t), None) => Box::new(CountdownPolicy { times: vec![t] }),
+        (ControllerSpec::HeuristicTuned, _) => {
+            return Err(ExperimentError::setting(
+                "controller",
+                spec.name(),
+                "a controller to fly: heuristic:tuned is tuned first (run_evaluation resolves it \
+                 to heuristic:V)",
+            ))
+        }
+        (other, Some(_)) => {
+            return Err(ExperimentError::setting(
+                "controller",
+                other.name(),
+                "high-mlp, standard, heuristic[:V] or high-search on a track (countdown:T flies \
+                 the single gate)",
+            ))
+        }
+    })
 }
 
 /// A finished evaluation, on the single gate or a track: the reports with their paired
@@ -114,44 +299,29 @@ pub struct EvaluationResult {
 }
 
 impl EvaluationResult {
-    /// Evaluates on the single gate (see [`run_evaluation`]) and pairs the controllers start by
-    /// start.
+    /// Evaluates (see [`run_evaluation`]) and pairs the controllers start by start.
     pub fn run(
         cfg: &Config,
+        track: Option<&Track>,
         evaluation: &Evaluation,
         policy: Option<&MlpPolicy>,
         progress: &dyn Progress,
     ) -> Result<Self, ExperimentError> {
-        let reports = run_evaluation(cfg, evaluation, policy, progress)?;
-        Ok(Self::paired(
-            reports,
-            evaluation.episodes,
-            evaluation.seed,
-            cfg,
-        ))
-    }
-
-    /// The reports with their paired comparisons, in `cfg`'s world and estimation.
-    pub(crate) fn paired(
-        reports: Vec<ControllerReport>,
-        episodes: usize,
-        seed: u64,
-        cfg: &Config,
-    ) -> Self {
+        let reports = run_evaluation(cfg, track, evaluation, policy, progress)?;
         let missed = reports
             .iter()
             .map(|r| (r.name.as_str(), r.failed_episodes.as_slice()));
-        let paired = super::stats::paired_comparisons(missed, episodes);
-        Self {
-            track: None,
+        let paired = super::stats::paired_comparisons(missed, evaluation.episodes);
+        Ok(Self {
+            track: track.map(|t| t.name.clone()),
             reports,
             paired,
-            episodes,
-            seed,
-            search_every: None,
+            episodes: evaluation.episodes,
+            seed: evaluation.seed,
+            search_every: track.map(|_| evaluation.search_every),
             perturbation: cfg.perturbation,
             estimation: cfg.estimation.with_known_delay(cfg.perturbation.delay),
-        }
+        })
     }
 
     /// The JSON of `eval --json` (on a track with `track` and `search_every`).
@@ -182,62 +352,6 @@ impl EvaluationResult {
         };
         head + &markdown_table(&self.reports) + &super::stats::paired_markdown(&self.paired)
     }
-}
-
-/// [`run_evaluation`] with `heuristic:tuned` tuned by `tuning`: in `cfg`'s world (its
-/// `[perturbation]`), on tuning starts of their own stream, once per call; its report is
-/// named `heuristic:tuned` and carries `tuned_speed` and `tuning`.
-pub fn run_evaluation_with(
-    cfg: &Config,
-    evaluation: &Evaluation,
-    tuning: &TuningSettings,
-    policy: Option<&MlpPolicy>,
-    progress: &dyn Progress,
-) -> Result<Vec<ControllerReport>, ExperimentError> {
-    let episodes = evaluation.episodes;
-    if evaluation.jobs == Some(0) {
-        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
-    }
-    if episodes == 0 {
-        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
-    }
-    if evaluation.controllers.contains(&ControllerSpec::HighMlp) && policy.is_none() {
-        return Err(ExperimentError::PolicyRequired {
-            controller: ControllerSpec::HighMlp.name(),
-        });
-    }
-    for spec in &evaluation.controllers {
-        spec.validate(cfg.scenario.mpc.max_traversal_time())?;
-    }
-    if evaluation
-        .controllers
-        .contains(&ControllerSpec::HeuristicTuned)
-    {
-        tuning.validate()?;
-    }
-    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
-    let starts = evaluation_starts(&cfg.scenario.start, evaluation.seed, episodes);
-    let setup = ClosedLoop::from_config(cfg);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(evaluation.jobs.unwrap_or(0))
-        .build()?;
-    let tune = |on_episode: &(dyn Fn() + Sync)| {
-        tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, on_episode)
-    };
-    let fly_start = |spec, i: usize| {
-        let seed = perturbation_seed(evaluation.seed, i);
-        fly(&mpc, spec, policy, &setup, starts[i], seed)
-    };
-    let goal = cfg.scenario.mpc.goal_position();
-    fly_controllers(
-        &evaluation.controllers,
-        starts.len(),
-        &pool,
-        progress,
-        (tuning, &tune),
-        &fly_start,
-        &|name, episodes| summarize(name, &cfg.scenario.mpc, &goal, episodes),
-    )
 }
 
 /// How `heuristic:tuned` is tuned: its settings, and the tuning itself (given a callback for
@@ -458,10 +572,8 @@ mod tests {
     fn evaluation_settings_are_checked_before_flying() {
         let cfg = Config::default();
         let ev = |controllers: Vec<ControllerSpec>, episodes, jobs| Evaluation {
-            controllers,
-            episodes,
-            seed: 0,
             jobs,
+            ..Evaluation::new(&cfg, controllers, episodes, 0)
         };
         let field = |r: Result<Vec<ControllerReport>, ExperimentError>| match r {
             Err(ExperimentError::Setting { field, .. }) => field,
@@ -472,6 +584,7 @@ mod tests {
         assert_eq!(
             field(run_evaluation(
                 &cfg,
+                None,
                 &ev(std.clone(), 1, Some(0)),
                 None,
                 &Silent
@@ -479,17 +592,17 @@ mod tests {
             "jobs"
         );
         assert_eq!(
-            field(run_evaluation(&cfg, &ev(std, 0, None), None, &Silent)),
+            field(run_evaluation(&cfg, None, &ev(std, 0, None), None, &Silent)),
             "episodes"
         );
         let mlp = vec![ControllerSpec::HighMlp];
         assert_eq!(
-            field(run_evaluation(&cfg, &ev(mlp, 1, None), None, &Silent)),
+            field(run_evaluation(&cfg, None, &ev(mlp, 1, None), None, &Silent)),
             "policy"
         );
         let far = vec![ControllerSpec::Countdown(9.0)];
         assert_eq!(
-            field(run_evaluation(&cfg, &ev(far, 1, None), None, &Silent)),
+            field(run_evaluation(&cfg, None, &ev(far, 1, None), None, &Silent)),
             "controller"
         );
     }
@@ -498,12 +611,10 @@ mod tests {
     fn one_standard_episode_is_reported() {
         let cfg = Config::default();
         let ev = Evaluation {
-            controllers: vec![ControllerSpec::Standard],
-            episodes: 1,
-            seed: 3,
             jobs: Some(1),
+            ..Evaluation::new(&cfg, vec![ControllerSpec::Standard], 1, 3)
         };
-        let r = run_evaluation(&cfg, &ev, None, &Silent).unwrap();
+        let r = run_evaluation(&cfg, None, &ev, None, &Silent).unwrap();
         assert_eq!(r.len(), 1);
         assert_eq!((r[0].name.as_str(), r[0].episodes), ("standard", 1));
         assert!(markdown_table(&r)

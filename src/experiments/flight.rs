@@ -9,7 +9,8 @@ use crate::learn::mlp::MlpPolicy;
 use crate::solver::SolverSettings;
 use crate::task::estimation::EstimationSettings;
 use crate::task::track::{
-    CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision, TrackMpc, TrackPolicy,
+    run_track_episode, CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision,
+    TrackEpisode, TrackMpc, TrackPolicy,
 };
 use crate::task::{
     run_perturbed_episode, EpisodeResult, FlightController, GateState, Perturbation, SimConfig,
@@ -140,6 +141,118 @@ pub(crate) fn evaluation_rng(seed: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(EVALUATION_STREAM);
     rng
+}
+
+/// The random starts of a track evaluation (the evaluation stream: disjoint from a
+/// collection's).
+pub fn track_starts(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    episodes: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    let mut rng = evaluation_rng(seed);
+    (0..episodes)
+        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
+        .collect()
+}
+
+/// Start `index` of [`track_starts`] (`track_starts(cfg, track, seed, index + 1)[index]`),
+/// without keeping the ones before it.
+pub fn track_start(
+    cfg: &Config,
+    track: &Track,
+    seed: u64,
+    index: usize,
+) -> (State, Vec<GateState>) {
+    let mut rng = evaluation_rng(seed);
+    let mut start = track.sample_start(&cfg.scenario.start, &mut rng);
+    for _ in 0..index {
+        start = track.sample_start(&cfg.scenario.start, &mut rng);
+    }
+    start
+}
+
+/// The `n` random starts of an evaluation of `seed` on the single gate (`track` `None`: one
+/// gate state each, [`evaluation_starts`]) or on `track` ([`track_starts`]).
+pub fn task_starts(
+    cfg: &Config,
+    track: Option<&Track>,
+    seed: u64,
+    n: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    match track {
+        None => (evaluation_starts(&cfg.scenario.start, seed, n).into_iter())
+            .map(|(quad, gate)| (quad, vec![gate]))
+            .collect(),
+        Some(track) => track_starts(cfg, track, seed, n),
+    }
+}
+
+/// Flies `policy` once from `start` in `cfg`'s world (its `[perturbation]`, the draws of
+/// `perturbation_seed`) with `cfg`'s estimators: on the single gate (`track` `None`: the
+/// paper's rules, the gate staying in the MPC after its crossing, `[simulation]`'s length) or
+/// on `track` (the track's rules and duration).
+pub fn fly_policy(
+    cfg: &Config,
+    track: Option<&Track>,
+    policy: &mut dyn TrackPolicy,
+    start: (State, Vec<GateState>),
+    perturbation_seed: u64,
+) -> Result<TrackEpisode, ExperimentError> {
+    let (mpc, solver) = (&cfg.scenario.mpc, cfg.solver.clone());
+    let (controller, sim) = match track {
+        None => (
+            FlightController::single_gate(mpc, solver)?,
+            cfg.simulation.clone(),
+        ),
+        Some(track) => (
+            FlightController::for_track(mpc, track, solver)?,
+            track_sim(cfg, track),
+        ),
+    };
+    let estimation = cfg.estimation.with_known_delay(cfg.perturbation.delay);
+    let controller = with_estimators(controller, sim.step, &estimation)?;
+    Ok(run_track_episode(
+        controller,
+        policy,
+        start,
+        &sim,
+        &cfg.perturbation,
+        perturbation_seed,
+    ))
+}
+
+/// The distance/speed rule `heuristic:V` on the task: on the single gate
+/// [`DistanceHeuristic`] (clipped to the MPC's longest traversal time), on a track
+/// [`HeuristicPolicy`].
+pub fn distance_rule(cfg: &Config, track: Option<&Track>, speed: f64) -> Box<dyn TrackPolicy> {
+    match track {
+        None => Box::new(DistanceHeuristic {
+            speed,
+            t_max: cfg.scenario.mpc.max_traversal_time(),
+        }),
+        Some(_) => Box::new(HeuristicPolicy { speed }),
+    }
+}
+
+/// Checks that a policy was trained for `track`'s number of gates ahead.
+pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentError> {
+    if policy.outputs() != track.gates_ahead {
+        return Err(ExperimentError::setting(
+            "policy",
+            format!(
+                "a policy for {} gate(s) ahead (track `{}`)",
+                policy.outputs(),
+                policy.track()
+            ),
+            format!(
+                "a policy trained on this track `{}` ({} gate(s) ahead)",
+                track.name, track.gates_ahead
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// How the closed loop runs: the simulation, the loop's MPC solver, and the teacher (for

@@ -5,13 +5,11 @@
 use super::collect::CollectSettings;
 use super::collection::{run_collection, CollectionSummary};
 use super::error::{create_dir, ExperimentError};
-use super::eval::{
-    fly_and_record, run_evaluation, run_evaluation_with, ControllerSpec, Evaluation, FlightStart,
-};
+use super::eval::{fly_and_record, run_evaluation, ControllerSpec, Evaluation, FlightStart};
 use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::report::ControllerReport;
-use super::robustness::{run_robustness, RobustnessSweep, SweepResult, SweepTask};
+use super::robustness::{run_robustness, RobustnessSweep, SweepResult};
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, PairedComparison};
 use super::train::{train_policy, TrainingRun};
@@ -580,13 +578,13 @@ fn evaluation_stage(
         TuningSettings::default()
     };
     let evaluation = |controllers, episodes| Evaluation {
-        controllers,
-        episodes,
-        seed,
         jobs: run.jobs,
+        tuning: tuning.clone(),
+        ..Evaluation::new(cfg, controllers, episodes, seed)
     };
-    let main = run_evaluation_with(
+    let main = run_evaluation(
         cfg,
+        None,
         &evaluation(
             vec![
                 ControllerSpec::HighMlp,
@@ -596,12 +594,12 @@ fn evaluation_stage(
             ],
             scale.episodes,
         ),
-        &tuning,
         Some(policy),
         progress,
     )?;
     let teacher = run_evaluation(
         cfg,
+        None,
         &evaluation(vec![ControllerSpec::HighSearch], scale.search_episodes),
         None,
         progress,
@@ -646,10 +644,8 @@ fn robustness_stage(
         sweep.levels.len(),
         sweep.episodes
     ));
-    let task = SweepTask::Gate {
-        policy: Some(policy),
-    };
-    let perturbations = run_robustness(cfg, &sweep, task, &run.out.join("robustness"), progress)?;
+    let out = run.out.join("robustness");
+    let perturbations = run_robustness(cfg, &sweep, None, Some(policy), &out, progress)?;
     Ok(RobustnessStage {
         episodes: sweep.episodes,
         tuning: sweep.tuning.describe(),

@@ -4,15 +4,13 @@
 //! perturbation and a `robustness.md` summary.
 
 use super::error::{create_dir, write_err, ExperimentError};
-use super::eval::{run_evaluation_with, ControllerReport, ControllerSpec, Evaluation};
+use super::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
 use super::progress::Progress;
-use super::track::{run_track_evaluation, TrackEvaluation};
 use super::tuning::TuningSettings;
 use crate::config::Config;
 use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::plot::{rate_curves, RateCurve};
-use crate::policy::SearchMethod;
 use crate::task::estimation::EstimationSettings;
 use crate::task::track::Track;
 use crate::task::Perturbation;
@@ -199,34 +197,6 @@ fn estimated_name(spec: &ControllerSpec) -> String {
     format!("{} + estimation", spec.name())
 }
 
-/// What a sweep flies: the paper's single gate with its policy, or a track with its own.
-#[derive(Clone, Copy, Debug)]
-pub enum SweepTask<'a> {
-    /// The single gate (the paper's closed loop); `high-mlp` flies this policy.
-    Gate {
-        /// The policy of `high-mlp` (required when the sweep flies it).
-        policy: Option<&'a MlpPolicy>,
-    },
-    /// A track of gates; a controller passes an episode when it passes every gate.
-    Track {
-        /// The track.
-        track: &'a Track,
-        /// The policy of `high-mlp` (required when the sweep flies it).
-        policy: Option<&'a MlpPolicy>,
-        /// How `high-search` searches (Algorithm 1 or the gradient method).
-        method: SearchMethod,
-    },
-}
-
-impl SweepTask<'_> {
-    fn has_policy(&self) -> bool {
-        match self {
-            Self::Gate { policy } => policy.is_some(),
-            Self::Track { policy, .. } => policy.is_some(),
-        }
-    }
-}
-
 /// The table cell of a controller's report: `pass % [lo, hi]`, with the tuned `V` when there
 /// is one.
 pub fn pass_cell(r: &ControllerReport) -> String {
@@ -254,51 +224,24 @@ pub struct SweepResult {
     pub reports: Vec<Vec<ControllerReport>>,
 }
 
-/// Runs the sweep on `task` with `cfg`'s world (its own `[perturbation]` is replaced by each
-/// level) and writes `robustness.json`, `robustness_<key>.png/.svg` and `robustness.md` into
-/// `out`.
+/// Runs the sweep on the single gate (`track` `None`) or on `track`, with `cfg`'s world (its
+/// own `[perturbation]` is replaced by each level), and writes `robustness.json`,
+/// `robustness_<key>.png/.svg` and `robustness.md` into `out`; `high-mlp` flies `policy`.
 pub fn run_robustness(
     cfg: &Config,
     sweep: &RobustnessSweep,
-    task: SweepTask,
+    track: Option<&Track>,
+    policy: Option<&MlpPolicy>,
     out: &Path,
     progress: &dyn Progress,
 ) -> Result<Vec<SweepResult>, ExperimentError> {
     // Every input checked before the output folder is made: a bad sweep leaves nothing behind.
-    if sweep.episodes == 0 {
-        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
-    }
-    if sweep.jobs == Some(0) {
-        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
-    }
-    if sweep.controllers.contains(&ControllerSpec::HeuristicTuned) {
-        sweep.tuning.validate()?;
-    }
-    if sweep.controllers.contains(&ControllerSpec::HighMlp) && !task.has_policy() {
-        return Err(ExperimentError::PolicyRequired {
-            controller: ControllerSpec::HighMlp.name(),
-        });
-    }
-    if let SweepTask::Track {
-        track,
-        policy: Some(p),
-        ..
-    } = task
-    {
-        super::track::check_policy(p, track)?;
-    }
-    if let SweepTask::Track { .. } = task {
-        if let Some(c) =
-            (sweep.controllers.iter()).find(|c| matches!(c, ControllerSpec::Countdown(_)))
-        {
-            return Err(ExperimentError::setting(
-                "controller",
-                c.name(),
-                "high-mlp, standard, heuristic[:V|:tuned] or high-search on a track (countdown:T \
-                 flies the single gate)",
-            ));
-        }
-    }
+    let evaluation = |c: &Config| Evaluation {
+        jobs: sweep.jobs,
+        tuning: sweep.tuning.clone(),
+        ..Evaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
+    };
+    evaluation(cfg).validate(cfg, track, policy)?;
     // Every level's world, built and checked once before anything is flown.
     let mut worlds: Vec<Vec<Config>> = Vec::new();
     for (i, (key, levels, _)) in sweep.levels.iter().enumerate() {
@@ -329,31 +272,7 @@ pub fn run_robustness(
     create_dir(out)?;
     // Every controller in one world, as the task evaluates it.
     let fly = |c: &Config| -> Result<Vec<ControllerReport>, ExperimentError> {
-        Ok(match task {
-            SweepTask::Gate { policy } => {
-                let e = Evaluation {
-                    controllers: sweep.controllers.clone(),
-                    episodes: sweep.episodes,
-                    seed: sweep.seed,
-                    jobs: sweep.jobs,
-                };
-                run_evaluation_with(c, &e, &sweep.tuning, policy, progress)?
-            }
-            SweepTask::Track {
-                track,
-                policy,
-                method,
-            } => {
-                let e = TrackEvaluation {
-                    jobs: sweep.jobs,
-                    method,
-                    policy: policy.cloned(),
-                    tuning: sweep.tuning.clone(),
-                    ..TrackEvaluation::new(c, sweep.controllers.clone(), sweep.episodes, sweep.seed)
-                };
-                run_track_evaluation(c, track, &e, progress)?
-            }
-        })
+        run_evaluation(c, track, &evaluation(c), policy, progress)
     };
     let evaluate =
         |c: &Config| -> Result<Vec<ControllerReport>, ExperimentError> {
@@ -409,12 +328,12 @@ pub fn run_robustness(
                     .collect(),
             })
             .collect();
-        let title = match task {
-            SweepTask::Gate { .. } => format!(
+        let title = match track {
+            None => format!(
                 "Pass rate under {} ({} episodes per level)",
                 r.key, sweep.episodes
             ),
-            SweepTask::Track { track, .. } => format!(
+            Some(track) => format!(
                 "Track {}: all gates passed under {} ({} episodes per level)",
                 track.name, r.key, sweep.episodes
             ),
@@ -426,10 +345,6 @@ pub fn run_robustness(
             &curves,
         )?;
     }
-    let track = match task {
-        SweepTask::Gate { .. } => None,
-        SweepTask::Track { track, .. } => Some(track),
-    };
     let mut json = json!({
         "episodes_per_level": sweep.episodes,
         "seed": sweep.seed,

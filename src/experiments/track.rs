@@ -1,33 +1,31 @@
 //! Tracks of gates: the search at one start (the traversal times of the gates ahead with each
-//! gate's traversal metrics) and the closed-loop evaluation (all-gates pass rate, per-gate
-//! miss) of `standard`, `heuristic` and `high-search` from the same random starts.
+//! gate's traversal metrics), a recorded flight, and a track's collection settings. The
+//! evaluation is the single gate's ([`super::eval::run_evaluation`] with a track).
 
 pub use super::collect::collection_starts;
 use super::collect::{collect_chunk, CollectSettings, TrackTeacher};
 use super::error::ExperimentError;
-pub use super::flight::track_sim;
-use super::flight::{evaluation_rng, ControllerSpec};
+pub use super::eval::fly_episode;
+use super::eval::Evaluation;
+pub use super::eval::ONLINE_SEARCH_EVERY;
+pub use super::flight::{check_policy, track_sim, track_start, track_starts};
+use super::flight::{perturbation_seed, ControllerSpec};
 use super::progress::Progress;
 pub use super::report::GateReport;
-use super::report::{summarize, ControllerReport};
 use crate::config::Config;
 use crate::learn::dataset::Dataset;
 use crate::learn::MlpPolicy;
 use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start};
-use crate::task::controller::FlightController;
-use crate::task::estimation::EstimationSettings;
 use crate::task::mpc::{GateState, State};
-use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::sim::gate_crossing;
 use crate::task::track::smooth_reward::{
     track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS,
 };
 use crate::task::track::{
-    run_track_episode, track_search, HeuristicPolicy, MultiStartResult, StandardPolicy, Track,
-    TrackEpisode, TrackMpc, TrackPolicy, TrackRewardOracle, TrackSearchPolicy, TrackSearchSettings,
-    TrackWeighting,
+    track_search, HeuristicPolicy, MultiStartResult, Track, TrackMpc, TrackRewardOracle,
+    TrackSearchSettings, TrackWeighting,
 };
 use std::time::Instant;
 
@@ -370,134 +368,6 @@ fn plan_traversals(mpc: &TrackMpc, solver: &Solver<10, 4>, times: &[f64]) -> Vec
         .collect()
 }
 
-/// The random starts of a track evaluation (the evaluation stream: disjoint from a
-/// collection's).
-pub fn track_starts(
-    cfg: &Config,
-    track: &Track,
-    seed: u64,
-    episodes: usize,
-) -> Vec<(State, Vec<GateState>)> {
-    let mut rng = evaluation_rng(seed);
-    (0..episodes)
-        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
-        .collect()
-}
-
-/// Start `index` of [`track_starts`] (`track_starts(cfg, track, seed, index + 1)[index]`),
-/// without keeping the ones before it.
-pub fn track_start(
-    cfg: &Config,
-    track: &Track,
-    seed: u64,
-    index: usize,
-) -> (State, Vec<GateState>) {
-    let mut rng = evaluation_rng(seed);
-    let mut start = track.sample_start(&cfg.scenario.start, &mut rng);
-    for _ in 0..index {
-        start = track.sample_start(&cfg.scenario.start, &mut rng);
-    }
-    start
-}
-
-/// A track evaluation.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrackEvaluation {
-    /// The controllers, in report order.
-    pub controllers: Vec<ControllerSpec>,
-    /// Episodes per controller (>= 1).
-    pub episodes: usize,
-    /// Seed of the random starts.
-    pub seed: u64,
-    /// Worker threads (`None`: all cores).
-    pub jobs: Option<usize>,
-    /// `high-search` searches every this many steps (>= 1).
-    pub search_every: usize,
-    /// The search's settings.
-    pub search: TrackSearchSettings,
-    /// How `high-search` searches (the configuration's `collect.teacher.method` on the
-    /// command line).
-    pub method: SearchMethod,
-    /// The trained policy `high-mlp` flies.
-    pub policy: Option<MlpPolicy>,
-    /// How the simulated world differs from the MPC's model (nominal by default).
-    pub perturbation: Perturbation,
-    /// How `heuristic:tuned` picks its `V`, on its own starts in this world.
-    pub tuning: super::tuning::TuningSettings,
-}
-
-/// `high-search` in the evaluation searches every this many steps and counts its last decision
-/// down in between, as `eval --track` does by default: a search
-/// at every step costs five times as much (about 330 s for 20 episodes at full scale) for a
-/// controller that is only a reference for the learned one.
-pub const ONLINE_SEARCH_EVERY: usize = 5;
-
-impl TrackEvaluation {
-    /// `controllers` on `episodes` starts of `seed` in `cfg`'s world, as `eval --track` flies
-    /// them: all cores, `high-search` the track's default search (its method
-    /// `collect.teacher.method`) every [`ONLINE_SEARCH_EVERY`] steps, `heuristic:tuned` tuned
-    /// by default, no policy.
-    pub fn new(cfg: &Config, controllers: Vec<ControllerSpec>, episodes: usize, seed: u64) -> Self {
-        Self {
-            controllers,
-            episodes,
-            seed,
-            jobs: None,
-            search_every: ONLINE_SEARCH_EVERY,
-            search: TrackSearchSettings::default(),
-            method: cfg.collect.teacher.method,
-            policy: None,
-            perturbation: cfg.perturbation,
-            tuning: super::tuning::TuningSettings::default(),
-        }
-    }
-}
-
-/// The estimators a track evaluation's controllers run: the configuration's `[estimation]`,
-/// its delay (when not set) the simulated world's.
-pub fn track_estimation(cfg: &Config, perturbation: &Perturbation) -> EstimationSettings {
-    cfg.estimation.with_known_delay(perturbation.delay)
-}
-
-/// Flies one controller on a track from one start, in the evaluation's world with the draws of
-/// `perturbation_seed` (see [`super::eval::perturbation_seed`]).
-pub fn fly_track(
-    cfg: &Config,
-    track: &Track,
-    spec: ControllerSpec,
-    evaluation: &TrackEvaluation,
-    start: (State, Vec<GateState>),
-    perturbation_seed: u64,
-) -> Result<TrackEpisode, ExperimentError> {
-    let sim = track_sim(cfg, track);
-    let controller = FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
-    let estimation = track_estimation(cfg, &evaluation.perturbation);
-    let controller = super::eval::with_estimators(controller, sim.step, &estimation)?;
-    let mut policy = track_policy(spec, cfg.solver.clone(), evaluation)?;
-    Ok(run_track_episode(
-        controller,
-        policy.as_mut(),
-        start,
-        &sim,
-        &evaluation.perturbation,
-        perturbation_seed,
-    ))
-}
-
-/// The controllers `eval --track` flies when none is named: `high-mlp` (with a policy),
-/// `standard`, the distance/speed rule at its default speed and tuned on its own starts.
-pub fn default_track_controllers(with_policy: bool) -> Vec<ControllerSpec> {
-    let mut c = vec![
-        ControllerSpec::Standard,
-        ControllerSpec::Heuristic(super::eval::HEURISTIC_SPEED),
-        ControllerSpec::HeuristicTuned,
-    ];
-    if with_policy {
-        c.insert(0, ControllerSpec::HighMlp);
-    }
-    c
-}
-
 /// One recorded flight along a track: what [`fly_track_to_dir`] wrote.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrackFlightRecord {
@@ -523,17 +393,24 @@ pub fn fly_track_to_dir(
     episode: usize,
     out: &std::path::Path,
 ) -> Result<TrackFlightRecord, ExperimentError> {
-    let evaluation = TrackEvaluation {
+    let evaluation = Evaluation {
         jobs: Some(1),
         search_every: 1,
-        policy,
-        ..TrackEvaluation::new(cfg, vec![spec], 1, seed)
+        ..Evaluation::new(cfg, vec![spec], 1, seed)
     };
-    if let Some(p) = &evaluation.policy {
+    if let Some(p) = &policy {
         check_policy(p, track)?;
     }
-    let draws = super::eval::perturbation_seed(seed, episode);
-    let flown = fly_track(cfg, track, spec, &evaluation, start.clone(), draws)?;
+    let draws = perturbation_seed(seed, episode);
+    let flown = fly_episode(
+        cfg,
+        Some(track),
+        spec,
+        &evaluation,
+        policy.as_ref(),
+        start.clone(),
+        draws,
+    )?;
     super::error::create_dir(out)?;
     let stem = format!("track-flight-{}", spec.name().replace(':', "_"));
     let passed = flown
@@ -562,8 +439,8 @@ pub fn fly_track_to_dir(
         "trajectory": flown.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
         "inputs": flown.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
         "start": start_json(&start),
-        "perturbation": evaluation.perturbation,
-        "estimation": track_estimation(cfg, &evaluation.perturbation),
+        "perturbation": cfg.perturbation,
+        "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
     });
     let path = out.join(format!("{stem}_summary.json"));
     crate::io::write_atomic(&path, summary.to_string().as_bytes())
@@ -580,128 +457,6 @@ pub fn fly_track_to_dir(
 pub fn start_json(start: &(State, Vec<GateState>)) -> serde_json::Value {
     let gates: Vec<[f64; 2]> = start.1.iter().map(|g| [g[0], g[1]]).collect();
     serde_json::json!({"quad": start.0.as_slice(), "gates": gates})
-}
-
-fn track_policy<'a>(
-    spec: ControllerSpec,
-    solver: SolverSettings,
-    evaluation: &'a TrackEvaluation,
-) -> Result<Box<dyn TrackPolicy + 'a>, ExperimentError> {
-    Ok(match spec {
-        ControllerSpec::HighMlp => {
-            let policy =
-                evaluation
-                    .policy
-                    .as_ref()
-                    .ok_or_else(|| ExperimentError::PolicyRequired {
-                        controller: spec.name(),
-                    })?;
-            Box::new(policy.clone())
-        }
-        ControllerSpec::Standard => Box::new(StandardPolicy),
-        ControllerSpec::Heuristic(speed) => Box::new(HeuristicPolicy { speed }),
-        ControllerSpec::HighSearch => {
-            let mut search =
-                TrackSearchPolicy::new(solver, evaluation.search.clone(), evaluation.search_every);
-            search.method = evaluation.method;
-            Box::new(search)
-        }
-        other => {
-            return Err(ExperimentError::setting(
-                "controller",
-                other.name(),
-                "high-mlp, standard, heuristic[:V] or high-search on a track (countdown:T flies \
-                 the single gate)",
-            ))
-        }
-    })
-}
-
-/// Evaluates the controllers on `track` from the same random starts, episodes in parallel.
-pub fn run_track_evaluation(
-    cfg: &Config,
-    track: &Track,
-    evaluation: &TrackEvaluation,
-    progress: &dyn Progress,
-) -> Result<Vec<ControllerReport>, ExperimentError> {
-    if evaluation.episodes == 0 {
-        return Err(ExperimentError::setting("episodes", 0, "an integer >= 1"));
-    }
-    if evaluation.jobs == Some(0) {
-        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
-    }
-    if evaluation.search_every == 0 {
-        return Err(ExperimentError::setting(
-            "search_every",
-            0,
-            "an integer >= 1",
-        ));
-    }
-    evaluation.search.validate().map_err(|e| {
-        ExperimentError::setting("search", e.to_string(), "valid track search settings")
-    })?;
-    if let Some(p) = &evaluation.policy {
-        check_policy(p, track)?;
-    }
-    if evaluation
-        .controllers
-        .contains(&ControllerSpec::HeuristicTuned)
-    {
-        evaluation.tuning.validate()?;
-    }
-    for spec in &evaluation.controllers {
-        if *spec != ControllerSpec::HeuristicTuned {
-            track_policy(*spec, cfg.solver.clone(), evaluation)?;
-        }
-    }
-    let starts = track_starts(cfg, track, evaluation.seed, evaluation.episodes);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(evaluation.jobs.unwrap_or(0))
-        .build()?;
-    let tune = |on_episode: &(dyn Fn() + Sync)| {
-        super::tuning::tune_track_heuristic(
-            cfg,
-            track,
-            &evaluation.perturbation,
-            &evaluation.tuning,
-            on_episode,
-        )
-    };
-    let fly_start = |spec, i: usize| {
-        let seed = super::eval::perturbation_seed(evaluation.seed, i);
-        fly_track(cfg, track, spec, evaluation, starts[i].clone(), seed)
-    };
-    super::eval::fly_controllers(
-        &evaluation.controllers,
-        starts.len(),
-        &pool,
-        progress,
-        (&evaluation.tuning, &tune),
-        &fly_start,
-        &|name, episodes| summarize(name, &cfg.scenario.mpc, &track.goal, episodes),
-    )
-}
-
-impl super::eval::EvaluationResult {
-    /// Evaluates on `track` (see [`run_track_evaluation`])
-    /// and pairs the controllers start by start.
-    pub fn run_track(
-        cfg: &Config,
-        track: &Track,
-        evaluation: &TrackEvaluation,
-        progress: &dyn Progress,
-    ) -> Result<Self, ExperimentError> {
-        let reports = run_track_evaluation(cfg, track, evaluation, progress)?;
-        let track_cfg = Config {
-            perturbation: evaluation.perturbation,
-            ..cfg.clone()
-        };
-        Ok(Self {
-            track: Some(track.name.clone()),
-            search_every: Some(evaluation.search_every),
-            ..Self::paired(reports, evaluation.episodes, evaluation.seed, &track_cfg)
-        })
-    }
 }
 
 /// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state
@@ -762,25 +517,6 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
             .map(|g| GateState::new(g[0], g[1]))
             .collect(),
     ))
-}
-
-/// Checks that a policy was trained for `track`'s number of gates ahead.
-pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentError> {
-    if policy.outputs() != track.gates_ahead {
-        return Err(ExperimentError::setting(
-            "policy",
-            format!(
-                "a policy for {} gate(s) ahead (track `{}`)",
-                policy.outputs(),
-                policy.track()
-            ),
-            format!(
-                "a policy trained on this track `{}` ({} gate(s) ahead)",
-                track.name, track.gates_ahead
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// Algorithm 2's data collection on a track.

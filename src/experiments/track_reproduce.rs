@@ -6,15 +6,12 @@
 
 use super::collection::run_collection;
 use super::error::{create_dir, ExperimentError};
-use super::eval::{ControllerSpec, HEURISTIC_SPEED};
+use super::eval::{run_evaluation, ControllerSpec, Evaluation, HEURISTIC_SPEED};
 use super::figures::{track_flight, track_gates};
 use super::progress::Progress;
 use super::report::ControllerReport;
 use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{
-    fly_track, mirrored_start, run_track_evaluation, track_sim, track_starts, TrackCollection,
-    TrackEvaluation,
-};
+use super::track::{fly_episode, mirrored_start, track_sim, track_starts, TrackCollection};
 use super::train::{train_policy, TrainingRun};
 use super::tuning::TuningSettings;
 use crate::config::Config;
@@ -36,7 +33,7 @@ use std::time::Instant;
 /// Iterations of the plain (one-start) 2-D Algorithm 1 the multi-start search is compared with.
 pub const PLAIN_ITERATIONS: usize = 15;
 
-pub use super::track::ONLINE_SEARCH_EVERY;
+pub use super::eval::ONLINE_SEARCH_EVERY;
 
 /// One search of a [`TrackSearchComparison`].
 #[derive(Clone, Debug, serde::Serialize)]
@@ -427,7 +424,12 @@ pub fn reproduce_track(
         scale.episodes, scale.search_episodes
     ));
     let t = Instant::now();
-    let base = TrackEvaluation {
+    // The evaluation flies the nominal world, whatever the configuration's `[perturbation]`.
+    let nominal = Config {
+        perturbation: Perturbation::default(),
+        ..cfg.clone()
+    };
+    let base = Evaluation {
         controllers: vec![
             ControllerSpec::HighMlp,
             ControllerSpec::Standard,
@@ -440,14 +442,13 @@ pub fn reproduce_track(
         search_every: 1,
         search: settings.clone(),
         method: run.teacher,
-        policy: Some(policy),
-        perturbation: Perturbation::default(),
         tuning: TuningSettings::default(),
     };
-    let (evaluation, paired) = evaluation_stage(cfg, track, &base, &scale, progress)?;
+    let policy = Some(&policy);
+    let (evaluation, paired) = evaluation_stage(&nominal, track, &base, policy, &scale, progress)?;
     timed("evaluation_s", t);
 
-    let flights = flights_stage(cfg, track, &base, &evaluation, &start, out)?;
+    let flights = flights_stage(&nominal, track, &base, policy, &evaluation, &start, out)?;
     let total_s = t_all.elapsed().as_secs_f64();
     timings.insert("total_s".into(), total_s);
     let mpc_config = track.mpc_config(&cfg.scenario.mpc);
@@ -711,19 +712,20 @@ fn training_stage(
 fn evaluation_stage(
     cfg: &Config,
     track: &Track,
-    base: &TrackEvaluation,
+    base: &Evaluation,
+    policy: Option<&MlpPolicy>,
     scale: &TrackScale,
     progress: &dyn Progress,
 ) -> Result<(Vec<ControllerReport>, Vec<PairedComparison>), ExperimentError> {
-    let mut evaluation = run_track_evaluation(cfg, track, base, progress)?;
+    let mut evaluation = run_evaluation(cfg, Some(track), base, policy, progress)?;
     if scale.search_episodes > 0 {
-        let online = TrackEvaluation {
+        let online = Evaluation {
             controllers: vec![ControllerSpec::HighSearch],
             episodes: scale.search_episodes,
             search_every: ONLINE_SEARCH_EVERY,
             ..base.clone()
         };
-        evaluation.extend(run_track_evaluation(cfg, track, &online, progress)?);
+        evaluation.extend(run_evaluation(cfg, Some(track), &online, policy, progress)?);
     }
     // Start by start, among the controllers that flew all the starts (not high-search's few).
     let paired = paired_comparisons(
@@ -740,7 +742,8 @@ fn evaluation_stage(
 fn flights_stage(
     cfg: &Config,
     track: &Track,
-    base: &TrackEvaluation,
+    base: &Evaluation,
+    policy: Option<&MlpPolicy>,
     evaluation: &[ControllerReport],
     mirrored: &(State, Vec<GateState>),
     out: &Path,
@@ -765,7 +768,7 @@ fn flights_stage(
                 (ControllerSpec::HeuristicTuned, Some(v)) => ControllerSpec::Heuristic(v),
                 _ => *spec,
             };
-            let ep = fly_track(cfg, track, spec, base, s.clone(), 0)?;
+            let ep = fly_episode(cfg, Some(track), spec, base, policy, s.clone(), 0)?;
             let passed = (ep.crossings.iter())
                 .filter(|c| c.is_some_and(|c| c.passed))
                 .count();

@@ -9,13 +9,11 @@
 
 use super::collect::episode_seed;
 use super::error::ExperimentError;
-use super::flight::{fly, track_sim, ClosedLoop, ControllerSpec};
+use super::flight::{distance_rule, fly_policy};
 use super::stats::{median, sort};
 use crate::config::Config;
-use crate::task::controller::FlightController;
 use crate::task::perturbation::Perturbation;
-use crate::task::track::TrackMpc;
-use crate::task::track::{run_track_episode, HeuristicPolicy, Track};
+use crate::task::track::Track;
 use crate::task::{GateState, StartDistribution, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -271,36 +269,31 @@ fn result_of(
     })
 }
 
-/// Tunes the single gate's [`super::eval::DistanceHeuristic`] in `setup`'s world (its perturbation, with
-/// the tuning starts' own draws), episodes in parallel on the current rayon pool; the result
-/// does not depend on the number of threads (every episode is a function of its candidate and
-/// its start, and they are counted in order). `on_episode` is called after each episode.
+/// Tunes the distance/speed rule ([`distance_rule`]: one `V` for the task; on a track `t_tra`
+/// of each gate ahead = the path length through the gates up to it over `V`) by the pass rate
+/// (on a track: every gate passed) on the task's tuning starts ([`task_tuning_starts`]) in
+/// `cfg`'s world, with the tuning starts' own draws and `cfg`'s estimators (the rule is tuned
+/// as it then flies); ties by the smaller median miss over every crossing, then the smaller
+/// `V`. The single gate when `track` is `None`. Episodes in parallel on the current rayon
+/// pool; the result does not depend on the number of threads (every episode is a function of
+/// its candidate and its start, and they are counted in order). `on_episode` is called after
+/// each episode.
 pub fn tune_heuristic(
-    mpc: &TrackMpc,
-    setup: &ClosedLoop,
-    dist: &StartDistribution,
+    cfg: &Config,
+    track: Option<&Track>,
     tuning: &TuningSettings,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<TuningResult, ExperimentError> {
     tuning.validate()?;
-    let starts = tuning_starts(dist, tuning.seed, tuning.starts);
-    fly_grid(tuning, setup.perturbation, |v, i| {
+    let starts = task_tuning_starts(cfg, track, tuning.seed, tuning.starts);
+    fly_grid(tuning, cfg.perturbation, |v, i| {
+        let mut rule = distance_rule(cfg, track, v);
         let seed = tuning_perturbation_seed(tuning.seed, i);
-        let ep = fly(
-            mpc,
-            ControllerSpec::Heuristic(v),
-            None,
-            setup,
-            starts[i],
-            seed,
-        );
+        let ep = fly_policy(cfg, track, rule.as_mut(), starts[i].clone(), seed);
         on_episode();
-        ep.map(|ep| {
-            (
-                ep.passed(),
-                ep.crossing.map(|c| c.miss).into_iter().collect(),
-            )
-        })
+        let ep = ep?;
+        let misses = ep.crossings.iter().flatten().map(|c| c.miss).collect();
+        Ok((ep.all_passed(), misses))
     })
 }
 
@@ -325,29 +318,12 @@ fn fly_grid(
     result_of(tuning, perturbation, &outcomes)
 }
 
-/// [`tune_heuristic`] with `cfg`'s MPC, closed loop (its `[perturbation]`) and start
-/// distribution, on `jobs` threads (`None`: all cores).
-pub fn tune_single_gate(
-    cfg: &Config,
-    tuning: &TuningSettings,
-    jobs: Option<usize>,
-) -> Result<TuningResult, ExperimentError> {
-    if jobs == Some(0) {
-        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
-    }
-    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
-    let setup = ClosedLoop::from_config(cfg);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
-        .build()?;
-    pool.install(|| tune_heuristic(&mpc, &setup, &cfg.scenario.start, tuning, &|| {}))
-}
-
-/// [`tune_track_heuristic`] in `cfg`'s world (its `[perturbation]`) on a pool of `jobs`
+/// Tunes the distance/speed rule in `cfg`'s world (its `[perturbation]` and estimators) on
+/// the single gate (`track` `None`) or on `track` ([`tune_heuristic`]), on a pool of `jobs`
 /// threads (`None`: all cores); the result does not depend on it.
-pub fn tune_track(
+pub fn tune(
     cfg: &Config,
-    track: &Track,
+    track: Option<&Track>,
     tuning: &TuningSettings,
     jobs: Option<usize>,
 ) -> Result<TuningResult, ExperimentError> {
@@ -357,7 +333,7 @@ pub fn tune_track(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()?;
-    pool.install(|| tune_track_heuristic(cfg, track, &cfg.perturbation, tuning, &|| {}))
+    pool.install(|| tune_heuristic(cfg, track, tuning, &|| {}))
 }
 
 /// The `n` tuning starts of a track (the track's own sampling of `cfg`'s start distribution,
@@ -374,43 +350,20 @@ pub fn track_tuning_starts(
         .collect()
 }
 
-/// Tunes the track's [`HeuristicPolicy`] (one `V` for the whole track: `t_tra` of each gate
-/// ahead = the path length through the gates up to it over `V`) by the all-gates pass rate on
-/// the track's tuning starts in the world `perturbation`, with `cfg`'s estimators (`on_episode`
-/// after every episode flown); ties by the smaller median miss over
-/// every gate's crossings, then the smaller `V`. Episodes in parallel on the current rayon
-/// pool; the result does not depend on the number of threads.
-pub fn tune_track_heuristic(
+/// The `n` tuning starts of the single gate ([`tuning_starts`] of `cfg`'s start distribution,
+/// one gate state each; `track` `None`) or of `track` ([`track_tuning_starts`]).
+pub fn task_tuning_starts(
     cfg: &Config,
-    track: &Track,
-    perturbation: &Perturbation,
-    tuning: &TuningSettings,
-    on_episode: &(dyn Fn() + Sync),
-) -> Result<TuningResult, ExperimentError> {
-    tuning.validate()?;
-    let starts = track_tuning_starts(cfg, track, tuning.seed, tuning.starts);
-    let sim = track_sim(cfg, track);
-    // The rule is tuned as it then flies: with the configuration's estimators, if any.
-    let estimation = cfg.estimation.with_known_delay(perturbation.delay);
-    fly_grid(tuning, *perturbation, |v, i| {
-        let mut controller =
-            FlightController::for_track(&cfg.scenario.mpc, track, cfg.solver.clone())?;
-        if estimation.any() {
-            controller = super::flight::with_estimators(controller, sim.step, &estimation)?;
-        }
-        let mut policy = HeuristicPolicy { speed: v };
-        let ep = run_track_episode(
-            controller,
-            &mut policy,
-            starts[i].clone(),
-            &sim,
-            perturbation,
-            tuning_perturbation_seed(tuning.seed, i),
-        );
-        on_episode();
-        let misses = ep.crossings.iter().flatten().map(|c| c.miss).collect();
-        Ok((ep.all_passed(), misses))
-    })
+    track: Option<&Track>,
+    seed: u64,
+    n: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    match track {
+        None => (tuning_starts(&cfg.scenario.start, seed, n).into_iter())
+            .map(|(quad, gate)| (quad, vec![gate]))
+            .collect(),
+        Some(track) => track_tuning_starts(cfg, track, seed, n),
+    }
 }
 
 #[cfg(test)]
