@@ -1,11 +1,15 @@
 #!/usr/bin/env python3
-"""Prints BENCHMARKS.md's solver tables from the committed JSONs, so that every number in the
-section "Solver" is a file's: docs/results/bench.json (``highmpc bench --json``) and
-docs/results/bench_vs_previous.json (this script's ``--compare``: two binaries' ``bench --json``
-run alternately, pair by pair).
+"""Prints BENCHMARKS.md's tables from the committed JSONs, so that every number in them is a
+file's: docs/results/bench.json (``highmpc bench --json``), docs/results/bench_vs_previous.json
+(this script's ``--compare``: two binaries' ``bench --json`` run alternately, pair by pair),
+docs/results/python_bench.json (``python/benchmarks/bench.py --json``) and the ``results.json``
+of the two full reproductions, docs/results/reproduce.json (``highmpc reproduce``) and
+docs/results/reproduce_gradient.json (``highmpc reproduce --teacher gradient``).
 
     python3 tools/bench_table.py [docs/results/bench.json]            # the solver table
     python3 tools/bench_table.py --ratios [docs/results/bench_vs_previous.json]
+    python3 tools/bench_table.py --python [docs/results/python_bench.json]
+    python3 tools/bench_table.py --algorithm2 [reproduce.json reproduce_gradient.json]
     python3 tools/bench_table.py --compare NEW_BIN BASE_BIN [--runs 5] [--names NEW BASE] [-o docs/results/bench_vs_previous.json]
 
 ``--compare`` runs ``BIN bench --json`` for the two binaries in turn (new, base, new, base, ...),
@@ -20,9 +24,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _results import Invalid, need
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_JSON = ROOT / "docs/results/bench.json"
 DEFAULT_RATIOS = ROOT / "docs/results/bench_vs_previous.json"
+DEFAULT_PYTHON = ROOT / "docs/results/python_bench.json"
+DEFAULT_REPRODUCTIONS = [ROOT / "docs/results/reproduce.json", ROOT / "docs/results/reproduce_gradient.json"]
 
 # The rows of the ratio table, with the figure compared: (benchmark or profile name, field, label).
 RATIO_ROWS = [
@@ -126,6 +134,170 @@ def ratio_table(r):
     return "\n".join(out)
 
 
+def thousands(n):
+    return f"{n:,}".replace(",", " ")
+
+
+# The rows of the Python table: (label, Python figure, native figure, ratio, what the native
+# figure is, target key).
+PYTHON_ROWS = [
+    ("(1) `mpc.solve`, cold, fixed start: median of 200 calls", "solve_python_median_ms", "solve_cli_median_ms",
+     "solve_ratio", "`highmpc solve --repeat 200`", "solve_ratio_max"),
+    ("(2) `solve_batch` of 256, 1 thread", "batch256_python_ms_1t", "batch256_rust_ms_1t",
+     "batch256_ratio_1t", "`TrackMpc::solve_batch` timed in Rust", "batch256_ratio_max"),
+    ("(2) `solve_batch` of 256, 2 threads", "batch256_python_ms_2t", "batch256_rust_ms_2t",
+     "batch256_ratio_2t", "`TrackMpc::solve_batch` timed in Rust", "batch256_ratio_max"),
+    ("(3) environment step with the MLP (predict + step), per step", "env_step_ms", "native_step_ms",
+     "env_step_ratio", "`highmpc.fly`'s native episode", "env_step_ratio_max"),
+]
+
+
+def check_python(d):
+    need(d, "python_bench", "command", "rounds", "figures", "round_figures", "targets", "machine")
+    need(d["figures"], "python_bench.figures", "solve_python_median_ms", "solve_cli_median_ms", "solve_ratio",
+         "batch256_python_ms_1t", "batch256_python_ms_2t", "batch256_speedup_2t_vs_1t")
+    f, r = d["figures"], d["round_figures"]
+    for key in r:
+        if len(r[key]) != d["rounds"]:
+            raise Invalid(f"python_bench.round_figures.{key}: {len(r[key])} rounds, not {d['rounds']}")
+    # (1) and (2) are the fastest round, (3) the median round (bench.py).
+    for key, value in f.items():
+        if key not in r:
+            continue
+        want = statistics.median(r[key]) if key in ("env_step_ms", "native_step_ms") else min(r[key])
+        if abs(value - want) > 1e-9 * max(abs(want), 1.0):
+            raise Invalid(f"python_bench.figures.{key}: {value} is not its rounds' {want}")
+    for _, py, native, ratio, _, _ in PYTHON_ROWS:
+        if py in f and abs(f[ratio] - f[py] / f[native]) > 1e-9:
+            raise Invalid(f"python_bench.figures.{ratio} is not {py} / {native}")
+
+
+def python_table(d):
+    check_python(d)
+    f, t = d["figures"], d["targets"]
+    out = [
+        f"Machine: {machine_line(d['machine'])}. `{d['command']}`: {d['rounds']} rounds of each measurement, "
+        "Python and native alternated in each round; (1) and (2) show the fastest round, (3) the median round.",
+        "",
+        "| | Python | native | Python / native | target |",
+        "|---|---|---|---|---|",
+    ]
+    for label, py, native, ratio, what, target in PYTHON_ROWS:
+        if py not in f:
+            continue
+        out.append(f"| {label} | {f[py]:.3f} ms | {f[native]:.3f} ms ({what}) | {f[ratio]:.2f} | ≤ {t[target]:.2f} |")
+        if py == "batch256_python_ms_2t":
+            out.append(
+                f"| (2) 2 threads against 1, Python | {f['batch256_speedup_2t_vs_1t']:.2f}× | | | "
+                f"≥ {t['batch256_speedup_2t_vs_1t_min']:.1f}× on two real cores |"
+            )
+    if "env_step_ms" not in f:
+        out += ["", "(3) was not measured: the run had no policy file."]
+    return "\n".join(out)
+
+
+def check_reproduction(d, name):
+    need(d, name, "quick", "seed", "collection", "training", "evaluation", "timings_s")
+    need(d["timings_s"], f"{name}: timings_s", "algorithm1_s", "collect_s", "train_s", "eval_s", "robustness_s",
+         "flights_s", "total_s")
+    need(d["collection"], f"{name}: collection", "samples_shard", "episodes_shard", "timing", "solver")
+    need(d["collection"]["timing"], f"{name}: collection.timing", "samples_per_s")
+    need(d["collection"]["solver"], f"{name}: collection.solver", "search_solves")
+    need(d["training"], f"{name}: training", "samples", "epochs")
+    for i, c in enumerate(d["evaluation"]["controllers"]):
+        need(c, f"{name}: evaluation.controllers[{i}]", "name", "episodes", "pass_rate", "failed_episodes",
+             "step_ms", "policy_ms")
+        passed = c["episodes"] - len(c["failed_episodes"])
+        if c["episodes"] < 1 or abs(c["pass_rate"] - passed / c["episodes"]) > 1e-12:
+            raise Invalid(f"{name}: evaluation.controllers[{i}]: pass_rate is not the share of episodes not in "
+                          "failed_episodes")
+
+
+def duration(ms):
+    """A time given in ms, in µs below a tenth of a millisecond."""
+    return f"{1e3 * ms:.2f} µs" if ms < 0.1 else f"{ms:.2f} ms"
+
+
+def teacher(d):
+    return d["collection"].get("settings", {}).get("teacher", {}).get("method", "wml")
+
+
+TEACHERS = {"wml": "Algorithm 1 teacher", "gradient": "gradient teacher"}
+COMMANDS = {"wml": "highmpc reproduce", "gradient": "highmpc reproduce --teacher gradient"}
+
+
+def algorithm2_table(runs):
+    """The stages of full reproductions side by side: `runs` is [(file name, results.json)]."""
+    for name, d in runs:
+        check_reproduction(d, name)
+    heads = [f"{TEACHERS.get(teacher(d), teacher(d))} (`{name}`)" for name, d in runs]
+    scale = lambda d: "reduced scale (`--quick`)" if d["quick"] else "full scale"
+    made = "; ".join(f"`{name}` by `{COMMANDS.get(teacher(d), 'highmpc reproduce')}` at {scale(d)}, seed {d['seed']}"
+                     for name, d in runs)
+    out = [
+        f"Each column is the `results.json` of one run, committed as it was written ({made}). "
+        "The files do not record the machine or the threads.",
+        "",
+        "| stage | " + " | ".join(heads) + " |",
+        "|---|" + "---|" * len(runs),
+    ]
+
+    def row(label, cell):
+        out.append(f"| {label} | " + " | ".join(cell(d) for _, d in runs) + " |")
+
+    def collection(d):
+        c = d["collection"]
+        per = c["solver"]["search_solves"] / max(c["samples_shard"], 1)
+        return (f"{thousands(c['samples_shard'])} samples from {c['episodes_shard']} episodes in "
+                f"{d['timings_s']['collect_s']:.0f} s ({c['timing']['samples_per_s']:.0f} samples/s; "
+                f"{thousands(c['solver']['search_solves'])} search solves, {per:.1f} per sample)")
+
+    def evaluation(d):
+        cs = d["evaluation"]["controllers"]
+        main = [c for c in cs if c["name"] != "high-search"]
+        search = [c for c in cs if c["name"] == "high-search"]
+        n = main[0]["episodes"] if main else 0
+        more = f" + {search[0]['episodes']} of `high-search`" if search else ""
+        return f"{n} episodes × {len(main)} controllers{more}: {d['timings_s']['eval_s']:.0f} s"
+
+    row("Algorithm 1 at the fixed start", lambda d: f"{d['timings_s']['algorithm1_s']:.1f} s")
+    row("data collection", collection)
+    row("training", lambda d: f"{thousands(d['training']['samples'])} samples × {thousands(d['training']['epochs'])} "
+        f"epochs: {d['timings_s']['train_s']:.0f} s")
+    row("evaluation", evaluation)
+    row("the short robustness sweep", lambda d: f"{d['timings_s']['robustness_s']:.0f} s")
+    row("example flights", lambda d: f"{d['timings_s']['flights_s']:.0f} s")
+    row("end to end", lambda d: f"**{d['timings_s']['total_s']:.0f} s**")
+
+    names = []
+    for _, d in runs:
+        for c in d["evaluation"]["controllers"]:
+            if c["name"] not in names:
+                names.append(c["name"])
+    out += [
+        "",
+        "The closed loop of each run's evaluation (the same starts for every controller of a run): the share of "
+        "episodes passed, the whole step's latency (decision + MPC) in ms and the decision's alone (the MLP, the "
+        "rule or `high-search`'s search), median / p95:",
+        "",
+        "| controller | " + " | ".join(f"{TEACHERS.get(teacher(d), teacher(d))}: {w}" for _, d in runs
+                                      for w in ("passed", "step", "decision")) + " |",
+        "|---|" + "---|" * (3 * len(runs)),
+    ]
+    for n in names:
+        cells = []
+        for _, d in runs:
+            c = next((c for c in d["evaluation"]["controllers"] if c["name"] == n), None)
+            if c is None:
+                cells += ["—"] * 3
+                continue
+            s, p = c["step_ms"], c["policy_ms"]
+            cells += [f"{100 * c['pass_rate']:.1f} % of {c['episodes']}", f"{s['median']:.3f} / {s['p95']:.2f}",
+                      f"{duration(p['median'])} / {duration(p['p95'])}"]
+        out.append(f"| `{n}` | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def compare(new, base, runs, out, names=None):
     per = {"new": [], "base": []}
     machine = None
@@ -159,19 +331,33 @@ def compare(new, base, runs, out, names=None):
 
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("json", nargs="?")
-    ap.add_argument("--ratios", action="store_true", help="print the ratio table of a --compare file")
-    ap.add_argument("--compare", nargs=2, metavar=("NEW_BIN", "BASE_BIN"))
+    ap.add_argument("json", nargs="*", help="the file(s) to read (default: the committed one(s))")
+    part = ap.add_mutually_exclusive_group()
+    part.add_argument("--ratios", action="store_true", help="print the ratio table of a --compare file")
+    part.add_argument("--python", action="store_true", help="print the Python bindings' table of a bench.py --json file")
+    part.add_argument("--algorithm2", action="store_true", help="print the stages of full reproductions side by side")
+    part.add_argument("--compare", nargs=2, metavar=("NEW_BIN", "BASE_BIN"))
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--names", nargs=2, metavar=("NEW", "BASE"), help="what the two binaries are (default: their file names)")
     ap.add_argument("-o", "--out", default=str(DEFAULT_RATIOS))
     a = ap.parse_args(argv)
-    if a.compare:
-        compare(a.compare[0], a.compare[1], a.runs, a.out, a.names)
-    elif a.ratios:
-        print(ratio_table(load(a.json or DEFAULT_RATIOS)))
-    else:
-        print(table(load(a.json or DEFAULT_JSON)))
+    if len(a.json) > 1 and not a.algorithm2:
+        ap.error("one JSON file, except with --algorithm2")
+    one = a.json[0] if a.json else None
+    try:
+        if a.compare:
+            compare(a.compare[0], a.compare[1], a.runs, a.out, a.names)
+        elif a.ratios:
+            print(ratio_table(load(one or DEFAULT_RATIOS)))
+        elif a.python:
+            print(python_table(load(one or DEFAULT_PYTHON)))
+        elif a.algorithm2:
+            paths = [Path(p) for p in a.json] or DEFAULT_REPRODUCTIONS
+            print(algorithm2_table([(p.name, load(p)) for p in paths]))
+        else:
+            print(table(load(one or DEFAULT_JSON)))
+    except Invalid as e:
+        raise SystemExit(f"bench_table.py: {e}")
 
 
 if __name__ == "__main__":
