@@ -213,7 +213,8 @@ impl<const NX: usize, const NU: usize> RecedingHorizon<NX, NU> {
             Err(_) => (SolveStatus::NonFinite, 0),
         };
         // A failed warm (or guess) start is retried cold: most closed-loop failures are the
-        // warm start's, and a cold start converges from them (the analysis in BENCHMARKS.md).
+        // warm start's, and a cold start converges from them (the study "Solver failures and
+        // their cold restarts" in `git show 0c2046f:BENCHMARKS.md`).
         // A failed cold start is not retried (it would fail the same way), and
         // a solve that returned an error (bad data) neither.
         // Warm and Guess starts without an iterate already were cold starts.

@@ -138,18 +138,21 @@ def thousands(n):
     return f"{n:,}".replace(",", " ")
 
 
-# The rows of the Python table: (label, Python figure, native figure, ratio, what the native
-# figure is, target key).
+# The rows of the Python table: (label, Python figure, native figure, ratio, target key).
 PYTHON_ROWS = [
     ("(1) `mpc.solve`, cold, fixed start: median of 200 calls", "solve_python_median_ms", "solve_cli_median_ms",
-     "solve_ratio", "`highmpc solve --repeat 200`", "solve_ratio_max"),
+     "solve_ratio", "solve_ratio_max"),
     ("(2) `solve_batch` of 256, 1 thread", "batch256_python_ms_1t", "batch256_rust_ms_1t",
-     "batch256_ratio_1t", "`TrackMpc::solve_batch` timed in Rust", "batch256_ratio_max"),
+     "batch256_ratio_1t", "batch256_ratio_max"),
     ("(2) `solve_batch` of 256, 2 threads", "batch256_python_ms_2t", "batch256_rust_ms_2t",
-     "batch256_ratio_2t", "`TrackMpc::solve_batch` timed in Rust", "batch256_ratio_max"),
+     "batch256_ratio_2t", "batch256_ratio_max"),
     ("(3) environment step with the MLP (predict + step), per step", "env_step_ms", "native_step_ms",
-     "env_step_ratio", "`highmpc.fly`'s native episode", "env_step_ratio_max"),
+     "env_step_ratio", "env_step_ratio_max"),
 ]
+
+
+def ms(x):
+    return f"{x:.3f} ms" if x < 10 else f"{x:.1f} ms"
 
 
 def check_python(d):
@@ -167,9 +170,11 @@ def check_python(d):
         want = statistics.median(r[key]) if key in ("env_step_ms", "native_step_ms") else min(r[key])
         if abs(value - want) > 1e-9 * max(abs(want), 1.0):
             raise Invalid(f"python_bench.figures.{key}: {value} is not its rounds' {want}")
-    for _, py, native, ratio, _, _ in PYTHON_ROWS:
+    for _, py, native, ratio, _ in PYTHON_ROWS:
         if py in f and abs(f[ratio] - f[py] / f[native]) > 1e-9:
             raise Invalid(f"python_bench.figures.{ratio} is not {py} / {native}")
+    if abs(f["batch256_speedup_2t_vs_1t"] - f["batch256_python_ms_1t"] / f["batch256_python_ms_2t"]) > 1e-9:
+        raise Invalid("python_bench.figures.batch256_speedup_2t_vs_1t is not the 1-thread batch / the 2-thread one")
 
 
 def python_table(d):
@@ -182,10 +187,10 @@ def python_table(d):
         "| | Python | native | Python / native | target |",
         "|---|---|---|---|---|",
     ]
-    for label, py, native, ratio, what, target in PYTHON_ROWS:
+    for label, py, native, ratio, target in PYTHON_ROWS:
         if py not in f:
             continue
-        out.append(f"| {label} | {f[py]:.3f} ms | {f[native]:.3f} ms ({what}) | {f[ratio]:.2f} | ≤ {t[target]:.2f} |")
+        out.append(f"| {label} | {ms(f[py])} | {ms(f[native])} | {f[ratio]:.2f} | ≤ {t[target]:.2f} |")
         if py == "batch256_python_ms_2t":
             out.append(
                 f"| (2) 2 threads against 1, Python | {f['batch256_speedup_2t_vs_1t']:.2f}× | | | "

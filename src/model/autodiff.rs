@@ -30,7 +30,8 @@
 //! Hessian of `yᵀf` one pass in [`HessianDual`]s (second order over `x` and `u` at once, only
 //! the entries the expressions reach). That is still many times the work of hand-written
 //! derivatives of a small model (the AD quadrotor solves in 2.5× the time of the closed form
-//! through the same integrator; BENCHMARKS.md): the AD path is for getting a new model right in
+//! through the same integrator; the study "Automatic derivatives in one pass" in `git show
+//! 0c2046f:BENCHMARKS.md`): the AD path is for getting a new model right in
 //! an afternoon and as an oracle for hand-written derivatives, which stay the fast path.
 
 use super::ContinuousModel;

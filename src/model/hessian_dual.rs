@@ -8,7 +8,8 @@
 //! symmetric `xx` and `uu` blocks. Two bit masks record which variables a value can depend on,
 //! and every loop skips the rows and columns outside them (a model's terms are sparse: `ωx·qx`
 //! has one Hessian entry); an order tag skips the Hessian of constants and linear terms. On the
-//! quadrotor one pass takes 0.29 of the three (BENCHMARKS.md).
+//! quadrotor one pass takes 0.29 of the three (the study "Automatic derivatives in one pass"
+//! in `git show 0c2046f:BENCHMARKS.md`).
 //!
 //! It implements [`DualNum`], so a model written for any [`AdScalar`](super::AdScalar) runs on
 //! it unchanged; its functions follow `num_dual`'s second-order chain rule, which the tests

@@ -179,7 +179,8 @@ impl TrackRewardOracle {
         if !status.is_success() {
             // A failure is retried once, cold, with the default settings: most failures are
             // the teacher's short iteration limit or a misleading warm start, not the problem
-            // (BENCHMARKS.md), and a failed sample takes the worst reward of its batch. The
+            // (the study "Solver failures and their cold restarts" in `git show
+            // 0c2046f:BENCHMARKS.md`), and a failed sample takes the worst reward of its batch. The
             // retry's solver is the rare path's own.
             if let Some((fresh, again)) = mpc.solve_cold_default(quad, gates, first, weighting) {
                 self.distinct_solves.fetch_add(1, Ordering::Relaxed);
@@ -447,7 +448,8 @@ pub fn multi_start_search(
 }
 
 /// Settings of the track search: where its starts are and the Algorithm 1 each runs. The
-/// defaults are measured at the mirrored start of MG2 (BENCHMARKS.md).
+/// defaults are measured at the mirrored start of MG2 (the study "Tracks of gates, MG2" in `git
+/// show 0c2046f:BENCHMARKS.md`; BENCHMARKS.md's `track MG2` rows are today's figures).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackSearchSettings {
