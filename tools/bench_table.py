@@ -177,12 +177,20 @@ def check_python(d):
         raise Invalid("python_bench.figures.batch256_speedup_2t_vs_1t is not the 1-thread batch / the 2-thread one")
 
 
+def load_line(d):
+    before, after = d.get("load_average") or (None, None)
+    if before is None or after is None:
+        return ""
+    return f" The host's 1-minute load average was {before:.1f} before the run and {after:.1f} after it."
+
+
 def python_table(d):
     check_python(d)
     f, t = d["figures"], d["targets"]
     out = [
         f"Machine: {machine_line(d['machine'])}. `{d['command']}`: {d['rounds']} rounds of each measurement, "
-        "Python and native alternated in each round; (1) and (2) show the fastest round, (3) the median round.",
+        "Python and native alternated in each round; (1) and (2) show the fastest round, (3) the median round."
+        + load_line(d),
         "",
         "| | Python | native | Python / native | target |",
         "|---|---|---|---|---|",

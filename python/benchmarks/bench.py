@@ -79,6 +79,7 @@ def main(argv):
     ap.add_argument("--json", metavar="OUT", help="also write the figures, rounds and machine to OUT")
     a = ap.parse_args(argv)
 
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     quad, gate = highmpc.fixed_start()
     res = {"cpus": os.cpu_count()}
     rounds = {}
@@ -154,6 +155,9 @@ def main(argv):
             "round_figures": rounds,
             "targets": TARGETS,
             "machine": machine(),
+            # The host's 1-minute load average before and after the run (other jobs on a shared
+            # host slow the 2-thread batch first).
+            "load_average": [load_before, os.getloadavg()[0] if hasattr(os, "getloadavg") else None],
             "versions": {
                 "highmpc": getattr(highmpc, "__version__", None) or _version(),
                 "python": platform.python_version(),
