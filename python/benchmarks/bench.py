@@ -12,7 +12,8 @@
 
 Each measurement is taken in `ROUNDS` rounds; (1) and (2) keep the fastest round, (3) the
 median round. The figures are printed as JSON; `--json OUT` also writes them, with every
-round, the targets and the machine (the fields `highmpc bench --json` records), to OUT
+round, the targets, the machine (the fields `highmpc bench --json` records) and the host's
+load average before and after the run, to OUT
 (docs/results/python_bench.json; BENCHMARKS.md's table is `tools/bench_table.py --python`).
 """
 
