@@ -56,6 +56,17 @@ pub struct CollectArgs {
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].
     #[arg(long, conflicts_with = "samples")]
     pub episodes: Option<usize>,
+    /// Domain randomisation (repeatable): each episode's closed loop flies a world whose entry
+    /// KEY (as `eval --perturb`: thrust_scale, drag, delay [s], obs_noise_pos, obs_noise_vel,
+    /// obs_noise_att, obs_noise_gate, gate_length_scale, gate_damping_scale, wind [m/s²]) is
+    /// drawn uniformly in [LO, HI] (delay: uniformly among the whole simulation steps within
+    /// the range), e.g. `--randomize delay=0:0.08 --randomize thrust_scale=0.8:1`. The draws
+    /// come from the seed and the episode's index (not the jobs or shards; the starts and the
+    /// teacher's searches are the nominal collection's); the teacher still plans with the
+    /// MPC's nominal model. The ranges are in the manifest (a resumed run must give the same),
+    /// each episode's draws in its chunks[].worlds. Without it the world is nominal.
+    #[arg(long, value_name = "KEY=LO:HI")]
+    pub randomize: Vec<highmpc::task::PerturbationRange>,
 }
 
 /// Parses `I/K`.
@@ -87,7 +98,8 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             method: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
             shard: args.shard,
         };
-        let settings = collection.settings(cfg, &track);
+        let mut settings = collection.settings(cfg, &track);
+        settings.randomize = randomization(&args)?;
         return collect(cfg, &settings, &args);
     }
     if args.episodes.is_some() {
@@ -100,7 +112,16 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(t) = args.teacher {
         settings.teacher.method = t.into();
     }
+    settings.randomize = randomization(&args)?;
     collect(cfg, &settings, &args)
+}
+
+/// `--randomize`'s ranges (checked with the settings: errors name the option, the key, the
+/// range and what is allowed).
+fn randomization(args: &CollectArgs) -> Result<highmpc::task::Randomization, super::CliError> {
+    Ok(highmpc::task::Randomization {
+        ranges: args.randomize.clone(),
+    })
 }
 
 /// Runs (or resumes) the collection into `--out` and prints its summary.

@@ -207,6 +207,7 @@ pub fn flag_of(field: &str) -> Option<&'static str> {
         "jobs" => "--jobs",
         "episodes" => "--episodes",
         "shard" => "--shard",
+        "randomize" => "--randomize",
         "axis" => "--axis",
         "controller" => "--controller",
         "tuning.grid" => "--tuning-grid",

@@ -23,14 +23,14 @@ use crate::learn::track::track_observation;
 use crate::policy::SearchMethod;
 use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::mpc::{GateState, State};
-use crate::task::perturbation::Perturbation;
+use crate::task::perturbation::{Perturbation, Randomization};
 use crate::task::track::{
     run_track_episode, Track, TrackDecision, TrackMpc, TrackPolicy, TrackSearchPolicy,
     TrackSearchSettings,
 };
 use crate::task::{
-    observation, run_episode, FlightController, SimConfig, StartDistribution, TeacherPolicy,
-    TeacherSettings,
+    observation, run_episode, run_perturbed_episode, FlightController, SimConfig,
+    StartDistribution, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -61,6 +61,10 @@ pub struct CollectSettings {
     pub check_every: usize,
     /// What is flown, and by which teacher.
     pub task: CollectTask,
+    /// Domain randomisation (`--randomize KEY=LO:HI`): each episode's closed loop flies a
+    /// world with these entries drawn ([`episode_world`]); the teacher still plans with the
+    /// MPC's nominal model. Empty: the nominal world, the episodes exactly as without it.
+    pub randomize: Randomization,
 }
 
 /// The task of a collection and its teacher.
@@ -105,6 +109,7 @@ impl Default for CollectSettings {
             loop_solver: SolverSettings::default(),
             check_every: table.check_every,
             task: CollectTask::SingleGate,
+            randomize: Randomization::default(),
         }
     }
 }
@@ -132,6 +137,7 @@ impl CollectSettings {
             loop_solver: cfg.solver.clone(),
             check_every: cfg.collect.check_every,
             task: CollectTask::SingleGate,
+            randomize: Randomization::default(),
         }
     }
 
@@ -247,6 +253,9 @@ impl CollectSettings {
                 "steps per episode >= 1",
             ));
         }
+        self.randomize
+            .validate(self.sim.step)
+            .map_err(randomize_error)?;
         Ok(())
     }
 }
@@ -282,6 +291,34 @@ pub struct EpisodeData {
     pub wml_checks: Vec<(f64, f64)>,
     /// Whether the episode passed the gate (on a track: every gate).
     pub passed: bool,
+    /// With domain randomisation: the world the episode flew ([`episode_world`]).
+    pub world: Option<Perturbation>,
+}
+
+/// The world of episode `e` of a collection: `None` without randomisation (the nominal
+/// world, the episode flown exactly as without the option), else the drawn perturbation and
+/// the seed of its plant's own draws (wind direction, noise). Both come from `(seed, e)` alone,
+/// through streams no other part of the collection draws from: the starts and the searches
+/// are those of the nominal collection, and the worlds do not depend on the jobs or shards.
+pub fn episode_world(
+    settings: &CollectSettings,
+    e: usize,
+) -> Result<Option<(Perturbation, u64)>, ExperimentError> {
+    if settings.randomize.is_empty() {
+        return Ok(None);
+    }
+    let seed = episode_seed(settings.seed ^ 0xD0AA_1A5E_ED00, e);
+    let world = settings
+        .randomize
+        .draw(&Perturbation::default(), settings.sim.step, seed)
+        .map_err(randomize_error)?;
+    Ok(Some((world, episode_seed(seed, 1))))
+}
+
+/// A randomisation's error as the setting `randomize` (value `KEY=LO:HI`).
+fn randomize_error(e: crate::param::ParamError) -> ExperimentError {
+    let key = e.path.strip_prefix("randomize.").unwrap_or(&e.path);
+    ExperimentError::setting("randomize", format!("{key}={}", e.value), e.expected)
 }
 
 /// The label of a teacher's decision: its traversal time (the teacher decides High-MPC only).
@@ -289,8 +326,13 @@ fn label(decision: &TrackDecision) -> f64 {
     decision.traversal_time().unwrap_or(f64::NAN)
 }
 
-/// Episode `e` of the single gate.
-fn gate_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> EpisodeData {
+/// Episode `e` of the single gate (in `world`, see [`episode_world`]).
+fn gate_episode(
+    mpc: &TrackMpc,
+    settings: &CollectSettings,
+    e: usize,
+    world: Option<(Perturbation, u64)>,
+) -> EpisodeData {
     let seed = episode_seed(settings.seed, e);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let start = settings.start.sample(&mut rng);
@@ -309,7 +351,12 @@ fn gate_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> Episode
         steps: settings.episode_len(e),
         ..settings.sim.clone()
     };
-    let result = run_episode(controller, &mut teacher, start, &sim);
+    let result = match &world {
+        None => run_episode(controller, &mut teacher, start, &sim),
+        Some((p, plant_seed)) => {
+            run_perturbed_episode(controller, &mut teacher, start, &sim, p, *plant_seed)
+        }
+    };
     let pend = mpc.config().pendulum;
     let mut data = Dataset::new(1);
     let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());
@@ -359,6 +406,7 @@ fn gate_episode(mpc: &TrackMpc, settings: &CollectSettings, e: usize) -> Episode
         label_checks,
         wml_checks,
         passed: result.passed(),
+        world: world.map(|(p, _)| p),
     }
 }
 
@@ -379,7 +427,10 @@ pub fn collect_episode(
     e: usize,
 ) -> Result<EpisodeData, ExperimentError> {
     match &settings.task {
-        CollectTask::SingleGate => Ok(gate_episode(&settings.mpc(cfg)?, settings, e)),
+        CollectTask::SingleGate => {
+            let world = episode_world(settings, e)?;
+            Ok(gate_episode(&settings.mpc(cfg)?, settings, e, world))
+        }
         CollectTask::Track(t) => track_episode(cfg, settings, t, e),
     }
 }
@@ -410,8 +461,9 @@ fn track_episode(
         data: Dataset::new(m),
     };
     let start = collection_starts(cfg, &t.track, s.seed, e + 1).swap_remove(e);
-    let nominal = Perturbation::default();
-    let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &nominal, 0);
+    let world = episode_world(s, e)?;
+    let (p, plant_seed) = world.unwrap_or((Perturbation::default(), 0));
+    let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &p, plant_seed);
     let data = std::mem::take(&mut recorder.data);
     Ok(EpisodeData {
         data,
@@ -420,6 +472,7 @@ fn track_episode(
         search_solves: teacher.solves,
         searches: teacher.searches,
         passed: ep.all_passed(),
+        world: world.map(|(p, _)| p),
         ..EpisodeData::default()
     })
 }

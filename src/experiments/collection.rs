@@ -60,6 +60,10 @@ pub struct ChunkStats {
     pub search_iterations: usize,
     /// Wall time of the chunk \[s\] (0 for a chunk from an earlier run without statistics).
     pub seconds: f64,
+    /// With domain randomisation: each episode's drawn world (the randomised entries), in the
+    /// order of `episodes`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub worlds: Vec<BTreeMap<String, f64>>,
 }
 
 /// The manifest's path for a shard of a run in `dir`.
@@ -104,6 +108,10 @@ fn data_settings(cfg: &Config, s: &CollectSettings) -> serde_json::Value {
         "teacher": s.teacher,
         "episodes_per_chunk": s.episodes_per_chunk,
     });
+    if !s.randomize.is_empty() {
+        // Absent without randomisation: a nominal run's manifest is as it was.
+        data["randomize"] = json!(s.randomize);
+    }
     if let Some(t) = s.track() {
         // The track's teacher instead of the single gate's.
         data["teacher"] = track_teacher_json(t);
@@ -179,6 +187,8 @@ pub struct CollectionSummary {
     pub samples_per_s: f64,
     /// The track of a track collection (`None`: the single gate).
     pub track: Option<String>,
+    /// The randomised entries and their ranges (`None`: the nominal world).
+    pub randomize: Option<String>,
 }
 
 /// The result of [`run_collection`].
@@ -312,6 +322,9 @@ pub fn run_collection(
             cs.searches[1] += r.equal_reward_searches;
             cs.searches[2] += r.failed_searches;
             loop_statuses.merge(&r.loop_statuses);
+            if let Some(w) = &r.world {
+                cs.worlds.push(world_entries(settings, w));
+            }
         }
         cs.search_failures_by_status = search_statuses.failures_by_status();
         cs.loop_failures_by_status = loop_statuses.failures_by_status();
@@ -344,6 +357,17 @@ pub fn run_collection(
         manifest,
         manifest_path: mpath,
     })
+}
+
+/// The randomised entries of a drawn world, by key.
+fn world_entries(
+    settings: &CollectSettings,
+    world: &crate::task::Perturbation,
+) -> BTreeMap<String, f64> {
+    let table = toml::Table::try_from(world).unwrap_or_default();
+    (settings.randomize.ranges.iter())
+        .filter_map(|r| Some((r.key.clone(), table.get(&r.key)?.as_float()?)))
+        .collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -404,6 +428,7 @@ fn write_manifest(
             f64::NAN
         },
         track: settings.track().map(|t| t.track.name.clone()),
+        randomize: (!settings.randomize.is_empty()).then(|| settings.randomize.describe()),
     };
     let t = &settings.teacher;
     let mut manifest = json!({
@@ -468,6 +493,12 @@ fn write_manifest(
         "chunks": stats,
         "config": cfg.to_toml(),
     });
+    if !settings.randomize.is_empty() {
+        manifest["randomize"] = json!({
+            "what": "domain randomisation: each episode's closed loop flies a world with these entries drawn uniformly in [lo, hi] (delay: uniform over the whole simulation steps within the range), from the seed and the episode's index; the teacher plans with the MPC's nominal model; chunks[].worlds holds each episode's draws",
+            "ranges": settings.randomize,
+        });
+    }
     if let Some(track) = settings.track() {
         on_track(&mut manifest, track);
     }
@@ -537,6 +568,12 @@ impl CollectionSummary {
     /// The plain-text summary of `highmpc collect` (into folder `out`).
     pub fn text(&self, out: &std::path::Path) -> String {
         let (m, mut s) = (self, String::new());
+        if let Some(r) = &m.randomize {
+            push_line!(
+                s,
+                "domain randomisation: each episode's world drawn with {r} (its draws in the manifest's chunks[].worlds)"
+            );
+        }
         if let Some(track) = &m.track {
             push_line!(
                 s,

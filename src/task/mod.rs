@@ -21,7 +21,7 @@ pub use mpc::{
     upright_hover_guess, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
 };
 pub use observation::{euler_zyx, observation, OBS_DIM};
-pub use perturbation::{Perturbation, PerturbedPlant};
+pub use perturbation::{Perturbation, PerturbationRange, PerturbedPlant, Randomization};
 pub use reward::{DecisionKind, RewardKind};
 pub use sensitivity::{MpcParameter, MpcSensitivityError, SensitivityName};
 pub use sim::{

@@ -160,6 +160,158 @@ pub fn parse_assignment(s: &str) -> Result<(String, f64), String> {
     Ok((k.trim().to_string(), v))
 }
 
+/// One randomised entry of a world: the perturbation `key` (a field of [`Perturbation`]) drawn
+/// uniformly in `[lo, hi]` (`collect --randomize KEY=LO:HI`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationRange {
+    /// The entry (`delay`, `thrust_scale`, `wind`, ...).
+    pub key: String,
+    /// The lowest value drawn.
+    pub lo: f64,
+    /// The highest value drawn.
+    pub hi: f64,
+}
+
+impl std::str::FromStr for PerturbationRange {
+    type Err = String;
+    /// `KEY=LO:HI` (e.g. `delay=0:0.08`, `thrust_scale=0.8:1`); the key and the range are
+    /// checked by [`Randomization::validate`].
+    fn from_str(s: &str) -> Result<Self, String> {
+        let expected = "expected KEY=LO:HI, e.g. thrust_scale=0.8:1";
+        let (key, range) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}`: {expected}"))?;
+        let (lo, hi) = range
+            .split_once(':')
+            .ok_or_else(|| format!("`{s}`: the range `{range}` has no `:`; {expected}"))?;
+        let number = |v: &str| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("`{s}`: `{}` is not a finite number; {expected}", v.trim()))
+        };
+        Ok(Self {
+            key: key.trim().to_string(),
+            lo: number(lo)?,
+            hi: number(hi)?,
+        })
+    }
+}
+
+/// Domain randomisation: the entries of a world drawn per episode, each uniformly in its range
+/// and from a stream of its own (so an entry's draws do not depend on the others listed, nor
+/// on their order); the entries not listed are nominal. Empty: the nominal world.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(transparent)]
+pub struct Randomization {
+    /// The ranges, each key once.
+    pub ranges: Vec<PerturbationRange>,
+}
+
+impl Randomization {
+    /// Whether nothing is randomised (every world nominal).
+    pub fn is_empty(&self) -> bool {
+        self.ranges.is_empty()
+    }
+
+    /// The field index of `key` in [`Perturbation`] (its draws' stream), or the error naming
+    /// the keys.
+    fn stream(key: &str) -> Result<u64, ParamError> {
+        // `Perturbation::set` names every key; its error lists them.
+        Perturbation::default().set(key, 0.0)?;
+        let fields = <Perturbation as crate::param::Schema>::FIELDS;
+        Ok(fields.iter().position(|f| f.key == key).unwrap_or(0) as u64)
+    }
+
+    /// The whole simulation steps of a delay range: `(first, last)` with `lo <= first·step`
+    /// and `last·step <= hi` (within 1e-9).
+    fn delay_steps(r: &PerturbationRange, step: f64) -> (u64, u64) {
+        let first = (r.lo / step - 1e-9).ceil().max(0.0) as u64;
+        let last = (r.hi / step + 1e-9).floor().max(0.0) as u64;
+        (first, last)
+    }
+
+    /// Checks every range: a known key, listed once, `lo <= hi`, both ends allowed for the
+    /// entry ([`Perturbation::validate`]) and, for `delay`, at least one whole number of
+    /// simulation `step`s within the range. An error's path is `randomize.KEY`, its value
+    /// `LO:HI`.
+    pub fn validate(&self, step: f64) -> Result<(), ParamError> {
+        use crate::param::fmt_f64;
+        for (i, r) in self.ranges.iter().enumerate() {
+            let value = format!("{}:{}", fmt_f64(r.lo), fmt_f64(r.hi));
+            let err = |expected: &str| {
+                ParamError::new(format!("randomize.{}", r.key), value.clone(), expected)
+            };
+            Self::stream(&r.key).map_err(|e| err(&e.expected))?;
+            if self.ranges[..i].iter().any(|o| o.key == r.key) {
+                return Err(err("each key once (one KEY=LO:HI per entry)"));
+            }
+            if !(r.lo.is_finite() && r.hi.is_finite() && r.lo <= r.hi) {
+                return Err(err("LO:HI with finite numbers LO <= HI"));
+            }
+            if r.key == "delay" {
+                let (first, last) = Self::delay_steps(r, step);
+                if r.lo < 0.0 || first > last {
+                    return Err(err(&format!(
+                        "a range of delays >= 0 [s] holding at least one whole number of \
+                         simulation steps of {} s",
+                        fmt_f64(step)
+                    )));
+                }
+                continue;
+            }
+            for end in [r.lo, r.hi] {
+                let mut p = Perturbation::default();
+                p.set(&r.key, end)?;
+                p.validate(step).map_err(|e| {
+                    err(&format!("ends where {} is allowed ({})", r.key, e.expected))
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The world of one episode: `base` with each listed entry drawn uniformly in its range
+    /// (a delay: a whole number of simulation `step`s, uniform over those within the range),
+    /// from `seed` alone. `validate` first; an unknown key is an error here too.
+    pub fn draw(
+        &self,
+        base: &Perturbation,
+        step: f64,
+        seed: u64,
+    ) -> Result<Perturbation, ParamError> {
+        let mut p = *base;
+        for r in &self.ranges {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(Self::stream(&r.key)?);
+            let value = if r.key == "delay" {
+                let (first, last) = Self::delay_steps(r, step);
+                rng.random_range(first..=last.max(first)) as f64 * step
+            } else {
+                let u: f64 = rng.random();
+                (r.lo + (r.hi - r.lo) * u).clamp(r.lo, r.hi)
+            };
+            p.set(&r.key, value)?;
+        }
+        Ok(p)
+    }
+
+    /// `delay=0:0.08, wind=0:3`, or `none`.
+    pub fn describe(&self) -> String {
+        if self.ranges.is_empty() {
+            return "none".into();
+        }
+        let parts: Vec<String> = self
+            .ranges
+            .iter()
+            .map(|r| format!("{}={}:{}", r.key, r.lo, r.hi))
+            .collect();
+        parts.join(", ")
+    }
+}
+
 /// One episode's perturbed world: the plant's quadrotor and gate, the delay line, and the
 /// episode's random draws (wind direction, measurement noise).
 #[derive(Clone, Debug)]
