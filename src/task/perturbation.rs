@@ -511,4 +511,60 @@ mod tests {
         }
         assert!(((sq / n as f64).sqrt() - 0.1).abs() < 0.005);
     }
+
+    #[test]
+    fn randomised_worlds_are_in_range_per_seed_and_each_entry_on_its_own_stream() {
+        let r = |s: &[&str]| Randomization {
+            ranges: s.iter().map(|x| x.parse().unwrap()).collect(),
+        };
+        let all = r(&["delay=0:0.08", "thrust_scale=0.8:1", "wind=0:3"]);
+        assert!(all.validate(0.02).is_ok());
+        let base = Perturbation::default();
+        let mut delays = [0usize; 5];
+        for seed in 0..400 {
+            let p = all.draw(&base, 0.02, seed).unwrap();
+            assert!(p.validate(0.02).is_ok(), "{p:?}");
+            assert!((0.8..=1.0).contains(&p.thrust_scale) && (0.0..=3.0).contains(&p.wind));
+            delays[(p.delay / 0.02).round() as usize] += 1;
+            // The same seed, the same world; the entries not listed nominal.
+            assert_eq!(all.draw(&base, 0.02, seed).unwrap(), p);
+            assert_eq!(
+                (p.drag, p.gate_length_scale, p.obs_noise_pos),
+                (0.0, 1.0, 0.0)
+            );
+            // An entry's draw does not depend on the others listed, nor on their order.
+            let alone = r(&["thrust_scale=0.8:1"]).draw(&base, 0.02, seed).unwrap();
+            assert_eq!(alone.thrust_scale, p.thrust_scale);
+            let reversed = r(&["wind=0:3", "thrust_scale=0.8:1", "delay=0:0.08"]);
+            assert_eq!(reversed.draw(&base, 0.02, seed).unwrap(), p);
+        }
+        // Every whole step of the delay's range drawn, about equally often (80 each).
+        assert!(
+            delays.iter().all(|&n| (50..=110).contains(&n)),
+            "{delays:?}"
+        );
+        // A range inside one step: that step only.
+        let one = r(&["delay=0.03:0.05"]);
+        assert_eq!(one.draw(&base, 0.02, 5).unwrap().delay, 0.04);
+        // Empty: the base world.
+        assert_eq!(Randomization::default().draw(&base, 0.02, 1).unwrap(), base);
+        // Errors at randomize.KEY with the range.
+        let e = r(&["wind=2:1"]).validate(0.02).unwrap_err();
+        assert_eq!(
+            (e.path.as_str(), e.value.as_str()),
+            ("randomize.wind", "2.0:1.0")
+        );
+        let e = r(&["drag=-1:1"]).validate(0.02).unwrap_err();
+        assert!(e.expected.contains(">= 0"), "{e:?}");
+        let e = r(&["delay=0.01:0.03"]).validate(0.02);
+        assert!(e.is_ok());
+        let e = r(&["delay=0.01:0.015"]).validate(0.02).unwrap_err();
+        assert_eq!(e.path, "randomize.delay");
+        let e = r(&["gust=0:1"]).validate(0.02).unwrap_err();
+        assert!(
+            e.path == "randomize.gust" && e.expected.contains("wind"),
+            "{e:?}"
+        );
+        assert!(r(&["wind=0:1", "wind=0:2"]).validate(0.02).is_err());
+    }
 }
