@@ -39,8 +39,12 @@ SAMPLES, COLLECT_SEED, TRAIN_SEED, EVAL_SEED = 30000, 1, 0, 2650
 RANGES = ["delay=0:0.08", "thrust_scale=0.8:1", "wind=0:3"]
 SWEEPS = ["delay", "thrust_scale", "wind"]
 EPISODES, NOMINAL_EPISODES = 100, 500
-# heuristic:tuned tuned in every world as eval tunes it (not the sweep's coarser default).
+# The randomised-data sweep's tuning options (it flies high-mlp alone: they tune nothing). The
+# nominal sweep, which flies heuristic:tuned, tunes it with the sweep's default (15 speeds 1–8 m/s
+# by 0.5, 20 tuning starts per speed, in every world): eval's finer tuning (29 speeds, 100
+# starts) over the 13 levels did not fit the study's time.
 TUNING = ["--tuning-starts", "100", "--tuning-grid", "1:8:0.25"]
+RULE_TUNING = []
 POLICIES = ["nominal", "randomised"]
 A, B, RULE, STD = "high-mlp (nominal data)", "high-mlp (randomised data)", "heuristic:tuned", "standard"
 
@@ -64,7 +68,8 @@ def steps(binary, out):
             ctrl += ["--controller", RULE, "--controller", STD]
         sweep = [x for k in SWEEPS for x in ("--sweep", k)]
         s.append((f"robustness-{p}", b + ["robustness", "--policy", str(out / f"policy-{p}.safetensors")]
-                  + ctrl + sweep + ["--episodes", str(EPISODES), "--seed", str(EVAL_SEED)] + TUNING
+                  + ctrl + sweep + ["--episodes", str(EPISODES), "--seed", str(EVAL_SEED)]
+                  + (RULE_TUNING if p == "nominal" else TUNING)
                   + ["--jobs", "2", "--quiet", "--out", str(out / f"robustness-{p}")], None))
     for p in POLICIES:
         ctrl = ["--controller", "high-mlp"]

@@ -49,7 +49,8 @@ def test_the_study_compares_like_with_like():
     # The same training settings; the same seeds and starts for both policies.
     assert st["train-nominal"]["training"]["settings"] == st["train-randomised"]["training"]["settings"]
     rn, rr = st["robustness-nominal"]["robustness"], st["robustness-randomised"]["robustness"]
-    assert rn["seed"] == rr["seed"] == d["eval_seed"] and rn["tuning"] == rr["tuning"]
+    assert rn["seed"] == rr["seed"] == d["eval_seed"]
+    assert rn["controllers"] == ["high-mlp", "heuristic:tuned", "standard"] and rr["controllers"] == ["high-mlp"]
     en, er = st["eval-nominal"]["eval"], st["eval-randomised"]["eval"]
     assert en["seed"] == er["seed"] == d["eval_seed"] and en["episodes"] == er["episodes"] == 500
     # Both commands fly the policies they are said to.
