@@ -151,10 +151,7 @@ pub fn track_starts(
     seed: u64,
     episodes: usize,
 ) -> Vec<(State, Vec<GateState>)> {
-    let mut rng = evaluation_rng(seed);
-    (0..episodes)
-        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
-        .collect()
+    draw_task_starts(cfg, Some(track), &mut evaluation_rng(seed), episodes)
 }
 
 /// Start `index` of [`track_starts`] (`track_starts(cfg, track, seed, index + 1)[index]`),
@@ -181,12 +178,27 @@ pub fn task_starts(
     seed: u64,
     n: usize,
 ) -> Vec<(State, Vec<GateState>)> {
-    match track {
-        None => (evaluation_starts(&cfg.scenario.start, seed, n).into_iter())
-            .map(|(quad, gate)| (quad, vec![gate]))
-            .collect(),
-        Some(track) => track_starts(cfg, track, seed, n),
-    }
+    draw_task_starts(cfg, track, &mut evaluation_rng(seed), n)
+}
+
+/// `n` starts of the single gate (`track` `None`: `cfg`'s start distribution, one gate state
+/// each) or of `track` (its own sampling of that distribution), drawn in turn from `rng`.
+pub(crate) fn draw_task_starts(
+    cfg: &Config,
+    track: Option<&Track>,
+    rng: &mut ChaCha8Rng,
+    n: usize,
+) -> Vec<(State, Vec<GateState>)> {
+    let dist = &cfg.scenario.start;
+    (0..n)
+        .map(|_| match track {
+            None => {
+                let (quad, gate) = dist.sample(rng);
+                (quad, vec![gate])
+            }
+            Some(track) => track.sample_start(dist, rng),
+        })
+        .collect()
 }
 
 /// Flies `policy` once from `start` in `cfg`'s world (its `[perturbation]`, the draws of

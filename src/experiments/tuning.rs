@@ -9,7 +9,7 @@
 
 use super::collect::episode_seed;
 use super::error::ExperimentError;
-use super::flight::{distance_rule, fly_policy};
+use super::flight::{distance_rule, draw_task_starts, fly_policy};
 use super::stats::{median, sort};
 use crate::config::Config;
 use crate::task::perturbation::Perturbation;
@@ -344,10 +344,7 @@ pub fn track_tuning_starts(
     seed: u64,
     n: usize,
 ) -> Vec<(State, Vec<GateState>)> {
-    let mut rng = tuning_rng(seed);
-    (0..n)
-        .map(|_| track.sample_start(&cfg.scenario.start, &mut rng))
-        .collect()
+    draw_task_starts(cfg, Some(track), &mut tuning_rng(seed), n)
 }
 
 /// The `n` tuning starts of the single gate ([`tuning_starts`] of `cfg`'s start distribution,
@@ -358,12 +355,7 @@ pub fn task_tuning_starts(
     seed: u64,
     n: usize,
 ) -> Vec<(State, Vec<GateState>)> {
-    match track {
-        None => (tuning_starts(&cfg.scenario.start, seed, n).into_iter())
-            .map(|(quad, gate)| (quad, vec![gate]))
-            .collect(),
-        Some(track) => track_tuning_starts(cfg, track, seed, n),
-    }
+    draw_task_starts(cfg, track, &mut tuning_rng(seed), n)
 }
 
 #[cfg(test)]
