@@ -23,12 +23,14 @@ robustness.json, the evaluations' ``eval --json``).
 
 import argparse
 import json
-import math
 import shlex
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tuned_rule import mcnemar, wilson  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_JSON = ROOT / "docs/results/domain_randomisation.json"
@@ -147,25 +149,6 @@ def run(a):
         d["steps"][name] = rec
     Path(a.o).write_text(json.dumps(d, indent=1) + "\n")
     print(f"wrote {a.o}", file=sys.stderr)
-
-
-def wilson(k, n, z=1.959963984540054):
-    """Wilson 95 % interval of k passes in n."""
-    if n == 0:
-        return [0.0, 1.0]
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
-
-
-def mcnemar(b, c):
-    """Exact two-sided McNemar p: 2·P(X <= min(b, c)), X ~ Binomial(b + c, 1/2), at most 1."""
-    n = b + c
-    if 2 * min(b, c) >= n:
-        return 1.0
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n)
 
 
 REQUIRED = {

@@ -18,9 +18,11 @@ runs with rotor drag on the same starts.
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tuned_rule import mcnemar, wilson  # noqa: E402
 
 SIM = " (highmpc sim)"
 
@@ -37,24 +39,6 @@ def pair(paired, a, b):
         if (p["first"], p["second"]) == (b, a):
             return dict(p, only_first_passed=p["only_second_passed"], only_second_passed=p["only_first_passed"])
     return None
-
-
-def wilson(k, n, z=1.959963984540054):
-    if n == 0:
-        return [0.0, 1.0]
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
-
-
-def mcnemar(b, c):
-    """Two-sided exact McNemar p (as mujoco_gate.py's)."""
-    n = b + c
-    if n == 0:
-        return 1.0
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n)
 
 
 def first_n(c, n):

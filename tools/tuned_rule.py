@@ -169,6 +169,17 @@ def need(obj, kind, where, required=None):
     return obj
 
 
+def wilson(k, n, z=1.959963984540054):
+    """Wilson 95 % interval of k passes in n."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
 def mcnemar(b, c):
     """Exact two-sided McNemar p: 2·P(X <= min(b, c)), X ~ Binomial(b + c, 1/2), at most 1."""
     n = b + c
