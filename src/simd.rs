@@ -8,6 +8,8 @@
 //! neither reassociates floating-point sums nor contracts a product and a sum into a fused
 //! multiply-add on its own, so both versions give the same bits.
 
+pub(crate) mod kernels;
+
 /// Whether the AVX2 + FMA versions of the kernels can run on this processor (detected once;
 /// afterwards one relaxed load).
 #[inline]
@@ -118,5 +120,17 @@ impl Lane for F64x4 {
     #[inline(always)]
     fn splat(v: f64) -> Self {
         F64x4([v; 4])
+    }
+}
+
+#[cfg(test)]
+/// Deterministic test values in [−1, 1) from `seed` (a linear congruential generator: the
+/// kernels' tests need many numbers, not good randomness).
+pub(crate) fn test_values(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
     }
 }

@@ -331,16 +331,7 @@ where
 
 #[cfg(test)]
 pub(crate) mod tests {
-    /// Deterministic test values in [−1, 1) from `seed` (a linear congruential generator: the
-    /// kernels' tests need many numbers, not good randomness).
-    pub(crate) fn test_values(mut seed: u64) -> impl FnMut() -> f64 {
-        move || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    pub(crate) use crate::simd::test_values;
 
     use super::*;
 

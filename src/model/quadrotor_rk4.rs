@@ -27,7 +27,7 @@
 
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
-use crate::simd::{F64x4, Lane};
+use crate::simd::{kernels, F64x4, Lane};
 use nalgebra::{ArrayStorage, Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
@@ -396,7 +396,7 @@ impl QuadrotorRk4 {
         let c = k * u[0];
         let sigma = 0.25 * (wx * wx + wy * wy + wz * wz);
         let mm = half_omega(wx, wy, wz);
-        let m = mm * q;
+        let m = mul(&mm, &q);
         let n = Matrix4x3::from_columns(&[
             omega_basis(0, &q) * 0.5,
             omega_basis(1, &q) * 0.5,
@@ -463,8 +463,8 @@ impl QuadrotorRk4 {
             for r in 0..3 {
                 let t = gq.column(r) * (2.0 * a1) + gm.column(r) * (2.0 * a2);
                 let um = gq.column(r) * (2.0 * a2) + gm.column(r) * (2.0 * a3);
-                let dq = t + mm.tr_mul(&um);
-                let dw = n.tr_mul(&um) + pt.s * phi1[r];
+                let dq = t + tr_mul(&mm, &um);
+                let dw = tr_mul(&n, &um) + pt.s * phi1[r];
                 for j in 0..4 {
                     d.a[(row0 + r, 3 + j)] = c * dq[j];
                 }
@@ -476,6 +476,25 @@ impl QuadrotorRk4 {
         }
         (pt, next)
     }
+}
+
+/// `A B` by the fixed-size kernels, in nalgebra's order (the same bits as `a * b`): nalgebra's
+/// generic product was a call per product here, not inlined into the closed form.
+#[inline(always)]
+fn mul<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    SMatrix::from_data(ArrayStorage(kernels::mul(&a.data.0, &b.data.0)))
+}
+
+/// `Aᵀ B` as `a.tr_mul(b)` (the same bits), by the fixed-size kernels.
+#[inline(always)]
+fn tr_mul<const R: usize, const C1: usize, const C2: usize>(
+    a: &SMatrix<f64, R, C1>,
+    b: &SMatrix<f64, R, C2>,
+) -> SMatrix<f64, C1, C2> {
+    SMatrix::from_data(ArrayStorage(kernels::tr_mul(&a.data.0, &b.data.0)))
 }
 
 /// `[G₀ v, G₁ v, G₂ v]` as columns.
@@ -589,23 +608,24 @@ impl QuadrotorRk4 {
         let l_qq = g1 * (2.0 * c);
         let l_qm = g2 * (2.0 * c);
         let l_mm = g3 * (2.0 * c);
-        let l_qs = lq * alpha_e1 + (g1s * q + g2s * m) * (2.0 * c);
-        let l_ms = lq * beta_e1 + (g2s * q + g3s * m) * (2.0 * c);
+        let l_qs = lq * alpha_e1 + (mul(&g1s, q) + mul(&g2s, m)) * (2.0 * c);
+        let l_ms = lq * beta_e1 + (mul(&g2s, q) + mul(&g3s, m)) * (2.0 * c);
         let l_ss = alpha_e2 * lq_q + beta_e2 * lq_m + c * psi2;
-        let l_qc = (g1 * q + g2 * m) * 2.0;
-        let l_mc = (g2 * q + g3 * m) * 2.0;
+        let l_qc = (mul(&g1, q) + mul(&g2, m)) * 2.0;
+        let l_mc = (mul(&g2, q) + mul(&g3, m)) * 2.0;
         let grad_m = lq * beta_e + l_mc * c;
         let grad_s = alpha_e1 * lq_q + beta_e1 * lq_m + c * psi1;
         // Chain rule through q = q, m = M(ω) q, σ = |ω|²/4, c = c.
-        let t = l_qm * mm;
-        let l_mm_m = l_mm * mm;
-        let h_qq = l_qq + t + t.transpose() + mm.tr_mul(&l_mm_m);
+        let t = mul(&l_qm, mm);
+        let l_mm_m = mul(&l_mm, mm);
+        let h_qq = l_qq + t + t.transpose() + tr_mul(mm, &l_mm_m);
         // L depends on the commanded c through k·c: its c-derivatives gain the factor k.
         let k = self.quad.thrust_scale;
-        let h_qc = (l_qc + mm.tr_mul(&l_mc)) * k;
-        let l_mm_n = l_mm * n;
-        let mut h_qw =
-            l_qm * n + l_qs * s.transpose() + mm.tr_mul(&(l_mm_n + l_ms * s.transpose()));
+        let h_qc = (l_qc + tr_mul(mm, &l_mc)) * k;
+        let l_mm_n = mul(&l_mm, n);
+        let mut h_qw = mul(&l_qm, n)
+            + mul(&l_qs, &s.transpose())
+            + tr_mul(mm, &(l_mm_n + mul(&l_ms, &s.transpose())));
         for b in 0..3 {
             // ∂²m/∂q∂ω_b = ½Ω_b, contracted with ∂L/∂m: (½Ω_b)ᵀ ∂L/∂m = −½Ω_b ∂L/∂m.
             let col = omega_basis(b, &grad_m) * -0.5;
@@ -613,12 +633,12 @@ impl QuadrotorRk4 {
                 h_qw[(j, b)] += col[j];
             }
         }
-        let h_cw = (n.tr_mul(&l_mc) + s * psi1) * k;
-        let nt_lms = n.tr_mul(&l_ms);
-        let h_ww = n.tr_mul(&l_mm_n)
-            + nt_lms * s.transpose()
-            + s * nt_lms.transpose()
-            + s * s.transpose() * l_ss
+        let h_cw = (tr_mul(n, &l_mc) + s * psi1) * k;
+        let nt_lms = tr_mul(n, &l_ms);
+        let h_ww = tr_mul(n, &l_mm_n)
+            + mul(&nt_lms, &s.transpose())
+            + mul(s, &nt_lms.transpose())
+            + mul(s, &s.transpose()) * l_ss
             + Matrix3::identity() * (0.5 * grad_s);
         d.hxx = SMatrix::zeros();
         d.hxu = SMatrix::zeros();

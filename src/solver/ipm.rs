@@ -26,12 +26,12 @@ pub use sensitivity::{
 
 use super::bounds::{self, BoundMultipliers};
 use super::iterate::Iterate;
-use super::kernels;
 use super::riccati::{QpInterval, QpNode};
 use super::workspace::{BoundSteps, Direction, Linearization, RiccatiWorkspace};
 use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, Start, Timing};
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
+use crate::simd::kernels;
 use nalgebra::{SMatrix, SVector};
 use profiler::{Part, Profiler};
 use std::time::{Duration, Instant};

@@ -13,7 +13,6 @@
 mod bounds;
 mod ipm;
 mod iterate;
-mod kernels;
 pub mod riccati;
 pub use crate::simd::kernel_instruction_set;
 mod workspace;

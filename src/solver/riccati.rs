@@ -10,7 +10,7 @@
 //! has the inertia of a minimum: the inertia test of the interior-point method. A uniform
 //! regularisation `δ` is added to every `Q_k` (k ≥ 1) and `R_k` without touching the stored data.
 
-use super::kernels;
+use crate::simd::kernels;
 use nalgebra::{ArrayStorage, SMatrix, SVector};
 
 /// One interval's QP data and its factorisation.

@@ -4,7 +4,8 @@
 use super::{Barrier, Solver, StepLengths};
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
-use crate::solver::{bounds, kernels};
+use crate::simd::kernels;
+use crate::solver::bounds;
 use nalgebra::SVector;
 
 /// The Armijo condition `φ(α) ≤ φ(0) + η α min(φ'(0), 0)`, with a few ulps of slack for a

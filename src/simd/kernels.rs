@@ -1,4 +1,4 @@
-//! Fixed-size dense kernels of the Riccati sweep on column-major arrays (`[[f64; R]; C]`, the
+//! Fixed-size dense kernels of the Riccati sweep and the model's closed form on column-major arrays (`[[f64; R]; C]`, the
 //! storage of nalgebra's `SMatrix<f64, R, C>`: `m[j][i]` is row `i` of column `j`).
 //!
 //! Every product sums in nalgebra's order (column `j` of `A B` is `A[:,0] B[0,j] + A[:,1]
@@ -132,6 +132,22 @@ pub(crate) fn tr_mul_vec<const R: usize, const C: usize>(a: &Mat<R, C>, v: &[f64
     c
 }
 
+/// `Aᵀ B` as nalgebra's `a.tr_mul(b)`: entry `(i, j)` the [`dot`] of column `i` of `A` with
+/// column `j` of `B`.
+#[inline(always)]
+pub(crate) fn tr_mul<const R: usize, const C1: usize, const C2: usize>(
+    a: &Mat<R, C1>,
+    b: &Mat<R, C2>,
+) -> Mat<C1, C2> {
+    let mut c = [[0.0; C1]; C2];
+    for j in 0..C2 {
+        for i in 0..C1 {
+            c[j][i] = dot(&a[i], &b[j]);
+        }
+    }
+    c
+}
+
 /// `Aᵀ`.
 #[inline(always)]
 pub(crate) fn transpose<const R: usize, const C: usize>(a: &Mat<R, C>) -> Mat<C, R> {
@@ -183,7 +199,7 @@ mod tests {
     use super::*;
     use nalgebra::SMatrix;
 
-    use crate::model::tests::test_values as lcg;
+    use crate::simd::test_values as lcg;
 
     /// Bit for bit the products nalgebra computes (the sweep's iterates depend on it).
     #[test]
@@ -215,6 +231,21 @@ mod tests {
             assert_eq!(tr_mul_vec(&a.data.0, &v.data.0[0]), a.tr_mul(&v).data.0[0]);
             assert_eq!(tr_mul_vec(&b.data.0, &v.data.0[0]), b.tr_mul(&v).data.0[0]);
             assert_eq!(tr_mul_vec(&s.data.0, &w.data.0[0]), s.tr_mul(&w).data.0[0]);
+            // The closed form's shapes: 4×4ᵀ 4×4, 4×4ᵀ 4×3, 4×3ᵀ 4×3.
+            let m4 = SMatrix::<f64, 4, 4>::from_fn(|_, _| next() - 0.5);
+            let n4 = SMatrix::<f64, 4, 3>::from_fn(|_, _| next() - 0.5);
+            assert_eq!(tr_mul(&m4.data.0, &r.data.0), m4.tr_mul(&r).data.0);
+            assert_eq!(tr_mul(&m4.data.0, &n4.data.0), m4.tr_mul(&n4).data.0);
+            assert_eq!(tr_mul(&n4.data.0, &n4.data.0), n4.tr_mul(&n4).data.0);
+            assert_eq!(tr_mul(&b.data.0, &a.data.0), b.tr_mul(&a).data.0);
+            assert_eq!(mul(&m4.data.0, &n4.data.0), (m4 * n4).data.0);
+            assert_eq!(mul(&m4.data.0, &m4.data.0), (m4 * m4).data.0);
+            let col = SMatrix::<f64, 3, 1>::from_fn(|_, _| next() - 0.5);
+            let w4 = SMatrix::<f64, 4, 1>::from_fn(|_, _| next() - 0.5);
+            assert_eq!(
+                mul(&w4.data.0, &col.transpose().data.0),
+                (w4 * col.transpose()).data.0
+            );
             fn same<const N: usize>(next: &mut impl FnMut() -> f64) {
                 let x = SMatrix::<f64, N, 1>::from_fn(|_, _| next() - 0.5);
                 let y = SMatrix::<f64, N, 1>::from_fn(|_, _| next() - 0.5);
