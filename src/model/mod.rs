@@ -23,7 +23,9 @@ pub use pendulum::Pendulum;
 pub use quadrotor::Quadrotor;
 pub use quadrotor_rk4::QuadrotorRk4;
 
+use crate::simd::kernels::{mat_mul, mat_transpose_mul};
 use nalgebra::{SMatrix, SVector};
+use std::mem::MaybeUninit;
 
 /// Largest number of RK4 sub-steps per interval (sizes the stack buffers of the derivatives).
 pub const MAX_SUBSTEPS: usize = 8;
@@ -207,13 +209,16 @@ struct StageRecord<const NX: usize, const NU: usize> {
     fx: SMatrix<f64, NX, NX>,
 }
 
-/// Forward sweep with tangents; fills `records` when given (for the reverse sweep).
+/// Forward sweep with tangents; writes `records[4 · sub-step + stage]` when given (for the
+/// reverse sweep: every one of the `4 · substeps` records). The products are the fixed-size
+/// kernels' in nalgebra's order (the bits of nalgebra's `*`, which was a call per product).
+#[inline(always)]
 fn rk4_forward<M, const NX: usize, const NU: usize>(
     rk: &Rk4<M>,
     x: &SVector<f64, NX>,
     u: &SVector<f64, NU>,
     d: &mut StepDerivatives<NX, NU>,
-    mut records: Option<&mut [StageRecord<NX, NU>]>,
+    mut records: Option<&mut [MaybeUninit<StageRecord<NX, NU>>]>,
 ) -> SVector<f64, NX>
 where
     M: ContinuousModel<NX, NU>,
@@ -238,14 +243,14 @@ where
             let dy_u = ds_u + dk_u * c;
             k = rk.model.f(&y, u);
             rk.model.jacobians(&y, u, &mut fx, &mut fu);
-            dk_x = fx * dy_x;
-            dk_u = fx * dy_u + fu;
+            dk_x = mat_mul(&fx, &dy_x);
+            dk_u = mat_mul(&fx, &dy_u) + fu;
             let w = STAGE_WEIGHT[stage] * h;
             acc += k * w;
             acc_x += dk_x * w;
             acc_u += dk_u * w;
             if let Some(rec) = records.as_deref_mut() {
-                rec[sub * 4 + stage] = StageRecord { y, dy_x, dy_u, fx };
+                rec[sub * 4 + stage].write(StageRecord { y, dy_x, dy_u, fx });
             }
         }
         s += acc;
@@ -271,6 +276,22 @@ where
         u: &SVector<f64, NU>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide<M: ContinuousModel<NX, NU>, const NX: usize, const NU: usize>(
+                rk: &Rk4<M>,
+                x: &SVector<f64, NX>,
+                u: &SVector<f64, NU>,
+                d: &mut StepDerivatives<NX, NU>,
+            ) -> SVector<f64, NX> {
+                rk4_forward(rk, x, u, d, None)
+            }
+            if crate::simd::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide(self, x, u, d) };
+            }
+        }
         rk4_forward(self, x, u, d, None)
     }
 
@@ -281,52 +302,85 @@ where
         lambda: &SVector<f64, NX>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        let blank = StageRecord {
-            y: SVector::zeros(),
-            dy_x: SMatrix::zeros(),
-            dy_u: SMatrix::zeros(),
-            fx: SMatrix::zeros(),
-        };
-        let mut records = [blank; 4 * MAX_SUBSTEPS];
-        let out = rk4_forward(self, x, u, d, Some(&mut records));
-        let h = self.dt / self.substeps as f64;
-        d.hxx = SMatrix::zeros();
-        d.hxu = SMatrix::zeros();
-        d.huu = SMatrix::zeros();
-        let mut hxx = SMatrix::<f64, NX, NX>::zeros();
-        let mut hxu = SMatrix::<f64, NX, NU>::zeros();
-        let mut huu = SMatrix::<f64, NU, NU>::zeros();
-        // Adjoint of the sub-step's output state.
-        let mut xbar = *lambda;
-        for sub in (0..self.substeps).rev() {
-            // x⁺ = s + h Σ b_i k_i,  y_i = s + c_i h k_{i−1}: sweep the stages backward.
-            let mut ybar_next = SVector::<f64, NX>::zeros();
-            let mut sbar = xbar;
-            for stage in (0..4).rev() {
-                let rec = &records[sub * 4 + stage];
-                // Adjoint of k_stage: from x⁺ and from the next stage's argument.
-                let c_next = if stage < 3 {
-                    STAGE_OFFSET[stage + 1] * h
-                } else {
-                    0.0
-                };
-                let kbar = xbar * (STAGE_WEIGHT[stage] * h) + ybar_next * c_next;
-                self.model
-                    .contracted_hessian(&rec.y, u, &kbar, &mut hxx, &mut hxu, &mut huu);
-                // Sandwich with the tangent [dy_x dy_u; 0 I].
-                let hxx_dyx = hxx * rec.dy_x;
-                let hxx_dyu = hxx * rec.dy_u;
-                d.hxx += rec.dy_x.transpose() * hxx_dyx;
-                d.hxu += rec.dy_x.transpose() * (hxx_dyu + hxu);
-                let t = rec.dy_u.transpose() * hxu;
-                d.huu += rec.dy_u.transpose() * hxx_dyu + t + t.transpose() + huu;
-                ybar_next = rec.fx.transpose() * kbar;
-                sbar += ybar_next;
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn wide<M: ContinuousModel<NX, NU>, const NX: usize, const NU: usize>(
+                rk: &Rk4<M>,
+                x: &SVector<f64, NX>,
+                u: &SVector<f64, NU>,
+                lambda: &SVector<f64, NX>,
+                d: &mut StepDerivatives<NX, NU>,
+            ) -> SVector<f64, NX> {
+                rk4_second_order(rk, x, u, lambda, d)
             }
-            xbar = sbar;
+            if crate::simd::avx2_fma() {
+                // SAFETY: the processor has AVX2 and FMA (checked just above).
+                return unsafe { wide(self, x, u, lambda, d) };
+            }
         }
-        out
+        rk4_second_order(self, x, u, lambda, d)
     }
+}
+
+/// [`DiscreteModel::linearize_second_order`] of [`Rk4`]: the forward sweep with tangents, then
+/// the adjoint sweep, each stage's contracted Hessian sandwiched with its tangent. Inlined into
+/// the baseline and the AVX2 builds (the same bits: see [`crate::simd`]).
+#[inline(always)]
+fn rk4_second_order<M, const NX: usize, const NU: usize>(
+    rk: &Rk4<M>,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    lambda: &SVector<f64, NX>,
+    d: &mut StepDerivatives<NX, NU>,
+) -> SVector<f64, NX>
+where
+    M: ContinuousModel<NX, NU>,
+{
+    // Room for every stage's record, written by the forward sweep before the reverse sweep
+    // reads it (not initialised first: a blank record per slot was 64 KB of stores).
+    let mut records = [const { MaybeUninit::<StageRecord<NX, NU>>::uninit() }; 4 * MAX_SUBSTEPS];
+    let used = 4 * rk.substeps;
+    let out = rk4_forward(rk, x, u, d, Some(&mut records[..used]));
+    let h = rk.dt / rk.substeps as f64;
+    d.hxx = SMatrix::zeros();
+    d.hxu = SMatrix::zeros();
+    d.huu = SMatrix::zeros();
+    let mut hxx = SMatrix::<f64, NX, NX>::zeros();
+    let mut hxu = SMatrix::<f64, NX, NU>::zeros();
+    let mut huu = SMatrix::<f64, NU, NU>::zeros();
+    // Adjoint of the sub-step's output state.
+    let mut xbar = *lambda;
+    for sub in (0..rk.substeps).rev() {
+        // x⁺ = s + h Σ b_i k_i,  y_i = s + c_i h k_{i−1}: sweep the stages backward.
+        let mut ybar_next = SVector::<f64, NX>::zeros();
+        let mut sbar = xbar;
+        for stage in (0..4).rev() {
+            // SAFETY: `rk4_forward` wrote each of the first `used` records, and
+            // `sub * 4 + stage < used`.
+            let rec = unsafe { records[sub * 4 + stage].assume_init_ref() };
+            // Adjoint of k_stage: from x⁺ and from the next stage's argument.
+            let c_next = if stage < 3 {
+                STAGE_OFFSET[stage + 1] * h
+            } else {
+                0.0
+            };
+            let kbar = xbar * (STAGE_WEIGHT[stage] * h) + ybar_next * c_next;
+            rk.model
+                .contracted_hessian(&rec.y, u, &kbar, &mut hxx, &mut hxu, &mut huu);
+            // Sandwich with the tangent [dy_x dy_u; 0 I].
+            let hxx_dyx = mat_mul(&hxx, &rec.dy_x);
+            let hxx_dyu = mat_mul(&hxx, &rec.dy_u);
+            d.hxx += mat_transpose_mul(&rec.dy_x, &hxx_dyx);
+            d.hxu += mat_transpose_mul(&rec.dy_x, &(hxx_dyu + hxu));
+            let t = mat_transpose_mul(&rec.dy_u, &hxu);
+            d.huu += mat_transpose_mul(&rec.dy_u, &hxx_dyu) + t + t.transpose() + huu;
+            ybar_next = mat_transpose_mul(&rec.fx, &kbar);
+            sbar += ybar_next;
+        }
+        xbar = sbar;
+    }
+    out
 }
 
 #[cfg(test)]
@@ -359,5 +413,110 @@ pub(crate) mod tests {
             (d.a.transpose() * lambda, d.b.transpose() * lambda)
         };
         central_hessian(grad, x, u, eps)
+    }
+
+    /// The sweep written with nalgebra's products: the oracle of [`Rk4`]'s kernel products.
+    fn nalgebra_sweep<M: ContinuousModel<NX, NU>, const NX: usize, const NU: usize>(
+        rk: &Rk4<M>,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        lambda: &SVector<f64, NX>,
+    ) -> (SVector<f64, NX>, StepDerivatives<NX, NU>) {
+        let h = rk.dt / rk.substeps as f64;
+        let (mut s, mut ds_x, mut ds_u) =
+            (*x, SMatrix::<f64, NX, NX>::identity(), SMatrix::zeros());
+        let (mut fx, mut fu) = (SMatrix::zeros(), SMatrix::zeros());
+        let mut records = Vec::new();
+        for _ in 0..rk.substeps {
+            let (mut k, mut dk_x, mut dk_u) =
+                (SVector::zeros(), SMatrix::zeros(), SMatrix::zeros());
+            let (mut acc, mut acc_x, mut acc_u) =
+                (SVector::zeros(), SMatrix::zeros(), SMatrix::zeros());
+            for stage in 0..4 {
+                let c = STAGE_OFFSET[stage] * h;
+                let y = s + k * c;
+                let (dy_x, dy_u) = (ds_x + dk_x * c, ds_u + dk_u * c);
+                k = rk.model.f(&y, u);
+                rk.model.jacobians(&y, u, &mut fx, &mut fu);
+                dk_x = fx * dy_x;
+                dk_u = fx * dy_u + fu;
+                let w = STAGE_WEIGHT[stage] * h;
+                acc += k * w;
+                acc_x += dk_x * w;
+                acc_u += dk_u * w;
+                records.push((y, dy_x, dy_u, fx));
+            }
+            s += acc;
+            ds_x += acc_x;
+            ds_u += acc_u;
+        }
+        let mut d = StepDerivatives::<NX, NU>::default();
+        (d.a, d.b) = (ds_x, ds_u);
+        let (mut hxx, mut hxu, mut huu) = (SMatrix::zeros(), SMatrix::zeros(), SMatrix::zeros());
+        let mut xbar = *lambda;
+        for sub in (0..rk.substeps).rev() {
+            let (mut ybar_next, mut sbar) = (SVector::<f64, NX>::zeros(), xbar);
+            for stage in (0..4).rev() {
+                let (y, dy_x, dy_u, fx) = &records[sub * 4 + stage];
+                let c_next = if stage < 3 {
+                    STAGE_OFFSET[stage + 1] * h
+                } else {
+                    0.0
+                };
+                let kbar = xbar * (STAGE_WEIGHT[stage] * h) + ybar_next * c_next;
+                rk.model
+                    .contracted_hessian(y, u, &kbar, &mut hxx, &mut hxu, &mut huu);
+                let (hxx_dyx, hxx_dyu) = (hxx * dy_x, hxx * dy_u);
+                d.hxx += dy_x.transpose() * hxx_dyx;
+                d.hxu += dy_x.transpose() * (hxx_dyu + hxu);
+                let t = dy_u.transpose() * hxu;
+                d.huu += dy_u.transpose() * hxx_dyu + t + t.transpose() + huu;
+                ybar_next = fx.transpose() * kbar;
+                sbar += ybar_next;
+            }
+            xbar = sbar;
+        }
+        (s, d)
+    }
+
+    /// [`Rk4`]'s derivatives are bit for bit those of the sweep written with nalgebra's
+    /// products (the iterates of every generic and AD model depend on it), for the quadrotor's
+    /// hand-written and automatic derivatives and the pendulum, at several sub-step counts.
+    #[test]
+    fn rk4_sweep_has_nalgebras_bits() {
+        fn same<M: ContinuousModel<NX, NU> + Clone, const NX: usize, const NU: usize>(
+            model: M,
+            seed: u64,
+        ) {
+            let mut next = test_values(seed);
+            for substeps in [1, 3, 4] {
+                let rk = Rk4::new(model.clone(), 0.04, substeps).unwrap();
+                for _ in 0..5 {
+                    let x = SVector::<f64, NX>::from_fn(|_, _| next());
+                    let u = SVector::<f64, NU>::from_fn(|_, _| next() * 3.0);
+                    let l = SVector::<f64, NX>::from_fn(|_, _| next());
+                    let (next_ref, d_ref) = nalgebra_sweep(&rk, &x, &u, &l);
+                    let mut d = StepDerivatives::default();
+                    assert_eq!(rk.linearize_second_order(&x, &u, &l, &mut d), next_ref);
+                    assert_eq!((d.a, d.b), (d_ref.a, d_ref.b));
+                    assert_eq!((d.hxx, d.hxu, d.huu), (d_ref.hxx, d_ref.hxu, d_ref.huu));
+                    let mut d1 = StepDerivatives::default();
+                    assert_eq!(rk.linearize(&x, &u, &mut d1), next_ref);
+                    assert_eq!((d1.a, d1.b), (d_ref.a, d_ref.b));
+                }
+            }
+        }
+        same(Quadrotor::default(), 1);
+        same(AutoDiff(Quadrotor::default()), 2);
+        /// A small nonlinear model of another size (a cart-pole's shape).
+        #[derive(Clone, Copy)]
+        struct Cart;
+        impl AutoDiffModel<4, 1> for Cart {
+            fn f<T: AdScalar>(&self, x: &SVector<T, 4>, u: &SVector<T, 1>) -> SVector<T, 4> {
+                let (s, c) = (x[1].sin(), x[1].cos());
+                SVector::from([x[2], x[3], u[0] + s * x[3] * x[3], -c * u[0] - s * 9.81])
+            }
+        }
+        same(AutoDiff(Cart), 3);
     }
 }

@@ -27,7 +27,8 @@
 
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
-use crate::simd::{kernels, F64x4, Lane};
+use crate::simd::kernels::{mat_mul as mul, mat_tr_mul as tr_mul};
+use crate::simd::{F64x4, Lane};
 use nalgebra::{ArrayStorage, Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
@@ -476,25 +477,6 @@ impl QuadrotorRk4 {
         }
         (pt, next)
     }
-}
-
-/// `A B` by the fixed-size kernels, in nalgebra's order (the same bits as `a * b`): nalgebra's
-/// generic product was a call per product here, not inlined into the closed form.
-#[inline(always)]
-fn mul<const R: usize, const K: usize, const C: usize>(
-    a: &SMatrix<f64, R, K>,
-    b: &SMatrix<f64, K, C>,
-) -> SMatrix<f64, R, C> {
-    SMatrix::from_data(ArrayStorage(kernels::mul(&a.data.0, &b.data.0)))
-}
-
-/// `Aᵀ B` as `a.tr_mul(b)` (the same bits), by the fixed-size kernels.
-#[inline(always)]
-fn tr_mul<const R: usize, const C1: usize, const C2: usize>(
-    a: &SMatrix<f64, R, C1>,
-    b: &SMatrix<f64, R, C2>,
-) -> SMatrix<f64, C1, C2> {
-    SMatrix::from_data(ArrayStorage(kernels::tr_mul(&a.data.0, &b.data.0)))
 }
 
 /// `[G₀ v, G₁ v, G₂ v]` as columns.

@@ -14,6 +14,8 @@
 //! same AVX2 build of nalgebra's generic products was slower than SSE2. Fusing the sweep's
 //! products column by column (`PA`'s column, then `Aᵀ` and `Bᵀ` times it) was 30 % slower.
 
+use nalgebra::{ArrayStorage, SMatrix};
+
 /// A column-major `R × C` matrix.
 pub(crate) type Mat<const R: usize, const C: usize> = [[f64; R]; C];
 
@@ -69,6 +71,35 @@ fn mul_columns<const R: usize, const K: usize, const C: usize, const W: usize>(
         }
     }
     c[j..j + W].copy_from_slice(&acc);
+}
+
+/// `a * b` on nalgebra's matrices by [`mul`] (the same bits): for code written with nalgebra,
+/// whose generic product of fixed-size matrices is a call per product, not inlined.
+#[inline(always)]
+pub(crate) fn mat_mul<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    SMatrix::from_data(ArrayStorage(mul(&a.data.0, &b.data.0)))
+}
+
+/// `a.tr_mul(b)` on nalgebra's matrices by [`tr_mul`] (the same bits).
+#[inline(always)]
+pub(crate) fn mat_tr_mul<const R: usize, const C1: usize, const C2: usize>(
+    a: &SMatrix<f64, R, C1>,
+    b: &SMatrix<f64, R, C2>,
+) -> SMatrix<f64, C1, C2> {
+    SMatrix::from_data(ArrayStorage(tr_mul(&a.data.0, &b.data.0)))
+}
+
+/// `a.transpose() * b` on nalgebra's matrices (the transpose formed, then [`mul`]: nalgebra's
+/// bits).
+#[inline(always)]
+pub(crate) fn mat_transpose_mul<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, K, R>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    SMatrix::from_data(ArrayStorage(mul(&transpose(&a.data.0), &b.data.0)))
 }
 
 /// `A v` in nalgebra's summation order.
@@ -197,7 +228,6 @@ pub(crate) fn add_vec<const N: usize>(a: &[f64; N], b: &[f64; N]) -> [f64; N] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::SMatrix;
 
     use crate::simd::test_values as lcg;
 
@@ -240,6 +270,10 @@ mod tests {
             assert_eq!(tr_mul(&b.data.0, &a.data.0), b.tr_mul(&a).data.0);
             assert_eq!(mul(&m4.data.0, &n4.data.0), (m4 * n4).data.0);
             assert_eq!(mul(&m4.data.0, &m4.data.0), (m4 * m4).data.0);
+            assert_eq!(mat_transpose_mul(&a, &b), a.transpose() * b);
+            assert_eq!(mat_transpose_mul(&b, &a), b.transpose() * a);
+            assert_eq!(mat_tr_mul(&m4, &n4), m4.tr_mul(&n4));
+            assert_eq!(mat_mul(&a, &v), a * v);
             let col = SMatrix::<f64, 3, 1>::from_fn(|_, _| next() - 0.5);
             let w4 = SMatrix::<f64, 4, 1>::from_fn(|_, _| next() - 0.5);
             assert_eq!(
