@@ -235,6 +235,11 @@ pub struct CollectTable {
     /// Every this many searched steps, compare the label with a cold restart (0: never); an
     /// integer in 0..=1000000000.
     pub check_every: usize,
+    /// Domain randomisation: ranges `KEY=LO:HI` of `[perturbation]` entries (`delay`,
+    /// `thrust_scale`, `wind`, …), each drawn per episode for the episode's world (e.g.
+    /// `["delay=0:0.08", "thrust_scale=0.8:1"]`); empty: every episode in the nominal world.
+    /// `collect --randomize` replaces the list.
+    pub randomize: Vec<String>,
     /// The teacher: Algorithm 1 at every control step (its solves: \[collect.teacher.solver\];
     /// its step: simulation.step). Also the high-search controller of evaluation.
     pub teacher: TeacherSettings,
@@ -247,6 +252,7 @@ impl Default for CollectTable {
             samples: 40_000,
             episodes_per_chunk: 8,
             check_every: 100,
+            randomize: Vec::new(),
             teacher: TeacherSettings::default(),
         }
     }
@@ -259,7 +265,34 @@ impl CollectTable {
         let chunk = self.episodes_per_chunk as u64;
         count("episodes_per_chunk", chunk, 1, 1_000_000)?;
         count("check_every", self.check_every as u64, 0, 1_000_000_000)?;
+        for range in &self.randomize {
+            range
+                .parse::<crate::task::PerturbationRange>()
+                .map_err(|e| {
+                    // The parse error begins with the entry itself, which the error names.
+                    let why = e.strip_prefix(&format!("`{range}`: ")).unwrap_or(&e);
+                    let why = why.strip_prefix("expected ").unwrap_or(why);
+                    ParamError::new("randomize", range, why)
+                })?;
+        }
         self.teacher.validate().map_err(|e| e.within("teacher"))
+    }
+
+    /// `randomize` as ranges (its keys and ranges are checked by the configuration's
+    /// [`Config::validate`] and the collection's). An entry that does not parse stays as a
+    /// range of that name, which no check accepts: it is reported, never dropped.
+    pub fn randomization(&self) -> crate::task::Randomization {
+        let ranges = self.randomize.iter().map(|r| {
+            r.parse()
+                .unwrap_or_else(|_| crate::task::PerturbationRange {
+                    key: r.clone(),
+                    lo: f64::NAN,
+                    hi: f64::NAN,
+                })
+        });
+        crate::task::Randomization {
+            ranges: ranges.collect(),
+        }
     }
 }
 
@@ -368,6 +401,9 @@ impl Config {
         self.search.validate().map_err(within("search"))?;
         in_time("collect.teacher.mu0", self.collect.teacher.mu0)?;
         self.collect.validate().map_err(within("collect"))?;
+        (self.collect.randomization())
+            .validate(self.simulation.step)
+            .map_err(within("collect"))?;
         if let Err(LearnError::Settings(e)) = self.train.validate() {
             return Err(e.within("train"));
         }

@@ -180,6 +180,7 @@ macro_rules! plain {
 }
 plain!(f64, usize, u64, bool, std::time::Duration);
 impl<const N: usize> Schema for [f64; N] {}
+impl Schema for Vec<String> {}
 impl<T: Schema> Schema for Option<T> {
     const OPTIONAL: bool = true;
 }

@@ -413,6 +413,62 @@ mod randomize {
     }
 
     #[test]
+    fn the_configurations_randomize_draws_the_same_worlds_and_the_option_replaces_it() {
+        let base = dir("config");
+        let cfg = base.join("cfg.toml");
+        let list = RANGES.map(|r| format!("\"{r}\"")).join(", ");
+        let text = CONFIG.replace("[collect]\n", &format!("[collect]\nrandomize = [{list}]\n"));
+        std::fs::write(&cfg, &text).unwrap();
+        // Two episodes of 8 steps, in the worlds the option's ranges draw.
+        let from_config = base.join("from-config");
+        let o = super::collect_samples(&cfg, &from_config, "16", &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let w = worlds(&from_config);
+        assert_eq!(w.len(), 2, "{w:?}");
+        let config = Config::from_toml_str(&text).unwrap();
+        let settings = CollectSettings::from_config(&config, Some(16), 7, (0, 1));
+        let ranges: Vec<PerturbationRange> = RANGES.iter().map(|r| r.parse().unwrap()).collect();
+        assert_eq!(settings.randomize.ranges, ranges);
+        for (&e, w) in &w {
+            let (p, _) = episode_world(&settings, e as usize).unwrap().unwrap();
+            assert_eq!(
+                (p.delay, p.thrust_scale, p.wind),
+                (w["delay"], w["thrust_scale"], w["wind"])
+            );
+        }
+        // `--randomize` replaces the list.
+        let replaced = base.join("replaced");
+        let o = super::collect_samples(&cfg, &replaced, "16", &["--randomize", "wind=0:1"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for w in worlds(&replaced).values() {
+            assert_eq!(w.keys().collect::<Vec<_>>(), ["wind"], "{w:?}");
+        }
+        // A bad entry: the configuration is refused, naming the key and the value.
+        for (bad, named) in [
+            ("delay0.08", "collect.randomize"),
+            ("gravity=0:1", "gravity"),
+            ("thrust_scale=1:0.5", "thrust_scale"),
+        ] {
+            let text = CONFIG.replace(
+                "[collect]\n",
+                &format!("[collect]\nrandomize = [\"{bad}\"]\n"),
+            );
+            assert!(Config::from_toml_str(&text).is_err(), "{bad}");
+            std::fs::write(&cfg, &text).unwrap();
+            let out = base.join("bad");
+            let o = super::collect_samples(&cfg, &out, "16", &[]);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{bad}: {err}");
+            assert!(
+                err.contains(named) && err.contains("collect"),
+                "{bad}: {err}"
+            );
+            assert!(!out.join("manifest-0-of-1.json").exists());
+        }
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
     fn without_randomize_the_chunks_are_the_nominal_ones_and_other_ranges_are_refused() {
         let base = dir("nominal");
         let cfg = base.join("cfg.toml");

@@ -64,7 +64,8 @@ pub struct CollectArgs {
     /// come from the seed and the episode's index (not the jobs or shards; the starts and the
     /// teacher's searches are the nominal collection's); the teacher still plans with the
     /// MPC's nominal model. The ranges are in the manifest (a resumed run must give the same),
-    /// each episode's draws in its chunks[].worlds. Without it the world is nominal.
+    /// each episode's draws in its chunks[].worlds. Given, it replaces the configuration's
+    /// `[collect] randomize`; without either, every world is nominal.
     #[arg(long, value_name = "KEY=LO:HI")]
     pub randomize: Vec<highmpc::task::PerturbationRange>,
 }
@@ -99,7 +100,7 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
             shard: args.shard,
         };
         let mut settings = collection.settings(cfg, &track);
-        settings.randomize = randomization(&args)?;
+        randomize(&mut settings, &args);
         return collect(cfg, &settings, &args);
     }
     if args.episodes.is_some() {
@@ -112,16 +113,18 @@ pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(t) = args.teacher {
         settings.teacher.method = t.into();
     }
-    settings.randomize = randomization(&args)?;
+    randomize(&mut settings, &args);
     collect(cfg, &settings, &args)
 }
 
-/// `--randomize`'s ranges (checked with the settings: errors name the option, the key, the
-/// range and what is allowed).
-fn randomization(args: &CollectArgs) -> Result<highmpc::task::Randomization, super::CliError> {
-    Ok(highmpc::task::Randomization {
-        ranges: args.randomize.clone(),
-    })
+/// `--randomize`'s ranges, when given, replace the configuration's `[collect] randomize`
+/// (checked with the settings: errors name the option, the key, the range and what is allowed).
+fn randomize(settings: &mut CollectSettings, args: &CollectArgs) {
+    if !args.randomize.is_empty() {
+        settings.randomize = highmpc::task::Randomization {
+            ranges: args.randomize.clone(),
+        };
+    }
 }
 
 /// Runs (or resumes) the collection into `--out` and prints its summary.

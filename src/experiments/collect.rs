@@ -137,7 +137,7 @@ impl CollectSettings {
             loop_solver: cfg.solver.clone(),
             check_every: cfg.collect.check_every,
             task: CollectTask::SingleGate,
-            randomize: Randomization::default(),
+            randomize: cfg.collect.randomization(),
         }
     }
 
