@@ -24,6 +24,27 @@ pub(crate) fn avx2_fma() -> bool {
     }
 }
 
+/// Runs `f` compiled for AVX2 and FMA when the processor has them (the same bits as the baseline
+/// build): the solver's stage loops and the models' derivatives get four lanes as the kernels
+/// do. What `f` calls must be `#[inline(always)]` to be compiled into it, and so must the
+/// closure itself (`wide(#[inline(always)] || …)`): left to the inliner, the closures were
+/// compiled on their own, for the baseline, and `run` only called them.
+#[inline(always)]
+pub(crate) fn wide<T>(f: impl FnOnce() -> T) -> T {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn run<T>(f: impl FnOnce() -> T) -> T {
+            f()
+        }
+        if crate::simd::avx2_fma() {
+            // SAFETY: the processor has AVX2 and FMA (checked just above).
+            return unsafe { run(f) };
+        }
+    }
+    f()
+}
+
 /// The instruction set the hot kernels run with on this processor: `"avx2+fma"` or
 /// `"baseline"` (x86-64's SSE2, or another architecture's default).
 pub fn kernel_instruction_set() -> &'static str {

@@ -24,6 +24,7 @@ pub use quadrotor::Quadrotor;
 pub use quadrotor_rk4::QuadrotorRk4;
 
 use crate::simd::kernels::{mat_mul, mat_transpose_mul};
+use crate::simd::wide;
 use nalgebra::{SMatrix, SVector};
 use std::mem::MaybeUninit;
 
@@ -276,23 +277,10 @@ where
         u: &SVector<f64, NU>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2,fma")]
-            fn wide<M: ContinuousModel<NX, NU>, const NX: usize, const NU: usize>(
-                rk: &Rk4<M>,
-                x: &SVector<f64, NX>,
-                u: &SVector<f64, NU>,
-                d: &mut StepDerivatives<NX, NU>,
-            ) -> SVector<f64, NX> {
-                rk4_forward(rk, x, u, d, None)
-            }
-            if crate::simd::avx2_fma() {
-                // SAFETY: the processor has AVX2 and FMA (checked just above).
-                return unsafe { wide(self, x, u, d) };
-            }
-        }
-        rk4_forward(self, x, u, d, None)
+        wide(
+            #[inline(always)]
+            || rk4_forward(self, x, u, d, None),
+        )
     }
 
     fn linearize_second_order(
@@ -302,24 +290,10 @@ where
         lambda: &SVector<f64, NX>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2,fma")]
-            fn wide<M: ContinuousModel<NX, NU>, const NX: usize, const NU: usize>(
-                rk: &Rk4<M>,
-                x: &SVector<f64, NX>,
-                u: &SVector<f64, NU>,
-                lambda: &SVector<f64, NX>,
-                d: &mut StepDerivatives<NX, NU>,
-            ) -> SVector<f64, NX> {
-                rk4_second_order(rk, x, u, lambda, d)
-            }
-            if crate::simd::avx2_fma() {
-                // SAFETY: the processor has AVX2 and FMA (checked just above).
-                return unsafe { wide(self, x, u, lambda, d) };
-            }
-        }
-        rk4_second_order(self, x, u, lambda, d)
+        wide(
+            #[inline(always)]
+            || rk4_second_order(self, x, u, lambda, d),
+        )
     }
 }
 

@@ -28,7 +28,7 @@
 use super::quadrotor::{Quadrotor, NU, NX};
 use super::{DiscreteModel, ModelError, StepDerivatives, MAX_SUBSTEPS};
 use crate::simd::kernels::{mat_mul as mul, mat_tr_mul as tr_mul};
-use crate::simd::{F64x4, Lane};
+use crate::simd::{wide, F64x4, Lane};
 use nalgebra::{ArrayStorage, Matrix3, Matrix4, Matrix4x3, SMatrix, SVector, Vector3, Vector4};
 
 /// Coefficients per polynomial: the stage products squared have degree ≤ 4·S − 2.
@@ -500,22 +500,10 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         x: [&SVector<f64, NX>; 4],
         u: [&SVector<f64, NU>; 4],
     ) -> [SVector<f64, NX>; 4] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2,fma")]
-            fn wide(
-                m: &QuadrotorRk4,
-                x: [&SVector<f64, NX>; 4],
-                u: [&SVector<f64, NU>; 4],
-            ) -> [SVector<f64, NX>; 4] {
-                m.step_x4_impl(x, u)
-            }
-            if crate::simd::avx2_fma() {
-                // SAFETY: the processor has AVX2 and FMA (checked just above).
-                return unsafe { wide(self, x, u) };
-            }
-        }
-        self.step_x4_impl(x, u)
+        wide(
+            #[inline(always)]
+            || self.step_x4_impl(x, u),
+        )
     }
 
     fn linearize(
@@ -534,24 +522,10 @@ impl DiscreteModel<NX, NU> for QuadrotorRk4 {
         lambda: &SVector<f64, NX>,
         d: &mut StepDerivatives<NX, NU>,
     ) -> SVector<f64, NX> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2,fma")]
-            fn wide(
-                m: &QuadrotorRk4,
-                x: &SVector<f64, NX>,
-                u: &SVector<f64, NU>,
-                lambda: &SVector<f64, NX>,
-                d: &mut StepDerivatives<NX, NU>,
-            ) -> SVector<f64, NX> {
-                m.second_order(x, u, lambda, d)
-            }
-            if crate::simd::avx2_fma() {
-                // SAFETY: the processor has AVX2 and FMA (checked just above).
-                return unsafe { wide(self, x, u, lambda, d) };
-            }
-        }
-        self.second_order(x, u, lambda, d)
+        wide(
+            #[inline(always)]
+            || self.second_order(x, u, lambda, d),
+        )
     }
 }
 

@@ -31,7 +31,7 @@ use super::workspace::{BoundSteps, Direction, Linearization, RiccatiWorkspace};
 use super::{KktResiduals, SolveError, SolveReport, SolveStatus, SolverSettings, Start, Timing};
 use crate::model::DiscreteModel;
 use crate::ocp::Ocp;
-use crate::simd::kernels;
+use crate::simd::{kernels, wide};
 use nalgebra::{SMatrix, SVector};
 use profiler::{Part, Profiler};
 use std::time::{Duration, Instant};
@@ -1129,27 +1129,6 @@ fn bounded<M: DiscreteModel<NX, NU>, const NX: usize, const NU: usize>(
 ) -> (bool, bool) {
     let ((ulo, uhi), (xlo, xhi)) = (ocp.input_bounds(), ocp.state_bounds());
     (bounds::any_finite(ulo, uhi), bounds::any_finite(xlo, xhi))
-}
-
-/// Runs `f` compiled for AVX2 and FMA when the processor has them (see [`crate::simd`]; the
-/// same bits as the baseline build): the solver's own stage loops get four lanes as the kernels
-/// do. What `f` calls must be `#[inline(always)]` to be compiled into it, and so must the
-/// closure itself (`wide(#[inline(always)] || …)`): left to the inliner, the closures were
-/// compiled on their own, for the baseline, and `run` only called them.
-#[inline(always)]
-fn wide<T>(f: impl FnOnce() -> T) -> T {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        fn run<T>(f: impl FnOnce() -> T) -> T {
-            f()
-        }
-        if crate::simd::avx2_fma() {
-            // SAFETY: the processor has AVX2 and FMA (checked just above).
-            return unsafe { run(f) };
-        }
-    }
-    f()
 }
 
 /// Runs `f`, adding its wall time to `acc`.
