@@ -3,21 +3,65 @@
 
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    evaluate, evaluation_starts, fly, summarize, ClosedLoop, ControllerSpec, FlightStart,
+    evaluation_starts, fly_episode, perturbation_seed, run_evaluation, summarize, ControllerReport,
+    ControllerSpec, Evaluation, FlightStart,
 };
 use highmpc::experiments::stats::{wilson_interval, Z95};
+use highmpc::experiments::{ExperimentError, Silent};
 use highmpc::learn::{train, Dataset, MlpPolicy, Sample, TrainSettings, OBS_DIM, SINGLE_TRACK};
 use highmpc::solver::SolverSettings;
 use highmpc::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
-use highmpc::task::track::{Track, TrackMpc, TrackPolicy};
-use highmpc::task::{observation, StartDistribution, TrackDecision};
+use highmpc::task::track::{Track, TrackEpisode, TrackMpc, TrackPolicy};
+use highmpc::task::{observation, GateState, StartDistribution, State, TrackDecision};
 
-fn setup() -> (Config, TrackMpc, ClosedLoop) {
-    let cfg = Config::default();
+/// The configuration of these tests (60 steps an episode) and its single-gate MPC.
+fn setup() -> (Config, TrackMpc) {
+    let mut cfg = Config::default();
+    cfg.simulation.steps = 60;
     let mpc = TrackMpc::single_gate(&cfg.scenario.mpc).unwrap();
-    let mut loop_ = ClosedLoop::from_config(&cfg);
-    loop_.sim.steps = 60;
-    (cfg, mpc, loop_)
+    (cfg, mpc)
+}
+
+/// One single-gate flight of `spec` from `start` in `cfg`'s world with the draws of `seed`, as
+/// the evaluation flies it.
+fn fly(
+    cfg: &Config,
+    spec: ControllerSpec,
+    policy: Option<&MlpPolicy>,
+    start: (State, GateState),
+    seed: u64,
+) -> Result<TrackEpisode, ExperimentError> {
+    let evaluation = Evaluation::new(cfg, vec![spec], 1, 0);
+    fly_episode(
+        cfg,
+        None,
+        spec,
+        &evaluation,
+        policy,
+        (start.0, vec![start.1]),
+        seed,
+    )
+}
+
+/// The single-gate evaluation of `spec` on `n` starts of `seed` (its report), and its episodes
+/// flown again one by one from the documented starts and draws.
+fn evaluate(
+    cfg: &Config,
+    spec: ControllerSpec,
+    policy: Option<&MlpPolicy>,
+    seed: u64,
+    n: usize,
+) -> (ControllerReport, Vec<TrackEpisode>) {
+    let evaluation = Evaluation {
+        jobs: Some(2),
+        ..Evaluation::new(cfg, vec![spec], n, seed)
+    };
+    let report = run_evaluation(cfg, None, &evaluation, policy, &Silent).unwrap();
+    let starts = evaluation_starts(&cfg.scenario.start, seed, n);
+    let episodes = (starts.iter().enumerate())
+        .map(|(i, &s)| fly(cfg, spec, policy, s, perturbation_seed(seed, i)).unwrap())
+        .collect();
+    (report.into_iter().next().unwrap(), episodes)
 }
 
 /// A policy trained briefly on synthetic labels: not a good one, but a real `MlpPolicy`.
@@ -49,7 +93,7 @@ fn some_policy() -> MlpPolicy {
 
 #[test]
 fn every_controller_flies_from_the_same_starts() {
-    let (cfg, mpc, setup) = setup();
+    let (cfg, _) = setup();
     let starts = evaluation_starts(&cfg.scenario.start, 11, 4);
     let policy = some_policy();
     for spec in [
@@ -57,46 +101,34 @@ fn every_controller_flies_from_the_same_starts() {
         ControllerSpec::Countdown(1.0),
         ControllerSpec::HighMlp,
     ] {
-        let (report, episodes) =
-            evaluate(&mpc, spec, Some(&policy), &setup, &starts, 11, &|| {}).unwrap();
+        let (report, episodes) = evaluate(&cfg, spec, Some(&policy), 11, 4);
         assert_eq!(report.episodes, 4);
         for (ep, start) in episodes.iter().zip(&starts) {
-            assert_eq!(ep.steps[0].quad, start.0, "{}", spec.name());
-            assert_eq!(ep.steps[0].gate, start.1, "{}", spec.name());
+            assert_eq!(ep.trajectory[0], start.0, "{}", spec.name());
+            assert_eq!(ep.gate_trajectory[0], [start.1], "{}", spec.name());
         }
     }
 }
 
 #[test]
 fn the_pass_test_is_the_opening_at_the_interpolated_crossing() {
-    let (cfg, mpc, setup) = setup();
-    let starts = evaluation_starts(&cfg.scenario.start, 5, 6);
-    let (_, episodes) = evaluate(
-        &mpc,
-        ControllerSpec::Standard,
-        None,
-        &setup,
-        &starts,
-        5,
-        &|| {},
-    )
-    .unwrap();
+    let (cfg, mpc) = setup();
+    let (_, episodes) = evaluate(&cfg, ControllerSpec::Standard, None, 5, 6);
     let plane = mpc.config().pendulum.pivot[0];
     let mut crossed = 0;
     for ep in &episodes {
-        let Some(c) = ep.crossing else { continue };
+        let Some(c) = ep.crossing() else { continue };
         crossed += 1;
         assert_eq!(
             c.passed,
             c.across.abs() <= GATE_HALF_WIDTH && c.along.abs() <= GATE_HALF_HEIGHT
         );
         assert!((c.miss - c.across.hypot(c.along)).abs() < 1e-12);
-        assert_eq!(ep.passed(), c.passed);
+        assert_eq!(ep.all_passed(), c.passed);
         // The crossing lies in the step whose start is before the plane and whose end is past it.
-        let step = setup.sim.step;
+        let step = cfg.simulation.step;
         let k = (c.time / step).floor() as usize;
-        let before = ep.steps[k].quad[0];
-        let after = ep.steps.get(k + 1).map_or(ep.final_quad[0], |s| s.quad[0]);
+        let (before, after) = (ep.trajectory[k][0], ep.trajectory[k + 1][0]);
         assert!(
             before < plane && after >= plane,
             "crossing at {} s: x {before} → {after}",
@@ -108,15 +140,15 @@ fn the_pass_test_is_the_opening_at_the_interpolated_crossing() {
 
 #[test]
 fn failed_solves_fall_back_on_hover_and_are_counted() {
-    let (cfg, mpc, mut setup) = setup();
+    let (mut cfg, mpc) = setup();
     // One Newton iteration never solves the gate problem: every step fails, with no plan ever.
-    setup.solver = SolverSettings::default().with_max_iterations(1);
-    setup.sim.steps = 5;
+    cfg.solver = SolverSettings::default().with_max_iterations(1);
+    cfg.simulation.steps = 5;
     let start = evaluation_starts(&cfg.scenario.start, 2, 1)[0];
-    let ep = fly(&mpc, ControllerSpec::Standard, None, &setup, start, 0).unwrap();
+    let ep = fly(&cfg, ControllerSpec::Standard, None, start, 0).unwrap();
     assert_eq!(ep.failures, 5);
     let hover = mpc.config().quadrotor.hover_input();
-    for s in &ep.steps {
+    for s in ep.step_records() {
         assert!(!s.status.is_success());
         assert_eq!(s.input, hover);
     }
@@ -128,28 +160,20 @@ fn failed_solves_fall_back_on_hover_and_are_counted() {
 
 #[test]
 fn the_mlp_controller_flies_the_clipped_prediction() {
-    let (cfg, mpc, setup) = setup();
+    let (cfg, mpc) = setup();
     let policy = some_policy();
     let start = evaluation_starts(&cfg.scenario.start, 9, 1)[0];
-    let ep = fly(
-        &mpc,
-        ControllerSpec::HighMlp,
-        Some(&policy),
-        &setup,
-        start,
-        0,
-    )
-    .unwrap();
+    let ep = fly(&cfg, ControllerSpec::HighMlp, Some(&policy), start, 0).unwrap();
     let t_max = mpc.config().max_traversal_time();
     let pend = mpc.config().pendulum;
-    for s in &ep.steps {
+    for s in ep.step_records() {
         let want = policy.predict(&observation(&pend, &s.quad, &s.gate))[0].clamp(0.0, t_max);
         assert_eq!(s.decision, TrackDecision::high(&[want]));
     }
     // And the policy decides the same on its own.
     let track = Track::single_gate(mpc.config(), &StartDistribution::default());
     let tracked = TrackMpc::new(mpc.config(), &track).unwrap();
-    let s = &ep.steps[3];
+    let s = ep.step_records().nth(3).unwrap();
     let mut policy = policy;
     let own = policy.decide(&tracked, s.t, &s.quad, &[s.gate], 0);
     assert_eq!(own, s.decision);
@@ -157,19 +181,9 @@ fn the_mlp_controller_flies_the_clipped_prediction() {
 
 #[test]
 fn summaries_count_what_the_episodes_say() {
-    let (cfg, mpc, setup) = setup();
-    let starts = evaluation_starts(&cfg.scenario.start, 21, 8);
-    let (report, episodes) = evaluate(
-        &mpc,
-        ControllerSpec::Countdown(1.0),
-        None,
-        &setup,
-        &starts,
-        21,
-        &|| {},
-    )
-    .unwrap();
-    let passes = episodes.iter().filter(|e| e.passed()).count();
+    let (cfg, _) = setup();
+    let (report, episodes) = evaluate(&cfg, ControllerSpec::Countdown(1.0), None, 21, 8);
+    let passes = episodes.iter().filter(|e| e.all_passed()).count();
     assert_eq!(report.episodes, 8);
     assert!((report.pass_rate - passes as f64 / 8.0).abs() < 1e-15);
     assert_eq!(report.pass_rate_ci95, wilson_interval(passes, 8, Z95));
@@ -183,41 +197,35 @@ fn summaries_count_what_the_episodes_say() {
     );
     let last = report.pass_rate_by_tolerance.last().unwrap();
     assert!((last.1 - report.pass_rate).abs() < 1e-15);
-    let failed: Vec<usize> = (0..8).filter(|&i| !episodes[i].passed()).collect();
+    let failed: Vec<usize> = (0..8).filter(|&i| !episodes[i].all_passed()).collect();
     assert_eq!(report.failed_episodes, failed);
     assert_eq!(report.failed_episodes.len() + passes, 8);
 }
 
 #[test]
 fn an_evaluation_episode_flies_again_from_its_index() {
-    let (cfg, mpc, mut setup) = setup();
+    let (mut cfg, _) = setup();
     // A perturbed world: the wind's direction and the noise are drawn per episode, so flying
     // episode i again needs its draws as well as its start.
-    setup.perturbation.wind = 2.0;
-    setup.perturbation.obs_noise_pos = 0.02;
-    setup.sim.steps = 30;
+    cfg.perturbation.wind = 2.0;
+    cfg.perturbation.obs_noise_pos = 0.02;
+    cfg.simulation.steps = 30;
     let (seed, n) = (5, 4);
     let starts = evaluation_starts(&cfg.scenario.start, seed, n);
     let spec = ControllerSpec::Countdown(1.0);
-    let (_, episodes) = evaluate(&mpc, spec, None, &setup, &starts, seed, &|| {}).unwrap();
+    let (report, episodes) = evaluate(&cfg, spec, None, seed, n);
+    let failed: Vec<usize> = (0..n).filter(|&i| !episodes[i].all_passed()).collect();
+    assert_eq!(report.failed_episodes, failed);
     for (i, ep) in episodes.iter().enumerate() {
         let from = FlightStart::evaluation_episode(&cfg.scenario.start, seed, i);
         assert_eq!(from.start, starts[i]);
-        let again = fly(&mpc, spec, None, &setup, from.start, from.perturbation_seed).unwrap();
-        assert_eq!(again.final_quad, ep.final_quad, "episode {i}");
+        let again = fly(&cfg, spec, None, from.start, from.perturbation_seed).unwrap();
+        assert_eq!(again.final_quad(), ep.final_quad(), "episode {i}");
         // Another episode's draws give another flight from the same start.
         let other = FlightStart::evaluation_episode(&cfg.scenario.start, seed, (i + 1) % n);
-        let moved = fly(
-            &mpc,
-            spec,
-            None,
-            &setup,
-            from.start,
-            other.perturbation_seed,
-        )
-        .unwrap();
+        let moved = fly(&cfg, spec, None, from.start, other.perturbation_seed).unwrap();
         assert!(
-            (moved.final_quad - ep.final_quad).norm() > 1e-6,
+            (moved.final_quad() - ep.final_quad()).norm() > 1e-6,
             "episode {i}"
         );
     }
@@ -255,23 +263,18 @@ fn the_single_gate_mlp_decides_alike_on_the_one_gate_track() {
 mod tuned {
     use super::*;
     use highmpc::experiments::collect::episode_seed;
-    use highmpc::experiments::eval::{run_evaluation, ControllerReport, Evaluation};
     use highmpc::experiments::tuning::{
         track_tuning_starts, tune_heuristic, tuning_perturbation_seed, tuning_starts, TuningResult,
         TuningSettings,
     };
-    use highmpc::experiments::{ExperimentError, Silent};
     use highmpc::task::track::Track;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    /// The closed loop of a whole single-gate episode (the default 150 steps: the gate is
+    /// The configuration of a whole single-gate episode (the default 150 steps: the gate is
     /// crossed at about 1.4 s).
-    fn full() -> (Config, TrackMpc, ClosedLoop) {
-        let cfg = Config::default();
-        let mpc = TrackMpc::single_gate(&cfg.scenario.mpc).unwrap();
-        let setup = ClosedLoop::from_config(&cfg);
-        (cfg, mpc, setup)
+    fn full() -> Config {
+        Config::default()
     }
 
     fn on(jobs: usize) -> rayon::ThreadPool {
@@ -304,9 +307,9 @@ mod tuned {
 
     #[test]
     fn heuristic_tuned_is_not_flown_unresolved() {
-        let (cfg, mpc, setup) = super::setup();
+        let (cfg, _) = super::setup();
         let start = evaluation_starts(&cfg.scenario.start, 1, 1)[0];
-        match fly(&mpc, ControllerSpec::HeuristicTuned, None, &setup, start, 0) {
+        match fly(&cfg, ControllerSpec::HeuristicTuned, None, start, 0) {
             Err(ExperimentError::Setting { field, value, .. }) => {
                 assert_eq!((field, value.as_str()), ("controller", "heuristic:tuned"))
             }
@@ -353,7 +356,7 @@ mod tuned {
 
     #[test]
     fn tuning_is_reproducible_and_independent_of_the_thread_count() {
-        let (mut cfg, _, _) = super::setup();
+        let (mut cfg, _) = super::setup();
         cfg.simulation.steps = 60;
         cfg.perturbation.obs_noise_pos = 0.02;
         cfg.perturbation.wind = 0.5;
@@ -376,7 +379,7 @@ mod tuned {
 
     #[test]
     fn the_chosen_speed_passes_most_often_on_the_tuning_starts() {
-        let (cfg, mpc, setup) = full();
+        let cfg = full();
         let tuning = TuningSettings {
             grid: vec![1.5, 3.0, 5.0],
             starts: 6,
@@ -384,7 +387,7 @@ mod tuned {
         };
         let r = on(2).install(|| tune_heuristic(&cfg, None, &tuning, &|| {}).unwrap());
         // Recounted here, one flight at a time, from the documented starts and draws, through
-        // the single gate's recorded flight (`fly`, the paper's closed loop).
+        // the single gate's flight (`fly_episode`, the paper's closed loop).
         let starts = tuning_starts(&cfg.scenario.start, 3, 6);
         let passes: Vec<usize> = tuning
             .grid
@@ -393,16 +396,9 @@ mod tuned {
                 (0..6)
                     .filter(|&i| {
                         let seed = tuning_perturbation_seed(3, i);
-                        fly(
-                            &mpc,
-                            ControllerSpec::Heuristic(v),
-                            None,
-                            &setup,
-                            starts[i],
-                            seed,
-                        )
-                        .unwrap()
-                        .passed()
+                        fly(&cfg, ControllerSpec::Heuristic(v), None, starts[i], seed)
+                            .unwrap()
+                            .all_passed()
                     })
                     .count()
             })
@@ -428,7 +424,7 @@ mod tuned {
     fn an_absurd_speed_loses_to_a_sensible_one() {
         // At 100 m/s the rule asks to be at the gate now (t_tra ≈ 0.03 s) from metres away;
         // at 0.2 m/s it always asks for the end of the horizon. 4 m/s is the best.
-        let (cfg, _, _) = full();
+        let cfg = full();
         let tuning = TuningSettings {
             grid: vec![0.2, 4.0, 100.0],
             starts: 6,

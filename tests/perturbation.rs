@@ -5,15 +5,13 @@ use highmpc::config::Config;
 use highmpc::experiments::eval::{run_evaluation, ControllerReport, ControllerSpec, Evaluation};
 use highmpc::experiments::progress::Silent;
 use highmpc::solver::SolverSettings;
-use highmpc::task::{
-    run_episode, run_perturbed_episode, FlightController, MpcConfig, Perturbation, SimConfig,
-    StartDistribution,
-};
+use highmpc::task::track::run_track_episode;
+use highmpc::task::{FlightController, MpcConfig, Perturbation, SimConfig, StartDistribution};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// The fixed test flight: standard MPC from one random start for 60 steps, in the world `p`
-/// (`None`: through the unperturbed `run_episode`); the true states.
+/// (`None`: the nominal world with the draws of seed 0); the true states.
 fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
     let controller =
         FlightController::single_gate(&MpcConfig::default(), SolverSettings::default()).unwrap();
@@ -23,11 +21,11 @@ fn fly(p: Option<(&Perturbation, u64)>) -> Vec<[f64; 10]> {
         ..SimConfig::default()
     };
     let policy = &mut highmpc::task::track::StandardPolicy;
-    let ep = match p {
-        Some((p, seed)) => run_perturbed_episode(controller, policy, start, &sim, p, seed),
-        None => run_episode(controller, policy, start, &sim),
-    };
-    ep.steps.iter().map(|s| s.quad.into()).collect()
+    let nominal = Perturbation::default();
+    let (p, seed) = p.unwrap_or((&nominal, 0));
+    let start = (start.0, vec![start.1]);
+    let ep = run_track_episode(controller, policy, start, &sim, p, seed);
+    ep.trajectory.iter().map(|&q| q.into()).collect()
 }
 
 fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
@@ -37,7 +35,7 @@ fn flight(p: &Perturbation, seed: u64) -> Vec<[f64; 10]> {
 #[test]
 fn nominal_values_are_nominal_and_each_perturbation_changes_the_flight() {
     let nominal = flight(&Perturbation::default(), 1);
-    // The unperturbed episode itself.
+    // The nominal world is one whatever its seed.
     assert_eq!(fly(None), nominal);
     // Nominal values written explicitly are nominal, whatever the seed.
     let mut p = Perturbation::default();
@@ -194,31 +192,32 @@ fn the_paper_loop_of_eval_runs_the_estimators_it_is_given() {
     // `highmpc eval` without --track flies the paper's loop (the gate kept after its
     // crossing); its `[estimation]` reaches the controller: in a longer cord's world (that of
     // tests/estimation.rs), the same start misses without gate estimation and passes with it.
-    use highmpc::experiments::eval::{fly, ClosedLoop};
+    use highmpc::experiments::eval::fly_episode;
     use highmpc::task::estimation::EstimationSettings;
-    use highmpc::task::{Case, TrackMpc};
+    use highmpc::task::Case;
     let p = Perturbation {
         gate_length_scale: 1.3,
         obs_noise_gate: 0.01,
         ..Perturbation::default()
     };
-    let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
     let case = Case::fixed_start();
     let flight = |estimation: EstimationSettings| {
-        let setup = ClosedLoop {
+        let cfg = Config {
             perturbation: p,
             estimation,
-            ..ClosedLoop::default()
+            ..Config::default()
         };
         let spec = ControllerSpec::Heuristic(4.0);
-        fly(&mpc, spec, None, &setup, (case.quad, case.gate), 3).unwrap()
+        let evaluation = Evaluation::new(&cfg, vec![spec], 1, 0);
+        let start = (case.quad, vec![case.gate]);
+        fly_episode(&cfg, None, spec, &evaluation, None, start, 3).unwrap()
     };
     let without = flight(EstimationSettings::default());
     let with = flight(EstimationSettings {
         gate: true,
         ..EstimationSettings::default()
     });
-    let (c0, c1) = (without.crossing.unwrap(), with.crossing.unwrap());
+    let (c0, c1) = (without.crossing().unwrap(), with.crossing().unwrap());
     assert!(!c0.passed, "without estimation it misses: {c0:?}");
     assert!(c1.passed, "with gate estimation it passes: {c1:?}");
 }

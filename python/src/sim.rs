@@ -16,11 +16,11 @@ use highmpc::learn::track::track_observation;
 use highmpc::learn::SINGLE_TRACK;
 use highmpc::plot::{flight_frame_rgb, Flight};
 use highmpc::task::track::{
-    CountdownPolicy, StandardPolicy, Track, TrackDecision, TrackLoop as LibLoop, TrackPolicy,
+    run_track_episode, CountdownPolicy, StandardPolicy, Track, TrackDecision, TrackEpisode,
+    TrackLoop as LibLoop, TrackPolicy,
 };
 use highmpc::task::{
-    run_episode, Crossing, EpisodeResult, FlightController, GateState, Mode, SimConfig, State,
-    StepReward,
+    Crossing, FlightController, GateState, Mode, SimConfig, State, StepRecord, StepReward,
 };
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
@@ -708,7 +708,7 @@ impl TrackLoop {
     }
 }
 
-/// `highmpc.fly`: one native closed-loop episode (`run_episode`) from `(quad, gate)` with the
+/// `highmpc.fly`: one native closed-loop episode (`run_track_episode` on the one-gate track) from `(quad, gate)` with the
 /// MLP `policy`, a countdown `t_tra = max(countdown − t, 0)`, or standard MPC
 /// (`mode="standard"`). Returns a dict of arrays (one row per step).
 #[pyfunction]
@@ -748,15 +748,17 @@ pub fn fly<'py>(
             ))
         }
     };
-    let ep: EpisodeResult = py.detach(|| run_episode(controller, hl.as_mut(), (quad, gate), &sim));
-    let n = ep.steps.len();
+    let nominal = highmpc::task::Perturbation::default();
+    let start = (quad, vec![gate]);
+    let ep: TrackEpisode =
+        py.detach(|| run_track_episode(controller, hl.as_mut(), start, &sim, &nominal, 0));
+    let steps: Vec<StepRecord> = ep.step_records().collect();
+    let n = steps.len();
     let h = mpc.config().horizon;
     let d = PyDict::new(py);
-    let col = |f: &dyn Fn(&highmpc::task::StepRecord) -> f64| {
-        ep.steps.iter().map(f).collect::<Vec<f64>>()
-    };
-    let rows = |w: usize, f: &dyn Fn(&highmpc::task::StepRecord) -> Vec<f64>| {
-        to_numpy(py, &[n, w], ep.steps.iter().flat_map(f).collect())
+    let col = |f: &dyn Fn(&StepRecord) -> f64| steps.iter().map(f).collect::<Vec<f64>>();
+    let rows = |w: usize, f: &dyn Fn(&StepRecord) -> Vec<f64>| {
+        to_numpy(py, &[n, w], steps.iter().flat_map(f).collect())
     };
     d.set_item("t", to_numpy(py, &[n], col(&|s| s.t))?)?;
     d.set_item("quad", rows(10, &|s| s.quad.iter().copied().collect())?)?;
@@ -764,9 +766,9 @@ pub fn fly<'py>(
     d.set_item("input", rows(4, &|s| s.input.iter().copied().collect())?)?;
     let t_tra = col(&|s| s.decision.traversal_time().unwrap_or(f64::NAN));
     d.set_item("t_tra", to_numpy(py, &[n], t_tra)?)?;
-    let status: Vec<_> = ep.steps.iter().map(|s| s.status.as_str()).collect();
+    let status: Vec<_> = steps.iter().map(|s| s.status.as_str()).collect();
     d.set_item("status", status)?;
-    let iterations: Vec<_> = ep.steps.iter().map(|s| s.iterations).collect();
+    let iterations: Vec<_> = steps.iter().map(|s| s.iterations).collect();
     d.set_item("iterations", iterations)?;
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     d.set_item("solve_ms", to_numpy(py, &[n], col(&|s| ms(s.solve_time)))?)?;
@@ -775,15 +777,16 @@ pub fn fly<'py>(
         to_numpy(py, &[n], col(&|s| ms(s.policy_time)))?,
     )?;
     if record_plans {
-        let plans = ep.steps.iter().flat_map(|s| flatten(&s.plan)).collect();
+        let plans = steps.iter().flat_map(|s| flatten(&s.plan)).collect();
         d.set_item("plan", to_numpy(py, &[n, h + 1, 10], plans)?)?;
     }
-    let (fq, fg) = start_arrays(py, &ep.final_quad, &ep.final_gate)?;
+    let final_gate = ep.final_gates().first().copied().unwrap_or(gate);
+    let (fq, fg) = start_arrays(py, &ep.final_quad(), &final_gate)?;
     d.set_item("final_quad", fq)?;
     d.set_item("final_gate", fg)?;
     d.set_item("failures", ep.failures)?;
-    d.set_item("passed", ep.passed())?;
-    match &ep.crossing {
+    d.set_item("passed", ep.all_passed())?;
+    match &ep.crossing() {
         Some(c) => d.set_item("crossing", crossing_dict(py, 0, c)?)?,
         None => d.set_item("crossing", py.None())?,
     }

@@ -29,8 +29,7 @@ use crate::task::track::{
     TrackSearchSettings,
 };
 use crate::task::{
-    observation, run_episode, run_perturbed_episode, FlightController, SimConfig,
-    StartDistribution, TeacherPolicy, TeacherSettings,
+    observation, FlightController, SimConfig, StartDistribution, TeacherPolicy, TeacherSettings,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -351,17 +350,14 @@ fn gate_episode(
         steps: settings.episode_len(e),
         ..settings.sim.clone()
     };
-    let result = match &world {
-        None => run_episode(controller, &mut teacher, start, &sim),
-        Some((p, plant_seed)) => {
-            run_perturbed_episode(controller, &mut teacher, start, &sim, p, *plant_seed)
-        }
-    };
+    let (nominal, start) = (Perturbation::default(), (start.0, vec![start.1]));
+    let (p, plant_seed) = world.as_ref().map_or((&nominal, 0), |(p, s)| (p, *s));
+    let result = run_track_episode(controller, &mut teacher, start, &sim, p, plant_seed);
     let pend = mpc.config().pendulum;
     let mut data = Dataset::new(1);
     let (mut label_checks, mut wml_checks) = (Vec::new(), Vec::new());
     let gradient = settings.teacher.method == SearchMethod::Gradient;
-    for (i, s) in result.steps.iter().enumerate() {
+    for (i, s) in result.step_records().enumerate() {
         let o = observation(&pend, &s.quad, &s.gate);
         if o[0] < settings.teacher.past_gate && is_checked(settings, e, i) {
             if let Some(cold) = teacher.cold_label(&s.quad, &s.gate, None) {
@@ -387,10 +383,7 @@ fn gate_episode(
         });
     }
     let stats = teacher.stats();
-    let mut loop_statuses = StatusCounts::default();
-    for s in &result.steps {
-        loop_statuses.add(s.status);
-    }
+    let loop_statuses = result.statuses;
     EpisodeData {
         search_statuses: stats.statuses,
         search_recovered: stats.recovered,
@@ -405,7 +398,7 @@ fn gate_episode(
         search_iterations: stats.iterations,
         label_checks,
         wml_checks,
-        passed: result.passed(),
+        passed: result.all_passed(),
         world: world.map(|(p, _)| p),
     }
 }

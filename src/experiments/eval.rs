@@ -5,13 +5,13 @@ use super::error::{create_dir, write_err, ExperimentError};
 use super::figures::{flight_of, write_flight};
 pub(crate) use super::flight::evaluation_rng;
 pub use super::flight::{
-    check_policy, evaluation_starts, fly, perturbation_seed, track_sim, track_start, track_starts,
-    with_estimators, ClosedLoop, ControllerSpec, DistanceHeuristic, ParseControllerError,
-    EVALUATION_STREAM, HEURISTIC_SPEED,
+    check_policy, evaluation_starts, perturbation_seed, track_sim, track_start, track_starts,
+    with_estimators, ControllerSpec, DistanceHeuristic, ParseControllerError, EVALUATION_STREAM,
+    HEURISTIC_SPEED,
 };
 use super::flight::{distance_rule, fly_policy, task_starts};
 use super::progress::Progress;
-pub use super::report::{markdown_table, summarize, ControllerReport, FlownEpisode, GateReport};
+pub use super::report::{markdown_table, summarize, ControllerReport, GateReport};
 pub use super::stats::Quantiles;
 use super::tuning::{tune_heuristic, TuningResult, TuningSettings};
 use crate::config::Config;
@@ -22,35 +22,9 @@ use crate::task::track::{
     CountdownPolicy, StandardPolicy, Track, TrackEpisode, TrackMpc, TrackPolicy, TrackSearchPolicy,
     TrackSearchSettings,
 };
-use crate::task::{EpisodeResult, GateState, StartDistribution, State, TeacherPolicy};
+use crate::task::{GateState, StartDistribution, State, TeacherPolicy};
 use rayon::prelude::*;
 use std::path::Path;
-
-/// Evaluates one controller over `starts`, episodes in parallel on the current rayon pool.
-pub fn evaluate(
-    mpc: &TrackMpc,
-    spec: ControllerSpec,
-    policy: Option<&MlpPolicy>,
-    setup: &ClosedLoop,
-    starts: &[(State, GateState)],
-    seed: u64,
-    on_episode: &(dyn Fn() + Sync),
-) -> Result<(ControllerReport, Vec<EpisodeResult>), ExperimentError> {
-    let episodes: Vec<EpisodeResult> = starts
-        .par_iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let r = fly(mpc, spec, policy, setup, *s, perturbation_seed(seed, i));
-            on_episode();
-            r
-        })
-        .collect::<Result<_, _>>()?;
-    let cfg = mpc.config();
-    Ok((
-        summarize(spec.name(), cfg, &cfg.goal_position(), &episodes),
-        episodes,
-    ))
-}
 
 /// An evaluation: controllers flown from the same random starts, on the single gate or on a
 /// track ([`run_evaluation`]).
@@ -426,8 +400,8 @@ pub struct RecordedFlight {
     /// The summary as written to `<stem>_summary.json` (controller, start, passed, crossing,
     /// failures, final position, figure names).
     pub summary: serde_json::Value,
-    /// The episode, with the plans of every step.
-    pub episode: EpisodeResult,
+    /// The episode (the one-gate track's), with the plans of every step.
+    pub episode: TrackEpisode,
 }
 
 /// Where a recorded flight starts: the start and the perturbed world's draws.
@@ -482,9 +456,9 @@ impl FlightStart {
     }
 }
 
-/// Flies one episode of `spec` from `from` with the configured MPC and closed loop (plans
-/// recorded), and writes into `out` (created) its animation `<stem>.gif`, its panels
-/// `<stem>_panels.png/.svg` (titled `title`) and `<stem>_summary.json`.
+/// Flies one episode of `spec` on the single gate from `from` as the evaluation does
+/// ([`fly_episode`], plans recorded), and writes into `out` (created) its animation
+/// `<stem>.gif`, its panels `<stem>_panels.png/.svg` (titled `title`) and `<stem>_summary.json`.
 pub fn fly_and_record(
     cfg: &Config,
     spec: ControllerSpec,
@@ -496,30 +470,41 @@ pub fn fly_and_record(
 ) -> Result<RecordedFlight, ExperimentError> {
     spec.validate(cfg.scenario.mpc.max_traversal_time())?;
     let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
-    let mut setup = ClosedLoop::from_config(cfg);
-    setup.sim.record_plans = true;
+    let mut recording = cfg.clone();
+    recording.simulation.record_plans = true;
+    let evaluation = Evaluation::new(cfg, vec![spec], 1, 0);
     let start = from.start;
-    let ep = fly(&mpc, spec, policy, &setup, start, from.perturbation_seed)?;
+    let (seed, task_start) = (from.perturbation_seed, (start.0, vec![start.1]));
+    let ep = fly_episode(
+        &recording,
+        None,
+        spec,
+        &evaluation,
+        policy,
+        task_start,
+        seed,
+    )?;
     create_dir(out)?;
     let flight = flight_of(&mpc, &ep, title);
     write_flight(out, stem, &flight)?;
+    let final_quad = ep.final_quad();
     let summary = serde_json::json!({
         "controller": spec.name(),
         "start": {"quad": start.0.as_slice(), "gate": start.1.as_slice()},
-        "passed": ep.passed(),
-        "crossing": ep.crossing,
+        "passed": ep.all_passed(),
+        "crossing": ep.crossing(),
         "failures": ep.failures,
-        "final_position": [ep.final_quad[0], ep.final_quad[1], ep.final_quad[2]],
+        "final_position": [final_quad[0], final_quad[1], final_quad[2]],
         "gif": format!("{stem}.gif"),
         "panels": format!("{stem}_panels.png"),
-        "perturbation": setup.perturbation,
-        "estimation": setup.estimation,
+        "perturbation": cfg.perturbation,
+        "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
     });
     let text = serde_json::to_string_pretty(&summary)?;
     let path = out.join(format!("{stem}_summary.json"));
     write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;
     Ok(RecordedFlight {
-        passed: ep.passed(),
+        passed: ep.all_passed(),
         summary,
         episode: ep,
     })

@@ -9,9 +9,9 @@ use crate::plot::{
 };
 use crate::plot::{TrackFlight, TrackGates};
 use crate::policy::SearchResult;
+use crate::task::euler_zyx;
 use crate::task::track::TrackMpc;
 use crate::task::track::{Track, TrackEpisode};
-use crate::task::{euler_zyx, EpisodeResult};
 use std::path::Path;
 
 /// Writes `learning_curves` (the curves, and the distribution of `result`'s policy) and
@@ -104,19 +104,20 @@ pub fn search_figures(
     Ok(curves)
 }
 
-/// A closed-loop episode as the plot module's [`Flight`].
-pub fn flight_of(mpc: &TrackMpc, ep: &EpisodeResult, title: &str) -> Flight {
+/// A single-gate episode (the one-gate track's; its gate the first) as the plot module's
+/// [`Flight`].
+pub fn flight_of(mpc: &TrackMpc, ep: &TrackEpisode, title: &str) -> Flight {
     let pend = &mpc.config().pendulum;
     let mut f = Flight {
         title: title.to_string(),
         pivot: pend.pivot,
         gate_width: 2.0 * crate::task::sim::GATE_HALF_WIDTH,
         gate_height: 2.0 * crate::task::sim::GATE_HALF_HEIGHT,
-        crossing_time: ep.crossing.map(|c| c.time),
-        passed: Some(ep.passed()),
+        crossing_time: ep.crossing().map(|c| c.time),
+        passed: Some(ep.all_passed()),
         ..Flight::default()
     };
-    for s in &ep.steps {
+    for s in ep.step_records() {
         let q = [s.quad[3], s.quad[4], s.quad[5], s.quad[6]];
         f.t.push(s.t);
         f.quad_pos.push([s.quad[0], s.quad[1], s.quad[2]]);

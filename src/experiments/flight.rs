@@ -1,21 +1,17 @@
 //! One flight of one controller: the controllers' names ([`ControllerSpec`]), the closed
-//! loop's settings ([`ClosedLoop`], [`track_sim`]), the estimators, the random streams of the
-//! evaluation's starts and draws, and [`fly`]. The evaluation, the tuning of the rule and the
-//! tracks' experiments all fly through here.
+//! loop's settings of a track ([`track_sim`]), the estimators, the random streams of the
+//! evaluation's starts and draws, and [`fly_policy`]. The evaluation, the recorded flights, the
+//! tuning of the rule and the tracks' experiments all fly through here, on the single gate
+//! (the one-gate track under the paper's rules) or on a track.
 
 use super::error::ExperimentError;
 use crate::config::Config;
 use crate::learn::mlp::MlpPolicy;
-use crate::solver::SolverSettings;
 use crate::task::estimation::EstimationSettings;
 use crate::task::track::{
-    run_track_episode, CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision,
-    TrackEpisode, TrackMpc, TrackPolicy,
+    run_track_episode, HeuristicPolicy, Track, TrackDecision, TrackEpisode, TrackMpc, TrackPolicy,
 };
-use crate::task::{
-    run_perturbed_episode, EpisodeResult, FlightController, GateState, Perturbation, SimConfig,
-    StartDistribution, State, TeacherPolicy, TeacherSettings,
-};
+use crate::task::{FlightController, GateState, SimConfig, StartDistribution, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::str::FromStr;
@@ -267,37 +263,6 @@ pub fn check_policy(policy: &MlpPolicy, track: &Track) -> Result<(), ExperimentE
     Ok(())
 }
 
-/// How the closed loop runs: the simulation, the loop's MPC solver, and the teacher (for
-/// `high-search`).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ClosedLoop {
-    /// Simulation settings.
-    pub sim: SimConfig,
-    /// Settings of the loop's MPC solves.
-    pub solver: SolverSettings,
-    /// The teacher's settings (Algorithm 1 online).
-    pub teacher: TeacherSettings,
-    /// How the simulated world differs from the MPC's model (nominal by default).
-    pub perturbation: Perturbation,
-    /// The controller's online estimators (all off by default).
-    pub estimation: EstimationSettings,
-}
-
-impl ClosedLoop {
-    /// The closed loop as configured (`[simulation]`, `[solver]`, `[collect.teacher]`,
-    /// `[perturbation]`, `[estimation]` with the world's delay as the known one when it sets
-    /// none).
-    pub fn from_config(cfg: &Config) -> Self {
-        Self {
-            sim: cfg.simulation.clone(),
-            solver: cfg.solver.clone(),
-            teacher: cfg.teacher_settings(),
-            perturbation: cfg.perturbation,
-            estimation: cfg.estimation.with_known_delay(cfg.perturbation.delay),
-        }
-    }
-}
-
 /// `controller` in a loop of period `step` with the estimators `estimation` switches on; an
 /// invalid setting is an error naming its `estimation.*` field.
 pub fn with_estimators(
@@ -322,46 +287,6 @@ pub fn with_estimators(
 /// the two alone, so every controller meets the same wind and noise.
 pub fn perturbation_seed(seed: u64, i: usize) -> u64 {
     episode_seed(seed ^ 0x0005_EED0_FA1F, i)
-}
-
-/// Flies one controller from one start (`seed`: the perturbation's draws, see
-/// [`perturbation_seed`]).
-pub fn fly(
-    mpc: &TrackMpc,
-    spec: ControllerSpec,
-    policy: Option<&MlpPolicy>,
-    setup: &ClosedLoop,
-    start: (State, GateState),
-    seed: u64,
-) -> Result<EpisodeResult, ExperimentError> {
-    let (teacher, sim) = (&setup.teacher, &setup.sim);
-    let controller = FlightController::single_gate(mpc.config(), setup.solver.clone())?;
-    let controller = with_estimators(controller, sim.step, &setup.estimation)?;
-    let p = &setup.perturbation;
-    let run = |hl: &mut dyn TrackPolicy| run_perturbed_episode(controller, hl, start, sim, p, seed);
-    Ok(match spec {
-        ControllerSpec::HighMlp => {
-            let p = policy.ok_or_else(|| ExperimentError::PolicyRequired {
-                controller: spec.name(),
-            })?;
-            run(&mut p.clone())
-        }
-        ControllerSpec::HighSearch => run(&mut TeacherPolicy::new(mpc, teacher.clone())),
-        ControllerSpec::Standard => run(&mut StandardPolicy),
-        ControllerSpec::Countdown(t) => run(&mut CountdownPolicy { times: vec![t] }),
-        ControllerSpec::HeuristicTuned => {
-            return Err(ExperimentError::setting(
-                "controller",
-                spec.name(),
-                "a controller to fly: heuristic:tuned is tuned first (run_evaluation resolves it \
-                 to heuristic:V)",
-            ))
-        }
-        ControllerSpec::Heuristic(speed) => run(&mut DistanceHeuristic {
-            speed,
-            t_max: mpc.config().max_traversal_time(),
-        }),
-    })
 }
 
 /// The single gate's distance/speed heuristic: the track rule's `t_tra = |p − p_gate| / V`

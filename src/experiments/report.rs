@@ -5,11 +5,10 @@
 use super::stats::{wilson_interval, Quantiles, Z95};
 use super::tuning::TuningResult;
 use crate::solver::StatusCounts;
-use crate::task::mpc::{components_at_bounds, Input, MpcConfig, State};
-use crate::task::sim::{EpisodeResult, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
-use crate::task::track::sim::{GateCrossing, TrackEpisode};
+use crate::task::mpc::{components_at_bounds, MpcConfig};
+use crate::task::sim::{GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
+use crate::task::track::sim::TrackEpisode;
 use std::collections::BTreeMap;
-use std::time::Duration;
 
 /// One gate's statistics over a controller's episodes.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -82,92 +81,20 @@ pub struct ControllerReport {
     pub tuning: Option<TuningResult>,
 }
 
-/// What a report reads of one flown episode: the single gate's ([`EpisodeResult`], its steps
-/// recorded) or a track's ([`TrackEpisode`]).
-pub trait FlownEpisode {
-    /// Each gate's crossing, in track order (`None`: its plane was never reached).
-    fn crossings(&self) -> &[GateCrossing];
-    /// The quadrotor's final state.
-    fn final_quad(&self) -> State;
-    /// Each step's applied input, solve time and decision time, in step order.
-    fn steps(&self) -> impl Iterator<Item = (&Input, Duration, Duration)>;
-    /// How the steps' solves ended.
-    fn statuses(&self) -> StatusCounts;
-    /// Steps whose solve failed.
-    fn failures(&self) -> usize;
-    /// Steps a cold restart recovered.
-    fn recovered(&self) -> usize;
-
-    /// Whether every gate was passed through its opening.
-    fn all_passed(&self) -> bool {
-        self.crossings().iter().all(|c| c.is_some_and(|c| c.passed))
-    }
-}
-
-impl FlownEpisode for EpisodeResult {
-    fn crossings(&self) -> &[GateCrossing] {
-        std::slice::from_ref(&self.crossing)
-    }
-    fn final_quad(&self) -> State {
-        self.final_quad
-    }
-    fn steps(&self) -> impl Iterator<Item = (&Input, Duration, Duration)> {
-        self.steps
-            .iter()
-            .map(|s| (&s.input, s.solve_time, s.policy_time))
-    }
-    fn statuses(&self) -> StatusCounts {
-        self.steps.iter().fold(StatusCounts::default(), |mut c, s| {
-            c.add(s.status);
-            c
-        })
-    }
-    fn failures(&self) -> usize {
-        self.failures
-    }
-    fn recovered(&self) -> usize {
-        self.recovered
-    }
-}
-
-impl FlownEpisode for TrackEpisode {
-    fn crossings(&self) -> &[GateCrossing] {
-        &self.crossings
-    }
-    fn final_quad(&self) -> State {
-        self.trajectory.last().copied().unwrap_or_else(State::zeros)
-    }
-    fn steps(&self) -> impl Iterator<Item = (&Input, Duration, Duration)> {
-        (self.inputs.iter())
-            .zip(&self.solve_times)
-            .zip(&self.policy_times)
-            .map(|((u, s), p)| (u, *s, *p))
-    }
-    fn statuses(&self) -> StatusCounts {
-        self.statuses
-    }
-    fn failures(&self) -> usize {
-        self.failures
-    }
-    fn recovered(&self) -> usize {
-        self.recovered
-    }
-}
-
 /// The statistics of a controller named `name` over its `episodes` (every one of the same
 /// track), the inputs' bounds those of `mpc`, the distances to `goal`.
-pub fn summarize<E: FlownEpisode>(
+pub fn summarize(
     name: String,
     mpc: &MpcConfig,
     goal: &[f64; 3],
-    episodes: &[E],
+    episodes: &[TrackEpisode],
 ) -> ControllerReport {
     let n = episodes.len();
     let rate = |k: usize| k as f64 / n.max(1) as f64;
-    let gates = episodes.first().map_or(0, |e| e.crossings().len());
+    let gates = episodes.first().map_or(0, |e| e.crossings.len());
     let gate_reports = (0..gates)
         .map(|g| {
-            let crossings = episodes.iter().map(|e| e.crossings()[g]);
+            let crossings = episodes.iter().map(|e| e.crossings[g]);
             let passes = crossings.clone().filter(|c| c.is_some_and(|c| c.passed));
             let passes = passes.count();
             let mut miss: Vec<f64> = crossings.clone().flatten().map(|c| c.miss).collect();
@@ -189,7 +116,7 @@ pub fn summarize<E: FlownEpisode>(
     let mut statuses = StatusCounts::default();
     let mut failed_episodes = Vec::new();
     for (i, ep) in episodes.iter().enumerate() {
-        let crossings = ep.crossings();
+        let crossings = &ep.crossings;
         miss.extend(crossings.iter().flatten().map(|c| c.miss));
         if ep.all_passed() {
             passes += 1;
@@ -215,8 +142,11 @@ pub fn summarize<E: FlownEpisode>(
         let d =
             ((q[0] - goal[0]).powi(2) + (q[1] - goal[1]).powi(2) + (q[2] - goal[2]).powi(2)).sqrt();
         goal_m.push(d);
-        statuses.merge(&ep.statuses());
-        for (u, solve_time, policy_time) in ep.steps() {
+        statuses.merge(&ep.statuses);
+        let steps = (ep.inputs.iter())
+            .zip(&ep.solve_times)
+            .zip(&ep.policy_times);
+        for ((u, solve_time), policy_time) in steps {
             let (ms, pm) = (
                 solve_time.as_secs_f64() * 1e3,
                 policy_time.as_secs_f64() * 1e3,
@@ -245,8 +175,8 @@ pub fn summarize<E: FlownEpisode>(
         crossing_time_s: Quantiles::of(&mut crossing),
         final_goal_distance_m: Quantiles::of(&mut goal_m),
         at_bounds_fraction: at_bound as f64 / inputs.max(1) as f64,
-        failures: episodes.iter().map(|e| e.failures()).sum(),
-        recovered_by_cold_restart: episodes.iter().map(|e| e.recovered()).sum(),
+        failures: episodes.iter().map(|e| e.failures).sum(),
+        recovered_by_cold_restart: episodes.iter().map(|e| e.recovered).sum(),
         solve_ms: Quantiles::of(&mut solve),
         step_ms: Quantiles::of(&mut step),
         policy_ms: Quantiles::of(&mut policy),
@@ -310,7 +240,10 @@ pub fn markdown_table(reports: &[ControllerReport]) -> String {
 mod tests {
     use super::*;
     use crate::solver::SolveStatus;
+    use crate::task::mpc::{Input, State};
     use crate::task::sim::Crossing;
+    use crate::task::track::sim::GateCrossing;
+    use std::time::Duration;
 
     fn crossing(time: f64, across: f64, along: f64) -> GateCrossing {
         let passed = across.abs() <= GATE_HALF_WIDTH && along.abs() <= GATE_HALF_HEIGHT;
@@ -342,6 +275,10 @@ mod tests {
             policy_times: vec![Duration::ZERO, Duration::from_millis(1)],
             recovered: 0,
             iterations: 10,
+            period: 0.02,
+            step_statuses: vec![SolveStatus::Converged, SolveStatus::MaxIterations],
+            step_iterations: vec![4, 6],
+            plans: Vec::new(),
         }
     }
 

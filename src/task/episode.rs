@@ -1,13 +1,11 @@
-//! The paper's single gate flown as the one-gate track: an episode of the closed loop
-//! ([`run_episode`], [`run_perturbed_episode`]: a [`TrackLoop`] on the controller's one-gate
-//! track), the gate's crossing test and frame, and the one-gate decision of a track decision.
+//! The paper's single gate as the one-gate track: the gate's crossing test and frame. Its
+//! episodes are the track's ([`run_track_episode`](super::track::run_track_episode) with
+//! [`FlightController::single_gate`](super::FlightController::single_gate) and one gate state).
 
-use super::controller::FlightController;
 use super::mpc::{GateState, State};
-use super::perturbation::Perturbation;
-use super::sim::{Crossing, EpisodeResult, SimConfig, StepRecord};
+use super::sim::Crossing;
 use super::track::sim::gate_crossing;
-use super::track::{TrackLoop, TrackMpc, TrackPolicy};
+use super::track::TrackMpc;
 
 /// The quadrotor's offset from the first gate of `mpc`'s track in the gate frame: `(across,
 /// along)`.
@@ -25,61 +23,4 @@ pub fn detect_crossing(
     after: (&State, &GateState),
 ) -> Option<Crossing> {
     gate_crossing(&mpc.track().gates[0], t0, step, before, after)
-}
-
-/// Runs one closed-loop episode of `cfg.steps` steps from `start`: at every step `policy`
-/// decides and `controller` (reset first; [`FlightController::single_gate`] for the paper's
-/// task) solves the MPC warm and commands the input the plant applies for one step.
-pub fn run_episode(
-    controller: FlightController,
-    policy: &mut dyn TrackPolicy,
-    start: (State, GateState),
-    cfg: &SimConfig,
-) -> EpisodeResult {
-    run_perturbed_episode(controller, policy, start, cfg, &Perturbation::default(), 0)
-}
-
-/// [`run_episode`] in a world perturbed by `perturbation` (its random draws seeded by `seed`):
-/// the policy and the MPC see the measured state; the records hold the true one. The loop is
-/// the track's ([`TrackLoop`]) on the controller's one-gate track.
-pub fn run_perturbed_episode(
-    controller: FlightController,
-    policy: &mut dyn TrackPolicy,
-    start: (State, GateState),
-    cfg: &SimConfig,
-    perturbation: &Perturbation,
-    seed: u64,
-) -> EpisodeResult {
-    let mut lp = TrackLoop::new(controller, (start.0, vec![start.1]), cfg.clone())
-        .perturbed(perturbation, seed);
-    let mut steps = Vec::with_capacity(cfg.steps);
-    for _ in 0..cfg.steps {
-        let (t, quad, gate) = (lp.time(), lp.quad(), lp.gates()[0]);
-        let command = lp.step_with(policy);
-        let plan = if cfg.record_plans {
-            lp.controller().solver().states().to_vec()
-        } else {
-            Vec::new()
-        };
-        steps.push(StepRecord {
-            t,
-            quad,
-            gate,
-            input: command.input,
-            decision: command.decision,
-            status: command.status,
-            iterations: command.iterations,
-            policy_time: command.policy_time,
-            solve_time: command.solve_time,
-            plan,
-        });
-    }
-    EpisodeResult {
-        steps,
-        final_quad: lp.quad(),
-        final_gate: lp.gates()[0],
-        crossing: lp.crossings()[0],
-        failures: lp.control_stats().failures,
-        recovered: lp.control_stats().recovered,
-    }
 }

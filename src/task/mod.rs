@@ -16,7 +16,7 @@ pub use track::{sensitivity, smooth_reward};
 
 pub use case::{Case, CaseError};
 pub use controller::{Command, ControlError, FlightController};
-pub use episode::{detect_crossing, gate_frame_offset, run_episode, run_perturbed_episode};
+pub use episode::{detect_crossing, gate_frame_offset};
 pub use mpc::{
     upright_hover_guess, GateState, Input, Mode, MpcConfig, MpcError, State, WeightTime,
 };
@@ -24,9 +24,7 @@ pub use observation::{euler_zyx, observation, OBS_DIM};
 pub use perturbation::{Perturbation, PerturbationRange, PerturbedPlant, Randomization};
 pub use reward::{DecisionKind, RewardKind};
 pub use sensitivity::{MpcParameter, MpcSensitivityError, SensitivityName};
-pub use sim::{
-    random_start, Crossing, EpisodeResult, SimConfig, StartDistribution, StepRecord, StepReward,
-};
+pub use sim::{random_start, Crossing, SimConfig, StartDistribution, StepRecord, StepReward};
 pub use smooth_reward::{smooth_reward, MpcGradientOracle};
 pub use teacher::{TeacherPolicy, TeacherSettings, TeacherStats};
 pub use track::mpc::{traversal_metrics, TraversalMetrics};

@@ -2,10 +2,13 @@
 //! from its previous plan shifted by the elapsed time), pass detection at the gate plane.
 //!
 //! There is one loop: the track's [`TrackLoop`](super::track::sim::TrackLoop) (a plant and a
-//! [`FlightController`](super::FlightController)). The paper's single gate is its one-gate
-//! track under the paper's rules
-//! ([`FlightController::single_gate`](super::FlightController::single_gate)); this module holds the single gate's policies, records
-//! and starts, and [`run_episode`](super::run_episode), which flies them through that loop.
+//! [`FlightController`](super::FlightController)), and one episode:
+//! [`run_track_episode`](super::track::run_track_episode) and its
+//! [`TrackEpisode`](super::track::TrackEpisode). The paper's single gate is its one-gate track
+//! under the paper's rules
+//! ([`FlightController::single_gate`](super::FlightController::single_gate)); this module holds
+//! the closed loop's settings, the crossing and the per-step view of an episode
+//! ([`StepRecord`]), and the single gate's starts.
 
 use super::mpc::{GateState, Input, State};
 use super::track::TrackDecision;
@@ -121,7 +124,8 @@ impl StepReward {
     }
 }
 
-/// One simulated step.
+/// One simulated step, as the single gate sees it
+/// ([`TrackEpisode::step_records`](super::track::TrackEpisode::step_records)).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepRecord {
     /// Time at the start of the step \[s\].
@@ -144,30 +148,6 @@ pub struct StepRecord {
     pub solve_time: Duration,
     /// Planned states, when [`SimConfig::record_plans`] is set.
     pub plan: Vec<State>,
-}
-
-/// A closed-loop episode.
-#[derive(Clone, Debug, PartialEq)]
-pub struct EpisodeResult {
-    /// Every step.
-    pub steps: Vec<StepRecord>,
-    /// Final quadrotor state.
-    pub final_quad: State,
-    /// Final gate state.
-    pub final_gate: GateState,
-    /// The first crossing of the gate plane, if any.
-    pub crossing: Option<Crossing>,
-    /// Steps whose solve did not succeed (a fallback input was applied).
-    pub failures: usize,
-    /// Steps whose warm solve failed and a cold restart recovered (not counted in `failures`).
-    pub recovered: usize,
-}
-
-impl EpisodeResult {
-    /// Whether the quadrotor passed through the gate opening.
-    pub fn passed(&self) -> bool {
-        self.crossing.is_some_and(|c| c.passed)
-    }
 }
 
 /// Gate opening half-width across the cord \[m\].

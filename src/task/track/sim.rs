@@ -16,7 +16,7 @@ use crate::task::controller::{Command, ControlError, FlightController};
 use crate::task::mpc::{GateState, Input, Mode, State};
 use crate::task::perturbation::{Perturbation, PerturbedPlant};
 use crate::task::reward::RewardKind;
-use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
+use crate::task::sim::{Crossing, SimConfig, StepRecord, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use std::time::Duration;
 
 /// What a track policy decides at one step.
@@ -680,6 +680,15 @@ pub struct TrackEpisode {
     pub recovered: usize,
     /// Newton iterations over the steps.
     pub iterations: usize,
+    /// The control period \[s\]: step `k` starts at `k · period`.
+    pub period: f64,
+    /// How each step's solve ended (after its retries), in step order.
+    pub step_statuses: Vec<SolveStatus>,
+    /// Each step's Newton iterations, in step order.
+    pub step_iterations: Vec<usize>,
+    /// Each step's planned states, in step order, when [`SimConfig::record_plans`] is set
+    /// (empty otherwise).
+    pub plans: Vec<Vec<State>>,
 }
 
 impl TrackEpisode {
@@ -695,6 +704,52 @@ impl TrackEpisode {
         self.crossings.iter().all(|c| c.is_some_and(|c| c.passed))
     }
 
+    /// The quadrotor's final state.
+    pub fn final_quad(&self) -> State {
+        self.trajectory.last().copied().unwrap_or_else(State::zeros)
+    }
+
+    /// Every gate's final state.
+    pub fn final_gates(&self) -> &[GateState] {
+        self.gate_trajectory.last().map_or(&[], Vec::as_slice)
+    }
+
+    /// The first gate's crossing (the single gate's), if its plane was crossed.
+    pub fn crossing(&self) -> Option<Crossing> {
+        self.crossings.first().copied().flatten()
+    }
+
+    /// The steps as the single gate records them ([`StepRecord`]: the first gate's state; the
+    /// decision standard MPC when it holds no traversal time; the plan when recorded).
+    pub fn step_records(&self) -> impl Iterator<Item = StepRecord> + '_ {
+        let n = [
+            self.trajectory.len(),
+            self.gate_trajectory.len(),
+            self.decisions.len(),
+            self.step_statuses.len(),
+            self.step_iterations.len(),
+            self.policy_times.len(),
+            self.solve_times.len(),
+        ]
+        .into_iter()
+        .fold(self.inputs.len(), usize::min);
+        (0..n).map(|k| StepRecord {
+            t: k as f64 * self.period,
+            quad: self.trajectory[k],
+            gate: (self.gate_trajectory[k].first().copied()).unwrap_or_else(GateState::zeros),
+            input: self.inputs[k],
+            decision: match self.decisions[k].as_slice() {
+                [] => TrackDecision::Standard,
+                times => TrackDecision::high(times),
+            },
+            status: self.step_statuses[k],
+            iterations: self.step_iterations[k],
+            policy_time: self.policy_times[k],
+            solve_time: self.solve_times[k],
+            plan: self.plans.get(k).cloned().unwrap_or_default(),
+        })
+    }
+
     /// The final distance to `goal` \[m\].
     pub fn goal_distance(&self, goal: &[f64; 3]) -> f64 {
         let last = self.trajectory.last().copied().unwrap_or_else(State::zeros);
@@ -706,7 +761,10 @@ impl TrackEpisode {
 }
 
 /// Flies `sim.steps` control steps of the track from `start` with `policy` and `controller`
-/// (reset first) in the world `perturbation` changes (its draws seeded by `seed`).
+/// (reset first) in the world `perturbation` changes (its draws seeded by `seed`; a nominal
+/// perturbation is the nominal world whatever the seed): the policy and the MPC see the
+/// measured state, the episode holds the true one. The paper's single gate is the one-gate
+/// case ([`FlightController::single_gate`], one gate state in `start`).
 pub fn run_track_episode(
     controller: FlightController,
     policy: &mut dyn TrackPolicy,
@@ -723,11 +781,19 @@ pub fn run_track_episode(
     let mut times = Vec::with_capacity(sim.steps);
     let mut policy_times = Vec::with_capacity(sim.steps);
     let mut statuses = StatusCounts::default();
+    let mut step_statuses = Vec::with_capacity(sim.steps);
+    let mut step_iterations = Vec::with_capacity(sim.steps);
+    let mut plans = Vec::new();
     for _ in 0..sim.steps {
         trajectory.push(lp.quad());
         gate_trajectory.push(lp.gates().to_vec());
         let command = lp.step_with(policy);
+        if sim.record_plans {
+            plans.push(lp.controller().solver().states().to_vec());
+        }
         statuses.add(command.status);
+        step_statuses.push(command.status);
+        step_iterations.push(command.iterations);
         decisions.push(command.decision.traversal_times().to_vec());
         inputs.push(command.input);
         times.push(command.solve_time);
@@ -747,13 +813,16 @@ pub fn run_track_episode(
         policy_times,
         recovered: lp.control_stats().recovered,
         iterations: lp.control_stats().iterations,
+        period: sim.step,
+        step_statuses,
+        step_iterations,
+        plans,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::episode::run_episode;
     use crate::task::mpc::MpcConfig;
     use crate::task::sim::StartDistribution;
     use crate::task::track::Track;
@@ -785,11 +854,13 @@ mod tests {
         };
         let quad = State::from([-1.5, 0.3, 1.8, 1.0, 0.0, 0.0, 0.0, 0.2, 0.0, -0.1]);
         let gate = GateState::new(1.1, -0.2);
-        let a = run_episode(
+        let a = run_track_episode(
             FlightController::single_gate(&config, SolverSettings::default()).unwrap(),
             &mut CountdownPolicy { times: vec![0.8] },
-            (quad, gate),
+            (quad, vec![gate]),
             &sim,
+            &Perturbation::default(),
+            0,
         );
         let controller = FlightController::new(
             TrackMpc::new(&config, &track).unwrap(),
@@ -804,18 +875,18 @@ mod tests {
             &Perturbation::default(),
             0,
         );
-        let crossed = a.crossing.expect("the test start crosses the gate plane");
+        let crossed = a.crossing().expect("the test start crosses the gate plane");
         assert_eq!(Some(crossed), b.crossings[0]);
         // The step that crosses the plane; the next one knows the gate is behind.
         let k_cross = (crossed.time / sim.step).floor() as usize;
-        for (k, s) in a.steps.iter().enumerate().take(k_cross + 1) {
-            assert_eq!(s.quad, b.trajectory[k], "step {k}");
-            assert_eq!(s.input, b.inputs[k], "step {k}");
+        for k in 0..=k_cross {
+            assert_eq!(a.trajectory[k], b.trajectory[k], "step {k}");
+            assert_eq!(a.inputs[k], b.inputs[k], "step {k}");
         }
-        let after = a.steps[k_cross + 1..]
+        let after = a.inputs[k_cross + 1..]
             .iter()
             .zip(&b.inputs[k_cross + 1..])
-            .filter(|(s, u)| s.input != **u)
+            .filter(|(a, b)| a != b)
             .count();
         assert!(
             after > 0,
