@@ -371,7 +371,7 @@ def test_policy_errors(tmp_path):
 
 
 def test_closed_loop_steps_are_the_native_loop():
-    # The Python-stepped loop with a countdown t_tra = max(1.2 - t, 0) is the native run_episode.
+    # The Python-stepped loop with a countdown t_tra = max(1.2 - t, 0) is the native episode.
     native = highmpc.fly(QUAD, GATE, countdown=1.2, record_plans=True)
     loop = highmpc.ClosedLoop()
     loop.reset(QUAD, GATE)
