@@ -10,11 +10,8 @@
 //! the closed loop's settings, the crossing and the per-step view of an episode
 //! ([`StepRecord`]), and the single gate's starts.
 
-use super::mpc::{GateState, Input, State};
-use super::track::TrackDecision;
-use crate::solver::SolveStatus;
+use super::mpc::{GateState, State};
 use rand::Rng;
-use std::time::Duration;
 
 crate::schema! {
 /// Closed-loop settings (docs/problem.md §4 defaults; the configuration file's `[simulation]`
@@ -122,32 +119,6 @@ impl StepReward {
             None => 0.0,
         }
     }
-}
-
-/// One simulated step, as the single gate sees it
-/// ([`TrackEpisode::step_records`](super::track::TrackEpisode::step_records)).
-#[derive(Clone, Debug, PartialEq)]
-pub struct StepRecord {
-    /// Time at the start of the step \[s\].
-    pub t: f64,
-    /// Quadrotor state at the start of the step.
-    pub quad: State,
-    /// Gate state at the start of the step.
-    pub gate: GateState,
-    /// Input applied over the step.
-    pub input: Input,
-    /// The decision used.
-    pub decision: TrackDecision,
-    /// Solver status.
-    pub status: SolveStatus,
-    /// Newton iterations.
-    pub iterations: usize,
-    /// Time of the policy's decision.
-    pub policy_time: Duration,
-    /// Time of the MPC solve.
-    pub solve_time: Duration,
-    /// Planned states, when [`SimConfig::record_plans`] is set.
-    pub plan: Vec<State>,
 }
 
 /// Gate opening half-width across the cord \[m\].

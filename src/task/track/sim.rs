@@ -16,7 +16,7 @@ use crate::task::controller::{Command, ControlError, FlightController};
 use crate::task::mpc::{GateState, Input, Mode, State};
 use crate::task::perturbation::{Perturbation, PerturbedPlant};
 use crate::task::reward::RewardKind;
-use crate::task::sim::{Crossing, SimConfig, StepRecord, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
+use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use std::time::Duration;
 
 /// What a track policy decides at one step.
@@ -653,6 +653,31 @@ impl TrackLoop {
         self.step_index += 1;
         command
     }
+}
+
+/// One simulated step, as the single gate sees it ([`TrackEpisode::step_records`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Time at the start of the step \[s\].
+    pub t: f64,
+    /// Quadrotor state at the start of the step.
+    pub quad: State,
+    /// Gate state at the start of the step.
+    pub gate: GateState,
+    /// Input applied over the step.
+    pub input: Input,
+    /// The decision used.
+    pub decision: TrackDecision,
+    /// Solver status.
+    pub status: SolveStatus,
+    /// Newton iterations.
+    pub iterations: usize,
+    /// Time of the policy's decision.
+    pub policy_time: Duration,
+    /// Time of the MPC solve.
+    pub solve_time: Duration,
+    /// Planned states, when [`SimConfig::record_plans`] is set.
+    pub plan: Vec<State>,
 }
 
 /// A flown track.
