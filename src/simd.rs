@@ -2,9 +2,11 @@
 //! solver's Riccati sweep, both beneath this module's users).
 //!
 //! The portable build targets x86-64's baseline (SSE2: two `f64` lanes). The Riccati sweep, the
-//! solver's stage loops and the quadrotor's closed form (`QuadrotorRk4::linearize_second_order`,
-//! and `step_x4`, four steps in the lanes of `F64x4`) are compiled a second time with AVX2 and
-//! FMA enabled (four lanes) and chosen at run time when the processor has them. The arithmetic is the same operation for operation: the compiler
+//! solver's stage loops (`wide`), the quadrotor's closed form
+//! (`QuadrotorRk4::linearize_second_order`, and `step_x4`, four steps in the lanes of `F64x4`)
+//! and the generic RK4's derivative sweeps are compiled a second time with AVX2 and FMA enabled
+//! (four lanes) and chosen at run time when the processor has them. The arithmetic is the same
+//! operation for operation: the compiler
 //! neither reassociates floating-point sums nor contracts a product and a sum into a fused
 //! multiply-add on its own, so both versions give the same bits.
 

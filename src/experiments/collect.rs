@@ -9,8 +9,8 @@
 //!
 //! The task is the single gate ([`CollectTask::SingleGate`]: [`TeacherPolicy`] with
 //! `[collect.teacher]` at every step) or a track of gates ([`CollectTask::Track`]: the track's
-//! [`TrackSearchPolicy`], multi-start then warm); both are flown through one interface,
-//! [`Episodes`], so one pipeline collects either.
+//! [`TrackSearchPolicy`], multi-start then warm); [`collect_episode`] flies either on the
+//! shared closed loop, so one pipeline collects both.
 //!
 //! This module holds the settings and the episodes; [`super::collection`] runs a whole
 //! (resumable) collection and writes its manifest.

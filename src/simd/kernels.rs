@@ -1,5 +1,7 @@
-//! Fixed-size dense kernels of the Riccati sweep and the model's closed form on column-major arrays (`[[f64; R]; C]`, the
-//! storage of nalgebra's `SMatrix<f64, R, C>`: `m[j][i]` is row `i` of column `j`).
+//! Fixed-size dense kernels on column-major arrays (`[[f64; R]; C]`, the storage of nalgebra's
+//! `SMatrix<f64, R, C>`: `m[j][i]` is row `i` of column `j`): the Riccati sweep's products, and
+//! through [`mat_mul`] and its kin those of the models' derivatives (the closed form's small
+//! blocks and the generic RK4's tangent and adjoint sweeps).
 //!
 //! Every product sums in nalgebra's order (column `j` of `A B` is `A[:,0] B[0,j] + A[:,1]
 //! B[1,j] + …`, the first term a plain product, then one addition per term in ascending `k`),

@@ -7,8 +7,8 @@
 //! [`TrackEpisode`](super::track::TrackEpisode). The paper's single gate is its one-gate track
 //! under the paper's rules
 //! ([`FlightController::single_gate`](super::FlightController::single_gate)); this module holds
-//! the closed loop's settings, the crossing and the per-step view of an episode
-//! ([`StepRecord`]), and the single gate's starts.
+//! the closed loop's settings, the crossing and the single gate's starts (the per-step view of an
+//! episode, [`StepRecord`](super::StepRecord), lives beside the episode).
 
 use super::mpc::{GateState, State};
 use rand::Rng;
