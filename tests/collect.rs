@@ -17,6 +17,14 @@ fn dir(name: &str) -> PathBuf {
     d
 }
 
+/// A fresh folder of test `name` holding `cfg.toml` with `text`: (the folder, the file).
+fn dir_with_config(name: &str, text: &str) -> (PathBuf, PathBuf) {
+    let base = dir(name);
+    let cfg = base.join("cfg.toml");
+    std::fs::write(&cfg, text).unwrap();
+    (base, cfg)
+}
+
 fn collect(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     collect_samples(cfg, out, "40", extra)
 }
@@ -65,9 +73,7 @@ fn sorted(d: Dataset) -> Vec<Row> {
 
 #[test]
 fn collection_is_deterministic_sharded_and_resumable() {
-    let base = dir("base");
-    let cfg = base.join("cfg.toml");
-    std::fs::write(&cfg, CONFIG).unwrap();
+    let (base, cfg) = dir_with_config("base", CONFIG);
 
     // Single machine, two threads: 40 samples = 5 episodes of 8 steps, chunks of 2 episodes.
     let single = base.join("single");
@@ -149,11 +155,9 @@ fn collection_is_deterministic_sharded_and_resumable() {
 
 #[test]
 fn gradient_teacher_collects_deterministically_and_is_compared_with_algorithm_1() {
-    let base = dir("gradient");
-    let cfg = base.join("cfg.toml");
     // One searched step in three checked, on short episodes; Algorithm 1 at its defaults.
     let text = "[simulation]\nsteps = 6\n\n[collect]\nepisodes_per_chunk = 2\ncheck_every = 3\n";
-    std::fs::write(&cfg, text).unwrap();
+    let (base, cfg) = dir_with_config("gradient", text);
     let (a, b) = (base.join("a"), base.join("b"));
     for (out, jobs) in [(&a, "1"), (&b, "2")] {
         let o = collect(&cfg, out, &["--teacher", "gradient", "--jobs", jobs]);
@@ -207,9 +211,7 @@ fn gradient_labels_near_the_gate_stay_on_the_search_not_on_the_passing_node() {
     // A warm gradient search that starts on the bound t_tra = 0 with its gradient pointing out
     // stops after one evaluation; its label is that bound. It used to be taken for a flat
     // reward and replaced by the passing-node label (0.04–0.16 s: a jump at every gate).
-    let base = dir("gradient-near-gate");
-    let cfg = base.join("cfg.toml");
-    std::fs::write(&cfg, "[collect]\ncheck_every = 0\n").unwrap();
+    let (base, cfg) = dir_with_config("gradient-near-gate", "[collect]\ncheck_every = 0\n");
     let out = base.join("data");
     let o = Command::new(env!("CARGO_BIN_EXE_highmpc"))
         .arg("--config")
@@ -263,11 +265,6 @@ mod randomize {
     /// `collect --samples 56 --seed 7` (7 episodes of 8 steps) into `out`, `extra` appended.
     fn collect(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         super::collect_samples(cfg, out, "56", extra)
-    }
-
-    /// A fresh folder of this module's test `name`.
-    fn dir(name: &str) -> PathBuf {
-        super::dir(&format!("randomize-{name}"))
     }
 
     fn randomize_args(ranges: &[&str]) -> Vec<String> {
@@ -328,9 +325,7 @@ mod randomize {
 
     #[test]
     fn drawn_worlds_are_in_range_deterministic_and_independent_of_jobs_and_shards() {
-        let base = dir("worlds");
-        let cfg = base.join("cfg.toml");
-        std::fs::write(&cfg, CONFIG).unwrap();
+        let (base, cfg) = super::dir_with_config("randomize-worlds", CONFIG);
         let args = randomize_args(&RANGES);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
 
@@ -414,11 +409,9 @@ mod randomize {
 
     #[test]
     fn the_configurations_randomize_draws_the_same_worlds_and_the_option_replaces_it() {
-        let base = dir("config");
-        let cfg = base.join("cfg.toml");
         let list = RANGES.map(|r| format!("\"{r}\"")).join(", ");
         let text = CONFIG.replace("[collect]\n", &format!("[collect]\nrandomize = [{list}]\n"));
-        std::fs::write(&cfg, &text).unwrap();
+        let (base, cfg) = super::dir_with_config("randomize-config", &text);
         // Two episodes of 8 steps, in the worlds the option's ranges draw.
         let from_config = base.join("from-config");
         let o = super::collect_samples(&cfg, &from_config, "16", &[]);
@@ -470,9 +463,7 @@ mod randomize {
 
     #[test]
     fn without_randomize_the_chunks_are_the_nominal_ones_and_other_ranges_are_refused() {
-        let base = dir("nominal");
-        let cfg = base.join("cfg.toml");
-        std::fs::write(&cfg, CONFIG).unwrap();
+        let (base, cfg) = super::dir_with_config("randomize-nominal", CONFIG);
         let plain = base.join("plain");
         assert!(collect(&cfg, &plain, &[]).status.success());
         // Ranges that can only draw the nominal world: the randomisation's machinery (its own
@@ -522,9 +513,7 @@ mod randomize {
 
     #[test]
     fn bad_ranges_are_errors_naming_the_key_the_range_and_what_is_expected() {
-        let base = dir("bad");
-        let cfg = base.join("cfg.toml");
-        std::fs::write(&cfg, CONFIG).unwrap();
+        let (base, cfg) = super::dir_with_config("randomize-bad", CONFIG);
         for (range, says) in [
             ("gust=0:1", "gust"),
             ("gust=0:1", "thrust_scale, drag, delay"),
