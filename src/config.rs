@@ -667,7 +667,7 @@ mod tests {
             "",
             &mut all,
         );
-        assert_eq!(all.len(), 133);
+        assert_eq!(all.len(), 136);
         let (mut section, mut seen, lines) = (String::new(), 0, text.lines().collect::<Vec<_>>());
         for (i, l) in lines.iter().enumerate() {
             if let Some(h) = l.strip_prefix('[') {

@@ -488,7 +488,7 @@ pub fn fly_and_record(
     let flight = flight_of(&mpc, &ep, title);
     write_flight(out, stem, &flight)?;
     let final_quad = ep.final_quad();
-    let summary = serde_json::json!({
+    let mut summary = serde_json::json!({
         "controller": spec.name(),
         "start": {"quad": start.0.as_slice(), "gate": start.1.as_slice()},
         "passed": ep.all_passed(),
@@ -500,6 +500,10 @@ pub fn fly_and_record(
         "perturbation": cfg.perturbation,
         "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
     });
+    // A policy that decides the weight's spread too: the α of every step (null: the MPC's).
+    if ep.alphas.iter().any(Option::is_some) {
+        summary["alphas"] = serde_json::json!(ep.alphas);
+    }
     let text = serde_json::to_string_pretty(&summary)?;
     let path = out.join(format!("{stem}_summary.json"));
     write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;

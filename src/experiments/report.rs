@@ -268,6 +268,7 @@ mod tests {
             trajectory: vec![State::zeros(), last],
             gate_trajectory: Vec::new(),
             decisions: Vec::new(),
+            alphas: Vec::new(),
             inputs: vec![Input::zeros(), Input::zeros()],
             failures: 1,
             statuses,

@@ -22,11 +22,7 @@ pub const FIGURE_BETAS: [f64; 3] = [1.0, 3.0, 5.0];
 /// Seeds per β0 of the learning-curve figure at full scale.
 pub const FIGURE_SEEDS: u64 = 7;
 
-/// Bounds of the weight's spread α when it is learned with `t_tra`.
-pub const ALPHA_BOUNDS: (f64, f64) = (1.0, 50.0);
-
-/// Initial variance of α when it is learned with `t_tra`.
-pub const ALPHA_SIGMA0: f64 = 100.0;
+pub use crate::task::reward::{ALPHA_BOUNDS, ALPHA_SIGMA0};
 
 /// Solve counts of a search: samples scored, and MPC solves actually run (identical clipped
 /// samples of a batch share one solve).

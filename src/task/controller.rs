@@ -549,6 +549,7 @@ mod tests {
     use crate::task::perturbation::Perturbation;
     use crate::task::sim::SimConfig;
     use crate::task::track::{run_track_episode, HeuristicPolicy};
+    use crate::task::{Case, MpcConfig};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -667,6 +668,29 @@ mod tests {
             per_step(&cb),
             per_step(&ca)
         );
+    }
+
+    /// A decision's own spread α reaches the MPC: the command equals that of a controller whose
+    /// MPC has that α, and differs from the one the MPC's own α gives.
+    #[test]
+    fn a_decided_alpha_is_the_one_the_mpc_weighs_with() {
+        let case = Case::fixed_start();
+        let command = |alpha: f64, decision: TrackDecision| {
+            let config = MpcConfig {
+                alpha,
+                ..MpcConfig::default()
+            };
+            let mut c = FlightController::single_gate(&config, SolverSettings::default()).unwrap();
+            c.act_with(0.0, &case.quad, &[case.gate], decision)
+                .unwrap()
+                .input
+        };
+        let high = TrackDecision::high(&[1.1]);
+        let decided = command(10.0, high.with_alpha(40.0));
+        assert_eq!(decided, command(40.0, high));
+        assert!((decided - command(10.0, high)).norm() > 1e-6);
+        assert_eq!(high.with_alpha(40.0).alpha(), Some(40.0));
+        assert_eq!(TrackDecision::Standard.with_alpha(40.0).alpha(), None);
     }
 
     #[test]

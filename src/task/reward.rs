@@ -15,6 +15,12 @@ pub enum RewardKind {
 
 impl crate::param::Schema for RewardKind {}
 
+/// Bounds of the weight's spread α when it is decided with `t_tra`.
+pub const ALPHA_BOUNDS: (f64, f64) = (1.0, 50.0);
+
+/// Initial variance of α when it is decided with `t_tra` from scratch.
+pub const ALPHA_SIGMA0: f64 = 100.0;
+
 /// What the decision vector holds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DecisionKind {

@@ -3,7 +3,7 @@
 
 use super::mpc::{GateState, State};
 use super::observation::observation;
-use super::reward::RewardKind;
+use super::reward::{RewardKind, ALPHA_BOUNDS, ALPHA_SIGMA0};
 use super::smooth_reward::MpcGradientOracle;
 use super::track::{TrackDecision, TrackMpc, TrackPolicy, TrackRewardOracle};
 use crate::policy::{gradient_search, search, GradientSettings, SearchMethod, SearchSettings};
@@ -42,6 +42,14 @@ pub struct TeacherSettings {
     /// Past the gate (observation `o_x ≥` this \[m\]) the search is skipped and `t_tra = 2T`
     /// is used; finite.
     pub past_gate: f64,
+    /// Also decide the weight's spread α at every step, within \[1, 50\]: the decision is
+    /// `(t_tra, α)`, searched from the MPC's α (cold) or the previous step's (warm), and the
+    /// MPC weighs with the α decided. True or false (default false: the MPC's α).
+    pub search_alpha: bool,
+    /// With `search_alpha`: variance of α in a cold search; finite, > 0.
+    pub alpha_sigma0: f64,
+    /// With `search_alpha`: variance of α in a warm-started search; finite, > 0.
+    pub warm_alpha_sigma0: f64,
     /// Reward: "paper" or "reference" (Algorithm 1; the gradient method climbs the smooth
     /// reward).
     pub reward: RewardKind,
@@ -79,6 +87,8 @@ impl TeacherSettings {
         variance("warm_sigma0", self.warm_sigma0)?;
         positive("warm_mu_tol", self.warm_mu_tol)?;
         finite("past_gate", self.past_gate)?;
+        variance("alpha_sigma0", self.alpha_sigma0)?;
+        variance("warm_alpha_sigma0", self.warm_alpha_sigma0)?;
         self.solver.validate().map_err(|e| e.within("solver"))
     }
 }
@@ -96,6 +106,9 @@ impl Default for TeacherSettings {
             warm_sigma0: 0.04,
             warm_mu_tol: 0.005,
             past_gate: 0.2,
+            search_alpha: false,
+            alpha_sigma0: ALPHA_SIGMA0,
+            warm_alpha_sigma0: 4.0,
             reward: RewardKind::Paper,
             method: SearchMethod::Wml,
             solver: SolverSettings::default()
@@ -135,6 +148,8 @@ pub struct TeacherPolicy {
     mpc: TrackMpc,
     settings: TeacherSettings,
     previous: Option<(f64, Iterate<10, 4>)>,
+    /// The α of the last decision (`search_alpha` only).
+    previous_alpha: Option<f64>,
     step_index: u64,
     stats: TeacherStats,
     /// The gradient method's oracle, kept across steps for its workspaces.
@@ -148,6 +163,7 @@ impl TeacherPolicy {
             mpc: mpc.clone(),
             settings,
             previous: None,
+            previous_alpha: None,
             step_index: 0,
             stats: TeacherStats::default(),
             gradient: None,
@@ -176,9 +192,10 @@ impl TeacherPolicy {
     /// decision minus the elapsed time. All-equal rewards (no plan reaches the gate) take the
     /// passing-node label, as Algorithm 1's all-equal batches do ([`Self::conclude`]).
     fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
+        let alpha_bounds = self.settings.search_alpha.then_some(ALPHA_BOUNDS);
         let mut oracle = self.gradient.take().unwrap_or_else(|| {
             let solver = self.settings.solver.clone();
-            MpcGradientOracle::new(&self.mpc, solver, *quad, &[*gate], 0, None)
+            MpcGradientOracle::new(&self.mpc, solver, *quad, &[*gate], 0, alpha_bounds)
         });
         oracle.set_start(*quad, &[*gate], 0);
         let before = (oracle.solves(), oracle.failures(), oracle.iterations());
@@ -190,15 +207,19 @@ impl TeacherPolicy {
                 let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
                 let mut it = it.clone();
                 it.shift(s.step / self.mpc.config().dt);
-                oracle.seed_warm_start(vec![mu0], it);
+                let from = self.with_alpha(mu0, true);
+                oracle.seed_warm_start(from.clone(), it);
                 GradientSettings {
-                    from: Some(vec![mu0]),
+                    from: Some(from),
                     first_step: Some(s.step),
                     max_evaluations: WARM_GRADIENT_EVALUATIONS,
                     ..GradientSettings::default()
                 }
             }
-            _ => GradientSettings::default(),
+            _ => GradientSettings {
+                initial: self.with_alpha(0.0, false)[1..].to_vec(),
+                ..GradientSettings::default()
+            },
         };
         let result = gradient_search(&oracle, &settings);
         self.stats.solves += oracle.solves() - before.0;
@@ -218,6 +239,7 @@ impl TeacherPolicy {
             self.stats.failed_searches += 1;
             return None;
         };
+        self.keep_alpha(&result.z);
         let scored: Vec<(f64, f64)> = result
             .records
             .iter()
@@ -270,23 +292,40 @@ impl TeacherPolicy {
     /// Algorithm 1 from `(quad, gate)` with the given start; returns `t_tra*`.
     fn wml_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
         let s = &self.settings;
-        let episode =
+        let mut episode =
             TrackRewardOracle::new(&self.mpc, s.solver.clone(), *quad, &[*gate], 0, s.reward);
+        if s.search_alpha {
+            episode = episode.with_alpha(ALPHA_BOUNDS);
+        }
         let (mu0, sigma0, mu_tol) = match (&self.previous, warm) {
             (Some((mu, it)), true) => {
                 let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
                 let mut it = it.clone();
                 it.shift(s.step / self.mpc.config().dt);
-                episode.seed_warm_start(vec![mu0], it);
-                (mu0, s.warm_sigma0, Some(s.warm_mu_tol))
+                let mu0 = self.with_alpha(mu0, true);
+                episode.seed_warm_start(mu0.clone(), it);
+                let sigma0 = [s.warm_sigma0, s.warm_alpha_sigma0];
+                (mu0, sigma0, Some(s.warm_mu_tol))
             }
-            _ => (s.mu0, s.sigma0, None),
+            _ => (
+                self.with_alpha(s.mu0, false),
+                [s.sigma0, s.alpha_sigma0],
+                None,
+            ),
         };
+        let s = &self.settings;
+        let dim = mu0.len();
         let settings = SearchSettings {
             samples: s.samples,
             beta0: s.beta0,
-            mu0: vec![mu0],
-            sigma0: vec![vec![sigma0]],
+            sigma0: (0..dim)
+                .map(|i| {
+                    (0..dim)
+                        .map(|j| if i == j { sigma0[i] } else { 0.0 })
+                        .collect()
+                })
+                .collect(),
+            mu0,
             max_iterations: s.max_iterations,
             reward_tol: Some(s.reward_tol),
             mu_tol,
@@ -310,6 +349,7 @@ impl TeacherPolicy {
                 return None;
             }
         };
+        self.keep_alpha(&result.mu);
         let nearest = episode.nearest_solution(&result.mu);
         let scored: Vec<(f64, f64)> = result.iterations.last().map_or(Vec::new(), |l| {
             l.samples
@@ -321,6 +361,27 @@ impl TeacherPolicy {
         Some(self.conclude(result.mu[0], &scored, nearest))
     }
 
+    /// The search's start `t_tra`, then (`search_alpha` only) α: the previous decision's when
+    /// `warm` and there is one, else the MPC's.
+    fn with_alpha(&self, t_tra: f64, warm: bool) -> Vec<f64> {
+        if !self.settings.search_alpha {
+            return vec![t_tra];
+        }
+        let own = self.mpc.config().alpha;
+        let alpha = if warm { self.previous_alpha } else { None };
+        vec![
+            t_tra,
+            alpha.unwrap_or(own).clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1),
+        ]
+    }
+
+    /// Keeps a search's α (`search_alpha` only: the decision's second coordinate).
+    fn keep_alpha(&mut self, z: &[f64]) {
+        if let Some(&alpha) = z.get(1) {
+            self.previous_alpha = Some(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
+        }
+    }
+
     /// The teacher's search from a full (cold) restart at this state, with `method` (`None`:
     /// the teacher's own), for checking its labels; the teacher's state and statistics are
     /// left as they were.
@@ -330,12 +391,12 @@ impl TeacherPolicy {
         gate: &GateState,
         method: Option<SearchMethod>,
     ) -> Option<f64> {
-        let saved = self.previous.take();
+        let saved = (self.previous.take(), self.previous_alpha);
         let (stats, own) = (self.stats, self.settings.method);
         self.settings.method = method.unwrap_or(own);
         let t = self.search_from(quad, gate, false);
         self.settings.method = own;
-        self.previous = saved;
+        (self.previous, self.previous_alpha) = saved;
         self.stats = stats;
         t
     }
@@ -357,6 +418,7 @@ impl TrackPolicy for TeacherPolicy {
         let t_max = self.max_traversal_time();
         let t_tra = if o[0] >= self.settings.past_gate {
             self.previous = None;
+            self.previous_alpha = None;
             t_max
         } else {
             let warm = self.settings.warm;
@@ -371,6 +433,64 @@ impl TrackPolicy for TeacherPolicy {
             }
         };
         self.step_index += 1;
-        TrackDecision::high(&[t_tra])
+        let decision = TrackDecision::high(&[t_tra]);
+        match self.previous_alpha {
+            Some(alpha) => decision.with_alpha(alpha),
+            None => decision,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{Case, MpcConfig};
+
+    /// Three steps of the teacher from the fixed start, each a step of `s.step` further on.
+    fn decisions(settings: &TeacherSettings, threads: usize) -> Vec<TrackDecision> {
+        let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
+        let case = Case::fixed_start();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut teacher = TeacherPolicy::new(&mpc, settings.clone());
+            (0..3)
+                .map(|k| {
+                    let t = k as f64 * settings.step;
+                    teacher.decide(&mpc, t, &case.quad, &[case.gate], 0)
+                })
+                .collect()
+        })
+    }
+
+    /// With `search_alpha` every decision carries an α within the bounds, from either method,
+    /// and the decisions do not depend on the thread count; without it there is none.
+    #[test]
+    fn the_teacher_decides_alpha_only_when_asked_and_within_its_bounds() {
+        let fast = TeacherSettings {
+            samples: 8,
+            max_iterations: 4,
+            ..TeacherSettings::default()
+        };
+        assert!(decisions(&fast, 1).iter().all(|d| d.alpha().is_none()));
+        for method in [SearchMethod::Wml, SearchMethod::Gradient] {
+            let s = TeacherSettings {
+                search_alpha: true,
+                method,
+                ..fast.clone()
+            };
+            let one = decisions(&s, 1);
+            for d in &one {
+                let alpha = d.alpha().expect("an α decided");
+                assert!(
+                    (ALPHA_BOUNDS.0..=ALPHA_BOUNDS.1).contains(&alpha),
+                    "{alpha}"
+                );
+                assert!(d.traversal_time().is_some_and(f64::is_finite));
+            }
+            assert_eq!(one, decisions(&s, 2), "{method:?}");
+        }
     }
 }

@@ -30,6 +30,8 @@ pub enum TrackDecision {
         times: [f64; MAX_GATES_AHEAD],
         /// How many entries of `times` hold.
         count: usize,
+        /// The weight's spread α when the policy decides it too (`None`: the MPC's own).
+        alpha: Option<f64>,
     },
 }
 
@@ -39,7 +41,31 @@ impl TrackDecision {
         let mut times = [0.0; MAX_GATES_AHEAD];
         let count = traversal_times.len().min(MAX_GATES_AHEAD);
         times[..count].copy_from_slice(&traversal_times[..count]);
-        TrackDecision::High { times, count }
+        TrackDecision::High {
+            times,
+            count,
+            alpha: None,
+        }
+    }
+
+    /// The same decision with the weight's spread `alpha` decided too (standard MPC has none).
+    pub fn with_alpha(self, alpha: f64) -> Self {
+        match self {
+            TrackDecision::Standard => TrackDecision::Standard,
+            TrackDecision::High { times, count, .. } => TrackDecision::High {
+                times,
+                count,
+                alpha: Some(alpha),
+            },
+        }
+    }
+
+    /// The spread α the decision sets (`None`: standard MPC, or the MPC's own α).
+    pub fn alpha(&self) -> Option<f64> {
+        match self {
+            TrackDecision::Standard => None,
+            TrackDecision::High { alpha, .. } => *alpha,
+        }
     }
 
     /// The one-gate decision of `mode` at `traversal_time` (standard MPC ignores the time).
@@ -54,7 +80,7 @@ impl TrackDecision {
     pub fn traversal_times(&self) -> &[f64] {
         match self {
             TrackDecision::Standard => &[],
-            TrackDecision::High { times, count } => &times[..*count],
+            TrackDecision::High { times, count, .. } => &times[..*count],
         }
     }
 
@@ -63,13 +89,13 @@ impl TrackDecision {
         self.traversal_times().first().copied()
     }
 
-    /// The MPC weighting of this decision with spread `alpha`.
+    /// The MPC weighting of this decision: its own spread α, else `alpha`.
     pub fn weighting(&self, alpha: f64) -> TrackWeighting<'_> {
         match self {
             TrackDecision::Standard => TrackWeighting::Standard,
-            TrackDecision::High { .. } => TrackWeighting::High {
+            TrackDecision::High { alpha: own, .. } => TrackWeighting::High {
                 traversal_times: self.traversal_times(),
-                alpha,
+                alpha: own.unwrap_or(alpha),
             },
         }
     }
@@ -691,6 +717,8 @@ pub struct TrackEpisode {
     pub gate_trajectory: Vec<Vec<GateState>>,
     /// The traversal times decided at each step (empty for standard MPC).
     pub decisions: Vec<Vec<f64>>,
+    /// The spread α decided at each step (`None`: the MPC's own), in step order.
+    pub alphas: Vec<Option<f64>>,
     /// The inputs applied.
     pub inputs: Vec<Input>,
     /// Failed solves (each fell back).
@@ -763,9 +791,13 @@ impl TrackEpisode {
             quad: self.trajectory[k],
             gate: (self.gate_trajectory[k].first().copied()).unwrap_or_else(GateState::zeros),
             input: self.inputs[k],
-            decision: match self.decisions[k].as_slice() {
-                [] => TrackDecision::Standard,
-                times => TrackDecision::high(times),
+            decision: match (
+                self.decisions[k].as_slice(),
+                self.alphas.get(k).copied().flatten(),
+            ) {
+                ([], _) => TrackDecision::Standard,
+                (times, None) => TrackDecision::high(times),
+                (times, Some(alpha)) => TrackDecision::high(times).with_alpha(alpha),
             },
             status: self.step_statuses[k],
             iterations: self.step_iterations[k],
@@ -802,6 +834,7 @@ pub fn run_track_episode(
     let mut trajectory = Vec::with_capacity(sim.steps + 1);
     let mut gate_trajectory = Vec::with_capacity(sim.steps + 1);
     let mut decisions = Vec::with_capacity(sim.steps);
+    let mut alphas = Vec::with_capacity(sim.steps);
     let mut inputs = Vec::with_capacity(sim.steps);
     let mut times = Vec::with_capacity(sim.steps);
     let mut policy_times = Vec::with_capacity(sim.steps);
@@ -820,6 +853,7 @@ pub fn run_track_episode(
         step_statuses.push(command.status);
         step_iterations.push(command.iterations);
         decisions.push(command.decision.traversal_times().to_vec());
+        alphas.push(command.decision.alpha());
         inputs.push(command.input);
         times.push(command.solve_time);
         policy_times.push(command.policy_time);
@@ -831,6 +865,7 @@ pub fn run_track_episode(
         trajectory,
         gate_trajectory,
         decisions,
+        alphas,
         inputs,
         failures: lp.control_stats().failures,
         statuses,
