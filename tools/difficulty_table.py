@@ -134,7 +134,8 @@ def table(d):
     else:
         task = f"Seed {d['seed']}"
         search = (f"Algorithm 1 online at every step ({hs['samples']} samples, ≤ {hs['max_iterations']} "
-                  f"iterations{', warm-started' if hs['warm'] else ''})")
+                  f"iterations{', warm-started' if hs['warm'] else ''})"
+                  f"{', deciding the weight spread α with t_tra' if hs.get('search_alpha') else ''}")
     out = [
         f"{task}: {d['episodes']} evaluation starts per cell, the same for every controller "
         f"in a cell; `heuristic:tuned` tuned again in every cell's task (V from {grid[0]:g}–{grid[-1]:g} "

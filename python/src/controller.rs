@@ -349,6 +349,13 @@ impl Command {
         }
     }
 
+    /// The weight's spread α the decision set (the teacher with `search_alpha`, or
+    /// `act_with(alpha=...)`), or None when the MPC weighed with its own.
+    #[getter]
+    fn alpha(&self) -> Option<f64> {
+        self.inner.decision.alpha()
+    }
+
     /// How the solve ended: `converged`, `acceptable`, `max_iterations`, ...
     #[getter]
     fn status(&self) -> &'static str {
@@ -517,8 +524,9 @@ impl Controller {
     }
 
     /// `act` with the decision given: `traversal_times` (m,) [s from now] of the gates ahead,
-    /// or None for standard MPC.
-    #[pyo3(signature = (t, quad, gates, traversal_times = None))]
+    /// or None for standard MPC; `alpha`, the weight's spread for this step (finite, > 0; None:
+    /// the MPC's own), only with `traversal_times`.
+    #[pyo3(signature = (t, quad, gates, traversal_times = None, alpha = None))]
     fn act_with(
         &mut self,
         py: Python<'_>,
@@ -526,9 +534,19 @@ impl Controller {
         quad: &Bound<'_, PyAny>,
         gates: &Bound<'_, PyAny>,
         traversal_times: Option<&Bound<'_, PyAny>>,
+        alpha: Option<f64>,
     ) -> PyResult<Command> {
         let (t, quad, gates) = self.measurements(t, quad, gates)?;
+        if let Some(a) = alpha.filter(|a| !(a.is_finite() && *a > 0.0)) {
+            return Err(value_error(format!("alpha: {a}, expected a finite number > 0")));
+        }
         let decision = match traversal_times.filter(|o| !o.is_none()) {
+            None if alpha.is_some() => {
+                return Err(value_error(
+                    "alpha: given without traversal_times, expected both (standard MPC has no \
+                     weight bump to spread)",
+                ))
+            }
             None => TrackDecision::Standard,
             Some(obj) => {
                 let (_, times) = array_f64(obj, "traversal_times")?;
@@ -538,7 +556,10 @@ impl Controller {
                         "traversal_times: contains {v}, expected every time in [0, {t_max}] s"
                     )));
                 }
-                TrackDecision::high(&times)
+                match alpha {
+                    Some(a) => TrackDecision::high(&times).with_alpha(a),
+                    None => TrackDecision::high(&times),
+                }
             }
         };
         let inner = &mut self.inner;

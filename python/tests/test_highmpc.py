@@ -693,6 +693,24 @@ def test_controller_flies_a_countdown_and_rejects_bad_input():
     assert ctrl.act(0.0, quad, gate).decision == [1.25]
 
 
+def test_controller_act_with_alpha_weighs_with_that_alpha():
+    """A step's own α reaches the MPC: the command equals that of a controller whose
+    configuration has that α, and differs from the configured α's."""
+    quad, gate = highmpc.fixed_start()
+    cfg40 = {"scenario": {"alpha": 40.0}}
+    decided = highmpc.Controller(controller="standard").act_with(0.0, quad, gate, [1.1], alpha=40.0)
+    same = highmpc.Controller(controller="standard", config=cfg40).act_with(0.0, quad, gate, [1.1])
+    own = highmpc.Controller(controller="standard").act_with(0.0, quad, gate, [1.1])
+    np.testing.assert_array_equal(decided.input, same.input)
+    assert np.abs(decided.input - own.input).max() > 1e-6
+    assert decided.alpha == 40.0 and own.alpha is None and same.alpha is None
+    ctrl = highmpc.Controller(controller="standard")
+    with pytest.raises(ValueError, match="alpha"):
+        ctrl.act_with(0.0, quad, gate, [1.1], alpha=0.0)
+    with pytest.raises(ValueError, match="alpha"):
+        ctrl.act_with(0.0, quad, gate, None, alpha=40.0)
+
+
 # --- Controller: the online estimators ------------------------------------------------------
 
 

@@ -1067,8 +1067,14 @@ pub fn markdown(r: &DifficultyResult) -> String {
             ),
             None => format!(
                 "Algorithm 1 online at every step ({} samples, at most {} iterations, \
-                 warm-started: the configuration's `[collect.teacher]`)",
-                r.high_search.samples, r.high_search.max_iterations
+                 warm-started: the configuration's `[collect.teacher]`){}",
+                r.high_search.samples,
+                r.high_search.max_iterations,
+                if r.high_search.search_alpha {
+                    ", deciding the weight's spread α with t_tra"
+                } else {
+                    ""
+                }
             ),
         },
         r.high_mlp

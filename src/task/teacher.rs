@@ -87,8 +87,8 @@ impl TeacherSettings {
         variance("warm_sigma0", self.warm_sigma0)?;
         positive("warm_mu_tol", self.warm_mu_tol)?;
         finite("past_gate", self.past_gate)?;
-        variance("alpha_sigma0", self.alpha_sigma0)?;
-        variance("warm_alpha_sigma0", self.warm_alpha_sigma0)?;
+        positive("alpha_sigma0", self.alpha_sigma0)?;
+        positive("warm_alpha_sigma0", self.warm_alpha_sigma0)?;
         self.solver.validate().map_err(|e| e.within("solver"))
     }
 }
