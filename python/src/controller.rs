@@ -538,7 +538,9 @@ impl Controller {
     ) -> PyResult<Command> {
         let (t, quad, gates) = self.measurements(t, quad, gates)?;
         if let Some(a) = alpha.filter(|a| !(a.is_finite() && *a > 0.0)) {
-            return Err(value_error(format!("alpha: {a}, expected a finite number > 0")));
+            return Err(value_error(format!(
+                "alpha: {a}, expected a finite number > 0"
+            )));
         }
         let decision = match traversal_times.filter(|o| !o.is_none()) {
             None if alpha.is_some() => {
