@@ -3,9 +3,12 @@
 use super::progress::Terminal;
 use super::{experiment_error, CliResult};
 use highmpc::config::Config;
-use highmpc::experiments::reproduce::{reproduce, Reproduction};
-use highmpc::task::track::Track;
-use std::path::PathBuf;
+use highmpc::experiments::eval::ControllerSpec;
+use highmpc::experiments::reproduce::{
+    reproduce, Reproduction, ReproductionResults, ReproductionTask,
+};
+use highmpc::experiments::track::TrackCollection;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct ReproduceArgs {
@@ -68,90 +71,94 @@ impl ReproduceArgs {
 }
 
 pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
-    if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
-        return run_track(&args, track, cfg);
-    }
-    super::track::track_only("--collect-episodes", args.collect_episodes.is_some())?;
+    let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
     let mut cfg = cfg.clone();
-    if let Some(t) = args.teacher {
-        cfg.collect.teacher.method = t.into();
-    }
-    let cfg = &cfg;
-    let estimated = super::eval::estimation_config(cfg, &args.estimation)?.estimation;
-    let estimation = (estimated != cfg.estimation).then_some(estimated);
+    let (task, collect, out, invocation) = match track {
+        None => {
+            super::track::track_only("--collect-episodes", args.collect_episodes.is_some())?;
+            if let Some(t) = args.teacher {
+                cfg.collect.teacher.method = t.into();
+            }
+            let estimated = super::eval::estimation_config(&cfg, &args.estimation)?.estimation;
+            let estimation = (estimated != cfg.estimation).then_some(estimated);
+            let invocation =
+                format!("highmpc reproduce{}", args.flags()) + &args.estimation.flags();
+            let task = ReproductionTask::SingleGate { estimation };
+            (task, args.samples, args.out.clone(), invocation)
+        }
+        Some(track) => {
+            if !args.estimation.estimate.is_empty() || args.estimation.compensate_delay.is_some() {
+                return Err(super::CliError::input(
+                    "reproduce --track has no robustness sweep: --estimate and --compensate-delay \
+                     are for the single gate's (fly a track with them: eval --track NAME \
+                     --estimate ...)",
+                ));
+            }
+            let collect = (args.samples)
+                .map(|n| TrackCollection::episodes_for_samples(&cfg, &track, n))
+                .or(args.collect_episodes);
+            let out = if args.out == Path::new("out/reproduce") {
+                PathBuf::from(format!("out/reproduce-{}", track.name))
+            } else {
+                args.out.clone()
+            };
+            let invocation = match &args.track {
+                Some(typed) => format!("highmpc reproduce --track {typed}{}", args.flags()),
+                None => format!(
+                    "highmpc reproduce{} (the configuration's [track])",
+                    args.flags()
+                ),
+            };
+            // The teacher is the track's own setting: the configuration keeps its
+            // `collect.teacher.method`.
+            let teacher = args.teacher.map_or(cfg.collect.teacher.method, Into::into);
+            (
+                ReproductionTask::Track { track, teacher },
+                collect,
+                out,
+                invocation,
+            )
+        }
+    };
     let run = Reproduction {
-        out: args.out.clone(),
-        quick: args.quick,
-        jobs: args.jobs,
-        seed: args.seed,
-        samples: args.samples,
-        epochs: args.epochs,
-        episodes: args.episodes,
-        invocation: format!("highmpc reproduce{}", args.flags()) + &args.estimation.flags(),
-        rerun: "highmpc --config config.toml reproduce".into(),
-        estimation,
-    };
-    let r = reproduce(cfg, &run, &Terminal::new(false)).map_err(experiment_error)?;
-    println!(
-        "reproduce finished in {:.0} s: {}/report.md — t_tra* = {:.3} s; high-mlp passes {:.1} %, standard {:.1} %",
-        r.total_s,
-        args.out.display(),
-        r.t_tra,
-        100.0 * r.high_mlp_pass_rate,
-        100.0 * r.standard_pass_rate
-    );
-    Ok(())
-}
-
-fn run_track(args: &ReproduceArgs, track: Track, cfg: &Config) -> CliResult {
-    use highmpc::experiments::track_reproduce::{reproduce_track, TrackReproduction};
-    if !args.estimation.estimate.is_empty() || args.estimation.compensate_delay.is_some() {
-        return Err(super::CliError::input(
-            "reproduce --track has no robustness sweep: --estimate and --compensate-delay are \
-             for the single gate's (fly a track with them: eval --track NAME --estimate ...)",
-        ));
-    }
-    let collect_episodes = (args.samples)
-        .map(|n| highmpc::experiments::track::TrackCollection::episodes_for_samples(cfg, &track, n))
-        .or(args.collect_episodes);
-    let out = if args.out == std::path::Path::new("out/reproduce") {
-        PathBuf::from(format!("out/reproduce-{}", track.name))
-    } else {
-        args.out.clone()
-    };
-    let run = TrackReproduction {
-        invocation: match &args.track {
-            Some(typed) => format!("highmpc reproduce --track {typed}{}", args.flags()),
-            None => format!(
-                "highmpc reproduce{} (the configuration's [track])",
-                args.flags()
-            ),
-        },
         out: out.clone(),
-        track,
+        task,
         quick: args.quick,
         jobs: args.jobs,
         seed: args.seed,
-        collect_episodes,
+        collect,
         epochs: args.epochs,
         episodes: args.episodes,
-        teacher: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
+        invocation,
+        rerun: "highmpc --config config.toml reproduce".into(),
     };
-    let r = reproduce_track(cfg, &run, &Terminal::new(false)).map_err(experiment_error)?;
-    println!(
-        "reproduce --track finished in {:.0} s: {}/report.md",
-        r.total_s,
-        out.display()
-    );
-    for c in &r.results.evaluation {
-        println!(
-            "  {}: all gates {:.1} % [{:.1}, {:.1}] of {} episodes",
-            c.name,
-            100.0 * c.pass_rate,
-            100.0 * c.pass_rate_ci95[0],
-            100.0 * c.pass_rate_ci95[1],
-            c.episodes
-        );
+    let r = reproduce(&cfg, &run, &Terminal::new(false)).map_err(experiment_error)?;
+    match &r.results {
+        ReproductionResults::SingleGate(results) => println!(
+            "reproduce finished in {:.0} s: {}/report.md — t_tra* = {:.3} s; high-mlp passes {:.1} %, standard {:.1} %",
+            r.total_s,
+            out.display(),
+            results.algorithm1.t_tra,
+            100.0 * r.results.pass_rate(&ControllerSpec::HighMlp.name()),
+            100.0 * r.results.pass_rate(&ControllerSpec::Standard.name())
+        ),
+        ReproductionResults::Track(results) => {
+            println!(
+                "reproduce --track finished in {:.0} s: {}/report.md",
+                r.total_s,
+                out.display()
+            );
+            for c in &results.evaluation {
+                println!(
+                    "  {}: all gates {:.1} % [{:.1}, {:.1}] of {} episodes",
+                    c.name,
+                    100.0 * c.pass_rate,
+                    100.0 * c.pass_rate_ci95[0],
+                    100.0 * c.pass_rate_ci95[1],
+                    c.episodes
+                );
+            }
+        }
     }
     Ok(())
 }

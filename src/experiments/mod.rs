@@ -16,8 +16,9 @@
 //! - [`tuning`]: `heuristic:tuned`, the distance/speed rule's `V` chosen on tuning starts.
 //! - [`track`](mod@track): tracks of gates: the search over one traversal time per gate, and
 //!   the closed-loop evaluation.
-//! - [`reproduce`]: the whole pipeline, stage by stage to typed results; [`track_reproduce`]:
-//!   the same for a track; [`reproduce_report`]: their reports, rendered from those results.
+//! - [`reproduce`]: the whole pipeline on the single gate or a track, stage by stage to typed
+//!   results; [`track_reproduce`]: the stages only a track has; [`reproduce_report`]: the
+//!   report, rendered from those results.
 //! - [`bench`](mod@bench): solver and kernel benchmarks.
 //! - [`stats`]: the quantiles every experiment reports; [`figures`]: the experiments' figures.
 

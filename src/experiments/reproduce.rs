@@ -1,61 +1,190 @@
-//! The main job: every result of the paper end to end — Algorithm 1 at the fixed start with
-//! its figures, data collection, training, evaluation, example flights — with `report.md`,
-//! `results.json` and `config.toml` in one folder.
+//! The main job, one pipeline for every task: the search stage at one start with its figures,
+//! Algorithm 2's data collection, training, the closed-loop evaluation, and the task's flights,
+//! with `report.md`, `results.json` and `config.toml` in one folder. The task is the paper's
+//! single gate (Algorithm 1 at the fixed start with its learning curves, a short robustness
+//! sweep, recorded example flights) or a track with two gates ahead (the search comparison and
+//! the reward landscape at the mirrored start: [`super::track_reproduce`]).
 
 use super::collect::CollectSettings;
 use super::collection::{run_collection, CollectionSummary};
 use super::error::{create_dir, ExperimentError};
-use super::eval::{fly_and_record, run_evaluation, ControllerSpec, Evaluation, FlightStart};
+use super::eval::{
+    default_controllers, fly_and_record, run_evaluation, ControllerSpec, Evaluation, FlightStart,
+    HEURISTIC_SPEED, ONLINE_SEARCH_EVERY,
+};
 use super::figures::write_search_figures;
 use super::progress::Progress;
 use super::report::ControllerReport;
 use super::robustness::{run_robustness, RobustnessSweep, SweepResult};
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, PairedComparison};
+use super::track::{mirrored_start, TrackCollection};
+use super::track_reproduce::{
+    self as track_stages, LandscapeStage, TrackCollectionStage, TrackResults, TrackRunRecord,
+    TrackSearchStage,
+};
 use super::train::{train_policy, TrainingRun};
 use super::tuning::{speed_grid, TuningSettings};
 use crate::config::Config;
 use crate::learn::{sidecar_path, MlpPolicy, TrainSettings};
-use crate::task::track::TrackMpc;
+use crate::policy::SearchMethod;
+use crate::task::estimation::EstimationSettings;
+use crate::task::perturbation::Perturbation;
+use crate::task::track::{Track, TrackMpc, TrackSearchSettings};
 use crate::task::{Case, DecisionKind, GateState, TraversalMetrics};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// What a reproduction flies, and what only that task has.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ReproductionTask {
+    /// The paper's single gate: Algorithm 1 at the fixed start with its learning curves, a
+    /// short robustness sweep, example flights as GIFs and panels.
+    SingleGate {
+        /// The robustness sweep also flies every controller with these estimators (its
+        /// `+ estimation` columns); the rest of the run is without them.
+        estimation: Option<EstimationSettings>,
+    },
+    /// A track with two gates ahead (the landscape is over `(t_1, t_2)`): the search comparison
+    /// and the reward landscape at the mirrored start, flights through every gate.
+    Track {
+        /// The track.
+        track: Track,
+        /// The collection's teacher and `high-search`'s method.
+        teacher: SearchMethod,
+    },
+}
+
+impl ReproductionTask {
+    fn track(&self) -> Option<&Track> {
+        match self {
+            Self::SingleGate { .. } => None,
+            Self::Track { track, .. } => Some(track),
+        }
+    }
+}
+
+/// How much a reproduction's collection collects.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum CollectionSize {
+    /// Samples (the single gate's).
+    #[serde(rename = "samples")]
+    Samples(usize),
+    /// Episodes of the teacher (a track's: it searches at every step).
+    #[serde(rename = "collect_episodes")]
+    Episodes(usize),
+}
+
+impl CollectionSize {
+    /// The samples or episodes.
+    pub fn count(&self) -> usize {
+        match *self {
+            Self::Samples(n) | Self::Episodes(n) => n,
+        }
+    }
+}
+
+/// The size of a reproduction's search stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(untagged)]
+pub enum SearchScale {
+    /// The single gate's: seeds per learning curve.
+    LearningCurves {
+        /// Seeds per learning curve.
+        curve_seeds: u64,
+    },
+    /// A track's: seeds of the search comparison, cells per side of the reward landscape.
+    Comparison {
+        /// Seeds of the search comparison.
+        search_seeds: u64,
+        /// Cells per side of the reward landscape.
+        grid: usize,
+    },
+}
+
+impl SearchScale {
+    /// Seeds per learning curve, or of the search comparison.
+    pub fn seeds(&self) -> u64 {
+        match *self {
+            Self::LearningCurves { curve_seeds: n }
+            | Self::Comparison {
+                search_seeds: n, ..
+            } => n,
+        }
+    }
+
+    /// Cells per side of the reward landscape (a track's).
+    pub fn grid(&self) -> Option<usize> {
+        match *self {
+            Self::LearningCurves { .. } => None,
+            Self::Comparison { grid, .. } => Some(grid),
+        }
+    }
+}
+
 /// The sizes of a reproduction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Scale {
-    /// Samples collected.
-    pub samples: usize,
+    /// The collection's size.
+    #[serde(flatten)]
+    pub collection: CollectionSize,
     /// Training epochs.
     pub epochs: usize,
     /// Evaluation episodes per controller.
     pub episodes: usize,
-    /// Evaluation episodes of `high-search` (Algorithm 1 online: slow).
+    /// Evaluation episodes of `high-search` (the teacher online: slow).
     pub search_episodes: usize,
-    /// Seeds per learning curve.
-    pub curve_seeds: u64,
+    /// The search stage's size.
+    #[serde(flatten)]
+    pub search: SearchScale,
 }
 
 impl Scale {
     /// The paper's scale: 40 000 samples, 1000 epochs, 500 episodes (50 for high-search), 7
     /// seeds per learning curve.
     pub const FULL: Scale = Scale {
-        samples: 40_000,
+        collection: CollectionSize::Samples(40_000),
         epochs: 1000,
         episodes: 500,
         search_episodes: 50,
-        curve_seeds: 7,
+        search: SearchScale::LearningCurves { curve_seeds: 7 },
     };
 
     /// The reduced scale: 10 000 samples, 1000 epochs, 100 episodes (10 for high-search), 3
     /// seeds per learning curve.
     pub const QUICK: Scale = Scale {
-        samples: 10_000,
+        collection: CollectionSize::Samples(10_000),
         epochs: 1000,
         episodes: 100,
         search_episodes: 10,
-        curve_seeds: 3,
+        search: SearchScale::LearningCurves { curve_seeds: 3 },
+    };
+
+    /// A track's full scale: 64 collection episodes, 1000 epochs, 500 evaluation episodes (20
+    /// for high-search), 5 search seeds, a 31 × 31 landscape.
+    pub const TRACK_FULL: Scale = Scale {
+        collection: CollectionSize::Episodes(64),
+        epochs: 1000,
+        episodes: 500,
+        search_episodes: 20,
+        search: SearchScale::Comparison {
+            search_seeds: 5,
+            grid: 31,
+        },
+    };
+
+    /// A track's reduced scale: 12 collection episodes, 300 epochs, 100 evaluation episodes (4
+    /// for high-search), 3 search seeds, a 15 × 15 landscape.
+    pub const TRACK_QUICK: Scale = Scale {
+        collection: CollectionSize::Episodes(12),
+        epochs: 300,
+        episodes: 100,
+        search_episodes: 4,
+        search: SearchScale::Comparison {
+            search_seeds: 3,
+            grid: 15,
+        },
     };
 }
 
@@ -64,53 +193,56 @@ impl Scale {
 pub struct Reproduction {
     /// Output folder (created).
     pub out: PathBuf,
-    /// Reduced scale ([`Scale::QUICK`]) instead of [`Scale::FULL`].
+    /// The task.
+    pub task: ReproductionTask,
+    /// Reduced scale ([`Scale::QUICK`], [`Scale::TRACK_QUICK`]) instead of the full one.
     pub quick: bool,
     /// Worker threads (`None`: all cores).
     pub jobs: Option<usize>,
     /// Seed of collection, training and evaluation.
     pub seed: u64,
-    /// Override of the samples collected.
-    pub samples: Option<usize>,
+    /// Override of the collection's size, in the task's unit ([`CollectionSize`]).
+    pub collect: Option<usize>,
     /// Override of the training epochs.
     pub epochs: Option<usize>,
     /// Override of the evaluation episodes per controller (also caps high-search's).
     pub episodes: Option<usize>,
     /// How the run was started, quoted in the report's header (e.g. the command line).
     pub invocation: String,
-    /// How to repeat the run with the saved `config.toml`, quoted in the report.
+    /// How to repeat the run with the saved `config.toml`, quoted in the single gate's report.
     pub rerun: String,
-    /// The short robustness sweep also flies every controller with these estimators (its
-    /// `+ estimation` columns); the rest of the run is without them.
-    pub estimation: Option<crate::task::estimation::EstimationSettings>,
 }
 
 impl Reproduction {
-    /// A reproduction into `out` at full scale with seed 0, all cores.
+    /// A reproduction of the single gate into `out` at full scale with seed 0, all cores.
     pub fn new(out: impl Into<PathBuf>) -> Self {
         Self {
             out: out.into(),
+            task: ReproductionTask::SingleGate { estimation: None },
             quick: false,
             jobs: None,
             seed: 0,
-            samples: None,
+            collect: None,
             epochs: None,
             episodes: None,
             invocation: "highmpc reproduce".into(),
             rerun: "highmpc reproduce with this config.toml".into(),
-            estimation: None,
         }
     }
 
     /// The scale after the overrides.
     pub fn scale(&self) -> Scale {
-        let mut scale = if self.quick {
-            Scale::QUICK
-        } else {
-            Scale::FULL
+        let mut scale = match (&self.task, self.quick) {
+            (ReproductionTask::SingleGate { .. }, false) => Scale::FULL,
+            (ReproductionTask::SingleGate { .. }, true) => Scale::QUICK,
+            (ReproductionTask::Track { .. }, false) => Scale::TRACK_FULL,
+            (ReproductionTask::Track { .. }, true) => Scale::TRACK_QUICK,
         };
-        if let Some(n) = self.samples {
-            scale.samples = n;
+        if let Some(n) = self.collect {
+            scale.collection = match scale.collection {
+                CollectionSize::Samples(_) => CollectionSize::Samples(n),
+                CollectionSize::Episodes(_) => CollectionSize::Episodes(n),
+            };
         }
         if let Some(n) = self.epochs {
             scale.epochs = n;
@@ -122,14 +254,19 @@ impl Reproduction {
         scale
     }
 
-    /// The evaluation's seed (its starts and worlds), apart from the collection's.
+    /// The evaluation's seed (its starts and worlds): on the single gate apart from the
+    /// collection's, on a track the run's seed (the tracks' evaluation and collection streams
+    /// are apart already).
     pub fn evaluation_seed(&self) -> u64 {
-        self.seed + 1_000_003
+        match self.task {
+            ReproductionTask::SingleGate { .. } => self.seed + 1_000_003,
+            ReproductionTask::Track { .. } => self.seed,
+        }
     }
 
     /// Whether the run is smaller than the paper's.
     pub fn reduced(&self) -> bool {
-        self.quick || self.samples.is_some() || self.epochs.is_some() || self.episodes.is_some()
+        self.quick || self.collect.is_some() || self.epochs.is_some() || self.episodes.is_some()
     }
 }
 
@@ -142,20 +279,48 @@ pub struct ReproductionOutcome {
     pub report: String,
     /// The results, stage by stage (as written to `results.json`).
     pub results: ReproductionResults,
-    /// Algorithm 1's traversal time at the fixed start \[s\].
-    pub t_tra: f64,
-    /// Pass rate of High-MPC with the MLP.
-    pub high_mlp_pass_rate: f64,
-    /// Pass rate of standard MPC.
-    pub standard_pass_rate: f64,
     /// Wall time of the whole run \[s\].
     pub total_s: f64,
 }
 
-/// What [`reproduce`] found, stage by stage: written as `results.json`, and the only input of
-/// `report.md` ([`ReproductionResults::report`]).
+/// What [`reproduce`] found, stage by stage: written as `results.json` (each task in its
+/// layout), and the only input of `report.md` ([`ReproductionResults::report`]).
 #[derive(Clone, Debug, serde::Serialize)]
-pub struct ReproductionResults {
+#[serde(untagged)]
+pub enum ReproductionResults {
+    /// The single gate's.
+    SingleGate(Box<SingleGateResults>),
+    /// A track's.
+    Track(Box<TrackResults>),
+}
+
+impl ReproductionResults {
+    /// One report per controller of the evaluation (`high-search` last).
+    pub fn controllers(&self) -> &[ControllerReport] {
+        match self {
+            Self::SingleGate(r) => &r.evaluation.controllers,
+            Self::Track(r) => &r.evaluation,
+        }
+    }
+
+    fn timings_mut(&mut self) -> &mut BTreeMap<String, f64> {
+        match self {
+            Self::SingleGate(r) => &mut r.timings_s,
+            Self::Track(r) => &mut r.timings_s,
+        }
+    }
+
+    /// The all-gates pass rate of the controller `name` (NaN if it did not fly).
+    pub fn pass_rate(&self, name: &str) -> f64 {
+        (self.controllers().iter())
+            .find(|r| r.name == name)
+            .map_or(f64::NAN, |r| r.pass_rate)
+    }
+}
+
+/// The single gate's results, stage by stage.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SingleGateResults {
     /// The crate's version.
     pub highmpc_version: &'static str,
     /// Whether the run was at [`Scale::QUICK`].
@@ -180,7 +345,7 @@ pub struct ReproductionResults {
     pub timings_s: BTreeMap<String, f64>,
 }
 
-/// How a run was started (quoted in its report's header) and its size.
+/// How a single-gate run was started (quoted in its report's header) and its size.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RunRecord {
     /// The command line (or what stands for it).
@@ -195,8 +360,8 @@ pub struct RunRecord {
     pub scale: Scale,
 }
 
-/// Stage 1: Algorithm 1 at the fixed start (paper Fig. 3, Fig. 4); its figures are
-/// `learning_curves.png` and `planned_trajectories.png`.
+/// Stage 1 of the single gate: Algorithm 1 at the fixed start (paper Fig. 3, Fig. 4); its
+/// figures are `learning_curves.png` and `planned_trajectories.png`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Algorithm1Stage {
     /// The learned traversal time `t_tra*` (seed 0) \[s\].
@@ -254,7 +419,7 @@ pub struct LearningCurveRecord {
     pub final_t_tra: Vec<f64>,
 }
 
-/// Stage 2: the collection's manifest (as in `data/`), and its headline figures.
+/// The collection stage: its manifest (as in `data/`), in the single gate's layout its fields.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct CollectionStage {
     /// The manifest, field for field.
@@ -263,9 +428,15 @@ pub struct CollectionStage {
     /// The manifest's headline figures (every one of them also in the manifest).
     #[serde(skip)]
     pub summary: CollectionSummary,
+    /// The manifest's file name in `data/` (beside the chunks).
+    #[serde(skip)]
+    pub manifest_file: String,
+    /// Wall time of the stage \[s\].
+    #[serde(skip)]
+    pub seconds: f64,
 }
 
-/// Stage 3: the MLP's training, with whole episodes held out.
+/// The training stage: the MLP's training, with whole episodes held out.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrainingStage {
     /// Samples read.
@@ -300,7 +471,7 @@ pub struct TrainingStage {
     pub record_file: String,
 }
 
-/// Stage 4: every controller from the same random starts, compared start by start.
+/// The evaluation stage: every controller from the same random starts, compared start by start.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct EvaluationStage {
     /// The evaluation's seed (the starts).
@@ -317,8 +488,8 @@ pub struct EvaluationStage {
     pub paired: Vec<PairedComparison>,
 }
 
-/// Stage 4b: a short robustness sweep (the full one is `highmpc robustness`), also written
-/// into `robustness/`.
+/// Stage 4b of the single gate: a short robustness sweep (the full one is `highmpc
+/// robustness`), also written into `robustness/`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RobustnessStage {
     /// Episodes per controller and level.
@@ -331,7 +502,7 @@ pub struct RobustnessStage {
     pub perturbations: Vec<SweepResult>,
 }
 
-/// Stage 5: one example flight (its summary, as in `<stem>_summary.json`).
+/// Stage 5 of the single gate: one example flight (its summary, as in `<stem>_summary.json`).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct FlightRecord {
     /// The flight's summary, field for field.
@@ -349,8 +520,9 @@ pub struct FlightRecord {
     pub stem: String,
 }
 
-/// Runs the whole pipeline into `run.out`; stages and long phases are reported to `progress`.
-/// Each stage returns its typed result; the report is rendered from them at the end.
+/// Runs the whole pipeline of `run.task` into `run.out`; stages and long phases are reported
+/// to `progress`. Each stage returns its typed result; the report is rendered from them at the
+/// end, and `results.json`, `config.toml` and `report.md` are written together.
 pub fn reproduce(
     cfg: &Config,
     run: &Reproduction,
@@ -358,103 +530,253 @@ pub fn reproduce(
 ) -> Result<ReproductionOutcome, ExperimentError> {
     let t_all = Instant::now();
     let scale = run.scale();
+    if let Some(track) = run.task.track() {
+        track_stages::check_track_run(track, &scale)?;
+    }
     let out: &Path = &run.out;
     create_dir(out)?;
-    let mut timings = BTreeMap::new();
-    let mut timed = |key: &str, t: Instant| {
-        timings.insert(key.to_string(), t.elapsed().as_secs_f64());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(run.jobs.unwrap_or(0))
+        .build()?;
+    let mut timings = Timings::default();
+
+    let search = search_stages(cfg, run, &scale, &pool, &mut timings, progress)?;
+    // The shared stages are numbered after the task's search stages.
+    let n = search.stages();
+    progress.stage(&format!(
+        "[{}/5] data collection: {}",
+        n + 1,
+        match scale.collection {
+            CollectionSize::Samples(k) => format!("{k} samples"),
+            CollectionSize::Episodes(k) =>
+                format!("{k} episodes, the teacher searching at every step"),
+        }
+    ));
+    let collection = timings.time("collect_s", || collection_stage(cfg, run, &scale, progress))?;
+    progress.stage(&format!("[{}/5] training: {} epochs", n + 2, scale.epochs));
+    let (training, policy) =
+        timings.time("train_s", || training_stage(cfg, run, &scale, progress))?;
+    let (evaluation_line, evaluation_key) = match run.task {
+        ReproductionTask::SingleGate { .. } => (format!("{} episodes", scale.episodes), "eval_s"),
+        ReproductionTask::Track { .. } => (
+            format!(
+                "{} episodes per controller, {} for high-search",
+                scale.episodes, scale.search_episodes
+            ),
+            "evaluation_s",
+        ),
     };
+    progress.stage(&format!("[{}/5] evaluation: {evaluation_line}", n + 3));
+    let evaluation = timings.time(evaluation_key, || {
+        evaluation_stage(cfg, run, &scale, &policy, progress)
+    })?;
 
-    progress.stage("[1/5] Algorithm 1 at the fixed start");
-    let t = Instant::now();
-    let algorithm1 = algorithm1_stage(cfg, &scale, out)?;
-    timed("algorithm1_s", t);
-
-    progress.stage(&format!("[2/5] data collection: {} samples", scale.samples));
-    let t = Instant::now();
-    let data_dir = out.join("data");
-    let collect = CollectSettings::from_config(cfg, Some(scale.samples), run.seed, (0, 1));
-    let c = run_collection(cfg, &collect, &data_dir, run.jobs, progress)?;
-    let collection = CollectionStage {
-        manifest: c.manifest,
-        summary: c.summary,
+    let threads = pool.current_num_threads();
+    let mut results = match search {
+        SearchStages::SingleGate {
+            algorithm1,
+            estimation,
+        } => {
+            let robustness = timings.time("robustness_s", || {
+                robustness_stage(cfg, run, estimation, &scale, &policy, progress)
+            })?;
+            progress.stage("[5/5] example flights");
+            let flights = timings.time("flights_s", || flights_stage(cfg, &policy, out))?;
+            ReproductionResults::SingleGate(Box::new(SingleGateResults {
+                highmpc_version: env!("CARGO_PKG_VERSION"),
+                quick: run.quick,
+                seed: run.seed,
+                run: RunRecord {
+                    invocation: run.invocation.clone(),
+                    rerun: run.rerun.clone(),
+                    threads,
+                    reduced: run.reduced(),
+                    scale,
+                },
+                algorithm1,
+                collection,
+                training,
+                evaluation,
+                robustness,
+                flights,
+                timings_s: BTreeMap::new(),
+            }))
+        }
+        SearchStages::Track {
+            track,
+            teacher,
+            search,
+            landscape,
+        } => {
+            let (world, base) = evaluation_settings(cfg, run, &scale);
+            let flights = track_stages::flights_stage(
+                &world,
+                track,
+                &base,
+                &policy,
+                &evaluation.controllers,
+                out,
+            )?;
+            let mpc_config = track.mpc_config(&cfg.scenario.mpc);
+            ReproductionResults::Track(Box::new(TrackResults {
+                track: track.name.clone(),
+                seed: run.seed,
+                teacher,
+                threads,
+                quick: run.quick,
+                run: TrackRunRecord {
+                    highmpc_version: env!("CARGO_PKG_VERSION"),
+                    invocation: run.invocation.clone(),
+                    scale,
+                    gate_planes: track.gates.iter().map(|g| g.plane()).collect(),
+                    goal: track.goal,
+                    horizon: track.horizon,
+                    alpha: mpc_config.alpha,
+                },
+                search,
+                landscape,
+                collection: TrackCollectionStage {
+                    episodes: scale.collection.count(),
+                    samples: collection.summary.samples,
+                    seconds: collection.seconds,
+                    manifest_file: collection.manifest_file,
+                    manifest: collection.manifest,
+                },
+                training: policy.track_record().cloned(),
+                evaluation: evaluation.controllers,
+                paired: evaluation.paired,
+                high_search_every: ONLINE_SEARCH_EVERY,
+                heuristic_speed: HEURISTIC_SPEED,
+                flights,
+                timings_s: BTreeMap::new(),
+            }))
+        }
     };
-    timed("collect_s", t);
-
-    progress.stage(&format!("[3/5] training: {} epochs", scale.epochs));
-    let t = Instant::now();
-    let (training, policy) = training_stage(cfg, run, &scale, &data_dir, progress)?;
-    timed("train_s", t);
-
-    progress.stage(&format!("[4/5] evaluation: {} episodes", scale.episodes));
-    let t = Instant::now();
-    let evaluation = evaluation_stage(cfg, run, &scale, &policy, progress)?;
-    timed("eval_s", t);
-
-    let t = Instant::now();
-    let robustness = robustness_stage(cfg, run, &scale, &policy, progress)?;
-    timed("robustness_s", t);
-
-    progress.stage("[5/5] example flights");
-    let t = Instant::now();
-    let flights = flights_stage(cfg, &policy, out)?;
-    timed("flights_s", t);
     let total_s = t_all.elapsed().as_secs_f64();
-    timings.insert("total_s".into(), total_s);
+    timings.0.insert("total_s".into(), total_s);
+    *results.timings_mut() = timings.0;
 
-    let results = ReproductionResults {
-        highmpc_version: env!("CARGO_PKG_VERSION"),
-        quick: run.quick,
-        seed: run.seed,
-        run: RunRecord {
-            invocation: run.invocation.clone(),
-            rerun: run.rerun.clone(),
-            threads: run.jobs.unwrap_or_else(rayon::current_num_threads),
-            reduced: run.reduced(),
-            scale,
-        },
-        algorithm1,
-        collection,
-        training,
-        evaluation,
-        robustness,
-        flights,
-        timings_s: timings,
-    };
     let report = results.report();
     let text = serde_json::to_string_pretty(&results)?;
-    let toml = cfg.to_toml();
-    super::error::write_together(
-        out,
-        &[
-            ("results.json", text.as_bytes()),
-            ("config.toml", toml.as_bytes()),
-            ("report.md", report.as_bytes()),
-        ],
-    )?;
-    let pass_rate = |name: &str| {
-        let reports = &results.evaluation.controllers;
-        reports
-            .iter()
-            .find(|r| r.name == name)
-            .map_or(f64::NAN, |r| r.pass_rate)
+    let track = run.task.track();
+    // A track's configuration holds its track, so `highmpc --config config.toml reproduce`
+    // reruns it without another file; the single gate's is the configuration as given.
+    let recorded = match track {
+        Some(t) => Config {
+            track: Some(t.clone()),
+            ..cfg.clone()
+        },
+        None => cfg.clone(),
     };
+    let (cfg_toml, track_toml) = (recorded.to_toml(), track.map(Track::to_toml));
+    let mut files = vec![
+        ("results.json", text.as_bytes()),
+        ("config.toml", cfg_toml.as_bytes()),
+    ];
+    if let Some(t) = &track_toml {
+        files.push(("track.toml", t.as_bytes()));
+    }
+    files.push(("report.md", report.as_bytes()));
+    super::error::write_together(out, &files)?;
     Ok(ReproductionOutcome {
         out: out.to_path_buf(),
         report,
-        t_tra: results.algorithm1.t_tra,
-        high_mlp_pass_rate: pass_rate(ControllerSpec::HighMlp.name().as_str()),
-        standard_pass_rate: pass_rate(ControllerSpec::Standard.name().as_str()),
-        total_s,
         results,
+        total_s,
+    })
+}
+
+/// The wall time of each stage, by its key in `timings_s`.
+#[derive(Default)]
+struct Timings(BTreeMap<String, f64>);
+
+impl Timings {
+    fn time<T>(&mut self, key: &str, stage: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let value = stage();
+        self.0.insert(key.to_string(), t.elapsed().as_secs_f64());
+        value
+    }
+}
+
+/// What the task's own search stages found, with what its later stages of its own need.
+enum SearchStages<'a> {
+    SingleGate {
+        algorithm1: Algorithm1Stage,
+        estimation: Option<EstimationSettings>,
+    },
+    Track {
+        track: &'a Track,
+        teacher: SearchMethod,
+        search: TrackSearchStage,
+        landscape: LandscapeStage,
+    },
+}
+
+impl SearchStages<'_> {
+    /// How many stages they were.
+    fn stages(&self) -> usize {
+        match self {
+            Self::SingleGate { .. } => 1,
+            Self::Track { .. } => 2,
+        }
+    }
+}
+
+/// The task's search stages, in `pool`: Algorithm 1 at the fixed start with its learning
+/// curves on the single gate; on a track the search comparison and the reward landscape at the
+/// mirrored start.
+fn search_stages<'a>(
+    cfg: &Config,
+    run: &'a Reproduction,
+    scale: &Scale,
+    pool: &rayon::ThreadPool,
+    timings: &mut Timings,
+    progress: &dyn Progress,
+) -> Result<SearchStages<'a>, ExperimentError> {
+    let out: &Path = &run.out;
+    let seeds = scale.search.seeds();
+    Ok(match &run.task {
+        ReproductionTask::SingleGate { estimation } => {
+            progress.stage("[1/5] Algorithm 1 at the fixed start");
+            let algorithm1 = timings.time("algorithm1_s", || {
+                pool.install(|| algorithm1_stage(cfg, seeds, out))
+            })?;
+            SearchStages::SingleGate {
+                algorithm1,
+                estimation: *estimation,
+            }
+        }
+        ReproductionTask::Track { track, teacher } => {
+            let (start, settings) = (mirrored_start(track), TrackSearchSettings::default());
+            progress.stage("[1/5] the search at the mirrored start");
+            let search = timings.time("search_s", || {
+                pool.install(|| {
+                    track_stages::search_stage(cfg, track, &start, &settings, seeds, out)
+                })
+            })?;
+            progress.stage("[2/5] the reward landscape at the mirrored start");
+            let grid = scale.search.grid().unwrap_or(0);
+            let landscape = timings.time("landscape_s", || {
+                pool.install(|| {
+                    track_stages::landscape_stage(cfg, track, &start, &search, grid, out)
+                })
+            })?;
+            SearchStages::Track {
+                track,
+                teacher: *teacher,
+                search,
+                landscape,
+            }
+        }
     })
 }
 
 /// Algorithm 1 at the fixed start, its traversal against standard MPC's, the learning curves
-/// over seeds, and the two figures written into `out`.
+/// over `curve_seeds` seeds, and the two figures written into `out`.
 fn algorithm1_stage(
     cfg: &Config,
-    scale: &Scale,
+    curve_seeds: u64,
     out: &Path,
 ) -> Result<Algorithm1Stage, ExperimentError> {
     let t = Instant::now();
@@ -476,7 +798,7 @@ fn algorithm1_stage(
         reward,
         decision,
         &FIGURE_BETAS,
-        scale.curve_seeds,
+        curve_seeds,
     )?;
     write_search_figures(out, &mpc, &curves, &result, &pair.plans, t_tra)?;
     Ok(Algorithm1Stage {
@@ -509,13 +831,49 @@ fn algorithm1_stage(
     })
 }
 
-/// The MLP trained on the collection in `data_dir`, saved as `policy.safetensors` with its
-/// record and loss curve.
+/// Algorithm 2's collection into `data/`, in the resumable chunks of [`run_collection`] (a
+/// rerun of the same settings reuses them): on the single gate by samples, on a track by
+/// episodes with the teacher searching at every step.
+fn collection_stage(
+    cfg: &Config,
+    run: &Reproduction,
+    scale: &Scale,
+    progress: &dyn Progress,
+) -> Result<CollectionStage, ExperimentError> {
+    let t = Instant::now();
+    let n = scale.collection.count();
+    let settings = match &run.task {
+        ReproductionTask::SingleGate { .. } => {
+            CollectSettings::from_config(cfg, Some(n), run.seed, (0, 1))
+        }
+        ReproductionTask::Track { track, teacher } => TrackCollection {
+            episodes: n,
+            seed: run.seed,
+            jobs: run.jobs,
+            search_every: 1,
+            search: TrackSearchSettings::default(),
+            method: *teacher,
+            shard: (0, 1),
+        }
+        .settings(cfg, track),
+    };
+    let c = run_collection(cfg, &settings, &run.out.join("data"), run.jobs, progress)?;
+    Ok(CollectionStage {
+        manifest_file: (c.manifest_path.file_name())
+            .map_or(String::new(), |f| f.to_string_lossy().into_owned()),
+        manifest: c.manifest,
+        summary: c.summary,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+/// The MLP trained on the collection in `data/` by [`train_policy`] (on a track with the mirror
+/// images when the track is its own), saved as `policy.safetensors` (a track's
+/// `track_policy.safetensors`) with its record and loss curve.
 fn training_stage(
     cfg: &Config,
     run: &Reproduction,
     scale: &Scale,
-    data_dir: &Path,
     progress: &dyn Progress,
 ) -> Result<(TrainingStage, MlpPolicy), ExperimentError> {
     let t = Instant::now();
@@ -524,14 +882,26 @@ fn training_stage(
         epochs: scale.epochs,
         ..cfg.train_settings(run.seed)
     };
-    let policy_path = out.join("policy.safetensors");
-    let trained = train_policy(
-        &TrainingRun {
-            loss_curve: Some(out.join("loss_curve")),
-            ..TrainingRun::single_gate(data_dir.to_path_buf(), policy_path.clone(), settings)
-        },
-        progress,
-    )?;
+    let data = out.join("data");
+    let (training, prefix) = match &run.task {
+        ReproductionTask::SingleGate { .. } => {
+            let policy = out.join("policy.safetensors");
+            (TrainingRun::single_gate(data, policy, settings), "")
+        }
+        ReproductionTask::Track { track, .. } => {
+            let (policy, mirror) = (
+                out.join("track_policy.safetensors"),
+                track.mirror_symmetric(&cfg.scenario.mpc),
+            );
+            let training = TrainingRun::for_track(data, policy, settings, track, mirror);
+            (training, "track_")
+        }
+    };
+    let training = TrainingRun {
+        loss_curve: Some(out.join(format!("{prefix}loss_curve"))),
+        ..training
+    };
+    let trained = train_policy(&training, progress)?;
     if let Some(Err(e)) = trained.loss_curve {
         return Err(e.into());
     }
@@ -555,15 +925,51 @@ fn training_stage(
         test_rmse_before_gate_s: rec.test_rmse_below_max,
         test_label_std_before_gate_s: rec.test_label_std_below_max,
         seconds: t.elapsed().as_secs_f64(),
-        policy_file: file_name(&policy_path),
-        record_file: file_name(&sidecar_path(&policy_path)),
+        policy_file: file_name(&training.policy),
+        record_file: file_name(&sidecar_path(&training.policy)),
     };
     Ok((stage, trained.result.policy))
 }
 
-/// High-MPC with the MLP, standard MPC, the countdown and the tuned rule from the same random
-/// starts ([`Reproduction::evaluation_seed`]), then `high-search` on the
-/// first of them; compared start by start.
+/// The world and the settings of the evaluation: high-mlp, standard MPC, the task's simple
+/// rule (the countdown, or the distance/speed rule) and the tuned rule from the same random
+/// starts ([`Reproduction::evaluation_seed`]).
+fn evaluation_settings(cfg: &Config, run: &Reproduction, scale: &Scale) -> (Config, Evaluation) {
+    let (world, tuning, method) = match &run.task {
+        // The reduced scale tunes on the sweep's coarser grid.
+        ReproductionTask::SingleGate { .. } => (
+            cfg.clone(),
+            match run.quick {
+                true => TuningSettings::sweep(),
+                false => TuningSettings::default(),
+            },
+            cfg.collect.teacher.method,
+        ),
+        // A track flies the nominal world, whatever the configuration's `[perturbation]`.
+        ReproductionTask::Track { teacher, .. } => (
+            Config {
+                perturbation: Perturbation::default(),
+                ..cfg.clone()
+            },
+            TuningSettings::default(),
+            *teacher,
+        ),
+    };
+    let track = run.task.track();
+    let controllers = default_controllers(true, track.is_some());
+    let evaluation = Evaluation {
+        jobs: run.jobs,
+        tuning,
+        search_every: 1,
+        method,
+        ..Evaluation::new(&world, controllers, scale.episodes, run.evaluation_seed())
+    };
+    (world, evaluation)
+}
+
+/// The controllers of [`evaluation_settings`], then `high-search` (the teacher online; on a
+/// track searching every [`ONLINE_SEARCH_EVERY`] steps) from the first of the same starts;
+/// compared start by start.
 fn evaluation_stage(
     cfg: &Config,
     run: &Reproduction,
@@ -571,67 +977,60 @@ fn evaluation_stage(
     policy: &MlpPolicy,
     progress: &dyn Progress,
 ) -> Result<EvaluationStage, ExperimentError> {
-    let seed = run.evaluation_seed();
-    let tuning = if run.quick {
-        TuningSettings::sweep()
-    } else {
-        TuningSettings::default()
+    let (world, base) = evaluation_settings(cfg, run, scale);
+    let track = run.task.track();
+    let mut controllers = run_evaluation(&world, track, &base, Some(policy), progress)?;
+    let flew_every_start = controllers.len();
+    if scale.search_episodes > 0 {
+        let online = Evaluation {
+            controllers: vec![ControllerSpec::HighSearch],
+            episodes: scale.search_episodes,
+            search_every: ONLINE_SEARCH_EVERY,
+            ..base.clone()
+        };
+        controllers.extend(run_evaluation(
+            &world,
+            track,
+            &online,
+            Some(policy),
+            progress,
+        )?);
+    }
+    // Start by start among the controllers that flew every start; the single gate's pairing
+    // leaves high-search out also when it flew them all, as its results always have.
+    let pairable = match run.task {
+        ReproductionTask::SingleGate { .. } => &controllers[..flew_every_start],
+        ReproductionTask::Track { .. } => &controllers[..],
     };
-    let evaluation = |controllers, episodes| Evaluation {
-        jobs: run.jobs,
-        tuning: tuning.clone(),
-        ..Evaluation::new(cfg, controllers, episodes, seed)
-    };
-    let main = run_evaluation(
-        cfg,
-        None,
-        &evaluation(
-            vec![
-                ControllerSpec::HighMlp,
-                ControllerSpec::Standard,
-                ControllerSpec::Countdown(1.0),
-                ControllerSpec::HeuristicTuned,
-            ],
-            scale.episodes,
-        ),
-        Some(policy),
-        progress,
-    )?;
-    let teacher = run_evaluation(
-        cfg,
-        None,
-        &evaluation(vec![ControllerSpec::HighSearch], scale.search_episodes),
-        None,
-        progress,
-    )?;
-    // The controllers of `main` flew the same starts: compare them start by start.
     let paired = paired_comparisons(
-        main.iter()
+        (pairable.iter())
+            .filter(|r| r.episodes == scale.episodes)
             .map(|r| (r.name.as_str(), r.failed_episodes.as_slice())),
         scale.episodes,
     );
     Ok(EvaluationStage {
-        seed,
+        seed: base.seed,
         episodes: scale.episodes,
         search_episodes: scale.search_episodes,
-        tuning: tuning.describe(),
-        controllers: main.into_iter().chain(teacher).collect(),
+        tuning: base.tuning.describe(),
+        controllers,
         paired,
     })
 }
 
-/// The short robustness sweep into `run.out/robustness`, the tuned rule tuned again in each
-/// world.
+/// The single gate's short robustness sweep into `run.out/robustness`, the tuned rule tuned
+/// again in each world.
 fn robustness_stage(
     cfg: &Config,
     run: &Reproduction,
+    estimation: Option<EstimationSettings>,
     scale: &Scale,
     policy: &MlpPolicy,
     progress: &dyn Progress,
 ) -> Result<RobustnessStage, ExperimentError> {
     let mut sweep = RobustnessSweep::short((scale.episodes / 20).max(10), run.evaluation_seed());
     sweep.jobs = run.jobs;
-    sweep.estimation = run.estimation;
+    sweep.estimation = estimation;
     // As many tuning starts as the sweep's episodes, a coarser grid at the reduced scale, to
     // keep the short sweep short.
     sweep.tuning = TuningSettings {
@@ -654,8 +1053,9 @@ fn robustness_stage(
     })
 }
 
-/// High-MPC with the MLP and standard MPC from the fixed start with the gate released from
-/// θ = ±π/2 (paper Fig. 6), each recorded as a GIF and time panels in `out`.
+/// The single gate's example flights: High-MPC with the MLP and standard MPC from the fixed
+/// start with the gate released from θ = ±π/2 (paper Fig. 6), each recorded as a GIF and time
+/// panels in `out`.
 fn flights_stage(
     cfg: &Config,
     policy: &MlpPolicy,

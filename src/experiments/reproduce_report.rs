@@ -1,18 +1,27 @@
-//! The reports of the reproductions, rendered from their typed results alone: `report.md` of
-//! [`reproduce`](super::reproduce::reproduce) and of
-//! [`reproduce_track`](super::track_reproduce::reproduce_track). Nothing here computes a result.
+//! The report of a reproduction, rendered from its typed results alone: `report.md` of
+//! [`reproduce`](super::reproduce::reproduce), on the single gate or a track. Nothing here
+//! computes a result.
 
 use super::report::{markdown_table, ControllerReport};
-use super::reproduce::ReproductionResults;
+use super::reproduce::{ReproductionResults, SingleGateResults};
 use super::robustness::pass_cell;
 use super::stats::{paired_markdown, PairedComparison};
-use super::track_reproduce::{TrackReproductionResults, PLAIN_ITERATIONS};
+use super::track_reproduce::{TrackResults, PLAIN_ITERATIONS};
 use crate::policy::SearchMethod;
 use crate::task::TraversalMetrics;
 
 impl ReproductionResults {
     /// `report.md`: the header, one section per stage, the timings.
     pub fn report(&self) -> String {
+        match self {
+            Self::SingleGate(r) => r.report(),
+            Self::Track(r) => r.report(),
+        }
+    }
+}
+
+impl SingleGateResults {
+    fn report(&self) -> String {
         let mut text = String::new();
         let s = &mut text;
         let run = &self.run;
@@ -30,7 +39,11 @@ impl ReproductionResults {
         push_line!(
             *s,
             "Scale: {} samples, {} epochs, {} evaluation episodes per controller ({} for high-search), {} seeds per learning curve.\n",
-            scale.samples, scale.epochs, scale.episodes, scale.search_episodes, scale.curve_seeds
+            scale.collection.count(),
+            scale.epochs,
+            scale.episodes,
+            scale.search_episodes,
+            scale.search.seeds()
         );
         self.algorithm1_section(s);
         self.collection_section(s);
@@ -109,7 +122,7 @@ impl ReproductionResults {
         push_line!(
             *s,
             "![learning curves](learning_curves.png)\n\nMean reward per iteration, mean ± std over {} seeds per β0, and the policy's distribution (seed 0, β0 = 3).\n\n![planned trajectories](planned_trajectories.png)\n\nPlanned trajectories at t_tra* (High-MPC) and standard MPC against the gate.\n",
-            self.run.scale.curve_seeds
+            self.run.scale.search.seeds()
         );
     }
 
@@ -255,9 +268,8 @@ impl ReproductionResults {
     }
 }
 
-impl TrackReproductionResults {
-    /// `report.md`: the header, one section per stage, the timings.
-    pub fn report(&self) -> String {
+impl TrackResults {
+    fn report(&self) -> String {
         let mut text = String::new();
         let s = &mut text;
         let (run, scale) = (&self.run, &self.run.scale);
@@ -282,12 +294,12 @@ impl TrackReproductionResults {
             run.goal[2],
             run.horizon,
             run.alpha,
-            scale.collect_episodes,
+            scale.collection.count(),
             scale.epochs,
             scale.episodes,
             scale.search_episodes,
-            scale.search_seeds,
-            g = scale.grid,
+            scale.search.seeds(),
+            g = scale.search.grid().unwrap_or(0),
         );
         self.search_section(s);
         self.landscape_section(s);
@@ -334,7 +346,7 @@ impl TrackReproductionResults {
             settings.start_scales.len(),
             settings.start_scales,
             settings.iterations,
-            self.run.scale.search_seeds.saturating_sub(1),
+            self.run.scale.search.seeds().saturating_sub(1),
         );
         push_line!(
             *s,
@@ -567,7 +579,8 @@ mod tests {
         assert_eq!(ordering_sentence(&reports[1..]), None);
     }
 
-    fn track_results() -> TrackReproductionResults {
+    fn track_results() -> TrackResults {
+        use super::super::reproduce::Scale;
         use super::super::track_reproduce::*;
         use crate::task::track::TrackSearchSettings;
         let run = |seed, t: [f64; 2], reward| TrackSearchRun {
@@ -578,7 +591,7 @@ mod tests {
             wall_ms: 1.0,
             curves: vec![vec![-1.0]],
         };
-        TrackReproductionResults {
+        TrackResults {
             track: "t2".into(),
             seed: 4,
             teacher: SearchMethod::Gradient,
@@ -587,7 +600,7 @@ mod tests {
             run: TrackRunRecord {
                 highmpc_version: "0.0.0",
                 invocation: "highmpc reproduce --track t2".into(),
-                scale: TrackScale::QUICK,
+                scale: Scale::TRACK_QUICK,
                 gate_planes: vec![1.0, 3.0],
                 goal: [5.0, 0.0, 2.0],
                 horizon: 75,
@@ -630,7 +643,7 @@ mod tests {
 
     #[test]
     fn the_track_report_is_rendered_from_its_results_alone() {
-        let text = track_results().report();
+        let text = ReproductionResults::Track(Box::new(track_results())).report();
         for expected in [
             "# highmpc track reproduction: `t2`",
             "highmpc 0.0.0 — `highmpc reproduce --track t2` — seed 4 — 2 threads — **REDUCED SCALE**",

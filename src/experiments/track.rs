@@ -15,6 +15,7 @@ pub use super::report::GateReport;
 use crate::config::Config;
 use crate::learn::dataset::Dataset;
 use crate::learn::MlpPolicy;
+use crate::plot::TrackFlight;
 use crate::policy::{GradientResult, SearchMethod};
 use crate::solver::{Solver, SolverSettings, Start};
 use crate::task::mpc::{GateState, State};
@@ -24,8 +25,8 @@ use crate::task::track::smooth_reward::{
     track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS,
 };
 use crate::task::track::{
-    track_search, HeuristicPolicy, MultiStartResult, Track, TrackMpc, TrackRewardOracle,
-    TrackSearchSettings, TrackWeighting,
+    track_search, HeuristicPolicy, MultiStartResult, Track, TrackEpisode, TrackMpc,
+    TrackRewardOracle, TrackSearchSettings, TrackWeighting,
 };
 use std::time::Instant;
 
@@ -368,6 +369,35 @@ fn plan_traversals(mpc: &TrackMpc, solver: &Solver<10, 4>, times: &[f64]) -> Vec
         .collect()
 }
 
+/// Flies `spec` once along `track` from `start` with the draws of `perturbation_seed`; the
+/// episode and its flight for [`track_flights`](crate::plot::track_flights), labelled
+/// `controller (passed/gates gates)`.
+pub fn fly_track_flight(
+    cfg: &Config,
+    track: &Track,
+    spec: ControllerSpec,
+    evaluation: &Evaluation,
+    policy: Option<&MlpPolicy>,
+    start: (State, Vec<GateState>),
+    perturbation_seed: u64,
+) -> Result<(TrackEpisode, TrackFlight), ExperimentError> {
+    let flown = fly_episode(
+        cfg,
+        Some(track),
+        spec,
+        evaluation,
+        policy,
+        start,
+        perturbation_seed,
+    )?;
+    let passed = (flown.crossings.iter())
+        .filter(|c| c.is_some_and(|c| c.passed))
+        .count();
+    let label = format!("{} ({passed}/{} gates)", spec.name(), track.gates.len());
+    let flight = super::figures::track_flight(track, &flown, label, track_sim(cfg, track).step);
+    Ok((flown, flight))
+}
+
 /// One recorded flight along a track: what [`fly_track_to_dir`] wrote.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrackFlightRecord {
@@ -402,9 +432,9 @@ pub fn fly_track_to_dir(
         check_policy(p, track)?;
     }
     let draws = perturbation_seed(seed, episode);
-    let flown = fly_episode(
+    let (flown, flight) = fly_track_flight(
         cfg,
-        Some(track),
+        track,
         spec,
         &evaluation,
         policy.as_ref(),
@@ -413,14 +443,7 @@ pub fn fly_track_to_dir(
     )?;
     super::error::create_dir(out)?;
     let stem = format!("track-flight-{}", spec.name().replace(':', "_"));
-    let passed = flown
-        .crossings
-        .iter()
-        .filter(|c| c.is_some_and(|c| c.passed))
-        .count();
-    let label = format!("{} ({passed}/{} gates)", spec.name(), track.gates.len());
-    let flight =
-        super::figures::track_flight(track, &flown, label.clone(), track_sim(cfg, track).step);
+    let label = flight.label.clone();
     crate::plot::track_flights(
         &out.join(&stem),
         &format!("track {}: {label}", track.name),

@@ -1,19 +1,15 @@
-//! `reproduce --track`: the track's whole pipeline with its own report — the search at the
-//! mirrored start (one start against several, over seeds, with learning curves and the reward
-//! landscape as a heat map), Algorithm 2's collection and training, the closed-loop evaluation
-//! of `high-mlp`, `high-search`, `standard`, `heuristic` and `heuristic:tuned` from the same
-//! random starts, and flights through every gate.
+//! The stages of [`reproduce`](super::reproduce::reproduce) that only a track has, and its
+//! results' layout: the search at the mirrored start (one start against several, over seeds,
+//! with learning curves), the reward landscape there as a heat map, and flights through every
+//! gate. Collection, training and evaluation are the pipeline's own.
 
-use super::collection::run_collection;
-use super::error::{create_dir, ExperimentError};
-use super::eval::{run_evaluation, ControllerSpec, Evaluation, HEURISTIC_SPEED};
-use super::figures::{track_flight, track_gates};
-use super::progress::Progress;
+use super::error::ExperimentError;
+use super::eval::{ControllerSpec, Evaluation};
+use super::figures::track_gates;
 use super::report::ControllerReport;
-use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{fly_episode, mirrored_start, track_sim, track_starts, TrackCollection};
-use super::train::{train_policy, TrainingRun};
-use super::tuning::TuningSettings;
+use super::reproduce::Scale;
+use super::stats::PairedComparison;
+use super::track::{fly_track_flight, mirrored_start, track_starts};
 use crate::config::Config;
 use crate::learn::record::TrackTrainRecord;
 use crate::learn::MlpPolicy;
@@ -21,19 +17,16 @@ use crate::plot::LearningCurve;
 use crate::plot::{learning_curves, reward_heatmap, track_flights, Landscape};
 use crate::policy::{search, SearchMethod, SearchSettings};
 use crate::task::mpc::{GateState, State};
-use crate::task::perturbation::Perturbation;
 use crate::task::reward::RewardKind;
 use crate::task::track::{
     track_search, HeuristicPolicy, Track, TrackMpc, TrackRewardOracle, TrackSearchSettings,
 };
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 /// Iterations of the plain (one-start) 2-D Algorithm 1 the multi-start search is compared with.
 pub const PLAIN_ITERATIONS: usize = 15;
-
-pub use super::eval::ONLINE_SEARCH_EVERY;
 
 /// One search of a [`TrackSearchComparison`].
 #[derive(Clone, Debug, serde::Serialize)]
@@ -165,112 +158,10 @@ pub fn reward_landscape(
         .collect())
 }
 
-/// The sizes of a track reproduction.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-pub struct TrackScale {
-    /// Episodes of the data collection (the teacher searches at every step).
-    pub collect_episodes: usize,
-    /// Training epochs.
-    pub epochs: usize,
-    /// Evaluation episodes of `high-mlp`, `standard` and `heuristic`.
-    pub episodes: usize,
-    /// Evaluation episodes of `high-search` (the online teacher: slow).
-    pub search_episodes: usize,
-    /// Seeds of the search comparison.
-    pub search_seeds: u64,
-    /// Cells per side of the reward landscape.
-    pub grid: usize,
-}
-
-impl TrackScale {
-    /// The full scale: 64 collection episodes, 1000 epochs, 500 evaluation episodes (20 for
-    /// high-search), 5 search seeds, a 31 × 31 landscape.
-    pub const FULL: TrackScale = TrackScale {
-        collect_episodes: 64,
-        epochs: 1000,
-        episodes: 500,
-        search_episodes: 20,
-        search_seeds: 5,
-        grid: 31,
-    };
-
-    /// The reduced scale: 12 collection episodes, 300 epochs, 100 evaluation episodes (4 for
-    /// high-search), 3 search seeds, a 15 × 15 landscape.
-    pub const QUICK: TrackScale = TrackScale {
-        collect_episodes: 12,
-        epochs: 300,
-        episodes: 100,
-        search_episodes: 4,
-        search_seeds: 3,
-        grid: 15,
-    };
-}
-
-/// A track reproduction's settings.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrackReproduction {
-    /// Output folder (created).
-    pub out: PathBuf,
-    /// The track (two gates ahead, for the landscape).
-    pub track: Track,
-    /// Reduced scale ([`TrackScale::QUICK`]) instead of [`TrackScale::FULL`].
-    pub quick: bool,
-    /// Worker threads (`None`: all cores).
-    pub jobs: Option<usize>,
-    /// Seed of collection, training and evaluation.
-    pub seed: u64,
-    /// Override of the collection episodes.
-    pub collect_episodes: Option<usize>,
-    /// Override of the training epochs.
-    pub epochs: Option<usize>,
-    /// Override of the evaluation episodes (also caps high-search's).
-    pub episodes: Option<usize>,
-    /// How the collection's teacher searches (Algorithm 1, or the gradient of the smooth
-    /// reward through the sensitivities).
-    pub teacher: crate::policy::SearchMethod,
-    /// How the run was started, quoted in the report.
-    pub invocation: String,
-}
-
-impl TrackReproduction {
-    /// The scale after the overrides.
-    pub fn scale(&self) -> TrackScale {
-        let mut s = if self.quick {
-            TrackScale::QUICK
-        } else {
-            TrackScale::FULL
-        };
-        if let Some(n) = self.collect_episodes {
-            s.collect_episodes = n;
-        }
-        if let Some(n) = self.epochs {
-            s.epochs = n;
-        }
-        if let Some(n) = self.episodes {
-            s.episodes = n;
-            s.search_episodes = s.search_episodes.min(n);
-        }
-        s
-    }
-}
-
-/// The result of [`reproduce_track`].
-#[derive(Clone, Debug)]
-pub struct TrackReproductionOutcome {
-    /// Where `report.md`, `results.json`, `config.toml`, `track.toml` and the figures are.
-    pub out: PathBuf,
-    /// The report (as written to `report.md`, rendered from `results`).
-    pub report: String,
-    /// The results, stage by stage (as written to `results.json`).
-    pub results: TrackReproductionResults,
-    /// Wall time of the whole run \[s\].
-    pub total_s: f64,
-}
-
-/// What [`reproduce_track`] found, stage by stage: written as `results.json`, and the only
-/// input of `report.md` ([`TrackReproductionResults::report`]).
+/// What [`reproduce`](super::reproduce::reproduce) found on a track, stage by stage, in the
+/// layout of its `results.json`.
 #[derive(Clone, Debug, serde::Serialize)]
-pub struct TrackReproductionResults {
+pub struct TrackResults {
     /// The track's name.
     pub track: String,
     /// Seed of collection, training and evaluation.
@@ -279,7 +170,7 @@ pub struct TrackReproductionResults {
     pub teacher: SearchMethod,
     /// Worker threads.
     pub threads: usize,
-    /// Whether the run was at [`TrackScale::QUICK`].
+    /// Whether the run was at [`Scale::TRACK_QUICK`].
     pub quick: bool,
     /// How the run was started, the scale and the track's outline.
     pub run: TrackRunRecord,
@@ -313,7 +204,7 @@ pub struct TrackRunRecord {
     /// The command line (or what stands for it).
     pub invocation: String,
     /// The sizes after the overrides.
-    pub scale: TrackScale,
+    pub scale: Scale,
     /// The gates' planes along the track \[m\].
     pub gate_planes: Vec<f64>,
     /// The goal \[m\].
@@ -373,140 +264,9 @@ pub struct TrackFlightsRecord {
     pub flights: Vec<String>,
 }
 
-/// Runs the track's pipeline into `run.out`: each stage returns its typed result, and the
-/// report is rendered from them at the end.
-pub fn reproduce_track(
-    cfg: &Config,
-    run: &TrackReproduction,
-    progress: &dyn Progress,
-) -> Result<TrackReproductionOutcome, ExperimentError> {
-    let t_all = Instant::now();
-    let scale = run.scale();
-    let track = &run.track;
-    check_track_run(track, &scale)?;
-    let out: &Path = &run.out;
-    create_dir(out)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(run.jobs.unwrap_or(0))
-        .build()?;
-    let mut timings = BTreeMap::new();
-    let mut timed = |key: &str, t: Instant| {
-        timings.insert(key.to_string(), t.elapsed().as_secs_f64());
-    };
-    let settings = TrackSearchSettings::default();
-    let start = mirrored_start(track);
-
-    progress.stage("[1/5] the search at the mirrored start");
-    let t = Instant::now();
-    let search = pool.install(|| search_stage(cfg, track, &start, &settings, &scale, out))?;
-    timed("search_s", t);
-
-    progress.stage("[2/5] the reward landscape at the mirrored start");
-    let t = Instant::now();
-    let landscape = pool.install(|| landscape_stage(cfg, track, &start, &search, &scale, out))?;
-    timed("landscape_s", t);
-
-    progress.stage(&format!(
-        "[3/5] data collection: {} episodes, the teacher searching at every step",
-        scale.collect_episodes
-    ));
-    let t = Instant::now();
-    let collection = collection_stage(cfg, run, &scale, &settings, progress)?;
-    timed("collect_s", t);
-
-    progress.stage(&format!("[4/5] training: {} epochs", scale.epochs));
-    let t = Instant::now();
-    let (training, policy) = training_stage(cfg, run, &scale, progress)?;
-    timed("train_s", t);
-
-    progress.stage(&format!(
-        "[5/5] evaluation: {} episodes per controller, {} for high-search",
-        scale.episodes, scale.search_episodes
-    ));
-    let t = Instant::now();
-    // The evaluation flies the nominal world, whatever the configuration's `[perturbation]`.
-    let nominal = Config {
-        perturbation: Perturbation::default(),
-        ..cfg.clone()
-    };
-    let base = Evaluation {
-        controllers: vec![
-            ControllerSpec::HighMlp,
-            ControllerSpec::Standard,
-            ControllerSpec::Heuristic(HEURISTIC_SPEED),
-            ControllerSpec::HeuristicTuned,
-        ],
-        episodes: scale.episodes,
-        seed: run.seed,
-        jobs: run.jobs,
-        search_every: 1,
-        search: settings.clone(),
-        method: run.teacher,
-        tuning: TuningSettings::default(),
-    };
-    let policy = Some(&policy);
-    let (evaluation, paired) = evaluation_stage(&nominal, track, &base, policy, &scale, progress)?;
-    timed("evaluation_s", t);
-
-    let flights = flights_stage(&nominal, track, &base, policy, &evaluation, &start, out)?;
-    let total_s = t_all.elapsed().as_secs_f64();
-    timings.insert("total_s".into(), total_s);
-    let mpc_config = track.mpc_config(&cfg.scenario.mpc);
-    let results = TrackReproductionResults {
-        track: track.name.clone(),
-        seed: run.seed,
-        teacher: run.teacher,
-        threads: pool.current_num_threads(),
-        quick: run.quick,
-        run: TrackRunRecord {
-            highmpc_version: env!("CARGO_PKG_VERSION"),
-            invocation: run.invocation.clone(),
-            scale,
-            gate_planes: track.gates.iter().map(|g| g.plane()).collect(),
-            goal: track.goal,
-            horizon: track.horizon,
-            alpha: mpc_config.alpha,
-        },
-        search,
-        landscape,
-        collection,
-        training,
-        evaluation,
-        paired,
-        high_search_every: ONLINE_SEARCH_EVERY,
-        heuristic_speed: HEURISTIC_SPEED,
-        flights,
-        timings_s: timings,
-    };
-    let report = results.report();
-    let text = serde_json::to_string_pretty(&results)?;
-    // The run's configuration holds its track, so `highmpc --config config.toml reproduce`
-    // reruns it without another file.
-    let recorded = Config {
-        track: Some(track.clone()),
-        ..cfg.clone()
-    };
-    let (cfg_toml, track_toml) = (recorded.to_toml(), track.to_toml());
-    super::error::write_together(
-        out,
-        &[
-            ("results.json", text.as_bytes()),
-            ("config.toml", cfg_toml.as_bytes()),
-            ("track.toml", track_toml.as_bytes()),
-            ("report.md", report.as_bytes()),
-        ],
-    )?;
-    Ok(TrackReproductionOutcome {
-        out: out.to_path_buf(),
-        report,
-        results,
-        total_s,
-    })
-}
-
 /// A valid track with two gates ahead (the landscape is over `(t_1, t_2)`) and a scale that
 /// leaves something to train and evaluate; checked before anything is written.
-fn check_track_run(track: &Track, scale: &TrackScale) -> Result<(), ExperimentError> {
+pub(super) fn check_track_run(track: &Track, scale: &Scale) -> Result<(), ExperimentError> {
     track
         .validate()
         .map_err(|error| crate::task::track::TrackError::Invalid {
@@ -526,12 +286,13 @@ fn check_track_run(track: &Track, scale: &TrackScale) -> Result<(), ExperimentEr
              (t_1, t_2))",
         ));
     }
-    if scale.collect_episodes < 3 || scale.episodes == 0 || scale.epochs == 0 {
+    let collect_episodes = scale.collection.count();
+    if collect_episodes < 3 || scale.episodes == 0 || scale.epochs == 0 {
         return Err(ExperimentError::setting(
             "scale",
             format!(
-                "{} collection episodes, {} epochs, {} evaluation episodes",
-                scale.collect_episodes, scale.epochs, scale.episodes
+                "{collect_episodes} collection episodes, {} epochs, {} evaluation episodes",
+                scale.epochs, scale.episodes
             ),
             "at least 3 collection episodes, 1 epoch and 1 evaluation episode",
         ));
@@ -539,17 +300,17 @@ fn check_track_run(track: &Track, scale: &TrackScale) -> Result<(), ExperimentEr
     Ok(())
 }
 
-/// The plain and the multi-start search at `start` over the scale's seeds, and their learning
+/// The plain and the multi-start search at `start` for seeds `0..seeds`, and their learning
 /// curves as `track_learning_curves.png`.
-fn search_stage(
+pub(super) fn search_stage(
     cfg: &Config,
     track: &Track,
     start: &(State, Vec<GateState>),
     settings: &TrackSearchSettings,
-    scale: &TrackScale,
+    seeds: u64,
     out: &Path,
 ) -> Result<TrackSearchStage, ExperimentError> {
-    let comparison = compare_track_searches(cfg, track, start, settings, scale.search_seeds)?;
+    let comparison = compare_track_searches(cfg, track, start, settings, seeds)?;
     let best = (comparison.multi_start.iter())
         .chain(&comparison.plain)
         .filter_map(|r| r.reward.map(|v| (v, r)))
@@ -583,21 +344,22 @@ fn search_stage(
     })
 }
 
-/// The reward over a grid around the ridge at `start`, as `track_landscape.png` with the
-/// heuristic's, the best and a diverging one-start search's times marked.
-fn landscape_stage(
+/// The reward over a `grid` × `grid` grid around the ridge at `start`, as
+/// `track_landscape.png` with the heuristic's, the best and a diverging one-start search's
+/// times marked.
+pub(super) fn landscape_stage(
     cfg: &Config,
     track: &Track,
     start: &(State, Vec<GateState>),
     search: &TrackSearchStage,
-    scale: &TrackScale,
+    grid: usize,
     out: &Path,
 ) -> Result<LandscapeStage, ExperimentError> {
     let horizon_s = {
         let mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
         mpc.config().horizon as f64 * mpc.config().dt
     };
-    let n = scale.grid.max(2);
+    let n = grid.max(2);
     let axis = |lo: f64, hi: f64| -> Vec<f64> {
         (0..n)
             .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
@@ -641,114 +403,16 @@ fn landscape_stage(
     })
 }
 
-/// Algorithm 2's collection on the track, the teacher searching at every step, into `data/` in
-/// the resumable chunks of [`run_collection`] (a rerun of the same settings reuses them).
-fn collection_stage(
-    cfg: &Config,
-    run: &TrackReproduction,
-    scale: &TrackScale,
-    settings: &TrackSearchSettings,
-    progress: &dyn Progress,
-) -> Result<TrackCollectionStage, ExperimentError> {
-    let t = Instant::now();
-    let collection = TrackCollection {
-        episodes: scale.collect_episodes,
-        seed: run.seed,
-        jobs: run.jobs,
-        search_every: 1,
-        search: settings.clone(),
-        method: run.teacher,
-        shard: (0, 1),
-    };
-    let dir = run.out.join("data");
-    let collected = run_collection(
-        cfg,
-        &collection.settings(cfg, &run.track),
-        &dir,
-        run.jobs,
-        progress,
-    )?;
-    Ok(TrackCollectionStage {
-        episodes: scale.collect_episodes,
-        samples: collected.summary.samples,
-        seconds: t.elapsed().as_secs_f64(),
-        manifest_file: (collected.manifest_path.file_name())
-            .map_or(String::new(), |f| f.to_string_lossy().into_owned()),
-        manifest: collected.manifest,
-    })
-}
-
-/// The MLP trained on the collection in `data/` by [`train_policy`] (with the mirror images
-/// when the track is its own), saved as `track_policy.safetensors` with its loss curve.
-fn training_stage(
-    cfg: &Config,
-    run: &TrackReproduction,
-    scale: &TrackScale,
-    progress: &dyn Progress,
-) -> Result<(Option<TrackTrainRecord>, MlpPolicy), ExperimentError> {
-    let (out, track) = (&run.out, &run.track);
-    let settings = crate::learn::TrainSettings {
-        epochs: scale.epochs,
-        ..cfg.train_settings(run.seed)
-    };
-    let mirror = track.mirror_symmetric(&cfg.scenario.mpc);
-    let (data, policy) = (out.join("data"), out.join("track_policy.safetensors"));
-    let trained = train_policy(
-        &TrainingRun {
-            loss_curve: Some(out.join("track_loss_curve")),
-            ..TrainingRun::for_track(data, policy, settings, track, mirror)
-        },
-        progress,
-    )?;
-    if let Some(Err(e)) = trained.loss_curve {
-        return Err(e.into());
-    }
-    let policy = trained.result.policy;
-    Ok((policy.track_record().cloned(), policy))
-}
-
-/// `base`'s controllers from the same random starts, then `high-search` (the teacher online,
-/// every [`ONLINE_SEARCH_EVERY`] steps) from the first of them; compared start by start.
-fn evaluation_stage(
-    cfg: &Config,
-    track: &Track,
-    base: &Evaluation,
-    policy: Option<&MlpPolicy>,
-    scale: &TrackScale,
-    progress: &dyn Progress,
-) -> Result<(Vec<ControllerReport>, Vec<PairedComparison>), ExperimentError> {
-    let mut evaluation = run_evaluation(cfg, Some(track), base, policy, progress)?;
-    if scale.search_episodes > 0 {
-        let online = Evaluation {
-            controllers: vec![ControllerSpec::HighSearch],
-            episodes: scale.search_episodes,
-            search_every: ONLINE_SEARCH_EVERY,
-            ..base.clone()
-        };
-        evaluation.extend(run_evaluation(cfg, Some(track), &online, policy, progress)?);
-    }
-    // Start by start, among the controllers that flew all the starts (not high-search's few).
-    let paired = paired_comparisons(
-        (evaluation.iter())
-            .filter(|r| r.episodes == scale.episodes)
-            .map(|r| (r.name.as_str(), r.failed_episodes.as_slice())),
-        scale.episodes,
-    );
-    Ok((evaluation, paired))
-}
-
 /// `base`'s controllers from the first evaluation start and the mirrored start, one figure per
 /// start (`track_flights.png`, `track_flights_mirrored.png`).
-fn flights_stage(
+pub(super) fn flights_stage(
     cfg: &Config,
     track: &Track,
     base: &Evaluation,
-    policy: Option<&MlpPolicy>,
+    policy: &MlpPolicy,
     evaluation: &[ControllerReport],
-    mirrored: &(State, Vec<GateState>),
     out: &Path,
 ) -> Result<Vec<TrackFlightsRecord>, ExperimentError> {
-    let sim = track_sim(cfg, track);
     let first = track_starts(cfg, track, base.seed, 1).remove(0);
     // The tuned rule flies with the V its evaluation was tuned to.
     let tuned = evaluation.iter().find_map(|r| r.tuned_speed);
@@ -758,7 +422,7 @@ fn flights_stage(
         (
             "track_flights_mirrored",
             "the mirrored start",
-            mirrored.clone(),
+            mirrored_start(track),
         ),
     ] {
         let mut flights = Vec::new();
@@ -768,16 +432,9 @@ fn flights_stage(
                 (ControllerSpec::HeuristicTuned, Some(v)) => ControllerSpec::Heuristic(v),
                 _ => *spec,
             };
-            let ep = fly_episode(cfg, Some(track), spec, base, policy, s.clone(), 0)?;
-            let passed = (ep.crossings.iter())
-                .filter(|c| c.is_some_and(|c| c.passed))
-                .count();
-            flights.push(track_flight(
-                track,
-                &ep,
-                format!("{} ({passed}/{} gates)", spec.name(), track.gates.len()),
-                sim.step,
-            ));
+            let (ep, flight) =
+                fly_track_flight(cfg, track, spec, base, Some(policy), s.clone(), 0)?;
+            flights.push(flight);
             gates.get_or_insert_with(|| track_gates(track, &ep));
         }
         track_flights(
