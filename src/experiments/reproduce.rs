@@ -933,38 +933,31 @@ fn training_stage(
 
 /// The world and the settings of the evaluation: high-mlp, standard MPC, the task's simple
 /// rule (the countdown, or the distance/speed rule) and the tuned rule from the same random
-/// starts ([`Reproduction::evaluation_seed`]).
+/// starts ([`Reproduction::evaluation_seed`]); `high-search` as [`Evaluation::new`] has it.
 fn evaluation_settings(cfg: &Config, run: &Reproduction, scale: &Scale) -> (Config, Evaluation) {
-    let (world, tuning, method) = match &run.task {
-        // The reduced scale tunes on the sweep's coarser grid.
-        ReproductionTask::SingleGate { .. } => (
-            cfg.clone(),
-            match run.quick {
-                true => TuningSettings::sweep(),
-                false => TuningSettings::default(),
-            },
-            cfg.collect.teacher.method,
-        ),
-        // A track flies the nominal world, whatever the configuration's `[perturbation]`.
-        ReproductionTask::Track { teacher, .. } => (
-            Config {
+    let controllers = default_controllers(true, run.task.track().is_some());
+    let mut evaluation = Evaluation {
+        jobs: run.jobs,
+        ..Evaluation::new(cfg, controllers, scale.episodes, run.evaluation_seed())
+    };
+    match &run.task {
+        ReproductionTask::SingleGate { .. } => {
+            // The reduced scale tunes on the sweep's coarser grid.
+            if run.quick {
+                evaluation.tuning = TuningSettings::sweep();
+            }
+            (cfg.clone(), evaluation)
+        }
+        ReproductionTask::Track { teacher, .. } => {
+            evaluation.method = *teacher;
+            // A track flies the nominal world, whatever the configuration's `[perturbation]`.
+            let nominal = Config {
                 perturbation: Perturbation::default(),
                 ..cfg.clone()
-            },
-            TuningSettings::default(),
-            *teacher,
-        ),
-    };
-    let track = run.task.track();
-    let controllers = default_controllers(true, track.is_some());
-    let evaluation = Evaluation {
-        jobs: run.jobs,
-        tuning,
-        search_every: 1,
-        method,
-        ..Evaluation::new(&world, controllers, scale.episodes, run.evaluation_seed())
-    };
-    (world, evaluation)
+            };
+            (nominal, evaluation)
+        }
+    }
 }
 
 /// The controllers of [`evaluation_settings`], then `high-search` (the teacher online; on a
@@ -985,7 +978,6 @@ fn evaluation_stage(
         let online = Evaluation {
             controllers: vec![ControllerSpec::HighSearch],
             episodes: scale.search_episodes,
-            search_every: ONLINE_SEARCH_EVERY,
             ..base.clone()
         };
         controllers.extend(run_evaluation(
