@@ -48,6 +48,7 @@ pub mod progress;
 pub mod report;
 pub mod reproduce;
 pub mod reproduce_report;
+pub mod reproduce_scale;
 pub mod robustness;
 pub mod search;
 pub mod solve;

@@ -7,7 +7,7 @@ use super::error::ExperimentError;
 use super::eval::{ControllerSpec, Evaluation};
 use super::figures::track_gates;
 use super::report::ControllerReport;
-use super::reproduce::Scale;
+use super::reproduce_scale::Scale;
 use super::stats::PairedComparison;
 use super::track::{fly_track_flight, mirrored_start, track_starts};
 use crate::config::Config;
