@@ -31,6 +31,20 @@ def test_readme_mg2_section_is_its_committed_json():
     assert "Track `mg2`" in out.stdout
 
 
+def test_readme_thrust12_sections_are_their_committed_json():
+    """The α study: the same 100 starts with α fixed and with α decided online."""
+    fixed, decided = (ROOT / f"docs/results/difficulty_thrust12{s}.json" for s in ("", "_alpha"))
+    readme_is_printed("difficulty_table.py", str(fixed), marker="thrust12")
+    out = readme_is_printed("difficulty_table.py", str(decided), marker="thrust12_alpha")
+    assert "deciding the weight spread α" in out.stdout
+    a, b = (json.loads(p.read_text()) for p in (fixed, decided))
+    assert not a["high_search"].get("search_alpha") and b["high_search"]["search_alpha"]
+    assert (a["seed"], a["episodes"]) == (b["seed"], b["episodes"]) == (5151, 100)
+    # The same task: the thrust-limited configuration, apart from the teacher's switch.
+    for d in (a, b):
+        assert "input_upper = [12.0, 6.0, 6.0, 6.0]" in d["config"]
+
+
 def test_every_cell_flew_every_controller_from_the_same_number_of_starts():
     d = json.loads(JSON.read_text())
     cells = [d["nominal"]] + [p["cell"] for a in d["axes"] for p in a["points"]]
