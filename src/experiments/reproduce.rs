@@ -14,8 +14,8 @@ use super::eval::{
 };
 use super::figures::write_search_figures;
 use super::progress::Progress;
-pub use super::reproduce_scale::{CollectionSize, Scale, SearchScale};
 use super::report::ControllerReport;
+pub use super::reproduce_scale::{CollectionSize, Scale, SearchScale};
 use super::robustness::{run_robustness, RobustnessSweep, SweepResult};
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, PairedComparison};
@@ -65,7 +65,6 @@ impl ReproductionTask {
         }
     }
 }
-
 
 /// A reproduction's settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -538,15 +537,7 @@ pub fn reproduce(
     let report = results.report();
     let text = serde_json::to_string_pretty(&results)?;
     let track = run.task.track();
-    // A track's configuration holds its track, so `highmpc --config config.toml reproduce`
-    // reruns it without another file; the single gate's is the configuration as given.
-    let recorded = match track {
-        Some(t) => Config {
-            track: Some(t.clone()),
-            ..cfg.clone()
-        },
-        None => cfg.clone(),
-    };
+    let recorded = recorded_config(cfg, &run.task);
     let (cfg_toml, track_toml) = (recorded.to_toml(), track.map(Track::to_toml));
     let mut files = vec![
         ("results.json", text.as_bytes()),
@@ -839,6 +830,18 @@ fn evaluation_settings(cfg: &Config, run: &Reproduction, scale: &Scale) -> (Conf
     }
 }
 
+/// The run's `config.toml`: a track's holds its track and its teacher, so `highmpc --config
+/// config.toml reproduce` reruns it without another file or flag; the single gate's is the
+/// configuration as given (its teacher is the configuration's already).
+fn recorded_config(cfg: &Config, task: &ReproductionTask) -> Config {
+    let mut recorded = cfg.clone();
+    if let ReproductionTask::Track { track, teacher } = task {
+        recorded.track = Some(track.clone());
+        recorded.collect.teacher.method = *teacher;
+    }
+    recorded
+}
+
 /// The controllers of [`evaluation_settings`], then `high-search` (the teacher online; on a
 /// track searching every [`ONLINE_SEARCH_EVERY`] steps) from the first of the same starts;
 /// compared start by start.
@@ -951,4 +954,27 @@ fn flights_stage(
         }
     }
     Ok(flights)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A track's config.toml reruns the same run: its track and the teacher it collected with
+    /// (`--teacher` included), whatever the configuration's own teacher.
+    #[test]
+    fn a_tracks_recorded_configuration_holds_its_track_and_teacher() {
+        let cfg = Config::default();
+        assert_eq!(cfg.collect.teacher.method, SearchMethod::Wml);
+        let task = ReproductionTask::Track {
+            track: Track::mg2(),
+            teacher: SearchMethod::Gradient,
+        };
+        let text = recorded_config(&cfg, &task).to_toml();
+        let rerun = Config::from_toml_str(&text).unwrap();
+        assert_eq!(rerun.collect.teacher.method, SearchMethod::Gradient);
+        assert_eq!(rerun.track, Some(Track::mg2()));
+        let single = ReproductionTask::SingleGate { estimation: None };
+        assert_eq!(recorded_config(&cfg, &single), cfg);
+    }
 }
