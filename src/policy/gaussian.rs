@@ -155,6 +155,18 @@ pub fn weighted_update(samples: &[Vec<f64>], weights: &[f64]) -> (Vec<f64>, Vec<
     (mu, sigma)
 }
 
+/// The diagonal covariance with `variances` on its diagonal (a search's initial `Σ₀`).
+pub fn diagonal(variances: &[f64]) -> Vec<Vec<f64>> {
+    let n = variances.len();
+    (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if i == j { variances[i] } else { 0.0 })
+                .collect()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -28,7 +28,9 @@ mod gaussian;
 pub mod gradient;
 mod search;
 
-pub use gaussian::{cholesky, draw_gaussian, reward_weights, weighted_update, DEGENERATE_Y};
+pub use gaussian::{
+    cholesky, diagonal, draw_gaussian, reward_weights, weighted_update, DEGENERATE_Y,
+};
 pub use gradient::{
     gradient_search, GradientError, GradientOracle, GradientRecord, GradientResult,
     GradientSettings, GradientStop,

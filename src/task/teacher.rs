@@ -314,17 +314,10 @@ impl TeacherPolicy {
             ),
         };
         let s = &self.settings;
-        let dim = mu0.len();
         let settings = SearchSettings {
             samples: s.samples,
             beta0: s.beta0,
-            sigma0: (0..dim)
-                .map(|i| {
-                    (0..dim)
-                        .map(|j| if i == j { sigma0[i] } else { 0.0 })
-                        .collect()
-                })
-                .collect(),
+            sigma0: crate::policy::diagonal(&sigma0[..mu0.len()]),
             mu0,
             max_iterations: s.max_iterations,
             reward_tol: Some(s.reward_tol),

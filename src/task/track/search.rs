@@ -503,9 +503,7 @@ impl TrackSearchSettings {
             samples: self.samples,
             beta0: self.beta0,
             mu0: vec![0.0; dim],
-            sigma0: (0..dim)
-                .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
-                .collect(),
+            sigma0: crate::policy::diagonal(&vec![s2; dim]),
             max_iterations: self.iterations,
             seed: self.seed,
             ..SearchSettings::default()

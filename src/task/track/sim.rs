@@ -412,9 +412,7 @@ impl TrackPolicy for TrackSearchPolicy {
                     samples: warm.samples,
                     beta0: warm.beta0,
                     mu0: mu0.clone(),
-                    sigma0: (0..dim)
-                        .map(|i| (0..dim).map(|j| if i == j { s2 } else { 0.0 }).collect())
-                        .collect(),
+                    sigma0: crate::policy::diagonal(&vec![s2; dim]),
                     max_iterations: warm.max_iterations,
                     mu_tol: Some(warm.mu_tol),
                     seed,
