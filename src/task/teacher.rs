@@ -44,7 +44,8 @@ pub struct TeacherSettings {
     pub past_gate: f64,
     /// Also decide the weight's spread α at every step, within \[1, 50\]: the decision is
     /// `(t_tra, α)`, searched from the MPC's α (cold) or the previous step's (warm), and the
-    /// MPC weighs with the α decided. True or false (default false: the MPC's α).
+    /// MPC weighs with the α decided. The single gate's teacher only (a track's online search
+    /// decides the traversal times). True or false (default false: the MPC's α).
     pub search_alpha: bool,
     /// With `search_alpha`: variance of α in a cold search; finite, > 0.
     pub alpha_sigma0: f64,
