@@ -129,8 +129,9 @@ def table(d):
     if "track" in d:
         every = need(d, "track_map", "difficulty.json")["search_every"]
         task = f"Track `{d['track']}`, seed {d['seed']}"
-        search = (f"the track's online multi-start search every {every} steps, its last choice "
-                  "counted down in between; a start passes when it passes every gate")
+        search = (f"the teacher online: the track's multi-start search first, then warm-started "
+                  f"every {every} steps ({hs['samples']} samples, ≤ {hs['max_iterations']} iterations), "
+                  "its last choice counted down in between; a start passes when it passes every gate")
     else:
         task = f"Seed {d['seed']}"
         search = (f"Algorithm 1 online at every step ({hs['samples']} samples, ≤ {hs['max_iterations']} "

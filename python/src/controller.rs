@@ -7,10 +7,10 @@ use highmpc::learn::mlp::{MlpPolicy, SINGLE_TRACK};
 use highmpc::task::estimation::EstimationSettings;
 use highmpc::task::track::{
     CountdownPolicy, HeuristicPolicy, StandardPolicy, Track, TrackDecision, TrackPolicy,
-    TrackSearchPolicy, TrackSearchSettings,
+    TrackSearchSettings,
 };
-use highmpc::task::State;
 use highmpc::task::{Command as LibCommand, FlightController, GateState};
+use highmpc::task::{State, TeacherPolicy};
 use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
@@ -252,11 +252,10 @@ fn make_policy(
             }
             Box::new(CountdownPolicy { times: vec![t] })
         }
-        ControllerSpec::HighSearch => Box::new(TrackSearchPolicy::new(
-            cfg.solver.clone(),
-            TrackSearchSettings::default(),
-            search_every,
-        )),
+        ControllerSpec::HighSearch => Box::new(
+            TeacherPolicy::new(cfg.teacher_settings().for_track(&cfg.solver))
+                .with_multi_start(TrackSearchSettings::default(), search_every),
+        ),
         ControllerSpec::HighMlp => {
             let Some(obj) = policy else {
                 return Err(value_error(

@@ -22,8 +22,8 @@ pub struct CollectArgs {
     /// (another teacher, track, MPC, ...) is refused, naming the setting.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Seed of the random starts and of the searches (with --track: of the starts; the track
-    /// teacher's searches are seeded by the episode's index).
+    /// Seed of the random starts and of the teacher's searches (each episode and each step its
+    /// own stream, on the single gate and on a track).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (default: all cores). The data do not depend on it.
@@ -44,13 +44,14 @@ pub struct CollectArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Collect on a track of gates (a built-in one, `mg2`, or a TOML track file) with the
-    /// track's teacher (the online multi-start search, warm after its first decision; its
-    /// method --teacher, `gradient` searching all gates ahead through the sensitivities). The
+    /// single gate's teacher (`[collect.teacher]`, its method --teacher, `gradient` searching
+    /// all gates ahead through the sensitivities), whose cold search is the track's multi-start
+    /// search around the heuristic's times and which continues warm at every step. The
     /// same resumable, sharded, chunked collection as the single gate's, with the single
     /// gate's format with m gates ahead (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of
     /// gates that exist, episode, step, quad [n, 10], gate [n, 2·m]: each gate ahead's [θ, θ̇]);
-    /// the manifest counts the teacher's solves and searches, the closed loop's failures and
-    /// the episodes that passed every gate (no label check on a track).
+    /// the manifest counts the teacher's solves, failures and searches, the closed loop's
+    /// failures and the episodes that passed every gate (no label check on a track).
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].

@@ -7,10 +7,10 @@
 //! the shards of K machines are disjoint and their union is the single-machine run, and a run
 //! resumed after an interruption skips the chunks already on disk and redoes the rest.
 //!
-//! The task is the single gate ([`CollectTask::SingleGate`]: [`TeacherPolicy`] with
-//! `[collect.teacher]` at every step) or a track of gates ([`CollectTask::Track`]: the track's
-//! [`TrackSearchPolicy`], multi-start then warm); [`collect_episode`] flies either on the
-//! shared closed loop, so one pipeline collects both.
+//! The task is the single gate ([`CollectTask::SingleGate`]) or a track of gates
+//! ([`CollectTask::Track`]); both are taught by [`TeacherPolicy`] with `[collect.teacher]`, on
+//! a track with the multi-start cold search and a search every `search_every` steps;
+//! [`collect_episode`] flies either on the shared closed loop, so one pipeline collects both.
 //!
 //! This module holds the settings and the episodes; [`super::collection`] runs a whole
 //! (resumable) collection and writes its manifest.
@@ -25,8 +25,7 @@ use crate::solver::{SolverSettings, StatusCounts};
 use crate::task::mpc::{GateState, State};
 use crate::task::perturbation::{Perturbation, Randomization};
 use crate::task::track::{
-    run_track_episode, Track, TrackDecision, TrackMpc, TrackPolicy, TrackSearchPolicy,
-    TrackSearchSettings,
+    run_track_episode, Track, TrackDecision, TrackMpc, TrackPolicy, TrackSearchSettings,
 };
 use crate::task::{
     observation, FlightController, SimConfig, StartDistribution, TeacherPolicy, TeacherSettings,
@@ -73,7 +72,7 @@ pub enum CollectTask {
     /// [`CollectSettings::teacher`] at every step.
     #[default]
     SingleGate,
-    /// A track of gates with its teacher ([`TrackSearchPolicy`]): a number of episodes, each
+    /// A track of gates with its teacher ([`TeacherPolicy`] multi-start): a number of episodes, each
     /// recording its steps with a gate ahead.
     Track(Box<TrackTeacher>),
 }
@@ -87,7 +86,8 @@ pub struct TrackTeacher {
     pub episodes: usize,
     /// The teacher searches every this many steps (>= 1).
     pub search_every: usize,
-    /// The teacher's cold search (episode `e`'s seed offset by `1 000 003·e`).
+    /// The teacher's cold multi-start search (its seed is the teacher's: the episode's, per
+    /// step).
     pub search: TrackSearchSettings,
     /// How the teacher searches (Algorithm 1, or the gradient of the smooth reward).
     pub method: SearchMethod,
@@ -345,7 +345,7 @@ fn gate_episode(
         step: settings.sim.step,
         ..settings.teacher.clone()
     };
-    let mut teacher = TeacherPolicy::new(mpc, teacher_settings);
+    let mut teacher = TeacherPolicy::new(teacher_settings);
     let sim = SimConfig {
         steps: settings.episode_len(e),
         ..settings.sim.clone()
@@ -360,11 +360,12 @@ fn gate_episode(
     for (i, s) in result.step_records().enumerate() {
         let o = observation(&pend, &s.quad, &s.gate);
         if o[0] < settings.teacher.past_gate && is_checked(settings, e, i) {
-            if let Some(cold) = teacher.cold_label(&s.quad, &s.gate, None) {
+            if let Some(cold) = teacher.cold_label(mpc, s.t, &s.quad, &[s.gate], 0, None) {
                 label_checks.push((label(&s.decision), cold));
             }
             if gradient {
-                let wml = teacher.cold_label(&s.quad, &s.gate, Some(SearchMethod::Wml));
+                let wml =
+                    teacher.cold_label(mpc, s.t, &s.quad, &[s.gate], 0, Some(SearchMethod::Wml));
                 if let Some(wml) = wml {
                     wml_checks.push((label(&s.decision), wml));
                 }
@@ -438,12 +439,15 @@ fn track_episode(
 ) -> Result<EpisodeData, ExperimentError> {
     let controller =
         FlightController::for_track(&cfg.scenario.mpc, &t.track, s.loop_solver.clone())?;
-    let search = TrackSearchSettings {
-        seed: t.search.seed.wrapping_add(1_000_003 * e as u64),
-        ..t.search.clone()
-    };
-    let mut teacher = TrackSearchPolicy::new(s.loop_solver.clone(), search, t.search_every);
-    teacher.method = t.method;
+    let settings = TeacherSettings {
+        seed: episode_seed(s.seed, e),
+        step: s.sim.step,
+        method: t.method,
+        ..s.teacher.clone()
+    }
+    .for_track(&s.loop_solver);
+    let mut teacher =
+        TeacherPolicy::new(settings).with_multi_start(t.search.clone(), t.search_every);
     let m = t.track.gates_ahead;
     let mut recorder = Recorder {
         teacher: &mut teacher,
@@ -458,12 +462,19 @@ fn track_episode(
     let (p, plant_seed) = world.unwrap_or((Perturbation::default(), 0));
     let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &p, plant_seed);
     let data = std::mem::take(&mut recorder.data);
+    let stats = teacher.stats();
     Ok(EpisodeData {
         data,
         loop_failures: ep.failures,
         loop_statuses: ep.statuses,
-        search_solves: teacher.solves,
-        searches: teacher.searches,
+        search_solves: stats.solves,
+        search_failures: stats.failures,
+        search_iterations: stats.iterations,
+        search_statuses: stats.statuses,
+        search_recovered: stats.recovered,
+        searches: stats.searches,
+        equal_reward_searches: stats.equal_rewards,
+        failed_searches: stats.failed_searches,
         passed: ep.all_passed(),
         world: world.map(|(p, _)| p),
         ..EpisodeData::default()

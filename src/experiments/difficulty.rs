@@ -673,7 +673,7 @@ pub struct DifficultyResult {
     /// The tuning starts' ChaCha stream.
     pub tuning_stream: u64,
     /// `high-search`'s online Algorithm 1 (the configuration's `[collect.teacher]`, as `eval`
-    /// flies it).
+    /// flies it; on a track with the closed loop's solver settings).
     pub high_search: TeacherSettings,
     /// `high-mlp`'s policy, if flown: trained on the nominal task, the same in every cell.
     pub high_mlp: Option<String>,
@@ -684,8 +684,8 @@ pub struct DifficultyResult {
     /// On a track, `high-search` searches every this many steps.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub search_every: Option<usize>,
-    /// On a track, `high-search`'s search (the track's; `high_search` is then the single
-    /// gate's teacher, not flown).
+    /// On a track, `high-search`'s cold search (the track's multi-start search; its warm
+    /// searches are `high_search`'s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub track_search: Option<TrackSearchSettings>,
     /// The margin that counts ([`DECISIVE_POINTS`]).
@@ -880,7 +880,10 @@ pub fn map_difficulty(
         controllers: sweep.controllers.iter().map(|c| c.name()).collect(),
         tuning: sweep.tuning.clone(),
         tuning_stream: TUNING_STREAM,
-        high_search: cfg.teacher_settings(),
+        high_search: match cfg.track {
+            Some(_) => cfg.teacher_settings().for_track(&cfg.solver),
+            None => cfg.teacher_settings(),
+        },
         high_mlp: sweep
             .controllers
             .contains(&ControllerSpec::HighMlp)
@@ -1062,8 +1065,11 @@ pub fn markdown(r: &DifficultyResult) -> String {
         r.tuning.describe(),
         match r.search_every {
             Some(n) => format!(
-                "the track's online multi-start search every {n} steps, its last choice counted \
-                 down in between (as `eval --track` flies it; method `collect.teacher.method`)"
+                "the teacher online, as `eval --track` flies it: the track's multi-start search \
+                 first, then a warm-started search every {n} steps (method \
+                 `collect.teacher.method`; Algorithm 1 with {} samples, at most {} iterations), \
+                 its last choice counted down in between",
+                r.high_search.samples, r.high_search.max_iterations
             ),
             None => format!(
                 "Algorithm 1 online at every step ({} samples, at most {} iterations, \

@@ -19,10 +19,10 @@ use crate::io::write_atomic;
 use crate::learn::mlp::MlpPolicy;
 use crate::policy::SearchMethod;
 use crate::task::track::{
-    CountdownPolicy, StandardPolicy, Track, TrackEpisode, TrackMpc, TrackPolicy, TrackSearchPolicy,
+    CountdownPolicy, StandardPolicy, Track, TrackEpisode, TrackMpc, TrackPolicy,
     TrackSearchSettings,
 };
-use crate::task::{GateState, StartDistribution, State, TeacherPolicy};
+use crate::task::{GateState, StartDistribution, State, TeacherPolicy, TeacherSettings};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -220,15 +220,15 @@ fn task_policy<'a>(
         ),
         (ControllerSpec::Standard, _) => Box::new(StandardPolicy),
         (ControllerSpec::Heuristic(speed), _) => distance_rule(cfg, track, speed),
-        (ControllerSpec::HighSearch, None) => Box::new(TeacherPolicy::new(
-            &TrackMpc::single_gate(&cfg.scenario.mpc)?,
-            cfg.teacher_settings(),
-        )),
+        (ControllerSpec::HighSearch, None) => Box::new(TeacherPolicy::new(cfg.teacher_settings())),
         (ControllerSpec::HighSearch, Some(_)) => {
-            let (settings, every) = (evaluation.search.clone(), evaluation.search_every);
-            let mut search = TrackSearchPolicy::new(cfg.solver.clone(), settings, every);
-            search.method = evaluation.method;
-            Box::new(search)
+            let settings = TeacherSettings {
+                method: evaluation.method,
+                ..cfg.teacher_settings()
+            }
+            .for_track(&cfg.solver);
+            let (search, every) = (evaluation.search.clone(), evaluation.search_every);
+            Box::new(TeacherPolicy::new(settings).with_multi_start(search, every))
         }
         (ControllerSpec::Countdown(t), None) => Box::new(CountdownPolicy { times: vec![t] }),
         (ControllerSpec::HeuristicTuned, _) => {

@@ -30,7 +30,6 @@ use crate::config::Config;
 use crate::learn::{sidecar_path, MlpPolicy, TrainSettings};
 use crate::policy::SearchMethod;
 use crate::task::estimation::EstimationSettings;
-use crate::task::perturbation::Perturbation;
 use crate::task::track::{Track, TrackMpc, TrackSearchSettings};
 use crate::task::{Case, DecisionKind, GateState, TraversalMetrics};
 use std::collections::BTreeMap;
@@ -801,7 +800,8 @@ fn training_stage(
     Ok((stage, trained.result.policy))
 }
 
-/// The world and the settings of the evaluation: high-mlp, standard MPC, the task's simple
+/// The world (the configuration's `[perturbation]`, on either task) and the settings of the
+/// evaluation: high-mlp, standard MPC, the task's simple
 /// rule (the countdown, or the distance/speed rule) and the tuned rule from the same random
 /// starts ([`Reproduction::evaluation_seed`]); `high-search` as [`Evaluation::new`] has it.
 fn evaluation_settings(cfg: &Config, run: &Reproduction, scale: &Scale) -> (Config, Evaluation) {
@@ -820,12 +820,7 @@ fn evaluation_settings(cfg: &Config, run: &Reproduction, scale: &Scale) -> (Conf
         }
         ReproductionTask::Track { teacher, .. } => {
             evaluation.method = *teacher;
-            // A track flies the nominal world, whatever the configuration's `[perturbation]`.
-            let nominal = Config {
-                perturbation: Perturbation::default(),
-                ..cfg.clone()
-            };
-            (nominal, evaluation)
+            (cfg.clone(), evaluation)
         }
     }
 }

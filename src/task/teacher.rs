@@ -1,11 +1,15 @@
-//! The teacher: Algorithm 1 run online at every control step (docs/problem.md §6), as a high-level policy.
-//! Data collection records its decisions; `eval` flies it as the `high-search` controller.
+//! The teacher: Algorithm 1 run online (docs/problem.md §6), as a high-level policy of any
+//! track. Data collection records its decisions; `eval` flies it as the `high-search` controller.
 
 use super::mpc::{GateState, State};
-use super::observation::observation;
 use super::reward::{RewardKind, ALPHA_BOUNDS, ALPHA_SIGMA0};
-use super::smooth_reward::MpcGradientOracle;
-use super::track::{TrackDecision, TrackMpc, TrackPolicy, TrackRewardOracle};
+use super::smooth_reward::{
+    track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS, WARM_GRADIENT_EVALUATIONS,
+};
+use super::track::{
+    track_search, HeuristicPolicy, TrackDecision, TrackMpc, TrackPolicy, TrackRewardOracle,
+    TrackSearchSettings,
+};
 use crate::policy::{gradient_search, search, GradientSettings, SearchMethod, SearchSettings};
 use crate::solver::{Iterate, SolverSettings};
 
@@ -72,8 +76,6 @@ pub struct TeacherSettings {
 }
 }
 
-use super::track::smooth_reward::WARM_GRADIENT_EVALUATIONS;
-
 impl TeacherSettings {
     /// Checks the ranges documented on the fields (the bounds of `mu0` depend on the MPC's
     /// horizon: the configuration's check).
@@ -91,6 +93,18 @@ impl TeacherSettings {
         positive("alpha_sigma0", self.alpha_sigma0)?;
         positive("warm_alpha_sigma0", self.warm_alpha_sigma0)?;
         self.solver.validate().map_err(|e| e.within("solver"))
+    }
+}
+
+impl TeacherSettings {
+    /// The same settings for a track's teacher: its searches solve with the closed loop's
+    /// solver settings `loop_solver`. The teacher's own iteration limit (30) is the single
+    /// gate's, and a track's longer horizon needs more from a cold start.
+    pub fn for_track(self, loop_solver: &SolverSettings) -> Self {
+        Self {
+            solver: loop_solver.clone(),
+            ..self
+        }
     }
 }
 
@@ -144,11 +158,50 @@ pub struct TeacherStats {
     pub recovered: usize,
 }
 
-/// Algorithm 1 at every step, as a high-level policy of the one-gate track ([`TrackPolicy`]).
+/// Where a search starts when there is no previous decision to continue.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ColdStart {
+    /// Algorithm 1 from [`TeacherSettings::mu0`] and [`TeacherSettings::sigma0`] for every gate
+    /// ahead (the paper's single gate; the gradient method's grid of starts).
+    Mean,
+    /// The multi-start track search ([`track_search`], or [`track_gradient_search`] with the
+    /// gradient method) from its starts around the heuristic's times: a track's reward has
+    /// several maxima in more than one dimension.
+    MultiStart {
+        /// The starts and the cold search's own settings (its seed is the teacher's, per step).
+        search: TrackSearchSettings,
+        /// The heuristic whose times the starts are placed around (and the fallback when
+        /// every sample of a first search fails).
+        heuristic: HeuristicPolicy,
+    },
+}
+
+/// The last decision a search made, for the next step's warm start.
+struct Previous {
+    /// Its first gate.
+    first: usize,
+    /// Its traversal times, one per gate ahead from `first`.
+    times: Vec<f64>,
+    /// When it was made \[s\].
+    t: f64,
+    /// The plan nearest to it.
+    plan: Option<Iterate<10, 4>>,
+}
+
+/// `high-search` and the data collection's teacher on every task: Algorithm 1 (or the
+/// gradient method) run online. The first search (and any without a previous decision to
+/// continue) starts cold ([`ColdStart`]); after it, every `every`-th step a warm search starts
+/// from the last decision counted down by the time elapsed, its plan shifted
+/// ([`TeacherSettings::warm`]), and in between the last decision is counted down. A crossed
+/// gate's time is dropped and the others continue; past the gate (observation
+/// `o_x ≥` [`TeacherSettings::past_gate`]) the search is skipped. The searches run on the MPC
+/// the controller flies with at that step (its estimates, when it has estimators), with the
+/// teacher's own solver settings.
 pub struct TeacherPolicy {
-    mpc: TrackMpc,
     settings: TeacherSettings,
-    previous: Option<(f64, Iterate<10, 4>)>,
+    cold: ColdStart,
+    every: usize,
+    previous: Option<Previous>,
     /// The α of the last decision (`search_alpha` only).
     previous_alpha: Option<f64>,
     step_index: u64,
@@ -157,12 +210,18 @@ pub struct TeacherPolicy {
     gradient: Option<MpcGradientOracle>,
 }
 
+/// What one search returned: the decision (times, then α when searched), the last batch's
+/// scored (first time, reward) pairs and the plan nearest to the decision.
+type Found = (Vec<f64>, Vec<(f64, f64)>, Option<Iterate<10, 4>>);
+
 impl TeacherPolicy {
-    /// A teacher over the one-gate MPC `mpc` (cloned).
-    pub fn new(mpc: &TrackMpc, settings: TeacherSettings) -> Self {
+    /// The teacher of the paper's single gate: a cold search from the settings' mean, a search
+    /// at every step.
+    pub fn new(settings: TeacherSettings) -> Self {
         Self {
-            mpc: mpc.clone(),
             settings,
+            cold: ColdStart::Mean,
+            every: 1,
             previous: None,
             previous_alpha: None,
             step_index: 0,
@@ -171,96 +230,320 @@ impl TeacherPolicy {
         }
     }
 
+    /// The same teacher with a track's cold start ([`ColdStart::MultiStart`] around the
+    /// default heuristic's times) and a search every `every` steps (at least 1). It decides the
+    /// traversal times only (`search_alpha` needs the single gate's cold start). A track's
+    /// teacher takes [`TeacherSettings::for_track`].
+    pub fn with_multi_start(mut self, search: TrackSearchSettings, every: usize) -> Self {
+        self.cold = ColdStart::MultiStart {
+            search,
+            heuristic: HeuristicPolicy::default(),
+        };
+        self.every = every.max(1);
+        self
+    }
+
     /// Costs so far.
     pub fn stats(&self) -> TeacherStats {
         self.stats
     }
 
-    /// The longest traversal time, `2T`.
-    pub fn max_traversal_time(&self) -> f64 {
-        self.mpc.config().max_traversal_time()
+    /// Whether α is searched too (`search_alpha` with the single gate's cold start).
+    fn searches_alpha(&self) -> bool {
+        self.settings.search_alpha && matches!(self.cold, ColdStart::Mean)
     }
 
-    /// Runs the search of `method` from `(quad, gate)` with the given start; returns `t_tra*`.
-    fn search_from(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
-        match self.settings.method {
-            SearchMethod::Wml => self.wml_search(quad, gate, warm),
-            SearchMethod::Gradient => self.gradient_search(quad, gate, warm),
+    /// The time from the last decision to `t`. In a regular loop that is a whole number of
+    /// control periods ([`TeacherSettings::step`]), taken as exactly that: `t − t₀` itself
+    /// carries the rounding of both times.
+    fn elapsed(&self, t: f64) -> f64 {
+        let Some(p) = self.previous.as_ref() else {
+            return 0.0;
+        };
+        let (dt, step) = (t - p.t, self.settings.step);
+        let periods = (dt / step).round();
+        if (dt - periods * step).abs() <= 1e-9 * step.max(dt.abs()) {
+            periods * step
+        } else {
+            dt
         }
     }
 
-    /// The gradient method: multi-start ascent cold, else a few steps from the previous
-    /// decision minus the elapsed time. All-equal rewards (no plan reaches the gate) take the
-    /// passing-node label, as Algorithm 1's all-equal batches do ([`Self::conclude`]).
-    fn gradient_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
-        let alpha_bounds = self.settings.search_alpha.then_some(ALPHA_BOUNDS);
-        let mut oracle = self.gradient.take().unwrap_or_else(|| {
-            let solver = self.settings.solver.clone();
-            MpcGradientOracle::new(&self.mpc, solver, *quad, &[*gate], 0, alpha_bounds)
+    /// The last decision's times for the gates from `next` on, counted down to `t` (`None`: no
+    /// decision, or not one for these `dim` gates).
+    fn counted_down(&self, t: f64, next: usize, dim: usize) -> Option<Vec<f64>> {
+        let p = self.previous.as_ref()?;
+        let skip = next.checked_sub(p.first)?;
+        let elapsed = self.elapsed(t);
+        let left: Vec<f64> = p
+            .times
+            .iter()
+            .skip(skip)
+            .map(|v| (v - elapsed).max(0.0))
+            .collect();
+        (left.len() == dim).then_some(left)
+    }
+
+    /// The warm start from the last decision: its times counted down (clamped to `[0, 2T]`),
+    /// then α, and its plan shifted by the time elapsed.
+    fn warm_start(
+        &self,
+        mpc: &TrackMpc,
+        t: f64,
+        next: usize,
+        dim: usize,
+    ) -> Option<(Vec<f64>, Option<Iterate<10, 4>>)> {
+        let p = self.previous.as_ref()?;
+        let t_max = mpc.config().max_traversal_time();
+        let times = self.counted_down(t, next, dim)?;
+        let times = times.iter().map(|v| v.min(t_max)).collect();
+        let plan = p.plan.clone().map(|mut it| {
+            it.shift(self.elapsed(t) / mpc.config().dt);
+            it
         });
-        oracle.set_start(*quad, &[*gate], 0);
-        let before = (oracle.solves(), oracle.failures(), oracle.iterations());
-        let statuses_before = oracle.statuses();
-        let recovered_before = oracle.recovered();
-        let s = &self.settings;
-        let settings = match (&self.previous, warm) {
-            (Some((mu, it)), true) => {
-                let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
-                let mut it = it.clone();
-                it.shift(s.step / self.mpc.config().dt);
-                let from = self.with_alpha(mu0, true);
-                oracle.seed_warm_start(from.clone(), it);
-                GradientSettings {
-                    from: Some(from),
-                    first_step: Some(s.step),
-                    max_evaluations: WARM_GRADIENT_EVALUATIONS,
-                    ..GradientSettings::default()
-                }
-            }
-            _ => GradientSettings {
-                initial: self.with_alpha(0.0, false)[1..].to_vec(),
-                ..GradientSettings::default()
-            },
+        Some((self.with_alpha(mpc, times, true), plan))
+    }
+
+    /// The cold search's centre: the settings' mean for every gate ahead, or the heuristic's
+    /// times.
+    fn cold_times(
+        &self,
+        mpc: &TrackMpc,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        dim: usize,
+    ) -> Vec<f64> {
+        match &self.cold {
+            ColdStart::Mean => vec![self.settings.mu0; dim],
+            ColdStart::MultiStart { heuristic, .. } => heuristic.times(mpc, quad, gates, next),
+        }
+    }
+
+    /// `times`, then (`search_alpha` only) α: the previous decision's when `warm` and there is
+    /// one, else the MPC's.
+    fn with_alpha(&self, mpc: &TrackMpc, mut times: Vec<f64>, warm: bool) -> Vec<f64> {
+        if self.searches_alpha() {
+            let alpha = if warm { self.previous_alpha } else { None };
+            let alpha = alpha.unwrap_or(mpc.config().alpha);
+            times.push(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
+        }
+        times
+    }
+
+    /// This step's seed of the searches (each step its own stream).
+    fn step_seed(&self) -> u64 {
+        self.settings
+            .seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(self.step_index)
+    }
+
+    /// One search from `(quad, gates)` with gates `next..` ahead, warm when `warm` and there is
+    /// a decision to continue; the decision (times, then α), or `None` when every sample failed.
+    fn search_from(
+        &mut self,
+        mpc: &TrackMpc,
+        t: f64,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        warm: bool,
+    ) -> Option<Vec<f64>> {
+        let dim = mpc.decision_dim(next);
+        let from = if warm {
+            self.warm_start(mpc, t, next, dim)
+        } else {
+            None
         };
-        let result = gradient_search(&oracle, &settings);
-        self.stats.solves += oracle.solves() - before.0;
-        self.stats.failures += oracle.failures() - before.1;
-        self.stats.iterations += oracle.iterations() - before.2;
-        self.stats
-            .statuses
-            .merge(&oracle.statuses().since(&statuses_before));
-        self.stats.recovered += oracle.recovered() - recovered_before;
+        let found = match self.settings.method {
+            SearchMethod::Wml => self.wml_search(mpc, quad, gates, next, from),
+            SearchMethod::Gradient => {
+                // At most the time elapsed (a step of the decision's own countdown); a first
+                // decision at an unchanged time takes one control period.
+                let elapsed = self.elapsed(t);
+                let first_step = if elapsed > 0.0 {
+                    elapsed
+                } else {
+                    self.settings.step
+                };
+                self.gradient_search(mpc, quad, gates, next, from, first_step)
+            }
+        };
         self.stats.searches += 1;
-        let nearest = result
-            .as_ref()
-            .ok()
-            .and_then(|r| oracle.nearest_solution(&r.z));
-        self.gradient = Some(oracle);
-        let Ok(result) = result else {
+        let Some((z, scored, nearest)) = found else {
             self.stats.failed_searches += 1;
             return None;
         };
-        self.keep_alpha(&result.z);
-        let scored: Vec<(f64, f64)> = result
-            .records
-            .iter()
-            .filter_map(|r| r.reward.map(|v| (r.z[0], v)))
-            .collect();
-        Some(self.conclude(result.z[0], &scored, nearest))
+        if self.searches_alpha() {
+            if let Some(&alpha) = z.get(dim) {
+                self.previous_alpha = Some(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
+            }
+        }
+        let mut times = z[..dim.min(z.len())].to_vec();
+        self.conclude(mpc, t, next, &mut times, &scored, nearest);
+        Some(times)
     }
 
-    /// The label of a finished search at `t_tra` whose last batch scored `scored` (decision,
-    /// reward): when two decisions or more score all alike (every plan the same) the reference
-    /// code's passing-node label instead. One decision alone says nothing of the reward's
-    /// slope: a warm gradient search that starts on the bound `t_tra = 0` with its gradient
-    /// pointing out stops after that one evaluation, and its label is that bound. Keeps the
-    /// decision and the plan `nearest` to it for the next step's warm start.
+    /// Algorithm 1: warm from `from` (a decision and its plan) or cold.
+    fn wml_search(
+        &mut self,
+        mpc: &TrackMpc,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        from: Option<(Vec<f64>, Option<Iterate<10, 4>>)>,
+    ) -> Option<Found> {
+        let s = &self.settings;
+        let mut oracle =
+            TrackRewardOracle::new(mpc, s.solver.clone(), *quad, gates, next, s.reward);
+        if self.searches_alpha() {
+            oracle = oracle.with_alpha(ALPHA_BOUNDS);
+        }
+        let dim = mpc.decision_dim(next);
+        let seed = self.step_seed();
+        let variances = |times: f64, alpha: f64, n: usize| {
+            let mut v = vec![times; dim];
+            v.push(alpha);
+            crate::policy::diagonal(&v[..n])
+        };
+        let result = match (from, &self.cold) {
+            (Some((mu0, plan)), _) => {
+                if let Some(plan) = plan {
+                    oracle.seed_warm_start(mu0.clone(), plan);
+                }
+                let settings = SearchSettings {
+                    samples: s.samples,
+                    beta0: s.beta0,
+                    sigma0: variances(s.warm_sigma0, s.warm_alpha_sigma0, mu0.len()),
+                    mu0,
+                    max_iterations: s.max_iterations,
+                    reward_tol: Some(s.reward_tol),
+                    mu_tol: Some(s.warm_mu_tol),
+                    seed,
+                    ..SearchSettings::default()
+                };
+                search(&oracle, &settings).map(|r| (r.mu.clone(), last_batch(&r)))
+            }
+            (None, ColdStart::Mean) => {
+                let mu0 = self.with_alpha(mpc, self.cold_times(mpc, quad, gates, next, dim), false);
+                let settings = SearchSettings {
+                    samples: s.samples,
+                    beta0: s.beta0,
+                    sigma0: variances(s.sigma0, s.alpha_sigma0, mu0.len()),
+                    mu0,
+                    max_iterations: s.max_iterations,
+                    reward_tol: Some(s.reward_tol),
+                    seed,
+                    ..SearchSettings::default()
+                };
+                search(&oracle, &settings).map(|r| (r.mu.clone(), last_batch(&r)))
+            }
+            (None, ColdStart::MultiStart { search, heuristic }) => {
+                let settings = TrackSearchSettings {
+                    seed,
+                    ..search.clone()
+                };
+                let heuristic = heuristic.times(mpc, quad, gates, next);
+                track_search(&oracle, &settings, &heuristic).map(|r| (r.mu, Vec::new()))
+            }
+        };
+        let s = &mut self.stats;
+        s.solves += oracle.distinct_solves();
+        s.failures += oracle.failures();
+        s.iterations += oracle.iterations();
+        s.statuses.merge(&oracle.statuses());
+        s.recovered += oracle.recovered();
+        let (z, scored) = result.ok()?;
+        let nearest = oracle.nearest_solution(&z).map(|(_, it)| it);
+        Some((z, scored, nearest))
+    }
+
+    /// The gradient method: from `from` a few steps of ascent (the first at most
+    /// `first_step`), cold a multi-start ascent (the grid of starts, or the track's starts).
+    fn gradient_search(
+        &mut self,
+        mpc: &TrackMpc,
+        quad: &State,
+        gates: &[GateState],
+        next: usize,
+        from: Option<(Vec<f64>, Option<Iterate<10, 4>>)>,
+        first_step: f64,
+    ) -> Option<Found> {
+        let alpha_bounds = self.searches_alpha().then_some(ALPHA_BOUNDS);
+        let solver = &self.settings.solver;
+        let oracle = match self.gradient.take() {
+            Some(mut o) => {
+                o.set_problem(mpc, *quad, gates, next);
+                o
+            }
+            None => MpcGradientOracle::new(mpc, solver.clone(), *quad, gates, next, alpha_bounds),
+        };
+        let dim = mpc.decision_dim(next);
+        let before = (oracle.solves(), oracle.failures(), oracle.iterations());
+        let statuses_before = oracle.statuses();
+        let recovered_before = oracle.recovered();
+        let result = match (from, &self.cold) {
+            (Some((z0, plan)), _) => {
+                if let Some(plan) = plan {
+                    oracle.seed_warm_start(z0.clone(), plan);
+                }
+                let settings = GradientSettings {
+                    initial: z0[1..].to_vec(),
+                    from: Some(z0),
+                    first_step: Some(first_step),
+                    max_evaluations: WARM_GRADIENT_EVALUATIONS,
+                    ..GradientSettings::default()
+                };
+                gradient_search(&oracle, &settings)
+            }
+            (None, ColdStart::Mean) => {
+                let z0 = self.with_alpha(mpc, self.cold_times(mpc, quad, gates, next, dim), false);
+                let settings = GradientSettings {
+                    initial: z0[1..].to_vec(),
+                    ..GradientSettings::default()
+                };
+                gradient_search(&oracle, &settings)
+            }
+            (None, ColdStart::MultiStart { search, heuristic }) => {
+                let heuristic = heuristic.times(mpc, quad, gates, next);
+                track_gradient_search(&oracle, search, &heuristic, COLD_GRADIENT_EVALUATIONS)
+            }
+        };
+        let s = &mut self.stats;
+        s.solves += oracle.solves() - before.0;
+        s.failures += oracle.failures() - before.1;
+        s.iterations += oracle.iterations() - before.2;
+        s.statuses.merge(&oracle.statuses().since(&statuses_before));
+        s.recovered += oracle.recovered() - recovered_before;
+        let found = result.ok().map(|r| {
+            let nearest = oracle.nearest_solution(&r.z).map(|(_, it)| it);
+            let scored = r
+                .records
+                .iter()
+                .filter_map(|c| c.reward.map(|v| (c.z[0], v)))
+                .collect();
+            (r.z, scored, nearest)
+        });
+        self.gradient = Some(oracle);
+        found
+    }
+
+    /// Finishes a search at `times` whose last batch scored `scored` (first time, reward):
+    /// when two decisions or more score all alike (every plan the same) the first time is the
+    /// reference code's passing-node label instead. One decision alone says nothing of the
+    /// reward's slope: a warm gradient search that starts on the bound `t_tra = 0` with its
+    /// gradient pointing out stops after that one evaluation, and its label is that bound.
+    /// Keeps the decision and its plan `nearest` for the next step's warm start.
     fn conclude(
         &mut self,
-        mut t_tra: f64,
+        mpc: &TrackMpc,
+        t: f64,
+        next: usize,
+        times: &mut [f64],
         scored: &[(f64, f64)],
-        nearest: Option<(Vec<f64>, Iterate<10, 4>)>,
-    ) -> f64 {
+        nearest: Option<Iterate<10, 4>>,
+    ) {
         let (lo, hi) = scored
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, r)| {
@@ -269,165 +552,100 @@ impl TeacherPolicy {
         let two_decisions = scored.iter().any(|(z, _)| *z != scored[0].0);
         if two_decisions && hi - lo <= 1e-12 {
             self.stats.equal_rewards += 1;
-            if let Some((_, it)) = &nearest {
-                t_tra = self.passing_label(it);
+            if let (Some(it), Some(first)) = (&nearest, times.first_mut()) {
+                *first = passing_label(mpc, next, it);
             }
         }
-        if let Some((_, it)) = nearest {
-            self.previous = Some((t_tra, it));
-        }
-        t_tra
-    }
-
-    /// The reference code's label when every plan is the same: the node after the one where
-    /// the plan reaches the gate plane.
-    fn passing_label(&self, it: &Iterate<10, 4>) -> f64 {
-        let plane = self.mpc.track().gates[0].plane();
-        let j_pass =
-            it.x.iter()
-                .position(|x| x[0] >= plane)
-                .unwrap_or(it.x.len() - 1);
-        (j_pass as f64 + 1.0) * self.mpc.config().dt
-    }
-
-    /// Algorithm 1 from `(quad, gate)` with the given start; returns `t_tra*`.
-    fn wml_search(&mut self, quad: &State, gate: &GateState, warm: bool) -> Option<f64> {
-        let s = &self.settings;
-        let mut episode =
-            TrackRewardOracle::new(&self.mpc, s.solver.clone(), *quad, &[*gate], 0, s.reward);
-        if s.search_alpha {
-            episode = episode.with_alpha(ALPHA_BOUNDS);
-        }
-        let (mu0, sigma0, mu_tol) = match (&self.previous, warm) {
-            (Some((mu, it)), true) => {
-                let mu0 = (mu - s.step).clamp(0.0, self.max_traversal_time());
-                let mut it = it.clone();
-                it.shift(s.step / self.mpc.config().dt);
-                let mu0 = self.with_alpha(mu0, true);
-                episode.seed_warm_start(mu0.clone(), it);
-                let sigma0 = [s.warm_sigma0, s.warm_alpha_sigma0];
-                (mu0, sigma0, Some(s.warm_mu_tol))
-            }
-            _ => (
-                self.with_alpha(s.mu0, false),
-                [s.sigma0, s.alpha_sigma0],
-                None,
-            ),
-        };
-        let s = &self.settings;
-        let settings = SearchSettings {
-            samples: s.samples,
-            beta0: s.beta0,
-            sigma0: crate::policy::diagonal(&sigma0[..mu0.len()]),
-            mu0,
-            max_iterations: s.max_iterations,
-            reward_tol: Some(s.reward_tol),
-            mu_tol,
-            seed: s
-                .seed
-                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                .wrapping_add(self.step_index),
-            ..SearchSettings::default()
-        };
-        let result = search(&episode, &settings);
-        self.stats.solves += episode.distinct_solves();
-        self.stats.failures += episode.failures();
-        self.stats.iterations += episode.iterations();
-        self.stats.statuses.merge(&episode.statuses());
-        self.stats.recovered += episode.recovered();
-        self.stats.searches += 1;
-        let result = match result {
-            Ok(r) => r,
-            Err(_) => {
-                self.stats.failed_searches += 1;
-                return None;
-            }
-        };
-        self.keep_alpha(&result.mu);
-        let nearest = episode.nearest_solution(&result.mu);
-        let scored: Vec<(f64, f64)> = result.iterations.last().map_or(Vec::new(), |l| {
-            l.samples
-                .iter()
-                .map(|z| z[0])
-                .zip(l.rewards.iter().copied())
-                .collect()
+        self.previous = Some(Previous {
+            first: next,
+            times: times.to_vec(),
+            t,
+            plan: nearest,
         });
-        Some(self.conclude(result.mu[0], &scored, nearest))
-    }
-
-    /// The search's start `t_tra`, then (`search_alpha` only) α: the previous decision's when
-    /// `warm` and there is one, else the MPC's.
-    fn with_alpha(&self, t_tra: f64, warm: bool) -> Vec<f64> {
-        if !self.settings.search_alpha {
-            return vec![t_tra];
-        }
-        let own = self.mpc.config().alpha;
-        let alpha = if warm { self.previous_alpha } else { None };
-        vec![
-            t_tra,
-            alpha.unwrap_or(own).clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1),
-        ]
-    }
-
-    /// Keeps a search's α (`search_alpha` only: the decision's second coordinate).
-    fn keep_alpha(&mut self, z: &[f64]) {
-        if let Some(&alpha) = z.get(1) {
-            self.previous_alpha = Some(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
-        }
     }
 
     /// The teacher's search from a full (cold) restart at this state, with `method` (`None`:
-    /// the teacher's own), for checking its labels; the teacher's state and statistics are
-    /// left as they were.
+    /// the teacher's own), for checking its labels: the first gate's time. The teacher's state
+    /// and statistics are left as they were.
     pub fn cold_label(
         &mut self,
+        mpc: &TrackMpc,
+        t: f64,
         quad: &State,
-        gate: &GateState,
+        gates: &[GateState],
+        next: usize,
         method: Option<SearchMethod>,
     ) -> Option<f64> {
-        let saved = (self.previous.take(), self.previous_alpha);
-        let (stats, own) = (self.stats, self.settings.method);
+        let saved = (self.previous.take(), self.previous_alpha, self.stats);
+        let own = self.settings.method;
         self.settings.method = method.unwrap_or(own);
-        let t = self.search_from(quad, gate, false);
+        let times = self.search_from(mpc, t, quad, gates, next, false);
         self.settings.method = own;
-        (self.previous, self.previous_alpha) = saved;
-        self.stats = stats;
-        t
+        (self.previous, self.previous_alpha, self.stats) = saved;
+        times.and_then(|times| times.first().copied())
     }
 }
 
+/// The last batch's (first coordinate, reward) pairs of Algorithm 1.
+fn last_batch(r: &crate::policy::SearchResult) -> Vec<(f64, f64)> {
+    r.iterations.last().map_or(Vec::new(), |l| {
+        l.samples
+            .iter()
+            .map(|z| z[0])
+            .zip(l.rewards.iter().copied())
+            .collect()
+    })
+}
+
+/// The reference code's label when every plan is the same: the node after the one where the
+/// plan reaches gate `next`'s plane.
+fn passing_label(mpc: &TrackMpc, next: usize, it: &Iterate<10, 4>) -> f64 {
+    let plane = mpc.track().gates[next].plane();
+    let j_pass =
+        it.x.iter()
+            .position(|x| x[0] >= plane)
+            .unwrap_or(it.x.len() - 1);
+    (j_pass as f64 + 1.0) * mpc.config().dt
+}
+
 impl TrackPolicy for TeacherPolicy {
-    /// The search runs on the teacher's own MPC (its gate the configuration's, not an
-    /// estimate the controller's MPC may hold); `gates[0]` is the gate.
     fn decide(
         &mut self,
-        _mpc: &TrackMpc,
-        _t: f64,
+        mpc: &TrackMpc,
+        t: f64,
         quad: &State,
         gates: &[GateState],
-        _next: usize,
+        next: usize,
     ) -> TrackDecision {
-        let gate = &gates[0];
-        let o = observation(&self.mpc.config().pendulum, quad, gate);
-        let t_max = self.max_traversal_time();
-        let t_tra = if o[0] >= self.settings.past_gate {
+        let step = self.step_index;
+        let Some(gate) = mpc.track().gates.get(next) else {
+            self.step_index += 1;
+            return TrackDecision::high(&[]);
+        };
+        let dim = mpc.decision_dim(next);
+        let t_max = mpc.config().max_traversal_time();
+        let past = quad[0] - gate.position(&gates[next])[0] >= self.settings.past_gate;
+        let counted_down = self.counted_down(t, next, dim);
+        let times = if past {
             self.previous = None;
             self.previous_alpha = None;
-            t_max
+            vec![t_max; dim]
+        } else if let (Some(times), false) = (&counted_down, step.is_multiple_of(self.every as u64))
+        {
+            times.clone()
         } else {
             let warm = self.settings.warm;
-            match self.search_from(quad, gate, warm) {
+            match self.search_from(mpc, t, quad, gates, next, warm) {
                 Some(t) => t,
-                // Every sample failed: keep the previous decision, counted down.
-                None => self
-                    .previous
-                    .as_ref()
-                    .map(|(mu, _)| (mu - self.settings.step).max(0.0))
-                    .unwrap_or(self.settings.mu0),
+                // Every sample failed: the previous decision counted down, or the cold
+                // search's centre.
+                None => {
+                    counted_down.unwrap_or_else(|| self.cold_times(mpc, quad, gates, next, dim))
+                }
             }
         };
         self.step_index += 1;
-        let decision = TrackDecision::high(&[t_tra]);
+        let decision = TrackDecision::high(&times);
         match self.previous_alpha {
             Some(alpha) => decision.with_alpha(alpha),
             None => decision,
@@ -440,8 +658,9 @@ mod tests {
     use super::*;
     use crate::task::{Case, MpcConfig};
 
-    /// Three steps of the teacher from the fixed start, each a step of `s.step` further on.
-    fn decisions(settings: &TeacherSettings, threads: usize) -> Vec<TrackDecision> {
+    /// Three steps of the teacher from the fixed start, each a step of `s.step` further on;
+    /// the decisions and the teacher's costs.
+    fn decisions(settings: &TeacherSettings, threads: usize) -> (Vec<TrackDecision>, TeacherStats) {
         let mpc = TrackMpc::single_gate(&MpcConfig::default()).unwrap();
         let case = Case::fixed_start();
         let pool = rayon::ThreadPoolBuilder::new()
@@ -449,18 +668,20 @@ mod tests {
             .build()
             .unwrap();
         pool.install(|| {
-            let mut teacher = TeacherPolicy::new(&mpc, settings.clone());
-            (0..3)
+            let mut teacher = TeacherPolicy::new(settings.clone());
+            let decided = (0..3)
                 .map(|k| {
                     let t = k as f64 * settings.step;
                     teacher.decide(&mpc, t, &case.quad, &[case.gate], 0)
                 })
-                .collect()
+                .collect();
+            (decided, teacher.stats())
         })
     }
 
-    /// With `search_alpha` every decision carries an α within the bounds, from either method,
-    /// and the decisions do not depend on the thread count; without it there is none.
+    /// With `search_alpha` every decision carries an α within the bounds, from either method
+    /// (the warm steps' searches succeed: the gradient method's warm start carries α), and the
+    /// decisions do not depend on the thread count; without it there is none.
     #[test]
     fn the_teacher_decides_alpha_only_when_asked_and_within_its_bounds() {
         let fast = TeacherSettings {
@@ -468,14 +689,19 @@ mod tests {
             max_iterations: 4,
             ..TeacherSettings::default()
         };
-        assert!(decisions(&fast, 1).iter().all(|d| d.alpha().is_none()));
+        assert!(decisions(&fast, 1).0.iter().all(|d| d.alpha().is_none()));
         for method in [SearchMethod::Wml, SearchMethod::Gradient] {
             let s = TeacherSettings {
                 search_alpha: true,
                 method,
                 ..fast.clone()
             };
-            let one = decisions(&s, 1);
+            let (one, stats) = decisions(&s, 1);
+            assert_eq!(
+                (stats.searches, stats.failed_searches),
+                (3, 0),
+                "{method:?}"
+            );
             for d in &one {
                 let alpha = d.alpha().expect("an α decided");
                 assert!(
@@ -484,7 +710,70 @@ mod tests {
                 );
                 assert!(d.traversal_time().is_some_and(f64::is_finite));
             }
-            assert_eq!(one, decisions(&s, 2), "{method:?}");
+            assert_eq!(one, decisions(&s, 2).0, "{method:?}");
+        }
+    }
+
+    /// On a track the teacher searches every `every` steps and counts its last decision down
+    /// in between, by whole control periods in a regular loop and by the time itself
+    /// otherwise; once a gate is crossed its time is dropped and the rest counted down.
+    #[test]
+    fn a_track_teacher_searches_every_few_steps_and_counts_down_in_between() {
+        use crate::task::track::Track;
+        let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
+        // The benchmarks' start: hovering before the first gate, the pendulums at ±90°.
+        let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let half = std::f64::consts::FRAC_PI_2;
+        let gates = [GateState::new(half, 0.0), GateState::new(-half, 0.0)];
+        let settings = TeacherSettings {
+            samples: 6,
+            max_iterations: 2,
+            ..TeacherSettings::default()
+        }
+        .for_track(&SolverSettings::default());
+        let cold = TrackSearchSettings {
+            start_scales: vec![1.0],
+            samples: 6,
+            iterations: 2,
+            ..TrackSearchSettings::default()
+        };
+        for method in [SearchMethod::Wml, SearchMethod::Gradient] {
+            let s = TeacherSettings {
+                method,
+                ..settings.clone()
+            };
+            let h = s.step;
+            let mut teacher = TeacherPolicy::new(s).with_multi_start(cold.clone(), 3);
+            let mut at = |teacher: &mut TeacherPolicy, t: f64, next: usize| {
+                teacher
+                    .decide(&mpc, t, &quad, &gates, next)
+                    .traversal_times()
+                    .to_vec()
+            };
+            let first = at(&mut teacher, 0.0, 0);
+            assert_eq!(first.len(), 2, "{method:?}: one time per gate ahead");
+            let down =
+                |z: &[f64], by: f64| -> Vec<f64> { z.iter().map(|v| (v - by).max(0.0)).collect() };
+            // 1·h and 2·h later: the countdown by whole periods (2.0 * h, not 2h − 0).
+            assert_eq!(at(&mut teacher, h, 0), down(&first, h), "{method:?}");
+            assert_eq!(
+                at(&mut teacher, 2.0 * h, 0),
+                down(&first, 2.0 * h),
+                "{method:?}"
+            );
+            // Step 3 searches again (warm).
+            let third = at(&mut teacher, 3.0 * h, 0);
+            assert_eq!(third.len(), 2);
+            // Gate 0 crossed: its time dropped, the second counted down, off the period grid.
+            let t = 3.0 * h + 0.37 * h;
+            assert_eq!(
+                at(&mut teacher, t, 1),
+                vec![(third[1] - (t - 3.0 * h)).max(0.0)],
+                "{method:?}"
+            );
+            let stats = teacher.stats();
+            assert_eq!(stats.searches, 2, "{method:?}");
+            assert!(stats.solves > 0);
         }
     }
 }

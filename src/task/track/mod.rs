@@ -21,7 +21,7 @@ pub use search::{
 };
 pub use sim::{
     run_track_episode, CountdownPolicy, GateCrossing, HeuristicPolicy, StandardPolicy,
-    TrackDecision, TrackEpisode, TrackLoop, TrackPolicy, TrackSearchPolicy, WarmSearch,
+    TrackDecision, TrackEpisode, TrackLoop, TrackPolicy,
 };
 
 use super::mpc::{GateState, MpcConfig, State};

@@ -3,19 +3,12 @@
 //! the plant has crossed its plane (passed or not), as the one-gate loop does.
 
 use super::mpc::{TrackMpc, TrackWeighting};
-use super::search::{track_search, TrackRewardOracle, TrackSearchSettings};
-use super::smooth_reward::{
-    track_gradient_search, MpcGradientOracle, COLD_GRADIENT_EVALUATIONS, WARM_GRADIENT_EVALUATIONS,
-};
 use super::{TrackGate, MAX_GATES_AHEAD};
 use crate::model::{rk4_step, ContinuousModel};
-use crate::policy::{gradient_search, GradientOracle, GradientSettings, SearchMethod};
-use crate::policy::{search, RewardOracle, SearchSettings};
-use crate::solver::{Iterate, SolveStatus, SolverSettings, StatusCounts};
+use crate::solver::{SolveStatus, StatusCounts};
 use crate::task::controller::{Command, ControlError, FlightController};
 use crate::task::mpc::{GateState, Input, Mode, State};
 use crate::task::perturbation::{Perturbation, PerturbedPlant};
-use crate::task::reward::RewardKind;
 use crate::task::sim::{Crossing, SimConfig, GATE_HALF_HEIGHT, GATE_HALF_WIDTH};
 use std::time::Duration;
 
@@ -162,7 +155,7 @@ impl TrackPolicy for CountdownPolicy {
 
 /// The distance/speed heuristic: `t_i` = the path length from the quadrotor through the
 /// centres of the gates ahead up to gate `i`, over an average speed.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HeuristicPolicy {
     /// The average speed \[m/s\]; > 0.
     pub speed: f64,
@@ -210,230 +203,6 @@ impl TrackPolicy for HeuristicPolicy {
         next: usize,
     ) -> TrackDecision {
         TrackDecision::high(&self.times(mpc, quad, gates, next))
-    }
-}
-
-/// The warm search of [`TrackSearchPolicy`]: Algorithm 1 from the last decision counted down
-/// (and its plan shifted), as the one-gate teacher does at every step.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct WarmSearch {
-    /// Samples per iteration (default 15).
-    pub samples: usize,
-    /// Standard deviation of each traversal time \[s\] (default 0.2).
-    pub std: f64,
-    /// Weight temperature `β₀` (default 3).
-    pub beta0: f64,
-    /// Iteration limit (default 15).
-    pub max_iterations: usize,
-    /// Stop when the mean moves less than this \[s\] (default 0.005).
-    pub mu_tol: f64,
-}
-
-impl Default for WarmSearch {
-    fn default() -> Self {
-        Self {
-            samples: 15,
-            std: 0.2,
-            beta0: 3.0,
-            max_iterations: 15,
-            mu_tol: 0.005,
-        }
-    }
-}
-
-/// High-MPC with the track search run online (the track's teacher). The first decision (and
-/// any decision without a previous one to continue) is [`track_search`] from its starts around
-/// the heuristic's times; after that, every `every`-th step a warm search ([`WarmSearch`]) from
-/// the last decision counted down, its plan shifted, continues on the maximum already chosen;
-/// in between, the last choice is counted down by the time elapsed. A crossed gate's time is
-/// dropped and the others continue.
-pub struct TrackSearchPolicy {
-    /// Solver settings of the search's solves.
-    pub solver: SolverSettings,
-    /// The cold multi-start search (its seed is offset by the step index).
-    pub search: TrackSearchSettings,
-    /// The warm search; `None`: every search is the cold multi-start one.
-    pub warm: Option<WarmSearch>,
-    /// Search every this many steps (1: every step).
-    pub every: usize,
-    /// The heuristic whose times the cold starts are placed around.
-    pub heuristic: HeuristicPolicy,
-    /// The reward.
-    pub reward: RewardKind,
-    /// How each search runs: Algorithm 1 (the multi-start [`track_search`], warm [`WarmSearch`])
-    /// or gradient ascent of the smooth reward through the MPC's sensitivities (the multi-start
-    /// [`track_gradient_search`], warm a few steps from the last decision counted down).
-    pub method: SearchMethod,
-    /// The last decision: its time, its first gate, its times and the plan nearest to them.
-    last: Option<(f64, usize, Vec<f64>, Option<Iterate<10, 4>>)>,
-    steps: usize,
-    /// Searches run so far.
-    pub searches: usize,
-    /// MPC solves of the searches so far.
-    pub solves: usize,
-}
-
-impl TrackSearchPolicy {
-    /// A policy searching every `every` steps, warm after the first search.
-    pub fn new(solver: SolverSettings, search: TrackSearchSettings, every: usize) -> Self {
-        Self {
-            solver,
-            search,
-            warm: Some(WarmSearch::default()),
-            every: every.max(1),
-            heuristic: HeuristicPolicy::default(),
-            reward: RewardKind::Paper,
-            method: SearchMethod::Wml,
-            last: None,
-            steps: 0,
-            searches: 0,
-            solves: 0,
-        }
-    }
-
-    /// The last decision counted down to `t` for the gates from `next` on (`None` when there
-    /// is none or it does not cover them).
-    fn counted_down(&self, t: f64, next: usize, dim: usize) -> Option<Vec<f64>> {
-        let (t0, first, times, _) = self.last.as_ref()?;
-        let skip = next.checked_sub(*first)?;
-        let left: Vec<f64> = times
-            .iter()
-            .skip(skip)
-            .map(|v| (v - (t - t0)).max(0.0))
-            .collect();
-        (left.len() == dim).then_some(left)
-    }
-}
-
-impl TrackSearchPolicy {
-    /// [`TrackPolicy::decide`] with the gradient method (the oracle is built from the
-    /// controller's MPC of this step, so a gate or model estimate it holds is searched with).
-    fn gradient_decision(
-        &mut self,
-        mpc: &TrackMpc,
-        t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-        step: usize,
-    ) -> TrackDecision {
-        let oracle = MpcGradientOracle::new(mpc, self.solver.clone(), *quad, gates, next, None);
-        let dim = oracle.dim();
-        let counted_down = self.counted_down(t, next, dim);
-        if let Some(times) = &counted_down {
-            if !step.is_multiple_of(self.every) {
-                return TrackDecision::high(times);
-            }
-        }
-        let result = match (&counted_down, &self.warm, &self.last) {
-            (Some(mu0), Some(_), Some((t0, _, _, plan))) => {
-                if let Some(plan) = plan {
-                    let mut plan = plan.clone();
-                    plan.shift((t - t0) / mpc.config().dt);
-                    oracle.seed_warm_start(mu0.clone(), plan);
-                }
-                let settings = GradientSettings {
-                    from: Some(mu0.clone()),
-                    first_step: Some((t - t0).max(0.01)),
-                    max_evaluations: WARM_GRADIENT_EVALUATIONS,
-                    initial: vec![0.0; dim - 1],
-                    ..GradientSettings::default()
-                };
-                gradient_search(&oracle, &settings).map(|r| r.z)
-            }
-            _ => {
-                let heuristic = self.heuristic.times(mpc, quad, gates, next);
-                track_gradient_search(&oracle, &self.search, &heuristic, COLD_GRADIENT_EVALUATIONS)
-                    .map(|r| r.z)
-            }
-        };
-        let fallback =
-            || counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next));
-        let chosen = result.unwrap_or_else(|_| fallback());
-        let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
-        self.settle(t, next, chosen, plan, oracle.solves())
-    }
-
-    /// Records a search's choice `chosen` at `t` for the gates from `next` on (with the plan
-    /// nearest to it, for the next warm start) and its solves; the decision.
-    fn settle(
-        &mut self,
-        t: f64,
-        next: usize,
-        chosen: Vec<f64>,
-        plan: Option<Iterate<10, 4>>,
-        solves: usize,
-    ) -> TrackDecision {
-        self.searches += 1;
-        self.solves += solves;
-        let decision = TrackDecision::high(&chosen);
-        self.last = Some((t, next, chosen, plan));
-        decision
-    }
-}
-
-impl TrackPolicy for TrackSearchPolicy {
-    fn decide(
-        &mut self,
-        mpc: &TrackMpc,
-        t: f64,
-        quad: &State,
-        gates: &[GateState],
-        next: usize,
-    ) -> TrackDecision {
-        let step = self.steps;
-        self.steps += 1;
-        if next >= mpc.track().gates.len() {
-            return TrackDecision::high(&[]);
-        }
-        if self.method == SearchMethod::Gradient {
-            return self.gradient_decision(mpc, t, quad, gates, next, step);
-        }
-        let oracle =
-            TrackRewardOracle::new(mpc, self.solver.clone(), *quad, gates, next, self.reward);
-        let dim = oracle.dim();
-        let counted_down = self.counted_down(t, next, dim);
-        if let Some(times) = &counted_down {
-            if !step.is_multiple_of(self.every) {
-                return TrackDecision::high(times);
-            }
-        }
-        let seed = self.search.seed.wrapping_add(step as u64 * 7919);
-        let result = match (&counted_down, &self.warm) {
-            (Some(mu0), Some(warm)) => {
-                if let Some((t0, _, _, Some(plan))) = &self.last {
-                    let mut plan = plan.clone();
-                    plan.shift((t - t0) / mpc.config().dt);
-                    oracle.seed_warm_start(mu0.clone(), plan);
-                }
-                let s2 = warm.std * warm.std;
-                let settings = SearchSettings {
-                    samples: warm.samples,
-                    beta0: warm.beta0,
-                    mu0: mu0.clone(),
-                    sigma0: crate::policy::diagonal(&vec![s2; dim]),
-                    max_iterations: warm.max_iterations,
-                    mu_tol: Some(warm.mu_tol),
-                    seed,
-                    ..SearchSettings::default()
-                };
-                search(&oracle, &settings).map(|r| r.mu)
-            }
-            _ => {
-                let heuristic = self.heuristic.times(mpc, quad, gates, next);
-                let settings = TrackSearchSettings {
-                    seed,
-                    ..self.search.clone()
-                };
-                track_search(&oracle, &settings, &heuristic).map(|r| r.mu)
-            }
-        };
-        let fallback =
-            || counted_down.unwrap_or_else(|| self.heuristic.times(mpc, quad, gates, next));
-        let chosen = result.unwrap_or_else(|_| fallback());
-        let plan = oracle.nearest_solution(&chosen).map(|(_, it)| it);
-        self.settle(t, next, chosen, plan, oracle.distinct_solves())
     }
 }
 
@@ -881,6 +650,7 @@ pub fn run_track_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solver::SolverSettings;
     use crate::task::mpc::MpcConfig;
     use crate::task::sim::StartDistribution;
     use crate::task::track::Track;

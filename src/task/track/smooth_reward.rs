@@ -198,15 +198,22 @@ impl MpcGradientOracle {
         self.iterations.load(Ordering::Relaxed)
     }
 
-    /// Moves the oracle to a new start (keeping its workspaces and its counts): the points
-    /// solved so far are forgotten.
-    pub fn set_start(&mut self, quad: State, gates: &[GateState], first: usize) {
+    /// Moves the oracle to a new problem, the MPC `mpc` (the controller's of this step, with
+    /// any estimates it holds) at `(quad, gates)` with gates `first..` ahead, keeping its
+    /// solver workspaces and its counts: the points solved so far are forgotten.
+    pub fn set_problem(&mut self, mpc: &TrackMpc, quad: State, gates: &[GateState], first: usize) {
+        self.mpc.clone_from(mpc);
         (self.quad, self.first) = (quad, first);
         self.gates.clear();
         self.gates.extend_from_slice(gates);
         self.times = self.mpc.decision_dim(first);
         if let Ok(s) = self.solved.get_mut() {
             s.clear();
+        }
+        if let Ok(w) = self.workspaces.get_mut() {
+            for (pooled, _) in w.iter_mut() {
+                pooled.clone_from(mpc);
+            }
         }
     }
 
