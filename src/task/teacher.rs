@@ -744,7 +744,7 @@ mod tests {
             };
             let h = s.step;
             let mut teacher = TeacherPolicy::new(s).with_multi_start(cold.clone(), 3);
-            let mut at = |teacher: &mut TeacherPolicy, t: f64, next: usize| {
+            let at = |teacher: &mut TeacherPolicy, t: f64, next: usize| {
                 teacher
                     .decide(&mpc, t, &quad, &gates, next)
                     .traversal_times()
