@@ -735,6 +735,15 @@ fn a_track_collection_is_sharded_chunked_and_resumable() {
     assert_eq!(m["samples_shard"], whole.len());
     assert_eq!(m["chunks"].as_array().unwrap().len(), 3);
     assert_eq!(m["data_settings"]["teacher"]["method"], "gradient");
+    // The label checks (the first gate's time against a cold restart, and against Algorithm
+    // 1's for the gradient teacher) are on a track too; the runs below check no step
+    // (`check_every = 0`) and equal this one: the checks leave the data as they are.
+    assert!(m["label_check"]["count"].as_u64().unwrap() > 0, "{m}");
+    assert!(
+        m["teacher_comparison"]["count"].as_u64().unwrap() > 0,
+        "{m}"
+    );
+    std::fs::write(&cfg, "[collect]\nepisodes_per_chunk = 1\ncheck_every = 0\n").unwrap();
     // `collect_track` (in memory, as `reproduce --track` collects) flies the same episodes.
     use highmpc::experiments::track::{collect_track, TrackCollection};
     let collection = TrackCollection {
@@ -822,10 +831,13 @@ fn a_track_collection_is_sharded_chunked_and_resumable() {
         (&m["chunks_reused"], &m["complete"]),
         (&serde_json::json!(1), &serde_json::json!(true))
     );
+    // The chunks as the whole run's, but for their times and the whole run's checks.
     let timeless = |m: &serde_json::Value| {
         let mut chunks = m["chunks"].clone();
         for c in chunks.as_array_mut().unwrap() {
-            c.as_object_mut().unwrap().remove("seconds");
+            for key in ["seconds", "label_checks", "wml_checks"] {
+                c.as_object_mut().unwrap().remove(key);
+            }
         }
         chunks
     };

@@ -36,7 +36,7 @@ pub struct CollectArgs {
     pub shard: (usize, usize),
     /// The teacher's search at every step: `wml` (Algorithm 1) or `gradient` (gradient ascent
     /// of the smooth reward through the MPC's sensitivities; the manifest then compares its
-    /// labels with Algorithm 1's on the single gate's checked steps) [default:
+    /// labels with Algorithm 1's on the checked steps) [default:
     /// `collect.teacher.method`].
     #[arg(long, value_enum)]
     pub teacher: Option<MethodArg>,
@@ -50,8 +50,8 @@ pub struct CollectArgs {
     /// same resumable, sharded, chunked collection as the single gate's, with the single
     /// gate's format with m gates ahead (obs [n, 9·m], t_tra [n, m], gates [n]: the labels of
     /// gates that exist, episode, step, quad [n, 10], gate [n, 2·m]: each gate ahead's [θ, θ̇]);
-    /// the manifest counts the teacher's solves, failures and searches, the closed loop's
-    /// failures and the episodes that passed every gate (no label check on a track).
+    /// the manifest holds what the single gate's does (the label checks compare the first
+    /// gate's time) and the episodes that passed every gate.
     #[arg(long, value_name = "NAME|FILE")]
     pub track: Option<String>,
     /// Episodes of a track collection (>= 3; all shards together) [default: 48].

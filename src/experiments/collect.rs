@@ -442,10 +442,8 @@ fn track_episode(
     let settings = TeacherSettings {
         seed: episode_seed(s.seed, e),
         step: s.sim.step,
-        method: t.method,
-        ..s.teacher.clone()
-    }
-    .for_track(&s.loop_solver);
+        ..track_teacher_settings(s, t)
+    };
     let mut teacher =
         TeacherPolicy::new(settings).with_multi_start(t.search.clone(), t.search_every);
     let m = t.track.gates_ahead;
@@ -456,12 +454,18 @@ fn track_episode(
         period: s.sim.step,
         episode: e as i64,
         data: Dataset::new(m),
+        checked: |i| is_checked(s, e, i),
+        wml_check: t.method == SearchMethod::Gradient,
+        label_checks: Vec::new(),
+        wml_checks: Vec::new(),
     };
     let start = collection_starts(cfg, &t.track, s.seed, e + 1).swap_remove(e);
     let world = episode_world(s, e)?;
     let (p, plant_seed) = world.unwrap_or((Perturbation::default(), 0));
     let ep = run_track_episode(controller, &mut recorder, start, &s.sim, &p, plant_seed);
     let data = std::mem::take(&mut recorder.data);
+    let label_checks = std::mem::take(&mut recorder.label_checks);
+    let wml_checks = std::mem::take(&mut recorder.wml_checks);
     let stats = teacher.stats();
     Ok(EpisodeData {
         data,
@@ -475,10 +479,21 @@ fn track_episode(
         searches: stats.searches,
         equal_reward_searches: stats.equal_rewards,
         failed_searches: stats.failed_searches,
+        label_checks,
+        wml_checks,
         passed: ep.all_passed(),
         world: world.map(|(p, _)| p),
-        ..EpisodeData::default()
     })
+}
+
+/// The teacher settings of a track collection: the collection's `[collect.teacher]` with the
+/// track's method and the closed loop's solver ([`TeacherSettings::for_track`]).
+pub fn track_teacher_settings(s: &CollectSettings, t: &TrackTeacher) -> TeacherSettings {
+    TeacherSettings {
+        method: t.method,
+        ..s.teacher.clone()
+    }
+    .for_track(&s.loop_solver)
 }
 
 /// The starts of a track collection (stream 0: never an evaluation start).
@@ -497,18 +512,24 @@ pub fn collection_starts(
 
 /// Records what a teacher decides at every step with a gate ahead: the observation of the
 /// gates ahead and the times (a missing gate: `2T`), with the step and the states they came
-/// from.
-struct Recorder<'a> {
-    teacher: &'a mut dyn TrackPolicy,
+/// from; at the checked steps also the first gate's time against a cold search's at the same
+/// state (and Algorithm 1's, with `wml_check`), as the single gate's collection checks.
+struct Recorder<'a, C: Fn(usize) -> bool> {
+    teacher: &'a mut TeacherPolicy,
     m: usize,
     t_max: f64,
     /// The simulation's step (s): a decision's time over it is its step number.
     period: f64,
     episode: i64,
     data: Dataset,
+    /// Whether step `i` is checked ([`is_checked`]).
+    checked: C,
+    wml_check: bool,
+    label_checks: Vec<(f64, f64)>,
+    wml_checks: Vec<(f64, f64)>,
 }
 
-impl TrackPolicy for Recorder<'_> {
+impl<C: Fn(usize) -> bool> TrackPolicy for Recorder<'_, C> {
     fn decide(
         &mut self,
         mpc: &TrackMpc,
@@ -526,6 +547,19 @@ impl TrackPolicy for Recorder<'_> {
             .min(track.gates.len().saturating_sub(next))
             .min(self.m);
         if ahead > 0 {
+            let step = (t / self.period).round() as i64;
+            if (self.checked)(step as usize) {
+                let warm = label(&decision);
+                if let Some(cold) = self.teacher.cold_label(mpc, t, quad, gates, next, None) {
+                    self.label_checks.push((warm, cold));
+                }
+                if self.wml_check {
+                    let wml = Some(SearchMethod::Wml);
+                    if let Some(cold) = self.teacher.cold_label(mpc, t, quad, gates, next, wml) {
+                        self.wml_checks.push((warm, cold));
+                    }
+                }
+            }
             let obs = track_observation(&track.gates, gates, next, self.m, &track.goal, quad);
             let mut labels: Vec<f64> = decision.traversal_times()[..ahead]
                 .iter()
@@ -544,7 +578,7 @@ impl TrackPolicy for Recorder<'_> {
                 gates: ahead,
                 episode: self.episode,
                 origin: Some(SampleOrigin {
-                    step: (t / self.period).round() as i64,
+                    step,
                     quad: quad.as_slice(),
                     gate: &gate_states,
                 }),

@@ -113,16 +113,19 @@ fn data_settings(cfg: &Config, s: &CollectSettings) -> serde_json::Value {
         data["randomize"] = json!(s.randomize);
     }
     if let Some(t) = s.track() {
-        // The track's teacher instead of the single gate's.
-        data["teacher"] = track_teacher_json(t);
+        // The track's teacher: the same settings with its method, solver and cold search.
+        data["teacher"] = track_teacher_json(s, t);
         data["track"] = json!(t.track);
     }
     data
 }
 
 /// A track teacher's settings in the manifest.
-fn track_teacher_json(t: &super::collect::TrackTeacher) -> serde_json::Value {
-    json!({"method": t.method.as_str(), "search_every": t.search_every, "search": t.search})
+fn track_teacher_json(s: &CollectSettings, t: &super::collect::TrackTeacher) -> serde_json::Value {
+    let mut teacher = json!(super::collect::track_teacher_settings(s, t));
+    teacher["search_every"] = json!(t.search_every);
+    teacher["search"] = json!(t.search);
+    teacher
 }
 
 /// The first place where `now` differs from `was`: its path under `path`, and both values.
@@ -412,8 +415,10 @@ fn write_manifest(
         label_checks: diffs.len(),
         label_median_s: nearest_rank(&diffs, 0.5),
         label_p95_s: nearest_rank(&diffs, 0.95),
-        wml_comparison: (settings.track().is_none()
-            && settings.teacher.method == SearchMethod::Gradient)
+        wml_comparison: (settings
+            .track()
+            .map_or(settings.teacher.method, |t| t.method)
+            == SearchMethod::Gradient)
             .then(|| {
                 (
                     wml_diffs.len(),
@@ -500,43 +505,27 @@ fn write_manifest(
         });
     }
     if let Some(track) = settings.track() {
-        on_track(&mut manifest, track);
+        on_track(&mut manifest, settings, track);
     }
     let text = serde_json::to_string_pretty(&manifest)?;
     write_atomic(path, text.as_bytes()).map_err(write_err(path))?;
     Ok((manifest, summary))
 }
 
-/// A track collection's manifest: the track and its teacher; what its teacher does not count
-/// (failed search solves, equal-reward searches, label checks) left out.
-fn on_track(manifest: &mut serde_json::Value, t: &super::collect::TrackTeacher) {
+/// A track collection's manifest: the track, its episodes and its teacher (the label checks
+/// compare the first gate's time).
+fn on_track(
+    manifest: &mut serde_json::Value,
+    s: &CollectSettings,
+    t: &super::collect::TrackTeacher,
+) {
     let m = manifest.as_object_mut().expect("an object");
     m.remove("samples_run");
-    m.remove("label_check");
-    m.remove("teacher_comparison");
     m.insert("track".into(), json!(t.track.name));
     m.insert("gates_ahead".into(), json!(t.track.gates_ahead));
     m.insert("episodes_run".into(), json!(t.episodes));
-    m["settings"]["teacher"] = track_teacher_json(t);
-    m["settings"]
-        .as_object_mut()
-        .expect("an object")
-        .remove("check_every");
-    let solver = m["solver"].as_object_mut().expect("an object");
-    for k in [
-        "search_failures",
-        "search_failures_by_status",
-        "search_recovered_by_cold_restart",
-        "equal_reward_searches",
-        "failed_searches",
-        "search_newton_iterations",
-    ] {
-        solver.remove(k);
-    }
-    solver.insert(
-        "counted".into(),
-        json!("search_solves counts the teacher's MPC solves; searches its searches (cold multi-start at its first decision, warm after); loop_failures and loop_failures_by_status count control steps; passes counts episodes that passed every gate"),
-    );
+    m["settings"]["teacher"] = track_teacher_json(s, t);
+    m["solver"]["counted"] = json!("as on the single gate, a search per searched step (the multi-start search at the first, warm after); loop_failures and loop_failures_by_status count control steps; passes counts episodes that passed every gate; the label checks compare the first gate's time");
 }
 
 /// The sum of count maps, key by key.
@@ -574,20 +563,6 @@ impl CollectionSummary {
                 "domain randomisation: each episode's world drawn with {r} (its draws in the manifest's chunks[].worlds)"
             );
         }
-        if let Some(track) = &m.track {
-            push_line!(
-                s,
-                "collected {} samples ({} episodes of track {track}, {} passed every gate) into {} in {:.1} s; {} search solves, failed closed-loop solves: {}",
-                m.samples,
-                m.episodes,
-                m.passes,
-                out.display(),
-                m.wall_s,
-                m.search_solves,
-                failures(&m.loop_failures_by_status),
-            );
-            return s;
-        }
         let check = match m.label_checks {
             0 => {
                 "label check: no step checked (collect.check_every = 0, or no searched step drawn)"
@@ -598,15 +573,26 @@ impl CollectionSummary {
                 m.label_median_s
             ),
         };
-        push_line!(
-            s,
-            "collected {} samples ({} episodes, {} passed) into {} in {:.1} s; {check}",
-            m.samples,
-            m.episodes,
-            m.passes,
-            out.display(),
-            m.wall_s,
-        );
+        match &m.track {
+            Some(track) => push_line!(
+                s,
+                "collected {} samples ({} episodes of track {track}, {} passed every gate) into {} in {:.1} s; {check} (the first gate's time)",
+                m.samples,
+                m.episodes,
+                m.passes,
+                out.display(),
+                m.wall_s,
+            ),
+            None => push_line!(
+                s,
+                "collected {} samples ({} episodes, {} passed) into {} in {:.1} s; {check}",
+                m.samples,
+                m.episodes,
+                m.passes,
+                out.display(),
+                m.wall_s,
+            ),
+        }
         push_line!(
             s,
             "failed solves: searches {} (of {} solves; {} more recovered by a cold restart with the default settings), closed loop {} (control steps)",
