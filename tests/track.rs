@@ -744,24 +744,6 @@ fn a_track_collection_is_sharded_chunked_and_resumable() {
         "{m}"
     );
     std::fs::write(&cfg, "[collect]\nepisodes_per_chunk = 1\ncheck_every = 0\n").unwrap();
-    // `collect_track` (in memory, as `reproduce --track` collects) flies the same episodes.
-    use highmpc::experiments::track::{collect_track, TrackCollection};
-    let collection = TrackCollection {
-        episodes: 3,
-        seed: 4,
-        jobs: Some(1),
-        search_every: 1,
-        search: Default::default(),
-        method: highmpc::policy::SearchMethod::Gradient,
-        shard: (0, 1),
-    };
-    let memory = collect_track(
-        &Config::default(),
-        &Track::mg2(),
-        &collection,
-        &highmpc::experiments::Silent,
-    );
-    assert_eq!(memory.unwrap(), whole);
     collect("shards", "1/2");
     let shards = collect("shards", "0/2");
     assert!(!whole.is_empty());

@@ -413,8 +413,8 @@ pub fn is_checked(settings: &CollectSettings, e: usize, i: usize) -> bool {
 }
 
 /// Flies and records episode `e` of `settings`' task with its teacher: the one interface
-/// through which a collection runs its episodes, chunk by chunk
-/// ([`super::collection::run_collection`]) or all at once ([`super::track::collect_track`]).
+/// through which a collection runs its episodes ([`collect_chunk`], chunk by chunk in
+/// [`super::collection::run_collection`]).
 pub fn collect_episode(
     cfg: &Config,
     settings: &CollectSettings,

@@ -3,17 +3,15 @@
 //! evaluation is the single gate's ([`super::eval::run_evaluation`] with a track).
 
 pub use super::collect::collection_starts;
-use super::collect::{collect_chunk, CollectSettings, TrackTeacher};
+use super::collect::{CollectSettings, TrackTeacher};
 use super::error::ExperimentError;
 pub use super::eval::fly_episode;
 use super::eval::Evaluation;
 pub use super::eval::ONLINE_SEARCH_EVERY;
 pub use super::flight::{check_policy, track_sim, track_start, track_starts};
 use super::flight::{perturbation_seed, ControllerSpec};
-use super::progress::Progress;
 pub use super::report::GateReport;
 use crate::config::Config;
-use crate::learn::dataset::Dataset;
 use crate::learn::MlpPolicy;
 use crate::plot::TrackFlight;
 use crate::policy::{GradientResult, SearchMethod};
@@ -582,39 +580,4 @@ impl TrackCollection {
         };
         CollectSettings::on_track(cfg, teacher, self.seed, self.shard)
     }
-}
-
-/// Flies the track's teacher (`high-search`) from random starts and records its decisions at
-/// every step with a gate ahead, in memory (the episodes of `collect --track`, which writes
-/// them in resumable chunks: [`super::collection::run_collection`] of
-/// [`TrackCollection::settings`]). Episodes run in parallel; the dataset is in episode order
-/// and does not depend on the thread count.
-pub fn collect_track(
-    cfg: &Config,
-    track: &Track,
-    collection: &TrackCollection,
-    progress: &dyn Progress,
-) -> Result<Dataset, ExperimentError> {
-    if collection.jobs == Some(0) {
-        return Err(ExperimentError::setting("jobs", 0, "an integer >= 1"));
-    }
-    let settings = collection.settings(cfg, track);
-    settings.validate()?;
-    settings.mpc(cfg)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(collection.jobs.unwrap_or(0))
-        .build()?;
-    let episodes = settings.shard_episodes();
-    progress.begin("collect", "episodes", episodes.len() as u64);
-    let on_episode = |d: &super::collect::EpisodeData| {
-        let passed = if d.passed { "passed" } else { "missed" };
-        progress.advance(1, &format!("teacher {passed}"));
-    };
-    let parts = pool.install(|| collect_chunk(cfg, &settings, &episodes, &on_episode))?;
-    progress.finish();
-    let mut data = Dataset::new(track.gates_ahead);
-    for p in &parts {
-        data.extend(&p.data);
-    }
-    Ok(data)
 }
