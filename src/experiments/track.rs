@@ -140,7 +140,7 @@ pub fn track_search_at(
     );
     let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
     let t0 = Instant::now();
-    let result = track_search(&oracle, settings, &heuristic)?;
+    let result = track_search(&oracle, settings, &heuristic, None)?;
     let cost = (oracle.distinct_solves(), t0.elapsed().as_secs_f64() * 1e3);
     let (times, reward) = (result.mu.clone(), result.reward);
     planned_outcome(
@@ -170,7 +170,13 @@ pub fn track_gradient_search_at(
     let oracle = MpcGradientOracle::new(&mpc, solver_settings.clone(), start.0, &start.1, 0, None);
     let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
     let t0 = Instant::now();
-    let result = track_gradient_search(&oracle, settings, &heuristic, COLD_GRADIENT_EVALUATIONS)?;
+    let result = track_gradient_search(
+        &oracle,
+        settings,
+        &heuristic,
+        COLD_GRADIENT_EVALUATIONS,
+        None,
+    )?;
     let cost = (oracle.solves(), t0.elapsed().as_secs_f64() * 1e3);
     let (times, reward) = (result.z.clone(), result.reward);
     planned_outcome(

@@ -105,7 +105,7 @@ pub fn compare_track_searches(
             ..settings.clone()
         };
         let t = Instant::now();
-        let r = track_search(&o, &multi_settings, &heuristic)?;
+        let r = track_search(&o, &multi_settings, &heuristic, None)?;
         multi_start.push(TrackSearchRun {
             seed,
             wall_ms: t.elapsed().as_secs_f64() * 1e3,

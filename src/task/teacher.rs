@@ -47,9 +47,9 @@ pub struct TeacherSettings {
     /// is used; finite.
     pub past_gate: f64,
     /// Also decide the weight's spread α at every step, within \[1, 50\]: the decision is
-    /// `(t_tra, α)`, searched from the MPC's α (cold) or the previous step's (warm), and the
-    /// MPC weighs with the α decided. The single gate's teacher only (a track's online search
-    /// decides the traversal times). True or false (default false: the MPC's α).
+    /// `(t_tra, α)` (on a track the traversal times of the gates ahead, then α), searched from
+    /// the MPC's α (cold) or the previous step's (warm), and the MPC weighs with the α decided.
+    /// True or false (default false: the MPC's α).
     pub search_alpha: bool,
     /// With `search_alpha`: variance of α in a cold search; finite, > 0.
     pub alpha_sigma0: f64,
@@ -231,9 +231,9 @@ impl TeacherPolicy {
     }
 
     /// The same teacher with a track's cold start ([`ColdStart::MultiStart`] around the
-    /// default heuristic's times) and a search every `every` steps (at least 1). It decides the
-    /// traversal times only (`search_alpha` needs the single gate's cold start). A track's
-    /// teacher takes [`TeacherSettings::for_track`].
+    /// default heuristic's times; with `search_alpha` every start holds the MPC's α) and a
+    /// search every `every` steps (at least 1). A track's teacher takes
+    /// [`TeacherSettings::for_track`].
     pub fn with_multi_start(mut self, search: TrackSearchSettings, every: usize) -> Self {
         self.cold = ColdStart::MultiStart {
             search,
@@ -248,9 +248,15 @@ impl TeacherPolicy {
         self.stats
     }
 
-    /// Whether α is searched too (`search_alpha` with the single gate's cold start).
+    /// Whether α is searched too (`search_alpha`).
     fn searches_alpha(&self) -> bool {
-        self.settings.search_alpha && matches!(self.cold, ColdStart::Mean)
+        self.settings.search_alpha
+    }
+
+    /// The cold search's α (`search_alpha` only): the MPC's, within the bounds.
+    fn cold_alpha(&self, mpc: &TrackMpc) -> Option<f64> {
+        let own = mpc.config().alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1);
+        self.searches_alpha().then_some(own)
     }
 
     /// The time from the last decision to `t`. In a regular loop that is a whole number of
@@ -445,7 +451,8 @@ impl TeacherPolicy {
                     ..search.clone()
                 };
                 let heuristic = heuristic.times(mpc, quad, gates, next);
-                track_search(&oracle, &settings, &heuristic).map(|r| (r.mu, Vec::new()))
+                let alpha = self.cold_alpha(mpc).map(|a| (a, s.alpha_sigma0));
+                track_search(&oracle, &settings, &heuristic, alpha).map(|r| (r.mu, Vec::new()))
             }
         };
         let s = &mut self.stats;
@@ -507,7 +514,9 @@ impl TeacherPolicy {
             }
             (None, ColdStart::MultiStart { search, heuristic }) => {
                 let heuristic = heuristic.times(mpc, quad, gates, next);
-                track_gradient_search(&oracle, search, &heuristic, COLD_GRADIENT_EVALUATIONS)
+                let alpha = self.cold_alpha(mpc);
+                let evaluations = COLD_GRADIENT_EVALUATIONS;
+                track_gradient_search(&oracle, search, &heuristic, evaluations, alpha)
             }
         };
         let s = &mut self.stats;
@@ -774,6 +783,50 @@ mod tests {
             let stats = teacher.stats();
             assert_eq!(stats.searches, 2, "{method:?}");
             assert!(stats.solves > 0);
+        }
+    }
+
+    /// On a track `search_alpha` decides α after the traversal times, cold (every multi-start
+    /// start at the MPC's α) and warm, with either method.
+    #[test]
+    fn a_track_teacher_decides_alpha_too() {
+        use crate::task::track::Track;
+        let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
+        let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let half = std::f64::consts::FRAC_PI_2;
+        let gates = [GateState::new(half, 0.0), GateState::new(-half, 0.0)];
+        let cold = TrackSearchSettings {
+            start_scales: vec![1.0],
+            samples: 6,
+            iterations: 2,
+            ..TrackSearchSettings::default()
+        };
+        for method in [SearchMethod::Wml, SearchMethod::Gradient] {
+            let s = TeacherSettings {
+                samples: 6,
+                max_iterations: 2,
+                search_alpha: true,
+                method,
+                ..TeacherSettings::default()
+            }
+            .for_track(&SolverSettings::default());
+            let h = s.step;
+            let mut teacher = TeacherPolicy::new(s).with_multi_start(cold.clone(), 1);
+            for k in 0..2 {
+                let d = teacher.decide(&mpc, k as f64 * h, &quad, &gates, 0);
+                assert_eq!(d.traversal_times().len(), 2, "{method:?}");
+                let alpha = d.alpha().expect("an α decided");
+                assert!(
+                    (ALPHA_BOUNDS.0..=ALPHA_BOUNDS.1).contains(&alpha),
+                    "{alpha}"
+                );
+            }
+            let stats = teacher.stats();
+            assert_eq!(
+                (stats.searches, stats.failed_searches),
+                (2, 0),
+                "{method:?}"
+            );
         }
     }
 }

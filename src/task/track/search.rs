@@ -520,22 +520,30 @@ impl TrackSearchSettings {
 }
 
 /// The track search at one start: [`multi_start_search`] from `settings`' starts around the
-/// heuristic's times `heuristic`.
+/// heuristic's times `heuristic`. With `alpha` (an oracle [`with_alpha`](TrackRewardOracle::with_alpha))
+/// every start ends with α at its start value, with its own variance: `(start, variance)`.
 pub fn track_search(
     oracle: &TrackRewardOracle,
     settings: &TrackSearchSettings,
     heuristic: &[f64],
+    alpha: Option<(f64, f64)>,
 ) -> Result<MultiStartResult, SearchError> {
     settings.validate()?;
-    let dim = oracle.dim();
+    let times = oracle.dim() - usize::from(alpha.is_some());
     let mut h = heuristic.to_vec();
-    h.resize(dim, h.last().copied().unwrap_or(1.0));
-    multi_start_search(
-        oracle,
-        &settings.search_settings(dim),
-        &settings.starts(&h),
-        |zs| oracle.cold_rewards(zs),
-    )
+    h.resize(times, h.last().copied().unwrap_or(1.0));
+    let mut search = settings.search_settings(times);
+    let mut starts = settings.starts(&h);
+    if let Some((start, variance)) = alpha {
+        for s in &mut starts {
+            s.push(start);
+        }
+        search.mu0.push(start);
+        let mut variances = vec![settings.initial_std * settings.initial_std; times];
+        variances.push(variance);
+        search.sigma0 = crate::policy::diagonal(&variances);
+    }
+    multi_start_search(oracle, &search, &starts, |zs| oracle.cold_rewards(zs))
 }
 
 #[cfg(test)]

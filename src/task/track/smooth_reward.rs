@@ -375,29 +375,32 @@ pub const COLD_GRADIENT_EVALUATIONS: usize = 8;
 /// each of `settings`' starts around the heuristic's times `heuristic` (at most `evaluations`
 /// each, the first step at most `settings.initial_std`); the best point of all wins, and the
 /// records are every start's in turn. Past the several maxima of the reward in more than one
-/// dimension as [`super::search::track_search`] is.
+/// dimension as [`super::search::track_search`] is. With `alpha` (an oracle with α bounds)
+/// every start ends with α at that value.
 pub fn track_gradient_search(
     oracle: &MpcGradientOracle,
     settings: &super::TrackSearchSettings,
     heuristic: &[f64],
     evaluations: usize,
+    alpha: Option<f64>,
 ) -> Result<GradientResult, GradientError> {
     settings
         .validate()
         .map_err(|e| GradientError::Settings(e.to_string()))?;
-    let dim = oracle.dim();
+    let times = oracle.dim() - usize::from(alpha.is_some());
     let mut h = heuristic.to_vec();
-    h.resize(dim, h.last().copied().unwrap_or(1.0));
+    h.resize(times, h.last().copied().unwrap_or(1.0));
     let mut best: Option<GradientResult> = None;
     let mut records = Vec::new();
     let mut last_error = None;
-    for from in settings.starts(&h) {
+    for mut from in settings.starts(&h) {
+        from.extend(alpha);
         let run = GradientSettings {
             starts: 1,
             max_evaluations: evaluations.max(1),
+            initial: from[1..].to_vec(),
             from: Some(from),
             first_step: Some(settings.initial_std),
-            initial: vec![0.0; dim - 1],
             ..GradientSettings::default()
         };
         match gradient_search(oracle, &run) {
