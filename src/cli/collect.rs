@@ -3,9 +3,8 @@
 use super::progress::Terminal;
 use super::{experiment_error, CliResult, MethodArg};
 use highmpc::config::Config;
-use highmpc::experiments::collect::CollectSettings;
+use highmpc::experiments::collect::{CollectSettings, TrackTeacher};
 use highmpc::experiments::collection::run_collection;
-use highmpc::experiments::track::TrackCollection;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -88,19 +87,12 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 pub fn run(args: CollectArgs, cfg: &Config) -> CliResult {
     if let Some(track) = super::track::chosen_track(args.track.as_deref(), cfg)? {
         let episodes = match args.samples {
-            Some(n) => TrackCollection::episodes_for_samples(cfg, &track, n),
+            Some(n) => TrackTeacher::episodes_for_samples(cfg, &track, n),
             None => args.episodes.unwrap_or(48),
         };
-        let collection = TrackCollection {
-            episodes,
-            seed: args.seed,
-            jobs: args.jobs,
-            search_every: 1,
-            search: highmpc::task::track::TrackSearchSettings::default(),
-            method: args.teacher.map_or(cfg.collect.teacher.method, Into::into),
-            shard: args.shard,
-        };
-        let mut settings = collection.settings(cfg, &track);
+        let method = args.teacher.map_or(cfg.collect.teacher.method, Into::into);
+        let teacher = TrackTeacher::new(track, episodes, method);
+        let mut settings = CollectSettings::on_track(cfg, teacher, args.seed, args.shard);
         randomize(&mut settings, &args);
         return collect(cfg, &settings, &args);
     }

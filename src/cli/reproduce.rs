@@ -3,11 +3,11 @@
 use super::progress::Terminal;
 use super::{experiment_error, CliResult};
 use highmpc::config::Config;
+use highmpc::experiments::collect::TrackTeacher;
 use highmpc::experiments::eval::ControllerSpec;
 use highmpc::experiments::reproduce::{
     reproduce, Reproduction, ReproductionResults, ReproductionTask,
 };
-use highmpc::experiments::track::TrackCollection;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -95,7 +95,7 @@ pub fn run(args: ReproduceArgs, cfg: &Config) -> CliResult {
                 ));
             }
             let collect = (args.samples)
-                .map(|n| TrackCollection::episodes_for_samples(&cfg, &track, n))
+                .map(|n| TrackTeacher::episodes_for_samples(&cfg, &track, n))
                 .or(args.collect_episodes);
             let out = if args.out == Path::new("out/reproduce") {
                 PathBuf::from(format!("out/reproduce-{}", track.name))

@@ -93,6 +93,29 @@ pub struct TrackTeacher {
     pub method: SearchMethod,
 }
 
+impl TrackTeacher {
+    /// The teacher of a collection of `episodes` episodes on `track`: a search at every step,
+    /// cold by the default multi-start search, by `method`.
+    pub fn new(track: Track, episodes: usize, method: SearchMethod) -> Self {
+        Self {
+            track,
+            episodes,
+            search_every: 1,
+            search: TrackSearchSettings::default(),
+            method,
+        }
+    }
+
+    /// The episodes a run of about `samples` samples flies on `track`: one per episode's worth
+    /// of control steps, rounded up (at least 3, for the split). A track episode records the
+    /// steps with a gate ahead, so the run records at most about `samples`.
+    pub fn episodes_for_samples(cfg: &Config, track: &Track, samples: usize) -> usize {
+        samples
+            .div_ceil(super::flight::track_sim(cfg, track).steps)
+            .max(3)
+    }
+}
+
 impl Default for CollectSettings {
     /// The defaults of the configuration file's `[collect]` table.
     fn default() -> Self {

@@ -5,7 +5,7 @@
 //! sweep, recorded example flights) or a track with two gates ahead (the search comparison and
 //! the reward landscape at the mirrored start: [`super::track_reproduce`]).
 
-use super::collect::CollectSettings;
+use super::collect::{CollectSettings, TrackTeacher};
 use super::collection::{run_collection, CollectionSummary};
 use super::error::{create_dir, ExperimentError};
 use super::eval::{
@@ -19,7 +19,7 @@ pub use super::reproduce_scale::{CollectionSize, Scale, SearchScale};
 use super::robustness::{run_robustness, RobustnessSweep, SweepResult};
 use super::search::{learning_curves, run_search, traversal_pair, FIGURE_BETAS};
 use super::stats::{paired_comparisons, PairedComparison};
-use super::track::{mirrored_start, TrackCollection};
+use super::track::mirrored_start;
 use super::track_reproduce::{
     self as track_stages, LandscapeStage, TrackCollectionStage, TrackResults, TrackRunRecord,
     TrackSearchStage,
@@ -715,16 +715,10 @@ fn collection_stage(
         ReproductionTask::SingleGate { .. } => {
             CollectSettings::from_config(cfg, Some(n), run.seed, (0, 1))
         }
-        ReproductionTask::Track { track, teacher } => TrackCollection {
-            episodes: n,
-            seed: run.seed,
-            jobs: run.jobs,
-            search_every: 1,
-            search: TrackSearchSettings::default(),
-            method: *teacher,
-            shard: (0, 1),
+        ReproductionTask::Track { track, teacher } => {
+            let teacher = TrackTeacher::new(track.clone(), n, *teacher);
+            CollectSettings::on_track(cfg, teacher, run.seed, (0, 1))
         }
-        .settings(cfg, track),
     };
     let c = run_collection(cfg, &settings, &run.out.join("data"), run.jobs, progress)?;
     Ok(CollectionStage {

@@ -1,9 +1,9 @@
 //! Tracks of gates: the search at one start (the traversal times of the gates ahead with each
-//! gate's traversal metrics), a recorded flight, and a track's collection settings. The
-//! evaluation is the single gate's ([`super::eval::run_evaluation`] with a track).
+//! gate's traversal metrics), a recorded flight, and a track's starts (the mirrored one, one
+//! from the command line). The evaluation and the collection are the single gate's
+//! ([`super::eval::run_evaluation`], [`super::collection::run_collection`] with a track).
 
 pub use super::collect::collection_starts;
-use super::collect::{CollectSettings, TrackTeacher};
 use super::error::ExperimentError;
 pub use super::eval::fly_episode;
 use super::eval::Evaluation;
@@ -14,7 +14,7 @@ pub use super::report::GateReport;
 use crate::config::Config;
 use crate::learn::MlpPolicy;
 use crate::plot::TrackFlight;
-use crate::policy::{GradientResult, SearchMethod};
+use crate::policy::GradientResult;
 use crate::solver::{Solver, SolverSettings, Start};
 use crate::task::mpc::{GateState, State};
 use crate::task::reward::RewardKind;
@@ -544,46 +544,4 @@ pub fn parse_track_start(text: &str, track: &Track) -> Result<(State, Vec<GateSt
             .map(|g| GateState::new(g[0], g[1]))
             .collect(),
     ))
-}
-
-/// Algorithm 2's data collection on a track.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrackCollection {
-    /// Random episodes (>= 3, for the split).
-    pub episodes: usize,
-    /// Seed of their starts (the collection stream, disjoint from the evaluation's).
-    pub seed: u64,
-    /// Worker threads (`None`: all cores).
-    pub jobs: Option<usize>,
-    /// The teacher searches every this many steps (>= 1).
-    pub search_every: usize,
-    /// The teacher's cold search.
-    pub search: TrackSearchSettings,
-    /// How the teacher searches (Algorithm 1, or the gradient of the smooth reward).
-    pub method: SearchMethod,
-    /// Only shard `I` of `K` (`(I, K)`): the episodes `e` with `e mod K = I`, each flown as in
-    /// the whole run, so the union of the `K` shards is the single-machine run. `(0, 1)`: all.
-    pub shard: (usize, usize),
-}
-
-impl TrackCollection {
-    /// The episodes a run of about `samples` samples flies on `track`: one per episode's worth
-    /// of control steps, rounded up (at least 3, for the split). A track episode records the
-    /// steps with a gate ahead, so the run records at most about `samples`.
-    pub fn episodes_for_samples(cfg: &Config, track: &Track, samples: usize) -> usize {
-        samples.div_ceil(track_sim(cfg, track).steps).max(3)
-    }
-
-    /// The settings of this collection ([`run_collection`](super::collection::run_collection)
-    /// runs them in resumable chunks; the configuration gives the chunking and the solver).
-    pub fn settings(&self, cfg: &Config, track: &Track) -> CollectSettings {
-        let teacher = TrackTeacher {
-            track: track.clone(),
-            episodes: self.episodes,
-            search_every: self.search_every,
-            search: self.search.clone(),
-            method: self.method,
-        };
-        CollectSettings::on_track(cfg, teacher, self.seed, self.shard)
-    }
 }
