@@ -723,29 +723,35 @@ mod tests {
         }
     }
 
-    /// On a track the teacher searches every `every` steps and counts its last decision down
-    /// in between, by whole control periods in a regular loop and by the time itself
-    /// otherwise; once a gate is crossed its time is dropped and the rest counted down.
-    #[test]
-    fn a_track_teacher_searches_every_few_steps_and_counts_down_in_between() {
+    /// Track mg2 at the benchmarks' start (hovering before the first gate, the pendulums at
+    /// ±90°) and a small cold multi-start search.
+    fn mg2_at_mirrored_start() -> (TrackMpc, State, [GateState; 2], TrackSearchSettings) {
         use crate::task::track::Track;
         let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
-        // The benchmarks' start: hovering before the first gate, the pendulums at ±90°.
         let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let half = std::f64::consts::FRAC_PI_2;
         let gates = [GateState::new(half, 0.0), GateState::new(-half, 0.0)];
-        let settings = TeacherSettings {
-            samples: 6,
-            max_iterations: 2,
-            ..TeacherSettings::default()
-        }
-        .for_track(&SolverSettings::default());
         let cold = TrackSearchSettings {
             start_scales: vec![1.0],
             samples: 6,
             iterations: 2,
             ..TrackSearchSettings::default()
         };
+        (mpc, quad, gates, cold)
+    }
+
+    /// On a track the teacher searches every `every` steps and counts its last decision down
+    /// in between, by whole control periods in a regular loop and by the time itself
+    /// otherwise; once a gate is crossed its time is dropped and the rest counted down.
+    #[test]
+    fn a_track_teacher_searches_every_few_steps_and_counts_down_in_between() {
+        let (mpc, quad, gates, cold) = mg2_at_mirrored_start();
+        let settings = TeacherSettings {
+            samples: 6,
+            max_iterations: 2,
+            ..TeacherSettings::default()
+        }
+        .for_track(&SolverSettings::default());
         for method in [SearchMethod::Wml, SearchMethod::Gradient] {
             let s = TeacherSettings {
                 method,
@@ -790,17 +796,7 @@ mod tests {
     /// start at the MPC's α) and warm, with either method.
     #[test]
     fn a_track_teacher_decides_alpha_too() {
-        use crate::task::track::Track;
-        let mpc = TrackMpc::new(&MpcConfig::default(), &Track::mg2()).unwrap();
-        let quad = State::from([-1.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        let half = std::f64::consts::FRAC_PI_2;
-        let gates = [GateState::new(half, 0.0), GateState::new(-half, 0.0)];
-        let cold = TrackSearchSettings {
-            start_scales: vec![1.0],
-            samples: 6,
-            iterations: 2,
-            ..TrackSearchSettings::default()
-        };
+        let (mpc, quad, gates, cold) = mg2_at_mirrored_start();
         for method in [SearchMethod::Wml, SearchMethod::Gradient] {
             let s = TeacherSettings {
                 samples: 6,
