@@ -98,8 +98,9 @@ impl TeacherSettings {
 
 impl TeacherSettings {
     /// The same settings for a track's teacher: its searches solve with the closed loop's
-    /// solver settings `loop_solver`. The teacher's own iteration limit (30) is the single
-    /// gate's, and a track's longer horizon needs more from a cold start.
+    /// solver settings `loop_solver`, as a track's search always has. The teacher's own
+    /// iteration limit (30) was chosen for the single gate's 50 nodes; a track's horizon is
+    /// longer (mg2: 75).
     pub fn for_track(self, loop_solver: &SolverSettings) -> Self {
         Self {
             solver: loop_solver.clone(),
