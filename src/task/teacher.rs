@@ -249,15 +249,10 @@ impl TeacherPolicy {
         self.stats
     }
 
-    /// Whether α is searched too (`search_alpha`).
-    fn searches_alpha(&self) -> bool {
-        self.settings.search_alpha
-    }
-
     /// The cold search's α (`search_alpha` only): the MPC's, within the bounds.
     fn cold_alpha(&self, mpc: &TrackMpc) -> Option<f64> {
         let own = mpc.config().alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1);
-        self.searches_alpha().then_some(own)
+        self.settings.search_alpha.then_some(own)
     }
 
     /// The time from the last decision to `t`. In a regular loop that is a whole number of
@@ -330,11 +325,9 @@ impl TeacherPolicy {
     /// `times`, then (`search_alpha` only) α: the previous decision's when `warm` and there is
     /// one, else the MPC's.
     fn with_alpha(&self, mpc: &TrackMpc, mut times: Vec<f64>, warm: bool) -> Vec<f64> {
-        if self.searches_alpha() {
-            let alpha = if warm { self.previous_alpha } else { None };
-            let alpha = alpha.unwrap_or(mpc.config().alpha);
-            times.push(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
-        }
+        // The previous α is kept within the bounds.
+        let previous = if warm { self.previous_alpha } else { None };
+        times.extend(self.cold_alpha(mpc).map(|own| previous.unwrap_or(own)));
         times
     }
 
@@ -382,7 +375,7 @@ impl TeacherPolicy {
             self.stats.failed_searches += 1;
             return None;
         };
-        if self.searches_alpha() {
+        if self.settings.search_alpha {
             if let Some(&alpha) = z.get(dim) {
                 self.previous_alpha = Some(alpha.clamp(ALPHA_BOUNDS.0, ALPHA_BOUNDS.1));
             }
@@ -404,47 +397,40 @@ impl TeacherPolicy {
         let s = &self.settings;
         let mut oracle =
             TrackRewardOracle::new(mpc, s.solver.clone(), *quad, gates, next, s.reward);
-        if self.searches_alpha() {
+        if self.settings.search_alpha {
             oracle = oracle.with_alpha(ALPHA_BOUNDS);
         }
         let dim = mpc.decision_dim(next);
         let seed = self.step_seed();
-        let variances = |times: f64, alpha: f64, n: usize| {
-            let mut v = vec![times; dim];
-            v.push(alpha);
-            crate::policy::diagonal(&v[..n])
+        // Algorithm 1 from one mean: the last decision's (with the warm variances and stopping
+        // tolerance) or, cold, the settings'.
+        let algorithm1 = |mu0: Vec<f64>, (times, alpha): (f64, f64), mu_tol: Option<f64>| {
+            let mut variances = vec![times; dim];
+            variances.push(alpha);
+            let settings = SearchSettings {
+                samples: s.samples,
+                beta0: s.beta0,
+                sigma0: crate::policy::diagonal(&variances[..mu0.len()]),
+                mu0,
+                max_iterations: s.max_iterations,
+                reward_tol: Some(s.reward_tol),
+                mu_tol,
+                seed,
+                ..SearchSettings::default()
+            };
+            search(&oracle, &settings).map(|r| (r.mu.clone(), last_batch(&r)))
         };
         let result = match (from, &self.cold) {
             (Some((mu0, plan)), _) => {
                 if let Some(plan) = plan {
                     oracle.seed_warm_start(mu0.clone(), plan);
                 }
-                let settings = SearchSettings {
-                    samples: s.samples,
-                    beta0: s.beta0,
-                    sigma0: variances(s.warm_sigma0, s.warm_alpha_sigma0, mu0.len()),
-                    mu0,
-                    max_iterations: s.max_iterations,
-                    reward_tol: Some(s.reward_tol),
-                    mu_tol: Some(s.warm_mu_tol),
-                    seed,
-                    ..SearchSettings::default()
-                };
-                search(&oracle, &settings).map(|r| (r.mu.clone(), last_batch(&r)))
+                let variances = (s.warm_sigma0, s.warm_alpha_sigma0);
+                algorithm1(mu0, variances, Some(s.warm_mu_tol))
             }
             (None, ColdStart::Mean) => {
                 let mu0 = self.with_alpha(mpc, self.cold_times(mpc, quad, gates, next, dim), false);
-                let settings = SearchSettings {
-                    samples: s.samples,
-                    beta0: s.beta0,
-                    sigma0: variances(s.sigma0, s.alpha_sigma0, mu0.len()),
-                    mu0,
-                    max_iterations: s.max_iterations,
-                    reward_tol: Some(s.reward_tol),
-                    seed,
-                    ..SearchSettings::default()
-                };
-                search(&oracle, &settings).map(|r| (r.mu.clone(), last_batch(&r)))
+                algorithm1(mu0, (s.sigma0, s.alpha_sigma0), None)
             }
             (None, ColdStart::MultiStart { search, heuristic }) => {
                 let settings = TrackSearchSettings {
@@ -478,7 +464,7 @@ impl TeacherPolicy {
         from: Option<(Vec<f64>, Option<Iterate<10, 4>>)>,
         first_step: f64,
     ) -> Option<Found> {
-        let alpha_bounds = self.searches_alpha().then_some(ALPHA_BOUNDS);
+        let alpha_bounds = self.settings.search_alpha.then_some(ALPHA_BOUNDS);
         let solver = &self.settings.solver;
         let oracle = match self.gradient.take() {
             Some(mut o) => {
