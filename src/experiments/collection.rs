@@ -573,26 +573,23 @@ impl CollectionSummary {
                 m.label_median_s
             ),
         };
-        match &m.track {
-            Some(track) => push_line!(
-                s,
-                "collected {} samples ({} episodes of track {track}, {} passed every gate) into {} in {:.1} s; {check} (the first gate's time)",
-                m.samples,
-                m.episodes,
-                m.passes,
-                out.display(),
-                m.wall_s,
+        let (episodes, checked) = match &m.track {
+            Some(track) => (
+                format!(
+                    "{} episodes of track {track}, {} passed every gate",
+                    m.episodes, m.passes
+                ),
+                " (the first gate's time)",
             ),
-            None => push_line!(
-                s,
-                "collected {} samples ({} episodes, {} passed) into {} in {:.1} s; {check}",
-                m.samples,
-                m.episodes,
-                m.passes,
-                out.display(),
-                m.wall_s,
-            ),
-        }
+            None => (format!("{} episodes, {} passed", m.episodes, m.passes), ""),
+        };
+        push_line!(
+            s,
+            "collected {} samples ({episodes}) into {} in {:.1} s; {check}{checked}",
+            m.samples,
+            out.display(),
+            m.wall_s,
+        );
         push_line!(
             s,
             "failed solves: searches {} (of {} solves; {} more recovered by a cold restart with the default settings), closed loop {} (control steps)",
