@@ -3,8 +3,8 @@
 
 use highmpc::config::Config;
 use highmpc::experiments::eval::{
-    evaluation_starts, fly_episode, perturbation_seed, run_evaluation, summarize, ControllerReport,
-    ControllerSpec, Evaluation, FlightStart,
+    evaluation_starts, fly_and_record, fly_episode, perturbation_seed, run_evaluation, summarize,
+    track_start, ControllerReport, ControllerSpec, Evaluation, FlightStart,
 };
 use highmpc::experiments::stats::{wilson_interval, Z95};
 use highmpc::experiments::{ExperimentError, Silent};
@@ -218,16 +218,95 @@ fn an_evaluation_episode_flies_again_from_its_index() {
     assert_eq!(report.failed_episodes, failed);
     for (i, ep) in episodes.iter().enumerate() {
         let from = FlightStart::evaluation_episode(&cfg.scenario.start, seed, i);
-        assert_eq!(from.start, starts[i]);
-        let again = fly(&cfg, spec, None, from.start, from.perturbation_seed).unwrap();
+        let start = (from.start.0, from.start.1[0]);
+        assert_eq!(start, starts[i]);
+        let again = fly(&cfg, spec, None, start, from.perturbation_seed).unwrap();
         assert_eq!(again.final_quad(), ep.final_quad(), "episode {i}");
         // Another episode's draws give another flight from the same start.
         let other = FlightStart::evaluation_episode(&cfg.scenario.start, seed, (i + 1) % n);
-        let moved = fly(&cfg, spec, None, from.start, other.perturbation_seed).unwrap();
+        let moved = fly(&cfg, spec, None, start, other.perturbation_seed).unwrap();
         assert!(
             (moved.final_quad() - ep.final_quad()).norm() > 1e-6,
             "episode {i}"
         );
+    }
+}
+
+/// `fly` records the evaluation's episode on either task: the flight from the start and draws
+/// of episode `i` of an evaluation of seed `s` (in a perturbed world), its figures, and a
+/// summary that says what the episode did.
+#[test]
+fn a_recorded_flight_is_the_evaluations_episode_on_either_task() {
+    let (mut cfg, _) = setup();
+    cfg.perturbation.wind = 2.0;
+    cfg.perturbation.obs_noise_pos = 0.02;
+    cfg.simulation.steps = 30;
+    let dir = tempfile::tempdir().unwrap();
+    let spec = ControllerSpec::Standard;
+    let evaluation = Evaluation::new(&cfg, vec![spec], 1, 0);
+    let (seed, i) = (5, 2);
+    let mg2 = Track::mg2();
+    for track in [None, Some(&mg2)] {
+        let from = match track {
+            None => FlightStart::evaluation_episode(&cfg.scenario.start, seed, i),
+            Some(t) => FlightStart::on_track(track_start(&cfg, t, seed, i), seed, i),
+        };
+        assert_eq!(from.perturbation_seed, perturbation_seed(seed, i));
+        let flown = fly_episode(
+            &cfg,
+            track,
+            spec,
+            &evaluation,
+            None,
+            from.start.clone(),
+            from.perturbation_seed,
+        )
+        .unwrap();
+        let out = dir
+            .path()
+            .join(if track.is_some() { "track" } else { "single" });
+        let rec = fly_and_record(&cfg, track, spec, None, from, &out, "f", "t").unwrap();
+        assert_eq!(rec.episode.final_quad(), flown.final_quad());
+        assert_eq!(rec.passed, flown.all_passed());
+        let gates = flown.crossings.len();
+        let passed = flown
+            .crossings
+            .iter()
+            .flatten()
+            .filter(|c| c.passed)
+            .count();
+        assert_eq!(rec.label, format!("standard ({passed}/{gates} gates)"));
+        let text = std::fs::read_to_string(out.join("f_summary.json")).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(summary, rec.summary);
+        assert_eq!(summary["controller"], "standard");
+        assert_eq!(summary["perturbation"]["wind"], 2.0);
+        let figures: &[&str] = match track {
+            None => {
+                assert_eq!(summary["passed"], flown.all_passed());
+                let q = flown.final_quad();
+                assert_eq!(
+                    summary["final_position"],
+                    serde_json::json!([q[0], q[1], q[2]])
+                );
+                &["f.gif", "f_panels.png", "f_panels.svg"]
+            }
+            Some(t) => {
+                assert_eq!(summary["all_gates_passed"], flown.all_passed());
+                assert_eq!(
+                    summary["crossings"].as_array().unwrap().len(),
+                    t.gates.len()
+                );
+                let trajectory = summary["trajectory"].as_array().unwrap();
+                assert_eq!(trajectory.len(), flown.trajectory.len());
+                let last = flown.final_quad().as_slice().to_vec();
+                assert_eq!(trajectory.last().unwrap(), &serde_json::json!(last));
+                &["f.png", "f.svg"]
+            }
+        };
+        for f in figures {
+            assert!(out.join(f).is_file(), "{f}");
+        }
     }
 }
 

@@ -199,56 +199,59 @@ pub fn run_fly(args: FlyArgs, cfg: &Config) -> CliResult {
     });
     let track = super::track::chosen_track(args.track.as_deref(), cfg)?;
     let policy = load_policy(args.policy.as_deref(), track.is_some())?;
-    if let Some(track) = track {
-        let episode = args.episode.unwrap_or(0);
-        let start = match args.seed {
-            Some(seed) if args.case.is_none() => {
-                highmpc::experiments::track::track_start(cfg, &track, seed, episode)
-            }
-            _ => super::track::start_of(&track, args.case.as_deref())?,
-        };
-        let seed = args.seed.unwrap_or(0);
-        let out = &args.out;
-        let flown = highmpc::experiments::track::fly_track_to_dir(
-            cfg, &track, spec, policy, start, seed, episode, out,
-        )
-        .map_err(experiment_error)?;
-        let (stem, verdict) = (&flown.stem, if flown.all_passed { "PASS" } else { "MISS" });
-        println!(
-            "{}: {verdict} — wrote {}/{stem}.png and {stem}_summary.json",
-            flown.label,
-            out.display()
-        );
-        return Ok(());
-    }
-    if spec == ControllerSpec::HighMlp && policy.is_none() {
-        return Err(CliError::input("controller high-mlp needs --policy FILE"));
-    }
-    let case = match &args.case {
-        Some(path) => Some(
-            Case::parse_for(&read_input(path)?, false, &cfg.scenario.mpc)
-                .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
-        ),
-        None => None,
+    let episode = args.episode.unwrap_or(0);
+    let (from, stem) = match &track {
+        Some(track) => {
+            let start = match args.seed {
+                Some(seed) if args.case.is_none() => {
+                    highmpc::experiments::track::track_start(cfg, track, seed, episode)
+                }
+                _ => super::track::start_of(track, args.case.as_deref())?,
+            };
+            let from = FlightStart::on_track(start, args.seed.unwrap_or(0), episode);
+            (
+                from,
+                format!("track-flight-{}", spec.name().replace(':', "_")),
+            )
+        }
+        None => {
+            let case = match &args.case {
+                Some(path) => Some(
+                    Case::parse_for(&read_input(path)?, false, &cfg.scenario.mpc)
+                        .map_err(|e| CliError::input(format!("{}: {e}", path.display())))?,
+                ),
+                None => None,
+            };
+            let dist = &cfg.scenario.start;
+            let from = FlightStart::choose(dist, case.as_ref(), args.seed, episode);
+            (from, format!("flight-{}", spec.name().replace(':', "_")))
+        }
     };
-    let dist = &cfg.scenario.start;
-    let from = FlightStart::choose(dist, case.as_ref(), args.seed, args.episode.unwrap_or(0));
-    let stem = format!("flight-{}", spec.name().replace(':', "_"));
+    let title = format!("{} flight", spec.name());
     let flight = fly_and_record(
         cfg,
+        track.as_ref(),
         spec,
         policy.as_ref(),
         from,
         &args.out,
         &stem,
-        &format!("{} flight", spec.name()),
+        &title,
     )
     .map_err(experiment_error)?;
-    println!(
-        "{}: {} — wrote {}/{stem}.gif and {stem}_panels.png",
-        spec.name(),
+    let (verdict, dir) = (
         if flight.passed { "PASS" } else { "MISS" },
-        args.out.display()
+        args.out.display(),
     );
+    match track {
+        Some(_) => println!(
+            "{}: {verdict} — wrote {dir}/{stem}.png and {stem}_summary.json",
+            flight.label
+        ),
+        None => println!(
+            "{}: {verdict} — wrote {dir}/{stem}.gif and {stem}_panels.png",
+            spec.name()
+        ),
+    }
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! (docs/problem.md §4), and single recorded flights with their figures.
 
 use super::error::{create_dir, write_err, ExperimentError};
-use super::figures::{flight_of, write_flight};
+use super::figures::{flight_of, track_flight, track_gates, write_flight};
 pub(crate) use super::flight::evaluation_rng;
 pub use super::flight::{
     check_policy, evaluation_starts, perturbation_seed, track_sim, track_start, track_starts,
@@ -395,31 +395,40 @@ pub(crate) fn fly_controllers<E: Send>(
 /// A recorded flight: the episode and the summary written beside its figures.
 #[derive(Clone, Debug)]
 pub struct RecordedFlight {
-    /// Whether the flight passed the gate.
+    /// Whether the flight passed every gate.
     pub passed: bool,
-    /// The summary as written to `<stem>_summary.json` (controller, start, passed, crossing,
-    /// failures, final position, figure names).
+    /// `controller (passed/gates gates)`.
+    pub label: String,
+    /// The summary as written to `<stem>_summary.json`: the controller, the start, the
+    /// crossings, the failures, the world; on the single gate also the final position and the
+    /// figures' names, on a track the trajectory, the inputs and the decisions.
     pub summary: serde_json::Value,
-    /// The episode (the one-gate track's), with the plans of every step.
+    /// The episode, on the single gate with the plans of every step.
     pub episode: TrackEpisode,
 }
 
 /// Where a recorded flight starts: the start and the perturbed world's draws.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FlightStart {
-    /// The quadrotor's and the gate's start.
-    pub start: (State, GateState),
+    /// The quadrotor's start and one state per gate.
+    pub start: (State, Vec<GateState>),
     /// The seed of the perturbation's draws (wind direction, noise); see [`perturbation_seed`].
     pub perturbation_seed: u64,
 }
 
 impl FlightStart {
-    /// `start`, with the draws of episode 0 of an evaluation of seed 0 (they matter only in a
-    /// perturbed world).
+    /// The single gate's `start`, with the draws of episode 0 of an evaluation of seed 0 (they
+    /// matter only in a perturbed world).
     pub fn new(start: (State, GateState)) -> Self {
+        Self::on_track((start.0, vec![start.1]), 0, 0)
+    }
+
+    /// `start` (a track's, or the single gate's with one gate state), with the draws of episode
+    /// `episode` of an evaluation of `seed`.
+    pub fn on_track(start: (State, Vec<GateState>), seed: u64, episode: usize) -> Self {
         Self {
             start,
-            perturbation_seed: perturbation_seed(0, 0),
+            perturbation_seed: perturbation_seed(seed, episode),
         }
     }
 
@@ -449,18 +458,32 @@ impl FlightStart {
         for _ in 0..index {
             start = dist.sample(&mut rng);
         }
-        Self {
-            start,
-            perturbation_seed: perturbation_seed(seed, index),
-        }
+        Self::on_track((start.0, vec![start.1]), seed, index)
     }
 }
 
-/// Flies one episode of `spec` on the single gate from `from` as the evaluation does
-/// ([`fly_episode`], plans recorded), and writes into `out` (created) its animation
-/// `<stem>.gif`, its panels `<stem>_panels.png/.svg` (titled `title`) and `<stem>_summary.json`.
+/// `controller (passed/gates gates)` of a flown episode.
+pub(crate) fn flight_label(spec: ControllerSpec, episode: &TrackEpisode) -> String {
+    let passed = (episode.crossings.iter())
+        .filter(|c| c.is_some_and(|c| c.passed))
+        .count();
+    format!(
+        "{} ({passed}/{} gates)",
+        spec.name(),
+        episode.crossings.len()
+    )
+}
+
+/// Flies one episode of `spec` from `from` on the single gate (`track` `None`) or on `track`,
+/// as the evaluation does ([`fly_episode`]; `high-search` searching at every step), and writes
+/// into `out` (created) its figures and `<stem>_summary.json`: on the single gate the
+/// animation `<stem>.gif` and the panels `<stem>_panels.png/.svg` (titled `title`, with the
+/// plans of every step), on a track the side and top views `<stem>.png/.svg` (titled with the
+/// track and the flight's label).
+#[allow(clippy::too_many_arguments)]
 pub fn fly_and_record(
     cfg: &Config,
+    track: Option<&Track>,
     spec: ControllerSpec,
     policy: Option<&MlpPolicy>,
     from: FlightStart,
@@ -468,38 +491,69 @@ pub fn fly_and_record(
     stem: &str,
     title: &str,
 ) -> Result<RecordedFlight, ExperimentError> {
-    spec.validate(cfg.scenario.mpc.max_traversal_time())?;
-    let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
+    let evaluation = Evaluation {
+        jobs: Some(1),
+        search_every: 1,
+        ..Evaluation::new(cfg, vec![spec], 1, 0)
+    };
+    evaluation.validate(cfg, track, policy)?;
     let mut recording = cfg.clone();
-    recording.simulation.record_plans = true;
-    let evaluation = Evaluation::new(cfg, vec![spec], 1, 0);
+    recording.simulation.record_plans = track.is_none();
     let start = from.start;
-    let (seed, task_start) = (from.perturbation_seed, (start.0, vec![start.1]));
     let ep = fly_episode(
         &recording,
-        None,
+        track,
         spec,
         &evaluation,
         policy,
-        task_start,
-        seed,
+        start.clone(),
+        from.perturbation_seed,
     )?;
     create_dir(out)?;
-    let flight = flight_of(&mpc, &ep, title);
-    write_flight(out, stem, &flight)?;
-    let final_quad = ep.final_quad();
-    let mut summary = serde_json::json!({
-        "controller": spec.name(),
-        "start": {"quad": start.0.as_slice(), "gate": start.1.as_slice()},
-        "passed": ep.all_passed(),
-        "crossing": ep.crossing(),
-        "failures": ep.failures,
-        "final_position": [final_quad[0], final_quad[1], final_quad[2]],
-        "gif": format!("{stem}.gif"),
-        "panels": format!("{stem}_panels.png"),
-        "perturbation": cfg.perturbation,
-        "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
-    });
+    let label = flight_label(spec, &ep);
+    let mut summary = match track {
+        None => {
+            let mpc = TrackMpc::single_gate(&cfg.scenario.mpc)?;
+            write_flight(out, stem, &flight_of(&mpc, &ep, title))?;
+            let final_quad = ep.final_quad();
+            serde_json::json!({
+                "controller": spec.name(),
+                "start": {"quad": start.0.as_slice(), "gate": start.1[0].as_slice()},
+                "passed": ep.all_passed(),
+                "crossing": ep.crossing(),
+                "failures": ep.failures,
+                "final_position": [final_quad[0], final_quad[1], final_quad[2]],
+                "gif": format!("{stem}.gif"),
+                "panels": format!("{stem}_panels.png"),
+            })
+        }
+        Some(track) => {
+            let flight = track_flight(track, &ep, label.clone(), track_sim(cfg, track).step);
+            crate::plot::track_flights(
+                &out.join(stem),
+                &format!("track {}: {label}", track.name),
+                std::slice::from_ref(&flight),
+                &track_gates(track, &ep),
+            )?;
+            let states = |v: &[State]| v.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>();
+            serde_json::json!({
+                "track": track.name,
+                "controller": spec.name(),
+                "all_gates_passed": ep.all_passed(),
+                "crossings": ep.crossings,
+                "final_goal_distance_m": ep.goal_distance(&track.goal),
+                "failures": ep.failures,
+                "median_solve_ms": ep.median_solve_time().as_secs_f64() * 1e3,
+                "decisions": ep.decisions,
+                "trajectory": states(&ep.trajectory),
+                "inputs": ep.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
+                "start": super::track::start_json(&start),
+            })
+        }
+    };
+    summary["perturbation"] = serde_json::json!(cfg.perturbation);
+    summary["estimation"] =
+        serde_json::json!(cfg.estimation.with_known_delay(cfg.perturbation.delay));
     // A policy that decides the weight's spread too: the α of every step (null: the MPC's).
     if ep.alphas.iter().any(Option::is_some) {
         summary["alphas"] = serde_json::json!(ep.alphas);
@@ -509,6 +563,7 @@ pub fn fly_and_record(
     write_atomic(&path, text.as_bytes()).map_err(write_err(&path))?;
     Ok(RecordedFlight {
         passed: ep.all_passed(),
+        label,
         summary,
         episode: ep,
     })

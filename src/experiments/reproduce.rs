@@ -932,7 +932,7 @@ fn flights_stage(
             let stem = format!("flight-{}-theta-{sign}", spec.name());
             let title = format!("{} — gate released from θ = {theta:.2}", spec.name());
             let from = FlightStart::new((quad, GateState::new(theta, 0.0)));
-            let f = fly_and_record(cfg, spec, Some(policy), from, out, &stem, &title)?;
+            let f = fly_and_record(cfg, None, spec, Some(policy), from, out, &stem, &title)?;
             flights.push(FlightRecord {
                 summary: f.summary,
                 controller: spec.name(),

@@ -8,14 +8,14 @@ use super::error::ExperimentError;
 pub use super::eval::fly_episode;
 use super::eval::Evaluation;
 pub use super::eval::ONLINE_SEARCH_EVERY;
+use super::flight::ControllerSpec;
 pub use super::flight::{check_policy, track_sim, track_start, track_starts};
-use super::flight::{perturbation_seed, ControllerSpec};
 pub use super::report::GateReport;
 use crate::config::Config;
 use crate::learn::MlpPolicy;
 use crate::plot::TrackFlight;
 use crate::policy::GradientResult;
-use crate::solver::{Solver, SolverSettings, Start};
+use crate::solver::{Solver, Start};
 use crate::task::mpc::{GateState, State};
 use crate::task::reward::RewardKind;
 use crate::task::track::sim::gate_crossing;
@@ -88,26 +88,31 @@ pub struct TrackSearchOutcome<S = MultiStartResult> {
 /// The result of [`track_gradient_search_at`].
 pub type TrackGradientOutcome = TrackSearchOutcome<GradientResult>;
 
-/// What a track search at one start ends with: the cold plan at the chosen `times` and each
-/// gate's traversal metrics.
-#[allow(clippy::too_many_arguments)]
-fn planned_outcome<S>(
-    mpc: &mut TrackMpc,
-    solver: SolverSettings,
+/// The chosen traversal times of a track search, their reward, the search's own record and the
+/// MPC solves it ran.
+type Searched<S> = (Vec<f64>, f64, S, usize);
+
+/// A track search at `start`: `search` on the track's MPC around the heuristic's times, then
+/// the cold plan at the chosen times and each gate's traversal metrics.
+fn search_at<S>(
+    cfg: &Config,
+    track: &Track,
     start: &(State, Vec<GateState>),
-    times: Vec<f64>,
-    reward: f64,
-    search: S,
-    heuristic_times: Vec<f64>,
-    (solves, wall_ms): (usize, f64),
+    search: impl FnOnce(&TrackMpc, &[f64]) -> Result<Searched<S>, ExperimentError>,
 ) -> Result<TrackSearchOutcome<S>, ExperimentError> {
-    let mut solver = mpc.solver(solver)?;
+    check_start(track, start)?;
+    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
+    let heuristic_times = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
+    let t0 = Instant::now();
+    let (times, reward, search, solves) = search(&mpc, &heuristic_times)?;
+    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut solver = mpc.solver(cfg.solver.clone())?;
     let weighting = TrackWeighting::High {
         traversal_times: &times,
         alpha: mpc.config().alpha,
     };
     mpc.solve(&mut solver, &start.0, &start.1, 0, weighting, Start::Cold)?;
-    let gates = plan_traversals(mpc, &solver, &times);
+    let gates = plan_traversals(&mpc, &solver, &times);
     Ok(TrackSearchOutcome {
         traversal_times: times,
         reward,
@@ -127,32 +132,18 @@ pub fn track_search_at(
     start: &(State, Vec<GateState>),
     settings: &TrackSearchSettings,
 ) -> Result<TrackSearchOutcome, ExperimentError> {
-    check_start(track, start)?;
-    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
-    let solver_settings = cfg.solver.clone();
-    let oracle = TrackRewardOracle::new(
-        &mpc,
-        solver_settings.clone(),
-        start.0,
-        &start.1,
-        0,
-        RewardKind::Paper,
-    );
-    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
-    let t0 = Instant::now();
-    let result = track_search(&oracle, settings, &heuristic, None)?;
-    let cost = (oracle.distinct_solves(), t0.elapsed().as_secs_f64() * 1e3);
-    let (times, reward) = (result.mu.clone(), result.reward);
-    planned_outcome(
-        &mut mpc,
-        solver_settings,
-        start,
-        times,
-        reward,
-        result,
-        heuristic,
-        cost,
-    )
+    search_at(cfg, track, start, |mpc, heuristic| {
+        let paper = RewardKind::Paper;
+        let solver = cfg.solver.clone();
+        let oracle = TrackRewardOracle::new(mpc, solver, start.0, &start.1, 0, paper);
+        let result = track_search(&oracle, settings, heuristic, None)?;
+        Ok((
+            result.mu.clone(),
+            result.reward,
+            result,
+            oracle.distinct_solves(),
+        ))
+    })
 }
 
 /// The gradient track search at `start` ([`track_gradient_search`]: ascent of the smooth
@@ -164,31 +155,13 @@ pub fn track_gradient_search_at(
     start: &(State, Vec<GateState>),
     settings: &TrackSearchSettings,
 ) -> Result<TrackGradientOutcome, ExperimentError> {
-    check_start(track, start)?;
-    let mut mpc = TrackMpc::new(&cfg.scenario.mpc, track)?;
-    let solver_settings = cfg.solver.clone();
-    let oracle = MpcGradientOracle::new(&mpc, solver_settings.clone(), start.0, &start.1, 0, None);
-    let heuristic = HeuristicPolicy::default().times(&mpc, &start.0, &start.1, 0);
-    let t0 = Instant::now();
-    let result = track_gradient_search(
-        &oracle,
-        settings,
-        &heuristic,
-        COLD_GRADIENT_EVALUATIONS,
-        None,
-    )?;
-    let cost = (oracle.solves(), t0.elapsed().as_secs_f64() * 1e3);
-    let (times, reward) = (result.z.clone(), result.reward);
-    planned_outcome(
-        &mut mpc,
-        solver_settings,
-        start,
-        times,
-        reward,
-        result,
-        heuristic,
-        cost,
-    )
+    search_at(cfg, track, start, |mpc, heuristic| {
+        let solver = cfg.solver.clone();
+        let oracle = MpcGradientOracle::new(mpc, solver, start.0, &start.1, 0, None);
+        let evaluations = COLD_GRADIENT_EVALUATIONS;
+        let result = track_gradient_search(&oracle, settings, heuristic, evaluations, None)?;
+        Ok((result.z.clone(), result.reward, result, oracle.solves()))
+    })
 }
 
 impl TrackGradientOutcome {
@@ -394,89 +367,9 @@ pub fn fly_track_flight(
         start,
         perturbation_seed,
     )?;
-    let passed = (flown.crossings.iter())
-        .filter(|c| c.is_some_and(|c| c.passed))
-        .count();
-    let label = format!("{} ({passed}/{} gates)", spec.name(), track.gates.len());
+    let label = super::eval::flight_label(spec, &flown);
     let flight = super::figures::track_flight(track, &flown, label, track_sim(cfg, track).step);
     Ok((flown, flight))
-}
-
-/// One recorded flight along a track: what [`fly_track_to_dir`] wrote.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct TrackFlightRecord {
-    /// `controller (passed/gates gates)`.
-    pub label: String,
-    /// Whether every gate was passed.
-    pub all_passed: bool,
-    /// The files' stem in the output folder (`track-flight-<controller>`).
-    pub stem: String,
-}
-
-/// Flies `spec` once along `track` from `start` and writes `<stem>.png/.svg` (side and top
-/// views) and `<stem>_summary.json` into `out`. In a perturbed world the draws are those of
-/// episode `episode` of `eval --track --seed seed`.
-#[allow(clippy::too_many_arguments)]
-pub fn fly_track_to_dir(
-    cfg: &Config,
-    track: &Track,
-    spec: ControllerSpec,
-    policy: Option<MlpPolicy>,
-    start: (State, Vec<GateState>),
-    seed: u64,
-    episode: usize,
-    out: &std::path::Path,
-) -> Result<TrackFlightRecord, ExperimentError> {
-    let evaluation = Evaluation {
-        jobs: Some(1),
-        search_every: 1,
-        ..Evaluation::new(cfg, vec![spec], 1, seed)
-    };
-    if let Some(p) = &policy {
-        check_policy(p, track)?;
-    }
-    let draws = perturbation_seed(seed, episode);
-    let (flown, flight) = fly_track_flight(
-        cfg,
-        track,
-        spec,
-        &evaluation,
-        policy.as_ref(),
-        start.clone(),
-        draws,
-    )?;
-    super::error::create_dir(out)?;
-    let stem = format!("track-flight-{}", spec.name().replace(':', "_"));
-    let label = flight.label.clone();
-    crate::plot::track_flights(
-        &out.join(&stem),
-        &format!("track {}: {label}", track.name),
-        std::slice::from_ref(&flight),
-        &super::figures::track_gates(track, &flown),
-    )?;
-    let summary = serde_json::json!({
-        "track": track.name,
-        "controller": spec.name(),
-        "all_gates_passed": flown.all_passed(),
-        "crossings": flown.crossings,
-        "final_goal_distance_m": flown.goal_distance(&track.goal),
-        "failures": flown.failures,
-        "median_solve_ms": flown.median_solve_time().as_secs_f64() * 1e3,
-        "decisions": flown.decisions,
-        "trajectory": flown.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
-        "inputs": flown.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
-        "start": start_json(&start),
-        "perturbation": cfg.perturbation,
-        "estimation": cfg.estimation.with_known_delay(cfg.perturbation.delay),
-    });
-    let path = out.join(format!("{stem}_summary.json"));
-    crate::io::write_atomic(&path, summary.to_string().as_bytes())
-        .map_err(super::error::write_err(&path))?;
-    Ok(TrackFlightRecord {
-        label,
-        all_passed: flown.all_passed(),
-        stem,
-    })
 }
 
 /// A track start as JSON: `{"quad": [10], "gates": [[s, ṡ], ...]}` (what
