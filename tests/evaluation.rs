@@ -240,7 +240,8 @@ fn a_recorded_flight_is_the_evaluations_episode_on_either_task() {
     let (mut cfg, _) = setup();
     cfg.perturbation.wind = 2.0;
     cfg.perturbation.obs_noise_pos = 0.02;
-    cfg.simulation.steps = 30;
+    // A short flight: the animation's frames (their colour quantisation) are the test's cost.
+    cfg.simulation.steps = 4;
     let dir = tempfile::tempdir().unwrap();
     let spec = ControllerSpec::Standard;
     let evaluation = Evaluation::new(&cfg, vec![spec], 1, 0);
