@@ -547,7 +547,7 @@ pub fn fly_and_record(
                 "decisions": ep.decisions,
                 "trajectory": states(&ep.trajectory),
                 "inputs": ep.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
-                "start": super::track::start_json(&start),
+                "start": super::flight::start_json(&start),
             })
         }
     };

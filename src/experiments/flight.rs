@@ -316,6 +316,13 @@ impl TrackPolicy for DistanceHeuristic {
     }
 }
 
+/// A track start as JSON: `{"quad": [10], "gates": [[s, ṡ], ...]}` (what
+/// [`parse_track_start`](super::track::parse_track_start) reads).
+pub fn start_json(start: &(State, Vec<GateState>)) -> serde_json::Value {
+    let gates: Vec<[f64; 2]> = start.1.iter().map(|g| [g[0], g[1]]).collect();
+    serde_json::json!({"quad": start.0.as_slice(), "gates": gates})
+}
+
 /// The closed-loop settings of a track: the configured ones, the episode the track's length.
 pub fn track_sim(cfg: &Config, track: &Track) -> SimConfig {
     let mut sim = cfg.simulation.clone();

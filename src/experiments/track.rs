@@ -9,7 +9,7 @@ pub use super::eval::fly_episode;
 use super::eval::Evaluation;
 pub use super::eval::ONLINE_SEARCH_EVERY;
 use super::flight::ControllerSpec;
-pub use super::flight::{check_policy, track_sim, track_start, track_starts};
+pub use super::flight::{check_policy, start_json, track_sim, track_start, track_starts};
 pub use super::report::GateReport;
 use crate::config::Config;
 use crate::learn::MlpPolicy;
@@ -370,13 +370,6 @@ pub fn fly_track_flight(
     let label = super::eval::flight_label(spec, &flown);
     let flight = super::figures::track_flight(track, &flown, label, track_sim(cfg, track).step);
     Ok((flown, flight))
-}
-
-/// A track start as JSON: `{"quad": [10], "gates": [[s, ṡ], ...]}` (what
-/// [`parse_track_start`] reads).
-pub fn start_json(start: &(State, Vec<GateState>)) -> serde_json::Value {
-    let gates: Vec<[f64; 2]> = start.1.iter().map(|g| [g[0], g[1]]).collect();
-    serde_json::json!({"quad": start.0.as_slice(), "gates": gates})
 }
 
 /// Parses a track start from JSON: `{"quad": [10 numbers], "gates": [[s, ṡ], …]}` (one state
