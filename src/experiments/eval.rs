@@ -535,7 +535,6 @@ pub fn fly_and_record(
                 std::slice::from_ref(&flight),
                 &track_gates(track, &ep),
             )?;
-            let states = |v: &[State]| v.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>();
             serde_json::json!({
                 "track": track.name,
                 "controller": spec.name(),
@@ -545,7 +544,7 @@ pub fn fly_and_record(
                 "failures": ep.failures,
                 "median_solve_ms": ep.median_solve_time().as_secs_f64() * 1e3,
                 "decisions": ep.decisions,
-                "trajectory": states(&ep.trajectory),
+                "trajectory": ep.trajectory.iter().map(|q| q.as_slice().to_vec()).collect::<Vec<_>>(),
                 "inputs": ep.inputs.iter().map(|u| u.as_slice().to_vec()).collect::<Vec<_>>(),
                 "start": super::flight::start_json(&start),
             })
