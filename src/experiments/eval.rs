@@ -491,8 +491,8 @@ pub fn fly_and_record(
     stem: &str,
     title: &str,
 ) -> Result<RecordedFlight, ExperimentError> {
+    // One flight, `high-search` searching at every step on a track as on the single gate.
     let evaluation = Evaluation {
-        jobs: Some(1),
         search_every: 1,
         ..Evaluation::new(cfg, vec![spec], 1, 0)
     };
