@@ -47,6 +47,11 @@ pub struct TrackMpc {
     ocp: Ocp<QuadrotorRk4, 10, 4>,
     /// Predicted states of gate `first + i` at nodes `0..=H`, for the gates ahead.
     predictions: Vec<Vec<GateState>>,
+    /// The reference state ([`TrackGate::reference`]) of each prediction, node by node.
+    references: Vec<Vec<State>>,
+    /// What prediction `i` was made from: the gate's index and its state at node 0 (bit for
+    /// bit). A search solves many problems from one state, so the gates are predicted once.
+    predicted_from: [Option<(usize, [u64; 2])>; MAX_GATES_AHEAD],
     /// How many gates ahead the last problem weighed (the first `active` predictions hold).
     active: usize,
     /// The index of the first gate ahead in the last problem.
@@ -72,6 +77,8 @@ impl TrackMpc {
         ocp.validate()?;
         Ok(Self {
             predictions: vec![vec![GateState::zeros(); h + 1]; MAX_GATES_AHEAD],
+            references: vec![vec![State::zeros(); h + 1]; MAX_GATES_AHEAD],
+            predicted_from: [None; MAX_GATES_AHEAD],
             active: 0,
             first: 0,
             config,
@@ -142,6 +149,7 @@ impl TrackMpc {
         gate.validate()
             .map_err(|e| e.within(&format!("gates[{i}]")))?;
         self.track.gates[i] = gate;
+        self.predicted_from = [None; MAX_GATES_AHEAD];
         Ok(())
     }
 
@@ -228,11 +236,19 @@ impl TrackMpc {
         for i in 0..active {
             let gate = self.track.gates[first + i];
             let mut g = gates[first + i];
-            self.predictions[i][0] = g;
+            let from = Some((first + i, [g[0].to_bits(), g[1].to_bits()]));
+            if self.predicted_from[i] == from {
+                continue;
+            }
+            let (prediction, references) = (&mut self.predictions[i], &mut self.references[i]);
+            prediction[0] = g;
+            references[0] = gate.reference(&g);
             for k in 1..=h {
                 g = gate.step(&g, dt, substeps);
-                self.predictions[i][k] = g;
+                prediction[k] = g;
+                references[k] = gate.reference(&g);
             }
+            self.predicted_from[i] = from;
         }
         let q_bump = self.bump_weights(weighting);
         for k in 1..h {
@@ -256,8 +272,7 @@ impl TrackMpc {
     /// The reference and the weight of node `k`: the gate's own for one gate (so the one-gate
     /// track is the single-gate MPC exactly), the blend for several, weight 0 for none.
     fn blend(&self, k: usize, weighting: TrackWeighting) -> (State, f64) {
-        let gate = |i: usize| &self.track.gates[self.first + i];
-        let reference = |i: usize| gate(i).reference(&self.predictions[i][k]);
+        let reference = |i: usize| self.references[i][k];
         match (self.active, weighting) {
             (0, _) => (self.config.goal.into(), 0.0),
             (_, TrackWeighting::Standard) => (reference(0), 1.0),
@@ -389,8 +404,7 @@ impl TrackMpc {
                         alpha,
                     } => (-alpha * (self.node_time(k) - traversal_times[i]).powi(2)).exp(),
                 };
-                let r = self.track.gates[self.first + i].reference(&self.predictions[i][k]);
-                let d = states[k] - r;
+                let d = states[k] - self.references[i][k];
                 cost += 0.5 * w * d.component_mul(&d).dot(&q);
             }
         }
@@ -549,6 +563,60 @@ mod tests {
             assert_eq!(mpc.ocp().state_refs()[h], State::from(config.goal));
             assert_eq!(mpc.ocp().state_weights()[h], State::from(config.q_goal));
         }
+    }
+
+    /// The gates are predicted once per state: a problem from states seen before, or after
+    /// another gate model, is the problem a fresh MPC sets (predictions, references, weights).
+    #[test]
+    fn a_problem_is_the_fresh_mpcs_whatever_was_solved_before() {
+        let config = MpcConfig::default();
+        let track = Track::mg2();
+        let mut mpc = TrackMpc::new(&config, &track).unwrap();
+        let quad = State::from([-2.0, 0.5, 1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let a = [GateState::new(1.2, 0.1), GateState::new(-0.9, 0.3)];
+        let b = [GateState::new(1.2, 0.1), GateState::new(0.4, -0.2)];
+        // One state for both gates: the prediction of gate 1 is not gate 0's.
+        let c = [GateState::new(0.4, -0.2); 2];
+        let high = TrackWeighting::High {
+            traversal_times: &[0.9, 1.9],
+            alpha: config.alpha,
+        };
+        let same = |m: &TrackMpc, fresh: &TrackMpc| {
+            for i in 0..2 {
+                assert_eq!(m.prediction(i), fresh.prediction(i), "gate {i}");
+            }
+            assert_eq!(m.ocp().state_refs(), fresh.ocp().state_refs());
+            assert_eq!(m.ocp().state_weights(), fresh.ocp().state_weights());
+        };
+        let fresh = |track: &Track, gates: &[GateState], first: usize| {
+            let mut m = TrackMpc::new(&config, track).unwrap();
+            m.set_problem(&quad, gates, first, high);
+            m
+        };
+        for (gates, first) in [
+            (&a, 0),
+            (&b, 0),
+            (&a, 1),
+            (&a, 0),
+            (&b, 1),
+            (&c, 0),
+            (&c, 1),
+        ] {
+            mpc.set_problem(&quad, gates, first, high);
+            same(&mpc, &fresh(&track, gates, first));
+        }
+        // Another model for gate 0 (an estimate): predicted with it from the same state.
+        let mut estimate = track.gates[0];
+        if let TrackGate::Pendulum { length, .. } = &mut estimate {
+            *length *= 1.2;
+        }
+        mpc.set_problem(&quad, &a, 0, high);
+        mpc.set_gate(0, estimate).unwrap();
+        mpc.set_problem(&quad, &a, 0, high);
+        let mut changed = track.clone();
+        changed.gates[0] = estimate;
+        same(&mpc, &fresh(&changed, &a, 0));
+        assert_ne!(mpc.prediction(0), fresh(&track, &a, 0).prediction(0));
     }
 
     #[test]

@@ -216,7 +216,12 @@ impl RewardOracle for TrackRewardOracle {
     }
 
     fn rewards(&self, samples: &[Vec<f64>]) -> Vec<Option<f64>> {
-        let previous = self.previous.lock().map(|p| p.clone()).unwrap_or_default();
+        // Taken, not copied: the batch replaces it (or puts it back when every solve failed).
+        let previous = self
+            .previous
+            .lock()
+            .map(|mut p| std::mem::take(&mut *p))
+            .unwrap_or_default();
         let mut distinct: Vec<&Vec<f64>> = Vec::new();
         let mut first = Vec::with_capacity(samples.len());
         for z in samples {
@@ -256,17 +261,16 @@ impl RewardOracle for TrackRewardOracle {
         self.solves.fetch_add(samples.len(), Ordering::Relaxed);
         let failed = first.iter().filter(|&&i| results[i].0.is_none()).count();
         self.failures.fetch_add(failed, Ordering::Relaxed);
+        let rewards = first.iter().map(|&i| results[i].0).collect();
         let next: Vec<(Vec<f64>, Iterate<10, 4>)> = distinct
             .iter()
-            .zip(&results)
-            .filter_map(|(z, (_, it))| it.clone().map(|it| ((*z).clone(), it)))
+            .zip(results)
+            .filter_map(|(z, (_, it))| it.map(|it| ((*z).clone(), it)))
             .collect();
         if let Ok(mut p) = self.previous.lock() {
-            if !next.is_empty() {
-                *p = next;
-            }
+            *p = if next.is_empty() { previous } else { next };
         }
-        first.iter().map(|&i| results[i].0).collect()
+        rewards
     }
 }
 

@@ -343,7 +343,12 @@ impl GradientOracle for MpcGradientOracle {
     }
 
     fn evaluate(&self, points: &[Vec<f64>]) -> Vec<Option<(f64, Vec<f64>)>> {
-        let solved = self.solved.lock().map(|s| s.clone()).unwrap_or_default();
+        // Taken, not copied (the list grows through the search); put back with the new points.
+        let mut solved = self
+            .solved
+            .lock()
+            .map(|mut s| std::mem::take(&mut *s))
+            .unwrap_or_default();
         let nearest = |z: &[f64]| {
             solved
                 .iter()
@@ -354,14 +359,17 @@ impl GradientOracle for MpcGradientOracle {
             .par_iter()
             .map(|z| self.evaluate_one(z, nearest(z)))
             .collect();
-        if let Ok(mut s) = self.solved.lock() {
-            for (z, r) in points.iter().zip(&results) {
-                if let Some((_, it)) = r {
-                    s.push((z.clone(), it.clone()));
-                }
-            }
+        let mut values = Vec::with_capacity(points.len());
+        for (z, r) in points.iter().zip(results) {
+            values.push(r.map(|(value, it)| {
+                solved.push((z.clone(), it));
+                value
+            }));
         }
-        results.into_iter().map(|r| r.map(|r| r.0)).collect()
+        if let Ok(mut s) = self.solved.lock() {
+            *s = solved;
+        }
+        values
     }
 }
 
